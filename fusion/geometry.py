@@ -1,0 +1,197 @@
+"""SE(2) geometry: the one place where angles are wrapped and poses composed.
+
+Every function here works on plain floats or on numpy arrays whose last axis holds
+``(x, y, theta)`` (metres, metres, radians), so the same code serves a single pose and a
+batch of ``N`` poses of shape ``(N, 3)``. Angles are counter-clockwise and wrapped to
+``(-pi, pi]`` as in REP-103.
+
+Conventions
+-----------
+A pose ``a_T_b = (x, y, theta)`` places frame ``b`` in frame ``a``: a point ``p_b`` given in
+``b`` is ``p_a = R(theta) @ p_b + (x, y)`` in ``a``. For example the robot's pose in the map
+frame is ``field_T_base``; a range point in the robot frame is taken to the map frame by
+:func:`transform_points` with that pose.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__all__ = [
+    "TWO_PI",
+    "angle_diff",
+    "compose",
+    "inverse",
+    "relative",
+    "rotation",
+    "transform_points",
+    "wrap_angle",
+    "wrap_angle_array",
+    "wrap_half_turn",
+]
+
+TWO_PI = 2.0 * math.pi
+
+FloatArray = NDArray[np.float64]
+
+
+def wrap_angle(angle: float) -> float:
+    """Wrap one angle to ``(-pi, pi]``.
+
+    Parameters
+    ----------
+    angle : float
+        Angle in radians, any magnitude.
+
+    Returns
+    -------
+    float
+        The same direction in ``(-pi, pi]``; ``pi`` maps to ``pi`` and ``-pi`` to ``pi``.
+    """
+    wrapped = math.fmod(angle + math.pi, TWO_PI)
+    if wrapped <= 0.0:
+        wrapped += TWO_PI
+    return wrapped - math.pi
+
+
+def wrap_angle_array(angle: ArrayLike) -> FloatArray:
+    """Wrap an array of angles to ``(-pi, pi]``, element-wise.
+
+    Parameters
+    ----------
+    angle : array_like, shape (...)
+        Angles in radians.
+
+    Returns
+    -------
+    ndarray, shape (...)
+        The wrapped angles, float64. Agrees with :func:`wrap_angle` element by element.
+    """
+    a = np.asarray(angle, dtype=np.float64)
+    wrapped = np.fmod(a + math.pi, TWO_PI)
+    wrapped = np.where(wrapped <= 0.0, wrapped + TWO_PI, wrapped)
+    return np.asarray(wrapped - math.pi, dtype=np.float64)
+
+
+def wrap_half_turn(angle: ArrayLike) -> FloatArray:
+    """Wrap line directions (defined modulo ``pi``) to ``[-pi/2, pi/2)``.
+
+    Used for differences between Hough angles, where a line at ``theta`` and one at
+    ``theta + pi`` are the same line.
+
+    Parameters
+    ----------
+    angle : array_like, shape (...)
+        Angles in radians.
+
+    Returns
+    -------
+    ndarray, shape (...)
+        ``angle`` modulo ``pi``, in ``[-pi/2, pi/2)``.
+    """
+    a = np.asarray(angle, dtype=np.float64)
+    return np.asarray(np.mod(a + math.pi / 2.0, math.pi) - math.pi / 2.0, dtype=np.float64)
+
+
+def angle_diff(a: float, b: float) -> float:
+    """Signed smallest difference ``a - b`` between two angles, in ``(-pi, pi]`` radians."""
+    return wrap_angle(a - b)
+
+
+def rotation(theta: float) -> FloatArray:
+    """2x2 rotation matrix of ``theta`` radians (counter-clockwise), shape (2, 2)."""
+    c, s = math.cos(theta), math.sin(theta)
+    return np.array([[c, -s], [s, c]], dtype=np.float64)
+
+
+def compose(a_T_b: ArrayLike, b_T_c: ArrayLike) -> FloatArray:
+    """Compose two SE(2) poses: ``a_T_c = a_T_b (+) b_T_c``.
+
+    Parameters
+    ----------
+    a_T_b : array_like, shape (3,) or (N, 3)
+        Pose of frame ``b`` in frame ``a``: ``(x, y, theta)`` in metres and radians.
+    b_T_c : array_like, shape (3,) or (N, 3)
+        Pose of frame ``c`` in frame ``b``. Broadcasts against ``a_T_b``.
+
+    Returns
+    -------
+    ndarray, shape (3,) or (N, 3)
+        Pose of ``c`` in ``a``, heading wrapped to ``(-pi, pi]``.
+    """
+    p = np.asarray(a_T_b, dtype=np.float64)
+    q = np.asarray(b_T_c, dtype=np.float64)
+    c = np.cos(p[..., 2])
+    s = np.sin(p[..., 2])
+    x = p[..., 0] + c * q[..., 0] - s * q[..., 1]
+    y = p[..., 1] + s * q[..., 0] + c * q[..., 1]
+    th = wrap_angle_array(p[..., 2] + q[..., 2])
+    return np.stack([x, y, th], axis=-1)
+
+
+def inverse(a_T_b: ArrayLike) -> FloatArray:
+    """Invert an SE(2) pose: ``b_T_a = (a_T_b)^-1``.
+
+    Parameters
+    ----------
+    a_T_b : array_like, shape (3,) or (N, 3)
+        Pose of ``b`` in ``a`` (metres, radians).
+
+    Returns
+    -------
+    ndarray, shape (3,) or (N, 3)
+        Pose of ``a`` in ``b``, heading wrapped to ``(-pi, pi]``.
+    """
+    p = np.asarray(a_T_b, dtype=np.float64)
+    c = np.cos(p[..., 2])
+    s = np.sin(p[..., 2])
+    x = -c * p[..., 0] - s * p[..., 1]
+    y = s * p[..., 0] - c * p[..., 1]
+    th = wrap_angle_array(-p[..., 2])
+    return np.stack([x, y, th], axis=-1)
+
+
+def relative(a_T_b: ArrayLike, a_T_c: ArrayLike) -> FloatArray:
+    """Pose of ``c`` seen from ``b``: ``b_T_c = (a_T_b)^-1 (+) a_T_c``.
+
+    This is the odometry increment between two cumulative odometry poses
+    (``a`` = the odom frame, ``b`` = the robot at the previous cycle, ``c`` = now).
+
+    Parameters
+    ----------
+    a_T_b, a_T_c : array_like, shape (3,) or (N, 3)
+        Two poses in the same frame ``a`` (metres, radians).
+
+    Returns
+    -------
+    ndarray, shape (3,) or (N, 3)
+        ``b_T_c``, heading wrapped to ``(-pi, pi]``.
+    """
+    return compose(inverse(a_T_b), a_T_c)
+
+
+def transform_points(a_T_b: ArrayLike, points_b: ArrayLike) -> FloatArray:
+    """Express points given in frame ``b`` in frame ``a``.
+
+    Parameters
+    ----------
+    a_T_b : array_like, shape (3,)
+        Pose of ``b`` in ``a`` (metres, radians), e.g. the robot's pose in the map frame.
+    points_b : array_like, shape (N, 2)
+        Points in frame ``b``, metres.
+
+    Returns
+    -------
+    ndarray, shape (N, 2)
+        The same points in frame ``a``, metres. ``N = 0`` gives an empty ``(0, 2)`` array.
+    """
+    p = np.asarray(a_T_b, dtype=np.float64)
+    pts = np.asarray(points_b, dtype=np.float64).reshape(-1, 2)
+    c, s = math.cos(float(p[2])), math.sin(float(p[2]))
+    out = np.empty_like(pts)
+    out[:, 0] = p[0] + c * pts[:, 0] - s * pts[:, 1]
+    out[:, 1] = p[1] + s * pts[:, 0] + c * pts[:, 1]
+    return out

@@ -1,0 +1,90 @@
+"""The one Protocol every localizer implements, and what the engine hands it each cycle.
+
+A *backend* is a class registered under a name (built in, or third-party through the
+entry point group ``fusion.localizers``): it has a pydantic ``Config`` model and builds
+a *localizer* for a given map. The engine calls the localizer once per control cycle
+with a :class:`LocalizerInput` and gets a :class:`~fusion.types.Report` back. A
+localizer never raises on bad or missing data: it returns a report with status
+``NONE`` and a ``reason``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import ClassVar, Literal, Protocol, runtime_checkable
+
+from pydantic import BaseModel, ConfigDict
+
+from fusion.types import Cycle, Estimate, FieldMap, FloatArray, Report
+
+__all__ = [
+    "Localizer",
+    "LocalizerBackend",
+    "LocalizerConfig",
+    "LocalizerInput",
+    "MatchMode",
+]
+
+MatchMode = Literal["track", "global"]
+"""``track``: small-error matching around the prior. ``global``: find the pose anew."""
+
+
+class LocalizerConfig(BaseModel):
+    """Base of every backend's configuration: unknown keys and NaN/inf are errors."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
+
+
+@dataclass(frozen=True, slots=True)
+class LocalizerInput:
+    """What the engine gives a localizer for one cycle.
+
+    Attributes
+    ----------
+    cycle : Cycle
+        The cycle's records (the localizer picks the record types it uses).
+    prior : Estimate
+        The estimate predicted to ``cycle.t`` with odometry, ``field`` frame. In global
+        mode it is only a hint and may be ignored.
+    mode : {"track", "global"}
+        Small-error matching around ``prior``, or a search over the whole map.
+    motion_to_cycle : callable
+        ``motion_to_cycle(t)`` returns the robot's motion from time ``t`` (at or before
+        ``cycle.t``) to ``cycle.t`` as a pose ``base(t)_T_base(cycle.t)``, shape (3,),
+        metres and radians, from odometry. A record stamped ``t`` is brought to the
+        cycle's time by expressing its data in the robot frame at ``cycle.t``.
+    """
+
+    cycle: Cycle
+    prior: Estimate
+    mode: MatchMode
+    motion_to_cycle: Callable[[float], FloatArray]
+
+
+@runtime_checkable
+class Localizer(Protocol):
+    """A localizer built for one map; keeps whatever state it needs between cycles."""
+
+    name: str
+    """The name it runs under in the robot configuration (its report's ``source``)."""
+
+    def reset(self) -> None:
+        """Forget all state (a new log, a relocalization)."""
+
+    def update(self, inp: LocalizerInput) -> Report:
+        """Process one cycle's records and return a report (status ``NONE`` if no result)."""
+
+
+class LocalizerBackend(Protocol):
+    """A registered kind of localizer: a name, a config model and a factory."""
+
+    kind: ClassVar[str]
+    """The registry name (``hough``, ``compass``, ...)."""
+    Config: ClassVar[type[LocalizerConfig]]
+    """The pydantic model of its configuration."""
+
+    @classmethod
+    def create(cls, name: str, config: LocalizerConfig, field_map: FieldMap) -> Localizer:
+        """Build a localizer named ``name`` with a validated ``config`` for ``field_map``."""
+        ...

@@ -1,0 +1,113 @@
+"""The odometry motion model: the four-alpha model of Probabilistic Robotics (ch. 5.4).
+
+An odometry increment ``u = base(k-1)_T_base(k)`` (from two cumulative odometry poses,
+:func:`fusion.geometry.relative`) is decomposed into a first rotation, a translation and
+a second rotation; each gets a variance that grows with the motion:
+
+- ``var_rot1  = a1 * rot1**2 + a2 * trans**2``
+- ``var_trans = a3 * trans**2 + a4 * (rot1**2 + rot2**2)``
+- ``var_rot2  = a1 * rot2**2 + a2 * trans**2``
+
+(``a1``: rotation noise from rotation, ``a2``: rotation from translation, ``a3``:
+translation from translation, ``a4``: translation from rotation; all dimensionless, as
+variances per squared motion). Driving backwards is a translation of negative length, not
+a half turn followed by a forward translation.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from fusion.geometry import compose, wrap_angle
+from fusion.types import FloatArray
+
+__all__ = ["FourAlpha", "decompose", "predict"]
+
+_EPS_TRANS = 1e-9
+
+
+@dataclass(frozen=True, slots=True)
+class FourAlpha:
+    """Parameters of the four-alpha odometry error model (dimensionless).
+
+    Attributes
+    ----------
+    a1 : float
+        Rotation variance per squared rotation (rad^2 / rad^2).
+    a2 : float
+        Rotation variance per squared translation (rad^2 / m^2).
+    a3 : float
+        Translation variance per squared translation (m^2 / m^2).
+    a4 : float
+        Translation variance per squared rotation (m^2 / rad^2).
+    """
+
+    a1: float = 0.01
+    a2: float = 0.0005
+    a3: float = 0.01
+    a4: float = 0.0001
+
+
+def decompose(u: FloatArray) -> tuple[float, float, float]:
+    """Split an increment into ``(rot1, trans, rot2)``.
+
+    Parameters
+    ----------
+    u : ndarray, shape (3,)
+        ``base(k-1)_T_base(k)``: metres, metres, radians.
+
+    Returns
+    -------
+    rot1, trans, rot2 : float
+        Radians, metres (negative when driving backwards), radians;
+        ``rot1 + rot2 == u[2]`` (wrapped).
+    """
+    dx, dy, dth = float(u[0]), float(u[1]), float(u[2])
+    trans = math.hypot(dx, dy)
+    if trans < _EPS_TRANS:
+        return 0.0, 0.0, wrap_angle(dth)
+    rot1 = math.atan2(dy, dx)
+    if dx < 0.0:  # backwards: a negative translation along the heading
+        rot1 = wrap_angle(rot1 + math.pi)
+        trans = -trans
+    return rot1, trans, wrap_angle(dth - rot1)
+
+
+def predict(
+    pose: FloatArray, cov: FloatArray, u: FloatArray, alpha: FourAlpha
+) -> tuple[FloatArray, FloatArray]:
+    """Move a pose estimate by an odometry increment and grow its covariance.
+
+    Parameters
+    ----------
+    pose : ndarray, shape (3,)
+        ``field_T_base(k-1)``: metres, radians.
+    cov : ndarray, shape (3, 3)
+        Covariance of ``pose`` over (x, y, theta).
+    u : ndarray, shape (3,)
+        Odometry increment ``base(k-1)_T_base(k)``.
+    alpha : FourAlpha
+        The error model.
+
+    Returns
+    -------
+    pose : ndarray, shape (3,)
+        ``field_T_base(k) = pose (+) u``, heading wrapped.
+    cov : ndarray, shape (3, 3)
+        ``G P G^T + V M V^T`` with ``G`` the Jacobian in the state and ``V`` in
+        ``(rot1, trans, rot2)``.
+    """
+    rot1, trans, rot2 = decompose(u)
+    var_r1 = alpha.a1 * rot1 * rot1 + alpha.a2 * trans * trans
+    var_tr = alpha.a3 * trans * trans + alpha.a4 * (rot1 * rot1 + rot2 * rot2)
+    var_r2 = alpha.a1 * rot2 * rot2 + alpha.a2 * trans * trans
+    heading = float(pose[2]) + rot1
+    c, s = math.cos(heading), math.sin(heading)
+    G = np.array([[1.0, 0.0, -trans * s], [0.0, 1.0, trans * c], [0.0, 0.0, 1.0]])
+    V = np.array([[-trans * s, c, 0.0], [trans * c, s, 0.0], [1.0, 0.0, 1.0]])
+    Vs = V * np.array([var_r1, var_tr, var_r2])
+    new_cov = G @ cov @ G.T + Vs @ V.T
+    return compose(pose, u), 0.5 * (new_cov + new_cov.T)
