@@ -17,7 +17,7 @@ import importlib
 import sys
 from collections.abc import Callable, Sequence
 
-from fusion.errors import InputError
+from fusion.errors import InputError, UsageError
 
 __all__ = ["EXIT_FAILURE", "EXIT_OK", "EXIT_USAGE", "build_parser", "main"]
 
@@ -66,6 +66,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.debug:
             raise
         print(str(exc), file=sys.stderr)
+        return EXIT_USAGE
+    except UsageError as exc:
+        if args.debug:
+            raise
+        print(f"fusion {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
         print("fusion: interrupted", file=sys.stderr)

@@ -11,7 +11,7 @@ from __future__ import annotations
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
-__all__ = ["InputError", "Problem", "format_key"]
+__all__ = ["InputError", "Problem", "UsageError", "format_key"]
 
 
 def format_key(path: Sequence[str | int]) -> str:
@@ -70,3 +70,8 @@ class InputError(Exception):
     def single(cls, file: str, line: int, col: int, key: str, message: str) -> InputError:
         """An error with one problem."""
         return cls([Problem(file, line, col, key, message)])
+
+
+class UsageError(Exception):
+    """A bad command-line value that is not a file (an unknown policy name, a malformed
+    ``--guess``). The CLI prints ``fusion COMMAND: error: MESSAGE`` and exits with 2."""

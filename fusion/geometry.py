@@ -24,6 +24,7 @@ __all__ = [
     "TWO_PI",
     "angle_diff",
     "compose",
+    "interpolate_pose",
     "inverse",
     "relative",
     "rotation",
@@ -195,3 +196,34 @@ def transform_points(a_T_b: ArrayLike, points_b: ArrayLike) -> FloatArray:
     out[:, 0] = p[0] + c * pts[:, 0] - s * pts[:, 1]
     out[:, 1] = p[1] + s * pts[:, 0] + c * pts[:, 1]
     return out
+
+
+def interpolate_pose(a: ArrayLike, b: ArrayLike, fraction: float) -> FloatArray:
+    """Pose a fraction of the way from ``a`` to ``b`` (linear in position and heading).
+
+    Used to find the cumulative odometry pose at a time between two odometry records.
+
+    Parameters
+    ----------
+    a, b : array_like, shape (3,)
+        Two poses in the same frame (metres, radians).
+    fraction : float
+        0 gives ``a``, 1 gives ``b``; values outside [0, 1] extrapolate.
+
+    Returns
+    -------
+    ndarray, shape (3,)
+        The interpolated pose; the heading turns the short way round, wrapped to
+        ``(-pi, pi]``.
+    """
+    p = np.asarray(a, dtype=np.float64)
+    q = np.asarray(b, dtype=np.float64)
+    dth = wrap_angle(float(q[2]) - float(p[2]))
+    return np.array(
+        [
+            p[0] + fraction * (q[0] - p[0]),
+            p[1] + fraction * (q[1] - p[1]),
+            wrap_angle(float(p[2]) + fraction * dth),
+        ],
+        dtype=np.float64,
+    )

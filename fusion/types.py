@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from enum import Enum
+from enum import StrEnum
 from typing import Literal, TypeAlias
 
 import numpy as np
@@ -24,9 +24,10 @@ from numpy.typing import NDArray
 from fusion.geometry import wrap_angle
 
 __all__ = [
+    "CompassRecord",
+    "Constraint",
     "ContextRecord",
     "ContextValue",
-    "Constraint",
     "Cycle",
     "Estimate",
     "FieldMap",
@@ -45,7 +46,6 @@ __all__ = [
     "Record",
     "Report",
     "ReportStatus",
-    "CompassRecord",
     "Segment",
     "SegmentKind",
     "as_covariance",
@@ -131,7 +131,7 @@ def as_covariance(cov: FloatArray | list[list[float]]) -> FloatArray:
     return a
 
 
-class Mode(str, Enum):
+class Mode(StrEnum):
     """The strategy of one cycle, as written in the estimates file's ``mode``."""
 
     PASSIVE = "passive"
@@ -447,7 +447,7 @@ class Cycle:
 # --------------------------------------------------------------------------- reports
 
 
-class ReportStatus(str, Enum):
+class ReportStatus(StrEnum):
     """What a localizer's report holds."""
 
     POSE = "pose"

@@ -21,6 +21,7 @@ from typing import Any, TypeVar
 
 import yaml
 from pydantic import BaseModel, ValidationError
+from pydantic_core import ErrorDetails
 
 from fusion.errors import InputError, Problem, format_key
 
@@ -71,6 +72,12 @@ def _pos(node: yaml.Node) -> tuple[int, int]:
     return (node.start_mark.line + 1, node.start_mark.column + 1)
 
 
+_COLLECTION_TAGS: dict[type[yaml.Node], str] = {
+    yaml.MappingNode: "tag:yaml.org,2002:map",
+    yaml.SequenceNode: "tag:yaml.org,2002:seq",
+}
+
+
 class _Builder:
     """Turns a composed node tree into plain values, recording marks and duplicate keys."""
 
@@ -81,6 +88,13 @@ class _Builder:
         self._constructor = _Loader("")
 
     def build(self, node: yaml.Node, path: KeyPath) -> Any:
+        expected = _COLLECTION_TAGS.get(type(node))
+        if expected is not None and node.tag != expected:
+            self.problems.append(
+                Problem(self.file, *_pos(node), format_key(path),
+                        f"unsupported YAML tag {node.tag!r}")
+            )
+            return None
         if isinstance(node, yaml.MappingNode):
             out: dict[Any, Any] = {}
             seen: dict[Any, tuple[int, int]] = {}
@@ -119,7 +133,14 @@ class _Builder:
                 items.append(self.build(item, ipath))
             return items
         if isinstance(node, yaml.ScalarNode):
-            return self._constructor.construct_object(node, deep=True)
+            try:
+                return self._constructor.construct_object(node, deep=True)
+            except yaml.constructor.ConstructorError:
+                self.problems.append(
+                    Problem(self.file, *_pos(node), format_key(path),
+                            f"unsupported YAML tag {node.tag!r}")
+                )
+                return None
         raise TypeError(f"unexpected YAML node {node!r}")  # pragma: no cover
 
 
@@ -151,13 +172,7 @@ def load_yaml_text(text: str, file: str) -> Located:
         raise InputError.single(file, 1, 1, "(document)", "the file is empty")
     builder = _Builder(file)
     builder.marks[()] = _pos(node)
-    try:
-        data = builder.build(node, ())
-    except yaml.constructor.ConstructorError as exc:
-        mark = exc.problem_mark
-        line, col = (mark.line + 1, mark.column + 1) if mark is not None else (0, 0)
-        msg = f"YAML error: {exc.problem}"
-        raise InputError.single(file, line, col, "(document)", msg) from None
+    data = builder.build(node, ())
     if builder.problems:
         raise InputError(builder.problems)
     return Located(file, data, builder.marks)
@@ -185,7 +200,7 @@ def load_yaml(path: str | Path) -> Located:
     return load_yaml_text(text, name)
 
 
-def _message(err: dict[str, Any]) -> str:
+def _message(err: ErrorDetails) -> str:
     kind = err.get("type", "")
     if kind == "extra_forbidden":
         return "unknown key"
@@ -234,11 +249,9 @@ def _document_path(data: Any, loc: Sequence[Any]) -> tuple[KeyPath, KeyPath]:
     known: KeyPath = ()
     parts = [p for p in loc if isinstance(p, str | int)]
     for i, part in enumerate(parts):
-        if isinstance(cur, dict) and part in cur:
-            cur = cur[part]
-            path.append(part)
-            known = tuple(path)
-        elif isinstance(cur, list) and isinstance(part, int) and 0 <= part < len(cur):
+        in_dict = isinstance(cur, dict) and part in cur
+        in_list = isinstance(cur, list) and isinstance(part, int) and 0 <= part < len(cur)
+        if in_dict or in_list:
             cur = cur[part]
             path.append(part)
             known = tuple(path)

@@ -24,7 +24,7 @@ import numpy as np
 from fusion.geometry import compose, wrap_angle
 from fusion.types import FloatArray
 
-__all__ = ["FourAlpha", "decompose", "predict"]
+__all__ = ["FourAlpha", "decompose", "linearize", "predict"]
 
 _EPS_TRANS = 1e-9
 
@@ -76,6 +76,42 @@ def decompose(u: FloatArray) -> tuple[float, float, float]:
     return rot1, trans, wrap_angle(dth - rot1)
 
 
+def linearize(
+    pose: FloatArray, u: FloatArray, alpha: FourAlpha
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The motion model linearized at ``pose``, for an EKF's prediction.
+
+    Parameters
+    ----------
+    pose : ndarray, shape (3,)
+        ``field_T_base(k-1)``: metres, radians.
+    u : ndarray, shape (3,)
+        Odometry increment ``base(k-1)_T_base(k)``.
+    alpha : FourAlpha
+        The error model.
+
+    Returns
+    -------
+    mean : ndarray, shape (3,)
+        ``field_T_base(k) = pose (+) u``, heading wrapped.
+    G : ndarray, shape (3, 3)
+        Jacobian of the mean in the state.
+    Q : ndarray, shape (3, 3)
+        Process noise in the state: ``V M V^T`` with ``V`` the Jacobian in
+        ``(rot1, trans, rot2)`` and ``M`` their variances.
+    """
+    rot1, trans, rot2 = decompose(u)
+    var_r1 = alpha.a1 * rot1 * rot1 + alpha.a2 * trans * trans
+    var_tr = alpha.a3 * trans * trans + alpha.a4 * (rot1 * rot1 + rot2 * rot2)
+    var_r2 = alpha.a1 * rot2 * rot2 + alpha.a2 * trans * trans
+    heading = float(pose[2]) + rot1
+    c, s = math.cos(heading), math.sin(heading)
+    G = np.array([[1.0, 0.0, -trans * s], [0.0, 1.0, trans * c], [0.0, 0.0, 1.0]])
+    V = np.array([[-trans * s, c, 0.0], [trans * c, s, 0.0], [1.0, 0.0, 1.0]])
+    Q = (V * np.array([var_r1, var_tr, var_r2])) @ V.T
+    return compose(pose, u), G, 0.5 * (Q + Q.T)
+
+
 def predict(
     pose: FloatArray, cov: FloatArray, u: FloatArray, alpha: FourAlpha
 ) -> tuple[FloatArray, FloatArray]:
@@ -97,17 +133,8 @@ def predict(
     pose : ndarray, shape (3,)
         ``field_T_base(k) = pose (+) u``, heading wrapped.
     cov : ndarray, shape (3, 3)
-        ``G P G^T + V M V^T`` with ``G`` the Jacobian in the state and ``V`` in
-        ``(rot1, trans, rot2)``.
+        ``G P G^T + Q`` (see :func:`linearize`).
     """
-    rot1, trans, rot2 = decompose(u)
-    var_r1 = alpha.a1 * rot1 * rot1 + alpha.a2 * trans * trans
-    var_tr = alpha.a3 * trans * trans + alpha.a4 * (rot1 * rot1 + rot2 * rot2)
-    var_r2 = alpha.a1 * rot2 * rot2 + alpha.a2 * trans * trans
-    heading = float(pose[2]) + rot1
-    c, s = math.cos(heading), math.sin(heading)
-    G = np.array([[1.0, 0.0, -trans * s], [0.0, 1.0, trans * c], [0.0, 0.0, 1.0]])
-    V = np.array([[-trans * s, c, 0.0], [trans * c, s, 0.0], [1.0, 0.0, 1.0]])
-    Vs = V * np.array([var_r1, var_tr, var_r2])
-    new_cov = G @ cov @ G.T + Vs @ V.T
-    return compose(pose, u), 0.5 * (new_cov + new_cov.T)
+    mean, G, Q = linearize(pose, u, alpha)
+    new_cov = G @ cov @ G.T + Q
+    return mean, 0.5 * (new_cov + new_cov.T)

@@ -1,0 +1,63 @@
+"""``fusion run``: replay a log against a map and write the estimates file."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Any
+
+from fusion.logio import LogWarning
+from fusion.maps import load_map
+from fusion.policies import make_policy
+from fusion.replay import replay
+
+__all__ = ["register", "run"]
+
+MAX_WARNINGS = 20
+"""Bad-line warnings printed before the rest are only counted in the summary."""
+
+
+def register(sub: Any) -> None:
+    """Add the ``run`` parser to the ``fusion`` sub-parsers."""
+    p = sub.add_parser(
+        "run",
+        help="replay a log and write the estimates file",
+        description="Replay LOG against MAP through a fusion policy and write one estimate "
+        "per odometry record to OUT. A summary line goes to stderr.",
+    )
+    p.add_argument("--map", required=True, metavar="MAP", help="map file (YAML)")
+    p.add_argument("--log", required=True, metavar="LOG", help="log file (JSON Lines, .gz ok)")
+    p.add_argument("--out", required=True, metavar="OUT", help="estimates file to write")
+    p.add_argument(
+        "--policy",
+        default="odometry",
+        metavar="POLICY",
+        help="a built-in policy (odometry) or a rule file (default: odometry)",
+    )
+    p.add_argument("--robot", metavar="ROBOT", help="robot configuration (YAML)")
+    p.add_argument(
+        "--strict", action="store_true", help="fail at the first bad log line instead of skipping"
+    )
+    p.add_argument("--quiet", action="store_true", help="do not print bad-line warnings")
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Entry of ``fusion run``; returns the exit code."""
+    field_map = load_map(args.map)
+    policy = make_policy(args.policy, field_map)
+    shown = 0
+
+    def warn(w: LogWarning) -> None:
+        nonlocal shown
+        if args.quiet:
+            return
+        shown += 1
+        if shown <= MAX_WARNINGS:
+            print(f"warning: {w.message}", file=sys.stderr)
+        elif shown == MAX_WARNINGS + 1:
+            print("warning: further bad lines are only counted", file=sys.stderr)
+
+    summary = replay(args.log, args.out, policy, strict=args.strict, on_warning=warn)
+    print(summary.line(), file=sys.stderr)
+    return 0

@@ -1,0 +1,206 @@
+"""An extended Kalman filter over the robot's pose, on filterpy.
+
+State ``x = [x, y, theta]``: the robot's pose ``field_T_base`` (metres, radians), with
+covariance ``P`` (3, 3). The prediction takes the odometry increment as the control
+input through the four-alpha model (:mod:`localizers.motion`); updates take
+
+- any linear(ized) :class:`~fusion.types.Constraint` a localizer reports (a Hough pose,
+  the normal of a line, a compass heading): ``z = H x + v``, ``v ~ N(0, R)``;
+- a range and/or bearing to a map landmark (nonlinear, linearized at the prior).
+
+Angular residuals are wrapped to ``(-pi, pi]``; an optional Mahalanobis gate rejects
+measurements whose squared distance exceeds a chi-square quantile.
+
+This class is the numerical-fusion path of the project: ``--policy ekf`` runs it on every
+report, and the rules can choose it as a merge method.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from filterpy.kalman import ExtendedKalmanFilter
+
+from fusion.geometry import compose, wrap_angle, wrap_angle_array
+from fusion.types import Constraint, FloatArray
+from localizers.motion import FourAlpha, linearize
+
+__all__ = ["CHI2_99", "PoseEKF", "UpdateResult"]
+
+CHI2_99: dict[int, float] = {1: 6.635, 2: 9.210, 3: 11.345, 4: 13.277, 5: 15.086, 6: 16.812}
+"""99 % quantiles of the chi-square distribution by degrees of freedom (the default gate)."""
+
+
+@dataclass(frozen=True, slots=True)
+class UpdateResult:
+    """The outcome of one measurement update.
+
+    Attributes
+    ----------
+    accepted : bool
+        False when the gate rejected the measurement (the state is unchanged).
+    mahalanobis2 : float
+        Squared Mahalanobis distance of the innovation, ``y^T S^-1 y``.
+    dof : int
+        Dimension of the measurement.
+    """
+
+    accepted: bool
+    mahalanobis2: float
+    dof: int
+
+
+class _OdometryEKF(ExtendedKalmanFilter):  # type: ignore[misc]
+    """filterpy's EKF whose state transition is the SE(2) composition with ``u``."""
+
+    def predict_x(self, u: FloatArray = 0) -> None:  # type: ignore[assignment]
+        self.x = compose(self.x, u)  # type: ignore[has-type]
+
+
+class PoseEKF:
+    """EKF over ``(x, y, theta)`` in the ``field`` frame.
+
+    Parameters
+    ----------
+    alpha : FourAlpha
+        Odometry error model for the prediction.
+    gate : float or None
+        Squared Mahalanobis distance above which an update is rejected, or None for the
+        99 % chi-square quantile of the measurement's dimension; ``math.inf`` disables it.
+    """
+
+    def __init__(self, alpha: FourAlpha | None = None, gate: float | None = None) -> None:
+        self.alpha = alpha or FourAlpha()
+        self.gate = gate
+        self._kf = _OdometryEKF(dim_x=3, dim_z=1)
+        self.reset(np.zeros(3), np.eye(3))
+
+    # ------------------------------------------------------------------ state
+
+    @property
+    def mean(self) -> FloatArray:
+        """The pose ``field_T_base``, shape (3,), metres and radians (a copy)."""
+        return np.array(self._kf.x, dtype=np.float64).reshape(3)
+
+    @property
+    def cov(self) -> FloatArray:
+        """The covariance of :attr:`mean`, shape (3, 3) (a copy)."""
+        return np.array(self._kf.P, dtype=np.float64)
+
+    def reset(self, pose: FloatArray, cov: FloatArray) -> None:
+        """Set the state: ``pose`` shape (3,) in the ``field`` frame, ``cov`` shape (3, 3)."""
+        self._kf.x = np.array(pose, dtype=np.float64).reshape(3)
+        self._kf.x[2] = wrap_angle(float(self._kf.x[2]))
+        self._kf.P = np.array(cov, dtype=np.float64).reshape(3, 3)
+
+    # ------------------------------------------------------------------ predict
+
+    def predict(self, u: FloatArray) -> None:
+        """Predict with the odometry increment ``u = base(k-1)_T_base(k)``, shape (3,)."""
+        _, G, Q = linearize(self._kf.x, np.asarray(u, dtype=np.float64), self.alpha)
+        self._kf.F = G
+        self._kf.Q = Q
+        self._kf.predict(u=np.asarray(u, dtype=np.float64))
+        self._kf.P = 0.5 * (self._kf.P + self._kf.P.T)
+
+    # ------------------------------------------------------------------ updates
+
+    def _gate_for(self, dof: int) -> float:
+        if self.gate is not None:
+            return self.gate
+        return CHI2_99.get(dof, CHI2_99[6])
+
+    def _update(
+        self,
+        z: FloatArray,
+        H: FloatArray,
+        hx: FloatArray,
+        R: FloatArray,
+        angular: FloatArray | np.ndarray,
+    ) -> UpdateResult:
+        ang = np.asarray(angular, dtype=bool)
+
+        def residual(a: FloatArray, b: FloatArray) -> FloatArray:
+            y = np.asarray(a, dtype=np.float64) - np.asarray(b, dtype=np.float64)
+            if ang.any():
+                y = y.copy()
+                y[ang] = wrap_angle_array(y[ang])
+            return y
+
+        y = residual(z, hx)
+        S = H @ self._kf.P @ H.T + R
+        try:
+            d2 = float(y @ np.linalg.solve(S, y))
+        except np.linalg.LinAlgError:
+            return UpdateResult(False, math.inf, len(z))
+        if not math.isfinite(d2) or d2 > self._gate_for(len(z)):
+            return UpdateResult(False, d2, len(z))
+        self._kf.update(z, lambda _x: H, lambda _x: hx, R=R, residual=residual)
+        self._kf.x = np.asarray(self._kf.x, dtype=np.float64).reshape(3)
+        self._kf.x[2] = wrap_angle(float(self._kf.x[2]))
+        self._kf.P = 0.5 * (self._kf.P + self._kf.P.T)
+        return UpdateResult(True, d2, len(z))
+
+    def update_constraint(self, c: Constraint) -> UpdateResult:
+        """Update with a linear measurement ``z = H x + v`` (a localizer's constraint).
+
+        Parameters
+        ----------
+        c : Constraint
+            ``H`` (k, 3), ``z`` (k,), ``R`` (k, k), ``angular`` (k,) — ``field`` frame.
+        """
+        H = np.asarray(c.H, dtype=np.float64).reshape(-1, 3)
+        hx = H @ self._kf.x
+        return self._update(np.asarray(c.z, dtype=np.float64), H, hx, c.R, c.angular)
+
+    def update_landmark(
+        self,
+        position: tuple[float, float],
+        bearing: float | None,
+        rng: float | None,
+        sigma_bearing: float,
+        sigma_range: float,
+    ) -> UpdateResult:
+        """Update with a landmark seen at a bearing and/or range.
+
+        Parameters
+        ----------
+        position : (float, float)
+            The landmark's position in the ``field`` frame, metres.
+        bearing : float or None
+            Measured bearing in the ``base`` frame, radians.
+        rng : float or None
+            Measured range, metres.
+        sigma_bearing, sigma_range : float
+            Standard deviations (radians, metres).
+        """
+        x, y, th = (float(v) for v in self._kf.x)
+        dx, dy = position[0] - x, position[1] - y
+        q = dx * dx + dy * dy
+        if q < 1e-12:
+            return UpdateResult(False, math.inf, 0)
+        r = math.sqrt(q)
+        rows_H: list[list[float]] = []
+        z: list[float] = []
+        hx: list[float] = []
+        var: list[float] = []
+        ang: list[bool] = []
+        if rng is not None:
+            rows_H.append([-dx / r, -dy / r, 0.0])
+            z.append(rng)
+            hx.append(r)
+            var.append(sigma_range**2)
+            ang.append(False)
+        if bearing is not None:
+            rows_H.append([dy / q, -dx / q, -1.0])
+            z.append(bearing)
+            hx.append(wrap_angle(math.atan2(dy, dx) - th))
+            var.append(sigma_bearing**2)
+            ang.append(True)
+        if not z:
+            return UpdateResult(False, math.inf, 0)
+        return self._update(
+            np.array(z), np.array(rows_H), np.array(hx), np.diag(var), np.array(ang)
+        )

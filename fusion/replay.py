@@ -1,0 +1,234 @@
+"""Replaying a log through a fusion policy: the library function behind ``fusion run``.
+
+A *policy* turns cycles into estimates. Every policy implements :class:`Policy`; the
+built-in ``odometry`` policy (:class:`DeadReckoning`) lives here, the rule engine and the
+EKF elsewhere. :func:`replay` streams a log's cycles through a policy and writes exactly
+one estimate per valid odometry record, never a non-finite one.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Protocol, TextIO
+
+import numpy as np
+
+from fusion.geometry import compose, interpolate_pose, relative
+from fusion.logio import EstimatesWriter, LogWarning, ReadStats, read_cycles
+from fusion.types import (
+    Cycle,
+    Estimate,
+    FloatArray,
+    InitialPoseRecord,
+    Mode,
+    OdometryRecord,
+    Pose,
+    Record,
+)
+from localizers.motion import FourAlpha, predict
+
+__all__ = [
+    "UNKNOWN_COV",
+    "DeadReckoning",
+    "OdometryTrack",
+    "Policy",
+    "ReplaySummary",
+    "replay",
+]
+
+UNKNOWN_COV: FloatArray = np.diag([1.0e4, 1.0e4, math.pi**2])
+"""Covariance of a pose that is not known at all: 100 m and pi rad standard deviation."""
+
+DEFAULT_INITIAL_COV: FloatArray = np.diag([0.01**2, 0.01**2, math.radians(1.0) ** 2])
+"""Covariance of an ``initial_pose`` record that gives none: 1 cm and 1 deg."""
+
+
+class Policy(Protocol):
+    """Something that turns a log's cycles into estimates, one per cycle."""
+
+    name: str
+    """Shown in summaries and reports."""
+
+    def reset(self) -> None:
+        """Forget everything: the next cycle starts a new log."""
+
+    def step(self, cycle: Cycle) -> Estimate:
+        """Process one cycle and return its estimate (finite pose, ``field`` frame)."""
+
+
+@dataclass
+class OdometryTrack:
+    """The last two cumulative odometry poses, to find the motion between any two times.
+
+    The engine's clock never goes back: a late odometry record (stamped before the
+    previous one) is integrated as motion, but time stays at the latest cycle.
+    """
+
+    t: float | None = None
+    pose: FloatArray | None = None
+    prev_t: float | None = None
+    prev_pose: FloatArray | None = None
+
+    def advance(self, rec: OdometryRecord) -> FloatArray:
+        """Take the cycle's odometry record; return the increment ``base(prev)_T_base(now)``.
+
+        The first record gives a zero increment.
+        """
+        now = rec.pose.to_array()
+        inc = np.zeros(3) if self.pose is None else relative(self.pose, now)
+        self.prev_t, self.prev_pose = self.t, self.pose
+        self.t = rec.t if self.t is None else max(self.t, rec.t)
+        self.pose = now
+        return inc
+
+    def odom_at(self, t: float) -> FloatArray:
+        """Cumulative odometry pose (``odom`` frame) at time ``t``, interpolated linearly
+        between the last two records (held at the ends)."""
+        if self.pose is None or self.t is None:
+            raise RuntimeError("odom_at() before the first odometry record")
+        if self.prev_pose is None or self.prev_t is None or t >= self.t:
+            return self.pose
+        if t <= self.prev_t or self.t <= self.prev_t:
+            return self.prev_pose
+        frac = (t - self.prev_t) / (self.t - self.prev_t)
+        return interpolate_pose(self.prev_pose, self.pose, frac)
+
+    def motion_to_now(self, t: float) -> FloatArray:
+        """``base(t)_T_base(now)``: how the robot moved from time ``t`` to the last cycle."""
+        if self.pose is None:
+            raise RuntimeError("motion_to_now() before the first odometry record")
+        return relative(self.odom_at(t), self.pose)
+
+    def reset(self) -> None:
+        """Forget the odometry history."""
+        self.t = self.pose = self.prev_t = self.prev_pose = None
+
+
+def initial_pose_at_cycle(
+    rec: InitialPoseRecord, track: OdometryTrack
+) -> tuple[FloatArray, FloatArray]:
+    """An ``initial_pose`` record brought to the current cycle's time.
+
+    Returns
+    -------
+    pose : ndarray, shape (3,)
+        ``field_T_base(now)``: the record's pose moved by the odometry since its time.
+    cov : ndarray, shape (3, 3)
+        The record's covariance (or :data:`DEFAULT_INITIAL_COV`).
+    """
+    pose = compose(rec.pose.to_array(), track.motion_to_now(rec.t))
+    cov = rec.cov if rec.cov is not None else DEFAULT_INITIAL_COV
+    return pose, np.array(cov, dtype=np.float64)
+
+
+class DeadReckoning:
+    """The ``odometry`` policy: integrate odometry from the initial pose, nothing else.
+
+    Covariance grows with the four-alpha model. Without an ``initial_pose`` the start is
+    unknown: the pose starts at the origin with :data:`UNKNOWN_COV`. A later
+    ``initial_pose`` record (a referee placing the robot) resets the pose. The mode is
+    always ``hold`` (dead reckoning only); ``applied`` and ``rules`` are empty.
+    """
+
+    name = "odometry"
+
+    def __init__(self, alpha: FourAlpha | None = None) -> None:
+        self.alpha = alpha or FourAlpha()
+        self.track = OdometryTrack()
+        self.pose: FloatArray = np.zeros(3)
+        self.cov: FloatArray = UNKNOWN_COV.copy()
+
+    def reset(self) -> None:
+        """Start a new log: unknown pose, no odometry history."""
+        self.track.reset()
+        self.pose = np.zeros(3)
+        self.cov = UNKNOWN_COV.copy()
+
+    def step(self, cycle: Cycle) -> Estimate:
+        """Integrate the cycle's odometry; apply any ``initial_pose`` record of the cycle."""
+        inc = self.track.advance(cycle.odometry)
+        pose, cov = predict(self.pose, self.cov, inc, self.alpha)
+        if _finite(pose, cov):
+            self.pose, self.cov = pose, cov
+        for rec in _initial_poses(cycle):
+            p, c = initial_pose_at_cycle(rec, self.track)
+            if _finite(p, c):
+                self.pose, self.cov = p, c
+        return Estimate(
+            t=cycle.t, pose=Pose.from_array(self.pose), cov=self.cov.copy(), mode=Mode.HOLD
+        )
+
+
+def _initial_poses(cycle: Cycle) -> list[InitialPoseRecord]:
+    recs: list[Record] = [*cycle.late, *cycle.records]
+    return [r for r in recs if isinstance(r, InitialPoseRecord)]
+
+
+def _finite(pose: FloatArray, cov: FloatArray) -> bool:
+    return bool(np.all(np.isfinite(pose)) and np.all(np.isfinite(cov)))
+
+
+@dataclass
+class ReplaySummary:
+    """What a replay did: counts for the summary line, and the time it took."""
+
+    policy: str
+    cycles: int
+    stats: ReadStats
+    seconds: float
+    extra: dict[str, int] = field(default_factory=dict)
+
+    def line(self) -> str:
+        """The one summary line ``fusion run`` prints on stderr."""
+        s = self.stats
+        unknown = sum(s.unknown_types.values())
+        rate = self.cycles / self.seconds if self.seconds > 0 else float("inf")
+        return (
+            f"fusion run: policy {self.policy}: {self.cycles} cycles, "
+            f"{s.bad_lines} skipped lines, {unknown} unknown records, "
+            f"{s.late} late records ({s.late_used} used, {s.late_dropped} dropped), "
+            f"{self.seconds:.2f} s ({rate:.0f} cycles/s)"
+        )
+
+
+def replay(
+    log: str | Path | TextIO,
+    out: str | Path | TextIO,
+    policy: Policy,
+    *,
+    strict: bool = False,
+    on_warning: Callable[[LogWarning], None] | None = None,
+) -> ReplaySummary:
+    """Replay ``log`` through ``policy`` and write the estimates file ``out``.
+
+    Parameters
+    ----------
+    log : path or text stream
+        A log in the contract's JSON Lines format (``.gz`` read transparently).
+    out : path or text stream
+        Where the estimates go: exactly one line per valid odometry record, in order.
+    policy : Policy
+        Reset before the first cycle.
+    strict : bool
+        Stop with :class:`~fusion.errors.InputError` at the first bad log line instead
+        of skipping it.
+    on_warning : callable, optional
+        Called with each skipped line's :class:`~fusion.logio.LogWarning`.
+
+    Returns
+    -------
+    ReplaySummary
+    """
+    start = time.perf_counter()
+    policy.reset()
+    reader = read_cycles(log, strict=strict, on_warning=on_warning)
+    cycles = 0
+    with EstimatesWriter(out) as writer:
+        for cycle in reader:
+            writer.write(policy.step(cycle))
+            cycles += 1
+    return ReplaySummary(policy.name, cycles, reader.stats, time.perf_counter() - start)

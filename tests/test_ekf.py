@@ -1,0 +1,96 @@
+"""The pose EKF: equivalence with the motion model, a hand-computed linear update, gating,
+angle wrapping, landmark updates."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from fusion.ekf import PoseEKF
+from fusion.types import Constraint
+from localizers.motion import FourAlpha, predict
+
+
+def constraint(H: list[list[float]], z: list[float], R: list[list[float]],
+               angular: list[bool]) -> Constraint:
+    return Constraint(np.array(H), np.array(z), np.array(R), np.array(angular))
+
+
+def test_predict_equals_motion_model() -> None:
+    alpha = FourAlpha(0.02, 0.001, 0.03, 0.002)
+    ekf = PoseEKF(alpha)
+    pose = np.array([1.0, -2.0, 2.5])
+    cov = np.diag([0.01, 0.02, 0.003])
+    ekf.reset(pose, cov)
+    for u in ([0.1, 0.01, 0.05], [0.2, -0.02, -0.3], [-0.05, 0.0, 0.01]):
+        ekf.predict(np.array(u))
+        pose, cov = predict(pose, cov, np.array(u), alpha)
+        assert ekf.mean == pytest.approx(pose, abs=1e-12)
+        assert ekf.cov == pytest.approx(cov, abs=1e-12)
+
+
+def test_linear_update_hand_computed() -> None:
+    # prior x ~ N([0, 0, 0], diag(4, 1, 0.25)); measure x alone: z = 2, R = 4
+    ekf = PoseEKF(gate=math.inf)
+    ekf.reset(np.zeros(3), np.diag([4.0, 1.0, 0.25]))
+    res = ekf.update_constraint(constraint([[1, 0, 0]], [2.0], [[4.0]], [False]))
+    assert res.accepted
+    # K = 4 / (4 + 4) = 0.5 -> x = 1, var = (1 - 0.5) * 4 = 2
+    assert ekf.mean == pytest.approx([1.0, 0.0, 0.0])
+    assert ekf.cov == pytest.approx(np.diag([2.0, 1.0, 0.25]))
+    assert res.mahalanobis2 == pytest.approx(2.0**2 / 8.0)
+
+
+def test_full_pose_update_is_inverse_covariance_weighting() -> None:
+    ekf = PoseEKF(gate=math.inf)
+    P = np.diag([0.04, 0.09, 0.01])
+    R = np.diag([0.04, 0.01, 0.04])
+    ekf.reset(np.zeros(3), P)
+    z = np.array([0.2, -0.1, 0.05])
+    ekf.update_constraint(Constraint(np.eye(3), z, R, np.array([False, False, True])))
+    info = np.linalg.inv(P) + np.linalg.inv(R)
+    expected_cov = np.linalg.inv(info)
+    expected_x = expected_cov @ (np.linalg.inv(R) @ z)
+    assert ekf.cov == pytest.approx(expected_cov, abs=1e-12)
+    assert ekf.mean == pytest.approx(expected_x, abs=1e-12)
+
+
+def test_heading_residual_is_wrapped() -> None:
+    ekf = PoseEKF(gate=math.inf)
+    ekf.reset(np.array([0.0, 0.0, math.radians(179)]), np.diag([1.0, 1.0, 0.01]))
+    ekf.update_constraint(constraint([[0, 0, 1]], [math.radians(-179)], [[0.01]], [True]))
+    # half way between 179 and -179 the short way round is 180 deg, not 0
+    assert abs(ekf.mean[2]) == pytest.approx(math.pi, abs=1e-9)
+
+
+def test_gate_rejects_outlier_and_keeps_state() -> None:
+    ekf = PoseEKF()
+    ekf.reset(np.zeros(3), np.diag([0.01, 0.01, 0.001]))
+    before = (ekf.mean, ekf.cov)
+    res = ekf.update_constraint(constraint([[1, 0, 0]], [5.0], [[0.01]], [False]))
+    assert not res.accepted
+    assert res.mahalanobis2 == pytest.approx(25.0 / 0.02)
+    assert ekf.mean == pytest.approx(before[0])
+    assert ekf.cov == pytest.approx(before[1])
+
+
+def test_landmark_range_bearing_update_moves_towards_truth() -> None:
+    truth = np.array([1.0, 0.5, 0.2])
+    landmarks = [(4.5, 1.0), (4.5, -1.0), (0.0, 3.0)]
+    ekf = PoseEKF(gate=math.inf)
+    ekf.reset(np.array([1.2, 0.3, 0.25]), np.diag([0.1, 0.1, 0.05]))
+    for _ in range(20):
+        for lx, ly in landmarks:
+            dx, dy = lx - truth[0], ly - truth[1]
+            bearing = math.atan2(dy, dx) - truth[2]
+            ekf.update_landmark((lx, ly), bearing, math.hypot(dx, dy), 0.02, 0.05)
+    assert ekf.mean == pytest.approx(truth, abs=5e-3)
+
+
+def test_landmark_on_top_of_robot_is_refused() -> None:
+    ekf = PoseEKF()
+    ekf.reset(np.array([1.0, 1.0, 0.0]), np.eye(3))
+    res = ekf.update_landmark((1.0, 1.0), 0.3, 1.0, 0.02, 0.05)
+    assert not res.accepted

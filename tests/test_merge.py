@@ -1,0 +1,124 @@
+"""Merge methods: replace, blend, inverse covariance, EKF gate; component masks; partial
+measurements; equivalence with the filterpy EKF."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from fusion.ekf import PoseEKF
+from fusion.merge import constraint_of, merge
+from fusion.types import Constraint, Pose, Report, ReportStatus
+
+PRIOR = np.array([1.0, 2.0, 0.3])
+PRIOR_COV = np.diag([0.04, 0.09, 0.01])
+ANG = np.array([False, False, True])
+
+
+def full(z: list[float], R: np.ndarray) -> Constraint:
+    return Constraint(np.eye(3), np.array(z), R, ANG)
+
+
+def test_replace_takes_the_measurement_and_its_variance() -> None:
+    R = np.diag([0.0001, 0.0004, 0.0009])
+    r = merge(PRIOR, PRIOR_COV, full([1.1, 1.9, 0.25], R), "replace")
+    assert r.applied
+    assert r.pose == pytest.approx([1.1, 1.9, 0.25])
+    assert r.cov == pytest.approx(R, abs=1e-12)
+    assert r.correction == pytest.approx([0.1, -0.1, -0.05])
+
+
+def test_blend_moves_a_fraction() -> None:
+    R = np.diag([0.01, 0.01, 0.01])
+    r = merge(PRIOR, PRIOR_COV, full([2.0, 2.0, 0.3], R), "blend", factor=0.25)
+    assert r.pose == pytest.approx([1.25, 2.0, 0.3])
+    # variance (1 - f)^2 P + f^2 R on x
+    assert r.cov[0, 0] == pytest.approx(0.75**2 * 0.04 + 0.25**2 * 0.01)
+    none = merge(PRIOR, PRIOR_COV, full([2.0, 2.0, 0.3], R), "blend", factor=0.0)
+    assert none.pose == pytest.approx(PRIOR)
+    with pytest.raises(ValueError, match=r"blend factor must be in \[0, 1\], got 1.5"):
+        merge(PRIOR, PRIOR_COV, full([2.0, 2.0, 0.3], R), "blend", factor=1.5)
+
+
+def test_inverse_covariance_is_information_weighted() -> None:
+    R = np.diag([0.04, 0.01, 0.04])
+    z = np.array([1.2, 1.8, 0.35])
+    r = merge(PRIOR, PRIOR_COV, full(list(z), R), "inverse_covariance")
+    info = np.linalg.inv(PRIOR_COV) + np.linalg.inv(R)
+    cov = np.linalg.inv(info)
+    assert r.cov == pytest.approx(cov, abs=1e-12)
+    assert r.pose == pytest.approx(cov @ (np.linalg.inv(PRIOR_COV) @ PRIOR
+                                          + np.linalg.inv(R) @ z), abs=1e-12)
+
+
+@settings(max_examples=50, deadline=None)
+@given(
+    st.lists(st.floats(-0.5, 0.5), min_size=3, max_size=3),
+    st.lists(st.floats(0.001, 0.2), min_size=3, max_size=3),
+)
+def test_inverse_covariance_equals_filterpy_ekf(dz: list[float], sig: list[float]) -> None:
+    R = np.diag(np.square(sig))
+    c = full(list(PRIOR + np.array(dz)), R)
+    r = merge(PRIOR, PRIOR_COV, c, "inverse_covariance")
+    ekf = PoseEKF(gate=math.inf)
+    ekf.reset(PRIOR, PRIOR_COV)
+    ekf.update_constraint(c)
+    assert r.pose == pytest.approx(ekf.mean, abs=1e-9)
+    assert r.cov == pytest.approx(ekf.cov, abs=1e-9)
+
+
+def test_ekf_gate_refuses_improbable_measurements() -> None:
+    R = np.diag([0.0001, 0.0001, 0.0001])
+    r = merge(PRIOR, PRIOR_COV, full([3.0, 2.0, 0.3], R), "ekf")
+    assert not r.applied
+    assert r.pose == pytest.approx(PRIOR)
+    assert r.reason == "gated: Mahalanobis^2 99.8 > 11.3"
+    ok = merge(PRIOR, PRIOR_COV, full([1.05, 2.0, 0.3], R), "ekf")
+    assert ok.applied
+
+
+def test_components_limit_what_changes() -> None:
+    R = np.diag([0.0001, 0.0001, 0.0001])
+    r = merge(PRIOR, PRIOR_COV, full([1.5, 2.5, 0.5], R), "replace", components=["theta"])
+    assert r.pose[:2] == pytest.approx(PRIOR[:2])
+    assert r.pose[2] == pytest.approx(0.5)
+    nothing = merge(PRIOR, PRIOR_COV, full([1.5, 2.5, 0.5], R), "replace", components=[])
+    assert not nothing.applied
+    assert nothing.reason == "no component may change"
+
+
+def test_heading_only_measurement_changes_only_heading() -> None:
+    c = Constraint(np.array([[0.0, 0.0, 1.0]]), np.array([math.radians(-179)]),
+                   np.array([[1e-4]]), np.array([True]))
+    prior = np.array([1.0, 2.0, math.radians(179)])
+    r = merge(prior, PRIOR_COV, c, "replace")
+    assert r.pose[:2] == pytest.approx(prior[:2])
+    assert r.pose[2] == pytest.approx(math.radians(-179))
+    assert r.correction[2] == pytest.approx(math.radians(2))
+
+
+def test_line_constraint_moves_only_along_its_normal() -> None:
+    n = np.array([math.cos(0.4), math.sin(0.4)])
+    c = Constraint(np.array([[n[0], n[1], 0.0]]), np.array([n @ PRIOR[:2] + 0.2]),
+                   np.array([[1e-4]]), np.array([False]))
+    cov = np.diag([0.04, 0.04, 0.01])  # isotropic: the shift is exactly along n
+    r = merge(PRIOR, cov, c, "replace")
+    shift = r.pose[:2] - PRIOR[:2]
+    assert shift == pytest.approx(0.2 * n, abs=1e-9)
+    tangent = np.array([-n[1], n[0]])
+    # the variance along the line is untouched, across it becomes the measurement's
+    assert tangent @ r.cov[:2, :2] @ tangent == pytest.approx(0.04)
+    assert n @ r.cov[:2, :2] @ n == pytest.approx(1e-4, rel=1e-6)
+
+
+def test_constraint_of_pose_report() -> None:
+    rep = Report("hough", 1.0, ReportStatus.POSE, Pose(1, 2, 3), np.eye(3) * 0.01)
+    c = constraint_of(rep)
+    assert c is not None
+    assert c.z == pytest.approx([1, 2, 3])
+    assert list(c.angular) == [False, False, True]
+    assert constraint_of(Report("hough", 1.0, ReportStatus.NONE, reason="no points")) is None

@@ -1,0 +1,65 @@
+"""The four-alpha odometry model: decomposition, mean motion, covariance growth."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from fusion.geometry import compose, wrap_angle
+from localizers.motion import FourAlpha, decompose, predict
+
+small = st.floats(min_value=-0.5, max_value=0.5, allow_nan=False)
+
+
+@given(small, small, small)
+def test_decompose_recomposes(dx: float, dy: float, dth: float) -> None:
+    rot1, trans, rot2 = decompose(np.array([dx, dy, dth]))
+    assert wrap_angle(rot1 + rot2) == pytest.approx(wrap_angle(dth), abs=1e-9)
+    assert dx == pytest.approx(trans * math.cos(rot1), abs=1e-9)
+    assert dy == pytest.approx(trans * math.sin(rot1), abs=1e-9)
+
+
+def test_backwards_is_negative_translation() -> None:
+    rot1, trans, rot2 = decompose(np.array([-0.2, 0.0, 0.0]))
+    assert (rot1, trans, rot2) == pytest.approx((0.0, -0.2, 0.0))
+
+
+def test_pure_rotation() -> None:
+    assert decompose(np.array([0.0, 0.0, 0.3])) == pytest.approx((0.0, 0.0, 0.3), abs=1e-15)
+
+
+def test_predict_mean_is_composition() -> None:
+    pose = np.array([1.0, 2.0, 0.5])
+    u = np.array([0.3, 0.05, 0.1])
+    new, _ = predict(pose, np.zeros((3, 3)), u, FourAlpha())
+    assert new == pytest.approx(compose(pose, u))
+
+
+def test_no_motion_no_growth() -> None:
+    cov = np.diag([0.01, 0.02, 0.03])
+    _, new = predict(np.zeros(3), cov, np.zeros(3), FourAlpha())
+    assert new == pytest.approx(cov)
+
+
+def test_covariance_along_track() -> None:
+    # driving 1 m straight along +x: translation variance a3 * 1^2 on x, rotation on theta
+    a = FourAlpha(a1=0.0, a2=0.01, a3=0.04, a4=0.0)
+    _, cov = predict(np.zeros(3), np.zeros((3, 3)), np.array([1.0, 0.0, 0.0]), a)
+    assert cov[0, 0] == pytest.approx(0.04)
+    assert cov[2, 2] == pytest.approx(2 * 0.01)  # rot1 and rot2 each get a2 * trans^2
+    # the first rotation's noise swings the end point sideways: var_y = var_rot1 * 1^2
+    assert cov[1, 1] == pytest.approx(0.01)
+    assert np.allclose(cov, cov.T)
+    assert np.all(np.linalg.eigvalsh(cov) >= -1e-15)
+
+
+def test_heading_uncertainty_grows_position_uncertainty() -> None:
+    cov = np.diag([0.0, 0.0, 0.1])
+    a = FourAlpha(0.0, 0.0, 0.0, 0.0)
+    _, new = predict(np.zeros(3), cov, np.array([2.0, 0.0, 0.0]), a)
+    assert new[1, 1] == pytest.approx(4 * 0.1)  # lateral variance = d^2 * var_theta
+    assert new[0, 0] == pytest.approx(0.0)
