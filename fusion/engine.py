@@ -1,0 +1,709 @@
+"""The fusion engine: one control cycle at a time, predict, localize, decide, merge, explain.
+
+Each call to :meth:`Engine.step` takes one :class:`~fusion.types.Cycle` (an odometry record
+and the records that belong to it) and returns the :class:`~fusion.types.Estimate` of that
+cycle:
+
+1. **predict** with the odometry increment and the four-alpha error model (an odometry
+   jump, a motion faster than the robot can move, is not integrated: the covariance grows
+   by the largest plausible motion instead);
+2. take the cycle's ``initial_pose`` (reset) and ``context`` records (each value holds until
+   changed); late sensor records are dropped, late ``context`` and ``initial_pose`` records
+   are used;
+3. run every localizer (tracking mode around the prediction, or global mode while active);
+4. build the rules' namespace (context, each localizer's quality figures, the engine's own
+   figures) and ask the **decider** (the rule file's interpreter, or a built-in policy);
+5. apply the decision: ``hold`` applies nothing; ``passive`` merges each allowed, valid
+   report after its gates (large corrections wait for confirmations); ``active`` stops
+   trusting the prior, gathers observations over a window, runs global matching, tracks
+   several pose hypotheses and returns to passive when one is confirmed;
+6. emit the estimate with ``mode``, ``applied``, ``rules``, and — while it is localizing
+   actively — ``request: "look_around"`` for a closed-loop robot.
+
+The state lives in a filterpy extended Kalman filter (:class:`~fusion.ekf.PoseEKF`): the
+``ekf`` merge method is its gated update; ``replace``, ``blend`` and
+``inverse_covariance`` are computed by :func:`fusion.merge.merge` and written back.
+
+Same inputs, same outputs, bit for bit: nothing here draws random numbers or depends on
+the wall clock (``time_ms`` quality figures are excluded from the decision).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from fusion.ekf import PoseEKF
+from fusion.geometry import compose, relative, transform_points, wrap_angle
+from fusion.merge import MergeMethod, constraint_of, merge
+from fusion.replay import DEFAULT_INITIAL_COV, UNKNOWN_COV, OdometryTrack, initial_pose_at_cycle
+from fusion.types import (
+    Constraint,
+    ContextRecord,
+    ContextValue,
+    Cycle,
+    Estimate,
+    FieldMap,
+    FloatArray,
+    InitialPoseRecord,
+    Mode,
+    Pose,
+    RangePointsRecord,
+    Record,
+    Report,
+    ReportStatus,
+)
+from localizers.base import Localizer, LocalizerInput, MatchMode
+from localizers.motion import FourAlpha
+from localizers.odometry import OdometryLocalizer
+from rules.decision import Decision, Gate, MergeSpec
+from rules.schema import Value, namespace_from_reports
+
+__all__ = [
+    "Decider",
+    "Engine",
+    "EngineOptions",
+    "FixedDecider",
+    "Hypothesis",
+    "StepInfo",
+]
+
+LOOK_AROUND = "look_around"
+"""The ``request`` an estimate carries while the engine localizes actively: stop and turn
+to look around (a closed-loop robot performs it; a replay just records it)."""
+
+
+class Decider(Protocol):
+    """What decides, each cycle, how to use the localizers' results."""
+
+    name: str
+
+    def reset(self) -> None:
+        """Forget temporal state (a new log)."""
+
+    def decide(self, namespace: Mapping[str, Value], t: float) -> Decision:
+        """The decision for the cycle at time ``t`` (seconds) given its namespace."""
+        ...
+
+
+@dataclass
+class FixedDecider:
+    """A built-in policy without rules: the same decision every cycle.
+
+    Parameters
+    ----------
+    name : str
+        The policy's name (``hough``, ``ekf``).
+    use : sequence of str
+        The localizers whose results are applied.
+    spec : MergeSpec
+        How every one of them is merged.
+    gate : Gate
+        The gate each must pass.
+    """
+
+    name: str
+    use: Sequence[str]
+    spec: MergeSpec
+    gate: Gate = field(default_factory=Gate)
+
+    def reset(self) -> None:
+        """Nothing to forget."""
+
+    def decide(self, namespace: Mapping[str, Value], t: float) -> Decision:
+        """``passive`` with the fixed settings (the engine goes active by itself when the
+        pose is unknown or lost)."""
+        use = tuple(sorted(self.use))
+        return Decision(
+            t=t,
+            strategy=Mode.PASSIVE,
+            use=use,
+            ignore=(),
+            merge=dict.fromkeys(use, self.spec),
+            gates=dict.fromkeys(use, self.gate),
+            fired=(),
+            stopped_by=None,
+            trace=(),
+        )
+
+
+@dataclass(frozen=True)
+class EngineOptions:
+    """Tuning of the engine's own behaviour (not of the localizers).
+
+    Attributes
+    ----------
+    alpha : FourAlpha
+        Odometry error model of the prediction (the robot configuration's).
+    window_s : float
+        While active: how far back range scans are accumulated for global matching, s.
+    confirm_cycles : int
+        While active: how many cycles with a consistent top hypothesis confirm it.
+    confirm_margin : float
+        While active: the confirmed hypothesis' support must exceed the runner-up's by
+        this factor (otherwise the pose is ambiguous and the engine keeps looking).
+    hypothesis_match_m, hypothesis_match_deg : float
+        Two poses closer than this are the same hypothesis.
+    max_hypotheses : int
+        Hypotheses kept while active.
+    lost_after : int
+        Consecutive valid absolute reports refused as inconsistent (gate or large jump)
+        after which ``estimate.lost`` becomes true.
+    lost_sigma_m : float
+        A position standard deviation above which ``estimate.lost`` is true.
+    consistent_m, consistent_deg : float
+        Two large-jump reports agree (count towards confirmation) within this.
+    """
+
+    alpha: FourAlpha = field(default_factory=FourAlpha)
+    window_s: float = 0.5
+    confirm_cycles: int = 2
+    confirm_margin: float = 1.5
+    hypothesis_match_m: float = 0.3
+    hypothesis_match_deg: float = 10.0
+    max_hypotheses: int = 8
+    lost_after: int = 6
+    lost_sigma_m: float = 1.0
+    consistent_m: float = 0.15
+    consistent_deg: float = 8.0
+
+
+@dataclass
+class Hypothesis:
+    """A candidate pose while localizing actively (``field`` frame).
+
+    ``support`` adds up the scores of the global matches that agreed with it; ``hits``
+    counts the cycles in a row it was seen.
+    """
+
+    pose: FloatArray
+    cov: FloatArray
+    support: float
+    hits: int
+    source: str
+
+
+@dataclass
+class StepInfo:
+    """What the last :meth:`Engine.step` saw and did (for traces and ``fusion explain``)."""
+
+    reports: dict[str, Report] = field(default_factory=dict)
+    decision: Decision | None = None
+    namespace: dict[str, Value] = field(default_factory=dict)
+    applied: list[str] = field(default_factory=list)
+    refused: dict[str, str] = field(default_factory=dict)
+    late_dropped: int = 0
+    hypotheses: int = 0
+
+    def to_dict(self) -> dict[str, object]:
+        """JSON-ready summary of the cycle (the decision's trace plus the engine's part)."""
+        out: dict[str, object] = {}
+        if self.decision is not None:
+            out.update(self.decision.to_dict())
+        out["reports"] = {
+            name: {"status": r.status.value, "reason": r.reason,
+                   "quality": {k: _json(v) for k, v in r.quality.items()}}
+            for name, r in self.reports.items()
+        }
+        out["applied"] = list(self.applied)
+        out["refused"] = dict(self.refused)
+        out["hypotheses"] = self.hypotheses
+        return out
+
+
+def _json(v: object) -> object:
+    if isinstance(v, float) and not math.isfinite(v):
+        return None if math.isnan(v) else ("inf" if v > 0 else "-inf")
+    return v
+
+
+class Engine:
+    """The fusion engine for one robot on one map.
+
+    Parameters
+    ----------
+    field_map : FieldMap
+        The reference map.
+    localizers : Mapping[str, Localizer]
+        The localizers to run, by name (the robot configuration's order is the order in
+        which their results are merged). An odometry localizer among them
+        (:class:`~localizers.odometry.OdometryLocalizer`) provides jump detection and the
+        ``odometry.*`` figures.
+    decider : Decider
+        The rules' interpreter or a built-in policy.
+    options : EngineOptions, optional
+
+    Examples
+    --------
+    >>> engine = Engine(field_map, localizers, decider)        # doctest: +SKIP
+    >>> engine.reset(initial_pose=Pose(0.0, 0.0, 0.0))          # doctest: +SKIP
+    >>> for cycle in read_cycles("match.jsonl"):                 # doctest: +SKIP
+    ...     estimate = engine.step(cycle)
+    """
+
+    def __init__(
+        self,
+        field_map: FieldMap,
+        localizers: Mapping[str, Localizer],
+        decider: Decider,
+        options: EngineOptions | None = None,
+    ) -> None:
+        self.field_map = field_map
+        self.options = options or EngineOptions()
+        self.decider = decider
+        self.name = decider.name
+        self.localizers: dict[str, Localizer] = dict(localizers)
+        odo = [loc for loc in self.localizers.values() if isinstance(loc, OdometryLocalizer)]
+        self._odometry: OdometryLocalizer | None = odo[0] if odo else None
+        self._absolute = [n for n, loc in self.localizers.items()
+                          if not isinstance(loc, OdometryLocalizer)]
+        self.ekf = PoseEKF(self.options.alpha)
+        self.track = OdometryTrack()
+        self.info = StepInfo()
+        self.reset()
+
+    # ------------------------------------------------------------------ control-loop API
+
+    def reset(self, initial_pose: Pose | None = None, cov: FloatArray | None = None) -> None:
+        """Start again: forget the past, optionally from a known pose.
+
+        Parameters
+        ----------
+        initial_pose : Pose, optional
+            The robot's pose in the ``field`` frame. Without it the pose is unknown and
+            the engine starts active (global localization).
+        cov : ndarray, shape (3, 3), optional
+            Its covariance (default 1 cm, 1 deg).
+        """
+        self.track.reset()
+        for loc in self.localizers.values():
+            loc.reset()
+        self.decider.reset()
+        self.context: dict[str, ContextValue] = {}
+        self.clock: float | None = None
+        self.cycle_index = 0
+        self.mode = Mode.ACTIVE
+        self.known = False
+        self.lost = False
+        self.refusals = 0
+        self.hypotheses: list[Hypothesis] = []
+        self.pending: dict[str, tuple[FloatArray, int]] = {}
+        self.scans: deque[tuple[float, FloatArray, FloatArray]] = deque()
+        self._pending_initial: tuple[Pose, FloatArray] | None = None
+        self._odo_report: Report | None = None
+        self.ekf.reset(np.zeros(3), UNKNOWN_COV)
+        if initial_pose is not None:
+            c = DEFAULT_INITIAL_COV if cov is None else np.asarray(cov, dtype=np.float64)
+            self._pending_initial = (initial_pose, c)
+
+    @property
+    def pose(self) -> Pose:
+        """The current estimate's pose (``field`` frame)."""
+        return Pose.from_array(self.ekf.mean)
+
+    @property
+    def cov(self) -> FloatArray:
+        """The current estimate's covariance, shape (3, 3)."""
+        return self.ekf.cov
+
+    def step(self, cycle: Cycle) -> Estimate:
+        """Process one control cycle and return its estimate.
+
+        Parameters
+        ----------
+        cycle : Cycle
+            The cycle's odometry record and every record that belongs to it (see
+            :func:`fusion.logio.read_cycles`); records of the ``ground_truth`` type are
+            never read.
+
+        Returns
+        -------
+        Estimate
+            ``field``-frame pose (always finite) and covariance, with ``mode``,
+            ``applied`` (localizers whose results changed the estimate) and ``rules``
+            (the rules that fired); ``extra["request"]`` while localizing actively.
+        """
+        info = StepInfo()
+        self.info = info
+        t = cycle.t
+        dt = 0.0 if self.clock is None else max(0.0, t - self.clock)
+        self.clock = t if self.clock is None else max(self.clock, t)
+        now = self.clock
+
+        self._predict(cycle)
+        self._take_records(cycle, info)
+        if self._pending_initial is not None:
+            p, c = self._pending_initial
+            self._pending_initial = None
+            self._set_pose(p.to_array(), c, now)
+
+        prior_mean, prior_cov = self.ekf.mean, self.ekf.cov
+        # the decision comes after the localizers (the rules read their figures), so a
+        # switch to active takes effect in the matching of the next cycle
+        match_mode: MatchMode = "track" if (self.known and not self.lost) else "global"
+        prior = Estimate(now, Pose.from_array(prior_mean), prior_cov, self.mode)
+        self._remember_scans(cycle, now)
+        reports = self._run_localizers(cycle, prior, match_mode)
+        info.reports = reports
+
+        engine_figures = self._engine_figures(now, dt, prior_cov)
+        namespace = namespace_from_reports(
+            (r for r in reports.values()), engine_figures, self.context
+        )
+        info.namespace = namespace
+        decision = self.decider.decide(namespace, now)
+        info.decision = decision
+
+        requested = decision.strategy
+        if requested is Mode.ACTIVE and self.mode is not Mode.ACTIVE:
+            self.known = False  # active on the rules' word: stop trusting the past
+        if requested is Mode.HOLD:
+            strategy = Mode.HOLD
+        elif not self.known or self.lost:
+            strategy = Mode.ACTIVE  # an unknown pose cannot be tracked
+        else:
+            strategy = requested
+        if strategy is Mode.ACTIVE:
+            self._active(decision, reports, now, info)
+        else:
+            self.hypotheses.clear()
+            if strategy is Mode.PASSIVE:
+                self._passive(decision, reports, now, info)
+        self.mode = strategy
+        info.hypotheses = len(self.hypotheses)
+
+        mean, cov = self.ekf.mean, self.ekf.cov
+        if not (np.all(np.isfinite(mean)) and np.all(np.isfinite(cov))):
+            self.ekf.reset(prior_mean, prior_cov)  # never emit a non-finite estimate
+            mean, cov = prior_mean, prior_cov
+        extra: dict[str, object] = {}
+        if strategy is Mode.ACTIVE and (not self.known or self.lost):
+            extra["request"] = LOOK_AROUND
+        if self.lost:
+            extra["lost"] = True
+        self.cycle_index += 1
+        return Estimate(
+            t=cycle.t,
+            pose=Pose.from_array(mean),
+            cov=cov,
+            mode=self.mode,
+            applied=tuple(info.applied),
+            rules=decision.fired,
+            extra=extra,
+        )
+
+    # ------------------------------------------------------------------ steps of a cycle
+
+    def _predict(self, cycle: Cycle) -> None:
+        u = self.track.advance(cycle.odometry)
+        extra_cov: FloatArray | None = None
+        if self._odometry is not None:
+            # the odometry localizer sees every cycle first: it decides about jumps
+            inp = LocalizerInput(cycle, Estimate(cycle.t, self.pose, self.cov), "track",
+                                 self.track.motion_to_now)
+            self._odo_report = self._odometry.update(inp)
+            inc = self._odometry.increment()
+            if inc is not None:
+                u = inc.u
+                if inc.jump:
+                    extra_cov = inc.extra_cov
+        self.ekf.predict(u)
+        if extra_cov is not None:
+            self.ekf.reset(self.ekf.mean, self.ekf.cov + extra_cov)
+        for h in self.hypotheses:
+            h.pose = compose(h.pose, u)
+        for name, (pose, count) in list(self.pending.items()):
+            self.pending[name] = (compose(pose, u), count)
+
+    def _take_records(self, cycle: Cycle, info: StepInfo) -> None:
+        late_sensor = 0
+        for rec in cycle.late:
+            if isinstance(rec, ContextRecord):
+                self.context.update(rec.values)
+            elif isinstance(rec, InitialPoseRecord):
+                self._apply_initial(rec)
+            elif rec.type != "ground_truth":
+                late_sensor += 1
+        info.late_dropped = late_sensor
+        for rec in cycle.records:
+            if isinstance(rec, ContextRecord):
+                self.context.update(rec.values)
+            elif isinstance(rec, InitialPoseRecord):
+                self._apply_initial(rec)
+
+    def _apply_initial(self, rec: InitialPoseRecord) -> None:
+        pose, cov = initial_pose_at_cycle(rec, self.track)
+        self._pending_initial = (Pose.from_array(pose), cov)
+
+    def _set_pose(self, pose: FloatArray, cov: FloatArray, t: float) -> None:
+        self.ekf.reset(pose, cov)
+        self.known = True
+        self.lost = False
+        self.refusals = 0
+        self.pending.clear()
+        self.hypotheses.clear()
+        self.mode = Mode.PASSIVE
+        if self._odometry is not None:
+            self._odometry.fix_accepted(t)
+
+    def _remember_scans(self, cycle: Cycle, now: float) -> None:
+        """Keep recent scans, with the odometry pose at their time, for the active window."""
+        for rec in cycle.records:
+            if isinstance(rec, RangePointsRecord) and len(rec.points):
+                self.scans.append((rec.t, self.track.odom_at(rec.t), rec.points))
+        while self.scans and self.scans[0][0] < now - self.options.window_s:
+            self.scans.popleft()
+
+    def _window_cycle(self, cycle: Cycle, now: float) -> Cycle:
+        """The cycle with its range scans replaced by every scan of the window, all brought
+        to the robot frame at ``now`` with odometry (more data for global matching)."""
+        if len(self.scans) <= 1:
+            return cycle
+        odom_now = self.track.odom_at(now)
+        parts = [transform_points(relative(odom_now, odom_then), pts)
+                 for (_, odom_then, pts) in self.scans]
+        merged = np.vstack(parts)
+        merged.flags.writeable = False
+        others: list[Record] = [r for r in cycle.records
+                                if not isinstance(r, RangePointsRecord)]
+        others.append(RangePointsRecord(now, merged))
+        return Cycle(cycle.t, cycle.odometry, tuple(others), cycle.late, cycle.index)
+
+    def _run_localizers(self, cycle: Cycle, prior: Estimate,
+                        mode: MatchMode) -> dict[str, Report]:
+        reports: dict[str, Report] = {}
+        if self._odometry is not None and self._odo_report is not None:
+            reports[self._odometry.name] = self._odo_report
+        data = self._window_cycle(cycle, prior.t) if mode == "global" else cycle
+        for name in self._absolute:
+            inp = LocalizerInput(data, prior, mode, self.track.motion_to_now)
+            reports[name] = self.localizers[name].update(inp)
+        return reports
+
+    def _engine_figures(self, t: float, dt: float, cov: FloatArray) -> dict[str, Value]:
+        sx = math.sqrt(max(0.0, float(cov[0, 0])))
+        sy = math.sqrt(max(0.0, float(cov[1, 1])))
+        pos = math.sqrt(max(0.0, float(np.linalg.eigvalsh(cov[:2, :2])[-1])))
+        st = math.degrees(math.sqrt(max(0.0, float(cov[2, 2]))))
+        if self.known and pos > self.options.lost_sigma_m:
+            self.lost = True
+        return {
+            "t": t,
+            "dt": dt,
+            "cycle": self.cycle_index,
+            "mode": self.mode.value,
+            "estimate.sigma_x_m": sx,
+            "estimate.sigma_y_m": sy,
+            "estimate.sigma_pos_m": pos,
+            "estimate.sigma_theta_deg": st,
+            "estimate.lost": self.lost or not self.known,
+        }
+
+    # ------------------------------------------------------------------ passive
+
+    def _passive(self, decision: Decision, reports: Mapping[str, Report], t: float,
+                 info: StepInfo) -> None:
+        refused_absolute = False
+        accepted_absolute = False
+        for name in self._absolute:
+            rep = reports.get(name)
+            if rep is None or not rep.valid:
+                continue
+            if not decision.allows(name):
+                continue
+            c = constraint_of(rep)
+            if c is None:
+                continue
+            spec = decision.merge.get(name, MergeSpec())
+            gate = decision.gates.get(name, Gate())
+            if not gate.quality_ok:
+                info.refused[name] = "min_quality not met"
+                continue
+            outcome = self._apply_with_gate(name, rep, spec, gate, t, info)
+            if outcome == "applied":
+                accepted_absolute = True
+            elif outcome == "refused" and rep.status is ReportStatus.POSE:
+                refused_absolute = True
+        if accepted_absolute:
+            self.refusals = 0
+            if self._odometry is not None:
+                self._odometry.fix_accepted(t)
+        elif refused_absolute:
+            self.refusals += 1
+            if self.refusals >= self.options.lost_after:
+                self.lost = True
+
+    def _apply_with_gate(self, name: str, rep: Report, spec: MergeSpec, gate: Gate,
+                         t: float, info: StepInfo) -> str:
+        c = constraint_of(rep)
+        if c is None:
+            return "refused"
+        mean, cov = self.ekf.mean, self.ekf.cov
+        trial = _merge_spec(mean, cov, c, spec, self.ekf, dry_run=True)
+        if trial is None:
+            info.refused[name] = "refused by the merge (gate or singular)"
+            return "refused"
+        corr = trial
+        dist = math.hypot(float(corr[0]), float(corr[1]))
+        turn = abs(math.degrees(float(corr[2])))
+        large = (gate.max_correction_m is not None and dist > gate.max_correction_m) or (
+            gate.max_correction_deg is not None and turn > gate.max_correction_deg)
+        if large:
+            if gate.confirmations <= 0:
+                self.pending.pop(name, None)
+                info.refused[name] = f"correction {dist:.2f} m / {turn:.1f} deg over the gate"
+                return "refused"
+            target = rep.pose.to_array() if rep.pose is not None else compose(mean, corr)
+            prev = self.pending.get(name)
+            count = 1
+            if prev is not None and _close(prev[0], target, self.options.consistent_m,
+                                           self.options.consistent_deg):
+                count = prev[1] + 1
+            if count < gate.confirmations + 1:
+                self.pending[name] = (target, count)
+                info.refused[name] = (f"large correction {dist:.2f} m / {turn:.1f} deg: "
+                                      f"{count} of {gate.confirmations + 1} confirmations")
+                return "pending"
+            self.pending.pop(name, None)
+        else:
+            self.pending.pop(name, None)
+        applied = _merge_spec(mean, cov, c, spec, self.ekf, dry_run=False)
+        if applied is None:
+            info.refused[name] = "refused by the merge (gate or singular)"
+            return "refused"
+        info.applied.append(name)
+        return "applied"
+
+    # ------------------------------------------------------------------ active
+
+    def _active(self, decision: Decision, reports: Mapping[str, Report], t: float,
+                info: StepInfo) -> None:
+        """Global localization over hypotheses; confirm one, then set the pose to it."""
+        opts = self.options
+        seen: set[int] = set()
+        for name in self._absolute:
+            rep = reports.get(name)
+            if rep is None or not rep.valid or name in decision.ignore:
+                continue
+            if decision.strategy is not Mode.HOLD and name not in decision.use \
+                    and decision.use:
+                continue
+            cands = list(rep.candidates)
+            if not cands and rep.status is ReportStatus.POSE and rep.pose is not None:
+                cands = [(rep.pose, 1.0)]
+            cov = rep.cov if rep.cov is not None else np.diag([0.05**2, 0.05**2, 0.03**2])
+            for pose, score in cands[: opts.max_hypotheses]:
+                p = pose.to_array()
+                idx = self._match_hypothesis(p)
+                if idx is None:
+                    self.hypotheses.append(Hypothesis(p, np.array(cov), float(score), 1, name))
+                    seen.add(len(self.hypotheses) - 1)
+                elif idx not in seen:
+                    h = self.hypotheses[idx]
+                    h.pose, h.cov = p, np.array(cov)
+                    h.support += float(score)
+                    h.hits += 1
+                    seen.add(idx)
+        # hypotheses not seen this cycle fade; the list stays bounded
+        for i, h in enumerate(self.hypotheses):
+            if i not in seen:
+                h.support *= 0.5
+                h.hits = 0
+        self.hypotheses = sorted(
+            (h for h in self.hypotheses if h.support > 1e-3),
+            key=lambda h: -h.support,
+        )[: opts.max_hypotheses]
+        if not self.hypotheses:
+            return
+        best = self.hypotheses[0]
+        runner = self.hypotheses[1].support if len(self.hypotheses) > 1 else 0.0
+        confident = best.hits >= opts.confirm_cycles and best.support >= \
+            opts.confirm_margin * runner
+        already_there = self.known and not self.lost and _close(
+            self.ekf.mean, best.pose, opts.hypothesis_match_m, opts.hypothesis_match_deg)
+        if confident and not already_there:
+            self._set_pose(best.pose, best.cov, t)
+            info.applied.append(best.source)
+            self.hypotheses = [best]
+        elif confident and already_there:
+            # still active by the rules' word, and the global match agrees: refine with it
+            rep = reports.get(best.source)
+            if rep is not None:
+                c = constraint_of(rep)
+                if c is not None:
+                    m = merge(self.ekf.mean, self.ekf.cov, c, "inverse_covariance")
+                    if m.applied:
+                        self.ekf.reset(m.pose, m.cov)
+                        info.applied.append(best.source)
+        elif not self.known:
+            # show the best guess so far, with the uncertainty of an unconfirmed guess
+            self.ekf.reset(best.pose, UNKNOWN_COV)
+
+    def _match_hypothesis(self, pose: FloatArray) -> int | None:
+        for i, h in enumerate(self.hypotheses):
+            if _close(h.pose, pose, self.options.hypothesis_match_m,
+                      self.options.hypothesis_match_deg):
+                return i
+        return None
+
+
+# ---------------------------------------------------------------------- helpers
+
+
+def _close(a: FloatArray, b: FloatArray, dist_m: float, angle_deg: float) -> bool:
+    return bool(
+        math.hypot(float(a[0] - b[0]), float(a[1] - b[1])) <= dist_m
+        and abs(math.degrees(wrap_angle(float(a[2] - b[2])))) <= angle_deg
+    )
+
+
+def _groups(spec: MergeSpec) -> list[tuple[MergeMethod, list[str]]]:
+    """Components grouped by merge method, heading first (as the paper corrects it)."""
+    order: dict[MergeMethod, list[str]] = {}
+    for comp in ("theta", "x", "y"):
+        order.setdefault(getattr(spec, comp), []).append(comp)
+    return list(order.items())
+
+
+def _merge_spec(
+    mean: FloatArray,
+    cov: FloatArray,
+    c: Constraint,
+    spec: MergeSpec,
+    ekf: PoseEKF,
+    *,
+    dry_run: bool,
+) -> FloatArray | None:
+    """Merge ``c`` per the spec's per-component methods; return the correction (3,).
+
+    A spec that is ``ekf`` on all three components is the filterpy EKF's gated update
+    (:meth:`PoseEKF.update_constraint`; ``fusion.merge.merge(..., "ekf")`` computes the
+    same, which the dry run uses). Otherwise the components are merged group by group,
+    heading first. With ``dry_run`` the state is left as it was. Returns None when
+    nothing could be applied (gate, singular geometry).
+    """
+    if not dry_run and spec.x == spec.y == spec.theta == "ekf":
+        if not ekf.update_constraint(c).accepted:
+            return None
+        corr = ekf.mean - mean
+        corr[2] = wrap_angle(float(corr[2]))
+        return corr
+    pose, P = mean.copy(), cov.copy()
+    changed = False
+    for method, comps in _groups(spec):
+        r = merge(pose, P, c, method, components=comps, factor=spec.factor)
+        if r.applied:
+            pose, P = r.pose, r.cov
+            changed = True
+    if not changed:
+        return None
+    if not dry_run:
+        ekf.reset(pose, P)
+    corr = pose - mean
+    corr[2] = wrap_angle(float(corr[2]))
+    return corr

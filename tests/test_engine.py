@@ -1,0 +1,299 @@
+"""The engine's cycle with scripted localizers: strategies, merges, gates, confirmations,
+active relocalization, lost detection, odometry jumps, late records, determinism."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import pytest
+
+from fusion.engine import LOOK_AROUND, Engine, EngineOptions, FixedDecider
+from fusion.types import (
+    ContextRecord,
+    Cycle,
+    Estimate,
+    FieldMap,
+    InitialPoseRecord,
+    Mode,
+    OdometryRecord,
+    Pose,
+    RangePointsRecord,
+    Record,
+    Report,
+    ReportStatus,
+    Segment,
+)
+from localizers.base import LocalizerInput
+from localizers.motion import FourAlpha
+from localizers.odometry import OdometryConfig, OdometryLocalizer
+from rules.decision import Decision, Gate, MergeSpec
+from rules.schema import Value
+
+MAP = FieldMap("test", (Segment("a", "wall", (-4.5, -2.5), (4.5, -2.5)),))
+REPLACE = MergeSpec("replace", "replace", "replace")
+
+
+@dataclass
+class Scripted:
+    """A localizer that reports what a function of the cycle index says."""
+
+    name: str
+    script: Callable[[int, LocalizerInput], Report | None]
+    calls: list[str] = field(default_factory=list)
+    index: int = 0
+
+    def reset(self) -> None:
+        self.index = 0
+        self.calls.clear()
+
+    def update(self, inp: LocalizerInput) -> Report:
+        self.calls.append(inp.mode)
+        rep = self.script(self.index, inp)
+        self.index += 1
+        if rep is None:
+            return Report(self.name, inp.cycle.t, ReportStatus.NONE, reason="scripted: none")
+        return rep
+
+
+def pose_report(name: str, t: float, pose: Sequence[float], sigma: float = 0.01,
+                candidates: Sequence[tuple[Sequence[float], float]] = ()) -> Report:
+    cov = np.diag([sigma**2, sigma**2, math.radians(1) ** 2])
+    cands = tuple((Pose.from_array(list(p)), s) for p, s in candidates)
+    return Report(name, t, ReportStatus.POSE, Pose.from_array(list(pose)), cov,
+                  candidates=cands)
+
+
+def cycles(n: int, step: float = 0.02, dt: float = 0.1,
+           extra: Mapping[int, Sequence[Record]] | None = None) -> list[Cycle]:
+    """A robot driving along +x in its odom frame at ``step`` m per cycle."""
+    out = []
+    for i in range(n):
+        t = i * dt
+        recs = tuple((extra or {}).get(i, ()))
+        out.append(Cycle(t, OdometryRecord(t, Pose(i * step, 0.0, 0.0)), recs, (), i))
+    return out
+
+
+@dataclass
+class ScriptedDecider:
+    name: str
+    strategies: Callable[[int], Mode]
+    use: tuple[str, ...] = ("fake",)
+    gate: Gate = field(default_factory=Gate)
+    seen: list[Mapping[str, Value]] = field(default_factory=list)
+
+    def reset(self) -> None:
+        self.seen.clear()
+
+    def decide(self, namespace: Mapping[str, Value], t: float) -> Decision:
+        i = len(self.seen)
+        self.seen.append(dict(namespace))
+        return Decision(t, self.strategies(i), self.use, (), {n: REPLACE for n in self.use},
+                        {n: self.gate for n in self.use}, (f"rule{i}",), None, ())
+
+
+def run(engine: Engine, cs: Sequence[Cycle]) -> list[Estimate]:
+    return [engine.step(c) for c in cs]
+
+
+def test_passive_replace_applies_the_report() -> None:
+    truth = lambda i: [i * 0.02 + 0.05, 0.03, 0.0]  # noqa: E731 - the world is offset
+    fake = Scripted("fake", lambda i, inp: pose_report("fake", inp.cycle.t, truth(i)))
+    eng = Engine(MAP, {"fake": fake}, FixedDecider("hough", ["fake"], REPLACE))
+    eng.reset(initial_pose=Pose(0, 0, 0))
+    out = run(eng, cycles(5))
+    assert out[-1].pose.to_list() == pytest.approx(truth(4), abs=1e-6)
+    assert out[-1].applied == ("fake",)
+    assert out[-1].mode is Mode.PASSIVE
+    assert fake.calls == ["track"] * 5
+
+
+def test_hold_applies_nothing_and_dead_reckons() -> None:
+    fake = Scripted("fake", lambda i, inp: pose_report("fake", inp.cycle.t, [9, 9, 0]))
+    dec = ScriptedDecider("rules", lambda i: Mode.HOLD)
+    eng = Engine(MAP, {"fake": fake}, dec)
+    eng.reset(initial_pose=Pose(1, 2, 0))
+    out = run(eng, cycles(4))
+    assert out[-1].pose.to_list() == pytest.approx([1 + 3 * 0.02, 2, 0])
+    assert all(e.applied == () for e in out)
+    assert all(e.mode is Mode.HOLD for e in out)
+    assert out[2].rules == ("rule2",)
+
+
+def test_large_correction_needs_confirmations() -> None:
+    fake = Scripted("fake", lambda i, inp: pose_report("fake", inp.cycle.t,
+                                                        [i * 0.02 + 1.0, 0.0, 0.0]))
+    gate = Gate(max_correction_m=0.3, confirmations=2)
+    dec = ScriptedDecider("rules", lambda i: Mode.PASSIVE, gate=gate)
+    eng = Engine(MAP, {"fake": fake}, dec)
+    eng.reset(initial_pose=Pose(0, 0, 0))
+    cs = cycles(4)
+    out = [eng.step(cs[0])]
+    assert eng.info.refused["fake"] == "large correction 1.00 m / 0.0 deg: 1 of 3 confirmations"
+    out.append(eng.step(cs[1]))
+    assert eng.info.refused["fake"] == "large correction 1.00 m / 0.0 deg: 2 of 3 confirmations"
+    out += [eng.step(c) for c in cs[2:]]
+    # two cycles held, the third consistent report is applied
+    assert [e.applied for e in out[:3]] == [(), (), ("fake",)]
+    assert out[2].pose.x == pytest.approx(1.04, abs=1e-6)
+
+
+def test_large_correction_without_confirmations_is_refused() -> None:
+    fake = Scripted("fake", lambda i, inp: pose_report("fake", inp.cycle.t, [2.0, 0.0, 0.0]))
+    dec = ScriptedDecider("rules", lambda i: Mode.PASSIVE, gate=Gate(max_correction_m=0.3))
+    eng = Engine(MAP, {"fake": fake}, dec)
+    eng.reset(initial_pose=Pose(0, 0, 0))
+    out = run(eng, cycles(3))
+    assert all(e.applied == () for e in out)
+    assert eng.info.refused["fake"] == "correction 1.96 m / 0.0 deg over the gate"
+
+
+def test_unknown_start_is_active_until_a_hypothesis_is_confirmed() -> None:
+    def script(i: int, inp: LocalizerInput) -> Report:
+        p = [1.0 + i * 0.02, -0.5, 0.3]
+        mirror = [-p[0], -p[1], p[2] - math.pi]
+        return pose_report("fake", inp.cycle.t, p, candidates=[(p, 0.9), (mirror, 0.3)])
+
+    fake = Scripted("fake", script)
+    eng = Engine(MAP, {"fake": fake}, FixedDecider("hough", ["fake"], REPLACE))
+    eng.reset()
+    out = run(eng, cycles(4))
+    assert out[0].mode is Mode.ACTIVE
+    assert out[0].extra["request"] == LOOK_AROUND
+    assert fake.calls[0] == "global"
+    # confirmed on the second cycle (confirm_cycles = 2), passive after
+    assert out[1].pose.to_list() == pytest.approx([1.02, -0.5, 0.3], abs=1e-9)
+    assert out[1].applied == ("fake",)
+    assert "request" not in out[2].extra
+    assert out[2].mode is Mode.PASSIVE
+    assert fake.calls[2:] == ["track", "track"]
+
+
+def test_ambiguous_hypotheses_are_not_confirmed() -> None:
+    def script(i: int, inp: LocalizerInput) -> Report:
+        p, mirror = [1.0, -0.5, 0.3], [-1.0, 0.5, 0.3 - math.pi]
+        return pose_report("fake", inp.cycle.t, p, candidates=[(p, 0.9), (mirror, 0.9)])
+
+    eng = Engine(MAP, {"fake": Scripted("fake", script)},
+                 FixedDecider("hough", ["fake"], REPLACE), EngineOptions())
+    eng.reset()
+    out = run(eng, cycles(6, step=0.0))
+    assert all(e.mode is Mode.ACTIVE for e in out)
+    assert all(e.extra.get("request") == LOOK_AROUND for e in out)
+    assert eng.info.hypotheses == 2
+
+
+def test_rules_active_forgets_the_past_and_relocalizes() -> None:
+    # a crash at cycle 3 moved the robot by 1 m; the rules say active for cycles 3-5
+    def truth(i: int) -> list[float]:
+        return [i * 0.02 + (1.0 if i >= 3 else 0.0), 0.0, 0.0]
+
+    def script(i: int, inp: LocalizerInput) -> Report:
+        return pose_report("fake", inp.cycle.t, truth(i), candidates=[(truth(i), 1.0)])
+
+    dec = ScriptedDecider("rules", lambda i: Mode.ACTIVE if 3 <= i <= 5 else Mode.PASSIVE,
+                          gate=Gate(max_correction_m=0.3))
+    fake = Scripted("fake", script)
+    eng = Engine(MAP, {"fake": fake}, dec)
+    eng.reset(initial_pose=Pose(0, 0, 0))
+    out = run(eng, cycles(8))
+    assert [e.mode for e in out[2:7]] == [Mode.PASSIVE, Mode.ACTIVE, Mode.ACTIVE,
+                                          Mode.ACTIVE, Mode.PASSIVE]
+    assert out[3].extra.get("request") == LOOK_AROUND
+    assert out[4].pose.x == pytest.approx(truth(4)[0], abs=1e-6)  # confirmed at cycle 4
+    # the crash cycle itself still tracks (the rules decide after the localizers ran);
+    # the next one matches globally; once confirmed, tracking resumes
+    assert fake.calls[3:6] == ["track", "global", "track"]
+    assert out[7].pose.x == pytest.approx(truth(7)[0], abs=1e-6)
+
+
+def test_repeated_refusals_make_the_engine_lost() -> None:
+    far = [3.0, 1.0, 1.0]
+    fake = Scripted("fake", lambda i, inp: pose_report("fake", inp.cycle.t, far,
+                                                        candidates=[(far, 1.0)]))
+    dec = ScriptedDecider("rules", lambda i: Mode.PASSIVE, gate=Gate(max_correction_m=0.3))
+    eng = Engine(MAP, {"fake": fake}, dec, EngineOptions(lost_after=3))
+    eng.reset(initial_pose=Pose(0, 0, 0))
+    out = run(eng, cycles(7, step=0.0))
+    assert [dec.seen[i]["estimate.lost"] for i in range(4)] == [False, False, False, True]
+    assert out[3].mode is Mode.ACTIVE
+    assert out[4].pose.to_list() == pytest.approx(far, abs=1e-6)
+
+
+def test_initial_pose_record_and_context_hold_until_changed() -> None:
+    extra = {
+        0: [ContextRecord(0.0, {"task": "attack"})],
+        2: [InitialPoseRecord(0.2, Pose(1.0, 1.0, 0.5))],
+        3: [ContextRecord(0.3, {"crash": True})],
+    }
+    dec = ScriptedDecider("rules", lambda i: Mode.PASSIVE, use=())
+    eng = Engine(MAP, {}, dec)
+    eng.reset(initial_pose=Pose(0, 0, 0))
+    out = run(eng, cycles(5, extra=extra))
+    assert out[2].pose.to_list() == pytest.approx([1.0, 1.0, 0.5])
+    assert out[3].pose.to_list() == pytest.approx(
+        [1.0 + 0.02 * math.cos(0.5), 1.0 + 0.02 * math.sin(0.5), 0.5])
+    assert dec.seen[4]["task"] == "attack"
+    assert dec.seen[4]["crash"] is True
+    assert "crash" not in dec.seen[2]
+
+
+def test_late_sensor_records_are_dropped_late_context_used() -> None:
+    late = (RangePointsRecord(0.0, np.zeros((3, 2))), ContextRecord(0.05, {"task": "idle"}))
+    cs = cycles(3)
+    cs[2] = Cycle(cs[2].t, cs[2].odometry, (), late, 2)
+    dec = ScriptedDecider("rules", lambda i: Mode.PASSIVE, use=())
+    eng = Engine(MAP, {}, dec)
+    eng.reset(initial_pose=Pose(0, 0, 0))
+    run(eng, cs)
+    assert eng.info.late_dropped == 1
+    assert dec.seen[2]["task"] == "idle"
+
+
+def test_odometry_jump_is_not_integrated() -> None:
+    odo = OdometryLocalizer("odometry", OdometryConfig(max_linear_speed_mps=1.0))
+    cs = cycles(4)
+    # cycle 2: the odometry pose jumps by 3 m in 0.1 s
+    cs[2] = Cycle(0.2, OdometryRecord(0.2, Pose(3.04, 0.0, 0.0)), (), (), 2)
+    cs[3] = Cycle(0.3, OdometryRecord(0.3, Pose(3.06, 0.0, 0.0)), (), (), 3)
+    dec = ScriptedDecider("rules", lambda i: Mode.PASSIVE, use=())
+    eng = Engine(MAP, {"odometry": odo}, dec, EngineOptions(alpha=FourAlpha()))
+    eng.reset(initial_pose=Pose(0, 0, 0))
+    out = run(eng, cs)
+    assert out[2].pose.x == pytest.approx(0.02)  # held
+    assert out[3].pose.x == pytest.approx(0.04)  # the next plausible step is integrated
+    # grown by the largest plausible motion: 0.1 s at 1 m/s
+    assert out[2].cov[0, 0] == pytest.approx(out[1].cov[0, 0] + 0.1**2, rel=1e-6)
+    assert dec.seen[2]["odometry.jump"] is True
+
+
+def test_same_inputs_same_outputs_bit_for_bit() -> None:
+    rng = np.random.default_rng(3)
+    noise = rng.normal(0, 0.01, size=(20, 3))
+
+    def script(i: int, inp: LocalizerInput) -> Report:
+        p = [i * 0.02 + noise[i, 0], noise[i, 1], noise[i, 2]]
+        return pose_report("fake", inp.cycle.t, p)
+
+    def once() -> list[tuple[list[float], list[list[float]]]]:
+        eng = Engine(MAP, {"fake": Scripted("fake", script)},
+                     FixedDecider("ekf", ["fake"], MergeSpec("ekf", "ekf", "ekf")))
+        eng.reset(initial_pose=Pose(0, 0, 0))
+        return [(e.pose.to_list(), e.cov.tolist()) for e in run(eng, cycles(20))]
+
+    assert once() == once()
+
+
+def test_ekf_policy_merges_with_the_filter() -> None:
+    fake = Scripted("fake", lambda i, inp: pose_report("fake", inp.cycle.t,
+                                                        [i * 0.02 + 0.1, 0.0, 0.0], 0.05))
+    eng = Engine(MAP, {"fake": fake}, FixedDecider("ekf", ["fake"], MergeSpec("ekf", "ekf", "ekf")))
+    eng.reset(initial_pose=Pose(0, 0, 0), cov=np.diag([0.05**2, 0.05**2, 0.01]))
+    out = run(eng, cycles(30))
+    # the estimate converges towards the report, strictly between prior and report at first
+    assert 0.0 < out[0].pose.x < 0.1
+    assert out[-1].pose.x == pytest.approx(29 * 0.02 + 0.1, abs=0.01)
+    assert out[-1].cov[0, 0] < 0.05**2
