@@ -1,0 +1,56 @@
+# Compass interference: four other robots, a wide interference radius (1.5 m) and up to
+# 50 degrees of bias near them; the context's nearest_robot_m tells the rules when a
+# robot is close (the paper's rule: "if there are robots close around, do not consider
+# compass values"). Keys: docs/simulator.md.
+name: robocup-compass-interference
+description: RoboCup F-2000 1999 field, four robots disturbing the compass (up to 50 deg within 1.5 m).
+map: configs/maps/robocup-f2000-1999.yaml
+duration_s: 60.0
+rate_hz: 30.0
+seed: 3
+start:
+  pose: {x: -2.0, y: 0.0, heading_deg: 0.0}
+  std: [0.05, 0.05, 0.05]
+robot:
+  radius_m: 0.25
+  max_speed_mps: 0.8
+  max_turn_dps: 120.0
+behaviour:
+  kind: random_play
+  margin_m: 0.4
+  pause_s: [0.0, 1.0]
+other_robots:
+  count: 4
+  radius_m: 0.25
+  speed_mps: 0.6
+sensors:
+  camera:
+    rate_hz: 30.0
+    fov_deg: 90.0
+    min_range_m: 0.3
+    max_range_m: 4.0
+    height_m: 0.8
+    pitch_jitter_deg: 0.3
+    pixel_sigma_deg: 0.05
+    spacing_m: 0.05
+    outlier_fraction: 0.10
+  compass:
+    rate_hz: 10.0
+    sigma_deg: 1.0
+    interference: {radius_m: 1.5, max_bias_deg: 50.0}
+  landmarks:
+    rate_hz: 5.0
+    fov_deg: 90.0
+    max_range_m: 5.0
+    bearing_sigma_deg: 1.0
+    range_sigma_frac: 0.05
+odometry:
+  scale_trans: 0.03
+  scale_rot: -0.02
+  drift_rad_per_m: 0.005
+  trans_sigma: 0.005
+  lateral_sigma: 0.002
+  rot_sigma: 0.01
+  rot_sigma_per_m: 0.003
+context:
+  initial: {task: play}
