@@ -51,7 +51,10 @@ def wrap_angle(angle: float) -> float:
     -------
     float
         The same direction in ``(-pi, pi]``; ``pi`` maps to ``pi`` and ``-pi`` to ``pi``.
+        An angle already in range is returned unchanged (bit for bit).
     """
+    if -math.pi < angle <= math.pi:
+        return angle  # already in range: returned exactly, not shifted by rounding
     wrapped = math.fmod(angle + math.pi, TWO_PI)
     if wrapped <= 0.0:
         wrapped += TWO_PI
@@ -73,8 +76,9 @@ def wrap_angle_array(angle: ArrayLike) -> FloatArray:
     """
     a = np.asarray(angle, dtype=np.float64)
     wrapped = np.fmod(a + math.pi, TWO_PI)
-    wrapped = np.where(wrapped <= 0.0, wrapped + TWO_PI, wrapped)
-    return np.asarray(wrapped - math.pi, dtype=np.float64)
+    wrapped = np.where(wrapped <= 0.0, wrapped + TWO_PI, wrapped) - math.pi
+    in_range = (a > -math.pi) & (a <= math.pi)
+    return np.asarray(np.where(in_range, a, wrapped), dtype=np.float64)
 
 
 def wrap_half_turn(angle: ArrayLike) -> FloatArray:

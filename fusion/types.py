@@ -30,6 +30,7 @@ __all__ = [
     "ContextValue",
     "Cycle",
     "Estimate",
+    "EventRecord",
     "FieldMap",
     "FloatArray",
     "GroundTruthRecord",
@@ -404,6 +405,22 @@ class ImageRecord:
     type: Literal["image"] = "image"
 
 
+@dataclass(frozen=True, slots=True, eq=False)
+class EventRecord:
+    """``event``: something that happened to the robot, for evaluation only (the engine
+    never reads it, like ``ground_truth``).
+
+    ``kind`` is ``crash``, ``kidnap``, ``kick_restart`` or another word a simulator or a
+    logger uses; ``values`` holds JSON scalars that describe it (e.g. ``flagged``).
+    """
+
+    t: float
+    kind: str
+    values: Mapping[str, ContextValue] = field(default_factory=dict)
+    line: int = 0
+    type: Literal["event"] = "event"
+
+
 Record: TypeAlias = (
     InitialPoseRecord
     | OdometryRecord
@@ -413,6 +430,7 @@ Record: TypeAlias = (
     | ContextRecord
     | GroundTruthRecord
     | ImageRecord
+    | EventRecord
 )
 
 

@@ -42,6 +42,12 @@ def test_wrap_angle_range_and_direction(a: float) -> None:
     assert math.isclose(math.sin(w), math.sin(a), abs_tol=1e-9)
 
 
+@given(st.floats(min_value=-math.pi, max_value=math.pi, exclude_min=True))
+def test_wrap_angle_leaves_in_range_angles_exact(a: float) -> None:
+    assert wrap_angle(a) == a
+    assert wrap_angle_array([a])[0] == a
+
+
 def test_wrap_angle_boundaries() -> None:
     assert wrap_angle(math.pi) == math.pi
     assert wrap_angle(-math.pi) == math.pi

@@ -218,6 +218,9 @@ def test_kidnap_is_silent_and_kick_restart_is_announced(tmp_path: Path) -> None:
         (5.0, {"task": "kick_positioning"}),
         (5.5, {"ball_seen": False}),
     ]
+    # the evaluation-only event records: kidnap (silent) and kick restart, not task/context
+    events = [(round(r.t, 3), r.kind, dict(r.values)) for r in by_type(recs, "event")]
+    assert events == [(1.0, "kidnap", {"flagged": False}), (3.0, "kick_restart", {"flagged": True})]
 
 
 def test_nearest_robot_context(tmp_path: Path) -> None:

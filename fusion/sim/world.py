@@ -45,6 +45,7 @@ from fusion.sim.sensors import (
 from fusion.types import (
     CompassRecord,
     ContextRecord,
+    EventRecord,
     FieldMap,
     FloatArray,
     GroundTruthRecord,
@@ -288,8 +289,9 @@ class World:
         list of Record
             In this order: ``initial_pose`` (first cycle, when the start is known), one
             ``context`` record with every value that changed, ``compass``, ``landmarks``,
-            ``range_points`` (camera or laser) when due, then ``odometry`` (odom frame)
-            and ``ground_truth`` (field frame), all stamped with the cycle's time.
+            ``range_points`` (camera or laser) when due, then ``odometry`` (odom frame),
+            ``ground_truth`` (field frame) and an ``event`` record for each crash, kidnap
+            or kick restart that took effect, all stamped with the cycle's time.
 
         Raises
         ------
@@ -310,6 +312,7 @@ class World:
                     cov = np.diag(np.square(np.asarray(sc.start.std, dtype=np.float64)))
                 records.append(InitialPoseRecord(t, Pose.from_array(self.pose), cov))
             context.update(sc.context.initial)
+        n_events = len(self.events)
         for action in self.queue.due(t):
             self._apply(action, context)
         if self.k > 0:
@@ -348,4 +351,7 @@ class World:
             records.append(RangePointsRecord(t, _readonly(scan.points)))
         records.append(OdometryRecord(t, Pose.from_array(self.odom_pose)))
         records.append(GroundTruthRecord(t, Pose.from_array(self.pose)))
+        for ev in self.events[n_events:]:
+            if ev.kind in ("crash", "kidnap", "kick_restart"):
+                records.append(EventRecord(t, ev.kind, {"flagged": ev.flagged}))
         return records

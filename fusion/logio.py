@@ -1,0 +1,1155 @@
+"""Streaming reading and writing of the contract's JSON Lines logs and estimates files.
+
+A log (``docs/formats.md``) is one JSON object a line, each with ``t`` (seconds) and
+``type``. :func:`read_cycles` streams it as control cycles (:class:`fusion.types.Cycle`),
+grouping records exactly as the contract says; :func:`read_records` streams the valid
+records in file order. Both skip bad lines with a :class:`LogWarning` (or raise
+:class:`fusion.errors.InputError` at the first one with ``strict=True``) and count what
+they skip in a :class:`ReadStats`.
+
+Grouping rules (see docs/formats.md, "Cycles and timestamps"):
+
+- Each valid ``odometry`` record makes one cycle at its ``t``; cycles come out in the
+  file order of their odometry records, so there is exactly one cycle (and one estimate)
+  per valid odometry record.
+- A cycle at ``T`` is emitted once a record stamped later than ``T`` has been read, or
+  at the end of the file. It takes every record read so far (and not yet handed over)
+  stamped at or before ``T``, sorted by ``t`` (stable: file order among equal stamps).
+  When several odometry records share one ``t``, the first in the file gets those
+  records and the others make cycles with no other records.
+- A record stamped earlier than the last emitted cycle is *late*: it goes to the next
+  emitted cycle's ``late`` tuple (the engine uses or drops it). A late odometry record
+  (its cycle is emitted after a cycle with a later ``t``) still makes its cycle, with its
+  own ``t``.
+- Records after the last odometry record make no cycle; they are counted as
+  ``trailing``.
+
+Every valid record ends up in exactly one place: a cycle's ``odometry``, ``records`` or
+``late``, or the ``trailing`` count. Memory holds the records of the cycles not yet
+emitted (normally one cycle's worth), never the whole file.
+
+Parsing uses orjson, which rejects ``NaN``, ``Infinity`` and numbers that overflow to
+infinity anywhere in a line, so every number the reader hands over is finite. Writing
+uses orjson too: floats are written in their shortest exact form (``repr``), so they
+read back bit for bit.
+"""
+
+from __future__ import annotations
+
+import gzip
+import io
+import math
+from collections import Counter, deque
+from collections.abc import Callable, Generator, Iterable, Iterator, Mapping
+from dataclasses import dataclass, field
+from itertools import chain
+from operator import attrgetter
+from pathlib import Path
+from types import MappingProxyType, TracebackType
+from typing import IO, Any, Final, TypeAlias, cast
+
+import numpy as np
+import orjson
+
+from fusion.errors import InputError
+from fusion.types import (
+    CompassRecord,
+    ContextRecord,
+    Cycle,
+    Estimate,
+    EventRecord,
+    FloatArray,
+    GroundTruthRecord,
+    ImageRecord,
+    InitialPoseRecord,
+    LandmarkKind,
+    LandmarkObservation,
+    LandmarksRecord,
+    Mode,
+    OdometryRecord,
+    Pose,
+    RangePointsRecord,
+    Record,
+    as_covariance,
+)
+
+__all__ = [
+    "MAX_STORED_WARNINGS",
+    "CycleReader",
+    "EstimateRow",
+    "EstimatesWriter",
+    "LogWarning",
+    "LogWriter",
+    "ReadStats",
+    "RecordReader",
+    "read_cycles",
+    "read_estimates",
+    "read_records",
+    "record_to_dict",
+]
+
+Source: TypeAlias = "str | Path | IO[str] | IO[bytes]"
+"""A path (``.gz`` is read or written with gzip) or an open text or binary stream."""
+
+MAX_STORED_WARNINGS: Final = 10_000
+"""At most this many warnings are kept in :attr:`ReadStats.warnings`; ``on_warning`` is
+called for every one and :attr:`ReadStats.bad_lines` counts every one."""
+
+KNOWN_TYPES: Final = (
+    "initial_pose",
+    "odometry",
+    "compass",
+    "range_points",
+    "landmarks",
+    "context",
+    "ground_truth",
+    "image",
+    "event",
+)
+
+_OBS_KINDS: Final = ("goal_post", "corner")
+_BOM_BYTES: Final = b"\xef\xbb\xbf"
+_BOM_STR: Final = "\ufeff"
+_T = attrgetter("t")
+
+
+# --------------------------------------------------------------------------- stats
+
+
+@dataclass(frozen=True, slots=True)
+class LogWarning:
+    """A skipped bad line.
+
+    Attributes
+    ----------
+    line : int
+        1-based line number in the log.
+    message : str
+        ``file:line: key: what is wrong``, e.g.
+        ``log.jsonl:17: odometry: missing key 'pose'``.
+    """
+
+    line: int
+    message: str
+
+    def __str__(self) -> str:
+        return self.message
+
+
+@dataclass(slots=True)
+class ReadStats:
+    """What a reader saw; complete once its iteration has ended.
+
+    ``lines == records + bad_lines + blank_lines + sum(unknown_types.values())``, and
+    every valid record is in exactly one cycle (as its ``odometry``, in its ``records``
+    or its ``late``) or counted in ``trailing``.
+
+    Attributes
+    ----------
+    lines : int
+        Lines read.
+    records : int
+        Valid records of a known type.
+    cycles : int
+        Cycles emitted (one per valid odometry record).
+    bad_lines : int
+        Lines skipped as bad: invalid JSON, not an object, a missing or wrong-typed field,
+        NaN or infinite numbers.
+    blank_lines : int
+        Empty or whitespace-only lines, skipped silently.
+    unknown_types : Counter
+        Records of an unknown ``type``, skipped, by type name.
+    late : int
+        Records stamped earlier than the last emitted cycle (odometry records included:
+        each still makes its cycle).
+    late_dropped, late_used : int
+        Left at 0 by the reader: the consumer of the cycles (the engine) counts here what
+        it did with each record of a cycle's ``late``.
+    trailing : int
+        Valid records handed to no cycle because no odometry record follows them (late
+        records among them are counted in ``late`` too).
+    warnings : list of LogWarning
+        The bad lines' warnings, the first :data:`MAX_STORED_WARNINGS` of them.
+    """
+
+    lines: int = 0
+    records: int = 0
+    cycles: int = 0
+    bad_lines: int = 0
+    blank_lines: int = 0
+    unknown_types: Counter[str] = field(default_factory=Counter)
+    late: int = 0
+    late_dropped: int = 0
+    late_used: int = 0
+    trailing: int = 0
+    warnings: list[LogWarning] = field(default_factory=list)
+
+    @property
+    def skipped(self) -> int:
+        """Lines skipped other than blank ones: bad lines and unknown types."""
+        return self.bad_lines + sum(self.unknown_types.values())
+
+
+# --------------------------------------------------------------------------- validation
+
+
+class _LineError(Exception):
+    """One thing wrong with one line: ``key`` (dotted path) and ``text``."""
+
+    def __init__(self, key: str, text: str, col: int = 0) -> None:
+        super().__init__(f"{key}: {text}")
+        self.key = key
+        self.text = text
+        self.col = col
+
+
+def _kind(v: object) -> str:
+    """How a JSON value is named in messages."""
+    if v is None:
+        return "null"
+    if v is True:
+        return "true"
+    if v is False:
+        return "false"
+    if isinstance(v, str):
+        return "a string"
+    if isinstance(v, int | float):
+        return "a number"
+    if isinstance(v, list):
+        return f"an array of {len(v)}"
+    if isinstance(v, dict):
+        return "an object"
+    return type(v).__name__  # pragma: no cover - orjson yields only JSON types
+
+
+def _is_num(v: object) -> bool:
+    t = type(v)
+    return t is float or t is int
+
+
+def _get(d: dict[str, Any], key: str, parent: str) -> Any:
+    try:
+        return d[key]
+    except KeyError:
+        raise _LineError(parent, f"missing key '{key}'") from None
+
+
+def _number(v: object, key: str) -> float:
+    if _is_num(v):
+        return float(v)  # type: ignore[arg-type]
+    raise _LineError(key, f"expected a number, got {_kind(v)}")
+
+
+def _opt_number(v: object, key: str) -> float | None:
+    if v is None:
+        return None
+    if _is_num(v):
+        return float(v)  # type: ignore[arg-type]
+    raise _LineError(key, f"expected a number or null, got {_kind(v)}")
+
+
+def _opt_string(v: object, key: str) -> str | None:
+    if v is None or type(v) is str:
+        return v
+    raise _LineError(key, f"expected a string or null, got {_kind(v)}")
+
+
+def _pose(p: object, key: str) -> Pose:
+    if type(p) is list and len(p) == 3:
+        x, y, th = p
+        if _is_num(x) and _is_num(y) and _is_num(th):
+            return Pose(x, y, th)
+        for i, v in enumerate(p):
+            _number(v, f"{key}[{i}]")
+    raise _LineError(key, f"expected [x, y, theta], got {_kind(p)}")
+
+
+def _cov(c: object, key: str) -> FloatArray:
+    if type(c) is not list or len(c) != 3:
+        raise _LineError(key, f"expected a 3x3 array, got {_kind(c)}")
+    for i, row in enumerate(c):
+        if type(row) is not list or len(row) != 3:
+            raise _LineError(f"{key}[{i}]", f"expected an array of 3 numbers, got {_kind(row)}")
+        for j, v in enumerate(row):
+            _number(v, f"{key}[{i}][{j}]")
+    try:
+        return as_covariance(c)
+    except ValueError:
+        raise _LineError(key, "negative variance on the diagonal") from None
+
+
+def _points(pts: object, key: str) -> FloatArray:
+    if type(pts) is list:
+        n = len(pts)
+        if n == 0:
+            arr = np.zeros((0, 2), dtype=np.float64)
+            arr.flags.writeable = False
+            return arr
+        # Fast path, C loops only: every point has length 2 and every coordinate is a
+        # float or an int (strings, dicts and bools fail the type test; numbers and other
+        # non-sized points fail len()).
+        try:
+            sized = set(map(len, pts)) == {2}
+        except TypeError:
+            sized = False
+        if sized:
+            flat = list(chain.from_iterable(pts))
+            if set(map(type, flat)) <= {float, int}:
+                arr = np.array(flat, dtype=np.float64).reshape(n, 2)
+                arr.flags.writeable = False
+                return arr
+        for i, p in enumerate(pts):
+            if type(p) is not list or len(p) != 2:
+                raise _LineError(f"{key}[{i}]", f"expected [x, y], got {_kind(p)}")
+            _number(p[0], f"{key}[{i}][0]")
+            _number(p[1], f"{key}[{i}][1]")
+    raise _LineError(key, f"expected an array of [x, y] points, got {_kind(pts)}")
+
+
+def _observation(o: object, key: str) -> LandmarkObservation:
+    if type(o) is not dict:
+        raise _LineError(key, f"expected an object, got {_kind(o)}")
+    kind = _get(o, "kind", key)
+    if type(kind) is not str or kind not in _OBS_KINDS:
+        got = orjson.dumps(kind).decode() if type(kind) is str else _kind(kind)
+        raise _LineError(f"{key}.kind", f'expected "goal_post" or "corner", got {got}')
+    bearing = _number(_get(o, "bearing", key), f"{key}.bearing")
+    lk: LandmarkKind = "goal_post" if kind == "goal_post" else "corner"
+    return LandmarkObservation(
+        lk,
+        bearing,
+        _opt_number(o.get("range"), f"{key}.range"),
+        _opt_string(o.get("id"), f"{key}.id"),
+        _opt_string(o.get("color"), f"{key}.color"),
+        _opt_string(o.get("shape"), f"{key}.shape"),
+    )
+
+
+_SCALARS: Final = frozenset({bool, int, float, str, type(None)})
+
+
+# One parser per known type: (object, t, line) -> Record. Required keys missing or
+# wrong-typed raise _LineError; extra keys are ignored.
+
+
+def _p_initial_pose(d: dict[str, Any], t: float, line: int) -> Record:
+    pose = _pose(_get(d, "pose", "initial_pose"), "initial_pose.pose")
+    c = d.get("cov")
+    cov = None if c is None else _cov(c, "initial_pose.cov")
+    return InitialPoseRecord(t, pose, cov, line)
+
+
+def _p_odometry(d: dict[str, Any], t: float, line: int) -> Record:
+    return OdometryRecord(t, _pose(_get(d, "pose", "odometry"), "odometry.pose"), line)
+
+
+def _p_ground_truth(d: dict[str, Any], t: float, line: int) -> Record:
+    return GroundTruthRecord(t, _pose(_get(d, "pose", "ground_truth"), "ground_truth.pose"), line)
+
+
+def _p_compass(d: dict[str, Any], t: float, line: int) -> Record:
+    heading = _number(_get(d, "heading", "compass"), "compass.heading")
+    strength = _opt_number(d.get("field_strength"), "compass.field_strength")
+    return CompassRecord(t, heading, strength, line)
+
+
+def _p_range_points(d: dict[str, Any], t: float, line: int) -> Record:
+    pts = _points(_get(d, "points", "range_points"), "range_points.points")
+    return RangePointsRecord(t, pts, line)
+
+
+def _p_landmarks(d: dict[str, Any], t: float, line: int) -> Record:
+    obs = _get(d, "observations", "landmarks")
+    if type(obs) is not list:
+        raise _LineError("landmarks.observations", f"expected an array, got {_kind(obs)}")
+    return LandmarksRecord(
+        t,
+        tuple(_observation(o, f"landmarks.observations[{i}]") for i, o in enumerate(obs)),
+        line,
+    )
+
+
+def _p_context(d: dict[str, Any], t: float, line: int) -> Record:
+    values = _get(d, "values", "context")
+    if type(values) is not dict:
+        raise _LineError("context.values", f"expected an object, got {_kind(values)}")
+    for name, v in values.items():
+        if type(v) not in _SCALARS:
+            raise _LineError(
+                f"context.values.{name}",
+                f"expected a JSON scalar (true, false, a number, a string or null), got {_kind(v)}",
+            )
+    return ContextRecord(t, MappingProxyType(values), line)
+
+
+def _p_image(d: dict[str, Any], t: float, line: int) -> Record:
+    path = _get(d, "path", "image")
+    if type(path) is not str or not path:
+        got = "an empty string" if path == "" else _kind(path)
+        raise _LineError("image.path", f"expected a non-empty string, got {got}")
+    return ImageRecord(t, path, line)
+
+
+def _p_event(d: dict[str, Any], t: float, line: int) -> Record:
+    kind = _get(d, "kind", "event")
+    if type(kind) is not str or not kind:
+        got = "an empty string" if kind == "" else _kind(kind)
+        raise _LineError("event.kind", f"expected a non-empty string, got {got}")
+    values = d.get("values", {})
+    if type(values) is not dict:
+        raise _LineError("event.values", f"expected an object, got {_kind(values)}")
+    for name, v in values.items():
+        if type(v) not in _SCALARS:
+            raise _LineError(
+                f"event.values.{name}",
+                f"expected a JSON scalar (true, false, a number, a string or null), got {_kind(v)}",
+            )
+    return EventRecord(t, kind, MappingProxyType(values), line)
+
+
+_PARSERS: Final[dict[str, Callable[[dict[str, Any], float, int], Record]]] = {
+    "initial_pose": _p_initial_pose,
+    "odometry": _p_odometry,
+    "compass": _p_compass,
+    "range_points": _p_range_points,
+    "landmarks": _p_landmarks,
+    "context": _p_context,
+    "ground_truth": _p_ground_truth,
+    "image": _p_image,
+    "event": _p_event,
+}
+assert tuple(_PARSERS) == KNOWN_TYPES
+
+
+def _json_problem(raw: bytes | str, err: orjson.JSONDecodeError) -> _LineError:
+    """Turn an orjson error into the reader's message, naming NaN/Infinity and overflow."""
+    pos = err.pos
+    # 1-based column within the line (in bytes for files); an error at the line end (a
+    # truncated line) is one past its last character, not on "the next line".
+    end = len(raw.rstrip(b"\r\n")) if isinstance(raw, bytes) else len(raw.rstrip("\r\n"))
+    col = min(pos, end) + 1
+    msg = err.msg
+    for lit in ("NaN", "Infinity"):
+        for sign in ("-", "+", ""):
+            start = pos - len(sign)
+            word = sign + lit
+            if start >= 0 and (
+                raw.startswith(word.encode(), start)
+                if isinstance(raw, bytes)
+                else raw.startswith(word, start)
+            ):
+                return _LineError(
+                    "(line)",
+                    f"non-finite number {word} at column {col - len(sign)} "
+                    "(JSON has no NaN or Infinity)",
+                    col - len(sign),
+                )
+    if "infinity when parsed" in msg:
+        return _LineError("(line)", f"number at column {col} overflows to infinity", col)
+    if "UTF-8" in msg and "BOM" not in msg:
+        return _LineError("(line)", "not valid UTF-8 text", 1)
+    return _LineError("(line)", f"invalid JSON at column {col}: {msg}", col)
+
+
+def _record(d: Any, line: int) -> Record | str:
+    """A valid record, or the name of an unknown type; raises _LineError."""
+    if type(d) is not dict:
+        raise _LineError("(line)", f"expected a JSON object, got {_kind(d)}")
+    try:
+        typ = d["type"]
+    except KeyError:
+        raise _LineError("(record)", "missing key 'type'") from None
+    if type(typ) is not str:
+        raise _LineError("type", f"expected a string, got {_kind(typ)}")
+    try:
+        t = d["t"]
+    except KeyError:
+        raise _LineError(typ, "missing key 't'") from None
+    if type(t) is not float and type(t) is not int:
+        raise _LineError(f"{typ}.t", f"expected a number, got {_kind(t)}")
+    parser = _PARSERS.get(typ)
+    if parser is None:
+        return typ
+    return parser(d, float(t), line)
+
+
+# --------------------------------------------------------------------------- sources
+
+
+def _source_name(source: object) -> str:
+    if isinstance(source, str | Path):
+        return str(source)
+    name = getattr(source, "name", None)
+    return name if isinstance(name, str) else "<stream>"
+
+
+def _open_read(source: Source) -> tuple[Iterable[bytes | str], bool]:
+    """(line iterable, whether we opened it and must close it)."""
+    if isinstance(source, str | Path):
+        name = str(source)
+        try:
+            if name.endswith(".gz"):
+                return gzip.open(source, "rb"), True
+            return open(source, "rb"), True
+        except FileNotFoundError:
+            raise InputError.single(name, 0, 0, "(file)", "no such file") from None
+        except IsADirectoryError:
+            raise InputError.single(name, 0, 0, "(file)", "is a directory, not a file") from None
+        except OSError as exc:
+            raise InputError.single(name, 0, 0, "(file)", f"cannot read: {exc.strerror}") from None
+    return source, False
+
+
+# --------------------------------------------------------------------------- readers
+
+
+class RecordReader(Iterator[Record]):
+    """The valid records of a log, in file order, with the :class:`ReadStats` of what was
+    skipped. Made by :func:`read_records`; see there. A context manager (closes the file).
+
+    ``stats.cycles``, ``late`` and ``trailing`` stay 0: grouping is :class:`CycleReader`'s.
+    """
+
+    def __init__(
+        self,
+        source: Source,
+        *,
+        strict: bool = False,
+        on_warning: Callable[[LogWarning], None] | None = None,
+    ) -> None:
+        self.file = _source_name(source)
+        self.stats = ReadStats()
+        self.strict = strict
+        self.on_warning = on_warning
+        self._lines, self._owned = _open_read(source)
+        self._gen = self._run()
+
+    def __iter__(self) -> RecordReader:
+        return self
+
+    def __next__(self) -> Record:
+        return next(self._gen)
+
+    def close(self) -> None:
+        """Stop reading and close the file (when the reader opened it)."""
+        self._gen.close()
+        self._close_source()
+
+    def __enter__(self) -> RecordReader:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    def _close_source(self) -> None:
+        if self._owned:
+            self._owned = False
+            close = getattr(self._lines, "close", None)
+            if close is not None:
+                close()
+
+    def _bad(self, line: int, bad: _LineError) -> None:
+        """Count a bad line; warn, or raise in strict mode."""
+        stats = self.stats
+        stats.bad_lines += 1
+        if self.strict:
+            raise InputError.single(self.file, line, bad.col, bad.key, bad.text)
+        w = LogWarning(line, f"{self.file}:{line}: {bad.key}: {bad.text}")
+        if len(stats.warnings) < MAX_STORED_WARNINGS:
+            stats.warnings.append(w)
+        if self.on_warning is not None:
+            self.on_warning(w)
+
+    def _run(self) -> Generator[Record, None, None]:
+        stats = self.stats
+        loads = orjson.loads
+        decode_error = orjson.JSONDecodeError
+        lineno = 0
+        try:
+            for raw in self._lines:
+                lineno += 1
+                try:
+                    d = loads(raw)
+                except decode_error as err:
+                    if not raw.strip():
+                        stats.blank_lines += 1
+                        continue
+                    if lineno == 1 and (raw[:3] == _BOM_BYTES or raw[:1] == _BOM_STR):
+                        # A byte order mark at the start of the file: ignore it.
+                        try:
+                            d = loads(raw[3:] if isinstance(raw, bytes) else raw[1:])
+                        except decode_error as err2:
+                            self._bad(lineno, _json_problem(raw, err2))
+                            continue
+                    else:
+                        self._bad(lineno, _json_problem(raw, err))
+                        continue
+                try:
+                    rec = _record(d, lineno)
+                except _LineError as bad:
+                    self._bad(lineno, bad)
+                    continue
+                if type(rec) is str:
+                    stats.unknown_types[rec] += 1
+                    continue
+                stats.records += 1
+                yield rec  # type: ignore[misc]
+        except EOFError:
+            # gzip: the compressed stream ends early (the robot stopped mid-write).
+            lineno += 1
+            self._bad(lineno, _LineError("(file)", "the compressed file is truncated here"))
+        except gzip.BadGzipFile:
+            raise InputError.single(self.file, 0, 0, "(file)", "not a gzip file") from None
+        except UnicodeDecodeError as exc:
+            # Only from text streams opened by the caller (files are read as bytes).
+            raise InputError.single(
+                self.file, lineno + 1, 0, "(file)", f"not UTF-8 text ({exc.reason})"
+            ) from None
+        finally:
+            stats.lines = lineno
+            self._close_source()
+
+
+class CycleReader(Iterator[Cycle]):
+    """The control cycles of a log, streamed. Made by :func:`read_cycles`; see there.
+
+    Attributes
+    ----------
+    file : str
+        The log's name as given (``<stream>`` for a stream without a name).
+    stats : ReadStats
+        Counts of what was read and skipped; complete once iteration has ended.
+    """
+
+    def __init__(
+        self,
+        source: Source,
+        *,
+        strict: bool = False,
+        on_warning: Callable[[LogWarning], None] | None = None,
+    ) -> None:
+        self._records = RecordReader(source, strict=strict, on_warning=on_warning)
+        self.file = self._records.file
+        self.stats = self._records.stats
+        self._gen = self._run()
+
+    def __iter__(self) -> CycleReader:
+        return self
+
+    def __next__(self) -> Cycle:
+        return next(self._gen)
+
+    def close(self) -> None:
+        """Stop reading and close the file (when the reader opened it)."""
+        self._gen.close()
+        self._records.close()
+
+    def __enter__(self) -> CycleReader:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    def _run(self) -> Generator[Cycle, None, None]:
+        stats = self.stats
+        queue: deque[OdometryRecord] = deque()  # odometry records whose cycle is pending
+        buf: list[Record] = []  # other records stamped at or after last_t, not handed over
+        late: list[Record] = []  # late records for the next cycle
+        last_t = -math.inf  # t of the latest emitted cycle (the clock never goes back)
+        index = 0
+
+        def emit(odo: OdometryRecord) -> Cycle:
+            nonlocal buf, late, last_t, index
+            t = odo.t
+            if buf:
+                if _T(buf[-1]) <= t and all(_T(r) <= t for r in buf):
+                    taken, buf = buf, []
+                else:
+                    taken = [r for r in buf if _T(r) <= t]
+                    buf = [r for r in buf if _T(r) > t]
+                taken.sort(key=_T)
+            else:
+                taken = buf
+                buf = []
+            if t < last_t:
+                stats.late += 1
+            else:
+                last_t = t
+            cycle = Cycle(t, odo, tuple(taken), tuple(late), index)
+            if late:
+                late = []
+            index += 1
+            stats.cycles += 1
+            return cycle
+
+        for rec in self._records._gen:  # the generator itself: one call less a record
+            t = rec.t
+            while queue and queue[0].t < t:
+                yield emit(queue.popleft())
+            if type(rec) is OdometryRecord:
+                queue.append(rec)
+            elif t < last_t:
+                stats.late += 1
+                late.append(rec)
+            else:
+                buf.append(rec)
+        while queue:
+            yield emit(queue.popleft())
+        stats.trailing = len(buf) + len(late)
+
+
+def read_cycles(
+    path_or_stream: Source,
+    *,
+    strict: bool = False,
+    on_warning: Callable[[LogWarning], None] | None = None,
+) -> CycleReader:
+    """Stream a log as control cycles.
+
+    Parameters
+    ----------
+    path_or_stream : str, Path or stream
+        The log: a path (a ``.gz`` one is read with gzip) or an open text or binary
+        stream (not closed by the reader).
+    strict : bool
+        Raise :class:`~fusion.errors.InputError` at the first bad line instead of
+        skipping it with a warning.
+    on_warning : callable, optional
+        Called with each :class:`LogWarning` as its line is skipped.
+
+    Returns
+    -------
+    CycleReader
+        An iterator of :class:`fusion.types.Cycle`, one per valid odometry record, in the
+        file order of those records, grouped as described in this module's docstring and
+        in docs/formats.md. Its ``stats`` is complete once iteration has ended. Poses are
+        as in the log: odometry in the ``odom`` frame, ``initial_pose`` and
+        ``ground_truth`` in the ``field`` frame, range points (metres, shape (N, 2)) and
+        landmark observations in the ``base`` frame.
+
+    Raises
+    ------
+    InputError
+        At once for a missing or unreadable file; during iteration for a file that is not
+        gzip (when named ``.gz``), or, with ``strict``, for the first bad line:
+        ``file:line:col: key: message`` (``col`` is the JSON error column, else 0).
+    """
+    return CycleReader(path_or_stream, strict=strict, on_warning=on_warning)
+
+
+def read_records(
+    path_or_stream: Source,
+    *,
+    strict: bool = False,
+    on_warning: Callable[[LogWarning], None] | None = None,
+) -> RecordReader:
+    """Stream the valid records of a log in file order (ground truth, snapshot files).
+
+    Parameters and errors as :func:`read_cycles`; records of unknown types and bad lines
+    are skipped and counted in the returned reader's ``stats``. Each record carries its
+    1-based ``line``. Frames as in the log (see :func:`read_cycles`).
+    """
+    return RecordReader(path_or_stream, strict=strict, on_warning=on_warning)
+
+
+# --------------------------------------------------------------------------- writing
+
+
+def _obs_to_dict(o: LandmarkObservation) -> dict[str, Any]:
+    d: dict[str, Any] = {"kind": o.kind, "bearing": o.bearing}
+    if o.range is not None:
+        d["range"] = o.range
+    if o.id is not None:
+        d["id"] = o.id
+    if o.color is not None:
+        d["color"] = o.color
+    if o.shape is not None:
+        d["shape"] = o.shape
+    return d
+
+
+def record_to_dict(record: Record) -> dict[str, Any]:
+    """The contract's JSON form of a record: the exact inverse of reading.
+
+    ``{"t", "type", ...fields}``; optional fields that are None are left out. Poses are
+    ``[x, y, theta]`` in the record's frame (``odom`` for odometry, ``field`` for
+    ``initial_pose`` and ``ground_truth``); points ``[[x, y], ...]`` in the ``base``
+    frame. The record's ``line`` is not written.
+
+    Raises
+    ------
+    TypeError
+        If ``record`` is not one of the record types of :mod:`fusion.types`.
+    """
+    if isinstance(record, OdometryRecord | GroundTruthRecord):
+        return {"t": record.t, "type": record.type, "pose": record.pose.to_list()}
+    if isinstance(record, RangePointsRecord):
+        return {"t": record.t, "type": "range_points", "points": record.points.tolist()}
+    if isinstance(record, CompassRecord):
+        d: dict[str, Any] = {"t": record.t, "type": "compass", "heading": record.heading}
+        if record.field_strength is not None:
+            d["field_strength"] = record.field_strength
+        return d
+    if isinstance(record, LandmarksRecord):
+        return {
+            "t": record.t,
+            "type": "landmarks",
+            "observations": [_obs_to_dict(o) for o in record.observations],
+        }
+    if isinstance(record, ContextRecord):
+        return {"t": record.t, "type": "context", "values": dict(record.values)}
+    if isinstance(record, InitialPoseRecord):
+        d = {"t": record.t, "type": "initial_pose", "pose": record.pose.to_list()}
+        if record.cov is not None:
+            d["cov"] = np.asarray(record.cov, dtype=np.float64).tolist()
+        return d
+    if isinstance(record, ImageRecord):
+        return {"t": record.t, "type": "image", "path": record.path}
+    if isinstance(record, EventRecord):
+        return {"t": record.t, "type": "event", "kind": record.kind, "values": dict(record.values)}
+    raise TypeError(f"not a log record: {type(record).__name__}")
+
+
+def _require_finite(obj: object, key: str) -> None:
+    """Raise ValueError if a float anywhere in a JSON-ready value is NaN or infinite."""
+    if isinstance(obj, float | np.floating):
+        if not math.isfinite(obj):
+            raise ValueError(f"{key}: non-finite number {obj!r} cannot be written")
+    elif isinstance(obj, dict | MappingProxyType):
+        for k, v in obj.items():
+            _require_finite(v, f"{key}.{k}" if key else str(k))
+    elif isinstance(obj, list | tuple):
+        for i, v in enumerate(obj):
+            _require_finite(v, f"{key}[{i}]")
+    elif isinstance(obj, np.ndarray) and obj.dtype.kind in "fc" and not np.all(np.isfinite(obj)):
+        raise ValueError(f"{key}: non-finite number cannot be written")
+
+
+class _Sink:
+    """An output file or stream taking one JSON object a line."""
+
+    def __init__(self, target: Source) -> None:
+        self.file = _source_name(target)
+        self._stream: IO[Any]
+        if isinstance(target, str | Path):
+            name = str(target)
+            try:
+                if name.endswith(".gz"):
+                    self._stream = cast(IO[bytes], gzip.open(target, "wb"))  # noqa: SIM115
+                else:
+                    self._stream = open(target, "wb")  # noqa: SIM115 - closed by close()
+            except OSError as exc:
+                raise InputError.single(
+                    name, 0, 0, "(file)", f"cannot write: {exc.strerror}"
+                ) from None
+            self._owned = True
+        else:
+            self._stream = target
+            self._owned = False
+        self._text = isinstance(self._stream, io.TextIOBase)
+        self.closed = False
+
+    def write_json(self, obj: object) -> None:
+        if self.closed:
+            raise ValueError(f"{self.file}: write to a closed writer")
+        data = orjson.dumps(obj, option=orjson.OPT_APPEND_NEWLINE | orjson.OPT_SERIALIZE_NUMPY)
+        self._stream.write(data.decode() if self._text else data)
+
+    def close(self) -> None:
+        if self.closed:
+            return
+        self.closed = True
+        if self._owned:
+            self._stream.close()
+        else:
+            self._stream.flush()
+
+
+class LogWriter:
+    """Write a log, one record a line (a context manager).
+
+    Parameters
+    ----------
+    path_or_stream : str, Path or stream
+        A path (``.gz`` is written with gzip; the file is replaced) or an open text or
+        binary stream (flushed, not closed, by :meth:`close`).
+
+    Examples
+    --------
+    >>> import io
+    >>> from fusion.types import OdometryRecord, Pose
+    >>> out = io.StringIO()
+    >>> with LogWriter(out) as w:
+    ...     w.write(OdometryRecord(0.5, Pose(1.0, 0.0, 0.25)))
+    ...     w.write_dict({"t": 0.5, "type": "lidar_status", "ok": True})
+    >>> print(out.getvalue(), end="")
+    {"t":0.5,"type":"odometry","pose":[1.0,0.0,0.25]}
+    {"t":0.5,"type":"lidar_status","ok":true}
+    """
+
+    def __init__(self, path_or_stream: Source) -> None:
+        self._sink = _Sink(path_or_stream)
+        self.file = self._sink.file
+        self.count = 0
+        """Lines written so far."""
+
+    def write(self, record: Record) -> None:
+        """Write one record in its contract form (:func:`record_to_dict`).
+
+        Raises
+        ------
+        ValueError
+            If a number in the record is NaN or infinite (nothing is written).
+        """
+        d = record_to_dict(record)
+        if isinstance(record, RangePointsRecord):
+            _require_finite(record.t, "range_points.t")
+            _require_finite(record.points, "range_points.points")
+        else:
+            _require_finite(d, record.type)
+        self._sink.write_json(d)
+        self.count += 1
+
+    def write_dict(self, d: Mapping[str, Any]) -> None:
+        """Write any JSON object as one line (records of other types, extra keys).
+
+        Raises
+        ------
+        ValueError
+            If a number in it is NaN or infinite (nothing is written).
+        TypeError
+            If a value is not JSON-serializable.
+        """
+        _require_finite(d, "")
+        self._sink.write_json(dict(d))
+        self.count += 1
+
+    def close(self) -> None:
+        """Flush and close (a stream given by the caller is flushed, not closed)."""
+        self._sink.close()
+
+    def __enter__(self) -> LogWriter:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+
+_ESTIMATE_KEYS: Final = ("t", "pose", "cov", "mode", "applied", "rules")
+
+
+class EstimatesWriter:
+    """Write an estimates file, one :class:`fusion.types.Estimate` a line.
+
+    Each line is ``{"t", "pose", "cov", "mode", "applied", "rules", **extra}`` with the
+    pose ``[x, y, theta]`` in the ``field`` frame (metres, radians) and ``cov`` its 3x3
+    covariance, row-major. A context manager; paths and streams as :class:`LogWriter`.
+    """
+
+    def __init__(self, path_or_stream: Source) -> None:
+        self._sink = _Sink(path_or_stream)
+        self.file = self._sink.file
+        self.count = 0
+        """Estimates written so far."""
+
+    def write(self, estimate: Estimate) -> None:
+        """Write one estimate.
+
+        Raises
+        ------
+        ValueError
+            If ``t``, the pose, the covariance or a number in ``extra`` is NaN or
+            infinite, if the covariance is not 3x3, or if ``extra`` repeats one of the
+            six keys above. Nothing is written then: a non-finite pose never reaches a
+            file.
+        """
+        t = estimate.t
+        p = estimate.pose
+        pose = [p.x, p.y, p.theta]
+        if not (
+            math.isfinite(t)
+            and math.isfinite(pose[0])
+            and math.isfinite(pose[1])
+            and math.isfinite(pose[2])
+        ):
+            raise ValueError(
+                f"estimate at t={t!r}: non-finite t or pose {pose!r} cannot be written"
+            )
+        cov = np.asarray(estimate.cov, dtype=np.float64)
+        if cov.shape != (3, 3):
+            raise ValueError(f"estimate at t={t!r}: cov must be 3x3, got shape {cov.shape}")
+        if not np.all(np.isfinite(cov)):
+            raise ValueError(f"estimate at t={t!r}: non-finite cov cannot be written")
+        mode = estimate.mode
+        d: dict[str, Any] = {
+            "t": t,
+            "pose": pose,
+            "cov": cov.tolist(),
+            "mode": mode.value if isinstance(mode, Mode) else str(mode),
+            "applied": list(estimate.applied),
+            "rules": list(estimate.rules),
+        }
+        if estimate.extra:
+            for k, v in estimate.extra.items():
+                if k in d:
+                    raise ValueError(
+                        f"estimate at t={t!r}: extra key {k!r} would override a required key"
+                    )
+                _require_finite(v, k)
+                d[k] = v
+        self._sink.write_json(d)
+        self.count += 1
+
+    def close(self) -> None:
+        """Flush and close (a stream given by the caller is flushed, not closed)."""
+        self._sink.close()
+
+    def __enter__(self) -> EstimatesWriter:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+
+# --------------------------------------------------------------------------- estimates
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class EstimateRow:
+    """One line of an estimates file, as read back.
+
+    Attributes
+    ----------
+    t : float
+        Time of the cycle, seconds.
+    pose : ndarray, shape (3,)
+        ``[x, y, theta]`` in the ``field`` frame, metres and radians (read-only).
+    cov : ndarray, shape (3, 3)
+        Covariance of the pose over (x, y, theta), m^2 / rad^2 (read-only).
+    mode : str
+        The cycle's strategy (``passive``, ``active``, ``hold``...).
+    applied, rules : tuple of str
+        The localizers applied and the rules fired that cycle.
+    extra : Mapping
+        Every other key of the line, as parsed.
+    line : int
+        1-based line in the file.
+    """
+
+    t: float
+    pose: FloatArray
+    cov: FloatArray
+    mode: str
+    applied: tuple[str, ...]
+    rules: tuple[str, ...]
+    extra: Mapping[str, Any] = field(default_factory=dict)
+    line: int = 0
+
+
+def _strings(v: object, key: str) -> tuple[str, ...]:
+    if type(v) is not list:
+        raise _LineError(key, f"expected an array of strings, got {_kind(v)}")
+    for i, s in enumerate(v):
+        if type(s) is not str:
+            raise _LineError(f"{key}[{i}]", f"expected a string, got {_kind(s)}")
+    return tuple(v)
+
+
+def _estimate_row(d: Any, line: int) -> EstimateRow:
+    if type(d) is not dict:
+        raise _LineError("(line)", f"expected a JSON object, got {_kind(d)}")
+    t = _number(_get(d, "t", "(estimate)"), "t")
+    pose = _get(d, "pose", "(estimate)")
+    if not (type(pose) is list and len(pose) == 3):
+        raise _LineError("pose", f"expected [x, y, theta], got {_kind(pose)}")
+    for i, v in enumerate(pose):
+        _number(v, f"pose[{i}]")
+    pose_arr = np.array(pose, dtype=np.float64)
+    pose_arr.flags.writeable = False
+    cov = _get(d, "cov", "(estimate)")
+    if type(cov) is not list or len(cov) != 3:
+        raise _LineError("cov", f"expected a 3x3 array, got {_kind(cov)}")
+    for i, row in enumerate(cov):
+        if type(row) is not list or len(row) != 3:
+            raise _LineError(f"cov[{i}]", f"expected an array of 3 numbers, got {_kind(row)}")
+        for j, v in enumerate(row):
+            _number(v, f"cov[{i}][{j}]")
+    cov_arr = np.array(cov, dtype=np.float64)
+    cov_arr.flags.writeable = False
+    mode = _get(d, "mode", "(estimate)")
+    if type(mode) is not str:
+        raise _LineError("mode", f"expected a string, got {_kind(mode)}")
+    applied = _strings(_get(d, "applied", "(estimate)"), "applied")
+    rules = _strings(_get(d, "rules", "(estimate)"), "rules")
+    extra = {k: v for k, v in d.items() if k not in _ESTIMATE_KEYS}
+    return EstimateRow(t, pose_arr, cov_arr, mode, applied, rules, MappingProxyType(extra), line)
+
+
+def read_estimates(path_or_stream: Source) -> Iterator[EstimateRow]:
+    """Stream an estimates file (the output of ``fusion run``).
+
+    Parameters
+    ----------
+    path_or_stream : str, Path or stream
+        The file (``.gz`` read with gzip) or an open text or binary stream.
+
+    Yields
+    ------
+    EstimateRow
+        One per line, in file order; poses in the ``field`` frame. Blank lines are
+        skipped.
+
+    Raises
+    ------
+    InputError
+        For a missing file or the first bad line (estimates files are written by this
+        project, so a bad line is an error): ``file:line:col: key: message``.
+    """
+    name = _source_name(path_or_stream)
+    lines, owned = _open_read(path_or_stream)
+    lineno = 0
+    try:
+        for raw in lines:
+            lineno += 1
+            try:
+                d = orjson.loads(raw)
+            except orjson.JSONDecodeError as err:
+                if not raw.strip():
+                    continue
+                bad = _json_problem(raw, err)
+                raise InputError.single(name, lineno, bad.col, bad.key, bad.text) from None
+            try:
+                yield _estimate_row(d, lineno)
+            except _LineError as bad:
+                raise InputError.single(name, lineno, bad.col, bad.key, bad.text) from None
+    except EOFError:
+        raise InputError.single(
+            name, lineno + 1, 0, "(file)", "the compressed file is truncated here"
+        ) from None
+    except gzip.BadGzipFile:
+        raise InputError.single(name, 0, 0, "(file)", "not a gzip file") from None
+    finally:
+        if owned:
+            close = getattr(lines, "close", None)
+            if close is not None:
+                close()
