@@ -1,0 +1,123 @@
+"""``fusion import carmen|rosbag``: convert a CARMEN log or a ROS bag to a log of the contract.
+
+``fusion import carmen IN.log[.gz] --out LOG.jsonl [--poses-are-truth]
+[--synthetic-odometry SEED] [--initial-pose] [--max-range M] [--laser-offset DX]``
+
+``fusion import rosbag BAG --odom TOPIC --scan TOPIC [--truth TOPIC] [--compass TOPIC]
+--out LOG.jsonl``
+
+A summary goes to stderr: what was written, and the skipped lines (malformed, of unknown
+type, out of time order) with their line numbers. Bad lines are not a failure (exit 0);
+a missing or unreadable input, or a missing topic, is (exit 2). See docs/real-data.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+
+from fusion.importers.carmen import CarmenOptions, read_carmen
+from fusion.importers.common import SyntheticOdometryModel, write_log
+from fusion.importers.rosbag import RosbagOptions, read_rosbag
+from localizers.motion import FourAlpha
+
+__all__ = ["register", "run"]
+
+
+def _alphas(text: str) -> tuple[float, float, float, float]:
+    try:
+        vals = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a1,a2,a3,a4 (numbers), got {text!r}") from None
+    if len(vals) != 4 or not all(math.isfinite(v) and v >= 0.0 for v in vals):
+        raise argparse.ArgumentTypeError(f"expected four non-negative numbers, got {text!r}")
+    return vals[0], vals[1], vals[2], vals[3]
+
+
+def _pose(text: str) -> tuple[float, float, float]:
+    try:
+        vals = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected X,Y,THETA (numbers), got {text!r}") from None
+    if len(vals) != 3 or not all(math.isfinite(v) for v in vals):
+        raise argparse.ArgumentTypeError(f"expected three finite numbers, got {text!r}")
+    return vals[0], vals[1], vals[2]
+
+
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """Add ``import`` with its ``carmen`` and ``rosbag`` sub-commands."""
+    p = subparsers.add_parser(
+        "import", help="convert a CARMEN log or a ROS bag to a log",
+        description="Convert a CARMEN log or a ROS bag to a log of the contract (JSON Lines).",
+    )
+    sub = p.add_subparsers(dest="source", metavar="SOURCE")
+    sub.required = True
+
+    c = sub.add_parser("carmen", help="a CARMEN log (.log, .clf, gzipped or not)",
+                       description="Convert a CARMEN log: FLASER/RLASER to range_points, "
+                       "ODOM to odometry, TRUEPOS to ground_truth.")
+    c.add_argument("input", metavar="IN", help="the CARMEN log (.gz is read directly)")
+    c.add_argument("--out", required=True, help="the log to write (.jsonl, or .jsonl.gz)")
+    c.add_argument("--poses-are-truth", action="store_true",
+                   help="write each scan's pose as ground_truth (corrected logs)")
+    c.add_argument("--synthetic-odometry", type=int, metavar="SEED", default=None,
+                   help="derive odometry from the scans' poses with the seeded four-alpha "
+                   "error model instead of the ODOM lines")
+    c.add_argument("--odometry-alphas", type=_alphas, metavar="A1,A2,A3,A4", default=None,
+                   help="the synthetic odometry's four alphas (default: 0.01,0.0005,0.01,0.0001)")
+    c.add_argument("--odometry-scale-error", type=float, default=0.01, metavar="E",
+                   help="the synthetic odometry's systematic translation error (default 0.01)")
+    c.add_argument("--initial-pose", action="store_true",
+                   help="write an initial_pose from the first scan's pose")
+    c.add_argument("--max-range", type=float, default=50.0, metavar="M",
+                   help="readings at or above M metres are no-returns (default 50)")
+    c.add_argument("--laser-offset", type=float, default=0.0, metavar="DX",
+                   help="the laser is DX metres ahead of the robot's centre (default 0: the "
+                   "robot frame is the laser frame)")
+    c.set_defaults(run=run)
+
+    r = sub.add_parser("rosbag", help="a ROS 2 bag (sqlite3 or MCAP) or a ROS 1 .bag",
+                       description="Convert the given topics of a ROS bag.")
+    r.add_argument("input", metavar="BAG", help="ROS 2 bag folder, or ROS 1 .bag file")
+    r.add_argument("--out", required=True, help="the log to write")
+    r.add_argument("--odom", metavar="TOPIC", help="nav_msgs/Odometry -> odometry")
+    r.add_argument("--scan", metavar="TOPIC", help="sensor_msgs/LaserScan -> range_points")
+    r.add_argument("--truth", metavar="TOPIC",
+                   help="geometry_msgs/PoseStamped (or PoseWithCovarianceStamped, Odometry) "
+                   "-> ground_truth")
+    r.add_argument("--compass", metavar="TOPIC",
+                   help="sensor_msgs/Imu or sensor_msgs/MagneticField -> compass")
+    r.add_argument("--laser-pose", type=_pose, default=(0.0, 0.0, 0.0), metavar="X,Y,THETA",
+                   help="the laser's pose in the robot frame (default 0,0,0)")
+    r.add_argument("--heading-offset", type=float, default=0.0, metavar="RAD",
+                   help="added to every compass heading: the direction of magnetic north "
+                   "in the map frame for a magnetometer (default 0)")
+    r.add_argument("--stamp", choices=("header", "bag"), default="header",
+                   help="record times from header.stamp (default) or the bag's receive time")
+    r.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Convert, print the summary on stderr; 0 when done."""
+    if args.source == "carmen":
+        model = None
+        if args.synthetic_odometry is not None:
+            alpha = FourAlpha(*args.odometry_alphas) if args.odometry_alphas else FourAlpha()
+            model = SyntheticOdometryModel(args.synthetic_odometry, alpha,
+                                           args.odometry_scale_error)
+        opts = CarmenOptions(
+            poses_are_truth=args.poses_are_truth, synthetic=model,
+            initial_pose=args.initial_pose, max_range=args.max_range,
+            laser_offset=args.laser_offset,
+        )
+        stats = write_log(read_carmen(args.input, opts), args.out)
+        print(stats.summary("lines"), file=sys.stderr)
+        return 0
+    ropts = RosbagOptions(
+        odom=args.odom, scan=args.scan, truth=args.truth, compass=args.compass,
+        laser_pose=args.laser_pose, heading_offset=args.heading_offset, stamp=args.stamp,
+    )
+    stats = write_log(read_rosbag(args.input, ropts), args.out)
+    print(stats.summary("messages"), file=sys.stderr)
+    return 0

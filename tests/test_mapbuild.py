@@ -1,0 +1,321 @@
+"""Segment maps from a synthetic log and from a synthetic map_server grid with known walls."""
+
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fusion.commands import importcmd, mapcmd
+from fusion.errors import InputError
+from fusion.geometry import transform_points
+from fusion.logio import LogWriter, read_records
+from fusion.mapbuild import (
+    ExtractParams,
+    Grid,
+    build_map,
+    build_map_from_log,
+    extract_segments,
+    import_grid,
+    merge_collinear,
+    read_image,
+    save_preview,
+)
+from fusion.maps import load_map
+from fusion.types import GroundTruthRecord, OdometryRecord, Pose, RangePointsRecord, Record
+
+# A 10 x 6 m room with a door (1 m gap) in its top wall and a slanted inner wall.
+WALLS = np.array([
+    [0.0, 0.0, 10.0, 0.0],
+    [10.0, 0.0, 10.0, 6.0],
+    [10.0, 6.0, 6.0, 6.0],
+    [5.0, 6.0, 0.0, 6.0],
+    [0.0, 6.0, 0.0, 0.0],
+    [3.0, 1.5, 5.5, 3.0],  # about 30.96 deg
+])
+
+
+def _match(true: np.ndarray, found: np.ndarray) -> tuple[float, float]:
+    """Recall of the true segments and mean end-point error of the matched ones (m)."""
+    hits, errs = 0, []
+    for s in true:
+        best = math.inf
+        for f in found:
+            e = max(
+                min(np.hypot(*(f[0:2] - s[0:2])), np.hypot(*(f[2:4] - s[0:2]))),
+                min(np.hypot(*(f[0:2] - s[2:4])), np.hypot(*(f[2:4] - s[2:4]))),
+            )
+            best = min(best, e)
+        if best <= 0.15:
+            hits += 1
+            errs.append(best)
+    return hits / len(true), float(np.mean(errs)) if errs else math.inf
+
+
+def _raycast(pose: np.ndarray, walls: np.ndarray, n: int = 360) -> np.ndarray:
+    """Points where n beams over 360 deg first hit a wall, robot frame."""
+    ang = pose[2] + np.linspace(-math.pi, math.pi, n, endpoint=False)
+    d = np.column_stack([np.cos(ang), np.sin(ang)])
+    a, b = walls[:, 0:2], walls[:, 2:4]
+    e = b - a
+    denom = d[:, None, 0] * e[None, :, 1] - d[:, None, 1] * e[None, :, 0]
+    w = a[None, :, :] - pose[None, None, 0:2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = (w[..., 0] * e[None, :, 1] - w[..., 1] * e[None, :, 0]) / denom
+        s = (w[..., 0] * d[:, None, 1] - w[..., 1] * d[:, None, 0]) / denom
+    ok = (r > 0) & (s >= 0) & (s <= 1) & np.isfinite(r)
+    r = np.where(ok, r, np.inf).min(axis=1)
+    keep = np.isfinite(r)
+    world = pose[None, 0:2] + r[keep, None] * d[keep]
+    c, si = math.cos(pose[2]), math.sin(pose[2])
+    rel = world - pose[0:2]
+    return np.column_stack([c * rel[:, 0] + si * rel[:, 1], -si * rel[:, 0] + c * rel[:, 1]])
+
+
+def _synthetic_log(noise: float = 0.01, seed: int = 0) -> list[Record]:
+    rng = np.random.default_rng(seed)
+    recs: list[Record] = []
+    for k in range(60):
+        t = 0.1 * k
+        pose = np.array([1.0 + 7.5 * k / 59, 0.8 + 0.6 * math.sin(k / 9), 0.3 * k])
+        pts = _raycast(pose, WALLS)
+        pts = pts + rng.normal(0.0, noise, pts.shape)
+        recs.append(OdometryRecord(t=t, pose=Pose(0, 0, 0)))
+        recs.append(RangePointsRecord(t=t, points=pts))
+        recs.append(GroundTruthRecord(t=t, pose=Pose.from_array(pose)))
+    return recs
+
+
+def test_build_from_synthetic_log_recovers_the_walls() -> None:
+    res = build_map(_synthetic_log(), name="room", min_hits=3)
+    found = np.column_stack([res.field_map.seg_start, res.field_map.seg_end])
+    recall, err = _match(WALLS, found)
+    assert recall == 1.0
+    assert err < 0.06
+    assert len(found) <= len(WALLS) + 1  # merged: no pile of fragments
+    assert res.scans_used == 60
+    assert res.scans_without_pose == 0
+    assert all(s.kind == "wall" for s in res.field_map.segments)
+
+
+def test_door_gap_is_kept() -> None:
+    res = build_map(_synthetic_log(), min_hits=3)
+    top = [s for s in res.field_map.segments if abs(s.start[1] - 6.0) < 0.1
+           and abs(s.end[1] - 6.0) < 0.1]
+    assert len(top) == 2
+    xs = sorted(round(x, 1) for s in top for x in (s.start[0], s.end[0]))
+    assert xs[1] == pytest.approx(5.0, abs=0.1)
+    assert xs[2] == pytest.approx(6.0, abs=0.1)
+
+
+def test_scans_without_a_pose_are_counted() -> None:
+    recs = _synthetic_log()
+    recs.append(RangePointsRecord(t=100.0, points=np.array([[1.0, 0.0]])))
+    res = build_map(recs, min_hits=3)
+    assert res.scans_without_pose == 1
+    with pytest.raises(ValueError, match=r"^no scan could be placed: the log needs "
+                       r"range_points and ground_truth records at the same times \(1 scans"):
+        build_map([RangePointsRecord(t=1.0, points=np.array([[1.0, 0.0]]))])
+
+
+def _rasterize(walls: np.ndarray, res: float, shape: tuple[int, int],
+               origin: tuple[float, float, float]) -> np.ndarray:
+    """Occupied cells (row 0 at the bottom) under walls given in the field frame."""
+    occ = np.zeros(shape, dtype=bool)
+    inv_c, inv_s = math.cos(-origin[2]), math.sin(-origin[2])
+    for w in walls:
+        n = int(np.hypot(w[2] - w[0], w[3] - w[1]) / (res / 4)) + 1
+        p = np.column_stack([np.linspace(w[0], w[2], n), np.linspace(w[1], w[3], n)])
+        q = p - np.array(origin[0:2])
+        local = np.column_stack([inv_c * q[:, 0] - inv_s * q[:, 1],
+                                 inv_s * q[:, 0] + inv_c * q[:, 1]])
+        ij = np.floor(local / res).astype(int)
+        occ[ij[:, 1], ij[:, 0]] = True
+    return occ
+
+
+def _write_grid(tmp: Path, origin: tuple[float, float, float], *, fmt: str = "P5",
+                extra: str = "", negate: int = 0) -> Path:
+    res = 0.05
+    occ = _rasterize(WALLS, res, (160, 260), origin)
+    img = np.where(occ, 0, 254).astype(np.uint8)  # black = occupied
+    if negate:
+        img = 255 - img
+    img = np.flipud(img)  # row 0 at the top, as an image
+    h, w = img.shape
+    if fmt == "P5":
+        (tmp / "room.pgm").write_bytes(b"P5\n# made by a test\n%d %d\n255\n" % (w, h)
+                                       + img.tobytes())
+        name = "room.pgm"
+    elif fmt == "P2":
+        body = "\n".join(" ".join(str(v) for v in row) for row in img)
+        (tmp / "room.pgm").write_text(f"P2\n{w} {h}\n255\n{body}\n")
+        name = "room.pgm"
+    else:
+        import matplotlib.image as mpimg
+
+        mpimg.imsave(str(tmp / "room.png"), img, cmap="gray", vmin=0, vmax=255)
+        name = "room.png"
+    y = tmp / "room.yaml"
+    y.write_text(
+        f"image: {name}\nresolution: 0.05\norigin: [{origin[0]}, {origin[1]}, {origin[2]}]\n"
+        f"negate: {negate}\noccupied_thresh: 0.65\nfree_thresh: 0.196\n{extra}"
+    )
+    return y
+
+
+@pytest.mark.parametrize(
+    ("fmt", "origin", "negate"),
+    [("P5", (-1.0, -1.5, 0.0), 0), ("P2", (-2.0, -1.0, 0.0), 1),
+     ("png", (-1.0, -1.5, 0.0), 0), ("P5", (-0.5, -2.0, 0.1), 0)],
+)
+def test_import_grid_recovers_the_walls(tmp_path: Path, fmt: str,
+                                        origin: tuple[float, float, float], negate: int) -> None:
+    y = _write_grid(tmp_path, origin, fmt=fmt, negate=negate)
+    res = import_grid(y)
+    found = np.column_stack([res.field_map.seg_start, res.field_map.seg_end])
+    recall, err = _match(WALLS, found)
+    assert recall == 1.0
+    assert err < 0.06
+    assert len(found) == len(WALLS)
+
+
+def test_grid_yaml_errors_are_located(tmp_path: Path) -> None:
+    y = _write_grid(tmp_path, (0.0, 0.0, 0.0))
+    text = y.read_text()
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(text.replace("resolution: 0.05\n", ""))
+    with pytest.raises(InputError) as err:
+        import_grid(bad)
+    assert str(err.value) == f"{bad}:1:1: resolution: missing key"
+    bad.write_text(text + "colour: blue\n")
+    with pytest.raises(InputError) as err:
+        import_grid(bad)
+    assert str(err.value) == f"{bad}:7:1: colour: unknown key"
+    bad.write_text(text.replace("negate: 0", "negate: 2"))
+    with pytest.raises(InputError) as err:
+        import_grid(bad)
+    assert str(err.value) == f"{bad}:4:1: negate: Input should be 0 or 1, got 2"
+    bad.write_text(text.replace("room.pgm", "nope.pgm"))
+    with pytest.raises(InputError) as err:
+        import_grid(bad)
+    assert str(err.value) == f"{bad}:1:1: image: no such image file: {tmp_path / 'nope.pgm'}"
+
+
+def test_truncated_pgm(tmp_path: Path) -> None:
+    p = tmp_path / "cut.pgm"
+    p.write_bytes(b"P5\n10 10\n255\n" + bytes(50))
+    with pytest.raises(InputError) as err:
+        read_image(p)
+    assert str(err.value) == f"{p}:0:0: (file): PGM holds fewer than 10 x 10 pixels"
+
+
+def test_merge_collinear() -> None:
+    a = np.array([[0.0, 0.0, 2.0, 0.0], [2.2, 0.01, 4.0, 0.0]])
+    m = merge_collinear(a, 3.0, 0.1, 0.3)
+    assert m.shape == (1, 4)
+    assert sorted([m[0, 0], m[0, 2]]) == pytest.approx([0.0, 4.0], abs=0.01)
+    far = np.array([[0.0, 0.0, 2.0, 0.0], [2.5, 0.0, 4.0, 0.0]])  # gap 0.5 > 0.3: a door
+    assert merge_collinear(far, 3.0, 0.1, 0.3).shape == (2, 4)
+    parallel = np.array([[0.0, 0.0, 2.0, 0.0], [0.0, 0.3, 2.0, 0.3]])
+    assert merge_collinear(parallel, 3.0, 0.1, 0.3).shape == (2, 4)
+    crossing = np.array([[0.0, 0.0, 2.0, 0.0], [1.0, -1.0, 1.0, 1.0]])
+    assert merge_collinear(crossing, 3.0, 0.1, 0.3).shape == (2, 4)
+    reversed_ = np.array([[0.0, 0.0, 2.0, 0.0], [3.0, 0.0, 1.5, 0.0]])  # overlapping
+    assert merge_collinear(reversed_, 3.0, 0.1, 0.3).shape == (1, 4)
+
+
+def test_short_and_sparse_are_dropped() -> None:
+    occ = np.zeros((40, 80), dtype=bool)
+    occ[10, 5:13] = True  # 0.4 m: shorter than min_length
+    occ[30, 5:75:4] = True  # dotted: gaps of 0.15 m, fill 25 %
+    grid = Grid(occ, 0.05, (0.0, 0.0, 0.0), occ.astype(float))
+    assert extract_segments(grid, ExtractParams()).shape == (0, 4)
+    occ[20, 5:75] = True  # a 3.5 m wall
+    segs = extract_segments(Grid(occ, 0.05, (0.0, 0.0, 0.0), occ.astype(float)))
+    assert segs.shape == (1, 4)
+    assert abs(segs[0, 2] - segs[0, 0]) == pytest.approx(3.5, abs=0.06)
+    assert segs[0, 1] == pytest.approx(1.025, abs=0.01)
+
+
+def test_extraction_frame_follows_the_origin_pose() -> None:
+    occ = np.zeros((40, 80), dtype=bool)
+    occ[20, 5:75] = True
+    o = (1.0, 2.0, math.pi / 2)
+    segs = extract_segments(Grid(occ, 0.05, o, occ.astype(float)))
+    local = extract_segments(Grid(occ, 0.05, (0.0, 0.0, 0.0), occ.astype(float)))
+    np.testing.assert_allclose(segs[0, 0:2], transform_points(np.array(o), local[:, 0:2])[0],
+                               atol=1e-9)
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="fusion")
+    sub = p.add_subparsers(dest="command")
+    importcmd.register(sub)
+    mapcmd.register(sub)
+    return p
+
+
+def test_map_build_command_writes_map_and_preview(tmp_path: Path,
+                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    log = tmp_path / "room.jsonl"
+    with LogWriter(log) as w:
+        for r in _synthetic_log():
+            w.write(r)
+    out = tmp_path / "room.yaml"
+    args = _parser().parse_args(["map", "build", "--log", str(log), "--out", str(out),
+                                 "--min-hits", "3"])
+    assert args.run(args) == 0
+    m = load_map(out)
+    assert len(m.segments) >= len(WALLS)
+    assert (tmp_path / "room.png").stat().st_size > 1000
+    err = capsys.readouterr().err
+    assert err == (f"{out}: {len(m.segments)} segments from 60 scans (0 without a pose); "
+                   f"preview {tmp_path / 'room.png'}\n")
+
+
+def test_map_build_from_a_log_without_truth(tmp_path: Path) -> None:
+    log = tmp_path / "nogt.jsonl"
+    with LogWriter(log) as w:
+        for r in _synthetic_log():
+            if not isinstance(r, GroundTruthRecord):
+                w.write(r)
+    with pytest.raises(InputError) as err:
+        build_map_from_log(log)
+    assert str(err.value) == (
+        f"{log}:0:0: (file): no scan could be placed: the log needs range_points and "
+        "ground_truth records at the same times (60 scans had no ground_truth pose near them)"
+    )
+
+
+def test_import_grid_command(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    y = _write_grid(tmp_path, (-1.0, -1.5, 0.0))
+    out = tmp_path / "map.yaml"
+    args = _parser().parse_args(["map", "import-grid", str(y), "--out", str(out),
+                                 "--no-preview"])
+    assert args.run(args) == 0
+    assert len(load_map(out).segments) == len(WALLS)
+    assert capsys.readouterr().err.startswith(f"{out}: 6 segments from ")
+
+
+def test_import_carmen_command(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    src = Path(__file__).parent / "data" / "carmen" / "freiburg-079-head.log"
+    out = tmp_path / "f.jsonl"
+    args = _parser().parse_args(["import", "carmen", str(src), "--out", str(out),
+                                 "--poses-are-truth", "--synthetic-odometry", "5"])
+    assert args.run(args) == 0
+    recs = list(read_records(out))
+    assert [r.type for r in recs[:4]] == ["context", "odometry", "range_points", "ground_truth"]
+    assert len(recs) == 10
+    err = capsys.readouterr().err
+    assert err.startswith(f"{src}: read 19 lines; wrote 1 context, 3 ground_truth, "
+                          "3 odometry, 3 range_points; skipped 0 malformed")
+
+
+def test_preview_of_an_empty_map(tmp_path: Path) -> None:
+    res = build_map(_synthetic_log(), min_hits=3)
+    save_preview(res, tmp_path / "p.png", title="t")
+    assert (tmp_path / "p.png").read_bytes()[:4] == b"\x89PNG"
