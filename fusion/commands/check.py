@@ -17,12 +17,16 @@ from typing import Any
 from fusion.errors import InputError, Problem
 from fusion.maps import check_map
 from fusion.yamlio import load_yaml
+from rules.loader import check_rules
 
 __all__ = ["CHECKERS", "check_files", "detect_kind", "register", "run"]
 
 Checker = Callable[[str], list[Problem]]
 
-CHECKERS: dict[str, Checker] = {"map": lambda path: check_map(path)}
+CHECKERS: dict[str, Checker] = {
+    "map": lambda path: check_map(path),
+    "rules": lambda path: check_rules(path),
+}
 """File kind -> checker returning every problem of the file (empty when valid)."""
 
 _SIGNATURE_KEYS: tuple[tuple[str, str], ...] = (

@@ -1,0 +1,19 @@
+# An indoor robot with a 360-degree laser scanner and wheel odometry, no compass and no
+# landmark detector (the CARMEN office logs). Its range points are matched with the Hough
+# transform against the office map. Keys of each localizer: docs/localizers.md.
+name: laser-office
+description: differential-drive robot with a 360-degree laser and odometry, no compass
+
+odometry:
+  a1: 0.02
+  a2: 0.001
+  a3: 0.02
+  a4: 0.0005
+  max_linear_speed_mps: 1.0
+  max_angular_speed_dps: 180.0
+
+localizers:
+  odometry:
+    kind: odometry
+  hough:
+    kind: hough                 # Hough map matching of the laser's range points

@@ -1,0 +1,245 @@
+"""The compass localizer: absolute heading, and the signs that the compass is disturbed.
+
+A compass record gives the robot's heading; the localizer adds the configured offset
+(``heading_field = heading + offset_deg``), brings it to the cycle's time with the
+odometry rotation since the record, and reports a ``PARTIAL`` heading constraint
+``H = [[0, 0, 1]]`` with variance ``sigma_deg**2``. The paper's failure (another robot
+passing by throws the compass off) is detected three ways:
+
+(a) *disagreement*: the heading differs from the prior's by more than
+    ``gate_sigma * sqrt(var_prior_theta + sigma**2)`` (skipped when the prior's heading
+    is unknown: global mode, or its sigma above ``max_prior_sigma_deg``); after a
+    disturbed reading the tighter ``release_sigma`` applies until a reading passes, so
+    the tail of a disturbance is flagged too;
+(b) *turn mismatch*: the compass turned by a different amount than odometry did since
+    the last clean reading (the compass turning while odometry does not, or the reverse),
+    beyond ``turn_gate_deg`` plus ``gate_sigma * sqrt(2) * sigma``; the reference reading
+    expires after ``turn_window_s``;
+(c) *field strength*: the record's ``field_strength`` is outside
+    ``field_strength_range``, when both are given.
+
+A disturbed reading is still reported (status ``PARTIAL``): ``disturbed`` and ``reason``
+say why, and the rules decide. See docs/localizers.md for the quality figures.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from types import MappingProxyType
+from typing import ClassVar
+
+import numpy as np
+from pydantic import Field, model_validator
+
+from fusion.geometry import angle_diff, wrap_angle
+from fusion.types import (
+    CompassRecord,
+    Constraint,
+    FieldMap,
+    Pose,
+    QualityValue,
+    Report,
+    ReportStatus,
+)
+from localizers.base import Localizer, LocalizerConfig, LocalizerInput
+
+__all__ = ["QUALITY", "UNOBSERVED_VAR", "CompassBackend", "CompassConfig", "CompassLocalizer"]
+
+UNOBSERVED_VAR = 1e6
+"""Variance given to the directions a partial report does not observe (m^2)."""
+
+QUALITY: Mapping[str, type] = MappingProxyType(
+    {
+        "disturbed": bool,
+        "reason": str,
+        "disagreement_deg": float,
+        "turn_mismatch_deg": float,
+        "field_strength": float,
+        "count": int,
+    }
+)
+"""Quality figures of a compass report (documented in docs/localizers.md)."""
+
+
+class CompassConfig(LocalizerConfig):
+    """Configuration of the compass localizer.
+
+    Attributes
+    ----------
+    offset_deg : float
+        Added to the compass heading to get the heading in the map frame, degrees.
+    sigma_deg : float
+        Standard deviation of a clean reading, degrees.
+    gate_sigma : float
+        ``k`` of the k-sigma tests (a) and (b).
+    release_sigma : float
+        After a disturbed reading, test (a) uses this tighter ``k`` until a reading
+        passes it (a disturbance is an episode: its tail is flagged too).
+    pair_sigma : float
+        Test (a) also flags a reading when it and the previous reading both differ from
+        their predictions by more than this ``k``, on the same side (a bias building up).
+    max_prior_sigma_deg : float
+        Test (a) is skipped when the prior's heading sigma is larger, degrees.
+    turn_gate_deg : float
+        Extra tolerance of test (b) for odometry's own rotation error, degrees.
+    turn_window_s : float
+        Test (b) compares with the last clean reading at most this old, seconds.
+    field_strength_range : [low, high] or None
+        Band of plausible ``field_strength`` values (the compass's unit); None: no test.
+    """
+
+    offset_deg: float = 0.0
+    sigma_deg: float = Field(default=3.0, gt=0.0)
+    gate_sigma: float = Field(default=2.75, gt=0.0)
+    release_sigma: float = Field(default=1.5, gt=0.0)
+    pair_sigma: float = Field(default=2.25, gt=0.0)
+    max_prior_sigma_deg: float = Field(default=30.0, gt=0.0)
+    turn_gate_deg: float = Field(default=6.0, ge=0.0)
+    turn_window_s: float = Field(default=5.0, gt=0.0)
+    field_strength_range: tuple[float, float] | None = None
+
+    @model_validator(mode="after")
+    def _band_ordered(self) -> CompassConfig:
+        band = self.field_strength_range
+        if band is not None and not band[0] < band[1]:
+            raise ValueError("field_strength_range must be [low, high] with low < high")
+        return self
+
+
+class CompassLocalizer:
+    """Heading from compass records with disturbance detection (see the module doc)."""
+
+    def __init__(self, name: str, config: CompassConfig) -> None:
+        self.name = name
+        self.config = config
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the reference reading of the turn test."""
+        # (t, field heading at t, odometry heading at t), radians
+        self._ref: tuple[float, float, float] | None = None
+        self._episode = False  # the previous reading was disturbed
+        self._last_innov = 0.0  # previous reading's normalized disagreement (signed)
+
+    def update(self, inp: LocalizerInput) -> Report:
+        """Report the heading of the cycle's last compass record.
+
+        Returns
+        -------
+        Report
+            ``PARTIAL`` with ``pose = (prior.x, prior.y, heading)`` (``field`` frame,
+            metres, radians) and ``cov = diag(1e6, 1e6, sigma^2)``, or ``NONE`` when
+            the cycle has no usable compass record.
+        """
+        cycle = inp.cycle
+        t = float(cycle.t)
+        records = [r for r in cycle.records if isinstance(r, CompassRecord)]
+        usable = [r for r in records if math.isfinite(r.heading)]
+        if not usable:
+            why = "no compass record this cycle" if not records else "compass heading not finite"
+            return Report(self.name, t, ReportStatus.NONE, reason=why,
+                          quality={"disturbed": False, "reason": "", "count": len(records)})
+        rec = usable[-1]
+        cfg = self.config
+        sigma = math.radians(cfg.sigma_deg)
+        motion = inp.motion_to_cycle(float(rec.t))  # base(rec.t)_T_base(t)
+        dtheta = float(motion[2]) if np.all(np.isfinite(motion)) else 0.0
+        heading_rec = wrap_angle(rec.heading + math.radians(cfg.offset_deg))
+        heading = wrap_angle(heading_rec + dtheta)
+        odo_rec = wrap_angle(cycle.odometry.pose.theta - dtheta)  # odom heading at rec.t
+        reasons: list[str] = []
+        texts: list[str] = []
+
+        # (c) field strength outside its band
+        strength = rec.field_strength
+        band = cfg.field_strength_range
+        if band is not None and strength is not None and not band[0] <= strength <= band[1]:
+            reasons.append("field_strength")
+            texts.append(f"field strength {strength:g} outside [{band[0]:g}, {band[1]:g}]")
+
+        # (b) the compass and odometry turned by different amounts since the reference
+        mismatch_deg: float | None = None
+        ref = self._ref
+        if ref is not None and 0.0 <= rec.t - ref[0] <= cfg.turn_window_s:
+            d_compass = angle_diff(heading_rec, ref[1])
+            d_odo = angle_diff(odo_rec, ref[2])
+            mismatch = angle_diff(d_compass, d_odo)
+            mismatch_deg = math.degrees(abs(mismatch))
+            gate = cfg.turn_gate_deg + cfg.gate_sigma * math.sqrt(2.0) * cfg.sigma_deg
+            if mismatch_deg > gate:
+                reasons.append("turn_mismatch")
+                texts.append(
+                    f"compass turned {math.degrees(d_compass):.1f} deg while odometry"
+                    f" turned {math.degrees(d_odo):.1f} deg"
+                )
+
+        # (a) disagreement with the prior's heading
+        prior = inp.prior
+        innov = angle_diff(heading, prior.pose.theta)
+        disagreement_deg = math.degrees(abs(innov))
+        var_prior = float(prior.cov[2, 2])
+        prior_known = (
+            inp.mode == "track"
+            and math.isfinite(var_prior)
+            and var_prior <= math.radians(cfg.max_prior_sigma_deg) ** 2
+        )
+        norm = 0.0
+        if prior_known:
+            k = cfg.release_sigma if self._episode else cfg.gate_sigma
+            scale = math.sqrt(var_prior + sigma * sigma)
+            gate_a = k * scale
+            norm = innov / scale
+            pair = (abs(norm) > cfg.pair_sigma and abs(self._last_innov) > cfg.pair_sigma
+                    and norm * self._last_innov > 0.0)
+            if abs(innov) > gate_a or pair:
+                reasons.append("disagreement")
+                texts.append(
+                    f"heading differs from the prediction by {disagreement_deg:.1f} deg"
+                    + (f" (gate {math.degrees(gate_a):.1f} deg)" if abs(innov) > gate_a else
+                       f" (twice in a row beyond {cfg.pair_sigma:g} sigma)")
+                )
+        self._last_innov = norm
+
+        disturbed = bool(reasons)
+        self._episode = disturbed
+        if not disturbed:  # a clean reading is the reference of test (b)
+            self._ref = (float(rec.t), heading_rec, odo_rec)
+        quality: dict[str, QualityValue] = {
+            "disturbed": disturbed,
+            "reason": "+".join(reasons),
+            "disagreement_deg": disagreement_deg,
+            "turn_mismatch_deg": mismatch_deg,
+            "field_strength": strength,
+            "count": len(records),
+        }
+        constraint = Constraint(
+            H=np.array([[0.0, 0.0, 1.0]]),
+            z=np.array([heading]),
+            R=np.array([[sigma * sigma]]),
+            angular=np.array([True]),
+        )
+        cov = np.diag([UNOBSERVED_VAR, UNOBSERVED_VAR, sigma * sigma])
+        reason = "heading only"
+        if disturbed:
+            reason += "; disturbed: " + "; ".join(texts)
+        return Report(
+            self.name, t, ReportStatus.PARTIAL,
+            pose=Pose(prior.pose.x, prior.pose.y, heading), cov=cov,
+            constraint=constraint, quality=quality, reason=reason,
+        )
+
+
+class CompassBackend:
+    """Registry entry of the compass localizer (kind ``compass``)."""
+
+    kind: ClassVar[str] = "compass"
+    Config: ClassVar[type[LocalizerConfig]] = CompassConfig
+    QUALITY: ClassVar[Mapping[str, type]] = QUALITY
+
+    @classmethod
+    def create(cls, name: str, config: LocalizerConfig, field_map: FieldMap) -> Localizer:
+        """Build a :class:`CompassLocalizer` (the map is not used)."""
+        if not isinstance(config, CompassConfig):
+            raise TypeError(f"compass needs a CompassConfig, got {type(config).__name__}")
+        return CompassLocalizer(name, config)

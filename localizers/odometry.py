@@ -1,0 +1,276 @@
+"""The odometry localizer: relative motion, its error, and the signs that it failed.
+
+Odometry gives no absolute pose, so its :class:`~fusion.types.Report` always has status
+``NONE`` for the absolute pose; what it offers is
+
+- the increment ``base(k-1)_T_base(k)`` between the last two cumulative odometry poses
+  (:func:`fusion.geometry.relative`) with its covariance from the four-alpha model
+  (:mod:`localizers.motion`), through the typed method :meth:`OdometryLocalizer.increment`;
+- jump detection: an increment faster than ``max_linear_speed_mps`` or
+  ``max_angular_speed_dps`` over the cycle's ``dt`` (plus a small margin) is implausible
+  (a crash, a wheel slip, an odometry reset); the increment then recommends holding the
+  pose and growing the covariance by the largest plausible motion instead;
+- distance and time since the last accepted absolute fix, which the engine signals with
+  :meth:`OdometryLocalizer.fix_accepted`.
+
+All of it is in the report's quality figures (see :data:`QUALITY` and docs/localizers.md).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from types import MappingProxyType
+from typing import ClassVar
+
+import numpy as np
+from pydantic import Field
+
+from fusion.geometry import relative
+from fusion.types import FieldMap, FloatArray, QualityValue, Report, ReportStatus
+from localizers.base import Localizer, LocalizerConfig, LocalizerInput
+from localizers.motion import FourAlpha, predict
+
+__all__ = [
+    "QUALITY",
+    "OdometryBackend",
+    "OdometryConfig",
+    "OdometryIncrement",
+    "OdometryLocalizer",
+]
+
+_DEFAULT = FourAlpha()
+
+QUALITY: Mapping[str, type] = MappingProxyType(
+    {
+        "dist_since_fix_m": float,
+        "time_since_fix_s": float,
+        "has_fix": bool,
+        "jump": bool,
+        "jumps_since_fix": int,
+        "speed_mps": float,
+        "turn_rate_dps": float,
+        "step_m": float,
+        "step_deg": float,
+        "dt_s": float,
+    }
+)
+"""Quality figures of an odometry report (documented in docs/localizers.md)."""
+
+
+class OdometryConfig(LocalizerConfig):
+    """Configuration of the odometry localizer (and the robot's odometry error model).
+
+    Attributes
+    ----------
+    a1, a2, a3, a4 : float
+        The four-alpha error model (see :class:`localizers.motion.FourAlpha`), >= 0.
+    max_linear_speed_mps : float
+        The fastest the robot can drive, m/s; a faster increment is a jump.
+    max_angular_speed_dps : float
+        The fastest the robot can turn, degrees/s; a faster increment is a jump.
+    jump_margin_m, jump_margin_deg : float
+        Slack added to the largest plausible motion of one cycle (timing jitter,
+        encoder quantization), metres and degrees.
+    """
+
+    a1: float = Field(default=_DEFAULT.a1, ge=0.0)
+    a2: float = Field(default=_DEFAULT.a2, ge=0.0)
+    a3: float = Field(default=_DEFAULT.a3, ge=0.0)
+    a4: float = Field(default=_DEFAULT.a4, ge=0.0)
+    max_linear_speed_mps: float = Field(default=2.0, gt=0.0)
+    max_angular_speed_dps: float = Field(default=360.0, gt=0.0)
+    jump_margin_m: float = Field(default=0.05, ge=0.0)
+    jump_margin_deg: float = Field(default=5.0, ge=0.0)
+
+    def motion_model(self) -> FourAlpha:
+        """The four-alpha model these parameters describe."""
+        return FourAlpha(self.a1, self.a2, self.a3, self.a4)
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class OdometryIncrement:
+    """The robot's motion over one cycle, from odometry, and what to do with it.
+
+    Attributes
+    ----------
+    t0, t1 : float
+        Times of the previous and the current odometry record, seconds.
+    measured : ndarray, shape (3,)
+        ``base(t0)_T_base(t1)`` as odometry measured it: metres, metres, radians.
+    jump : bool
+        True when ``measured`` is faster than the robot can move: do not integrate it.
+    u : ndarray, shape (3,)
+        The increment to integrate, ``base(t0)_T_base(t1)``: ``measured`` when
+        plausible, zero (hold the pose) on a jump.
+    cov : ndarray, shape (3, 3)
+        Covariance of ``u`` over (x, y, theta), in the ``base(t0)`` frame, from the
+        four-alpha model; on a jump it is instead the largest plausible motion of the
+        cycle, ``diag(d^2, d^2, a^2)`` with ``d = max_linear_speed_mps * dt`` and
+        ``a = max_angular_speed * dt`` (isotropic in x, y: the same in any frame).
+    extra_cov : ndarray, shape (3, 3)
+        What the engine should add to its pose covariance after
+        :func:`localizers.motion.predict` with ``u``: zero when plausible, the
+        largest-plausible-motion covariance above on a jump.
+    """
+
+    t0: float
+    t1: float
+    measured: FloatArray
+    jump: bool
+    u: FloatArray
+    cov: FloatArray
+    extra_cov: FloatArray
+
+    @property
+    def dt(self) -> float:
+        """``t1 - t0``, seconds."""
+        return self.t1 - self.t0
+
+
+class OdometryLocalizer:
+    """Relative motion from cumulative odometry poses, with jump detection.
+
+    Use: call :meth:`update` once per cycle (it reads ``inp.cycle.odometry``), then
+    :meth:`increment` for the motion to integrate; call :meth:`fix_accepted` whenever
+    the engine applies an absolute fix (including the initial pose).
+    """
+
+    def __init__(self, name: str, config: OdometryConfig) -> None:
+        self.name = name
+        self.config = config
+        self._alpha = config.motion_model()
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the previous odometry pose and the fix bookkeeping."""
+        self._prev_pose: FloatArray | None = None
+        self._prev_t = 0.0
+        self._last: OdometryIncrement | None = None
+        self._fix_t: float | None = None
+        self._start_t: float | None = None
+        self._dist_since_fix = 0.0
+        self._jumps_since_fix = 0
+
+    def fix_accepted(self, t: float) -> None:
+        """Tell the localizer that the engine accepted an absolute fix at time ``t``.
+
+        ``dist_since_fix_m``, ``jumps_since_fix`` restart from zero and
+        ``time_since_fix_s`` counts from ``t`` (seconds). Call it for the initial pose
+        too; before the first call, both count from the first odometry record and
+        ``has_fix`` is False.
+        """
+        self._fix_t = float(t)
+        self._dist_since_fix = 0.0
+        self._jumps_since_fix = 0
+
+    def increment(self) -> OdometryIncrement | None:
+        """The increment of the last :meth:`update`, or None before the second record."""
+        return self._last
+
+    def _quality(self, t: float, **figures: QualityValue) -> dict[str, QualityValue]:
+        ref = self._fix_t if self._fix_t is not None else self._start_t
+        since = max(0.0, t - ref) if ref is not None else 0.0
+        out: dict[str, QualityValue] = {
+            "dist_since_fix_m": self._dist_since_fix,
+            "time_since_fix_s": since,
+            "has_fix": self._fix_t is not None,
+            "jump": False,
+            "jumps_since_fix": self._jumps_since_fix,
+            "speed_mps": 0.0,
+            "turn_rate_dps": 0.0,
+            "step_m": 0.0,
+            "step_deg": 0.0,
+            "dt_s": 0.0,
+        }
+        out.update(figures)
+        return out
+
+    def update(self, inp: LocalizerInput) -> Report:
+        """Compute the increment since the previous cycle's odometry record.
+
+        Returns
+        -------
+        Report
+            Status ``NONE`` (odometry is no absolute fix), ``reason`` saying so or
+            describing a jump, and the quality figures of :data:`QUALITY`.
+        """
+        rec = inp.cycle.odometry
+        t = float(rec.t)
+        pose = rec.pose.to_array()  # odom frame
+        if not rec.pose.is_finite():
+            self._last = None
+            return Report(self.name, t, ReportStatus.NONE,
+                          quality=self._quality(t), reason="odometry pose is not finite")
+        if self._start_t is None:
+            self._start_t = t
+        prev = self._prev_pose
+        t0 = self._prev_t
+        self._prev_pose = pose
+        self._prev_t = t
+        if prev is None:
+            self._last = None
+            return Report(self.name, t, ReportStatus.NONE, quality=self._quality(t),
+                          reason="first odometry record: no increment yet")
+        measured = relative(prev, pose)  # base(t0)_T_base(t)
+        dt = max(0.0, t - t0)
+        step = math.hypot(float(measured[0]), float(measured[1]))
+        turn = abs(float(measured[2]))
+        cfg = self.config
+        max_step = cfg.max_linear_speed_mps * dt
+        max_turn = math.radians(cfg.max_angular_speed_dps) * dt
+        too_far = step > max_step + cfg.jump_margin_m
+        too_fast = turn > max_turn + math.radians(cfg.jump_margin_deg)
+        jump = too_far or too_fast
+        zero3 = np.zeros((3, 3))
+        if jump:
+            d2 = max_step * max_step
+            bound = np.diag([d2, d2, max_turn * max_turn])
+            inc = OdometryIncrement(t0, t, measured, True, np.zeros(3), bound, bound)
+            self._jumps_since_fix += 1
+        else:
+            _, cov = predict(np.zeros(3), zero3, measured, self._alpha)
+            inc = OdometryIncrement(t0, t, measured, False, measured, cov, zero3)
+            self._dist_since_fix += step
+        self._last = inc
+        speed = step / dt if dt > 0.0 else (0.0 if step == 0.0 else math.inf)
+        rate = math.degrees(turn) / dt if dt > 0.0 else (0.0 if turn == 0.0 else math.inf)
+        # never report infinity: a zero-dt motion is a jump; cap its speed figures
+        speed = min(speed, 1e9)
+        rate = min(rate, 1e9)
+        quality = self._quality(
+            t, jump=jump, speed_mps=speed, turn_rate_dps=rate, step_m=step,
+            step_deg=math.degrees(turn), dt_s=dt,
+        )
+        if jump:
+            what = []
+            if too_far:
+                what.append(f"{step:.3f} m in {dt:.3f} s (max {cfg.max_linear_speed_mps:g} m/s)")
+            if too_fast:
+                what.append(
+                    f"{math.degrees(turn):.1f} deg in {dt:.3f} s"
+                    f" (max {cfg.max_angular_speed_dps:g} deg/s)"
+                )
+            reason = (
+                "odometry jump: " + " and ".join(what)
+                + "; hold the pose and grow the covariance instead of integrating it"
+            )
+        else:
+            reason = "odometry is relative motion only: see increment()"
+        return Report(self.name, t, ReportStatus.NONE, quality=quality, reason=reason)
+
+
+class OdometryBackend:
+    """Registry entry of the odometry localizer (kind ``odometry``)."""
+
+    kind: ClassVar[str] = "odometry"
+    Config: ClassVar[type[LocalizerConfig]] = OdometryConfig
+    QUALITY: ClassVar[Mapping[str, type]] = QUALITY
+
+    @classmethod
+    def create(cls, name: str, config: LocalizerConfig, field_map: FieldMap) -> Localizer:
+        """Build an :class:`OdometryLocalizer` (the map is not used)."""
+        if not isinstance(config, OdometryConfig):
+            raise TypeError(f"odometry needs an OdometryConfig, got {type(config).__name__}")
+        return OdometryLocalizer(name, config)

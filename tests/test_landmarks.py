@@ -1,0 +1,396 @@
+"""Landmark triangulation: round trips, degenerate geometry, association, global mode."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
+
+from fusion.geometry import compose, inverse, transform_points
+from fusion.types import (
+    CompassRecord,
+    Cycle,
+    Estimate,
+    FieldMap,
+    Landmark,
+    LandmarkObservation,
+    LandmarksRecord,
+    OdometryRecord,
+    Pose,
+    ReportStatus,
+    Segment,
+)
+from localizers.base import LocalizerInput
+from localizers.landmarks import (
+    GDOP_SINGULAR,
+    LandmarksConfig,
+    LandmarksLocalizer,
+    associate,
+    locate_from_snapshot,
+    solve,
+)
+
+FIELD = FieldMap(
+    "f2000",
+    (
+        Segment("s", "wall", (-4.5, -2.5), (4.5, -2.5)),
+        Segment("n", "wall", (-4.5, 2.5), (4.5, 2.5)),
+    ),
+    (
+        Landmark("goal_yellow_left", "goal_post", (4.5, 1.0), "yellow"),
+        Landmark("goal_yellow_right", "goal_post", (4.5, -1.0), "yellow"),
+        Landmark("goal_blue_left", "goal_post", (-4.5, 1.0), "blue"),
+        Landmark("goal_blue_right", "goal_post", (-4.5, -1.0), "blue"),
+        Landmark("corner_ne", "corner", (4.5, 2.5), shape="L"),
+        Landmark("corner_se", "corner", (4.5, -2.5), shape="L"),
+        Landmark("corner_nw", "corner", (-4.5, 2.5), shape="L"),
+        Landmark("corner_sw", "corner", (-4.5, -2.5), shape="L"),
+    ),
+)
+SPREAD = np.array([[3.0, 1.0], [3.0, -1.0], [-1.0, 2.5], [-2.0, -2.0]])
+
+
+def seen(pose: np.ndarray, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Exact bearings and ranges of field points P from pose (field frame)."""
+    loc = transform_points(inverse(pose), P)
+    return np.arctan2(loc[:, 1], loc[:, 0]), np.hypot(loc[:, 0], loc[:, 1])
+
+
+def observe(pose: Pose, ids: list[str], *, ranges: bool = True, with_id: bool = True,
+            color: bool = True) -> list[LandmarkObservation]:
+    by_id = {lm.id: lm for lm in FIELD.landmarks}
+    P = np.array([by_id[i].position for i in ids])
+    b, r = seen(pose.to_array(), P)
+    return [
+        LandmarkObservation(by_id[i].kind, float(b[k]), float(r[k]) if ranges else None,
+                            i if with_id else None, by_id[i].color if color else None)
+        for k, i in enumerate(ids)
+    ]
+
+
+# --------------------------------------------------------------------------- the solver
+
+
+def test_exact_range_bearing_two_landmarks() -> None:
+    true = np.array([0.5, -0.3, 0.4])
+    b, r = seen(true, SPREAD[:2])
+    fix = solve(SPREAD[:2], b, r)
+    assert fix.ok
+    assert fix.degenerate == ""
+    assert fix.reason == ""
+    np.testing.assert_allclose(fix.pose, true, atol=1e-7)
+    assert fix.used == 2
+    assert fix.residual < 1e-6
+    assert np.all(np.linalg.eigvalsh(fix.cov) > 0)
+
+
+def test_exact_bearing_only_three_landmarks() -> None:
+    true = np.array([0.5, -0.3, 0.4])
+    b, _ = seen(true, SPREAD[:3])
+    fix = solve(SPREAD[:3], b)
+    assert fix.ok
+    np.testing.assert_allclose(fix.pose, true, atol=1e-7)
+    assert fix.residual == 0.0  # no redundancy: dof = 0
+    assert 0.5 < fix.gdop < 10
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.floats(-3.5, 3.5), st.floats(-2.0, 2.0), st.floats(-math.pi, math.pi),
+       st.booleans())
+def test_round_trip_from_exact_observations(x: float, y: float, th: float,
+                                            ranges: bool) -> None:
+    true = np.array([x, y, th])
+    assume(np.min(np.hypot(SPREAD[:, 0] - x, SPREAD[:, 1] - y)) > 0.3)
+    b, r = seen(true, SPREAD)
+    fix = solve(SPREAD, b, r if ranges else None)
+    assert np.all(np.isfinite(fix.pose))
+    assert np.all(np.isfinite(fix.cov))
+    if ranges:
+        assert fix.ok
+    if fix.ok:
+        np.testing.assert_allclose(fix.pose[:2], true[:2], atol=1e-6)
+        assert abs(math.remainder(fix.pose[2] - th, 2 * math.pi)) < 1e-6
+
+
+def test_too_few_observations() -> None:
+    fix = solve(SPREAD[:2], np.array([0.1, 0.5]))
+    assert not fix.ok
+    assert fix.degenerate == "too_few"
+    assert fix.reason == (
+        "need >= 2 range-bearing or >= 3 bearing-only observations"
+        " (got 0 range-bearing, 2 bearing-only)"
+    )
+    fix = solve(SPREAD[:1], np.array([0.1]), heading=0.0)
+    assert fix.reason == (
+        "need >= 1 range-bearing or >= 2 bearing-only observations with a heading"
+        " (got 0 range-bearing, 1 bearing-only)"
+    )
+
+
+def test_danger_circle_is_unobservable() -> None:
+    P = SPREAD[:3]
+    ax, ay = P[0]
+    bx, by = P[1]
+    cx, cy = P[2]
+    d = 2 * (ax * (by - cy) + bx * (cy - ay) + cx * (ay - by))
+    a2, b2, c2 = ax**2 + ay**2, bx**2 + by**2, cx**2 + cy**2
+    ux = (a2 * (by - cy) + b2 * (cy - ay) + c2 * (ay - by)) / d
+    uy = (a2 * (cx - bx) + b2 * (ax - cx) + c2 * (bx - ax)) / d
+    R = math.hypot(ax - ux, ay - uy)
+    true = np.array([ux + R * math.cos(2.0), uy + R * math.sin(2.0), 0.3])
+    b, _ = seen(true, P)
+    fix = solve(P, b)
+    assert not fix.ok
+    assert fix.degenerate == "danger_circle"
+    assert fix.reason.startswith(
+        "unobservable: the robot is on (or near) the circle through the three bearing-only"
+        " landmarks (danger circle) (")
+    assert np.all(np.isfinite(fix.pose))
+    assert fix.gdop > 20
+    # with ranges the same geometry is fine
+    _, r = seen(true, P)
+    assert solve(P, b, r).ok
+
+
+def test_collinear_with_robot_on_the_line_is_unobservable() -> None:
+    P = np.array([[0.0, 0.0], [1.0, 0.0], [3.0, 0.0]])
+    b, _ = seen(np.array([-2.0, 0.0, 0.2]), P)
+    fix = solve(P, b)
+    assert not fix.ok
+    assert fix.degenerate == "collinear"
+    assert fix.reason == (
+        "unobservable: bearing-only landmarks are collinear and the robot is on (or near)"
+        " their line (singular geometry)"
+    )
+    assert fix.gdop == GDOP_SINGULAR
+    # off the line, collinear landmarks are fine
+    b, _ = seen(np.array([1.0, 2.0, 0.2]), P)
+    ok = solve(P, b)
+    assert ok.ok
+    np.testing.assert_allclose(ok.pose, [1.0, 2.0, 0.2], atol=1e-7)
+
+
+def test_coincident_landmarks() -> None:
+    P = np.array([[1.0, 1.0], [1.0, 1.0]])
+    fix = solve(P, np.array([0.2, 0.2]), np.array([2.0, 2.0]))
+    assert not fix.ok
+    assert fix.degenerate == "coincident"
+    assert fix.reason.startswith("unobservable: the observed landmarks are all at one place (")
+
+
+def test_robot_on_a_landmark_gives_no_nan() -> None:
+    P = SPREAD[:3]
+    fix = solve(P, np.array([0.0, 1.0, 2.0]), np.array([0.0, 2.0, 3.0]))
+    assert np.all(np.isfinite(fix.pose))
+    assert np.all(np.isfinite(fix.cov))
+    assert math.isfinite(fix.gdop)
+    assert math.isfinite(fix.residual)
+
+
+def test_inconsistent_observations_rejected() -> None:
+    true = np.array([0.5, -0.3, 0.4])
+    b, r = seen(true, SPREAD)
+    b[0] += 0.5
+    fix = solve(SPREAD, b, r)
+    assert not fix.ok
+    assert fix.degenerate == ""
+    assert fix.reason.startswith("residual ")
+    assert fix.reason.endswith(
+        " > max_residual 3 (observations disagree)")
+
+
+def test_heading_helps_two_bearings() -> None:
+    true = np.array([0.5, -0.3, 0.4])
+    b, _ = seen(true, SPREAD[:2])
+    fix = solve(SPREAD[:2], b, heading=0.4, heading_sigma=math.radians(2.0))
+    assert fix.ok
+    np.testing.assert_allclose(fix.pose, true, atol=1e-6)
+
+
+def test_covariance_matches_monte_carlo() -> None:
+    rng = np.random.default_rng(3)
+    true = np.array([0.5, -0.3, 0.4])
+    b0, r0 = seen(true, SPREAD[:3])
+    cfg = LandmarksConfig()
+    poses = []
+    for _ in range(400):
+        b = b0 + rng.normal(0, math.radians(cfg.bearing_sigma_deg), 3)
+        r = r0 + rng.normal(0, 1, 3) * np.maximum(cfg.range_sigma_min_m, cfg.range_sigma_rel * r0)
+        poses.append(solve(SPREAD[:3], b, r, config=cfg).pose)
+    emp = np.cov(np.array(poses).T)
+    pred = solve(SPREAD[:3], b0, r0, config=cfg).cov
+    np.testing.assert_allclose(np.sqrt(np.diag(emp)), np.sqrt(np.diag(pred)), rtol=0.25)
+
+
+# --------------------------------------------------------------------------- association
+
+
+def prior_at(pose: Pose, sigma_xy: float = 0.2, sigma_th: float = 0.1) -> Estimate:
+    return Estimate(0.0, pose, np.diag([sigma_xy**2, sigma_xy**2, sigma_th**2]))
+
+
+def test_association_by_id() -> None:
+    true = Pose(1.0, 0.5, 0.3)
+    obs = observe(true, ["goal_blue_left", "goal_yellow_right"])
+    a = associate(obs, FIELD, prior_at(Pose(-2.0, -1.0, 2.0)))  # a bad prior: ids win
+    assert [FIELD.landmarks[j].id for j in a.lm_index] == ["goal_blue_left", "goal_yellow_right"]
+    assert a.unmatched == 0
+    assert not a.ambiguous
+
+
+def test_unknown_id_is_unmatched() -> None:
+    obs = [LandmarkObservation("goal_post", 0.1, 2.0, id="goal_green")]
+    a = associate(obs, FIELD, prior_at(Pose(0.0, 0.0, 0.0)))
+    assert a.unmatched == 1
+    assert len(a.obs_index) == 0
+
+
+def test_association_by_kind_and_colour_needs_the_prior() -> None:
+    true = Pose(2.0, 0.2, 0.1)
+    obs = observe(true, ["goal_yellow_left", "goal_yellow_right"], with_id=False)
+    a = associate(obs, FIELD, prior_at(Pose(2.1, 0.1, 0.12)))
+    assert [FIELD.landmarks[j].id for j in a.lm_index[np.argsort(a.obs_index)]] == [
+        "goal_yellow_left", "goal_yellow_right"]
+    assert not a.ambiguous
+
+
+def test_association_by_nearest_prediction_corners() -> None:
+    true = Pose(3.0, 0.0, 0.0)
+    obs = observe(true, ["corner_ne", "corner_se"], with_id=False)
+    a = associate(obs, FIELD, prior_at(Pose(3.05, 0.05, 0.02)))
+    got = {int(i): FIELD.landmarks[j].id for i, j in zip(a.obs_index, a.lm_index, strict=True)}
+    assert got == {0: "corner_ne", 1: "corner_se"}
+
+
+def test_association_ambiguous_under_a_vague_prior() -> None:
+    true = Pose(3.0, 0.0, 0.0)
+    obs = observe(true, ["corner_ne"], with_id=False)
+    a = associate(obs, FIELD, prior_at(Pose(0.0, 0.0, 0.0), sigma_xy=5.0, sigma_th=3.0))
+    assert a.ambiguous
+
+
+def test_track_mode_report() -> None:
+    true = Pose(2.0, 0.5, 0.2)
+    loc = LandmarksLocalizer("landmarks", LandmarksConfig(), FIELD)
+    obs = observe(true, ["goal_yellow_left", "goal_yellow_right", "corner_ne"], with_id=False)
+    prior = prior_at(Pose(2.1, 0.45, 0.22))
+    r = loc.estimate(obs, 1.0, "track", prior)
+    assert r.status is ReportStatus.POSE
+    assert r.pose is not None
+    np.testing.assert_allclose(r.pose.to_array(), true.to_array(), atol=1e-6)
+    assert r.quality["used"] == 3
+    assert r.quality["count"] == 3
+    assert r.quality["ranged"] == 3
+    assert r.quality["correction_m"] == pytest.approx(math.hypot(0.1, 0.05), abs=1e-6)
+    assert r.constraint is not None
+    assert r.constraint.angular.tolist() == [False, False, True]
+
+
+def test_track_mode_drops_an_outlier() -> None:
+    true = Pose(2.0, 0.5, 0.2)
+    loc = LandmarksLocalizer("landmarks", LandmarksConfig(), FIELD)
+    obs = observe(true, ["goal_yellow_left", "goal_yellow_right", "corner_ne", "corner_se"])
+    bad = obs[3]
+    obs[3] = LandmarkObservation(bad.kind, bad.bearing + 0.6, bad.range, bad.id)
+    r = loc.estimate(obs, 1.0, "track", prior_at(Pose(2.0, 0.5, 0.2)))
+    assert r.status is ReportStatus.POSE
+    assert r.pose is not None
+    np.testing.assert_allclose(r.pose.to_array(), true.to_array(), atol=1e-6)
+    assert r.quality["used"] == 3
+    assert r.quality["unmatched"] == 1
+
+
+def test_update_reads_records_and_moves_to_the_cycle() -> None:
+    true_at_obs = Pose(2.0, 0.5, 0.2)
+    motion = np.array([0.1, 0.0, 0.05])  # base(t_obs)_T_base(cycle)
+    obs = tuple(observe(true_at_obs, ["goal_yellow_left", "goal_yellow_right"]))
+    cycle = Cycle(1.0, OdometryRecord(1.0, Pose(0, 0, 0)), (LandmarksRecord(0.9, obs),))
+    loc = LandmarksLocalizer("lm", LandmarksConfig(), FIELD)
+    prior = prior_at(Pose.from_array(compose(true_at_obs.to_array(), motion)))
+    r = loc.update(LocalizerInput(cycle, prior, "track", lambda t: motion))
+    assert r.status is ReportStatus.POSE
+    assert r.pose is not None
+    assert r.t == 1.0
+    np.testing.assert_allclose(r.pose.to_array(), compose(true_at_obs.to_array(), motion),
+                               atol=1e-6)
+
+
+def test_no_records_and_no_landmarks() -> None:
+    loc = LandmarksLocalizer("lm", LandmarksConfig(), FIELD)
+    cycle = Cycle(1.0, OdometryRecord(1.0, Pose(0, 0, 0)))
+    prior = prior_at(Pose(0, 0, 0))
+    r = loc.update(LocalizerInput(cycle, prior, "track", lambda t: np.zeros(3)))
+    assert r.status is ReportStatus.NONE
+    assert r.reason == "no landmarks record this cycle"
+    empty = LandmarksLocalizer("lm", LandmarksConfig(), FieldMap("none", FIELD.segments))
+    r = empty.estimate(observe(Pose(0, 0, 0), ["corner_ne"]), 0.0, "track", prior)
+    assert r.reason == "the map has no landmarks"
+    r = loc.estimate(observe(Pose(0, 0, 0), ["corner_ne"]), 0.0, "track", prior)
+    assert r.status is ReportStatus.NONE
+    assert r.quality["degenerate"] == "too_few"
+
+
+# --------------------------------------------------------------------------- global mode
+
+
+def test_global_with_colours_is_unique() -> None:
+    true = Pose(2.5, 0.8, 0.3)
+    obs = observe(true, ["goal_yellow_left", "goal_yellow_right", "goal_blue_left"],
+                  with_id=False)
+    loc = LandmarksLocalizer("lm", LandmarksConfig(), FIELD)
+    r = loc.estimate(obs, 0.0, "global")
+    assert r.status is ReportStatus.POSE
+    assert r.pose is not None
+    np.testing.assert_allclose(r.pose.to_array(), true.to_array(), atol=1e-6)
+    assert r.quality["ambiguous"] is False
+    assert r.quality["hypotheses"] == 4
+    assert r.candidates[0][0] == r.pose
+
+
+def test_global_corners_are_ambiguous_by_symmetry() -> None:
+    true = Pose(2.0, 0.5, 0.3)
+    obs = observe(true, ["corner_ne", "corner_se", "corner_nw"], with_id=False)
+    loc = LandmarksLocalizer("lm", LandmarksConfig(), FIELD)
+    r = loc.estimate(obs, 0.0, "global")
+    assert r.status is ReportStatus.POSE
+    assert r.quality["ambiguous"] is True
+    assert r.quality["hypotheses"] == 24
+    poses = [c.to_array() for c, _ in r.candidates]
+    assert any(np.allclose(p, true.to_array(), atol=1e-6) for p in poses)
+    # the field's point symmetry: (-x, -y, theta + pi) fits as well
+    mirror = np.array([-2.0, -0.5, 0.3 - math.pi])
+    assert any(np.allclose(p[:2], mirror[:2], atol=1e-6) for p in poses)
+    scores = [s for _, s in r.candidates]
+    assert scores == sorted(scores, reverse=True)
+
+
+def test_global_compass_breaks_the_symmetry() -> None:
+    true = Pose(2.0, 0.5, 0.3)
+    obs = observe(true, ["corner_ne", "corner_se", "corner_nw"], with_id=False)
+    records = [LandmarksRecord(0.0, tuple(obs)), CompassRecord(0.0, 0.3)]
+    r = locate_from_snapshot(FIELD, records)
+    assert r.status is ReportStatus.POSE
+    assert r.pose is not None
+    np.testing.assert_allclose(r.pose.to_array(), true.to_array(), atol=1e-6)
+    assert r.quality["ambiguous"] is False
+
+
+def test_locate_with_guess_and_bearings_only() -> None:
+    true = Pose(2.0, 0.5, 0.3)
+    obs = observe(true, ["goal_yellow_left", "goal_yellow_right", "corner_ne"], ranges=False)
+    r = locate_from_snapshot(FIELD, [LandmarksRecord(0.0, tuple(obs))],
+                             guess=prior_at(Pose(2.2, 0.4, 0.35)))
+    assert r.status is ReportStatus.POSE
+    assert r.pose is not None
+    np.testing.assert_allclose(r.pose.to_array(), true.to_array(), atol=1e-6)
+    assert len(r.candidates) == 1
+    assert r.candidates[0][0] == r.pose
+
+
+def test_locate_without_landmarks() -> None:
+    r = locate_from_snapshot(FIELD, [CompassRecord(0.0, 0.3)])
+    assert r.status is ReportStatus.NONE
+    assert r.reason == "no landmark observation this cycle"

@@ -1,0 +1,167 @@
+"""The odometry localizer: increments, error model, jumps, distance/time since a fix."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from pydantic import ValidationError
+
+from fusion.geometry import compose
+from fusion.types import Cycle, Estimate, OdometryRecord, Pose, Report, ReportStatus
+from localizers.base import LocalizerInput
+from localizers.motion import FourAlpha, predict
+from localizers.odometry import OdometryConfig, OdometryLocalizer
+
+
+def feed(loc: OdometryLocalizer, t: float, pose: tuple[float, float, float]) -> Report:
+    rec = OdometryRecord(t, Pose(*pose))
+    prior = Estimate(t, Pose(0.0, 0.0, 0.0), np.eye(3))
+    return loc.update(LocalizerInput(Cycle(t, rec), prior, "track", lambda _t: np.zeros(3)))
+
+
+def test_first_record_has_no_increment() -> None:
+    loc = OdometryLocalizer("odometry", OdometryConfig())
+    r = feed(loc, 0.0, (1.0, 2.0, 0.3))
+    assert r.status is ReportStatus.NONE
+    assert r.reason == "first odometry record: no increment yet"
+    assert loc.increment() is None
+    assert r.quality["jump"] is False
+    assert r.quality["has_fix"] is False
+
+
+def test_increment_is_relative_motion_with_four_alpha_cov() -> None:
+    cfg = OdometryConfig(a1=0.02, a2=0.001, a3=0.03, a4=0.002)
+    loc = OdometryLocalizer("odo", cfg)
+    feed(loc, 0.0, (1.0, 1.0, math.pi / 2))
+    r = feed(loc, 0.1, (1.0, 1.1, math.pi / 2 + 0.05))  # 10 cm forward, turning left
+    inc = loc.increment()
+    assert inc is not None
+    assert not inc.jump
+    np.testing.assert_allclose(inc.u, [0.1, 0.0, 0.05], atol=1e-12)
+    np.testing.assert_allclose(inc.measured, inc.u)
+    _, cov = predict(np.zeros(3), np.zeros((3, 3)), inc.u, FourAlpha(0.02, 0.001, 0.03, 0.002))
+    np.testing.assert_allclose(inc.cov, cov)
+    assert np.all(inc.extra_cov == 0.0)
+    assert inc.dt == pytest.approx(0.1)
+    assert r.reason == "odometry is relative motion only: see increment()"
+    assert r.quality["speed_mps"] == pytest.approx(1.0)
+    assert r.quality["turn_rate_dps"] == pytest.approx(math.degrees(0.5))
+    assert r.quality["step_m"] == pytest.approx(0.1)
+    assert r.quality["dt_s"] == pytest.approx(0.1)
+
+
+def test_backwards_is_plausible() -> None:
+    loc = OdometryLocalizer("odo", OdometryConfig())
+    feed(loc, 0.0, (0.0, 0.0, 0.0))
+    feed(loc, 0.1, (-0.1, 0.0, 0.0))
+    inc = loc.increment()
+    assert inc is not None
+    assert not inc.jump
+    np.testing.assert_allclose(inc.u, [-0.1, 0.0, 0.0], atol=1e-12)
+
+
+def test_linear_jump_is_not_integrated() -> None:
+    cfg = OdometryConfig(max_linear_speed_mps=2.0, max_angular_speed_dps=180.0)
+    loc = OdometryLocalizer("odo", cfg)
+    feed(loc, 0.0, (0.0, 0.0, 0.0))
+    r = feed(loc, 0.1, (1.5, 0.0, 0.0))
+    inc = loc.increment()
+    assert inc is not None
+    assert inc.jump
+    np.testing.assert_allclose(inc.u, np.zeros(3))
+    np.testing.assert_allclose(inc.measured, [1.5, 0.0, 0.0])
+    d = 2.0 * 0.1
+    a = math.radians(180.0) * 0.1
+    np.testing.assert_allclose(inc.extra_cov, np.diag([d * d, d * d, a * a]))
+    assert r.status is ReportStatus.NONE
+    assert r.quality["jump"] is True
+    assert r.quality["speed_mps"] == pytest.approx(15.0)
+    assert r.quality["jumps_since_fix"] == 1
+    assert r.quality["dist_since_fix_m"] == 0.0
+    assert r.reason == (
+        "odometry jump: 1.500 m in 0.100 s (max 2 m/s); hold the pose and grow the"
+        " covariance instead of integrating it"
+    )
+
+
+def test_angular_jump() -> None:
+    loc = OdometryLocalizer("odo", OdometryConfig(max_angular_speed_dps=90.0))
+    feed(loc, 0.0, (0.0, 0.0, 0.0))
+    r = feed(loc, 0.1, (0.0, 0.0, math.radians(60.0)))
+    assert r.quality["jump"] is True
+    assert r.reason == (
+        "odometry jump: 60.0 deg in 0.100 s (max 90 deg/s); hold the pose and grow the"
+        " covariance instead of integrating it"
+    )
+
+
+def test_margin_tolerates_jitter() -> None:
+    loc = OdometryLocalizer("odo", OdometryConfig(max_linear_speed_mps=1.0, jump_margin_m=0.05))
+    feed(loc, 0.0, (0.0, 0.0, 0.0))
+    assert feed(loc, 0.1, (0.14, 0.0, 0.0)).quality["jump"] is False
+    assert feed(loc, 0.2, (0.30, 0.0, 0.0)).quality["jump"] is True
+
+
+def test_motion_at_zero_dt_is_a_jump_with_finite_figures() -> None:
+    loc = OdometryLocalizer("odo", OdometryConfig())
+    feed(loc, 1.0, (0.0, 0.0, 0.0))
+    r = feed(loc, 1.0, (0.5, 0.0, 0.0))
+    assert r.quality["jump"] is True
+    assert all(math.isfinite(float(v)) for k, v in r.quality.items() if k != "has_fix")
+
+
+def test_distance_and_time_since_fix() -> None:
+    loc = OdometryLocalizer("odo", OdometryConfig())
+    feed(loc, 10.0, (0.0, 0.0, 0.0))
+    feed(loc, 10.1, (0.1, 0.0, 0.0))
+    r = feed(loc, 10.2, (0.2, 0.0, 0.0))
+    assert r.quality["dist_since_fix_m"] == pytest.approx(0.2)
+    assert r.quality["time_since_fix_s"] == pytest.approx(0.2)
+    assert r.quality["has_fix"] is False
+    loc.fix_accepted(10.2)
+    r = feed(loc, 10.3, (0.2, 0.1, 0.0))
+    assert r.quality["dist_since_fix_m"] == pytest.approx(0.1)
+    assert r.quality["time_since_fix_s"] == pytest.approx(0.1)
+    assert r.quality["has_fix"] is True
+    loc.reset()
+    r = feed(loc, 20.0, (5.0, 5.0, 0.0))
+    assert r.quality["has_fix"] is False
+    assert r.quality["dist_since_fix_m"] == 0.0
+
+
+def test_non_finite_pose() -> None:
+    loc = OdometryLocalizer("odo", OdometryConfig())
+    r = feed(loc, 0.0, (math.nan, 0.0, 0.0))
+    assert r.status is ReportStatus.NONE
+    assert r.reason == "odometry pose is not finite"
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.tuples(st.floats(-5, 5), st.floats(-5, 5), st.floats(-3.1, 3.1)),
+    st.floats(-0.1, 0.1), st.floats(-0.05, 0.05), st.floats(-0.3, 0.3),
+)
+def test_increment_composes_back(start: tuple[float, float, float], dx: float, dy: float,
+                                 dth: float) -> None:
+    loc = OdometryLocalizer("odo", OdometryConfig())
+    end = compose(np.array(start), np.array([dx, dy, dth]))
+    feed(loc, 0.0, start)
+    feed(loc, 0.1, (float(end[0]), float(end[1]), float(end[2])))
+    inc = loc.increment()
+    assert inc is not None
+    assert not inc.jump
+    back = compose(np.array(start), inc.u)
+    np.testing.assert_allclose(back[:2], end[:2], atol=1e-9)
+    assert abs(math.remainder(back[2] - end[2], 2 * math.pi)) < 1e-9
+
+
+def test_config_rejects_bad_values() -> None:
+    with pytest.raises(ValidationError, match="greater than or equal to 0"):
+        OdometryConfig(a1=-0.1)
+    with pytest.raises(ValidationError, match="greater than 0"):
+        OdometryConfig(max_linear_speed_mps=0.0)
+    assert OdometryConfig(a3=0.5).motion_model() == FourAlpha(0.01, 0.0005, 0.5, 0.0001)
