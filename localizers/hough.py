@@ -1,0 +1,725 @@
+"""The Hough transform of a point set: voting, local maxima and sub-cell line refinement.
+
+This is steps 2 and 3 of Iocchi & Nardi's method (section 3.1): every point ``(x, y)``
+votes for all the lines ``rho = x cos(theta) + y sin(theta)`` through it, on a grid of
+``theta`` in ``[0, pi)`` (step ``d_theta``) and signed ``rho`` (step ``d_rho``); the local
+maxima of the votes are the lines of the scan. A grid maximum is only as precise as its
+cell (the paper quotes 3 deg x 10 cm), so each maximum is then refined by a total
+least-squares fit to its inlier points, which gives ``(theta, rho)`` well inside the cell and
+their covariance.
+
+Conventions
+-----------
+All points and lines here are in one frame chosen by the caller (the robot frame ``base``
+when called by the localizer), metres and radians. A line is ``(theta, rho)`` with
+``theta`` in ``[0, pi)`` and signed ``rho``: the line ``(theta, rho)`` is the same as
+``(theta - pi, -rho)``, which is why the non-maximum suppression wraps at ``theta = 0/pi``
+with ``rho`` mirrored.
+
+The grid of ``rho`` is symmetric: cell ``r`` is centred on ``(r - k) * d_rho`` for
+``r = 0 .. 2k``, with ``k * d_rho`` at least the largest point norm, so no vote falls off the
+grid. The ``theta`` step is adjusted to ``pi / round(pi / d_theta)`` so that the grid closes
+exactly at ``pi``. Cell ``n`` of ``theta`` is centred on ``n * d_theta``; a value votes for
+the nearest centre (as ``cv2.HoughLinesPointSet`` does).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fusion.geometry import wrap_half_turn
+from fusion.types import FloatArray
+
+__all__ = [
+    "Accumulator",
+    "HoughTransform",
+    "Lines",
+    "Peaks",
+    "cv2_lines",
+    "detect_lines",
+    "find_peaks",
+    "line_difference",
+    "normalize_lines",
+    "refine_lines",
+]
+
+IntArray = NDArray[np.intp]
+_CONVERGED_THETA = 2e-5
+"""Refinement stops when no line turns by more than this between two fits, radians..."""
+_CONVERGED_RHO = 2e-5
+"""...and none moves by more than this, metres."""
+BoolArray = NDArray[np.bool_]
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Accumulator:
+    """The vote counts of one transform.
+
+    Attributes
+    ----------
+    votes : ndarray of int64, shape (n_theta, n_rho)
+        ``votes[n, r]``: number of points whose curve passes through cell ``(n, r)``.
+    d_theta : float
+        Theta step, radians (``pi / n_theta``).
+    d_rho : float
+        Rho step, metres.
+    k_rho : int
+        Half width of the rho grid in cells: ``n_rho = 2 * k_rho + 1``, cell ``r`` is centred
+        on ``(r - k_rho) * d_rho``.
+    """
+
+    votes: NDArray[np.int64]
+    d_theta: float
+    d_rho: float
+    k_rho: int
+
+    @property
+    def n_theta(self) -> int:
+        """Number of theta cells."""
+        return int(self.votes.shape[0])
+
+    @property
+    def n_rho(self) -> int:
+        """Number of rho cells (odd)."""
+        return int(self.votes.shape[1])
+
+    def theta_of(self, n: IntArray | int) -> FloatArray:
+        """Centre of theta cell(s) ``n``, radians in ``[0, pi)``."""
+        return np.asarray(n, dtype=np.float64) * self.d_theta
+
+    def rho_of(self, r: IntArray | int) -> FloatArray:
+        """Centre of rho cell(s) ``r``, metres (signed)."""
+        return (np.asarray(r, dtype=np.float64) - self.k_rho) * self.d_rho
+
+
+class HoughTransform:
+    """A Hough grid with its trigonometric tables and reusable work buffers.
+
+    Voting is one matrix product ``[x, y, 1] @ [[cos], [sin], [offset]]`` into a
+    preallocated buffer, a truncating cast to cell indices and one ``np.bincount``: no
+    Python loop over points or angles. The work buffers make an instance not thread-safe:
+    use one per thread.
+
+    Parameters
+    ----------
+    d_theta : float
+        Wanted theta step, radians, in ``(0, pi/4]``; adjusted to ``pi / round(pi / d_theta)``.
+    d_rho : float
+        Rho step, metres, > 0.
+
+    Raises
+    ------
+    ValueError
+        If a step is out of range or not finite.
+    """
+
+    def __init__(self, d_theta: float, d_rho: float) -> None:
+        if not (math.isfinite(d_theta) and 0.0 < d_theta <= math.pi / 4.0):
+            raise ValueError(f"d_theta must be in (0, pi/4] radians, got {d_theta!r}")
+        if not (math.isfinite(d_rho) and d_rho > 0.0):
+            raise ValueError(f"d_rho must be a positive number of metres, got {d_rho!r}")
+        self.n_theta = round(math.pi / d_theta)
+        self.d_theta = math.pi / self.n_theta
+        self.d_rho = float(d_rho)
+        self.thetas: FloatArray = np.arange(self.n_theta, dtype=np.float64) * self.d_theta
+        # Rows 0, 1: cos/sin over d_rho; row 2 is filled per call with the index offset.
+        self._table = np.empty((3, self.n_theta), dtype=np.float64)
+        self._table[0] = np.cos(self.thetas) / self.d_rho
+        self._table[1] = np.sin(self.thetas) / self.d_rho
+        self._row_base = np.arange(self.n_theta, dtype=np.float64)
+        self._cap = 0
+        self._pts = np.empty((0, 3), dtype=np.float64)
+        self._fbuf = np.empty((0, self.n_theta), dtype=np.float64)
+        self._ibuf = np.empty((0, self.n_theta), dtype=np.intp)
+
+    def _ensure(self, n: int) -> None:
+        if n > self._cap:
+            cap = max(n, 2 * self._cap, 64)
+            self._pts = np.ones((cap, 3), dtype=np.float64)
+            self._fbuf = np.empty((cap, self.n_theta), dtype=np.float64)
+            self._ibuf = np.empty((cap, self.n_theta), dtype=np.intp)
+            self._cap = cap
+
+    def k_rho_for(self, points: FloatArray) -> int:
+        """Half width (cells) of the rho grid that holds every vote of ``points`` (N, 2)."""
+        if len(points) == 0:
+            return 1
+        r2 = float(np.max(points[:, 0] ** 2 + points[:, 1] ** 2))
+        return math.ceil(math.sqrt(r2) / self.d_rho) + 1
+
+    def vote(self, points: FloatArray, k_rho: int | None = None) -> Accumulator:
+        """Vote every point for every theta cell.
+
+        Parameters
+        ----------
+        points : ndarray, shape (N, 2)
+            Points, metres, in the caller's frame; finite. ``N`` may be 0.
+        k_rho : int, optional
+            Half width of the rho grid in cells; by default the smallest that holds every
+            point (:meth:`k_rho_for`). A smaller value raises ``ValueError``.
+
+        Returns
+        -------
+        Accumulator
+            Votes of shape ``(n_theta, 2 * k_rho + 1)``.
+        """
+        pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        need = self.k_rho_for(pts)
+        k = need if k_rho is None else int(k_rho)
+        if k < need:
+            raise ValueError(f"k_rho={k} is too small for these points (needs {need})")
+        n_rho = 2 * k + 1
+        n = len(pts)
+        if n == 0:
+            votes = np.zeros((self.n_theta, n_rho), dtype=np.int64)
+            return Accumulator(votes, self.d_theta, self.d_rho, k)
+        self._ensure(n)
+        p = self._pts[:n]
+        p[:, :2] = pts
+        # index = floor(rho / d_rho + k + 0.5) + n * n_rho  (every term is >= 0)
+        self._table[2] = self._row_base * n_rho + (k + 0.5)
+        f = self._fbuf[:n]
+        np.matmul(p, self._table, out=f)
+        idx = self._ibuf[:n]
+        np.copyto(idx, f, casting="unsafe")
+        flat = np.bincount(idx.ravel(), minlength=self.n_theta * n_rho)
+        return Accumulator(flat.reshape(self.n_theta, n_rho), self.d_theta, self.d_rho, k)
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Peaks:
+    """Local maxima of an accumulator, strongest first.
+
+    Attributes
+    ----------
+    n, r : ndarray of intp, shape (K,)
+        Theta and rho cell indices.
+    votes : ndarray of int64, shape (K,)
+    theta, rho : ndarray, shape (K,)
+        Cell centres, radians in ``[0, pi)`` and metres.
+    """
+
+    n: IntArray
+    r: IntArray
+    votes: NDArray[np.int64]
+    theta: FloatArray
+    rho: FloatArray
+
+    def __len__(self) -> int:
+        return len(self.n)
+
+
+def _window(radius_theta: int, radius_rho: int) -> tuple[IntArray, IntArray]:
+    dn, dr = np.meshgrid(
+        np.arange(-radius_theta, radius_theta + 1),
+        np.arange(-radius_rho, radius_rho + 1),
+        indexing="ij",
+    )
+    keep = (dn != 0) | (dr != 0)
+    return dn[keep].astype(np.intp), dr[keep].astype(np.intp)
+
+
+def find_peaks(
+    acc: Accumulator,
+    min_votes: int = 8,
+    min_relative: float = 0.1,
+    radius_theta: int = 2,
+    radius_rho: int = 2,
+    max_peaks: int = 30,
+) -> Peaks:
+    """Local maxima above a threshold, with non-maximum suppression wrapping at 0 / pi.
+
+    A cell is a peak when its votes reach ``max(min_votes, min_relative * max votes)``, it
+    beats its 8 neighbours (ties are broken by the flat cell index, the lower wins, so a
+    plateau gives one peak), and no stronger such maximum lies within the
+    ``(2 radius_theta + 1) x (2 radius_rho + 1)`` window around it. Across
+    ``theta = pi`` the window continues at ``theta = 0`` with ``rho`` mirrored
+    (cell ``r`` becomes ``n_rho - 1 - r``), because ``(pi, rho)`` is the line ``(0, -rho)``.
+
+    Parameters
+    ----------
+    acc : Accumulator
+    min_votes : int
+        Absolute threshold, votes (>= 1).
+    min_relative : float
+        Relative threshold as a fraction of the largest count, in ``[0, 1]``.
+    radius_theta, radius_rho : int
+        Half sizes of the suppression window, cells (>= 1).
+    max_peaks : int
+        At most this many peaks, the strongest.
+
+    Returns
+    -------
+    Peaks
+        Strongest first (ties: lower theta cell, then lower rho cell).
+    """
+    votes = acc.votes
+    T, R = votes.shape
+    flat = votes.ravel()
+    top = int(flat.max()) if flat.size else 0
+    thr = max(int(min_votes), 1, math.ceil(float(min_relative) * top))
+    cand = np.flatnonzero(flat >= thr)
+    if cand.size == 0:
+        empty_i = np.zeros(0, dtype=np.intp)
+        return Peaks(empty_i, empty_i, np.zeros(0, np.int64), np.zeros(0), np.zeros(0))
+    n0 = cand // R
+    r0 = cand - n0 * R
+    # stage 1: local maxima of the 3 x 3 neighbourhood (wrapping at theta = 0 / pi)
+    dn, dr = _window(1, 1)
+    n1 = n0[:, None] + dn[None, :]
+    r1 = r0[:, None] + dr[None, :]
+    wrap = (n1 < 0) | (n1 >= T)
+    n1 = np.mod(n1, T)
+    r1 = np.where(wrap, R - 1 - r1, r1)
+    inside = (r1 >= 0) & (r1 < R)
+    nb_flat = n1 * R + np.clip(r1, 0, R - 1)
+    nb_votes = np.where(inside, flat[nb_flat], -1)
+    v0 = flat[cand][:, None]
+    beats = (v0 > nb_votes) | ((v0 == nb_votes) & (cand[:, None] < nb_flat))
+    pk = cand[np.all(beats, axis=1)]
+    pv = flat[pk]
+    order = np.lexsort((pk, -pv))
+    pk, pv = pk[order], pv[order]
+    # stage 2: a maximum within the wider window of a stronger one is suppressed
+    if len(pk) > 1 and (radius_theta > 1 or radius_rho > 1):
+        n, r = pk // R, pk % R
+        d_n = n[None, :] - n[:, None]
+        d_r = r[None, :] - r[:, None]
+        # across theta = 0 / pi: (n + T, R - 1 - r) is the same cell as (n, r)
+        d_n_alt = np.where(d_n > 0, d_n - T, d_n + T)
+        d_r_alt = (R - 1 - r)[None, :] - r[:, None]
+        near = ((np.abs(d_n) <= radius_theta) & (np.abs(d_r) <= radius_rho)) | (
+            (np.abs(d_n_alt) <= radius_theta) & (np.abs(d_r_alt) <= radius_rho)
+        )
+        suppressed = np.any(np.triu(near, k=1), axis=0)  # a stronger one (earlier) is near
+        pk, pv = pk[~suppressed], pv[~suppressed]
+    pk, pv = pk[: max(0, int(max_peaks))], pv[: max(0, int(max_peaks))]
+    n = (pk // R).astype(np.intp)
+    r = (pk - n * R).astype(np.intp)
+    order = np.arange(len(pk))
+    return Peaks(n, r, pv[order].astype(np.int64), acc.theta_of(n), acc.rho_of(r))
+
+
+def normalize_lines(theta: FloatArray, rho: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Bring lines to ``theta`` in ``[0, pi)``, flipping the sign of ``rho`` where needed.
+
+    Parameters
+    ----------
+    theta, rho : ndarray, shape (K,)
+        Normal angle (radians, any value) and signed distance (metres).
+
+    Returns
+    -------
+    theta, rho : ndarray, shape (K,)
+        The same lines, ``theta`` in ``[0, pi)``.
+    """
+    th = np.asarray(theta, dtype=np.float64)
+    rh = np.asarray(rho, dtype=np.float64)
+    turns = np.floor(th / math.pi)
+    out_th = th - turns * math.pi
+    odd = np.mod(turns, 2.0) != 0.0
+    out_rh = np.where(odd, -rh, rh)
+    # guard the half-open interval against rounding (theta == pi after subtraction)
+    at_pi = out_th >= math.pi
+    out_th = np.where(at_pi, out_th - math.pi, out_th)
+    out_rh = np.where(at_pi, -out_rh, out_rh)
+    return out_th, out_rh
+
+
+def line_difference(
+    theta1: FloatArray | float,
+    rho1: FloatArray | float,
+    theta2: FloatArray | float,
+    rho2: FloatArray | float,
+) -> tuple[FloatArray, FloatArray, BoolArray]:
+    """Difference of line 2 from line 1 as lines (modulo ``pi`` in theta), broadcasting.
+
+    Returns
+    -------
+    d_theta : ndarray
+        ``theta2 - theta1`` modulo ``pi``, radians in ``[-pi/2, pi/2)``.
+    d_rho : ndarray
+        ``rho2' - rho1`` metres, where ``rho2'`` is ``rho2`` with its sign flipped when line
+        2 had to be turned by an odd multiple of ``pi`` to come within ``pi/2`` of line 1.
+    flipped : ndarray of bool
+        Where that flip happened.
+    """
+    t1 = np.asarray(theta1, dtype=np.float64)
+    t2 = np.asarray(theta2, dtype=np.float64)
+    raw = t2 - t1
+    dth = wrap_half_turn(raw)
+    turns = np.rint((raw - dth) / math.pi)
+    flipped = np.mod(turns, 2.0) != 0.0
+    r2 = np.where(flipped, -np.asarray(rho2, dtype=np.float64), rho2)
+    return dth, r2 - np.asarray(rho1, dtype=np.float64), flipped
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Lines:
+    """Refined lines of a scan, strongest (most inliers) first.
+
+    Attributes
+    ----------
+    theta : ndarray, shape (K,)
+        Normal angle, radians in ``[0, pi)``.
+    rho : ndarray, shape (K,)
+        Signed distance from the origin of the points' frame, metres.
+    cov : ndarray, shape (K, 2, 2)
+        Covariance of ``(theta, rho)``: rad^2, rad*m, m^2.
+    inliers : ndarray of bool, shape (K, N)
+        Which of the ``N`` input points support each line.
+    count : ndarray of intp, shape (K,)
+        Number of inliers.
+    sigma : ndarray, shape (K,)
+        RMS of the inliers' distances to the line, metres.
+    u_min, u_max : ndarray, shape (K,)
+        Extent of the inliers along the line direction ``(-sin theta, cos theta)``, metres,
+        measured from the foot of the normal from the origin.
+    votes : ndarray of int64, shape (K,)
+        Votes of the grid maximum each line came from.
+    """
+
+    theta: FloatArray
+    rho: FloatArray
+    cov: FloatArray
+    inliers: BoolArray
+    count: IntArray
+    sigma: FloatArray
+    u_min: FloatArray
+    u_max: FloatArray
+    votes: NDArray[np.int64]
+
+    def __len__(self) -> int:
+        return len(self.theta)
+
+    def select(self, keep: IntArray | BoolArray) -> Lines:
+        """The lines at ``keep`` (indices or mask), in that order."""
+        return Lines(
+            self.theta[keep],
+            self.rho[keep],
+            self.cov[keep],
+            self.inliers[keep],
+            self.count[keep],
+            self.sigma[keep],
+            self.u_min[keep],
+            self.u_max[keep],
+            self.votes[keep],
+        )
+
+    @staticmethod
+    def empty(n_points: int) -> Lines:
+        """No lines, for ``n_points`` input points."""
+        z = np.zeros(0, dtype=np.float64)
+        return Lines(
+            z,
+            z,
+            np.zeros((0, 2, 2)),
+            np.zeros((0, n_points), dtype=bool),
+            np.zeros(0, dtype=np.intp),
+            z,
+            z,
+            z,
+            np.zeros(0, dtype=np.int64),
+        )
+
+
+def _tls(
+    data: FloatArray, w: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Total least squares of K weighted point sets at once.
+
+    ``data`` (N, 5) = ``[x, y, x^2, xy, y^2]``; ``w`` (N, K) 0/1 weights.
+    Returns ``theta`` (normal, in ``[0, pi]``), ``rho``, count, normal variance, along-line
+    variance and the centroid's coordinate along the line, each shape (K,).
+    """
+    cnt = w.sum(axis=0)
+    safe = np.maximum(cnt, 1.0)
+    s = (w.T @ data) / safe[:, None]
+    mx, my = s[:, 0], s[:, 1]
+    sxx = s[:, 2] - mx**2
+    sxy = s[:, 3] - mx * my
+    syy = s[:, 4] - my**2
+    psi = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)  # direction of largest spread
+    theta = psi + 0.5 * math.pi
+    half = 0.5 * (sxx + syy)
+    disc = np.sqrt((0.5 * (sxx - syy)) ** 2 + sxy**2)
+    lam_min = np.maximum(half - disc, 0.0)
+    lam_max = np.maximum(half + disc, 0.0)
+    c, sn = np.cos(theta), np.sin(theta)
+    rho = mx * c + my * sn
+    u_c = -mx * sn + my * c
+    return theta, rho, cnt, lam_min, lam_max, u_c
+
+
+def refine_lines(
+    points: FloatArray,
+    peaks: Peaks,
+    d_theta: float,
+    d_rho: float,
+    point_sigma: float = 0.02,
+    gate_sigmas: float = 3.0,
+    iterations: int = 6,
+    min_inliers: int = 8,
+    min_length: float = 0.2,
+    max_shared: float = 0.5,
+    max_gap: float = 0.5,
+    min_run: int = 5,
+) -> Lines:
+    """Refine grid maxima by total least squares on their inlier points.
+
+    Each peak's first inliers are the points within the reach of its cell: distance to the
+    cell-centre line at most ``d_rho + |u| d_theta + gate_sigmas * point_sigma``, with ``u``
+    the point's position along the line (a line anywhere in the cell, and its neighbours,
+    stays inside). A TLS fit gives a line, whose inliers are the points within the gate
+    ``gate_sigmas * point_sigma`` of it, and a second fit follows. Then peaks with fewer than
+    ``min_inliers`` inliers are dropped, and so is a peak when more than ``max_shared`` of
+    its inliers support a peak with more inliers: the side lobes of a noisy line's maximum
+    (lines crossing its band of points at a small angle) go that way, while two real lines
+    share only the points near their crossing. The surviving lines are refitted until they
+    move by less than 2e-5 rad and 2e-5 m or their inliers stop changing (at most
+    ``iterations`` fits), each point now supporting only the line nearest to it, so that
+    the few points of another line where it crosses this one do not tilt it. Lines whose
+    inliers span less than ``min_length`` are dropped at the end.
+
+    The covariance is that of a TLS fit with isotropic noise ``s^2`` (``s`` the inliers'
+    RMS distance, at least ``point_sigma / 4``): ``var(theta) = s^2 / (n L)``,
+    ``var(rho) = s^2 / n + u_c^2 var(theta)``, ``cov(theta, rho) = u_c var(theta)``, with
+    ``L`` the inliers' variance along the line and ``u_c`` their centroid's position along it.
+
+    Parameters
+    ----------
+    points : ndarray, shape (N, 2)
+        The points that voted, metres.
+    peaks : Peaks
+        Grid maxima of their accumulator.
+    d_theta, d_rho : float
+        Grid steps, radians and metres.
+    point_sigma : float
+        Expected noise of a point across its surface, metres (> 0).
+    gate_sigmas : float
+        Inlier gate in units of ``point_sigma``.
+    iterations : int
+        Most fits per line (>= 1).
+    min_inliers : int
+        Fewest inliers for a line (>= 2).
+    min_length : float
+        Shortest extent of the inliers along the line, metres.
+    max_shared : float
+        Largest fraction of a line's inliers that may belong to a stronger line, in (0, 1].
+    max_gap, min_run : float, int
+        Before the refits, a line keeps only inliers in runs of at least ``min_run`` points
+        with no gap wider than ``max_gap`` metres along the line: stray points far along
+        the infinite line (noise, another wall's crossing) would tilt it by leverage.
+
+    Returns
+    -------
+    Lines
+        Most inliers first; ``theta`` in ``[0, pi)``.
+    """
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    n_pts = len(pts)
+    if len(peaks) == 0 or n_pts < 2:
+        return Lines.empty(n_pts)
+    x, y = pts[:, 0], pts[:, 1]
+    data = np.stack([x, y, x * x, x * y, y * y], axis=1)
+    c, s = np.cos(peaks.theta), np.sin(peaks.theta)
+    resid = pts @ np.stack([c, s]) - peaks.rho
+    along = pts @ np.stack([-s, c])
+    gate = gate_sigmas * point_sigma
+    w = np.abs(resid) <= (d_rho + np.abs(along) * d_theta + gate)  # (N, K)
+    votes = peaks.votes
+    min_n = max(2, int(min_inliers))
+    # Two fits on every peak: from the cell's reach, then from the gate around the fit.
+    for _ in range(2):
+        theta, rho, cnt, lam_min, lam_max, _ = _tls(data, w.astype(np.float64))
+        w = np.abs(pts @ np.stack([np.cos(theta), np.sin(theta)]) - rho) <= gate
+    # Prune, so that only real lines iterate: too few inliers, then side lobes.
+    keep = np.flatnonzero(w.sum(axis=0) >= min_n)
+    keep = keep[_unshared(w[:, keep], votes[keep], max_shared)]
+    if len(keep) == 0:
+        return Lines.empty(n_pts)
+    w, votes, theta, rho = w[:, keep], votes[keep], theta[keep], rho[keep]
+    # Iterate with each point supporting only the line nearest to it, and only in a run
+    # of at least min_run points without a gap wider than max_gap along the line.
+    for _ in range(max(1, int(iterations))):
+        along = pts @ np.stack([-np.sin(theta), np.cos(theta)])
+        w = w & _in_runs(along, w, max_gap, min_run)
+        prev_theta, prev_rho, prev_w = theta, rho, w
+        wf = w.astype(np.float64)
+        theta, rho, cnt, lam_min, lam_max, _ = _tls(data, wf)
+        if np.max(np.abs(theta - prev_theta)) < _CONVERGED_THETA and (
+            np.max(np.abs(rho - prev_rho)) < _CONVERGED_RHO
+        ):
+            break
+        dist = np.abs(pts @ np.stack([np.cos(theta), np.sin(theta)]) - rho)
+        w = (dist <= gate) & (dist <= dist.min(axis=1, keepdims=True))
+        if np.array_equal(w, prev_w):
+            break
+    w = prev_w  # the inliers of the last fit
+    count = cnt.astype(np.intp)
+    ok = np.flatnonzero((count >= min_n) & (lam_max > 0.0))
+    theta, rho = normalize_lines(theta[ok], rho[ok])
+    cnt, lam_min, lam_max, count = cnt[ok], lam_min[ok], lam_max[ok], count[ok]
+    w, wf, votes = w[:, ok], wf[:, ok], votes[ok]
+    c, s = np.cos(theta), np.sin(theta)
+    along = pts @ np.stack([-s, c])
+    safe = np.maximum(cnt, 1.0)
+    u_c = (along * wf).sum(axis=0) / safe
+    u_min = np.min(along, axis=0, where=w, initial=np.inf)
+    u_max = np.max(along, axis=0, where=w, initial=-np.inf)
+    dof = np.maximum(cnt - 2.0, 1.0)
+    s2 = np.maximum(lam_min * cnt / dof, (0.25 * point_sigma) ** 2)
+    var_t = s2 / (safe * np.maximum(lam_max, 1e-12))
+    cov = np.empty((len(theta), 2, 2))
+    cov[:, 0, 0] = var_t
+    cov[:, 0, 1] = cov[:, 1, 0] = u_c * var_t
+    cov[:, 1, 1] = s2 / safe + u_c**2 * var_t
+    lines = Lines(
+        theta, rho, cov, w.T.copy(), count, np.sqrt(lam_min), u_min, u_max, votes.copy()
+    ).select(np.flatnonzero(u_max - u_min >= min_length))
+    return _drop_shared(lines, max_shared)
+
+
+def _in_runs(along: FloatArray, w: BoolArray, max_gap: float, min_run: int) -> BoolArray:
+    """``[i, k]``: point ``i`` is in a run of at least ``min_run`` inliers of line ``k``
+    with no gap wider than ``max_gap`` metres along the line (``along``, ``w``: (N, K))."""
+    n, k = w.shape
+    key = np.where(w, along, np.inf)
+    order = np.argsort(key, axis=0)
+    u = np.take_along_axis(key, order, axis=0)  # (N, K) sorted, inliers first
+    valid = np.isfinite(u)
+    u = np.where(valid, u, 0.0)
+    gap = np.empty_like(valid)
+    gap[0] = True
+    gap[1:] = (u[1:] - u[:-1]) > max_gap
+    run = np.cumsum(gap, axis=0) - 1  # run index within each column
+    flat = run + np.arange(k)[None, :] * n
+    size = np.bincount(flat[valid], minlength=n * k)
+    ok_sorted = valid & (size[flat] >= min_run)
+    out = np.zeros_like(w)
+    np.put_along_axis(out, order, ok_sorted, axis=0)
+    return out
+
+
+def _unshared(w: BoolArray, votes: NDArray[np.int64], max_shared: float) -> IntArray:
+    """Indices (strongest first) of the columns of ``w`` (N, K) that do not mostly share
+    the inliers of a stronger column: greedy, by inlier count then votes."""
+    count = w.sum(axis=0)
+    order = np.lexsort((-votes, -count))
+    if len(order) <= 1:
+        return order.astype(np.intp)
+    wf = w[:, order].astype(np.float64)
+    shared = (wf.T @ wf).tolist()  # [i][j]: points supporting both
+    limit = (max_shared * count[order].astype(np.float64)).tolist()
+    kept: list[int] = [0]
+    for j in range(1, len(order)):
+        row_limit = limit[j]
+        if all(shared[i][j] <= row_limit for i in kept):
+            kept.append(j)
+    return order[np.asarray(kept, dtype=np.intp)].astype(np.intp)
+
+
+def _drop_shared(lines: Lines, max_shared: float) -> Lines:
+    """Drop lines whose inliers mostly support a stronger line; most inliers first."""
+    if len(lines) == 0:
+        return lines
+    return lines.select(_unshared(lines.inliers.T, lines.votes, max_shared))
+
+
+def detect_lines(
+    points: FloatArray,
+    transform: HoughTransform,
+    min_votes: int = 10,
+    min_relative: float = 0.2,
+    nms_radius: int = 2,
+    max_peaks: int = 20,
+    point_sigma: float = 0.02,
+    gate_sigmas: float = 3.0,
+    iterations: int = 6,
+    min_inliers: int = 8,
+    min_length: float = 0.2,
+    max_shared: float = 0.5,
+    max_gap: float = 0.5,
+    min_run: int = 5,
+) -> tuple[Lines, Accumulator, Peaks]:
+    """Vote, find the maxima and refine them: the lines of a scan.
+
+    Parameters are those of :meth:`HoughTransform.vote`, :func:`find_peaks` (with
+    ``radius_theta = radius_rho = nms_radius``) and :func:`refine_lines`; ``points`` is
+    (N, 2), metres, in one frame.
+
+    Returns
+    -------
+    lines : Lines
+    acc : Accumulator
+    peaks : Peaks
+    """
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    acc = transform.vote(pts)
+    peaks = find_peaks(acc, min_votes, min_relative, nms_radius, nms_radius, max_peaks)
+    lines = refine_lines(
+        pts,
+        peaks,
+        transform.d_theta,
+        transform.d_rho,
+        point_sigma,
+        gate_sigmas,
+        iterations,
+        min_inliers,
+        min_length,
+        max_shared,
+        max_gap,
+        min_run,
+    )
+    return lines, acc, peaks
+
+
+def cv2_lines(
+    points: FloatArray,
+    d_theta: float,
+    d_rho: float,
+    k_rho: int,
+    threshold: int,
+    lines_max: int = 100,
+) -> FloatArray:
+    """The maxima of ``cv2.HoughLinesPointSet`` on the same grid, for comparison.
+
+    OpenCV is imported here only (the architecture allows ``cv2`` in ``localizers/hough*``
+    for this comparison).
+
+    Parameters
+    ----------
+    points : ndarray, shape (N, 2)
+        Metres.
+    d_theta : float
+        Theta step, radians (use :attr:`HoughTransform.d_theta`).
+    d_rho : float
+        Rho step, metres.
+    k_rho : int
+        Half width of the rho grid in cells (:attr:`Accumulator.k_rho`).
+    threshold : int
+        OpenCV returns cells with strictly more votes than this.
+    lines_max : int
+        At most this many lines.
+
+    Returns
+    -------
+    ndarray, shape (K, 3)
+        ``(votes, rho, theta)`` per line, strongest first (OpenCV's order and layout).
+    """
+    import cv2  # local import: only the comparison uses OpenCV
+
+    pts = np.ascontiguousarray(np.asarray(points, dtype=np.float32).reshape(-1, 1, 2))
+    if len(pts) == 0:
+        return np.zeros((0, 3))
+    half = k_rho * d_rho
+    out = cv2.HoughLinesPointSet(
+        pts, int(lines_max), int(threshold), -half, half, d_rho, 0.0, math.pi, d_theta
+    )
+    if out is None:
+        return np.zeros((0, 3))
+    return np.asarray(out, dtype=np.float64).reshape(-1, 3)

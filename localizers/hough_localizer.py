@@ -1,0 +1,384 @@
+"""The Hough map-matching localizer (Iocchi & Nardi, section 3): the ``hough`` backend.
+
+Each cycle it takes the cycle's ``range_points`` records, brings every point to the robot
+frame at the cycle's time with ``motion_to_cycle``, finds the scan's lines
+(:mod:`localizers.hough`) and matches them with the map (:mod:`localizers.hough_match`):
+around the prior in ``track`` mode, over the whole map in ``global`` mode. See
+docs/hough.md for the method and the parameters.
+
+Report quality figures (``Report.quality``)
+-------------------------------------------
+``points`` (int), ``lines`` (scan lines found), ``matched`` (lines matched to the map),
+``inliers`` (points on matched lines), ``residual_m`` (RMS distance residual of the matched
+lines at the result), ``correction_m`` / ``correction_deg`` (size of the change from the
+prior), ``ambiguous`` (bool), ``observable`` (``"x,y,theta"``, or ``"normal,theta"`` with
+only parallel lines), ``normal_x`` / ``normal_y`` (that normal, ``field`` frame),
+``candidates`` (global mode), ``score`` (global mode: fraction of points explained),
+``time_ms``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import ClassVar
+
+import numpy as np
+from pydantic import Field
+
+from fusion.geometry import inverse, transform_points, wrap_angle
+from fusion.types import (
+    Constraint,
+    FieldMap,
+    FloatArray,
+    Pose,
+    QualityValue,
+    RangePointsRecord,
+    Report,
+    ReportStatus,
+)
+from localizers.base import Localizer, LocalizerConfig, LocalizerInput
+from localizers.hough import HoughTransform, Lines, detect_lines
+from localizers.hough_match import (
+    Candidate,
+    Displacement,
+    Match,
+    build_reference,
+    global_candidates,
+    match_tracking,
+    solve_displacement,
+    visible_segments,
+)
+
+__all__ = ["HoughBackend", "HoughConfig", "HoughLocalizer"]
+
+
+class HoughConfig(LocalizerConfig):
+    """Parameters of the ``hough`` localizer (units in the names; see docs/hough.md)."""
+
+    d_theta_deg: float = Field(default=1.0, gt=0.0, le=45.0)
+    d_rho_m: float = Field(default=0.02, gt=0.0, le=1.0)
+    min_votes: int = Field(default=10, ge=2)
+    min_relative: float = Field(default=0.05, ge=0.0, le=1.0)
+    nms_radius: int = Field(default=3, ge=1, le=20)
+    max_peaks: int = Field(default=40, ge=1, le=200)
+    point_sigma_m: float = Field(default=0.02, gt=0.0, le=1.0)
+    gate_sigmas: float = Field(default=3.0, gt=0.0, le=10.0)
+    iterations: int = Field(default=6, ge=1, le=50)
+    min_inliers: int = Field(default=8, ge=2)
+    min_line_length_m: float = Field(default=0.2, ge=0.0)
+    max_shared: float = Field(default=0.5, gt=0.0, le=1.0)
+    max_gap_m: float = Field(default=0.5, gt=0.0)
+    min_run: int = Field(default=5, ge=1)
+    max_range_m: float = Field(default=10.0, gt=0.0)
+    gate_chi2: float = Field(default=13.8, gt=0.0)
+    gate_floor_m: float = Field(default=0.03, ge=0.0)
+    gate_floor_deg: float = Field(default=1.0, ge=0.0)
+    extent_margin_m: float = Field(default=0.3, ge=0.0)
+    min_on_extent: float = Field(default=0.5, ge=0.0, le=1.0)
+    min_cross_angle_deg: float = Field(default=15.0, gt=0.0, lt=90.0)
+    map_sigma_m: float = Field(default=0.0, ge=0.0)
+    global_max_lines: int = Field(default=6, ge=2, le=20)
+    global_angle_tol_deg: float = Field(default=3.0, gt=0.0, le=30.0)
+    global_coarse_points: int = Field(default=60, ge=4)
+    global_coarse_tol_m: float = Field(default=0.15, gt=0.0)
+    global_score_tol_m: float = Field(default=0.06, gt=0.0)
+    global_refine: int = Field(default=12, ge=1, le=100)
+    min_score: float = Field(default=0.3, ge=0.0, le=1.0)
+    ambiguity_ratio: float = Field(default=0.9, gt=0.0, le=1.0)
+
+
+def _none(name: str, t: float, reason: str, quality: dict[str, QualityValue]) -> Report:
+    return Report(name, t, ReportStatus.NONE, quality=quality, reason=reason)
+
+
+class HoughLocalizer:
+    """Hough map matching for one map (implements :class:`localizers.base.Localizer`).
+
+    Parameters
+    ----------
+    name : str
+        Its name in the robot configuration (the reports' ``source``).
+    config : HoughConfig
+    field_map : FieldMap
+    """
+
+    def __init__(self, name: str, config: HoughConfig, field_map: FieldMap) -> None:
+        self.name = name
+        self.config = config
+        self.ref = build_reference(field_map, min_pair_angle=math.radians(15.0))
+        self.transform = HoughTransform(math.radians(config.d_theta_deg), config.d_rho_m)
+
+    def reset(self) -> None:
+        """No state is kept between cycles."""
+
+    # ------------------------------------------------------------------ inputs
+
+    @staticmethod
+    def gather(inp: LocalizerInput) -> FloatArray:
+        """The cycle's range points in the robot frame at the cycle's time, shape (N, 2).
+
+        A record stamped ``t`` is moved by ``inverse(motion_to_cycle(t))``, the pose of
+        ``base(t)`` in ``base(cycle.t)``; non-finite points are dropped.
+        """
+        parts: list[FloatArray] = []
+        for rec in inp.cycle.records:
+            if not isinstance(rec, RangePointsRecord) or len(rec.points) == 0:
+                continue
+            pts = np.asarray(rec.points, dtype=np.float64).reshape(-1, 2)
+            if rec.t != inp.cycle.t:
+                pts = transform_points(inverse(inp.motion_to_cycle(rec.t)), pts)
+            parts.append(pts)
+        if not parts:
+            return np.zeros((0, 2))
+        pts = np.vstack(parts)
+        return np.asarray(pts[np.all(np.isfinite(pts), axis=1)], dtype=np.float64)
+
+    def update(self, inp: LocalizerInput) -> Report:
+        """One cycle: ``track`` around ``inp.prior`` or ``global`` search."""
+        pts = self.gather(inp)
+        if inp.mode == "global":
+            return self.search(pts, inp.cycle.t)
+        return self.track(pts, inp.prior.pose.to_array(), np.asarray(inp.prior.cov), inp.cycle.t)
+
+    # ------------------------------------------------------------------ steps
+
+    def lines(self, points: FloatArray) -> Lines:
+        """The scan's refined lines, ``base`` frame (:func:`localizers.hough.detect_lines`)."""
+        c = self.config
+        lines, _, _ = detect_lines(
+            points,
+            self.transform,
+            c.min_votes,
+            c.min_relative,
+            c.nms_radius,
+            c.max_peaks,
+            c.point_sigma_m,
+            c.gate_sigmas,
+            c.iterations,
+            c.min_inliers,
+            c.min_line_length_m,
+            c.max_shared,
+            c.max_gap_m,
+            c.min_run,
+        )
+        return lines
+
+    def _match(
+        self, lines: Lines, points: FloatArray, pose: FloatArray, cov: FloatArray, margin: float
+    ) -> Match:
+        c = self.config
+        floor = np.diag([c.gate_floor_m**2, c.gate_floor_m**2, math.radians(c.gate_floor_deg) ** 2])
+        vis = visible_segments(self.ref, pose[:2], c.max_range_m)
+        return match_tracking(
+            self.ref, lines, points, pose, cov + floor, vis, c.gate_chi2, margin, c.min_on_extent
+        )
+
+    def _solve(self, lines: Lines, match: Match, prior: FloatArray) -> Displacement | None:
+        c = self.config
+        return solve_displacement(
+            self.ref, lines, match, prior, math.radians(c.min_cross_angle_deg), c.map_sigma_m
+        )
+
+    def track(
+        self, points: FloatArray, prior: FloatArray, prior_cov: FloatArray, t: float
+    ) -> Report:
+        """Small-error matching around a prior (the paper's first strategy).
+
+        Parameters
+        ----------
+        points : ndarray, shape (N, 2)
+            Range points, ``base`` frame at time ``t``, metres.
+        prior : ndarray, shape (3,)
+            Prior robot pose, ``field`` frame, metres and radians.
+        prior_cov : ndarray, shape (3, 3)
+            Its covariance (m^2, rad^2).
+        t : float
+            The cycle's time, seconds.
+
+        Returns
+        -------
+        Report
+            ``POSE``, ``PARTIAL`` (parallel lines only) or ``NONE`` with a reason.
+        """
+        t0 = time.perf_counter()
+        c = self.config
+        x0 = np.asarray(prior, dtype=np.float64)
+        p0 = np.asarray(prior_cov, dtype=np.float64)
+        quality: dict[str, QualityValue] = {"points": len(points)}
+        if len(points) < 2:
+            quality["time_ms"] = 1e3 * (time.perf_counter() - t0)
+            reason = "no range points" if len(points) == 0 else "only one range point"
+            return _none(self.name, t, reason, quality)
+        if not (np.all(np.isfinite(x0)) and np.all(np.isfinite(p0))):
+            return _none(self.name, t, "the prior is not finite", quality)
+        lines = self.lines(points)
+        quality["lines"] = len(lines)
+        if len(lines) == 0:
+            quality["time_ms"] = 1e3 * (time.perf_counter() - t0)
+            return _none(self.name, t, f"no line found in {len(points)} points", quality)
+        # pass 1 at the prior, with a wide extent margin; pass 2 at its result
+        match = self._match(lines, points, x0, p0, c.extent_margin_m)
+        disp = self._solve(lines, match, x0)
+        if disp is not None:
+            gate_pose = disp.pose
+            gate_cov = disp.cov if disp.full else p0
+            match = self._match(lines, points, gate_pose, gate_cov, 0.5 * c.extent_margin_m)
+            disp = self._solve(lines, match, x0)
+        if disp is not None and np.any(disp.chi2 > c.gate_chi2) and len(match) > 1:
+            keep = np.flatnonzero(disp.chi2 <= c.gate_chi2)
+            match = Match(match.obs[keep], match.ref[keep], match.flip[keep])
+            disp = self._solve(lines, match, x0)
+        if disp is None:
+            quality["matched"] = 0
+            quality["time_ms"] = 1e3 * (time.perf_counter() - t0)
+            return _none(
+                self.name, t, f"none of the {len(lines)} lines found matches the map", quality
+            )
+        return self._report(lines, match, disp, x0, t, t0, quality)
+
+    def _report(
+        self,
+        lines: Lines,
+        match: Match,
+        disp: Displacement,
+        x0: FloatArray,
+        t: float,
+        t0: float,
+        quality: dict[str, QualityValue],
+        candidates: tuple[tuple[Pose, float], ...] = (),
+        ambiguous: bool = False,
+        reason: str = "",
+    ) -> Report:
+        pose = Pose.from_array(disp.pose)
+        dxy = math.hypot(float(disp.pose[0] - x0[0]), float(disp.pose[1] - x0[1]))
+        dth = abs(wrap_angle(float(disp.pose[2] - x0[2])))
+        inl = np.any(lines.inliers[match.obs], axis=0)
+        quality.update(
+            {
+                "matched": len(match),
+                "inliers": int(np.count_nonzero(inl)),
+                "residual_m": disp.residual_rms,
+                "correction_m": dxy,
+                "correction_deg": math.degrees(dth),
+                "ambiguous": ambiguous,
+                "observable": "x,y,theta" if disp.full else "normal,theta",
+                "normal_x": float(disp.normal[0]),
+                "normal_y": float(disp.normal[1]),
+            }
+        )
+        angular = np.array([False, False, True]) if disp.full else np.array([False, True])
+        constraint = Constraint(disp.H, disp.z, disp.R, angular)
+        if not disp.full and not reason:
+            reason = (
+                "only parallel lines in view: position observed along the normal "
+                f"({disp.normal[0]:.3f}, {disp.normal[1]:.3f}) and heading only"
+            )
+        quality["time_ms"] = 1e3 * (time.perf_counter() - t0)
+        return Report(
+            self.name,
+            t,
+            ReportStatus.POSE if disp.full else ReportStatus.PARTIAL,
+            pose=pose,
+            cov=disp.cov,
+            constraint=constraint,
+            quality=quality,
+            reason=reason,
+            candidates=candidates,
+        )
+
+    def search(self, points: FloatArray, t: float, top_k: int = 5) -> Report:
+        """Global matching (the paper's second strategy): ranked candidates, no prior.
+
+        Parameters
+        ----------
+        points : ndarray, shape (N, 2)
+            Range points, ``base`` frame, metres.
+        t : float
+            Seconds.
+        top_k : int
+            Candidates to report.
+
+        Returns
+        -------
+        Report
+            ``POSE`` for the best candidate (``quality["ambiguous"]`` when another distinct
+            candidate scores at least ``ambiguity_ratio`` of it; all in ``candidates``), or
+            ``NONE`` with a reason.
+        """
+        t0 = time.perf_counter()
+        c = self.config
+        quality: dict[str, QualityValue] = {"points": len(points)}
+        if len(points) < 2:
+            quality["time_ms"] = 1e3 * (time.perf_counter() - t0)
+            reason = "no range points" if len(points) == 0 else "only one range point"
+            return _none(self.name, t, reason, quality)
+        lines = self.lines(points)
+        quality["lines"] = len(lines)
+        if len(lines) < 2:
+            quality["time_ms"] = 1e3 * (time.perf_counter() - t0)
+            return _none(
+                self.name, t, f"global matching needs two lines, found {len(lines)}", quality
+            )
+        cands: list[Candidate] = global_candidates(
+            self.ref,
+            lines,
+            points,
+            c.max_range_m,
+            c.global_coarse_points,
+            c.global_coarse_tol_m,
+            c.global_score_tol_m,
+            c.global_refine,
+            c.global_max_lines,
+            math.radians(c.global_angle_tol_deg),
+            math.radians(15.0),
+            math.radians(c.min_cross_angle_deg),
+            c.gate_chi2,
+            c.min_on_extent,
+        )
+        quality["candidates"] = len(cands)
+        if not cands or cands[0].score < c.min_score:
+            quality["time_ms"] = 1e3 * (time.perf_counter() - t0)
+            best = f"; the best explains {cands[0].score:.0%} of the points" if cands else ""
+            return _none(self.name, t, f"no pose hypothesis fits the map{best}", quality)
+        best_c = cands[0]
+        close = [k for k in cands[1:] if k.score >= c.ambiguity_ratio * best_c.score]
+        ambiguous = bool(close)
+        shown = cands[: max(1, int(top_k), 1 + len(close))]
+        candidates = tuple((Pose.from_array(k.pose), k.score) for k in shown)
+        quality["score"] = best_c.score
+        reason = (
+            f"ambiguous: {len(close) + 1} candidates score within "
+            f"{1.0 - c.ambiguity_ratio:.0%} of the best"
+            if ambiguous
+            else ""
+        )
+        return self._report(
+            lines,
+            best_c.match,
+            best_c.displacement,
+            best_c.pose,
+            t,
+            t0,
+            quality,
+            candidates,
+            ambiguous,
+            reason,
+        )
+
+
+class HoughBackend:
+    """The ``hough`` backend: registry name, configuration model and factory."""
+
+    kind: ClassVar[str] = "hough"
+    Config: ClassVar[type[LocalizerConfig]] = HoughConfig
+
+    @classmethod
+    def create(cls, name: str, config: LocalizerConfig, field_map: FieldMap) -> Localizer:
+        """Build a :class:`HoughLocalizer` named ``name`` for ``field_map``.
+
+        ``config`` must be a :class:`HoughConfig` (validated by the caller).
+        """
+        if not isinstance(config, HoughConfig):
+            raise TypeError(f"hough needs a HoughConfig, got {type(config).__name__}")
+        return HoughLocalizer(name, config, field_map)
