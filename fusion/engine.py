@@ -265,6 +265,7 @@ class Engine:
         self.ekf = PoseEKF(self.options.alpha)
         self.track = OdometryTrack()
         self.info = StepInfo()
+        self.late_dropped = 0
         self.reset()
 
     # ------------------------------------------------------------------ control-loop API
@@ -337,6 +338,7 @@ class Engine:
 
         self._predict(cycle)
         self._take_records(cycle, info)
+        self.late_dropped = info.late_dropped
         if self._pending_initial is not None:
             p, c = self._pending_initial
             self._pending_initial = None

@@ -1,49 +1,137 @@
 """Choosing a fusion policy by name or rule file: what ``--policy`` accepts.
 
 Built-in names (the contract): ``odometry`` (dead reckoning), ``hough`` (every Hough
-correction that passes its gate), ``ekf`` (the EKF comparison path). Anything else is a
-path to a rule file.
+correction that passes its gate is applied), ``ekf`` (the EKF comparison path: every
+localizer's report is an extended-Kalman update, no rules). Anything else is a path to a
+rule file, interpreted by :mod:`rules` every cycle.
+
+All but ``odometry`` run the :class:`~fusion.engine.Engine` with the robot
+configuration's localizers; they differ only in who decides.
 """
 
 from __future__ import annotations
 
 import difflib
+from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
 
-from fusion.errors import InputError, UsageError
+from fusion.engine import Decider, Engine, EngineOptions, FixedDecider
+from fusion.errors import UsageError
 from fusion.replay import DeadReckoning, Policy
+from fusion.robot import RobotConfig, build_localizers, default_robot_path, load_robot
 from fusion.types import FieldMap
+from rules.decision import Decision, MergeSpec
+from rules.interpreter import Interpreter
+from rules.schema import Value, default_schema, standard_localizer_types
 
-__all__ = ["BUILTIN_POLICIES", "make_policy"]
+__all__ = [
+    "BUILTIN_POLICIES",
+    "RulesDecider",
+    "default_rules_path",
+    "make_policy",
+    "rules_schema",
+]
 
-BUILTIN_POLICIES: tuple[str, ...] = ("odometry",)
-"""The built-in policy names available in this version."""
+BUILTIN_POLICIES: tuple[str, ...] = ("odometry", "hough", "ekf")
+"""The built-in policy names."""
+
+_ROOT = Path(__file__).resolve().parent.parent
 
 
-def make_policy(spec: str, field_map: FieldMap) -> Policy:
-    """Build the policy ``spec`` names, for ``field_map``.
+def default_rules_path() -> Path:
+    """The rule file ``fusion run`` uses without ``--policy``: ``configs/rules/robocup.yaml``."""
+    return _ROOT / "configs" / "rules" / "robocup.yaml"
+
+
+@dataclass
+class RulesDecider:
+    """A rule file's interpreter as the engine's :class:`~fusion.engine.Decider`."""
+
+    interpreter: Interpreter
+    name: str
+
+    def reset(self) -> None:
+        """Forget the temporal predicates' state."""
+        self.interpreter.reset()
+
+    def decide(self, namespace: Mapping[str, Value], t: float) -> Decision:
+        """Evaluate the rules for the cycle at ``t`` (seconds)."""
+        return self.interpreter.evaluate(t, namespace)
+
+
+def rules_schema(robot: RobotConfig) -> tuple[dict[str, Mapping[str, type]], list[str]]:
+    """The localizer figures a rule file may name with this robot, and the localizer names.
+
+    The standard localizers are always known (their figures are then missing when the robot
+    does not run them), so one rule file serves robots with different sensors.
+    """
+    figures: dict[str, Mapping[str, type]] = dict(standard_localizer_types())
+    for spec in robot.localizers:
+        declared = getattr(spec.backend, "QUALITY", None)
+        if declared is not None:
+            figures[spec.name] = declared
+        else:
+            figures.setdefault(spec.name, {})
+    return figures, list(figures)
+
+
+def _engine(field_map: FieldMap, robot: RobotConfig, decider: Decider,
+            kinds: set[str] | None = None) -> Engine:
+    locs = build_localizers(robot, field_map)
+    if kinds is not None:
+        keep = {s.name for s in robot.localizers if s.kind in kinds}
+        locs = {n: loc for n, loc in locs.items() if n in keep}
+    return Engine(field_map, locs, decider, EngineOptions(alpha=robot.motion_model()))
+
+
+def make_policy(spec: str | None, field_map: FieldMap,
+                robot: RobotConfig | None = None) -> Policy:
+    """Build the policy ``spec`` names, for ``field_map`` and ``robot``.
 
     Parameters
     ----------
-    spec : str
-        A built-in name (:data:`BUILTIN_POLICIES`) or a rule file path.
+    spec : str or None
+        A built-in name (:data:`BUILTIN_POLICIES`), a rule file path, or None for the
+        default rule file (:func:`default_rules_path`).
     field_map : FieldMap
         The reference map (``field`` frame).
+    robot : RobotConfig, optional
+        Which localizers run and the odometry error model; default the shipped robot
+        (:func:`fusion.robot.default_robot_path`).
 
     Raises
     ------
     UsageError
-        For an unknown name that is not a file (with a suggestion).
+        For an unknown name that is not a file (with a suggestion), or a built-in policy
+        the robot cannot run (``hough`` without a Hough localizer).
     InputError
-        For an invalid rule file.
+        For an invalid rule file or robot configuration (every problem, file:line:col).
     """
+    if robot is None:
+        robot = load_robot(default_robot_path())
+    if spec is None:
+        spec = str(default_rules_path())
     if spec == "odometry":
-        return DeadReckoning()
-    looks_like_file = spec.endswith((".yaml", ".yml")) or "/" in spec
-    if looks_like_file and Path(spec).exists():
-        raise InputError.single(spec, 0, 0, "(file)",
-                                "rule files need the rule engine, which this version lacks")
+        return DeadReckoning(robot.motion_model())
+    if spec == "hough":
+        names = [s.name for s in robot.localizers if s.kind == "hough"]
+        if not names:
+            raise UsageError(f"policy 'hough' needs a localizer of kind hough; robot "
+                             f"{robot.name!r} has {', '.join(robot.names()) or 'none'}")
+        decider = FixedDecider("hough", names, MergeSpec("replace", "replace", "replace"))
+        return _engine(field_map, robot, decider, {"hough", "odometry"})
+    if spec == "ekf":
+        absolute = [s.name for s in robot.localizers if s.kind != "odometry"]
+        decider = FixedDecider("ekf", absolute, MergeSpec("ekf", "ekf", "ekf"))
+        return _engine(field_map, robot, decider)
+    path = Path(spec)
+    if path.suffix in (".yaml", ".yml") or path.exists():
+        figures, names = rules_schema(robot)
+        interp = Interpreter.from_file(path, default_schema(figures), localizers=names)
+        return _engine(field_map, robot, RulesDecider(interp, path.stem))
     close = difflib.get_close_matches(spec, BUILTIN_POLICIES, n=1)
     hint = f"; did you mean {close[0]!r}?" if close else ""
     known = ", ".join(BUILTIN_POLICIES)
     raise UsageError(f"unknown policy {spec!r} (built-in: {known}; or a rule file){hint}")
+

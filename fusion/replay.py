@@ -16,10 +16,12 @@ from pathlib import Path
 from typing import Protocol, TextIO
 
 import numpy as np
+import orjson
 
 from fusion.geometry import compose, interpolate_pose, relative
 from fusion.logio import EstimatesWriter, LogWarning, ReadStats, read_cycles
 from fusion.types import (
+    ContextRecord,
     Cycle,
     Estimate,
     FloatArray,
@@ -52,6 +54,9 @@ class Policy(Protocol):
 
     name: str
     """Shown in summaries and reports."""
+
+    late_dropped: int
+    """How many late records the last :meth:`step` dropped (the rest it used)."""
 
     def reset(self) -> None:
         """Forget everything: the next cycle starts a new log."""
@@ -137,6 +142,7 @@ class DeadReckoning:
     name = "odometry"
 
     def __init__(self, alpha: FourAlpha | None = None) -> None:
+        self.late_dropped = 0
         self.alpha = alpha or FourAlpha()
         self.track = OdometryTrack()
         self.pose: FloatArray = np.zeros(3)
@@ -154,6 +160,9 @@ class DeadReckoning:
         pose, cov = predict(self.pose, self.cov, inc, self.alpha)
         if _finite(pose, cov):
             self.pose, self.cov = pose, cov
+        self.late_dropped = sum(
+            1 for r in cycle.late if not isinstance(r, InitialPoseRecord | ContextRecord)
+        )
         for rec in _initial_poses(cycle):
             p, c = initial_pose_at_cycle(rec, self.track)
             if _finite(p, c):
@@ -202,6 +211,7 @@ def replay(
     *,
     strict: bool = False,
     on_warning: Callable[[LogWarning], None] | None = None,
+    trace: str | Path | None = None,
 ) -> ReplaySummary:
     """Replay ``log`` through ``policy`` and write the estimates file ``out``.
 
@@ -218,6 +228,10 @@ def replay(
         of skipping it.
     on_warning : callable, optional
         Called with each skipped line's :class:`~fusion.logio.LogWarning`.
+    trace : path, optional
+        Write one JSON object per cycle: the decision (which rules fired, with the values
+        that made them fire), each localizer's report status and figures, what was
+        applied and refused (policies that run the engine; see docs/rules.md).
 
     Returns
     -------
@@ -227,8 +241,36 @@ def replay(
     policy.reset()
     reader = read_cycles(log, strict=strict, on_warning=on_warning)
     cycles = 0
-    with EstimatesWriter(out) as writer:
-        for cycle in reader:
-            writer.write(policy.step(cycle))
-            cycles += 1
-    return ReplaySummary(policy.name, cycles, reader.stats, time.perf_counter() - start)
+    dropped = 0
+    trace_file = open(trace, "wb") if trace is not None else None  # noqa: SIM115
+    try:
+        with EstimatesWriter(out) as writer:
+            for cycle in reader:
+                est = policy.step(cycle)
+                writer.write(est)
+                dropped += policy.late_dropped
+                cycles += 1
+                if trace_file is not None:
+                    trace_file.write(orjson.dumps(_trace_record(policy, est)) + b"\n")
+    finally:
+        if trace_file is not None:
+            trace_file.close()
+    stats = reader.stats
+    stats.late_dropped = dropped
+    stats.late_used = max(0, stats.late - dropped)
+    return ReplaySummary(policy.name, cycles, stats, time.perf_counter() - start)
+
+
+def _trace_record(policy: Policy, est: Estimate) -> dict[str, object]:
+    """One trace line: the estimate's keys, then the engine's account of the cycle."""
+    rec: dict[str, object] = {
+        "t": est.t, "pose": est.pose.to_list(), "mode": est.mode.value,
+        "applied": list(est.applied), "rules": list(est.rules),
+    }
+    info = getattr(policy, "info", None)
+    to_dict = getattr(info, "to_dict", None)
+    if callable(to_dict):
+        detail = to_dict()
+        if isinstance(detail, dict):
+            rec.update({k: v for k, v in detail.items() if k not in rec})
+    return rec

@@ -10,6 +10,7 @@ from fusion.logio import LogWarning
 from fusion.maps import load_map
 from fusion.policies import make_policy
 from fusion.replay import replay
+from fusion.robot import load_robot
 
 __all__ = ["register", "run"]
 
@@ -30,11 +31,19 @@ def register(sub: Any) -> None:
     p.add_argument("--out", required=True, metavar="OUT", help="estimates file to write")
     p.add_argument(
         "--policy",
-        default="odometry",
+        default=None,
         metavar="POLICY",
-        help="a built-in policy (odometry) or a rule file (default: odometry)",
+        help="a built-in policy (odometry, hough, ekf) or a rule file "
+        "(default: configs/rules/robocup.yaml)",
     )
-    p.add_argument("--robot", metavar="ROBOT", help="robot configuration (YAML)")
+    p.add_argument(
+        "--robot",
+        metavar="ROBOT",
+        help="robot configuration (YAML; default: configs/robots/paper-f2000.yaml)",
+    )
+    p.add_argument(
+        "--trace", metavar="FILE", help="write every cycle's decision and reports (JSON Lines)"
+    )
     p.add_argument(
         "--strict", action="store_true", help="fail at the first bad log line instead of skipping"
     )
@@ -45,7 +54,8 @@ def register(sub: Any) -> None:
 def run(args: argparse.Namespace) -> int:
     """Entry of ``fusion run``; returns the exit code."""
     field_map = load_map(args.map)
-    policy = make_policy(args.policy, field_map)
+    robot = load_robot(args.robot) if args.robot else None
+    policy = make_policy(args.policy, field_map, robot)
     shown = 0
 
     def warn(w: LogWarning) -> None:
@@ -58,6 +68,7 @@ def run(args: argparse.Namespace) -> int:
         elif shown == MAX_WARNINGS + 1:
             print("warning: further bad lines are only counted", file=sys.stderr)
 
-    summary = replay(args.log, args.out, policy, strict=args.strict, on_warning=warn)
+    summary = replay(args.log, args.out, policy, strict=args.strict, on_warning=warn,
+                     trace=args.trace)
     print(summary.line(), file=sys.stderr)
     return 0
