@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml
 install: $(STAMP)
 
 lint: install
-	$(BIN)/ruff check fusion localizers rules tests bench
+	$(BIN)/ruff check --output-format concise fusion localizers rules tests bench
 
 typecheck: install
 	$(BIN)/mypy
@@ -24,7 +24,7 @@ imports: install
 	$(BIN)/lint-imports
 
 unit: install
-	$(BIN)/pytest
+	$(BIN)/pytest -q
 
 test: lint typecheck imports unit
 

@@ -91,8 +91,8 @@ class ScriptedDecider:
     def decide(self, namespace: Mapping[str, Value], t: float) -> Decision:
         i = len(self.seen)
         self.seen.append(dict(namespace))
-        return Decision(t, self.strategies(i), self.use, (), {n: REPLACE for n in self.use},
-                        {n: self.gate for n in self.use}, (f"rule{i}",), None, ())
+        return Decision(t, self.strategies(i), self.use, (), dict.fromkeys(self.use, REPLACE),
+                        dict.fromkeys(self.use, self.gate), (f"rule{i}",), None, ())
 
 
 def run(engine: Engine, cs: Sequence[Cycle]) -> list[Estimate]:
