@@ -26,7 +26,16 @@ EXIT_FAILURE = 1
 EXIT_USAGE = 2
 
 # Modules of fusion.commands, in the order their commands are listed in --help.
-COMMANDS: tuple[str, ...] = ("run", "check", "locate", "simulate", "importcmd", "mapcmd", "vision")
+COMMANDS: tuple[str, ...] = (
+    "run",
+    "check",
+    "explain",
+    "locate",
+    "simulate",
+    "importcmd",
+    "mapcmd",
+    "vision",
+)
 
 
 class _Parser(argparse.ArgumentParser):

@@ -152,8 +152,15 @@ class EngineOptions:
     max_hypotheses : int
         Hypotheses kept while active.
     lost_after : int
-        Consecutive valid absolute reports refused as inconsistent (gate or large jump)
-        after which ``estimate.lost`` becomes true.
+        Consecutive cycles whose full-pose reports were all refused (gate or large jump)
+        while at least ``lost_min_m`` / ``lost_min_deg`` away from the estimate, after
+        which ``estimate.lost`` becomes true (a silent kidnap, a wrong track).
+    lost_min_m, lost_min_deg : float
+        How far a refused report must be from the estimate to count as a disagreement.
+    process_sigma_m, process_sigma_deg : float
+        Process noise the odometry model does not describe (slip, unmodelled motion), per
+        square root of second: ``diag(sm^2, sm^2, sd^2) * dt`` is added to the covariance
+        every cycle, so that it never collapses under frequent fixes.
     lost_sigma_m : float
         A position standard deviation above which ``estimate.lost`` is true.
     consistent_m, consistent_deg : float
@@ -168,7 +175,11 @@ class EngineOptions:
     hypothesis_match_deg: float = 10.0
     max_hypotheses: int = 8
     lost_after: int = 6
+    lost_min_m: float = 0.25
+    lost_min_deg: float = 15.0
     lost_sigma_m: float = 1.0
+    process_sigma_m: float = 0.02
+    process_sigma_deg: float = 0.5
     consistent_m: float = 0.15
     consistent_deg: float = 8.0
 
@@ -263,6 +274,9 @@ class Engine:
         self._absolute = [n for n, loc in self.localizers.items()
                           if not isinstance(loc, OdometryLocalizer)]
         self.ekf = PoseEKF(self.options.alpha)
+        o = self.options
+        self._process_noise = np.diag([o.process_sigma_m**2, o.process_sigma_m**2,
+                                       math.radians(o.process_sigma_deg) ** 2])
         self.track = OdometryTrack()
         self.info = StepInfo()
         self.late_dropped = 0
@@ -415,8 +429,13 @@ class Engine:
                 if inc.jump:
                     extra_cov = inc.extra_cov
         self.ekf.predict(u)
+        dt = 0.0 if self.track.prev_t is None or self.track.t is None else \
+            max(0.0, self.track.t - self.track.prev_t)
+        add = self._process_noise * dt
         if extra_cov is not None:
-            self.ekf.reset(self.ekf.mean, self.ekf.cov + extra_cov)
+            add = add + extra_cov
+        if dt > 0.0 or extra_cov is not None:
+            self.ekf.reset(self.ekf.mean, self.ekf.cov + add)
         for h in self.hypotheses:
             h.pose = compose(h.pose, u)
         for name, (pose, count) in list(self.pending.items()):
@@ -529,7 +548,7 @@ class Engine:
             outcome = self._apply_with_gate(name, rep, spec, gate, t, info)
             if outcome == "applied":
                 accepted_absolute = True
-            elif outcome == "refused" and rep.status is ReportStatus.POSE:
+            elif outcome == "refused" and self._disagrees(rep):
                 refused_absolute = True
         if accepted_absolute:
             self.refusals = 0
@@ -539,6 +558,13 @@ class Engine:
             self.refusals += 1
             if self.refusals >= self.options.lost_after:
                 self.lost = True
+
+    def _disagrees(self, rep: Report) -> bool:
+        """A full-pose report far from the estimate (a sign of being lost when repeated)."""
+        if rep.status is not ReportStatus.POSE or rep.pose is None:
+            return False
+        return not _close(self.ekf.mean, rep.pose.to_array(), self.options.lost_min_m,
+                          self.options.lost_min_deg)
 
     def _apply_with_gate(self, name: str, rep: Report, spec: MergeSpec, gate: Gate,
                          t: float, info: StepInfo) -> str:

@@ -260,7 +260,8 @@ def test_odometry_jump_is_not_integrated() -> None:
     cs[2] = Cycle(0.2, OdometryRecord(0.2, Pose(3.04, 0.0, 0.0)), (), (), 2)
     cs[3] = Cycle(0.3, OdometryRecord(0.3, Pose(3.06, 0.0, 0.0)), (), (), 3)
     dec = ScriptedDecider("rules", lambda i: Mode.PASSIVE, use=())
-    eng = Engine(MAP, {"odometry": odo}, dec, EngineOptions(alpha=FourAlpha()))
+    eng = Engine(MAP, {"odometry": odo}, dec,
+                 EngineOptions(alpha=FourAlpha(), process_sigma_m=0.0, process_sigma_deg=0.0))
     eng.reset(initial_pose=Pose(0, 0, 0))
     out = run(eng, cs)
     assert out[2].pose.x == pytest.approx(0.02)  # held
@@ -297,3 +298,13 @@ def test_ekf_policy_merges_with_the_filter() -> None:
     assert 0.0 < out[0].pose.x < 0.1
     assert out[-1].pose.x == pytest.approx(29 * 0.02 + 0.1, abs=0.01)
     assert out[-1].cov[0, 0] < 0.05**2
+
+
+def test_process_noise_keeps_the_covariance_from_collapsing() -> None:
+    dec = ScriptedDecider("rules", lambda i: Mode.PASSIVE, use=())
+    eng = Engine(MAP, {}, dec, EngineOptions(alpha=FourAlpha(0, 0, 0, 0), process_sigma_m=0.1,
+                                             process_sigma_deg=1.0))
+    eng.reset(initial_pose=Pose(0, 0, 0), cov=np.zeros((3, 3)))
+    out = run(eng, cycles(3, step=0.0, dt=0.5))
+    # two cycles of 0.5 s: variance 0.1^2 * 1 s on x and y, 1 deg^2 * 1 s on theta
+    assert np.diag(out[-1].cov) == pytest.approx([0.01, 0.01, math.radians(1) ** 2])

@@ -15,9 +15,10 @@ defaults:
   strategy: passive
   use: all
   merge:
+    # Every result is weighed by its covariance against the estimate's: a compass reading
+    # (3 deg) barely moves a heading the Hough lines hold to a tenth of a degree, but it
+    # holds the heading when no line is in view.
     default: {pose: inverse_covariance}
-    # The compass only tells the heading: blend it in gently.
-    compass: {theta: blend, factor: 0.3}
   gates:
     # A Hough fix that moves the robot by more than 0.5 m or 20 degrees is a large jump:
     # it is applied only after 3 consecutive cycles agree (the Hough grid is 10 cm, 3 deg).

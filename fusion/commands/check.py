@@ -16,6 +16,7 @@ from typing import Any
 
 from fusion.errors import InputError, Problem
 from fusion.maps import check_map
+from fusion.robot import check_robot
 from fusion.yamlio import load_yaml
 from rules.loader import check_rules
 
@@ -26,6 +27,7 @@ Checker = Callable[[str], list[Problem]]
 CHECKERS: dict[str, Checker] = {
     "map": lambda path: check_map(path),
     "rules": lambda path: check_rules(path),
+    "robot": lambda path: check_robot(path),
 }
 """File kind -> checker returning every problem of the file (empty when valid)."""
 

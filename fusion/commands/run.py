@@ -6,6 +6,7 @@ import argparse
 import sys
 from typing import Any
 
+from fusion.errors import InputError
 from fusion.logio import LogWarning
 from fusion.maps import load_map
 from fusion.policies import make_policy
@@ -68,7 +69,15 @@ def run(args: argparse.Namespace) -> int:
         elif shown == MAX_WARNINGS + 1:
             print("warning: further bad lines are only counted", file=sys.stderr)
 
-    summary = replay(args.log, args.out, policy, strict=args.strict, on_warning=warn,
-                     trace=args.trace)
+    try:
+        summary = replay(args.log, args.out, policy, strict=args.strict, on_warning=warn,
+                         trace=args.trace)
+    except InputError as exc:
+        # the map, robot and policy are loaded: this is the log (a missing file, or a bad
+        # line under --strict), which the contract counts as "any other failure"
+        if args.debug:
+            raise
+        print(str(exc), file=sys.stderr)
+        return 1
     print(summary.line(), file=sys.stderr)
     return 0

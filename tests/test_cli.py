@@ -1,0 +1,153 @@
+"""The command line as users and outside tools call it: outputs, messages, exit codes."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import pytest
+
+from fusion.cli import main
+
+ROOT = Path(__file__).resolve().parent.parent
+F2000 = str(ROOT / "configs" / "maps" / "robocup-f2000-1999.yaml")
+
+
+def write_log(path: Path, lines: list[str]) -> str:
+    path.write_text("\n".join(lines) + "\n")
+    return str(path)
+
+
+def odo(t: float, x: float) -> str:
+    return json.dumps({"t": t, "type": "odometry", "pose": [x, 0.0, 0.0]})
+
+
+@pytest.fixture
+def small_log(tmp_path: Path) -> str:
+    lines = [json.dumps({"t": 0.0, "type": "initial_pose", "pose": [1.0, 2.0, 0.0]})]
+    lines += [odo(i * 0.1, i * 0.05) for i in range(10)]
+    return write_log(tmp_path / "log.jsonl", lines)
+
+
+def estimates(path: Path) -> list[dict[str, object]]:
+    return [json.loads(line) for line in path.read_text().splitlines()]
+
+
+def test_run_odometry_writes_one_estimate_per_odometry_record(
+        small_log: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "est.jsonl"
+    rc = main(["run", "--map", F2000, "--log", small_log, "--out", str(out),
+               "--policy", "odometry"])
+    assert rc == 0
+    rows = estimates(out)
+    assert len(rows) == 10
+    assert rows[-1]["pose"] == pytest.approx([1.45, 2.0, 0.0])
+    assert rows[0]["mode"] == "hold"
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("fusion run: policy odometry: 10 cycles, 0 skipped lines, "
+                              "0 unknown records, 0 late records (0 used, 0 dropped), ")
+
+
+def test_run_skips_bad_lines_with_warnings_and_strict_fails(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    log = write_log(tmp_path / "log.jsonl", [odo(0.0, 0.0), '{"t": 0.05, "type": "odom',
+                                             '{"t": "x", "type": "compass"}', odo(0.1, 0.1)])
+    out = tmp_path / "est.jsonl"
+    assert main(["run", "--map", F2000, "--log", log, "--out", str(out),
+                 "--policy", "odometry"]) == 0
+    captured = capsys.readouterr().err
+    assert f"warning: {log}:2: (line): invalid JSON" in captured
+    assert f"warning: {log}:3: compass.t: expected a number, got a string" in captured
+    assert "2 skipped lines" in captured
+    assert len(estimates(out)) == 2
+    assert all(math.isfinite(v) for row in estimates(out) for v in row["pose"])  # type: ignore[attr-defined]
+    rc = main(["run", "--map", F2000, "--log", log, "--out", str(out), "--policy", "odometry",
+               "--strict"])
+    assert rc == 1
+    assert capsys.readouterr().err.startswith(f"{log}:2:")
+
+
+def test_run_unknown_policy_is_bad_usage(small_log: str, tmp_path: Path,
+                                         capsys: pytest.CaptureFixture[str]) -> None:
+    rc = main(["run", "--map", F2000, "--log", small_log, "--out", str(tmp_path / "e"),
+               "--policy", "hogh"])
+    assert rc == 2
+    assert capsys.readouterr().err == (
+        "fusion run: error: unknown policy 'hogh' (built-in: odometry, hough, ekf; or a rule "
+        "file); did you mean 'hough'?\n")
+
+
+def test_run_invalid_map_names_file_line_and_key(small_log: str, tmp_path: Path,
+                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    bad = tmp_path / "map.yaml"
+    bad.write_text("name: x\nsegments:\n  - {id: a, kind: wall, strat: [0, 0], end: [1, 0]}\n")
+    rc = main(["run", "--map", str(bad), "--log", small_log, "--out", str(tmp_path / "e")])
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert f"{bad}:3:5: segments[0].start: missing key" in err
+    assert f"{bad}:3:25: segments[0].strat: unknown key" in err
+
+
+def test_run_missing_log_is_a_failure(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    missing = str(tmp_path / "nope.jsonl")
+    rc = main(["run", "--map", F2000, "--log", missing, "--out", str(tmp_path / "e"),
+               "--policy", "odometry"])
+    assert rc == 1
+    assert capsys.readouterr().err == f"{missing}:0:0: (file): no such file\n"
+
+
+def test_missing_required_argument_is_bad_usage(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main(["run", "--map", F2000])
+    assert exc.value.code == 2
+    assert "the following arguments are required: --log, --out" in capsys.readouterr().err
+
+
+def test_check_reports_every_problem_and_exits_2(tmp_path: Path,
+                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    bad = tmp_path / "rules.yaml"
+    bad.write_text("name: r\nrules:\n  - name: a\n    when: hough.valdi\n    then: {}\n")
+    rc = main(["check", str(bad), F2000])
+    assert rc == 2
+    out = capsys.readouterr().out
+    assert out.startswith(f"{bad}:4:11: rules[0].when: unknown name 'hough.valdi'")
+    assert "did you mean 'hough.valid'?" in out
+    assert main(["check", F2000, str(ROOT / "configs" / "rules" / "robocup.yaml")]) == 0
+
+
+def test_check_tells_unknown_files(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    f = tmp_path / "what.yaml"
+    f.write_text("colour: green\n")
+    assert main(["check", str(f)]) == 2
+    assert capsys.readouterr().out == (
+        f"{f}:1:1: (document): cannot tell what this file is: expected a top-level "
+        "'segments' (map), 'rules' (rules), 'localizers' (robot)\n")
+
+
+def test_explain_says_which_rule_fired_and_why(tmp_path: Path,
+                                               capsys: pytest.CaptureFixture[str]) -> None:
+    lines = [json.dumps({"t": 0.0, "type": "initial_pose", "pose": [0.0, 0.0, 0.0]}),
+             json.dumps({"t": 0.0, "type": "context", "values": {"nearest_robot_m": 0.5}})]
+    lines += [odo(i * 0.1, 0.0) for i in range(5)]
+    log = write_log(tmp_path / "log.jsonl", lines)
+    assert main(["explain", "--log", log, "--map", F2000, "--at", "0.21"]) == 0
+    out = capsys.readouterr().out
+    assert out.splitlines()[0] == "cycle 2 at t = 0.200 s, policy robocup"
+    assert "rule no-compass-near-robots fired because nearest_robot_m = 0.5" in out
+    assert "ignore compass" in out
+
+
+def test_explain_refuses_dead_reckoning(small_log: str, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["explain", "--log", small_log, "--map", F2000, "--at", "0",
+                 "--policy", "odometry"]) == 2
+    assert capsys.readouterr().err == (
+        "fusion explain: error: policy 'odometry' makes no decisions to explain\n")
+
+
+def test_debug_shows_the_traceback(tmp_path: Path) -> None:
+    from fusion.errors import InputError
+
+    with pytest.raises(InputError, match="no such file"):
+        main(["--debug", "run", "--map", F2000, "--log", str(tmp_path / "x"),
+              "--out", str(tmp_path / "e"), "--policy", "odometry"])
