@@ -51,6 +51,7 @@ from fusion.types import (
     FieldMap,
     FloatArray,
     InitialPoseRecord,
+    LandmarksRecord,
     Mode,
     Pose,
     RangePointsRecord,
@@ -142,19 +143,36 @@ class EngineOptions:
         Odometry error model of the prediction (the robot configuration's).
     window_s : float
         While active: how far back range scans are accumulated for global matching, s.
+    window_max_points : int
+        The accumulated points are thinned evenly to at most this many.
     confirm_cycles : int
         While active: how many cycles with a consistent top hypothesis confirm it.
-    confirm_margin : float
+    confirm_ratio : float
         While active: the confirmed hypothesis' support must exceed the runner-up's by
         this factor (otherwise the pose is ambiguous and the engine keeps looking).
+    miss_factor : float
+        While active: a hypothesis that a localizer did not propose again, in a cycle in
+        which it proposed others, has its support multiplied by this.
+    active_sigma_m, active_sigma_deg : float
+        Entering active on the rules' word (a crash, a kick restart), the estimate's
+        standard deviations grow by this much: how far the robot may have been displaced
+        without odometry seeing it. The prior weighs the hypotheses by its density (a
+        silent kidnap, detected as lost, makes the prior uninformative instead).
     hypothesis_match_m, hypothesis_match_deg : float
         Two poses closer than this are the same hypothesis.
     max_hypotheses : int
         Hypotheses kept while active.
+    mismatch_factor : float
+        While active: a hypothesis whose heading the compass contradicts (by more than 90
+        degrees), or whose predicted landmark bearings a coloured or identified landmark
+        contradicts, has its support multiplied by this (mirror images on a symmetric
+        field are told apart this way).
     lost_after : int
-        Consecutive cycles whose full-pose reports were all refused (gate or large jump)
-        while at least ``lost_min_m`` / ``lost_min_deg`` away from the estimate, after
-        which ``estimate.lost`` becomes true (a silent kidnap, a wrong track).
+        Consecutive cycles without an accepted fix in which a report contradicted the
+        estimate — a full pose refused (gate or large jump) while at least
+        ``lost_min_m`` / ``lost_min_deg`` away, or a report whose data matched nothing
+        (quality ``inconsistent``, or ``lines >= 2`` with ``matched == 0``) — after which
+        ``estimate.lost`` becomes true (a silent kidnap, a wrong track).
     lost_min_m, lost_min_deg : float
         How far a refused report must be from the estimate to count as a disagreement.
     process_sigma_m, process_sigma_deg : float
@@ -169,12 +187,17 @@ class EngineOptions:
 
     alpha: FourAlpha = field(default_factory=FourAlpha)
     window_s: float = 0.5
+    window_max_points: int = 720
     confirm_cycles: int = 2
-    confirm_margin: float = 1.5
     hypothesis_match_m: float = 0.3
     hypothesis_match_deg: float = 10.0
     max_hypotheses: int = 8
-    lost_after: int = 6
+    mismatch_factor: float = 0.2
+    miss_factor: float = 0.6
+    confirm_ratio: float = 20.0
+    active_sigma_m: float = 1.0
+    active_sigma_deg: float = 45.0
+    lost_after: int = 12
     lost_min_m: float = 0.25
     lost_min_deg: float = 15.0
     lost_sigma_m: float = 1.0
@@ -188,13 +211,16 @@ class EngineOptions:
 class Hypothesis:
     """A candidate pose while localizing actively (``field`` frame).
 
-    ``support`` adds up the scores of the global matches that agreed with it; ``hits``
-    counts the cycles in a row it was seen.
+    ``log_support`` is the log of the evidence for it: the prior's density at the pose
+    when it was first seen, plus, each cycle, the log of the global match's score when a
+    localizer proposed it again, the log of ``miss_factor`` when a localizer proposed
+    poses but not this one, and the log of ``mismatch_factor`` for each contradiction by
+    the compass or a landmark. ``hits`` counts the cycles it was proposed.
     """
 
     pose: FloatArray
     cov: FloatArray
-    support: float
+    log_support: float
     hits: int
     source: str
 
@@ -304,6 +330,7 @@ class Engine:
         self.cycle_index = 0
         self.mode = Mode.ACTIVE
         self.known = False
+        self.ever_known = False
         self.lost = False
         self.refusals = 0
         self.hypotheses: list[Hypothesis] = []
@@ -376,8 +403,15 @@ class Engine:
         info.decision = decision
 
         requested = decision.strategy
-        if requested is Mode.ACTIVE and self.mode is not Mode.ACTIVE:
-            self.known = False  # active on the rules' word: stop trusting the past
+        if requested is Mode.ACTIVE and self.mode is not Mode.ACTIVE and self.known:
+            # active on the rules' word: stop trusting the past; the robot may have been
+            # displaced by up to active_sigma without odometry seeing it
+            self.known = False
+            self.scans.clear()  # scans from before a displacement do not fit after it
+            o = self.options
+            grow = np.diag([o.active_sigma_m**2, o.active_sigma_m**2,
+                            math.radians(o.active_sigma_deg) ** 2])
+            self.ekf.reset(self.ekf.mean, self.ekf.cov + grow)
         if requested is Mode.HOLD:
             strategy = Mode.HOLD
         elif not self.known or self.lost:
@@ -385,7 +419,7 @@ class Engine:
         else:
             strategy = requested
         if strategy is Mode.ACTIVE:
-            self._active(decision, reports, now, info)
+            self._active(decision, reports, now, info, cycle)
         else:
             self.hypotheses.clear()
             if strategy is Mode.PASSIVE:
@@ -464,6 +498,7 @@ class Engine:
     def _set_pose(self, pose: FloatArray, cov: FloatArray, t: float) -> None:
         self.ekf.reset(pose, cov)
         self.known = True
+        self.ever_known = True
         self.lost = False
         self.refusals = 0
         self.pending.clear()
@@ -489,6 +524,9 @@ class Engine:
         parts = [transform_points(relative(odom_now, odom_then), pts)
                  for (_, odom_then, pts) in self.scans]
         merged = np.vstack(parts)
+        if len(merged) > self.options.window_max_points:  # evenly thinned, deterministic
+            step = math.ceil(len(merged) / self.options.window_max_points)
+            merged = np.ascontiguousarray(merged[::step])
         merged.flags.writeable = False
         others: list[Record] = [r for r in cycle.records
                                 if not isinstance(r, RangePointsRecord)]
@@ -512,7 +550,7 @@ class Engine:
         pos = math.sqrt(max(0.0, float(np.linalg.eigvalsh(cov[:2, :2])[-1])))
         st = math.degrees(math.sqrt(max(0.0, float(cov[2, 2]))))
         if self.known and pos > self.options.lost_sigma_m:
-            self.lost = True
+            self._become_lost()
         return {
             "t": t,
             "dt": dt,
@@ -550,6 +588,10 @@ class Engine:
                 accepted_absolute = True
             elif outcome == "refused" and self._disagrees(rep):
                 refused_absolute = True
+        for name in self._absolute:
+            rep = reports.get(name)
+            if rep is not None and name not in decision.ignore and _contradicts(rep):
+                refused_absolute = True
         if accepted_absolute:
             self.refusals = 0
             if self._odometry is not None:
@@ -557,7 +599,14 @@ class Engine:
         elif refused_absolute:
             self.refusals += 1
             if self.refusals >= self.options.lost_after:
-                self.lost = True
+                self._become_lost()
+
+    def _become_lost(self) -> None:
+        """The estimate is not to be trusted any more: its prior says nothing."""
+        if not self.lost:
+            self.lost = True
+            self.scans.clear()
+            self.ekf.reset(self.ekf.mean, UNKNOWN_COV)
 
     def _disagrees(self, rep: Report) -> bool:
         """A full-pose report far from the estimate (a sign of being lost when repeated)."""
@@ -610,48 +659,55 @@ class Engine:
     # ------------------------------------------------------------------ active
 
     def _active(self, decision: Decision, reports: Mapping[str, Report], t: float,
-                info: StepInfo) -> None:
+                info: StepInfo, cycle: Cycle) -> None:
         """Global localization over hypotheses; confirm one, then set the pose to it."""
         opts = self.options
-        seen: set[int] = set()
+        proposed: set[int] = set()
+        any_proposal = False
         for name in self._absolute:
             rep = reports.get(name)
             if rep is None or not rep.valid or name in decision.ignore:
                 continue
-            if decision.strategy is not Mode.HOLD and name not in decision.use \
-                    and decision.use:
+            if decision.use and name not in decision.use:
                 continue
             cands = list(rep.candidates)
             if not cands and rep.status is ReportStatus.POSE and rep.pose is not None:
                 cands = [(rep.pose, 1.0)]
+            if not cands:
+                continue
+            any_proposal = True
             cov = rep.cov if rep.cov is not None else np.diag([0.05**2, 0.05**2, 0.03**2])
             for pose, score in cands[: opts.max_hypotheses]:
                 p = pose.to_array()
+                gain = math.log(max(float(score), 1e-3))
                 idx = self._match_hypothesis(p)
                 if idx is None:
-                    self.hypotheses.append(Hypothesis(p, np.array(cov), float(score), 1, name))
-                    seen.add(len(self.hypotheses) - 1)
-                elif idx not in seen:
+                    prior = self._log_prior(p)
+                    self.hypotheses.append(Hypothesis(p, np.array(cov), prior + gain, 1, name))
+                    proposed.add(len(self.hypotheses) - 1)
+                elif idx not in proposed:
                     h = self.hypotheses[idx]
                     h.pose, h.cov = p, np.array(cov)
-                    h.support += float(score)
+                    h.log_support += gain
                     h.hits += 1
-                    seen.add(idx)
-        # hypotheses not seen this cycle fade; the list stays bounded
+                    proposed.add(idx)
+        miss = math.log(opts.miss_factor)
         for i, h in enumerate(self.hypotheses):
-            if i not in seen:
-                h.support *= 0.5
-                h.hits = 0
-        self.hypotheses = sorted(
-            (h for h in self.hypotheses if h.support > 1e-3),
-            key=lambda h: -h.support,
-        )[: opts.max_hypotheses]
+            if any_proposal and i not in proposed:
+                h.log_support += miss
+            # other sensors tell mirror images apart: the compass (even a disturbed one is
+            # rarely 90 degrees off), the colours and ids of the landmarks seen
+            h.log_support += math.log(self._evidence(h.pose, reports, cycle))
         if not self.hypotheses:
             return
+        self.hypotheses.sort(key=lambda h: -h.log_support)
+        top = self.hypotheses[0].log_support
+        self.hypotheses = [h for h in self.hypotheses if h.log_support > top - 12.0][
+            : opts.max_hypotheses]
         best = self.hypotheses[0]
-        runner = self.hypotheses[1].support if len(self.hypotheses) > 1 else 0.0
-        confident = best.hits >= opts.confirm_cycles and best.support >= \
-            opts.confirm_margin * runner
+        margin = (best.log_support - self.hypotheses[1].log_support
+                  if len(self.hypotheses) > 1 else math.inf)
+        confident = best.hits >= opts.confirm_cycles and margin >= math.log(opts.confirm_ratio)
         already_there = self.known and not self.lost and _close(
             self.ekf.mean, best.pose, opts.hypothesis_match_m, opts.hypothesis_match_deg)
         if confident and not already_there:
@@ -668,9 +724,59 @@ class Engine:
                     if m.applied:
                         self.ekf.reset(m.pose, m.cov)
                         info.applied.append(best.source)
-        elif not self.known:
-            # show the best guess so far, with the uncertainty of an unconfirmed guess
+        elif not self.known and not self.ever_known:
+            # no pose was ever known (no initial pose): show the best guess so far, with
+            # the uncertainty of an unconfirmed guess; after a crash or a kidnap the
+            # dead-reckoned estimate is kept until a hypothesis is confirmed
             self.ekf.reset(best.pose, UNKNOWN_COV)
+
+    def _log_prior(self, pose: FloatArray) -> float:
+        """Log density (up to a constant) of the current estimate at ``pose``."""
+        d = pose - self.ekf.mean
+        d[2] = wrap_angle(float(d[2]))
+        try:
+            m2 = float(d @ np.linalg.solve(self.ekf.cov, d))
+        except np.linalg.LinAlgError:
+            return 0.0
+        return -0.5 * min(m2, 100.0)
+
+    def _evidence(self, pose: FloatArray, reports: Mapping[str, Report], cycle: Cycle) -> float:
+        """How well a hypothesis agrees with this cycle's compass and landmarks, in (0, 1].
+
+        A compass heading more than 90 degrees from the hypothesis' heading multiplies its
+        support by ``mismatch_factor``; so does each landmark seen whose colour or id names
+        no map landmark within 25 degrees of its bearing from the hypothesis.
+        """
+        factor = 1.0
+        bad = self.options.mismatch_factor
+        for rep in reports.values():
+            c = rep.constraint
+            if (rep.status is ReportStatus.PARTIAL and c is not None and c.H.shape == (1, 3)
+                    and np.allclose(c.H, [[0.0, 0.0, 1.0]])
+                    and abs(wrap_angle(float(pose[2]) - float(c.z[0]))) > math.pi / 2):
+                factor *= bad
+        lms = self.field_map.landmarks
+        if not lms:
+            return factor
+        for rec in cycle.records:
+            if not isinstance(rec, LandmarksRecord):
+                continue
+            for ob in rec.observations:
+                if ob.id is None and ob.color is None:
+                    continue  # an anonymous corner fits many places: no evidence
+                cands = [lm for lm in lms if (ob.id is not None and lm.id == ob.id) or (
+                    ob.id is None and lm.kind == ob.kind and lm.color == ob.color)]
+                if not cands:
+                    continue
+                best = min(
+                    abs(wrap_angle(math.atan2(lm.position[1] - float(pose[1]),
+                                              lm.position[0] - float(pose[0]))
+                                   - float(pose[2]) - ob.bearing))
+                    for lm in cands
+                )
+                if best > math.radians(25.0):
+                    factor *= bad
+        return factor
 
     def _match_hypothesis(self, pose: FloatArray) -> int | None:
         for i, h in enumerate(self.hypotheses):
@@ -681,6 +787,17 @@ class Engine:
 
 
 # ---------------------------------------------------------------------- helpers
+
+
+def _contradicts(rep: Report) -> bool:
+    """A report whose data contradicts the prior: it says so (``inconsistent``), or it
+    found structure (``lines >= 2``) of which nothing matched the map (``matched == 0``)."""
+    q = rep.quality
+    if q.get("inconsistent") is True:
+        return True
+    lines, matched = q.get("lines"), q.get("matched")
+    return (rep.status is ReportStatus.NONE and isinstance(lines, int) and lines >= 2
+            and matched == 0)
 
 
 def _close(a: FloatArray, b: FloatArray, dist_m: float, angle_deg: float) -> bool:

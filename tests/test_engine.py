@@ -155,7 +155,7 @@ def test_unknown_start_is_active_until_a_hypothesis_is_confirmed() -> None:
     def script(i: int, inp: LocalizerInput) -> Report:
         p = [1.0 + i * 0.02, -0.5, 0.3]
         mirror = [-p[0], -p[1], p[2] - math.pi]
-        return pose_report("fake", inp.cycle.t, p, candidates=[(p, 0.9), (mirror, 0.3)])
+        return pose_report("fake", inp.cycle.t, p, candidates=[(p, 0.9), (mirror, 0.1)])
 
     fake = Scripted("fake", script)
     eng = Engine(MAP, {"fake": fake}, FixedDecider("hough", ["fake"], REPLACE))
