@@ -27,6 +27,7 @@ from rules.schema import Value, default_schema, standard_localizer_types
 
 __all__ = [
     "BUILTIN_POLICIES",
+    "build_engine",
     "RulesDecider",
     "default_rules_path",
     "make_policy",
@@ -135,3 +136,19 @@ def make_policy(spec: str | None, field_map: FieldMap,
     known = ", ".join(BUILTIN_POLICIES)
     raise UsageError(f"unknown policy {spec!r} (built-in: {known}; or a rule file){hint}")
 
+
+
+def build_engine(spec: str | None, field_map: FieldMap,
+                 robot: RobotConfig | None = None) -> Engine:
+    """The engine for a control loop: like :func:`make_policy`, but always an
+    :class:`~fusion.engine.Engine` (so ``reset(initial_pose=...)`` and ``step`` are there).
+
+    Raises
+    ------
+    UsageError
+        For ``odometry`` (dead reckoning needs no engine) and as :func:`make_policy`.
+    """
+    policy = make_policy(spec, field_map, robot)
+    if not isinstance(policy, Engine):
+        raise UsageError(f"policy {spec!r} does not run the engine")
+    return policy
