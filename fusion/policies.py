@@ -13,21 +13,23 @@ from __future__ import annotations
 
 import difflib
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from fusion.engine import Decider, Engine, EngineOptions, FixedDecider
 from fusion.errors import UsageError
 from fusion.replay import DeadReckoning, Policy
 from fusion.robot import RobotConfig, build_localizers, default_robot_path, load_robot
-from fusion.types import FieldMap
+from fusion.types import Cycle, FieldMap, ImageRecord, Record
 from rules.decision import Decision, MergeSpec
 from rules.interpreter import Interpreter
 from rules.schema import Value, default_schema, standard_localizer_types
 
 __all__ = [
     "BUILTIN_POLICIES",
+    "ImageFrontend",
     "build_engine",
+    "image_frontend",
     "RulesDecider",
     "default_rules_path",
     "make_policy",
@@ -152,3 +154,45 @@ def build_engine(spec: str | None, field_map: FieldMap,
     if not isinstance(policy, Engine):
         raise UsageError(f"policy {spec!r} does not run the engine")
     return policy
+
+
+@dataclass
+class ImageFrontend:
+    """The vision range sensor in front of the engine: each ``image`` record of a cycle
+    becomes a ``range_points`` record (ground points on green-white boundaries, robot
+    frame). An image that cannot be read is skipped and counted in :attr:`skipped`, with
+    its message in :attr:`problems` (the replay goes on)."""
+
+    camera_path: str
+    skipped: int = 0
+    problems: list[str] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        from localizers.vision_camera import load_camera  # cv2 only when images are used
+
+        self._camera = load_camera(self.camera_path)
+
+    def __call__(self, cycle: Cycle, log_dir: Path) -> Cycle:
+        """``cycle`` with its ``image`` records replaced by ``range_points`` records."""
+        if not any(isinstance(r, ImageRecord) for r in cycle.records):
+            return cycle
+        from localizers.vision_extract import image_record_points
+
+        out: list[Record] = []
+        for rec in cycle.records:
+            if isinstance(rec, ImageRecord):
+                try:
+                    out.append(image_record_points(rec, log_dir, self._camera))
+                except (OSError, ValueError) as exc:
+                    self.skipped += 1
+                    self.problems.append(f"line {rec.line}: {exc}")
+            else:
+                out.append(rec)
+        return replace(cycle, records=tuple(out))
+
+
+def image_frontend(robot: RobotConfig | None) -> ImageFrontend | None:
+    """The robot's vision front end, or None when its configuration names no camera."""
+    if robot is None or not robot.camera:
+        return None
+    return ImageFrontend(robot.camera)

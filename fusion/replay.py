@@ -212,6 +212,7 @@ def replay(
     strict: bool = False,
     on_warning: Callable[[LogWarning], None] | None = None,
     trace: str | Path | None = None,
+    frontend: Callable[[Cycle, Path], Cycle] | None = None,
 ) -> ReplaySummary:
     """Replay ``log`` through ``policy`` and write the estimates file ``out``.
 
@@ -232,6 +233,10 @@ def replay(
         Write one JSON object per cycle: the decision (which rules fired, with the values
         that made them fire), each localizer's report status and figures, what was
         applied and refused (policies that run the engine; see docs/rules.md).
+    frontend : callable, optional
+        ``frontend(cycle, log_dir) -> cycle`` applied to every cycle before the policy:
+        the vision range sensor turning ``image`` records into ``range_points``
+        (:func:`fusion.policies.image_frontend`).
 
     Returns
     -------
@@ -243,9 +248,12 @@ def replay(
     cycles = 0
     dropped = 0
     trace_file = open(trace, "wb") if trace is not None else None  # noqa: SIM115
+    log_dir = Path(log).parent if isinstance(log, str | Path) else Path.cwd()
     try:
         with EstimatesWriter(out) as writer:
             for cycle in reader:
+                if frontend is not None:
+                    cycle = frontend(cycle, log_dir)
                 est = policy.step(cycle)
                 writer.write(est)
                 dropped += policy.late_dropped

@@ -56,6 +56,7 @@ class _Head(BaseModel):
 
     name: str = Field(min_length=1)
     description: str = ""
+    camera: str | None = Field(default=None, min_length=1)
     odometry: OdometryConfig = OdometryConfig()
     localizers: dict[str, dict[str, Any]]
 
@@ -87,6 +88,10 @@ class RobotConfig:
         The odometry error model and speed limits (see :meth:`motion_model`).
     localizers : tuple of LocalizerSpec
         In file order.
+    camera : str
+        The camera file of the vision range sensor (resolved against the robot file's
+        folder), or "" when the robot has none. With a camera, ``image`` log records are
+        turned into range points (:func:`fusion.policies.image_frontend`).
     """
 
     name: str
@@ -94,6 +99,7 @@ class RobotConfig:
     localizers: tuple[LocalizerSpec, ...]
     description: str = ""
     file: str = ""
+    camera: str = ""
 
     def motion_model(self) -> FourAlpha:
         """The four-alpha model the engine predicts with."""
@@ -182,7 +188,12 @@ def _read(doc: Located) -> RobotConfig:
     if problems or head is None:
         problems = sorted(set(problems), key=lambda p: (p.line, p.col, p.key, p.message))
         raise InputError(problems)
-    return RobotConfig(head.name, head.odometry, tuple(specs), head.description, doc.file)
+    camera = ""
+    if head.camera is not None:
+        cam = Path(head.camera)
+        camera = str(cam if cam.is_absolute() or not doc.file else Path(doc.file).parent / cam)
+    return RobotConfig(head.name, head.odometry, tuple(specs), head.description, doc.file,
+                       camera)
 
 
 def load_robot(path: str | Path) -> RobotConfig:

@@ -1,7 +1,8 @@
 """The localizer registry: built-in backends by kind, third-party ones by entry point.
 
 A *kind* is the name a robot configuration gives in ``kind:`` (``odometry``, ``compass``,
-``landmarks``, ``hough``, ``vision``, or a third-party name). Built-in backends are listed
+``landmarks``, ``hough``, or a third-party name; the vision range sensor is not a
+localizer but a front end that turns images into range points for ``hough``). Built-in backends are listed
 in :data:`BUILTIN` as ``"module:Class"`` strings and imported only when their kind is
 requested, so a backend whose module is missing (or fails to import) only fails when it
 is asked for, with a message that says so. Third-party backends register through the
@@ -49,7 +50,6 @@ BUILTIN: Mapping[str, str] = MappingProxyType(
         "compass": "localizers.compass:CompassBackend",
         "landmarks": "localizers.landmarks:LandmarksBackend",
         "hough": "localizers.hough_localizer:HoughBackend",
-        "vision": "localizers.vision_localizer:VisionBackend",
     }
 )
 """Built-in kinds and where their backend class lives (``module:attribute``)."""

@@ -27,11 +27,11 @@ from localizers.registry import (
 )
 
 PLUGIN = Path(__file__).parent / "plugins" / "fusion_echo.py"
-BUILTIN_KINDS = "compass, hough, landmarks, odometry, vision"
+BUILTIN_KINDS = "compass, hough, landmarks, odometry"
 
 
 def test_builtin_kinds_are_listed() -> None:
-    assert set(available_kinds()) >= {"odometry", "compass", "landmarks", "hough", "vision"}
+    assert set(available_kinds()) >= {"odometry", "compass", "landmarks", "hough"}
 
 
 @pytest.mark.parametrize(

@@ -74,7 +74,7 @@ def test_unknown_kind_with_suggestion_at_its_line(tmp_path: Path) -> None:
     p = write(tmp_path, "name: x\nlocalizers:\n  c:\n    kind: compas\n")
     assert messages(p) == [
         f"{p}:4:5: localizers.c.kind: unknown localizer kind 'compas' (did you mean"
-        " 'compass'?); known kinds: compass, hough, landmarks, odometry, vision"
+        " 'compass'?); known kinds: compass, hough, landmarks, odometry"
     ]
 
 
@@ -133,14 +133,17 @@ def test_yaml_errors_pass_through(tmp_path: Path) -> None:
         load_robot(tmp_path / "absent.yaml")
 
 
-def test_backend_that_cannot_load_is_an_error_at_its_kind(tmp_path: Path) -> None:
-    p = write(tmp_path, "name: x\nlocalizers:\n  v:\n    kind: vision\n")
-    if importlib.util.find_spec("localizers.vision_localizer") is not None:
-        pytest.skip("localizers.vision_localizer exists: kind 'vision' loads")
+def test_backend_that_cannot_load_is_an_error_at_its_kind(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import localizers.registry as registry
+
+    table = {**registry.BUILTIN, "sonar": "localizers.sonar_localizer:SonarBackend"}
+    monkeypatch.setattr(registry, "BUILTIN", table)
+    p = write(tmp_path, "name: x\nlocalizers:\n  v:\n    kind: sonar\n")
     assert messages(p) == [
-        f"{p}:4:5: localizers.v.kind: localizer kind 'vision'"
-        " (localizers.vision_localizer:VisionBackend) cannot be loaded: ModuleNotFoundError:"
-        " No module named 'localizers.vision_localizer'"
+        f"{p}:4:5: localizers.v.kind: localizer kind 'sonar'"
+        " (localizers.sonar_localizer:SonarBackend) cannot be loaded: ModuleNotFoundError:"
+        " No module named 'localizers.sonar_localizer'"
     ]
 
 

@@ -9,7 +9,7 @@ from typing import Any
 from fusion.errors import InputError
 from fusion.logio import LogWarning
 from fusion.maps import load_map
-from fusion.policies import make_policy
+from fusion.policies import image_frontend, make_policy
 from fusion.replay import replay
 from fusion.robot import load_robot
 
@@ -70,8 +70,9 @@ def run(args: argparse.Namespace) -> int:
             print("warning: further bad lines are only counted", file=sys.stderr)
 
     try:
+        frontend = image_frontend(robot)
         summary = replay(args.log, args.out, policy, strict=args.strict, on_warning=warn,
-                         trace=args.trace)
+                         trace=args.trace, frontend=frontend)
     except InputError as exc:
         # the map, robot and policy are loaded: this is the log (a missing file, or a bad
         # line under --strict), which the contract counts as "any other failure"
@@ -79,5 +80,9 @@ def run(args: argparse.Namespace) -> int:
             raise
         print(str(exc), file=sys.stderr)
         return 1
+    if frontend is not None and frontend.skipped:
+        for problem in frontend.problems[:MAX_WARNINGS]:
+            print(f"warning: image skipped: {problem}", file=sys.stderr)
+        print(f"fusion run: {frontend.skipped} images could not be read", file=sys.stderr)
     print(summary.line(), file=sys.stderr)
     return 0
