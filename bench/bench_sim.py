@@ -8,21 +8,84 @@ match in a few seconds (<= 10 s end to end on this 2-core machine). The referenc
 measured in the same run is the ``odometry-only`` variant of each scenario (no sensors,
 no other robots): the ratio shows what the sensor models cost.
 
+Then the closed loop (``fusion simulate --policy``) on a 10 Hz, 6 s unknown-start RoboCup
+match, for seeds 1-6 with the default rules: the time of the first fix (the first estimate
+that no longer asks to look around) and the final position / heading error, with the robot
+looking around on request (closed loop) and, as the reference in the same run, with the
+same policy fed the open-loop world (the robot keeps driving); and the closed loop's
+cycles per second.
+
 Run: ``.venv/bin/python -m bench sim``.
 """
 
 from __future__ import annotations
 
+import math
 import tempfile
 import time
 from pathlib import Path
 
 from fusion.errors import InputError
+from fusion.policies import default_rules_path, make_policy
+from fusion.sim.closedloop import ClosedLoop, cycle_of
 from fusion.sim.scenario import REPO_ROOT, OtherRobotsSpec, SensorsSpec, load_scenario
 from fusion.sim.simulate import load_world, simulate_to_file
 from fusion.sim.world import World
+from fusion.types import Estimate
 
 MATCH_CYCLES = 18_000
+SEEDS = range(1, 7)
+UNKNOWN_START = """name: bench-unknown-start
+map: configs/maps/robocup-f2000-1999.yaml
+duration_s: 6.0
+rate_hz: 10.0
+start: {known: false}
+behaviour: {kind: random_play, margin_m: 0.4, pause_s: [0.0, 1.0]}
+other_robots: {count: 3}
+sensors:
+  camera: {rate_hz: 10, outlier_fraction: 0.1}
+  compass: {rate_hz: 10, interference: {radius_m: 1.2, max_bias_deg: 40}}
+  landmarks: {rate_hz: 5, range_sigma_frac: 0.05}
+odometry: {scale_trans: 0.03, scale_rot: -0.02, drift_rad_per_m: 0.005}
+context: {initial: {task: play}}
+"""
+
+
+def _outcome(world: World, estimates: list[Estimate]) -> tuple[str, float, float]:
+    fix = next((e.t for e in estimates if e.extra.get("request") is None), None)
+    last = estimates[-1].pose
+    err = math.hypot(last.x - world.pose[0], last.y - world.pose[1])
+    err_deg = math.degrees(abs(math.remainder(last.theta - world.pose[2], math.tau)))
+    return ("never" if fix is None else f"{fix:.1f}"), err, err_deg
+
+
+def _closed_loop(path: Path) -> None:
+    print()
+    print("closed loop, default rules, 10 Hz unknown start (first fix s, final error m / deg)")
+    print(f"{'seed':>4s} {'open fix':>8s} {'open err':>14s} {'closed fix':>10s} "
+          f"{'closed err':>14s} {'closed c/s':>10s}")
+    rules = str(default_rules_path())
+    good = {"open": 0, "closed": 0}
+    for seed in SEEDS:
+        world = load_world(path, seed)
+        policy = make_policy(rules, world.map)
+        policy.reset()
+        est = []
+        while not world.done:
+            est.append(policy.step(cycle_of(world.step(), world.k)))
+        o_fix, o_err, o_deg = _outcome(world, est)
+        world = load_world(path, seed)
+        loop = ClosedLoop(world, make_policy(rules, world.map))
+        start = time.perf_counter()
+        est = [step.estimate for step in loop]
+        rate = len(est) / (time.perf_counter() - start)
+        c_fix, c_err, c_deg = _outcome(world, est)
+        good["open"] += o_err < 0.3 and o_deg < 5.0
+        good["closed"] += c_err < 0.3 and c_deg < 5.0
+        print(f"{seed:4d} {o_fix:>8s} {o_err:7.2f}/{o_deg:6.1f} {c_fix:>10s} "
+              f"{c_err:7.2f}/{c_deg:6.1f} {rate:10.0f}")
+    print(f"final error within 0.3 m / 5 deg: open loop {good['open']}/{len(SEEDS)}, "
+          f"closed loop {good['closed']}/{len(SEEDS)}")
 
 
 def _rate(world: World) -> float:
@@ -64,6 +127,11 @@ def main() -> None:
                 f"{world_rate / bare_rate:6.2f}"
             )
     print("target: a 10-minute 30 Hz match (18,000 cycles) end to end in <= 10 s")
+    if (REPO_ROOT / "configs" / "maps" / "robocup-f2000-1999.yaml").is_file():
+        with tempfile.TemporaryDirectory() as tmp:
+            path = Path(tmp) / "unknown-start.yaml"
+            path.write_text(UNKNOWN_START)
+            _closed_loop(path)
 
 
 if __name__ == "__main__":

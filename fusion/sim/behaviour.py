@@ -26,12 +26,20 @@ from fusion.sim.scenario import (
 )
 from fusion.types import FloatArray
 
-__all__ = ["Command", "Controller", "OtherRobots", "arc_increment"]
+__all__ = ["DEFAULT_TURN_RATE_DPS", "Command", "Controller", "OtherRobots", "arc_increment"]
 
 _ARRIVE_M = 0.05
 _ALIGN_RAD = math.radians(2.0)
 _SLOW_M = 0.4
 _BLOCKED_S = 2.0
+
+DEFAULT_TURN_RATE_DPS = 60.0
+"""Turn rate of the closed loop's look-around behaviour, degrees per second, counter-clockwise.
+
+At 60 deg/s a 90-degree camera sweeps the whole field in 6 s and the engine's 0.5 s
+observation window spans 30 degrees of view. It did best of 30, 60 and 90 deg/s on 8 seeds
+of a 10 Hz unknown-start match with an earlier engine; ``python -m bench sim`` prints the
+closed loop against the open loop with the current one."""
 
 
 @dataclass(frozen=True, slots=True)

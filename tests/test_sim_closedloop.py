@@ -1,0 +1,366 @@
+"""Closed-loop simulation: the policy inside the world, look-around on request, the log and
+estimates it writes, determinism, and the open-loop output left unchanged."""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import itertools
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fusion.cli import main
+from fusion.errors import UsageError
+from fusion.logio import LogWriter, read_cycles, read_estimates, record_to_dict
+from fusion.policies import default_rules_path, make_policy
+from fusion.replay import replay
+from fusion.sim.behaviour import DEFAULT_TURN_RATE_DPS, Command
+from fusion.sim.closedloop import LOOK_AROUND, ClosedLoop, LoopStep, cycle_of, next_command
+from fusion.sim.scenario import REPO_ROOT
+from fusion.sim.simulate import load_world, simulate, simulate_to_file
+from fusion.types import (
+    CompassRecord,
+    Cycle,
+    Estimate,
+    GroundTruthRecord,
+    Mode,
+    OdometryRecord,
+    Pose,
+)
+
+MAP = REPO_ROOT / "configs" / "maps" / "robocup-f2000-1999.yaml"
+pytestmark = pytest.mark.skipif(not MAP.is_file(), reason="the RoboCup map is not shipped")
+
+# A short match at 10 Hz from a random start that the log does not give: the engine starts
+# active and asks the robot to look around until it has found itself.
+UNKNOWN_START = """name: closed-loop-test
+map: configs/maps/robocup-f2000-1999.yaml
+duration_s: 5.0
+rate_hz: 10.0
+seed: 5
+start: {known: false}
+behaviour: {kind: random_play, margin_m: 0.4}
+other_robots: {count: 3}
+sensors:
+  camera: {rate_hz: 10, outlier_fraction: 0.1}
+  compass: {rate_hz: 10, interference: {radius_m: 1.2, max_bias_deg: 40}}
+  landmarks: {rate_hz: 5, range_sigma_frac: 0.05}
+odometry: {scale_trans: 0.03, scale_rot: -0.02, drift_rad_per_m: 0.005}
+context: {initial: {task: play}}
+"""
+
+RULES = str(default_rules_path())
+
+
+def scenario(tmp: Path, text: str = UNKNOWN_START, name: str = "s.yaml") -> Path:
+    path = tmp / name
+    path.write_text(text)
+    return path
+
+
+@dataclass
+class Run:
+    scenario: Path
+    steps: list[LoopStep]
+    truth: np.ndarray  # (N, 3) true poses, field frame
+    log: Path
+    estimates: Path
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory: pytest.TempPathFactory) -> Run:
+    """The closed loop on UNKNOWN_START with the default rules, stepped by hand and written
+    by simulate_to_file (the same run twice)."""
+    tmp = tmp_path_factory.mktemp("closed")
+    path = scenario(tmp)
+    world = load_world(path)
+    loop = ClosedLoop(world, make_policy(RULES, world.map))
+    steps, truth = [], []
+    for step in loop:
+        steps.append(step)
+        truth.append(world.pose.copy())
+    log, est = tmp / "log.jsonl", tmp / "est.jsonl"
+    simulate_to_file(path, log, policy=RULES, estimates_path=est)
+    return Run(path, steps, np.array(truth), log, est)
+
+
+# --------------------------------------------------------------------------- behaviour
+
+
+def test_robot_turns_in_place_while_the_engine_is_active_then_resumes(run: Run) -> None:
+    steps, truth = run.steps, run.truth
+    looking = [s.looking_around for s in steps]
+    assert looking[0], "an unknown start: the engine asks to look around at once"
+    end = looking.index(False)  # the first estimate after relocalization
+    assert 2 <= end <= len(steps) - 10, f"relocalized after {end} cycles"
+    assert steps[end].estimate.mode in (Mode.ACTIVE, Mode.PASSIVE)
+    assert not any(looking[end:]), "the pose stays found in this short match"
+    # the command of each cycle answers the previous estimate's request
+    assert steps[0].command == Command("behaviour")
+    for prev, cur in itertools.pairwise(steps):
+        want = "turn" if prev.looking_around else "behaviour"
+        assert cur.command.kind == want
+    turning = range(1, end + 1)
+    rate = math.radians(DEFAULT_TURN_RATE_DPS)
+    assert all(steps[k].command == Command("turn", rate) for k in turning)
+    # turning in place: the position does not move (the robot starts at rest), the heading
+    # turns counter-clockwise, up to the turn rate (acceleration-limited)
+    np.testing.assert_array_equal(truth[: end + 1, :2], np.repeat(truth[:1, :2], end + 1, 0))
+    dth = np.array([math.remainder(truth[k, 2] - truth[k - 1, 2], math.tau) for k in turning])
+    assert np.all(dth > 0.0)
+    assert np.all(dth <= rate * 0.1 + 1e-12)
+    assert dth[-1] == pytest.approx(rate * 0.1)
+    # back to the behaviour: the robot drives off within a second
+    moved = np.hypot(*(truth[end + 10, :2] - truth[end, :2]))
+    assert moved > 0.05
+
+
+def test_open_loop_robot_drives_from_the_first_cycle(run: Run) -> None:
+    world = load_world(run.scenario)
+    truth = []
+    while not world.done:
+        world.step()
+        truth.append(world.pose.copy())
+    t = np.array(truth)
+    assert np.hypot(*(t[5, :2] - t[0, :2])) > 0.05  # what the closed loop did not do
+    np.testing.assert_array_equal(t[0], run.truth[0])  # same start, same world
+
+
+def test_policy_sees_what_a_replay_of_the_log_sees(run: Run) -> None:
+    cycles = list(read_cycles(run.log, strict=True))
+    assert len(cycles) == len(run.steps)
+    for got, want in zip((s.cycle for s in run.steps), cycles, strict=True):
+        assert (got.t, got.index, got.late) == (want.t, want.index, ())
+        assert record_to_dict(got.odometry) == record_to_dict(want.odometry)
+        assert [record_to_dict(r) for r in got.records] == \
+            [record_to_dict(r) for r in want.records]
+    # so the estimates are those of `fusion run` on the closed-loop log, byte for byte
+    field_map = load_world(run.scenario).map
+    again = run.log.with_name("replayed.jsonl")
+    replay(run.log, again, make_policy(RULES, field_map))
+    assert again.read_bytes() == run.estimates.read_bytes()
+
+
+def test_estimates_file_and_log(run: Run) -> None:
+    rows = list(read_estimates(run.estimates))
+    assert len(rows) == len(run.steps)
+    assert [r.extra.get("request") for r in rows] == \
+        [s.estimate.extra.get("request") for s in run.steps]
+    assert rows[0].extra["request"] == LOOK_AROUND
+    truth = [r for c in read_cycles(run.log) for r in c.records if type(r) is GroundTruthRecord]
+    np.testing.assert_array_equal([g.pose.to_list() for g in truth], run.truth)
+
+
+def test_closed_loop_is_deterministic_per_seed(run: Run, tmp_path: Path) -> None:
+    log, est = tmp_path / "log.jsonl", tmp_path / "est.jsonl"
+    s = simulate_to_file(run.scenario, log, policy=RULES, estimates_path=est)
+    assert log.read_bytes() == run.log.read_bytes()
+    assert est.read_bytes() == run.estimates.read_bytes()
+    assert s.closed_loop is not None
+    end = [x.looking_around for x in run.steps].index(False)
+    assert s.closed_loop.look_around_cycles == end
+    assert s.closed_loop.episodes == [(0.0, run.steps[end].estimate.t)]
+    short = scenario(tmp_path, UNKNOWN_START.replace("duration_s: 5.0", "duration_s: 1.0"))
+    other = tmp_path / "other.jsonl"
+    simulate_to_file(short, other, seed=6, policy=RULES)
+    assert not log.read_bytes().startswith(other.read_bytes()[:-200])
+
+
+def test_summary_file_of_a_closed_loop(run: Run, tmp_path: Path) -> None:
+    out = tmp_path / "sum.json"
+    simulate_to_file(run.scenario, tmp_path / "log.jsonl", policy="odometry", summary_path=out)
+    d = json.loads(out.read_text())
+    assert d["closed_loop"] == {"policy": "odometry", "turn_rate_dps": 60.0,
+                                "look_around_cycles": 0, "episodes": [], "estimates": ""}
+    simulate_to_file(run.scenario, tmp_path / "open.jsonl", summary_path=out)
+    assert "closed_loop" not in json.loads(out.read_text())
+
+
+# --------------------------------------------------------------------------- open loop unchanged
+
+# Scenarios whose open-loop logs are pinned by their SHA-256, computed with the simulator
+# as it was before closed loop and the speed-ups: any change to the open-loop output fails.
+PINNED = """name: pinned
+map: configs/maps/robocup-f2000-1999.yaml
+duration_s: 6.0
+rate_hz: 30.0
+seed: 4
+start:
+  pose: {x: -2.0, y: 0.5, heading_deg: 20.0}
+  std: [0.05, 0.05, 0.05]
+behaviour: {kind: random_play, margin_m: 0.4, pause_s: [0.0, 0.5]}
+other_robots: {count: 5, speed_mps: 0.6}
+sensors:
+  camera: {outlier_fraction: 0.2, dropout: 0.1, pitch_bias_deg: 0.1}
+  compass: {rate_hz: 10, field_strength: true, interference: {radius_m: 1.5, max_bias_deg: 40}}
+  landmarks: {rate_hz: 5, ids: true, shapes: true}
+odometry: {scale_trans: 0.03, scale_rot: -0.02, drift_rad_per_m: 0.005}
+context: {initial: {task: play}}
+events:
+  - {kind: crash, t: 1.0, displacement_m: 0.6, rotation_deg: 30}
+  - {kind: crash, t: 2.0, displacement_m: 0.4, rotation_deg: -20, flagged: false, duration_s: 0.3}
+  - {kind: kidnap, t: 3.0}
+  - {kind: kick_restart, t: 4.0, to: {x: -1.0, y: 0.0, heading_deg: 0.0}, wait_s: 0.5}
+  - {kind: task, t: 5.0, task: kick_positioning}
+"""
+PINNED_LASER = """name: pinned-laser
+map: configs/maps/office.yaml
+duration_s: 4.0
+rate_hz: 20.0
+seed: 8
+behaviour: {kind: random_play, margin_m: 0.3}
+other_robots: {count: 2}
+sensors:
+  laser: {rate_hz: 10, beams: 180, dropout: 0.05}
+  compass: {rate_hz: 5}
+"""
+PINNED_SHA = {
+    ("pinned", None): "1c3f7c262aab3030e4808babce21a759fff01a0c54dd43b555d2ed5ece27979f",
+    ("pinned", 12): "c555a6cae220ae96f7e0d8557d13f42aa90c8b41c67a636b96adc4cb1bc5be5e",
+    ("laser", None): "7ac000f24d1533fcc12af01c7c4d746e32b4bd839b4961c41d72e2b935fc57a4",
+}
+SHIPPED_SHA = {  # the first 150 cycles of each shipped scenario, its own seed
+    "office-laser": "e55ee1f5d217290fcc3dc211754cc9530f053c415dd0087e1287eb572e657d46",
+    "robocup-compass-interference":
+        "43fdd25a6c0a302d603fa8ab295a9efde661c51b15015ed4eaa20096aa95d64f",
+    "robocup-crashes": "2e4a8245354e74429d5b5ac0f06938693991a6e82160fb05a044be59c42a4893",
+    "robocup-crowded": "dfb2f570eee7489a67b01516031e469243780cdf6a464d50189f3870f811e8d3",
+    "robocup-nominal": "8f6409cf799a9fe088433e2967994994d629b427305dfb3103b562763d97990e",
+    "robocup-unknown-start": "d9b17e55f39c81312a8287940ce035b5dea20c357cb5afee9e0de07c700e11f0",
+}
+
+
+def digest(path: Path, seed: int | None = None, cycles: int | None = None) -> str:
+    """SHA-256 of the open-loop log (its first ``cycles`` cycles), as LogWriter writes it."""
+    buf = io.BytesIO()
+    n = 0
+    with LogWriter(buf) as w:
+        for rec in simulate(path, seed):
+            n += rec.type == "odometry"
+            w.write(rec)
+            if cycles is not None and n >= cycles and rec.type == "ground_truth":
+                break
+    return hashlib.sha256(buf.getvalue()).hexdigest()
+
+
+@pytest.mark.parametrize("key", sorted(PINNED_SHA, key=str), ids=str)
+def test_open_loop_output_is_unchanged(key: tuple[str, int | None], tmp_path: Path) -> None:
+    name, seed = key
+    text = PINNED if name == "pinned" else PINNED_LASER
+    if name == "laser" and not (REPO_ROOT / "configs" / "maps" / "office.yaml").is_file():
+        pytest.skip("the office map is not shipped")
+    assert digest(scenario(tmp_path, text), seed) == PINNED_SHA[key]
+
+
+@pytest.mark.parametrize("name", sorted(SHIPPED_SHA))
+def test_shipped_scenarios_open_loop_unchanged(name: str) -> None:
+    path = REPO_ROOT / "configs" / "scenarios" / f"{name}.yaml"
+    if not path.is_file():
+        pytest.skip(f"{path.name} is not shipped")
+    assert digest(path, cycles=150) == SHIPPED_SHA[name]
+
+
+def test_odometry_policy_in_the_loop_writes_the_open_loop_log(tmp_path: Path) -> None:
+    path = scenario(tmp_path, PINNED)
+    open_log, closed_log, est = (tmp_path / n for n in ("open.jsonl", "closed.jsonl", "e.jsonl"))
+    simulate_to_file(path, open_log)
+    s = simulate_to_file(path, closed_log, policy="odometry", estimates_path=est)
+    assert closed_log.read_bytes() == open_log.read_bytes()
+    assert hashlib.sha256(open_log.read_bytes()).hexdigest() == PINNED_SHA[("pinned", None)]
+    assert s.closed_loop is not None
+    assert s.closed_loop.look_around_cycles == 0
+    assert sum(1 for _ in read_estimates(est)) == s.cycles == 181
+
+
+# --------------------------------------------------------------------------- pieces
+
+
+def test_cycle_of_groups_one_world_cycle() -> None:
+    odo = OdometryRecord(0.5, Pose(1.0, 2.0, 0.1))
+    compass = CompassRecord(0.5, 0.2)
+    truth = GroundTruthRecord(0.5, Pose(0.0, 0.0, 0.0))
+    assert cycle_of([compass, odo, truth], 7) == Cycle(0.5, odo, (compass, truth), (), 7)
+    with pytest.raises(ValueError, match=r"^a cycle needs exactly one odometry record, got 0$"):
+        cycle_of([compass], 0)
+    with pytest.raises(ValueError, match=r"^a cycle needs exactly one odometry record, got 2$"):
+        cycle_of([odo, odo], 0)
+    late = CompassRecord(0.25, 0.2)
+    with pytest.raises(ValueError, match=r"^a compass record at t=0\.25") as exc:
+        cycle_of([late, odo], 0)
+    assert str(exc.value) == ("a compass record at t=0.25 in the cycle at t=0.5: the records "
+                              "of one world cycle share its time")
+
+
+def test_next_command() -> None:
+    est = Estimate(0.0, Pose(0.0, 0.0, 0.0), np.eye(3), Mode.ACTIVE, extra={"request": LOOK_AROUND})
+    assert next_command(est, 0.5) == Command("turn", 0.5)
+    assert next_command(None, 0.5) == Command("behaviour")
+    assert next_command(Estimate(0.0, Pose(0.0, 0.0, 0.0), np.eye(3)), 0.5) == Command()
+
+
+def test_closed_loop_refuses_a_used_world_and_a_zero_rate(tmp_path: Path) -> None:
+    world = load_world(scenario(tmp_path))
+    policy = make_policy("odometry", world.map)
+    with pytest.raises(ValueError, match=r"^the turn rate must be finite and non-zero, got 0.0$"):
+        ClosedLoop(world, policy, 0.0)
+    world.step()
+    with pytest.raises(ValueError, match=r"^a closed loop starts with a fresh world$"):
+        ClosedLoop(world, policy)
+
+
+def test_simulate_to_file_argument_errors(tmp_path: Path) -> None:
+    path = scenario(tmp_path)
+    log = tmp_path / "log.jsonl"
+    with pytest.raises(ValueError, match=r"^estimates and a robot configuration need a policy"):
+        simulate_to_file(path, log, estimates_path=tmp_path / "e.jsonl")
+    policy = make_policy("odometry", load_world(path).map)
+    with pytest.raises(ValueError, match=r"^a robot configuration goes with a policy name"):
+        simulate_to_file(path, log, policy=policy, robot="robot.yaml")
+    with pytest.raises(UsageError, match=r"^unknown policy 'ekff'"):
+        simulate_to_file(path, log, policy="ekff")
+
+
+def test_cli_closed_loop(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = scenario(tmp_path)
+    log, est = tmp_path / "log.jsonl", tmp_path / "est.jsonl"
+    robot = REPO_ROOT / "configs" / "robots" / "paper-f2000.yaml"
+    code = main(["simulate", str(path), "--out", str(log), "--policy", "odometry",
+                 "--robot", str(robot), "--estimates", str(est), "--turn-rate-dps", "45"])
+    assert code == 0
+    err = capsys.readouterr().err
+    lines = log.read_text().splitlines()
+    points = sum(len(json.loads(line).get("points", [])) for line in lines)
+    assert err == (
+        f"simulated closed-loop-test (seed 5): 51 cycles, 5.00 s, {len(lines)} records, "
+        f"{points} range points, events: none, policy odometry: 0 look-around cycles (none), "
+        f"estimates -> {est} -> {log}\n"
+    )
+    assert sum(1 for _ in read_estimates(est)) == 51
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--estimates", "e.jsonl"], "--estimates needs --policy (closed loop)"),
+        (["--robot", "r.yaml"], "--robot needs --policy (closed loop)"),
+        (["--policy", "odometry", "--turn-rate-dps", "0"],
+         "--turn-rate-dps must be a non-zero number"),
+        (["--policy", "odometry", "--turn-rate-dps", "nan"],
+         "--turn-rate-dps must be a non-zero number"),
+        (["--policy", "ekff"],
+         "unknown policy 'ekff' (built-in: odometry, hough, ekf; or a rule file); "
+         "did you mean 'ekf'?"),
+    ],
+)
+def test_cli_usage_errors(
+    extra: list[str], message: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    path = scenario(tmp_path)
+    code = main(["simulate", str(path), "--out", str(tmp_path / "log.jsonl"), *extra])
+    assert code == 2
+    assert capsys.readouterr().err == f"fusion simulate: error: {message}\n"
