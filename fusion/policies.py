@@ -28,10 +28,10 @@ from rules.schema import Value, default_schema, standard_localizer_types
 __all__ = [
     "BUILTIN_POLICIES",
     "ImageFrontend",
-    "build_engine",
-    "image_frontend",
     "RulesDecider",
+    "build_engine",
     "default_rules_path",
+    "image_frontend",
     "make_policy",
     "rules_schema",
 ]

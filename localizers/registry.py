@@ -2,10 +2,11 @@
 
 A *kind* is the name a robot configuration gives in ``kind:`` (``odometry``, ``compass``,
 ``landmarks``, ``hough``, or a third-party name; the vision range sensor is not a
-localizer but a front end that turns images into range points for ``hough``). Built-in backends are listed
-in :data:`BUILTIN` as ``"module:Class"`` strings and imported only when their kind is
-requested, so a backend whose module is missing (or fails to import) only fails when it
-is asked for, with a message that says so. Third-party backends register through the
+localizer but a front end turning images into range points for ``hough``). Built-in
+backends are listed in :data:`BUILTIN` as ``"module:Class"`` strings and imported only
+when their kind is requested, so a backend whose module is missing (or fails to import)
+only fails when it is asked for, with a message that says so. Third-party backends
+register through the
 entry point group ``fusion.localizers`` (see docs/localizers.md)::
 
     [project.entry-points."fusion.localizers"]
