@@ -1,0 +1,202 @@
+"""Engine benchmark (issue 6): accuracy, recovery and speed on simulated RoboCup matches.
+
+Every log is simulated here with a fixed seed from a shipped scenario, replayed under the
+policies named below, and scored with ``fusion.compare.metrics`` (the same definitions as
+``fusion compare``). Reference measured in the same run: the ``odometry`` policy (dead
+reckoning, no localizer), for both error and speed.
+
+Run: ``python -m bench engine`` (part of ``make bench``).
+"""
+
+from __future__ import annotations
+
+import math
+import random
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from fusion.compare.metrics import Metrics, metrics_from_files
+from fusion.logio import read_cycles
+from fusion.maps import load_map
+from fusion.policies import build_engine, make_policy
+from fusion.replay import replay
+from fusion.robot import load_robot
+from fusion.sim.simulate import simulate_to_file
+
+ROOT = Path(__file__).resolve().parent.parent
+SCEN = ROOT / "configs" / "scenarios"
+RULES = ROOT / "configs" / "rules"
+ROBOTS = ROOT / "configs" / "robots"
+F2000 = ROOT / "configs" / "maps" / "robocup-f2000-1999.yaml"
+OFFICE = ROOT / "configs" / "maps" / "office.yaml"
+
+
+def verdict(ok: bool) -> str:
+    return "PASS" if ok else "FAIL"
+
+
+def run_policy(log: Path, map_path: Path, policy: str, robot: Path | None,
+               out: Path) -> tuple[Metrics, float]:
+    field_map = load_map(map_path)
+    pol = make_policy(policy, field_map, load_robot(robot) if robot else None)
+    summary = replay(log, out, pol)
+    rate = summary.cycles / summary.seconds
+    return metrics_from_files(out, log), rate
+
+
+def line(name: str, m: Metrics, rate: float) -> str:
+    s = m.stats
+    return (f"  {name:<34} pos RMSE {100 * (s.pos_rmse_m or 0):6.2f} cm  max "
+            f"{100 * (s.pos_max_m or 0):6.1f} cm  heading RMSE {s.head_rmse_deg or 0:5.2f} deg  "
+            f"{rate:6.0f} cycles/s")
+
+
+def damage(src: Path, dst: Path, seed: int) -> int:
+    """A copy of ``src`` with 3 % of its lines damaged: truncated, NaN, garbage, blank."""
+    rng = random.Random(seed)
+    lines = src.read_text().splitlines()
+    out, damaged = [], 0
+    for ln in lines:
+        r = rng.random()
+        if r < 0.03 and '"odometry"' not in ln and '"ground_truth"' not in ln:
+            damaged += 1
+            kind = rng.randrange(4)
+            if kind == 0:
+                out.append(ln[: len(ln) // 2])
+            elif kind == 1:
+                out.append(ln.replace("]", ", NaN]", 1))
+            elif kind == 2:
+                out.append("garbage \x00 line")
+            else:
+                out.append("")
+        else:
+            out.append(ln)
+    dst.write_text("\n".join(out) + "\n")
+    return damaged
+
+
+def step_latency(log: Path) -> tuple[float, float]:
+    """Median and p99 of Engine.step, milliseconds (the default rules, the paper robot)."""
+    engine = build_engine(None, load_map(F2000))
+    engine.reset()
+    cycles = list(read_cycles(log))
+    times = []
+    for c in cycles:
+        t0 = time.perf_counter()
+        engine.step(c)
+        times.append(time.perf_counter() - t0)
+    times.sort()
+    return 1e3 * statistics.median(times), 1e3 * times[int(0.99 * (len(times) - 1))]
+
+
+def main() -> None:
+    with tempfile.TemporaryDirectory() as tmp_name:
+        tmp = Path(tmp_name)
+        logs = {}
+        for name in ("robocup-nominal", "robocup-crowded", "robocup-compass-interference",
+                     "robocup-crashes", "robocup-unknown-start", "office-laser"):
+            logs[name] = tmp / f"{name}.jsonl"
+            simulate_to_file(SCEN / f"{name}.yaml", logs[name], seed=11)
+        rules = str(RULES / "robocup.yaml")
+
+        print("tracking (robocup-nominal, seed 11):")
+        odo, odo_rate = run_policy(logs["robocup-nominal"], F2000, "odometry", None,
+                                   tmp / "o.jsonl")
+        print(line("odometry (reference)", odo, odo_rate))
+        results = {}
+        for pol in ("hough", "ekf", rules):
+            m, rate = run_policy(logs["robocup-nominal"], F2000, pol, None, tmp / "e.jsonl")
+            results[pol] = (m, rate)
+            print(line(Path(pol).stem, m, rate))
+        m, rate = results[rules]
+        s = m.stats
+        print(f"  target rules: pos RMSE <= 2 cm: {100 * (s.pos_rmse_m or 9):.2f} cm "
+              f"{verdict((s.pos_rmse_m or 9) <= 0.02)}; heading RMSE <= 0.4 deg: "
+              f"{s.head_rmse_deg or 99:.2f} {verdict((s.head_rmse_deg or 99) <= 0.4)}; "
+              f"max <= 8 cm: {100 * (s.pos_max_m or 9):.1f} cm "
+              f"{verdict((s.pos_max_m or 9) <= 0.08)}")
+        print(f"  throughput: {rate:.0f} cycles/s (target >= 3000: {verdict(rate >= 3000)}); "
+              f"{rate / odo_rate:.2f} x the dead-reckoning replay ({odo_rate:.0f} cycles/s)")
+
+        print("crowded (six robots, 25 % outliers):")
+        m, rate = run_policy(logs["robocup-crowded"], F2000, rules, None, tmp / "c.jsonl")
+        print(line("robocup rules", m, rate))
+        s = m.stats
+        print(f"  target: <= 2.5 cm / 0.5 deg: {100 * (s.pos_rmse_m or 9):.2f} cm, "
+              f"{s.head_rmse_deg or 99:.2f} deg "
+              f"{verdict((s.pos_rmse_m or 9) <= 0.025 and (s.head_rmse_deg or 99) <= 0.5)}")
+
+        print("compass interference:")
+        naive, nrate = run_policy(logs["robocup-compass-interference"], F2000,
+                                  str(RULES / "trust-all.yaml"), None, tmp / "n.jsonl")
+        print(line("trust-all (naive compass fusion)", naive, nrate))
+        m, rate = run_policy(logs["robocup-compass-interference"], F2000, rules, None,
+                             tmp / "ci.jsonl")
+        print(line("robocup rules", m, rate))
+        h = m.stats.head_rmse_deg or 99
+        print(f"  target: heading RMSE <= 0.5 deg with the default rules: {h:.2f} deg "
+              f"{verdict(h <= 0.5)} (naive: {naive.stats.head_rmse_deg or 99:.2f} deg)")
+
+        print("crashes, kidnap, unknown start (recovery to within 20 cm / 10 deg):")
+        m, rate = run_policy(logs["robocup-crashes"], F2000, rules, None, tmp / "k.jsonl")
+        print(line("robocup rules, crashes log", m, rate))
+        for rec in m.recoveries:
+            secs = "not recovered" if rec.seconds is None else f"{rec.seconds:.2f} s"
+            target = 1.0 if rec.kind == "kidnap" else 0.5
+            ok = rec.seconds is not None and rec.seconds <= target
+            print(f"    {rec.kind:<6} at {rec.t:5.1f} s: {secs:<14} (target <= {target} s) "
+                  f"{verdict(ok)}")
+        m, rate = run_policy(logs["robocup-unknown-start"], F2000, rules, None,
+                             tmp / "u.jsonl")
+        first = _first_within(tmp / "u.jsonl", logs["robocup-unknown-start"])
+        print(line("robocup rules, unknown start", m, rate))
+        print(f"    no initial pose: within 20 cm / 10 deg after {first:.2f} s "
+              f"(target <= 1 s) {verdict(first <= 1.0)}")
+
+        print("360-degree laser, office map:")
+        m, rate = run_policy(logs["office-laser"], OFFICE, str(RULES / "office.yaml"),
+                             ROBOTS / "laser-office.yaml", tmp / "l.jsonl")
+        print(line("office rules, laser robot", m, rate))
+        s = m.stats
+        rmse, head, worst = s.pos_rmse_m or 9.0, s.head_rmse_deg or 99.0, s.pos_max_m or 9.0
+        ok = rmse <= 0.003 and head <= 0.1 and worst <= 0.01
+        print(f"  target: RMSE <= 0.3 cm, <= 0.1 deg, worst 1 cm: {100 * rmse:.2f} cm, "
+              f"{head:.3f} deg, {100 * worst:.2f} cm {verdict(ok)}")
+
+        print("damaged log (3 % of the sensor lines broken):")
+        broken = tmp / "damaged.jsonl"
+        n = damage(logs["robocup-nominal"], broken, seed=5)
+        m_bad, rate = run_policy(broken, F2000, rules, None, tmp / "d.jsonl")
+        clean = results[rules][0]
+        print(line(f"robocup rules, {n} lines damaged", m_bad, rate))
+        ratio = (m_bad.stats.pos_rmse_m or 9) / (clean.stats.pos_rmse_m or 1e-9)
+        print(f"  RMSE damaged / clean = {ratio:.2f} (target: the same accuracy, <= 1.2: "
+              f"{verdict(ratio <= 1.2)})")
+
+        print("Engine.step latency (default rules, nominal log):")
+        med, p99 = step_latency(logs["robocup-nominal"])
+        print(f"  median {med:.3f} ms (target <= 0.2: {verdict(med <= 0.2)}), "
+              f"p99 {p99:.3f} ms (target <= 1: {verdict(p99 <= 1.0)})")
+
+
+def _first_within(est: Path, log: Path, hold_s: float = 1.0) -> float:
+    """Seconds from the first cycle until the estimate is within 20 cm / 10 deg and stays
+    so for ``hold_s`` (the recovery definition of fusion.compare.metrics)."""
+    from fusion.compare.metrics import error_series, read_trajectory, read_truth
+
+    truth, _ = read_truth(log)
+    err = error_series(read_trajectory(est), truth, 0.02)
+    ok = (err.pos <= 0.2) & (err.head <= math.radians(10))
+    for i in np.flatnonzero(ok):
+        window = (err.t >= err.t[i]) & (err.t <= err.t[i] + hold_s)
+        if bool(np.all(ok[window])):
+            return float(err.t[i] - err.t[0])
+    return math.inf
+
+
+if __name__ == "__main__":
+    main()
