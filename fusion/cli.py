@@ -35,6 +35,9 @@ COMMANDS: tuple[str, ...] = (
     "importcmd",
     "mapcmd",
     "vision",
+    "compare",
+    "export",
+    "demo",
 )
 
 

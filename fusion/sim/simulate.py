@@ -97,6 +97,10 @@ class SimSummary:
         The log file written ("" when none).
     closed_loop : ClosedLoopSummary or None
         What the policy did, for a closed-loop run (None: open loop).
+    map : str
+        The map file the scenario names, resolved ("" when a map was given in code), so
+        that the summary written with ``--summary LOG.meta.json`` is the sidecar
+        ``fusion compare`` reads.
     """
 
     scenario: str
@@ -108,12 +112,14 @@ class SimSummary:
     events: list[SimEvent] = field(default_factory=list)
     out: str = ""
     closed_loop: ClosedLoopSummary | None = None
+    map: str = ""
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready form (poses as ``[x, y, theta]``, field frame); a ``closed_loop``
         key only for a closed-loop run."""
         d = {
             "scenario": self.scenario,
+            "map": self.map,
             "seed": self.seed,
             "cycles": self.cycles,
             "duration_s": self.duration_s,
@@ -257,7 +263,9 @@ def simulate_to_file(
         raise ValueError("estimates and a robot configuration need a policy (closed loop)")
     if robot is not None and not isinstance(policy, str):
         raise ValueError("a robot configuration goes with a policy name, not a policy object")
-    world = load_world(scenario_path, seed, field_map)
+    loaded = (load_scenario(scenario_path) if isinstance(scenario_path, str | Path)
+              else scenario_path)
+    world = load_world(loaded, seed, field_map)
     loop: ClosedLoop | None = None
     if policy is not None:
         from fusion.policies import make_policy
@@ -268,7 +276,9 @@ def simulate_to_file(
             config = load_robot(robot) if isinstance(robot, str | Path) else robot
             policy = make_policy(policy, world.map, config)
         loop = ClosedLoop(world, policy, turn_rate_dps)
-    summary = SimSummary(world.scenario.name, world.seed, out=str(out_path))
+    map_path = loaded.map_path if isinstance(loaded, LoadedScenario) else None
+    map_file = str(map_path) if field_map is None and map_path is not None else ""
+    summary = SimSummary(world.scenario.name, world.seed, out=str(out_path), map=map_file)
     counts: Counter[str] = Counter()
     Path(out_path).parent.mkdir(parents=True, exist_ok=True)
     with LogWriter(out_path) as writer:

@@ -1,0 +1,56 @@
+"""``fusion compare``: replay logs under several policies and write a comparison report."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Any
+
+from fusion.compare.report import summary_markdown
+from fusion.compare.runner import compare
+
+__all__ = ["register", "run"]
+
+
+def register(sub: Any) -> None:
+    """Add the ``compare`` parser to the ``fusion`` sub-parsers."""
+    p = sub.add_parser(
+        "compare",
+        help="compare fusion policies on logs with ground truth and write a report",
+        description="Replay every log matching GLOB under every POLICY, compute the metrics "
+        "against the logs' ground truth and write tables (markdown, CSV, JSON), plots "
+        "(PNG) and index.html to OUT (see docs/compare.md). Prints the summary table.",
+    )
+    p.add_argument("--logs", required=True, action="append", metavar="GLOB",
+                   help="log files (a glob, quoted; ** recursive; may be repeated)")
+    p.add_argument("--policy", required=True, action="append", metavar="POLICY",
+                   help="a built-in policy or a rule file (repeat for each policy)")
+    p.add_argument("--out", required=True, metavar="DIR", help="report folder")
+    p.add_argument("--map", default=None, metavar="MAP",
+                   help="map for every log (default: each log's LOG.meta.json sidecar)")
+    p.add_argument("--robot", default=None, metavar="ROBOT", help="robot configuration (YAML)")
+    p.add_argument("--jobs", type=int, default=1, metavar="N",
+                   help="local worker processes (default 1)")
+    p.add_argument("--executor", choices=("local", "dask"), default="local",
+                   help="where the replays run (default local)")
+    p.add_argument("--scheduler", default=None, metavar="ADDR",
+                   help="dask scheduler address, e.g. tcp://host:8786 (with --executor dask)")
+    p.add_argument("--no-plots", action="store_true", help="write the tables only")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Entry of ``fusion compare``; returns the exit code."""
+    cmp = compare(
+        args.logs, args.policy, args.out, map_path=args.map, robot=args.robot,
+        n_jobs=args.jobs, executor=args.executor, scheduler=args.scheduler,
+        progress=not args.no_progress, plots=not args.no_plots,
+    )
+    print(summary_markdown(cmp))
+    print(
+        f"fusion compare: {len(cmp.logs)} logs x {len(cmp.policies)} policies in "
+        f"{cmp.wall_s:.1f} s -> {cmp.out / 'index.html'}",
+        file=sys.stderr,
+    )
+    return 0

@@ -1,0 +1,454 @@
+"""The sweep of logs x policies: plan the runs, execute them, pool the results.
+
+:func:`compare` is the library function behind ``fusion compare``: it expands the log
+globs, finds each log's map (``--map``, else the log's sidecar, see
+:mod:`fusion.compare.sidecar`), replays every log under every policy, computes the
+metrics (:mod:`fusion.compare.metrics`) and writes the report
+(:mod:`fusion.compare.report`).
+
+Executors
+---------
+``local`` with ``jobs == 1`` runs in this process; with ``jobs > 1`` in a
+:class:`concurrent.futures.ProcessPoolExecutor`. ``dask`` sends the same runs to a
+dask.distributed scheduler (the optional extra ``[dask]``). Every run is a pure function
+of its :class:`Job` (:func:`run_job`), and results are put back in plan order, so every
+executor gives the same estimates files and the same metrics; only the timing
+(``cycles_per_s``) differs.
+"""
+
+from __future__ import annotations
+
+import glob as globlib
+import time
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from concurrent.futures import Future, ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from fusion.compare.metrics import (
+    ErrorStats,
+    Metrics,
+    Thresholds,
+    compute_metrics,
+    error_series,
+    error_stats,
+    read_trajectory,
+    read_truth,
+)
+from fusion.compare.policy import (
+    build_policy,
+    cached_map,
+    cached_robot,
+    policy_label,
+    resolve_spec,
+)
+from fusion.compare.sidecar import read_sidecar
+from fusion.errors import UsageError
+from fusion.replay import replay
+from fusion.types import EventRecord, FloatArray
+
+__all__ = [
+    "Comparison",
+    "Executor",
+    "Job",
+    "RunResult",
+    "compare",
+    "expand_logs",
+    "plan",
+    "run_job",
+    "run_jobs",
+    "summarize",
+]
+
+Executor = Literal["local", "dask"]
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Job:
+    """One replay: a log under a policy (every path absolute, so a worker anywhere on a
+    shared file system can run it).
+
+    Attributes
+    ----------
+    log, log_label : str
+        The log file, and its name in the report (the file name without extensions).
+    policy, policy_label : str
+        The policy spec (built-in name or absolute rule-file path) and its name.
+    map : str
+        The map file.
+    robot : str or None
+        The robot configuration file (None: the shipped default).
+    estimates : str
+        The estimates file to write.
+    events : tuple of EventRecord or None
+        Events from the sidecar, used when the log holds no ``event`` records.
+    thresholds : Thresholds
+    """
+
+    log: str
+    log_label: str
+    policy: str
+    policy_label: str
+    map: str
+    robot: str | None
+    estimates: str
+    events: tuple[EventRecord, ...] | None = None
+    thresholds: Thresholds = field(default_factory=Thresholds)
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class RunResult:
+    """The outcome of one :class:`Job`.
+
+    Attributes
+    ----------
+    job : Job
+    metrics : Metrics
+    seconds : float
+        Wall time of the replay alone.
+    bad_lines : int
+        Log lines the replay skipped.
+    pos_err, head_err : ndarray, shape (N,)
+        Per-estimate errors (metres, radians; NaN where unmatched), for pooling.
+    events : tuple of EventRecord
+        The events the metrics used (the log's, else the sidecar's).
+    """
+
+    job: Job
+    metrics: Metrics
+    seconds: float
+    bad_lines: int
+    pos_err: FloatArray
+    head_err: FloatArray
+    events: tuple[EventRecord, ...]
+
+
+def run_job(job: Job) -> RunResult:
+    """Replay ``job.log`` under its policy, write the estimates, compute the metrics.
+
+    A pure function of the job (apart from the timing): what every executor runs.
+    """
+    field_map = cached_map(job.map)
+    robot = cached_robot(job.robot) if job.robot else None
+    policy = build_policy(job.policy, field_map, robot)
+    Path(job.estimates).parent.mkdir(parents=True, exist_ok=True)
+    summary = replay(job.log, job.estimates, policy)
+    truth, log_events = read_truth(job.log)
+    # plain dicts: the reader's read-only mappings do not pickle (pool and dask results)
+    events = tuple(EventRecord(e.t, e.kind, dict(e.values), e.line)
+                   for e in (log_events or job.events or ()))
+    traj = read_trajectory(job.estimates)
+    rate = summary.cycles / summary.seconds if summary.seconds > 0 else None
+    metrics = compute_metrics(traj, truth, events, job.thresholds, cycles_per_s=rate)
+    err = error_series(traj, truth, job.thresholds.tolerance_s)
+    return RunResult(job, metrics, summary.seconds, summary.stats.bad_lines,
+                     err.pos, err.head, events)
+
+
+# --------------------------------------------------------------------------- planning
+
+
+def _label(path: Path) -> str:
+    name = path.name
+    if name.endswith(".gz"):
+        name = name[:-3]
+    return name.rsplit(".", 1)[0] if "." in name else name
+
+
+def expand_logs(patterns: Iterable[str]) -> list[Path]:
+    """The log files matching the glob patterns (``**`` recursive), sorted, without
+    sidecars (``*.meta.json``) and duplicates.
+
+    Raises
+    ------
+    UsageError
+        When a pattern matches no log.
+    """
+    out: list[Path] = []
+    seen: set[Path] = set()
+    for pat in patterns:
+        hits = sorted(
+            Path(p) for p in globlib.glob(pat, recursive=True)
+            if Path(p).is_file() and not p.endswith(".meta.json")
+        )
+        if not hits:
+            raise UsageError(f"no log file matches {pat!r}")
+        for h in hits:
+            r = h.resolve()
+            if r not in seen:
+                seen.add(r)
+                out.append(h)
+    return out
+
+
+def plan(
+    logs: Sequence[str | Path],
+    policies: Sequence[str],
+    out: str | Path,
+    map_path: str | Path | None = None,
+    robot: str | Path | None = None,
+    thresholds: Thresholds | None = None,
+) -> list[Job]:
+    """The jobs of a comparison, log-major (every policy of the first log, then the next).
+
+    Each log's map is ``map_path`` when given, else its sidecar's ``map``. Estimates go to
+    ``OUT/estimates/LOG/POLICY.jsonl``. Every policy is built once here with the first
+    log's map, so a bad policy fails before any run starts.
+
+    Raises
+    ------
+    UsageError
+        No logs or no policies, a log without a map, two logs or two policies with the
+        same name, an unknown policy name.
+    InputError
+        An invalid sidecar, map, robot or rule file.
+    """
+    if not logs:
+        raise UsageError("no logs to compare")
+    if not policies:
+        raise UsageError("give at least one --policy")
+    th = thresholds or Thresholds()
+    out_dir = Path(out).resolve()
+    specs = [resolve_spec(p) for p in policies]
+    plabels = [policy_label(p) for p in specs]
+    _unique(plabels, "policies")
+    llabels = [_label(Path(p)) for p in logs]
+    _unique(llabels, "logs")
+    robot_s = str(Path(robot).resolve()) if robot is not None else None
+    jobs: list[Job] = []
+    for log, llabel in zip(logs, llabels, strict=True):
+        meta = read_sidecar(log)
+        if map_path is not None:
+            m = Path(map_path)
+        elif meta.map is not None:
+            m = meta.map
+        else:
+            raise UsageError(
+                f"{log}: no map for this log: give --map MAP, or write its sidecar "
+                f"{_label(Path(log))}.meta.json with a \"map\" key (docs/compare.md)"
+            )
+        for spec, plabel in zip(specs, plabels, strict=True):
+            jobs.append(Job(
+                log=str(Path(log).resolve()), log_label=llabel, policy=spec,
+                policy_label=plabel, map=str(m.resolve()), robot=robot_s,
+                estimates=str(out_dir / "estimates" / llabel / f"{plabel}.jsonl"),
+                events=meta.events, thresholds=th,
+            ))
+    first_map = cached_map(jobs[0].map)
+    robot_cfg = cached_robot(robot_s) if robot_s else None
+    for spec in specs:
+        build_policy(spec, first_map, robot_cfg)
+    return jobs
+
+
+def _unique(labels: Sequence[str], what: str) -> None:
+    seen: set[str] = set()
+    for lab in labels:
+        if lab in seen:
+            raise UsageError(f"two {what} are named {lab!r}: names must differ "
+                             "(they name the report's rows and files)")
+        seen.add(lab)
+
+
+# --------------------------------------------------------------------------- executing
+
+
+def _progress(total: int, enabled: bool) -> Any:
+    """A tqdm bar on stderr (shown on a terminal only), or a no-op."""
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc="fusion compare", unit="run",
+                disable=None if enabled else True, leave=False)
+
+
+def _local_pool(jobs: Sequence[Job], n: int, tick: Callable[[], None]) -> list[RunResult]:
+    results: list[RunResult | None] = [None] * len(jobs)
+    with ProcessPoolExecutor(max_workers=n) as pool:
+        futures: dict[Future[RunResult], int] = {
+            pool.submit(run_job, job): i for i, job in enumerate(jobs)
+        }
+        for fut in as_completed(futures):
+            results[futures[fut]] = fut.result()
+            tick()
+    return [r for r in results if r is not None]
+
+
+def _import_dask() -> Any:
+    try:
+        from dask import distributed
+    except ImportError:
+        raise UsageError(
+            "--executor dask needs dask.distributed, which is not installed: "
+            "pip install 'hough-fusion[dask]' (or pip install 'dask[distributed]')"
+        ) from None
+    return distributed
+
+
+def _dask(jobs: Sequence[Job], scheduler: Any, tick: Callable[[], None]) -> list[RunResult]:
+    distributed = _import_dask()
+    if scheduler is None:
+        raise UsageError("--executor dask needs --scheduler ADDR (e.g. tcp://host:8786)")
+    with distributed.Client(scheduler) as client:
+        futures = client.map(run_job, list(jobs), pure=False)
+        for _ in distributed.as_completed(futures):
+            tick()
+        results: list[RunResult] = client.gather(futures)
+    return results
+
+
+def run_jobs(
+    jobs: Sequence[Job],
+    executor: Executor = "local",
+    n_jobs: int = 1,
+    scheduler: Any = None,
+    progress: bool = True,
+) -> list[RunResult]:
+    """Run the jobs; results in the order of ``jobs``.
+
+    Parameters
+    ----------
+    jobs : sequence of Job
+    executor : {"local", "dask"}
+    n_jobs : int
+        Local worker processes (1: run here, in this process).
+    scheduler : str or object
+        For ``dask``: the scheduler address (``tcp://host:8786``), or anything
+        ``dask.distributed.Client`` accepts (a ``LocalCluster``).
+    progress : bool
+        Show a progress bar on stderr (when it is a terminal).
+
+    Raises
+    ------
+    UsageError
+        ``n_jobs < 1``, an unknown executor, dask missing or no scheduler.
+    """
+    if n_jobs < 1:
+        raise UsageError(f"--jobs must be at least 1, got {n_jobs}")
+    if executor not in ("local", "dask"):
+        raise UsageError(f"unknown executor {executor!r} (local or dask)")
+    if executor == "dask":
+        _import_dask()
+    bar = _progress(len(jobs), progress)
+    try:
+        if executor == "dask":
+            return _dask(jobs, scheduler, lambda: bar.update(1))
+        if n_jobs == 1 or len(jobs) <= 1:
+            out = []
+            for job in jobs:
+                out.append(run_job(job))
+                bar.update(1)
+            return out
+        return _local_pool(jobs, min(n_jobs, len(jobs)), lambda: bar.update(1))
+    finally:
+        bar.close()
+
+
+# --------------------------------------------------------------------------- pooling
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Comparison:
+    """The results of a sweep.
+
+    Attributes
+    ----------
+    results : list of RunResult
+        Log-major, as planned.
+    summary : dict of str to Metrics
+        Per policy label (in ``--policy`` order), pooled over the logs (see
+        :func:`summarize`).
+    out : Path
+        The report folder.
+    wall_s : float
+        Wall time of the runs (executing the jobs, without the report).
+    """
+
+    results: list[RunResult]
+    summary: dict[str, Metrics]
+    out: Path
+    wall_s: float = 0.0
+
+    @property
+    def policies(self) -> list[str]:
+        """Policy labels in ``--policy`` order."""
+        return list(self.summary)
+
+    @property
+    def logs(self) -> list[str]:
+        """Log labels in plan order."""
+        return list(dict.fromkeys(r.job.log_label for r in self.results))
+
+
+def summarize(results: Sequence[RunResult]) -> dict[str, Metrics]:
+    """Pool each policy's runs over the logs.
+
+    The error statistics are computed (by :func:`~fusion.compare.metrics.error_stats`)
+    over the matched estimates of all its logs together; ``cycles``, ``jumps`` and
+    ``wrong_fixes`` are sums; ``recoveries`` are all its logs' events; ``cycles_per_s``
+    is the total cycles over the total replay time.
+    """
+    by: dict[str, list[RunResult]] = {}
+    for r in results:
+        by.setdefault(r.job.policy_label, []).append(r)
+    out: dict[str, Metrics] = {}
+    for label, rs in by.items():
+        th = rs[0].job.thresholds
+        pos = np.concatenate([r.pos_err for r in rs])
+        head = np.concatenate([r.head_err for r in rs])
+        stats: ErrorStats = error_stats(pos, head, th)
+        cycles = sum(r.metrics.cycles for r in rs)
+        secs = sum(r.seconds for r in rs)
+        out[label] = Metrics(
+            cycles=cycles,
+            stats=stats,
+            jumps=sum(r.metrics.jumps for r in rs),
+            wrong_fixes=sum(r.metrics.wrong_fixes for r in rs),
+            recoveries=tuple(x for r in rs for x in r.metrics.recoveries),
+            cycles_per_s=cycles / secs if secs > 0 else None,
+        )
+    return out
+
+
+def compare(
+    logs: Sequence[str],
+    policies: Sequence[str],
+    out: str | Path,
+    map_path: str | Path | None = None,
+    robot: str | Path | None = None,
+    n_jobs: int = 1,
+    executor: Executor = "local",
+    scheduler: Any = None,
+    progress: bool = True,
+    plots: bool = True,
+    thresholds: Thresholds | None = None,
+) -> Comparison:
+    """Replay every log matching the globs ``logs`` under every policy and write the
+    report in ``out`` (see docs/compare.md for the files).
+
+    Returns
+    -------
+    Comparison
+
+    Raises
+    ------
+    UsageError, InputError
+        See :func:`plan` and :func:`run_jobs`.
+    """
+    from fusion.compare.report import write_report
+
+    paths = expand_logs(logs)
+    jobs = plan(paths, policies, out, map_path, robot, thresholds)
+    start = time.perf_counter()
+    results = run_jobs(jobs, executor, n_jobs, scheduler, progress)
+    wall = time.perf_counter() - start
+    cmp = Comparison(results, summarize(results), Path(out), wall)
+    write_report(cmp, plots=plots)
+    return cmp
+
+
+def iter_runs(cmp: Comparison, log_label: str) -> Iterator[RunResult]:
+    """The runs of one log, in policy order."""
+    return (r for r in cmp.results if r.job.log_label == log_label)
