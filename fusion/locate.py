@@ -4,8 +4,12 @@ A snapshot is the records of a small log. Its ``range_points`` records are put t
 as one scan in the robot frame (all taken as seen from the same pose: a snapshot is one
 place) and matched with the map by the Hough localizer (:mod:`localizers.hough_localizer`):
 around a guess when one is given (tracking), over the whole map otherwise (global).
-``landmarks`` and ``compass`` records are not used yet (they are counted in
-``LocateResult.ignored``): no localizer for them is wired in here.
+``landmarks`` and ``compass`` records add to it (or replace it): landmark triangulation
+(:func:`localizers.landmarks.locate_from_snapshot`, with the compass heading when there
+is one) gives a pose of its own; the Hough candidates are re-ranked by their agreement
+with it and with the compass (a heading more than 90 degrees off the compass's, or a pose
+far from the landmark fix, counts against a candidate), and when the best Hough pose and
+the landmark pose agree they are fused by their covariances.
 """
 
 from __future__ import annotations
@@ -16,8 +20,22 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from fusion.types import FieldMap, FloatArray, Pose, RangePointsRecord, Record, ReportStatus
+from fusion.geometry import wrap_angle
+from fusion.merge import constraint_of, merge
+from fusion.types import (
+    CompassRecord,
+    Estimate,
+    FieldMap,
+    FloatArray,
+    LandmarksRecord,
+    Pose,
+    RangePointsRecord,
+    Record,
+    Report,
+    ReportStatus,
+)
 from localizers.hough_localizer import HoughConfig, HoughLocalizer
+from localizers.landmarks import locate_from_snapshot
 
 __all__ = ["GUESS_SIGMA_DEG", "GUESS_SIGMA_M", "LocateResult", "locate"]
 
@@ -104,20 +122,50 @@ def locate(
     LocateResult
         ``pose`` None (with ``reason``) when no pose can be found; never a NaN.
     """
+    recs = list(records)
     parts: list[FloatArray] = []
     ignored: dict[str, int] = {}
-    for rec in records:
+    heading: float | None = None
+    for rec in recs:
         if isinstance(rec, RangePointsRecord):
             parts.append(np.asarray(rec.points, dtype=np.float64).reshape(-1, 2))
-        else:
+        elif isinstance(rec, CompassRecord):
+            heading = rec.heading if math.isfinite(rec.heading) else heading
+        elif not isinstance(rec, LandmarksRecord):
             ignored[rec.type] = ignored.get(rec.type, 0) + 1
-    pts = np.vstack(parts) if parts else np.zeros((0, 2))
+    if guess is not None and not guess.is_finite():
+        return LocateResult(None, None, False, (), "the guess is not finite", ignored)
+    cov0 = np.diag([GUESS_SIGMA_M**2, GUESS_SIGMA_M**2, math.radians(GUESS_SIGMA_DEG) ** 2])
+    hough = _hough(field_map, parts, guess, cov0, top_k, config, ignored)
+    prior = None if guess is None else Estimate(0.0, guess, cov0)
+    lm_rep = locate_from_snapshot(field_map, recs, guess=prior)
+    landmark = None
+    if lm_rep.status is ReportStatus.POSE and lm_rep.pose is not None and lm_rep.cov is not None:
+        landmark = lm_rep
+    if hough.pose is None and landmark is None:
+        has_landmarks = any(isinstance(r, LandmarksRecord) for r in recs)
+        reason = lm_rep.reason if (has_landmarks and not parts) else hough.reason
+        return LocateResult(None, None, False, (), reason, ignored)
+    if hough.pose is None:
+        if landmark is None or landmark.pose is None or landmark.cov is None:
+            return LocateResult(None, None, False, (), "no pose found", ignored)
+        cands = landmark.candidates or ((landmark.pose, 1.0),)
+        amb = bool(landmark.quality.get("ambiguous", False))
+        return LocateResult(landmark.pose, np.array(landmark.cov), amb, cands[: max(1, top_k)],
+                            "from landmarks only", ignored)
+    return _combine(hough, landmark, heading, top_k, ignored)
+
+
+def _hough(field_map: FieldMap, parts: list[FloatArray], guess: Pose | None,
+           cov0: FloatArray, top_k: int, config: HoughConfig | None,
+           ignored: dict[str, int]) -> LocateResult:
+    """Hough matching of the snapshot's range points (a result without pose if none)."""
+    if not parts:
+        return LocateResult(None, None, False, (), "no range points", ignored)
+    pts = np.vstack(parts)
     pts = pts[np.all(np.isfinite(pts), axis=1)]
     loc = HoughLocalizer("hough", config or HoughConfig(), field_map)
     if guess is not None:
-        if not guess.is_finite():
-            return LocateResult(None, None, False, (), "the guess is not finite", ignored)
-        cov0 = np.diag([GUESS_SIGMA_M**2, GUESS_SIGMA_M**2, math.radians(GUESS_SIGMA_DEG) ** 2])
         rep = loc.track(pts, guess.to_array(), cov0, 0.0)
     else:
         rep = loc.search(pts, 0.0, top_k=max(1, int(top_k)))
@@ -135,4 +183,53 @@ def locate(
             score = inl / npts
         cands = ((rep.pose, score),)
     ambiguous = bool(rep.quality.get("ambiguous", False)) or partial
-    return LocateResult(rep.pose, np.array(rep.cov), ambiguous, cands, rep.reason, ignored, partial)
+    return LocateResult(rep.pose, np.array(rep.cov), ambiguous, cands, rep.reason, ignored,
+                        partial)
+
+
+AGREE_M = 0.5
+"""A Hough candidate within this of the landmark pose (and :data:`AGREE_DEG`) agrees."""
+AGREE_DEG = 20.0
+DISAGREE_FACTOR = 0.2
+"""A candidate's score is multiplied by this for each contradicting sensor."""
+
+
+def _combine(hough: LocateResult, landmark: Report | None, heading: float | None,
+             top_k: int, ignored: dict[str, int]) -> LocateResult:
+    """Re-rank the Hough candidates with the landmark fix and the compass; fuse if agreed."""
+    scored: list[tuple[Pose, float]] = []
+    for pose, score in hough.candidates:
+        s = float(score)
+        if heading is not None and abs(wrap_angle(pose.theta - heading)) > math.pi / 2:
+            s *= DISAGREE_FACTOR
+        if landmark is not None and landmark.pose is not None:
+            lp = landmark.pose
+            near = (math.hypot(pose.x - lp.x, pose.y - lp.y) <= AGREE_M
+                    and abs(math.degrees(wrap_angle(pose.theta - lp.theta))) <= AGREE_DEG)
+            s *= 1.0 if near else DISAGREE_FACTOR
+        scored.append((pose, s))
+    scored.sort(key=lambda c: -c[1])
+    best_pose, best_score = scored[0]
+    ambiguous = hough.ambiguous and not (
+        len(scored) > 1 and best_score > 1.5 * scored[1][1]) if len(scored) > 1 else \
+        hough.ambiguous
+    cov = hough.cov if best_pose is hough.pose else None
+    if cov is None:
+        cov = np.array(hough.cov) if hough.cov is not None else np.eye(3)
+    pose_arr = best_pose.to_array()
+    reason = hough.reason
+    if (landmark is not None and landmark.pose is not None and landmark.cov is not None
+            and not hough.partial):
+        lp = landmark.pose
+        if (math.hypot(best_pose.x - lp.x, best_pose.y - lp.y) <= AGREE_M
+                and abs(math.degrees(wrap_angle(best_pose.theta - lp.theta))) <= AGREE_DEG):
+            c = constraint_of(landmark)
+            if c is not None:
+                fused = merge(pose_arr, cov, c, "inverse_covariance")
+                if fused.applied:
+                    pose_arr, cov = fused.pose, fused.cov
+                    reason = "Hough lines and landmarks fused"
+    pose = Pose.from_array(pose_arr)
+    cands = ((pose, best_score), *scored[1: max(1, top_k)])
+    return LocateResult(pose, np.array(cov), bool(ambiguous), cands, reason, ignored,
+                        hough.partial)

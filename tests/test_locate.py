@@ -14,11 +14,18 @@ from fusion.commands import locate as locate_cmd
 from fusion.geometry import wrap_angle
 from fusion.locate import locate
 from fusion.maps import load_map
-from fusion.types import CompassRecord, Pose, RangePointsRecord
+from fusion.types import (
+    CompassRecord,
+    LandmarkObservation,
+    LandmarksRecord,
+    Pose,
+    RangePointsRecord,
+)
 from localizers.hough_match import build_reference, simulate_scan
 
 ROOT = Path(__file__).resolve().parent.parent
 OFFICE = ROOT / "configs" / "maps" / "office.yaml"
+F2000 = ROOT / "configs" / "maps" / "robocup-f2000-1999.yaml"
 SPL = ROOT / "configs" / "maps" / "spl-2020.yaml"
 
 
@@ -60,7 +67,7 @@ def test_global_locate_on_the_office() -> None:
     assert math.hypot(res.pose.x - 3.0, res.pose.y - 2.5) < 0.03
     assert abs(wrap_angle(res.pose.theta - 0.7)) < math.radians(0.5)
     assert res.candidates[0][0] == res.pose
-    assert res.ignored == {"compass": 1}
+    assert res.ignored == {}  # the compass ranks the candidates
     assert not res.ambiguous
 
 
@@ -127,3 +134,36 @@ def test_bad_guess(text: str) -> None:
 
 def test_guess_parses() -> None:
     assert locate_cmd.parse_guess("1,-2.5,0.25") == Pose(1.0, -2.5, 0.25)
+
+
+def test_compass_resolves_the_mirror_image_on_a_symmetric_field() -> None:
+    true = np.array([2.0, 1.0, 0.4])
+    pts = scan(SPL, true, 3, laser=False)
+    field_map = load_map(SPL)
+    alone = locate(field_map, [RangePointsRecord(0.0, pts)])
+    assert alone.ambiguous
+    with_compass = locate(field_map, [RangePointsRecord(0.0, pts), CompassRecord(0.0, 0.45)])
+    assert with_compass.pose is not None
+    assert math.hypot(with_compass.pose.x - 2.0, with_compass.pose.y - 1.0) < 0.05
+    assert not with_compass.ambiguous
+    mirrored = locate(field_map, [RangePointsRecord(0.0, pts),
+                                  CompassRecord(0.0, 0.4 - math.pi)])
+    assert mirrored.pose is not None
+    assert math.hypot(mirrored.pose.x + 2.0, mirrored.pose.y + 1.0) < 0.05
+
+
+def test_landmarks_alone_locate() -> None:
+    field_map = load_map(F2000)
+    true = np.array([1.0, 0.5, 0.3])
+    obs = []
+    for lm in field_map.landmarks:
+        if lm.kind != "goal_post":
+            continue
+        dx, dy = lm.position[0] - true[0], lm.position[1] - true[1]
+        obs.append(LandmarkObservation("goal_post", wrap_angle(math.atan2(dy, dx) - true[2]),
+                                       math.hypot(dx, dy), color=lm.color))
+    res = locate(field_map, [LandmarksRecord(0.0, tuple(obs))])
+    assert res.pose is not None
+    assert res.reason == "from landmarks only"
+    assert math.hypot(res.pose.x - 1.0, res.pose.y - 0.5) < 0.01
+    assert abs(wrap_angle(res.pose.theta - 0.3)) < 0.01
