@@ -37,6 +37,7 @@ import orjson
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter
 
 from fusion.logio import EstimatesWriter, LogWriter, read_cycles
+from fusion.replay import DeadReckoning, replay
 from fusion.types import (
     CompassRecord,
     ContextRecord,
@@ -235,6 +236,11 @@ def main() -> None:
 
         t_scan, _ = _best(read_scans)
 
+        def replay_odometry() -> int:
+            return replay(log, est, DeadReckoning()).cycles
+
+        t_replay, _ = _best(replay_odometry)
+
     print(f"bench_logio: {n_records:,} records ({n_written:,} written), {n_cycles:,} cycles, "
           f"{size_mb:.1f} MB, generated with LogWriter in {t_gen:.2f} s")
     print("  references (parsing every line, no validation/grouping):")
@@ -255,6 +261,10 @@ def main() -> None:
     verdict = "PASS" if t_rw < TARGET_S else "FAIL"
     print(f"  target: read + write of a 10-min 30 Hz log < {TARGET_S:.0f} s: {t_rw:.2f} s "
           f"({t_rw / TARGET_S:.0%} of the budget, engine not included) -> {verdict}")
+    verdict = "PASS" if t_replay < TARGET_S else "FAIL"
+    print(f"  target: fusion.replay.replay of it with the odometry policy (the issue's "
+          f"'reading and replaying') < {TARGET_S:.0f} s: {t_replay:.2f} s, "
+          f"{n_records / t_replay:,.0f} records/s -> {verdict}")
     print(f"  scan every cycle (100-360 points, {scan_mb:.1f} MB, 3,000 cycles): read_cycles "
           f"{3000 / t_scan:,.0f} cycles/s, i.e. {t_scan / 3000 * 1e6:.0f} us of the "
           f"{1e6 / 3000:.0f} us a cycle has at issue 6's 3,000 cycles/s")

@@ -129,6 +129,12 @@ def compose(a_T_b: ArrayLike, b_T_c: ArrayLike) -> FloatArray:
     """
     p = np.asarray(a_T_b, dtype=np.float64)
     q = np.asarray(b_T_c, dtype=np.float64)
+    if p.shape == (3,) and q.shape == (3,):  # one pose: plain floats are ~10x faster
+        px, py, pt = float(p[0]), float(p[1]), float(p[2])
+        qx, qy = float(q[0]), float(q[1])
+        cs, sn = math.cos(pt), math.sin(pt)
+        return np.array([px + cs * qx - sn * qy, py + sn * qx + cs * qy,
+                         wrap_angle(pt + float(q[2]))])
     c = np.cos(p[..., 2])
     s = np.sin(p[..., 2])
     x = p[..., 0] + c * q[..., 0] - s * q[..., 1]
@@ -151,6 +157,10 @@ def inverse(a_T_b: ArrayLike) -> FloatArray:
         Pose of ``a`` in ``b``, heading wrapped to ``(-pi, pi]``.
     """
     p = np.asarray(a_T_b, dtype=np.float64)
+    if p.shape == (3,):
+        px, py, pt = float(p[0]), float(p[1]), float(p[2])
+        cs, sn = math.cos(pt), math.sin(pt)
+        return np.array([-cs * px - sn * py, sn * px - cs * py, wrap_angle(-pt)])
     c = np.cos(p[..., 2])
     s = np.sin(p[..., 2])
     x = -c * p[..., 0] - s * p[..., 1]

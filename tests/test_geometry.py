@@ -161,3 +161,14 @@ def test_interpolate_pose_short_way_round() -> None:
     assert abs(mid[2]) == pytest.approx(math.pi)
     assert interpolate_pose(a, b, 0.0) == pytest.approx(a)
     assert close_pose(interpolate_pose(a, b, 1.0), b)
+
+
+@given(st.lists(st.tuples(poses, poses), min_size=1, max_size=8))
+def test_batch_and_single_pose_paths_agree(pairs: list[tuple[tuple[float, float, float],
+                                                             tuple[float, float, float]]]) -> None:
+    a = np.array([p for p, _ in pairs])
+    b = np.array([q for _, q in pairs])
+    batch_c, batch_i = compose(a, b), inverse(a)
+    for k in range(len(pairs)):
+        assert close_pose(batch_c[k], compose(a[k], b[k]), tol=1e-9)
+        assert close_pose(batch_i[k], inverse(a[k]), tol=1e-9)
