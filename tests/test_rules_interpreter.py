@@ -293,8 +293,8 @@ def test_trace_and_json() -> None:
     assert rec["ignore"] == ["compass"]
     assert rec["use"] == ["hough", "landmarks", "odometry"]
     assert rec["merge"]["compass"] == {"x": "inverse_covariance",
-                                       "y": "inverse_covariance", "theta": "blend",
-                                       "factor": 0.3}
+                                       "y": "inverse_covariance",
+                                       "theta": "inverse_covariance", "factor": 0.5}
     assert rec["gates"]["hough"] == {"max_correction_m": 0.5, "max_correction_deg": 20.0,
                                      "confirmations": 3, "quality_ok": False}
     assert rec["stopped_by"] is None
