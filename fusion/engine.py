@@ -153,6 +153,10 @@ class EngineOptions:
     miss_factor : float
         While active: a hypothesis that a localizer did not propose again, in a cycle in
         which it proposed others, has its support multiplied by this.
+    score_ref : float
+        While active: a proposal multiplies a hypothesis' support by ``score / score_ref``,
+        so that a pose proposed again and again with good scores gains on one proposed
+        once.
     active_sigma_m, active_sigma_deg : float
         Entering active on the rules' word (a crash, a kick restart), the estimate's
         standard deviations grow by this much: how far the robot may have been displaced
@@ -175,6 +179,11 @@ class EngineOptions:
         ``estimate.lost`` becomes true (a silent kidnap, a wrong track).
     lost_min_m, lost_min_deg : float
         How far a refused report must be from the estimate to count as a disagreement.
+    gross_m, gross_deg, gross_count, gross_window_s : float, float, int, float
+        A localizer whose full pose, not applied, is more than ``gross_m`` / ``gross_deg``
+        from the estimate ``gross_count`` times within ``gross_window_s`` seconds also
+        makes the engine lost, whatever the other localizers say (coloured landmarks
+        contradicting a Hough track that latched onto the mirror image of the field).
     process_sigma_m, process_sigma_deg : float
         Process noise the odometry model does not describe (slip, unmodelled motion), per
         square root of second: ``diag(sm^2, sm^2, sd^2) * dt`` is added to the covariance
@@ -193,7 +202,8 @@ class EngineOptions:
     hypothesis_match_deg: float = 10.0
     max_hypotheses: int = 8
     mismatch_factor: float = 0.2
-    miss_factor: float = 0.6
+    miss_factor: float = 0.05
+    score_ref: float = 0.3
     confirm_ratio: float = 20.0
     active_sigma_m: float = 1.0
     active_sigma_deg: float = 45.0
@@ -201,6 +211,10 @@ class EngineOptions:
     lost_min_m: float = 0.25
     lost_min_deg: float = 15.0
     lost_sigma_m: float = 1.0
+    gross_m: float = 1.0
+    gross_deg: float = 45.0
+    gross_count: int = 3
+    gross_window_s: float = 2.0
     process_sigma_m: float = 0.02
     process_sigma_deg: float = 0.5
     consistent_m: float = 0.15
@@ -212,10 +226,10 @@ class Hypothesis:
     """A candidate pose while localizing actively (``field`` frame).
 
     ``log_support`` is the log of the evidence for it: the prior's density at the pose
-    when it was first seen, plus, each cycle, the log of the global match's score when a
-    localizer proposed it again, the log of ``miss_factor`` when a localizer proposed
-    poses but not this one, and the log of ``mismatch_factor`` for each contradiction by
-    the compass or a landmark. ``hits`` counts the cycles it was proposed.
+    when it was first seen, plus, each cycle, ``log(score / score_ref)`` when a localizer
+    proposed it (again), ``log(miss_factor)`` when its localizer proposed poses but not
+    this one, and ``log(mismatch_factor)`` for each contradiction by the compass or a
+    landmark. ``hits`` counts the cycles it was proposed.
     """
 
     pose: FloatArray
@@ -333,6 +347,7 @@ class Engine:
         self.ever_known = False
         self.lost = False
         self.refusals = 0
+        self.gross: dict[str, deque[float]] = {}
         self.hypotheses: list[Hypothesis] = []
         self.pending: dict[str, tuple[FloatArray, int]] = {}
         self.scans: deque[tuple[float, FloatArray, FloatArray]] = deque()
@@ -501,6 +516,7 @@ class Engine:
         self.ever_known = True
         self.lost = False
         self.refusals = 0
+        self.gross.clear()
         self.pending.clear()
         self.hypotheses.clear()
         self.mode = Mode.PASSIVE
@@ -592,6 +608,13 @@ class Engine:
             rep = reports.get(name)
             if rep is not None and name not in decision.ignore and _contradicts(rep):
                 refused_absolute = True
+            if rep is not None and name not in info.applied and self._grossly_off(rep):
+                times = self.gross.setdefault(name, deque())
+                times.append(t)
+                while times and times[0] < t - self.options.gross_window_s:
+                    times.popleft()
+                if len(times) >= self.options.gross_count:
+                    self._become_lost()  # e.g. landmarks of known colour say: mirror image
         if accepted_absolute:
             self.refusals = 0
             if self._odometry is not None:
@@ -607,6 +630,13 @@ class Engine:
             self.lost = True
             self.scans.clear()
             self.ekf.reset(self.ekf.mean, UNKNOWN_COV)
+
+    def _grossly_off(self, rep: Report) -> bool:
+        """A full pose more than ``gross_m`` / ``gross_deg`` from the estimate."""
+        if rep.status is not ReportStatus.POSE or rep.pose is None:
+            return False
+        return not _close(self.ekf.mean, rep.pose.to_array(), self.options.gross_m,
+                          self.options.gross_deg)
 
     def _disagrees(self, rep: Report) -> bool:
         """A full-pose report far from the estimate (a sign of being lost when repeated)."""
@@ -663,7 +693,7 @@ class Engine:
         """Global localization over hypotheses; confirm one, then set the pose to it."""
         opts = self.options
         proposed: set[int] = set()
-        any_proposal = False
+        proposing: set[str] = set()
         for name in self._absolute:
             rep = reports.get(name)
             if rep is None or not rep.valid or name in decision.ignore:
@@ -675,11 +705,11 @@ class Engine:
                 cands = [(rep.pose, 1.0)]
             if not cands:
                 continue
-            any_proposal = True
+            proposing.add(name)
             cov = rep.cov if rep.cov is not None else np.diag([0.05**2, 0.05**2, 0.03**2])
             for pose, score in cands[: opts.max_hypotheses]:
                 p = pose.to_array()
-                gain = math.log(max(float(score), 1e-3))
+                gain = math.log(max(float(score), 1e-3) / opts.score_ref)
                 idx = self._match_hypothesis(p)
                 if idx is None:
                     prior = self._log_prior(p)
@@ -693,14 +723,14 @@ class Engine:
                     proposed.add(idx)
         miss = math.log(opts.miss_factor)
         for i, h in enumerate(self.hypotheses):
-            if any_proposal and i not in proposed:
-                h.log_support += miss
+            if h.source in proposing and i not in proposed:
+                h.log_support += miss  # its own localizer proposed others, not this one
             # other sensors tell mirror images apart: the compass (even a disturbed one is
             # rarely 90 degrees off), the colours and ids of the landmarks seen
             h.log_support += math.log(self._evidence(h.pose, reports, cycle))
         if not self.hypotheses:
             return
-        self.hypotheses.sort(key=lambda h: -h.log_support)
+        self.hypotheses = self._merge_duplicates(self.hypotheses)
         top = self.hypotheses[0].log_support
         self.hypotheses = [h for h in self.hypotheses if h.log_support > top - 12.0][
             : opts.max_hypotheses]
@@ -729,6 +759,25 @@ class Engine:
             # the uncertainty of an unconfirmed guess; after a crash or a kidnap the
             # dead-reckoned estimate is kept until a hypothesis is confirmed
             self.ekf.reset(best.pose, UNKNOWN_COV)
+
+    def _merge_duplicates(self, hyps: list[Hypothesis]) -> list[Hypothesis]:
+        """Sorted by support, with hypotheses closer than the match distance to a better one
+        folded into it (their evidence added: log-sum-exp), so that two localizers, or two
+        cycles, proposing the same place do not split its support."""
+        out: list[Hypothesis] = []
+        for h in sorted(hyps, key=lambda h: -h.log_support):
+            for k in out:
+                if _close(k.pose, h.pose, self.options.hypothesis_match_m,
+                          self.options.hypothesis_match_deg):
+                    hi, lo = max(k.log_support, h.log_support), min(k.log_support,
+                                                                     h.log_support)
+                    k.log_support = hi + math.log1p(math.exp(lo - hi))
+                    k.hits = max(k.hits, h.hits)
+                    break
+            else:
+                out.append(h)
+        out.sort(key=lambda h: -h.log_support)
+        return out
 
     def _log_prior(self, pose: FloatArray) -> float:
         """Log density (up to a constant) of the current estimate at ``pose``."""
