@@ -651,11 +651,11 @@ class Engine:
         if c is None:
             return "refused"
         mean, cov = self.ekf.mean, self.ekf.cov
-        trial = _merge_spec(mean, cov, c, spec, self.ekf, dry_run=True)
+        trial = _merge_spec(mean, cov, c, spec)
         if trial is None:
             info.refused[name] = "refused by the merge (gate or singular)"
             return "refused"
-        corr = trial
+        corr = trial[2]
         dist = math.hypot(float(corr[0]), float(corr[1]))
         turn = abs(math.degrees(float(corr[2])))
         large = (gate.max_correction_m is not None and dist > gate.max_correction_m) or (
@@ -679,10 +679,7 @@ class Engine:
             self.pending.pop(name, None)
         else:
             self.pending.pop(name, None)
-        applied = _merge_spec(mean, cov, c, spec, self.ekf, dry_run=False)
-        if applied is None:
-            info.refused[name] = "refused by the merge (gate or singular)"
-            return "refused"
+        _commit(self.ekf, c, spec, trial)
         info.applied.append(name)
         return "applied"
 
@@ -869,24 +866,14 @@ def _merge_spec(
     cov: FloatArray,
     c: Constraint,
     spec: MergeSpec,
-    ekf: PoseEKF,
-    *,
-    dry_run: bool,
-) -> FloatArray | None:
-    """Merge ``c`` per the spec's per-component methods; return the correction (3,).
+) -> tuple[FloatArray, FloatArray, FloatArray] | None:
+    """Merge ``c`` into ``(mean, cov)`` per the spec's per-component methods.
 
-    A spec that is ``ekf`` on all three components is the filterpy EKF's gated update
-    (:meth:`PoseEKF.update_constraint`; ``fusion.merge.merge(..., "ekf")`` computes the
-    same, which the dry run uses). Otherwise the components are merged group by group,
-    heading first. With ``dry_run`` the state is left as it was. Returns None when
-    nothing could be applied (gate, singular geometry).
+    Components with different methods are merged group by group, heading first. Returns
+    the new pose (3,), covariance (3, 3) and the correction (3,, heading wrapped), or None
+    when nothing could be applied (gate, singular geometry). The state is not touched: the
+    caller commits it (see :func:`_commit`).
     """
-    if not dry_run and spec.x == spec.y == spec.theta == "ekf":
-        if not ekf.update_constraint(c).accepted:
-            return None
-        corr = ekf.mean - mean
-        corr[2] = wrap_angle(float(corr[2]))
-        return corr
     pose, P = mean.copy(), cov.copy()
     changed = False
     for method, comps in _groups(spec):
@@ -896,8 +883,17 @@ def _merge_spec(
             changed = True
     if not changed:
         return None
-    if not dry_run:
-        ekf.reset(pose, P)
     corr = pose - mean
     corr[2] = wrap_angle(float(corr[2]))
-    return corr
+    return pose, P, corr
+
+
+def _commit(ekf: PoseEKF, c: Constraint, spec: MergeSpec,
+            merged: tuple[FloatArray, FloatArray, FloatArray]) -> None:
+    """Write a merge into the filter. A spec that is ``ekf`` on all three components goes
+    through filterpy's update (:meth:`PoseEKF.update_constraint`), which computes what
+    ``fusion.merge.merge(..., "ekf")`` did (tests/test_merge.py checks the two agree);
+    the others are written back as they were computed."""
+    if spec.x == spec.y == spec.theta == "ekf" and ekf.update_constraint(c).accepted:
+        return
+    ekf.reset(merged[0], merged[1])

@@ -156,8 +156,12 @@ def merge(
         inner = HPHt
     else:
         raise ValueError(f"unknown merge method {method!r}")
+    PHt = P @ H.T
     try:
-        K = P @ H.T @ np.linalg.pinv(inner, rcond=1e-12, hermitian=True)
+        if np.linalg.cond(inner) < 1e12:
+            K = np.linalg.solve(inner.T, PHt.T).T  # P H^T inner^-1 (inner is symmetric)
+        else:  # a direction the estimate is certain of: the pseudo-inverse leaves it alone
+            K = PHt @ np.linalg.pinv(inner, rcond=1e-12, hermitian=True)
     except np.linalg.LinAlgError:
         return _refused(unchanged, "singular innovation covariance")
     if method == "blend":
