@@ -25,7 +25,7 @@ from pydantic_core import ErrorDetails
 
 from fusion.errors import InputError, Problem, format_key
 
-__all__ = ["Located", "load_yaml", "load_yaml_text", "validate"]
+__all__ = ["Located", "load_yaml", "load_yaml_text", "read_text", "validate"]
 
 _Loader: type[yaml.SafeLoader] = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 
@@ -186,9 +186,21 @@ def load_yaml(path: str | Path) -> Located:
     InputError
         When the file is missing or unreadable, not UTF-8, or not valid YAML.
     """
+    return load_yaml_text(read_text(path), str(path))
+
+
+def read_text(path: str | Path) -> str:
+    """The UTF-8 text of an input file.
+
+    Raises
+    ------
+    InputError
+        ``file:0:0: (file): ...`` when the file is missing, a directory, not UTF-8, or
+        unreadable.
+    """
     name = str(path)
     try:
-        text = Path(path).read_text(encoding="utf-8")
+        return Path(path).read_text(encoding="utf-8")
     except FileNotFoundError:
         raise InputError.single(name, 0, 0, "(file)", "no such file") from None
     except IsADirectoryError:
@@ -197,7 +209,6 @@ def load_yaml(path: str | Path) -> Located:
         raise InputError.single(name, 0, 0, "(file)", f"not UTF-8 text ({exc.reason})") from None
     except OSError as exc:
         raise InputError.single(name, 0, 0, "(file)", f"cannot read: {exc.strerror}") from None
-    return load_yaml_text(text, name)
 
 
 def _message(err: ErrorDetails) -> str:

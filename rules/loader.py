@@ -24,7 +24,7 @@ from pydantic import BaseModel, ValidationError
 
 from fusion.errors import InputError, Problem, format_key
 from fusion.types import Mode
-from fusion.yamlio import Located, load_yaml_text, validate
+from fusion.yamlio import Located, load_yaml_text, read_text, validate
 from rules.decision import MergeMethod
 from rules.expr import Compiled, ExprError, Slots, compile_expression
 from rules.model import (
@@ -456,17 +456,7 @@ def _build(doc: Located, text: str, schema: Schema) -> tuple[RuleSet | None, lis
 
 
 def _read(path: str | Path) -> tuple[str, str]:
-    name = str(path)
-    try:
-        return Path(path).read_text(encoding="utf-8"), name
-    except FileNotFoundError:
-        raise InputError.single(name, 0, 0, "(file)", "no such file") from None
-    except IsADirectoryError:
-        raise InputError.single(name, 0, 0, "(file)", "is a directory, not a file") from None
-    except UnicodeDecodeError as exc:
-        raise InputError.single(name, 0, 0, "(file)", f"not UTF-8 text ({exc.reason})") from None
-    except OSError as exc:
-        raise InputError.single(name, 0, 0, "(file)", f"cannot read: {exc.strerror}") from None
+    return read_text(path), str(path)
 
 
 def check_rules_text(text: str, file: str = "<rules>", schema: SchemaLike | None = None,
