@@ -21,9 +21,12 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Mapping
+from types import MappingProxyType
 from typing import ClassVar
 
 import numpy as np
+from numpy.typing import NDArray
 from pydantic import Field
 
 from fusion.geometry import inverse, transform_points, wrap_angle
@@ -43,14 +46,42 @@ from localizers.hough_match import (
     Candidate,
     Displacement,
     Match,
+    NearGrid,
     build_reference,
     global_candidates,
     match_tracking,
+    near_grid,
     solve_displacement,
     visible_segments,
 )
 
-__all__ = ["HoughBackend", "HoughConfig", "HoughLocalizer"]
+__all__ = ["QUALITY", "HoughBackend", "HoughConfig", "HoughLocalizer"]
+
+BoolArray = NDArray[np.bool_]
+
+GRID_SEGMENTS = 50
+"""Maps with more segments score global hypotheses on a precomputed grid."""
+
+QUALITY: Mapping[str, type] = MappingProxyType(
+    {
+        "points": int,
+        "lines": int,
+        "matched": int,
+        "inliers": int,
+        "residual_m": float,
+        "correction_m": float,
+        "correction_deg": float,
+        "ambiguous": bool,
+        "observable": str,
+        "normal_x": float,
+        "normal_y": float,
+        "candidates": int,
+        "score": float,
+        "time_ms": float,
+    }
+)
+"""Every quality figure a Hough report may carry (each only when it applies; see the
+module docstring). ``time_ms`` is the wall time taken and must not drive decisions."""
 
 
 class HoughConfig(LocalizerConfig):
@@ -75,9 +106,14 @@ class HoughConfig(LocalizerConfig):
     gate_floor_m: float = Field(default=0.03, ge=0.0)
     gate_floor_deg: float = Field(default=1.0, ge=0.0)
     extent_margin_m: float = Field(default=0.3, ge=0.0)
+    extent_margin_fine_m: float = Field(default=0.1, ge=0.0)
     min_on_extent: float = Field(default=0.5, ge=0.0, le=1.0)
+    min_on_extent_fine: float = Field(default=0.8, ge=0.0, le=1.0)
     min_cross_angle_deg: float = Field(default=15.0, gt=0.0, lt=90.0)
-    map_sigma_m: float = Field(default=0.0, ge=0.0)
+    map_sigma_m: float = Field(default=0.02, ge=0.0)
+    range_sigma_rel: float = Field(default=0.0, ge=0.0, le=0.5)
+    merge_angle_deg: float = Field(default=2.0, ge=0.0, le=10.0)
+    merge_distance_m: float = Field(default=0.05, ge=0.0, le=0.5)
     global_max_lines: int = Field(default=6, ge=2, le=20)
     global_angle_tol_deg: float = Field(default=3.0, gt=0.0, le=30.0)
     global_coarse_points: int = Field(default=60, ge=4)
@@ -106,11 +142,27 @@ class HoughLocalizer:
     def __init__(self, name: str, config: HoughConfig, field_map: FieldMap) -> None:
         self.name = name
         self.config = config
-        self.ref = build_reference(field_map, min_pair_angle=math.radians(15.0))
+        self.ref = build_reference(
+            field_map,
+            min_pair_angle=math.radians(15.0),
+            merge_angle=math.radians(config.merge_angle_deg),
+            merge_distance=config.merge_distance_m,
+        )
         self.transform = HoughTransform(math.radians(config.d_theta_deg), config.d_rho_m)
+        self._grid: NearGrid | None = None
 
     def reset(self) -> None:
-        """No state is kept between cycles."""
+        """No state is kept between cycles (the coarse-scoring grid is a cache of the map)."""
+
+    def _near_grid(self) -> NearGrid | None:
+        """The map's :class:`~localizers.hough_match.NearGrid` for the coarse scoring of
+        global matching, built on first use, for maps of more than ``GRID_SEGMENTS``
+        segments (smaller maps are scored exactly, segment by segment)."""
+        if len(self.ref.seg_alpha) <= GRID_SEGMENTS:
+            return None
+        if self._grid is None:
+            self._grid = near_grid(self.ref, self.config.global_coarse_tol_m)
+        return self._grid
 
     # ------------------------------------------------------------------ inputs
 
@@ -165,20 +217,60 @@ class HoughLocalizer:
         return lines
 
     def _match(
-        self, lines: Lines, points: FloatArray, pose: FloatArray, cov: FloatArray, margin: float
+        self,
+        lines: Lines,
+        points: FloatArray,
+        pose: FloatArray,
+        cov: FloatArray,
+        margin: float,
+        visible: BoolArray,
+        min_on_extent: float,
     ) -> Match:
         c = self.config
         floor = np.diag([c.gate_floor_m**2, c.gate_floor_m**2, math.radians(c.gate_floor_deg) ** 2])
-        vis = visible_segments(self.ref, pose[:2], c.max_range_m)
         return match_tracking(
-            self.ref, lines, points, pose, cov + floor, vis, c.gate_chi2, margin, c.min_on_extent
+            self.ref,
+            lines,
+            points,
+            pose,
+            cov + floor,
+            visible,
+            c.gate_chi2,
+            margin,
+            min_on_extent,
+            c.map_sigma_m,
         )
 
     def _solve(self, lines: Lines, match: Match, prior: FloatArray) -> Displacement | None:
         c = self.config
         return solve_displacement(
-            self.ref, lines, match, prior, math.radians(c.min_cross_angle_deg), c.map_sigma_m
+            self.ref,
+            lines,
+            match,
+            prior,
+            math.radians(c.min_cross_angle_deg),
+            c.map_sigma_m,
+            c.range_sigma_rel,
         )
+
+    def _prune(
+        self, lines: Lines, match: Match, disp: Displacement | None, prior: FloatArray
+    ) -> tuple[Match, Displacement | None]:
+        """Drop the worst matched line while its normalized residual exceeds the gate
+        (never the last one)."""
+        gate = self.config.gate_chi2
+        while disp is not None and len(match) > 1 and float(np.max(disp.chi2)) > gate:
+            keep = np.delete(np.arange(len(match)), int(np.argmax(disp.chi2)))
+            match = Match(match.obs[keep], match.ref[keep], match.flip[keep])
+            disp = self._solve(lines, match, prior)
+        if disp is not None and len(match) == 1 and float(disp.chi2[0]) > gate:
+            return Match(match.obs[:0], match.ref[:0], match.flip[:0]), None
+        return match, disp
+
+    def usable(self, points: FloatArray) -> FloatArray:
+        """The points within ``max_range_m`` of the sensor (``base`` frame, (N, 2))."""
+        r = self.config.max_range_m
+        return np.asarray(points[np.einsum("nk,nk->n", points, points) <= r * r])
 
     def track(
         self, points: FloatArray, prior: FloatArray, prior_cov: FloatArray, t: float
@@ -205,6 +297,7 @@ class HoughLocalizer:
         c = self.config
         x0 = np.asarray(prior, dtype=np.float64)
         p0 = np.asarray(prior_cov, dtype=np.float64)
+        points = self.usable(np.asarray(points, dtype=np.float64).reshape(-1, 2))
         quality: dict[str, QualityValue] = {"points": len(points)}
         if len(points) < 2:
             quality["time_ms"] = 1e3 * (time.perf_counter() - t0)
@@ -217,18 +310,26 @@ class HoughLocalizer:
         if len(lines) == 0:
             quality["time_ms"] = 1e3 * (time.perf_counter() - t0)
             return _none(self.name, t, f"no line found in {len(points)} points", quality)
-        # pass 1 at the prior, with a wide extent margin; pass 2 at its result
-        match = self._match(lines, points, x0, p0, c.extent_margin_m)
+        # pass 1 at the prior, with a wide extent margin; pass 2 at its result (the
+        # visibility from the prior serves both: the passes differ by a few centimetres)
+        vis = visible_segments(self.ref, x0[:2], c.max_range_m)
+        match = self._match(lines, points, x0, p0, c.extent_margin_m, vis, c.min_on_extent)
         disp = self._solve(lines, match, x0)
+        match, disp = self._prune(lines, match, disp, x0)
         if disp is not None:
             gate_pose = disp.pose
             gate_cov = disp.cov if disp.full else p0
-            match = self._match(lines, points, gate_pose, gate_cov, 0.5 * c.extent_margin_m)
+            match = self._match(
+                lines,
+                points,
+                gate_pose,
+                gate_cov,
+                c.extent_margin_fine_m,
+                vis,
+                c.min_on_extent_fine,
+            )
             disp = self._solve(lines, match, x0)
-        if disp is not None and np.any(disp.chi2 > c.gate_chi2) and len(match) > 1:
-            keep = np.flatnonzero(disp.chi2 <= c.gate_chi2)
-            match = Match(match.obs[keep], match.ref[keep], match.flip[keep])
-            disp = self._solve(lines, match, x0)
+            match, disp = self._prune(lines, match, disp, x0)
         if disp is None:
             quality["matched"] = 0
             quality["time_ms"] = 1e3 * (time.perf_counter() - t0)
@@ -308,6 +409,7 @@ class HoughLocalizer:
         """
         t0 = time.perf_counter()
         c = self.config
+        points = self.usable(np.asarray(points, dtype=np.float64).reshape(-1, 2))
         quality: dict[str, QualityValue] = {"points": len(points)}
         if len(points) < 2:
             quality["time_ms"] = 1e3 * (time.perf_counter() - t0)
@@ -335,6 +437,8 @@ class HoughLocalizer:
             math.radians(c.min_cross_angle_deg),
             c.gate_chi2,
             c.min_on_extent,
+            c.map_sigma_m,
+            self._near_grid(),
         )
         quality["candidates"] = len(cands)
         if not cands or cands[0].score < c.min_score:
@@ -372,6 +476,7 @@ class HoughBackend:
 
     kind: ClassVar[str] = "hough"
     Config: ClassVar[type[LocalizerConfig]] = HoughConfig
+    QUALITY: ClassVar[Mapping[str, type]] = QUALITY
 
     @classmethod
     def create(cls, name: str, config: LocalizerConfig, field_map: FieldMap) -> Localizer:

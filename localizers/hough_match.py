@@ -34,10 +34,12 @@ from localizers.hough import Lines, line_difference, normalize_lines
 __all__ = [
     "Displacement",
     "Match",
+    "NearGrid",
     "ReferenceMap",
     "build_reference",
     "global_candidates",
     "match_tracking",
+    "near_grid",
     "predict_lines",
     "score_pose",
     "simulate_scan",
@@ -56,13 +58,16 @@ UNOBSERVED_VAR = 1e6
 class ReferenceMap:
     """The map in the Hough domain, built once per map.
 
-    Segments on one infinite line (within 1e-6 rad and 1e-6 m) form one reference line.
+    Segments on nearly one infinite line (directions within ``merge_angle`` and both ends
+    within ``merge_distance`` of the line) form one reference line with several extents:
+    a map built from real scans breaks a wall into many short, slightly offset pieces
+    (furniture, door gaps), which a scan sees as one line.
 
     Attributes
     ----------
     field_map : FieldMap
     seg_alpha, seg_d : ndarray, shape (S,)
-        Each segment's line in the ``field`` frame: normal angle in ``[0, pi)``, signed
+        Each segment's own line in the ``field`` frame: normal angle in ``[0, pi)``, signed
         distance from the origin, metres.
     seg_u0, seg_u1 : ndarray, shape (S,)
         The segment's extent along its line direction ``(-sin alpha, cos alpha)``, metres,
@@ -70,11 +75,21 @@ class ReferenceMap:
     seg_line : ndarray of intp, shape (S,)
         Index of its reference line.
     line_alpha, line_d : ndarray, shape (G,)
-        The reference lines (``field`` frame).
-    line_of_seg : ndarray, shape (S, G)
-        1.0 where segment ``s`` lies on line ``g``.
+        The reference lines (``field`` frame): a length-weighted total least-squares fit of
+        their segments.
+    line_uc : ndarray, shape (G,)
+        Centroid of the line's segments along ``(-sin alpha, cos alpha)``, metres.
+    line_length : ndarray, shape (G,)
+        Total length of the line's segments, metres.
+    line_span : ndarray, shape (G,)
+        Distance from the first end to the last along the line, metres.
+    line_spread : ndarray, shape (G,)
+        RMS distance of the segments (as uniform mass) from the fitted line, metres: 0 for
+        exactly collinear pieces.
     wall_a, wall_b : ndarray, shape (W, 2)
         End points of the walls (segments that block sight), metres.
+    wall_seg : ndarray of intp, shape (W,)
+        The segment index of each wall.
     samples : ndarray, shape (Q, 2)
         Points along every segment for visibility (``sample_step`` apart), metres.
     sample_seg : ndarray of intp, shape (Q,)
@@ -95,9 +110,13 @@ class ReferenceMap:
     seg_line: IntArray
     line_alpha: FloatArray
     line_d: FloatArray
-    line_of_seg: FloatArray
+    line_uc: FloatArray
+    line_length: FloatArray
+    line_span: FloatArray
+    line_spread: FloatArray
     wall_a: FloatArray
     wall_b: FloatArray
+    wall_seg: IntArray
     samples: FloatArray
     sample_seg: IntArray
     pair_a: IntArray
@@ -110,11 +129,64 @@ class ReferenceMap:
         """Number of reference lines ``G``."""
         return len(self.line_alpha)
 
+    def map_cov(
+        self, g: IntArray, pose: FloatArray, map_sigma: float
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Uncertainty of reference lines ``g`` seen from ``pose``: the map's own error.
+
+        Each line's position is uncertain by ``map_sigma`` plus its :attr:`line_spread`
+        (metres, across the line) and its direction by ``sqrt(2) * map_sigma / span``
+        (its two ends uncertain by ``map_sigma`` each). Seen from the robot, a direction
+        error moves the line by its lever, the distance along the line from the robot's
+        foot to the segments' centroid.
+
+        Parameters
+        ----------
+        g : ndarray of intp, shape (J,)
+        pose : ndarray, shape (3,)
+            Robot pose, ``field`` frame, metres and radians.
+        map_sigma : float
+            Metres (>= 0).
+
+        Returns
+        -------
+        var_theta, cov_theta_rho, var_rho : ndarray, shape (J,)
+            rad^2, rad*m, m^2, in the reference line's orientation.
+        """
+        a = self.line_alpha[g]
+        u_r = -pose[0] * np.sin(a) + pose[1] * np.cos(a)
+        lever = self.line_uc[g] - u_r
+        v_a = 2.0 * map_sigma**2 / np.maximum(self.line_span[g], 0.1) ** 2
+        v_c = map_sigma**2 + self.line_spread[g] ** 2
+        return v_a, lever * v_a, v_c + lever**2 * v_a
+
+
+def _segment_moments(
+    a: FloatArray, b: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Length, centroid (S, 2) and second moment about the origin (S, 2, 2) of segments
+    as uniform unit-density mass."""
+    e = b - a
+    length = np.sqrt(np.einsum("sk,sk->s", e, e))
+    m = 0.5 * (a + b)
+    second = length[:, None, None] * (
+        m[:, :, None] * m[:, None, :] + e[:, :, None] * e[:, None, :] / 12.0
+    )
+    return length, m, second
+
 
 def build_reference(
-    field_map: FieldMap, sample_step: float = 0.25, min_pair_angle: float = math.radians(15)
+    field_map: FieldMap,
+    sample_step: float = 0.25,
+    min_pair_angle: float = math.radians(15),
+    merge_angle: float = math.radians(2.0),
+    merge_distance: float = 0.05,
 ) -> ReferenceMap:
     """The map's reference lines in the Hough domain (``field`` frame).
+
+    Segments are taken longest first; each joins the first reference line whose direction
+    is within ``merge_angle`` of its own and whose line passes within ``merge_distance`` of
+    both its ends (the line is then refitted to all its segments), or starts a new one.
 
     Parameters
     ----------
@@ -123,6 +195,10 @@ def build_reference(
         Spacing of the visibility samples along segments, metres.
     min_pair_angle : float
         Smallest angle between two lines of a global hypothesis pair, radians.
+    merge_angle : float
+        Radians (0 merges only exactly collinear segments, within 1e-6).
+    merge_distance : float
+        Metres.
 
     Returns
     -------
@@ -139,24 +215,66 @@ def build_reference(
     ub = -b[:, 0] * s + b[:, 1] * c
     u0, u1 = np.minimum(ua, ub), np.maximum(ua, ub)
     n_seg = len(alpha)
+    length, centre, second = _segment_moments(a, b)
+    tol_a = max(float(merge_angle), 1e-6)
+    tol_d = max(float(merge_distance), 1e-6)
     seg_line = np.full(n_seg, -1, dtype=np.intp)
-    line_alpha: list[float] = []
-    line_d: list[float] = []
-    for i in range(n_seg):  # once per map, not per cycle
-        for g, (la, ld) in enumerate(zip(line_alpha, line_d, strict=True)):
-            dth, drh, _ = line_difference(la, ld, alpha[i], d[i])
-            if abs(float(dth)) < 1e-6 and abs(float(drh)) < 1e-6:
-                seg_line[i] = g
-                break
-        else:
-            seg_line[i] = len(line_alpha)
-            line_alpha.append(float(alpha[i]))
-            line_d.append(float(d[i]))
-    la_arr = np.array(line_alpha, dtype=np.float64)
-    ld_arr = np.array(line_d, dtype=np.float64)
+    # per line: accumulated mass, first moment, second moment; current (alpha, d)
+    l_mass: list[float] = []
+    l_first: list[FloatArray] = []
+    l_second: list[FloatArray] = []
+    l_alpha: list[float] = []
+    l_d: list[float] = []
+    for i in np.argsort(-length, kind="stable"):  # once per map, not per cycle
+        joined = -1
+        if l_alpha:
+            la = np.asarray(l_alpha)
+            ld = np.asarray(l_d)
+            dth = np.abs(wrap_half_turn(alpha[i] - la))
+            na = np.abs(a[i, 0] * np.cos(la) + a[i, 1] * np.sin(la) - ld)
+            nb = np.abs(b[i, 0] * np.cos(la) + b[i, 1] * np.sin(la) - ld)
+            ok = np.flatnonzero((dth <= tol_a) & (na <= tol_d) & (nb <= tol_d))
+            if len(ok):
+                joined = int(ok[np.argmin((na + nb)[ok])])
+        if joined < 0:
+            seg_line[i] = len(l_alpha)
+            l_mass.append(float(length[i]))
+            l_first.append(length[i] * centre[i])
+            l_second.append(second[i].copy())
+            l_alpha.append(float(alpha[i]))
+            l_d.append(float(d[i]))
+            continue
+        seg_line[i] = joined
+        l_mass[joined] += float(length[i])
+        l_first[joined] = l_first[joined] + length[i] * centre[i]
+        l_second[joined] = l_second[joined] + second[i]
+        m = l_first[joined] / l_mass[joined]
+        cov = l_second[joined] / l_mass[joined] - np.outer(m, m)
+        _, evecs = np.linalg.eigh(cov)
+        nrm = evecs[:, 0]  # the normal: direction of least spread
+        th_n, d_n = normalize_lines(
+            np.array([math.atan2(nrm[1], nrm[0])]), np.array([float(m @ nrm)])
+        )
+        l_alpha[joined] = float(th_n[0])
+        l_d[joined] = float(d_n[0])
+    la_arr = np.array(l_alpha, dtype=np.float64)
+    ld_arr = np.array(l_d, dtype=np.float64)
     n_line = len(la_arr)
-    line_of_seg = np.zeros((n_seg, n_line))
-    line_of_seg[np.arange(n_seg), seg_line] = 1.0
+    mass = np.array(l_mass, dtype=np.float64)
+    line_uc = np.zeros(n_line)
+    line_spread = np.zeros(n_line)
+    line_span = np.zeros(n_line)
+    for g in range(n_line):
+        cg, sg = math.cos(la_arr[g]), math.sin(la_arr[g])
+        m = l_first[g] / mass[g]
+        line_uc[g] = -m[0] * sg + m[1] * cg
+        nrm = np.array([cg, sg])
+        spread2 = float(nrm @ (l_second[g] / mass[g]) @ nrm) - float(m @ nrm) ** 2
+        line_spread[g] = math.sqrt(max(spread2, 0.0)) if spread2 > 1e-12 else 0.0
+        members = np.flatnonzero(seg_line == g)
+        ends = np.vstack([a[members], b[members]])
+        u = -ends[:, 0] * sg + ends[:, 1] * cg
+        line_span[g] = float(u.max() - u.min())
     walls = field_map.seg_is_wall
     samples: list[FloatArray] = []
     sample_seg: list[IntArray] = []
@@ -177,9 +295,13 @@ def build_reference(
         seg_line=seg_line,
         line_alpha=la_arr,
         line_d=ld_arr,
-        line_of_seg=line_of_seg,
+        line_uc=line_uc,
+        line_length=mass,
+        line_span=line_span,
+        line_spread=line_spread,
         wall_a=a[walls].copy(),
         wall_b=b[walls].copy(),
+        wall_seg=np.flatnonzero(walls).astype(np.intp),
         samples=np.vstack(samples) if samples else np.zeros((0, 2)),
         sample_seg=np.concatenate(sample_seg) if sample_seg else np.zeros(0, np.intp),
         pair_a=gi[ok].astype(np.intp),
@@ -214,7 +336,8 @@ def visible_segments(ref: ReferenceMap, position: FloatArray, max_range: float) 
     """Which segments have a sample in sight from ``position``.
 
     A sample is in sight when it is within ``max_range`` and no wall other than its own
-    segment crosses the open segment from ``position`` to it.
+    segment crosses the open segment from ``position`` to it. Only the samples and the
+    walls within ``max_range`` are tested (a large built map has hundreds of walls).
 
     Parameters
     ----------
@@ -229,30 +352,44 @@ def visible_segments(ref: ReferenceMap, position: FloatArray, max_range: float) 
     ndarray of bool, shape (S,)
     """
     c = np.asarray(position, dtype=np.float64)[:2]
-    q = ref.samples
     n_seg = len(ref.seg_alpha)
-    if len(q) == 0:
-        return np.zeros(n_seg, dtype=bool)
-    rel = q - c
-    in_range = (rel[:, 0] ** 2 + rel[:, 1] ** 2) <= max_range**2
-    if len(ref.wall_a) == 0:
-        seen = in_range
-    else:
-        # segment c + t rel (t in (0, 1)) against wall a + u e (u in [0, 1])
-        e = ref.wall_b - ref.wall_a  # (W, 2)
-        ca = ref.wall_a - c  # (W, 2)
-        den = rel[:, None, 0] * e[None, :, 1] - rel[:, None, 1] * e[None, :, 0]  # (Q, W)
-        t_num = ca[None, :, 0] * e[None, :, 1] - ca[None, :, 1] * e[None, :, 0]
-        u_num = ca[None, :, 0] * rel[:, None, 1] - ca[None, :, 1] * rel[:, None, 0]
-        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-            t = t_num / den
-            u = u_num / den
-        hit = (np.abs(den) > 1e-12) & (t > 1e-6) & (t < 1.0 - 1e-6) & (u >= 0.0) & (u <= 1.0)
-        wall_ids = np.flatnonzero(ref.field_map.seg_is_wall)
-        own = wall_ids[None, :] == ref.sample_seg[:, None]
-        seen = in_range & ~np.any(hit & ~own, axis=1)
     vis = np.zeros(n_seg, dtype=bool)
-    vis[ref.sample_seg[seen]] = True
+    if len(ref.samples) == 0:
+        return vis
+    rel_all = ref.samples - c
+    near = np.flatnonzero(np.einsum("qk,qk->q", rel_all, rel_all) <= max_range**2)
+    if len(near) == 0:
+        return vis
+    rel = rel_all[near]
+    seg = ref.sample_seg[near]
+    if len(ref.wall_a) == 0:
+        vis[seg] = True
+        return vis
+    # walls that come within max_range of the position
+    wa = ref.wall_a - c
+    e_all = ref.wall_b - ref.wall_a
+    ee = np.maximum(np.einsum("wk,wk->w", e_all, e_all), 1e-300)
+    tc = np.clip(-np.einsum("wk,wk->w", wa, e_all) / ee, 0.0, 1.0)
+    foot = wa + tc[:, None] * e_all
+    w_in = np.flatnonzero(np.einsum("wk,wk->w", foot, foot) <= max_range**2)
+    if len(w_in) == 0:
+        vis[seg] = True
+        return vis
+    e = e_all[w_in]
+    ca = wa[w_in]
+    # segment c + t rel (t in (0, 1)) against wall a + u e (u in [0, 1])
+    den = np.multiply.outer(rel[:, 0], e[:, 1]) - np.multiply.outer(rel[:, 1], e[:, 0])
+    t_num = ca[:, 0] * e[:, 1] - ca[:, 1] * e[:, 0]  # (W,)
+    u_num = np.multiply.outer(rel[:, 1], ca[:, 0]) - np.multiply.outer(rel[:, 0], ca[:, 1])
+    # t = t_num / den in (0, 1) and u = u_num / den in [0, 1], without dividing
+    sgn = np.where(den >= 0.0, 1.0, -1.0)
+    ad = den * sgn
+    tn = t_num[None, :] * sgn
+    un = u_num * sgn
+    hit = (ad > 1e-12) & (tn > 1e-6 * ad) & (tn < (1.0 - 1e-6) * ad) & (un >= 0.0) & (un <= ad)
+    own = ref.wall_seg[w_in][None, :] == seg[:, None]
+    seen = ~np.any(hit & ~own, axis=1)
+    vis[seg[seen]] = True
     return vis
 
 
@@ -279,20 +416,42 @@ class Match:
 
 
 def _on_extent(
-    ref: ReferenceMap, lines: Lines, points: FloatArray, pose: FloatArray, margin: float
-) -> FloatArray:
-    """``[k, g]``: fraction of scan line ``k``'s inliers on the extent of line ``g``.
+    ref: ReferenceMap,
+    lines: Lines,
+    points: FloatArray,
+    pose: FloatArray,
+    margin: float,
+    segs: IntArray | None = None,
+) -> tuple[IntArray, FloatArray]:
+    """Fraction of each scan line's inliers on the extent of each reference line.
 
     ``points`` (N, 2) in the ``base`` frame, ``pose`` (3,) in the ``field`` frame; a point is
-    on the extent when its position along ``g`` is within ``margin`` metres of a segment of
-    ``g``.
+    on the extent of a reference line when its position along it is within ``margin``
+    metres of one of its segments (only segments ``segs`` count, by default all). Only the
+    lines' inliers are transformed.
+
+    Returns
+    -------
+    glines : ndarray of intp, shape (G',)
+        The reference lines of those segments, ascending.
+    frac : ndarray, shape (K, G')
+        ``frac[k, i]``: fraction of scan line ``k``'s inliers on the extent of ``glines[i]``.
     """
-    pf = transform_points(pose, points)  # (N, 2) field frame
-    u = pf @ np.stack([-np.sin(ref.seg_alpha), np.cos(ref.seg_alpha)])  # (N, S)
-    on_seg = (u >= ref.seg_u0 - margin) & (u <= ref.seg_u1 + margin)
-    on_line = (on_seg.astype(np.float64) @ ref.line_of_seg) > 0.0  # (N, G)
-    counts = lines.inliers.astype(np.float64) @ on_line.astype(np.float64)  # (K, G)
-    return np.asarray(counts / np.maximum(lines.count, 1)[:, None], dtype=np.float64)
+    k = len(lines)
+    sel = np.arange(len(ref.seg_alpha)) if segs is None else np.asarray(segs, dtype=np.intp)
+    sel = sel[np.argsort(ref.seg_line[sel], kind="stable")]
+    glines, starts = np.unique(ref.seg_line[sel], return_index=True)
+    used = np.flatnonzero(np.any(lines.inliers, axis=0))
+    if len(used) == 0 or len(sel) == 0:
+        return glines.astype(np.intp), np.zeros((k, len(glines)))
+    pf = transform_points(pose, points[used])  # (M, 2) field frame
+    sa = ref.seg_alpha[sel]
+    u = pf @ np.stack([-np.sin(sa), np.cos(sa)])  # (M, S')
+    on_seg = (u >= ref.seg_u0[sel] - margin) & (u <= ref.seg_u1[sel] + margin)
+    on_line = np.logical_or.reduceat(on_seg, starts, axis=1)  # (M, G')
+    counts = lines.inliers[:, used].astype(np.float64) @ on_line.astype(np.float64)
+    frac = counts / np.maximum(lines.count, 1)[:, None]
+    return glines.astype(np.intp), np.asarray(frac, dtype=np.float64)
 
 
 def match_tracking(
@@ -305,15 +464,17 @@ def match_tracking(
     gate_chi2: float = 13.8,
     extent_margin: float = 0.3,
     min_on_extent: float = 0.5,
+    map_sigma: float = 0.0,
 ) -> Match:
     """Each scan line to its nearest reference line, gated by the prior's uncertainty.
 
     The nearest is in the Mahalanobis sense: the difference ``(theta, rho)`` between the
     scan line and the reference line predicted from ``pose``, over the sum of the scan
-    line's covariance and the prior's propagated to the line (``H cov H^T`` with
-    ``H = [[0, 0, -1], [-cos alpha, -sin alpha, 0]]``). Only visible reference lines whose
-    extent holds at least ``min_on_extent`` of the scan line's inliers are candidates. A
-    reference line takes at most one scan line (the one with most inliers).
+    line's covariance, the map line's (:meth:`ReferenceMap.map_cov`) and the prior's
+    propagated to the line (``H cov H^T`` with ``H = [[0, 0, -1], [-cos alpha, -sin alpha,
+    0]]``). Only visible reference lines whose extent holds at least ``min_on_extent`` of
+    the scan line's inliers are candidates. A reference line takes at most one scan line
+    (the one with most inliers).
 
     Parameters
     ----------
@@ -334,34 +495,50 @@ def match_tracking(
         Slack of the extent check, metres.
     min_on_extent : float
         Fraction of inliers that must lie on the reference's extent.
+    map_sigma : float
+        The map's error, metres (see :meth:`ReferenceMap.map_cov`).
 
     Returns
     -------
     Match
     """
     k = len(lines)
-    line_vis = (visible.astype(np.float64) @ ref.line_of_seg) > 0.0  # (G,)
-    if k == 0 or not np.any(line_vis):
+    vis_segs = np.flatnonzero(visible)
+    cand = np.unique(ref.seg_line[vis_segs])  # visible reference lines
+    if k == 0 or len(cand) == 0:
         e = np.zeros(0, dtype=np.intp)
         return Match(e, e, np.zeros(0, dtype=bool))
-    th_p, rh_p = predict_lines(ref, pose)
+    p = np.asarray(pose, dtype=np.float64)
+    la = ref.line_alpha[cand]
+    ca, sa = np.cos(la), np.sin(la)
+    th_p = la - p[2]
+    rh_p = ref.line_d[cand] - p[0] * ca - p[1] * sa
     dth, drh, flip = line_difference(
         th_p[None, :], rh_p[None, :], lines.theta[:, None], lines.rho[:, None]
-    )  # (K, G): scan minus predicted
-    ca, sa = np.cos(ref.line_alpha), np.sin(ref.line_alpha)
-    # H P H^T per reference line, (G, 2, 2)
-    p = np.asarray(cov, dtype=np.float64)
-    s_tt = np.full_like(ca, p[2, 2])
-    s_tr = ca * p[0, 2] + sa * p[1, 2]
-    s_rr = ca * ca * p[0, 0] + 2 * ca * sa * p[0, 1] + sa * sa * p[1, 1]
+    )  # (K, G'): scan minus predicted
+    # H P H^T plus the map's own error per candidate line, (G',)
+    pc = np.asarray(cov, dtype=np.float64)
+    m_tt, m_tr, m_rr = ref.map_cov(cand, p, map_sigma)
+    s_tt = pc[2, 2] + m_tt
+    s_tr = ca * pc[0, 2] + sa * pc[1, 2] + m_tr
+    s_rr = ca * ca * pc[0, 0] + 2 * ca * sa * pc[0, 1] + sa * sa * pc[1, 1] + m_rr
     c_tt = lines.cov[:, 0, 0][:, None] + s_tt[None, :]
     c_rr = lines.cov[:, 1, 1][:, None] + s_rr[None, :]
     # the scan line's (theta, rho) cross term changes sign when it is flipped
     c_tr = np.where(flip, -1.0, 1.0) * lines.cov[:, 0, 1][:, None] + s_tr[None, :]
     det = np.maximum(c_tt * c_rr - c_tr**2, 1e-30)
     m2 = (c_rr * dth**2 - 2 * c_tr * dth * drh + c_tt * drh**2) / det
-    ext = _on_extent(ref, lines, points, pose, extent_margin)
-    allowed = line_vis[None, :] & (ext >= min_on_extent) & (m2 <= gate_chi2)
+    gated = m2 <= gate_chi2
+    if not np.any(gated):
+        e = np.zeros(0, dtype=np.intp)
+        return Match(e, e, np.zeros(0, dtype=bool))
+    # the extent check only where the gate passes (on the gated lines' segments)
+    cols = np.flatnonzero(np.any(gated, axis=0))
+    segs = vis_segs[np.isin(ref.seg_line[vis_segs], cand[cols])]
+    glines, frac = _on_extent(ref, lines, points, p, extent_margin, segs)
+    ext = np.zeros(gated.shape)
+    ext[:, np.searchsorted(cand, glines)] = frac
+    allowed = gated & (ext >= min_on_extent)
     m2 = np.where(allowed, m2, np.inf)
     best = np.argmin(m2, axis=1)
     has = np.isfinite(m2[np.arange(k), best])
@@ -370,7 +547,7 @@ def match_tracking(
     # one scan line per reference line: lines are sorted by inliers, keep the first
     _, first = np.unique(refs, return_index=True)
     obs, refs = obs[first], refs[first]
-    return Match(obs.astype(np.intp), refs.astype(np.intp), flip[obs, refs])
+    return Match(obs.astype(np.intp), cand[refs].astype(np.intp), flip[obs, refs])
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -417,16 +594,24 @@ def solve_displacement(
     prior: FloatArray,
     min_cross_angle: float = math.radians(15),
     map_sigma: float = 0.0,
+    range_sigma_rel: float = 0.0,
 ) -> Displacement | None:
     """Weighted least squares of the pose from matched lines (the displacement, step 5).
 
     Linearized at ``prior`` (exact, as the model is linear): the residual of line ``j`` is
     ``r = (theta' - (alpha - phi0), rho' - (d - n . t0))`` and ``r = H dX`` with
     ``H = [[0, 0, -1], [-cos alpha, -sin alpha, 0]]``, weighted by the inverse of the scan
-    line's covariance (plus ``map_sigma^2`` on ``rho``). When the normals of the matched
-    lines span less than ``min_cross_angle`` (only parallel lines in view), the position is
-    solved along their mean normal only and the other direction is left as in ``prior``,
-    with variance :data:`UNOBSERVED_VAR`.
+    line's covariance plus the map line's (:meth:`ReferenceMap.map_cov` with
+    ``map_sigma``). When the normals of the matched lines span less than
+    ``min_cross_angle`` (only parallel lines in view), the position is solved along their
+    mean normal only and the other direction is left as in ``prior``, with variance
+    :data:`UNOBSERVED_VAR`.
+
+    Errors shared by every line of a scan are not averaged away by more lines: with
+    ``range_sigma_rel > 0`` the ranges of a scan are taken to share a scale error of that
+    standard deviation (a camera's pitch error lengthens or shortens every range of a
+    frame alike), which adds ``range_sigma_rel^2 v v^T`` to the covariance, ``v`` the
+    change of the solution per unit scale error of every matched ``rho``.
 
     Parameters
     ----------
@@ -440,6 +625,8 @@ def solve_displacement(
         Radians.
     map_sigma : float
         Uncertainty of the map's lines, metres.
+    range_sigma_rel : float
+        Standard deviation of a scale error common to all ranges of the scan (fraction).
 
     Returns
     -------
@@ -452,39 +639,52 @@ def solve_displacement(
     x0 = np.asarray(prior, dtype=np.float64)
     a = ref.line_alpha[match.ref]
     dd = ref.line_d[match.ref]
+    sign = np.where(match.flip, -1.0, 1.0)
     th = lines.theta[match.obs] + np.where(match.flip, math.pi, 0.0)
-    rh = np.where(match.flip, -lines.rho[match.obs], lines.rho[match.obs])
-    cv = lines.cov[match.obs].copy()
-    cv[:, 0, 1] *= np.where(match.flip, -1.0, 1.0)
-    cv[:, 1, 0] = cv[:, 0, 1]
-    cv[:, 1, 1] += map_sigma**2
+    rh = sign * lines.rho[match.obs]
+    lc = lines.cov[match.obs]
+    m_tt, m_tr, m_rr = ref.map_cov(match.ref, x0, map_sigma)
+    c_tt = lc[:, 0, 0] + m_tt
+    c_tr = sign * lc[:, 0, 1] + m_tr
+    c_rr = lc[:, 1, 1] + m_rr
+    det = np.maximum(c_tt * c_rr - c_tr**2, 1e-300)
+    # information of each line: inverse of [[c_tt, c_tr], [c_tr, c_rr]]
+    i_tt, i_tr, i_rr = c_rr / det, -c_tr / det, c_tt / det
     ca, sa = np.cos(a), np.sin(a)
     r_th = wrap_angle_array(th - (a - x0[2]))
     r_rh = rh - (dd - ca * x0[0] - sa * x0[1])
-    Hs = np.zeros((j, 2, 3))
-    Hs[:, 0, 2] = -1.0
-    Hs[:, 1, 0] = -ca
-    Hs[:, 1, 1] = -sa
-    info = np.linalg.inv(cv)  # (J, 2, 2)
-    r = np.stack([r_th, r_rh], axis=1)
-    HtW = np.transpose(Hs, (0, 2, 1)) @ info  # (J, 3, 2)
-    J = np.einsum("jab,jbc->ac", HtW, Hs)
-    g = np.einsum("jab,jb->a", HtW, r)
+    # H_j = [[0, 0, -1], [-ca, -sa, 0]]; H^T W H and H^T W r in closed form
+    J = np.empty((3, 3))
+    J[0, 0] = np.sum(i_rr * ca * ca)
+    J[0, 1] = J[1, 0] = np.sum(i_rr * ca * sa)
+    J[1, 1] = np.sum(i_rr * sa * sa)
+    J[0, 2] = J[2, 0] = np.sum(i_tr * ca)
+    J[1, 2] = J[2, 1] = np.sum(i_tr * sa)
+    J[2, 2] = np.sum(i_tt)
+    w_t = i_tt * r_th + i_tr * r_rh  # (W r)_theta
+    w_r = i_tr * r_th + i_rr * r_rh  # (W r)_rho
+    g = np.array([-np.sum(ca * w_r), -np.sum(sa * w_r), -np.sum(w_t)])
+    # the same for a common scale error of the ranges: d r / d s = (0, rho')
+    w_rs = i_rr * rh
+    w_ts = i_tr * rh
+    g_s = np.array([-np.sum(ca * w_rs), -np.sum(sa * w_rs), -np.sum(w_ts)])
     # observability of the position: spread of the normals (each line counts once)
-    nrm = np.stack([ca, sa], axis=1)
-    scatter = nrm.T @ nrm / j
+    scatter = np.array([[np.mean(ca * ca), np.mean(ca * sa)], [0.0, np.mean(sa * sa)]])
+    scatter[1, 0] = scatter[0, 1]
     evals, evecs = np.linalg.eigh(scatter)
     ratio = float(evals[0] / max(evals[1], 1e-300))
     full = ratio >= math.tan(0.5 * min_cross_angle) ** 2
+    s2 = float(range_sigma_rel) ** 2
     if full:
         P = np.linalg.inv(J)
         dx = P @ g
         pose = x0 + dx
         pose[2] = wrap_angle(float(pose[2]))
+        v = P @ g_s
+        cov = P + s2 * np.outer(v, v)
         H = np.eye(3)
         z = pose.copy()
-        R = P
-        cov = P
+        R = cov
         normal = np.zeros(2)
     else:
         normal = evecs[:, 1]
@@ -492,6 +692,8 @@ def solve_displacement(
         Ju = B.T @ J @ B
         Pu = np.linalg.inv(Ju)
         du = Pu @ (B.T @ g)
+        vu = Pu @ (B.T @ g_s)
+        Pu = Pu + s2 * np.outer(vu, vu)
         pose = x0 + B @ du
         pose[2] = wrap_angle(float(pose[2]))
         along = np.array([-normal[1], normal[0], 0.0])
@@ -502,9 +704,10 @@ def solve_displacement(
         R = Pu
     dx_all = pose - x0
     dx_all[2] = wrap_angle(float(dx_all[2]))
-    res = r - np.einsum("jab,b->ja", Hs, dx_all)
-    chi2 = np.einsum("ja,jab,jb->j", res, info, res)
-    rms = float(np.sqrt(np.mean(res[:, 1] ** 2)))
+    res_t = r_th + dx_all[2]
+    res_r = r_rh + ca * dx_all[0] + sa * dx_all[1]
+    chi2 = i_tt * res_t**2 + 2.0 * i_tr * res_t * res_r + i_rr * res_r**2
+    rms = float(np.sqrt(np.mean(res_r**2)))
     cov = 0.5 * (cov + cov.T)
     return Displacement(pose, cov, H, z, 0.5 * (R + R.T), bool(full), normal, rms, chi2)
 
@@ -651,8 +854,13 @@ def global_candidates(
     min_cross_angle: float = math.radians(15),
     gate_chi2: float = 13.8,
     min_on_extent: float = 0.5,
+    map_sigma: float = 0.0,
+    grid: NearGrid | None = None,
 ) -> list[Candidate]:
     """Global matching: ranked pose candidates for a scan, with no prior.
+
+    ``grid`` (:func:`near_grid` for ``coarse_tol``) makes the coarse scoring one lookup per
+    point, for maps with many segments; ``map_sigma`` as in :func:`match_tracking`.
 
     1. :func:`hypotheses` from pairs of scan lines and reference lines.
     2. Each scored on a subsample of ``coarse_points`` points: the fraction within
@@ -683,7 +891,7 @@ def global_candidates(
     c, s = np.cos(hyp[:, 2]), np.sin(hyp[:, 2])
     px = hyp[:, 0, None] + c[:, None] * sub[None, :, 0] - s[:, None] * sub[None, :, 1]
     py = hyp[:, 1, None] + s[:, None] * sub[None, :, 0] + c[:, None] * sub[None, :, 1]
-    coarse = _coarse_scores(ref, px, py, coarse_tol)
+    coarse = _coarse_scores(ref, px, py, coarse_tol, grid)
     order = np.argsort(-coarse, kind="stable")
     picked: list[FloatArray] = []
     for h in order:
@@ -700,9 +908,9 @@ def global_candidates(
         for _ in range(2):
             vis = visible_segments(ref, pose[:2], max_range)
             match = match_tracking(
-                ref, lines, points, pose, tight, vis, gate_chi2, 0.3, min_on_extent
+                ref, lines, points, pose, tight, vis, gate_chi2, 0.3, min_on_extent, map_sigma
             )
-            disp = solve_displacement(ref, lines, match, pose, min_cross_angle)
+            disp = solve_displacement(ref, lines, match, pose, min_cross_angle, map_sigma)
             if disp is None:
                 break
             pose = disp.pose if disp.full else pose
@@ -717,12 +925,84 @@ def global_candidates(
     return distinct
 
 
-def _coarse_scores(ref: ReferenceMap, px: FloatArray, py: FloatArray, tol: float) -> FloatArray:
-    """Fraction of points (H, n) within ``tol`` of a segment, per hypothesis, (H,).
+@dataclass(frozen=True, slots=True, eq=False)
+class NearGrid:
+    """Cells of the map's plane that lie within a tolerance of a segment (``field`` frame).
 
-    A point counts when its distance to a segment's line is within ``tol`` and its
-    position along the line within the segment's extent (plus ``tol``).
+    Attributes
+    ----------
+    near : ndarray of bool, shape (H, W)
+        ``near[i, j]``: the cell centred on ``origin + ((j + 0.5) res, (i + 0.5) res)`` is
+        within ``tol`` (plus half a cell) of a segment.
+    origin : ndarray, shape (2,)
+        Metres.
+    res, tol : float
+        Metres.
     """
+
+    near: NDArray[np.bool_]
+    origin: FloatArray
+    res: float
+    tol: float
+
+    def lookup(self, px: FloatArray, py: FloatArray) -> NDArray[np.bool_]:
+        """Whether each point (any shape, metres) falls in a near cell (False outside)."""
+        h, w = self.near.shape
+        j = np.floor((px - self.origin[0]) / self.res).astype(np.intp)
+        i = np.floor((py - self.origin[1]) / self.res).astype(np.intp)
+        inside = (i >= 0) & (i < h) & (j >= 0) & (j < w)
+        return np.asarray(self.near[np.clip(i, 0, h - 1), np.clip(j, 0, w - 1)] & inside)
+
+
+def near_grid(ref: ReferenceMap, tol: float, res: float | None = None) -> NearGrid:
+    """The :class:`NearGrid` of ``ref`` for ``tol`` metres (cells of ``tol / 3`` by default).
+
+    Built once per map and tolerance: samples every half cell along the segments, each
+    marking the cells within ``tol`` of it.
+    """
+    step = float(res) if res is not None else max(tol / 3.0, 0.01)
+    xmin, ymin, xmax, ymax = ref.bounds
+    margin = tol + 2 * step
+    origin = np.array([xmin - margin, ymin - margin])
+    w = math.ceil((xmax - xmin + 2 * margin) / step)
+    h = math.ceil((ymax - ymin + 2 * margin) / step)
+    near = np.zeros((h, w), dtype=bool)
+    a = ref.field_map.seg_start
+    e = ref.field_map.seg_end - a
+    pts: list[FloatArray] = []
+    for k in range(len(a)):  # once per map
+        n = max(2, math.ceil(float(np.hypot(*e[k])) / (0.5 * step)) + 1)
+        t = np.linspace(0.0, 1.0, n)
+        pts.append(a[k] + t[:, None] * e[k])
+    if pts:
+        q = np.vstack(pts)
+        ci = np.floor((q[:, 1] - origin[1]) / step).astype(np.intp)
+        cj = np.floor((q[:, 0] - origin[0]) / step).astype(np.intp)
+        r = math.ceil(tol / step)
+        for di in range(-r, r + 1):
+            for dj in range(-r, r + 1):
+                if (abs(di) - 0.5) ** 2 + (abs(dj) - 0.5) ** 2 > (tol / step) ** 2 and (
+                    di or dj
+                ):
+                    continue
+                ii = np.clip(ci + di, 0, h - 1)
+                jj = np.clip(cj + dj, 0, w - 1)
+                near[ii, jj] = True
+    return NearGrid(near, origin, step, float(tol))
+
+
+def _coarse_scores(
+    ref: ReferenceMap, px: FloatArray, py: FloatArray, tol: float, grid: NearGrid | None = None
+) -> FloatArray:
+    """Fraction of points (H, n) near a segment, per hypothesis, (H,).
+
+    With ``grid`` (a :class:`NearGrid`), a point counts when it falls in a cell within the
+    grid's tolerance of a segment: one lookup per point, for maps of hundreds of segments.
+    Without it, a point counts when its distance to a segment's line is within ``tol`` and
+    its position along the line within the segment's extent (plus ``tol``).
+    """
+    if grid is not None:
+        return np.asarray(grid.lookup(px, py).mean(axis=1), dtype=np.float64)
     ca, sa = np.cos(ref.seg_alpha), np.sin(ref.seg_alpha)
     hits = np.zeros(px.shape, dtype=bool)
     for s in range(len(ca)):  # per segment (a few tens), vectorized over hypotheses/points

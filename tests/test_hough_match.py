@@ -281,3 +281,135 @@ def test_update_brings_records_to_the_cycle_time() -> None:
     rep2 = loc.track(pts_now, prior.pose.to_array(), PRIOR_COV, 1.0)
     assert rep2.pose is not None
     assert rep2.pose.x == pytest.approx(0.8, abs=3e-3)
+
+
+# --------------------------------------------------------------------------- real-map shapes
+
+
+def broken_room() -> FieldMap:
+    """A 12 m x 6 m room whose walls come in short, slightly offset and tilted pieces, as
+    a map built from real scans does (door gaps of 0.4 m, +-1.5 cm, +-0.3 deg)."""
+    rng = np.random.default_rng(3)
+    segs: list[Segment] = []
+
+    def wall(a: tuple[float, float], b: tuple[float, float], pieces: int, tag: str) -> None:
+        pa, pb = np.array(a), np.array(b)
+        d = pb - pa
+        nrm = np.array([-d[1], d[0]]) / np.hypot(*d)
+        for k in range(pieces):
+            t0, t1 = k / pieces + 0.02, (k + 1) / pieces - 0.02
+            off = rng.uniform(-0.015, 0.015)
+            tilt = rng.uniform(-0.003, 0.003) * np.hypot(*d) / pieces
+            s0 = pa + t0 * d + (off - tilt) * nrm
+            s1 = pa + t1 * d + (off + tilt) * nrm
+            start = (float(s0[0]), float(s0[1]))
+            end = (float(s1[0]), float(s1[1]))
+            segs.append(Segment(f"{tag}{k}", "wall", start, end))
+
+    wall((0.0, 0.0), (12.0, 0.0), 8, "s")
+    wall((12.0, 0.0), (12.0, 6.0), 4, "e")
+    wall((12.0, 6.0), (0.0, 6.0), 8, "n")
+    wall((0.0, 6.0), (0.0, 0.0), 4, "w")
+    return FieldMap("broken", tuple(segs))
+
+
+def test_near_collinear_pieces_form_one_reference_line() -> None:
+    ref = build_reference(broken_room())
+    assert len(ref.seg_alpha) == 24
+    assert ref.n_lines == 4
+    assert sorted(np.bincount(ref.seg_line).tolist()) == [4, 4, 8, 8]
+    assert np.all(ref.line_spread < 0.015)
+    assert np.all(ref.line_span > 5.0)
+    # merging off: every piece is its own line
+    assert build_reference(broken_room(), merge_angle=0.0, merge_distance=0.0).n_lines == 24
+
+
+def test_parallel_lines_10_cm_apart_stay_apart() -> None:
+    fm = FieldMap(
+        "two sides",
+        (Segment("a", "wall", (0, 0), (4, 0)), Segment("b", "wall", (0, 0.1), (4, 0.1))),
+    )
+    assert build_reference(fm).n_lines == 2
+
+
+def test_laser_scan_matches_a_map_of_many_short_pieces() -> None:
+    """The freiburg failure: a scan of whole walls against a map of short pieces."""
+    fm = broken_room()
+    loc = loc_for(fm)
+    true = np.array([4.0, 2.5, 0.4])
+    ideal = FieldMap(
+        "ideal",
+        (
+            Segment("s", "wall", (0.0, 0.0), (12.0, 0.0)),
+            Segment("e", "wall", (12.0, 0.0), (12.0, 6.0)),
+            Segment("n", "wall", (12.0, 6.0), (0.0, 6.0)),
+            Segment("w", "wall", (0.0, 6.0), (0.0, 0.0)),
+        ),
+    )
+    pts = simulate_scan(
+        build_reference(ideal), true, np.random.default_rng(1), 360, 0.01, 0.0, 0.0,
+        max_range=10.0, laser=True,
+    )
+    cov = np.diag([0.05**2, 0.05**2, math.radians(2.0) ** 2])
+    rep = loc.track(pts, true + np.array([0.03, -0.02, 0.01]), cov, 0.0)
+    assert rep.status is ReportStatus.POSE, rep.reason
+    assert rep.pose is not None
+    assert np.hypot(rep.pose.x - true[0], rep.pose.y - true[1]) < 0.03
+    assert abs(wrap_angle(rep.pose.theta - true[2])) < math.radians(0.5)
+    matched = rep.quality["matched"]
+    assert isinstance(matched, int)
+    assert matched >= 3
+
+
+def test_map_sigma_and_range_scale_widen_the_covariance() -> None:
+    fm = office()
+    true = np.array([4.0, 3.0, 0.3])
+    pts = simulate_scan(
+        build_reference(fm), true, np.random.default_rng(2), 360, 0.01, 0.0, 0.0, laser=True
+    )
+    prior = true + np.array([0.05, 0.0, 0.02])
+    exact = loc_for(fm, map_sigma_m=0.0).track(pts, prior, PRIOR_COV, 0.0)
+    floor = loc_for(fm, map_sigma_m=0.02).track(pts, prior, PRIOR_COV, 0.0)
+    scaled = loc_for(fm, map_sigma_m=0.0, range_sigma_rel=0.02).track(pts, prior, PRIOR_COV, 0.0)
+    assert exact.cov is not None
+    assert floor.cov is not None
+    assert scaled.cov is not None
+    assert exact.pose is not None
+    assert scaled.pose is not None
+    # a common range scale error moves the pose: the variance grows, the fit does not
+    assert np.trace(scaled.cov[:2, :2]) > 10 * np.trace(exact.cov[:2, :2])
+    assert scaled.pose.to_array() == pytest.approx(exact.pose.to_array(), abs=1e-9)
+    assert np.all(np.linalg.eigvalsh(floor.cov - exact.cov) > -1e-12)
+    assert math.sqrt(floor.cov[0, 0]) > 0.005
+
+
+def test_quality_declares_every_figure_of_the_reports() -> None:
+    from localizers.hough_localizer import QUALITY
+
+    assert HoughBackend.QUALITY is QUALITY
+    fm = office()
+    loc = loc_for(fm)
+    true = np.array([4.0, 3.0, 0.3])
+    pts = simulate_scan(loc.ref, true, np.random.default_rng(2), laser=True, occluded=0.0)
+    reps = [
+        loc.track(pts, true, PRIOR_COV, 0.0),
+        loc.search(pts, 0.0),
+        loc.track(np.zeros((0, 2)), true, PRIOR_COV, 0.0),
+    ]
+    for rep in reps:
+        for key, value in rep.quality.items():
+            assert key in QUALITY
+            assert isinstance(value, QUALITY[key]), key
+    assert {"lines", "inliers", "residual_m", "correction_m", "correction_deg", "ambiguous"} <= set(
+        QUALITY
+    )
+
+
+def test_near_grid_marks_cells_within_the_tolerance() -> None:
+    from localizers.hough_match import near_grid
+
+    ref = build_reference(office())
+    grid = near_grid(ref, 0.15)
+    px = np.array([[4.0, 4.0, 4.0, -5.0]])
+    py = np.array([[0.05, 0.14, 0.5, 0.0]])
+    assert grid.lookup(px, py).tolist() == [[True, True, False, False]]
