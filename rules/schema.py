@@ -178,12 +178,20 @@ SchemaLike: TypeAlias = Schema | Mapping[str, type]
 
 STANDARD_LOCALIZERS: Mapping[str, Mapping[str, tuple[type, str]]] = {
     "hough": {
-        "lines": (int, "lines (Hough maxima) matched to the map this cycle"),
+        "points": (int, "range points in this cycle's scans"),
+        "lines": (int, "lines (Hough maxima) found in the scan"),
+        "matched": (int, "lines matched to the map this cycle"),
         "inliers": (int, "range points that support the matched lines"),
         "residual_m": (float, "RMS distance of the inliers to their map segments, m"),
         "correction_m": (float, "distance between the prior pose and the Hough pose, m"),
         "correction_deg": (float, "heading change the Hough pose would apply, degrees"),
         "ambiguous": (bool, "more than one pose explains the lines equally well"),
+        "observable": (str, "the directions the fix observes: x,y,theta or a partial set"),
+        "normal_x": (float, "for a partial fix: the observed normal's x component"),
+        "normal_y": (float, "for a partial fix: the observed normal's y component"),
+        "candidates": (int, "global mode: pose candidates returned"),
+        "score": (float, "global mode: the best candidate's score in [0, 1]"),
+        "time_ms": (float, "time taken, ms (informative: do not decide on it)"),
     },
     "compass": {
         "disturbed": (bool, "the field strength is out of its normal band"),

@@ -23,6 +23,7 @@ localizers:                     # merged in this order
     kind: odometry              # jump detection, distance/time since the last fix
   hough:
     kind: hough                 # Hough map matching of the camera's range points
+    range_sigma_rel: 0.03       # a camera's per-frame pitch error scales all its ranges
   landmarks:
     kind: landmarks             # goal poles and corners seen by the camera
     bearing_sigma_deg: 1.5

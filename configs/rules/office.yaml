@@ -12,7 +12,7 @@ defaults:
     # Offices are rectilinear: a wrong match is usually off by a corridor width or 90
     # degrees, so a large jump needs 3 agreeing scans.
     hough: {max_correction_m: 0.4, max_correction_deg: 15, confirmations: 3,
-            min_quality: "hough.lines >= 2 and hough.inliers >= 40 and hough.residual_m < 0.08"}
+            min_quality: "hough.matched >= 2 and hough.inliers >= 40 and hough.residual_m < 0.08"}
 
 rules:
   # Situation: no idea where the robot is (no initial pose, or the engine lost it).

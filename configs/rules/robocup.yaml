@@ -23,7 +23,7 @@ defaults:
     # A Hough fix that moves the robot by more than 0.5 m or 20 degrees is a large jump:
     # it is applied only after 3 consecutive cycles agree (the Hough grid is 10 cm, 3 deg).
     hough: {max_correction_m: 0.5, max_correction_deg: 20, confirmations: 3,
-            min_quality: {hough.lines: 2, hough.inliers: 15}}
+            min_quality: {hough.matched: 2, hough.inliers: 15}}
     # Triangulation from poorly spread landmarks is not trusted.
     landmarks: {min_quality: "landmarks.used >= 2 and landmarks.gdop < 4.0"}
 
