@@ -180,9 +180,10 @@ class EngineOptions:
     lost_min_m, lost_min_deg : float
         How far a refused report must be from the estimate to count as a disagreement.
     gross_m, gross_deg, gross_count, gross_window_s : float, float, int, float
-        A localizer whose full pose, not applied, is more than ``gross_m`` / ``gross_deg``
-        from the estimate ``gross_count`` times within ``gross_window_s`` seconds also
-        makes the engine lost, whatever the other localizers say (coloured landmarks
+        A localizer whose full pose, not applied although its gate's quality condition
+        held, is more than ``gross_m`` / ``gross_deg`` from the estimate and improbable
+        under both covariances, ``gross_count`` times within ``gross_window_s`` seconds,
+        also makes the engine lost, whatever the other localizers say (coloured landmarks
         contradicting a Hough track that latched onto the mirror image of the field).
     process_sigma_m, process_sigma_deg : float
         Process noise the odometry model does not describe (slip, unmodelled motion), per
@@ -608,7 +609,9 @@ class Engine:
             rep = reports.get(name)
             if rep is not None and name not in decision.ignore and _contradicts(rep):
                 refused_absolute = True
-            if rep is not None and name not in info.applied and self._grossly_off(rep):
+            trusted = decision.gates.get(name, Gate()).quality_ok
+            if (rep is not None and name not in info.applied and trusted
+                    and self._grossly_off(rep)):
                 times = self.gross.setdefault(name, deque())
                 times.append(t)
                 while times and times[0] < t - self.options.gross_window_s:
@@ -632,11 +635,22 @@ class Engine:
             self.ekf.reset(self.ekf.mean, UNKNOWN_COV)
 
     def _grossly_off(self, rep: Report) -> bool:
-        """A full pose more than ``gross_m`` / ``gross_deg`` from the estimate."""
-        if rep.status is not ReportStatus.POSE or rep.pose is None:
+        """A full pose more than ``gross_m`` / ``gross_deg`` from the estimate, and
+        improbable under both covariances (squared Mahalanobis distance over the 99.9 %
+        chi-square quantile of 3 degrees of freedom, 16.27): a report that knows itself
+        to be poor (a wide covariance) does not count."""
+        if rep.status is not ReportStatus.POSE or rep.pose is None or rep.cov is None:
             return False
-        return not _close(self.ekf.mean, rep.pose.to_array(), self.options.gross_m,
-                          self.options.gross_deg)
+        p = rep.pose.to_array()
+        if _close(self.ekf.mean, p, self.options.gross_m, self.options.gross_deg):
+            return False
+        d = p - self.ekf.mean
+        d[2] = wrap_angle(float(d[2]))
+        try:
+            m2 = float(d @ np.linalg.solve(self.ekf.cov + np.asarray(rep.cov), d))
+        except np.linalg.LinAlgError:
+            return False
+        return m2 > 16.27
 
     def _disagrees(self, rep: Report) -> bool:
         """A full-pose report far from the estimate (a sign of being lost when repeated)."""
