@@ -308,3 +308,52 @@ def test_process_noise_keeps_the_covariance_from_collapsing() -> None:
     out = run(eng, cycles(3, step=0.0, dt=0.5))
     # two cycles of 0.5 s: variance 0.1^2 * 1 s on x and y, 1 deg^2 * 1 s on theta
     assert np.diag(out[-1].cov) == pytest.approx([0.01, 0.01, math.radians(1) ** 2])
+
+
+def heading_report(name: str, t: float, heading: float) -> Report:
+    from fusion.types import Constraint
+
+    c = Constraint(np.array([[0.0, 0.0, 1.0]]), np.array([heading]),
+                   np.array([[math.radians(3) ** 2]]), np.array([True]))
+    return Report(name, t, ReportStatus.PARTIAL, Pose(0, 0, heading),
+                  np.diag([1e6, 1e6, math.radians(3) ** 2]), c)
+
+
+def test_compass_tells_the_mirror_image_apart() -> None:
+    p, mirror = [1.0, -0.5, 0.3], [-1.0, 0.5, 0.3 - math.pi]
+    hough = Scripted("hough", lambda i, inp: pose_report(
+        "hough", inp.cycle.t, p, candidates=[(mirror, 0.9), (p, 0.9)]))
+    compass = Scripted("compass", lambda i, inp: heading_report("compass", inp.cycle.t, 0.5))
+    eng = Engine(MAP, {"hough": hough, "compass": compass},
+                 FixedDecider("hough", ["hough"], REPLACE))
+    eng.reset()
+    out = run(eng, cycles(4, step=0.0))
+    assert out[1].pose.to_list() == pytest.approx(p, abs=1e-9)  # not the mirror
+    assert out[2].mode is Mode.PASSIVE
+
+
+def test_a_trusted_localizer_contradicting_grossly_makes_the_engine_lost() -> None:
+    truth = [0.0, 0.0, 0.0]
+    far = [3.0, 1.0, math.pi]  # e.g. coloured posts say: the mirror image
+    hough = Scripted("hough", lambda i, inp: pose_report("hough", inp.cycle.t, truth))
+    posts = Scripted("posts", lambda i, inp: pose_report("posts", inp.cycle.t, far, 0.05,
+                                                         candidates=[(far, 1.0)]))
+    gate = Gate(max_correction_m=0.3)
+    dec = ScriptedDecider("rules", lambda i: Mode.PASSIVE, use=("hough", "posts"), gate=gate)
+    eng = Engine(MAP, {"hough": hough, "posts": posts}, dec)
+    eng.reset(initial_pose=Pose(0, 0, 0))
+    out = run(eng, cycles(5, step=0.0))
+    assert [dec.seen[i]["estimate.lost"] for i in range(4)] == [False, False, False, True]
+    assert out[2].extra.get("lost") is True
+    assert out[3].mode is Mode.ACTIVE
+
+
+def test_a_localizer_that_fails_its_quality_gate_cannot_make_the_engine_lost() -> None:
+    far = [3.0, 1.0, math.pi]
+    posts = Scripted("posts", lambda i, inp: pose_report("posts", inp.cycle.t, far, 0.05))
+    dec = ScriptedDecider("rules", lambda i: Mode.PASSIVE, use=("posts",),
+                          gate=Gate(max_correction_m=0.3, quality_ok=False))
+    eng = Engine(MAP, {"posts": posts}, dec)
+    eng.reset(initial_pose=Pose(0, 0, 0))
+    run(eng, cycles(6, step=0.0))
+    assert not any(ns["estimate.lost"] for ns in dec.seen)
