@@ -223,6 +223,10 @@ def _window(radius_theta: int, radius_rho: int) -> tuple[IntArray, IntArray]:
     return dn[keep].astype(np.intp), dr[keep].astype(np.intp)
 
 
+_DN1, _DR1 = _window(1, 1)
+"""Offsets of the 8 neighbours of a cell (built once: find_peaks runs every cycle)."""
+
+
 def find_peaks(
     acc: Accumulator,
     min_votes: int = 8,
@@ -269,9 +273,8 @@ def find_peaks(
     n0 = cand // R
     r0 = cand - n0 * R
     # stage 1: local maxima of the 3 x 3 neighbourhood (wrapping at theta = 0 / pi)
-    dn, dr = _window(1, 1)
-    n1 = n0[:, None] + dn[None, :]
-    r1 = r0[:, None] + dr[None, :]
+    n1 = n0[:, None] + _DN1[None, :]
+    r1 = r0[:, None] + _DR1[None, :]
     wrap = (n1 < 0) | (n1 >= T)
     n1 = np.mod(n1, T)
     r1 = np.where(wrap, R - 1 - r1, r1)
@@ -429,30 +432,32 @@ class Lines:
 
 def _tls(
     data: FloatArray, w: FloatArray
-) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
     """Total least squares of K weighted point sets at once.
 
-    ``data`` (N, 5) = ``[x, y, x^2, xy, y^2]``; ``w`` (N, K) 0/1 weights.
-    Returns ``theta`` (normal, in ``[0, pi]``), ``rho``, count, normal variance, along-line
-    variance and the centroid's coordinate along the line, each shape (K,).
+    ``data`` (N, 5) = ``[x, y, x^2, xy, y^2]``; ``w`` (K, N) 0/1 weights.
+    Returns ``theta`` (normal, in ``[0, pi]``), ``rho``, count, normal variance and
+    along-line variance, each shape (K,).
     """
-    cnt = w.sum(axis=0)
-    safe = np.maximum(cnt, 1.0)
-    s = (w.T @ data) / safe[:, None]
-    mx, my = s[:, 0], s[:, 1]
-    sxx = s[:, 2] - mx**2
-    sxy = s[:, 3] - mx * my
-    syy = s[:, 4] - my**2
-    psi = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)  # direction of largest spread
-    theta = psi + 0.5 * math.pi
+    m = w @ data  # (K, 5) weighted sums
+    cnt = w.sum(axis=1)
+    m /= np.maximum(cnt, 1.0)[:, None]
+    mx, my = m[:, 0], m[:, 1]
+    sxx = m[:, 2] - mx * mx
+    sxy = m[:, 3] - mx * my
+    syy = m[:, 4] - my * my
+    theta = 0.5 * np.arctan2(2.0 * sxy, sxx - syy) + 0.5 * math.pi  # normal of the spread
     half = 0.5 * (sxx + syy)
-    disc = np.sqrt((0.5 * (sxx - syy)) ** 2 + sxy**2)
+    disc = np.hypot(0.5 * (sxx - syy), sxy)
     lam_min = np.maximum(half - disc, 0.0)
     lam_max = np.maximum(half + disc, 0.0)
-    c, sn = np.cos(theta), np.sin(theta)
-    rho = mx * c + my * sn
-    u_c = -mx * sn + my * c
-    return theta, rho, cnt, lam_min, lam_max, u_c
+    rho = mx * np.cos(theta) + my * np.sin(theta)
+    return theta, rho, cnt, lam_min, lam_max
+
+
+def _normals(theta: FloatArray) -> FloatArray:
+    """Unit normals ``(cos, sin)`` of lines, shape (K, 2)."""
+    return np.stack([np.cos(theta), np.sin(theta)], axis=1)
 
 
 def refine_lines(
@@ -524,39 +529,42 @@ def refine_lines(
     n_pts = len(pts)
     if len(peaks) == 0 or n_pts < 2:
         return Lines.empty(n_pts)
+    # (K, N) layout throughout: one row per line, reductions along contiguous rows
     x, y = pts[:, 0], pts[:, 1]
     data = np.stack([x, y, x * x, x * y, y * y], axis=1)
-    c, s = np.cos(peaks.theta), np.sin(peaks.theta)
-    resid = pts @ np.stack([c, s]) - peaks.rho
-    along = pts @ np.stack([-s, c])
+    pt = np.ascontiguousarray(pts.T)  # (2, N)
+    nrm = _normals(peaks.theta)
+    resid = nrm @ pt - peaks.rho[:, None]
+    along = (nrm[:, ::-1] * _PERP) @ pt  # (-sin, cos) . p
     gate = gate_sigmas * point_sigma
-    w = np.abs(resid) <= (d_rho + np.abs(along) * d_theta + gate)  # (N, K)
+    w = np.abs(resid) <= (d_rho + gate) + np.abs(along) * d_theta  # (K, N)
     votes = peaks.votes
     min_n = max(2, int(min_inliers))
     # Two fits on every peak: from the cell's reach, then from the gate around the fit.
     for _ in range(2):
-        theta, rho, cnt, lam_min, lam_max, _ = _tls(data, w.astype(np.float64))
-        w = np.abs(pts @ np.stack([np.cos(theta), np.sin(theta)]) - rho) <= gate
+        theta, rho, cnt, lam_min, lam_max = _tls(data, w.astype(np.float64))
+        w = np.abs(_normals(theta) @ pt - rho[:, None]) <= gate
     # Prune, so that only real lines iterate: too few inliers, then side lobes.
-    keep = np.flatnonzero(w.sum(axis=0) >= min_n)
-    keep = keep[_unshared(w[:, keep], votes[keep], max_shared)]
+    keep = np.flatnonzero(w.sum(axis=1) >= min_n)
+    keep = keep[_unshared(w[keep], votes[keep], max_shared)]
     if len(keep) == 0:
         return Lines.empty(n_pts)
-    w, votes, theta, rho = w[:, keep], votes[keep], theta[keep], rho[keep]
+    w, votes, theta, rho = w[keep], votes[keep], theta[keep], rho[keep]
     # Iterate with each point supporting only the line nearest to it, and only in a run
     # of at least min_run points without a gap wider than max_gap along the line.
     for _ in range(max(1, int(iterations))):
-        along = pts @ np.stack([-np.sin(theta), np.cos(theta)])
-        w = w & _in_runs(along, w, max_gap, min_run)
+        nrm = _normals(theta)
+        along = (nrm[:, ::-1] * _PERP) @ pt
+        w = _in_runs(along, w, max_gap, min_run)
         prev_theta, prev_rho, prev_w = theta, rho, w
         wf = w.astype(np.float64)
-        theta, rho, cnt, lam_min, lam_max, _ = _tls(data, wf)
+        theta, rho, cnt, lam_min, lam_max = _tls(data, wf)
         if np.max(np.abs(theta - prev_theta)) < _CONVERGED_THETA and (
             np.max(np.abs(rho - prev_rho)) < _CONVERGED_RHO
         ):
             break
-        dist = np.abs(pts @ np.stack([np.cos(theta), np.sin(theta)]) - rho)
-        w = (dist <= gate) & (dist <= dist.min(axis=1, keepdims=True))
+        dist = np.abs(_normals(theta) @ pt - rho[:, None])
+        w = (dist <= gate) & (dist <= dist.min(axis=0))
         if np.array_equal(w, prev_w):
             break
     w = prev_w  # the inliers of the last fit
@@ -564,13 +572,13 @@ def refine_lines(
     ok = np.flatnonzero((count >= min_n) & (lam_max > 0.0))
     theta, rho = normalize_lines(theta[ok], rho[ok])
     cnt, lam_min, lam_max, count = cnt[ok], lam_min[ok], lam_max[ok], count[ok]
-    w, wf, votes = w[:, ok], wf[:, ok], votes[ok]
-    c, s = np.cos(theta), np.sin(theta)
-    along = pts @ np.stack([-s, c])
+    w, wf, votes = w[ok], wf[ok], votes[ok]
+    nrm = _normals(theta)
+    along = (nrm[:, ::-1] * _PERP) @ pt
     safe = np.maximum(cnt, 1.0)
-    u_c = (along * wf).sum(axis=0) / safe
-    u_min = np.min(along, axis=0, where=w, initial=np.inf)
-    u_max = np.max(along, axis=0, where=w, initial=-np.inf)
+    u_c = (along * wf).sum(axis=1) / safe
+    u_min = np.min(along, axis=1, where=w, initial=np.inf)
+    u_max = np.max(along, axis=1, where=w, initial=-np.inf)
     dof = np.maximum(cnt - 2.0, 1.0)
     s2 = np.maximum(lam_min * cnt / dof, (0.25 * point_sigma) ** 2)
     var_t = s2 / (safe * np.maximum(lam_max, 1e-12))
@@ -578,56 +586,64 @@ def refine_lines(
     cov[:, 0, 0] = var_t
     cov[:, 0, 1] = cov[:, 1, 0] = u_c * var_t
     cov[:, 1, 1] = s2 / safe + u_c**2 * var_t
-    lines = Lines(
-        theta, rho, cov, w.T.copy(), count, np.sqrt(lam_min), u_min, u_max, votes.copy()
-    ).select(np.flatnonzero(u_max - u_min >= min_length))
+    long_enough = np.flatnonzero(u_max - u_min >= min_length)
+    lines = Lines(theta, rho, cov, w, count, np.sqrt(lam_min), u_min, u_max, votes).select(
+        long_enough
+    )
     return _drop_shared(lines, max_shared)
 
 
+_PERP = np.array([-1.0, 1.0])
+"""``normal[:, ::-1] * _PERP`` is the line direction ``(-sin, cos)``."""
+
+
 def _in_runs(along: FloatArray, w: BoolArray, max_gap: float, min_run: int) -> BoolArray:
-    """``[i, k]``: point ``i`` is in a run of at least ``min_run`` inliers of line ``k``
-    with no gap wider than ``max_gap`` metres along the line (``along``, ``w``: (N, K))."""
-    n, k = w.shape
-    key = np.where(w, along, np.inf)
-    order = np.argsort(key, axis=0)
-    u = np.take_along_axis(key, order, axis=0)  # (N, K) sorted, inliers first
-    valid = np.isfinite(u)
-    u = np.where(valid, u, 0.0)
-    gap = np.empty_like(valid)
-    gap[0] = True
-    gap[1:] = (u[1:] - u[:-1]) > max_gap
-    run = np.cumsum(gap, axis=0) - 1  # run index within each column
-    flat = run + np.arange(k)[None, :] * n
-    size = np.bincount(flat[valid], minlength=n * k)
-    ok_sorted = valid & (size[flat] >= min_run)
+    """``[k, i]``: point ``i`` is an inlier of line ``k`` in a run of at least ``min_run``
+    inliers with no gap wider than ``max_gap`` metres along the line (``along``, ``w``:
+    (K, N)). Only the inliers are sorted: by line, then position along it."""
+    kk, ii = np.nonzero(w)
     out = np.zeros_like(w)
-    np.put_along_axis(out, order, ok_sorted, axis=0)
+    if len(kk) == 0:
+        return out
+    u = along[kk, ii]
+    order = np.lexsort((u, kk))
+    us, ks, iis = u[order], kk[order], ii[order]
+    gap = np.empty(len(us), dtype=bool)
+    gap[0] = True
+    np.greater(us[1:] - us[:-1], max_gap, out=gap[1:])
+    gap[1:] |= ks[1:] != ks[:-1]
+    run = np.cumsum(gap) - 1
+    good = np.bincount(run)[run] >= min_run
+    out[ks[good], iis[good]] = True
     return out
 
 
 def _unshared(w: BoolArray, votes: NDArray[np.int64], max_shared: float) -> IntArray:
-    """Indices (strongest first) of the columns of ``w`` (N, K) that do not mostly share
-    the inliers of a stronger column: greedy, by inlier count then votes."""
-    count = w.sum(axis=0)
+    """Indices (strongest first) of the rows of ``w`` (K, N) that do not mostly share
+    the inliers of a stronger row: greedy, by inlier count then votes."""
+    count = w.sum(axis=1)
     order = np.lexsort((-votes, -count))
     if len(order) <= 1:
         return order.astype(np.intp)
-    wf = w[:, order].astype(np.float64)
-    shared = (wf.T @ wf).tolist()  # [i][j]: points supporting both
+    wf = w[order].astype(np.float64)
+    shared = (wf @ wf.T).tolist()  # [i][j]: points supporting both
     limit = (max_shared * count[order].astype(np.float64)).tolist()
     kept: list[int] = [0]
     for j in range(1, len(order)):
         row_limit = limit[j]
         if all(shared[i][j] <= row_limit for i in kept):
             kept.append(j)
-    return order[np.asarray(kept, dtype=np.intp)].astype(np.intp)
+    return order[kept].astype(np.intp)
 
 
 def _drop_shared(lines: Lines, max_shared: float) -> Lines:
     """Drop lines whose inliers mostly support a stronger line; most inliers first."""
     if len(lines) == 0:
         return lines
-    return lines.select(_unshared(lines.inliers.T, lines.votes, max_shared))
+    keep = _unshared(lines.inliers, lines.votes, max_shared)
+    if len(keep) == len(lines) and np.all(keep == np.arange(len(keep))):
+        return lines
+    return lines.select(keep)
 
 
 def detect_lines(

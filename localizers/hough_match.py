@@ -161,9 +161,7 @@ class ReferenceMap:
         return v_a, lever * v_a, v_c + lever**2 * v_a
 
 
-def _segment_moments(
-    a: FloatArray, b: FloatArray
-) -> tuple[FloatArray, FloatArray, FloatArray]:
+def _segment_moments(a: FloatArray, b: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Length, centroid (S, 2) and second moment about the origin (S, 2, 2) of segments
     as uniform unit-density mass."""
     e = b - a
@@ -504,7 +502,9 @@ def match_tracking(
     """
     k = len(lines)
     vis_segs = np.flatnonzero(visible)
-    cand = np.unique(ref.seg_line[vis_segs])  # visible reference lines
+    present = np.zeros(ref.n_lines, dtype=bool)
+    present[ref.seg_line[vis_segs]] = True
+    cand = np.flatnonzero(present)  # visible reference lines, ascending
     if k == 0 or len(cand) == 0:
         e = np.zeros(0, dtype=np.intp)
         return Match(e, e, np.zeros(0, dtype=bool))
@@ -534,7 +534,9 @@ def match_tracking(
         return Match(e, e, np.zeros(0, dtype=bool))
     # the extent check only where the gate passes (on the gated lines' segments)
     cols = np.flatnonzero(np.any(gated, axis=0))
-    segs = vis_segs[np.isin(ref.seg_line[vis_segs], cand[cols])]
+    wanted = np.zeros(ref.n_lines, dtype=bool)
+    wanted[cand[cols]] = True
+    segs = vis_segs[wanted[ref.seg_line[vis_segs]]]
     glines, frac = _on_extent(ref, lines, points, p, extent_margin, segs)
     ext = np.zeros(gated.shape)
     ext[:, np.searchsorted(cand, glines)] = frac
@@ -545,8 +547,14 @@ def match_tracking(
     obs = np.flatnonzero(has)
     refs = best[obs]
     # one scan line per reference line: lines are sorted by inliers, keep the first
-    _, first = np.unique(refs, return_index=True)
-    obs, refs = obs[first], refs[first]
+    taken: set[int] = set()
+    first: list[int] = []
+    for i, g in enumerate(refs.tolist()):  # a few lines
+        if g not in taken:
+            taken.add(g)
+            first.append(i)
+    order = sorted(first, key=lambda i: int(refs[i]))
+    obs, refs = obs[order], refs[order]
     return Match(obs.astype(np.intp), cand[refs].astype(np.intp), flip[obs, refs])
 
 
@@ -653,26 +661,48 @@ def solve_displacement(
     ca, sa = np.cos(a), np.sin(a)
     r_th = wrap_angle_array(th - (a - x0[2]))
     r_rh = rh - (dd - ca * x0[0] - sa * x0[1])
-    # H_j = [[0, 0, -1], [-ca, -sa, 0]]; H^T W H and H^T W r in closed form
-    J = np.empty((3, 3))
-    J[0, 0] = np.sum(i_rr * ca * ca)
-    J[0, 1] = J[1, 0] = np.sum(i_rr * ca * sa)
-    J[1, 1] = np.sum(i_rr * sa * sa)
-    J[0, 2] = J[2, 0] = np.sum(i_tr * ca)
-    J[1, 2] = J[2, 1] = np.sum(i_tr * sa)
-    J[2, 2] = np.sum(i_tt)
+    # H_j = [[0, 0, -1], [-ca, -sa, 0]]; H^T W H and H^T W r in closed form, every sum
+    # over the lines in one reduction (a scan has a few lines: numpy calls dominate)
     w_t = i_tt * r_th + i_tr * r_rh  # (W r)_theta
     w_r = i_tr * r_th + i_rr * r_rh  # (W r)_rho
-    g = np.array([-np.sum(ca * w_r), -np.sum(sa * w_r), -np.sum(w_t)])
     # the same for a common scale error of the ranges: d r / d s = (0, rho')
     w_rs = i_rr * rh
     w_ts = i_tr * rh
-    g_s = np.array([-np.sum(ca * w_rs), -np.sum(sa * w_rs), -np.sum(w_ts)])
-    # observability of the position: spread of the normals (each line counts once)
-    scatter = np.array([[np.mean(ca * ca), np.mean(ca * sa)], [0.0, np.mean(sa * sa)]])
-    scatter[1, 0] = scatter[0, 1]
-    evals, evecs = np.linalg.eigh(scatter)
-    ratio = float(evals[0] / max(evals[1], 1e-300))
+    cc, cs, ss = ca * ca, ca * sa, sa * sa
+    sums = (
+        np.stack(
+            [
+                i_rr * cc,
+                i_rr * cs,
+                i_rr * ss,
+                i_tr * ca,
+                i_tr * sa,
+                i_tt,
+                ca * w_r,
+                sa * w_r,
+                w_t,
+                ca * w_rs,
+                sa * w_rs,
+                w_ts,
+                cc,
+                cs,
+                ss,
+            ]
+        )
+        .sum(axis=1)
+        .tolist()
+    )
+    j00, j01, j11, j02, j12, j22 = sums[:6]
+    J = np.array([[j00, j01, j02], [j01, j11, j12], [j02, j12, j22]])
+    g = -np.array(sums[6:9])
+    g_s = -np.array(sums[9:12])
+    # observability of the position: spread of the normals (each line counts once),
+    # the eigenvalues of their 2 x 2 scatter in closed form
+    m_cc, m_cs, m_ss = sums[12] / j, sums[13] / j, sums[14] / j
+    half_tr = 0.5 * (m_cc + m_ss)
+    disc = math.hypot(0.5 * (m_cc - m_ss), m_cs)
+    ev_min, ev_max = half_tr - disc, half_tr + disc
+    ratio = ev_min / max(ev_max, 1e-300)
     full = ratio >= math.tan(0.5 * min_cross_angle) ** 2
     s2 = float(range_sigma_rel) ** 2
     if full:
@@ -687,7 +717,9 @@ def solve_displacement(
         R = cov
         normal = np.zeros(2)
     else:
-        normal = evecs[:, 1]
+        # the eigenvector of the largest eigenvalue of [[m_cc, m_cs], [m_cs, m_ss]]
+        ang = 0.5 * math.atan2(2.0 * m_cs, m_cc - m_ss)
+        normal = np.array([math.cos(ang), math.sin(ang)])
         B = np.array([[normal[0], 0.0], [normal[1], 0.0], [0.0, 1.0]])
         Ju = B.T @ J @ B
         Pu = np.linalg.inv(Ju)
@@ -905,18 +937,32 @@ def global_candidates(
         pose = p0
         disp: Displacement | None = None
         match = Match(np.zeros(0, np.intp), np.zeros(0, np.intp), np.zeros(0, bool))
+        best: Candidate | None = None
         for _ in range(2):
             vis = visible_segments(ref, pose[:2], max_range)
             match = match_tracking(
                 ref, lines, points, pose, tight, vis, gate_chi2, 0.3, min_on_extent, map_sigma
             )
             disp = solve_displacement(ref, lines, match, pose, min_cross_angle, map_sigma)
-            if disp is None:
+            # a wrong correspondence (a nearby parallel wall inside the tight gate) pulls
+            # the fit: drop the worst line while its residual fails the gate
+            while disp is not None and len(match) > 2 and float(np.max(disp.chi2)) > gate_chi2:
+                keep = np.delete(np.arange(len(match)), int(np.argmax(disp.chi2)))
+                match = Match(match.obs[keep], match.ref[keep], match.flip[keep])
+                disp = solve_displacement(ref, lines, match, pose, min_cross_angle, map_sigma)
+            if disp is None or not disp.full:
                 break
-            pose = disp.pose if disp.full else pose
-        if disp is None or not disp.full:
-            continue
-        out.append(Candidate(disp.pose, score_pose(ref, points, disp.pose, score_tol), disp, match))
+            if best is not None and np.array_equal(match.obs, best.match.obs) and (
+                np.array_equal(match.ref, best.match.ref)
+            ):
+                break  # the same lines again: the same fit (the model is linear)
+            pose = disp.pose
+            # keep the refinement that explains the scan best (each pass may also worsen)
+            sc = score_pose(ref, points, disp.pose, score_tol)
+            if best is None or sc > best.score:
+                best = Candidate(disp.pose, sc, disp, match)
+        if best is not None:
+            out.append(best)
     out.sort(key=lambda cand: -cand.score)
     distinct: list[Candidate] = []
     for cand in out:
@@ -981,9 +1027,7 @@ def near_grid(ref: ReferenceMap, tol: float, res: float | None = None) -> NearGr
         r = math.ceil(tol / step)
         for di in range(-r, r + 1):
             for dj in range(-r, r + 1):
-                if (abs(di) - 0.5) ** 2 + (abs(dj) - 0.5) ** 2 > (tol / step) ** 2 and (
-                    di or dj
-                ):
+                if (abs(di) - 0.5) ** 2 + (abs(dj) - 0.5) ** 2 > (tol / step) ** 2 and (di or dj):
                     continue
                 ii = np.clip(ci + di, 0, h - 1)
                 jj = np.clip(cj + dj, 0, w - 1)
