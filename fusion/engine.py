@@ -191,6 +191,11 @@ class EngineOptions:
         every cycle, so that it never collapses under frequent fixes.
     lost_sigma_m : float
         A position standard deviation above which ``estimate.lost`` is true.
+    lost_prior_sigma_m, lost_prior_sigma_deg : float
+        Once lost, the estimate's standard deviations become these: the prior that weighs
+        the hypotheses of global localization is weak but not flat (a silent crash moves
+        the robot less than a metre; a kidnapped robot's true pose still wins when no
+        other hypothesis is nearer the old estimate).
     consistent_m, consistent_deg : float
         Two large-jump reports agree (count towards confirmation) within this.
     """
@@ -203,7 +208,7 @@ class EngineOptions:
     hypothesis_match_deg: float = 10.0
     max_hypotheses: int = 8
     mismatch_factor: float = 0.2
-    miss_factor: float = 0.05
+    miss_factor: float = 0.3
     score_ref: float = 0.3
     confirm_ratio: float = 20.0
     active_sigma_m: float = 1.0
@@ -212,6 +217,8 @@ class EngineOptions:
     lost_min_m: float = 0.25
     lost_min_deg: float = 15.0
     lost_sigma_m: float = 1.0
+    lost_prior_sigma_m: float = 1.5
+    lost_prior_sigma_deg: float = 90.0
     gross_m: float = 1.0
     gross_deg: float = 45.0
     gross_count: int = 3
@@ -628,11 +635,16 @@ class Engine:
                 self._become_lost()
 
     def _become_lost(self) -> None:
-        """The estimate is not to be trusted any more: its prior says nothing."""
+        """The estimate is not to be trusted any more: its covariance grows to
+        ``lost_prior_sigma_m`` / ``lost_prior_sigma_deg`` (a weak prior: most
+        displacements that odometry misses are short, but a kidnap may be anywhere)."""
         if not self.lost:
             self.lost = True
             self.scans.clear()
-            self.ekf.reset(self.ekf.mean, UNKNOWN_COV)
+            o = self.options
+            self.ekf.reset(self.ekf.mean, np.diag([
+                o.lost_prior_sigma_m**2, o.lost_prior_sigma_m**2,
+                math.radians(o.lost_prior_sigma_deg) ** 2]))
 
     def _grossly_off(self, rep: Report) -> bool:
         """A full pose more than ``gross_m`` / ``gross_deg`` from the estimate, and
