@@ -12,8 +12,10 @@ covariance at the true pose): with three posts at 2-4 m, one bearing at 3 m is a
 7.9 cm laterally, and the bound's median is about 10 cm, so the 5 cm position target
 cannot be met by any unbiased estimator in this scenario; the figure to watch is the
 ratio estimator / bound (1.0 is optimal). Timing: :func:`localizers.landmarks.triangulate`
-on one set of observations, against a reference measured in the same run,
-``numpy.linalg.lstsq`` on a 6x3 system.
+on one set of observations (the scalar single-hypothesis path), against a reference
+measured in the same run, ``numpy.linalg.lstsq`` on a 6x3 system; for information, the
+same solve by the batched path global mode uses (H = 1), and a bearing-only
+triangulation (its initial heading scan is vectorized numpy).
 
 Run: ``.venv/bin/python -m bench landmarks``.
 """
@@ -22,11 +24,17 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 
 import numpy as np
 
 from fusion.geometry import compose, wrap_angle
-from localizers.landmarks import LandmarksConfig, triangulate
+from localizers.landmarks import (
+    LandmarksConfig,
+    _obs_arrays,
+    _single_batched,
+    triangulate,
+)
 
 SIGMA_B = math.radians(1.5)
 SIGMA_R_REL = 0.08
@@ -82,14 +90,13 @@ def _local(true: np.ndarray, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]
 
 
-def _time(fn: object, reps: int) -> float:
+def _time(fn: Callable[[], object], reps: int) -> float:
     """Best of 5 batches, microseconds per call."""
-    f = fn  # type: ignore[assignment]
     best = math.inf
     for _ in range(5):
         t0 = time.perf_counter()
         for _ in range(reps):
-            f()  # type: ignore[operator]
+            fn()
         best = min(best, (time.perf_counter() - t0) / reps * 1e6)
     return best
 
@@ -121,11 +128,17 @@ def main() -> None:
     reps = 2000
     t_tri = _time(lambda: triangulate(P, b, r, config=cfg), reps)
     t_ref = _time(lambda: np.linalg.lstsq(A, y, rcond=None), reps)
+    obs = _obs_arrays(b, r, cfg.use_ranges)
+    t_batch = _time(lambda: _single_batched(P, obs, cfg, None, math.radians(3.0)), reps // 4)
+    t_bear = _time(lambda: triangulate(P, b, None, config=cfg), reps // 4)
     ok_t = t_tri <= TARGET_US
     print(f"one triangulation        {t_tri:6.1f} us   (target <= 200 us)"
           f"  {'PASS' if ok_t else 'FAIL'}")
     print(f"  reference: numpy.linalg.lstsq 6x3 {t_ref:.1f} us;"
           f" triangulation = {t_tri / t_ref:.1f} x reference")
+    print(f"  (informative) the same solve by the batched path (H = 1, global mode's):"
+          f" {t_batch:.1f} us = {t_batch / t_tri:.1f} x; bearing-only triangulation"
+          f" {t_bear:.1f} us")
     print(f"landmarks: {'PASS' if ok_pos and ok_head and ok_t else 'FAIL'}")
 
 

@@ -15,7 +15,12 @@ corner shape) is associated with a map landmark (``field`` frame):
 
 The pose comes from >= 2 range-bearing or >= 3 bearing-only observations (or, with a
 known heading, >= 1 range-bearing or >= 2 bearing-only) by Gauss-Newton least squares;
-its covariance is ``(J^T W J)^-1`` at the solution. Degenerate geometry (landmarks at
+its covariance is ``(J^T W J)^-1`` at the solution. One assignment (track mode, and
+:func:`solve` / :func:`triangulate`) is solved with scalar arithmetic (3x3 normal
+equations by Cholesky, covariance in closed form), which for a handful of observations
+is several times faster than numpy; the batched solver of global mode gives the same
+pose and covariance (to rounding) and serves solves with more than 32 observations.
+Degenerate geometry (landmarks at
 one place; collinear landmarks with the robot on their line; the robot on the circle
 through three bearing-only landmarks, the *danger circle*) is detected from the
 geometric dilution and reported as unobservable (status ``NONE`` and a reason), never
@@ -447,6 +452,192 @@ def _solve_assignments(
     return batch, cov, regular, _gdop(cov, regular, rng, cfg)
 
 
+# --------------------------------------------------------------------------- one hypothesis
+
+_SINGLE_MAX_OBS = 32
+""":func:`solve` uses the scalar path up to this many observations, the batch beyond."""
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class _Single:
+    """The solution of one assignment (what :func:`_solve_assignments` gives for H = 1)."""
+
+    x: FloatArray  # (3,) field_T_base
+    chi2: float
+    cov: FloatArray  # (3, 3); 1e6 * I when singular
+    regular: bool
+    gdop: float
+    m: int  # residual rows that carry weight
+
+
+def _spd_solve3(a00: float, a01: float, a02: float, a11: float, a12: float, a22: float,
+                g0: float, g1: float, g2: float) -> tuple[float, float, float] | None:
+    """Solve the symmetric 3x3 system ``A d = g`` by Cholesky; None unless positive definite."""
+    if not a00 > 0.0:
+        return None
+    l00 = math.sqrt(a00)
+    l10, l20 = a01 / l00, a02 / l00
+    d1 = a11 - l10 * l10
+    if not d1 > 0.0:
+        return None
+    l11 = math.sqrt(d1)
+    l21 = (a12 - l20 * l10) / l11
+    d2 = a22 - l20 * l20 - l21 * l21
+    if not d2 > 0.0:
+        return None
+    l22 = math.sqrt(d2)
+    y0 = g0 / l00
+    y1 = (g1 - l10 * y0) / l11
+    y2 = (g2 - l20 * y0 - l21 * y1) / l22
+    x2 = y2 / l22
+    x1 = (y1 - l21 * x2) / l11
+    return (y0 - l10 * x1 - l20 * x2) / l00, x1, x2
+
+
+def _cov3(a00: float, a01: float, a02: float, a11: float, a12: float, a22: float
+          ) -> tuple[FloatArray, bool]:
+    """Inverse of one symmetric 3x3 information matrix, as :func:`_covariances` does.
+
+    The matrix is scaled to a unit diagonal, ``S = D^-1/2 A D^-1/2``; it is regular when
+    ``det S = det A / prod(diag) > 1e-9`` (the same test), and then the covariance is
+    ``D^-1/2 adj(S) D^-1/2 / det S``. Singular ones get ``1e6 * I``.
+    """
+    if not a00 * a11 * a22 > 0.0:
+        return np.eye(3) * 1e6, False
+    s0, s1, s2 = 1.0 / math.sqrt(a00), 1.0 / math.sqrt(a11), 1.0 / math.sqrt(a22)
+    b01, b02, b12 = a01 * s0 * s1, a02 * s0 * s2, a12 * s1 * s2
+    c00, c11, c22 = 1.0 - b12 * b12, 1.0 - b02 * b02, 1.0 - b01 * b01
+    c01, c02, c12 = b02 * b12 - b01, b01 * b12 - b02, b01 * b02 - b12
+    det = c00 + b01 * c01 + b02 * c02
+    if not det > 1e-9:
+        return np.eye(3) * 1e6, False
+    t0, t1, t2 = s0 / det, s1 / det, s2 / det
+    v01, v02, v12 = c01 * t0 * s1, c02 * t0 * s2, c12 * t1 * s2
+    return np.array([[c00 * t0 * s0, v01, v02], [v01, c11 * t1 * s1, v12],
+                     [v02, v12, c22 * t2 * s2]]), True
+
+
+def _solve_single(
+    P: FloatArray, obs: _Obs, cfg: LandmarksConfig,
+    heading: float | None, heading_sigma: float,
+) -> _Single:
+    """Initialize and solve one assignment with scalar arithmetic.
+
+    The same Gauss-Newton as :func:`_solve_batch` (same initial pose, residuals,
+    weights, damping, stopping rule; covariance and dilution from the last
+    linearization) without the numpy call overhead that dominates for a handful of
+    observations; a step that is not finite is not taken. ``P`` (n, 2) field-frame
+    landmark positions, ``obs`` their n observations (n <= :data:`_SINGLE_MAX_OBS`).
+    """
+    n = obs.n
+    bl = obs.bearing.tolist()
+    rl = obs.range.tolist()
+    hl = obs.has_range.tolist()
+    lx_l = P[:, 0].tolist()
+    ly_l = P[:, 1].tolist()
+    k = sum(hl)
+    # the initial pose, as _solve_assignments chooses it
+    if k >= 2:  # 2-D rigid alignment of the ranged points (see _init_ranged)
+        pts = [(complex(rr * math.cos(bb), rr * math.sin(bb)), complex(lx, ly))
+               for bb, rr, hh, lx, ly in zip(bl, rl, hl, lx_l, ly_l, strict=True) if hh]
+        pm = sum(p for p, _ in pts) / k
+        lm = sum(q for _, q in pts) / k
+        rot = sum((p - pm).conjugate() * (q - lm) for p, q in pts)
+        th = math.atan2(rot.imag, rot.real)
+        pos = lm - complex(math.cos(th), math.sin(th)) * pm
+        x, y = pos.real, pos.imag
+    elif heading is not None and k >= 1:  # see _init_heading_ranged
+        th = heading
+        c, s = math.cos(th), math.sin(th)
+        sx = sy = 0.0
+        for bb, rr, hh, lx, ly in zip(bl, rl, hl, lx_l, ly_l, strict=True):
+            if hh:
+                px, py = rr * math.cos(bb), rr * math.sin(bb)
+                sx += lx - (c * px - s * py)
+                sy += ly - (s * px + c * py)
+        x, y = sx / k, sy / k
+    else:  # the heading scan is a vectorized search: one batch of one
+        x, y, th = _init_bearings(P[None], obs, heading)[0].tolist()
+    wb = 1.0 / math.radians(cfg.bearing_sigma_deg)
+    wb2 = wb * wb
+    rmin, rrel = cfg.range_sigma_min_m, cfg.range_sigma_rel
+    rows = [(lx, ly, bb, rr, 1.0 / max(rmin, rrel * rr) if hh else 0.0)
+            for lx, ly, bb, rr, hh in zip(lx_l, ly_l, bl, rl, hl, strict=True)]
+    hw = 1.0 / heading_sigma if heading is not None else 0.0
+    a00 = a01 = a02 = a11 = a12 = a22 = chi2 = 0.0
+    for _ in range(cfg.max_iterations):
+        a00 = a01 = a02 = a11 = a12 = g0 = g1 = g2 = chi2 = 0.0
+        a22 = n * wb2
+        for lx, ly, bb, rr, wr in rows:
+            dx, dy = lx - x, ly - y
+            q = dx * dx + dy * dy
+            if q < _Q_FLOOR:
+                q = _Q_FLOOR
+            iq = wb / q
+            j0, j1 = dy * iq, -dx * iq  # and -wb for theta
+            e = wrap_angle(bb - math.atan2(dy, dx) + th) * wb
+            a00 += j0 * j0
+            a01 += j0 * j1
+            a02 -= j0 * wb
+            a11 += j1 * j1
+            a12 -= j1 * wb
+            g0 += j0 * e
+            g1 += j1 * e
+            g2 -= wb * e
+            chi2 += e * e
+            if wr:
+                rq = math.sqrt(q)
+                f = wr / rq
+                k0, k1 = -dx * f, -dy * f
+                e = (rr - rq) * wr
+                a00 += k0 * k0
+                a01 += k0 * k1
+                a11 += k1 * k1
+                g0 += k0 * e
+                g1 += k1 * e
+                chi2 += e * e
+        if heading is not None:
+            e = wrap_angle(heading - th) / heading_sigma
+            a22 += hw * hw
+            g2 += hw * e
+            chi2 += e * e
+        step = _spd_solve3(a00 + 1e-12, a01, a02, a11 + 1e-12, a12, a22 + 1e-12, g0, g1, g2)
+        if step is None:  # not positive definite in floating point: as the batch does
+            A = np.array([[a00, a01, a02], [a01, a11, a12], [a02, a12, a22]]) + np.eye(3) * 1e-12
+            try:
+                step = tuple(np.linalg.solve(A, np.array([g0, g1, g2])).tolist())
+            except np.linalg.LinAlgError:
+                break
+        d0, d1, d2 = step
+        if not (math.isfinite(d0) and math.isfinite(d1) and math.isfinite(d2)):
+            break
+        x += d0
+        y += d1
+        th += d2
+        if abs(d0) < _STEP_TOL and abs(d1) < _STEP_TOL and abs(d2) < _STEP_TOL:
+            break
+    cov, regular = _cov3(a00, a01, a02, a11, a12, a22)
+    m = n + k + (1 if heading is not None else 0)
+    if regular:
+        mean_range = sum(math.hypot(lx - x, ly - y) for lx, ly in zip(lx_l, ly_l, strict=True)
+                         ) / n
+        scale = math.radians(cfg.bearing_sigma_deg) * max(mean_range, 1e-3)
+        gdop = min(math.sqrt(max(float(cov[0, 0] + cov[1, 1]), 0.0)) / scale, GDOP_SINGULAR)
+    else:
+        gdop = GDOP_SINGULAR
+    return _Single(np.array([x, y, wrap_angle(th)]), chi2, cov, regular, gdop, m)
+
+
+def _single_batched(
+    P: FloatArray, obs: _Obs, cfg: LandmarksConfig,
+    heading: float | None, heading_sigma: float,
+) -> _Single:
+    """One assignment solved by the batched path (H = 1): the reference of the scalar one."""
+    batch, cov, regular, gdop = _solve_assignments(P[None], obs, cfg, heading, heading_sigma)
+    return _Single(batch.x[0], float(batch.chi2[0]), cov[0], bool(regular[0]),
+                   float(gdop[0]), batch.m)
+
+
 def solve(
     positions: FloatArray,
     bearings: FloatArray,
@@ -489,22 +680,23 @@ def solve(
                 "need >= 2 range-bearing or >= 3 bearing-only observations")
         return Fix(False, np.zeros(3), np.eye(3) * 1e6, 0.0, 0.0, GDOP_SINGULAR, "too_few",
                    f"{need} (got {k} range-bearing, {obs.n - k} bearing-only)", obs.n)
-    batch, cov, regular, gdop = _solve_assignments(P[None], obs, cfg, heading, heading_sigma)
-    x = batch.x[0]
-    residual = float(_residual(batch.chi2, batch.m)[0])
-    g = float(gdop[0])
-    if not (bool(regular[0]) and g <= cfg.max_gdop and np.all(np.isfinite(x))):
+    one = (_solve_single if obs.n <= _SINGLE_MAX_OBS else _single_batched)(
+        P, obs, cfg, heading, heading_sigma)
+    x, g = one.x, one.gdop
+    dof = one.m - 3
+    residual = math.sqrt(max(one.chi2, 0.0) / dof) if dof > 0 else 0.0
+    if not (one.regular and g <= cfg.max_gdop and all(map(math.isfinite, x.tolist()))):
         code, why = _classify(P, x, obs, heading, cfg)
         x = np.where(np.isfinite(x), x, 0.0)
-        detail = f"geometric dilution {g:.3g} > max_gdop {cfg.max_gdop:g}" if bool(
-            regular[0]) else "singular geometry"
-        return Fix(False, x, np.eye(3) * 1e6, float(batch.chi2[0]), residual, g, code,
+        detail = (f"geometric dilution {g:.3g} > max_gdop {cfg.max_gdop:g}" if one.regular
+                  else "singular geometry")
+        return Fix(False, x, np.eye(3) * 1e6, one.chi2, residual, g, code,
                    f"unobservable: {why} ({detail})", obs.n)
     if residual > cfg.max_residual:
-        return Fix(False, x, cov[0], float(batch.chi2[0]), residual, g, "",
+        return Fix(False, x, one.cov, one.chi2, residual, g, "",
                    f"residual {residual:.2f} > max_residual {cfg.max_residual:g}"
                    " (observations disagree)", obs.n)
-    return Fix(True, x, cov[0], float(batch.chi2[0]), residual, g, "", "", obs.n)
+    return Fix(True, x, one.cov, one.chi2, residual, g, "", "", obs.n)
 
 
 def triangulate(

@@ -20,14 +20,21 @@ from fusion.types import (
     LandmarksRecord,
     OdometryRecord,
     Pose,
+    Record,
     ReportStatus,
     Segment,
 )
 from localizers.base import LocalizerInput
 from localizers.landmarks import (
+    _SINGLE_MAX_OBS,
     GDOP_SINGULAR,
     LandmarksConfig,
     LandmarksLocalizer,
+    _classify,
+    _obs_arrays,
+    _observable,
+    _single_batched,
+    _solve_single,
     associate,
     locate_from_snapshot,
     solve,
@@ -225,6 +232,112 @@ def test_covariance_matches_monte_carlo() -> None:
     np.testing.assert_allclose(np.sqrt(np.diag(emp)), np.sqrt(np.diag(pred)), rtol=0.25)
 
 
+
+def _random_scene(rng: np.random.Generator, kind: int
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, float | None]:
+    """1-6 landmarks on the field seen with noise; kind 0 ranged, 1 some ranges, 2
+    bearing-only, 3 ranged with a noisy heading."""
+    n = int(rng.integers(1, 7))
+    true = np.array([rng.uniform(-4, 4), rng.uniform(-2.5, 2.5), rng.uniform(-math.pi, math.pi)])
+    P = rng.uniform([-4.5, -2.5], [4.5, 2.5], size=(n, 2))
+    b, r0 = seen(true, P)
+    b = b + rng.normal(0, math.radians(1.5), n)
+    r: np.ndarray | None = r0 * (1 + rng.normal(0, 0.08, n))
+    if kind == 1:
+        assert r is not None
+        r[rng.random(n) < 0.5] = np.nan
+    if kind == 2:
+        r = None
+    heading = float(true[2] + rng.normal(0, 0.05)) if kind == 3 else None
+    return P, b, r, heading
+
+
+def test_single_path_matches_the_batched_path() -> None:
+    """The scalar H = 1 Gauss-Newton gives the batched one's pose and covariance."""
+    rng = np.random.default_rng(11)
+    cfg = LandmarksConfig()
+    hs = math.radians(3.0)
+    compared = 0
+    for trial in range(600):
+        P, b, r, heading = _random_scene(rng, trial % 4)
+        obs = _obs_arrays(b, r, cfg.use_ranges)
+        if not _observable(obs, heading):
+            continue
+        one = _solve_single(P, obs, cfg, heading, hs)
+        ref = _single_batched(P, obs, cfg, heading, hs)
+        assert one.regular == ref.regular
+        assert one.m == ref.m
+        dof = ref.m - 3
+        residual = math.sqrt(ref.chi2 / dof) if dof > 0 else 0.0
+        if not (ref.regular and ref.gdop <= cfg.max_gdop and residual <= cfg.max_residual):
+            continue  # an unaccepted solution (diverged or ill-conditioned): no figures
+        compared += 1
+        np.testing.assert_allclose(one.x, ref.x, rtol=0.0, atol=1e-9)
+        np.testing.assert_allclose(one.cov, ref.cov, rtol=1e-9, atol=1e-9 * float(
+            np.max(np.abs(ref.cov))))
+        assert one.chi2 == pytest.approx(ref.chi2, rel=1e-9, abs=1e-12)
+        assert one.gdop == pytest.approx(ref.gdop, rel=1e-9)
+    assert compared > 400  # the comparison covers most scenes
+
+
+def test_many_observations_take_the_batched_path() -> None:
+    """Beyond _SINGLE_MAX_OBS observations solve() runs the batch: the same fix."""
+    rng = np.random.default_rng(5)
+    n = _SINGLE_MAX_OBS + 8
+    true = np.array([0.3, -0.2, 1.0])
+    P = rng.uniform([-4.5, -2.5], [4.5, 2.5], size=(n, 2))
+    b, r = seen(true, P)
+    b = b + rng.normal(0, math.radians(1.5), n)
+    r = r * (1 + rng.normal(0, 0.08, n))
+    cfg = LandmarksConfig()
+    fix = solve(P, b, r, config=cfg)
+    one = _solve_single(P, _obs_arrays(b, r, True), cfg, None, math.radians(3.0))
+    assert fix.ok
+    assert fix.used == n
+    np.testing.assert_allclose(fix.pose, one.x, atol=1e-9)
+    np.testing.assert_allclose(fix.cov, one.cov, rtol=1e-9, atol=1e-15)
+    np.testing.assert_allclose(fix.pose, true, atol=0.1)
+
+
+def _danger_pose(P: np.ndarray) -> np.ndarray:
+    """A pose on the circle through the three points P (the danger circle)."""
+    (ax, ay), (bx, by), (cx, cy) = P
+    d = 2 * (ax * (by - cy) + bx * (cy - ay) + cx * (ay - by))
+    a2, b2, c2 = ax**2 + ay**2, bx**2 + by**2, cx**2 + cy**2
+    ux = (a2 * (by - cy) + b2 * (cy - ay) + c2 * (ay - by)) / d
+    uy = (a2 * (cx - bx) + b2 * (ax - cx) + c2 * (bx - ax)) / d
+    R = math.hypot(ax - ux, ay - uy)
+    return np.array([ux + R * math.cos(2.0), uy + R * math.sin(2.0), 0.3])
+
+
+@pytest.mark.parametrize(("P", "pose", "ranges", "code"), [
+    (np.array([[1.0, 1.0], [1.0, 1.0], [1.0, 1.0]]), np.array([0.5, 0.5, 0.5]), True,
+     "coincident"),
+    (np.array([[1.0, 1.0], [1.0, 1.0], [1.0, 1.0]]), np.array([0.5, 0.5, 0.5]), False,
+     "coincident"),
+    (np.array([[0.0, 0.0], [1.0, 0.0], [3.0, 0.0]]), np.array([-2.0, 0.0, 0.2]), False,
+     "collinear"),
+    (SPREAD[:3], _danger_pose(SPREAD[:3]), False, "danger_circle"),
+])
+def test_degenerate_scenes_agree_on_both_paths(P: np.ndarray, pose: np.ndarray,
+                                                ranges: bool, code: str) -> None:
+    """Degenerate scenes are rejected alike, with the same explanation, on both paths."""
+    cfg = LandmarksConfig()
+    hs = math.radians(3.0)
+    b, r = seen(pose, P)
+    obs = _obs_arrays(b, r if ranges else None, True)
+    one = _solve_single(P, obs, cfg, None, hs)
+    ref = _single_batched(P, obs, cfg, None, hs)
+    assert one.regular == ref.regular
+    assert not (one.regular and one.gdop <= cfg.max_gdop)
+    assert not (ref.regular and ref.gdop <= cfg.max_gdop)
+    assert np.all(np.isfinite(one.x))
+    assert _classify(P, one.x, obs, None, cfg)[0] == code
+    assert _classify(P, ref.x, obs, None, cfg)[0] == code
+    fix = solve(P, b, r if ranges else None, config=cfg)
+    assert not fix.ok
+    assert fix.degenerate == code
+
 # --------------------------------------------------------------------------- association
 
 
@@ -370,7 +483,7 @@ def test_global_corners_are_ambiguous_by_symmetry() -> None:
 def test_global_compass_breaks_the_symmetry() -> None:
     true = Pose(2.0, 0.5, 0.3)
     obs = observe(true, ["corner_ne", "corner_se", "corner_nw"], with_id=False)
-    records = [LandmarksRecord(0.0, tuple(obs)), CompassRecord(0.0, 0.3)]
+    records: list[Record] = [LandmarksRecord(0.0, tuple(obs)), CompassRecord(0.0, 0.3)]
     r = locate_from_snapshot(FIELD, records)
     assert r.status is ReportStatus.POSE
     assert r.pose is not None

@@ -22,8 +22,10 @@ defaults:
   gates:
     # A Hough fix that moves the robot by more than 0.5 m or 20 degrees is a large jump:
     # it is applied only after 3 consecutive cycles agree (the Hough grid is 10 cm, 3 deg).
+    # One matched line is enough: a partial fix corrects only along that line's normal
+    # (and the heading), which is still most of what a camera sees of a field.
     hough: {max_correction_m: 0.5, max_correction_deg: 20, confirmations: 3,
-            min_quality: {hough.matched: 2, hough.inliers: 15}}
+            min_quality: {hough.inliers: 15}}
     # Triangulation from poorly spread landmarks is not trusted.
     landmarks: {min_quality: "landmarks.used >= 2 and landmarks.gdop < 4.0"}
 
