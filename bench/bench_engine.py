@@ -20,12 +20,13 @@ from pathlib import Path
 import numpy as np
 
 from fusion.compare.metrics import Metrics, metrics_from_files
-from fusion.logio import read_cycles
+from fusion.logio import read_cycles, read_records
 from fusion.maps import load_map
 from fusion.policies import build_engine, make_policy
 from fusion.replay import replay
 from fusion.robot import load_robot
 from fusion.sim.simulate import simulate_to_file
+from fusion.types import EventRecord
 
 ROOT = Path(__file__).resolve().parent.parent
 SCEN = ROOT / "configs" / "scenarios"
@@ -144,11 +145,17 @@ def main() -> None:
         print("crashes, kidnap, unknown start (recovery to within 20 cm / 10 deg):")
         m, rate = run_policy(logs["robocup-crashes"], F2000, rules, None, tmp / "k.jsonl")
         print(line("robocup rules, crashes log", m, rate))
+        flagged = {e.t: bool(e.values.get("flagged")) for e in
+                   read_records(logs["robocup-crashes"]) if isinstance(e, EventRecord)}
         for rec in m.recoveries:
             secs = "not recovered" if rec.seconds is None else f"{rec.seconds:.2f} s"
+            if rec.kind == "crash" and not flagged.get(rec.t, False):
+                print(f"    crash  at {rec.t:5.1f} s without a flag: {secs} (no target)")
+                continue
             target = 1.0 if rec.kind == "kidnap" else 0.5
             ok = rec.seconds is not None and rec.seconds <= target
-            print(f"    {rec.kind:<6} at {rec.t:5.1f} s: {secs:<14} (target <= {target} s) "
+            what = "silent kidnap" if rec.kind == "kidnap" else "flagged crash"
+            print(f"    {what:<13} at {rec.t:5.1f} s: {secs:<14} (target <= {target} s) "
                   f"{verdict(ok)}")
         m, rate = run_policy(logs["robocup-unknown-start"], F2000, rules, None,
                              tmp / "u.jsonl")

@@ -352,6 +352,7 @@ class Engine:
         self.cycle_index = 0
         self.mode = Mode.ACTIVE
         self.known = False
+        self.rules_active = False
         self.ever_known = False
         self.lost = False
         self.refusals = 0
@@ -411,7 +412,10 @@ class Engine:
         prior_mean, prior_cov = self.ekf.mean, self.ekf.cov
         # the decision comes after the localizers (the rules read their figures), so a
         # switch to active takes effect in the matching of the next cycle
-        match_mode: MatchMode = "track" if (self.known and not self.lost) else "global"
+        # while the rules keep the engine active (a crash may still be going on), matching
+        # stays global even after a hypothesis was confirmed
+        match_mode: MatchMode = ("track" if (self.known and not self.lost
+                                             and not self.rules_active) else "global")
         prior = Estimate(now, Pose.from_array(prior_mean), prior_cov, self.mode)
         self._remember_scans(cycle, now)
         reports = self._run_localizers(cycle, prior, match_mode)
@@ -426,6 +430,7 @@ class Engine:
         info.decision = decision
 
         requested = decision.strategy
+        self.rules_active = requested is Mode.ACTIVE
         if requested is Mode.ACTIVE and self.mode is not Mode.ACTIVE and self.known:
             # active on the rules' word: stop trusting the past; the robot may have been
             # displaced by up to active_sigma without odometry seeing it
@@ -753,11 +758,13 @@ class Engine:
             h.log_support += math.log(self._evidence(h.pose, reports, cycle))
         if not self.hypotheses:
             return
+        fresh = {id(h) for i, h in enumerate(self.hypotheses) if i in proposed}
         self.hypotheses = self._merge_duplicates(self.hypotheses)
         top = self.hypotheses[0].log_support
         self.hypotheses = [h for h in self.hypotheses if h.log_support > top - 12.0][
             : opts.max_hypotheses]
         best = self.hypotheses[0]
+        best_proposed = id(best) in fresh
         margin = (best.log_support - self.hypotheses[1].log_support
                   if len(self.hypotheses) > 1 else math.inf)
         confident = best.hits >= opts.confirm_cycles and margin >= math.log(opts.confirm_ratio)
@@ -767,16 +774,16 @@ class Engine:
             self._set_pose(best.pose, best.cov, t)
             info.applied.append(best.source)
             self.hypotheses = [best]
-        elif confident and already_there:
-            # still active by the rules' word, and the global match agrees: refine with it
-            rep = reports.get(best.source)
-            if rep is not None:
-                c = constraint_of(rep)
-                if c is not None:
-                    m = merge(self.ekf.mean, self.ekf.cov, c, "inverse_covariance")
-                    if m.applied:
-                        self.ekf.reset(m.pose, m.cov)
-                        info.applied.append(best.source)
+        elif confident and already_there and best.hits > 0 and best_proposed:
+            # still active by the rules' word, and the confirmed hypothesis was proposed
+            # again this cycle: refine the estimate with that proposal (not with the
+            # report's own best pose, which may be another hypothesis)
+            c = Constraint(np.eye(3), best.pose.copy(), best.cov,
+                           np.array([False, False, True]))
+            m = merge(self.ekf.mean, self.ekf.cov, c, "inverse_covariance")
+            if m.applied:
+                self.ekf.reset(m.pose, m.cov)
+                info.applied.append(best.source)
         elif not self.known and not self.ever_known:
             # no pose was ever known (no initial pose): show the best guess so far, with
             # the uncertainty of an unconfirmed guess; after a crash or a kidnap the

@@ -205,8 +205,8 @@ def test_rules_active_forgets_the_past_and_relocalizes() -> None:
     assert out[3].extra.get("request") == LOOK_AROUND
     assert out[4].pose.x == pytest.approx(truth(4)[0], abs=1e-6)  # confirmed at cycle 4
     # the crash cycle itself still tracks (the rules decide after the localizers ran);
-    # the next one matches globally; once confirmed, tracking resumes
-    assert fake.calls[3:6] == ["track", "global", "track"]
+    # matching stays global while the rules say active, tracking resumes after
+    assert fake.calls[3:8] == ["track", "global", "global", "global", "track"]
     assert out[7].pose.x == pytest.approx(truth(7)[0], abs=1e-6)
 
 
