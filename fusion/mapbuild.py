@@ -11,18 +11,20 @@ file of the contract (segments of kind ``wall``):
    ``min_hits`` times is occupied (people walking by hit a cell a few times, walls
    hundreds of times). From a map_server YAML: the image's occupied cells, thresholded
    as map_server does (:func:`read_grid_yaml`).
-2. **Segments** (:func:`extract_segments`), fully in numpy: the centres of the occupied
-   cells vote in a Hough accumulator (``angle_step`` by one cell of distance); the
-   strongest line's nearby cells are split into runs wherever a gap is wider than
-   ``max_gap``; each long enough run is refitted by total least squares on its cells within
-   ``tolerance`` of it, accepted when at least ``min_fill`` of its length is covered, and its
-   cells are removed (their votes subtracted). This repeats until no line has the votes of
-   a ``min_length`` segment.
+2. **Segments** (:func:`extract_segments`), fully in numpy: each occupied cell is the
+   mean position of its hits, weighted by their number (:meth:`Grid.cell_points`; the
+   cell's centre, weight 1, for an image), and votes in a Hough accumulator
+   (``angle_step`` by one cell of distance); the strongest line's nearby cells are split
+   into runs wherever a gap is wider than ``max_gap``; each long enough run is refitted by
+   weighted total least squares on its cells within ``tolerance`` of it, accepted when at
+   least ``min_fill`` of its length is covered, and its cells are removed (their votes
+   subtracted). This repeats until no line has the votes of a ``min_length`` segment.
 3. **Merging** (:func:`merge_collinear`): segments at most ``merge_angle`` apart in
    direction, within ``merge_distance`` of each other's line and separated by at most
-   ``max_gap`` along it (or overlapping) become one; ends that stop short of (or overshoot)
-   a corner by a cell or two are moved onto it (:func:`snap_corners`); then segments
-   shorter than ``min_length`` are dropped.
+   ``max_gap`` along it (or overlapping) become one, and is refitted to the weighted cells
+   along it (:func:`refit_segments`); ends that stop short of (or overshoot) a corner by a
+   cell or two are moved onto it (:func:`snap_corners`); then segments shorter than
+   ``min_length`` are dropped.
 
 Curved walls come out as chains of short chords, or not at all when the curve is too tight
 for any chord of ``min_length`` to stay within ``tolerance``.
@@ -68,6 +70,7 @@ __all__ = [
     "merge_collinear",
     "read_grid_yaml",
     "read_image",
+    "refit_segments",
     "save_preview",
     "scan_points",
     "segments_to_map",
@@ -128,17 +131,40 @@ class Grid:
         frame (metres, radians): as map_server's ``origin``.
     counts : ndarray, shape (H, W)
         Hits per cell (a log) or occupancy in ``[0, 1]`` (an image); for the preview.
+    centroids : ndarray, shape (H, W, 2), or None
+        Mean position of the hits in each cell, grid frame (metres; a log only). The
+        segments are fitted to these, weighted by the hits, rather than to the cell
+        centres: a wall crossing a cell off its centre, or a wall whose hits spill into the
+        next row of cells, would otherwise sit up to half a cell off (the hits, not the
+        cells, are the measurement).
     """
 
     occupied: NDArray[np.bool_]
     resolution: float
     origin: tuple[float, float, float]
     counts: FloatArray
+    centroids: FloatArray | None = None
 
     def cell_centres(self) -> FloatArray:
-        """Centres of the occupied cells in the grid's own frame (metres), shape (N, 2)."""
+        """Centres of the occupied cells in the grid's own frame (metres), shape (N, 2).
+
+        Cell ``(i, j)`` covers ``[j res, (j + 1) res) x [i res, (i + 1) res)``: its centre
+        is ``((j + 0.5) res, (i + 0.5) res)``.
+        """
         i, j = np.nonzero(self.occupied)
         return np.column_stack([(j + 0.5) * self.resolution, (i + 0.5) * self.resolution])
+
+    def cell_points(self) -> tuple[FloatArray, FloatArray]:
+        """The occupied cells as weighted points, grid frame: positions (N, 2), weights (N,).
+
+        With hit centroids (a log): each cell's mean hit position, weighted by its hits.
+        Without (an image): the cell centres, weight 1. Same order as :meth:`cell_centres`.
+        """
+        i, j = np.nonzero(self.occupied)
+        if self.centroids is None:
+            return self.cell_centres(), np.ones(len(i))
+        return (np.asarray(self.centroids[i, j], dtype=np.float64),
+                np.asarray(self.counts[i, j], dtype=np.float64))
 
     def extent(self) -> tuple[float, float, float, float]:
         """``(xmin, xmax, ymin, ymax)`` of the grid in the ``field`` frame (yaw ignored)."""
@@ -278,10 +304,22 @@ def accumulate(points: FloatArray, resolution: float, min_hits: int, margin: flo
     hi = points.max(axis=0) + margin
     w = math.ceil((hi[0] - lo[0]) / resolution)
     h = math.ceil((hi[1] - lo[1]) / resolution)
-    j = np.clip(((points[:, 0] - lo[0]) / resolution).astype(np.int64), 0, w - 1)
-    i = np.clip(((points[:, 1] - lo[1]) / resolution).astype(np.int64), 0, h - 1)
-    counts = np.bincount(i * w + j, minlength=h * w).reshape(h, w).astype(np.float64)
-    return Grid(counts >= min_hits, resolution, (float(lo[0]), float(lo[1]), 0.0), counts)
+    local = points - lo  # grid frame: cell (i, j) spans [j res, (j+1) res) x [i res, ...)
+    j = np.clip(np.floor(local[:, 0] / resolution).astype(np.int64), 0, w - 1)
+    i = np.clip(np.floor(local[:, 1] / resolution).astype(np.int64), 0, h - 1)
+    flat = i * w + j
+    counts = np.bincount(flat, minlength=h * w).astype(np.float64)
+    sx = np.bincount(flat, weights=local[:, 0], minlength=h * w)
+    sy = np.bincount(flat, weights=local[:, 1], minlength=h * w)
+    hit = counts > 0
+    cx = (np.arange(w)[None, :] + 0.5) * resolution * np.ones((h, 1))
+    cy = (np.arange(h)[:, None] + 0.5) * resolution * np.ones((1, w))
+    cen = np.stack([cx, cy], axis=2).reshape(h * w, 2)
+    cen[hit, 0] = sx[hit] / counts[hit]
+    cen[hit, 1] = sy[hit] / counts[hit]
+    counts2 = counts.reshape(h, w)
+    return Grid(counts2 >= min_hits, resolution, (float(lo[0]), float(lo[1]), 0.0), counts2,
+                cen.reshape(h, w, 2))
 
 
 def build_map(
@@ -347,10 +385,16 @@ def _votes(pts: FloatArray, cos: FloatArray, sin: FloatArray, rho0: float, res: 
     return out
 
 
-def _tls(p: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Total least squares line of points (N, 2): (a point on it, unit direction)."""
-    c = p.mean(axis=0)
-    _, _, vt = np.linalg.svd(p - c, full_matrices=False)
+def _tls(p: FloatArray, w: FloatArray | None = None) -> tuple[FloatArray, FloatArray]:
+    """Weighted total least squares line of points (N, 2) with weights (N,) or None.
+
+    Returns (the weighted centroid, a point on the line; its unit direction).
+    """
+    if w is None:
+        w = np.ones(len(p))
+    c = (w[:, None] * p).sum(axis=0) / w.sum()
+    q = (p - c) * np.sqrt(w)[:, None]
+    _, _, vt = np.linalg.svd(q, full_matrices=False)
     return c, vt[0]
 
 
@@ -379,11 +423,12 @@ def extract_segments(grid: Grid, params: ExtractParams | None = None) -> FloatAr
     """
     prm = params or ExtractParams()
     res = grid.resolution
-    pts = grid.cell_centres()
-    raw = _extract_local(pts, res, prm)
+    pts, wts = grid.cell_points()
+    raw = _extract_local(pts, wts, res, prm)
     if len(raw) == 0:
         return np.zeros((0, 4))
     merged = merge_collinear(raw, prm.merge_angle, prm.merge_distance, prm.max_gap)
+    merged = refit_segments(merged, pts, wts, prm.tolerance)
     merged = snap_corners(merged, prm.tolerance + 2.0 * res)
     length = np.hypot(merged[:, 2] - merged[:, 0], merged[:, 3] - merged[:, 1])
     merged = merged[length >= prm.min_length]
@@ -395,8 +440,9 @@ def extract_segments(grid: Grid, params: ExtractParams | None = None) -> FloatAr
     return np.column_stack([a, b])
 
 
-def _extract_local(pts: FloatArray, res: float, prm: ExtractParams) -> FloatArray:
-    """The greedy Hough-and-fit loop on cell centres ``pts`` (grid frame)."""
+def _extract_local(pts: FloatArray, wts: FloatArray, res: float,
+                   prm: ExtractParams) -> FloatArray:
+    """The greedy Hough-and-fit loop on cell points ``pts`` (grid frame), weights ``wts``."""
     n = len(pts)
     if n < 2:
         return np.zeros((0, 4))
@@ -428,7 +474,7 @@ def _extract_local(pts: FloatArray, res: float, prm: ExtractParams) -> FloatArra
             for a, b in _runs(tpos, prm.max_gap):
                 if tpos[b - 1] - tpos[a] < prm.min_length * prm.min_fill or b - a < min_votes:
                     continue
-                seg, members = _fit_run(pts, alive, cand[a:b], res, prm)
+                seg, members = _fit_run(pts, wts, alive, cand[a:b], res, prm)
                 if seg is None:
                     continue
                 out.append(seg)
@@ -442,11 +488,12 @@ def _extract_local(pts: FloatArray, res: float, prm: ExtractParams) -> FloatArra
 
 
 def _fit_run(
-    pts: FloatArray, alive: NDArray[np.bool_], run: NDArray[np.int64], res: float,
-    prm: ExtractParams,
+    pts: FloatArray, wts: FloatArray, alive: NDArray[np.bool_], run: NDArray[np.int64],
+    res: float, prm: ExtractParams,
 ) -> tuple[list[float] | None, NDArray[np.int64]]:
-    """Refit one run of cells; returns the segment (or None) and the cells it claims."""
-    c, u = _tls(pts[run])
+    """Refit one run of cells (weighted by their hits); returns the segment (or None) and
+    the cells it claims."""
+    c, u = _tls(pts[run], wts[run])
     for _ in range(2):
         t = (pts - c) @ u
         d = (pts - c) @ np.array([-u[1], u[0]])
@@ -469,7 +516,7 @@ def _fit_run(
         if best is None:
             return None, run
         run = near[best[0]:best[1]]
-        c, u = _tls(pts[run])
+        c, u = _tls(pts[run], wts[run])
     t = (pts[run] - c) @ u
     t0, t1 = float(t.min()), float(t.max())
     length = t1 - t0 + res  # cells cover half a cell beyond their centres
@@ -484,6 +531,60 @@ def _fit_run(
     claim = np.flatnonzero(alive & (np.abs(dd) <= prm.tolerance + res) & (tt >= t0 - res)
                            & (tt <= t1 + res))
     return [float(p0[0]), float(p0[1]), float(p1[0]), float(p1[1])], claim
+
+
+def refit_segments(segs: FloatArray, pts: FloatArray, wts: FloatArray,
+                   tolerance: float) -> FloatArray:
+    """Refit every segment's line to the weighted cell points along it; keep its extent.
+
+    A merged segment runs along the length-weighted mean of its pieces, which can sit a
+    centimetre or two off the hits. Each segment is refitted by weighted total least
+    squares to the points within ``tolerance`` of it and between its ends, twice, the
+    second time within ``tolerance / 2`` of the first fit (a thick wall or furniture
+    beside it pulls less); its ends are projected onto the new line. A segment with fewer
+    than 3 such points is kept as it is.
+
+    Parameters
+    ----------
+    segs : ndarray, shape (M, 4)
+        ``[x0, y0, x1, y1]``, metres, the grid frame of ``pts``.
+    pts : ndarray, shape (N, 2)
+        Cell points (hit centroids, or cell centres), same frame.
+    wts : ndarray, shape (N,)
+        Their weights (hits).
+    tolerance : float
+        Metres.
+
+    Returns
+    -------
+    ndarray, shape (M, 4)
+    """
+    s = np.asarray(segs, dtype=np.float64).reshape(-1, 4).copy()
+    for k in range(len(s)):
+        a, b = s[k, 0:2], s[k, 2:4]
+        c, u = 0.5 * (a + b), b - a
+        half = 0.5 * float(np.hypot(u[0], u[1]))
+        if half <= 0.0:
+            continue
+        u = u / (2.0 * half)
+        ok = True
+        for band in (tolerance, 0.5 * tolerance):
+            t = (pts - c) @ u
+            d = (pts - c) @ np.array([-u[1], u[0]])
+            m = (np.abs(d) <= band) & (np.abs(t) <= half)
+            if int(m.sum()) < 3:
+                ok = False
+                break
+            c_new, u_new = _tls(pts[m], wts[m])
+            if u_new @ u < 0:
+                u_new = -u_new
+            # the new line through c_new; recentre on the old middle's projection
+            c = c_new + ((c - c_new) @ u_new) * u_new
+            u = u_new
+        if ok:
+            s[k, 0:2] = c - half * u
+            s[k, 2:4] = c + half * u
+    return s
 
 
 def merge_collinear(
@@ -585,7 +686,7 @@ def snap_corners(segs: FloatArray, snap: float) -> FloatArray:
         score = np.where(cand, dist_i, np.inf)
         best = np.argmin(score, axis=1)
         has = np.isfinite(score[np.arange(m), best])
-        t_new = ti[np.arange(m), best]
+        t_new = np.where(has, ti[np.arange(m), best], 0.0)  # no NaN where nothing snaps
         pt = a + t_new[:, None] * u
         if end == 0:
             s[has, 0:2] = pt[has]

@@ -151,3 +151,24 @@ def test_debug_shows_the_traceback(tmp_path: Path) -> None:
     with pytest.raises(InputError, match="no such file"):
         main(["--debug", "run", "--map", F2000, "--log", str(tmp_path / "x"),
               "--out", str(tmp_path / "e"), "--policy", "odometry"])
+
+
+def test_import_carmen_beam_offset_turns_every_beam(tmp_path: Path) -> None:
+    src = str(ROOT / "tests" / "data" / "carmen" / "freiburg-079-head.log")
+    plain, turned = tmp_path / "a.jsonl", tmp_path / "b.jsonl"
+    assert main(["import", "carmen", src, "--out", str(plain)]) == 0
+    assert main(["import", "carmen", src, "--out", str(turned), "--beam-offset", "0.25"]) == 0
+
+    def first_scan(p: Path) -> list[list[float]]:
+        for line in p.read_text().splitlines():
+            rec = json.loads(line)
+            if rec["type"] == "range_points":
+                return rec["points"]  # type: ignore[no-any-return]
+        raise AssertionError("no scan")
+
+    a, b = first_scan(plain), first_scan(turned)
+    assert len(a) == len(b) > 100
+    for (x0, y0), (x1, y1) in zip(a, b, strict=True):
+        turn = math.degrees(math.atan2(y1, x1) - math.atan2(y0, x0))
+        assert turn == pytest.approx(0.25, abs=1e-6)
+        assert math.hypot(x0, y0) == pytest.approx(math.hypot(x1, y1), abs=1e-9)

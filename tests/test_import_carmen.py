@@ -251,3 +251,21 @@ def test_real_intel_log_synthetic() -> None:
     assert n == 910
     assert not reader.stats.malformed
     assert not reader.stats.out_of_order
+
+
+def test_beam_offset_turns_every_beam_and_is_reported() -> None:
+    off = math.radians(0.25)
+    np.testing.assert_allclose(beam_angles(360, off), beam_angles(360) + off, atol=1e-15)
+    np.testing.assert_allclose(beam_angles(360, off)[[0, -1]],
+                               np.radians([-89.75, 89.75]), atol=1e-12)
+    base = list(read_carmen(FREIBURG, CarmenOptions()))
+    recs = list(read_carmen(FREIBURG, CarmenOptions(beam_offset=off)))
+    p0 = _of(base, RangePointsRecord)[0].points
+    p1 = _of(recs, RangePointsRecord)[0].points
+    # the same ranges, every bearing turned by the offset
+    np.testing.assert_allclose(np.hypot(p1[:, 0], p1[:, 1]), np.hypot(p0[:, 0], p0[:, 1]))
+    turned = np.arctan2(p1[:, 1], p1[:, 0]) - np.arctan2(p0[:, 1], p0[:, 0])
+    np.testing.assert_allclose(turned, off, atol=1e-12)
+    assert isinstance(recs[0], ContextRecord)
+    assert recs[0].values["carmen_beam_offset_deg"] == pytest.approx(0.25)
+    assert "carmen_beam_offset_deg" not in _of(base, ContextRecord)[0].values

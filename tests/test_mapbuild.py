@@ -319,3 +319,64 @@ def test_preview_of_an_empty_map(tmp_path: Path) -> None:
     res = build_map(_synthetic_log(), min_hits=3)
     save_preview(res, tmp_path / "p.png", title="t")
     assert (tmp_path / "p.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def _wall_hits(y: float, rng: np.random.Generator, n: int = 4000,
+               sigma: float = 0.01) -> np.ndarray:
+    """Hits on the wall ``y = const`` for x in [1, 6] m, with ``sigma`` noise across it."""
+    x = rng.uniform(1.0, 6.0, n)
+    return np.column_stack([x, y + sigma * rng.standard_normal(n)])
+
+
+@pytest.mark.parametrize("y", [2.013, 2.025, 2.037, 2.049])
+def test_wall_between_cell_centres_is_fitted_to_the_hits(y: float) -> None:
+    """A wall crossing cells off their centres, its hits spilling into the next row: the
+    segment lies on the hits (within 3 mm), not on the cell centres (up to 2.5 cm off)."""
+    from fusion.mapbuild import accumulate
+
+    pts = _wall_hits(y, np.random.default_rng(3))
+    grid = accumulate(pts, 0.05, 10)
+    segs = extract_segments(grid)
+    assert len(segs) == 1
+    s = segs[0]
+    assert abs(s[1] - y) < 0.003
+    assert abs(s[3] - y) < 0.003
+    # parallel to the wall (either direction)
+    assert abs(math.remainder(math.atan2(s[3] - s[1], s[2] - s[0]), math.pi)) < math.radians(0.2)
+
+
+def test_cells_are_indexed_by_their_corner_and_located_by_their_centre() -> None:
+    from fusion.mapbuild import accumulate
+
+    pts = np.array([[0.0, 0.0], [0.049, 0.0], [0.051, 0.099]])
+    g = accumulate(pts, 0.05, 1, margin=0.0)
+    # cell (i, j) covers [j res, (j+1) res) x [i res, (i+1) res) from the origin
+    assert g.origin[:2] == (0.0, 0.0)
+    assert g.counts[0, 0] == 2
+    assert g.counts[1, 1] == 1
+    np.testing.assert_allclose(g.cell_centres(), [[0.025, 0.025], [0.075, 0.075]])
+    c, w = g.cell_points()
+    np.testing.assert_allclose(c, [[0.0245, 0.0], [0.051, 0.099]])
+    np.testing.assert_allclose(w, [2.0, 1.0])
+    # an image grid has no hits: its cells are their centres, weight 1
+    img = Grid(g.occupied, 0.05, (0.0, 0.0, 0.0), g.occupied.astype(float))
+    c2, w2 = img.cell_points()
+    np.testing.assert_allclose(c2, g.cell_centres())
+    np.testing.assert_allclose(w2, [1.0, 1.0])
+
+
+def test_refit_moves_a_segment_onto_its_points_and_keeps_its_extent() -> None:
+    from fusion.mapbuild import refit_segments
+
+    rng = np.random.default_rng(5)
+    pts = _wall_hits(1.0, rng, 2000, 0.005)
+    # 2 cm off and turned by 0.3 deg, 1..6 m long
+    a = math.radians(0.3)
+    seg = np.array([[1.0, 1.02, 1.0 + 5 * math.cos(a), 1.02 + 5 * math.sin(a)]])
+    out = refit_segments(seg, pts, np.ones(len(pts)), 0.06)[0]
+    assert abs(out[1] - 1.0) < 0.002
+    assert abs(out[3] - 1.0) < 0.002
+    assert math.hypot(out[2] - out[0], out[3] - out[1]) == pytest.approx(5.0, abs=1e-9)
+    # too few points near it: left as it was
+    lone = np.array([[20.0, 20.0, 21.0, 20.0]])
+    np.testing.assert_array_equal(refit_segments(lone, pts, np.ones(len(pts)), 0.06), lone)

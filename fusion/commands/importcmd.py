@@ -75,6 +75,10 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     c.add_argument("--laser-offset", type=float, default=0.0, metavar="DX",
                    help="the laser is DX metres ahead of the robot's centre (default 0: the "
                    "robot frame is the laser frame)")
+    c.add_argument("--beam-offset", type=float, default=0.0, metavar="DEG",
+                   help="turn every beam by DEG degrees, counter-clockwise (default 0: the "
+                   "beam angles of PROVENANCE.md; 0.25 for the Freiburg 079 log, measured "
+                   "in docs/real-data.md)")
     c.set_defaults(run=run)
 
     r = sub.add_parser("rosbag", help="a ROS 2 bag (sqlite3 or MCAP) or a ROS 1 .bag",
@@ -109,7 +113,7 @@ def run(args: argparse.Namespace) -> int:
         opts = CarmenOptions(
             poses_are_truth=args.poses_are_truth, synthetic=model,
             initial_pose=args.initial_pose, max_range=args.max_range,
-            laser_offset=args.laser_offset,
+            laser_offset=args.laser_offset, beam_offset=math.radians(args.beam_offset),
         )
         stats = write_log(read_carmen(args.input, opts), args.out)
         print(stats.summary("lines"), file=sys.stderr)

@@ -28,6 +28,9 @@ Assumptions, stated once:
   points get ``+laser_offset`` in x and the robot's pose is the laser's moved back by it.
   The log's ``PARAM robot_frontlaser_offset`` is not applied (in the corrected logs the
   poses are already the laser's), only reported.
+  ``beam_offset`` (radians) turns every beam (a calibration: the Freiburg 079 log's 360
+  beams fit their corrected poses best half a beam, 0.25 deg, counter-clockwise of the
+  stated convention; the context record then says ``carmen_beam_offset_deg``).
 - **Time.** Every record takes the line's *logger* timestamp (the last field): the logger
   stamps each message with its own clock as it writes it, so the times of all lines come
   from one clock in file order, while ``ipc_timestamp`` is set by the sending process on
@@ -82,11 +85,13 @@ _KNOWN = {"FLASER", "RLASER", "ODOM", "TRUEPOS", "PARAM"}
 _INITIAL_COV = np.diag([0.05**2, 0.05**2, math.radians(2.0) ** 2])
 
 
-def beam_angles(n: int) -> FloatArray:
+def beam_angles(n: int, offset: float = 0.0) -> FloatArray:
     """Bearings of the ``n`` beams of a CARMEN scan, radians, laser frame, shape (n,).
 
-    ``-pi/2 + k * pi / n`` for ``n`` = 180 or 360; ``-pi/2 + k * pi / (n - 1)`` for 181
-    or 361 (the first beam at -90 deg, the last at +90 deg).
+    ``-pi/2 + offset + k * pi / n`` for ``n`` = 180 or 360;
+    ``-pi/2 + offset + k * pi / (n - 1)`` for 181 or 361 (with ``offset`` 0, the first
+    beam at -90 deg, the last at +90 deg). ``offset`` (radians, counter-clockwise) is a
+    calibration of the laser's mounting or of the log's beam convention.
 
     Raises
     ------
@@ -96,7 +101,7 @@ def beam_angles(n: int) -> FloatArray:
     if n not in _BEAM_COUNTS:
         raise ValueError(f"unsupported beam count {n} (expected 180, 181, 360 or 361)")
     step = math.pi / (n if n in (180, 360) else n - 1)
-    return np.asarray(-math.pi / 2.0 + np.arange(n) * step, dtype=np.float64)
+    return np.asarray(-math.pi / 2.0 + offset + np.arange(n) * step, dtype=np.float64)
 
 
 @dataclass(frozen=True, slots=True)
@@ -120,6 +125,13 @@ class CarmenOptions:
         readings are 81.83 m (Intel) and 81.91 m (Freiburg); others use 50 m.
     laser_offset : float
         The laser's position ahead of the robot's centre along its x axis, metres.
+    beam_offset : float
+        Radians added to every beam's bearing (:func:`beam_angles`), counter-clockwise:
+        0 follows the stated convention. Measured on the Freiburg 079 log (360 beams), the
+        single-scan Hough fixes against a map built from the log are biased by +0.42 deg in
+        heading with 0 and by +0.01 deg with half a beam (``math.radians(0.25)``): that
+        log's beams lie at ``-89.75 + k / 2`` degrees, symmetric about the laser's axis
+        (docs/real-data.md). The Intel log (180 beams) shows no bias with 0.
     reorder_window : float
         Seconds: lines up to this much earlier than the latest line read are put back in
         time order (the Intel log's ``ODOM`` times jitter by up to 0.6 s); earlier ones
@@ -131,6 +143,7 @@ class CarmenOptions:
     initial_pose: bool = False
     max_range: float = 50.0
     laser_offset: float = 0.0
+    beam_offset: float = 0.0
     reorder_window: float = 2.0
 
 
@@ -317,7 +330,7 @@ class CarmenReader:
         t_arr = self._numbers(lineno, tag, tokens, range(10 + n, 11 + n))
         if ranges is None or poses is None or t_arr is None:
             return None
-        ang = beam_angles(n)
+        ang = beam_angles(n, self.options.beam_offset)
         keep = (ranges > 0.0) & (ranges < self.options.max_range)
         r = ranges[keep]
         a = ang[keep]
@@ -375,6 +388,8 @@ class CarmenReader:
             else:
                 values["odometry"] = "log"
             values.update(st.params)
+            if self.options.beam_offset != 0.0:
+                values["carmen_beam_offset_deg"] = math.degrees(self.options.beam_offset)
             recs.insert(0, ContextRecord(t=t, values=values))
         for r in recs:
             self.stats.written[r.type] += 1
