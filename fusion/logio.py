@@ -46,7 +46,7 @@ from itertools import chain
 from operator import attrgetter
 from pathlib import Path
 from types import MappingProxyType, TracebackType
-from typing import IO, Any, Final, TypeAlias, cast
+from typing import IO, Any, Final, Self, TypeAlias, cast
 
 import numpy as np
 import orjson
@@ -875,7 +875,32 @@ class _Sink:
             self._stream.flush()
 
 
-class LogWriter:
+class _JsonLinesWriter:
+    """What both writers share: the output, the count of lines, closing, ``with``."""
+
+    def __init__(self, path_or_stream: Source) -> None:
+        self._sink = _Sink(path_or_stream)
+        self.file = self._sink.file
+        self.count = 0
+        """Lines written so far."""
+
+    def close(self) -> None:
+        """Flush and close (a stream given by the caller is flushed, not closed)."""
+        self._sink.close()
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+
+class LogWriter(_JsonLinesWriter):
     """Write a log, one record a line (a context manager).
 
     Parameters
@@ -896,12 +921,6 @@ class LogWriter:
     {"t":0.5,"type":"odometry","pose":[1.0,0.0,0.25]}
     {"t":0.5,"type":"lidar_status","ok":true}
     """
-
-    def __init__(self, path_or_stream: Source) -> None:
-        self._sink = _Sink(path_or_stream)
-        self.file = self._sink.file
-        self.count = 0
-        """Lines written so far."""
 
     def write(self, record: Record) -> None:
         """Write one record in its contract form (:func:`record_to_dict`).
@@ -934,38 +953,18 @@ class LogWriter:
         self._sink.write_json(dict(d))
         self.count += 1
 
-    def close(self) -> None:
-        """Flush and close (a stream given by the caller is flushed, not closed)."""
-        self._sink.close()
-
-    def __enter__(self) -> LogWriter:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
 
 _ESTIMATE_KEYS: Final = ("t", "pose", "cov", "mode", "applied", "rules")
 
 
-class EstimatesWriter:
+class EstimatesWriter(_JsonLinesWriter):
     """Write an estimates file, one :class:`fusion.types.Estimate` a line.
 
     Each line is ``{"t", "pose", "cov", "mode", "applied", "rules", **extra}`` with the
     pose ``[x, y, theta]`` in the ``field`` frame (metres, radians) and ``cov`` its 3x3
     covariance, row-major. A context manager; paths and streams as :class:`LogWriter`.
     """
-
-    def __init__(self, path_or_stream: Source) -> None:
-        self._sink = _Sink(path_or_stream)
-        self.file = self._sink.file
-        self.count = 0
-        """Estimates written so far."""
 
     def write(self, estimate: Estimate) -> None:
         """Write one estimate.
@@ -1015,20 +1014,6 @@ class EstimatesWriter:
         self._sink.write_json(d)
         self.count += 1
 
-    def close(self) -> None:
-        """Flush and close (a stream given by the caller is flushed, not closed)."""
-        self._sink.close()
-
-    def __enter__(self) -> EstimatesWriter:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
 
 # --------------------------------------------------------------------------- estimates
