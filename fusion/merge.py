@@ -158,7 +158,9 @@ def merge(
         raise ValueError(f"unknown merge method {method!r}")
     PHt = P @ H.T
     try:
-        if np.linalg.cond(inner) < 1e12:
+        k = len(inner)
+        scale = float(np.trace(inner)) / k
+        if scale > 0.0 and float(np.linalg.det(inner)) > 1e-12 * scale**k:
             K = np.linalg.solve(inner.T, PHt.T).T  # P H^T inner^-1 (inner is symmetric)
         else:  # a direction the estimate is certain of: the pseudo-inverse leaves it alone
             K = PHt @ np.linalg.pinv(inner, rcond=1e-12, hermitian=True)
