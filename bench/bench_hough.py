@@ -269,7 +269,7 @@ def bench_symmetric(fm: FieldMap, trials: int, rng: np.random.Generator) -> bool
 
 def bench_speed(fm: FieldMap, rng: np.random.Generator, global_times: list[float]) -> bool:
     loc = HoughLocalizer("hough", HoughConfig(), fm)
-    scans = []
+    scans: list[tuple[np.ndarray, np.ndarray]] = []
     while len(scans) < 40:
         true = random_pose(fm, rng, 0.3)
         pts = simulate_scan(loc.ref, true, rng, 360, 0.02, 0.2, 0.3, max_range=6.0)

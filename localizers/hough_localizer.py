@@ -111,6 +111,7 @@ class HoughConfig(LocalizerConfig):
     min_on_extent_fine: float = Field(default=0.8, ge=0.0, le=1.0)
     min_cross_angle_deg: float = Field(default=15.0, gt=0.0, lt=90.0)
     map_sigma_m: float = Field(default=0.02, ge=0.0)
+    map_sigma_deg: float = Field(default=0.0, ge=0.0, le=10.0)
     range_sigma_rel: float = Field(default=0.0, ge=0.0, le=0.5)
     merge_angle_deg: float = Field(default=2.0, ge=0.0, le=10.0)
     merge_distance_m: float = Field(default=0.05, ge=0.0, le=0.5)
@@ -239,6 +240,7 @@ class HoughLocalizer:
             margin,
             min_on_extent,
             c.map_sigma_m,
+            math.radians(c.map_sigma_deg),
         )
 
     def _solve(self, lines: Lines, match: Match, prior: FloatArray) -> Displacement | None:
@@ -251,6 +253,7 @@ class HoughLocalizer:
             math.radians(c.min_cross_angle_deg),
             c.map_sigma_m,
             c.range_sigma_rel,
+            math.radians(c.map_sigma_deg),
         )
 
     def _prune(

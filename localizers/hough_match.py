@@ -130,7 +130,7 @@ class ReferenceMap:
         return len(self.line_alpha)
 
     def map_cov(
-        self, g: IntArray, pose: FloatArray, map_sigma: float
+        self, g: IntArray, pose: FloatArray, map_sigma: float, map_sigma_ang: float = 0.0
     ) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Uncertainty of reference lines ``g`` seen from ``pose``: the map's own error.
 
@@ -140,6 +140,12 @@ class ReferenceMap:
         error moves the line by its lever, the distance along the line from the robot's
         foot to the segments' centroid.
 
+        ``map_sigma_ang`` adds an angular model error of each line where it is seen (a real
+        wall is not perfectly straight, so the scan's fit of its visible part and the map's
+        segment differ in direction by about a degree, independently from line to line): it
+        adds ``map_sigma_ang^2`` to the direction's variance only, with no lever (the error
+        pivots about the seen points, whose centroid is not known here).
+
         Parameters
         ----------
         g : ndarray of intp, shape (J,)
@@ -147,6 +153,8 @@ class ReferenceMap:
             Robot pose, ``field`` frame, metres and radians.
         map_sigma : float
             Metres (>= 0).
+        map_sigma_ang : float
+            Radians (>= 0).
 
         Returns
         -------
@@ -158,7 +166,7 @@ class ReferenceMap:
         lever = self.line_uc[g] - u_r
         v_a = 2.0 * map_sigma**2 / np.maximum(self.line_span[g], 0.1) ** 2
         v_c = map_sigma**2 + self.line_spread[g] ** 2
-        return v_a, lever * v_a, v_c + lever**2 * v_a
+        return v_a + map_sigma_ang**2, lever * v_a, v_c + lever**2 * v_a
 
 
 def _segment_moments(a: FloatArray, b: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -463,6 +471,7 @@ def match_tracking(
     extent_margin: float = 0.3,
     min_on_extent: float = 0.5,
     map_sigma: float = 0.0,
+    map_sigma_ang: float = 0.0,
 ) -> Match:
     """Each scan line to its nearest reference line, gated by the prior's uncertainty.
 
@@ -495,6 +504,8 @@ def match_tracking(
         Fraction of inliers that must lie on the reference's extent.
     map_sigma : float
         The map's error, metres (see :meth:`ReferenceMap.map_cov`).
+    map_sigma_ang : float
+        Each line's angular model error, radians (see :meth:`ReferenceMap.map_cov`).
 
     Returns
     -------
@@ -518,7 +529,7 @@ def match_tracking(
     )  # (K, G'): scan minus predicted
     # H P H^T plus the map's own error per candidate line, (G',)
     pc = np.asarray(cov, dtype=np.float64)
-    m_tt, m_tr, m_rr = ref.map_cov(cand, p, map_sigma)
+    m_tt, m_tr, m_rr = ref.map_cov(cand, p, map_sigma, map_sigma_ang)
     s_tt = pc[2, 2] + m_tt
     s_tr = ca * pc[0, 2] + sa * pc[1, 2] + m_tr
     s_rr = ca * ca * pc[0, 0] + 2 * ca * sa * pc[0, 1] + sa * sa * pc[1, 1] + m_rr
@@ -603,6 +614,7 @@ def solve_displacement(
     min_cross_angle: float = math.radians(15),
     map_sigma: float = 0.0,
     range_sigma_rel: float = 0.0,
+    map_sigma_ang: float = 0.0,
 ) -> Displacement | None:
     """Weighted least squares of the pose from matched lines (the displacement, step 5).
 
@@ -635,6 +647,9 @@ def solve_displacement(
         Uncertainty of the map's lines, metres.
     range_sigma_rel : float
         Standard deviation of a scale error common to all ranges of the scan (fraction).
+    map_sigma_ang : float
+        Angular model error of each matched line, radians (see
+        :meth:`ReferenceMap.map_cov`).
 
     Returns
     -------
@@ -651,7 +666,7 @@ def solve_displacement(
     th = lines.theta[match.obs] + np.where(match.flip, math.pi, 0.0)
     rh = sign * lines.rho[match.obs]
     lc = lines.cov[match.obs]
-    m_tt, m_tr, m_rr = ref.map_cov(match.ref, x0, map_sigma)
+    m_tt, m_tr, m_rr = ref.map_cov(match.ref, x0, map_sigma, map_sigma_ang)
     c_tt = lc[:, 0, 0] + m_tt
     c_tr = sign * lc[:, 0, 1] + m_tr
     c_rr = lc[:, 1, 1] + m_rr

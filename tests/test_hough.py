@@ -36,7 +36,7 @@ def line_points(
     nrm = np.array([math.cos(theta), math.sin(theta)])
     tan = np.array([-math.sin(theta), math.cos(theta)])
     pts = rho * nrm + u[:, None] * tan
-    return pts + rng.normal(0.0, sigma, pts.shape) if sigma else pts
+    return np.asarray(pts + rng.normal(0.0, sigma, pts.shape) if sigma else pts)
 
 
 def test_vote_counts_every_point_once_per_theta() -> None:

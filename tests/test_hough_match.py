@@ -383,6 +383,33 @@ def test_map_sigma_and_range_scale_widen_the_covariance() -> None:
     assert math.sqrt(floor.cov[0, 0]) > 0.005
 
 
+def test_map_sigma_deg_sets_the_heading_variance_of_a_fix() -> None:
+    """Each matched line's angular model error is independent: J lines of sigma s give a
+    heading variance of about s^2 / J, whatever the number of points per line."""
+    fm = office()
+    true = np.array([4.0, 3.0, 0.3])
+    pts = simulate_scan(
+        build_reference(fm), true, np.random.default_rng(2), 360, 0.01, 0.0, 0.0, laser=True
+    )
+    prior = true + np.array([0.05, 0.0, 0.02])
+    exact = loc_for(fm, map_sigma_m=0.0).track(pts, prior, PRIOR_COV, 0.0)
+    model = loc_for(fm, map_sigma_m=0.0, map_sigma_deg=1.5).track(pts, prior, PRIOR_COV, 0.0)
+    assert exact.cov is not None
+    assert model.cov is not None
+    assert exact.pose is not None
+    assert model.pose is not None
+    j = model.quality["matched"]
+    assert isinstance(j, int)
+    assert j >= 3
+    expected = math.radians(1.5) ** 2 / j
+    assert exact.cov[2, 2] < 0.05 * expected
+    assert model.cov[2, 2] == pytest.approx(expected, rel=0.1)
+    # the position is coupled to the heading only through the lines' own theta-rho
+    # covariance: its variance grows a little, not by the heading's factor; the fit barely moves
+    assert np.trace(model.cov[:2, :2]) < 2.0 * np.trace(exact.cov[:2, :2])
+    assert model.pose.to_array() == pytest.approx(exact.pose.to_array(), abs=2e-3)
+
+
 def test_quality_declares_every_figure_of_the_reports() -> None:
     from localizers.hough_localizer import QUALITY
 
