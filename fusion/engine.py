@@ -213,7 +213,7 @@ class EngineOptions:
     confirm_ratio: float = 20.0
     active_sigma_m: float = 1.0
     active_sigma_deg: float = 45.0
-    lost_after: int = 12
+    lost_after: int = 9
     lost_min_m: float = 0.25
     lost_min_deg: float = 15.0
     lost_sigma_m: float = 1.0
