@@ -201,7 +201,7 @@ class EngineOptions:
     """
 
     alpha: FourAlpha = field(default_factory=FourAlpha)
-    window_s: float = 0.5
+    window_s: float = 0.2
     window_max_points: int = 720
     confirm_cycles: int = 2
     hypothesis_match_m: float = 0.3
