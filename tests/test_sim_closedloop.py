@@ -97,7 +97,7 @@ def test_robot_turns_in_place_while_the_engine_is_active_then_resumes(run: Run) 
     looking = [s.looking_around for s in steps]
     assert looking[0], "an unknown start: the engine asks to look around at once"
     end = looking.index(False)  # the first estimate after relocalization
-    assert 2 <= end <= len(steps) - 10, f"relocalized after {end} cycles"
+    assert 2 <= end <= len(steps) - 20, f"relocalized after {end} cycles"
     assert steps[end].estimate.mode in (Mode.ACTIVE, Mode.PASSIVE)
     assert not any(looking[end:]), "the pose stays found in this short match"
     # the command of each cycle answers the previous estimate's request
@@ -115,8 +115,11 @@ def test_robot_turns_in_place_while_the_engine_is_active_then_resumes(run: Run) 
     assert np.all(dth > 0.0)
     assert np.all(dth <= rate * 0.1 + 1e-12)
     assert dth[-1] == pytest.approx(rate * 0.1)
-    # back to the behaviour: the robot drives off within a second
-    moved = np.hypot(*(truth[end + 10, :2] - truth[end, :2]))
+    # back to the behaviour: it may first turn to face its target, then drives off (within
+    # two seconds at 10 Hz); the heading already changes on the first behaviour cycles
+    assert abs(math.remainder(truth[end + 3, 2] - truth[end, 2], math.tau)) > 1e-3
+    later = min(end + 20, len(truth) - 1)
+    moved = np.hypot(*(truth[later, :2] - truth[end, :2]))
     assert moved > 0.05
 
 
