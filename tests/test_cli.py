@@ -172,3 +172,23 @@ def test_import_carmen_beam_offset_turns_every_beam(tmp_path: Path) -> None:
         turn = math.degrees(math.atan2(y1, x1) - math.atan2(y0, x0))
         assert turn == pytest.approx(0.25, abs=1e-6)
         assert math.hypot(x0, y0) == pytest.approx(math.hypot(x1, y1), abs=1e-9)
+
+
+def test_run_trace_writes_every_cycles_decision(tmp_path: Path) -> None:
+    lines = [json.dumps({"t": 0.0, "type": "initial_pose", "pose": [0.0, 0.0, 0.0]}),
+             json.dumps({"t": 0.0, "type": "context", "values": {"nearest_robot_m": 0.5}})]
+    lines += [odo(i * 0.1, 0.0) for i in range(4)]
+    log = write_log(tmp_path / "log.jsonl", lines)
+    trace = tmp_path / "trace.jsonl"
+    assert main(["run", "--map", F2000, "--log", log, "--out", str(tmp_path / "e.jsonl"),
+                 "--trace", str(trace)]) == 0
+    recs = [json.loads(x) for x in trace.read_text().splitlines()]
+    assert len(recs) == 4
+    first = recs[0]
+    assert first["strategy"] == "passive"
+    assert "no-compass-near-robots" in first["fired"]
+    fired = next(f for f in first["trace"] if f["rule"] == "no-compass-near-robots")
+    assert fired["values"]["nearest_robot_m"] == 0.5
+    assert set(first["reports"]) == {"odometry", "hough", "landmarks", "compass"}
+    assert first["reports"]["hough"]["status"] == "none"
+    assert first["pose"] == [0.0, 0.0, 0.0]
