@@ -62,7 +62,7 @@ from fusion.types import (
 from localizers.base import Localizer, LocalizerInput, MatchMode
 from localizers.motion import FourAlpha
 from localizers.odometry import OdometryLocalizer
-from rules.decision import Decision, Gate, MergeSpec
+from rules.decision import Decision, Gate, MergeSpec, json_value
 from rules.schema import Value, namespace_from_reports
 
 __all__ = [
@@ -266,7 +266,7 @@ class StepInfo:
             out.update(self.decision.to_dict())
         out["reports"] = {
             name: {"status": r.status.value, "reason": r.reason,
-                   "quality": {k: _json(v) for k, v in r.quality.items()}}
+                   "quality": {k: json_value(v) for k, v in r.quality.items()}}
             for name, r in self.reports.items()
         }
         out["applied"] = list(self.applied)
@@ -274,11 +274,6 @@ class StepInfo:
         out["hypotheses"] = self.hypotheses
         return out
 
-
-def _json(v: object) -> object:
-    if isinstance(v, float) and not math.isfinite(v):
-        return None if math.isnan(v) else ("inf" if v > 0 else "-inf")
-    return v
 
 
 class Engine:

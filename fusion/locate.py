@@ -210,12 +210,11 @@ def _combine(hough: LocateResult, landmark: Report | None, heading: float | None
         scored.append((pose, s))
     scored.sort(key=lambda c: -c[1])
     best_pose, best_score = scored[0]
-    ambiguous = hough.ambiguous and not (
-        len(scored) > 1 and best_score > 1.5 * scored[1][1]) if len(scored) > 1 else \
-        hough.ambiguous
-    cov = hough.cov if best_pose is hough.pose else None
-    if cov is None:
-        cov = np.array(hough.cov) if hough.cov is not None else np.eye(3)
+    # still ambiguous unless the re-ranking separated the best from the runner-up
+    separated = len(scored) > 1 and best_score > 1.5 * scored[1][1]
+    ambiguous = hough.ambiguous and not separated
+    # a re-ranked candidate is as well determined as the Hough fix (same lines, moved)
+    cov = np.array(hough.cov) if hough.cov is not None else np.eye(3)
     pose_arr = best_pose.to_array()
     reason = hough.reason
     if (landmark is not None and landmark.pose is not None and landmark.cov is not None

@@ -135,7 +135,19 @@ class OtherRobotsSpec(_Model):
     margin_m: NonNegFloat = 0.3
 
 
-class CameraSpec(_Model):
+class _RangeSensor(_Model):
+    """A sensor with ``min_range_m`` and ``max_range_m`` (the subclass defines both)."""
+
+    @field_validator("max_range_m", check_fields=False)
+    @classmethod
+    def _ranges(cls, v: float, info: ValidationInfo) -> float:
+        lo = info.data.get("min_range_m")
+        if lo is not None and v <= lo:
+            raise ValueError(f"must be larger than min_range_m ({lo:g})")
+        return v
+
+
+class CameraSpec(_RangeSensor):
     """The camera-like range sensor: ground points of lines, wall bases and robots."""
 
     rate_hz: PositiveFloat = 30.0
@@ -153,16 +165,9 @@ class CameraSpec(_Model):
     dropout: Fraction = 0.0
     outlier_fraction: Fraction = 0.0
 
-    @field_validator("max_range_m")
-    @classmethod
-    def _ranges(cls, v: float, info: ValidationInfo) -> float:
-        lo = info.data.get("min_range_m")
-        if lo is not None and v <= lo:
-            raise ValueError(f"must be larger than min_range_m ({lo:g})")
-        return v
 
 
-class LaserSpec(_Model):
+class LaserSpec(_RangeSensor):
     """A scanning laser: ray casting against walls and other robots."""
 
     rate_hz: PositiveFloat = 10.0
@@ -174,13 +179,6 @@ class LaserSpec(_Model):
     see_robots: bool = True
     dropout: Fraction = 0.0
 
-    @field_validator("max_range_m")
-    @classmethod
-    def _ranges(cls, v: float, info: ValidationInfo) -> float:
-        lo = info.data.get("min_range_m")
-        if lo is not None and v <= lo:
-            raise ValueError(f"must be larger than min_range_m ({lo:g})")
-        return v
 
 
 class InterferenceSpec(_Model):
