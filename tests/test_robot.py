@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 import shutil
 import sys
 from pathlib import Path
@@ -17,9 +16,6 @@ from localizers.landmarks import LandmarksLocalizer
 from localizers.odometry import OdometryConfig, OdometryLocalizer
 
 ROBOTS = Path(__file__).resolve().parent.parent / "configs" / "robots"
-HOUGH_MISSING = importlib.util.find_spec("localizers.hough_localizer") is None
-needs_hough = pytest.mark.skipif(
-    HOUGH_MISSING, reason="localizers.hough_localizer (kind 'hough') is not written yet")
 FIELD = FieldMap("f", (), (Landmark("p", "goal_post", (4.5, 1.0), "yellow"),))
 
 
@@ -170,18 +166,11 @@ def test_default_is_the_paper_robot() -> None:
     assert default_robot_path().is_file()
 
 
-@pytest.mark.parametrize("name", ["paper-f2000.yaml", "laser-office.yaml"])
-def test_shipped_files_fail_only_for_the_missing_hough_backend(name: str) -> None:
-    problems = check_robot(ROBOTS / name)
-    if HOUGH_MISSING:
-        assert len(problems) == 1
-        assert problems[0].key == "localizers.hough.kind"
-        assert "No module named 'localizers.hough_localizer'" in problems[0].message
-    else:
-        assert problems == []
+@pytest.mark.parametrize("name", ["paper-f2000.yaml", "laser-office.yaml", "carmen-laser.yaml"])
+def test_shipped_robot_files_are_valid(name: str) -> None:
+    assert check_robot(ROBOTS / name) == []
 
 
-@needs_hough
 def test_paper_robot() -> None:
     robot = load_robot(ROBOTS / "paper-f2000.yaml")
     assert robot.names() == ["odometry", "hough", "landmarks", "compass"]
@@ -189,7 +178,6 @@ def test_paper_robot() -> None:
     assert set(locs) == {"odometry", "hough", "landmarks", "compass"}
 
 
-@needs_hough
 def test_laser_office_robot_has_no_compass() -> None:
     robot = load_robot(ROBOTS / "laser-office.yaml")
     assert robot.names() == ["odometry", "hough"]

@@ -34,7 +34,6 @@ from fusion.types import (
 )
 
 MAP = REPO_ROOT / "configs" / "maps" / "robocup-f2000-1999.yaml"
-pytestmark = pytest.mark.skipif(not MAP.is_file(), reason="the RoboCup map is not shipped")
 
 # A short match at 10 Hz from a random start that the log does not give: the engine starts
 # active and asks the robot to look around until it has found itself.
@@ -255,16 +254,12 @@ def digest(path: Path, seed: int | None = None, cycles: int | None = None) -> st
 def test_open_loop_output_is_unchanged(key: tuple[str, int | None], tmp_path: Path) -> None:
     name, seed = key
     text = PINNED if name == "pinned" else PINNED_LASER
-    if name == "laser" and not (REPO_ROOT / "configs" / "maps" / "office.yaml").is_file():
-        pytest.skip("the office map is not shipped")
     assert digest(scenario(tmp_path, text), seed) == PINNED_SHA[key]
 
 
 @pytest.mark.parametrize("name", sorted(SHIPPED_SHA))
 def test_shipped_scenarios_open_loop_unchanged(name: str) -> None:
     path = REPO_ROOT / "configs" / "scenarios" / f"{name}.yaml"
-    if not path.is_file():
-        pytest.skip(f"{path.name} is not shipped")
     assert digest(path, cycles=150) == SHIPPED_SHA[name]
 
 

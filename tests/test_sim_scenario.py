@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from fusion.errors import InputError
-from fusion.sim.scenario import REPO_ROOT, load_scenario, resolve_map_path
+from fusion.sim.scenario import REPO_ROOT, load_scenario
 
 SCENARIOS = sorted((REPO_ROOT / "configs" / "scenarios").glob("*.yaml"))
 F2000 = REPO_ROOT / "configs" / "maps" / "robocup-f2000-1999.yaml"
@@ -42,9 +42,6 @@ def test_shipped_scenarios_exist() -> None:
 
 @pytest.mark.parametrize("path", SCENARIOS, ids=lambda p: p.stem)
 def test_shipped_scenario_is_valid(path: Path) -> None:
-    doc_map = path.read_text().split("map:", 1)[1].split("\n", 1)[0].strip()
-    if resolve_map_path(doc_map, path.parent) is None:
-        pytest.skip(f"map {doc_map} not shipped yet")
     loaded = load_scenario(path)
     assert loaded.scenario.name == path.stem
     assert loaded.map_path is not None
@@ -171,8 +168,6 @@ def test_yaml_problems_are_reported(tmp_path: Path) -> None:
 
 
 def test_map_is_found_in_the_repository(tmp_path: Path) -> None:
-    if not F2000.is_file():
-        pytest.skip("F2000 map not shipped yet")
     p = tmp_path / "s.yaml"
     p.write_text(
         "name: s\nmap: configs/maps/robocup-f2000-1999.yaml\nduration_s: 1\n"

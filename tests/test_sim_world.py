@@ -344,12 +344,7 @@ SHIPPED = sorted((REPO_ROOT / "configs" / "scenarios").glob("*.yaml"))
 
 @pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.stem)
 def test_shipped_scenarios_simulate(path: Path) -> None:
-    try:
-        world = load_world(path)
-    except InputError as exc:
-        if "no such map file" in str(exc):
-            pytest.skip(str(exc))
-        raise
+    world = load_world(path)
     recs: list[Record] = []
     for _ in range(60):
         recs.extend(world.step())
