@@ -1,0 +1,116 @@
+"""The compiled line detector (localizers.hough_kernels) against the numpy reference.
+
+Both code paths of :func:`localizers.hough.detect_lines` must give the same votes, the same
+peaks, the same inliers and the same lines (to rounding: sums are taken in another order),
+on random scenes of segments, clutter and noise, including lines near theta = 0 / pi where
+the suppression wraps and rho changes sign.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from localizers.hough import HoughTransform, Lines, detect_lines
+
+D_THETA = math.radians(1.0)
+D_RHO = 0.02
+
+
+def scene(seed: int, n_lines: int, n_outliers: int, sigma: float) -> np.ndarray:
+    """Points on ``n_lines`` random segments plus uniform clutter, metres."""
+    rng = np.random.default_rng(seed)
+    parts = []
+    for _ in range(n_lines):
+        theta = rng.uniform(0.0, math.pi)
+        rho = rng.uniform(-3.0, 3.0)
+        u = rng.uniform(-1.5, 1.5) + rng.uniform(-1.0, 1.0, int(rng.integers(10, 80)))
+        nrm = np.array([math.cos(theta), math.sin(theta)])
+        tan = np.array([-math.sin(theta), math.cos(theta)])
+        parts.append(rho * nrm + u[:, None] * tan)
+    pts = np.vstack(parts) if parts else np.zeros((0, 2))
+    pts = pts + rng.normal(0.0, sigma, pts.shape)
+    clutter = rng.uniform(-4.0, 4.0, (n_outliers, 2))
+    return np.asarray(np.vstack([pts, clutter]))
+
+
+def assert_same(a: Lines, b: Lines) -> None:
+    assert len(a) == len(b)
+    assert np.array_equal(a.inliers, b.inliers)
+    assert np.array_equal(a.count, b.count)
+    assert np.array_equal(a.votes, b.votes)
+    np.testing.assert_allclose(a.theta, b.theta, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(a.rho, b.rho, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(a.cov, b.cov, rtol=1e-7, atol=1e-18)
+    # sigma = sqrt(smallest eigenvalue): rounding of ~1e-16 m^2 shows as ~1e-8 m
+    np.testing.assert_allclose(a.sigma, b.sigma, rtol=1e-6, atol=1e-7)
+    np.testing.assert_allclose(a.u_min, b.u_min, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(a.u_max, b.u_max, rtol=0, atol=1e-10)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    seed=st.integers(0, 10_000),
+    n_lines=st.integers(0, 6),
+    n_outliers=st.integers(0, 80),
+    sigma=st.sampled_from([0.0, 0.005, 0.02, 0.05]),
+    nms=st.integers(1, 4),
+    iterations=st.integers(1, 8),
+)
+def test_compiled_equals_numpy(
+    seed: int, n_lines: int, n_outliers: int, sigma: float, nms: int, iterations: int
+) -> None:
+    pts = scene(seed, n_lines, n_outliers, sigma)
+    ht = HoughTransform(D_THETA, D_RHO)
+    args = (pts, ht, 8, 0.05, nms, 30, 0.02, 3.0, iterations, 8, 0.2, 0.5, 0.5, 5)
+    ln, an, pn = detect_lines(*args, kernel="numpy")
+    lc, ac, pc = detect_lines(*args, kernel="compiled")
+    assert np.array_equal(an.votes, ac.votes)
+    assert an.k_rho == ac.k_rho
+    assert np.array_equal(pn.n, pc.n)
+    assert np.array_equal(pn.r, pc.r)
+    assert np.array_equal(pn.votes, pc.votes)
+    np.testing.assert_array_equal(pn.theta, pc.theta)
+    assert_same(ln, lc)
+
+
+@pytest.mark.parametrize("theta", [0.002, math.pi - 0.002, 0.5 * math.pi])
+def test_lines_at_the_wrap_agree(theta: float) -> None:
+    rng = np.random.default_rng(3)
+    u = rng.uniform(-1.5, 1.5, 120)
+    pts = 1.2 * np.array([math.cos(theta), math.sin(theta)]) + u[:, None] * np.array(
+        [-math.sin(theta), math.cos(theta)]
+    )
+    pts = pts + rng.normal(0.0, 0.01, pts.shape)
+    ht = HoughTransform(D_THETA, D_RHO)
+    ln, _, pn = detect_lines(pts, ht, kernel="numpy")
+    lc, _, pc = detect_lines(pts, ht, kernel="compiled")
+    assert len(pn) == len(pc) >= 1
+    assert_same(ln, lc)
+    assert len(lc) == 1
+    assert abs(math.remainder(float(lc.theta[0]) - theta, math.pi)) < math.radians(0.3)
+
+
+@pytest.mark.parametrize("n", [0, 1])
+def test_no_or_one_point_gives_no_line(n: int) -> None:
+    pts = np.zeros((n, 2)) + 1.0
+    lines, acc, _ = detect_lines(pts, HoughTransform(D_THETA, D_RHO), min_votes=1)
+    assert len(lines) == 0
+    assert lines.inliers.shape == (0, n)
+    assert int(acc.votes.sum()) == n * acc.n_theta
+
+
+def test_unknown_kernel_is_refused() -> None:
+    with pytest.raises(ValueError, match=r"^unknown kernel 'fast': choose one of compiled, numpy$"):
+        detect_lines(np.zeros((3, 2)), HoughTransform(D_THETA, D_RHO), kernel="fast")
+
+
+@pytest.mark.parametrize("kernel", ["compiled", "numpy"])
+def test_a_point_that_is_not_finite_is_refused(kernel: str) -> None:
+    pts = np.array([[0.0, 1.0], [math.nan, 2.0]])
+    with pytest.raises(ValueError, match=r"^every point must be finite to vote$"):
+        detect_lines(pts, HoughTransform(D_THETA, D_RHO), kernel=kernel)
