@@ -35,6 +35,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
+from numpy.typing import NDArray
 
 from fusion.geometry import wrap_angle, wrap_angle_array
 from fusion.types import Constraint, FloatArray, Report, ReportStatus
@@ -131,37 +132,37 @@ def merge(
     x = np.asarray(pose, dtype=np.float64)
     P = np.asarray(cov, dtype=np.float64)
     H = np.asarray(c.H, dtype=np.float64).reshape(-1, 3)
-    R = np.asarray(c.R, dtype=np.float64).reshape(len(H), len(H))
+    k = len(H)
+    R = np.asarray(c.R, dtype=np.float64).reshape(k, k)
     ang = np.asarray(c.angular, dtype=bool)
     y = np.asarray(c.z, dtype=np.float64) - H @ x
     if ang.any():
         y[ang] = wrap_angle_array(y[ang])
-    HPHt = H @ P @ H.T
+    PHt = P @ H.T
+    HPHt = H @ PHt
     S = HPHt + R
-    try:
-        d2 = float(y @ np.linalg.solve(S, y))
-    except np.linalg.LinAlgError:
-        d2 = math.inf
-    mask = np.array([name in set(components) for name in COMPONENTS])
+    S_inv = _inverse(S)
+    d2 = math.inf if S_inv is None else float(y @ S_inv @ y)
+    comps: tuple[str, ...] = tuple(components)
+    mask = _MASKS.get(comps)
+    if mask is None:
+        mask = np.array([name in comps for name in COMPONENTS])
     unchanged = MergeResult(x.copy(), P.copy(), False, np.zeros(3), d2)
     if not mask.any():
         return _refused(unchanged, "no component may change")
     if method == "ekf":
-        limit = gate if gate is not None else _CHI2_99.get(len(H), _CHI2_99[3])
+        limit = gate if gate is not None else _CHI2_99.get(k, _CHI2_99[3])
         if not math.isfinite(d2) or d2 > limit:
             return _refused(unchanged, f"gated: Mahalanobis^2 {d2:.1f} > {limit:.1f}")
     if method in ("inverse_covariance", "ekf"):
-        inner = S
+        inner, inner_inv = S, S_inv
     elif method in ("replace", "blend"):
-        inner = HPHt
+        inner, inner_inv = HPHt, _inverse(HPHt)
     else:
         raise ValueError(f"unknown merge method {method!r}")
-    PHt = P @ H.T
     try:
-        k = len(inner)
-        scale = float(np.trace(inner)) / k
-        if scale > 0.0 and float(np.linalg.det(inner)) > 1e-12 * scale**k:
-            K = np.linalg.solve(inner.T, PHt.T).T  # P H^T inner^-1 (inner is symmetric)
+        if inner_inv is not None:
+            K = PHt @ inner_inv  # P H^T inner^-1
         else:  # a direction the estimate is certain of: the pseudo-inverse leaves it alone
             K = PHt @ np.linalg.pinv(inner, rcond=1e-12, hermitian=True)
     except np.linalg.LinAlgError:
@@ -170,17 +171,57 @@ def merge(
         if not 0.0 <= factor <= 1.0:
             raise ValueError(f"blend factor must be in [0, 1], got {factor}")
         K = factor * K
-    K[~mask, :] = 0.0
+    if not mask.all():
+        K[~mask, :] = 0.0
     new = x + K @ y
     new[2] = wrap_angle(float(new[2]))
-    IKH = np.eye(3) - K @ H
+    IKH = _EYE3 - K @ H
     new_cov = IKH @ P @ IKH.T + K @ R @ K.T
     new_cov = 0.5 * (new_cov + new_cov.T)
-    if not (np.all(np.isfinite(new)) and np.all(np.isfinite(new_cov))):
+    if not (math.isfinite(float(new.sum())) and math.isfinite(float(new_cov.sum()))):
         return _refused(unchanged, "non-finite result")
     corr = new - x
     corr[2] = wrap_angle(float(corr[2]))
     return MergeResult(new, new_cov, True, corr, d2)
+
+
+_EYE3 = np.eye(3)
+_MASKS: dict[tuple[str, ...], NDArray[np.bool_]] = {
+    names: np.array([n in names for n in COMPONENTS])
+    for names in (COMPONENTS, ("x", "y"), ("theta",), ("x",), ("y",), ())
+}
+"""Component masks of the usual ``components`` (built once: merges run every cycle)."""
+
+
+def _inverse(M: FloatArray) -> FloatArray | None:
+    """Inverse of a symmetric (k, k) matrix, or None when it is (numerically) singular:
+    its determinant at most ``1e-12`` times the ``k``-th power of its mean diagonal."""
+    k = len(M)
+    scale = float(np.trace(M)) / k
+    if not scale > 0.0:
+        return None
+    if k == 1:
+        v = float(M[0, 0])
+        return np.array([[1.0 / v]]) if v > 1e-12 * scale else None
+    try:
+        inv = np.linalg.inv(M)
+    except np.linalg.LinAlgError:
+        return None
+    # det(M) = 1 / det(M^-1); the same test as before on the determinant of M
+    det = float(np.linalg.det(M)) if k > 3 else _det_small(M)
+    if not det > 1e-12 * scale**k:
+        return None
+    return np.asarray(inv, dtype=np.float64)
+
+
+def _det_small(M: FloatArray) -> float:
+    """Determinant of a 2x2 or 3x3 matrix in closed form."""
+    if len(M) == 2:
+        return float(M[0, 0] * M[1, 1] - M[0, 1] * M[1, 0])
+    a, b, c = M[0].tolist()
+    d, e, f = M[1].tolist()
+    g, h, i = M[2].tolist()
+    return float(a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g))
 
 
 def _refused(r: MergeResult, reason: str) -> MergeResult:

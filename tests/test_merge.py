@@ -122,3 +122,34 @@ def test_constraint_of_pose_report() -> None:
     assert c.z == pytest.approx([1, 2, 3])
     assert list(c.angular) == [False, False, True]
     assert constraint_of(Report("hough", 1.0, ReportStatus.NONE, reason="no points")) is None
+
+
+def test_a_direction_the_estimate_is_certain_of_is_left_alone() -> None:
+    # x is known exactly: replace takes y and theta from the measurement, keeps x
+    P = np.diag([0.0, 0.09, 0.01])
+    R = np.diag([0.0001, 0.0004, 0.0009])
+    r = merge(PRIOR, P, full([1.5, 1.9, 0.25], R), "replace")
+    assert r.applied
+    assert r.pose == pytest.approx([1.0, 1.9, 0.25])
+    assert r.cov[0, 0] == pytest.approx(0.0, abs=1e-15)
+    assert r.cov[1, 1] == pytest.approx(0.0004)
+
+
+@pytest.mark.parametrize("method", ["replace", "inverse_covariance", "ekf", "blend"])
+def test_every_method_agrees_with_the_textbook_gain(method: str) -> None:
+    # K = P H^T (H P H^T [+ R])^-1 computed with a solve, as the reference
+    rng = np.random.default_rng(4)
+    A = rng.normal(size=(3, 3))
+    P = A @ A.T * 0.01 + np.eye(3) * 1e-3
+    H = np.array([[0.6, 0.8, 0.0], [0.0, 0.0, 1.0]])
+    R = np.diag([0.0004, 0.0009])
+    z = H @ PRIOR + np.array([0.01, -0.005])
+    inner = H @ P @ H.T + (R if method in ("inverse_covariance", "ekf") else 0.0)
+    K = np.linalg.solve(inner, H @ P).T * (0.5 if method == "blend" else 1.0)
+    c = Constraint(H, z, R, np.array([False, True]))
+    r = merge(PRIOR, P, c, method, factor=0.5)  # type: ignore[arg-type]
+    IKH = np.eye(3) - K @ H
+    assert r.pose == pytest.approx(PRIOR + K @ (z - H @ PRIOR), abs=1e-12)
+    assert r.cov == pytest.approx(IKH @ P @ IKH.T + K @ R @ K.T, abs=1e-12)
+    y = z - H @ PRIOR
+    assert r.mahalanobis2 == pytest.approx(float(y @ np.linalg.solve(H @ P @ H.T + R, y)))
