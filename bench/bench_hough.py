@@ -10,7 +10,8 @@ poses and scans. Scans come from :func:`localizers.hough_match.simulate_scan`:
   PARTIAL (only parallel lines left in view) and NONE reports are counted. A reference
   point-to-line least-squares matcher (nearest-segment ICP, Gauss-Newton) runs on the same
   scans from the same priors;
-- global mode, on ``configs/maps/office.yaml``: a 360-beam laser, same noise, outliers and
+- global mode, on ``configs/maps/office.yaml``: a 360-beam laser (the Hough settings of
+  the shipped laser robot, ``configs/robots/laser-office.yaml``), same noise, outliers and
   hiding, random poses at least 0.3 m from every wall; the true pose (within 10 cm and
   3 deg) must be the top candidate, or within the top 3. Trials whose unhidden walls in
   view are all parallel (no single scan can fix them) are counted and also excluded in a
@@ -32,6 +33,7 @@ import numpy as np
 
 from fusion.geometry import transform_points, wrap_angle
 from fusion.maps import load_map
+from fusion.robot import load_robot
 from fusion.types import FieldMap, FloatArray, ReportStatus
 from localizers.hough import cv2_lines
 from localizers.hough_localizer import HoughConfig, HoughLocalizer
@@ -184,8 +186,16 @@ def bench_tracking(name: str, fm: FieldMap, trials: int, rng: np.random.Generato
     return all(oks)
 
 
+def laser_config() -> HoughConfig:
+    """The Hough settings of the shipped 360-degree laser robot (``laser-office.yaml``)."""
+    robot = load_robot(ROOT / "configs" / "robots" / "laser-office.yaml")
+    (spec,) = [s for s in robot.localizers if s.kind == "hough"]
+    assert isinstance(spec.config, HoughConfig)
+    return spec.config
+
+
 def bench_global(fm: FieldMap, trials: int, rng: np.random.Generator) -> tuple[bool, list[float]]:
-    loc = HoughLocalizer("hough", HoughConfig(), fm)
+    loc = HoughLocalizer("hough", laser_config(), fm)
     top1 = top3 = 0
     parallel = top1_obs = top3_obs = 0
     times: list[float] = []

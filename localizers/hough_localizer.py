@@ -85,7 +85,21 @@ module docstring). ``time_ms`` is the wall time taken and must not drive decisio
 
 
 class HoughConfig(LocalizerConfig):
-    """Parameters of the ``hough`` localizer (units in the names; see docs/hough.md)."""
+    """Parameters of the ``hough`` localizer (units in the names; see docs/hough.md).
+
+    Global mode (:meth:`HoughLocalizer.search`): ``global_sweep_dirs`` scan-line
+    directions each give single-line hypotheses whose position along the line is voted by
+    the points, ``global_sweep_peaks`` of them per reference line. Off (0) by default: it
+    is for a 360-degree laser, which often sees the cross walls only as a few points
+    (``laser-office.yaml`` sets 2); a camera's narrow view is mostly one line, whose
+    points fit every position along it, and the sweep's poses along the line then only
+    compete with the true one (a crash on the F-2000 field was followed to a wrong pose);
+    the ``global_shortlist`` best hypotheses of the coarse scoring are scored again on more
+    points (with the points seen through walls) before the ``global_refine`` best are
+    refined. The sweep's cost grows with map lines x segments x points: on maps of more
+    than ``global_sweep_max_segments`` segments (a map built from real scans has hundreds)
+    it is skipped.
+    """
 
     d_theta_deg: float = Field(default=1.0, gt=0.0, le=45.0)
     d_rho_m: float = Field(default=0.02, gt=0.0, le=1.0)
@@ -121,6 +135,10 @@ class HoughConfig(LocalizerConfig):
     global_coarse_tol_m: float = Field(default=0.15, gt=0.0)
     global_score_tol_m: float = Field(default=0.06, gt=0.0)
     global_refine: int = Field(default=12, ge=1, le=100)
+    global_sweep_dirs: int = Field(default=0, ge=0, le=10)
+    global_sweep_peaks: int = Field(default=8, ge=1, le=50)
+    global_shortlist: int = Field(default=32, ge=1, le=500)
+    global_sweep_max_segments: int = Field(default=60, ge=0)
     min_score: float = Field(default=0.3, ge=0.0, le=1.0)
     ambiguity_ratio: float = Field(default=0.9, gt=0.0, le=1.0)
 
@@ -442,6 +460,9 @@ class HoughLocalizer:
             c.min_on_extent,
             c.map_sigma_m,
             self._near_grid(),
+            c.global_sweep_dirs if len(self.ref.seg_alpha) <= c.global_sweep_max_segments else 0,
+            c.global_sweep_peaks,
+            c.global_shortlist,
         )
         quality["candidates"] = len(cands)
         if not cands or cands[0].score < c.min_score:

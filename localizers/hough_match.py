@@ -42,8 +42,10 @@ __all__ = [
     "near_grid",
     "predict_lines",
     "score_pose",
+    "score_poses",
     "simulate_scan",
     "solve_displacement",
+    "sweep_hypotheses",
     "visible_segments",
 ]
 
@@ -855,6 +857,182 @@ def hypotheses(
     return np.asarray(hyp[inside], dtype=np.float64)
 
 
+def sweep_hypotheses(
+    ref: ReferenceMap,
+    lines: Lines,
+    points: FloatArray,
+    n_dirs: int = 2,
+    tol: float = 0.05,
+    min_cross_angle: float = math.radians(20),
+    min_votes: int = 4,
+    peaks: int = 2,
+    margin: float = 0.5,
+) -> FloatArray:
+    """Pose hypotheses from one scan line and the points, for scans without a second line.
+
+    A scan line matched to a reference line ``(alpha, d)`` (either orientation) fixes the
+    heading and the position across the line: the robot is on a line of the ``field``
+    frame, ``t = t0 + s u`` with ``u = (-sin alpha, cos alpha)``. The remaining ``s`` is
+    voted for by the points, a one-dimensional Hough transform: a point ``q`` (``field``
+    frame at ``s = 0``) lies on a map segment of normal ``n_m`` (at least
+    ``min_cross_angle`` from the line) at ``s = (d_m - n_m . q) / (n_m . u)``, counted
+    when it then falls on the segment's extent (plus ``tol``). Votes go to bins of ``tol``
+    metres, summed over three bins; the ``peaks`` best of each line pair (0.3 m apart, at
+    least ``min_votes``) are hypotheses. Short walls across the line (a cabinet, a door
+    jamb) fix the pose even when too few of their points make a scan line.
+
+    The scan lines used are the strongest of each direction (``n_dirs`` directions at least
+    ``min_cross_angle`` apart); the inliers of the scan lines parallel to it do not vote
+    (they cannot fix ``s``). Only reference lines whose span is at least the scan line's
+    extent (less 1 m: a line's inliers may run past a corner) are tried.
+
+    Parameters
+    ----------
+    ref : ReferenceMap
+    lines : Lines
+        Scan lines, ``base`` frame, strongest first.
+    points : ndarray, shape (N, 2)
+        The scan points the lines were found in, ``base`` frame, metres.
+    n_dirs : int
+    tol : float
+        Metres.
+    min_cross_angle : float
+        Radians.
+    min_votes, peaks : int
+    margin : float
+        Metres.
+
+    Returns
+    -------
+    ndarray, shape (H, 3)
+        Poses in the ``field`` frame inside the map's bounds (plus ``margin`` metres).
+    """
+    if len(lines) == 0 or len(points) == 0 or ref.n_lines == 0:
+        return np.zeros((0, 3))
+    sin_min = math.sin(min_cross_angle)
+    chosen: list[int] = []
+    for k in range(len(lines)):  # a few lines
+        if len(chosen) >= int(n_dirs):
+            break
+        if all(abs(math.sin(float(lines.theta[k] - lines.theta[j]))) >= sin_min for j in chosen):
+            chosen.append(k)
+    xmin, ymin, xmax, ymax = ref.bounds
+    s_max = math.hypot(xmax - xmin, ymax - ymin) + 2 * margin
+    n_bins = math.ceil(2 * s_max / tol) + 1
+    mc, ms = np.cos(ref.seg_alpha), np.sin(ref.seg_alpha)
+    sep = max(1, round(0.3 / tol))
+    out: list[FloatArray] = []
+    for k in chosen:
+        ext = float(lines.u_max[k] - lines.u_min[k])
+        gg = np.flatnonzero(ref.line_span >= ext - 1.0)
+        parallel = np.abs(np.sin(lines.theta - lines.theta[k])) < sin_min
+        pts = points[~np.any(lines.inliers[parallel], axis=0)]
+        if len(gg) == 0 or len(pts) == 0:
+            continue
+        gg = np.concatenate([gg, gg])
+        flip = np.repeat([False, True], len(gg) // 2)
+        alpha = ref.line_alpha[gg]
+        ca, sa = np.cos(alpha), np.sin(alpha)
+        phi = wrap_angle_array(alpha - lines.theta[k] + np.where(flip, math.pi, 0.0))
+        off = ref.line_d[gg] - np.where(flip, -lines.rho[k], lines.rho[k])  # n . t
+        cp, sp = np.cos(phi), np.sin(phi)
+        # the points at s = 0, field frame, (F, N)
+        qx = off[:, None] * ca[:, None] + cp[:, None] * pts[:, 0] - sp[:, None] * pts[:, 1]
+        qy = off[:, None] * sa[:, None] + sp[:, None] * pts[:, 0] + cp[:, None] * pts[:, 1]
+        nu = -sa[:, None] * mc + ca[:, None] * ms  # n_m . u, (F, S)
+        across = np.abs(nu) >= sin_min
+        fs_f, fs_s = np.nonzero(across)  # the (family, segment) pairs that can vote
+        if len(fs_f) == 0:
+            continue
+        # (P, N): s of every point on each such segment, and its place along the segment
+        s_val = (
+            ref.seg_d[fs_s, None] - qx[fs_f] * mc[fs_s, None] - qy[fs_f] * ms[fs_s, None]
+        ) / nu[fs_f, fs_s][:, None]
+        uu = sa[fs_f] * ms[fs_s] + ca[fs_f] * mc[fs_s]  # u . u_m
+        along = -qx[fs_f] * ms[fs_s, None] + qy[fs_f] * mc[fs_s, None] + s_val * uu[:, None]
+        b = np.floor((s_val + s_max) / tol).astype(np.intp)
+        ok = (
+            (along >= ref.seg_u0[fs_s, None] - tol)
+            & (along <= ref.seg_u1[fs_s, None] + tol)
+            & (b >= 0)
+            & (b < n_bins)
+        )
+        pi, ni = np.nonzero(ok)
+        if len(pi) == 0:
+            continue
+        n_fam = len(gg)
+        fb = fs_f[pi] * n_bins + b[pi, ni]
+        hist = np.bincount(fb, minlength=n_fam * n_bins).reshape(n_fam, n_bins)
+        hist = hist.astype(np.float64)
+        smooth = hist.copy()
+        smooth[:, 1:] += hist[:, :-1]
+        smooth[:, :-1] += hist[:, 1:]
+        cols = np.arange(n_bins)
+        for _ in range(int(peaks)):
+            best = np.argmax(smooth, axis=1)
+            good = np.flatnonzero(smooth[np.arange(n_fam), best] >= min_votes)
+            if len(good) == 0:
+                break
+            bi = best[good]
+            # the votes' centroid over the three bins gives s within a bin
+            w_lo = hist[good, np.maximum(bi - 1, 0)]
+            w_mid = hist[good, bi]
+            w_hi = hist[good, np.minimum(bi + 1, n_bins - 1)]
+            centre = (bi + 0.5) + (w_hi - w_lo) / np.maximum(w_lo + w_mid + w_hi, 1e-12)
+            s_hat = centre * tol - s_max
+            f = good
+            px = off[f] * ca[f] - s_hat * sa[f]
+            py = off[f] * sa[f] + s_hat * ca[f]
+            out.append(np.column_stack([px, py, phi[f]]))
+            smooth[good] = np.where(np.abs(cols[None, :] - bi[:, None]) <= sep, -1.0, smooth[good])
+    if not out:
+        return np.zeros((0, 3))
+    hyp = np.vstack(out)
+    inside = (
+        (hyp[:, 0] >= xmin - margin)
+        & (hyp[:, 0] <= xmax + margin)
+        & (hyp[:, 1] >= ymin - margin)
+        & (hyp[:, 1] <= ymax + margin)
+    )
+    return np.asarray(hyp[inside], dtype=np.float64)
+
+
+def score_poses(ref: ReferenceMap, points: FloatArray, poses: FloatArray, tol: float) -> FloatArray:
+    """:func:`score_pose` of several poses at once (``poses`` (H, 3), ``field`` frame;
+    ``points`` (N, 2), ``base`` frame), (H,): the fraction of points within ``tol`` metres
+    of a segment minus the fraction (not near one) seen through a wall."""
+    x = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
+    if len(x) == 0 or len(points) == 0 or len(ref.seg_alpha) == 0:
+        return np.zeros(len(x))
+    c, s = np.cos(x[:, 2]), np.sin(x[:, 2])
+    rx = c[:, None] * points[:, 0] - s[:, None] * points[:, 1]  # (H, N), from the robot
+    ry = s[:, None] * points[:, 0] + c[:, None] * points[:, 1]
+    a = ref.field_map.seg_start
+    e = ref.field_map.seg_end - a
+    ee = np.maximum(np.einsum("sk,sk->s", e, e), 1e-300)
+    qx = (x[:, 0, None] + rx)[:, :, None] - a[:, 0]  # (H, N, S)
+    qy = (x[:, 1, None] + ry)[:, :, None] - a[:, 1]
+    t = np.clip((qx * e[:, 0] + qy * e[:, 1]) / ee, 0.0, 1.0)
+    near = np.min((qx - t * e[:, 0]) ** 2 + (qy - t * e[:, 1]) ** 2, axis=2) <= tol * tol
+    if len(ref.wall_a) == 0:
+        return np.asarray(near.mean(axis=1), dtype=np.float64)
+    # the ray from the robot to each point shortened by tol, against every wall
+    dist = np.sqrt(rx * rx + ry * ry)
+    k = np.maximum(dist - tol, 0.0) / np.maximum(dist, 1e-12)
+    vx, vy = rx * k, ry * k  # (H, N)
+    we = ref.wall_b - ref.wall_a  # (W, 2)
+    cx = ref.wall_a[:, 0] - x[:, 0, None]  # (H, W)
+    cy = ref.wall_a[:, 1] - x[:, 1, None]
+    den = vx[:, :, None] * we[:, 1] - vy[:, :, None] * we[:, 0]  # (H, N, W)
+    tn = (cx * we[:, 1] - cy * we[:, 0])[:, None, :]
+    un = cx[:, None, :] * vy[:, :, None] - cy[:, None, :] * vx[:, :, None]
+    sgn = np.where(den >= 0.0, 1.0, -1.0)
+    ad, tn, un = den * sgn, tn * sgn, un * sgn
+    hit = (ad > 1e-12) & (tn > 1e-6 * ad) & (tn < (1.0 - 1e-6) * ad) & (un >= 0.0) & (un <= ad)
+    behind = np.any(hit, axis=2)
+    return np.asarray(np.mean(near & ~behind, axis=1) - np.mean(behind & ~near, axis=1))
+
+
 @dataclass(frozen=True, slots=True, eq=False)
 class Candidate:
     """A ranked pose of global matching.
@@ -903,18 +1081,28 @@ def global_candidates(
     min_on_extent: float = 0.5,
     map_sigma: float = 0.0,
     grid: NearGrid | None = None,
+    sweep_dirs: int = 2,
+    sweep_peaks: int = 8,
+    shortlist_size: int = 32,
+    medium_points: int = 90,
+    medium_tol: float = 0.12,
 ) -> list[Candidate]:
     """Global matching: ranked pose candidates for a scan, with no prior.
 
     ``grid`` (:func:`near_grid` for ``coarse_tol``) makes the coarse scoring one lookup per
     point, for maps with many segments; ``map_sigma`` as in :func:`match_tracking`.
 
-    1. :func:`hypotheses` from pairs of scan lines and reference lines.
+    1. :func:`hypotheses` from pairs of scan lines and reference lines, and (with
+       ``sweep_dirs > 0``) :func:`sweep_hypotheses` from single lines, the position along
+       the line voted by the points (``sweep_peaks`` per line pair).
     2. Each scored on a subsample of ``coarse_points`` points: the fraction within
        ``coarse_tol`` metres of a map segment.
-    3. The ``refine`` best distinct hypotheses are refined by tracking from them
+    3. The ``shortlist_size`` best distinct ones scored again (:func:`score_poses`) on
+       ``medium_points`` points within ``medium_tol``, minus the points seen through a wall.
+    4. The ``refine`` best of those are refined by tracking from them
        (:func:`match_tracking` with a tight prior, then :func:`solve_displacement`), and
-       scored on every point with ``score_tol``.
+       scored on every point with ``score_tol``. When only parallel lines match, the
+       partial fix (heading and position across the lines) is the candidate.
 
     Parameters
     ----------
@@ -929,8 +1117,13 @@ def global_candidates(
     list of Candidate
         Best first, distinct (0.3 m or 10 degrees apart).
     """
+    if len(points) == 0:
+        return []
     hyp = hypotheses(ref, lines, max_lines, angle_tol, min_pair_angle)
-    if len(hyp) == 0 or len(points) == 0:
+    if sweep_dirs > 0:
+        swept = sweep_hypotheses(ref, lines, points, sweep_dirs, peaks=sweep_peaks)
+        hyp = np.vstack([hyp, swept])
+    if len(hyp) == 0:
         return []
     step = max(1, len(points) // max(1, int(coarse_points)))
     sub = points[::step]
@@ -940,12 +1133,18 @@ def global_candidates(
     py = hyp[:, 1, None] + s[:, None] * sub[None, :, 0] + c[:, None] * sub[None, :, 1]
     coarse = _coarse_scores(ref, px, py, coarse_tol, grid)
     order = np.argsort(-coarse, kind="stable")
-    picked: list[FloatArray] = []
+    shortlist: list[FloatArray] = []
     for h in order:
-        if len(picked) >= refine:
+        if len(shortlist) >= max(refine, int(shortlist_size)):
             break
-        if _distinct(picked, hyp[h], 0.3, math.radians(10)):
-            picked.append(hyp[h])
+        if _distinct(shortlist, hyp[h], 0.3, math.radians(10)):
+            shortlist.append(hyp[h])
+    # the shortlist scored again on more points, with a tolerance for the hypotheses'
+    # error and the points seen through walls: the coarse score cannot tell a pose whose
+    # scan crosses walls
+    step_m = max(1, len(points) // max(1, int(medium_points)))
+    medium = score_poses(ref, points[::step_m], np.array(shortlist), medium_tol)
+    picked = [shortlist[i] for i in np.argsort(-medium, kind="stable")[:refine]]
     tight = np.diag([0.05**2, 0.05**2, math.radians(3) ** 2])
     out: list[Candidate] = []
     for p0 in picked:
@@ -953,6 +1152,7 @@ def global_candidates(
         disp: Displacement | None = None
         match = Match(np.zeros(0, np.intp), np.zeros(0, np.intp), np.zeros(0, bool))
         best: Candidate | None = None
+        partial: Candidate | None = None
         for _ in range(2):
             vis = visible_segments(ref, pose[:2], max_range)
             match = match_tracking(
@@ -965,6 +1165,9 @@ def global_candidates(
                 keep = np.delete(np.arange(len(match)), int(np.argmax(disp.chi2)))
                 match = Match(match.obs[keep], match.ref[keep], match.flip[keep])
                 disp = solve_displacement(ref, lines, match, pose, min_cross_angle, map_sigma)
+            if disp is not None and not disp.full and best is None and partial is None:
+                sc = score_pose(ref, points, disp.pose, score_tol)
+                partial = Candidate(disp.pose, sc, disp, match)
             if disp is None or not disp.full:
                 break
             if best is not None and np.array_equal(match.obs, best.match.obs) and (
@@ -976,6 +1179,11 @@ def global_candidates(
             sc = score_pose(ref, points, disp.pose, score_tol)
             if best is None or sc > best.score:
                 best = Candidate(disp.pose, sc, disp, match)
+        if best is None:
+            # only parallel lines matched (a corridor, or the cross walls too short for a
+            # line): the partial fix, heading and position across the lines, is the
+            # candidate; along them the pose stays as the hypothesis put it
+            best = partial
         if best is not None:
             out.append(best)
     out.sort(key=lambda cand: -cand.score)

@@ -17,3 +17,6 @@ localizers:
     kind: odometry
   hough:
     kind: hough                 # Hough map matching of the laser's range points
+    # global mode: also hypotheses from one wall and the points on the walls across it
+    # (a 360-degree scan often sees the cross walls only as a few points, not as lines)
+    global_sweep_dirs: 2
