@@ -24,7 +24,9 @@ from typing import Any, TypeVar, cast
 import numba
 import numpy as np
 
-__all__ = ["find_peaks_kernel", "refine_kernel", "vote_kernel"]
+from fusion.geometry import transform_points, wrap_angle_array, wrap_half_turn
+
+__all__ = ["find_peaks_kernel", "refine_kernel", "track_kernel", "vote_kernel"]
 
 _F = TypeVar("_F", bound=Callable[..., Any])
 
@@ -442,3 +444,393 @@ def refine_kernel(
         u_max[final],
         votes[final],
     )
+
+
+# ---------------------------------------------------------------------------- tracking
+#
+# The geometry is fusion.geometry's own functions, compiled: angles are wrapped and points
+# transformed in one place.
+
+_wrap = _jit(wrap_angle_array)
+_half_turn = _jit(wrap_half_turn)
+_transform = _jit(transform_points)
+
+
+@_jit
+def _wrap1(angle: float) -> float:
+    buf = np.empty(1)
+    buf[0] = angle
+    out: float = _wrap(buf)[0]
+    return out
+
+
+@_jit
+def _map_cov(
+    g: Any, pose: Any, line_alpha: Any, line_uc: Any, line_span: Any, line_spread: Any,
+    map_sigma: float, map_sigma_ang: float,
+) -> Any:
+    """Mirrors ``ReferenceMap.map_cov``: (var_theta, cov_theta_rho, var_rho) of lines ``g``."""
+    J = g.shape[0]
+    m_tt = np.empty(J)
+    m_tr = np.empty(J)
+    m_rr = np.empty(J)
+    for q in range(J):
+        a = line_alpha[g[q]]
+        u_r = -pose[0] * math.sin(a) + pose[1] * math.cos(a)
+        lever = line_uc[g[q]] - u_r
+        span = max(line_span[g[q]], 0.1)
+        v_a = 2.0 * map_sigma**2 / span**2
+        v_c = map_sigma**2 + line_spread[g[q]] ** 2
+        m_tt[q] = v_a + map_sigma_ang**2
+        m_tr[q] = lever * v_a
+        m_rr[q] = v_c + lever**2 * v_a
+    return m_tt, m_tr, m_rr
+
+
+@_jit
+def _match(
+    ref: Any,
+    lines: Any,
+    points: Any,
+    pose: Any,
+    pc: Any,
+    visible: Any,
+    gate_chi2: float,
+    margin: float,
+    min_on_extent: float,
+    map_sigma: float,
+    map_sigma_ang: float,
+) -> Any:
+    """Mirrors ``localizers.hough_match.match_tracking``: (obs, ref, flip) arrays."""
+    line_alpha, line_d, line_uc, line_span, line_spread, seg_alpha, seg_u0, seg_u1, seg_line = ref
+    theta, rho, lcov, inliers, count = lines
+    K = theta.shape[0]
+    S = seg_alpha.shape[0]
+    G_all = line_alpha.shape[0]
+    e_i = np.zeros(0, dtype=np.int64)
+    e_b = np.zeros(0, dtype=np.bool_)
+    present = np.zeros(G_all, dtype=np.bool_)
+    for s in range(S):
+        if visible[s]:
+            present[seg_line[s]] = True
+    cand = np.flatnonzero(present)
+    G = cand.shape[0]
+    if K == 0 or G == 0:
+        return e_i, e_i.copy(), e_b
+    # line differences, scan minus predicted (mirrors line_difference)
+    raw = np.empty((K, G))
+    rh_p = np.empty(G)
+    for c in range(G):
+        la = line_alpha[cand[c]]
+        rh_p[c] = line_d[cand[c]] - pose[0] * math.cos(la) - pose[1] * math.sin(la)
+        th_p = la - pose[2]
+        for k in range(K):
+            raw[k, c] = theta[k] - th_p
+    dth = _half_turn(raw)
+    m_tt, m_tr, m_rr = _map_cov(
+        cand, pose, line_alpha, line_uc, line_span, line_spread, map_sigma, map_sigma_ang
+    )
+    m2 = np.empty((K, G))
+    flip = np.empty((K, G), dtype=np.bool_)
+    col_gated = np.zeros(G, dtype=np.bool_)
+    n_gated = 0
+    for c in range(G):
+        la = line_alpha[cand[c]]
+        ca = math.cos(la)
+        sa = math.sin(la)
+        s_tt = pc[2, 2] + m_tt[c]
+        s_tr = ca * pc[0, 2] + sa * pc[1, 2] + m_tr[c]
+        s_rr = ca * ca * pc[0, 0] + 2 * ca * sa * pc[0, 1] + sa * sa * pc[1, 1] + m_rr[c]
+        for k in range(K):
+            d_t = dth[k, c]
+            turns = np.rint((raw[k, c] - d_t) / math.pi)
+            fl = turns % 2.0 != 0.0
+            r2 = -rho[k] if fl else rho[k]
+            d_r = r2 - rh_p[c]
+            c_tt = lcov[k, 0, 0] + s_tt
+            c_rr = lcov[k, 1, 1] + s_rr
+            c_tr = (-1.0 if fl else 1.0) * lcov[k, 0, 1] + s_tr
+            det = max(c_tt * c_rr - c_tr**2, 1e-30)
+            v = (c_rr * d_t**2 - 2 * c_tr * d_t * d_r + c_tt * d_r**2) / det
+            m2[k, c] = v
+            flip[k, c] = fl
+            if v <= gate_chi2:
+                col_gated[c] = True
+                n_gated += 1
+    if n_gated == 0:
+        return e_i, e_i.copy(), e_b
+    # the extent check on the gated lines' visible segments (mirrors _on_extent)
+    wanted = np.zeros(G_all, dtype=np.bool_)
+    for c in range(G):
+        if col_gated[c]:
+            wanted[cand[c]] = True
+    segs_l = [s for s in range(S) if visible[s] and wanted[seg_line[s]]]
+    segs = np.array(segs_l, dtype=np.int64) if len(segs_l) > 0 else e_i
+    sel = segs[np.argsort(seg_line[segs], kind="mergesort")]
+    N = points.shape[0]
+    used_mask = np.zeros(N, dtype=np.bool_)
+    for k in range(K):
+        for i in range(N):
+            if inliers[k, i]:
+                used_mask[i] = True
+    used = np.flatnonzero(used_mask)
+    ext = np.zeros((K, G))
+    if used.shape[0] > 0 and sel.shape[0] > 0:
+        pf = _transform(pose, points[used])
+        M = used.shape[0]
+        # one column per distinct reference line of ``sel`` (ascending)
+        gl = np.unique(seg_line[sel])
+        col_of = np.full(G_all, -1, dtype=np.int64)
+        for q in range(gl.shape[0]):
+            col_of[gl[q]] = q
+        on_line = np.zeros((M, gl.shape[0]), dtype=np.bool_)
+        for q in range(sel.shape[0]):
+            s = sel[q]
+            dx = -math.sin(seg_alpha[s])
+            dy = math.cos(seg_alpha[s])
+            lo = seg_u0[s] - margin
+            hi = seg_u1[s] + margin
+            col = col_of[seg_line[s]]
+            for m in range(M):
+                u = pf[m, 0] * dx + pf[m, 1] * dy
+                if u >= lo and u <= hi:
+                    on_line[m, col] = True
+        for c in range(G):
+            col = col_of[cand[c]]
+            if col < 0:
+                continue
+            for k in range(K):
+                n_on = 0
+                for m in range(M):
+                    if inliers[k, used[m]] and on_line[m, col]:
+                        n_on += 1
+                ext[k, c] = n_on / max(count[k], 1)
+    # the nearest allowed reference per scan line; one scan line per reference line
+    taken = np.zeros(G, dtype=np.bool_)
+    obs_l = []
+    ref_l = []
+    for k in range(K):
+        best = -1
+        best_v = np.inf
+        for c in range(G):
+            if m2[k, c] <= gate_chi2 and ext[k, c] >= min_on_extent and m2[k, c] < best_v:
+                best_v = m2[k, c]
+                best = c
+        if best >= 0 and not taken[best]:
+            taken[best] = True
+            obs_l.append(k)
+            ref_l.append(best)
+    if len(obs_l) == 0:
+        return e_i, e_i.copy(), e_b
+    obs = np.array(obs_l, dtype=np.int64)
+    refs = np.array(ref_l, dtype=np.int64)
+    order = np.argsort(refs, kind="mergesort")
+    obs = obs[order]
+    refs = refs[order]
+    fl_out = np.empty(obs.shape[0], dtype=np.bool_)
+    for q in range(obs.shape[0]):
+        fl_out[q] = flip[obs[q], refs[q]]
+    return obs, cand[refs], fl_out
+
+
+@_jit
+def _solve(
+    ref: Any,
+    lines: Any,
+    obs: Any,
+    refs: Any,
+    flip: Any,
+    x0: Any,
+    min_cross_angle: float,
+    map_sigma: float,
+    range_sigma_rel: float,
+    map_sigma_ang: float,
+    unobserved_var: float,
+) -> Any:
+    """Mirrors ``localizers.hough_match.solve_displacement`` (``j > 0`` matched lines).
+
+    Returns ``(pose, cov, H, z, R, full, normal, residual_rms, chi2)``.
+    """
+    line_alpha, line_d, line_uc, line_span, line_spread = ref[:5]
+    theta, rho, lcov = lines[:3]
+    j = obs.shape[0]
+    m_tt, m_tr, m_rr = _map_cov(
+        refs, x0, line_alpha, line_uc, line_span, line_spread, map_sigma, map_sigma_ang
+    )
+    i_tt = np.empty(j)
+    i_tr = np.empty(j)
+    i_rr = np.empty(j)
+    r_th_raw = np.empty(j)
+    r_rh = np.empty(j)
+    ca = np.empty(j)
+    sa = np.empty(j)
+    sums = np.zeros(15)
+    for q in range(j):
+        a = line_alpha[refs[q]]
+        sign = -1.0 if flip[q] else 1.0
+        th = theta[obs[q]] + (math.pi if flip[q] else 0.0)
+        rh = sign * rho[obs[q]]
+        c_tt = lcov[obs[q], 0, 0] + m_tt[q]
+        c_tr = sign * lcov[obs[q], 0, 1] + m_tr[q]
+        c_rr = lcov[obs[q], 1, 1] + m_rr[q]
+        det = max(c_tt * c_rr - c_tr**2, 1e-300)
+        i_tt[q] = c_rr / det
+        i_tr[q] = -c_tr / det
+        i_rr[q] = c_tt / det
+        ca[q] = math.cos(a)
+        sa[q] = math.sin(a)
+        r_th_raw[q] = th - (a - x0[2])
+        r_rh[q] = rh - (line_d[refs[q]] - ca[q] * x0[0] - sa[q] * x0[1])
+    r_th = _wrap(r_th_raw)
+    for q in range(j):
+        rh = (-1.0 if flip[q] else 1.0) * rho[obs[q]]
+        w_t = i_tt[q] * r_th[q] + i_tr[q] * r_rh[q]
+        w_r = i_tr[q] * r_th[q] + i_rr[q] * r_rh[q]
+        w_rs = i_rr[q] * rh
+        w_ts = i_tr[q] * rh
+        cc = ca[q] * ca[q]
+        cs = ca[q] * sa[q]
+        ss = sa[q] * sa[q]
+        sums[0] += i_rr[q] * cc
+        sums[1] += i_rr[q] * cs
+        sums[2] += i_rr[q] * ss
+        sums[3] += i_tr[q] * ca[q]
+        sums[4] += i_tr[q] * sa[q]
+        sums[5] += i_tt[q]
+        sums[6] += ca[q] * w_r
+        sums[7] += sa[q] * w_r
+        sums[8] += w_t
+        sums[9] += ca[q] * w_rs
+        sums[10] += sa[q] * w_rs
+        sums[11] += w_ts
+        sums[12] += cc
+        sums[13] += cs
+        sums[14] += ss
+    J = np.array(
+        [
+            [sums[0], sums[1], sums[3]],
+            [sums[1], sums[2], sums[4]],
+            [sums[3], sums[4], sums[5]],
+        ]
+    )
+    g = -sums[6:9]
+    g_s = -sums[9:12]
+    m_cc = sums[12] / j
+    m_cs = sums[13] / j
+    m_ss = sums[14] / j
+    half_tr = 0.5 * (m_cc + m_ss)
+    disc = math.hypot(0.5 * (m_cc - m_ss), m_cs)
+    ratio = (half_tr - disc) / max(half_tr + disc, 1e-300)
+    full = ratio >= math.tan(0.5 * min_cross_angle) ** 2
+    s2 = range_sigma_rel**2
+    if full:
+        P = np.linalg.inv(J)
+        pose = x0 + P @ g
+        pose[2] = _wrap1(pose[2])
+        v = P @ g_s
+        cov = P + s2 * np.outer(v, v)
+        H = np.eye(3)
+        z = pose.copy()
+        R = cov.copy()
+        normal = np.zeros(2)
+    else:
+        ang = 0.5 * math.atan2(2.0 * m_cs, m_cc - m_ss)
+        normal = np.array([math.cos(ang), math.sin(ang)])
+        B = np.zeros((3, 2))
+        B[0, 0] = normal[0]
+        B[1, 0] = normal[1]
+        B[2, 1] = 1.0
+        Pu = np.linalg.inv(B.T @ J @ B)
+        du = Pu @ (B.T @ g)
+        vu = Pu @ (B.T @ g_s)
+        Pu = Pu + s2 * np.outer(vu, vu)
+        pose = x0 + B @ du
+        pose[2] = _wrap1(pose[2])
+        along = np.array([-normal[1], normal[0], 0.0])
+        cov = B @ Pu @ B.T + unobserved_var * np.outer(along, along)
+        H = np.ascontiguousarray(B.T)
+        z = H @ pose
+        z[1] = pose[2]
+        R = Pu
+    dx = pose - x0
+    dx[2] = _wrap1(dx[2])
+    chi2 = np.empty(j)
+    ssq = 0.0
+    for q in range(j):
+        res_t = r_th[q] + dx[2]
+        res_r = r_rh[q] + ca[q] * dx[0] + sa[q] * dx[1]
+        chi2[q] = i_tt[q] * res_t**2 + 2.0 * i_tr[q] * res_t * res_r + i_rr[q] * res_r**2
+        ssq += res_r**2
+    rms = math.sqrt(ssq / j)
+    return pose, 0.5 * (cov + cov.T), H, z, 0.5 * (R + R.T), full, normal, rms, chi2
+
+
+@_jit
+def _prune(
+    ref: Any, lines: Any, obs: Any, refs: Any, flip: Any, x0: Any, gate_chi2: float,
+    solve_args: Any,
+) -> Any:
+    """Mirrors ``HoughLocalizer._prune``: drop the worst line while it fails the gate."""
+    min_cross, ms, rsr, msa, unobs = solve_args
+    if obs.shape[0] == 0:
+        return obs, refs, flip, False, _solve_empty()
+    d = _solve(ref, lines, obs, refs, flip, x0, min_cross, ms, rsr, msa, unobs)
+    while obs.shape[0] > 1 and np.max(d[8]) > gate_chi2:
+        worst = np.argmax(d[8])
+        keep = np.array([q for q in range(obs.shape[0]) if q != worst], dtype=np.int64)
+        obs = obs[keep]
+        refs = refs[keep]
+        flip = flip[keep]
+        d = _solve(ref, lines, obs, refs, flip, x0, min_cross, ms, rsr, msa, unobs)
+    if obs.shape[0] == 1 and d[8][0] > gate_chi2:
+        return obs[:0], refs[:0], flip[:0], False, d
+    return obs, refs, flip, True, d
+
+
+@_jit
+def _solve_empty() -> Any:
+    z3 = np.zeros(3)
+    return z3, np.zeros((3, 3)), np.zeros((3, 3)), z3.copy(), np.zeros((3, 3)), False, np.zeros(
+        2
+    ), 0.0, np.zeros(0)
+
+
+@_jit
+def track_kernel(
+    ref: Any,
+    lines: Any,
+    points: Any,
+    x0: Any,
+    p0: Any,
+    floor: Any,
+    visible: Any,
+    gate_chi2: float,
+    margins: Any,
+    map_sigma: float,
+    map_sigma_ang: float,
+    solve_args: Any,
+) -> Any:
+    """Both matching passes of ``HoughLocalizer.track`` with their pruning.
+
+    ``ref`` is the tuple ``(line_alpha, line_d, line_uc, line_span, line_spread,
+    seg_alpha, seg_u0, seg_u1, seg_line)``, ``lines`` ``(theta, rho, cov, inliers,
+    count)``, ``margins`` ``(extent_margin, min_on_extent, extent_margin_fine,
+    min_on_extent_fine)``, ``solve_args`` ``(min_cross_angle, map_sigma, range_sigma_rel,
+    map_sigma_ang, unobserved_var)``. Returns ``(obs, ref, flip, found, displacement)``.
+    """
+    margin, min_on, margin_fine, min_on_fine = margins
+    obs, refs, flip = _match(
+        ref, lines, points, x0, p0 + floor, visible, gate_chi2, margin, min_on, map_sigma,
+        map_sigma_ang,
+    )
+    obs, refs, flip, found, d = _prune(ref, lines, obs, refs, flip, x0, gate_chi2, solve_args)
+    if found:
+        gate_cov = d[1] if d[5] else p0
+        obs, refs, flip = _match(
+            ref, lines, points, d[0], gate_cov + floor, visible, gate_chi2, margin_fine,
+            min_on_fine, map_sigma, map_sigma_ang,
+        )
+        obs, refs, flip, found, d = _prune(
+            ref, lines, obs, refs, flip, x0, gate_chi2, solve_args
+        )
+    return obs, refs, flip, found, d

@@ -23,7 +23,7 @@ import math
 import time
 from collections.abc import Mapping
 from types import MappingProxyType
-from typing import ClassVar
+from typing import ClassVar, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -43,6 +43,7 @@ from fusion.types import (
 from localizers.base import Localizer, LocalizerConfig, LocalizerInput
 from localizers.hough import HoughTransform, Lines, detect_lines
 from localizers.hough_match import (
+    UNOBSERVED_VAR,
     Candidate,
     Displacement,
     Match,
@@ -99,8 +100,13 @@ class HoughConfig(LocalizerConfig):
     refined. The sweep's cost grows with map lines x segments x points: on maps of more
     than ``global_sweep_max_segments`` segments (a map built from real scans has hundreds)
     it is skipped.
+
+    ``kernel`` chooses the implementation of line detection and tracking: ``"compiled"``
+    (numba-compiled loops, :mod:`localizers.hough_kernels`) or ``"numpy"`` (the
+    reference); both give the same lines, matches and poses to rounding.
     """
 
+    kernel: Literal["compiled", "numpy"] = "compiled"
     d_theta_deg: float = Field(default=1.0, gt=0.0, le=45.0)
     d_rho_m: float = Field(default=0.02, gt=0.0, le=1.0)
     min_votes: int = Field(default=10, ge=2)
@@ -169,6 +175,21 @@ class HoughLocalizer:
         )
         self.transform = HoughTransform(math.radians(config.d_theta_deg), config.d_rho_m)
         self._grid: NearGrid | None = None
+        r = self.ref
+        # the map's arrays as the compiled tracking kernel takes them
+        self._ref_arrays = (
+            r.line_alpha,
+            r.line_d,
+            r.line_uc,
+            r.line_span,
+            r.line_spread,
+            r.seg_alpha,
+            r.seg_u0,
+            r.seg_u1,
+            r.seg_line.astype(np.int64),
+        )
+        fl = config.gate_floor_m**2
+        self._gate_floor = np.diag([fl, fl, math.radians(config.gate_floor_deg) ** 2])
 
     def reset(self) -> None:
         """No state is kept between cycles (the coarse-scoring grid is a cache of the map)."""
@@ -232,6 +253,7 @@ class HoughLocalizer:
             c.max_shared,
             c.max_gap_m,
             c.min_run,
+            c.kernel,
         )
         return lines
 
@@ -246,7 +268,7 @@ class HoughLocalizer:
         min_on_extent: float,
     ) -> Match:
         c = self.config
-        floor = np.diag([c.gate_floor_m**2, c.gate_floor_m**2, math.radians(c.gate_floor_deg) ** 2])
+        floor = self._gate_floor
         return match_tracking(
             self.ref,
             lines,
@@ -331,9 +353,26 @@ class HoughLocalizer:
         if len(lines) == 0:
             quality["time_ms"] = 1e3 * (time.perf_counter() - t0)
             return _none(self.name, t, f"no line found in {len(points)} points", quality)
+        vis = visible_segments(self.ref, x0[:2], c.max_range_m)
+        if c.kernel == "compiled":
+            match, disp = self._track_compiled(lines, points, x0, p0, vis)
+        else:
+            match, disp = self._track_numpy(lines, points, x0, p0, vis)
+        if disp is None:
+            quality["matched"] = 0
+            quality["time_ms"] = 1e3 * (time.perf_counter() - t0)
+            return _none(
+                self.name, t, f"none of the {len(lines)} lines found matches the map", quality
+            )
+        return self._report(lines, match, disp, x0, t, t0, quality)
+
+    def _track_numpy(
+        self, lines: Lines, points: FloatArray, x0: FloatArray, p0: FloatArray, vis: BoolArray
+    ) -> tuple[Match, Displacement | None]:
+        """The two matching passes of :meth:`track`, in numpy (the reference)."""
+        c = self.config
         # pass 1 at the prior, with a wide extent margin; pass 2 at its result (the
         # visibility from the prior serves both: the passes differ by a few centimetres)
-        vis = visible_segments(self.ref, x0[:2], c.max_range_m)
         match = self._match(lines, points, x0, p0, c.extent_margin_m, vis, c.min_on_extent)
         disp = self._solve(lines, match, x0)
         match, disp = self._prune(lines, match, disp, x0)
@@ -351,13 +390,40 @@ class HoughLocalizer:
             )
             disp = self._solve(lines, match, x0)
             match, disp = self._prune(lines, match, disp, x0)
-        if disp is None:
-            quality["matched"] = 0
-            quality["time_ms"] = 1e3 * (time.perf_counter() - t0)
-            return _none(
-                self.name, t, f"none of the {len(lines)} lines found matches the map", quality
-            )
-        return self._report(lines, match, disp, x0, t, t0, quality)
+        return match, disp
+
+    def _track_compiled(
+        self, lines: Lines, points: FloatArray, x0: FloatArray, p0: FloatArray, vis: BoolArray
+    ) -> tuple[Match, Displacement | None]:
+        """The same passes as :meth:`_track_numpy`, compiled (:mod:`localizers.hough_kernels`)."""
+        from localizers import hough_kernels as hk  # numba: loaded on first use only
+
+        c = self.config
+        obs, refs, flip, found, d = hk.track_kernel(
+            self._ref_arrays,
+            (lines.theta, lines.rho, lines.cov, lines.inliers, lines.count.astype(np.int64)),
+            np.ascontiguousarray(points),
+            x0,
+            np.ascontiguousarray(p0),
+            self._gate_floor,
+            vis,
+            c.gate_chi2,
+            (c.extent_margin_m, c.min_on_extent, c.extent_margin_fine_m, c.min_on_extent_fine),
+            c.map_sigma_m,
+            math.radians(c.map_sigma_deg),
+            (
+                math.radians(c.min_cross_angle_deg),
+                c.map_sigma_m,
+                c.range_sigma_rel,
+                math.radians(c.map_sigma_deg),
+                UNOBSERVED_VAR,
+            ),
+        )
+        match = Match(obs.astype(np.intp), refs.astype(np.intp), flip)
+        if not found:
+            return match, None
+        pose, cov, H, z, R, full, normal, rms, chi2 = d
+        return match, Displacement(pose, cov, H, z, R, bool(full), normal, float(rms), chi2)
 
     def _report(
         self,

@@ -1,6 +1,7 @@
 """The compiled line detector (localizers.hough_kernels) against the numpy reference.
 
-Both code paths of :func:`localizers.hough.detect_lines` must give the same votes, the same
+Both code paths of :func:`localizers.hough.detect_lines` (and of the tracking passes of
+:meth:`~localizers.hough_localizer.HoughLocalizer.track`) must give the same votes, the same
 peaks, the same inliers and the same lines (to rounding: sums are taken in another order),
 on random scenes of segments, clutter and noise, including lines near theta = 0 / pi where
 the suppression wraps and rho changes sign.
@@ -9,14 +10,20 @@ the suppression wraps and rho changes sign.
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from fusion.maps import load_map
+from fusion.types import FieldMap, ReportStatus
 from localizers.hough import HoughTransform, Lines, detect_lines
+from localizers.hough_localizer import HoughConfig, HoughLocalizer
+from localizers.hough_match import simulate_scan
 
+MAPS = Path(__file__).resolve().parent.parent / "configs" / "maps"
 D_THETA = math.radians(1.0)
 D_RHO = 0.02
 
@@ -114,3 +121,55 @@ def test_a_point_that_is_not_finite_is_refused(kernel: str) -> None:
     pts = np.array([[0.0, 1.0], [math.nan, 2.0]])
     with pytest.raises(ValueError, match=r"^every point must be finite to vote$"):
         detect_lines(pts, HoughTransform(D_THETA, D_RHO), kernel=kernel)
+
+
+def _random_pose(fm: FieldMap, rng: np.random.Generator) -> np.ndarray:
+    xmin, ymin = fm.seg_start.min(axis=0).tolist()
+    xmax, ymax = fm.seg_start.max(axis=0).tolist()
+    return np.array(
+        [
+            rng.uniform(xmin + 0.5, xmax - 0.5),
+            rng.uniform(ymin + 0.5, ymax - 0.5),
+            rng.uniform(-math.pi, math.pi),
+        ]
+    )
+
+
+@pytest.mark.parametrize("map_name", ["spl-2020", "robocup-f2000-1999", "office"])
+def test_compiled_tracking_equals_numpy(map_name: str) -> None:
+    fm = load_map(MAPS / f"{map_name}.yaml")
+    fast = HoughLocalizer("hough", HoughConfig(), fm)
+    ref = HoughLocalizer("hough", HoughConfig(kernel="numpy"), fm)
+    rng = np.random.default_rng(17)
+    cov = np.diag([0.15**2, 0.15**2, math.radians(7.0) ** 2])
+    statuses = set()
+    for _ in range(40):
+        true = _random_pose(fm, rng)
+        pts = simulate_scan(fast.ref, true, rng, 360, 0.02, 0.2, 0.3, max_range=6.0)
+        prior = true + np.array([rng.normal(0, 0.1), rng.normal(0, 0.1), rng.normal(0, 0.07)])
+        a = ref.track(pts, prior, cov, 1.0)
+        b = fast.track(pts, prior, cov, 1.0)
+        statuses.add(a.status)
+        assert a.status == b.status
+        assert a.reason == b.reason
+        qa = {k: v for k, v in a.quality.items() if k != "time_ms"}
+        qb = {k: v for k, v in b.quality.items() if k != "time_ms"}
+        assert qa.keys() == qb.keys()
+        for k, v in qa.items():
+            if isinstance(v, float):
+                assert qb[k] == pytest.approx(v, rel=1e-9, abs=1e-12), k
+            else:
+                assert qb[k] == v, k
+        if a.pose is None:
+            assert b.pose is None
+            continue
+        assert b.pose is not None
+        np.testing.assert_allclose(b.pose.to_array(), a.pose.to_array(), rtol=0, atol=1e-10)
+        assert a.cov is not None
+        assert b.cov is not None
+        np.testing.assert_allclose(b.cov, a.cov, rtol=1e-7, atol=1e-15)
+        assert a.constraint is not None
+        assert b.constraint is not None
+        np.testing.assert_allclose(b.constraint.H, a.constraint.H, atol=1e-12)
+        np.testing.assert_allclose(b.constraint.z, a.constraint.z, atol=1e-10)
+    assert ReportStatus.POSE in statuses  # the comparison covered real fixes
