@@ -198,6 +198,12 @@ class EngineOptions:
         other hypothesis is nearer the old estimate).
     consistent_m, consistent_deg : float
         Two large-jump reports agree (count towards confirmation) within this.
+    max_log_support : float
+        While active after a hypothesis was confirmed (the rules keep the engine active),
+        a hypothesis' log support never exceeds this, so that the confirmed pose, refined
+        cycle after cycle, can be overtaken within a few cycles once it is no longer
+        proposed and another one is (a crash still going on when the first hypothesis
+        was confirmed).
     """
 
     alpha: FourAlpha = field(default_factory=FourAlpha)
@@ -227,6 +233,7 @@ class EngineOptions:
     process_sigma_deg: float = 0.5
     consistent_m: float = 0.15
     consistent_deg: float = 8.0
+    max_log_support: float = 6.0
 
 
 @dataclass
@@ -353,6 +360,10 @@ class Engine:
         self.refusals = 0
         self.gross: dict[str, deque[float]] = {}
         self.hypotheses: list[Hypothesis] = []
+        # while active: the prior that weighs new hypotheses (field frame, moved with
+        # odometry); it stays as wide as it was on entering active until the engine
+        # leaves active, even once a hypothesis was confirmed and the estimate narrowed
+        self.search_prior: tuple[FloatArray, FloatArray] | None = None
         self.pending: dict[str, tuple[FloatArray, int]] = {}
         self.scans: deque[tuple[float, FloatArray, FloatArray]] = deque()
         self._pending_initial: tuple[Pose, FloatArray] | None = None
@@ -435,6 +446,7 @@ class Engine:
             grow = np.diag([o.active_sigma_m**2, o.active_sigma_m**2,
                             math.radians(o.active_sigma_deg) ** 2])
             self.ekf.reset(self.ekf.mean, self.ekf.cov + grow)
+            self.search_prior = (self.ekf.mean, self.ekf.cov)
         if requested is Mode.HOLD:
             strategy = Mode.HOLD
         elif not self.known or self.lost:
@@ -445,6 +457,7 @@ class Engine:
             self._active(decision, reports, now, info, cycle)
         else:
             self.hypotheses.clear()
+            self.search_prior = None
             if strategy is Mode.PASSIVE:
                 self._passive(decision, reports, now, info)
         self.mode = strategy
@@ -495,6 +508,8 @@ class Engine:
             self.ekf.reset(self.ekf.mean, self.ekf.cov + add)
         for h in self.hypotheses:
             h.pose = compose(h.pose, u)
+        if self.search_prior is not None:
+            self.search_prior = (compose(self.search_prior[0], u), self.search_prior[1])
         for name, (pose, count) in list(self.pending.items()):
             self.pending[name] = (compose(pose, u), count)
 
@@ -645,6 +660,7 @@ class Engine:
             self.ekf.reset(self.ekf.mean, np.diag([
                 o.lost_prior_sigma_m**2, o.lost_prior_sigma_m**2,
                 math.radians(o.lost_prior_sigma_deg) ** 2]))
+            self.search_prior = (self.ekf.mean, self.ekf.cov)
 
     def _grossly_off(self, rep: Report) -> bool:
         """A full pose more than ``gross_m`` / ``gross_deg`` from the estimate, and
@@ -753,6 +769,14 @@ class Engine:
             h.log_support += math.log(self._evidence(h.pose, reports, cycle))
         if not self.hypotheses:
             return
+        if self.known and not self.lost:
+            # a hypothesis was confirmed and the rules keep the engine active: the
+            # confirmed pose must not gather so much support that a displacement still
+            # going on could not be followed (before a confirmation, the supports are
+            # not capped: a cap would also narrow the margins between a pose and its
+            # mirror image)
+            for h in self.hypotheses:
+                h.log_support = min(h.log_support, opts.max_log_support)
         fresh = {id(h) for i, h in enumerate(self.hypotheses) if i in proposed}
         self.hypotheses = self._merge_duplicates(self.hypotheses)
         top = self.hypotheses[0].log_support
@@ -805,11 +829,14 @@ class Engine:
         return out
 
     def _log_prior(self, pose: FloatArray) -> float:
-        """Log density (up to a constant) of the current estimate at ``pose``."""
-        d = pose - self.ekf.mean
+        """Log density (up to a constant) at ``pose`` of the search prior (the estimate as
+        it was on entering active, moved with odometry), or of the current estimate."""
+        mean, cov = self.search_prior if self.search_prior is not None else (
+            self.ekf.mean, self.ekf.cov)
+        d = pose - mean
         d[2] = wrap_angle(float(d[2]))
         try:
-            m2 = float(d @ np.linalg.solve(self.ekf.cov, d))
+            m2 = float(d @ np.linalg.solve(cov, d))
         except np.linalg.LinAlgError:
             return 0.0
         return -0.5 * min(m2, 100.0)

@@ -12,6 +12,7 @@ import pytest
 
 from fusion.engine import LOOK_AROUND, Engine, EngineOptions, FixedDecider
 from fusion.types import (
+    Constraint,
     ContextRecord,
     Cycle,
     Estimate,
@@ -208,6 +209,46 @@ def test_rules_active_forgets_the_past_and_relocalizes() -> None:
     # matching stays global while the rules say active, tracking resumes after
     assert fake.calls[3:8] == ["track", "global", "global", "global", "track"]
     assert out[7].pose.x == pytest.approx(truth(7)[0], abs=1e-6)
+
+
+def test_a_crash_going_on_after_the_first_confirmation_is_followed() -> None:
+    # a crash from cycle 3 on: the robot is pushed 0.6 m in two steps (cycles 3-4 at
+    # +0.2 m, from cycle 5 at +0.6 m, 20 degrees); the rules say active for cycles 3-22.
+    # The first pose is confirmed at cycle 4, mid-crash; the engine must move to the pose
+    # the localizer proposes after the crash within a few cycles, not keep the first one
+    # until the rules let go (its prior for new hypotheses stays as wide as on entering
+    # active, and the first pose's support is capped).
+    def truth(i: int) -> list[float]:
+        if i < 3:
+            return [i * 0.02, 0.0, 0.0]
+        if i < 5:
+            return [i * 0.02 + 0.2, 0.0, 0.0]
+        return [i * 0.02 + 0.6, 0.0, math.radians(20)]
+
+    def script(i: int, inp: LocalizerInput) -> Report:
+        p = truth(i)
+        mirror = [-p[0], -p[1], p[2] - math.pi]
+        return pose_report("fake", inp.cycle.t, p, candidates=[(p, 0.6), (mirror, 0.6)])
+
+    def compass(i: int, inp: LocalizerInput) -> Report:
+        c = Constraint(np.array([[0.0, 0.0, 1.0]]), np.array([truth(i)[2]]),
+                       np.array([[math.radians(3) ** 2]]), np.array([True]))
+        return Report("compass", inp.cycle.t, ReportStatus.PARTIAL, constraint=c)
+
+    dec = ScriptedDecider("rules", lambda i: Mode.ACTIVE if 3 <= i <= 22 else Mode.PASSIVE,
+                          use=("fake", "compass"))
+    eng = Engine(MAP, {"fake": Scripted("fake", script),
+                       "compass": Scripted("compass", compass)}, dec)
+    eng.reset(initial_pose=Pose(0, 0, 0))
+    out = run(eng, cycles(12))
+    assert out[4].pose.x == pytest.approx(truth(4)[0], abs=1e-6)  # first confirmation
+    assert all(e.mode is Mode.ACTIVE for e in out[3:])
+    # the pose after the crash is confirmed within 5 cycles of its first proposal
+    settled = [i for i, e in enumerate(out) if i >= 5
+               and abs(e.pose.x - truth(i)[0]) < 0.05 and abs(e.pose.theta - truth(i)[2]) < 0.05]
+    assert settled, settled
+    assert settled[0] <= 9, settled
+    assert settled == list(range(settled[0], 12))
 
 
 def test_repeated_refusals_make_the_engine_lost() -> None:

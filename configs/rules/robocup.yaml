@@ -75,9 +75,12 @@ rules:
     then: {ignore: [compass]}
 
   # Situation: the Hough match is ambiguous (symmetric field): its pose may be the
-  # mirror image of the truth. Do not apply it in passive mode.
+  # mirror image of the truth. Do not apply it in passive mode. While the engine
+  # localizes actively (mode is the previous cycle's strategy) the ambiguity is what
+  # its hypotheses resolve (compass, coloured landmarks): the candidates must reach it,
+  # or a crash that goes on after a first confirmation could not be followed.
   - name: hough-ambiguous
-    when: hough.ambiguous
+    when: hough.ambiguous and mode != 'active'
     then: {ignore: [hough]}
 
   # Situation: positioning to kick the ball towards the opposite goal (paper, section 6):
