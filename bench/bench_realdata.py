@@ -191,7 +191,9 @@ def run_setup(
             print(
                 f"   seed {seed}: {n_cycles} cycles, RMSE {100 * rmse:.1f} cm / {rmse_t:.2f} deg, "
                 f"worst {100 * float(np.max(e_xy)):.1f} cm / "
-                f"{math.degrees(float(np.max(np.abs(e_th)))):.2f} deg, {rate:.0f} cycles/s"
+                f"{math.degrees(float(np.max(np.abs(e_th)))):.2f} deg, {rate:.0f} cycles/s; "
+                f"median {100 * float(np.median(e_xy)):.1f} cm, "
+                f"{int(np.count_nonzero(e_xy > 0.2))} cycles beyond 20 cm"
             )
             all_xy.append(e_xy)
             all_th.append(e_th)

@@ -3,8 +3,20 @@
 # landmarks. Tuned on those logs against maps built from them (docs/real-data.md, section 4):
 # - max_range_m 30: the SICK sees the far end of a corridor, the only line across it that
 #   fixes the position along it (10 m leaves the along-corridor position to odometry);
+# - min_votes 6, min_relative 0, max_peaks 80: that far wall is 10-15 m away, where the
+#   beams are 10 cm apart and its ~20 points split over two or three Hough cells (about 8
+#   votes); with min_votes 10 and min_relative 0.05 it was never found, and the corridor
+#   walls' side lobes filled the 40 peaks. Found, it fixes the position along the corridor
+#   (Freiburg, cycles 140-200: 24 cm of drift became under 10 cm);
 # - map_sigma_m 0.03: a built map's walls sit 2-3 cm from the hits (the corrected poses are
-#   good to a few cm), so each matched line is given that much map uncertainty.
+#   good to a few cm), so each matched line is given that much map uncertainty;
+# - map_sigma_deg 1.0: a built map's segment and the part of the wall a scan sees differ
+#   by about a degree (real walls are not straight, pieces are merged), so each matched
+#   line's angle gets that much model error; without it the fixes' heading is over-confident
+#   (1.5 helps Intel's position a little and costs Freiburg's heading: docs/real-data.md).
+# - odometry: twice the variances of the importer's synthetic model (a1 0.01, a2 0.0005,
+#   a3 0.01, a4 0.0001) to cover its 1 % scale error, which the four alphas cannot express;
+#   the importer's own alphas (1x) lost Intel more often (11.6 against 9.5 cm RMSE).
 # Keys of each localizer: docs/localizers.md and docs/hough.md.
 name: carmen-laser
 description: differential-drive robot with a 180-degree SICK laser and odometry (CARMEN logs)
@@ -23,4 +35,8 @@ localizers:
   hough:
     kind: hough
     max_range_m: 30.0
+    min_votes: 6
+    min_relative: 0.0
+    max_peaks: 80
     map_sigma_m: 0.03
+    map_sigma_deg: 1.0
