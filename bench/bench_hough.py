@@ -17,7 +17,8 @@ poses and scans. Scans come from :func:`localizers.hough_match.simulate_scan`:
   view are all parallel (no single scan can fix them) are counted and also excluded in a
   second figure;
 - the symmetric SPL field: both mirror poses among the candidates and ``ambiguous``;
-- speed: one tracking localization of 360 points at 1 deg x 2 cm; voting alone against
+- speed: one tracking localization of 360 points at 1 deg x 2 cm; voting alone (the compiled
+  kernel the localizer runs, and the numpy reference) against
   ``cv2.HoughLinesPointSet`` on the same points and grid, in the same run; global mode.
 
 Run: ``.venv/bin/python bench/bench_hough.py`` (or ``make bench``).
@@ -36,6 +37,7 @@ from fusion.maps import load_map
 from fusion.robot import load_robot
 from fusion.types import FieldMap, FloatArray, ReportStatus
 from localizers.hough import cv2_lines
+from localizers.hough_kernels import vote_kernel
 from localizers.hough_localizer import HoughConfig, HoughLocalizer
 from localizers.hough_match import ReferenceMap, simulate_scan, visible_segments
 
@@ -287,6 +289,7 @@ def bench_speed(fm: FieldMap, rng: np.random.Generator, global_times: list[float
             scans.append((true, pts))
     t_track: list[float] = []
     t_vote: list[float] = []
+    t_vote_np: list[float] = []
     t_cv: list[float] = []
     ht = loc.transform
     for rep_i in range(8):
@@ -297,8 +300,11 @@ def bench_speed(fm: FieldMap, rng: np.random.Generator, global_times: list[float
             t_track.append(time.perf_counter() - t0)
             k = ht.k_rho_for(pts)
             t0 = time.perf_counter()
-            ht.vote(pts, k)
+            vote_kernel(pts, ht.cos_over_d, ht.sin_over_d, k)
             t_vote.append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            ht.vote(pts, k)
+            t_vote_np.append(time.perf_counter() - t0)
             t0 = time.perf_counter()
             cv2_lines(pts, ht.d_theta, ht.d_rho, k, 10, 40)
             t_cv.append(time.perf_counter() - t0)
@@ -318,6 +324,9 @@ def bench_speed(fm: FieldMap, rng: np.random.Generator, global_times: list[float
         "<= 1.5",
         oks[2],
     )
+    v_np = 1e6 * float(np.median(t_vote_np))
+    print(f"  (voting: the compiled kernel, as the localizer runs it; the numpy reference "
+          f"{v_np:.0f} us, ratio {v_np / c:.2f} to OpenCV)")
     line("global mode (office, 360-beam laser), median", f"{g:.2f} ms", "<= 20 ms", oks[3])
     return all(oks)
 

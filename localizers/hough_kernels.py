@@ -26,7 +26,14 @@ import numpy as np
 
 from fusion.geometry import transform_points, wrap_angle_array, wrap_half_turn
 
-__all__ = ["find_peaks_kernel", "refine_kernel", "track_kernel", "vote_kernel"]
+__all__ = [
+    "find_peaks_kernel",
+    "match_kernel",
+    "refine_kernel",
+    "solve_kernel",
+    "track_kernel",
+    "vote_kernel",
+]
 
 _F = TypeVar("_F", bound=Callable[..., Any])
 
@@ -834,3 +841,9 @@ def track_kernel(
             ref, lines, obs, refs, flip, x0, gate_chi2, solve_args
         )
     return obs, refs, flip, found, d
+
+
+match_kernel = _match
+"""``_match`` under its public name: one matching pass (``HoughLocalizer`` global mode)."""
+solve_kernel = _solve
+"""``_solve`` under its public name: the displacement of matched lines."""

@@ -50,6 +50,7 @@ from localizers.hough_match import (
     NearGrid,
     build_reference,
     global_candidates,
+    kernel_arrays,
     match_tracking,
     near_grid,
     solve_displacement,
@@ -175,19 +176,7 @@ class HoughLocalizer:
         )
         self.transform = HoughTransform(math.radians(config.d_theta_deg), config.d_rho_m)
         self._grid: NearGrid | None = None
-        r = self.ref
-        # the map's arrays as the compiled tracking kernel takes them
-        self._ref_arrays = (
-            r.line_alpha,
-            r.line_d,
-            r.line_uc,
-            r.line_span,
-            r.line_spread,
-            r.seg_alpha,
-            r.seg_u0,
-            r.seg_u1,
-            r.seg_line.astype(np.int64),
-        )
+        self._ref_arrays = kernel_arrays(self.ref)  # as the compiled kernels take them
         fl = config.gate_floor_m**2
         self._gate_floor = np.diag([fl, fl, math.radians(config.gate_floor_deg) ** 2])
 
@@ -529,6 +518,7 @@ class HoughLocalizer:
             c.global_sweep_dirs if len(self.ref.seg_alpha) <= c.global_sweep_max_segments else 0,
             c.global_sweep_peaks,
             c.global_shortlist,
+            kernel=c.kernel,
         )
         quality["candidates"] = len(cands)
         if not cands or cands[0].score < c.min_score:

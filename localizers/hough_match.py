@@ -38,13 +38,16 @@ __all__ = [
     "ReferenceMap",
     "build_reference",
     "global_candidates",
+    "kernel_arrays",
     "match_tracking",
+    "match_tracking_compiled",
     "near_grid",
     "predict_lines",
     "score_pose",
     "score_poses",
     "simulate_scan",
     "solve_displacement",
+    "solve_displacement_compiled",
     "sweep_hypotheses",
     "visible_segments",
 ]
@@ -571,6 +574,65 @@ def match_tracking(
     return Match(obs.astype(np.intp), cand[refs].astype(np.intp), flip[obs, refs])
 
 
+def kernel_arrays(ref: ReferenceMap) -> tuple[NDArray[np.generic], ...]:
+    """The map's arrays as the compiled kernels take them (:mod:`localizers.hough_kernels`):
+    ``(line_alpha, line_d, line_uc, line_span, line_spread, seg_alpha, seg_u0, seg_u1,
+    seg_line)``."""
+    return (
+        ref.line_alpha,
+        ref.line_d,
+        ref.line_uc,
+        ref.line_span,
+        ref.line_spread,
+        ref.seg_alpha,
+        ref.seg_u0,
+        ref.seg_u1,
+        np.asarray(ref.seg_line, dtype=np.int64),
+    )
+
+
+def _kernel_lines(lines: Lines) -> tuple[NDArray[np.generic], ...]:
+    return (
+        lines.theta,
+        lines.rho,
+        lines.cov,
+        lines.inliers,
+        np.asarray(lines.count, dtype=np.int64),
+    )
+
+
+def match_tracking_compiled(
+    ref: ReferenceMap,
+    lines: Lines,
+    points: FloatArray,
+    pose: FloatArray,
+    cov: FloatArray,
+    visible: BoolArray,
+    gate_chi2: float = 13.8,
+    extent_margin: float = 0.3,
+    min_on_extent: float = 0.5,
+    map_sigma: float = 0.0,
+    map_sigma_ang: float = 0.0,
+) -> Match:
+    """:func:`match_tracking` (same parameters, frames and result), compiled."""
+    from localizers import hough_kernels as hk  # numba: loaded on first use only
+
+    obs, refs, flip = hk.match_kernel(
+        kernel_arrays(ref),
+        _kernel_lines(lines),
+        np.ascontiguousarray(points, dtype=np.float64),
+        np.asarray(pose, dtype=np.float64),
+        np.ascontiguousarray(cov, dtype=np.float64),
+        np.asarray(visible, dtype=bool),
+        float(gate_chi2),
+        float(extent_margin),
+        float(min_on_extent),
+        float(map_sigma),
+        float(map_sigma_ang),
+    )
+    return Match(obs.astype(np.intp), refs.astype(np.intp), flip)
+
+
 @dataclass(frozen=True, slots=True, eq=False)
 class Displacement:
     """The pose the matched lines give, as a full pose or a partial constraint.
@@ -759,6 +821,37 @@ def solve_displacement(
     rms = float(np.sqrt(np.mean(res_r**2)))
     cov = 0.5 * (cov + cov.T)
     return Displacement(pose, cov, H, z, 0.5 * (R + R.T), bool(full), normal, rms, chi2)
+
+
+def solve_displacement_compiled(
+    ref: ReferenceMap,
+    lines: Lines,
+    match: Match,
+    prior: FloatArray,
+    min_cross_angle: float = math.radians(15),
+    map_sigma: float = 0.0,
+    range_sigma_rel: float = 0.0,
+    map_sigma_ang: float = 0.0,
+) -> Displacement | None:
+    """:func:`solve_displacement` (same parameters, frames and result), compiled."""
+    if len(match) == 0:
+        return None
+    from localizers import hough_kernels as hk  # numba: loaded on first use only
+
+    pose, cov, H, z, R, full, normal, rms, chi2 = hk.solve_kernel(
+        kernel_arrays(ref),
+        _kernel_lines(lines),
+        np.asarray(match.obs, dtype=np.int64),
+        np.asarray(match.ref, dtype=np.int64),
+        np.asarray(match.flip, dtype=bool),
+        np.asarray(prior, dtype=np.float64),
+        float(min_cross_angle),
+        float(map_sigma),
+        float(range_sigma_rel),
+        float(map_sigma_ang),
+        UNOBSERVED_VAR,
+    )
+    return Displacement(pose, cov, H, z, R, bool(full), normal, float(rms), chi2)
 
 
 def _point_segment_dist2(pf: FloatArray, ref: ReferenceMap) -> FloatArray:
@@ -1086,11 +1179,14 @@ def global_candidates(
     shortlist_size: int = 32,
     medium_points: int = 90,
     medium_tol: float = 0.12,
+    kernel: str = "numpy",
 ) -> list[Candidate]:
     """Global matching: ranked pose candidates for a scan, with no prior.
 
     ``grid`` (:func:`near_grid` for ``coarse_tol``) makes the coarse scoring one lookup per
-    point, for maps with many segments; ``map_sigma`` as in :func:`match_tracking`.
+    point, for maps with many segments; ``map_sigma`` as in :func:`match_tracking`;
+    ``kernel`` ``"compiled"`` refines with :func:`match_tracking_compiled` and
+    :func:`solve_displacement_compiled` (the same results to rounding).
 
     1. :func:`hypotheses` from pairs of scan lines and reference lines, and (with
        ``sweep_dirs > 0``) :func:`sweep_hypotheses` from single lines, the position along
@@ -1146,6 +1242,9 @@ def global_candidates(
     medium = score_poses(ref, points[::step_m], np.array(shortlist), medium_tol)
     picked = [shortlist[i] for i in np.argsort(-medium, kind="stable")[:refine]]
     tight = np.diag([0.05**2, 0.05**2, math.radians(3) ** 2])
+    compiled = kernel == "compiled"
+    match_fn = match_tracking_compiled if compiled else match_tracking
+    solve_fn = solve_displacement_compiled if compiled else solve_displacement
     out: list[Candidate] = []
     for p0 in picked:
         pose = p0
@@ -1155,16 +1254,16 @@ def global_candidates(
         partial: Candidate | None = None
         for _ in range(2):
             vis = visible_segments(ref, pose[:2], max_range)
-            match = match_tracking(
+            match = match_fn(
                 ref, lines, points, pose, tight, vis, gate_chi2, 0.3, min_on_extent, map_sigma
             )
-            disp = solve_displacement(ref, lines, match, pose, min_cross_angle, map_sigma)
+            disp = solve_fn(ref, lines, match, pose, min_cross_angle, map_sigma)
             # a wrong correspondence (a nearby parallel wall inside the tight gate) pulls
             # the fit: drop the worst line while its residual fails the gate
             while disp is not None and len(match) > 2 and float(np.max(disp.chi2)) > gate_chi2:
                 keep = np.delete(np.arange(len(match)), int(np.argmax(disp.chi2)))
                 match = Match(match.obs[keep], match.ref[keep], match.flip[keep])
-                disp = solve_displacement(ref, lines, match, pose, min_cross_angle, map_sigma)
+                disp = solve_fn(ref, lines, match, pose, min_cross_angle, map_sigma)
             if disp is not None and not disp.full and best is None and partial is None:
                 sc = score_pose(ref, points, disp.pose, score_tol)
                 partial = Candidate(disp.pose, sc, disp, match)

@@ -173,3 +173,25 @@ def test_compiled_tracking_equals_numpy(map_name: str) -> None:
         np.testing.assert_allclose(b.constraint.H, a.constraint.H, atol=1e-12)
         np.testing.assert_allclose(b.constraint.z, a.constraint.z, atol=1e-10)
     assert ReportStatus.POSE in statuses  # the comparison covered real fixes
+
+
+@pytest.mark.parametrize(("map_name", "laser"), [("office", True), ("spl-2020", False)])
+def test_compiled_global_search_equals_numpy(map_name: str, laser: bool) -> None:
+    fm = load_map(MAPS / f"{map_name}.yaml")
+    fast = HoughLocalizer("hough", HoughConfig(global_sweep_dirs=2), fm)
+    ref = HoughLocalizer("hough", HoughConfig(global_sweep_dirs=2, kernel="numpy"), fm)
+    rng = np.random.default_rng(23)
+    found = 0
+    for _ in range(12):
+        true = _random_pose(fm, rng)
+        pts = simulate_scan(fast.ref, true, rng, 360, 0.02, 0.2, 0.3, laser=laser)
+        a = ref.search(pts, 0.0, top_k=4)
+        b = fast.search(pts, 0.0, top_k=4)
+        assert a.status == b.status
+        assert a.reason == b.reason
+        assert len(a.candidates) == len(b.candidates)
+        for (pa, sa), (pb, sb) in zip(a.candidates, b.candidates, strict=True):
+            np.testing.assert_allclose(pb.to_array(), pa.to_array(), rtol=0, atol=1e-9)
+            assert sb == pytest.approx(sa, abs=1e-12)
+        found += a.pose is not None
+    assert found >= 6  # the comparison covered real candidates
