@@ -32,6 +32,7 @@ __all__ = [
     "refine_kernel",
     "solve_kernel",
     "track_kernel",
+    "visible_kernel",
     "vote_kernel",
 ]
 
@@ -847,3 +848,67 @@ match_kernel = _match
 """``_match`` under its public name: one matching pass (``HoughLocalizer`` global mode)."""
 solve_kernel = _solve
 """``_solve`` under its public name: the displacement of matched lines."""
+
+
+@_jit
+def visible_kernel(
+    samples: Any,
+    sample_seg: Any,
+    wall_a: Any,
+    wall_b: Any,
+    wall_seg: Any,
+    n_seg: int,
+    position: Any,
+    max_range: float,
+) -> Any:
+    """Mirrors ``localizers.hough_match.visible_segments``: (S,) bool."""
+    vis = np.zeros(n_seg, dtype=np.bool_)
+    cx = position[0]
+    cy = position[1]
+    r2 = max_range**2
+    W = wall_a.shape[0]
+    # the walls that come within max_range of the position
+    w_in = np.empty(W, dtype=np.int64)
+    n_in = 0
+    for w in range(W):
+        ax = wall_a[w, 0] - cx
+        ay = wall_a[w, 1] - cy
+        ex = wall_b[w, 0] - wall_a[w, 0]
+        ey = wall_b[w, 1] - wall_a[w, 1]
+        ee = max(ex * ex + ey * ey, 1e-300)
+        tc = min(max(-(ax * ex + ay * ey) / ee, 0.0), 1.0)
+        fx = ax + tc * ex
+        fy = ay + tc * ey
+        if fx * fx + fy * fy <= r2:
+            w_in[n_in] = w
+            n_in += 1
+    for q in range(samples.shape[0]):
+        rx = samples[q, 0] - cx
+        ry = samples[q, 1] - cy
+        if rx * rx + ry * ry > r2:
+            continue
+        s = sample_seg[q]
+        if vis[s]:
+            continue
+        seen = True
+        for m in range(n_in):
+            w = w_in[m]
+            if wall_seg[w] == s:
+                continue
+            ax = wall_a[w, 0] - cx
+            ay = wall_a[w, 1] - cy
+            ex = wall_b[w, 0] - wall_a[w, 0]
+            ey = wall_b[w, 1] - wall_a[w, 1]
+            den = rx * ey - ry * ex
+            t_num = ax * ey - ay * ex
+            u_num = ry * ax - rx * ay
+            if den < 0.0:
+                den, t_num, u_num = -den, -t_num, -u_num
+            if den > 1e-12 and t_num > 1e-6 * den and t_num < (1.0 - 1e-6) * den and (
+                u_num >= 0.0 and u_num <= den
+            ):
+                seen = False
+                break
+        if seen:
+            vis[s] = True
+    return vis

@@ -55,6 +55,7 @@ from localizers.hough_match import (
     near_grid,
     solve_displacement,
     visible_segments,
+    visible_segments_compiled,
 )
 
 __all__ = ["QUALITY", "HoughBackend", "HoughConfig", "HoughLocalizer"]
@@ -342,10 +343,11 @@ class HoughLocalizer:
         if len(lines) == 0:
             quality["time_ms"] = 1e3 * (time.perf_counter() - t0)
             return _none(self.name, t, f"no line found in {len(points)} points", quality)
-        vis = visible_segments(self.ref, x0[:2], c.max_range_m)
         if c.kernel == "compiled":
+            vis = visible_segments_compiled(self.ref, x0[:2], c.max_range_m)
             match, disp = self._track_compiled(lines, points, x0, p0, vis)
         else:
+            vis = visible_segments(self.ref, x0[:2], c.max_range_m)
             match, disp = self._track_numpy(lines, points, x0, p0, vis)
         if disp is None:
             quality["matched"] = 0

@@ -50,6 +50,7 @@ __all__ = [
     "solve_displacement_compiled",
     "sweep_hypotheses",
     "visible_segments",
+    "visible_segments_compiled",
 ]
 
 IntArray = NDArray[np.intp]
@@ -402,6 +403,25 @@ def visible_segments(ref: ReferenceMap, position: FloatArray, max_range: float) 
     seen = ~np.any(hit & ~own, axis=1)
     vis[seg[seen]] = True
     return vis
+
+
+def visible_segments_compiled(
+    ref: ReferenceMap, position: FloatArray, max_range: float
+) -> BoolArray:
+    """:func:`visible_segments` (same parameters, frame and result), compiled."""
+    from localizers import hough_kernels as hk  # numba: loaded on first use only
+
+    out: BoolArray = hk.visible_kernel(
+        ref.samples,
+        np.asarray(ref.sample_seg, dtype=np.int64),
+        ref.wall_a,
+        ref.wall_b,
+        np.asarray(ref.wall_seg, dtype=np.int64),
+        len(ref.seg_alpha),
+        np.asarray(position, dtype=np.float64),
+        float(max_range),
+    )
+    return out
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -1244,6 +1264,7 @@ def global_candidates(
     tight = np.diag([0.05**2, 0.05**2, math.radians(3) ** 2])
     compiled = kernel == "compiled"
     match_fn = match_tracking_compiled if compiled else match_tracking
+    visible_fn = visible_segments_compiled if compiled else visible_segments
     solve_fn = solve_displacement_compiled if compiled else solve_displacement
     out: list[Candidate] = []
     for p0 in picked:
@@ -1253,7 +1274,7 @@ def global_candidates(
         best: Candidate | None = None
         partial: Candidate | None = None
         for _ in range(2):
-            vis = visible_segments(ref, pose[:2], max_range)
+            vis = visible_fn(ref, pose[:2], max_range)
             match = match_fn(
                 ref, lines, points, pose, tight, vis, gate_chi2, 0.3, min_on_extent, map_sigma
             )

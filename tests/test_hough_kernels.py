@@ -21,7 +21,7 @@ from fusion.maps import load_map
 from fusion.types import FieldMap, ReportStatus
 from localizers.hough import HoughTransform, Lines, detect_lines
 from localizers.hough_localizer import HoughConfig, HoughLocalizer
-from localizers.hough_match import simulate_scan
+from localizers.hough_match import simulate_scan, visible_segments, visible_segments_compiled
 
 MAPS = Path(__file__).resolve().parent.parent / "configs" / "maps"
 D_THETA = math.radians(1.0)
@@ -195,3 +195,19 @@ def test_compiled_global_search_equals_numpy(map_name: str, laser: bool) -> None
             assert sb == pytest.approx(sa, abs=1e-12)
         found += a.pose is not None
     assert found >= 6  # the comparison covered real candidates
+
+
+@pytest.mark.parametrize("map_name", ["spl-2020", "robocup-f2000-1999", "office"])
+def test_compiled_visibility_equals_numpy(map_name: str) -> None:
+    ref = HoughLocalizer("hough", HoughConfig(), load_map(MAPS / f"{map_name}.yaml")).ref
+    rng = np.random.default_rng(5)
+    lo = ref.samples.min(axis=0) - 1.0
+    hi = ref.samples.max(axis=0) + 1.0
+    partly = 0
+    for _ in range(200):
+        c = rng.uniform(lo, hi)
+        r = float(rng.choice([0.5, 2.0, 6.0, 30.0]))
+        a = visible_segments(ref, c, r)
+        assert np.array_equal(visible_segments_compiled(ref, c, r), a)
+        partly += 0 < int(a.sum()) < len(a)
+    assert partly > 50  # most positions see some segments and not others
