@@ -56,6 +56,8 @@ __all__ = [
 IntArray = NDArray[np.intp]
 BoolArray = NDArray[np.bool_]
 
+SHORTLIST_SEPARATION_M = 0.3
+SHORTLIST_SEPARATION_DEG = 10.0
 UNOBSERVED_VAR = 1e6
 """Variance (m^2) reported on a direction the lines in view do not constrain."""
 
@@ -1280,11 +1282,22 @@ def global_candidates(
             )
             disp = solve_fn(ref, lines, match, pose, min_cross_angle, map_sigma)
             # a wrong correspondence (a nearby parallel wall inside the tight gate) pulls
-            # the fit: drop the worst line while its residual fails the gate
-            while disp is not None and len(match) > 2 and float(np.max(disp.chi2)) > gate_chi2:
-                keep = np.delete(np.arange(len(match)), int(np.argmax(disp.chi2)))
-                match = Match(match.obs[keep], match.ref[keep], match.flip[keep])
-                disp = solve_fn(ref, lines, match, pose, min_cross_angle, map_sigma)
+            # the fit: while a residual fails the gate, drop a line, the one whose removal
+            # leaves the fit that explains the scan best (the worst residual of a fit
+            # pulled by a wrong line is often on a right one)
+            while disp is not None and len(match) > 1 and float(np.max(disp.chi2)) > gate_chi2:
+                best_drop: tuple[float, Match, Displacement | None] | None = None
+                for j in range(len(match)):
+                    keep = np.delete(np.arange(len(match)), j)
+                    m_j = Match(match.obs[keep], match.ref[keep], match.flip[keep])
+                    d_j = solve_fn(ref, lines, m_j, pose, min_cross_angle, map_sigma)
+                    sc_j = (
+                        -math.inf if d_j is None else score_pose(ref, points, d_j.pose, score_tol)
+                    )
+                    if best_drop is None or sc_j > best_drop[0]:
+                        best_drop = (sc_j, m_j, d_j)
+                assert best_drop is not None
+                _, match, disp = best_drop
             if disp is not None and not disp.full and best is None and partial is None:
                 sc = score_pose(ref, points, disp.pose, score_tol)
                 partial = Candidate(disp.pose, sc, disp, match)

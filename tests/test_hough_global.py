@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 
@@ -107,3 +108,19 @@ def test_office_scans_whose_cross_walls_are_hidden() -> None:
                 and abs(wrap_angle(float(p[2] - true[2]))) < math.radians(1.0)
             )
     assert good >= 10
+
+
+def test_a_wrong_wall_in_the_refinement_is_dropped_by_the_score() -> None:
+    """A benchmark scan (tests/data/office-scan-occluded.json) whose sweep hypothesis is
+    within 1 cm of the truth; refining it matches two lines, one to a wrong wall, and the
+    joint fit lands 32 cm / 4 deg off. Dropping the line with the worst residual keeps the
+    wrong one; dropping the line whose removal explains the scan best finds the pose."""
+    data = json.loads((ROOT / "tests" / "data" / "office-scan-occluded.json").read_text())
+    true = np.array(data["true_pose"])
+    pts = np.array(data["points"])
+    fm = load_map(ROOT / "configs" / "maps" / "office.yaml")
+    loc = HoughLocalizer("hough", HoughConfig(global_sweep_dirs=2, min_score=0.2), fm)
+    rep = loc.search(pts, 0.0, top_k=3)
+    assert rep.pose is not None, rep.reason
+    assert math.hypot(rep.pose.x - true[0], rep.pose.y - true[1]) < 0.05
+    assert abs(wrap_angle(rep.pose.theta - true[2])) < math.radians(1.0)

@@ -20,3 +20,8 @@ localizers:
     # global mode: also hypotheses from one wall and the points on the walls across it
     # (a 360-degree scan often sees the cross walls only as a few points, not as lines)
     global_sweep_dirs: 2
+    # a global pose is reported when it explains at least 20 % of the points (default 30 %):
+    # in an office, clutter in front of the walls and people can take half of a 360-degree
+    # scan, and the true pose of such a scan explains only 24-29 % of its points (the
+    # benchmark's scenes: bench/bench_hough.py, docs/hough.md)
+    min_score: 0.2
