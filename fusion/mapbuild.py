@@ -75,6 +75,7 @@ __all__ = [
     "scan_points",
     "segments_to_map",
     "snap_corners",
+    "split_bent",
 ]
 
 
@@ -103,6 +104,12 @@ class ExtractParams:
         ... when each one's ends are within this of the other's line.
     max_lines : int
         Safety bound on the number of lines tried.
+    max_bend : float
+        A segment whose cells stray more than this (metres) from its line, averaged over a
+        stretch of ``2 * tolerance`` or more, is split where two straight pieces fit best
+        (:func:`split_bent`): a wall with a step or a bend, or two offset walls merged into
+        one slanted segment. 0 (the default) turns the split off: measured on the real
+        logs it did not help (docs/real-data.md, section 4).
     """
 
     tolerance: float = 0.06
@@ -113,6 +120,7 @@ class ExtractParams:
     merge_angle: float = 3.0
     merge_distance: float = 0.1
     max_lines: int = 4000
+    max_bend: float = 0.0
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -429,6 +437,8 @@ def extract_segments(grid: Grid, params: ExtractParams | None = None) -> FloatAr
         return np.zeros((0, 4))
     merged = merge_collinear(raw, prm.merge_angle, prm.merge_distance, prm.max_gap)
     merged = refit_segments(merged, pts, wts, prm.tolerance)
+    if prm.max_bend > 0.0:
+        merged = split_bent(merged, pts, wts, prm.tolerance, prm.max_bend, prm.min_length)
     merged = snap_corners(merged, prm.tolerance + 2.0 * res)
     length = np.hypot(merged[:, 2] - merged[:, 0], merged[:, 3] - merged[:, 1])
     merged = merged[length >= prm.min_length]
@@ -585,6 +595,112 @@ def refit_segments(segs: FloatArray, pts: FloatArray, wts: FloatArray,
             s[k, 0:2] = c - half * u
             s[k, 2:4] = c + half * u
     return s
+
+
+def _band(seg: FloatArray, pts: FloatArray, tolerance: float
+          ) -> tuple[FloatArray, FloatArray, NDArray[np.bool_], FloatArray, FloatArray, float]:
+    """Cells within ``tolerance`` of a segment ``[x0, y0, x1, y1]`` and between its ends:
+    (their positions along it from its start, across it, the mask; its start, its unit
+    direction; its length)."""
+    a, b = seg[0:2], seg[2:4]
+    v = b - a
+    length = float(np.hypot(v[0], v[1]))
+    u = v / length if length > 0.0 else np.array([1.0, 0.0])
+    t = (pts - a) @ u
+    d = (pts - a) @ np.array([-u[1], u[0]])
+    m = (np.abs(d) <= tolerance) & (t >= 0.0) & (t <= length)
+    return t[m], d[m], m, a, u, length
+
+
+def _worst_stretch(t: FloatArray, d: FloatArray, w: FloatArray, length: float,
+                   stretch: float) -> float:
+    """Largest weighted mean of ``|d|`` over the stretches of ``stretch`` metres along ``t``
+    (``d`` measured from the cells' own weighted line), metres."""
+    n_bins = max(1, int(length / stretch))
+    k = np.clip((t / length * n_bins).astype(np.int64), 0, n_bins - 1)
+    sw = np.bincount(k, weights=w, minlength=n_bins)
+    sd = np.bincount(k, weights=w * d, minlength=n_bins)
+    have = sw > 0.0
+    return float(np.max(np.abs(sd[have] / sw[have]), initial=0.0))
+
+
+def split_bent(segs: FloatArray, pts: FloatArray, wts: FloatArray, tolerance: float,
+               max_bend: float, min_length: float, depth: int = 3) -> FloatArray:
+    """Split segments that are not straight along their cells into straight pieces.
+
+    Merging collinear pieces (:func:`merge_collinear`) can join two walls a step apart
+    (a recess, a pillar's face) or the two arms of a slightly bent wall into one segment
+    that lies on neither: it crosses from one to the other a few degrees off both, and a
+    scan's line along one arm is then matched to it a few degrees off. For each segment,
+    the weighted cells within ``tolerance`` of it and between its ends are fitted by one
+    line; when the weighted mean offset of the cells from that line over some stretch of
+    ``2 * tolerance`` (or more) exceeds ``max_bend``, the segment is cut where two lines
+    fit the cells best (the least weighted sum of squared residuals, each piece at least
+    ``min_length / 2`` long), each piece is refitted to its own cells, and the pieces are
+    checked again (``depth`` times at most). Pieces shorter than ``min_length`` are left
+    to the caller's length filter.
+
+    Parameters
+    ----------
+    segs : ndarray, shape (M, 4)
+        ``[x0, y0, x1, y1]``, metres, the grid frame of ``pts``.
+    pts : ndarray, shape (N, 2)
+        Cell points (hit centroids, or cell centres), same frame.
+    wts : ndarray, shape (N,)
+        Their weights (hits).
+    tolerance, max_bend, min_length : float
+        Metres.
+    depth : int
+        Most splits of one segment in a row.
+
+    Returns
+    -------
+    ndarray, shape (M', 4)
+        ``M' >= M``: the straight segments as they were, the others replaced by pieces.
+    """
+    out: list[FloatArray] = []
+    todo = [(np.asarray(r, dtype=np.float64), depth)
+            for r in np.asarray(segs, dtype=np.float64).reshape(-1, 4)]
+    stretch = 2.0 * tolerance
+    while todo:
+        seg, left = todo.pop()
+        t, _, m, a, u, length = _band(seg, pts, tolerance)
+        w = wts[m]
+        if left <= 0 or len(t) < 6 or length < min_length:
+            out.append(seg)
+            continue
+        c, uu = _tls(pts[m], w)
+        off = (pts[m] - c) @ np.array([-uu[1], uu[0]])
+        if _worst_stretch(t, off, w, length, stretch) <= max_bend:
+            out.append(seg)
+            continue
+        order = np.argsort(t, kind="stable")
+        ts, ps, ws = t[order], pts[m][order], w[order]
+        cuts = np.arange(0.5 * min_length, length - 0.5 * min_length + 1e-9, 0.5 * stretch)
+        best, best_cost = None, math.inf
+        for cut in cuts:
+            k = int(np.searchsorted(ts, cut))
+            if k < 3 or len(ts) - k < 3:
+                continue
+            cost = _tls_cost(ps[:k], ws[:k]) + _tls_cost(ps[k:], ws[k:])
+            if cost < best_cost:
+                best, best_cost = float(cut), cost
+        if best is None:
+            out.append(seg)
+            continue
+        p_cut = a + best * u
+        for piece in (np.concatenate([a, p_cut]), np.concatenate([p_cut, seg[2:4]])):
+            fitted = refit_segments(piece[None, :], pts, wts, tolerance)[0]
+            todo.append((fitted, left - 1))
+    return np.asarray(out, dtype=np.float64).reshape(-1, 4)
+
+
+def _tls_cost(p: FloatArray, w: FloatArray) -> float:
+    """Weighted sum of squared distances of points (N, 2) to their weighted TLS line."""
+    c = (w[:, None] * p).sum(axis=0) / w.sum()
+    q = (p - c) * np.sqrt(w)[:, None]
+    s = np.linalg.svd(q, compute_uv=False)
+    return float(s[-1] ** 2)
 
 
 def merge_collinear(

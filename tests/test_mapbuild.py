@@ -380,3 +380,60 @@ def test_refit_moves_a_segment_onto_its_points_and_keeps_its_extent() -> None:
     # too few points near it: left as it was
     lone = np.array([[20.0, 20.0, 21.0, 20.0]])
     np.testing.assert_array_equal(refit_segments(lone, pts, np.ones(len(pts)), 0.06), lone)
+
+
+def _arm(rng: np.random.Generator, x0: float, x1: float, y0: float, deg: float,
+         n: int = 6000) -> np.ndarray:
+    """Hits on a straight wall from ``(x0, y0)`` at ``deg`` degrees until ``x = x1``."""
+    c, s = math.cos(math.radians(deg)), math.sin(math.radians(deg))
+    t = rng.uniform(0.0, (x1 - x0) / c, n)
+    return np.column_stack([x0 + t * c, y0 + t * s]) + 0.008 * rng.standard_normal((n, 2))
+
+
+def _directions(segs: np.ndarray) -> list[float]:
+    """Directions of segments in degrees, modulo 180, in [-90, 90)."""
+    return [math.degrees(math.remainder(math.atan2(s[3] - s[1], s[2] - s[0]), math.pi))
+            for s in segs]
+
+
+@pytest.mark.parametrize(("step", "bend"), [(0.08, 0.0), (0.0, 2.5)])
+def test_a_stepped_or_bent_wall_is_split_into_straight_pieces(step: float, bend: float) -> None:
+    """Two 4-m walls a step of 8 cm apart, or bent by 2.5 deg, are within the merge limits:
+    merged, they give one segment on neither (0.85 or 1.3 deg off both); with ``max_bend``
+    the segment is cut where the walls meet and each piece lies on its own wall."""
+    from fusion.mapbuild import accumulate
+
+    rng = np.random.default_rng(4)
+    pts = np.vstack([_arm(rng, 1.0, 5.0, 1.0, 0.0), _arm(rng, 5.0, 9.0, 1.0 + step, bend)])
+    grid = accumulate(pts, 0.05, 10)
+    merged = extract_segments(grid)
+    assert len(merged) == 1
+    assert min(abs(_directions(merged)[0]), abs(_directions(merged)[0] - bend)) > 0.5
+    segs = extract_segments(grid, ExtractParams(max_bend=0.03))
+    assert len(segs) == 2
+    segs = segs[np.argsort(np.minimum(segs[:, 0], segs[:, 2]))]
+    d = _directions(segs)
+    assert abs(d[0]) < 0.2
+    assert abs(d[1] - bend) < 0.2
+    # the cut is where the walls meet, each piece on its own wall's cells
+    assert max(segs[0, 0], segs[0, 2]) == pytest.approx(5.0, abs=0.1)
+    assert min(segs[1, 0], segs[1, 2]) == pytest.approx(5.0, abs=0.1)
+    assert segs[0, 1] == pytest.approx(1.0, abs=0.01)
+    assert segs[1, 3 if segs[1, 2] > segs[1, 0] else 1] == pytest.approx(
+        1.0 + step + 4.0 * math.tan(math.radians(bend)), abs=0.02)
+
+
+def test_a_straight_wall_is_not_split() -> None:
+    from fusion.mapbuild import accumulate, split_bent
+
+    rng = np.random.default_rng(6)
+    pts = _arm(rng, 1.0, 9.0, 1.0, 0.7, 12000)
+    grid = accumulate(pts, 0.05, 10)
+    segs = extract_segments(grid, ExtractParams(max_bend=0.03))
+    assert len(segs) == 1
+    assert _directions(segs)[0] == pytest.approx(0.7, abs=0.1)
+    # split_bent alone leaves a straight segment as it is
+    p, w = grid.cell_points()
+    local = np.array([[1.0, 1.0, 9.0, 1.0 + 8.0 * math.tan(math.radians(0.7))]])
+    local -= np.array([grid.origin[0], grid.origin[1]] * 2)
+    np.testing.assert_array_equal(split_bent(local, p, w, 0.06, 0.03, 0.5), local)
