@@ -586,7 +586,9 @@ class Engine:
     def _engine_figures(self, t: float, dt: float, cov: FloatArray) -> dict[str, Value]:
         sx = math.sqrt(max(0.0, float(cov[0, 0])))
         sy = math.sqrt(max(0.0, float(cov[1, 1])))
-        pos = math.sqrt(max(0.0, float(np.linalg.eigvalsh(cov[:2, :2])[-1])))
+        # the largest eigenvalue of the 2 x 2 position block, in closed form
+        a, b, d = float(cov[0, 0]), float(cov[0, 1]), float(cov[1, 1])
+        pos = math.sqrt(max(0.0, 0.5 * (a + d) + math.hypot(0.5 * (a - d), b)))
         st = math.degrees(math.sqrt(max(0.0, float(cov[2, 2]))))
         if self.known and pos > self.options.lost_sigma_m:
             self._become_lost()
