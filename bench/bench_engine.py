@@ -145,18 +145,33 @@ def main() -> None:
         print("crashes, kidnap, unknown start (recovery to within 20 cm / 10 deg):")
         m, rate = run_policy(logs["robocup-crashes"], F2000, rules, None, tmp / "k.jsonl")
         print(line("robocup rules, crashes log", m, rate))
-        flagged = {e.t: bool(e.values.get("flagged")) for e in
-                   read_records(logs["robocup-crashes"]) if isinstance(e, EventRecord)}
-        for rec in m.recoveries:
-            secs = "not recovered" if rec.seconds is None else f"{rec.seconds:.2f} s"
-            if rec.kind == "crash" and not flagged.get(rec.t, False):
-                print(f"    crash  at {rec.t:5.1f} s without a flag: {secs} (no target)")
-                continue
-            target = 1.0 if rec.kind == "kidnap" else 0.5
-            ok = rec.seconds is not None and rec.seconds <= target
-            what = "silent kidnap" if rec.kind == "kidnap" else "flagged crash"
-            print(f"    {what:<13} at {rec.t:5.1f} s: {secs:<14} (target <= {target} s) "
-                  f"{verdict(ok)}")
+        for what, secs, target in recoveries(m, logs["robocup-crashes"]):
+            shown = "not recovered" if secs is None else f"{secs:.2f} s"
+            if target is None:
+                print(f"    {what:<26} {shown} (no target)")
+            else:
+                ok = secs is not None and secs <= target
+                print(f"    {what:<26} {shown:<14} (target <= {target} s) {verdict(ok)}")
+        # the same on more seeds: one seed's crashes say little (a crash seen with one line
+        # in view recovers when the landmarks come into view)
+        pooled: dict[str, list[float | None]] = {"flagged crash": [], "silent kidnap": []}
+        for seed in MORE_SEEDS:
+            log = tmp / f"crashes-{seed}.jsonl"
+            simulate_to_file(SCEN / "robocup-crashes.yaml", log, seed=seed)
+            m_s, _ = run_policy(log, F2000, rules, None, tmp / "ks.jsonl")
+            for what, secs, target in recoveries(m_s, log):
+                if target is not None:
+                    pooled[what.split(" at")[0]].append(secs)
+        for what, plural, target in (("flagged crash", "flagged crashes", 0.5),
+                                     ("silent kidnap", "silent kidnaps", 1.0)):
+            got = pooled[what]
+            within = sum(1 for x in got if x is not None and x <= target)
+            finite = sorted(x for x in got if x is not None)
+            worst = "never" if len(finite) < len(got) else f"{finite[-1]:.2f} s"
+            med = f"{statistics.median(finite):.2f} s" if finite else "-"
+            print(f"    {plural}, seeds {', '.join(map(str, MORE_SEEDS))}: {within}/{len(got)} "
+                  f"within {target} s, median {med}, worst {worst} "
+                  f"(target all) {verdict(within == len(got))}")
         m, rate = run_policy(logs["robocup-unknown-start"], F2000, rules, None,
                              tmp / "u.jsonl")
         first = _first_within(tmp / "u.jsonl", logs["robocup-unknown-start"])
@@ -188,6 +203,26 @@ def main() -> None:
         med, p99 = step_latency(logs["robocup-nominal"])
         print(f"  median {med:.3f} ms (target <= 0.2: {verdict(med <= 0.2)}), "
               f"p99 {p99:.3f} ms (target <= 1: {verdict(p99 <= 1.0)})")
+
+
+MORE_SEEDS = (3, 4, 7, 19, 23)
+"""Further seeds of the crashes scenario for the recovery figures."""
+
+
+def recoveries(m: Metrics, log: Path) -> list[tuple[str, float | None, float | None]]:
+    """Each crash and kidnap of ``log``: what it was, seconds to recover (None: never) and
+    its target (None for an unflagged crash, which has none)."""
+    flagged = {e.t: bool(e.values.get("flagged")) for e in read_records(log)
+               if isinstance(e, EventRecord)}
+    out: list[tuple[str, float | None, float | None]] = []
+    for rec in m.recoveries:
+        if rec.kind == "crash" and not flagged.get(rec.t, False):
+            out.append((f"crash at {rec.t:5.1f} s without a flag:", rec.seconds, None))
+        elif rec.kind == "kidnap":
+            out.append((f"silent kidnap at {rec.t:5.1f} s:", rec.seconds, 1.0))
+        else:
+            out.append((f"flagged crash at {rec.t:5.1f} s:", rec.seconds, 0.5))
+    return out
 
 
 def _first_within(est: Path, log: Path, hold_s: float = 1.0) -> float:

@@ -193,9 +193,11 @@ class EngineOptions:
         A position standard deviation above which ``estimate.lost`` is true.
     lost_prior_sigma_m, lost_prior_sigma_deg : float
         Once lost, the estimate's standard deviations become these: the prior that weighs
-        the hypotheses of global localization is weak but not flat (a silent crash moves
-        the robot less than a metre; a kidnapped robot's true pose still wins when no
-        other hypothesis is nearer the old estimate).
+        the hypotheses of global localization. 5 m, about the half diagonal of a RoboCup
+        field, is nearly flat: a kidnapped robot may be anywhere, and a narrower prior
+        (1.5 m was tried) lets a wrong hypothesis near the old estimate win over the true
+        pose when the scan fits both (a view of one board and one line, translated along
+        the field), and be confirmed before the landmarks tell them apart.
     consistent_m, consistent_deg : float
         Two large-jump reports agree (count towards confirmation) within this.
     max_log_support : float
@@ -223,7 +225,7 @@ class EngineOptions:
     lost_min_m: float = 0.25
     lost_min_deg: float = 15.0
     lost_sigma_m: float = 1.0
-    lost_prior_sigma_m: float = 1.5
+    lost_prior_sigma_m: float = 5.0
     lost_prior_sigma_deg: float = 90.0
     gross_m: float = 1.0
     gross_deg: float = 45.0
