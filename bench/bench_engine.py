@@ -167,10 +167,10 @@ def main() -> None:
             got = pooled[what]
             within = sum(1 for x in got if x is not None and x <= target)
             finite = sorted(x for x in got if x is not None)
-            worst = "never" if len(finite) < len(got) else f"{finite[-1]:.2f} s"
-            med = f"{statistics.median(finite):.2f} s" if finite else "-"
+            worst_s = "never" if len(finite) < len(got) else f"{finite[-1]:.2f} s"
+            median_s = f"{statistics.median(finite):.2f} s" if finite else "-"
             print(f"    {plural}, seeds {', '.join(map(str, MORE_SEEDS))}: {within}/{len(got)} "
-                  f"within {target} s, median {med}, worst {worst} "
+                  f"within {target} s, median {median_s}, worst {worst_s} "
                   f"(target all) {verdict(within == len(got))}")
         m, rate = run_policy(logs["robocup-unknown-start"], F2000, rules, None,
                              tmp / "u.jsonl")
