@@ -37,7 +37,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from fusion.geometry import wrap_angle, wrap_angle_array
+from fusion.geometry import wrap_angle
 from fusion.types import Constraint, FloatArray, Report, ReportStatus
 
 __all__ = [
@@ -134,10 +134,9 @@ def merge(
     H = np.asarray(c.H, dtype=np.float64).reshape(-1, 3)
     k = len(H)
     R = np.asarray(c.R, dtype=np.float64).reshape(k, k)
-    ang = np.asarray(c.angular, dtype=bool)
     y = np.asarray(c.z, dtype=np.float64) - H @ x
-    if ang.any():
-        y[ang] = wrap_angle_array(y[ang])
+    for i in np.flatnonzero(np.asarray(c.angular, dtype=bool)).tolist():
+        y[i] = wrap_angle(float(y[i]))
     PHt = P @ H.T
     HPHt = H @ PHt
     S = HPHt + R
@@ -147,13 +146,12 @@ def merge(
     mask = _MASKS.get(comps)
     if mask is None:
         mask = np.array([name in comps for name in COMPONENTS])
-    unchanged = MergeResult(x.copy(), P.copy(), False, np.zeros(3), d2)
     if not mask.any():
-        return _refused(unchanged, "no component may change")
+        return _unchanged(x, P, d2, "no component may change")
     if method == "ekf":
         limit = gate if gate is not None else _CHI2_99.get(k, _CHI2_99[3])
         if not math.isfinite(d2) or d2 > limit:
-            return _refused(unchanged, f"gated: Mahalanobis^2 {d2:.1f} > {limit:.1f}")
+            return _unchanged(x, P, d2, f"gated: Mahalanobis^2 {d2:.1f} > {limit:.1f}")
     if method in ("inverse_covariance", "ekf"):
         inner, inner_inv = S, S_inv
     elif method in ("replace", "blend"):
@@ -166,7 +164,7 @@ def merge(
         else:  # a direction the estimate is certain of: the pseudo-inverse leaves it alone
             K = PHt @ np.linalg.pinv(inner, rcond=1e-12, hermitian=True)
     except np.linalg.LinAlgError:
-        return _refused(unchanged, "singular innovation covariance")
+        return _unchanged(x, P, d2, "singular innovation covariance")
     if method == "blend":
         if not 0.0 <= factor <= 1.0:
             raise ValueError(f"blend factor must be in [0, 1], got {factor}")
@@ -179,10 +177,15 @@ def merge(
     new_cov = IKH @ P @ IKH.T + K @ R @ K.T
     new_cov = 0.5 * (new_cov + new_cov.T)
     if not (math.isfinite(float(new.sum())) and math.isfinite(float(new_cov.sum()))):
-        return _refused(unchanged, "non-finite result")
+        return _unchanged(x, P, d2, "non-finite result")
     corr = new - x
     corr[2] = wrap_angle(float(corr[2]))
     return MergeResult(new, new_cov, True, corr, d2)
+
+
+def _unchanged(x: FloatArray, P: FloatArray, d2: float, reason: str) -> MergeResult:
+    """The estimate as it was: a refused merge."""
+    return MergeResult(x.copy(), P.copy(), False, np.zeros(3), d2, reason)
 
 
 _EYE3 = np.eye(3)
@@ -222,8 +225,3 @@ def _det_small(M: FloatArray) -> float:
     d, e, f = M[1].tolist()
     g, h, i = M[2].tolist()
     return float(a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g))
-
-
-def _refused(r: MergeResult, reason: str) -> MergeResult:
-    return MergeResult(r.pose, r.cov, False, r.correction, r.mahalanobis2, reason)
-

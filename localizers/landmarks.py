@@ -714,12 +714,28 @@ def _codes(values: Sequence[str | None]) -> NDArray[np.str_]:
     return np.array([v if v is not None else "" for v in values], dtype=np.str_).reshape(-1)
 
 
+_MAP_CODES: dict[int, tuple[object, tuple[NDArray[np.str_], ...]]] = {}
+"""The map landmarks' attribute codes, per landmarks tuple (a map's are built once)."""
+
+
+def _map_codes(field_map: FieldMap) -> tuple[NDArray[np.str_], ...]:
+    """``(id, kind, color, shape)`` codes of the map's landmarks, each (L,)."""
+    lms = field_map.landmarks
+    hit = _MAP_CODES.get(id(lms))
+    if hit is not None and hit[0] is lms:
+        return hit[1]
+    codes = (_codes([lm.id for lm in lms]), _codes([lm.kind for lm in lms]),
+             _codes([lm.color for lm in lms]), _codes([lm.shape for lm in lms]))
+    if len(_MAP_CODES) > 32:  # a process that loads many maps: keep the cache small
+        _MAP_CODES.clear()
+    _MAP_CODES[id(lms)] = (lms, codes)
+    return codes
+
+
 def _compatible(observations: Sequence[LandmarkObservation], field_map: FieldMap
                 ) -> NDArray[np.bool_]:
     """(n, L) mask: observation i may be map landmark j (id, kind, colour, shape)."""
-    lms = field_map.landmarks
-    m_id, m_kind = _codes([lm.id for lm in lms]), _codes([lm.kind for lm in lms])
-    m_col, m_shape = _codes([lm.color for lm in lms]), _codes([lm.shape for lm in lms])
+    m_id, m_kind, m_col, m_shape = _map_codes(field_map)
     o_id, o_kind = _codes([o.id for o in observations]), _codes([o.kind for o in observations])
     o_col = _codes([o.color for o in observations])
     o_shape = _codes([o.shape for o in observations])
