@@ -80,18 +80,27 @@ def damage(src: Path, dst: Path, seed: int) -> int:
     return damaged
 
 
-def step_latency(log: Path) -> tuple[float, float]:
-    """Median and p99 of Engine.step, milliseconds (the default rules, the paper robot)."""
+def step_latency(log: Path) -> tuple[float, float, float]:
+    """Median and p99 of Engine.step in a running control loop, and the first step of a
+    new process (it loads the compiled Hough kernels), milliseconds (the default rules,
+    the paper robot). The log is stepped through once to warm up, then again, measured."""
     engine = build_engine(None, load_map(F2000))
-    engine.reset()
     cycles = list(read_cycles(log))
+    engine.reset()
+    t0 = time.perf_counter()
+    engine.step(cycles[0])
+    first = time.perf_counter() - t0
+    for c in cycles[1:]:
+        engine.step(c)
+    engine.reset()
     times = []
     for c in cycles:
         t0 = time.perf_counter()
         engine.step(c)
         times.append(time.perf_counter() - t0)
     times.sort()
-    return 1e3 * statistics.median(times), 1e3 * times[int(0.99 * (len(times) - 1))]
+    return (1e3 * statistics.median(times), 1e3 * times[int(0.99 * (len(times) - 1))],
+            1e3 * first)
 
 
 def main() -> None:
@@ -200,9 +209,10 @@ def main() -> None:
               f"{verdict(ratio <= 1.2)})")
 
         print("Engine.step latency (default rules, nominal log):")
-        med, p99 = step_latency(logs["robocup-nominal"])
+        med, p99, first = step_latency(logs["robocup-nominal"])
         print(f"  median {med:.3f} ms (target <= 0.2: {verdict(med <= 0.2)}), "
-              f"p99 {p99:.3f} ms (target <= 1: {verdict(p99 <= 1.0)})")
+              f"p99 {p99:.3f} ms (target <= 1: {verdict(p99 <= 1.0)}); the first step of "
+              f"a process {first:.0f} ms (it loads the compiled Hough kernels)")
 
 
 MORE_SEEDS = (3, 4, 7, 19, 23)
