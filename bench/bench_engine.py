@@ -10,9 +10,12 @@ Run: ``python -m bench engine`` (part of ``make bench``).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import random
 import statistics
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -25,6 +28,7 @@ from fusion.maps import load_map
 from fusion.policies import build_engine, make_policy
 from fusion.replay import replay
 from fusion.robot import load_robot
+from fusion.sim.scenario import load_scenario
 from fusion.sim.simulate import simulate_to_file
 from fusion.types import EventRecord
 
@@ -80,17 +84,14 @@ def damage(src: Path, dst: Path, seed: int) -> int:
     return damaged
 
 
-def step_latency(log: Path) -> tuple[float, float, float]:
-    """Median and p99 of Engine.step in a running control loop, and the first step of a
-    new process (it loads the compiled Hough kernels), milliseconds (the default rules,
-    the paper robot). The log is stepped through once to warm up, then again, measured."""
+def step_latency(log: Path) -> tuple[float, float]:
+    """Median and p99 of Engine.step in a running control loop, milliseconds (the default
+    rules, the paper robot). The log is stepped through once to warm up (the first step of
+    a process loads the compiled Hough kernels), then again, measured."""
     engine = build_engine(None, load_map(F2000))
     cycles = list(read_cycles(log))
     engine.reset()
-    t0 = time.perf_counter()
-    engine.step(cycles[0])
-    first = time.perf_counter() - t0
-    for c in cycles[1:]:
+    for c in cycles:
         engine.step(c)
     engine.reset()
     times = []
@@ -99,8 +100,7 @@ def step_latency(log: Path) -> tuple[float, float, float]:
         engine.step(c)
         times.append(time.perf_counter() - t0)
     times.sort()
-    return (1e3 * statistics.median(times), 1e3 * times[int(0.99 * (len(times) - 1))],
-            1e3 * first)
+    return 1e3 * statistics.median(times), 1e3 * times[int(0.99 * (len(times) - 1))]
 
 
 def main() -> None:
@@ -131,6 +131,10 @@ def main() -> None:
               f"{verdict((s.pos_max_m or 9) <= 0.08)}")
         print(f"  throughput: {rate:.0f} cycles/s (target >= 3000: {verdict(rate >= 3000)}); "
               f"{rate / odo_rate:.2f} x the dead-reckoning replay ({odo_rate:.0f} cycles/s)")
+        ten, ten_rate, wall = ten_minutes(tmp)
+        print(f"  a 10-minute match ({ten} cycles): `fusion run` {wall:.1f} s end to end, "
+              f"process start included ({ten_rate:.0f} cycles/s in the replay; target 6 s: "
+              f"{verdict(wall <= 6.0)})")
 
         print("crowded (six robots, 25 % outliers):")
         m, rate = run_policy(logs["robocup-crowded"], F2000, rules, None, tmp / "c.jsonl")
@@ -209,10 +213,27 @@ def main() -> None:
               f"{verdict(ratio <= 1.2)})")
 
         print("Engine.step latency (default rules, nominal log):")
-        med, p99, first = step_latency(logs["robocup-nominal"])
+        med, p99 = step_latency(logs["robocup-nominal"])
         print(f"  median {med:.3f} ms (target <= 0.2: {verdict(med <= 0.2)}), "
-              f"p99 {p99:.3f} ms (target <= 1: {verdict(p99 <= 1.0)}); the first step of "
-              f"a process {first:.0f} ms (it loads the compiled Hough kernels)")
+              f"p99 {p99:.3f} ms (target <= 1: {verdict(p99 <= 1.0)})")
+
+
+def ten_minutes(tmp: Path) -> tuple[int, float, float]:
+    """The nominal scenario for 10 minutes, replayed by a ``fusion run`` process with the
+    default rules: cycles, the replay's cycles/s (its summary line) and the wall time of
+    the whole process (JSON parsing, imports and the kernels' loading included)."""
+    loaded = load_scenario(SCEN / "robocup-nominal.yaml")
+    scenario = loaded.scenario.model_copy(update={"duration_s": 600.0})
+    log = tmp / "ten-minutes.jsonl"
+    summary = simulate_to_file(dataclasses.replace(loaded, scenario=scenario), log, seed=11)
+    t0 = time.perf_counter()
+    done = subprocess.run(
+        [sys.executable, "-m", "fusion.cli", "run", "--log", str(log), "--map", str(F2000),
+         "--out", str(tmp / "ten-minutes.est.jsonl")],
+        capture_output=True, text=True, check=True)
+    wall = time.perf_counter() - t0
+    rate = float(done.stderr.strip().rsplit("(", 1)[1].split()[0])
+    return summary.cycles, rate, wall
 
 
 MORE_SEEDS = (3, 4, 7, 19, 23)
