@@ -508,6 +508,7 @@ def _match(
     min_on_extent: float,
     map_sigma: float,
     map_sigma_ang: float,
+    max_angle_diff: float,
 ) -> Any:
     """Mirrors ``localizers.hough_match.match_tracking``: (obs, ref, flip) arrays."""
     line_alpha, line_d, line_uc, line_span, line_spread, seg_alpha, seg_u0, seg_u1, seg_line = ref
@@ -560,6 +561,8 @@ def _match(
             c_tr = (-1.0 if fl else 1.0) * lcov[k, 0, 1] + s_tr
             det = max(c_tt * c_rr - c_tr**2, 1e-30)
             v = (c_rr * d_t**2 - 2 * c_tr * d_t * d_r + c_tt * d_r**2) / det
+            if max_angle_diff > 0.0 and abs(d_t) > max_angle_diff:
+                v = np.inf  # outside the absolute angle gate
             m2[k, c] = v
             flip[k, c] = fl
             if v <= gate_chi2:
@@ -816,6 +819,7 @@ def track_kernel(
     margins: Any,
     map_sigma: float,
     map_sigma_ang: float,
+    max_angle_diff: float,
     solve_args: Any,
 ) -> Any:
     """Both matching passes of ``HoughLocalizer.track`` with their pruning.
@@ -823,20 +827,21 @@ def track_kernel(
     ``ref`` is the tuple ``(line_alpha, line_d, line_uc, line_span, line_spread,
     seg_alpha, seg_u0, seg_u1, seg_line)``, ``lines`` ``(theta, rho, cov, inliers,
     count)``, ``margins`` ``(extent_margin, min_on_extent, extent_margin_fine,
-    min_on_extent_fine)``, ``solve_args`` ``(min_cross_angle, map_sigma, range_sigma_rel,
-    map_sigma_ang, unobserved_var)``. Returns ``(obs, ref, flip, found, displacement)``.
+    min_on_extent_fine)``, ``max_angle_diff`` the absolute angle gate (radians, 0: off),
+    ``solve_args`` ``(min_cross_angle, map_sigma, range_sigma_rel, map_sigma_ang,
+    unobserved_var)``. Returns ``(obs, ref, flip, found, displacement)``.
     """
     margin, min_on, margin_fine, min_on_fine = margins
     obs, refs, flip = _match(
         ref, lines, points, x0, p0 + floor, visible, gate_chi2, margin, min_on, map_sigma,
-        map_sigma_ang,
+        map_sigma_ang, max_angle_diff,
     )
     obs, refs, flip, found, d = _prune(ref, lines, obs, refs, flip, x0, gate_chi2, solve_args)
     if found:
         gate_cov = d[1] if d[5] else p0
         obs, refs, flip = _match(
             ref, lines, points, d[0], gate_cov + floor, visible, gate_chi2, margin_fine,
-            min_on_fine, map_sigma, map_sigma_ang,
+            min_on_fine, map_sigma, map_sigma_ang, max_angle_diff,
         )
         obs, refs, flip, found, d = _prune(
             ref, lines, obs, refs, flip, x0, gate_chi2, solve_args

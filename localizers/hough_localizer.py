@@ -22,6 +22,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Mapping
+from dataclasses import replace
 from types import MappingProxyType
 from typing import ClassVar, Literal
 
@@ -103,6 +104,14 @@ class HoughConfig(LocalizerConfig):
     than ``global_sweep_max_segments`` segments (a map built from real scans has hundreds)
     it is skipped.
 
+    Tracking (:meth:`HoughLocalizer.track`, both kernels alike): ``max_angle_diff_deg``
+    (0: off) refuses any scan line / reference line pair whose angles differ by more than
+    that at the pass's pose (the prior, then the first fix), however wide the covariances;
+    ``line_sigma_m`` (0: off) gives each scan line the angle error of a wall that is not
+    straight, ``2 line_sigma_m^2 / length^2``, so short lines weigh less (both in the gate
+    and the fit). Both are off by default and in ``carmen-laser.yaml`` (measured on the
+    CARMEN logs: docs/real-data.md, section 4, item 6).
+
     ``kernel`` chooses the implementation of line detection and tracking: ``"compiled"``
     (numba-compiled loops, :mod:`localizers.hough_kernels`) or ``"numpy"`` (the
     reference); both give the same lines, matches and poses to rounding.
@@ -134,6 +143,8 @@ class HoughConfig(LocalizerConfig):
     min_cross_angle_deg: float = Field(default=15.0, gt=0.0, lt=90.0)
     map_sigma_m: float = Field(default=0.02, ge=0.0)
     map_sigma_deg: float = Field(default=0.0, ge=0.0, le=10.0)
+    line_sigma_m: float = Field(default=0.0, ge=0.0, le=1.0)
+    max_angle_diff_deg: float = Field(default=0.0, ge=0.0, le=90.0)
     range_sigma_rel: float = Field(default=0.0, ge=0.0, le=0.5)
     merge_angle_deg: float = Field(default=2.0, ge=0.0, le=10.0)
     merge_distance_m: float = Field(default=0.05, ge=0.0, le=0.5)
@@ -149,6 +160,23 @@ class HoughConfig(LocalizerConfig):
     global_sweep_max_segments: int = Field(default=60, ge=0)
     min_score: float = Field(default=0.3, ge=0.0, le=1.0)
     ambiguity_ratio: float = Field(default=0.9, gt=0.0, le=1.0)
+
+
+def _with_line_model(lines: Lines, sigma: float) -> Lines:
+    """``lines`` (``base`` frame) with the model error of a wall that is not straight: each
+    line's two ends off by ``sigma`` metres each, so its angle variance grows by
+    ``2 sigma^2 / length^2`` (rad^2), pivoting about the middle of its inliers' extent
+    (``rho`` at the robot's foot moves by that lever), as :meth:`ReferenceMap.map_cov`
+    models a map segment. Used by :meth:`HoughLocalizer.track` (both kernels) when
+    ``line_sigma_m > 0``."""
+    v = 2.0 * sigma**2 / np.maximum(lines.u_max - lines.u_min, 0.1) ** 2
+    um = 0.5 * (lines.u_min + lines.u_max)
+    cov = lines.cov.copy()
+    cov[:, 0, 0] += v
+    cov[:, 0, 1] += um * v
+    cov[:, 1, 0] += um * v
+    cov[:, 1, 1] += um**2 * v
+    return replace(lines, cov=cov)
 
 
 def _none(name: str, t: float, reason: str, quality: dict[str, QualityValue]) -> Report:
@@ -271,6 +299,7 @@ class HoughLocalizer:
             min_on_extent,
             c.map_sigma_m,
             math.radians(c.map_sigma_deg),
+            math.radians(c.max_angle_diff_deg),
         )
 
     def _solve(self, lines: Lines, match: Match, prior: FloatArray) -> Displacement | None:
@@ -343,6 +372,8 @@ class HoughLocalizer:
         if len(lines) == 0:
             quality["time_ms"] = 1e3 * (time.perf_counter() - t0)
             return _none(self.name, t, f"no line found in {len(points)} points", quality)
+        if c.line_sigma_m > 0.0:  # the walls' deviation from straight lines (docs/hough.md)
+            lines = _with_line_model(lines, c.line_sigma_m)
         if c.kernel == "compiled":
             vis = visible_segments_compiled(self.ref, x0[:2], c.max_range_m)
             match, disp = self._track_compiled(lines, points, x0, p0, vis)
@@ -402,6 +433,7 @@ class HoughLocalizer:
             (c.extent_margin_m, c.min_on_extent, c.extent_margin_fine_m, c.min_on_extent_fine),
             c.map_sigma_m,
             math.radians(c.map_sigma_deg),
+            math.radians(c.max_angle_diff_deg),
             (
                 math.radians(c.min_cross_angle_deg),
                 c.map_sigma_m,

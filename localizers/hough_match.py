@@ -499,6 +499,7 @@ def match_tracking(
     min_on_extent: float = 0.5,
     map_sigma: float = 0.0,
     map_sigma_ang: float = 0.0,
+    max_angle_diff: float = 0.0,
 ) -> Match:
     """Each scan line to its nearest reference line, gated by the prior's uncertainty.
 
@@ -508,7 +509,8 @@ def match_tracking(
     propagated to the line (``H cov H^T`` with ``H = [[0, 0, -1], [-cos alpha, -sin alpha,
     0]]``). Only visible reference lines whose extent holds at least ``min_on_extent`` of
     the scan line's inliers are candidates. A reference line takes at most one scan line
-    (the one with most inliers).
+    (the one with most inliers). With ``max_angle_diff > 0``, a pair whose angles differ by
+    more than that (at ``pose``) is not a candidate either, whatever its covariances.
 
     Parameters
     ----------
@@ -533,6 +535,8 @@ def match_tracking(
         The map's error, metres (see :meth:`ReferenceMap.map_cov`).
     map_sigma_ang : float
         Each line's angular model error, radians (see :meth:`ReferenceMap.map_cov`).
+    max_angle_diff : float
+        Absolute angle gate, radians (0: off).
 
     Returns
     -------
@@ -567,6 +571,8 @@ def match_tracking(
     det = np.maximum(c_tt * c_rr - c_tr**2, 1e-30)
     m2 = (c_rr * dth**2 - 2 * c_tr * dth * drh + c_tt * drh**2) / det
     gated = m2 <= gate_chi2
+    if max_angle_diff > 0.0:
+        gated &= np.abs(dth) <= max_angle_diff
     if not np.any(gated):
         e = np.zeros(0, dtype=np.intp)
         return Match(e, e, np.zeros(0, dtype=bool))
@@ -635,6 +641,7 @@ def match_tracking_compiled(
     min_on_extent: float = 0.5,
     map_sigma: float = 0.0,
     map_sigma_ang: float = 0.0,
+    max_angle_diff: float = 0.0,
 ) -> Match:
     """:func:`match_tracking` (same parameters, frames and result), compiled."""
     from localizers import hough_kernels as hk  # numba: loaded on first use only
@@ -651,6 +658,7 @@ def match_tracking_compiled(
         float(min_on_extent),
         float(map_sigma),
         float(map_sigma_ang),
+        float(max_angle_diff),
     )
     return Match(obs.astype(np.intp), refs.astype(np.intp), flip)
 

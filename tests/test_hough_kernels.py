@@ -135,11 +135,17 @@ def _random_pose(fm: FieldMap, rng: np.random.Generator) -> np.ndarray:
     )
 
 
+# the tracking keys that change matching and weighting: defaults, and the angle gate (tight
+# enough to refuse some of the random priors' lines) with the scan lines' model error
+TRACK_KEYS = [{}, {"max_angle_diff_deg": 3.0, "line_sigma_m": 0.02, "map_sigma_deg": 1.0}]
+
+
+@pytest.mark.parametrize("keys", TRACK_KEYS, ids=["defaults", "angle-gate"])
 @pytest.mark.parametrize("map_name", ["spl-2020", "robocup-f2000-1999", "office"])
-def test_compiled_tracking_equals_numpy(map_name: str) -> None:
+def test_compiled_tracking_equals_numpy(map_name: str, keys: dict[str, float]) -> None:
     fm = load_map(MAPS / f"{map_name}.yaml")
-    fast = HoughLocalizer("hough", HoughConfig(), fm)
-    ref = HoughLocalizer("hough", HoughConfig(kernel="numpy"), fm)
+    fast = HoughLocalizer("hough", HoughConfig(**keys), fm)  # type: ignore[arg-type]
+    ref = HoughLocalizer("hough", HoughConfig(kernel="numpy", **keys), fm)  # type: ignore[arg-type]
     rng = np.random.default_rng(17)
     cov = np.diag([0.15**2, 0.15**2, math.radians(7.0) ** 2])
     statuses = set()
@@ -173,6 +179,8 @@ def test_compiled_tracking_equals_numpy(map_name: str) -> None:
         np.testing.assert_allclose(b.constraint.H, a.constraint.H, atol=1e-12)
         np.testing.assert_allclose(b.constraint.z, a.constraint.z, atol=1e-10)
     assert ReportStatus.POSE in statuses  # the comparison covered real fixes
+    if keys:
+        assert ReportStatus.NONE in statuses  # ... and lines the angle gate refused
 
 
 @pytest.mark.parametrize(("map_name", "laser"), [("office", True), ("spl-2020", False)])

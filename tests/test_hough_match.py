@@ -4,6 +4,7 @@ partial constraints, global search and the 'no fix' cases."""
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -26,6 +27,8 @@ from localizers.hough_localizer import HoughBackend, HoughConfig, HoughLocalizer
 from localizers.hough_match import (
     UNOBSERVED_VAR,
     build_reference,
+    match_tracking,
+    match_tracking_compiled,
     predict_lines,
     simulate_scan,
     visible_segments,
@@ -440,3 +443,69 @@ def test_near_grid_marks_cells_within_the_tolerance() -> None:
     px = np.array([[4.0, 4.0, 4.0, -5.0]])
     py = np.array([[0.05, 0.14, 0.5, 0.0]])
     assert grid.lookup(px, py).tolist() == [[True, True, False, False]]
+
+
+@pytest.mark.parametrize("kernel", ["numpy", "compiled"])
+def test_angle_gate_refuses_lines_too_far_off_in_angle(kernel: str) -> None:
+    """With ``max_angle_diff_deg`` a scan line and a reference line whose angles differ by
+    more than that at the prior are never matched, however wide the prior's covariance."""
+    fm = office()
+    true = np.array([4.0, 3.0, 0.3])
+    pts = simulate_scan(
+        build_reference(fm), true, np.random.default_rng(2), 360, 0.01, 0.0, 0.0, laser=True
+    )
+    prior = true + np.array([0.0, 0.0, math.radians(6.0)])
+    wide = np.diag([0.15**2, 0.15**2, math.radians(10.0) ** 2])
+    free = loc_for(fm, kernel=kernel).track(pts, prior, wide, 0.0)  # type: ignore[arg-type]
+    loose = loc_for(fm, kernel=kernel, max_angle_diff_deg=8.0).track(  # type: ignore[arg-type]
+        pts, prior, wide, 0.0
+    )
+    tight = loc_for(fm, kernel=kernel, max_angle_diff_deg=4.0).track(  # type: ignore[arg-type]
+        pts, prior, wide, 0.0
+    )
+    assert free.status == loose.status == ReportStatus.POSE
+    assert free.pose is not None
+    assert loose.pose is not None
+    assert abs(wrap_angle(free.pose.theta - float(true[2]))) < math.radians(0.2)
+    assert loose.pose.to_array() == pytest.approx(free.pose.to_array(), abs=1e-9)
+    assert tight.status == ReportStatus.NONE
+    assert re.fullmatch(r"none of the \d+ lines found matches the map", tight.reason)
+    assert tight.quality["matched"] == 0
+
+
+def test_angle_gate_in_match_tracking_numpy_and_compiled() -> None:
+    fm = office()
+    loc = loc_for(fm, map_sigma_m=0.0)
+    true = np.array([4.0, 3.0, 0.3])
+    pts = simulate_scan(loc.ref, true, np.random.default_rng(4), 360, 0.01, 0.0, 0.0, laser=True)
+    lines = loc.lines(pts)
+    prior = true + np.array([0.0, 0.0, math.radians(3.0)])
+    cov = np.diag([0.1**2, 0.1**2, math.radians(5.0) ** 2])
+    vis = visible_segments(loc.ref, prior[:2], 10.0)
+    for fn in (match_tracking, match_tracking_compiled):
+        assert len(fn(loc.ref, lines, pts, prior, cov, vis)) >= 3
+        assert len(fn(loc.ref, lines, pts, prior, cov, vis, max_angle_diff=math.radians(4))) >= 3
+        gated = fn(loc.ref, lines, pts, prior, cov, vis, max_angle_diff=math.radians(2))
+        assert len(gated) == 0
+
+
+def test_line_sigma_widens_the_heading_of_a_fix_from_short_lines() -> None:
+    """``line_sigma_m`` adds ``2 s^2 / length^2`` to each scan line's angle variance: a fix
+    reports a wider heading (more for short lines), at nearly the same pose."""
+    fm = office()
+    true = np.array([4.0, 3.0, 0.3])
+    pts = simulate_scan(
+        build_reference(fm), true, np.random.default_rng(2), 360, 0.01, 0.0, 0.0, laser=True
+    )
+    prior = true + np.array([0.05, 0.0, 0.02])
+    base = loc_for(fm, map_sigma_m=0.0).track(pts, prior, PRIOR_COV, 0.0)
+    model = loc_for(fm, map_sigma_m=0.0, line_sigma_m=0.03).track(pts, prior, PRIOR_COV, 0.0)
+    assert base.cov is not None
+    assert model.cov is not None
+    assert base.pose is not None
+    assert model.pose is not None
+    assert model.quality["matched"] == base.quality["matched"]
+    # the office walls seen are 2-8 m long: 2 (0.03)^2 / L^2 over a few lines
+    assert model.cov[2, 2] > 5.0 * base.cov[2, 2]
+    assert math.degrees(math.sqrt(model.cov[2, 2])) < 1.0
+    assert model.pose.to_array() == pytest.approx(base.pose.to_array(), abs=3e-3)

@@ -14,6 +14,9 @@
 #   by about a degree (real walls are not straight, pieces are merged), so each matched
 #   line's angle gets that much model error; without it the fixes' heading is over-confident
 #   (1.5 helps Intel's position a little and costs Freiburg's heading: docs/real-data.md).
+# - max_angle_diff_deg and line_sigma_m stay off (0): an absolute angle gate loses the
+#   track in turns, and line_sigma_m 0.02 with map_sigma_deg 0.5 meets Freiburg's targets
+#   but loses Intel's seed 3 (docs/real-data.md, section 4, item 6).
 # - odometry: twice the variances of the importer's synthetic model (a1 0.01, a2 0.0005,
 #   a3 0.01, a4 0.0001) to cover its 1 % scale error, which the four alphas cannot express;
 #   the importer's own alphas (1x) lost Intel more often (11.6 against 9.5 cm RMSE).
