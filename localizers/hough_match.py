@@ -22,6 +22,7 @@ weighted least squares with each line's ``(theta, rho)`` covariance from the ref
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -1328,11 +1329,61 @@ def global_candidates(
         if best is not None:
             out.append(best)
     out.sort(key=lambda cand: -cand.score)
+    # an occluder a few centimetres in front of a wall gives a line parallel to the wall's,
+    # often the stronger one, and the refinement matches it: for the best candidates, try
+    # each matched line's parallel neighbours in its place and keep the fit that explains
+    # the scan best
+    for i, cand in enumerate(out[:_SWAP_CANDIDATES]):
+        out[i] = _swap_parallel(ref, lines, points, cand, min_cross_angle, map_sigma,
+                                score_tol, solve_fn)
+    out.sort(key=lambda cand: -cand.score)
     distinct: list[Candidate] = []
     for cand in out:
         if _distinct([d.pose for d in distinct], cand.pose, 0.3, math.radians(10)):
             distinct.append(cand)
     return distinct
+
+
+_SWAP_CANDIDATES = 3
+"""Global candidates whose matched lines are tried against their parallel neighbours."""
+_SWAP_ANGLE = math.radians(3.0)
+_SWAP_RHO = 0.5
+
+
+def _swap_parallel(
+    ref: ReferenceMap,
+    lines: Lines,
+    points: FloatArray,
+    cand: Candidate,
+    min_cross_angle: float,
+    map_sigma: float,
+    score_tol: float,
+    solve_fn: Callable[..., Displacement | None],
+) -> Candidate:
+    """``cand`` with, line by line, a matched scan line replaced by an unmatched one parallel
+    to it (within 3 deg, 0.5 m) when the fit from that explains the scan better."""
+    best = cand
+    for j in range(len(cand.match)):
+        k0 = int(best.match.obs[j])
+        d_th, d_rho, _ = line_difference(lines.theta[k0], lines.rho[k0], lines.theta, lines.rho)
+        alt = np.flatnonzero((np.abs(d_th) <= _SWAP_ANGLE) & (np.abs(d_rho) <= _SWAP_RHO))
+        for k in alt.tolist():
+            if k in best.match.obs.tolist():
+                continue
+            obs = best.match.obs.copy()
+            obs[j] = k
+            flip = best.match.flip.copy()
+            # the swapped line keeps the orientation of the one it replaces
+            flip[j] = bool(flip[j]) != bool(line_difference(
+                lines.theta[k0], lines.rho[k0], lines.theta[k], lines.rho[k])[2])
+            m = Match(obs, best.match.ref.copy(), flip)
+            d = solve_fn(ref, lines, m, best.pose, min_cross_angle, map_sigma)
+            if d is None or d.full != best.displacement.full:
+                continue
+            sc = score_pose(ref, points, d.pose, score_tol)
+            if sc > best.score:
+                best = Candidate(d.pose, sc, d, m)
+    return best
 
 
 @dataclass(frozen=True, slots=True, eq=False)
