@@ -56,7 +56,6 @@ from localizers.hough_match import (
     near_grid,
     solve_displacement,
     visible_segments,
-    visible_segments_compiled,
 )
 
 __all__ = ["QUALITY", "HoughBackend", "HoughConfig", "HoughLocalizer"]
@@ -375,7 +374,7 @@ class HoughLocalizer:
         if c.line_sigma_m > 0.0:  # the walls' deviation from straight lines (docs/hough.md)
             lines = _with_line_model(lines, c.line_sigma_m)
         if c.kernel == "compiled":
-            vis = visible_segments_compiled(self.ref, x0[:2], c.max_range_m)
+            vis = visible_segments(self.ref, x0[:2], c.max_range_m, "compiled")
             match, disp = self._track_compiled(lines, points, x0, p0, vis)
         else:
             vis = visible_segments(self.ref, x0[:2], c.max_range_m)

@@ -21,6 +21,7 @@ weighted least squares with each line's ``(theta, rho)`` covariance from the ref
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -30,7 +31,7 @@ from numpy.typing import NDArray
 
 from fusion.geometry import inverse, transform_points, wrap_angle, wrap_angle_array, wrap_half_turn
 from fusion.types import FieldMap, FloatArray, Pose
-from localizers.hough import Lines, line_difference, normalize_lines
+from localizers.hough import KERNELS, Lines, line_difference, normalize_lines
 
 __all__ = [
     "Displacement",
@@ -41,17 +42,14 @@ __all__ = [
     "global_candidates",
     "kernel_arrays",
     "match_tracking",
-    "match_tracking_compiled",
     "near_grid",
     "predict_lines",
     "score_pose",
     "score_poses",
     "simulate_scan",
     "solve_displacement",
-    "solve_displacement_compiled",
     "sweep_hypotheses",
     "visible_segments",
-    "visible_segments_compiled",
 ]
 
 IntArray = NDArray[np.intp]
@@ -347,7 +345,9 @@ def predict_lines(ref: ReferenceMap, pose: FloatArray) -> tuple[FloatArray, Floa
     return theta, rho
 
 
-def visible_segments(ref: ReferenceMap, position: FloatArray, max_range: float) -> BoolArray:
+def visible_segments(
+    ref: ReferenceMap, position: FloatArray, max_range: float, kernel: str = "numpy"
+) -> BoolArray:
     """Which segments have a sample in sight from ``position``.
 
     A sample is in sight when it is within ``max_range`` and no wall other than its own
@@ -361,11 +361,27 @@ def visible_segments(ref: ReferenceMap, position: FloatArray, max_range: float) 
         The sensor's position in the ``field`` frame, metres.
     max_range : float
         Metres.
+    kernel : {"numpy", "compiled"}
+        ``"compiled"``: the same test as compiled loops (:mod:`localizers.hough_kernels`).
 
     Returns
     -------
     ndarray of bool, shape (S,)
     """
+    if _compiled(kernel):
+        from localizers import hough_kernels as hk  # numba: loaded on first use only
+
+        out: BoolArray = hk.visible_kernel(
+            ref.samples,
+            np.asarray(ref.sample_seg, dtype=np.int64),
+            ref.wall_a,
+            ref.wall_b,
+            np.asarray(ref.wall_seg, dtype=np.int64),
+            len(ref.seg_alpha),
+            np.asarray(position, dtype=np.float64),
+            float(max_range),
+        )
+        return out
     c = np.asarray(position, dtype=np.float64)[:2]
     n_seg = len(ref.seg_alpha)
     vis = np.zeros(n_seg, dtype=bool)
@@ -406,25 +422,6 @@ def visible_segments(ref: ReferenceMap, position: FloatArray, max_range: float) 
     seen = ~np.any(hit & ~own, axis=1)
     vis[seg[seen]] = True
     return vis
-
-
-def visible_segments_compiled(
-    ref: ReferenceMap, position: FloatArray, max_range: float
-) -> BoolArray:
-    """:func:`visible_segments` (same parameters, frame and result), compiled."""
-    from localizers import hough_kernels as hk  # numba: loaded on first use only
-
-    out: BoolArray = hk.visible_kernel(
-        ref.samples,
-        np.asarray(ref.sample_seg, dtype=np.int64),
-        ref.wall_a,
-        ref.wall_b,
-        np.asarray(ref.wall_seg, dtype=np.int64),
-        len(ref.seg_alpha),
-        np.asarray(position, dtype=np.float64),
-        float(max_range),
-    )
-    return out
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -501,6 +498,7 @@ def match_tracking(
     map_sigma: float = 0.0,
     map_sigma_ang: float = 0.0,
     max_angle_diff: float = 0.0,
+    kernel: str = "numpy",
 ) -> Match:
     """Each scan line to its nearest reference line, gated by the prior's uncertainty.
 
@@ -539,10 +537,31 @@ def match_tracking(
     max_angle_diff : float
         Absolute angle gate, radians (0: off).
 
+    kernel : {"numpy", "compiled"}
+        ``"compiled"``: the same matching as compiled loops (:mod:`localizers.hough_kernels`).
+
     Returns
     -------
     Match
     """
+    if _compiled(kernel):
+        from localizers import hough_kernels as hk  # numba: loaded on first use only
+
+        c_obs, c_refs, c_flip = hk.match_kernel(
+            kernel_arrays(ref),
+            _kernel_lines(lines),
+            np.ascontiguousarray(points, dtype=np.float64),
+            np.asarray(pose, dtype=np.float64),
+            np.ascontiguousarray(cov, dtype=np.float64),
+            np.asarray(visible, dtype=bool),
+            float(gate_chi2),
+            float(extent_margin),
+            float(min_on_extent),
+            float(map_sigma),
+            float(map_sigma_ang),
+            float(max_angle_diff),
+        )
+        return Match(c_obs.astype(np.intp), c_refs.astype(np.intp), c_flip)
     k = len(lines)
     vis_segs = np.flatnonzero(visible)
     present = np.zeros(ref.n_lines, dtype=bool)
@@ -603,6 +622,13 @@ def match_tracking(
     return Match(obs.astype(np.intp), cand[refs].astype(np.intp), flip[obs, refs])
 
 
+def _compiled(kernel: str) -> bool:
+    """True for the compiled kernel, False for numpy; ``ValueError`` for another name."""
+    if kernel not in KERNELS:
+        raise ValueError(f"unknown kernel {kernel!r}: choose one of {', '.join(KERNELS)}")
+    return kernel == "compiled"
+
+
 def kernel_arrays(ref: ReferenceMap) -> tuple[NDArray[np.generic], ...]:
     """The map's arrays as the compiled kernels take them (:mod:`localizers.hough_kernels`):
     ``(line_alpha, line_d, line_uc, line_span, line_spread, seg_alpha, seg_u0, seg_u1,
@@ -628,40 +654,6 @@ def _kernel_lines(lines: Lines) -> tuple[NDArray[np.generic], ...]:
         lines.inliers,
         np.asarray(lines.count, dtype=np.int64),
     )
-
-
-def match_tracking_compiled(
-    ref: ReferenceMap,
-    lines: Lines,
-    points: FloatArray,
-    pose: FloatArray,
-    cov: FloatArray,
-    visible: BoolArray,
-    gate_chi2: float = 13.8,
-    extent_margin: float = 0.3,
-    min_on_extent: float = 0.5,
-    map_sigma: float = 0.0,
-    map_sigma_ang: float = 0.0,
-    max_angle_diff: float = 0.0,
-) -> Match:
-    """:func:`match_tracking` (same parameters, frames and result), compiled."""
-    from localizers import hough_kernels as hk  # numba: loaded on first use only
-
-    obs, refs, flip = hk.match_kernel(
-        kernel_arrays(ref),
-        _kernel_lines(lines),
-        np.ascontiguousarray(points, dtype=np.float64),
-        np.asarray(pose, dtype=np.float64),
-        np.ascontiguousarray(cov, dtype=np.float64),
-        np.asarray(visible, dtype=bool),
-        float(gate_chi2),
-        float(extent_margin),
-        float(min_on_extent),
-        float(map_sigma),
-        float(map_sigma_ang),
-        float(max_angle_diff),
-    )
-    return Match(obs.astype(np.intp), refs.astype(np.intp), flip)
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -710,6 +702,7 @@ def solve_displacement(
     map_sigma: float = 0.0,
     range_sigma_rel: float = 0.0,
     map_sigma_ang: float = 0.0,
+    kernel: str = "numpy",
 ) -> Displacement | None:
     """Weighted least squares of the pose from matched lines (the displacement, step 5).
 
@@ -746,11 +739,35 @@ def solve_displacement(
         Angular model error of each matched line, radians (see
         :meth:`ReferenceMap.map_cov`).
 
+    kernel : {"numpy", "compiled"}
+        ``"compiled"``: the same solve as compiled loops (:mod:`localizers.hough_kernels`).
+
     Returns
     -------
     Displacement or None
         None when nothing is matched.
     """
+    if _compiled(kernel):
+        if len(match) == 0:
+            return None
+        from localizers import hough_kernels as hk  # numba: loaded on first use only
+
+        c_pose, c_cov, c_H, c_z, c_R, c_full, c_normal, c_rms, c_chi2 = hk.solve_kernel(
+            kernel_arrays(ref),
+            _kernel_lines(lines),
+            np.asarray(match.obs, dtype=np.int64),
+            np.asarray(match.ref, dtype=np.int64),
+            np.asarray(match.flip, dtype=bool),
+            np.asarray(prior, dtype=np.float64),
+            float(min_cross_angle),
+            float(map_sigma),
+            float(range_sigma_rel),
+            float(map_sigma_ang),
+            UNOBSERVED_VAR,
+        )
+        return Displacement(
+            c_pose, c_cov, c_H, c_z, c_R, bool(c_full), c_normal, float(c_rms), c_chi2
+        )
     j = len(match)
     if j == 0:
         return None
@@ -852,37 +869,6 @@ def solve_displacement(
     rms = float(np.sqrt(np.mean(res_r**2)))
     cov = 0.5 * (cov + cov.T)
     return Displacement(pose, cov, H, z, 0.5 * (R + R.T), bool(full), normal, rms, chi2)
-
-
-def solve_displacement_compiled(
-    ref: ReferenceMap,
-    lines: Lines,
-    match: Match,
-    prior: FloatArray,
-    min_cross_angle: float = math.radians(15),
-    map_sigma: float = 0.0,
-    range_sigma_rel: float = 0.0,
-    map_sigma_ang: float = 0.0,
-) -> Displacement | None:
-    """:func:`solve_displacement` (same parameters, frames and result), compiled."""
-    if len(match) == 0:
-        return None
-    from localizers import hough_kernels as hk  # numba: loaded on first use only
-
-    pose, cov, H, z, R, full, normal, rms, chi2 = hk.solve_kernel(
-        kernel_arrays(ref),
-        _kernel_lines(lines),
-        np.asarray(match.obs, dtype=np.int64),
-        np.asarray(match.ref, dtype=np.int64),
-        np.asarray(match.flip, dtype=bool),
-        np.asarray(prior, dtype=np.float64),
-        float(min_cross_angle),
-        float(map_sigma),
-        float(range_sigma_rel),
-        float(map_sigma_ang),
-        UNOBSERVED_VAR,
-    )
-    return Displacement(pose, cov, H, z, R, bool(full), normal, float(rms), chi2)
 
 
 def _point_segment_dist2(pf: FloatArray, ref: ReferenceMap) -> FloatArray:
@@ -1216,8 +1202,8 @@ def global_candidates(
 
     ``grid`` (:func:`near_grid` for ``coarse_tol``) makes the coarse scoring one lookup per
     point, for maps with many segments; ``map_sigma`` as in :func:`match_tracking`;
-    ``kernel`` ``"compiled"`` refines with :func:`match_tracking_compiled` and
-    :func:`solve_displacement_compiled` (the same results to rounding).
+    ``kernel`` ``"compiled"`` refines with the compiled matching, solve and visibility
+    (the same results to rounding).
 
     1. :func:`hypotheses` from pairs of scan lines and reference lines, and (with
        ``sweep_dirs > 0``) :func:`sweep_hypotheses` from single lines, the position along
@@ -1273,10 +1259,9 @@ def global_candidates(
     medium = score_poses(ref, points[::step_m], np.array(shortlist), medium_tol)
     picked = [shortlist[i] for i in np.argsort(-medium, kind="stable")[:refine]]
     tight = np.diag([0.05**2, 0.05**2, math.radians(3) ** 2])
-    compiled = kernel == "compiled"
-    match_fn = match_tracking_compiled if compiled else match_tracking
-    visible_fn = visible_segments_compiled if compiled else visible_segments
-    solve_fn = solve_displacement_compiled if compiled else solve_displacement
+    _compiled(kernel)  # a bad name fails before any work
+    match_fn = functools.partial(match_tracking, kernel=kernel)
+    solve_fn = functools.partial(solve_displacement, kernel=kernel)
     out: list[Candidate] = []
     for p0 in picked:
         pose = p0
@@ -1285,7 +1270,7 @@ def global_candidates(
         best: Candidate | None = None
         partial: Candidate | None = None
         for _ in range(2):
-            vis = visible_fn(ref, pose[:2], max_range)
+            vis = visible_segments(ref, pose[:2], max_range, kernel)
             match = match_fn(
                 ref, lines, points, pose, tight, vis, gate_chi2, 0.3, min_on_extent, map_sigma
             )

@@ -10,6 +10,7 @@ the suppression wraps and rho changes sign.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -21,7 +22,12 @@ from fusion.maps import load_map
 from fusion.types import FieldMap, ReportStatus
 from localizers.hough import HoughTransform, Lines, detect_lines
 from localizers.hough_localizer import HoughConfig, HoughLocalizer
-from localizers.hough_match import simulate_scan, visible_segments, visible_segments_compiled
+from localizers.hough_match import (
+    match_tracking,
+    simulate_scan,
+    solve_displacement,
+    visible_segments,
+)
 
 MAPS = Path(__file__).resolve().parent.parent / "configs" / "maps"
 D_THETA = math.radians(1.0)
@@ -216,6 +222,28 @@ def test_compiled_visibility_equals_numpy(map_name: str) -> None:
         c = rng.uniform(lo, hi)
         r = float(rng.choice([0.5, 2.0, 6.0, 30.0]))
         a = visible_segments(ref, c, r)
-        assert np.array_equal(visible_segments_compiled(ref, c, r), a)
+        assert np.array_equal(visible_segments(ref, c, r, kernel="compiled"), a)
         partly += 0 < int(a.sum()) < len(a)
     assert partly > 50  # most positions see some segments and not others
+
+
+def _bad_kernel_calls() -> list[tuple[str, Callable[[], object]]]:
+    loc = HoughLocalizer("hough", HoughConfig(), load_map(MAPS / "office.yaml"))
+    ref, pose = loc.ref, np.array([3.0, 2.5, 0.7])
+    pts = simulate_scan(ref, pose, np.random.default_rng(0), laser=True)
+    lines = loc.lines(pts)
+    vis = visible_segments(ref, pose[:2], 10.0)
+    match = match_tracking(ref, lines, pts, pose, np.eye(3) * 0.01, vis)
+    assert len(match) > 0
+    return [
+        ("visible", lambda: visible_segments(ref, pose[:2], 10.0, kernel="gpu")),
+        ("match", lambda: match_tracking(ref, lines, pts, pose, np.eye(3), vis, kernel="gpu")),
+        ("solve", lambda: solve_displacement(ref, lines, match, pose, kernel="gpu")),
+    ]
+
+
+@pytest.mark.parametrize("index", [0, 1, 2])
+def test_an_unknown_kernel_is_refused_by_the_matching_functions(index: int) -> None:
+    _, call = _bad_kernel_calls()[index]
+    with pytest.raises(ValueError, match=r"^unknown kernel 'gpu': choose one of compiled, numpy$"):
+        call()

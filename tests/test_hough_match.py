@@ -28,7 +28,6 @@ from localizers.hough_match import (
     UNOBSERVED_VAR,
     build_reference,
     match_tracking,
-    match_tracking_compiled,
     predict_lines,
     simulate_scan,
     visible_segments,
@@ -482,10 +481,15 @@ def test_angle_gate_in_match_tracking_numpy_and_compiled() -> None:
     prior = true + np.array([0.0, 0.0, math.radians(3.0)])
     cov = np.diag([0.1**2, 0.1**2, math.radians(5.0) ** 2])
     vis = visible_segments(loc.ref, prior[:2], 10.0)
-    for fn in (match_tracking, match_tracking_compiled):
-        assert len(fn(loc.ref, lines, pts, prior, cov, vis)) >= 3
-        assert len(fn(loc.ref, lines, pts, prior, cov, vis, max_angle_diff=math.radians(4))) >= 3
-        gated = fn(loc.ref, lines, pts, prior, cov, vis, max_angle_diff=math.radians(2))
+    for kernel in ("numpy", "compiled"):
+        assert len(match_tracking(loc.ref, lines, pts, prior, cov, vis, kernel=kernel)) >= 3
+        wide = match_tracking(
+            loc.ref, lines, pts, prior, cov, vis, max_angle_diff=math.radians(4), kernel=kernel
+        )
+        assert len(wide) >= 3
+        gated = match_tracking(
+            loc.ref, lines, pts, prior, cov, vis, max_angle_diff=math.radians(2), kernel=kernel
+        )
         assert len(gated) == 0
 
 
