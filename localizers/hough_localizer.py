@@ -101,7 +101,11 @@ class HoughConfig(LocalizerConfig):
     points (with the points seen through walls) before the ``global_refine`` best are
     refined. The sweep's cost grows with map lines x segments x points: on maps of more
     than ``global_sweep_max_segments`` segments (a map built from real scans has hundreds)
-    it is skipped.
+    it is skipped. The ``global_swap_candidates`` best candidates try each matched scan
+    line's parallel neighbours in its place (an occluder a few centimetres in front of a
+    wall gives a line parallel to the wall's, often the stronger one); off (0) by default,
+    3 in ``laser-office.yaml``: on a camera's few lines it changed which of several
+    near-equal candidates won after a crash, not whether the right one was found.
 
     Tracking (:meth:`HoughLocalizer.track`, both kernels alike): ``max_angle_diff_deg``
     (0: off) refuses any scan line / reference line pair whose angles differ by more than
@@ -157,6 +161,7 @@ class HoughConfig(LocalizerConfig):
     global_sweep_peaks: int = Field(default=8, ge=1, le=50)
     global_shortlist: int = Field(default=32, ge=1, le=500)
     global_sweep_max_segments: int = Field(default=60, ge=0)
+    global_swap_candidates: int = Field(default=0, ge=0, le=20)
     min_score: float = Field(default=0.3, ge=0.0, le=1.0)
     ambiguity_ratio: float = Field(default=0.9, gt=0.0, le=1.0)
 
@@ -552,6 +557,7 @@ class HoughLocalizer:
             c.global_sweep_peaks,
             c.global_shortlist,
             kernel=c.kernel,
+            swap_candidates=c.global_swap_candidates,
         )
         quality["candidates"] = len(cands)
         if not cands or cands[0].score < c.min_score:

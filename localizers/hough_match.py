@@ -1197,6 +1197,7 @@ def global_candidates(
     medium_points: int = 90,
     medium_tol: float = 0.12,
     kernel: str = "numpy",
+    swap_candidates: int = 0,
 ) -> list[Candidate]:
     """Global matching: ranked pose candidates for a scan, with no prior.
 
@@ -1216,6 +1217,8 @@ def global_candidates(
        (:func:`match_tracking` with a tight prior, then :func:`solve_displacement`), and
        scored on every point with ``score_tol``. When only parallel lines match, the
        partial fix (heading and position across the lines) is the candidate.
+    5. The ``swap_candidates`` best try each matched scan line's parallel neighbours in
+       its place (an occluder in front of a wall gives a line parallel to the wall's).
 
     Parameters
     ----------
@@ -1318,7 +1321,7 @@ def global_candidates(
     # often the stronger one, and the refinement matches it: for the best candidates, try
     # each matched line's parallel neighbours in its place and keep the fit that explains
     # the scan best
-    for i, cand in enumerate(out[:_SWAP_CANDIDATES]):
+    for i, cand in enumerate(out[: max(0, int(swap_candidates))]):
         out[i] = _swap_parallel(ref, lines, points, cand, min_cross_angle, map_sigma,
                                 score_tol, solve_fn)
     out.sort(key=lambda cand: -cand.score)
@@ -1329,8 +1332,6 @@ def global_candidates(
     return distinct
 
 
-_SWAP_CANDIDATES = 3
-"""Global candidates whose matched lines are tried against their parallel neighbours."""
 _SWAP_ANGLE = math.radians(3.0)
 _SWAP_RHO = 0.5
 

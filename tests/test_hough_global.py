@@ -12,7 +12,6 @@ import pytest
 from fusion.geometry import inverse, transform_points, wrap_angle
 from fusion.maps import load_map
 from fusion.types import FieldMap, Segment
-from localizers import hough_match
 from localizers.hough_localizer import HoughConfig, HoughLocalizer
 from localizers.hough_match import (
     build_reference,
@@ -129,20 +128,18 @@ def test_a_wrong_wall_in_the_refinement_is_dropped_by_the_score() -> None:
 
 
 @pytest.mark.parametrize("swap", [True, False])
-def test_a_parallel_occluder_line_is_swapped_for_the_wall(
-    swap: bool, monkeypatch: pytest.MonkeyPatch
-) -> None:
+def test_a_parallel_occluder_line_is_swapped_for_the_wall(swap: bool) -> None:
     """A benchmark scan (tests/data/office-scan-occluder-line.json) where an occluder 18 cm
     in front of a wall gives the stronger of two parallel scan lines: the refinement
     matches it to the wall and lands 17 cm off; trying the parallel line in its place finds
     the pose within the benchmark's 10 cm (6 cm). Without the swap (``swap=False``) the
     search does not."""
-    if not swap:
-        monkeypatch.setattr(hough_match, "_SWAP_CANDIDATES", 0)
     data = json.loads((ROOT / "tests" / "data" / "office-scan-occluder-line.json").read_text())
     true = np.array(data["true_pose"])
     fm = load_map(ROOT / "configs" / "maps" / "office.yaml")
-    loc = HoughLocalizer("hough", HoughConfig(global_sweep_dirs=2, min_score=0.2), fm)
-    rep = loc.search(np.array(data["points"]), 0.0, top_k=3)
+    config = HoughConfig(
+        global_sweep_dirs=2, min_score=0.2, global_swap_candidates=3 if swap else 0
+    )
+    rep = HoughLocalizer("hough", config, fm).search(np.array(data["points"]), 0.0, top_k=3)
     found = rep.pose is not None and math.hypot(rep.pose.x - true[0], rep.pose.y - true[1]) < 0.1
     assert found is swap

@@ -25,3 +25,6 @@ localizers:
     # scan, and the true pose of such a scan explains only 24-29 % of its points (the
     # benchmark's scenes: bench/bench_hough.py, docs/hough.md)
     min_score: 0.2
+    # the 3 best global candidates try each matched line's parallel neighbours in its
+    # place: an occluder a few centimetres in front of a wall gives the stronger line
+    global_swap_candidates: 3
