@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import random
+import re
 import statistics
 import subprocess
 import sys
@@ -232,8 +233,10 @@ def ten_minutes(tmp: Path) -> tuple[int, float, float]:
          "--out", str(tmp / "ten-minutes.est.jsonl")],
         capture_output=True, text=True, check=True)
     wall = time.perf_counter() - t0
-    rate = float(done.stderr.strip().rsplit("(", 1)[1].split()[0])
-    return summary.cycles, rate, wall
+    found = re.search(r"^fusion run: .* \(([0-9.]+) cycles/s\)$", done.stderr, re.MULTILINE)
+    if found is None:
+        raise RuntimeError(f"no summary line in the output of fusion run: {done.stderr!r}")
+    return summary.cycles, float(found.group(1)), wall
 
 
 MORE_SEEDS = (3, 4, 7, 19, 23)

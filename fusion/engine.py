@@ -773,16 +773,16 @@ class Engine:
             h.log_support += math.log(self._evidence(h.pose, reports, cycle))
         if not self.hypotheses:
             return
+        fresh = {id(h) for i, h in enumerate(self.hypotheses) if i in proposed}
+        self.hypotheses = self._merge_duplicates(self.hypotheses)
         if self.known and not self.lost:
             # a hypothesis was confirmed and the rules keep the engine active: the
             # confirmed pose must not gather so much support that a displacement still
             # going on could not be followed (before a confirmation, the supports are
             # not capped: a cap would also narrow the margins between a pose and its
-            # mirror image)
+            # mirror image); after the merging, so that it is a ceiling
             for h in self.hypotheses:
                 h.log_support = min(h.log_support, opts.max_log_support)
-        fresh = {id(h) for i, h in enumerate(self.hypotheses) if i in proposed}
-        self.hypotheses = self._merge_duplicates(self.hypotheses)
         top = self.hypotheses[0].log_support
         self.hypotheses = [h for h in self.hypotheses if h.log_support > top - 12.0][
             : opts.max_hypotheses]

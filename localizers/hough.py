@@ -100,10 +100,11 @@ class Accumulator:
 class HoughTransform:
     """A Hough grid with its trigonometric tables and reusable work buffers.
 
-    Voting is one matrix product ``[x, y, 1] @ [[cos], [sin], [offset]]`` into a
-    preallocated buffer, a truncating cast to cell indices and one ``np.bincount``: no
-    Python loop over points or angles. The work buffers make an instance not thread-safe:
-    use one per thread.
+    Voting is three element-wise operations ``x cos/d + y sin/d + offset`` into
+    preallocated buffers, a truncating cast to cell indices and one ``np.bincount``: no
+    Python loop over points or angles (the same arithmetic as the compiled kernel, so a
+    point on a cell boundary goes to the same cell in both). The work buffers make an
+    instance not thread-safe: use one per thread.
 
     Parameters
     ----------
@@ -127,25 +128,21 @@ class HoughTransform:
         self.d_theta = math.pi / self.n_theta
         self.d_rho = float(d_rho)
         self.thetas: FloatArray = np.arange(self.n_theta, dtype=np.float64) * self.d_theta
-        # Rows 0, 1: cos/sin over d_rho; row 2 is filled per call with the index offset.
-        self._table = np.empty((3, self.n_theta), dtype=np.float64)
-        self._table[0] = np.cos(self.thetas) / self.d_rho
-        self._table[1] = np.sin(self.thetas) / self.d_rho
-        self._row_base = np.arange(self.n_theta, dtype=np.float64)
-        self.cos_over_d: FloatArray = np.ascontiguousarray(self._table[0])
-        """``cos(theta) / d_rho`` per theta cell (the compiled kernel's table)."""
-        self.sin_over_d: FloatArray = np.ascontiguousarray(self._table[1])
+        self.cos_over_d: FloatArray = np.cos(self.thetas) / self.d_rho
+        """``cos(theta) / d_rho`` per theta cell (both voting implementations use it)."""
+        self.sin_over_d: FloatArray = np.sin(self.thetas) / self.d_rho
         """``sin(theta) / d_rho`` per theta cell."""
+        self._row_index = np.arange(self.n_theta, dtype=np.intp)
         self._cap = 0
-        self._pts = np.empty((0, 3), dtype=np.float64)
         self._fbuf = np.empty((0, self.n_theta), dtype=np.float64)
+        self._tbuf = np.empty((0, self.n_theta), dtype=np.float64)
         self._ibuf = np.empty((0, self.n_theta), dtype=np.intp)
 
     def _ensure(self, n: int) -> None:
         if n > self._cap:
             cap = max(n, 2 * self._cap, 64)
-            self._pts = np.ones((cap, 3), dtype=np.float64)
             self._fbuf = np.empty((cap, self.n_theta), dtype=np.float64)
+            self._tbuf = np.empty((cap, self.n_theta), dtype=np.float64)
             self._ibuf = np.empty((cap, self.n_theta), dtype=np.intp)
             self._cap = cap
 
@@ -183,14 +180,18 @@ class HoughTransform:
             votes = np.zeros((self.n_theta, n_rho), dtype=np.int64)
             return Accumulator(votes, self.d_theta, self.d_rho, k)
         self._ensure(n)
-        p = self._pts[:n]
-        p[:, :2] = pts
-        # index = floor(rho / d_rho + k + 0.5) + n * n_rho  (every term is >= 0)
-        self._table[2] = self._row_base * n_rho + (k + 0.5)
+        # cell = trunc((x cos / d + y sin / d) + (k + 0.5)), then + n * n_rho for the flat
+        # index: every term >= 0, and the float sum is the compiled kernel's, operation
+        # for operation, so that both vote a point on a cell boundary into the same cell
         f = self._fbuf[:n]
-        np.matmul(p, self._table, out=f)
+        tmp = self._tbuf[:n]
+        np.multiply(pts[:, 0:1], self.cos_over_d[None, :], out=f)
+        np.multiply(pts[:, 1:2], self.sin_over_d[None, :], out=tmp)
+        f += tmp
+        f += k + 0.5
         idx = self._ibuf[:n]
         np.copyto(idx, f, casting="unsafe")
+        idx += self._row_index * n_rho
         flat = np.bincount(idx.ravel(), minlength=self.n_theta * n_rho)
         return Accumulator(flat.reshape(self.n_theta, n_rho), self.d_theta, self.d_rho, k)
 

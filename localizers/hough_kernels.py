@@ -13,17 +13,25 @@ Each function documents the numpy function it mirrors; the parameters and the co
 (frames, units, the grid) are those of :mod:`localizers.hough`. Numba compiles on first
 use and caches the machine code beside this file (``cache=True``), so only the first run
 on a machine pays the compilation (a few seconds).
+
+Numba checks only this file when it decides whether its cached code is stale, but the
+kernels also compile functions of :mod:`fusion.geometry` into themselves: on import,
+:func:`drop_stale_cache` removes this module's cached code when ``fusion/geometry.py``
+is not the one it was compiled with.
 """
 
 from __future__ import annotations
 
+import hashlib
 import math
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any, TypeVar, cast
 
 import numba
 import numpy as np
 
+from fusion import geometry
 from fusion.geometry import transform_points, wrap_angle_array, wrap_half_turn
 
 __all__ = [
@@ -209,12 +217,10 @@ def _unshared_rows(w: Any, votes: Any, max_shared: float) -> Any:
         for i in range(N):
             if w[k, i]:
                 count[k] += 1
-    # order: most inliers, then most votes, then index (np.lexsort((-votes, -count)))
-    big = np.int64(1) << 40
-    key = np.empty(K, dtype=np.int64)
-    for k in range(K):
-        key[k] = (-count[k] * big - votes[k]) * K + k
-    order = np.argsort(key)
+    # order: most inliers, then most votes, then index (np.lexsort((-votes, -count))):
+    # two stable sorts, the secondary key first
+    by_votes = np.argsort(-votes, kind="mergesort")
+    order = by_votes[np.argsort(-count[by_votes], kind="mergesort")]
     kept = np.empty(K, dtype=np.int64)
     nk = 0
     for jj in range(K):
@@ -917,3 +923,30 @@ def visible_kernel(
         if seen:
             vis[s] = True
     return vis
+
+
+def drop_stale_cache(cache_dir: Path, stamp: str) -> bool:
+    """Remove this module's cached machine code in ``cache_dir`` unless it was compiled
+    with the source whose digest is ``stamp`` (kept in ``hough_kernels.geometry-stamp``
+    there). Returns True when files were removed or the stamp was (re)written; a folder
+    that cannot be written is left alone (numba then compiles in memory)."""
+    marker = cache_dir / "hough_kernels.geometry-stamp"
+    try:
+        if marker.is_file() and marker.read_text(encoding="ascii") == stamp:
+            return False
+        for f in cache_dir.glob("hough_kernels.*.nb[ic]"):
+            f.unlink(missing_ok=True)
+        cache_dir.mkdir(parents=True, exist_ok=True)
+        marker.write_text(stamp, encoding="ascii")
+    except OSError:
+        return False
+    return True
+
+
+def _geometry_stamp() -> str:
+    return hashlib.sha256(Path(geometry.__file__).read_bytes()).hexdigest()
+
+
+_cache_dir = getattr(getattr(vote_kernel, "_cache", None), "_cache_path", None)
+if isinstance(_cache_dir, str):
+    drop_stale_cache(Path(_cache_dir), _geometry_stamp())

@@ -371,6 +371,7 @@ def visible_segments(
     if _compiled(kernel):
         from localizers import hough_kernels as hk  # numba: loaded on first use only
 
+        _check_shape("position", np.asarray(position)[:2], (2,))
         out: BoolArray = hk.visible_kernel(
             ref.samples,
             np.asarray(ref.sample_seg, dtype=np.int64),
@@ -547,13 +548,21 @@ def match_tracking(
     if _compiled(kernel):
         from localizers import hough_kernels as hk  # numba: loaded on first use only
 
+        c_points = np.ascontiguousarray(points, dtype=np.float64)
+        c_pose = np.asarray(pose, dtype=np.float64)
+        c_cov = np.ascontiguousarray(cov, dtype=np.float64)
+        c_vis = np.asarray(visible, dtype=bool)
+        _check_shape("points", c_points, (lines.inliers.shape[1], 2))
+        _check_shape("pose", c_pose, (3,))
+        _check_shape("cov", c_cov, (3, 3))
+        _check_shape("visible", c_vis, (len(ref.seg_alpha),))
         c_obs, c_refs, c_flip = hk.match_kernel(
             kernel_arrays(ref),
             _kernel_lines(lines),
-            np.ascontiguousarray(points, dtype=np.float64),
-            np.asarray(pose, dtype=np.float64),
-            np.ascontiguousarray(cov, dtype=np.float64),
-            np.asarray(visible, dtype=bool),
+            c_points,
+            c_pose,
+            c_cov,
+            c_vis,
             float(gate_chi2),
             float(extent_margin),
             float(min_on_extent),
@@ -627,6 +636,12 @@ def _compiled(kernel: str) -> bool:
     if kernel not in KERNELS:
         raise ValueError(f"unknown kernel {kernel!r}: choose one of {', '.join(KERNELS)}")
     return kernel == "compiled"
+
+
+def _check_shape(name: str, a: NDArray[np.generic], shape: tuple[int, ...]) -> None:
+    """The compiled kernels do not check bounds: refuse a wrong shape before calling one."""
+    if a.shape != shape:
+        raise ValueError(f"{name} must have shape {shape}, got {a.shape}")
 
 
 def kernel_arrays(ref: ReferenceMap) -> tuple[NDArray[np.generic], ...]:
@@ -752,6 +767,9 @@ def solve_displacement(
             return None
         from localizers import hough_kernels as hk  # numba: loaded on first use only
 
+        _check_shape("prior", np.asarray(prior), (3,))
+        if int(np.max(match.obs)) >= len(lines) or int(np.max(match.ref)) >= ref.n_lines:
+            raise ValueError("the match names a line that is not there")
         c_pose, c_cov, c_H, c_z, c_R, c_full, c_normal, c_rms, c_chi2 = hk.solve_kernel(
             kernel_arrays(ref),
             _kernel_lines(lines),

@@ -217,7 +217,7 @@ def test_a_crash_going_on_after_the_first_confirmation_is_followed() -> None:
     # The first pose is confirmed at cycle 4, mid-crash; the engine must move to the pose
     # the localizer proposes after the crash within a few cycles, not keep the first one
     # until the rules let go (its prior for new hypotheses stays as wide as on entering
-    # active, and the first pose's support is capped).
+    # active; the support cap is tested below).
     def truth(i: int) -> list[float]:
         if i < 3:
             return [i * 0.02, 0.0, 0.0]
@@ -249,6 +249,39 @@ def test_a_crash_going_on_after_the_first_confirmation_is_followed() -> None:
     assert settled, settled
     assert settled[0] <= 9, settled
     assert settled == list(range(settled[0], 12))
+
+
+@pytest.mark.parametrize(("cap", "within"), [(6.0, 4), (1e9, 7)])
+def test_the_support_cap_lets_a_new_pose_take_over(cap: float, within: int) -> None:
+    # the rules keep the engine active from cycle 3 to the end; the first pose is proposed
+    # (and confirmed) for 15 cycles, then the robot is displaced 0.6 m / 20 degrees at
+    # cycle 18. With the support capped at max_log_support (6) the new pose is confirmed
+    # 4 cycles later; uncapped, the first pose has gathered ~11 and holds out 7 cycles.
+    def truth(i: int) -> list[float]:
+        return [i * 0.02, 0.0, 0.0] if i < 18 else [i * 0.02 + 0.6, 0.0, math.radians(20)]
+
+    def script(i: int, inp: LocalizerInput) -> Report:
+        p = truth(i)
+        mirror = [-p[0], -p[1], p[2] - math.pi]
+        return pose_report("fake", inp.cycle.t, p, candidates=[(p, 0.6), (mirror, 0.6)])
+
+    def compass(i: int, inp: LocalizerInput) -> Report:
+        c = Constraint(np.array([[0.0, 0.0, 1.0]]), np.array([truth(i)[2]]),
+                       np.array([[math.radians(3) ** 2]]), np.array([True]))
+        return Report("compass", inp.cycle.t, ReportStatus.PARTIAL, constraint=c)
+
+    dec = ScriptedDecider("rules", lambda i: Mode.ACTIVE if i >= 3 else Mode.PASSIVE,
+                          use=("fake", "compass"))
+    eng = Engine(MAP, {"fake": Scripted("fake", script),
+                       "compass": Scripted("compass", compass)}, dec,
+                 EngineOptions(max_log_support=cap))
+    eng.reset(initial_pose=Pose(0, 0, 0))
+    out = run(eng, cycles(34))
+    settled = [i for i, e in enumerate(out) if i >= 18
+               and abs(e.pose.x - truth(i)[0]) < 0.05 and abs(e.pose.theta - truth(i)[2]) < 0.05]
+    assert settled[0] == 18 + within, settled
+    if cap < 100:
+        assert max(h.log_support for h in eng.hypotheses) <= cap  # a ceiling, merges included
 
 
 def test_repeated_refusals_make_the_engine_lost() -> None:

@@ -91,6 +91,24 @@ def test_compiled_equals_numpy(
     assert_same(ln, lc)
 
 
+@pytest.mark.parametrize("step", [0.05, 0.1])
+@pytest.mark.parametrize("d_rho", [0.02, 0.1])
+def test_points_on_cell_boundaries_vote_alike(step: float, d_rho: float) -> None:
+    """Points on a grid (rounded logs, synthetic data) put rho exactly on half-cell
+    boundaries: both implementations must round them into the same cell."""
+    rng = np.random.default_rng(7)
+    grid = rng.integers(-40, 40, size=(300, 2)) * step
+    wall = np.column_stack([np.full(40, 0.3), np.arange(40) * step])
+    pts: np.ndarray = np.vstack([grid, wall]).astype(np.float64)
+    ht = HoughTransform(D_THETA, d_rho)
+    ln, an, pn = detect_lines(pts, ht, 4, 0.0, 2, 40, kernel="numpy")
+    lc, ac, pc = detect_lines(pts, ht, 4, 0.0, 2, 40, kernel="compiled")
+    assert np.array_equal(an.votes, ac.votes)
+    assert np.array_equal(pn.n, pc.n)
+    assert np.array_equal(pn.r, pc.r)
+    assert_same(ln, lc)
+
+
 @pytest.mark.parametrize("theta", [0.002, math.pi - 0.002, 0.5 * math.pi])
 def test_lines_at_the_wrap_agree(theta: float) -> None:
     rng = np.random.default_rng(3)
@@ -247,3 +265,40 @@ def test_an_unknown_kernel_is_refused_by_the_matching_functions(index: int) -> N
     _, call = _bad_kernel_calls()[index]
     with pytest.raises(ValueError, match=r"^unknown kernel 'gpu': choose one of compiled, numpy$"):
         call()
+
+
+def test_cached_kernels_are_dropped_when_the_geometry_changes(tmp_path: Path) -> None:
+    from localizers.hough_kernels import drop_stale_cache
+
+    cached = [tmp_path / "hough_kernels.vote_kernel-50.py311.nbi",
+              tmp_path / "hough_kernels.vote_kernel-50.py311.1.nbc"]
+    other = tmp_path / "geometry.wrap_angle_array-64.py311.nbi"
+    for f in [*cached, other]:
+        f.write_bytes(b"x")
+    assert drop_stale_cache(tmp_path, "digest-1")  # no stamp yet: compiled with unknown code
+    assert not any(f.exists() for f in cached)
+    assert other.exists()  # numba checks fusion/geometry.py's own cache itself
+    for f in cached:
+        f.write_bytes(b"x")
+    assert not drop_stale_cache(tmp_path, "digest-1")  # the same geometry: kept
+    assert all(f.exists() for f in cached)
+    assert drop_stale_cache(tmp_path, "digest-2")  # fusion/geometry.py changed: dropped
+    assert not any(f.exists() for f in cached)
+    assert (tmp_path / "hough_kernels.geometry-stamp").read_text() == "digest-2"
+
+
+def test_the_compiled_matching_refuses_wrong_shapes() -> None:
+    """The kernels do not check bounds: a wrong shape is refused before the call."""
+    loc = HoughLocalizer("hough", HoughConfig(), load_map(MAPS / "office.yaml"))
+    ref, pose = loc.ref, np.array([3.0, 2.5, 0.7])
+    pts = simulate_scan(ref, pose, np.random.default_rng(0), laser=True)
+    lines = loc.lines(pts)
+    vis = visible_segments(ref, pose[:2], 10.0)
+    with pytest.raises(ValueError, match=r"^cov must have shape \(3, 3\), got \(2, 2\)$"):
+        match_tracking(ref, lines, pts, pose, np.eye(2), vis, kernel="compiled")
+    with pytest.raises(ValueError, match=r"^points must have shape \(\d+, 2\), got \(3, 2\)$"):
+        match_tracking(ref, lines, pts[:3], pose, np.eye(3), vis, kernel="compiled")
+    match = match_tracking(ref, lines, pts, pose, np.eye(3) * 0.01, vis, kernel="compiled")
+    assert len(match) > 0
+    with pytest.raises(ValueError, match=r"^prior must have shape \(3,\), got \(2,\)$"):
+        solve_displacement(ref, lines, match, pose[:2], kernel="compiled")
