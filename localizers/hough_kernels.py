@@ -31,7 +31,6 @@ from typing import Any, TypeVar, cast
 import numba
 import numpy as np
 
-from fusion import geometry
 from fusion.geometry import transform_points, wrap_angle_array, wrap_half_turn
 
 __all__ = [
@@ -944,7 +943,8 @@ def drop_stale_cache(cache_dir: Path, stamp: str) -> bool:
 
 
 def _geometry_stamp() -> str:
-    return hashlib.sha256(Path(geometry.__file__).read_bytes()).hexdigest()
+    """Digest of fusion/geometry.py (the file of the functions compiled in here)."""
+    return hashlib.sha256(Path(transform_points.__code__.co_filename).read_bytes()).hexdigest()
 
 
 _cache_dir = getattr(getattr(vote_kernel, "_cache", None), "_cache_path", None)
