@@ -8,10 +8,11 @@ columns 1-based, and ``key`` a dotted path such as ``segments[3].start``.
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 
-__all__ = ["InputError", "Problem", "UsageError", "format_key"]
+__all__ = ["InputError", "Problem", "UsageError", "format_key", "reading"]
 
 
 def format_key(path: Sequence[str | int]) -> str:
@@ -75,3 +76,20 @@ class InputError(Exception):
 class UsageError(Exception):
     """A bad command-line value that is not a file (an unknown policy name, a malformed
     ``--guess``). The CLI prints ``fusion COMMAND: error: MESSAGE`` and exits with 2."""
+
+
+@contextmanager
+def reading(name: str) -> Iterator[None]:
+    """Turn the errors of opening or reading the file ``name`` into an :class:`InputError`
+    ``name:0:0: (file): ...``: no such file, a directory, not UTF-8 text, or any other
+    OS error (its ``strerror``). The one place these messages are written."""
+    try:
+        yield
+    except FileNotFoundError:
+        raise InputError.single(name, 0, 0, "(file)", "no such file") from None
+    except IsADirectoryError:
+        raise InputError.single(name, 0, 0, "(file)", "is a directory, not a file") from None
+    except UnicodeDecodeError as exc:
+        raise InputError.single(name, 0, 0, "(file)", f"not UTF-8 text ({exc.reason})") from None
+    except OSError as exc:
+        raise InputError.single(name, 0, 0, "(file)", f"cannot read: {exc.strerror}") from None

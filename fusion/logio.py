@@ -51,7 +51,7 @@ from typing import IO, Any, Final, Self, TypeAlias, cast
 import numpy as np
 import orjson
 
-from fusion.errors import InputError
+from fusion.errors import InputError, reading
 from fusion.types import (
     CompassRecord,
     ContextRecord,
@@ -487,16 +487,10 @@ def _open_read(source: Source) -> tuple[Iterable[bytes | str], bool]:
     """(line iterable, whether we opened it and must close it)."""
     if isinstance(source, str | Path):
         name = str(source)
-        try:
+        with reading(name):
             if name.endswith(".gz"):
                 return gzip.open(source, "rb"), True
             return open(source, "rb"), True
-        except FileNotFoundError:
-            raise InputError.single(name, 0, 0, "(file)", "no such file") from None
-        except IsADirectoryError:
-            raise InputError.single(name, 0, 0, "(file)", "is a directory, not a file") from None
-        except OSError as exc:
-            raise InputError.single(name, 0, 0, "(file)", f"cannot read: {exc.strerror}") from None
     return source, False
 
 

@@ -23,7 +23,7 @@ import yaml
 from pydantic import BaseModel, ValidationError
 from pydantic_core import ErrorDetails
 
-from fusion.errors import InputError, Problem, format_key
+from fusion.errors import InputError, Problem, format_key, reading
 
 __all__ = ["Located", "load_yaml", "load_yaml_text", "read_text", "validate"]
 
@@ -198,17 +198,8 @@ def read_text(path: str | Path) -> str:
         ``file:0:0: (file): ...`` when the file is missing, a directory, not UTF-8, or
         unreadable.
     """
-    name = str(path)
-    try:
+    with reading(str(path)):
         return Path(path).read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputError.single(name, 0, 0, "(file)", "no such file") from None
-    except IsADirectoryError:
-        raise InputError.single(name, 0, 0, "(file)", "is a directory, not a file") from None
-    except UnicodeDecodeError as exc:
-        raise InputError.single(name, 0, 0, "(file)", f"not UTF-8 text ({exc.reason})") from None
-    except OSError as exc:
-        raise InputError.single(name, 0, 0, "(file)", f"cannot read: {exc.strerror}") from None
 
 
 def _message(err: ErrorDetails) -> str:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -155,3 +156,24 @@ def test_problem_str_and_input_error() -> None:
     assert str(err) == "f.yaml:3:4: a.b: bad\nf.yaml:5:1: c: worse"
     with pytest.raises(ValueError, match="at least one problem"):
         InputError([])
+
+
+def test_reading_names_the_file_for_every_kind_of_failure(tmp_path: Path) -> None:
+    from fusion.errors import InputError, reading
+
+    bad = tmp_path / "latin1.txt"
+    bad.write_bytes(b"caf\xe9")
+    def denied() -> str:
+        raise PermissionError(13, "Permission denied")
+
+    cases: list[tuple[Callable[[], str], str, str]] = [
+        (lambda: (tmp_path / "missing.yaml").read_text(), "missing.yaml", "no such file"),
+        (lambda: tmp_path.read_text(), str(tmp_path), "is a directory, not a file"),
+        (lambda: bad.read_text(encoding="utf-8"), "latin1.txt",
+         "not UTF-8 text (unexpected end of data)"),
+        (denied, "p.yaml", "cannot read: Permission denied"),
+    ]
+    for call, name, message in cases:
+        with pytest.raises(InputError) as err, reading(name):
+            call()
+        assert str(err.value) == f"{name}:0:0: (file): {message}"

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from fusion.errors import InputError
+from fusion.errors import InputError, reading
 from fusion.yamlio import load_yaml, validate
 from localizers.vision_calib import calibrate_colors, calibrate_external, calibrate_internal
 from localizers.vision_camera import Camera, default_camera, load_camera, save_camera
@@ -98,9 +98,8 @@ def load_correspondences(path: str) -> tuple[np.ndarray[Any, Any], np.ndarray[An
 
 def _image(path: str) -> np.ndarray[Any, Any]:
     try:
-        return read_image(path)
-    except FileNotFoundError:
-        raise InputError.single(path, 0, 0, "(file)", "no such file") from None
+        with reading(path):
+            return read_image(path)
     except ValueError:
         raise InputError.single(path, 0, 0, "(file)", "not an image OpenCV can read") from None
 

@@ -23,6 +23,7 @@ from typing import Any, Final
 
 import numpy as np
 
+from fusion.errors import reading
 from fusion.geometry import wrap_angle_array
 from fusion.logio import EstimateRow, read_estimates, read_records
 from fusion.types import EventRecord, FloatArray, GroundTruthRecord
@@ -204,13 +205,8 @@ def read_truth(log: str | Path) -> tuple[Truth, list[EventRecord]]:
         opener = gzip.open
     else:
         opener = open
-    try:
-        with opener(log, "rb") as f:
-            data = b"".join(line for line in f if b"ground_truth" in line or b"event" in line)
-    except FileNotFoundError:
-        from fusion.errors import InputError
-
-        raise InputError.single(name, 0, 0, "(file)", "no such file") from None
+    with reading(name), opener(log, "rb") as f:
+        data = b"".join(line for line in f if b"ground_truth" in line or b"event" in line)
     gts: list[GroundTruthRecord] = []
     events: list[EventRecord] = []
     stream = io.BytesIO(data)

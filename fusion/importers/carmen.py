@@ -58,7 +58,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fusion.errors import InputError
+from fusion.errors import InputError, reading
 from fusion.geometry import compose
 from fusion.importers.common import (
     ImportStats,
@@ -198,19 +198,8 @@ class CarmenReader:
     # ------------------------------------------------------------------ reading
 
     def _open(self) -> io.TextIOWrapper:
-        try:
-            with self.path.open("rb") as fh:
-                magic = fh.read(2)
-        except FileNotFoundError:
-            raise InputError.single(self.name, 0, 0, "(file)", "no such file") from None
-        except IsADirectoryError:
-            raise InputError.single(
-                self.name, 0, 0, "(file)", "is a directory, not a file"
-            ) from None
-        except OSError as exc:
-            raise InputError.single(
-                self.name, 0, 0, "(file)", f"cannot read: {exc.strerror}"
-            ) from None
+        with reading(self.name), self.path.open("rb") as fh:
+            magic = fh.read(2)
         if magic == b"\x1f\x8b":
             return io.TextIOWrapper(
                 gzip.GzipFile(self.path, "rb"), encoding="utf-8", errors="replace"
