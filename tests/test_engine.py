@@ -211,6 +211,37 @@ def test_rules_active_forgets_the_past_and_relocalizes() -> None:
     assert out[7].pose.x == pytest.approx(truth(7)[0], abs=1e-6)
 
 
+def displaced_run(truth: Callable[[int], list[float]], active: Callable[[int], bool],
+                  n: int, options: EngineOptions | None = None
+                  ) -> tuple[list[Estimate], Engine]:
+    """The engine under rules that say active where ``active(i)``, fed by a localizer that
+    proposes ``truth(i)`` and its mirror image (equal scores) and a compass that tells
+    them apart."""
+    def script(i: int, inp: LocalizerInput) -> Report:
+        p = truth(i)
+        mirror = [-p[0], -p[1], p[2] - math.pi]
+        return pose_report("fake", inp.cycle.t, p, candidates=[(p, 0.6), (mirror, 0.6)])
+
+    def compass(i: int, inp: LocalizerInput) -> Report:
+        c = Constraint(np.array([[0.0, 0.0, 1.0]]), np.array([truth(i)[2]]),
+                       np.array([[math.radians(3) ** 2]]), np.array([True]))
+        return Report("compass", inp.cycle.t, ReportStatus.PARTIAL, constraint=c)
+
+    dec = ScriptedDecider("rules", lambda i: Mode.ACTIVE if active(i) else Mode.PASSIVE,
+                          use=("fake", "compass"))
+    eng = Engine(MAP, {"fake": Scripted("fake", script),
+                       "compass": Scripted("compass", compass)}, dec, options)
+    eng.reset(initial_pose=Pose(0, 0, 0))
+    return run(eng, cycles(n)), eng
+
+
+def settled_from(out: list[Estimate], truth: Callable[[int], list[float]], start: int
+                 ) -> list[int]:
+    """The cycles from ``start`` on whose estimate is within 5 cm / 0.05 rad of the truth."""
+    return [i for i, e in enumerate(out) if i >= start
+            and abs(e.pose.x - truth(i)[0]) < 0.05 and abs(e.pose.theta - truth(i)[2]) < 0.05]
+
+
 def test_a_crash_going_on_after_the_first_confirmation_is_followed() -> None:
     # a crash from cycle 3 on: the robot is pushed 0.6 m in two steps (cycles 3-4 at
     # +0.2 m, from cycle 5 at +0.6 m, 20 degrees); the rules say active for cycles 3-22.
@@ -225,27 +256,11 @@ def test_a_crash_going_on_after_the_first_confirmation_is_followed() -> None:
             return [i * 0.02 + 0.2, 0.0, 0.0]
         return [i * 0.02 + 0.6, 0.0, math.radians(20)]
 
-    def script(i: int, inp: LocalizerInput) -> Report:
-        p = truth(i)
-        mirror = [-p[0], -p[1], p[2] - math.pi]
-        return pose_report("fake", inp.cycle.t, p, candidates=[(p, 0.6), (mirror, 0.6)])
-
-    def compass(i: int, inp: LocalizerInput) -> Report:
-        c = Constraint(np.array([[0.0, 0.0, 1.0]]), np.array([truth(i)[2]]),
-                       np.array([[math.radians(3) ** 2]]), np.array([True]))
-        return Report("compass", inp.cycle.t, ReportStatus.PARTIAL, constraint=c)
-
-    dec = ScriptedDecider("rules", lambda i: Mode.ACTIVE if 3 <= i <= 22 else Mode.PASSIVE,
-                          use=("fake", "compass"))
-    eng = Engine(MAP, {"fake": Scripted("fake", script),
-                       "compass": Scripted("compass", compass)}, dec)
-    eng.reset(initial_pose=Pose(0, 0, 0))
-    out = run(eng, cycles(12))
+    out, _ = displaced_run(truth, lambda i: 3 <= i <= 22, 12)
     assert out[4].pose.x == pytest.approx(truth(4)[0], abs=1e-6)  # first confirmation
     assert all(e.mode is Mode.ACTIVE for e in out[3:])
     # the pose after the crash is confirmed within 5 cycles of its first proposal
-    settled = [i for i, e in enumerate(out) if i >= 5
-               and abs(e.pose.x - truth(i)[0]) < 0.05 and abs(e.pose.theta - truth(i)[2]) < 0.05]
+    settled = settled_from(out, truth, 5)
     assert settled, settled
     assert settled[0] <= 9, settled
     assert settled == list(range(settled[0], 12))
@@ -260,28 +275,10 @@ def test_the_support_cap_lets_a_new_pose_take_over(cap: float, within: int) -> N
     def truth(i: int) -> list[float]:
         return [i * 0.02, 0.0, 0.0] if i < 18 else [i * 0.02 + 0.6, 0.0, math.radians(20)]
 
-    def script(i: int, inp: LocalizerInput) -> Report:
-        p = truth(i)
-        mirror = [-p[0], -p[1], p[2] - math.pi]
-        return pose_report("fake", inp.cycle.t, p, candidates=[(p, 0.6), (mirror, 0.6)])
-
-    def compass(i: int, inp: LocalizerInput) -> Report:
-        c = Constraint(np.array([[0.0, 0.0, 1.0]]), np.array([truth(i)[2]]),
-                       np.array([[math.radians(3) ** 2]]), np.array([True]))
-        return Report("compass", inp.cycle.t, ReportStatus.PARTIAL, constraint=c)
-
-    dec = ScriptedDecider("rules", lambda i: Mode.ACTIVE if i >= 3 else Mode.PASSIVE,
-                          use=("fake", "compass"))
-    eng = Engine(MAP, {"fake": Scripted("fake", script),
-                       "compass": Scripted("compass", compass)}, dec,
-                 EngineOptions(max_log_support=cap))
-    eng.reset(initial_pose=Pose(0, 0, 0))
-    out = run(eng, cycles(34))
-    settled = [i for i, e in enumerate(out) if i >= 18
-               and abs(e.pose.x - truth(i)[0]) < 0.05 and abs(e.pose.theta - truth(i)[2]) < 0.05]
+    out, eng = displaced_run(truth, lambda i: i >= 3, 34, EngineOptions(max_log_support=cap))
+    settled = settled_from(out, truth, 18)
     assert settled[0] == 18 + within, settled
-    if cap < 100:
-        assert max(h.log_support for h in eng.hypotheses) <= cap  # a ceiling, merges included
+    assert max(h.log_support for h in eng.hypotheses) <= cap  # a ceiling, merges included
 
 
 def test_repeated_refusals_make_the_engine_lost() -> None:
