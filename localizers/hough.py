@@ -38,6 +38,7 @@ __all__ = [
     "KERNELS",
     "Accumulator",
     "HoughTransform",
+    "LineParams",
     "Lines",
     "Peaks",
     "cv2_lines",
@@ -466,19 +467,59 @@ def _normals(theta: FloatArray) -> FloatArray:
     return np.stack([np.cos(theta), np.sin(theta)], axis=1)
 
 
+@dataclass(frozen=True, slots=True)
+class LineParams:
+    """The parameters of line detection (:func:`detect_lines`): the maxima, then their
+    refinement (:func:`refine_lines`).
+
+    Attributes
+    ----------
+    min_votes : int
+        Absolute threshold of a maximum, votes (>= 1).
+    min_relative : float
+        Relative threshold as a fraction of the largest count, in ``[0, 1]``.
+    nms_radius : int
+        Half size of the suppression window in both directions, cells (>= 1).
+    max_peaks : int
+        At most this many maxima, the strongest.
+    point_sigma : float
+        Expected noise of a point across its surface, metres (> 0).
+    gate_sigmas : float
+        Inlier gate in units of ``point_sigma``.
+    iterations : int
+        Most fits per line (>= 1).
+    min_inliers : int
+        Fewest inliers for a line (>= 2).
+    min_length : float
+        Shortest extent of the inliers along the line, metres.
+    max_shared : float
+        Largest fraction of a line's inliers that may belong to a stronger line, in (0, 1].
+    max_gap, min_run : float, int
+        Before the refits, a line keeps only inliers in runs of at least ``min_run`` points
+        with no gap wider than ``max_gap`` metres along the line: stray points far along
+        the infinite line (noise, another wall's crossing) would tilt it by leverage.
+    """
+
+    min_votes: int = 10
+    min_relative: float = 0.2
+    nms_radius: int = 2
+    max_peaks: int = 20
+    point_sigma: float = 0.02
+    gate_sigmas: float = 3.0
+    iterations: int = 6
+    min_inliers: int = 8
+    min_length: float = 0.2
+    max_shared: float = 0.5
+    max_gap: float = 0.5
+    min_run: int = 5
+
+
 def refine_lines(
     points: FloatArray,
     peaks: Peaks,
     d_theta: float,
     d_rho: float,
-    point_sigma: float = 0.02,
-    gate_sigmas: float = 3.0,
-    iterations: int = 6,
-    min_inliers: int = 8,
-    min_length: float = 0.2,
-    max_shared: float = 0.5,
-    max_gap: float = 0.5,
-    min_run: int = 5,
+    params: LineParams | None = None,
 ) -> Lines:
     """Refine grid maxima by total least squares on their inlier points.
 
@@ -509,28 +550,18 @@ def refine_lines(
         Grid maxima of their accumulator.
     d_theta, d_rho : float
         Grid steps, radians and metres.
-    point_sigma : float
-        Expected noise of a point across its surface, metres (> 0).
-    gate_sigmas : float
-        Inlier gate in units of ``point_sigma``.
-    iterations : int
-        Most fits per line (>= 1).
-    min_inliers : int
-        Fewest inliers for a line (>= 2).
-    min_length : float
-        Shortest extent of the inliers along the line, metres.
-    max_shared : float
-        Largest fraction of a line's inliers that may belong to a stronger line, in (0, 1].
-    max_gap, min_run : float, int
-        Before the refits, a line keeps only inliers in runs of at least ``min_run`` points
-        with no gap wider than ``max_gap`` metres along the line: stray points far along
-        the infinite line (noise, another wall's crossing) would tilt it by leverage.
+    params : LineParams, optional
+        Its refinement fields (``point_sigma`` ... ``min_run``); the defaults when None.
 
     Returns
     -------
     Lines
         Most inliers first; ``theta`` in ``[0, pi)``.
     """
+    prm = params if params is not None else LineParams()
+    point_sigma, gate_sigmas, iterations = prm.point_sigma, prm.gate_sigmas, prm.iterations
+    min_inliers, min_length, max_shared = prm.min_inliers, prm.min_length, prm.max_shared
+    max_gap, min_run = prm.max_gap, prm.min_run
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
     n_pts = len(pts)
     if len(peaks) == 0 or n_pts < 2:
@@ -659,25 +690,14 @@ KERNELS = ("compiled", "numpy")
 def detect_lines(
     points: FloatArray,
     transform: HoughTransform,
-    min_votes: int = 10,
-    min_relative: float = 0.2,
-    nms_radius: int = 2,
-    max_peaks: int = 20,
-    point_sigma: float = 0.02,
-    gate_sigmas: float = 3.0,
-    iterations: int = 6,
-    min_inliers: int = 8,
-    min_length: float = 0.2,
-    max_shared: float = 0.5,
-    max_gap: float = 0.5,
-    min_run: int = 5,
+    params: LineParams | None = None,
     kernel: str = "compiled",
 ) -> tuple[Lines, Accumulator, Peaks]:
     """Vote, find the maxima and refine them: the lines of a scan.
 
-    Parameters are those of :meth:`HoughTransform.vote`, :func:`find_peaks` (with
-    ``radius_theta = radius_rho = nms_radius``) and :func:`refine_lines`; ``points`` is
-    (N, 2), metres, in one frame, finite.
+    ``points`` is (N, 2), metres, in one frame, finite; ``params`` (the defaults when None)
+    holds the parameters of :func:`find_peaks` (with ``radius_theta = radius_rho =
+    nms_radius``) and of :func:`refine_lines`.
 
     ``kernel`` chooses the implementation: ``"numpy"`` runs the three numpy functions
     above, ``"compiled"`` (the default) the same algorithm as compiled loops
@@ -700,24 +720,12 @@ def detect_lines(
         raise ValueError(f"unknown kernel {kernel!r}: choose one of {', '.join(KERNELS)}")
     if not bool(np.isfinite(pts).all()):
         raise ValueError("every point must be finite to vote")
+    p = params if params is not None else LineParams()
     if kernel == "numpy":
         acc = transform.vote(pts)
-        peaks = find_peaks(acc, min_votes, min_relative, nms_radius, nms_radius, max_peaks)
-        lines = refine_lines(
-            pts,
-            peaks,
-            transform.d_theta,
-            transform.d_rho,
-            point_sigma,
-            gate_sigmas,
-            iterations,
-            min_inliers,
-            min_length,
-            max_shared,
-            max_gap,
-            min_run,
-        )
-        return lines, acc, peaks
+        peaks = find_peaks(acc, p.min_votes, p.min_relative, p.nms_radius, p.nms_radius,
+                           p.max_peaks)
+        return refine_lines(pts, peaks, transform.d_theta, transform.d_rho, p), acc, peaks
     from localizers import hough_kernels as hk  # numba: loaded on first use only
 
     k = transform.k_rho_for(pts)
@@ -729,7 +737,8 @@ def detect_lines(
         k,
     )
     n, r, v = hk.find_peaks_kernel(
-        acc.votes, int(min_votes), float(min_relative), nms_radius, nms_radius, int(max_peaks)
+        acc.votes, int(p.min_votes), float(p.min_relative), int(p.nms_radius),
+        int(p.nms_radius), int(p.max_peaks)
     )
     n, r = n.astype(np.intp, copy=False), r.astype(np.intp, copy=False)
     peaks = Peaks(n, r, v, acc.theta_of(n), acc.rho_of(r))
@@ -742,14 +751,14 @@ def detect_lines(
         peaks.votes,
         transform.d_theta,
         transform.d_rho,
-        float(point_sigma),
-        float(gate_sigmas),
-        int(iterations),
-        int(min_inliers),
-        float(min_length),
-        float(max_shared),
-        float(max_gap),
-        int(min_run),
+        float(p.point_sigma),
+        float(p.gate_sigmas),
+        int(p.iterations),
+        int(p.min_inliers),
+        float(p.min_length),
+        float(p.max_shared),
+        float(p.max_gap),
+        int(p.min_run),
     )
     theta, rho, cov, inliers, count, sigma, u_min, u_max, votes = out
     lines = Lines(

@@ -42,7 +42,7 @@ from fusion.types import (
     ReportStatus,
 )
 from localizers.base import Localizer, LocalizerConfig, LocalizerInput
-from localizers.hough import HoughTransform, Lines, detect_lines
+from localizers.hough import HoughTransform, LineParams, Lines, detect_lines
 from localizers.hough_match import (
     UNOBSERVED_VAR,
     Candidate,
@@ -52,6 +52,7 @@ from localizers.hough_match import (
     build_reference,
     global_candidates,
     kernel_arrays,
+    kernel_lines,
     match_tracking,
     near_grid,
     solve_displacement,
@@ -208,6 +209,12 @@ class HoughLocalizer:
             merge_distance=config.merge_distance_m,
         )
         self.transform = HoughTransform(math.radians(config.d_theta_deg), config.d_rho_m)
+        c = config
+        self.line_params = LineParams(
+            c.min_votes, c.min_relative, c.nms_radius, c.max_peaks, c.point_sigma_m,
+            c.gate_sigmas, c.iterations, c.min_inliers, c.min_line_length_m, c.max_shared,
+            c.max_gap_m, c.min_run,
+        )
         self._grid: NearGrid | None = None
         self._ref_arrays = kernel_arrays(self.ref)  # as the compiled kernels take them
         fl = config.gate_floor_m**2
@@ -259,24 +266,7 @@ class HoughLocalizer:
 
     def lines(self, points: FloatArray) -> Lines:
         """The scan's refined lines, ``base`` frame (:func:`localizers.hough.detect_lines`)."""
-        c = self.config
-        lines, _, _ = detect_lines(
-            points,
-            self.transform,
-            c.min_votes,
-            c.min_relative,
-            c.nms_radius,
-            c.max_peaks,
-            c.point_sigma_m,
-            c.gate_sigmas,
-            c.iterations,
-            c.min_inliers,
-            c.min_line_length_m,
-            c.max_shared,
-            c.max_gap_m,
-            c.min_run,
-            c.kernel,
-        )
+        lines, _, _ = detect_lines(points, self.transform, self.line_params, self.config.kernel)
         return lines
 
     def _match(
@@ -427,7 +417,7 @@ class HoughLocalizer:
         c = self.config
         obs, refs, flip, found, d = hk.track_kernel(
             self._ref_arrays,
-            (lines.theta, lines.rho, lines.cov, lines.inliers, lines.count.astype(np.int64)),
+            kernel_lines(lines),
             np.ascontiguousarray(points),
             x0,
             np.ascontiguousarray(p0),

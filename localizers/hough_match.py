@@ -41,6 +41,7 @@ __all__ = [
     "build_reference",
     "global_candidates",
     "kernel_arrays",
+    "kernel_lines",
     "match_tracking",
     "near_grid",
     "predict_lines",
@@ -558,7 +559,7 @@ def match_tracking(
         _check_shape("visible", c_vis, (len(ref.seg_alpha),))
         c_obs, c_refs, c_flip = hk.match_kernel(
             kernel_arrays(ref),
-            _kernel_lines(lines),
+            kernel_lines(lines),
             c_points,
             c_pose,
             c_cov,
@@ -661,7 +662,9 @@ def kernel_arrays(ref: ReferenceMap) -> tuple[NDArray[np.generic], ...]:
     )
 
 
-def _kernel_lines(lines: Lines) -> tuple[NDArray[np.generic], ...]:
+def kernel_lines(lines: Lines) -> tuple[NDArray[np.generic], ...]:
+    """A scan's lines as the compiled kernels take them: ``(theta, rho, cov, inliers,
+    count)``."""
     return (
         lines.theta,
         lines.rho,
@@ -772,7 +775,7 @@ def solve_displacement(
             raise ValueError("the match names a line that is not there")
         c_pose, c_cov, c_H, c_z, c_R, c_full, c_normal, c_rms, c_chi2 = hk.solve_kernel(
             kernel_arrays(ref),
-            _kernel_lines(lines),
+            kernel_lines(lines),
             np.asarray(match.obs, dtype=np.int64),
             np.asarray(match.ref, dtype=np.int64),
             np.asarray(match.flip, dtype=bool),

@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 
 from localizers.hough import (
     HoughTransform,
+    LineParams,
     cv2_lines,
     detect_lines,
     find_peaks,
@@ -140,7 +141,7 @@ def test_refinement_beats_the_grid(theta: float, rho: float, seed: int) -> None:
     """Any line, near theta = 0 / pi too: the refined line is far inside the cell."""
     rng = np.random.default_rng(seed)
     pts = line_points(theta, rho, 120, 1.5, rng, sigma=0.01)
-    lines, _, _ = detect_lines(pts, HoughTransform(D_THETA, D_RHO), point_sigma=0.01)
+    lines, _, _ = detect_lines(pts, HoughTransform(D_THETA, D_RHO), LineParams(point_sigma=0.01))
     assert len(lines) >= 1
     dth, drh, _ = line_difference(theta, rho, lines.theta[0], lines.rho[0])
     assert 0.0 <= lines.theta[0] < math.pi

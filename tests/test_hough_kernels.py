@@ -20,7 +20,7 @@ from hypothesis import strategies as st
 
 from fusion.maps import load_map
 from fusion.types import FieldMap, ReportStatus
-from localizers.hough import HoughTransform, Lines, detect_lines
+from localizers.hough import HoughTransform, LineParams, Lines, detect_lines
 from localizers.hough_localizer import HoughConfig, HoughLocalizer
 from localizers.hough_match import (
     match_tracking,
@@ -79,9 +79,9 @@ def test_compiled_equals_numpy(
 ) -> None:
     pts = scene(seed, n_lines, n_outliers, sigma)
     ht = HoughTransform(D_THETA, D_RHO)
-    args = (pts, ht, 8, 0.05, nms, 30, 0.02, 3.0, iterations, 8, 0.2, 0.5, 0.5, 5)
-    ln, an, pn = detect_lines(*args, kernel="numpy")
-    lc, ac, pc = detect_lines(*args, kernel="compiled")
+    params = LineParams(8, 0.05, nms, 30, 0.02, 3.0, iterations, 8, 0.2, 0.5, 0.5, 5)
+    ln, an, pn = detect_lines(pts, ht, params, kernel="numpy")
+    lc, ac, pc = detect_lines(pts, ht, params, kernel="compiled")
     assert np.array_equal(an.votes, ac.votes)
     assert an.k_rho == ac.k_rho
     assert np.array_equal(pn.n, pc.n)
@@ -101,8 +101,9 @@ def test_points_on_cell_boundaries_vote_alike(step: float, d_rho: float) -> None
     wall = np.column_stack([np.full(40, 0.3), np.arange(40) * step])
     pts: np.ndarray = np.vstack([grid, wall]).astype(np.float64)
     ht = HoughTransform(D_THETA, d_rho)
-    ln, an, pn = detect_lines(pts, ht, 4, 0.0, 2, 40, kernel="numpy")
-    lc, ac, pc = detect_lines(pts, ht, 4, 0.0, 2, 40, kernel="compiled")
+    params = LineParams(min_votes=4, min_relative=0.0, nms_radius=2, max_peaks=40)
+    ln, an, pn = detect_lines(pts, ht, params, kernel="numpy")
+    lc, ac, pc = detect_lines(pts, ht, params, kernel="compiled")
     assert np.array_equal(an.votes, ac.votes)
     assert np.array_equal(pn.n, pc.n)
     assert np.array_equal(pn.r, pc.r)
@@ -129,7 +130,7 @@ def test_lines_at_the_wrap_agree(theta: float) -> None:
 @pytest.mark.parametrize("n", [0, 1])
 def test_no_or_one_point_gives_no_line(n: int) -> None:
     pts = np.zeros((n, 2)) + 1.0
-    lines, acc, _ = detect_lines(pts, HoughTransform(D_THETA, D_RHO), min_votes=1)
+    lines, acc, _ = detect_lines(pts, HoughTransform(D_THETA, D_RHO), LineParams(min_votes=1))
     assert len(lines) == 0
     assert lines.inliers.shape == (0, n)
     assert int(acc.votes.sum()) == n * acc.n_theta
