@@ -29,6 +29,7 @@ __all__ = [
     "relative",
     "rotation",
     "transform_points",
+    "transform_points_by",
     "wrap_angle",
     "wrap_angle_array",
     "wrap_half_turn",
@@ -210,6 +211,32 @@ def transform_points(a_T_b: ArrayLike, points_b: ArrayLike) -> FloatArray:
     out[:, 0] = p[0] + c * pts[:, 0] - s * pts[:, 1]
     out[:, 1] = p[1] + s * pts[:, 0] + c * pts[:, 1]
     return out
+
+
+def transform_points_by(a_T_b: ArrayLike, points_b: ArrayLike) -> tuple[FloatArray, FloatArray]:
+    """Express points given in frame ``b`` in frame ``a``, for many poses of ``b`` at once
+    (the hypotheses of a global search).
+
+    Parameters
+    ----------
+    a_T_b : array_like, shape (H, 3)
+        Poses of ``b`` in ``a`` (metres, radians).
+    points_b : array_like, shape (N, 2)
+        Points in frame ``b``, metres.
+
+    Returns
+    -------
+    x, y : ndarray, shape (H, N)
+        Coordinates in frame ``a`` of every point under every pose, metres: row ``h`` is
+        :func:`transform_points` of ``a_T_b[h]``.
+    """
+    p = np.asarray(a_T_b, dtype=np.float64).reshape(-1, 3)
+    q = np.asarray(points_b, dtype=np.float64).reshape(-1, 2)
+    c = np.cos(p[:, 2])[:, None]
+    s = np.sin(p[:, 2])[:, None]
+    x = p[:, 0, None] + c * q[None, :, 0] - s * q[None, :, 1]
+    y = p[:, 1, None] + s * q[None, :, 0] + c * q[None, :, 1]
+    return x, y
 
 
 def interpolate_pose(a: ArrayLike, b: ArrayLike, fraction: float) -> FloatArray:

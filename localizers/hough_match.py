@@ -29,7 +29,14 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from fusion.geometry import inverse, transform_points, wrap_angle, wrap_angle_array, wrap_half_turn
+from fusion.geometry import (
+    inverse,
+    transform_points,
+    transform_points_by,
+    wrap_angle,
+    wrap_angle_array,
+    wrap_half_turn,
+)
 from fusion.types import FieldMap, FloatArray, Pose
 from localizers.hough import KERNELS, Lines, line_difference, normalize_lines
 
@@ -1066,10 +1073,8 @@ def sweep_hypotheses(
         ca, sa = np.cos(alpha), np.sin(alpha)
         phi = wrap_angle_array(alpha - lines.theta[k] + np.where(flip, math.pi, 0.0))
         off = ref.line_d[gg] - np.where(flip, -lines.rho[k], lines.rho[k])  # n . t
-        cp, sp = np.cos(phi), np.sin(phi)
         # the points at s = 0, field frame, (F, N)
-        qx = off[:, None] * ca[:, None] + cp[:, None] * pts[:, 0] - sp[:, None] * pts[:, 1]
-        qy = off[:, None] * sa[:, None] + sp[:, None] * pts[:, 0] + cp[:, None] * pts[:, 1]
+        qx, qy = transform_points_by(np.column_stack([off * ca, off * sa, phi]), pts)
         nu = -sa[:, None] * mc + ca[:, None] * ms  # n_m . u, (F, S)
         across = np.abs(nu) >= sin_min
         fs_f, fs_s = np.nonzero(across)  # the (family, segment) pairs that can vote
@@ -1135,14 +1140,13 @@ def score_poses(ref: ReferenceMap, points: FloatArray, poses: FloatArray, tol: f
     x = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
     if len(x) == 0 or len(points) == 0 or len(ref.seg_alpha) == 0:
         return np.zeros(len(x))
-    c, s = np.cos(x[:, 2]), np.sin(x[:, 2])
-    rx = c[:, None] * points[:, 0] - s[:, None] * points[:, 1]  # (H, N), from the robot
-    ry = s[:, None] * points[:, 0] + c[:, None] * points[:, 1]
+    fx, fy = transform_points_by(x, points)  # (H, N), field frame
+    rx, ry = fx - x[:, 0, None], fy - x[:, 1, None]  # from the robot
     a = ref.field_map.seg_start
     e = ref.field_map.seg_end - a
     ee = np.maximum(np.einsum("sk,sk->s", e, e), 1e-300)
-    qx = (x[:, 0, None] + rx)[:, :, None] - a[:, 0]  # (H, N, S)
-    qy = (x[:, 1, None] + ry)[:, :, None] - a[:, 1]
+    qx = fx[:, :, None] - a[:, 0]  # (H, N, S)
+    qy = fy[:, :, None] - a[:, 1]
     t = np.clip((qx * e[:, 0] + qy * e[:, 1]) / ee, 0.0, 1.0)
     near = np.min((qx - t * e[:, 0]) ** 2 + (qy - t * e[:, 1]) ** 2, axis=2) <= tol * tol
     if len(ref.wall_a) == 0:
@@ -1265,9 +1269,7 @@ def global_candidates(
     step = max(1, len(points) // max(1, int(coarse_points)))
     sub = points[::step]
     # all hypotheses at once: (H, n, 2) points in the field frame
-    c, s = np.cos(hyp[:, 2]), np.sin(hyp[:, 2])
-    px = hyp[:, 0, None] + c[:, None] * sub[None, :, 0] - s[:, None] * sub[None, :, 1]
-    py = hyp[:, 1, None] + s[:, None] * sub[None, :, 0] + c[:, None] * sub[None, :, 1]
+    px, py = transform_points_by(hyp, sub)
     coarse = _coarse_scores(ref, px, py, coarse_tol, grid)
     order = np.argsort(-coarse, kind="stable")
     shortlist: list[FloatArray] = []

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from fusion.geometry import (
@@ -17,6 +17,7 @@ from fusion.geometry import (
     relative,
     rotation,
     transform_points,
+    transform_points_by,
     wrap_angle,
     wrap_angle_array,
     wrap_half_turn,
@@ -172,3 +173,21 @@ def test_batch_and_single_pose_paths_agree(pairs: list[tuple[tuple[float, float,
     for k in range(len(pairs)):
         assert close_pose(batch_c[k], compose(a[k], b[k]), tol=1e-9)
         assert close_pose(batch_i[k], inverse(a[k]), tol=1e-9)
+
+
+@settings(max_examples=50, deadline=None)
+@given(
+    poses=st.lists(st.tuples(st.floats(-20, 20), st.floats(-20, 20), st.floats(-10, 10)),
+                   min_size=1, max_size=6),
+    points=st.lists(st.tuples(st.floats(-20, 20), st.floats(-20, 20)), min_size=0, max_size=8),
+)
+def test_transform_points_by_is_transform_points_for_each_pose(
+    poses: list[tuple[float, float, float]], points: list[tuple[float, float]]
+) -> None:
+    pts = np.array(points, dtype=np.float64).reshape(-1, 2)
+    x, y = transform_points_by(np.array(poses), pts)
+    assert x.shape == y.shape == (len(poses), len(pts))
+    for h, pose in enumerate(poses):
+        one = transform_points(np.array(pose), pts)
+        np.testing.assert_allclose(x[h], one[:, 0], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(y[h], one[:, 1], rtol=0, atol=1e-12)
