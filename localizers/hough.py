@@ -138,6 +138,16 @@ class HoughTransform:
         self._fbuf = np.empty((0, self.n_theta), dtype=np.float64)
         self._tbuf = np.empty((0, self.n_theta), dtype=np.float64)
         self._ibuf = np.empty((0, self.n_theta), dtype=np.intp)
+        self._scratch = np.zeros(0, dtype=np.int32)
+
+    def scratch(self, k_rho: int) -> NDArray[np.int32]:
+        """A zeroed int32 buffer of at least ``n_theta * (2 k_rho + 1)`` cells, kept between
+        calls, for the compiled voting (which leaves it zeroed again: see
+        :func:`localizers.hough_kernels.vote_peaks_kernel`)."""
+        need = self.n_theta * (2 * k_rho + 1)
+        if len(self._scratch) < need:
+            self._scratch = np.zeros(max(need, 2 * len(self._scratch)), dtype=np.int32)
+        return self._scratch
 
     def _ensure(self, n: int) -> None:
         if n > self._cap:
@@ -742,13 +752,81 @@ def detect_lines(
     )
     n, r = n.astype(np.intp, copy=False), r.astype(np.intp, copy=False)
     peaks = Peaks(n, r, v, acc.theta_of(n), acc.rho_of(r))
-    if len(peaks) == 0 or len(pts) < 2:
-        return Lines.empty(len(pts)), acc, peaks
+    return _refine_compiled(pts, peaks.theta, peaks.rho, peaks.votes, transform, p), acc, peaks
+
+
+def find_lines(
+    points: FloatArray,
+    transform: HoughTransform,
+    params: LineParams | None = None,
+    kernel: str = "compiled",
+) -> Lines:
+    """The lines of :func:`detect_lines`, without its accumulator and peaks: the per-cycle
+    path.
+
+    The compiled kernel votes into the transform's reusable buffer
+    (:meth:`HoughTransform.scratch`) and looks for maxima only among the cells that reached
+    ``min_votes`` (:func:`localizers.hough_kernels.vote_peaks_kernel`), instead of
+    allocating and scanning a whole grid; the lines are the same as
+    ``detect_lines(...)[0]`` (tested). Like the transform's other buffers, this makes a
+    transform not thread-safe.
+
+    Parameters
+    ----------
+    points : ndarray, shape (N, 2)
+        Metres, in one frame, finite.
+    transform : HoughTransform
+    params : LineParams, optional
+        The defaults when None.
+    kernel : {"compiled", "numpy"}
+
+    Returns
+    -------
+    Lines
+
+    Raises
+    ------
+    ValueError
+        If ``kernel`` is unknown or a point is not finite.
+    """
+    if kernel != "compiled":
+        return detect_lines(points, transform, params, kernel)[0]
+    pts = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 2))
+    if not bool(np.isfinite(pts).all()):
+        raise ValueError("every point must be finite to vote")
+    p = params if params is not None else LineParams()
+    from localizers import hough_kernels as hk  # numba: loaded on first use only
+
+    k = transform.k_rho_for(pts)
+    n, r, v = hk.vote_peaks_kernel(
+        pts, transform.cos_over_d, transform.sin_over_d, k, transform.scratch(k),
+        int(p.min_votes), float(p.min_relative), int(p.nms_radius), int(p.nms_radius),
+        int(p.max_peaks),
+    )
+    theta = n.astype(np.float64) * transform.d_theta  # Accumulator.theta_of, rho_of
+    rho = (r.astype(np.float64) - k) * transform.d_rho
+    return _refine_compiled(pts, theta, rho, v, transform, p)
+
+
+def _refine_compiled(
+    pts: FloatArray,
+    theta: FloatArray,
+    rho: FloatArray,
+    votes: NDArray[np.int64],
+    transform: HoughTransform,
+    p: LineParams,
+) -> Lines:
+    """:func:`refine_lines` of the maxima at cell centres ``theta``, ``rho`` (K,),
+    compiled."""
+    if len(theta) == 0 or len(pts) < 2:
+        return Lines.empty(len(pts))
+    from localizers import hough_kernels as hk  # numba: loaded on first use only
+
     out = hk.refine_kernel(
         pts,
-        peaks.theta,
-        peaks.rho,
-        peaks.votes,
+        theta,
+        rho,
+        votes,
         transform.d_theta,
         transform.d_rho,
         float(p.point_sigma),
@@ -761,10 +839,9 @@ def detect_lines(
         int(p.min_run),
     )
     theta, rho, cov, inliers, count, sigma, u_min, u_max, votes = out
-    lines = Lines(
+    return Lines(
         theta, rho, cov, inliers, count.astype(np.intp, copy=False), sigma, u_min, u_max, votes
     )
-    return lines, acc, peaks
 
 
 def cv2_lines(

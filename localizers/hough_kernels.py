@@ -41,6 +41,7 @@ __all__ = [
     "track_kernel",
     "visible_kernel",
     "vote_kernel",
+    "vote_peaks_kernel",
 ]
 
 _F = TypeVar("_F", bound=Callable[..., Any])
@@ -90,54 +91,139 @@ def find_peaks_kernel(
     first, ties by the lower flat cell index.
     """
     T, R = votes.shape
-    top = 0
+    floor = max(min_votes, 1)
+    cand = np.empty(64, dtype=np.int64)
+    n_cand = 0
     for n in range(T):
         for r in range(R):
-            if votes[n, r] > top:
-                top = votes[n, r]
-    thr = max(max(min_votes, 1), math.ceil(min_relative * top))
+            if votes[n, r] >= floor:
+                if n_cand == cand.shape[0]:
+                    grown = np.empty(2 * n_cand, dtype=np.int64)
+                    grown[:n_cand] = cand
+                    cand = grown
+                cand[n_cand] = n * R + r
+                n_cand += 1
+    return _peaks_of(votes, cand[:n_cand], floor, min_relative, radius_theta, radius_rho,
+                     max_peaks)
+
+
+@_jit
+def vote_peaks_kernel(
+    pts: Any,
+    cos_d: Any,
+    sin_d: Any,
+    k_rho: int,
+    scratch: Any,
+    min_votes: int,
+    min_relative: float,
+    radius_theta: int,
+    radius_rho: int,
+    max_peaks: int,
+) -> Any:
+    """:func:`vote_kernel` then :func:`find_peaks_kernel`, without a fresh accumulator.
+
+    The votes go into ``scratch``, a zeroed int32 buffer of at least ``T (2 k_rho + 1)``
+    cells, which is zeroed again before returning; the cells that reach ``min_votes`` are
+    noted as they do, so the maxima are looked for among those only, not over the whole
+    grid. The same peaks as the two kernels in turn (the candidates are the same cells and
+    the order is a total one), in a fraction of the time on a sparse scan.
+    """
+    n_theta = cos_d.shape[0]
+    n_rho = 2 * k_rho + 1
+    votes = scratch[: n_theta * n_rho].reshape((n_theta, n_rho))
+    floor = max(min_votes, 1)
+    n = pts.shape[0]
+    cand = np.empty(max(1, (n_theta * n) // floor), dtype=np.int64)
+    n_cand = 0
+    off = k_rho + 0.5
+    lo = np.empty(n_theta, dtype=np.int64)
+    hi = np.empty(n_theta, dtype=np.int64)
+    for t in range(n_theta):
+        c = cos_d[t]
+        s = sin_d[t]
+        row = votes[t]
+        first = n_rho
+        last = -1
+        for i in range(n):
+            j = int(pts[i, 0] * c + pts[i, 1] * s + off)
+            row[j] += 1
+            if row[j] == floor:
+                cand[n_cand] = t * n_rho + j
+                n_cand += 1
+            first = min(first, j)
+            last = max(last, j)
+        lo[t] = first
+        hi[t] = last
+    out = _peaks_of(votes, cand[:n_cand], floor, min_relative, radius_theta, radius_rho,
+                    max_peaks)
+    for t in range(n_theta):
+        for j in range(lo[t], hi[t] + 1):
+            votes[t, j] = 0
+    return out
+
+
+@_jit
+def _peaks_of(
+    votes: Any,
+    cand: Any,
+    floor: int,
+    min_relative: float,
+    radius_theta: int,
+    radius_rho: int,
+    max_peaks: int,
+) -> Any:
+    """The maxima among ``cand``, the flat indices of every cell with at least ``floor``
+    votes (in any order): the body of :func:`find_peaks_kernel`."""
+    T, R = votes.shape
+    top = 0
+    for q in range(cand.shape[0]):
+        v = votes[cand[q] // R, cand[q] % R]
+        if v > top:
+            top = v
+    thr = max(floor, math.ceil(min_relative * top))
     cap = 64
     pk = np.empty(cap, dtype=np.int64)
     npk = 0
-    for n in range(T):
-        for r in range(R):
-            v = votes[n, r]
-            if v < thr:
-                continue
-            flat = n * R + r
-            ok = True
-            for dn in range(-1, 2):
-                if not ok:
+    for q in range(cand.shape[0]):
+        flat = cand[q]
+        n = flat // R
+        r = flat - n * R
+        v = votes[n, r]
+        if v < thr:
+            continue
+        ok = True
+        for dn in range(-1, 2):
+            if not ok:
+                break
+            for dr in range(-1, 2):
+                if dn == 0 and dr == 0:
+                    continue
+                n1 = n + dn
+                r1 = r + dr
+                if n1 < 0 or n1 >= T:
+                    # across theta = 0 / pi the rho axis is mirrored
+                    n1 = n1 % T
+                    r1 = R - 1 - r1
+                if r1 < 0 or r1 >= R:
+                    continue
+                nv = votes[n1, r1]
+                nf = n1 * R + r1
+                if not (v > nv or (v == nv and flat < nf)):
+                    ok = False
                     break
-                for dr in range(-1, 2):
-                    if dn == 0 and dr == 0:
-                        continue
-                    n1 = n + dn
-                    r1 = r + dr
-                    if n1 < 0 or n1 >= T:
-                        # across theta = 0 / pi the rho axis is mirrored
-                        n1 = n1 % T
-                        r1 = R - 1 - r1
-                    if r1 < 0 or r1 >= R:
-                        continue
-                    nv = votes[n1, r1]
-                    nf = n1 * R + r1
-                    if not (v > nv or (v == nv and flat < nf)):
-                        ok = False
-                        break
-            if ok:
-                if npk == cap:
-                    grown = np.empty(2 * cap, dtype=np.int64)
-                    grown[:npk] = pk[:npk]
-                    pk = grown
-                    cap *= 2
-                pk[npk] = flat
-                npk += 1
+        if ok:
+            if npk == cap:
+                grown = np.empty(2 * cap, dtype=np.int64)
+                grown[:npk] = pk[:npk]
+                pk = grown
+                cap *= 2
+            pk[npk] = flat
+            npk += 1
     pk = pk[:npk]
     total = T * R
     key = np.empty(npk, dtype=np.int64)
     for i in range(npk):
-        key[i] = -votes[pk[i] // R, pk[i] % R] * total + pk[i]
+        key[i] = -np.int64(votes[pk[i] // R, pk[i] % R]) * total + pk[i]
     pk = pk[np.argsort(key)]
     keep = np.ones(npk, dtype=np.bool_)
     if npk > 1 and (radius_theta > 1 or radius_rho > 1):

@@ -42,7 +42,7 @@ from fusion.types import (
     ReportStatus,
 )
 from localizers.base import Localizer, LocalizerConfig, LocalizerInput
-from localizers.hough import HoughTransform, LineParams, Lines, detect_lines
+from localizers.hough import HoughTransform, LineParams, Lines, find_lines
 from localizers.hough_match import (
     UNOBSERVED_VAR,
     Candidate,
@@ -265,9 +265,8 @@ class HoughLocalizer:
     # ------------------------------------------------------------------ steps
 
     def lines(self, points: FloatArray) -> Lines:
-        """The scan's refined lines, ``base`` frame (:func:`localizers.hough.detect_lines`)."""
-        lines, _, _ = detect_lines(points, self.transform, self.line_params, self.config.kernel)
-        return lines
+        """The scan's refined lines, ``base`` frame (:func:`localizers.hough.find_lines`)."""
+        return find_lines(points, self.transform, self.line_params, self.config.kernel)
 
     def _match(
         self,

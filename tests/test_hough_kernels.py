@@ -20,7 +20,7 @@ from hypothesis import strategies as st
 
 from fusion.maps import load_map
 from fusion.types import FieldMap, ReportStatus
-from localizers.hough import HoughTransform, LineParams, Lines, detect_lines
+from localizers.hough import HoughTransform, LineParams, Lines, detect_lines, find_lines
 from localizers.hough_localizer import HoughConfig, HoughLocalizer
 from localizers.hough_match import (
     match_tracking,
@@ -91,6 +91,32 @@ def test_compiled_equals_numpy(
     assert_same(ln, lc)
 
 
+@settings(max_examples=40, deadline=None)
+@given(
+    seeds=st.lists(st.integers(0, 10_000), min_size=1, max_size=4),
+    n_lines=st.integers(0, 6),
+    n_outliers=st.integers(0, 80),
+    min_votes=st.integers(0, 12),
+    min_relative=st.sampled_from([0.0, 0.05, 0.3]),
+    scale=st.sampled_from([0.5, 1.0, 2.0]),
+)
+def test_find_lines_equals_detect_lines_with_a_reused_buffer(
+    seeds: list[int], n_lines: int, n_outliers: int, min_votes: int, min_relative: float,
+    scale: float,
+) -> None:
+    """The per-cycle path (votes into the transform's kept buffer, maxima among the cells
+    that reached ``min_votes``) gives the lines of the full-grid path, scan after scan of
+    different extents on one transform, and leaves its buffer zeroed."""
+    ht = HoughTransform(D_THETA, D_RHO)
+    params = LineParams(min_votes, min_relative, 2, 30, 0.02, 3.0, 4, 8, 0.2, 0.5, 0.5, 5)
+    for i, seed in enumerate(seeds):
+        pts = scene(seed, n_lines, n_outliers, 0.01) * (scale if i % 2 else 1.0)
+        ln, _, _ = detect_lines(pts, ht, params, kernel="numpy")
+        assert_same(ln, find_lines(pts, ht, params))
+        assert not ht.scratch(0).any()
+    assert_same(ln, find_lines(pts, ht, params, kernel="numpy"))
+
+
 @pytest.mark.parametrize("step", [0.05, 0.1])
 @pytest.mark.parametrize("d_rho", [0.02, 0.1])
 def test_points_on_cell_boundaries_vote_alike(step: float, d_rho: float) -> None:
@@ -108,6 +134,7 @@ def test_points_on_cell_boundaries_vote_alike(step: float, d_rho: float) -> None
     assert np.array_equal(pn.n, pc.n)
     assert np.array_equal(pn.r, pc.r)
     assert_same(ln, lc)
+    assert_same(ln, find_lines(pts, ht, params))
 
 
 @pytest.mark.parametrize("theta", [0.002, math.pi - 0.002, 0.5 * math.pi])
@@ -134,18 +161,25 @@ def test_no_or_one_point_gives_no_line(n: int) -> None:
     assert len(lines) == 0
     assert lines.inliers.shape == (0, n)
     assert int(acc.votes.sum()) == n * acc.n_theta
+    found = find_lines(pts, HoughTransform(D_THETA, D_RHO), LineParams(min_votes=1))
+    assert len(found) == 0
+    assert found.inliers.shape == (0, n)
 
 
-def test_unknown_kernel_is_refused() -> None:
+@pytest.mark.parametrize("detect", [detect_lines, find_lines])
+def test_unknown_kernel_is_refused(detect: Callable[..., object]) -> None:
     with pytest.raises(ValueError, match=r"^unknown kernel 'fast': choose one of compiled, numpy$"):
-        detect_lines(np.zeros((3, 2)), HoughTransform(D_THETA, D_RHO), kernel="fast")
+        detect(np.zeros((3, 2)), HoughTransform(D_THETA, D_RHO), kernel="fast")
 
 
+@pytest.mark.parametrize("detect", [detect_lines, find_lines])
 @pytest.mark.parametrize("kernel", ["compiled", "numpy"])
-def test_a_point_that_is_not_finite_is_refused(kernel: str) -> None:
+def test_a_point_that_is_not_finite_is_refused(
+    kernel: str, detect: Callable[..., object]
+) -> None:
     pts = np.array([[0.0, 1.0], [math.nan, 2.0]])
     with pytest.raises(ValueError, match=r"^every point must be finite to vote$"):
-        detect_lines(pts, HoughTransform(D_THETA, D_RHO), kernel=kernel)
+        detect(pts, HoughTransform(D_THETA, D_RHO), kernel=kernel)
 
 
 def _random_pose(fm: FieldMap, rng: np.random.Generator) -> np.ndarray:
