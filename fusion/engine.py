@@ -749,7 +749,7 @@ class Engine:
             if not cands:
                 continue
             proposing.add(name)
-            cov = rep.cov if rep.cov is not None else np.diag([0.05**2, 0.05**2, 0.03**2])
+            cov = self._hypothesis_cov(rep.cov)
             for pose, score in cands[: opts.max_hypotheses]:
                 p = pose.to_array()
                 gain = math.log(max(float(score), 1e-3) / opts.score_ref)
@@ -812,6 +812,26 @@ class Engine:
             # the uncertainty of an unconfirmed guess; after a crash or a kidnap the
             # dead-reckoned estimate is kept until a hypothesis is confirmed
             self.ekf.reset(best.pose, UNKNOWN_COV)
+
+    def _hypothesis_cov(self, cov: FloatArray | None) -> FloatArray:
+        """The covariance (3, 3) of a hypothesis proposed with a report's covariance
+        ``cov``: the report's information plus that of being matched, cycle after cycle,
+        within ``hypothesis_match_m`` / ``hypothesis_match_deg`` (what confirms a
+        hypothesis). A partial report (one line in view) leaves a direction unobserved,
+        with a huge variance along it; taken as it is, a hypothesis confirmed from such
+        reports would make the estimate lost at once (its position uncertainty over
+        ``lost_sigma_m``), though the repeated proposals place it to within the match
+        distance. A full pose's covariance, far tighter, is barely changed."""
+        o = self.options
+        match_info = np.diag([o.hypothesis_match_m**-2, o.hypothesis_match_m**-2,
+                              math.radians(o.hypothesis_match_deg) ** -2])
+        if cov is None:
+            return np.array(np.diag([0.05**2, 0.05**2, 0.03**2]))
+        try:
+            out = np.linalg.inv(np.linalg.inv(np.asarray(cov, dtype=np.float64)) + match_info)
+        except np.linalg.LinAlgError:
+            return np.array(np.linalg.inv(match_info))
+        return np.asarray(0.5 * (out + out.T), dtype=np.float64)
 
     def _merge_duplicates(self, hyps: list[Hypothesis]) -> list[Hypothesis]:
         """Sorted by support, with hypotheses closer than the match distance to a better one

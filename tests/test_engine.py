@@ -173,6 +173,33 @@ def test_unknown_start_is_active_until_a_hypothesis_is_confirmed() -> None:
     assert fake.calls[2:] == ["track", "track"]
 
 
+def test_a_hypothesis_confirmed_from_partial_reports_is_not_lost_at_once() -> None:
+    """One line in view: the report's covariance is huge along the line (an unobserved
+    direction). The confirmed hypothesis takes the information of being matched within
+    ``hypothesis_match_m`` / ``_deg``, not that huge variance (which made the engine lost
+    again on the next cycle, over ``lost_sigma_m``)."""
+    def script(i: int, inp: LocalizerInput) -> Report:
+        p = [1.0 + i * 0.02, -0.5, 0.3]
+        cov = np.diag([0.02**2, 1e6, math.radians(1) ** 2])  # unobserved along y
+        return Report("fake", inp.cycle.t, ReportStatus.PARTIAL, Pose.from_array(p), cov,
+                      candidates=((Pose.from_array(p), 0.9),))
+
+    opts = EngineOptions()
+    eng = Engine(MAP, {"fake": Scripted("fake", script)},
+                 FixedDecider("hough", ["fake"], REPLACE), options=opts)
+    eng.reset()
+    out = run(eng, cycles(2))
+    assert out[1].applied == ("fake",)
+    assert not eng.lost
+    assert out[1].extra == {}
+    sd = np.sqrt(np.diag(out[1].cov))
+    # along x: the report's 2 cm, barely changed; along y: the match distance, not 1000 m
+    assert sd[0] == pytest.approx(0.02, rel=0.01)
+    assert sd[1] == pytest.approx(opts.hypothesis_match_m, rel=1e-6)
+    assert sd[1] < opts.lost_sigma_m
+    assert math.degrees(sd[2]) < 1.0
+
+
 def test_ambiguous_hypotheses_are_not_confirmed() -> None:
     def script(i: int, inp: LocalizerInput) -> Report:
         p, mirror = [1.0, -0.5, 0.3], [-1.0, 0.5, 0.3 - math.pi]
