@@ -24,7 +24,8 @@ file of the contract (segments of kind ``wall``):
    ``max_gap`` along it (or overlapping) become one, and is refitted to the weighted cells
    along it (:func:`refit_segments`); ends that stop short of (or overshoot) a corner by a
    cell or two are moved onto it (:func:`snap_corners`); then segments shorter than
-   ``min_length`` are dropped.
+   ``min_length`` are dropped; short faces between two walls at a corner (a recess's
+   step) are added back (:func:`corner_steps`, ``step_length``).
 
 Curved walls come out as chains of short chords, or not at all when the curve is too tight
 for any chord of ``min_length`` to stay within ``tolerance``.
@@ -64,6 +65,7 @@ __all__ = [
     "accumulate",
     "build_map",
     "build_map_from_log",
+    "corner_steps",
     "extract_segments",
     "grid_from_image",
     "import_grid",
@@ -110,6 +112,14 @@ class ExtractParams:
         (:func:`split_bent`): a wall with a step or a bend, or two offset walls merged into
         one slanted segment. 0 (the default) turns the split off: measured on the real
         logs it did not help (docs/real-data.md, section 4).
+    step_length : float
+        Short pieces at least this long (metres; 0 turns it off) that join two segments at
+        a corner are added (:func:`corner_steps`): the face of a recess or a pillar between
+        two offset parallel walls, which the greedy extraction never finds (the walls on
+        either side claim its cells). 0.15 by default: on the Intel log a 30-cm step
+        between two corridor walls (its cells left after the walls' claims span about
+        20 cm) was missing, and scans matched their line of it to a wall 60 cm away
+        (docs/real-data.md, section 4, item 7).
     """
 
     tolerance: float = 0.06
@@ -121,6 +131,7 @@ class ExtractParams:
     merge_distance: float = 0.1
     max_lines: int = 4000
     max_bend: float = 0.0
+    step_length: float = 0.15
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -442,12 +453,93 @@ def extract_segments(grid: Grid, params: ExtractParams | None = None) -> FloatAr
     merged = snap_corners(merged, prm.tolerance + 2.0 * res)
     length = np.hypot(merged[:, 2] - merged[:, 0], merged[:, 3] - merged[:, 1])
     merged = merged[length >= prm.min_length]
+    if prm.step_length > 0.0:
+        merged = corner_steps(merged, pts, wts, res, prm)
     merged = merged[np.argsort(-np.hypot(merged[:, 2] - merged[:, 0],
                                          merged[:, 3] - merged[:, 1]), kind="stable")]
     o = np.asarray(grid.origin, dtype=np.float64)
     a = transform_points(o, merged[:, 0:2])
     b = transform_points(o, merged[:, 2:4])
     return np.column_stack([a, b])
+
+
+def corner_steps(segs: FloatArray, pts: FloatArray, wts: FloatArray, res: float,
+                 prm: ExtractParams) -> FloatArray:
+    """Add the short faces between walls that the greedy extraction leaves out.
+
+    Two parallel walls a step apart (a recess, a pillar, a door frame) are joined by a face
+    of a few cells that no segment takes: the walls on either side claim the cells within
+    ``tolerance + res`` of them, and what is left is shorter than ``min_length``. A scan
+    sees that face as a short line, and with no map segment for it the localizer matches
+    it to the nearest parallel wall instead, which may be tens of centimetres away. Here
+    the cells farther than ``tolerance`` from every segment are extracted again with
+    ``step_length`` as the shortest length; each piece found is extended to the corners
+    it stops short of (the segments it meets at more than 30 degrees, within
+    ``tolerance + 2 res``, as :func:`snap_corners` does) and kept only when **both** of
+    its ends reach a segment that way, and it is then at least ``step_length`` long.
+
+    Parameters
+    ----------
+    segs : ndarray, shape (M, 4)
+        ``[x0, y0, x1, y1]``, metres, the grid frame of ``pts``.
+    pts, wts : ndarray, shapes (N, 2) and (N,)
+        Cell points and their weights (hits), same frame.
+    res : float
+        Cell side, metres.
+    prm : ExtractParams
+
+    Returns
+    -------
+    ndarray, shape (M + K, 4)
+        ``segs`` (unchanged) followed by the ``K`` pieces.
+    """
+    s = np.asarray(segs, dtype=np.float64).reshape(-1, 4)
+    if len(s) < 2 or len(pts) == 0:
+        return s
+    a, b = s[:, 0:2], s[:, 2:4]
+    v = b - a
+    ln = np.hypot(v[:, 0], v[:, 1])
+    u = v / ln[:, None]
+    explained = np.zeros(len(pts), dtype=bool)
+    for k in range(len(s)):
+        t = (pts - a[k]) @ u[k]
+        d = (pts - a[k]) @ np.array([-u[k, 1], u[k, 0]])
+        explained |= (np.abs(d) <= prm.tolerance) & (t >= -res) & (t <= ln[k] + res)
+    left = np.flatnonzero(~explained)
+    if len(left) < 3:
+        return s
+    short = ExtractParams(tolerance=prm.tolerance, max_gap=prm.max_gap,
+                          min_length=prm.step_length, min_fill=prm.min_fill,
+                          angle_step=prm.angle_step, max_lines=prm.max_lines)
+    cand = _extract_local(pts[left], wts[left], res, short)
+    if len(cand) == 0:
+        return s
+    snap = prm.tolerance + 2.0 * res
+    snapped = snap_corners(np.vstack([s, cand]), snap)[len(s):]
+    length = np.hypot(snapped[:, 2] - snapped[:, 0], snapped[:, 3] - snapped[:, 1])
+    keep = _ends_on_segments(snapped, s, snap).all(axis=1) & (length >= prm.step_length)
+    return np.vstack([s, snapped[keep]])
+
+
+def _ends_on_segments(cand: FloatArray, segs: FloatArray, snap: float) -> NDArray[np.bool_]:
+    """For each candidate's two ends, whether it lies within ``snap`` / 4 of a segment that
+    crosses the candidate at more than 30 degrees (shape (K, 2))."""
+    a, b = segs[:, 0:2], segs[:, 2:4]
+    v = b - a
+    ln = np.hypot(v[:, 0], v[:, 1])
+    u = v / ln[:, None]
+    cu = cand[:, 2:4] - cand[:, 0:2]
+    cu = cu / np.maximum(np.hypot(cu[:, 0], cu[:, 1]), 1e-12)[:, None]
+    cross = np.abs(cu[:, None, 0] * u[None, :, 1] - cu[:, None, 1] * u[None, :, 0])
+    out = np.zeros((len(cand), 2), dtype=bool)
+    for e in range(2):
+        p = cand[:, 2 * e:2 * e + 2]
+        w = p[:, None, :] - a[None, :, :]
+        t = np.einsum("jk,ijk->ij", u, w)
+        d = np.abs(w[..., 0] * u[None, :, 1] - w[..., 1] * u[None, :, 0])
+        on = (d <= 0.25 * snap) & (t >= -snap) & (t <= ln[None, :] + snap) & (cross > 0.5)
+        out[:, e] = on.any(axis=1)
+    return out
 
 
 def _extract_local(pts: FloatArray, wts: FloatArray, res: float,

@@ -437,3 +437,40 @@ def test_a_straight_wall_is_not_split() -> None:
     local = np.array([[1.0, 1.0, 9.0, 1.0 + 8.0 * math.tan(math.radians(0.7))]])
     local -= np.array([grid.origin[0], grid.origin[1]] * 2)
     np.testing.assert_array_equal(split_bent(local, p, w, 0.06, 0.03, 0.5), local)
+
+
+def _step_grid() -> Grid:
+    """Two parallel walls 0.35 m apart (y = 1.025 for x < 3, y = 1.375 for x > 3) joined by
+    their 0.35-m face at x = 3.025 (a recess's step), cells of 5 cm."""
+    occ = np.zeros((60, 120), dtype=bool)
+    occ[20, 10:61] = True  # y = 1.025, x 0.5 .. 3.05
+    occ[27, 60:110] = True  # y = 1.375, x 3.0 .. 5.5
+    occ[20:28, 60] = True  # the face, x = 3.025
+    return Grid(occ, 0.05, (0.0, 0.0, 0.0), occ.astype(float))
+
+
+def test_corner_step_between_offset_walls_is_added() -> None:
+    def faces(segs: np.ndarray) -> np.ndarray:
+        across = np.abs(segs[:, 2] - segs[:, 0]) < 0.05
+        out: np.ndarray = segs[across]
+        return out
+
+    # without the step pass, the walls claim the face's cells and nothing is left of it
+    assert len(faces(extract_segments(_step_grid(), ExtractParams(step_length=0.0)))) == 0
+    segs = extract_segments(_step_grid())
+    assert len(segs) == 3
+    face = faces(segs)
+    assert len(face) == 1
+    ys = sorted([face[0, 1], face[0, 3]])
+    # from one wall's line to the other's, at the face's cells
+    assert ys == pytest.approx([1.025, 1.375], abs=0.03)
+    assert face[0, 0] == pytest.approx(3.025, abs=0.02)
+    assert face[0, 2] == pytest.approx(3.025, abs=0.02)
+
+
+def test_corner_step_needs_walls_at_both_ends() -> None:
+    occ = np.zeros((60, 120), dtype=bool)
+    occ[20, 10:110] = True  # one wall, y = 1.025
+    occ[21:27, 60] = True  # a stub sticking out of it (a post), free end at y = 1.3
+    segs = extract_segments(Grid(occ, 0.05, (0.0, 0.0, 0.0), occ.astype(float)))
+    assert len(segs) == 1

@@ -10,13 +10,13 @@
 #   (Freiburg, cycles 140-200: 24 cm of drift became under 10 cm);
 # - map_sigma_m 0.03: a built map's walls sit 2-3 cm from the hits (the corrected poses are
 #   good to a few cm), so each matched line is given that much map uncertainty;
-# - map_sigma_deg 1.0: a built map's segment and the part of the wall a scan sees differ
-#   by about a degree (real walls are not straight, pieces are merged), so each matched
-#   line's angle gets that much model error; without it the fixes' heading is over-confident
-#   (1.5 helps Intel's position a little and costs Freiburg's heading: docs/real-data.md).
-# - max_angle_diff_deg and line_sigma_m stay off (0): an absolute angle gate loses the
-#   track in turns, and line_sigma_m 0.02 with map_sigma_deg 0.5 meets Freiburg's targets
-#   but loses Intel's seed 3 (docs/real-data.md, section 4, item 6).
+# - line_sigma_m 0.02, map_sigma_deg 0.5: each scan line gets the angle error of a wall that
+#   is not straight (2 line_sigma_m^2 / length^2), so short lines weigh less, and each
+#   matched line 0.5 deg of model error (a built map's segment and the part of the wall a
+#   scan sees differ); map_sigma_deg 1.0 without line_sigma_m left Freiburg's heading at
+#   1.10 deg. This set-up lost Intel's seed 3 until the map got its corner steps and the
+#   rule file its one-line-turn rule (docs/real-data.md, section 4, item 7).
+# - max_angle_diff_deg stays off (0): an absolute angle gate loses the track in turns.
 # - odometry: twice the variances of the importer's synthetic model (a1 0.01, a2 0.0005,
 #   a3 0.01, a4 0.0001) to cover its 1 % scale error, which the four alphas cannot express;
 #   the importer's own alphas (1x) lost Intel more often (11.6 against 9.5 cm RMSE).
@@ -42,4 +42,5 @@ localizers:
     min_relative: 0.0
     max_peaks: 80
     map_sigma_m: 0.03
-    map_sigma_deg: 1.0
+    map_sigma_deg: 0.5
+    line_sigma_m: 0.02
