@@ -14,8 +14,9 @@ poses and scans. Scans come from :func:`localizers.hough_match.simulate_scan`:
   the shipped laser robot, ``configs/robots/laser-office.yaml``), same noise, outliers and
   hiding, random poses at least 0.3 m from every wall; the true pose (within 10 cm and
   3 deg) must be the top candidate, or within the top 3. Trials whose unhidden walls in
-  view are all parallel (no single scan can fix them) are counted and also excluded in a
-  second figure;
+  view are all parallel are counted and also excluded in a second figure, for reference
+  only: such a scan is not unobservable, the walls' ends, door gaps and short walls across
+  them still fix the position along them (the search scores the shifts along the walls);
 - the symmetric SPL field: both mirror poses among the candidates and ``ambiguous``;
 - speed: one tracking localization of 360 points at 1 deg x 2 cm; voting alone (the compiled
   kernel the localizer runs, and the numpy reference) against
@@ -242,7 +243,7 @@ def bench_global(fm: FieldMap, trials: int, rng: np.random.Generator) -> tuple[b
     n_obs = trials - parallel
     print(
         f" global mode on office ({trials} random poses, 360-beam laser; {parallel} scans "
-        "have only parallel walls left in view):"
+        "have only parallel walls left in view, their ends fixing the position along them):"
     )
     ok1 = top1 / trials >= 0.98
     ok3 = top3 / trials >= 0.995
@@ -250,7 +251,7 @@ def bench_global(fm: FieldMap, trials: int, rng: np.random.Generator) -> tuple[b
     line("true pose within the top 3", f"{100 * top3 / trials:.1f} %", ">= 99.5 %", ok3)
     if n_obs:
         print(
-            f"  (excluding the {parallel} unobservable scans: top 1 "
+            f"  (excluding the {parallel} parallel-wall scans: top 1 "
             f"{100 * top1_obs / n_obs:.1f} %, top 3 {100 * top3_obs / n_obs:.1f} %)"
         )
     return ok1 and ok3, times

@@ -107,14 +107,19 @@ class HoughConfig(LocalizerConfig):
     wall gives a line parallel to the wall's, often the stronger one); off (0) by default,
     3 in ``laser-office.yaml``: on a camera's few lines it changed which of several
     near-equal candidates won after a crash, not whether the right one was found.
+    The ``global_along_search`` best partial candidates (only parallel lines matched) are
+    moved along their lines to the shift that explains the scan best
+    (:func:`~localizers.hough_match.search_along`: the walls' ends and gaps fix it); 0
+    turns it off. With the sweep on, one scan line is enough to start global matching;
+    without, two are needed.
 
     Tracking (:meth:`HoughLocalizer.track`, both kernels alike): ``max_angle_diff_deg``
     (0: off) refuses any scan line / reference line pair whose angles differ by more than
     that at the pass's pose (the prior, then the first fix), however wide the covariances;
     ``line_sigma_m`` (0: off) gives each scan line the angle error of a wall that is not
     straight, ``2 line_sigma_m^2 / length^2``, so short lines weigh less (both in the gate
-    and the fit). Both are off by default and in ``carmen-laser.yaml`` (measured on the
-    CARMEN logs: docs/real-data.md, section 4, item 6).
+    and the fit). Both are off by default; ``carmen-laser.yaml`` sets ``line_sigma_m``
+    0.02 (measured on the CARMEN logs: docs/real-data.md, section 4, items 6 and 7).
 
     ``kernel`` chooses the implementation of line detection and tracking: ``"compiled"``
     (numba-compiled loops, :mod:`localizers.hough_kernels`) or ``"numpy"`` (the
@@ -163,6 +168,7 @@ class HoughConfig(LocalizerConfig):
     global_shortlist: int = Field(default=32, ge=1, le=500)
     global_sweep_max_segments: int = Field(default=60, ge=0)
     global_swap_candidates: int = Field(default=0, ge=0, le=20)
+    global_along_search: int = Field(default=3, ge=0, le=20)
     min_score: float = Field(default=0.3, ge=0.0, le=1.0)
     ambiguity_ratio: float = Field(default=0.9, gt=0.0, le=1.0)
 
@@ -520,10 +526,16 @@ class HoughLocalizer:
             return _none(self.name, t, reason, quality)
         lines = self.lines(points)
         quality["lines"] = len(lines)
-        if len(lines) < 2:
+        # with the single-line sweep on, one line is a start: it fixes the heading and the
+        # position across it, and the points the position along it
+        need = 1 if c.global_sweep_dirs > 0 else 2
+        if len(lines) < need:
             quality["time_ms"] = 1e3 * (time.perf_counter() - t0)
             return _none(
-                self.name, t, f"global matching needs two lines, found {len(lines)}", quality
+                self.name, t,
+                f"global matching needs {'one line' if need == 1 else 'two lines'}, "
+                f"found {len(lines)}",
+                quality,
             )
         cands: list[Candidate] = global_candidates(
             self.ref,
@@ -547,6 +559,7 @@ class HoughLocalizer:
             c.global_shortlist,
             kernel=c.kernel,
             swap_candidates=c.global_swap_candidates,
+            along_search=c.global_along_search,
         )
         quality["candidates"] = len(cands)
         if not cands or cands[0].score < c.min_score:

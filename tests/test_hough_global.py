@@ -9,16 +9,21 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fusion.geometry import inverse, transform_points, wrap_angle
+from fusion.geometry import inverse, transform_points, transform_points_by, wrap_angle
 from fusion.maps import load_map
-from fusion.types import FieldMap, Segment
+from fusion.types import FieldMap, ReportStatus, Segment
 from localizers.hough_localizer import HoughConfig, HoughLocalizer
 from localizers.hough_match import (
+    _coarse_scores,
+    _coverage,
+    _crossing_intervals,
+    _near_intervals,
     build_reference,
     global_candidates,
     hypotheses,
     score_pose,
     score_poses,
+    search_along,
     simulate_scan,
     sweep_hypotheses,
 )
@@ -143,3 +148,158 @@ def test_a_parallel_occluder_line_is_swapped_for_the_wall(swap: bool) -> None:
     rep = HoughLocalizer("hough", config, fm).search(np.array(data["points"]), 0.0, top_k=3)
     found = rep.pose is not None and math.hypot(rep.pose.x - true[0], rep.pose.y - true[1]) < 0.1
     assert found is swap
+
+
+def corridor_with_door() -> FieldMap:
+    """A 3 m wide corridor, 12 m long, closed at both ends, its south wall broken by a
+    1 m door (x from 6 to 7): only the door's edges and the end walls, out of reach of a
+    5 m scan, fix the position along it."""
+    return FieldMap(
+        "door",
+        (
+            Segment("south_w", "wall", (0.0, 0.0), (6.0, 0.0)),
+            Segment("south_e", "wall", (7.0, 0.0), (12.0, 0.0)),
+            Segment("north", "wall", (12.0, 3.0), (0.0, 3.0)),
+            Segment("west", "wall", (0.0, 0.0), (0.0, 3.0)),
+            Segment("east", "wall", (12.0, 3.0), (12.0, 0.0)),
+        ),
+    )
+
+
+def door_scan(rng: np.random.Generator) -> np.ndarray:
+    """Points every 2 cm on both long walls within 4 m along the corridor of ``TRUE`` (none in the
+    door), 2 cm noise; ``base`` frame."""
+    xs = np.linspace(TRUE[0] - 4.0, TRUE[0] + 4.0, 401)
+    south = xs[(xs < 6.0) | (xs > 7.0)]
+    pf = np.vstack(
+        [
+            np.column_stack([south, np.zeros(len(south))]),
+            np.column_stack([xs, np.full(len(xs), 3.0)]),
+        ]
+    )
+    pts = transform_points(inverse(TRUE), pf)
+    return np.asarray(pts + rng.normal(0.0, 0.02, pts.shape))
+
+
+@pytest.mark.parametrize("shift", [-1.5, -0.3, 0.4, 2.0])
+def test_search_along_finds_the_door_of_a_corridor(shift: float) -> None:
+    """A partial fix (heading and y right, x off by ``shift``): the door's edges fix x."""
+    ref = build_reference(corridor_with_door())
+    pts = door_scan(np.random.default_rng(2))
+    start = TRUE + np.array([shift, 0.0, 0.0])
+    before = score_pose(ref, pts, start, 0.06)
+    pose, score = search_along(ref, pts, start, np.array([0.0, 1.0]), 0.06)
+    assert abs(pose[0] - TRUE[0]) < 0.03
+    assert pose[1] == start[1]  # only along the free direction
+    assert pose[2] == start[2]
+    assert score == score_pose(ref, pts, pose, 0.06)
+    assert score > before
+    # at the truth already: it stays within the run of best shifts
+    pose0, score0 = search_along(ref, pts, TRUE, np.array([0.0, -1.0]), 0.06)
+    assert abs(pose0[0] - TRUE[0]) < 0.03
+    assert score0 >= score_pose(ref, pts, TRUE, 0.06)
+
+
+def test_search_along_keeps_the_pose_when_nothing_scores_better() -> None:
+    ref = build_reference(corridor_with_door())
+    pts = door_scan(np.random.default_rng(3))
+    far = np.array([4.0, 1.2, 1.9])  # a wrong heading: no shift explains the scan
+    base = score_pose(ref, pts, far, 0.06)
+    pose, score = search_along(ref, pts, far, np.array([0.0, 1.0]), 0.06, score=base)
+    if score == base:
+        assert pose.tolist() == far.tolist()
+    else:
+        assert score > base
+    empty, sc = search_along(ref, np.zeros((0, 2)), far, np.array([0.0, 1.0]), 0.06)
+    assert empty.tolist() == far.tolist()
+    assert sc == 0.0
+
+
+def test_interval_scores_match_scoring_every_shift() -> None:
+    """The intervals along a line give, at every bin centre, the count of points near a
+    segment (the line-and-extent test of the coarse score) and of points seen through a
+    wall that scoring each shifted pose gives (to a point at a bin on an interval's
+    edge)."""
+    ref = build_reference(load_map(ROOT / "configs" / "maps" / "office.yaml"))
+    fm = ref.field_map
+    rng = np.random.default_rng(4)
+    for _ in range(4):
+        true = np.array([rng.uniform(1, 13), rng.uniform(1, 8), rng.uniform(-3, 3)])
+        pts = simulate_scan(ref, true, rng, 360, 0.02, 0.2, 0.3, laser=True)
+        ang = rng.uniform(0, math.pi)
+        u = np.array([-math.sin(ang), math.cos(ang)])
+        s0, step, n_bins = -2.0, 0.01, 400
+        sv = s0 + (np.arange(n_bins) + 0.5) * step
+        poses = np.column_stack(
+            [true[0] + sv * u[0], true[1] + sv * u[1], np.full(n_bins, true[2])]
+        )
+        px, py = transform_points_by(poses, pts)
+        q = transform_points(true, pts)
+        lo, hi = _near_intervals(q, u, fm.seg_start, fm.seg_end, 0.06)
+        near = _coverage(lo, hi, s0, step, n_bins)
+        assert np.abs(near - _coarse_scores(ref, px, py, 0.06) * len(pts)).max() < 1e-9
+        # through walls: the capsule count minus score_poses' count
+        a, e = fm.seg_start, fm.seg_end - fm.seg_start
+        qx, qy = px[:, :, None] - a[:, 0], py[:, :, None] - a[:, 1]
+        t = np.clip((qx * e[:, 0] + qy * e[:, 1]) / np.einsum("sk,sk->s", e, e), 0, 1)
+        d2 = np.min((qx - t * e[:, 0]) ** 2 + (qy - t * e[:, 1]) ** 2, axis=2)
+        brute = (d2 <= 0.06**2).sum(axis=1) - score_poses(ref, pts, poses, 0.06) * len(pts)
+        rel = q - true[:2]
+        dist = np.hypot(rel[:, 0], rel[:, 1])
+        v = rel * (np.maximum(dist - 0.06, 0.0) / dist)[:, None]
+        b_lo, b_hi = _crossing_intervals(true[:2], v, u, ref.wall_a, ref.wall_b)
+        behind = _coverage(b_lo, b_hi, s0, step, n_bins)
+        diff = np.abs(behind - brute)
+        assert diff.max() <= 1.0 + 1e-9
+        assert np.count_nonzero(diff > 0.5) <= 3
+        assert behind.max() > 10  # the test sees points through walls at all
+
+
+def test_coverage_counts_a_row_once_where_its_intervals_overlap() -> None:
+    lo = np.array([[0.0, 0.5, 5.0], [1.0, np.inf, np.inf]])
+    hi = np.array([[1.0, 2.0, 4.0], [3.0, -np.inf, -np.inf]])  # [5, 4] is empty
+    cov = _coverage(lo, hi, 0.0, 1.0, 4)  # bin centres 0.5, 1.5, 2.5, 3.5
+    assert cov.tolist() == [1.0, 2.0, 1.0, 0.0]
+
+
+def one_line_scan() -> np.ndarray:
+    """120 points on one straight wall 1.5 m ahead, ``base`` frame."""
+    ys = np.linspace(-1.5, 1.5, 120)
+    return np.column_stack([np.full(len(ys), 1.5), ys])
+
+
+@pytest.mark.parametrize(
+    ("sweep", "points", "reason"),
+    [
+        (0, one_line_scan(), "global matching needs two lines, found 1"),
+        (2, np.array([[1.0, 0.0], [1.0, 0.5], [3.0, -2.0]]),
+         "global matching needs one line, found 0"),
+    ],
+)
+def test_global_search_needs_two_lines_or_one_with_the_sweep(
+    sweep: int, points: np.ndarray, reason: str
+) -> None:
+    loc = HoughLocalizer("hough", HoughConfig(global_sweep_dirs=sweep), corridor_with_door())
+    rep = loc.search(points, 0.0)
+    assert rep.reason == reason
+
+
+def test_with_the_sweep_one_line_is_searched() -> None:
+    loc = HoughLocalizer("hough", HoughConfig(global_sweep_dirs=2), corridor_with_door())
+    rep = loc.search(one_line_scan(), 0.0)
+    assert not rep.reason.startswith("global matching needs")
+    assert rep.quality["lines"] == 1
+
+
+@pytest.mark.parametrize("along", [0, 3])
+def test_the_along_search_key_reaches_the_global_search(along: int) -> None:
+    """The door corridor's scan (two parallel walls, the sweep on): with
+    ``global_along_search`` the top candidate is moved along the corridor to the door's
+    place; without, the sweep's vote leaves it 30 cm off."""
+    cfg = HoughConfig(global_along_search=along, max_range_m=6.0, global_sweep_dirs=2)
+    loc = HoughLocalizer("hough", cfg, corridor_with_door())
+    rep = loc.search(door_scan(np.random.default_rng(2)), 0.0, top_k=3)
+    assert rep.status is ReportStatus.PARTIAL
+    top = rep.candidates[0][0]
+    assert abs(top.y - TRUE[1]) < 0.01
+    assert bool(abs(top.x - TRUE[0]) < 0.02) is (along > 0)
