@@ -24,7 +24,7 @@ import numpy as np
 from fusion.geometry import compose, wrap_angle
 from fusion.types import FloatArray
 
-__all__ = ["FourAlpha", "decompose", "linearize", "predict"]
+__all__ = ["FourAlpha", "decompose", "increment_cov", "linearize", "predict"]
 
 _EPS_TRANS = 1e-9
 
@@ -101,15 +101,31 @@ def linearize(
         ``(rot1, trans, rot2)`` and ``M`` their variances.
     """
     rot1, trans, rot2 = decompose(u)
-    var_r1 = alpha.a1 * rot1 * rot1 + alpha.a2 * trans * trans
-    var_tr = alpha.a3 * trans * trans + alpha.a4 * (rot1 * rot1 + rot2 * rot2)
-    var_r2 = alpha.a1 * rot2 * rot2 + alpha.a2 * trans * trans
     heading = float(pose[2]) + rot1
     c, s = math.cos(heading), math.sin(heading)
     G = np.array([[1.0, 0.0, -trans * s], [0.0, 1.0, trans * c], [0.0, 0.0, 1.0]])
+    return compose(pose, u), G, _noise(c, s, rot1, trans, rot2, alpha)
+
+
+def increment_cov(u: FloatArray, alpha: FourAlpha) -> FloatArray:
+    """The covariance (3, 3) of an odometry increment ``u = base(k-1)_T_base(k)`` (shape
+    (3,), metres and radians) in the ``base(k-1)`` frame: :func:`predict` of a certain
+    pose at the origin, ``predict(zeros(3), zeros((3, 3)), u, alpha)[1]``, bit for bit,
+    without the Jacobian and the composition (the odometry localizer's every cycle)."""
+    rot1, trans, rot2 = decompose(u)
+    heading = 0.0 + rot1  # as predict's, -0.0 included
+    return _noise(math.cos(heading), math.sin(heading), rot1, trans, rot2, alpha)
+
+
+def _noise(c: float, s: float, rot1: float, trans: float, rot2: float,
+           alpha: FourAlpha) -> FloatArray:
+    """``V M V^T`` (symmetrized) for the heading ``atan2(s, c)`` after ``rot1``."""
+    var_r1 = alpha.a1 * rot1 * rot1 + alpha.a2 * trans * trans
+    var_tr = alpha.a3 * trans * trans + alpha.a4 * (rot1 * rot1 + rot2 * rot2)
+    var_r2 = alpha.a1 * rot2 * rot2 + alpha.a2 * trans * trans
     V = np.array([[-trans * s, c, 0.0], [trans * c, s, 0.0], [1.0, 0.0, 1.0]])
     Q = (V * np.array([var_r1, var_tr, var_r2])) @ V.T
-    return compose(pose, u), G, 0.5 * (Q + Q.T)
+    return np.asarray(0.5 * (Q + Q.T), dtype=np.float64)
 
 
 def predict(

@@ -30,7 +30,7 @@ from pydantic import Field
 from fusion.geometry import relative
 from fusion.types import FieldMap, FloatArray, QualityValue, Report, ReportStatus
 from localizers.base import Localizer, LocalizerConfig, LocalizerInput
-from localizers.motion import FourAlpha, predict
+from localizers.motion import FourAlpha, increment_cov
 
 __all__ = [
     "QUALITY",
@@ -230,7 +230,7 @@ class OdometryLocalizer:
             inc = OdometryIncrement(t0, t, measured, True, np.zeros(3), bound, bound)
             self._jumps_since_fix += 1
         else:
-            _, cov = predict(np.zeros(3), zero3, measured, self._alpha)
+            cov = increment_cov(measured, self._alpha)
             inc = OdometryIncrement(t0, t, measured, False, measured, cov, zero3)
             self._dist_since_fix += step
         self._last = inc

@@ -10,7 +10,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from fusion.geometry import compose, wrap_angle
-from localizers.motion import FourAlpha, decompose, predict
+from localizers.motion import FourAlpha, decompose, increment_cov, predict
 
 small = st.floats(min_value=-0.5, max_value=0.5, allow_nan=False)
 
@@ -63,3 +63,15 @@ def test_heading_uncertainty_grows_position_uncertainty() -> None:
     _, new = predict(np.zeros(3), cov, np.array([2.0, 0.0, 0.0]), a)
     assert new[1, 1] == pytest.approx(4 * 0.1)  # lateral variance = d^2 * var_theta
     assert new[0, 0] == pytest.approx(0.0)
+
+
+@given(small, small, small)
+def test_increment_cov_is_predict_at_the_origin_bit_for_bit(
+    dx: float, dy: float, dth: float
+) -> None:
+    """(``small`` draws -0.0 too: a zero's sign must come out as predict's.)"""
+    alpha = FourAlpha(0.02, 0.001, 0.03, 0.0005)
+    u = np.array([dx, dy, dth])
+    _, want = predict(np.zeros(3), np.zeros((3, 3)), u, alpha)
+    got = increment_cov(u, alpha)
+    assert got.tobytes() == want.tobytes()
