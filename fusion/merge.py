@@ -135,18 +135,21 @@ def merge(
     k = len(H)
     R = np.asarray(c.R, dtype=np.float64).reshape(k, k)
     y = np.asarray(c.z, dtype=np.float64) - H @ x
-    for i in np.flatnonzero(np.asarray(c.angular, dtype=bool)).tolist():
-        y[i] = wrap_angle(float(y[i]))
+    for i, is_angle in enumerate(np.asarray(c.angular, dtype=bool).tolist()):
+        if is_angle:
+            y[i] = wrap_angle(float(y[i]))
     PHt = P @ H.T
     HPHt = H @ PHt
     S = HPHt + R
     S_inv = _inverse(S)
     d2 = math.inf if S_inv is None else float(y @ S_inv @ y)
-    comps: tuple[str, ...] = tuple(components)
-    mask = _MASKS.get(comps)
-    if mask is None:
+    comps = frozenset(components)
+    masked = _MASKS.get(comps)
+    if masked is None:
         mask = np.array([name in comps for name in COMPONENTS])
-    if not mask.any():
+        masked = (mask, bool(mask.any()), bool(mask.all()))
+    mask, some, every = masked
+    if not some:
         return _unchanged(x, P, d2, "no component may change")
     if method == "ekf":
         limit = gate if gate is not None else _CHI2_99.get(k, _CHI2_99[3])
@@ -169,14 +172,14 @@ def merge(
         if not 0.0 <= factor <= 1.0:
             raise ValueError(f"blend factor must be in [0, 1], got {factor}")
         K = factor * K
-    if not mask.all():
+    if not every:
         K[~mask, :] = 0.0
     new = x + K @ y
     new[2] = wrap_angle(float(new[2]))
     IKH = _EYE3 - K @ H
     new_cov = IKH @ P @ IKH.T + K @ R @ K.T
     new_cov = 0.5 * (new_cov + new_cov.T)
-    if not (math.isfinite(float(new.sum())) and math.isfinite(float(new_cov.sum()))):
+    if not math.isfinite(float(new.sum()) + float(new_cov.sum())):
         return _unchanged(x, P, d2, "non-finite result")
     corr = new - x
     corr[2] = wrap_angle(float(corr[2]))
@@ -189,39 +192,53 @@ def _unchanged(x: FloatArray, P: FloatArray, d2: float, reason: str) -> MergeRes
 
 
 _EYE3 = np.eye(3)
-_MASKS: dict[tuple[str, ...], NDArray[np.bool_]] = {
-    names: np.array([n in names for n in COMPONENTS])
+_MASKS: dict[frozenset[str], tuple[NDArray[np.bool_], bool, bool]] = {
+    frozenset(names): (np.array([n in names for n in COMPONENTS]), bool(names),
+                       len(names) == 3)
     for names in (COMPONENTS, ("x", "y"), ("theta",), ("x",), ("y",), ())
 }
-"""Component masks of the usual ``components`` (built once: merges run every cycle)."""
+"""Component masks of the usual ``components``, with whether any and all are set (built
+once: merges run every cycle)."""
 
 
 def _inverse(M: FloatArray) -> FloatArray | None:
     """Inverse of a symmetric (k, k) matrix, or None when it is (numerically) singular:
-    its determinant at most ``1e-12`` times the ``k``-th power of its mean diagonal."""
+    its determinant at most ``1e-12`` times the ``k``-th power of its mean diagonal.
+
+    Up to 3 x 3 (every merge of a pose, a line or a heading) in closed form, the
+    adjugate over the determinant: ``numpy.linalg.inv``'s checks cost more than the
+    arithmetic at this size. The two agree to rounding (tests/test_merge.py)."""
     k = len(M)
-    scale = float(np.trace(M)) / k
-    if not scale > 0.0:
-        return None
+    if k > 3:
+        scale = float(np.trace(M)) / k
+        if not scale > 0.0:
+            return None
+        try:
+            inv = np.linalg.inv(M)
+        except np.linalg.LinAlgError:
+            return None
+        if not float(np.linalg.det(M)) > 1e-12 * scale**k:
+            return None
+        return np.asarray(inv, dtype=np.float64)
+    m = M.tolist()
     if k == 1:
-        v = float(M[0, 0])
-        return np.array([[1.0 / v]]) if v > 1e-12 * scale else None
-    try:
-        inv = np.linalg.inv(M)
-    except np.linalg.LinAlgError:
+        v = m[0][0]
+        return np.array([[1.0 / v]]) if v > 0.0 else None
+    if k == 2:
+        (a, b), (c, d) = m
+        scale = 0.5 * (a + d)
+        det = a * d - b * c
+        if not (scale > 0.0 and det > 1e-12 * scale**2):
+            return None
+        return np.array([[d / det, -b / det], [-c / det, a / det]])
+    (a, b, c), (d, e, f), (g, h, i) = m
+    scale = (a + e + i) / 3.0
+    A, B, C = e * i - f * h, f * g - d * i, d * h - e * g
+    det = a * A + b * B + c * C
+    if not (scale > 0.0 and det > 1e-12 * scale**3):
         return None
-    # det(M) = 1 / det(M^-1); the same test as before on the determinant of M
-    det = float(np.linalg.det(M)) if k > 3 else _det_small(M)
-    if not det > 1e-12 * scale**k:
-        return None
-    return np.asarray(inv, dtype=np.float64)
-
-
-def _det_small(M: FloatArray) -> float:
-    """Determinant of a 2x2 or 3x3 matrix in closed form."""
-    if len(M) == 2:
-        return float(M[0, 0] * M[1, 1] - M[0, 1] * M[1, 0])
-    a, b, c = M[0].tolist()
-    d, e, f = M[1].tolist()
-    g, h, i = M[2].tolist()
-    return float(a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g))
+    return np.array([
+        [A / det, (c * h - b * i) / det, (b * f - c * e) / det],
+        [B / det, (a * i - c * g) / det, (c * d - a * f) / det],
+        [C / det, (b * g - a * h) / det, (a * e - b * d) / det],
+    ])

@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from fusion.ekf import PoseEKF
-from fusion.merge import constraint_of, merge
+from fusion.merge import _inverse, constraint_of, merge
 from fusion.types import Constraint, Pose, Report, ReportStatus
 
 PRIOR = np.array([1.0, 2.0, 0.3])
@@ -153,3 +153,35 @@ def test_every_method_agrees_with_the_textbook_gain(method: str) -> None:
     assert r.cov == pytest.approx(IKH @ P @ IKH.T + K @ R @ K.T, abs=1e-12)
     y = z - H @ PRIOR
     assert r.mahalanobis2 == pytest.approx(float(y @ np.linalg.solve(H @ P @ H.T + R, y)))
+
+
+@settings(max_examples=200, deadline=None)
+@given(k=st.integers(1, 4), seed=st.integers(0, 10_000),
+       scale=st.sampled_from([1e-6, 1e-2, 1.0, 1e3]))
+def test_the_closed_form_inverse_agrees_with_numpy(k: int, seed: int, scale: float) -> None:
+    """Up to 3 x 3 the inverse is the adjugate over the determinant (the per-cycle path);
+    it agrees with ``numpy.linalg.inv`` to rounding on well-conditioned covariances."""
+    rng = np.random.default_rng(seed)
+    A = rng.normal(size=(k, k))
+    M = (A @ A.T + 0.1 * np.eye(k)) * scale
+    got = _inverse(M)
+    assert got is not None
+    want = np.linalg.inv(M)
+    np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9 * float(np.max(np.abs(want))))
+    np.testing.assert_allclose(got @ M, np.eye(k), atol=1e-8)
+
+
+@pytest.mark.parametrize(
+    "M",
+    [
+        [[1.0, 1.0], [1.0, 1.0]],
+        [[1.0, 0.0], [0.0, 1e-13]],
+        [[1.0, 2.0, 3.0], [2.0, 4.0, 6.0], [3.0, 6.0, 9.5]],
+        [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]],
+        [[0.0]],
+        [[-1.0]],
+        [[1.0, 0, 0, 0], [0, 1.0, 0, 0], [0, 0, 1.0, 0], [0, 0, 0, 0.0]],
+    ],
+)
+def test_a_singular_matrix_has_no_inverse(M: list[list[float]]) -> None:
+    assert _inverse(np.array(M)) is None
