@@ -161,7 +161,7 @@ class HoughTransform:
         """Half width (cells) of the rho grid that holds every vote of ``points`` (N, 2)."""
         if len(points) == 0:
             return 1
-        r2 = float(np.max(points[:, 0] ** 2 + points[:, 1] ** 2))
+        r2 = float(np.einsum("nk,nk->n", points, points).max())
         return math.ceil(math.sqrt(r2) / self.d_rho) + 1
 
     def vote(self, points: FloatArray, k_rho: int | None = None) -> Accumulator:

@@ -246,7 +246,8 @@ class HoughLocalizer:
         """The cycle's range points in the robot frame at the cycle's time, shape (N, 2).
 
         A record stamped ``t`` is moved by ``inverse(motion_to_cycle(t))``, the pose of
-        ``base(t)`` in ``base(cycle.t)``; non-finite points are dropped.
+        ``base(t)`` in ``base(cycle.t)``; non-finite points are dropped. The result may be
+        the record's own array (one record, all finite): read it, do not write it.
         """
         parts: list[FloatArray] = []
         for rec in inp.cycle.records:
@@ -258,8 +259,11 @@ class HoughLocalizer:
             parts.append(pts)
         if not parts:
             return np.zeros((0, 2))
-        pts = np.vstack(parts)
-        return np.asarray(pts[np.all(np.isfinite(pts), axis=1)], dtype=np.float64)
+        pts = parts[0] if len(parts) == 1 else np.vstack(parts)
+        finite = np.isfinite(pts)
+        if finite.all():
+            return pts
+        return np.asarray(pts[finite.all(axis=1)], dtype=np.float64)
 
     def update(self, inp: LocalizerInput) -> Report:
         """One cycle: ``track`` around ``inp.prior`` or ``global`` search."""
@@ -364,7 +368,7 @@ class HoughLocalizer:
             quality["time_ms"] = 1e3 * (time.perf_counter() - t0)
             reason = "no range points" if len(points) == 0 else "only one range point"
             return _none(self.name, t, reason, quality)
-        if not (np.all(np.isfinite(x0)) and np.all(np.isfinite(p0))):
+        if not (np.isfinite(x0).all() and np.isfinite(p0).all()):
             return _none(self.name, t, "the prior is not finite", quality)
         lines = self.lines(points)
         quality["lines"] = len(lines)
@@ -463,7 +467,7 @@ class HoughLocalizer:
         pose = Pose.from_array(disp.pose)
         dxy = math.hypot(float(disp.pose[0] - x0[0]), float(disp.pose[1] - x0[1]))
         dth = abs(wrap_angle(float(disp.pose[2] - x0[2])))
-        inl = np.any(lines.inliers[match.obs], axis=0)
+        inl = lines.inliers[match.obs].any(axis=0)
         quality.update(
             {
                 "matched": len(match),
