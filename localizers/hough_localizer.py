@@ -110,8 +110,12 @@ class HoughConfig(LocalizerConfig):
     The ``global_along_search`` best partial candidates (only parallel lines matched) are
     moved along their lines to the shift that explains the scan best
     (:func:`~localizers.hough_match.search_along`: the walls' ends and gaps fix it); 0
-    turns it off. With the sweep on, one scan line is enough to start global matching;
-    without, two are needed.
+    turns it off; the best run of shifts is counted within ``global_along_tol_m`` (5 cm,
+    tighter than the score's tolerance: occluder points in front of a hidden wall fall
+    within 6 cm of it at a wrong shift). With the sweep on, one scan line is enough to
+    start global matching; without, two are needed; ``global_sweep_far_lines`` (on) also
+    sweeps, per direction, the farthest parallel scan line more than 0.3 m beyond the
+    strongest (occluders stand in front of walls, not behind them).
 
     Tracking (:meth:`HoughLocalizer.track`, both kernels alike): ``max_angle_diff_deg``
     (0: off) refuses any scan line / reference line pair whose angles differ by more than
@@ -169,6 +173,8 @@ class HoughConfig(LocalizerConfig):
     global_sweep_max_segments: int = Field(default=60, ge=0)
     global_swap_candidates: int = Field(default=0, ge=0, le=20)
     global_along_search: int = Field(default=3, ge=0, le=20)
+    global_along_tol_m: float = Field(default=0.05, gt=0.0)
+    global_sweep_far_lines: bool = True
     min_score: float = Field(default=0.3, ge=0.0, le=1.0)
     ambiguity_ratio: float = Field(default=0.9, gt=0.0, le=1.0)
 
@@ -564,6 +570,8 @@ class HoughLocalizer:
             kernel=c.kernel,
             swap_candidates=c.global_swap_candidates,
             along_search=c.global_along_search,
+            along_tol=c.global_along_tol_m,
+            sweep_far_lines=c.global_sweep_far_lines,
         )
         quality["candidates"] = len(cands)
         if not cands or cands[0].score < c.min_score:

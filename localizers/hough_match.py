@@ -1006,6 +1006,9 @@ def sweep_hypotheses(
     min_votes: int = 4,
     peaks: int = 2,
     margin: float = 0.5,
+    far_lines: bool = False,
+    min_rho_sep: float = 0.3,
+    far_peaks: int = 1,
 ) -> FloatArray:
     """Pose hypotheses from one scan line and the points, for scans without a second line.
 
@@ -1025,6 +1028,12 @@ def sweep_hypotheses(
     (they cannot fix ``s``). Only reference lines whose span is at least the scan line's
     extent (less 1 m: a line's inliers may run past a corner) are tried.
 
+    With ``far_lines``, each direction also sweeps the farthest scan line parallel to its
+    strongest one (``|rho|`` largest, of those whose distance differs by more than
+    ``min_rho_sep`` metres), with ``far_peaks`` peaks per line pair: the strongest line
+    may be an occluder, or a short wall merged with occluder points, that the span test
+    refuses for its wall, while occluders stand in front of the walls, not behind them.
+
     Parameters
     ----------
     ref : ReferenceMap
@@ -1040,6 +1049,10 @@ def sweep_hypotheses(
     min_votes, peaks : int
     margin : float
         Metres.
+    far_lines : bool
+    min_rho_sep : float
+        Metres.
+    far_peaks : int
 
     Returns
     -------
@@ -1049,12 +1062,24 @@ def sweep_hypotheses(
     if len(lines) == 0 or len(points) == 0 or ref.n_lines == 0:
         return np.zeros((0, 3))
     sin_min = math.sin(min_cross_angle)
-    chosen: list[int] = []
+    first: list[int] = []
     for k in range(len(lines)):  # a few lines
-        if len(chosen) >= int(n_dirs):
+        if len(first) >= int(n_dirs):
             break
-        if all(abs(math.sin(float(lines.theta[k] - lines.theta[j]))) >= sin_min for j in chosen):
-            chosen.append(k)
+        if all(abs(math.sin(float(lines.theta[k] - lines.theta[j]))) >= sin_min for j in first):
+            first.append(k)
+    chosen = list(first)
+    if far_lines:
+        # the strongest line may be an occluder (or merged with one) that no wall fits:
+        # also the farthest line parallel to it (occluders stand in front of the walls)
+        for k in first:
+            cand = np.flatnonzero(
+                (np.abs(np.sin(lines.theta - lines.theta[k])) < sin_min)
+                & (np.abs(lines.rho) > abs(float(lines.rho[k])) + min_rho_sep)
+                & ~np.isin(np.arange(len(lines)), chosen)
+            )
+            if len(cand):
+                chosen.append(int(cand[np.argmax(np.abs(lines.rho[cand]))]))
     xmin, ymin, xmax, ymax = ref.bounds
     s_max = math.hypot(xmax - xmin, ymax - ymin) + 2 * margin
     n_bins = math.ceil(2 * s_max / tol) + 1
@@ -1105,7 +1130,7 @@ def sweep_hypotheses(
         smooth[:, 1:] += hist[:, :-1]
         smooth[:, :-1] += hist[:, 1:]
         cols = np.arange(n_bins)
-        for _ in range(int(peaks)):
+        for _ in range(int(peaks) if k in first else int(far_peaks)):
             best = np.argmax(smooth, axis=1)
             good = np.flatnonzero(smooth[np.arange(n_fam), best] >= min_votes)
             if len(good) == 0:
@@ -1225,6 +1250,8 @@ def global_candidates(
     kernel: str = "numpy",
     swap_candidates: int = 0,
     along_search: int = 3,
+    along_tol: float = 0.05,
+    sweep_far_lines: bool = True,
 ) -> list[Candidate]:
     """Global matching: ranked pose candidates for a scan, with no prior.
 
@@ -1235,7 +1262,8 @@ def global_candidates(
 
     1. :func:`hypotheses` from pairs of scan lines and reference lines, and (with
        ``sweep_dirs > 0``) :func:`sweep_hypotheses` from single lines, the position along
-       the line voted by the points (``sweep_peaks`` per line pair).
+       the line voted by the points (``sweep_peaks`` per line pair; with
+       ``sweep_far_lines`` also from the farthest line parallel to each strongest one).
     2. Each scored on a subsample of ``coarse_points`` points: the fraction within
        ``coarse_tol`` metres of a map segment.
     3. The ``shortlist_size`` best distinct ones scored again (:func:`score_poses`) on
@@ -1246,7 +1274,7 @@ def global_candidates(
        partial fix (heading and position across the lines) is the candidate.
     5. The ``along_search`` best partial candidates are moved along their free direction
        to the shift that explains the scan best (:func:`search_along`: the walls'
-       extents fix it); 0 turns this off.
+       extents fix it; its runs counted within ``along_tol`` metres); 0 turns this off.
     6. The ``swap_candidates`` best try each matched scan line's parallel neighbours in
        its place (an occluder in front of a wall gives a line parallel to the wall's).
 
@@ -1267,7 +1295,9 @@ def global_candidates(
         return []
     hyp = hypotheses(ref, lines, max_lines, angle_tol, min_pair_angle)
     if sweep_dirs > 0:
-        swept = sweep_hypotheses(ref, lines, points, sweep_dirs, peaks=sweep_peaks)
+        swept = sweep_hypotheses(
+            ref, lines, points, sweep_dirs, peaks=sweep_peaks, far_lines=sweep_far_lines
+        )
         hyp = np.vstack([hyp, swept])
     if len(hyp) == 0:
         return []
@@ -1345,7 +1375,7 @@ def global_candidates(
         if best is not None:
             out.append(best)
     if along_search > 0:
-        out = _search_partials(ref, points, out, score_tol, along_search)
+        out = _search_partials(ref, points, out, score_tol, along_search, along_tol)
     out.sort(key=lambda cand: -cand.score)
     # an occluder a few centimetres in front of a wall gives a line parallel to the wall's,
     # often the stronger one, and the refinement matches it: for the best candidates, try
@@ -1453,6 +1483,7 @@ def search_along(
     step: float = 0.01,
     margin: float = 0.5,
     score: float | None = None,
+    along_tol: float | None = None,
 ) -> tuple[FloatArray, float]:
     """The best pose along the line a partial fix leaves free, by the points' score.
 
@@ -1467,6 +1498,11 @@ def search_along(
     minus the number covered by their crossing intervals, over the points. It is flat
     while every point stays on its segment, so the result is the middle of the best
     score's run of shifts (of the best runs, the one nearest ``pose``).
+
+    The runs may be counted with a tighter tolerance, ``along_tol``: occluder points a
+    few centimetres in front of a hidden wall make a run beside the true one with
+    ``tol``, fewer of them with a tighter band (2 cm noise keeps the wall points in it).
+    The shift found is kept only when its :func:`score_pose` with ``tol`` is better.
 
     Parameters
     ----------
@@ -1483,6 +1519,8 @@ def search_along(
         Metres.
     score : float, optional
         :func:`score_pose` of ``pose`` with ``tol`` when the caller has it.
+    along_tol : float, optional
+        Metres; ``tol`` when not given.
 
     Returns
     -------
@@ -1513,12 +1551,13 @@ def search_along(
         return p0.copy(), base
     q = transform_points(p0, points)  # (N, 2), field frame at s = 0
     fm = ref.field_map
-    n_lo, n_hi = _near_intervals(q, u, fm.seg_start, fm.seg_end, tol)
+    stol = tol if along_tol is None else float(along_tol)
+    n_lo, n_hi = _near_intervals(q, u, fm.seg_start, fm.seg_end, stol)
     count = _coverage(n_lo, n_hi, s_lo, step, n_bins)
     if len(ref.wall_a):
         rel = q - p0[:2]
         dist = np.sqrt(np.einsum("nk,nk->n", rel, rel))
-        v = rel * (np.maximum(dist - tol, 0.0) / np.maximum(dist, 1e-12))[:, None]
+        v = rel * (np.maximum(dist - stol, 0.0) / np.maximum(dist, 1e-12))[:, None]
         b_lo, b_hi = _crossing_intervals(p0[:2], v, u, ref.wall_a, ref.wall_b)
         count = count - _coverage(b_lo, b_hi, s_lo, step, n_bins)
     top = float(np.max(count))
@@ -1529,7 +1568,7 @@ def search_along(
     ends = np.concatenate([best[breaks], best[-1:]])
     mids = s_lo + (0.5 * (starts + ends) + 0.5) * step
     s_best = float(mids[np.argmin(np.abs(mids))])
-    if top / len(points) <= base:
+    if stol == tol and top / len(points) <= base:
         return p0.copy(), base
     cand = p0.copy()
     cand[:2] += s_best * u
@@ -1543,8 +1582,10 @@ def _search_partials(
     cands: list[Candidate],
     score_tol: float,
     limit: int,
+    along_tol: float | None = None,
 ) -> list[Candidate]:
-    """``cands`` with each partial one moved along its free direction (:func:`search_along`).
+    """``cands`` with each partial one moved along its free direction (:func:`search_along`,
+    with ``along_tol``).
 
     Partial candidates on the same line (heading within 1 degree, the same normal, the
     position across within 5 cm) share one search."""
@@ -1571,7 +1612,9 @@ def _search_partials(
                 hit = (p_out, sc)
                 break
         if hit is None:
-            p_new, sc_new = search_along(ref, points, cand.pose, n, score_tol, score=cand.score)
+            p_new, sc_new = search_along(
+                ref, points, cand.pose, n, score_tol, score=cand.score, along_tol=along_tol
+            )
             done.append((cand.pose, n, p_new, sc_new))
             hit = (p_new, sc_new)
         p_new, sc_new = hit

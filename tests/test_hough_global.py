@@ -303,3 +303,66 @@ def test_the_along_search_key_reaches_the_global_search(along: int) -> None:
     top = rep.candidates[0][0]
     assert abs(top.y - TRUE[1]) < 0.01
     assert bool(abs(top.x - TRUE[0]) < 0.02) is (along > 0)
+
+
+def test_the_far_parallel_line_is_swept_when_the_strongest_is_an_occluder() -> None:
+    """The strongest scan line is an occluder 0.6 m in front of the robot (the south wall
+    behind it hidden), parallel to the walls: swept, it puts the robot 0.6 m from a wall,
+    where the jamb's points fit nothing. The farther parallel line (the north wall) fixes
+    the pose with them."""
+    fm = corridor_with_jamb()
+    loc = HoughLocalizer("hough", HoughConfig(global_sweep_dirs=2), fm)
+    rng = np.random.default_rng(0)
+    pf = np.vstack(
+        [
+            np.column_stack([np.linspace(1.5, 6.5, 120), np.full(120, 0.6)]),  # occluder
+            np.column_stack([np.linspace(2.0, 7.0, 60), np.full(60, 3.0)]),  # north wall
+            np.column_stack([np.full(7, 7.0), np.linspace(0.05, 0.45, 7)]),  # jamb
+        ]
+    )
+    pts = transform_points(inverse(TRUE), pf) + rng.normal(0.0, 0.02, pf.shape)
+    lines = loc.lines(pts)
+    assert len(lines) == 2
+    assert abs(lines.rho[0]) < abs(lines.rho[1])  # the occluder is the strongest
+    assert len(sweep_hypotheses(loc.ref, lines, pts)) == 0
+    swept = sweep_hypotheses(loc.ref, lines, pts, far_lines=True)
+    err = np.hypot(swept[:, 0] - TRUE[0], swept[:, 1] - TRUE[1])
+    dth = np.abs([wrap_angle(float(t - TRUE[2])) for t in swept[:, 2]])
+    assert np.any((err < 0.05) & (dth < math.radians(1.0)))
+    # a far line is only one farther than the strongest by more than min_rho_sep
+    assert len(sweep_hypotheses(loc.ref, lines, pts, far_lines=True, min_rho_sep=1.5)) == 0
+    # global matching sweeps it by default
+    rep = loc.search(pts, 0.0, top_k=3)
+    assert rep.pose is not None, rep.reason
+    assert math.hypot(rep.pose.x - TRUE[0], rep.pose.y - TRUE[1]) < 0.05
+    cands = global_candidates(loc.ref, lines, pts, 10.0, sweep_dirs=2, sweep_far_lines=False)
+    assert all(math.hypot(c.pose[0] - TRUE[0], c.pose[1] - TRUE[1]) > 0.3 for c in cands)
+
+
+def test_search_along_counts_its_runs_within_along_tol() -> None:
+    """Twelve occluder points 4.5 cm in front of the door's line, in the door: within the
+    6 cm score band they fit the wall east of the door once the robot moves 13 cm east, a
+    run that beats the true one; within a 3 cm band they fit nothing and the door's edges
+    fix x. The score returned is still the one with ``tol``."""
+    ref = build_reference(corridor_with_door())
+    rng = np.random.default_rng(5)
+    xs = np.linspace(TRUE[0] - 4.0, TRUE[0] + 4.0, 401)
+    south = xs[(xs < 6.0) | (xs > 7.0)]
+    pf = np.vstack(
+        [
+            np.column_stack([south, np.zeros(len(south))]),
+            np.column_stack([xs, np.full(len(xs), 3.0)]),
+            np.column_stack([np.linspace(6.80, 6.98, 12), np.full(12, 0.045)]),
+        ]
+    )
+    pts = transform_points(inverse(TRUE), pf) + rng.normal(0.0, 0.005, pf.shape)
+    start = TRUE + np.array([-0.3, 0.0, 0.0])
+    wide, _ = search_along(ref, pts, start, np.array([0.0, 1.0]), 0.06)
+    assert wide[0] - TRUE[0] > 0.1
+    same, _ = search_along(ref, pts, start, np.array([0.0, 1.0]), 0.06, along_tol=0.06)
+    assert same.tolist() == wide.tolist()
+    pose, score = search_along(ref, pts, start, np.array([0.0, 1.0]), 0.06, along_tol=0.03)
+    assert abs(pose[0] - TRUE[0]) < 0.03
+    assert pose[1:].tolist() == start[1:].tolist()
+    assert score == score_pose(ref, pts, pose, 0.06)
+    assert score > score_pose(ref, pts, start, 0.06)
