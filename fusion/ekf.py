@@ -105,6 +105,11 @@ class PoseEKF:
         self._kf.predict(u=np.asarray(u, dtype=np.float64))
         self._kf.P = 0.5 * (self._kf.P + self._kf.P.T)
 
+    def grow(self, add: FloatArray) -> None:
+        """Add ``add`` (3, 3) to the covariance, the mean unchanged: the same state as
+        ``reset(mean, cov + add)``, without copying the state out and back."""
+        self._kf.P = self._kf.P + np.asarray(add, dtype=np.float64).reshape(3, 3)
+
     # ------------------------------------------------------------------ updates
 
     def _gate_for(self, dof: int) -> float:

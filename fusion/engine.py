@@ -507,7 +507,7 @@ class Engine:
         if extra_cov is not None:
             add = add + extra_cov
         if dt > 0.0 or extra_cov is not None:
-            self.ekf.reset(self.ekf.mean, self.ekf.cov + add)
+            self.ekf.grow(add)
         for h in self.hypotheses:
             h.pose = compose(h.pose, u)
         if self.search_prior is not None:

@@ -94,3 +94,15 @@ def test_landmark_on_top_of_robot_is_refused() -> None:
     ekf.reset(np.array([1.0, 1.0, 0.0]), np.eye(3))
     res = ekf.update_landmark((1.0, 1.0), 0.3, 1.0, 0.02, 0.05)
     assert not res.accepted
+
+
+def test_grow_is_reset_with_the_added_covariance_bit_for_bit() -> None:
+    a, b = PoseEKF(), PoseEKF()
+    for f in (a, b):
+        f.reset(np.array([1.0, -2.0, 3.0]), np.diag([0.01, 0.02, 0.003]))
+        f.predict(np.array([0.1, 0.02, 0.3]))  # the heading wraps past pi
+    add = np.array([[1e-4, 2e-5, 0.0], [2e-5, 3e-4, 1e-6], [0.0, 1e-6, 5e-5]])
+    a.grow(add)
+    b.reset(b.mean, b.cov + add)
+    assert a.mean.tobytes() == b.mean.tobytes()
+    assert a.cov.tobytes() == b.cov.tobytes()
