@@ -39,6 +39,7 @@ from __future__ import annotations
 import gzip
 import io
 import math
+from array import array
 from collections import Counter, deque
 from collections.abc import Callable, Generator, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
@@ -222,6 +223,10 @@ def _kind(v: object) -> str:
     return type(v).__name__  # pragma: no cover - orjson yields only JSON types
 
 
+_NUMBER_TYPES: Final = frozenset({float, int})
+"""The types of JSON numbers as orjson reads them (bool is not one)."""
+
+
 def _is_num(v: object) -> bool:
     t = type(v)
     return t is float or t is int
@@ -257,7 +262,7 @@ def _opt_string(v: object, key: str) -> str | None:
 def _pose(p: object, key: str) -> Pose:
     if type(p) is list and len(p) == 3:
         x, y, th = p
-        if _is_num(x) and _is_num(y) and _is_num(th):
+        if type(x) in _NUMBER_TYPES and type(y) in _NUMBER_TYPES and type(th) in _NUMBER_TYPES:
             return Pose(x, y, th)
         for i, v in enumerate(p):
             _number(v, f"{key}[{i}]")
@@ -278,26 +283,36 @@ def _cov(c: object, key: str) -> FloatArray:
         raise _LineError(key, "negative variance on the diagonal") from None
 
 
-def _points(pts: object, key: str) -> FloatArray:
+def _points(pts: object, key: str, no_bools: bool = False) -> FloatArray:
+    """``[[x, y], ...]`` as a read-only float64 array, shape (N, 2); ``no_bools``: the line
+    holds no ``true``/``false`` literal, so no value in it is a boolean."""
     if type(pts) is list:
         n = len(pts)
         if n == 0:
             arr = np.zeros((0, 2), dtype=np.float64)
             arr.flags.writeable = False
             return arr
-        # Fast path, C loops only: every point has length 2 and every coordinate is a
-        # float or an int (strings, dicts and bools fail the type test; numbers and other
-        # non-sized points fail len()).
+        # Fast path, C loops only. zip() takes the points apart into their columns, and
+        # there are two columns when every point has length 2 (it refuses numbers and
+        # null, and points of unequal lengths). array("d") takes exactly the JSON numbers
+        # and booleans, and refuses strings, null, arrays and objects (a string or an
+        # object of length 2 comes apart into strings). Booleans are ruled out by the
+        # line's text (``no_bools``), or else by a type test.
         try:
-            sized = set(map(len, pts)) == {2}
-        except TypeError:
-            sized = False
-        if sized:
-            flat = list(chain.from_iterable(pts))
-            if set(map(type, flat)) <= {float, int}:
-                arr = np.array(flat, dtype=np.float64).reshape(n, 2)
-                arr.flags.writeable = False
-                return arr
+            cols = list(zip(*pts, strict=True))
+        except (TypeError, ValueError):
+            cols = []
+        if len(cols) == 2:
+            xs, ys = cols
+            try:
+                if no_bools or set(map(type, chain(xs, ys))) <= _NUMBER_TYPES:
+                    arr = np.empty((n, 2), dtype=np.float64)
+                    arr[:, 0] = array("d", xs)
+                    arr[:, 1] = array("d", ys)
+                    arr.flags.writeable = False
+                    return arr
+            except TypeError:
+                pass
         for i, p in enumerate(pts):
             if type(p) is not list or len(p) != 2:
                 raise _LineError(f"{key}[{i}]", f"expected [x, y], got {_kind(p)}")
@@ -353,8 +368,13 @@ def _p_compass(d: dict[str, Any], t: float, line: int) -> Record:
     return CompassRecord(t, heading, strength, line)
 
 
-def _p_range_points(d: dict[str, Any], t: float, line: int) -> Record:
-    pts = _points(_get(d, "points", "range_points"), "range_points.points")
+def _p_range_points(d: dict[str, Any], t: float, line: int,
+                    raw: bytes | str | None = None) -> Record:
+    # every true has a "u", every false an "f" (one memchr each, no substring search)
+    no_bools = raw is not None and (
+        b"u" not in raw and b"f" not in raw if isinstance(raw, bytes)
+        else "u" not in raw and "f" not in raw)
+    pts = _points(_get(d, "points", "range_points"), "range_points.points", no_bools)
     return RangePointsRecord(t, pts, line)
 
 
@@ -451,8 +471,9 @@ def _json_problem(raw: bytes | str, err: orjson.JSONDecodeError) -> _LineError:
     return _LineError("(line)", f"invalid JSON at column {col}: {msg}", col)
 
 
-def _record(d: Any, line: int) -> Record | str:
-    """A valid record, or the name of an unknown type; raises _LineError."""
+def _record(d: Any, line: int, raw: bytes | str | None = None) -> Record | str:
+    """A valid record, or the name of an unknown type; raises _LineError. ``raw``, the
+    line's text, lets range points skip a type test (see :func:`_points`)."""
     if type(d) is not dict:
         raise _LineError("(line)", f"expected a JSON object, got {_kind(d)}")
     try:
@@ -467,6 +488,8 @@ def _record(d: Any, line: int) -> Record | str:
         raise _LineError(typ, "missing key 't'") from None
     if type(t) is not float and type(t) is not int:
         raise _LineError(f"{typ}.t", f"expected a number, got {_kind(t)}")
+    if typ == "range_points":
+        return _p_range_points(d, float(t), line, raw)
     parser = _PARSERS.get(typ)
     if parser is None:
         return typ
@@ -584,7 +607,7 @@ class RecordReader(Iterator[Record]):
                         self._bad(lineno, _json_problem(raw, err))
                         continue
                 try:
-                    rec = _record(d, lineno)
+                    rec = _record(d, lineno, raw)
                 except _LineError as bad:
                     self._bad(lineno, bad)
                     continue
@@ -829,6 +852,9 @@ def _require_finite(obj: object, key: str) -> None:
         raise ValueError(f"{key}: non-finite number cannot be written")
 
 
+_DUMPS_OPTIONS: Final = orjson.OPT_APPEND_NEWLINE | orjson.OPT_SERIALIZE_NUMPY
+
+
 class _Sink:
     """An output file or stream taking one JSON object a line."""
 
@@ -856,7 +882,7 @@ class _Sink:
     def write_json(self, obj: object) -> None:
         if self.closed:
             raise ValueError(f"{self.file}: write to a closed writer")
-        data = orjson.dumps(obj, option=orjson.OPT_APPEND_NEWLINE | orjson.OPT_SERIALIZE_NUMPY)
+        data = orjson.dumps(obj, option=_DUMPS_OPTIONS)
         self._stream.write(data.decode() if self._text else data)
 
     def close(self) -> None:
@@ -986,13 +1012,18 @@ class EstimatesWriter(_JsonLinesWriter):
         cov = np.asarray(estimate.cov, dtype=np.float64)
         if cov.shape != (3, 3):
             raise ValueError(f"estimate at t={t!r}: cov must be 3x3, got shape {cov.shape}")
-        if not np.all(np.isfinite(cov)):
+        rows = cov.tolist()
+        # the sum of the nine is finite when all are (a C loop each row); when it is not,
+        # a NaN or infinity is there, or finite entries overflowed: the exact test decides
+        if not math.isfinite(sum(rows[0]) + sum(rows[1]) + sum(rows[2])) and not np.all(
+            np.isfinite(cov)
+        ):
             raise ValueError(f"estimate at t={t!r}: non-finite cov cannot be written")
         mode = estimate.mode
         d: dict[str, Any] = {
             "t": t,
             "pose": pose,
-            "cov": cov.tolist(),
+            "cov": rows,
             "mode": mode.value if isinstance(mode, Mode) else str(mode),
             "applied": list(estimate.applied),
             "rules": list(estimate.rules),

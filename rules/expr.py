@@ -54,6 +54,7 @@ __all__ = [
     "Kind",
     "Slots",
     "Temporal",
+    "TruthFn",
     "compile_expression",
 ]
 

@@ -43,8 +43,8 @@ from types import MappingProxyType
 import numpy as np
 
 from fusion.types import Mode
-from rules.decision import Decision, Gate, MergeSpec, make_decision, make_fired
-from rules.expr import Compiled, Temporal
+from rules.decision import Decision, FiredRule, Gate, MergeSpec, make_decision, make_fired
+from rules.expr import Compiled, Temporal, TruthFn
 from rules.loader import GateLayer, MergeLayer, Rule, RuleSet, load_rules
 from rules.schema import SchemaLike, Value
 
@@ -73,6 +73,10 @@ class _Layers:
     merge: Mapping[str, MergeSpec]
     gate_plans: tuple[tuple[str, _GatePlan], ...]
     gates: Mapping[str, Gate] | None  # when no gate field is an expression
+    # when only ``min_quality`` fields are expressions: their conditions, and the gates
+    # already built, by the conditions' values (a few bools: a small, bounded key space)
+    qualities: tuple[TruthFn, ...] | None
+    by_quality: dict[tuple[bool, ...], Mapping[str, Gate]]
 
 
 def _cascade_merge(loc: str, layers: list[MergeLayer]) -> MergeSpec:
@@ -158,6 +162,14 @@ def _limit(x: float | Compiled | None, v: list[Value]) -> float | None:
     return max(float(val), 0.0)
 
 
+def _gates(layers: _Layers, v: list[Value]) -> Mapping[str, Gate]:
+    """Every localizer's gate this cycle, from ``layers``' plans and the values ``v``."""
+    return MappingProxyType({
+        loc: Gate(_limit(p.max_m, v), _limit(p.max_deg, v), p.confirmations,
+                  True if p.quality is None else p.quality.truth(v))
+        for loc, p in layers.gate_plans})
+
+
 class Interpreter:
     """The stateful evaluator of one :class:`RuleSet`.
 
@@ -221,6 +233,8 @@ class Interpreter:
     # ------------------------------------------------------------------ per cycle
 
     def _read(self, t: float, values: Mapping[str, Value]) -> tuple[list[Value], list[str]]:
+        """The value list of the cycle (before the temporal predicates' update) and the
+        names whose value was invalid (wrong type or NaN)."""
         v: list[Value] = [None] * self._size
         invalid: list[str] = []
         get = values.get
@@ -307,12 +321,15 @@ class Interpreter:
                                   for loc in rs.localizers})
         plans = tuple((loc, _cascade_gate(loc, gate_layers)) for loc in rs.localizers)
         static: Mapping[str, Gate] | None = None
+        qualities: tuple[TruthFn, ...] | None = None
         if all(isinstance(p.max_m, float | None) and isinstance(p.max_deg, float | None)
-               and p.quality is None for _, p in plans):
-            static = MappingProxyType({
-                loc: Gate(p.max_m, p.max_deg, p.confirmations, True)  # type: ignore[arg-type]
-                for loc, p in plans})
-        out = _Layers(merge, plans, static)
+               for _, p in plans):
+            qualities = tuple(p.quality.truth for _, p in plans if p.quality is not None)
+            if not qualities:
+                static = MappingProxyType({
+                    loc: Gate(p.max_m, p.max_deg, p.confirmations, True)  # type: ignore[arg-type]
+                    for loc, p in plans})
+        out = _Layers(merge, plans, static, qualities, {})
         if len(self._layers_cache) >= _CACHE_MAX:
             self._layers_cache.clear()
         self._layers_cache[key] = out
@@ -379,15 +396,25 @@ class Interpreter:
             layers = self._layers(kl)
         gates = layers.gates
         if gates is None:
-            gates = MappingProxyType({
-                loc: Gate(_limit(p.max_m, v), _limit(p.max_deg, v), p.confirmations,
-                          True if p.quality is None else p.quality.truth(v))
-                for loc, p in layers.gate_plans})
-        trace = tuple(make_fired(r.name, {label: v[slot] for label, slot in r.when.reads})
-                      for r in fired)
+            qualities = layers.qualities
+            if qualities is None:  # a limit is an expression
+                gates = _gates(layers, v)
+            else:
+                ok = tuple([q(v) for q in qualities])
+                gates = layers.by_quality.get(ok)
+                if gates is None:
+                    gates = _gates(layers, v)
+                    if len(layers.by_quality) >= _CACHE_MAX:
+                        layers.by_quality.clear()
+                    layers.by_quality[ok] = gates
+        names: tuple[str, ...] = ()
+        trace: tuple[FiredRule, ...] = ()
+        if fired:
+            names = tuple([r.name for r in fired])
+            trace = tuple([make_fired(r.name, {label: v[slot] for label, slot in r.when.reads})
+                           for r in fired])
         self._prev_t = t
         self._prev_mode = strategy
         self._count += 1
-        return make_decision(t, strategy, sets[0], sets[1], layers.merge, gates,
-                             tuple(r.name for r in fired), stopped_by, trace,
-                             tuple(sorted(invalid)) if invalid else ())
+        return make_decision(t, strategy, sets[0], sets[1], layers.merge, gates, names,
+                             stopped_by, trace, tuple(sorted(invalid)) if invalid else ())

@@ -32,6 +32,7 @@ import math
 import re
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
+from operator import ne
 from typing import TypeAlias
 
 from fusion.types import Report
@@ -48,6 +49,7 @@ __all__ = [
     "default_schema",
     "did_you_mean",
     "is_valid_name",
+    "maybe_nan",
     "namespace_from_reports",
     "standard_localizer_types",
     "type_name",
@@ -375,11 +377,22 @@ def namespace_from_reports(
     """
     out: dict[str, Value] = dict(context)
     for rep in reports:
-        out[f"{rep.source}.valid"] = rep.valid
+        src = rep.source
+        out[f"{src}.valid"] = rep.valid
         for k, v in rep.quality.items():
-            out[f"{rep.source}.{k}"] = v
+            out[f"{src}.{k}"] = v
     out.update(engine)
-    for k, v in out.items():
-        if isinstance(v, float) and math.isnan(v):
-            out[k] = None
+    if maybe_nan(list(out.values())):
+        for k, v in out.items():
+            if isinstance(v, float) and math.isnan(v):
+                out[k] = None
     return out
+
+
+def maybe_nan(values: list[Value]) -> bool:
+    """False when no value is NaN, in one C loop (``v != v`` holds only for NaN among
+    bool, int, float, str and None); True when one may be (the caller checks exactly)."""
+    try:
+        return any(map(ne, values, values))
+    except (TypeError, ValueError):  # a value whose ``!=`` is not a bool (an array)
+        return True
