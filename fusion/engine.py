@@ -418,9 +418,9 @@ class Engine:
             self._set_pose(p.to_array(), c, now)
 
         prior_mean, prior_cov = self.ekf.mean, self.ekf.cov
-        # the decision comes after the localizers (the rules read their figures), so a
-        # switch to active takes effect in the matching of the next cycle
-        # while the rules keep the engine active (a crash may still be going on), matching
+        # the decision comes after the localizers (the rules read their figures); a switch
+        # to active matches this cycle's data again, globally (below); while the rules
+        # keep the engine active (a crash may still be going on), matching
         # stays global even after a hypothesis was confirmed
         match_mode: MatchMode = ("track" if (self.known and not self.lost
                                              and not self.rules_active) else "global")
@@ -455,6 +455,13 @@ class Engine:
             strategy = Mode.ACTIVE  # an unknown pose cannot be tracked
         else:
             strategy = requested
+        if strategy is Mode.ACTIVE and match_mode == "track":
+            # entering active (the rules' word, or lost): this cycle's data were matched
+            # around a prior no longer trusted; match them again, globally, at once
+            # rather than a cycle later (a long one in a sparse log)
+            again = Estimate(now, Pose.from_array(self.ekf.mean), self.ekf.cov, self.mode)
+            reports = self._run_localizers(cycle, again, "global")
+            info.reports = reports
         if strategy is Mode.ACTIVE:
             self._active(decision, reports, now, info, cycle)
         else:

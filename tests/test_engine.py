@@ -39,7 +39,8 @@ REPLACE = MergeSpec("replace", "replace", "replace")
 
 @dataclass
 class Scripted:
-    """A localizer that reports what a function of the cycle index says."""
+    """A localizer that reports what a function of the cycle's index says (called twice in
+    the cycle that enters active: tracking, then global)."""
 
     name: str
     script: Callable[[int, LocalizerInput], Report | None]
@@ -52,7 +53,7 @@ class Scripted:
 
     def update(self, inp: LocalizerInput) -> Report:
         self.calls.append(inp.mode)
-        rep = self.script(self.index, inp)
+        rep = self.script(inp.cycle.index, inp)
         self.index += 1
         if rep is None:
             return Report(self.name, inp.cycle.t, ReportStatus.NONE, reason="scripted: none")
@@ -232,9 +233,10 @@ def test_rules_active_forgets_the_past_and_relocalizes() -> None:
                                           Mode.ACTIVE, Mode.PASSIVE]
     assert out[3].extra.get("request") == LOOK_AROUND
     assert out[4].pose.x == pytest.approx(truth(4)[0], abs=1e-6)  # confirmed at cycle 4
-    # the crash cycle itself still tracks (the rules decide after the localizers ran);
-    # matching stays global while the rules say active, tracking resumes after
-    assert fake.calls[3:8] == ["track", "global", "global", "global", "track"]
+    # the crash cycle tracks first (the rules decide after the localizers ran), then
+    # matches again globally at once; matching stays global while the rules say active,
+    # tracking resumes after
+    assert fake.calls[3:9] == ["track", "global", "global", "global", "global", "track"]
     assert out[7].pose.x == pytest.approx(truth(7)[0], abs=1e-6)
 
 
