@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -474,3 +475,27 @@ def test_corner_step_needs_walls_at_both_ends() -> None:
     occ[21:27, 60] = True  # a stub sticking out of it (a post), free end at y = 1.3
     segs = extract_segments(Grid(occ, 0.05, (0.0, 0.0, 0.0), occ.astype(float)))
     assert len(segs) == 1
+
+
+@pytest.mark.parametrize(("argv", "want"), [([], ExtractParams().step_length),
+                                            (["--step-length", "0"], 0.0),
+                                            (["--step-length", "0.25"], 0.25)])
+def test_map_build_passes_the_step_length(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                          argv: list[str], want: float) -> None:
+    seen: list[ExtractParams] = []
+    real = mapcmd.build_map_from_log
+
+    def spy(*a: Any, **k: Any) -> Any:
+        seen.append(k["params"])
+        return real(*a, **k)
+
+    monkeypatch.setattr(mapcmd, "build_map_from_log", spy)
+    log = tmp_path / "room.jsonl"
+    with LogWriter(log) as w:
+        for r in _synthetic_log():
+            w.write(r)
+    args = _parser().parse_args(["map", "build", "--log", str(log), "--out",
+                                 str(tmp_path / "m.yaml"), "--no-preview", "--min-hits", "3",
+                                 *argv])
+    assert args.run(args) == 0
+    assert [p.step_length for p in seen] == [want]

@@ -37,6 +37,9 @@ def _extract_args(p: argparse.ArgumentParser) -> None:
                    help=f"shorter segments are dropped (default {d.min_length})")
     p.add_argument("--min-fill", type=float, default=d.min_fill, metavar="F",
                    help=f"fraction of a segment covered by occupied cells (default {d.min_fill})")
+    p.add_argument("--step-length", type=float, default=d.step_length, metavar="M",
+                   help="short faces at least this long joining two walls at a corner are "
+                   f"added, 0 for none (default {d.step_length})")
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -69,7 +72,8 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
 def run(args: argparse.Namespace) -> int:
     """Build, write the map and its preview; 0 when done."""
     params = ExtractParams(tolerance=args.tolerance, max_gap=args.max_gap,
-                           min_length=args.min_length, min_fill=args.min_fill)
+                           min_length=args.min_length, min_fill=args.min_fill,
+                           step_length=args.step_length)
     if args.map_command == "build":
         result = build_map_from_log(
             args.log, name=args.name or f"built from {Path(args.log).name}",
