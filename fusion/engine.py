@@ -206,6 +206,18 @@ class EngineOptions:
         cycle after cycle, can be overtaken within a few cycles once it is no longer
         proposed and another one is (a crash still going on when the first hypothesis
         was confirmed).
+    hypothesis_trackers : tuple of str
+        While active: the localizers run in track mode around the best hypotheses in a
+        cycle in which their global matching proposed nothing (one line, or parallel
+        lines only, in view); stateless localizers only (a tracker runs several times a
+        cycle). Default ``("hough",)``.
+    track_hypotheses : int
+        How many of the best hypotheses are tracked (0: none).
+    track_sigma_m, track_sigma_deg : float
+        The prior's standard deviations around a tracked hypothesis.
+    compass_mismatch_deg : float
+        While active: a compass heading farther than this from a hypothesis' heading
+        contradicts it (``mismatch_factor``).
     """
 
     alpha: FourAlpha = field(default_factory=FourAlpha)
@@ -236,6 +248,11 @@ class EngineOptions:
     consistent_m: float = 0.15
     consistent_deg: float = 8.0
     max_log_support: float = 6.0
+    hypothesis_trackers: tuple[str, ...] = ("hough",)
+    track_hypotheses: int = 3
+    track_sigma_m: float = 0.15
+    track_sigma_deg: float = 8.0
+    compass_mismatch_deg: float = 60.0
 
 
 @dataclass
@@ -771,10 +788,13 @@ class Engine:
                     h.log_support += gain
                     h.hits += 1
                     proposed.add(idx)
+        missed = self._track_hypotheses(decision, proposed, proposing, t, cycle)
         miss = math.log(opts.miss_factor)
         for i, h in enumerate(self.hypotheses):
-            if h.source in proposing and i not in proposed:
-                h.log_support += miss  # its own localizer proposed others, not this one
+            if (h.source in proposing or i in missed) and i not in proposed:
+                # its own localizer proposed others, not this one; or, tracked around it,
+                # a localizer found lines of which none matched the map there
+                h.log_support += miss
             # other sensors tell mirror images apart: the compass (even a disturbed one is
             # rarely 90 degrees off), the colours and ids of the landmarks seen
             h.log_support += math.log(self._evidence(h.pose, reports, cycle))
@@ -819,6 +839,86 @@ class Engine:
             # the uncertainty of an unconfirmed guess; after a crash or a kidnap the
             # dead-reckoned estimate is kept until a hypothesis is confirmed
             self.ekf.reset(best.pose, UNKNOWN_COV)
+
+    def _track_hypotheses(self, decision: Decision, proposed: set[int],
+                          proposing: set[str], t: float, cycle: Cycle) -> set[int]:
+        """Track around the best few hypotheses, and take the results as evidence.
+
+        Each of the ``track_hypotheses`` best hypotheses (by support) is given, as a
+        prior, to each localizer of
+        ``hypothesis_trackers`` (in ``track`` mode, the cycle's own data, a prior of
+        ``track_sigma_m`` / ``track_sigma_deg``): global matching needs two crossing
+        lines, tracking makes do with one line or parallel ones; a localizer tracks only
+        in a cycle in which its global matching proposed nothing. A fix (full or partial)
+        within the match distance refines the hypothesis' pose (a partial one across its
+        lines only), counts as a proposal (a hit, ``log(score / score_ref)`` with the
+        fraction of the points its lines explain as the score) and is added to
+        ``proposed``; a tracker that found lines of which none matches the map there
+        puts the hypothesis in the returned set (a miss).
+
+        Parameters
+        ----------
+        decision : Decision
+            The cycle's decision (ignored localizers do not track).
+        proposed : set of int
+            Indices into ``self.hypotheses`` proposed this cycle; updated in place.
+        proposing : set of str
+            The localizers that proposed candidates this cycle: their global matching
+            already weighed every hypothesis, they do not track.
+        t : float
+            The cycle's time, seconds.
+        cycle : Cycle
+            The cycle's records.
+
+        Returns
+        -------
+        set of int
+            Indices of the hypotheses a tracker found no match for.
+        """
+        opts = self.options
+        missed: set[int] = set()
+        names = [n for n in opts.hypothesis_trackers if n in self._absolute
+                 and n not in proposing and n not in decision.ignore
+                 and (not decision.use or n in decision.use)]
+        if not names or opts.track_hypotheses <= 0 or not self.hypotheses:
+            return missed
+        order = sorted(range(len(self.hypotheses)),
+                       key=lambda i: -self.hypotheses[i].log_support)[: opts.track_hypotheses]
+        prior_cov = np.diag([opts.track_sigma_m**2, opts.track_sigma_m**2,
+                             math.radians(opts.track_sigma_deg) ** 2])
+        for i in order:
+            h = self.hypotheses[i]
+            for name in names:
+                prior = Estimate(t, Pose.from_array(h.pose), prior_cov, Mode.ACTIVE)
+                inp = LocalizerInput(cycle, prior, "track", self.track.motion_to_now)
+                rep = self.localizers[name].update(inp)
+                if not rep.valid or rep.pose is None:
+                    q = rep.quality
+                    lines, matched = q.get("lines"), q.get("matched")
+                    if isinstance(lines, int) and lines >= 1 and matched == 0:
+                        missed.add(i)
+                    continue
+                if not _close(h.pose, rep.pose.to_array(), opts.hypothesis_match_m,
+                              opts.hypothesis_match_deg):
+                    continue
+                if rep.status is ReportStatus.POSE:
+                    h.pose, h.cov = rep.pose.to_array(), self._hypothesis_cov(rep.cov)
+                else:
+                    c = constraint_of(rep)
+                    if c is None:
+                        continue
+                    m = merge(h.pose, h.cov, c, "inverse_covariance")
+                    if not m.applied:
+                        continue
+                    h.pose, h.cov = m.pose, m.cov
+                pts, inl = rep.quality.get("points"), rep.quality.get("inliers")
+                score = (inl / pts if isinstance(pts, int) and isinstance(inl, int) and pts > 0
+                         else opts.score_ref)
+                h.log_support += math.log(max(float(score), 1e-3) / opts.score_ref)
+                h.hits += 1
+                proposed.add(i)
+                missed.discard(i)
+        return missed
 
     def _hypothesis_cov(self, cov: FloatArray | None) -> FloatArray:
         """The covariance (3, 3) of a hypothesis proposed with a report's covariance
@@ -885,7 +985,8 @@ class Engine:
             c = rep.constraint
             if (rep.status is ReportStatus.PARTIAL and c is not None and c.H.shape == (1, 3)
                     and np.allclose(c.H, [[0.0, 0.0, 1.0]])
-                    and abs(wrap_angle(float(pose[2]) - float(c.z[0]))) > math.pi / 2):
+                    and abs(wrap_angle(float(pose[2]) - float(c.z[0])))
+                    > math.radians(self.options.compass_mismatch_deg)):
                 factor *= bad
         lms = self.field_map.landmarks
         if not lms:

@@ -457,3 +457,88 @@ def test_a_localizer_that_fails_its_quality_gate_cannot_make_the_engine_lost() -
     eng.reset(initial_pose=Pose(0, 0, 0))
     run(eng, cycles(6, step=0.0))
     assert not any(ns["estimate.lost"] for ns in dec.seen)
+
+
+def _one_line_localizer(truth: Callable[[int], list[float]],
+                        rival: Callable[[int], list[float]]) -> Scripted:
+    """A localizer that, from cycle 3 on (after a crash), sees one line only: global
+    matching proposes ``truth`` and ``rival`` once (cycle 3), then nothing ("needs two
+    lines"); tracking finds a fix when its prior is within 20 cm of the truth and matches
+    nothing elsewhere."""
+    def script(i: int, inp: LocalizerInput) -> Report:
+        t = inp.cycle.t
+        p = truth(i)
+        if inp.mode == "global":
+            if i == 3:
+                return pose_report("fake", t, p, candidates=[(p, 0.6), (rival(i), 0.6)])
+            return Report("fake", t, ReportStatus.NONE, quality={"lines": 1},
+                          reason="global matching needs two lines, found 1")
+        prior = inp.prior.pose.to_array()
+        if math.hypot(prior[0] - p[0], prior[1] - p[1]) > 0.2:
+            return Report("fake", t, ReportStatus.NONE, quality={"lines": 1, "matched": 0},
+                          reason="none of the 1 lines found matches the map")
+        rep = pose_report("fake", t, p)
+        return Report("fake", t, ReportStatus.POSE, rep.pose, rep.cov,
+                      quality={"lines": 1, "matched": 1, "points": 100, "inliers": 90})
+    return Scripted("fake", script)
+
+
+@pytest.mark.parametrize("tracked", [True, False])
+def test_tracking_the_hypotheses_confirms_what_global_matching_cannot_see(
+        tracked: bool) -> None:
+    # a crash at cycle 3 moves the robot 0.5 m; global matching proposes the truth and a
+    # rival as far from the old estimate (equal priors, equal scores) once, then sees one
+    # line only. Tracked, the truth is found again each cycle and the rival matches
+    # nothing: confirmed two cycles later. Untracked, nothing tells them apart.
+    def truth(i: int) -> list[float]:
+        return [i * 0.02 + (0.5 if i >= 3 else 0.0), 0.0, 0.0]
+
+    def rival(i: int) -> list[float]:
+        return [i * 0.02 - 0.5, 0.0, 0.0]
+
+    fake = _one_line_localizer(truth, rival)
+    dec = ScriptedDecider("rules", lambda i: Mode.ACTIVE if 3 <= i <= 5 else Mode.PASSIVE,
+                          gate=Gate(max_correction_m=0.3))
+    opts = EngineOptions(hypothesis_trackers=("fake",), track_hypotheses=3 if tracked else 0)
+    eng = Engine(MAP, {"fake": fake}, dec, opts)
+    eng.reset(initial_pose=Pose(0, 0, 0))
+    out = run(eng, cycles(7))
+    if tracked:
+        assert [e.mode for e in out[3:7]] == [Mode.ACTIVE] * 3 + [Mode.PASSIVE]
+        assert out[4].extra.get("request") == LOOK_AROUND  # margin 2.3 < log(20)
+        assert "request" not in out[5].extra  # confirmed
+        assert out[5].pose.x == pytest.approx(truth(5)[0], abs=1e-6)
+        assert out[6].pose.x == pytest.approx(truth(6)[0], abs=1e-6)
+        # cycle 4: the crash cycle's global matching found nothing; each hypothesis is
+        # tracked (the truth first: equal supports, first proposed first)
+        assert fake.calls[5:8] == ["global", "track", "track"]
+    else:
+        assert all(e.extra.get("request") == LOOK_AROUND for e in out[3:6])
+        assert out[5].pose.x == pytest.approx(truth(2)[0] + 3 * 0.02, abs=1e-6)
+        assert "track" not in fake.calls[4:8]
+
+
+def test_localizers_that_proposed_candidates_do_not_track() -> None:
+    # global matching proposes the truth every cycle: its ranking already weighs the
+    # hypotheses, the localizer is not asked to track them
+    def script(i: int, inp: LocalizerInput) -> Report:
+        p = [1.0 + i * 0.02, -0.5, 0.3]
+        return pose_report("fake", inp.cycle.t, p, candidates=[(p, 0.6), ([-1, 0.5, 0.3], 0.6)])
+
+    fake = Scripted("fake", script)
+    eng = Engine(MAP, {"fake": fake}, FixedDecider("hough", ["fake"], REPLACE),
+                 EngineOptions(hypothesis_trackers=("fake",)))
+    eng.reset()
+    run(eng, cycles(3, step=0.0))
+    assert fake.calls == ["global"] * 3
+
+
+@pytest.mark.parametrize(("off_deg", "factor"), [(50.0, 1.0), (70.0, 0.2), (120.0, 0.2)])
+def test_a_compass_over_60_degrees_off_contradicts_a_hypothesis(off_deg: float,
+                                                                 factor: float) -> None:
+    c = Constraint(np.array([[0.0, 0.0, 1.0]]), np.array([0.0]),
+                   np.array([[math.radians(3) ** 2]]), np.array([True]))
+    compass = Report("compass", 0.0, ReportStatus.PARTIAL, constraint=c)
+    eng = Engine(MAP, {}, FixedDecider("hough", [], REPLACE))
+    pose = np.array([0.0, 0.0, math.radians(off_deg)])
+    assert eng._evidence(pose, {"compass": compass}, cycles(1)[0]) == pytest.approx(factor)
