@@ -160,8 +160,10 @@ class EngineOptions:
     active_sigma_m, active_sigma_deg : float
         Entering active on the rules' word (a crash, a kick restart), the estimate's
         standard deviations grow by this much: how far the robot may have been displaced
-        without odometry seeing it. The prior weighs the hypotheses by its density (a
-        silent kidnap, detected as lost, makes the prior uninformative instead).
+        without odometry seeing it, unless a fired rule says otherwise (``displaced:``,
+        :attr:`rules.decision.Decision.displaced`: a referee may carry the robot anywhere).
+        The prior weighs the hypotheses by its density (a silent kidnap, detected as
+        lost, makes the prior uninformative instead).
     hypothesis_match_m, hypothesis_match_deg : float
         Two poses closer than this are the same hypothesis.
     max_hypotheses : int
@@ -458,12 +460,13 @@ class Engine:
         self.rules_active = requested is Mode.ACTIVE
         if requested is Mode.ACTIVE and self.mode is not Mode.ACTIVE and self.known:
             # active on the rules' word: stop trusting the past; the robot may have been
-            # displaced by up to active_sigma without odometry seeing it
+            # displaced by up to active_sigma (or what the rules say) without odometry
+            # seeing it
             self.known = False
             self.scans.clear()  # scans from before a displacement do not fit after it
             o = self.options
-            grow = np.diag([o.active_sigma_m**2, o.active_sigma_m**2,
-                            math.radians(o.active_sigma_deg) ** 2])
+            sig_m, sig_deg = decision.displaced or (o.active_sigma_m, o.active_sigma_deg)
+            grow = np.diag([sig_m**2, sig_m**2, math.radians(sig_deg) ** 2])
             self.ekf.reset(self.ekf.mean, self.ekf.cov + grow)
             self.search_prior = (self.ekf.mean, self.ekf.cov)
         if requested is Mode.HOLD:

@@ -139,6 +139,12 @@ class Decision:
     invalid : tuple of str
         Names whose value this cycle had the wrong type (or was NaN) and were treated as
         missing, sorted. Normally empty; a non-empty tuple points at a bad log or a bug.
+    displaced : tuple of float, or None
+        ``(sigma_m, sigma_deg)``: how far the robot may have been moved without odometry
+        seeing it (one standard deviation, metres and degrees), the largest of the fired
+        rules' ``displaced``; None when no fired rule says (the engine's own
+        ``active_sigma_m`` / ``active_sigma_deg`` apply). Read when the engine enters
+        active.
     """
 
     t: float
@@ -151,6 +157,7 @@ class Decision:
     stopped_by: str | None
     trace: tuple[FiredRule, ...]
     invalid: tuple[str, ...] = ()
+    displaced: tuple[float, float] | None = None
 
     @property
     def stop(self) -> bool:
@@ -180,13 +187,15 @@ class Decision:
                        "values": {k: json_value(v) for k, v in f.values.items()}}
                       for f in self.trace],
             "invalid": list(self.invalid),
+            "displaced": None if self.displaced is None else list(self.displaced),
         }
 
 
 def make_decision(t: float, strategy: Mode, use: tuple[str, ...], ignore: tuple[str, ...],
                   merge: Mapping[str, MergeSpec], gates: Mapping[str, Gate],
                   fired: tuple[str, ...], stopped_by: str | None,
-                  trace: tuple[FiredRule, ...], invalid: tuple[str, ...]) -> Decision:
+                  trace: tuple[FiredRule, ...], invalid: tuple[str, ...],
+                  displaced: tuple[float, float] | None = None) -> Decision:
     """The same object as ``Decision(...)``, built about 5x faster (the per-cycle path).
 
     A frozen dataclass's ``__init__`` sets each field through ``object.__setattr__``; this
@@ -196,7 +205,7 @@ def make_decision(t: float, strategy: Mode, use: tuple[str, ...], ignore: tuple[
     d = object.__new__(Decision)
     d.__dict__.update(t=t, strategy=strategy, use=use, ignore=ignore, merge=merge,
                       gates=gates, fired=fired, stopped_by=stopped_by, trace=trace,
-                      invalid=invalid)
+                      invalid=invalid, displaced=displaced)
     return d
 
 

@@ -373,9 +373,14 @@ class Interpreter:
         stopped_by: str | None = None
         prec = -1
         strategy = self.rules.strategy
+        displaced: tuple[float, float] | None = None
         for i, truth, rule, has_sets, has_layers, p in self._table:
             if truth(v):
                 fired.append(rule)
+                if rule.displaced is not None:
+                    displaced = rule.displaced if displaced is None else (
+                        max(displaced[0], rule.displaced[0]),
+                        max(displaced[1], rule.displaced[1]))
                 if has_sets:
                     sets_key.append(i)
                 if has_layers:
@@ -417,4 +422,5 @@ class Interpreter:
         self._prev_mode = strategy
         self._count += 1
         return make_decision(t, strategy, sets[0], sets[1], layers.merge, gates, names,
-                             stopped_by, trace, tuple(sorted(invalid)) if invalid else ())
+                             stopped_by, trace, tuple(sorted(invalid)) if invalid else (),
+                             displaced)

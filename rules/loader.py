@@ -109,6 +109,9 @@ class Rule:
         Same order.
     stop : bool
         ``stop: true``: no later rule is evaluated when this one fires.
+    displaced : tuple of float, or None
+        ``(sigma_m, sigma_deg)``: how far the robot may have been moved when this rule
+        puts the engine in active (``displaced:``), None when the rule does not say.
     """
 
     name: str
@@ -121,6 +124,7 @@ class Rule:
     merge: tuple[MergeLayer, ...]
     gates: tuple[GateLayer, ...]
     stop: bool
+    displaced: tuple[float, float] | None = None
 
 
 @dataclass(frozen=True)
@@ -384,9 +388,11 @@ def _rule(chk: _Checker, i: int, r: RuleModel, schema: Schema, slots: Slots,
     gates = _gate_layers(chk, (*tp, "gates"), then.gates, locs, schema, slots)
     if when is None:
         return None
+    displaced = (None if then.displaced is None
+                 else (then.displaced.sigma_m, then.displaced.sigma_deg))
     return Rule(r.name, r.description, chk.doc.where(path)[0], when,
                 None if then.strategy is None else Mode(then.strategy), use, ignore, merge,
-                gates, then.stop)
+                gates, then.stop, displaced)
 
 
 def _build(doc: Located, text: str, schema: Schema) -> tuple[RuleSet | None, list[Problem]]:

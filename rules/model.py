@@ -14,6 +14,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 __all__ = [
     "ContextModel",
     "DefaultsModel",
+    "DisplacedModel",
     "GateModel",
     "MergeModel",
     "RuleFileModel",
@@ -106,6 +107,15 @@ class GateModel(_Model):
         return self
 
 
+class DisplacedModel(_Model):
+    """How far the robot may have been moved without odometry seeing it, when the rule puts
+    the engine in active: one standard deviation of position (metres) and heading
+    (degrees) around the estimate, the prior of its hypotheses."""
+
+    sigma_m: Annotated[float, Field(gt=0, le=100)]
+    sigma_deg: Annotated[float, Field(gt=0, le=180)]
+
+
 class ThenModel(_Model):
     """A rule's consequent."""
 
@@ -114,7 +124,14 @@ class ThenModel(_Model):
     ignore: list[str] = Field(default_factory=list)
     merge: dict[str, MergeModel] = Field(default_factory=dict)
     gates: dict[str, GateModel] = Field(default_factory=dict)
+    displaced: DisplacedModel | None = None
     stop: bool = False
+
+    @model_validator(mode="after")
+    def _check(self) -> ThenModel:
+        if self.displaced is not None and self.strategy != "active":
+            raise ValueError("'displaced' needs strategy: active in the same rule")
+        return self
 
 
 class RuleModel(_Model):

@@ -542,3 +542,37 @@ def test_a_compass_over_60_degrees_off_contradicts_a_hypothesis(off_deg: float,
     eng = Engine(MAP, {}, FixedDecider("hough", [], REPLACE))
     pose = np.array([0.0, 0.0, math.radians(off_deg)])
     assert eng._evidence(pose, {"compass": compass}, cycles(1)[0]) == pytest.approx(factor)
+
+
+@pytest.mark.parametrize("displaced", [None, (3.0, 60.0)])
+def test_entering_active_widens_the_prior_by_what_the_rules_say(
+    displaced: tuple[float, float] | None,
+) -> None:
+    """A crash pushes the robot a metre (the engine's active_sigma); a referee may carry
+    it anywhere (a rule's ``displaced``): the search prior grows by that."""
+    class Decider:
+        name = "rules"
+
+        def reset(self) -> None:
+            pass
+
+        def decide(self, namespace: Mapping[str, Value], t: float) -> Decision:
+            mode = Mode.ACTIVE if t >= 0.2 else Mode.PASSIVE
+            return Decision(t, mode, ("fake",), (), {"fake": REPLACE}, {"fake": Gate()},
+                            (), None, (), (), displaced if mode is Mode.ACTIVE else None)
+
+    fake = Scripted("fake", lambda i, inp: None)
+    opts = EngineOptions()
+    eng = Engine(MAP, {"fake": fake}, Decider(), options=opts)
+    eng.reset(initial_pose=Pose(0, 0, 0))
+    cs = cycles(3)
+    eng.step(cs[0])
+    eng.step(cs[1])
+    before = eng.cov
+    eng.step(cs[2])
+    assert eng.search_prior is not None
+    grown = eng.search_prior[1] - before
+    sig_m, sig_deg = displaced or (opts.active_sigma_m, opts.active_sigma_deg)
+    # the prediction of the third cycle adds a little process noise too
+    assert np.sqrt(np.diag(grown)) == pytest.approx(
+        [sig_m, sig_m, math.radians(sig_deg)], rel=1e-3)

@@ -374,3 +374,17 @@ def test_docs_python_examples_run(capsys: pytest.CaptureFixture[str],
         expected = [ln[2:] for ln in block.splitlines() if ln.startswith("# ") and
                     printed and ln[2:] == printed[-1]]
         assert not printed or expected, (printed, block)
+
+
+def test_displaced_is_the_largest_of_the_fired_rules() -> None:
+    it = interp("""\
+  - {name: a, when: crash, then: {strategy: active, displaced: {sigma_m: 1, sigma_deg: 90}}}
+  - {name: b, when: kick_restart, then: {strategy: active, displaced: {sigma_m: 5, sigma_deg: 45}}}
+  - {name: c, when: "true", then: {}}
+""")
+    assert it.evaluate(0.0, {}).displaced is None
+    assert it.evaluate(1.0, {"crash": True}).displaced == (1.0, 90.0)
+    d = it.evaluate(2.0, {"crash": True, "kick_restart": True})
+    assert d.displaced == (5.0, 90.0)
+    assert d.to_dict()["displaced"] == [5.0, 90.0]
+    assert it.evaluate(3.0, {}).to_dict()["displaced"] is None

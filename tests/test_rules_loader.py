@@ -290,3 +290,26 @@ def test_schema_type_check() -> None:
         NameInfo(int, "x")
     s = Schema.from_types({"a.b": float})
     assert s.localizers == frozenset({"a"})
+
+
+@pytest.mark.parametrize(("then", "problem"), [
+    ("{strategy: passive, displaced: {sigma_m: 5, sigma_deg: 90}}",
+     "f.yaml:5:5: rules[0].then: 'displaced' needs strategy: active in the same rule"),
+    ("{strategy: active, displaced: {sigma_m: 5, sigma_deg: 200}}",
+     "f.yaml:5:54: rules[0].then.displaced.sigma_deg: Input should be less than or equal "
+     "to 180"),
+    ("{strategy: active, displaced: {sigma_m: 0, sigma_deg: 90}}",
+     "f.yaml:5:42: rules[0].then.displaced.sigma_m: Input should be greater than 0"),
+    ("{strategy: active, displaced: {sigma_m: 5}}",
+     "f.yaml:5:30: rules[0].then.displaced.sigma_deg: missing key"),
+])
+def test_displaced_is_checked(then: str, problem: str) -> None:
+    assert [str(p) for p in check_rules_text(rules_text("hough.valid", then), "f.yaml")] == [
+        problem]
+
+
+def test_displaced_is_compiled() -> None:
+    rs = load_rules_text(rules_text(
+        "hough.valid", "{strategy: active, displaced: {sigma_m: 5, sigma_deg: 90.5}}"), "f.yaml")
+    assert rs.rules[0].displaced == (5.0, 90.5)
+    assert load_rules_text(rules_text("hough.valid"), "f.yaml").rules[0].displaced is None
