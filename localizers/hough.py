@@ -139,6 +139,32 @@ class HoughTransform:
         self._tbuf = np.empty((0, self.n_theta), dtype=np.float64)
         self._ibuf = np.empty((0, self.n_theta), dtype=np.intp)
         self._scratch = np.zeros(0, dtype=np.int32)
+        self._packed: tuple[LineParams | None, NDArray[np.int64], FloatArray] = (
+            None, np.zeros(0, dtype=np.int64), np.zeros(0)
+        )
+
+    def packed_params(
+        self, params: LineParams | None
+    ) -> tuple[NDArray[np.int64], FloatArray]:
+        """``params`` (the defaults when None) as the two arrays
+        :func:`localizers.hough_kernels.lines_kernel` takes, built once per
+        :class:`LineParams` object (``radius_theta = radius_rho = nms_radius``)."""
+        if params is not None and self._packed[0] is params:
+            return self._packed[1], self._packed[2]
+        p = params if params is not None else LineParams()
+        iprm = np.array(
+            [p.min_votes, p.nms_radius, p.nms_radius, p.max_peaks, p.iterations,
+             p.min_inliers, p.min_run],
+            dtype=np.int64,
+        )
+        fprm = np.array(
+            [p.min_relative, p.point_sigma, p.gate_sigmas, p.min_length, p.max_shared,
+             p.max_gap],
+            dtype=np.float64,
+        )
+        if params is not None:
+            self._packed = (params, iprm, fprm)
+        return iprm, fprm
 
     def scratch(self, k_rho: int) -> NDArray[np.int32]:
         """A zeroed int32 buffer of at least ``n_theta * (2 k_rho + 1)`` cells, kept between
@@ -792,20 +818,20 @@ def find_lines(
     if kernel != "compiled":
         return detect_lines(points, transform, params, kernel)[0]
     pts = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 2))
-    if not bool(np.isfinite(pts).all()):
-        raise ValueError("every point must be finite to vote")
-    p = params if params is not None else LineParams()
     from localizers import hough_kernels as hk  # numba: loaded on first use only
 
-    k = transform.k_rho_for(pts)
-    n, r, v = hk.vote_peaks_kernel(
-        pts, transform.cos_over_d, transform.sin_over_d, k, transform.scratch(k),
-        int(p.min_votes), float(p.min_relative), int(p.nms_radius), int(p.nms_radius),
-        int(p.max_peaks),
-    )
-    theta = n.astype(np.float64) * transform.d_theta  # Accumulator.theta_of, rho_of
-    rho = (r.astype(np.float64) - k) * transform.d_rho
-    return _refine_compiled(pts, theta, rho, v, transform, p)
+    iprm, fprm = transform.packed_params(params)
+    while True:
+        out = hk.lines_kernel(
+            pts, transform.cos_over_d, transform.sin_over_d, transform.d_theta,
+            transform.d_rho, transform.scratch(1), iprm, fprm,
+        )
+        if out[0] != hk.LINES_SCRATCH:
+            break
+        transform.scratch(out[1])  # grow the buffer for this k_rho, then vote again
+    if out[0] == hk.LINES_NOT_FINITE:
+        raise ValueError("every point must be finite to vote")
+    return Lines(*out[2:])
 
 
 def _refine_compiled(

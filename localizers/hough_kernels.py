@@ -35,6 +35,7 @@ from fusion.geometry import transform_points, wrap_angle_array, wrap_half_turn
 
 __all__ = [
     "find_peaks_kernel",
+    "lines_kernel",
     "match_kernel",
     "refine_kernel",
     "solve_kernel",
@@ -122,44 +123,80 @@ def vote_peaks_kernel(
 ) -> Any:
     """:func:`vote_kernel` then :func:`find_peaks_kernel`, without a fresh accumulator.
 
-    The votes go into ``scratch``, a zeroed int32 buffer of at least ``T (2 k_rho + 1)``
+    The votes go into ``scratch``, a zeroed integer buffer of at least ``T (2 k_rho + 1)``
     cells, which is zeroed again before returning; the cells that reach ``min_votes`` are
     noted as they do, so the maxima are looked for among those only, not over the whole
     grid. The same peaks as the two kernels in turn (the candidates are the same cells and
     the order is a total one), in a fraction of the time on a sparse scan.
+
+    The points are the outer loop: a point's ``T`` cells (one per row) are computed in
+    one vectorized pass, then incremented; consecutive increments then go to different
+    rows, where theta rows as the outer loop would chain the increments of the points of
+    one line in one cell. The cell of a vote is computed exactly as in
+    :func:`vote_kernel` (the same operations in the same order).
     """
     n_theta = cos_d.shape[0]
     n_rho = 2 * k_rho + 1
-    votes = scratch[: n_theta * n_rho].reshape((n_theta, n_rho))
+    flat = scratch[: n_theta * n_rho]
     floor = max(min_votes, 1)
     n = pts.shape[0]
     cand = np.empty(max(1, (n_theta * n) // floor), dtype=np.int64)
     n_cand = 0
     off = k_rho + 0.5
-    lo = np.empty(n_theta, dtype=np.int64)
-    hi = np.empty(n_theta, dtype=np.int64)
+    base = np.empty(n_theta, dtype=np.uint64)
     for t in range(n_theta):
-        c = cos_d[t]
-        s = sin_d[t]
-        row = votes[t]
-        first = n_rho
-        last = -1
-        for i in range(n):
-            j = int(pts[i, 0] * c + pts[i, 1] * s + off)
-            row[j] += 1
-            if row[j] == floor:
-                cand[n_cand] = t * n_rho + j
+        base[t] = t * n_rho
+    q = np.empty(n_theta, dtype=np.uint64)  # unsigned: no negative-index wraparound
+    for i in range(n):
+        x = pts[i, 0]
+        y = pts[i, 1]
+        for t in range(n_theta):
+            q[t] = base[t] + np.uint64(int(x * cos_d[t] + y * sin_d[t] + off))
+        for t in range(n_theta):
+            j = q[t]
+            v = flat[j] + 1
+            flat[j] = v
+            if v == floor:
+                cand[n_cand] = j
                 n_cand += 1
-            first = min(first, j)
-            last = max(last, j)
-        lo[t] = first
-        hi[t] = last
+    votes = flat.reshape((n_theta, n_rho))
     out = _peaks_of(votes, cand[:n_cand], floor, min_relative, radius_theta, radius_rho,
                     max_peaks)
-    for t in range(n_theta):
-        for j in range(lo[t], hi[t] + 1):
-            votes[t, j] = 0
+    _clear_votes(pts, cos_d, sin_d, off, votes)
     return out
+
+
+@_jit
+def _clear_votes(pts: Any, cos_d: Any, sin_d: Any, off: float, votes: Any) -> None:
+    """Zero every cell the points of ``pts`` voted for in ``votes`` (T, R).
+
+    Row ``t`` is zeroed between the cells of the corners of the points' bounding box that
+    give the smallest and the largest ``x cos + y sin``: a vote's cell is computed by
+    rounded operations that are each monotonic in ``x`` and in ``y``, so no point's cell
+    lies outside (the band is clipped to the row)."""
+    n = pts.shape[0]
+    if n == 0:
+        return
+    x0 = pts[0, 0]
+    x1 = x0
+    y0 = pts[0, 1]
+    y1 = y0
+    for i in range(1, n):
+        x0 = min(x0, pts[i, 0])
+        x1 = max(x1, pts[i, 0])
+        y0 = min(y0, pts[i, 1])
+        y1 = max(y1, pts[i, 1])
+    R = votes.shape[1]
+    for t in range(cos_d.shape[0]):
+        c = cos_d[t]
+        s = sin_d[t]
+        xl, xh = (x0, x1) if c >= 0.0 else (x1, x0)
+        yl, yh = (y0, y1) if s >= 0.0 else (y1, y0)
+        lo = max(int(xl * c + yl * s + off), 0)
+        hi = min(int(xh * c + yh * s + off), R - 1)
+        row = votes[t]
+        for j in range(lo, hi + 1):
+            row[j] = 0
 
 
 @_jit
@@ -545,6 +582,78 @@ def refine_kernel(
     )
 
 
+LINES_OK = 0
+"""``lines_kernel`` status: the lines were found."""
+LINES_NOT_FINITE = 1
+"""``lines_kernel`` status: a point is not finite (nothing was voted)."""
+LINES_SCRATCH = 2
+"""``lines_kernel`` status: the scratch buffer is smaller than the grid (nothing voted)."""
+
+
+@_jit
+def lines_kernel(
+    pts: Any,
+    cos_d: Any,
+    sin_d: Any,
+    d_theta: float,
+    d_rho: float,
+    scratch: Any,
+    iprm: Any,
+    fprm: Any,
+) -> Any:
+    """The whole of ``localizers.hough.find_lines`` (compiled) in one call.
+
+    Checks that the points are finite, takes the rho grid's half width as
+    ``HoughTransform.k_rho_for`` does, runs :func:`vote_peaks_kernel` into ``scratch``,
+    takes the peaks' cell centres as ``Accumulator.theta_of`` / ``rho_of`` do and refines
+    them with :func:`refine_kernel`. ``iprm`` is int64 ``(min_votes, radius_theta,
+    radius_rho, max_peaks, iterations, min_inliers, min_run)``, ``fprm`` float64
+    ``(min_relative, point_sigma, gate_sigmas, min_length, max_shared, max_gap)``.
+
+    Returns ``(status, k_rho, theta, rho, cov, inliers, count, sigma, u_min, u_max,
+    votes)``: ``status`` is :data:`LINES_OK`, :data:`LINES_NOT_FINITE` or
+    :data:`LINES_SCRATCH` (then ``k_rho`` is the half width the scratch must hold); the
+    arrays are the fields of :class:`~localizers.hough.Lines` (no lines unless ``OK``).
+    """
+    N = pts.shape[0]
+    r2 = -np.inf
+    for i in range(N):
+        x = pts[i, 0]
+        y = pts[i, 1]
+        if not (math.isfinite(x) and math.isfinite(y)):
+            return _no_lines(LINES_NOT_FINITE, 0, N)
+        r2 = max(r2, x * x + y * y)
+    k = 1 if N == 0 else math.ceil(math.sqrt(r2) / d_rho) + 1
+    if cos_d.shape[0] * (2 * k + 1) > scratch.shape[0]:
+        return _no_lines(LINES_SCRATCH, k, N)
+    n, r, v = vote_peaks_kernel(
+        pts, cos_d, sin_d, k, scratch, iprm[0], fprm[0], iprm[1], iprm[2], iprm[3]
+    )
+    K = n.shape[0]
+    if K == 0 or N < 2:
+        return _no_lines(LINES_OK, k, N)
+    theta = np.empty(K)
+    rho = np.empty(K)
+    for q in range(K):
+        theta[q] = float(n[q]) * d_theta
+        rho[q] = (float(r[q]) - k) * d_rho
+    th, rh, cov, w, count, sigma, u_min, u_max, votes = refine_kernel(
+        pts, theta, rho, v, d_theta, d_rho, fprm[1], fprm[2], iprm[4], iprm[5], fprm[3],
+        fprm[4], fprm[5], iprm[6],
+    )
+    return LINES_OK, k, th, rh, cov, w, count, sigma, u_min, u_max, votes
+
+
+@_jit
+def _no_lines(status: int, k: int, n_points: int) -> Any:
+    """:func:`lines_kernel`'s result without lines (mirrors ``Lines.empty``)."""
+    z = np.zeros(0)
+    return (
+        status, k, z, z, np.zeros((0, 2, 2)), np.zeros((0, n_points), dtype=np.bool_),
+        np.zeros(0, dtype=np.int64), z, z, z, np.zeros(0, dtype=np.int64),
+    )
+
+
 # ---------------------------------------------------------------------------- tracking
 #
 # The geometry is fusion.geometry's own functions, compiled: angles are wrapped and points
@@ -825,33 +934,68 @@ def _solve(
     ratio = (half_tr - disc) / max(half_tr + disc, 1e-300)
     full = ratio >= math.tan(0.5 * min_cross_angle) ** 2
     s2 = range_sigma_rel**2
+    # 3 x 3 and 2 x 2 algebra written out: numba's np.linalg.inv and the BLAS calls of
+    # ``@`` on such small matrices cost more than the whole fit
     if full:
-        P = np.linalg.inv(J)
-        pose = x0 + P @ g
+        P = _inv3(J)
+        pose = np.empty(3)
+        v = np.empty(3)
+        for a in range(3):
+            pose[a] = x0[a] + (P[a, 0] * g[0] + P[a, 1] * g[1] + P[a, 2] * g[2])
+            v[a] = P[a, 0] * g_s[0] + P[a, 1] * g_s[1] + P[a, 2] * g_s[2]
         pose[2] = _wrap1(pose[2])
-        v = P @ g_s
-        cov = P + s2 * np.outer(v, v)
+        cov = np.empty((3, 3))
+        for a in range(3):
+            for b in range(3):
+                cov[a, b] = P[a, b] + s2 * (v[a] * v[b])
         H = np.eye(3)
         z = pose.copy()
         R = cov.copy()
         normal = np.zeros(2)
     else:
         ang = 0.5 * math.atan2(2.0 * m_cs, m_cc - m_ss)
-        normal = np.array([math.cos(ang), math.sin(ang)])
-        B = np.zeros((3, 2))
-        B[0, 0] = normal[0]
-        B[1, 0] = normal[1]
-        B[2, 1] = 1.0
-        Pu = np.linalg.inv(B.T @ J @ B)
-        du = Pu @ (B.T @ g)
-        vu = Pu @ (B.T @ g_s)
-        Pu = Pu + s2 * np.outer(vu, vu)
-        pose = x0 + B @ du
-        pose[2] = _wrap1(pose[2])
-        along = np.array([-normal[1], normal[0], 0.0])
-        cov = B @ Pu @ B.T + unobserved_var * np.outer(along, along)
-        H = np.ascontiguousarray(B.T)
-        z = H @ pose
+        nx = math.cos(ang)
+        ny = math.sin(ang)
+        normal = np.empty(2)
+        normal[0] = nx
+        normal[1] = ny
+        # B = [[nx, 0], [ny, 0], [0, 1]]: the observed directions (columns)
+        bt_g0 = nx * g[0] + ny * g[1]
+        bt_gs0 = nx * g_s[0] + ny * g_s[1]
+        M = np.empty((2, 2))
+        M[0, 0] = nx * (J[0, 0] * nx + J[0, 1] * ny) + ny * (J[1, 0] * nx + J[1, 1] * ny)
+        M[0, 1] = nx * J[0, 2] + ny * J[1, 2]
+        M[1, 0] = J[2, 0] * nx + J[2, 1] * ny
+        M[1, 1] = J[2, 2]
+        Pu = _inv2(M)
+        du0 = Pu[0, 0] * bt_g0 + Pu[0, 1] * g[2]
+        du1 = Pu[1, 0] * bt_g0 + Pu[1, 1] * g[2]
+        vu0 = Pu[0, 0] * bt_gs0 + Pu[0, 1] * g_s[2]
+        vu1 = Pu[1, 0] * bt_gs0 + Pu[1, 1] * g_s[2]
+        Pu[0, 0] += s2 * (vu0 * vu0)
+        Pu[0, 1] += s2 * (vu0 * vu1)
+        Pu[1, 0] += s2 * (vu1 * vu0)
+        Pu[1, 1] += s2 * (vu1 * vu1)
+        pose = np.empty(3)
+        pose[0] = x0[0] + nx * du0
+        pose[1] = x0[1] + ny * du0
+        pose[2] = _wrap1(x0[2] + du1)
+        b0 = (nx, ny, 0.0)  # B's columns
+        b1 = (0.0, 0.0, 1.0)
+        al = (-ny, nx, 0.0)  # the unobserved direction
+        cov = np.empty((3, 3))
+        for a in range(3):
+            for b in range(3):
+                bpb = b0[a] * (Pu[0, 0] * b0[b] + Pu[0, 1] * b1[b]) + b1[a] * (
+                    Pu[1, 0] * b0[b] + Pu[1, 1] * b1[b]
+                )
+                cov[a, b] = bpb + unobserved_var * (al[a] * al[b])
+        H = np.zeros((2, 3))
+        H[0, 0] = nx
+        H[0, 1] = ny
+        H[1, 2] = 1.0
+        z = np.empty(2)
+        z[0] = nx * pose[0] + ny * pose[1]
         z[1] = pose[2]
         R = Pu
     dx = pose - x0
@@ -865,6 +1009,42 @@ def _solve(
         ssq += res_r**2
     rms = math.sqrt(ssq / j)
     return pose, 0.5 * (cov + cov.T), H, z, 0.5 * (R + R.T), full, normal, rms, chi2
+
+
+@_jit
+def _inv3(J: Any) -> Any:
+    """The inverse of the 3 x 3 matrix ``J`` by cofactors (``LinAlgError`` if singular)."""
+    c00 = J[1, 1] * J[2, 2] - J[1, 2] * J[2, 1]
+    c01 = J[1, 2] * J[2, 0] - J[1, 0] * J[2, 2]
+    c02 = J[1, 0] * J[2, 1] - J[1, 1] * J[2, 0]
+    det = J[0, 0] * c00 + J[0, 1] * c01 + J[0, 2] * c02
+    if det == 0.0 or not math.isfinite(det):
+        raise np.linalg.LinAlgError("Matrix is singular to machine precision.")
+    P = np.empty((3, 3))
+    P[0, 0] = c00 / det
+    P[1, 0] = c01 / det
+    P[2, 0] = c02 / det
+    P[0, 1] = (J[0, 2] * J[2, 1] - J[0, 1] * J[2, 2]) / det
+    P[1, 1] = (J[0, 0] * J[2, 2] - J[0, 2] * J[2, 0]) / det
+    P[2, 1] = (J[0, 1] * J[2, 0] - J[0, 0] * J[2, 1]) / det
+    P[0, 2] = (J[0, 1] * J[1, 2] - J[0, 2] * J[1, 1]) / det
+    P[1, 2] = (J[0, 2] * J[1, 0] - J[0, 0] * J[1, 2]) / det
+    P[2, 2] = (J[0, 0] * J[1, 1] - J[0, 1] * J[1, 0]) / det
+    return P
+
+
+@_jit
+def _inv2(M: Any) -> Any:
+    """The inverse of the 2 x 2 matrix ``M`` (``LinAlgError`` if singular)."""
+    det = M[0, 0] * M[1, 1] - M[0, 1] * M[1, 0]
+    if det == 0.0 or not math.isfinite(det):
+        raise np.linalg.LinAlgError("Matrix is singular to machine precision.")
+    P = np.empty((2, 2))
+    P[0, 0] = M[1, 1] / det
+    P[0, 1] = -M[0, 1] / det
+    P[1, 0] = -M[1, 0] / det
+    P[1, 1] = M[0, 0] / det
+    return P
 
 
 @_jit

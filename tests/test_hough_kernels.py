@@ -337,3 +337,96 @@ def test_the_compiled_matching_refuses_wrong_shapes() -> None:
     assert len(match) > 0
     with pytest.raises(ValueError, match=r"^prior must have shape \(3,\), got \(2,\)$"):
         solve_displacement(ref, lines, match, pose[:2], kernel="compiled")
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    seed=st.integers(0, 10_000),
+    n_lines=st.integers(0, 5),
+    n_outliers=st.integers(0, 60),
+    min_votes=st.integers(1, 12),
+    shift=st.sampled_from([(0.0, 0.0), (-3.0, 2.0), (5.0, -5.0)]),
+)
+def test_vote_peaks_kernel_equals_vote_then_find_peaks(
+    seed: int, n_lines: int, n_outliers: int, min_votes: int, shift: tuple[float, float]
+) -> None:
+    """The fused voting (points as the outer loop, maxima among the cells that reached
+    ``min_votes``) gives the peaks of the full grid and zeroes its buffer again: the band
+    it clears per row (from the points' bounding box) holds every vote."""
+    from localizers import hough_kernels as hk
+
+    pts = np.ascontiguousarray(scene(seed, n_lines, n_outliers, 0.01) + np.array(shift))
+    ht = HoughTransform(D_THETA, D_RHO)
+    k = ht.k_rho_for(pts)
+    votes = hk.vote_kernel(pts, ht.cos_over_d, ht.sin_over_d, k)
+    want = hk.find_peaks_kernel(votes, min_votes, 0.05, 3, 3, 40)
+    scratch = ht.scratch(k)
+    got = hk.vote_peaks_kernel(
+        pts, ht.cos_over_d, ht.sin_over_d, k, scratch, min_votes, 0.05, 3, 3, 40
+    )
+    for a, b in zip(want, got, strict=True):
+        assert np.array_equal(a, b)
+    assert not scratch.any()
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    seed=st.integers(0, 10_000),
+    n=st.integers(0, 50),
+    scale=st.sampled_from([1e-3, 0.37, 1.0, 7.3, 40.0]),
+)
+def test_lines_kernel_takes_the_grid_of_k_rho_for(seed: int, n: int, scale: float) -> None:
+    """The half width the fused kernel computes is :meth:`HoughTransform.k_rho_for`'s,
+    and a scratch buffer too small for it is reported, not written."""
+    from localizers import hough_kernels as hk
+
+    rng = np.random.default_rng(seed)
+    pts = np.ascontiguousarray(rng.normal(0.0, scale, (n, 2)))
+    ht = HoughTransform(D_THETA, D_RHO)
+    iprm, fprm = ht.packed_params(LineParams())
+    small = np.zeros(3 * ht.n_theta, dtype=np.int32)
+    out = hk.lines_kernel(pts, ht.cos_over_d, ht.sin_over_d, ht.d_theta, ht.d_rho, small,
+                          iprm, fprm)
+    k = ht.k_rho_for(pts)
+    assert out[1] == k
+    assert out[0] == (hk.LINES_SCRATCH if k > 1 else hk.LINES_OK)
+    assert not small.any()
+
+
+def test_packed_params_follow_the_params_object() -> None:
+    """One transform, two parameter sets in turn: each call uses its own."""
+    pts = scene(7, 3, 20, 0.01)
+    ht = HoughTransform(D_THETA, D_RHO)
+    loose = LineParams(8, 0.05, 2, 30, 0.02, 3.0, 4, 8, 0.2, 0.5, 0.5, 5)
+    strict = LineParams(8, 0.05, 2, 1, 0.02, 3.0, 4, 8, 0.2, 0.5, 0.5, 5)
+    for params in (loose, strict, loose, None):
+        want, _, _ = detect_lines(pts, ht, params, kernel="numpy")
+        assert_same(want, find_lines(pts, ht, params))
+    assert len(find_lines(pts, ht, strict)) == 1
+    assert len(find_lines(pts, ht, loose)) > 1
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    a=st.lists(st.floats(-3.0, 3.0), min_size=9, max_size=9),
+    d=st.lists(st.floats(0.1, 5.0), min_size=3, max_size=3),
+)
+def test_small_inverses_equal_numpy(a: list[float], d: list[float]) -> None:
+    """The written-out 3 x 3 and 2 x 2 inverses of the displacement solve are
+    ``np.linalg.inv`` to rounding (on well-conditioned matrices, as the solve's are)."""
+    from localizers import hough_kernels as hk
+
+    m = np.array(a).reshape(3, 3)
+    j = m @ m.T + np.diag(d)  # symmetric positive definite, as the information is
+    np.testing.assert_allclose(hk._inv3(j), np.linalg.inv(j), rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(hk._inv2(j[:2, :2]), np.linalg.inv(j[:2, :2]), rtol=1e-9,
+                               atol=1e-12)
+
+
+@pytest.mark.parametrize("size", [2, 3])
+def test_a_singular_matrix_is_refused_by_the_small_inverses(size: int) -> None:
+    from localizers import hough_kernels as hk
+
+    inv = hk._inv3 if size == 3 else hk._inv2
+    with pytest.raises(np.linalg.LinAlgError, match="Matrix is singular to machine precision"):
+        inv(np.ones((size, size)))
