@@ -57,11 +57,20 @@ from localizers.hough_match import (
     near_grid,
     solve_displacement,
     visible_segments,
+    vote_heading,
 )
 
 __all__ = ["QUALITY", "HoughBackend", "HoughConfig", "HoughLocalizer"]
 
 BoolArray = NDArray[np.bool_]
+
+HEADING_VOTE_PEAKS = 3
+"""Most heading-vote corrections tracked from (:func:`~localizers.hough_match.vote_heading`)."""
+
+HEADING_VOTE_SIGMAS = 3.0
+"""The heading vote (``heading_vote_sigma_deg``) tries corrections within this many of the
+prior's heading standard deviations (at most 90 degrees), and pairs a scan line with a map
+line whose distance is within this many standard deviations of it."""
 
 GRID_SEGMENTS = 50
 """Maps with more segments score global hypotheses on a precomputed grid."""
@@ -124,6 +133,18 @@ class HoughConfig(LocalizerConfig):
     straight, ``2 line_sigma_m^2 / length^2``, so short lines weigh less (both in the gate
     and the fit). Both are off by default; ``carmen-laser.yaml`` sets ``line_sigma_m``
     0.02 (measured on the CARMEN logs: docs/real-data.md, section 4, items 6 and 7).
+    ``heading_vote_sigma_deg`` (0: off): when the prior's heading standard deviation
+    exceeds it, the heading is also found first, from the lines' angles (the paper's
+    order: heading, then position; :func:`~localizers.hough_match.vote_heading`: the
+    corrections within ``HEADING_VOTE_SIGMAS`` standard deviations that bring the most
+    scan-line inliers within ``heading_vote_tol_deg`` of a map line in sight at a
+    matching distance), and the usual passes run again from the prior turned by each of
+    the ``HEADING_VOTE_PEAKS`` best (the same gates, with the heading's standard deviation
+    scaled down to the tolerance); a turned prior's result replaces the one from the prior
+    when it is a full fix that puts more points on matched lines. A prior 30-40 deg off
+    (an in-place turn between scans seconds apart) is otherwise often unmatched: its
+    lines' extents, checked at the prior, miss the walls'. Off by default;
+    ``carmen-laser.yaml`` sets 15 (docs/real-data.md, section 4, item 8).
 
     ``kernel`` chooses the implementation of line detection and tracking: ``"compiled"``
     (numba-compiled loops, :mod:`localizers.hough_kernels`) or ``"numpy"`` (the
@@ -158,6 +179,8 @@ class HoughConfig(LocalizerConfig):
     map_sigma_deg: float = Field(default=0.0, ge=0.0, le=10.0)
     line_sigma_m: float = Field(default=0.0, ge=0.0, le=1.0)
     max_angle_diff_deg: float = Field(default=0.0, ge=0.0, le=90.0)
+    heading_vote_sigma_deg: float = Field(default=0.0, ge=0.0, le=90.0)
+    heading_vote_tol_deg: float = Field(default=3.0, gt=0.0, le=20.0)
     range_sigma_rel: float = Field(default=0.0, ge=0.0, le=0.5)
     merge_angle_deg: float = Field(default=2.0, ge=0.0, le=10.0)
     merge_distance_m: float = Field(default=0.05, ge=0.0, le=0.5)
@@ -231,6 +254,21 @@ class HoughLocalizer:
         self._ref_arrays = kernel_arrays(self.ref)  # as the compiled kernels take them
         fl = config.gate_floor_m**2
         self._gate_floor = np.diag([fl, fl, math.radians(config.gate_floor_deg) ** 2])
+        # track_kernel's scalar arguments after ``vis``, built once (the config is fixed)
+        self._track_args = (
+            c.gate_chi2,
+            (c.extent_margin_m, c.min_on_extent, c.extent_margin_fine_m, c.min_on_extent_fine),
+            c.map_sigma_m,
+            math.radians(c.map_sigma_deg),
+            math.radians(c.max_angle_diff_deg),
+            (
+                math.radians(c.min_cross_angle_deg),
+                c.map_sigma_m,
+                c.range_sigma_rel,
+                math.radians(c.map_sigma_deg),
+                UNOBSERVED_VAR,
+            ),
+        )
 
     def reset(self) -> None:
         """No state is kept between cycles (the coarse-scoring grid is a cache of the map)."""
@@ -389,6 +427,9 @@ class HoughLocalizer:
         else:
             vis = visible_segments(self.ref, x0[:2], c.max_range_m)
             match, disp = self._track_numpy(lines, points, x0, p0, vis)
+        sigma = math.radians(c.heading_vote_sigma_deg)
+        if sigma > 0.0 and float(p0[2, 2]) > sigma * sigma:
+            match, disp = self._heading_first(lines, points, x0, p0, vis, match, disp)
         if disp is None:
             quality["matched"] = 0
             quality["time_ms"] = 1e3 * (time.perf_counter() - t0)
@@ -396,6 +437,77 @@ class HoughLocalizer:
                 self.name, t, f"none of the {len(lines)} lines found matches the map", quality
             )
         return self._report(lines, match, disp, x0, t, t0, quality)
+
+    def _heading_first(
+        self,
+        lines: Lines,
+        points: FloatArray,
+        x0: FloatArray,
+        p0: FloatArray,
+        vis: BoolArray,
+        match: Match,
+        disp: Displacement | None,
+    ) -> tuple[Match, Displacement | None]:
+        """The passes of :meth:`track` again from the prior turned by each of the heading
+        vote's corrections (:func:`~localizers.hough_match.vote_heading`, at most
+        ``HEADING_VOTE_PEAKS``, those beyond ``heading_vote_tol_deg``).
+
+        Parameters
+        ----------
+        lines : Lines
+            The scan's lines, ``base`` frame.
+        points : ndarray, shape (N, 2)
+            The scan's points, ``base`` frame, metres.
+        x0 : ndarray, shape (3,)
+            Prior pose, ``field`` frame, metres and radians.
+        p0 : ndarray, shape (3, 3)
+            Its covariance (m^2, rad^2). The turned prior's passes gate with it, its
+            heading's standard deviation (and correlations) scaled down to the vote's
+            tolerance (the vote has fixed the heading that well).
+        vis : ndarray of bool, shape (S,)
+            Segments in sight from the prior's position.
+        match, disp : Match, Displacement or None
+            The passes' result from ``x0``.
+
+        Returns
+        -------
+        Match, Displacement or None
+            A turned prior's result when it is a full fix (``x, y, theta``: one direction
+            of lines fits a wrong turn as well as the right one) that puts more points on
+            matched lines than ``match`` and than the other turns; else ``match``,
+            ``disp``. The pose is in the ``field`` frame.
+        """
+        c = self.config
+        tol = math.radians(c.heading_vote_tol_deg)
+        half = HEADING_VOTE_SIGMAS * math.sqrt(float(p0[2, 2]))
+        peaks = vote_heading(
+            self.ref, lines, x0, p0[:2, :2] + self._gate_floor[:2, :2], vis, half, tol,
+            HEADING_VOTE_SIGMAS, c.map_sigma_m, HEADING_VOTE_PEAKS,
+        )
+        best_n = (
+            -1 if disp is None
+            else int(np.count_nonzero(lines.inliers[match.obs].any(axis=0)))
+        )
+        # the turned prior's heading is known to the vote's tolerance: its standard
+        # deviation (and its correlations) scaled down to that for the passes' gates
+        f = np.ones(3)
+        f[2] = min(1.0, tol / math.sqrt(float(p0[2, 2])))
+        p1 = p0 * np.outer(f, f)
+        for corr, _ in peaks:
+            if abs(corr) <= tol:  # the prior's heading: tracked already
+                continue
+            x1 = x0.copy()
+            x1[2] = wrap_angle(float(x0[2]) + corr)
+            if c.kernel == "compiled":
+                match1, disp1 = self._track_compiled(lines, points, x1, p1, vis)
+            else:
+                match1, disp1 = self._track_numpy(lines, points, x1, p1, vis)
+            if disp1 is None or not disp1.full:  # one direction of lines fits any turn
+                continue
+            n1 = int(np.count_nonzero(lines.inliers[match1.obs].any(axis=0)))
+            if n1 > best_n:
+                match, disp, best_n = match1, disp1, n1
+        return match, disp
 
     def _track_numpy(
         self, lines: Lines, points: FloatArray, x0: FloatArray, p0: FloatArray, vis: BoolArray
@@ -429,7 +541,6 @@ class HoughLocalizer:
         """The same passes as :meth:`_track_numpy`, compiled (:mod:`localizers.hough_kernels`)."""
         from localizers import hough_kernels as hk  # numba: loaded on first use only
 
-        c = self.config
         obs, refs, flip, found, d = hk.track_kernel(
             self._ref_arrays,
             kernel_lines(lines),
@@ -438,20 +549,9 @@ class HoughLocalizer:
             np.ascontiguousarray(p0),
             self._gate_floor,
             vis,
-            c.gate_chi2,
-            (c.extent_margin_m, c.min_on_extent, c.extent_margin_fine_m, c.min_on_extent_fine),
-            c.map_sigma_m,
-            math.radians(c.map_sigma_deg),
-            math.radians(c.max_angle_diff_deg),
-            (
-                math.radians(c.min_cross_angle_deg),
-                c.map_sigma_m,
-                c.range_sigma_rel,
-                math.radians(c.map_sigma_deg),
-                UNOBSERVED_VAR,
-            ),
+            *self._track_args,
         )
-        match = Match(obs.astype(np.intp), refs.astype(np.intp), flip)
+        match = Match(obs.astype(np.intp, copy=False), refs.astype(np.intp, copy=False), flip)
         if not found:
             return match, None
         pose, cov, H, z, R, full, normal, rms, chi2 = d
@@ -470,9 +570,11 @@ class HoughLocalizer:
         ambiguous: bool = False,
         reason: str = "",
     ) -> Report:
-        pose = Pose.from_array(disp.pose)
-        dxy = math.hypot(float(disp.pose[0] - x0[0]), float(disp.pose[1] - x0[1]))
-        dth = abs(wrap_angle(float(disp.pose[2] - x0[2])))
+        px, py, pth = disp.pose.tolist()  # Python floats: the same values, fewer calls
+        qx, qy, qth = np.asarray(x0, dtype=np.float64)[:3].tolist()
+        pose = Pose(px, py, pth)
+        dxy = math.hypot(px - qx, py - qy)
+        dth = abs(wrap_angle(pth - qth))
         inl = lines.inliers[match.obs].any(axis=0)
         quality.update(
             {

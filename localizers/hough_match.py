@@ -59,6 +59,7 @@ __all__ = [
     "solve_displacement",
     "sweep_hypotheses",
     "visible_segments",
+    "vote_heading",
 ]
 
 IntArray = NDArray[np.intp]
@@ -639,6 +640,123 @@ def match_tracking(
     obs, refs = obs[order], refs[order]
     return Match(obs.astype(np.intp), cand[refs].astype(np.intp), flip[obs, refs])
 
+
+def vote_heading(
+    ref: ReferenceMap,
+    lines: Lines,
+    pose: FloatArray,
+    pos_cov: FloatArray,
+    visible: BoolArray,
+    half_range: float,
+    tol: float,
+    n_sigmas: float = 3.0,
+    map_sigma: float = 0.0,
+    max_peaks: int = 3,
+) -> list[tuple[float, float]]:
+    """Heading corrections that align most of the scan's lines with map lines in sight,
+    from the lines' angles (the paper's heading first, then the position).
+
+    Turning the robot about its position changes the scan lines' angles and not their
+    distances, so scan line ``k`` (``base`` frame, ``(theta_k, rho_k)``) can be reference
+    line ``g`` (``field`` frame, ``alpha_g``) only when ``rho_k`` is within ``n_sigmas``
+    standard deviations of the distance predicted from the prior position (the position's
+    covariance across the line, the scan line's and the map's, ``map_sigma``); the pair
+    then agrees at the correction ``c = alpha_g - heading - theta_k`` (mod pi, the sign of
+    ``rho`` telling which half-turn). A candidate correction (within ``half_range`` of 0,
+    on a grid of ``tol / 2``) scores the inliers of every scan line with such a pair
+    within ``tol`` of it. The best candidate (of equal scores, the one nearest 0) is
+    refined to the inlier-weighted mean of its supporting pairs' corrections; then the
+    next best more than ``2 tol`` from those taken, up to ``max_peaks``, while they score
+    at least half the first.
+
+    Parameters
+    ----------
+    ref : ReferenceMap
+    lines : Lines
+        Scan lines, ``base`` frame.
+    pose : ndarray, shape (3,)
+        Prior robot pose, ``field`` frame, metres and radians.
+    pos_cov : ndarray, shape (2, 2)
+        Covariance of its position, m^2.
+    visible : ndarray of bool, shape (S,)
+        Segments in sight (:func:`visible_segments`).
+    half_range : float
+        Largest correction tried, radians (at most pi/2: line angles repeat every pi).
+    tol : float
+        Angle tolerance of an agreement, radians (> 0).
+    n_sigmas : float
+        Distance gate of a pair, standard deviations.
+    map_sigma : float
+        The map's error, metres (see :meth:`ReferenceMap.map_cov`).
+    max_peaks : int
+        Most corrections returned.
+
+    Returns
+    -------
+    list of (float, float)
+        ``(correction, support)``, best first: radians to add to the prior heading, and
+        the fraction of the scan lines' inliers that agree there (``(0, 1]``). Empty when
+        no pair agrees.
+    """
+    p = np.asarray(pose, dtype=np.float64)
+    present = np.zeros(ref.n_lines, dtype=bool)
+    present[ref.seg_line[np.flatnonzero(visible)]] = True
+    g = np.flatnonzero(present)
+    w = lines.count.astype(np.float64)
+    total = float(np.sum(w))
+    if len(lines) == 0 or len(g) == 0 or total <= 0.0 or tol <= 0.0 or max_peaks < 1:
+        return []
+    alpha = ref.line_alpha[g]
+    ca, sa = np.cos(alpha), np.sin(alpha)
+    rho_g = ref.line_d[g] - p[0] * ca - p[1] * sa  # (G,), heading-free
+    pc = np.asarray(pos_cov, dtype=np.float64)
+    var_g = ca * ca * pc[0, 0] + 2.0 * ca * sa * pc[0, 1] + sa * sa * pc[1, 1]
+    var_g = var_g + ref.map_cov(g, p, map_sigma)[2]
+    var = var_g[None, :] + lines.cov[:, 1, 1][:, None]  # (K, G)
+    raw = alpha[None, :] - p[2] - lines.theta[:, None]  # (K, G)
+    d = wrap_half_turn(raw)
+    # d = raw - m pi: m even, the scan line is the map line's (alpha, d) side (rho_k =
+    # rho_g); m odd, its other side (rho_k = -rho_g). A copy at d -+ pi flips the side.
+    odd = np.mod(np.rint((raw - d) / math.pi), 2.0) > 0.5
+    rho_k = lines.rho[:, None]
+    near_same = (rho_k - rho_g[None, :]) ** 2 <= n_sigmas**2 * var
+    near_flip = (rho_k + rho_g[None, :]) ** 2 <= n_sigmas**2 * var
+    ok_d = np.where(odd, near_flip, near_same)
+    ok_c = np.where(odd, near_same, near_flip)  # the copies, a half-turn away
+    half = min(float(half_range), 0.5 * math.pi)
+    step = 0.5 * tol
+    n = math.ceil(half / step)
+    cand = step * np.arange(-n, n + 1)  # (C,)
+    d3 = np.concatenate([d - math.pi, d, d + math.pi], axis=1)  # (K, 3G)
+    ok3 = np.concatenate([ok_c, ok_d, ok_c], axis=1)
+    # candidate bins each pair's interval [d - tol, d + tol] covers, as a difference array
+    lo = np.clip(np.ceil((d3 - tol) / step - 1e-9).astype(np.intp) + n, 0, 2 * n + 1)
+    hi = np.clip(np.floor((d3 + tol) / step + 1e-9).astype(np.intp) + n + 1, 0, 2 * n + 1)
+    k_idx = np.broadcast_to(np.arange(len(lines))[:, None], d3.shape)
+    use = ok3 & (hi > lo)
+    marks = np.zeros((len(lines), 2 * n + 2))
+    np.add.at(marks, (k_idx[use], lo[use]), 1.0)
+    np.add.at(marks, (k_idx[use], hi[use]), -1.0)
+    covered = np.cumsum(marks, axis=1)[:, : 2 * n + 1] > 0.5  # (K, C)
+    score = w @ covered  # (C,)
+    peaks: list[tuple[float, float]] = []
+    first = float(np.max(score))
+    rows = np.arange(len(lines))
+    while len(peaks) < max_peaks:
+        best = float(np.max(score))
+        if best <= 0.0 or best < 0.5 * first:
+            break
+        top = np.flatnonzero(score >= best - 1e-9)
+        c0 = float(cand[top[np.argmin(np.abs(cand[top]))]])
+        # refine: each supporting line's nearest agreeing pair, inlier-weighted mean
+        off = np.where(ok3, d3 - c0, np.inf)
+        nearest = np.argmin(np.abs(off), axis=1)
+        o = off[rows, nearest]
+        sup = np.abs(o) <= tol
+        corr = c0 + float(np.sum(w[sup] * o[sup]) / np.sum(w[sup]))
+        peaks.append((corr, float(np.sum(w[sup]) / total)))
+        score = np.where(np.abs(cand - c0) <= 2.0 * tol, 0.0, score)
+    return peaks
 
 def _compiled(kernel: str) -> bool:
     """True for the compiled kernel, False for numpy; ``ValueError`` for another name."""

@@ -17,6 +17,12 @@
 #   1.10 deg. This set-up lost Intel's seed 3 until the map got its corner steps and the
 #   rule file its one-line-turn rule (docs/real-data.md, section 4, item 7).
 # - max_angle_diff_deg stays off (0): an absolute angle gate loses the track in turns.
+# - heading_vote_sigma_deg 15: when the prior's heading is that uncertain (Intel's in-place
+#   turns between scans 3.4 s apart, odometry 20-40 deg off), the heading is also found
+#   first from the lines' angles and tracking runs again from there (a full fix with more
+#   points on matched lines wins): Intel's heading RMSE 1.735 -> 1.372 deg, Freiburg
+#   unchanged (5 and 10 gave the same Intel figures and moved Freiburg's by +0.002-0.004 deg;
+#   docs/real-data.md, section 4, item 8).
 # - odometry: twice the variances of the importer's synthetic model (a1 0.01, a2 0.0005,
 #   a3 0.01, a4 0.0001) to cover its 1 % scale error, which the four alphas cannot express;
 #   the importer's own alphas (1x) lost Intel more often (11.6 against 9.5 cm RMSE).
@@ -44,3 +50,4 @@ localizers:
     map_sigma_m: 0.03
     map_sigma_deg: 0.5
     line_sigma_m: 0.02
+    heading_vote_sigma_deg: 15.0
