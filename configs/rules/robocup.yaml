@@ -52,15 +52,17 @@ rules:
       gates: {hough: {max_correction_m: 3.0, max_correction_deg: 180, confirmations: 1}}
 
   # Situation: a kick restart (the robot may have been moved by hand by the referee).
-  # Carried anywhere, not pushed a metre as in a crash: the hypotheses' prior around the
-  # old estimate is made nearly flat (with the crash's 1 m / 45 deg, a view that fits
-  # several places along the field was matched to the one nearest the old estimate).
+  # Carried a few metres to the restart spot, not pushed one metre as in a crash: the
+  # hypotheses' prior around the old estimate is widened to 2 m / 90 deg (with the
+  # crash's 1 m / 45 deg, seed 23 of the crashes scenario matched a view that fits several
+  # places along the field to the one nearest the old estimate, 3.5 m off, for 10 s;
+  # 5 m made most restarts slower, the view being ambiguous until the robot moves).
   - name: kick-restart-active
     description: a kick-off or free kick restart, the robot may have been carried
     when: kick_restart or game_phase in ['kickoff', 'free_kick']
     then:
       strategy: active
-      displaced: {sigma_m: 5.0, sigma_deg: 90}
+      displaced: {sigma_m: 2.0, sigma_deg: 90}
       gates: {default: {max_correction_m: 9.0, max_correction_deg: 180, confirmations: 1}}
 
   # Situation: "if there is a robot moving close around then do not consider compass
