@@ -162,22 +162,28 @@ def bench_torso21(cam: Camera) -> None:
         return
     cfg = ExtractConfig(blur_px=5)
     for n in (1, 2):
-        img = cv2.imread(str(TORSO / f"segmentation_{n}_1.png"), cv2.IMREAD_COLOR)
-        mask = cv2.imread(str(TORSO / f"segmentation_{n}_0.png"), cv2.IMREAD_COLOR)[:, :, 0]
+        raw = cv2.imread(str(TORSO / f"segmentation_{n}_1.png"), cv2.IMREAD_COLOR)
+        raw_mask = cv2.imread(str(TORSO / f"segmentation_{n}_0.png"), cv2.IMREAD_COLOR)
+        if raw is None or raw_mask is None:
+            print(f"  torso21 image {n}: cannot be read, skipped")
+            continue
+        img = np.asarray(raw, dtype=np.uint8)
+        mask = np.asarray(raw_mask, dtype=np.uint8)[:, :, 0]
         line = mask == 127
         classes = calibrate_colors(img, {"green": mask >= 200, "white": line}, blur_px=5)
         c = Camera(img.shape[1], img.shape[0], cam.focal_length_mm, cam.pixel_size_mm, 0.0,
                    (img.shape[1] / 2.0, img.shape[0] / 2.0), cam.mount_xyz, cam.mount_rpy,
                    classes)
         found = line_pixel_mask(detect(img, c, cfg), img.shape[:2])
-        tp = np.count_nonzero(found & line)
-        prec = tp / max(np.count_nonzero(found), 1)
-        rec = tp / max(np.count_nonzero(line), 1)
+        tp = int(np.count_nonzero(found & line))
+        n_found, n_line = int(np.count_nonzero(found)), int(np.count_nonzero(line))
+        prec = tp / max(n_found, 1)
+        rec = tp / max(n_line, 1)
         # the same within 2 px (a detected pixel within 2 px of a mask line pixel counts)
         near_line = cv2.dilate(line.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
         near_found = cv2.dilate(found.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
-        prec2 = np.count_nonzero(found & near_line) / max(np.count_nonzero(found), 1)
-        rec2 = np.count_nonzero(line & near_found) / max(np.count_nonzero(line), 1)
+        prec2 = int(np.count_nonzero(found & near_line)) / max(n_found, 1)
+        rec2 = int(np.count_nonzero(line & near_found)) / max(n_line, 1)
         g, w = classes
         print(f"  torso21 image {n} ({img.shape[1]}x{img.shape[0]}): green h[{g.h_lo},{g.h_hi}] "
               f"s[{g.s_lo},{g.s_hi}] v[{g.v_lo},{g.v_hi}], white h[{w.h_lo},{w.h_hi}] "

@@ -18,7 +18,7 @@ def step(
     prior_theta: float = 0.0, prior_var: float = 1e-4, mode: MatchMode = "track",
     strength: float | None = None, rec_t: float | None = None, turned_since: float = 0.0,
 ) -> Report:
-    records = ()
+    records: tuple[CompassRecord, ...] = ()
     if heading is not None:
         rt = t if rec_t is None else rec_t
         records = (CompassRecord(rt, heading, field_strength=strength),)

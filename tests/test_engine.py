@@ -102,7 +102,9 @@ def run(engine: Engine, cs: Sequence[Cycle]) -> list[Estimate]:
 
 
 def test_passive_replace_applies_the_report() -> None:
-    truth = lambda i: [i * 0.02 + 0.05, 0.03, 0.0]  # noqa: E731 - the world is offset
+    def truth(i: int) -> list[float]:  # the world is offset
+        return [i * 0.02 + 0.05, 0.03, 0.0]
+
     fake = Scripted("fake", lambda i, inp: pose_report("fake", inp.cycle.t, truth(i)))
     eng = Engine(MAP, {"fake": fake}, FixedDecider("hough", ["fake"], REPLACE))
     eng.reset(initial_pose=Pose(0, 0, 0))
@@ -324,7 +326,7 @@ def test_repeated_refusals_make_the_engine_lost() -> None:
 
 
 def test_initial_pose_record_and_context_hold_until_changed() -> None:
-    extra = {
+    extra: dict[int, list[Record]] = {
         0: [ContextRecord(0.0, {"task": "attack"})],
         2: [InitialPoseRecord(0.2, Pose(1.0, 1.0, 0.5))],
         3: [ContextRecord(0.3, {"crash": True})],

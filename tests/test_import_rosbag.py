@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -107,7 +108,7 @@ def _mag(t: float, mx: float, my: float, mz: float) -> Any:
 
 
 def write_bag(
-    path: Path, messages: list[tuple[str, str, float, Any]], plugin: StoragePlugin
+    path: Path, messages: Sequence[tuple[str, str, float, Any]], plugin: StoragePlugin
 ) -> None:
     """Write ``(topic, msgtype, bag time, message)`` with rosbags' writer."""
     with Writer(path, version=9, storage_plugin=plugin) as w:

@@ -111,7 +111,8 @@ def test_motion_at_zero_dt_is_a_jump_with_finite_figures() -> None:
     feed(loc, 1.0, (0.0, 0.0, 0.0))
     r = feed(loc, 1.0, (0.5, 0.0, 0.0))
     assert r.quality["jump"] is True
-    assert all(math.isfinite(float(v)) for k, v in r.quality.items() if k != "has_fix")
+    assert all(isinstance(v, int | float) and math.isfinite(float(v))
+               for k, v in r.quality.items() if k != "has_fix")
 
 
 def test_distance_and_time_since_fix() -> None:

@@ -16,7 +16,7 @@ DOCS = Path(__file__).resolve().parent.parent / "docs" / "rules.md"
 
 @pytest.mark.parametrize("kind", sorted(STANDARD_LOCALIZERS))
 def test_standard_figures_equal_the_backends_quality(kind: str) -> None:
-    declared = dict(get_backend(kind).QUALITY)
+    declared = dict(getattr(get_backend(kind), "QUALITY", {}))  # optional for plugins
     copied = {name: t for name, (t, _doc) in STANDARD_LOCALIZERS[kind].items()}
     assert copied == declared
 

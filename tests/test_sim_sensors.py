@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -105,7 +106,7 @@ def test_ray_cast_in_a_box_is_exact(x: float, y: float, th: float) -> None:
 
 
 def frames(cam: Camera, poses: np.ndarray, centres: np.ndarray = NONE2,
-           radii: np.ndarray = NONE1) -> list:
+           radii: np.ndarray = NONE1) -> list[Any]:
     return [cam.observe(p, centres, radii) for p in poses]
 
 

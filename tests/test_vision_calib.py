@@ -124,14 +124,14 @@ def test_fit_color_class_plain_wrapping_and_grey() -> None:
 
 def test_calibrate_colors_separates_the_labelled_regions() -> None:
     rng = np.random.default_rng(1)
-    img = np.zeros((100, 100, 3), np.float64)
-    img[:, :50] = (40, 150, 45)
-    img[:, 50:] = (230, 230, 230)
-    img = np.clip(img + rng.normal(0.0, 8.0, img.shape), 0, 255).astype(np.uint8)
+    base = np.zeros((100, 100, 3), np.float64)
+    base[:, :50] = (40, 150, 45)
+    base[:, 50:] = (230, 230, 230)
+    img = np.clip(base + rng.normal(0.0, 8.0, base.shape), 0, 255).astype(np.uint8)
     left = np.zeros((100, 100), bool)
     left[:, :50] = True
     green, white = calibrate_colors(img, {"green": left, "white": ~left})
-    hsv = cv2.cvtColor(img, cv2.COLOR_BGR2HSV)
+    hsv = np.asarray(cv2.cvtColor(img, cv2.COLOR_BGR2HSV), dtype=np.uint8)
     assert green.contains(hsv[:, :50]).mean() > 0.97
     assert not green.contains(hsv[:, 50:]).any()
     assert white.contains(hsv[:, 50:]).mean() > 0.97

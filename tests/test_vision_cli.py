@@ -133,7 +133,7 @@ def test_calibrate_colors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) ->
                      "green=0,0,100,479", "--out", str(out)]) == 0
     assert capsys.readouterr().out.endswith(f"wrote {out}\n")
     cam = load_camera(out)
-    hsv = cv2.cvtColor(img, cv2.COLOR_BGR2HSV)
+    hsv = np.asarray(cv2.cvtColor(img, cv2.COLOR_BGR2HSV), dtype=np.uint8)
     assert cam.color("white").contains(hsv[:, 320:]).all()
     assert not cam.color("white").contains(hsv[:, :320]).any()
     assert cam.color("green").contains(hsv[:, :320]).all()

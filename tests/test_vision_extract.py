@@ -169,15 +169,19 @@ def test_image_record_front_end(tmp_path: Path) -> None:
 @pytest.mark.skipif(not TORSO.is_dir(), reason="shared data (torso21) not available")
 @pytest.mark.parametrize("n", [1, 2])
 def test_torso21_line_pixels(n: int) -> None:
-    img = cv2.imread(str(TORSO / f"segmentation_{n}_1.png"), cv2.IMREAD_COLOR)
-    mask = cv2.imread(str(TORSO / f"segmentation_{n}_0.png"), cv2.IMREAD_COLOR)[:, :, 0]
+    raw = cv2.imread(str(TORSO / f"segmentation_{n}_1.png"), cv2.IMREAD_COLOR)
+    raw_mask = cv2.imread(str(TORSO / f"segmentation_{n}_0.png"), cv2.IMREAD_COLOR)
+    assert raw is not None
+    assert raw_mask is not None
+    img = np.asarray(raw, dtype=np.uint8)
+    mask = np.asarray(raw_mask, dtype=np.uint8)[:, :, 0]
     line = mask == 127
     classes = calibrate_colors(img, {"green": mask >= 200, "white": line}, blur_px=5)
     cam = camera(width=img.shape[1], height=img.shape[0], colors=classes)
     det = detect(img, cam, ExtractConfig(blur_px=5))
     found = line_pixel_mask(det, img.shape[:2])
     tp = np.count_nonzero(found & line)
-    precision = tp / max(np.count_nonzero(found), 1)
-    recall = tp / np.count_nonzero(line)
+    precision = tp / max(int(np.count_nonzero(found)), 1)
+    recall = tp / int(np.count_nonzero(line))
     assert precision > 0.6
     assert recall > 0.7
