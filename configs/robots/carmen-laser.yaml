@@ -17,15 +17,22 @@
 #   1.10 deg. This set-up lost Intel's seed 3 until the map got its corner steps and the
 #   rule file its one-line-turn rule (docs/real-data.md, section 4, item 7).
 # - max_angle_diff_deg stays off (0): an absolute angle gate loses the track in turns.
-# - heading_vote_sigma_deg 15: when the prior's heading is that uncertain (Intel's in-place
-#   turns between scans 3.4 s apart, odometry 20-40 deg off), the heading is also found
-#   first from the lines' angles and tracking runs again from there (a full fix with more
-#   points on matched lines wins): Intel's heading RMSE 1.735 -> 1.372 deg, Freiburg
-#   unchanged (5 and 10 gave the same Intel figures and moved Freiburg's by +0.002-0.004 deg;
-#   docs/real-data.md, section 4, item 8).
+# - heading_vote_sigma_deg 10 (15 before item 9): when the prior's heading is that
+#   uncertain (Intel's in-place turns between scans 3.4 s apart, odometry 20-40 deg off),
+#   the heading is also found first from the lines' angles and tracking runs again from
+#   there (a full fix with more points on matched lines wins): Intel's heading RMSE 1.735
+#   -> 1.372 deg on 700 cycles (item 8); on the full logs 10 also catches priors of 10-15
+#   deg (Freiburg seed 1, cycle 4394; Intel seed 3, cycle 628; item 9).
 # - odometry: twice the variances of the importer's synthetic model (a1 0.01, a2 0.0005,
 #   a3 0.01, a4 0.0001) to cover its 1 % scale error, which the four alphas cannot express;
 #   the importer's own alphas (1x) lost Intel more often (11.6 against 9.5 cm RMSE).
+# - jump_margin_m 0.2, jump_margin_deg 60: the corrected logs have consecutive scans
+#   0.01-0.05 s apart whose poses differ by up to 8 cm and 43 deg (Intel: about 12 such
+#   pairs per seed, most after cycle 700; the time stamps are not the acquisition times),
+#   so the odometry between them is no jump; taken as one, the pose was held, the heading
+#   left 30 deg off, and Intel's seed 3 lost its track at cycle 871 (docs/real-data.md,
+#   section 4, item 9). With the margins, a jump is a motion 20 cm or 60 deg beyond what
+#   the speed limits allow in one cycle.
 # Keys of each localizer: docs/localizers.md and docs/hough.md.
 name: carmen-laser
 description: differential-drive robot with a 180-degree SICK laser and odometry (CARMEN logs)
@@ -37,6 +44,8 @@ odometry:
   a4: 0.0005
   max_linear_speed_mps: 1.0
   max_angular_speed_dps: 180.0
+  jump_margin_m: 0.2
+  jump_margin_deg: 60.0
 
 localizers:
   odometry:
@@ -50,4 +59,4 @@ localizers:
     map_sigma_m: 0.03
     map_sigma_deg: 0.5
     line_sigma_m: 0.02
-    heading_vote_sigma_deg: 15.0
+    heading_vote_sigma_deg: 10.0
