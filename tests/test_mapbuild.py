@@ -483,13 +483,12 @@ def test_corner_step_needs_walls_at_both_ends() -> None:
 def test_map_build_passes_the_step_length(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
                                           argv: list[str], want: float) -> None:
     seen: list[ExtractParams] = []
-    real = mapcmd.build_map_from_log
 
     def spy(*a: Any, **k: Any) -> Any:
         seen.append(k["params"])
-        return real(*a, **k)
+        return build_map_from_log(*a, **k)
 
-    monkeypatch.setattr(mapcmd, "build_map_from_log", spy)
+    monkeypatch.setattr("fusion.commands.mapcmd.build_map_from_log", spy)
     log = tmp_path / "room.jsonl"
     with LogWriter(log) as w:
         for r in _synthetic_log():
