@@ -262,7 +262,9 @@ def main() -> None:
         print(f" skipped: {DATA} is absent (the shared real data are not on this machine)")
         return
     results = [bench_log(spec) for spec in LOGS if (DATA / spec.file).is_file()]
-    print(f" overall: {sum(results)}/{len(results)} logs meet their targets")
+    scope = ("on every cycle" if REPLAY_CYCLES is None else
+             f"on the first {REPLAY_CYCLES} cycles (BENCH_REALDATA_FULL=1 judges every cycle)")
+    print(f" overall: {sum(results)}/{len(results)} logs meet their targets {scope}")
 
 
 if __name__ == "__main__":
