@@ -26,6 +26,7 @@ __all__ = [
     "compose",
     "interpolate_pose",
     "inverse",
+    "normalize_lines",
     "relative",
     "rotation",
     "transform_points",
@@ -100,6 +101,36 @@ def wrap_half_turn(angle: ArrayLike) -> FloatArray:
     """
     a = np.asarray(angle, dtype=np.float64)
     return np.asarray(np.mod(a + math.pi / 2.0, math.pi) - math.pi / 2.0, dtype=np.float64)
+
+
+def normalize_lines(theta: FloatArray, rho: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Bring lines ``(theta, rho)`` (the normal's angle and the signed distance, the Hough
+    convention) to ``theta`` in ``[0, pi)``, flipping the sign of ``rho`` where needed.
+
+    Written with numpy functions numba also compiles: the Hough kernels compile this one
+    (:mod:`localizers.hough_kernels`).
+
+    Parameters
+    ----------
+    theta, rho : ndarray, shape (K,)
+        Normal angle (radians, any value) and signed distance (metres).
+
+    Returns
+    -------
+    theta, rho : ndarray, shape (K,)
+        The same lines, ``theta`` in ``[0, pi)``.
+    """
+    th = np.asarray(theta, dtype=np.float64)
+    rh = np.asarray(rho, dtype=np.float64)
+    turns = np.floor(th / math.pi)
+    out_th = th - turns * math.pi
+    odd = np.mod(turns, 2.0) != 0.0
+    out_rh = np.where(odd, -rh, rh)
+    # guard the half-open interval against rounding (theta == pi after subtraction)
+    at_pi = out_th >= math.pi
+    out_th = np.where(at_pi, out_th - math.pi, out_th)
+    out_rh = np.where(at_pi, -out_rh, out_rh)
+    return out_th, out_rh
 
 
 def angle_diff(a: float, b: float) -> float:

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from fusion.geometry import wrap_half_turn
+from fusion.geometry import normalize_lines, wrap_half_turn
 from fusion.types import FloatArray
 
 __all__ = [
@@ -45,7 +45,6 @@ __all__ = [
     "detect_lines",
     "find_peaks",
     "line_difference",
-    "normalize_lines",
     "refine_lines",
 ]
 
@@ -348,32 +347,6 @@ def find_peaks(
     r = (pk - n * R).astype(np.intp)
     order = np.arange(len(pk))
     return Peaks(n, r, pv[order].astype(np.int64), acc.theta_of(n), acc.rho_of(r))
-
-
-def normalize_lines(theta: FloatArray, rho: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Bring lines to ``theta`` in ``[0, pi)``, flipping the sign of ``rho`` where needed.
-
-    Parameters
-    ----------
-    theta, rho : ndarray, shape (K,)
-        Normal angle (radians, any value) and signed distance (metres).
-
-    Returns
-    -------
-    theta, rho : ndarray, shape (K,)
-        The same lines, ``theta`` in ``[0, pi)``.
-    """
-    th = np.asarray(theta, dtype=np.float64)
-    rh = np.asarray(rho, dtype=np.float64)
-    turns = np.floor(th / math.pi)
-    out_th = th - turns * math.pi
-    odd = np.mod(turns, 2.0) != 0.0
-    out_rh = np.where(odd, -rh, rh)
-    # guard the half-open interval against rounding (theta == pi after subtraction)
-    at_pi = out_th >= math.pi
-    out_th = np.where(at_pi, out_th - math.pi, out_th)
-    out_rh = np.where(at_pi, -out_rh, out_rh)
-    return out_th, out_rh
 
 
 def line_difference(

@@ -31,7 +31,7 @@ from typing import Any, TypeVar, cast
 import numba
 import numpy as np
 
-from fusion.geometry import transform_points, wrap_angle_array, wrap_half_turn
+from fusion.geometry import normalize_lines, transform_points, wrap_angle_array, wrap_half_turn
 
 __all__ = [
     "find_peaks_kernel",
@@ -515,20 +515,7 @@ def refine_kernel(
         ok[k] = int(cnt[k]) >= min_n and lam_max[k] > 0.0
     idx = np.flatnonzero(ok)
     K = idx.shape[0]
-    th = np.empty(K)
-    rh = np.empty(K)
-    for q in range(K):
-        t = theta[idx[q]]
-        r = rho[idx[q]]
-        turns = math.floor(t / math.pi)
-        t = t - turns * math.pi
-        if turns % 2.0 != 0.0:
-            r = -r
-        if t >= math.pi:
-            t -= math.pi
-            r = -r
-        th[q] = t
-        rh[q] = r
+    th, rh = _normalize(theta[idx], rho[idx])
     w = w[idx]
     votes = votes[idx]
     cnt = cnt[idx]
@@ -659,6 +646,7 @@ def _no_lines(status: int, k: int, n_points: int) -> Any:
 # The geometry is fusion.geometry's own functions, compiled: angles are wrapped and points
 # transformed in one place.
 
+_normalize = _jit(normalize_lines)
 _wrap = _jit(wrap_angle_array)
 _half_turn = _jit(wrap_half_turn)
 _transform = _jit(transform_points)

@@ -31,6 +31,7 @@ from numpy.typing import NDArray
 
 from fusion.geometry import (
     inverse,
+    normalize_lines,
     transform_points,
     transform_points_by,
     wrap_angle,
@@ -38,7 +39,7 @@ from fusion.geometry import (
     wrap_half_turn,
 )
 from fusion.types import FieldMap, FloatArray, Pose
-from localizers.hough import KERNELS, Lines, line_difference, normalize_lines
+from localizers.hough import KERNELS, Lines, line_difference
 
 __all__ = [
     "Displacement",
@@ -496,6 +497,26 @@ def _on_extent(
     return glines.astype(np.intp), np.asarray(frac, dtype=np.float64)
 
 
+def _predicted_lines(
+    ref: ReferenceMap, visible: BoolArray, pose: FloatArray
+) -> tuple[IntArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    """The reference lines with a visible segment (ascending indices, (G,)), the cosines
+    and sines of their normals, and their ``(theta, rho)`` in the ``base`` frame predicted
+    from ``pose`` (``field`` frame, metres and radians)."""
+    present = np.zeros(ref.n_lines, dtype=bool)
+    present[ref.seg_line[np.flatnonzero(visible)]] = True
+    cand = np.flatnonzero(present)
+    la = ref.line_alpha[cand]
+    ca, sa = np.cos(la), np.sin(la)
+    return cand, ca, sa, la - pose[2], ref.line_d[cand] - pose[0] * ca - pose[1] * sa
+
+
+def _across_var(ca: FloatArray, sa: FloatArray, pc: FloatArray) -> FloatArray:
+    """Variance of a position of covariance ``pc`` (at least 2 x 2, m^2) along the
+    normals ``(ca, sa)``, (G,)."""
+    return np.asarray(ca * ca * pc[0, 0] + 2 * ca * sa * pc[0, 1] + sa * sa * pc[1, 1])
+
+
 def match_tracking(
     ref: ReferenceMap,
     lines: Lines,
@@ -583,17 +604,11 @@ def match_tracking(
         return Match(c_obs.astype(np.intp), c_refs.astype(np.intp), c_flip)
     k = len(lines)
     vis_segs = np.flatnonzero(visible)
-    present = np.zeros(ref.n_lines, dtype=bool)
-    present[ref.seg_line[vis_segs]] = True
-    cand = np.flatnonzero(present)  # visible reference lines, ascending
+    p = np.asarray(pose, dtype=np.float64)
+    cand, ca, sa, th_p, rh_p = _predicted_lines(ref, visible, p)
     if k == 0 or len(cand) == 0:
         e = np.zeros(0, dtype=np.intp)
         return Match(e, e, np.zeros(0, dtype=bool))
-    p = np.asarray(pose, dtype=np.float64)
-    la = ref.line_alpha[cand]
-    ca, sa = np.cos(la), np.sin(la)
-    th_p = la - p[2]
-    rh_p = ref.line_d[cand] - p[0] * ca - p[1] * sa
     dth, drh, flip = line_difference(
         th_p[None, :], rh_p[None, :], lines.theta[:, None], lines.rho[:, None]
     )  # (K, G'): scan minus predicted
@@ -602,7 +617,7 @@ def match_tracking(
     m_tt, m_tr, m_rr = ref.map_cov(cand, p, map_sigma, map_sigma_ang)
     s_tt = pc[2, 2] + m_tt
     s_tr = ca * pc[0, 2] + sa * pc[1, 2] + m_tr
-    s_rr = ca * ca * pc[0, 0] + 2 * ca * sa * pc[0, 1] + sa * sa * pc[1, 1] + m_rr
+    s_rr = _across_var(ca, sa, pc) + m_rr
     c_tt = lines.cov[:, 0, 0][:, None] + s_tt[None, :]
     c_rr = lines.cov[:, 1, 1][:, None] + s_rr[None, :]
     # the scan line's (theta, rho) cross term changes sign when it is flipped
@@ -699,30 +714,23 @@ def vote_heading(
         no pair agrees.
     """
     p = np.asarray(pose, dtype=np.float64)
-    present = np.zeros(ref.n_lines, dtype=bool)
-    present[ref.seg_line[np.flatnonzero(visible)]] = True
-    g = np.flatnonzero(present)
+    g, ca, sa, th_p, rho_g = _predicted_lines(ref, visible, p)  # rho_g heading-free
     w = lines.count.astype(np.float64)
     total = float(np.sum(w))
     if len(lines) == 0 or len(g) == 0 or total <= 0.0 or tol <= 0.0 or max_peaks < 1:
         return []
-    alpha = ref.line_alpha[g]
-    ca, sa = np.cos(alpha), np.sin(alpha)
-    rho_g = ref.line_d[g] - p[0] * ca - p[1] * sa  # (G,), heading-free
     pc = np.asarray(pos_cov, dtype=np.float64)
-    var_g = ca * ca * pc[0, 0] + 2.0 * ca * sa * pc[0, 1] + sa * sa * pc[1, 1]
-    var_g = var_g + ref.map_cov(g, p, map_sigma)[2]
+    var_g = _across_var(ca, sa, pc) + ref.map_cov(g, p, map_sigma)[2]
     var = var_g[None, :] + lines.cov[:, 1, 1][:, None]  # (K, G)
-    raw = alpha[None, :] - p[2] - lines.theta[:, None]  # (K, G)
-    d = wrap_half_turn(raw)
-    # d = raw - m pi: m even, the scan line is the map line's (alpha, d) side (rho_k =
-    # rho_g); m odd, its other side (rho_k = -rho_g). A copy at d -+ pi flips the side.
-    odd = np.mod(np.rint((raw - d) / math.pi), 2.0) > 0.5
-    rho_k = lines.rho[:, None]
-    near_same = (rho_k - rho_g[None, :]) ** 2 <= n_sigmas**2 * var
-    near_flip = (rho_k + rho_g[None, :]) ** 2 <= n_sigmas**2 * var
-    ok_d = np.where(odd, near_flip, near_same)
-    ok_c = np.where(odd, near_same, near_flip)  # the copies, a half-turn away
+    # d: the turn from scan line to predicted line, mod pi; where it flipped the scan
+    # line's side, its rho is compared with -rho_g (line_difference). A copy of the pair
+    # a half-turn away (d -+ pi) is on the other side.
+    d, d_rho, flip = line_difference(
+        lines.theta[:, None], lines.rho[:, None], th_p[None, :], rho_g[None, :]
+    )  # (K, G)
+    d_rho_copy = np.where(flip, rho_g[None, :], -rho_g[None, :]) - lines.rho[:, None]
+    ok_d = d_rho**2 <= n_sigmas**2 * var
+    ok_c = d_rho_copy**2 <= n_sigmas**2 * var
     half = min(float(half_range), 0.5 * math.pi)
     step = 0.5 * tol
     n = math.ceil(half / step)

@@ -9,6 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from fusion.geometry import normalize_lines
 from localizers.hough import (
     HoughTransform,
     LineParams,
@@ -16,7 +17,6 @@ from localizers.hough import (
     detect_lines,
     find_peaks,
     line_difference,
-    normalize_lines,
 )
 
 D_THETA = math.radians(1.0)

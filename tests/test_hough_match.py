@@ -363,13 +363,19 @@ def test_laser_scan_matches_a_map_of_many_short_pieces() -> None:
     assert matched >= 3
 
 
-def test_map_sigma_and_range_scale_widen_the_covariance() -> None:
+def office_scan() -> tuple[FieldMap, np.ndarray, np.ndarray]:
+    """The office map, a clean 360-beam laser scan from (4, 3, 0.3) and a prior 5 cm /
+    1.1 deg off it."""
     fm = office()
     true = np.array([4.0, 3.0, 0.3])
     pts = simulate_scan(
         build_reference(fm), true, np.random.default_rng(2), 360, 0.01, 0.0, 0.0, laser=True
     )
-    prior = true + np.array([0.05, 0.0, 0.02])
+    return fm, pts, true + np.array([0.05, 0.0, 0.02])
+
+
+def test_map_sigma_and_range_scale_widen_the_covariance() -> None:
+    fm, pts, prior = office_scan()
     exact = loc_for(fm, map_sigma_m=0.0).track(pts, prior, PRIOR_COV, 0.0)
     floor = loc_for(fm, map_sigma_m=0.02).track(pts, prior, PRIOR_COV, 0.0)
     scaled = loc_for(fm, map_sigma_m=0.0, range_sigma_rel=0.02).track(pts, prior, PRIOR_COV, 0.0)
@@ -388,12 +394,7 @@ def test_map_sigma_and_range_scale_widen_the_covariance() -> None:
 def test_map_sigma_deg_sets_the_heading_variance_of_a_fix() -> None:
     """Each matched line's angular model error is independent: J lines of sigma s give a
     heading variance of about s^2 / J, whatever the number of points per line."""
-    fm = office()
-    true = np.array([4.0, 3.0, 0.3])
-    pts = simulate_scan(
-        build_reference(fm), true, np.random.default_rng(2), 360, 0.01, 0.0, 0.0, laser=True
-    )
-    prior = true + np.array([0.05, 0.0, 0.02])
+    fm, pts, prior = office_scan()
     exact = loc_for(fm, map_sigma_m=0.0).track(pts, prior, PRIOR_COV, 0.0)
     model = loc_for(fm, map_sigma_m=0.0, map_sigma_deg=1.5).track(pts, prior, PRIOR_COV, 0.0)
     assert exact.cov is not None
@@ -496,12 +497,7 @@ def test_angle_gate_in_match_tracking_numpy_and_compiled() -> None:
 def test_line_sigma_widens_the_heading_of_a_fix_from_short_lines() -> None:
     """``line_sigma_m`` adds ``2 s^2 / length^2`` to each scan line's angle variance: a fix
     reports a wider heading (more for short lines), at nearly the same pose."""
-    fm = office()
-    true = np.array([4.0, 3.0, 0.3])
-    pts = simulate_scan(
-        build_reference(fm), true, np.random.default_rng(2), 360, 0.01, 0.0, 0.0, laser=True
-    )
-    prior = true + np.array([0.05, 0.0, 0.02])
+    fm, pts, prior = office_scan()
     base = loc_for(fm, map_sigma_m=0.0).track(pts, prior, PRIOR_COV, 0.0)
     model = loc_for(fm, map_sigma_m=0.0, line_sigma_m=0.03).track(pts, prior, PRIOR_COV, 0.0)
     assert base.cov is not None

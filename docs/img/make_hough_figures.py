@@ -15,9 +15,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from fusion.geometry import transform_points
+from fusion.geometry import normalize_lines, transform_points
 from fusion.maps import load_map
-from localizers.hough import detect_lines, normalize_lines
+from localizers.hough import detect_lines
 from localizers.hough_localizer import HoughConfig, HoughLocalizer
 from localizers.hough_match import predict_lines, simulate_scan, visible_segments
 
