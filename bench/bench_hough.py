@@ -20,7 +20,10 @@ poses and scans. Scans come from :func:`localizers.hough_match.simulate_scan`:
 - the symmetric SPL field: both mirror poses among the candidates and ``ambiguous``;
 - speed: one tracking localization of 360 points at 1 deg x 2 cm; voting alone (the compiled
   kernel the localizer runs, and the numpy reference) against
-  ``cv2.HoughLinesPointSet`` on the same points and grid, in the same run; global mode.
+  ``cv2.HoughLinesPointSet`` on the same points and grid, in the same run; global mode;
+  line detection per scan on the recorded golden nominal RoboCup log
+  (``tests/golden/nominal.jsonl.gz``), the per-cycle path against the full-grid path
+  (informational).
 
 Run: ``.venv/bin/python bench/bench_hough.py`` (or ``make bench``).
 """
@@ -332,6 +335,44 @@ def bench_speed(fm: FieldMap, rng: np.random.Generator, global_times: list[float
     return all(oks)
 
 
+def bench_cycle_lines(fm: FieldMap) -> None:
+    """Line detection on the scans of the recorded golden nominal RoboCup log (the
+    per-cycle path the localizer runs, against the full-grid compiled path in the same
+    run): informational, no target."""
+    from fusion.logio import read_cycles
+    from fusion.types import RangePointsRecord
+    from localizers.hough import detect_lines, find_lines
+
+    loc = HoughLocalizer("hough", HoughConfig(), fm)
+    ht, params = loc.transform, loc.line_params
+    scans = [
+        np.ascontiguousarray(loc.usable(np.asarray(r.points, dtype=np.float64).reshape(-1, 2)))
+        for c in read_cycles(ROOT / "tests" / "golden" / "nominal.jsonl.gz")
+        for r in c.records
+        if isinstance(r, RangePointsRecord) and len(r.points)
+    ]
+    t_fast: list[float] = []
+    t_full: list[float] = []
+    for pts in scans[:3]:  # compile or load both paths first
+        find_lines(pts, ht, params)
+        detect_lines(pts, ht, params, kernel="compiled")
+    for _ in range(5):
+        for pts in scans:
+            t0 = time.perf_counter()
+            find_lines(pts, ht, params)
+            t_fast.append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            detect_lines(pts, ht, params, kernel="compiled")
+            t_full.append(time.perf_counter() - t0)
+    f = 1e6 * float(np.median(t_fast))
+    g = 1e6 * float(np.median(t_full))
+    n = float(np.median([len(p) for p in scans]))
+    print(f" line detection per scan ({len(scans)} scans of tests/golden/nominal.jsonl.gz, "
+          f"median {n:.0f} points):")
+    print(f"  per-cycle path (find_lines) {f:.0f} us; full-grid compiled path (detect_lines) "
+          f"{g:.0f} us; ratio {f / g:.2f}")
+
+
 def main() -> None:
     """Print every target of issue 3 with the measured figure and PASS/FAIL."""
     spl = load_map(MAPS / "spl-2020.yaml")
@@ -346,6 +387,7 @@ def main() -> None:
     results.append(ok_g)
     results.append(bench_symmetric(spl, 20, np.random.default_rng(4)))
     results.append(bench_speed(spl, np.random.default_rng(5), times))
+    bench_cycle_lines(f2000)
     print(f" overall: {sum(results)}/{len(results)} groups of targets pass")
 
 

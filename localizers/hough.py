@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -49,6 +50,8 @@ __all__ = [
 ]
 
 IntArray = NDArray[np.intp]
+ScratchArray = NDArray[np.unsignedinteger[Any]]
+"""The vote counters of the compiled voting (:meth:`HoughTransform.scratch`)."""
 _CONVERGED_THETA = 2e-5
 """Refinement stops when no line turns by more than this between two fits, radians..."""
 _CONVERGED_RHO = 2e-5
@@ -137,7 +140,7 @@ class HoughTransform:
         self._fbuf = np.empty((0, self.n_theta), dtype=np.float64)
         self._tbuf = np.empty((0, self.n_theta), dtype=np.float64)
         self._ibuf = np.empty((0, self.n_theta), dtype=np.intp)
-        self._scratch = np.zeros(0, dtype=np.int32)
+        self._scratch: dict[type[np.unsignedinteger[Any]], ScratchArray] = {}
         self._packed: tuple[LineParams | None, NDArray[np.int64], FloatArray] = (
             None, np.zeros(0, dtype=np.int64), np.zeros(0)
         )
@@ -165,14 +168,24 @@ class HoughTransform:
             self._packed = (params, iprm, fprm)
         return iprm, fprm
 
-    def scratch(self, k_rho: int) -> NDArray[np.int32]:
-        """A zeroed int32 buffer of at least ``n_theta * (2 k_rho + 1)`` cells, kept between
-        calls, for the compiled voting (which leaves it zeroed again: see
-        :func:`localizers.hough_kernels.vote_peaks_kernel`)."""
+    def scratch(self, k_rho: int, n_points: int = 0) -> ScratchArray:
+        """A zeroed buffer of at least ``n_theta * (2 k_rho + 1)`` vote counters, kept
+        between calls, for the compiled voting (which leaves it zeroed again: see
+        :func:`localizers.hough_kernels.vote_peaks_kernel`).
+
+        The counters are of the narrowest unsigned type that counts ``n_points`` votes
+        (a cell gets at most one vote per point): ``uint8`` up to 255 points, ``uint16`` up
+        to 65535, else ``uint32``; a smaller grid is less memory to vote into and to zero.
+        One buffer is kept per type."""
+        dtype: type[np.unsignedinteger[Any]] = (
+            np.uint8 if n_points <= 0xFF else np.uint16 if n_points <= 0xFFFF else np.uint32
+        )
         need = self.n_theta * (2 * k_rho + 1)
-        if len(self._scratch) < need:
-            self._scratch = np.zeros(max(need, 2 * len(self._scratch)), dtype=np.int32)
-        return self._scratch
+        buf = self._scratch.get(dtype)
+        if buf is None or len(buf) < need:
+            size = need if buf is None else max(need, 2 * len(buf))
+            buf = self._scratch[dtype] = np.zeros(size, dtype=dtype)
+        return buf
 
     def _ensure(self, n: int) -> None:
         if n > self._cap:
@@ -794,14 +807,15 @@ def find_lines(
     from localizers import hough_kernels as hk  # numba: loaded on first use only
 
     iprm, fprm = transform.packed_params(params)
+    n = len(pts)
     while True:
         out = hk.lines_kernel(
             pts, transform.cos_over_d, transform.sin_over_d, transform.d_theta,
-            transform.d_rho, transform.scratch(1), iprm, fprm,
+            transform.d_rho, transform.scratch(1, n), iprm, fprm,
         )
         if out[0] != hk.LINES_SCRATCH:
             break
-        transform.scratch(out[1])  # grow the buffer for this k_rho, then vote again
+        transform.scratch(out[1], n)  # grow the buffer for this k_rho, then vote again
     if out[0] == hk.LINES_NOT_FINITE:
         raise ValueError("every point must be finite to vote")
     return Lines(*out[2:])

@@ -29,11 +29,14 @@ from pathlib import Path
 from typing import Any, TypeVar, cast
 
 import numba
+import numba.extending
+import numba.np.numpy_support
 import numpy as np
 
 from fusion.geometry import normalize_lines, transform_points, wrap_angle_array, wrap_half_turn
 
 __all__ = [
+    "count_cap",
     "find_peaks_kernel",
     "lines_kernel",
     "match_kernel",
@@ -108,6 +111,22 @@ def find_peaks_kernel(
                      max_peaks)
 
 
+def count_cap(scratch: Any) -> int:
+    """The largest vote count an element of the integer buffer ``scratch`` holds
+    (``np.iinfo(scratch.dtype).max``); compiled, a constant of the buffer's type."""
+    return int(np.iinfo(scratch.dtype).max)
+
+
+@numba.extending.overload(count_cap)
+def _count_cap_impl(scratch: Any) -> Any:
+    cap = int(np.iinfo(numba.np.numpy_support.as_dtype(scratch.dtype)).max)
+
+    def impl(scratch: Any) -> int:
+        return cap
+
+    return impl
+
+
 @_jit
 def vote_peaks_kernel(
     pts: Any,
@@ -124,20 +143,25 @@ def vote_peaks_kernel(
     """:func:`vote_kernel` then :func:`find_peaks_kernel`, without a fresh accumulator.
 
     The votes go into ``scratch``, a zeroed integer buffer of at least ``T (2 k_rho + 1)``
-    cells, which is zeroed again before returning; the cells that reach ``min_votes`` are
-    noted as they do, so the maxima are looked for among those only, not over the whole
-    grid. The same peaks as the two kernels in turn (the candidates are the same cells and
-    the order is a total one), in a fraction of the time on a sparse scan.
+    cells whose type holds ``N`` (a cell gets at most one vote per point: ``uint8`` for
+    up to 255 points; the caller checks, see :func:`count_cap`), which is zeroed again
+    before returning; the cells that reach ``min_votes`` are noted as they do, so the
+    maxima are looked for among those only, not over the whole grid. The same peaks as
+    the two kernels in turn (the candidates are the same cells and the order is a total
+    one), in a fraction of the time on a sparse scan.
 
     The points are the outer loop: a point's ``T`` cells (one per row) are computed in
     one vectorized pass, then incremented; consecutive increments then go to different
     rows, where theta rows as the outer loop would chain the increments of the points of
     one line in one cell. The cell of a vote is computed exactly as in
-    :func:`vote_kernel` (the same operations in the same order).
+    :func:`vote_kernel` (the same operations in the same order). The grid is zeroed
+    again as one contiguous block (a memset of ``T (2 k_rho + 1)`` small cells costs less
+    than finding the touched ones).
     """
     n_theta = cos_d.shape[0]
     n_rho = 2 * k_rho + 1
-    flat = scratch[: n_theta * n_rho]
+    m = n_theta * n_rho
+    flat = scratch[:m]
     floor = max(min_votes, 1)
     n = pts.shape[0]
     cand = np.empty(max(1, (n_theta * n) // floor), dtype=np.int64)
@@ -162,41 +186,9 @@ def vote_peaks_kernel(
     votes = flat.reshape((n_theta, n_rho))
     out = _peaks_of(votes, cand[:n_cand], floor, min_relative, radius_theta, radius_rho,
                     max_peaks)
-    _clear_votes(pts, cos_d, sin_d, off, votes)
+    for j in range(m):
+        flat[j] = 0
     return out
-
-
-@_jit
-def _clear_votes(pts: Any, cos_d: Any, sin_d: Any, off: float, votes: Any) -> None:
-    """Zero every cell the points of ``pts`` voted for in ``votes`` (T, R).
-
-    Row ``t`` is zeroed between the cells of the corners of the points' bounding box that
-    give the smallest and the largest ``x cos + y sin``: a vote's cell is computed by
-    rounded operations that are each monotonic in ``x`` and in ``y``, so no point's cell
-    lies outside (the band is clipped to the row)."""
-    n = pts.shape[0]
-    if n == 0:
-        return
-    x0 = pts[0, 0]
-    x1 = x0
-    y0 = pts[0, 1]
-    y1 = y0
-    for i in range(1, n):
-        x0 = min(x0, pts[i, 0])
-        x1 = max(x1, pts[i, 0])
-        y0 = min(y0, pts[i, 1])
-        y1 = max(y1, pts[i, 1])
-    R = votes.shape[1]
-    for t in range(cos_d.shape[0]):
-        c = cos_d[t]
-        s = sin_d[t]
-        xl, xh = (x0, x1) if c >= 0.0 else (x1, x0)
-        yl, yh = (y0, y1) if s >= 0.0 else (y1, y0)
-        lo = max(int(xl * c + yl * s + off), 0)
-        hi = min(int(xh * c + yh * s + off), R - 1)
-        row = votes[t]
-        for j in range(lo, hi + 1):
-            row[j] = 0
 
 
 @_jit
@@ -331,23 +323,35 @@ def _tls_rows(
 
 
 @_jit
-def _unshared_rows(w: Any, votes: Any, max_shared: float) -> Any:
-    """Rows of ``w`` (K, N) kept by the greedy side-lobe rule (mirrors ``_unshared``)."""
-    K, N = w.shape
+def _unshared_of(w: Any, votes: Any, rows: Any, max_shared: float) -> Any:
+    """The rows of ``w`` (K, N) among ``rows`` kept by the greedy side-lobe rule (mirrors
+    ``_unshared`` on ``w[rows]``, ``votes[rows]``), as indices into ``w``.
+
+    The order (most inliers, then most votes, then position in ``rows``: the
+    ``np.lexsort((-votes, -count))`` of ``_unshared``) is a total one, taken by an
+    insertion sort (a scan has a few lines)."""
+    K = rows.shape[0]
+    N = w.shape[1]
     count = np.zeros(K, dtype=np.int64)
     for k in range(K):
         for i in range(N):
-            if w[k, i]:
+            if w[rows[k], i]:
                 count[k] += 1
-    # order: most inliers, then most votes, then index (np.lexsort((-votes, -count))):
-    # two stable sorts, the secondary key first
-    by_votes = np.argsort(-votes, kind="mergesort")
-    order = by_votes[np.argsort(-count[by_votes], kind="mergesort")]
+    order = np.empty(K, dtype=np.int64)
+    for p in range(K):
+        q = p
+        while q > 0 and (
+            count[order[q - 1]] < count[p]
+            or (count[order[q - 1]] == count[p] and votes[rows[order[q - 1]]] < votes[rows[p]])
+        ):
+            order[q] = order[q - 1]
+            q -= 1
+        order[q] = p
     kept = np.empty(K, dtype=np.int64)
     nk = 0
     for jj in range(K):
-        j = order[jj]
-        limit = max_shared * float(count[j])
+        j = rows[order[jj]]
+        limit = max_shared * float(count[order[jj]])
         ok = True
         for q in range(nk):
             i = kept[q]
@@ -367,7 +371,13 @@ def _unshared_rows(w: Any, votes: Any, max_shared: float) -> Any:
 @_jit
 def _in_runs_rows(along: Any, w: Any, max_gap: float, min_run: int) -> Any:
     """Inliers in runs of at least ``min_run`` points with no gap over ``max_gap`` metres
-    along their line (mirrors ``_in_runs``)."""
+    along their line (mirrors ``_in_runs``).
+
+    A row's inliers are sorted by ``along`` with an insertion sort: they come in scan
+    order, which on a line is already (nearly) sorted one way or the other, so they are
+    taken in the direction of their ends. Which points form a run depends only on the
+    sorted values (equal values are adjacent in any order), so the runs are those of a
+    stable sort."""
     K, N = w.shape
     out = np.zeros((K, N), dtype=np.bool_)
     idx = np.empty(N, dtype=np.int64)
@@ -377,18 +387,45 @@ def _in_runs_rows(along: Any, w: Any, max_gap: float, min_run: int) -> Any:
         for i in range(N):
             if w[k, i]:
                 idx[m] = i
-                u[m] = along[k, i]
                 m += 1
         if m == 0:
             continue
-        order = np.argsort(u[:m], kind="mergesort")
+        if along[k, idx[m - 1]] < along[k, idx[0]]:
+            for p in range(m // 2):  # descending ends: take them in reverse
+                t = idx[p]
+                idx[p] = idx[m - 1 - p]
+                idx[m - 1 - p] = t
+        for p in range(m):
+            ip = idx[p]
+            vp = along[k, ip]
+            q = p
+            while q > 0 and u[q - 1] > vp:
+                u[q] = u[q - 1]
+                idx[q] = idx[q - 1]
+                q -= 1
+            u[q] = vp
+            idx[q] = ip
         start = 0
         for q in range(1, m + 1):
-            if q == m or u[order[q]] - u[order[q - 1]] > max_gap:
+            if q == m or u[q] - u[q - 1] > max_gap:
                 if q - start >= min_run:
                     for s in range(start, q):
-                        out[k, idx[order[s]]] = True
+                        out[k, idx[s]] = True
                 start = q
+    return out
+
+
+@_jit
+def _gate_rows(x: Any, y: Any, theta: Any, rho: Any, gate: float) -> Any:
+    """``_dist_rows(x, y, theta, rho) <= gate`` in one pass, shape (K, N) bool."""
+    K = theta.shape[0]
+    N = x.shape[0]
+    out = np.empty((K, N), dtype=np.bool_)
+    for k in range(K):
+        c = math.cos(theta[k])
+        s = math.sin(theta[k])
+        for i in range(N):
+            out[k, i] = abs(c * x[i] + s * y[i] - rho[k]) <= gate
     return out
 
 
@@ -464,14 +501,14 @@ def refine_kernel(
     lam_max = np.empty(K)
     for _ in range(2):
         _tls_rows(x, y, w, theta, rho, cnt, lam_min, lam_max)
-        w = _dist_rows(x, y, theta, rho) <= gate
+        w = _gate_rows(x, y, theta, rho, gate)
     n_in = np.zeros(K, dtype=np.int64)
     for k in range(K):
         for i in range(N):
             if w[k, i]:
                 n_in[k] += 1
     sel = np.flatnonzero(n_in >= min_n)
-    keep = sel[_unshared_rows(w[sel], votes0[sel], max_shared)]
+    keep = _unshared_of(w, votes0, sel, max_shared)
     K = keep.shape[0]
     w = w[keep]
     votes = votes0[keep]
@@ -554,8 +591,7 @@ def refine_kernel(
         count[q] = int(cnt[q])
         long_enough[q] = hi - lo >= min_length
     le = np.flatnonzero(long_enough)
-    sub = _unshared_rows(w[le], votes[le], max_shared)
-    final = le[sub]
+    final = _unshared_of(w, votes, le, max_shared)
     return (
         th[final],
         rh[final],
@@ -574,7 +610,8 @@ LINES_OK = 0
 LINES_NOT_FINITE = 1
 """``lines_kernel`` status: a point is not finite (nothing was voted)."""
 LINES_SCRATCH = 2
-"""``lines_kernel`` status: the scratch buffer is smaller than the grid (nothing voted)."""
+"""``lines_kernel`` status: the scratch buffer is smaller than the grid, or its type cannot
+count the points (:func:`count_cap`): nothing voted."""
 
 
 @_jit
@@ -599,8 +636,9 @@ def lines_kernel(
 
     Returns ``(status, k_rho, theta, rho, cov, inliers, count, sigma, u_min, u_max,
     votes)``: ``status`` is :data:`LINES_OK`, :data:`LINES_NOT_FINITE` or
-    :data:`LINES_SCRATCH` (then ``k_rho`` is the half width the scratch must hold); the
-    arrays are the fields of :class:`~localizers.hough.Lines` (no lines unless ``OK``).
+    :data:`LINES_SCRATCH` (then ``k_rho`` is the half width the scratch must hold, and the
+    scratch's type must count ``N`` votes, see :func:`count_cap`); the arrays are the
+    fields of :class:`~localizers.hough.Lines` (no lines unless ``OK``).
     """
     N = pts.shape[0]
     r2 = -np.inf
@@ -611,7 +649,7 @@ def lines_kernel(
             return _no_lines(LINES_NOT_FINITE, 0, N)
         r2 = max(r2, x * x + y * y)
     k = 1 if N == 0 else math.ceil(math.sqrt(r2) / d_rho) + 1
-    if cos_d.shape[0] * (2 * k + 1) > scratch.shape[0]:
+    if cos_d.shape[0] * (2 * k + 1) > scratch.shape[0] or N > count_cap(scratch):
         return _no_lines(LINES_SCRATCH, k, N)
     n, r, v = vote_peaks_kernel(
         pts, cos_d, sin_d, k, scratch, iprm[0], fprm[0], iprm[1], iprm[2], iprm[3]

@@ -30,6 +30,7 @@ from localizers.hough_match import (
 )
 
 MAPS = Path(__file__).resolve().parent.parent / "configs" / "maps"
+GOLDEN = Path(__file__).resolve().parent / "golden"
 D_THETA = math.radians(1.0)
 D_RHO = 0.02
 
@@ -113,7 +114,7 @@ def test_find_lines_equals_detect_lines_with_a_reused_buffer(
         pts = scene(seed, n_lines, n_outliers, 0.01) * (scale if i % 2 else 1.0)
         ln, _, _ = detect_lines(pts, ht, params, kernel="numpy")
         assert_same(ln, find_lines(pts, ht, params))
-        assert not ht.scratch(0).any()
+        assert not ht.scratch(0, len(pts)).any()
     assert_same(ln, find_lines(pts, ht, params, kernel="numpy"))
 
 
@@ -351,8 +352,8 @@ def test_vote_peaks_kernel_equals_vote_then_find_peaks(
     seed: int, n_lines: int, n_outliers: int, min_votes: int, shift: tuple[float, float]
 ) -> None:
     """The fused voting (points as the outer loop, maxima among the cells that reached
-    ``min_votes``) gives the peaks of the full grid and zeroes its buffer again: the band
-    it clears per row (from the points' bounding box) holds every vote."""
+    ``min_votes``) gives the peaks of the full grid, in the same order, and zeroes its
+    buffer (of the transform's type for that many points) again."""
     from localizers import hough_kernels as hk
 
     pts = np.ascontiguousarray(scene(seed, n_lines, n_outliers, 0.01) + np.array(shift))
@@ -360,11 +361,12 @@ def test_vote_peaks_kernel_equals_vote_then_find_peaks(
     k = ht.k_rho_for(pts)
     votes = hk.vote_kernel(pts, ht.cos_over_d, ht.sin_over_d, k)
     want = hk.find_peaks_kernel(votes, min_votes, 0.05, 3, 3, 40)
-    scratch = ht.scratch(k)
+    scratch = ht.scratch(k, len(pts))
     got = hk.vote_peaks_kernel(
         pts, ht.cos_over_d, ht.sin_over_d, k, scratch, min_votes, 0.05, 3, 3, 40
     )
     for a, b in zip(want, got, strict=True):
+        assert a.dtype == b.dtype
         assert np.array_equal(a, b)
     assert not scratch.any()
 
@@ -391,6 +393,162 @@ def test_lines_kernel_takes_the_grid_of_k_rho_for(seed: int, n: int, scale: floa
     assert out[1] == k
     assert out[0] == (hk.LINES_SCRATCH if k > 1 else hk.LINES_OK)
     assert not small.any()
+    if k == 1:
+        assert out[5].shape == (0, n)  # no lines: (K, N) inliers with K = 0
+
+
+def test_a_buffer_that_cannot_count_the_points_is_reported_not_written() -> None:
+    """300 points on one line put 300 votes in a cell: a ``uint8`` buffer, large enough
+    for the grid, would wrap around; it is refused, and the transform hands out a
+    ``uint16`` one for that many points, which gives the numpy lines."""
+    from localizers import hough_kernels as hk
+
+    u = np.linspace(-2.0, 2.0, 300)
+    pts = np.ascontiguousarray(np.column_stack([np.full(300, 1.3), u]))
+    ht = HoughTransform(D_THETA, D_RHO)
+    iprm, fprm = ht.packed_params(LineParams())
+    k = ht.k_rho_for(pts)
+    small = np.zeros(ht.n_theta * (2 * k + 1), dtype=np.uint8)
+    out = hk.lines_kernel(pts, ht.cos_over_d, ht.sin_over_d, ht.d_theta, ht.d_rho, small,
+                          iprm, fprm)
+    assert (out[0], out[1]) == (hk.LINES_SCRATCH, k)
+    assert not small.any()
+    assert ht.scratch(k, 255).dtype == np.uint8
+    assert ht.scratch(k, 300).dtype == np.uint16
+    assert ht.scratch(k, 70_000).dtype == np.uint32
+    lines = find_lines(pts, ht)
+    want, acc, _ = detect_lines(pts, ht, kernel="numpy")
+    assert int(acc.votes.max()) == 300
+    assert_same(want, lines)
+    assert int(lines.votes[0]) == 300
+    assert not ht.scratch(k, 300).any()
+
+
+@pytest.mark.parametrize(
+    "dtype", [np.uint8, np.uint16, np.uint32, np.int32, np.int64]
+)
+def test_count_cap_is_the_largest_count_of_the_buffer_type(dtype: type) -> None:
+    from localizers import hough_kernels as hk
+
+    buf: np.ndarray = np.zeros(4, dtype=dtype)
+    want = int(np.iinfo(dtype).max)
+    assert hk.count_cap(buf) == want
+    assert _compiled_cap(buf) == want
+
+
+def _compiled_cap(buf: np.ndarray) -> int:
+    import numba
+
+    from localizers import hough_kernels as hk
+
+    return int(numba.njit(lambda b: hk.count_cap(b))(buf))
+
+
+def _log_scans(name: str, loc: HoughLocalizer) -> list[np.ndarray]:
+    """The range points (``base`` frame) of a recorded golden log, as the localizer
+    votes them (within its range)."""
+    from fusion.logio import read_cycles
+    from fusion.types import RangePointsRecord
+
+    out = []
+    for cycle in read_cycles(GOLDEN / f"{name}.jsonl.gz"):
+        for rec in cycle.records:
+            if isinstance(rec, RangePointsRecord) and len(rec.points):
+                pts = np.asarray(rec.points, dtype=np.float64).reshape(-1, 2)
+                out.append(np.ascontiguousarray(loc.usable(pts)))
+    return out
+
+
+@pytest.mark.parametrize(("log", "map_name"), [("nominal", "robocup-f2000-1999"),
+                                               ("crash", "robocup-f2000-1999"),
+                                               ("office-laser", "office")])
+def test_recorded_scans_give_the_full_grid_peaks_and_lines(log: str, map_name: str) -> None:
+    """Every scan of a recorded log (up to 148 points: ``uint8`` counters; the office
+    laser's 360: ``uint16``): the fused voting's peaks are those of the whole grid
+    (:func:`vote_kernel` then :func:`find_peaks_kernel`), the same cells in the same order,
+    ties included, and the per-cycle lines are the full-grid compiled path's bit for bit
+    and the numpy reference's to rounding."""
+    from localizers import hough_kernels as hk
+
+    loc = HoughLocalizer("hough", HoughConfig(), load_map(MAPS / f"{map_name}.yaml"))
+    ht, params = loc.transform, loc.line_params
+    scans = _log_scans(log, loc)
+    assert len(scans) > 30
+    n_peaks = 0
+    for pts in scans:
+        k = ht.k_rho_for(pts)
+        votes = hk.vote_kernel(pts, ht.cos_over_d, ht.sin_over_d, k)
+        prm = (params.min_votes, params.min_relative, params.nms_radius, params.nms_radius,
+               params.max_peaks)
+        want = hk.find_peaks_kernel(votes, *prm)
+        scratch = ht.scratch(k, len(pts))
+        got = hk.vote_peaks_kernel(pts, ht.cos_over_d, ht.sin_over_d, k, scratch, *prm)
+        for a, b in zip(want, got, strict=True):
+            assert a.dtype == b.dtype
+            assert np.array_equal(a, b)
+        assert not scratch.any()
+        n_peaks += len(got[0])
+        fast = find_lines(pts, ht, params)
+        full, _, _ = detect_lines(pts, ht, params, kernel="compiled")
+        for f in Lines.__slots__:
+            a, b = getattr(full, f), getattr(fast, f)
+            assert a.dtype == b.dtype, f
+            assert a.shape == b.shape, f
+            assert np.array_equal(a, b), f
+        assert_same(detect_lines(pts, ht, params, kernel="numpy")[0], fast)
+    assert n_peaks > 2 * len(scans)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    seed=st.integers(0, 10_000),
+    k=st.integers(0, 5),
+    n=st.integers(0, 60),
+    order=st.sampled_from(["ascending", "descending", "shuffled", "ties"]),
+    max_gap=st.sampled_from([0.05, 0.2, 1.0]),
+    min_run=st.integers(1, 6),
+)
+def test_in_runs_rows_equals_numpy(
+    seed: int, k: int, n: int, order: str, max_gap: float, min_run: int
+) -> None:
+    """The runs of the compiled refinement (an insertion sort from the scan order) are
+    numpy's (a lexsort), whatever the order of the points along the line."""
+    from localizers import hough as h
+    from localizers import hough_kernels as hk
+
+    rng = np.random.default_rng(seed)
+    along = np.cumsum(rng.exponential(0.1, (k, n)), axis=1)
+    if order == "descending":
+        along = along[:, ::-1]
+    elif order == "shuffled":
+        along = rng.permuted(along, axis=1)
+    elif order == "ties":
+        along = np.round(along * 5.0) / 5.0
+    along = np.ascontiguousarray(along)
+    w = rng.random((k, n)) < 0.7
+    want = h._in_runs(along, w, max_gap, min_run)
+    assert np.array_equal(hk._in_runs_rows(along, w, max_gap, min_run), want)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    seed=st.integers(0, 10_000),
+    k=st.integers(0, 7),
+    n=st.integers(1, 40),
+    max_shared=st.sampled_from([0.0, 0.3, 0.5, 1.0]),
+)
+def test_unshared_of_equals_numpy(seed: int, k: int, n: int, max_shared: float) -> None:
+    """The side-lobe rule on a subset of rows, without copying them: numpy's
+    ``_unshared`` of ``w[rows]``, ties of inliers and of votes included."""
+    from localizers import hough as h
+    from localizers import hough_kernels as hk
+
+    rng = np.random.default_rng(seed)
+    w = rng.random((k, n)) < rng.uniform(0.1, 0.9)
+    votes = rng.integers(8, 11, k).astype(np.int64)  # many ties
+    rows = np.flatnonzero(rng.random(k) < 0.8).astype(np.int64)
+    want = rows[h._unshared(w[rows], votes[rows], max_shared)]
+    assert np.array_equal(hk._unshared_of(w, votes, rows, max_shared), want)
 
 
 def test_packed_params_follow_the_params_object() -> None:
