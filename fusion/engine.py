@@ -59,7 +59,7 @@ from fusion.types import (
     Report,
     ReportStatus,
 )
-from localizers.base import Localizer, LocalizerInput, MatchMode
+from localizers.base import Displaceable, Localizer, LocalizerInput, MatchMode
 from localizers.motion import FourAlpha
 from localizers.odometry import OdometryLocalizer
 from rules.decision import Decision, Gate, MergeSpec, json_value
@@ -220,6 +220,24 @@ class EngineOptions:
     compass_mismatch_deg : float
         While active: a compass heading farther than this from a hypothesis' heading
         contradicts it (``mismatch_factor``).
+    heading_prior : bool
+        While active: the last trusted heading-only report (the compass: valid, not
+        ``disturbed``, not ignored by the decision; a disturbed one drops it), moved
+        with odometry's rotation, is given to the localizers' global matching as a
+        heading prior (:attr:`localizers.base.LocalizerInput.heading_prior`) while no
+        hypothesis is within ``heading_prior_sigmas`` of it: the Hough localizer then
+        also looks for poses at that heading, from one line on. In the cycles without a
+        compass reading, it is also the compass of the mismatch test
+        (``compass_mismatch_deg``).
+    heading_prior_min_sigma_deg : float
+        The prior's standard deviation is the report's, at least this (a compass near a
+        robot is often a few degrees off before it is flagged), degrees.
+    heading_prior_max_age_s : float
+        A heading prior older than this is dropped, seconds.
+    heading_prior_sigmas : float
+        A hypothesis whose heading is within this many of the prior's standard
+        deviations already stands for it (no prior is given then; the Hough
+        localizer keeps its candidates within as many, ``HEADING_PRIOR_SIGMAS``).
     """
 
     alpha: FourAlpha = field(default_factory=FourAlpha)
@@ -255,6 +273,10 @@ class EngineOptions:
     track_sigma_m: float = 0.15
     track_sigma_deg: float = 8.0
     compass_mismatch_deg: float = 60.0
+    heading_prior: bool = True
+    heading_prior_min_sigma_deg: float = 4.0
+    heading_prior_max_age_s: float = 2.0
+    heading_prior_sigmas: float = 3.0
 
 
 @dataclass
@@ -386,6 +408,9 @@ class Engine:
         # leaves active, even once a hypothesis was confirmed and the estimate narrowed
         self.search_prior: tuple[FloatArray, FloatArray] | None = None
         self.pending: dict[str, tuple[FloatArray, int]] = {}
+        # while active: the last trusted heading-only fix, (heading rad field frame moved
+        # with odometry, standard deviation rad, time s), the global matching's prior
+        self.heading_fix: tuple[float, float, float] | None = None
         self.scans: deque[tuple[float, FloatArray, FloatArray]] = deque()
         self._pending_initial: tuple[Pose, FloatArray] | None = None
         self._odo_report: Report | None = None
@@ -464,6 +489,8 @@ class Engine:
             # seeing it
             self.known = False
             self.scans.clear()  # scans from before a displacement do not fit after it
+            self.heading_fix = None
+            self._displaced()
             o = self.options
             sig_m, sig_deg = decision.displaced or (o.active_sigma_m, o.active_sigma_deg)
             grow = np.diag([sig_m**2, sig_m**2, math.radians(sig_deg) ** 2])
@@ -487,6 +514,7 @@ class Engine:
         else:
             self.hypotheses.clear()
             self.search_prior = None
+            self.heading_fix = None
             if strategy is Mode.PASSIVE:
                 self._passive(decision, reports, now, info)
         self.mode = strategy
@@ -537,6 +565,9 @@ class Engine:
             self.ekf.grow(add)
         for h in self.hypotheses:
             h.pose = compose(h.pose, u)
+        if self.heading_fix is not None:
+            hf = self.heading_fix
+            self.heading_fix = (wrap_angle(hf[0] + float(u[2])), hf[1], hf[2])
         if self.search_prior is not None:
             self.search_prior = (compose(self.search_prior[0], u), self.search_prior[1])
         for name, (pose, count) in list(self.pending.items()):
@@ -607,10 +638,51 @@ class Engine:
         if self._odometry is not None and self._odo_report is not None:
             reports[self._odometry.name] = self._odo_report
         data = self._window_cycle(cycle, prior.t) if mode == "global" else cycle
+        heading: tuple[float, float] | None = None
+        if mode == "global" and self.heading_fix is not None:
+            if prior.t - self.heading_fix[2] <= self.options.heading_prior_max_age_s:
+                heading = (self.heading_fix[0], self.heading_fix[1])
+                # a hypothesis at that heading is already there: it is tracked (a
+                # localizer that proposes candidates does not track, and those found at
+                # the prior's heading would only compete with it)
+                tol = self.options.heading_prior_sigmas * heading[1]
+                if any(abs(wrap_angle(float(h.pose[2]) - heading[0])) <= tol
+                       for h in self.hypotheses):
+                    heading = None
+            else:
+                self.heading_fix = None
         for name in self._absolute:
-            inp = LocalizerInput(data, prior, mode, self.track.motion_to_now)
+            inp = LocalizerInput(data, prior, mode, self.track.motion_to_now, heading)
             reports[name] = self.localizers[name].update(inp)
         return reports
+
+    def _displaced(self) -> None:
+        """Tell the localizers that compare their data with odometry's that the robot may
+        have been moved without odometry seeing it (:class:`localizers.base.Displaceable`:
+        the compass's turn test must not hold a crash's own turn against it)."""
+        for loc in self.localizers.values():
+            if isinstance(loc, Displaceable):
+                loc.displaced()
+
+    def _take_heading(self, decision: Decision, reports: Mapping[str, Report],
+                      t: float) -> None:
+        """While active: keep the cycle's trusted heading-only report as the heading prior
+        of global matching (``heading_prior``); a disturbed one drops it."""
+        if not self.options.heading_prior:
+            return
+        for name, rep in reports.items():
+            c = _heading_only(rep)
+            if c is None:
+                continue
+            ignored = name in decision.ignore or (bool(decision.use) and name not in decision.use)
+            if rep.quality.get("disturbed") is True or ignored or not rep.valid:
+                self.heading_fix = None
+                continue
+            sigma = max(math.sqrt(max(float(c.R[0, 0]), 0.0)),
+                        math.radians(self.options.heading_prior_min_sigma_deg))
+            heading = float(c.z[0])
+            if math.isfinite(heading) and math.isfinite(sigma):
+                self.heading_fix = (heading, sigma, t)
 
     def _engine_figures(self, t: float, dt: float, cov: FloatArray) -> dict[str, Value]:
         sx = math.sqrt(max(0.0, float(cov[0, 0])))
@@ -687,6 +759,7 @@ class Engine:
         if not self.lost:
             self.lost = True
             self.scans.clear()
+            self._displaced()
             o = self.options
             self.ekf.reset(self.ekf.mean, np.diag([
                 o.lost_prior_sigma_m**2, o.lost_prior_sigma_m**2,
@@ -762,6 +835,7 @@ class Engine:
                 info: StepInfo, cycle: Cycle) -> None:
         """Global localization over hypotheses; confirm one, then set the pose to it."""
         opts = self.options
+        self._take_heading(decision, reports, t)
         proposed: set[int] = set()
         proposing: set[str] = set()
         for name in self._absolute:
@@ -978,19 +1052,26 @@ class Engine:
     def _evidence(self, pose: FloatArray, reports: Mapping[str, Report], cycle: Cycle) -> float:
         """How well a hypothesis agrees with this cycle's compass and landmarks, in (0, 1].
 
-        A compass heading more than 90 degrees from the hypothesis' heading multiplies its
-        support by ``mismatch_factor``; so does each landmark seen whose colour or id names
-        no map landmark within 25 degrees of its bearing from the hypothesis.
+        A compass heading more than ``compass_mismatch_deg`` from the hypothesis' heading
+        multiplies its support by ``mismatch_factor`` (in a cycle without a heading-only
+        report, the kept heading prior, :attr:`heading_fix`, stands for the compass); so
+        does each landmark seen whose colour or id names no map landmark within 25
+        degrees of its bearing from the hypothesis.
         """
         factor = 1.0
         bad = self.options.mismatch_factor
+        heading_seen = False
         for rep in reports.values():
-            c = rep.constraint
-            if (rep.status is ReportStatus.PARTIAL and c is not None and c.H.shape == (1, 3)
-                    and np.allclose(c.H, [[0.0, 0.0, 1.0]])
-                    and abs(wrap_angle(float(pose[2]) - float(c.z[0])))
-                    > math.radians(self.options.compass_mismatch_deg)):
-                factor *= bad
+            c = _heading_only(rep)
+            if c is not None:
+                heading_seen = True
+                if (abs(wrap_angle(float(pose[2]) - float(c.z[0])))
+                        > math.radians(self.options.compass_mismatch_deg)):
+                    factor *= bad
+        if (not heading_seen and self.heading_fix is not None
+                and abs(wrap_angle(float(pose[2]) - self.heading_fix[0]))
+                > math.radians(self.options.compass_mismatch_deg)):
+            factor *= bad
         lms = self.field_map.landmarks
         if not lms:
             return factor
@@ -1023,6 +1104,16 @@ class Engine:
 
 
 # ---------------------------------------------------------------------- helpers
+
+
+def _heading_only(rep: Report) -> Constraint | None:
+    """The constraint of ``rep`` when it is a heading-only partial fix (the compass's:
+    ``H = [[0, 0, 1]]``), else None."""
+    c = rep.constraint
+    if (rep.status is ReportStatus.PARTIAL and c is not None and c.H.shape == (1, 3)
+            and np.allclose(c.H, [[0.0, 0.0, 1.0]])):
+        return c
+    return None
 
 
 def _contradicts(rep: Report) -> bool:

@@ -19,6 +19,7 @@ from pydantic import BaseModel, ConfigDict
 from fusion.types import Cycle, Estimate, FieldMap, FloatArray, Report
 
 __all__ = [
+    "Displaceable",
     "Localizer",
     "LocalizerBackend",
     "LocalizerConfig",
@@ -54,12 +55,18 @@ class LocalizerInput:
         ``cycle.t``) to ``cycle.t`` as a pose ``base(t)_T_base(cycle.t)``, shape (3,),
         metres and radians, from odometry. A record stamped ``t`` is brought to the
         cycle's time by expressing its data in the robot frame at ``cycle.t``.
+    heading_prior : (float, float) or None
+        Global mode only: the robot's heading, ``field`` frame, radians, and its standard
+        deviation, radians, from another sensor (the engine gives the last trusted
+        compass heading while it localizes actively). A localizer may use it to look for
+        poses at that heading besides its own best ones; None (the default): no prior.
     """
 
     cycle: Cycle
     prior: Estimate
     mode: MatchMode
     motion_to_cycle: Callable[[float], FloatArray]
+    heading_prior: tuple[float, float] | None = None
 
 
 @runtime_checkable
@@ -74,6 +81,19 @@ class Localizer(Protocol):
 
     def update(self, inp: LocalizerInput) -> Report:
         """Process one cycle's records and return a report (status ``NONE`` if no result)."""
+
+
+@runtime_checkable
+class Displaceable(Protocol):
+    """A localizer whose state compares its data with odometry's (optional).
+
+    The engine calls :meth:`displaced` when the robot may have been moved without
+    odometry seeing it (a flagged crash, a kick restart, the estimate found lost): a
+    comparison with odometry across that moment would hold the displacement itself
+    against the sensor (the compass's turn test)."""
+
+    def displaced(self) -> None:
+        """Forget the references that compare this sensor's data with odometry's."""
 
 
 class LocalizerBackend(Protocol):

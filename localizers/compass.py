@@ -18,6 +18,11 @@ passing by throws the compass off) is detected three ways:
 (c) *field strength*: the record's ``field_strength`` is outside
     ``field_strength_range``, when both are given.
 
+When the robot may have been moved without odometry seeing it (a flagged crash: the
+engine calls :meth:`CompassLocalizer.displaced`), the reference of (b) is dropped: the
+compass turned with the crash and odometry did not, which is the crash, not a fault of
+the compass.
+
 A disturbed reading is still reported (status ``PARTIAL``): ``disturbed`` and ``reason``
 say why, and the rules decide. See docs/localizers.md for the quality figures.
 """
@@ -121,6 +126,18 @@ class CompassLocalizer:
         self._ref: tuple[float, float, float] | None = None
         self._episode = False  # the previous reading was disturbed
         self._last_innov = 0.0  # previous reading's normalized disagreement (signed)
+
+    def displaced(self) -> None:
+        """The robot may have been moved without odometry seeing it (a crash, a kick
+        restart, a kidnap found out): the turn test (b) would hold that displacement's
+        turn against the compass, which is right about it, and the episode of test (a)
+        was judged against a prior that no longer holds. Both are forgotten: the next
+        reading is tested only by the field strength (c) and the prior's heading, when
+        known, and becomes the turn test's reference (see
+        :class:`localizers.base.Displaceable`)."""
+        self._ref = None
+        self._episode = False
+        self._last_innov = 0.0
 
     def update(self, inp: LocalizerInput) -> Report:
         """Report the heading of the cycle's last compass record.

@@ -72,6 +72,13 @@ HEADING_VOTE_SIGMAS = 3.0
 prior's heading standard deviations (at most 90 degrees), and pairs a scan line with a map
 line whose distance is within this many standard deviations of it."""
 
+HEADING_PRIOR_SIGMAS = 3.0
+"""Global matching at a heading prior keeps the poses within this many of its standard
+deviations (at most 90 degrees)."""
+
+HEADING_PRIOR_CANDIDATES = 2
+"""Most candidates at a heading prior reported besides the best-scoring ones."""
+
 GRID_SEGMENTS = 50
 """Maps with more segments score global hypotheses on a precomputed grid."""
 
@@ -219,6 +226,12 @@ def _with_line_model(lines: Lines, sigma: float) -> Lines:
     return replace(lines, cov=cov)
 
 
+def _apart(a: FloatArray, b: FloatArray) -> bool:
+    """Two ``field``-frame poses distinct as global candidates (0.3 m or 10 degrees)."""
+    return bool(math.hypot(float(a[0] - b[0]), float(a[1] - b[1])) > 0.3
+                or abs(wrap_angle(float(a[2] - b[2]))) > math.radians(10.0))
+
+
 def _none(name: str, t: float, reason: str, quality: dict[str, QualityValue]) -> Report:
     return Report(name, t, ReportStatus.NONE, quality=quality, reason=reason)
 
@@ -313,7 +326,7 @@ class HoughLocalizer:
         """One cycle: ``track`` around ``inp.prior`` or ``global`` search."""
         pts = self.gather(inp)
         if inp.mode == "global":
-            return self.search(pts, inp.cycle.t)
+            return self.search(pts, inp.cycle.t, heading_prior=inp.heading_prior)
         return self.track(pts, inp.prior.pose.to_array(), np.asarray(inp.prior.cov), inp.cycle.t)
 
     # ------------------------------------------------------------------ steps
@@ -609,8 +622,25 @@ class HoughLocalizer:
             candidates=candidates,
         )
 
-    def search(self, points: FloatArray, t: float, top_k: int = 5) -> Report:
+    def search(
+        self,
+        points: FloatArray,
+        t: float,
+        top_k: int = 5,
+        heading_prior: tuple[float, float] | None = None,
+    ) -> Report:
         """Global matching (the paper's second strategy): ranked candidates, no prior.
+
+        With a ``heading_prior`` (a compass's heading while the engine localizes
+        actively) the scan is also matched at that heading, within
+        ``HEADING_PRIOR_SIGMAS`` of its standard deviation
+        (:func:`~localizers.hough_match.heading_hypotheses`: from one line on, the
+        heading and a line fixing the position across it, the points and the line's ends
+        the rest): the ``HEADING_PRIOR_CANDIDATES`` best of those poses that are not among
+        the best-scoring ones are reported too, after them (a pose turned by 90 degrees
+        may explain a view of two lines as well as the true one, which is then not among
+        the ``top_k``). Without a candidate of its own (one line in view), the best at
+        the heading is the report's pose.
 
         Parameters
         ----------
@@ -620,6 +650,8 @@ class HoughLocalizer:
             Seconds.
         top_k : int
             Candidates to report.
+        heading_prior : (float, float), optional
+            The heading, ``field`` frame, radians, and its standard deviation, radians.
 
         Returns
         -------
@@ -639,9 +671,10 @@ class HoughLocalizer:
         lines = self.lines(points)
         quality["lines"] = len(lines)
         # with the single-line sweep on, one line is a start: it fixes the heading and the
-        # position across it, and the points the position along it
+        # position across it, and the points the position along it; so does a heading
+        # prior (with one line, the heading fixes the position across it)
         need = 1 if c.global_sweep_dirs > 0 else 2
-        if len(lines) < need:
+        if len(lines) < need and (heading_prior is None or len(lines) == 0):
             quality["time_ms"] = 1e3 * (time.perf_counter() - t0)
             return _none(
                 self.name, t,
@@ -649,33 +682,55 @@ class HoughLocalizer:
                 f"found {len(lines)}",
                 quality,
             )
-        cands: list[Candidate] = global_candidates(
-            self.ref,
-            lines,
-            points,
-            c.max_range_m,
-            c.global_coarse_points,
-            c.global_coarse_tol_m,
-            c.global_score_tol_m,
-            c.global_refine,
-            c.global_max_lines,
-            math.radians(c.global_angle_tol_deg),
-            math.radians(15.0),
-            math.radians(c.min_cross_angle_deg),
-            c.gate_chi2,
-            c.min_on_extent,
-            c.map_sigma_m,
-            self._near_grid(),
-            c.global_sweep_dirs if len(self.ref.seg_alpha) <= c.global_sweep_max_segments else 0,
-            c.global_sweep_peaks,
-            c.global_shortlist,
-            kernel=c.kernel,
-            swap_candidates=c.global_swap_candidates,
-            along_search=c.global_along_search,
-            along_tol=c.global_along_tol_m,
-            sweep_far_lines=c.global_sweep_far_lines,
+        sweep_dirs = (
+            c.global_sweep_dirs if len(self.ref.seg_alpha) <= c.global_sweep_max_segments else 0
         )
-        quality["candidates"] = len(cands)
+
+        def candidates(prior: tuple[float, float] | None, along: int) -> list[Candidate]:
+            return global_candidates(
+                self.ref,
+                lines,
+                points,
+                c.max_range_m,
+                c.global_coarse_points,
+                c.global_coarse_tol_m,
+                c.global_score_tol_m,
+                c.global_refine,
+                c.global_max_lines,
+                math.radians(c.global_angle_tol_deg),
+                math.radians(15.0),
+                math.radians(c.min_cross_angle_deg),
+                c.gate_chi2,
+                c.min_on_extent,
+                c.map_sigma_m,
+                self._near_grid(),
+                sweep_dirs,
+                c.global_sweep_peaks,
+                c.global_shortlist,
+                kernel=c.kernel,
+                swap_candidates=c.global_swap_candidates,
+                along_search=along,
+                along_tol=c.global_along_tol_m,
+                sweep_far_lines=c.global_sweep_far_lines,
+                heading_prior=prior,
+            )
+
+        cands: list[Candidate] = candidates(None, c.global_along_search) if (
+            len(lines) >= need) else []
+        extra: list[Candidate] = []
+        if heading_prior is not None and math.isfinite(heading_prior[0]) and (
+                math.isfinite(heading_prior[1])):
+            tol = min(HEADING_PRIOR_SIGMAS * abs(float(heading_prior[1])), 0.5 * math.pi)
+            found = candidates((float(heading_prior[0]), tol), c.global_along_search)
+            # besides candidates of its own, only those at the heading that score as well
+            # as the best (within ambiguity_ratio): the others would only compete
+            floor = max(c.min_score, c.ambiguity_ratio * cands[0].score if cands else 0.0)
+            extra = [k for k in found if k.score >= floor and all(
+                _apart(k.pose, o.pose) for o in cands[: max(1, int(top_k))])][
+                : HEADING_PRIOR_CANDIDATES]
+        if (not cands or cands[0].score < c.min_score) and extra:
+            cands, extra = extra, []
+        quality["candidates"] = len(cands) + len(extra)
         if not cands or cands[0].score < c.min_score:
             quality["time_ms"] = 1e3 * (time.perf_counter() - t0)
             best = f"; the best explains {cands[0].score:.0%} of the points" if cands else ""
@@ -683,8 +738,8 @@ class HoughLocalizer:
         best_c = cands[0]
         close = [k for k in cands[1:] if k.score >= c.ambiguity_ratio * best_c.score]
         ambiguous = bool(close)
-        shown = cands[: max(1, int(top_k), 1 + len(close))]
-        candidates = tuple((Pose.from_array(k.pose), k.score) for k in shown)
+        shown = cands[: max(1, int(top_k), 1 + len(close))] + extra
+        ranked = tuple((Pose.from_array(k.pose), k.score) for k in shown)
         quality["score"] = best_c.score
         reason = (
             f"ambiguous: {len(close) + 1} candidates score within "
@@ -700,7 +755,7 @@ class HoughLocalizer:
             t,
             t0,
             quality,
-            candidates,
+            ranked,
             ambiguous,
             reason,
         )

@@ -1135,6 +1135,7 @@ def sweep_hypotheses(
     far_lines: bool = False,
     min_rho_sep: float = 0.3,
     far_peaks: int = 1,
+    heading: tuple[float, float] | None = None,
 ) -> FloatArray:
     """Pose hypotheses from one scan line and the points, for scans without a second line.
 
@@ -1179,6 +1180,9 @@ def sweep_hypotheses(
     min_rho_sep : float
         Metres.
     far_peaks : int
+    heading : (float, float), optional
+        A heading prior, ``field`` frame: the heading and the tolerance, radians; only the
+        line pairs whose heading is within the tolerance of it vote.
 
     Returns
     -------
@@ -1224,6 +1228,12 @@ def sweep_hypotheses(
         alpha = ref.line_alpha[gg]
         ca, sa = np.cos(alpha), np.sin(alpha)
         phi = wrap_angle_array(alpha - lines.theta[k] + np.where(flip, math.pi, 0.0))
+        if heading is not None:
+            near = np.abs(wrap_angle_array(phi - heading[0])) <= heading[1]
+            if not near.any():
+                continue
+            gg, flip, alpha, ca, sa, phi = gg[near], flip[near], alpha[near], ca[near], \
+                sa[near], phi[near]
         off = ref.line_d[gg] - np.where(flip, -lines.rho[k], lines.rho[k])  # n . t
         # the points at s = 0, field frame, (F, N)
         qx, qy = transform_points_by(np.column_stack([off * ca, off * sa, phi]), pts)
@@ -1276,6 +1286,106 @@ def sweep_hypotheses(
     if not out:
         return np.zeros((0, 3))
     hyp = np.vstack(out)
+    inside = (
+        (hyp[:, 0] >= xmin - margin)
+        & (hyp[:, 0] <= xmax + margin)
+        & (hyp[:, 1] >= ymin - margin)
+        & (hyp[:, 1] <= ymax + margin)
+    )
+    return np.asarray(hyp[inside], dtype=np.float64)
+
+
+HEADING_ALONG_UNIQUE_M = 0.3
+"""Global matching at a heading prior: a partial candidate's position along its line must
+be the only one fitting the points, to this many metres (the engine's hypothesis match
+distance); otherwise the candidate is dropped."""
+
+
+def heading_hypotheses(
+    ref: ReferenceMap,
+    lines: Lines,
+    points: FloatArray,
+    heading: tuple[float, float],
+    max_lines: int = 6,
+    angle_tol: float = math.radians(3),
+    min_pair_angle: float = math.radians(15),
+    sweep_peaks: int = 8,
+    far_lines: bool = True,
+    n_dirs: int = 2,
+    margin: float = 0.5,
+) -> FloatArray:
+    """Pose hypotheses at a known heading (a compass's), from as little as one scan line.
+
+    With the heading known, a scan line matched to a reference line of the same
+    orientation fixes the position across that line; the pose is on a line of the
+    ``field`` frame, one-dimensional. Three sources, each kept only within the
+    tolerance of the heading:
+
+    1. :func:`hypotheses` from pairs of scan lines (position fixed);
+    2. :func:`sweep_hypotheses` of the reference lines at that heading (the position
+       along the line voted by the points off it: short walls across);
+    3. for the strongest line of each of ``n_dirs`` directions, each reference line at
+       that heading, with the scan line's middle at the middle of the reference line's
+       segments: a start from which the refinement fixes the position across and the
+       search along the line (:func:`search_along`: where the line ends, a gap, a line
+       across) the rest.
+
+    Parameters
+    ----------
+    ref, lines : as in :func:`hypotheses`
+    points : ndarray, shape (N, 2)
+        The scan, ``base`` frame, metres.
+    heading : (float, float)
+        The heading, ``field`` frame, and the tolerance, radians.
+    max_lines, angle_tol, min_pair_angle : as in :func:`hypotheses`
+    sweep_peaks, far_lines : as ``peaks`` and ``far_lines`` of :func:`sweep_hypotheses`
+    n_dirs : int
+        Directions of scan lines used by 2. and 3.
+    margin : float
+        Metres.
+
+    Returns
+    -------
+    ndarray, shape (H, 3)
+        Poses in the ``field`` frame inside the map's bounds (plus ``margin`` metres).
+    """
+    h0, tol = float(heading[0]), float(heading[1])
+    if len(lines) == 0 or ref.n_lines == 0:
+        return np.zeros((0, 3))
+    pairs = hypotheses(ref, lines, max_lines, angle_tol, min_pair_angle, margin)
+    pairs = pairs[np.abs(wrap_angle_array(pairs[:, 2] - h0)) <= tol]
+    swept = sweep_hypotheses(
+        ref, lines, points, n_dirs, peaks=sweep_peaks, margin=margin, far_lines=far_lines,
+        heading=(h0, tol),
+    )
+    sin_min = math.sin(math.radians(20.0))
+    first: list[int] = []
+    for k in range(len(lines)):  # a few lines
+        if len(first) >= int(n_dirs):
+            break
+        if all(abs(math.sin(float(lines.theta[k] - lines.theta[j]))) >= sin_min for j in first):
+            first.append(k)
+    starts: list[FloatArray] = []
+    for k in first:
+        for flip in (False, True):
+            phi = wrap_angle_array(ref.line_alpha - lines.theta[k] + (math.pi if flip else 0.0))
+            g = np.flatnonzero(np.abs(wrap_angle_array(phi - h0)) <= tol)
+            if len(g) == 0:
+                continue
+            ca, sa = np.cos(ref.line_alpha[g]), np.sin(ref.line_alpha[g])
+            off = ref.line_d[g] - (-lines.rho[k] if flip else lines.rho[k])
+            # the scan line's middle, base frame, then turned to the field frame
+            um = 0.5 * float(lines.u_min[k] + lines.u_max[k])
+            th, rho = float(lines.theta[k]), float(lines.rho[k])
+            mx = rho * math.cos(th) - um * math.sin(th)
+            my = rho * math.sin(th) + um * math.cos(th)
+            cp, sp = np.cos(phi[g]), np.sin(phi[g])
+            along_mid = -sa * (cp * mx - sp * my) + ca * (sp * mx + cp * my)
+            s_start = ref.line_uc[g] - along_mid
+            starts.append(np.column_stack(
+                [off * ca - s_start * sa, off * sa + s_start * ca, phi[g]]))
+    hyp = np.vstack([pairs, swept, *starts]) if starts else np.vstack([pairs, swept])
+    xmin, ymin, xmax, ymax = ref.bounds
     inside = (
         (hyp[:, 0] >= xmin - margin)
         & (hyp[:, 0] <= xmax + margin)
@@ -1378,6 +1488,7 @@ def global_candidates(
     along_search: int = 3,
     along_tol: float = 0.05,
     sweep_far_lines: bool = True,
+    heading_prior: tuple[float, float] | None = None,
 ) -> list[Candidate]:
     """Global matching: ranked pose candidates for a scan, with no prior.
 
@@ -1404,6 +1515,12 @@ def global_candidates(
     6. The ``swap_candidates`` best try each matched scan line's parallel neighbours in
        its place (an occluder in front of a wall gives a line parallel to the wall's).
 
+    With a ``heading_prior`` (heading and tolerance, ``field`` frame, radians) step 1 is
+    :func:`heading_hypotheses` instead (poses at that heading, from one line on), step 5
+    moves every partial candidate and keeps it only where its position along the line is
+    unique (``search_along``'s ``unique_within`` of ``HEADING_ALONG_UNIQUE_M``), and only
+    candidates within the tolerance of the heading are returned.
+
     Parameters
     ----------
     ref, lines : as in :func:`match_tracking`
@@ -1419,12 +1536,18 @@ def global_candidates(
     """
     if len(points) == 0:
         return []
-    hyp = hypotheses(ref, lines, max_lines, angle_tol, min_pair_angle)
-    if sweep_dirs > 0:
-        swept = sweep_hypotheses(
-            ref, lines, points, sweep_dirs, peaks=sweep_peaks, far_lines=sweep_far_lines
+    if heading_prior is not None:
+        hyp = heading_hypotheses(
+            ref, lines, points, heading_prior, max_lines, angle_tol, min_pair_angle,
+            sweep_peaks, sweep_far_lines,
         )
-        hyp = np.vstack([hyp, swept])
+    else:
+        hyp = hypotheses(ref, lines, max_lines, angle_tol, min_pair_angle)
+        if sweep_dirs > 0:
+            swept = sweep_hypotheses(
+                ref, lines, points, sweep_dirs, peaks=sweep_peaks, far_lines=sweep_far_lines
+            )
+            hyp = np.vstack([hyp, swept])
     if len(hyp) == 0:
         return []
     step = max(1, len(points) // max(1, int(coarse_points)))
@@ -1500,7 +1623,13 @@ def global_candidates(
             best = partial
         if best is not None:
             out.append(best)
-    if along_search > 0:
+    if heading_prior is not None:
+        # at a known heading one line is often all there is: a partial candidate is kept
+        # only where the points fix the position along its line, and only there
+        out = _search_partials(ref, points, out, score_tol, len(out), along_tol,
+                               unique_within=HEADING_ALONG_UNIQUE_M)
+        out = [k for k in out if math.isfinite(k.score)]
+    elif along_search > 0:
         out = _search_partials(ref, points, out, score_tol, along_search, along_tol)
     out.sort(key=lambda cand: -cand.score)
     # an occluder a few centimetres in front of a wall gives a line parallel to the wall's,
@@ -1511,6 +1640,9 @@ def global_candidates(
         out[i] = _swap_parallel(ref, lines, points, cand, min_cross_angle, map_sigma,
                                 score_tol, solve_fn)
     out.sort(key=lambda cand: -cand.score)
+    if heading_prior is not None:
+        h0, h_tol = heading_prior
+        out = [k for k in out if abs(wrap_angle(float(k.pose[2]) - h0)) <= h_tol]
     distinct: list[Candidate] = []
     for cand in out:
         if _distinct([d.pose for d in distinct], cand.pose, 0.3, math.radians(10)):
@@ -1610,6 +1742,8 @@ def search_along(
     margin: float = 0.5,
     score: float | None = None,
     along_tol: float | None = None,
+    unique_within: float | None = None,
+    unique_margin: float = 0.05,
 ) -> tuple[FloatArray, float]:
     """The best pose along the line a partial fix leaves free, by the points' score.
 
@@ -1630,6 +1764,12 @@ def search_along(
     ``tol``, fewer of them with a tighter band (2 cm noise keeps the wall points in it).
     The shift found is kept only when its :func:`score_pose` with ``tol`` is better.
 
+    With ``unique_within`` the shift must also be the only one: when a shift farther than
+    that (metres) from the one found counts within ``unique_margin`` (a fraction of the
+    points) as many points (a line whose ends are out of view fits a range of shifts;
+    two places along it may fit alike), the result is ``pose`` with the score ``-inf``:
+    the position along the line is not determined.
+
     Parameters
     ----------
     ref : ReferenceMap
@@ -1647,6 +1787,9 @@ def search_along(
         :func:`score_pose` of ``pose`` with ``tol`` when the caller has it.
     along_tol : float, optional
         Metres; ``tol`` when not given.
+    unique_within : float, optional
+        Metres.
+    unique_margin : float
 
     Returns
     -------
@@ -1694,6 +1837,12 @@ def search_along(
     ends = np.concatenate([best[breaks], best[-1:]])
     mids = s_lo + (0.5 * (starts + ends) + 0.5) * step
     s_best = float(mids[np.argmin(np.abs(mids))])
+    if unique_within is not None:
+        centres = s_lo + (np.arange(n_bins) + 0.5) * step
+        rival = (count >= top - max(0.5, unique_margin * len(points))) & (
+            np.abs(centres - s_best) > unique_within)
+        if bool(np.any(rival)):
+            return p0.copy(), -math.inf
     if stol == tol and top / len(points) <= base:
         return p0.copy(), base
     cand = p0.copy()
@@ -1709,9 +1858,10 @@ def _search_partials(
     score_tol: float,
     limit: int,
     along_tol: float | None = None,
+    unique_within: float | None = None,
 ) -> list[Candidate]:
     """``cands`` with each partial one moved along its free direction (:func:`search_along`,
-    with ``along_tol``).
+    with ``along_tol`` and ``unique_within``).
 
     Partial candidates on the same line (heading within 1 degree, the same normal, the
     position across within 5 cm) share one search."""
@@ -1739,7 +1889,8 @@ def _search_partials(
                 break
         if hit is None:
             p_new, sc_new = search_along(
-                ref, points, cand.pose, n, score_tol, score=cand.score, along_tol=along_tol
+                ref, points, cand.pose, n, score_tol, score=cand.score, along_tol=along_tol,
+                unique_within=unique_within,
             )
             done.append((cand.pose, n, p_new, sc_new))
             hit = (p_new, sc_new)

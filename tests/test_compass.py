@@ -194,3 +194,26 @@ def test_tail_of_a_disturbance_is_flagged() -> None:
     assert step(loc, 0.1, math.radians(-6.0), prior_var=var).quality["disturbed"] is True
     assert step(loc, 0.2, math.radians(2.0), prior_var=var).quality["disturbed"] is False
     assert step(loc, 0.3, math.radians(-6.0), prior_var=var).quality["disturbed"] is False
+
+
+def test_after_a_displacement_the_crash_turn_is_not_held_against_the_compass() -> None:
+    """A crash turns the robot 40 degrees and odometry does not see it: without
+    ``displaced()`` the turn test flags the (right) compass, after it the reading is clean
+    and the next reading is tested against it."""
+    loc = CompassLocalizer("compass", CompassConfig())
+    assert step(loc, 0.0, 0.0, prior_var=10.0).quality["disturbed"] is False
+    assert step(loc, 0.5, math.radians(40.0), prior_var=10.0).quality["disturbed"] is True
+    loc.displaced()
+    r = step(loc, 0.6, math.radians(40.0), prior_var=10.0)
+    assert r.quality["disturbed"] is False
+    assert r.quality["turn_mismatch_deg"] is None  # no reference: not tested
+    # the reading after the displacement is the new reference of the turn test
+    later = step(loc, 0.7, math.radians(70.0), prior_var=10.0)
+    assert later.quality["reason"] == "turn_mismatch"
+    assert later.quality["turn_mismatch_deg"] == pytest.approx(30.0)
+
+
+def test_the_compass_is_displaceable() -> None:
+    from localizers.base import Displaceable
+
+    assert isinstance(CompassLocalizer("compass", CompassConfig()), Displaceable)

@@ -578,3 +578,127 @@ def test_entering_active_widens_the_prior_by_what_the_rules_say(
     # the prediction of the third cycle adds a little process noise too
     assert np.sqrt(np.diag(grown)) == pytest.approx(
         [sig_m, sig_m, math.radians(sig_deg)], rel=1e-3)
+
+
+def turning_cycles(n: int, turn: float, dt: float = 0.1) -> list[Cycle]:
+    """A robot turning in place by ``turn`` rad per cycle (odom frame)."""
+    return [Cycle(i * dt, OdometryRecord(i * dt, Pose(0.0, 0.0, i * turn)), (), (), i)
+            for i in range(n)]
+
+
+def compass_report(t: float, heading: float, disturbed: bool = False) -> Report:
+    rep = heading_report("compass", t, heading)
+    return Report(rep.source, t, rep.status, rep.pose, rep.cov, rep.constraint,
+                  quality={"disturbed": disturbed})
+
+
+def test_a_trusted_compass_heading_is_the_global_matchings_prior_while_active() -> None:
+    """No pose known (active): the compass reading of cycle 1 reaches the global matching
+    from cycle 2 on, moved with odometry's rotation (0.1 rad a cycle), with the compass's
+    sigma raised to ``heading_prior_min_sigma_deg``; a disturbed reading (cycle 4) drops
+    it."""
+    seen: list[tuple[float, float] | None] = []
+
+    def hough_script(i: int, inp: LocalizerInput) -> Report | None:
+        seen.append(inp.heading_prior)
+        return None
+
+    compass = Scripted("compass", lambda i, inp: (
+        compass_report(inp.cycle.t, 0.5) if i == 1 else
+        compass_report(inp.cycle.t, 2.0, disturbed=True) if i == 4 else None))
+    eng = Engine(MAP, {"hough": Scripted("hough", hough_script), "compass": compass},
+                 FixedDecider("hough", ["hough", "compass"], REPLACE))
+    eng.reset()
+    run(eng, turning_cycles(7, 0.1))
+    assert seen[:2] == [None, None]
+    sigma = math.radians(EngineOptions().heading_prior_min_sigma_deg)
+    for k in (2, 3, 4):
+        prior = seen[k]
+        assert prior is not None
+        assert prior[0] == pytest.approx(0.5 + 0.1 * (k - 1))
+        assert prior[1] == pytest.approx(sigma)
+    assert seen[5:] == [None, None]
+
+
+def test_an_ignored_compass_or_the_option_off_gives_no_heading_prior() -> None:
+    seen: list[tuple[float, float] | None] = []
+
+    def hough_script(i: int, inp: LocalizerInput) -> Report | None:
+        seen.append(inp.heading_prior)
+        return None
+
+    for use, opts in ((["hough"], EngineOptions()),
+                      (["hough", "compass"], EngineOptions(heading_prior=False))):
+        seen.clear()
+        compass = Scripted("compass", lambda i, inp: compass_report(inp.cycle.t, 0.5))
+        eng = Engine(MAP, {"hough": Scripted("hough", hough_script), "compass": compass},
+                     FixedDecider("hough", use, REPLACE), opts)
+        eng.reset()
+        run(eng, turning_cycles(4, 0.0))
+        assert seen == [None] * 4
+
+
+def test_no_heading_prior_while_a_hypothesis_is_at_that_heading() -> None:
+    """Global matching proposes a pose at the compass's heading: it is tracked; the prior
+    is not given again (candidates found at the heading would only compete with it)."""
+    seen: list[tuple[float, float] | None] = []
+
+    def hough_script(i: int, inp: LocalizerInput) -> Report | None:
+        if inp.mode == "global":  # (it also tracks the hypotheses, in track mode)
+            seen.append(inp.heading_prior)
+        if i == 3 and inp.mode == "global":
+            return pose_report("hough", inp.cycle.t, [1.0, 0.0, 0.52],
+                               candidates=[([1.0, 0.0, 0.52], 0.5), ([-1.0, 0.0, 0.52], 0.5)])
+        return None
+
+    compass = Scripted("compass", lambda i, inp: compass_report(inp.cycle.t, 0.5))
+    eng = Engine(MAP, {"hough": Scripted("hough", hough_script), "compass": compass},
+                 FixedDecider("hough", ["hough", "compass"], REPLACE))
+    eng.reset()
+    run(eng, turning_cycles(6, 0.0))
+    assert all(seen[k] is not None for k in (1, 2, 3))
+    assert eng.hypotheses  # ambiguous: still active
+    assert seen[4:] == [None, None]
+
+
+def test_the_heading_prior_contradicts_hypotheses_between_compass_readings() -> None:
+    """The compass reads at 10 Hz, the camera at 30: in a cycle without a reading the
+    kept heading still tells a hypothesis turned by 90 degrees apart."""
+    c = Constraint(np.array([[0.0, 0.0, 1.0]]), np.array([0.0]),
+                   np.array([[math.radians(3) ** 2]]), np.array([True]))
+    compass = Report("compass", 0.0, ReportStatus.PARTIAL, constraint=c)
+    eng = Engine(MAP, {}, FixedDecider("hough", [], REPLACE))
+    turned = np.array([0.0, 0.0, math.pi / 2])
+    assert eng._evidence(turned, {}, cycles(1)[0]) == pytest.approx(1.0)
+    eng.heading_fix = (0.0, math.radians(4.0), 0.0)
+    assert eng._evidence(turned, {}, cycles(1)[0]) == pytest.approx(0.2)
+    # with a reading in the cycle, the reading alone counts (not twice)
+    assert eng._evidence(turned, {"compass": compass}, cycles(1)[0]) == pytest.approx(0.2)
+
+
+def test_entering_active_tells_displaceable_localizers_before_matching_again() -> None:
+    """A crash (the rules' word): the compass's turn test must not hold the crash's turn
+    against it; ``displaced()`` comes before the cycle's data are matched again."""
+    calls: list[str] = []
+
+    @dataclass
+    class Sensor:
+        name: str = "sensor"
+
+        def reset(self) -> None:
+            pass
+
+        def displaced(self) -> None:
+            calls.append("displaced")
+
+        def update(self, inp: LocalizerInput) -> Report:
+            calls.append(inp.mode)
+            return Report(self.name, inp.cycle.t, ReportStatus.NONE, reason="none")
+
+    hough = Scripted("hough", lambda i, inp: pose_report("hough", inp.cycle.t, [0, 0, 0]))
+    dec = ScriptedDecider("rules", lambda i: Mode.ACTIVE if i == 2 else Mode.PASSIVE,
+                          use=("hough",))
+    eng = Engine(MAP, {"hough": hough, "sensor": Sensor()}, dec)
+    eng.reset(initial_pose=Pose(0.0, 0.0, 0.0))
+    run(eng, cycles(3))
+    assert calls == ["track", "track", "track", "displaced", "global"]

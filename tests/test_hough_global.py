@@ -20,6 +20,7 @@ from localizers.hough_match import (
     _near_intervals,
     build_reference,
     global_candidates,
+    heading_hypotheses,
     hypotheses,
     score_pose,
     score_poses,
@@ -366,3 +367,100 @@ def test_search_along_counts_its_runs_within_along_tol() -> None:
     assert pose[1:].tolist() == start[1:].tolist()
     assert score == score_pose(ref, pts, pose, 0.06)
     assert score > score_pose(ref, pts, start, 0.06)
+
+
+def box_with_line() -> FieldMap:
+    """A 12 m x 8 m box and a free-standing 2 m field line across it at y = 4 (x from 5
+    to 7), as the F-2000 field's lines stand inside its boards."""
+    return FieldMap(
+        "box_line",
+        (
+            Segment("south", "wall", (0.0, 0.0), (12.0, 0.0)),
+            Segment("east", "wall", (12.0, 0.0), (12.0, 8.0)),
+            Segment("north", "wall", (12.0, 8.0), (0.0, 8.0)),
+            Segment("west", "wall", (0.0, 8.0), (0.0, 0.0)),
+            Segment("line", "line", (5.0, 4.0), (7.0, 4.0)),
+        ),
+    )
+
+
+LINE_TRUE = np.array([6.3, 2.6, math.pi / 2 + 0.05])
+
+
+def field_line_scan(rng: np.random.Generator, x0: float = 5.0, x1: float = 7.0,
+                    y: float = 4.0) -> np.ndarray:
+    """Points every 2 cm on the segment ``(x0, y) -> (x1, y)`` only (the boards out of
+    the camera's view), 1 cm noise, seen from ``LINE_TRUE``; ``base`` frame."""
+    xs = np.linspace(x0, x1, round((x1 - x0) / 0.02) + 1)
+    pf = np.column_stack([xs, np.full(len(xs), y)])
+    pts = transform_points(inverse(LINE_TRUE), pf)
+    return np.asarray(pts + rng.normal(0.0, 0.01, pts.shape))
+
+
+def test_a_heading_prior_finds_the_pose_from_one_line_and_nothing_else_does() -> None:
+    """One field line in view, its two ends too: without a prior global matching needs
+    two lines (and the sweep has no point off the line to vote with); with the compass's
+    heading the line fixes the position across it and its ends the position along it."""
+    loc = HoughLocalizer("hough", HoughConfig(max_range_m=6.0), box_with_line())
+    pts = field_line_scan(np.random.default_rng(5))
+    assert loc.search(pts, 0.0).reason == "global matching needs two lines, found 1"
+    swept = HoughLocalizer("hough", HoughConfig(max_range_m=6.0, global_sweep_dirs=2),
+                           box_with_line()).search(pts, 0.0)
+    assert swept.status is ReportStatus.NONE
+    prior = (float(LINE_TRUE[2]) + math.radians(4.0), math.radians(4.0))  # 4 deg off
+    rep = loc.search(pts, 0.0, heading_prior=prior)
+    assert rep.status is ReportStatus.PARTIAL
+    assert rep.pose is not None
+    p = rep.pose.to_array()
+    assert math.hypot(p[0] - LINE_TRUE[0], p[1] - LINE_TRUE[1]) < 0.05
+    assert abs(wrap_angle(float(p[2] - LINE_TRUE[2]))) < math.radians(1.0)
+    assert len(rep.candidates) == 1  # the mirror (heading + pi) is out of the prior
+    # the prior's tolerance is 3 sigma: a heading 90 degrees off finds nothing
+    off = loc.search(pts, 0.0, heading_prior=(float(LINE_TRUE[2]) + math.pi / 2,
+                                              math.radians(4.0)))
+    assert off.status is ReportStatus.NONE
+    assert off.reason == "no pose hypothesis fits the map"
+
+
+def test_at_a_heading_prior_a_line_seen_without_its_ends_gives_no_pose() -> None:
+    """3 m of the 12 m south board (longer than the field line, which cannot explain
+    it): every place along the board fits the points alike; a pose there would be a
+    guess, and none is reported."""
+    loc = HoughLocalizer("hough", HoughConfig(max_range_m=6.0), box_with_line())
+    pts = field_line_scan(np.random.default_rng(6), 4.5, 7.5, 0.0)
+    rep = loc.search(pts, 0.0, heading_prior=(float(LINE_TRUE[2]) + math.pi,
+                                              math.radians(4.0)))
+    assert rep.status is ReportStatus.NONE
+
+
+def test_search_along_with_unique_within_refuses_a_line_whose_ends_are_out_of_view() -> None:
+    ref = build_reference(box_with_line())
+    long_pts = field_line_scan(np.random.default_rng(7), 4.5, 7.5, 0.0)
+    start = np.array([6.0, 2.5, LINE_TRUE[2] + math.pi])
+    pose, score = search_along(ref, long_pts, start, np.array([0.0, 1.0]), 0.06,
+                               unique_within=0.3)
+    assert score == -math.inf
+    assert pose.tolist() == start.tolist()
+    # without the option the same search returns a shift (one of many)
+    _, plain = search_along(ref, long_pts, start, np.array([0.0, 1.0]), 0.06)
+    assert math.isfinite(plain)
+    # the field line seen whole: its two ends make the shift unique
+    pts = field_line_scan(np.random.default_rng(9))
+    moved = LINE_TRUE + np.array([0.6, 0.0, 0.0])
+    found, sc = search_along(ref, pts, moved, np.array([0.0, 1.0]), 0.06, unique_within=0.3)
+    assert abs(found[0] - LINE_TRUE[0]) < 0.03
+    assert math.isfinite(sc)
+
+
+def test_heading_hypotheses_keep_the_heading() -> None:
+    ref = build_reference(box_with_line())
+    pts = field_line_scan(np.random.default_rng(8))
+    loc = HoughLocalizer("hough", HoughConfig(max_range_m=6.0), box_with_line())
+    lines = loc.lines(loc.usable(pts))
+    tol = math.radians(10.0)
+    hyp = heading_hypotheses(ref, lines, pts, (float(LINE_TRUE[2]), tol))
+    assert len(hyp) > 0
+    assert np.all(np.abs([wrap_angle(float(h - LINE_TRUE[2])) for h in hyp[:, 2]]) <= tol)
+    # one of them is on the true line across, 2 cm (the points' noise) off
+    across = np.abs(hyp[:, 1] - LINE_TRUE[1])
+    assert float(across.min()) < 0.05
