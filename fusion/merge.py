@@ -30,7 +30,7 @@ partial measurement (a heading, the normal of a line) only ever changes what it 
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Literal
 
@@ -129,6 +129,24 @@ def merge(
     -------
     MergeResult
     """
+    fast = _merge_small(pose, cov, c, method, components, factor, gate)
+    if fast is not None:
+        return fast
+    return _merge_arrays(pose, cov, c, method, components=components, factor=factor,
+                         gate=gate)
+
+
+def _merge_arrays(
+    pose: FloatArray,
+    cov: FloatArray,
+    c: Constraint,
+    method: MergeMethod,
+    *,
+    components: Iterable[str] = COMPONENTS,
+    factor: float = 1.0,
+    gate: float | None = None,
+) -> MergeResult:
+    """:func:`merge` on numpy arrays: any input :func:`_merge_small` leaves to it."""
     x = np.asarray(pose, dtype=np.float64)
     P = np.asarray(cov, dtype=np.float64)
     H = np.asarray(c.H, dtype=np.float64).reshape(-1, 3)
@@ -186,6 +204,212 @@ def merge(
     return MergeResult(new, new_cov, True, corr, d2)
 
 
+_METHODS = frozenset(("replace", "inverse_covariance", "blend", "ekf"))
+_FLOAT = np.dtype(np.float64)
+
+
+def _merge_small(
+    pose: FloatArray,
+    cov: FloatArray,
+    c: Constraint,
+    method: MergeMethod,
+    components: Iterable[str],
+    factor: float,
+    gate: float | None,
+) -> MergeResult | None:
+    """:func:`merge` in plain Python floats, for float64 arrays of the usual shapes
+    (``pose`` (3,), ``cov`` (3, 3), ``c.H`` (k, 3) with ``k <= 3``): the formulas of
+    :func:`_merge_arrays` in the same order, on 3 x 3 tuples (:func:`_mul` and its
+    siblings; the (k, 3) and (k, k) matrices padded with zeros, which add nothing to a
+    sum), without some thirty numpy calls of ~1 us each. numpy's BLAS may round the last
+    bit differently: tests/test_speed_paths.py checks they agree to 1e-12. None for
+    anything else (other shapes or dtypes, an unknown method, a blend factor out of
+    range, a singular matrix, a non-finite or enormous result): :func:`_merge_arrays`
+    then decides, as before."""
+    if method not in _METHODS or (method == "blend" and not 0.0 <= factor <= 1.0):
+        return None
+    Hc, zc, Rc, ang = c.H, c.z, c.R, c.angular
+    nd = np.ndarray
+    if not (type(Hc) is nd and type(zc) is nd and type(Rc) is nd and type(ang) is nd
+            and type(pose) is nd and type(cov) is nd):
+        return None
+    k = len(zc)
+    f8 = _FLOAT
+    if not (1 <= k <= 3 and Hc.shape == (k, 3) and Rc.shape == (k, k) and zc.shape == (k,)
+            and ang.shape == (k,) and pose.shape == (3,) and cov.shape == (3, 3)
+            and Hc.dtype == f8 and zc.dtype == f8 and Rc.dtype == f8 and pose.dtype == f8
+            and cov.dtype == f8):
+        return None
+    rows = _MASK_ROWS.get(frozenset(components))
+    if rows is None:
+        return None
+    mask, some, every = rows
+    x, P, h = pose.tolist(), cov.tolist(), Hc.tolist()
+    H, R = _pad(h), _pad(Rc.tolist())
+    x0, x1, x2 = x
+    y = [zi - (a * x0 + b * x1 + c2 * x2) for zi, (a, b, c2) in zip(zc.tolist(), h, strict=True)]
+    for i, is_angle in enumerate(ang.tolist()):
+        if is_angle:
+            y[i] = wrap_angle(y[i])
+    y3 = (*y, *_ZEROS[k])
+    identity = h == _IDENTITY
+    PHt = P if identity else _mul_t(P, H)  # H = I: P H^T = H P H^T = P (to a zero's sign)
+    HPHt = P if identity else _mul(H, PHt)
+    S_inv = _inverse_rows(_corner(_add(HPHt, R), k))
+    if S_inv is None:
+        return None
+    d2 = _quad(y3, _pad(S_inv))
+    if not math.isfinite(d2):
+        return None
+    if not some:
+        return _unchanged(pose, cov, d2, "no component may change")
+    if method == "ekf":
+        limit = gate if gate is not None else _CHI2_99.get(k, _CHI2_99[3])
+        if d2 > limit:
+            return _unchanged(pose, cov, d2, f"gated: Mahalanobis^2 {d2:.1f} > {limit:.1f}")
+    # the optimal gain on S; replace and blend on H P H^T alone
+    inner_inv = S_inv if method in ("inverse_covariance", "ekf") else _inverse_rows(
+        _corner(HPHt, k))
+    if inner_inv is None:
+        return None
+    K = _mul(PHt, _pad(inner_inv))  # P H^T inner^-1
+    if method == "blend":
+        K = _scale(factor, K)
+    if not every:
+        K = (K[0] if mask[0] else _ZERO_ROW, K[1] if mask[1] else _ZERO_ROW,
+             K[2] if mask[2] else _ZERO_ROW)
+    n0, n1, n2 = _add_vec(x, _mat_vec(K, y3))
+    n2 = wrap_angle(n2)
+    IKH = _sub(_EYE, K if identity else _mul(K, H))
+    new_cov = _sym(_add(_mul_t(_mul(IKH, P), IKH), _mul_t(_mul(K, R), K)))
+    size = abs(n0) + abs(n1) + abs(n2) + sum(map(abs, new_cov[0] + new_cov[1] + new_cov[2]))
+    if not size < 1e300:
+        return None  # non-finite, or a sum that might overflow: the array code decides
+    return MergeResult(np.array((n0, n1, n2)), np.array(new_cov), True,
+                       np.array((n0 - x0, n1 - x1, wrap_angle(n2 - x2))), d2)
+
+
+# 3 x 3 matrices as tuples of 3 rows, for _merge_small: each product written out (a loop
+# or a generator costs more than the arithmetic at this size)
+_Row = tuple[float, float, float]
+_Mat = tuple[_Row, _Row, _Row]
+_ZERO_ROW: _Row = (0.0, 0.0, 0.0)
+_EYE: _Mat = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+_IDENTITY = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
+_ZEROS: dict[int, tuple[float, ...]] = {1: (0.0, 0.0), 2: (0.0,), 3: ()}
+"""Zeros that pad a length-k vector to 3."""
+
+
+def _pad(m: Sequence[Sequence[float]]) -> _Mat:
+    """A (k, 3) or (k, k) matrix, ``1 <= k <= 3``, as 3 x 3: zeros beyond its rows and
+    columns."""
+    k = len(m)
+    if k == 3:
+        (a, b, c), (d, e, f), (g, h, i) = m
+        return ((a, b, c), (d, e, f), (g, h, i))
+    if k == 2:
+        r0, r1 = m
+        if len(r0) == 2:
+            return ((r0[0], r0[1], 0.0), (r1[0], r1[1], 0.0), _ZERO_ROW)
+        (a, b, c), (d, e, f) = r0, r1
+        return ((a, b, c), (d, e, f), _ZERO_ROW)
+    (r0,) = m
+    if len(r0) == 1:
+        return ((r0[0], 0.0, 0.0), _ZERO_ROW, _ZERO_ROW)
+    a, b, c = r0
+    return ((a, b, c), _ZERO_ROW, _ZERO_ROW)
+
+
+def _corner(M: _Mat, k: int) -> Sequence[Sequence[float]]:
+    """The top-left (k, k) block of a 3 x 3 matrix."""
+    if k == 3:
+        return M
+    (a, b, _), (d, e, _), _ = M
+    return ((a, b), (d, e)) if k == 2 else ((a,),)
+
+
+def _mul(A: _Mat, B: _Mat) -> _Mat:
+    """``A B``."""
+    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = A
+    (b00, b01, b02), (b10, b11, b12), (b20, b21, b22) = B
+    return (
+        (a00 * b00 + a01 * b10 + a02 * b20, a00 * b01 + a01 * b11 + a02 * b21,
+         a00 * b02 + a01 * b12 + a02 * b22),
+        (a10 * b00 + a11 * b10 + a12 * b20, a10 * b01 + a11 * b11 + a12 * b21,
+         a10 * b02 + a11 * b12 + a12 * b22),
+        (a20 * b00 + a21 * b10 + a22 * b20, a20 * b01 + a21 * b11 + a22 * b21,
+         a20 * b02 + a21 * b12 + a22 * b22),
+    )
+
+
+def _mul_t(A: _Mat, B: _Mat) -> _Mat:
+    """``A B^T``."""
+    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = A
+    (b00, b01, b02), (b10, b11, b12), (b20, b21, b22) = B
+    return (
+        (a00 * b00 + a01 * b01 + a02 * b02, a00 * b10 + a01 * b11 + a02 * b12,
+         a00 * b20 + a01 * b21 + a02 * b22),
+        (a10 * b00 + a11 * b01 + a12 * b02, a10 * b10 + a11 * b11 + a12 * b12,
+         a10 * b20 + a11 * b21 + a12 * b22),
+        (a20 * b00 + a21 * b01 + a22 * b02, a20 * b10 + a21 * b11 + a22 * b12,
+         a20 * b20 + a21 * b21 + a22 * b22),
+    )
+
+
+def _add(A: _Mat, B: _Mat) -> _Mat:
+    """``A + B``."""
+    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = A
+    (b00, b01, b02), (b10, b11, b12), (b20, b21, b22) = B
+    return ((a00 + b00, a01 + b01, a02 + b02), (a10 + b10, a11 + b11, a12 + b12),
+            (a20 + b20, a21 + b21, a22 + b22))
+
+
+def _sub(A: _Mat, B: _Mat) -> _Mat:
+    """``A - B``."""
+    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = A
+    (b00, b01, b02), (b10, b11, b12), (b20, b21, b22) = B
+    return ((a00 - b00, a01 - b01, a02 - b02), (a10 - b10, a11 - b11, a12 - b12),
+            (a20 - b20, a21 - b21, a22 - b22))
+
+
+def _scale(s: float, A: _Mat) -> _Mat:
+    """``s A``."""
+    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = A
+    return ((s * a00, s * a01, s * a02), (s * a10, s * a11, s * a12),
+            (s * a20, s * a21, s * a22))
+
+
+def _sym(A: _Mat) -> _Mat:
+    """``0.5 (A + A^T)``: exactly symmetric."""
+    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = A
+    s01, s02, s12 = 0.5 * (a01 + a10), 0.5 * (a02 + a20), 0.5 * (a12 + a21)
+    return ((0.5 * (a00 + a00), s01, s02), (s01, 0.5 * (a11 + a11), s12),
+            (s02, s12, 0.5 * (a22 + a22)))
+
+
+def _mat_vec(A: _Mat, v: Sequence[float]) -> _Row:
+    """``A v``."""
+    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = A
+    v0, v1, v2 = v
+    return (a00 * v0 + a01 * v1 + a02 * v2, a10 * v0 + a11 * v1 + a12 * v2,
+            a20 * v0 + a21 * v1 + a22 * v2)
+
+
+def _add_vec(u: Sequence[float], v: Sequence[float]) -> _Row:
+    """``u + v``."""
+    u0, u1, u2 = u
+    v0, v1, v2 = v
+    return (u0 + v0, u1 + v1, u2 + v2)
+
+
+def _quad(v: Sequence[float], A: _Mat) -> float:
+    """``v^T A v``, as ``(v^T A) v``."""
+    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = A
+    v0, v1, v2 = v
+    return ((v0 * a00 + v1 * a10 + v2 * a20) * v0 + (v0 * a01 + v1 * a11 + v2 * a21) * v1
+            + (v0 * a02 + v1 * a12 + v2 * a22) * v2)
+
+
 def _unchanged(x: FloatArray, P: FloatArray, d2: float, reason: str) -> MergeResult:
     """The estimate as it was: a refused merge."""
     return MergeResult(x.copy(), P.copy(), False, np.zeros(3), d2, reason)
@@ -199,6 +423,10 @@ _MASKS: dict[frozenset[str], tuple[NDArray[np.bool_], bool, bool]] = {
 }
 """Component masks of the usual ``components``, with whether any and all are set (built
 once: merges run every cycle)."""
+_MASK_ROWS: dict[frozenset[str], tuple[tuple[bool, bool, bool], bool, bool]] = {
+    names: (tuple(mask.tolist()), some, every) for names, (mask, some, every) in _MASKS.items()
+}
+""":data:`_MASKS` with the mask as a tuple of bools (the fast path's)."""
 
 
 def _inverse(M: FloatArray) -> FloatArray | None:
@@ -220,25 +448,31 @@ def _inverse(M: FloatArray) -> FloatArray | None:
         if not float(np.linalg.det(M)) > 1e-12 * scale**k:
             return None
         return np.asarray(inv, dtype=np.float64)
-    m = M.tolist()
+    rows = _inverse_rows(M.tolist())
+    return None if rows is None else np.array(rows)
+
+
+def _inverse_rows(m: Sequence[Sequence[float]]) -> list[list[float]] | None:
+    """:func:`_inverse` of a (k, k) matrix given as lists, ``1 <= k <= 3``, as lists."""
+    k = len(m)
     if k == 1:
         v = m[0][0]
-        return np.array([[1.0 / v]]) if v > 0.0 else None
+        return [[1.0 / v]] if v > 0.0 else None
     if k == 2:
         (a, b), (c, d) = m
         scale = 0.5 * (a + d)
         det = a * d - b * c
         if not (scale > 0.0 and det > 1e-12 * scale**2):
             return None
-        return np.array([[d / det, -b / det], [-c / det, a / det]])
+        return [[d / det, -b / det], [-c / det, a / det]]
     (a, b, c), (d, e, f), (g, h, i) = m
     scale = (a + e + i) / 3.0
     A, B, C = e * i - f * h, f * g - d * i, d * h - e * g
     det = a * A + b * B + c * C
     if not (scale > 0.0 and det > 1e-12 * scale**3):
         return None
-    return np.array([
+    return [
         [A / det, (c * h - b * i) / det, (b * f - c * e) / det],
         [B / det, (a * i - c * g) / det, (c * d - a * f) / det],
         [C / det, (b * g - a * h) / det, (a * e - b * d) / det],
-    ])
+    ]
