@@ -25,7 +25,7 @@ from filterpy.kalman import ExtendedKalmanFilter
 
 from fusion.geometry import compose, wrap_angle, wrap_angle_array
 from fusion.types import Constraint, FloatArray
-from localizers.motion import FourAlpha, linearize
+from localizers.motion import FourAlpha, decompose, noise_terms
 
 __all__ = ["CHI2_99", "PoseEKF", "UpdateResult"]
 
@@ -79,15 +79,20 @@ class PoseEKF:
 
     # ------------------------------------------------------------------ state
 
+    # Every method that sets the filter's x and P leaves them float64 arrays of shape (3,)
+    # and (3, 3): the two properties (read many times a cycle) copy them as they are.
+
     @property
     def mean(self) -> FloatArray:
         """The pose ``field_T_base``, shape (3,), metres and radians (a copy)."""
-        return np.array(self._kf.x, dtype=np.float64).reshape(3)
+        x: FloatArray = self._kf.x.copy()
+        return x
 
     @property
     def cov(self) -> FloatArray:
         """The covariance of :attr:`mean`, shape (3, 3) (a copy)."""
-        return np.array(self._kf.P, dtype=np.float64)
+        P: FloatArray = self._kf.P.copy()
+        return P
 
     def reset(self, pose: FloatArray, cov: FloatArray) -> None:
         """Set the state: ``pose`` shape (3,) in the ``field`` frame, ``cov`` shape (3, 3)."""
@@ -98,12 +103,39 @@ class PoseEKF:
     # ------------------------------------------------------------------ predict
 
     def predict(self, u: FloatArray) -> None:
-        """Predict with the odometry increment ``u = base(k-1)_T_base(k)``, shape (3,)."""
-        _, G, Q = linearize(self._kf.x, np.asarray(u, dtype=np.float64), self.alpha)
-        self._kf.F = G
-        self._kf.Q = Q
-        self._kf.predict(u=np.asarray(u, dtype=np.float64))
-        self._kf.P = 0.5 * (self._kf.P + self._kf.P.T)
+        """Predict with the odometry increment ``u = base(k-1)_T_base(k)``, shape (3,).
+
+        What filterpy's ``predict`` computes with :func:`localizers.motion.linearize`'s
+        ``F`` and ``Q`` (``x = x (+) u``, ``P = F P F^T + Q``, symmetrized), multiplied
+        out in plain floats (``F`` is the identity but for two entries): the filter's
+        ``x``, ``P``, ``F``, ``Q``, ``x_prior`` and ``P_prior`` are set as that would
+        set them, to rounding (tests/test_ekf.py)."""
+        kf = self._kf
+        u = np.asarray(u, dtype=np.float64)
+        rot1, trans, rot2 = decompose(u)
+        x = kf.x
+        heading = float(x[2]) + rot1
+        c, s = math.cos(heading), math.sin(heading)
+        g02, g12 = -trans * s, trans * c
+        q00, q01, q02, q11, q12, q22 = noise_terms(c, s, rot1, trans, rot2, self.alpha)
+        (p00, p01, p02), (p10, p11, p12), (p20, p21, p22) = kf.P.tolist()
+        # F P: rows 0 and 1 get g02, g12 times row 2
+        a00, a01, a02 = p00 + g02 * p20, p01 + g02 * p21, p02 + g02 * p22
+        a10, a11, a12 = p10 + g12 * p20, p11 + g12 * p21, p12 + g12 * p22
+        # (F P) F^T + Q
+        b00, b01, b02 = a00 + a02 * g02 + q00, a01 + a02 * g12 + q01, a02 + q02
+        b10, b11, b12 = a10 + a12 * g02 + q01, a11 + a12 * g12 + q11, a12 + q12
+        b20, b21, b22 = p20 + p22 * g02 + q02, p21 + p22 * g12 + q12, p22 + q22
+        prior = np.array([[b00, b01, b02], [b10, b11, b12], [b20, b21, b22]])
+        kf.x = compose(x, u)
+        kf.F = np.array([[1.0, 0.0, g02], [0.0, 1.0, g12], [0.0, 0.0, 1.0]])
+        kf.Q = np.array([[q00, q01, q02], [q01, q11, q12], [q02, q12, q22]])
+        kf.x_prior = kf.x.copy()
+        kf.P_prior = prior
+        s01, s02, s12 = 0.5 * (b01 + b10), 0.5 * (b02 + b20), 0.5 * (b12 + b21)
+        kf.P = np.array([[0.5 * (b00 + b00), s01, s02],
+                         [0.5 * (b10 + b01), 0.5 * (b11 + b11), s12],
+                         [0.5 * (b20 + b02), 0.5 * (b21 + b12), 0.5 * (b22 + b22)]])
 
     def grow(self, add: FloatArray) -> None:
         """Add ``add`` (3, 3) to the covariance, the mean unchanged: the same state as

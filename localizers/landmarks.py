@@ -710,22 +710,24 @@ def triangulate(
 # --------------------------------------------------------------------------- association
 
 
-def _codes(values: Sequence[str | None]) -> NDArray[np.str_]:
-    return np.array([v if v is not None else "" for v in values], dtype=np.str_).reshape(-1)
+def _code(v: str | None) -> str:
+    """An attribute as a comparable code: ``""`` for None; trailing NUL characters
+    dropped (as a numpy string array of the codes, the earlier form, drops them)."""
+    return "" if v is None else v.rstrip("\x00")
 
 
-_MAP_CODES: dict[int, tuple[object, tuple[NDArray[np.str_], ...]]] = {}
+_MAP_CODES: dict[int, tuple[object, tuple[tuple[str, str, str, str], ...]]] = {}
 """The map landmarks' attribute codes, per landmarks tuple (a map's are built once)."""
 
 
-def _map_codes(field_map: FieldMap) -> tuple[NDArray[np.str_], ...]:
-    """``(id, kind, color, shape)`` codes of the map's landmarks, each (L,)."""
+def _map_codes(field_map: FieldMap) -> tuple[tuple[str, str, str, str], ...]:
+    """``(id, kind, color, shape)`` codes of each of the map's landmarks (L of them)."""
     lms = field_map.landmarks
     hit = _MAP_CODES.get(id(lms))
     if hit is not None and hit[0] is lms:
         return hit[1]
-    codes = (_codes([lm.id for lm in lms]), _codes([lm.kind for lm in lms]),
-             _codes([lm.color for lm in lms]), _codes([lm.shape for lm in lms]))
+    codes = tuple((_code(lm.id), _code(lm.kind), _code(lm.color), _code(lm.shape))
+                  for lm in lms)
     if len(_MAP_CODES) > 32:  # a process that loads many maps: keep the cache small
         _MAP_CODES.clear()
     _MAP_CODES[id(lms)] = (lms, codes)
@@ -734,18 +736,27 @@ def _map_codes(field_map: FieldMap) -> tuple[NDArray[np.str_], ...]:
 
 def _compatible(observations: Sequence[LandmarkObservation], field_map: FieldMap
                 ) -> NDArray[np.bool_]:
-    """(n, L) mask: observation i may be map landmark j (id, kind, colour, shape)."""
-    m_id, m_kind, m_col, m_shape = _map_codes(field_map)
-    o_id, o_kind = _codes([o.id for o in observations]), _codes([o.kind for o in observations])
-    o_col = _codes([o.color for o in observations])
-    o_shape = _codes([o.shape for o in observations])
+    """(n, L) mask: observation i may be map landmark j (id, kind, colour, shape).
 
-    def agree(a: NDArray[np.str_], b: NDArray[np.str_]) -> NDArray[np.bool_]:
-        return np.asarray((a[:, None] == "") | (b[None, :] == "") | (a[:, None] == b[None, :]))
+    A known id must be the landmark's, the kinds equal, and a colour or shape known on
+    both sides equal. A loop over the pairs: a cycle sees a few landmarks of a map of a
+    few, and string comparisons in Python cost less than numpy's string arrays."""
+    rows = _compatible_rows(observations, field_map)
+    return np.array(rows, dtype=bool).reshape(len(observations), len(field_map.landmarks))
 
-    by_id = np.where(o_id[:, None] != "", o_id[:, None] == m_id[None, :], True)
-    kind = o_kind[:, None] == m_kind[None, :]
-    return np.asarray(by_id & kind & agree(o_col, m_col) & agree(o_shape, m_shape))
+
+def _compatible_rows(observations: Sequence[LandmarkObservation], field_map: FieldMap
+                     ) -> list[list[bool]]:
+    """:func:`_compatible` as lists of bools."""
+    lms = _map_codes(field_map)
+    rows = []
+    for o in observations:
+        oi, ok, oc, osh = _code(o.id), _code(o.kind), _code(o.color), _code(o.shape)
+        rows.append([(oi == "" or oi == mi) and ok == mk
+                     and (oc == "" or mc == "" or oc == mc)
+                     and (osh == "" or ms == "" or osh == ms)
+                     for mi, mk, mc, ms in lms])
+    return rows
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -791,6 +802,115 @@ def associate(
         the prior says; the others to the nearest prediction inside the gate.
     """
     cfg = config if config is not None else LandmarksConfig()
+    fast = _associate_small(observations, field_map, prior, cfg)
+    if fast is not None:
+        return fast
+    return _associate_arrays(observations, field_map, prior, cfg)
+
+
+def _associate_small(
+    observations: Sequence[LandmarkObservation], field_map: FieldMap, prior: Estimate,
+    cfg: LandmarksConfig,
+) -> Association | None:
+    """:func:`associate` in plain floats over the (observation, landmark) pairs (a cycle
+    sees a few landmarks of a map of a few: some forty numpy calls on (n, L) arrays cost
+    more than the arithmetic). The same formulas as :func:`_associate_arrays`, which
+    it replaced (tests/test_landmarks.py checks the two match the same way); None for
+    a non-finite prior or bearing, or a zero variance, which that code then handles."""
+    n, nl = len(observations), len(field_map.landmarks)
+    if n == 0 or nl == 0:
+        return None
+    pose = prior.pose
+    px, py, pth = pose.x, pose.y, pose.theta
+    cov = np.asarray(prior.cov, dtype=np.float64)
+    if cov.shape != (3, 3):
+        return None
+    (p00, p01, p02), (p10, p11, p12), (p20, p21, p22) = cov.tolist()
+    isfinite = math.isfinite
+    if not all(isfinite(v) for v in (px, py, pth, p00, p01, p02, p10, p11, p12, p20, p21,
+                                       p22)):
+        return None
+    compat = _compatible_rows(observations, field_map)
+    bearings: list[float] = []
+    ranges: list[float] = []
+    has: list[bool] = []
+    for o in observations:
+        b = float(o.bearing)
+        if not isfinite(b):
+            return None
+        bearings.append(wrap_angle(b))
+        r = (o.range if o.range is not None else math.nan) if cfg.use_ranges else 0.0
+        r = float(r)
+        h = isfinite(r) and r > 0.0
+        has.append(h)
+        ranges.append(r if h else 0.0)
+    var_b0 = math.radians(cfg.bearing_sigma_deg) ** 2
+    # per landmark: predicted range, bearing (before the heading), and their variances
+    lm: list[tuple[float, float, float, float]] = []
+    for lx, ly in field_map.lm_position.tolist():
+        dx, dy = lx - px, ly - py
+        q = max(dx * dx + dy * dy, _Q_FLOOR)
+        rr = math.sqrt(q)
+        a, b, c = dy / q, -dx / q, -1.0
+        var_b = (a * (p00 * a + p01 * b + p02 * c) + b * (p10 * a + p11 * b + p12 * c)
+                 + c * (p20 * a + p21 * b + p22 * c)) + var_b0
+        a, b = -dx / rr, -dy / rr
+        var_r = a * (p00 * a + p01 * b) + b * (p10 * a + p11 * b)
+        if not var_b > 0.0:
+            return None
+        lm.append((rr, math.atan2(dy, dx) - pth, var_b, var_r))
+    g2 = cfg.gate_sigma ** 2
+    inf = math.inf
+    costs: list[list[float]] = []
+    unique: list[bool] = []
+    ambiguous = False
+    for bi, ri, hi, ci in zip(bearings, ranges, has, compat, strict=True):
+        sig = max(cfg.range_sigma_min_m, cfg.range_sigma_rel * ri)
+        sig2 = sig * sig
+        limit = g2 * (2.0 if hi else 1.0)
+        uniq = sum(ci) == 1
+        row: list[float] = []
+        inside_compat = 0
+        for (rr, pred, var_b, var_r), ok in zip(lm, ci, strict=True):
+            nu_b = wrap_angle(bi - pred)
+            d2 = nu_b * nu_b / var_b
+            if hi:
+                nu_r = ri - rr
+                den = var_r + sig2
+                if not den > 0.0:
+                    return None
+                d2 = d2 + nu_r * nu_r / den
+            else:
+                d2 = d2 + 0.0
+            inside = d2 <= limit
+            if ok and inside:
+                inside_compat += 1
+            # allowed: compatible and (inside the gate, or the only compatible landmark)
+            row.append(d2 if ok and (inside or uniq) else inf)
+        ambiguous = ambiguous or inside_compat >= 2
+        unique.append(uniq)
+        costs.append(row)
+    order = sorted(range(n), key=lambda i: (not unique[i], min(costs[i])))
+    taken = [False] * nl
+    pairs: list[tuple[int, int]] = []
+    rng_l = range(nl)
+    for i in order:
+        row = [inf if taken[j] else costs[i][j] for j in rng_l]
+        j = min(rng_l, key=row.__getitem__)
+        if isfinite(row[j]):
+            taken[j] = True
+            pairs.append((i, j))
+    pairs.sort()
+    return Association(np.array([i for i, _ in pairs], dtype=np.intp),
+                       np.array([j for _, j in pairs], dtype=np.intp), n - len(pairs),
+                       ambiguous)
+
+
+def _associate_arrays(
+    observations: Sequence[LandmarkObservation], field_map: FieldMap, prior: Estimate,
+    cfg: LandmarksConfig,
+) -> Association:
+    """:func:`associate` on numpy arrays (any input :func:`_associate_small` declines)."""
     n, nl = len(observations), len(field_map.landmarks)
     empty = np.zeros(0, dtype=np.intp)
     if n == 0 or nl == 0:

@@ -24,7 +24,7 @@ import numpy as np
 from fusion.geometry import compose, wrap_angle
 from fusion.types import FloatArray
 
-__all__ = ["FourAlpha", "decompose", "increment_cov", "linearize", "predict"]
+__all__ = ["FourAlpha", "decompose", "increment_cov", "linearize", "noise_terms", "predict"]
 
 _EPS_TRANS = 1e-9
 
@@ -120,12 +120,31 @@ def increment_cov(u: FloatArray, alpha: FourAlpha) -> FloatArray:
 def _noise(c: float, s: float, rot1: float, trans: float, rot2: float,
            alpha: FourAlpha) -> FloatArray:
     """``V M V^T`` (symmetrized) for the heading ``atan2(s, c)`` after ``rot1``."""
-    var_r1 = alpha.a1 * rot1 * rot1 + alpha.a2 * trans * trans
-    var_tr = alpha.a3 * trans * trans + alpha.a4 * (rot1 * rot1 + rot2 * rot2)
-    var_r2 = alpha.a1 * rot2 * rot2 + alpha.a2 * trans * trans
-    V = np.array([[-trans * s, c, 0.0], [trans * c, s, 0.0], [1.0, 0.0, 1.0]])
-    Q = (V * np.array([var_r1, var_tr, var_r2])) @ V.T
-    return np.asarray(0.5 * (Q + Q.T), dtype=np.float64)
+    q00, q01, q02, q11, q12, q22 = noise_terms(c, s, rot1, trans, rot2, alpha)
+    return np.array([[q00, q01, q02], [q01, q11, q12], [q02, q12, q22]])
+
+
+def noise_terms(c: float, s: float, rot1: float, trans: float, rot2: float,
+                alpha: FourAlpha) -> tuple[float, float, float, float, float, float]:
+    """The process noise ``Q = V M V^T`` of :func:`linearize` as plain floats
+    ``(Q00, Q01, Q02, Q11, Q12, Q22)`` (it is symmetric), for the heading
+    ``atan2(s, c)`` (radians, ``field`` frame) after ``rot1``.
+
+    ``V = [[-trans s, c, 0], [trans c, s, 0], [1, 0, 1]]`` and
+    ``M = diag(var_rot1, var_trans, var_rot2)``, multiplied out (the zero terms
+    dropped): a few float operations instead of four numpy calls. Agrees with the matrix
+    product to rounding (tests/test_motion.py); no entry is a negative zero."""
+    tt = trans * trans
+    var_r1 = alpha.a1 * rot1 * rot1 + alpha.a2 * tt
+    var_tr = alpha.a3 * tt + alpha.a4 * (rot1 * rot1 + rot2 * rot2)
+    var_r2 = alpha.a1 * rot2 * rot2 + alpha.a2 * tt
+    v00, v10 = -trans * s, trans * c
+    w00, w10 = v00 * var_r1, v10 * var_r1  # first column of V M
+    w01, w11 = c * var_tr, s * var_tr  # second column
+    q01 = 0.5 * ((w00 * v10 + w01 * s) + (w10 * v00 + w11 * c))
+    # + 0.0: no negative zero (the matrix code's symmetrization added one's positive twin)
+    return (w00 * v00 + w01 * c + 0.0, q01 + 0.0, w00 + 0.0, w10 * v10 + w11 * s + 0.0,
+            w10 + 0.0, var_r1 + var_r2 + 0.0)
 
 
 def predict(

@@ -42,6 +42,10 @@ __all__ = [
 
 _DEFAULT = FourAlpha()
 
+_ZERO_COV = np.zeros((3, 3))
+_ZERO_COV.flags.writeable = False
+"""The ``extra_cov`` of every plausible increment (read-only, shared: built once)."""
+
 QUALITY: Mapping[str, type] = MappingProxyType(
     {
         "dist_since_fix_m": float,
@@ -223,7 +227,6 @@ class OdometryLocalizer:
         too_far = step > max_step + cfg.jump_margin_m
         too_fast = turn > max_turn + math.radians(cfg.jump_margin_deg)
         jump = too_far or too_fast
-        zero3 = np.zeros((3, 3))
         if jump:
             d2 = max_step * max_step
             bound = np.diag([d2, d2, max_turn * max_turn])
@@ -231,7 +234,7 @@ class OdometryLocalizer:
             self._jumps_since_fix += 1
         else:
             cov = increment_cov(measured, self._alpha)
-            inc = OdometryIncrement(t0, t, measured, False, measured, cov, zero3)
+            inc = OdometryIncrement(t0, t, measured, False, measured, cov, _ZERO_COV)
             self._dist_since_fix += step
         self._last = inc
         speed = step / dt if dt > 0.0 else (0.0 if step == 0.0 else math.inf)

@@ -18,8 +18,35 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from fusion.ekf import PoseEKF
+from fusion.geometry import compose
 from fusion.logio import EstimatesWriter, read_records
-from fusion.types import Estimate, Mode, Pose, RangePointsRecord, Report, ReportStatus
+from fusion.merge import _merge_arrays, _merge_small, merge
+from fusion.types import (
+    Constraint,
+    Cycle,
+    Estimate,
+    FieldMap,
+    Landmark,
+    LandmarkKind,
+    LandmarkObservation,
+    Mode,
+    OdometryRecord,
+    Pose,
+    RangePointsRecord,
+    Report,
+    ReportStatus,
+)
+from localizers.base import LocalizerInput
+from localizers.landmarks import (
+    LandmarksConfig,
+    _associate_arrays,
+    _associate_small,
+    _compatible,
+    associate,
+)
+from localizers.motion import FourAlpha, _noise, linearize
+from localizers.odometry import OdometryConfig, OdometryLocalizer
 from rules.decision import Gate
 from rules.interpreter import Interpreter
 from rules.loader import load_rules_text
@@ -247,3 +274,277 @@ def test_non_finite_cov_is_refused_as_before(bad: float) -> None:
                                          r"written$"):
         w.write(e)
     assert out.getvalue() == b""
+
+
+# --------------------------------------------------------------------------- merge
+
+
+def _spd(rng: np.random.Generator, k: int) -> np.ndarray:
+    A = rng.normal(size=(k, k)) * rng.uniform(0.01, 1.0)
+    return A @ A.T + rng.uniform(1e-4, 0.1) * np.eye(k)
+
+
+def _constraint(rng: np.random.Generator, kind: int) -> Constraint:
+    if kind == 0:  # a full pose
+        H, ang = np.eye(3), np.array([False, False, True])
+    elif kind == 1:  # a heading
+        H, ang = np.array([[0.0, 0.0, 1.0]]), np.array([True])
+    elif kind == 2:  # a line's normal and the heading
+        a = rng.uniform(-math.pi, math.pi)
+        H = np.array([[math.cos(a), math.sin(a), 0.0], [0.0, 0.0, 1.0]])
+        ang = np.array([False, True])
+    else:  # anything
+        k = int(rng.integers(1, 4))
+        H, ang = rng.normal(size=(k, 3)), rng.integers(0, 2, size=k).astype(bool)
+    k = len(H)
+    z = rng.normal(size=k) * rng.uniform(0.01, 5.0)
+    return Constraint(H, z, _spd(rng, k), ang)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_merge_fast_path_is_the_array_code(seed: int) -> None:
+    """:func:`fusion.merge.merge`'s plain-float path against the array code it replaced
+    (kept as ``_merge_arrays``: the fallback), every method, components and shape."""
+    rng = np.random.default_rng(seed)
+    comps_choices = [("x", "y", "theta"), ("theta", "x", "y"), ("x", "y"), ("theta",),
+                     ("x",), ("y",), ()]
+    methods = ["replace", "inverse_covariance", "blend", "ekf"]
+    fast_used = 0
+    for _ in range(400):
+        c = _constraint(rng, int(rng.integers(0, 4)))
+        pose = rng.normal(size=3) * [3.0, 2.0, 2.0]
+        cov = _spd(rng, 3)
+        method = methods[int(rng.integers(0, 4))]
+        comps = comps_choices[int(rng.integers(0, len(comps_choices)))]
+        factor = float(rng.uniform(0.0, 1.0))
+        gate = None if rng.uniform() < 0.7 else float(rng.uniform(0.5, 20.0))
+        if np.linalg.cond(c.H @ cov @ c.H.T) > 1e3:
+            continue  # ill-conditioned: any two roundings differ by more than 1e-12
+        fast = _merge_small(pose, cov, c, method, comps, factor, gate)  # type: ignore[arg-type]
+        want = _merge_arrays(pose, cov, c, method, components=comps,  # type: ignore[arg-type]
+                             factor=factor, gate=gate)
+        got = merge(pose, cov, c, method, components=comps,  # type: ignore[arg-type]
+                    factor=factor, gate=gate)
+        if fast is not None:
+            fast_used += 1
+            assert fast.applied == got.applied
+        assert got.applied == want.applied
+        assert got.reason == want.reason
+        assert got.mahalanobis2 == pytest.approx(want.mahalanobis2, rel=1e-12, abs=1e-12)
+        scale = 1.0 + float(np.max(np.abs(want.cov)))
+        np.testing.assert_allclose(got.pose, want.pose, rtol=0, atol=1e-12 * (1 + 10 * scale))
+        np.testing.assert_allclose(got.cov, want.cov, rtol=0, atol=1e-12 * scale)
+        np.testing.assert_allclose(got.correction, want.correction, rtol=0,
+                                   atol=1e-12 * (1 + 10 * scale))
+        assert got.cov.tobytes() == got.cov.T.tobytes()  # exactly symmetric, as before
+        assert got.pose.dtype == got.cov.dtype == got.correction.dtype == np.float64
+        assert got.pose.shape == (3,)
+        assert got.cov.shape == (3, 3)
+    assert fast_used > 250  # the fast path did the work
+
+
+def test_merge_leaves_odd_inputs_to_the_array_code() -> None:
+    """Lists, other dtypes, a singular innovation, an out-of-range blend factor: the fast
+    path declines, and the array code answers (or raises) as before."""
+    c = Constraint(np.eye(3), np.array([1.0, 2.0, 0.1]), np.eye(3) * 0.01,
+                   np.array([False, False, True]))
+    pose, cov = np.array([1.1, 2.1, 0.2]), np.eye(3) * 0.04
+    assert _merge_small(pose, cov, c, "blend", ("x", "y", "theta"), 1.5, None) is None
+    with pytest.raises(ValueError, match=r"blend factor must be in \[0, 1\], got 1.5"):
+        merge(pose, cov, c, "blend", factor=1.5)
+    with pytest.raises(ValueError, match="unknown merge method 'nope'"):
+        merge(pose, cov, c, "nope")  # type: ignore[arg-type]
+    as_list = merge([1.1, 2.1, 0.2], cov, c, "replace")  # type: ignore[arg-type]
+    assert as_list.pose == pytest.approx([1.0, 2.0, 0.1])
+    singular = Constraint(np.eye(3), c.z, np.zeros((3, 3)), c.angular)
+    zero = np.zeros((3, 3))
+    assert _merge_small(pose, zero, singular, "replace", ("x", "y", "theta"), 1.0,
+                        None) is None
+    r = merge(pose, zero, singular, "replace")
+    w = _merge_arrays(pose, zero, singular, "replace")
+    assert (r.applied, r.reason, r.pose.tolist()) == (w.applied, w.reason, w.pose.tolist())
+
+
+# --------------------------------------------------------------------------- prediction
+
+
+def reference_noise(c: float, s: float, rot1: float, trans: float, rot2: float,
+                    alpha: FourAlpha) -> np.ndarray:
+    """localizers.motion._noise as it was: ``V M V^T`` as a matrix product."""
+    var_r1 = alpha.a1 * rot1 * rot1 + alpha.a2 * trans * trans
+    var_tr = alpha.a3 * trans * trans + alpha.a4 * (rot1 * rot1 + rot2 * rot2)
+    var_r2 = alpha.a1 * rot2 * rot2 + alpha.a2 * trans * trans
+    V = np.array([[-trans * s, c, 0.0], [trans * c, s, 0.0], [1.0, 0.0, 1.0]])
+    Q = (V * np.array([var_r1, var_tr, var_r2])) @ V.T
+    return np.asarray(0.5 * (Q + Q.T), dtype=np.float64)
+
+
+def test_noise_terms_are_the_matrix_product() -> None:
+    rng = np.random.default_rng(3)
+    for _ in range(2000):
+        alpha = FourAlpha(*rng.uniform(0.0, 0.05, size=4).tolist())
+        rot1, trans, rot2 = rng.normal(size=3) * [1.0, 0.3, 1.0]
+        h = float(rng.uniform(-4.0, 4.0))
+        c, s = math.cos(h), math.sin(h)
+        want = reference_noise(c, s, rot1, trans, rot2, alpha)
+        got = _noise(c, s, rot1, trans, rot2, alpha)
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-15)
+        assert got.tobytes() == got.T.tobytes()
+    zero = _noise(1.0, 0.0, 0.0, 0.0, 0.0, FourAlpha())
+    assert not np.signbit(zero).any()  # no negative zero (as the symmetrized product)
+
+
+def reference_predict(ekf: PoseEKF, u: np.ndarray) -> tuple[np.ndarray, ...]:
+    """PoseEKF.predict as it was: linearize, then filterpy's predict (x = x (+) u,
+    P = F P F^T + Q, the prior saved), symmetrized."""
+    x, P = ekf.mean, ekf.cov
+    mean, G, Q = linearize(x, u, ekf.alpha)
+    new = G @ P @ G.T + Q
+    return compose(x, u), 0.5 * (new + new.T), mean, G, Q, new
+
+
+def test_ekf_predict_is_filterpys_with_the_linearization() -> None:
+    rng = np.random.default_rng(5)
+    ekf = PoseEKF(FourAlpha(0.02, 0.001, 0.03, 0.0005))
+    for _ in range(1000):
+        ekf.reset(rng.normal(size=3) * [3.0, 2.0, 3.0], _spd(rng, 3))
+        u = rng.normal(size=3) * [0.1, 0.02, 0.2]
+        if rng.uniform() < 0.1:
+            u = np.zeros(3)
+        want_x, want_P, lin_x, G, Q, prior_P = reference_predict(ekf, u)
+        ekf.predict(u)
+        assert ekf.mean.tolist() == want_x.tolist() == lin_x.tolist()
+        tol = 1e-12 * float(np.max(np.abs(want_P)))
+        np.testing.assert_allclose(ekf.cov, want_P, rtol=0, atol=tol)
+        assert ekf.cov.tobytes() == ekf.cov.T.tobytes()
+        kf = ekf._kf
+        assert kf.F.tobytes() == G.tobytes()
+        assert kf.Q.tobytes() == Q.tobytes()
+        assert kf.x_prior.tolist() == want_x.tolist()
+        np.testing.assert_allclose(kf.P_prior, prior_P, rtol=0, atol=tol)
+
+
+def test_odometry_increment_extra_cov_is_a_read_only_zero() -> None:
+    """The shared zero ``extra_cov`` of plausible increments (built once) cannot be
+    changed by a caller, and is what ``np.zeros((3, 3))`` was."""
+    loc = OdometryLocalizer("odometry", OdometryConfig())
+    for i, pose in enumerate(([0.0, 0.0, 0.0], [0.01, 0.0, 0.01], [0.02, 0.001, 0.02])):
+        cyc = Cycle(0.1 * i, OdometryRecord(0.1 * i, Pose(*pose)))
+        prior = Estimate(0.1 * i, Pose(0.0, 0.0, 0.0), np.eye(3), Mode.PASSIVE)
+        loc.update(LocalizerInput(cyc, prior, "track", lambda _t: np.zeros(3)))
+    inc = loc.increment()
+    assert inc is not None
+    assert not inc.jump
+    assert inc.extra_cov.tobytes() == np.zeros((3, 3)).tobytes()
+    with pytest.raises(ValueError, match="read-only"):
+        inc.extra_cov[0, 0] = 1.0
+
+
+# --------------------------------------------------------------------------- landmarks
+
+
+def reference_compatible(observations: list[LandmarkObservation], field_map: FieldMap
+                         ) -> np.ndarray:
+    """localizers.landmarks._compatible as it was: numpy string arrays of the codes."""
+    def codes(values: list[str | None]) -> np.ndarray:
+        return np.array([v if v is not None else "" for v in values],
+                        dtype=np.str_).reshape(-1)
+
+    lms = field_map.landmarks
+    m_id, m_kind = codes([lm.id for lm in lms]), codes([lm.kind for lm in lms])
+    m_col, m_shape = codes([lm.color for lm in lms]), codes([lm.shape for lm in lms])
+    o_id, o_kind = codes([o.id for o in observations]), codes([o.kind for o in observations])
+    o_col, o_shape = codes([o.color for o in observations]), codes([o.shape for o in observations])
+
+    def agree(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        return np.asarray((a[:, None] == "") | (b[None, :] == "") | (a[:, None] == b[None, :]))
+
+    by_id = np.where(o_id[:, None] != "", o_id[:, None] == m_id[None, :], True)
+    kind = o_kind[:, None] == m_kind[None, :]
+    return np.asarray(by_id & kind & agree(o_col, m_col) & agree(o_shape, m_shape))
+
+
+def test_compatible_is_the_string_array_code() -> None:
+    rng = np.random.default_rng(9)
+    words = [None, "", "a", "b", "a\x00", "blue", "yellow"]
+    kinds: list[LandmarkKind] = ["goal_post", "corner"]
+
+    def pick() -> str | None:
+        return words[int(rng.integers(0, len(words)))]
+
+    for _ in range(300):
+        lms = tuple(Landmark(f"L{i}" if rng.uniform() < 0.8 else (pick() or "L"),
+                             kinds[int(rng.integers(0, 2))], (float(i), 0.0), pick(), pick())
+                    for i in range(int(rng.integers(1, 7))))
+        fm = FieldMap("t", (), lms)
+        obs = [LandmarkObservation(kinds[int(rng.integers(0, 2))], 0.1, None,
+                                   (lms[int(rng.integers(0, len(lms)))].id
+                                    if rng.uniform() < 0.3 else pick()), pick(), pick())
+               for _ in range(int(rng.integers(0, 5)))]
+        got = _compatible(obs, fm)
+        want = reference_compatible(obs, fm)
+        assert got.dtype == np.bool_
+        assert got.shape == want.shape == (len(obs), len(lms))
+        assert got.tolist() == want.tolist()
+
+
+def test_associate_fast_path_is_the_array_code() -> None:
+    """Track-mode association in plain floats against the array code it replaced (kept
+    as ``_associate_arrays``, the fallback): the same matches, counts and ambiguity."""
+    rng = np.random.default_rng(21)
+    kinds: list[LandmarkKind] = ["goal_post", "corner"]
+    colors = [None, "blue", "yellow"]
+    fast_used = 0
+    for _ in range(400):
+        nl = int(rng.integers(1, 9))
+        lms = tuple(Landmark(f"L{i}", kinds[int(rng.integers(0, 2))],
+                             (float(rng.uniform(-5, 5)), float(rng.uniform(-3, 3))),
+                             colors[int(rng.integers(0, 3))]) for i in range(nl))
+        fm = FieldMap("t", (), lms)
+        pose = Pose(float(rng.uniform(-4, 4)), float(rng.uniform(-2, 2)),
+                    float(rng.uniform(-4, 4)))
+        prior = Estimate(0.0, pose, _spd(rng, 3) * rng.uniform(0.001, 1.0), Mode.PASSIVE)
+        obs = []
+        for _k in range(int(rng.integers(1, 6))):
+            lm = lms[int(rng.integers(0, nl))]
+            dx, dy = lm.position[0] - pose.x, lm.position[1] - pose.y
+            bearing = math.atan2(dy, dx) - pose.theta + float(rng.normal(0, 0.2))
+            rng_m = (math.hypot(dx, dy) * float(rng.uniform(0.8, 1.2))
+                     if rng.uniform() < 0.6 else None)
+            obs.append(LandmarkObservation(
+                lm.kind if rng.uniform() < 0.9 else kinds[int(rng.integers(0, 2))], bearing,
+                rng_m, lm.id if rng.uniform() < 0.2 else None,
+                lm.color if rng.uniform() < 0.7 else colors[int(rng.integers(0, 3))]))
+        cfg = LandmarksConfig(use_ranges=bool(rng.uniform() < 0.8),
+                              gate_sigma=float(rng.uniform(1.0, 4.0)))
+        fast = _associate_small(obs, fm, prior, cfg)
+        want = _associate_arrays(obs, fm, prior, cfg)
+        got = associate(obs, fm, prior, cfg)
+        fast_used += fast is not None
+        for a in (got, *(() if fast is None else (fast,))):
+            assert a.obs_index.tolist() == want.obs_index.tolist()
+            assert a.lm_index.tolist() == want.lm_index.tolist()
+            assert a.obs_index.dtype == a.lm_index.dtype == np.intp
+            assert (a.unmatched, a.ambiguous) == (want.unmatched, want.ambiguous)
+    assert fast_used == 400
+
+
+def test_associate_leaves_a_non_finite_prior_to_the_array_code() -> None:
+    fm = FieldMap("t", (), (Landmark("a", "goal_post", (1.0, 0.0)),))
+    obs = [LandmarkObservation("goal_post", 0.0, 1.0)]
+    bad = Estimate(0.0, Pose(0.0, 0.0, 0.0), np.full((3, 3), np.nan), Mode.PASSIVE)
+    cfg = LandmarksConfig()
+    assert _associate_small(obs, fm, bad, cfg) is None
+    got, want = associate(obs, fm, bad, cfg), _associate_arrays(obs, fm, bad, cfg)
+    assert (got.obs_index.tolist(), got.lm_index.tolist(), got.unmatched) == (
+        want.obs_index.tolist(), want.lm_index.tolist(), want.unmatched)
+
+
+def test_namespace_of_many_sources_and_figures_is_the_reference() -> None:
+    """Hundreds of sources and figures, twice over: the reference namespace each time."""
+    reports = [Report(f"s{i}", 0.0, ReportStatus.NONE,
+                      quality={f"f{j}": float(j) for j in range(i % 7)}) for i in range(300)]
+    many = [Report("big", 0.0, ReportStatus.NONE, quality={f"g{j}": j for j in range(400)})]
+    for _ in range(2):
+        assert namespace_from_reports(reports + many, {"t": 1.0}, {"task": "x"}) == \
+            reference_namespace(reports + many, {"t": 1.0}, {"task": "x"})
