@@ -793,53 +793,58 @@ def associate(
     field_map : FieldMap
         The landmarks, ``field`` frame.
     prior : Estimate
-        Predicted pose ``field_T_base`` (metres, radians) and its covariance.
+        Predicted pose ``field_T_base`` (metres, radians) and its covariance, shape
+        (3, 3) (a (1, 1), (1, 3) or (3, 1) one is broadcast).
 
     Returns
     -------
     Association
         Observations identified by ``id`` or by unique attributes are matched whatever
         the prior says; the others to the nearest prediction inside the gate.
+
+    Notes
+    -----
+    Plain floats over the (observation, landmark) pairs: a cycle sees a few landmarks of
+    a map of a few, and some forty numpy calls on (n, L) arrays cost more than the
+    arithmetic. The results are those of the numpy code this replaced (kept as the
+    reference in tests/test_speed_paths.py), non-finite inputs and zero variances
+    included: a division by zero gives a signed infinity or NaN (as numpy divides), an
+    infinite bearing wraps to NaN, an infinity times a zero Jacobian entry is NaN, and a
+    NaN distance is never inside the gate. A NaN cost is possible only for the one
+    compatible landmark of an observation; numpy's ``argmin`` picked the NaN and left the
+    observation unmatched, so here the cost is infinite instead (the same outcome, and
+    the sort by cost stays a total order). Such inputs cannot come from a log (the reader and
+    :func:`_observations` keep finite numbers only, maps are validated); they can from a
+    direct call, a non-finite or indefinite prior, or an extreme configuration.
     """
     cfg = config if config is not None else LandmarksConfig()
-    fast = _associate_small(observations, field_map, prior, cfg)
-    if fast is not None:
-        return fast
-    return _associate_arrays(observations, field_map, prior, cfg)
-
-
-def _associate_small(
-    observations: Sequence[LandmarkObservation], field_map: FieldMap, prior: Estimate,
-    cfg: LandmarksConfig,
-) -> Association | None:
-    """:func:`associate` in plain floats over the (observation, landmark) pairs (a cycle
-    sees a few landmarks of a map of a few: some forty numpy calls on (n, L) arrays cost
-    more than the arithmetic). The same formulas as :func:`_associate_arrays`, which
-    it replaced (tests/test_landmarks.py checks the two match the same way); None for
-    a non-finite prior or bearing, or a zero variance, which that code then handles."""
     n, nl = len(observations), len(field_map.landmarks)
     if n == 0 or nl == 0:
-        return None
+        empty = np.zeros(0, dtype=np.intp)
+        return Association(empty, empty, n, False)
     pose = prior.pose
     px, py, pth = pose.x, pose.y, pose.theta
     cov = np.asarray(prior.cov, dtype=np.float64)
     if cov.shape != (3, 3):
-        return None
-    (p00, p01, p02), (p10, p11, p12), (p20, p21, p22) = cov.tolist()
+        if cov.ndim != 2:
+            raise ValueError(f"the prior covariance must be 3x3, got shape {cov.shape}")
+        cov = np.broadcast_to(cov, (3, 3))  # what the einsum of the numpy code did
+    rows3 = cov.tolist()
+    (p00, p01, p02), (p10, p11, p12), (p20, p21, p22) = rows3
     isfinite = math.isfinite
-    if not all(isfinite(v) for v in (px, py, pth, p00, p01, p02, p10, p11, p12, p20, p21,
-                                       p22)):
-        return None
+    finite_cov = isfinite(p00 + p01 + p02 + p10 + p11 + p12 + p20 + p21 + p22) or all(
+        isfinite(v) for v in (p00, p01, p02, p10, p11, p12, p20, p21, p22))  # (overflow)
     compat = _compatible_rows(observations, field_map)
+    # a landmark no observation may be needs no prediction, an incompatible pair no cost
+    needed = [any(col) for col in zip(*compat, strict=True)]
     bearings: list[float] = []
     ranges: list[float] = []
     has: list[bool] = []
+    nan = math.nan
     for o in observations:
         b = float(o.bearing)
-        if not isfinite(b):
-            return None
-        bearings.append(wrap_angle(b))
-        r = (o.range if o.range is not None else math.nan) if cfg.use_ranges else 0.0
+        bearings.append(wrap_angle(b) if isfinite(b) else nan)
+        r = (o.range if o.range is not None else nan) if cfg.use_ranges else 0.0
         r = float(r)
         h = isfinite(r) and r > 0.0
         has.append(h)
@@ -847,17 +852,21 @@ def _associate_small(
     var_b0 = math.radians(cfg.bearing_sigma_deg) ** 2
     # per landmark: predicted range, bearing (before the heading), and their variances
     lm: list[tuple[float, float, float, float]] = []
-    for lx, ly in field_map.lm_position.tolist():
+    for (lx, ly), need in zip(field_map.lm_position.tolist(), needed, strict=True):
+        if not need:
+            lm.append((nan, nan, nan, nan))
+            continue
         dx, dy = lx - px, ly - py
-        q = max(dx * dx + dy * dy, _Q_FLOOR)
+        q = max(dx * dx + dy * dy, _Q_FLOOR)  # NaN stays NaN (as np.maximum)
         rr = math.sqrt(q)
-        a, b, c = dy / q, -dx / q, -1.0
-        var_b = (a * (p00 * a + p01 * b + p02 * c) + b * (p10 * a + p11 * b + p12 * c)
-                 + c * (p20 * a + p21 * b + p22 * c)) + var_b0
-        a, b = -dx / rr, -dy / rr
-        var_r = a * (p00 * a + p01 * b) + b * (p10 * a + p11 * b)
-        if not var_b > 0.0:
-            return None
+        a, b, c, d = dy / q, -dx / q, -dx / rr, -dy / rr
+        if finite_cov and isfinite(q):  # everything finite: J P J^T multiplied out
+            var_b = (a * (p00 * a + p01 * b - p02) + b * (p10 * a + p11 * b - p12)
+                     - (p20 * a + p21 * b - p22)) + var_b0
+            var_r = c * (p00 * c + p01 * d) + d * (p10 * c + p11 * d)
+        else:  # every term, zero Jacobian entries too (0 * inf is NaN), as the einsum
+            var_b = _quad((a, b, -1.0), rows3) + var_b0
+            var_r = _quad((c, d, 0.0), rows3)
         lm.append((rr, math.atan2(dy, dx) - pth, var_b, var_r))
     g2 = cfg.gate_sigma ** 2
     inf = math.inf
@@ -872,21 +881,24 @@ def _associate_small(
         row: list[float] = []
         inside_compat = 0
         for (rr, pred, var_b, var_r), ok in zip(lm, ci, strict=True):
+            if not ok:
+                row.append(inf)
+                continue
             nu_b = wrap_angle(bi - pred)
-            d2 = nu_b * nu_b / var_b
+            e = nu_b * nu_b
+            d2 = e / var_b if var_b else _div(e, var_b)
             if hi:
                 nu_r = ri - rr
                 den = var_r + sig2
-                if not den > 0.0:
-                    return None
-                d2 = d2 + nu_r * nu_r / den
-            else:
-                d2 = d2 + 0.0
-            inside = d2 <= limit
-            if ok and inside:
+                e = nu_r * nu_r
+                d2 = d2 + (e / den if den else _div(e, den))
+            # allowed: inside the gate, or the only compatible landmark at a distance
+            # that is not NaN (numpy's argmin took the NaN: no match)
+            if d2 <= limit:
                 inside_compat += 1
-            # allowed: compatible and (inside the gate, or the only compatible landmark)
-            row.append(d2 if ok and (inside or uniq) else inf)
+                row.append(d2)
+            else:
+                row.append(d2 if uniq and d2 == d2 else inf)
         ambiguous = ambiguous or inside_compat >= 2
         unique.append(uniq)
         costs.append(row)
@@ -895,7 +907,8 @@ def _associate_small(
     pairs: list[tuple[int, int]] = []
     rng_l = range(nl)
     for i in order:
-        row = [inf if taken[j] else costs[i][j] for j in rng_l]
+        cost_i = costs[i]
+        row = [inf if taken[j] else cost_i[j] for j in rng_l]
         j = min(rng_l, key=row.__getitem__)
         if isfinite(row[j]):
             taken[j] = True
@@ -906,55 +919,22 @@ def _associate_small(
                        ambiguous)
 
 
-def _associate_arrays(
-    observations: Sequence[LandmarkObservation], field_map: FieldMap, prior: Estimate,
-    cfg: LandmarksConfig,
-) -> Association:
-    """:func:`associate` on numpy arrays (any input :func:`_associate_small` declines)."""
-    n, nl = len(observations), len(field_map.landmarks)
-    empty = np.zeros(0, dtype=np.intp)
-    if n == 0 or nl == 0:
-        return Association(empty, empty, n, False)
-    compat = _compatible(observations, field_map)
-    obs = _obs_arrays(np.array([o.bearing for o in observations]),
-                      np.array([o.range if o.range is not None else np.nan
-                                for o in observations]), cfg.use_ranges)
-    p = prior.pose.to_array()
-    P = np.asarray(prior.cov, dtype=np.float64)
-    dx = field_map.lm_position[:, 0] - p[0]
-    dy = field_map.lm_position[:, 1] - p[1]
-    q = np.maximum(dx * dx + dy * dy, _Q_FLOOR)
-    rr = np.sqrt(q)
-    Jb = np.stack([dy / q, -dx / q, -np.ones(nl)], axis=-1)  # (L, 3)
-    Jr = np.stack([-dx / rr, -dy / rr, np.zeros(nl)], axis=-1)
-    var_b = np.einsum("li,ij,lj->l", Jb, P, Jb) + math.radians(cfg.bearing_sigma_deg) ** 2
-    var_r_prior = np.einsum("li,ij,lj->l", Jr, P, Jr)
-    nu_b = wrap_angle_array(obs.bearing[:, None] - (np.arctan2(dy, dx) - p[2])[None, :])
-    sig_r = np.maximum(cfg.range_sigma_min_m, cfg.range_sigma_rel * obs.range)
-    nu_r = obs.range[:, None] - rr[None, :]
-    d2 = nu_b * nu_b / var_b[None, :] + np.where(
-        obs.has_range[:, None], nu_r * nu_r / (var_r_prior[None, :] + sig_r[:, None] ** 2), 0.0)
-    dof = 1.0 + obs.has_range.astype(np.float64)
-    inside = d2 <= cfg.gate_sigma ** 2 * dof[:, None]
-    unique = compat.sum(axis=1) == 1
-    allowed = compat & (inside | unique[:, None])
-    cost = np.where(allowed, d2, np.inf)
-    ambiguous = bool(np.any((compat & inside).sum(axis=1) >= 2))
-    # greedy by cost: each landmark once, unique-attribute matches first
-    order = np.lexsort((cost.min(axis=1), ~unique))
-    taken = np.zeros(nl, dtype=bool)
-    oi: list[int] = []
-    li: list[int] = []
-    for i in order.tolist():  # observations per cycle are few: a loop over them is fine
-        row = np.where(taken, np.inf, cost[i])
-        j = int(np.argmin(row))
-        if math.isfinite(float(row[j])):
-            taken[j] = True
-            oi.append(i)
-            li.append(j)
-    order_out = np.argsort(np.array(oi, dtype=np.intp), kind="stable")
-    return Association(np.array(oi, dtype=np.intp)[order_out],
-                       np.array(li, dtype=np.intp)[order_out], n - len(oi), ambiguous)
+def _div(a: float, b: float) -> float:
+    """``a / b`` for a zero ``b`` as numpy divides: a signed infinity, NaN for 0/0 or NaN/0."""
+    if b:
+        return a / b
+    if a == 0.0 or a != a:
+        return math.nan
+    return math.copysign(math.inf, a) * math.copysign(1.0, b)
+
+
+def _quad(j: tuple[float, float, float], p: list[list[float]]) -> float:
+    """``j P j^T`` term by term, ``(j_i P_ij) j_j`` (as ``einsum("i,ij,j")``), so that an
+    infinity times a zero entry of ``j`` is NaN there too."""
+    t = 0.0
+    for ji, (r0, r1, r2) in zip(j, p, strict=True):
+        t += ji * r0 * j[0] + ji * r1 * j[1] + ji * r2 * j[2]
+    return t
 
 
 def _assignments(compat: NDArray[np.bool_], max_hypotheses: int

@@ -19,7 +19,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from fusion.ekf import PoseEKF
-from fusion.geometry import compose
+from fusion.geometry import compose, wrap_angle_array
 from fusion.logio import EstimatesWriter, read_records
 from fusion.merge import _merge_arrays, _merge_small, merge
 from fusion.types import (
@@ -39,10 +39,11 @@ from fusion.types import (
 )
 from localizers.base import LocalizerInput
 from localizers.landmarks import (
+    _Q_FLOOR,
+    Association,
     LandmarksConfig,
-    _associate_arrays,
-    _associate_small,
     _compatible,
+    _obs_arrays,
     associate,
 )
 from localizers.motion import FourAlpha, _noise, linearize
@@ -488,13 +489,74 @@ def test_compatible_is_the_string_array_code() -> None:
         assert got.tolist() == want.tolist()
 
 
-def test_associate_fast_path_is_the_array_code() -> None:
-    """Track-mode association in plain floats against the array code it replaced (kept
-    as ``_associate_arrays``, the fallback): the same matches, counts and ambiguity."""
+def reference_associate(
+    observations: list[LandmarkObservation], field_map: FieldMap, prior: Estimate,
+    cfg: LandmarksConfig,
+) -> Association:
+    """localizers.landmarks.associate as it was: on numpy arrays (numpy's warnings of
+    divisions by zero and NaN silenced; the results are unchanged by that)."""
+    n, nl = len(observations), len(field_map.landmarks)
+    empty = np.zeros(0, dtype=np.intp)
+    if n == 0 or nl == 0:
+        return Association(empty, empty, n, False)
+    with np.errstate(all="ignore"):
+        compat = _compatible(observations, field_map)
+        obs = _obs_arrays(np.array([o.bearing for o in observations]),
+                          np.array([o.range if o.range is not None else np.nan
+                                    for o in observations]), cfg.use_ranges)
+        p = prior.pose.to_array()
+        P = np.asarray(prior.cov, dtype=np.float64)
+        dx = field_map.lm_position[:, 0] - p[0]
+        dy = field_map.lm_position[:, 1] - p[1]
+        q = np.maximum(dx * dx + dy * dy, _Q_FLOOR)
+        rr = np.sqrt(q)
+        Jb = np.stack([dy / q, -dx / q, -np.ones(nl)], axis=-1)  # (L, 3)
+        Jr = np.stack([-dx / rr, -dy / rr, np.zeros(nl)], axis=-1)
+        var_b = np.einsum("li,ij,lj->l", Jb, P, Jb) + math.radians(cfg.bearing_sigma_deg) ** 2
+        var_r_prior = np.einsum("li,ij,lj->l", Jr, P, Jr)
+        nu_b = wrap_angle_array(obs.bearing[:, None] - (np.arctan2(dy, dx) - p[2])[None, :])
+        sig_r = np.maximum(cfg.range_sigma_min_m, cfg.range_sigma_rel * obs.range)
+        nu_r = obs.range[:, None] - rr[None, :]
+        d2 = nu_b * nu_b / var_b[None, :] + np.where(
+            obs.has_range[:, None], nu_r * nu_r / (var_r_prior[None, :] + sig_r[:, None] ** 2),
+            0.0)
+        dof = 1.0 + obs.has_range.astype(np.float64)
+        inside = d2 <= cfg.gate_sigma ** 2 * dof[:, None]
+        unique = compat.sum(axis=1) == 1
+        allowed = compat & (inside | unique[:, None])
+        cost = np.where(allowed, d2, np.inf)
+        ambiguous = bool(np.any((compat & inside).sum(axis=1) >= 2))
+        # greedy by cost: each landmark once, unique-attribute matches first
+        order = np.lexsort((cost.min(axis=1), ~unique))
+        taken = np.zeros(nl, dtype=bool)
+        oi: list[int] = []
+        li: list[int] = []
+        for i in order.tolist():
+            row = np.where(taken, np.inf, cost[i])
+            j = int(np.argmin(row))
+            if math.isfinite(float(row[j])):
+                taken[j] = True
+                oi.append(i)
+                li.append(j)
+    order_out = np.argsort(np.array(oi, dtype=np.intp), kind="stable")
+    return Association(np.array(oi, dtype=np.intp)[order_out],
+                       np.array(li, dtype=np.intp)[order_out], n - len(oi), ambiguous)
+
+
+def _same_association(a: Association, want: Association) -> None:
+    assert a.obs_index.tolist() == want.obs_index.tolist()
+    assert a.lm_index.tolist() == want.lm_index.tolist()
+    assert a.obs_index.dtype == a.lm_index.dtype == np.intp
+    assert (a.unmatched, a.ambiguous) == (want.unmatched, want.ambiguous)
+
+
+def test_associate_is_the_array_code() -> None:
+    """Track-mode association in plain floats against the array code it replaced
+    (:func:`reference_associate`): the same matches, counts and ambiguity."""
     rng = np.random.default_rng(21)
     kinds: list[LandmarkKind] = ["goal_post", "corner"]
     colors = [None, "blue", "yellow"]
-    fast_used = 0
+    matched = 0
     for _ in range(400):
         nl = int(rng.integers(1, 9))
         lms = tuple(Landmark(f"L{i}", kinds[int(rng.integers(0, 2))],
@@ -517,28 +579,115 @@ def test_associate_fast_path_is_the_array_code() -> None:
                 lm.color if rng.uniform() < 0.7 else colors[int(rng.integers(0, 3))]))
         cfg = LandmarksConfig(use_ranges=bool(rng.uniform() < 0.8),
                               gate_sigma=float(rng.uniform(1.0, 4.0)))
-        fast = _associate_small(obs, fm, prior, cfg)
-        want = _associate_arrays(obs, fm, prior, cfg)
         got = associate(obs, fm, prior, cfg)
-        fast_used += fast is not None
-        for a in (got, *(() if fast is None else (fast,))):
-            assert a.obs_index.tolist() == want.obs_index.tolist()
-            assert a.lm_index.tolist() == want.lm_index.tolist()
-            assert a.obs_index.dtype == a.lm_index.dtype == np.intp
-            assert (a.unmatched, a.ambiguous) == (want.unmatched, want.ambiguous)
-    assert fast_used == 400
+        _same_association(got, reference_associate(obs, fm, prior, cfg))
+        matched += len(got.obs_index)
+    assert matched > 400  # the cases match landmarks, not only leave them out
 
 
-def test_associate_leaves_a_non_finite_prior_to_the_array_code() -> None:
-    fm = FieldMap("t", (), (Landmark("a", "goal_post", (1.0, 0.0)),))
-    obs = [LandmarkObservation("goal_post", 0.0, 1.0)]
-    bad = Estimate(0.0, Pose(0.0, 0.0, 0.0), np.full((3, 3), np.nan), Mode.PASSIVE)
+_ODD = (math.nan, math.inf, -math.inf, 0.0, -0.0, 1e200, -1e200, 1e-200)
+
+
+def test_associate_on_non_finite_and_degenerate_inputs_is_the_array_code() -> None:
+    """NaN and infinite priors, covariances, bearings, ranges and landmark positions,
+    zero and indefinite covariances, variances that underflow to zero (tiny sigmas) or
+    overflow (huge ranges): the array code's results every time, no exception."""
+    rng = np.random.default_rng(5)
+    kinds: list[LandmarkKind] = ["goal_post", "corner"]
+
+    def odd(v: float, p: float) -> float:
+        return float(_ODD[int(rng.integers(0, len(_ODD)))]) if rng.uniform() < p else v
+
+    seen = {"nan_cost": 0, "zero_var": 0, "matched": 0}
+    for _ in range(1500):
+        nl = int(rng.integers(1, 6))
+        lms = tuple(Landmark(f"L{i}", kinds[int(rng.integers(0, 2))],
+                             (odd(float(rng.uniform(-5, 5)), 0.1),
+                              odd(float(rng.uniform(-3, 3)), 0.1))) for i in range(nl))
+        fm = FieldMap("t", (), lms)
+        theta = float(rng.uniform(-4, 4)) if rng.uniform() < 0.95 else math.nan
+        pose = Pose(odd(float(rng.uniform(-4, 4)), 0.05), odd(float(rng.uniform(-2, 2)), 0.05),
+                    theta)
+        kind = int(rng.integers(0, 5))
+        if kind == 0:
+            cov = np.zeros((3, 3))
+        elif kind == 1:  # indefinite: negative variances possible
+            cov = rng.normal(size=(3, 3)) * rng.uniform(1e-3, 2.0)
+            cov = cov + cov.T
+        else:
+            cov = _spd(rng, 3) * rng.uniform(0.001, 1.0)
+        if rng.uniform() < 0.3:
+            cov[int(rng.integers(0, 3)), int(rng.integers(0, 3))] = odd(0.0, 1.0)
+        prior = Estimate(0.0, pose, cov, Mode.PASSIVE)
+        obs = []
+        for _k in range(int(rng.integers(1, 6))):
+            lm = lms[int(rng.integers(0, nl))]
+            bearing = odd(float(rng.uniform(-4, 4)), 0.15)
+            rng_m = odd(float(rng.uniform(0.2, 8.0)), 0.3) if rng.uniform() < 0.6 else None
+            obs.append(LandmarkObservation(lm.kind if rng.uniform() < 0.8 else "corner",
+                                           bearing, rng_m))
+        tiny = rng.uniform() < 0.3
+        cfg = LandmarksConfig(
+            use_ranges=bool(rng.uniform() < 0.9), gate_sigma=float(rng.uniform(0.5, 4.0)),
+            bearing_sigma_deg=1e-170 if tiny and rng.uniform() < 0.5 else 1.5,
+            range_sigma_min_m=1e-170 if tiny and rng.uniform() < 0.5 else 0.05,
+            range_sigma_rel=0.0 if tiny else 0.08)
+        got = associate(obs, fm, prior, cfg)
+        want = reference_associate(obs, fm, prior, cfg)
+        _same_association(got, want)
+        seen["matched"] += len(got.obs_index)
+        with np.errstate(all="ignore"):
+            seen["nan_cost"] += not np.all(np.isfinite(cov)) or not all(
+                math.isfinite(o.bearing) for o in obs)
+            seen["zero_var"] += tiny and not cov.any()
+    assert min(seen.values()) > 20, seen  # every kind of case occurred
+
+
+def test_associate_a_nan_distance_does_not_upset_the_order() -> None:
+    """An observation whose only compatible landmark is at a NaN distance (its bearing is
+    NaN) takes nothing, and the two observations around it, both of one landmark, are
+    still served nearest first (a NaN in the sort by cost would leave them unsorted)."""
+    fm = FieldMap("t", (), (Landmark("g", "goal_post", (2.0, 0.0), "blue"),
+                            Landmark("c", "corner", (0.0, 2.0))))
+    prior = Estimate(0.0, Pose(0.0, 0.0, 0.0), np.eye(3) * 0.01, Mode.PASSIVE)
+    obs = [LandmarkObservation("goal_post", 0.3, color="blue"),
+           LandmarkObservation("corner", math.nan),
+           LandmarkObservation("goal_post", 0.05, color="blue")]
     cfg = LandmarksConfig()
-    assert _associate_small(obs, fm, bad, cfg) is None
-    got, want = associate(obs, fm, bad, cfg), _associate_arrays(obs, fm, bad, cfg)
-    assert (got.obs_index.tolist(), got.lm_index.tolist(), got.unmatched) == (
-        want.obs_index.tolist(), want.lm_index.tolist(), want.unmatched)
+    for a in (associate(obs, fm, prior, cfg), reference_associate(obs, fm, prior, cfg)):
+        assert (a.obs_index.tolist(), a.lm_index.tolist(), a.unmatched, a.ambiguous) == (
+            [2], [0], 2, False)
 
+
+def test_associate_non_finite_prior_and_zero_variance_pinned() -> None:
+    """A NaN covariance leaves the observation unmatched (a NaN distance is never inside
+    the gate); the only compatible landmark is still taken when its distance is finite;
+    a zero bearing variance (sigma underflowing to 0) with a zero covariance gives an
+    infinite distance away from the prediction and NaN (0/0) exactly on it."""
+    fm = FieldMap("t", (), (Landmark("a", "goal_post", (1.0, 0.0)),
+                            Landmark("b", "goal_post", (0.0, 1.0))))
+    cfg = LandmarksConfig()
+    bad = Estimate(0.0, Pose(0.0, 0.0, 0.0), np.full((3, 3), np.nan), Mode.PASSIVE)
+    obs = [LandmarkObservation("goal_post", 0.0, 1.0)]
+    for a in (associate(obs, fm, bad, cfg), reference_associate(obs, fm, bad, cfg)):
+        assert (a.obs_index.tolist(), a.lm_index.tolist(), a.unmatched, a.ambiguous) == (
+            [], [], 1, False)
+    one = FieldMap("t", (), (Landmark("a", "goal_post", (1.0, 0.0)),))
+    inf_x = Estimate(0.0, Pose(math.inf, 0.0, 0.0), np.eye(3), Mode.PASSIVE)
+    for a in (associate(obs, one, inf_x, cfg), reference_associate(obs, one, inf_x, cfg)):
+        assert (a.lm_index.tolist(), a.unmatched) == ([], 1)  # NaN bearing variance
+    zero = Estimate(0.0, Pose(0.0, 0.0, 0.0), np.zeros((3, 3)), Mode.PASSIVE)
+    tiny = LandmarksConfig(bearing_sigma_deg=1e-170, use_ranges=False)
+    on = [LandmarkObservation("goal_post", 0.0), LandmarkObservation("goal_post", 1.0)]
+    for a in (associate(on, fm, zero, tiny), reference_associate(on, fm, zero, tiny)):
+        # obs 0 sits exactly on landmark a: 0/0 = NaN there, outside the gate, and b is
+        # off its bearing: an infinite distance; obs 1 is off both: infinite distances
+        assert (a.obs_index.tolist(), a.lm_index.tolist(), a.unmatched, a.ambiguous) == (
+            [], [], 2, False)
+    with pytest.raises(ValueError, match=r"^the prior covariance must be 3x3, got shape \(3,\)$"):
+        associate(obs, fm, Estimate(0.0, Pose(0.0, 0.0, 0.0), np.ones(3), Mode.PASSIVE), cfg)
+    flat = Estimate(0.0, Pose(0.0, 0.0, 0.0), np.full((1, 1), 0.01), Mode.PASSIVE)
+    _same_association(associate(obs, fm, flat, cfg), reference_associate(obs, fm, flat, cfg))
 
 def test_namespace_of_many_sources_and_figures_is_the_reference() -> None:
     """Hundreds of sources and figures, twice over: the reference namespace each time."""
