@@ -34,6 +34,7 @@ import math
 from collections import deque
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from functools import lru_cache
 from typing import Protocol
 
 import numpy as np
@@ -413,6 +414,9 @@ class Engine:
         self.heading_fix: tuple[float, float, float] | None = None
         self.scans: deque[tuple[float, FloatArray, FloatArray]] = deque()
         self._pending_initial: tuple[Pose, FloatArray] | None = None
+        # the filter's pose and covariance when the next step starts (set at the end of
+        # each step; None: read them from the filter)
+        self._start_state: tuple[Pose, FloatArray] | None = None
         self._odo_report: Report | None = None
         self.ekf.reset(np.zeros(3), UNKNOWN_COV)
         if initial_pose is not None:
@@ -468,7 +472,8 @@ class Engine:
         # stays global even after a hypothesis was confirmed
         match_mode: MatchMode = ("track" if (self.known and not self.lost
                                              and not self.rules_active) else "global")
-        prior = Estimate(now, Pose.from_array(prior_mean), prior_cov, self.mode)
+        px, py, pt = prior_mean.tolist()  # Pose.from_array(prior_mean), from the floats
+        prior = Estimate(now, Pose(px, py, pt), prior_cov, self.mode)
         self._remember_scans(cycle, now)
         reports = self._run_localizers(cycle, prior, match_mode)
         info.reports = reports
@@ -521,18 +526,24 @@ class Engine:
         info.hypotheses = len(self.hypotheses)
 
         mean, cov = self.ekf.mean, self.ekf.cov
-        if not (np.all(np.isfinite(mean)) and np.all(np.isfinite(cov))):
+        xs = mean.tolist()
+        if not _all_finite(xs, cov):
             self.ekf.reset(prior_mean, prior_cov)  # never emit a non-finite estimate
             mean, cov = prior_mean, prior_cov
+            xs = mean.tolist()
         extra: dict[str, object] = {}
         if strategy is Mode.ACTIVE and (not self.known or self.lost):
             extra["request"] = LOOK_AROUND
         if self.lost:
             extra["lost"] = True
         self.cycle_index += 1
+        out_pose = Pose(xs[0], xs[1], xs[2])  # Pose.from_array(mean), from the floats
+        # the state at the end of the step is the next step's starting state (only step
+        # and reset change the filter): kept for the odometry localizer's input
+        self._start_state = (out_pose, cov)
         return Estimate(
             t=cycle.t,
-            pose=Pose.from_array(mean),
+            pose=out_pose,
             cov=cov,
             mode=self.mode,
             applied=tuple(info.applied),
@@ -547,7 +558,10 @@ class Engine:
         extra_cov: FloatArray | None = None
         if self._odometry is not None:
             # the odometry localizer sees every cycle first: it decides about jumps
-            inp = LocalizerInput(cycle, Estimate(cycle.t, self.pose, self.cov), "track",
+            start = self._start_state
+            if start is None:
+                start = (self.pose, self.cov)
+            inp = LocalizerInput(cycle, Estimate(cycle.t, start[0], start[1]), "track",
                                  self.track.motion_to_now)
             self._odo_report = self._odometry.update(inp)
             inc = self._odometry.increment()
@@ -651,8 +665,9 @@ class Engine:
                     heading = None
             else:
                 self.heading_fix = None
+        # the same (frozen) input for every localizer: built once
+        inp = LocalizerInput(data, prior, mode, self.track.motion_to_now, heading)
         for name in self._absolute:
-            inp = LocalizerInput(data, prior, mode, self.track.motion_to_now, heading)
             reports[name] = self.localizers[name].update(inp)
         return reports
 
@@ -685,19 +700,19 @@ class Engine:
                 self.heading_fix = (heading, sigma, t)
 
     def _engine_figures(self, t: float, dt: float, cov: FloatArray) -> dict[str, Value]:
-        sx = math.sqrt(max(0.0, float(cov[0, 0])))
-        sy = math.sqrt(max(0.0, float(cov[1, 1])))
+        (a, b, _), (_, d, _), (_, _, c22) = cov.tolist()  # plain floats, one call
+        sx = math.sqrt(max(0.0, a))
+        sy = math.sqrt(max(0.0, d))
         # the largest eigenvalue of the 2 x 2 position block, in closed form
-        a, b, d = float(cov[0, 0]), float(cov[0, 1]), float(cov[1, 1])
         pos = math.sqrt(max(0.0, 0.5 * (a + d) + math.hypot(0.5 * (a - d), b)))
-        st = math.degrees(math.sqrt(max(0.0, float(cov[2, 2]))))
+        st = math.degrees(math.sqrt(max(0.0, c22)))
         if self.known and pos > self.options.lost_sigma_m:
             self._become_lost()
         return {
             "t": t,
             "dt": dt,
             "cycle": self.cycle_index,
-            "mode": self.mode.value,
+            "mode": _MODE_VALUE[self.mode],
             "estimate.sigma_x_m": sx,
             "estimate.sigma_y_m": sy,
             "estimate.sigma_pos_m": pos,
@@ -720,12 +735,12 @@ class Engine:
             c = constraint_of(rep)
             if c is None:
                 continue
-            spec = decision.merge.get(name, MergeSpec())
-            gate = decision.gates.get(name, Gate())
+            spec = decision.merge.get(name, _DEFAULT_SPEC)
+            gate = decision.gates.get(name, _DEFAULT_GATE)
             if not gate.quality_ok:
                 info.refused[name] = "min_quality not met"
                 continue
-            outcome = self._apply_with_gate(name, rep, spec, gate, t, info)
+            outcome = self._apply_with_gate(name, rep, c, spec, gate, t, info)
             if outcome == "applied":
                 accepted_absolute = True
             elif outcome == "refused" and self._disagrees(rep):
@@ -734,7 +749,7 @@ class Engine:
             rep = reports.get(name)
             if rep is not None and name not in decision.ignore and _contradicts(rep):
                 refused_absolute = True
-            trusted = decision.gates.get(name, Gate()).quality_ok
+            trusted = decision.gates.get(name, _DEFAULT_GATE).quality_ok
             if (rep is not None and name not in info.applied and trusted
                     and self._grossly_off(rep)):
                 times = self.gross.setdefault(name, deque())
@@ -791,19 +806,20 @@ class Engine:
         return not _close(self.ekf.mean, rep.pose.to_array(), self.options.lost_min_m,
                           self.options.lost_min_deg)
 
-    def _apply_with_gate(self, name: str, rep: Report, spec: MergeSpec, gate: Gate,
-                         t: float, info: StepInfo) -> str:
-        c = constraint_of(rep)
-        if c is None:
-            return "refused"
+    def _apply_with_gate(self, name: str, rep: Report, c: Constraint, spec: MergeSpec,
+                         gate: Gate, t: float, info: StepInfo) -> str:
+        """Merge ``c``, the constraint of ``rep`` (:func:`fusion.merge.constraint_of`,
+        built once by the caller), after the gate; ``applied``, ``pending`` or
+        ``refused``."""
         mean, cov = self.ekf.mean, self.ekf.cov
         trial = _merge_spec(mean, cov, c, spec)
         if trial is None:
             info.refused[name] = "refused by the merge (gate or singular)"
             return "refused"
         corr = trial[2]
-        dist = math.hypot(float(corr[0]), float(corr[1]))
-        turn = abs(math.degrees(float(corr[2])))
+        cx, cy, ct = corr.tolist()
+        dist = math.hypot(cx, cy)
+        turn = abs(math.degrees(ct))
         large = (gate.max_correction_m is not None and dist > gate.max_correction_m) or (
             gate.max_correction_deg is not None and turn > gate.max_correction_deg)
         if large:
@@ -1134,12 +1150,33 @@ def _close(a: FloatArray, b: FloatArray, dist_m: float, angle_deg: float) -> boo
     )
 
 
-def _groups(spec: MergeSpec) -> list[tuple[MergeMethod, list[str]]]:
-    """Components grouped by merge method, heading first (as the paper corrects it)."""
+_MODE_VALUE: dict[Mode, str] = {m: m.value for m in Mode}
+"""Each mode's ``value`` (a dictionary look-up is cheaper than the enum's property)."""
+
+_DEFAULT_SPEC = MergeSpec()
+"""The merge of a localizer the decision names no spec for (frozen: shared)."""
+
+_DEFAULT_GATE = Gate()
+"""The gate of a localizer the decision names no gate for (frozen: shared)."""
+
+
+def _all_finite(mean: list[float], cov: FloatArray) -> bool:
+    """True when every entry of ``mean`` (3 floats, ``ndarray.tolist()``) and ``cov``
+    (3, 3) is finite: ``np.all(np.isfinite(...))`` of both, on plain floats (a few times
+    cheaper on 12 values)."""
+    isfinite = math.isfinite
+    return all(map(isfinite, mean)) and all(map(isfinite, cov.ravel().tolist()))
+
+
+@lru_cache(maxsize=64)
+def _groups(spec: MergeSpec) -> tuple[tuple[MergeMethod, tuple[str, ...]], ...]:
+    """Components grouped by merge method, heading first (as the paper corrects it).
+
+    Cached: a spec is frozen, and the rules use a handful of them."""
     order: dict[MergeMethod, list[str]] = {}
     for comp in ("theta", "x", "y"):
         order.setdefault(getattr(spec, comp), []).append(comp)
-    return list(order.items())
+    return tuple((method, tuple(comps)) for method, comps in order.items())
 
 
 def _merge_spec(
@@ -1155,7 +1192,8 @@ def _merge_spec(
     when nothing could be applied (gate, singular geometry). The state is not touched: the
     caller commits it (see :func:`_commit`).
     """
-    pose, P = mean.copy(), cov.copy()
+    # merge() never writes into its inputs and returns new arrays: no copies needed
+    pose, P = mean, cov
     changed = False
     for method, comps in _groups(spec):
         r = merge(pose, P, c, method, components=comps, factor=spec.factor)
@@ -1164,8 +1202,9 @@ def _merge_spec(
             changed = True
     if not changed:
         return None
-    corr = pose - mean
-    corr[2] = wrap_angle(float(corr[2]))
+    # pose - mean, heading wrapped, in plain floats (the same float64 subtractions)
+    (p0, p1, p2), (m0, m1, m2) = pose.tolist(), mean.tolist()
+    corr = np.array([p0 - m0, p1 - m1, wrap_angle(p2 - m2)])
     return pose, P, corr
 
 

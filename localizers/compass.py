@@ -32,9 +32,10 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from types import MappingProxyType
-from typing import ClassVar
+from typing import Any, ClassVar, TypeVar
 
 import numpy as np
+from numpy.typing import NDArray
 from pydantic import Field, model_validator
 
 from fusion.geometry import angle_diff, wrap_angle
@@ -53,6 +54,8 @@ __all__ = ["QUALITY", "UNOBSERVED_VAR", "CompassBackend", "CompassConfig", "Comp
 
 UNOBSERVED_VAR = 1e6
 """Variance given to the directions a partial report does not observe (m^2)."""
+
+_A = TypeVar("_A", bound=NDArray[Any])
 
 QUALITY: Mapping[str, type] = MappingProxyType(
     {
@@ -118,6 +121,15 @@ class CompassLocalizer:
     def __init__(self, name: str, config: CompassConfig) -> None:
         self.name = name
         self.config = config
+        # constant across cycles (the config is frozen): built once, read-only, shared by
+        # every report
+        sigma = math.radians(config.sigma_deg)
+        self._sigma = sigma
+        self._offset = math.radians(config.offset_deg)
+        self._H = _read_only(np.array([[0.0, 0.0, 1.0]]))
+        self._R = _read_only(np.array([[sigma * sigma]]))
+        self._angular = _read_only(np.array([True]))
+        self._cov = _read_only(np.diag([UNOBSERVED_VAR, UNOBSERVED_VAR, sigma * sigma]))
         self.reset()
 
     def reset(self) -> None:
@@ -151,18 +163,26 @@ class CompassLocalizer:
         """
         cycle = inp.cycle
         t = float(cycle.t)
-        records = [r for r in cycle.records if isinstance(r, CompassRecord)]
-        usable = [r for r in records if math.isfinite(r.heading)]
-        if not usable:
-            why = "no compass record this cycle" if not records else "compass heading not finite"
+        # one pass: how many compass records, and the last one with a finite heading
+        count = 0
+        last: CompassRecord | None = None
+        for r in cycle.records:
+            if isinstance(r, CompassRecord):
+                count += 1
+                if math.isfinite(r.heading):
+                    last = r
+        if last is None:
+            why = "no compass record this cycle" if not count else "compass heading not finite"
             return Report(self.name, t, ReportStatus.NONE, reason=why,
-                          quality={"disturbed": False, "reason": "", "count": len(records)})
-        rec = usable[-1]
+                          quality={"disturbed": False, "reason": "", "count": count})
+        rec = last
         cfg = self.config
-        sigma = math.radians(cfg.sigma_deg)
+        sigma = self._sigma
         motion = inp.motion_to_cycle(float(rec.t))  # base(rec.t)_T_base(t)
-        dtheta = float(motion[2]) if np.all(np.isfinite(motion)) else 0.0
-        heading_rec = wrap_angle(rec.heading + math.radians(cfg.offset_deg))
+        mx, my, mtheta = motion.tolist()
+        dtheta = (mtheta if math.isfinite(mx) and math.isfinite(my) and math.isfinite(mtheta)
+                  else 0.0)
+        heading_rec = wrap_angle(rec.heading + self._offset)
         heading = wrap_angle(heading_rec + dtheta)
         odo_rec = wrap_angle(cycle.odometry.pose.theta - dtheta)  # odom heading at rec.t
         reasons: list[str] = []
@@ -228,15 +248,11 @@ class CompassLocalizer:
             "disagreement_deg": disagreement_deg,
             "turn_mismatch_deg": mismatch_deg,
             "field_strength": strength,
-            "count": len(records),
+            "count": count,
         }
-        constraint = Constraint(
-            H=np.array([[0.0, 0.0, 1.0]]),
-            z=np.array([heading]),
-            R=np.array([[sigma * sigma]]),
-            angular=np.array([True]),
-        )
-        cov = np.diag([UNOBSERVED_VAR, UNOBSERVED_VAR, sigma * sigma])
+        constraint = Constraint(H=self._H, z=np.array([heading]), R=self._R,
+                                angular=self._angular)
+        cov = self._cov
         reason = "heading only"
         if disturbed:
             reason += "; disturbed: " + "; ".join(texts)
@@ -245,6 +261,12 @@ class CompassLocalizer:
             pose=Pose(prior.pose.x, prior.pose.y, heading), cov=cov,
             constraint=constraint, quality=quality, reason=reason,
         )
+
+
+def _read_only(a: _A) -> _A:
+    """``a`` made read-only (a constant array shared by every report)."""
+    a.flags.writeable = False
+    return a
 
 
 class CompassBackend:

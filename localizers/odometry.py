@@ -145,6 +145,9 @@ class OdometryLocalizer:
         self.name = name
         self.config = config
         self._alpha = config.motion_model()
+        # constant across cycles (the config is frozen), radians
+        self._max_rate = math.radians(config.max_angular_speed_dps)
+        self._margin_rad = math.radians(config.jump_margin_deg)
         self.reset()
 
     def reset(self) -> None:
@@ -173,23 +176,23 @@ class OdometryLocalizer:
         """The increment of the last :meth:`update`, or None before the second record."""
         return self._last
 
-    def _quality(self, t: float, **figures: QualityValue) -> dict[str, QualityValue]:
+    def _quality(self, t: float, jump: bool = False, speed_mps: float = 0.0,
+                 turn_rate_dps: float = 0.0, step_m: float = 0.0, step_deg: float = 0.0,
+                 dt_s: float = 0.0) -> dict[str, QualityValue]:
         ref = self._fix_t if self._fix_t is not None else self._start_t
         since = max(0.0, t - ref) if ref is not None else 0.0
-        out: dict[str, QualityValue] = {
+        return {
             "dist_since_fix_m": self._dist_since_fix,
             "time_since_fix_s": since,
             "has_fix": self._fix_t is not None,
-            "jump": False,
+            "jump": jump,
             "jumps_since_fix": self._jumps_since_fix,
-            "speed_mps": 0.0,
-            "turn_rate_dps": 0.0,
-            "step_m": 0.0,
-            "step_deg": 0.0,
-            "dt_s": 0.0,
+            "speed_mps": speed_mps,
+            "turn_rate_dps": turn_rate_dps,
+            "step_m": step_m,
+            "step_deg": step_deg,
+            "dt_s": dt_s,
         }
-        out.update(figures)
-        return out
 
     def update(self, inp: LocalizerInput) -> Report:
         """Compute the increment since the previous cycle's odometry record.
@@ -219,13 +222,14 @@ class OdometryLocalizer:
                           reason="first odometry record: no increment yet")
         measured = relative(prev, pose)  # base(t0)_T_base(t)
         dt = max(0.0, t - t0)
-        step = math.hypot(float(measured[0]), float(measured[1]))
-        turn = abs(float(measured[2]))
+        mx, my, mtheta = measured.tolist()
+        step = math.hypot(mx, my)
+        turn = abs(mtheta)
         cfg = self.config
         max_step = cfg.max_linear_speed_mps * dt
-        max_turn = math.radians(cfg.max_angular_speed_dps) * dt
+        max_turn = self._max_rate * dt
         too_far = step > max_step + cfg.jump_margin_m
-        too_fast = turn > max_turn + math.radians(cfg.jump_margin_deg)
+        too_fast = turn > max_turn + self._margin_rad
         jump = too_far or too_fast
         if jump:
             d2 = max_step * max_step

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
+from fusion.geometry import wrap_angle
 from fusion.types import CompassRecord, Cycle, Estimate, OdometryRecord, Pose, Report, ReportStatus
 from localizers.base import LocalizerInput, MatchMode
 from localizers.compass import CompassConfig, CompassLocalizer
@@ -217,3 +218,64 @@ def test_the_compass_is_displaceable() -> None:
     from localizers.base import Displaceable
 
     assert isinstance(CompassLocalizer("compass", CompassConfig()), Displaceable)
+
+
+def test_constant_arrays_are_built_once_read_only_and_equal_to_fresh_ones() -> None:
+    # the reference: what every report built afresh before they were cached
+    cfg = CompassConfig(sigma_deg=2.5)
+    loc = CompassLocalizer("compass", cfg)
+    r1 = step(loc, 0.0, 0.3)
+    r2 = step(loc, 0.1, 0.31)
+    sigma = math.radians(2.5)
+    for r in (r1, r2):
+        c = r.constraint
+        assert c is not None
+        assert r.cov is not None
+        assert np.array_equal(c.H, np.array([[0.0, 0.0, 1.0]]))
+        assert np.array_equal(c.R, np.array([[sigma * sigma]]))
+        assert np.array_equal(c.angular, np.array([True]))
+        assert np.array_equal(r.cov, np.diag([1e6, 1e6, sigma * sigma]))
+        for a in (c.H, c.R, c.angular, r.cov):
+            assert not a.flags.writeable
+        assert c.z.flags.writeable  # the heading is the report's own
+    assert r1.constraint is not None
+    assert r2.constraint is not None
+    assert r1.constraint.z[0] != r2.constraint.z[0]
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+@pytest.mark.parametrize("where", [0, 1, 2])
+def test_non_finite_motion_is_no_turn(bad: float, where: int) -> None:
+    # the reference: ``dtheta = motion[2] if np.all(np.isfinite(motion)) else 0.0``
+    motion = np.array([0.01, 0.02, 0.2])
+    motion[where] = bad
+    expected = float(motion[2]) if np.all(np.isfinite(motion)) else 0.0
+    loc = CompassLocalizer("compass", CompassConfig())
+    odo = OdometryRecord(1.0, Pose(0.0, 0.0, 0.0))
+    prior = Estimate(1.0, Pose(1.0, 2.0, 0.0), np.diag([0.1, 0.1, 1e-4]))
+    r = loc.update(LocalizerInput(Cycle(1.0, odo, (CompassRecord(0.9, 0.1),)), prior, "track",
+                                  lambda _t: motion))
+    assert r.pose is not None
+    assert r.pose.theta == wrap_angle(0.1 + expected)
+    assert expected == 0.0
+
+
+@pytest.mark.parametrize("headings", [(0.1, math.nan), (math.nan, 0.2, 0.3, math.nan),
+                                      (math.nan, math.nan), (0.4,)])
+def test_last_finite_record_and_count_equal_the_reference(headings: tuple[float, ...]) -> None:
+    recs = tuple(CompassRecord(1.0, h) for h in headings)
+    # the reference: the two list comprehensions the single pass replaced
+    records = [r for r in recs if isinstance(r, CompassRecord)]
+    usable = [r for r in records if math.isfinite(r.heading)]
+    loc = CompassLocalizer("compass", CompassConfig())
+    odo = OdometryRecord(1.0, Pose(0.0, 0.0, 0.0))
+    prior = Estimate(1.0, Pose(1.0, 2.0, 0.0), np.diag([0.1, 0.1, 1e-4]))
+    r = loc.update(LocalizerInput(Cycle(1.0, odo, recs), prior, "track",
+                                  lambda _t: np.zeros(3)))
+    assert r.quality["count"] == len(records)
+    if usable:
+        assert r.pose is not None
+        assert r.pose.theta == usable[-1].heading
+    else:
+        assert r.status is ReportStatus.NONE
+        assert r.reason == "compass heading not finite"

@@ -702,3 +702,165 @@ def test_entering_active_tells_displaceable_localizers_before_matching_again() -
     eng.reset(initial_pose=Pose(0.0, 0.0, 0.0))
     run(eng, cycles(3))
     assert calls == ["track", "track", "track", "displaced", "global"]
+
+
+# ---------------------------------------------------------------------- fast paths
+# Each per-cycle shortcut of the engine against the code it replaced (the reference, kept
+# here).
+
+
+def _reference_engine_figures_floats(cov: np.ndarray) -> tuple[float, float, float, float]:
+    sx = math.sqrt(max(0.0, float(cov[0, 0])))
+    sy = math.sqrt(max(0.0, float(cov[1, 1])))
+    a, b, d = float(cov[0, 0]), float(cov[0, 1]), float(cov[1, 1])
+    pos = math.sqrt(max(0.0, 0.5 * (a + d) + math.hypot(0.5 * (a - d), b)))
+    st = math.degrees(math.sqrt(max(0.0, float(cov[2, 2]))))
+    return sx, sy, pos, st
+
+
+def _reference_groups(spec: MergeSpec) -> list[tuple[str, list[str]]]:
+    order: dict[str, list[str]] = {}
+    for comp in ("theta", "x", "y"):
+        order.setdefault(getattr(spec, comp), []).append(comp)
+    return list(order.items())
+
+
+def test_all_finite_matches_numpy() -> None:
+    from fusion.engine import _all_finite
+
+    rng = np.random.default_rng(3)
+    for bad in (None, math.nan, math.inf, -math.inf):
+        for where in range(12):
+            mean = rng.normal(size=3)
+            cov = rng.normal(size=(3, 3))
+            if bad is not None:
+                (mean if where < 3 else cov.reshape(-1))[where % 3 if where < 3
+                                                         else where - 3] = bad
+            expected = bool(np.all(np.isfinite(mean)) and np.all(np.isfinite(cov)))
+            assert _all_finite(mean.tolist(), cov) is expected
+
+
+def test_engine_figures_match_the_array_code() -> None:
+    rng = np.random.default_rng(5)
+    eng = Engine(MAP, {}, FixedDecider("hough", [], REPLACE))
+    for _ in range(200):
+        a = rng.normal(size=(3, 3)) * rng.choice([1e-6, 1e-2, 1.0])
+        cov = a @ a.T
+        if rng.random() < 0.2:
+            cov[0, 0] = -abs(cov[0, 0])  # the max(0, .) clamps
+        figs = eng._engine_figures(1.5, 0.1, cov)
+        sx, sy, pos, st = _reference_engine_figures_floats(cov)
+        assert (figs["estimate.sigma_x_m"], figs["estimate.sigma_y_m"],
+                figs["estimate.sigma_pos_m"], figs["estimate.sigma_theta_deg"]) == (
+                    sx, sy, pos, st)
+    for m in Mode:
+        eng.mode = m
+        assert eng._engine_figures(0.0, 0.0, np.eye(3))["mode"] == m.value
+
+
+def test_cached_groups_match_the_reference() -> None:
+    from fusion.engine import _groups
+
+    methods = ("replace", "inverse_covariance", "blend", "ekf")
+    for x in methods:
+        for y in methods:
+            for th in methods:
+                spec = MergeSpec(x, y, th)  # type: ignore[arg-type]
+                got = _groups(spec)
+                assert [(m, list(c)) for m, c in got] == _reference_groups(spec)
+                assert _groups(MergeSpec(x, y, th)) is got  # type: ignore[arg-type]
+
+
+class _RecordingOdometry(OdometryLocalizer):
+    """An odometry localizer that keeps the prior of every input it is given."""
+
+    def __init__(self) -> None:
+        super().__init__("odometry", OdometryConfig())
+        self.priors: list[Estimate] = []
+
+    def update(self, inp: LocalizerInput) -> Report:
+        self.priors.append(inp.prior)
+        return super().update(inp)
+
+
+def test_odometry_input_prior_is_the_filter_state_at_the_start_of_the_step() -> None:
+    fake = Scripted("fake", lambda i, inp: pose_report(
+        "fake", inp.cycle.t, [i * 0.02 + 0.05, 0.03 * i, 0.01 * i]) if i % 3 else None)
+    odo = _RecordingOdometry()
+    eng = Engine(MAP, {"odometry": odo, "fake": fake},
+                 FixedDecider("hough", ["fake"], MergeSpec()))
+    for reset_at in (0, 4):
+        eng.reset(initial_pose=Pose(0.1, 0.2, 0.3))
+        for k, c in enumerate(cycles(8)):
+            if k == reset_at == 4:
+                eng.reset()  # a reset in between: the kept state is dropped
+            before_pose, before_cov = eng.pose, eng.cov
+            odo.priors.clear()
+            eng.step(c)
+            prior = odo.priors[0]
+            assert prior.t == c.t
+            assert prior.pose == before_pose
+            assert np.array_equal(prior.cov, before_cov)
+
+
+def test_every_absolute_localizer_gets_the_same_input() -> None:
+    seen: list[LocalizerInput] = []
+
+    def keep(i: int, inp: LocalizerInput) -> Report | None:
+        seen.append(inp)
+        return None
+
+    a, b = Scripted("a", keep), Scripted("b", keep)
+    eng = Engine(MAP, {"a": a, "b": b}, FixedDecider("hough", ["a", "b"], REPLACE))
+    eng.reset(initial_pose=Pose(0, 0, 0))
+    eng.step(cycles(1)[0])
+    assert len(seen) == 2
+    assert seen[0] == seen[1]
+    assert seen[0].mode == "track"
+    assert seen[0].prior.pose == Pose(0, 0, 0)
+
+
+def _reference_merge_spec(mean: np.ndarray, cov: np.ndarray, c: Constraint,
+                          spec: MergeSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    from fusion.geometry import wrap_angle
+    from fusion.merge import merge
+
+    pose, P = mean.copy(), cov.copy()
+    changed = False
+    for method, comps in _reference_groups(spec):
+        r = merge(pose, P, c, method, components=comps,  # type: ignore[arg-type]
+                  factor=spec.factor)
+        if r.applied:
+            pose, P = r.pose, r.cov
+            changed = True
+    if not changed:
+        return None
+    corr = pose - mean
+    corr[2] = wrap_angle(float(corr[2]))
+    return pose, P, corr
+
+
+def test_merge_spec_equals_the_reference_bit_for_bit() -> None:
+    from fusion.engine import _merge_spec
+
+    rng = np.random.default_rng(11)
+    specs = [MergeSpec(), REPLACE, MergeSpec("ekf", "ekf", "ekf"),
+             MergeSpec("blend", "blend", "replace", 0.3), MergeSpec("replace", "ekf", "blend")]
+    for k in range(200):
+        mean = rng.normal(size=3) * [2.0, 2.0, 3.0]
+        a = rng.normal(size=(3, 3)) * 0.1
+        cov = a @ a.T + np.eye(3) * 1e-4
+        z = mean + rng.normal(size=3) * [0.1, 0.1, 3.0]
+        c = Constraint(np.eye(3), z, np.diag([0.01, 0.01, 0.02]),
+                       np.array([False, False, True]))
+        spec = specs[k % len(specs)]
+        mean_before, cov_before = mean.copy(), cov.copy()
+        got, ref = _merge_spec(mean, cov, c, spec), _reference_merge_spec(mean, cov, c, spec)
+        assert np.array_equal(mean, mean_before)  # the inputs are not written
+        assert np.array_equal(cov, cov_before)
+        if ref is None:
+            assert got is None
+            continue
+        assert got is not None
+        for g, r in zip(got, ref, strict=True):
+            assert np.array_equal(g, r)

@@ -166,3 +166,47 @@ def test_config_rejects_bad_values() -> None:
     with pytest.raises(ValidationError, match="greater than 0"):
         OdometryConfig(max_linear_speed_mps=0.0)
     assert OdometryConfig(a3=0.5).motion_model() == FourAlpha(0.01, 0.0005, 0.5, 0.0001)
+
+
+def _reference_figures(cfg: OdometryConfig, prev: np.ndarray, pose: np.ndarray, t0: float,
+                       t: float) -> dict[str, object]:
+    """The jump test's figures as the code before the plain-float path computed them
+    (numpy indexing, the radians converted every cycle)."""
+    from fusion.geometry import relative
+
+    measured = relative(prev, pose)
+    dt = max(0.0, t - t0)
+    step = math.hypot(float(measured[0]), float(measured[1]))
+    turn = abs(float(measured[2]))
+    max_step = cfg.max_linear_speed_mps * dt
+    max_turn = math.radians(cfg.max_angular_speed_dps) * dt
+    jump = (step > max_step + cfg.jump_margin_m
+            or turn > max_turn + math.radians(cfg.jump_margin_deg))
+    speed = step / dt if dt > 0.0 else (0.0 if step == 0.0 else math.inf)
+    rate = math.degrees(turn) / dt if dt > 0.0 else (0.0 if turn == 0.0 else math.inf)
+    return {"jump": jump, "speed_mps": min(speed, 1e9), "turn_rate_dps": min(rate, 1e9),
+            "step_m": step, "step_deg": math.degrees(turn), "dt_s": dt}
+
+
+def test_figures_equal_the_reference_bit_for_bit() -> None:
+    cfg = OdometryConfig(max_linear_speed_mps=1.5, max_angular_speed_dps=200.0,
+                         jump_margin_deg=3.0)
+    loc = OdometryLocalizer("odometry", cfg)
+    rng = np.random.default_rng(7)
+    t, pose = 0.0, np.zeros(3)
+    r = feed(loc, t, (0.0, 0.0, 0.0))
+    keys = list(r.quality)
+    jumps = 0
+    for _ in range(300):
+        dt = float(rng.choice([0.0, 0.01, 0.033, 0.1]))
+        scale = float(rng.choice([0.001, 0.05, 1.0]))
+        new = compose(pose, rng.normal(size=3) * scale)
+        r = feed(loc, t + dt, (float(new[0]), float(new[1]), float(new[2])))
+        # Pose wraps its heading: the localizer sees the record's pose
+        seen = Pose(float(new[0]), float(new[1]), float(new[2])).to_array()
+        ref = _reference_figures(cfg, pose, seen, t, t + dt)
+        assert list(r.quality) == keys  # same keys, same order
+        assert {k: r.quality[k] for k in ref} == ref
+        jumps += bool(ref["jump"])
+        t, pose = t + dt, seen
+    assert 0 < jumps < 300  # both paths were exercised
