@@ -1126,7 +1126,8 @@ def track_kernel(
     count)``, ``margins`` ``(extent_margin, min_on_extent, extent_margin_fine,
     min_on_extent_fine)``, ``max_angle_diff`` the absolute angle gate (radians, 0: off),
     ``solve_args`` ``(min_cross_angle, map_sigma, range_sigma_rel, map_sigma_ang,
-    unobserved_var)``. Returns ``(obs, ref, flip, found, displacement)``.
+    unobserved_var)``. Returns ``(obs, ref, flip, found, displacement, n_on)``, ``n_on`` the
+    number of points on the matched lines (inliers of any of them).
     """
     margin, min_on, margin_fine, min_on_fine = margins
     obs, refs, flip = _match(
@@ -1143,7 +1144,19 @@ def track_kernel(
         obs, refs, flip, found, d = _prune(
             ref, lines, obs, refs, flip, x0, gate_chi2, solve_args
         )
-    return obs, refs, flip, found, d
+    return obs, refs, flip, found, d, _points_on(lines[3], obs)
+
+
+@_jit
+def _points_on(inliers: Any, obs: Any) -> int:
+    """The number of points on the lines ``obs``: ``np.count_nonzero(inliers[obs].any(0))``."""
+    n_on = 0
+    for n in range(inliers.shape[1]):
+        for j in range(obs.shape[0]):
+            if inliers[obs[j], n]:
+                n_on += 1
+                break
+    return n_on
 
 
 match_kernel = _match

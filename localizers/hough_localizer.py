@@ -56,6 +56,7 @@ from localizers.hough_match import (
     match_tracking,
     near_grid,
     solve_displacement,
+    visible_arrays,
     visible_segments,
     vote_heading,
 )
@@ -81,6 +82,16 @@ HEADING_PRIOR_CANDIDATES = 2
 
 GRID_SEGMENTS = 50
 """Maps with more segments score global hypotheses on a precomputed grid."""
+
+
+def _read_only(a: NDArray[np.bool_]) -> NDArray[np.bool_]:
+    a.setflags(write=False)
+    return a
+
+
+# the constraints' ``angular`` flags, shared by every report (read-only)
+_ANGULAR_FULL = _read_only(np.array([False, False, True]))
+_ANGULAR_PARTIAL = _read_only(np.array([False, True]))
 
 QUALITY: Mapping[str, type] = MappingProxyType(
     {
@@ -236,6 +247,11 @@ def _none(name: str, t: float, reason: str, quality: dict[str, QualityValue]) ->
     return Report(name, t, ReportStatus.NONE, quality=quality, reason=reason)
 
 
+def _points_on(lines: Lines, match: Match) -> int:
+    """The number of points on the matched lines (inliers of any of them)."""
+    return int(np.count_nonzero(lines.inliers[match.obs].any(axis=0)))
+
+
 class HoughLocalizer:
     """Hough map matching for one map (implements :class:`localizers.base.Localizer`).
 
@@ -265,6 +281,8 @@ class HoughLocalizer:
         )
         self._grid: NearGrid | None = None
         self._ref_arrays = kernel_arrays(self.ref)  # as the compiled kernels take them
+        # visible_kernel's map arguments (before the position and the range), built once
+        self._vis_args = visible_arrays(self.ref)
         fl = config.gate_floor_m**2
         self._gate_floor = np.diag([fl, fl, math.radians(config.gate_floor_deg) ** 2])
         # track_kernel's scalar arguments after ``vis``, built once (the config is fixed)
@@ -390,9 +408,13 @@ class HoughLocalizer:
         return match, disp
 
     def usable(self, points: FloatArray) -> FloatArray:
-        """The points within ``max_range_m`` of the sensor (``base`` frame, (N, 2))."""
+        """The points within ``max_range_m`` of the sensor (``base`` frame, (N, 2)): ``points``
+        itself when all are (read it, do not write it)."""
         r = self.config.max_range_m
-        return np.asarray(points[np.einsum("nk,nk->n", points, points) <= r * r])
+        near = np.einsum("nk,nk->n", points, points) <= r * r
+        if near.all():  # the usual case: no copy (the result is then ``points`` itself)
+            return points
+        return np.asarray(points[near])
 
     def track(
         self, points: FloatArray, prior: FloatArray, prior_cov: FloatArray, t: float
@@ -425,7 +447,8 @@ class HoughLocalizer:
             quality["time_ms"] = 1e3 * (time.perf_counter() - t0)
             reason = "no range points" if len(points) == 0 else "only one range point"
             return _none(self.name, t, reason, quality)
-        if not (np.isfinite(x0).all() and np.isfinite(p0).all()):
+        # math.isfinite over Python floats: np.isfinite(...).all() of both, in a third the time
+        if not all(map(math.isfinite, x0.ravel().tolist() + p0.ravel().tolist())):
             return _none(self.name, t, "the prior is not finite", quality)
         lines = self.lines(points)
         quality["lines"] = len(lines)
@@ -435,21 +458,26 @@ class HoughLocalizer:
         if c.line_sigma_m > 0.0:  # the walls' deviation from straight lines (docs/hough.md)
             lines = _with_line_model(lines, c.line_sigma_m)
         if c.kernel == "compiled":
-            vis = visible_segments(self.ref, x0[:2], c.max_range_m, "compiled")
-            match, disp = self._track_compiled(lines, points, x0, p0, vis)
+            from localizers import hough_kernels as hk  # numba: loaded on first use only
+
+            # visible_segments(..., "compiled") without its checks (x0 has shape (3,))
+            vis = hk.visible_kernel(*self._vis_args, x0[:2], c.max_range_m)
+            match, disp, n_on = self._track_compiled(lines, points, x0, p0, vis)
         else:
             vis = visible_segments(self.ref, x0[:2], c.max_range_m)
-            match, disp = self._track_numpy(lines, points, x0, p0, vis)
+            match, disp, n_on = self._track_numpy(lines, points, x0, p0, vis)
         sigma = math.radians(c.heading_vote_sigma_deg)
         if sigma > 0.0 and float(p0[2, 2]) > sigma * sigma:
-            match, disp = self._heading_first(lines, points, x0, p0, vis, match, disp)
+            match, disp, n_on = self._heading_first(
+                lines, points, x0, p0, vis, match, disp, n_on
+            )
         if disp is None:
             quality["matched"] = 0
             quality["time_ms"] = 1e3 * (time.perf_counter() - t0)
             return _none(
                 self.name, t, f"none of the {len(lines)} lines found matches the map", quality
             )
-        return self._report(lines, match, disp, x0, t, t0, quality)
+        return self._report(lines, match, disp, x0, t, t0, quality, n_on=n_on)
 
     def _heading_first(
         self,
@@ -460,7 +488,8 @@ class HoughLocalizer:
         vis: BoolArray,
         match: Match,
         disp: Displacement | None,
-    ) -> tuple[Match, Displacement | None]:
+        n_on: int,
+    ) -> tuple[Match, Displacement | None, int]:
         """The passes of :meth:`track` again from the prior turned by each of the heading
         vote's corrections (:func:`~localizers.hough_match.vote_heading`, at most
         ``HEADING_VOTE_PEAKS``, those beyond ``heading_vote_tol_deg``).
@@ -481,14 +510,17 @@ class HoughLocalizer:
             Segments in sight from the prior's position.
         match, disp : Match, Displacement or None
             The passes' result from ``x0``.
+        n_on : int
+            The number of points on ``match``'s lines.
 
         Returns
         -------
-        Match, Displacement or None
+        Match, Displacement or None, int
             A turned prior's result when it is a full fix (``x, y, theta``: one direction
             of lines fits a wrong turn as well as the right one) that puts more points on
             matched lines than ``match`` and than the other turns; else ``match``,
-            ``disp``. The pose is in the ``field`` frame.
+            ``disp``; and the number of points on the result's lines. The pose is in the
+            ``field`` frame.
         """
         c = self.config
         tol = math.radians(c.heading_vote_tol_deg)
@@ -497,10 +529,7 @@ class HoughLocalizer:
             self.ref, lines, x0, p0[:2, :2] + self._gate_floor[:2, :2], vis, half, tol,
             HEADING_VOTE_SIGMAS, c.map_sigma_m, HEADING_VOTE_PEAKS,
         )
-        best_n = (
-            -1 if disp is None
-            else int(np.count_nonzero(lines.inliers[match.obs].any(axis=0)))
-        )
+        best_n = -1 if disp is None else n_on
         # the turned prior's heading is known to the vote's tolerance: its standard
         # deviation (and its correlations) scaled down to that for the passes' gates
         f = np.ones(3)
@@ -512,20 +541,20 @@ class HoughLocalizer:
             x1 = x0.copy()
             x1[2] = wrap_angle(float(x0[2]) + corr)
             if c.kernel == "compiled":
-                match1, disp1 = self._track_compiled(lines, points, x1, p1, vis)
+                match1, disp1, n1 = self._track_compiled(lines, points, x1, p1, vis)
             else:
-                match1, disp1 = self._track_numpy(lines, points, x1, p1, vis)
+                match1, disp1, n1 = self._track_numpy(lines, points, x1, p1, vis)
             if disp1 is None or not disp1.full:  # one direction of lines fits any turn
                 continue
-            n1 = int(np.count_nonzero(lines.inliers[match1.obs].any(axis=0)))
             if n1 > best_n:
                 match, disp, best_n = match1, disp1, n1
-        return match, disp
+        return match, disp, max(best_n, 0)
 
     def _track_numpy(
         self, lines: Lines, points: FloatArray, x0: FloatArray, p0: FloatArray, vis: BoolArray
-    ) -> tuple[Match, Displacement | None]:
-        """The two matching passes of :meth:`track`, in numpy (the reference)."""
+    ) -> tuple[Match, Displacement | None, int]:
+        """The two matching passes of :meth:`track`, in numpy (the reference), and the
+        number of points on the matched lines."""
         c = self.config
         # pass 1 at the prior, with a wide extent margin; pass 2 at its result (the
         # visibility from the prior serves both: the passes differ by a few centimetres)
@@ -546,15 +575,16 @@ class HoughLocalizer:
             )
             disp = self._solve(lines, match, x0)
             match, disp = self._prune(lines, match, disp, x0)
-        return match, disp
+        return match, disp, _points_on(lines, match)
 
     def _track_compiled(
         self, lines: Lines, points: FloatArray, x0: FloatArray, p0: FloatArray, vis: BoolArray
-    ) -> tuple[Match, Displacement | None]:
-        """The same passes as :meth:`_track_numpy`, compiled (:mod:`localizers.hough_kernels`)."""
+    ) -> tuple[Match, Displacement | None, int]:
+        """The same passes as :meth:`_track_numpy`, compiled (:mod:`localizers.hough_kernels`),
+        and the number of points on the matched lines."""
         from localizers import hough_kernels as hk  # numba: loaded on first use only
 
-        obs, refs, flip, found, d = hk.track_kernel(
+        obs, refs, flip, found, d, n_on = hk.track_kernel(
             self._ref_arrays,
             kernel_lines(lines),
             np.ascontiguousarray(points),
@@ -566,9 +596,10 @@ class HoughLocalizer:
         )
         match = Match(obs.astype(np.intp, copy=False), refs.astype(np.intp, copy=False), flip)
         if not found:
-            return match, None
+            return match, None, n_on
         pose, cov, H, z, R, full, normal, rms, chi2 = d
-        return match, Displacement(pose, cov, H, z, R, bool(full), normal, float(rms), chi2)
+        disp = Displacement(pose, cov, H, z, R, bool(full), normal, float(rms), chi2)
+        return match, disp, n_on
 
     def _report(
         self,
@@ -582,17 +613,19 @@ class HoughLocalizer:
         candidates: tuple[tuple[Pose, float], ...] = (),
         ambiguous: bool = False,
         reason: str = "",
+        n_on: int = -1,
     ) -> Report:
         px, py, pth = disp.pose.tolist()  # Python floats: the same values, fewer calls
         qx, qy, qth = np.asarray(x0, dtype=np.float64)[:3].tolist()
         pose = Pose(px, py, pth)
         dxy = math.hypot(px - qx, py - qy)
         dth = abs(wrap_angle(pth - qth))
-        inl = lines.inliers[match.obs].any(axis=0)
+        if n_on < 0:
+            n_on = _points_on(lines, match)
         quality.update(
             {
                 "matched": len(match),
-                "inliers": int(np.count_nonzero(inl)),
+                "inliers": n_on,
                 "residual_m": disp.residual_rms,
                 "correction_m": dxy,
                 "correction_deg": math.degrees(dth),
@@ -602,8 +635,9 @@ class HoughLocalizer:
                 "normal_y": float(disp.normal[1]),
             }
         )
-        angular = np.array([False, False, True]) if disp.full else np.array([False, True])
-        constraint = Constraint(disp.H, disp.z, disp.R, angular)
+        constraint = Constraint(
+            disp.H, disp.z, disp.R, _ANGULAR_FULL if disp.full else _ANGULAR_PARTIAL
+        )
         if not disp.full and not reason:
             reason = (
                 "only parallel lines in view: position observed along the normal "

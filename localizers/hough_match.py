@@ -59,6 +59,7 @@ __all__ = [
     "simulate_scan",
     "solve_displacement",
     "sweep_hypotheses",
+    "visible_arrays",
     "visible_segments",
     "vote_heading",
 ]
@@ -384,14 +385,7 @@ def visible_segments(
 
         _check_shape("position", np.asarray(position)[:2], (2,))
         out: BoolArray = hk.visible_kernel(
-            ref.samples,
-            np.asarray(ref.sample_seg, dtype=np.int64),
-            ref.wall_a,
-            ref.wall_b,
-            np.asarray(ref.wall_seg, dtype=np.int64),
-            len(ref.seg_alpha),
-            np.asarray(position, dtype=np.float64),
-            float(max_range),
+            *visible_arrays(ref), np.asarray(position, dtype=np.float64), float(max_range)
         )
         return out
     c = np.asarray(position, dtype=np.float64)[:2]
@@ -793,6 +787,22 @@ def kernel_arrays(ref: ReferenceMap) -> tuple[NDArray[np.generic], ...]:
         ref.seg_u0,
         ref.seg_u1,
         np.asarray(ref.seg_line, dtype=np.int64),
+    )
+
+
+def visible_arrays(
+    ref: ReferenceMap,
+) -> tuple[FloatArray, NDArray[np.int64], FloatArray, FloatArray, NDArray[np.int64], int]:
+    """The map's arguments of the compiled visibility test
+    (:func:`localizers.hough_kernels.visible_kernel`, before the position and the range):
+    ``(samples, sample_seg, wall_a, wall_b, wall_seg, n_segments)``."""
+    return (
+        ref.samples,
+        np.asarray(ref.sample_seg, dtype=np.int64),
+        ref.wall_a,
+        ref.wall_b,
+        np.asarray(ref.wall_seg, dtype=np.int64),
+        len(ref.seg_alpha),
     )
 
 

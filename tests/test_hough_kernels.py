@@ -588,3 +588,83 @@ def test_a_singular_matrix_is_refused_by_the_small_inverses(size: int) -> None:
     inv = hk._inv3 if size == 3 else hk._inv2
     with pytest.raises(np.linalg.LinAlgError, match="Matrix is singular to machine precision"):
         inv(np.ones((size, size)))
+
+
+@pytest.mark.parametrize("keys", TRACK_KEYS, ids=["defaults", "angle-gate"])
+@pytest.mark.parametrize("map_name", ["spl-2020", "office"])
+def test_the_compiled_passes_give_the_unpacked_passes_bit_for_bit(
+    map_name: str, keys: dict[str, float]
+) -> None:
+    """``_track_compiled`` gives the match, the displacement and the count of points on its
+    lines (counted in ``track_kernel`` since it is compiled) that the passes give one step
+    at a time, bit for bit (found or not, full or partial). The reference is
+    ``track_kernel``'s body run from Python over the same compiled ``_match`` and
+    ``_prune``, with the points on the matched lines counted in numpy as ``_report`` did."""
+    from localizers import hough_kernels as hk
+    from localizers.hough_match import kernel_lines
+
+    fm = load_map(MAPS / f"{map_name}.yaml")
+    loc = HoughLocalizer("hough", HoughConfig(**keys), fm)  # type: ignore[arg-type]
+    rng = np.random.default_rng(5)
+    cov = np.diag([0.15**2, 0.15**2, math.radians(7.0) ** 2])
+    seen = set()
+    for _ in range(30):
+        true = _random_pose(fm, rng)
+        pts = simulate_scan(loc.ref, true, rng, 360, 0.02, 0.2, 0.3, max_range=6.0)
+        pts = np.ascontiguousarray(loc.usable(pts))
+        lines = loc.lines(pts)
+        if len(lines) == 0:
+            continue
+        prior = true + np.array([rng.normal(0, 0.1), rng.normal(0, 0.1), rng.normal(0, 0.07)])
+        vis = visible_segments(loc.ref, prior[:2], loc.config.max_range_m, "compiled")
+        match, disp, n_on = loc._track_compiled(lines, pts, prior, cov, vis)
+        # the reference: the passes one step at a time
+        gate_chi2, margins, map_sigma, map_sigma_ang, max_angle_diff, solve_args = (
+            loc._track_args
+        )
+        margin, min_on, margin_fine, min_on_fine = margins
+        kl = kernel_lines(lines)
+        ref, floor = loc._ref_arrays, loc._gate_floor
+        obs, refs, flip = hk._match(ref, kl, pts, prior, cov + floor, vis, gate_chi2, margin,
+                                    min_on, map_sigma, map_sigma_ang, max_angle_diff)
+        obs, refs, flip, found, d = hk._prune(ref, kl, obs, refs, flip, prior, gate_chi2,
+                                              solve_args)
+        if found:
+            gate_cov = d[1] if d[5] else cov
+            obs, refs, flip = hk._match(ref, kl, pts, d[0], gate_cov + floor, vis, gate_chi2,
+                                        margin_fine, min_on_fine, map_sigma, map_sigma_ang,
+                                        max_angle_diff)
+            obs, refs, flip, found, d = hk._prune(ref, kl, obs, refs, flip, prior, gate_chi2,
+                                                  solve_args)
+        want_on = int(np.count_nonzero(lines.inliers[obs].any(axis=0)))
+        assert match.obs.dtype == np.intp
+        assert match.flip.dtype == np.bool_
+        assert match.obs.tolist() == obs.tolist()
+        assert match.ref.tolist() == refs.tolist()
+        assert match.flip.tolist() == flip.tolist()
+        assert n_on == want_on
+        assert (disp is not None) == found
+        if disp is None:
+            seen.add("none")
+            continue
+        seen.add("full" if disp.full else "partial")
+        pose, dcov, H, z, R, full, normal, rms, chi2 = d
+        assert disp.full == bool(full)
+        assert disp.residual_rms == rms
+        for got, want in [(disp.pose, pose), (disp.cov, dcov), (disp.H, H), (disp.z, z),
+                          (disp.R, R), (disp.normal, normal), (disp.chi2, chi2)]:
+            assert got.shape == want.shape
+            assert np.array_equal(got, want)
+    assert "full" in seen  # real fixes were compared
+    assert "partial" in seen  # ... and partial ones (k = 2)
+
+
+def test_usable_keeps_the_points_in_range() -> None:
+    """``usable`` drops the points beyond ``max_range_m`` and hands the array itself back
+    when none is."""
+    loc = HoughLocalizer("hough", HoughConfig(max_range_m=2.0),
+                         load_map(MAPS / "spl-2020.yaml"))
+    pts = np.array([[1.0, 1.0], [3.0, 0.0], [0.0, -2.0], [1.5, 1.5]])
+    assert loc.usable(pts).tolist() == [[1.0, 1.0], [0.0, -2.0]]
+    near = pts[[0, 2]]
+    assert loc.usable(near) is near
