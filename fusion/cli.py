@@ -40,6 +40,23 @@ COMMANDS: tuple[str, ...] = (
     "demo",
 )
 
+COMMAND_NAMES: dict[str, str] = {
+    "run": "run",
+    "check": "check",
+    "explain": "explain",
+    "locate": "locate",
+    "simulate": "simulate",
+    "import": "importcmd",
+    "map": "mapcmd",
+    "vision": "vision",
+    "compare": "compare",
+    "export": "export",
+    "demo": "demo",
+}
+"""The sub-command each module of :data:`COMMANDS` adds (``fusion NAME``), so that a
+command line imports only its own command's module (``fusion run`` needs none of the
+others: 0.15 s of imports). A test checks it against what the modules register."""
+
 
 class _Parser(argparse.ArgumentParser):
     """argparse with exit code 2 and a one-line message on bad usage (as argparse does),
@@ -50,8 +67,13 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The full parser, with every sub-command of :data:`COMMANDS`."""
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The full parser, with every sub-command of :data:`COMMANDS`; or, given the name of
+    one sub-command (a key of :data:`COMMAND_NAMES` whose module is in ``COMMANDS``), the
+    parser with that sub-command only, which parses its command lines the same way."""
+    modules = COMMANDS
+    if command is not None and COMMAND_NAMES.get(command) in COMMANDS:
+        modules = (COMMAND_NAMES[command],)
     parser = _Parser(
         prog="fusion",
         description="Robot self-localization: Hough map matching and rule-based fusion.",
@@ -61,15 +83,33 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
-    for name in COMMANDS:
+    for name in modules:
         module = importlib.import_module(f"fusion.commands.{name}")
         module.register(sub)
     return parser
 
 
+def _command_of(argv: Sequence[str]) -> str | None:
+    """The sub-command a command line names, when only that one's parser is needed: the
+    first argument that is not an option (the main parser's options, ``--debug``, take no
+    value). None when a help option comes first (``fusion --help`` lists every command) or
+    there is no such argument: the full parser is needed for its help or its error."""
+    for arg in argv:
+        if arg == "--":
+            return None
+        if arg.startswith("-"):
+            if arg == "-h" or (arg.startswith("--h") and "--help".startswith(arg)):
+                return None
+            continue
+        return arg
+    return None
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit code (the console script exits with it)."""
-    parser = build_parser()
+    if argv is None:
+        argv = sys.argv[1:]
+    parser = build_parser(_command_of(argv))
     args = parser.parse_args(argv)
     run: Callable[[argparse.Namespace], int] = args.run
     try:

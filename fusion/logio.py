@@ -39,7 +39,7 @@ from __future__ import annotations
 import gzip
 import io
 import math
-from array import array
+import struct
 from collections import Counter, deque
 from collections.abc import Callable, Generator, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
@@ -112,6 +112,7 @@ _OBS_KINDS: Final = ("goal_post", "corner")
 _BOM_BYTES: Final = b"\xef\xbb\xbf"
 _BOM_STR: Final = "\ufeff"
 _T = attrgetter("t")
+_pack = struct.pack
 
 
 # --------------------------------------------------------------------------- stats
@@ -294,10 +295,12 @@ def _points(pts: object, key: str, no_bools: bool = False) -> FloatArray:
             return arr
         # Fast path, C loops only. zip() takes the points apart into their columns, and
         # there are two columns when every point has length 2 (it refuses numbers and
-        # null, and points of unequal lengths). array("d") takes exactly the JSON numbers
-        # and booleans, and refuses strings, null, arrays and objects (a string or an
-        # object of length 2 comes apart into strings). Booleans are ruled out by the
-        # line's text (``no_bools``), or else by a type test.
+        # null, and points of unequal lengths). struct's "d" takes exactly the JSON
+        # numbers and booleans (as float() converts them, bit for bit), and refuses
+        # strings, null, arrays and objects with struct.error (a string or an object of
+        # length 2 comes apart into strings); it packs the 2N numbers, xs then ys, twice
+        # as fast as two array("d"). Booleans are ruled out by the line's text
+        # (``no_bools``), or else by a type test.
         try:
             cols = list(zip(*pts, strict=True))
         except (TypeError, ValueError):
@@ -306,12 +309,12 @@ def _points(pts: object, key: str, no_bools: bool = False) -> FloatArray:
             xs, ys = cols
             try:
                 if no_bools or set(map(type, chain(xs, ys))) <= _NUMBER_TYPES:
+                    packed = _pack(f"{2 * n}d", *xs, *ys)
                     arr = np.empty((n, 2), dtype=np.float64)
-                    arr[:, 0] = array("d", xs)
-                    arr[:, 1] = array("d", ys)
+                    arr.T[:] = np.frombuffer(packed, dtype=np.float64).reshape(2, n)
                     arr.flags.writeable = False
                     return arr
-            except TypeError:
+            except struct.error:
                 pass
         for i, p in enumerate(pts):
             if type(p) is not list or len(p) != 2:
@@ -355,11 +358,20 @@ def _p_initial_pose(d: dict[str, Any], t: float, line: int) -> Record:
 
 
 def _p_odometry(d: dict[str, Any], t: float, line: int) -> Record:
-    return OdometryRecord(t, _pose(_get(d, "pose", "odometry"), "odometry.pose"), line)
+    # two records every cycle: the key looked up here, not by _get (one call less)
+    try:
+        pose = d["pose"]
+    except KeyError:
+        raise _LineError("odometry", "missing key 'pose'") from None
+    return OdometryRecord(t, _pose(pose, "odometry.pose"), line)
 
 
 def _p_ground_truth(d: dict[str, Any], t: float, line: int) -> Record:
-    return GroundTruthRecord(t, _pose(_get(d, "pose", "ground_truth"), "ground_truth.pose"), line)
+    try:
+        pose = d["pose"]
+    except KeyError:
+        raise _LineError("ground_truth", "missing key 'pose'") from None
+    return GroundTruthRecord(t, _pose(pose, "ground_truth.pose"), line)
 
 
 def _p_compass(d: dict[str, Any], t: float, line: int) -> Record:
@@ -689,7 +701,7 @@ class CycleReader(Iterator[Cycle]):
             nonlocal buf, late, last_t, index
             t = odo.t
             if buf:
-                if _T(buf[-1]) <= t and all(_T(r) <= t for r in buf):
+                if _T(buf[-1]) <= t and max(map(_T, buf)) <= t:  # (no NaN stamps)
                     taken, buf = buf, []
                 else:
                     taken = [r for r in buf if _T(r) <= t]

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, cast
 
-from pydantic import BaseModel, ConfigDict, Field, create_model
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model
 
 from fusion.errors import InputError, Problem
 from fusion.types import FieldMap
@@ -125,8 +125,16 @@ def _validate_at(doc: Located, path: tuple[str, ...], data: Any, model: type[Bas
     """Validate ``data`` (found at key ``path`` of ``doc``) with ``model``.
 
     Errors are reported by :func:`fusion.yamlio.validate` at their full key path in the
-    file, by wrapping ``data`` and ``model`` in one mapping level per key.
+    file, by wrapping ``data`` and ``model`` in one mapping level per key. Valid data (the
+    usual case) is validated by ``model`` alone first, which gives the same object
+    without building the wrapping models (0.5 ms each, two a localizer); only invalid
+    data goes through them, for its messages.
     """
+    try:
+        return model.model_validate(data, context={"located": Located(doc.file, data,
+                                                                      doc.marks)})
+    except ValidationError:
+        pass
     wrapped_data: Any = data
     wrapped_model: type[BaseModel] = model
     for depth, key in enumerate(reversed(path)):

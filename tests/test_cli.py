@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import math
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -192,3 +195,64 @@ def test_run_trace_writes_every_cycles_decision(tmp_path: Path) -> None:
     assert set(first["reports"]) == {"odometry", "hough", "landmarks", "compass"}
     assert first["reports"]["hough"]["status"] == "none"
     assert first["pose"] == [0.0, 0.0, 0.0]
+
+
+def _sub_parsers(parser: argparse.ArgumentParser) -> dict[str, argparse.ArgumentParser]:
+    action = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    return dict(action.choices)
+
+
+def test_command_names_are_what_the_modules_register() -> None:
+    from fusion import cli
+
+    assert set(cli.COMMAND_NAMES.values()) == set(cli.COMMANDS)
+    full = _sub_parsers(cli.build_parser())
+    assert list(full) == [next(n for n, m in cli.COMMAND_NAMES.items() if m == mod)
+                          for mod in cli.COMMANDS]
+    for name, parser in full.items():
+        alone = _sub_parsers(cli.build_parser(name))
+        assert list(alone) == [name]
+        # the same parser: the same help, the same usage in its error messages
+        assert alone[name].format_help() == parser.format_help()
+        assert alone[name].prog == parser.prog == f"fusion {name}"
+
+
+@pytest.mark.parametrize(("argv", "command"), [
+    (["run", "--log", "x"], "run"),
+    (["--debug", "run", "--help"], "run"),
+    (["--deb", "import", "carmen"], "import"),
+    (["--help", "run"], None),
+    (["-h"], None),
+    (["--he", "run"], None),
+    (["--", "run"], None),
+    ([], None),
+    (["bogus"], "bogus"),
+])
+def test_command_of_finds_the_sub_command(argv: list[str], command: str | None) -> None:
+    from fusion.cli import _command_of
+
+    assert _command_of(argv) == command
+
+
+def test_help_and_errors_are_those_of_the_full_parser(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    from fusion.cli import build_parser
+
+    with pytest.raises(SystemExit) as stop:
+        main(["--help"])
+    assert stop.value.code == 0
+    assert capsys.readouterr().out == build_parser().format_help()
+    with pytest.raises(SystemExit) as stop:
+        main(["bogus"])
+    assert stop.value.code == 2
+    assert "argument COMMAND: invalid choice: 'bogus' (choose from 'run', 'check'," in (
+        capsys.readouterr().err)
+
+
+def test_run_imports_no_other_command() -> None:
+    code = ("import sys\nfrom fusion.cli import main\n"
+            "try:\n    main(['run', '--help'])\nexcept SystemExit:\n    pass\n"
+            "print(sorted(m for m in sys.modules if m.startswith('fusion.commands.')))")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          check=True)
+    assert done.stdout.splitlines()[-1] == "['fusion.commands.run']"

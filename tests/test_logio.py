@@ -931,3 +931,20 @@ def test_replay_like_use_writes_one_estimate_per_odometry_record(in_tmp: Path) -
     assert [r.pose[0] for r in rows] == [0.0, 1.0, 2.0, 3.0]
     s = reader.stats
     assert (s.cycles, s.bad_lines, s.late, s.trailing) == (4, 2, 1, 1)
+
+
+@pytest.mark.parametrize(("line", "message"), [
+    ('{"t": 1, "type": "ground_truth"}', "ground_truth: missing key 'pose'"),
+    ('{"t": 1, "type": "ground_truth", "pose": null}',
+     "ground_truth.pose: expected [x, y, theta], got null"),
+    ('{"t": 1, "type": "odometry", "pose": [0, 0, 0, 0]}',
+     "odometry.pose: expected [x, y, theta], got an array of 4"),
+])
+def test_pose_records_bad_lines_pinned(in_tmp: Path, line: str, message: str) -> None:
+    path = write_log(odo(0.0), line, odo(1.0))
+    reader = read_cycles(path)
+    assert [c.t for c in reader] == [0.0, 1.0]
+    assert reader.stats.warnings == [LogWarning(2, f"log.jsonl:2: {message}")]
+    with pytest.raises(InputError) as err:
+        list(read_cycles(path, strict=True))
+    assert str(err.value) == f"log.jsonl:2:0: {message}"

@@ -697,3 +697,52 @@ def test_namespace_of_many_sources_and_figures_is_the_reference() -> None:
     for _ in range(2):
         assert namespace_from_reports(reports + many, {"t": 1.0}, {"task": "x"}) == \
             reference_namespace(reports + many, {"t": 1.0}, {"task": "x"})
+
+
+# --------------------------------------------------------------------------- robot files
+
+
+def reference_validate_at(doc: Any, path: tuple[str, ...], data: Any, model: Any) -> Any:
+    """fusion.robot._validate_at as it was: always through the wrapping models."""
+    from pydantic import ConfigDict, Field, create_model
+
+    from fusion.yamlio import Located, validate
+
+    wrapped_data: Any = data
+    wrapped_model: Any = model
+    for depth, key in enumerate(reversed(path)):
+        wrapped_data = {key: wrapped_data}
+        wrapped_model = create_model(f"_At{depth}", __config__=ConfigDict(extra="forbid"),
+                                     value=(wrapped_model, Field(alias=key)))
+    result: Any = validate(Located(doc.file, wrapped_data, doc.marks), wrapped_model)
+    for _ in path:
+        result = result.value
+    return result
+
+
+@pytest.mark.parametrize("kind", ["odometry", "hough", "landmarks", "compass"])
+@pytest.mark.parametrize("body", [
+    {}, {"bogus": 1}, {"a1": 0.02, "max_linear_speed_mps": 2}, {"a1": "x"},
+    {"range_sigma_rel": 0.05}, {"range_sigma_rel": float("nan")}, {"range_sigma_rel": [1]},
+    {"bearing_sigma_deg": 2, "range_sigma_min_m": 0.1}, {"sigma_deg": 3.0, "gate_sigma": 2},
+    {"turn_window_s": "long", "offset_deg": None},
+])
+def test_robot_localizer_validation_is_the_wrapped_one(kind: str, body: dict[str, Any]) -> None:
+    from fusion.errors import InputError
+    from fusion.robot import _validate_at
+    from fusion.yamlio import load_yaml_text
+    from localizers.registry import get_backend
+
+    doc = load_yaml_text(f"localizers:\n  loc:\n    kind: {kind}\n", "robot.yaml")
+    model = get_backend(kind).Config
+    path = ("localizers", "loc")
+    try:
+        want: Any = reference_validate_at(doc, path, body, model)
+    except InputError as exc:
+        want = exc.problems
+    try:
+        got: Any = _validate_at(doc, path, body, model)
+    except InputError as exc:
+        got = exc.problems
+    assert type(got) is type(want)
+    assert got == want
