@@ -32,6 +32,8 @@ __all__ = ["CHI2_99", "PoseEKF", "UpdateResult"]
 CHI2_99: dict[int, float] = {1: 6.635, 2: 9.210, 3: 11.345, 4: 13.277, 5: 15.086, 6: 16.812}
 """99 % quantiles of the chi-square distribution by degrees of freedom (the default gate)."""
 
+_F8 = np.dtype(np.float64)
+
 
 @dataclass(frozen=True, slots=True)
 class UpdateResult:
@@ -96,9 +98,19 @@ class PoseEKF:
 
     def reset(self, pose: FloatArray, cov: FloatArray) -> None:
         """Set the state: ``pose`` shape (3,) in the ``field`` frame, ``cov`` shape (3, 3)."""
-        self._kf.x = np.array(pose, dtype=np.float64).reshape(3)
-        self._kf.x[2] = wrap_angle(float(self._kf.x[2]))
-        self._kf.P = np.array(cov, dtype=np.float64).reshape(3, 3)
+        nd, f8 = np.ndarray, _F8
+        if type(pose) is nd and pose.dtype == f8 and pose.shape == (3,):
+            # the usual input (a merge's result): the same floats, without the reshape and
+            # the element writes
+            x0, x1, x2 = pose.tolist()
+            self._kf.x = np.array((x0, x1, wrap_angle(x2)))
+        else:
+            self._kf.x = np.array(pose, dtype=np.float64).reshape(3)
+            self._kf.x[2] = wrap_angle(float(self._kf.x[2]))
+        if type(cov) is nd and cov.dtype == f8 and cov.shape == (3, 3):
+            self._kf.P = cov.copy()
+        else:
+            self._kf.P = np.array(cov, dtype=np.float64).reshape(3, 3)
 
     # ------------------------------------------------------------------ predict
 
@@ -140,7 +152,9 @@ class PoseEKF:
     def grow(self, add: FloatArray) -> None:
         """Add ``add`` (3, 3) to the covariance, the mean unchanged: the same state as
         ``reset(mean, cov + add)``, without copying the state out and back."""
-        self._kf.P = self._kf.P + np.asarray(add, dtype=np.float64).reshape(3, 3)
+        if not (type(add) is np.ndarray and add.dtype == _F8 and add.shape == (3, 3)):
+            add = np.asarray(add, dtype=np.float64).reshape(3, 3)
+        self._kf.P = self._kf.P + add
 
     # ------------------------------------------------------------------ updates
 

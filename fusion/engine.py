@@ -1193,9 +1193,15 @@ def _merge_spec(
     caller commits it (see :func:`_commit`).
     """
     # merge() never writes into its inputs and returns new arrays: no copies needed
+    groups = _groups(spec)
+    if len(groups) == 1:  # one method for every component (the usual spec)
+        method, comps = groups[0]
+        r = merge(mean, cov, c, method, components=comps, factor=spec.factor)
+        # its correction is the pose - mean computed below, the same float operations
+        return (r.pose, r.cov, r.correction) if r.applied else None
     pose, P = mean, cov
     changed = False
-    for method, comps in _groups(spec):
+    for method, comps in groups:
         r = merge(pose, P, c, method, components=comps, factor=spec.factor)
         if r.applied:
             pose, P = r.pose, r.cov

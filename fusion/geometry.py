@@ -144,6 +144,22 @@ def rotation(theta: float) -> FloatArray:
     return np.array([[c, -s], [s, c]], dtype=np.float64)
 
 
+_F8 = np.dtype(np.float64)
+
+
+def _compose_floats(px: float, py: float, pt: float, qx: float, qy: float,
+                    qt: float) -> FloatArray:
+    """:func:`compose` of two poses given as floats (metres, radians), shape (3,)."""
+    cs, sn = math.cos(pt), math.sin(pt)
+    return np.array([px + cs * qx - sn * qy, py + sn * qx + cs * qy, wrap_angle(pt + qt)])
+
+
+def _inverse_floats(px: float, py: float, pt: float) -> tuple[float, float, float]:
+    """:func:`inverse` of a pose given as floats (metres, radians), as floats."""
+    cs, sn = math.cos(pt), math.sin(pt)
+    return (-cs * px - sn * py, sn * px - cs * py, wrap_angle(-pt))
+
+
 def compose(a_T_b: ArrayLike, b_T_c: ArrayLike) -> FloatArray:
     """Compose two SE(2) poses: ``a_T_c = a_T_b (+) b_T_c``.
 
@@ -159,14 +175,15 @@ def compose(a_T_b: ArrayLike, b_T_c: ArrayLike) -> FloatArray:
     ndarray, shape (3,) or (N, 3)
         Pose of ``c`` in ``a``, heading wrapped to ``(-pi, pi]``.
     """
+    nd = np.ndarray
+    if (type(a_T_b) is nd and type(b_T_c) is nd and a_T_b.shape == (3,)
+            and b_T_c.shape == (3,) and a_T_b.dtype == _F8 and b_T_c.dtype == _F8):
+        # one pose as float64 arrays (every per-cycle call): plain floats, ~10x faster
+        return _compose_floats(*a_T_b.tolist(), *b_T_c.tolist())
     p = np.asarray(a_T_b, dtype=np.float64)
     q = np.asarray(b_T_c, dtype=np.float64)
-    if p.shape == (3,) and q.shape == (3,):  # one pose: plain floats are ~10x faster
-        px, py, pt = float(p[0]), float(p[1]), float(p[2])
-        qx, qy = float(q[0]), float(q[1])
-        cs, sn = math.cos(pt), math.sin(pt)
-        return np.array([px + cs * qx - sn * qy, py + sn * qx + cs * qy,
-                         wrap_angle(pt + float(q[2]))])
+    if p.shape == (3,) and q.shape == (3,):
+        return _compose_floats(*p.tolist(), *q.tolist())
     c = np.cos(p[..., 2])
     s = np.sin(p[..., 2])
     x = p[..., 0] + c * q[..., 0] - s * q[..., 1]
@@ -188,11 +205,10 @@ def inverse(a_T_b: ArrayLike) -> FloatArray:
     ndarray, shape (3,) or (N, 3)
         Pose of ``a`` in ``b``, heading wrapped to ``(-pi, pi]``.
     """
-    p = np.asarray(a_T_b, dtype=np.float64)
-    if p.shape == (3,):
-        px, py, pt = float(p[0]), float(p[1]), float(p[2])
-        cs, sn = math.cos(pt), math.sin(pt)
-        return np.array([-cs * px - sn * py, sn * px - cs * py, wrap_angle(-pt)])
+    p = a_T_b if type(a_T_b) is np.ndarray and a_T_b.dtype == _F8 else np.asarray(
+        a_T_b, dtype=np.float64)
+    if p.shape == (3,):  # one pose: plain floats are ~10x faster
+        return np.array(_inverse_floats(*p.tolist()))
     c = np.cos(p[..., 2])
     s = np.sin(p[..., 2])
     x = -c * p[..., 0] - s * p[..., 1]
@@ -217,6 +233,12 @@ def relative(a_T_b: ArrayLike, a_T_c: ArrayLike) -> FloatArray:
     ndarray, shape (3,) or (N, 3)
         ``b_T_c``, heading wrapped to ``(-pi, pi]``.
     """
+    nd = np.ndarray
+    if (type(a_T_b) is nd and type(a_T_c) is nd and a_T_b.shape == (3,)
+            and a_T_c.shape == (3,) and a_T_b.dtype == _F8 and a_T_c.dtype == _F8):
+        # one pose (the odometry increment, every cycle): compose(inverse(a_T_b), a_T_c)
+        # on the same floats, without the intermediate array
+        return _compose_floats(*_inverse_floats(*a_T_b.tolist()), *a_T_c.tolist())
     return compose(inverse(a_T_b), a_T_c)
 
 

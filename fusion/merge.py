@@ -240,25 +240,30 @@ def _merge_small(
             and Hc.dtype == f8 and zc.dtype == f8 and Rc.dtype == f8 and pose.dtype == f8
             and cov.dtype == f8):
         return None
-    rows = _MASK_ROWS.get(frozenset(components))
+    rows = _mask_rows(components)
     if rows is None:
         return None
     mask, some, every = rows
     x, P, h = pose.tolist(), cov.tolist(), Hc.tolist()
-    H, R = _pad(h), _pad(Rc.tolist())
     x0, x1, x2 = x
     y = [zi - (a * x0 + b * x1 + c2 * x2) for zi, (a, b, c2) in zip(zc.tolist(), h, strict=True)]
     for i, is_angle in enumerate(ang.tolist()):
         if is_angle:
             y[i] = wrap_angle(y[i])
     y3 = (*y, *_ZEROS[k])
+    R = _pad(Rc.tolist())
     identity = h == _IDENTITY
-    PHt = P if identity else _mul_t(P, H)  # H = I: P H^T = H P H^T = P (to a zero's sign)
-    HPHt = P if identity else _mul(H, PHt)
-    S_inv = _inverse_rows(_corner(_add(HPHt, R), k))
+    if identity:  # H = I: P H^T = H P H^T = P (to a zero's sign)
+        H = _EYE
+        PHt = HPHt = P
+    else:
+        H = _pad(h)
+        PHt = _mul_t(P, H)
+        HPHt = _mul(H, PHt)
+    S_inv = _inverse_padded(_add(HPHt, R), k)
     if S_inv is None:
         return None
-    d2 = _quad(y3, _pad(S_inv))
+    d2 = _quad(y3, S_inv)
     if not math.isfinite(d2):
         return None
     if not some:
@@ -268,24 +273,28 @@ def _merge_small(
         if d2 > limit:
             return _unchanged(pose, cov, d2, f"gated: Mahalanobis^2 {d2:.1f} > {limit:.1f}")
     # the optimal gain on S; replace and blend on H P H^T alone
-    inner_inv = S_inv if method in ("inverse_covariance", "ekf") else _inverse_rows(
-        _corner(HPHt, k))
+    inner_inv = S_inv if method in ("inverse_covariance", "ekf") else _inverse_padded(HPHt, k)
     if inner_inv is None:
         return None
-    K = _mul(PHt, _pad(inner_inv))  # P H^T inner^-1
+    K = _mul(PHt, inner_inv)  # P H^T inner^-1
     if method == "blend":
         K = _scale(factor, K)
     if not every:
         K = (K[0] if mask[0] else _ZERO_ROW, K[1] if mask[1] else _ZERO_ROW,
              K[2] if mask[2] else _ZERO_ROW)
-    n0, n1, n2 = _add_vec(x, _mat_vec(K, y3))
-    n2 = wrap_angle(n2)
-    IKH = _sub(_EYE, K if identity else _mul(K, H))
-    new_cov = _sym(_add(_mul_t(_mul(IKH, P), IKH), _mul_t(_mul(K, R), K)))
-    size = abs(n0) + abs(n1) + abs(n2) + sum(map(abs, new_cov[0] + new_cov[1] + new_cov[2]))
+    (k00, k01, k02), (k10, k11, k12), (k20, k21, k22) = K
+    v0, v1, v2 = y3
+    n0 = x0 + (k00 * v0 + k01 * v1 + k02 * v2)  # x + K y
+    n1 = x1 + (k10 * v0 + k11 * v1 + k12 * v2)
+    n2 = wrap_angle(x2 + (k20 * v0 + k21 * v1 + k22 * v2))
+    new_cov = _joseph(_sub(_EYE, K if identity else _mul(K, H)), P, K, R)
+    c00, c01, c02, c11, c12, c22 = new_cov
+    size = abs(n0) + abs(n1) + abs(n2) + sum(map(abs, (c00, c01, c02, c01, c11, c12, c02, c12,
+                                                       c22)))
     if not size < 1e300:
         return None  # non-finite, or a sum that might overflow: the array code decides
-    return MergeResult(np.array((n0, n1, n2)), np.array(new_cov), True,
+    return MergeResult(np.array((n0, n1, n2)),
+                       np.array(((c00, c01, c02), (c01, c11, c12), (c02, c12, c22))), True,
                        np.array((n0 - x0, n1 - x1, wrap_angle(n2 - x2))), d2)
 
 
@@ -320,12 +329,47 @@ def _pad(m: Sequence[Sequence[float]]) -> _Mat:
     return ((a, b, c), _ZERO_ROW, _ZERO_ROW)
 
 
-def _corner(M: _Mat, k: int) -> Sequence[Sequence[float]]:
-    """The top-left (k, k) block of a 3 x 3 matrix."""
-    if k == 3:
-        return M
-    (a, b, _), (d, e, _), _ = M
-    return ((a, b), (d, e)) if k == 2 else ((a,),)
+def _joseph(IKH: _Mat, P: _Mat, K: _Mat, R: _Mat) -> tuple[float, ...]:
+    """``0.5 (C + C^T)`` with ``C = (IKH P) IKH^T + (K R) K^T`` (the Joseph form), as its
+    six distinct entries ``(C00, C01, C02, C11, C12, C22)``: :func:`_sym` of :func:`_add`
+    of :func:`_mul_t` of :func:`_mul`, the same float operations in the same order, in
+    one call instead of seven."""
+    (i00, i01, i02), (i10, i11, i12), (i20, i21, i22) = IKH
+    (p00, p01, p02), (p10, p11, p12), (p20, p21, p22) = P
+    (k00, k01, k02), (k10, k11, k12), (k20, k21, k22) = K
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R
+    # A = IKH P
+    a00 = i00 * p00 + i01 * p10 + i02 * p20
+    a01 = i00 * p01 + i01 * p11 + i02 * p21
+    a02 = i00 * p02 + i01 * p12 + i02 * p22
+    a10 = i10 * p00 + i11 * p10 + i12 * p20
+    a11 = i10 * p01 + i11 * p11 + i12 * p21
+    a12 = i10 * p02 + i11 * p12 + i12 * p22
+    a20 = i20 * p00 + i21 * p10 + i22 * p20
+    a21 = i20 * p01 + i21 * p11 + i22 * p21
+    a22 = i20 * p02 + i21 * p12 + i22 * p22
+    # B = K R
+    b00 = k00 * r00 + k01 * r10 + k02 * r20
+    b01 = k00 * r01 + k01 * r11 + k02 * r21
+    b02 = k00 * r02 + k01 * r12 + k02 * r22
+    b10 = k10 * r00 + k11 * r10 + k12 * r20
+    b11 = k10 * r01 + k11 * r11 + k12 * r21
+    b12 = k10 * r02 + k11 * r12 + k12 * r22
+    b20 = k20 * r00 + k21 * r10 + k22 * r20
+    b21 = k20 * r01 + k21 * r11 + k22 * r21
+    b22 = k20 * r02 + k21 * r12 + k22 * r22
+    # C = A IKH^T + B K^T
+    c00 = (a00 * i00 + a01 * i01 + a02 * i02) + (b00 * k00 + b01 * k01 + b02 * k02)
+    c01 = (a00 * i10 + a01 * i11 + a02 * i12) + (b00 * k10 + b01 * k11 + b02 * k12)
+    c02 = (a00 * i20 + a01 * i21 + a02 * i22) + (b00 * k20 + b01 * k21 + b02 * k22)
+    c10 = (a10 * i00 + a11 * i01 + a12 * i02) + (b10 * k00 + b11 * k01 + b12 * k02)
+    c11 = (a10 * i10 + a11 * i11 + a12 * i12) + (b10 * k10 + b11 * k11 + b12 * k12)
+    c12 = (a10 * i20 + a11 * i21 + a12 * i22) + (b10 * k20 + b11 * k21 + b12 * k22)
+    c20 = (a20 * i00 + a21 * i01 + a22 * i02) + (b20 * k00 + b21 * k01 + b22 * k02)
+    c21 = (a20 * i10 + a21 * i11 + a22 * i12) + (b20 * k10 + b21 * k11 + b22 * k12)
+    c22 = (a20 * i20 + a21 * i21 + a22 * i22) + (b20 * k20 + b21 * k21 + b22 * k22)
+    return (0.5 * (c00 + c00), 0.5 * (c01 + c10), 0.5 * (c02 + c20), 0.5 * (c11 + c11),
+            0.5 * (c12 + c21), 0.5 * (c22 + c22))
 
 
 def _mul(A: _Mat, B: _Mat) -> _Mat:
@@ -379,29 +423,6 @@ def _scale(s: float, A: _Mat) -> _Mat:
             (s * a20, s * a21, s * a22))
 
 
-def _sym(A: _Mat) -> _Mat:
-    """``0.5 (A + A^T)``: exactly symmetric."""
-    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = A
-    s01, s02, s12 = 0.5 * (a01 + a10), 0.5 * (a02 + a20), 0.5 * (a12 + a21)
-    return ((0.5 * (a00 + a00), s01, s02), (s01, 0.5 * (a11 + a11), s12),
-            (s02, s12, 0.5 * (a22 + a22)))
-
-
-def _mat_vec(A: _Mat, v: Sequence[float]) -> _Row:
-    """``A v``."""
-    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = A
-    v0, v1, v2 = v
-    return (a00 * v0 + a01 * v1 + a02 * v2, a10 * v0 + a11 * v1 + a12 * v2,
-            a20 * v0 + a21 * v1 + a22 * v2)
-
-
-def _add_vec(u: Sequence[float], v: Sequence[float]) -> _Row:
-    """``u + v``."""
-    u0, u1, u2 = u
-    v0, v1, v2 = v
-    return (u0 + v0, u1 + v1, u2 + v2)
-
-
 def _quad(v: Sequence[float], A: _Mat) -> float:
     """``v^T A v``, as ``(v^T A) v``."""
     (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = A
@@ -427,6 +448,23 @@ _MASK_ROWS: dict[frozenset[str], tuple[tuple[bool, bool, bool], bool, bool]] = {
     names: (tuple(mask.tolist()), some, every) for names, (mask, some, every) in _MASKS.items()
 }
 """:data:`_MASKS` with the mask as a tuple of bools (the fast path's)."""
+_MASK_ROWS_BY_TUPLE: dict[tuple[str, ...], tuple[tuple[bool, bool, bool], bool, bool]] = {}
+""":data:`_MASK_ROWS` by the ``components`` tuples seen (the engine passes the same few
+tuples every cycle: a look-up without building a frozenset)."""
+
+
+def _mask_rows(
+    components: Iterable[str],
+) -> tuple[tuple[bool, bool, bool], bool, bool] | None:
+    """The :data:`_MASK_ROWS` entry of ``components``, or None for an unusual set."""
+    if type(components) is tuple:
+        rows = _MASK_ROWS_BY_TUPLE.get(components)
+        if rows is None:
+            rows = _MASK_ROWS.get(frozenset(components))
+            if rows is not None and len(_MASK_ROWS_BY_TUPLE) < 64:
+                _MASK_ROWS_BY_TUPLE[components] = rows
+        return rows
+    return _MASK_ROWS.get(frozenset(components))
 
 
 def _inverse(M: FloatArray) -> FloatArray | None:
@@ -448,31 +486,33 @@ def _inverse(M: FloatArray) -> FloatArray | None:
         if not float(np.linalg.det(M)) > 1e-12 * scale**k:
             return None
         return np.asarray(inv, dtype=np.float64)
-    rows = _inverse_rows(M.tolist())
-    return None if rows is None else np.array(rows)
+    rows = _inverse_padded(_pad(M.tolist()), k)
+    if rows is None:
+        return None
+    return np.array([row[:k] for row in rows[:k]])
 
 
-def _inverse_rows(m: Sequence[Sequence[float]]) -> list[list[float]] | None:
-    """:func:`_inverse` of a (k, k) matrix given as lists, ``1 <= k <= 3``, as lists."""
-    k = len(m)
+def _inverse_padded(m: _Mat, k: int) -> _Mat | None:
+    """:func:`_inverse` of the top-left (k, k) block of a 3 x 3 matrix, ``1 <= k <= 3``,
+    padded with zeros to 3 x 3 (as :func:`_pad` pads it)."""
     if k == 1:
         v = m[0][0]
-        return [[1.0 / v]] if v > 0.0 else None
+        return ((1.0 / v, 0.0, 0.0), _ZERO_ROW, _ZERO_ROW) if v > 0.0 else None
     if k == 2:
-        (a, b), (c, d) = m
+        (a, b, _), (c, d, _), _ = m
         scale = 0.5 * (a + d)
         det = a * d - b * c
         if not (scale > 0.0 and det > 1e-12 * scale**2):
             return None
-        return [[d / det, -b / det], [-c / det, a / det]]
+        return ((d / det, -b / det, 0.0), (-c / det, a / det, 0.0), _ZERO_ROW)
     (a, b, c), (d, e, f), (g, h, i) = m
     scale = (a + e + i) / 3.0
     A, B, C = e * i - f * h, f * g - d * i, d * h - e * g
     det = a * A + b * B + c * C
     if not (scale > 0.0 and det > 1e-12 * scale**3):
         return None
-    return [
-        [A / det, (c * h - b * i) / det, (b * f - c * e) / det],
-        [B / det, (a * i - c * g) / det, (c * d - a * f) / det],
-        [C / det, (b * g - a * h) / det, (a * e - b * d) / det],
-    ]
+    return (
+        (A / det, (c * h - b * i) / det, (b * f - c * e) / det),
+        (B / det, (a * i - c * g) / det, (c * d - a * f) / det),
+        (C / det, (b * g - a * h) / det, (a * e - b * d) / det),
+    )

@@ -27,6 +27,7 @@ from fusion.types import FloatArray
 __all__ = ["FourAlpha", "decompose", "increment_cov", "linearize", "noise_terms", "predict"]
 
 _EPS_TRANS = 1e-9
+_F8 = np.dtype(np.float64)
 
 
 @dataclass(frozen=True, slots=True)
@@ -65,7 +66,10 @@ def decompose(u: FloatArray) -> tuple[float, float, float]:
         Radians, metres (negative when driving backwards), radians;
         ``rot1 + rot2 == u[2]`` (wrapped).
     """
-    dx, dy, dth = float(u[0]), float(u[1]), float(u[2])
+    if type(u) is np.ndarray and u.dtype == _F8 and u.shape == (3,):
+        dx, dy, dth = u.tolist()  # the same floats, in one call
+    else:
+        dx, dy, dth = float(u[0]), float(u[1]), float(u[2])
     trans = math.hypot(dx, dy)
     if trans < _EPS_TRANS:
         return 0.0, 0.0, wrap_angle(dth)

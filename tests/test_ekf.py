@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from fusion.ekf import PoseEKF
+from fusion.geometry import wrap_angle
 from fusion.types import Constraint
 from localizers.motion import FourAlpha, predict
 
@@ -106,3 +107,36 @@ def test_grow_is_reset_with_the_added_covariance_bit_for_bit() -> None:
     b.reset(b.mean, b.cov + add)
     assert a.mean.tobytes() == b.mean.tobytes()
     assert a.cov.tobytes() == b.cov.tobytes()
+
+
+def test_reset_and_grow_fast_paths_equal_the_array_paths_bit_for_bit() -> None:
+    """reset() of float64 arrays (3,), (3, 3) reads them as floats, grow() of a float64
+    (3, 3) adds it as it is; other inputs (lists, float32, (1, 3)) take the conversions:
+    the same state, bit for bit, never aliasing the caller's arrays."""
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        pose = rng.normal(size=3) * [3.0, 3.0, 6.0]  # headings beyond pi are wrapped
+        a = rng.normal(size=(3, 3))
+        cov = a @ a.T
+        add = np.diag(rng.random(3))
+        fast, slow = PoseEKF(), PoseEKF()
+        fast.reset(pose, cov)
+        # object arrays, a (1, 9) shape: the conversion path
+        slow.reset(pose.astype(object), cov.reshape(1, 9).astype(object))
+        assert fast.mean.tobytes() == slow.mean.tobytes()
+        assert fast.cov.tobytes() == slow.cov.tobytes()
+        ref = np.array(pose, dtype=np.float64).reshape(3)
+        ref[2] = wrap_angle(float(ref[2]))  # the code replaced
+        assert fast.mean.tobytes() == ref.tobytes()
+        fast.grow(add)
+        slow.grow(add.astype(object))
+        assert fast.cov.tobytes() == slow.cov.tobytes() == (cov + add).tobytes()
+    pose, cov = np.array([1.0, 2.0, 0.5]), np.eye(3)
+    ekf = PoseEKF()
+    ekf.reset(pose, cov)
+    pose[0], cov[0, 0] = 9.0, 9.0  # the filter keeps its own copies
+    assert ekf.mean[0] == 1.0
+    assert ekf.cov[0, 0] == 1.0
+    ekf.reset(pose.astype(np.float32), cov.astype(np.float32))
+    assert ekf.mean.dtype == np.float64
+    assert ekf.cov.dtype == np.float64

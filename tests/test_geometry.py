@@ -191,3 +191,61 @@ def test_transform_points_by_is_transform_points_for_each_pose(
         one = transform_points(np.array(pose), pts)
         np.testing.assert_allclose(x[h], one[:, 0], rtol=0, atol=1e-12)
         np.testing.assert_allclose(y[h], one[:, 1], rtol=0, atol=1e-12)
+
+
+# ---------------------------------------------------------------------- single-pose fast paths
+# The single-pose code that compose / inverse / relative replaced (float(p[i]) reads of
+# np.asarray copies, relative as compose(inverse(.)) through an intermediate array), kept
+# here as the reference: the plain-float paths must give the same bits.
+
+
+def _reference_compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    p = np.asarray(a, dtype=np.float64)
+    q = np.asarray(b, dtype=np.float64)
+    px, py, pt = float(p[0]), float(p[1]), float(p[2])
+    qx, qy = float(q[0]), float(q[1])
+    cs, sn = math.cos(pt), math.sin(pt)
+    return np.array([px + cs * qx - sn * qy, py + sn * qx + cs * qy,
+                     wrap_angle(pt + float(q[2]))])
+
+
+def _reference_inverse(a: np.ndarray) -> np.ndarray:
+    p = np.asarray(a, dtype=np.float64)
+    px, py, pt = float(p[0]), float(p[1]), float(p[2])
+    cs, sn = math.cos(pt), math.sin(pt)
+    return np.array([-cs * px - sn * py, sn * px - cs * py, wrap_angle(-pt)])
+
+
+wide_poses = st.tuples(coords, coords, angles)
+
+
+@given(wide_poses, wide_poses)
+def test_single_pose_paths_equal_the_reference_bit_for_bit(
+    p: tuple[float, float, float], q: tuple[float, float, float]
+) -> None:
+    a, b = np.array(p), np.array(q)
+    want_c = _reference_compose(a, b)
+    want_i = _reference_inverse(a)
+    want_r = _reference_compose(_reference_inverse(a), b)
+    for got, want in ((compose(a, b), want_c), (inverse(a), want_i), (relative(a, b), want_r),
+                      # other inputs (lists, float32, int arrays) take the asarray path
+                      (compose(list(p), list(q)), want_c), (inverse(list(p)), want_i),
+                      (relative(list(p), b), want_r)):
+        assert got.dtype == np.float64
+        assert got.shape == (3,)
+        assert got.tobytes() == want.tobytes()
+    a32, b32 = a.astype(np.float32), b.astype(np.float32)
+    assert compose(a32, b32).tobytes() == _reference_compose(a32, b32).tobytes()
+    assert inverse(a32).tobytes() == _reference_inverse(a32).tobytes()
+    ints = np.array([3, -2, 1])
+    assert compose(ints, b).tobytes() == _reference_compose(ints, b).tobytes()
+    assert inverse(ints).tobytes() == _reference_inverse(ints).tobytes()
+
+
+def test_single_pose_paths_do_not_alias_their_inputs() -> None:
+    a, b = np.array([1.0, 2.0, 3.0]), np.array([0.5, -0.5, 1.0])
+    for out in (compose(a, b), inverse(a), relative(a, b)):
+        assert not np.shares_memory(out, a)
+        assert not np.shares_memory(out, b)
+    assert a.tolist() == [1.0, 2.0, 3.0]
+    assert b.tolist() == [0.5, -0.5, 1.0]

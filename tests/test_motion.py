@@ -75,3 +75,15 @@ def test_increment_cov_is_predict_at_the_origin_bit_for_bit(
     _, want = predict(np.zeros(3), np.zeros((3, 3)), u, alpha)
     got = increment_cov(u, alpha)
     assert got.tobytes() == want.tobytes()
+
+
+@given(st.tuples(small, small, st.floats(min_value=-7.0, max_value=7.0)))
+def test_decompose_of_a_float64_array_equals_the_element_path(
+        u: tuple[float, float, float]) -> None:
+    """A float64 array (3,) is read with tolist(), anything else element by element (an
+    object array here): the same floats, so the same decomposition bit for bit."""
+    a = np.array(u)
+    other = a.astype(object)
+    assert decompose(a) == decompose(other)
+    for x, y in zip(decompose(a), decompose(other), strict=True):
+        assert math.copysign(1.0, x) == math.copysign(1.0, y)
