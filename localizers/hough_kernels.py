@@ -43,6 +43,7 @@ __all__ = [
     "refine_kernel",
     "solve_kernel",
     "track_kernel",
+    "tracking_kernel",
     "visible_kernel",
     "vote_kernel",
     "vote_peaks_kernel",
@@ -1227,6 +1228,139 @@ def visible_kernel(
         if seen:
             vis[s] = True
     return vis
+
+
+@_jit
+def tracking_kernel(
+    pts: Any,
+    cos_d: Any,
+    sin_d: Any,
+    d_theta: float,
+    d_rho: float,
+    scratch: Any,
+    iprm: Any,
+    fprm: Any,
+    line_var: float,
+    vis_args: Any,
+    max_range: float,
+    ref: Any,
+    x0: Any,
+    p0: Any,
+    floor: Any,
+    gate_chi2: float,
+    margins: Any,
+    map_sigma: float,
+    map_sigma_ang: float,
+    max_angle_diff: float,
+    solve_args: Any,
+) -> Any:
+    """One tracking cycle of ``HoughLocalizer.track`` (compiled path) in one call: the points
+    within ``max_range`` (as ``HoughLocalizer.usable``: ``x^2 + y^2 <= max_range^2``, which
+    no non-finite point is), their lines (:func:`lines_kernel`), the lines' wall model
+    (``line_var = 2 line_sigma_m^2``, 0: off; as
+    ``localizers.hough_localizer._with_line_model``), the segments in sight
+    (:func:`visible_kernel`, ``vis_args`` its map arguments) and both matching passes
+    (:func:`track_kernel`), without boxing the lines to Python in between.
+
+    Returns ``(n_points, status, k_rho, n_lines, n_matched, found, n_on, pose, cov, H, z, R,
+    full, normal, rms)``: ``n_points`` the points within range (below two, nothing else is
+    computed), ``status`` and ``k_rho`` as :func:`lines_kernel`'s (nothing else is
+    meaningful unless ``LINES_OK``), ``found`` False when there is no line or no match;
+    ``pose`` and ``normal`` tuples of floats, the rest the displacement's fields.
+    """
+    N = pts.shape[0]
+    r2 = max_range * max_range
+    n_in = 0
+    for i in range(N):
+        if pts[i, 0] * pts[i, 0] + pts[i, 1] * pts[i, 1] <= r2:
+            n_in += 1
+    if n_in < 2:
+        return _no_track(n_in, LINES_OK, 0, 0)
+    if n_in == N:
+        return _track_points(
+            pts, cos_d, sin_d, d_theta, d_rho, scratch, iprm, fprm, line_var, vis_args,
+            max_range, ref, x0, p0, floor, gate_chi2, margins, map_sigma, map_sigma_ang,
+            max_angle_diff, solve_args,
+        )
+    near = np.empty((n_in, 2))
+    j = 0
+    for i in range(N):
+        if pts[i, 0] * pts[i, 0] + pts[i, 1] * pts[i, 1] <= r2:
+            near[j, 0] = pts[i, 0]
+            near[j, 1] = pts[i, 1]
+            j += 1
+    return _track_points(
+        near, cos_d, sin_d, d_theta, d_rho, scratch, iprm, fprm, line_var, vis_args,
+        max_range, ref, x0, p0, floor, gate_chi2, margins, map_sigma, map_sigma_ang,
+        max_angle_diff, solve_args,
+    )
+
+
+@_jit
+def _track_points(
+    pts: Any,
+    cos_d: Any,
+    sin_d: Any,
+    d_theta: float,
+    d_rho: float,
+    scratch: Any,
+    iprm: Any,
+    fprm: Any,
+    line_var: float,
+    vis_args: Any,
+    max_range: float,
+    ref: Any,
+    x0: Any,
+    p0: Any,
+    floor: Any,
+    gate_chi2: float,
+    margins: Any,
+    map_sigma: float,
+    map_sigma_ang: float,
+    max_angle_diff: float,
+    solve_args: Any,
+) -> Any:
+    """:func:`tracking_kernel` from the points in range (at least two) on."""
+    n_in = pts.shape[0]
+    out = lines_kernel(pts, cos_d, sin_d, d_theta, d_rho, scratch, iprm, fprm)
+    status = out[0]
+    k = out[1]
+    K = out[2].shape[0]
+    if status != LINES_OK or K == 0:
+        return _no_track(n_in, status, k, K)
+    cov = out[4]
+    if line_var > 0.0:
+        u_min = out[8]
+        u_max = out[9]
+        for q in range(K):
+            v = line_var / max(u_max[q] - u_min[q], 0.1) ** 2
+            um = 0.5 * (u_min[q] + u_max[q])
+            cov[q, 0, 0] += v
+            cov[q, 0, 1] += um * v
+            cov[q, 1, 0] += um * v
+            cov[q, 1, 1] += um**2 * v
+    samples, sample_seg, wall_a, wall_b, wall_seg, n_seg = vis_args
+    vis = visible_kernel(samples, sample_seg, wall_a, wall_b, wall_seg, n_seg, x0[:2], max_range)
+    lines = (out[2], out[3], cov, out[5], out[6])
+    obs, _, _, found, d, n_on = track_kernel(
+        ref, lines, pts, x0, p0, floor, vis, gate_chi2, margins, map_sigma, map_sigma_ang,
+        max_angle_diff, solve_args,
+    )
+    pose = d[0]
+    normal = d[6]
+    return (
+        n_in, status, k, K, obs.shape[0], found, n_on, (pose[0], pose[1], pose[2]), d[1],
+        d[2], d[3], d[4], d[5], (normal[0], normal[1]), d[7],
+    )
+
+
+@_jit
+def _no_track(n_points: int, status: int, k: int, n_lines: int) -> Any:
+    """:func:`tracking_kernel`'s result without a match."""
+    return (
+        n_points, status, k, n_lines, 0, False, 0, (0.0, 0.0, 0.0), np.zeros((3, 3)),
+        np.zeros((0, 3)), np.zeros(3), np.zeros((0, 0)), False, (0.0, 0.0), 0.0,
+    )
 
 
 def drop_stale_cache(cache_dir: Path, stamp: str) -> bool:

@@ -21,10 +21,10 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import replace
 from types import MappingProxyType
-from typing import ClassVar, Literal
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -247,6 +247,14 @@ def _none(name: str, t: float, reason: str, quality: dict[str, QualityValue]) ->
     return Report(name, t, ReportStatus.NONE, quality=quality, reason=reason)
 
 
+def _few_points(name: str, t: float, t0: float, quality: dict[str, QualityValue]) -> Report:
+    """The report of fewer than two usable points (``quality["points"]``), timed from
+    ``t0``."""
+    quality["time_ms"] = 1e3 * (time.perf_counter() - t0)
+    reason = "no range points" if quality["points"] == 0 else "only one range point"
+    return _none(name, t, reason, quality)
+
+
 def _points_on(lines: Lines, match: Match) -> int:
     """The number of points on the matched lines (inliers of any of them)."""
     return int(np.count_nonzero(lines.inliers[match.obs].any(axis=0)))
@@ -283,7 +291,13 @@ class HoughLocalizer:
         self._ref_arrays = kernel_arrays(self.ref)  # as the compiled kernels take them
         # visible_kernel's map arguments (before the position and the range), built once
         self._vis_args = visible_arrays(self.ref)
+        # tracking_kernel's line-detection arguments but the scratch, built once
+        tr = self.transform
+        self._hough_args = (tr.cos_over_d, tr.sin_over_d, tr.d_theta, tr.d_rho)
+        self._packed = tr.packed_params(self.line_params)
         fl = config.gate_floor_m**2
+        self._hk: Any = None  # localizers.hough_kernels once imported (_track_fused)
+        self._line_var = 2.0 * c.line_sigma_m**2  # tracking_kernel's wall model (0: off)
         self._gate_floor = np.diag([fl, fl, math.radians(config.gate_floor_deg) ** 2])
         # track_kernel's scalar arguments after ``vis``, built once (the config is fixed)
         self._track_args = (
@@ -324,6 +338,17 @@ class HoughLocalizer:
         ``base(t)`` in ``base(cycle.t)``; non-finite points are dropped. The result may be
         the record's own array (one record, all finite): read it, do not write it.
         """
+        pts = HoughLocalizer._collect(inp)
+        finite = np.isfinite(pts)
+        if finite.all():
+            return pts
+        return np.asarray(pts[finite.all(axis=1)], dtype=np.float64)
+
+    @staticmethod
+    def _collect(inp: LocalizerInput) -> FloatArray:
+        """:meth:`gather`'s points, (N, 2) ``base`` frame at the cycle's time, the non-finite
+        ones kept (:meth:`usable` drops them with those out of range: tracking needs no
+        separate pass)."""
         parts: list[FloatArray] = []
         for rec in inp.cycle.records:
             if not isinstance(rec, RangePointsRecord) or len(rec.points) == 0:
@@ -334,18 +359,17 @@ class HoughLocalizer:
             parts.append(pts)
         if not parts:
             return np.zeros((0, 2))
-        pts = parts[0] if len(parts) == 1 else np.vstack(parts)
-        finite = np.isfinite(pts)
-        if finite.all():
-            return pts
-        return np.asarray(pts[finite.all(axis=1)], dtype=np.float64)
+        return parts[0] if len(parts) == 1 else np.vstack(parts)
 
     def update(self, inp: LocalizerInput) -> Report:
         """One cycle: ``track`` around ``inp.prior`` or ``global`` search."""
-        pts = self.gather(inp)
         if inp.mode == "global":
-            return self.search(pts, inp.cycle.t, heading_prior=inp.heading_prior)
-        return self.track(pts, inp.prior.pose.to_array(), np.asarray(inp.prior.cov), inp.cycle.t)
+            return self.search(self.gather(inp), inp.cycle.t, heading_prior=inp.heading_prior)
+        # track keeps only the points within range (usable), which drops the non-finite
+        # ones too: the points of gather, without its separate finite pass
+        return self.track(
+            self._collect(inp), inp.prior.pose.to_array(), np.asarray(inp.prior.cov), inp.cycle.t
+        )
 
     # ------------------------------------------------------------------ steps
 
@@ -409,10 +433,13 @@ class HoughLocalizer:
 
     def usable(self, points: FloatArray) -> FloatArray:
         """The points within ``max_range_m`` of the sensor (``base`` frame, (N, 2)): ``points``
-        itself when all are (read it, do not write it)."""
+        itself when all are (read it, do not write it). A point that is not finite is not
+        within range."""
         r = self.config.max_range_m
         near = np.einsum("nk,nk->n", points, points) <= r * r
-        if near.all():  # the usual case: no copy (the result is then ``points`` itself)
+        # the usual case: no copy (the result is then ``points`` itself); count_nonzero is
+        # near.all() without its Python wrapper
+        if np.count_nonzero(near) == len(near):
             return points
         return np.asarray(points[near])
 
@@ -441,14 +468,20 @@ class HoughLocalizer:
         c = self.config
         x0 = np.asarray(prior, dtype=np.float64)
         p0 = np.asarray(prior_cov, dtype=np.float64)
-        points = self.usable(np.asarray(points, dtype=np.float64).reshape(-1, 2))
+        points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        # math.isfinite over Python floats: np.isfinite(...).all() of both, in a third the time
+        prior_xyt = x0.ravel().tolist()
+        finite = all(map(math.isfinite, prior_xyt + p0.ravel().tolist()))
+        sigma = math.radians(c.heading_vote_sigma_deg)
+        vote = sigma > 0.0 and float(p0[2, 2]) > sigma * sigma
+        if c.kernel == "compiled" and not vote and finite:
+            # the usual cycle: one compiled call from the range points on
+            return self._track_fused(points, x0, prior_xyt, p0, t, t0)
+        points = self.usable(points)
         quality: dict[str, QualityValue] = {"points": len(points)}
         if len(points) < 2:
-            quality["time_ms"] = 1e3 * (time.perf_counter() - t0)
-            reason = "no range points" if len(points) == 0 else "only one range point"
-            return _none(self.name, t, reason, quality)
-        # math.isfinite over Python floats: np.isfinite(...).all() of both, in a third the time
-        if not all(map(math.isfinite, x0.ravel().tolist() + p0.ravel().tolist())):
+            return _few_points(self.name, t, t0, quality)
+        if not finite:
             return _none(self.name, t, "the prior is not finite", quality)
         lines = self.lines(points)
         quality["lines"] = len(lines)
@@ -466,8 +499,7 @@ class HoughLocalizer:
         else:
             vis = visible_segments(self.ref, x0[:2], c.max_range_m)
             match, disp, n_on = self._track_numpy(lines, points, x0, p0, vis)
-        sigma = math.radians(c.heading_vote_sigma_deg)
-        if sigma > 0.0 and float(p0[2, 2]) > sigma * sigma:
+        if vote:
             match, disp, n_on = self._heading_first(
                 lines, points, x0, p0, vis, match, disp, n_on
             )
@@ -601,6 +633,61 @@ class HoughLocalizer:
         disp = Displacement(pose, cov, H, z, R, bool(full), normal, float(rms), chi2)
         return match, disp, n_on
 
+    def _track_fused(
+        self,
+        points: FloatArray,
+        x0: FloatArray,
+        prior_xyt: Sequence[float],
+        p0: FloatArray,
+        t: float,
+        t0: float,
+    ) -> Report:
+        """:meth:`track`'s compiled path without the heading vote, at a finite prior, in one
+        compiled call (:func:`localizers.hough_kernels.tracking_kernel`: the points in
+        range, their lines, the lines' wall model, the visibility and both matching passes),
+        the lines never built as a :class:`Lines`. ``points`` (N, 2) ``base`` frame, all of
+        the scan (the kernel keeps those :meth:`usable` keeps), ``x0`` (3,) (``prior_xyt``
+        its values as floats) and ``p0`` (3, 3) the ``field``-frame prior; the same report
+        as the path of :meth:`usable`, :meth:`lines`, :meth:`_track_compiled` and
+        :meth:`_report` (tested)."""
+        hk = self._hk
+        if hk is None:  # numba: loaded on first use only (kept: an import is a microsecond)
+            from localizers import hough_kernels as hk
+
+            self._hk = hk
+        c = self.config
+        pts = np.ascontiguousarray(points)
+        tr = self.transform
+        n = len(pts)
+        while True:
+            out = hk.tracking_kernel(
+                pts, *self._hough_args, tr.scratch(1, n), *self._packed, self._line_var,
+                self._vis_args, c.max_range_m, self._ref_arrays, x0,
+                np.ascontiguousarray(p0), self._gate_floor, *self._track_args,
+            )
+            if out[1] != hk.LINES_SCRATCH:
+                break
+            tr.scratch(out[2], n)  # grow the buffer for this k_rho, then vote again
+        # (never LINES_NOT_FINITE: a point that is not finite is not in range)
+        n, _, _, n_lines, n_matched, found, n_on, pose, cov, H, z, R, full, normal, rms = out
+        quality: dict[str, QualityValue] = {"points": n}
+        if n < 2:
+            return _few_points(self.name, t, t0, quality)
+        quality["lines"] = n_lines
+        if n_lines == 0:
+            quality["time_ms"] = 1e3 * (time.perf_counter() - t0)
+            return _none(self.name, t, f"no line found in {n} points", quality)
+        if not found:
+            quality["matched"] = 0
+            quality["time_ms"] = 1e3 * (time.perf_counter() - t0)
+            return _none(
+                self.name, t, f"none of the {n_lines} lines found matches the map", quality
+            )
+        return self._finish(
+            pose, cov, H, z, R, bool(full), normal, rms, n_matched, n_on, prior_xyt, t, t0,
+            quality,
+        )
+
     def _report(
         self,
         lines: Lines,
@@ -615,41 +702,70 @@ class HoughLocalizer:
         reason: str = "",
         n_on: int = -1,
     ) -> Report:
-        px, py, pth = disp.pose.tolist()  # Python floats: the same values, fewer calls
-        qx, qy, qth = np.asarray(x0, dtype=np.float64)[:3].tolist()
+        if n_on < 0:
+            n_on = _points_on(lines, match)
+        nx, ny = disp.normal.tolist()
+        return self._finish(
+            disp.pose.tolist(), disp.cov, disp.H, disp.z, disp.R, disp.full, (nx, ny),
+            disp.residual_rms, len(match), n_on, np.asarray(x0, dtype=np.float64)[:3].tolist(), t,
+            t0, quality, candidates, ambiguous, reason,
+        )
+
+    def _finish(
+        self,
+        pose_xyt: Sequence[float],
+        cov: FloatArray,
+        H: FloatArray,
+        z: FloatArray,
+        R: FloatArray,
+        full: bool,
+        normal: tuple[float, float],
+        rms: float,
+        n_matched: int,
+        n_on: int,
+        prior_xyt: Sequence[float],
+        t: float,
+        t0: float,
+        quality: dict[str, QualityValue],
+        candidates: tuple[tuple[Pose, float], ...] = (),
+        ambiguous: bool = False,
+        reason: str = "",
+    ) -> Report:
+        """The report of a displacement (:class:`Displacement`'s fields: ``pose_xyt`` and
+        ``cov`` in the ``field`` frame, metres and radians, ``normal`` the observed
+        direction of a partial one) from the prior ``prior_xyt`` (``field`` frame, x, y,
+        theta)."""
+        px, py, pth = pose_xyt
+        qx, qy, qth = prior_xyt
         pose = Pose(px, py, pth)
         dxy = math.hypot(px - qx, py - qy)
         dth = abs(wrap_angle(pth - qth))
-        if n_on < 0:
-            n_on = _points_on(lines, match)
         quality.update(
             {
-                "matched": len(match),
+                "matched": n_matched,
                 "inliers": n_on,
-                "residual_m": disp.residual_rms,
+                "residual_m": rms,
                 "correction_m": dxy,
                 "correction_deg": math.degrees(dth),
                 "ambiguous": ambiguous,
-                "observable": "x,y,theta" if disp.full else "normal,theta",
-                "normal_x": float(disp.normal[0]),
-                "normal_y": float(disp.normal[1]),
+                "observable": "x,y,theta" if full else "normal,theta",
+                "normal_x": normal[0],
+                "normal_y": normal[1],
             }
         )
-        constraint = Constraint(
-            disp.H, disp.z, disp.R, _ANGULAR_FULL if disp.full else _ANGULAR_PARTIAL
-        )
-        if not disp.full and not reason:
+        constraint = Constraint(H, z, R, _ANGULAR_FULL if full else _ANGULAR_PARTIAL)
+        if not full and not reason:
             reason = (
                 "only parallel lines in view: position observed along the normal "
-                f"({disp.normal[0]:.3f}, {disp.normal[1]:.3f}) and heading only"
+                f"({normal[0]:.3f}, {normal[1]:.3f}) and heading only"
             )
         quality["time_ms"] = 1e3 * (time.perf_counter() - t0)
         return Report(
             self.name,
             t,
-            ReportStatus.POSE if disp.full else ReportStatus.PARTIAL,
+            ReportStatus.POSE if full else ReportStatus.PARTIAL,
             pose=pose,
-            cov=disp.cov,
+            cov=cov,
             constraint=constraint,
             quality=quality,
             reason=reason,
@@ -699,9 +815,7 @@ class HoughLocalizer:
         points = self.usable(np.asarray(points, dtype=np.float64).reshape(-1, 2))
         quality: dict[str, QualityValue] = {"points": len(points)}
         if len(points) < 2:
-            quality["time_ms"] = 1e3 * (time.perf_counter() - t0)
-            reason = "no range points" if len(points) == 0 else "only one range point"
-            return _none(self.name, t, reason, quality)
+            return _few_points(self.name, t, t0, quality)
         lines = self.lines(points)
         quality["lines"] = len(lines)
         # with the single-line sweep on, one line is a start: it fixes the heading and the

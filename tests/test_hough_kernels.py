@@ -19,9 +19,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from fusion.maps import load_map
-from fusion.types import FieldMap, ReportStatus
+from fusion.types import FieldMap, QualityValue, Report, ReportStatus, Segment
 from localizers.hough import HoughTransform, LineParams, Lines, detect_lines, find_lines
-from localizers.hough_localizer import HoughConfig, HoughLocalizer
+from localizers.hough_localizer import HoughConfig, HoughLocalizer, _with_line_model
 from localizers.hough_match import (
     match_tracking,
     simulate_scan,
@@ -241,6 +241,86 @@ def test_compiled_tracking_equals_numpy(map_name: str, keys: dict[str, float]) -
     assert ReportStatus.POSE in statuses  # the comparison covered real fixes
     if keys:
         assert ReportStatus.NONE in statuses  # ... and lines the angle gate refused
+
+
+def _track_unfused(loc: HoughLocalizer, points: np.ndarray, prior: np.ndarray,
+                   cov: np.ndarray, t: float) -> Report:
+    """The compiled tracking path as it was before ``tracking_kernel`` fused it, kept as the
+    reference: the lines boxed to a :class:`Lines`, their wall model, the visibility and the
+    matching passes in separate compiled calls, then ``_report``."""
+    from localizers import hough_kernels as hk
+
+    t0 = 0.0
+    x0 = np.asarray(prior, dtype=np.float64)
+    p0 = np.asarray(cov, dtype=np.float64)
+    pts = loc.usable(np.asarray(points, dtype=np.float64).reshape(-1, 2))
+    quality: dict[str, QualityValue] = {"points": len(pts)}
+    lines = loc.lines(pts)
+    quality["lines"] = len(lines)
+    if len(lines) == 0:
+        return Report(loc.name, t, ReportStatus.NONE, quality=quality,
+                      reason=f"no line found in {len(pts)} points")
+    if loc.config.line_sigma_m > 0.0:
+        lines = _with_line_model(lines, loc.config.line_sigma_m)
+    vis = hk.visible_kernel(*loc._vis_args, x0[:2], loc.config.max_range_m)
+    match, disp, n_on = loc._track_compiled(lines, pts, x0, p0, vis)
+    if disp is None:
+        quality["matched"] = 0
+        return Report(loc.name, t, ReportStatus.NONE, quality=quality,
+                      reason=f"none of the {len(lines)} lines found matches the map")
+    return loc._report(lines, match, disp, x0, t, t0, quality, n_on=n_on)
+
+
+@pytest.mark.parametrize("keys", [*TRACK_KEYS, {"max_range_m": 3.0}],
+                         ids=["defaults", "angle-gate", "short-range"])
+@pytest.mark.parametrize("map_name", ["spl-2020", "robocup-f2000-1999", "office", "corridor"])
+def test_fused_tracking_equals_the_unfused_calls(map_name: str, keys: dict[str, float]) -> None:
+    """``tracking_kernel`` (one call a cycle) gives the reports of the separate compiled calls
+    it replaced, bit for bit (the quality's figures, the pose, its covariance and the
+    constraint), for fixes, partial fixes (the corridor: two parallel walls) and no fix."""
+    if map_name == "corridor":
+        fm = FieldMap("corridor", (Segment("l", "wall", (-20.0, 1.0), (20.0, 1.0)),
+                                   Segment("r", "wall", (-20.0, -1.0), (20.0, -1.0))))
+    else:
+        fm = load_map(MAPS / f"{map_name}.yaml")
+    loc = HoughLocalizer("hough", HoughConfig(**keys), fm)  # type: ignore[arg-type]
+    rng = np.random.default_rng(23)
+    cov = np.diag([0.15**2, 0.15**2, math.radians(7.0) ** 2])
+    statuses = set()
+    for i in range(40):
+        true = _random_pose(fm, rng) if map_name != "corridor" else np.array(
+            [rng.uniform(-5.0, 5.0), rng.uniform(-0.5, 0.5), rng.uniform(-math.pi, math.pi)])
+        n = [3, 2][i] if i < 2 else 360  # two or three points: no line
+        pts = simulate_scan(loc.ref, true, rng, 360, 0.02, 0.2, 0.3, max_range=6.0)[:n]
+        prior = true + np.array([rng.normal(0, 0.1), rng.normal(0, 0.1), rng.normal(0, 0.07)])
+        if i % 7 == 6:  # far off: fewer matches, sometimes none
+            prior = prior + np.array([0.5, -0.4, 0.3])
+        if i % 5 == 4:  # points that are not finite: the fused path drops them as out of range
+            pts = pts.copy()
+            pts[::9, i % 2] = [np.nan, np.inf][i % 10 // 5]
+        if len(loc.usable(pts)) < 2:  # track's own early exits, tested by test_hough_match
+            continue
+        a = _track_unfused(loc, pts, prior, cov, 1.0)
+        b = loc.track(pts, prior, cov, 1.0)
+        statuses.add(a.status)
+        assert (b.status, b.reason, b.pose) == (a.status, a.reason, a.pose)
+        qa = {k: v for k, v in a.quality.items() if k != "time_ms"}
+        qb = {k: v for k, v in b.quality.items() if k != "time_ms"}
+        assert qb == qa
+        assert [type(v) for v in qb.values()] == [type(v) for v in qa.values()]
+        if a.status is ReportStatus.NONE:
+            assert b.cov is None
+            assert b.constraint is None
+            continue
+        assert a.cov is not None
+        assert b.cov is not None
+        assert a.constraint is not None
+        assert b.constraint is not None
+        assert np.array_equal(b.cov, a.cov)
+        for f in ("H", "z", "R", "angular"):
+            assert np.array_equal(getattr(b.constraint, f), getattr(a.constraint, f)), f
+    assert (ReportStatus.PARTIAL if map_name == "corridor" else ReportStatus.POSE) in statuses
+    assert ReportStatus.NONE in statuses
 
 
 @pytest.mark.parametrize(("map_name", "laser"), [("office", True), ("spl-2020", False)])
