@@ -20,9 +20,10 @@ cycle:
 6. emit the estimate with ``mode``, ``applied``, ``rules``, and — while it is localizing
    actively — ``request: "look_around"`` for a closed-loop robot.
 
-The state lives in a filterpy extended Kalman filter (:class:`~fusion.ekf.PoseEKF`): the
-``ekf`` merge method is its gated update; ``replace``, ``blend`` and
-``inverse_covariance`` are computed by :func:`fusion.merge.merge` and written back.
+The state lives in an extended Kalman filter (:class:`~fusion.ekf.PoseEKF`): the ``ekf``
+merge method is its gated update, through filterpy (imported by the first such update);
+``replace``, ``blend`` and ``inverse_covariance`` are computed by
+:func:`fusion.merge.merge` and written back.
 
 Same inputs, same outputs, bit for bit: nothing here draws random numbers or depends on
 the wall clock (``time_ms`` quality figures are excluded from the decision).

@@ -140,3 +140,42 @@ def test_reset_and_grow_fast_paths_equal_the_array_paths_bit_for_bit() -> None:
     ekf.reset(pose.astype(np.float32), cov.astype(np.float32))
     assert ekf.mean.dtype == np.float64
     assert ekf.cov.dtype == np.float64
+
+
+def _imports_filterpy(code: str) -> bool:
+    """Whether running ``code`` in a fresh interpreter imports filterpy."""
+    import subprocess
+    import sys
+
+    probe = code + "\nimport sys\nprint('filterpy' in sys.modules)\n"
+    done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
+                          check=True)
+    return done.stdout.strip().splitlines()[-1] == "True"
+
+
+def test_filterpy_is_imported_by_the_first_measurement_update_only() -> None:
+    """Predicting, resetting and growing the covariance need no filterpy (its package
+    imports scipy.stats, half a second of a process's start); an update brings it in."""
+    setup = ("import numpy as np\nfrom fusion.ekf import PoseEKF\nfrom fusion.types import "
+             "Constraint\nekf = PoseEKF()\nekf.reset(np.zeros(3), np.eye(3) * 0.01)\n"
+             "ekf.predict(np.array([0.1, 0.0, 0.05]))\nekf.grow(np.eye(3) * 1e-4)\n")
+    assert not _imports_filterpy(setup)
+    update = ("c = Constraint(H=np.array([[1.0, 0.0, 0.0]]), z=np.array([0.2]), "
+              "R=np.array([[0.01]]), angular=np.array([False]))\n"
+              "assert ekf.update_constraint(c).accepted\n")
+    assert _imports_filterpy(setup + update)
+
+
+def test_updates_after_resets_use_the_current_state() -> None:
+    """filterpy's filter is built once and given the state at every update: an update
+    after a reset starts from the reset state, not from the filter's previous one."""
+    ekf = PoseEKF()
+    c = Constraint(H=np.array([[1.0, 0.0, 0.0]]), z=np.array([1.0]), R=np.array([[1.0]]),
+                   angular=np.array([False]))
+    ekf.reset(np.zeros(3), np.eye(3))
+    assert ekf.update_constraint(c).accepted
+    assert ekf.mean[0] == pytest.approx(0.5)  # P = 1, R = 1: half way
+    ekf.reset(np.array([4.0, 0.0, 0.0]), np.eye(3) * 3.0)
+    assert ekf.update_constraint(c).accepted
+    assert ekf.mean[0] == pytest.approx(4.0 + 0.75 * (1.0 - 4.0))  # gain 3 / (3 + 1)
+    assert ekf.cov[0, 0] == pytest.approx(0.75)

@@ -395,13 +395,14 @@ def test_noise_terms_are_the_matrix_product() -> None:
     assert not np.signbit(zero).any()  # no negative zero (as the symmetrized product)
 
 
-def reference_predict(ekf: PoseEKF, u: np.ndarray) -> tuple[np.ndarray, ...]:
+def reference_predict(ekf: PoseEKF, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """PoseEKF.predict as it was: linearize, then filterpy's predict (x = x (+) u,
-    P = F P F^T + Q, the prior saved), symmetrized."""
+    P = F P F^T + Q), symmetrized."""
     x, P = ekf.mean, ekf.cov
     mean, G, Q = linearize(x, u, ekf.alpha)
     new = G @ P @ G.T + Q
-    return compose(x, u), 0.5 * (new + new.T), mean, G, Q, new
+    assert mean.tolist() == compose(x, u).tolist()
+    return compose(x, u), 0.5 * (new + new.T)
 
 
 def test_ekf_predict_is_filterpys_with_the_linearization() -> None:
@@ -412,17 +413,12 @@ def test_ekf_predict_is_filterpys_with_the_linearization() -> None:
         u = rng.normal(size=3) * [0.1, 0.02, 0.2]
         if rng.uniform() < 0.1:
             u = np.zeros(3)
-        want_x, want_P, lin_x, G, Q, prior_P = reference_predict(ekf, u)
+        want_x, want_P = reference_predict(ekf, u)
         ekf.predict(u)
-        assert ekf.mean.tolist() == want_x.tolist() == lin_x.tolist()
+        assert ekf.mean.tolist() == want_x.tolist()
         tol = 1e-12 * float(np.max(np.abs(want_P)))
         np.testing.assert_allclose(ekf.cov, want_P, rtol=0, atol=tol)
         assert ekf.cov.tobytes() == ekf.cov.T.tobytes()
-        kf = ekf._kf
-        assert kf.F.tobytes() == G.tobytes()
-        assert kf.Q.tobytes() == Q.tobytes()
-        assert kf.x_prior.tolist() == want_x.tolist()
-        np.testing.assert_allclose(kf.P_prior, prior_P, rtol=0, atol=tol)
 
 
 def test_odometry_increment_extra_cov_is_a_read_only_zero() -> None:
