@@ -1122,6 +1122,12 @@ def hypotheses(
         y = (ca * rb - ra * cb) / det
         out.append(np.stack([x, y, phi], axis=1))
     hyp = np.vstack(out)
+    return _inside_bounds(ref, hyp, margin)
+
+
+def _inside_bounds(ref: ReferenceMap, hyp: FloatArray, margin: float) -> FloatArray:
+    """The poses of ``hyp`` (H, 3), ``field`` frame, within the map's bounds plus
+    ``margin`` metres."""
     xmin, ymin, xmax, ymax = ref.bounds
     inside = (
         (hyp[:, 0] >= xmin - margin)
@@ -1395,14 +1401,7 @@ def heading_hypotheses(
             starts.append(np.column_stack(
                 [off * ca - s_start * sa, off * sa + s_start * ca, phi[g]]))
     hyp = np.vstack([pairs, swept, *starts]) if starts else np.vstack([pairs, swept])
-    xmin, ymin, xmax, ymax = ref.bounds
-    inside = (
-        (hyp[:, 0] >= xmin - margin)
-        & (hyp[:, 0] <= xmax + margin)
-        & (hyp[:, 1] >= ymin - margin)
-        & (hyp[:, 1] <= ymax + margin)
-    )
-    return np.asarray(hyp[inside], dtype=np.float64)
+    return _inside_bounds(ref, hyp, margin)
 
 
 def score_poses(ref: ReferenceMap, points: FloatArray, poses: FloatArray, tol: float) -> FloatArray:
