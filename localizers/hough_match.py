@@ -1062,12 +1062,18 @@ def score_pose(ref: ReferenceMap, points: FloatArray, pose: FloatArray, tol: flo
     dist = np.sqrt(np.einsum("nk,nk->n", rel, rel))
     short = (
         np.asarray(pose[:2])
-        + rel * (np.maximum(dist - tol, 0.0) / np.maximum(dist, 1e-12))[:, None]
+        + rel * _shorten_factor(dist, tol)[:, None]
     )
     behind = ~_unblocked(
         ref, np.asarray(pose[:2], dtype=np.float64), short, np.full(len(pf), -1, dtype=np.intp)
     )
     return float(np.mean(near & ~behind) - np.mean(behind & ~near))
+
+
+def _shorten_factor(dist: FloatArray, tol: float) -> FloatArray:
+    """The factor that shortens rays of lengths ``dist`` (metres) by ``tol`` (to zero at
+    most): a point seen through a wall is one whose ray, shortened so, crosses it."""
+    return np.asarray(np.maximum(dist - tol, 0.0) / np.maximum(dist, 1e-12))
 
 
 def hypotheses(
@@ -1123,6 +1129,19 @@ def hypotheses(
         out.append(np.stack([x, y, phi], axis=1))
     hyp = np.vstack(out)
     return _inside_bounds(ref, hyp, margin)
+
+
+def _direction_lines(lines: Lines, n_dirs: int, sin_min: float) -> list[int]:
+    """Indices of the strongest scan line of each of up to ``n_dirs`` directions: in the
+    lines' order (most inliers first), each at least ``asin(sin_min)`` across those
+    taken before it."""
+    first: list[int] = []
+    for k in range(len(lines)):  # a few lines
+        if len(first) >= int(n_dirs):
+            break
+        if all(abs(math.sin(float(lines.theta[k] - lines.theta[j]))) >= sin_min for j in first):
+            first.append(k)
+    return first
 
 
 def _inside_bounds(ref: ReferenceMap, hyp: FloatArray, margin: float) -> FloatArray:
@@ -1208,12 +1227,7 @@ def sweep_hypotheses(
     if len(lines) == 0 or len(points) == 0 or ref.n_lines == 0:
         return np.zeros((0, 3))
     sin_min = math.sin(min_cross_angle)
-    first: list[int] = []
-    for k in range(len(lines)):  # a few lines
-        if len(first) >= int(n_dirs):
-            break
-        if all(abs(math.sin(float(lines.theta[k] - lines.theta[j]))) >= sin_min for j in first):
-            first.append(k)
+    first = _direction_lines(lines, n_dirs, sin_min)
     chosen = list(first)
     if far_lines:
         # the strongest line may be an occluder (or merged with one) that no wall fits:
@@ -1301,14 +1315,7 @@ def sweep_hypotheses(
             smooth[good] = np.where(np.abs(cols[None, :] - bi[:, None]) <= sep, -1.0, smooth[good])
     if not out:
         return np.zeros((0, 3))
-    hyp = np.vstack(out)
-    inside = (
-        (hyp[:, 0] >= xmin - margin)
-        & (hyp[:, 0] <= xmax + margin)
-        & (hyp[:, 1] >= ymin - margin)
-        & (hyp[:, 1] <= ymax + margin)
-    )
-    return np.asarray(hyp[inside], dtype=np.float64)
+    return _inside_bounds(ref, np.vstack(out), margin)
 
 
 HEADING_ALONG_UNIQUE_M = 0.3
@@ -1374,13 +1381,7 @@ def heading_hypotheses(
         ref, lines, points, n_dirs, peaks=sweep_peaks, margin=margin, far_lines=far_lines,
         heading=(h0, tol),
     )
-    sin_min = math.sin(math.radians(20.0))
-    first: list[int] = []
-    for k in range(len(lines)):  # a few lines
-        if len(first) >= int(n_dirs):
-            break
-        if all(abs(math.sin(float(lines.theta[k] - lines.theta[j]))) >= sin_min for j in first):
-            first.append(k)
+    first = _direction_lines(lines, n_dirs, math.sin(math.radians(20.0)))
     starts: list[FloatArray] = []
     for k in first:
         for flip in (False, True):
@@ -1395,13 +1396,14 @@ def heading_hypotheses(
             th, rho = float(lines.theta[k]), float(lines.rho[k])
             mx = rho * math.cos(th) - um * math.sin(th)
             my = rho * math.sin(th) + um * math.cos(th)
-            cp, sp = np.cos(phi[g]), np.sin(phi[g])
-            along_mid = -sa * (cp * mx - sp * my) + ca * (sp * mx + cp * my)
+            qx, qy = transform_points_by(
+                np.column_stack([np.zeros(len(g)), np.zeros(len(g)), phi[g]]), [[mx, my]])
+            along_mid = -sa * qx[:, 0] + ca * qy[:, 0]
             s_start = ref.line_uc[g] - along_mid
             starts.append(np.column_stack(
                 [off * ca - s_start * sa, off * sa + s_start * ca, phi[g]]))
-    hyp = np.vstack([pairs, swept, *starts]) if starts else np.vstack([pairs, swept])
-    return _inside_bounds(ref, hyp, margin)
+    # pairs and swept are inside the bounds already (hypotheses, sweep_hypotheses)
+    return np.vstack([pairs, swept, *(_inside_bounds(ref, h, margin) for h in starts)])
 
 
 def score_poses(ref: ReferenceMap, points: FloatArray, poses: FloatArray, tol: float) -> FloatArray:
@@ -1424,7 +1426,7 @@ def score_poses(ref: ReferenceMap, points: FloatArray, poses: FloatArray, tol: f
         return np.asarray(near.mean(axis=1), dtype=np.float64)
     # the ray from the robot to each point shortened by tol, against every wall
     dist = np.sqrt(rx * rx + ry * ry)
-    k = np.maximum(dist - tol, 0.0) / np.maximum(dist, 1e-12)
+    k = _shorten_factor(dist, tol)
     vx, vy = rx * k, ry * k  # (H, N)
     we = ref.wall_b - ref.wall_a  # (W, 2)
     cx = ref.wall_a[:, 0] - x[:, 0, None]  # (H, W)
@@ -1637,7 +1639,6 @@ def global_candidates(
         # only where the points fix the position along its line, and only there
         out = _search_partials(ref, points, out, score_tol, len(out), along_tol,
                                unique_within=HEADING_ALONG_UNIQUE_M)
-        out = [k for k in out if math.isfinite(k.score)]
     elif along_search > 0:
         out = _search_partials(ref, points, out, score_tol, along_search, along_tol)
     out.sort(key=lambda cand: -cand.score)
@@ -1835,7 +1836,7 @@ def search_along(
     if len(ref.wall_a):
         rel = q - p0[:2]
         dist = np.sqrt(np.einsum("nk,nk->n", rel, rel))
-        v = rel * (np.maximum(dist - stol, 0.0) / np.maximum(dist, 1e-12))[:, None]
+        v = rel * _shorten_factor(dist, stol)[:, None]
         b_lo, b_hi = _crossing_intervals(p0[:2], v, u, ref.wall_a, ref.wall_b)
         count = count - _coverage(b_lo, b_hi, s_lo, step, n_bins)
     top = float(np.max(count))
@@ -1870,7 +1871,8 @@ def _search_partials(
     unique_within: float | None = None,
 ) -> list[Candidate]:
     """``cands`` with each partial one moved along its free direction (:func:`search_along`,
-    with ``along_tol`` and ``unique_within``).
+    with ``along_tol`` and ``unique_within``); with ``unique_within``, a searched candidate
+    whose place along its line is not unique is dropped.
 
     Partial candidates on the same line (heading within 1 degree, the same normal, the
     position across within 5 cm) share one search."""
@@ -1904,6 +1906,8 @@ def _search_partials(
             done.append((cand.pose, n, p_new, sc_new))
             hit = (p_new, sc_new)
         p_new, sc_new = hit
+        if not math.isfinite(sc_new):
+            continue  # unique_within: its place along the line is not unique: dropped
         # the same constraint (normal and heading unchanged), at the pose found along it
         p_new = p_new.copy()
         shift = p_new[:2] - cand.pose[:2]
