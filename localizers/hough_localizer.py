@@ -50,6 +50,7 @@ from localizers.hough_match import (
     Match,
     NearGrid,
     build_reference,
+    distinct_pose,
     global_candidates,
     kernel_arrays,
     kernel_lines,
@@ -237,12 +238,6 @@ def _with_line_model(lines: Lines, sigma: float) -> Lines:
     return replace(lines, cov=cov)
 
 
-def _apart(a: FloatArray, b: FloatArray) -> bool:
-    """Two ``field``-frame poses distinct as global candidates (0.3 m or 10 degrees)."""
-    return bool(math.hypot(float(a[0] - b[0]), float(a[1] - b[1])) > 0.3
-                or abs(wrap_angle(float(a[2] - b[2]))) > math.radians(10.0))
-
-
 def _none(name: str, t: float, reason: str, quality: dict[str, QualityValue]) -> Report:
     return Report(name, t, ReportStatus.NONE, quality=quality, reason=reason)
 
@@ -335,20 +330,10 @@ class HoughLocalizer:
         """The cycle's range points in the robot frame at the cycle's time, shape (N, 2).
 
         A record stamped ``t`` is moved by ``inverse(motion_to_cycle(t))``, the pose of
-        ``base(t)`` in ``base(cycle.t)``; non-finite points are dropped. The result may be
-        the record's own array (one record, all finite): read it, do not write it.
+        ``base(t)`` in ``base(cycle.t)``. Non-finite points are kept: :meth:`usable`, which
+        tracking and global matching both apply, drops them with those out of range. The
+        result may be the record's own array (one record): read it, do not write it.
         """
-        pts = HoughLocalizer._collect(inp)
-        finite = np.isfinite(pts)
-        if finite.all():
-            return pts
-        return np.asarray(pts[finite.all(axis=1)], dtype=np.float64)
-
-    @staticmethod
-    def _collect(inp: LocalizerInput) -> FloatArray:
-        """:meth:`gather`'s points, (N, 2) ``base`` frame at the cycle's time, the non-finite
-        ones kept (:meth:`usable` drops them with those out of range: tracking needs no
-        separate pass)."""
         parts: list[FloatArray] = []
         for rec in inp.cycle.records:
             if not isinstance(rec, RangePointsRecord) or len(rec.points) == 0:
@@ -363,13 +348,10 @@ class HoughLocalizer:
 
     def update(self, inp: LocalizerInput) -> Report:
         """One cycle: ``track`` around ``inp.prior`` or ``global`` search."""
+        pts = self.gather(inp)
         if inp.mode == "global":
-            return self.search(self.gather(inp), inp.cycle.t, heading_prior=inp.heading_prior)
-        # track keeps only the points within range (usable), which drops the non-finite
-        # ones too: the points of gather, without its separate finite pass
-        return self.track(
-            self._collect(inp), inp.prior.pose.to_array(), np.asarray(inp.prior.cov), inp.cycle.t
-        )
+            return self.search(pts, inp.cycle.t, heading_prior=inp.heading_prior)
+        return self.track(pts, inp.prior.pose.to_array(), np.asarray(inp.prior.cov), inp.cycle.t)
 
     # ------------------------------------------------------------------ steps
 
@@ -490,14 +472,10 @@ class HoughLocalizer:
             return _none(self.name, t, f"no line found in {len(points)} points", quality)
         if c.line_sigma_m > 0.0:  # the walls' deviation from straight lines (docs/hough.md)
             lines = _with_line_model(lines, c.line_sigma_m)
+        vis = visible_segments(self.ref, x0[:2], c.max_range_m, c.kernel)
         if c.kernel == "compiled":
-            from localizers import hough_kernels as hk  # numba: loaded on first use only
-
-            # visible_segments(..., "compiled") without its checks (x0 has shape (3,))
-            vis = hk.visible_kernel(*self._vis_args, x0[:2], c.max_range_m)
             match, disp, n_on = self._track_compiled(lines, points, x0, p0, vis)
         else:
-            vis = visible_segments(self.ref, x0[:2], c.max_range_m)
             match, disp, n_on = self._track_numpy(lines, points, x0, p0, vis)
         if vote:
             match, disp, n_on = self._heading_first(
@@ -821,7 +799,10 @@ class HoughLocalizer:
         # with the single-line sweep on, one line is a start: it fixes the heading and the
         # position across it, and the points the position along it; so does a heading
         # prior (with one line, the heading fixes the position across it)
-        need = 1 if c.global_sweep_dirs > 0 else 2
+        sweep_dirs = (  # the sweep is skipped on maps of many segments
+            c.global_sweep_dirs if len(self.ref.seg_alpha) <= c.global_sweep_max_segments else 0
+        )
+        need = 1 if sweep_dirs > 0 else 2
         if len(lines) < need and (heading_prior is None or len(lines) == 0):
             quality["time_ms"] = 1e3 * (time.perf_counter() - t0)
             return _none(
@@ -830,9 +811,6 @@ class HoughLocalizer:
                 f"found {len(lines)}",
                 quality,
             )
-        sweep_dirs = (
-            c.global_sweep_dirs if len(self.ref.seg_alpha) <= c.global_sweep_max_segments else 0
-        )
 
         def candidates(prior: tuple[float, float] | None, along: int) -> list[Candidate]:
             return global_candidates(
@@ -873,8 +851,8 @@ class HoughLocalizer:
             # besides candidates of its own, only those at the heading that score as well
             # as the best (within ambiguity_ratio): the others would only compete
             floor = max(c.min_score, c.ambiguity_ratio * cands[0].score if cands else 0.0)
-            extra = [k for k in found if k.score >= floor and all(
-                _apart(k.pose, o.pose) for o in cands[: max(1, int(top_k))])][
+            best_poses = [o.pose for o in cands[: max(1, int(top_k))]]
+            extra = [k for k in found if k.score >= floor and distinct_pose(best_poses, k.pose)][
                 : HEADING_PRIOR_CANDIDATES]
         if (not cands or cands[0].score < c.min_score) and extra:
             cands, extra = extra, []

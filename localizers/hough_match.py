@@ -47,6 +47,7 @@ __all__ = [
     "NearGrid",
     "ReferenceMap",
     "build_reference",
+    "distinct_pose",
     "global_candidates",
     "kernel_arrays",
     "kernel_lines",
@@ -1462,7 +1463,10 @@ class Candidate:
     match: Match
 
 
-def _distinct(poses: list[FloatArray], p: FloatArray, min_dist: float, min_angle: float) -> bool:
+def distinct_pose(poses: list[FloatArray], p: FloatArray, min_dist: float = 0.3,
+                  min_angle: float = math.radians(10)) -> bool:
+    """Whether ``p`` (shape (3,), ``field`` frame) is distinct from every pose of ``poses``
+    as a global candidate: at least ``min_dist`` metres or ``min_angle`` radians away."""
     for q in poses:
         if (
             math.hypot(float(p[0] - q[0]), float(p[1] - q[1])) < min_dist
@@ -1571,7 +1575,7 @@ def global_candidates(
     for h in order:
         if len(shortlist) >= max(refine, int(shortlist_size)):
             break
-        if _distinct(shortlist, hyp[h], 0.3, math.radians(10)):
+        if distinct_pose(shortlist, hyp[h]):
             shortlist.append(hyp[h])
     # the shortlist scored again on more points, with a tolerance for the hypotheses'
     # error and the points seen through walls: the coarse score cannot tell a pose whose
@@ -1655,7 +1659,7 @@ def global_candidates(
         out = [k for k in out if abs(wrap_angle(float(k.pose[2]) - h0)) <= h_tol]
     distinct: list[Candidate] = []
     for cand in out:
-        if _distinct([d.pose for d in distinct], cand.pose, 0.3, math.radians(10)):
+        if distinct_pose([d.pose for d in distinct], cand.pose):
             distinct.append(cand)
     return distinct
 
