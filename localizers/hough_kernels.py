@@ -29,14 +29,11 @@ from pathlib import Path
 from typing import Any, TypeVar, cast
 
 import numba
-import numba.extending
-import numba.np.numpy_support
 import numpy as np
 
 from fusion.geometry import normalize_lines, transform_points, wrap_angle_array, wrap_half_turn
 
 __all__ = [
-    "count_cap",
     "find_peaks_kernel",
     "lines_kernel",
     "match_kernel",
@@ -112,22 +109,6 @@ def find_peaks_kernel(
                      max_peaks)
 
 
-def count_cap(scratch: Any) -> int:
-    """The largest vote count an element of the integer buffer ``scratch`` holds
-    (``np.iinfo(scratch.dtype).max``); compiled, a constant of the buffer's type."""
-    return int(np.iinfo(scratch.dtype).max)
-
-
-@numba.extending.overload(count_cap)
-def _count_cap_impl(scratch: Any) -> Any:
-    cap = int(np.iinfo(numba.np.numpy_support.as_dtype(scratch.dtype)).max)
-
-    def impl(scratch: Any) -> int:
-        return cap
-
-    return impl
-
-
 @_jit
 def vote_peaks_kernel(
     pts: Any,
@@ -145,7 +126,7 @@ def vote_peaks_kernel(
 
     The votes go into ``scratch``, a zeroed integer buffer of at least ``T (2 k_rho + 1)``
     cells whose type holds ``N`` (a cell gets at most one vote per point: ``uint8`` for
-    up to 255 points; the caller checks, see :func:`count_cap`), which is zeroed again
+    up to 255 points; the caller checks the type's ``np.iinfo(...).max``), which is zeroed again
     before returning; the cells that reach ``min_votes`` are noted as they do, so the
     maxima are looked for among those only, not over the whole grid. The same peaks as
     the two kernels in turn (the candidates are the same cells and the order is a total
@@ -612,7 +593,7 @@ LINES_NOT_FINITE = 1
 """``lines_kernel`` status: a point is not finite (nothing was voted)."""
 LINES_SCRATCH = 2
 """``lines_kernel`` status: the scratch buffer is smaller than the grid, or its type cannot
-count the points (:func:`count_cap`): nothing voted."""
+count the points: nothing voted."""
 
 
 @_jit
@@ -638,7 +619,7 @@ def lines_kernel(
     Returns ``(status, k_rho, theta, rho, cov, inliers, count, sigma, u_min, u_max,
     votes)``: ``status`` is :data:`LINES_OK`, :data:`LINES_NOT_FINITE` or
     :data:`LINES_SCRATCH` (then ``k_rho`` is the half width the scratch must hold, and the
-    scratch's type must count ``N`` votes, see :func:`count_cap`); the arrays are the
+    scratch's type must count ``N`` votes); the arrays are the
     fields of :class:`~localizers.hough.Lines` (no lines unless ``OK``).
     """
     N = pts.shape[0]
@@ -650,7 +631,7 @@ def lines_kernel(
             return _no_lines(LINES_NOT_FINITE, 0, N)
         r2 = max(r2, x * x + y * y)
     k = 1 if N == 0 else math.ceil(math.sqrt(r2) / d_rho) + 1
-    if cos_d.shape[0] * (2 * k + 1) > scratch.shape[0] or N > count_cap(scratch):
+    if cos_d.shape[0] * (2 * k + 1) > scratch.shape[0] or N > np.iinfo(scratch.dtype).max:
         return _no_lines(LINES_SCRATCH, k, N)
     n, r, v = vote_peaks_kernel(
         pts, cos_d, sin_d, k, scratch, iprm[0], fprm[0], iprm[1], iprm[2], iprm[3]

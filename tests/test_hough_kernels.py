@@ -466,15 +466,15 @@ def test_lines_kernel_takes_the_grid_of_k_rho_for(seed: int, n: int, scale: floa
     pts = np.ascontiguousarray(rng.normal(0.0, scale, (n, 2)))
     ht = HoughTransform(D_THETA, D_RHO)
     iprm, fprm = ht.packed_params(LineParams())
-    small = np.zeros(3 * ht.n_theta, dtype=np.int32)
+    small = np.zeros(5 * ht.n_theta, dtype=np.int32)  # the grid of k_rho = 2
     out = hk.lines_kernel(pts, ht.cos_over_d, ht.sin_over_d, ht.d_theta, ht.d_rho, small,
                           iprm, fprm)
     k = ht.k_rho_for(pts)
     assert out[1] == k
-    assert out[0] == (hk.LINES_SCRATCH if k > 1 else hk.LINES_OK)
+    assert out[0] == (hk.LINES_SCRATCH if k > 2 else hk.LINES_OK)
     assert not small.any()
-    if k == 1:
-        assert out[5].shape == (0, n)  # no lines: (K, N) inliers with K = 0
+    if k <= 2:
+        assert out[5].shape[1] == n  # (K, N) inliers
 
 
 def test_a_buffer_that_cannot_count_the_points_is_reported_not_written() -> None:
@@ -502,26 +502,6 @@ def test_a_buffer_that_cannot_count_the_points_is_reported_not_written() -> None
     assert_same(want, lines)
     assert int(lines.votes[0]) == 300
     assert not ht.scratch(k, 300).any()
-
-
-@pytest.mark.parametrize(
-    "dtype", [np.uint8, np.uint16, np.uint32, np.int32, np.int64]
-)
-def test_count_cap_is_the_largest_count_of_the_buffer_type(dtype: type) -> None:
-    from localizers import hough_kernels as hk
-
-    buf: np.ndarray = np.zeros(4, dtype=dtype)
-    want = int(np.iinfo(dtype).max)
-    assert hk.count_cap(buf) == want
-    assert _compiled_cap(buf) == want
-
-
-def _compiled_cap(buf: np.ndarray) -> int:
-    import numba
-
-    from localizers import hough_kernels as hk
-
-    return int(numba.njit(lambda b: hk.count_cap(b))(buf))
 
 
 def _log_scans(name: str, loc: HoughLocalizer) -> list[np.ndarray]:
@@ -672,17 +652,13 @@ def test_a_singular_matrix_is_refused_by_the_small_inverses(size: int) -> None:
 
 @pytest.mark.parametrize("keys", TRACK_KEYS, ids=["defaults", "angle-gate"])
 @pytest.mark.parametrize("map_name", ["spl-2020", "office"])
-def test_the_compiled_passes_give_the_unpacked_passes_bit_for_bit(
+def test_the_compiled_tracking_counts_the_points_on_its_matched_lines(
     map_name: str, keys: dict[str, float]
 ) -> None:
-    """``_track_compiled`` gives the match, the displacement and the count of points on its
-    lines (counted in ``track_kernel`` since it is compiled) that the passes give one step
-    at a time, bit for bit (found or not, full or partial). The reference is
-    ``track_kernel``'s body run from Python over the same compiled ``_match`` and
-    ``_prune``, with the points on the matched lines counted in numpy as ``_report`` did."""
-    from localizers import hough_kernels as hk
-    from localizers.hough_match import kernel_lines
-
+    """``_track_compiled`` counts, in ``track_kernel``, the points on the lines it matched,
+    as numpy counts them from the match it returns; and it hands the match back with the
+    types of :class:`Match` (its match and displacement against the numpy passes:
+    :func:`test_compiled_tracking_equals_numpy`)."""
     fm = load_map(MAPS / f"{map_name}.yaml")
     loc = HoughLocalizer("hough", HoughConfig(**keys), fm)  # type: ignore[arg-type]
     rng = np.random.default_rng(5)
@@ -698,45 +674,13 @@ def test_the_compiled_passes_give_the_unpacked_passes_bit_for_bit(
         prior = true + np.array([rng.normal(0, 0.1), rng.normal(0, 0.1), rng.normal(0, 0.07)])
         vis = visible_segments(loc.ref, prior[:2], loc.config.max_range_m, "compiled")
         match, disp, n_on = loc._track_compiled(lines, pts, prior, cov, vis)
-        # the reference: the passes one step at a time
-        gate_chi2, margins, map_sigma, map_sigma_ang, max_angle_diff, solve_args = (
-            loc._track_args
-        )
-        margin, min_on, margin_fine, min_on_fine = margins
-        kl = kernel_lines(lines)
-        ref, floor = loc._ref_arrays, loc._gate_floor
-        obs, refs, flip = hk._match(ref, kl, pts, prior, cov + floor, vis, gate_chi2, margin,
-                                    min_on, map_sigma, map_sigma_ang, max_angle_diff)
-        obs, refs, flip, found, d = hk._prune(ref, kl, obs, refs, flip, prior, gate_chi2,
-                                              solve_args)
-        if found:
-            gate_cov = d[1] if d[5] else cov
-            obs, refs, flip = hk._match(ref, kl, pts, d[0], gate_cov + floor, vis, gate_chi2,
-                                        margin_fine, min_on_fine, map_sigma, map_sigma_ang,
-                                        max_angle_diff)
-            obs, refs, flip, found, d = hk._prune(ref, kl, obs, refs, flip, prior, gate_chi2,
-                                                  solve_args)
-        want_on = int(np.count_nonzero(lines.inliers[obs].any(axis=0)))
         assert match.obs.dtype == np.intp
         assert match.flip.dtype == np.bool_
-        assert match.obs.tolist() == obs.tolist()
-        assert match.ref.tolist() == refs.tolist()
-        assert match.flip.tolist() == flip.tolist()
-        assert n_on == want_on
-        assert (disp is not None) == found
-        if disp is None:
-            seen.add("none")
-            continue
-        seen.add("full" if disp.full else "partial")
-        pose, dcov, H, z, R, full, normal, rms, chi2 = d
-        assert disp.full == bool(full)
-        assert disp.residual_rms == rms
-        for got, want in [(disp.pose, pose), (disp.cov, dcov), (disp.H, H), (disp.z, z),
-                          (disp.R, R), (disp.normal, normal), (disp.chi2, chi2)]:
-            assert got.shape == want.shape
-            assert np.array_equal(got, want)
-    assert "full" in seen  # real fixes were compared
-    assert "partial" in seen  # ... and partial ones (k = 2)
+        assert n_on == int(np.count_nonzero(lines.inliers[match.obs].any(axis=0)))
+        seen.add("none" if disp is None else "full" if disp.full else "partial")
+        if disp is not None:
+            assert n_on > 0
+    assert {"full", "partial"} <= seen  # real fixes of both kinds were counted
 
 
 def test_usable_keeps_the_points_in_range() -> None:
