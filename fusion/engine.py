@@ -60,6 +60,7 @@ from fusion.types import (
     Record,
     Report,
     ReportStatus,
+    finite_state,
 )
 from localizers.base import Displaceable, Localizer, LocalizerInput, MatchMode
 from localizers.motion import FourAlpha
@@ -415,9 +416,6 @@ class Engine:
         self.heading_fix: tuple[float, float, float] | None = None
         self.scans: deque[tuple[float, FloatArray, FloatArray]] = deque()
         self._pending_initial: tuple[Pose, FloatArray] | None = None
-        # the filter's pose and covariance when the next step starts (set at the end of
-        # each step; None: read them from the filter)
-        self._start_state: tuple[Pose, FloatArray] | None = None
         self._odo_report: Report | None = None
         self.ekf.reset(np.zeros(3), UNKNOWN_COV)
         if initial_pose is not None:
@@ -473,8 +471,7 @@ class Engine:
         # stays global even after a hypothesis was confirmed
         match_mode: MatchMode = ("track" if (self.known and not self.lost
                                              and not self.rules_active) else "global")
-        px, py, pt = prior_mean.tolist()  # Pose.from_array(prior_mean), from the floats
-        prior = Estimate(now, Pose(px, py, pt), prior_cov, self.mode)
+        prior = Estimate(now, Pose.from_array(prior_mean), prior_cov, self.mode)
         self._remember_scans(cycle, now)
         reports = self._run_localizers(cycle, prior, match_mode)
         info.reports = reports
@@ -527,24 +524,18 @@ class Engine:
         info.hypotheses = len(self.hypotheses)
 
         mean, cov = self.ekf.mean, self.ekf.cov
-        xs = mean.tolist()
-        if not _all_finite(xs, cov):
+        if not finite_state(mean, cov):
             self.ekf.reset(prior_mean, prior_cov)  # never emit a non-finite estimate
             mean, cov = prior_mean, prior_cov
-            xs = mean.tolist()
         extra: dict[str, object] = {}
         if strategy is Mode.ACTIVE and (not self.known or self.lost):
             extra["request"] = LOOK_AROUND
         if self.lost:
             extra["lost"] = True
         self.cycle_index += 1
-        out_pose = Pose(xs[0], xs[1], xs[2])  # Pose.from_array(mean), from the floats
-        # the state at the end of the step is the next step's starting state (only step
-        # and reset change the filter): kept for the odometry localizer's input
-        self._start_state = (out_pose, cov)
         return Estimate(
             t=cycle.t,
-            pose=out_pose,
+            pose=Pose.from_array(mean),
             cov=cov,
             mode=self.mode,
             applied=tuple(info.applied),
@@ -559,10 +550,7 @@ class Engine:
         extra_cov: FloatArray | None = None
         if self._odometry is not None:
             # the odometry localizer sees every cycle first: it decides about jumps
-            start = self._start_state
-            if start is None:
-                start = (self.pose, self.cov)
-            inp = LocalizerInput(cycle, Estimate(cycle.t, start[0], start[1]), "track",
+            inp = LocalizerInput(cycle, Estimate(cycle.t, self.pose, self.cov), "track",
                                  self.track.motion_to_now)
             self._odo_report = self._odometry.update(inp)
             inc = self._odometry.increment()
@@ -672,6 +660,11 @@ class Engine:
             reports[name] = self.localizers[name].update(inp)
         return reports
 
+    def _support_gain(self, score: float) -> float:
+        """A proposal's gain in a hypothesis' log support, ``log(score / score_ref)`` (the
+        score floored at 1e-3)."""
+        return math.log(max(float(score), 1e-3) / self.options.score_ref)
+
     def _displaced(self) -> None:
         """Tell the localizers that compare their data with odometry's that the robot may
         have been moved without odometry seeing it (:class:`localizers.base.Displaceable`:
@@ -690,7 +683,7 @@ class Engine:
             c = _heading_only(rep)
             if c is None:
                 continue
-            ignored = name in decision.ignore or (bool(decision.use) and name not in decision.use)
+            ignored = not decision.considers(name)
             if rep.quality.get("disturbed") is True or ignored or not rep.valid:
                 self.heading_fix = None
                 continue
@@ -857,9 +850,7 @@ class Engine:
         proposing: set[str] = set()
         for name in self._absolute:
             rep = reports.get(name)
-            if rep is None or not rep.valid or name in decision.ignore:
-                continue
-            if decision.use and name not in decision.use:
+            if rep is None or not rep.valid or not decision.considers(name):
                 continue
             cands = list(rep.candidates)
             if not cands and rep.status is ReportStatus.POSE and rep.pose is not None:
@@ -870,7 +861,7 @@ class Engine:
             cov = self._hypothesis_cov(rep.cov)
             for pose, score in cands[: opts.max_hypotheses]:
                 p = pose.to_array()
-                gain = math.log(max(float(score), 1e-3) / opts.score_ref)
+                gain = self._support_gain(score)
                 idx = self._match_hypothesis(p)
                 if idx is None:
                     prior = self._log_prior(p)
@@ -972,8 +963,7 @@ class Engine:
         opts = self.options
         missed: set[int] = set()
         names = [n for n in opts.hypothesis_trackers if n in self._absolute
-                 and n not in proposing and n not in decision.ignore
-                 and (not decision.use or n in decision.use)]
+                 and n not in proposing and decision.considers(n)]
         if not names or opts.track_hypotheses <= 0 or not self.hypotheses:
             return missed
         order = sorted(range(len(self.hypotheses)),
@@ -1008,7 +998,7 @@ class Engine:
                 pts, inl = rep.quality.get("points"), rep.quality.get("inliers")
                 score = (inl / pts if isinstance(pts, int) and isinstance(inl, int) and pts > 0
                          else opts.score_ref)
-                h.log_support += math.log(max(float(score), 1e-3) / opts.score_ref)
+                h.log_support += self._support_gain(score)
                 h.hits += 1
                 proposed.add(i)
                 missed.discard(i)
@@ -1159,14 +1149,6 @@ _DEFAULT_SPEC = MergeSpec()
 
 _DEFAULT_GATE = Gate()
 """The gate of a localizer the decision names no gate for (frozen: shared)."""
-
-
-def _all_finite(mean: list[float], cov: FloatArray) -> bool:
-    """True when every entry of ``mean`` (3 floats, ``ndarray.tolist()``) and ``cov``
-    (3, 3) is finite: ``np.all(np.isfinite(...))`` of both, on plain floats (a few times
-    cheaper on 12 values)."""
-    isfinite = math.isfinite
-    return all(map(isfinite, mean)) and all(map(isfinite, cov.ravel().tolist()))
 
 
 @lru_cache(maxsize=64)

@@ -30,6 +30,7 @@ from fusion.types import (
     OdometryRecord,
     Pose,
     Record,
+    finite_state,
 )
 from localizers.motion import FourAlpha, predict
 
@@ -158,14 +159,14 @@ class DeadReckoning:
         """Integrate the cycle's odometry; apply any ``initial_pose`` record of the cycle."""
         inc = self.track.advance(cycle.odometry)
         pose, cov = predict(self.pose, self.cov, inc, self.alpha)
-        if _finite(pose, cov):
+        if finite_state(pose, cov):
             self.pose, self.cov = pose, cov
         self.late_dropped = sum(
             1 for r in cycle.late if not isinstance(r, InitialPoseRecord | ContextRecord)
         )
         for rec in _initial_poses(cycle):
             p, c = initial_pose_at_cycle(rec, self.track)
-            if _finite(p, c):
+            if finite_state(p, c):
                 self.pose, self.cov = p, c
         return Estimate(
             t=cycle.t, pose=Pose.from_array(self.pose), cov=self.cov.copy(), mode=Mode.HOLD
@@ -175,10 +176,6 @@ class DeadReckoning:
 def _initial_poses(cycle: Cycle) -> list[InitialPoseRecord]:
     recs: list[Record] = [*cycle.late, *cycle.records]
     return [r for r in recs if isinstance(r, InitialPoseRecord)]
-
-
-def _finite(pose: FloatArray, cov: FloatArray) -> bool:
-    return bool(np.all(np.isfinite(pose)) and np.all(np.isfinite(cov)))
 
 
 @dataclass

@@ -50,6 +50,7 @@ __all__ = [
     "Segment",
     "SegmentKind",
     "as_covariance",
+    "finite_state",
 ]
 
 FloatArray: TypeAlias = NDArray[np.float64]
@@ -87,6 +88,9 @@ class Pose:
     @classmethod
     def from_array(cls, a: FloatArray | list[float] | tuple[float, ...]) -> Pose:
         """Build from a sequence ``[x, y, theta]`` (metres, radians), shape (3,)."""
+        if type(a) is np.ndarray:
+            x, y, theta = a.tolist()  # the same floats as float(a[i]), in one call
+            return cls(x, y, theta)
         return cls(float(a[0]), float(a[1]), float(a[2]))
 
     def to_array(self) -> FloatArray:
@@ -100,6 +104,14 @@ class Pose:
     def is_finite(self) -> bool:
         """True when all three components are finite."""
         return math.isfinite(self.x) and math.isfinite(self.y) and math.isfinite(self.theta)
+
+
+def finite_state(pose: FloatArray, cov: FloatArray) -> bool:
+    """True when every entry of ``pose`` (3,) and ``cov`` (3, 3) is finite (plain floats:
+    a few times cheaper than numpy on 12 values)."""
+    isfinite = math.isfinite
+    return all(map(isfinite, pose.ravel().tolist())) and all(
+        map(isfinite, cov.ravel().tolist()))
 
 
 def as_covariance(cov: FloatArray | list[list[float]]) -> FloatArray:

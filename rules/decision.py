@@ -164,6 +164,11 @@ class Decision:
         """True when a rule's ``stop: true`` ended the evaluation."""
         return self.stopped_by is not None
 
+    def considers(self, localizer: str) -> bool:
+        """True when the rules let ``localizer``'s result count: not ignored, and in
+        :attr:`use` when that is given (an empty :attr:`use` names every localizer)."""
+        return localizer not in self.ignore and (not self.use or localizer in self.use)
+
     def allows(self, localizer: str) -> bool:
         """True when the strategy is not ``hold`` and ``localizer`` is in :attr:`use`."""
         return self.strategy is not Mode.HOLD and localizer in self.use

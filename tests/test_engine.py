@@ -725,8 +725,8 @@ def _reference_groups(spec: MergeSpec) -> list[tuple[str, list[str]]]:
     return list(order.items())
 
 
-def test_all_finite_matches_numpy() -> None:
-    from fusion.engine import _all_finite
+def test_finite_state_matches_numpy() -> None:
+    from fusion.types import finite_state
 
     rng = np.random.default_rng(3)
     for bad in (None, math.nan, math.inf, -math.inf):
@@ -737,7 +737,7 @@ def test_all_finite_matches_numpy() -> None:
                 (mean if where < 3 else cov.reshape(-1))[where % 3 if where < 3
                                                          else where - 3] = bad
             expected = bool(np.all(np.isfinite(mean)) and np.all(np.isfinite(cov)))
-            assert _all_finite(mean.tolist(), cov) is expected
+            assert finite_state(mean, cov) is expected
 
 
 def test_engine_figures_match_the_array_code() -> None:
@@ -793,7 +793,7 @@ def test_odometry_input_prior_is_the_filter_state_at_the_start_of_the_step() -> 
         eng.reset(initial_pose=Pose(0.1, 0.2, 0.3))
         for k, c in enumerate(cycles(8)):
             if k == reset_at == 4:
-                eng.reset()  # a reset in between: the kept state is dropped
+                eng.reset()  # a reset in between
             before_pose, before_cov = eng.pose, eng.cov
             odo.priors.clear()
             eng.step(c)
