@@ -35,7 +35,6 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
-from numpy.typing import NDArray
 
 from fusion.geometry import wrap_angle
 from fusion.types import Constraint, FloatArray, Report, ReportStatus
@@ -162,11 +161,9 @@ def _merge_arrays(
     S_inv = _inverse(S)
     d2 = math.inf if S_inv is None else float(y @ S_inv @ y)
     comps = frozenset(components)
-    masked = _MASKS.get(comps)
-    if masked is None:
-        mask = np.array([name in comps for name in COMPONENTS])
-        masked = (mask, bool(mask.any()), bool(mask.all()))
-    mask, some, every = masked
+    flags = _MASKS.get(comps)
+    mask = np.array(flags[0] if flags is not None else [n in comps for n in COMPONENTS])
+    some, every = bool(mask.any()), bool(mask.all())
     if not some:
         return _unchanged(x, P, d2, "no component may change")
     if method == "ekf":
@@ -240,7 +237,7 @@ def _merge_small(
             and Hc.dtype == f8 and zc.dtype == f8 and Rc.dtype == f8 and pose.dtype == f8
             and cov.dtype == f8):
         return None
-    rows = _mask_rows(components)
+    rows = _MASKS.get(frozenset(components))
     if rows is None:
         return None
     mask, some, every = rows
@@ -437,34 +434,13 @@ def _unchanged(x: FloatArray, P: FloatArray, d2: float, reason: str) -> MergeRes
 
 
 _EYE3 = np.eye(3)
-_MASKS: dict[frozenset[str], tuple[NDArray[np.bool_], bool, bool]] = {
-    frozenset(names): (np.array([n in names for n in COMPONENTS]), bool(names),
+_MASKS: dict[frozenset[str], tuple[tuple[bool, bool, bool], bool, bool]] = {
+    frozenset(names): (("x" in names, "y" in names, "theta" in names), bool(names),
                        len(names) == 3)
     for names in (COMPONENTS, ("x", "y"), ("theta",), ("x",), ("y",), ())
 }
-"""Component masks of the usual ``components``, with whether any and all are set (built
-once: merges run every cycle)."""
-_MASK_ROWS: dict[frozenset[str], tuple[tuple[bool, bool, bool], bool, bool]] = {
-    names: (tuple(mask.tolist()), some, every) for names, (mask, some, every) in _MASKS.items()
-}
-""":data:`_MASKS` with the mask as a tuple of bools (the fast path's)."""
-_MASK_ROWS_BY_TUPLE: dict[tuple[str, ...], tuple[tuple[bool, bool, bool], bool, bool]] = {}
-""":data:`_MASK_ROWS` by the ``components`` tuples seen (the engine passes the same few
-tuples every cycle: a look-up without building a frozenset)."""
-
-
-def _mask_rows(
-    components: Iterable[str],
-) -> tuple[tuple[bool, bool, bool], bool, bool] | None:
-    """The :data:`_MASK_ROWS` entry of ``components``, or None for an unusual set."""
-    if type(components) is tuple:
-        rows = _MASK_ROWS_BY_TUPLE.get(components)
-        if rows is None:
-            rows = _MASK_ROWS.get(frozenset(components))
-            if rows is not None and len(_MASK_ROWS_BY_TUPLE) < 64:
-                _MASK_ROWS_BY_TUPLE[components] = rows
-        return rows
-    return _MASK_ROWS.get(frozenset(components))
+"""Component masks of the usual ``components`` (``(x, y, theta)`` flags), with whether
+any and all are set (built once: merges run every cycle)."""
 
 
 def _inverse(M: FloatArray) -> FloatArray | None:

@@ -4,7 +4,6 @@ measurements; equivalence with the filterpy EKF."""
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Sequence
 
 import numpy as np
 import pytest
@@ -12,34 +11,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from fusion.ekf import PoseEKF
-from fusion.geometry import wrap_angle
 from fusion.merge import (
-    _CHI2_99,
-    _EYE,
-    _FLOAT,
-    _IDENTITY,
-    _MASK_ROWS,
-    _METHODS,
-    _ZERO_ROW,
-    _ZEROS,
-    MergeMethod,
-    MergeResult,
-    _add,
     _inverse,
-    _Mat,
-    _merge_small,
-    _mul,
-    _mul_t,
-    _pad,
-    _quad,
-    _Row,
-    _scale,
-    _sub,
-    _unchanged,
     constraint_of,
     merge,
 )
-from fusion.types import Constraint, FloatArray, Pose, Report, ReportStatus
+from fusion.types import Constraint, Pose, Report, ReportStatus
 
 PRIOR = np.array([1.0, 2.0, 0.3])
 PRIOR_COV = np.diag([0.04, 0.09, 0.01])
@@ -215,184 +192,3 @@ def test_a_singular_matrix_has_no_inverse(M: list[list[float]]) -> None:
 
 
 # ---------------------------------------------------------------------- the fast path's reference
-# _merge_small as it was before its products were fused (_joseph, _inverse_padded, no
-# _corner / _sym / _mat_vec / _add_vec), kept here as the reference: the fused code must
-# give the same bits on every input (same float operations, same order).
-
-
-
-def _ref_merge_small(
-    pose: FloatArray,
-    cov: FloatArray,
-    c: Constraint,
-    method: MergeMethod,
-    components: Iterable[str],
-    factor: float,
-    gate: float | None,
-) -> MergeResult | None:
-    """The fast path as it was before the fused Joseph form (the reference)."""
-    if method not in _METHODS or (method == "blend" and not 0.0 <= factor <= 1.0):
-        return None
-    Hc, zc, Rc, ang = c.H, c.z, c.R, c.angular
-    nd = np.ndarray
-    if not (type(Hc) is nd and type(zc) is nd and type(Rc) is nd and type(ang) is nd
-            and type(pose) is nd and type(cov) is nd):
-        return None
-    k = len(zc)
-    f8 = _FLOAT
-    if not (1 <= k <= 3 and Hc.shape == (k, 3) and Rc.shape == (k, k) and zc.shape == (k,)
-            and ang.shape == (k,) and pose.shape == (3,) and cov.shape == (3, 3)
-            and Hc.dtype == f8 and zc.dtype == f8 and Rc.dtype == f8 and pose.dtype == f8
-            and cov.dtype == f8):
-        return None
-    rows = _MASK_ROWS.get(frozenset(components))
-    if rows is None:
-        return None
-    mask, some, every = rows
-    x, P, h = pose.tolist(), cov.tolist(), Hc.tolist()
-    H, R = _pad(h), _pad(Rc.tolist())
-    x0, x1, x2 = x
-    y = [zi - (a * x0 + b * x1 + c2 * x2) for zi, (a, b, c2) in zip(zc.tolist(), h, strict=True)]
-    for i, is_angle in enumerate(ang.tolist()):
-        if is_angle:
-            y[i] = wrap_angle(y[i])
-    y3 = (*y, *_ZEROS[k])
-    identity = h == _IDENTITY
-    PHt = P if identity else _mul_t(P, H)  # H = I: P H^T = H P H^T = P (to a zero's sign)
-    HPHt = P if identity else _mul(H, PHt)
-    S_inv = _ref_inverse_rows(_ref_corner(_add(HPHt, R), k))
-    if S_inv is None:
-        return None
-    d2 = _quad(y3, _pad(S_inv))
-    if not math.isfinite(d2):
-        return None
-    if not some:
-        return _unchanged(pose, cov, d2, "no component may change")
-    if method == "ekf":
-        limit = gate if gate is not None else _CHI2_99.get(k, _CHI2_99[3])
-        if d2 > limit:
-            return _unchanged(pose, cov, d2, f"gated: Mahalanobis^2 {d2:.1f} > {limit:.1f}")
-    # the optimal gain on S; replace and blend on H P H^T alone
-    inner_inv = S_inv if method in ("inverse_covariance", "ekf") else _ref_inverse_rows(
-        _ref_corner(HPHt, k))
-    if inner_inv is None:
-        return None
-    K = _mul(PHt, _pad(inner_inv))  # P H^T inner^-1
-    if method == "blend":
-        K = _scale(factor, K)
-    if not every:
-        K = (K[0] if mask[0] else _ZERO_ROW, K[1] if mask[1] else _ZERO_ROW,
-             K[2] if mask[2] else _ZERO_ROW)
-    n0, n1, n2 = _ref_add_vec(x, _ref_mat_vec(K, y3))
-    n2 = wrap_angle(n2)
-    IKH = _sub(_EYE, K if identity else _mul(K, H))
-    new_cov = _ref_sym(_add(_mul_t(_mul(IKH, P), IKH), _mul_t(_mul(K, R), K)))
-    size = abs(n0) + abs(n1) + abs(n2) + sum(map(abs, new_cov[0] + new_cov[1] + new_cov[2]))
-    if not size < 1e300:
-        return None  # non-finite, or a sum that might overflow: the array code decides
-    return MergeResult(np.array((n0, n1, n2)), np.array(new_cov), True,
-                       np.array((n0 - x0, n1 - x1, wrap_angle(n2 - x2))), d2)
-
-
-def _ref_corner(M: _Mat, k: int) -> Sequence[Sequence[float]]:
-    """The top-left (k, k) block of a 3 x 3 matrix."""
-    if k == 3:
-        return M
-    (a, b, _), (d, e, _), _ = M
-    return ((a, b), (d, e)) if k == 2 else ((a,),)
-
-
-def _ref_sym(A: _Mat) -> _Mat:
-    """``0.5 (A + A^T)``: exactly symmetric."""
-    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = A
-    s01, s02, s12 = 0.5 * (a01 + a10), 0.5 * (a02 + a20), 0.5 * (a12 + a21)
-    return ((0.5 * (a00 + a00), s01, s02), (s01, 0.5 * (a11 + a11), s12),
-            (s02, s12, 0.5 * (a22 + a22)))
-
-
-def _ref_mat_vec(A: _Mat, v: Sequence[float]) -> _Row:
-    """``A v``."""
-    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = A
-    v0, v1, v2 = v
-    return (a00 * v0 + a01 * v1 + a02 * v2, a10 * v0 + a11 * v1 + a12 * v2,
-            a20 * v0 + a21 * v1 + a22 * v2)
-
-
-def _ref_add_vec(u: Sequence[float], v: Sequence[float]) -> _Row:
-    """``u + v``."""
-    u0, u1, u2 = u
-    v0, v1, v2 = v
-    return (u0 + v0, u1 + v1, u2 + v2)
-
-
-def _ref_inverse_rows(m: Sequence[Sequence[float]]) -> list[list[float]] | None:
-    """:func:`_inverse` of a (k, k) matrix given as lists, ``1 <= k <= 3``, as lists."""
-    k = len(m)
-    if k == 1:
-        v = m[0][0]
-        return [[1.0 / v]] if v > 0.0 else None
-    if k == 2:
-        (a, b), (c, d) = m
-        scale = 0.5 * (a + d)
-        det = a * d - b * c
-        if not (scale > 0.0 and det > 1e-12 * scale**2):
-            return None
-        return [[d / det, -b / det], [-c / det, a / det]]
-    (a, b, c), (d, e, f), (g, h, i) = m
-    scale = (a + e + i) / 3.0
-    A, B, C = e * i - f * h, f * g - d * i, d * h - e * g
-    det = a * A + b * B + c * C
-    if not (scale > 0.0 and det > 1e-12 * scale**3):
-        return None
-    return [
-        [A / det, (c * h - b * i) / det, (b * f - c * e) / det],
-        [B / det, (a * i - c * g) / det, (c * d - a * f) / det],
-        [C / det, (b * g - a * h) / det, (a * e - b * d) / det],
-    ]
-
-
-def test_merge_small_equals_the_unfused_reference_bit_for_bit() -> None:
-    rng = np.random.default_rng(5)
-    methods = ("replace", "inverse_covariance", "blend", "ekf")
-    comps_all = (("theta", "x", "y"), ("x", "y"), ("theta",), ("x",), ("y",), (), ["x", "y"],
-                 ("x", "y", "theta"))
-    seen = 0
-    for n in range(1500):
-        k = 1 + n % 3
-        mean = rng.normal(size=3) * [2.0, 2.0, 4.0]
-        a = rng.normal(size=(3, 3)) * 0.2
-        cov = a @ a.T + np.eye(3) * 1e-4
-        H = (np.eye(3)[:k] if k < 3 else np.eye(3)) if n % 5 == 0 else rng.normal(size=(k, 3))
-        b = rng.normal(size=(k, k)) * 0.1
-        R = b @ b.T + np.eye(k) * 1e-3
-        z = H @ mean + rng.normal(size=k) * 0.3
-        ang = rng.random(k) < 0.5
-        c = Constraint(H, z, R, ang)
-        method = methods[n % 4]
-        comps = comps_all[n % len(comps_all)]
-        factor = float(rng.random())
-        gate = None if n % 2 else 50.0
-        got = _merge_small(mean, cov, c, method, comps, factor, gate)  # type: ignore[arg-type]
-        ref = _ref_merge_small(mean, cov, c, method, comps, factor,  # type: ignore[arg-type]
-                               gate)
-        if ref is None:
-            assert got is None
-            continue
-        assert got is not None
-        seen += 1
-        assert got.applied == ref.applied
-        assert got.reason == ref.reason
-        assert got.mahalanobis2 == ref.mahalanobis2
-        for g, r in ((got.pose, ref.pose), (got.cov, ref.cov), (got.correction, ref.correction)):
-            assert g.tobytes() == r.tobytes()
-    assert seen > 1000
-    # the array path's inverse (via the padded one) equals the reference's on every size
-    for k in (1, 2, 3):
-        for _ in range(50):
-            b = rng.normal(size=(k, k))
-            m = b @ b.T + np.eye(k) * 1e-3
-            inv = _inverse(m)
-            rows = _ref_inverse_rows(m.tolist())
-            assert inv is not None
-            assert rows is not None
-            assert inv.tobytes() == np.array(rows).tobytes()

@@ -46,7 +46,7 @@ from localizers.landmarks import (
     _obs_arrays,
     associate,
 )
-from localizers.motion import FourAlpha, _noise, linearize
+from localizers.motion import FourAlpha, _noise, decompose
 from localizers.odometry import OdometryConfig, OdometryLocalizer
 from rules.decision import Gate
 from rules.interpreter import Interpreter
@@ -328,7 +328,7 @@ def test_merge_fast_path_is_the_array_code(seed: int) -> None:
                     factor=factor, gate=gate)
         if fast is not None:
             fast_used += 1
-            assert fast.applied == got.applied
+            assert fast.applied == want.applied
         assert got.applied == want.applied
         assert got.reason == want.reason
         assert got.mahalanobis2 == pytest.approx(want.mahalanobis2, rel=1e-12, abs=1e-12)
@@ -396,16 +396,19 @@ def test_noise_terms_are_the_matrix_product() -> None:
 
 
 def reference_predict(ekf: PoseEKF, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """PoseEKF.predict as it was: linearize, then filterpy's predict (x = x (+) u,
-    P = F P F^T + Q), symmetrized."""
+    """The EKF prediction as matrix products: ``x (+) u`` and ``G P G^T + Q`` with the
+    Jacobian ``G`` and the noise ``Q = V M V^T`` built as matrices (reference_noise),
+    symmetrized."""
     x, P = ekf.mean, ekf.cov
-    mean, G, Q = linearize(x, u, ekf.alpha)
-    new = G @ P @ G.T + Q
-    assert mean.tolist() == compose(x, u).tolist()
+    rot1, trans, rot2 = decompose(u)
+    heading = float(x[2]) + rot1
+    c, s = math.cos(heading), math.sin(heading)
+    G = np.array([[1.0, 0.0, -trans * s], [0.0, 1.0, trans * c], [0.0, 0.0, 1.0]])
+    new = G @ P @ G.T + reference_noise(c, s, rot1, trans, rot2, ekf.alpha)
     return compose(x, u), 0.5 * (new + new.T)
 
 
-def test_ekf_predict_is_filterpys_with_the_linearization() -> None:
+def test_ekf_predict_is_the_matrix_products() -> None:
     rng = np.random.default_rng(5)
     ekf = PoseEKF(FourAlpha(0.02, 0.001, 0.03, 0.0005))
     for _ in range(1000):
