@@ -40,22 +40,12 @@ COMMANDS: tuple[str, ...] = (
     "demo",
 )
 
-COMMAND_NAMES: dict[str, str] = {
-    "run": "run",
-    "check": "check",
-    "explain": "explain",
-    "locate": "locate",
-    "simulate": "simulate",
-    "import": "importcmd",
-    "map": "mapcmd",
-    "vision": "vision",
-    "compare": "compare",
-    "export": "export",
-    "demo": "demo",
-}
+COMMAND_NAMES: dict[str, str] = {m.removesuffix("cmd"): m for m in COMMANDS}
 """The sub-command each module of :data:`COMMANDS` adds (``fusion NAME``), so that a
 command line imports only its own command's module (``fusion run`` needs none of the
-others: 0.15 s of imports). A test checks it against what the modules register."""
+others: 0.15 s of imports): a module's name, less a ``cmd`` suffix where the command's
+name is a Python keyword or builtin (``importcmd``, ``mapcmd``). A test checks it against
+what the modules register."""
 
 
 class _Parser(argparse.ArgumentParser):

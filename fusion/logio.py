@@ -358,20 +358,12 @@ def _p_initial_pose(d: dict[str, Any], t: float, line: int) -> Record:
 
 
 def _p_odometry(d: dict[str, Any], t: float, line: int) -> Record:
-    # two records every cycle: the key looked up here, not by _get (one call less)
-    try:
-        pose = d["pose"]
-    except KeyError:
-        raise _LineError("odometry", "missing key 'pose'") from None
-    return OdometryRecord(t, _pose(pose, "odometry.pose"), line)
+    return OdometryRecord(t, _pose(_get(d, "pose", "odometry"), "odometry.pose"), line)
 
 
 def _p_ground_truth(d: dict[str, Any], t: float, line: int) -> Record:
-    try:
-        pose = d["pose"]
-    except KeyError:
-        raise _LineError("ground_truth", "missing key 'pose'") from None
-    return GroundTruthRecord(t, _pose(pose, "ground_truth.pose"), line)
+    return GroundTruthRecord(t, _pose(_get(d, "pose", "ground_truth"), "ground_truth.pose"),
+                             line)
 
 
 def _p_compass(d: dict[str, Any], t: float, line: int) -> Record:

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, cast
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model
+from pydantic import BaseModel, ConfigDict, Field, create_model
 
 from fusion.errors import InputError, Problem
 from fusion.types import FieldMap
@@ -131,9 +131,8 @@ def _validate_at(doc: Located, path: tuple[str, ...], data: Any, model: type[Bas
     data goes through them, for its messages.
     """
     try:
-        return model.model_validate(data, context={"located": Located(doc.file, data,
-                                                                      doc.marks)})
-    except ValidationError:
+        return validate(Located(doc.file, data, doc.marks), model)
+    except InputError:
         pass
     wrapped_data: Any = data
     wrapped_model: type[BaseModel] = model
