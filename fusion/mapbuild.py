@@ -33,6 +33,7 @@ for any chord of ``min_length`` to stay within ``tolerance``.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass, field
@@ -496,21 +497,13 @@ def corner_steps(segs: FloatArray, pts: FloatArray, wts: FloatArray, res: float,
     s = np.asarray(segs, dtype=np.float64).reshape(-1, 4)
     if len(s) < 2 or len(pts) == 0:
         return s
-    a, b = s[:, 0:2], s[:, 2:4]
-    v = b - a
-    ln = np.hypot(v[:, 0], v[:, 1])
-    u = v / ln[:, None]
     explained = np.zeros(len(pts), dtype=bool)
     for k in range(len(s)):
-        t = (pts - a[k]) @ u[k]
-        d = (pts - a[k]) @ np.array([-u[k, 1], u[k, 0]])
-        explained |= (np.abs(d) <= prm.tolerance) & (t >= -res) & (t <= ln[k] + res)
+        explained |= _band(s[k], pts, prm.tolerance, margin=res)[2]
     left = np.flatnonzero(~explained)
     if len(left) < 3:
         return s
-    short = ExtractParams(tolerance=prm.tolerance, max_gap=prm.max_gap,
-                          min_length=prm.step_length, min_fill=prm.min_fill,
-                          angle_step=prm.angle_step, max_lines=prm.max_lines)
+    short = dataclasses.replace(prm, min_length=prm.step_length)
     cand = _extract_local(pts[left], wts[left], res, short)
     if len(cand) == 0:
         return s
@@ -689,18 +682,18 @@ def refit_segments(segs: FloatArray, pts: FloatArray, wts: FloatArray,
     return s
 
 
-def _band(seg: FloatArray, pts: FloatArray, tolerance: float
+def _band(seg: FloatArray, pts: FloatArray, tolerance: float, margin: float = 0.0
           ) -> tuple[FloatArray, FloatArray, NDArray[np.bool_], FloatArray, FloatArray, float]:
-    """Cells within ``tolerance`` of a segment ``[x0, y0, x1, y1]`` and between its ends:
-    (their positions along it from its start, across it, the mask; its start, its unit
-    direction; its length)."""
+    """Cells within ``tolerance`` of a segment ``[x0, y0, x1, y1]`` and between its ends
+    (extended by ``margin`` metres at each): (their positions along it from its start,
+    across it, the mask; its start, its unit direction; its length)."""
     a, b = seg[0:2], seg[2:4]
     v = b - a
     length = float(np.hypot(v[0], v[1]))
     u = v / length if length > 0.0 else np.array([1.0, 0.0])
     t = (pts - a) @ u
     d = (pts - a) @ np.array([-u[1], u[0]])
-    m = (np.abs(d) <= tolerance) & (t >= 0.0) & (t <= length)
+    m = (np.abs(d) <= tolerance) & (t >= -margin) & (t <= length + margin)
     return t[m], d[m], m, a, u, length
 
 
