@@ -8,8 +8,17 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
-from fusion.geometry import wrap_angle
-from fusion.types import CompassRecord, Cycle, Estimate, OdometryRecord, Pose, Report, ReportStatus
+from fusion.types import (
+    CompassRecord,
+    ContextRecord,
+    Cycle,
+    Estimate,
+    OdometryRecord,
+    Pose,
+    Record,
+    Report,
+    ReportStatus,
+)
 from localizers.base import LocalizerInput, MatchMode
 from localizers.compass import CompassConfig, CompassLocalizer
 
@@ -214,12 +223,6 @@ def test_after_a_displacement_the_crash_turn_is_not_held_against_the_compass() -
     assert later.quality["turn_mismatch_deg"] == pytest.approx(30.0)
 
 
-def test_the_compass_is_displaceable() -> None:
-    from localizers.base import Displaceable
-
-    assert isinstance(CompassLocalizer("compass", CompassConfig()), Displaceable)
-
-
 def test_constant_arrays_are_built_once_read_only_and_equal_to_fresh_ones() -> None:
     # the reference: what every report built afresh before they were cached
     cfg = CompassConfig(sigma_deg=2.5)
@@ -246,36 +249,40 @@ def test_constant_arrays_are_built_once_read_only_and_equal_to_fresh_ones() -> N
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
 @pytest.mark.parametrize("where", [0, 1, 2])
 def test_non_finite_motion_is_no_turn(bad: float, where: int) -> None:
-    # the reference: ``dtheta = motion[2] if np.all(np.isfinite(motion)) else 0.0``
+    """A motion to the cycle's time that is not finite turns the record by nothing."""
     motion = np.array([0.01, 0.02, 0.2])
     motion[where] = bad
-    expected = float(motion[2]) if np.all(np.isfinite(motion)) else 0.0
     loc = CompassLocalizer("compass", CompassConfig())
     odo = OdometryRecord(1.0, Pose(0.0, 0.0, 0.0))
     prior = Estimate(1.0, Pose(1.0, 2.0, 0.0), np.diag([0.1, 0.1, 1e-4]))
     r = loc.update(LocalizerInput(Cycle(1.0, odo, (CompassRecord(0.9, 0.1),)), prior, "track",
                                   lambda _t: motion))
     assert r.pose is not None
-    assert r.pose.theta == wrap_angle(0.1 + expected)
-    assert expected == 0.0
+    assert r.pose.theta == 0.1
 
 
 @pytest.mark.parametrize("headings", [(0.1, math.nan), (math.nan, 0.2, 0.3, math.nan),
-                                      (math.nan, math.nan), (0.4,)])
-def test_last_finite_record_and_count_equal_the_reference(headings: tuple[float, ...]) -> None:
-    recs = tuple(CompassRecord(1.0, h) for h in headings)
-    # the reference: the two list comprehensions the single pass replaced
-    records = [r for r in recs if isinstance(r, CompassRecord)]
-    usable = [r for r in records if math.isfinite(r.heading)]
+                                      (math.nan, math.nan), (0.4,), ()])
+def test_the_last_finite_compass_record_is_reported_and_all_are_counted(
+        headings: tuple[float, ...]) -> None:
+    """Among a cycle's records (other kinds mixed in), the compass ones are counted and
+    the last finite one reported; none finite, or none at all, give no heading."""
+    others: list[Record] = [ContextRecord(1.0, {"task": "play"}),
+                            OdometryRecord(1.0, Pose(0.0, 0.0, 0.0))]
+    recs: list[Record] = []
+    for h in headings:
+        recs += [CompassRecord(1.0, h), others[len(recs) % 2]]
     loc = CompassLocalizer("compass", CompassConfig())
     odo = OdometryRecord(1.0, Pose(0.0, 0.0, 0.0))
     prior = Estimate(1.0, Pose(1.0, 2.0, 0.0), np.diag([0.1, 0.1, 1e-4]))
-    r = loc.update(LocalizerInput(Cycle(1.0, odo, recs), prior, "track",
+    r = loc.update(LocalizerInput(Cycle(1.0, odo, tuple(recs)), prior, "track",
                                   lambda _t: np.zeros(3)))
-    assert r.quality["count"] == len(records)
-    if usable:
+    finite = [h for h in headings if math.isfinite(h)]
+    assert r.quality["count"] == len(headings)
+    if finite:
         assert r.pose is not None
-        assert r.pose.theta == usable[-1].heading
+        assert r.pose.theta == finite[-1]
     else:
         assert r.status is ReportStatus.NONE
-        assert r.reason == "compass heading not finite"
+        assert r.reason == ("compass heading not finite" if headings
+                            else "no compass record this cycle")

@@ -204,13 +204,17 @@ def test_search_along_finds_the_door_of_a_corridor(shift: float) -> None:
 def test_search_along_keeps_the_pose_when_nothing_scores_better() -> None:
     ref = build_reference(corridor_with_door())
     pts = door_scan(np.random.default_rng(3))
-    far = np.array([4.0, 1.2, 1.9])  # a wrong heading: no shift explains the scan
+    far = np.array([4.0, 1.2, 1.9])
     base = score_pose(ref, pts, far, 0.06)
+    # a shift that explains more of the scan is taken, with its own score
     pose, score = search_along(ref, pts, far, np.array([0.0, 1.0]), 0.06, score=base)
-    if score == base:
-        assert pose.tolist() == far.tolist()
-    else:
-        assert score > base
+    assert score > base
+    assert pose.tolist() != far.tolist()
+    assert score == score_pose(ref, pts, pose, 0.06)
+    # a pose already scoring above any shift is kept, with its score
+    kept, kept_score = search_along(ref, pts, far, np.array([0.0, 1.0]), 0.06, score=1.0)
+    assert kept.tolist() == far.tolist()
+    assert kept_score == 1.0
     empty, sc = search_along(ref, np.zeros((0, 2)), far, np.array([0.0, 1.0]), 0.06)
     assert empty.tolist() == far.tolist()
     assert sc == 0.0
