@@ -837,18 +837,11 @@ def associate(
     compat = _compatible_rows(observations, field_map)
     # a landmark no observation may be needs no prediction, an incompatible pair no cost
     needed = [any(col) for col in zip(*compat, strict=True)]
-    bearings: list[float] = []
-    ranges: list[float] = []
-    has: list[bool] = []
     nan = math.nan
-    for o in observations:
-        b = float(o.bearing)
-        bearings.append(wrap_angle(b) if isfinite(b) else nan)
-        r = (o.range if o.range is not None else nan) if cfg.use_ranges else 0.0
-        r = float(r)
-        h = isfinite(r) and r > 0.0
-        has.append(h)
-        ranges.append(r if h else 0.0)
+    obs = _obs_arrays(np.array([o.bearing for o in observations], dtype=np.float64),
+                      np.array([nan if o.range is None else o.range for o in observations],
+                               dtype=np.float64), cfg.use_ranges)
+    bearings, ranges, has = obs.bearing.tolist(), obs.range.tolist(), obs.has_range.tolist()
     var_b0 = math.radians(cfg.bearing_sigma_deg) ** 2
     # per landmark: predicted range, bearing (before the heading), and their variances
     lm: list[tuple[float, float, float, float]] = []

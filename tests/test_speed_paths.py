@@ -631,7 +631,8 @@ def test_associate_on_non_finite_and_degenerate_inputs_is_the_array_code() -> No
             bearing_sigma_deg=1e-170 if tiny and rng.uniform() < 0.5 else 1.5,
             range_sigma_min_m=1e-170 if tiny and rng.uniform() < 0.5 else 0.05,
             range_sigma_rel=0.0 if tiny else 0.08)
-        got = associate(obs, fm, prior, cfg)
+        with np.errstate(invalid="ignore"):  # infinite bearings wrap to NaN
+            got = associate(obs, fm, prior, cfg)
         want = reference_associate(obs, fm, prior, cfg)
         _same_association(got, want)
         seen["matched"] += len(got.obs_index)
