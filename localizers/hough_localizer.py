@@ -24,7 +24,7 @@ import time
 from collections.abc import Mapping, Sequence
 from dataclasses import replace
 from types import MappingProxyType
-from typing import Any, ClassVar, Literal
+from typing import Annotated, Any, ClassVar, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -61,6 +61,7 @@ from localizers.hough_match import (
     visible_segments,
     vote_heading,
 )
+from localizers.point_match import SegmentField, refine_pose, segment_field
 
 __all__ = ["QUALITY", "HoughBackend", "HoughConfig", "HoughLocalizer"]
 
@@ -83,6 +84,11 @@ HEADING_PRIOR_CANDIDATES = 2
 
 GRID_SEGMENTS = 50
 """Maps with more segments score global hypotheses on a precomputed grid."""
+
+REFINE_MAX_POSITION_VAR = 1.0
+"""A point refinement (``refine``) whose x or y variance exceeds this (m^2) observes too
+little of the position (a corridor without a cross wall in view): the line match's report
+stands."""
 
 
 def _read_only(a: NDArray[np.bool_]) -> NDArray[np.bool_]:
@@ -109,6 +115,8 @@ QUALITY: Mapping[str, type] = MappingProxyType(
         "normal_y": float,
         "candidates": int,
         "score": float,
+        "refined": bool,
+        "refine_inliers": int,
         "time_ms": float,
     }
 )
@@ -163,7 +171,25 @@ class HoughConfig(LocalizerConfig):
     when it is a full fix that puts more points on matched lines. A prior 30-40 deg off
     (an in-place turn between scans seconds apart) is otherwise often unmatched: its
     lines' extents, checked at the prior, miss the walls'. Off by default;
-    ``carmen-laser.yaml`` sets 15 (docs/real-data.md, section 4, item 8).
+    ``carmen-laser.yaml`` sets 10 (docs/real-data.md, section 4, items 8 and 9).
+
+    ``refine`` (off by default): the tracking result (or, with none, the prior) is refined
+    with every range point near a map segment (:func:`~localizers.point_match.refine_pose`:
+    Gauss-Newton on the point-to-segment distances, one step per entry of
+    ``refine_schedule_m``, the pairing reach of that step; residuals beyond
+    ``refine_huber_m`` weighted down). It starts from the Hough pose and from the prior
+    and keeps the result with more points within ``refine_inlier_m`` of their segments;
+    with at least ``refine_min_inliers`` of them and the position observed (variance under
+    ``REFINE_MAX_POSITION_VAR``), the report is a full fix at the refined pose with
+    covariance ``refine_sigma_m^2 inv(J^T W J)``. ``refine_sigma_m`` is a point's
+    effective standard deviation: well above the laser's noise, since neighbouring points'
+    errors (a wall that is not straight, a map segment a little off) are not independent.
+    The line match's figures (``lines``, ``matched``, ``inliers``, ``residual_m``) stay
+    those of the Hough match; ``refined`` and ``refine_inliers`` say what the refinement
+    did. In a cluttered room the Hough fix rests on 2-4 short lines a few degrees off
+    their walls; the refinement uses all points on the walls (docs/real-data.md, section
+    4, item 12). Tracking only: global matching is not refined. Off by default;
+    ``carmen-laser.yaml`` turns it on.
 
     ``kernel`` chooses the implementation of line detection and tracking: ``"compiled"``
     (numba-compiled loops, :mod:`localizers.hough_kernels`) or ``"numpy"`` (the
@@ -200,6 +226,15 @@ class HoughConfig(LocalizerConfig):
     max_angle_diff_deg: float = Field(default=0.0, ge=0.0, le=90.0)
     heading_vote_sigma_deg: float = Field(default=0.0, ge=0.0, le=90.0)
     heading_vote_tol_deg: float = Field(default=3.0, gt=0.0, le=20.0)
+    refine: bool = False
+    refine_schedule_m: tuple[Annotated[float, Field(gt=0.0, le=2.0)], ...] = Field(
+        default=(0.3, 0.2, 0.1, 0.1, 0.05, 0.05), min_length=1, max_length=50
+    )
+    refine_huber_m: float = Field(default=0.03, gt=0.0, le=1.0)
+    refine_inlier_m: float = Field(default=0.05, gt=0.0, le=1.0)
+    refine_min_inliers: int = Field(default=40, ge=3)
+    refine_sigma_m: float = Field(default=0.19, gt=0.0, le=10.0)
+    refine_cell_m: float = Field(default=0.05, gt=0.0, le=1.0)
     range_sigma_rel: float = Field(default=0.0, ge=0.0, le=0.5)
     merge_angle_deg: float = Field(default=2.0, ge=0.0, le=10.0)
     merge_distance_m: float = Field(default=0.05, ge=0.0, le=0.5)
@@ -283,6 +318,8 @@ class HoughLocalizer:
             c.max_gap_m, c.min_run,
         )
         self._grid: NearGrid | None = None
+        self._field_map = field_map
+        self._segment_field: SegmentField | None = None  # built on the first refinement
         self._ref_arrays = kernel_arrays(self.ref)  # as the compiled kernels take them
         # visible_kernel's map arguments (before the position and the range), built once
         self._vis_args = visible_arrays(self.ref)
@@ -428,7 +465,8 @@ class HoughLocalizer:
     def track(
         self, points: FloatArray, prior: FloatArray, prior_cov: FloatArray, t: float
     ) -> Report:
-        """Small-error matching around a prior (the paper's first strategy).
+        """Small-error matching around a prior (the paper's first strategy), then, with
+        ``refine``, the point refinement of its result (:meth:`refine`).
 
         Parameters
         ----------
@@ -447,6 +485,16 @@ class HoughLocalizer:
             ``POSE``, ``PARTIAL`` (parallel lines only) or ``NONE`` with a reason.
         """
         t0 = time.perf_counter()
+        rep = self._track_lines(points, prior, prior_cov, t, t0)
+        if not self.config.refine:
+            return rep
+        return self.refine(rep, points, prior, t0)
+
+    def _track_lines(
+        self, points: FloatArray, prior: FloatArray, prior_cov: FloatArray, t: float,
+        t0: float,
+    ) -> Report:
+        """:meth:`track`'s line match, without the refinement."""
         c = self.config
         x0 = np.asarray(prior, dtype=np.float64)
         p0 = np.asarray(prior_cov, dtype=np.float64)
@@ -488,6 +536,85 @@ class HoughLocalizer:
                 self.name, t, f"none of the {len(lines)} lines found matches the map", quality
             )
         return self._report(lines, match, disp, x0, t, t0, quality, n_on=n_on)
+
+    def refine(self, rep: Report, points: FloatArray, prior: FloatArray, t0: float) -> Report:
+        """``rep`` (the line match of :meth:`track` from ``prior``) refined with every range
+        point near a map segment (``refine``; see :class:`HoughConfig`).
+
+        Parameters
+        ----------
+        rep : Report
+            The line match's report.
+        points : ndarray, shape (N, 2)
+            The cycle's range points, ``base`` frame, metres (those beyond ``max_range_m``
+            are not used).
+        prior : ndarray, shape (3,)
+            The prior robot pose, ``field`` frame, metres and radians.
+        t0 : float
+            ``time.perf_counter()`` at the start of the cycle (for ``time_ms``).
+
+        Returns
+        -------
+        Report
+            A ``POSE`` report at the refined pose; ``rep`` itself (with ``refined`` False)
+            when no start gives ``refine_min_inliers`` inliers or the position is not
+            observed.
+        """
+        c = self.config
+        x0 = np.asarray(prior, dtype=np.float64).reshape(3)
+        pts = self.usable(np.asarray(points, dtype=np.float64).reshape(-1, 2))
+        field = self._segment_field
+        if field is None:
+            fm = self._field_map
+            field = segment_field(
+                fm.seg_start, fm.seg_end, max(c.refine_schedule_m), c.refine_cell_m
+            )
+            self._segment_field = field
+        starts = [x0] if rep.pose is None else [rep.pose.to_array(), x0]
+        best = None
+        for start in starts:  # at most two
+            r = refine_pose(
+                field, pts, start, c.refine_schedule_m, c.refine_huber_m, c.refine_inlier_m
+            )
+            if r is not None and (best is None or r.inliers > best.inliers):
+                best = r
+        quality = dict(rep.quality)
+        quality["refined"] = False
+        quality["refine_inliers"] = 0 if best is None else best.inliers
+        cov = None
+        if best is not None and best.inliers >= c.refine_min_inliers:
+            try:
+                cov = np.asarray(
+                    c.refine_sigma_m**2 * np.linalg.inv(best.information), dtype=np.float64
+                )
+            except np.linalg.LinAlgError:  # singular: a direction is not observed at all
+                cov = None
+        if (
+            best is None
+            or cov is None
+            or not np.all(np.isfinite(cov))
+            or max(float(cov[0, 0]), float(cov[1, 1])) > REFINE_MAX_POSITION_VAR
+        ):
+            quality["time_ms"] = 1e3 * (time.perf_counter() - t0)
+            return replace(rep, quality=quality)
+        px, py, pth = best.pose.tolist()
+        qx, qy, qth = x0.tolist()
+        quality.pop("normal_x", None)  # the line match's partial normal: not this fix's
+        quality.pop("normal_y", None)
+        quality.update(
+            {
+                "refined": True,
+                "correction_m": math.hypot(px - qx, py - qy),
+                "correction_deg": math.degrees(abs(wrap_angle(pth - qth))),
+                "observable": "x,y,theta",
+                "time_ms": 1e3 * (time.perf_counter() - t0),
+            }
+        )
+        return Report(
+            self.name, rep.t, ReportStatus.POSE, pose=Pose(px, py, wrap_angle(pth)),
+            cov=cov, quality=quality,
+            reason="the line match refined with the range points near the map's segments",
+        )
 
     def _heading_first(
         self,

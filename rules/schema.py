@@ -193,6 +193,9 @@ STANDARD_LOCALIZERS: Mapping[str, Mapping[str, tuple[type, str]]] = {
         "normal_y": (float, "for a partial fix: the observed normal's y component"),
         "candidates": (int, "global mode: pose candidates returned"),
         "score": (float, "global mode: the best candidate's score in [0, 1]"),
+        "refined": (bool, "the pose is the point refinement's (robot key refine)"),
+        "refine_inliers": (int, "range points within refine_inlier_m of the map at the "
+                           "refined pose"),
         "time_ms": (float, "time taken, ms (informative: do not decide on it)"),
     },
     "compass": {

@@ -1,0 +1,262 @@
+"""Point-to-segment refinement of a pose: every range point against the map's segments.
+
+The Hough fix (:mod:`localizers.hough_match`) rests on the scan's *lines*: in a cluttered
+room those are a few short pieces (0.3-1.7 m, 10-40 points each) whose angles are a few
+degrees off the walls they are matched to, and the fix's heading follows them. This step
+refines a pose with *every* range point that lies near a map segment, whether or not it
+was part of a detected line, by Gauss-Newton on the point-to-line distances (the classic
+point-to-segment matcher of Cox's Blanche, 1991): each iteration pairs each point with the
+nearest segment within a shrinking reach, and the Huber-weighted least-squares step of
+``(x, y, theta)`` moves them onto their segments' lines. Points of unknown obstacles lie
+farther than the reach from any segment and take no part.
+
+Nearest segments are looked up in a :class:`SegmentField`, built once per map: a grid whose
+cells hold the index of the segment nearest the cell's centre (within the reach), so one
+iteration is a handful of numpy operations over the points, never a loop over points or
+segments. Frames: map segments and poses in ``field`` (metres, radians), range points in
+``base`` (metres).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fusion.geometry import transform_points
+from fusion.types import FloatArray
+
+__all__ = ["MAX_CELLS", "Refinement", "SegmentField", "refine_pose", "segment_field"]
+
+MAX_CELLS = 1 << 23
+"""Most cells of a :class:`SegmentField` (64 MiB of two ``int32`` each): a larger map gets
+coarser cells (:func:`segment_field`)."""
+
+DAMPING = 1e-3
+"""Levenberg damping of each Gauss-Newton step, per paired point (the information of one
+point along a segment's normal is 1): it keeps a direction no segment constrains (along a
+corridor) where it is instead of letting it drift on rounding."""
+
+
+@dataclass(frozen=True, eq=False)
+class SegmentField:
+    """The map's segments with, for each cell of a grid over them, the nearest one.
+
+    Attributes
+    ----------
+    index : ndarray of int32, shape (H, W, 2)
+        ``index[i, j]``: the two segments nearest the centre ``origin + ((j + 0.5) res,
+        (i + 0.5) res)`` of the cell, nearest first, when within ``reach + res``; -1
+        otherwise. A point takes the nearer of its cell's two exactly: at a corner, the
+        cell's nearest segment is not always the point's.
+    origin : ndarray, shape (2,)
+        The grid's lower-left corner, ``field`` frame, metres.
+    res, reach : float
+        Cell size and the largest point-to-segment distance looked up, metres.
+    start, direction, normal : ndarray, shape (M, 2)
+        Each segment's start point (metres), unit direction and unit normal (the
+        direction turned by +90 degrees).
+    length : ndarray, shape (M,)
+        Metres.
+    """
+
+    index: NDArray[np.int32]
+    origin: FloatArray
+    res: float
+    reach: float
+    start: FloatArray
+    direction: FloatArray
+    normal: FloatArray
+    length: FloatArray
+
+    def nearest(self, points: FloatArray) -> tuple[NDArray[np.intp], FloatArray, NDArray[np.bool_]]:
+        """Each point's nearest segment (that of its cell) and signed distance to its line.
+
+        Parameters
+        ----------
+        points : ndarray, shape (N, 2)
+            ``field`` frame, metres.
+
+        Returns
+        -------
+        segment : ndarray of intp, shape (N,)
+            The segment's index (0 where ``paired`` is False).
+        distance : ndarray, shape (N,)
+            Signed distance from the segment's line along its normal, metres.
+        paired : ndarray of bool, shape (N,)
+            The point's cell has a segment within reach, and the point's projection falls
+            between that segment's ends.
+        """
+        h, w, _ = self.index.shape
+        j = np.floor((points[:, 0] - self.origin[0]) / self.res).astype(np.intp)
+        i = np.floor((points[:, 1] - self.origin[1]) / self.res).astype(np.intp)
+        inside = (i >= 0) & (i < h) & (j >= 0) & (j < w)
+        pair = self.index[np.clip(i, 0, h - 1), np.clip(j, 0, w - 1)].astype(np.intp)
+        pair[~inside] = -1
+        valid = pair >= 0
+        cand = np.where(valid, pair, 0)
+        v = points[:, None, :] - self.start[cand]  # (N, 2 candidates, 2)
+        along = np.einsum("nck,nck->nc", v, self.direction[cand])
+        across = np.einsum("nck,nck->nc", v, self.normal[cand])
+        past = along - np.clip(along, 0.0, self.length[cand])  # beyond an end, metres
+        d2 = np.where(valid, across * across + past * past, np.inf)
+        k = np.argmin(d2, axis=1)
+        rows = np.arange(len(points))
+        seg = cand[rows, k]
+        distance = across[rows, k]
+        paired = valid[rows, k] & (past[rows, k] == 0.0)
+        return seg, distance, paired
+
+
+def segment_field(
+    start: FloatArray, end: FloatArray, reach: float, res: float = 0.05
+) -> SegmentField:
+    """The :class:`SegmentField` of segments ``start[m] -> end[m]`` (``field`` frame,
+    metres, shape (M, 2) each) for distances up to ``reach`` metres, cells of ``res``
+    metres (coarser when the grid would exceed :data:`MAX_CELLS`).
+
+    Built once per map: each segment marks the cells of its band that it is one of the two
+    nearest segments of (the loop is over segments, at build time only).
+    """
+    start = np.asarray(start, dtype=np.float64).reshape(-1, 2)
+    end = np.asarray(end, dtype=np.float64).reshape(-1, 2)
+    d = end - start
+    length = np.hypot(d[:, 0], d[:, 1])
+    direction = d / length[:, None]
+    normal = np.stack([-direction[:, 1], direction[:, 0]], axis=1)
+    lo = np.minimum(start.min(axis=0), end.min(axis=0))
+    hi = np.maximum(start.max(axis=0), end.max(axis=0))
+    span = hi - lo + 2.0 * reach
+    cells = float(span[0] * span[1]) / (res * res)
+    if cells > MAX_CELLS:
+        res *= math.sqrt(cells / MAX_CELLS)
+    margin = reach + 2.0 * res
+    origin = lo - margin
+    w = math.ceil(float(hi[0] - lo[0] + 2.0 * margin) / res)
+    h = math.ceil(float(hi[1] - lo[1] + 2.0 * margin) / res)
+    best = np.full((h, w, 2), np.inf)
+    index = np.full((h, w, 2), -1, dtype=np.int32)
+    limit = reach + res
+    for m in range(len(start)):
+        a0 = np.floor((np.minimum(start[m], end[m]) - limit - origin) / res).astype(np.intp)
+        a1 = np.ceil((np.maximum(start[m], end[m]) + limit - origin) / res).astype(np.intp)
+        a0 = np.maximum(a0, 0)
+        a1 = np.minimum(a1, (w, h))
+        jj, ii = np.meshgrid(np.arange(a0[0], a1[0]), np.arange(a0[1], a1[1]))
+        vx = origin[0] + (jj + 0.5) * res - start[m, 0]
+        vy = origin[1] + (ii + 0.5) * res - start[m, 1]
+        t = np.clip(vx * direction[m, 0] + vy * direction[m, 1], 0.0, length[m])
+        dist = np.hypot(vx - t * direction[m, 0], vy - t * direction[m, 1])
+        near = dist <= limit
+        ii, jj, dist = ii[near], jj[near], dist[near]
+        first = dist < best[ii, jj, 0]
+        second = ~first & (dist < best[ii, jj, 1])
+        f, g = (ii[first], jj[first]), (ii[second], jj[second])
+        best[f[0], f[1], 1] = best[f[0], f[1], 0]
+        index[f[0], f[1], 1] = index[f[0], f[1], 0]
+        best[f[0], f[1], 0] = dist[first]
+        index[f[0], f[1], 0] = m
+        best[g[0], g[1], 1] = dist[second]
+        index[g[0], g[1], 1] = m
+    return SegmentField(index, origin, float(res), float(reach), start, direction, normal, length)
+
+
+@dataclass(frozen=True, eq=False)
+class Refinement:
+    """The result of :func:`refine_pose`.
+
+    Attributes
+    ----------
+    pose : ndarray, shape (3,)
+        The refined robot pose, ``field`` frame, metres and radians.
+    information : ndarray, shape (3, 3)
+        ``J^T W J`` of the last pairing at ``pose`` (per unit point variance): the pose's
+        covariance is ``sigma^2 inv(information)`` for a point standard deviation
+        ``sigma``.
+    inliers : int
+        Points within the inlier distance of their segment at ``pose``.
+    rms : float
+        RMS distance of those points, metres.
+    """
+
+    pose: FloatArray
+    information: FloatArray
+    inliers: int
+    rms: float
+
+
+def _pairing(
+    field: SegmentField, points: FloatArray, pose: FloatArray, reach: float, huber: float
+) -> tuple[FloatArray, FloatArray, FloatArray, int]:
+    """The weighted normal equations of the points paired within ``reach`` at ``pose``:
+    ``J^T W J`` (3, 3), ``J^T W r`` (3,), the residuals of the pairs (metres), and their
+    count."""
+    world = transform_points(pose, points)
+    seg, dist, paired = field.nearest(world)
+    paired &= np.abs(dist) < reach
+    n = field.normal[seg[paired]]
+    r = dist[paired]
+    q = world[paired] - pose[:2]
+    # d(distance)/d(x, y, theta): the normal, and the normal against the point's lever arm
+    jac = np.stack([n[:, 0], n[:, 1], n[:, 1] * q[:, 0] - n[:, 0] * q[:, 1]], axis=1)
+    a = np.abs(r)
+    weight = np.where(a <= huber, 1.0, huber / np.maximum(a, huber))
+    jw = jac * weight[:, None]
+    return jw.T @ jac, jw.T @ r, r, len(r)
+
+
+def refine_pose(
+    field: SegmentField,
+    points: FloatArray,
+    pose: FloatArray,
+    schedule: Sequence[float],
+    huber: float,
+    inlier: float,
+    min_pairs: int = 10,
+) -> Refinement | None:
+    """Refine ``pose`` so that ``points`` lie on the map's segments.
+
+    Parameters
+    ----------
+    field : SegmentField
+        The map's segments (:func:`segment_field`, built with a reach of at least
+        ``max(schedule)``).
+    points : ndarray, shape (N, 2)
+        Range points, ``base`` frame, metres.
+    pose : ndarray, shape (3,)
+        The starting robot pose, ``field`` frame, metres and radians.
+    schedule : sequence of float
+        One Gauss-Newton step per entry: the points within that distance (metres) of their
+        nearest segment at the current pose are paired (wide first, to reach a start a few
+        decimetres off; narrow last, to leave clutter out).
+    huber : float
+        Residuals beyond this (metres) are weighted down as ``huber / |r|``.
+    inlier : float
+        A point within this distance (metres) of its segment at the result is an inlier.
+    min_pairs : int
+        Fewer paired points at any step: no result.
+
+    Returns
+    -------
+    Refinement or None
+        None when a step has fewer than ``min_pairs`` pairs or the result is not finite.
+    """
+    x = np.array(pose, dtype=np.float64).reshape(3)
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    for reach in schedule:
+        info, grad, _, n = _pairing(field, pts, x, reach, huber)
+        if n < min_pairs:
+            return None
+        x = x - np.linalg.solve(info + (DAMPING * n) * np.eye(3), grad)
+        if not np.all(np.isfinite(x)):
+            return None
+    info, _, r, n = _pairing(field, pts, x, schedule[-1], huber)
+    if n < min_pairs:
+        return None
+    near = np.abs(r) < inlier
+    inliers = int(np.count_nonzero(near))
+    rms = math.sqrt(float(np.mean(r[near] ** 2))) if inliers else math.inf
+    return Refinement(x, info, inliers, rms)

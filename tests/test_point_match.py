@@ -1,0 +1,304 @@
+"""The point-to-segment refinement (localizers.point_match) and the Hough localizer's
+``refine`` step (docs/hough.md, "Point refinement")."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from pydantic import ValidationError
+
+import localizers.point_match as pm
+from fusion.geometry import transform_points, wrap_angle
+from fusion.types import FieldMap, ReportStatus, Segment
+from localizers.hough_localizer import HoughConfig, HoughLocalizer
+from localizers.hough_match import build_reference, simulate_scan
+from localizers.point_match import refine_pose, segment_field
+
+SCHEDULE = (0.3, 0.2, 0.1, 0.1, 0.05, 0.05)
+
+
+def room() -> FieldMap:
+    """An 8 m x 5 m room with a pillar and a cupboard: no symmetry."""
+    s = [
+        Segment("s", "wall", (0.0, 0.0), (8.0, 0.0)),
+        Segment("e", "wall", (8.0, 0.0), (8.0, 5.0)),
+        Segment("n", "wall", (8.0, 5.0), (0.0, 5.0)),
+        Segment("w", "wall", (0.0, 5.0), (0.0, 0.0)),
+        Segment("p1", "wall", (5.0, 2.0), (5.6, 2.0)),
+        Segment("p2", "wall", (5.6, 2.0), (5.6, 2.5)),
+        Segment("c", "wall", (1.0, 4.2), (2.5, 4.6)),
+    ]
+    return FieldMap("room", tuple(s))
+
+
+def corridor() -> FieldMap:
+    s = [
+        Segment("l", "wall", (-20.0, 1.0), (20.0, 1.0)),
+        Segment("r", "wall", (-20.0, -1.0), (20.0, -1.0)),
+    ]
+    return FieldMap("corridor", tuple(s))
+
+
+def wall_points(fm: FieldMap, pose: np.ndarray, n_per_m: float = 20.0) -> np.ndarray:
+    """Points along every segment (no occlusion), in the ``base`` frame of ``pose``."""
+    pts = []
+    for a, b in zip(fm.seg_start, fm.seg_end, strict=True):
+        k = max(int(np.hypot(*(b - a)) * n_per_m), 2)
+        f = (np.arange(k) + 0.5) / k
+        pts.append(a + f[:, None] * (b - a))
+    world = np.vstack(pts)
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    d = world - pose[:2]
+    return np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], axis=1)
+
+
+def brute_nearest(fm: FieldMap, p: np.ndarray) -> np.ndarray:
+    """Distance of each point to each segment (clamped to the ends), shape (N, M)."""
+    a, b = fm.seg_start, fm.seg_end
+    d = b - a
+    t = np.einsum("nmk,mk->nm", p[:, None, :] - a[None], d) / np.einsum("mk,mk->m", d, d)
+    t = np.clip(t, 0.0, 1.0)
+    q = a[None] + t[..., None] * d[None]
+    diff = p[:, None, :] - q
+    return np.asarray(np.hypot(diff[..., 0], diff[..., 1]))
+
+
+def test_the_field_holds_the_nearest_segment_to_within_a_cell() -> None:
+    """A point's segment (its cell's) is within res * sqrt(2) of the nearest one, and no
+    segment is found for points farther than the reach from all of them."""
+    fm = room()
+    field = segment_field(fm.seg_start, fm.seg_end, reach=0.3, res=0.05)
+    rng = np.random.default_rng(3)
+    p = rng.uniform((-1.0, -1.0), (9.0, 6.0), size=(4000, 2))
+    d = brute_nearest(fm, p)
+    seg, dist, paired = field.nearest(p)
+    h, w, _ = field.index.shape
+    j = np.floor((p[:, 0] - field.origin[0]) / field.res).astype(int)
+    i = np.floor((p[:, 1] - field.origin[1]) / field.res).astype(int)
+    inside = (i >= 0) & (i < h) & (j >= 0) & (j < w)
+    first = np.where(inside, field.index[np.clip(i, 0, h - 1), np.clip(j, 0, w - 1), 0], -1)
+    found = first >= 0
+    best = d.min(axis=1)
+    # the cell's nearest segment is within a cell diagonal of the point's nearest; the
+    # point's own segment (the nearer of the cell's two) is its nearest outright here
+    assert np.all(d[found, first[found]] <= best[found] + field.res * math.sqrt(2) + 1e-12)
+    assert not np.any(found & (best > 0.3 + 2 * field.res))
+    assert np.all(found[best < 0.3 - field.res])
+    mine = np.where(found, seg, 0)
+    assert np.all(d[found, mine[found]] <= best[found] + 1e-12)
+    # a paired point's distance is its signed distance to that segment's line
+    a = fm.seg_start[seg[paired]]
+    u = fm.seg_end[seg[paired]] - a
+    cross = (u[:, 0] * (p[paired, 1] - a[:, 1]) - u[:, 1] * (p[paired, 0] - a[:, 0]))
+    np.testing.assert_allclose(dist[paired], cross / np.hypot(u[:, 0], u[:, 1]), atol=1e-12)
+    assert not np.any(paired & ~found)
+
+
+def test_a_large_map_gets_coarser_cells(monkeypatch: pytest.MonkeyPatch) -> None:
+    fm = room()
+    monkeypatch.setattr(pm, "MAX_CELLS", 10_000)
+    field = segment_field(fm.seg_start, fm.seg_end, reach=0.3, res=0.01)
+    assert field.res > 0.01
+    assert field.index.size <= 2 * 1.2 * 10_000  # the margins add a few rows and columns
+    assert np.count_nonzero(field.index >= 0) > 0
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    x=st.floats(1.0, 7.0),
+    y=st.floats(1.0, 4.0),
+    th=st.floats(-math.pi, math.pi),
+    dx=st.floats(-0.1, 0.1),
+    dy=st.floats(-0.1, 0.1),
+    dth=st.floats(-math.radians(4.0), math.radians(4.0)),
+)
+def test_refinement_recovers_the_pose_from_a_start_off_by_10_cm_and_4_deg(
+    x: float, y: float, th: float, dx: float, dy: float, dth: float
+) -> None:
+    fm = room()
+    field = segment_field(fm.seg_start, fm.seg_end, reach=0.3)
+    true = np.array([x, y, th])
+    pts = wall_points(fm, true)
+    r = refine_pose(field, pts, true + np.array([dx, dy, dth]), SCHEDULE + (0.05,) * 4, 0.03, 0.05)
+    assert r is not None
+    assert abs(r.pose[0] - x) < 1e-6
+    assert abs(r.pose[1] - y) < 1e-6
+    assert abs(wrap_angle(r.pose[2] - th)) < 1e-7
+    assert r.inliers == len(pts) - np.count_nonzero(  # those past a segment's end excepted
+        ~field.nearest(transform_points(true, pts))[2]
+    )
+    assert r.rms < 1e-6
+
+
+def test_points_off_the_map_do_not_move_the_result() -> None:
+    """A blob in the middle of the room (beyond the reach) and a box 12 cm in front of a
+    wall (within the first reach, beyond the last): the pose is still found."""
+    fm = room()
+    field = segment_field(fm.seg_start, fm.seg_end, reach=0.3)
+    true = np.array([3.0, 2.0, 0.4])
+    rng = np.random.default_rng(1)
+    blob = rng.normal((3.5, 3.0), 0.2, size=(150, 2))
+    box = np.stack([np.linspace(6.0, 7.0, 40), np.full(40, 0.12)], axis=1)
+    clutter = transform_points(np.array([0.0, 0.0, 0.0]), np.vstack([blob, box]))
+    c, s = math.cos(true[2]), math.sin(true[2])
+    d = clutter - true[:2]
+    clutter_base = np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], axis=1)
+    pts = np.vstack([wall_points(fm, true), clutter_base])
+    start = true + np.array([0.06, -0.05, math.radians(2.0)])
+    r = refine_pose(field, pts, start, SCHEDULE, 0.03, 0.05)
+    assert r is not None
+    assert np.hypot(*(r.pose[:2] - true[:2])) < 2e-3
+    assert abs(wrap_angle(r.pose[2] - true[2])) < math.radians(0.05)
+    # the Huber weights are what keeps the box from pulling: least squares moves more
+    ls = refine_pose(field, pts, start, (0.3,) * 6, 1e9, 0.05)
+    assert ls is not None
+    assert np.hypot(*(ls.pose[:2] - true[:2])) > 5e-3
+
+
+def test_too_few_points_near_the_map_give_no_result() -> None:
+    fm = room()
+    field = segment_field(fm.seg_start, fm.seg_end, reach=0.3)
+    true = np.array([3.0, 2.0, 0.4])
+    pts = wall_points(fm, true, n_per_m=20.0)[:9]
+    assert refine_pose(field, pts, true, SCHEDULE, 0.03, 0.05) is None
+    far = np.array([[100.0, 100.0]] * 50)
+    assert refine_pose(field, far, true, SCHEDULE, 0.03, 0.05) is None
+
+
+def test_a_corridor_leaves_the_position_along_it_unobserved() -> None:
+    fm = corridor()
+    field = segment_field(fm.seg_start, fm.seg_end, reach=0.3)
+    true = np.array([2.0, 0.1, 0.05])
+    pts = wall_points(fm, true)
+    pts = pts[np.hypot(pts[:, 0], pts[:, 1]) < 10.0]
+    r = refine_pose(field, pts, true + np.array([0.3, 0.05, 0.02]), SCHEDULE, 0.03, 0.05)
+    assert r is not None
+    w, v = np.linalg.eigh(r.information[:2, :2])
+    assert w[0] < 1e-9 * w[1]  # along the walls: no information
+    assert abs(abs(v[0, 0]) - 1.0) < 1e-6
+    assert abs(r.pose[1] - true[1]) < 1e-9
+    assert abs(r.pose[2] - true[2]) < 1e-9
+    assert abs(r.pose[0] - (true[0] + 0.3)) < 1e-6  # the damping holds x where it was
+
+
+# ------------------------------------------------------------------ the localizer
+
+
+def loc_for(fm: FieldMap, **kw: object) -> HoughLocalizer:
+    cfg = HoughConfig(max_range_m=30.0, **kw)  # type: ignore[arg-type]
+    return HoughLocalizer("hough", cfg, fm)
+
+
+PRIOR_COV = np.diag([0.1**2, 0.1**2, math.radians(5.0) ** 2])
+
+
+def noisy_scan(fm: FieldMap, pose: np.ndarray, seed: int) -> np.ndarray:
+    return simulate_scan(
+        build_reference(fm), pose, np.random.default_rng(seed), 360, 0.01, 0.2, 0.3,
+        max_range=30.0, laser=True,
+    )
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_refined_fix_is_a_full_fix_closer_to_the_truth(seed: int) -> None:
+    fm = room()
+    true = np.array([2.5, 1.5, 0.3 + seed])
+    pts = noisy_scan(fm, true, seed)
+    prior = true + np.array([0.08, -0.06, math.radians(3.0)])
+    lines = loc_for(fm).track(pts, prior, PRIOR_COV, 0.0)
+    refined = loc_for(fm, refine=True).track(pts, prior, PRIOR_COV, 0.0)
+    assert "refined" not in lines.quality
+    assert refined.quality["refined"] is True
+    assert refined.status is ReportStatus.POSE
+    assert refined.constraint is None
+    assert refined.cov is not None
+    assert refined.reason == "the line match refined with the range points near the map's segments"
+    assert refined.pose is not None
+    assert lines.pose is not None
+    err = np.hypot(*(refined.pose.to_array()[:2] - true[:2]))
+    assert err < 0.01
+    assert abs(wrap_angle(refined.pose.theta - true[2])) < math.radians(0.3)
+    # the line match's figures are kept, the correction is the refined pose's
+    for key in ("lines", "matched", "inliers", "residual_m"):
+        assert refined.quality[key] == lines.quality[key]
+    assert refined.quality["correction_m"] == pytest.approx(
+        math.hypot(*(refined.pose.to_array()[:2] - prior[:2]))
+    )
+    n_in = refined.quality["refine_inliers"]
+    assert isinstance(n_in, int)
+    assert n_in > 100
+    # the covariance: refine_sigma_m^2 inv(J^T W J), so it scales with the key
+    half = loc_for(fm, refine=True, refine_sigma_m=0.095).track(pts, prior, PRIOR_COV, 0.0)
+    assert half.cov is not None
+    np.testing.assert_allclose(half.cov, refined.cov / 4.0, rtol=1e-12)
+
+
+def test_without_a_line_match_the_prior_is_refined() -> None:
+    """No line found (``min_votes`` too high): the refinement starts from the prior."""
+    fm = room()
+    true = np.array([2.5, 1.5, 0.3])
+    pts = noisy_scan(fm, true, 0)
+    prior = true + np.array([0.05, 0.04, math.radians(2.0)])
+    none = loc_for(fm, min_votes=10_000).track(pts, prior, PRIOR_COV, 0.0)
+    assert none.status is ReportStatus.NONE
+    rep = loc_for(fm, min_votes=10_000, refine=True).track(pts, prior, PRIOR_COV, 0.0)
+    assert rep.status is ReportStatus.POSE
+    assert rep.pose is not None
+    assert np.hypot(*(rep.pose.to_array()[:2] - true[:2])) < 0.01
+    assert rep.quality["lines"] == 0
+
+
+def test_a_refinement_of_too_few_inliers_keeps_the_line_match() -> None:
+    fm = room()
+    true = np.array([2.5, 1.5, 0.3])
+    pts = noisy_scan(fm, true, 0)
+    prior = true + np.array([0.05, 0.04, math.radians(2.0)])
+    lines = loc_for(fm).track(pts, prior, PRIOR_COV, 0.0)
+    rep = loc_for(fm, refine=True, refine_min_inliers=10_000).track(pts, prior, PRIOR_COV, 0.0)
+    assert rep.quality["refined"] is False
+    n_in = rep.quality["refine_inliers"]
+    assert isinstance(n_in, int)
+    assert n_in > 100
+    assert rep.status is lines.status
+    assert rep.pose == lines.pose
+    np.testing.assert_array_equal(np.asarray(rep.cov), np.asarray(lines.cov))
+
+
+def test_a_corridor_keeps_the_partial_line_match() -> None:
+    """Parallel walls only: the refinement does not observe x; the partial fix stands."""
+    fm = corridor()
+    true = np.array([2.0, 0.1, 0.05])
+    pts = noisy_scan(fm, true, 2)
+    prior = true + np.array([0.1, 0.03, math.radians(1.0)])
+    rep = loc_for(fm, refine=True).track(pts, prior, PRIOR_COV, 0.0)
+    assert rep.status is ReportStatus.PARTIAL
+    assert rep.quality["refined"] is False
+
+
+@pytest.mark.parametrize(
+    ("kw", "message"),
+    [
+        ({"refine_schedule_m": []}, "refine_schedule_m\n  Tuple should have at least 1 item"),
+        (
+            {"refine_schedule_m": [0.3, 0.0]},
+            "refine_schedule_m.1\n  Input should be greater than 0",
+        ),
+        (
+            {"refine_schedule_m": [3.0]},
+            "refine_schedule_m.0\n  Input should be less than or equal to 2",
+        ),
+        ({"refine_sigma_m": 0.0}, "refine_sigma_m\n  Input should be greater than 0"),
+        (
+            {"refine_min_inliers": 2},
+            "refine_min_inliers\n  Input should be greater than or equal to 3",
+        ),
+    ],
+)
+def test_bad_refinement_keys_are_refused(kw: dict[str, object], message: str) -> None:
+    with pytest.raises(ValidationError) as e:
+        HoughConfig(**kw)  # type: ignore[arg-type]
+    assert message in str(e.value)
