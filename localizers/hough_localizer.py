@@ -571,6 +571,7 @@ class HoughLocalizer:
             )
             self._segment_field = field
         starts = [x0] if rep.pose is None else [rep.pose.to_array(), x0]
+        starts = [s for s in starts if all(map(math.isfinite, s.tolist()))]
         best = None
         for start in starts:  # at most two
             r = refine_pose(

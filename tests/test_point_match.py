@@ -268,6 +268,17 @@ def test_a_refinement_of_too_few_inliers_keeps_the_line_match() -> None:
     np.testing.assert_array_equal(np.asarray(rep.cov), np.asarray(lines.cov))
 
 
+def test_a_prior_that_is_not_finite_is_not_refined() -> None:
+    fm = room()
+    pts = noisy_scan(fm, np.array([2.5, 1.5, 0.3]), 0)
+    prior = np.array([np.nan, 1.5, 0.3])
+    rep = loc_for(fm, refine=True).track(pts, prior, PRIOR_COV, 0.0)
+    assert rep.status is ReportStatus.NONE
+    assert rep.reason == "the prior is not finite"
+    assert rep.quality["refined"] is False
+    assert rep.quality["refine_inliers"] == 0
+
+
 def test_a_corridor_keeps_the_partial_line_match() -> None:
     """Parallel walls only: the refinement does not observe x; the partial fix stands."""
     fm = corridor()

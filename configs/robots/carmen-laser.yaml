@@ -33,6 +33,13 @@
 #   left 30 deg off, and Intel's seed 3 lost its track at cycle 871 (docs/real-data.md,
 #   section 4, item 9). With the margins, a jump is a motion 20 cm or 60 deg beyond what
 #   the speed limits allow in one cycle.
+# - refine: the Hough fix (or, with none, the prior) refined with every range point near a
+#   map segment (point-to-segment Gauss-Newton; the defaults: pairing reach 0.3 m down to
+#   5 cm, Huber 3 cm, a point's effective sigma 0.19 m). In the cluttered rooms the line
+#   match rests on 2-4 short lines a few degrees off their walls: on the whole logs
+#   Freiburg's heading RMSE 1.46 -> 0.85 deg and position 4.1 -> 3.1 cm, Intel's
+#   position 6.9 -> 3.5 cm (heading 1.07 -> 1.06 deg) (docs/real-data.md, section 4,
+#   item 12).
 # Keys of each localizer: docs/localizers.md and docs/hough.md.
 name: carmen-laser
 description: differential-drive robot with a 180-degree SICK laser and odometry (CARMEN logs)
@@ -60,3 +67,4 @@ localizers:
     map_sigma_deg: 0.5
     line_sigma_m: 0.02
     heading_vote_sigma_deg: 10.0
+    refine: true
