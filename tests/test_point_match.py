@@ -237,12 +237,16 @@ def test_the_refined_fix_is_a_full_fix_closer_to_the_truth(seed: int) -> None:
     np.testing.assert_allclose(half.cov, refined.cov / 4.0, rtol=1e-12)
 
 
-def test_without_a_line_match_the_prior_is_refined() -> None:
-    """No line found (``min_votes`` too high): the refinement starts from the prior."""
+def room_case() -> tuple[FieldMap, np.ndarray, np.ndarray, np.ndarray]:
+    """The room, a true pose, its noisy scan and a prior 6 cm / 2 deg off."""
     fm = room()
     true = np.array([2.5, 1.5, 0.3])
-    pts = noisy_scan(fm, true, 0)
-    prior = true + np.array([0.05, 0.04, math.radians(2.0)])
+    return fm, true, noisy_scan(fm, true, 0), true + np.array([0.05, 0.04, math.radians(2.0)])
+
+
+def test_without_a_line_match_the_prior_is_refined() -> None:
+    """No line found (``min_votes`` too high): the refinement starts from the prior."""
+    fm, true, pts, prior = room_case()
     none = loc_for(fm, min_votes=10_000).track(pts, prior, PRIOR_COV, 0.0)
     assert none.status is ReportStatus.NONE
     rep = loc_for(fm, min_votes=10_000, refine=True).track(pts, prior, PRIOR_COV, 0.0)
@@ -253,10 +257,7 @@ def test_without_a_line_match_the_prior_is_refined() -> None:
 
 
 def test_a_refinement_of_too_few_inliers_keeps_the_line_match() -> None:
-    fm = room()
-    true = np.array([2.5, 1.5, 0.3])
-    pts = noisy_scan(fm, true, 0)
-    prior = true + np.array([0.05, 0.04, math.radians(2.0)])
+    fm, _, pts, prior = room_case()
     lines = loc_for(fm).track(pts, prior, PRIOR_COV, 0.0)
     rep = loc_for(fm, refine=True, refine_min_inliers=10_000).track(pts, prior, PRIOR_COV, 0.0)
     assert rep.quality["refined"] is False
