@@ -285,6 +285,17 @@ def _few_points(name: str, t: float, t0: float, quality: dict[str, QualityValue]
     return _none(name, t, reason, quality)
 
 
+def _correction(pose_xyt: Sequence[float], prior_xyt: Sequence[float]) -> dict[str, float]:
+    """``correction_m`` and ``correction_deg``: how far a pose (``field`` frame, x, y,
+    theta in metres and radians) is from the prior."""
+    px, py, pth = pose_xyt
+    qx, qy, qth = prior_xyt
+    return {
+        "correction_m": math.hypot(px - qx, py - qy),
+        "correction_deg": math.degrees(abs(wrap_angle(pth - qth))),
+    }
+
+
 def _points_on(lines: Lines, match: Match) -> int:
     """The number of points on the matched lines (inliers of any of them)."""
     return int(np.count_nonzero(lines.inliers[match.obs].any(axis=0)))
@@ -599,14 +610,12 @@ class HoughLocalizer:
             quality["time_ms"] = 1e3 * (time.perf_counter() - t0)
             return replace(rep, quality=quality)
         px, py, pth = best.pose.tolist()
-        qx, qy, qth = x0.tolist()
+        quality.update(_correction((px, py, pth), x0.tolist()))
         quality.pop("normal_x", None)  # the line match's partial normal: not this fix's
         quality.pop("normal_y", None)
         quality.update(
             {
                 "refined": True,
-                "correction_m": math.hypot(px - qx, py - qy),
-                "correction_deg": math.degrees(abs(wrap_angle(pth - qth))),
                 "observable": "x,y,theta",
                 "time_ms": 1e3 * (time.perf_counter() - t0),
             }
@@ -841,18 +850,13 @@ class HoughLocalizer:
         ``cov`` in the ``field`` frame, metres and radians, ``normal`` the observed
         direction of a partial one) from the prior ``prior_xyt`` (``field`` frame, x, y,
         theta)."""
-        px, py, pth = pose_xyt
-        qx, qy, qth = prior_xyt
-        pose = Pose(px, py, pth)
-        dxy = math.hypot(px - qx, py - qy)
-        dth = abs(wrap_angle(pth - qth))
+        pose = Pose(*pose_xyt)
+        quality.update(_correction(pose_xyt, prior_xyt))
         quality.update(
             {
                 "matched": n_matched,
                 "inliers": n_on,
                 "residual_m": rms,
-                "correction_m": dxy,
-                "correction_deg": math.degrees(dth),
                 "ambiguous": ambiguous,
                 "observable": "x,y,theta" if full else "normal,theta",
                 "normal_x": normal[0],
