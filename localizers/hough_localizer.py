@@ -496,16 +496,17 @@ class HoughLocalizer:
             ``POSE``, ``PARTIAL`` (parallel lines only) or ``NONE`` with a reason.
         """
         t0 = time.perf_counter()
-        rep = self._track_lines(points, prior, prior_cov, t, t0)
+        rep, turned = self._track_lines(points, prior, prior_cov, t, t0)
         if not self.config.refine:
             return rep
-        return self.refine(rep, points, prior, t0)
+        return self.refine(rep, points, prior, t0, turned)
 
     def _track_lines(
         self, points: FloatArray, prior: FloatArray, prior_cov: FloatArray, t: float,
         t0: float,
-    ) -> Report:
-        """:meth:`track`'s line match, without the refinement."""
+    ) -> tuple[Report, list[FloatArray]]:
+        """:meth:`track`'s line match, without the refinement, and the priors the heading
+        vote turned (``field`` frame; none without the vote)."""
         c = self.config
         x0 = np.asarray(prior, dtype=np.float64)
         p0 = np.asarray(prior_cov, dtype=np.float64)
@@ -517,18 +518,18 @@ class HoughLocalizer:
         vote = sigma > 0.0 and float(p0[2, 2]) > sigma * sigma
         if c.kernel == "compiled" and not vote and finite:
             # the usual cycle: one compiled call from the range points on
-            return self._track_fused(points, x0, prior_xyt, p0, t, t0)
+            return self._track_fused(points, x0, prior_xyt, p0, t, t0), []
         points = self.usable(points)
         quality: dict[str, QualityValue] = {"points": len(points)}
         if len(points) < 2:
-            return _few_points(self.name, t, t0, quality)
+            return _few_points(self.name, t, t0, quality), []
         if not finite:
-            return _none(self.name, t, "the prior is not finite", quality)
+            return _none(self.name, t, "the prior is not finite", quality), []
         lines = self.lines(points)
         quality["lines"] = len(lines)
         if len(lines) == 0:
             quality["time_ms"] = 1e3 * (time.perf_counter() - t0)
-            return _none(self.name, t, f"no line found in {len(points)} points", quality)
+            return _none(self.name, t, f"no line found in {len(points)} points", quality), []
         if c.line_sigma_m > 0.0:  # the walls' deviation from straight lines (docs/hough.md)
             lines = _with_line_model(lines, c.line_sigma_m)
         vis = visible_segments(self.ref, x0[:2], c.max_range_m, c.kernel)
@@ -536,19 +537,26 @@ class HoughLocalizer:
             match, disp, n_on = self._track_compiled(lines, points, x0, p0, vis)
         else:
             match, disp, n_on = self._track_numpy(lines, points, x0, p0, vis)
+        turned: list[FloatArray] = []
         if vote:
             match, disp, n_on = self._heading_first(
-                lines, points, x0, p0, vis, match, disp, n_on
+                lines, points, x0, p0, vis, match, disp, n_on, turned
             )
         if disp is None:
             quality["matched"] = 0
             quality["time_ms"] = 1e3 * (time.perf_counter() - t0)
-            return _none(
-                self.name, t, f"none of the {len(lines)} lines found matches the map", quality
-            )
-        return self._report(lines, match, disp, x0, t, t0, quality, n_on=n_on)
+            reason = f"none of the {len(lines)} lines found matches the map"
+            return _none(self.name, t, reason, quality), turned
+        return self._report(lines, match, disp, x0, t, t0, quality, n_on=n_on), turned
 
-    def refine(self, rep: Report, points: FloatArray, prior: FloatArray, t0: float) -> Report:
+    def refine(
+        self,
+        rep: Report,
+        points: FloatArray,
+        prior: FloatArray,
+        t0: float,
+        turned: Sequence[FloatArray] = (),
+    ) -> Report:
         """``rep`` (the line match of :meth:`track` from ``prior``) refined with every range
         point near a map segment (``refine``; see :class:`HoughConfig`).
 
@@ -563,6 +571,10 @@ class HoughLocalizer:
             The prior robot pose, ``field`` frame, metres and radians.
         t0 : float
             ``time.perf_counter()`` at the start of the cycle (for ``time_ms``).
+        turned : sequence of ndarray, shape (3,)
+            More starts: the priors the heading vote turned (``field`` frame). A prior
+            30-40 deg off after an in-place turn is too far for the refinement to start
+            from, and the vote may find the turn without a full line fix.
 
         Returns
         -------
@@ -581,7 +593,7 @@ class HoughLocalizer:
                 fm.seg_start, fm.seg_end, max(c.refine_schedule_m), c.refine_cell_m
             )
             self._segment_field = field
-        starts = [x0] if rep.pose is None else [rep.pose.to_array(), x0]
+        starts = ([] if rep.pose is None else [rep.pose.to_array()]) + [x0, *turned]
         starts = [s for s in starts if all(map(math.isfinite, s.tolist()))]
         best = None
         for start in starts:  # at most two
@@ -636,6 +648,7 @@ class HoughLocalizer:
         match: Match,
         disp: Displacement | None,
         n_on: int,
+        turned: list[FloatArray] | None = None,
     ) -> tuple[Match, Displacement | None, int]:
         """The passes of :meth:`track` again from the prior turned by each of the heading
         vote's corrections (:func:`~localizers.hough_match.vote_heading`, at most
@@ -659,6 +672,8 @@ class HoughLocalizer:
             The passes' result from ``x0``.
         n_on : int
             The number of points on ``match``'s lines.
+        turned : list, optional
+            Each turned prior tracked from (``field`` frame, shape (3,)) is appended to it.
 
         Returns
         -------
@@ -687,6 +702,8 @@ class HoughLocalizer:
                 continue
             x1 = x0.copy()
             x1[2] = wrap_angle(float(x0[2]) + corr)
+            if turned is not None:
+                turned.append(x1)
             if c.kernel == "compiled":
                 match1, disp1, n1 = self._track_compiled(lines, points, x1, p1, vis)
             else:

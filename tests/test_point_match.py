@@ -13,7 +13,7 @@ from pydantic import ValidationError
 
 import localizers.point_match as pm
 from fusion.geometry import transform_points, wrap_angle
-from fusion.types import FieldMap, ReportStatus, Segment
+from fusion.types import FieldMap, Report, ReportStatus, Segment
 from localizers.hough_localizer import HoughConfig, HoughLocalizer
 from localizers.hough_match import build_reference, simulate_scan
 from localizers.point_match import refine_pose, segment_field
@@ -278,6 +278,40 @@ def test_a_prior_that_is_not_finite_is_not_refined() -> None:
     assert rep.reason == "the prior is not finite"
     assert rep.quality["refined"] is False
     assert rep.quality["refine_inliers"] == 0
+
+
+def test_the_heading_votes_turned_priors_are_refined_too() -> None:
+    """A prior 35 deg off (an in-place turn) is too far for the refinement to start from;
+    a start the heading vote turned to near the right heading is not."""
+    fm, true, pts, _ = room_case()
+    far = true + np.array([0.05, 0.04, math.radians(35.0)])
+    loc = loc_for(fm, refine=True)
+    none = Report("hough", 0.0, ReportStatus.NONE, quality={"lines": 3}, reason="no match")
+    alone = loc.refine(none, pts, far, 0.0)
+    assert alone.quality["refined"] is False
+    turned = far.copy()
+    turned[2] -= math.radians(33.0)  # the vote is good to its tolerance (3 deg)
+    rep = loc.refine(none, pts, far, 0.0, [turned])
+    assert rep.quality["refined"] is True
+    assert rep.pose is not None
+    assert np.hypot(*(rep.pose.to_array()[:2] - true[:2])) < 0.01
+    assert abs(wrap_angle(rep.pose.theta - true[2])) < math.radians(0.3)
+    # the correction is reported from the prior given, not from the turned start
+    assert rep.quality["correction_deg"] == pytest.approx(
+        math.degrees(abs(wrap_angle(rep.pose.theta - far[2])))
+    )
+
+
+def test_tracking_hands_the_votes_turned_priors_to_the_refinement() -> None:
+    fm, true, pts, _ = room_case()
+    far = true + np.array([0.05, 0.04, math.radians(35.0)])
+    wide = np.diag([0.1**2, 0.1**2, math.radians(20.0) ** 2])
+    loc = loc_for(fm, refine=True, heading_vote_sigma_deg=10.0)
+    _, turned = loc._track_lines(pts, far, wide, 0.0, 0.0)
+    assert turned
+    assert min(abs(wrap_angle(float(x[2]) - true[2])) for x in turned) < math.radians(3.0)
+    _, none_turned = loc_for(fm, refine=True)._track_lines(pts, far, wide, 0.0, 0.0)
+    assert none_turned == []
 
 
 def test_a_corridor_keeps_the_partial_line_match() -> None:
