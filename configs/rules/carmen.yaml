@@ -10,13 +10,14 @@
 # turns, and one-line fixes with large corrections are usually right (they are what
 # removes those errors), but one of few points can match a wall 50-90 deg off; then the
 # engine searches globally (active) instead of following it.
-# Two rules for the whole Freiburg log (item 10): a one-line fix of under 15 points is
-# ignored when the estimate's heading is already known to 5 deg (in Freiburg's cluttered
-# rooms such lines match walls 5-40 deg off; the next scan is 0.1-0.3 s away); and a fix
-# of 3+ lines and 80+ points corrects the heading without the chi-square gate (heading
-# first, then x and y through the gated EKF update): after a fast turn the prior is
-# 10-17 deg off and the 3-dof gate refused such fixes for their position innovation.
-# See docs/real-data.md, section 4 (items 7 and 10).
+# One rule for the whole Freiburg log (item 10): a fix of 3+ lines and 80+ points corrects
+# the heading without the chi-square gate (heading first, then x and y through the gated
+# EKF update): after a fast turn the prior is 10-17 deg off and the 3-dof gate refused
+# such fixes for their position innovation. Item 10's other rule (ignore a one-line fix
+# of under 15 points while the heading is known to 5 deg) is gone since the robot's Hough
+# fixes are refined with every range point (item 12): without it every seed of both logs
+# is better (Freiburg 0.86 -> 0.85 deg, Intel seed 1 0.71 -> 0.65 deg).
+# See docs/real-data.md, section 4 (items 7, 10 and 12).
 name: carmen
 description: every Hough fix an EKF update, for offices and corridors (CARMEN logs)
 defaults:
@@ -43,15 +44,6 @@ rules:
   - name: one-short-line-large-turn
     when: hough.matched == 1 and hough.inliers < 30 and abs(hough.correction_deg) > 45
     then: {strategy: active}
-
-  # A one-line fix of few points while the heading is known to a few degrees: ignore it
-  # (Freiburg seed 1, cycle 4394: 10 points took the heading error to 44 deg). With a
-  # heading that uncertain (Intel's in-place turns) such fixes are needed and kept.
-  - name: one-line-few-points
-    when: >-
-      hough.matched == 1 and hough.inliers < 15 and abs(hough.correction_deg) <= 45
-      and estimate.sigma_theta_deg < 5
-    then: {ignore: [hough]}
 
   # A fix of three or more lines and 80+ points: its heading is merged ungated (the
   # information-weighted average), then x and y by the gated EKF update (Freiburg seed 1,
