@@ -85,6 +85,10 @@ HEADING_PRIOR_CANDIDATES = 2
 GRID_SEGMENTS = 50
 """Maps with more segments score global hypotheses on a precomputed grid."""
 
+SAME_START_DEG = 0.5
+"""The point refinement starts once from the line fix, not also from the prior, when the
+two are within ``refine_inlier_m`` and this many degrees."""
+
 REFINE_MAX_POSITION_VAR = 1.0
 """A point refinement (``refine``) whose x or y variance exceeds this (m^2) observes too
 little of the position (a corridor without a cross wall in view): the line match's report
@@ -177,8 +181,9 @@ class HoughConfig(LocalizerConfig):
     with every range point near a map segment (:func:`~localizers.point_match.refine_pose`:
     Gauss-Newton on the point-to-segment distances, one step per entry of
     ``refine_schedule_m``, the pairing reach of that step; residuals beyond
-    ``refine_huber_m`` weighted down). It starts from the Hough pose and from the prior
-    and keeps the result with more points within ``refine_inlier_m`` of their segments;
+    ``refine_huber_m`` weighted down). It starts from the Hough pose, from the prior
+    (unless within ``refine_inlier_m`` and ``SAME_START_DEG`` of the Hough pose) and from
+    the priors the heading vote turned, and keeps the result with more points within ``refine_inlier_m`` of their segments;
     with at least ``refine_min_inliers`` of them and the position observed (variance under
     ``REFINE_MAX_POSITION_VAR``), the report is a full fix at the refined pose with
     covariance ``refine_sigma_m^2 inv(J^T W J)``. ``refine_sigma_m`` is a point's
@@ -285,6 +290,19 @@ def _few_points(name: str, t: float, t0: float, quality: dict[str, QualityValue]
     return _none(name, t, reason, quality)
 
 
+def _no_lines(name: str, t: float, t0: float, quality: dict[str, QualityValue]) -> Report:
+    """The report of points without a line (``quality["points"]``), timed from ``t0``."""
+    quality["time_ms"] = 1e3 * (time.perf_counter() - t0)
+    return _none(name, t, f"no line found in {quality['points']} points", quality)
+
+
+def _unmatched(name: str, t: float, t0: float, quality: dict[str, QualityValue]) -> Report:
+    """The report of lines (``quality["lines"]``) none of which matches, timed from ``t0``."""
+    quality["matched"] = 0
+    quality["time_ms"] = 1e3 * (time.perf_counter() - t0)
+    return _none(name, t, f"none of the {quality['lines']} lines found matches the map", quality)
+
+
 def _correction(pose_xyt: Sequence[float], prior_xyt: Sequence[float]) -> dict[str, float]:
     """``correction_m`` and ``correction_deg``: how far a pose (``field`` frame, x, y,
     theta in metres and radians) is from the prior."""
@@ -329,15 +347,17 @@ class HoughLocalizer:
             c.max_gap_m, c.min_run,
         )
         self._grid: NearGrid | None = None
-        self._field_map = field_map
-        self._segment_field: SegmentField | None = None  # built on the first refinement
+        # the two matching passes of tracking, in the configured kernel
+        self._passes = self._track_compiled if c.kernel == "compiled" else self._track_numpy
+        self._segment_field: SegmentField | None = None
+        if config.refine:  # built here, not in the first cycle (tens of ms on a built map)
+            self._refine_field()
         self._ref_arrays = kernel_arrays(self.ref)  # as the compiled kernels take them
         # visible_kernel's map arguments (before the position and the range), built once
         self._vis_args = visible_arrays(self.ref)
         # tracking_kernel's line-detection arguments but the scratch, built once
         tr = self.transform
         self._hough_args = (tr.cos_over_d, tr.sin_over_d, tr.d_theta, tr.d_rho)
-        self._packed = tr.packed_params(self.line_params)
         fl = config.gate_floor_m**2
         self._hk: Any = None  # localizers.hough_kernels once imported (_track_fused)
         self._line_var = 2.0 * c.line_sigma_m**2  # tracking_kernel's wall model (0: off)
@@ -528,26 +548,29 @@ class HoughLocalizer:
         lines = self.lines(points)
         quality["lines"] = len(lines)
         if len(lines) == 0:
-            quality["time_ms"] = 1e3 * (time.perf_counter() - t0)
-            return _none(self.name, t, f"no line found in {len(points)} points", quality), []
+            return _no_lines(self.name, t, t0, quality), []
         if c.line_sigma_m > 0.0:  # the walls' deviation from straight lines (docs/hough.md)
             lines = _with_line_model(lines, c.line_sigma_m)
         vis = visible_segments(self.ref, x0[:2], c.max_range_m, c.kernel)
-        if c.kernel == "compiled":
-            match, disp, n_on = self._track_compiled(lines, points, x0, p0, vis)
-        else:
-            match, disp, n_on = self._track_numpy(lines, points, x0, p0, vis)
+        match, disp, n_on = self._passes(lines, points, x0, p0, vis)
         turned: list[FloatArray] = []
         if vote:
-            match, disp, n_on = self._heading_first(
-                lines, points, x0, p0, vis, match, disp, n_on, turned
+            match, disp, n_on, turned = self._heading_first(
+                lines, points, x0, p0, vis, match, disp, n_on
             )
         if disp is None:
-            quality["matched"] = 0
-            quality["time_ms"] = 1e3 * (time.perf_counter() - t0)
-            reason = f"none of the {len(lines)} lines found matches the map"
-            return _none(self.name, t, reason, quality), turned
+            return _unmatched(self.name, t, t0, quality), turned
         return self._report(lines, match, disp, x0, t, t0, quality, n_on=n_on), turned
+
+    def _refine_field(self) -> SegmentField:
+        """The map's nearest-segment grid for :meth:`refine`, built on first use."""
+        if self._segment_field is None:
+            c = self.config
+            fm = self.ref.field_map
+            self._segment_field = segment_field(
+                fm.seg_start, fm.seg_end, max(c.refine_schedule_m), c.refine_cell_m
+            )
+        return self._segment_field
 
     def refine(
         self,
@@ -586,17 +609,19 @@ class HoughLocalizer:
         c = self.config
         x0 = np.asarray(prior, dtype=np.float64).reshape(3)
         pts = self.usable(np.asarray(points, dtype=np.float64).reshape(-1, 2))
-        field = self._segment_field
-        if field is None:
-            fm = self._field_map
-            field = segment_field(
-                fm.seg_start, fm.seg_end, max(c.refine_schedule_m), c.refine_cell_m
-            )
-            self._segment_field = field
-        starts = ([] if rep.pose is None else [rep.pose.to_array()]) + [x0, *turned]
+        field = self._refine_field()
+        starts = [x0, *turned]
+        if rep.pose is not None:
+            fix = rep.pose.to_array()
+            apart = _correction(fix.tolist(), x0.tolist())
+            if (apart["correction_m"] <= c.refine_inlier_m
+                    and apart["correction_deg"] <= SAME_START_DEG):
+                starts = [fix, *turned]  # the prior is as good a start as the fix: once
+            else:
+                starts = [fix, *starts]
         starts = [s for s in starts if all(map(math.isfinite, s.tolist()))]
         best = None
-        for start in starts:  # at most two
+        for start in starts:
             r = refine_pose(
                 field, pts, start, c.refine_schedule_m, c.refine_huber_m, c.refine_inlier_m
             )
@@ -633,7 +658,7 @@ class HoughLocalizer:
             }
         )
         return Report(
-            self.name, rep.t, ReportStatus.POSE, pose=Pose(px, py, wrap_angle(pth)),
+            self.name, rep.t, ReportStatus.POSE, pose=Pose(px, py, pth),
             cov=cov, quality=quality,
             reason="the line match refined with the range points near the map's segments",
         )
@@ -648,8 +673,7 @@ class HoughLocalizer:
         match: Match,
         disp: Displacement | None,
         n_on: int,
-        turned: list[FloatArray] | None = None,
-    ) -> tuple[Match, Displacement | None, int]:
+    ) -> tuple[Match, Displacement | None, int, list[FloatArray]]:
         """The passes of :meth:`track` again from the prior turned by each of the heading
         vote's corrections (:func:`~localizers.hough_match.vote_heading`, at most
         ``HEADING_VOTE_PEAKS``, those beyond ``heading_vote_tol_deg``).
@@ -672,17 +696,15 @@ class HoughLocalizer:
             The passes' result from ``x0``.
         n_on : int
             The number of points on ``match``'s lines.
-        turned : list, optional
-            Each turned prior tracked from (``field`` frame, shape (3,)) is appended to it.
 
         Returns
         -------
-        Match, Displacement or None, int
+        Match, Displacement or None, int, list of ndarray
             A turned prior's result when it is a full fix (``x, y, theta``: one direction
             of lines fits a wrong turn as well as the right one) that puts more points on
             matched lines than ``match`` and than the other turns; else ``match``,
-            ``disp``; and the number of points on the result's lines. The pose is in the
-            ``field`` frame.
+            ``disp``; the number of points on the result's lines; and the turned priors
+            tracked from (shape (3,) each). Poses are in the ``field`` frame.
         """
         c = self.config
         tol = math.radians(c.heading_vote_tol_deg)
@@ -697,22 +719,19 @@ class HoughLocalizer:
         f = np.ones(3)
         f[2] = min(1.0, tol / math.sqrt(float(p0[2, 2])))
         p1 = p0 * np.outer(f, f)
+        turned: list[FloatArray] = []
         for corr, _ in peaks:
             if abs(corr) <= tol:  # the prior's heading: tracked already
                 continue
             x1 = x0.copy()
             x1[2] = wrap_angle(float(x0[2]) + corr)
-            if turned is not None:
-                turned.append(x1)
-            if c.kernel == "compiled":
-                match1, disp1, n1 = self._track_compiled(lines, points, x1, p1, vis)
-            else:
-                match1, disp1, n1 = self._track_numpy(lines, points, x1, p1, vis)
+            turned.append(x1)
+            match1, disp1, n1 = self._passes(lines, points, x1, p1, vis)
             if disp1 is None or not disp1.full:  # one direction of lines fits any turn
                 continue
             if n1 > best_n:
                 match, disp, best_n = match1, disp1, n1
-        return match, disp, max(best_n, 0)
+        return match, disp, max(best_n, 0), turned
 
     def _track_numpy(
         self, lines: Lines, points: FloatArray, x0: FloatArray, p0: FloatArray, vis: BoolArray
@@ -790,10 +809,11 @@ class HoughLocalizer:
         c = self.config
         pts = np.ascontiguousarray(points)
         tr = self.transform
+        packed = tr.packed_params(self.line_params)  # cached by the transform
         n = len(pts)
         while True:
             out = hk.tracking_kernel(
-                pts, *self._hough_args, tr.scratch(1, n), *self._packed, self._line_var,
+                pts, *self._hough_args, tr.scratch(1, n), *packed, self._line_var,
                 self._vis_args, c.max_range_m, self._ref_arrays, x0,
                 np.ascontiguousarray(p0), self._gate_floor, *self._track_args,
             )
@@ -807,14 +827,9 @@ class HoughLocalizer:
             return _few_points(self.name, t, t0, quality)
         quality["lines"] = n_lines
         if n_lines == 0:
-            quality["time_ms"] = 1e3 * (time.perf_counter() - t0)
-            return _none(self.name, t, f"no line found in {n} points", quality)
+            return _no_lines(self.name, t, t0, quality)
         if not found:
-            quality["matched"] = 0
-            quality["time_ms"] = 1e3 * (time.perf_counter() - t0)
-            return _none(
-                self.name, t, f"none of the {n_lines} lines found matches the map", quality
-            )
+            return _unmatched(self.name, t, t0, quality)
         return self._finish(
             pose, cov, H, z, R, bool(full), normal, rms, n_matched, n_on, prior_xyt, t, t0,
             quality,
@@ -961,7 +976,7 @@ class HoughLocalizer:
                 quality,
             )
 
-        def candidates(prior: tuple[float, float] | None, along: int) -> list[Candidate]:
+        def candidates(prior: tuple[float, float] | None) -> list[Candidate]:
             return global_candidates(
                 self.ref,
                 lines,
@@ -984,19 +999,19 @@ class HoughLocalizer:
                 c.global_shortlist,
                 kernel=c.kernel,
                 swap_candidates=c.global_swap_candidates,
-                along_search=along,
+                along_search=c.global_along_search,
                 along_tol=c.global_along_tol_m,
                 sweep_far_lines=c.global_sweep_far_lines,
                 heading_prior=prior,
             )
 
-        cands: list[Candidate] = candidates(None, c.global_along_search) if (
+        cands: list[Candidate] = candidates(None) if (
             len(lines) >= need) else []
         extra: list[Candidate] = []
         if heading_prior is not None and math.isfinite(heading_prior[0]) and (
                 math.isfinite(heading_prior[1])):
             tol = min(HEADING_PRIOR_SIGMAS * abs(float(heading_prior[1])), 0.5 * math.pi)
-            found = candidates((float(heading_prior[0]), tol), c.global_along_search)
+            found = candidates((float(heading_prior[0]), tol))
             # besides candidates of its own, only those at the heading that score as well
             # as the best (within ambiguity_ratio): the others would only compete
             floor = max(c.min_score, c.ambiguity_ratio * cands[0].score if cands else 0.0)

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from fusion.geometry import transform_points
+from fusion.geometry import transform_points, wrap_angle
 from fusion.types import FloatArray
 
 __all__ = ["MAX_CELLS", "Refinement", "SegmentField", "refine_pose", "segment_field"]
@@ -94,14 +94,17 @@ class SegmentField:
         j = np.floor((points[:, 0] - self.origin[0]) / self.res).astype(np.intp)
         i = np.floor((points[:, 1] - self.origin[1]) / self.res).astype(np.intp)
         inside = (i >= 0) & (i < h) & (j >= 0) & (j < w)
-        pair = self.index[np.clip(i, 0, h - 1), np.clip(j, 0, w - 1)].astype(np.intp)
+        # np.minimum(np.maximum(...)) is np.clip without its wrapper's cost
+        ii = np.minimum(np.maximum(i, 0), h - 1)
+        jj = np.minimum(np.maximum(j, 0), w - 1)
+        pair = self.index[ii, jj].astype(np.intp)
         pair[~inside] = -1
         valid = pair >= 0
         cand = np.where(valid, pair, 0)
         v = points[:, None, :] - self.start[cand]  # (N, 2 candidates, 2)
         along = np.einsum("nck,nck->nc", v, self.direction[cand])
         across = np.einsum("nck,nck->nc", v, self.normal[cand])
-        past = along - np.clip(along, 0.0, self.length[cand])  # beyond an end, metres
+        past = along - np.minimum(np.maximum(along, 0.0), self.length[cand])  # beyond an end
         d2 = np.where(valid, across * across + past * past, np.inf)
         k = np.argmin(d2, axis=1)
         rows = np.arange(len(points))
@@ -171,7 +174,8 @@ class Refinement:
     Attributes
     ----------
     pose : ndarray, shape (3,)
-        The refined robot pose, ``field`` frame, metres and radians.
+        The refined robot pose, ``field`` frame, metres and radians (heading in
+        ``(-pi, pi]``).
     information : ndarray, shape (3, 3)
         ``J^T W J`` of the last pairing at ``pose`` (per unit point variance): the pose's
         covariance is ``sigma^2 inv(information)`` for a point standard deviation
@@ -251,8 +255,9 @@ def refine_pose(
         if n < min_pairs:
             return None
         x = x - np.linalg.solve(info + (DAMPING * n) * np.eye(3), grad)
-        if not np.all(np.isfinite(x)):
+        if not all(map(math.isfinite, x.tolist())):
             return None
+        x[2] = wrap_angle(float(x[2]))
     info, _, r, n = _pairing(field, pts, x, schedule[-1], huber)
     if n < min_pairs:
         return None

@@ -144,7 +144,7 @@ def test_a_turn_whose_fix_is_only_partial_is_not_taken() -> None:
         assert near.status is ReportStatus.PARTIAL
         # ... which does not replace "nothing matched" from the prior
         empty = Match(np.zeros(0, np.intp), np.zeros(0, np.intp), np.zeros(0, bool))
-        match, disp, n_on = loc._heading_first(lines, points, prior, WIDE, vis, empty, None, 0)
+        match, disp, n_on, _ = loc._heading_first(lines, points, prior, WIDE, vis, empty, None, 0)
         assert disp is None
         assert len(match) == 0
         assert n_on == 0

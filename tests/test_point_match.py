@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -11,9 +12,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pydantic import ValidationError
 
+import localizers.hough_localizer as hl
 import localizers.point_match as pm
-from fusion.geometry import transform_points, wrap_angle
-from fusion.types import FieldMap, Report, ReportStatus, Segment
+from fusion.geometry import inverse, transform_points, wrap_angle
+from fusion.sim.raycast import point_segment_distance
+from fusion.types import FieldMap, Pose, Report, ReportStatus, Segment
 from localizers.hough_localizer import HoughConfig, HoughLocalizer
 from localizers.hough_match import build_reference, simulate_scan
 from localizers.point_match import refine_pose, segment_field
@@ -50,21 +53,7 @@ def wall_points(fm: FieldMap, pose: np.ndarray, n_per_m: float = 20.0) -> np.nda
         k = max(int(np.hypot(*(b - a)) * n_per_m), 2)
         f = (np.arange(k) + 0.5) / k
         pts.append(a + f[:, None] * (b - a))
-    world = np.vstack(pts)
-    c, s = math.cos(pose[2]), math.sin(pose[2])
-    d = world - pose[:2]
-    return np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], axis=1)
-
-
-def brute_nearest(fm: FieldMap, p: np.ndarray) -> np.ndarray:
-    """Distance of each point to each segment (clamped to the ends), shape (N, M)."""
-    a, b = fm.seg_start, fm.seg_end
-    d = b - a
-    t = np.einsum("nmk,mk->nm", p[:, None, :] - a[None], d) / np.einsum("mk,mk->m", d, d)
-    t = np.clip(t, 0.0, 1.0)
-    q = a[None] + t[..., None] * d[None]
-    diff = p[:, None, :] - q
-    return np.asarray(np.hypot(diff[..., 0], diff[..., 1]))
+    return transform_points(inverse(pose), np.vstack(pts))
 
 
 def test_the_field_holds_the_nearest_segment_to_within_a_cell() -> None:
@@ -74,7 +63,7 @@ def test_the_field_holds_the_nearest_segment_to_within_a_cell() -> None:
     field = segment_field(fm.seg_start, fm.seg_end, reach=0.3, res=0.05)
     rng = np.random.default_rng(3)
     p = rng.uniform((-1.0, -1.0), (9.0, 6.0), size=(4000, 2))
-    d = brute_nearest(fm, p)
+    d = point_segment_distance(p, fm.seg_start, fm.seg_end)
     seg, dist, paired = field.nearest(p)
     h, w, _ = field.index.shape
     j = np.floor((p[:, 0] - field.origin[0]) / field.res).astype(int)
@@ -128,9 +117,7 @@ def test_refinement_recovers_the_pose_from_a_start_off_by_10_cm_and_4_deg(
     assert abs(r.pose[0] - x) < 1e-6
     assert abs(r.pose[1] - y) < 1e-6
     assert abs(wrap_angle(r.pose[2] - th)) < 1e-7
-    assert r.inliers == len(pts) - np.count_nonzero(  # those past a segment's end excepted
-        ~field.nearest(transform_points(true, pts))[2]
-    )
+    assert r.inliers == len(pts)
     assert r.rms < 1e-6
 
 
@@ -143,10 +130,7 @@ def test_points_off_the_map_do_not_move_the_result() -> None:
     rng = np.random.default_rng(1)
     blob = rng.normal((3.5, 3.0), 0.2, size=(150, 2))
     box = np.stack([np.linspace(6.0, 7.0, 40), np.full(40, 0.12)], axis=1)
-    clutter = transform_points(np.array([0.0, 0.0, 0.0]), np.vstack([blob, box]))
-    c, s = math.cos(true[2]), math.sin(true[2])
-    d = clutter - true[:2]
-    clutter_base = np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], axis=1)
+    clutter_base = transform_points(inverse(true), np.vstack([blob, box]))
     pts = np.vstack([wall_points(fm, true), clutter_base])
     start = true + np.array([0.06, -0.05, math.radians(2.0)])
     r = refine_pose(field, pts, start, SCHEDULE, 0.03, 0.05)
@@ -204,7 +188,7 @@ def noisy_scan(fm: FieldMap, pose: np.ndarray, seed: int) -> np.ndarray:
 
 
 @pytest.mark.parametrize("seed", range(6))
-def test_the_refined_fix_is_a_full_fix_closer_to_the_truth(seed: int) -> None:
+def test_the_refined_fix_is_a_full_fix_near_the_truth(seed: int) -> None:
     fm = room()
     true = np.array([2.5, 1.5, 0.3 + seed])
     pts = noisy_scan(fm, true, seed)
@@ -269,6 +253,28 @@ def test_a_refinement_of_too_few_inliers_keeps_the_line_match() -> None:
     np.testing.assert_array_equal(np.asarray(rep.cov), np.asarray(lines.cov))
 
 
+def test_the_prior_is_a_second_start_only_when_it_is_not_the_fix(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    fm, _, pts, prior = room_case()
+    loc = loc_for(fm, refine=True)
+    starts: list[np.ndarray] = []
+    real = pm.refine_pose
+
+    def counted(*args: Any, **kw: Any) -> Any:
+        starts.append(np.array(args[2]))
+        return real(*args, **kw)
+
+    monkeypatch.setattr(hl, "refine_pose", counted)
+    fix = Report("hough", 0.0, ReportStatus.POSE, pose=Pose(*prior), cov=PRIOR_COV)
+    loc.refine(fix, pts, prior + np.array([0.04, 0.0, 0.0]), 0.0)  # 4 cm: the same start
+    assert len(starts) == 1
+    starts.clear()
+    loc.refine(fix, pts, prior + np.array([0.0, 0.0, math.radians(0.6)]), 0.0)
+    assert len(starts) == 2
+    np.testing.assert_array_equal(starts[0], prior)
+
+
 def test_a_prior_that_is_not_finite_is_not_refined() -> None:
     fm = room()
     pts = noisy_scan(fm, np.array([2.5, 1.5, 0.3]), 0)
@@ -323,6 +329,41 @@ def test_a_corridor_keeps_the_partial_line_match() -> None:
     rep = loc_for(fm, refine=True).track(pts, prior, PRIOR_COV, 0.0)
     assert rep.status is ReportStatus.PARTIAL
     assert rep.quality["refined"] is False
+    n_in = rep.quality["refine_inliers"]
+    assert isinstance(n_in, int)
+    assert n_in >= 40  # enough inliers: the variance gate, not the count, kept the line fix
+
+
+def corridor_with_jambs() -> FieldMap:
+    """The corridor with three door jambs of 20-25 cm: too few points for a line each."""
+    extra = [
+        Segment("j1", "wall", (1.0, 1.0), (1.0, 0.75)),
+        Segment("j2", "wall", (4.0, -1.0), (4.0, -0.75)),
+        Segment("j3", "wall", (-1.5, -1.0), (-1.5, -0.8)),
+    ]
+    return FieldMap("jambs", corridor().segments + tuple(extra))
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_points_on_short_jambs_fix_what_the_lines_leave_open(seed: int) -> None:
+    """The lines fix the position across the corridor (a partial fix, or a full one from a
+    few jamb points); the points on the jambs fix it along, to a few millimetres."""
+    fm = corridor_with_jambs()
+    true = np.array([2.0, 0.1, 0.05])
+    pts = simulate_scan(
+        build_reference(fm), true, np.random.default_rng(seed), 360, 0.01, 0.0, 0.0,
+        max_range=30.0, laser=True,
+    )
+    prior = true + np.array([0.08, 0.03, math.radians(1.0)])
+    lines = loc_for(fm).track(pts, prior, PRIOR_COV, 0.0)
+    rep = loc_for(fm, refine=True).track(pts, prior, PRIOR_COV, 0.0)
+    assert lines.pose is not None
+    assert rep.pose is not None
+    assert rep.status is ReportStatus.POSE
+    along_lines = abs(lines.pose.x - true[0])
+    along = abs(rep.pose.x - true[0])
+    assert along < 2e-3
+    assert along < along_lines
 
 
 @pytest.mark.parametrize(
