@@ -181,20 +181,20 @@ class HoughConfig(LocalizerConfig):
     with every range point near a map segment (:func:`~localizers.point_match.refine_pose`:
     Gauss-Newton on the point-to-segment distances, one step per entry of
     ``refine_schedule_m``, the pairing reach of that step; residuals beyond
-    ``refine_huber_m`` weighted down). It starts from the Hough pose, from the prior
-    (unless within ``refine_inlier_m`` and ``SAME_START_DEG`` of the Hough pose) and from
-    the priors the heading vote turned, and keeps the result with more points within ``refine_inlier_m`` of their segments;
-    with at least ``refine_min_inliers`` of them and the position observed (variance under
-    ``REFINE_MAX_POSITION_VAR``), the report is a full fix at the refined pose with
-    covariance ``refine_sigma_m^2 inv(J^T W J)``. ``refine_sigma_m`` is a point's
-    effective standard deviation: well above the laser's noise, since neighbouring points'
-    errors (a wall that is not straight, a map segment a little off) are not independent.
-    The line match's figures (``lines``, ``matched``, ``inliers``, ``residual_m``) stay
-    those of the Hough match; ``refined`` and ``refine_inliers`` say what the refinement
-    did. In a cluttered room the Hough fix rests on 2-4 short lines a few degrees off
-    their walls; the refinement uses all points on the walls (docs/real-data.md, section
-    4, item 12). Tracking only: global matching is not refined. Off by default;
-    ``carmen-laser.yaml`` turns it on.
+    ``refine_huber_m`` weighted down). It starts from the Hough pose, from the prior (unless
+    within ``refine_inlier_m`` and ``SAME_START_DEG`` of the Hough pose) and from the priors
+    the heading vote turned, and keeps the result with more points within
+    ``refine_inlier_m`` of their segments; with at least ``refine_min_inliers`` of them and
+    the position observed (variance under ``REFINE_MAX_POSITION_VAR``), the report is a full
+    fix at the refined pose with covariance ``refine_sigma_m^2 inv(J^T W J)``.
+    ``refine_sigma_m`` is a point's effective standard deviation: well above the laser's
+    noise, since neighbouring points' errors (a wall that is not straight, a map segment a
+    little off) are not independent. The line match's figures (``lines``, ``matched``,
+    ``inliers``, ``residual_m``) stay those of the Hough match; ``refined`` and
+    ``refine_inliers`` say what the refinement did. In a cluttered room the Hough fix rests
+    on 2-4 short lines a few degrees off their walls; the refinement uses all points on the
+    walls (docs/real-data.md, section 4, item 12). Tracking only: global matching is not
+    refined. Off by default; ``carmen-laser.yaml`` turns it on.
 
     ``kernel`` chooses the implementation of line detection and tracking: ``"compiled"``
     (numba-compiled loops, :mod:`localizers.hough_kernels`) or ``"numpy"`` (the

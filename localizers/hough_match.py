@@ -337,6 +337,12 @@ def build_reference(
     )
 
 
+def _at_heading(angles: FloatArray, heading: tuple[float, float]) -> NDArray[np.bool_]:
+    """Which ``angles`` (radians, any shape) lie within ``heading``'s tolerance of its
+    heading (``(heading, tolerance)``, radians), modulo a full turn."""
+    return np.asarray(np.abs(wrap_angle_array(angles - heading[0])) <= heading[1])
+
+
 def predict_lines(ref: ReferenceMap, pose: FloatArray) -> tuple[FloatArray, FloatArray]:
     """The reference lines as seen from ``pose``, ``base`` frame, not normalized.
 
@@ -502,8 +508,8 @@ def _predicted_lines(
     present[ref.seg_line[np.flatnonzero(visible)]] = True
     cand = np.flatnonzero(present)
     la = ref.line_alpha[cand]
-    ca, sa = np.cos(la), np.sin(la)
-    return cand, ca, sa, la - pose[2], ref.line_d[cand] - pose[0] * ca - pose[1] * sa
+    theta, rho = predict_lines(ref, pose)
+    return cand, np.cos(la), np.sin(la), theta[cand], rho[cand]
 
 
 def _across_var(ca: FloatArray, sa: FloatArray, pc: FloatArray) -> FloatArray:
@@ -1158,13 +1164,23 @@ def _inside_bounds(ref: ReferenceMap, hyp: FloatArray, margin: float) -> FloatAr
     return np.asarray(hyp[inside], dtype=np.float64)
 
 
+CANDIDATE_MIN_DIST_M = 0.3
+"""Candidates closer than this (metres) are one pose (:func:`distinct_pose`); at a heading
+prior a partial candidate's position along its line must be the only one fitting the
+points to this many metres, otherwise it is dropped (the engine's hypothesis match
+distance, ``EngineOptions.hypothesis_match_m``, is the same figure)."""
+
+SWEEP_MIN_CROSS_ANGLE = math.radians(20.0)
+"""Scan lines of one direction, for the sweeps: those within this angle of parallel."""
+
+
 def sweep_hypotheses(
     ref: ReferenceMap,
     lines: Lines,
     points: FloatArray,
     n_dirs: int = 2,
     tol: float = 0.05,
-    min_cross_angle: float = math.radians(20),
+    min_cross_angle: float = SWEEP_MIN_CROSS_ANGLE,
     min_votes: int = 4,
     peaks: int = 2,
     margin: float = 0.5,
@@ -1260,7 +1276,7 @@ def sweep_hypotheses(
         ca, sa = np.cos(alpha), np.sin(alpha)
         phi = wrap_angle_array(alpha - lines.theta[k] + np.where(flip, math.pi, 0.0))
         if heading is not None:
-            near = np.abs(wrap_angle_array(phi - heading[0])) <= heading[1]
+            near = _at_heading(phi, heading)
             if not near.any():
                 continue
             gg, flip, alpha, ca, sa, phi = gg[near], flip[near], alpha[near], ca[near], \
@@ -1319,12 +1335,6 @@ def sweep_hypotheses(
     return _inside_bounds(ref, np.vstack(out), margin)
 
 
-HEADING_ALONG_UNIQUE_M = 0.3
-"""Global matching at a heading prior: a partial candidate's position along its line must
-be the only one fitting the points, to this many metres (the engine's hypothesis match
-distance); otherwise the candidate is dropped."""
-
-
 def heading_hypotheses(
     ref: ReferenceMap,
     lines: Lines,
@@ -1377,29 +1387,25 @@ def heading_hypotheses(
     if len(lines) == 0 or ref.n_lines == 0:
         return np.zeros((0, 3))
     pairs = hypotheses(ref, lines, max_lines, angle_tol, min_pair_angle, margin)
-    pairs = pairs[np.abs(wrap_angle_array(pairs[:, 2] - h0)) <= tol]
+    pairs = pairs[_at_heading(pairs[:, 2], (h0, tol))]
     swept = sweep_hypotheses(
         ref, lines, points, n_dirs, peaks=sweep_peaks, margin=margin, far_lines=far_lines,
         heading=(h0, tol),
     )
-    first = _direction_lines(lines, n_dirs, math.sin(math.radians(20.0)))
+    first = _direction_lines(lines, n_dirs, math.sin(SWEEP_MIN_CROSS_ANGLE))
     starts: list[FloatArray] = []
     for k in first:
         for flip in (False, True):
             phi = wrap_angle_array(ref.line_alpha - lines.theta[k] + (math.pi if flip else 0.0))
-            g = np.flatnonzero(np.abs(wrap_angle_array(phi - h0)) <= tol)
+            g = np.flatnonzero(_at_heading(phi, (h0, tol)))
             if len(g) == 0:
                 continue
             ca, sa = np.cos(ref.line_alpha[g]), np.sin(ref.line_alpha[g])
             off = ref.line_d[g] - (-lines.rho[k] if flip else lines.rho[k])
-            # the scan line's middle, base frame, then turned to the field frame
+            # the scan line's middle along the reference line: turned by phi, the scan
+            # line's direction is the reference line's (reversed when flipped)
             um = 0.5 * float(lines.u_min[k] + lines.u_max[k])
-            th, rho = float(lines.theta[k]), float(lines.rho[k])
-            mx = rho * math.cos(th) - um * math.sin(th)
-            my = rho * math.sin(th) + um * math.cos(th)
-            qx, qy = transform_points_by(
-                np.column_stack([np.zeros(len(g)), np.zeros(len(g)), phi[g]]), [[mx, my]])
-            along_mid = -sa * qx[:, 0] + ca * qy[:, 0]
+            along_mid = -um if flip else um
             s_start = ref.line_uc[g] - along_mid
             starts.append(np.column_stack(
                 [off * ca - s_start * sa, off * sa + s_start * ca, phi[g]]))
@@ -1463,7 +1469,7 @@ class Candidate:
     match: Match
 
 
-def distinct_pose(poses: list[FloatArray], p: FloatArray, min_dist: float = 0.3,
+def distinct_pose(poses: list[FloatArray], p: FloatArray, min_dist: float = CANDIDATE_MIN_DIST_M,
                   min_angle: float = math.radians(10)) -> bool:
     """Whether ``p`` (shape (3,), ``field`` frame) is distinct from every pose of ``poses``
     as a global candidate: at least ``min_dist`` metres or ``min_angle`` radians away."""
@@ -1533,7 +1539,7 @@ def global_candidates(
     With a ``heading_prior`` (heading and tolerance, ``field`` frame, radians) step 1 is
     :func:`heading_hypotheses` instead (poses at that heading, from one line on), step 5
     moves every partial candidate and keeps it only where its position along the line is
-    unique (``search_along``'s ``unique_within`` of ``HEADING_ALONG_UNIQUE_M``), and only
+    unique (``search_along``'s ``unique_within`` of ``CANDIDATE_MIN_DIST_M``), and only
     candidates within the tolerance of the heading are returned.
 
     Parameters
@@ -1642,7 +1648,7 @@ def global_candidates(
         # at a known heading one line is often all there is: a partial candidate is kept
         # only where the points fix the position along its line, and only there
         out = _search_partials(ref, points, out, score_tol, len(out), along_tol,
-                               unique_within=HEADING_ALONG_UNIQUE_M)
+                               unique_within=CANDIDATE_MIN_DIST_M)
     elif along_search > 0:
         out = _search_partials(ref, points, out, score_tol, along_search, along_tol)
     out.sort(key=lambda cand: -cand.score)
@@ -1655,8 +1661,7 @@ def global_candidates(
                                 score_tol, solve_fn)
     out.sort(key=lambda cand: -cand.score)
     if heading_prior is not None:
-        h0, h_tol = heading_prior
-        out = [k for k in out if abs(wrap_angle(float(k.pose[2]) - h0)) <= h_tol]
+        out = [k for k in out if bool(_at_heading(np.asarray(k.pose[2]), heading_prior))]
     distinct: list[Candidate] = []
     for cand in out:
         if distinct_pose([d.pose for d in distinct], cand.pose):

@@ -435,6 +435,8 @@ def test_at_a_heading_prior_a_line_seen_without_its_ends_gives_no_pose() -> None
     rep = loc.search(pts, 0.0, heading_prior=(float(LINE_TRUE[2]) + math.pi,
                                               math.radians(4.0)))
     assert rep.status is ReportStatus.NONE
+    assert rep.quality["lines"] == 1
+    assert rep.reason == "no pose hypothesis fits the map"
 
 
 def test_search_along_with_unique_within_refuses_a_line_whose_ends_are_out_of_view() -> None:
