@@ -539,6 +539,18 @@ class HoughLocalizer:
         if c.kernel == "compiled" and not vote and finite:
             # the usual cycle: one compiled call from the range points on
             return self._track_fused(points, x0, prior_xyt, p0, t, t0), []
+        return self._track_separate(points, x0, p0, t, t0, finite, vote)
+
+    def _track_separate(
+        self, points: FloatArray, x0: FloatArray, p0: FloatArray, t: float, t0: float,
+        finite: bool, vote: bool,
+    ) -> tuple[Report, list[FloatArray]]:
+        """:meth:`_track_lines` in separate steps (the numpy kernel, the heading vote, a
+        prior that is not finite; the reference of :meth:`_track_fused`): the points in
+        range, their lines, the wall model, the visibility, the passes and, with
+        ``vote``, the heading vote. ``points`` (N, 2) ``base`` frame; ``x0`` (3,), ``p0``
+        (3, 3) the ``field``-frame prior, ``finite`` whether both are finite."""
+        c = self.config
         points = self.usable(points)
         quality: dict[str, QualityValue] = {"points": len(points)}
         if len(points) < 2:

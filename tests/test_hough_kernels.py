@@ -19,9 +19,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from fusion.maps import load_map
-from fusion.types import FieldMap, QualityValue, Report, ReportStatus, Segment
+from fusion.types import FieldMap, Report, ReportStatus, Segment
 from localizers.hough import HoughTransform, LineParams, Lines, detect_lines, find_lines
-from localizers.hough_localizer import HoughConfig, HoughLocalizer, _with_line_model
+from localizers.hough_localizer import HoughConfig, HoughLocalizer
 from localizers.hough_match import (
     match_tracking,
     simulate_scan,
@@ -245,30 +245,15 @@ def test_compiled_tracking_equals_numpy(map_name: str, keys: dict[str, float]) -
 
 def _track_unfused(loc: HoughLocalizer, points: np.ndarray, prior: np.ndarray,
                    cov: np.ndarray, t: float) -> Report:
-    """The compiled tracking path as it was before ``tracking_kernel`` fused it, kept as the
-    reference: the lines boxed to a :class:`Lines`, their wall model, the visibility and the
-    matching passes in separate compiled calls, then ``_report``."""
-    from localizers import hough_kernels as hk
-
-    t0 = 0.0
+    """The compiled tracking path in separate calls (the lines boxed to a :class:`Lines`,
+    their wall model, the visibility and the matching passes), as before
+    ``tracking_kernel`` fused them: the localizer's own ``_track_separate``."""
     x0 = np.asarray(prior, dtype=np.float64)
     p0 = np.asarray(cov, dtype=np.float64)
-    pts = loc.usable(np.asarray(points, dtype=np.float64).reshape(-1, 2))
-    quality: dict[str, QualityValue] = {"points": len(pts)}
-    lines = loc.lines(pts)
-    quality["lines"] = len(lines)
-    if len(lines) == 0:
-        return Report(loc.name, t, ReportStatus.NONE, quality=quality,
-                      reason=f"no line found in {len(pts)} points")
-    if loc.config.line_sigma_m > 0.0:
-        lines = _with_line_model(lines, loc.config.line_sigma_m)
-    vis = hk.visible_kernel(*loc._vis_args, x0[:2], loc.config.max_range_m)
-    match, disp, n_on = loc._track_compiled(lines, pts, x0, p0, vis)
-    if disp is None:
-        quality["matched"] = 0
-        return Report(loc.name, t, ReportStatus.NONE, quality=quality,
-                      reason=f"none of the {len(lines)} lines found matches the map")
-    return loc._report(lines, match, disp, x0, t, t0, quality, n_on=n_on)
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    rep, turned = loc._track_separate(pts, x0, p0, t, 0.0, finite=True, vote=False)
+    assert turned == []
+    return rep
 
 
 @pytest.mark.parametrize("keys", [*TRACK_KEYS, {"max_range_m": 3.0}],
