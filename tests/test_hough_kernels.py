@@ -71,7 +71,10 @@ def assert_same(a: Lines, b: Lines) -> None:
     seed=st.integers(0, 10_000),
     n_lines=st.integers(0, 6),
     n_outliers=st.integers(0, 80),
-    sigma=st.sampled_from([0.0, 0.005, 0.02, 0.05]),
+    # not noise-free points: two peaks of one exact line are the same line to 1e-16, and
+    # which of them claims a point equidistant from both is a rounding tie that the two
+    # kernels break differently (seed 762, 5-6 lines, 46-50 outliers, nms 1-2)
+    sigma=st.sampled_from([1e-4, 0.005, 0.02, 0.05]),
     nms=st.integers(1, 4),
     iterations=st.integers(1, 8),
 )
