@@ -137,7 +137,9 @@ def noise_terms(c: float, s: float, rot1: float, trans: float, rot2: float,
     ``V = [[-trans s, c, 0], [trans c, s, 0], [1, 0, 1]]`` and
     ``M = diag(var_rot1, var_trans, var_rot2)``, multiplied out (the zero terms
     dropped): a few float operations instead of four numpy calls. Agrees with the matrix
-    product to rounding (tests/test_motion.py); no entry is a negative zero."""
+    product to rounding
+    (tests/test_speed_paths.py::test_noise_terms_are_the_matrix_product); no entry is a
+    negative zero."""
     tt = trans * trans
     var_r1 = alpha.a1 * rot1 * rot1 + alpha.a2 * tt
     var_tr = alpha.a3 * tt + alpha.a4 * (rot1 * rot1 + rot2 * rot2)

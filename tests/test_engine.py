@@ -815,7 +815,7 @@ def test_every_absolute_localizer_gets_the_same_input() -> None:
     eng.reset(initial_pose=Pose(0, 0, 0))
     eng.step(cycles(1)[0])
     assert len(seen) == 2
-    assert seen[0] == seen[1]
+    assert seen[0] is seen[1]  # one LocalizerInput, built once for every localizer
     assert seen[0].mode == "track"
     assert seen[0].prior.pose == Pose(0, 0, 0)
 

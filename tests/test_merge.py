@@ -191,4 +191,28 @@ def test_a_singular_matrix_has_no_inverse(M: list[list[float]]) -> None:
     assert _inverse(np.array(M)) is None
 
 
-# ---------------------------------------------------------------------- the fast path's reference
+# ---------------------------------------------------------------------- the singular threshold
+
+
+@pytest.mark.parametrize("method", ["ekf", "inverse_covariance"])
+def test_two_nearly_parallel_lines_are_near_singular_yet_merged(method: str) -> None:
+    """Two line normals 1 mrad apart with tight variances: ``S = H P H^T + R`` has
+    ``det S / (mean diagonal)^2 = 1.5e-6``, near-singular but above the ``1e-12`` of the
+    singular test, so it is inverted: a finite Mahalanobis distance, under the gate, and
+    the optimal update. (Were the threshold 1e-3, ``S`` would count as singular: an
+    infinite distance, and the ekf gate would refuse the update.)"""
+    b = 1e-3
+    H = np.array([[1.0, 0.0, 0.0], [math.cos(b), math.sin(b), 0.0]])
+    P = np.diag([0.04, 0.04, 0.01])
+    R = np.diag([1e-8, 1e-8])
+    z = H @ (PRIOR + np.array([0.05, -0.1, 0.0]))
+    S = H @ P @ H.T + R
+    ratio = float(np.linalg.det(S)) / (0.5 * float(np.trace(S))) ** 2
+    assert 1e-12 < ratio < 1e-3
+    assert ratio == pytest.approx(1.5e-6, rel=1e-3)
+    r = merge(PRIOR, P, Constraint(H, z, R, np.array([False, False])), method)  # type: ignore[arg-type]
+    assert (r.applied, r.reason) == (True, "")
+    assert r.mahalanobis2 == pytest.approx(0.229125003, rel=1e-6)
+    assert r.pose == pytest.approx([1.0499833229, 1.9333416602, 0.3], abs=1e-9)
+    y = z - H @ PRIOR  # the textbook gain, by a solve
+    assert r.pose == pytest.approx(PRIOR + np.linalg.solve(S, H @ P).T @ y, abs=1e-9)

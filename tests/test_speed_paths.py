@@ -18,8 +18,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+import fusion.merge
 from fusion.ekf import PoseEKF
-from fusion.geometry import compose, wrap_angle_array
+from fusion.geometry import wrap_angle, wrap_angle_array
 from fusion.logio import EstimatesWriter, read_records
 from fusion.merge import _merge_arrays, _merge_small, merge
 from fusion.types import (
@@ -103,6 +104,28 @@ def test_namespace_is_the_reference_one(reports: list[Report], engine: dict[str,
                                         context: dict[str, Value]) -> None:
     got = namespace_from_reports(iter(reports), engine, context)
     assert same(got, reference_namespace(reports, engine, context))
+
+
+def test_namespace_of_many_sources_and_figures_is_the_reference() -> None:
+    """Hundreds of sources and figures, NaN figures among them (one deep in the list, one
+    a numpy float, one the very last value): the reference namespace, each NaN ``None``
+    in its place."""
+    reports = [Report(f"s{i}", 0.0, ReportStatus.NONE,
+                      quality={f"f{j}": float(j) for j in range(i % 7)}
+                      | ({"f_nan": np.float64("nan")} if i == 150 else {}))
+               for i in range(300)]
+    big: dict[str, Value] = {f"g{j}": j for j in range(400)}
+    big["g200"] = math.nan
+    big["g_last"] = math.nan
+    many = [*reports, Report("big", 0.0, ReportStatus.POSE, quality=big)]
+    engine: dict[str, Value] = {"t": 1.0}
+    context: dict[str, Value] = {"task": "x"}
+    got = namespace_from_reports(iter(many), engine, context)
+    assert same(got, reference_namespace(many, engine, context))
+    assert (got["s150.f_nan"], got["big.g200"], got["big.g_last"]) == (None, None, None)
+    assert list(got)[-2:] == ["big.g_last", "t"]
+    # task, 300 valid, their figures and f_nan, big.valid, 401 big figures, t
+    assert len(got) == 1 + 300 + sum(i % 7 for i in range(300)) + 1 + 1 + 401 + 1
 
 
 def test_maybe_nan() -> None:
@@ -302,10 +325,25 @@ def _constraint(rng: np.random.Generator, kind: int) -> Constraint:
     return Constraint(H, z, _spd(rng, k), ang)
 
 
+def reference_inverse(M: np.ndarray) -> np.ndarray | None:
+    """fusion.merge._inverse through ``numpy.linalg.inv``, with its singularity test (the
+    determinant at most ``1e-12`` times the ``k``-th power of the mean diagonal): none of
+    the closed-form code (``_pad``, ``_inverse_padded``) the fast path shares with it."""
+    k = len(M)
+    scale = float(np.trace(M)) / k
+    if not scale > 0.0:
+        return None
+    if not float(np.linalg.det(M)) > 1e-12 * scale**k:
+        return None
+    return np.asarray(np.linalg.inv(M), dtype=np.float64)
+
+
 @pytest.mark.parametrize("seed", range(6))
-def test_merge_fast_path_is_the_array_code(seed: int) -> None:
+def test_merge_fast_path_is_the_array_code(seed: int, monkeypatch: pytest.MonkeyPatch) -> None:
     """:func:`fusion.merge.merge`'s plain-float path against the array code it replaced
-    (kept as ``_merge_arrays``: the fallback), every method, components and shape."""
+    (kept as ``_merge_arrays``: the fallback), every method, components and shape. The
+    reference's inverse is :func:`reference_inverse` (numpy's), so that a slip in the
+    closed-form inverse the fast path uses cannot hide in the reference too."""
     rng = np.random.default_rng(seed)
     comps_choices = [("x", "y", "theta"), ("theta", "x", "y"), ("x", "y"), ("theta",),
                      ("x",), ("y",), ()]
@@ -322,8 +360,10 @@ def test_merge_fast_path_is_the_array_code(seed: int) -> None:
         if np.linalg.cond(c.H @ cov @ c.H.T) > 1e3:
             continue  # ill-conditioned: any two roundings differ by more than 1e-12
         fast = _merge_small(pose, cov, c, method, comps, factor, gate)  # type: ignore[arg-type]
-        want = _merge_arrays(pose, cov, c, method, components=comps,  # type: ignore[arg-type]
-                             factor=factor, gate=gate)
+        with monkeypatch.context() as patch:
+            patch.setattr(fusion.merge, "_inverse", reference_inverse)
+            want = _merge_arrays(pose, cov, c, method,  # type: ignore[arg-type]
+                                 components=comps, factor=factor, gate=gate)
         got = merge(pose, cov, c, method, components=comps,  # type: ignore[arg-type]
                     factor=factor, gate=gate)
         if fast is not None:
@@ -362,8 +402,14 @@ def test_merge_leaves_odd_inputs_to_the_array_code() -> None:
     assert _merge_small(pose, zero, singular, "replace", ("x", "y", "theta"), 1.0,
                         None) is None
     r = merge(pose, zero, singular, "replace")
-    w = _merge_arrays(pose, zero, singular, "replace")
-    assert (r.applied, r.reason, r.pose.tolist()) == (w.applied, w.reason, w.pose.tolist())
+    # pinned, not compared with _merge_arrays (merge has just called it): a singular
+    # H P H^T goes to the pseudo-inverse branch, whose zero gain "applies" an unchanged
+    # pose with an infinite Mahalanobis distance (behaviour from before the fast path,
+    # not changed here)
+    assert (r.applied, r.reason, r.pose.tolist()) == (True, "", [1.1, 2.1, 0.2])
+    assert r.mahalanobis2 == math.inf
+    assert r.cov.tolist() == zero.tolist()
+    assert r.correction.tolist() == [0.0, 0.0, 0.0]
 
 
 # --------------------------------------------------------------------------- prediction
@@ -396,16 +442,22 @@ def test_noise_terms_are_the_matrix_product() -> None:
 
 
 def reference_predict(ekf: PoseEKF, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The EKF prediction as matrix products: ``x (+) u`` and ``G P G^T + Q`` with the
-    Jacobian ``G`` and the noise ``Q = V M V^T`` built as matrices (reference_noise),
-    symmetrized."""
+    """The EKF prediction as matrix products: ``x (+) u`` written out in floats
+    (``field`` frame, metres and radians: ``x + R(theta) [dx, dy]``, heading
+    ``wrap_angle(theta + dtheta)``; not through :func:`fusion.geometry.compose`, the call
+    the filter makes) and ``G P G^T + Q`` with the Jacobian ``G`` and the noise
+    ``Q = V M V^T`` built as matrices (reference_noise), symmetrized."""
     x, P = ekf.mean, ekf.cov
+    px, py, pt = x.tolist()
+    dx, dy, dt = u.tolist()
+    ct, st_ = math.cos(pt), math.sin(pt)
+    mean = np.array([px + ct * dx - st_ * dy, py + st_ * dx + ct * dy, wrap_angle(pt + dt)])
     rot1, trans, rot2 = decompose(u)
     heading = float(x[2]) + rot1
     c, s = math.cos(heading), math.sin(heading)
     G = np.array([[1.0, 0.0, -trans * s], [0.0, 1.0, trans * c], [0.0, 0.0, 1.0]])
     new = G @ P @ G.T + reference_noise(c, s, rot1, trans, rot2, ekf.alpha)
-    return compose(x, u), 0.5 * (new + new.T)
+    return mean, 0.5 * (new + new.T)
 
 
 def test_ekf_predict_is_the_matrix_products() -> None:
@@ -597,7 +649,7 @@ def test_associate_on_non_finite_and_degenerate_inputs_is_the_array_code() -> No
     def odd(v: float, p: float) -> float:
         return float(_ODD[int(rng.integers(0, len(_ODD)))]) if rng.uniform() < p else v
 
-    seen = {"nan_cost": 0, "zero_var": 0, "matched": 0}
+    seen = {"nonfinite_input": 0, "zero_var_input": 0, "matched": 0}
     for _ in range(1500):
         nl = int(rng.integers(1, 6))
         lms = tuple(Landmark(f"L{i}", kinds[int(rng.integers(0, 2))],
@@ -637,9 +689,9 @@ def test_associate_on_non_finite_and_degenerate_inputs_is_the_array_code() -> No
         _same_association(got, want)
         seen["matched"] += len(got.obs_index)
         with np.errstate(all="ignore"):
-            seen["nan_cost"] += not np.all(np.isfinite(cov)) or not all(
+            seen["nonfinite_input"] += not np.all(np.isfinite(cov)) or not all(
                 math.isfinite(o.bearing) for o in obs)
-            seen["zero_var"] += tiny and not cov.any()
+            seen["zero_var_input"] += tiny and not cov.any()
     assert min(seen.values()) > 20, seen  # every kind of case occurred
 
 
@@ -689,15 +741,6 @@ def test_associate_non_finite_prior_and_zero_variance_pinned() -> None:
     flat = Estimate(0.0, Pose(0.0, 0.0, 0.0), np.full((1, 1), 0.01), Mode.PASSIVE)
     _same_association(associate(obs, fm, flat, cfg), reference_associate(obs, fm, flat, cfg))
 
-def test_namespace_of_many_sources_and_figures_is_the_reference() -> None:
-    """Hundreds of sources and figures, twice over: the reference namespace each time."""
-    reports = [Report(f"s{i}", 0.0, ReportStatus.NONE,
-                      quality={f"f{j}": float(j) for j in range(i % 7)}) for i in range(300)]
-    many = [Report("big", 0.0, ReportStatus.NONE, quality={f"g{j}": j for j in range(400)})]
-    for _ in range(2):
-        assert namespace_from_reports(reports + many, {"t": 1.0}, {"task": "x"}) == \
-            reference_namespace(reports + many, {"t": 1.0}, {"task": "x"})
-
 
 # --------------------------------------------------------------------------- robot files
 
@@ -720,29 +763,112 @@ def reference_validate_at(doc: Any, path: tuple[str, ...], data: Any, model: Any
     return result
 
 
-@pytest.mark.parametrize("kind", ["odometry", "hough", "landmarks", "compass"])
-@pytest.mark.parametrize("body", [
-    {}, {"bogus": 1}, {"a1": 0.02, "max_linear_speed_mps": 2}, {"a1": "x"},
-    {"range_sigma_rel": 0.05}, {"range_sigma_rel": float("nan")}, {"range_sigma_rel": [1]},
-    {"bearing_sigma_deg": 2, "range_sigma_min_m": 0.1}, {"sigma_deg": 3.0, "gate_sigma": 2},
-    {"turn_window_s": "long", "offset_deg": None},
-])
-def test_robot_localizer_validation_is_the_wrapped_one(kind: str, body: dict[str, Any]) -> None:
-    from fusion.errors import InputError
-    from fusion.robot import _validate_at
+def _robot_doc_and_model(kind: str) -> tuple[Any, Any]:
     from fusion.yamlio import load_yaml_text
     from localizers.registry import get_backend
 
     doc = load_yaml_text(f"localizers:\n  loc:\n    kind: {kind}\n", "robot.yaml")
-    model = get_backend(kind).Config
-    path = ("localizers", "loc")
-    try:
-        want: Any = reference_validate_at(doc, path, body, model)
-    except InputError as exc:
-        want = exc.problems
-    try:
-        got: Any = _validate_at(doc, path, body, model)
-    except InputError as exc:
-        got = exc.problems
-    assert type(got) is type(want)
+    return doc, get_backend(kind).Config
+
+
+def _every_field(kind: str) -> dict[str, Any]:
+    """Every field of ``kind``'s configuration set, each to its default as a YAML file
+    writes it: lists for tuples, whole floats as ints (pydantic makes them floats)."""
+    out: dict[str, Any] = {}
+    for name, field in _robot_doc_and_model(kind)[1].model_fields.items():
+        v = field.default
+        if isinstance(v, tuple):
+            v = list(v)
+        elif isinstance(v, float) and v.is_integer():
+            v = int(v)
+        out[name] = v
+    return out
+
+
+_LOC_PATH = ("localizers", "loc")
+
+
+@pytest.mark.parametrize(("kind", "body", "expect"), [
+    ("odometry", {}, {"a1": 0.01, "max_linear_speed_mps": 2.0}),
+    ("odometry", {"a1": 0.02, "max_linear_speed_mps": 2}, {"a1": 0.02,
+                                                           "max_linear_speed_mps": 2.0}),
+    ("odometry", {"a1": 0, "a2": 1, "jump_margin_deg": 7}, {"a1": 0.0, "a2": 1.0,
+                                                            "jump_margin_deg": 7.0}),
+    ("odometry", "every", {"a3": 0.01, "max_angular_speed_dps": 360.0}),
+    ("hough", {}, {"min_votes": 10, "kernel": "compiled"}),
+    ("hough", {"range_sigma_rel": 0.05}, {"range_sigma_rel": 0.05}),
+    ("hough", {"min_votes": 12, "d_rho_m": 1, "refine": True, "kernel": "numpy",
+               "refine_schedule_m": [0.2, 1]},
+     {"min_votes": 12, "d_rho_m": 1.0, "refine": True, "kernel": "numpy",
+      "refine_schedule_m": (0.2, 1.0)}),
+    ("hough", "every", {"gate_sigmas": 3.0, "refine_schedule_m": (0.3, 0.2, 0.1, 0.1, 0.05,
+                                                                  0.05)}),
+    ("landmarks", {}, {"bearing_sigma_deg": 1.5, "use_ranges": True}),
+    ("landmarks", {"bearing_sigma_deg": 2, "range_sigma_min_m": 0.1},
+     {"bearing_sigma_deg": 2.0, "range_sigma_min_m": 0.1}),
+    ("landmarks", {"use_ranges": False, "max_hypotheses": 100, "gate_sigma": 4},
+     {"use_ranges": False, "max_hypotheses": 100, "gate_sigma": 4.0}),
+    ("landmarks", "every", {"gate_sigma": 3.0, "max_iterations": 10}),
+    ("compass", {}, {"sigma_deg": 3.0, "field_strength_range": None}),
+    ("compass", {"sigma_deg": 3.0, "gate_sigma": 2}, {"sigma_deg": 3.0, "gate_sigma": 2.0}),
+    ("compass", {"field_strength_range": [20, 60.5], "offset_deg": -3},
+     {"field_strength_range": (20.0, 60.5), "offset_deg": -3.0}),
+    ("compass", "every", {"turn_window_s": 5.0, "field_strength_range": None}),
+])
+def test_robot_localizer_valid_bodies_are_validated_by_the_model_alone(
+        kind: str, body: dict[str, Any] | str, expect: dict[str, Any],
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """Valid bodies (defaults, every field set, ints for floats): the configuration the
+    wrapping models give, built without them (``create_model`` may not be called)."""
+    import fusion.robot
+
+    data = _every_field(kind) if body == "every" else body
+    doc, model = _robot_doc_and_model(kind)
+    want = reference_validate_at(doc, _LOC_PATH, data, model)
+
+    def no_wrapping(*_a: object, **_k: object) -> None:
+        raise AssertionError("valid data went through the wrapping models")
+
+    monkeypatch.setattr(fusion.robot, "create_model", no_wrapping)
+    got = fusion.robot._validate_at(doc, _LOC_PATH, data, model)
+    assert type(got) is model
     assert got == want
+    if body in ({}, "every"):
+        assert got == model()
+    for name, value in expect.items():
+        assert getattr(got, name) == value, name
+        assert type(getattr(got, name)) is type(value), name
+
+
+@pytest.mark.parametrize(("kind", "body", "messages"), [
+    ("odometry", {"bogus": 1}, ["localizers.loc.bogus: unknown key"]),
+    ("odometry", {"a1": "x"}, ["localizers.loc.a1: Input should be a valid number, unable "
+                               "to parse string as a number"]),
+    ("odometry", {"range_sigma_rel": 0.05}, ["localizers.loc.range_sigma_rel: unknown key"]),
+    ("hough", {"range_sigma_rel": math.nan},
+     ["localizers.loc.range_sigma_rel: Input should be a finite number"]),
+    ("hough", {"a1": 0.02, "max_linear_speed_mps": 2},
+     ["localizers.loc.a1: unknown key", "localizers.loc.max_linear_speed_mps: unknown key"]),
+    ("landmarks", {"range_sigma_rel": [1]},
+     ["localizers.loc.range_sigma_rel: Input should be a valid number"]),
+    ("landmarks", {"sigma_deg": 3.0, "gate_sigma": 2}, ["localizers.loc.sigma_deg: unknown key"]),
+    ("compass", {"turn_window_s": "long", "offset_deg": None},
+     ["localizers.loc.offset_deg: Input should be a valid number",
+      "localizers.loc.turn_window_s: Input should be a valid number, unable to parse string "
+      "as a number"]),
+    ("compass", {"bearing_sigma_deg": 2}, ["localizers.loc.bearing_sigma_deg: unknown key"]),
+])
+def test_robot_localizer_invalid_bodies_report_the_wrapped_messages(
+        kind: str, body: dict[str, Any], messages: list[str]) -> None:
+    """Invalid bodies: both raise, with the same problems, at the localizer's full key
+    path (the position is the localizer's: the body's own keys carry none here)."""
+    from fusion.errors import InputError
+    from fusion.robot import _validate_at
+
+    doc, model = _robot_doc_and_model(kind)
+    with pytest.raises(InputError) as want:
+        reference_validate_at(doc, _LOC_PATH, body, model)
+    with pytest.raises(InputError) as got:
+        _validate_at(doc, _LOC_PATH, body, model)
+    assert got.value.problems == want.value.problems
+    assert [str(p) for p in got.value.problems] == [f"robot.yaml:2:3: {m}" for m in messages]
