@@ -673,16 +673,16 @@ class Engine:
             if isinstance(loc, Displaceable):
                 loc.displaced()
 
-    def _take_heading(self, decision: Decision, reports: Mapping[str, Report],
-                      t: float) -> None:
+    def _take_heading(self, decision: Decision,
+                      headings: Sequence[tuple[str, Report, Constraint]], t: float) -> None:
         """While active: keep the cycle's trusted heading-only report as the heading prior
-        of global matching (``heading_prior``); a disturbed one drops it."""
+        of global matching (``heading_prior``); a disturbed one drops it.
+
+        ``headings`` are the cycle's heading-only reports, as :func:`_heading_reports`
+        finds them (name, report, its constraint), in the reports' order."""
         if not self.options.heading_prior:
             return
-        for name, rep in reports.items():
-            c = _heading_only(rep)
-            if c is None:
-                continue
+        for name, rep, c in headings:
             ignored = not decision.considers(name)
             if rep.quality.get("disturbed") is True or ignored or not rep.valid:
                 self.heading_fix = None
@@ -845,7 +845,10 @@ class Engine:
                 info: StepInfo, cycle: Cycle) -> None:
         """Global localization over hypotheses; confirm one, then set the pose to it."""
         opts = self.options
-        self._take_heading(decision, reports, t)
+        # the heading-only reports, found once for the cycle (not once per hypothesis)
+        headings = _heading_reports(reports)
+        self._take_heading(decision, headings, t)
+        heading_cs = [c for _, _, c in headings]
         proposed: set[int] = set()
         proposing: set[str] = set()
         for name in self._absolute:
@@ -882,7 +885,7 @@ class Engine:
                 h.log_support += miss
             # other sensors tell mirror images apart: the compass (even a disturbed one is
             # rarely 90 degrees off), the colours and ids of the landmarks seen
-            h.log_support += math.log(self._evidence(h.pose, reports, cycle))
+            h.log_support += math.log(self._evidence(h.pose, heading_cs, cycle))
         if not self.hypotheses:
             return
         fresh = {id(h) for i, h in enumerate(self.hypotheses) if i in proposed}
@@ -1056,7 +1059,7 @@ class Engine:
             return 0.0
         return -0.5 * min(m2, 100.0)
 
-    def _evidence(self, pose: FloatArray, reports: Mapping[str, Report], cycle: Cycle) -> float:
+    def _evidence(self, pose: FloatArray, headings: Sequence[Constraint], cycle: Cycle) -> float:
         """How well a hypothesis agrees with this cycle's compass and landmarks, in (0, 1].
 
         A compass heading more than ``compass_mismatch_deg`` from the hypothesis' heading
@@ -1064,17 +1067,25 @@ class Engine:
         report, the kept heading prior, :attr:`heading_fix`, stands for the compass); so
         does each landmark seen whose colour or id names no map landmark within 25
         degrees of its bearing from the hypothesis.
+
+        Parameters
+        ----------
+        pose : ndarray, shape (3,)
+            The hypothesis ``field_T_base``, metres and radians.
+        headings : sequence of Constraint
+            The constraints of the cycle's heading-only reports, in the reports' order
+            (:func:`_heading_reports`, found once a cycle by :meth:`_active`).
+        cycle : Cycle
+            The cycle's records (the landmarks seen).
         """
         factor = 1.0
         bad = self.options.mismatch_factor
         heading_seen = False
-        for rep in reports.values():
-            c = _heading_only(rep)
-            if c is not None:
-                heading_seen = True
-                if (abs(wrap_angle(float(pose[2]) - float(c.z[0])))
-                        > math.radians(self.options.compass_mismatch_deg)):
-                    factor *= bad
+        for c in headings:
+            heading_seen = True
+            if (abs(wrap_angle(float(pose[2]) - float(c.z[0])))
+                    > math.radians(self.options.compass_mismatch_deg)):
+                factor *= bad
         if (not heading_seen and self.heading_fix is not None
                 and abs(wrap_angle(float(pose[2]) - self.heading_fix[0]))
                 > math.radians(self.options.compass_mismatch_deg)):
@@ -1121,6 +1132,17 @@ def _heading_only(rep: Report) -> Constraint | None:
             and np.allclose(c.H, [[0.0, 0.0, 1.0]])):
         return c
     return None
+
+
+def _heading_reports(reports: Mapping[str, Report]) -> list[tuple[str, Report, Constraint]]:
+    """The heading-only partial fixes among ``reports`` (see :func:`_heading_only`), as
+    ``(name, report, constraint)``, in the reports' order."""
+    found: list[tuple[str, Report, Constraint]] = []
+    for name, rep in reports.items():
+        c = _heading_only(rep)
+        if c is not None:
+            found.append((name, rep, c))
+    return found
 
 
 def _contradicts(rep: Report) -> bool:

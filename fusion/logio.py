@@ -72,6 +72,7 @@ from fusion.types import (
     RangePointsRecord,
     Record,
     as_covariance,
+    finite_array,
 )
 
 __all__ = [
@@ -1019,9 +1020,7 @@ class EstimatesWriter(_JsonLinesWriter):
         rows = cov.tolist()
         # the sum of the nine is finite when all are (a C loop each row); when it is not,
         # a NaN or infinity is there, or finite entries overflowed: the exact test decides
-        if not math.isfinite(sum(rows[0]) + sum(rows[1]) + sum(rows[2])) and not np.all(
-            np.isfinite(cov)
-        ):
+        if not (math.isfinite(sum(rows[0]) + sum(rows[1]) + sum(rows[2])) or finite_array(cov)):
             raise ValueError(f"estimate at t={t!r}: non-finite cov cannot be written")
         mode = estimate.mode
         d: dict[str, Any] = {

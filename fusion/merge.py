@@ -161,9 +161,12 @@ def _merge_arrays(
     S_inv = _inverse(S)
     d2 = math.inf if S_inv is None else float(y @ S_inv @ y)
     comps = frozenset(components)
-    flags = _MASKS.get(comps)
-    mask = np.array(flags[0] if flags is not None else [n in comps for n in COMPONENTS])
-    some, every = bool(mask.any()), bool(mask.all())
+    known = _MASKS.get(comps)
+    if known is not None:
+        flags, some, every = known
+    else:
+        flags = (COMPONENTS[0] in comps, COMPONENTS[1] in comps, COMPONENTS[2] in comps)
+        some, every = any(flags), all(flags)
     if not some:
         return _unchanged(x, P, d2, "no component may change")
     if method == "ekf":
@@ -188,7 +191,7 @@ def _merge_arrays(
             raise ValueError(f"blend factor must be in [0, 1], got {factor}")
         K = factor * K
     if not every:
-        K[~mask, :] = 0.0
+        K[~np.array(flags), :] = 0.0  # the numpy mask only when a component is held
     new = x + K @ y
     new[2] = wrap_angle(float(new[2]))
     IKH = _EYE3 - K @ H

@@ -16,7 +16,7 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from enum import StrEnum
-from typing import Literal, TypeAlias
+from typing import Any, Literal, TypeAlias, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -50,7 +50,9 @@ __all__ = [
     "Segment",
     "SegmentKind",
     "as_covariance",
+    "finite_array",
     "finite_state",
+    "read_only",
 ]
 
 FloatArray: TypeAlias = NDArray[np.float64]
@@ -106,12 +108,30 @@ class Pose:
         return math.isfinite(self.x) and math.isfinite(self.y) and math.isfinite(self.theta)
 
 
+def finite_array(a: NDArray[Any]) -> bool:
+    """True when every entry of the numeric array ``a`` (any shape) is finite.
+
+    On plain floats (``math.isfinite`` over ``a.ravel().tolist()``): a few times cheaper
+    than ``np.all(np.isfinite(a))`` on the handful of values of a pose or a 3 x 3
+    covariance, checked every cycle.
+    """
+    return all(map(math.isfinite, a.ravel().tolist()))
+
+
 def finite_state(pose: FloatArray, cov: FloatArray) -> bool:
-    """True when every entry of ``pose`` (3,) and ``cov`` (3, 3) is finite (plain floats:
-    a few times cheaper than numpy on 12 values)."""
-    isfinite = math.isfinite
-    return all(map(isfinite, pose.ravel().tolist())) and all(
-        map(isfinite, cov.ravel().tolist()))
+    """True when every entry of ``pose`` (3,) and ``cov`` (3, 3) is finite (see
+    :func:`finite_array`)."""
+    return finite_array(pose) and finite_array(cov)
+
+
+_A = TypeVar("_A", bound=NDArray[Any])
+
+
+def read_only(a: _A) -> _A:
+    """``a`` itself, made read-only (in place): for arrays shared by every report or
+    record, which no consumer may change. Returns its argument, for use in expressions."""
+    a.flags.writeable = False
+    return a
 
 
 def as_covariance(cov: FloatArray | list[list[float]]) -> FloatArray:

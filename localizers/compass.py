@@ -32,10 +32,9 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from types import MappingProxyType
-from typing import Any, ClassVar, TypeVar
+from typing import ClassVar
 
 import numpy as np
-from numpy.typing import NDArray
 from pydantic import Field, model_validator
 
 from fusion.geometry import angle_diff, wrap_angle
@@ -47,6 +46,7 @@ from fusion.types import (
     QualityValue,
     Report,
     ReportStatus,
+    read_only,
 )
 from localizers.base import Localizer, LocalizerConfig, LocalizerInput
 
@@ -54,8 +54,6 @@ __all__ = ["QUALITY", "UNOBSERVED_VAR", "CompassBackend", "CompassConfig", "Comp
 
 UNOBSERVED_VAR = 1e6
 """Variance given to the directions a partial report does not observe (m^2)."""
-
-_A = TypeVar("_A", bound=NDArray[Any])
 
 QUALITY: Mapping[str, type] = MappingProxyType(
     {
@@ -126,10 +124,10 @@ class CompassLocalizer:
         sigma = math.radians(config.sigma_deg)
         self._sigma = sigma
         self._offset = math.radians(config.offset_deg)
-        self._H = _read_only(np.array([[0.0, 0.0, 1.0]]))
-        self._R = _read_only(np.array([[sigma * sigma]]))
-        self._angular = _read_only(np.array([True]))
-        self._cov = _read_only(np.diag([UNOBSERVED_VAR, UNOBSERVED_VAR, sigma * sigma]))
+        self._H = read_only(np.array([[0.0, 0.0, 1.0]]))
+        self._R = read_only(np.array([[sigma * sigma]]))
+        self._angular = read_only(np.array([True]))
+        self._cov = read_only(np.diag([UNOBSERVED_VAR, UNOBSERVED_VAR, sigma * sigma]))
         self.reset()
 
     def reset(self) -> None:
@@ -261,12 +259,6 @@ class CompassLocalizer:
             pose=Pose(prior.pose.x, prior.pose.y, heading), cov=cov,
             constraint=constraint, quality=quality, reason=reason,
         )
-
-
-def _read_only(a: _A) -> _A:
-    """``a`` made read-only (a constant array shared by every report)."""
-    a.flags.writeable = False
-    return a
 
 
 class CompassBackend:

@@ -40,6 +40,7 @@ from fusion.types import (
     RangePointsRecord,
     Report,
     ReportStatus,
+    read_only,
 )
 from localizers.base import Localizer, LocalizerConfig, LocalizerInput
 from localizers.hough import HoughTransform, LineParams, Lines, find_lines
@@ -95,14 +96,9 @@ little of the position (a corridor without a cross wall in view): the line match
 stands."""
 
 
-def _read_only(a: NDArray[np.bool_]) -> NDArray[np.bool_]:
-    a.setflags(write=False)
-    return a
-
-
 # the constraints' ``angular`` flags, shared by every report (read-only)
-_ANGULAR_FULL = _read_only(np.array([False, False, True]))
-_ANGULAR_PARTIAL = _read_only(np.array([False, True]))
+_ANGULAR_FULL = read_only(np.array([False, False, True]))
+_ANGULAR_PARTIAL = read_only(np.array([False, True]))
 
 QUALITY: Mapping[str, type] = MappingProxyType(
     {

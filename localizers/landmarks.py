@@ -55,6 +55,7 @@ from fusion.types import (
     Record,
     Report,
     ReportStatus,
+    finite_array,
 )
 from localizers.base import Localizer, LocalizerConfig, LocalizerInput, MatchMode
 
@@ -832,8 +833,10 @@ def associate(
     rows3 = cov.tolist()
     (p00, p01, p02), (p10, p11, p12), (p20, p21, p22) = rows3
     isfinite = math.isfinite
-    finite_cov = isfinite(p00 + p01 + p02 + p10 + p11 + p12 + p20 + p21 + p22) or all(
-        isfinite(v) for v in (p00, p01, p02, p10, p11, p12, p20, p21, p22))  # (overflow)
+    # the sum of the nine is finite when all are (the cheap common case); when it is not,
+    # a NaN or infinity is there or finite entries overflowed: the exact test decides
+    finite_cov = (isfinite(p00 + p01 + p02 + p10 + p11 + p12 + p20 + p21 + p22)
+                  or finite_array(cov))
     compat = _compatible_rows(observations, field_map)
     # a landmark no observation may be needs no prediction, an incompatible pair no cost
     needed = [any(col) for col in zip(*compat, strict=True)]

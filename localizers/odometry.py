@@ -28,7 +28,7 @@ import numpy as np
 from pydantic import Field
 
 from fusion.geometry import relative
-from fusion.types import FieldMap, FloatArray, QualityValue, Report, ReportStatus
+from fusion.types import FieldMap, FloatArray, QualityValue, Report, ReportStatus, read_only
 from localizers.base import Localizer, LocalizerConfig, LocalizerInput
 from localizers.motion import FourAlpha, increment_cov
 
@@ -42,8 +42,7 @@ __all__ = [
 
 _DEFAULT = FourAlpha()
 
-_ZERO_COV = np.zeros((3, 3))
-_ZERO_COV.flags.writeable = False
+_ZERO_COV = read_only(np.zeros((3, 3)))
 """The ``extra_cov`` of every plausible increment (read-only, shared: built once)."""
 
 QUALITY: Mapping[str, type] = MappingProxyType(

@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pytest
 
-from fusion.engine import LOOK_AROUND, Engine, EngineOptions, FixedDecider
+from fusion.engine import LOOK_AROUND, Engine, EngineOptions, FixedDecider, _heading_reports
 from fusion.types import (
     Constraint,
     ContextRecord,
@@ -66,6 +66,11 @@ def pose_report(name: str, t: float, pose: Sequence[float], sigma: float = 0.01,
     cands = tuple((Pose.from_array(list(p)), s) for p, s in candidates)
     return Report(name, t, ReportStatus.POSE, Pose.from_array(list(pose)), cov,
                   candidates=cands)
+
+
+def _headings(reports: dict[str, Report]) -> list[Constraint]:
+    """The heading constraints ``Engine._evidence`` weighs, as the engine finds them."""
+    return [c for _, _, c in _heading_reports(reports)]
 
 
 def cycles(n: int, step: float = 0.02, dt: float = 0.1,
@@ -543,7 +548,8 @@ def test_a_compass_over_60_degrees_off_contradicts_a_hypothesis(off_deg: float,
     compass = Report("compass", 0.0, ReportStatus.PARTIAL, constraint=c)
     eng = Engine(MAP, {}, FixedDecider("hough", [], REPLACE))
     pose = np.array([0.0, 0.0, math.radians(off_deg)])
-    assert eng._evidence(pose, {"compass": compass}, cycles(1)[0]) == pytest.approx(factor)
+    seen = _headings({"compass": compass})
+    assert eng._evidence(pose, seen, cycles(1)[0]) == pytest.approx(factor)
 
 
 @pytest.mark.parametrize("displaced", [None, (3.0, 60.0)])
@@ -669,11 +675,12 @@ def test_the_heading_prior_contradicts_hypotheses_between_compass_readings() -> 
     compass = Report("compass", 0.0, ReportStatus.PARTIAL, constraint=c)
     eng = Engine(MAP, {}, FixedDecider("hough", [], REPLACE))
     turned = np.array([0.0, 0.0, math.pi / 2])
-    assert eng._evidence(turned, {}, cycles(1)[0]) == pytest.approx(1.0)
+    assert eng._evidence(turned, [], cycles(1)[0]) == pytest.approx(1.0)
     eng.heading_fix = (0.0, math.radians(4.0), 0.0)
-    assert eng._evidence(turned, {}, cycles(1)[0]) == pytest.approx(0.2)
+    assert eng._evidence(turned, [], cycles(1)[0]) == pytest.approx(0.2)
     # with a reading in the cycle, the reading alone counts (not twice)
-    assert eng._evidence(turned, {"compass": compass}, cycles(1)[0]) == pytest.approx(0.2)
+    seen = _headings({"compass": compass})
+    assert eng._evidence(turned, seen, cycles(1)[0]) == pytest.approx(0.2)
 
 
 def test_entering_active_tells_displaceable_localizers_before_matching_again() -> None:

@@ -874,6 +874,22 @@ def test_estimates_writer_refuses_non_finite(est: Estimate, message: str) -> Non
     assert out.getvalue() == ""
 
 
+def test_estimates_writer_takes_a_finite_cov_whose_sum_overflows() -> None:
+    """Nine finite entries of 1e308 sum to infinity: the quick test (the sum) says "maybe
+    not finite", and the exact test (each entry) decides: written. One NaN among them is
+    refused."""
+    big = np.full((3, 3), 1e308)
+    out = io.StringIO()
+    with EstimatesWriter(out) as w:
+        w.write(estimate(cov=big))
+        assert w.count == 1
+        bad = big.copy()
+        bad[2, 1] = math.nan
+        with pytest.raises(ValueError, match="non-finite cov cannot be written"):
+            w.write(estimate(cov=bad))
+    assert json.loads(out.getvalue())["cov"] == big.tolist()
+
+
 GOOD_EST = '{"t": 1, "pose": [0, 0, 0], "cov": [[1,0,0],[0,1,0],[0,0,1]], "mode": "passive", ' \
            '"applied": [], "rules": []'
 

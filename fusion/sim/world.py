@@ -55,6 +55,7 @@ from fusion.types import (
     Pose,
     RangePointsRecord,
     Record,
+    read_only,
 )
 
 __all__ = ["World", "rng_stream"]
@@ -68,12 +69,6 @@ def rng_stream(seed: int, name: str) -> np.random.Generator:
 
 def _pose_of(spec: PoseSpec) -> FloatArray:
     return np.array([spec.x, spec.y, wrap_angle(math.radians(spec.heading_deg))])
-
-
-def _readonly(a: FloatArray) -> FloatArray:
-    a = np.ascontiguousarray(a, dtype=np.float64)
-    a.flags.writeable = False
-    return a
 
 
 class World:
@@ -344,11 +339,13 @@ class World:
         if self.camera is not None and s.camera is not None and self._due(s.camera.rate_hz):
             frame = self.camera.observe(self.pose, centres, radii)
             self.last_camera = frame
-            records.append(RangePointsRecord(t, _readonly(frame.points)))
+            points = read_only(np.ascontiguousarray(frame.points, dtype=np.float64))
+            records.append(RangePointsRecord(t, points))
         if self.laser is not None and s.laser is not None and self._due(s.laser.rate_hz):
             scan = self.laser.observe(self.pose, centres, radii)
             self.last_laser = scan
-            records.append(RangePointsRecord(t, _readonly(scan.points)))
+            points = read_only(np.ascontiguousarray(scan.points, dtype=np.float64))
+            records.append(RangePointsRecord(t, points))
         records.append(OdometryRecord(t, Pose.from_array(self.odom_pose)))
         records.append(GroundTruthRecord(t, Pose.from_array(self.pose)))
         for ev in self.events[n_events:]:
