@@ -37,9 +37,9 @@
 #   map segment (point-to-segment Gauss-Newton; the defaults: pairing reach 0.3 m down to
 #   5 cm, Huber 3 cm, a point's effective sigma 0.19 m). In the cluttered rooms the line
 #   match rests on 2-4 short lines a few degrees off their walls: on the whole logs
-#   Freiburg's heading RMSE 1.46 -> 0.85 deg and position 4.1 -> 3.1 cm, Intel's
-#   position 6.9 -> 3.5 cm (heading 1.07 -> 1.06 deg) (docs/real-data.md, section 4,
-#   item 12).
+#   (with carmen.yaml's rules) Freiburg's heading RMSE 1.46 -> 0.79 deg and position
+#   4.1 -> 3.1 cm, Intel's 1.07 -> 0.95 deg and 6.9 -> 3.4 cm (docs/real-data.md,
+#   section 4, item 12).
 # Keys of each localizer: docs/localizers.md and docs/hough.md.
 name: carmen-laser
 description: differential-drive robot with a 180-degree SICK laser and odometry (CARMEN logs)

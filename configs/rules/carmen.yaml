@@ -16,7 +16,7 @@
 # such fixes for their position innovation. Item 10's other rule (ignore a one-line fix
 # of under 15 points while the heading is known to 5 deg) is gone since the robot's Hough
 # fixes are refined with every range point (item 12): without it every seed of both logs
-# is better (Freiburg 0.86 -> 0.85 deg, Intel seed 1 0.71 -> 0.65 deg).
+# is better (e.g. Freiburg seed 1 0.860 -> 0.852 deg, Intel seed 1 0.705 -> 0.653 deg).
 # See docs/real-data.md, section 4 (items 7, 10 and 12).
 name: carmen
 description: every Hough fix an EKF update, for offices and corridors (CARMEN logs)
