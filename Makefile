@@ -1,18 +1,43 @@
 # Every target works from a clean clone on a machine with only python3.
-PYTHON ?= python3
-VENV   := .venv
-BIN    := $(VENV)/bin
-STAMP  := $(VENV)/.installed
+#
+# The environment is built by uv from the lock file: `make install` puts exactly the
+# versions of requirements.lock into .venv, `make lock` refreshes the lock from the ranges
+# in pyproject.toml, and `make test-latest` runs the suite against the newest versions the
+# ranges allow, in .venv-latest (docs/development.md).
+PYTHON     ?= python3
+UV_VERSION := 0.13.15
+TOOLS      := .venv-tools
+UV         := $(TOOLS)/bin/uv
+LOCK       := requirements.lock
+BUILD_LOCK := requirements-build.lock
+VENV       := .venv
+BIN        := $(VENV)/bin
+STAMP      := $(VENV)/.installed
+LATEST     := .venv-latest
+# The lock is for this machine's interpreter and platform (docs/development.md).
+LOCK_FLAGS := --python-version 3.11 --python-platform x86_64-manylinux_2_28 --quiet
 
-.PHONY: install test lint typecheck imports unit bench demo clean
+.PHONY: install test test-latest lint typecheck imports unit bench demo lock clean
 
-$(STAMP): pyproject.toml
-	$(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[dev,dask]'
+$(UV):
+	$(PYTHON) -m venv $(TOOLS)
+	$(TOOLS)/bin/python -m pip install --quiet uv==$(UV_VERSION)
+
+$(STAMP): $(LOCK) $(BUILD_LOCK) pyproject.toml | $(UV)
+	test -x $(BIN)/python || $(PYTHON) -m venv --without-pip $(VENV)
+	$(UV) pip sync --quiet --python $(BIN)/python $(LOCK)
+	$(UV) pip install --quiet --python $(BIN)/python --no-deps \
+		--build-constraints $(BUILD_LOCK) -e .
+	$(BIN)/fusion warmup
 	touch $(STAMP)
 
 install: $(STAMP)
+
+lock: | $(UV)
+	$(UV) pip compile pyproject.toml --extra dev --extra dask $(LOCK_FLAGS) \
+		--upgrade --output-file $(LOCK)
+	printf 'setuptools>=77\nwheel\n' | $(UV) pip compile - $(LOCK_FLAGS) \
+		--upgrade --output-file $(BUILD_LOCK)
 
 lint: install
 	$(BIN)/ruff check --output-format concise fusion localizers rules tests bench
@@ -28,6 +53,23 @@ unit: install
 
 test: lint typecheck imports unit
 
+# The same suite with the newest releases the ranges in pyproject.toml allow; the lock is
+# not consulted. A failure here is the early warning for the next `make lock`.
+$(LATEST)/.installed: pyproject.toml | $(UV)
+	test -x $(LATEST)/bin/python || $(PYTHON) -m venv --without-pip $(LATEST)
+	$(UV) pip install --quiet --python $(LATEST)/bin/python --upgrade --reinstall-package hough-fusion \
+		-e '.[dev,dask]'
+	$(LATEST)/bin/fusion warmup
+	touch $@
+
+test-latest: | $(UV)
+	rm -f $(LATEST)/.installed
+	$(MAKE) $(LATEST)/.installed
+	$(LATEST)/bin/ruff check --output-format concise fusion localizers rules tests bench
+	$(LATEST)/bin/mypy
+	$(LATEST)/bin/lint-imports
+	FUSION_UNLOCKED=1 $(LATEST)/bin/pytest -q
+
 bench: install
 	$(BIN)/python -m bench
 
@@ -35,4 +77,4 @@ demo: install
 	$(BIN)/fusion demo --out out/demo
 
 clean:
-	rm -rf $(VENV) out .pytest_cache .mypy_cache .ruff_cache .hypothesis
+	rm -rf $(VENV) $(LATEST) $(TOOLS) out .pytest_cache .mypy_cache .ruff_cache .hypothesis

@@ -38,6 +38,7 @@ COMMANDS: tuple[str, ...] = (
     "compare",
     "export",
     "demo",
+    "warmup",
 )
 
 COMMAND_NAMES: dict[str, str] = {m.removesuffix("cmd"): m for m in COMMANDS}

@@ -10,7 +10,7 @@ from __future__ import annotations
 import io
 import math
 from collections.abc import Mapping
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import orjson
@@ -28,6 +28,7 @@ from fusion.types import (
     Cycle,
     Estimate,
     FieldMap,
+    FloatArray,
     Landmark,
     LandmarkKind,
     LandmarkObservation,
@@ -276,7 +277,9 @@ def write_one(e: Estimate) -> bytes:
        st.floats(0, 1e6), st.booleans())
 def test_estimates_are_written_as_before(c: list[float], t: float, as_list: bool) -> None:
     cov = np.array(c).reshape(3, 3)
-    e = Estimate(t, Pose(1.0, -2.0, 0.5), cov.tolist() if as_list else cov,  # type: ignore[arg-type]
+    # The writer also takes a nested list where the type says an array (docs/api.md).
+    cov_in = cast(FloatArray, cov.tolist()) if as_list else cov
+    e = Estimate(t, Pose(1.0, -2.0, 0.5), cov_in,
                  Mode.PASSIVE, ("hough",), ("r1",), {"request": "look"})
     assert write_one(e) == reference_estimate_line(e)
 
