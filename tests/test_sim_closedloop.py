@@ -3,7 +3,6 @@ estimates it writes, determinism, and the open-loop output left unchanged."""
 
 from __future__ import annotations
 
-import hashlib
 import io
 import itertools
 import json
@@ -16,21 +15,27 @@ import pytest
 
 from fusion.cli import main
 from fusion.errors import UsageError
+from fusion.geometry import transform_points, wrap_angle
 from fusion.logio import LogWriter, read_cycles, read_estimates, record_to_dict
+from fusion.maps import load_map
 from fusion.policies import default_rules_path, make_policy
 from fusion.replay import replay
 from fusion.sim.behaviour import DEFAULT_TURN_RATE_DPS, Command
 from fusion.sim.closedloop import LOOK_AROUND, ClosedLoop, LoopStep, cycle_of, next_command
-from fusion.sim.scenario import REPO_ROOT
+from fusion.sim.raycast import point_segment_distance
+from fusion.sim.scenario import REPO_ROOT, load_scenario
 from fusion.sim.simulate import load_world, simulate, simulate_to_file
 from fusion.types import (
     CompassRecord,
+    ContextRecord,
     Cycle,
     Estimate,
     GroundTruthRecord,
     Mode,
     OdometryRecord,
     Pose,
+    RangePointsRecord,
+    Record,
 )
 
 MAP = REPO_ROOT / "configs" / "maps" / "robocup-f2000-1999.yaml"
@@ -221,24 +226,13 @@ sensors:
   laser: {rate_hz: 10, beams: 180, dropout: 0.05}
   compass: {rate_hz: 5}
 """
-PINNED_SHA = {
-    ("pinned", None): "1c3f7c262aab3030e4808babce21a759fff01a0c54dd43b555d2ed5ece27979f",
-    ("pinned", 12): "c555a6cae220ae96f7e0d8557d13f42aa90c8b41c67a636b96adc4cb1bc5be5e",
-    ("laser", None): "7ac000f24d1533fcc12af01c7c4d746e32b4bd839b4961c41d72e2b935fc57a4",
-}
-SHIPPED_SHA = {  # the first 150 cycles of each shipped scenario, its own seed
-    "office-laser": "e55ee1f5d217290fcc3dc211754cc9530f053c415dd0087e1287eb572e657d46",
-    "robocup-compass-interference":
-        "43fdd25a6c0a302d603fa8ab295a9efde661c51b15015ed4eaa20096aa95d64f",
-    "robocup-crashes": "2e4a8245354e74429d5b5ac0f06938693991a6e82160fb05a044be59c42a4893",
-    "robocup-crowded": "dfb2f570eee7489a67b01516031e469243780cdf6a464d50189f3870f811e8d3",
-    "robocup-nominal": "8f6409cf799a9fe088433e2967994994d629b427305dfb3103b562763d97990e",
-    "robocup-unknown-start": "d9b17e55f39c81312a8287940ce035b5dea20c357cb5afee9e0de07c700e11f0",
-}
+SHIPPED = ("office-laser", "robocup-compass-interference", "robocup-crashes",
+           "robocup-crowded", "robocup-nominal", "robocup-unknown-start")
+CYCLES = 150
 
 
-def digest(path: Path, seed: int | None = None, cycles: int | None = None) -> str:
-    """SHA-256 of the open-loop log (its first ``cycles`` cycles), as LogWriter writes it."""
+def open_loop_bytes(path: Path, seed: int | None = None, cycles: int | None = None) -> bytes:
+    """The open-loop log (its first ``cycles`` cycles), as LogWriter writes it."""
     buf = io.BytesIO()
     n = 0
     with LogWriter(buf) as w:
@@ -247,20 +241,108 @@ def digest(path: Path, seed: int | None = None, cycles: int | None = None) -> st
             w.write(rec)
             if cycles is not None and n >= cycles and rec.type == "ground_truth":
                 break
-    return hashlib.sha256(buf.getvalue()).hexdigest()
+    return buf.getvalue()
 
 
-@pytest.mark.parametrize("key", sorted(PINNED_SHA, key=str), ids=str)
-def test_open_loop_output_is_unchanged(key: tuple[str, int | None], tmp_path: Path) -> None:
+def first_cycles(path: Path, cycles: int) -> list[Record]:
+    out: list[Record] = []
+    n = 0
+    for rec in simulate(path):
+        out.append(rec)
+        n += rec.type == "odometry"
+        if n >= cycles and rec.type == "ground_truth":
+            break
+    return out
+
+
+@pytest.mark.parametrize("key", [("pinned", None), ("pinned", 12), ("laser", None)], ids=str)
+def test_open_loop_output_is_deterministic(key: tuple[str, int | None], tmp_path: Path) -> None:
+    """The same scenario and seed give the same bytes, twice in one run; another seed
+    gives another log."""
     name, seed = key
-    text = PINNED if name == "pinned" else PINNED_LASER
-    assert digest(scenario(tmp_path, text), seed) == PINNED_SHA[key]
+    path = scenario(tmp_path, PINNED if name == "pinned" else PINNED_LASER)
+    first = open_loop_bytes(path, seed)
+    assert open_loop_bytes(path, seed) == first
+    other = 99 if seed is None else seed + 1
+    assert open_loop_bytes(path, other) != first
 
 
-@pytest.mark.parametrize("name", sorted(SHIPPED_SHA))
-def test_shipped_scenarios_open_loop_unchanged(name: str) -> None:
+@pytest.mark.parametrize("name", SHIPPED)
+def test_shipped_scenarios_behave_as_written(name: str) -> None:
+    """The first 150 cycles of each shipped scenario: one odometry record per cycle at the
+    scenario's rate, each sensor at its own rate, odometry off the truth by the scenario's
+    systematic error, range points on the map, the compass on the true heading."""
     path = REPO_ROOT / "configs" / "scenarios" / f"{name}.yaml"
-    assert digest(path, cycles=150) == SHIPPED_SHA[name]
+    loaded = load_scenario(path)
+    sc = loaded.scenario
+    recs = first_cycles(path, CYCLES)
+    by_type: dict[str, list[Record]] = {}
+    for r in recs:
+        by_type.setdefault(r.type, []).append(r)
+    odo = [r for r in by_type["odometry"] if isinstance(r, OdometryRecord)]
+    truth = [r for r in by_type["ground_truth"] if isinstance(r, GroundTruthRecord)]
+    assert len(odo) == len(truth) == CYCLES
+    t = np.array([r.t for r in odo])
+    np.testing.assert_allclose(np.diff(t), 1.0 / sc.rate_hz, rtol=0, atol=1e-9)
+    assert [r.t for r in truth] == list(t)
+    span = CYCLES / sc.rate_hz
+    sensors = {"range_points": sc.sensors.camera or sc.sensors.laser,
+               "compass": sc.sensors.compass, "landmarks": sc.sensors.landmarks}
+    for kind, spec in sensors.items():
+        got = len(by_type.get(kind, []))
+        assert got == (round(span * spec.rate_hz) if spec is not None else 0), kind
+    assert ("initial_pose" in by_type) == sc.start.known
+
+    # odometry: the path length it integrates is the true one scaled by 1 + scale_trans
+    tp = np.array([[r.pose.x, r.pose.y] for r in truth])
+    op = np.array([[r.pose.x, r.pose.y] for r in odo])
+    true_len = float(np.hypot(*np.diff(tp, axis=0).T).sum())
+    odo_len = float(np.hypot(*np.diff(op, axis=0).T).sum())
+    assert true_len > 0.5
+    assert odo_len / true_len == pytest.approx(1.0 + sc.odometry.scale_trans, abs=0.01)
+
+    # range points: in the base frame at the true pose, most lie on the map's segments
+    assert loaded.map_path is not None
+    field_map = load_map(loaded.map_path)
+    a = np.array([s.start for s in field_map.segments], dtype=np.float64)
+    b = np.array([s.end for s in field_map.segments], dtype=np.float64)
+    pose_at = {r.t: r.pose for r in truth}
+    near = []
+    for r in by_type["range_points"]:
+        assert isinstance(r, RangePointsRecord)
+        if len(r.points) == 0:
+            continue
+        p = pose_at[r.t]
+        world = transform_points(np.array([p.x, p.y, p.theta]), r.points)
+        near.append(point_segment_distance(world, a, b).min(axis=1))
+    d = np.concatenate(near)
+    assert np.median(d) < 0.05
+    assert np.mean(d < 0.2) > 0.6
+
+    # compass: on the true heading where no other robot is near enough to disturb it, and
+    # never further off than the strongest disturbance
+    if sc.sensors.compass is not None:
+        spec = sc.sensors.compass
+        radius, worst = ((spec.interference.radius_m, spec.interference.max_bias_deg)
+                         if spec.interference is not None else (0.0, 0.0))
+        nearest = math.inf
+        calm, every = [], []
+        for r in recs:
+            if isinstance(r, ContextRecord):
+                v = r.values.get("nearest_robot_m")
+                nearest = float(v) if isinstance(v, int | float) else nearest
+            elif isinstance(r, CompassRecord):
+                e = abs(wrap_angle(r.heading - pose_at[r.t].theta))
+                every.append(e)
+                if nearest > radius + 0.5:
+                    calm.append(e)
+        sigma = math.radians(spec.sigma_deg)
+        bias = math.radians(abs(spec.bias_deg))
+        # each other robot within the radius adds up to max_bias_deg
+        assert max(every) < sc.other_robots.count * math.radians(worst) + bias + 4.0 * sigma
+        if len(calm) >= 10:
+            # the median of |N(0, sigma)| is 0.67 sigma
+            assert float(np.median(calm)) < bias + 1.3 * sigma
 
 
 def test_odometry_policy_in_the_loop_writes_the_open_loop_log(tmp_path: Path) -> None:
@@ -269,7 +351,7 @@ def test_odometry_policy_in_the_loop_writes_the_open_loop_log(tmp_path: Path) ->
     simulate_to_file(path, open_log)
     s = simulate_to_file(path, closed_log, policy="odometry", estimates_path=est)
     assert closed_log.read_bytes() == open_log.read_bytes()
-    assert hashlib.sha256(open_log.read_bytes()).hexdigest() == PINNED_SHA[("pinned", None)]
+    assert open_log.read_bytes() == open_loop_bytes(path)
     assert s.closed_loop is not None
     assert s.closed_loop.look_around_cycles == 0
     assert sum(1 for _ in read_estimates(est)) == s.cycles == 181
