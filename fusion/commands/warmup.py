@@ -22,12 +22,11 @@ from pathlib import Path
 from typing import Any
 
 from fusion.logio import LogWriter
-from fusion.maps import load_map
 from fusion.policies import make_policy
 from fusion.replay import replay
 from fusion.robot import load_robot
 from fusion.sim.scenario import LoadedScenario, load_scenario
-from fusion.sim.simulate import simulate
+from fusion.sim.simulate import load_world
 
 __all__ = ["WARMUP_RUNS", "register", "run", "warm_up"]
 
@@ -66,10 +65,12 @@ def warm_up(runs: Sequence[tuple[str, str, str | None, float]] = WARMUP_RUNS,
         for i, (scenario, rules, robot, seconds) in enumerate(runs):
             loaded = _shortened(root / scenario, seconds)
             log = Path(tmp) / f"warmup-{i}.jsonl"
+            world = load_world(loaded)
             with LogWriter(log) as writer:
-                for rec in simulate(loaded):
-                    writer.write(rec)
-            field_map = load_map(loaded.map_path)
+                while not world.done:
+                    for rec in world.step():
+                        writer.write(rec)
+            field_map = world.map
             robot_cfg = load_robot(root / robot) if robot is not None else None
             policy = make_policy(str(root / rules), field_map, robot_cfg)
             summary = replay(log, io.StringIO(), policy)
