@@ -53,9 +53,13 @@ def test_freiburg_scans_poses_and_odometry() -> None:
     recs = list(reader)
     ctx = recs[0]
     assert isinstance(ctx, ContextRecord)
-    assert ctx.values == {
-        "source": "carmen", "odometry": "log", "carmen_frontlaser_offset_m": -0.04,
-    }
+    assert ctx.values["source"] == "carmen"
+    assert ctx.values["odometry"] == "log"
+    assert ctx.values["carmen_frontlaser_offset_m"] == -0.04
+    assert ctx.values["carmen_time_source"] == "logger"
+    assert ctx.values["carmen_beams"] == "360 x3"
+    assert ctx.values["carmen_repeats_ignored"] == 3
+    assert ctx.values["carmen_beam_offset_deg"] == 0.0  # three scans: too few pairs
     scans = _of(recs, RangePointsRecord)
     truth = _of(recs, GroundTruthRecord)
     odo = _of(recs, OdometryRecord)
@@ -65,17 +69,19 @@ def test_freiburg_scans_poses_and_odometry() -> None:
     ranges = np.array(tokens[2:362], dtype=float)
     first = scans[0].points
     np.testing.assert_allclose(first[0], [0.0, -1.65], atol=1e-12)
-    kept = ranges[ranges < 50.0]
+    kept = ranges[ranges < 81.0]  # the no-return reading, 81.91 m, detected
     assert len(first) == len(kept)
     np.testing.assert_allclose(np.hypot(first[:, 0], first[:, 1]), kept)
-    straight = int(np.sum(ranges[:180] < 50.0))
+    straight = int(np.sum(ranges[:180] < 81.0))
     assert first[straight, 1] == pytest.approx(0.0, abs=1e-12)
     assert first[straight, 0] == pytest.approx(ranges[180])
     assert truth[0].pose == Pose(0.00123601, -0.00106807, 2.85e-05)
-    # ODOM lines, less the ones stamped 0 (the corrected pose repeated without a time)
+    # ODOM lines, less the ones repeating the scan's pose (stamped 0 in this log)
     assert [o.t for o in odo] == [0.015885, 0.227623, 0.468274, 0.700156,
                                   0.944296, 1.08649, 1.29218]
-    assert reader.stats.ignored == {"lines stamped 0 (no time)": 3}
+    assert reader.stats.ignored == {
+        "ODOM lines repeating the scan's pose": 3, "PARAM lines": 1, "comment lines": 2,
+    }
     assert reader.stats.unknown == {"NEFF": 3}
     assert not reader.stats.malformed
     assert reader.stats.read == 19
@@ -141,7 +147,8 @@ def test_synthetic_odometry_initial_pose_and_context() -> None:
     odo = _of(recs, OdometryRecord)
     assert [o.t for o in odo] == [s.t for s in _of(recs, RangePointsRecord)]
     assert odo[0].pose == Pose(0.0, 0.0, 0.0)
-    assert reader.stats.ignored["ODOM lines (synthetic odometry)"] == 10
+    assert reader.stats.ignored["ODOM lines (synthetic odometry)"] == 7
+    assert reader.stats.ignored["ODOM lines repeating the scan's pose"] == 3
     again = _of(list(read_carmen(FREIBURG, opts)), OdometryRecord)
     assert [o.pose for o in again] == [o.pose for o in odo]
 
@@ -195,9 +202,10 @@ def test_malformed_lines_are_skipped_counted_and_named(tmp_path: Path) -> None:
     assert summary.splitlines()[0] == (
         f"{log}: read {len(lines)} lines; wrote 1 context, 7 odometry, 3 range_points; "
         "skipped 8 malformed; 5 of unknown type (FOO 1, NEFF 3, SYNC 1); 0 out of time order; "
-        "ignored 3 lines stamped 0 (no time)"
+        "ignored 3 ODOM lines repeating the scan's pose, 1 PARAM lines, 2 comment lines"
     )
-    assert summary.splitlines()[1] == f"{log}:6: FLASER: expected 191 fields for 180 beams, found 4"
+    assert summary.splitlines()[1].startswith(f"{log}: time from logger; 3 scans of 360 beams")
+    assert summary.splitlines()[2] == f"{log}:6: FLASER: expected 191 fields for 180 beams, found 4"
 
 
 def test_out_of_order_line_skipped_with_its_number(tmp_path: Path) -> None:
@@ -268,4 +276,5 @@ def test_beam_offset_turns_every_beam_and_is_reported() -> None:
     np.testing.assert_allclose(turned, off, atol=1e-12)
     assert isinstance(recs[0], ContextRecord)
     assert recs[0].values["carmen_beam_offset_deg"] == pytest.approx(0.25)
-    assert "carmen_beam_offset_deg" not in _of(base, ContextRecord)[0].values
+    assert recs[0].values["carmen_beam_offset_source"] == "option"
+    assert _of(base, ContextRecord)[0].values["carmen_beam_offset_deg"] == 0.0

@@ -1,7 +1,8 @@
 """``fusion import carmen|rosbag``: convert a CARMEN log or a ROS bag to a log of the contract.
 
 ``fusion import carmen IN.log[.gz] --out LOG.jsonl [--poses-are-truth]
-[--synthetic-odometry SEED] [--initial-pose] [--max-range M] [--laser-offset DX]``
+[--synthetic-odometry SEED] [--initial-pose] [--max-range M] [--laser-offset DX]
+[--beam-offset DEG]``
 
 ``fusion import rosbag BAG --odom TOPIC --scan TOPIC [--truth TOPIC] [--compass TOPIC]
 --out LOG.jsonl``
@@ -70,15 +71,15 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
                    help="the synthetic odometry's systematic translation error (default 0.01)")
     c.add_argument("--initial-pose", action="store_true",
                    help="write an initial_pose from the first scan's pose")
-    c.add_argument("--max-range", type=float, default=50.0, metavar="M",
-                   help="readings at or above M metres are no-returns (default 50)")
+    c.add_argument("--max-range", type=float, default=None, metavar="M",
+                   help="readings at or above M metres are no-returns (default: the log's "
+                   "own no-return reading, detected)")
     c.add_argument("--laser-offset", type=float, default=0.0, metavar="DX",
                    help="the laser is DX metres ahead of the robot's centre (default 0: the "
                    "robot frame is the laser frame)")
-    c.add_argument("--beam-offset", type=float, default=0.0, metavar="DEG",
-                   help="turn every beam by DEG degrees, counter-clockwise (default 0: the "
-                   "beam angles of PROVENANCE.md; 0.25 for the Freiburg 079 log, measured "
-                   "in docs/real-data.md)")
+    c.add_argument("--beam-offset", type=float, default=None, metavar="DEG",
+                   help="turn every beam by DEG degrees, counter-clockwise (default: "
+                   "estimated from the scans at their poses, applied when significant)")
     c.set_defaults(run=run)
 
     r = sub.add_parser("rosbag", help="a ROS 2 bag (sqlite3 or MCAP) or a ROS 1 .bag",
@@ -113,7 +114,8 @@ def run(args: argparse.Namespace) -> int:
         opts = CarmenOptions(
             poses_are_truth=args.poses_are_truth, synthetic=model,
             initial_pose=args.initial_pose, max_range=args.max_range,
-            laser_offset=args.laser_offset, beam_offset=math.radians(args.beam_offset),
+            laser_offset=args.laser_offset,
+            beam_offset=None if args.beam_offset is None else math.radians(args.beam_offset),
         )
         stats = write_log(read_carmen(args.input, opts), args.out)
         print(stats.summary("lines"), file=sys.stderr)

@@ -6,9 +6,8 @@ A CARMEN log is one message a line, its type first. The lines read here:
     A front laser scan: ``n`` ranges (metres) and the pose of the laser (``x y theta``) and
     of the robot's odometry. Beam ``k`` lies at ``-90 deg + k * 180 / n`` for ``n`` = 180
     or 360 and at ``-90 deg + k * 180 / (n - 1)`` for 181 or 361, counter-clockwise from
-    the laser's x axis. Readings ``r <= 0`` or ``r >= max_range`` are no-returns and are
-    dropped. Written as ``range_points`` in the robot frame and, with
-    ``poses_are_truth``, the pose as ``ground_truth``.
+    the laser's x axis, turned by the beam offset. Written as ``range_points`` in the
+    robot frame and, with ``poses_are_truth``, the pose as ``ground_truth``.
 ``RLASER ...``
     The same for a rear laser, which looks backwards: its points are turned by ``pi``
     into the robot frame; its pose is never used.
@@ -18,6 +17,25 @@ A CARMEN log is one message a line, its type first. The lines read here:
     The true pose (CARMEN's simulator), written as ``ground_truth``.
 ``PARAM name value ...``
     Read for ``robot_frontlaser_offset`` (reported in the context record), else ignored.
+``#`` lines, ``NEFF`` and every other type are counted, by type, and skipped.
+
+The log is read twice. The first pass surveys it and decides, per log, what the second
+pass applies (all of it in the ``context`` record, and in one summary line):
+
+- **Time** (:mod:`fusion.importers.carmen_time`): the logger clock when it orders the
+  records, else the ipc clock, else the logger's stamps spread evenly between their
+  changes, else the record order; one warning says which and why.
+- **Repeats and zeros.** An ``ODOM`` line right after a ``FLASER`` line with exactly its
+  pose is the writer's repeat of the scan's pose (the corrected logs write one after
+  every scan, stamped 0 or with left-over memory): ignored, counted. An ``ODOM`` of
+  zeros after the odometry has left the origin is a reset, not a pose: ignored, counted.
+- **No-returns** (:mod:`fusion.importers.carmen_beams`): the log's own no-return
+  reading, found as a spike at the top of its ranges; readings at or above it (and
+  ``<= 0``) are dropped, as are stuck beams (one value in nearly every scan).
+- **Beam offset**: estimated from the scans at their poses; applied when it is at least
+  three standard errors from 0 and known to 0.1 deg, else the stated convention holds.
+  The laser's forward offset is estimated the same way and reported beside
+  ``PARAM robot_frontlaser_offset``, not applied (``laser_offset`` applies one).
 
 Assumptions, stated once:
 
@@ -26,25 +44,11 @@ Assumptions, stated once:
   ``ODOM`` pose, so the robot frame is taken to *be* the laser frame. ``laser_offset``
   (metres, along the robot's x axis) moves the laser ahead of the robot's centre: the
   points get ``+laser_offset`` in x and the robot's pose is the laser's moved back by it.
-  The log's ``PARAM robot_frontlaser_offset`` is not applied (in the corrected logs the
-  poses are already the laser's), only reported.
-  ``beam_offset`` (radians) turns every beam (a calibration: the Freiburg 079 log's 360
-  beams fit their corrected poses best half a beam, 0.25 deg, counter-clockwise of the
-  stated convention; the context record then says ``carmen_beam_offset_deg``).
-- **Time.** Every record takes the line's *logger* timestamp (the last field): the logger
-  stamps each message with its own clock as it writes it, so the times of all lines come
-  from one clock in file order, while ``ipc_timestamp`` is set by the sending process on
-  whatever computer it runs on. Lines up to ``reorder_window`` seconds out of order are
-  put back in time order (the Intel log's ``ODOM`` times jitter); a record earlier than
-  one already written is skipped and counted. A line stamped exactly 0 has no time (the
-  corrected logs repeat every scan's pose as an ``ODOM`` stamped 0): it is ignored, and
-  counted.
-  An ``ODOM`` with the same time as the previous odometry record would make a second cycle
-  at the same instant: it is skipped as out of order too.
+- **Order.** With a clock, lines up to ``reorder_window`` seconds out of order are put
+  back in time order (the Intel log's ``ODOM`` times jitter); a record earlier than one
+  already written is skipped and counted, and so is an ``ODOM`` at the time of the
+  previous odometry record (a second cycle at one instant).
 - **Bad lines** are skipped and counted with their line numbers; reading goes on.
-
-The reader streams (it holds only the lines of the reorder window) and reads ``.gz``
-directly.
 """
 
 from __future__ import annotations
@@ -60,6 +64,15 @@ import numpy as np
 
 from fusion.errors import InputError, reading
 from fusion.geometry import compose
+from fusion.importers.carmen_beams import (
+    MaxRange,
+    OffsetEstimate,
+    ScanSample,
+    detect_max_range,
+    estimate_offsets,
+    stuck_beams,
+)
+from fusion.importers.carmen_time import TimeConfig, Timing, assign_times, token_quantum
 from fusion.importers.common import (
     ImportStats,
     ReorderBuffer,
@@ -81,8 +94,11 @@ from fusion.types import (
 __all__ = ["CarmenOptions", "CarmenReader", "beam_angles", "read_carmen"]
 
 _BEAM_COUNTS = (180, 181, 360, 361)
-_KNOWN = {"FLASER", "RLASER", "ODOM", "TRUEPOS", "PARAM"}
+_DATA = {"FLASER": 1, "RLASER": 2, "ODOM": 0, "TRUEPOS": 3}
 _INITIAL_COV = np.diag([0.05**2, 0.05**2, math.radians(2.0) ** 2])
+_MAX_SAMPLE = 4096
+_REPEAT = "ODOM lines repeating the scan's pose"
+_ZERO = "ODOM lines of zeros after the robot moved"
 
 
 def beam_angles(n: int, offset: float = 0.0) -> FloatArray:
@@ -120,49 +136,110 @@ class CarmenOptions:
     initial_pose : bool
         Write an ``initial_pose`` at the first scan, from its pose (``field`` frame), with
         standard deviations 5 cm, 5 cm, 2 deg. Odometry before the first scan is skipped.
-    max_range : float
-        Readings at or above it are no-returns (metres). The corrected logs' no-return
-        readings are 81.83 m (Intel) and 81.91 m (Freiburg); others use 50 m.
+    max_range : float or None
+        Readings at or above it are no-returns (metres); None detects the log's own
+        no-return reading (:func:`fusion.importers.carmen_beams.detect_max_range`).
     laser_offset : float
         The laser's position ahead of the robot's centre along its x axis, metres.
-    beam_offset : float
-        Radians added to every beam's bearing (:func:`beam_angles`), counter-clockwise:
-        0 follows the stated convention. Measured on the Freiburg 079 log (360 beams), the
-        single-scan Hough fixes against a map built from the log are biased by +0.42 deg in
-        heading with 0 and by +0.01 deg with half a beam (``math.radians(0.25)``): that
-        log's beams lie at ``-89.75 + k / 2`` degrees, symmetric about the laser's axis
-        (docs/real-data.md). The Intel log (180 beams) shows no bias with 0.
+    beam_offset : float or None
+        Radians added to every beam's bearing (:func:`beam_angles`), counter-clockwise;
+        None estimates it from the scans (applied when significant, else 0).
     reorder_window : float
         Seconds: lines up to this much earlier than the latest line read are put back in
         time order (the Intel log's ``ODOM`` times jitter by up to 0.6 s); earlier ones
-        are skipped as out of order.
+        are skipped as out of order. Also the clock check's tolerance.
     """
 
     poses_are_truth: bool = False
     synthetic: SyntheticOdometryModel | None = None
     initial_pose: bool = False
-    max_range: float = 50.0
+    max_range: float | None = None
     laser_offset: float = 0.0
-    beam_offset: float = 0.0
+    beam_offset: float | None = None
     reorder_window: float = 2.0
 
 
 @dataclass(frozen=True, slots=True)
 class _Item:
-    """One parsed line, waiting in the reorder buffer."""
+    """One parsed data line."""
 
     lineno: int
     tag: str
-    pose: Pose | None = None  # robot pose (FLASER: field frame; ODOM: odom; TRUEPOS: field)
-    points: FloatArray | None = None
+    logger: float
+    ipc: float
+    quanta: tuple[float, float]
+    pose: FloatArray  # FLASER: laser pose, field; ODOM: odom; TRUEPOS: field; RLASER: nan
+    ranges: FloatArray | None = None
 
 
 @dataclass
-class _State:
-    last_odom_t: float = -math.inf
-    started: bool = False
-    seen_scan: bool = False
+class _Survey:
+    """What the first pass collects."""
+
+    kinds: list[int] = field(default_factory=list)
+    logger: list[float] = field(default_factory=list)
+    ipc: list[float] = field(default_factory=list)
+    q_logger: list[float] = field(default_factory=list)
+    q_ipc: list[float] = field(default_factory=list)
+    poses: list[FloatArray] = field(default_factory=list)
+    excluded: dict[int, str] = field(default_factory=dict)
+    scans: dict[int, list[FloatArray]] = field(default_factory=dict)
+    scan_poses: dict[int, list[FloatArray]] = field(default_factory=dict)
+    stride: dict[int, int] = field(default_factory=dict)
+    seen: dict[int, int] = field(default_factory=dict)
     params: dict[str, ContextValue] = field(default_factory=dict)
+
+    def add_scan(self, ranges: FloatArray, pose: FloatArray) -> None:
+        """Keep every ``stride``-th scan of its beam count; the stride doubles when full."""
+        n = len(ranges)
+        k = self.seen.get(n, 0)
+        self.seen[n] = k + 1
+        stride = self.stride.setdefault(n, 1)
+        if k % stride:
+            return
+        self.scans.setdefault(n, []).append(ranges)
+        self.scan_poses.setdefault(n, []).append(pose)
+        if len(self.scans[n]) >= _MAX_SAMPLE:
+            self.scans[n] = self.scans[n][::2]
+            self.scan_poses[n] = self.scan_poses[n][::2]
+            self.stride[n] = stride * 2
+
+
+@dataclass(frozen=True, slots=True)
+class Decisions:
+    """What the survey decided for a log (all of it is written in the context record).
+
+    Attributes
+    ----------
+    timing : Timing
+        The data lines' times and where they come from.
+    excluded : dict
+        Data-line index to the reason it is ignored (repeats, zeros).
+    max_range : MaxRange
+        The no-return reading (detected, or the option's).
+    max_range_source : str
+        ``detected``, ``none found`` or ``option``.
+    stuck : dict
+        Beam count to the indices of its stuck beams.
+    beams : dict
+        Beam count to the number of scans with it.
+    offsets : OffsetEstimate or None
+        The estimate (None when the option gave the beam offset).
+    beam_offset : float
+        The beam offset applied, radians.
+    beam_offset_source : str
+        ``option``, ``estimated`` or ``stated convention`` (the estimate not significant).
+    """
+
+    timing: Timing
+    excluded: dict[int, str]
+    max_range: MaxRange
+    max_range_source: str
+    stuck: dict[int, list[int]]
+    beams: dict[int, int]
+    offsets: OffsetEstimate | None
+    beam_offset: float
+    beam_offset_source: str
 
 
 class CarmenReader:
@@ -177,7 +254,10 @@ class CarmenReader:
     Attributes
     ----------
     stats : ImportStats
-        Filled in while iterating; complete when the iteration ends.
+        Filled in while iterating; complete when the iteration ends (with the one-line
+        ``decided`` summary and the time ``warnings``).
+    decisions : Decisions or None
+        What the survey decided; set when the iteration starts.
 
     Raises
     ------
@@ -191,9 +271,14 @@ class CarmenReader:
         self.name = str(path)
         self.options = options or CarmenOptions()
         self.stats = ImportStats(self.name)
+        self.decisions: Decisions | None = None
         self._odo: SyntheticOdometry | None = None
-        self._st = _State()
         self._mount_inv = np.array([-self.options.laser_offset, 0.0, 0.0])
+        self._angles: dict[int, FloatArray] = {}
+        self._params: dict[str, ContextValue] = {}
+        self._last_odom_t = -math.inf
+        self._started = False
+        self._seen_scan = False
 
     # ------------------------------------------------------------------ reading
 
@@ -206,39 +291,124 @@ class CarmenReader:
             )
         return io.TextIOWrapper(io.FileIO(self.path, "r"), encoding="utf-8", errors="replace")
 
-    def __iter__(self) -> Iterator[Record]:
-        self._st = _State()
-        self.stats = ImportStats(self.name)
-        self._odo = SyntheticOdometry(self.options.synthetic) if self.options.synthetic else None
-        buf: ReorderBuffer[_Item] = ReorderBuffer(self.options.reorder_window)
+    def _items(self) -> Iterator[_Item]:
+        """The data lines, parsed; everything else counted in ``self.stats``."""
         with self._open() as fh:
             lineno = 0
             try:
                 for lineno, line in enumerate(fh, start=1):
                     self.stats.read += 1
                     item = self._parse(lineno, line)
-                    if item is None:
-                        continue
-                    t, it = item
-                    if t == 0.0:
-                        self.stats.ignored["lines stamped 0 (no time)"] += 1
-                        continue
-                    if not buf.push(t, it):
-                        self._late(it, t, buf.released_t)
-                        continue
-                    for t_r, it_r in buf.pop_ready():
-                        yield from self._convert(t_r, it_r)
+                    if item is not None:
+                        yield item
             except (OSError, EOFError) as exc:  # a truncated or corrupt .gz
                 self.stats.malformed.append(
                     (lineno + 1, f"{self.name}:{lineno + 1}: cannot read further: {exc}")
                 )
+
+    def __iter__(self) -> Iterator[Record]:
+        self.stats = ImportStats(self.name)
+        dec = self._survey()
+        self.decisions = dec
+        self.stats = ImportStats(self.name)
+        if dec.timing.warning:
+            self.stats.warnings.append(f"{self.name}: warning: {dec.timing.warning}")
+        self._odo = SyntheticOdometry(self.options.synthetic) if self.options.synthetic else None
+        self._last_odom_t = -math.inf
+        self._started = False
+        self._seen_scan = False
+        clocked = dec.timing.source in ("logger", "ipc")
+        buf: ReorderBuffer[_Item] = ReorderBuffer(self.options.reorder_window if clocked else 0.0)
+        for k, it in enumerate(self._items()):
+            reason = dec.excluded.get(k)
+            if reason is not None:
+                self.stats.ignored[reason] += 1
+                continue
+            t = float(dec.timing.times[k])
+            if not buf.push(t, it):
+                self._late(it, t, buf.released_t)
+                continue
+            for t_r, it_r in buf.pop_ready():
+                yield from self._convert(t_r, it_r)
         for t_r, it_r in buf.drain():
             yield from self._convert(t_r, it_r)
+        self.stats.decided = self._decided(dec)
         if not self.stats.written:
             raise InputError.single(
                 self.name, 0, 0, "(file)",
                 "no FLASER, RLASER, ODOM or TRUEPOS line could be read: not a CARMEN log?",
             )
+
+    # ------------------------------------------------------------------ the survey
+
+    def _survey(self) -> Decisions:
+        sv = _Survey()
+        self._params = {}
+        last_scan_pose: FloatArray | None = None
+        moved = False
+        for k, it in enumerate(self._items()):
+            sv.kinds.append(_DATA[it.tag])
+            sv.logger.append(it.logger)
+            sv.ipc.append(it.ipc)
+            sv.q_logger.append(it.quanta[0])
+            sv.q_ipc.append(it.quanta[1])
+            sv.poses.append(it.pose)
+            if it.tag == "ODOM":
+                zero = not np.any(it.pose)
+                if last_scan_pose is not None and np.array_equal(it.pose, last_scan_pose):
+                    sv.excluded[k] = _REPEAT
+                elif zero and moved:
+                    sv.excluded[k] = _ZERO
+                moved = moved or not zero
+            if it.tag == "FLASER":
+                assert it.ranges is not None
+                sv.add_scan(it.ranges, it.pose)
+                last_scan_pose = it.pose
+            else:
+                last_scan_pose = None
+        kinds = np.array(sv.kinds, dtype=np.int64)
+        keep = np.array([k not in sv.excluded for k in range(len(kinds))], dtype=bool)
+        poses = np.array(sv.poses, dtype=np.float64).reshape(-1, 3)
+        cfg = TimeConfig(window=self.options.reorder_window)
+        sub = assign_times(
+            np.array(sv.logger)[keep], np.array(sv.ipc)[keep],
+            (np.array(sv.q_logger)[keep], np.array(sv.q_ipc)[keep]), kinds[keep], poses[keep], cfg,
+        )
+        times = np.full(len(kinds), math.nan)
+        times[keep] = sub.times
+        timing = Timing(sub.source, times, sub.placed, sub.checks, sub.warning)
+        return self._decide_beams(sv, timing)
+
+    def _decide_beams(self, sv: _Survey, timing: Timing) -> Decisions:
+        scans = {n: np.array(v, dtype=np.float64) for n, v in sv.scans.items()}
+        if self.options.max_range is not None:
+            mr = MaxRange(self.options.max_range, self.options.max_range, 0)
+            mr_source = "option"
+        else:
+            every = np.concatenate([a.ravel() for a in scans.values()]) if scans else np.zeros(0)
+            mr = detect_max_range(every)
+            mr_source = "detected" if math.isfinite(mr.cutoff) else "none found"
+        stuck = {n: [int(b) for b in stuck_beams(a)] for n, a in scans.items()}
+        offsets: OffsetEstimate | None = None
+        if self.options.beam_offset is not None:
+            beam, source = self.options.beam_offset, "option"
+        else:
+            beam, source = 0.0, "stated convention"
+            if scans:
+                n = max(sv.seen, key=lambda b: sv.seen[b])
+                r = scans[n].copy()
+                r[(r >= mr.cutoff) | (r <= 0.0)] = np.nan
+                r[:, stuck[n]] = np.nan
+                offsets = estimate_offsets(
+                    ScanSample(r, np.array(sv.scan_poses[n]), beam_angles(n)))
+                if abs(offsets.beam) >= 3.0 * offsets.beam_se and \
+                        offsets.beam_se <= math.radians(0.1):
+                    beam, source = offsets.beam, "estimated"
+        self._angles = {n: beam_angles(n, beam) for n in _BEAM_COUNTS}
+        return Decisions(timing, sv.excluded, mr, mr_source, stuck, dict(sv.seen), offsets,
+                         beam, source)
+
+    # ------------------------------------------------------------------ bookkeeping
 
     def _bad(self, lineno: int, tag: str, message: str) -> None:
         self.stats.malformed.append((lineno, f"{self.name}:{lineno}: {tag}: {message}"))
@@ -267,22 +437,34 @@ class CarmenReader:
             return None
         return arr
 
+    @staticmethod
+    def _stamp(token: str) -> float:
+        """A time stamp as written; ``nan`` when it is not a number (it then has no time)."""
+        try:
+            return float(token)
+        except ValueError:
+            return math.nan
+
     # ------------------------------------------------------------------ parsing a line
 
-    def _parse(self, lineno: int, line: str) -> tuple[float, _Item] | None:
+    def _parse(self, lineno: int, line: str) -> _Item | None:
         tokens = line.split()
-        if not tokens or tokens[0].startswith("#"):
+        if not tokens:
             return None
         tag = tokens[0]
-        if tag not in _KNOWN:
-            self.stats.unknown[tag] += 1
+        if tag.startswith("#"):
+            self.stats.ignored["comment lines"] += 1
             return None
         if tag == "PARAM":
+            self.stats.ignored["PARAM lines"] += 1
             if len(tokens) >= 3 and tokens[1] == "robot_frontlaser_offset":
                 try:
-                    self._st.params["carmen_frontlaser_offset_m"] = float(tokens[2])
+                    self._params["carmen_frontlaser_offset_m"] = float(tokens[2])
                 except ValueError:
                     self._bad(lineno, tag, f"field 3 is not a number: {tokens[2]!r}")
+            return None
+        if tag not in _DATA:
+            self.stats.unknown[tag] += 1
             return None
         if tag in ("FLASER", "RLASER"):
             return self._parse_laser(lineno, tag, tokens)
@@ -290,15 +472,12 @@ class CarmenReader:
             self._bad(lineno, tag, f"expected 10 fields, found {len(tokens)}")
             return None
         pose = self._numbers(lineno, tag, tokens, range(1, 4))
-        t_arr = self._numbers(lineno, tag, tokens, range(9, 10))
-        if pose is None or t_arr is None:
+        if pose is None:
             return None
-        if tag == "ODOM" and self.options.synthetic is not None:
-            self.stats.ignored["ODOM lines (synthetic odometry)"] += 1
-            return None
-        return float(t_arr[0]), _Item(lineno, tag, pose=Pose.from_array(pose))
+        return _Item(lineno, tag, self._stamp(tokens[9]), self._stamp(tokens[7]),
+                     (token_quantum(tokens[9]), token_quantum(tokens[7])), pose)
 
-    def _parse_laser(self, lineno: int, tag: str, tokens: list[str]) -> tuple[float, _Item] | None:
+    def _parse_laser(self, lineno: int, tag: str, tokens: list[str]) -> _Item | None:
         if len(tokens) < 2:
             self._bad(lineno, tag, "no beam count")
             return None
@@ -316,70 +495,66 @@ class CarmenReader:
             return None
         ranges = self._numbers(lineno, tag, tokens, range(2, 2 + n))
         poses = self._numbers(lineno, tag, tokens, range(2 + n, 8 + n))
-        t_arr = self._numbers(lineno, tag, tokens, range(10 + n, 11 + n))
-        if ranges is None or poses is None or t_arr is None:
+        if ranges is None or poses is None:
             return None
-        ang = beam_angles(n, self.options.beam_offset)
-        keep = (ranges > 0.0) & (ranges < self.options.max_range)
-        r = ranges[keep]
-        a = ang[keep]
-        pts = np.column_stack([r * np.cos(a), r * np.sin(a)])
-        if tag == "RLASER":
-            pts = -pts  # the rear laser looks backwards: turned by pi; its pose is not used
-            pts.flags.writeable = False
-            return float(t_arr[0]), _Item(lineno, tag, points=pts)
-        pts[:, 0] += self.options.laser_offset
-        pts.flags.writeable = False
-        robot = Pose.from_array(compose(poses[0:3], self._mount_inv))
-        return float(t_arr[0]), _Item(lineno, tag, pose=robot, points=pts)
+        pose = poses[0:3] if tag == "FLASER" else np.full(3, math.nan)
+        return _Item(lineno, tag, self._stamp(tokens[10 + n]), self._stamp(tokens[8 + n]),
+                     (token_quantum(tokens[10 + n]), token_quantum(tokens[8 + n])), pose, ranges)
 
     # ------------------------------------------------------------------ converting, in order
 
+    def _points(self, ranges: FloatArray) -> FloatArray:
+        dec = self.decisions
+        assert dec is not None
+        n = len(ranges)
+        keep = (ranges > 0.0) & (ranges < dec.max_range.cutoff)
+        keep[dec.stuck.get(n, [])] = False
+        r = ranges[keep]
+        a = self._angles[n][keep]
+        return np.column_stack([r * np.cos(a), r * np.sin(a)])
+
     def _convert(self, t: float, it: _Item) -> Iterator[Record]:
-        st = self._st
         recs: list[Record] = []
-        if it.tag == "FLASER":
-            assert it.pose is not None
-            assert it.points is not None
-            if self.options.initial_pose and not st.seen_scan:
-                recs.append(InitialPoseRecord(t=t, pose=it.pose, cov=_INITIAL_COV.copy()))
-            if self._odo is not None:
-                if t == st.last_odom_t:
-                    self._repeat(it, t)
-                    return
-                recs.append(OdometryRecord(t=t, pose=self._odo.step(it.pose)))
-                st.last_odom_t = t
-            recs.append(RangePointsRecord(t=t, points=it.points))
-            if self.options.poses_are_truth:
-                recs.append(GroundTruthRecord(t=t, pose=it.pose))
-            st.seen_scan = True
-        elif it.tag == "RLASER":
-            assert it.points is not None
-            recs.append(RangePointsRecord(t=t, points=it.points))
+        if it.tag in ("FLASER", "RLASER"):
+            assert it.ranges is not None
+            pts = self._points(it.ranges)
+            if it.tag == "RLASER":
+                pts = -pts  # the rear laser looks backwards: turned by pi; its pose is not used
+                pts.flags.writeable = False
+                recs.append(RangePointsRecord(t=t, points=pts))
+            else:
+                pts[:, 0] += self.options.laser_offset
+                pts.flags.writeable = False
+                pose = Pose.from_array(compose(it.pose, self._mount_inv))
+                if self.options.initial_pose and not self._seen_scan:
+                    recs.append(InitialPoseRecord(t=t, pose=pose, cov=_INITIAL_COV.copy()))
+                if self._odo is not None:
+                    if t == self._last_odom_t:
+                        self._repeat(it, t)
+                        return
+                    recs.append(OdometryRecord(t=t, pose=self._odo.step(pose)))
+                    self._last_odom_t = t
+                recs.append(RangePointsRecord(t=t, points=pts))
+                if self.options.poses_are_truth:
+                    recs.append(GroundTruthRecord(t=t, pose=pose))
+                self._seen_scan = True
         elif it.tag == "ODOM":
-            assert it.pose is not None
-            if self.options.initial_pose and not st.seen_scan:
+            if self._odo is not None:
+                self.stats.ignored["ODOM lines (synthetic odometry)"] += 1
+                return
+            if self.options.initial_pose and not self._seen_scan:
                 self.stats.ignored["ODOM lines before the first scan"] += 1
                 return
-            if t == st.last_odom_t:
+            if t == self._last_odom_t:
                 self._repeat(it, t)
                 return
-            recs.append(OdometryRecord(t=t, pose=it.pose))
-            st.last_odom_t = t
+            recs.append(OdometryRecord(t=t, pose=Pose.from_array(it.pose)))
+            self._last_odom_t = t
         else:  # TRUEPOS
-            assert it.pose is not None
-            recs.append(GroundTruthRecord(t=t, pose=it.pose))
-        if not st.started:
-            st.started = True
-            values: dict[str, ContextValue] = {"source": "carmen"}
-            if self._odo is not None:
-                values.update(self._odo.model.context_values())
-            else:
-                values["odometry"] = "log"
-            values.update(st.params)
-            if self.options.beam_offset != 0.0:
-                values["carmen_beam_offset_deg"] = math.degrees(self.options.beam_offset)
-            recs.insert(0, ContextRecord(t=t, values=values))
+            recs.append(GroundTruthRecord(t=t, pose=Pose.from_array(it.pose)))
+        if not self._started:
+            self._started = True
+            recs.insert(0, ContextRecord(t=t, values=self._context()))
         for r in recs:
             self.stats.written[r.type] += 1
             yield r
@@ -389,6 +564,69 @@ class CarmenReader:
             (it.lineno, f"{self.name}:{it.lineno}: {it.tag}: time {t:.6f} repeats the previous "
                         "odometry record's: skipped")
         )
+
+    # ------------------------------------------------------------------ what was decided
+
+    def _context(self) -> dict[str, ContextValue]:
+        dec = self.decisions
+        assert dec is not None
+        values: dict[str, ContextValue] = {"source": "carmen"}
+        if self._odo is not None:
+            values.update(self._odo.model.context_values())
+        else:
+            values["odometry"] = "log"
+        values.update(self._params)
+        values["carmen_time_source"] = dec.timing.source
+        values["carmen_beams"] = ", ".join(f"{n} x{c}" for n, c in sorted(dec.beams.items()))
+        values["carmen_max_range_m"] = (dec.max_range.value
+                                        if math.isfinite(dec.max_range.value) else None)
+        values["carmen_max_range_source"] = dec.max_range_source
+        values["carmen_no_returns"] = dec.max_range.count
+        stuck = [f"{n}:{b}" for n, bs in sorted(dec.stuck.items()) for b in bs]
+        values["carmen_stuck_beams"] = ", ".join(stuck) if stuck else ""
+        values["carmen_beam_offset_deg"] = math.degrees(dec.beam_offset)
+        values["carmen_beam_offset_source"] = dec.beam_offset_source
+        if dec.offsets is not None:
+            o = dec.offsets
+            values["carmen_beam_offset_estimate_deg"] = math.degrees(o.beam)
+            values["carmen_beam_offset_se_deg"] = (math.degrees(o.beam_se)
+                                                   if math.isfinite(o.beam_se) else None)
+            values["carmen_forward_offset_estimate_m"] = o.forward
+            values["carmen_forward_offset_se_m"] = (o.forward_se
+                                                    if math.isfinite(o.forward_se) else None)
+        values["carmen_data_lines"] = len(dec.timing.times)
+        values["carmen_repeats_ignored"] = sum(1 for v in dec.excluded.values() if v == _REPEAT)
+        values["carmen_zero_odom_ignored"] = sum(1 for v in dec.excluded.values() if v == _ZERO)
+        values["carmen_lines_placed_by_order"] = dec.timing.placed
+        return values
+
+    def _decided(self, dec: Decisions) -> str:
+        beams = ", ".join(f"{c} scans of {n} beams" for n, c in sorted(dec.beams.items()))
+        if dec.max_range_source == "none found":
+            mr = "no no-return reading found"
+        else:
+            mr = (f"no-returns at {dec.max_range.value:g} m ({dec.max_range_source}; "
+                  f"readings >= {dec.max_range.cutoff:g} m dropped)")
+        stuck = sum(len(v) for v in dec.stuck.values())
+        parts = [f"{self.name}: time from {dec.timing.source}", beams or "no scans", mr]
+        if stuck:
+            parts.append(f"{stuck} stuck beam(s) dropped")
+        bo = f"beam offset {math.degrees(dec.beam_offset):+.3f} deg ({dec.beam_offset_source}"
+        o = dec.offsets
+        if o is not None:
+            bo += (f"; estimate {math.degrees(o.beam):+.3f} +- {math.degrees(o.beam_se):.3f} "
+                   f"deg from {o.beam_pairs} scan pairs")
+        parts.append(bo + ")")
+        if o is not None:
+            parts.append(f"laser {o.forward:+.3f} +- {o.forward_se:.3f} m ahead of the pose "
+                         f"(estimated from {o.forward_pairs} pairs, not applied)")
+        if "carmen_frontlaser_offset_m" in self._params:
+            parts.append(f"PARAM robot_frontlaser_offset "
+                         f"{self._params['carmen_frontlaser_offset_m']:g}")
+        if dec.timing.placed and dec.timing.source in ("logger", "ipc"):
+            parts.append(f"{dec.timing.placed} lines without a usable stamp placed between "
+                         "their neighbours")
+        return "; ".join(parts)
 
 
 def read_carmen(path: str | Path, options: CarmenOptions | None = None) -> CarmenReader:

@@ -66,6 +66,10 @@ class ImportStats:
     ignored : Counter
         Lines deliberately not converted, by reason (for example ``ODOM`` lines when the
         odometry is synthetic).
+    warnings : list of str
+        Sentences printed before the summary (a CARMEN log whose clock is not used).
+    decided : str
+        One line saying what the importer decided about the input (empty when nothing).
     """
 
     source: str
@@ -75,9 +79,12 @@ class ImportStats:
     unknown: Counter[str] = field(default_factory=Counter)
     out_of_order: list[tuple[int, str]] = field(default_factory=list)
     ignored: Counter[str] = field(default_factory=Counter)
+    warnings: list[str] = field(default_factory=list)
+    decided: str = ""
 
     def summary(self, unit: str = "lines") -> str:
-        """A multi-line summary: one headline, then the first skipped lines one a line.
+        """A multi-line summary: the warnings, one headline, what was decided, then the
+        first skipped lines one a line.
 
         Parameters
         ----------
@@ -100,7 +107,9 @@ class ImportStats:
             parts.append(
                 "ignored " + ", ".join(f"{n} {k}" for k, n in sorted(self.ignored.items()))
             )
-        lines = ["; ".join(parts)]
+        lines = [*self.warnings, "; ".join(parts)]
+        if self.decided:
+            lines.append(self.decided)
         listed = sorted(self.malformed + self.out_of_order)
         lines.extend(msg for _, msg in listed[:MAX_LISTED])
         if len(listed) > MAX_LISTED:
