@@ -12,7 +12,15 @@ import pytest
 from fusion.errors import InputError
 from fusion.geometry import relative
 from fusion.importers.carmen import CarmenOptions, beam_angles, read_carmen
+from fusion.importers.carmen_beams import (
+    ScanSample,
+    detect_max_range,
+    estimate_offsets,
+    stuck_beams,
+)
 from fusion.importers.common import SyntheticOdometry, SyntheticOdometryModel
+from fusion.maps import load_map
+from fusion.sim.raycast import cast_rays
 from fusion.types import (
     ContextRecord,
     GroundTruthRecord,
@@ -28,6 +36,7 @@ DATA = Path(__file__).parent / "data" / "carmen"
 FREIBURG = DATA / "freiburg-079-head.log"
 INTEL = DATA / "intel-head.log"
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data" / "carmen"
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def _of(recs: list[Record], kind: type) -> list:  # type: ignore[type-arg]
@@ -278,3 +287,237 @@ def test_beam_offset_turns_every_beam_and_is_reported() -> None:
     assert recs[0].values["carmen_beam_offset_deg"] == pytest.approx(0.25)
     assert recs[0].values["carmen_beam_offset_source"] == "option"
     assert _of(base, ContextRecord)[0].values["carmen_beam_offset_deg"] == 0.0
+
+
+# ---------------------------------------------------------------- the logs as they are
+
+POSE_SD = 0.005  # metres: the corrected logs are good to a few mm to cm
+CSAIL = DATA / "csail-cut.log"
+OREBRO = DATA / "orebro-head.log"
+ACAPULCO = DATA / "acapulco-cut.log"
+
+
+def _times(recs: list[Record], kind: type) -> list[float]:
+    return [r.t for r in recs if isinstance(r, kind)]
+
+
+def test_low_precision_stamps_fall_back_to_the_record_order() -> None:
+    """csail: every stamp reads 1.13486e+09 (or 1.13487e+09): one change in the cut."""
+    reader = read_carmen(CSAIL, CarmenOptions(poses_are_truth=True))
+    recs = list(reader)
+    odo = _times(recs, OdometryRecord)
+    scans = _times(recs, RangePointsRecord)
+    # every ODOM line but the three that repeat a scan's pose, each its own cycle
+    n_odom = sum(1 for line in CSAIL.read_text().splitlines() if line.startswith("ODOM"))
+    assert len(odo) == n_odom - 5 == 28
+    assert len(scans) == 5
+    times = [r.t for r in recs]
+    assert times == sorted(times)
+    assert len(set(odo)) == len(odo)
+    assert np.all(np.diff(odo) >= 0.1 - 1e-9)
+    assert reader.stats.ignored["ODOM lines repeating the scan's pose"] == 5
+    assert not reader.stats.out_of_order
+    ctx = recs[0]
+    assert isinstance(ctx, ContextRecord)
+    assert ctx.values["carmen_time_source"] == "record order"
+    assert ctx.values["carmen_frontlaser_offset_m"] == 0.0
+    assert len(reader.stats.warnings) == 1
+    assert "logger stamps: 94% tied with the previous line of their kind" in \
+        reader.stats.warnings[0]
+    assert "printed to 10000 s" in reader.stats.warnings[0]
+    assert "times are the record order" in reader.stats.warnings[0]
+    summary = reader.stats.summary().splitlines()
+    assert summary[0] == reader.stats.warnings[0]
+    assert summary[2].startswith(f"{CSAIL}: time from record order; 5 scans of 361 beams")
+
+
+def test_record_order_spacing_keeps_speeds_plausible() -> None:
+    recs = list(read_carmen(CSAIL, CarmenOptions(poses_are_truth=True)))
+    truth = [r for r in recs if isinstance(r, GroundTruthRecord)]
+    for a, b in zip(truth, truth[1:], strict=False):
+        inc = relative(a.pose.to_array(), b.pose.to_array())
+        dt = b.t - a.t
+        assert math.hypot(inc[0], inc[1]) <= 0.5 * dt + 1e-9
+        assert abs(inc[2]) <= math.radians(90.0) * dt + 1e-9
+
+
+def test_zero_and_garbage_stamps_keep_every_scan() -> None:
+    """orebro: every FLASER stamped 0, ODOM stamps left-over memory (3.44361e-86, ...)."""
+    reader = read_carmen(OREBRO, CarmenOptions(poses_are_truth=True))
+    recs = list(reader)
+    scans = _times(recs, RangePointsRecord)
+    assert len(scans) == 6  # all of them
+    odo = [r for r in recs if isinstance(r, OdometryRecord)]
+    # the ODOM after each FLASER repeats its pose; the one stamped 0 before line 18 is real
+    assert [o.pose for o in odo] == [Pose(0.0, 0.0, 0.0), Pose(-0.247197, 5.16477, 1.35245)]
+    assert reader.stats.ignored["ODOM lines repeating the scan's pose"] == 6
+    times = [r.t for r in recs]
+    assert times == sorted(times)
+    assert isinstance(recs[0], ContextRecord)
+    assert recs[0].values["carmen_time_source"] == "record order"
+    assert "255" not in reader.stats.warnings[0]
+    assert "8 without a time" in reader.stats.warnings[0]
+
+
+def test_181_beams_no_returns_at_the_logs_own_maximum() -> None:
+    """acapulco: no-returns read 51.09-51.25 m; every scan's last beam reads 50.0 m."""
+    reader = read_carmen(ACAPULCO)
+    recs = list(reader)
+    ctx = recs[0]
+    assert isinstance(ctx, ContextRecord)
+    assert ctx.values["carmen_time_source"] == "logger"
+    assert ctx.values["carmen_beams"] == "181 x3"
+    assert ctx.values["carmen_max_range_m"] == 51.15
+    assert ctx.values["carmen_max_range_source"] == "detected"
+    for scan in _of(recs, RangePointsRecord):
+        r = np.hypot(scan.points[:, 0], scan.points[:, 1])
+        assert r.max() < 51.0
+        assert np.any(r > 20.0)  # far returns are kept
+    assert not reader.stats.warnings
+
+
+def _odom(t_logger: str, t_ipc: str, x: float = 0.0) -> str:
+    return f"ODOM {x:g} 0 0 0 0 0 {t_ipc} host {t_logger}"
+
+
+def test_ipc_clock_when_the_logger_clock_is_broken(tmp_path: Path) -> None:
+    log = tmp_path / "ipc.log"
+    log.write_text("".join(_odom("0", f"{100 + 0.1 * k:.1f}", 0.01 * k) + "\n"
+                           for k in range(30)))
+    reader = read_carmen(log)
+    recs = list(reader)
+    assert _times(recs, OdometryRecord) == pytest.approx([100 + 0.1 * k for k in range(30)])
+    assert recs[0].values["carmen_time_source"] == "ipc"  # type: ignore[attr-defined]
+    assert "times taken from the ipc clock" in reader.stats.warnings[0]
+
+
+def test_coarse_stamps_spread_between_their_changes(tmp_path: Path) -> None:
+    """Stamps printed to 1 s, lines 0.25 s apart: runs of four equal stamps."""
+    true = [100.0 + 0.25 * k + 0.1 for k in range(40)]
+    log = tmp_path / "coarse.log"
+    log.write_text("".join(_odom(f"{t:.0f}", f"{t:.0f}", 0.01 * k) + "\n"
+                           for k, t in enumerate(true)))
+    reader = read_carmen(log)
+    recs = list(reader)
+    got = _times(recs, OdometryRecord)
+    assert len(got) == 40
+    assert np.all(np.diff(got) > 0.0)
+    np.testing.assert_allclose(got, true, atol=0.3)  # within the stamps' rounding
+    assert recs[0].values["carmen_time_source"] == "logger, interpolated"  # type: ignore[attr-defined]
+    assert "spread evenly" in reader.stats.warnings[0]
+
+
+def test_backwards_and_garbage_stamps_in_a_good_clock_are_placed(tmp_path: Path) -> None:
+    lines = [_odom(f"{10 + 0.1 * k:.1f}", f"{10 + 0.1 * k:.1f}", 0.01 * k) for k in range(40)]
+    lines[20] = _odom("3.44361e-86", "3.44361e-86", 0.2)  # left-over memory
+    lines[30] = _odom("-15572.7", "-15572.7", 0.3)
+    log = tmp_path / "garbage.log"
+    log.write_text("\n".join(lines) + "\n")
+    reader = read_carmen(log)
+    recs = list(reader)
+    got = _times(recs, OdometryRecord)
+    assert len(got) == 40
+    assert got[20] == pytest.approx(12.0)
+    assert got[30] == pytest.approx(13.0)
+    assert recs[0].values["carmen_time_source"] == "logger"  # type: ignore[attr-defined]
+    assert recs[0].values["carmen_lines_placed_by_order"] == 2  # type: ignore[attr-defined]
+    assert not reader.stats.warnings
+
+
+def test_zero_odom_after_motion_is_ignored(tmp_path: Path) -> None:
+    lines = [_odom(f"{1 + k:g}", f"{1 + k:g}", 0.0) for k in range(3)]  # at rest: real
+    lines += [_odom(f"{4 + k:g}", f"{4 + k:g}", 0.1 * (k + 1)) for k in range(3)]
+    lines.insert(5, "ODOM 0 0 0 0 0 0 5.5 host 5.5")  # a reset between real ones
+    log = tmp_path / "zeros.log"
+    log.write_text("\n".join(lines) + "\n")
+    reader = read_carmen(log)
+    odo = [r for r in reader if isinstance(r, OdometryRecord)]
+    assert [o.t for o in odo] == [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]
+    assert reader.stats.ignored == {"ODOM lines of zeros after the robot moved": 1}
+
+
+def test_other_kinds_are_counted_not_fatal(tmp_path: Path) -> None:
+    text = CSAIL.read_text().splitlines()
+    lines = text[:6] + ["SYNC 1 2 3", "ROBOTLASER1 0 -1.57 3.14 0.01", "NEFF 12"] + text[6:]
+    log = tmp_path / "kinds.log"
+    log.write_text("\n".join(lines) + "\n")
+    reader = read_carmen(log)
+    assert len(_of(list(reader), RangePointsRecord)) == 5
+    assert reader.stats.unknown == {"NEFF": 5, "SYNC": 1, "ROBOTLASER1": 1}
+    assert reader.stats.ignored["comment lines"] == 2
+    assert reader.stats.ignored["PARAM lines"] == 2
+    assert not reader.stats.malformed
+
+
+def test_detect_max_range() -> None:
+    rng = np.random.default_rng(1)
+    returns = rng.uniform(0.5, 30.0, 5000)
+    spike = np.concatenate([returns, np.full(300, 81.91)])
+    found = detect_max_range(spike)
+    assert (found.value, found.cutoff, found.count) == (81.91, 81.91, 300)
+    noisy = np.concatenate([returns, rng.choice([51.14, 51.15, 51.16], 400)])
+    assert detect_max_range(noisy).cutoff == pytest.approx(51.14)
+    assert detect_max_range(noisy).value == pytest.approx(51.15, abs=0.011)
+    # no spike: the largest readings are returns like the others
+    assert math.isinf(detect_max_range(returns).cutoff)
+    assert math.isinf(detect_max_range(np.zeros(0)).cutoff)
+
+
+def test_stuck_beams() -> None:
+    rng = np.random.default_rng(2)
+    scans = rng.uniform(1.0, 10.0, (60, 181)).round(3)
+    scans[:, 180] = 50.0
+    scans[:3, 180] = 7.0
+    assert list(stuck_beams(scans)) == [180]
+    assert list(stuck_beams(scans[:10])) == []  # too few scans to tell
+    still = np.repeat(scans[:1], 60, axis=0)  # a robot that never moves: all beams alike
+    assert list(stuck_beams(still)) == []
+
+
+def _office_scans(beam_offset: float, forward: float, seed: int) -> ScanSample:
+    """Scans of a 361-beam laser driving loops in the office map, stated convention."""
+    fmap = load_map(ROOT / "configs" / "maps" / "office.yaml")
+    a, b = fmap.seg_start[fmap.seg_is_wall], fmap.seg_end[fmap.seg_is_wall]
+    rng = np.random.default_rng(seed)
+    # a loop through the south rooms and the corridor door: straight legs and turns
+    way = np.array([[1.0, 3.2], [8.8, 3.2], [8.8, 1.0], [12.5, 1.0], [12.5, 3.3],
+                    [5.5, 3.3], [5.5, 5.5], [3.0, 5.5], [1.2, 3.0]])
+    poses = []
+    for p, q in zip(way, np.roll(way, -1, axis=0), strict=True):
+        th = math.atan2(q[1] - p[1], q[0] - p[0])
+        if poses:  # turn on the spot in 15-degree steps
+            th0 = poses[-1][2]
+            turn = math.remainder(th - th0, math.tau)
+            for k in range(1, int(abs(turn) // math.radians(15)) + 1):
+                poses.append([p[0], p[1], th0 + math.copysign(math.radians(15) * k, turn)])
+        steps = max(1, int(np.hypot(*(q - p)) / 0.25))
+        poses += [[*(p + (q - p) * k / steps), th] for k in range(steps)]
+    pose_arr = np.array(poses)
+    bearings = beam_angles(361)
+    ranges = np.empty((len(pose_arr), 361))
+    for i, (x, y, th) in enumerate(pose_arr):
+        eye = np.array([x + forward * math.cos(th), y + forward * math.sin(th)])
+        ranges[i] = cast_rays(eye, th + bearings + beam_offset, a, b,
+                              np.zeros((0, 2)), np.zeros(0))
+    ranges += rng.normal(0.0, 0.01, ranges.shape)
+    ranges[~np.isfinite(ranges)] = np.nan
+    noisy = pose_arr + rng.normal(0.0, 1.0, pose_arr.shape) * [POSE_SD, POSE_SD, math.radians(0.1)]
+    return ScanSample(ranges, noisy, bearings)
+
+
+@pytest.mark.parametrize("offset_deg", [0.0, 0.5, -0.3])
+def test_beam_offset_estimator_recovers_a_known_offset(offset_deg: float) -> None:
+    """Within 0.1 deg, and within three of its own standard errors (0.04 deg here: the
+    poses carry 5 mm and 0.1 deg of noise)."""
+    est = estimate_offsets(_office_scans(math.radians(offset_deg), 0.0, seed=5))
+    assert est.beam_pairs >= 50
+    assert math.degrees(est.beam_se) < 0.05
+    assert abs(est.beam - math.radians(offset_deg)) <= min(math.radians(0.1), 3 * est.beam_se)
+    assert est.forward == pytest.approx(0.0, abs=0.01)
+
+
+def test_forward_offset_estimator_recovers_a_known_offset() -> None:
+    est = estimate_offsets(_office_scans(0.0, 0.2, seed=6))
+    assert est.forward_pairs >= 20
+    assert est.forward == pytest.approx(0.2, abs=0.02)
+    assert math.degrees(est.beam) == pytest.approx(0.0, abs=0.05)

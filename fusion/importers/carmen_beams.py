@@ -329,12 +329,15 @@ def _solve(pairs: list[_Pair], shift_of: ShiftOf, cfg: OffsetSearch) -> tuple[fl
     rot = np.zeros(len(pairs))
     eps = 1e-4
     se = math.inf
-    for _ in range(4):
+    for _ in range(5):
         num = np.zeros(len(pairs))
         den = np.zeros(len(pairs))
+        he = np.zeros(len(pairs))
+        gh = np.zeros(len(pairs))
+        hh = np.ones(len(pairs))
         for k, p in enumerate(pairs):
             c, s = math.cos(rot[k]), math.sin(rot[k])
-            q = p.pts @ np.array([[c, s], [-s, c]])
+            q = p.pts @ np.array([[c, s], [-s, c]])  # turned by the pair's rotation
             sh = shift_of(p, v)
             dist, idx = p.tree.query(q + sh, distance_upper_bound=cfg.reach_m)
             hit = np.isfinite(dist)
@@ -346,19 +349,19 @@ def _solve(pairs: list[_Pair], shift_of: ShiftOf, cfg: OffsetSearch) -> tuple[fl
             g = nrm @ ((shift_of(p, v + eps) - sh) / eps)
             h = nrm[:, 1] * qn[:, 0] - nrm[:, 0] * qn[:, 1]  # n . (J q), J a quarter turn
             w = np.minimum(1.0, cfg.huber_m / np.maximum(np.abs(e), 1e-12))
-            hh = float(np.sum(w * h * h))
-            gh = float(np.sum(w * g * h))
-            gg = float(np.sum(w * g * g)) - gh * gh / hh
-            ge = float(np.sum(w * g * e)) - gh * float(np.sum(w * h * e)) / hh
-            num[k] = -ge
-            den[k] = gg
-            # the pair's rotation at the current offset step (for the next pairing)
-            rot[k] += -(float(np.sum(w * h * e)) + gh * (-ge / gg if gg > 0 else 0.0)) / hh
+            hh[k] = float(np.sum(w * h * h))
+            gh[k] = float(np.sum(w * g * h))
+            he[k] = float(np.sum(w * h * e))
+            # the pair's rotation eliminated: Schur complement of the 2x2 normal equations
+            num[k] = -(float(np.sum(w * g * e)) - gh[k] * he[k] / hh[k])
+            den[k] = float(np.sum(w * g * g)) - gh[k] * gh[k] / hh[k]
         total = float(den.sum())
         if total <= 0.0:
             return 0.0, math.inf
         step = float(num.sum()) / total
         v += step
+        used = den > 0.0
+        rot[used] += -(he[used] + gh[used] * step) / hh[used]
         se = _jackknife(num, den)
     return v, se
 

@@ -7,8 +7,8 @@ written (:func:`assign_times`):
 
 - a stamp that is not finite or not positive has no time (the corrected logs write 0;
   some write left-over memory: ``3.44361e-86``, ``-15572.7``);
-- a stamp far (more than a minute and two of its quanta) from the median of the eleven
-  around it is an outlier;
+- a stamp farther than the reorder window, two of its quanta and ten times the lines'
+  median spacing from the median of the eleven stamps around it is an outlier;
 - a stamp more than the reorder window earlier than one before it runs backwards;
 - consecutive lines of one kind (odometry, laser) with equal stamps are ties: a clock
   printed with six significant digits (``1.13486e+09``) ties every line of a log.
@@ -180,7 +180,8 @@ def _usable_mask(
         v = s[idx]
         pad = np.pad(v, 5, mode="edge")
         med = np.median(np.lib.stride_tricks.sliding_window_view(pad, 11), axis=1)
-        far = np.abs(v - med) > 60.0 + 2.0 * quantum
+        spacing = float(np.median(np.abs(np.diff(v))))
+        far = np.abs(v - med) > cfg.window + 2.0 * quantum + 10.0 * spacing
         keep[idx[far]] = False
         outliers = int(np.count_nonzero(far))
     return keep, int(np.count_nonzero(~has)), outliers
