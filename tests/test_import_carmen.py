@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import gzip
+import itertools
 import math
 from pathlib import Path
 
@@ -301,6 +302,11 @@ def _times(recs: list[Record], kind: type) -> list[float]:
     return [r.t for r in recs if isinstance(r, kind)]
 
 
+def _ctx(recs: list[Record]) -> ContextRecord:
+    assert isinstance(recs[0], ContextRecord)
+    return recs[0]
+
+
 def test_low_precision_stamps_fall_back_to_the_record_order() -> None:
     """csail: every stamp reads 1.13486e+09 (or 1.13487e+09): one change in the cut."""
     reader = read_carmen(CSAIL, CarmenOptions(poses_are_truth=True))
@@ -334,7 +340,7 @@ def test_low_precision_stamps_fall_back_to_the_record_order() -> None:
 def test_record_order_spacing_keeps_speeds_plausible() -> None:
     recs = list(read_carmen(CSAIL, CarmenOptions(poses_are_truth=True)))
     truth = [r for r in recs if isinstance(r, GroundTruthRecord)]
-    for a, b in zip(truth, truth[1:], strict=False):
+    for a, b in itertools.pairwise(truth):
         inc = relative(a.pose.to_array(), b.pose.to_array())
         dt = b.t - a.t
         assert math.hypot(inc[0], inc[1]) <= 0.5 * dt + 1e-9
@@ -387,7 +393,7 @@ def test_ipc_clock_when_the_logger_clock_is_broken(tmp_path: Path) -> None:
     reader = read_carmen(log)
     recs = list(reader)
     assert _times(recs, OdometryRecord) == pytest.approx([100 + 0.1 * k for k in range(30)])
-    assert recs[0].values["carmen_time_source"] == "ipc"  # type: ignore[attr-defined]
+    assert _ctx(recs).values["carmen_time_source"] == "ipc"
     assert "times taken from the ipc clock" in reader.stats.warnings[0]
 
 
@@ -403,7 +409,7 @@ def test_coarse_stamps_spread_between_their_changes(tmp_path: Path) -> None:
     assert len(got) == 40
     assert np.all(np.diff(got) > 0.0)
     np.testing.assert_allclose(got, true, atol=0.3)  # within the stamps' rounding
-    assert recs[0].values["carmen_time_source"] == "logger, interpolated"  # type: ignore[attr-defined]
+    assert _ctx(recs).values["carmen_time_source"] == "logger, interpolated"
     assert "spread evenly" in reader.stats.warnings[0]
 
 
@@ -419,8 +425,8 @@ def test_backwards_and_garbage_stamps_in_a_good_clock_are_placed(tmp_path: Path)
     assert len(got) == 40
     assert got[20] == pytest.approx(12.0)
     assert got[30] == pytest.approx(13.0)
-    assert recs[0].values["carmen_time_source"] == "logger"  # type: ignore[attr-defined]
-    assert recs[0].values["carmen_lines_placed_by_order"] == 2  # type: ignore[attr-defined]
+    assert _ctx(recs).values["carmen_time_source"] == "logger"
+    assert _ctx(recs).values["carmen_lines_placed_by_order"] == 2
     assert not reader.stats.warnings
 
 
@@ -438,7 +444,7 @@ def test_zero_odom_after_motion_is_ignored(tmp_path: Path) -> None:
 
 def test_other_kinds_are_counted_not_fatal(tmp_path: Path) -> None:
     text = CSAIL.read_text().splitlines()
-    lines = text[:6] + ["SYNC 1 2 3", "ROBOTLASER1 0 -1.57 3.14 0.01", "NEFF 12"] + text[6:]
+    lines = [*text[:6], "SYNC 1 2 3", "ROBOTLASER1 0 -1.57 3.14 0.01", "NEFF 12", *text[6:]]
     log = tmp_path / "kinds.log"
     log.write_text("\n".join(lines) + "\n")
     reader = read_carmen(log)
@@ -482,7 +488,7 @@ def _office_scans(beam_offset: float, forward: float, seed: int) -> ScanSample:
     # a loop through the south rooms and the corridor door: straight legs and turns
     way = np.array([[1.0, 3.2], [8.8, 3.2], [8.8, 1.0], [12.5, 1.0], [12.5, 3.3],
                     [5.5, 3.3], [5.5, 5.5], [3.0, 5.5], [1.2, 3.0]])
-    poses = []
+    poses: list[list[float]] = []
     for p, q in zip(way, np.roll(way, -1, axis=0), strict=True):
         th = math.atan2(q[1] - p[1], q[0] - p[0])
         if poses:  # turn on the spot in 15-degree steps
