@@ -17,6 +17,7 @@ from fusion.importers.carmen_beams import (
     ScanSample,
     detect_max_range,
     estimate_offsets,
+    significant,
     stuck_beams,
 )
 from fusion.importers.common import SyntheticOdometry, SyntheticOdometryModel
@@ -515,11 +516,35 @@ def _office_scans(beam_offset: float, forward: float, seed: int) -> ScanSample:
 def test_beam_offset_estimator_recovers_a_known_offset(offset_deg: float) -> None:
     """Within 0.1 deg, and within three of its own standard errors (0.04 deg here: the
     poses carry 5 mm and 0.1 deg of noise)."""
-    est = estimate_offsets(_office_scans(math.radians(offset_deg), 0.0, seed=5))
+    sample = _office_scans(math.radians(offset_deg), 0.0, seed=5)
+    est = estimate_offsets(sample)
     assert est.beam_pairs >= 50
     assert math.degrees(est.beam_se) < 0.05
     assert abs(est.beam - math.radians(offset_deg)) <= min(math.radians(0.1), 3 * est.beam_se)
     assert est.forward == pytest.approx(0.0, abs=0.01)
+    assert significant(sample, est) == (offset_deg != 0.0)
+
+
+def test_import_applies_a_significant_beam_offset(tmp_path: Path) -> None:
+    """A CARMEN log written from simulated scans whose beams lie 0.5 deg off the convention."""
+    sample = _office_scans(math.radians(0.5), 0.0, seed=7)
+    lines = []
+    for k, (r, (x, y, th)) in enumerate(zip(sample.ranges, sample.poses, strict=True)):
+        ranges = " ".join(f"{v:.3f}" for v in np.where(np.isfinite(r), r, 81.91))
+        t = 10.0 + 0.5 * k
+        lines.append(f"FLASER 361 {ranges} {x:.5f} {y:.5f} {th:.5f} {x:.5f} {y:.5f} {th:.5f} "
+                     f"{t:.3f} host {t:.3f}")
+    log = tmp_path / "sim.log"
+    log.write_text("\n".join(lines) + "\n")
+    reader = read_carmen(log, CarmenOptions(poses_are_truth=True))
+    ctx = _ctx(list(reader))
+    assert ctx.values["carmen_beam_offset_source"] == "estimated"
+    assert ctx.values["carmen_beam_offset_deg"] == pytest.approx(0.5, abs=0.1)
+    assert "beam offset +0.5" in reader.stats.decided
+    # the option overrides the estimate
+    ctx = _ctx(list(read_carmen(log, CarmenOptions(beam_offset=0.0))))
+    assert ctx.values["carmen_beam_offset_source"] == "option"
+    assert ctx.values["carmen_beam_offset_deg"] == 0.0
 
 
 def test_forward_offset_estimator_recovers_a_known_offset() -> None:

@@ -32,8 +32,10 @@ pass applies (all of it in the ``context`` record, and in one summary line):
 - **No-returns** (:mod:`fusion.importers.carmen_beams`): the log's own no-return
   reading, found as a spike at the top of its ranges; readings at or above it (and
   ``<= 0``) are dropped, as are stuck beams (one value in nearly every scan).
-- **Beam offset**: estimated from the scans at their poses; applied when it is at least
-  three standard errors from 0 and known to 0.1 deg, else the stated convention holds.
+- **Beam offset**: estimated from the scans at their poses; applied when it is
+  significant (:func:`fusion.importers.carmen_beams.significant`: three standard errors
+  from 0, known to 0.1 deg, and both halves of the scans agree), else the stated
+  convention holds.
   The laser's forward offset is estimated the same way and reported beside
   ``PARAM robot_frontlaser_offset``, not applied (``laser_offset`` applies one).
 
@@ -70,6 +72,7 @@ from fusion.importers.carmen_beams import (
     ScanSample,
     detect_max_range,
     estimate_offsets,
+    significant,
     stuck_beams,
 )
 from fusion.importers.carmen_time import TimeConfig, Timing, assign_times, token_quantum
@@ -96,7 +99,7 @@ __all__ = ["CarmenOptions", "CarmenReader", "beam_angles", "read_carmen"]
 _BEAM_COUNTS = (180, 181, 360, 361)
 _DATA = {"FLASER": 1, "RLASER": 2, "ODOM": 0, "TRUEPOS": 3}
 _INITIAL_COV = np.diag([0.05**2, 0.05**2, math.radians(2.0) ** 2])
-_MAX_SAMPLE = 4096
+_MAX_SAMPLE = 8192
 _REPEAT = "ODOM lines repeating the scan's pose"
 _ZERO = "ODOM lines of zeros after the robot moved"
 
@@ -399,10 +402,9 @@ class CarmenReader:
                 r = scans[n].copy()
                 r[(r >= mr.cutoff) | (r <= 0.0)] = np.nan
                 r[:, stuck[n]] = np.nan
-                offsets = estimate_offsets(
-                    ScanSample(r, np.array(sv.scan_poses[n]), beam_angles(n)))
-                if abs(offsets.beam) >= 3.0 * offsets.beam_se and \
-                        offsets.beam_se <= math.radians(0.1):
+                sample = ScanSample(r, np.array(sv.scan_poses[n]), beam_angles(n))
+                offsets = estimate_offsets(sample)
+                if significant(sample, offsets):
                     beam, source = offsets.beam, "estimated"
         self._angles = {n: beam_angles(n, beam) for n in _BEAM_COUNTS}
         return Decisions(timing, sv.excluded, mr, mr_source, stuck, dict(sv.seen), offsets,

@@ -45,6 +45,7 @@ __all__ = [
     "ScanSample",
     "detect_max_range",
     "estimate_offsets",
+    "significant",
     "stuck_beams",
 ]
 
@@ -420,3 +421,23 @@ def estimate_offsets(sample: ScanSample, cfg: OffsetSearch | None = None) -> Off
     forward, fwd_se = _solve(turned, fwd_shift, cfg) if turned else (0.0, math.inf)
     forward = float(np.clip(forward, -cfg.max_forward_m, cfg.max_forward_m))
     return OffsetEstimate(beam, forward, len(pairs), len(turned), beam_se, fwd_se)
+
+
+def significant(sample: ScanSample, est: OffsetEstimate, cfg: OffsetSearch | None = None) -> bool:
+    """Whether the beam offset ``est`` (of ``sample``) is to be applied.
+
+    It must be at least three standard errors from 0 with a standard error of at most
+    0.1 deg, and the estimates of the even and of the odd scans alone must each lie at
+    least two of their standard errors from 0 on the same side: on the real logs the
+    estimate moves by more than its jackknife error when the pairs are chosen from
+    other scans (Freiburg 079: +0.11 deg from all scans, -0.14 and -0.10 from either
+    half), so one estimate alone is not trusted.
+    """
+    if not (abs(est.beam) >= 3.0 * est.beam_se and est.beam_se <= math.radians(0.1)):
+        return False
+    for half in (0, 1):
+        sub = ScanSample(sample.ranges[half::2], sample.poses[half::2], sample.bearings)
+        h = estimate_offsets(sub, cfg)
+        if not (h.beam * est.beam > 0.0 and abs(h.beam) >= 2.0 * h.beam_se):
+            return False
+    return True
