@@ -588,14 +588,13 @@ class CarmenReader:
         values["carmen_stuck_beams"] = ", ".join(stuck) if stuck else ""
         values["carmen_beam_offset_deg"] = math.degrees(dec.beam_offset)
         values["carmen_beam_offset_source"] = dec.beam_offset_source
-        if dec.offsets is not None:
+        if dec.offsets is not None and math.isfinite(dec.offsets.beam_se):
             o = dec.offsets
             values["carmen_beam_offset_estimate_deg"] = math.degrees(o.beam)
-            values["carmen_beam_offset_se_deg"] = (math.degrees(o.beam_se)
-                                                   if math.isfinite(o.beam_se) else None)
-            values["carmen_forward_offset_estimate_m"] = o.forward
-            values["carmen_forward_offset_se_m"] = (o.forward_se
-                                                    if math.isfinite(o.forward_se) else None)
+            values["carmen_beam_offset_se_deg"] = math.degrees(o.beam_se)
+        if dec.offsets is not None and math.isfinite(dec.offsets.forward_se):
+            values["carmen_forward_offset_estimate_m"] = dec.offsets.forward
+            values["carmen_forward_offset_se_m"] = dec.offsets.forward_se
         values["carmen_data_lines"] = len(dec.timing.times)
         values["carmen_repeats_ignored"] = sum(1 for v in dec.excluded.values() if v == _REPEAT)
         values["carmen_zero_odom_ignored"] = sum(1 for v in dec.excluded.values() if v == _ZERO)
@@ -615,11 +614,13 @@ class CarmenReader:
             parts.append(f"{stuck} stuck beam(s) dropped")
         bo = f"beam offset {math.degrees(dec.beam_offset):+.3f} deg ({dec.beam_offset_source}"
         o = dec.offsets
-        if o is not None:
+        if o is not None and math.isfinite(o.beam_se):
             bo += (f"; estimate {math.degrees(o.beam):+.3f} +- {math.degrees(o.beam_se):.3f} "
                    f"deg from {o.beam_pairs} scan pairs")
+        elif o is not None:
+            bo += f"; {o.beam_pairs} scan pairs: too few to estimate"
         parts.append(bo + ")")
-        if o is not None:
+        if o is not None and math.isfinite(o.forward_se):
             parts.append(f"laser {o.forward:+.3f} +- {o.forward_se:.3f} m ahead of the pose "
                          f"(estimated from {o.forward_pairs} pairs, not applied)")
         if "carmen_frontlaser_offset_m" in self._params:
