@@ -7,26 +7,17 @@ records in file order. Both skip bad lines with a :class:`LogWarning` (or raise
 :class:`fusion.errors.InputError` at the first one with ``strict=True``) and count what
 they skip in a :class:`ReadStats`.
 
-Grouping rules (see docs/formats.md, "Cycles and timestamps"):
-
-- Each valid ``odometry`` record makes one cycle at its ``t``; cycles come out in the
-  file order of their odometry records, so there is exactly one cycle (and one estimate)
-  per valid odometry record.
-- A cycle at ``T`` is emitted once a record stamped later than ``T`` has been read, or
-  at the end of the file. It takes every record read so far (and not yet handed over)
-  stamped at or before ``T``, sorted by ``t`` (stable: file order among equal stamps).
-  When several odometry records share one ``t``, the first in the file gets those
-  records and the others make cycles with no other records.
-- A record stamped earlier than the last emitted cycle is *late*: it goes to the next
-  emitted cycle's ``late`` tuple (the engine uses or drops it). A late odometry record
-  (its cycle is emitted after a cycle with a later ``t``) still makes its cycle, with its
-  own ``t``.
-- Records after the last odometry record make no cycle; they are counted as
-  ``trailing``.
+Cycles are formed by :class:`fusion.cycles.CycleBuilder`, the one implementation of the
+contract's cycle rule (docs/formats.md, "Cycles and timestamps"): one cycle per valid
+odometry record, complete once a later record, a ``sync`` record or the end of the file
+is read; an odometry record stamped earlier than the previous one is a bad line. One
+record's validation is :func:`fusion.records.parse_record`'s.
 
 Every valid record ends up in exactly one place: a cycle's ``odometry``, ``records`` or
 ``late``, or the ``trailing`` count. Memory holds the records of the cycles not yet
-emitted (normally one cycle's worth), never the whole file.
+emitted (normally one cycle's worth), never the whole file. Lines are read as they come,
+so a reader on a pipe (``fusion run --log -``) hands over each cycle as soon as it is
+complete.
 
 Parsing uses orjson, which rejects ``NaN``, ``Infinity`` and numbers that overflow to
 infinity anywhere in a line, so every number the reader hands over is finite. Writing
@@ -39,12 +30,9 @@ from __future__ import annotations
 import gzip
 import io
 import math
-import struct
-from collections import Counter, deque
+from collections import Counter
 from collections.abc import Callable, Generator, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
-from itertools import chain
-from operator import attrgetter
 from pathlib import Path
 from types import MappingProxyType, TracebackType
 from typing import IO, Any, Final, Self, TypeAlias, cast
@@ -52,7 +40,17 @@ from typing import IO, Any, Final, Self, TypeAlias, cast
 import numpy as np
 import orjson
 
+from fusion.cycles import CycleBuilder
 from fusion.errors import InputError, reading
+from fusion.records import (
+    LineError,
+    SyncRecord,
+    json_problem,
+    kind_of,
+    number,
+    parse_record,
+    required,
+)
 from fusion.types import (
     CompassRecord,
     ContextRecord,
@@ -63,15 +61,12 @@ from fusion.types import (
     GroundTruthRecord,
     ImageRecord,
     InitialPoseRecord,
-    LandmarkKind,
     LandmarkObservation,
     LandmarksRecord,
     Mode,
     OdometryRecord,
-    Pose,
     RangePointsRecord,
     Record,
-    as_covariance,
     finite_array,
 )
 
@@ -97,23 +92,8 @@ MAX_STORED_WARNINGS: Final = 10_000
 """At most this many warnings are kept in :attr:`ReadStats.warnings`; ``on_warning`` is
 called for every one and :attr:`ReadStats.bad_lines` counts every one."""
 
-KNOWN_TYPES: Final = (
-    "initial_pose",
-    "odometry",
-    "compass",
-    "range_points",
-    "landmarks",
-    "context",
-    "ground_truth",
-    "image",
-    "event",
-)
-
-_OBS_KINDS: Final = ("goal_post", "corner")
 _BOM_BYTES: Final = b"\xef\xbb\xbf"
 _BOM_STR: Final = "\ufeff"
-_T = attrgetter("t")
-_pack = struct.pack
 
 
 # --------------------------------------------------------------------------- stats
@@ -143,7 +123,7 @@ class LogWarning:
 class ReadStats:
     """What a reader saw; complete once its iteration has ended.
 
-    ``lines == records + bad_lines + blank_lines + sum(unknown_types.values())``, and
+    ``lines == records + syncs + bad_lines + blank_lines + sum(unknown_types.values())``, and
     every valid record is in exactly one cycle (as its ``odometry``, in its ``records``
     or its ``late``) or counted in ``trailing``.
 
@@ -152,19 +132,21 @@ class ReadStats:
     lines : int
         Lines read.
     records : int
-        Valid records of a known type.
+        Valid records of a known type other than ``sync``.
+    syncs : int
+        ``sync`` records (they belong to no cycle).
     cycles : int
         Cycles emitted (one per valid odometry record).
     bad_lines : int
         Lines skipped as bad: invalid JSON, not an object, a missing or wrong-typed field,
-        NaN or infinite numbers.
+        NaN or infinite numbers, and (by :class:`CycleReader`) odometry records stamped
+        earlier than the previous one.
     blank_lines : int
         Empty or whitespace-only lines, skipped silently.
     unknown_types : Counter
         Records of an unknown ``type``, skipped, by type name.
     late : int
-        Records stamped earlier than the last emitted cycle (odometry records included:
-        each still makes its cycle).
+        Records stamped earlier than the last emitted cycle.
     late_dropped, late_used : int
         Left at 0 by the reader: the consumer of the cycles (the engine) counts here what
         it did with each record of a cycle's ``late``.
@@ -177,6 +159,7 @@ class ReadStats:
 
     lines: int = 0
     records: int = 0
+    syncs: int = 0
     cycles: int = 0
     bad_lines: int = 0
     blank_lines: int = 0
@@ -191,314 +174,6 @@ class ReadStats:
     def skipped(self) -> int:
         """Lines skipped other than blank ones: bad lines and unknown types."""
         return self.bad_lines + sum(self.unknown_types.values())
-
-
-# --------------------------------------------------------------------------- validation
-
-
-class _LineError(Exception):
-    """One thing wrong with one line: ``key`` (dotted path) and ``text``."""
-
-    def __init__(self, key: str, text: str, col: int = 0) -> None:
-        super().__init__(f"{key}: {text}")
-        self.key = key
-        self.text = text
-        self.col = col
-
-
-def _kind(v: object) -> str:
-    """How a JSON value is named in messages."""
-    if v is None:
-        return "null"
-    if v is True:
-        return "true"
-    if v is False:
-        return "false"
-    if isinstance(v, str):
-        return "a string"
-    if isinstance(v, int | float):
-        return "a number"
-    if isinstance(v, list):
-        return f"an array of {len(v)}"
-    if isinstance(v, dict):
-        return "an object"
-    return type(v).__name__  # pragma: no cover - orjson yields only JSON types
-
-
-_NUMBER_TYPES: Final = frozenset({float, int})
-"""The types of JSON numbers as orjson reads them (bool is not one)."""
-
-
-def _is_num(v: object) -> bool:
-    t = type(v)
-    return t is float or t is int
-
-
-def _get(d: dict[str, Any], key: str, parent: str) -> Any:
-    try:
-        return d[key]
-    except KeyError:
-        raise _LineError(parent, f"missing key '{key}'") from None
-
-
-def _number(v: object, key: str) -> float:
-    if _is_num(v):
-        return float(v)  # type: ignore[arg-type]
-    raise _LineError(key, f"expected a number, got {_kind(v)}")
-
-
-def _opt_number(v: object, key: str) -> float | None:
-    if v is None:
-        return None
-    if _is_num(v):
-        return float(v)  # type: ignore[arg-type]
-    raise _LineError(key, f"expected a number or null, got {_kind(v)}")
-
-
-def _opt_string(v: object, key: str) -> str | None:
-    if v is None or type(v) is str:
-        return v
-    raise _LineError(key, f"expected a string or null, got {_kind(v)}")
-
-
-def _pose(p: object, key: str) -> Pose:
-    if type(p) is list and len(p) == 3:
-        x, y, th = p
-        if type(x) in _NUMBER_TYPES and type(y) in _NUMBER_TYPES and type(th) in _NUMBER_TYPES:
-            return Pose(x, y, th)
-        for i, v in enumerate(p):
-            _number(v, f"{key}[{i}]")
-    raise _LineError(key, f"expected [x, y, theta], got {_kind(p)}")
-
-
-def _cov(c: object, key: str) -> FloatArray:
-    if type(c) is not list or len(c) != 3:
-        raise _LineError(key, f"expected a 3x3 array, got {_kind(c)}")
-    for i, row in enumerate(c):
-        if type(row) is not list or len(row) != 3:
-            raise _LineError(f"{key}[{i}]", f"expected an array of 3 numbers, got {_kind(row)}")
-        for j, v in enumerate(row):
-            _number(v, f"{key}[{i}][{j}]")
-    try:
-        return as_covariance(c)
-    except ValueError:
-        raise _LineError(key, "negative variance on the diagonal") from None
-
-
-def _points(pts: object, key: str, no_bools: bool = False) -> FloatArray:
-    """``[[x, y], ...]`` as a read-only float64 array, shape (N, 2); ``no_bools``: the line
-    holds no ``true``/``false`` literal, so no value in it is a boolean."""
-    if type(pts) is list:
-        n = len(pts)
-        if n == 0:
-            arr = np.zeros((0, 2), dtype=np.float64)
-            arr.flags.writeable = False
-            return arr
-        # Fast path, C loops only. zip() takes the points apart into their columns, and
-        # there are two columns when every point has length 2 (it refuses numbers and
-        # null, and points of unequal lengths). struct's "d" takes exactly the JSON
-        # numbers and booleans (as float() converts them, bit for bit), and refuses
-        # strings, null, arrays and objects with struct.error (a string or an object of
-        # length 2 comes apart into strings); it packs the 2N numbers, xs then ys, twice
-        # as fast as two array("d"). Booleans are ruled out by the line's text
-        # (``no_bools``), or else by a type test.
-        try:
-            cols = list(zip(*pts, strict=True))
-        except (TypeError, ValueError):
-            cols = []
-        if len(cols) == 2:
-            xs, ys = cols
-            try:
-                if no_bools or set(map(type, chain(xs, ys))) <= _NUMBER_TYPES:
-                    packed = _pack(f"{2 * n}d", *xs, *ys)
-                    arr = np.empty((n, 2), dtype=np.float64)
-                    arr.T[:] = np.frombuffer(packed, dtype=np.float64).reshape(2, n)
-                    arr.flags.writeable = False
-                    return arr
-            except struct.error:
-                pass
-        for i, p in enumerate(pts):
-            if type(p) is not list or len(p) != 2:
-                raise _LineError(f"{key}[{i}]", f"expected [x, y], got {_kind(p)}")
-            _number(p[0], f"{key}[{i}][0]")
-            _number(p[1], f"{key}[{i}][1]")
-    raise _LineError(key, f"expected an array of [x, y] points, got {_kind(pts)}")
-
-
-def _observation(o: object, key: str) -> LandmarkObservation:
-    if type(o) is not dict:
-        raise _LineError(key, f"expected an object, got {_kind(o)}")
-    kind = _get(o, "kind", key)
-    if type(kind) is not str or kind not in _OBS_KINDS:
-        got = orjson.dumps(kind).decode() if type(kind) is str else _kind(kind)
-        raise _LineError(f"{key}.kind", f'expected "goal_post" or "corner", got {got}')
-    bearing = _number(_get(o, "bearing", key), f"{key}.bearing")
-    lk: LandmarkKind = "goal_post" if kind == "goal_post" else "corner"
-    return LandmarkObservation(
-        lk,
-        bearing,
-        _opt_number(o.get("range"), f"{key}.range"),
-        _opt_string(o.get("id"), f"{key}.id"),
-        _opt_string(o.get("color"), f"{key}.color"),
-        _opt_string(o.get("shape"), f"{key}.shape"),
-    )
-
-
-_SCALARS: Final = frozenset({bool, int, float, str, type(None)})
-
-
-# One parser per known type: (object, t, line) -> Record. Required keys missing or
-# wrong-typed raise _LineError; extra keys are ignored.
-
-
-def _p_initial_pose(d: dict[str, Any], t: float, line: int) -> Record:
-    pose = _pose(_get(d, "pose", "initial_pose"), "initial_pose.pose")
-    c = d.get("cov")
-    cov = None if c is None else _cov(c, "initial_pose.cov")
-    return InitialPoseRecord(t, pose, cov, line)
-
-
-def _p_odometry(d: dict[str, Any], t: float, line: int) -> Record:
-    return OdometryRecord(t, _pose(_get(d, "pose", "odometry"), "odometry.pose"), line)
-
-
-def _p_ground_truth(d: dict[str, Any], t: float, line: int) -> Record:
-    return GroundTruthRecord(t, _pose(_get(d, "pose", "ground_truth"), "ground_truth.pose"),
-                             line)
-
-
-def _p_compass(d: dict[str, Any], t: float, line: int) -> Record:
-    heading = _number(_get(d, "heading", "compass"), "compass.heading")
-    strength = _opt_number(d.get("field_strength"), "compass.field_strength")
-    return CompassRecord(t, heading, strength, line)
-
-
-def _p_range_points(d: dict[str, Any], t: float, line: int,
-                    raw: bytes | str | None = None) -> Record:
-    # every true has a "u", every false an "f" (one memchr each, no substring search)
-    no_bools = raw is not None and (
-        b"u" not in raw and b"f" not in raw if isinstance(raw, bytes)
-        else "u" not in raw and "f" not in raw)
-    pts = _points(_get(d, "points", "range_points"), "range_points.points", no_bools)
-    return RangePointsRecord(t, pts, line)
-
-
-def _p_landmarks(d: dict[str, Any], t: float, line: int) -> Record:
-    obs = _get(d, "observations", "landmarks")
-    if type(obs) is not list:
-        raise _LineError("landmarks.observations", f"expected an array, got {_kind(obs)}")
-    return LandmarksRecord(
-        t,
-        tuple(_observation(o, f"landmarks.observations[{i}]") for i, o in enumerate(obs)),
-        line,
-    )
-
-
-def _p_context(d: dict[str, Any], t: float, line: int) -> Record:
-    values = _get(d, "values", "context")
-    if type(values) is not dict:
-        raise _LineError("context.values", f"expected an object, got {_kind(values)}")
-    for name, v in values.items():
-        if type(v) not in _SCALARS:
-            raise _LineError(
-                f"context.values.{name}",
-                f"expected a JSON scalar (true, false, a number, a string or null), got {_kind(v)}",
-            )
-    return ContextRecord(t, MappingProxyType(values), line)
-
-
-def _p_image(d: dict[str, Any], t: float, line: int) -> Record:
-    path = _get(d, "path", "image")
-    if type(path) is not str or not path:
-        got = "an empty string" if path == "" else _kind(path)
-        raise _LineError("image.path", f"expected a non-empty string, got {got}")
-    return ImageRecord(t, path, line)
-
-
-def _p_event(d: dict[str, Any], t: float, line: int) -> Record:
-    kind = _get(d, "kind", "event")
-    if type(kind) is not str or not kind:
-        got = "an empty string" if kind == "" else _kind(kind)
-        raise _LineError("event.kind", f"expected a non-empty string, got {got}")
-    values = d.get("values", {})
-    if type(values) is not dict:
-        raise _LineError("event.values", f"expected an object, got {_kind(values)}")
-    for name, v in values.items():
-        if type(v) not in _SCALARS:
-            raise _LineError(
-                f"event.values.{name}",
-                f"expected a JSON scalar (true, false, a number, a string or null), got {_kind(v)}",
-            )
-    return EventRecord(t, kind, MappingProxyType(values), line)
-
-
-_PARSERS: Final[dict[str, Callable[[dict[str, Any], float, int], Record]]] = {
-    "initial_pose": _p_initial_pose,
-    "odometry": _p_odometry,
-    "compass": _p_compass,
-    "range_points": _p_range_points,
-    "landmarks": _p_landmarks,
-    "context": _p_context,
-    "ground_truth": _p_ground_truth,
-    "image": _p_image,
-    "event": _p_event,
-}
-assert tuple(_PARSERS) == KNOWN_TYPES
-
-
-def _json_problem(raw: bytes | str, err: orjson.JSONDecodeError) -> _LineError:
-    """Turn an orjson error into the reader's message, naming NaN/Infinity and overflow."""
-    pos = err.pos
-    # 1-based column within the line (in bytes for files); an error at the line end (a
-    # truncated line) is one past its last character, not on "the next line".
-    end = len(raw.rstrip(b"\r\n")) if isinstance(raw, bytes) else len(raw.rstrip("\r\n"))
-    col = min(pos, end) + 1
-    msg = err.msg
-    for lit in ("NaN", "Infinity"):
-        for sign in ("-", "+", ""):
-            start = pos - len(sign)
-            word = sign + lit
-            if start >= 0 and (
-                raw.startswith(word.encode(), start)
-                if isinstance(raw, bytes)
-                else raw.startswith(word, start)
-            ):
-                return _LineError(
-                    "(line)",
-                    f"non-finite number {word} at column {col - len(sign)} "
-                    "(JSON has no NaN or Infinity)",
-                    col - len(sign),
-                )
-    if "infinity when parsed" in msg:
-        return _LineError("(line)", f"number at column {col} overflows to infinity", col)
-    if "UTF-8" in msg and "BOM" not in msg:
-        return _LineError("(line)", "not valid UTF-8 text", 1)
-    return _LineError("(line)", f"invalid JSON at column {col}: {msg}", col)
-
-
-def _record(d: Any, line: int, raw: bytes | str | None = None) -> Record | str:
-    """A valid record, or the name of an unknown type; raises _LineError. ``raw``, the
-    line's text, lets range points skip a type test (see :func:`_points`)."""
-    if type(d) is not dict:
-        raise _LineError("(line)", f"expected a JSON object, got {_kind(d)}")
-    try:
-        typ = d["type"]
-    except KeyError:
-        raise _LineError("(record)", "missing key 'type'") from None
-    if type(typ) is not str:
-        raise _LineError("type", f"expected a string, got {_kind(typ)}")
-    try:
-        t = d["t"]
-    except KeyError:
-        raise _LineError(typ, "missing key 't'") from None
-    if type(t) is not float and type(t) is not int:
-        raise _LineError(f"{typ}.t", f"expected a number, got {_kind(t)}")
-    if typ == "range_points":
-        return _p_range_points(d, float(t), line, raw)
-    parser = _PARSERS.get(typ)
-    if parser is None:
-        return typ
-    return parser(d, float(t), line)
 
 
 # --------------------------------------------------------------------------- sources
@@ -530,6 +205,7 @@ class RecordReader(Iterator[Record]):
     skipped. Made by :func:`read_records`; see there. A context manager (closes the file).
 
     ``stats.cycles``, ``late`` and ``trailing`` stay 0: grouping is :class:`CycleReader`'s.
+    ``sync`` records are counted in ``stats.syncs`` and not handed over.
     """
 
     def __init__(
@@ -550,7 +226,10 @@ class RecordReader(Iterator[Record]):
         return self
 
     def __next__(self) -> Record:
-        return next(self._gen)
+        rec = next(self._gen)
+        while type(rec) is SyncRecord:
+            rec = next(self._gen)
+        return rec  # type: ignore[return-value]
 
     def close(self) -> None:
         """Stop reading and close the file (when the reader opened it)."""
@@ -575,7 +254,7 @@ class RecordReader(Iterator[Record]):
             if close is not None:
                 close()
 
-    def _bad(self, line: int, bad: _LineError) -> None:
+    def _bad(self, line: int, bad: LineError) -> None:
         """Count a bad line; warn, or raise in strict mode."""
         stats = self.stats
         stats.bad_lines += 1
@@ -587,7 +266,8 @@ class RecordReader(Iterator[Record]):
         if self.on_warning is not None:
             self.on_warning(w)
 
-    def _run(self) -> Generator[Record, None, None]:
+    def _run(self) -> Generator[Record | SyncRecord, None, None]:
+        """Every valid record, ``sync`` records included, as its line is read."""
         stats = self.stats
         loads = orjson.loads
         decode_error = orjson.JSONDecodeError
@@ -606,25 +286,28 @@ class RecordReader(Iterator[Record]):
                         try:
                             d = loads(raw[3:] if isinstance(raw, bytes) else raw[1:])
                         except decode_error as err2:
-                            self._bad(lineno, _json_problem(raw, err2))
+                            self._bad(lineno, json_problem(raw, err2))
                             continue
                     else:
-                        self._bad(lineno, _json_problem(raw, err))
+                        self._bad(lineno, json_problem(raw, err))
                         continue
                 try:
-                    rec = _record(d, lineno, raw)
-                except _LineError as bad:
+                    rec = parse_record(d, lineno, raw)
+                except LineError as bad:
                     self._bad(lineno, bad)
                     continue
                 if type(rec) is str:
                     stats.unknown_types[rec] += 1
                     continue
-                stats.records += 1
+                if type(rec) is SyncRecord:
+                    stats.syncs += 1
+                else:
+                    stats.records += 1
                 yield rec  # type: ignore[misc]
         except EOFError:
             # gzip: the compressed stream ends early (the robot stopped mid-write).
             lineno += 1
-            self._bad(lineno, _LineError("(file)", "the compressed file is truncated here"))
+            self._bad(lineno, LineError("(file)", "the compressed file is truncated here"))
         except gzip.BadGzipFile:
             raise InputError.single(self.file, 0, 0, "(file)", "not a gzip file") from None
         except UnicodeDecodeError as exc:
@@ -682,52 +365,29 @@ class CycleReader(Iterator[Cycle]):
     ) -> None:
         self.close()
 
+    def _backwards(self, record: OdometryRecord, message: str) -> None:
+        """An odometry record that goes back in time: a bad line (no longer a record)."""
+        self.stats.records -= 1
+        key, _, text = message.partition(": ")
+        self._records._bad(record.line, LineError(key, text))
+
     def _run(self) -> Generator[Cycle, None, None]:
         stats = self.stats
-        queue: deque[OdometryRecord] = deque()  # odometry records whose cycle is pending
-        buf: list[Record] = []  # other records stamped at or after last_t, not handed over
-        late: list[Record] = []  # late records for the next cycle
-        last_t = -math.inf  # t of the latest emitted cycle (the clock never goes back)
-        index = 0
-
-        def emit(odo: OdometryRecord) -> Cycle:
-            nonlocal buf, late, last_t, index
-            t = odo.t
-            if buf:
-                if _T(buf[-1]) <= t and max(map(_T, buf)) <= t:  # (no NaN stamps)
-                    taken, buf = buf, []
-                else:
-                    taken = [r for r in buf if _T(r) <= t]
-                    buf = [r for r in buf if _T(r) > t]
-                taken.sort(key=_T)
-            else:
-                taken = buf
-                buf = []
-            if t < last_t:
-                stats.late += 1
-            else:
-                last_t = t
-            cycle = Cycle(t, odo, tuple(taken), tuple(late), index)
-            if late:
-                late = []
-            index += 1
-            stats.cycles += 1
-            return cycle
-
+        builder = CycleBuilder(on_backwards=self._backwards)
+        counts = builder.counts
+        add = builder.add
+        sync = builder.sync
         for rec in self._records._gen:  # the generator itself: one call less a record
-            t = rec.t
-            while queue and queue[0].t < t:
-                yield emit(queue.popleft())
-            if type(rec) is OdometryRecord:
-                queue.append(rec)
-            elif t < last_t:
-                stats.late += 1
-                late.append(rec)
-            else:
-                buf.append(rec)
-        while queue:
-            yield emit(queue.popleft())
-        stats.trailing = len(buf) + len(late)
+            out = sync(rec.t) if type(rec) is SyncRecord else add(rec)  # type: ignore[arg-type]
+            if out:
+                stats.cycles = counts.cycles
+                stats.late = counts.late
+                yield from out
+        out = builder.finish()
+        stats.cycles = counts.cycles
+        stats.late = counts.late
+        stats.trailing = counts.trailing
+        yield from out
 
 
 def read_cycles(
@@ -890,6 +550,10 @@ class _Sink:
         data = orjson.dumps(obj, option=_DUMPS_OPTIONS)
         self._stream.write(data.decode() if self._text else data)
 
+    def flush(self) -> None:
+        if not self.closed:
+            self._stream.flush()
+
     def close(self) -> None:
         if self.closed:
             return
@@ -912,6 +576,10 @@ class _JsonLinesWriter:
     def close(self) -> None:
         """Flush and close (a stream given by the caller is flushed, not closed)."""
         self._sink.close()
+
+    def flush(self) -> None:
+        """Hand what was written to the output now (a live stream's reader waits for it)."""
+        self._sink.flush()
 
     def __enter__(self) -> Self:
         return self
@@ -1081,39 +749,39 @@ class EstimateRow:
 
 def _strings(v: object, key: str) -> tuple[str, ...]:
     if type(v) is not list:
-        raise _LineError(key, f"expected an array of strings, got {_kind(v)}")
+        raise LineError(key, f"expected an array of strings, got {kind_of(v)}")
     for i, s in enumerate(v):
         if type(s) is not str:
-            raise _LineError(f"{key}[{i}]", f"expected a string, got {_kind(s)}")
+            raise LineError(f"{key}[{i}]", f"expected a string, got {kind_of(s)}")
     return tuple(v)
 
 
 def _estimate_row(d: Any, line: int) -> EstimateRow:
     if type(d) is not dict:
-        raise _LineError("(line)", f"expected a JSON object, got {_kind(d)}")
-    t = _number(_get(d, "t", "(estimate)"), "t")
-    pose = _get(d, "pose", "(estimate)")
+        raise LineError("(line)", f"expected a JSON object, got {kind_of(d)}")
+    t = number(required(d, "t", "(estimate)"), "t")
+    pose = required(d, "pose", "(estimate)")
     if not (type(pose) is list and len(pose) == 3):
-        raise _LineError("pose", f"expected [x, y, theta], got {_kind(pose)}")
+        raise LineError("pose", f"expected [x, y, theta], got {kind_of(pose)}")
     for i, v in enumerate(pose):
-        _number(v, f"pose[{i}]")
+        number(v, f"pose[{i}]")
     pose_arr = np.array(pose, dtype=np.float64)
     pose_arr.flags.writeable = False
-    cov = _get(d, "cov", "(estimate)")
+    cov = required(d, "cov", "(estimate)")
     if type(cov) is not list or len(cov) != 3:
-        raise _LineError("cov", f"expected a 3x3 array, got {_kind(cov)}")
+        raise LineError("cov", f"expected a 3x3 array, got {kind_of(cov)}")
     for i, row in enumerate(cov):
         if type(row) is not list or len(row) != 3:
-            raise _LineError(f"cov[{i}]", f"expected an array of 3 numbers, got {_kind(row)}")
+            raise LineError(f"cov[{i}]", f"expected an array of 3 numbers, got {kind_of(row)}")
         for j, v in enumerate(row):
-            _number(v, f"cov[{i}][{j}]")
+            number(v, f"cov[{i}][{j}]")
     cov_arr = np.array(cov, dtype=np.float64)
     cov_arr.flags.writeable = False
-    mode = _get(d, "mode", "(estimate)")
+    mode = required(d, "mode", "(estimate)")
     if type(mode) is not str:
-        raise _LineError("mode", f"expected a string, got {_kind(mode)}")
-    applied = _strings(_get(d, "applied", "(estimate)"), "applied")
-    rules = _strings(_get(d, "rules", "(estimate)"), "rules")
+        raise LineError("mode", f"expected a string, got {kind_of(mode)}")
+    applied = _strings(required(d, "applied", "(estimate)"), "applied")
+    rules = _strings(required(d, "rules", "(estimate)"), "rules")
     extra = {k: v for k, v in d.items() if k not in _ESTIMATE_KEYS}
     return EstimateRow(t, pose_arr, cov_arr, mode, applied, rules, MappingProxyType(extra), line)
 
@@ -1149,11 +817,11 @@ def read_estimates(path_or_stream: Source) -> Iterator[EstimateRow]:
             except orjson.JSONDecodeError as err:
                 if not raw.strip():
                     continue
-                bad = _json_problem(raw, err)
+                bad = json_problem(raw, err)
                 raise InputError.single(name, lineno, bad.col, bad.key, bad.text) from None
             try:
                 yield _estimate_row(d, lineno)
-            except _LineError as bad:
+            except LineError as bad:
                 raise InputError.single(name, lineno, bad.col, bad.key, bad.text) from None
     except EOFError:
         raise InputError.single(

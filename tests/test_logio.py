@@ -150,35 +150,44 @@ def test_record_at_an_emitted_cycles_time_is_not_late() -> None:
     assert reader.stats.late == 0
 
 
-def test_late_odometry_still_makes_its_cycle_with_its_own_t() -> None:
-    cycles, reader = cycles_of(
+def test_odometry_going_back_in_time_is_a_bad_line() -> None:
+    seen: list[LogWarning] = []
+    rows = (
         odo(1.0),  # 1
         odo(2.0),  # 2
         compass(2.0),  # 3
         odo(3.0),  # 4
         compass(3.5),  # 5: closes cycle 3.0
-        odo(1.5),  # 6: late odometry record
-        compass(0.2),  # 7: late, handed to the next cycle: the late odometry's
+        odo(1.5),  # 6: earlier than the previous odometry record: skipped, a bad line
+        compass(0.2),  # 7: late, handed to the next cycle
         odo(4.0),  # 8
     )
-    assert [c.t for c in cycles] == [1.0, 2.0, 3.0, 1.5, 4.0]
-    assert [c.odometry.line for c in cycles] == [1, 2, 4, 6, 8]
-    late_cycle = cycles[3]
-    assert late_cycle.records == ()
-    assert lines_of(late_cycle.late) == [7]
-    assert lines_of(cycles[4].records) == [5]
-    assert cycles[4].late == ()
-    assert reader.stats.late == 2  # the odometry record and the compass record
+    reader = read_cycles(io.StringIO(text(*rows)), on_warning=seen.append)
+    cycles = list(reader)
+    assert [c.t for c in cycles] == [1.0, 2.0, 3.0, 4.0]
+    assert [c.odometry.line for c in cycles] == [1, 2, 4, 8]
+    assert lines_of(cycles[3].records) == [5]
+    assert lines_of(cycles[3].late) == [7]
+    s = reader.stats
+    assert (s.cycles, s.late, s.bad_lines, s.records) == (4, 1, 1, 7)
+    assert [w.message for w in seen] == [
+        "<stream>:6: odometry.t: 1.5 is earlier than the previous odometry record's 3.0 "
+        "(the clock does not go back): skipped"
+    ]
 
 
-def test_odometry_out_of_order_before_its_look_ahead_is_late() -> None:
-    # Line 2 arrives before cycle 1.0 is emitted, but cycles follow the odometry records'
-    # file order, so its cycle comes after the later cycle 1.0: it is late.
+def test_odometry_going_back_within_the_look_ahead_is_a_bad_line_too() -> None:
+    # Line 2 arrives before cycle 1.0 is complete, but is stamped before line 1: skipped;
+    # the compass record at 0.99 still belongs to cycle 1.0
     cycles, reader = cycles_of(odo(1.0), odo(0.98), compass(0.99), odo(2.0))
-    assert [c.t for c in cycles] == [1.0, 0.98, 2.0]
+    assert [c.t for c in cycles] == [1.0, 2.0]
     assert lines_of(cycles[0].records) == [3]
-    assert cycles[1].records == ()
-    assert reader.stats.late == 1
+    assert (reader.stats.late, reader.stats.bad_lines) == (0, 1)
+
+
+def test_odometry_going_back_in_time_is_an_error_when_strict() -> None:
+    with pytest.raises(InputError, match=r"^<stream>:2:0: odometry\.t: 0\.98 is earlier"):
+        list(read_cycles(io.StringIO(text(odo(1.0), odo(0.98), odo(2.0))), strict=True))
 
 
 def test_two_odometry_records_at_one_t_make_two_cycles_the_first_gets_the_records() -> None:
@@ -246,6 +255,7 @@ ROW = st.one_of(
     st.just("{broken"),
     st.just(""),
     st.builds(lambda t: {"t": t, "type": "sonar"}, T_VALUES),
+    st.builds(lambda t: {"t": t, "type": "sync"}, T_VALUES),
 )
 
 
@@ -256,9 +266,12 @@ def test_exactly_one_cycle_per_valid_odometry_record_and_every_record_once(
 ) -> None:
     cycles, reader = cycles_of(*rows)
     s = reader.stats
-    odometry_lines = [
-        i + 1 for i, r in enumerate(rows) if isinstance(r, dict) and r["type"] == "odometry"
-    ]
+    odometry_lines = []  # those not stamped before the previous one taken
+    last = -math.inf
+    for i, r in enumerate(rows):
+        if isinstance(r, dict) and r["type"] == "odometry" and r["t"] >= last:
+            odometry_lines.append(i + 1)
+            last = r["t"]
     # one cycle per odometry record, in their file order, each at its own t
     assert [c.odometry.line for c in cycles] == odometry_lines
     assert all(c.t == c.odometry.t for c in cycles)
@@ -269,8 +282,10 @@ def test_exactly_one_cycle_per_valid_odometry_record_and_every_record_once(
         placed += lines_of(c.records) + lines_of(c.late)
     assert len(placed) == len(set(placed))
     assert len(placed) + s.trailing == s.records
-    assert s.lines == s.records + s.bad_lines + s.blank_lines + sum(s.unknown_types.values())
+    assert s.lines == (s.records + s.syncs + s.bad_lines + s.blank_lines
+                       + sum(s.unknown_types.values()))
     assert s.lines == len(rows)
+    assert s.syncs == sum(1 for r in rows if isinstance(r, dict) and r["type"] == "sync")
     # within a cycle: sorted by t, file order among equal stamps; never in the future;
     # never earlier than the clock; late records earlier than the clock
     clock = -math.inf
@@ -943,10 +958,10 @@ def test_replay_like_use_writes_one_estimate_per_odometry_record(in_tmp: Path) -
         for c in reader:
             w.write(Estimate(c.t, c.odometry.pose, np.eye(3)))
     rows = list(read_estimates("est.jsonl"))
-    assert [r.t for r in rows] == [0.0, 0.1, 0.2, 0.05]
-    assert [r.pose[0] for r in rows] == [0.0, 1.0, 2.0, 3.0]
+    assert [r.t for r in rows] == [0.0, 0.1, 0.2]
+    assert [r.pose[0] for r in rows] == [0.0, 1.0, 2.0]
     s = reader.stats
-    assert (s.cycles, s.bad_lines, s.late, s.trailing) == (4, 2, 1, 1)
+    assert (s.cycles, s.bad_lines, s.late, s.trailing) == (3, 3, 0, 1)
 
 
 @pytest.mark.parametrize(("line", "message"), [
