@@ -32,6 +32,8 @@ the wall clock (``time_ms`` quality figures are excluded from the decision).
 from __future__ import annotations
 
 import math
+import threading
+import time
 from collections import deque
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -62,6 +64,8 @@ from fusion.types import (
     ReportStatus,
     finite_state,
 )
+from fusion.warmup import VARIANTS as WARMUP_VARIANTS
+from fusion.warmup import warmup_cycles
 from localizers.base import Displaceable, Localizer, LocalizerInput, MatchMode
 from localizers.motion import FourAlpha
 from localizers.odometry import OdometryLocalizer
@@ -75,6 +79,7 @@ __all__ = [
     "FixedDecider",
     "Hypothesis",
     "StepInfo",
+    "StepTiming",
 ]
 
 LOOK_AROUND = "look_around"
@@ -300,9 +305,40 @@ class Hypothesis:
     source: str
 
 
+@dataclass(frozen=True, slots=True)
+class StepTiming:
+    """Where the wall time of one :meth:`Engine.step` went, milliseconds.
+
+    Attributes
+    ----------
+    total_ms : float
+        The whole call.
+    predict_ms : float
+        The odometry prediction (the odometry localizer included) and the cycle's
+        ``initial_pose`` and ``context`` records.
+    localize_ms : float
+        The localizers (twice when the cycle switched to active and matched again).
+    decide_ms : float
+        The rules' namespace and decision.
+    apply_ms : float
+        The passive merges or the active strategy, and the estimate.
+    localizers : Mapping[str, float]
+        Each localizer's share of ``localize_ms``, by name (the odometry localizer's is
+        in ``predict_ms``).
+    """
+
+    total_ms: float = 0.0
+    predict_ms: float = 0.0
+    localize_ms: float = 0.0
+    decide_ms: float = 0.0
+    apply_ms: float = 0.0
+    localizers: Mapping[str, float] = field(default_factory=dict)
+
+
 @dataclass
 class StepInfo:
-    """What the last :meth:`Engine.step` saw and did (for traces and ``fusion explain``)."""
+    """What the last :meth:`Engine.step` saw and did (for traces and ``fusion explain``);
+    ``timing`` is where its wall time went (never part of the decision)."""
 
     reports: dict[str, Report] = field(default_factory=dict)
     decision: Decision | None = None
@@ -311,6 +347,7 @@ class StepInfo:
     refused: dict[str, str] = field(default_factory=dict)
     late_dropped: int = 0
     hypotheses: int = 0
+    timing: StepTiming = field(default_factory=StepTiming)
 
     def to_dict(self) -> dict[str, object]:
         """JSON-ready summary of the cycle (the decision's trace plus the engine's part)."""
@@ -376,6 +413,11 @@ class Engine:
         self.track = OdometryTrack()
         self.info = StepInfo()
         self.late_dropped = 0
+        # one caller at a time: a second thread entering step/reset/warmup while one is
+        # inside raises instead of interleaving two cycles' updates of the state
+        self._busy = threading.Lock()
+        self._localizer_ms: dict[str, float] = {}
+        self._pending_initial: tuple[Pose, FloatArray] | None = None
         self.reset()
 
     # ------------------------------------------------------------------ control-loop API
@@ -390,7 +432,69 @@ class Engine:
             the engine starts active (global localization).
         cov : ndarray, shape (3, 3), optional
             Its covariance (default 1 cm, 1 deg).
+
+        Raises
+        ------
+        RuntimeError
+            When another thread is inside :meth:`step`, :meth:`reset` or :meth:`warmup`
+            of this engine (see :meth:`step`).
         """
+        with self._exclusive("reset"):
+            self._reset(initial_pose, cov)
+
+    def warmup(self, cycles: int = WARMUP_VARIANTS) -> float:
+        """Make the first real cycle as fast as the others; the engine's state is as before.
+
+        The compiled kernels are loaded (or, where ``fusion warmup`` never ran, compiled)
+        on their first call in a process, and some modules are imported on first use: the
+        first :meth:`step` of a process takes most of a second instead of milliseconds.
+        This steps through synthetic cycles made from the map
+        (:func:`fusion.warmup.warmup_cycles`), first with the pose known (tracking), then
+        unknown (global matching), then resets the engine as the last :meth:`reset` left
+        it (the pose given to it is kept). Estimates are the same with and without it.
+
+        Parameters
+        ----------
+        cycles : int
+            Synthetic cycles of each kind (the default has each variant of the scans
+            once).
+
+        Returns
+        -------
+        float
+            Seconds it took.
+
+        Raises
+        ------
+        RuntimeError
+            After a :meth:`step` since the last :meth:`reset` (a warm-up would lose the
+            state), or when another thread is inside the engine.
+        """
+        with self._exclusive("warmup"):
+            if self.cycle_index:
+                raise RuntimeError("Engine.warmup(): call it before the first step (or "
+                                   "right after reset()); it would lose the engine's state")
+            start = time.perf_counter()
+            pending = self._pending_initial
+            scene = warmup_cycles(self.field_map, cycles)
+            for initial in (scene.pose, None):
+                self._reset(initial)
+                for cycle in scene.cycles:
+                    self._step(cycle)
+            probe = PoseEKF(self.options.alpha)  # the EKF merge's filterpy, imported once
+            probe.reset(np.zeros(3), np.eye(3))
+            probe.update_constraint(Constraint(np.eye(3), np.zeros(3), np.eye(3),
+                                               np.array([False, False, True])))
+            self._reset()
+            self._pending_initial = pending
+            self.info = StepInfo()
+            self.late_dropped = 0
+            return time.perf_counter() - start
+
+    def _exclusive(self, what: str) -> _Exclusive:
+        return _Exclusive(self._busy, what)
+
+    def _reset(self, initial_pose: Pose | None = None, cov: FloatArray | None = None) -> None:
         self.track.reset()
         for loc in self.localizers.values():
             loc.reset()
@@ -415,7 +519,7 @@ class Engine:
         # with odometry, standard deviation rad, time s), the global matching's prior
         self.heading_fix: tuple[float, float, float] | None = None
         self.scans: deque[tuple[float, FloatArray, FloatArray]] = deque()
-        self._pending_initial: tuple[Pose, FloatArray] | None = None
+        self._pending_initial = None
         self._odo_report: Report | None = None
         self.ekf.reset(np.zeros(3), UNKNOWN_COV)
         if initial_pose is not None:
@@ -439,8 +543,8 @@ class Engine:
         ----------
         cycle : Cycle
             The cycle's odometry record and every record that belongs to it (see
-            :func:`fusion.logio.read_cycles`); records of the ``ground_truth`` type are
-            never read.
+            :func:`fusion.logio.read_cycles` and :class:`fusion.cycles.CycleBuilder`);
+            records of the ``ground_truth`` type are never read.
 
         Returns
         -------
@@ -448,7 +552,23 @@ class Engine:
             ``field``-frame pose (always finite) and covariance, with ``mode``,
             ``applied`` (localizers whose results changed the estimate) and ``rules``
             (the rules that fired); ``extra["request"]`` while localizing actively.
+            ``info.timing`` tells where the call's time went.
+
+        Raises
+        ------
+        RuntimeError
+            When another thread is inside :meth:`step`, :meth:`reset` or :meth:`warmup`
+            of this engine. An engine holds one robot's state: use one engine per thread
+            (engines share nothing mutable), or hold one lock around every call to a
+            shared one; an engine may pass from one thread to another between calls.
         """
+        with self._exclusive("step"):
+            return self._step(cycle)
+
+    def _step(self, cycle: Cycle) -> Estimate:
+        clock = time.perf_counter
+        start = clock()
+        self._localizer_ms = {}
         info = StepInfo()
         self.info = info
         t = cycle.t
@@ -463,6 +583,7 @@ class Engine:
             p, c = self._pending_initial
             self._pending_initial = None
             self._set_pose(p.to_array(), c, now)
+        predicted = clock()
 
         prior_mean, prior_cov = self.ekf.mean, self.ekf.cov
         # the decision comes after the localizers (the rules read their figures); a switch
@@ -475,6 +596,7 @@ class Engine:
         self._remember_scans(cycle, now)
         reports = self._run_localizers(cycle, prior, match_mode)
         info.reports = reports
+        localized = clock()
 
         engine_figures = self._engine_figures(now, dt, prior_cov)
         namespace = namespace_from_reports(
@@ -483,6 +605,8 @@ class Engine:
         info.namespace = namespace
         decision = self.decider.decide(namespace, now)
         info.decision = decision
+        decided = clock()
+        again_ms = 0.0
 
         requested = decision.strategy
         self.rules_active = requested is Mode.ACTIVE
@@ -510,8 +634,10 @@ class Engine:
             # around a prior no longer trusted; match them again, globally, at once
             # rather than a cycle later (a long one in a sparse log)
             again = Estimate(now, Pose.from_array(self.ekf.mean), self.ekf.cov, self.mode)
+            rerun = clock()
             reports = self._run_localizers(cycle, again, "global")
             info.reports = reports
+            again_ms = 1e3 * (clock() - rerun)
         if strategy is Mode.ACTIVE:
             self._active(decision, reports, now, info, cycle)
         else:
@@ -533,6 +659,15 @@ class Engine:
         if self.lost:
             extra["lost"] = True
         self.cycle_index += 1
+        end = clock()
+        info.timing = StepTiming(
+            total_ms=1e3 * (end - start),
+            predict_ms=1e3 * (predicted - start),
+            localize_ms=1e3 * (localized - predicted) + again_ms,
+            decide_ms=1e3 * (decided - localized),
+            apply_ms=1e3 * (end - decided) - again_ms,
+            localizers=self._localizer_ms,
+        )
         return Estimate(
             t=cycle.t,
             pose=Pose.from_array(mean),
@@ -656,8 +791,12 @@ class Engine:
                 self.heading_fix = None
         # the same (frozen) input for every localizer: built once
         inp = LocalizerInput(data, prior, mode, self.track.motion_to_now, heading)
+        spent = self._localizer_ms
+        clock = time.perf_counter
         for name in self._absolute:
+            begin = clock()
             reports[name] = self.localizers[name].update(inp)
+            spent[name] = spent.get(name, 0.0) + 1e3 * (clock() - begin)
         return reports
 
     def _support_gain(self, score: float) -> float:
@@ -1161,6 +1300,25 @@ def _close(a: FloatArray, b: FloatArray, dist_m: float, angle_deg: float) -> boo
         math.hypot(float(a[0] - b[0]), float(a[1] - b[1])) <= dist_m
         and abs(math.degrees(wrap_angle(float(a[2] - b[2])))) <= angle_deg
     )
+
+
+class _Exclusive:
+    """Holds an engine's lock for one call, or raises when another thread holds it."""
+
+    __slots__ = ("_lock", "_what")
+
+    def __init__(self, lock: threading.Lock, what: str) -> None:
+        self._lock = lock
+        self._what = what
+
+    def __enter__(self) -> None:
+        if not self._lock.acquire(blocking=False):
+            raise RuntimeError(
+                f"Engine.{self._what}() while another thread is inside this engine: use "
+                "one engine per thread, or hold one lock around every call to a shared one")
+
+    def __exit__(self, *exc: object) -> None:
+        self._lock.release()
 
 
 _MODE_VALUE: dict[Mode, str] = {m: m.value for m in Mode}

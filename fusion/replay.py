@@ -13,7 +13,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Protocol, TextIO
+from typing import IO, Protocol
 
 import numpy as np
 import orjson
@@ -202,8 +202,8 @@ class ReplaySummary:
 
 
 def replay(
-    log: str | Path | TextIO,
-    out: str | Path | TextIO,
+    log: str | Path | IO[str] | IO[bytes],
+    out: str | Path | IO[str] | IO[bytes],
     policy: Policy,
     *,
     strict: bool = False,
@@ -215,10 +215,13 @@ def replay(
 
     Parameters
     ----------
-    log : path or text stream
-        A log in the contract's JSON Lines format (``.gz`` read transparently).
-    out : path or text stream
-        Where the estimates go: exactly one line per valid odometry record, in order.
+    log : path or stream
+        A log in the contract's JSON Lines format (``.gz`` read transparently); a stream
+        (stdin) is read as its lines come.
+    out : path or stream
+        Where the estimates go: exactly one line per valid odometry record, in order. A
+        stream is flushed after each line, so each estimate leaves as soon as its cycle
+        is complete (``fusion run --log - --out -``).
     policy : Policy
         Reset before the first cycle.
     strict : bool
@@ -246,6 +249,7 @@ def replay(
     dropped = 0
     trace_file = open(trace, "wb") if trace is not None else None  # noqa: SIM115
     log_dir = Path(log).parent if isinstance(log, str | Path) else Path.cwd()
+    live = not isinstance(out, str | Path)
     try:
         with EstimatesWriter(out) as writer:
             for cycle in reader:
@@ -253,6 +257,8 @@ def replay(
                     cycle = frontend(cycle, log_dir)
                 est = policy.step(cycle)
                 writer.write(est)
+                if live:
+                    writer.flush()
                 dropped += policy.late_dropped
                 cycles += 1
                 if trace_file is not None:

@@ -1,4 +1,10 @@
-"""``fusion run``: replay a log against a map and write the estimates file."""
+"""``fusion run``: replay a log against a map and write the estimates file.
+
+``--log -`` reads the log from stdin and ``--out -`` writes the estimates to stdout, each
+line flushed as soon as its cycle is complete (a record with a later ``t``, a ``sync``
+record, or the end of the input): the live mode of a robot's control loop. With stdin,
+the engine warms up (:meth:`fusion.engine.Engine.warmup`) before the first line is read.
+"""
 
 from __future__ import annotations
 
@@ -28,8 +34,10 @@ def register(sub: Any) -> None:
         "per odometry record to OUT. A summary line goes to stderr.",
     )
     p.add_argument("--map", required=True, metavar="MAP", help="map file (YAML)")
-    p.add_argument("--log", required=True, metavar="LOG", help="log file (JSON Lines, .gz ok)")
-    p.add_argument("--out", required=True, metavar="OUT", help="estimates file to write")
+    p.add_argument("--log", required=True, metavar="LOG",
+                   help="log file (JSON Lines, .gz ok); '-' reads stdin, live")
+    p.add_argument("--out", required=True, metavar="OUT",
+                   help="estimates file to write; '-' writes stdout, a line per cycle")
     p.add_argument(
         "--policy",
         default=None,
@@ -69,9 +77,14 @@ def run(args: argparse.Namespace) -> int:
         elif shown == MAX_WARNINGS + 1:
             print("warning: further bad lines are only counted", file=sys.stderr)
 
+    log = sys.stdin.buffer if args.log == "-" else args.log
+    out = sys.stdout.buffer if args.out == "-" else args.out
+    warmup = getattr(policy, "warmup", None)
+    if args.log == "-" and callable(warmup):
+        warmup()  # before the robot's first record: its cycle is then as fast as the others
     try:
         frontend = image_frontend(robot)
-        summary = replay(args.log, args.out, policy, strict=args.strict, on_warning=warn,
+        summary = replay(log, out, policy, strict=args.strict, on_warning=warn,
                          trace=args.trace, frontend=frontend)
     except InputError as exc:
         # the map, robot and policy are loaded: this is the log (a missing file, or a bad
