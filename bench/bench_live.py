@@ -115,22 +115,24 @@ def round_trips(cycles: list[tuple[float, bytes]],
     return startup, np.array(out)
 
 
-def step_times(log: bytes) -> np.ndarray:
-    """The engine's step of the same cycles in this process, ms (the first left out)."""
+def step_times(log: bytes) -> tuple[np.ndarray, np.ndarray]:
+    """The engine's step of the same cycles in this process, wall and CPU time (the
+    thread's: what a preemption does not count), ms, the first cycle left out."""
     engine = build_engine(None, load_map(MAP))
     engine.warmup()
-    out = []
+    wall, cpu = [], []
     for cycle in read_cycles(io.BytesIO(log)):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         engine.step(cycle)
-        out.append(1e3 * (time.perf_counter() - t0))
-    return np.array(out[1:])
+        wall.append(1e3 * (time.perf_counter() - t0))
+        cpu.append(1e3 * (time.thread_time() - c0))
+    return np.array(wall[1:]), np.array(cpu[1:])
 
 
 def main() -> None:
     log = simulated_log()
     cycles = _cycles(log)
-    steps = step_times(log)
+    steps, cpu = step_times(log)
     startup, rt = round_trips(cycles)
     _, floor = round_trips(cycles, ECHO)
     if len(rt) != len(steps):
@@ -144,8 +146,10 @@ def main() -> None:
     print(f"  start-up to the first estimate: {startup:.2f} s (imports, warm-up)")
     print(f"  round trip sync -> estimate: median {med:.2f} ms, p99 {p99:.2f} ms, "
           f"max {worst:.2f} ms   (target p99 <= {TARGET_P99_MS:.0f} ms: {ok})")
-    print(f"  reference, Engine.step in-process: median {s_med:.2f} ms, p99 {s_p99:.2f} ms; "
-          f"pipes + parsing + writing: median {np.median(overhead):.2f} ms "
+    print(f"  reference, Engine.step in-process: median {s_med:.2f} ms, p99 {s_p99:.2f} ms "
+          f"(its CPU time: median {np.median(cpu):.2f} ms, p99 {np.percentile(cpu, 99):.2f} "
+          "ms; the rest of the wall time is waiting for a CPU);")
+    print(f"  pipes + parsing + writing: median {np.median(overhead):.2f} ms "
           f"(round trip / step, medians: {med / s_med:.2f})")
     print(f"  reference, an echo process over the same pipes: median {np.median(floor):.2f} ms, "
           f"p99 {np.percentile(floor, 99):.2f} ms (round trip / echo, p99s: "
