@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 
+from fusion.commands.warmup import WARMUP_SETUPS
 from fusion.engine import Engine, FixedDecider
 from fusion.logio import read_cycles
 from fusion.maps import load_map
@@ -113,20 +114,21 @@ print(len(warm), sorted(loaded() - warm))
 """
 
 
-@pytest.mark.parametrize(("mp", "rules", "robot", "log"), [
-    ("robocup-f2000-1999", "robocup", "-", "crash"),
-    ("office", "carmen", "carmen-laser", "office-laser"),
-])
+LOG_OF_MAP = {"robocup-f2000-1999.yaml": "crash", "office.yaml": "office-laser"}
+"""A golden log of each shipped set-up's map (the crash: tracking, then global matching)."""
+
+
+@pytest.mark.parametrize("setup", WARMUP_SETUPS, ids=lambda s: Path(s[1]).stem)
 def test_warmup_loads_every_kernel_signature_a_replay_calls(
-    tmp_path: Path, mp: str, rules: str, robot: str, log: str
+    tmp_path: Path, setup: tuple[str, str, str | None]
 ) -> None:
-    # a fresh interpreter: in this one other tests have called the kernels already
+    # a fresh interpreter: in this one other tests have called the kernels already; and
+    # the set-ups of `fusion warmup` (make install), so that its cache holds them all
+    mp, rules, robot = setup
     script = tmp_path / "probe.py"
     script.write_text(KERNEL_PROBE)
-    args = [str(ROOT / "configs" / "maps" / f"{mp}.yaml"),
-            str(ROOT / "configs" / "rules" / f"{rules}.yaml"),
-            "-" if robot == "-" else str(ROOT / "configs" / "robots" / f"{robot}.yaml"),
-            str(GOLDEN / f"{log}.jsonl.gz")]
+    args = [str(ROOT / mp), str(ROOT / rules), "-" if robot is None else str(ROOT / robot),
+            str(GOLDEN / f"{LOG_OF_MAP[Path(mp).name]}.jsonl.gz")]
     out = subprocess.run([sys.executable, str(script), *args], capture_output=True,
                          text=True, check=True, cwd=ROOT, timeout=600)
     count, missing = out.stdout.split(" ", 1)
