@@ -1,8 +1,9 @@
 """Closed-loop simulation: a fusion policy runs inside the simulated world.
 
 Each control cycle the world makes its records (:meth:`~fusion.sim.world.World.step`),
-they are grouped into a :class:`~fusion.types.Cycle` as :func:`fusion.logio.read_cycles`
-groups the same records read back from the log (:func:`cycle_of`), the policy steps on
+they are grouped into a :class:`~fusion.types.Cycle` by the cycle builder that
+:func:`fusion.logio.read_cycles` uses on the same records read back from the log
+(:func:`cycle_of`), the policy steps on
 that cycle, and its estimate decides what the robot does on the **next** cycle: while the
 estimate carries ``extra["request"] == "look_around"`` (the engine localizes actively),
 the robot stops and turns in place at a fixed turn rate instead of following its
@@ -25,8 +26,9 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterator, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
+from fusion.cycles import CycleBuilder
 from fusion.engine import LOOK_AROUND
 from fusion.replay import Policy
 from fusion.sim.behaviour import DEFAULT_TURN_RATE_DPS, Command
@@ -73,13 +75,11 @@ class LoopStep:
 def cycle_of(records: Sequence[Record], index: int) -> Cycle:
     """The :class:`~fusion.types.Cycle` of one world cycle's records.
 
-    :mod:`fusion.logio` has no grouping function that takes records (its
-    :class:`~fusion.logio.CycleReader` groups the records it parses from a file), so this
-    builds the cycle directly. For the world's records that is exactly what the reader
-    does with them: every record of a world cycle carries the cycle's time, so the reader
-    gives the cycle its one ``odometry`` record and, in file order, every other record of
-    that time (``ground_truth`` and ``event`` records included, which the engine never
-    reads), and nothing is late.
+    The records go through a :class:`~fusion.cycles.CycleBuilder`, the grouping of
+    :func:`fusion.logio.read_cycles`: every record of a world cycle carries the cycle's
+    time, so the cycle gets its one ``odometry`` record and, in log order, every other
+    record of that time (``ground_truth`` and ``event`` records included, which the engine
+    never reads), and nothing is late.
 
     Parameters
     ----------
@@ -102,14 +102,17 @@ def cycle_of(records: Sequence[Record], index: int) -> Cycle:
     if len(odometry) != 1:
         raise ValueError(f"a cycle needs exactly one odometry record, got {len(odometry)}")
     odo = odometry[0]
-    others = tuple(r for r in records if r is not odo)
-    for r in others:
+    for r in records:
         if r.t != odo.t:
             raise ValueError(
                 f"a {r.type} record at t={r.t!r} in the cycle at t={odo.t!r}: the records "
                 "of one world cycle share its time"
             )
-    return Cycle(odo.t, odo, others, (), index)
+    builder = CycleBuilder()
+    for r in records:
+        builder.add(r)
+    (cycle,) = builder.finish()
+    return replace(cycle, index=index)
 
 
 def next_command(estimate: Estimate | None, turn_rate_rps: float) -> Command:
