@@ -477,18 +477,20 @@ class Engine:
             start = time.perf_counter()
             pending = self._pending_initial
             scene = warmup_cycles(self.field_map, cycles)
-            for initial in (scene.pose, None):
-                self._reset(initial)
-                for cycle in scene.cycles:
-                    self._step(cycle)
-            probe = PoseEKF(self.options.alpha)  # the EKF merge's filterpy, imported once
-            probe.reset(np.zeros(3), np.eye(3))
-            probe.update_constraint(Constraint(np.eye(3), np.zeros(3), np.eye(3),
-                                               np.array([False, False, True])))
-            self._reset()
-            self._pending_initial = pending
-            self.info = StepInfo()
-            self.late_dropped = 0
+            try:
+                for initial in (scene.pose, None):
+                    self._reset(initial)
+                    for cycle in scene.cycles:
+                        self._step(cycle)
+                probe = PoseEKF(self.options.alpha)  # the EKF merge's filterpy, imported
+                probe.reset(np.zeros(3), np.eye(3))
+                probe.update_constraint(Constraint(np.eye(3), np.zeros(3), np.eye(3),
+                                                   np.array([False, False, True])))
+            finally:
+                self._reset()
+                self._pending_initial = pending
+                self.info = StepInfo()
+                self.late_dropped = 0
             return time.perf_counter() - start
 
     def _exclusive(self, what: str) -> _Exclusive:
