@@ -220,3 +220,12 @@ def test_a_builder_fed_one_dict_at_a_time_makes_the_readers_cycles(
     rows: list[dict[str, Any]],
 ) -> None:
     assert shape(build(rows)[0]) == shape(list(read_cycles(io.StringIO(text(rows)))))
+
+
+def test_sync_lines_are_counted_not_handed_over_by_read_records() -> None:
+    log = text([odo(0.0), sync(0.0), compass(0.5)]) + '{"type": "sync"}\n'
+    reader = read_records(io.StringIO(log))
+    assert [r.type for r in reader] == ["odometry", "compass"]
+    s = reader.stats
+    assert (s.records, s.syncs, s.bad_lines) == (2, 1, 1)
+    assert s.warnings[0].message == "<stream>:4: sync: missing key 't'"
