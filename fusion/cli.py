@@ -29,6 +29,7 @@ EXIT_USAGE = 2
 COMMANDS: tuple[str, ...] = (
     "run",
     "check",
+    "calibrate",
     "explain",
     "locate",
     "simulate",

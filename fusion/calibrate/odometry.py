@@ -1,0 +1,248 @@
+"""Odometry: the four alphas, and the systematic scale and drift, from the increments.
+
+Each cycle's measured increment ``m = base(k-1)_T_base(k)`` (from the two cumulative
+odometry poses) is compared with the true one ``u`` (from the two true poses). The
+systematic part is the model of the simulator and of the odometry self-calibration
+(docs/calibration.md):
+
+- ``m_xy = trans_scale * u_xy`` (weighted least squares, the variance growing with the
+  distance ``d = |u_xy|``);
+- ``m_theta = rot_scale * u_theta + drift_per_m * u_x`` (weighted least squares with the
+  variance ``rot_sigma^2 |u_theta| + rot_sigma_per_m^2 d``, both fitted by maximum
+  likelihood and iterated).
+
+What is left are the random errors, which two models describe: the simulator's diffusion
+(``trans_sigma``, ``lateral_sigma`` in m per sqrt(m), ``rot_sigma`` in rad per sqrt(rad),
+``rot_sigma_per_m`` in rad per sqrt(m); closed-form or 2-parameter maximum likelihood), and
+the engine's four-alpha model (:mod:`localizers.motion`): ``cov(m - u) =
+sum_k a_k B_k(m)``, linear in the alphas, fitted by maximum likelihood (L-BFGS-B on the log
+alphas with the analytic gradient; the uncertainty from the Fisher information). Cycles
+where the robot was pushed (an ``event``, a ``crash`` flag) and residuals beyond
+:data:`TRIM_SIGMA` of the model (an unflagged crash) are left out.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import minimize
+
+from fusion.calibrate.figures import Figure, Histogram, block_bootstrap
+from fusion.calibrate.logdata import LogData, relative_many
+from fusion.geometry import wrap_angle_array
+from fusion.types import FloatArray
+
+__all__ = ["TRIM_SIGMA", "OdometryFit", "alpha_basis", "fit_alphas", "fit_odometry"]
+
+TRIM_SIGMA = 5.0
+"""Residuals farther than this many modelled sigmas are outliers (pushes odometry missed)."""
+
+MIN_MOTION = 1e-6
+"""Increments smaller than this (m and rad) carry no information on the error model."""
+
+_FLOOR = 1e-10
+"""Added to each increment covariance's diagonal (m^2, rad^2): the four-alpha model gives no
+lateral variance to a turn in place, and the log's rounding is not zero."""
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class OdometryFit:
+    """The odometry figures: ``alphas`` (a1..a4, covering the systematic error as the
+    odometry localizer does not correct it), ``random_alphas`` (a1..a4 of the residuals
+    once the systematic part is taken out: for ``systematic`` once it is wired),
+    ``systematic`` (trans_scale, rot_scale, drift_per_m) and ``diffusion`` (the
+    simulator's trans_sigma, lateral_sigma, rot_sigma, rot_sigma_per_m)."""
+
+    alphas: tuple[Figure, ...]
+    random_alphas: tuple[Figure, ...]
+    systematic: tuple[Figure, ...]
+    diffusion: tuple[Figure, ...]
+    samples: int
+    outliers: int
+
+    def figures(self) -> tuple[Figure, ...]:
+        return (*self.alphas, *self.random_alphas, *self.systematic, *self.diffusion)
+
+
+def alpha_basis(m: FloatArray) -> FloatArray:
+    """``B (N, 4, 3, 3)``: the four-alpha covariance of each increment ``m (N, 3)`` is
+    ``sum_k a_k B[:, k]`` (:func:`localizers.motion.increment_cov`, vectorized)."""
+    dx, dy, dth = m[:, 0], m[:, 1], m[:, 2]
+    trans = np.hypot(dx, dy)
+    rot1 = np.arctan2(dy, dx)
+    back = dx < 0.0
+    rot1 = np.where(back, wrap_angle_array(rot1 + np.pi), rot1)
+    trans = np.where(back, -trans, trans)
+    still = np.abs(trans) < 1e-9
+    rot1 = np.where(still, 0.0, rot1)
+    trans = np.where(still, 0.0, trans)
+    rot2 = wrap_angle_array(dth - rot1)
+    c, s = np.cos(rot1), np.sin(rot1)
+    n = len(m)
+    v = np.zeros((n, 3, 3))  # columns: d/drot1, d/dtrans, d/drot2
+    v[:, 0, 0], v[:, 1, 0], v[:, 2, 0] = -trans * s, trans * c, 1.0
+    v[:, 0, 1], v[:, 1, 1] = c, s
+    v[:, 2, 2] = 1.0
+    tt = trans * trans
+    r1, r2 = rot1 * rot1, rot2 * rot2
+    zero = np.zeros(n)
+    diag = np.stack([
+        np.column_stack([r1, zero, r2]),       # a1
+        np.column_stack([tt, zero, tt]),       # a2
+        np.column_stack([zero, tt, zero]),     # a3
+        np.column_stack([zero, r1 + r2, zero]),  # a4
+    ], axis=1)  # (N, 4, 3)
+    vd = v[:, None, :, :] * diag[:, :, None, :]  # (N, 4, 3, 3): V diag(M_k)
+    return np.asarray(vd @ np.swapaxes(v, 1, 2)[:, None, :, :])
+
+
+def _nll(log_a: FloatArray, B: FloatArray, e: FloatArray) -> tuple[float, FloatArray]:
+    a = np.exp(log_a)
+    n = len(B)
+    Bf = B.reshape(n, 4, 9)
+    S = np.tensordot(Bf, a, axes=([1], [0])).reshape(n, 3, 3) + _FLOOR * np.eye(3)
+    Si = np.linalg.inv(S)
+    _, logdet = np.linalg.slogdet(S)
+    w = (Si @ e[:, :, None])[:, :, 0]
+    nll = 0.5 * float(np.sum(logdet + np.sum(e * w, axis=1)))
+    # d nll / d a_k = 0.5 (sum tr(Si B_k) - w^T B_k w), B_k symmetric
+    ww = (w[:, :, None] * w[:, None, :]).reshape(n, 9)
+    g = np.sum(Bf * (Si.reshape(n, 1, 9) - ww[:, None, :]), axis=(0, 2))
+    return nll, 0.5 * g * a
+
+
+def fit_alphas(m: FloatArray, e: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Maximum-likelihood alphas for increments ``m (N, 3)`` with errors ``e (N, 3)``.
+
+    Returns
+    -------
+    alphas, sigmas : ndarray (4,)
+        The estimates and their standard uncertainties (inverse Fisher information).
+    """
+    B = alpha_basis(m)
+    start = np.log(np.array([0.01, 0.0005, 0.01, 0.0001]))
+    res = minimize(_nll, start, args=(B, e), jac=True, method="TNC",
+                   bounds=[(-30.0, 3.0)] * 4)
+    a = np.exp(res.x)
+    n = len(B)
+    S = np.tensordot(B.reshape(n, 4, 9), a, axes=([1], [0])).reshape(n, 3, 3) + _FLOOR * np.eye(3)
+    SiB = np.linalg.inv(S)[:, None, :, :] @ B  # (N, 4, 3, 3)
+    X = SiB.reshape(n, 4, 9)
+    XT = np.swapaxes(SiB, 2, 3).reshape(n, 4, 9)
+    fisher = 0.5 * np.tensordot(X, XT, axes=([0, 2], [0, 2]))
+    cov = np.linalg.pinv(fisher)
+    return a, np.sqrt(np.maximum(np.diag(cov), 0.0))
+
+
+def _rot_var_fit(r: FloatArray, ath: FloatArray, d: FloatArray) -> FloatArray:
+    """ML of ``var(r) = A |dtheta| + B d``: returns ``(A, B)``."""
+    def f(x: FloatArray) -> tuple[float, FloatArray]:
+        A, Bv = np.exp(x)
+        v = A * ath + Bv * d + 1e-14
+        q = r * r / v
+        g = 0.5 * (1.0 / v - q / v)
+        return 0.5 * float(np.sum(np.log(v) + q)), np.array([np.sum(g * ath) * A,
+                                                               np.sum(g * d) * Bv])
+    res = minimize(f, np.log([1e-4, 1e-5]), jac=True, method="TNC",
+                   bounds=[(-40.0, 2.0)] * 2)
+    return np.exp(res.x)
+
+
+def _systematic(m: FloatArray, u: FloatArray) -> FloatArray:
+    """``(trans_scale, rot_scale, drift_per_m, trans_sigma, lateral_sigma, rot_sigma,
+    rot_sigma_per_m)`` with outlier trimming; NaN when the motion does not tell."""
+    d = np.hypot(u[:, 0], u[:, 1])
+    ath = np.abs(u[:, 2])
+    keep = np.ones(len(m), dtype=bool)
+    out = np.full(7, np.nan)
+    var_th = ath + d + 1e-9
+    for _ in range(3):
+        mv = keep & (d > MIN_MOTION)
+        if mv.sum() < 3:
+            return out
+        w = 1.0 / d[mv]
+        k = float(np.sum(w * (m[mv, 0] * u[mv, 0] + m[mv, 1] * u[mv, 1]))
+                  / np.sum(w * d[mv] ** 2))
+        rx, ry = m[:, 0] - k * u[:, 0], m[:, 1] - k * u[:, 1]
+        st2 = float(np.mean(rx[mv] ** 2 / d[mv]))
+        sl2 = float(np.mean(ry[mv] ** 2 / d[mv]))
+        rot = keep & ((ath > MIN_MOTION) | (d > MIN_MOTION))
+        X = np.column_stack([u[rot, 2], u[rot, 0]])
+        wt = 1.0 / np.sqrt(var_th[rot])
+        coef, *_ = np.linalg.lstsq(X * wt[:, None], (m[rot, 2] - u[rot, 2]) * wt, rcond=None)
+        rs, drift = 1.0 + float(coef[0]), float(coef[1])
+        rth = wrap_angle_array(m[:, 2] - rs * u[:, 2] - drift * u[:, 0])
+        A, Bv = _rot_var_fit(rth[rot], ath[rot], d[rot])
+        var_th = A * ath + Bv * d + 1e-12
+        zx = rx / np.sqrt(st2 * d + 1e-12)
+        zy = ry / np.sqrt(sl2 * d + 1e-12)
+        zt = rth / np.sqrt(var_th)
+        keep = (np.abs(zx) < TRIM_SIGMA) & (np.abs(zy) < TRIM_SIGMA) & (np.abs(zt) < TRIM_SIGMA)
+        out = np.array([k, rs, drift, np.sqrt(st2), np.sqrt(sl2), np.sqrt(A), np.sqrt(Bv)])
+    return out
+
+
+def fit_odometry(data: LogData, *, reps: int = 50, seed: int = 0) -> OdometryFit | None:
+    """Every odometry figure of a log; None when it has too few usable increments."""
+    ok_pair = (np.all(np.isfinite(data.truth[:-1]), axis=1)
+               & np.all(np.isfinite(data.truth[1:]), axis=1)
+               & ~data.displaced[1:] & ~data.displaced[:-1])
+    m = relative_many(data.odometry[:-1], data.odometry[1:])[ok_pair]
+    u = relative_many(data.truth[:-1], data.truth[1:])[ok_pair]
+    moving = (np.hypot(m[:, 0], m[:, 1]) > MIN_MOTION) | (np.abs(m[:, 2]) > MIN_MOTION)
+    m, u = m[moving], u[moving]
+    if len(m) < 20:
+        return None
+    sysfit = _systematic(m, u)
+    if not np.all(np.isfinite(sysfit)):
+        return None
+    k, rs, drift, st, sl, sr, srm = sysfit.tolist()
+    d = np.hypot(u[:, 0], u[:, 1])
+    pred = np.column_stack([k * u[:, 0], k * u[:, 1], rs * u[:, 2] + drift * u[:, 0]])
+    e_rand = m - pred
+    e_rand[:, 2] = wrap_angle_array(e_rand[:, 2])
+    e_raw = m - u
+    e_raw[:, 2] = wrap_angle_array(e_raw[:, 2])
+    z = np.column_stack([e_rand[:, 0] / np.sqrt(st * st * d + 1e-12),
+                         e_rand[:, 1] / np.sqrt(sl * sl * d + 1e-12),
+                         e_rand[:, 2] / np.sqrt(sr * sr * np.abs(u[:, 2]) + srm * srm * d
+                                                + 1e-12)])
+    inl = np.all(np.abs(z) < TRIM_SIGMA, axis=1)
+    n_in = int(inl.sum())
+    a_raw, s_raw = fit_alphas(m[inl], e_raw[inl])
+    a_rnd, s_rnd = fit_alphas(m[inl], e_rand[inl])
+    idx_in = np.flatnonzero(inl)
+    sys_sig = block_bootstrap(len(idx_in), lambda i: _systematic(m[idx_in[i]], u[idx_in[i]]),
+                              reps=reps, seed=seed)
+    names = ("a1", "a2", "a3", "a4")
+    B = alpha_basis(m[inl])
+
+    def alpha_plot(a: FloatArray, e: FloatArray) -> Histogram:
+        S = np.tensordot(B.reshape(len(B), 4, 9), a, axes=([1], [0])).reshape(-1, 3, 3) + _FLOOR * np.eye(3)
+        # the heading row, normalized: the alphas' main effect and always defined
+        return Histogram(e[:, 2] / np.sqrt(S[:, 2, 2]), 1.0)
+
+    p_raw = alpha_plot(a_raw, e_raw[inl])
+    p_rnd = alpha_plot(a_rnd, e_rand[inl])
+    alphas = tuple(Figure(f"odometry.{nm}", float(a_raw[i]), float(s_raw[i]),
+                          "ML, Fisher", n_in, ("odometry", nm), p_raw)
+                   for i, nm in enumerate(names))
+    random_alphas = tuple(Figure(f"odometry.random.{nm}", float(a_rnd[i]), float(s_rnd[i]),
+                                 "ML, Fisher", n_in, (), p_rnd)
+                          for i, nm in enumerate(names))
+    zi = z[inl]
+    sys_plots = (Histogram(zi[:, 0], 1.0), Histogram(zi[:, 2], 1.0), Histogram(zi[:, 2], 1.0))
+    systematic = tuple(
+        Figure(f"odometry.systematic.{nm}", float(v), float(sys_sig[i]),
+               "weighted least squares, block bootstrap", n_in, (), sys_plots[i])
+        for i, (nm, v) in enumerate((("trans_scale", k), ("rot_scale", rs),
+                                     ("drift_per_m", drift))))
+    diff_plots = (Histogram(zi[:, 0], 1.0), Histogram(zi[:, 1], 1.0),
+                  Histogram(zi[:, 2], 1.0), Histogram(zi[:, 2], 1.0))
+    diffusion = tuple(
+        Figure(f"odometry.diffusion.{nm}", float(v), float(sys_sig[3 + i]),
+               "ML, block bootstrap", n_in, (), diff_plots[i])
+        for i, (nm, v) in enumerate((("trans_sigma", st), ("lateral_sigma", sl),
+                                     ("rot_sigma", sr), ("rot_sigma_per_m", srm))))
+    return OdometryFit(alphas, random_alphas, systematic, diffusion, n_in, len(m) - n_in)
