@@ -14,9 +14,16 @@ systematic part is the model of the simulator and of the odometry self-calibrati
 What is left are the random errors, which two models describe: the simulator's diffusion
 (``trans_sigma``, ``lateral_sigma`` in m per sqrt(m), ``rot_sigma`` in rad per sqrt(rad),
 ``rot_sigma_per_m`` in rad per sqrt(m); closed-form or 2-parameter maximum likelihood), and
-the engine's four-alpha model (:mod:`localizers.motion`): ``cov(m - u) =
-sum_k a_k B_k(m)``, linear in the alphas, fitted by maximum likelihood (L-BFGS-B on the log
-alphas with the analytic gradient; the uncertainty from the Fisher information). Cycles
+the engine's four-alpha model (:mod:`localizers.motion`). The engine applies that model
+cycle by cycle and lets the covariance grow between fixes, so the alphas are fitted to the
+error of odometry over *windows* of :data:`WINDOW_S` (non-overlapping, every cycle of it
+usable): the window's covariance is ``sum_k a_k sum_i J_i B_k(m_i) J_i^T``, still linear
+in the alphas (``J_i`` carries cycle ``i``'s error to the window's end, in the window's
+start frame), fitted by maximum likelihood (a bounded Newton method on the log alphas
+with the analytic gradient; the uncertainty from the Fisher information). Fitted cycle by
+cycle instead, a variance that grows with the motion (as the simulator's and a real
+robot's) would give alphas tens of times too large for turns: each cycle's tiny rotation
+has a variance far above ``a1 rot^2``. Cycles
 where the robot was pushed (an ``event``, a ``crash`` flag) and residuals beyond
 :data:`TRIM_SIGMA` of the model (an unflagged crash) are left out.
 """
@@ -33,7 +40,12 @@ from fusion.calibrate.logdata import LogData, relative_many
 from fusion.geometry import wrap_angle_array
 from fusion.types import FloatArray
 
-__all__ = ["TRIM_SIGMA", "OdometryFit", "alpha_basis", "fit_alphas", "fit_odometry"]
+__all__ = ["TRIM_SIGMA", "WINDOW_S", "OdometryFit", "alpha_basis", "fit_alphas", "fit_odometry",
+           "window_basis"]
+
+WINDOW_S = 0.5
+"""Length of the windows the alphas are fitted on, seconds (about the time between fixes
+that matters: a few cycles to a second)."""
 
 TRIM_SIGMA = 5.0
 """Residuals farther than this many modelled sigmas are outliers (pushes odometry missed)."""
@@ -97,6 +109,33 @@ def alpha_basis(m: FloatArray) -> FloatArray:
     return np.asarray(vd @ np.swapaxes(v, 1, 2)[:, None, :, :])
 
 
+def window_basis(m: FloatArray) -> FloatArray:
+    """``B (W, 4, 3, 3)`` for ``W`` windows of ``L`` cycles, ``m (W, L, 3)`` the cycles'
+    measured increments: the end pose's covariance in the window's start frame is
+    ``sum_k a_k B[:, k]`` (first-order propagation of each cycle's four-alpha noise)."""
+    nw, nl, _ = m.shape
+    poses = np.zeros((nw, nl + 1, 3))
+    for i in range(nl):
+        p = poses[:, i]
+        c, s_ = np.cos(p[:, 2]), np.sin(p[:, 2])
+        poses[:, i + 1, 0] = p[:, 0] + c * m[:, i, 0] - s_ * m[:, i, 1]
+        poses[:, i + 1, 1] = p[:, 1] + s_ * m[:, i, 0] + c * m[:, i, 1]
+        poses[:, i + 1, 2] = p[:, 2] + m[:, i, 2]
+    end = poses[:, nl]
+    total = np.zeros((nw, 4, 3, 3))
+    for i in range(nl):
+        before, after = poses[:, i], poses[:, i + 1]
+        c, s_ = np.cos(before[:, 2]), np.sin(before[:, 2])
+        J = np.zeros((nw, 3, 3))
+        J[:, 0, 0], J[:, 0, 1], J[:, 1, 0], J[:, 1, 1] = c, -s_, s_, c
+        J[:, 0, 2] = -(end[:, 1] - after[:, 1])
+        J[:, 1, 2] = end[:, 0] - after[:, 0]
+        J[:, 2, 2] = 1.0
+        Bi = alpha_basis(m[:, i])
+        total += J[:, None] @ Bi @ np.swapaxes(J, 1, 2)[:, None]
+    return total
+
+
 def _nll(log_a: FloatArray, B: FloatArray, e: FloatArray) -> tuple[float, FloatArray]:
     a = np.exp(log_a)
     n = len(B)
@@ -112,15 +151,16 @@ def _nll(log_a: FloatArray, B: FloatArray, e: FloatArray) -> tuple[float, FloatA
     return nll, 0.5 * g * a
 
 
-def fit_alphas(m: FloatArray, e: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Maximum-likelihood alphas for increments ``m (N, 3)`` with errors ``e (N, 3)``.
+def fit_alphas(B: FloatArray, e: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Maximum-likelihood alphas for errors ``e (N, 3)`` whose covariances are
+    ``sum_k a_k B[:, k]`` (``B (N, 4, 3, 3)``: :func:`alpha_basis` of single increments,
+    :func:`window_basis` of windows).
 
     Returns
     -------
     alphas, sigmas : ndarray (4,)
         The estimates and their standard uncertainties (inverse Fisher information).
     """
-    B = alpha_basis(m)
     start = np.log(np.array([0.01, 0.0005, 0.01, 0.0001]))
     res = minimize(_nll, start, args=(B, e), jac=True, method="TNC",
                    bounds=[(-30.0, 3.0)] * 4)
@@ -146,7 +186,7 @@ def _rot_var_fit(r: FloatArray, ath: FloatArray, d: FloatArray) -> FloatArray:
                                                                np.sum(g * d) * Bv])
     res = minimize(f, np.log([1e-4, 1e-5]), jac=True, method="TNC",
                    bounds=[(-40.0, 2.0)] * 2)
-    return np.exp(res.x)
+    return np.asarray(np.exp(res.x), dtype=np.float64)
 
 
 def _systematic(m: FloatArray, u: FloatArray) -> FloatArray:
@@ -183,8 +223,26 @@ def _systematic(m: FloatArray, u: FloatArray) -> FloatArray:
     return out
 
 
-def fit_odometry(data: LogData, *, reps: int = 50, seed: int = 0) -> OdometryFit | None:
-    """Every odometry figure of a log; None when it has too few usable increments."""
+def _window_error(m: FloatArray, u: FloatArray) -> FloatArray:
+    """Measured minus true end pose of each window, in its start frame: ``m, u (W, L, 3)``
+    increments -> ``(W, 3)``, heading wrapped."""
+    def end(inc: FloatArray) -> FloatArray:
+        p = np.zeros((inc.shape[0], 3))
+        for i in range(inc.shape[1]):
+            c, s_ = np.cos(p[:, 2]), np.sin(p[:, 2])
+            p = np.column_stack([p[:, 0] + c * inc[:, i, 0] - s_ * inc[:, i, 1],
+                                 p[:, 1] + s_ * inc[:, i, 0] + c * inc[:, i, 1],
+                                 p[:, 2] + inc[:, i, 2]])
+        return p
+    e = end(m) - end(u)
+    e[:, 2] = wrap_angle_array(e[:, 2])
+    return e
+
+
+def fit_odometry(data: LogData, *, window_s: float = WINDOW_S, reps: int = 50, seed: int = 0
+                 ) -> OdometryFit | None:
+    """Every odometry figure of a log; None when it has too few usable increments or
+    windows (the alphas need 10)."""
     ok_pair = (np.all(np.isfinite(data.truth[:-1]), axis=1)
                & np.all(np.isfinite(data.truth[1:]), axis=1)
                & ~data.displaced[1:] & ~data.displaced[:-1])
@@ -200,36 +258,62 @@ def fit_odometry(data: LogData, *, reps: int = 50, seed: int = 0) -> OdometryFit
     k, rs, drift, st, sl, sr, srm = sysfit.tolist()
     d = np.hypot(u[:, 0], u[:, 1])
     pred = np.column_stack([k * u[:, 0], k * u[:, 1], rs * u[:, 2] + drift * u[:, 0]])
-    e_rand = m - pred
-    e_rand[:, 2] = wrap_angle_array(e_rand[:, 2])
-    e_raw = m - u
-    e_raw[:, 2] = wrap_angle_array(e_raw[:, 2])
-    z = np.column_stack([e_rand[:, 0] / np.sqrt(st * st * d + 1e-12),
-                         e_rand[:, 1] / np.sqrt(sl * sl * d + 1e-12),
-                         e_rand[:, 2] / np.sqrt(sr * sr * np.abs(u[:, 2]) + srm * srm * d
+    e_cyc = m - pred
+    e_cyc[:, 2] = wrap_angle_array(e_cyc[:, 2])
+    z = np.column_stack([e_cyc[:, 0] / np.sqrt(st * st * d + 1e-12),
+                         e_cyc[:, 1] / np.sqrt(sl * sl * d + 1e-12),
+                         e_cyc[:, 2] / np.sqrt(sr * sr * np.abs(u[:, 2]) + srm * srm * d
                                                 + 1e-12)])
     inl = np.all(np.abs(z) < TRIM_SIGMA, axis=1)
     n_in = int(inl.sum())
-    a_raw, s_raw = fit_alphas(m[inl], e_raw[inl])
-    a_rnd, s_rnd = fit_alphas(m[inl], e_rand[inl])
+    # windows of consecutive usable cycles, none of them an outlier
+    dt = float(np.median(np.diff(data.cycle_t))) if len(data.cycle_t) > 1 else 1.0
+    length = max(1, round(window_s / dt)) if dt > 0 else 1
+    good = np.zeros(len(ok_pair), dtype=bool)
+    pos = np.flatnonzero(ok_pair)[moving]
+    good[pos[inl]] = True
+    still = ok_pair & ~good
+    still[pos] = False  # a usable cycle that does not move: no error, fine in a window
+    usable = good | still
+    nw = len(usable) // length
+    win_ok = usable[: nw * length].reshape(nw, length).all(axis=1) \
+        & good[: nw * length].reshape(nw, length).any(axis=1)
+    starts = np.flatnonzero(win_ok) * length
+    cyc = starts[:, None] + np.arange(length)[None, :]
+    m_all = relative_many(data.odometry[:-1], data.odometry[1:])
+    u_all = relative_many(data.truth[:-1], data.truth[1:])
+    mw = m_all[cyc]
+    Bw = window_basis(mw)
+    uw = u_all[cyc]
+    pw = np.stack([k * uw[..., 0], k * uw[..., 1], rs * uw[..., 2] + drift * uw[..., 0]],
+                  axis=-1)
+    e_raw = _window_error(mw, uw)
+    e_rand = _window_error(mw, pw)
+    if len(starts) < 10:
+        return None
+    a_raw, s_raw = fit_alphas(Bw, e_raw)
+    a_rnd, s_rnd = fit_alphas(Bw, e_rand)
+    n_win = len(starts)
     idx_in = np.flatnonzero(inl)
     sys_sig = block_bootstrap(len(idx_in), lambda i: _systematic(m[idx_in[i]], u[idx_in[i]]),
                               reps=reps, seed=seed)
     names = ("a1", "a2", "a3", "a4")
-    B = alpha_basis(m[inl])
 
     def alpha_plot(a: FloatArray, e: FloatArray) -> Histogram:
-        S = np.tensordot(B.reshape(len(B), 4, 9), a, axes=([1], [0])).reshape(-1, 3, 3) + _FLOOR * np.eye(3)
-        # the heading row, normalized: the alphas' main effect and always defined
-        return Histogram(e[:, 2] / np.sqrt(S[:, 2, 2]), 1.0)
+        S = np.tensordot(Bw.reshape(len(Bw), 4, 9), a, axes=([1], [0])).reshape(-1, 3, 3) \
+            + _FLOOR * np.eye(3)
+        # whitened window errors: all three rows against N(0, 1)
+        L = np.linalg.cholesky(S)
+        return Histogram(np.linalg.solve(L, e[:, :, None])[:, :, 0].ravel(), 1.0)
 
-    p_raw = alpha_plot(a_raw, e_raw[inl])
-    p_rnd = alpha_plot(a_rnd, e_rand[inl])
+    how = f"ML on {length}-cycle windows, Fisher"
+    p_raw = alpha_plot(a_raw, e_raw)
+    p_rnd = alpha_plot(a_rnd, e_rand)
     alphas = tuple(Figure(f"odometry.{nm}", float(a_raw[i]), float(s_raw[i]),
-                          "ML, Fisher", n_in, ("odometry", nm), p_raw)
+                          how, n_win, ("odometry", nm), p_raw)
                    for i, nm in enumerate(names))
     random_alphas = tuple(Figure(f"odometry.random.{nm}", float(a_rnd[i]), float(s_rnd[i]),
-                                 "ML, Fisher", n_in, (), p_rnd)
+                                 how, n_win, (), p_rnd)
                           for i, nm in enumerate(names))
     zi = z[inl]
     sys_plots = (Histogram(zi[:, 0], 1.0), Histogram(zi[:, 2], 1.0), Histogram(zi[:, 2], 1.0))

@@ -11,7 +11,7 @@ import yaml
 
 from fusion.calibrate.figures import Figure
 from fusion.calibrate.logdata import LogData, read_log
-from fusion.calibrate.odometry import fit_odometry
+from fusion.calibrate.odometry import WINDOW_S, fit_odometry
 from fusion.calibrate.rangefix import fit_range_localizer
 from fusion.calibrate.robotfile import render_robot
 from fusion.calibrate.sensors import fit_compass, fit_landmarks
@@ -28,11 +28,13 @@ _POSITIVE = {"sigma_deg": 1e-3, "bearing_sigma_deg": 1e-3, "range_sigma_min_m": 
 @dataclass(frozen=True, slots=True)
 class CalibrationOptions:
     """``max_frames``: range frames re-run per configuration; ``reps``: bootstrap resamples;
-    ``seed``: of the bootstrap."""
+    ``seed``: of the bootstrap; ``window_s``: the odometry windows the alphas are fitted
+    on (:data:`fusion.calibrate.odometry.WINDOW_S`)."""
 
     max_frames: int = 300
     reps: int = 50
     seed: int = 0
+    window_s: float = WINDOW_S
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -92,7 +94,7 @@ def calibrate(map_path: str | Path, log_path: str | Path, robot_path: str | Path
     notes: dict[tuple[str, ...], list[str]] = {}
     base_values: dict[str, str] = {}
 
-    odo = fit_odometry(data, reps=opt.reps, seed=opt.seed)
+    odo = fit_odometry(data, window_s=opt.window_s, reps=opt.reps, seed=opt.seed)
     if odo is None:
         skipped.append("odometry: fewer than 20 moving increments with ground truth")
     else:
@@ -142,10 +144,10 @@ def calibrate(map_path: str | Path, log_path: str | Path, robot_path: str | Path
                           for f in found if not f.key]
         figures += found
     header = [
-        f"Calibrated by `fusion calibrate` from {log_path} (map {map_path}) on the base",
-        f"{base_path.name}: each figure it set has a comment with its uncertainty (1 sigma)",
-        "and the log; the figures without a key are comment lines under their section",
-        "(docs/calibration.md).",
+        f"Calibrated by `fusion calibrate` from {log_path}",
+        f"(map {map_path}, base {base_path.name}): each figure it set has a comment with",
+        "its uncertainty (1 sigma) and the log; the figures without a key are comment lines",
+        "under their section (docs/calibration.md).",
         *(f"Not calibrated: {s}." for s in skipped),
     ]
     text = render_robot(base_text, figures, str(log_path), notes, header)

@@ -253,10 +253,10 @@ def fit_range_localizer(name: str, config: HoughConfig, field_map: FieldMap,
         n0 = float(np.median(run.lines[inl]))
         x0 = np.array([1.0, math.log(r0), math.log(n0)])
         at = f"at {r0:.2f} m and {n0:g} lines"
-        xs = np.linspace(float(np.min(run.mean_range[inl])), float(np.max(run.mean_range[inl])),
-                         60)
-        model = np.sqrt(np.exp(cp[0] + cp[1] * np.log(xs) + cp[2] * math.log(n0)))
-        curve = Curve(run.mean_range[inl], np.sqrt(sp / 2.0), xs, model,
+        grid_r = np.linspace(float(np.min(run.mean_range[inl])),
+                             float(np.max(run.mean_range[inl])), 60)
+        model = np.sqrt(np.exp(cp[0] + cp[1] * np.log(grid_r) + cp[2] * math.log(n0)))
+        curve = Curve(run.mean_range[inl], np.sqrt(sp / 2.0), grid_r, model,
                       "mean range of the points, m", "position error per axis, m")
         glm = "gamma GLM (ML), block bootstrap"
         nin = int(inl.sum())

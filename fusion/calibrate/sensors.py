@@ -221,7 +221,7 @@ def _range_ml(er: FloatArray, r: FloatArray, form: str) -> FloatArray:
     start = np.log([max(s0 / 2, 1e-4), max(s0 / rm / 2, 1e-4)])
     res = minimize(nll, start, method="Nelder-Mead",
                    options={"xatol": 1e-4, "fatol": 1e-6, "maxiter": 800})
-    return np.exp(res.x)
+    return np.asarray(np.exp(res.x), dtype=np.float64)
 
 
 def _landmark_figures(eb: FloatArray, er: FloatArray, r: FloatArray, has: np.ndarray

@@ -38,6 +38,8 @@ def register(sub: Any) -> None:
                    help="also write DIR/report.md and one PNG per figure")
     p.add_argument("--max-frames", type=int, default=300, metavar="N",
                    help="range-point frames each localizer configuration is run on (default 300)")
+    p.add_argument("--odometry-window-s", type=float, default=0.5, metavar="S",
+                   help="length of the windows the alphas are fitted on (default 0.5 s)")
     p.add_argument("--seed", type=int, default=0, help="seed of the bootstrap (default 0)")
     p.set_defaults(run=run)
 
@@ -53,6 +55,8 @@ def run(args: argparse.Namespace) -> int:
     """Entry of ``fusion calibrate``; 0 done, 2 bad input or a log without ground truth."""
     if args.max_frames < 20:
         raise UsageError("--max-frames must be at least 20")
+    if not args.odometry_window_s > 0.0:
+        raise UsageError("--odometry-window-s must be above 0")
     base = args.robot or str(default_robot_path())
     for name, path in (("--log", args.log), ("--map", args.map), ("--robot", base)):
         if _same(args.out, path):
@@ -60,7 +64,8 @@ def run(args: argparse.Namespace) -> int:
     if args.report and Path(args.report).exists() and not Path(args.report).is_dir():
         raise UsageError(f"--report {args.report} exists and is not a folder")
     result = calibrate(args.map, args.log, args.robot,
-                       CalibrationOptions(max_frames=args.max_frames, seed=args.seed))
+                       CalibrationOptions(max_frames=args.max_frames, seed=args.seed,
+                                          window_s=args.odometry_window_s))
     # check the text before it replaces anything: a robot file that does not load is a bug
     fd, tmp = tempfile.mkstemp(suffix=".yaml")
     try:
