@@ -23,7 +23,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import minimize
+from scipy.optimize import minimize, minimize_scalar
 
 from fusion.calibrate.figures import Curve, Figure, Histogram, block_bootstrap
 from fusion.calibrate.logdata import LogData
@@ -224,6 +224,35 @@ def _range_ml(er: FloatArray, r: FloatArray, form: str) -> FloatArray:
     return np.asarray(np.exp(res.x), dtype=np.float64)
 
 
+def _sum_nll(er: FloatArray, r: FloatArray, a: float, b: float) -> float:
+    sd = a + b * r
+    return float(np.sum(np.log(sd) + 0.5 * (er / sd) ** 2))
+
+
+def _profile_sigma(er: FloatArray, r: FloatArray, a: float, b: float) -> tuple[float, float]:
+    """Half-widths of the profile-likelihood intervals (``-log L`` within 0.5 of its least)
+    of ``a`` and ``b`` of the form ``a + b r``: a bootstrap understates the uncertainty of
+    an estimate on its bound (``a`` = 0 when few readings are near)."""
+    best = _sum_nll(er, r, a, b)
+    out = []
+    for which, value in (("a", a), ("b", b)):
+        scale = max(value, 0.02 if which == "a" else 0.02 * b + 1e-3)
+        widest = 0.0
+        for x in value + scale * np.linspace(-3.0, 3.0, 61):
+            if x <= 1e-9:
+                continue
+            if which == "a":
+                res = minimize_scalar(lambda q, x=x: _sum_nll(er, r, x, q),
+                                      bounds=(1e-6, 10 * b + 1.0), method="bounded")
+            else:
+                res = minimize_scalar(lambda q, x=x: _sum_nll(er, r, q, x),
+                                      bounds=(1e-9, 10 * a + 1.0), method="bounded")
+            if float(res.fun) - best <= 0.5:
+                widest = max(widest, abs(x - value))
+        out.append(widest)
+    return out[0], out[1]
+
+
 def _landmark_figures(eb: FloatArray, er: FloatArray, r: FloatArray, has: np.ndarray
                       ) -> tuple[FloatArray, np.ndarray, np.ndarray]:
     """``[bearing_sigma, min_m, rel, a, b, false_rate]`` and the bearing and range inlier
@@ -268,9 +297,13 @@ def fit_landmarks(data: LogData, field_map: FieldMap, *, reps: int = 50, seed: i
         return None
     sig = block_bootstrap(n, lambda i: _landmark_figures(eb[i], er[i], r[i], has[i])[0],
                           reps=reps, seed=seed)
+    if np.isfinite(est[3]):
+        pa, pb = _profile_sigma(er[rin], r[rin], max(float(est[3]), 1e-9), float(est[4]))
+        sig[3], sig[4] = max(float(sig[3]), pa), max(float(sig[4]), pb)
     deg = math.degrees
     hb = Histogram(np.degrees(eb[inl]), deg(est[0]), 0.0, "deg")
     method = "ML after a 4-sigma gate, block bootstrap"
+    sum_method = "ML after a 4-sigma gate, block bootstrap or profile likelihood"
     figs = [Figure("landmarks.bearing_sigma_deg", deg(est[0]), deg(float(sig[0])), method,
                    int(inl.sum()), ("localizers", "", "bearing_sigma_deg"), hb)]
     if np.isfinite(est[1]):
@@ -284,9 +317,10 @@ def fit_landmarks(data: LogData, field_map: FieldMap, *, reps: int = 50, seed: i
                    ("localizers", "", "range_sigma_rel"), hr),
             Figure("landmarks.range_sigma_min_m", float(est[1]), float(sig[1]), method, nr,
                    ("localizers", "", "range_sigma_min_m"), hr),
-            Figure("landmarks.range_sigma_m", float(est[3]), float(sig[3]), method, nr, (), hs),
-            Figure("landmarks.range_sigma_frac", float(est[4]), float(sig[4]), method, nr, (),
+            Figure("landmarks.range_sigma_m", float(est[3]), float(sig[3]), sum_method, nr, (),
                    hs),
+            Figure("landmarks.range_sigma_frac", float(est[4]), float(sig[4]), sum_method, nr,
+                   (), hs),
         ]
     figs.append(Figure("landmarks.false_rate", float(est[5]), float(sig[5]),
                        "share outside the 4-sigma gate or with no compatible landmark, "

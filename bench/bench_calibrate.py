@@ -1,0 +1,144 @@
+"""Benchmark of ``fusion calibrate`` (issue 22): the round trip on long simulated logs, and
+the replay accuracy of the calibrated robot file against the hand-written one.
+
+1. **Round trip.** ``configs/scenarios/calibration-robocup.yaml`` (noise two to three times
+   what ``configs/robots/paper-f2000.yaml`` assumes, a 5 deg compass bias, a 4 % / -3 %
+   odometry scale error) is simulated for ``DURATION_S`` seconds with the calibration seed
+   and calibrated from the default robot file. Every figure the simulator sets is compared
+   with its estimate: within 20 % or the stated uncertainty (1 sigma), whichever is larger.
+2. **Replay.** ``HELD_OUT`` other seeds (not calibrated on) are replayed with the default
+   rules (``configs/rules/robocup.yaml``) twice: with the hand-written
+   ``configs/robots/paper-f2000.yaml`` and with the calibrated file. Position and heading
+   RMSE against the ground truth, per seed and pooled. Target: the calibrated file at
+   least as accurate (pooled position and heading RMSE not above the hand-written one's).
+
+``BENCH_CALIBRATE_DURATION`` (seconds, default 240) sets the logs' length. Run:
+``.venv/bin/python -m bench calibrate``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from fusion.calibrate.pipeline import CalibrationOptions, calibrate
+from fusion.calibrate.robotfile import write_robot
+from fusion.compare.metrics import metrics_from_files
+from fusion.maps import load_map
+from fusion.policies import make_policy
+from fusion.replay import replay
+from fusion.robot import default_robot_path, load_robot
+from fusion.sim.scenario import load_scenario
+from fusion.sim.simulate import simulate_to_file
+
+ROOT = Path(__file__).resolve().parent.parent
+SCENARIO = ROOT / "configs" / "scenarios" / "calibration-robocup.yaml"
+MAP = ROOT / "configs" / "maps" / "robocup-f2000-1999.yaml"
+DURATION_S = float(os.environ.get("BENCH_CALIBRATE_DURATION", "240"))
+CALIBRATION_SEED = 11
+HELD_OUT = (101, 102, 103)
+
+
+def _expected() -> dict[str, float]:
+    sc = load_scenario(SCENARIO).scenario
+    o, c, lm = sc.odometry, sc.sensors.compass, sc.sensors.landmarks
+    assert c is not None
+    assert c.interference is not None
+    assert lm is not None
+    return {
+        "odometry.systematic.trans_scale": 1.0 + o.scale_trans,
+        "odometry.systematic.rot_scale": 1.0 + o.scale_rot,
+        "odometry.systematic.drift_per_m": o.drift_rad_per_m,
+        "odometry.diffusion.trans_sigma": o.trans_sigma,
+        "odometry.diffusion.lateral_sigma": o.lateral_sigma,
+        "odometry.diffusion.rot_sigma": o.rot_sigma,
+        "odometry.diffusion.rot_sigma_per_m": o.rot_sigma_per_m,
+        "compass.sigma_deg": c.sigma_deg,
+        "compass.bias_deg": c.bias_deg,
+        "compass.disturbance_radius_m": c.interference.radius_m,
+        "landmarks.bearing_sigma_deg": lm.bearing_sigma_deg,
+        "landmarks.range_sigma_m": lm.range_sigma_m,
+        "landmarks.range_sigma_frac": lm.range_sigma_frac,
+        "landmarks.false_rate": 0.0,
+    }
+
+
+def _simulate(folder: Path, seed: int) -> Path:
+    loaded = load_scenario(SCENARIO)
+    sc = loaded.scenario.model_copy(update={"duration_s": DURATION_S})
+    out = folder / f"sim-{seed}.jsonl"
+    simulate_to_file(dataclasses.replace(loaded, scenario=sc), out, seed=seed)
+    return out
+
+
+def _rmse(robot_path: Path, log: Path, folder: Path) -> tuple[float, float, int]:
+    field_map = load_map(MAP)
+    policy = make_policy(None, field_map, load_robot(robot_path))
+    est = folder / f"est-{robot_path.stem}-{log.stem}.jsonl"
+    replay(log, est, policy)
+    m = metrics_from_files(est, log)
+    return m.stats.pos_rmse_m, m.stats.head_rmse_deg, m.cycles
+
+
+def main() -> None:
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        t0 = time.perf_counter()
+        log = _simulate(folder, CALIBRATION_SEED)
+        print(f"calibration log: {DURATION_S:g} s, seed {CALIBRATION_SEED} "
+              f"({time.perf_counter() - t0:.0f} s to simulate)")
+        t0 = time.perf_counter()
+        result = calibrate(MAP, log, None, CalibrationOptions())
+        spent = time.perf_counter() - t0
+        calibrated = folder / "calibrated.yaml"
+        write_robot(calibrated, result.robot_text)
+        print(f"calibrated in {spent:.0f} s ({len(result.data.cycle_t)} cycles)\n")
+
+        got = {f.name: f for f in result.figures}
+        print(f"{'figure':36s} {'simulated':>10s} {'estimate':>22s} {'within':>7s}")
+        passed = 0
+        want = _expected()
+        for name, value in want.items():
+            f = got[name]
+            ok = abs(f.value - value) <= max(0.2 * abs(value), f.sigma)
+            passed += ok
+            print(f"{name:36s} {value:10.4g} {f.text():>22s} {'yes' if ok else 'NO':>7s}")
+        print(f"round trip: {passed} of {len(want)} figures within 20 % or 1 sigma "
+              f"(target: all)\n")
+        print("robot-file figures (hand-written -> calibrated):")
+        for f in result.figures:
+            if f.key:
+                print(f"  {f.name:34s} {result.base_values.get(f.name, ''):>18s} -> {f.text()}")
+
+        print(f"\nreplay on held-out seeds {', '.join(map(str, HELD_OUT))} "
+              "(rules configs/rules/robocup.yaml):")
+        print(f"{'seed':>6s} {'hand-written pos / head':>26s} {'calibrated pos / head':>26s}")
+        sums = np.zeros((2, 2))
+        n = 0
+        for seed in HELD_OUT:
+            held = _simulate(folder, seed)
+            hp, hh, c = _rmse(default_robot_path(), held, folder)
+            cp, ch, _ = _rmse(calibrated, held, folder)
+            sums += np.array([[hp**2, hh**2], [cp**2, ch**2]]) * c
+            n += c
+            print(f"{seed:6d} {100 * hp:12.2f} cm {hh:6.3f} deg {100 * cp:12.2f} cm "
+                  f"{ch:6.3f} deg")
+        pooled = np.sqrt(sums / n)
+        print(f"{'pooled':>6s} {100 * pooled[0, 0]:12.2f} cm {pooled[0, 1]:6.3f} deg "
+              f"{100 * pooled[1, 0]:12.2f} cm {pooled[1, 1]:6.3f} deg")
+        better = pooled[1, 0] <= pooled[0, 0] and pooled[1, 1] <= pooled[0, 1]
+        print(f"calibrated at least as accurate as hand-written: {'yes' if better else 'NO'}"
+              f" (position x{pooled[1, 0] / pooled[0, 0]:.3f}, heading "
+              f"x{pooled[1, 1] / pooled[0, 1]:.3f})")
+        if not math.isfinite(pooled.sum()):
+            raise RuntimeError("a replay gave no error figures")
+
+
+if __name__ == "__main__":
+    main()
