@@ -54,6 +54,8 @@ GRIDS: Mapping[str, tuple[float, ...]] = {
 KEYS = ("range_sigma_rel", "map_sigma_m", "map_sigma_deg")
 """The keys fitted for every range localizer; ``refine_sigma_m`` too when ``refine``."""
 
+_EYE = np.eye(3)
+_ANGULAR = np.array([False, False, True])
 _OUTLIER_DENSITY_M = 1.0 / 4.0
 _OUTLIER_DENSITY_RAD = 1.0 / (2.0 * math.pi)
 
@@ -123,12 +125,17 @@ class _Runner:
         err: list[FloatArray] = []
         for fr, inp, mr in zip(self.frames, self.inputs, self.ranges, strict=True):
             rep = loc.update(inp)
-            if rep.status is ReportStatus.NONE or rep.constraint is None:
+            if rep.constraint is not None:
+                H, z, R, angular = (rep.constraint.H, rep.constraint.z, rep.constraint.R,
+                                    rep.constraint.angular)
+            elif rep.status is ReportStatus.POSE and rep.pose is not None \
+                    and rep.cov is not None:  # a refined fix: the pose and its covariance
+                H, z, R, angular = _EYE, rep.pose.to_array(), rep.cov, _ANGULAR
+            else:
                 continue
-            c = rep.constraint
-            r = c.z - c.H @ fr.truth
-            r = np.where(c.angular, wrap_angle_array(r), r)
-            S = 0.5 * (c.R + c.R.T)
+            r = z - H @ fr.truth
+            r = np.where(angular, wrap_angle_array(r), r)
+            S = 0.5 * (R + R.T)
             try:
                 L = np.linalg.cholesky(S)
             except np.linalg.LinAlgError:
@@ -137,7 +144,7 @@ class _Runner:
             k = len(r)
             logn.append(float(-0.5 * w @ w - np.sum(np.log(np.diag(L)))
                               - 0.5 * k * math.log(2 * math.pi)))
-            logu.append(float(np.sum(np.where(c.angular, math.log(_OUTLIER_DENSITY_RAD),
+            logu.append(float(np.sum(np.where(angular, math.log(_OUTLIER_DENSITY_RAD),
                                               math.log(_OUTLIER_DENSITY_M)))))
             white.append(w)
             is_full = rep.status is ReportStatus.POSE and k == 3
