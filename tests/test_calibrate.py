@@ -249,8 +249,12 @@ def test_calibrated_hough_covariance_is_more_consistent_than_the_base(
         calibrated: Calibration) -> None:
     got = {f.name: f for f in calibrated.figures}
     rms = got["hough.normalized_error_rms"].value
+    base = got["hough.normalized_error_rms_base"].value
     assert 0.75 < rms < 1.33
+    assert abs(math.log(rms)) < abs(math.log(base))
     assert got["hough.outlier_rate"].value < 0.1
+    keys = {f.key[-1] for f in calibrated.figures if f.key[:2] == ("localizers", "hough")}
+    assert keys == {"range_sigma_rel", "map_sigma_m", "map_sigma_deg"}
 
 
 def test_calibrate_command_writes_a_robot_file_fusion_check_accepts(
@@ -270,6 +274,11 @@ def test_calibrate_command_writes_a_robot_file_fusion_check_accepts(
     assert "compass.sigma_deg" in (rep / "report.md").read_text()
     text = out.read_text()
     assert "systematic: {trans_scale:" in text
+    est = tmp_path / "est.jsonl"
+    assert main(["run", "--map", F2000, "--log", str(short_log), "--robot", str(out),
+                 "--out", str(est), "--quiet"]) == 0
+    # one estimate per cycle: 45 s at 30 Hz, the first at t = 0
+    assert len(est.read_text().splitlines()) == 45 * 30 + 1
 
 
 def test_a_log_without_ground_truth_is_refused_with_exit_2(

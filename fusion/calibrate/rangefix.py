@@ -280,9 +280,12 @@ def fit_range_localizer(name: str, config: HoughConfig, field_map: FieldMap,
                 Figure(f"{name}.{label}_sigma_lines_exponent", float(c[2]) / 2,
                        float(sg[2]) / 2, glm, nin, (), curve),
             ]
-        w = run.whitened
-        figures.append(Figure(f"{name}.normalized_error_rms", float(np.sqrt(np.mean(w * w))),
-                              float(np.sqrt(np.mean(w * w)) / math.sqrt(2 * max(len(w), 1))),
-                              "RMS of the whitened residuals at the fitted keys (1 = consistent)",
-                              run.fixes, (), hist))
+    for label, which in (("", run), ("_base", base)):
+        w = which.whitened[np.abs(which.whitened) < 10.0]  # the outliers left out
+        rms = float(np.sqrt(np.mean(w * w))) if len(w) else math.nan
+        figures.append(Figure(
+            f"{name}.normalized_error_rms{label}", rms, rms / math.sqrt(2 * max(len(w), 1)),
+            "RMS of the whitened residuals within 10 sigma (1 = consistent), at the "
+            + ("fitted keys" if not label else "base file's keys"), which.fixes, (),
+            Histogram(which.whitened, 1.0)))
     return RangeFit(name, tuple(figures), run.frames, run.fixes)
