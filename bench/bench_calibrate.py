@@ -83,7 +83,10 @@ def _rmse(robot_path: Path, log: Path, folder: Path) -> tuple[float, float, int]
     est = folder / f"est-{robot_path.stem}-{log.stem}.jsonl"
     replay(log, est, policy)
     m = metrics_from_files(est, log)
-    return m.stats.pos_rmse_m, m.stats.head_rmse_deg, m.cycles
+    pos, head = m.stats.pos_rmse_m, m.stats.head_rmse_deg
+    if pos is None or head is None:
+        raise RuntimeError(f"no estimate of {log} matched its ground truth")
+    return pos, head, m.cycles
 
 
 def main() -> None:
