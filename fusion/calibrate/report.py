@@ -29,16 +29,18 @@ def _draw(fig: Figure, path: Path) -> None:
     ax = canvas.add_subplot()
     if isinstance(plot, Histogram):
         v = plot.values[np.isfinite(plot.values)]
-        lo, hi = plot.mean - 5 * plot.sigma, plot.mean + 5 * plot.sigma
+        sigma = plot.sigma if plot.sigma > 0.0 else max(float(np.std(v)) if len(v) else 0.0,
+                                                        1e-9)
+        lo, hi = plot.mean - 5 * sigma, plot.mean + 5 * sigma
         inside = v[(v >= lo) & (v <= hi)]
-        ax.hist(inside, bins=50, range=(lo, hi), density=True, color="#8fb3d9",
-                label=f"residuals ({len(inside)} of {len(v)} within 5 sigma)")
+        if len(inside):
+            ax.hist(inside, bins=50, range=(lo, hi), density=True, color="#8fb3d9",
+                    label=f"residuals ({len(inside)} of {len(v)} within 5 sigma)")
         x = np.linspace(lo, hi, 300)
-        pdf = np.exp(-0.5 * ((x - plot.mean) / plot.sigma) ** 2) / (plot.sigma
-                                                                     * math.sqrt(2 * math.pi))
+        pdf = np.exp(-0.5 * ((x - plot.mean) / sigma) ** 2) / (sigma * math.sqrt(2 * math.pi))
         # the histogram holds only the residuals within 5 sigma: scale the model alike
         ax.plot(x, pdf * (len(inside) / max(len(v), 1)), color="#c0392b",
-                label=f"fitted model N({plot.mean:.3g}, {plot.sigma:.3g}^2)")
+                label=f"fitted model N({plot.mean:.3g}, {sigma:.3g}^2)")
         ax.set_xlabel(f"residual, {plot.unit}")
         ax.set_ylabel("density")
     elif isinstance(plot, Curve):
