@@ -17,6 +17,7 @@ from fusion.calibrate.figures import Figure
 from fusion.calibrate.logdata import LandmarkReadings, LogData
 from fusion.calibrate.odometry import alpha_basis, fit_odometry, window_basis
 from fusion.calibrate.pipeline import Calibration, CalibrationOptions, calibrate
+from fusion.calibrate.rangefix import _parabola
 from fusion.calibrate.robotfile import format_scalar, render_robot
 from fusion.calibrate.sensors import fit_compass, fit_landmarks
 from fusion.cli import main
@@ -304,3 +305,13 @@ def test_out_over_an_input_is_refused(short_log: Path, capsys: pytest.CaptureFix
     assert code == 2
     assert "would be overwritten" in capsys.readouterr().err
     assert short_log.stat().st_size == before
+
+
+def test_the_grid_fits_parabola_gives_the_vertex_and_the_curvature_sigma() -> None:
+    xs = [0.0, 0.5, 1.0, 2.0]
+    ys = [3.0 * (x - 0.7) ** 2 + 1.0 for x in xs]
+    v, s, edge = _parabola(xs, ys, int(np.argmin(ys)))
+    assert v == pytest.approx(0.7)
+    assert s == pytest.approx(1.0 / math.sqrt(6.0))
+    assert not edge
+    assert _parabola(xs, ys[::-1], 3)[2]
