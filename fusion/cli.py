@@ -14,12 +14,18 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import re
 import sys
 from collections.abc import Callable, Sequence
+from typing import Any
 
 from fusion.errors import InputError, UsageError
+from fusion.outputs import silence_stdout
 
 __all__ = ["EXIT_FAILURE", "EXIT_OK", "EXIT_USAGE", "build_parser", "main"]
+
+_NEGATIVE_VALUE = re.compile(r"^-(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?(?:,.*)?$")
+"""A negative number, alone or first in a comma list (no option of the CLI looks so)."""
 
 EXIT_OK = 0
 EXIT_FAILURE = 1
@@ -51,7 +57,13 @@ what the modules register."""
 
 class _Parser(argparse.ArgumentParser):
     """argparse with exit code 2 and a one-line message on bad usage (as argparse does),
-    but never a traceback."""
+    but never a traceback; and a value that starts with a negative number is a value, not
+    an option, also in a comma list (``--guess -1.2,3,0.5``; argparse alone knows only
+    ``-1.2``)."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = _NEGATIVE_VALUE
 
     def error(self, message: str) -> None:  # type: ignore[override]
         self.print_usage(sys.stderr)
@@ -103,8 +115,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser(_command_of(argv))
     args = parser.parse_args(argv)
     run: Callable[[argparse.Namespace], int] = args.run
+    status: int | None = None
     try:
-        return run(args)
+        status = run(args)
+        sys.stdout.flush()  # here, so that a closed pipe is seen now (below)
+        return status
+    except BrokenPipeError:
+        # the reader of stdout has gone (`fusion ... | head`): stop quietly, as head
+        # users expect, with the status of the work when it was done (a command that
+        # prints as it goes keeps its own: outputs.quiet_broken_pipe)
+        silence_stdout()
+        return EXIT_FAILURE if status is None else status
     except InputError as exc:
         if args.debug:
             raise

@@ -60,6 +60,7 @@ from fusion.types import (
     Record,
     Report,
     ReportStatus,
+    finite_array,
     finite_state,
 )
 from localizers.base import Displaceable, Localizer, LocalizerInput, MatchMode
@@ -449,14 +450,22 @@ class Engine:
             ``applied`` (localizers whose results changed the estimate) and ``rules``
             (the rules that fired); ``extra["request"]`` while localizing actively.
         """
+        t = cycle.t
+        if self.clock is not None and t < self.clock:
+            raise ValueError(
+                f"Cycle.t: {t!r} is earlier than the previous cycle's {self.clock!r}: a "
+                "cycle's time may not go back (the log readers skip such odometry records)")
         info = StepInfo()
         self.info = info
-        t = cycle.t
+        start_mean, start_cov = self.ekf.mean, self.ekf.cov
         dt = 0.0 if self.clock is None else max(0.0, t - self.clock)
         self.clock = t if self.clock is None else max(self.clock, t)
         now = self.clock
 
         self._predict(cycle)
+        if not finite_state(self.ekf.mean, self.ekf.cov):
+            self.ekf.reset(start_mean, start_cov)  # the prediction overflowed: not applied
+        self.hypotheses = [h for h in self.hypotheses if finite_array(h.pose)]
         self._take_records(cycle, info)
         self.late_dropped = info.late_dropped
         if self._pending_initial is not None:
@@ -525,7 +534,11 @@ class Engine:
 
         mean, cov = self.ekf.mean, self.ekf.cov
         if not finite_state(mean, cov):
-            self.ekf.reset(prior_mean, prior_cov)  # never emit a non-finite estimate
+            # never emit a non-finite estimate: the prediction's, else the last cycle's
+            # (finite by induction: the engine starts at the origin, UNKNOWN_COV)
+            if not finite_state(prior_mean, prior_cov):
+                prior_mean, prior_cov = start_mean, start_cov
+            self.ekf.reset(prior_mean, prior_cov)
             mean, cov = prior_mean, prior_cov
         extra: dict[str, object] = {}
         if strategy is Mode.ACTIVE and (not self.known or self.lost):
@@ -558,6 +571,10 @@ class Engine:
                 u = inc.u
                 if inc.jump:
                     extra_cov = inc.extra_cov
+        if not finite_array(u):
+            # odometry of huge values (a sum that overflows): the motion is unknown, not
+            # applied; the estimate stays finite
+            u, extra_cov = np.zeros(3), None
         self.ekf.predict(u)
         dt = 0.0 if self.track.prev_t is None or self.track.t is None else \
             max(0.0, self.track.t - self.track.prev_t)
@@ -594,7 +611,8 @@ class Engine:
 
     def _apply_initial(self, rec: InitialPoseRecord) -> None:
         pose, cov = initial_pose_at_cycle(rec, self.track)
-        self._pending_initial = (Pose.from_array(pose), cov)
+        if finite_state(pose, cov):  # moved by odometry of huge values, it may overflow
+            self._pending_initial = (Pose.from_array(pose), cov)
 
     def _set_pose(self, pose: FloatArray, cov: FloatArray, t: float) -> None:
         self.ekf.reset(pose, cov)
@@ -626,6 +644,8 @@ class Engine:
         parts = [transform_points(relative(odom_now, odom_then), pts)
                  for (_, odom_then, pts) in self.scans]
         merged = np.vstack(parts)
+        if not finite_array(merged):  # moved by odometry of huge values: those are lost
+            merged = merged[np.isfinite(merged).all(axis=1)]
         if len(merged) > self.options.window_max_points:  # evenly thinned, deterministic
             step = math.ceil(len(merged) / self.options.window_max_points)
             merged = np.ascontiguousarray(merged[::step])
@@ -885,7 +905,9 @@ class Engine:
                 h.log_support += miss
             # other sensors tell mirror images apart: the compass (even a disturbed one is
             # rarely 90 degrees off), the colours and ids of the landmarks seen
-            h.log_support += math.log(self._evidence(h.pose, heading_cs, cycle))
+            # floored: many mismatching landmarks would underflow the factor to 0
+            h.log_support += math.log(max(self._evidence(h.pose, heading_cs, cycle),
+                                          _MIN_EVIDENCE))
         if not self.hypotheses:
             return
         fresh = {id(h) for i, h in enumerate(self.hypotheses) if i in proposed}
@@ -898,6 +920,12 @@ class Engine:
             # mirror image); after the merging, so that it is a ceiling
             for h in self.hypotheses:
                 h.log_support = min(h.log_support, opts.max_log_support)
+        # a hypothesis whose pose or support is not finite (odometry of huge values) can
+        # never be confirmed: dropped, so that the best one below always exists
+        self.hypotheses = [h for h in self.hypotheses if math.isfinite(h.log_support)
+                           and finite_array(h.pose)]
+        if not self.hypotheses:
+            return
         top = self.hypotheses[0].log_support
         self.hypotheses = [h for h in self.hypotheses if h.log_support > top - 12.0][
             : opts.max_hypotheses]
@@ -1122,6 +1150,10 @@ class Engine:
 
 
 # ---------------------------------------------------------------------- helpers
+
+
+_MIN_EVIDENCE = 1e-300
+"""The smallest evidence factor a cycle gives a hypothesis (its log stays finite)."""
 
 
 def _heading_only(rep: Report) -> Constraint | None:

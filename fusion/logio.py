@@ -40,6 +40,7 @@ import gzip
 import io
 import math
 import struct
+import zlib
 from collections import Counter, deque
 from collections.abc import Callable, Generator, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
@@ -173,6 +174,9 @@ class ReadStats:
         records among them are counted in ``late`` too).
     warnings : list of LogWarning
         The bad lines' warnings, the first :data:`MAX_STORED_WARNINGS` of them.
+    truncated_at : int or None
+        For a compressed log that ends early: the byte offset, in the decompressed data,
+        at which it ends (counted as one bad line too). None otherwise.
     """
 
     lines: int = 0
@@ -186,6 +190,7 @@ class ReadStats:
     late_used: int = 0
     trailing: int = 0
     warnings: list[LogWarning] = field(default_factory=list)
+    truncated_at: int | None = None
 
     @property
     def skipped(self) -> int:
@@ -587,6 +592,14 @@ class RecordReader(Iterator[Record]):
         if self.on_warning is not None:
             self.on_warning(w)
 
+    def _decompressed_offset(self) -> int:
+        """How far into the decompressed stream the reader got, in bytes (0 if unknown)."""
+        tell = getattr(self._lines, "tell", None)
+        try:
+            return int(tell()) if tell is not None else 0
+        except (OSError, ValueError, EOFError):
+            return 0
+
     def _run(self) -> Generator[Record, None, None]:
         stats = self.stats
         loads = orjson.loads
@@ -624,9 +637,18 @@ class RecordReader(Iterator[Record]):
         except EOFError:
             # gzip: the compressed stream ends early (the robot stopped mid-write).
             lineno += 1
-            self._bad(lineno, _LineError("(file)", "the compressed file is truncated here"))
-        except gzip.BadGzipFile:
-            raise InputError.single(self.file, 0, 0, "(file)", "not a gzip file") from None
+            offset = self._decompressed_offset()
+            stats.truncated_at = offset
+            self._bad(lineno, _LineError(
+                "(file)", f"the compressed file is truncated: the log ends after byte "
+                f"{offset} of its decompressed data; the rest is lost"))
+        except (gzip.BadGzipFile, zlib.error) as exc:
+            if lineno == 0:
+                raise InputError.single(self.file, 0, 0, "(file)", "not a gzip file") from None
+            raise InputError.single(
+                self.file, lineno + 1, 0, "(file)",
+                f"corrupt compressed data after byte {self._decompressed_offset()} of the "
+                f"decompressed log ({exc})") from None
         except UnicodeDecodeError as exc:
             # Only from text streams opened by the caller (files are read as bytes).
             raise InputError.single(

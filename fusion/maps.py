@@ -41,7 +41,7 @@ from pydantic import (
 
 from fusion.errors import InputError, Problem
 from fusion.types import FieldMap, Landmark, LandmarkKind, Segment, SegmentKind
-from fusion.yamlio import Located, load_yaml, load_yaml_text, validate
+from fusion.yamlio import MAP_LIMITS, Located, load_yaml, load_yaml_text, validate
 
 __all__ = [
     "LANDMARK_KINDS",
@@ -381,7 +381,7 @@ def load_map(path: str | Path) -> FieldMap:
         unknown or missing keys, bad values, zero-length segments, duplicate ids...),
         each as ``file:line:col: key: message``, in line order.
     """
-    return map_from_located(load_yaml(path))
+    return map_from_located(load_yaml(path, limits=MAP_LIMITS))
 
 
 def check_map(path: str | Path) -> list[Problem]:
@@ -526,7 +526,7 @@ def map_to_yaml(field_map: FieldMap, header_comment: str | None = None) -> str:
             )
     text = "\n".join(lines) + "\n"
     try:
-        back = map_from_located(load_yaml_text(text, "<map being saved>"))
+        back = map_from_located(load_yaml_text(text, "<map being saved>", limits=MAP_LIMITS))
     except InputError as err:
         raise ValueError(f"not a valid map, not written:\n{err}") from None
     if map_to_dict(back) != data:  # pragma: no cover - a bug in this writer

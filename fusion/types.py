@@ -16,6 +16,7 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from enum import StrEnum
+from math import isfinite
 from typing import Any, Literal, TypeAlias, TypeVar
 
 import numpy as np
@@ -76,6 +77,11 @@ class Pose:
     theta : float
         Heading in radians, counter-clockwise from the frame's x axis, in ``(-pi, pi]``.
         The constructor wraps it.
+
+    Raises
+    ------
+    ValueError
+        When a component is NaN or infinite (``Pose.x: not a finite number (nan)``).
     """
 
     x: float
@@ -83,9 +89,13 @@ class Pose:
     theta: float
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "x", float(self.x))
-        object.__setattr__(self, "y", float(self.y))
-        object.__setattr__(self, "theta", wrap_angle(float(self.theta)))
+        x, y, theta = float(self.x), float(self.y), float(self.theta)
+        if not (isfinite(x) and isfinite(y) and isfinite(theta)):
+            for name, v in (("x", x), ("y", y), ("theta", theta)):
+                _finite("Pose", name, v)
+        object.__setattr__(self, "x", x)
+        object.__setattr__(self, "y", y)
+        object.__setattr__(self, "theta", wrap_angle(theta))
 
     @classmethod
     def from_array(cls, a: FloatArray | list[float] | tuple[float, ...]) -> Pose:
@@ -104,7 +114,7 @@ class Pose:
         return [self.x, self.y, self.theta]
 
     def is_finite(self) -> bool:
-        """True when all three components are finite."""
+        """True when all three components are finite (always, as the constructor checks)."""
         return math.isfinite(self.x) and math.isfinite(self.y) and math.isfinite(self.theta)
 
 
@@ -312,6 +322,27 @@ class FieldMap:
 
 
 # --------------------------------------------------------------------------- log records
+#
+# Every record checks its numbers on construction: a NaN or an infinity is a ValueError
+# naming the field (``OdometryRecord.t: not a finite number (nan)``), so nothing built
+# through the API can carry one into the engine. The reader (fusion.logio) never builds a
+# record from such a line: it skips the line with a warning.
+
+
+def _finite(owner: str, name: str, value: float) -> None:
+    if not isfinite(value):
+        raise ValueError(f"{owner}.{name}: not a finite number ({value!r})")
+
+
+def _finite_opt(owner: str, name: str, value: float | None) -> None:
+    if value is not None and not isfinite(value):
+        raise ValueError(f"{owner}.{name}: not a finite number ({value!r})")
+
+
+def _finite_values(owner: str, values: Mapping[str, ContextValue]) -> None:
+    for key, v in values.items():
+        if type(v) is float and not isfinite(v):
+            raise ValueError(f"{owner}.values[{key!r}]: not a finite number ({v!r})")
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -328,6 +359,11 @@ class InitialPoseRecord:
     line: int = 0
     type: Literal["initial_pose"] = "initial_pose"
 
+    def __post_init__(self) -> None:
+        _finite("InitialPoseRecord", "t", self.t)
+        if self.cov is not None and not finite_array(np.asarray(self.cov, dtype=np.float64)):
+            raise ValueError("InitialPoseRecord.cov: not finite")
+
 
 @dataclass(frozen=True, slots=True)
 class OdometryRecord:
@@ -337,6 +373,9 @@ class OdometryRecord:
     pose: Pose
     line: int = 0
     type: Literal["odometry"] = "odometry"
+
+    def __post_init__(self) -> None:
+        _finite("OdometryRecord", "t", self.t)
 
 
 @dataclass(frozen=True, slots=True)
@@ -353,6 +392,11 @@ class CompassRecord:
     line: int = 0
     type: Literal["compass"] = "compass"
 
+    def __post_init__(self) -> None:
+        _finite("CompassRecord", "t", self.t)
+        _finite("CompassRecord", "heading", self.heading)
+        _finite_opt("CompassRecord", "field_strength", self.field_strength)
+
 
 @dataclass(frozen=True, slots=True, eq=False)
 class RangePointsRecord:
@@ -365,6 +409,11 @@ class RangePointsRecord:
     points: FloatArray
     line: int = 0
     type: Literal["range_points"] = "range_points"
+
+    def __post_init__(self) -> None:
+        _finite("RangePointsRecord", "t", self.t)
+        if not np.isfinite(self.points).all():
+            raise ValueError("RangePointsRecord.points: not finite")
 
 
 @dataclass(frozen=True, slots=True)
@@ -393,6 +442,10 @@ class LandmarkObservation:
     color: str | None = None
     shape: str | None = None
 
+    def __post_init__(self) -> None:
+        _finite("LandmarkObservation", "bearing", self.bearing)
+        _finite_opt("LandmarkObservation", "range", self.range)
+
 
 @dataclass(frozen=True, slots=True)
 class LandmarksRecord:
@@ -402,6 +455,9 @@ class LandmarksRecord:
     observations: tuple[LandmarkObservation, ...]
     line: int = 0
     type: Literal["landmarks"] = "landmarks"
+
+    def __post_init__(self) -> None:
+        _finite("LandmarksRecord", "t", self.t)
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -413,6 +469,10 @@ class ContextRecord:
     line: int = 0
     type: Literal["context"] = "context"
 
+    def __post_init__(self) -> None:
+        _finite("ContextRecord", "t", self.t)
+        _finite_values("ContextRecord", self.values)
+
 
 @dataclass(frozen=True, slots=True)
 class GroundTruthRecord:
@@ -422,6 +482,9 @@ class GroundTruthRecord:
     pose: Pose
     line: int = 0
     type: Literal["ground_truth"] = "ground_truth"
+
+    def __post_init__(self) -> None:
+        _finite("GroundTruthRecord", "t", self.t)
 
 
 @dataclass(frozen=True, slots=True)
@@ -435,6 +498,9 @@ class ImageRecord:
     path: str
     line: int = 0
     type: Literal["image"] = "image"
+
+    def __post_init__(self) -> None:
+        _finite("ImageRecord", "t", self.t)
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -452,6 +518,10 @@ class EventRecord:
     line: int = 0
     type: Literal["event"] = "event"
 
+    def __post_init__(self) -> None:
+        _finite("EventRecord", "t", self.t)
+        _finite_values("EventRecord", self.values)
+
 
 Record: TypeAlias = (
     InitialPoseRecord
@@ -464,6 +534,12 @@ Record: TypeAlias = (
     | ImageRecord
     | EventRecord
 )
+
+
+_RECORD_TYPES: frozenset[type] = frozenset({
+    InitialPoseRecord, OdometryRecord, CompassRecord, RangePointsRecord, LandmarksRecord,
+    ContextRecord, GroundTruthRecord, ImageRecord, EventRecord,
+})
 
 
 @dataclass(frozen=True, slots=True)
@@ -492,6 +568,16 @@ class Cycle:
     records: tuple[Record, ...] = ()
     late: tuple[Record, ...] = ()
     index: int = 0
+
+    def __post_init__(self) -> None:
+        _finite("Cycle", "t", self.t)
+        if type(self.odometry) is not OdometryRecord:
+            raise TypeError(f"Cycle.odometry: not an OdometryRecord "
+                            f"({type(self.odometry).__name__})")
+        for name, recs in (("records", self.records), ("late", self.late)):
+            for r in recs:
+                if type(r) not in _RECORD_TYPES:
+                    raise TypeError(f"Cycle.{name}: not a log record ({type(r).__name__})")
 
 
 # --------------------------------------------------------------------------- reports

@@ -1,23 +1,29 @@
 """YAML input that remembers where every value came from, and pydantic errors at file:line:col.
 
 PyYAML's ordinary loaders drop the node marks and silently keep the last of two equal
-keys. :func:`load_yaml` composes the node tree itself, builds plain Python values
-(dicts, lists, str, int, float, bool, None), rejects duplicate keys, and returns a
+keys. :func:`load_yaml` builds plain Python values (dicts, lists, str, int, float, bool,
+None) straight from the parser's event stream, rejects duplicate keys, and returns a
 :class:`Located` document whose :meth:`Located.where` answers "which line and column does
 the key path ``segments[3].start`` stand at?". :func:`validate` runs a pydantic model over
 the document and turns every validation error into a :class:`~fusion.errors.Problem` at
 the position of the offending key.
 
-Every file format of the project (maps, robot configurations, rule files) is read through
-here, so they all report errors the same way.
+Every file format of the project (maps, robot configurations, rule files, scenarios,
+cameras, sidecars) is read through here, so they all report errors the same way and share
+one set of bounds (:class:`YamlLimits`): the file's size, the number of nodes, the nesting
+depth, and no aliases (``*name``) nor merge keys (``<<``). Aliases are refused because
+each one repeats a whole subtree: nine lines of nested aliases expand to millions of
+nodes. The parser is streamed and stops at the first breach, so a hostile file costs what
+its first :attr:`YamlLimits.max_nodes` nodes cost, never more.
 """
 
 from __future__ import annotations
 
+import re
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, Final, TypeVar
 
 import yaml
 from pydantic import BaseModel, ValidationError
@@ -25,13 +31,64 @@ from pydantic_core import ErrorDetails
 
 from fusion.errors import InputError, Problem, format_key, reading
 
-__all__ = ["Located", "load_yaml", "load_yaml_text", "read_text", "validate"]
+__all__ = [
+    "DEFAULT_LIMITS",
+    "MAP_LIMITS",
+    "Located",
+    "ScalarMark",
+    "YamlLimits",
+    "load_yaml",
+    "load_yaml_text",
+    "read_text",
+    "validate",
+]
 
 _Loader: type[yaml.SafeLoader] = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 
 M = TypeVar("M", bound=BaseModel)
 
 KeyPath = tuple[str | int, ...]
+
+
+@dataclass(frozen=True, slots=True)
+class YamlLimits:
+    """Bounds on one YAML input file; a breach is an :class:`~fusion.errors.InputError`.
+
+    Attributes
+    ----------
+    max_bytes : int
+        Size of the file in bytes.
+    max_nodes : int
+        Scalars, mappings and sequences, keys included.
+    max_depth : int
+        Nesting of mappings and sequences.
+    """
+
+    max_bytes: int = 1024 * 1024
+    max_nodes: int = 20_000
+    max_depth: int = 32
+
+
+DEFAULT_LIMITS: Final = YamlLimits()
+"""Rule files, robot configurations, cameras, scenarios, sidecars: 1 MiB, 20,000 nodes,
+32 levels. The largest shipped one (configs/rules/robocup.yaml) is 6 kB and 177 nodes; a
+rule file at the node limit holds some 2,000 rules."""
+
+MAP_LIMITS: Final = YamlLimits(max_bytes=8 * 1024 * 1024, max_nodes=1_000_000, max_depth=32)
+"""Map files: 8 MiB, 1,000,000 nodes. A map of 20,000 segments is 1.4 MB and 260,000
+nodes; the largest shipped one (configs/maps/spl-2020.yaml) 8 kB and 738 nodes."""
+
+
+@dataclass(frozen=True, slots=True)
+class ScalarMark:
+    """Where a scalar value stands: its first character (a quote or a block indicator
+    included), its last line, and its style (None when plain; ``'``, ``"``, ``|``,
+    ``>``). Lines and columns 1-based."""
+
+    line: int
+    col: int
+    style: str | None
+    end_line: int
 
 
 @dataclass(frozen=True)
@@ -47,11 +104,15 @@ class Located:
     marks : dict
         ``key path -> (line, col)``, 1-based, for every mapping value and list item; for
         a mapping value the position is that of its key.
+    scalars : dict
+        ``key path -> ScalarMark`` of every scalar value, when asked for (see
+        :func:`load_yaml_text`); empty otherwise.
     """
 
     file: str
     data: Any
     marks: dict[KeyPath, tuple[int, int]]
+    scalars: dict[KeyPath, ScalarMark] = field(default_factory=dict)
 
     def where(self, path: Sequence[str | int]) -> tuple[int, int]:
         """Position of the deepest known prefix of ``path`` (the document start if none)."""
@@ -68,93 +129,311 @@ class Located:
         return Problem(self.file, line, col, format_key(path), message)
 
 
-def _pos(node: yaml.Node) -> tuple[int, int]:
-    return (node.start_mark.line + 1, node.start_mark.column + 1)
+def _pos(event: yaml.Event) -> tuple[int, int]:
+    mark = event.start_mark
+    return (mark.line + 1, mark.column + 1) if mark is not None else (0, 0)
 
 
-_COLLECTION_TAGS: dict[type[yaml.Node], str] = {
-    yaml.MappingNode: "tag:yaml.org,2002:map",
-    yaml.SequenceNode: "tag:yaml.org,2002:seq",
-}
+_MAP_TAG: Final = "tag:yaml.org,2002:map"
+_SEQ_TAG: Final = "tag:yaml.org,2002:seq"
+_STR_TAG: Final = "tag:yaml.org,2002:str"
+_MERGE_TAG: Final = "tag:yaml.org,2002:merge"
+_SCALAR_TAGS: Final = frozenset({
+    "tag:yaml.org,2002:null", "tag:yaml.org,2002:bool", "tag:yaml.org,2002:int",
+    "tag:yaml.org,2002:float", _STR_TAG, "tag:yaml.org,2002:timestamp",
+})
+_NO_KEY: Final = object()
+# plain scalars that YAML 1.1 resolves to int and float, read by Python directly (the
+# resolver's general patterns also take '0x1F', '1_000', '.inf'...: the slow path)
+_INT: Final = re.compile(r"[-+]?(?:0|[1-9][0-9]*)\Z")
+_FLOAT: Final = re.compile(r"[-+]?[0-9]+\.[0-9]*(?:[eE][-+][0-9]+)?\Z")
+
+
+class _BreachError(Exception):
+    """A limit broken: the one problem of the file."""
+
+    def __init__(self, problem: Problem) -> None:
+        super().__init__(str(problem))
+        self.problem = problem
+
+
+class _Frame:
+    """An open mapping or sequence: its value, key path and, for a mapping, the pending
+    key and the keys seen. ``skip`` frames swallow a refused key's value."""
+
+    __slots__ = ("items", "key", "path", "seen", "skip")
+
+    def __init__(self, items: dict[Any, Any] | list[Any] | None, path: KeyPath,
+                 skip: bool = False) -> None:
+        self.items = items
+        self.path = path
+        self.key: Any = _NO_KEY
+        self.seen: dict[Any, int] = {}
+        self.skip = skip
 
 
 class _Builder:
-    """Turns a composed node tree into plain values, recording marks and duplicate keys."""
+    """Plain values from the parser's events, with marks, duplicate keys and the limits."""
 
-    def __init__(self, file: str) -> None:
+    def __init__(self, file: str, limits: YamlLimits, scalar_marks: bool) -> None:
         self.file = file
+        self.limits = limits
         self.marks: dict[KeyPath, tuple[int, int]] = {}
+        self.scalars: dict[KeyPath, ScalarMark] | None = {} if scalar_marks else None
         self.problems: list[Problem] = []
-        self._constructor = _Loader("")
+        self.nodes = 0
+        self.documents = 0
+        self.root: Any = None
+        self.has_root = False
+        self._loader = _Loader("")
+        self._stack: list[_Frame] = []
+        self._cache: dict[str, tuple[Any, bool]] = {}
 
-    def build(self, node: yaml.Node, path: KeyPath) -> Any:
-        expected = _COLLECTION_TAGS.get(type(node))
-        if expected is not None and node.tag != expected:
-            self.problems.append(
-                Problem(self.file, *_pos(node), format_key(path),
-                        f"unsupported YAML tag {node.tag!r}")
-            )
-            return None
-        if isinstance(node, yaml.MappingNode):
-            out: dict[Any, Any] = {}
-            seen: dict[Any, tuple[int, int]] = {}
-            for key_node, value_node in node.value:
-                if key_node.tag == "tag:yaml.org,2002:merge":
-                    self.problems.append(
-                        Problem(self.file, *_pos(key_node), format_key(path),
-                                "YAML merge keys ('<<') are not supported")
-                    )
+    def problem(self, event: yaml.Event, path: KeyPath, message: str) -> None:
+        self.problems.append(Problem(self.file, *_pos(event), format_key(path), message))
+
+    def feed(self, events: Any) -> None:
+        """Consume the event stream (raises yaml errors and :class:`_BreachError`)."""
+        stack = self._stack
+        max_nodes = self.limits.max_nodes
+        marks, scalars = self.marks, self.scalars
+        plain = self._plain
+        scalar_event = yaml.ScalarEvent
+        for ev in events:
+            cls = type(ev)
+            if cls is scalar_event:
+                self.nodes += 1
+                top = stack[-1] if stack else None
+                if (top is not None and ev.tag is None and not top.skip
+                        and top.key is not _SKIP and self.nodes <= max_nodes):
+                    # the common case, inline: an untagged scalar in an open collection
+                    if ev.style or not ev.implicit[0]:
+                        value, ok = ev.value, True
+                    else:
+                        value, ok = plain(ev.value)
+                    if ok:
+                        items = top.items
+                        if type(items) is list:
+                            path: KeyPath = (*top.path, len(items))
+                            items.append(value)
+                        elif top.key is _NO_KEY:
+                            self._key(ev, top, value, None)
+                            continue
+                        else:
+                            path = (*top.path, str(top.key))
+                            items[top.key] = value  # type: ignore[index]
+                            top.key = _NO_KEY
+                        mark = ev.start_mark
+                        if type(items) is list:
+                            marks[path] = (mark.line + 1, mark.column + 1)
+                        if scalars is not None:
+                            scalars[path] = ScalarMark(mark.line + 1, mark.column + 1,
+                                                       ev.style or None, ev.end_mark.line + 1)
+                        continue
+                self.nodes -= 1
+            if cls is scalar_event or cls is yaml.MappingStartEvent or \
+                    cls is yaml.SequenceStartEvent or cls is yaml.AliasEvent:
+                self.nodes += 1
+                if self.nodes > max_nodes:
+                    raise _BreachError(Problem(
+                        self.file, *_pos(ev), "(document)",
+                        f"more than {max_nodes} YAML nodes (the limit of an input file)"))
+                if stack and stack[-1].skip:
+                    if cls is not yaml.ScalarEvent and cls is not yaml.AliasEvent:
+                        stack.append(_Frame(None, (), skip=True))
                     continue
-                key = self.build(key_node, (*path, "?"))
-                if not isinstance(key, str | int | float | bool) and key is not None:
-                    self.problems.append(
-                        Problem(self.file, *_pos(key_node), format_key(path),
-                                "a mapping key must be a plain scalar")
-                    )
-                    continue
-                kpath = (*path, str(key))
-                if key in seen:
-                    first = seen[key]
-                    self.problems.append(
-                        Problem(self.file, *_pos(key_node), format_key(kpath),
-                                f"duplicate key (first defined at line {first[0]})")
-                    )
-                    continue
-                seen[key] = _pos(key_node)
-                self.marks[kpath] = _pos(key_node)
-                out[key] = self.build(value_node, kpath)
-            self.marks.pop((*path, "?"), None)
-            return out
-        if isinstance(node, yaml.SequenceNode):
-            items = []
-            for i, item in enumerate(node.value):
-                ipath = (*path, i)
-                self.marks[ipath] = _pos(item)
-                items.append(self.build(item, ipath))
-            return items
-        if isinstance(node, yaml.ScalarNode):
-            try:
-                return self._constructor.construct_object(node, deep=True)
-            except yaml.constructor.ConstructorError:
-                self.problems.append(
-                    Problem(self.file, *_pos(node), format_key(path),
-                            f"unsupported YAML tag {node.tag!r}")
-                )
-                return None
-        raise TypeError(f"unexpected YAML node {node!r}")  # pragma: no cover
+                self._node(ev, cls)
+            elif cls is yaml.MappingEndEvent or cls is yaml.SequenceEndEvent:
+                stack.pop()
+            elif cls is yaml.DocumentStartEvent:
+                self.documents += 1
+                if self.documents > 1:
+                    mark = ev.start_mark
+                    raise InputError.single(
+                        self.file, mark.line + 1, mark.column + 1, "(document)",
+                        "YAML syntax error: a file holds one YAML document, "
+                        "found a second one ('---')")
+
+    def _place(self, ev: yaml.Event, value: Any) -> tuple[bool, KeyPath]:
+        """Put ``value`` where it goes; returns (placed as a value, its path). A mapping
+        key is held until its value arrives."""
+        stack = self._stack
+        if not stack:
+            self.root, self.has_root = value, True
+            self.marks[()] = _pos(ev)
+            return True, ()
+        top = stack[-1]
+        if isinstance(top.items, list):
+            path = (*top.path, len(top.items))
+            self.marks[path] = _pos(ev)
+            top.items.append(value)
+            return True, path
+        assert isinstance(top.items, dict)
+        if top.key is _NO_KEY:
+            return False, top.path
+        key = top.key
+        top.key = _NO_KEY
+        path = (*top.path, str(key))
+        top.items[key] = value
+        return True, path
+
+    def _key(self, ev: yaml.Event, top: _Frame, key: Any, tag: str | None) -> None:
+        """A mapping key (a scalar): refuse merge keys and duplicates, else hold it."""
+        if tag == _MERGE_TAG:
+            self.problem(ev, top.path, "YAML merge keys ('<<') are not supported")
+            top.key = _SKIP
+            return
+        if not isinstance(key, str | int | float | bool) and key is not None:
+            self.problem(ev, top.path, "a mapping key must be a plain scalar")
+            top.key = _SKIP
+            return
+        kpath = (*top.path, str(key))
+        first = top.seen.get(key)
+        if first is not None:
+            self.problem(ev, kpath, f"duplicate key (first defined at line {first})")
+            top.key = _SKIP
+            return
+        line, col = _pos(ev)
+        top.seen[key] = line
+        self.marks[kpath] = (line, col)
+        top.key = key
+
+    def _node(self, ev: Any, cls: type[yaml.Event]) -> None:
+        stack = self._stack
+        top = stack[-1] if stack else None
+        if top is not None and top.key is _SKIP:
+            # the value of a refused key: dropped, and nothing inside it is reported
+            top.key = _NO_KEY
+            if cls is yaml.MappingStartEvent or cls is yaml.SequenceStartEvent:
+                stack.append(_Frame(None, (), skip=True))
+            return
+        as_key = top is not None and isinstance(top.items, dict) and top.key is _NO_KEY
+        if cls is yaml.ScalarEvent:
+            value, tag = self._scalar(ev, top.path if top is not None else ())
+            if as_key:
+                assert top is not None
+                self._key(ev, top, value, tag)
+                return
+            _, path = self._place(ev, value)
+            if self.scalars is not None:
+                self.scalars[path] = ScalarMark(
+                    ev.start_mark.line + 1, ev.start_mark.column + 1, ev.style or None,
+                    ev.end_mark.line + 1)
+            return
+        if cls is yaml.AliasEvent:
+            if as_key:
+                assert top is not None
+                self.problem(ev, top.path, "YAML aliases ('*name') are not supported")
+                top.key = _SKIP
+                return
+            _, path = self._place(ev, None)
+            # the first alias ends the parse: a file of aliases reports one line
+            raise _BreachError(Problem(self.file, *_pos(ev), format_key(path),
+                                       "YAML aliases ('*name') are not supported"))
+        # a mapping or a sequence
+        if as_key:
+            assert top is not None
+            self.problem(ev, top.path, "a mapping key must be a plain scalar")
+            top.key = _SKIP
+            stack.append(_Frame(None, (), skip=True))
+            return
+        is_map = cls is yaml.MappingStartEvent
+        expected = _MAP_TAG if is_map else _SEQ_TAG
+        items: dict[Any, Any] | list[Any] = {} if is_map else []
+        if ev.tag is not None and ev.tag != "!" and ev.tag != expected:
+            _, path = self._place(ev, None)
+            self.problem(ev, path, f"unsupported YAML tag {ev.tag!r}")
+            stack.append(_Frame(None, (), skip=True))
+            return
+        _, path = self._place(ev, items)
+        if len(stack) >= self.limits.max_depth:
+            raise _BreachError(Problem(
+                self.file, *_pos(ev), format_key(path),
+                f"nested more than {self.limits.max_depth} levels deep "
+                "(the limit of an input file)"))
+        stack.append(_Frame(items, path))
+
+    def _plain(self, text: str) -> tuple[Any, bool]:
+        """The value of an untagged plain scalar, and whether its resolved tag is one of
+        the supported ones (a merge key's is not: the slow path reports it)."""
+        if _INT.match(text):
+            return int(text), True
+        if _FLOAT.match(text):
+            return float(text), True
+        hit = self._cache.get(text)
+        if hit is not None:
+            return hit
+        tag = self._loader.resolve(yaml.ScalarNode, text, (True, False))  # type: ignore[no-untyped-call]
+        if tag == _STR_TAG:
+            out: tuple[Any, bool] = (text, True)
+        elif tag in _SCALAR_TAGS:
+            node = yaml.ScalarNode(tag, text)
+            out = (self._loader.yaml_constructors[tag](self._loader, node), True)
+        else:
+            out = (None, False)
+        if len(self._cache) < 4096:
+            self._cache[text] = out
+        return out
+
+    def _scalar(self, ev: Any, path: KeyPath) -> tuple[Any, str | None]:
+        """The scalar's value and tag (None when its tag is refused: reported)."""
+        tag = ev.tag
+        if tag is None or tag == "!":
+            if ev.style or not ev.implicit[0]:
+                return ev.value, _STR_TAG  # quoted or block: a string
+            tag = self._loader.resolve(  # type: ignore[no-untyped-call]
+                yaml.ScalarNode, ev.value, ev.implicit)
+        if tag == _STR_TAG:
+            return ev.value, tag
+        if tag == _MERGE_TAG:
+            return ev.value, tag
+        if tag not in _SCALAR_TAGS:
+            line, col = _pos(ev)
+            where = path
+            top = self._stack[-1] if self._stack else None
+            if top is not None and isinstance(top.items, dict) and top.key is not _NO_KEY \
+                    and top.key is not _SKIP:
+                where = (*path, str(top.key))
+            self.problems.append(Problem(self.file, line, col, format_key(where),
+                                         f"unsupported YAML tag {tag!r}"))
+            return None, None
+        node = yaml.ScalarNode(tag, ev.value, ev.start_mark, ev.end_mark, ev.style)
+        return self._loader.yaml_constructors[tag](self._loader, node), tag
 
 
-def load_yaml_text(text: str, file: str) -> Located:
+_SKIP: Final = object()
+
+
+def load_yaml_text(text: str, file: str, *, limits: YamlLimits = DEFAULT_LIMITS,
+                   scalar_marks: bool = False) -> Located:
     """Parse YAML ``text`` (named ``file`` in messages) into a :class:`Located` document.
+
+    Parameters
+    ----------
+    text : str
+        The document.
+    file : str
+        Its name in messages.
+    limits : YamlLimits
+        The bounds (size in UTF-8 bytes, nodes, depth).
+    scalar_marks : bool
+        Also record every scalar value's :class:`ScalarMark` in ``Located.scalars`` (the
+        rule loader points into expressions with them).
 
     Raises
     ------
     InputError
         On a syntax error (tabs used for indentation, unbalanced brackets...), an empty
-        document, several documents in one file, a duplicate key, or a merge key.
+        document, several documents in one file, a duplicate key, a merge key, an alias,
+        an unsupported tag, or a breach of ``limits``.
     """
+    if len(text) > limits.max_bytes or len(text.encode("utf-8")) > limits.max_bytes:
+        raise InputError.single(file, 1, 1, "(file)", _too_big(len(text.encode()), limits))
+    builder = _Builder(file, limits, scalar_marks)
     try:
-        node = yaml.compose(text, Loader=_Loader)
+        builder.feed(yaml.parse(text, Loader=_Loader))
+    except _BreachError as exc:
+        raise InputError([exc.problem]) from None
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark or exc.context_mark
         line, col = (mark.line + 1, mark.column + 1) if mark is not None else (0, 0)
@@ -166,40 +445,55 @@ def load_yaml_text(text: str, file: str) -> Located:
             what = "a file holds one YAML document, found a second one ('---')"
         msg = f"YAML syntax error: {what}"
         raise InputError.single(file, line, col, "(document)", msg) from None
-    except yaml.YAMLError as exc:  # ComposerError for multiple documents lacks marks sometimes
+    except yaml.YAMLError as exc:
         raise InputError.single(file, 0, 0, "(document)", f"YAML error: {exc}") from None
-    if node is None:
+    if not builder.has_root:
         raise InputError.single(file, 1, 1, "(document)", "the file is empty")
-    builder = _Builder(file)
-    builder.marks[()] = _pos(node)
-    data = builder.build(node, ())
     if builder.problems:
         raise InputError(builder.problems)
-    return Located(file, data, builder.marks)
+    return Located(file, builder.root, builder.marks, builder.scalars or {})
 
 
-def load_yaml(path: str | Path) -> Located:
+def _too_big(size: int, limits: YamlLimits) -> str:
+    return (f"the file is {size / 1e6:.1f} MB, more than the {limits.max_bytes / 1e6:.1f} MB "
+            "limit of a YAML input file")
+
+
+def load_yaml(path: str | Path, *, limits: YamlLimits = DEFAULT_LIMITS,
+              scalar_marks: bool = False) -> Located:
     """Read and parse a YAML file; see :func:`load_yaml_text`.
 
     Raises
     ------
     InputError
-        When the file is missing or unreadable, not UTF-8, or not valid YAML.
+        When the file is missing or unreadable, not UTF-8, larger than
+        ``limits.max_bytes``, or not valid YAML.
     """
-    return load_yaml_text(read_text(path), str(path))
+    return load_yaml_text(read_text(path, limits.max_bytes), str(path), limits=limits,
+                          scalar_marks=scalar_marks)
 
 
-def read_text(path: str | Path) -> str:
-    """The UTF-8 text of an input file.
+def read_text(path: str | Path, max_bytes: int | None = None) -> str:
+    """The UTF-8 text of an input file, of at most ``max_bytes`` bytes (default: the YAML
+    limit, :attr:`YamlLimits.max_bytes`); only that much is ever read, whatever the file
+    (``/dev/zero`` included).
 
     Raises
     ------
     InputError
         ``file:0:0: (file): ...`` when the file is missing, a directory, not UTF-8, or
-        unreadable.
+        unreadable; ``file:1:1: (file): ...`` when it is larger than ``max_bytes``.
     """
+    limit = DEFAULT_LIMITS.max_bytes if max_bytes is None else max_bytes
     with reading(str(path)):
-        return Path(path).read_text(encoding="utf-8")
+        with open(path, "rb") as f:
+            data = f.read(limit + 1)
+            if len(data) > limit:
+                f.seek(0, 2)
+                size = max(f.tell(), len(data))
+                raise InputError.single(str(path), 1, 1, "(file)",
+                                        _too_big(size, YamlLimits(max_bytes=limit)))
+        return data.decode("utf-8")
 
 
 def _message(err: ErrorDetails) -> str:

@@ -19,7 +19,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-import yaml
 from pydantic import BaseModel, ValidationError
 
 from fusion.errors import InputError, Problem, format_key
@@ -181,35 +180,21 @@ class _ScalarMark:
     indent: int  # block scalars: column (0-based) of the content
 
 
-def _scalar_marks(text: str) -> dict[KeyPath, _ScalarMark]:
-    """Where each scalar value starts, by key path (as :class:`Located` keys them)."""
-    try:
-        root = yaml.compose(text, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
-    except yaml.YAMLError:  # pragma: no cover - load_yaml_text has already reported it
-        return {}
-    lines = text.splitlines()
-    constructor = yaml.SafeLoader("")
+def _scalar_marks(doc: Located, text: str) -> dict[KeyPath, _ScalarMark]:
+    """Where each scalar value starts, by key path (as :class:`Located` keys them), from
+    the marks the loader recorded (the file is parsed once)."""
+    lines: list[str] | None = None
     out: dict[KeyPath, _ScalarMark] = {}
-    stack: list[tuple[yaml.Node, KeyPath]] = [(root, ())] if root is not None else []
-    while stack:
-        node, path = stack.pop()
-        if isinstance(node, yaml.MappingNode):
-            for k, val in node.value:
-                if isinstance(k, yaml.ScalarNode):
-                    key = constructor.construct_object(k, deep=True)
-                    stack.append((val, (*path, str(key))))
-        elif isinstance(node, yaml.SequenceNode):
-            stack.extend((item, (*path, i)) for i, item in enumerate(node.value))
-        elif isinstance(node, yaml.ScalarNode):
-            s, e = node.start_mark, node.end_mark
-            indent = 0
-            if node.style in ("|", ">"):
-                for ln in lines[s.line + 1:]:
-                    if ln.strip():
-                        indent = len(ln) - len(ln.lstrip(" "))
-                        break
-            out[path] = _ScalarMark(s.line + 1, s.column + 1, node.style or None,
-                                    e.line + 1, indent)
+    for path, m in doc.scalars.items():
+        indent = 0
+        if m.style in ("|", ">"):
+            if lines is None:
+                lines = text.splitlines()
+            for ln in lines[m.line:]:
+                if ln.strip():
+                    indent = len(ln) - len(ln.lstrip(" "))
+                    break
+        out[path] = _ScalarMark(m.line, m.col, m.style, m.end_line, indent)
     return out
 
 
@@ -219,7 +204,7 @@ class _Checker:
     def __init__(self, doc: Located, text: str) -> None:
         self.doc = doc
         self.problems: list[Problem] = []
-        self.scalars = _scalar_marks(text)
+        self.scalars = _scalar_marks(doc, text)
 
     def add(self, path: KeyPath, message: str) -> None:
         self.problems.append(self.doc.problem(path, message))
@@ -472,7 +457,7 @@ def check_rules_text(text: str, file: str = "<rules>", schema: SchemaLike | None
     See :func:`load_rules_text` for the parameters. An empty list: the file is valid.
     """
     try:
-        doc = load_yaml_text(text, file)
+        doc = load_yaml_text(text, file, scalar_marks=True)
     except InputError as exc:
         return list(exc.problems)
     _, problems = _build(doc, text, _as_schema(schema, localizers))
@@ -531,7 +516,7 @@ def load_rules_text(text: str, file: str = "<rules>", schema: SchemaLike | None 
     InputError
         With every problem of the file, in line order.
     """
-    doc = load_yaml_text(text, file)
+    doc = load_yaml_text(text, file, scalar_marks=True)
     rs, problems = _build(doc, text, _as_schema(schema, localizers))
     if rs is None:
         raise InputError(problems or [Problem(file, 1, 1, "(document)", "invalid rule file")])

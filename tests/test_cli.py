@@ -125,7 +125,8 @@ def test_check_tells_unknown_files(tmp_path: Path, capsys: pytest.CaptureFixture
     assert main(["check", str(f)]) == 2
     assert capsys.readouterr().out == (
         f"{f}:1:1: (document): cannot tell what this file is: expected a top-level "
-        "'segments' (map), 'rules' (rules), 'localizers' (robot)\n")
+        "'segments' (map), 'rules' (rules), 'localizers' (robot), 'duration_s' (scenario), "
+        "'focal_length_mm' (camera)\n")
 
 
 def test_explain_says_which_rule_fired_and_why(tmp_path: Path,

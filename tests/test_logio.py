@@ -613,17 +613,27 @@ def test_gz_input(in_tmp: Path) -> None:
 
 
 def test_truncated_gz_keeps_what_was_read_and_warns(in_tmp: Path) -> None:
-    data = gzip.compress(text(*[odo(float(i)) for i in range(2000)]).encode())
+    plain = text(*[odo(float(i)) for i in range(2000)]).encode()
+    data = gzip.compress(plain)
     Path("log.jsonl.gz").write_bytes(data[: len(data) // 2])
     reader = read_cycles("log.jsonl.gz")
     cycles = list(reader)
     assert 0 < len(cycles) < 2000
     (w,) = reader.stats.warnings
-    assert w.message == f"log.jsonl.gz:{w.line}: (file): the compressed file is truncated here"
+    at = reader.stats.truncated_at
+    assert at is not None
+    # the offset is where the decompressed data stop: past every line read, within the log
+    assert len(b"".join(plain.splitlines(keepends=True)[: len(cycles)])) <= at < len(plain)
+    assert w.message == (f"log.jsonl.gz:{w.line}: (file): the compressed file is truncated: "
+                         f"the log ends after byte {at} of its decompressed data; the rest "
+                         "is lost")
     assert reader.stats.bad_lines == 1
     with pytest.raises(InputError, match=r"^log\.jsonl\.gz:\d+:0: \(file\): the compressed "
-                       r"file is truncated here$"):
+                       r"file is truncated: the log ends after byte \d+ "):
         list(read_cycles("log.jsonl.gz", strict=True))
+    complete = read_cycles(io.BytesIO(plain))
+    list(complete)
+    assert complete.stats.truncated_at is None
 
 
 def test_not_gzip(in_tmp: Path) -> None:
@@ -795,18 +805,34 @@ def test_log_writer_output_and_gz(in_tmp: Path) -> None:
     assert reader.stats.unknown_types == {"sonar": 1}
 
 
+def unchecked(cls: type[Any], **fields: Any) -> Any:
+    """An instance of the frozen dataclass ``cls`` built without its validation: what
+    code that bypasses the constructors could hand a writer (its last line of defence)."""
+    obj = object.__new__(cls)
+    for k, v in fields.items():
+        object.__setattr__(obj, k, v)
+    return obj
+
+
+def nan_pose(x: float, y: float, theta: float) -> Pose:
+    p: Pose = unchecked(Pose, x=x, y=y, theta=theta)
+    return p
+
+
 def test_log_writer_refuses_non_finite_numbers() -> None:
     out = io.StringIO()
     w = LogWriter(out)
     with pytest.raises(ValueError, match=r"^odometry\.pose\[2\]: non-finite number nan cannot "
                        r"be written$"):
-        w.write(OdometryRecord(0.0, Pose(0.0, 0.0, math.nan)))
+        w.write(OdometryRecord(0.0, nan_pose(0.0, 0.0, math.nan)))
     with pytest.raises(ValueError, match=r"^range_points\.points: non-finite number cannot be "
                        r"written$"):
-        w.write(RangePointsRecord(0.0, np.array([[1.0, math.inf]])))
+        w.write(unchecked(RangePointsRecord, t=0.0, points=np.array([[1.0, math.inf]]), line=0,
+                          type="range_points"))
     with pytest.raises(ValueError, match=r"^range_points\.t: non-finite number inf cannot be "
                        r"written$"):
-        w.write(RangePointsRecord(math.inf, np.zeros((0, 2))))
+        w.write(unchecked(RangePointsRecord, t=math.inf, points=np.zeros((0, 2)), line=0,
+                          type="range_points"))
     with pytest.raises(ValueError, match=r"^a\.b\[1\]: non-finite number -inf cannot be written$"):
         w.write_dict({"t": 0.0, "type": "x", "a": {"b": [1.0, -math.inf]}})
     w.close()
@@ -849,9 +875,9 @@ def test_estimates_round_trip(in_tmp: Path) -> None:
 @pytest.mark.parametrize(
     ("est", "message"),
     [
-        (estimate(pose=Pose(math.nan, 0.0, 0.0)),
+        (estimate(pose=nan_pose(math.nan, 0.0, 0.0)),
          "estimate at t=1.5: non-finite t or pose [nan, 0.0, 0.0] cannot be written"),
-        (estimate(pose=Pose(0.0, math.inf, 0.0)),
+        (estimate(pose=nan_pose(0.0, math.inf, 0.0)),
          "estimate at t=1.5: non-finite t or pose [0.0, inf, 0.0] cannot be written"),
         (estimate(t=math.nan),
          "estimate at t=nan: non-finite t or pose [1.25, -0.5, 0.0] cannot be written"),

@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 from typing import Any
 
 from fusion.errors import InputError
-from fusion.logio import LogWarning
+from fusion.logio import LogWarning, ReadStats
 from fusion.maps import load_map
+from fusion.outputs import SafeOutputs, refuse_clobber
 from fusion.policies import image_frontend, make_policy
 from fusion.replay import replay
 from fusion.robot import load_robot
@@ -54,6 +56,11 @@ def register(sub: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Entry of ``fusion run``; returns the exit code."""
+    outputs = {"--out": args.out, "--trace": args.trace}
+    policy_file = args.policy if args.policy and Path(args.policy).exists() else None
+    inputs = {"--map": args.map, "--log": args.log, "--robot": args.robot,
+              "--policy": policy_file}
+    refuse_clobber(outputs, inputs)  # before anything is read or written
     field_map = load_map(args.map)
     robot = load_robot(args.robot) if args.robot else None
     policy = make_policy(args.policy, field_map, robot)
@@ -69,20 +76,44 @@ def run(args: argparse.Namespace) -> int:
         elif shown == MAX_WARNINGS + 1:
             print("warning: further bad lines are only counted", file=sys.stderr)
 
-    try:
-        frontend = image_frontend(robot)
-        summary = replay(args.log, args.out, policy, strict=args.strict, on_warning=warn,
-                         trace=args.trace, frontend=frontend)
-    except InputError as exc:
-        # the map, robot and policy are loaded: this is the log (a missing file, or a bad
-        # line under --strict), which the contract counts as "any other failure"
-        if args.debug:
-            raise
-        print(str(exc), file=sys.stderr)
-        return 1
+    with SafeOutputs(outputs) as outs:
+        try:
+            frontend = image_frontend(robot)
+            out = outs["--out"]
+            assert out is not None  # a required option
+            summary = replay(args.log, out, policy, strict=args.strict,
+                             on_warning=warn, trace=outs["--trace"], frontend=frontend)
+        except InputError as exc:
+            # the map, robot and policy are loaded: this is the log (a missing file, or a
+            # bad line under --strict), which the contract counts as "any other failure"
+            outs.discard()
+            if args.debug:
+                raise
+            print(str(exc), file=sys.stderr)
+            return 1
+        if summary.cycles == 0:
+            outs.discard()  # a failure leaves the previous output as it was
+            print(f"fusion run: error: {_no_cycle(args.log, summary.stats)}", file=sys.stderr)
+            return 1
     if frontend is not None and frontend.skipped:
         for problem in frontend.problems[:MAX_WARNINGS]:
             print(f"warning: image skipped: {problem}", file=sys.stderr)
         print(f"fusion run: {frontend.skipped} images could not be read", file=sys.stderr)
+    if args.quiet and summary.stats.truncated_at is not None:
+        # the one warning --quiet keeps: records are missing from the end of the log
+        print(f"warning: {args.log}: the compressed file is truncated after byte "
+              f"{summary.stats.truncated_at} of its decompressed data", file=sys.stderr)
     print(summary.line(), file=sys.stderr)
     return 0
+
+
+def _no_cycle(log: str, stats: ReadStats) -> str:
+    """Why a log gave no cycle, in one line."""
+    bad = stats.bad_lines
+    if stats.lines == stats.blank_lines:
+        return f"{log} is empty: no valid cycle, nothing written"
+    if stats.records == 0 and bad and not stats.unknown_types:
+        return f"{log}: every line is bad ({bad} of {stats.lines}): no valid cycle, nothing written"
+    return (f"{log}: no valid odometry record ({stats.records} valid records, {bad} bad lines, "
+            f"{sum(stats.unknown_types.values())} of unknown types): no valid cycle, "
+            "nothing written")
