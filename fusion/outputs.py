@@ -129,6 +129,7 @@ class SafeOutputs:
         # the final file is the target of a symbolic link, as plain writing would do
         final = Path(_real(path))
         try:
+            final.parent.mkdir(parents=True, exist_ok=True)  # as writing it would
             fd, temp = tempfile.mkstemp(prefix=".fusion-", suffix="-" + final.name,
                                         dir=final.parent)
         except OSError as exc:

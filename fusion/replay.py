@@ -18,8 +18,9 @@ from typing import Protocol, TextIO
 import numpy as np
 import orjson
 
+from fusion.errors import InputError
 from fusion.geometry import compose, interpolate_pose, relative
-from fusion.logio import EstimatesWriter, LogWarning, ReadStats, read_cycles
+from fusion.logio import CycleReader, EstimatesWriter, LogWarning, ReadStats, read_cycles
 from fusion.types import (
     ContextRecord,
     Cycle,
@@ -246,9 +247,16 @@ def replay(
     dropped = 0
     trace_file = open(trace, "wb") if trace is not None else None  # noqa: SIM115
     log_dir = Path(log).parent if isinstance(log, str | Path) else Path.cwd()
+    last_t = -math.inf
     try:
         with EstimatesWriter(out) as writer:
             for cycle in reader:
+                if cycle.t < last_t:
+                    # an odometry record earlier than the previous cycle: time may not go
+                    # back (Engine.step refuses it); skipped and counted as a bad line
+                    _backwards(reader, cycle, last_t, strict, on_warning)
+                    continue
+                last_t = cycle.t
                 if frontend is not None:
                     cycle = frontend(cycle, log_dir)
                 est = policy.step(cycle)
@@ -264,6 +272,21 @@ def replay(
     stats.late_dropped = dropped
     stats.late_used = max(0, stats.late - dropped)
     return ReplaySummary(policy.name, cycles, stats, time.perf_counter() - start)
+
+
+def _backwards(reader: CycleReader, cycle: Cycle, last_t: float, strict: bool,
+               on_warning: Callable[[LogWarning], None] | None) -> None:
+    """Count (or, under ``strict``, refuse) a cycle whose time goes back."""
+    line = cycle.odometry.line
+    text = f"t {cycle.t!r} is earlier than the previous cycle's {last_t!r}: skipped"
+    if strict:
+        raise InputError.single(reader.file, line, 0, "odometry", text)
+    reader.stats.bad_lines += 1
+    reader.stats.cycles -= 1
+    w = LogWarning(line, f"{reader.file}:{line}: odometry: {text}")
+    reader.stats.warnings.append(w)
+    if on_warning is not None:
+        on_warning(w)
 
 
 def _trace_record(policy: Policy, est: Estimate) -> dict[str, object]:

@@ -4,10 +4,14 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 from typing import Any
 
+from fusion.compare.metrics import read_truth
 from fusion.compare.report import summary_markdown
-from fusion.compare.runner import compare
+from fusion.compare.runner import compare, expand_logs
+from fusion.errors import UsageError
+from fusion.outputs import quiet_broken_pipe, refuse_clobber
 
 __all__ = ["register", "run"]
 
@@ -37,17 +41,34 @@ def register(sub: Any) -> None:
                    help="dask scheduler address, e.g. tcp://host:8786 (with --executor dask)")
     p.add_argument("--no-plots", action="store_true", help="write the tables only")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--without-truth", action="store_true",
+                   help="accept logs without ground truth: only the metrics that need none "
+                   "(cycles, jumps, speed) are computed, the error metrics are '-'")
     p.set_defaults(run=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    """Entry of ``fusion compare``; returns the exit code."""
+    """Entry of ``fusion compare``; returns the exit code (2 for a log without ground
+    truth, unless ``--without-truth``: its error metrics would all be '-')."""
+    logs = expand_logs(args.logs)
+    inputs: dict[str, str | Path | None] = {"--map": args.map, "--robot": args.robot}
+    inputs.update({f"--logs ({p})": p for p in logs})
+    inputs.update({f"--policy ({p})": p for p in args.policy if Path(p).exists()})
+    refuse_clobber({"--out": args.out}, inputs)
+    if not args.without_truth:
+        for log in logs:
+            truth, _ = read_truth(log)
+            if len(truth.t) == 0:
+                raise UsageError(
+                    f"{log} has no ground_truth records: the error metrics need them "
+                    "(--without-truth computes only cycles, jumps and speed)")
     cmp = compare(
         args.logs, args.policy, args.out, map_path=args.map, robot=args.robot,
         n_jobs=args.jobs, executor=args.executor, scheduler=args.scheduler,
         progress=not args.no_progress, plots=not args.no_plots,
     )
-    print(summary_markdown(cmp))
+    with quiet_broken_pipe():
+        print(summary_markdown(cmp))
     print(
         f"fusion compare: {len(cmp.logs)} logs x {len(cmp.policies)} policies in "
         f"{cmp.wall_s:.1f} s -> {cmp.out / 'index.html'}",

@@ -7,6 +7,7 @@ import sys
 from typing import Any
 
 from fusion.compare.tum import export_estimates, export_ground_truth
+from fusion.outputs import safe_outputs
 
 __all__ = ["register", "run"]
 
@@ -30,11 +31,15 @@ def register(sub: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Entry of ``fusion export``; returns the exit code."""
-    if args.estimates is not None:
-        n = export_estimates(args.estimates, args.out)
-        what = args.estimates
-    else:
-        n = export_ground_truth(args.log, args.out)
-        what = f"ground truth of {args.log}"
+    with safe_outputs({"--out": args.out},
+                      {"--estimates": args.estimates, "--log": args.log}) as outs:
+        out = outs["--out"]
+        assert out is not None  # a required option
+        if args.estimates is not None:
+            n = export_estimates(args.estimates, out)
+            what = args.estimates
+        else:
+            n = export_ground_truth(args.log, out)
+            what = f"ground truth of {args.log}"
     print(f"fusion export: {n} poses of {what} -> {args.out}", file=sys.stderr)
     return 0

@@ -20,6 +20,7 @@ import sys
 from fusion.importers.carmen import CarmenOptions, read_carmen
 from fusion.importers.common import SyntheticOdometryModel, write_log
 from fusion.importers.rosbag import RosbagOptions, read_rosbag
+from fusion.outputs import safe_outputs
 from localizers.motion import FourAlpha
 
 __all__ = ["register", "run"]
@@ -115,13 +116,15 @@ def run(args: argparse.Namespace) -> int:
             initial_pose=args.initial_pose, max_range=args.max_range,
             laser_offset=args.laser_offset, beam_offset=math.radians(args.beam_offset),
         )
-        stats = write_log(read_carmen(args.input, opts), args.out)
+        with safe_outputs({"--out": args.out}, {"IN": args.input}) as outs:
+            stats = write_log(read_carmen(args.input, opts), str(outs["--out"]))
         print(stats.summary("lines"), file=sys.stderr)
         return 0
     ropts = RosbagOptions(
         odom=args.odom, scan=args.scan, truth=args.truth, compass=args.compass,
         laser_pose=args.laser_pose, heading_offset=args.heading_offset, stamp=args.stamp,
     )
-    stats = write_log(read_rosbag(args.input, ropts), args.out)
+    with safe_outputs({"--out": args.out}, {"BAG": args.input}) as outs:
+        stats = write_log(read_rosbag(args.input, ropts), str(outs["--out"]))
     print(stats.summary("messages"), file=sys.stderr)
     return 0

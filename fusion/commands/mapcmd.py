@@ -18,6 +18,7 @@ from pathlib import Path
 
 from fusion.mapbuild import ExtractParams, build_map_from_log, import_grid, save_preview
 from fusion.maps import save_map
+from fusion.outputs import safe_outputs
 
 __all__ = ["register", "run"]
 
@@ -71,6 +72,18 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
 
 def run(args: argparse.Namespace) -> int:
     """Build, write the map and its preview; 0 when done."""
+    preview = None if args.no_preview else (
+        args.preview or str(Path(args.out).with_suffix(".png")))
+    with safe_outputs({"--out": args.out, "--preview": preview},
+                      {"LOG": getattr(args, "log", None),
+                       "GRID": getattr(args, "grid", None)}) as outs:
+        return _build(args, str(outs["--out"]), outs["--preview"], preview)
+
+
+def _build(args: argparse.Namespace, out: str, preview_to: str | None,
+           preview: str | None) -> int:
+    """Build the map; write it to ``out`` and its preview to ``preview_to`` (temporary
+    files: the messages name ``args.out`` and ``preview``)."""
     params = ExtractParams(tolerance=args.tolerance, max_gap=args.max_gap,
                            min_length=args.min_length, min_fill=args.min_fill,
                            step_length=args.step_length)
@@ -87,12 +100,11 @@ def run(args: argparse.Namespace) -> int:
         occ = int(result.grid.occupied.sum())
         what = f"{occ} occupied cells"
         source = args.grid
-    save_map(result.field_map, args.out,
+    save_map(result.field_map, out,
              header_comment=f"{len(result.field_map.segments)} wall segments from {source}")
     msg = f"{args.out}: {len(result.field_map.segments)} segments from {what}"
-    if not args.no_preview:
-        preview = args.preview or str(Path(args.out).with_suffix(".png"))
-        save_preview(result, preview)
+    if preview_to is not None:
+        save_preview(result, preview_to)
         msg += f"; preview {preview}"
     print(msg, file=sys.stderr)
     return 0

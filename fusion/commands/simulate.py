@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import sys
+from pathlib import Path
 from typing import Any
 
+from fusion.outputs import safe_outputs
 from fusion.sim.behaviour import DEFAULT_TURN_RATE_DPS
 from fusion.sim.simulate import simulate_to_file
 
@@ -71,11 +74,24 @@ def run(args: argparse.Namespace) -> int:
                 return _usage(f"{flag} needs --policy (closed loop)")
     if not math.isfinite(args.turn_rate_dps) or args.turn_rate_dps == 0.0:
         return _usage("--turn-rate-dps must be a non-zero number")
-    s = simulate_to_file(
-        args.scenario, args.out, seed=args.seed, summary_path=args.summary,
-        policy=args.policy, robot=args.robot, estimates_path=args.estimates,
-        turn_rate_dps=args.turn_rate_dps,
-    )
+    policy_file = args.policy if args.policy and Path(args.policy).exists() else None
+    with safe_outputs(
+        {"--out": args.out, "--summary": args.summary, "--estimates": args.estimates},
+        {"SCENARIO": args.scenario, "--policy": policy_file, "--robot": args.robot},
+    ) as outs:
+        out = outs["--out"]
+        assert out is not None  # a required option
+        s = simulate_to_file(
+            args.scenario, out, seed=args.seed, summary_path=outs["--summary"],
+            policy=args.policy, robot=args.robot, estimates_path=outs["--estimates"],
+            turn_rate_dps=args.turn_rate_dps,
+        )
+        # the summary names the files as the user gave them, not their temporary names
+        s.out = args.out
+        if s.closed_loop is not None and s.closed_loop.estimates:
+            s.closed_loop.estimates = args.estimates
+        if outs["--summary"] is not None:
+            Path(str(outs["--summary"])).write_text(json.dumps(s.to_dict(), indent=2) + "\n")
     events = ", ".join(f"{e.kind}@{e.t:.2f}s" for e in s.events) or "none"
     loop = ""
     if s.closed_loop is not None:

@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -25,6 +26,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from fusion.errors import InputError, reading
+from fusion.outputs import safe_outputs
 from fusion.yamlio import load_yaml, validate
 from localizers.vision_calib import calibrate_colors, calibrate_external, calibrate_internal
 from localizers.vision_camera import Camera, default_camera, load_camera, save_camera
@@ -132,14 +134,14 @@ def register(sub: Any) -> None:
                     help="starting camera file (default: the shipped camera, resized to "
                     "the images, centre in the middle, k1 = 0)")
     pi.add_argument("--out", required=True, metavar="OUT", help="camera file to write")
-    pi.set_defaults(run=run_internal)
+    pi.set_defaults(run=_safe(run_internal))
 
     pe = vs.add_parser("calibrate-external", help="camera mount from known ground points")
     pe.add_argument("--camera", required=True, metavar="CAM", help="camera file")
     pe.add_argument("--points", required=True, metavar="POINTS",
                     help="YAML: points: [{pixel: [i, j], ground: [x, y]}, ...]")
     pe.add_argument("--out", required=True, metavar="OUT", help="camera file to write")
-    pe.set_defaults(run=run_external)
+    pe.set_defaults(run=_safe(run_external))
 
     pc = vs.add_parser("calibrate-colors", help="HSV colour classes from labelled pixels")
     pc.add_argument("--camera", required=True, metavar="CAM", help="camera file")
@@ -154,7 +156,7 @@ def register(sub: Any) -> None:
     pc.add_argument("--no-refine", action="store_true",
                     help="keep the percentile boxes (no F1 refinement)")
     pc.add_argument("--out", required=True, metavar="OUT", help="camera file to write")
-    pc.set_defaults(run=run_colors)
+    pc.set_defaults(run=_safe(run_colors))
 
     px = vs.add_parser("extract", help="ground points on green-white boundaries of an image")
     px.add_argument("--camera", required=True, metavar="CAM", help="camera file")
@@ -162,7 +164,24 @@ def register(sub: Any) -> None:
     px.add_argument("--out", metavar="POINTS", help="JSON file to write (default: stdout)")
     px.add_argument("--blur", type=int, default=0, metavar="PX",
                     help="Gaussian blur kernel (odd) before classification")
-    px.set_defaults(run=run_extract)
+    px.set_defaults(run=_safe(run_extract))
+
+
+def _safe(entry: Callable[[argparse.Namespace], int]) -> Callable[[argparse.Namespace], int]:
+    """``entry`` writing ``--out`` through :func:`fusion.outputs.safe_outputs`: never over
+    one of its inputs, renamed into place when it succeeded (``args.write_to`` is the
+    temporary file)."""
+    def safe(args: argparse.Namespace) -> int:
+        inputs = {k: getattr(args, k.lstrip("-"), None)
+                  for k in ("--camera", "--points", "--image", "--mask")}
+        inputs.update({f"IMAGE ({p})": p for p in getattr(args, "images", None) or ()})
+        with safe_outputs({"--out": args.out}, inputs) as outs:
+            args.write_to = outs["--out"]
+            status = entry(args)
+            if status != 0:
+                outs.discard()
+        return status
+    return safe
 
 
 def run(args: argparse.Namespace) -> int:
@@ -173,7 +192,7 @@ def run(args: argparse.Namespace) -> int:
         "calibrate-colors": run_colors,
         "extract": run_extract,
     }[args.vision_command]
-    return entry(args)
+    return _safe(entry)(args)
 
 
 def run_internal(args: argparse.Namespace) -> int:
@@ -194,7 +213,7 @@ def run_internal(args: argparse.Namespace) -> int:
     except ValueError as exc:
         print(f"fusion vision calibrate-internal: {exc}", file=sys.stderr)
         return 1
-    save_camera(res.camera, args.out)
+    save_camera(res.camera, args.write_to)
     print(
         f"k1 = {res.k1:.6g} 1/mm^2, centre = ({res.center_px[0]:.2f}, "
         f"{res.center_px[1]:.2f}) px from {res.chains} lines, {res.points} edge points; "
@@ -213,7 +232,7 @@ def run_external(args: argparse.Namespace) -> int:
     except ValueError as exc:
         print(f"fusion vision calibrate-external: {exc}", file=sys.stderr)
         return 1
-    save_camera(res.camera, args.out)
+    save_camera(res.camera, args.write_to)
     x, y, z = res.xyz
     r, p, yw = res.rpy
     print(
@@ -257,7 +276,7 @@ def run_colors(args: argparse.Namespace) -> int:
         return 1
     kept = {c.name: c for c in camera.colors}
     kept.update({c.name: c for c in classes})
-    save_camera(camera.with_colors(tuple(kept.values())), args.out)
+    save_camera(camera.with_colors(tuple(kept.values())), args.write_to)
     for c in classes:
         print(f"{c.name}: h [{c.h_lo}, {c.h_hi}] s [{c.s_lo}, {c.s_hi}] v [{c.v_lo}, {c.v_hi}]")
     print(f"wrote {args.out}")
@@ -278,7 +297,7 @@ def run_extract(args: argparse.Namespace) -> int:
         return 2
     text = json.dumps({"points": [[round(float(x), 4), round(float(y), 4)] for x, y in pts]})
     if args.out:
-        Path(args.out).write_text(text + "\n", encoding="utf-8")
+        Path(args.write_to).write_text(text + "\n", encoding="utf-8")
         print(f"{len(pts)} points; wrote {args.out}", file=sys.stderr)
     else:
         print(text)
