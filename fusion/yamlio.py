@@ -74,8 +74,8 @@ DEFAULT_LIMITS: Final = YamlLimits()
 32 levels. The largest shipped one (configs/rules/robocup.yaml) is 6 kB and 177 nodes; a
 rule file at the node limit holds some 2,000 rules."""
 
-MAP_LIMITS: Final = YamlLimits(max_bytes=8 * 1024 * 1024, max_nodes=1_000_000, max_depth=32)
-"""Map files: 8 MiB, 1,000,000 nodes. A map of 20,000 segments is 1.4 MB and 260,000
+MAP_LIMITS: Final = YamlLimits(max_bytes=8 * 1024 * 1024, max_nodes=500_000, max_depth=32)
+"""Map files: 8 MiB, 500,000 nodes. A map of 20,000 segments is 1.4 MB and 260,000
 nodes; the largest shipped one (configs/maps/spl-2020.yaml) 8 kB and 738 nodes."""
 
 
