@@ -278,9 +278,11 @@ def _backwards(reader: CycleReader, cycle: Cycle, last_t: float, strict: bool,
                on_warning: Callable[[LogWarning], None] | None) -> None:
     """Count (or, under ``strict``, refuse) a cycle whose time goes back."""
     line = cycle.odometry.line
-    text = f"t {cycle.t!r} is earlier than the previous cycle's {last_t!r}: skipped"
+    text = f"t {cycle.t!r} is earlier than the previous cycle's {last_t!r}"
     if strict:
-        raise InputError.single(reader.file, line, 0, "odometry", text)
+        raise InputError.single(reader.file, line, 0, "odometry",
+                                text + ": time may not go back")
+    text += ": skipped"
     reader.stats.bad_lines += 1
     reader.stats.cycles -= 1
     w = LogWarning(line, f"{reader.file}:{line}: odometry: {text}")

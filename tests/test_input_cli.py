@@ -329,3 +329,21 @@ def test_check_knows_scenarios_and_cameras(tmp_path: Path,
     assert main(["check", str(bad)]) == 2
     (line,) = capsys.readouterr().out.splitlines()
     assert line == f"{bad}:8:1: focal_length_mm: Input should be greater than 0"
+
+
+def test_odometry_going_back_in_time_is_skipped(tmp_path: Path,
+                                                capsys: pytest.CaptureFixture[str]) -> None:
+    log = tmp_path / "back.jsonl"
+    log.write_text("".join(json.dumps({"t": t, "type": "odometry", "pose": [t, 0.0, 0.0]}) + "\n"
+                           for t in (0.0, 0.1, -5.0, 0.2)))
+    out = tmp_path / "est.jsonl"
+    assert _run("--log", str(log), "--out", str(out)) == 0
+    assert [json.loads(r)["t"] for r in out.read_text().splitlines()] == [0.0, 0.1, 0.2]
+    err = capsys.readouterr().err.splitlines()
+    assert err[0] == (f"warning: {log}:3: odometry: t -5.0 is earlier than the previous "
+                      "cycle's 0.1: skipped")
+    assert "3 cycles, 1 skipped lines" in err[1]
+    assert _run("--log", str(log), "--out", str(out), "--strict") == 1
+    assert capsys.readouterr().err.splitlines() == [
+        f"{log}:3:0: odometry: t -5.0 is earlier than the previous cycle's 0.1: time may "
+        "not go back"]
