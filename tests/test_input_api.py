@@ -177,11 +177,12 @@ _OWNERS = frozenset({
 
 @st.composite
 def _maybe(draw: st.DrawFn, make: Any) -> Any:
-    """A record from ``make`` (arguments drawn), or None when its constructor refuses the
-    values (ValueError naming the field: documented)."""
+    """A record or cycle from ``make`` (arguments drawn), or None when its constructor
+    refuses the values (ValueError naming the field, TypeError for a record of no known
+    type: documented)."""
     try:
         return draw(make)
-    except ValueError as exc:
+    except (ValueError, TypeError) as exc:
         owner = str(exc).split(":")[0].split(".")[0]
     assert owner in _OWNERS, owner
     return None
@@ -226,8 +227,10 @@ def _cycle(draw: st.DrawFn, t: float) -> Cycle:
         rec = draw(_maybe(_record(draw(st.sampled_from([t, t - 0.05, t - 5.0])))))
         if rec is not None:
             records.append(rec)
-    late = [r for r in records if r.t < t - 1.0]
-    now = [r for r in records if r.t >= t - 1.0]
+    late: list[Any] = [r for r in records if r.t < t - 1.0]
+    now: list[Any] = [r for r in records if r.t >= t - 1.0]
+    if draw(st.integers(0, 9)) == 0:  # a record of no known type: a TypeError
+        now.append(draw(st.sampled_from([{"t": t, "type": "odometry"}, "compass", None, 1.5])))
     return Cycle(t, OdometryRecord(t, _pose(draw)), tuple(now), tuple(late))
 
 
