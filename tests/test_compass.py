@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 from pydantic import ValidationError
+from unchecked_values import unchecked
 
 from fusion.types import (
     CompassRecord,
@@ -31,7 +32,7 @@ def step(
     records: tuple[CompassRecord, ...] = ()
     if heading is not None:
         rt = t if rec_t is None else rec_t
-        records = (CompassRecord(rt, heading, field_strength=strength),)
+        records = (unchecked(CompassRecord, rt, heading, field_strength=strength),)
     odo = OdometryRecord(t, Pose(0.0, 0.0, odo_theta))
     prior = Estimate(t, Pose(1.0, 2.0, prior_theta), np.diag([0.1, 0.1, prior_var]))
     return loc.update(LocalizerInput(Cycle(t, odo, records), prior, mode,
@@ -271,7 +272,7 @@ def test_the_last_finite_compass_record_is_reported_and_all_are_counted(
                             OdometryRecord(1.0, Pose(0.0, 0.0, 0.0))]
     recs: list[Record] = []
     for h in headings:
-        recs += [CompassRecord(1.0, h), others[len(recs) % 2]]
+        recs += [unchecked(CompassRecord, 1.0, h), others[len(recs) % 2]]
     loc = CompassLocalizer("compass", CompassConfig())
     odo = OdometryRecord(1.0, Pose(0.0, 0.0, 0.0))
     prior = Estimate(1.0, Pose(1.0, 2.0, 0.0), np.diag([0.1, 0.1, 1e-4]))

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from unchecked_values import unchecked
 
 from fusion.errors import InputError
 from fusion.logio import (
@@ -803,15 +804,6 @@ def test_log_writer_output_and_gz(in_tmp: Path) -> None:
     reader = read_records("out.jsonl.gz")
     assert [r.type for r in reader] == ["odometry"]
     assert reader.stats.unknown_types == {"sonar": 1}
-
-
-def unchecked(cls: type[Any], **fields: Any) -> Any:
-    """An instance of the frozen dataclass ``cls`` built without its validation: what
-    code that bypasses the constructors could hand a writer (its last line of defence)."""
-    obj = object.__new__(cls)
-    for k, v in fields.items():
-        object.__setattr__(obj, k, v)
-    return obj
 
 
 def nan_pose(x: float, y: float, theta: float) -> Pose:

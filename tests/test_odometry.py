@@ -9,6 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from pydantic import ValidationError
+from unchecked_values import unchecked
 
 from fusion.geometry import compose
 from fusion.types import Cycle, Estimate, OdometryRecord, Pose, Report, ReportStatus
@@ -18,7 +19,7 @@ from localizers.odometry import OdometryConfig, OdometryLocalizer
 
 
 def feed(loc: OdometryLocalizer, t: float, pose: tuple[float, float, float]) -> Report:
-    rec = OdometryRecord(t, Pose(*pose))
+    rec = OdometryRecord(t, unchecked(Pose, *pose))
     prior = Estimate(t, Pose(0.0, 0.0, 0.0), np.eye(3))
     return loc.update(LocalizerInput(Cycle(t, rec), prior, "track", lambda _t: np.zeros(3)))
 

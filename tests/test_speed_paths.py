@@ -17,6 +17,7 @@ import orjson
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from unchecked_values import unchecked
 
 import fusion.merge
 from fusion.ekf import PoseEKF
@@ -660,8 +661,8 @@ def test_associate_on_non_finite_and_degenerate_inputs_is_the_array_code() -> No
                               odd(float(rng.uniform(-3, 3)), 0.1))) for i in range(nl))
         fm = FieldMap("t", (), lms)
         theta = float(rng.uniform(-4, 4)) if rng.uniform() < 0.95 else math.nan
-        pose = Pose(odd(float(rng.uniform(-4, 4)), 0.05), odd(float(rng.uniform(-2, 2)), 0.05),
-                    theta)
+        pose = unchecked(Pose, odd(float(rng.uniform(-4, 4)), 0.05),
+                         odd(float(rng.uniform(-2, 2)), 0.05), theta)
         kind = int(rng.integers(0, 5))
         if kind == 0:
             cov = np.zeros((3, 3))
@@ -678,8 +679,8 @@ def test_associate_on_non_finite_and_degenerate_inputs_is_the_array_code() -> No
             lm = lms[int(rng.integers(0, nl))]
             bearing = odd(float(rng.uniform(-4, 4)), 0.15)
             rng_m = odd(float(rng.uniform(0.2, 8.0)), 0.3) if rng.uniform() < 0.6 else None
-            obs.append(LandmarkObservation(lm.kind if rng.uniform() < 0.8 else "corner",
-                                           bearing, rng_m))
+            obs.append(unchecked(LandmarkObservation,
+                                 lm.kind if rng.uniform() < 0.8 else "corner", bearing, rng_m))
         tiny = rng.uniform() < 0.3
         cfg = LandmarksConfig(
             use_ranges=bool(rng.uniform() < 0.9), gate_sigma=float(rng.uniform(0.5, 4.0)),
@@ -706,7 +707,7 @@ def test_associate_a_nan_distance_does_not_upset_the_order() -> None:
                             Landmark("c", "corner", (0.0, 2.0))))
     prior = Estimate(0.0, Pose(0.0, 0.0, 0.0), np.eye(3) * 0.01, Mode.PASSIVE)
     obs = [LandmarkObservation("goal_post", 0.3, color="blue"),
-           LandmarkObservation("corner", math.nan),
+           unchecked(LandmarkObservation, "corner", math.nan),
            LandmarkObservation("goal_post", 0.05, color="blue")]
     cfg = LandmarksConfig()
     for a in (associate(obs, fm, prior, cfg), reference_associate(obs, fm, prior, cfg)):
@@ -728,7 +729,7 @@ def test_associate_non_finite_prior_and_zero_variance_pinned() -> None:
         assert (a.obs_index.tolist(), a.lm_index.tolist(), a.unmatched, a.ambiguous) == (
             [], [], 1, False)
     one = FieldMap("t", (), (Landmark("a", "goal_post", (1.0, 0.0)),))
-    inf_x = Estimate(0.0, Pose(math.inf, 0.0, 0.0), np.eye(3), Mode.PASSIVE)
+    inf_x = Estimate(0.0, unchecked(Pose, math.inf, 0.0, 0.0), np.eye(3), Mode.PASSIVE)
     for a in (associate(obs, one, inf_x, cfg), reference_associate(obs, one, inf_x, cfg)):
         assert (a.lm_index.tolist(), a.unmatched) == ([], 1)  # NaN bearing variance
     zero = Estimate(0.0, Pose(0.0, 0.0, 0.0), np.zeros((3, 3)), Mode.PASSIVE)
