@@ -188,8 +188,17 @@ def _maybe(draw: st.DrawFn, make: Any) -> Any:
     return None
 
 
+_finite_float = st.one_of(
+    st.floats(-10.0, 10.0),
+    st.sampled_from([1.7e308, -1.7e308, 1e300, -1e300, 0.0]),
+    st.floats(allow_nan=False, allow_infinity=False),
+)
+
+
 def _pose(draw: st.DrawFn) -> Pose:
-    return Pose(draw(_any_float), draw(_any_float), draw(_any_float))
+    """Mostly finite (huge ones too: their differences overflow), now and then not."""
+    f = _any_float if draw(st.integers(0, 9)) == 0 else _finite_float
+    return Pose(draw(f), draw(f), draw(f))
 
 
 @st.composite
@@ -237,14 +246,14 @@ def _cycle(draw: st.DrawFn, t: float) -> Cycle:
 @st.composite
 def _cycles(draw: st.DrawFn) -> list[Cycle | None]:
     times = draw(st.lists(st.one_of(st.floats(-10.0, 100.0), st.sampled_from([0.0, 1e9])),
-                          min_size=1, max_size=8))
+                          min_size=1, max_size=12))
     out: list[Cycle | None] = []
     for t in times:
         out.append(draw(_maybe(_cycle(t))))
     return out
 
 
-@settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow,
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow,
                                                                   HealthCheck.data_too_large])
 @given(cycles=_cycles())
 def test_step_on_arbitrary_cycles(engine: Engine, cycles: list[Cycle | None]) -> None:
