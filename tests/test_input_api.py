@@ -257,6 +257,12 @@ def _cycles(draw: st.DrawFn) -> list[Cycle | None]:
                                                                   HealthCheck.data_too_large])
 @given(cycles=_cycles())
 def test_step_on_arbitrary_cycles(engine: Engine, cycles: list[Cycle | None]) -> None:
+    _check_steps(engine, cycles)
+
+
+def _check_steps(engine: Engine, cycles: list[Cycle | None]) -> None:
+    """Only the documented exception, and every estimate finite with a symmetric positive
+    semi-definite covariance."""
     engine.reset()
     last: float | None = None
     for c in cycles:
@@ -276,3 +282,51 @@ def test_step_on_arbitrary_cycles(engine: Engine, cycles: list[Cycle | None]) ->
         assert np.allclose(cov, cov.T, rtol=1e-9, atol=0.0)
         scale = max(1.0, float(np.abs(cov).max()))
         assert float(np.linalg.eigvalsh(0.5 * (cov + cov.T)).min()) >= -1e-9 * scale
+
+
+_REAL: list[Cycle] = []
+
+
+def _real_prefix(n: int) -> list[Cycle]:
+    if len(_REAL) < n:
+        _REAL[:] = _real_cycles(max(n, 40))
+    return _REAL[:n]
+
+
+@st.composite
+def _damaged_real(draw: st.DrawFn) -> list[Cycle | None]:
+    """A real log's first cycles (Hough fixes, hypotheses once a crash makes the engine
+    active), some of them damaged: odometry replaced (huge values too), a crash flag,
+    arbitrary records added, the time moved back or repeated."""
+    out: list[Cycle | None] = []
+    for c in _real_prefix(draw(st.integers(4, 30))):
+        what = draw(st.integers(0, 7))
+        t = c.t
+        if what == 0:
+            t = draw(st.sampled_from([c.t - 5.0, c.t - 0.05, c.t]))
+        records = list(c.records)
+        if what in (1, 2):
+            rec = draw(_maybe(_record(t)))
+            if rec is not None:
+                records.append(rec)
+        if what == 3 or draw(st.integers(0, 3)) == 0:
+            records.append(ContextRecord(t, {"crash": True}))
+        odometry = c.odometry
+        if what == 4:
+            odometry = draw(_maybe(st.builds(OdometryRecord, st.just(t),
+                                             st.builds(Pose, _finite_float, _finite_float,
+                                                       _finite_float))))
+        if odometry is None:
+            out.append(None)
+            continue
+        if odometry.t != t:
+            odometry = OdometryRecord(t, odometry.pose)
+        out.append(Cycle(t, odometry, tuple(r for r in records if r.t <= t), c.late))
+    return out
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow,
+                                                                 HealthCheck.data_too_large])
+@given(cycles=_damaged_real())
+def test_step_on_damaged_real_cycles(engine: Engine, cycles: list[Cycle | None]) -> None:
+    _check_steps(engine, cycles)
