@@ -128,6 +128,9 @@ class SafeOutputs:
     def _make(self, name: str, path: PathLike) -> None:
         # the final file is the target of a symbolic link, as plain writing would do
         final = Path(_real(path))
+        if final.is_dir():
+            raise InputError.single(os.fspath(path), 0, 0, "(file)",
+                                    "is a directory, not a file")
         try:
             final.parent.mkdir(parents=True, exist_ok=True)  # as writing it would
             fd, temp = tempfile.mkstemp(prefix=".fusion-", suffix="-" + final.name,

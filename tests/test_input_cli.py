@@ -126,6 +126,8 @@ def test_safe_outputs_helpers(tmp_path: Path) -> None:
         Path(temp).write_text("b")
     assert (tmp_path / "new" / "b.jsonl.gz").read_text() == "b"
     assert not Path(temp).exists()
+    with pytest.raises(InputError, match=r":0:0: \(file\): is a directory, not a file$"):
+        safe_outputs({"--out": tmp_path / "new"})
 
 
 # ----------------------------------------------------------------- 2. bounded YAML
