@@ -104,7 +104,7 @@ class CycleBuilder:
         ``on_backwards(record, message)`` for each odometry record skipped because it goes
         back in time, before anything else happens (an exception it raises leaves the
         builder as it was). ``message`` reads ``odometry.t: 1.5 is earlier than the
-        previous odometry record's 3.0 (the clock does not go back): skipped``.
+        previous odometry record's 3.0 (the clock does not go back)``.
 
     Notes
     -----
@@ -233,7 +233,7 @@ class CycleBuilder:
 
     def _backwards(self, record: OdometryRecord) -> None:
         message = (f"odometry.t: {record.t!r} is earlier than the previous odometry "
-                   f"record's {self._last_odo_t!r} (the clock does not go back): skipped")
+                   f"record's {self._last_odo_t!r} (the clock does not go back)")
         if self.on_backwards is not None:
             self.on_backwards(record, message)
         self.counts.backwards += 1

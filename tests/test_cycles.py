@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from unchecked_values import unchecked
 
 from fusion.cycles import CycleBuilder
 from fusion.logio import read_cycles, read_records
@@ -121,7 +122,7 @@ def test_odometry_back_in_time_is_skipped_counted_and_reported() -> None:
     assert [c.t for c in cycles] == [1.0, 2.0]
     assert b.counts.backwards == 1
     assert seen == [(1.5, "odometry.t: 1.5 is earlier than the previous odometry record's "
-                          "2.0 (the clock does not go back): skipped")]
+                          "2.0 (the clock does not go back)")]
 
 
 def test_an_exception_from_on_backwards_leaves_the_builder_as_it_was() -> None:
@@ -153,8 +154,11 @@ def test_invalid_dicts_raise_and_unknown_types_are_counted() -> None:
 
 def test_typed_records_with_a_non_finite_time_and_other_objects_are_refused() -> None:
     b = CycleBuilder()
+    with pytest.raises(ValueError, match=r"^CompassRecord\.t: not a finite number \(nan\)$"):
+        CompassRecord(math.nan, 0.0)
+    # a record built past its validation is still refused by the builder
     with pytest.raises(ValueError, match=r"^compass\.t: expected a finite number, got nan$"):
-        b.push(CompassRecord(math.nan, 0.0))
+        b.push(unchecked(CompassRecord, math.nan, 0.0))
     with pytest.raises(ValueError, match=r"^sync\.t: expected a finite number, got inf$"):
         b.sync(math.inf)
     with pytest.raises(TypeError, match="not a log record: str"):

@@ -342,10 +342,10 @@ def test_odometry_going_back_in_time_is_skipped(tmp_path: Path,
     assert _run("--log", str(log), "--out", str(out)) == 0
     assert [json.loads(r)["t"] for r in out.read_text().splitlines()] == [0.0, 0.1, 0.2]
     err = capsys.readouterr().err.splitlines()
-    assert err[0] == (f"warning: {log}:3: odometry: t -5.0 is earlier than the previous "
-                      "cycle's 0.1: skipped")
+    assert err[0] == (f"warning: {log}:3: odometry.t: -5.0 is earlier than the previous "
+                      "odometry record's 0.1 (the clock does not go back)")
     assert "3 cycles, 1 skipped lines" in err[1]
     assert _run("--log", str(log), "--out", str(out), "--strict") == 1
     assert capsys.readouterr().err.splitlines() == [
-        f"{log}:3:0: odometry: t -5.0 is earlier than the previous cycle's 0.1: time may "
-        "not go back"]
+        f"{log}:3:0: odometry.t: -5.0 is earlier than the previous odometry record's 0.1 "
+        "(the clock does not go back)"]
