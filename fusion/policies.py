@@ -33,6 +33,7 @@ __all__ = [
     "default_rules_path",
     "image_frontend",
     "make_policy",
+    "policy_files",
     "rules_schema",
 ]
 
@@ -196,3 +197,14 @@ def image_frontend(robot: RobotConfig | None) -> ImageFrontend | None:
     if robot is None or not robot.camera:
         return None
     return ImageFrontend(robot.camera)
+
+
+def policy_files(spec: str | None, robot: str | Path | None) -> tuple[Path | None, Path]:
+    """The rule file (None for a built-in policy) and the robot file that
+    :func:`make_policy` reads for ``spec`` and ``--robot`` (for provenance)."""
+    rules = None
+    if spec is None:
+        rules = default_rules_path()
+    elif spec not in BUILTIN_POLICIES:
+        rules = Path(spec)
+    return rules, Path(robot) if robot is not None else default_robot_path()

@@ -13,7 +13,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Protocol, TextIO
+from typing import Protocol, TextIO, TypeAlias
 
 import numpy as np
 import orjson
@@ -36,11 +36,13 @@ from localizers.motion import FourAlpha, predict
 
 __all__ = [
     "UNKNOWN_COV",
+    "CycleHook",
     "DeadReckoning",
     "OdometryTrack",
     "Policy",
     "ReplaySummary",
     "replay",
+    "trace_record",
 ]
 
 UNKNOWN_COV: FloatArray = np.diag([1.0e4, 1.0e4, math.pi**2])
@@ -48,6 +50,11 @@ UNKNOWN_COV: FloatArray = np.diag([1.0e4, 1.0e4, math.pi**2])
 
 DEFAULT_INITIAL_COV: FloatArray = np.diag([0.01**2, 0.01**2, math.radians(1.0) ** 2])
 """Covariance of an ``initial_pose`` record that gives none: 1 cm and 1 deg."""
+
+
+CycleHook: TypeAlias = "Callable[[Cycle, Estimate, Policy], None]"
+"""Called by :func:`replay` after each cycle with the cycle, its estimate and the policy
+(whose ``info`` then holds the cycle's account): progress bars, MCAP writers."""
 
 
 class Policy(Protocol):
@@ -210,6 +217,7 @@ def replay(
     on_warning: Callable[[LogWarning], None] | None = None,
     trace: str | Path | None = None,
     frontend: Callable[[Cycle, Path], Cycle] | None = None,
+    on_cycle: CycleHook | None = None,
 ) -> ReplaySummary:
     """Replay ``log`` through ``policy`` and write the estimates file ``out``.
 
@@ -234,6 +242,8 @@ def replay(
         ``frontend(cycle, log_dir) -> cycle`` applied to every cycle before the policy:
         the vision range sensor turning ``image`` records into ``range_points``
         (:func:`fusion.policies.image_frontend`).
+    on_cycle : callable, optional
+        ``on_cycle(cycle, estimate, policy)`` after each cycle (:data:`CycleHook`).
 
     Returns
     -------
@@ -256,7 +266,9 @@ def replay(
                 dropped += policy.late_dropped
                 cycles += 1
                 if trace_file is not None:
-                    trace_file.write(orjson.dumps(_trace_record(policy, est)) + b"\n")
+                    trace_file.write(orjson.dumps(trace_record(policy, est)) + b"\n")
+                if on_cycle is not None:
+                    on_cycle(cycle, est, policy)
     finally:
         if trace_file is not None:
             trace_file.close()
@@ -266,7 +278,7 @@ def replay(
     return ReplaySummary(policy.name, cycles, stats, time.perf_counter() - start)
 
 
-def _trace_record(policy: Policy, est: Estimate) -> dict[str, object]:
+def trace_record(policy: Policy, est: Estimate) -> dict[str, object]:
     """One trace line: the estimate's keys, then the engine's account of the cycle."""
     rec: dict[str, object] = {
         "t": est.t, "pose": est.pose.to_list(), "mode": est.mode.value,

@@ -9,9 +9,12 @@ from typing import Any
 from fusion.errors import InputError
 from fusion.logio import LogWarning
 from fusion.maps import load_map
-from fusion.policies import image_frontend, make_policy
-from fusion.replay import replay
+from fusion.policies import image_frontend, make_policy, policy_files
+from fusion.progress import count_cycles, cycle_bar, wants_bar
+from fusion.provenance import provenance
+from fusion.replay import Policy, replay
 from fusion.robot import load_robot
+from fusion.types import Cycle, Estimate
 
 __all__ = ["register", "run"]
 
@@ -48,7 +51,10 @@ def register(sub: Any) -> None:
     p.add_argument(
         "--strict", action="store_true", help="fail at the first bad log line instead of skipping"
     )
-    p.add_argument("--quiet", action="store_true", help="do not print bad-line warnings")
+    p.add_argument("--mcap", metavar="FILE",
+                   help="also write the replay as an MCAP file for Foxglove (docs/foxglove.md)")
+    p.add_argument("--quiet", action="store_true",
+                   help="no bad-line warnings and no progress bar")
     p.set_defaults(run=run)
 
 
@@ -69,10 +75,29 @@ def run(args: argparse.Namespace) -> int:
         elif shown == MAX_WARNINGS + 1:
             print("warning: further bad lines are only counted", file=sys.stderr)
 
+    rules_file, robot_file = policy_files(args.policy, args.robot)
+    prov = provenance(map_path=args.map, log=args.log, rules=rules_file, robot=robot_file,
+                      policy=args.policy)
+    show = wants_bar(args.quiet)
+    bar = cycle_bar(count_cycles(args.log) if show else None, "fusion run", show)
+    writer = None
+    if args.mcap:
+        from fusion.foxglove_mcap import McapReplayWriter, check_output, replay_hook
+
+        check_output(args.mcap, [args.map, args.log, args.out, args.trace, args.policy,
+                                 args.robot])
+        writer = McapReplayWriter(args.mcap, field_map, prov.as_strings())
+    mcap_hook = replay_hook(writer) if writer is not None else None
+
+    def on_cycle(cycle: Cycle, est: Estimate, pol: Policy) -> None:
+        bar.update(1)
+        if mcap_hook is not None:
+            mcap_hook(cycle, est, pol)
+
     try:
         frontend = image_frontend(robot)
         summary = replay(args.log, args.out, policy, strict=args.strict, on_warning=warn,
-                         trace=args.trace, frontend=frontend)
+                         trace=args.trace, frontend=frontend, on_cycle=on_cycle)
     except InputError as exc:
         # the map, robot and policy are loaded: this is the log (a missing file, or a bad
         # line under --strict), which the contract counts as "any other failure"
@@ -80,9 +105,13 @@ def run(args: argparse.Namespace) -> int:
             raise
         print(str(exc), file=sys.stderr)
         return 1
+    finally:
+        bar.close()
+        if writer is not None:
+            writer.close()
     if frontend is not None and frontend.skipped:
         for problem in frontend.problems[:MAX_WARNINGS]:
             print(f"warning: image skipped: {problem}", file=sys.stderr)
         print(f"fusion run: {frontend.skipped} images could not be read", file=sys.stderr)
-    print(summary.line(), file=sys.stderr)
+    print(f"{summary.line()}; {prov.short()}", file=sys.stderr)
     return 0

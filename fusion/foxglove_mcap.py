@@ -1,0 +1,535 @@
+"""A replay as an MCAP file for Foxglove: the writer behind ``fusion export mcap`` and
+``fusion run --mcap``.
+
+Messages use Foxglove's own schemas through the official SDK (``foxglove-sdk``), so
+Foxglove's 3D, Plot, Log and Raw Messages panels show them without any set-up
+(docs/foxglove.md lists the topics). Frames: ``field`` (the map frame) and ``base`` (the
+robot frame, placed by ``/tf`` at each cycle's estimate).
+
+The writer takes one cycle at a time (the log's records, the estimate, the trace record)
+so that a replay writes the file as it goes and an export of saved files writes the very
+same messages.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+import orjson
+
+from fusion.errors import InputError, UsageError, reading
+from fusion.logio import EstimateRow, read_cycles, read_estimates
+from fusion.maps import load_map
+from fusion.replay import CycleHook, Policy, trace_record
+from fusion.types import (
+    Cycle,
+    Estimate,
+    FieldMap,
+    FloatArray,
+    GroundTruthRecord,
+    LandmarksRecord,
+    Pose,
+    RangePointsRecord,
+    Record,
+)
+
+__all__ = [
+    "ELLIPSE_SIGMAS",
+    "TOPICS",
+    "ExportSummary",
+    "McapReplayWriter",
+    "McapState",
+    "check_output",
+    "export_mcap",
+    "replay_hook",
+    "state_of",
+]
+
+TOPICS: dict[str, str] = {
+    "/map": "foxglove.SceneUpdate",
+    "/tf": "foxglove.FrameTransform",
+    "/estimate": "foxglove.Odometry",
+    "/estimate/pose": "foxglove.PoseInFrame",
+    "/estimate/ellipse": "foxglove.SceneUpdate",
+    "/ground_truth": "foxglove.PoseInFrame",
+    "/range_points": "foxglove.PointCloud",
+    "/landmarks": "foxglove.SceneUpdate",
+    "/reports": "foxglove.Log",
+    "/decision": "foxglove.Log",
+}
+"""Every topic the writer may fill, with its Foxglove schema (a topic whose data the
+inputs lack, say ``/ground_truth`` of a robot's own log, gets no channel)."""
+
+ELLIPSE_SIGMAS = math.sqrt(5.991)
+"""Half-axes of the position ellipse in standard deviations: the 95 % region of a 2-D
+normal (chi-square quantile 5.991 of 2 degrees of freedom)."""
+
+FIELD = "field"
+BASE = "base"
+
+# colours (r, g, b, a) of the scene, chosen to read on Foxglove's dark and light themes
+_WALL = (0.55, 0.55, 0.6, 1.0)
+_LINE = (0.95, 0.95, 0.95, 1.0)
+_LANDMARK = (1.0, 0.6, 0.1, 1.0)
+_ELLIPSE = (0.2, 0.6, 1.0, 0.35)
+_SEEN = (1.0, 0.9, 0.2, 0.9)
+_NAMED = {"yellow": (1.0, 0.85, 0.0, 1.0), "blue": (0.1, 0.3, 1.0, 1.0),
+          "red": (0.9, 0.1, 0.1, 1.0), "green": (0.1, 0.8, 0.2, 1.0)}
+
+
+class _Channel(Protocol):
+    def log(self, message: Any, *, log_time: int | None = None) -> None: ...
+
+
+@dataclass(frozen=True, slots=True)
+class McapState:
+    """What the writer draws of one cycle's estimate: its time, pose and covariance, and
+    the estimates file's ``mode``, ``applied``, ``rules`` and ``lost``."""
+
+    t: float
+    pose: FloatArray
+    cov: FloatArray
+    mode: str
+    applied: tuple[str, ...]
+    rules: tuple[str, ...]
+    lost: bool = False
+
+
+def state_of(est: Estimate | EstimateRow) -> McapState:
+    """The :class:`McapState` of an engine's estimate or of an estimates file's line."""
+    if isinstance(est, Estimate):
+        return McapState(est.t, est.pose.to_array(), np.asarray(est.cov), est.mode.value,
+                         est.applied, est.rules, est.extra.get("lost") is True)
+    return McapState(est.t, np.asarray(est.pose), np.asarray(est.cov), est.mode,
+                     est.applied, est.rules, est.extra.get("lost") is True)
+
+
+def check_output(out: str | Path, inputs: Sequence[str | Path | None]) -> None:
+    """Refuse (:class:`UsageError`) an MCAP path that names one of the command's inputs:
+    no output may replace an input."""
+    target = Path(out)
+    for src in inputs:
+        if src is None or str(src) == "-":
+            continue
+        p = Path(src)
+        same = (target.exists() and p.exists() and os.path.samefile(target, p)) or (
+            target.resolve() == p.resolve())
+        if same:
+            raise UsageError(f"--mcap/--out {out} would replace the input {src}")
+
+
+class McapReplayWriter:
+    """Write a replay, cycle by cycle, as one MCAP file (a context manager).
+
+    Parameters
+    ----------
+    path : path
+        The MCAP file; replaced if it exists (check it with :func:`check_output` first).
+    field_map : FieldMap
+        Drawn once, on ``/map``, at the first cycle's time.
+    metadata : mapping, optional
+        Written as the file's ``fusion`` metadata record (provenance: version, hashes).
+
+    Times: a message's log time is its record's ``t`` in nanoseconds; a log whose first
+    cycle starts before ``t = 0`` is shifted so that it starts at 0 (MCAP times are
+    unsigned).
+    """
+
+    def __init__(self, path: str | Path, field_map: FieldMap,
+                 metadata: Mapping[str, str] | None = None) -> None:
+        import foxglove
+        from foxglove.mcap import MCAPWriteOptions
+
+        self._fx = foxglove
+        self.path = Path(path)
+        self.map = field_map
+        self._context = foxglove.Context()
+        # compression on this thread: the writer runs beside the replay on a small machine
+        options = MCAPWriteOptions(compression_threads=0)
+        self._writer = foxglove.open_mcap(self.path, allow_overwrite=True,
+                                          context=self._context, writer_options=options)
+        if metadata:
+            self._writer.write_metadata("fusion", dict(metadata))
+        self._channels: dict[str, _Channel] = {}
+        self.counts: dict[str, int] = {}
+        self._origin: float | None = None
+        self._last_mode: str | None = None
+        self._closed = False
+
+    # ------------------------------------------------------------------ the file
+
+    def __enter__(self) -> McapReplayWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Finish the file (its summary: statistics and indexes)."""
+        if not self._closed:
+            self._closed = True
+            self._writer.close()
+
+    def _channel(self, topic: str) -> _Channel:
+        ch = self._channels.get(topic)
+        if ch is None:
+            from foxglove import channels
+
+            kind = TOPICS[topic].removeprefix("foxglove.")
+            cls = getattr(channels, f"{kind}Channel")
+            ch = cls(topic, context=self._context)
+            self._channels[topic] = ch
+        return ch
+
+    def _log(self, topic: str, message: object, t: float) -> None:
+        self._channel(topic).log(message, log_time=self._ns(t))
+        self.counts[topic] = self.counts.get(topic, 0) + 1
+
+    def _ns(self, t: float) -> int:
+        origin = self._origin or 0.0
+        return max(0, round((t - origin) * 1e9))
+
+    def _stamp(self, t: float) -> Any:
+        ns = self._ns(t)
+        return self._fx.messages.Timestamp(ns // 1_000_000_000, ns % 1_000_000_000)
+
+    # ------------------------------------------------------------------ one cycle
+
+    def write_cycle(self, cycle: Cycle, state: McapState | None = None,
+                    trace: Mapping[str, Any] | None = None) -> None:
+        """Write one cycle: the map (first cycle only), the estimate and ``/tf``, the
+        cycle's ground truth, range points and landmark sightings, and the decision and
+        the localizers' reports (from ``trace``, the trace record of the cycle, or from
+        ``state`` alone)."""
+        records: list[Record] = [*cycle.late, *cycle.records]
+        if self._origin is None:
+            first = min([cycle.t, *(r.t for r in records)])
+            self._origin = min(0.0, first)
+            self._write_map(cycle.t)
+        if state is not None:
+            self._write_estimate(state)
+        for rec in records:
+            if isinstance(rec, GroundTruthRecord):
+                self._write_pose("/ground_truth", rec.pose, rec.t)
+            elif isinstance(rec, RangePointsRecord) and len(rec.points):
+                self._write_points(rec, cycle.t)
+            elif isinstance(rec, LandmarksRecord) and rec.observations:
+                self._write_sightings(rec, cycle.t)
+        if trace is not None:
+            self._write_reports(trace, cycle.t)
+        if state is not None or trace is not None:
+            self._write_decision(cycle.t, state, trace)
+
+    # ------------------------------------------------------------------ primitives
+
+    def _pose_msg(self, x: float, y: float, theta: float) -> Any:
+        m = self._fx.messages
+        return m.Pose(position=m.Vector3(x=x, y=y, z=0.0),
+                      orientation=m.Quaternion(x=0.0, y=0.0, z=math.sin(theta / 2),
+                                               w=math.cos(theta / 2)))
+
+    def _color(self, rgba: tuple[float, float, float, float]) -> Any:
+        r, g, b, a = rgba
+        return self._fx.messages.Color(r=r, g=g, b=b, a=a)
+
+    def _write_map(self, t: float) -> None:
+        m = self._fx.messages
+        entities = []
+        for seg in self.map.segments:
+            line = m.LinePrimitive(
+                type=m.LinePrimitiveLineType.LineStrip, thickness=0.05 if seg.kind == "wall"
+                else 0.03, points=[m.Point3(x=seg.start[0], y=seg.start[1], z=0.0),
+                                   m.Point3(x=seg.end[0], y=seg.end[1], z=0.0)],
+                color=self._color(_WALL if seg.kind == "wall" else _LINE))
+            entities.append(m.SceneEntity(
+                timestamp=self._stamp(t), frame_id=FIELD, id=f"segment/{seg.id}",
+                frame_locked=True, lines=[line],
+                metadata=[m.KeyValuePair(key="id", value=seg.id),
+                          m.KeyValuePair(key="kind", value=seg.kind)]))
+        for lm in self.map.landmarks:
+            x, y = lm.position
+            meta = [m.KeyValuePair(key="id", value=lm.id), m.KeyValuePair(key="kind",
+                                                                           value=lm.kind)]
+            if lm.color:
+                meta.append(m.KeyValuePair(key="color", value=lm.color))
+            entities.append(m.SceneEntity(
+                timestamp=self._stamp(t), frame_id=FIELD, id=f"landmark/{lm.id}",
+                frame_locked=True, metadata=meta,
+                spheres=[m.SpherePrimitive(pose=self._pose_msg(x, y, 0.0),
+                                           size=m.Vector3(x=0.15, y=0.15, z=0.15),
+                                           color=self._color(_NAMED.get(lm.color or "",
+                                                                        _LANDMARK)))],
+                texts=[m.TextPrimitive(pose=self._pose_msg(x, y + 0.2, 0.0), billboard=True,
+                                       font_size=12.0, scale_invariant=True,
+                                       color=self._color(_LANDMARK), text=lm.id)]))
+        self._log("/map", m.SceneUpdate(entities=entities), t)
+
+    def _write_pose(self, topic: str, pose: Pose, t: float) -> None:
+        m = self._fx.messages
+        self._log(topic, m.PoseInFrame(timestamp=self._stamp(t), frame_id=FIELD,
+                                       pose=self._pose_msg(pose.x, pose.y, pose.theta)), t)
+
+    def _write_estimate(self, s: McapState) -> None:
+        m = self._fx.messages
+        x, y, theta = (float(v) for v in s.pose)
+        pose = self._pose_msg(x, y, theta)
+        stamp = self._stamp(s.t)
+        self._log("/estimate", m.Odometry(timestamp=stamp, frame_id=FIELD, body_frame_id=BASE,
+                                          pose=pose, pose_covariance=lift_covariance(s.cov)),
+                  s.t)
+        self._log("/estimate/pose", m.PoseInFrame(timestamp=stamp, frame_id=FIELD, pose=pose),
+                  s.t)
+        self._log("/tf", m.FrameTransform(
+            timestamp=stamp, parent_frame_id=FIELD, child_frame_id=BASE,
+            translation=m.Vector3(x=x, y=y, z=0.0),
+            rotation=m.Quaternion(x=0.0, y=0.0, z=math.sin(theta / 2),
+                                  w=math.cos(theta / 2))), s.t)
+        a, b, angle = ellipse(s.cov)
+        sphere = m.SpherePrimitive(pose=self._pose_msg(x, y, angle),
+                                   size=m.Vector3(x=2 * a, y=2 * b, z=0.01),
+                                   color=self._color(_ELLIPSE))
+        self._log("/estimate/ellipse", m.SceneUpdate(entities=[m.SceneEntity(
+            timestamp=stamp, frame_id=FIELD, id="estimate/ellipse", spheres=[sphere],
+            metadata=[m.KeyValuePair(key="mode", value=s.mode)])]), s.t)
+
+    def _write_points(self, rec: RangePointsRecord, t_cycle: float) -> None:
+        m = self._fx.messages
+        pts = np.zeros((len(rec.points), 3), dtype=np.float32)
+        pts[:, :2] = rec.points
+        f32 = m.PackedElementFieldNumericType.Float32
+        fields = [m.PackedElementField(name=n, offset=4 * i, type=f32)
+                  for i, n in enumerate("xyz")]
+        # stamped at the cycle: /tf places the robot frame at the cycle's estimate
+        self._log("/range_points", m.PointCloud(
+            timestamp=self._stamp(t_cycle), frame_id=BASE, pose=self._pose_msg(0, 0, 0),
+            point_stride=12, fields=fields, data=pts.tobytes()), t_cycle)
+
+    def _write_sightings(self, rec: LandmarksRecord, t_cycle: float) -> None:
+        m = self._fx.messages
+        lines = []
+        for o in rec.observations:
+            r = o.range if o.range is not None else 1.0
+            end = m.Point3(x=r * math.cos(o.bearing), y=r * math.sin(o.bearing), z=0.0)
+            lines.append(m.LinePrimitive(
+                type=m.LinePrimitiveLineType.LineStrip, thickness=0.02,
+                points=[m.Point3(x=0.0, y=0.0, z=0.0), end],
+                color=self._color(_NAMED.get(o.color or "", _SEEN))))
+        self._log("/landmarks", m.SceneUpdate(entities=[m.SceneEntity(
+            timestamp=self._stamp(t_cycle), frame_id=BASE, id="landmarks/seen",
+            lines=lines)]), t_cycle)
+
+    def _write_reports(self, trace: Mapping[str, Any], t: float) -> None:
+        m = self._fx.messages
+        reports = trace.get("reports")
+        if not isinstance(reports, Mapping):
+            return
+        for name, rep in reports.items():
+            if not isinstance(rep, Mapping):
+                continue
+            status = str(rep.get("status", "?"))
+            reason = rep.get("reason") or ""
+            got = rep.get("quality")
+            quality: Mapping[str, Any] = got if isinstance(got, Mapping) else {}
+            figures = ", ".join(f"{k} {_fmt(v)}" for k, v in quality.items() if k != "time_ms")
+            text = f"{status}" + (f" ({reason})" if reason else "") + (
+                f"; {figures}" if figures else "")
+            level = m.LogLevel.Debug if status == "none" else m.LogLevel.Info
+            self._log("/reports", m.Log(timestamp=self._stamp(t), level=level, message=text,
+                                        name=str(name)), t)
+
+    def _write_decision(self, t: float, s: McapState | None,
+                        trace: Mapping[str, Any] | None) -> None:
+        m = self._fx.messages
+        tr: Mapping[str, Any] = trace or {}
+        mode = s.mode if s is not None else str(tr.get("mode", tr.get("strategy", "?")))
+        applied = s.applied if s is not None else tuple(tr.get("applied") or ())
+        rules = s.rules if s is not None else tuple(tr.get("rules") or tr.get("fired") or ())
+        lost = s.lost if s is not None else bool(tr.get("lost"))
+        parts = [f"mode {mode}"]
+        changed = self._last_mode is not None and mode != self._last_mode
+        if changed:
+            parts[0] += f" (was {self._last_mode})"
+        self._last_mode = mode
+        parts.append(f"applied {', '.join(applied) or 'nothing'}")
+        why = {str(f.get("rule")): f.get("values") for f in tr.get("trace") or ()
+               if isinstance(f, Mapping)}
+        fired = []
+        for r in rules:
+            values = why.get(r)
+            if isinstance(values, Mapping) and values:
+                fired.append(f"{r} [" + ", ".join(f"{k} = {_fmt(v)}"
+                                                  for k, v in values.items()) + "]")
+            else:
+                fired.append(r)
+        parts.append(f"rules {'; '.join(fired) or '-'}")
+        refused = tr.get("refused")
+        if isinstance(refused, Mapping):
+            parts.extend(f"refused {k}: {v}" for k, v in refused.items())
+        if lost:
+            parts.append("LOST")
+        level = m.LogLevel.Warning if (changed or lost) else m.LogLevel.Info
+        self._log("/decision", m.Log(timestamp=self._stamp(t), level=level,
+                                     message=" | ".join(parts), name="decision"), t)
+
+
+def lift_covariance(cov: FloatArray) -> list[float]:
+    """The 3x3 (x, y, theta) covariance as the 6x6 row-major (x, y, z, roll, pitch, yaw)
+    one of ``foxglove.Odometry``; z, roll and pitch are exact (zero) for a robot on the
+    ground."""
+    out = np.zeros((6, 6))
+    idx = np.array([0, 1, 5])
+    out[np.ix_(idx, idx)] = np.asarray(cov, dtype=np.float64)
+    return [float(v) for v in out.ravel()]
+
+
+def ellipse(cov: FloatArray) -> tuple[float, float, float]:
+    """Half-axes (metres) and orientation (radians) of the position block's
+    :data:`ELLIPSE_SIGMAS` ellipse, the larger axis first."""
+    block = np.asarray(cov, dtype=np.float64)[:2, :2]
+    vals, vecs = np.linalg.eigh(0.5 * (block + block.T))
+    vals = np.clip(vals, 0.0, None)
+    angle = math.atan2(float(vecs[1, 1]), float(vecs[0, 1]))
+    return (ELLIPSE_SIGMAS * math.sqrt(float(vals[1])),
+            ELLIPSE_SIGMAS * math.sqrt(float(vals[0])), angle)
+
+
+def _fmt(v: object) -> str:
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    return "missing" if v is None else str(v)
+
+
+# --------------------------------------------------------------------------- export
+
+
+@dataclass(frozen=True)
+class ExportSummary:
+    """What :func:`export_mcap` wrote: cycles, and messages per topic."""
+
+    cycles: int
+    counts: Mapping[str, int]
+    skipped_lines: int
+
+
+def _trace_rows(path: str | Path) -> Iterator[tuple[int, Mapping[str, Any]]]:
+    """The trace file's objects with their 1-based line numbers (blank lines skipped)."""
+    with reading(str(path)), open(path, "rb") as f:
+        for n, raw in enumerate(f, start=1):
+            if not raw.strip():
+                continue
+            try:
+                obj = orjson.loads(raw)
+            except orjson.JSONDecodeError as exc:
+                raise InputError.single(str(path), n, 0, "(line)",
+                                        f"not valid JSON: {exc}") from None
+            if not isinstance(obj, dict) or not isinstance(obj.get("t"), int | float):
+                raise InputError.single(str(path), n, 0, "t",
+                                        "expected a trace object with a number 't'")
+            yield n, obj
+
+
+def _aligned(name: str, line: int, t_file: float, t_cycle: float) -> None:
+    if abs(t_file - t_cycle) > 1e-6 * max(1.0, abs(t_cycle)):
+        raise InputError.single(name, line, 0, "t", f"{t_file} is not the log's cycle at "
+                                f"t = {t_cycle}: the file belongs to another log")
+
+
+def export_mcap(map_path: str | Path, log: str | Path, out: str | Path, *,
+                estimates: str | Path | None = None, trace: str | Path | None = None,
+                metadata: Mapping[str, str] | None = None) -> ExportSummary:
+    """Write the MCAP file ``out`` of a log, with an estimates file and a trace of the
+    same log when given (``fusion export mcap``).
+
+    The estimates and trace files hold one line per cycle of the log, in order (as
+    ``fusion run`` writes them); a line whose ``t`` is not its cycle's, or a file with more
+    or fewer lines than the log has cycles, is an :class:`InputError` naming the file and
+    line. Bad log lines are skipped (and counted) as in a replay.
+
+    Raises
+    ------
+    UsageError
+        When ``out`` names one of the inputs.
+    InputError
+        For an invalid map, estimates or trace file, or files that do not belong together.
+    """
+    check_output(out, [map_path, log, estimates, trace])
+    field_map = load_map(map_path)
+    reader = read_cycles(log)
+    est_rows = iter(read_estimates(estimates)) if estimates is not None else None
+    trace_rows = _trace_rows(trace) if trace is not None else None
+    # written next to the output and moved over it at the end: a failed export leaves
+    # no half-written file and an earlier export untouched
+    tmp = Path(out).with_name(Path(out).name + ".part")
+    try:
+        cycles, counts = _export(field_map, reader, est_rows, trace_rows, tmp, metadata,
+                                 (str(estimates), str(trace)))
+        if cycles == 0:
+            raise InputError.single(str(log), 0, 0, "(file)", "the log has no valid cycle")
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    os.replace(tmp, out)
+    return ExportSummary(cycles, counts, reader.stats.skipped)
+
+
+def _export(field_map: FieldMap, cycles_in: Iterator[Cycle],
+            est_rows: Iterator[EstimateRow] | None,
+            trace_rows: Iterator[tuple[int, Mapping[str, Any]]] | None, tmp: Path,
+            metadata: Mapping[str, str] | None,
+            names: tuple[str, str]) -> tuple[int, dict[str, int]]:
+    est_name, trace_name = names
+    cycles = 0
+    with McapReplayWriter(tmp, field_map, metadata) as writer:
+        for cycle in cycles_in:
+            state = None
+            if est_rows is not None:
+                row = next(est_rows, None)
+                if row is None:
+                    raise _ends_early(est_name, cycle)
+                _aligned(est_name, row.line, row.t, cycle.t)
+                state = state_of(row)
+            tr = None
+            if trace_rows is not None:
+                got = next(trace_rows, None)
+                if got is None:
+                    raise _ends_early(trace_name, cycle)
+                _aligned(trace_name, got[0], float(got[1]["t"]), cycle.t)
+                tr = got[1]
+            writer.write_cycle(cycle, state, tr)
+            cycles += 1
+        counts = dict(writer.counts)
+    more_est = next(est_rows, None) if est_rows is not None else None
+    if more_est is not None:
+        raise _too_long(est_name, more_est.line, cycles)
+    more_trace = next(trace_rows, None) if trace_rows is not None else None
+    if more_trace is not None:
+        raise _too_long(trace_name, more_trace[0], cycles)
+    return cycles, counts
+
+
+def _ends_early(name: str, cycle: Cycle) -> InputError:
+    return InputError.single(name, 0, 0, "(file)",
+                             f"ends before the log's cycle {cycle.index} at t = {cycle.t}")
+
+
+def _too_long(name: str, line: int, cycles: int) -> InputError:
+    return InputError.single(name, line, 0, "(file)",
+                             f"more lines than the log's {cycles} cycles")
+
+
+def replay_hook(writer: McapReplayWriter) -> CycleHook:
+    """The :data:`~fusion.replay.CycleHook` that writes each cycle of a replay to
+    ``writer`` (``fusion run --mcap``): the same messages as exporting the run's
+    estimates and trace afterwards."""
+
+    def hook(cycle: Cycle, est: Estimate, policy: Policy) -> None:
+        tr = trace_record(policy, est) if hasattr(policy, "info") else None
+        writer.write_cycle(cycle, state_of(est), tr)
+
+    return hook
