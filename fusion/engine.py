@@ -69,6 +69,7 @@ from rules.decision import Decision, Gate, MergeSpec, json_value
 from rules.schema import Value, namespace_from_reports
 
 __all__ = [
+    "Contradiction",
     "Decider",
     "Engine",
     "EngineOptions",
@@ -300,9 +301,51 @@ class Hypothesis:
     source: str
 
 
+@dataclass(frozen=True, slots=True)
+class Contradiction:
+    """A localizer's report that contradicted the estimate in a cycle, by how much: the
+    engine's own figures (``fusion explain`` shows them; being lost follows from them).
+
+    Attributes
+    ----------
+    source : str
+        The localizer.
+    t : float
+        The cycle's time, seconds.
+    kind : str
+        ``far`` (a full pose refused and more than ``lost_min_m`` / ``lost_min_deg``
+        from the estimate), ``gross`` (a full pose more than ``gross_m`` / ``gross_deg``
+        away and improbable under both covariances), ``inconsistent`` (the report says
+        its data contradict the prior) or ``unmatched`` (lines found, none on the map).
+    distance_m, angle_deg : float or None
+        How far the report's pose is from the estimate (None without a pose).
+    detail : str
+        The figures behind ``kind`` (the refusal, the Mahalanobis distance, the lines).
+    """
+
+    source: str
+    t: float
+    kind: str
+    distance_m: float | None = None
+    angle_deg: float | None = None
+    detail: str = ""
+
+    def to_dict(self) -> dict[str, object]:
+        """JSON-ready."""
+        return {"source": self.source, "t": self.t, "kind": self.kind,
+                "distance_m": self.distance_m, "angle_deg": self.angle_deg,
+                "detail": self.detail}
+
+
 @dataclass
 class StepInfo:
-    """What the last :meth:`Engine.step` saw and did (for traces and ``fusion explain``)."""
+    """What the last :meth:`Engine.step` saw and did (for traces and ``fusion explain``).
+
+    ``contradictions`` are this cycle's; ``lost`` is the engine's state after the cycle,
+    with ``lost_since`` (the time it became lost), ``lost_cause`` (why, in the engine's
+    figures) and ``lost_evidence`` (the contradictions of the cycles before it became
+    lost).
+    """
 
     reports: dict[str, Report] = field(default_factory=dict)
     decision: Decision | None = None
@@ -311,6 +354,11 @@ class StepInfo:
     refused: dict[str, str] = field(default_factory=dict)
     late_dropped: int = 0
     hypotheses: int = 0
+    contradictions: list[Contradiction] = field(default_factory=list)
+    lost: bool = False
+    lost_since: float | None = None
+    lost_cause: str = ""
+    lost_evidence: tuple[Contradiction, ...] = ()
 
     def to_dict(self) -> dict[str, object]:
         """JSON-ready summary of the cycle (the decision's trace plus the engine's part)."""
@@ -325,6 +373,11 @@ class StepInfo:
         out["applied"] = list(self.applied)
         out["refused"] = dict(self.refused)
         out["hypotheses"] = self.hypotheses
+        out["contradictions"] = [c.to_dict() for c in self.contradictions]
+        out["lost"] = self.lost
+        if self.lost:
+            out["lost_since"] = self.lost_since
+            out["lost_cause"] = self.lost_cause
         return out
 
 
@@ -403,6 +456,11 @@ class Engine:
         self.rules_active = False
         self.ever_known = False
         self.lost = False
+        self.lost_since: float | None = None
+        self.lost_cause = ""
+        self.lost_evidence: tuple[Contradiction, ...] = ()
+        # the last cycles' contradictions: the evidence shown for becoming lost
+        self.recent: deque[Contradiction] = deque(maxlen=4 * self.options.lost_after + 8)
         self.refusals = 0
         self.gross: dict[str, deque[float]] = {}
         self.hypotheses: list[Hypothesis] = []
@@ -523,6 +581,10 @@ class Engine:
         self.mode = strategy
         info.hypotheses = len(self.hypotheses)
 
+        info.lost = self.lost
+        if self.lost:
+            info.lost_since, info.lost_cause = self.lost_since, self.lost_cause
+            info.lost_evidence = self.lost_evidence
         mean, cov = self.ekf.mean, self.ekf.cov
         if not finite_state(mean, cov):
             self.ekf.reset(prior_mean, prior_cov)  # never emit a non-finite estimate
@@ -601,6 +663,7 @@ class Engine:
         self.known = True
         self.ever_known = True
         self.lost = False
+        self.lost_since, self.lost_cause, self.lost_evidence = None, "", ()
         self.refusals = 0
         self.gross.clear()
         self.pending.clear()
@@ -701,7 +764,8 @@ class Engine:
         pos = math.sqrt(max(0.0, 0.5 * (a + d) + math.hypot(0.5 * (a - d), b)))
         st = math.degrees(math.sqrt(max(0.0, c22)))
         if self.known and pos > self.options.lost_sigma_m:
-            self._become_lost()
+            self._become_lost(f"position standard deviation {pos:.2f} m over lost_sigma_m "
+                              f"{self.options.lost_sigma_m:g} m")
         return {
             "t": t,
             "dt": dt,
@@ -739,19 +803,34 @@ class Engine:
                 accepted_absolute = True
             elif outcome == "refused" and self._disagrees(rep):
                 refused_absolute = True
+                self._contradiction(info, name, t, "far", rep, info.refused.get(name, ""))
         for name in self._absolute:
             rep = reports.get(name)
             if rep is not None and name not in decision.ignore and _contradicts(rep):
                 refused_absolute = True
+                q = rep.quality
+                detail = ("the report says its data contradict the prior"
+                          if q.get("inconsistent") is True else
+                          f"{q.get('lines')} lines found, {q.get('matched')} matched the map")
+                kind = "inconsistent" if q.get("inconsistent") is True else "unmatched"
+                self._contradiction(info, name, t, kind, rep, detail)
             trusted = decision.gates.get(name, _DEFAULT_GATE).quality_ok
-            if (rep is not None and name not in info.applied and trusted
-                    and self._grossly_off(rep)):
+            m2 = (self._grossly_off(rep) if rep is not None and name not in info.applied
+                  and trusted else None)
+            if rep is not None and m2 is not None:
+                c_gross = self._contradiction(
+                    info, name, t, "gross", rep,
+                    f"squared Mahalanobis distance {m2:.1f} over 16.27 (99.9 %)")
                 times = self.gross.setdefault(name, deque())
                 times.append(t)
                 while times and times[0] < t - self.options.gross_window_s:
                     times.popleft()
                 if len(times) >= self.options.gross_count:
-                    self._become_lost()  # e.g. landmarks of known colour say: mirror image
+                    # e.g. landmarks of known colour say: mirror image
+                    self._become_lost(
+                        f"{name} grossly off {len(times)} times in "
+                        f"{self.options.gross_window_s:g} s (gross_count "
+                        f"{self.options.gross_count}), last {_off(c_gross)}")
         if accepted_absolute:
             self.refusals = 0
             if self._odometry is not None:
@@ -759,14 +838,31 @@ class Engine:
         elif refused_absolute:
             self.refusals += 1
             if self.refusals >= self.options.lost_after:
-                self._become_lost()
+                self._become_lost(
+                    f"{self.refusals} cycles in a row with an absolute report refused or "
+                    f"contradicting and none applied (lost_after {self.options.lost_after})")
 
-    def _become_lost(self) -> None:
+    def _contradiction(self, info: StepInfo, name: str, t: float, kind: str, rep: Report,
+                       detail: str) -> Contradiction:
+        dist = angle = None
+        if rep.pose is not None and rep.status is ReportStatus.POSE:
+            mean = self.ekf.mean
+            dist = math.hypot(rep.pose.x - float(mean[0]), rep.pose.y - float(mean[1]))
+            angle = abs(math.degrees(wrap_angle(rep.pose.theta - float(mean[2]))))
+        c = Contradiction(name, t, kind, dist, angle, detail)
+        info.contradictions.append(c)
+        self.recent.append(c)
+        return c
+
+    def _become_lost(self, cause: str) -> None:
         """The estimate is not to be trusted any more: its covariance grows to
         ``lost_prior_sigma_m`` / ``lost_prior_sigma_deg`` (a weak prior: most
-        displacements that odometry misses are short, but a kidnap may be anywhere)."""
+        displacements that odometry misses are short, but a kidnap may be anywhere).
+        ``cause`` says why, in the engine's figures (``fusion explain``)."""
         if not self.lost:
             self.lost = True
+            self.lost_since, self.lost_cause = self.clock, cause
+            self.lost_evidence = tuple(self.recent)
             self.scans.clear()
             self._displaced()
             o = self.options
@@ -775,23 +871,24 @@ class Engine:
                 math.radians(o.lost_prior_sigma_deg) ** 2]))
             self.search_prior = (self.ekf.mean, self.ekf.cov)
 
-    def _grossly_off(self, rep: Report) -> bool:
+    def _grossly_off(self, rep: Report) -> float | None:
         """A full pose more than ``gross_m`` / ``gross_deg`` from the estimate, and
         improbable under both covariances (squared Mahalanobis distance over the 99.9 %
         chi-square quantile of 3 degrees of freedom, 16.27): a report that knows itself
-        to be poor (a wide covariance) does not count."""
+        to be poor (a wide covariance) does not count. Returns that squared distance when
+        the report is grossly off, else None."""
         if rep.status is not ReportStatus.POSE or rep.pose is None or rep.cov is None:
-            return False
+            return None
         p = rep.pose.to_array()
         if _close(self.ekf.mean, p, self.options.gross_m, self.options.gross_deg):
-            return False
+            return None
         d = p - self.ekf.mean
         d[2] = wrap_angle(float(d[2]))
         try:
             m2 = float(d @ np.linalg.solve(self.ekf.cov + np.asarray(rep.cov), d))
         except np.linalg.LinAlgError:
-            return False
-        return m2 > 16.27
+            return None
+        return m2 if m2 > 16.27 else None
 
     def _disagrees(self, rep: Report) -> bool:
         """A full-pose report far from the estimate (a sign of being lost when repeated)."""
@@ -1154,6 +1251,13 @@ def _contradicts(rep: Report) -> bool:
     lines, matched = q.get("lines"), q.get("matched")
     return (rep.status is ReportStatus.NONE and isinstance(lines, int) and lines >= 2
             and matched == 0)
+
+
+def _off(c: Contradiction) -> str:
+    """``hough 1.23 m / 4.5 deg from the estimate`` (or the detail without a pose)."""
+    if c.distance_m is None or c.angle_deg is None:
+        return f"{c.source}: {c.detail}"
+    return f"{c.source} {c.distance_m:.2f} m / {c.angle_deg:.1f} deg from the estimate"
 
 
 def _close(a: FloatArray, b: FloatArray, dist_m: float, angle_deg: float) -> bool:

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Protocol, TextIO, TypeAlias
@@ -218,6 +218,7 @@ def replay(
     trace: str | Path | None = None,
     frontend: Callable[[Cycle, Path], Cycle] | None = None,
     on_cycle: CycleHook | None = None,
+    trace_meta: Mapping[str, object] | None = None,
 ) -> ReplaySummary:
     """Replay ``log`` through ``policy`` and write the estimates file ``out``.
 
@@ -244,6 +245,10 @@ def replay(
         (:func:`fusion.policies.image_frontend`).
     on_cycle : callable, optional
         ``on_cycle(cycle, estimate, policy)`` after each cycle (:data:`CycleHook`).
+    trace_meta : mapping, optional
+        Written as ``run`` on the first trace line: the run's provenance (the policy,
+        the rule and robot files with their sha256, the version), which
+        ``fusion explain --trace`` reads back.
 
     Returns
     -------
@@ -266,7 +271,10 @@ def replay(
                 dropped += policy.late_dropped
                 cycles += 1
                 if trace_file is not None:
-                    trace_file.write(orjson.dumps(trace_record(policy, est)) + b"\n")
+                    rec = trace_record(policy, est)
+                    if trace_meta is not None and cycles == 1:
+                        rec["run"] = dict(trace_meta)
+                    trace_file.write(orjson.dumps(rec) + b"\n")
                 if on_cycle is not None:
                     on_cycle(cycle, est, policy)
     finally:

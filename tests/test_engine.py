@@ -871,3 +871,47 @@ def test_merge_spec_equals_the_reference_bit_for_bit() -> None:
         assert got is not None
         for g, r in zip(got, ref, strict=True):
             assert np.array_equal(g, r)
+
+
+def test_the_engine_says_why_it_is_lost_after_repeated_refusals() -> None:
+    far = [3.0, 1.0, 1.0]
+    fake = Scripted("fake", lambda i, inp: pose_report("fake", inp.cycle.t, far))
+    dec = ScriptedDecider("rules", lambda i: Mode.PASSIVE, gate=Gate(max_correction_m=0.3))
+    # gross_count out of reach: the refusals alone make it lost
+    eng = Engine(MAP, {"fake": fake}, dec, EngineOptions(lost_after=3, gross_count=100))
+    eng.reset(initial_pose=Pose(0, 0, 0))
+    eng.step(cycles(1, step=0.0)[0])
+    first = eng.info.contradictions
+    assert [(c.source, c.kind) for c in first] == [("fake", "far"), ("fake", "gross")]
+    assert first[0].distance_m == pytest.approx(math.hypot(3.0, 1.0), abs=1e-6)
+    assert first[0].angle_deg == pytest.approx(math.degrees(1.0), abs=1e-6)
+    assert "over the gate" in first[0].detail
+    assert not eng.info.lost
+    for c in cycles(4, step=0.0)[1:]:
+        eng.step(c)
+    info = eng.info
+    assert info.lost
+    assert info.lost_since == pytest.approx(0.2)
+    assert info.lost_cause.startswith("3 cycles in a row")
+    assert [c.t for c in info.lost_evidence if c.kind == "far"] == pytest.approx(
+        [0.0, 0.1, 0.2])
+    assert info.to_dict()["lost_cause"] == info.lost_cause
+
+
+def test_the_engine_says_which_trusted_report_was_grossly_off() -> None:
+    truth = [0.0, 0.0, 0.0]
+    far = [3.0, 1.0, math.pi]
+    hough = Scripted("hough", lambda i, inp: pose_report("hough", inp.cycle.t, truth))
+    posts = Scripted("posts", lambda i, inp: pose_report("posts", inp.cycle.t, far, 0.05))
+    dec = ScriptedDecider("rules", lambda i: Mode.PASSIVE, use=("hough", "posts"),
+                          gate=Gate(max_correction_m=0.3))
+    eng = Engine(MAP, {"hough": hough, "posts": posts}, dec)
+    eng.reset(initial_pose=Pose(0, 0, 0))
+    run(eng, cycles(3, step=0.0))
+    info = eng.info
+    assert info.lost
+    assert info.lost_cause.startswith("posts grossly off 3 times in 2 s")
+    assert "posts 3.16 m / 180.0 deg from the estimate" in info.lost_cause
+    gross = [c for c in info.contradictions if c.kind == "gross"]
+    assert [c.source for c in gross] == ["posts"]
+    assert "Mahalanobis" in gross[0].detail

@@ -97,7 +97,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         frontend = image_frontend(robot)
         summary = replay(args.log, args.out, policy, strict=args.strict, on_warning=warn,
-                         trace=args.trace, frontend=frontend, on_cycle=on_cycle)
+                         trace=args.trace, frontend=frontend, on_cycle=on_cycle,
+                         trace_meta=prov.to_dict())
     except InputError as exc:
         # the map, robot and policy are loaded: this is the log (a missing file, or a bad
         # line under --strict), which the contract counts as "any other failure"
