@@ -15,6 +15,8 @@ from typing import Any, TextIO
 __all__ = ["count_cycles", "cycle_bar", "wants_bar"]
 
 _ODOMETRY = re.compile(rb'"type"\s*:\s*"odometry"')
+_BLOCK = 1 << 22
+"""Bytes read at a time when counting."""
 
 
 def count_cycles(log: str | Path) -> int | None:
@@ -28,7 +30,7 @@ def count_cycles(log: str | Path) -> int | None:
         n = 0
         rest = b""
         with opener(log, "rb") as f:
-            for block in iter(lambda: f.read(1 << 22), b""):
+            for block in iter(lambda: f.read(_BLOCK), b""):
                 # whole lines only, so that no record is split between two blocks
                 buf = rest + block
                 cut = buf.rfind(b"\n") + 1

@@ -158,7 +158,7 @@ def test_compare_writes_every_report_file(tmp_path: Path, logs: Path) -> None:
     html = (out / "index.html").read_text()
     assert '<img src="plots/cdf.png"' in html
     assert '<img src="plots/errors-pushed.png"' in html
-    assert html.count("<table>") == 3
+    assert html.count("<table>") == 5  # summary, per log, recovery, rules, provenance
     md = (out / "report.md").read_text()
     assert "| pushed | 2.00 | crash | never |" in md
     assert "![error CDFs per policy, all logs](plots/cdf.png)" in md
@@ -255,5 +255,5 @@ def test_export_tum_errors(tmp_path: Path) -> None:
                               "to export")
     with pytest.raises(InputError, match=r"missing\.jsonl:0:0: \(file\): no such file$"):
         export_estimates(tmp_path / "missing.jsonl", tmp_path / "x.tum")
-    with pytest.raises(SystemExit):
+    with pytest.raises(UsageError, match=r"^export tum takes one of --estimates EST or --log"):
         cli(export_cmd, ["export", "tum", "--out", "x.tum"])  # --estimates or --log needed

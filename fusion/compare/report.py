@@ -5,8 +5,11 @@ Files written in the report folder ``OUT`` (docs/compare.md describes each colum
 - ``summary.csv``: one row per policy, pooled over the logs;
 - ``metrics.csv``: one row per log and policy;
 - ``recovery.csv``: one row per crash or kidnap and policy;
-- ``metrics.json``: all of it, with the thresholds used;
-- ``report.md``: the three tables in markdown;
+- ``rules.csv``: per log and policy, the cycles each rule fired in, and the cycles and
+  seconds in each mode;
+- ``metrics.json``: all of it, with the thresholds used and each run's provenance (the
+  version, the sha256 of its map, log, rule and robot files, the seed);
+- ``report.md``: the tables in markdown, with the rules and modes and the provenance;
 - ``plots/trajectories-LOG.png``, ``plots/errors-LOG.png``, ``plots/cdf.png``;
 - ``index.html``: the tables and the plots (relative paths) on one page.
 
@@ -33,9 +36,12 @@ from fusion.compare.metrics import (
     read_trajectory,
     read_truth,
 )
+from fusion.compare.rulestats import RuleStats
 from fusion.compare.runner import Comparison, RunResult, iter_runs
+from fusion.provenance import project_version
 
-__all__ = ["COLUMNS", "summary_markdown", "table_rows", "write_report"]
+__all__ = ["COLUMNS", "rule_rows", "rules_markdown", "summary_markdown", "table_rows",
+           "write_report"]
 
 
 def _f(digits: int) -> Callable[[Any], str]:
@@ -133,6 +139,59 @@ def _recovery_md(rec: Sequence[dict[str, Any]], policies: Sequence[str]) -> str:
     return "\n".join(lines)
 
 
+# --------------------------------------------------------------------------- rules, provenance
+
+
+def rule_rows(cmp: Comparison) -> list[dict[str, Any]]:
+    """``rules.csv``: one row per log, policy and rule (``what`` = ``rule``: the cycles
+    it fired in) or mode (``what`` = ``mode``: its cycles and seconds)."""
+    rows: list[dict[str, Any]] = []
+    for r in cmp.results:
+        base = {"log": r.job.log_label, "policy": r.job.policy_label}
+        rows += [{**base, "what": "mode", "name": m, "cycles": r.rules.mode_cycles[m],
+                  "seconds": sec} for m, sec in r.rules.mode_s.items()]
+        rows += [{**base, "what": "rule", "name": k, "cycles": n, "seconds": None}
+                 for k, n in r.rules.fired.items()]
+    return rows
+
+
+def _share(part: float, whole: float) -> str:
+    return "-" if whole <= 0 else f"{100.0 * part / whole:.1f} %"
+
+
+def rules_markdown(stats: dict[str, RuleStats]) -> str:
+    """Per policy (pooled over the logs): time in each mode, then each rule's firings."""
+    lines = ["| policy | mode / rule | cycles | share of cycles | time (s) | share of time |",
+             "|---|---|---:|---:|---:|---:|"]
+    for policy, st in stats.items():
+        for m, sec in st.mode_s.items():
+            n = st.mode_cycles[m]
+            lines.append(f"| {policy} | mode {m} | {n} | {_share(n, st.cycles)} | "
+                         f"{sec:.1f} | {_share(sec, st.duration_s)} |")
+        for rule, n in st.fired.items():
+            lines.append(f"| {policy} | rule {rule} | {n} | {_share(n, st.cycles)} | - | - |")
+    return "\n".join(lines)
+
+
+def _provenance_rows(cmp: Comparison) -> list[dict[str, Any]]:
+    rows = []
+    for r in cmp.results:
+        files = r.provenance.files
+        row: dict[str, Any] = {"log": r.job.log_label, "policy": r.job.policy_label}
+        for role in ("log", "map", "rules", "robot"):
+            fh = files.get(role)
+            key = "log_file" if role == "log" else role
+            row[key] = "-" if fh is None else f"{Path(fh.path).name} {fh.sha256[:12]}"
+        row["seed"] = ", ".join(f"{k} {v}" for k, v in r.provenance.seeds.items()) or "-"
+        rows.append(row)
+    return rows
+
+
+def _versions(cmp: Comparison) -> str:
+    found = sorted({r.provenance.version for r in cmp.results}) or [project_version()]
+    return ", ".join(found)
+
+
 # --------------------------------------------------------------------------- plots
 
 
@@ -198,6 +257,19 @@ td.num{text-align:right;font-variant-numeric:tabular-nums}
 img{max-width:100%;border:1px solid #ddd;margin:0.5em 0}"""
 
 
+def _html_rules(stats: dict[str, RuleStats]) -> str:
+    rows = []
+    for policy, st in stats.items():
+        rows += [{"policy": policy, "mode / rule": f"mode {m}", "cycles": st.mode_cycles[m],
+                  "share": _share(st.mode_cycles[m], st.cycles), "time (s)": f"{sec:.1f}",
+                  "share of time": _share(sec, st.duration_s)}
+                 for m, sec in st.mode_s.items()]
+        rows += [{"policy": policy, "mode / rule": f"rule {k}", "cycles": n,
+                  "share": _share(n, st.cycles)} for k, n in st.fired.items()]
+    return _html_table(rows, ["policy", "mode / rule", "cycles", "share", "time (s)",
+                              "share of time"])
+
+
 def _html(cmp: Comparison, tables: tuple[list[dict[str, Any]], ...],
           plots: Sequence[tuple[str, Path]]) -> str:
     summary, runs, rec = tables
@@ -217,6 +289,12 @@ def _html(cmp: Comparison, tables: tuple[list[dict[str, Any]], ...],
     if rec:
         parts += ["<h2>Recovery after crashes and kidnaps (s)</h2>",
                   _html_table(rec, ["log", "kind", "t", "policy", "recovery_s"])]
+    parts += ["<h2>Rules fired and time in each mode (pooled over the logs)</h2>",
+              _html_rules(cmp.rules_by_policy()),
+              f"<h2>Provenance</h2><p>hough-fusion {html.escape(_versions(cmp))}; "
+              "sha256 (first 12 digits; in full in metrics.json)</p>",
+              _html_table(_provenance_rows(cmp),
+                          ["log", "policy", "log_file", "map", "rules", "robot", "seed"])]
     if plots:
         parts.append("<h2>Plots</h2>")
         for caption, p in plots:
@@ -241,13 +319,20 @@ def write_report(cmp: Comparison, plots: bool = True) -> list[Path]:
     _csv(out / "metrics.csv", runs, ["log", "policy", "cycles", "matched", *_METRIC_KEYS,
                                      "recovered"])
     _csv(out / "recovery.csv", rec, ["log", "policy", "t", "kind", "recovery_s"])
+    _csv(out / "rules.csv", rule_rows(cmp), ["log", "policy", "what", "name", "cycles",
+                                             "seconds"])
+    by_policy = cmp.rules_by_policy()
     th = cmp.results[0].job.thresholds if cmp.results else None
     doc = {
         "thresholds": asdict(th) if th else None,
-        "summary": [{"policy": k, **m.to_dict()} for k, m in cmp.summary.items()],
+        "version": _versions(cmp),
+        "summary": [{"policy": k, **m.to_dict(), "rules": by_policy[k].to_dict()}
+                    for k, m in cmp.summary.items()],
         "runs": [{"log": r.job.log_label, "policy": r.job.policy_label,
                   "log_file": r.job.log, "estimates": r.job.estimates,
-                  "bad_lines": r.bad_lines, **r.metrics.to_dict()} for r in cmp.results],
+                  "bad_lines": r.bad_lines, **r.metrics.to_dict(),
+                  "rules": r.rules.to_dict(), "provenance": r.provenance.to_dict()}
+                 for r in cmp.results],
     }
     (out / "metrics.json").write_text(json.dumps(doc, indent=1) + "\n")
     md = ["# Fusion policy comparison", "", "## Summary (pooled over the logs)", "",
@@ -256,8 +341,14 @@ def write_report(cmp: Comparison, plots: bool = True) -> list[Path]:
     if rec:
         md += ["## Recovery after crashes and kidnaps (s)", "",
                _recovery_md(rec, cmp.policies), ""]
+    md += ["## Rules fired and time in each mode (pooled over the logs)", "",
+           rules_markdown(by_policy), "",
+           "## Provenance", "", f"hough-fusion {_versions(cmp)}; sha256 (first 12 digits; "
+           "in full in metrics.json):", "",
+           _md_table(_provenance_rows(cmp), ["log", "policy", "log_file", "map", "rules",
+                                             "robot", "seed"]), ""]
     made = [out / "summary.csv", out / "metrics.csv", out / "recovery.csv",
-            out / "metrics.json", out / "report.md"]
+            out / "rules.csv", out / "metrics.json", out / "report.md"]
     plot_files = _plots(cmp, out / "plots") if plots and cmp.results else []
     if plot_files:
         md += ["## Plots", ""]

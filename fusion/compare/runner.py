@@ -19,9 +19,10 @@ executor gives the same estimates files and the same metrics; only the timing
 from __future__ import annotations
 
 import glob as globlib
+import multiprocessing
 import time
-from collections.abc import Callable, Iterable, Iterator, Sequence
-from concurrent.futures import Future, ProcessPoolExecutor, as_completed
+from collections.abc import Iterable, Iterator, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -45,10 +46,14 @@ from fusion.compare.policy import (
     policy_label,
     resolve_spec,
 )
+from fusion.compare.rulestats import RuleStats, pool_rule_stats, rule_stats
 from fusion.compare.sidecar import read_sidecar
 from fusion.errors import UsageError
-from fusion.replay import replay
-from fusion.types import EventRecord, FloatArray
+from fusion.policies import policy_files
+from fusion.progress import count_cycles, cycle_bar, wants_bar
+from fusion.provenance import Provenance, provenance
+from fusion.replay import CycleHook, Policy, replay
+from fusion.types import Cycle, Estimate, EventRecord, FloatArray
 
 __all__ = [
     "Comparison",
@@ -86,6 +91,8 @@ class Job:
     events : tuple of EventRecord or None
         Events from the sidecar, used when the log holds no ``event`` records.
     thresholds : Thresholds
+    seed : int or None
+        The simulator's seed of the log (its sidecar's ``seed``), for provenance.
     """
 
     log: str
@@ -97,6 +104,7 @@ class Job:
     estimates: str
     events: tuple[EventRecord, ...] | None = None
     thresholds: Thresholds = field(default_factory=Thresholds)
+    seed: int | None = None
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -115,6 +123,10 @@ class RunResult:
         Per-estimate errors (metres, radians; NaN where unmatched), for pooling.
     events : tuple of EventRecord
         The events the metrics used (the log's, else the sidecar's).
+    rules : RuleStats
+        How often each rule fired, and the time in each mode.
+    provenance : Provenance
+        The version, the map, log, rule and robot files' sha256, the seed.
     """
 
     job: Job
@@ -124,18 +136,23 @@ class RunResult:
     pos_err: FloatArray
     head_err: FloatArray
     events: tuple[EventRecord, ...]
+    rules: RuleStats = field(default_factory=RuleStats)
+    provenance: Provenance = field(default_factory=lambda: Provenance("unknown"))
 
 
-def run_job(job: Job) -> RunResult:
+def run_job(job: Job, on_cycle: CycleHook | None = None) -> RunResult:
     """Replay ``job.log`` under its policy, write the estimates, compute the metrics.
 
     A pure function of the job (apart from the timing): what every executor runs.
+    ``on_cycle`` is called after each cycle (a progress bar's tick).
     """
     field_map = cached_map(job.map)
     robot = cached_robot(job.robot) if job.robot else None
     policy = build_policy(job.policy, field_map, robot)
     Path(job.estimates).parent.mkdir(parents=True, exist_ok=True)
-    summary = replay(job.log, job.estimates, policy)
+    if on_cycle is None and _TICKS is not None:
+        on_cycle = _tick_shared
+    summary = replay(job.log, job.estimates, policy, on_cycle=on_cycle)
     truth, log_events = read_truth(job.log)
     # plain dicts: the reader's read-only mappings do not pickle (pool and dask results)
     events = tuple(EventRecord(e.t, e.kind, dict(e.values), e.line)
@@ -144,8 +161,12 @@ def run_job(job: Job) -> RunResult:
     rate = summary.cycles / summary.seconds if summary.seconds > 0 else None
     metrics = compute_metrics(traj, truth, events, job.thresholds, cycles_per_s=rate)
     err = error_series(traj, truth, job.thresholds.tolerance_s)
+    rules_file, robot_file = policy_files(job.policy, job.robot)
+    prov = provenance(map_path=job.map, log=job.log, rules=rules_file, robot=robot_file,
+                      policy=job.policy,
+                      seeds={"simulator": job.seed} if job.seed is not None else None)
     return RunResult(job, metrics, summary.seconds, summary.stats.bad_lines,
-                     err.pos, err.head, events)
+                     err.pos, err.head, events, rule_stats(traj), prov)
 
 
 # --------------------------------------------------------------------------- planning
@@ -235,7 +256,7 @@ def plan(
                 log=str(Path(log).resolve()), log_label=llabel, policy=spec,
                 policy_label=plabel, map=str(m.resolve()), robot=robot_s,
                 estimates=str(out_dir / "estimates" / llabel / f"{plabel}.jsonl"),
-                events=meta.events, thresholds=th,
+                events=meta.events, thresholds=th, seed=meta.seed,
             ))
     first_map = cached_map(jobs[0].map)
     robot_cfg = cached_robot(robot_s) if robot_s else None
@@ -256,23 +277,39 @@ def _unique(labels: Sequence[str], what: str) -> None:
 # --------------------------------------------------------------------------- executing
 
 
-def _progress(total: int, enabled: bool) -> Any:
-    """A tqdm bar on stderr (shown on a terminal only), or a no-op."""
-    from tqdm import tqdm
-
-    return tqdm(total=total, desc="fusion compare", unit="run",
-                disable=None if enabled else True, leave=False)
+_TICKS: Any = None
+"""In a local pool's worker: the shared count of cycles done (a ``multiprocessing.Value``
+set by :func:`_init_worker`), which the parent's progress bar polls."""
 
 
-def _local_pool(jobs: Sequence[Job], n: int, tick: Callable[[], None]) -> list[RunResult]:
+def _init_worker(ticks: Any) -> None:
+    global _TICKS
+    _TICKS = ticks
+
+
+def _tick_shared(cycle: Cycle, est: Estimate, policy: Policy) -> None:
+    # one counter for every worker: += is a read and a write
+    with _TICKS.get_lock():
+        _TICKS.value += 1
+
+
+def _local_pool(jobs: Sequence[Job], n: int, bar: Any) -> list[RunResult]:
     results: list[RunResult | None] = [None] * len(jobs)
-    with ProcessPoolExecutor(max_workers=n) as pool:
+    ticks = multiprocessing.Value("q", 0)
+    shown = 0
+    with ProcessPoolExecutor(max_workers=n, initializer=_init_worker,
+                             initargs=(ticks,)) as pool:
         futures: dict[Future[RunResult], int] = {
             pool.submit(run_job, job): i for i, job in enumerate(jobs)
         }
-        for fut in as_completed(futures):
-            results[futures[fut]] = fut.result()
-            tick()
+        pending = set(futures)
+        while pending:
+            done, pending = wait(pending, timeout=0.25, return_when=FIRST_COMPLETED)
+            for fut in done:
+                results[futures[fut]] = fut.result()
+            now = int(ticks.value)
+            bar.update(now - shown)
+            shown = now
     return [r for r in results if r is not None]
 
 
@@ -287,14 +324,15 @@ def _import_dask() -> Any:
     return distributed
 
 
-def _dask(jobs: Sequence[Job], scheduler: Any, tick: Callable[[], None]) -> list[RunResult]:
+def _dask(jobs: Sequence[Job], scheduler: Any, bar: Any) -> list[RunResult]:
     distributed = _import_dask()
     if scheduler is None:
         raise UsageError("--executor dask needs --scheduler ADDR (e.g. tcp://host:8786)")
     with distributed.Client(scheduler) as client:
         futures = client.map(run_job, list(jobs), pure=False)
-        for _ in distributed.as_completed(futures):
-            tick()
+        # a remote worker's cycles are counted when its run ends
+        for fut in distributed.as_completed(futures):
+            bar.update(fut.result().metrics.cycles)
         results: list[RunResult] = client.gather(futures)
     return results
 
@@ -318,7 +356,8 @@ def run_jobs(
         For ``dask``: the scheduler address (``tcp://host:8786``), or anything
         ``dask.distributed.Client`` accepts (a ``LocalCluster``).
     progress : bool
-        Show a progress bar on stderr (when it is a terminal).
+        Show a progress bar on stderr (when it is a terminal), in cycles: ticked every
+        cycle here and in local workers, at the end of each run with dask.
 
     Raises
     ------
@@ -331,17 +370,15 @@ def run_jobs(
         raise UsageError(f"unknown executor {executor!r} (local or dask)")
     if executor == "dask":
         _import_dask()
-    bar = _progress(len(jobs), progress)
+    show = wants_bar(not progress)
+    total = sum(count_cycles(j.log) or 0 for j in jobs) if show else None
+    bar = cycle_bar(total, "fusion compare", show)
     try:
         if executor == "dask":
-            return _dask(jobs, scheduler, lambda: bar.update(1))
+            return _dask(jobs, scheduler, bar)
         if n_jobs == 1 or len(jobs) <= 1:
-            out = []
-            for job in jobs:
-                out.append(run_job(job))
-                bar.update(1)
-            return out
-        return _local_pool(jobs, min(n_jobs, len(jobs)), lambda: bar.update(1))
+            return [run_job(job, lambda c, e, p: bar.update(1)) for job in jobs]
+        return _local_pool(jobs, min(n_jobs, len(jobs)), bar)
     finally:
         bar.close()
 
@@ -380,6 +417,12 @@ class Comparison:
     def logs(self) -> list[str]:
         """Log labels in plan order."""
         return list(dict.fromkeys(r.job.log_label for r in self.results))
+
+    def rules_by_policy(self) -> dict[str, RuleStats]:
+        """Each policy's rule and mode statistics, pooled over the logs (``--policy``
+        order)."""
+        return {p: pool_rule_stats(r.rules for r in self.results if r.job.policy_label == p)
+                for p in self.policies}
 
 
 def summarize(results: Sequence[RunResult]) -> dict[str, Metrics]:

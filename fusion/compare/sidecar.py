@@ -70,10 +70,13 @@ class LogMeta:
         The map file, or None when the sidecar names none.
     events : tuple of EventRecord or None
         The sidecar's events, or None when it lists none.
+    seed : int or None
+        The simulator's seed, when the sidecar records it.
     """
 
     map: Path | None = None
     events: tuple[EventRecord, ...] | None = None
+    seed: int | None = None
 
 
 def sidecar_path(log: str | Path) -> Path:
@@ -115,7 +118,7 @@ def read_sidecar(log: str | Path) -> LogMeta:
             EventRecord(e.t, e.kind, dict(e.values or {}) | {"flagged": e.flagged})
             for e in model.events
         )
-    return LogMeta(map=map_path, events=events)
+    return LogMeta(map=map_path, events=events, seed=model.seed)
 
 
 def write_sidecar(
