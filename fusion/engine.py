@@ -344,7 +344,9 @@ class StepInfo:
     ``contradictions`` are this cycle's; ``lost`` is the engine's state after the cycle,
     with ``lost_since`` (the time it became lost), ``lost_cause`` (why, in the engine's
     figures) and ``lost_evidence`` (the contradictions of the cycles before it became
-    lost).
+    lost); ``known`` is false while the pose is searched globally (no initial pose yet,
+    or the rules asked for active), with ``unknown_since`` and ``unknown_cause``. The
+    rules' ``estimate.lost`` is ``lost or not known``.
     """
 
     reports: dict[str, Report] = field(default_factory=dict)
@@ -359,6 +361,9 @@ class StepInfo:
     lost_since: float | None = None
     lost_cause: str = ""
     lost_evidence: tuple[Contradiction, ...] = ()
+    known: bool = True
+    unknown_since: float | None = None
+    unknown_cause: str = ""
 
     def to_dict(self) -> dict[str, object]:
         """JSON-ready summary of the cycle (the decision's trace plus the engine's part)."""
@@ -378,6 +383,10 @@ class StepInfo:
         if self.lost:
             out["lost_since"] = self.lost_since
             out["lost_cause"] = self.lost_cause
+        out["known"] = self.known
+        if not self.known:
+            out["unknown_since"] = self.unknown_since
+            out["unknown_cause"] = self.unknown_cause
         return out
 
 
@@ -453,6 +462,9 @@ class Engine:
         self.cycle_index = 0
         self.mode = Mode.ACTIVE
         self.known = False
+        # why the pose is not known, and since when (fusion explain)
+        self.unknown_since: float | None = None
+        self.unknown_cause = "no initial pose: the pose is being found globally"
         self.rules_active = False
         self.ever_known = False
         self.lost = False
@@ -549,6 +561,10 @@ class Engine:
             # displaced by up to active_sigma (or what the rules say) without odometry
             # seeing it
             self.known = False
+            self.unknown_since = now
+            self.unknown_cause = (f"the rules asked for active ({', '.join(decision.fired)}): "
+                                  "the robot may have been displaced, its pose is searched "
+                                  "again")
             self.scans.clear()  # scans from before a displacement do not fit after it
             self.heading_fix = None
             self._displaced()
@@ -582,6 +598,9 @@ class Engine:
         info.hypotheses = len(self.hypotheses)
 
         info.lost = self.lost
+        info.known = self.known
+        if not self.known:
+            info.unknown_since, info.unknown_cause = self.unknown_since, self.unknown_cause
         if self.lost:
             info.lost_since, info.lost_cause = self.lost_since, self.lost_cause
             info.lost_evidence = self.lost_evidence

@@ -118,3 +118,23 @@ def test_the_account_of_a_lost_engine_names_the_contradictions() -> None:
     assert "  lost since t = 2.000 s: 9 cycles in a row ..." in lines
     assert ("    before: t = 1.900 s, hough far 3.16 m / 57.3 deg from the estimate "
             "(correction 3.16 m over the gate)") in lines
+
+
+def test_the_account_says_why_the_pose_is_unknown(tmp_path: Path,
+                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    log = _log(tmp_path, n=6, crash_at=0.2)
+    assert main(["explain", "--log", log, "--map", F2000, "--at", "0.1",
+                 "--policy", str(ROOT / "configs" / "rules" / "robocup.yaml")]) == 0
+    assert "pose unknown" not in capsys.readouterr().out
+    assert main(["explain", "--log", log, "--map", F2000, "--at", "0.4",
+                 "--policy", str(ROOT / "configs" / "rules" / "robocup.yaml")]) == 0
+    out = capsys.readouterr().out
+    assert ("  pose unknown since t = 0.200 s: the rules asked for active (crash-recovery, "
+            "no-compass-near-robots)") in out
+    bare = tmp_path / "bare.jsonl"
+    bare.write_text("".join(json.dumps({"t": 0.1 * i, "type": "odometry",
+                                        "pose": [0.0, 0.0, 0.0]}) + "\n" for i in range(3)))
+    assert main(["explain", "--log", str(bare), "--map", F2000, "--at", "0.1",
+                 "--policy", str(ROOT / "configs" / "rules" / "robocup.yaml")]) == 0
+    assert "  pose unknown: no initial pose: the pose is being found globally" in \
+        capsys.readouterr().out

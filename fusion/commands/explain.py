@@ -269,6 +269,9 @@ def format_explanation(ex: Explanation) -> str:
         lines.append(f"  refused {name}: {why}")
     for c in info.contradictions:
         lines.append(f"  contradicted by {_contradiction_text(c)}")
+    if not info.known:
+        since = "" if info.unknown_since is None else f" since t = {info.unknown_since:.3f} s"
+        lines.append(f"  pose unknown{since}: {info.unknown_cause}")
     if info.lost:
         since = "" if info.lost_since is None else f" since t = {info.lost_since:.3f} s"
         lines.append(f"  lost{since}: {info.lost_cause}")
