@@ -879,12 +879,13 @@ def test_the_engine_says_why_it_is_lost_after_repeated_refusals() -> None:
     dec = ScriptedDecider("rules", lambda i: Mode.PASSIVE, gate=Gate(max_correction_m=0.3))
     # gross_count out of reach: the refusals alone make it lost
     eng = Engine(MAP, {"fake": fake}, dec, EngineOptions(lost_after=3, gross_count=100))
-    eng.reset(initial_pose=Pose(0, 0, 0))
+    eng.reset(initial_pose=Pose(0.5, -0.2, 0.3))
     eng.step(cycles(1, step=0.0)[0])
     first = eng.info.contradictions
     assert [(c.source, c.kind) for c in first] == [("fake", "far"), ("fake", "gross")]
-    assert first[0].distance_m == pytest.approx(math.hypot(3.0, 1.0), abs=1e-6)
-    assert first[0].angle_deg == pytest.approx(math.degrees(1.0), abs=1e-6)
+    # from the estimate, which the refused reports leave where it started
+    assert first[0].distance_m == pytest.approx(math.hypot(2.5, 1.2), abs=1e-6)
+    assert first[0].angle_deg == pytest.approx(math.degrees(0.7), abs=1e-6)
     assert "over the gate" in first[0].detail
     assert not eng.info.lost
     for c in cycles(4, step=0.0)[1:]:
