@@ -90,12 +90,13 @@ class Provenance:
 
 def provenance(*, map_path: str | Path | None = None, log: str | Path | None = None,
                rules: str | Path | None = None, robot: str | Path | None = None,
-               policy: str | None = None,
+               scenario: str | Path | None = None, policy: str | None = None,
                seeds: Mapping[str, int] | None = None) -> Provenance:
     """The :class:`Provenance` of a result made from these files (None: not used; a
     ``log`` of ``-`` is standard input and has no hash)."""
     files: dict[str, FileHash] = {}
-    for role, p in (("map", map_path), ("log", log), ("rules", rules), ("robot", robot)):
+    for role, p in (("map", map_path), ("log", log), ("rules", rules), ("robot", robot),
+                    ("scenario", scenario)):
         if p is not None and str(p) != "-":
             files[role] = FileHash(str(p), file_sha256(p))
     return Provenance(project_version(), files, policy, dict(seeds or {}))

@@ -206,3 +206,22 @@ def test_rule_stats_of_a_trajectory() -> None:
     assert pooled.mode_s == pytest.approx({"passive": 0.2, "active": 0.3, "hold": 0.0})
 
 
+
+
+def test_simulate_summary_records_provenance_and_stays_a_sidecar(tmp_path: Path) -> None:
+    from fusion.compare.sidecar import read_sidecar
+    from fusion.sim.simulate import simulate_to_file
+
+    text = (REPO / "configs" / "scenarios" / "robocup-nominal.yaml").read_text()
+    scenario = tmp_path / "short.yaml"
+    scenario.write_text(text.replace("duration_s: 60.0", "duration_s: 0.3"))
+    log = tmp_path / "short.jsonl"
+    summary = tmp_path / "short.meta.json"
+    simulate_to_file(scenario, log, seed=5, summary_path=summary)
+    prov = json.loads(summary.read_text())["provenance"]
+    assert prov["version"] == metadata.version("hough-fusion")
+    assert prov["seeds"] == {"simulator": 5}
+    assert prov["files"]["scenario"]["sha256"] == file_sha256(scenario)
+    assert prov["files"]["map"]["sha256"] == file_sha256(MAP)
+    assert "rules" not in prov["files"]  # open loop: no policy
+    assert read_sidecar(log).seed == 5  # fusion compare still reads it

@@ -58,6 +58,7 @@ class SidecarModel(_Model):
     records: dict[str, int] | None = None
     range_points: int | None = None
     out: str | None = None
+    provenance: dict[str, Any] | None = None
 
 
 @dataclass(frozen=True, slots=True)

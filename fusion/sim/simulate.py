@@ -23,6 +23,8 @@ from typing import TYPE_CHECKING, Any
 from fusion.errors import InputError
 from fusion.logio import EstimatesWriter, LogWriter
 from fusion.maps import load_map
+from fusion.policies import policy_files
+from fusion.provenance import provenance
 from fusion.sim.behaviour import DEFAULT_TURN_RATE_DPS
 from fusion.sim.events import SimEvent
 from fusion.sim.scenario import LoadedScenario, Scenario, load_scenario, resolve_map_path
@@ -297,9 +299,26 @@ def simulate_to_file(
     summary.records = dict(counts)
     summary.events = list(world.events)
     if summary_path is not None:
+        doc = summary.to_dict()
+        doc["provenance"] = _provenance(scenario_path, summary, policy, robot)
         Path(summary_path).parent.mkdir(parents=True, exist_ok=True)
-        Path(summary_path).write_text(json.dumps(summary.to_dict(), indent=2) + "\n")
+        Path(summary_path).write_text(json.dumps(doc, indent=2) + "\n")
     return summary
+
+
+def _provenance(scenario: object, summary: SimSummary, policy: object,
+                robot: object) -> dict[str, object]:
+    """The summary's provenance: the version, the scenario, map, rule and robot files
+    with their sha256 (those given by path), the seed."""
+    rules_file = robot_file = None
+    if isinstance(policy, str):
+        rules_file, robot_file = policy_files(policy, robot if isinstance(robot, str | Path)
+                                              else None)
+    prov = provenance(map_path=summary.map or None, rules=rules_file, robot=robot_file,
+                      scenario=scenario if isinstance(scenario, str | Path) else None,
+                      policy=policy if isinstance(policy, str) else None,
+                      seeds={"simulator": summary.seed})
+    return prov.to_dict()
 
 
 def _run_loop(
