@@ -215,3 +215,10 @@ def test_ellipse_recovers_the_covariance(s1: float, s2: float, angle: float) -> 
     r2 = np.array([[c2, -s2_], [s2_, c2]])
     back = r2 @ np.diag([(a / ELLIPSE_SIGMAS) ** 2, (b / ELLIPSE_SIGMAS) ** 2]) @ r2.T
     np.testing.assert_allclose(back, cov[:2, :2], atol=1e-9 * max(s1, s2) ** 2 + 1e-12)
+
+
+def test_a_failed_run_leaves_no_mcap_file(tmp_path: Path) -> None:
+    out = tmp_path / "run.mcap"
+    assert main(["run", "--map", F2000, "--log", str(tmp_path / "missing.jsonl"),
+                 "--out", str(tmp_path / "e.jsonl"), "--mcap", str(out), "--quiet"]) == 1
+    assert not out.exists()

@@ -110,6 +110,8 @@ def run(args: argparse.Namespace) -> int:
         bar.close()
         if writer is not None:
             writer.close()
+            if not writer.counts:  # the log had no cycle: no file rather than an empty one
+                writer.path.unlink(missing_ok=True)
     if frontend is not None and frontend.skipped:
         for problem in frontend.problems[:MAX_WARNINGS]:
             print(f"warning: image skipped: {problem}", file=sys.stderr)
