@@ -382,21 +382,28 @@ def lift_covariance(cov: FloatArray) -> list[float]:
     """The 3x3 (x, y, theta) covariance as the 6x6 row-major (x, y, z, roll, pitch, yaw)
     one of ``foxglove.Odometry``; z, roll and pitch are exact (zero) for a robot on the
     ground."""
-    out = np.zeros((6, 6))
-    idx = np.array([0, 1, 5])
-    out[np.ix_(idx, idx)] = np.asarray(cov, dtype=np.float64)
-    return [float(v) for v in out.ravel()]
+    out = [0.0] * 36
+    rows = np.asarray(cov, dtype=np.float64).tolist()
+    for i, a in enumerate(_LIFT):
+        for j, b in enumerate(_LIFT):
+            out[6 * a + b] = rows[i][j]
+    return out
+
+
+_LIFT = (0, 1, 5)
+"""Where x, y and theta (yaw) sit among the 6x6 covariance's rows and columns."""
 
 
 def ellipse(cov: FloatArray) -> tuple[float, float, float]:
     """Half-axes (metres) and orientation (radians) of the position block's
-    :data:`ELLIPSE_SIGMAS` ellipse, the larger axis first."""
-    block = np.asarray(cov, dtype=np.float64)[:2, :2]
-    vals, vecs = np.linalg.eigh(0.5 * (block + block.T))
-    vals = np.clip(vals, 0.0, None)
-    angle = math.atan2(float(vecs[1, 1]), float(vecs[0, 1]))
-    return (ELLIPSE_SIGMAS * math.sqrt(float(vals[1])),
-            ELLIPSE_SIGMAS * math.sqrt(float(vals[0])), angle)
+    :data:`ELLIPSE_SIGMAS` ellipse, the larger axis first (the 2x2 eigen-decomposition in
+    closed form: once per cycle, where a general solver costs more than the rest)."""
+    (a, b, _), (b2, d, _) = np.asarray(cov, dtype=np.float64)[:2].tolist()
+    b = 0.5 * (b + b2)
+    mid, rad = 0.5 * (a + d), math.hypot(0.5 * (a - d), b)
+    big, small = max(0.0, mid + rad), max(0.0, mid - rad)
+    angle = 0.5 * math.atan2(2.0 * b, a - d)
+    return ELLIPSE_SIGMAS * math.sqrt(big), ELLIPSE_SIGMAS * math.sqrt(small), angle
 
 
 def _fmt(v: object) -> str:
