@@ -3,8 +3,8 @@
 Target (issue 21): writing the MCAP file during a run costs at most 25 % of the run's
 time (about ten Foxglove messages a cycle, built in Python, encoded by the SDK). Measured
 on the golden crash log (``tests/golden/crash.jsonl.gz``: 376 cycles with scans, ground
-truth and four localizers) under the shipped rule file, best of ``REPEATS`` runs each: the
-replay alone (the reference, in the same run), the replay with the MCAP writer on its
+truth and four localizers) under the shipped rule file, best of ``REPEATS`` runs each, in CPU
+time: the replay alone (the reference, in the same run), the replay with the MCAP writer on its
 ``on_cycle`` hook, and the export of the run's estimates and trace afterwards (cycles per
 second).
 
@@ -27,41 +27,46 @@ ROOT = Path(__file__).resolve().parent.parent
 LOG = ROOT / "tests" / "golden" / "crash.jsonl.gz"
 MAP = ROOT / "configs" / "maps" / "robocup-f2000-1999.yaml"
 TARGET_OVERHEAD = 0.25
-REPEATS = 2
+REPEATS = 3
 
 
 def _replay(out: Path | None, trace: Path | None = None, est: Path | None = None) -> float:
     field_map = load_map(MAP)
     policy = make_policy(None, field_map)
-    start = time.perf_counter()
+    # CPU time of the process (the SDK's own threads included): a shared machine's load
+    # moves wall-clock times by more than the writer costs
+    start = time.process_time()
     if out is None:
         replay(LOG, est or io.StringIO(), policy, trace=trace)
     else:
         with McapReplayWriter(out, field_map) as writer:
             replay(LOG, est or io.StringIO(), policy, trace=trace,
                    on_cycle=replay_hook(writer))
-    return time.perf_counter() - start
+    return time.process_time() - start
 
 
 def main() -> None:
     with tempfile.TemporaryDirectory(prefix="bench-mcap-") as tmp:
         d = Path(tmp)
         _replay(None)  # warm: kernels loaded, caches filled
-        plain = min(_replay(None) for _ in range(REPEATS))
-        with_mcap = min(_replay(d / "run.mcap") for _ in range(REPEATS))
+        plain_s, mcap_s = [], []
+        for _ in range(REPEATS):  # interleaved, so that both see the same load
+            plain_s.append(_replay(None))
+            mcap_s.append(_replay(d / "run.mcap"))
+        plain, with_mcap = min(plain_s), min(mcap_s)
         est, trace = d / "est.jsonl", d / "trace.jsonl"
         _replay(None, trace=trace, est=est)
         export_s = []
         cycles = 0
         for _ in range(REPEATS):
-            start = time.perf_counter()
+            start = time.process_time()
             cycles = export_mcap(MAP, LOG, d / "export.mcap", estimates=est,
                                  trace=trace).cycles
-            export_s.append(time.perf_counter() - start)
+            export_s.append(time.process_time() - start)
         size = (d / "run.mcap").stat().st_size
     overhead = with_mcap / plain - 1.0
     verdict = "ok" if overhead <= TARGET_OVERHEAD else "OVER TARGET"
-    print(f"replay of {LOG.name}: {plain:.2f} s alone, {with_mcap:.2f} s with --mcap: "
+    print(f"replay of {LOG.name} (CPU): {plain:.2f} s alone, {with_mcap:.2f} s with --mcap: "
           f"overhead {100 * overhead:.1f} % (target <= {100 * TARGET_OVERHEAD:.0f} %) "
           f"{verdict}; file {size / 1e6:.2f} MB")
     print(f"export mcap: {cycles} cycles in {min(export_s):.2f} s "
