@@ -18,8 +18,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from fusion.foxglove_mcap import McapReplayWriter, export_mcap, replay_hook
+from fusion.foxglove_mcap import McapReplayWriter, replay_hook
 from fusion.maps import load_map
+from fusion.mcap_export import export_mcap
 from fusion.policies import make_policy
 from fusion.replay import replay
 

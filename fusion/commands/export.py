@@ -53,7 +53,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _mcap(args: argparse.Namespace) -> int:
-    from fusion.foxglove_mcap import export_mcap
+    from fusion.mcap_export import export_mcap
     from fusion.provenance import provenance
 
     if args.map is None or args.log is None:
