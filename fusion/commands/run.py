@@ -17,9 +17,12 @@ from fusion.errors import InputError
 from fusion.logio import LogWarning, ReadStats
 from fusion.maps import load_map
 from fusion.outputs import SafeOutputs, refuse_clobber
-from fusion.policies import image_frontend, make_policy
-from fusion.replay import replay
+from fusion.policies import image_frontend, make_policy, policy_files
+from fusion.progress import count_cycles, cycle_bar, wants_bar
+from fusion.provenance import provenance
+from fusion.replay import Policy, replay
 from fusion.robot import load_robot
+from fusion.types import Cycle, Estimate
 
 __all__ = ["register", "run"]
 
@@ -58,7 +61,10 @@ def register(sub: Any) -> None:
     p.add_argument(
         "--strict", action="store_true", help="fail at the first bad log line instead of skipping"
     )
-    p.add_argument("--quiet", action="store_true", help="do not print bad-line warnings")
+    p.add_argument("--mcap", metavar="FILE",
+                   help="also write the replay as an MCAP file for Foxglove (docs/foxglove.md)")
+    p.add_argument("--quiet", action="store_true",
+                   help="no bad-line warnings and no progress bar")
     p.set_defaults(run=run)
 
 
@@ -68,7 +74,8 @@ def run(args: argparse.Namespace) -> int:
     policy_file = args.policy if args.policy and Path(args.policy).exists() else None
     inputs = {"--map": args.map, "--log": args.log, "--robot": args.robot,
               "--policy": policy_file}
-    refuse_clobber(outputs, inputs)  # before anything is read or written
+    # before anything is read or written (the MCAP writer renames its own file into place)
+    refuse_clobber({**outputs, "--mcap": args.mcap}, inputs)
     field_map = load_map(args.map)
     robot = load_robot(args.robot) if args.robot else None
     policy = make_policy(args.policy, field_map, robot)
@@ -84,29 +91,58 @@ def run(args: argparse.Namespace) -> int:
         elif shown == MAX_WARNINGS + 1:
             print("warning: further bad lines are only counted", file=sys.stderr)
 
+    rules_file, robot_file = policy_files(args.policy, args.robot)
+    prov = provenance(map_path=args.map, log=args.log, rules=rules_file, robot=robot_file,
+                      policy=args.policy)
+    show = wants_bar(args.quiet)
+    bar = cycle_bar(count_cycles(args.log) if show else None, "fusion run", show)
+    writer = None
+    if args.mcap:
+        from fusion.foxglove_mcap import McapReplayWriter, check_output, replay_hook
+
+        check_output(args.mcap, [args.map, args.log, args.out, args.trace, args.policy,
+                                 args.robot])
+        writer = McapReplayWriter(args.mcap, field_map, prov.as_strings())
+    mcap_hook = replay_hook(writer) if writer is not None else None
+
+    def on_cycle(cycle: Cycle, est: Estimate, pol: Policy) -> None:
+        bar.update(1)
+        if mcap_hook is not None:
+            mcap_hook(cycle, est, pol)
+
     log = sys.stdin.buffer if args.log == "-" else args.log
     warmup = getattr(policy, "warmup", None)
     if args.log == "-" and callable(warmup):
         warmup()  # before the robot's first record: its cycle is then as fast as the others
-    with SafeOutputs(outputs) as outs:
-        try:
-            frontend = image_frontend(robot)
-            out = sys.stdout.buffer if args.out == "-" else outs["--out"]
-            assert out is not None  # a required option
-            summary = replay(log, out, policy, strict=args.strict,
-                             on_warning=warn, trace=outs["--trace"], frontend=frontend)
-        except InputError as exc:
-            # the map, robot and policy are loaded: this is the log (a missing file, or a
-            # bad line under --strict), which the contract counts as "any other failure"
-            outs.discard()
-            if args.debug:
-                raise
-            print(str(exc), file=sys.stderr)
-            return 1
-        if summary.cycles == 0:
-            outs.discard()  # a failure leaves the previous output as it was
-            print(f"fusion run: error: {_no_cycle(args.log, summary.stats)}", file=sys.stderr)
-            return 1
+    try:
+        with SafeOutputs(outputs) as outs:
+            try:
+                frontend = image_frontend(robot)
+                out = sys.stdout.buffer if args.out == "-" else outs["--out"]
+                assert out is not None  # a required option
+                summary = replay(log, out, policy, strict=args.strict, on_warning=warn,
+                                 trace=outs["--trace"], frontend=frontend, on_cycle=on_cycle,
+                                 trace_meta=prov.to_dict())
+            except InputError as exc:
+                # the map, robot and policy are loaded: this is the log (a missing file, or
+                # a bad line under --strict), which the contract counts as "any other
+                # failure"
+                outs.discard()
+                if args.debug:
+                    raise
+                print(str(exc), file=sys.stderr)
+                return 1
+            if summary.cycles == 0:
+                outs.discard()  # a failure leaves the previous output as it was
+                print(f"fusion run: error: {_no_cycle(args.log, summary.stats)}",
+                      file=sys.stderr)
+                return 1
+    finally:
+        bar.close()
+        if writer is not None:
+            writer.close()
+            if not writer.counts:  # the log had no cycle: no file rather than an empty one
+                writer.path.unlink(missing_ok=True)
     if frontend is not None and frontend.skipped:
         for problem in frontend.problems[:MAX_WARNINGS]:
             print(f"warning: image skipped: {problem}", file=sys.stderr)
@@ -115,7 +151,7 @@ def run(args: argparse.Namespace) -> int:
         # the one warning --quiet keeps: records are missing from the end of the log
         print(f"warning: {args.log}: the compressed file is truncated after byte "
               f"{summary.stats.truncated_at} of its decompressed data", file=sys.stderr)
-    print(summary.line(), file=sys.stderr)
+    print(f"{summary.line()}; {prov.short()}", file=sys.stderr)
     return 0
 
 
