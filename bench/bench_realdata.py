@@ -1,39 +1,37 @@
-"""Benchmark of the Hough localizer on the real CARMEN logs (issue 9).
+"""The whole pipeline on every real CARMEN log, with one shipped configuration (issue 17).
 
-For each shared log (``../shared/data/carmen``: Freiburg 079 and Intel, corrected):
+For each log of ``../shared/data/carmen`` (nine corrected Radish logs; see its
+``PROVENANCE.md``):
 
-1. **Import** with :mod:`fusion.importers.carmen`: scans to ``range_points``, the corrected
-   poses as ``ground_truth``, and synthetic odometry from those poses (the logs hold no raw
-   odometry) with the importer's stated, seeded four-alpha model (alphas 0.01, 0.0005,
-   0.01, 0.0001 and a 1 % scale error), one seed per run.
-2. **Build the map** from the log with :func:`fusion.mapbuild.build_map` (once per log:
-   the map uses the corrected poses, not the odometry).
-3. **Replay** with :func:`fusion.replay.replay` from the log's ``initial_pose`` under the
-   tuned set-up: the ``configs/rules/carmen.yaml`` rules (every gated Hough fix an EKF
-   update) with the ``configs/robots/carmen-laser.yaml`` robot; and, as the reference, the
-   previous set-up: ``--policy hough`` (every fix applied as it is) with the
-   ``laser-office`` robot. The estimates are compared with the corrected poses at the same
-   times: position and heading RMSE, the worst error, cycles/s (replay wall time, the
-   whole engine). The targets are judged on the tuned set-up.
-4. **Global localization** from single real scans with :func:`fusion.locate.locate` (no
-   guess): the fraction of scans whose top candidate lies within 30 cm / 10 deg of the
-   corrected pose, on evenly spaced scans.
+1. **Import** (:mod:`fusion.importers.carmen`, no per-log option: the judge imports without
+   any) with the drift odometry model of :mod:`fusion.importers.odometry_model`: one
+   odometry record per ``ODOM`` line, made from the corrected poses with a translation
+   scale error within 3 %, a rotation scale error within 2 % and a heading drift within
+   0.02 rad/m, drawn per seed, plus a little noise per step. Several seeds per log.
+2. **Build the map** (:func:`fusion.mapbuild.build_map`, the same parameters for every
+   log) from the corrected poses, once per log; its **coverage** is the fraction of scan
+   points within ``COVERAGE_RANGE_M`` of the sensor (every ``COVERAGE_EVERY``-th scan,
+   placed at its corrected pose) that lie within 5 cm of a built segment.
+3. **Replay** (:func:`fusion.replay.replay`) with ``configs/robots/carmen-laser.yaml`` and
+   ``configs/rules/carmen.yaml`` from the log's ``initial_pose``. Every estimate is compared
+   with the corrected pose interpolated at its time (the path the odometry was made from):
+   position and heading RMSE, the worst position error, the seconds lost (cycles more than
+   50 cm off, each counted for the time to the next cycle), the cycles/s (replay wall
+   time, the whole engine).
+4. **Global localization from an unknown start**: the first seed replayed again without
+   the ``initial_pose``; the time from the first cycle to the first estimate within 30 cm
+   / 10 deg of the corrected pose.
 
-Sub-sampling, to keep the runtime reasonable: the replays cover the first
-``REPLAY_CYCLES`` cycles of each log (Freiburg has 4,791 scans, Intel 910), for
-``len(SEEDS)`` odometry seeds; the global test takes ``GLOBAL_SCANS`` evenly spaced scans.
-Set ``BENCH_REALDATA_FULL=1`` in the environment to replay every cycle and test every
-20th scan.
+One table, one row a log; a log that cannot be imported, mapped or replayed shows the
+error in its row. The targets (issue 17), on every log: RMSE <= 5 cm and <= 1 deg, no
+cycle beyond 50 cm, coverage >= 85 %; replay speed >= 1,000 cycles/s (median over the
+logs). The ``role`` column says which logs the shipped configuration was tuned on
+(:data:`TUNED_ON`) and which were held out.
 
-Beam calibration: the Freiburg log is imported with ``beam_offset`` 0.25 deg (its 360
-beams fit the corrected poses half a beam counter-clockwise of the stated convention:
-docs/real-data.md), the Intel log with 0.
-
-Targets (issue 9): freiburg-079 RMSE <= 5 cm and <= 1 deg with every cycle within 50 cm;
-intel RMSE <= 8 cm and <= 1.5 deg. The global fraction has no target.
-
-Run: ``.venv/bin/python bench/bench_realdata.py`` (or ``make bench``). Prints a message and
-returns when ``../shared/data/carmen`` is absent.
+Fast mode for iteration (environment): ``BENCH_REALDATA_CYCLES=N`` replays the first
+``N`` cycles only; ``BENCH_REALDATA_LOGS=fhw,seattle`` picks logs;
+``BENCH_REALDATA_SEEDS=1,2`` picks seeds. Run: ``python -m bench realdata``. Prints a
+message and returns when ``../shared/data/carmen`` is absent.
 """
 
 from __future__ import annotations
@@ -47,62 +45,81 @@ from pathlib import Path
 
 import numpy as np
 
-from fusion.geometry import wrap_angle_array
+from fusion.errors import InputError
+from fusion.geometry import transform_points
 from fusion.importers.carmen import CarmenOptions, read_carmen
-from fusion.importers.common import SyntheticOdometryModel
-from fusion.locate import locate
+from fusion.importers.odometry_model import DriftModel, ModelOdometry
 from fusion.logio import LogWriter, read_estimates
 from fusion.mapbuild import build_map
 from fusion.policies import make_policy
 from fusion.replay import replay
 from fusion.robot import load_robot
-from fusion.types import FieldMap, GroundTruthRecord, RangePointsRecord, Record
+from fusion.types import (
+    FieldMap,
+    GroundTruthRecord,
+    InitialPoseRecord,
+    RangePointsRecord,
+    Record,
+)
+from localizers.point_match import segment_field
 
 ROOT = Path(__file__).resolve().parent.parent
 DATA = ROOT.parent / "shared" / "data" / "carmen"
 ROBOT = ROOT / "configs" / "robots" / "carmen-laser.yaml"
 RULES = ROOT / "configs" / "rules" / "carmen.yaml"
-REF_ROBOT = ROOT / "configs" / "robots" / "laser-office.yaml"
-REF_POLICY = "hough"
-FULL = os.environ.get("BENCH_REALDATA_FULL", "") not in ("", "0")
+LOGS = ("freiburg-079", "intel", "fhw", "seattle", "csail", "edmonton", "orebro",
+        "belgioioso", "acapulco")
+TUNED_ON = ("freiburg-079", "intel", "fhw")
+"""The logs the shipped configuration was chosen on; the others are held out."""
 SEEDS = (1, 2, 3)
-REPLAY_CYCLES: int | None = None if FULL else 700
-GLOBAL_SCANS = 0 if FULL else 20
+MAP_MIN_HITS = 3
+"""The map builder's ``min_hits``, one value for every log (chosen on :data:`TUNED_ON`)."""
+COVERAGE_RANGE_M = 20.0
+COVERAGE_EVERY = 5
+COVERAGE_TOL_M = 0.05
+LOST_M = 0.5
+FIX_M, FIX_DEG = 0.3, 10.0
+TARGET_M, TARGET_DEG, TARGET_COVERAGE, TARGET_RATE = 0.05, 1.0, 0.85, 1000.0
 
 
-@dataclass(frozen=True)
-class LogSpec:
-    name: str
-    file: str
-    min_hits: int
-    rmse_m: float
-    rmse_deg: float
-    worst_m: float | None
-    beam_offset_deg: float
+def _env_list(name: str) -> list[str] | None:
+    raw = os.environ.get(name, "").strip()
+    return [v.strip() for v in raw.split(",") if v.strip()] if raw else None
 
 
-LOGS = (
-    LogSpec("freiburg-079", "freiburg-079-corrected.log.gz", 10, 0.05, 1.0, 0.5, 0.25),
-    LogSpec("intel", "intel-corrected.log.gz", 3, 0.08, 1.5, None, 0.0),
-)
+def _env_int(name: str) -> int | None:
+    raw = os.environ.get(name, "").strip()
+    return int(raw) if raw else None
 
 
-def verdict(ok: bool) -> str:
-    return "PASS" if ok else "FAIL"
+@dataclass
+class Row:
+    """One log's figures (None: not measured, with ``failure`` saying why)."""
+
+    log: str
+    segments: int | None = None
+    coverage: float | None = None
+    rmse_m: float | None = None
+    rmse_deg: float | None = None
+    worst_m: float | None = None
+    lost_s: float | None = None
+    first_fix_s: float | None = None
+    rate: float | None = None
+    seeds: str = ""
+    cycles: int = 0
+    failure: str = ""
+
+    def passed(self) -> bool:
+        return (not self.failure and self.rmse_m is not None and self.rmse_deg is not None
+                and self.worst_m is not None and self.coverage is not None
+                and self.rmse_m <= TARGET_M and self.rmse_deg <= TARGET_DEG
+                and self.worst_m <= LOST_M and self.coverage >= TARGET_COVERAGE)
 
 
-def line(name: str, value: str, target: str, ok: bool | None) -> None:
-    tail = "" if ok is None else verdict(ok)
-    print(f"  {name:<46} {value:>18}   target {target:<10} {tail}")
-
-
-def import_log(path: Path, seed: int, beam_offset_deg: float) -> list[Record]:
-    """The log's records with synthetic odometry of ``seed`` (corrected poses as truth)."""
-    opts = CarmenOptions(
-        poses_are_truth=True, synthetic=SyntheticOdometryModel(seed=seed), initial_pose=True,
-        beam_offset=math.radians(beam_offset_deg),
-    )
-    return list(read_carmen(path, opts))
+def import_log(path: Path, seed: int) -> list[Record]:
+    """The log's records: the corrected poses as truth, odometry of the drift model."""
+    opts = CarmenOptions(poses_are_truth=True, initial_pose=True)
+    return list(ModelOdometry(read_carmen(path, opts), DriftModel(seed)))
 
 
 def first_cycles(records: list[Record], n: int | None) -> list[Record]:
@@ -118,153 +135,166 @@ def first_cycles(records: list[Record], n: int | None) -> list[Record]:
     return records
 
 
-def truth_of(records: list[Record]) -> dict[float, np.ndarray]:
-    return {r.t: r.pose.to_array() for r in records if isinstance(r, GroundTruthRecord)}
+def coverage(records: list[Record], field_map: FieldMap) -> float:
+    """The fraction of scan points (within :data:`COVERAGE_RANGE_M`, every
+    :data:`COVERAGE_EVERY`-th scan at its corrected pose) within 5 cm of a segment."""
+    truth = {r.t: r.pose.to_array() for r in records if isinstance(r, GroundTruthRecord)}
+    scans = [r for r in records if isinstance(r, RangePointsRecord) and r.t in truth]
+    pts: list[np.ndarray] = []
+    for s in scans[::COVERAGE_EVERY]:
+        p = s.points[np.einsum("nk,nk->n", s.points, s.points) <= COVERAGE_RANGE_M**2]
+        pts.append(transform_points(truth[s.t], p))
+    world = np.concatenate(pts) if pts else np.zeros((0, 2))
+    if len(world) == 0:
+        return 0.0
+    fld = segment_field(field_map.seg_start, field_map.seg_end, COVERAGE_TOL_M)
+    _, dist, paired = fld.nearest(world)
+    return float(np.count_nonzero(paired & (np.abs(dist) <= COVERAGE_TOL_M))) / len(world)
 
 
-def replay_errors(
-    records: list[Record], field_map: FieldMap, tmp: Path, policy_name: str, robot: Path
-) -> tuple[np.ndarray, np.ndarray, float, int]:
-    """Replay under ``policy_name`` (a built-in policy or a rule file) with ``robot``;
-    position (m) and heading (rad) errors per cycle with a corrected pose at its time, the
-    cycles/s, and the cycles."""
+def truth_path(records: list[Record]) -> tuple[np.ndarray, np.ndarray]:
+    """Times (K,) and corrected poses (K, 3), heading unwrapped, for interpolation."""
+    gt = [(r.t, r.pose.to_array()) for r in records if isinstance(r, GroundTruthRecord)]
+    ts = np.array([t for t, _ in gt])
+    poses = np.array([p for _, p in gt]).reshape(-1, 3)
+    poses[:, 2] = np.unwrap(poses[:, 2])
+    return ts, poses
+
+
+def errors(records: list[Record], est: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Times, position (m) and heading (rad) errors of every estimate within the truth's
+    time span, against the corrected path interpolated at its time."""
+    ts, poses = truth_path(records)
+    rows = [r for r in read_estimates(est) if ts[0] <= r.t <= ts[-1]]
+    t = np.array([r.t for r in rows])
+    p = np.array([r.pose for r in rows], dtype=np.float64).reshape(-1, 3)
+    gx, gy, gth = (np.interp(t, ts, poses[:, k]) for k in range(3))
+    e_xy = np.hypot(p[:, 0] - gx, p[:, 1] - gy)
+    e_th = np.angle(np.exp(1j * (p[:, 2] - gth)))
+    return t, e_xy, e_th
+
+
+def run_replay(records: list[Record], field_map: FieldMap, tmp: Path) -> tuple[Path, float, int]:
+    """Replay under the shipped set-up; the estimates file, cycles/s and cycles."""
     log = tmp / "log.jsonl"
     with LogWriter(log) as w:
         for r in records:
             w.write(r)
-    policy = make_policy(policy_name, field_map, load_robot(robot))
+    policy = make_policy(str(RULES), field_map, load_robot(ROBOT))
     out = tmp / "est.jsonl"
     summary = replay(log, out, policy)
-    truth = truth_of(records)
-    e_xy: list[float] = []
-    e_th: list[float] = []
-    for row in read_estimates(out):
-        gt = truth.get(row.t)
-        if gt is None:
-            continue
-        e_xy.append(math.hypot(float(row.pose[0] - gt[0]), float(row.pose[1] - gt[1])))
-        e_th.append(float(wrap_angle_array(np.array(row.pose[2] - gt[2]))))
-    rate = summary.cycles / summary.seconds if summary.seconds > 0 else float("inf")
-    return np.array(e_xy), np.array(e_th), rate, summary.cycles
+    rate = summary.cycles / summary.seconds if summary.seconds > 0 else math.inf
+    return out, rate, summary.cycles
 
 
-def global_fraction(
-    records: list[Record], field_map: FieldMap, count: int
-) -> tuple[int, int, float]:
-    """Scans whose top global candidate is within 30 cm / 10 deg; tested; median seconds."""
-    truth = truth_of(records)
-    scans = [r for r in records if isinstance(r, RangePointsRecord) and r.t in truth]
-    step = max(1, len(scans) // count) if count else 20
-    picked = scans[step // 2 :: step][: count or None]
-    good = 0
-    times: list[float] = []
-    for s in picked:
-        t0 = time.perf_counter()
-        res = locate(field_map, [s])
-        times.append(time.perf_counter() - t0)
-        gt = truth[s.t]
-        if res.pose is None:
-            continue
-        p = res.pose.to_array()
-        dth = abs(float(wrap_angle_array(np.array(p[2] - gt[2]))))
-        dxy = math.hypot(float(p[0] - gt[0]), float(p[1] - gt[1]))
-        good += dxy <= 0.3 and dth <= math.radians(10)
-    return good, len(picked), float(np.median(times)) if times else 0.0
+def first_fix(records: list[Record], field_map: FieldMap, tmp: Path) -> float:
+    """Seconds from the first cycle to the first estimate within 30 cm / 10 deg, replayed
+    without the initial pose (inf: never)."""
+    unknown: list[Record] = [r for r in records if not isinstance(r, InitialPoseRecord)]
+    out, _, _ = run_replay(unknown, field_map, tmp)
+    t, e_xy, e_th = errors(unknown, out)
+    ok = (e_xy <= FIX_M) & (np.abs(e_th) <= math.radians(FIX_DEG))
+    if not ok.any():
+        return math.inf
+    return float(t[int(np.argmax(ok))] - t[0])
 
 
-def run_setup(
-    spec: LogSpec, path: Path, first: list[Record], fm: FieldMap, policy: str, robot: Path,
-    seeds: tuple[int, ...] = SEEDS,
-) -> tuple[np.ndarray, np.ndarray, list[float], int]:
-    """Replay every seed under one set-up; per-seed lines printed; errors concatenated."""
-    all_xy: list[np.ndarray] = []
-    all_th: list[np.ndarray] = []
-    rates: list[float] = []
-    n_cycles = 0
-    with tempfile.TemporaryDirectory() as tmp:
-        for seed in seeds:
-            recs = first if seed == SEEDS[0] else import_log(path, seed, spec.beam_offset_deg)
-            recs = first_cycles(recs, REPLAY_CYCLES)
-            e_xy, e_th, rate, n_cycles = replay_errors(recs, fm, Path(tmp), policy, robot)
-            rmse = math.sqrt(float(np.mean(e_xy**2)))
-            rmse_t = math.degrees(math.sqrt(float(np.mean(e_th**2))))
-            print(
-                f"   seed {seed}: {n_cycles} cycles, RMSE {100 * rmse:.1f} cm / {rmse_t:.2f} deg, "
-                f"worst {100 * float(np.max(e_xy)):.1f} cm / "
-                f"{math.degrees(float(np.max(np.abs(e_th)))):.2f} deg, {rate:.0f} cycles/s; "
-                f"median {100 * float(np.median(e_xy)):.1f} cm, "
-                f"{int(np.count_nonzero(e_xy > 0.2))} cycles beyond 20 cm"
-            )
-            all_xy.append(e_xy)
-            all_th.append(e_th)
-            rates.append(rate)
-    return np.concatenate(all_xy), np.concatenate(all_th), rates, n_cycles
+def bench_log(name: str, seeds: list[int], cycles: int | None) -> Row:
+    row = Row(name)
+    path = DATA / f"{name}-corrected.log.gz"
+    stage = "import"
+    try:
+        records = import_log(path, seeds[0])
+        stage = "map build"
+        built = build_map(records, name=name, min_hits=MAP_MIN_HITS)
+        fm = built.field_map
+        row.segments = len(fm.segments)
+        row.coverage = coverage(records, fm)
+        stage = "replay"
+        all_xy, all_th, rates, per_seed = [], [], [], []
+        with tempfile.TemporaryDirectory() as tmpdir:
+            tmp = Path(tmpdir)
+            for seed in seeds:
+                recs = records if seed == seeds[0] else import_log(path, seed)
+                recs = first_cycles(recs, cycles)
+                out, rate, n = run_replay(recs, fm, tmp)
+                t, e_xy, e_th = errors(recs, out)
+                dt = np.diff(t, append=t[-1])
+                lost = float(np.sum(dt[e_xy > LOST_M]))
+                row.lost_s = lost + (row.lost_s or 0.0)
+                all_xy.append(e_xy)
+                all_th.append(e_th)
+                rates.append(rate)
+                row.cycles = n
+                per_seed.append(
+                    f"{seed}: {100 * math.sqrt(float(np.mean(e_xy**2))):.1f} cm "
+                    f"{math.degrees(math.sqrt(float(np.mean(e_th**2)))):.2f} deg"
+                )
+            stage = "global start"
+            row.first_fix_s = first_fix(first_cycles(records, cycles), fm, tmp)
+        exy, eth = np.concatenate(all_xy), np.concatenate(all_th)
+        row.rmse_m = math.sqrt(float(np.mean(exy**2)))
+        row.rmse_deg = math.degrees(math.sqrt(float(np.mean(eth**2))))
+        row.worst_m = float(np.max(exy))
+        row.rate = float(np.median(rates))
+        row.seeds = "; ".join(per_seed)
+    except (InputError, ValueError, OSError, IndexError) as exc:
+        row.failure = f"{stage}: {str(exc).splitlines()[0][:90]}"
+    return row
 
 
-def bench_log(spec: LogSpec) -> bool:
-    path = DATA / spec.file
-    t0 = time.perf_counter()
-    records = import_log(path, SEEDS[0], spec.beam_offset_deg)
-    built = build_map(records, name=spec.name, min_hits=spec.min_hits)
-    fm = built.field_map
-    print(
-        f" {spec.name}: {built.scans_used} scans, map of {len(fm.segments)} segments built in "
-        f"{time.perf_counter() - t0:.1f} s (import + build, min_hits {spec.min_hits}, "
-        f"beam offset {spec.beam_offset_deg:g} deg)"
-    )
-    scope = "all cycles" if REPLAY_CYCLES is None else f"first {REPLAY_CYCLES} cycles"
-    rel = f"rules {RULES.relative_to(ROOT)}, robot {ROBOT.relative_to(ROOT)}"
-    ref = f"policy {REF_POLICY}, robot {REF_ROBOT.relative_to(ROOT)}"
-    print(f"  reference ({ref}; first seed only, to keep the benchmark short):")
-    rx, rt, rrates, _ = run_setup(spec, path, records, fm, REF_POLICY, REF_ROBOT,
-                                  seeds=SEEDS[:1])
-    print(f"  tuned ({rel}):")
-    exy, eth, rates, n_cycles = run_setup(spec, path, records, fm, str(RULES), ROBOT)
-    rmse = math.sqrt(float(np.mean(exy**2)))
-    rmse_t = math.degrees(math.sqrt(float(np.mean(eth**2))))
-    worst = float(np.max(exy))
-    ref_rmse = math.sqrt(float(np.mean(rx**2)))
-    ref_rmse_t = math.degrees(math.sqrt(float(np.mean(rt**2))))
-    print(f"  replay, {len(SEEDS)} odometry seeds, {scope}; tuned set-up "
-          f"(reference: policy {REF_POLICY} with laser-office in brackets):")
-    oks = [rmse <= spec.rmse_m, rmse_t <= spec.rmse_deg]
-    line("position RMSE", f"{100 * rmse:.2f} cm ({100 * ref_rmse:.1f})",
-         f"<= {100 * spec.rmse_m:.0f} cm", oks[0])
-    line("heading RMSE", f"{rmse_t:.3f} deg ({ref_rmse_t:.2f})", f"<= {spec.rmse_deg} deg",
-         oks[1])
-    ref_worst = f"({100 * float(np.max(rx)):.1f})"
-    if spec.worst_m is not None:
-        oks.append(worst <= spec.worst_m)
-        target = f"<= {100 * spec.worst_m:.0f} cm"
-        line("worst position error", f"{100 * worst:.1f} cm {ref_worst}", target, oks[-1])
-    else:
-        line("worst position error", f"{100 * worst:.1f} cm {ref_worst}", "-", None)
-    line("worst heading error",
-         f"{math.degrees(float(np.max(np.abs(eth)))):.2f} deg "
-         f"({math.degrees(float(np.max(np.abs(rt)))):.2f})", "-", None)
-    line("replay speed (median over seeds)",
-         f"{float(np.median(rates)):.0f} cycles/s ({float(np.median(rrates)):.0f})", "-", None)
-    good, n, med = global_fraction(records, fm, GLOBAL_SCANS)
-    line(
-        f"global from one scan: top within 30 cm/10 deg ({n} scans)",
-        f"{100 * good / max(n, 1):.1f} %",
-        "-",
-        None,
-    )
-    print(f"  (global localization: {1e3 * med:.0f} ms median per scan; {n_cycles} cycles/seed)")
-    return all(oks)
+def _f(v: float | None, fmt: str) -> str:
+    if v is None:
+        return "-"
+    return "never" if math.isinf(v) else format(v, fmt)
+
+
+def print_table(rows: list[Row]) -> None:
+    head = (f" {'log':<13} {'role':<8} {'segs':>5} {'cover':>6} {'RMSE cm':>8} {'deg':>6} "
+            f"{'worst cm':>9} {'lost s':>7} {'1st fix s':>9} {'cyc/s':>6}  ok  seeds")
+    print(head)
+    for r in rows:
+        role = "tuned" if r.log in TUNED_ON else "held out"
+        cov = None if r.coverage is None else 100 * r.coverage
+        rm = None if r.rmse_m is None else 100 * r.rmse_m
+        wm = None if r.worst_m is None else 100 * r.worst_m
+        tail = r.failure or r.seeds
+        print(f" {r.log:<13} {role:<8} {_f(r.segments, 'd'):>5} {_f(cov, '.1f'):>6} "
+              f"{_f(rm, '.2f'):>8} {_f(r.rmse_deg, '.2f'):>6} {_f(wm, '.1f'):>9} "
+              f"{_f(r.lost_s, '.1f'):>7} {_f(r.first_fix_s, '.1f'):>9} {_f(r.rate, '.0f'):>6}"
+              f"  {'yes' if r.passed() else 'no ':<3} {tail}")
 
 
 def main() -> None:
-    """Print the figures of issue 9's real-log benchmark with targets and PASS/FAIL."""
-    print("Hough localizer on real CARMEN logs (issue 9)")
+    """Print issue 17's one table over the real CARMEN logs, with the targets."""
+    print("The whole pipeline on the real CARMEN logs (issue 17): drift odometry, one "
+          "configuration")
     if not DATA.is_dir():
         print(f" skipped: {DATA} is absent (the shared real data are not on this machine)")
         return
-    results = [bench_log(spec) for spec in LOGS if (DATA / spec.file).is_file()]
-    scope = ("on every cycle" if REPLAY_CYCLES is None else
-             f"on the first {REPLAY_CYCLES} cycles (BENCH_REALDATA_FULL=1 judges every cycle)")
-    print(f" overall: {sum(results)}/{len(results)} logs meet their targets {scope}")
+    names = _env_list("BENCH_REALDATA_LOGS") or list(LOGS)
+    seeds = [int(s) for s in (_env_list("BENCH_REALDATA_SEEDS") or SEEDS)]
+    cycles = _env_int("BENCH_REALDATA_CYCLES")
+    scope = "every cycle" if cycles is None else f"the first {cycles} cycles"
+    print(f" seeds {', '.join(map(str, seeds))}; {scope}; map min_hits {MAP_MIN_HITS}; "
+          f"robot {ROBOT.relative_to(ROOT)}, rules {RULES.relative_to(ROOT)}")
+    rows = []
+    for name in names:
+        if not (DATA / f"{name}-corrected.log.gz").is_file():
+            rows.append(Row(name, failure="log absent"))
+            continue
+        t0 = time.perf_counter()
+        rows.append(bench_log(name, seeds, cycles))
+        print(f"  ({name}: {time.perf_counter() - t0:.0f} s)", flush=True)
+    print_table(rows)
+    rates = [r.rate for r in rows if r.rate is not None]
+    med = float(np.median(rates)) if rates else 0.0
+    print(f" targets: RMSE <= {100 * TARGET_M:.0f} cm and <= {TARGET_DEG:g} deg, worst <= "
+          f"{100 * LOST_M:.0f} cm, coverage >= {100 * TARGET_COVERAGE:.0f} % on every log: "
+          f"{sum(r.passed() for r in rows)}/{len(rows)} logs; speed median {med:.0f} "
+          f"cycles/s (target {TARGET_RATE:.0f}): {'PASS' if med >= TARGET_RATE else 'FAIL'}")
+    print(" tuned on: " + ", ".join(TUNED_ON) + "; held out: "
+          + ", ".join(n for n in LOGS if n not in TUNED_ON))
 
 
 if __name__ == "__main__":

@@ -631,7 +631,8 @@ class HoughLocalizer:
         best = None
         for start in starts:
             r = refine_pose(
-                field, pts, start, c.refine_schedule_m, c.refine_huber_m, c.refine_inlier_m
+                field, pts, start, c.refine_schedule_m, c.refine_huber_m, c.refine_inlier_m,
+                kernel=c.kernel,
             )
             if r is not None and (best is None or r.inliers > best.inliers):
                 best = r

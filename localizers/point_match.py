@@ -22,6 +22,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -220,6 +221,7 @@ def refine_pose(
     huber: float,
     inlier: float,
     min_pairs: int = 10,
+    kernel: Literal["numpy", "compiled"] = "numpy",
 ) -> Refinement | None:
     """Refine ``pose`` so that ``points`` lie on the map's segments.
 
@@ -242,6 +244,9 @@ def refine_pose(
         A point within this distance (metres) of its segment at the result is an inlier.
     min_pairs : int
         Fewer paired points at any step: no result.
+    kernel : ``numpy`` or ``compiled``
+        ``numpy`` (this function's steps, the reference) or ``compiled``
+        (:func:`localizers.point_kernels.refine_kernel`, the same in one compiled call).
 
     Returns
     -------
@@ -250,6 +255,15 @@ def refine_pose(
     """
     x = np.array(pose, dtype=np.float64).reshape(3)
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    if kernel == "compiled":
+        from localizers.point_kernels import refine_kernel  # numba: loaded on first use
+
+        ok, xk, info_k, n_in, rms_k = refine_kernel(
+            field.index, field.origin, field.res, field.start, field.direction,
+            field.normal, field.length, pts, x, np.asarray(schedule, dtype=np.float64),
+            huber, inlier, min_pairs, DAMPING,
+        )
+        return Refinement(xk, info_k, int(n_in), float(rms_k)) if ok else None
     for reach in schedule:
         info, grad, _, n = _pairing(field, pts, x, reach, huber)
         if n < min_pairs:

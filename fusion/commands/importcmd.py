@@ -1,7 +1,8 @@
 """``fusion import carmen|rosbag``: convert a CARMEN log or a ROS bag to a log of the contract.
 
 ``fusion import carmen IN.log[.gz] --out LOG.jsonl [--poses-are-truth]
-[--synthetic-odometry SEED] [--initial-pose] [--max-range M] [--laser-offset DX]``
+[--synthetic-odometry SEED [--odometry-model per-scan|drift]] [--initial-pose]
+[--max-range M] [--laser-offset DX]``
 
 ``fusion import rosbag BAG --odom TOPIC --scan TOPIC [--truth TOPIC] [--compass TOPIC]
 --out LOG.jsonl``
@@ -19,6 +20,7 @@ import sys
 
 from fusion.importers.carmen import CarmenOptions, read_carmen
 from fusion.importers.common import SyntheticOdometryModel, write_log
+from fusion.importers.odometry_model import DriftModel, ModelOdometry
 from fusion.importers.rosbag import RosbagOptions, read_rosbag
 from localizers.motion import FourAlpha
 
@@ -68,6 +70,12 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
                    help="the synthetic odometry's four alphas (default: 0.01,0.0005,0.01,0.0001)")
     c.add_argument("--odometry-scale-error", type=float, default=0.01, metavar="E",
                    help="the synthetic odometry's systematic translation error (default 0.01)")
+    c.add_argument("--odometry-model", choices=("per-scan", "drift"), default="per-scan",
+                   help="with --synthetic-odometry: 'per-scan' (default) one record per scan "
+                   "with the four alphas; 'drift' one record per ODOM line, from the scans' "
+                   "poses with a translation scale error within 3 %%, a rotation scale error "
+                   "within 2 %% and a heading drift within 0.02 rad/m, drawn from SEED "
+                   "(docs/real-data.md)")
     c.add_argument("--initial-pose", action="store_true",
                    help="write an initial_pose from the first scan's pose")
     c.add_argument("--max-range", type=float, default=50.0, metavar="M",
@@ -106,16 +114,23 @@ def run(args: argparse.Namespace) -> int:
     """Convert, print the summary on stderr; 0 when done."""
     if args.source == "carmen":
         model = None
-        if args.synthetic_odometry is not None:
+        drift = args.synthetic_odometry is not None and args.odometry_model == "drift"
+        if args.synthetic_odometry is not None and not drift:
             alpha = FourAlpha(*args.odometry_alphas) if args.odometry_alphas else FourAlpha()
             model = SyntheticOdometryModel(args.synthetic_odometry, alpha,
                                            args.odometry_scale_error)
         opts = CarmenOptions(
-            poses_are_truth=args.poses_are_truth, synthetic=model,
+            # the drift model makes the odometry from the scans' poses: it needs them
+            poses_are_truth=args.poses_are_truth or drift, synthetic=model,
             initial_pose=args.initial_pose, max_range=args.max_range,
             laser_offset=args.laser_offset, beam_offset=math.radians(args.beam_offset),
         )
-        stats = write_log(read_carmen(args.input, opts), args.out)
+        reader = read_carmen(args.input, opts)
+        if drift:
+            stats = write_log(ModelOdometry(reader, DriftModel(args.synthetic_odometry),
+                                            keep_truth=args.poses_are_truth), args.out)
+        else:
+            stats = write_log(reader, args.out)
         print(stats.summary("lines"), file=sys.stderr)
         return 0
     ropts = RosbagOptions(

@@ -1,0 +1,160 @@
+"""The compiled point refinement: :func:`localizers.point_match.refine_pose` in one call.
+
+The numpy implementation in :mod:`localizers.point_match` is the reference; this kernel is
+the same algorithm written as loops and compiled with numba. A refinement is seven
+Gauss-Newton steps over a few hundred points, each a chain of some thirty small array
+operations, so in numpy its cost is their call overhead (2-3 ms a scan), not the
+arithmetic. Selected with :class:`~localizers.hough_localizer.HoughConfig`'s ``kernel``
+key and equivalence-tested against the numpy path (``tests/test_point_kernels.py``): the
+same pairs, the same pose to floating-point rounding (sums are taken in another order).
+
+The kernel compiles no function of another module into itself, so numba's cache of this
+file (``cache=True``, beside it) is stale exactly when this file changes.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any, TypeVar, cast
+
+import numba
+import numpy as np
+
+__all__ = ["refine_kernel"]
+
+_F = TypeVar("_F", bound=Callable[..., Any])
+
+
+def _jit(f: _F) -> _F:
+    return cast(_F, numba.njit(cache=True, nogil=True)(f))
+
+
+@_jit
+def _wrap(angle: float) -> float:
+    """``fusion.geometry.wrap_angle``: to ``(-pi, pi]``, unchanged when already in it."""
+    if -math.pi < angle <= math.pi:
+        return angle
+    two_pi = 2.0 * math.pi
+    w: float = np.fmod(angle + math.pi, two_pi)
+    if w <= 0.0:
+        w += two_pi
+    return w - math.pi
+
+
+@_jit
+def _pairing(
+    index: Any, origin: Any, res: float, start: Any, direction: Any, normal: Any,
+    length: Any, pts: Any, pose: Any, reach: float, huber: float, inlier: float,
+) -> Any:
+    """``point_match._pairing`` at ``pose``: ``J^T W J`` (3, 3), ``J^T W r`` (3,), the
+    pairs' count, and the count and sum of squares of the pairs within ``inlier``."""
+    h = index.shape[0]
+    w = index.shape[1]
+    c = math.cos(pose[2])
+    s = math.sin(pose[2])
+    info = np.zeros((3, 3))
+    grad = np.zeros(3)
+    n = 0
+    n_in = 0
+    sq_in = 0.0
+    for p in range(pts.shape[0]):
+        qx = c * pts[p, 0] - s * pts[p, 1]
+        qy = s * pts[p, 0] + c * pts[p, 1]
+        wx = pose[0] + qx
+        wy = pose[1] + qy
+        j = math.floor((wx - origin[0]) / res)
+        i = math.floor((wy - origin[1]) / res)
+        if i < 0 or i >= h or j < 0 or j >= w:
+            continue
+        best = math.inf
+        seg = -1
+        across_best = 0.0
+        past_best = 0.0
+        for k in range(2):
+            m = index[i, j, k]
+            if m < 0:
+                continue
+            vx = wx - start[m, 0]
+            vy = wy - start[m, 1]
+            along = vx * direction[m, 0] + vy * direction[m, 1]
+            across = vx * normal[m, 0] + vy * normal[m, 1]
+            past = along - min(max(along, 0.0), length[m])
+            d2 = across * across + past * past
+            if d2 < best:
+                best = d2
+                seg = m
+                across_best = across
+                past_best = past
+        if seg < 0 or past_best != 0.0 or not abs(across_best) < reach:
+            continue
+        nx = normal[seg, 0]
+        ny = normal[seg, 1]
+        jac0 = nx
+        jac1 = ny
+        jac2 = ny * qx - nx * qy
+        a = abs(across_best)
+        wt = 1.0 if a <= huber else huber / max(a, huber)
+        jw = (jac0 * wt, jac1 * wt, jac2 * wt)
+        jac = (jac0, jac1, jac2)
+        for r in range(3):
+            grad[r] += jw[r] * across_best
+            for q in range(3):
+                info[r, q] += jw[r] * jac[q]
+        n += 1
+        if a < inlier:
+            n_in += 1
+            sq_in += across_best * across_best
+    return info, grad, n, n_in, sq_in
+
+
+@_jit
+def _solve3(a: Any, b: Any) -> Any:
+    """``a x = b`` for a 3 x 3 ``a`` by Cramer's rule (NaN when singular)."""
+    det = (a[0, 0] * (a[1, 1] * a[2, 2] - a[1, 2] * a[2, 1])
+           - a[0, 1] * (a[1, 0] * a[2, 2] - a[1, 2] * a[2, 0])
+           + a[0, 2] * (a[1, 0] * a[2, 1] - a[1, 1] * a[2, 0]))
+    x = np.empty(3)
+    if det == 0.0:
+        x[:] = np.nan
+        return x
+    for col in range(3):
+        m = a.copy()
+        for r in range(3):
+            m[r, col] = b[r]
+        x[col] = (m[0, 0] * (m[1, 1] * m[2, 2] - m[1, 2] * m[2, 1])
+                  - m[0, 1] * (m[1, 0] * m[2, 2] - m[1, 2] * m[2, 0])
+                  + m[0, 2] * (m[1, 0] * m[2, 1] - m[1, 1] * m[2, 0])) / det
+    return x
+
+
+@_jit
+def refine_kernel(
+    index: Any, origin: Any, res: float, start: Any, direction: Any, normal: Any,
+    length: Any, pts: Any, pose: Any, schedule: Any, huber: float, inlier: float,
+    min_pairs: int, damping: float,
+) -> Any:
+    """``point_match.refine_pose`` (the field's arrays given one by one; ``schedule`` a
+    float array). Returns ``(ok, pose (3,), information (3, 3), inliers, rms)``; ``ok``
+    False where the reference returns None."""
+    x = pose.copy()
+    for step in range(schedule.shape[0]):
+        info, grad, n, _, _ = _pairing(index, origin, res, start, direction, normal,
+                                       length, pts, x, schedule[step], huber, inlier)
+        if n < min_pairs:
+            return False, x, info, 0, math.inf
+        for r in range(3):
+            info[r, r] += damping * n
+        dx = _solve3(info, grad)
+        for r in range(3):
+            x[r] -= dx[r]
+        if not (math.isfinite(x[0]) and math.isfinite(x[1]) and math.isfinite(x[2])):
+            return False, x, info, 0, math.inf
+        x[2] = _wrap(x[2])
+    info, _, n, n_in, sq_in = _pairing(index, origin, res, start, direction, normal,
+                                       length, pts, x, schedule[schedule.shape[0] - 1],
+                                       huber, inlier)
+    if n < min_pairs:
+        return False, x, info, 0, math.inf
+    rms = math.sqrt(sq_in / n_in) if n_in > 0 else math.inf
+    return True, x, info, n_in, rms
