@@ -562,6 +562,12 @@ class Report:
         Why there is no result, or what the partial result lacks; empty otherwise.
     candidates : tuple of (Pose, float)
         In global mode: ranked pose candidates with their scores, best first.
+    explained : float or None
+        The fraction (0 to 1) of the cycle's range points that the map explains near the
+        estimate (for the Hough localizer: within a few cm of a map segment, at the prior
+        or at the reported pose, whichever explains more); None when not measured. Read
+        by the rules as ``<source>.explained``: when it collapses, the estimate and the
+        scans disagree (a displacement odometry missed, a wrong track).
     """
 
     source: str
@@ -573,6 +579,7 @@ class Report:
     quality: Mapping[str, QualityValue] = field(default_factory=dict)
     reason: str = ""
     candidates: tuple[tuple[Pose, float], ...] = ()
+    explained: float | None = None
 
     @property
     def valid(self) -> bool:

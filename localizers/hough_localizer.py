@@ -62,7 +62,7 @@ from localizers.hough_match import (
     visible_segments,
     vote_heading,
 )
-from localizers.point_match import SegmentField, refine_pose, segment_field
+from localizers.point_match import SegmentField, explained_count, refine_pose, segment_field
 
 __all__ = ["QUALITY", "HoughBackend", "HoughConfig", "HoughLocalizer"]
 
@@ -118,6 +118,7 @@ QUALITY: Mapping[str, type] = MappingProxyType(
         "refined": bool,
         "refine_inliers": int,
         "time_ms": float,
+        "explained": float,  # the typed Report.explained, not a quality key
     }
 )
 """Every quality figure a Hough report may carry (each only when it applies; see the
@@ -192,6 +193,12 @@ class HoughConfig(LocalizerConfig):
     walls (docs/real-data.md, section 4, item 12). Tracking only: global matching is not
     refined. Off by default; ``carmen-laser.yaml`` turns it on.
 
+    ``explained_tol_m`` (0: off): each tracking report carries ``Report.explained``, the
+    fraction of the usable points within that distance of a map segment at the prior or at
+    the reported pose (:meth:`HoughLocalizer.explained`); the rules read it as
+    ``hough.explained`` (``configs/rules/carmen.yaml`` relocalizes globally when it
+    collapses).
+
     ``kernel`` chooses the implementation of line detection and tracking: ``"compiled"``
     (numba-compiled loops, :mod:`localizers.hough_kernels`) or ``"numpy"`` (the
     reference); both give the same lines, matches and poses to rounding.
@@ -236,6 +243,7 @@ class HoughConfig(LocalizerConfig):
     refine_min_inliers: int = Field(default=40, ge=3)
     refine_sigma_m: float = Field(default=0.19, gt=0.0, le=10.0)
     refine_cell_m: float = Field(default=0.05, gt=0.0, le=1.0)
+    explained_tol_m: float = Field(default=0.0, ge=0.0, le=0.3)
     range_sigma_rel: float = Field(default=0.0, ge=0.0, le=0.5)
     merge_angle_deg: float = Field(default=2.0, ge=0.0, le=10.0)
     merge_distance_m: float = Field(default=0.05, ge=0.0, le=0.5)
@@ -413,6 +421,10 @@ class HoughLocalizer:
     def update(self, inp: LocalizerInput) -> Report:
         """One cycle: ``track`` around ``inp.prior`` or ``global`` search."""
         pts = self.gather(inp)
+        if len(pts) == 0:
+            # a cycle of odometry only (most cycles of a log with odometry at 10-20 Hz
+            # and scans every 1-5 s): nothing to match, nor to refine
+            return _few_points(self.name, inp.cycle.t, time.perf_counter(), {"points": 0})
         if inp.mode == "global":
             return self.search(pts, inp.cycle.t, heading_prior=inp.heading_prior)
         return self.track(pts, inp.prior.pose.to_array(), np.asarray(inp.prior.cov), inp.cycle.t)
@@ -513,9 +525,30 @@ class HoughLocalizer:
         """
         t0 = time.perf_counter()
         rep, turned = self._track_lines(points, prior, prior_cov, t, t0)
-        if not self.config.refine:
-            return rep
-        return self.refine(rep, points, prior, t0, turned)
+        if self.config.refine:
+            rep = self.refine(rep, points, prior, t0, turned)
+        if self.config.explained_tol_m > 0.0:
+            rep = replace(rep, explained=self.explained(points, prior, rep))
+        return rep
+
+    def explained(self, points: FloatArray, prior: FloatArray, rep: Report) -> float | None:
+        """The fraction of the usable ``points`` (``base`` frame) within
+        ``explained_tol_m`` of a map segment at ``prior`` or at ``rep``'s pose, whichever
+        explains more (None without two usable points or a finite prior). A tracked
+        robot's scans are explained at its estimate, up to the clutter the map does not
+        hold; a prior a metre off explains only the points that happen to lie near
+        another segment."""
+        c = self.config
+        pts = self.usable(np.asarray(points, dtype=np.float64).reshape(-1, 2))
+        x0 = np.asarray(prior, dtype=np.float64).reshape(3)
+        if len(pts) < 2 or not all(map(math.isfinite, x0.tolist())):
+            return None
+        field = self._refine_field()
+        best = explained_count(field, pts, x0, c.explained_tol_m, c.kernel)
+        if rep.status is ReportStatus.POSE and rep.pose is not None:
+            best = max(best, explained_count(field, pts, rep.pose.to_array(),
+                                             c.explained_tol_m, c.kernel))
+        return best / len(pts)
 
     def _track_lines(
         self, points: FloatArray, prior: FloatArray, prior_cov: FloatArray, t: float,

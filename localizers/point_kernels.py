@@ -21,7 +21,7 @@ from typing import Any, TypeVar, cast
 import numba
 import numpy as np
 
-__all__ = ["refine_kernel"]
+__all__ = ["explained_kernel", "refine_kernel"]
 
 _F = TypeVar("_F", bound=Callable[..., Any])
 
@@ -158,3 +158,16 @@ def refine_kernel(
         return False, x, info, 0, math.inf
     rms = math.sqrt(sq_in / n_in) if n_in > 0 else math.inf
     return True, x, info, n_in, rms
+
+
+@_jit
+def explained_kernel(
+    index: Any, origin: Any, res: float, start: Any, direction: Any, normal: Any,
+    length: Any, pts: Any, pose: Any, tol: float,
+) -> int:
+    """``point_match.explained_count``: the points at ``pose`` whose nearer cell segment
+    lies within ``tol`` (their projection between its ends)."""
+    _, _, n, _, _ = _pairing(index, origin, res, start, direction, normal, length, pts,
+                             pose, tol, tol, math.inf)
+    count: int = n
+    return count

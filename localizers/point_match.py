@@ -30,7 +30,10 @@ from numpy.typing import NDArray
 from fusion.geometry import transform_points, wrap_angle
 from fusion.types import FloatArray
 
-__all__ = ["MAX_CELLS", "Refinement", "SegmentField", "refine_pose", "segment_field"]
+__all__ = [
+    "MAX_CELLS", "Refinement", "SegmentField", "explained_count", "refine_pose",
+    "segment_field",
+]
 
 MAX_CELLS = 1 << 23
 """Most cells of a :class:`SegmentField` (64 MiB of two ``int32`` each): a larger map gets
@@ -279,3 +282,23 @@ def refine_pose(
     inliers = int(np.count_nonzero(near))
     rms = math.sqrt(float(np.mean(r[near] ** 2))) if inliers else math.inf
     return Refinement(x, info, inliers, rms)
+
+
+def explained_count(
+    field: SegmentField, points: FloatArray, pose: FloatArray, tol: float,
+    kernel: Literal["numpy", "compiled"] = "numpy",
+) -> int:
+    """How many of ``points`` (``base`` frame, (N, 2)) lie within ``tol`` metres of a map
+    segment (their projection between its ends) with the robot at ``pose`` (``field``
+    frame): the points the map explains there. ``tol`` at most the field's reach.
+    ``kernel`` as in :func:`refine_pose`."""
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    x = np.asarray(pose, dtype=np.float64).reshape(3)
+    if kernel == "compiled":
+        from localizers.point_kernels import explained_kernel  # numba: loaded on first use
+
+        return int(explained_kernel(field.index, field.origin, field.res, field.start,
+                                    field.direction, field.normal, field.length, pts, x,
+                                    tol))
+    _, dist, paired = field.nearest(transform_points(x, pts))
+    return int(np.count_nonzero(paired & (np.abs(dist) < tol)))

@@ -194,6 +194,8 @@ STANDARD_LOCALIZERS: Mapping[str, Mapping[str, tuple[type, str]]] = {
         "candidates": (int, "global mode: pose candidates returned"),
         "score": (float, "global mode: the best candidate's score in [0, 1]"),
         "refined": (bool, "the pose is the point refinement's (robot key refine)"),
+        "explained": (float, "fraction of the range points within explained_tol_m of the map "
+                      "at the prior or the reported pose (Report.explained)"),
         "refine_inliers": (int, "range points within refine_inlier_m of the map at the "
                            "refined pose"),
         "time_ms": (float, "time taken, ms (informative: do not decide on it)"),
@@ -384,6 +386,8 @@ def namespace_from_reports(
         out[f"{src}.valid"] = rep.valid
         for k, v in rep.quality.items():
             out[f"{src}.{k}"] = v
+        if rep.explained is not None:
+            out[f"{src}.explained"] = rep.explained
     out.update(engine)
     if maybe_nan(list(out.values())):
         for k, v in out.items():

@@ -8,6 +8,7 @@ import json
 import math
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -151,7 +152,7 @@ def test_truth_can_be_left_out() -> None:
 
 @pytest.mark.parametrize("kw", [{"scale_max": -0.1}, {"drift_max": math.nan},
                                 {"scale_max": 1.0}])
-def test_bad_ranges_are_refused(kw: dict[str, float]) -> None:
+def test_bad_ranges_are_refused(kw: dict[str, Any]) -> None:
     with pytest.raises(ValueError, match="must be"):
         dataclasses.replace(DriftModel(1), **kw)
 

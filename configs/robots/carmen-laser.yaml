@@ -40,6 +40,9 @@
 #   (with carmen.yaml's rules) Freiburg's heading RMSE 1.46 -> 0.79 deg and position
 #   4.1 -> 3.1 cm, Intel's 1.07 -> 0.95 deg and 6.9 -> 3.4 cm (docs/real-data.md,
 #   section 4, item 12).
+# - explained_tol_m 0.05: every tracking report carries the fraction of the scan's points
+#   within 5 cm of the map at the estimate (Report.explained, hough.explained in the
+#   rules); carmen.yaml relocalizes globally when it collapses (docs/real-data.md).
 # Keys of each localizer: docs/localizers.md and docs/hough.md.
 name: carmen-laser
 description: differential-drive robot with a 180-degree SICK laser and odometry (CARMEN logs)
@@ -68,3 +71,4 @@ localizers:
     line_sigma_m: 0.02
     heading_vote_sigma_deg: 10.0
     refine: true
+    explained_tol_m: 0.05

@@ -32,6 +32,16 @@ rules:
     when: estimate.lost
     then: {strategy: active, stop: true}
 
+  # The scans and the estimate disagree: fewer than 15 % of a scan's points lie within
+  # 5 cm of the map at the estimate (or at the Hough fix near it), and no scan of the last
+  # second was explained better. Tracked, a scan of these logs is 20-70 % explained in
+  # its 1st percentile (Freiburg 079 0.45, fhw 0.20, Seattle 0.69); 1-2 m off, 1-8 % in
+  # median. Relocalize globally at once, not after the EKF has refused nine fixes (a
+  # minute on a log with a scan every 5 s). Chosen on freiburg-079, fhw and seattle.
+  - name: scans-unexplained
+    when: hough.explained < 0.15 and since(hough.explained >= 0.15) > 1.0
+    then: {strategy: active, displaced: {sigma_m: 3.0, sigma_deg: 45.0}, stop: true}
+
   # Several poses fit the scan equally well (symmetric rooms): do not apply it.
   - name: hough-ambiguous
     when: hough.ambiguous

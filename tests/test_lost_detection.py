@@ -1,0 +1,139 @@
+"""Never lost for good: the fraction of scan points the map explains (Report.explained,
+``hough.explained``) and the ``scans-unexplained`` rule of configs/rules/carmen.yaml that
+relocalizes globally when it collapses."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fusion.geometry import inverse, transform_points
+from fusion.logio import LogWriter, read_estimates
+from fusion.maps import load_map
+from fusion.policies import make_policy
+from fusion.replay import replay
+from fusion.robot import load_robot
+from fusion.sim.scenario import CrashEvent, LoadedScenario, load_scenario
+from fusion.sim.simulate import simulate
+from fusion.types import FieldMap, GroundTruthRecord, Record, Report, ReportStatus, Segment
+from localizers.hough_localizer import HoughConfig, HoughLocalizer
+from rules.schema import namespace_from_reports
+
+ROOT = Path(__file__).resolve().parent.parent
+RULES = ROOT / "configs" / "rules" / "carmen.yaml"
+ROBOT = ROOT / "configs" / "robots" / "carmen-laser.yaml"
+SHIFT_T = 10.0
+
+
+def room() -> FieldMap:
+    s = [
+        Segment("s", "wall", (0.0, 0.0), (8.0, 0.0)),
+        Segment("e", "wall", (8.0, 0.0), (8.0, 5.0)),
+        Segment("n", "wall", (8.0, 5.0), (0.0, 5.0)),
+        Segment("w", "wall", (0.0, 5.0), (0.0, 0.0)),
+        Segment("p1", "wall", (5.0, 2.0), (5.6, 2.0)),
+        Segment("p2", "wall", (5.6, 2.0), (5.6, 2.5)),
+    ]
+    return FieldMap("room", tuple(s))
+
+
+def wall_points(fm: FieldMap, pose: np.ndarray) -> np.ndarray:
+    pts = []
+    for a, b in zip(fm.seg_start, fm.seg_end, strict=True):
+        k = max(int(np.hypot(*(b - a)) * 20), 2)
+        f = (np.arange(k) + 0.5) / k
+        pts.append(a + f[:, None] * (b - a))
+    return transform_points(inverse(pose), np.vstack(pts))
+
+
+def test_explained_is_high_at_the_pose_and_collapses_two_metres_off() -> None:
+    fm = room()
+    loc = HoughLocalizer("hough", HoughConfig(explained_tol_m=0.05, refine=True), fm)
+    truth = np.array([3.0, 2.5, 0.3])
+    rng = np.random.default_rng(1)
+    pts = wall_points(fm, truth) + rng.normal(0.0, 0.01, (1, 2))
+    clutter = rng.uniform(-3.0, 3.0, (40, 2))
+    scan = np.vstack([pts, clutter])
+    cov = np.diag([0.05**2, 0.05**2, math.radians(2.0) ** 2])
+    here = loc.track(scan, truth, cov, 0.0)
+    assert here.explained is not None
+    assert here.explained == pytest.approx(len(pts) / len(scan), abs=0.05)
+    shifted = truth + np.array([1.6, -1.2, 0.0])  # 2 m, along no wall
+    at_prior = loc.explained(scan, shifted, Report("hough", 0.0, ReportStatus.NONE))
+    assert at_prior is not None
+    assert at_prior < 0.2
+    # tracked from there, the fix found near the wrong prior explains far less too (this
+    # room's parallel walls line up a part of the scan 1.2 m off)
+    off = loc.track(scan, shifted, cov, 0.0)
+    assert off.explained is not None
+    assert off.explained < here.explained - 0.3
+    # the rules read the typed field as <source>.explained
+    ns = namespace_from_reports([off], {}, {})
+    assert ns["hough.explained"] == off.explained
+    # without the key the figure is not measured
+    plain = HoughLocalizer("hough", HoughConfig(), fm).track(scan, truth, cov, 0.0)
+    assert plain.explained is None
+    assert "hough.explained" not in namespace_from_reports([plain], {}, {})
+
+
+def test_a_report_without_the_figure_leaves_it_missing() -> None:
+    rep = Report("hough", 0.0, ReportStatus.NONE)
+    assert "hough.explained" not in namespace_from_reports([rep], {}, {})
+
+
+def shifted_log() -> tuple[list[Record], Path]:
+    """The office scenario with a scan every 2 s (as sparse as the sparse CARMEN logs), no
+    walkers, and the robot silently shifted by 2 m at ``SHIFT_T``."""
+    loaded = load_scenario(ROOT / "configs" / "scenarios" / "office-laser.yaml")
+    sc = loaded.scenario
+    laser = sc.sensors.laser
+    assert laser is not None
+    sensors = sc.sensors.model_copy(update={"laser": laser.model_copy(update={"rate_hz": 0.5})})
+    crash = CrashEvent(kind="crash", t=SHIFT_T, displacement_m=2.0, rotation_deg=0.0,
+                       flagged=False)
+    sc = sc.model_copy(update={
+        "sensors": sensors, "rate_hz": 10.0, "duration_s": 26.0, "events": [crash],
+        "other_robots": sc.other_robots.model_copy(update={"count": 0}),
+    })
+    assert loaded.map_path is not None
+    return list(simulate(LoadedScenario(sc, loaded.path, loaded.map_path))), loaded.map_path
+
+
+def replay_errors(records: list[Record], map_path: Path, rules: Path,
+                  tmp: Path) -> list[tuple[float, float]]:
+    log = tmp / "log.jsonl"
+    with LogWriter(log) as w:
+        for r in records:
+            w.write(r)
+    policy = make_policy(str(rules), load_map(map_path), load_robot(ROBOT))
+    out = tmp / "est.jsonl"
+    replay(log, out, policy)
+    truth = {r.t: r.pose.to_array() for r in records if isinstance(r, GroundTruthRecord)}
+    errs = []
+    for row in read_estimates(out):
+        g = truth.get(row.t)
+        if g is not None:
+            errs.append((row.t, math.hypot(row.pose[0] - g[0], row.pose[1] - g[1])))
+    return errs
+
+
+def test_a_pose_shifted_by_2_m_mid_log_is_detected_and_recovered(tmp_path: Path) -> None:
+    records, map_path = shifted_log()
+    errs = replay_errors(records, map_path, RULES, tmp_path)
+    before = [e for t, e in errs if t < SHIFT_T - 0.05]
+    assert max(before) < 0.1
+    assert max(e for t, e in errs if SHIFT_T <= t < SHIFT_T + 0.5) > 1.5  # shifted
+    # two scans later (4 s) the track is back, and stays
+    after = [e for t, e in errs if t >= SHIFT_T + 4.5]
+    assert max(after) < 0.1
+    # the rule is what finds it: without it the EKF refuses nine fixes first (18 s here)
+    text = RULES.read_text()
+    start = text.index("  - name: scans-unexplained")
+    end = text.index("  - name:", start + 10)
+    without = tmp_path / "without.yaml"
+    without.write_text(text[:start] + text[end:])
+    slow = replay_errors(records, map_path, without, tmp_path)
+    assert min(e for t, e in slow if SHIFT_T + 4.5 <= t < SHIFT_T + 8.0) > 1.5
