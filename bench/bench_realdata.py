@@ -19,8 +19,9 @@ For each log of ``../shared/data/carmen`` (nine corrected Radish logs; see its
    50 cm off, each counted for the time to the next cycle), the cycles/s (replay wall
    time, the whole engine).
 4. **Global localization from an unknown start**: the first seed replayed again without
-   the ``initial_pose``; the time from the first cycle to the first estimate within 30 cm
-   / 10 deg of the corrected pose.
+   the ``initial_pose``, from the scan a third into the log (the logs start at the origin,
+   where the engine's unknown estimate begins) for at most two minutes of the log; the
+   time from that scan to the first estimate within 30 cm / 10 deg of the corrected pose.
 
 One table, one row a log; a log that cannot be imported, mapped or replayed shows the
 error in its row. The targets (issue 17), on every log: RMSE <= 5 cm and <= 1 deg, no
@@ -61,7 +62,8 @@ from fusion.types import (
     RangePointsRecord,
     Record,
 )
-from localizers.point_match import segment_field
+from localizers.hough_localizer import HoughConfig
+from localizers.point_match import refine_pose, segment_field
 
 ROOT = Path(__file__).resolve().parent.parent
 DATA = ROOT.parent / "shared" / "data" / "carmen"
@@ -69,8 +71,10 @@ ROBOT = ROOT / "configs" / "robots" / "carmen-laser.yaml"
 RULES = ROOT / "configs" / "rules" / "carmen.yaml"
 LOGS = ("freiburg-079", "intel", "fhw", "seattle", "csail", "edmonton", "orebro",
         "belgioioso", "acapulco")
-TUNED_ON = ("freiburg-079", "intel", "fhw")
-"""The logs the shipped configuration was chosen on; the others are held out."""
+TUNED_ON = ("freiburg-079", "intel", "fhw", "seattle")
+"""The logs the shipped configuration was chosen on (Freiburg and Intel: the robot's Hough
+and refinement keys, docs/real-data.md section 4; fhw, Seattle and Freiburg: the
+``scans-unexplained`` threshold); the others are held out."""
 SEEDS = (1, 2, 3)
 MAP_MIN_HITS = 3
 """The map builder's ``min_hits``, one value for every log (chosen on :data:`TUNED_ON`)."""
@@ -78,6 +82,7 @@ COVERAGE_RANGE_M = 20.0
 COVERAGE_EVERY = 5
 COVERAGE_TOL_M = 0.05
 LOST_M = 0.5
+GLOBAL_WINDOW_S = 120.0
 FIX_M, FIX_DEG = 0.3, 10.0
 TARGET_M, TARGET_DEG, TARGET_COVERAGE, TARGET_RATE = 0.05, 1.0, 0.85, 1000.0
 
@@ -188,15 +193,46 @@ def run_replay(records: list[Record], field_map: FieldMap, tmp: Path) -> tuple[P
 
 
 def first_fix(records: list[Record], field_map: FieldMap, tmp: Path) -> float:
-    """Seconds from the first cycle to the first estimate within 30 cm / 10 deg, replayed
-    without the initial pose (inf: never)."""
-    unknown: list[Record] = [r for r in records if not isinstance(r, InitialPoseRecord)]
+    """Seconds to the first estimate within 30 cm / 10 deg of the corrected pose, replayed
+    without the initial pose from the scan a third into ``records`` (the logs start at
+    the origin, where an unknown start's estimate begins: starting there would be no
+    test) for at most :data:`GLOBAL_WINDOW_S` seconds of the log (inf: never)."""
+    scans = [r.t for r in records if isinstance(r, RangePointsRecord)]
+    if not scans:
+        return math.inf
+    t_start = scans[len(scans) // 3]
+    unknown: list[Record] = [
+        r for r in records
+        if not isinstance(r, InitialPoseRecord) and t_start <= r.t <= t_start + GLOBAL_WINDOW_S
+    ]
     out, _, _ = run_replay(unknown, field_map, tmp)
     t, e_xy, e_th = errors(unknown, out)
     ok = (e_xy <= FIX_M) & (np.abs(e_th) <= math.radians(FIX_DEG))
     if not ok.any():
         return math.inf
-    return float(t[int(np.argmax(ok))] - t[0])
+    return float(t[int(np.argmax(ok))] - t_start)
+
+
+def refine_speed(records: list[Record], field_map: FieldMap, count: int = 100) -> str:
+    """The point refinement's cost per call, numpy (the reference) against compiled, on
+    ``count`` scans of the log from their corrected poses moved by 5 cm / 2 deg (the
+    robot's schedule and widths; both timed in this run)."""
+    c = HoughConfig()
+    truth = {r.t: r.pose.to_array() for r in records if isinstance(r, GroundTruthRecord)}
+    scans = [r for r in records if isinstance(r, RangePointsRecord) and r.t in truth]
+    picked = scans[:: max(1, len(scans) // count)][:count]
+    fld = segment_field(field_map.seg_start, field_map.seg_end, max(c.refine_schedule_m))
+    starts = [truth[s.t] + np.array([0.05, 0.0, math.radians(2.0)]) for s in picked]
+    per: dict[str, float] = {}
+    for kernel in ("compiled", "numpy", "compiled"):  # the first compiled run loads the cache
+        t0 = time.perf_counter()
+        for s, x in zip(picked, starts, strict=True):
+            refine_pose(fld, s.points, x, c.refine_schedule_m, c.refine_huber_m,
+                        c.refine_inlier_m, kernel=kernel)
+        per[kernel] = (time.perf_counter() - t0) / max(1, len(picked))
+    ratio = per["numpy"] / per["compiled"] if per["compiled"] > 0 else math.inf
+    return (f"point refinement per call ({len(picked)} scans): numpy {1e3 * per['numpy']:.2f} "
+            f"ms, compiled {1e3 * per['compiled']:.3f} ms: {ratio:.0f} x faster")
 
 
 def bench_log(name: str, seeds: list[int], cycles: int | None) -> Row:
@@ -210,6 +246,8 @@ def bench_log(name: str, seeds: list[int], cycles: int | None) -> Row:
         fm = built.field_map
         row.segments = len(fm.segments)
         row.coverage = coverage(records, fm)
+        if name == LOGS[0]:
+            print("  " + refine_speed(records, fm), flush=True)
         stage = "replay"
         all_xy, all_th, rates, per_seed = [], [], [], []
         with tempfile.TemporaryDirectory() as tmpdir:
