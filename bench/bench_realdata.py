@@ -325,8 +325,13 @@ def main() -> None:
         rows.append(bench_log(name, seeds, cycles))
         print(f"  ({name}: {time.perf_counter() - t0:.0f} s)", flush=True)
     print_table(rows)
-    rates = [r.rate for r in rows if r.rate is not None]
+    rates = [r.rate if r.rate is not None and not r.failure else 0.0 for r in rows]
     med = float(np.median(rates)) if rates else 0.0
+    ok_rates = [r.rate for r in rows if r.rate is not None and r.rmse_m is not None
+                and r.rmse_m <= TARGET_M]
+    if ok_rates:
+        print(f" speed median over the {len(ok_rates)} logs tracked within "
+              f"{100 * TARGET_M:.0f} cm: {float(np.median(ok_rates)):.0f} cycles/s")
     print(f" targets: RMSE <= {100 * TARGET_M:.0f} cm and <= {TARGET_DEG:g} deg, worst <= "
           f"{100 * LOST_M:.0f} cm, coverage >= {100 * TARGET_COVERAGE:.0f} % on every log: "
           f"{sum(r.passed() for r in rows)}/{len(rows)} logs; speed median {med:.0f} "
