@@ -96,6 +96,13 @@ little of the position (a corridor without a cross wall in view): the line match
 stands."""
 
 
+EXPLAINED_NEAR_M = 0.5
+EXPLAINED_NEAR_DEG = 45.0
+"""``Report.explained`` counts the points explained at the reported pose too when it lies
+within these of the prior (a prior 30-40 deg off after an in-place turn between sparse
+scans is still the right track); a fix farther away does not speak for the estimate."""
+
+
 # the constraints' ``angular`` flags, shared by every report (read-only)
 _ANGULAR_FULL = read_only(np.array([False, False, True]))
 _ANGULAR_PARTIAL = read_only(np.array([False, True]))
@@ -533,8 +540,9 @@ class HoughLocalizer:
 
     def explained(self, points: FloatArray, prior: FloatArray, rep: Report) -> float | None:
         """The fraction of the usable ``points`` (``base`` frame) within
-        ``explained_tol_m`` of a map segment at ``prior`` or at ``rep``'s pose, whichever
-        explains more (None without two usable points or a finite prior). A tracked
+        ``explained_tol_m`` of a map segment at ``prior`` or at ``rep``'s pose (when within
+        :data:`EXPLAINED_NEAR_M` / :data:`EXPLAINED_NEAR_DEG` of it), whichever explains
+        more (None without two usable points or a finite prior). A tracked
         robot's scans are explained at its estimate, up to the clutter the map does not
         hold; a prior a metre off explains only the points that happen to lie near
         another segment."""
@@ -546,8 +554,14 @@ class HoughLocalizer:
         field = self._refine_field()
         best = explained_count(field, pts, x0, c.explained_tol_m, c.kernel)
         if rep.status is ReportStatus.POSE and rep.pose is not None:
-            best = max(best, explained_count(field, pts, rep.pose.to_array(),
-                                             c.explained_tol_m, c.kernel))
+            fix = rep.pose.to_array()
+            apart = _correction(fix.tolist(), x0.tolist())
+            # only a fix near the estimate speaks for it: one far away (which the EKF
+            # refuses) says the estimate is wrong, however well it explains the scan
+            if (apart["correction_m"] <= EXPLAINED_NEAR_M
+                    and apart["correction_deg"] <= EXPLAINED_NEAR_DEG):
+                best = max(best, explained_count(field, pts, fix, c.explained_tol_m,
+                                                 c.kernel))
         return best / len(pts)
 
     def _track_lines(
