@@ -37,7 +37,9 @@ rules:
   # second was explained better. Tracked, a scan of these logs is 20-70 % explained in
   # its 1st percentile (Freiburg 079 0.45, fhw 0.20, Seattle 0.69); 1-2 m off, 1-8 % in
   # median. Relocalize globally at once, not after the EKF has refused nine fixes (a
-  # minute on a log with a scan every 5 s). Chosen on freiburg-079, fhw and seattle.
+  # minute on a log with a scan every 5 s). Chosen on freiburg-079, fhw and seattle. An
+  # estimate set 2 m off a third into the log is back in 1.9 s (Freiburg), 5.1 s (fhw),
+  # 6.9 s (Intel), 92 s (Seattle: a wrong track there explains 20-50 % of each scan).
   - name: scans-unexplained
     when: hough.explained < 0.15 and since(hough.explained >= 0.15) > 1.0
     then: {strategy: active, displaced: {sigma_m: 3.0, sigma_deg: 45.0}, stop: true}
