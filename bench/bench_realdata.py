@@ -22,6 +22,9 @@ For each log of ``../shared/data/carmen`` (nine corrected Radish logs; see its
    the ``initial_pose``, from the scan a third into the log (the logs start at the origin,
    where the engine's unknown estimate begins) for at most two minutes of the log; the
    time from that scan to the first estimate within 30 cm / 10 deg of the corrected pose.
+5. **Never lost for good**: the first seed replayed with the estimate set 2 m off (a
+   confident ``initial_pose`` record a third into the log); the seconds until the track
+   is back (``shift s``: every estimate of the next 10 s within 30 cm / 10 deg).
 
 One table, one row a log; a log that cannot be imported, mapped or replayed shows the
 error in its row. The targets (issue 17), on every log: RMSE <= 5 cm and <= 1 deg, no
@@ -59,6 +62,7 @@ from fusion.types import (
     FieldMap,
     GroundTruthRecord,
     InitialPoseRecord,
+    Pose,
     RangePointsRecord,
     Record,
 )
@@ -83,6 +87,7 @@ COVERAGE_EVERY = 5
 COVERAGE_TOL_M = 0.05
 LOST_M = 0.5
 GLOBAL_WINDOW_S = 120.0
+RECOVERED_S = 10.0
 FIX_M, FIX_DEG = 0.3, 10.0
 TARGET_M, TARGET_DEG, TARGET_COVERAGE, TARGET_RATE = 0.05, 1.0, 0.85, 1000.0
 
@@ -109,6 +114,7 @@ class Row:
     worst_m: float | None = None
     lost_s: float | None = None
     first_fix_s: float | None = None
+    shift_s: float | None = None
     rate: float | None = None
     seeds: str = ""
     cycles: int = 0
@@ -235,6 +241,36 @@ def refine_speed(records: list[Record], field_map: FieldMap, count: int = 100) -
             f"ms, compiled {1e3 * per['compiled']:.3f} ms: {ratio:.0f} x faster")
 
 
+def shift_recovery(records: list[Record], field_map: FieldMap, tmp: Path) -> float:
+    """Seconds until the track is back (every estimate of the next 10 s within 30 cm /
+    10 deg) after the estimate is set 2 m off, with a confident covariance (5 cm, 2 deg),
+    by an ``initial_pose`` record at the corrected pose a third into ``records``; replayed
+    for :data:`GLOBAL_WINDOW_S` seconds from there (inf: not back)."""
+    gts = [r for r in records if isinstance(r, GroundTruthRecord)]
+    if not gts:
+        return math.inf
+    g = gts[len(gts) // 3]
+    wrong = g.pose.to_array() + np.array([1.6, 1.2, 0.0])  # 2 m
+    cov = np.diag([0.05**2, 0.05**2, math.radians(2.0) ** 2])
+    cut = next((k for k, r in enumerate(records) if r.t > g.t), len(records))
+    if cut == len(records):
+        return math.inf
+    t_shift = records[cut].t
+    shifted = [*records[:cut], InitialPoseRecord(t=t_shift, pose=Pose.from_array(wrong),
+                                                 cov=cov)]
+    shifted += [r for r in records[cut:] if r.t <= t_shift + GLOBAL_WINDOW_S]
+    out, _, _ = run_replay(shifted, field_map, tmp)
+    t, e_xy, e_th = errors(shifted, out)
+    after = t >= t_shift
+    ta = t[after]
+    good = ((e_xy <= FIX_M) & (np.abs(e_th) <= math.radians(FIX_DEG)))[after]
+    for k in np.flatnonzero(good):
+        window = (ta >= ta[k]) & (ta <= ta[k] + RECOVERED_S)
+        if ta[-1] >= ta[k] + RECOVERED_S and good[window].all():
+            return float(ta[k] - t_shift)
+    return math.inf
+
+
 def bench_log(name: str, seeds: list[int], cycles: int | None) -> Row:
     row = Row(name)
     path = DATA / f"{name}-corrected.log.gz"
@@ -270,6 +306,8 @@ def bench_log(name: str, seeds: list[int], cycles: int | None) -> Row:
                 )
             stage = "global start"
             row.first_fix_s = first_fix(first_cycles(records, cycles), fm, tmp)
+            stage = "2-m shift"
+            row.shift_s = shift_recovery(first_cycles(records, cycles), fm, tmp)
         exy, eth = np.concatenate(all_xy), np.concatenate(all_th)
         row.rmse_m = math.sqrt(float(np.mean(exy**2)))
         row.rmse_deg = math.degrees(math.sqrt(float(np.mean(eth**2))))
@@ -289,7 +327,8 @@ def _f(v: float | None, fmt: str) -> str:
 
 def print_table(rows: list[Row]) -> None:
     head = (f" {'log':<13} {'role':<8} {'segs':>5} {'cover':>6} {'RMSE cm':>8} {'deg':>6} "
-            f"{'worst cm':>9} {'lost s':>7} {'1st fix s':>9} {'cyc/s':>6}  ok  seeds")
+            f"{'worst cm':>9} {'lost s':>7} {'1st fix s':>9} {'shift s':>7} {'cyc/s':>6}  ok"
+            "  seeds")
     print(head)
     for r in rows:
         role = "tuned" if r.log in TUNED_ON else "held out"
@@ -299,7 +338,8 @@ def print_table(rows: list[Row]) -> None:
         tail = r.failure or r.seeds
         print(f" {r.log:<13} {role:<8} {_f(r.segments, 'd'):>5} {_f(cov, '.1f'):>6} "
               f"{_f(rm, '.2f'):>8} {_f(r.rmse_deg, '.2f'):>6} {_f(wm, '.1f'):>9} "
-              f"{_f(r.lost_s, '.1f'):>7} {_f(r.first_fix_s, '.1f'):>9} {_f(r.rate, '.0f'):>6}"
+              f"{_f(r.lost_s, '.1f'):>7} {_f(r.first_fix_s, '.1f'):>9} {_f(r.shift_s, '.1f'):>7} "
+              f"{_f(r.rate, '.0f'):>6}"
               f"  {'yes' if r.passed() else 'no ':<3} {tail}")
 
 
