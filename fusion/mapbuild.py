@@ -47,6 +47,8 @@ from pydantic import BaseModel, ConfigDict, Field
 from fusion.errors import InputError
 from fusion.geometry import transform_points, wrap_angle_array
 from fusion.logio import read_records
+from fusion.mapcoverage import DEFAULT_RELIABLE_RANGE, Coverage, scan_coverage
+from fusion.mapextract import GrowParams, beam_step, grow_segments, hit_grid
 from fusion.types import (
     FieldMap,
     FloatArray,
@@ -63,6 +65,7 @@ __all__ = [
     "ExtractParams",
     "Grid",
     "GridYaml",
+    "PlacedScans",
     "accumulate",
     "build_map",
     "build_map_from_log",
@@ -71,6 +74,7 @@ __all__ = [
     "grid_from_image",
     "import_grid",
     "merge_collinear",
+    "place_scans",
     "read_grid_yaml",
     "read_image",
     "refit_segments",
@@ -215,6 +219,8 @@ class BuildResult:
     trajectory: FloatArray = field(default_factory=lambda: np.zeros((0, 3)))
     scans_used: int = 0
     scans_without_pose: int = 0
+    coverage: Coverage | None = None
+    tolerance: float | None = None
 
 
 # --------------------------------------------------------------------------- from a log
@@ -250,6 +256,47 @@ def scan_points(
     used, skipped : int
         Scans placed, and scans with no trusted pose near enough in time.
     """
+    placed = place_scans(records, pose_source, max_range, max_pose_gap)
+    return placed.points, placed.trajectory, placed.used, placed.skipped
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class PlacedScans:
+    """A log's scans in the ``field`` frame (see :func:`place_scans`).
+
+    Attributes
+    ----------
+    points : ndarray, shape (N, 2)
+        Every placed point, ``field`` frame, metres.
+    ranges : ndarray, shape (N,)
+        Each point's distance from the robot that saw it, metres.
+    scan_index : ndarray of int, shape (N,)
+        Which placed scan (0, 1, ...) each point belongs to.
+    beam_step : float
+        The angle between neighbouring beams, radians, from the scans themselves
+        (:func:`fusion.mapextract.beam_step`, the median over up to 50 scans).
+    trajectory : ndarray, shape (K, 3)
+        The trusted poses, ``field`` frame, in time order.
+    used, skipped : int
+        Scans placed, and scans with no trusted pose near enough in time.
+    """
+
+    points: FloatArray
+    ranges: FloatArray
+    scan_index: NDArray[np.int64]
+    beam_step: float
+    trajectory: FloatArray
+    used: int
+    skipped: int
+
+
+def place_scans(
+    records: Iterable[Record],
+    pose_source: Literal["ground_truth", "odometry"] = "ground_truth",
+    max_range: float | None = None,
+    max_pose_gap: float = 0.25,
+) -> PlacedScans:
+    """As :func:`scan_points`, with each point's range, its scan and the beam step."""
     scans: list[RangePointsRecord] = []
     pose_t: list[float] = []
     poses: list[list[float]] = []
@@ -265,6 +312,8 @@ def scan_points(
     order = np.argsort(T, kind="stable")
     T, P = T[order], P[order]
     chunks: list[FloatArray] = []
+    ranges: list[FloatArray] = []
+    steps: list[float] = []
     used = skipped = 0
     for s in scans:
         pose = _pose_at(T, P, s.t, max_pose_gap)
@@ -272,12 +321,20 @@ def scan_points(
             skipped += 1
             continue
         pts = s.points
+        dist = np.hypot(pts[:, 0], pts[:, 1]) if len(pts) else np.zeros(0)
         if max_range is not None and len(pts):
-            pts = pts[np.hypot(pts[:, 0], pts[:, 1]) <= max_range]
+            keep = dist <= max_range
+            pts, dist = pts[keep], dist[keep]
+        if len(steps) < 50 and len(pts) > 10:
+            steps.append(beam_step(np.arctan2(pts[:, 1], pts[:, 0])))
         chunks.append(transform_points(pose, pts))
+        ranges.append(dist)
         used += 1
     pts_all = np.vstack(chunks) if chunks else np.zeros((0, 2))
-    return pts_all, P, used, skipped
+    r_all = np.concatenate(ranges) if ranges else np.zeros(0)
+    idx = np.repeat(np.arange(len(chunks)), [len(c) for c in chunks]).astype(np.int64)
+    step = float(np.median(steps)) if steps else math.radians(1.0)
+    return PlacedScans(pts_all, r_all, idx, step, P, used, skipped)
 
 
 def _pose_at(T: FloatArray, P: FloatArray, t: float, gap: float) -> FloatArray | None:
@@ -347,10 +404,13 @@ def build_map(
     *,
     name: str = "built from a log",
     resolution: float = 0.05,
-    min_hits: int = 10,
+    min_hits: int = 1,
     pose_source: Literal["ground_truth", "odometry"] = "ground_truth",
     max_range: float | None = None,
     params: ExtractParams | None = None,
+    grow: GrowParams | None = None,
+    method: Literal["grow", "hough"] = "grow",
+    reliable_range: float = DEFAULT_RELIABLE_RANGE,
 ) -> BuildResult:
     """Build a segment map from a log's scans and trusted poses.
 
@@ -361,31 +421,67 @@ def build_map(
     name : str
         The map's name.
     resolution, min_hits : float, int
-        The grid (see :func:`accumulate`).
+        The grid (see :func:`accumulate`): cells hit at least ``min_hits`` times take part.
     pose_source, max_range
         See :func:`scan_points`.
     params : ExtractParams or None
-        Segment extraction parameters.
+        Parameters of the ``hough`` extraction.
+    grow : GrowParams or None
+        Parameters of the ``grow`` extraction (:mod:`fusion.mapextract`); its
+        ``beam_step`` is replaced by the one measured on the scans.
+    method : {"grow", "hough"}
+        ``grow`` (default): seeded line growing on the hit grid, until no seed is left
+        (:func:`fusion.mapextract.grow_segments`); ``hough``: the greedy Hough extraction
+        of :func:`extract_segments`.
+    reliable_range : float
+        The coverage counts the points at most this far from the robot (metres).
 
     Returns
     -------
     BuildResult
-        Segments in the ``field`` frame.
+        Segments in the ``field`` frame, with their coverage of the scans.
 
     Raises
     ------
     ValueError
         When no scan could be placed (the log has no scans, or no trusted poses).
     """
-    pts, traj, used, skipped = scan_points(records, pose_source, max_range)
-    if used == 0:
+    placed = place_scans(records, pose_source, max_range)
+    if placed.used == 0:
         raise ValueError(
             f"no scan could be placed: the log needs range_points and {pose_source} records "
-            f"at the same times ({skipped} scans had no {pose_source} pose near them)"
+            f"at the same times ({placed.skipped} scans had no {pose_source} pose near them)"
         )
-    grid = accumulate(pts, resolution, min_hits)
-    segs = extract_segments(grid, params)
-    return BuildResult(segments_to_map(segs, name), grid, traj, used, skipped)
+    grid = accumulate(placed.points, resolution, min_hits)
+    tol: float | None = None
+    if method == "hough":
+        segs = extract_segments(grid, params)
+    else:
+        gp = dataclasses.replace(grow or GrowParams(), beam_step=placed.beam_step)
+        o = np.array(grid.origin[:2])
+        keep = grid.counts[_cell_of(placed.points - o, grid)] >= min_hits
+        hits = hit_grid(placed.points[keep] - o, placed.ranges[keep], resolution,
+                        grid.occupied.shape)
+        local, tol = grow_segments(hits, gp)
+        local = snap_corners(local, tol + 2.0 * resolution)
+        local = local[np.argsort(-np.hypot(local[:, 2] - local[:, 0],
+                                           local[:, 3] - local[:, 1]), kind="stable")]
+        segs = local + np.concatenate([o, o])[None, :]
+    field_map = segments_to_map(segs, name)
+    cov = scan_coverage(placed.points, placed.ranges, placed.scan_index,
+                        np.column_stack([field_map.seg_start, field_map.seg_end]),
+                        reliable_range)
+    return BuildResult(field_map, grid, placed.trajectory, placed.used, placed.skipped,
+                       cov, tol)
+
+
+def _cell_of(local: FloatArray, grid: Grid) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """Row and column of the cell holding each point (grid frame, metres)."""
+    h, w = grid.occupied.shape
+    res = grid.resolution
+    i = np.clip(np.floor(local[:, 1] / res).astype(np.int64), 0, h - 1)
+    j = np.clip(np.floor(local[:, 0] / res).astype(np.int64), 0, w - 1)
+    return i, j
 
 
 # --------------------------------------------------------------------------- extraction

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import re
 from pathlib import Path
 from typing import Any
 
@@ -274,8 +275,15 @@ def test_map_build_command_writes_map_and_preview(tmp_path: Path,
     assert len(m.segments) >= len(WALLS)
     assert (tmp_path / "room.png").stat().st_size > 1000
     err = capsys.readouterr().err
-    assert err == (f"{out}: {len(m.segments)} segments from 60 scans (0 without a pose); "
-                   f"preview {tmp_path / 'room.png'}\n")
+    head = f"{out}: {len(m.segments)} segments from 60 scans (0 without a pose); coverage "
+    assert err.startswith(head)
+    assert err.endswith(f"; preview {tmp_path / 'room.png'}\n")
+    cov = re.search(r"coverage ([0-9.]+) % of ([0-9]+) points within 20 m lie within 5 cm of "
+                    r"a segment \(([0-9.]+) % of all points\); wall tolerance ([0-9.]+) cm", err)
+    assert cov is not None, err
+    assert float(cov[1]) >= 95.0  # 1-cm noise: nearly every point on a wall
+    assert int(cov[2]) > 10000
+    assert 1.0 <= float(cov[4]) <= 5.0  # 2.5 sigma of the 1-cm noise, about
 
 
 def test_map_build_from_a_log_without_truth(tmp_path: Path) -> None:

@@ -6,8 +6,10 @@ trusted poses (``ground_truth``, or ``--poses odometry``).
 ``fusion map import-grid GRID.yaml --out MAP.yaml [--preview MAP.png]``: from a ROS
 map_server occupancy grid.
 
-Both print the number of segments on stderr and write a PNG preview (segments over the
-grid) beside the map unless ``--no-preview``. See docs/real-data.md.
+Both print the number of segments on stderr (``build`` also the fraction of the scans'
+points within the reliable range that lie within 5 cm of a segment) and write a PNG
+preview (segments over the grid) beside the map unless ``--no-preview``. See
+docs/real-data.md.
 """
 
 from __future__ import annotations
@@ -17,29 +19,42 @@ import sys
 from pathlib import Path
 
 from fusion.mapbuild import ExtractParams, build_map_from_log, import_grid, save_preview
+from fusion.mapcoverage import DEFAULT_RELIABLE_RANGE
+from fusion.mapextract import GrowParams
 from fusion.maps import save_map
 
 __all__ = ["register", "run"]
 
 
-def _extract_args(p: argparse.ArgumentParser) -> None:
-    d = ExtractParams()
+def _common_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", required=True, help="the map file to write (YAML)")
     p.add_argument("--name", default=None, help="the map's name")
     p.add_argument("--preview", default=None, metavar="PNG",
                    help="where to write the preview (default: the map's path with .png)")
     p.add_argument("--no-preview", action="store_true", help="write no preview")
-    p.add_argument("--tolerance", type=float, default=d.tolerance, metavar="M",
-                   help=f"half-width of a wall (default {d.tolerance})")
-    p.add_argument("--max-gap", type=float, default=d.max_gap, metavar="M",
-                   help=f"a wider gap splits a segment (default {d.max_gap})")
-    p.add_argument("--min-length", type=float, default=d.min_length, metavar="M",
-                   help=f"shorter segments are dropped (default {d.min_length})")
-    p.add_argument("--min-fill", type=float, default=d.min_fill, metavar="F",
-                   help=f"fraction of a segment covered by occupied cells (default {d.min_fill})")
+
+
+def _extract_args(p: argparse.ArgumentParser, *, auto_tolerance: bool = False) -> None:
+    d = ExtractParams()
+    g = GrowParams()
+    if auto_tolerance:
+        p.add_argument("--tolerance", type=float, default=None, metavar="M",
+                       help="half-width of a wall (default: from the data)")
+    else:
+        p.add_argument("--tolerance", type=float, default=d.tolerance, metavar="M",
+                       help=f"half-width of a wall (default {d.tolerance})")
+    p.add_argument("--max-gap", type=float, default=None, metavar="M",
+                   help=f"a wider gap splits a segment (default {d.max_gap}; with --method "
+                   f"grow, {g.max_gap} or the beams' spacing at the wall's range)")
+    p.add_argument("--min-length", type=float, default=None, metavar="M",
+                   help=f"shorter segments are dropped (default {d.min_length}; with --method "
+                   f"grow, {g.min_length}, half of it in the coverage pass)")
+    p.add_argument("--min-fill", type=float, default=None, metavar="F",
+                   help=f"fraction of a segment covered by occupied cells (default "
+                   f"{d.min_fill}; with --method grow, {g.min_fill})")
     p.add_argument("--step-length", type=float, default=d.step_length, metavar="M",
                    help="short faces at least this long joining two walls at a corner are "
-                   f"added, 0 for none (default {d.step_length})")
+                   f"added, 0 for none (default {d.step_length}; --method hough only)")
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -56,29 +71,59 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
                    help="which records hold the trusted poses (default ground_truth)")
     b.add_argument("--resolution", type=float, default=0.05, metavar="M",
                    help="grid cell side (default 0.05)")
-    b.add_argument("--min-hits", type=int, default=10, metavar="N",
-                   help="a cell hit N times is occupied (default 10)")
+    b.add_argument("--min-hits", type=int, default=1, metavar="N",
+                   help="only cells hit N times take part (default 1)")
     b.add_argument("--max-range", type=float, default=None, metavar="M",
                    help="leave out points farther than M from the robot")
-    _extract_args(b)
+    b.add_argument("--method", choices=("grow", "hough"), default="grow",
+                   help="seeded line growing on the hit grid (default), or the greedy Hough "
+                   "extraction")
+    b.add_argument("--reliable-range", type=float, default=DEFAULT_RELIABLE_RANGE,
+                   metavar="M", help="the coverage counts points at most M from the robot "
+                   f"(default {DEFAULT_RELIABLE_RANGE:g})")
+    _common_args(b)
+    _extract_args(b, auto_tolerance=True)
     b.set_defaults(run=run)
     g = sub.add_parser("import-grid", help="from a ROS map_server YAML and its image",
                        description="Threshold a map_server grid and extract straight segments.")
     g.add_argument("grid", metavar="GRID.yaml", help="the map_server YAML")
+    _common_args(g)
     _extract_args(g)
     g.set_defaults(run=run)
 
 
+def _hough_params(args: argparse.Namespace) -> ExtractParams:
+    """The Hough extraction's parameters: the defaults, with the options given."""
+    d = ExtractParams()
+    return ExtractParams(
+        tolerance=d.tolerance if args.tolerance is None else args.tolerance,
+        max_gap=d.max_gap if args.max_gap is None else args.max_gap,
+        min_length=d.min_length if args.min_length is None else args.min_length,
+        min_fill=d.min_fill if args.min_fill is None else args.min_fill,
+        step_length=args.step_length,
+    )
+
+
+def _grow_params(args: argparse.Namespace) -> GrowParams:
+    """The line growing's parameters: the defaults, with the options given."""
+    d = GrowParams()
+    return GrowParams(
+        tolerance=args.tolerance,
+        max_gap=d.max_gap if args.max_gap is None else args.max_gap,
+        min_length=d.min_length if args.min_length is None else args.min_length,
+        min_fill=d.min_fill if args.min_fill is None else args.min_fill,
+    )
+
+
 def run(args: argparse.Namespace) -> int:
     """Build, write the map and its preview; 0 when done."""
-    params = ExtractParams(tolerance=args.tolerance, max_gap=args.max_gap,
-                           min_length=args.min_length, min_fill=args.min_fill,
-                           step_length=args.step_length)
+    params = _hough_params(args)
     if args.map_command == "build":
         result = build_map_from_log(
             args.log, name=args.name or f"built from {Path(args.log).name}",
             resolution=args.resolution, min_hits=args.min_hits, pose_source=args.poses,
-            max_range=args.max_range, params=params,
+            max_range=args.max_range, params=params, grow=_grow_params(args), method=args.method,
+            reliable_range=args.reliable_range,
         )
         what = f"{result.scans_used} scans ({result.scans_without_pose} without a pose)"
         source = args.log
@@ -90,6 +135,13 @@ def run(args: argparse.Namespace) -> int:
     save_map(result.field_map, args.out,
              header_comment=f"{len(result.field_map.segments)} wall segments from {source}")
     msg = f"{args.out}: {len(result.field_map.segments)} segments from {what}"
+    cov = result.coverage
+    if cov is not None:
+        msg += (f"; coverage {100.0 * cov.fraction:.1f} % of {cov.points} points within "
+                f"{cov.reliable_range:g} m lie within {100.0 * cov.tolerance:g} cm of a segment "
+                f"({100.0 * cov.fraction_all:.1f} % of all points)")
+    if result.tolerance is not None:
+        msg += f"; wall tolerance {100.0 * result.tolerance:.1f} cm"
     if not args.no_preview:
         preview = args.preview or str(Path(args.out).with_suffix(".png"))
         save_preview(result, preview)
