@@ -270,6 +270,8 @@ class PlacedScans:
         Every placed point, ``field`` frame, metres.
     ranges : ndarray, shape (N,)
         Each point's distance from the robot that saw it, metres.
+    views : ndarray, shape (N, 2)
+        Unit vectors from the robot to each point, ``field`` frame.
     scan_index : ndarray of int, shape (N,)
         Which placed scan (0, 1, ...) each point belongs to.
     beam_step : float
@@ -283,6 +285,7 @@ class PlacedScans:
 
     points: FloatArray
     ranges: FloatArray
+    views: FloatArray
     scan_index: NDArray[np.int64]
     beam_step: float
     trajectory: FloatArray
@@ -313,6 +316,7 @@ def place_scans(
     T, P = T[order], P[order]
     chunks: list[FloatArray] = []
     ranges: list[FloatArray] = []
+    views: list[FloatArray] = []
     steps: list[float] = []
     used = skipped = 0
     for s in scans:
@@ -327,14 +331,17 @@ def place_scans(
             pts, dist = pts[keep], dist[keep]
         if len(steps) < 50 and len(pts) > 10:
             steps.append(beam_step(np.arctan2(pts[:, 1], pts[:, 0])))
-        chunks.append(transform_points(pose, pts))
+        field_pts = transform_points(pose, pts)
+        chunks.append(field_pts)
         ranges.append(dist)
+        views.append((field_pts - pose[None, 0:2]) / np.maximum(dist, 1e-9)[:, None])
         used += 1
     pts_all = np.vstack(chunks) if chunks else np.zeros((0, 2))
     r_all = np.concatenate(ranges) if ranges else np.zeros(0)
+    v_all = np.vstack(views) if views else np.zeros((0, 2))
     idx = np.repeat(np.arange(len(chunks)), [len(c) for c in chunks]).astype(np.int64)
     step = float(np.median(steps)) if steps else math.radians(1.0)
-    return PlacedScans(pts_all, r_all, idx, step, P, used, skipped)
+    return PlacedScans(pts_all, r_all, v_all, idx, step, P, used, skipped)
 
 
 def _pose_at(T: FloatArray, P: FloatArray, t: float, gap: float) -> FloatArray | None:
@@ -460,8 +467,8 @@ def build_map(
         gp = dataclasses.replace(grow or GrowParams(), beam_step=placed.beam_step)
         o = np.array(grid.origin[:2])
         keep = grid.counts[_cell_of(placed.points - o, grid)] >= min_hits
-        hits = hit_grid(placed.points[keep] - o, placed.ranges[keep], resolution,
-                        grid.occupied.shape)
+        hits = hit_grid(placed.points[keep] - o, placed.ranges[keep], placed.views[keep],
+                        resolution, grid.occupied.shape)
         local, tol = grow_segments(hits, gp)
         local = snap_corners(local, tol + 2.0 * resolution)
         local = local[np.argsort(-np.hypot(local[:, 2] - local[:, 0],

@@ -16,8 +16,10 @@ moments and their mean range from the sensor). Segments are then grown from seed
    run stops growing. A 40-m corridor wall seen at grazing angles is one segment after a
    handful of rounds.
 3. **Acceptance.** A run is a segment when it is at least ``min_length`` long and filled:
-   its cells, each counted as the spacing expected between hits at its range
-   (``max(cell, range x beam step)``), cover ``min_fill`` of its length. It claims the
+   each cell covers the stretch to the next one along the line up to the spacing expected
+   between hits at its range and incidence (``max(cell, range x beam step /
+   sin(incidence))``), in proportion to its hits up to the run's median, and together they
+   cover ``min_fill`` of its length. It claims the
    live cells within ``tolerance + cell / 2`` of it; a seed that fails is not retried.
 4. **Coverage.** The loop runs over the seeds until none is left, then once more with
    half the minimum length over the cells left unexplained (short faces, chords of tight
@@ -28,9 +30,11 @@ Two thresholds come from the data rather than from the log's name:
 - **Tolerance**: the wall's half-width is ``2.5`` standard deviations of the hits about
   their local line, the median over the straightest windows (range noise plus the poses'
   error, as the log shows it), clipped to ``[cell / 2, 2 cells]``.
-- **Allowed gap**: ``max(max_gap, gap_beams x range x beam step)``: far walls are sampled
-  sparsely (a SICK's 1-deg beams are 35 cm apart at 20 m), and a gap the beams' spacing
-  explains is not a door.
+- **Allowed gap**: ``max(max_gap, gap_beams x range x beam step / sin(incidence))``: far
+  walls are sampled sparsely (a SICK's 1-deg beams are 35 cm apart at 20 m), walls seen at
+  grazing angles more sparsely still (the incidence is the angle between the wall and the
+  mean direction the cell's hits were seen from, at least 15 deg), and a gap the beams'
+  spacing explains is not a door.
 
 Curves come out as chains of chords: a chord of length ``L`` on a circle of radius ``r``
 stays within ``L**2 / (8 r)`` of it, so it is as long as the tolerance allows.
@@ -71,17 +75,30 @@ class GrowParams:
         Angle between two beams, radians (from the data: :func:`beam_step`).
     seed_radius : float
         Half-side of a seed's window.
+    coverage_length : float
+        The coverage pass's minimum length, as a fraction of ``min_length``.
+    coverage_fill : float
+        The coverage pass's ``min_fill``: its runs are short, and a short run is filled by
+        chance more easily.
+    coverage_hits : float
+        The coverage pass keeps a run only when its cells' median hits reach this: a short
+        run of cells hit once each is as likely a chance alignment of outliers (a few
+        beams through dust, a passer-by) as a surface, while a surface seen from several
+        poses is hit in several scans.
     max_segments : int
         Safety bound.
     """
 
     tolerance: float | None = None
     min_length: float = 0.5
-    min_fill: float = 0.6
+    min_fill: float = 0.65
     max_gap: float = 0.3
-    gap_beams: float = 2.5
+    gap_beams: float = 1.5
     beam_step: float = math.radians(1.0)
     seed_radius: float = 0.25
+    coverage_length: float = 0.5
+    coverage_hits: float = 2.0
+    coverage_fill: float = 0.8
     max_segments: int = 20000
 
 
@@ -100,23 +117,28 @@ class HitGrid:
         Per cell the sums of ``x, y, x*x, x*y, y*y`` over its hits (grid frame, metres).
     range_sum : ndarray, shape (H, W)
         Per cell the sum of its hits' ranges from the sensor, metres.
+    view_sum : ndarray, shape (H, W, 2)
+        Per cell the sum of the unit vectors from the sensor to its hits: their mean
+        tells the angle a wall through the cell was seen at.
     """
 
     resolution: float
     counts: FloatArray
     sums: FloatArray
     range_sum: FloatArray
+    view_sum: FloatArray
 
     def mean_range(self) -> FloatArray:
         """Mean range of each cell's hits (0 where there are none), metres, shape (H, W)."""
         return np.where(self.counts > 0, self.range_sum / np.maximum(self.counts, 1.0), 0.0)
 
 
-def hit_grid(local: FloatArray, ranges: FloatArray, resolution: float,
+def hit_grid(local: FloatArray, ranges: FloatArray, views: FloatArray, resolution: float,
              shape: tuple[int, int]) -> HitGrid:
     """Count points ``local`` (N, 2; grid frame, metres, inside ``shape`` cells) in cells.
 
-    ``ranges`` (N,) are the points' distances from the sensor that saw them.
+    ``ranges`` (N,) are the points' distances from the sensor that saw them, ``views``
+    (N, 2) the unit vectors from that sensor to them.
     """
     h, w = shape
     j = np.clip(np.floor(local[:, 0] / resolution).astype(np.int64), 0, w - 1)
@@ -128,7 +150,10 @@ def hit_grid(local: FloatArray, ranges: FloatArray, resolution: float,
     sums = np.stack([np.bincount(flat, weights=v, minlength=n)
                      for v in (x, y, x * x, x * y, y * y)], axis=1).astype(np.float64)
     rs = np.bincount(flat, weights=ranges, minlength=n).astype(np.float64)
-    return HitGrid(resolution, counts.reshape(h, w), sums.reshape(h, w, 5), rs.reshape(h, w))
+    vs = np.stack([np.bincount(flat, weights=views[:, k], minlength=n) for k in (0, 1)],
+                  axis=1).astype(np.float64)
+    return HitGrid(resolution, counts.reshape(h, w), sums.reshape(h, w, 5), rs.reshape(h, w),
+                   vs.reshape(h, w, 2))
 
 
 def _window_sums(a: FloatArray, half: int) -> FloatArray:
@@ -185,24 +210,43 @@ class _Cells:
 
     pts: FloatArray  # (N, 2) mean hit position, grid frame
     wts: FloatArray  # (N,) hits
-    spacing: FloatArray  # (N,) expected distance between hits along a wall at its range
-    gap: FloatArray  # (N,) allowed gap after this cell
+    step: FloatArray  # (N,) range x beam step: the beams' spacing across the view, metres
+    view: FloatArray  # (N, 2) mean unit vector from the sensor to the hits
     index: NDArray[np.int64]  # (H, W) cell id or -1
     res: float
+    max_gap: float
+    gap_beams: float
+
+    @property
+    def spacing(self) -> FloatArray:
+        """Hits' spacing expected on a wall facing the sensor, metres (at least a cell)."""
+        return np.maximum(self.res, self.step)
+
+    def along(self, ids: NDArray[np.int64], u: FloatArray) -> FloatArray:
+        """The beams' spacing along a wall of direction ``u`` through cells ``ids``: the
+        spacing across the view over the sine of the incidence (at least 15 deg)."""
+        v = self.view[ids]
+        sin = np.abs(v[:, 0] * u[1] - v[:, 1] * u[0])
+        return np.asarray(self.step[ids] / np.maximum(sin, _MIN_SIN), dtype=np.float64)
+
+
+#: Grazing incidences below 15 deg are counted as 15 deg: a wall seen nearly edge-on gets
+#: at most 3.9 times the gap it gets face-on.
+_MIN_SIN = math.sin(math.radians(15.0))
 
 
 def _cells(grid: HitGrid, prm: GrowParams) -> _Cells:
-    res = grid.resolution
     occ = grid.counts > 0
     i, j = np.nonzero(occ)
     n = grid.counts[i, j]
     pts = np.column_stack([grid.sums[i, j, 0] / n, grid.sums[i, j, 1] / n])
     rng = grid.range_sum[i, j] / n
-    spacing = np.maximum(res, rng * prm.beam_step)
-    gap = np.maximum(prm.max_gap, prm.gap_beams * rng * prm.beam_step)
+    view = grid.view_sum[i, j]
+    view = view / np.maximum(np.hypot(view[:, 0], view[:, 1]), 1e-12)[:, None]
     index = np.full(occ.shape, -1, dtype=np.int64)
     index[i, j] = np.arange(len(i))
-    return _Cells(pts, n, spacing, gap, index, res)
+    return _Cells(pts, n, rng * prm.beam_step, view, index, grid.resolution, prm.max_gap,
+                  prm.gap_beams)
 
 
 def _tls(p: FloatArray, w: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -254,7 +298,8 @@ def _grow(cells: _Cells, alive: NDArray[np.bool_], seed: int, c: FloatArray, u: 
         order = np.argsort(t, kind="stable")
         ids, t = ids[order], t[order]
         gaps = np.diff(t)
-        allowed = np.minimum(cells.gap[ids[:-1]], cells.gap[ids[1:]])
+        gap = np.maximum(cells.max_gap, cells.gap_beams * cells.along(ids, u))
+        allowed = np.minimum(gap[:-1], gap[1:])
         cuts = np.flatnonzero(gaps > allowed) + 1
         bounds = np.concatenate([[0], cuts, [len(t)]])
         t_seed = float((pts[seed] - c) @ u)
@@ -288,7 +333,9 @@ def grow_segments(grid: HitGrid, prm: GrowParams) -> tuple[FloatArray, float]:
         return np.zeros((0, 4)), tol
     alive = np.ones(n, dtype=bool)
     out: list[FloatArray] = []
-    for min_length in (prm.min_length, 0.5 * prm.min_length):
+    passes = ((prm.min_length, prm.min_fill, 1.0),
+              (prm.coverage_length * prm.min_length, prm.coverage_fill, prm.coverage_hits))
+    for min_length, min_fill, min_hits in passes:
         seeds, dirs = _seeds(grid, cells, alive, prm.seed_radius)
         tried = np.zeros(n, dtype=bool)
         for seed, ang in zip(seeds.tolist(), dirs.tolist(), strict=True):
@@ -304,7 +351,7 @@ def grow_segments(grid: HitGrid, prm: GrowParams) -> tuple[FloatArray, float]:
             if grown is None:
                 continue
             run, c, u = grown
-            seg = _accept(cells, run, c, u, min_length, prm.min_fill)
+            seg = _accept(cells, run, c, u, min_length, min_fill, min_hits)
             if seg is None:
                 # the run's cells would grow the same line again: seed elsewhere
                 tried[run] = True
@@ -324,39 +371,62 @@ def grow_segments(grid: HitGrid, prm: GrowParams) -> tuple[FloatArray, float]:
 
 def _seeds(grid: HitGrid, cells: _Cells, alive: NDArray[np.bool_], radius: float
            ) -> tuple[NDArray[np.int64], FloatArray]:
-    """Live cells in seed order (best first) and their windows' line directions."""
-    res = grid.resolution
-    half = max(1, round(radius / res))
-    h, w = grid.counts.shape
+    """Live cells in seed order (best first) and their neighbourhoods' line directions.
+
+    A cell's neighbourhood is the live cells within ``max(radius, 2 x spacing)`` of it (its
+    hits' expected spacing at their range, so that a far, sparse wall has neighbours), at
+    most ``_NEIGHBOURS`` of them, one vote a cell.
+    """
+    from scipy.spatial import cKDTree
+
     live = np.flatnonzero(alive)
-    ii = np.floor(cells.pts[live, 1] / res).astype(np.int64).clip(0, h - 1)
-    jj = np.floor(cells.pts[live, 0] / res).astype(np.int64).clip(0, w - 1)
-    # the cells' own centres: the window's shape, one vote a cell
-    x, y = (jj + 0.5) * res, (ii + 0.5) * res
-    s = np.zeros((h, w, 6))
-    s[ii, jj] = np.column_stack([np.ones(len(live)), x, y, x * x, x * y, y * y])
-    ws = _window_sums(s, half)[ii, jj]
-    major, minor, ang = _scatter_eig(ws)
+    if len(live) < 3:
+        return np.zeros(0, dtype=np.int64), np.zeros(0)
+    p = cells.pts[live]
+    reach = np.maximum(radius, 2.0 * cells.spacing[live])
+    k = min(_NEIGHBOURS, len(live))
+    dist, idx = cKDTree(p).query(p, k=k, distance_upper_bound=float(reach.max()))
+    ok = (dist <= reach[:, None]) & (idx < len(live))
+    q = p[np.where(ok, idx, 0)]
+    n = ok.sum(axis=1).astype(np.float64)
+    okf = ok.astype(np.float64)
+    mx = (q[..., 0] * okf).sum(axis=1) / n
+    my = (q[..., 1] * okf).sum(axis=1) / n
+    dx, dy = (q[..., 0] - mx[:, None]) * okf, (q[..., 1] - my[:, None]) * okf
+    sums = np.column_stack([n, np.zeros(len(n)), np.zeros(len(n)), (dx * dx).sum(axis=1),
+                            (dx * dy).sum(axis=1), (dy * dy).sum(axis=1)])
+    major, minor, ang = _scatter_eig(sums)
     lin = 1.0 - minor / np.maximum(major, 1e-12)
-    score = ws[:, 0] * lin
+    score = n * lin
     order = np.argsort(-score, kind="stable")
-    keep = ws[order, 0] >= 3
+    keep = n[order] >= 3
     return live[order][keep], ang[order][keep]
 
 
+_NEIGHBOURS = 24
+
+
 def _accept(cells: _Cells, run: NDArray[np.int64], c: FloatArray, u: FloatArray,
-            min_length: float, min_fill: float) -> FloatArray | None:
-    """The run's segment when it is long and filled enough, else None."""
+            min_length: float, min_fill: float, min_hits: float) -> FloatArray | None:
+    """The run's segment when it is long and filled enough and its cells' median hits are
+    at least ``min_hits``, else None."""
     res = cells.res
+    if float(np.median(cells.wts[run])) < min_hits:
+        return None
     t = (cells.pts[run] - c) @ u
     t0, t1 = float(t.min()), float(t.max())
     length = t1 - t0
     if length < min_length:
         return None
-    # each distinct slot along the line, with the hit spacing expected at its range
-    slot = np.floor((t - t0) / res).astype(np.int64)
-    _, first = np.unique(slot, return_index=True)
-    covered = float(np.minimum(cells.spacing[run[first]], 4.0 * res).sum())
+    # each cell covers the stretch to the next one, up to the hits' spacing expected at
+    # its range and incidence: a sparse far wall is filled, a blob seen end-on is not; a
+    # cell hit less often than the run's median cell counts in proportion: a stray hit or
+    # two beside a post do not make a wall of it
+    order = np.argsort(t, kind="stable")
+    ts, ids = t[order], run[order]
+    reach = np.maximum(res, cells.along(ids, u))
+    share = np.minimum(1.0, cells.wts[ids] / float(np.median(cells.wts[ids])))
+    covered = float((np.minimum(reach[:-1], np.diff(ts)) * share[:-1]).sum()) + res
     if covered < min_fill * length:
         return None
     p0, p1 = c + t0 * u, c + t1 * u

@@ -10,6 +10,8 @@ from typing import Any
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from fusion.commands import importcmd, mapcmd
 from fusion.errors import InputError
@@ -26,6 +28,7 @@ from fusion.mapbuild import (
     read_image,
     save_preview,
 )
+from fusion.mapcoverage import coverage, distance_to_segments, scan_coverage
 from fusion.maps import load_map
 from fusion.types import GroundTruthRecord, OdometryRecord, Pose, RangePointsRecord, Record
 
@@ -506,3 +509,217 @@ def test_map_build_passes_the_step_length(tmp_path: Path, monkeypatch: pytest.Mo
                                  *argv])
     assert args.run(args) == 0
     assert [p.step_length for p in seen] == [want]
+
+
+# --------------------------------------------------------------------------- line growing
+
+
+def _sim_log(walls: np.ndarray, poses: np.ndarray, *, beams: int = 181, fov: float = math.pi,
+             noise: float = 0.01, seed: int = 0, discs: np.ndarray | None = None,
+             max_range: float = 50.0, t0: float = 0.0) -> list[Record]:
+    """Scans of ``walls`` (and discs ``[x, y, r]``) from ``poses`` with the simulator's
+    raycaster: ``beams`` beams over ``fov``, Gaussian range noise, robot frame."""
+    from fusion.sim.raycast import cast_rays
+
+    rng = np.random.default_rng(seed)
+    d = np.zeros((0, 3)) if discs is None else discs
+    rel = np.linspace(-fov / 2, fov / 2, beams)
+    recs: list[Record] = []
+    for k, pose in enumerate(poses):
+        r = cast_rays(pose[0:2], pose[2] + rel, walls[:, 0:2], walls[:, 2:4], d[:, 0:2], d[:, 2])
+        ok = np.isfinite(r) & (r < max_range)
+        r = r[ok] + rng.normal(0.0, noise, int(ok.sum()))
+        pts = np.column_stack([r * np.cos(rel[ok]), r * np.sin(rel[ok])])
+        t = t0 + 0.1 * k
+        recs.append(RangePointsRecord(t=t, points=pts))
+        recs.append(GroundTruthRecord(t=t, pose=Pose.from_array(pose)))
+    return recs
+
+
+def _found(res: Any) -> np.ndarray:
+    return np.column_stack([res.field_map.seg_start, res.field_map.seg_end])
+
+
+def _on_line(found: np.ndarray, a: np.ndarray, b: np.ndarray, off: float, deg: float
+             ) -> np.ndarray:
+    """The found segments lying along the wall a-b: both ends within ``off`` of its line,
+    direction within ``deg``."""
+    u = (b - a) / np.hypot(*(b - a))
+    n = np.array([-u[1], u[0]])
+    d0 = np.abs((found[:, 0:2] - a) @ n)
+    d1 = np.abs((found[:, 2:4] - a) @ n)
+    v = found[:, 2:4] - found[:, 0:2]
+    cosang = np.abs(v @ u) / np.hypot(v[:, 0], v[:, 1])
+    return found[(d0 <= off) & (d1 <= off) & (cosang >= math.cos(math.radians(deg)))]
+
+
+def _length_covered(segs: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
+    """Length of the wall a-b that the projections of ``segs`` onto it cover, metres."""
+    length = float(np.hypot(*(b - a)))
+    u = (b - a) / length
+    grid = np.linspace(0.0, length, 2001)
+    hit = np.zeros(len(grid), dtype=bool)
+    for s in segs:
+        t0, t1 = sorted(((s[0:2] - a) @ u, (s[2:4] - a) @ u))
+        hit |= (grid >= t0) & (grid <= t1)
+    return float(hit.mean() * length)
+
+
+# A 40 x 2 m corridor, closed at both ends; the robot drives along its middle.
+CORRIDOR = np.array([
+    [0.0, 0.0, 40.0, 0.0],
+    [40.0, 0.0, 40.0, 2.0],
+    [40.0, 2.0, 0.0, 2.0],
+    [0.0, 2.0, 0.0, 0.0],
+])
+
+
+def test_a_40_m_corridor_seen_at_grazing_angles_is_two_long_walls() -> None:
+    # 1-deg beams looking along the corridor (heading +x or -x, 180-deg field of view):
+    # the side walls are seen at grazing angles, their hits up to 40 m away and sparse.
+    x = np.linspace(1.0, 39.0, 40)
+    poses = np.vstack([np.column_stack([x, np.full(40, 1.0), np.zeros(40)]),
+                       np.column_stack([x[::-1], np.full(40, 1.0), np.full(40, math.pi)])])
+    res = build_map(_sim_log(CORRIDOR, poses, noise=0.01), name="corridor")
+    found = _found(res)
+    for wall in (CORRIDOR[0], CORRIDOR[2]):
+        a, b = wall[0:2], wall[2:4]
+        along = _on_line(found, a, b, off=0.02, deg=0.2)
+        assert _length_covered(along, a, b) >= 0.95 * 40.0  # recall of the wall's length
+        longest = along[np.argmax(np.hypot(along[:, 2] - along[:, 0],
+                                           along[:, 3] - along[:, 1]))]
+        assert np.hypot(*(longest[2:4] - longest[0:2])) >= 30.0  # one wall, not fragments
+    # the end walls too, and nothing across the corridor's inside
+    for wall in (CORRIDOR[1], CORRIDOR[3]):
+        assert len(_on_line(found, wall[0:2], wall[2:4], off=0.03, deg=3.0)) >= 1
+    mid = (found[:, 0:2] + found[:, 2:4]) / 2
+    assert np.all((mid[:, 1] < 0.1) | (mid[:, 1] > 1.9) | (mid[:, 0] < 0.1) | (mid[:, 0] > 39.9))
+    assert res.coverage is not None
+    assert res.coverage.fraction >= 0.97
+
+
+def test_a_far_sparse_wall_is_one_segment_and_a_near_door_stays_open() -> None:
+    # A wall 30 m away seen with 1-deg beams: hits 52 cm apart in one scan (a few scans,
+    # a few cm apart, leave gaps of 40-50 cm); a 1-m door in a wall 2 m away.
+    walls = np.array([
+        [30.0, -8.0, 30.0, 8.0],          # far wall, facing the robot
+        [-2.0, 2.0, 4.0, 2.0],            # near wall ...
+        [5.0, 2.0, 12.0, 2.0],            # ... with a 1-m door between x = 4 and 5
+    ])
+    poses = np.column_stack([np.linspace(0.0, 0.1, 3), np.zeros(3), np.zeros(3)])
+    res = build_map(_sim_log(walls, poses, noise=0.005), name="far")
+    found = _found(res)
+    far = _on_line(found, walls[0, 0:2], walls[0, 2:4], off=0.05, deg=1.0)
+    assert len(far) >= 1
+    assert max(np.hypot(*(s[2:4] - s[0:2])) for s in far) >= 10.0
+    near = _on_line(found, np.array([-2.0, 2.0]), np.array([12.0, 2.0]), off=0.03, deg=1.0)
+    xs = np.sort(np.concatenate([near[:, 0], near[:, 2]]))
+    # no segment spans the door
+    assert not np.any((np.minimum(near[:, 0], near[:, 2]) < 4.2)
+                      & (np.maximum(near[:, 0], near[:, 2]) > 4.8)), xs
+
+
+def test_a_curved_wall_becomes_a_chain_of_chords() -> None:
+    # A quarter circle of radius 3 m (as 90 straight pieces, finer than the grid) seen
+    # from inside; the builder's chords must stay within the tolerance of the arc.
+    ang = np.linspace(0.0, math.pi / 2, 91)
+    arc = np.column_stack([3 * np.cos(ang[:-1]), 3 * np.sin(ang[:-1]),
+                           3 * np.cos(ang[1:]), 3 * np.sin(ang[1:])])
+    k = np.arange(30)
+    poses = np.column_stack([0.5 + 0.02 * k, 0.5 + 0.02 * k, np.radians(45.0) + 0.03 * k])
+    res = build_map(_sim_log(arc, poses, noise=0.005, beams=361, fov=2 * math.pi),
+                    name="arc")
+    found = _found(res)
+    assert len(found) >= 4  # chords, not one straight wall
+    # every chord lies on the arc: its ends and middle within 4 cm of the circle
+    for p in (found[:, 0:2], found[:, 2:4], (found[:, 0:2] + found[:, 2:4]) / 2):
+        assert np.all(np.abs(np.hypot(p[:, 0], p[:, 1]) - 3.0) <= 0.04)
+    # and the chords cover the arc: 90 % of its sample points within 5 cm of one
+    sample = np.column_stack([3 * np.cos(ang), 3 * np.sin(ang)])
+    assert coverage(sample, found, 0.05) >= 0.9
+
+
+def test_clutter_is_left_out() -> None:
+    # An 8 x 6 m room with chair legs (3-cm discs) and random outliers (7 a scan, between
+    # 0.3 and 5 m): walls found, nothing else.
+    room = np.array([[0.0, 0.0, 8.0, 0.0], [8.0, 0.0, 8.0, 6.0], [8.0, 6.0, 0.0, 6.0],
+                     [0.0, 6.0, 0.0, 0.0]])
+    legs = np.array([[x, y, 0.03] for x, y in ((3.0, 2.0), (3.4, 2.0), (3.0, 2.4),
+                                               (3.4, 2.4), (5.5, 4.0), (5.9, 4.3))])
+    k = np.arange(60)
+    poses = np.column_stack([1.5 + 0.08 * k, 1.0 + 0.03 * k, 0.1 * k])
+    recs: list[Record] = []
+    rng = np.random.default_rng(3)
+    for i in range(0, 60, 10):
+        recs += _sim_log(room, poses[i:i + 10], discs=legs, beams=361, fov=2 * math.pi,
+                         seed=i, t0=0.1 * i)
+    noisy: list[Record] = []
+    for r in recs:
+        if isinstance(r, RangePointsRecord):
+            junk = rng.uniform(0.3, 5.0, (7, 1)) * np.column_stack(
+                [np.cos(a := rng.uniform(-math.pi, math.pi, 7)), np.sin(a)])
+            r = RangePointsRecord(t=r.t, points=np.vstack([r.points, junk]))
+        noisy.append(r)
+    res = build_map(noisy, name="cluttered room")
+    found = _found(res)
+    for wall in room:
+        along = _on_line(found, wall[0:2], wall[2:4], off=0.02, deg=0.5)
+        assert _length_covered(along, wall[0:2], wall[2:4]) >= 0.95 * np.hypot(
+            *(wall[2:4] - wall[0:2]))
+    # every segment is on a wall: none at the chair legs or along chance alignments
+    mid = (found[:, 0:2] + found[:, 2:4]) / 2
+    inner = (mid[:, 0] > 0.2) & (mid[:, 0] < 7.8) & (mid[:, 1] > 0.2) & (mid[:, 1] < 5.8)
+    assert not inner.any(), found[inner]
+
+
+def test_the_tolerance_comes_from_the_walls_spread() -> None:
+    walls = np.array([[0.0, 0.0, 10.0, 0.0], [10.0, 0.0, 10.0, 6.0], [10.0, 6.0, 0.0, 6.0],
+                      [0.0, 6.0, 0.0, 0.0]])
+    k = np.arange(40)
+    poses = np.column_stack([2.0 + 0.15 * k, 2.0 + 0.05 * k, 0.2 * k])
+    tols = []
+    for noise in (0.012, 0.016, 0.02):
+        res = build_map(_sim_log(walls, poses, noise=noise, beams=361, fov=2 * math.pi),
+                        name="room")
+        assert res.tolerance is not None
+        tols.append(res.tolerance)
+    # 2.5 sigma of the range noise (seen across the wall): 3, 4 and 5 cm
+    assert tols[0] < tols[1] < tols[2]
+    for tol, noise in zip(tols, (0.012, 0.016, 0.02), strict=True):
+        assert tol == pytest.approx(2.5 * noise, rel=0.2)
+
+
+# --------------------------------------------------------------------------- coverage
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 10_000))
+def test_distance_to_segments_matches_brute_force(seed: int) -> None:
+    from fusion.sim.raycast import point_segment_distance
+
+    rng = np.random.default_rng(seed)
+    segs = rng.uniform(-3, 3, (int(rng.integers(1, 8)), 4))
+    segs = segs[np.hypot(segs[:, 2] - segs[:, 0], segs[:, 3] - segs[:, 1]) > 1e-3]
+    if len(segs) == 0:
+        return
+    pts = rng.uniform(-4, 4, (300, 2))
+    want = np.minimum(point_segment_distance(pts, segs[:, 0:2], segs[:, 2:4]).min(axis=1), 0.3)
+    got = distance_to_segments(pts, segs, 0.3, spacing=0.01)
+    # exact for the segment found; found by samples 1 cm apart: at most 0.25 mm too far
+    # at the tolerance, never too near
+    assert np.all(got >= want - 1e-12)
+    assert np.all(got - want <= np.sqrt(want**2 + 0.005**2) - want + 1e-12)
+
+
+def test_coverage_counts_points_within_the_tolerance_and_the_reliable_range() -> None:
+    segs = np.array([[0.0, 0.0, 10.0, 0.0]])
+    # points at 1, 4, 6 and 20 cm from the segment, and one beyond its end
+    pts = np.array([[1.0, 0.01], [2.0, -0.04], [3.0, 0.06], [4.0, 0.2], [10.04, 0.0]])
+    assert coverage(pts, segs, 0.05) == pytest.approx(3 / 5)
+    ranges = np.array([1.0, 1.0, 1.0, 30.0, 30.0])
+    cov = scan_coverage(pts, ranges, np.arange(5), segs, reliable_range=20.0)
+    assert cov.fraction == pytest.approx(2 / 3)  # the two 30-m points do not count
+    assert cov.fraction_all == pytest.approx(3 / 5)
+    assert cov.points == 3
+    assert coverage(np.zeros((0, 2)), segs) == 0.0
+    assert coverage(pts, np.zeros((0, 4))) == 0.0
