@@ -1140,7 +1140,7 @@ def import_grid(path: str | Path, params: ExtractParams | None = None,
 
 
 def save_preview(result: BuildResult, path: str | Path, title: str | None = None,
-                 trajectory: FloatArray | None = None) -> None:
+                 trajectory: FloatArray | None = None, dpi: int = 110) -> None:
     """Write a PNG of the segments (red) over the grid (grey), with the trajectory (blue).
 
     Parameters
@@ -1151,6 +1151,8 @@ def save_preview(result: BuildResult, path: str | Path, title: str | None = None
     title : str or None
     trajectory : ndarray, shape (K, 3), or None
         Poses to draw (``field`` frame); default: ``result.trajectory``.
+    dpi : int
+        Resolution of the 10-inch-wide figure.
     """
     import matplotlib
 
@@ -1161,7 +1163,7 @@ def save_preview(result: BuildResult, path: str | Path, title: str | None = None
     traj = result.trajectory if trajectory is None else trajectory
     x0, x1, y0, y1 = g.extent()
     aspect = (y1 - y0) / max(x1 - x0, 1e-9)
-    fig, ax = plt.subplots(figsize=(10, max(3.0, min(14.0, 10 * aspect))), dpi=110)
+    fig, ax = plt.subplots(figsize=(10, max(3.0, min(14.0, 10 * aspect))), dpi=dpi)
     shown = np.log1p(g.counts) if g.counts.max(initial=0.0) > 1.0 else g.counts
     ax.imshow(shown, origin="lower", extent=(x0, x1, y0, y1), cmap="Greys",
               interpolation="nearest", alpha=0.8)
@@ -1175,7 +1177,9 @@ def save_preview(result: BuildResult, path: str | Path, title: str | None = None
     ax.set_aspect("equal")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
-    ax.set_title(title or f"{fm.name}: {len(fm.segments)} segments")
+    cov = result.coverage
+    ax.set_title(title or f"{fm.name}: {len(fm.segments)} segments" + (
+        "" if cov is None else f", coverage {100.0 * cov.fraction:.1f} %"))
     if len(traj) or len(fm.segments):
         ax.legend(loc="upper right", fontsize=8)
     fig.tight_layout()

@@ -16,14 +16,16 @@ moments and their mean range from the sensor). Segments are then grown from seed
    run stops growing. A 40-m corridor wall seen at grazing angles is one segment after a
    handful of rounds.
 3. **Acceptance.** A run is a segment when it is at least ``min_length`` long and filled:
-   each cell covers the stretch to the next one along the line up to the spacing expected
-   between hits at its range and incidence (``max(cell, range x beam step /
-   sin(incidence))``), in proportion to its hits up to the run's median, and together they
-   cover ``min_fill`` of its length. It claims the
+   each cell covers the stretch to the next one along the line: its own cell, and beyond
+   it up to the spacing expected between hits at its range and incidence
+   (``range x beam step / sin(incidence)``) in proportion to the hits of the stretch's
+   weaker end (up to the run's median cell); together they cover ``min_fill`` of its
+   length. It claims the
    live cells within ``tolerance + cell / 2`` of it; a seed that fails is not retried.
-4. **Coverage.** The loop runs over the seeds until none is left, then once more with
-   half the minimum length over the cells left unexplained (short faces, chords of tight
-   curves), again until no seed is left.
+4. **Coverage.** The loop runs over the seeds until none is left, then once more over the
+   cells left unexplained (short faces, chords of tight curves) with half the minimum
+   length, a fill of ``coverage_fill`` and cells hit at least a quarter as often as the
+   first pass's walls (median over the run), again until no seed is left.
 
 Two thresholds come from the data rather than from the log's name:
 
@@ -81,10 +83,11 @@ class GrowParams:
         The coverage pass's ``min_fill``: its runs are short, and a short run is filled by
         chance more easily.
     coverage_hits : float
-        The coverage pass keeps a run only when its cells' median hits reach this: a short
-        run of cells hit once each is as likely a chance alignment of outliers (a few
-        beams through dust, a passer-by) as a surface, while a surface seen from several
-        poses is hit in several scans.
+        The coverage pass keeps a run only when its cells' median hits reach this fraction
+        of the median hits of the cells the first pass's walls claimed: a short run of
+        cells hit far less often than the log's walls is as likely a chance alignment of
+        outliers (beams through dust, a passer-by) as a surface; how often a wall's cell
+        is hit depends on the log (its scans, its beams), hence the fraction.
     max_segments : int
         Safety bound.
     """
@@ -93,11 +96,11 @@ class GrowParams:
     min_length: float = 0.5
     min_fill: float = 0.65
     max_gap: float = 0.3
-    gap_beams: float = 1.5
+    gap_beams: float = 2.5
     beam_step: float = math.radians(1.0)
     seed_radius: float = 0.25
     coverage_length: float = 0.5
-    coverage_hits: float = 2.0
+    coverage_hits: float = 0.25
     coverage_fill: float = 0.8
     max_segments: int = 20000
 
@@ -324,7 +327,6 @@ def _grow(cells: _Cells, alive: NDArray[np.bool_], seed: int, c: FloatArray, u: 
 def grow_segments(grid: HitGrid, prm: GrowParams) -> tuple[FloatArray, float]:
     """Segments ``[x0, y0, x1, y1]`` (M, 4; grid frame, metres) along the grid's walls,
     and the tolerance used (metres)."""
-    res = grid.resolution
     tol = prm.tolerance if prm.tolerance is not None else estimate_tolerance(
         grid, prm.seed_radius)
     cells = _cells(grid, prm)
@@ -333,40 +335,48 @@ def grow_segments(grid: HitGrid, prm: GrowParams) -> tuple[FloatArray, float]:
         return np.zeros((0, 4)), tol
     alive = np.ones(n, dtype=bool)
     out: list[FloatArray] = []
-    passes = ((prm.min_length, prm.min_fill, 1.0),
-              (prm.coverage_length * prm.min_length, prm.coverage_fill, prm.coverage_hits))
-    for min_length, min_fill, min_hits in passes:
-        seeds, dirs = _seeds(grid, cells, alive, prm.seed_radius)
-        tried = np.zeros(n, dtype=bool)
-        for seed, ang in zip(seeds.tolist(), dirs.tolist(), strict=True):
-            if len(out) >= prm.max_segments:
-                break
-            if not alive[seed]:
-                continue
-            u = np.array([math.cos(ang), math.sin(ang)])
-            if tried[seed]:
-                continue
-            grown = _grow(cells, alive, seed, cells.pts[seed].copy(), u, tol)
-            tried[seed] = True
-            if grown is None:
-                continue
-            run, c, u = grown
-            seg = _accept(cells, run, c, u, min_length, min_fill, min_hits)
-            if seg is None:
-                # the run's cells would grow the same line again: seed elsewhere
-                tried[run] = True
-                continue
-            out.append(seg)
-            a, b = seg[0:2], seg[2:4]
-            length = float(np.hypot(*(b - a)))
-            claim = _band_cells(cells, a, u, -res, length + res, tol + res)
-            rel = cells.pts[claim] - a
-            dn = np.abs(rel @ np.array([-u[1], u[0]]))
-            tt = rel @ u
-            claim = claim[(dn <= tol + 0.5 * res) & (tt >= -res) & (tt <= length + res)]
-            alive[claim] = False
-            alive[run] = False
+    _one_pass(grid, cells, alive, tol, prm.min_length, prm.min_fill, 1.0, prm, out)
+    walls = ~alive
+    typical = float(np.median(cells.wts[walls])) if walls.any() else 1.0
+    _one_pass(grid, cells, alive, tol, prm.coverage_length * prm.min_length,
+              prm.coverage_fill, prm.coverage_hits * typical, prm, out)
     return np.asarray(out, dtype=np.float64).reshape(-1, 4), tol
+
+
+def _one_pass(grid: HitGrid, cells: _Cells, alive: NDArray[np.bool_], tol: float,
+              min_length: float, min_fill: float, min_hits: float, prm: GrowParams,
+              out: list[FloatArray]) -> None:
+    """Grow from every live seed in order; append the segments to ``out`` and mark the
+    cells they claim dead in ``alive``."""
+    res = cells.res
+    seeds, dirs = _seeds(grid, cells, alive, prm.seed_radius)
+    tried = np.zeros(len(alive), dtype=bool)
+    for seed, ang in zip(seeds.tolist(), dirs.tolist(), strict=True):
+        if len(out) >= prm.max_segments:
+            break
+        if not alive[seed] or tried[seed]:
+            continue
+        u = np.array([math.cos(ang), math.sin(ang)])
+        grown = _grow(cells, alive, seed, cells.pts[seed].copy(), u, tol)
+        tried[seed] = True
+        if grown is None:
+            continue
+        run, c, u = grown
+        seg = _accept(cells, run, c, u, min_length, min_fill, min_hits)
+        if seg is None:
+            # the run's cells would grow the same line again: seed elsewhere
+            tried[run] = True
+            continue
+        out.append(seg)
+        a, b = seg[0:2], seg[2:4]
+        length = float(np.hypot(*(b - a)))
+        claim = _band_cells(cells, a, u, -res, length + res, tol + res)
+        rel = cells.pts[claim] - a
+        dn = np.abs(rel @ np.array([-u[1], u[0]]))
+        tt = rel @ u
+        claim = claim[(dn <= tol + 0.5 * res) & (tt >= -res) & (tt <= length + res)]
+        alive[claim] = False
+        alive[run] = False
 
 
 def _seeds(grid: HitGrid, cells: _Cells, alive: NDArray[np.bool_], radius: float
@@ -418,15 +428,19 @@ def _accept(cells: _Cells, run: NDArray[np.int64], c: FloatArray, u: FloatArray,
     length = t1 - t0
     if length < min_length:
         return None
-    # each cell covers the stretch to the next one, up to the hits' spacing expected at
-    # its range and incidence: a sparse far wall is filled, a blob seen end-on is not; a
-    # cell hit less often than the run's median cell counts in proportion: a stray hit or
-    # two beside a post do not make a wall of it
+    # each cell covers the stretch to the next one: its own cell, and beyond it up to the
+    # hits' spacing expected at its range and incidence, so that a sparse far wall is
+    # filled; that stretch beyond the cell counts in proportion to the hits of its weaker
+    # end, up to the run's median cell: a post seen end-on and a stray hit or two beyond
+    # it do not make a wall
     order = np.argsort(t, kind="stable")
     ts, ids = t[order], run[order]
-    reach = np.maximum(res, cells.along(ids, u))
+    d = np.diff(ts)
+    reach = np.maximum(res, cells.along(ids, u))[:-1]
     share = np.minimum(1.0, cells.wts[ids] / float(np.median(cells.wts[ids])))
-    covered = float((np.minimum(reach[:-1], np.diff(ts)) * share[:-1]).sum()) + res
+    weak = np.minimum(share[:-1], share[1:])
+    beyond = np.clip(np.minimum(reach, d) - res, 0.0, None)
+    covered = float((np.minimum(d, res) + beyond * weak).sum()) + res
     if covered < min_fill * length:
         return None
     p0, p1 = c + t0 * u, c + t1 * u

@@ -18,6 +18,7 @@ from fusion.errors import InputError
 from fusion.geometry import transform_points
 from fusion.logio import LogWriter, read_records
 from fusion.mapbuild import (
+    BuildResult,
     ExtractParams,
     Grid,
     build_map,
@@ -536,8 +537,9 @@ def _sim_log(walls: np.ndarray, poses: np.ndarray, *, beams: int = 181, fov: flo
     return recs
 
 
-def _found(res: Any) -> np.ndarray:
-    return np.column_stack([res.field_map.seg_start, res.field_map.seg_end])
+def _found(res: BuildResult) -> np.ndarray:
+    out: np.ndarray = np.column_stack([res.field_map.seg_start, res.field_map.seg_end])
+    return out
 
 
 def _on_line(found: np.ndarray, a: np.ndarray, b: np.ndarray, off: float, deg: float
@@ -550,7 +552,8 @@ def _on_line(found: np.ndarray, a: np.ndarray, b: np.ndarray, off: float, deg: f
     d1 = np.abs((found[:, 2:4] - a) @ n)
     v = found[:, 2:4] - found[:, 0:2]
     cosang = np.abs(v @ u) / np.hypot(v[:, 0], v[:, 1])
-    return found[(d0 <= off) & (d1 <= off) & (cosang >= math.cos(math.radians(deg)))]
+    out: np.ndarray = found[(d0 <= off) & (d1 <= off) & (cosang >= math.cos(math.radians(deg)))]
+    return out
 
 
 def _length_covered(segs: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
