@@ -7,19 +7,23 @@ file of the contract (segments of kind ``wall``):
 1. **A grid.** From a log: every ``range_points`` record is taken to the ``field`` frame
    with the robot's trusted pose at its time (``ground_truth`` records, or ``odometry``
    when the odometry is itself corrected), interpolated between the two nearest poses, and
-   its points are counted in cells of ``resolution`` metres; a cell hit at least
-   ``min_hits`` times is occupied (people walking by hit a cell a few times, walls
-   hundreds of times). From a map_server YAML: the image's occupied cells, thresholded
+   its points are counted in cells of ``resolution`` metres (:func:`place_scans`,
+   :func:`accumulate`). From a map_server YAML: the image's occupied cells, thresholded
    as map_server does (:func:`read_grid_yaml`).
-2. **Segments** (:func:`extract_segments`), fully in numpy: each occupied cell is the
-   mean position of its hits, weighted by their number (:meth:`Grid.cell_points`; the
+2. **Segments from a log** (:func:`build_map`, ``method="grow"``, the default): seeded line
+   growing on the hit grid with thresholds measured on the log
+   (:func:`fusion.mapextract.grow_segments`), ends snapped onto corners, and the coverage
+   of the result on the scans (:func:`fusion.mapcoverage.scan_coverage`).
+2b. **Segments by Hough** (:func:`extract_segments`; a map_server grid, or
+   ``method="hough"``), fully in numpy: each occupied cell (hit ``min_hits`` times) is
+   the mean position of its hits, weighted by their number (:meth:`Grid.cell_points`; the
    cell's centre, weight 1, for an image), and votes in a Hough accumulator
    (``angle_step`` by one cell of distance); the strongest line's nearby cells are split
    into runs wherever a gap is wider than ``max_gap``; each long enough run is refitted by
    weighted total least squares on its cells within ``tolerance`` of it, accepted when at
    least ``min_fill`` of its length is covered, and its cells are removed (their votes
    subtracted). This repeats until no line has the votes of a ``min_length`` segment.
-3. **Merging** (:func:`merge_collinear`): segments at most ``merge_angle`` apart in
+3. **Merging** (Hough; :func:`merge_collinear`): segments at most ``merge_angle`` apart in
    direction, within ``merge_distance`` of each other's line and separated by at most
    ``max_gap`` along it (or overlapping) become one, and is refitted to the weighted cells
    along it (:func:`refit_segments`); ends that stop short of (or overshoot) a corner by a

@@ -1,18 +1,21 @@
 """Walls from a hit-count grid by seeded line growing, driven by what is left unexplained.
 
 The scans, placed at their trusted poses, are counted in square cells
-(:class:`HitGrid`: per cell the number of hits, their mean position, their second
-moments and their mean range from the sensor). Segments are then grown from seeds:
+(:class:`HitGrid`: per cell the number of hits, their mean position and second moments,
+their mean range from the sensor and the mean direction they were seen from). Segments
+are then grown from seeds:
 
-1. **Seeds.** Every cell's window of ``seed_radius`` (a square of cells) is summarised by
-   the scatter of the occupied cells in it (one vote a cell, so a far wall with one hit a
-   cell seeds as well as a near one with hundreds); the cells are tried in the order of
-   ``cells in the window x (1 - minor / major eigenvalue)``: long, straight, filled first.
+1. **Seeds.** Every cell's neighbourhood (the cells within ``seed_radius``, or within
+   twice the hits' spacing at its range when that is wider) is summarised by the scatter
+   of its cells (one vote a cell, so a far wall with one hit a cell seeds as well as a
+   near one with hundreds); the cells are tried in the order of
+   ``cells x (1 - minor / major eigenvalue)``: long, straight, filled first.
 2. **Growing.** From a seed's local line, the live cells within ``tolerance`` of the line
    are looked up in a band along it (a raster of the band, so the cost is the band's
    length, not the grid's size); the run of them that holds the seed, split wherever the
    gap between two cells exceeds the allowed gap, is refitted by weighted total least
-   squares (weights: hits), and the band is searched again, four times as long, until the
+   squares (weights: hits), and the band is searched again, reaching as far again beyond
+   each end as the run is long, until the
    run stops growing. A 40-m corridor wall seen at grazing angles is one segment after a
    handful of rounds.
 3. **Acceptance.** A run is a segment when it is at least ``min_length`` long and filled:
@@ -20,8 +23,8 @@ moments and their mean range from the sensor). Segments are then grown from seed
    it up to the spacing expected between hits at its range and incidence
    (``range x beam step / sin(incidence)``) in proportion to the hits of the stretch's
    weaker end (up to the run's median cell); together they cover ``min_fill`` of its
-   length. It claims the
-   live cells within ``tolerance + cell / 2`` of it; a seed that fails is not retried.
+   length. It claims the live cells within ``tolerance + cell / 2`` of it; a seed that
+   fails is not retried, nor are the cells of its run.
 4. **Coverage.** The loop runs over the seeds until none is left, then once more over the
    cells left unexplained (short faces, chords of tight curves) with half the minimum
    length, a fill of ``coverage_fill`` and cells hit at least a quarter as often as the
@@ -130,10 +133,6 @@ class HitGrid:
     sums: FloatArray
     range_sum: FloatArray
     view_sum: FloatArray
-
-    def mean_range(self) -> FloatArray:
-        """Mean range of each cell's hits (0 where there are none), metres, shape (H, W)."""
-        return np.where(self.counts > 0, self.range_sum / np.maximum(self.counts, 1.0), 0.0)
 
 
 def hit_grid(local: FloatArray, ranges: FloatArray, views: FloatArray, resolution: float,
