@@ -23,8 +23,9 @@ are then grown from seeds:
    it up to the spacing expected between hits at its range and incidence
    (``range x beam step / sin(incidence)``) in proportion to the hits of the stretch's
    weaker end (up to the run's median cell); together they cover ``min_fill`` of its
-   length. It claims the live cells within ``tolerance + cell / 2`` of it; a seed that
-   fails is not retried, nor are the cells of its run.
+   length. It runs half a cell beyond its end cells' mean hits (a cell's hits spread
+   about their mean) and claims the live cells within ``tolerance + cell / 2`` of it; a
+   seed that fails is not retried, nor are the cells of its run.
 4. **Coverage.** The loop runs over the seeds until none is left, then once more over the
    cells left unexplained (short faces, chords of tight curves) with half the minimum
    length, a fill of ``coverage_fill`` and cells hit at least a quarter as often as the
@@ -442,7 +443,7 @@ def _accept(cells: _Cells, run: NDArray[np.int64], c: FloatArray, u: FloatArray,
     covered = float((np.minimum(d, res) + beyond * weak).sum()) + res
     if covered < min_fill * length:
         return None
-    p0, p1 = c + t0 * u, c + t1 * u
+    p0, p1 = c + (t0 - 0.5 * res) * u, c + (t1 + 0.5 * res) * u
     return np.array([p0[0], p0[1], p1[0], p1[1]])
 
 
