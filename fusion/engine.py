@@ -13,7 +13,10 @@ cycle:
 3. run every localizer (tracking mode around the prediction, or global mode while active);
 4. build the rules' namespace (context, each localizer's quality figures, the engine's own
    figures) and ask the **decider** (the rule file's interpreter, or a built-in policy);
-5. apply the decision: ``hold`` applies nothing; ``passive`` merges each allowed, valid
+5. apply the decision: ``hold`` keeps estimating as ``passive`` does but shows the
+   estimate dead-reckoned from the hold's start, holding the correction back, and applies
+   that at the rule file's rate once the hold ends (``hold:``); ``passive`` merges each
+   allowed, valid
    report after its gates (large corrections wait for confirmations); ``active`` stops
    trusting the prior, gathers observations over a window, runs global matching, tracks
    several pose hypotheses and returns to passive when one is confirmed;
@@ -34,7 +37,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import lru_cache
 from typing import Protocol
 
@@ -65,7 +68,8 @@ from fusion.types import (
 from localizers.base import Displaceable, Localizer, LocalizerInput, MatchMode
 from localizers.motion import FourAlpha
 from localizers.odometry import OdometryLocalizer
-from rules.decision import Decision, Gate, MergeSpec, json_value
+from localizers.odometry_calib import CalibrationState
+from rules.decision import Decision, Gate, HoldRelease, MergeSpec, json_value
 from rules.schema import Value, namespace_from_reports
 
 __all__ = [
@@ -311,6 +315,10 @@ class StepInfo:
     refused: dict[str, str] = field(default_factory=dict)
     late_dropped: int = 0
     hypotheses: int = 0
+    calibration: CalibrationState | None = None
+    held: tuple[float, float, float] | None = None
+    held_applied: list[str] = field(default_factory=list)
+    release: HoldRelease | None = None
 
     def to_dict(self) -> dict[str, object]:
         """JSON-ready summary of the cycle (the decision's trace plus the engine's part)."""
@@ -325,6 +333,13 @@ class StepInfo:
         out["applied"] = list(self.applied)
         out["refused"] = dict(self.refused)
         out["hypotheses"] = self.hypotheses
+        if self.calibration is not None:
+            out["calibration"] = self.calibration.to_dict()
+        if self.held is not None:
+            out["held_back"] = list(self.held)
+            out["held_applied"] = list(self.held_applied)
+            if self.release is not None:
+                out["release"] = self.release.to_dict()
         return out
 
 
@@ -417,6 +432,9 @@ class Engine:
         self.scans: deque[tuple[float, FloatArray, FloatArray]] = deque()
         self._pending_initial: tuple[Pose, FloatArray] | None = None
         self._odo_report: Report | None = None
+        # the correction held back by a hold: the engine's estimate minus the one shown
+        # (field frame, heading wrapped), None when they are the same
+        self.held: FloatArray | None = None
         self.ekf.reset(np.zeros(3), UNKNOWN_COV)
         if initial_pose is not None:
             c = DEFAULT_INITIAL_COV if cov is None else np.asarray(cov, dtype=np.float64)
@@ -520,6 +538,10 @@ class Engine:
             self.heading_fix = None
             if strategy is Mode.PASSIVE:
                 self._passive(decision, reports, now, info)
+            elif self.known and not self.lost:
+                # hold: keep estimating; the estimate shown does not move (_shown)
+                self._passive(replace(decision, strategy=Mode.PASSIVE), reports, now, info)
+                info.held_applied, info.applied = info.applied, []
         self.mode = strategy
         info.hypotheses = len(self.hypotheses)
 
@@ -527,6 +549,8 @@ class Engine:
         if not finite_state(mean, cov):
             self.ekf.reset(prior_mean, prior_cov)  # never emit a non-finite estimate
             mean, cov = prior_mean, prior_cov
+        if self.held is not None or strategy is Mode.HOLD:
+            mean, cov = self._shown(mean, cov, prior_mean, strategy, decision, dt, info)
         extra: dict[str, object] = {}
         if strategy is Mode.ACTIVE and (not self.known or self.lost):
             extra["request"] = LOOK_AROUND
@@ -546,6 +570,8 @@ class Engine:
     # ------------------------------------------------------------------ steps of a cycle
 
     def _predict(self, cycle: Cycle) -> None:
+        # while a correction is held back, the estimate shown is dead-reckoned on its own
+        shown = None if self.held is None else _minus(self.ekf.mean, self.held)
         u = self.track.advance(cycle.odometry)
         extra_cov: FloatArray | None = None
         if self._odometry is not None:
@@ -553,12 +579,15 @@ class Engine:
             inp = LocalizerInput(cycle, Estimate(cycle.t, self.pose, self.cov), "track",
                                  self.track.motion_to_now)
             self._odo_report = self._odometry.update(inp)
+            self.info.calibration = self._odometry.calibration()
             inc = self._odometry.increment()
             if inc is not None:
                 u = inc.u
                 if inc.jump:
                     extra_cov = inc.extra_cov
         self.ekf.predict(u)
+        if shown is not None:
+            self.held = _minus(self.ekf.mean, compose(shown, u))
         dt = 0.0 if self.track.prev_t is None or self.track.t is None else \
             max(0.0, self.track.t - self.track.prev_t)
         add = self._process_noise * dt
@@ -605,6 +634,7 @@ class Engine:
         self.gross.clear()
         self.pending.clear()
         self.hypotheses.clear()
+        self.held = None  # a new pose is shown as it is
         self.mode = Mode.PASSIVE
         if self._odometry is not None:
             self._odometry.fix_accepted(t)
@@ -712,7 +742,50 @@ class Engine:
             "estimate.sigma_pos_m": pos,
             "estimate.sigma_theta_deg": st,
             "estimate.lost": self.lost or not self.known,
+            "estimate.held_m": 0.0 if self.held is None else math.hypot(
+                float(self.held[0]), float(self.held[1])),
+            "estimate.held_deg": 0.0 if self.held is None else abs(
+                math.degrees(float(self.held[2]))),
         }
+
+    # ------------------------------------------------------------------ hold
+
+    def _shown(self, mean: FloatArray, cov: FloatArray, prior_mean: FloatArray,
+               strategy: Mode, decision: Decision, dt: float,
+               info: StepInfo) -> tuple[FloatArray, FloatArray]:
+        """The estimate shown: the engine's minus the correction held back.
+
+        While a hold goes on, this cycle's corrections (``mean - prior_mean``) are added to
+        the held-back correction, so that the estimate shown moves with odometry alone;
+        after it, the held-back correction shrinks towards zero at the decision's release
+        rate (``rate_mps`` of position, ``rate_dps`` of heading, per second), or at once
+        (``release: jump``). The covariance shown grows by the held-back correction's
+        outer product (the estimate shown is off the engine's by that much)."""
+        held = self.held
+        if not self.known or self.lost:
+            held = None
+        elif strategy is Mode.HOLD:
+            step = _minus(mean, prior_mean)
+            held = step if held is None else held + step
+        elif held is not None:
+            rel = decision.release
+            if rel.release == "jump":
+                held = None
+            else:
+                d = math.hypot(float(held[0]), float(held[1]))
+                keep = max(0.0, d - rel.rate_mps * dt) / d if d > 0.0 else 0.0
+                turn = float(held[2])
+                turn_left = max(0.0, abs(turn) - math.radians(rel.rate_dps) * dt)
+                held = np.array([held[0] * keep, held[1] * keep,
+                                 math.copysign(turn_left, turn)])
+                if keep == 0.0 and turn_left == 0.0:
+                    held = None
+        self.held = held
+        if held is None:
+            return mean, cov
+        info.held = (float(held[0]), float(held[1]), float(held[2]))
+        info.release = decision.release
+        return _minus(mean, held), cov + np.outer(held, held)
 
     # ------------------------------------------------------------------ passive
 
@@ -720,6 +793,7 @@ class Engine:
                  info: StepInfo) -> None:
         refused_absolute = False
         accepted_absolute = False
+        before = self.ekf.mean  # the odometry learns its systematic error from the change
         for name in self._absolute:
             rep = reports.get(name)
             if rep is None or not rep.valid:
@@ -755,7 +829,10 @@ class Engine:
         if accepted_absolute:
             self.refusals = 0
             if self._odometry is not None:
-                self._odometry.fix_accepted(t)
+                after = self.ekf.mean
+                self._odometry.fix_accepted(t, np.array(
+                    [after[0] - before[0], after[1] - before[1],
+                     wrap_angle(float(after[2] - before[2]))]))
         elif refused_absolute:
             self.refusals += 1
             if self.refusals >= self.options.lost_after:
@@ -1154,6 +1231,12 @@ def _contradicts(rep: Report) -> bool:
     lines, matched = q.get("lines"), q.get("matched")
     return (rep.status is ReportStatus.NONE and isinstance(lines, int) and lines >= 2
             and matched == 0)
+
+
+def _minus(a: FloatArray, b: FloatArray) -> FloatArray:
+    """``a - b`` of two poses (3,), the heading wrapped (field frame)."""
+    (a0, a1, a2), (b0, b1, b2) = a.tolist(), b.tolist()
+    return np.array([a0 - b0, a1 - b1, wrap_angle(a2 - b2)])
 
 
 def _close(a: FloatArray, b: FloatArray, dist_m: float, angle_deg: float) -> bool:

@@ -11,7 +11,10 @@ Odometry gives no absolute pose, so its :class:`~fusion.types.Report` always has
   (a crash, a wheel slip, an odometry reset); the increment then recommends holding the
   pose and growing the covariance by the largest plausible motion instead;
 - distance and time since the last accepted absolute fix, which the engine signals with
-  :meth:`OdometryLocalizer.fix_accepted`.
+  :meth:`OdometryLocalizer.fix_accepted`;
+- the odometry's systematic error (translation scale, rotation scale, heading drift per
+  metre: ``systematic:``), applied to every increment, and estimated online from the
+  corrections the engine applies (``self_calibrate:``, :mod:`localizers.odometry_calib`).
 
 All of it is in the report's quality figures (see :data:`QUALITY` and docs/localizers.md).
 """
@@ -25,12 +28,13 @@ from types import MappingProxyType
 from typing import ClassVar
 
 import numpy as np
-from pydantic import Field
+from pydantic import BaseModel, ConfigDict, Field
 
 from fusion.geometry import relative
 from fusion.types import FieldMap, FloatArray, QualityValue, Report, ReportStatus, read_only
 from localizers.base import Localizer, LocalizerConfig, LocalizerInput
 from localizers.motion import FourAlpha, increment_cov
+from localizers.odometry_calib import CalibrationPrior, CalibrationState, SelfCalibration
 
 __all__ = [
     "QUALITY",
@@ -38,6 +42,8 @@ __all__ = [
     "OdometryConfig",
     "OdometryIncrement",
     "OdometryLocalizer",
+    "SelfCalibrateConfig",
+    "SystematicConfig",
 ]
 
 _DEFAULT = FourAlpha()
@@ -57,9 +63,42 @@ QUALITY: Mapping[str, type] = MappingProxyType(
         "step_m": float,
         "step_deg": float,
         "dt_s": float,
+        "trans_scale": float,
+        "rot_scale": float,
+        "drift_per_m": float,
     }
 )
 """Quality figures of an odometry report (documented in docs/localizers.md)."""
+
+
+class SystematicConfig(BaseModel):
+    """The odometry's systematic error at the start: ``measured (dx, dy) = trans_scale *
+    true (dx, dy)``, ``measured dtheta = rot_scale * true dtheta + drift_per_m * true dx``
+    (radians per metre). The defaults: no systematic error."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
+
+    trans_scale: float = Field(default=1.0, gt=0.5, lt=1.5)
+    rot_scale: float = Field(default=1.0, gt=0.5, lt=1.5)
+    drift_per_m: float = Field(default=0.0, ge=-0.5, le=0.5)
+
+
+class SelfCalibrateConfig(BaseModel):
+    """Online estimation of the systematic error (:mod:`localizers.odometry_calib`).
+
+    ``enabled``: estimate it from the engine's corrections; the three ``*_sigma`` are the
+    prior's standard deviations around ``systematic:`` (the estimate stays within three of
+    them); ``memory_m``: the forgetting's time constant, metres of motion (a radian of
+    turn counts as ``turn_m_per_rad`` metres)."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
+
+    enabled: bool = True
+    trans_scale_sigma: float = Field(default=0.05, gt=0.0, le=0.3)
+    rot_scale_sigma: float = Field(default=0.05, gt=0.0, le=0.3)
+    drift_sigma_per_m: float = Field(default=0.03, gt=0.0, le=0.3)
+    memory_m: float = Field(default=20.0, gt=0.0)
+    turn_m_per_rad: float = Field(default=0.3, ge=0.0)
 
 
 class OdometryConfig(LocalizerConfig):
@@ -76,6 +115,10 @@ class OdometryConfig(LocalizerConfig):
     jump_margin_m, jump_margin_deg : float
         Slack added to the largest plausible motion of one cycle (timing jitter,
         encoder quantization), metres and degrees.
+    systematic : SystematicConfig
+        The odometry's systematic error at the start (applied to every increment).
+    self_calibrate : SelfCalibrateConfig
+        Whether and how it is estimated online.
     """
 
     a1: float = Field(default=_DEFAULT.a1, ge=0.0)
@@ -86,6 +129,16 @@ class OdometryConfig(LocalizerConfig):
     max_angular_speed_dps: float = Field(default=360.0, gt=0.0)
     jump_margin_m: float = Field(default=0.05, ge=0.0)
     jump_margin_deg: float = Field(default=5.0, ge=0.0)
+    systematic: SystematicConfig = SystematicConfig()
+    self_calibrate: SelfCalibrateConfig = SelfCalibrateConfig()
+
+    def calibration_prior(self) -> CalibrationPrior:
+        """The estimator's prior and constants these parameters describe."""
+        sy, sc = self.systematic, self.self_calibrate
+        return CalibrationPrior(sy.trans_scale, sy.rot_scale, sy.drift_per_m,
+                                sc.trans_scale_sigma, sc.rot_scale_sigma,
+                                sc.drift_sigma_per_m, sc.enabled, sc.memory_m,
+                                sc.turn_m_per_rad)
 
     def motion_model(self) -> FourAlpha:
         """The four-alpha model these parameters describe."""
@@ -147,6 +200,7 @@ class OdometryLocalizer:
         # constant across cycles (the config is frozen), radians
         self._max_rate = math.radians(config.max_angular_speed_dps)
         self._margin_rad = math.radians(config.jump_margin_deg)
+        self.calib = SelfCalibration(config.calibration_prior())
         self.reset()
 
     def reset(self) -> None:
@@ -158,15 +212,29 @@ class OdometryLocalizer:
         self._start_t: float | None = None
         self._dist_since_fix = 0.0
         self._jumps_since_fix = 0
+        self.calib.reset()
 
-    def fix_accepted(self, t: float) -> None:
+    def calibration(self) -> CalibrationState:
+        """The current estimate of the odometry's systematic error."""
+        return self.calib.state()
+
+    def fix_accepted(self, t: float, correction: FloatArray | None = None) -> None:
         """Tell the localizer that the engine accepted an absolute fix at time ``t``.
 
         ``dist_since_fix_m``, ``jumps_since_fix`` restart from zero and
         ``time_since_fix_s`` counts from ``t`` (seconds). Call it for the initial pose
         too; before the first call, both count from the first odometry record and
         ``has_fix`` is False.
+
+        ``correction`` (3,), ``field`` frame: what the fix changed in the predicted pose
+        (the pose after the engine's merges minus the pose before, heading wrapped), from
+        which the systematic error is learnt; None for a pose that is no correction of
+        the prediction (the initial pose, a global relocalization).
         """
+        if correction is None:
+            self.calib.restart(float(t))
+        else:
+            self.calib.learn(float(t), correction)
         self._fix_t = float(t)
         self._dist_since_fix = 0.0
         self._jumps_since_fix = 0
@@ -178,6 +246,7 @@ class OdometryLocalizer:
     def _quality(self, t: float, jump: bool = False, speed_mps: float = 0.0,
                  turn_rate_dps: float = 0.0, step_m: float = 0.0, step_deg: float = 0.0,
                  dt_s: float = 0.0) -> dict[str, QualityValue]:
+        ts, rs, dpm = self.calib.values()
         ref = self._fix_t if self._fix_t is not None else self._start_t
         since = max(0.0, t - ref) if ref is not None else 0.0
         return {
@@ -191,6 +260,9 @@ class OdometryLocalizer:
             "step_m": step_m,
             "step_deg": step_deg,
             "dt_s": dt_s,
+            "trans_scale": ts,
+            "rot_scale": rs,
+            "drift_per_m": dpm,
         }
 
     def update(self, inp: LocalizerInput) -> Report:
@@ -235,9 +307,11 @@ class OdometryLocalizer:
             bound = np.diag([d2, d2, max_turn * max_turn])
             inc = OdometryIncrement(t0, t, measured, True, np.zeros(3), bound, bound)
             self._jumps_since_fix += 1
+            self.calib.jumped()
         else:
-            cov = increment_cov(measured, self._alpha)
-            inc = OdometryIncrement(t0, t, measured, False, measured, cov, _ZERO_COV)
+            u = self.calib.correct(measured, inp.prior.pose.theta)
+            cov = increment_cov(u, self._alpha)
+            inc = OdometryIncrement(t0, t, measured, False, u, cov, _ZERO_COV)
             self._dist_since_fix += step
         self._last = inc
         speed = step / dt if dt > 0.0 else (0.0 if step == 0.0 else math.inf)

@@ -18,8 +18,8 @@ from typing import Literal, TypeAlias
 from fusion.types import Mode
 from rules.schema import Value
 
-__all__ = ["METHODS", "Decision", "FiredRule", "Gate", "MergeMethod", "MergeSpec",
-           "json_value", "make_decision", "make_fired"]
+__all__ = ["DEFAULT_RELEASE", "METHODS", "Decision", "FiredRule", "Gate", "HoldRelease",
+           "MergeMethod", "MergeSpec", "json_value", "make_decision", "make_fired"]
 
 MergeMethod: TypeAlias = Literal["replace", "inverse_covariance", "blend", "ekf"]
 METHODS: tuple[MergeMethod, ...] = ("replace", "inverse_covariance", "blend", "ekf")
@@ -54,6 +54,34 @@ class MergeSpec:
     def to_dict(self) -> dict[str, object]:
         """``{"x": ..., "y": ..., "theta": ..., "factor": ...}``."""
         return {"x": self.x, "y": self.y, "theta": self.theta, "factor": self.factor}
+
+
+@dataclass(frozen=True, slots=True)
+class HoldRelease:
+    """How the correction the engine held back during a hold is applied after it (the
+    rule file's ``hold:`` section).
+
+    Attributes
+    ----------
+    release : {"blend", "jump"}
+        ``blend``: at a bounded rate; ``jump``: at once.
+    rate_mps : float
+        ``blend``: the position part shrinks by at most this many metres per second.
+    rate_dps : float
+        ``blend``: the heading part shrinks by at most this many degrees per second.
+    """
+
+    release: Literal["blend", "jump"] = "blend"
+    rate_mps: float = 0.5
+    rate_dps: float = 10.0
+
+    def to_dict(self) -> dict[str, object]:
+        """``{"release": ..., "rate_mps": ..., "rate_dps": ...}``."""
+        return {"release": self.release, "rate_mps": self.rate_mps, "rate_dps": self.rate_dps}
+
+
+DEFAULT_RELEASE = HoldRelease()
+"""The release of a rule file without a ``hold:`` section (and of the built-in policies)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -139,6 +167,9 @@ class Decision:
     invalid : tuple of str
         Names whose value this cycle had the wrong type (or was NaN) and were treated as
         missing, sorted. Normally empty; a non-empty tuple points at a bad log or a bug.
+    release : HoldRelease
+        How the correction held back during a hold is applied once it ends (the rule
+        file's ``hold:``).
     displaced : tuple of float, or None
         ``(sigma_m, sigma_deg)``: how far the robot may have been moved without odometry
         seeing it (one standard deviation, metres and degrees), the largest of the fired
@@ -158,6 +189,7 @@ class Decision:
     trace: tuple[FiredRule, ...]
     invalid: tuple[str, ...] = ()
     displaced: tuple[float, float] | None = None
+    release: HoldRelease = DEFAULT_RELEASE
 
     @property
     def stop(self) -> bool:
@@ -200,7 +232,8 @@ def make_decision(t: float, strategy: Mode, use: tuple[str, ...], ignore: tuple[
                   merge: Mapping[str, MergeSpec], gates: Mapping[str, Gate],
                   fired: tuple[str, ...], stopped_by: str | None,
                   trace: tuple[FiredRule, ...], invalid: tuple[str, ...],
-                  displaced: tuple[float, float] | None = None) -> Decision:
+                  displaced: tuple[float, float] | None = None,
+                  release: HoldRelease = DEFAULT_RELEASE) -> Decision:
     """The same object as ``Decision(...)``, built about 5x faster (the per-cycle path).
 
     A frozen dataclass's ``__init__`` sets each field through ``object.__setattr__``; this
@@ -210,7 +243,7 @@ def make_decision(t: float, strategy: Mode, use: tuple[str, ...], ignore: tuple[
     d = object.__new__(Decision)
     d.__dict__.update(t=t, strategy=strategy, use=use, ignore=ignore, merge=merge,
                       gates=gates, fired=fired, stopped_by=stopped_by, trace=trace,
-                      invalid=invalid, displaced=displaced)
+                      invalid=invalid, displaced=displaced, release=release)
     return d
 
 

@@ -423,4 +423,4 @@ class Interpreter:
         self._count += 1
         return make_decision(t, strategy, sets[0], sets[1], layers.merge, gates, names,
                              stopped_by, trace, tuple(sorted(invalid)) if invalid else (),
-                             displaced)
+                             displaced, self.rules.hold)

@@ -25,7 +25,7 @@ from pydantic import BaseModel, ValidationError
 from fusion.errors import InputError, Problem, format_key
 from fusion.types import Mode
 from fusion.yamlio import Located, load_yaml_text, read_text, validate
-from rules.decision import MergeMethod
+from rules.decision import DEFAULT_RELEASE, HoldRelease, MergeMethod
 from rules.expr import Compiled, ExprError, Slots, compile_expression
 from rules.model import (
     ContextModel,
@@ -148,6 +148,8 @@ class RuleSet:
         In file order.
     slots : Slots
         Slot numbers of every name and temporal predicate the expressions read.
+    hold : HoldRelease
+        How the correction held back during a hold is applied once it ends (``hold:``).
     """
 
     file: str
@@ -162,6 +164,7 @@ class RuleSet:
     gates: tuple[GateLayer, ...]
     rules: tuple[Rule, ...]
     slots: Slots = field(repr=False)
+    hold: HoldRelease = DEFAULT_RELEASE
 
     @property
     def rule_names(self) -> tuple[str, ...]:
@@ -457,7 +460,8 @@ def _build(doc: Located, text: str, schema: Schema) -> tuple[RuleSet | None, lis
         return None, problems
     rs = RuleSet(doc.file, whole.name, whole.description, schema, tuple(sorted(locs)),
                  Mode(defaults.strategy), d_use, d_ignore, d_merge, d_gates, tuple(rules),
-                 slots)
+                 slots, HoldRelease(whole.hold.release, whole.hold.rate_mps,
+                                    whole.hold.rate_dps))
     return rs, []
 
 

@@ -16,6 +16,7 @@ __all__ = [
     "DefaultsModel",
     "DisplacedModel",
     "GateModel",
+    "HoldModel",
     "MergeModel",
     "RuleFileModel",
     "RuleModel",
@@ -183,11 +184,32 @@ class DefaultsModel(_Model):
     gates: dict[str, GateModel] = Field(default_factory=dict)
 
 
+class HoldModel(_Model):
+    """How the correction held back while a rule holds is applied when the hold ends.
+
+    ``release: blend`` applies it at a bounded rate, ``rate_mps`` metres per second of
+    position and ``rate_dps`` degrees per second of heading; ``release: jump`` applies it
+    at once (no rate then)."""
+
+    release: Literal["blend", "jump"] = "blend"
+    rate_mps: Annotated[float, Field(gt=0, le=10)] = 0.5
+    rate_dps: Annotated[float, Field(gt=0, le=360)] = 10.0
+
+    @model_validator(mode="after")
+    def _check(self) -> HoldModel:
+        rates = {"rate_mps", "rate_dps"} & self.model_fields_set
+        if self.release == "jump" and rates:
+            raise ValueError(f"{', '.join(sorted(rates))}: a rate is for release: blend "
+                             "(release: jump applies the held-back correction at once)")
+        return self
+
+
 class RuleFileModel(_Model):
     """A whole rule file."""
 
     name: str
     description: str = ""
     defaults: DefaultsModel = Field(default_factory=DefaultsModel)
+    hold: HoldModel = Field(default_factory=HoldModel)
     context: dict[str, ContextModel] = Field(default_factory=dict)
     rules: list[RuleModel]

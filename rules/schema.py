@@ -232,6 +232,10 @@ STANDARD_LOCALIZERS: Mapping[str, Mapping[str, tuple[type, str]]] = {
         "step_m": (float, "distance moved this cycle, m"),
         "step_deg": (float, "heading change this cycle, degrees"),
         "dt_s": (float, "time since the previous odometry record, s"),
+        "trans_scale": (float, "estimated translation scale of the odometry (measured / "
+                        "true)"),
+        "rot_scale": (float, "estimated rotation scale of the odometry (measured / true)"),
+        "drift_per_m": (float, "estimated heading drift of the odometry, rad per metre"),
     },
 }
 """The project's standard localizers and their quality figures (type, description).
@@ -262,6 +266,10 @@ ENGINE_NAMES: Mapping[str, NameInfo] = {
     "estimate.sigma_theta_deg": _engine(float, None, "standard deviation of the heading, "
                                         "degrees"),
     "estimate.lost": _engine(bool, False, "the engine considers the pose unknown"),
+    "estimate.held_m": _engine(float, 0.0, "position part of the correction held back by a "
+                               "hold (the estimate shown minus the engine's), m"),
+    "estimate.held_deg": _engine(float, 0.0, "heading part of the correction held back by "
+                                 "a hold, degrees"),
 }
 """The engine's own figures, from the estimate before this cycle's corrections."""
 

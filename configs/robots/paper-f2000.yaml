@@ -17,6 +17,12 @@ odometry:                       # the engine's error model (four-alpha) and spee
   a4: 0.0001                    # translation noise from rotation   (m^2 / rad^2)
   max_linear_speed_mps: 1.5     # faster than this in one cycle is an odometry jump
   max_angular_speed_dps: 300.0
+  # the odometry's systematic error (measured / true), applied to every increment and
+  # estimated online from the engine's corrections within the prior's widths
+  # (docs/engine.md, "Self-calibrating odometry")
+  systematic: {trans_scale: 1.0, rot_scale: 1.0, drift_per_m: 0.0}
+  self_calibrate: {enabled: true, trans_scale_sigma: 0.05, rot_scale_sigma: 0.05,
+                   drift_sigma_per_m: 0.03}
 
 localizers:                     # merged in this order
   odometry:
