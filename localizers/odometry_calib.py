@@ -47,6 +47,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -99,9 +100,9 @@ class CalibrationPrior:
     max_segment_s: float = 1.0
 
 
-@dataclass(frozen=True, slots=True)
-class CalibrationState:
-    """The current estimate, in the robot file's terms (for the trace and ``engine.info``).
+class CalibrationState(NamedTuple):
+    """The current estimate, in the robot file's terms (for the trace and ``engine.info``;
+    a named tuple: built every cycle, five times cheaper than a frozen dataclass).
 
     Attributes
     ----------

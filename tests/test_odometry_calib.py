@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -97,9 +98,13 @@ def test_relocalizations_and_long_gaps_are_not_learnt() -> None:
 
 
 def _robot(tmp: Path, calib: str) -> Path:
-    text = ROBOT.read_text().replace(
-        "  max_angular_speed_dps: 300.0\n",
-        f"  max_angular_speed_dps: 300.0\n{calib}", 1)
+    """The paper robot with its odometry's ``systematic`` / ``self_calibrate`` keys
+    replaced by ``calib``."""
+    text = re.sub(r"  systematic: .*?drift_sigma_per_m: [0-9.]+\}\n", "", ROBOT.read_text(),
+                  count=1, flags=re.DOTALL)
+    assert "self_calibrate" not in text
+    text = text.replace("  max_angular_speed_dps: 300.0\n",
+                        f"  max_angular_speed_dps: 300.0\n{calib}", 1)
     out = tmp / "robot.yaml"
     out.write_text(text)
     return out

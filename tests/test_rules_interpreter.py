@@ -285,7 +285,7 @@ def test_trace_and_json() -> None:
                                  "since(nearest_robot_m < 1.0)": 0.0,
                                  "compass.disturbed": None}
     assert d.trace[1].values == {"task": "kick_positioning", "estimate.sigma_pos_m": 0.05,
-                                 "hough.residual_m": 0.04}
+                                 "hough.residual_m": 0.04, "estimate.held_m": 0.0}
     rec: dict[str, Any] = d.to_dict()
     assert json.loads(json.dumps(rec, allow_nan=False)) == rec
     assert rec["strategy"] == "hold"
