@@ -28,7 +28,8 @@ a linear measurement of ``k``, taken into a least-squares estimate in informatio
 
 where ``Lambda0`` is the prior (the robot file's ``self_calibrate`` widths around the
 ``systematic`` values), ``W`` the correction's weight (``1 / sigma^2``: 5 mm, 0.3 deg, the
-order of one cycle's correction noise) with a Huber factor on its residual, and ``f_i`` an
+order of one cycle's correction noise) with a Huber factor on its residual (solved for
+every fourth correction), and ``f_i`` an
 exponential forgetting: the data's information decays by ``exp(-m / memory_m)`` for ``m``
 metres of motion (a radian of turn counts as ``turn_m_per_rad`` metres), so the estimate
 follows a wheel that wears or a floor that changes with a time constant of ``memory_m``
@@ -58,6 +59,9 @@ __all__ = ["CalibrationPrior", "CalibrationState", "SelfCalibration", "correctio
 
 _CLAMP_SIGMAS = 3.0
 _HUBER = 2.5
+_SOLVE_EVERY = 4
+"""The estimate is solved for every this many corrections (it moves slowly: the sums of a
+few cycles change it by little, and the solve is half of the cost)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -159,6 +163,7 @@ class SelfCalibration:
         self._hi = tuple(k + _CLAMP_SIGMAS * v for k, v in zip(self._k0, sig, strict=True))
         self._w = (1.0 / prior.sigma_m**2, 1.0 / prior.sigma_m**2,
                    1.0 / math.radians(prior.sigma_deg) ** 2)
+        self._sw = tuple(math.sqrt(w) for w in self._w)
         self._max_turn = math.radians(prior.max_correction_deg)
         self.reset()
 
@@ -221,14 +226,15 @@ class SelfCalibration:
         self.restart(t)
 
     def _take(self, d0: float, d1: float, d2: float) -> None:
-        """One correction into the information sums, then the estimate, in plain floats
-        (3 x 3 symmetric matrices as their six entries; a numpy version costs ten times as
-        much, and it runs in most cycles)."""
+        """One correction into the information sums, in plain floats (3 x 3 symmetric
+        matrices as their six entries; a numpy version costs ten times as much, and it
+        runs in most cycles); every ``_SOLVE_EVERY`` corrections, the estimate."""
         S = self._s
         w0, w1, w2 = self._w
+        q0, q1, q2 = self._sw
         # Huber: a component over _HUBER standard deviations counts with a smaller weight
         # (its residual against the current estimate is the correction itself)
-        r0, r1, r2 = abs(d0) * math.sqrt(w0), abs(d1) * math.sqrt(w1), abs(d2) * math.sqrt(w2)
+        r0, r1, r2 = abs(d0) * q0, abs(d1) * q1, abs(d2) * q2
         if r0 > _HUBER:
             w0 *= _HUBER / r0
         if r1 > _HUBER:
@@ -255,6 +261,13 @@ class SelfCalibration:
         eta[0] = f * eta[0] + a0 * z0 + a1 * z1 + a2 * z2
         eta[1] = f * eta[1] + b0 * z0 + b1 * z1 + b2 * z2
         eta[2] = f * eta[2] + c0 * z0 + c1 * z1 + c2 * z2
+        self.corrections += 1
+        if self.corrections % _SOLVE_EVERY == 0:
+            self._solve()
+
+    def _solve(self) -> None:
+        """The estimate from the information sums (and its standard deviations)."""
+        lam, eta = self._lam, self._eta
         l0, l1, l2 = self._lam0
         k0, k1, k2 = self._k0
         m00, m01, m02, m11, m12, m22 = (lam[0] + l0, lam[1], lam[2], lam[3] + l1, lam[4],
@@ -280,7 +293,6 @@ class SelfCalibration:
                   min(max(est[2], lo[2]), hi[2]))
         self._sk = (math.sqrt(max(c00 / det, 0.0)), math.sqrt(max(c11 / det, 0.0)),
                     math.sqrt(max(c22 / det, 0.0)))
-        self.corrections += 1
 
     def values(self) -> tuple[float, float, float]:
         """``(trans_scale, rot_scale, drift_per_m)`` of the current estimate."""
