@@ -12,9 +12,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from fusion.engine import Engine
 from fusion.errors import InputError
+from fusion.geometry import compose
 from fusion.logio import read_cycles, read_records
 from fusion.maps import load_map
 from fusion.policies import build_engine
@@ -207,3 +210,83 @@ def test_a_simulated_kick_positioning_hold_neither_jumps_nor_drifts_away(
             assert move <= step * 1.1 + 1e-3
     after = [float(np.hypot(*(r[2][:2] - r[3][:2]))) for r in rows if 18.0 < r[0] < 22.0]
     assert max(after) < 0.04
+
+
+class Offsets:
+    """A localizer reporting the odometry pose plus a drawn offset each cycle."""
+
+    name = "fake"
+
+    def __init__(self, offsets: list[tuple[float, float, float]]) -> None:
+        self.offsets = offsets
+
+    def reset(self) -> None:
+        """Stateless."""
+
+    def update(self, inp: LocalizerInput) -> Report:
+        i = inp.cycle.index
+        dx, dy, dth = self.offsets[i]
+        cov = np.diag([0.01**2, 0.01**2, math.radians(1) ** 2])
+        return Report("fake", inp.cycle.t, ReportStatus.POSE,
+                      Pose(i * STEP + dx, dy, dth), cov)
+
+
+class Drawn:
+    """The strategies drawn for each cycle."""
+
+    name = "rules"
+
+    def __init__(self, modes: list[Mode], release: HoldRelease) -> None:
+        self.modes, self.release, self.i = modes, release, 0
+
+    def reset(self) -> None:
+        self.i = 0
+
+    def decide(self, namespace: Mapping[str, Value], t: float) -> Decision:
+        mode = self.modes[min(self.i, len(self.modes) - 1)]
+        self.i += 1
+        return Decision(t, mode, ("fake",), (), {"fake": REPLACE}, {"fake": Gate()}, (),
+                        None, (), release=self.release)
+
+
+@settings(max_examples=40, deadline=None)
+@given(modes=st.lists(st.sampled_from([Mode.PASSIVE, Mode.HOLD]), min_size=30, max_size=30),
+       offsets=st.lists(st.tuples(st.floats(-0.3, 0.3), st.floats(-0.3, 0.3),
+                                  st.floats(-0.5, 0.5)), min_size=30, max_size=30),
+       rate=st.floats(0.05, 2.0), rate_dps=st.floats(1.0, 90.0))
+def test_a_hold_moves_the_estimate_shown_by_odometry_then_releases_at_the_rate(
+        modes: list[Mode], offsets: list[tuple[float, float, float]], rate: float,
+        rate_dps: float) -> None:
+    release = HoldRelease("blend", rate, rate_dps)
+    eng = Engine(MAP, {"fake": Offsets(offsets)}, Drawn(modes, release))
+    eng.reset(initial_pose=Pose(0, 0, 0))
+    prev_held = np.zeros(3)
+    prev_shown: np.ndarray | None = None
+    prev_inner = np.zeros(3)
+    for i in range(30):
+        t = i * DT
+        est = eng.step(Cycle(t, OdometryRecord(t, Pose(i * STEP, 0.0, 0.0)), (), (), i))
+        shown = est.pose.to_array()
+        assert np.all(np.isfinite(shown))
+        assert np.all(np.isfinite(est.cov))
+        held = np.zeros(3) if eng.held is None else eng.held
+        inner = eng.ekf.mean
+        gap = inner - shown
+        gap[2] = (gap[2] + math.pi) % (2 * math.pi) - math.pi
+        np.testing.assert_allclose(gap, held, atol=1e-9)
+        if i > 0 and est.mode is Mode.HOLD:
+            # dead reckoning: the odometry step along the shown heading, nothing else
+            assert prev_shown is not None
+            expect = compose(prev_shown, np.array([STEP, 0.0, 0.0]))
+            np.testing.assert_allclose(shown[:2], expect[:2], atol=1e-9)
+        elif i > 0:
+            # released at the rate: from what is held back after the prediction (each
+            # estimate moved by the odometry step along its own heading)
+            assert prev_shown is not None
+            u = np.array([STEP, 0.0, 0.0])
+            before = compose(prev_inner, u) - compose(prev_shown, u)
+            assert math.hypot(*held[:2]) == pytest.approx(
+                max(0.0, math.hypot(*before[:2]) - rate * DT), abs=1e-9)
+            assert abs(held[2]) == pytest.approx(
+                max(0.0, abs(prev_held[2]) - math.radians(rate_dps) * DT), abs=1e-9)
+        prev_held, prev_shown, prev_inner = held.copy(), shown, inner
