@@ -9,9 +9,9 @@ For each log of ``../shared/data/carmen`` (nine corrected Radish logs; see its
    scale error within 3 %, a rotation scale error within 2 % and a heading drift within
    0.02 rad/m, drawn per seed, plus a little noise per step. Several seeds per log.
 2. **Build the map** (:func:`fusion.mapbuild.build_map`, the same parameters for every
-   log) from the corrected poses, once per log; its **coverage** is the fraction of scan
-   points within ``COVERAGE_RANGE_M`` of the sensor (every ``COVERAGE_EVERY``-th scan,
-   placed at its corrected pose) that lie within 5 cm of a built segment.
+   log: the builder's defaults) from the corrected poses, once per log; its **coverage**
+   is the builder's own figure (:func:`fusion.mapcoverage.scan_coverage`): the fraction of
+   scan points within the sensor's reliable range that lie within 5 cm of a built segment.
 3. **Replay** (:func:`fusion.replay.replay`) with ``configs/robots/carmen-laser.yaml`` and
    ``configs/rules/carmen.yaml`` from the log's ``initial_pose``. Every estimate is compared
    with the corrected pose interpolated at its time (the path the odometry was made from):
@@ -50,7 +50,6 @@ from pathlib import Path
 import numpy as np
 
 from fusion.errors import InputError
-from fusion.geometry import transform_points
 from fusion.importers.carmen import CarmenOptions, read_carmen
 from fusion.importers.odometry_model import DriftModel, ModelOdometry
 from fusion.logio import LogWriter, read_estimates
@@ -80,11 +79,6 @@ TUNED_ON = ("freiburg-079", "intel", "fhw", "seattle")
 and refinement keys, docs/real-data.md section 4; fhw, Seattle and Freiburg: the
 ``scans-unexplained`` threshold); the others are held out."""
 SEEDS = (1, 2, 3)
-MAP_MIN_HITS = 3
-"""The map builder's ``min_hits``, one value for every log (chosen on :data:`TUNED_ON`)."""
-COVERAGE_RANGE_M = 20.0
-COVERAGE_EVERY = 5
-COVERAGE_TOL_M = 0.05
 LOST_M = 0.5
 GLOBAL_WINDOW_S = 120.0
 RECOVERED_S = 10.0
@@ -144,23 +138,6 @@ def first_cycles(records: list[Record], n: int | None) -> list[Record]:
             if seen > n:
                 return records[:i]
     return records
-
-
-def coverage(records: list[Record], field_map: FieldMap) -> float:
-    """The fraction of scan points (within :data:`COVERAGE_RANGE_M`, every
-    :data:`COVERAGE_EVERY`-th scan at its corrected pose) within 5 cm of a segment."""
-    truth = {r.t: r.pose.to_array() for r in records if isinstance(r, GroundTruthRecord)}
-    scans = [r for r in records if isinstance(r, RangePointsRecord) and r.t in truth]
-    pts: list[np.ndarray] = []
-    for s in scans[::COVERAGE_EVERY]:
-        p = s.points[np.einsum("nk,nk->n", s.points, s.points) <= COVERAGE_RANGE_M**2]
-        pts.append(transform_points(truth[s.t], p))
-    world = np.concatenate(pts) if pts else np.zeros((0, 2))
-    if len(world) == 0:
-        return 0.0
-    fld = segment_field(field_map.seg_start, field_map.seg_end, COVERAGE_TOL_M)
-    _, dist, paired = fld.nearest(world)
-    return float(np.count_nonzero(paired & (np.abs(dist) <= COVERAGE_TOL_M))) / len(world)
 
 
 def truth_path(records: list[Record]) -> tuple[np.ndarray, np.ndarray]:
@@ -278,10 +255,11 @@ def bench_log(name: str, seeds: list[int], cycles: int | None) -> Row:
     try:
         records = import_log(path, seeds[0])
         stage = "map build"
-        built = build_map(records, name=name, min_hits=MAP_MIN_HITS)
+        # the builder's defaults, as `fusion map build` has them: nothing per log
+        built = build_map(records, name=name)
         fm = built.field_map
         row.segments = len(fm.segments)
-        row.coverage = coverage(records, fm)
+        row.coverage = built.coverage.fraction if built.coverage is not None else None
         if name == LOGS[0]:
             print("  " + refine_speed(records, fm), flush=True)
         stage = "replay"
@@ -354,7 +332,7 @@ def main() -> None:
     seeds = [int(s) for s in (_env_list("BENCH_REALDATA_SEEDS") or SEEDS)]
     cycles = _env_int("BENCH_REALDATA_CYCLES")
     scope = "every cycle" if cycles is None else f"the first {cycles} cycles"
-    print(f" seeds {', '.join(map(str, seeds))}; {scope}; map min_hits {MAP_MIN_HITS}; "
+    print(f" seeds {', '.join(map(str, seeds))}; {scope}; the map builder's defaults; "
           f"robot {ROBOT.relative_to(ROOT)}, rules {RULES.relative_to(ROOT)}")
     rows = []
     for name in names:
