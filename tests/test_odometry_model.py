@@ -158,15 +158,19 @@ def test_bad_ranges_are_refused(kw: dict[str, Any]) -> None:
 
 
 def _carmen_lines() -> str:
-    ranges = " ".join(["2.0"] * 180)
+    """Four scans of a robot driving along x, as a corrected CARMEN log has them: a timed
+    ODOM before and after each scan, and right after the scan the untimed repeat of its
+    pose (which the importer leaves out); varied
+    ranges and microsecond stamps, so that the importer's survey keeps the logger clock."""
+    ranges = " ".join(f"{1.5 + 0.01 * (i % 50):.2f}" for i in range(180))
     lines = ["PARAM robot_frontlaser_offset 0.0 nohost 0 0"]
-    t = 10.0
+    t = 1000.123457
     for k in range(4):
         x = 0.2 * k
-        lines.append(f"ODOM {x - 0.1:.3f} 0 0 0 0 0 {t - 0.1:.3f} host {t - 0.1:.3f}")
-        lines.append(f"FLASER 180 {ranges} {x} 0 0 {x} 0 0 {t:.3f} host {t:.3f}")
-        lines.append(f"ODOM {x} 0 0 0 0 0 {t:.3f} host {t:.3f}")
+        lines.append(f"ODOM {x - 0.1:.3f} 0 0 0 0 0 {t - 0.1:.6f} host {t - 0.1:.6f}")
+        lines.append(f"FLASER 180 {ranges} {x} 0 0 {x} 0 0 {t:.6f} host {t:.6f}")
         lines.append(f"ODOM {x} 0 0 0 0 0 0 host 0")  # the corrected logs' repeat, no time
+        lines.append(f"ODOM {x + 0.01:.3f} 0 0 0 0 0 {t + 0.05:.6f} host {t + 0.05:.6f}")
         t += 1.0
     return "\n".join(lines) + "\n"
 
