@@ -273,8 +273,9 @@ def test_calibrate_command_writes_a_robot_file_fusion_check_accepts(
     assert "odometry.a1.png" in pngs
     assert len(pngs) >= 20
     assert "compass.sigma_deg" in (rep / "report.md").read_text()
-    text = out.read_text()
-    assert "systematic: {trans_scale:" in text
+    # the log's 4 % translation scale error is the self-calibration's starting value
+    assert robot.odometry.systematic.trans_scale == pytest.approx(1.04, abs=0.02)
+    assert "trans_scale: " in out.read_text()
     est = tmp_path / "est.jsonl"
     assert main(["run", "--map", F2000, "--log", str(short_log), "--robot", str(out),
                  "--out", str(est), "--quiet"]) == 0

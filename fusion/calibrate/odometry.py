@@ -319,7 +319,8 @@ def fit_odometry(data: LogData, *, window_s: float = WINDOW_S, reps: int = 50, s
     sys_plots = (Histogram(zi[:, 0], 1.0), Histogram(zi[:, 2], 1.0), Histogram(zi[:, 2], 1.0))
     systematic = tuple(
         Figure(f"odometry.systematic.{nm}", float(v), float(sys_sig[i]),
-               "weighted least squares, block bootstrap", n_in, (), sys_plots[i])
+               "weighted least squares, block bootstrap", n_in,
+               ("odometry", "systematic", nm), sys_plots[i])
         for i, (nm, v) in enumerate((("trans_scale", k), ("rot_scale", rs),
                                      ("drift_per_m", drift))))
     diff_plots = (Histogram(zi[:, 0], 1.0), Histogram(zi[:, 1], 1.0),

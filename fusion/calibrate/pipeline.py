@@ -101,14 +101,14 @@ def calibrate(map_path: str | Path, log_path: str | Path, robot_path: str | Path
         figures += odo.figures()
         for f in odo.alphas:
             base_values[f.name] = _base_value(raw, f.key, getattr(robot.odometry, f.key[-1]))
-        sysf = {f.name.rsplit(".", 1)[-1]: f for f in odo.systematic}
+        for f in odo.systematic:
+            base_values[f.name] = _base_value(
+                raw, f.key, getattr(robot.odometry.systematic, f.key[-1]))
         notes[("odometry",)] = [
-            "systematic error (measured / true), for localizers.odometry.systematic once the",
-            "odometry localizer has it; the alphas above cover it until then:",
-            "  systematic: {" + ", ".join(f"{k}: {sysf[k].value:.6g}" for k in
-                                          ("trans_scale", "rot_scale", "drift_per_m")) + "}",
-            "  uncertainties: " + ", ".join(f"{k} +- {sysf[k].sigma:.2g}" for k in sysf),
-            "alphas of the random error alone (with systematic in place): "
+            "systematic: the starting values of the odometry's online self-calibration",
+            "(measured / true); the alphas above also cover the systematic error, so they",
+            "stay valid before the self-calibration has converged (or with it disabled);",
+            "alphas of the random error alone: "
             + ", ".join(f"{f.name.rsplit('.', 1)[-1]}: {f.value:.4g}" for f in odo.random_alphas),
         ]
     compass_fit = landmarks_fit = None
