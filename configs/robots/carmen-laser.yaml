@@ -48,6 +48,11 @@ name: carmen-laser
 description: differential-drive robot with a 180-degree SICK laser and odometry (CARMEN logs)
 
 odometry:
+  # The online self-calibration of the systematic error is off here: on the fhw log (drift
+  # odometry, seed 1, the shipped map builder) it loses the track (RMSE 95.8 cm, 597 s
+  # beyond 50 cm) where the same replay without it tracks (2.9 cm / 0.65 deg). The alphas
+  # below cover a few percent of scale error instead (docs/real-data.md, section 3b).
+  self_calibrate: {enabled: false}
   a1: 0.02
   a2: 0.001
   a3: 0.02
