@@ -241,7 +241,9 @@ def ten_minutes(tmp: Path) -> tuple[int, float, float]:
          "--out", str(tmp / "ten-minutes.est.jsonl")],
         capture_output=True, text=True, check=True)
     wall = time.perf_counter() - t0
-    found = re.search(r"^fusion run: .* \(([0-9.]+) cycles/s\)$", done.stderr, re.MULTILINE)
+    # the summary line; the run's provenance may follow the rate after a "; "
+    found = re.search(r"^fusion run: .* \(([0-9.]+) cycles/s\)(;.*)?$", done.stderr,
+                      re.MULTILINE)
     if found is None:
         raise RuntimeError(f"no summary line in the output of fusion run: {done.stderr!r}")
     return summary.cycles, float(found.group(1)), wall
