@@ -11,10 +11,10 @@ landmarks within :data:`LANDMARK_RANGE_M` as landmark observations (with their i
 colours) and the compass heading. Stepped with the pose known, they run the localizers'
 tracking; stepped with it unknown, the global matching of the active mode.
 
-The scans come in the variants that make the kernels' signatures differ: more and fewer
-than 256 points (the Hough vote's counters are 8 or 16 bits wide) and read-only (as the
-log readers make them) or writable arrays (as user code often passes them), one cycle
-each, in turn.
+The scans come in the variants a robot gives, one cycle each, in turn: more and fewer
+than 256 points, and read-only (as the log readers make them) or writable arrays (as user
+code often passes them). The kernels see each in one form (:mod:`localizers.kernel_args`),
+so every variant runs the same compiled code; tests/test_engine_loop.py checks that.
 """
 
 from __future__ import annotations

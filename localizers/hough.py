@@ -34,6 +34,7 @@ from numpy.typing import NDArray
 
 from fusion.geometry import normalize_lines, wrap_half_turn
 from fusion.types import FloatArray
+from localizers.kernel_args import counter_dtype, kernel_input
 
 __all__ = [
     "KERNELS",
@@ -173,13 +174,10 @@ class HoughTransform:
         between calls, for the compiled voting (which leaves it zeroed again: see
         :func:`localizers.hough_kernels.vote_peaks_kernel`).
 
-        The counters are of the narrowest unsigned type that counts ``n_points`` votes
-        (a cell gets at most one vote per point): ``uint8`` up to 255 points, ``uint16`` up
-        to 65535, else ``uint32``; a smaller grid is less memory to vote into and to zero.
-        One buffer is kept per type."""
-        dtype: type[np.unsignedinteger[Any]] = (
-            np.uint8 if n_points <= 0xFF else np.uint16 if n_points <= 0xFFFF else np.uint32
-        )
+        The counters are of one type for every scan up to 65535 points
+        (:func:`localizers.kernel_args.counter_dtype`: one compilation of each kernel),
+        ``uint32`` beyond. One buffer is kept per type."""
+        dtype = counter_dtype(n_points)
         need = self.n_theta * (2 * k_rho + 1)
         buf = self._scratch.get(dtype)
         if buf is None or len(buf) < need:
@@ -751,7 +749,7 @@ def detect_lines(
     from localizers import hough_kernels as hk  # numba: loaded on first use only
 
     k = transform.k_rho_for(pts)
-    pts = np.ascontiguousarray(pts)
+    pts = kernel_input(pts)
     acc = Accumulator(
         hk.vote_kernel(pts, transform.cos_over_d, transform.sin_over_d, k),
         transform.d_theta,
@@ -803,7 +801,7 @@ def find_lines(
     """
     if kernel != "compiled":
         return detect_lines(points, transform, params, kernel)[0]
-    pts = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 2))
+    pts = kernel_input(np.asarray(points, dtype=np.float64).reshape(-1, 2))
     from localizers import hough_kernels as hk  # numba: loaded on first use only
 
     iprm, fprm = transform.packed_params(params)

@@ -125,8 +125,8 @@ def vote_peaks_kernel(
     """:func:`vote_kernel` then :func:`find_peaks_kernel`, without a fresh accumulator.
 
     The votes go into ``scratch``, a zeroed integer buffer of at least ``T (2 k_rho + 1)``
-    cells whose type holds ``N`` (a cell gets at most one vote per point: ``uint8`` for
-    up to 255 points; the caller checks the type's ``np.iinfo(...).max``), which is zeroed again
+    cells whose type holds ``N`` (a cell gets at most one vote per point:
+    :func:`localizers.kernel_args.counter_dtype`), which is zeroed again
     before returning; the cells that reach ``min_votes`` are noted as they do, so the
     maxima are looked for among those only, not over the whole grid. The same peaks as
     the two kernels in turn (the candidates are the same cells and the order is a total

@@ -62,6 +62,7 @@ from localizers.hough_match import (
     visible_segments,
     vote_heading,
 )
+from localizers.kernel_args import kernel_input
 from localizers.point_match import SegmentField, explained_count, refine_pose, segment_field
 
 __all__ = ["QUALITY", "HoughBackend", "HoughConfig", "HoughLocalizer"]
@@ -826,9 +827,9 @@ class HoughLocalizer:
         obs, refs, flip, found, d, n_on = hk.track_kernel(
             self._ref_arrays,
             kernel_lines(lines),
-            np.ascontiguousarray(points),
+            kernel_input(points),
             x0,
-            np.ascontiguousarray(p0),
+            kernel_input(p0),
             self._gate_floor,
             vis,
             *self._track_args,
@@ -863,7 +864,7 @@ class HoughLocalizer:
 
             self._hk = hk
         c = self.config
-        pts = np.ascontiguousarray(points)
+        pts = kernel_input(points)
         tr = self.transform
         packed = tr.packed_params(self.line_params)  # cached by the transform
         n = len(pts)
@@ -871,7 +872,7 @@ class HoughLocalizer:
             out = hk.tracking_kernel(
                 pts, *self._hough_args, tr.scratch(1, n), *packed, self._line_var,
                 self._vis_args, c.max_range_m, self._ref_arrays, x0,
-                np.ascontiguousarray(p0), self._gate_floor, *self._track_args,
+                kernel_input(p0), self._gate_floor, *self._track_args,
             )
             if out[1] != hk.LINES_SCRATCH:
                 break

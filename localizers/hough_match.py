@@ -40,6 +40,7 @@ from fusion.geometry import (
 )
 from fusion.types import FieldMap, FloatArray, Pose
 from localizers.hough import KERNELS, Lines, line_difference
+from localizers.kernel_args import kernel_input
 
 __all__ = [
     "Displacement",
@@ -580,9 +581,9 @@ def match_tracking(
     if _compiled(kernel):
         from localizers import hough_kernels as hk  # numba: loaded on first use only
 
-        c_points = np.ascontiguousarray(points, dtype=np.float64)
-        c_pose = np.asarray(pose, dtype=np.float64)
-        c_cov = np.ascontiguousarray(cov, dtype=np.float64)
+        c_points = kernel_input(points)
+        c_pose = kernel_input(pose)
+        c_cov = kernel_input(cov)
         c_vis = np.asarray(visible, dtype=bool)
         _check_shape("points", c_points, (lines.inliers.shape[1], 2))
         _check_shape("pose", c_pose, (3,))

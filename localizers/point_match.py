@@ -29,6 +29,7 @@ from numpy.typing import NDArray
 
 from fusion.geometry import transform_points, wrap_angle
 from fusion.types import FloatArray
+from localizers.kernel_args import kernel_input
 
 __all__ = [
     "MAX_CELLS", "Refinement", "SegmentField", "explained_count", "refine_pose",
@@ -263,7 +264,8 @@ def refine_pose(
 
         ok, xk, info_k, n_in, rms_k = refine_kernel(
             field.index, field.origin, field.res, field.start, field.direction,
-            field.normal, field.length, pts, x, np.asarray(schedule, dtype=np.float64),
+            field.normal, field.length, kernel_input(pts), x,
+            np.asarray(schedule, dtype=np.float64),
             huber, inlier, min_pairs, DAMPING,
         )
         return Refinement(xk, info_k, int(n_in), float(rms_k)) if ok else None
@@ -298,7 +300,8 @@ def explained_count(
         from localizers.point_kernels import explained_kernel  # numba: loaded on first use
 
         return int(explained_kernel(field.index, field.origin, field.res, field.start,
-                                    field.direction, field.normal, field.length, pts, x,
+                                    field.direction, field.normal, field.length,
+                                    kernel_input(pts), x,
                                     tol))
     _, dist, paired = field.nearest(transform_points(x, pts))
     return int(np.count_nonzero(paired & (np.abs(dist) < tol)))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+import json
 import subprocess
 import sys
 import threading
@@ -82,7 +83,7 @@ def test_warmup_cycles_have_each_scan_variant(field_map: FieldMap) -> None:
     scene = warmup_cycles(field_map)
     assert len(scene.cycles) == VARIANTS
     scans = [r.points for c in scene.cycles for r in c.records if r.type == "range_points"]
-    assert sorted({len(p) > 255 for p in scans}) == [False, True]  # 8- and 16-bit votes
+    assert sorted({len(p) > 255 for p in scans}) == [False, True]
     assert sorted({p.flags.writeable for p in scans}) == [False, True]
     assert len(scans[0]) <= 255  # a global search's first window holds one scan
     assert [c.index for c in scene.cycles] == list(range(VARIANTS))
@@ -91,18 +92,21 @@ def test_warmup_cycles_have_each_scan_variant(field_map: FieldMap) -> None:
 
 
 KERNEL_PROBE = """
+import json
 import sys
 import numba
 from fusion.logio import read_cycles
 from fusion.maps import load_map
 from fusion.policies import make_policy
 from fusion.robot import load_robot
-from localizers import hough_kernels as hk
+from localizers import hough_kernels as hk, point_kernels as pk
+
+def dispatchers():
+    return {f"{m.__name__}.{n}": f for m in (hk, pk) for n in dir(m)
+            if isinstance(f := getattr(m, n), numba.core.registry.CPUDispatcher)}
 
 def loaded():
-    return {(n, str(s)) for n in dir(hk)
-            if isinstance(f := getattr(hk, n), numba.core.registry.CPUDispatcher)
-            for s in f.signatures}
+    return {(n, str(s)) for n, f in dispatchers().items() for s in f.signatures}
 
 mp, rules, robot, log = sys.argv[1:5]
 policy = make_policy(rules, load_map(mp), load_robot(robot) if robot != "-" else None)
@@ -110,7 +114,8 @@ policy.warmup()
 warm = loaded()
 for cycle in read_cycles(log):
     policy.step(cycle)
-print(len(warm), sorted(loaded() - warm))
+print(json.dumps({"warm": len(warm), "missing": sorted(map(list, loaded() - warm)),
+                  "signatures": {n: len(f.signatures) for n, f in dispatchers().items()}}))
 """
 
 
@@ -122,6 +127,10 @@ LOG_OF_MAP = {"robocup-f2000-1999.yaml": "crash", "office.yaml": "office-laser"}
 def test_warmup_loads_every_kernel_signature_a_replay_calls(
     tmp_path: Path, setup: tuple[str, str, str | None]
 ) -> None:
+    """After the warm-up a replay compiles nothing, and each kernel has one signature
+    (:mod:`localizers.kernel_args`: scans read-only or not, of any size up to 65535
+    points), but the constructors of empty results, typed by the literal status codes
+    they are called with."""
     # a fresh interpreter: in this one other tests have called the kernels already; and
     # the set-ups of `fusion warmup` (make install), so that its cache holds them all
     mp, rules, robot = setup
@@ -131,9 +140,12 @@ def test_warmup_loads_every_kernel_signature_a_replay_calls(
             str(GOLDEN / f"{LOG_OF_MAP[Path(mp).name]}.jsonl.gz")]
     out = subprocess.run([sys.executable, str(script), *args], capture_output=True,
                          text=True, check=True, cwd=ROOT, timeout=600)
-    count, missing = out.stdout.split(" ", 1)
-    assert int(count) >= 5
-    assert missing.strip() == "[]"
+    probe = json.loads(out.stdout)
+    assert probe["warm"] >= 5
+    assert probe["missing"] == []
+    twice = {n: k for n, k in probe["signatures"].items()
+             if k > 1 and not n.startswith("localizers.hough_kernels._no_")}
+    assert twice == {}
 
 
 # --------------------------------------------------------------------------- timing

@@ -514,24 +514,28 @@ def test_lines_kernel_takes_the_grid_of_k_rho_for(seed: int, n: int, scale: floa
 
 
 def test_a_buffer_that_cannot_count_the_points_is_reported_not_written() -> None:
-    """300 points on one line put 300 votes in a cell: a ``uint8`` buffer, large enough
-    for the grid, would wrap around; it is refused, and the transform hands out a
-    ``uint16`` one for that many points, which gives the numpy lines."""
+    """More points than a ``uint16`` counts could put more votes in a cell than it holds:
+    such a buffer, large enough for the grid, is refused and left zeroed, and the
+    transform hands out ``uint32`` counters for that many points. Up to 65535 points the
+    counters are one type (one compilation of each kernel), and 300 points on one line
+    put their 300 votes in one cell, as the numpy lines have them."""
     from localizers import hough_kernels as hk
 
-    u = np.linspace(-2.0, 2.0, 300)
-    pts = np.ascontiguousarray(np.column_stack([np.full(300, 1.3), u]))
     ht = HoughTransform(D_THETA, D_RHO)
     iprm, fprm = ht.packed_params(LineParams())
-    k = ht.k_rho_for(pts)
-    small = np.zeros(ht.n_theta * (2 * k + 1), dtype=np.uint8)
-    out = hk.lines_kernel(pts, ht.cos_over_d, ht.sin_over_d, ht.d_theta, ht.d_rho, small,
+    many = np.column_stack([np.full(70_000, 1.3), np.linspace(-2.0, 2.0, 70_000)])
+    k = ht.k_rho_for(many)
+    small = ht.scratch(k, 300)
+    assert small.dtype == np.uint16
+    out = hk.lines_kernel(many, ht.cos_over_d, ht.sin_over_d, ht.d_theta, ht.d_rho, small,
                           iprm, fprm)
     assert (out[0], out[1]) == (hk.LINES_SCRATCH, k)
     assert not small.any()
-    assert ht.scratch(k, 255).dtype == np.uint8
-    assert ht.scratch(k, 300).dtype == np.uint16
+    assert ht.scratch(k, 255).dtype == np.uint16
+    assert ht.scratch(k, 65_535).dtype == np.uint16
     assert ht.scratch(k, 70_000).dtype == np.uint32
+
+    pts = np.ascontiguousarray(np.column_stack([np.full(300, 1.3), np.linspace(-2.0, 2.0, 300)]))
     lines = find_lines(pts, ht)
     want, acc, _ = detect_lines(pts, ht, kernel="numpy")
     assert int(acc.votes.max()) == 300
@@ -559,11 +563,11 @@ def _log_scans(name: str, loc: HoughLocalizer) -> list[np.ndarray]:
                                                ("crash", "robocup-f2000-1999"),
                                                ("office-laser", "office")])
 def test_recorded_scans_give_the_full_grid_peaks_and_lines(log: str, map_name: str) -> None:
-    """Every scan of a recorded log (up to 148 points: ``uint8`` counters; the office
-    laser's 360: ``uint16``): the fused voting's peaks are those of the whole grid
-    (:func:`vote_kernel` then :func:`find_peaks_kernel`), the same cells in the same order,
-    ties included, and the per-cycle lines are the full-grid compiled path's bit for bit
-    and the numpy reference's to rounding."""
+    """Every scan of a recorded log (up to 148 points; the office laser's 360): the fused
+    voting's peaks are those of the whole grid (:func:`vote_kernel` then
+    :func:`find_peaks_kernel`), the same cells in the same order, ties included, and the
+    per-cycle lines are the full-grid compiled path's bit for bit and the numpy
+    reference's to rounding."""
     from localizers import hough_kernels as hk
 
     loc = HoughLocalizer("hough", HoughConfig(), load_map(MAPS / f"{map_name}.yaml"))

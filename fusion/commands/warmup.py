@@ -7,7 +7,7 @@ first, and in every worker process of a parallel comparison at once, since each 
 until one has written the cache. ``make install`` runs this command instead: it builds the
 policy of each shipped set-up (:data:`WARMUP_SETUPS`) and runs its
 :meth:`~fusion.engine.Engine.warmup`, whose synthetic cycles (tracking and global
-matching, every scan variant that makes a signature differ) call every kernel with the
+matching, each kind of scan a robot gives) call every kernel with the
 signatures a replay uses (tests/test_engine_loop.py replays a log of each set-up after
 the warm-up and finds no signature left), so later processes only load the cache.
 """
