@@ -628,17 +628,17 @@ def lines_kernel(
         x = pts[i, 0]
         y = pts[i, 1]
         if not (math.isfinite(x) and math.isfinite(y)):
-            return _no_lines(LINES_NOT_FINITE, 0, N)
+            return _no_lines(np.int64(LINES_NOT_FINITE), np.int64(0), N)
         r2 = max(r2, x * x + y * y)
     k = 1 if N == 0 else math.ceil(math.sqrt(r2) / d_rho) + 1
     if cos_d.shape[0] * (2 * k + 1) > scratch.shape[0] or N > np.iinfo(scratch.dtype).max:
-        return _no_lines(LINES_SCRATCH, k, N)
+        return _no_lines(np.int64(LINES_SCRATCH), k, N)
     n, r, v = vote_peaks_kernel(
         pts, cos_d, sin_d, k, scratch, iprm[0], fprm[0], iprm[1], iprm[2], iprm[3]
     )
     K = n.shape[0]
     if K == 0 or N < 2:
-        return _no_lines(LINES_OK, k, N)
+        return _no_lines(np.int64(LINES_OK), k, N)
     theta = np.empty(K)
     rho = np.empty(K)
     for q in range(K):
@@ -1256,7 +1256,7 @@ def tracking_kernel(
         if pts[i, 0] * pts[i, 0] + pts[i, 1] * pts[i, 1] <= r2:
             n_in += 1
     if n_in < 2:
-        return _no_track(n_in, LINES_OK, 0, 0)
+        return _no_track(np.int64(n_in), np.int64(LINES_OK), np.int64(0), np.int64(0))
     if n_in == N:
         return _track_points(
             pts, cos_d, sin_d, d_theta, d_rho, scratch, iprm, fprm, line_var, vis_args,

@@ -129,8 +129,7 @@ def test_warmup_loads_every_kernel_signature_a_replay_calls(
 ) -> None:
     """After the warm-up a replay compiles nothing, and each kernel has one signature
     (:mod:`localizers.kernel_args`: scans read-only or not, of any size up to 65535
-    points), but the constructors of empty results, typed by the literal status codes
-    they are called with."""
+    points; inside the kernels, status codes are passed as ``int64``, not as literals)."""
     # a fresh interpreter: in this one other tests have called the kernels already; and
     # the set-ups of `fusion warmup` (make install), so that its cache holds them all
     mp, rules, robot = setup
@@ -143,9 +142,7 @@ def test_warmup_loads_every_kernel_signature_a_replay_calls(
     probe = json.loads(out.stdout)
     assert probe["warm"] >= 5
     assert probe["missing"] == []
-    twice = {n: k for n, k in probe["signatures"].items()
-             if k > 1 and not n.startswith("localizers.hough_kernels._no_")}
-    assert twice == {}
+    assert {n: k for n, k in probe["signatures"].items() if k > 1} == {}
 
 
 # --------------------------------------------------------------------------- timing
