@@ -14,6 +14,9 @@ VENV       := .venv
 BIN        := $(VENV)/bin
 STAMP      := $(VENV)/.installed
 LATEST     := .venv-latest
+# pytest-xdist workers for the suite: one per CPU by default (`make test TEST_WORKERS=0`
+# runs it in one process).
+TEST_WORKERS ?= auto
 # The lock is for this machine's interpreter and platform (docs/development.md).
 LOCK_FLAGS := --python-version 3.11 --python-platform x86_64-manylinux_2_28 --quiet
 
@@ -49,7 +52,7 @@ imports: install
 	$(BIN)/lint-imports
 
 unit: install
-	$(BIN)/pytest -q
+	$(BIN)/pytest -q -n $(TEST_WORKERS)
 
 test: lint typecheck imports unit
 
@@ -68,7 +71,7 @@ test-latest: | $(UV)
 	$(LATEST)/bin/ruff check --output-format concise fusion localizers rules tests bench
 	$(LATEST)/bin/mypy
 	$(LATEST)/bin/lint-imports
-	FUSION_UNLOCKED=1 $(LATEST)/bin/pytest -q
+	FUSION_UNLOCKED=1 $(LATEST)/bin/pytest -q -n $(TEST_WORKERS)
 
 bench: install
 	$(BIN)/python -m bench
