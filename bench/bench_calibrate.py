@@ -5,7 +5,11 @@ the replay accuracy of the calibrated robot file against the hand-written one.
    what ``configs/robots/paper-f2000.yaml`` assumes, a 5 deg compass bias, a 4 % / -3 %
    odometry scale error) is simulated for ``DURATION_S`` seconds with the calibration seed
    and calibrated from the default robot file. Every figure the simulator sets is compared
-   with its estimate: within 20 % or the stated uncertainty (1 sigma), whichever is larger.
+   with its estimate (:mod:`fusion.calibrate.roundtrip`): *recovered* within 20 % or the
+   stated uncertainty (1 sigma), whichever is larger, or *flagged* not identifiable from
+   the log, with the base file's value kept in the written file and the truth inside the
+   estimate's 95 % interval. Both pass; they are counted apart (a flagged figure is not
+   recovered).
 2. **Replay.** ``HELD_OUT`` other seeds (not calibrated on) are replayed with the default
    rules (``configs/rules/robocup.yaml``) twice: with the hand-written
    ``configs/robots/paper-f2000.yaml`` and with the calibrated file. Position and heading
@@ -26,14 +30,17 @@ import time
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 from fusion.calibrate.pipeline import CalibrationOptions, calibrate
 from fusion.calibrate.robotfile import write_robot
+from fusion.calibrate.roundtrip import round_trip
 from fusion.compare.metrics import metrics_from_files
 from fusion.maps import load_map
 from fusion.policies import make_policy
 from fusion.replay import replay
 from fusion.robot import default_robot_path, load_robot
+from fusion.sim.figures import calibration_truth
 from fusion.sim.scenario import load_scenario
 from fusion.sim.simulate import simulate_to_file
 
@@ -45,28 +52,13 @@ CALIBRATION_SEED = 11
 HELD_OUT = (101, 102, 103)
 
 
-def _expected() -> dict[str, float]:
-    sc = load_scenario(SCENARIO).scenario
-    o, c, lm = sc.odometry, sc.sensors.compass, sc.sensors.landmarks
-    assert c is not None
-    assert c.interference is not None
-    assert lm is not None
-    return {
-        "odometry.systematic.trans_scale": 1.0 + o.scale_trans,
-        "odometry.systematic.rot_scale": 1.0 + o.scale_rot,
-        "odometry.systematic.drift_per_m": o.drift_rad_per_m,
-        "odometry.diffusion.trans_sigma": o.trans_sigma,
-        "odometry.diffusion.lateral_sigma": o.lateral_sigma,
-        "odometry.diffusion.rot_sigma": o.rot_sigma,
-        "odometry.diffusion.rot_sigma_per_m": o.rot_sigma_per_m,
-        "compass.sigma_deg": c.sigma_deg,
-        "compass.bias_deg": c.bias_deg,
-        "compass.disturbance_radius_m": c.interference.radius_m,
-        "landmarks.bearing_sigma_deg": lm.bearing_sigma_deg,
-        "landmarks.range_sigma_m": lm.range_sigma_m,
-        "landmarks.range_sigma_frac": lm.range_sigma_frac,
-        "landmarks.false_rate": 0.0,
-    }
+def _file_value(robot_file: Path, key: tuple[str, ...]) -> float | None:
+    node: object = yaml.safe_load(robot_file.read_text(encoding="utf-8"))
+    for part in key:
+        if not isinstance(node, dict) or part not in node:
+            return None
+        node = node[part]
+    return float(node) if isinstance(node, int | float) else None
 
 
 def _simulate(folder: Path, seed: int) -> Path:
@@ -103,21 +95,36 @@ def main() -> None:
         write_robot(calibrated, result.robot_text)
         print(f"calibrated in {spent:.0f} s ({len(result.data.cycle_t)} cycles)\n")
 
-        got = {f.name: f for f in result.figures}
-        print(f"{'figure':36s} {'simulated':>10s} {'estimate':>22s} {'within':>7s}")
-        passed = 0
-        want = _expected()
-        for name, value in want.items():
-            f = got[name]
-            ok = abs(f.value - value) <= max(0.2 * abs(value), f.sigma)
-            passed += ok
-            print(f"{name:36s} {value:10.4g} {f.text():>22s} {'yes' if ok else 'NO':>7s}")
-        print(f"round trip: {passed} of {len(want)} figures within 20 % or 1 sigma "
-              f"(target: all)\n")
+        checks = round_trip(result.figures, calibration_truth(load_scenario(SCENARIO).scenario))
+        print(f"{'figure':36s} {'simulated':>10s} {'estimate':>22s} {'verdict':>10s}")
+        counts = dict.fromkeys(("recovered", "flagged", "missed"), 0)
+        for chk in checks:
+            f = chk.figure
+            outcome = chk.outcome
+            if outcome == "flagged" and f is not None and f.key:
+                # flagged counts only with the base's value in the written file
+                written = _file_value(calibrated, f.key)
+                if written is None or f.base is None \
+                        or abs(written - f.base) > 1e-5 * max(abs(f.base), 1e-12):
+                    outcome = "missed"
+            counts[outcome] += 1
+            est = f.text() if f is not None else "(none)"
+            print(f"{chk.name:36s} {chk.truth:10.4g} {est:>22s} {outcome:>10s}")
+            if f is not None and not f.identified:
+                print(f"{'':38s}not identifiable: {f.not_identifiable}")
+        passed = counts["recovered"] + counts["flagged"]
+        print(f"round trip: {passed} of {len(checks)} figures pass "
+              f"(target: all): {counts['recovered']} recovered within 20 % or 1 sigma, "
+              f"{counts['flagged']} flagged not identifiable with the base value kept "
+              f"(truth within the 95 % interval; not recovered), {counts['missed']} missed\n")
+        kept = [f for f in result.figures if f.key and not f.identified]
+        print(f"robot-file figures kept at the base's value: "
+              f"{', '.join(f.name for f in kept) or 'none'}")
         print("robot-file figures (hand-written -> calibrated):")
         for f in result.figures:
             if f.key:
-                print(f"  {f.name:34s} {result.base_values.get(f.name, ''):>18s} -> {f.text()}")
+                to = f.text() if f.identified else f"{f.written:.4g} (base kept)"
+                print(f"  {f.name:34s} {result.base_values.get(f.name, ''):>18s} -> {to}")
 
         print(f"\nreplay on held-out seeds {', '.join(map(str, HELD_OUT))} "
               "(rules configs/rules/robocup.yaml):")

@@ -19,11 +19,13 @@ from fusion.calibrate.odometry import alpha_basis, fit_odometry, window_basis
 from fusion.calibrate.pipeline import Calibration, CalibrationOptions, calibrate
 from fusion.calibrate.rangefix import _parabola
 from fusion.calibrate.robotfile import format_scalar, render_robot
+from fusion.calibrate.roundtrip import round_trip
 from fusion.calibrate.sensors import fit_compass, fit_landmarks
 from fusion.cli import main
 from fusion.geometry import compose
 from fusion.maps import load_map
 from fusion.robot import load_robot
+from fusion.sim.figures import calibration_truth
 from fusion.sim.scenario import load_scenario
 from fusion.sim.simulate import simulate_to_file
 from localizers.hough_localizer import HoughConfig
@@ -219,31 +221,16 @@ def calibrated(short_log: Path) -> Calibration:
 
 
 def test_round_trip_recovers_the_simulators_figures(calibrated: Calibration) -> None:
-    sc = load_scenario(SCENARIO).scenario
-    assert sc.sensors.compass is not None
-    assert sc.sensors.landmarks is not None
-    o, c, lm = sc.odometry, sc.sensors.compass, sc.sensors.landmarks
-    inter = c.interference
-    assert inter is not None
-    want = {
-        "odometry.systematic.trans_scale": 1.0 + o.scale_trans,
-        "odometry.systematic.rot_scale": 1.0 + o.scale_rot,
-        "odometry.systematic.drift_per_m": o.drift_rad_per_m,
-        "odometry.diffusion.trans_sigma": o.trans_sigma,
-        "odometry.diffusion.lateral_sigma": o.lateral_sigma,
-        "odometry.diffusion.rot_sigma": o.rot_sigma,
-        "odometry.diffusion.rot_sigma_per_m": o.rot_sigma_per_m,
-        "compass.sigma_deg": c.sigma_deg,
-        "compass.bias_deg": c.bias_deg,
-        "compass.disturbance_radius_m": inter.radius_m,
-        "landmarks.bearing_sigma_deg": lm.bearing_sigma_deg,
-        "landmarks.range_sigma_m": lm.range_sigma_m,
-        "landmarks.range_sigma_frac": lm.range_sigma_frac,
-        "landmarks.false_rate": 0.0,
-    }
-    got = {f.name: f for f in calibrated.figures}
-    bad = [(k, got[k].text(), v) for k, v in want.items() if not _near(got[k].value, v, got[k])]
+    truth = calibration_truth(load_scenario(SCENARIO).scenario)
+    checks = round_trip(calibrated.figures, truth)
+    assert len(checks) == 14
+    bad = [(c.name, c.figure and c.figure.text(), c.truth) for c in checks
+           if c.outcome == "missed"]
     assert not bad
+    # the figures the 45-s log sees well are recovered, not merely flagged
+    recovered = {c.name for c in checks if c.outcome == "recovered"}
+    assert {"odometry.systematic.trans_scale", "compass.sigma_deg",
+            "landmarks.bearing_sigma_deg", "landmarks.range_sigma_frac"} <= recovered
 
 
 def test_calibrated_hough_covariance_is_more_consistent_than_the_base(

@@ -8,6 +8,7 @@ non-overlapping ones).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -15,7 +16,7 @@ import numpy as np
 
 from fusion.types import FloatArray
 
-__all__ = ["Curve", "Figure", "Histogram", "block_bootstrap"]
+__all__ = ["Curve", "Figure", "Histogram", "Regime", "block_bootstrap"]
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -54,6 +55,52 @@ class Curve:
 
 
 @dataclass(frozen=True, slots=True, eq=False)
+class Regime:
+    """The readings that constrain a figure which is one term of a model beside another.
+
+    At a reference value ``ref`` of the figure, a reading constrains it where its term is
+    at least the competing one: ``ref >= other * x`` for a constant against a term growing
+    with ``x`` (``growing`` False: the readings with ``x <= ref / other``), ``ref * x >=
+    other`` for a term growing with ``x`` against a constant (``growing`` True: ``x >= other
+    / ref``).
+
+    Attributes
+    ----------
+    x : ndarray, shape (N,)
+        Each reading's value of the variable (a landmark's range, the nearest robot's
+        distance).
+    other : float
+        The competing term's coefficient (1 for a plain threshold on ``x``).
+    growing : bool
+        Whether the figure's term is the one growing with ``x``.
+    what : str
+        The readings, with ``{t}`` for the threshold: ``"landmark observations nearer
+        than {t} m"``.
+    at : float or None
+        A threshold on ``x`` that does not depend on the figure's value (the compass
+        disturbance's size is measured within its radius): ``x <= at``.
+    """
+
+    x: FloatArray
+    other: float
+    growing: bool
+    what: str
+    at: float | None = None
+
+    def count(self, ref: float) -> tuple[int, float]:
+        """Readings in the regime at the reference value ``ref``, and the threshold on
+        ``x``."""
+        x = self.x[np.isfinite(self.x)]
+        if self.at is not None:
+            return int(np.sum(x <= self.at)), self.at
+        if self.growing:
+            t = self.other / ref if ref > 0.0 else math.inf
+            return int(np.sum(x >= t)), t
+        t = ref / self.other if self.other > 0.0 else math.inf
+        return int(np.sum(x <= t)), t
+
+
+@dataclass(frozen=True, slots=True, eq=False)
 class Figure:
     """One calibrated figure.
 
@@ -74,6 +121,21 @@ class Figure:
         "compass", "sigma_deg")``), or ``()`` for a figure the file has no key for.
     plot : Histogram, Curve or None
         Its residuals against the fitted model, for the report.
+    bound : float or None
+        The least value the figure can take (0 for a noise figure, a rate), None when it is
+        unbounded (a bias, a drift).
+    scale : float or None
+        The magnitude its uncertainty is judged against when it differs from the value's
+        own (a bias: the noise it sits in; a share: 1), None for ``max(|value|, |base|)``.
+    regime : Regime or None
+        The readings that constrain it when they are not all of them (a range model's
+        constant term: the near observations), None when every reading does.
+    base : float or None
+        The base robot file's value of ``key`` (its default when the file leaves it out),
+        None for a figure without a key (:func:`fusion.calibrate.identify.identify` sets it).
+    not_identifiable : str or None
+        Why the log does not determine the figure (then the robot file keeps ``base``), None
+        when it does (:func:`fusion.calibrate.identify.identify` sets it).
     """
 
     name: str
@@ -83,6 +145,24 @@ class Figure:
     samples: int
     key: tuple[str, ...] = ()
     plot: Histogram | Curve | None = field(default=None, repr=False)
+    bound: float | None = None
+    scale: float | None = None
+    regime: Regime | None = field(default=None, repr=False)
+    base: float | None = None
+    not_identifiable: str | None = None
+
+    @property
+    def identified(self) -> bool:
+        """Whether the log determines the figure (the robot file gets ``value``)."""
+        return self.not_identifiable is None
+
+    @property
+    def written(self) -> float:
+        """The value the robot file gets: the estimate, or the base's when the figure is
+        not identifiable and has a base value."""
+        if self.not_identifiable is not None and self.base is not None:
+            return self.base
+        return self.value
 
     def text(self) -> str:
         """``value +- sigma`` with a precision that suits the uncertainty."""

@@ -310,24 +310,26 @@ def fit_odometry(data: LogData, *, window_s: float = WINDOW_S, reps: int = 50, s
     p_raw = alpha_plot(a_raw, e_raw)
     p_rnd = alpha_plot(a_rnd, e_rand)
     alphas = tuple(Figure(f"odometry.{nm}", float(a_raw[i]), float(s_raw[i]),
-                          how, n_win, ("odometry", nm), p_raw)
+                          how, n_win, ("odometry", nm), p_raw, bound=0.0)
                    for i, nm in enumerate(names))
     random_alphas = tuple(Figure(f"odometry.random.{nm}", float(a_rnd[i]), float(s_rnd[i]),
-                                 how, n_win, (), p_rnd)
+                                 how, n_win, (), p_rnd, bound=0.0)
                           for i, nm in enumerate(names))
     zi = z[inl]
     sys_plots = (Histogram(zi[:, 0], 1.0), Histogram(zi[:, 2], 1.0), Histogram(zi[:, 2], 1.0))
+    # the scales are ratios (judged against 1, their value); a drift of 0 is a value like
+    # any other, judged against the random heading error over a metre
     systematic = tuple(
         Figure(f"odometry.systematic.{nm}", float(v), float(sys_sig[i]),
                "weighted least squares, block bootstrap", n_in,
-               ("odometry", "systematic", nm), sys_plots[i])
-        for i, (nm, v) in enumerate((("trans_scale", k), ("rot_scale", rs),
-                                     ("drift_per_m", drift))))
+               ("odometry", "systematic", nm), sys_plots[i], scale=scale)
+        for i, (nm, v, scale) in enumerate((("trans_scale", k, None), ("rot_scale", rs, None),
+                                            ("drift_per_m", drift, srm))))
     diff_plots = (Histogram(zi[:, 0], 1.0), Histogram(zi[:, 1], 1.0),
                   Histogram(zi[:, 2], 1.0), Histogram(zi[:, 2], 1.0))
     diffusion = tuple(
         Figure(f"odometry.diffusion.{nm}", float(v), float(sys_sig[3 + i]),
-               "ML, block bootstrap", n_in, (), diff_plots[i])
+               "ML, block bootstrap", n_in, (), diff_plots[i], bound=0.0)
         for i, (nm, v) in enumerate((("trans_sigma", st), ("lateral_sigma", sl),
                                      ("rot_sigma", sr), ("rot_sigma_per_m", srm))))
     return OdometryFit(alphas, random_alphas, systematic, diffusion, n_in, len(m) - n_in)

@@ -10,6 +10,7 @@ from pathlib import Path
 import yaml
 
 from fusion.calibrate.figures import Figure
+from fusion.calibrate.identify import identify
 from fusion.calibrate.logdata import LogData, read_log
 from fusion.calibrate.odometry import WINDOW_S, fit_odometry
 from fusion.calibrate.rangefix import fit_range_localizer
@@ -71,6 +72,23 @@ def _base_value(raw: dict[str, object], key: tuple[str, ...], default: object) -
     return str(node)
 
 
+def _number(text: str) -> float | None:
+    """The base value as a number (the text of :func:`_base_value`), None when it is not
+    one."""
+    try:
+        return float(text.removesuffix(" (default)"))
+    except ValueError:
+        return None
+
+
+def _note(f: Figure, source: str) -> str:
+    """The comment line of a figure without a robot-file key."""
+    name = f.name.split(".", 1)[1]
+    if f.not_identifiable is not None:
+        return f"{name}: not identifiable from {source}: {f.not_identifiable}"
+    return f"{name}: {f.text()} ({f.method})"
+
+
 def calibrate(map_path: str | Path, log_path: str | Path, robot_path: str | Path | None = None,
               options: CalibrationOptions | None = None) -> Calibration:
     """Calibrate the base robot (default: the shipped default robot) from a log.
@@ -93,27 +111,23 @@ def calibrate(map_path: str | Path, log_path: str | Path, robot_path: str | Path
     skipped: list[str] = []
     notes: dict[tuple[str, ...], list[str]] = {}
     base_values: dict[str, str] = {}
+    sections: list[tuple[tuple[str, ...], str]] = []  # fitted localizers, their names
 
     odo = fit_odometry(data, window_s=opt.window_s, reps=opt.reps, seed=opt.seed)
     if odo is None:
         skipped.append("odometry: fewer than 20 moving increments with ground truth")
     else:
         figures += odo.figures()
-        for f in odo.alphas:
+        for f, r in zip(odo.alphas, odo.random_alphas, strict=True):
             base_values[f.name] = _base_value(raw, f.key, getattr(robot.odometry, f.key[-1]))
+            # the random alphas are an alternative value of the same keys
+            base_values[r.name] = base_values[f.name]
         for f in odo.systematic:
             base_values[f.name] = _base_value(
                 raw, f.key, getattr(robot.odometry.systematic, f.key[-1]))
-        notes[("odometry",)] = [
-            "systematic: the starting values of the odometry's online self-calibration",
-            "(measured / true); the alphas above also cover the systematic error, so they",
-            "stay valid before the self-calibration has converged (or with it disabled);",
-            "alphas of the random error alone: "
-            + ", ".join(f"{f.name.rsplit('.', 1)[-1]}: {f.value:.4g}" for f in odo.random_alphas),
-        ]
     compass_fit = landmarks_fit = None
     for spec in robot.localizers:
-        section = ("localizers", spec.name)
+        section: tuple[str, ...] = ("localizers", spec.name)
         found: list[Figure] = []
         if spec.kind == "compass":
             compass_fit = compass_fit or fit_compass(data, reps=opt.reps, seed=opt.seed)
@@ -140,17 +154,38 @@ def calibrate(map_path: str | Path, log_path: str | Path, robot_path: str | Path
         for f in found:
             if f.key:
                 base_values[f.name] = _base_value(raw, f.key, getattr(spec.config, f.key[-1]))
-        notes[section] = [f"{f.name.split('.', 1)[1]}: {f.text()} ({f.method})"
-                          for f in found if not f.key]
         figures += found
+        sections.append((section, spec.name))
+    figures = [identify(f, _number(base_values[f.name]) if f.name in base_values else None)
+               for f in figures]
+    random_alphas = [f for f in figures if f.name.startswith("odometry.random.")]
+    if random_alphas:
+        notes[("odometry",)] = [
+            "systematic: the starting values of the odometry's online self-calibration",
+            "(measured / true); the alphas above also cover the systematic error, so they",
+            "stay valid before the self-calibration has converged (or with it disabled);",
+            "alphas of the random error alone: "
+            + ", ".join(f"{f.name.rsplit('.', 1)[-1]}: {f.value:.4g}"
+                        + ("" if f.identified else " (not identifiable)")
+                        for f in random_alphas),
+        ]
+    for section, prefix in sections:
+        lines = [_note(f, str(log_path)) for f in figures
+                 if not f.key and f.name.split(".", 1)[0] == prefix]
+        if lines:
+            notes.setdefault(section, []).extend(lines)
+    kept = [f.name for f in figures if f.key and not f.identified]
     header = [
         f"Calibrated by `fusion calibrate` from {log_path}",
         f"(map {map_path}, base {base_path.name}): each figure it set has a comment with",
         "its uncertainty (1 sigma) and the log; the figures without a key are comment lines",
-        "under their section (docs/calibration.md).",
+        "under their section (docs/calibration.md). A figure the log does not identify",
+        "keeps the base's value, with a comment saying why.",
         *(f"Not calibrated: {s}." for s in skipped),
+        *([f"Kept at the base's value (not identifiable from the log): {', '.join(kept)}."]
+          if kept else []),
     ]
     text = render_robot(base_text, figures, str(log_path), notes, header)
-    if any(not math.isfinite(f.value) for f in figures if f.key):
+    if any(not math.isfinite(f.written) for f in figures if f.key):
         raise RuntimeError("a calibrated figure is not finite")  # a bug, not bad input
     return Calibration(tuple(figures), text, base_values, tuple(skipped), data)

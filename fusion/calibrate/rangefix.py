@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.optimize import minimize
@@ -233,15 +233,15 @@ def fit_range_localizer(name: str, config: HoughConfig, field_map: FieldMap,
         final[k] = v
         method = "ML over a grid, parabola" + (" (at the grid's edge)" if edge else "")
         figures.append(Figure(f"{name}.{k}", v, s, method, runner.run(values).fixes,
-                              ("localizers", name, k)))
+                              ("localizers", name, k), bound=0.0))
     run = runner.run(final)
     hist = Histogram(run.whitened, 1.0)
-    figures = [Figure(f.name, f.value, f.sigma, f.method, f.samples, f.key, hist)
-               for f in figures]
+    figures = [replace(f, plot=hist) for f in figures]
     figures.append(Figure(f"{name}.outlier_rate", run.outlier_rate,
                           math.sqrt(run.outlier_rate * (1 - run.outlier_rate)
                                     / max(run.fixes, 1)),
-                          "mixture weight by EM, binomial", run.fixes, ()))
+                          "mixture weight by EM, binomial", run.fixes, (), bound=0.0,
+                          scale=1.0))
     inl = run.full & (run.post_outlier < 0.5) & np.isfinite(run.mean_range) \
         & np.isfinite(run.lines)
     if inl.sum() >= 10:
@@ -273,12 +273,14 @@ def fit_range_localizer(name: str, config: HoughConfig, field_map: FieldMap,
             value = math.sqrt(math.exp(float(x0 @ c))) * scale
             # delta method: d sigma / d c = sigma / 2 * x0
             sd = value / 2.0 * math.sqrt(float(np.sum((x0 * sg) ** 2)))
+            # an exponent of 0 (no dependence) is a value like any other: judged against 1
             figures += [
-                Figure(f"{name}.{label}_sigma_{unit} ({at})", value, sd, glm, nin, (), curve),
+                Figure(f"{name}.{label}_sigma_{unit} ({at})", value, sd, glm, nin, (), curve,
+                       bound=0.0),
                 Figure(f"{name}.{label}_sigma_range_exponent", float(c[1]) / 2,
-                       float(sg[1]) / 2, glm, nin, (), curve),
+                       float(sg[1]) / 2, glm, nin, (), curve, scale=1.0),
                 Figure(f"{name}.{label}_sigma_lines_exponent", float(c[2]) / 2,
-                       float(sg[2]) / 2, glm, nin, (), curve),
+                       float(sg[2]) / 2, glm, nin, (), curve, scale=1.0),
             ]
     for label, which in (("", run), ("_base", base)):
         w = which.whitened[np.abs(which.whitened) < 10.0]  # the outliers left out
@@ -287,5 +289,5 @@ def fit_range_localizer(name: str, config: HoughConfig, field_map: FieldMap,
             f"{name}.normalized_error_rms{label}", rms, rms / math.sqrt(2 * max(len(w), 1)),
             "RMS of the whitened residuals within 10 sigma (1 = consistent), at the "
             + ("fitted keys" if not label else "base file's keys"), which.fixes, (),
-            Histogram(which.whitened, 1.0)))
+            Histogram(which.whitened, 1.0), bound=0.0))
     return RangeFit(name, tuple(figures), run.frames, run.fixes)

@@ -12,7 +12,7 @@ import numpy as np
 
 from fusion.calibrate.figures import Curve, Figure, Histogram
 
-__all__ = ["plot_name", "write_report"]
+__all__ = ["plot_name", "summary", "write_report"]
 
 
 def plot_name(fig: Figure) -> str:
@@ -53,28 +53,65 @@ def _draw(fig: Figure, path: Path) -> None:
     canvas.savefig(path)
 
 
+def summary(figures: Sequence[Figure], cycles: int, source: str, robot_out: str) -> str:
+    """The command's one summary line: what was written, and which figures kept the base's
+    value, and why."""
+    keyed = [f for f in figures if f.key]
+    kept = [f for f in keyed if not f.identified and f.base is not None]
+    others = [f for f in figures if not f.key and not f.identified]
+    line = (f"fusion calibrate: {len(keyed)} robot-file figures and "
+            f"{len(figures) - len(keyed)} others from {source} ({cycles} cycles) -> {robot_out}")
+    if kept:
+        line += (f"; {len(kept)} kept at the base's value, not identifiable from {source}: "
+                 + "; ".join(f"{f.name}: {f.not_identifiable}" for f in kept))
+    else:
+        line += "; every robot-file figure identified"
+    if others:
+        line += (f"; {len(others)} others not identifiable (comments): "
+                 + ", ".join(f.name for f in others))
+    return line
+
+
+def _written(f: Figure) -> str:
+    """What the robot file holds: the estimate, the base's value, or (a figure without a
+    key) a comment."""
+    if not f.key:
+        return "comment" if f.identified else "comment: not identifiable"
+    if f.identified:
+        return "estimate"
+    return f"base ({f.written:.4g}): not identifiable" if f.base is not None else "estimate"
+
+
 def write_report(folder: str | Path, figures: Sequence[Figure], base: Mapping[str, str],
                  source: str, robot_out: str) -> Path:
     """Write ``report.md`` and the plots into ``folder`` (created); returns the report.
+
+    The table says, per figure, what the robot file holds; a section lists the figures
+    the log does not identify and why.
 
     ``base`` maps a figure's name to the base robot file's value, as text.
     """
     out = Path(folder)
     out.mkdir(parents=True, exist_ok=True)
-    rows = ["| figure | calibrated | base file | method | readings | plot |",
-            "|---|---|---|---|---|---|"]
+    rows = ["| figure | calibrated | base file | written | method | readings | plot |",
+            "|---|---|---|---|---|---|---|"]
     for f in figures:
         png = ""
         if f.plot is not None:
             png = plot_name(f)
             _draw(f, out / png)
             png = f"[{png}]({png})"
-        rows.append(f"| `{f.name}` | {f.text()} | {base.get(f.name, '')} | {f.method} | "
-                    f"{f.samples} | {png} |")
+        rows.append(f"| `{f.name}` | {f.text()} | {base.get(f.name, '')} | {_written(f)} | "
+                    f"{f.method} | {f.samples} | {png} |")
+    flagged = [f for f in figures if not f.identified]
+    why = [f"- `{f.name}`: {'base value kept' if f.key and f.base is not None else 'no value'}"
+           f"; {f.not_identifiable}" for f in flagged]
     text = "\n".join([
         f"# Calibration of {source}", "",
         f"Robot file written: `{robot_out}`. Uncertainties are one standard deviation.", "",
-        *rows, ""])
+        *rows, "",
+        f"## Not identifiable from the log ({len(flagged)} figures)", "",
+        *(why or ["None: the log determines every figure."]), ""])
     report = out / "report.md"
     report.write_text(text, encoding="utf-8")
     return report

@@ -84,7 +84,9 @@ def render_robot(base_text: str, figures: Sequence[Figure], source: str,
     base_text : str
         The base robot file.
     figures : sequence of Figure
-        Those with a ``key`` are set there (the key's parents must exist in the base).
+        Those with a ``key`` are set there (the key's parents must exist in the base) to
+        their ``written`` value: the estimate, or the base's value for a figure the log does
+        not identify (its comment then says why).
     source : str
         The log, named in each comment.
     notes : mapping, optional
@@ -110,9 +112,13 @@ def render_robot(base_text: str, figures: Sequence[Figure], source: str,
             if not isinstance(node.get(part), dict):
                 node[part] = {}
             node = node[part]
-        node[f.key[-1]] = float(f.value)
-        comments[f.key] = (f"+- {f.sigma:.2g} (1 sigma; {f.method}; {f.samples} readings)"
-                           f" from {source}")
+        node[f.key[-1]] = float(f.written)
+        if f.not_identifiable is not None:
+            kept = "base value kept" if f.base is not None else "estimate written (no base)"
+            comments[f.key] = f"{kept}, not identifiable from {source}: {f.not_identifiable}"
+        else:
+            comments[f.key] = (f"+- {f.sigma:.2g} (1 sigma; {f.method}; {f.samples} readings)"
+                               f" from {source}")
     out = list(lead)
     if out:
         out.append("#")

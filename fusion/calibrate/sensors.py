@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import minimize, minimize_scalar
 
-from fusion.calibrate.figures import Curve, Figure, Histogram, block_bootstrap
+from fusion.calibrate.figures import Curve, Figure, Histogram, Regime, block_bootstrap
 from fusion.calibrate.logdata import LogData
 from fusion.geometry import wrap_angle_array
 from fusion.types import FieldMap, FloatArray
@@ -135,13 +135,14 @@ def fit_compass(data: LogData, *, reps: int = 100, seed: int = 0) -> CompassFit 
         curve = Curve(dn, np.degrees(np.abs(e - b)), xs,
                       np.degrees(np.sqrt(s * s + (D * _ramp(xs, R, d0)) ** 2)),
                       "nearest robot, m", "|heading error - bias|, deg (model: RMS)")
+        within = "compass readings within {t} m of another robot"
         figures += [
             Figure("compass.disturbance_radius_m", R, float(sig[2]),
                    "moments of the squared error against a ramp, block bootstrap", n, (),
-                   curve),
+                   curve, bound=0.0, regime=Regime(dn, 1.0, False, within)),
             Figure("compass.disturbance_rms_deg", deg(D), deg(float(sig[3])),
                    "moments of the squared error against a ramp, block bootstrap", n, (),
-                   curve),
+                   curve, bound=0.0, regime=Regime(dn, 1.0, False, within, at=R)),
         ]
         sel = clean
         share_sigma = math.sqrt(max(disturbed * (1 - disturbed), 1e-12) / n)
@@ -159,13 +160,16 @@ def fit_compass(data: LogData, *, reps: int = 100, seed: int = 0) -> CompassFit 
     figures = [
         Figure("compass.sigma_deg", deg(s), deg(float(sig[1])),
                "trimmed moments, block bootstrap", int(sel.sum()),
-               ("localizers", "", "sigma_deg"), hist),
+               ("localizers", "", "sigma_deg"), hist, bound=0.0),
+        # a bias is judged against the noise it sits in: 0 is a value like any other
         Figure("compass.bias_deg", deg(b), deg(float(sig[0])),
-               "trimmed moments, block bootstrap", int(sel.sum()), (), hist),
+               "trimmed moments, block bootstrap", int(sel.sum()), (), hist, scale=deg(s)),
         Figure("compass.offset_deg", -deg(b), deg(float(sig[0])),
-               "minus the bias", int(sel.sum()), ("localizers", "", "offset_deg"), hist),
+               "minus the bias", int(sel.sum()), ("localizers", "", "offset_deg"), hist,
+               scale=deg(s)),
         Figure("compass.disturbed_share", disturbed, share_sigma,
-               "share beyond the disturbance radius or the gate, binomial", n, (), None),
+               "share beyond the disturbance radius or the gate, binomial", n, (), None,
+               bound=0.0, scale=1.0),
         *figures,
     ]
     return CompassFit(tuple(figures), n)
@@ -305,24 +309,30 @@ def fit_landmarks(data: LogData, field_map: FieldMap, *, reps: int = 50, seed: i
     method = "ML after a 4-sigma gate, block bootstrap"
     sum_method = "ML after a 4-sigma gate, block bootstrap or profile likelihood"
     figs = [Figure("landmarks.bearing_sigma_deg", deg(est[0]), deg(float(sig[0])), method,
-                   int(inl.sum()), ("localizers", "", "bearing_sigma_deg"), hb)]
+                   int(inl.sum()), ("localizers", "", "bearing_sigma_deg"), hb, bound=0.0)]
     if np.isfinite(est[1]):
         z = er[rin] / np.maximum(est[1], est[2] * r[rin])
         hr = Histogram(z, 1.0)
         zs = er[rin] / (est[3] + est[4] * r[rin])
         hs = Histogram(zs, 1.0)
         nr = int(rin.sum())
+        rr = r[rin]
+        # each term of a range model rests on the observations where it is the larger one
+        near, far = "landmark observations nearer than {t} m", \
+            "landmark observations farther than {t} m"
         figs += [
             Figure("landmarks.range_sigma_rel", float(est[2]), float(sig[2]), method, nr,
-                   ("localizers", "", "range_sigma_rel"), hr),
+                   ("localizers", "", "range_sigma_rel"), hr, bound=0.0,
+                   regime=Regime(rr, float(est[1]), True, far)),
             Figure("landmarks.range_sigma_min_m", float(est[1]), float(sig[1]), method, nr,
-                   ("localizers", "", "range_sigma_min_m"), hr),
+                   ("localizers", "", "range_sigma_min_m"), hr, bound=0.0,
+                   regime=Regime(rr, float(est[2]), False, near)),
             Figure("landmarks.range_sigma_m", float(est[3]), float(sig[3]), sum_method, nr, (),
-                   hs),
+                   hs, bound=0.0, regime=Regime(rr, float(est[4]), False, near)),
             Figure("landmarks.range_sigma_frac", float(est[4]), float(sig[4]), sum_method, nr,
-                   (), hs),
+                   (), hs, bound=0.0, regime=Regime(rr, float(est[3]), True, far)),
         ]
     figs.append(Figure("landmarks.false_rate", float(est[5]), float(sig[5]),
                        "share outside the 4-sigma gate or with no compatible landmark, "
-                       "block bootstrap", n, (), None))
+                       "block bootstrap", n, (), None, bound=0.0, scale=1.0))
     return LandmarksFit(tuple(figs), n)

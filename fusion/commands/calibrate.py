@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from fusion.calibrate.pipeline import CalibrationOptions, calibrate
-from fusion.calibrate.report import write_report
+from fusion.calibrate.report import summary, write_report
 from fusion.calibrate.robotfile import write_robot
 from fusion.errors import UsageError
 from fusion.robot import check_robot, default_robot_path
@@ -80,10 +80,8 @@ def run(args: argparse.Namespace) -> int:
     write_robot(args.out, result.robot_text)
     if args.report:
         write_report(args.report, result.figures, result.base_values, args.log, args.out)
-    keyed = [f for f in result.figures if f.key]
-    print(f"fusion calibrate: {len(keyed)} robot-file figures and "
-          f"{len(result.figures) - len(keyed)} others from {args.log} "
-          f"({len(result.data.cycle_t)} cycles) -> {args.out}", file=sys.stderr)
+    print(summary(result.figures, len(result.data.cycle_t), args.log, args.out),
+          file=sys.stderr)
     for s in result.skipped:
         print(f"fusion calibrate: not calibrated: {s}", file=sys.stderr)
     return 0
