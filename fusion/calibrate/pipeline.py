@@ -1,5 +1,6 @@
 """All of the calibration for one log: read it, fit every figure the base robot has a
-localizer for, and render the robot file (and the report)."""
+localizer for, judge whether the log identifies each (:mod:`fusion.calibrate.identify`:
+those it does not keep the base's value), and render the robot file (and the report)."""
 
 from __future__ import annotations
 
@@ -40,8 +41,9 @@ class CalibrationOptions:
 
 @dataclass(frozen=True, slots=True, eq=False)
 class Calibration:
-    """The result: every figure (robot-file ones first in each section), the robot file's
-    text, the base file's values by figure name, and the sections left out with why."""
+    """The result: every figure (robot-file ones first in each section; each says whether
+    the log identifies it, :mod:`fusion.calibrate.identify`), the robot file's text, the
+    base file's values by figure name, and the sections left out with why."""
 
     figures: tuple[Figure, ...]
     robot_text: str
@@ -111,7 +113,7 @@ def calibrate(map_path: str | Path, log_path: str | Path, robot_path: str | Path
     skipped: list[str] = []
     notes: dict[tuple[str, ...], list[str]] = {}
     base_values: dict[str, str] = {}
-    sections: list[tuple[tuple[str, ...], str]] = []  # fitted localizers, their names
+    sections: list[tuple[tuple[str, ...], list[str]]] = []  # keyless figures per section
 
     odo = fit_odometry(data, window_s=opt.window_s, reps=opt.reps, seed=opt.seed)
     if odo is None:
@@ -155,7 +157,7 @@ def calibrate(map_path: str | Path, log_path: str | Path, robot_path: str | Path
             if f.key:
                 base_values[f.name] = _base_value(raw, f.key, getattr(spec.config, f.key[-1]))
         figures += found
-        sections.append((section, spec.name))
+        sections.append((section, [f.name for f in found if not f.key]))
     figures = [identify(f, _number(base_values[f.name]) if f.name in base_values else None)
                for f in figures]
     random_alphas = [f for f in figures if f.name.startswith("odometry.random.")]
@@ -169,11 +171,9 @@ def calibrate(map_path: str | Path, log_path: str | Path, robot_path: str | Path
                         + ("" if f.identified else " (not identifiable)")
                         for f in random_alphas),
         ]
-    for section, prefix in sections:
-        lines = [_note(f, str(log_path)) for f in figures
-                 if not f.key and f.name.split(".", 1)[0] == prefix]
-        if lines:
-            notes.setdefault(section, []).extend(lines)
+    by_name = {f.name: f for f in figures}
+    for section, names in sections:
+        notes[section] = [_note(by_name[n], str(log_path)) for n in names]
     kept = [f.name for f in figures if f.key and not f.identified]
     header = [
         f"Calibrated by `fusion calibrate` from {log_path}",

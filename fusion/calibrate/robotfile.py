@@ -2,7 +2,8 @@
 
 The output keeps the base file's leading comment block and its keys in their order, sets
 each calibrated key (adding it where the base leaves it to its default), and writes beside
-it a comment with its uncertainty, the method and the log it came from. Figures without a
+it a comment with its uncertainty, the method and the log it came from; a figure the log
+does not identify keeps the base's value, and its comment says why. Figures without a
 robot-file key (the systematic odometry error, the simulator-style noise figures...) go
 into comment lines under their section. Comments are written here, not by a YAML library
 (the project has none that round-trips comments): the data is emitted in block style with
