@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -131,6 +132,12 @@ def test_the_robot_file_keeps_the_base_value_with_the_reason(tmp_path: Path) -> 
     assert spec.config.range_sigma_rel == pytest.approx(0.2)
     line = next(ln for ln in text.splitlines() if "range_sigma_min_m:" in ln)
     assert "# base value kept, not identifiable from the.log: its 95 % interval" in line
+    # a key whose base has no number to keep: the estimate, and the comment says so
+    odd = dataclasses.replace(kept, base=None)
+    assert odd.written == 0.1
+    text = render_robot(BASE.read_text(), [odd], "the.log")
+    line = next(ln for ln in text.splitlines() if "range_sigma_min_m:" in ln)
+    assert "# estimate written (no base), not identifiable from the.log: its 95 %" in line
 
 
 def test_the_summary_line_and_the_report_say_which_figures_were_kept(tmp_path: Path) -> None:
@@ -152,6 +159,11 @@ def test_the_summary_line_and_the_report_say_which_figures_were_kept(tmp_path: P
     assert "- `landmarks.range_sigma_min_m`: base value kept; its 95 % interval" in text
     assert "- `landmarks.range_sigma_m`: no value; " in text
     assert "| base (0.05): not identifiable |" in text
+    assert "| comment: not identifiable |" in text
+    assert "| estimate |" in text
+    clean = write_report(tmp_path / "clean", [fine], {}, "the.log", "out.yaml").read_text()
+    assert "## Not identifiable from the log (0 figures)\n\nNone: the log determines every" \
+        " figure." in clean
 
 
 def test_round_trip_counts_recovered_and_honestly_flagged_figures_apart() -> None:
@@ -214,6 +226,12 @@ def test_landmarks_seen_only_far_keep_the_base_range_floor_and_say_why(
     assert f"kept at the base's value, not identifiable from {log}:" in err
     assert "landmarks.range_sigma_min_m: only 0 landmark observations nearer than" in err
     assert "- `landmarks.range_sigma_min_m`: base value kept; only 0 landmark" in report
+    header = next(ln for ln in text.splitlines() if ln.startswith("# Kept at the base's"))
+    assert header.startswith("# Kept at the base's value (not identifiable from the log): ")
+    assert "landmarks.range_sigma_min_m" in header
+    # the odometry's comment marks a random alpha the log does not identify
+    assert re.search(r"# alphas of the random error alone: .*a2: [^,]* \(not identifiable\)",
+                     text)
     # the proportional term of the simulator's form rests on the far ones: no regime here
     # for the constant one to separate from it
     assert f"# range_sigma_frac: not identifiable from {log}: " in text
