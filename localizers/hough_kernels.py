@@ -652,7 +652,7 @@ def lines_kernel(
 
 
 @_jit
-def _no_lines(status: int, k: int, n_points: int) -> Any:
+def _no_lines(status: int | np.int64, k: int | np.int64, n_points: int) -> Any:
     """:func:`lines_kernel`'s result without lines (mirrors ``Lines.empty``)."""
     z = np.zeros(0)
     return (
@@ -1336,7 +1336,9 @@ def _track_points(
 
 
 @_jit
-def _no_track(n_points: int, status: int, k: int, n_lines: int) -> Any:
+def _no_track(
+    n_points: int | np.int64, status: int | np.int64, k: int | np.int64, n_lines: int | np.int64
+) -> Any:
     """:func:`tracking_kernel`'s result without a match."""
     return (
         n_points, status, k, n_lines, 0, False, 0, (0.0, 0.0, 0.0), np.zeros((3, 3)),
