@@ -20,7 +20,7 @@ import time
 from pathlib import Path
 
 from fusion.compare.policy import build_policy, cached_map
-from fusion.compare.runner import compare
+from fusion.compare.run import compare
 from fusion.compare.sidecar import write_sidecar
 from fusion.logio import LogWriter
 from fusion.replay import replay

@@ -8,7 +8,8 @@ from typing import Any
 
 import pytest
 
-from fusion.compare.runner import compare, run_jobs
+from fusion.compare.run import compare
+from fusion.compare.runner import run_jobs
 from fusion.compare.sidecar import write_sidecar
 from fusion.errors import UsageError
 from fusion.logio import LogWriter

@@ -15,7 +15,8 @@ import pytest
 from fusion.commands import compare as compare_cmd
 from fusion.commands import export as export_cmd
 from fusion.compare.metrics import metrics_from_files
-from fusion.compare.runner import compare, expand_logs, plan, run_jobs, summarize
+from fusion.compare.run import compare
+from fusion.compare.runner import expand_logs, plan, run_jobs, summarize
 from fusion.compare.sidecar import read_sidecar, sidecar_path, write_sidecar
 from fusion.compare.tum import export_estimates, export_ground_truth, tum_line
 from fusion.errors import InputError, UsageError

@@ -19,7 +19,7 @@ from fusion import progress
 from fusion.cli import main
 from fusion.compare.metrics import Trajectory
 from fusion.compare.rulestats import pool_rule_stats, rule_stats
-from fusion.compare.runner import compare
+from fusion.compare.run import compare
 from fusion.logio import LogWriter
 from fusion.provenance import file_sha256, provenance
 from fusion.types import ContextRecord, GroundTruthRecord, InitialPoseRecord, OdometryRecord, Pose

@@ -9,7 +9,8 @@ from typing import Any
 
 from fusion.compare.metrics import read_truth
 from fusion.compare.report import summary_markdown
-from fusion.compare.runner import compare, expand_logs
+from fusion.compare.run import compare
+from fusion.compare.runner import expand_logs
 from fusion.errors import UsageError
 from fusion.outputs import quiet_broken_pipe, refuse_clobber
 

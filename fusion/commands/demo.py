@@ -3,7 +3,7 @@
 It simulates the seeded RoboCup match scenarios of :data:`DEMO_SCENARIOS` (nominal,
 crowded, compass interference, crashes) into ``OUT/logs/`` with a sidecar each (the map
 and the events, see :mod:`fusion.compare.sidecar`), compares the policies of
-:data:`DEMO_POLICIES` on them (:func:`fusion.compare.runner.compare`), writes the report
+:data:`DEMO_POLICIES` on them (:func:`fusion.compare.run.compare`), writes the report
 to ``OUT/`` and prints the summary table.
 
 This command joins the simulator and the comparison, which do not import each other, so
@@ -21,7 +21,8 @@ from pathlib import Path
 from typing import Any
 
 from fusion.compare.report import summary_markdown
-from fusion.compare.runner import Comparison, compare
+from fusion.compare.run import compare
+from fusion.compare.runner import Comparison
 from fusion.compare.sidecar import write_sidecar
 from fusion.logio import LogWriter
 from fusion.sim.scenario import LoadedScenario, load_scenario

@@ -1,10 +1,10 @@
 """The sweep of logs x policies: plan the runs, execute them, pool the results.
 
-:func:`compare` is the library function behind ``fusion compare``: it expands the log
-globs, finds each log's map (``--map``, else the log's sidecar, see
-:mod:`fusion.compare.sidecar`), replays every log under every policy, computes the
-metrics (:mod:`fusion.compare.metrics`) and writes the report
-(:mod:`fusion.compare.report`).
+:func:`plan` expands the log globs and finds each log's map (``--map``, else the log's
+sidecar, see :mod:`fusion.compare.sidecar`); :func:`run_jobs` replays every log under
+every policy and computes the metrics (:mod:`fusion.compare.metrics`); :func:`summarize`
+pools them. :func:`fusion.compare.run.compare` joins these to the report
+(:mod:`fusion.compare.report`), which this module does not import.
 
 Executors
 ---------
@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import glob as globlib
 import multiprocessing
-import time
 from collections.abc import Iterable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
@@ -60,7 +59,6 @@ __all__ = [
     "Executor",
     "Job",
     "RunResult",
-    "compare",
     "expand_logs",
     "plan",
     "run_job",
@@ -453,43 +451,6 @@ def summarize(results: Sequence[RunResult]) -> dict[str, Metrics]:
             cycles_per_s=cycles / secs if secs > 0 else None,
         )
     return out
-
-
-def compare(
-    logs: Sequence[str],
-    policies: Sequence[str],
-    out: str | Path,
-    map_path: str | Path | None = None,
-    robot: str | Path | None = None,
-    n_jobs: int = 1,
-    executor: Executor = "local",
-    scheduler: Any = None,
-    progress: bool = True,
-    plots: bool = True,
-    thresholds: Thresholds | None = None,
-) -> Comparison:
-    """Replay every log matching the globs ``logs`` under every policy and write the
-    report in ``out`` (see docs/compare.md for the files).
-
-    Returns
-    -------
-    Comparison
-
-    Raises
-    ------
-    UsageError, InputError
-        See :func:`plan` and :func:`run_jobs`.
-    """
-    from fusion.compare.report import write_report
-
-    paths = expand_logs(logs)
-    jobs = plan(paths, policies, out, map_path, robot, thresholds)
-    start = time.perf_counter()
-    results = run_jobs(jobs, executor, n_jobs, scheduler, progress)
-    wall = time.perf_counter() - start
-    cmp = Comparison(results, summarize(results), Path(out), wall)
-    write_report(cmp, plots=plots)
-    return cmp
 
 
 def iter_runs(cmp: Comparison, log_label: str) -> Iterator[RunResult]:
