@@ -19,7 +19,7 @@ from fusion.types import Mode
 from rules.schema import Value
 
 __all__ = ["DEFAULT_RELEASE", "METHODS", "Decision", "FiredRule", "Gate", "HoldRelease",
-           "MergeMethod", "MergeSpec", "json_value", "make_decision", "make_fired"]
+           "MergeMethod", "MergeSpec", "json_value"]
 
 MergeMethod: TypeAlias = Literal["replace", "inverse_covariance", "blend", "ekf"]
 METHODS: tuple[MergeMethod, ...] = ("replace", "inverse_covariance", "blend", "ekf")
@@ -226,33 +226,6 @@ class Decision:
             "invalid": list(self.invalid),
             "displaced": None if self.displaced is None else list(self.displaced),
         }
-
-
-def make_decision(t: float, strategy: Mode, use: tuple[str, ...], ignore: tuple[str, ...],
-                  merge: Mapping[str, MergeSpec], gates: Mapping[str, Gate],
-                  fired: tuple[str, ...], stopped_by: str | None,
-                  trace: tuple[FiredRule, ...], invalid: tuple[str, ...],
-                  displaced: tuple[float, float] | None = None,
-                  release: HoldRelease = DEFAULT_RELEASE) -> Decision:
-    """The same object as ``Decision(...)``, built about 5x faster (the per-cycle path).
-
-    A frozen dataclass's ``__init__`` sets each field through ``object.__setattr__``; this
-    fills the instance dictionary in one step instead. The result is equal to, and
-    indistinguishable from, one built by the constructor.
-    """
-    d = object.__new__(Decision)
-    d.__dict__.update(t=t, strategy=strategy, use=use, ignore=ignore, merge=merge,
-                      gates=gates, fired=fired, stopped_by=stopped_by, trace=trace,
-                      invalid=invalid, displaced=displaced, release=release)
-    return d
-
-
-def make_fired(name: str, values: Mapping[str, Value]) -> FiredRule:
-    """The same object as ``FiredRule(name, values)``, built faster (see
-    :func:`make_decision`)."""
-    f = object.__new__(FiredRule)
-    f.__dict__.update(name=name, values=values)
-    return f
 
 
 def json_value(v: Value) -> Value:

@@ -43,7 +43,7 @@ from types import MappingProxyType
 import numpy as np
 
 from fusion.types import Mode
-from rules.decision import Decision, FiredRule, Gate, MergeSpec, make_decision, make_fired
+from rules.decision import Decision, FiredRule, Gate, MergeSpec
 from rules.expr import Compiled, Temporal, TruthFn
 from rules.loader import GateLayer, MergeLayer, Rule, RuleSet, load_rules
 from rules.schema import SchemaLike, Value
@@ -416,11 +416,11 @@ class Interpreter:
         trace: tuple[FiredRule, ...] = ()
         if fired:
             names = tuple([r.name for r in fired])
-            trace = tuple([make_fired(r.name, {label: v[slot] for label, slot in r.when.reads})
+            trace = tuple([FiredRule(r.name, {label: v[slot] for label, slot in r.when.reads})
                            for r in fired])
         self._prev_t = t
         self._prev_mode = strategy
         self._count += 1
-        return make_decision(t, strategy, sets[0], sets[1], layers.merge, gates, names,
-                             stopped_by, trace, tuple(sorted(invalid)) if invalid else (),
-                             displaced, self.rules.hold)
+        return Decision(t, strategy, sets[0], sets[1], layers.merge, gates, names,
+                        stopped_by, trace, tuple(sorted(invalid)) if invalid else (),
+                        displaced, self.rules.hold)

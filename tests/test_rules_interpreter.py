@@ -343,23 +343,6 @@ def test_shipped_trust_all_applies_everything() -> None:
     assert d.fired == ()
 
 
-def test_fast_constructors_equal_the_dataclass_ones() -> None:
-    from types import MappingProxyType
-
-    from rules.decision import Decision, FiredRule, make_decision, make_fired
-
-    m = MappingProxyType({"hough": MergeSpec()})
-    g = MappingProxyType({"hough": Gate()})
-    f = make_fired("r", {"crash": True})
-    assert f == FiredRule("r", {"crash": True})
-    a = make_decision(1.0, Mode.ACTIVE, ("hough",), (), m, g, ("r",), "r", (f,), ())
-    b = Decision(1.0, Mode.ACTIVE, ("hough",), (), m, g, ("r",), "r", (f,), ())
-    assert a == b
-    assert repr(a) == repr(b)
-    with pytest.raises(AttributeError):
-        a.t = 2.0  # type: ignore[misc]
-
-
 def test_docs_python_examples_run(capsys: pytest.CaptureFixture[str],
                                   monkeypatch: pytest.MonkeyPatch) -> None:
     docs = Path(__file__).resolve().parent.parent / "docs" / "rules.md"
