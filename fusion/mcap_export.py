@@ -10,10 +10,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import orjson
-
-from fusion.errors import InputError, reading
+from fusion.errors import InputError
 from fusion.foxglove_mcap import McapReplayWriter, check_output, state_of
+from fusion.jsonlines import json_objects
 from fusion.logio import EstimateRow, read_cycles, read_estimates
 from fusion.maps import load_map
 from fusion.types import Cycle, FieldMap
@@ -32,19 +31,11 @@ class ExportSummary:
 
 def _trace_rows(path: str | Path) -> Iterator[tuple[int, Mapping[str, Any]]]:
     """The trace file's objects with their 1-based line numbers (blank lines skipped)."""
-    with reading(str(path)), open(path, "rb") as f:
-        for n, raw in enumerate(f, start=1):
-            if not raw.strip():
-                continue
-            try:
-                obj = orjson.loads(raw)
-            except orjson.JSONDecodeError as exc:
-                raise InputError.single(str(path), n, 0, "(line)",
-                                        f"not valid JSON: {exc}") from None
-            if not isinstance(obj, dict) or not isinstance(obj.get("t"), int | float):
-                raise InputError.single(str(path), n, 0, "t",
-                                        "expected a trace object with a number 't'")
-            yield n, obj
+    for n, obj in json_objects(path):
+        if not isinstance(obj.get("t"), int | float):
+            raise InputError.single(str(path), n, 0, "t",
+                                    "expected a trace object with a number 't'")
+        yield n, obj
 
 
 def _aligned(name: str, line: int, t_file: float, t_cycle: float) -> None:

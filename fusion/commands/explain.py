@@ -22,10 +22,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import orjson
-
 from fusion.engine import Contradiction, Engine, StepInfo
-from fusion.errors import InputError, UsageError, reading
+from fusion.errors import InputError, UsageError
+from fusion.jsonlines import json_objects
 from fusion.logio import read_cycles
 from fusion.maps import load_map
 from fusion.policies import default_rules_path, make_policy
@@ -124,18 +123,7 @@ def explain(log: str | Path, map_path: str | Path, at: float, policy: str | None
 
 
 def _trace_lines(trace: str | Path) -> Iterator[dict[str, Any]]:
-    with reading(str(trace)), open(trace, "rb") as f:
-        for n, raw in enumerate(f, start=1):
-            if not raw.strip():
-                continue
-            try:
-                obj = orjson.loads(raw)
-            except orjson.JSONDecodeError as exc:
-                raise InputError.single(str(trace), n, 0, "(line)",
-                                        f"not valid JSON: {exc}") from None
-            if not isinstance(obj, dict):
-                raise InputError.single(str(trace), n, 0, "(line)", "expected an object")
-            yield obj
+    return (obj for _, obj in json_objects(trace))
 
 
 def policy_of_trace(trace: str | Path) -> RunPolicy:
