@@ -5,6 +5,11 @@
 # in pyproject.toml, and `make test-latest` runs the suite against the newest versions the
 # ranges allow, in .venv-latest (docs/development.md).
 PYTHON     ?= python3
+# Python may write its bytecode caches (__pycache__) in .venv and the source tree, as it
+# does by default: where the caller's environment forbids it, every process of a run, a
+# comparison's workers and the suite's subprocesses would compile the ~500 modules they
+# import again (about half a second each; the caches are git-ignored).
+unexport PYTHONDONTWRITEBYTECODE
 UV_VERSION := 0.13.15
 TOOLS      := .venv-tools
 UV         := $(TOOLS)/bin/uv
