@@ -841,6 +841,41 @@ class HoughLocalizer:
         disp = Displacement(pose, cov, H, z, R, bool(full), normal, float(rms), chi2)
         return match, disp, n_on
 
+    def compile_passes(self, points: FloatArray, prior: FloatArray, prior_cov: FloatArray) -> None:
+        """Load or compile every compiled kernel of tracking but the line kernel: the
+        visibility, the matching passes and the point refinement.
+
+        The lines come from the numpy reference, so the line kernel is neither called nor
+        compiled here; the passes' kernels get the types the fused tracking kernel gives
+        them. ``fusion warmup`` runs this in a second process while the first compiles the
+        line kernel, so that the two halves of the compilation overlap. Nothing is kept:
+        the localizer's state is as before.
+
+        Parameters
+        ----------
+        points : ndarray, shape (N, 2)
+            A scan, ``base`` frame, metres.
+        prior : ndarray, shape (3,)
+            The pose it was seen from, ``field`` frame.
+        prior_cov : ndarray, shape (3, 3)
+            The prior's covariance.
+        """
+        c = self.config
+        pts = kernel_input(self.usable(np.asarray(points, dtype=np.float64).reshape(-1, 2)))
+        x0, p0 = kernel_input(prior), kernel_input(prior_cov)
+        lines = find_lines(pts, self.transform, self.line_params, kernel="numpy")
+        if len(lines) and c.line_sigma_m > 0.0:
+            lines = _with_line_model(lines, c.line_sigma_m)
+        # the passes first (the larger half), the visibility kernel after them
+        vis = visible_segments(self.ref, x0[:2], c.max_range_m, "numpy")
+        if len(lines):
+            self._track_compiled(lines, pts, x0, p0, vis)
+        visible_segments(self.ref, x0[:2], c.max_range_m, "compiled")
+        field = self._refine_field()
+        refine_pose(field, pts, x0, c.refine_schedule_m, c.refine_huber_m, c.refine_inlier_m,
+                    kernel="compiled")
+        explained_count(field, pts, x0, min(max(c.refine_schedule_m), 0.05), "compiled")
+
     def _track_fused(
         self,
         points: FloatArray,

@@ -24,3 +24,45 @@ def test_every_warmup_setup_loads(setup: tuple[str, str, str | None]) -> None:
 
 def test_warm_up_warms_every_setup() -> None:
     assert warm_up(WARMUP_SETUPS[1:]) == len(WARMUP_SETUPS) - 1
+
+
+PASSES_PROBE = """
+import json
+import numba
+from fusion.commands.warmup import WARMUP_SETUPS, compile_passes, warm_up
+from localizers import hough_kernels as hk, point_kernels as pk
+
+def signatures():
+    return {f"{m.__name__}.{n}": len(f.signatures) for m in (hk, pk) for n in dir(m)
+            if isinstance(f := getattr(m, n), numba.core.registry.CPUDispatcher)
+            and f.signatures}
+
+done = compile_passes(WARMUP_SETUPS[-1])
+passes = signatures()
+warm_up(parallel=False)
+print(json.dumps({"done": done, "passes": passes, "all": signatures()}))
+"""
+
+
+def test_the_second_process_compiles_the_passes_as_the_tracking_kernel_calls_them(
+    tmp_path: Path,
+) -> None:
+    """:func:`compile_passes` loads the passes' kernels (not the line kernel) with the
+    types the fused tracking kernel gives them: the warm-up after it adds no second
+    signature to any of them. A fresh interpreter: in this one other tests have called
+    the kernels already."""
+    import json
+    import subprocess
+    import sys
+
+    script = tmp_path / "probe.py"
+    script.write_text(PASSES_PROBE)
+    out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                         check=True, cwd=REPO, timeout=600)
+    probe = json.loads(out.stdout)
+    assert probe["done"] == 1
+    passes = probe["passes"]
+    assert "localizers.hough_kernels.track_kernel" in passes
+    assert "localizers.point_kernels.refine_kernel" in passes
+    assert "localizers.hough_kernels.lines_kernel" not in passes
+    assert {n: k for n, k in probe["all"].items() if k != 1} == {}

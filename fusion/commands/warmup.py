@@ -15,17 +15,26 @@ the warm-up and finds no signature left), so later processes only load the cache
 from __future__ import annotations
 
 import argparse
+import contextlib
+import multiprocessing
+import os
 import sys
 import time
 from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
-from fusion.maps import load_map
-from fusion.policies import make_policy
-from fusion.robot import load_robot
+import numpy as np
 
-__all__ = ["WARMUP_SETUPS", "register", "run", "warm_up"]
+from fusion.maps import load_map
+from fusion.policies import build_engine, make_policy
+from fusion.robot import load_robot
+from fusion.types import RangePointsRecord
+from fusion.warmup import warmup_cycles
+from localizers.hough_localizer import HoughLocalizer
+
+__all__ = ["WARMUP_SETUPS", "compile_passes", "register", "run", "warm_up"]
 
 REPO = Path(__file__).resolve().parent.parent.parent
 
@@ -39,21 +48,54 @@ WARMUP_SETUPS: tuple[tuple[str, str, str | None], ...] = (
 on the office map, plain and with the point refinement of the CARMEN robot."""
 
 
+def compile_passes(setup: tuple[str, str, str | None], root: Path = REPO) -> int:
+    """Load or compile the kernels of the Hough localizers' matching passes and point
+    refinement on ``setup``'s map (:meth:`~localizers.hough_localizer.HoughLocalizer.
+    compile_passes`), the line kernel aside; returns how many localizers did.
+
+    :func:`warm_up` runs this in a second process: the line kernel and the passes' kernels
+    are the two halves of the compilation, and the fused tracking kernel, which calls
+    both, finds them in the cache.
+    """
+    map_path, rules, robot = setup
+    field_map = load_map(root / map_path)
+    robot_cfg = load_robot(root / robot) if robot is not None else None
+    engine = build_engine(str(root / rules), field_map, robot_cfg)
+    scene = warmup_cycles(field_map, 2)
+    scan = next(r.points for r in scene.cycles[1].records if isinstance(r, RangePointsRecord))
+    done = 0
+    for loc in engine.localizers.values():
+        if isinstance(loc, HoughLocalizer):
+            loc.compile_passes(scan, scene.pose.to_array(), np.diag([1e-4, 1e-4, 3e-4]))
+            done += 1
+    return done
+
+
 def warm_up(setups: Sequence[tuple[str, str, str | None]] = WARMUP_SETUPS,
-            root: Path = REPO) -> int:
+            root: Path = REPO, parallel: bool = True) -> int:
     """Build each set-up's policy (paths relative to ``root``) and warm it up; returns how
     many were warmed.
 
     Only the side effect matters: every compiled kernel is in numba's cache afterwards.
+    With ``parallel`` and more than one CPU, :func:`compile_passes` of the last set-up
+    runs in a second process meanwhile (numba compiles in one thread per process).
     """
-    warmed = 0
-    for map_path, rules, robot in setups:
-        robot_cfg = load_robot(root / robot) if robot is not None else None
-        policy = make_policy(str(root / rules), load_map(root / map_path), robot_cfg)
-        warmup = getattr(policy, "warmup", None)
-        if callable(warmup):
-            warmup()
-            warmed += 1
+    with contextlib.ExitStack() as stack:
+        second = None
+        if parallel and setups and (os.cpu_count() or 1) > 1:
+            pool = stack.enter_context(ProcessPoolExecutor(
+                1, mp_context=multiprocessing.get_context("spawn")))
+            second = pool.submit(compile_passes, setups[-1], root)
+        warmed = 0
+        for map_path, rules, robot in setups:
+            robot_cfg = load_robot(root / robot) if robot is not None else None
+            policy = make_policy(str(root / rules), load_map(root / map_path), robot_cfg)
+            warmup = getattr(policy, "warmup", None)
+            if callable(warmup):
+                warmup()
+                warmed += 1
+        if second is not None:
+            second.result()  # its errors are this command's
     return warmed
 
 
