@@ -178,7 +178,8 @@ def compose(a_T_b: ArrayLike, b_T_c: ArrayLike) -> FloatArray:
     nd = np.ndarray
     if (type(a_T_b) is nd and type(b_T_c) is nd and a_T_b.shape == (3,)
             and b_T_c.shape == (3,) and a_T_b.dtype == _F8 and b_T_c.dtype == _F8):
-        # one pose as float64 arrays (every per-cycle call): plain floats, ~10x faster
+        # one pose as float64 arrays (every per-cycle call): scalar arithmetic on plain
+        # floats, without numpy's overhead per call on three numbers
         return _compose_floats(*a_T_b.tolist(), *b_T_c.tolist())
     p = np.asarray(a_T_b, dtype=np.float64)
     q = np.asarray(b_T_c, dtype=np.float64)
@@ -207,7 +208,7 @@ def inverse(a_T_b: ArrayLike) -> FloatArray:
     """
     p = a_T_b if type(a_T_b) is np.ndarray and a_T_b.dtype == _F8 else np.asarray(
         a_T_b, dtype=np.float64)
-    if p.shape == (3,):  # one pose: plain floats are ~10x faster
+    if p.shape == (3,):  # one pose: scalar arithmetic, without numpy's overhead per call
         return np.array(_inverse_floats(*p.tolist()))
     c = np.cos(p[..., 2])
     s = np.sin(p[..., 2])

@@ -225,7 +225,7 @@ def _merge_small(
     bit differently: tests/test_speed_paths.py checks they agree to 1e-12. None for
     anything else (other shapes or dtypes, an unknown method, a blend factor out of
     range, a singular matrix, a non-finite or enormous result): :func:`_merge_arrays`
-    then decides, as before."""
+    then decides."""
     if method not in _METHODS or (method == "blend" and not 0.0 <= factor <= 1.0):
         return None
     Hc, zc, Rc, ang = c.H, c.z, c.R, c.angular

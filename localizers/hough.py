@@ -721,8 +721,9 @@ def detect_lines(
 
     ``kernel`` chooses the implementation: ``"numpy"`` runs the three numpy functions
     above, ``"compiled"`` (the default) the same algorithm as compiled loops
-    (:mod:`localizers.hough_kernels`, about four times faster on a scan of a few hundred
-    points); both give the same votes, peaks and inliers, and lines equal to rounding.
+    (:mod:`localizers.hough_kernels`: a scan's vote is a loop over its points, which
+    numpy runs as many small array operations); both give the same votes, peaks and
+    inliers, and lines equal to rounding.
 
     Returns
     -------

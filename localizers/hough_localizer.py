@@ -575,7 +575,7 @@ class HoughLocalizer:
         x0 = np.asarray(prior, dtype=np.float64)
         p0 = np.asarray(prior_cov, dtype=np.float64)
         points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-        # math.isfinite over Python floats: np.isfinite(...).all() of both, in a third the time
+        # math.isfinite over the Python floats the fused kernel is given anyway
         prior_xyt = x0.ravel().tolist()
         finite = all(map(math.isfinite, prior_xyt + p0.ravel().tolist()))
         sigma = math.radians(c.heading_vote_sigma_deg)

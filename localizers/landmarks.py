@@ -17,8 +17,8 @@ The pose comes from >= 2 range-bearing or >= 3 bearing-only observations (or, wi
 known heading, >= 1 range-bearing or >= 2 bearing-only) by Gauss-Newton least squares;
 its covariance is ``(J^T W J)^-1`` at the solution. One assignment (track mode, and
 :func:`solve` / :func:`triangulate`) is solved with scalar arithmetic (3x3 normal
-equations by Cholesky, covariance in closed form), which for a handful of observations
-is several times faster than numpy; the batched solver of global mode gives the same
+equations by Cholesky, covariance in closed form): a handful of observations is too
+few for numpy's overhead per call to pay off; the batched solver of global mode gives the same
 pose and covariance (to rounding) and serves solves with more than 32 observations.
 Degenerate geometry (landmarks at
 one place; collinear landmarks with the robot on their line; the robot on the circle
