@@ -59,7 +59,9 @@ imports: install
 unit: install
 	$(BIN)/pytest -q -n $(TEST_WORKERS)
 
-test: lint typecheck imports unit
+# mypy (one process) runs beside the suite (one worker per CPU): the two are the long parts.
+test: lint imports
+	$(MAKE) --no-print-directory -j2 typecheck unit
 
 # The same suite with the newest releases the ranges in pyproject.toml allow; the lock is
 # not consulted. A failure here is the early warning for the next `make lock`.
