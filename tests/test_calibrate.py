@@ -12,6 +12,7 @@ import pytest
 import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from paths import ROOT
 
 from fusion.calibrate.figures import Figure
 from fusion.calibrate.logdata import LandmarkReadings, LogData
@@ -31,7 +32,6 @@ from fusion.sim.simulate import simulate_to_file
 from localizers.hough_localizer import HoughConfig
 from localizers.motion import FourAlpha, increment_cov
 
-ROOT = Path(__file__).resolve().parent.parent
 F2000 = str(ROOT / "configs" / "maps" / "robocup-f2000-1999.yaml")
 SCENARIO = ROOT / "configs" / "scenarios" / "calibration-robocup.yaml"
 ROBOTS = sorted((ROOT / "configs" / "robots").glob("*.yaml"))

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from paths import ROOT
 
 from fusion.calibrate.figures import Figure, Regime
 from fusion.calibrate.identify import MIN_SUPPORT, identify, why_not_identifiable
@@ -22,7 +23,6 @@ from fusion.sim.scenario import load_scenario
 from fusion.sim.simulate import simulate_to_file
 from localizers.landmarks import LandmarksConfig
 
-ROOT = Path(__file__).resolve().parent.parent
 SCENARIO = ROOT / "configs" / "scenarios" / "calibration-robocup.yaml"
 SPL = ROOT / "configs" / "maps" / "spl-2020.yaml"
 BASE = ROOT / "configs" / "robots" / "paper-f2000.yaml"

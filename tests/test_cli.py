@@ -10,10 +10,10 @@ import sys
 from pathlib import Path
 
 import pytest
+from paths import ROOT
 
 from fusion.cli import main
 
-ROOT = Path(__file__).resolve().parent.parent
 F2000 = str(ROOT / "configs" / "maps" / "robocup-f2000-1999.yaml")
 
 

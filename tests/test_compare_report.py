@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from paths import ROOT
 
 from fusion.commands import compare as compare_cmd
 from fusion.commands import export as export_cmd
@@ -23,8 +24,7 @@ from fusion.errors import InputError, UsageError
 from fusion.logio import LogWriter, read_estimates
 from fusion.types import EventRecord, GroundTruthRecord, InitialPoseRecord, OdometryRecord, Pose
 
-REPO = Path(__file__).resolve().parent.parent
-MAP = REPO / "configs" / "maps" / "robocup-f2000-1999.yaml"
+MAP = ROOT / "configs" / "maps" / "robocup-f2000-1999.yaml"
 
 
 def write_log(path: Path, n: int = 40, push_at: int | None = None, events: bool = True) -> Path:

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from paths import ROOT
 
 from fusion.engine import Engine
 from fusion.errors import InputError
@@ -39,7 +40,6 @@ from rules.decision import DEFAULT_RELEASE, Decision, Gate, HoldRelease, MergeSp
 from rules.loader import load_rules
 from rules.schema import Value, default_schema
 
-ROOT = Path(__file__).resolve().parent.parent
 MAP = FieldMap("test", (Segment("a", "wall", (-4.5, -2.5), (4.5, -2.5)),))
 REPLACE = MergeSpec("replace", "replace", "replace")
 STEP, DT = 0.02, 0.1

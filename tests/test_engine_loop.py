@@ -11,6 +11,7 @@ from collections.abc import Mapping
 from pathlib import Path
 
 import pytest
+from paths import GOLDEN, ROOT
 
 from fusion.commands.warmup import WARMUP_SETUPS
 from fusion.engine import Engine, FixedDecider
@@ -23,8 +24,6 @@ from fusion.warmup import VARIANTS, warmup_cycles
 from rules.decision import Decision, MergeSpec
 from rules.schema import Value
 
-ROOT = Path(__file__).resolve().parent.parent
-GOLDEN = ROOT / "tests" / "golden"
 ROBOCUP = ROOT / "configs" / "maps" / "robocup-f2000-1999.yaml"
 
 

@@ -9,13 +9,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from paths import ROOT
 
 from fusion.cli import main
 from fusion.commands.explain import Explanation, format_explanation
 from fusion.engine import Contradiction, StepInfo
 from fusion.types import Estimate, Mode, Pose
 
-ROOT = Path(__file__).resolve().parent.parent
 F2000 = str(ROOT / "configs" / "maps" / "robocup-f2000-1999.yaml")
 
 

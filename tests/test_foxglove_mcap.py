@@ -15,11 +15,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
+from paths import ROOT
 
 from fusion.cli import main
 from fusion.foxglove_mcap import ELLIPSE_SIGMAS, TOPICS, ellipse, lift_covariance
 
-ROOT = Path(__file__).resolve().parent.parent
 F2000 = str(ROOT / "configs" / "maps" / "robocup-f2000-1999.yaml")
 CYCLES = 6
 POINTS = [[1.0, 0.5], [2.0, -0.25], [3.0, 0.0]]

@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from paths import GOLDEN, ROOT
 
 from fusion.compare.metrics import metrics_from_files
 from fusion.maps import load_map
@@ -19,11 +20,9 @@ from fusion.policies import make_policy
 from fusion.replay import replay
 from fusion.robot import load_robot
 
-GOLDEN = Path(__file__).resolve().parent / "golden"
 sys.path.insert(0, str(GOLDEN))
-import make_golden  # noqa: E402
+import make_golden
 
-ROOT = GOLDEN.parent.parent
 CASES = [(name, map_name, pol) for name, _, _, _, map_name in make_golden.CASES
          for pol in make_golden.POLICIES[name]]
 

@@ -4,13 +4,12 @@ from __future__ import annotations
 
 import json
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
+from paths import ROOT
 
 from fusion.geometry import inverse, transform_points, transform_points_by, wrap_angle
-from fusion.maps import load_map
 from fusion.types import FieldMap, ReportStatus, Segment
 from localizers.hough_localizer import HoughConfig, HoughLocalizer
 from localizers.hough_match import (
@@ -29,7 +28,6 @@ from localizers.hough_match import (
     sweep_hypotheses,
 )
 
-ROOT = Path(__file__).resolve().parent.parent
 TRUE = np.array([4.0, 1.2, 0.3])
 
 
@@ -83,8 +81,8 @@ def test_a_short_cross_wall_fixes_the_pose_along_a_corridor() -> None:
     assert off.reason.startswith("no pose hypothesis fits the map")
 
 
-def test_score_poses_is_score_pose_for_each_pose() -> None:
-    ref = build_reference(load_map(ROOT / "configs" / "maps" / "office.yaml"))
+def test_score_poses_is_score_pose_for_each_pose(office_map: FieldMap) -> None:
+    ref = build_reference(office_map)
     rng = np.random.default_rng(1)
     pts = simulate_scan(ref, np.array([3.0, 2.5, 0.7]), rng, laser=True)
     poses = np.array([[3.0, 2.5, 0.7], [3.2, 2.4, 0.75], [8.0, 6.0, -2.0], [1.0, 1.0, 0.0]])
@@ -94,12 +92,12 @@ def test_score_poses_is_score_pose_for_each_pose() -> None:
     assert score_poses(ref, pts, np.zeros((0, 3)), 0.06).shape == (0,)
 
 
-def test_office_scans_whose_cross_walls_are_hidden() -> None:
+def test_office_scans_whose_cross_walls_are_hidden(office_map: FieldMap) -> None:
     """Laser scans of the office (the benchmark's model: 20 % outliers, 30 % of the walls
     in sight hidden behind occluders): the true pose is the top candidate, within 5 cm and
     1 deg, in at least 10 of 12 (7 of 12 with pair hypotheses and coarse ranking only), the
     hidden walls often leaving only parallel lines."""
-    fm = load_map(ROOT / "configs" / "maps" / "office.yaml")
+    fm = office_map
     loc = HoughLocalizer("hough", HoughConfig(global_sweep_dirs=2), fm)
     rng = np.random.default_rng(11)
     good = 0
@@ -117,7 +115,7 @@ def test_office_scans_whose_cross_walls_are_hidden() -> None:
     assert good >= 10
 
 
-def test_a_wrong_wall_in_the_refinement_is_dropped_by_the_score() -> None:
+def test_a_wrong_wall_in_the_refinement_is_dropped_by_the_score(office_map: FieldMap) -> None:
     """A benchmark scan (tests/data/office-scan-occluded.json) whose sweep hypothesis is
     within 1 cm of the truth; refining it matches two lines, one to a wrong wall, and the
     joint fit lands 32 cm / 4 deg off. Dropping the line with the worst residual keeps the
@@ -125,7 +123,7 @@ def test_a_wrong_wall_in_the_refinement_is_dropped_by_the_score() -> None:
     data = json.loads((ROOT / "tests" / "data" / "office-scan-occluded.json").read_text())
     true = np.array(data["true_pose"])
     pts = np.array(data["points"])
-    fm = load_map(ROOT / "configs" / "maps" / "office.yaml")
+    fm = office_map
     loc = HoughLocalizer("hough", HoughConfig(global_sweep_dirs=2, min_score=0.2), fm)
     rep = loc.search(pts, 0.0, top_k=3)
     assert rep.pose is not None, rep.reason
@@ -134,7 +132,9 @@ def test_a_wrong_wall_in_the_refinement_is_dropped_by_the_score() -> None:
 
 
 @pytest.mark.parametrize("swap", [True, False])
-def test_a_parallel_occluder_line_is_swapped_for_the_wall(swap: bool) -> None:
+def test_a_parallel_occluder_line_is_swapped_for_the_wall(
+    office_map: FieldMap, swap: bool
+) -> None:
     """A benchmark scan (tests/data/office-scan-occluder-line.json) where an occluder 18 cm
     in front of a wall gives the stronger of two parallel scan lines: the refinement
     matches it to the wall and lands 17 cm off; trying the parallel line in its place finds
@@ -142,7 +142,7 @@ def test_a_parallel_occluder_line_is_swapped_for_the_wall(swap: bool) -> None:
     search does not."""
     data = json.loads((ROOT / "tests" / "data" / "office-scan-occluder-line.json").read_text())
     true = np.array(data["true_pose"])
-    fm = load_map(ROOT / "configs" / "maps" / "office.yaml")
+    fm = office_map
     config = HoughConfig(
         global_sweep_dirs=2, min_score=0.2, global_swap_candidates=3 if swap else 0
     )
@@ -220,12 +220,12 @@ def test_search_along_keeps_the_pose_when_nothing_scores_better() -> None:
     assert sc == 0.0
 
 
-def test_interval_scores_match_scoring_every_shift() -> None:
+def test_interval_scores_match_scoring_every_shift(office_map: FieldMap) -> None:
     """The intervals along a line give, at every bin centre, the count of points near a
     segment (the line-and-extent test of the coarse score) and of points seen through a
     wall that scoring each shifted pose gives (to a point at a bin on an interval's
     edge)."""
-    ref = build_reference(load_map(ROOT / "configs" / "maps" / "office.yaml"))
+    ref = build_reference(office_map)
     fm = ref.field_map
     rng = np.random.default_rng(4)
     for _ in range(4):

@@ -11,13 +11,13 @@ from __future__ import annotations
 
 import itertools
 import math
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from paths import ROOT
 
 from fusion.engine import Engine, Hypothesis
 from fusion.logio import read_cycles
@@ -37,7 +37,6 @@ from fusion.types import (
     RangePointsRecord,
 )
 
-ROOT = Path(__file__).resolve().parent.parent
 MAP = ROOT / "configs" / "maps" / "robocup-f2000-1999.yaml"
 LOG = ROOT / "tests" / "golden" / "nominal.jsonl.gz"
 

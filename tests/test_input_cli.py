@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from paths import ROOT
 
 import fusion.commands.run as run_command
 from fusion.cli import main
@@ -21,7 +22,6 @@ from fusion.maps import load_map
 from fusion.outputs import refuse_clobber, safe_outputs, same_file
 from fusion.yamlio import MAP_LIMITS, YamlLimits, load_yaml, load_yaml_text
 
-ROOT = Path(__file__).resolve().parent.parent
 MAP = str(ROOT / "configs" / "maps" / "robocup-f2000-1999.yaml")
 GOLDEN = ROOT / "tests" / "golden" / "nominal.jsonl.gz"
 

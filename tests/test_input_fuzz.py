@@ -19,10 +19,10 @@ import re
 from pathlib import Path
 
 import pytest
+from paths import ROOT
 
 from fusion.cli import main
 
-ROOT = Path(__file__).resolve().parent.parent
 MAP = str(ROOT / "configs" / "maps" / "robocup-f2000-1999.yaml")
 LOG = ROOT / "tests" / "golden" / "nominal.jsonl.gz"
 RULES = str(ROOT / "configs" / "rules" / "robocup.yaml")

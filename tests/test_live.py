@@ -15,14 +15,13 @@ from typing import IO, Any
 
 import orjson
 import pytest
+from paths import GOLDEN, ROOT
 
 from fusion.maps import load_map
 from fusion.policies import make_policy
 from fusion.replay import replay
 
-ROOT = Path(__file__).resolve().parent.parent
 MAP = ROOT / "configs" / "maps" / "robocup-f2000-1999.yaml"
-GOLDEN = ROOT / "tests" / "golden"
 FUSION = [sys.executable, "-m", "fusion.cli"]
 WAIT_S = 300.0
 """For the first estimate (the process starts and warms up) and the end of the process."""

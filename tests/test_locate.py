@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from paths import ROOT
 
 from fusion.commands import locate as locate_cmd
 from fusion.geometry import wrap_angle
@@ -16,6 +17,7 @@ from fusion.locate import locate
 from fusion.maps import load_map
 from fusion.types import (
     CompassRecord,
+    FieldMap,
     LandmarkObservation,
     LandmarksRecord,
     Pose,
@@ -23,7 +25,6 @@ from fusion.types import (
 )
 from localizers.hough_match import build_reference, simulate_scan
 
-ROOT = Path(__file__).resolve().parent.parent
 OFFICE = ROOT / "configs" / "maps" / "office.yaml"
 F2000 = ROOT / "configs" / "maps" / "robocup-f2000-1999.yaml"
 SPL = ROOT / "configs" / "maps" / "spl-2020.yaml"
@@ -58,10 +59,10 @@ def run_cli(argv: list[str]) -> int:
     return int(args.run(args))
 
 
-def test_global_locate_on_the_office() -> None:
+def test_global_locate_on_the_office(office_map: FieldMap) -> None:
     true = np.array([3.0, 2.5, 0.7])
     pts = scan(OFFICE, true, 1, laser=True)
-    res = locate(load_map(OFFICE), [RangePointsRecord(0.0, pts), CompassRecord(0.0, 0.7)])
+    res = locate(office_map, [RangePointsRecord(0.0, pts), CompassRecord(0.0, 0.7)])
     assert res.pose is not None
     assert res.cov is not None
     assert math.hypot(res.pose.x - 3.0, res.pose.y - 2.5) < 0.03
@@ -71,19 +72,19 @@ def test_global_locate_on_the_office() -> None:
     assert not res.ambiguous
 
 
-def test_tracking_locate_with_a_guess() -> None:
+def test_tracking_locate_with_a_guess(office_map: FieldMap) -> None:
     true = np.array([6.0, 2.0, -1.0])
     pts = scan(OFFICE, true, 2, laser=True)
-    res = locate(load_map(OFFICE), [RangePointsRecord(0.0, pts)], Pose(6.2, 1.9, -0.9))
+    res = locate(office_map, [RangePointsRecord(0.0, pts)], Pose(6.2, 1.9, -0.9))
     assert res.pose is not None
     assert math.hypot(res.pose.x - 6.0, res.pose.y - 2.0) < 0.03
     assert len(res.candidates) == 1
 
 
-def test_spl_is_ambiguous() -> None:
+def test_spl_is_ambiguous(spl_map: FieldMap) -> None:
     true = np.array([2.0, 1.0, 0.5])
     pts = scan(SPL, true, 3, laser=False)
-    res = locate(load_map(SPL), [RangePointsRecord(0.0, pts)], top_k=4)
+    res = locate(spl_map, [RangePointsRecord(0.0, pts)], top_k=4)
     assert res.pose is not None
     assert res.ambiguous
     mirror = np.array([-2.0, -1.0, wrap_angle(0.5 + math.pi)])
@@ -91,8 +92,8 @@ def test_spl_is_ambiguous() -> None:
         assert any(math.hypot(p.x - target[0], p.y - target[1]) < 0.05 for p, _ in res.candidates)
 
 
-def test_no_points_no_pose() -> None:
-    res = locate(load_map(OFFICE), [])
+def test_no_points_no_pose(office_map: FieldMap) -> None:
+    res = locate(office_map, [])
     assert res.pose is None
     assert res.reason == "no range points"
 
@@ -136,10 +137,10 @@ def test_guess_parses() -> None:
     assert locate_cmd.parse_guess("1,-2.5,0.25") == Pose(1.0, -2.5, 0.25)
 
 
-def test_compass_resolves_the_mirror_image_on_a_symmetric_field() -> None:
+def test_compass_resolves_the_mirror_image_on_a_symmetric_field(spl_map: FieldMap) -> None:
     true = np.array([2.0, 1.0, 0.4])
     pts = scan(SPL, true, 3, laser=False)
-    field_map = load_map(SPL)
+    field_map = spl_map
     alone = locate(field_map, [RangePointsRecord(0.0, pts)])
     assert alone.ambiguous
     with_compass = locate(field_map, [RangePointsRecord(0.0, pts), CompassRecord(0.0, 0.45)])
@@ -152,8 +153,8 @@ def test_compass_resolves_the_mirror_image_on_a_symmetric_field() -> None:
     assert math.hypot(mirrored.pose.x + 2.0, mirrored.pose.y + 1.0) < 0.05
 
 
-def test_landmarks_alone_locate() -> None:
-    field_map = load_map(F2000)
+def test_landmarks_alone_locate(f2000_map: FieldMap) -> None:
+    field_map = f2000_map
     true = np.array([1.0, 0.5, 0.3])
     obs = []
     for lm in field_map.landmarks:

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from paths import ROOT
 
 from fusion.geometry import inverse, transform_points
 from fusion.logio import LogWriter, read_estimates
@@ -22,7 +23,6 @@ from fusion.types import FieldMap, GroundTruthRecord, Record, Report, ReportStat
 from localizers.hough_localizer import HoughConfig, HoughLocalizer
 from rules.schema import namespace_from_reports
 
-ROOT = Path(__file__).resolve().parent.parent
 RULES = ROOT / "configs" / "rules" / "carmen.yaml"
 ROBOT = ROOT / "configs" / "robots" / "carmen-laser.yaml"
 SHIFT_T = 10.0

@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from paths import DOCS, MAPS
 
 from fusion.errors import InputError, Problem
 from fusion.maps import (
@@ -24,7 +25,8 @@ from fusion.maps import (
 from fusion.types import FieldMap, Landmark, LandmarkKind, Segment, SegmentKind
 from fusion.yamlio import load_yaml_text
 
-MAPS = Path(__file__).resolve().parent.parent / "configs" / "maps"
+MAPS_DOC = DOCS / "maps.md"
+
 
 GOOD = """\
 name: test field
@@ -559,11 +561,10 @@ def test_spl_2020_is_symmetric_and_intersections_lie_on_lines() -> None:
 
 # --------------------------------------------------------------------------- docs/maps.md
 
-DOCS = Path(__file__).resolve().parent.parent / "docs" / "maps.md"
 
 
 def doc_blocks(language: str) -> list[str]:
-    text = DOCS.read_text(encoding="utf-8")
+    text = MAPS_DOC.read_text(encoding="utf-8")
     return re.findall(rf"^```{language}\n(.*?)^```$", text, flags=re.DOTALL | re.MULTILINE)
 
 
@@ -587,7 +588,7 @@ def test_docs_python_example_runs(
 ) -> None:
     (code,) = doc_blocks("python")
     monkeypatch.chdir(tmp_path)
-    exec(compile(code, str(DOCS), "exec"), {})
+    exec(compile(code, str(MAPS_DOC), "exec"), {})
     assert capsys.readouterr().out == "16 segments, bounds (-2.0, -1.5, 2.0, 1.5)\n"
     start = next(b for b in doc_blocks("yaml") if b.startswith("# My room"))
     assert Path("my-room.yaml").read_text(encoding="utf-8").startswith(start)

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from paths import ROOT
 
 import fusion.commands.run as run_cmd
 import fusion.compare.runner as runner
@@ -24,9 +25,8 @@ from fusion.logio import LogWriter
 from fusion.provenance import file_sha256, provenance
 from fusion.types import ContextRecord, GroundTruthRecord, InitialPoseRecord, OdometryRecord, Pose
 
-REPO = Path(__file__).resolve().parent.parent
-MAP = REPO / "configs" / "maps" / "robocup-f2000-1999.yaml"
-RULES = REPO / "configs" / "rules" / "robocup.yaml"
+MAP = ROOT / "configs" / "maps" / "robocup-f2000-1999.yaml"
+RULES = ROOT / "configs" / "rules" / "robocup.yaml"
 
 
 def write_log(path: Path, n: int = 30) -> Path:
@@ -146,7 +146,7 @@ def test_run_summary_records_version_and_file_hashes(
     assert line.startswith("fusion run: policy robocup: 3 cycles")
     assert f"version {metadata.version('hough-fusion')}" in line
     assert f"rules robocup.yaml sha256 {file_sha256(RULES)[:12]}" in line
-    robot = REPO / "configs" / "robots" / "paper-f2000.yaml"
+    robot = ROOT / "configs" / "robots" / "paper-f2000.yaml"
     assert f"robot paper-f2000.yaml sha256 {file_sha256(robot)[:12]}" in line
 
 
@@ -212,7 +212,7 @@ def test_simulate_summary_records_provenance_and_stays_a_sidecar(tmp_path: Path)
     from fusion.compare.sidecar import read_sidecar
     from fusion.sim.simulate import simulate_to_file
 
-    text = (REPO / "configs" / "scenarios" / "robocup-nominal.yaml").read_text()
+    text = (ROOT / "configs" / "scenarios" / "robocup-nominal.yaml").read_text()
     scenario = tmp_path / "short.yaml"
     scenario.write_text(text.replace("duration_s: 60.0", "duration_s: 0.3"))
     log = tmp_path / "short.jsonl"

@@ -5,13 +5,12 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from paths import RULES
 
 from fusion.errors import InputError
 from fusion.types import Mode
 from rules.loader import check_rules, check_rules_text, load_rules, load_rules_text
 from rules.schema import NameInfo, Schema, default_schema
-
-CONFIGS = Path(__file__).resolve().parent.parent / "configs" / "rules"
 
 BAD = """\
 name: bad
@@ -266,17 +265,17 @@ rules:
 
 @pytest.mark.parametrize("name", ["robocup", "office", "trust-all"])
 def test_shipped_rule_files_load(name: str) -> None:
-    path = CONFIGS / f"{name}.yaml"
+    path = RULES / f"{name}.yaml"
     assert check_rules(path) == []
     rs = load_rules(path)
     assert rs.name == name
 
 
 def test_shipped_robocup_has_the_paper_situations() -> None:
-    rs = load_rules(CONFIGS / "robocup.yaml")
+    rs = load_rules(RULES / "robocup.yaml")
     assert {"lost-active", "crash-recovery", "kick-restart-active",
             "no-compass-near-robots", "kick-positioning-hold"} <= set(rs.rule_names)
-    text = (CONFIGS / "robocup.yaml").read_text(encoding="utf-8").splitlines()
+    text = (RULES / "robocup.yaml").read_text(encoding="utf-8").splitlines()
     # every rule is preceded by a comment saying which situation it handles
     for i, line in enumerate(text):
         if line.startswith("  - name: "):

@@ -7,6 +7,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from paths import ROOT
 
 from fusion.geometry import transform_points
 from fusion.types import FieldMap, ImageRecord, Segment
@@ -24,8 +25,7 @@ from localizers.vision_render import Palette, RobotObstacle, render_field
 
 GREEN = ColorClass("green", 35, 85, 60, 255, 40, 255)
 WHITE = ColorClass("white", 0, 179, 0, 60, 170, 255)
-REPO = Path(__file__).resolve().parents[1]
-TORSO = REPO.parent / "shared" / "data" / "torso21"
+TORSO = ROOT.parent / "shared" / "data" / "torso21"
 
 
 def camera(**kw: object) -> Camera:

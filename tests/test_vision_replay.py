@@ -9,13 +9,13 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from paths import ROOT
 
 from fusion.cli import main
 from fusion.maps import load_map
 from localizers.vision_camera import load_camera
 from localizers.vision_render import render_field
 
-ROOT = Path(__file__).resolve().parent.parent
 F2000 = ROOT / "configs" / "maps" / "robocup-f2000-1999.yaml"
 CAMERA = ROOT / "configs" / "cameras" / "default.yaml"
 
