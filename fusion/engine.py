@@ -1419,10 +1419,12 @@ class Engine:
         d = pose - mean
         d[2] = wrap_angle(float(d[2]))
         try:
-            m2 = float(d @ np.linalg.solve(cov, d))
+            # a damaged log's pose far out overflows to inf: as improbable as the cap
+            with np.errstate(over="ignore", invalid="ignore"):
+                m2 = float(d @ np.linalg.solve(cov, d))
         except np.linalg.LinAlgError:
             return 0.0
-        return -0.5 * min(m2, 100.0)
+        return -0.5 * (min(m2, 100.0) if math.isfinite(m2) else 100.0)
 
     def _evidence(self, pose: FloatArray, headings: Sequence[Constraint], cycle: Cycle) -> float:
         """How well a hypothesis agrees with this cycle's compass and landmarks, in (0, 1].
