@@ -356,7 +356,8 @@ def test_zero_and_garbage_stamps_keep_every_scan() -> None:
     assert len(scans) == 6  # all of them
     odo = [r for r in recs if isinstance(r, OdometryRecord)]
     # the ODOM after each FLASER repeats its pose; the one stamped 0 before line 18 is real
-    assert [o.pose for o in odo] == [Pose(0.0, 0.0, 0.0), Pose(-0.247197, 5.16477, 1.35245)]
+    kept = [Pose(0.0, 0.0, 0.0), Pose(-0.247197, 5.16477, 1.35245)]
+    assert [o.pose for o in odo if o.pose in kept] == kept
     assert reader.stats.ignored["ODOM lines repeating the scan's pose"] == 6
     times = [r.t for r in recs]
     assert times == sorted(times)
@@ -364,6 +365,38 @@ def test_zero_and_garbage_stamps_keep_every_scan() -> None:
     assert recs[0].values["carmen_time_source"] == "record order"
     assert "255" not in reader.stats.warnings[0]
     assert "8 without a time" in reader.stats.warnings[0]
+
+
+def test_few_odom_lines_take_the_scan_lines_odometry() -> None:
+    """orebro: 2 ODOM lines besides the repeats for 6 scans: every scan line's own odometry
+    pose is an odometry record at the scan's time, the ODOM lines kept between them."""
+    reader = read_carmen(OREBRO, CarmenOptions(poses_are_truth=True))
+    recs = list(reader)
+    odo = _of(recs, OdometryRecord)
+    scans = _of(recs, RangePointsRecord)
+    truth = _of(recs, GroundTruthRecord)
+    assert len(odo) == 8
+    odo_at = {o.t: o.pose for o in odo}
+    # each scan has its cycle: an odometry record at its time, with the line's odom pose
+    # (in these corrected lines equal to its pose)
+    assert all(s.t in odo_at for s in scans)
+    assert [odo_at[g.t] for g in truth] == [g.pose for g in truth]
+    assert Pose(-0.247197, 5.16477, 1.35245) in odo_at.values()  # the ODOM of line 17
+    assert len(set(odo_at)) == len(odo)
+    assert _ctx(recs).values["carmen_odometry_source"] == "scan lines"
+    few = [w for w in reader.stats.warnings if "ODOM lines besides" in w]
+    assert len(few) == 1
+    assert "only 2 ODOM lines besides 6 repeating the scans' poses" in few[0]
+    assert "own odometry pose" in few[0]
+    assert "odometry from the scan lines" in reader.stats.decided
+
+
+def test_enough_odom_lines_keep_the_odom_lines_only() -> None:
+    """csail's cut: 28 ODOM lines for 5 scans: no odometry from the scan lines."""
+    reader = read_carmen(CSAIL, CarmenOptions(poses_are_truth=True))
+    recs = list(reader)
+    assert _ctx(recs).values["carmen_odometry_source"] == "ODOM lines"
+    assert not any("ODOM lines besides" in w for w in reader.stats.warnings)
 
 
 def test_181_beams_no_returns_at_the_logs_own_maximum() -> None:

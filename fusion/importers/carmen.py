@@ -59,7 +59,7 @@ import gzip
 import io
 import math
 from collections.abc import Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -102,6 +102,9 @@ _INITIAL_COV = np.diag([0.05**2, 0.05**2, math.radians(2.0) ** 2])
 _MAX_SAMPLE = 8192
 _REPEAT = "ODOM lines repeating the scan's pose"
 _ZERO = "ODOM lines of zeros after the robot moved"
+_FEW_ODOM = 0.5
+"""With fewer kept ``ODOM`` lines than this per ``FLASER`` line, the log's odometry is its
+scan lines' own odometry poses (orebro: 18 ``ODOM`` lines besides the repeats, 237 scans)."""
 
 
 def beam_angles(n: int, offset: float = 0.0) -> FloatArray:
@@ -173,6 +176,7 @@ class _Item:
     quanta: tuple[float, float]
     pose: FloatArray  # FLASER: laser pose, field; ODOM: odom; TRUEPOS: field; RLASER: nan
     ranges: FloatArray | None = None
+    odom: FloatArray | None = None  # FLASER: the line's own odometry pose
 
 
 @dataclass
@@ -232,6 +236,11 @@ class Decisions:
         The beam offset applied, radians.
     beam_offset_source : str
         ``option``, ``estimated`` or ``stated convention`` (the estimate not significant).
+    odom_lines : int
+        The ``ODOM`` lines kept (neither repeats nor zeros).
+    scan_odometry : bool
+        The log has fewer kept ``ODOM`` lines than one per two scans: each ``FLASER``
+        line's own odometry pose is written as an ``odometry`` record at the scan's time.
     """
 
     timing: Timing
@@ -243,6 +252,8 @@ class Decisions:
     offsets: OffsetEstimate | None
     beam_offset: float
     beam_offset_source: str
+    odom_lines: int = 0
+    scan_odometry: bool = False
 
 
 class CarmenReader:
@@ -282,6 +293,7 @@ class CarmenReader:
         self._last_odom_t = -math.inf
         self._started = False
         self._seen_scan = False
+        self._scan_odom = False
 
     # ------------------------------------------------------------------ reading
 
@@ -316,10 +328,13 @@ class CarmenReader:
         self.stats = ImportStats(self.name)
         if dec.timing.warning:
             self.stats.warnings.append(f"{self.name}: warning: {dec.timing.warning}")
+        if dec.scan_odometry and self.options.synthetic is None:
+            self.stats.warnings.append(f"{self.name}: warning: {self._few_odom_text(dec)}")
         self._odo = SyntheticOdometry(self.options.synthetic) if self.options.synthetic else None
         self._last_odom_t = -math.inf
         self._started = False
         self._seen_scan = False
+        self._scan_odom = dec.scan_odometry and self._odo is None
         clocked = dec.timing.source in ("logger", "ipc")
         buf: ReorderBuffer[_Item] = ReorderBuffer(self.options.reorder_window if clocked else 0.0)
         for k, it in enumerate(self._items()):
@@ -380,7 +395,19 @@ class CarmenReader:
         times = np.full(len(kinds), math.nan)
         times[keep] = sub.times
         timing = Timing(sub.source, times, sub.placed, sub.checks, sub.warning)
-        return self._decide_beams(sv, timing)
+        n_scans = int(np.sum(kinds == _DATA["FLASER"]))
+        n_odom = int(np.sum((kinds == _DATA["ODOM"]) & keep))
+        dec = self._decide_beams(sv, timing)
+        return replace(dec, odom_lines=n_odom,
+                       scan_odometry=bool(n_scans) and n_odom < _FEW_ODOM * n_scans)
+
+    def _few_odom_text(self, dec: Decisions) -> str:
+        kinds = list(dec.excluded.values())
+        n_scans = sum(dec.beams.values())
+        return (f"only {dec.odom_lines} ODOM lines besides {kinds.count(_REPEAT)} "
+                f"repeating the scans' poses, fewer than one per two of its {n_scans} scans: "
+                "each FLASER line's own odometry pose is an odometry record at the scan's "
+                "time (the ODOM lines kept as well)")
 
     def _decide_beams(self, sv: _Survey, timing: Timing) -> Decisions:
         scans = {n: np.array(v, dtype=np.float64) for n, v in sv.scans.items()}
@@ -499,9 +526,11 @@ class CarmenReader:
         poses = self._numbers(lineno, tag, tokens, range(2 + n, 8 + n))
         if ranges is None or poses is None:
             return None
-        pose = poses[0:3] if tag == "FLASER" else np.full(3, math.nan)
+        laser = tag == "FLASER"
+        pose = poses[0:3] if laser else np.full(3, math.nan)
         return _Item(lineno, tag, self._stamp(tokens[10 + n]), self._stamp(tokens[8 + n]),
-                     (token_quantum(tokens[10 + n]), token_quantum(tokens[8 + n])), pose, ranges)
+                     (token_quantum(tokens[10 + n]), token_quantum(tokens[8 + n])), pose, ranges,
+                     poses[3:6] if laser else None)
 
     # ------------------------------------------------------------------ converting, in order
 
@@ -535,6 +564,9 @@ class CarmenReader:
                         self._repeat(it, t)
                         return
                     recs.append(OdometryRecord(t=t, pose=self._odo.step(pose)))
+                    self._last_odom_t = t
+                elif self._scan_odom and it.odom is not None and t != self._last_odom_t:
+                    recs.append(OdometryRecord(t=t, pose=Pose.from_array(it.odom)))
                     self._last_odom_t = t
                 recs.append(RangePointsRecord(t=t, points=pts))
                 if self.options.poses_are_truth:
@@ -599,6 +631,8 @@ class CarmenReader:
         values["carmen_repeats_ignored"] = sum(1 for v in dec.excluded.values() if v == _REPEAT)
         values["carmen_zero_odom_ignored"] = sum(1 for v in dec.excluded.values() if v == _ZERO)
         values["carmen_lines_placed_by_order"] = dec.timing.placed
+        if self._odo is None:
+            values["carmen_odometry_source"] = "scan lines" if self._scan_odom else "ODOM lines"
         return values
 
     def _decided(self, dec: Decisions) -> str:
@@ -626,6 +660,9 @@ class CarmenReader:
         if "carmen_frontlaser_offset_m" in self._params:
             parts.append(f"PARAM robot_frontlaser_offset "
                          f"{self._params['carmen_frontlaser_offset_m']:g}")
+        if self._scan_odom:
+            parts.append("odometry from the scan lines' own odometry poses (and "
+                         f"{dec.odom_lines} ODOM lines)")
         if dec.timing.placed and dec.timing.source in ("logger", "ipc"):
             parts.append(f"{dec.timing.placed} lines without a usable stamp placed between "
                          "their neighbours")
