@@ -89,7 +89,9 @@ class SelfCalibrateConfig(BaseModel):
     ``enabled``: estimate it from the engine's corrections; the three ``*_sigma`` are the
     prior's standard deviations around ``systematic:`` (the estimate stays within three of
     them); ``memory_m``: the forgetting's time constant, metres of motion (a radian of
-    turn counts as ``turn_m_per_rad`` metres)."""
+    turn counts as ``turn_m_per_rad`` metres); ``max_segment_s``: a correction after a
+    longer time without one is not used (at least the time between two scans, or the
+    estimate learns only from the few scans that come early)."""
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
 
@@ -99,6 +101,7 @@ class SelfCalibrateConfig(BaseModel):
     drift_sigma_per_m: float = Field(default=0.03, gt=0.0, le=0.3)
     memory_m: float = Field(default=20.0, gt=0.0)
     turn_m_per_rad: float = Field(default=0.3, ge=0.0)
+    max_segment_s: float = Field(default=1.0, gt=0.0)
 
 
 class OdometryConfig(LocalizerConfig):
@@ -138,7 +141,7 @@ class OdometryConfig(LocalizerConfig):
         return CalibrationPrior(sy.trans_scale, sy.rot_scale, sy.drift_per_m,
                                 sc.trans_scale_sigma, sc.rot_scale_sigma,
                                 sc.drift_sigma_per_m, sc.enabled, sc.memory_m,
-                                sc.turn_m_per_rad)
+                                sc.turn_m_per_rad, max_segment_s=sc.max_segment_s)
 
     def motion_model(self) -> FourAlpha:
         """The four-alpha model these parameters describe."""

@@ -97,6 +97,50 @@ def test_relocalizations_and_long_gaps_are_not_learnt() -> None:
     assert cal.values() == (1.0, 1.0, 0.0)
 
 
+def drive_fixes(cal: SelfCalibration, truth: tuple[float, float, float], fixes: int,
+                rng: np.random.Generator) -> list[tuple[float, float, float]]:
+    """A robot with the systematic error ``truth`` drives curves at 0.5 m/s, odometry at
+    10 Hz, a scan fix every 1.5 s (as on the CARMEN logs) with 2 cm / 0.5 deg of noise,
+    merged by a filter that applies 60 % of the innovation; the estimate after each fix."""
+    ts, rs, dpm = truth
+    heading, t = 0.3, 0.0
+    cal.restart(t)
+    err = np.zeros(3)
+    values = []
+    for f in range(fixes):
+        real = np.array([0.0, 0.0, heading])
+        pred = real + err
+        for i in range(15):
+            true_u = np.array([0.05, 0.0, 0.02 * math.sin((15 * f + i) / 40.0)])
+            meas = np.array([ts * true_u[0], ts * true_u[1], rs * true_u[2] + dpm * true_u[0]])
+            pred = compose(pred, cal.correct(meas, float(pred[2])))
+            real = compose(real, true_u)
+            t += 0.1
+        delta = 0.6 * (real + rng.normal(0.0, [0.02, 0.02, math.radians(0.5)]) - pred)
+        err = pred + delta - real
+        heading = float(real[2])
+        cal.learn(t, delta)
+        values.append(cal.values())
+    return values
+
+
+def test_fixes_further_apart_than_max_segment_s_are_learnt_when_allowed() -> None:
+    """Scans 1.5 s apart: with the default 1-s segments nothing is learnt; with 4 s the
+    estimate converges to the systematic error through noisy, partial corrections."""
+    truth = (1.03, 0.98, 0.015)
+    short = SelfCalibration(CalibrationPrior())
+    drive_fixes(short, truth, 300, np.random.default_rng(4))
+    assert short.state().corrections == 0
+    assert short.values() == (1.0, 1.0, 0.0)
+    cal = SelfCalibration(CalibrationPrior(max_segment_s=4.0))
+    drive_fixes(cal, truth, 300, np.random.default_rng(4))
+    s = cal.state()
+    assert s.corrections == 300
+    assert s.trans_scale == pytest.approx(1.03, abs=0.005)
+    assert s.rot_scale == pytest.approx(0.98, abs=0.01)
+    assert s.drift_per_m == pytest.approx(0.015, abs=0.003)
+
+
 def _robot(tmp: Path, calib: str) -> Path:
     """The paper robot with its odometry's ``systematic`` / ``self_calibrate`` keys
     replaced by ``calib``."""
@@ -118,6 +162,9 @@ def test_the_robot_file_keys_are_validated_with_their_place(tmp_path: Path) -> N
     prior = odo.calibration_prior()  # type: ignore[attr-defined]
     assert (prior.trans_scale, prior.rot_scale, prior.drift_per_m) == (1.03, 0.98, 0.005)
     assert prior.enabled is False
+    keys = load_robot(_robot(tmp_path, "  self_calibrate: {max_segment_s: 4.0}\n"))
+    odo = next(s.config for s in keys.localizers if s.kind == "odometry")
+    assert odo.calibration_prior().max_segment_s == 4.0  # type: ignore[attr-defined]
     with pytest.raises(InputError) as err:
         load_robot(_robot(tmp_path, "  self_calibrate: {trans_scale_sigma: -1}\n"))
     msg = str(err.value)

@@ -48,11 +48,16 @@ name: carmen-laser
 description: differential-drive robot with a 180-degree SICK laser and odometry (CARMEN logs)
 
 odometry:
-  # The online self-calibration of the systematic error is off here: on the fhw log (drift
-  # odometry, seed 1, the shipped map builder) it loses the track (RMSE 95.8 cm, 597 s
-  # beyond 50 cm) where the same replay without it tracks (2.9 cm / 0.65 deg). The alphas
-  # below cover a few percent of scale error instead (docs/real-data.md, section 3b).
-  self_calibrate: {enabled: false}
+  # The online self-calibration of the systematic error learns from every scan's
+  # correction: these logs scan every 1.5-5 s (median 1.5 s fhw and acapulco, 3.4 s Intel,
+  # 5.3 s Seattle), so a correction up to 4 s after the previous one is used. With the
+  # default 1 s it learnt only from the 35 of fhw's 488 scans that came early, took the
+  # translation scale to its 3-sigma clamp (1.18 against a true 1.00) and lost the track
+  # (95.8 cm RMSE); with 4 s it finds the drift odometry's draw (fhw seed 1: 1.000 / 1.016
+  # / -0.0141 rad/m against 1.001 / 1.018 / -0.0142). Chosen on fhw (2.67 cm / 0.37 deg,
+  # off 2.9 / 0.65); Seattle is the same with 6 s. Off, acapulco's heading drift bends the
+  # track in its hall until it is lost at 670 s (docs/real-data.md, section 3b).
+  self_calibrate: {enabled: true, max_segment_s: 4.0}
   a1: 0.02
   a2: 0.001
   a3: 0.02
