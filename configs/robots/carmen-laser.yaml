@@ -51,8 +51,8 @@ odometry:
   # The online self-calibration of the systematic error learns from every scan's
   # correction: these logs scan every 1.5-5 s (median 1.5 s fhw and acapulco, 3.4 s Intel,
   # 5.3 s Seattle), so a correction up to 4 s after the previous one is used. With the
-  # default 1 s it learnt only from the 35 of fhw's 488 scans that came early, took the
-  # translation scale to its 3-sigma clamp (1.18 against a true 1.00) and lost the track
+  # default 1 s it learnt only from fhw's few scans within 1 s of the previous one (8 %),
+  # took the translation scale to its 3-sigma clamp (1.18, true 1.00) and lost the track
   # (95.8 cm RMSE); with 4 s it finds the drift odometry's draw (fhw seed 1: 1.000 / 1.016
   # / -0.0141 rad/m against 1.001 / 1.018 / -0.0142). Chosen on fhw (2.67 cm / 0.37 deg,
   # off 2.9 / 0.65); Seattle is the same with 6 s. Off, acapulco's heading drift bends the
