@@ -314,9 +314,10 @@ def test_low_precision_stamps_fall_back_to_the_record_order() -> None:
     recs = list(reader)
     odo = _times(recs, OdometryRecord)
     scans = _times(recs, RangePointsRecord)
-    # every ODOM line but the three that repeat a scan's pose, each its own cycle
+    # every ODOM line but the five that repeat a scan's pose, each its own cycle, and one
+    # at each scan from the scan line's own odometry pose (the record order's times)
     n_odom = sum(1 for line in CSAIL.read_text().splitlines() if line.startswith("ODOM"))
-    assert len(odo) == n_odom - 5 == 28
+    assert len(odo) == n_odom - 5 + 5 == 33
     assert len(scans) == 5
     times = [r.t for r in recs]
     assert times == sorted(times)
@@ -333,6 +334,8 @@ def test_low_precision_stamps_fall_back_to_the_record_order() -> None:
         reader.stats.warnings[0]
     assert "printed to 10000 s" in reader.stats.warnings[0]
     assert "times are the record order" in reader.stats.warnings[0]
+    assert "each FLASER line's own odometry pose is also an odometry record" in \
+        reader.stats.warnings[0]
     summary = reader.stats.summary().splitlines()
     assert summary[0] == reader.stats.warnings[0]
     assert summary[2].startswith(f"{CSAIL}: time from record order; 5 scans of 361 beams")
@@ -369,7 +372,8 @@ def test_zero_and_garbage_stamps_keep_every_scan() -> None:
 
 def test_few_odom_lines_take_the_scan_lines_odometry() -> None:
     """orebro: 2 ODOM lines besides the repeats for 6 scans: every scan line's own odometry
-    pose is an odometry record at the scan's time, the ODOM lines kept between them."""
+    pose is an odometry record at the scan's time, the ODOM lines kept between them; one
+    warning says what was done about the clock and the odometry."""
     reader = read_carmen(OREBRO, CarmenOptions(poses_are_truth=True))
     recs = list(reader)
     odo = _of(recs, OdometryRecord)
@@ -383,20 +387,38 @@ def test_few_odom_lines_take_the_scan_lines_odometry() -> None:
     assert [odo_at[g.t] for g in truth] == [g.pose for g in truth]
     assert Pose(-0.247197, 5.16477, 1.35245) in odo_at.values()  # the ODOM of line 17
     assert len(set(odo_at)) == len(odo)
-    assert _ctx(recs).values["carmen_odometry_source"] == "scan lines"
-    few = [w for w in reader.stats.warnings if "ODOM lines besides" in w]
-    assert len(few) == 1
-    assert "only 2 ODOM lines besides 6 repeating the scans' poses" in few[0]
-    assert "own odometry pose" in few[0]
-    assert "odometry from the scan lines" in reader.stats.decided
+    assert _ctx(recs).values["carmen_odometry_source"] == "ODOM and scan lines"
+    assert len(reader.stats.warnings) == 1
+    warning = reader.stats.warnings[0]
+    assert "times are the record order" in warning
+    assert "only 2 ODOM lines besides 6 repeating the scans' poses" in warning
+    assert "own odometry pose is also an odometry record" in warning
+    assert "own pose (few ODOM lines; 2 ODOM lines)" in reader.stats.decided
 
 
-def test_enough_odom_lines_keep_the_odom_lines_only() -> None:
-    """csail's cut: 28 ODOM lines for 5 scans: no odometry from the scan lines."""
+def test_record_order_puts_odometry_at_each_scan() -> None:
+    """csail's cut (record order, 28 ODOM lines for 5 scans): each scan also gets an
+    odometry record at its own time from its line's odometry pose (in these corrected
+    lines its pose), so no scan waits for the next ODOM line's cycle."""
     reader = read_carmen(CSAIL, CarmenOptions(poses_are_truth=True))
     recs = list(reader)
+    odo_at = {o.t: o.pose for o in _of(recs, OdometryRecord)}
+    truth = _of(recs, GroundTruthRecord)
+    assert [odo_at.get(g.t) for g in truth] == [g.pose for g in truth]
+    assert _ctx(recs).values["carmen_odometry_source"] == "ODOM and scan lines"
+    assert "own pose (record order; 28 ODOM lines)" in reader.stats.decided
+
+
+def test_a_clock_and_enough_odom_lines_keep_the_odom_lines_only() -> None:
+    """acapulco's cut: the logger clock, 39 ODOM lines for 3 scans: no odometry from the
+    scan lines, no warning."""
+    reader = read_carmen(ACAPULCO, CarmenOptions(poses_are_truth=True))
+    recs = list(reader)
     assert _ctx(recs).values["carmen_odometry_source"] == "ODOM lines"
-    assert not any("ODOM lines besides" in w for w in reader.stats.warnings)
+    n_odom = sum(1 for line in ACAPULCO.read_text().splitlines() if line.startswith("ODOM"))
+    repeats = reader.stats.ignored["ODOM lines repeating the scan's pose"]
+    assert len(_of(recs, OdometryRecord)) == n_odom - repeats == 39
+    assert not reader.stats.warnings
 
 
 def test_181_beams_no_returns_at_the_logs_own_maximum() -> None:

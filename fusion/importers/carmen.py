@@ -103,8 +103,11 @@ _MAX_SAMPLE = 8192
 _REPEAT = "ODOM lines repeating the scan's pose"
 _ZERO = "ODOM lines of zeros after the robot moved"
 _FEW_ODOM = 0.5
-"""With fewer kept ``ODOM`` lines than this per ``FLASER`` line, the log's odometry is its
-scan lines' own odometry poses (orebro: 18 ``ODOM`` lines besides the repeats, 237 scans)."""
+"""With fewer kept ``ODOM`` lines than this per ``FLASER`` line, the log's odometry is also
+its scan lines' own odometry poses (orebro: 18 ``ODOM`` lines besides the repeats, 237
+scans)."""
+_FEW = "few ODOM lines"
+_ORDER = "record order"
 
 
 def beam_angles(n: int, offset: float = 0.0) -> FloatArray:
@@ -238,9 +241,12 @@ class Decisions:
         ``option``, ``estimated`` or ``stated convention`` (the estimate not significant).
     odom_lines : int
         The ``ODOM`` lines kept (neither repeats nor zeros).
-    scan_odometry : bool
-        The log has fewer kept ``ODOM`` lines than one per two scans: each ``FLASER``
-        line's own odometry pose is written as an ``odometry`` record at the scan's time.
+    scan_odometry : str
+        Why each ``FLASER`` line's own odometry pose is also written as an ``odometry``
+        record at the scan's time ("" when it is not): ``few ODOM lines`` (fewer kept
+        than one per two scans) or ``record order`` (the time is the record order, so a
+        scan's time is its place in the file and the ``ODOM`` lines around it do not
+        say where the robot was when it was taken; the scan line's own pose does).
     """
 
     timing: Timing
@@ -253,7 +259,7 @@ class Decisions:
     beam_offset: float
     beam_offset_source: str
     odom_lines: int = 0
-    scan_odometry: bool = False
+    scan_odometry: str = ""
 
 
 class CarmenReader:
@@ -326,15 +332,17 @@ class CarmenReader:
         dec = self._survey()
         self.decisions = dec
         self.stats = ImportStats(self.name)
-        if dec.timing.warning:
-            self.stats.warnings.append(f"{self.name}: warning: {dec.timing.warning}")
-        if dec.scan_odometry and self.options.synthetic is None:
-            self.stats.warnings.append(f"{self.name}: warning: {self._few_odom_text(dec)}")
+        scan_odo = self._scan_odometry_text(dec) if dec.scan_odometry and \
+            self.options.synthetic is None else ""
+        # one warning says what was done about the clock and, with it, about the odometry
+        said = "; ".join(w for w in (dec.timing.warning, scan_odo) if w)
+        if said:
+            self.stats.warnings.append(f"{self.name}: warning: {said}")
         self._odo = SyntheticOdometry(self.options.synthetic) if self.options.synthetic else None
         self._last_odom_t = -math.inf
         self._started = False
         self._seen_scan = False
-        self._scan_odom = dec.scan_odometry and self._odo is None
+        self._scan_odom = bool(dec.scan_odometry) and self._odo is None
         clocked = dec.timing.source in ("logger", "ipc")
         buf: ReorderBuffer[_Item] = ReorderBuffer(self.options.reorder_window if clocked else 0.0)
         for k, it in enumerate(self._items()):
@@ -398,16 +406,24 @@ class CarmenReader:
         n_scans = int(np.sum(kinds == _DATA["FLASER"]))
         n_odom = int(np.sum((kinds == _DATA["ODOM"]) & keep))
         dec = self._decide_beams(sv, timing)
-        return replace(dec, odom_lines=n_odom,
-                       scan_odometry=bool(n_scans) and n_odom < _FEW_ODOM * n_scans)
+        why = ""
+        if n_scans and n_odom < _FEW_ODOM * n_scans:
+            why = _FEW
+        elif n_scans and timing.source == _ORDER:
+            why = _ORDER
+        return replace(dec, odom_lines=n_odom, scan_odometry=why)
 
-    def _few_odom_text(self, dec: Decisions) -> str:
-        kinds = list(dec.excluded.values())
+    def _scan_odometry_text(self, dec: Decisions) -> str:
         n_scans = sum(dec.beams.values())
-        return (f"only {dec.odom_lines} ODOM lines besides {kinds.count(_REPEAT)} "
-                f"repeating the scans' poses, fewer than one per two of its {n_scans} scans: "
-                "each FLASER line's own odometry pose is an odometry record at the scan's "
-                "time (the ODOM lines kept as well)")
+        if dec.scan_odometry == _FEW:
+            repeats = list(dec.excluded.values()).count(_REPEAT)
+            why = (f"only {dec.odom_lines} ODOM lines besides {repeats} repeating the scans' "
+                   f"poses, fewer than one per two of its {n_scans} scans")
+        else:
+            why = ("with the record order a scan's time is its place in the file, so the "
+                   "ODOM lines around it do not say where the robot was at the scan")
+        return (f"{why}: each FLASER line's own odometry pose is also an odometry record at "
+                "the scan's time (the ODOM lines kept as well)")
 
     def _decide_beams(self, sv: _Survey, timing: Timing) -> Decisions:
         scans = {n: np.array(v, dtype=np.float64) for n, v in sv.scans.items()}
@@ -632,7 +648,8 @@ class CarmenReader:
         values["carmen_zero_odom_ignored"] = sum(1 for v in dec.excluded.values() if v == _ZERO)
         values["carmen_lines_placed_by_order"] = dec.timing.placed
         if self._odo is None:
-            values["carmen_odometry_source"] = "scan lines" if self._scan_odom else "ODOM lines"
+            values["carmen_odometry_source"] = ("ODOM and scan lines" if self._scan_odom
+                                                else "ODOM lines")
         return values
 
     def _decided(self, dec: Decisions) -> str:
@@ -661,7 +678,7 @@ class CarmenReader:
             parts.append(f"PARAM robot_frontlaser_offset "
                          f"{self._params['carmen_frontlaser_offset_m']:g}")
         if self._scan_odom:
-            parts.append("odometry from the scan lines' own odometry poses (and "
+            parts.append(f"odometry also from each scan line's own pose ({dec.scan_odometry}; "
                          f"{dec.odom_lines} ODOM lines)")
         if dec.timing.placed and dec.timing.source in ("logger", "ipc"):
             parts.append(f"{dec.timing.placed} lines without a usable stamp placed between "
