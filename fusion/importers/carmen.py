@@ -59,7 +59,7 @@ import gzip
 import io
 import math
 from collections.abc import Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -102,6 +102,12 @@ _INITIAL_COV = np.diag([0.05**2, 0.05**2, math.radians(2.0) ** 2])
 _MAX_SAMPLE = 8192
 _REPEAT = "ODOM lines repeating the scan's pose"
 _ZERO = "ODOM lines of zeros after the robot moved"
+_FEW_ODOM = 0.5
+"""With fewer kept ``ODOM`` lines than this per ``FLASER`` line, the log's odometry is also
+its scan lines' own odometry poses (orebro: 18 ``ODOM`` lines besides the repeats, 237
+scans)."""
+_FEW = "few ODOM lines"
+_ORDER = "record order"
 
 
 def beam_angles(n: int, offset: float = 0.0) -> FloatArray:
@@ -173,6 +179,7 @@ class _Item:
     quanta: tuple[float, float]
     pose: FloatArray  # FLASER: laser pose, field; ODOM: odom; TRUEPOS: field; RLASER: nan
     ranges: FloatArray | None = None
+    odom: FloatArray | None = None  # FLASER: the line's own odometry pose
 
 
 @dataclass
@@ -232,6 +239,14 @@ class Decisions:
         The beam offset applied, radians.
     beam_offset_source : str
         ``option``, ``estimated`` or ``stated convention`` (the estimate not significant).
+    odom_lines : int
+        The ``ODOM`` lines kept (neither repeats nor zeros).
+    scan_odometry : str
+        Why each ``FLASER`` line's own odometry pose is also written as an ``odometry``
+        record at the scan's time ("" when it is not): ``few ODOM lines`` (fewer kept
+        than one per two scans) or ``record order`` (the time is the record order, so a
+        scan's time is its place in the file and the ``ODOM`` lines around it do not
+        say where the robot was when it was taken; the scan line's own pose does).
     """
 
     timing: Timing
@@ -243,6 +258,8 @@ class Decisions:
     offsets: OffsetEstimate | None
     beam_offset: float
     beam_offset_source: str
+    odom_lines: int = 0
+    scan_odometry: str = ""
 
 
 class CarmenReader:
@@ -282,6 +299,7 @@ class CarmenReader:
         self._last_odom_t = -math.inf
         self._started = False
         self._seen_scan = False
+        self._scan_odom = False
 
     # ------------------------------------------------------------------ reading
 
@@ -314,12 +332,17 @@ class CarmenReader:
         dec = self._survey()
         self.decisions = dec
         self.stats = ImportStats(self.name)
-        if dec.timing.warning:
-            self.stats.warnings.append(f"{self.name}: warning: {dec.timing.warning}")
+        scan_odo = self._scan_odometry_text(dec) if dec.scan_odometry and \
+            self.options.synthetic is None else ""
+        # one warning says what was done about the clock and, with it, about the odometry
+        said = "; ".join(w for w in (dec.timing.warning, scan_odo) if w)
+        if said:
+            self.stats.warnings.append(f"{self.name}: warning: {said}")
         self._odo = SyntheticOdometry(self.options.synthetic) if self.options.synthetic else None
         self._last_odom_t = -math.inf
         self._started = False
         self._seen_scan = False
+        self._scan_odom = bool(dec.scan_odometry) and self._odo is None
         clocked = dec.timing.source in ("logger", "ipc")
         buf: ReorderBuffer[_Item] = ReorderBuffer(self.options.reorder_window if clocked else 0.0)
         for k, it in enumerate(self._items()):
@@ -380,7 +403,27 @@ class CarmenReader:
         times = np.full(len(kinds), math.nan)
         times[keep] = sub.times
         timing = Timing(sub.source, times, sub.placed, sub.checks, sub.warning)
-        return self._decide_beams(sv, timing)
+        n_scans = int(np.sum(kinds == _DATA["FLASER"]))
+        n_odom = int(np.sum((kinds == _DATA["ODOM"]) & keep))
+        dec = self._decide_beams(sv, timing)
+        why = ""
+        if n_scans and n_odom < _FEW_ODOM * n_scans:
+            why = _FEW
+        elif n_scans and timing.source == _ORDER:
+            why = _ORDER
+        return replace(dec, odom_lines=n_odom, scan_odometry=why)
+
+    def _scan_odometry_text(self, dec: Decisions) -> str:
+        n_scans = sum(dec.beams.values())
+        if dec.scan_odometry == _FEW:
+            repeats = list(dec.excluded.values()).count(_REPEAT)
+            why = (f"only {dec.odom_lines} ODOM lines besides {repeats} repeating the scans' "
+                   f"poses, fewer than one per two of its {n_scans} scans")
+        else:
+            why = ("with the record order a scan's time is its place in the file, so the "
+                   "ODOM lines around it do not say where the robot was at the scan")
+        return (f"{why}: each FLASER line's own odometry pose is also an odometry record at "
+                "the scan's time (the ODOM lines kept as well)")
 
     def _decide_beams(self, sv: _Survey, timing: Timing) -> Decisions:
         scans = {n: np.array(v, dtype=np.float64) for n, v in sv.scans.items()}
@@ -499,9 +542,11 @@ class CarmenReader:
         poses = self._numbers(lineno, tag, tokens, range(2 + n, 8 + n))
         if ranges is None or poses is None:
             return None
-        pose = poses[0:3] if tag == "FLASER" else np.full(3, math.nan)
+        laser = tag == "FLASER"
+        pose = poses[0:3] if laser else np.full(3, math.nan)
         return _Item(lineno, tag, self._stamp(tokens[10 + n]), self._stamp(tokens[8 + n]),
-                     (token_quantum(tokens[10 + n]), token_quantum(tokens[8 + n])), pose, ranges)
+                     (token_quantum(tokens[10 + n]), token_quantum(tokens[8 + n])), pose, ranges,
+                     poses[3:6] if laser else None)
 
     # ------------------------------------------------------------------ converting, in order
 
@@ -535,6 +580,9 @@ class CarmenReader:
                         self._repeat(it, t)
                         return
                     recs.append(OdometryRecord(t=t, pose=self._odo.step(pose)))
+                    self._last_odom_t = t
+                elif self._scan_odom and it.odom is not None and t != self._last_odom_t:
+                    recs.append(OdometryRecord(t=t, pose=Pose.from_array(it.odom)))
                     self._last_odom_t = t
                 recs.append(RangePointsRecord(t=t, points=pts))
                 if self.options.poses_are_truth:
@@ -599,6 +647,9 @@ class CarmenReader:
         values["carmen_repeats_ignored"] = sum(1 for v in dec.excluded.values() if v == _REPEAT)
         values["carmen_zero_odom_ignored"] = sum(1 for v in dec.excluded.values() if v == _ZERO)
         values["carmen_lines_placed_by_order"] = dec.timing.placed
+        if self._odo is None:
+            values["carmen_odometry_source"] = ("ODOM and scan lines" if self._scan_odom
+                                                else "ODOM lines")
         return values
 
     def _decided(self, dec: Decisions) -> str:
@@ -626,6 +677,9 @@ class CarmenReader:
         if "carmen_frontlaser_offset_m" in self._params:
             parts.append(f"PARAM robot_frontlaser_offset "
                          f"{self._params['carmen_frontlaser_offset_m']:g}")
+        if self._scan_odom:
+            parts.append(f"odometry also from each scan line's own pose ({dec.scan_odometry}; "
+                         f"{dec.odom_lines} ODOM lines)")
         if dec.timing.placed and dec.timing.source in ("logger", "ipc"):
             parts.append(f"{dec.timing.placed} lines without a usable stamp placed between "
                          "their neighbours")
