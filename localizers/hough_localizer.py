@@ -64,6 +64,13 @@ from localizers.hough_match import (
 )
 from localizers.kernel_args import kernel_input
 from localizers.point_match import SegmentField, explained_count, refine_pose, segment_field
+from localizers.range_noise import (
+    MEDIAN_CHI2_1,
+    RangeNoise,
+    RangeNoiseParams,
+    RangeNoiseState,
+    frame_scale,
+)
 
 __all__ = ["QUALITY", "HoughBackend", "HoughConfig", "HoughLocalizer"]
 
@@ -105,6 +112,14 @@ scans is still the right track); a fix farther away does not speak for the estim
 
 
 # the constraints' ``angular`` flags, shared by every report (read-only)
+NOISE_POINTS = 128
+"""At most this many of a fix's points (every k-th) give its residuals: the noise model's
+median per bin and the fix's residual scale are settled well before that."""
+
+NOISE_MIN_PAIRS = 12
+"""Fewer points paired with a map segment at the fix: its covariance is kept as the lines
+give it and nothing is learned."""
+
 _ANGULAR_FULL = read_only(np.array([False, False, True]))
 _ANGULAR_PARTIAL = read_only(np.array([False, True]))
 
@@ -253,6 +268,12 @@ class HoughConfig(LocalizerConfig):
     refine_cell_m: float = Field(default=0.05, gt=0.0, le=1.0)
     explained_tol_m: float = Field(default=0.0, ge=0.0, le=0.3)
     range_sigma_rel: float = Field(default=0.0, ge=0.0, le=0.5)
+    range_noise: Literal["learned", "fixed"] = "learned"
+    range_noise_window: int = Field(default=50, ge=1, le=10000)
+    range_noise_prior_fixes: float = Field(default=5.0, ge=0.0)
+    range_noise_max_rel: float = Field(default=0.1, ge=0.0, le=0.5)
+    residual_scale_floor: float = Field(default=1.0, gt=0.0, le=1.0)
+    residual_scale_cap: float = Field(default=25.0, ge=1.0, le=1e4)
     merge_angle_deg: float = Field(default=2.0, ge=0.0, le=10.0)
     merge_distance_m: float = Field(default=0.05, ge=0.0, le=0.5)
     global_max_lines: int = Field(default=6, ge=2, le=20)
@@ -375,6 +396,22 @@ class HoughLocalizer:
         self._line_var = 2.0 * c.line_sigma_m**2  # tracking_kernel's wall model (0: off)
         self._gate_floor = np.diag([fl, fl, math.radians(config.gate_floor_deg) ** 2])
         # track_kernel's scalar arguments after ``vis``, built once (the config is fixed)
+        self.range_noise = RangeNoise(RangeNoiseParams(
+            window=c.range_noise_window, prior_rel=c.range_sigma_rel,
+            prior_fixes=c.range_noise_prior_fixes, max_rel=c.range_noise_max_rel,
+        ))
+        self._range_rel = -1.0
+        self._track_args: tuple[Any, ...] = ()
+        self._set_range_rel(c.range_sigma_rel)
+
+    def _set_range_rel(self, rel: float) -> None:
+        """The shared scale error of a scan's ranges the displacement's covariance takes
+        (``range_sigma_rel`` fixed, or :class:`RangeNoise`'s learned one), and
+        track_kernel's scalar arguments after ``vis`` with it."""
+        if rel == self._range_rel:
+            return
+        c = self.config
+        self._range_rel = rel
         self._track_args = (
             c.gate_chi2,
             (c.extent_margin_m, c.min_on_extent, c.extent_margin_fine_m, c.min_on_extent_fine),
@@ -384,14 +421,23 @@ class HoughLocalizer:
             (
                 math.radians(c.min_cross_angle_deg),
                 c.map_sigma_m,
-                c.range_sigma_rel,
+                rel,
                 math.radians(c.map_sigma_deg),
                 UNOBSERVED_VAR,
             ),
         )
 
+    @property
+    def noise(self) -> RangeNoiseState:
+        """What the localizer has learned of its range sensor's noise (docs/hough.md,
+        "Noise from the data")."""
+        return self.range_noise.state()
+
     def reset(self) -> None:
-        """No state is kept between cycles (the coarse-scoring grid is a cache of the map)."""
+        """Forget the learned range noise (back to the robot file's prior); nothing else is
+        kept between cycles (the coarse-scoring grid is a cache of the map)."""
+        self.range_noise.reset()
+        self._set_range_rel(self.config.range_sigma_rel)
 
     def _near_grid(self) -> NearGrid | None:
         """The map's :class:`~localizers.hough_match.NearGrid` for the coarse scoring of
@@ -479,7 +525,7 @@ class HoughLocalizer:
             prior,
             math.radians(c.min_cross_angle_deg),
             c.map_sigma_m,
-            c.range_sigma_rel,
+            self._range_rel,
             math.radians(c.map_sigma_deg),
         )
 
@@ -533,6 +579,8 @@ class HoughLocalizer:
         """
         t0 = time.perf_counter()
         rep, turned = self._track_lines(points, prior, prior_cov, t, t0)
+        if self.config.range_noise == "learned" and rep.pose is not None:
+            rep = self._noise_step(points, rep)
         if self.config.refine:
             rep = self.refine(rep, points, prior, t0, turned)
         if self.config.explained_tol_m > 0.0:
@@ -564,6 +612,58 @@ class HoughLocalizer:
                 best = max(best, explained_count(field, pts, fix, c.explained_tol_m,
                                                  c.kernel))
         return best / len(pts)
+
+    def _noise_step(self, points: FloatArray, rep: Report) -> Report:
+        """The fix's covariance scaled by the residuals it shows, and the range-noise model
+        updated from them (docs/hough.md, "Noise from the data").
+
+        The points (``base`` frame, every k-th of at most :data:`NOISE_POINTS`) are paired
+        with their nearest map segment at the fix (within the nearest-segment grid's
+        reach). Their robust variance factor, ``median((d / sigma(r))^2) / median(chi2_1)``
+        with ``sigma(r)`` the model's standard deviation at each point's range, bounded by
+        ``residual_scale_floor`` and ``residual_scale_cap``, scales the covariance and the
+        constraint's ``R``: a frame whose points sit farther from the walls than the
+        sensor's learned noise says (a pitch error, a wall that is not where the map has it)
+        weighs less. A full fix then teaches the model; the next fix's shared scale error
+        is the model's."""
+        assert rep.pose is not None
+        assert rep.cov is not None
+        c = self.config
+        pts = self.usable(np.asarray(points, dtype=np.float64).reshape(-1, 2))
+        step = max(1, -(-len(pts) // NOISE_POINTS))
+        pts = pts[::step]
+        field = self._refine_field()
+        fix = rep.pose.to_array()
+        world = transform_points(fix, pts)
+        seg, dist, paired = field.nearest(world)
+        paired &= np.abs(dist) < field.reach
+        if int(np.count_nonzero(paired)) < NOISE_MIN_PAIRS:
+            return rep
+        d = dist[paired]
+        ranges = np.hypot(pts[paired, 0], pts[paired, 1])
+        n = field.normal[seg[paired]]
+        q = world[paired] - fix[:2]
+        noise = self.range_noise
+        out = rep
+        if math.isfinite(noise.constant_m):
+            z2 = (d / noise.sigma(ranges)) ** 2
+            f = float(np.median(z2)) / MEDIAN_CHI2_1
+            f = min(max(f, c.residual_scale_floor), c.residual_scale_cap)
+            if f != 1.0:
+                con = rep.constraint
+                out = replace(
+                    rep, cov=read_only(f * np.asarray(rep.cov)),
+                    constraint=None if con is None else replace(con, R=read_only(f * con.R)),
+                )
+        if rep.status is ReportStatus.POSE:
+            noise.observe(ranges, d)
+            # d(residual)/d(x, y, theta) and d(residual)/d(scale of every range)
+            jac = np.stack([n[:, 0], n[:, 1], n[:, 1] * q[:, 0] - n[:, 0] * q[:, 1]], axis=1)
+            fit = frame_scale(jac, np.einsum("nk,nk->n", n, q), d, noise.params.floor_m)
+            if fit is not None:
+                noise.observe_scale(*fit)
+            self._set_range_rel(noise.rel)
+        return out
 
     def _track_lines(
         self, points: FloatArray, prior: FloatArray, prior_cov: FloatArray, t: float,

@@ -319,7 +319,9 @@ def test_fused_tracking_equals_the_unfused_calls(map_name: str, keys: dict[str, 
                                    Segment("r", "wall", (-20.0, -1.0), (20.0, -1.0))))
     else:
         fm = load_map(MAPS / f"{map_name}.yaml")
-    loc = HoughLocalizer("hough", HoughConfig(**keys), fm)  # type: ignore[arg-type]
+    # the learned range noise (applied after the kernels, and changing the next cycle's
+    # covariance) off: the kernels' reports compared as they come
+    loc = HoughLocalizer("hough", HoughConfig(**keys, range_noise="fixed"), fm)  # type: ignore[arg-type]
     rng = np.random.default_rng(23)
     cov = np.diag([0.15**2, 0.15**2, math.radians(7.0) ** 2])
     statuses = set()

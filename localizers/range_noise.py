@@ -1,0 +1,275 @@
+"""Range noise learned from the data: a point's residual spread as a function of its range.
+
+A range sensor's noise depends on what it is. A laser's is nearly the same at every range
+(about 1 cm); a camera's ground projection grows with range (a pitch error ``d`` moves a
+point at ground range ``r`` by about ``r^2 d / h``, ``h`` the camera's height), and a pitch
+error is shared by every point of a frame. :class:`RangeNoise` learns this online from the
+residuals of the Hough localizer's accepted fixes (docs/hough.md, "Noise from the data"):
+
+* the points of a fix are paired with their nearest map segment at the fix; their signed
+  distances are the residuals;
+* per range bin (:data:`RangeNoiseParams.edges`), the fix's robust spread (the median of
+  ``|d|`` times 1.4826, so clutter and people in front of walls count little) updates a
+  running variance, a plain mean over the first ``window`` fixes and an exponential
+  forgetting of that length after them, bounded by ``floor_m`` and ``cap_m``;
+* the model ``var(r) = a + (b r)^2`` is fitted to the bins: the spread a point's residual
+  is expected to have at its range, against which each fix's own residuals are judged;
+* the frame's shared scale error cannot be seen in its residuals at the fix (the fix
+  absorbs most of it), but in the scale that fits the frame best: with the pose, a scale
+  ``s`` of every range is fitted to the same residuals (:func:`frame_scale`), and the
+  spread of ``s`` over the fixes, less the part its own estimation noise explains, is the
+  shared scale error's variance ``k^2``. A laser's ``s`` is its estimation noise (``k``
+  near 0); a camera's pitch error shows as a spread of a few percent.
+
+The robot file's ``range_sigma_rel`` is ``k``'s prior, worth ``prior_fixes`` fixes: a new
+robot starts from it, and the data take over within a few dozen fixes. Everything is a
+few operations per bin, never a loop over points.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fusion.types import FloatArray
+
+__all__ = [
+    "MAD_TO_SIGMA", "MEDIAN_CHI2_1", "RangeNoise", "RangeNoiseParams", "RangeNoiseState",
+    "frame_scale",
+]
+
+MAD_TO_SIGMA = 1.4826
+"""The median absolute deviation of a normal distribution times this is its standard
+deviation."""
+
+MEDIAN_CHI2_1 = 0.4549
+"""The median of a chi-square variable of 1 degree of freedom: the median of ``(d /
+sigma)^2`` for normal residuals ``d``."""
+
+SCALE_CLIP = 9.0
+"""A fix's squared scale beyond this many times the model's expected one counts as that
+(the running mean of ``s^2`` is Huber-like: one wrong fix moves it by a bounded step)."""
+
+
+def frame_scale(
+    jac: FloatArray, lever: FloatArray, residuals: FloatArray, floor_m: float
+) -> tuple[float, float] | None:
+    """The scale of a frame's ranges that fits its points best, with the pose.
+
+    Parameters
+    ----------
+    jac : ndarray, shape (N, 3)
+        Each residual's derivative by the pose ``(x, y, theta)``.
+    lever : ndarray, shape (N,)
+        Each residual's derivative by a relative scale ``s`` of the point's range (the
+        segment's normal dotted with the point's offset from the robot, ``field`` frame).
+    residuals : ndarray, shape (N,)
+        Signed point-to-segment distances at the fix, metres.
+    floor_m : float
+        Floor of the residuals' standard deviation, metres.
+
+    Returns
+    -------
+    (float, float) or None
+        The scale ``s`` (the residuals are smallest with every range times ``1 + s``) and
+        its variance; None when the scale and the pose cannot be told apart. Points
+        beyond three robust standard deviations take no part.
+    """
+    d = np.asarray(residuals, dtype=np.float64)
+    sigma = max(MAD_TO_SIGMA * float(np.median(np.abs(d - np.median(d)))), floor_m)
+    keep = np.abs(d) <= 3.0 * sigma
+    if int(np.count_nonzero(keep)) < 8:
+        return None
+    a = np.concatenate([jac[keep], lever[keep, None]], axis=1)
+    info = a.T @ a
+    try:
+        cov = np.linalg.inv(info)
+    except np.linalg.LinAlgError:
+        return None
+    delta = -cov @ (a.T @ d[keep])
+    rest = d[keep] + a @ delta
+    dof = max(int(np.count_nonzero(keep)) - 4, 1)
+    s2 = max(float(rest @ rest) / dof, floor_m**2)
+    s, v = float(delta[3]), s2 * float(cov[3, 3])
+    if not (math.isfinite(s) and math.isfinite(v)) or v <= 0.0:
+        return None
+    return s, v
+
+
+@dataclass(frozen=True)
+class RangeNoiseParams:
+    """How the noise is learned (the ``range_noise_*`` keys of ``HoughConfig``).
+
+    Attributes
+    ----------
+    edges : tuple of float
+        Inner bin edges, metres, increasing: ``len(edges) + 1`` bins.
+    window : int
+        Fixes of memory of each bin's running variance.
+    min_points : int
+        Fewer residuals in a bin: the fix does not update it.
+    floor_m, cap_m : float
+        Bounds of each bin's standard deviation, metres.
+    prior_rel : float
+        The prior of the relative part ``k`` (the robot file's ``range_sigma_rel``).
+    prior_fixes : float
+        The prior's weight, in fixes.
+    max_rel : float
+        Bound of the learned ``k``.
+    """
+
+    edges: tuple[float, ...] = (1.0, 2.0, 3.0, 4.5, 6.5)
+    window: int = 50
+    min_points: int = 6
+    floor_m: float = 0.002
+    cap_m: float = 0.15
+    prior_rel: float = 0.0
+    prior_fixes: float = 5.0
+    max_rel: float = 0.1
+
+
+@dataclass(frozen=True)
+class RangeNoiseState:
+    """A snapshot of what has been learned (``HoughLocalizer.noise``).
+
+    Attributes
+    ----------
+    fixes : int
+        Fixes learned from.
+    sigma_m : ndarray, shape (B,)
+        Each bin's standard deviation of the residuals, metres (NaN: no data yet).
+    range_m : ndarray, shape (B,)
+        Each bin's mean range, metres (NaN: no data yet).
+    constant_m : float
+        ``sqrt(a)``: the part of the noise that does not grow with range, metres.
+    growth : float
+        ``b``: the part that grows with range, metres per metre.
+    rel : float
+        The relative part ``k`` blended with its prior: the shared scale error used in the
+        fix's covariance.
+    """
+
+    fixes: int
+    sigma_m: FloatArray
+    range_m: FloatArray
+    constant_m: float
+    growth: float
+    rel: float
+
+
+@dataclass
+class RangeNoise:
+    """The running model (mutable: one per localizer, cleared by :meth:`reset`)."""
+
+    params: RangeNoiseParams
+    _var: FloatArray = field(init=False, repr=False)
+    _range: FloatArray = field(init=False, repr=False)
+    _count: NDArray[np.int64] = field(init=False, repr=False)
+    _edges: FloatArray = field(init=False, repr=False)
+    fixes: int = field(init=False, default=0)
+    constant_m: float = field(init=False, default=math.nan)
+    growth: float = field(init=False, default=0.0)
+    rel: float = field(init=False, default=0.0)
+    scales: int = field(init=False, default=0)
+    _s2: float = field(init=False, default=0.0)
+    _sv: float = field(init=False, default=0.0)
+
+    def __post_init__(self) -> None:
+        self._edges = np.asarray(self.params.edges, dtype=np.float64)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget everything learned: back to the prior."""
+        b = len(self._edges) + 1
+        self._var = np.full(b, np.nan)
+        self._range = np.full(b, np.nan)
+        self._count = np.zeros(b, dtype=np.int64)
+        self.fixes = 0
+        self.scales = 0
+        self._s2 = self._sv = 0.0
+        self.constant_m = math.nan
+        self.growth = 0.0
+        self.rel = min(self.params.prior_rel, self.params.max_rel)
+
+    def state(self) -> RangeNoiseState:
+        """A copy of the model as it stands."""
+        return RangeNoiseState(self.fixes, np.sqrt(self._var), self._range.copy(),
+                               self.constant_m, self.growth, self.rel)
+
+    def sigma(self, ranges: FloatArray) -> FloatArray:
+        """The model's standard deviation of a point at each of ``ranges`` (metres, (N,)):
+        ``sqrt(a + (b r)^2)`` (NaN everywhere before any data)."""
+        r = np.asarray(ranges, dtype=np.float64)
+        return np.sqrt(self.constant_m**2 + (self.growth * r) ** 2)
+
+    def observe_scale(self, scale: float, variance: float) -> None:
+        """Learn from one accepted fix's best-fitting scale and its variance
+        (:func:`frame_scale`): ``k^2`` is the running mean of ``s^2`` less that of the
+        variance, blended with the prior."""
+        p = self.params
+        n = self.scales
+        expected = max(self.rel**2 + variance, 1e-8)
+        s2 = min(scale * scale, SCALE_CLIP * expected) if n >= p.prior_fixes else scale * scale
+        s2 = min(s2, p.max_rel**2 + variance)
+        w = 1.0 / min(n + 1, p.window)
+        self._s2 += w * (s2 - self._s2)
+        self._sv += w * (variance - self._sv)
+        self.scales = n + 1
+        k2 = max(self._s2 - self._sv, 0.0)
+        m = float(self.scales)
+        blended = (p.prior_fixes * p.prior_rel**2 + m * k2) / (p.prior_fixes + m)
+        self.rel = min(math.sqrt(blended), p.max_rel)
+
+    def observe(self, ranges: FloatArray, residuals: FloatArray) -> None:
+        """Learn from one accepted fix: the ranges (metres, (N,)) of its points paired
+        with a map segment and their signed residuals there (metres, (N,))."""
+        p = self.params
+        r = np.asarray(ranges, dtype=np.float64)
+        d = np.abs(np.asarray(residuals, dtype=np.float64))
+        if len(r) == 0:
+            return
+        b = np.searchsorted(self._edges, r, side="right")
+        updated = False
+        for k in np.unique(b).tolist():  # a handful of bins, never the points
+            sel = b == k
+            if int(np.count_nonzero(sel)) < p.min_points:
+                continue
+            s = MAD_TO_SIGMA * float(np.median(d[sel]))
+            v = min(max(s, p.floor_m), p.cap_m) ** 2
+            rk = float(np.mean(r[sel]))
+            n = int(self._count[k])
+            w = 1.0 / min(n + 1, p.window)
+            if n == 0:
+                self._var[k], self._range[k] = v, rk
+            else:
+                self._var[k] += w * (v - self._var[k])
+                self._range[k] += w * (rk - self._range[k])
+            self._count[k] = n + 1
+            updated = True
+        if updated:
+            self.fixes += 1
+            self._fit()
+
+    def _fit(self) -> None:
+        """``var(r) = a + b^2 r^2`` by least squares over the bins with data, weighted by
+        their counts (``a``, ``b^2`` >= 0)."""
+        p = self.params
+        have = self._count > 0
+        v = self._var[have]
+        r2 = self._range[have] ** 2
+        w = np.minimum(self._count[have], p.window).astype(np.float64)
+        a, k2 = float(np.average(v, weights=w)), 0.0
+        if len(v) >= 2 and float(np.ptp(r2)) > 0.0:
+            A = np.stack([np.ones_like(r2), r2], axis=1) * np.sqrt(w)[:, None]
+            sol = np.linalg.lstsq(A, v * np.sqrt(w), rcond=None)[0]
+            a, k2 = float(sol[0]), float(sol[1])
+            if k2 < 0.0:  # shrinking with range: all of it is constant
+                a, k2 = float(np.average(v, weights=w)), 0.0
+            elif a < p.floor_m**2:  # all of it grows with range
+                k2 = float(np.sum(w * v * r2) / np.sum(w * r2 * r2))
+                a = p.floor_m**2
+        self.constant_m = math.sqrt(max(a, p.floor_m**2))
+        self.growth = math.sqrt(k2)
