@@ -18,6 +18,7 @@ Run: ``python -m bench noise``.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import tempfile
 from collections.abc import Sequence
@@ -34,6 +35,7 @@ from fusion.robot import RobotConfig, load_robot
 from fusion.sim.scenario import LaserSpec, load_scenario
 from fusion.sim.simulate import simulate_to_file
 from fusion.types import FieldMap, Segment
+from localizers.hough_localizer import HoughConfig
 
 ROOT = Path(__file__).resolve().parent.parent
 SCEN = ROOT / "configs" / "scenarios"
@@ -76,6 +78,10 @@ HELD_OUT = (
 CAMERA_SEEDS = {"tuning": (3,), "held-out": (11, 12)}
 """Seeds of the RoboCup camera scenarios (11 is ``python -m bench engine``'s)."""
 
+CAMERA_SLACK = 0.05
+"""Target on the camera logs: position and heading RMSE at most this much above before's
+(a run of the same log differs by a few percent with any change of the weights)."""
+
 
 def _rotated(v: tuple[float, float], deg: float) -> tuple[float, float]:
     c, s = math.cos(math.radians(deg)), math.sin(math.radians(deg))
@@ -117,13 +123,15 @@ def office_map(seed: int) -> FieldMap:
     return FieldMap(f"office-{seed}", segs)
 
 
-def _score(est: Path, log: Path) -> Metrics:
-    return metrics_from_files(est, log)
-
-
 def run(log: Path, field_map: FieldMap, robot: RobotConfig | None, out: Path) -> Metrics:
-    replay(log, out, make_policy(None, field_map, robot))
-    return _score(out, log)
+    return run_timed(log, field_map, robot, out)[0]
+
+
+def run_timed(log: Path, field_map: FieldMap, robot: RobotConfig | None,
+              out: Path) -> tuple[Metrics, float]:
+    """The metrics of a replay and its rate, cycles per second."""
+    summary = replay(log, out, make_policy(None, field_map, robot))
+    return metrics_from_files(out, log), summary.cycles / summary.seconds
 
 
 def figures(m: Metrics) -> tuple[float, float, float]:
@@ -152,26 +160,53 @@ def laser_log(case: LaserCase, tmp: Path) -> tuple[Path, FieldMap]:
     return log, field_map
 
 
+def fixed_noise(robot: RobotConfig) -> RobotConfig:
+    """``robot`` with its Hough localizers' range noise fixed (``range_noise: fixed``, the
+    robot file's ``range_sigma_rel`` as it stands and no residual scale): the "before"."""
+    specs = tuple(
+        dataclasses.replace(spec, config=spec.config.model_copy(update={"range_noise": "fixed"}))
+        if isinstance(spec.config, HoughConfig) else spec
+        for spec in robot.localizers
+    )
+    return dataclasses.replace(robot, localizers=specs)
+
+
 def main() -> None:
     laser_robot = load_robot(ROBOTS / "laser-office.yaml")
-    fixed = load_robot(ROBOTS / "paper-f2000.yaml")
-    print("laser logs: defaults (no robot file) vs the laser robot file, same log")
+    before = fixed_noise(load_robot(ROBOTS / "paper-f2000.yaml"))
+    print("laser logs: defaults (no robot file) vs the laser robot file, same log; "
+          f"target: RMSE and worst <= {RATIO}x the laser robot's")
     with tempfile.TemporaryDirectory() as tmp_name:
         tmp = Path(tmp_name)
         for case in (*TUNING, *HELD_OUT):
             log, field_map = laser_log(case, tmp)
             d = figures(run(log, field_map, None, tmp / "d.jsonl"))
             r = figures(run(log, field_map, laser_robot, tmp / "r.jsonl"))
+            b = figures(run(log, field_map, before, tmp / "b.jsonl"))
             ok = d[0] <= RATIO * r[0] and d[2] <= RATIO * r[2]
             name = "office (shipped)" if case.map_seed < 0 else f"map {case.map_seed}"
             print(f"  [{case.split:>8}] {name:<16} seed {case.seed:>2} "
                   f"{case.fov_deg:3.0f} deg {100 * case.sigma_m:3.1f} cm | "
-                  f"defaults {fmt(d)} | laser robot {fmt(r)} | "
-                  f"{'PASS' if ok else 'FAIL'} (<= {RATIO}x)")
+                  f"defaults {fmt(d)} | laser robot {fmt(r)} | before {fmt(b)} | "
+                  f"{'PASS' if ok else 'FAIL'}")
             if case.map_seed < 0:
                 t = OFFICE_TARGET
                 ok = d[0] <= t[0] and d[1] <= t[1] and d[2] <= t[2]
-                print(f"  {'':>11} office target {t[0]} cm / {t[1]} deg / {t[2]} cm: "
-                      f"{'PASS' if ok else 'FAIL'}")
-        print("camera logs (RoboCup): learned noise (defaults) vs the fixed figures (before)")
-        del fixed
+                print(f"  {'':>10} office with defaults, target {t[0]} cm / {t[1]} deg / "
+                      f"{t[2]} cm worst: {'PASS' if ok else 'FAIL'}")
+        print("camera logs (RoboCup, F-2000 map): defaults (learned noise) vs before (the "
+              "default robot's fixed figures), same log; target: no worse than before "
+              f"(RMSE within {CAMERA_SLACK:.0%})")
+        f2000 = load_map(F2000)
+        for split, seeds in CAMERA_SEEDS.items():
+            for name in ("robocup-nominal", "robocup-crowded"):
+                for seed in seeds:
+                    log = tmp / f"{name}-{seed}.jsonl"
+                    simulate_to_file(SCEN / f"{name}.yaml", log, seed=seed)
+                    md, rate_d = run_timed(log, f2000, None, tmp / "d.jsonl")
+                    mb, rate_b = run_timed(log, f2000, before, tmp / "b.jsonl")
+                    d, b = figures(md), figures(mb)
+                    ok = d[0] <= (1 + CAMERA_SLACK) * b[0] and d[1] <= (1 + CAMERA_SLACK) * b[1]
+                    print(f"  [{split:>8}] {name:<16} seed {seed:>2} | defaults {fmt(d)} | "
+                          f"before {fmt(b)} | {'PASS' if ok else 'FAIL'} | "
+                          f"{rate_d:.0f} vs {rate_b:.0f} cycles/s ({rate_d / rate_b:.2f}x)")
