@@ -142,7 +142,7 @@ class RangeNoiseState:
     sigma_m : ndarray, shape (B,)
         Each bin's standard deviation of the residuals, metres (NaN: no data yet).
     range_m : ndarray, shape (B,)
-        Each bin's mean range, metres (NaN: no data yet).
+        Each bin's RMS range, metres (NaN: no data yet).
     constant_m : float
         ``sqrt(a)``: the part of the noise that does not grow with range, metres.
     growth : float
@@ -166,7 +166,7 @@ class RangeNoise:
 
     params: RangeNoiseParams
     _var: FloatArray = field(init=False, repr=False)
-    _range: FloatArray = field(init=False, repr=False)
+    _range: FloatArray = field(init=False, repr=False)  # each bin's mean r^2
     _count: NDArray[np.int64] = field(init=False, repr=False)
     _edges: FloatArray = field(init=False, repr=False)
     fixes: int = field(init=False, default=0)
@@ -196,7 +196,7 @@ class RangeNoise:
 
     def state(self) -> RangeNoiseState:
         """A copy of the model as it stands."""
-        return RangeNoiseState(self.fixes, np.sqrt(self._var), self._range.copy(),
+        return RangeNoiseState(self.fixes, np.sqrt(self._var), np.sqrt(self._range),
                                self.constant_m, self.growth, self.rel)
 
     def sigma(self, ranges: FloatArray) -> FloatArray:
@@ -239,7 +239,7 @@ class RangeNoise:
                 continue
             s = MAD_TO_SIGMA * float(np.median(d[sel]))
             v = min(max(s, p.floor_m), p.cap_m) ** 2
-            rk = float(np.mean(r[sel]))
+            rk = float(np.mean(r[sel] ** 2))  # the bin's variance is a mean over r^2
             n = int(self._count[k])
             w = 1.0 / min(n + 1, p.window)
             if n == 0:
@@ -255,16 +255,19 @@ class RangeNoise:
 
     def _fit(self) -> None:
         """``var(r) = a + b^2 r^2`` by least squares over the bins with data, weighted by
-        their counts (``a``, ``b^2`` >= 0)."""
+        their counts over their variances squared (``a``, ``b^2`` >= 0)."""
         p = self.params
         have = self._count > 0
         v = self._var[have]
-        r2 = self._range[have] ** 2
+        r2 = self._range[have]
         w = np.minimum(self._count[have], p.window).astype(np.float64)
         a, k2 = float(np.average(v, weights=w)), 0.0
         if len(v) >= 2 and float(np.ptp(r2)) > 0.0:
-            A = np.stack([np.ones_like(r2), r2], axis=1) * np.sqrt(w)[:, None]
-            sol = np.linalg.lstsq(A, v * np.sqrt(w), rcond=None)[0]
+            # relative errors: a bin's variance is known to a fraction of itself, so the
+            # far bins' large variances do not swamp the near ones' small ones
+            sw = np.sqrt(w) / v
+            A = np.stack([np.ones_like(r2), r2], axis=1) * sw[:, None]
+            sol = np.linalg.lstsq(A, v * sw, rcond=None)[0]
             a, k2 = float(sol[0]), float(sol[1])
             if k2 < 0.0:  # shrinking with range: all of it is constant
                 a, k2 = float(np.average(v, weights=w)), 0.0

@@ -28,8 +28,13 @@ localizers:                     # merged in this order
   odometry:
     kind: odometry              # jump detection, distance/time since the last fix
   hough:
-    kind: hough                 # Hough map matching of the camera's range points
-    range_sigma_rel: 0.03       # a camera's per-frame pitch error scales all its ranges
+    kind: hough                 # Hough map matching of the range points (camera or laser)
+    # The range noise is learned from the fixes' residuals (range_noise: learned, the
+    # default; docs/hough.md, "Noise from the data"): this is only the prior of the shared
+    # scale error of a frame's ranges (a camera's per-frame pitch error), worth 5 fixes.
+    # A laser's log takes it to about 0.003 within a second or two of scans; the camera's
+    # logs to 0.04-0.09. max_range_m is left at the sensor-neutral 10 m.
+    range_sigma_rel: 0.03
   landmarks:
     kind: landmarks             # goal poles and corners seen by the camera
     bearing_sigma_deg: 1.5
