@@ -112,9 +112,13 @@ scans is still the right track); a fix farther away does not speak for the estim
 
 
 # the constraints' ``angular`` flags, shared by every report (read-only)
-NOISE_POINTS = 128
-"""At most this many of a fix's points (every k-th) give its residuals: the noise model's
-median per bin and the fix's residual scale are settled well before that."""
+NOISE_POINTS = 64
+"""At most this many of a fix's points (every k-th) give its residuals: the fix's residual
+scale is a median, settled well before that."""
+
+NOISE_LEARN_EVERY = 4
+"""One full fix in this many teaches the range-noise model (each bin's memory is
+``range_noise_window`` learning fixes: 200 fixes, 7-20 s of scans at 10-30 Hz)."""
 
 NOISE_MIN_PAIRS = 12
 """Fewer points paired with a map segment at the fix: its covariance is kept as the lines
@@ -401,6 +405,7 @@ class HoughLocalizer:
             prior_fixes=c.range_noise_prior_fixes, max_rel=c.range_noise_max_rel,
         ))
         self._range_rel = -1.0
+        self._full_fixes = 0  # full fixes since the reset (one in NOISE_LEARN_EVERY learns)
         self._track_args: tuple[Any, ...] = ()
         self._set_range_rel(c.range_sigma_rel)
 
@@ -437,6 +442,7 @@ class HoughLocalizer:
         """Forget the learned range noise (back to the robot file's prior); nothing else is
         kept between cycles (the coarse-scoring grid is a cache of the map)."""
         self.range_noise.reset()
+        self._full_fixes = 0
         self._set_range_rel(self.config.range_sigma_rel)
 
     def _near_grid(self) -> NearGrid | None:
@@ -624,8 +630,8 @@ class HoughLocalizer:
         ``residual_scale_floor`` and ``residual_scale_cap``, scales the covariance and the
         constraint's ``R``: a frame whose points sit farther from the walls than the
         sensor's learned noise says (a pitch error, a wall that is not where the map has it)
-        weighs less. A full fix then teaches the model; the next fix's shared scale error
-        is the model's."""
+        weighs less. One full fix in :data:`NOISE_LEARN_EVERY` then teaches the model; the
+        next fix's shared scale error is the model's."""
         assert rep.pose is not None
         assert rep.cov is not None
         c = self.config
@@ -647,7 +653,8 @@ class HoughLocalizer:
         out = rep
         if math.isfinite(noise.constant_m):
             z2 = (d / noise.sigma(ranges)) ** 2
-            f = float(np.median(z2)) / MEDIAN_CHI2_1
+            k = len(z2) // 2
+            f = float(np.partition(z2, k)[k]) / MEDIAN_CHI2_1  # the (upper) median
             f = min(max(f, c.residual_scale_floor), c.residual_scale_cap)
             if f != 1.0:
                 con = rep.constraint
@@ -656,6 +663,8 @@ class HoughLocalizer:
                     constraint=None if con is None else replace(con, R=read_only(f * con.R)),
                 )
         if rep.status is ReportStatus.POSE:
+            self._full_fixes += 1
+        if rep.status is ReportStatus.POSE and self._full_fixes % NOISE_LEARN_EVERY == 1:
             noise.observe(ranges, d)
             # d(residual)/d(x, y, theta) and d(residual)/d(scale of every range)
             jac = np.stack([n[:, 0], n[:, 1], n[:, 1] * q[:, 0] - n[:, 0] * q[:, 1]], axis=1)

@@ -231,27 +231,31 @@ class RangeNoise:
         d = np.abs(np.asarray(residuals, dtype=np.float64))
         if len(r) == 0:
             return
+        nb = len(self._var)
         b = np.searchsorted(self._edges, r, side="right")
-        updated = False
-        for k in np.unique(b).tolist():  # a handful of bins, never the points
-            sel = b == k
-            if int(np.count_nonzero(sel)) < p.min_points:
-                continue
-            s = MAD_TO_SIGMA * float(np.median(d[sel]))
-            v = min(max(s, p.floor_m), p.cap_m) ** 2
-            rk = float(np.mean(r[sel] ** 2))  # the bin's variance is a mean over r^2
-            n = int(self._count[k])
-            w = 1.0 / min(n + 1, p.window)
-            if n == 0:
-                self._var[k], self._range[k] = v, rk
-            else:
-                self._var[k] += w * (v - self._var[k])
-                self._range[k] += w * (rk - self._range[k])
-            self._count[k] = n + 1
-            updated = True
-        if updated:
-            self.fixes += 1
-            self._fit()
+        # each bin's median |d| from one sort by (bin, |d|): no loop over bins or points
+        order = np.lexsort((d, b))
+        ds = d[order]
+        count = np.bincount(b, minlength=nb)
+        start = np.concatenate(([0], np.cumsum(count)[:-1]))
+        use = count >= p.min_points
+        if not use.any():
+            return
+        lo = start[use] + (count[use] - 1) // 2
+        hi = start[use] + count[use] // 2
+        s = MAD_TO_SIGMA * 0.5 * (ds[lo] + ds[hi])
+        v = np.minimum(np.maximum(s, p.floor_m), p.cap_m) ** 2
+        r2 = np.bincount(b, weights=r * r, minlength=nb)[use] / count[use]
+        n = self._count[use]
+        w = 1.0 / np.minimum(n + 1, p.window)
+        first = n == 0
+        var, rng = self._var[use], self._range[use]
+        var = np.where(first, v, var + w * (v - var))
+        rng = np.where(first, r2, rng + w * (r2 - rng))
+        self._var[use], self._range[use] = var, rng
+        self._count[use] = n + 1
+        self.fixes += 1
+        self._fit()
 
     def _fit(self) -> None:
         """``var(r) = a + b^2 r^2`` by least squares over the bins with data, weighted by
@@ -264,11 +268,14 @@ class RangeNoise:
         a, k2 = float(np.average(v, weights=w)), 0.0
         if len(v) >= 2 and float(np.ptp(r2)) > 0.0:
             # relative errors: a bin's variance is known to a fraction of itself, so the
-            # far bins' large variances do not swamp the near ones' small ones
-            sw = np.sqrt(w) / v
-            A = np.stack([np.ones_like(r2), r2], axis=1) * sw[:, None]
-            sol = np.linalg.lstsq(A, v * sw, rcond=None)[0]
-            a, k2 = float(sol[0]), float(sol[1])
+            # far bins' large variances do not swamp the near ones' small ones (the 2x2
+            # normal equations of the fit, solved in closed form)
+            q = w / (v * v)
+            s0, s1, s2 = float(q.sum()), float(q @ r2), float(q @ (r2 * r2))
+            t0, t1 = float(q @ v), float(q @ (v * r2))
+            det = s0 * s2 - s1 * s1
+            if det > 0.0:
+                a, k2 = (s2 * t0 - s1 * t1) / det, (s0 * t1 - s1 * t0) / det
             if k2 < 0.0:  # shrinking with range: all of it is constant
                 a, k2 = float(np.average(v, weights=w)), 0.0
             elif a < p.floor_m**2:  # all of it grows with range

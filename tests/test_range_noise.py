@@ -182,9 +182,9 @@ def test_laser_takes_the_camera_prior_down(office: object) -> None:
     fixed = HoughLocalizer("hough", HoughConfig(range_sigma_rel=0.03, range_noise="fixed"),
                            office)  # type: ignore[arg-type]
     rng = np.random.default_rng(5)
-    _track_all(loc, _scans(loc, rng, 40, 0.01, 0.0))
+    _track_all(loc, _scans(loc, rng, 160, 0.01, 0.0))
     s = loc.noise
-    assert s.fixes >= 30
+    assert s.fixes >= 30  # one full fix in four learns
     assert s.rel < 0.012
     assert 0.006 < s.constant_m < 0.016
     # the fixes' covariances no longer carry the camera's 3 % scale error
@@ -200,7 +200,7 @@ def test_shared_scale_error_is_learned(office: object) -> None:
     prior at all, the scale comes out at a few percent."""
     loc = HoughLocalizer("hough", HoughConfig(range_sigma_rel=0.0), office)  # type: ignore[arg-type]
     rng = np.random.default_rng(6)
-    _track_all(loc, _scans(loc, rng, 60, 0.01, 0.03))
+    _track_all(loc, _scans(loc, rng, 160, 0.01, 0.03))
     assert 0.015 < loc.noise.rel < 0.06
 
 
