@@ -116,9 +116,9 @@ NOISE_POINTS = 64
 """At most this many of a fix's points (every k-th) give its residuals: the fix's residual
 scale is a median, settled well before that."""
 
-NOISE_LEARN_EVERY = 4
+NOISE_LEARN_EVERY = 2
 """One full fix in this many teaches the range-noise model (each bin's memory is
-``range_noise_window`` learning fixes: 200 fixes, 7-20 s of scans at 10-30 Hz)."""
+``range_noise_window`` learning fixes: 100 fixes, 3-10 s of scans at 10-30 Hz)."""
 
 NOISE_MIN_PAIRS = 12
 """Fewer points paired with a map segment at the fix: its covariance is kept as the lines
@@ -274,7 +274,7 @@ class HoughConfig(LocalizerConfig):
     range_sigma_rel: float = Field(default=0.0, ge=0.0, le=0.5)
     range_noise: Literal["learned", "fixed"] = "learned"
     range_noise_window: int = Field(default=50, ge=1, le=10000)
-    range_noise_prior_fixes: float = Field(default=5.0, ge=0.0)
+    range_noise_prior_fixes: float = Field(default=2.0, ge=0.0)
     range_noise_max_rel: float = Field(default=0.1, ge=0.0, le=0.5)
     residual_scale_floor: float = Field(default=1.0, gt=0.0, le=1.0)
     residual_scale_cap: float = Field(default=25.0, ge=1.0, le=1e4)

@@ -127,7 +127,7 @@ class RangeNoiseParams:
     floor_m: float = 0.002
     cap_m: float = 0.15
     prior_rel: float = 0.0
-    prior_fixes: float = 5.0
+    prior_fixes: float = 2.0
     max_rel: float = 0.1
 
 

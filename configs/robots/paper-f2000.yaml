@@ -31,7 +31,8 @@ localizers:                     # merged in this order
     kind: hough                 # Hough map matching of the range points (camera or laser)
     # The range noise is learned from the fixes' residuals (range_noise: learned, the
     # default; docs/hough.md, "Noise from the data"): this is only the prior of the shared
-    # scale error of a frame's ranges (a camera's per-frame pitch error), worth 5 fixes.
+    # scale error of a frame's ranges (a camera's per-frame pitch error), worth 2 learning
+    # fixes (range_noise_prior_fixes).
     # A laser's log takes it to about 0.003 within a second or two of scans; the camera's
     # logs to 0.04-0.09. max_range_m is left at the sensor-neutral 10 m.
     range_sigma_rel: 0.03
