@@ -315,6 +315,23 @@ def _with_line_model(lines: Lines, sigma: float) -> Lines:
     return replace(lines, cov=cov)
 
 
+def _nearest_segment(
+    field: SegmentField, world: FloatArray
+) -> tuple[NDArray[np.intp], NDArray[np.bool_]]:
+    """The segment nearest the centre of each point's cell (``world``, (N, 2), ``field``
+    frame) and which points have one: the residuals of a fix need no more (a point near a
+    corner may take the other wall's segment, and the median does not mind), and this is a
+    third of :meth:`SegmentField.nearest`'s work."""
+    h, w, _ = field.index.shape
+    j = np.floor((world[:, 0] - field.origin[0]) / field.res).astype(np.intp)
+    i = np.floor((world[:, 1] - field.origin[1]) / field.res).astype(np.intp)
+    inside = (i >= 0) & (i < h) & (j >= 0) & (j < w)
+    seg = np.full(len(world), -1, dtype=np.intp)
+    seg[inside] = field.index[i[inside], j[inside], 0]
+    paired = seg >= 0
+    return seg[paired], paired
+
+
 def _none(name: str, t: float, reason: str, quality: dict[str, QualityValue]) -> Report:
     return Report(name, t, ReportStatus.NONE, quality=quality, reason=reason)
 
@@ -641,14 +658,19 @@ class HoughLocalizer:
         field = self._refine_field()
         fix = rep.pose.to_array()
         world = transform_points(fix, pts)
-        seg, dist, paired = field.nearest(world)
-        paired &= np.abs(dist) < field.reach
-        if int(np.count_nonzero(paired)) < NOISE_MIN_PAIRS:
+        seg, paired = _nearest_segment(field, world)
+        if len(seg) < NOISE_MIN_PAIRS:
             return rep
-        d = dist[paired]
-        ranges = np.hypot(pts[paired, 0], pts[paired, 1])
-        n = field.normal[seg[paired]]
-        q = world[paired] - fix[:2]
+        world = world[paired]
+        n = field.normal[seg]
+        q = world - fix[:2]
+        d = np.einsum("nk,nk->n", world - field.start[seg], n)
+        near = np.abs(d) < field.reach
+        d, n, q = d[near], n[near], q[near]
+        if len(d) < NOISE_MIN_PAIRS:
+            return rep
+        p = pts[paired][near]
+        ranges = np.hypot(p[:, 0], p[:, 1])
         noise = self.range_noise
         out = rep
         if math.isfinite(noise.constant_m):
