@@ -54,6 +54,13 @@ SCALE_CLIP = 9.0
 (the running mean of ``s^2`` is Huber-like: one wrong fix moves it by a bounded step)."""
 
 
+def _median(x: FloatArray) -> float:
+    """The upper median of ``x`` (one partition: ``np.median``'s checks cost more than it
+    on the few dozen values of a fix)."""
+    k = len(x) // 2
+    return float(np.partition(x, k)[k])
+
+
 def frame_scale(
     jac: FloatArray, lever: FloatArray, residuals: FloatArray, floor_m: float
 ) -> tuple[float, float] | None:
@@ -79,7 +86,7 @@ def frame_scale(
         beyond three robust standard deviations take no part.
     """
     d = np.asarray(residuals, dtype=np.float64)
-    sigma = max(MAD_TO_SIGMA * float(np.median(np.abs(d - np.median(d)))), floor_m)
+    sigma = max(MAD_TO_SIGMA * _median(np.abs(d - _median(d))), floor_m)
     keep = np.abs(d) <= 3.0 * sigma
     if int(np.count_nonzero(keep)) < 8:
         return None
