@@ -315,21 +315,20 @@ def _with_line_model(lines: Lines, sigma: float) -> Lines:
     return replace(lines, cov=cov)
 
 
-def _nearest_segment(
-    field: SegmentField, world: FloatArray
-) -> tuple[NDArray[np.intp], NDArray[np.bool_]]:
+def _cell_segment(field: SegmentField, world: FloatArray) -> NDArray[np.intp]:
     """The segment nearest the centre of each point's cell (``world``, (N, 2), ``field``
-    frame) and which points have one: the residuals of a fix need no more (a point near a
-    corner may take the other wall's segment, and the median does not mind), and this is a
-    third of :meth:`SegmentField.nearest`'s work."""
+    frame; a point off the grid takes its edge's cell), -1 where none is within the
+    grid's reach. A fix's residuals need no more: a point near a corner may take the
+    other wall's segment, and the median does not mind; a point off its segment's line
+    by more than the reach is dropped by the caller."""
     h, w, _ = field.index.shape
-    j = np.floor((world[:, 0] - field.origin[0]) / field.res).astype(np.intp)
-    i = np.floor((world[:, 1] - field.origin[1]) / field.res).astype(np.intp)
-    inside = (i >= 0) & (i < h) & (j >= 0) & (j < w)
-    seg = np.full(len(world), -1, dtype=np.intp)
-    seg[inside] = field.index[i[inside], j[inside], 0]
-    paired = seg >= 0
-    return seg[paired], paired
+    inv = 1.0 / field.res
+    j = np.floor((world[:, 0] - field.origin[0]) * inv).astype(np.intp)
+    i = np.floor((world[:, 1] - field.origin[1]) * inv).astype(np.intp)
+    # np.minimum(np.maximum(...)) is np.clip without its wrapper's cost
+    i = np.minimum(np.maximum(i, 0), h - 1)
+    j = np.minimum(np.maximum(j, 0), w - 1)
+    return np.asarray(field.index[i, j, 0], dtype=np.intp)
 
 
 def _none(name: str, t: float, reason: str, quality: dict[str, QualityValue]) -> Report:
@@ -652,25 +651,24 @@ class HoughLocalizer:
         assert rep.pose is not None
         assert rep.cov is not None
         c = self.config
-        pts = self.usable(np.asarray(points, dtype=np.float64).reshape(-1, 2))
-        step = max(1, -(-len(pts) // NOISE_POINTS))
-        pts = pts[::step]
+        pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        pts = pts[:: max(1, -(-len(pts) // NOISE_POINTS))]
+        r2 = np.einsum("nk,nk->n", pts, pts)
+        keep = r2 <= c.max_range_m**2  # as usable(): not finite is not in range
+        pts, r2 = pts[keep], r2[keep]
         field = self._refine_field()
-        fix = rep.pose.to_array()
-        world = transform_points(fix, pts)
-        seg, paired = _nearest_segment(field, world)
-        if len(seg) < NOISE_MIN_PAIRS:
-            return rep
-        world = world[paired]
+        pose = rep.pose
+        cs, sn = math.cos(pose.theta), math.sin(pose.theta)
+        q = pts @ np.array([[cs, sn], [-sn, cs]])  # each point's offset, field frame
+        world = q + np.array([pose.x, pose.y])
+        seg = _cell_segment(field, world)
         n = field.normal[seg]
-        q = world - fix[:2]
         d = np.einsum("nk,nk->n", world - field.start[seg], n)
-        near = np.abs(d) < field.reach
-        d, n, q = d[near], n[near], q[near]
-        if len(d) < NOISE_MIN_PAIRS:
+        sel = (seg >= 0) & (np.abs(d) < field.reach)
+        if int(np.count_nonzero(sel)) < NOISE_MIN_PAIRS:
             return rep
-        p = pts[paired][near]
-        ranges = np.hypot(p[:, 0], p[:, 1])
+        d, n, q = d[sel], n[sel], q[sel]
+        ranges = np.sqrt(r2[sel])
         noise = self.range_noise
         out = rep
         if math.isfinite(noise.constant_m):
