@@ -102,7 +102,8 @@ def test_learned_scale_is_bounded(fits: list[tuple[float, float]]) -> None:
         assert 0.0 <= model.rel <= 0.1
 
 
-def _room_points(rng: np.random.Generator, scale: float) -> tuple[np.ndarray, ...]:
+def _room_points(rng: np.random.Generator, scale: float,
+                 clutter: float = 0.0) -> tuple[np.ndarray, ...]:
     """Points on the four walls of a 6 x 4 m room seen from (1, 0.5, 0.3), every range
     times ``1 + scale``: the Jacobians, levers and residuals at the true pose."""
     pose = np.array([1.0, 0.5, 0.3])
@@ -117,6 +118,8 @@ def _room_points(rng: np.random.Generator, scale: float) -> tuple[np.ndarray, ..
         q_true = world - pose[:2]
         q = q_true * (1.0 + scale)  # the sensor's ranges too long by the scale
         noise = rng.normal(0, 0.005, 60)
+        off = rng.random(60) < clutter  # points on things in front of the wall
+        noise[off] = -rng.uniform(0.05, 0.3, int(np.count_nonzero(off)))
         res.append((q + pose[:2] - a_) @ n + noise)
         jac.append(np.stack([np.full(60, n[0]), np.full(60, n[1]),
                              n[1] * q[:, 0] - n[0] * q[:, 1]], axis=1))
@@ -124,10 +127,13 @@ def _room_points(rng: np.random.Generator, scale: float) -> tuple[np.ndarray, ..
     return np.vstack(jac), np.concatenate(lever), np.concatenate(res)
 
 
-@pytest.mark.parametrize("scale", [-0.04, 0.0, 0.03])
-def test_frame_scale_finds_the_scale_of_the_ranges(scale: float) -> None:
+@pytest.mark.parametrize(("scale", "clutter"), [(-0.04, 0.0), (0.0, 0.0), (0.03, 0.0),
+                                                (0.03, 0.2)])
+def test_frame_scale_finds_the_scale_of_the_ranges(scale: float, clutter: float) -> None:
+    """The scale that fits a frame best, also with 20 % of its points on clutter a few
+    centimetres to decimetres in front of the walls (left out by the robust gate)."""
     rng = np.random.default_rng(4)
-    jac, lever, res = _room_points(rng, scale)
+    jac, lever, res = _room_points(rng, scale, clutter)
     fit = frame_scale(jac, lever, res, 0.002)
     assert fit is not None
     s, v = fit
