@@ -191,8 +191,8 @@ class RangeNoise:
     def reset(self) -> None:
         """Forget everything learned: back to the prior."""
         b = len(self._edges) + 1
-        self._var = np.full(b, np.nan)
-        self._range = np.full(b, np.nan)
+        self._var = np.zeros(b)  # meaningful where _count > 0
+        self._range = np.zeros(b)
         self._count = np.zeros(b, dtype=np.int64)
         self.fixes = 0
         self.scales = 0
@@ -203,7 +203,9 @@ class RangeNoise:
 
     def state(self) -> RangeNoiseState:
         """A copy of the model as it stands."""
-        return RangeNoiseState(self.fixes, np.sqrt(self._var), np.sqrt(self._range),
+        none = self._count == 0
+        return RangeNoiseState(self.fixes, np.where(none, np.nan, np.sqrt(self._var)),
+                               np.where(none, np.nan, np.sqrt(self._range)),
                                self.constant_m, self.growth, self.rel)
 
     def sigma(self, ranges: FloatArray) -> FloatArray:
@@ -244,7 +246,7 @@ class RangeNoise:
         order = np.lexsort((d, b))
         ds = d[order]
         count = np.bincount(b, minlength=nb)
-        start = np.concatenate(([0], np.cumsum(count)[:-1]))
+        start = np.cumsum(count) - count
         use = count >= p.min_points
         if not use.any():
             return
@@ -254,12 +256,10 @@ class RangeNoise:
         v = np.minimum(np.maximum(s, p.floor_m), p.cap_m) ** 2
         r2 = np.bincount(b, weights=r * r, minlength=nb)[use] / count[use]
         n = self._count[use]
-        w = 1.0 / np.minimum(n + 1, p.window)
-        first = n == 0
+        w = 1.0 / np.minimum(n + 1, p.window)  # 1 for a bin's first fix: its value
         var, rng = self._var[use], self._range[use]
-        var = np.where(first, v, var + w * (v - var))
-        rng = np.where(first, r2, rng + w * (r2 - rng))
-        self._var[use], self._range[use] = var, rng
+        self._var[use] = var + w * (v - var)
+        self._range[use] = rng + w * (r2 - rng)
         self._count[use] = n + 1
         self.fixes += 1
         self._fit()
@@ -272,8 +272,9 @@ class RangeNoise:
         v = self._var[have]
         r2 = self._range[have]
         w = np.minimum(self._count[have], p.window).astype(np.float64)
-        a, k2 = float(np.average(v, weights=w)), 0.0
-        if len(v) >= 2 and float(np.ptp(r2)) > 0.0:
+        mean = float(w @ v) / float(w.sum())
+        a, k2 = mean, 0.0
+        if len(v) >= 2 and float(r2.max()) > float(r2.min()):
             # relative errors: a bin's variance is known to a fraction of itself, so the
             # far bins' large variances do not swamp the near ones' small ones (the 2x2
             # normal equations of the fit, solved in closed form)
@@ -284,7 +285,7 @@ class RangeNoise:
             if det > 0.0:
                 a, k2 = (s2 * t0 - s1 * t1) / det, (s0 * t1 - s1 * t0) / det
             if k2 < 0.0:  # shrinking with range: all of it is constant
-                a, k2 = float(np.average(v, weights=w)), 0.0
+                a, k2 = mean, 0.0
             elif a < p.floor_m**2:  # all of it grows with range
                 k2 = float(np.sum(w * v * r2) / np.sum(w * r2 * r2))
                 a = p.floor_m**2
