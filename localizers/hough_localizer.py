@@ -64,6 +64,13 @@ from localizers.hough_match import (
 )
 from localizers.kernel_args import kernel_input
 from localizers.point_match import SegmentField, explained_count, refine_pose, segment_field
+from localizers.range_noise import (
+    MEDIAN_CHI2_1,
+    RangeNoise,
+    RangeNoiseParams,
+    RangeNoiseState,
+    frame_scale,
+)
 
 __all__ = ["QUALITY", "HoughBackend", "HoughConfig", "HoughLocalizer"]
 
@@ -105,6 +112,18 @@ scans is still the right track); a fix farther away does not speak for the estim
 
 
 # the constraints' ``angular`` flags, shared by every report (read-only)
+NOISE_POINTS = 64
+"""At most this many of a fix's points (every k-th) give its residuals: the fix's residual
+scale is a median, settled well before that."""
+
+NOISE_LEARN_EVERY = 2
+"""One full fix in this many teaches the range-noise model (each bin's memory is
+``range_noise_window`` learning fixes: 100 fixes, 3-10 s of scans at 10-30 Hz)."""
+
+NOISE_MIN_PAIRS = 12
+"""Fewer points paired with a map segment at the fix: its covariance is kept as the lines
+give it and nothing is learned."""
+
 _ANGULAR_FULL = read_only(np.array([False, False, True]))
 _ANGULAR_PARTIAL = read_only(np.array([False, True]))
 
@@ -253,6 +272,12 @@ class HoughConfig(LocalizerConfig):
     refine_cell_m: float = Field(default=0.05, gt=0.0, le=1.0)
     explained_tol_m: float = Field(default=0.0, ge=0.0, le=0.3)
     range_sigma_rel: float = Field(default=0.0, ge=0.0, le=0.5)
+    range_noise: Literal["learned", "fixed"] = "learned"
+    range_noise_window: int = Field(default=50, ge=1, le=10000)
+    range_noise_prior_fixes: float = Field(default=2.0, ge=0.0)
+    range_noise_max_rel: float = Field(default=0.1, ge=0.0, le=0.5)
+    residual_scale_floor: float = Field(default=1.0, gt=0.0, le=1.0)
+    residual_scale_cap: float = Field(default=25.0, ge=1.0, le=1e4)
     merge_angle_deg: float = Field(default=2.0, ge=0.0, le=10.0)
     merge_distance_m: float = Field(default=0.05, ge=0.0, le=0.5)
     global_max_lines: int = Field(default=6, ge=2, le=20)
@@ -288,6 +313,22 @@ def _with_line_model(lines: Lines, sigma: float) -> Lines:
     cov[:, 1, 0] += um * v
     cov[:, 1, 1] += um**2 * v
     return replace(lines, cov=cov)
+
+
+def _cell_segment(field: SegmentField, world: FloatArray) -> NDArray[np.intp]:
+    """The segment nearest the centre of each point's cell (``world``, (N, 2), ``field``
+    frame; a point off the grid takes its edge's cell), -1 where none is within the
+    grid's reach. A fix's residuals need no more: a point near a corner may take the
+    other wall's segment, and the median does not mind; a point off its segment's line
+    by more than the reach is dropped by the caller."""
+    h, w, _ = field.index.shape
+    inv = 1.0 / field.res
+    j = np.floor((world[:, 0] - field.origin[0]) * inv).astype(np.intp)
+    i = np.floor((world[:, 1] - field.origin[1]) * inv).astype(np.intp)
+    # np.minimum(np.maximum(...)) is np.clip without its wrapper's cost
+    i = np.minimum(np.maximum(i, 0), h - 1)
+    j = np.minimum(np.maximum(j, 0), w - 1)
+    return np.asarray(field.index[i, j, 0], dtype=np.intp)
 
 
 def _none(name: str, t: float, reason: str, quality: dict[str, QualityValue]) -> Report:
@@ -375,6 +416,23 @@ class HoughLocalizer:
         self._line_var = 2.0 * c.line_sigma_m**2  # tracking_kernel's wall model (0: off)
         self._gate_floor = np.diag([fl, fl, math.radians(config.gate_floor_deg) ** 2])
         # track_kernel's scalar arguments after ``vis``, built once (the config is fixed)
+        self.range_noise = RangeNoise(RangeNoiseParams(
+            window=c.range_noise_window, prior_rel=c.range_sigma_rel,
+            prior_fixes=c.range_noise_prior_fixes, max_rel=c.range_noise_max_rel,
+        ))
+        self._range_rel = -1.0
+        self._full_fixes = 0  # full fixes since the reset (one in NOISE_LEARN_EVERY learns)
+        self._track_args: tuple[Any, ...] = ()
+        self._set_range_rel(c.range_sigma_rel)
+
+    def _set_range_rel(self, rel: float) -> None:
+        """The shared scale error of a scan's ranges the displacement's covariance takes
+        (``range_sigma_rel`` fixed, or :class:`RangeNoise`'s learned one), and
+        track_kernel's scalar arguments after ``vis`` with it."""
+        if rel == self._range_rel:
+            return
+        c = self.config
+        self._range_rel = rel
         self._track_args = (
             c.gate_chi2,
             (c.extent_margin_m, c.min_on_extent, c.extent_margin_fine_m, c.min_on_extent_fine),
@@ -384,14 +442,24 @@ class HoughLocalizer:
             (
                 math.radians(c.min_cross_angle_deg),
                 c.map_sigma_m,
-                c.range_sigma_rel,
+                rel,
                 math.radians(c.map_sigma_deg),
                 UNOBSERVED_VAR,
             ),
         )
 
+    @property
+    def noise(self) -> RangeNoiseState:
+        """What the localizer has learned of its range sensor's noise (docs/hough.md,
+        "Noise from the data")."""
+        return self.range_noise.state()
+
     def reset(self) -> None:
-        """No state is kept between cycles (the coarse-scoring grid is a cache of the map)."""
+        """Forget the learned range noise (back to the robot file's prior); nothing else is
+        kept between cycles (the coarse-scoring grid is a cache of the map)."""
+        self.range_noise.reset()
+        self._full_fixes = 0
+        self._set_range_rel(self.config.range_sigma_rel)
 
     def _near_grid(self) -> NearGrid | None:
         """The map's :class:`~localizers.hough_match.NearGrid` for the coarse scoring of
@@ -479,7 +547,7 @@ class HoughLocalizer:
             prior,
             math.radians(c.min_cross_angle_deg),
             c.map_sigma_m,
-            c.range_sigma_rel,
+            self._range_rel,
             math.radians(c.map_sigma_deg),
         )
 
@@ -533,6 +601,8 @@ class HoughLocalizer:
         """
         t0 = time.perf_counter()
         rep, turned = self._track_lines(points, prior, prior_cov, t, t0)
+        if self.config.range_noise == "learned" and rep.pose is not None:
+            rep = self._noise_step(points, rep)
         if self.config.refine:
             rep = self.refine(rep, points, prior, t0, turned)
         if self.config.explained_tol_m > 0.0:
@@ -564,6 +634,65 @@ class HoughLocalizer:
                 best = max(best, explained_count(field, pts, fix, c.explained_tol_m,
                                                  c.kernel))
         return best / len(pts)
+
+    def _noise_step(self, points: FloatArray, rep: Report) -> Report:
+        """The fix's covariance scaled by the residuals it shows, and the range-noise model
+        updated from them (docs/hough.md, "Noise from the data").
+
+        The points (``base`` frame, every k-th of at most :data:`NOISE_POINTS`) are paired
+        with their nearest map segment at the fix (within the nearest-segment grid's
+        reach). Their robust variance factor, ``median((d / sigma(r))^2) / median(chi2_1)``
+        with ``sigma(r)`` the model's standard deviation at each point's range, bounded by
+        ``residual_scale_floor`` and ``residual_scale_cap``, scales the covariance and the
+        constraint's ``R``: a frame whose points sit farther from the walls than the
+        sensor's learned noise says (a pitch error, a wall that is not where the map has it)
+        weighs less. One full fix in :data:`NOISE_LEARN_EVERY` then teaches the model; the
+        next fix's shared scale error is the model's."""
+        assert rep.pose is not None
+        assert rep.cov is not None
+        c = self.config
+        pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        pts = pts[:: max(1, -(-len(pts) // NOISE_POINTS))]
+        r2 = np.einsum("nk,nk->n", pts, pts)
+        keep = r2 <= c.max_range_m**2  # as usable(): not finite is not in range
+        pts, r2 = pts[keep], r2[keep]
+        field = self._refine_field()
+        pose = rep.pose
+        cs, sn = math.cos(pose.theta), math.sin(pose.theta)
+        q = pts @ np.array([[cs, sn], [-sn, cs]])  # each point's offset, field frame
+        world = q + np.array([pose.x, pose.y])
+        seg = _cell_segment(field, world)
+        n = field.normal[seg]
+        d = np.einsum("nk,nk->n", world - field.start[seg], n)
+        sel = (seg >= 0) & (np.abs(d) < field.reach)
+        if int(np.count_nonzero(sel)) < NOISE_MIN_PAIRS:
+            return rep
+        d, n, q = d[sel], n[sel], q[sel]
+        ranges = np.sqrt(r2[sel])
+        noise = self.range_noise
+        out = rep
+        if math.isfinite(noise.constant_m):
+            z2 = (d / noise.sigma(ranges)) ** 2
+            k = len(z2) // 2
+            f = float(np.partition(z2, k)[k]) / MEDIAN_CHI2_1  # the (upper) median
+            f = min(max(f, c.residual_scale_floor), c.residual_scale_cap)
+            if f != 1.0:
+                con = rep.constraint
+                out = replace(
+                    rep, cov=read_only(f * np.asarray(rep.cov)),
+                    constraint=None if con is None else replace(con, R=read_only(f * con.R)),
+                )
+        if rep.status is ReportStatus.POSE:
+            self._full_fixes += 1
+        if rep.status is ReportStatus.POSE and self._full_fixes % NOISE_LEARN_EVERY == 1:
+            noise.observe(ranges, d)
+            # d(residual)/d(x, y, theta) and d(residual)/d(scale of every range)
+            jac = np.stack([n[:, 0], n[:, 1], n[:, 1] * q[:, 0] - n[:, 0] * q[:, 1]], axis=1)
+            fit = frame_scale(jac, np.einsum("nk,nk->n", n, q), d, noise.params.floor_m)
+            if fit is not None:
+                noise.observe_scale(*fit)
+            self._set_range_rel(noise.rel)
+        return out
 
     def _track_lines(
         self, points: FloatArray, prior: FloatArray, prior_cov: FloatArray, t: float,

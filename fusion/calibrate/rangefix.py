@@ -114,7 +114,9 @@ class _Runner:
         key = tuple(sorted(values.items()))
         if key in self.cache:
             return self.cache[key]
-        cfg = self.config.model_copy(update=dict(values))
+        # the figures of the fixed model: with range_noise "learned" (the localizer's
+        # default) the written figures are the prior the data then refine
+        cfg = self.config.model_copy(update={**values, "range_noise": "fixed"})
         loc = HoughBackend.create(self.name, cfg, self.field_map)
         white: list[FloatArray] = []
         logn: list[float] = []
