@@ -1065,11 +1065,12 @@ class Engine:
             rep = reports.get(name)
             if rep is not None and name not in decision.ignore and _contradicts(rep):
                 refused_absolute = True
-                q = rep.quality
+                ev = rep.evidence
+                assert ev is not None  # _contradicts reads it
                 detail = ("the report says its data contradict the prior"
-                          if q.get("inconsistent") is True else
-                          f"{q.get('lines')} lines found, {q.get('matched')} matched the map")
-                kind = "inconsistent" if q.get("inconsistent") is True else "unmatched"
+                          if ev.inconsistent else
+                          f"{ev.found} lines found, {ev.matched} matched the map")
+                kind = "inconsistent" if ev.inconsistent else "unmatched"
                 self._contradiction(info, name, t, kind, rep, detail)
             trusted = decision.gates.get(name, _DEFAULT_GATE).quality_ok
             m2 = (self._grossly_off(rep) if rep is not None and name not in info.applied
@@ -1345,9 +1346,8 @@ class Engine:
                 inp = LocalizerInput(cycle, prior, "track", self.track.motion_to_now)
                 rep = self.localizers[name].update(inp)
                 if not rep.valid or rep.pose is None:
-                    q = rep.quality
-                    lines, matched = q.get("lines"), q.get("matched")
-                    if isinstance(lines, int) and lines >= 1 and matched == 0:
+                    ev = rep.evidence
+                    if ev is not None and ev.found >= 1 and ev.matched == 0:
                         missed.add(i)
                     continue
                 if not _close(h.pose, rep.pose.to_array(), opts.hypothesis_match_m,
@@ -1363,9 +1363,8 @@ class Engine:
                     if not m.applied:
                         continue
                     h.pose, h.cov = m.pose, m.cov
-                pts, inl = rep.quality.get("points"), rep.quality.get("inliers")
-                score = (inl / pts if isinstance(pts, int) and isinstance(inl, int) and pts > 0
-                         else opts.score_ref)
+                share = rep.evidence.inlier_share if rep.evidence is not None else None
+                score = share if share is not None else opts.score_ref
                 h.log_support += self._support_gain(score)
                 h.hits += 1
                 proposed.add(i)
@@ -1517,14 +1516,13 @@ def _heading_reports(reports: Mapping[str, Report]) -> list[tuple[str, Report, C
 
 
 def _contradicts(rep: Report) -> bool:
-    """A report whose data contradicts the prior: it says so (``inconsistent``), or it
-    found structure (``lines >= 2``) of which nothing matched the map (``matched == 0``)."""
-    q = rep.quality
-    if q.get("inconsistent") is True:
-        return True
-    lines, matched = q.get("lines"), q.get("matched")
-    return (rep.status is ReportStatus.NONE and isinstance(lines, int) and lines >= 2
-            and matched == 0)
+    """A report whose data contradicts the prior (:attr:`MatchEvidence.contradicts`): it
+    says so (``inconsistent``), or, without a result, it found structure (two lines or
+    more) of which nothing matched the map."""
+    ev = rep.evidence
+    if ev is None:
+        return False
+    return ev.inconsistent or (rep.status is ReportStatus.NONE and ev.contradicts)
 
 
 def _off(c: Contradiction) -> str:

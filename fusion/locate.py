@@ -176,11 +176,8 @@ def _hough(field_map: FieldMap, parts: list[FloatArray], guess: Pose | None,
     partial = rep.status is ReportStatus.PARTIAL
     cands = rep.candidates
     if not cands:
-        score = 1.0 - float(rep.quality.get("points", 0) == 0)
-        inl = rep.quality.get("inliers", 0)
-        npts = rep.quality.get("points", 0)
-        if isinstance(inl, int) and isinstance(npts, int) and npts > 0:
-            score = inl / npts
+        share = rep.evidence.inlier_share if rep.evidence is not None else None
+        score = share if share is not None else 0.0
         cands = ((rep.pose, score),)
     ambiguous = bool(rep.quality.get("ambiguous", False)) or partial
     return LocateResult(rep.pose, np.array(rep.cov), ambiguous, cands, rep.reason, ignored,

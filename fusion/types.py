@@ -622,6 +622,47 @@ class Constraint:
 QualityValue: TypeAlias = bool | int | float | str | None
 
 
+@dataclass(frozen=True, slots=True)
+class MatchEvidence:
+    """What a map matcher found in a cycle's data, for the engine (whether the data
+    contradict the estimate, how well a hypothesis is supported) and ``fusion locate``.
+
+    The same counts are among the report's ``quality`` figures for the rules; the engine
+    reads these typed fields instead.
+
+    Attributes
+    ----------
+    points : int
+        The data points used (range points in range).
+    found : int
+        The structures found in them (the Hough localizer's lines).
+    matched : int
+        How many of those matched the map.
+    inliers : int
+        The points on the matched structures.
+    inconsistent : bool
+        The localizer judges its data to contradict the prior (the engine counts it as a
+        contradiction however many structures matched).
+    """
+
+    points: int
+    found: int = 0
+    matched: int = 0
+    inliers: int = 0
+    inconsistent: bool = False
+
+    @property
+    def contradicts(self) -> bool:
+        """Structure found (two or more) of which nothing matched the map, or the
+        localizer's own judgement (:attr:`inconsistent`)."""
+        return self.inconsistent or (self.found >= 2 and self.matched == 0)
+
+    @property
+    def inlier_share(self) -> float | None:
+        """:attr:`inliers` over :attr:`points` (None without points)."""
+        return self.inliers / self.points if self.points > 0 else None
+
+
 @dataclass(frozen=True, slots=True, eq=False)
 class Report:
     """A localizer's result for one cycle, for the rules and the merge.
@@ -654,6 +695,9 @@ class Report:
         or at the reported pose, whichever explains more); None when not measured. Read
         by the rules as ``<source>.explained``: when it collapses, the estimate and the
         scans disagree (a displacement odometry missed, a wrong track).
+    evidence : MatchEvidence or None
+        What a map matcher found (points, structures, matched, inliers); None from a
+        localizer that matches no structure (odometry, compass).
     """
 
     source: str
@@ -666,6 +710,7 @@ class Report:
     reason: str = ""
     candidates: tuple[tuple[Pose, float], ...] = ()
     explained: float | None = None
+    evidence: MatchEvidence | None = None
 
     @property
     def valid(self) -> bool:

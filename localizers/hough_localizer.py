@@ -35,6 +35,7 @@ from fusion.types import (
     Constraint,
     FieldMap,
     FloatArray,
+    MatchEvidence,
     Pose,
     QualityValue,
     RangePointsRecord,
@@ -331,8 +332,19 @@ def _cell_segment(field: SegmentField, world: FloatArray) -> NDArray[np.intp]:
     return np.asarray(field.index[i, j, 0], dtype=np.intp)
 
 
+def _evidence(quality: Mapping[str, QualityValue]) -> MatchEvidence:
+    """The typed counts of a report's ``quality`` figures (``points``, ``lines``,
+    ``matched``, ``inliers``; 0 where a step was not reached)."""
+    def count(key: str) -> int:
+        v = quality.get(key, 0)
+        return v if isinstance(v, int) and not isinstance(v, bool) else 0
+
+    return MatchEvidence(count("points"), count("lines"), count("matched"), count("inliers"))
+
+
 def _none(name: str, t: float, reason: str, quality: dict[str, QualityValue]) -> Report:
-    return Report(name, t, ReportStatus.NONE, quality=quality, reason=reason)
+    return Report(name, t, ReportStatus.NONE, quality=quality, reason=reason,
+                  evidence=_evidence(quality))
 
 
 def _few_points(name: str, t: float, t0: float, quality: dict[str, QualityValue]) -> Report:
@@ -847,6 +859,7 @@ class HoughLocalizer:
             self.name, rep.t, ReportStatus.POSE, pose=Pose(px, py, pth),
             cov=cov, quality=quality,
             reason="the line match refined with the range points near the map's segments",
+            evidence=rep.evidence,
         )
 
     def _heading_first(
@@ -1133,6 +1146,7 @@ class HoughLocalizer:
             quality=quality,
             reason=reason,
             candidates=candidates,
+            evidence=_evidence(quality),
         )
 
     def search(

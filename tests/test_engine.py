@@ -18,6 +18,7 @@ from fusion.types import (
     Estimate,
     FieldMap,
     InitialPoseRecord,
+    MatchEvidence,
     Mode,
     OdometryRecord,
     Pose,
@@ -479,14 +480,17 @@ def _one_line_localizer(truth: Callable[[int], list[float]],
             if i == 3:
                 return pose_report("fake", t, p, candidates=[(p, 0.6), (rival(i), 0.6)])
             return Report("fake", t, ReportStatus.NONE, quality={"lines": 1},
-                          reason="global matching needs two lines, found 1")
+                          reason="global matching needs two lines, found 1",
+                          evidence=MatchEvidence(100, found=1))
         prior = inp.prior.pose.to_array()
         if math.hypot(prior[0] - p[0], prior[1] - p[1]) > 0.2:
             return Report("fake", t, ReportStatus.NONE, quality={"lines": 1, "matched": 0},
-                          reason="none of the 1 lines found matches the map")
+                          reason="none of the 1 lines found matches the map",
+                          evidence=MatchEvidence(100, found=1, matched=0))
         rep = pose_report("fake", t, p)
         return Report("fake", t, ReportStatus.POSE, rep.pose, rep.cov,
-                      quality={"lines": 1, "matched": 1, "points": 100, "inliers": 90})
+                      quality={"lines": 1, "matched": 1, "points": 100, "inliers": 90},
+                      evidence=MatchEvidence(100, found=1, matched=1, inliers=90))
     return Scripted("fake", script)
 
 
@@ -916,3 +920,14 @@ def test_the_engine_says_which_trusted_report_was_grossly_off() -> None:
     gross = [c for c in info.contradictions if c.kind == "gross"]
     assert [c.source for c in gross] == ["posts"]
     assert "Mahalanobis" in gross[0].detail
+
+
+def test_match_evidence_says_when_the_data_contradict_the_prior() -> None:
+    """Two structures or more and none matched, or the localizer's own word, contradict;
+    one unmatched line, or a matched one, does not."""
+    assert MatchEvidence(100, found=2, matched=0).contradicts
+    assert MatchEvidence(100, found=1, matched=0, inconsistent=True).contradicts
+    assert not MatchEvidence(100, found=1, matched=0).contradicts
+    assert not MatchEvidence(100, found=3, matched=1).contradicts
+    assert MatchEvidence(100, found=3, matched=1, inliers=40).inlier_share == 0.4
+    assert MatchEvidence(0).inlier_share is None

@@ -470,3 +470,32 @@ def test_heading_hypotheses_keep_the_heading() -> None:
     # one of them is on the true line across, 2 cm (the points' noise) off
     across = np.abs(hyp[:, 1] - LINE_TRUE[1])
     assert float(across.min()) < 0.05
+
+
+def test_a_tracking_report_carries_what_it_found_as_typed_evidence(
+    office_map: FieldMap,
+) -> None:
+    """From the right prior: lines found and matched, the points on them; from a prior
+    1.8 m and 20 deg off: the same lines, none matched, which the engine reads as the data
+    contradicting its estimate (``MatchEvidence.contradicts``)."""
+    true = np.array([3.0, 2.5, 0.7])
+    pts = simulate_scan(build_reference(office_map), true, np.random.default_rng(4),
+                        laser=True, occluded=0.0, outliers=0.0, max_range=10.0)
+    loc = HoughLocalizer("hough", HoughConfig(), office_map)
+    cov = np.diag([0.05**2, 0.05**2, math.radians(3.0) ** 2])
+    rep = loc.track(pts, true + np.array([0.03, -0.02, 0.01]), cov, 0.0)
+    ev = rep.evidence
+    assert rep.status is ReportStatus.POSE
+    assert ev is not None
+    assert ev.points == rep.quality["points"] == len(pts)
+    assert ev.found == rep.quality["lines"] >= 3
+    assert 2 <= ev.matched == rep.quality["matched"] <= ev.found
+    assert 0 < ev.inliers == rep.quality["inliers"] <= ev.points
+    assert not ev.contradicts
+    loc.reset()
+    off = loc.track(pts, true + np.array([1.5, 1.0, 0.35]), cov, 0.0)
+    assert off.status is ReportStatus.NONE
+    assert off.evidence is not None
+    assert off.evidence.found >= 2
+    assert off.evidence.matched == 0
+    assert off.evidence.contradicts

@@ -152,8 +152,8 @@ class _Runner:
             is_full = rep.status is ReportStatus.POSE and k == 3
             full.append(is_full)
             rng.append(mr)
-            q = rep.quality.get("matched")
-            lines.append(float(q) if isinstance(q, int | float) and q else math.nan)
+            matched = rep.evidence.matched if rep.evidence is not None else 0
+            lines.append(float(matched) if matched else math.nan)
             err.append(r if is_full else np.full(3, np.nan))
         ln, lu = np.asarray(logn), np.asarray(logu)
         eps = 0.05
