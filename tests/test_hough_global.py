@@ -487,10 +487,13 @@ def test_a_tracking_report_carries_what_it_found_as_typed_evidence(
     ev = rep.evidence
     assert rep.status is ReportStatus.POSE
     assert ev is not None
-    assert ev.points == rep.quality["points"] == len(pts)
-    assert ev.found == rep.quality["lines"] >= 3
-    assert 2 <= ev.matched == rep.quality["matched"] <= ev.found
-    assert 0 < ev.inliers == rep.quality["inliers"] <= ev.points
+    q = rep.quality
+    assert (ev.points, ev.found, ev.matched, ev.inliers) == (
+        q["points"], q["lines"], q["matched"], q["inliers"])
+    assert ev.points == len(pts)
+    assert ev.found >= 3
+    assert 2 <= ev.matched <= ev.found
+    assert 0 < ev.inliers <= ev.points
     assert not ev.contradicts
     loc.reset()
     off = loc.track(pts, true + np.array([1.5, 1.0, 0.35]), cov, 0.0)
