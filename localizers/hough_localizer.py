@@ -112,19 +112,20 @@ within these of the prior (a prior 30-40 deg off after an in-place turn between 
 scans is still the right track); a fix farther away does not speak for the estimate."""
 
 
-# the constraints' ``angular`` flags, shared by every report (read-only)
 NOISE_POINTS = 64
 """At most this many of a fix's points (every k-th) give its residuals: the fix's residual
 scale is a median, settled well before that."""
 
-NOISE_LEARN_EVERY = 2
+NOISE_LEARN_EVERY = 4
 """One full fix in this many teaches the range-noise model (each bin's memory is
-``range_noise_window`` learning fixes: 100 fixes, 3-10 s of scans at 10-30 Hz)."""
+``range_noise_window`` learning fixes: 200 fixes, 7-20 s of scans at 10-30 Hz). One in two
+learns about 4 % better on the tuning logs (docs/hough.md) at twice the learning's cost."""
 
 NOISE_MIN_PAIRS = 12
 """Fewer points paired with a map segment at the fix: its covariance is kept as the lines
 give it and nothing is learned."""
 
+# the constraints' ``angular`` flags, shared by every report (read-only)
 _ANGULAR_FULL = read_only(np.array([False, False, True]))
 _ANGULAR_PARTIAL = read_only(np.array([False, True]))
 
