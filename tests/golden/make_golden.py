@@ -8,6 +8,7 @@ expected estimates only after checking that a change of behaviour is intended
 
 from __future__ import annotations
 
+import argparse
 import gzip
 import io
 import shutil
@@ -76,8 +77,13 @@ def write_estimates(name: str, map_name: str) -> None:
 
 
 def main(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(
+        description="Regenerate the golden replays' expected estimates (and their logs).")
+    parser.add_argument("--estimates-only", action="store_true",
+                        help="keep the logs; write only the estimates replayed from them")
+    args = parser.parse_args(argv)
     for name, scenario, seed, duration, map_name in CASES:
-        if "--estimates-only" not in argv:
+        if not args.estimates_only:
             write_log(name, scenario, seed, duration)
         write_estimates(name, map_name)
         print(f"golden {name}: {', '.join(POLICIES[name])}")
