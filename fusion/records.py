@@ -288,18 +288,23 @@ def _p_landmarks(d: dict[str, Any], t: float, line: int) -> Record:
     )
 
 
-def _p_context(d: dict[str, Any], t: float, line: int) -> Record:
-    values = required(d, "values", "context")
+def _scalar_values(values: Any, key: str) -> MappingProxyType[str, Any]:
+    """``values`` (the record's ``key``) as a read-only mapping of JSON scalars."""
     if type(values) is not dict:
-        raise LineError("context.values", f"expected an object, got {kind_of(values)}")
+        raise LineError(key, f"expected an object, got {kind_of(values)}")
     for name, v in values.items():
         if type(v) not in _SCALARS:
             raise LineError(
-                f"context.values.{name}",
+                f"{key}.{name}",
                 "expected a JSON scalar (true, false, a number, a string or null), "
                 f"got {kind_of(v)}",
             )
-    return ContextRecord(t, MappingProxyType(values), line)
+    return MappingProxyType(values)
+
+
+def _p_context(d: dict[str, Any], t: float, line: int) -> Record:
+    values = _scalar_values(required(d, "values", "context"), "context.values")
+    return ContextRecord(t, values, line)
 
 
 def _p_image(d: dict[str, Any], t: float, line: int) -> Record:
@@ -315,17 +320,7 @@ def _p_event(d: dict[str, Any], t: float, line: int) -> Record:
     if type(kind) is not str or not kind:
         got = "an empty string" if kind == "" else kind_of(kind)
         raise LineError("event.kind", f"expected a non-empty string, got {got}")
-    values = d.get("values", {})
-    if type(values) is not dict:
-        raise LineError("event.values", f"expected an object, got {kind_of(values)}")
-    for name, v in values.items():
-        if type(v) not in _SCALARS:
-            raise LineError(
-                f"event.values.{name}",
-                "expected a JSON scalar (true, false, a number, a string or null), "
-                f"got {kind_of(v)}",
-            )
-    return EventRecord(t, kind, MappingProxyType(values), line)
+    return EventRecord(t, kind, _scalar_values(d.get("values", {}), "event.values"), line)
 
 
 _PARSERS: Final[dict[str, Callable[[dict[str, Any], float, int], Record]]] = {

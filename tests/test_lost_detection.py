@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from paths import ROOT
+from scenes import room
 
 from fusion.geometry import inverse, transform_points
 from fusion.logio import LogWriter, read_estimates
@@ -19,25 +20,13 @@ from fusion.replay import replay
 from fusion.robot import load_robot
 from fusion.sim.scenario import CrashEvent, LoadedScenario, load_scenario
 from fusion.sim.simulate import simulate
-from fusion.types import FieldMap, GroundTruthRecord, Record, Report, ReportStatus, Segment
+from fusion.types import FieldMap, GroundTruthRecord, Record, Report, ReportStatus
 from localizers.hough_localizer import HoughConfig, HoughLocalizer
 from rules.schema import namespace_from_reports
 
 RULES = ROOT / "configs" / "rules" / "carmen.yaml"
 ROBOT = ROOT / "configs" / "robots" / "carmen-laser.yaml"
 SHIFT_T = 10.0
-
-
-def room() -> FieldMap:
-    s = [
-        Segment("s", "wall", (0.0, 0.0), (8.0, 0.0)),
-        Segment("e", "wall", (8.0, 0.0), (8.0, 5.0)),
-        Segment("n", "wall", (8.0, 5.0), (0.0, 5.0)),
-        Segment("w", "wall", (0.0, 5.0), (0.0, 0.0)),
-        Segment("p1", "wall", (5.0, 2.0), (5.6, 2.0)),
-        Segment("p2", "wall", (5.6, 2.0), (5.6, 2.5)),
-    ]
-    return FieldMap("room", tuple(s))
 
 
 def wall_points(fm: FieldMap, pose: np.ndarray) -> np.ndarray:
@@ -50,7 +39,7 @@ def wall_points(fm: FieldMap, pose: np.ndarray) -> np.ndarray:
 
 
 def test_explained_is_high_at_the_pose_and_collapses_two_metres_off() -> None:
-    fm = room()
+    fm = room(cupboard=False)
     loc = HoughLocalizer("hough", HoughConfig(explained_tol_m=0.05, refine=True), fm)
     truth = np.array([3.0, 2.5, 0.3])
     rng = np.random.default_rng(1)

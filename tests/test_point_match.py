@@ -11,6 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from pydantic import ValidationError
+from scenes import room
 
 import localizers.hough_localizer as hl
 import localizers.point_match as pm
@@ -22,20 +23,6 @@ from localizers.hough_match import build_reference, simulate_scan
 from localizers.point_match import refine_pose, segment_field
 
 SCHEDULE = (0.3, 0.2, 0.1, 0.1, 0.05, 0.05)
-
-
-def room() -> FieldMap:
-    """An 8 m x 5 m room with a pillar and a cupboard: no symmetry."""
-    s = [
-        Segment("s", "wall", (0.0, 0.0), (8.0, 0.0)),
-        Segment("e", "wall", (8.0, 0.0), (8.0, 5.0)),
-        Segment("n", "wall", (8.0, 5.0), (0.0, 5.0)),
-        Segment("w", "wall", (0.0, 5.0), (0.0, 0.0)),
-        Segment("p1", "wall", (5.0, 2.0), (5.6, 2.0)),
-        Segment("p2", "wall", (5.6, 2.0), (5.6, 2.5)),
-        Segment("c", "wall", (1.0, 4.2), (2.5, 4.6)),
-    ]
-    return FieldMap("room", tuple(s))
 
 
 def corridor() -> FieldMap:
