@@ -82,6 +82,8 @@ __all__ = [
     "RecordReader",
     "read_cycles",
     "read_estimates",
+    "read_json_lines",
+    "read_json_objects",
     "read_records",
     "record_to_dict",
 ]
@@ -829,6 +831,26 @@ def read_estimates(path_or_stream: Source) -> Iterator[EstimateRow]:
         project, so a bad line is an error): ``file:line:col: key: message``.
     """
     name = _source_name(path_or_stream)
+    for lineno, d in read_json_lines(path_or_stream):
+        try:
+            yield _estimate_row(d, lineno)
+        except LineError as bad:
+            raise InputError.single(name, lineno, bad.col, bad.key, bad.text) from None
+
+
+def read_json_lines(path_or_stream: Source) -> Iterator[tuple[int, Any]]:
+    """Each JSON value of a JSON-lines file (plain, ``.gz`` or a stream) with its 1-based
+    line number; blank lines are skipped. The one loop of the readers of the files this
+    project writes (estimates, traces).
+
+    Raises
+    ------
+    InputError
+        ``file:line:col: (line): ...`` for a line that is not JSON (as the log reader
+        says it: :func:`fusion.records.json_problem`), a missing or unreadable file, a
+        truncated or broken gzip file.
+    """
+    name = _source_name(path_or_stream)
     lines, owned = _open_read(path_or_stream)
     lineno = 0
     try:
@@ -841,10 +863,7 @@ def read_estimates(path_or_stream: Source) -> Iterator[EstimateRow]:
                     continue
                 bad = json_problem(raw, err)
                 raise InputError.single(name, lineno, bad.col, bad.key, bad.text) from None
-            try:
-                yield _estimate_row(d, lineno)
-            except LineError as bad:
-                raise InputError.single(name, lineno, bad.col, bad.key, bad.text) from None
+            yield lineno, d
     except EOFError:
         raise InputError.single(
             name, lineno + 1, 0, "(file)", "the compressed file is truncated here"
@@ -856,3 +875,18 @@ def read_estimates(path_or_stream: Source) -> Iterator[EstimateRow]:
             close = getattr(lines, "close", None)
             if close is not None:
                 close()
+
+
+def read_json_objects(path_or_stream: Source) -> Iterator[tuple[int, dict[str, Any]]]:
+    """:func:`read_json_lines` of a file whose every line is an object (a trace).
+
+    Raises
+    ------
+    InputError
+        As :func:`read_json_lines`, and ``file:line:0: (line): expected an object``.
+    """
+    name = _source_name(path_or_stream)
+    for lineno, d in read_json_lines(path_or_stream):
+        if not isinstance(d, dict):
+            raise InputError.single(name, lineno, 0, "(line)", "expected an object")
+        yield lineno, d

@@ -12,8 +12,7 @@ from typing import Any
 
 from fusion.errors import InputError
 from fusion.foxglove_mcap import McapReplayWriter, check_output, state_of
-from fusion.jsonlines import json_objects
-from fusion.logio import EstimateRow, read_cycles, read_estimates
+from fusion.logio import EstimateRow, read_cycles, read_estimates, read_json_objects
 from fusion.maps import load_map
 from fusion.types import Cycle, FieldMap
 
@@ -31,7 +30,7 @@ class ExportSummary:
 
 def _trace_rows(path: str | Path) -> Iterator[tuple[int, Mapping[str, Any]]]:
     """The trace file's objects with their 1-based line numbers (blank lines skipped)."""
-    for n, obj in json_objects(path):
+    for n, obj in read_json_objects(path):
         if not isinstance(obj.get("t"), int | float):
             raise InputError.single(str(path), n, 0, "t",
                                     "expected a trace object with a number 't'")

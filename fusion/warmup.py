@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fusion.geometry import inverse, transform_points
+from fusion.geometry import inverse, transform_points, wrap_angle
 from fusion.types import (
     CompassRecord,
     Cycle,
@@ -107,7 +107,7 @@ def _observations(field_map: FieldMap, pose: FloatArray) -> tuple[LandmarkObserv
         rng = math.hypot(dx, dy)
         if 0.0 < rng <= LANDMARK_RANGE_M:
             bearing = math.atan2(dy, dx) - float(pose[2])
-            bearing = math.atan2(math.sin(bearing), math.cos(bearing))
+            bearing = wrap_angle(bearing)
             obs.append(LandmarkObservation(lm.kind, bearing, rng, lm.id, lm.color, lm.shape))
     return tuple(obs)
 

@@ -24,8 +24,7 @@ from typing import Any
 
 from fusion.engine import Contradiction, Engine, StepInfo
 from fusion.errors import InputError, UsageError
-from fusion.jsonlines import json_objects
-from fusion.logio import read_cycles
+from fusion.logio import read_cycles, read_json_objects
 from fusion.maps import load_map
 from fusion.policies import default_rules_path, make_policy
 from fusion.provenance import file_sha256
@@ -123,7 +122,7 @@ def explain(log: str | Path, map_path: str | Path, at: float, policy: str | None
 
 
 def _trace_lines(trace: str | Path) -> Iterator[dict[str, Any]]:
-    return (obj for _, obj in json_objects(trace))
+    return (obj for _, obj in read_json_objects(trace))
 
 
 def policy_of_trace(trace: str | Path) -> RunPolicy:

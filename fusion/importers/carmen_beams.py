@@ -36,6 +36,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
+from fusion.geometry import wrap_angle_array
 from fusion.types import FloatArray
 
 __all__ = [
@@ -300,7 +301,7 @@ def _pick(poses: FloatArray, cfg: OffsetSearch, turning: bool) -> list[tuple[int
     i = np.arange(m)[:, None]
     j = np.minimum(i + gaps[None, :], m - 1)
     d = np.hypot(poses[j, 0] - poses[i, 0], poses[j, 1] - poses[i, 1])
-    turn = np.abs(np.remainder(poses[j, 2] - poses[i, 2] + math.pi, math.tau) - math.pi)
+    turn = np.abs(wrap_angle_array(poses[j, 2] - poses[i, 2]))
     real = j > i
     small = np.radians(cfg.min_turn_deg)
     if turning:

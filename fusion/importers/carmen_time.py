@@ -39,6 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from fusion.geometry import angle_diff
 from fusion.types import FloatArray
 
 __all__ = ["ClockCheck", "TimeConfig", "Timing", "assign_times", "check_clock", "token_quantum"]
@@ -251,7 +252,7 @@ def _record_order(kinds: NDArray[np.int64], poses: FloatArray, cfg: TimeConfig) 
         j = last.get(k)
         if j is not None and np.all(np.isfinite(poses[i])) and np.all(np.isfinite(poses[j])):
             d = math.hypot(poses[i, 0] - poses[j, 0], poses[i, 1] - poses[j, 1])
-            turn = abs(math.remainder(poses[i, 2] - poses[j, 2], math.tau))
+            turn = abs(angle_diff(float(poses[i, 2]), float(poses[j, 2])))
             ti = max(ti, t[j] + max(d / cfg.nominal_speed, turn / cfg.nominal_turn))
         t[i] = ti
         last[k] = i
