@@ -17,6 +17,8 @@ from typing import ClassVar, Literal, Protocol, runtime_checkable
 from pydantic import BaseModel, ConfigDict
 
 from fusion.types import Cycle, Estimate, FieldMap, FloatArray, Report
+from localizers.motion import OdometryIncrement
+from localizers.odometry_calib import CalibrationState
 
 __all__ = [
     "Displaceable",
@@ -94,6 +96,27 @@ class Displaceable(Protocol):
 
     def displaced(self) -> None:
         """Forget the references that compare this sensor's data with odometry's."""
+
+
+@runtime_checkable
+class MotionSource(Localizer, Protocol):
+    """A localizer that measures the robot's motion (odometry), not its pose.
+
+    The engine runs it first in every cycle, before the prediction, and integrates its
+    :meth:`increment`; it is told of every absolute fix the engine applies, from which it
+    may learn its own systematic error. At most one runs in an engine.
+    """
+
+    def increment(self) -> OdometryIncrement | None:
+        """The motion of the last :meth:`update`, or None before there is one."""
+
+    def calibration(self) -> CalibrationState:
+        """The current estimate of the odometry's systematic error."""
+
+    def fix_accepted(self, t: float, correction: FloatArray | None = None) -> None:
+        """An absolute fix was applied at ``t``; ``correction`` (3,), ``field`` frame, is
+        what it changed in the predicted pose (None: no correction of the prediction,
+        e.g. the initial pose)."""
 
 
 class LocalizerBackend(Protocol):

@@ -179,3 +179,43 @@ def predict(
     mean, G, Q = linearize(pose, u, alpha)
     new_cov = G @ cov @ G.T + Q
     return mean, 0.5 * (new_cov + new_cov.T)
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class OdometryIncrement:
+    """The robot's motion over one cycle, from odometry, and what to do with it.
+
+    Attributes
+    ----------
+    t0, t1 : float
+        Times of the previous and the current odometry record, seconds.
+    measured : ndarray, shape (3,)
+        ``base(t0)_T_base(t1)`` as odometry measured it: metres, metres, radians.
+    jump : bool
+        True when ``measured`` is faster than the robot can move: do not integrate it.
+    u : ndarray, shape (3,)
+        The increment to integrate, ``base(t0)_T_base(t1)``: ``measured`` when
+        plausible, zero (hold the pose) on a jump.
+    cov : ndarray, shape (3, 3)
+        Covariance of ``u`` over (x, y, theta), in the ``base(t0)`` frame, from the
+        four-alpha model; on a jump it is instead the largest plausible motion of the
+        cycle, ``diag(d^2, d^2, a^2)`` with ``d = max_linear_speed_mps * dt`` and
+        ``a = max_angular_speed * dt`` (isotropic in x, y: the same in any frame).
+    extra_cov : ndarray, shape (3, 3)
+        What the engine should add to its pose covariance after
+        :func:`localizers.motion.predict` with ``u``: zero when plausible, the
+        largest-plausible-motion covariance above on a jump.
+    """
+
+    t0: float
+    t1: float
+    measured: FloatArray
+    jump: bool
+    u: FloatArray
+    cov: FloatArray
+    extra_cov: FloatArray
+
+    @property
+    def dt(self) -> float:
+        """``t1 - t0``, seconds."""
+        return self.t1 - self.t0

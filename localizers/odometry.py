@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
 from types import MappingProxyType
 from typing import ClassVar
 
@@ -33,7 +32,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from fusion.geometry import relative
 from fusion.types import FieldMap, FloatArray, QualityValue, Report, ReportStatus, read_only
 from localizers.base import Localizer, LocalizerConfig, LocalizerInput
-from localizers.motion import FourAlpha, increment_cov
+from localizers.motion import FourAlpha, OdometryIncrement, increment_cov
 from localizers.odometry_calib import CalibrationPrior, CalibrationState, SelfCalibration
 
 __all__ = [
@@ -146,46 +145,6 @@ class OdometryConfig(LocalizerConfig):
     def motion_model(self) -> FourAlpha:
         """The four-alpha model these parameters describe."""
         return FourAlpha(self.a1, self.a2, self.a3, self.a4)
-
-
-@dataclass(frozen=True, slots=True, eq=False)
-class OdometryIncrement:
-    """The robot's motion over one cycle, from odometry, and what to do with it.
-
-    Attributes
-    ----------
-    t0, t1 : float
-        Times of the previous and the current odometry record, seconds.
-    measured : ndarray, shape (3,)
-        ``base(t0)_T_base(t1)`` as odometry measured it: metres, metres, radians.
-    jump : bool
-        True when ``measured`` is faster than the robot can move: do not integrate it.
-    u : ndarray, shape (3,)
-        The increment to integrate, ``base(t0)_T_base(t1)``: ``measured`` when
-        plausible, zero (hold the pose) on a jump.
-    cov : ndarray, shape (3, 3)
-        Covariance of ``u`` over (x, y, theta), in the ``base(t0)`` frame, from the
-        four-alpha model; on a jump it is instead the largest plausible motion of the
-        cycle, ``diag(d^2, d^2, a^2)`` with ``d = max_linear_speed_mps * dt`` and
-        ``a = max_angular_speed * dt`` (isotropic in x, y: the same in any frame).
-    extra_cov : ndarray, shape (3, 3)
-        What the engine should add to its pose covariance after
-        :func:`localizers.motion.predict` with ``u``: zero when plausible, the
-        largest-plausible-motion covariance above on a jump.
-    """
-
-    t0: float
-    t1: float
-    measured: FloatArray
-    jump: bool
-    u: FloatArray
-    cov: FloatArray
-    extra_cov: FloatArray
-
-    @property
-    def dt(self) -> float:
-        """``t1 - t0``, seconds."""
-        return self.t1 - self.t0
 
 
 class OdometryLocalizer:

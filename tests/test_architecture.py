@@ -46,10 +46,26 @@ def test_every_fusion_module_has_a_layer() -> None:
     assert missing == [], f"add these to the layers contract in pyproject.toml: {missing}"
 
 
-def test_init_files_are_empty() -> None:
+def test_init_files_only_reexport() -> None:
+    """The top-level packages' ``__init__.py`` stay empty; a subpackage's may hold a
+    docstring, ``__all__`` and imports from its own modules (its public names), nothing
+    else: importing a package never runs code of its own."""
     for package in PACKAGES:
-        for init in (ROOT / package).rglob("__init__.py"):
-            assert init.read_text().strip() == "", f"{init} must stay empty"
+        top = ROOT / package / "__init__.py"
+        assert top.read_text().strip() == "", f"{top} must stay empty"
+        for init in (ROOT / package).rglob("*/__init__.py"):
+            sub = ".".join(init.parent.relative_to(ROOT).parts)
+            for node in ast.parse(init.read_text()).body:
+                if isinstance(node, ast.Expr) and isinstance(node.value, ast.Constant):
+                    continue  # the docstring
+                if isinstance(node, ast.ImportFrom) and node.module is not None and (
+                        node.module == "__future__" or node.module.startswith(sub + ".")):
+                    continue
+                if isinstance(node, ast.Assign) and [getattr(t, "id", None)
+                                                     for t in node.targets] == ["__all__"]:
+                    continue
+                raise AssertionError(f"{init}:{node.lineno}: only a docstring, __all__ and "
+                                     f"imports from {sub}.* belong in a package's __init__")
 
 
 def top_level_imports(path: Path) -> set[str]:

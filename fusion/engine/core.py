@@ -1,35 +1,6 @@
-"""The fusion engine: one control cycle at a time, predict, localize, decide, merge, explain.
+"""The engine: one control cycle at a time, predict, localize, decide, merge, explain.
 
-Each call to :meth:`Engine.step` takes one :class:`~fusion.types.Cycle` (an odometry record
-and the records that belong to it) and returns the :class:`~fusion.types.Estimate` of that
-cycle:
-
-1. **predict** with the odometry increment and the four-alpha error model (an odometry
-   jump, a motion faster than the robot can move, is not integrated: the covariance grows
-   by the largest plausible motion instead);
-2. take the cycle's ``initial_pose`` (reset) and ``context`` records (each value holds until
-   changed); late sensor records are dropped, late ``context`` and ``initial_pose`` records
-   are used;
-3. run every localizer (tracking mode around the prediction, or global mode while active);
-4. build the rules' namespace (context, each localizer's quality figures, the engine's own
-   figures) and ask the **decider** (the rule file's interpreter, or a built-in policy);
-5. apply the decision: ``hold`` keeps estimating as ``passive`` does but shows the
-   estimate dead-reckoned from the hold's start, holding the correction back, and applies
-   that at the rule file's rate once the hold ends (``hold:``); ``passive`` merges each
-   allowed, valid
-   report after its gates (large corrections wait for confirmations); ``active`` stops
-   trusting the prior, gathers observations over a window, runs global matching, tracks
-   several pose hypotheses and returns to passive when one is confirmed;
-6. emit the estimate with ``mode``, ``applied``, ``rules``, and — while it is localizing
-   actively — ``request: "look_around"`` for a closed-loop robot.
-
-The state lives in an extended Kalman filter (:class:`~fusion.ekf.PoseEKF`): the ``ekf``
-merge method is its gated update, through filterpy (imported by the first such update);
-``replace``, ``blend`` and ``inverse_covariance`` are computed by
-:func:`fusion.merge.merge` and written back.
-
-Same inputs, same outputs, bit for bit: nothing here draws random numbers or depends on
-the wall clock (``time_ms`` quality figures are excluded from the decision).
+See the package's docstring (:mod:`fusion.engine`) for the steps of a cycle.
 """
 
 from __future__ import annotations
@@ -38,16 +9,31 @@ import math
 import threading
 import time
 from collections import deque
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field, replace
-from functools import lru_cache
-from typing import Protocol
+from collections.abc import Mapping
+from dataclasses import replace
 
 import numpy as np
 
 from fusion.ekf import PoseEKF
+from fusion.engine.active import support_gain, take_heading, track_hypotheses
+from fusion.engine.apply import DEFAULT_GATE, DEFAULT_SPEC, commit, merge_by_spec
+from fusion.engine.contradictions import contradicts, describe, disagrees, grossly_off
+from fusion.engine.hold import hold_step, minus, release_step
+from fusion.engine.hypotheses import (
+    MIN_EVIDENCE,
+    Hypothesis,
+    close,
+    evidence,
+    heading_reports,
+    hypothesis_cov,
+    log_prior,
+    match_hypothesis,
+    merge_duplicates,
+)
+from fusion.engine.info import Contradiction, StepInfo, StepTiming
+from fusion.engine.options import Decider, EngineOptions
 from fusion.geometry import compose, relative, transform_points, wrap_angle
-from fusion.merge import MergeMethod, constraint_of, merge
+from fusion.merge import constraint_of, merge
 from fusion.replay import DEFAULT_INITIAL_COV, UNKNOWN_COV, OdometryTrack, initial_pose_at_cycle
 from fusion.types import (
     Constraint,
@@ -58,7 +44,6 @@ from fusion.types import (
     FieldMap,
     FloatArray,
     InitialPoseRecord,
-    LandmarksRecord,
     Mode,
     Pose,
     RangePointsRecord,
@@ -70,378 +55,15 @@ from fusion.types import (
 )
 from fusion.warmup import VARIANTS as WARMUP_VARIANTS
 from fusion.warmup import warmup_cycles
-from localizers.base import Displaceable, Localizer, LocalizerInput, MatchMode
-from localizers.motion import FourAlpha
-from localizers.odometry import OdometryLocalizer
-from localizers.odometry_calib import CalibrationState
-from rules.decision import Decision, Gate, HoldRelease, MergeSpec, json_value
+from localizers.base import Displaceable, Localizer, LocalizerInput, MatchMode, MotionSource
+from rules.decision import Decision, Gate, MergeSpec
 from rules.schema import Value, namespace_from_reports
 
-__all__ = [
-    "Contradiction",
-    "Decider",
-    "Engine",
-    "EngineOptions",
-    "FixedDecider",
-    "Hypothesis",
-    "StepInfo",
-    "StepTiming",
-]
+__all__ = ["LOOK_AROUND", "Engine"]
 
 LOOK_AROUND = "look_around"
 """The ``request`` an estimate carries while the engine localizes actively: stop and turn
 to look around (a closed-loop robot performs it; a replay just records it)."""
-
-
-class Decider(Protocol):
-    """What decides, each cycle, how to use the localizers' results."""
-
-    name: str
-
-    def reset(self) -> None:
-        """Forget temporal state (a new log)."""
-
-    def decide(self, namespace: Mapping[str, Value], t: float) -> Decision:
-        """The decision for the cycle at time ``t`` (seconds) given its namespace."""
-        ...
-
-
-@dataclass
-class FixedDecider:
-    """A built-in policy without rules: the same decision every cycle.
-
-    Parameters
-    ----------
-    name : str
-        The policy's name (``hough``, ``ekf``).
-    use : sequence of str
-        The localizers whose results are applied.
-    spec : MergeSpec
-        How every one of them is merged.
-    gate : Gate
-        The gate each must pass.
-    """
-
-    name: str
-    use: Sequence[str]
-    spec: MergeSpec
-    gate: Gate = field(default_factory=Gate)
-
-    def reset(self) -> None:
-        """Nothing to forget."""
-
-    def decide(self, namespace: Mapping[str, Value], t: float) -> Decision:
-        """``passive`` with the fixed settings (the engine goes active by itself when the
-        pose is unknown or lost)."""
-        use = tuple(sorted(self.use))
-        return Decision(
-            t=t,
-            strategy=Mode.PASSIVE,
-            use=use,
-            ignore=(),
-            merge=dict.fromkeys(use, self.spec),
-            gates=dict.fromkeys(use, self.gate),
-            fired=(),
-            stopped_by=None,
-            trace=(),
-        )
-
-
-@dataclass(frozen=True)
-class EngineOptions:
-    """Tuning of the engine's own behaviour (not of the localizers).
-
-    Attributes
-    ----------
-    alpha : FourAlpha
-        Odometry error model of the prediction (the robot configuration's).
-    window_s : float
-        While active: how far back range scans are accumulated for global matching, s.
-    window_max_points : int
-        The accumulated points are thinned evenly to at most this many.
-    confirm_cycles : int
-        While active: how many cycles with a consistent top hypothesis confirm it.
-    confirm_ratio : float
-        While active: the confirmed hypothesis' support must exceed the runner-up's by
-        this factor (otherwise the pose is ambiguous and the engine keeps looking).
-    miss_factor : float
-        While active: a hypothesis that a localizer did not propose again, in a cycle in
-        which it proposed others, has its support multiplied by this.
-    score_ref : float
-        While active: a proposal multiplies a hypothesis' support by ``score / score_ref``,
-        so that a pose proposed again and again with good scores gains on one proposed
-        once.
-    active_sigma_m, active_sigma_deg : float
-        Entering active on the rules' word (a crash, a kick restart), the estimate's
-        standard deviations grow by this much: how far the robot may have been displaced
-        without odometry seeing it, unless a fired rule says otherwise (``displaced:``,
-        :attr:`rules.decision.Decision.displaced`: a referee may carry the robot anywhere).
-        The prior weighs the hypotheses by its density (a silent kidnap, detected as
-        lost, makes the prior uninformative instead).
-    hypothesis_match_m, hypothesis_match_deg : float
-        Two poses closer than this are the same hypothesis.
-    max_hypotheses : int
-        Hypotheses kept while active.
-    mismatch_factor : float
-        While active: a hypothesis whose heading the compass contradicts (by more than 90
-        degrees), or whose predicted landmark bearings a coloured or identified landmark
-        contradicts, has its support multiplied by this (mirror images on a symmetric
-        field are told apart this way).
-    lost_after : int
-        Consecutive cycles without an accepted fix in which a report contradicted the
-        estimate — a full pose refused (gate or large jump) while at least
-        ``lost_min_m`` / ``lost_min_deg`` away, or a report whose data matched nothing
-        (quality ``inconsistent``, or ``lines >= 2`` with ``matched == 0``) — after which
-        ``estimate.lost`` becomes true (a silent kidnap, a wrong track).
-    lost_min_m, lost_min_deg : float
-        How far a refused report must be from the estimate to count as a disagreement.
-    gross_m, gross_deg, gross_count, gross_window_s : float, float, int, float
-        A localizer whose full pose, not applied although its gate's quality condition
-        held, is more than ``gross_m`` / ``gross_deg`` from the estimate and improbable
-        under both covariances, ``gross_count`` times within ``gross_window_s`` seconds,
-        also makes the engine lost, whatever the other localizers say (coloured landmarks
-        contradicting a Hough track that latched onto the mirror image of the field).
-    process_sigma_m, process_sigma_deg : float
-        Process noise the odometry model does not describe (slip, unmodelled motion), per
-        square root of second: ``diag(sm^2, sm^2, sd^2) * dt`` is added to the covariance
-        every cycle, so that it never collapses under frequent fixes.
-    lost_sigma_m : float
-        A position standard deviation above which ``estimate.lost`` is true.
-    lost_prior_sigma_m, lost_prior_sigma_deg : float
-        Once lost, the estimate's standard deviations become these: the prior that weighs
-        the hypotheses of global localization. 5 m, about the half diagonal of a RoboCup
-        field, is nearly flat: a kidnapped robot may be anywhere, and a narrower prior
-        (1.5 m was tried) lets a wrong hypothesis near the old estimate win over the true
-        pose when the scan fits both (a view of one board and one line, translated along
-        the field), and be confirmed before the landmarks tell them apart.
-    consistent_m, consistent_deg : float
-        Two large-jump reports agree (count towards confirmation) within this.
-    max_log_support : float
-        While active after a hypothesis was confirmed (the rules keep the engine active),
-        a hypothesis' log support never exceeds this, so that the confirmed pose, refined
-        cycle after cycle, can be overtaken within a few cycles once it is no longer
-        proposed and another one is (a crash still going on when the first hypothesis
-        was confirmed).
-    hypothesis_trackers : tuple of str
-        While active: the localizers run in track mode around the best hypotheses in a
-        cycle in which their global matching proposed nothing (one line, or parallel
-        lines only, in view); stateless localizers only (a tracker runs several times a
-        cycle). Default ``("hough",)``.
-    track_hypotheses : int
-        How many of the best hypotheses are tracked (0: none).
-    track_sigma_m, track_sigma_deg : float
-        The prior's standard deviations around a tracked hypothesis.
-    compass_mismatch_deg : float
-        While active: a compass heading farther than this from a hypothesis' heading
-        contradicts it (``mismatch_factor``).
-    heading_prior : bool
-        While active: the last trusted heading-only report (the compass: valid, not
-        ``disturbed``, not ignored by the decision; a disturbed one drops it), moved
-        with odometry's rotation, is given to the localizers' global matching as a
-        heading prior (:attr:`localizers.base.LocalizerInput.heading_prior`) while no
-        hypothesis is within ``heading_prior_sigmas`` of it: the Hough localizer then
-        also looks for poses at that heading, from one line on. In the cycles without a
-        compass reading, it is also the compass of the mismatch test
-        (``compass_mismatch_deg``).
-    heading_prior_min_sigma_deg : float
-        The prior's standard deviation is the report's, at least this (a compass near a
-        robot is often a few degrees off before it is flagged), degrees.
-    heading_prior_max_age_s : float
-        A heading prior older than this is dropped, seconds.
-    heading_prior_sigmas : float
-        A hypothesis whose heading is within this many of the prior's standard
-        deviations already stands for it (no prior is given then; the Hough
-        localizer keeps its candidates within as many, ``HEADING_PRIOR_SIGMAS``).
-    """
-
-    alpha: FourAlpha = field(default_factory=FourAlpha)
-    window_s: float = 0.2
-    window_max_points: int = 720
-    confirm_cycles: int = 2
-    hypothesis_match_m: float = 0.3
-    hypothesis_match_deg: float = 10.0
-    max_hypotheses: int = 8
-    mismatch_factor: float = 0.2
-    miss_factor: float = 0.3
-    score_ref: float = 0.3
-    confirm_ratio: float = 20.0
-    active_sigma_m: float = 1.0
-    active_sigma_deg: float = 45.0
-    lost_after: int = 9
-    lost_min_m: float = 0.25
-    lost_min_deg: float = 15.0
-    lost_sigma_m: float = 1.0
-    lost_prior_sigma_m: float = 5.0
-    lost_prior_sigma_deg: float = 90.0
-    gross_m: float = 1.0
-    gross_deg: float = 45.0
-    gross_count: int = 3
-    gross_window_s: float = 2.0
-    process_sigma_m: float = 0.02
-    process_sigma_deg: float = 0.5
-    consistent_m: float = 0.15
-    consistent_deg: float = 8.0
-    max_log_support: float = 6.0
-    hypothesis_trackers: tuple[str, ...] = ("hough",)
-    track_hypotheses: int = 3
-    track_sigma_m: float = 0.15
-    track_sigma_deg: float = 8.0
-    compass_mismatch_deg: float = 60.0
-    heading_prior: bool = True
-    heading_prior_min_sigma_deg: float = 4.0
-    heading_prior_max_age_s: float = 2.0
-    heading_prior_sigmas: float = 3.0
-
-
-@dataclass
-class Hypothesis:
-    """A candidate pose while localizing actively (``field`` frame).
-
-    ``log_support`` is the log of the evidence for it: the prior's density at the pose
-    when it was first seen, plus, each cycle, ``log(score / score_ref)`` when a localizer
-    proposed it (again), ``log(miss_factor)`` when its localizer proposed poses but not
-    this one, and ``log(mismatch_factor)`` for each contradiction by the compass or a
-    landmark. ``hits`` counts the cycles it was proposed.
-    """
-
-    pose: FloatArray
-    cov: FloatArray
-    log_support: float
-    hits: int
-    source: str
-
-
-@dataclass(frozen=True, slots=True)
-class StepTiming:
-    """Where the wall time of one :meth:`Engine.step` went, milliseconds.
-
-    Attributes
-    ----------
-    total_ms : float
-        The whole call.
-    predict_ms : float
-        The odometry prediction (the odometry localizer included) and the cycle's
-        ``initial_pose`` and ``context`` records.
-    localize_ms : float
-        The localizers (twice when the cycle switched to active and matched again).
-    decide_ms : float
-        The rules' namespace and decision.
-    apply_ms : float
-        The passive merges or the active strategy, and the estimate.
-    localizers : Mapping[str, float]
-        Each localizer's share of ``localize_ms``, by name (the odometry localizer's is
-        in ``predict_ms``).
-    """
-
-    total_ms: float = 0.0
-    predict_ms: float = 0.0
-    localize_ms: float = 0.0
-    decide_ms: float = 0.0
-    apply_ms: float = 0.0
-    localizers: Mapping[str, float] = field(default_factory=dict)
-
-
-@dataclass(frozen=True, slots=True)
-class Contradiction:
-    """A localizer's report that contradicted the estimate in a cycle, by how much: the
-    engine's own figures (``fusion explain`` shows them; being lost follows from them).
-
-    Attributes
-    ----------
-    source : str
-        The localizer.
-    t : float
-        The cycle's time, seconds.
-    kind : str
-        ``far`` (a full pose refused and more than ``lost_min_m`` / ``lost_min_deg``
-        from the estimate), ``gross`` (a full pose more than ``gross_m`` / ``gross_deg``
-        away and improbable under both covariances), ``inconsistent`` (the report says
-        its data contradict the prior) or ``unmatched`` (lines found, none on the map).
-    distance_m, angle_deg : float or None
-        How far the report's pose is from the estimate (None without a pose).
-    detail : str
-        The figures behind ``kind`` (the refusal, the Mahalanobis distance, the lines).
-    """
-
-    source: str
-    t: float
-    kind: str
-    distance_m: float | None = None
-    angle_deg: float | None = None
-    detail: str = ""
-
-    def to_dict(self) -> dict[str, object]:
-        """JSON-ready."""
-        return {"source": self.source, "t": self.t, "kind": self.kind,
-                "distance_m": self.distance_m, "angle_deg": self.angle_deg,
-                "detail": self.detail}
-
-
-@dataclass
-class StepInfo:
-    """What the last :meth:`Engine.step` saw and did (for traces and ``fusion explain``).
-
-    ``contradictions`` are this cycle's; ``lost`` is the engine's state after the cycle,
-    with ``lost_since`` (the time it became lost), ``lost_cause`` (why, in the engine's
-    figures) and ``lost_evidence`` (the contradictions of the cycles before it became
-    lost); ``known`` is false while the pose is searched globally (no initial pose yet,
-    or the rules asked for active), with ``unknown_since`` and ``unknown_cause``. The
-    rules' ``estimate.lost`` is ``lost or not known``. ``timing`` is where the call's wall
-    time went (never part of the decision).
-    """
-
-    reports: dict[str, Report] = field(default_factory=dict)
-    decision: Decision | None = None
-    namespace: dict[str, Value] = field(default_factory=dict)
-    applied: list[str] = field(default_factory=list)
-    refused: dict[str, str] = field(default_factory=dict)
-    late_dropped: int = 0
-    hypotheses: int = 0
-    timing: StepTiming = field(default_factory=StepTiming)
-    contradictions: list[Contradiction] = field(default_factory=list)
-    lost: bool = False
-    lost_since: float | None = None
-    lost_cause: str = ""
-    lost_evidence: tuple[Contradiction, ...] = ()
-    known: bool = True
-    unknown_since: float | None = None
-    unknown_cause: str = ""
-    calibration: CalibrationState | None = None
-    held: tuple[float, float, float] | None = None
-    held_applied: list[str] = field(default_factory=list)
-    release: HoldRelease | None = None
-
-    def to_dict(self) -> dict[str, object]:
-        """JSON-ready summary of the cycle (the decision's trace plus the engine's part)."""
-        out: dict[str, object] = {}
-        if self.decision is not None:
-            out.update(self.decision.to_dict())
-        out["reports"] = {
-            name: {"status": r.status.value, "reason": r.reason,
-                   "quality": {k: json_value(v) for k, v in r.quality.items()}}
-            for name, r in self.reports.items()
-        }
-        out["applied"] = list(self.applied)
-        out["refused"] = dict(self.refused)
-        out["hypotheses"] = self.hypotheses
-        out["contradictions"] = [c.to_dict() for c in self.contradictions]
-        out["lost"] = self.lost
-        if self.lost:
-            out["lost_since"] = self.lost_since
-            out["lost_cause"] = self.lost_cause
-        out["known"] = self.known
-        if not self.known:
-            out["unknown_since"] = self.unknown_since
-            out["unknown_cause"] = self.unknown_cause
-        if self.calibration is not None:
-            out["calibration"] = self.calibration.to_dict()
-        if self.held is not None:
-            out["held_back"] = list(self.held)
-            out["held_applied"] = list(self.held_applied)
-            if self.release is not None:
-                out["release"] = self.release.to_dict()
-        return out
-
 
 
 class Engine:
@@ -454,7 +76,8 @@ class Engine:
     localizers : Mapping[str, Localizer]
         The localizers to run, by name (the robot configuration's order is the order in
         which their results are merged). An odometry localizer among them
-        (:class:`~localizers.odometry.OdometryLocalizer`) provides jump detection and the
+        (a :class:`~localizers.base.MotionSource`, e.g.
+        :class:`~localizers.odometry.OdometryLocalizer`) provides jump detection and the
         ``odometry.*`` figures.
     decider : Decider
         The rules' interpreter or a built-in policy.
@@ -480,10 +103,10 @@ class Engine:
         self.decider = decider
         self.name = decider.name
         self.localizers: dict[str, Localizer] = dict(localizers)
-        odo = [loc for loc in self.localizers.values() if isinstance(loc, OdometryLocalizer)]
-        self._odometry: OdometryLocalizer | None = odo[0] if odo else None
+        odo = [loc for loc in self.localizers.values() if isinstance(loc, MotionSource)]
+        self._odometry: MotionSource | None = odo[0] if odo else None
         self._absolute = [n for n, loc in self.localizers.items()
-                          if not isinstance(loc, OdometryLocalizer)]
+                          if not isinstance(loc, MotionSource)]
         self.ekf = PoseEKF(self.options.alpha)
         o = self.options
         self._process_noise = np.diag([o.process_sigma_m**2, o.process_sigma_m**2,
@@ -805,7 +428,7 @@ class Engine:
 
     def _predict(self, cycle: Cycle) -> None:
         # while a correction is held back, the estimate shown is dead-reckoned on its own
-        shown = None if self.held is None else _minus(self.ekf.mean, self.held)
+        shown = None if self.held is None else minus(self.ekf.mean, self.held)
         u = self.track.advance(cycle.odometry)
         extra_cov: FloatArray | None = None
         if self._odometry is not None:
@@ -825,7 +448,7 @@ class Engine:
             u, extra_cov = np.zeros(3), None
         self.ekf.predict(u)
         if shown is not None:
-            self.held = _minus(self.ekf.mean, compose(shown, u))
+            self.held = minus(self.ekf.mean, compose(shown, u))
         dt = 0.0 if self.track.prev_t is None or self.track.t is None else \
             max(0.0, self.track.t - self.track.prev_t)
         add = self._process_noise * dt
@@ -936,11 +559,6 @@ class Engine:
             spent[name] = spent.get(name, 0.0) + 1e3 * (clock() - begin)
         return reports
 
-    def _support_gain(self, score: float) -> float:
-        """A proposal's gain in a hypothesis' log support, ``log(score / score_ref)`` (the
-        score floored at 1e-3)."""
-        return math.log(max(float(score), 1e-3) / self.options.score_ref)
-
     def _displaced(self) -> None:
         """Tell the localizers that compare their data with odometry's that the robot may
         have been moved without odometry seeing it (:class:`localizers.base.Displaceable`:
@@ -948,26 +566,6 @@ class Engine:
         for loc in self.localizers.values():
             if isinstance(loc, Displaceable):
                 loc.displaced()
-
-    def _take_heading(self, decision: Decision,
-                      headings: Sequence[tuple[str, Report, Constraint]], t: float) -> None:
-        """While active: keep the cycle's trusted heading-only report as the heading prior
-        of global matching (``heading_prior``); a disturbed one drops it.
-
-        ``headings`` are the cycle's heading-only reports, as :func:`_heading_reports`
-        finds them (name, report, its constraint), in the reports' order."""
-        if not self.options.heading_prior:
-            return
-        for name, rep, c in headings:
-            ignored = not decision.considers(name)
-            if rep.quality.get("disturbed") is True or ignored or not rep.valid:
-                self.heading_fix = None
-                continue
-            sigma = max(math.sqrt(max(float(c.R[0, 0]), 0.0)),
-                        math.radians(self.options.heading_prior_min_sigma_deg))
-            heading = float(c.z[0])
-            if math.isfinite(heading) and math.isfinite(sigma):
-                self.heading_fix = (heading, sigma, t)
 
     def _engine_figures(self, t: float, dt: float, cov: FloatArray) -> dict[str, Value]:
         (a, b, _), (_, d, _), (_, _, c22) = cov.tolist()  # plain floats, one call
@@ -1012,27 +610,15 @@ class Engine:
         if not self.known or self.lost:
             held = None
         elif strategy is Mode.HOLD:
-            step = _minus(mean, prior_mean)
-            held = step if held is None else held + step
+            held = hold_step(held, mean, prior_mean)
         elif held is not None:
-            rel = decision.release
-            if rel.release == "jump":
-                held = None
-            else:
-                d = math.hypot(float(held[0]), float(held[1]))
-                keep = max(0.0, d - rel.rate_mps * dt) / d if d > 0.0 else 0.0
-                turn = float(held[2])
-                turn_left = max(0.0, abs(turn) - math.radians(rel.rate_dps) * dt)
-                held = np.array([held[0] * keep, held[1] * keep,
-                                 math.copysign(turn_left, turn)])
-                if keep == 0.0 and turn_left == 0.0:
-                    held = None
+            held = release_step(held, decision.release, dt)
         self.held = held
         if held is None:
             return mean, cov
         info.held = (float(held[0]), float(held[1]), float(held[2]))
         info.release = decision.release
-        return _minus(mean, held), cov + np.outer(held, held)
+        return minus(mean, held), cov + np.outer(held, held)
 
     # ------------------------------------------------------------------ passive
 
@@ -1050,20 +636,20 @@ class Engine:
             c = constraint_of(rep)
             if c is None:
                 continue
-            spec = decision.merge.get(name, _DEFAULT_SPEC)
-            gate = decision.gates.get(name, _DEFAULT_GATE)
+            spec = decision.merge.get(name, DEFAULT_SPEC)
+            gate = decision.gates.get(name, DEFAULT_GATE)
             if not gate.quality_ok:
                 info.refused[name] = "min_quality not met"
                 continue
             outcome = self._apply_with_gate(name, rep, c, spec, gate, t, info)
             if outcome == "applied":
                 accepted_absolute = True
-            elif outcome == "refused" and self._disagrees(rep):
+            elif outcome == "refused" and disagrees(rep, self.ekf.mean, self.options):
                 refused_absolute = True
                 self._contradiction(info, name, t, "far", rep, info.refused.get(name, ""))
         for name in self._absolute:
             rep = reports.get(name)
-            if rep is not None and name not in decision.ignore and _contradicts(rep):
+            if rep is not None and name not in decision.ignore and contradicts(rep):
                 refused_absolute = True
                 ev = rep.evidence
                 assert ev is not None  # _contradicts reads it
@@ -1072,9 +658,9 @@ class Engine:
                           f"{ev.found} lines found, {ev.matched} matched the map")
                 kind = "inconsistent" if ev.inconsistent else "unmatched"
                 self._contradiction(info, name, t, kind, rep, detail)
-            trusted = decision.gates.get(name, _DEFAULT_GATE).quality_ok
-            m2 = (self._grossly_off(rep) if rep is not None and name not in info.applied
-                  and trusted else None)
+            trusted = decision.gates.get(name, DEFAULT_GATE).quality_ok
+            m2 = (grossly_off(rep, self.ekf.mean, self.ekf.cov, self.options)
+                  if rep is not None and name not in info.applied and trusted else None)
             if rep is not None and m2 is not None:
                 c_gross = self._contradiction(
                     info, name, t, "gross", rep,
@@ -1088,7 +674,7 @@ class Engine:
                     self._become_lost(
                         f"{name} grossly off {len(times)} times in "
                         f"{self.options.gross_window_s:g} s (gross_count "
-                        f"{self.options.gross_count}), last {_off(c_gross)}")
+                        f"{self.options.gross_count}), last {describe(c_gross)}")
         if accepted_absolute:
             self.refusals = 0
             if self._odometry is not None:
@@ -1132,39 +718,13 @@ class Engine:
                 math.radians(o.lost_prior_sigma_deg) ** 2]))
             self.search_prior = (self.ekf.mean, self.ekf.cov)
 
-    def _grossly_off(self, rep: Report) -> float | None:
-        """A full pose more than ``gross_m`` / ``gross_deg`` from the estimate, and
-        improbable under both covariances (squared Mahalanobis distance over the 99.9 %
-        chi-square quantile of 3 degrees of freedom, 16.27): a report that knows itself
-        to be poor (a wide covariance) does not count. Returns that squared distance when
-        the report is grossly off, else None."""
-        if rep.status is not ReportStatus.POSE or rep.pose is None or rep.cov is None:
-            return None
-        p = rep.pose.to_array()
-        if _close(self.ekf.mean, p, self.options.gross_m, self.options.gross_deg):
-            return None
-        d = p - self.ekf.mean
-        d[2] = wrap_angle(float(d[2]))
-        try:
-            m2 = float(d @ np.linalg.solve(self.ekf.cov + np.asarray(rep.cov), d))
-        except np.linalg.LinAlgError:
-            return None
-        return m2 if m2 > 16.27 else None
-
-    def _disagrees(self, rep: Report) -> bool:
-        """A full-pose report far from the estimate (a sign of being lost when repeated)."""
-        if rep.status is not ReportStatus.POSE or rep.pose is None:
-            return False
-        return not _close(self.ekf.mean, rep.pose.to_array(), self.options.lost_min_m,
-                          self.options.lost_min_deg)
-
     def _apply_with_gate(self, name: str, rep: Report, c: Constraint, spec: MergeSpec,
                          gate: Gate, t: float, info: StepInfo) -> str:
         """Merge ``c``, the constraint of ``rep`` (:func:`fusion.merge.constraint_of`,
         built once by the caller), after the gate; ``applied``, ``pending`` or
         ``refused``."""
         mean, cov = self.ekf.mean, self.ekf.cov
-        trial = _merge_spec(mean, cov, c, spec)
+        trial = merge_by_spec(mean, cov, c, spec)
         if trial is None:
             info.refused[name] = "refused by the merge (gate or singular)"
             return "refused"
@@ -1182,7 +742,7 @@ class Engine:
             target = rep.pose.to_array() if rep.pose is not None else compose(mean, corr)
             prev = self.pending.get(name)
             count = 1
-            if prev is not None and _close(prev[0], target, self.options.consistent_m,
+            if prev is not None and close(prev[0], target, self.options.consistent_m,
                                            self.options.consistent_deg):
                 count = prev[1] + 1
             if count < gate.confirmations + 1:
@@ -1193,7 +753,7 @@ class Engine:
             self.pending.pop(name, None)
         else:
             self.pending.pop(name, None)
-        _commit(self.ekf, c, spec, trial)
+        commit(self.ekf, c, spec, trial)
         info.applied.append(name)
         return "applied"
 
@@ -1204,11 +764,15 @@ class Engine:
         """Global localization over hypotheses; confirm one, then set the pose to it."""
         opts = self.options
         # the heading-only reports, found once for the cycle (not once per hypothesis)
-        headings = _heading_reports(reports)
-        self._take_heading(decision, headings, t)
+        headings = heading_reports(reports)
+        self.heading_fix = take_heading(self.heading_fix, decision, headings, t, opts)
         heading_cs = [c for _, _, c in headings]
         proposed: set[int] = set()
         proposing: set[str] = set()
+        # new hypotheses are weighed by the search prior (the estimate as it was on
+        # entering active, moved with odometry), or by the current estimate
+        prior_mean, prior_cov = (self.search_prior if self.search_prior is not None
+                                 else (self.ekf.mean, self.ekf.cov))
         for name in self._absolute:
             rep = reports.get(name)
             if rep is None or not rep.valid or not decision.considers(name):
@@ -1219,13 +783,13 @@ class Engine:
             if not cands:
                 continue
             proposing.add(name)
-            cov = self._hypothesis_cov(rep.cov)
+            cov = hypothesis_cov(rep.cov, opts)
             for pose, score in cands[: opts.max_hypotheses]:
                 p = pose.to_array()
-                gain = self._support_gain(score)
-                idx = self._match_hypothesis(p)
+                gain = support_gain(score, opts)
+                idx = match_hypothesis(self.hypotheses, p, opts)
                 if idx is None:
-                    prior = self._log_prior(p)
+                    prior = log_prior(p, prior_mean, prior_cov)
                     self.hypotheses.append(Hypothesis(p, np.array(cov), prior + gain, 1, name))
                     proposed.add(len(self.hypotheses) - 1)
                 elif idx not in proposed:
@@ -1234,7 +798,10 @@ class Engine:
                     h.log_support += gain
                     h.hits += 1
                     proposed.add(idx)
-        missed = self._track_hypotheses(decision, proposed, proposing, t, cycle)
+        trackers = {n: self.localizers[n] for n in opts.hypothesis_trackers
+                    if n in self._absolute and n not in proposing and decision.considers(n)}
+        missed = track_hypotheses(self.hypotheses, trackers, proposed, cycle,
+                                  self.track.motion_to_now, t, opts)
         miss = math.log(opts.miss_factor)
         for i, h in enumerate(self.hypotheses):
             if (h.source in proposing or i in missed) and i not in proposed:
@@ -1244,12 +811,13 @@ class Engine:
             # other sensors tell mirror images apart: the compass (even a disturbed one is
             # rarely 90 degrees off), the colours and ids of the landmarks seen
             # floored: many mismatching landmarks would underflow the factor to 0
-            h.log_support += math.log(max(self._evidence(h.pose, heading_cs, cycle),
-                                          _MIN_EVIDENCE))
+            h.log_support += math.log(max(evidence(h.pose, heading_cs, self.heading_fix, cycle,
+                                                   self.field_map, opts),
+                                          MIN_EVIDENCE))
         if not self.hypotheses:
             return
         fresh = {id(h) for i, h in enumerate(self.hypotheses) if i in proposed}
-        self.hypotheses = self._merge_duplicates(self.hypotheses)
+        self.hypotheses = merge_duplicates(self.hypotheses, opts)
         if self.known and not self.lost:
             # a hypothesis was confirmed and the rules keep the engine active: the
             # confirmed pose must not gather so much support that a displacement still
@@ -1272,7 +840,7 @@ class Engine:
         margin = (best.log_support - self.hypotheses[1].log_support
                   if len(self.hypotheses) > 1 else math.inf)
         confident = best.hits >= opts.confirm_cycles and margin >= math.log(opts.confirm_ratio)
-        already_there = self.known and not self.lost and _close(
+        already_there = self.known and not self.lost and close(
             self.ekf.mean, best.pose, opts.hypothesis_match_m, opts.hypothesis_match_deg)
         if confident and not already_there:
             self._set_pose(best.pose, best.cov, t)
@@ -1294,253 +862,6 @@ class Engine:
             # dead-reckoned estimate is kept until a hypothesis is confirmed
             self.ekf.reset(best.pose, UNKNOWN_COV)
 
-    def _track_hypotheses(self, decision: Decision, proposed: set[int],
-                          proposing: set[str], t: float, cycle: Cycle) -> set[int]:
-        """Track around the best few hypotheses, and take the results as evidence.
-
-        Each of the ``track_hypotheses`` best hypotheses (by support) is given, as a
-        prior, to each localizer of
-        ``hypothesis_trackers`` (in ``track`` mode, the cycle's own data, a prior of
-        ``track_sigma_m`` / ``track_sigma_deg``): global matching needs two crossing
-        lines, tracking makes do with one line or parallel ones; a localizer tracks only
-        in a cycle in which its global matching proposed nothing. A fix (full or partial)
-        within the match distance refines the hypothesis' pose (a partial one across its
-        lines only), counts as a proposal (a hit, ``log(score / score_ref)`` with the
-        fraction of the points its lines explain as the score) and is added to
-        ``proposed``; a tracker that found lines of which none matches the map there
-        puts the hypothesis in the returned set (a miss).
-
-        Parameters
-        ----------
-        decision : Decision
-            The cycle's decision (ignored localizers do not track).
-        proposed : set of int
-            Indices into ``self.hypotheses`` proposed this cycle; updated in place.
-        proposing : set of str
-            The localizers that proposed candidates this cycle: their global matching
-            already weighed every hypothesis, they do not track.
-        t : float
-            The cycle's time, seconds.
-        cycle : Cycle
-            The cycle's records.
-
-        Returns
-        -------
-        set of int
-            Indices of the hypotheses a tracker found no match for.
-        """
-        opts = self.options
-        missed: set[int] = set()
-        names = [n for n in opts.hypothesis_trackers if n in self._absolute
-                 and n not in proposing and decision.considers(n)]
-        if not names or opts.track_hypotheses <= 0 or not self.hypotheses:
-            return missed
-        order = sorted(range(len(self.hypotheses)),
-                       key=lambda i: -self.hypotheses[i].log_support)[: opts.track_hypotheses]
-        prior_cov = np.diag([opts.track_sigma_m**2, opts.track_sigma_m**2,
-                             math.radians(opts.track_sigma_deg) ** 2])
-        for i in order:
-            h = self.hypotheses[i]
-            for name in names:
-                prior = Estimate(t, Pose.from_array(h.pose), prior_cov, Mode.ACTIVE)
-                inp = LocalizerInput(cycle, prior, "track", self.track.motion_to_now)
-                rep = self.localizers[name].update(inp)
-                if not rep.valid or rep.pose is None:
-                    ev = rep.evidence
-                    if ev is not None and ev.found >= 1 and ev.matched == 0:
-                        missed.add(i)
-                    continue
-                if not _close(h.pose, rep.pose.to_array(), opts.hypothesis_match_m,
-                              opts.hypothesis_match_deg):
-                    continue
-                if rep.status is ReportStatus.POSE:
-                    h.pose, h.cov = rep.pose.to_array(), self._hypothesis_cov(rep.cov)
-                else:
-                    c = constraint_of(rep)
-                    if c is None:
-                        continue
-                    m = merge(h.pose, h.cov, c, "inverse_covariance")
-                    if not m.applied:
-                        continue
-                    h.pose, h.cov = m.pose, m.cov
-                share = rep.evidence.inlier_share if rep.evidence is not None else None
-                score = share if share is not None else opts.score_ref
-                h.log_support += self._support_gain(score)
-                h.hits += 1
-                proposed.add(i)
-                missed.discard(i)
-        return missed
-
-    def _hypothesis_cov(self, cov: FloatArray | None) -> FloatArray:
-        """The covariance (3, 3) of a hypothesis proposed with a report's covariance
-        ``cov``: the report's information plus that of being matched, cycle after cycle,
-        within ``hypothesis_match_m`` / ``hypothesis_match_deg`` (what confirms a
-        hypothesis). A partial report (one line in view) leaves a direction unobserved,
-        with a huge variance along it; taken as it is, a hypothesis confirmed from such
-        reports would make the estimate lost at once (its position uncertainty over
-        ``lost_sigma_m``), though the repeated proposals place it to within the match
-        distance. A full pose's covariance, far tighter, is barely changed."""
-        o = self.options
-        match_info = np.diag([o.hypothesis_match_m**-2, o.hypothesis_match_m**-2,
-                              math.radians(o.hypothesis_match_deg) ** -2])
-        if cov is None:
-            return np.array(np.diag([0.05**2, 0.05**2, 0.03**2]))
-        try:
-            out = np.linalg.inv(np.linalg.inv(np.asarray(cov, dtype=np.float64)) + match_info)
-        except np.linalg.LinAlgError:
-            return np.array(np.linalg.inv(match_info))
-        return np.asarray(0.5 * (out + out.T), dtype=np.float64)
-
-    def _merge_duplicates(self, hyps: list[Hypothesis]) -> list[Hypothesis]:
-        """Sorted by support, with hypotheses closer than the match distance to a better one
-        folded into it (their evidence added: log-sum-exp), so that two localizers, or two
-        cycles, proposing the same place do not split its support."""
-        out: list[Hypothesis] = []
-        for h in sorted(hyps, key=lambda h: -h.log_support):
-            for k in out:
-                if _close(k.pose, h.pose, self.options.hypothesis_match_m,
-                          self.options.hypothesis_match_deg):
-                    hi, lo = max(k.log_support, h.log_support), min(k.log_support,
-                                                                     h.log_support)
-                    k.log_support = hi + math.log1p(math.exp(lo - hi))
-                    k.hits = max(k.hits, h.hits)
-                    break
-            else:
-                out.append(h)
-        out.sort(key=lambda h: -h.log_support)
-        return out
-
-    def _log_prior(self, pose: FloatArray) -> float:
-        """Log density (up to a constant) at ``pose`` of the search prior (the estimate as
-        it was on entering active, moved with odometry), or of the current estimate."""
-        mean, cov = self.search_prior if self.search_prior is not None else (
-            self.ekf.mean, self.ekf.cov)
-        d = pose - mean
-        d[2] = wrap_angle(float(d[2]))
-        try:
-            # a damaged log's pose far out overflows to inf: as improbable as the cap
-            with np.errstate(over="ignore", invalid="ignore"):
-                m2 = float(d @ np.linalg.solve(cov, d))
-        except np.linalg.LinAlgError:
-            return 0.0
-        return -0.5 * (min(m2, 100.0) if math.isfinite(m2) else 100.0)
-
-    def _evidence(self, pose: FloatArray, headings: Sequence[Constraint], cycle: Cycle) -> float:
-        """How well a hypothesis agrees with this cycle's compass and landmarks, in (0, 1].
-
-        A compass heading more than ``compass_mismatch_deg`` from the hypothesis' heading
-        multiplies its support by ``mismatch_factor`` (in a cycle without a heading-only
-        report, the kept heading prior, :attr:`heading_fix`, stands for the compass); so
-        does each landmark seen whose colour or id names no map landmark within 25
-        degrees of its bearing from the hypothesis.
-
-        Parameters
-        ----------
-        pose : ndarray, shape (3,)
-            The hypothesis ``field_T_base``, metres and radians.
-        headings : sequence of Constraint
-            The constraints of the cycle's heading-only reports, in the reports' order
-            (:func:`_heading_reports`, found once a cycle by :meth:`_active`).
-        cycle : Cycle
-            The cycle's records (the landmarks seen).
-        """
-        factor = 1.0
-        bad = self.options.mismatch_factor
-        heading_seen = False
-        for c in headings:
-            heading_seen = True
-            if (abs(wrap_angle(float(pose[2]) - float(c.z[0])))
-                    > math.radians(self.options.compass_mismatch_deg)):
-                factor *= bad
-        if (not heading_seen and self.heading_fix is not None
-                and abs(wrap_angle(float(pose[2]) - self.heading_fix[0]))
-                > math.radians(self.options.compass_mismatch_deg)):
-            factor *= bad
-        lms = self.field_map.landmarks
-        if not lms:
-            return factor
-        for rec in cycle.records:
-            if not isinstance(rec, LandmarksRecord):
-                continue
-            for ob in rec.observations:
-                if ob.id is None and ob.color is None:
-                    continue  # an anonymous corner fits many places: no evidence
-                cands = [lm for lm in lms if (ob.id is not None and lm.id == ob.id) or (
-                    ob.id is None and lm.kind == ob.kind and lm.color == ob.color)]
-                if not cands:
-                    continue
-                best = min(
-                    abs(wrap_angle(math.atan2(lm.position[1] - float(pose[1]),
-                                              lm.position[0] - float(pose[0]))
-                                   - float(pose[2]) - ob.bearing))
-                    for lm in cands
-                )
-                if best > math.radians(25.0):
-                    factor *= bad
-        return factor
-
-    def _match_hypothesis(self, pose: FloatArray) -> int | None:
-        for i, h in enumerate(self.hypotheses):
-            if _close(h.pose, pose, self.options.hypothesis_match_m,
-                      self.options.hypothesis_match_deg):
-                return i
-        return None
-
-
-# ---------------------------------------------------------------------- helpers
-
-
-_MIN_EVIDENCE = 1e-300
-"""The smallest evidence factor a cycle gives a hypothesis (its log stays finite)."""
-
-
-def _heading_only(rep: Report) -> Constraint | None:
-    """The constraint of ``rep`` when it is a heading-only partial fix (the compass's:
-    ``H = [[0, 0, 1]]``), else None."""
-    c = rep.constraint
-    if (rep.status is ReportStatus.PARTIAL and c is not None and c.H.shape == (1, 3)
-            and np.allclose(c.H, [[0.0, 0.0, 1.0]])):
-        return c
-    return None
-
-
-def _heading_reports(reports: Mapping[str, Report]) -> list[tuple[str, Report, Constraint]]:
-    """The heading-only partial fixes among ``reports`` (see :func:`_heading_only`), as
-    ``(name, report, constraint)``, in the reports' order."""
-    found: list[tuple[str, Report, Constraint]] = []
-    for name, rep in reports.items():
-        c = _heading_only(rep)
-        if c is not None:
-            found.append((name, rep, c))
-    return found
-
-
-def _contradicts(rep: Report) -> bool:
-    """A report whose data contradicts the prior (:attr:`MatchEvidence.contradicts`): it
-    says so (``inconsistent``), or, without a result, it found structure (two lines or
-    more) of which nothing matched the map."""
-    ev = rep.evidence
-    if ev is None:
-        return False
-    return ev.inconsistent or (rep.status is ReportStatus.NONE and ev.contradicts)
-
-
-def _off(c: Contradiction) -> str:
-    """``hough 1.23 m / 4.5 deg from the estimate`` (or the detail without a pose)."""
-    if c.distance_m is None or c.angle_deg is None:
-        return f"{c.source}: {c.detail}"
-    return f"{c.source} {c.distance_m:.2f} m / {c.angle_deg:.1f} deg from the estimate"
-def _minus(a: FloatArray, b: FloatArray) -> FloatArray:
-    """``a - b`` of two poses (3,), the heading wrapped (field frame)."""
-    (a0, a1, a2), (b0, b1, b2) = a.tolist(), b.tolist()
-    return np.array([a0 - b0, a1 - b1, wrap_angle(a2 - b2)])
-
-
-def _close(a: FloatArray, b: FloatArray, dist_m: float, angle_deg: float) -> bool:
-    return bool(
-        math.hypot(float(a[0] - b[0]), float(a[1] - b[1])) <= dist_m
-        and abs(math.degrees(wrap_angle(float(a[2] - b[2])))) <= angle_deg
-    )
 
 
 class _Exclusive:
@@ -1564,66 +885,3 @@ class _Exclusive:
 
 _MODE_VALUE: dict[Mode, str] = {m: m.value for m in Mode}
 """Each mode's ``value`` (a dictionary look-up is cheaper than the enum's property)."""
-
-_DEFAULT_SPEC = MergeSpec()
-"""The merge of a localizer the decision names no spec for (frozen: shared)."""
-
-_DEFAULT_GATE = Gate()
-"""The gate of a localizer the decision names no gate for (frozen: shared)."""
-
-
-@lru_cache(maxsize=64)
-def _groups(spec: MergeSpec) -> tuple[tuple[MergeMethod, tuple[str, ...]], ...]:
-    """Components grouped by merge method, heading first (as the paper corrects it).
-
-    Cached: a spec is frozen, and the rules use a handful of them."""
-    order: dict[MergeMethod, list[str]] = {}
-    for comp in ("theta", "x", "y"):
-        order.setdefault(getattr(spec, comp), []).append(comp)
-    return tuple((method, tuple(comps)) for method, comps in order.items())
-
-
-def _merge_spec(
-    mean: FloatArray,
-    cov: FloatArray,
-    c: Constraint,
-    spec: MergeSpec,
-) -> tuple[FloatArray, FloatArray, FloatArray] | None:
-    """Merge ``c`` into ``(mean, cov)`` per the spec's per-component methods.
-
-    Components with different methods are merged group by group, heading first. Returns
-    the new pose (3,), covariance (3, 3) and the correction (3,, heading wrapped), or None
-    when nothing could be applied (gate, singular geometry). The state is not touched: the
-    caller commits it (see :func:`_commit`).
-    """
-    # merge() never writes into its inputs and returns new arrays: no copies needed
-    groups = _groups(spec)
-    if len(groups) == 1:  # one method for every component (the usual spec)
-        method, comps = groups[0]
-        r = merge(mean, cov, c, method, components=comps, factor=spec.factor)
-        # its correction is the pose - mean computed below, the same float operations
-        return (r.pose, r.cov, r.correction) if r.applied else None
-    pose, P = mean, cov
-    changed = False
-    for method, comps in groups:
-        r = merge(pose, P, c, method, components=comps, factor=spec.factor)
-        if r.applied:
-            pose, P = r.pose, r.cov
-            changed = True
-    if not changed:
-        return None
-    # pose - mean, heading wrapped, in plain floats (the same float64 subtractions)
-    (p0, p1, p2), (m0, m1, m2) = pose.tolist(), mean.tolist()
-    corr = np.array([p0 - m0, p1 - m1, wrap_angle(p2 - m2)])
-    return pose, P, corr
-
-
-def _commit(ekf: PoseEKF, c: Constraint, spec: MergeSpec,
-            merged: tuple[FloatArray, FloatArray, FloatArray]) -> None:
-    """Write a merge into the filter. A spec that is ``ekf`` on all three components goes
-    through filterpy's update (:meth:`PoseEKF.update_constraint`), which computes what
-    ``fusion.merge.merge(..., "ekf")`` did (tests/test_merge.py checks the two agree);
-    the others are written back as they were computed."""
-    if spec.x == spec.y == spec.theta == "ekf" and ekf.update_constraint(c).accepted:
-        return
-    ekf.reset(merged[0], merged[1])

@@ -5,12 +5,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import pytest
 
-from fusion.engine import LOOK_AROUND, Engine, EngineOptions, FixedDecider, _heading_reports
+from fusion.engine import LOOK_AROUND, Engine, EngineOptions, FixedDecider
+from fusion.engine.hypotheses import evidence, heading_reports
 from fusion.types import (
     Constraint,
     ContextRecord,
@@ -28,9 +29,10 @@ from fusion.types import (
     ReportStatus,
     Segment,
 )
-from localizers.base import LocalizerInput
-from localizers.motion import FourAlpha
+from localizers.base import LocalizerInput, MotionSource
+from localizers.motion import FourAlpha, OdometryIncrement
 from localizers.odometry import OdometryConfig, OdometryLocalizer
+from localizers.odometry_calib import CalibrationState
 from rules.decision import Decision, Gate, MergeSpec
 from rules.schema import Value
 
@@ -71,7 +73,7 @@ def pose_report(name: str, t: float, pose: Sequence[float], sigma: float = 0.01,
 
 def _headings(reports: dict[str, Report]) -> list[Constraint]:
     """The heading constraints ``Engine._evidence`` weighs, as the engine finds them."""
-    return [c for _, _, c in _heading_reports(reports)]
+    return [c for _, _, c in heading_reports(reports)]
 
 
 def cycles(n: int, step: float = 0.02, dt: float = 0.1,
@@ -379,6 +381,51 @@ def test_odometry_jump_is_not_integrated() -> None:
     assert dec.seen[2]["odometry.jump"] is True
 
 
+class _WheelPlugin:
+    """A third-party odometry: not an OdometryLocalizer, only the MotionSource protocol
+    (it halves every measured step, as a miscalibrated wheel would)."""
+
+    name = "wheels"
+
+    def __init__(self) -> None:
+        self.inner = OdometryLocalizer("wheels", OdometryConfig())
+        self.fixes: list[float] = []
+
+    def reset(self) -> None:
+        self.inner.reset()
+
+    def update(self, inp: LocalizerInput) -> Report:
+        return self.inner.update(inp)
+
+    def increment(self) -> OdometryIncrement | None:
+        inc = self.inner.increment()
+        return None if inc is None else replace(inc, u=inc.u * 0.5)
+
+    def calibration(self) -> CalibrationState:
+        return self.inner.calibration()
+
+    def fix_accepted(self, t: float, correction: np.ndarray | None = None) -> None:
+        self.fixes.append(t)
+        self.inner.fix_accepted(t, correction)
+
+
+def test_any_motion_source_drives_the_prediction() -> None:
+    """The engine predicts with whichever localizer implements MotionSource, runs it
+    first, and tells it of every absolute fix: not only the built-in odometry."""
+    wheels = _WheelPlugin()
+    assert isinstance(wheels, MotionSource)
+    fake = Scripted("fake", lambda i, inp: pose_report("fake", inp.cycle.t, [0.1, 0.0, 0.0])
+                    if i == 5 else None)
+    eng = Engine(MAP, {"wheels": wheels, "fake": fake},
+                 FixedDecider("hough", ["fake"], REPLACE))
+    eng.reset(initial_pose=Pose(0, 0, 0))
+    out = run(eng, cycles(5, step=0.02))
+    assert out[4].pose.x == pytest.approx(0.04)  # four steps of 0.02 m, halved
+    assert "wheels" in eng.info.reports  # its report reaches the rules
+    run(eng, cycles(6, step=0.02)[5:])
+    assert wheels.fixes == [0.0, pytest.approx(0.5)]  # the initial pose, the fake's fix
+
+
 def test_same_inputs_same_outputs_bit_for_bit() -> None:
     rng = np.random.default_rng(3)
     noise = rng.normal(0, 0.01, size=(20, 3))
@@ -550,10 +597,9 @@ def test_a_compass_over_60_degrees_off_contradicts_a_hypothesis(off_deg: float,
     c = Constraint(np.array([[0.0, 0.0, 1.0]]), np.array([0.0]),
                    np.array([[math.radians(3) ** 2]]), np.array([True]))
     compass = Report("compass", 0.0, ReportStatus.PARTIAL, constraint=c)
-    eng = Engine(MAP, {}, FixedDecider("hough", [], REPLACE))
     pose = np.array([0.0, 0.0, math.radians(off_deg)])
     seen = _headings({"compass": compass})
-    assert eng._evidence(pose, seen, cycles(1)[0]) == pytest.approx(factor)
+    assert evidence(pose, seen, None, cycles(1)[0], MAP, EngineOptions()) == pytest.approx(factor)
 
 
 @pytest.mark.parametrize("displaced", [None, (3.0, 60.0)])
@@ -677,14 +723,15 @@ def test_the_heading_prior_contradicts_hypotheses_between_compass_readings() -> 
     c = Constraint(np.array([[0.0, 0.0, 1.0]]), np.array([0.0]),
                    np.array([[math.radians(3) ** 2]]), np.array([True]))
     compass = Report("compass", 0.0, ReportStatus.PARTIAL, constraint=c)
-    eng = Engine(MAP, {}, FixedDecider("hough", [], REPLACE))
+    opts = EngineOptions()
     turned = np.array([0.0, 0.0, math.pi / 2])
-    assert eng._evidence(turned, [], cycles(1)[0]) == pytest.approx(1.0)
-    eng.heading_fix = (0.0, math.radians(4.0), 0.0)
-    assert eng._evidence(turned, [], cycles(1)[0]) == pytest.approx(0.2)
+    cycle = cycles(1)[0]
+    assert evidence(turned, [], None, cycle, MAP, opts) == pytest.approx(1.0)
+    fix = (0.0, math.radians(4.0), 0.0)
+    assert evidence(turned, [], fix, cycle, MAP, opts) == pytest.approx(0.2)
     # with a reading in the cycle, the reading alone counts (not twice)
     seen = _headings({"compass": compass})
-    assert eng._evidence(turned, seen, cycles(1)[0]) == pytest.approx(0.2)
+    assert evidence(turned, seen, fix, cycle, MAP, opts) == pytest.approx(0.2)
 
 
 def test_entering_active_tells_displaceable_localizers_before_matching_again() -> None:
@@ -770,16 +817,16 @@ def test_engine_figures_match_the_array_code() -> None:
 
 
 def test_cached_groups_match_the_reference() -> None:
-    from fusion.engine import _groups
+    from fusion.engine.apply import merge_groups
 
     methods = ("replace", "inverse_covariance", "blend", "ekf")
     for x in methods:
         for y in methods:
             for th in methods:
                 spec = MergeSpec(x, y, th)  # type: ignore[arg-type]
-                got = _groups(spec)
+                got = merge_groups(spec)
                 assert [(m, list(c)) for m, c in got] == _reference_groups(spec)
-                assert _groups(MergeSpec(x, y, th)) is got  # type: ignore[arg-type]
+                assert merge_groups(MergeSpec(x, y, th)) is got  # type: ignore[arg-type]
 
 
 class _RecordingOdometry(OdometryLocalizer):
@@ -852,7 +899,7 @@ def _reference_merge_spec(mean: np.ndarray, cov: np.ndarray, c: Constraint,
 
 
 def test_merge_spec_equals_the_reference_bit_for_bit() -> None:
-    from fusion.engine import _merge_spec
+    from fusion.engine.apply import merge_by_spec
 
     rng = np.random.default_rng(11)
     specs = [MergeSpec(), REPLACE, MergeSpec("ekf", "ekf", "ekf"),
@@ -866,7 +913,7 @@ def test_merge_spec_equals_the_reference_bit_for_bit() -> None:
                        np.array([False, False, True]))
         spec = specs[k % len(specs)]
         mean_before, cov_before = mean.copy(), cov.copy()
-        got, ref = _merge_spec(mean, cov, c, spec), _reference_merge_spec(mean, cov, c, spec)
+        got, ref = merge_by_spec(mean, cov, c, spec), _reference_merge_spec(mean, cov, c, spec)
         assert np.array_equal(mean, mean_before)  # the inputs are not written
         assert np.array_equal(cov, cov_before)
         if ref is None:

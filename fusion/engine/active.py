@@ -1,0 +1,132 @@
+"""Active localization's steps that read the cycle's reports: a proposal's weight, the
+heading prior kept from the compass, and tracking around the best hypotheses.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping, Sequence
+
+import numpy as np
+
+from fusion.engine.hypotheses import Hypothesis, close, hypothesis_cov
+from fusion.engine.options import EngineOptions
+from fusion.merge import constraint_of, merge
+from fusion.types import Constraint, Cycle, Estimate, FloatArray, Mode, Pose, Report, ReportStatus
+from localizers.base import Localizer, LocalizerInput
+from rules.decision import Decision
+
+__all__ = ["support_gain", "take_heading", "track_hypotheses"]
+
+
+def support_gain(score: float, opts: EngineOptions) -> float:
+    """A proposal's gain in a hypothesis' log support, ``log(score / score_ref)`` (the
+    score floored at 1e-3)."""
+    return math.log(max(float(score), 1e-3) / opts.score_ref)
+
+
+def take_heading(fix: tuple[float, float, float] | None, decision: Decision,
+                 headings: Sequence[tuple[str, Report, Constraint]], t: float,
+                 opts: EngineOptions) -> tuple[float, float, float] | None:
+    """While active: the heading prior of global matching (``heading_prior``) after this
+    cycle, from the kept one ``fix`` (heading rad, its standard deviation rad, time s):
+    the cycle's trusted heading-only report replaces it; a disturbed, ignored or invalid
+    one drops it.
+
+    ``headings`` are the cycle's heading-only reports, as
+    :func:`fusion.engine.hypotheses.heading_reports` finds them (name, report, its
+    constraint), in the reports' order."""
+    if not opts.heading_prior:
+        return fix
+    for name, rep, c in headings:
+        ignored = not decision.considers(name)
+        if rep.quality.get("disturbed") is True or ignored or not rep.valid:
+            fix = None
+            continue
+        sigma = max(math.sqrt(max(float(c.R[0, 0]), 0.0)),
+                    math.radians(opts.heading_prior_min_sigma_deg))
+        heading = float(c.z[0])
+        if math.isfinite(heading) and math.isfinite(sigma):
+            fix = (heading, sigma, t)
+    return fix
+
+
+def track_hypotheses(hyps: list[Hypothesis], trackers: Mapping[str, Localizer],
+                     proposed: set[int], cycle: Cycle,
+                     motion_to_cycle: Callable[[float], FloatArray], t: float,
+                     opts: EngineOptions) -> set[int]:
+    """Track around the best few hypotheses, and take the results as evidence.
+
+    Each of the ``track_hypotheses`` best hypotheses (by support) is given, as a
+    prior, to each localizer of
+    ``hypothesis_trackers`` (in ``track`` mode, the cycle's own data, a prior of
+    ``track_sigma_m`` / ``track_sigma_deg``): global matching needs two crossing
+    lines, tracking makes do with one line or parallel ones; a localizer tracks only
+    in a cycle in which its global matching proposed nothing. A fix (full or partial)
+    within the match distance refines the hypothesis' pose (a partial one across its
+    lines only), counts as a proposal (a hit, ``log(score / score_ref)`` with the
+    fraction of the points its lines explain as the score) and is added to
+    ``proposed``; a tracker that found lines of which none matches the map there
+    puts the hypothesis in the returned set (a miss).
+
+    Parameters
+    ----------
+    hyps : list of Hypothesis
+        The hypotheses; the tracked ones are refined in place.
+    trackers : Mapping[str, Localizer]
+        The localizers that track (``hypothesis_trackers`` that the decision
+        considers and that proposed no candidates this cycle: their global matching
+        already weighed every hypothesis), by name.
+    proposed : set of int
+        Indices into ``hyps`` proposed this cycle; updated in place.
+    cycle : Cycle
+        The cycle's records.
+    motion_to_cycle : callable
+        ``base(t)_T_base(now)`` for a record's time (the localizers' input).
+    t : float
+        The cycle's time, seconds.
+    opts : EngineOptions
+
+    Returns
+    -------
+    set of int
+        Indices of the hypotheses a tracker found no match for.
+    """
+    missed: set[int] = set()
+    if not trackers or opts.track_hypotheses <= 0 or not hyps:
+        return missed
+    order = sorted(range(len(hyps)), key=lambda i: -hyps[i].log_support)[
+        : opts.track_hypotheses]
+    prior_cov = np.diag([opts.track_sigma_m**2, opts.track_sigma_m**2,
+                         math.radians(opts.track_sigma_deg) ** 2])
+    for i in order:
+        h = hyps[i]
+        for loc in trackers.values():
+            prior = Estimate(t, Pose.from_array(h.pose), prior_cov, Mode.ACTIVE)
+            inp = LocalizerInput(cycle, prior, "track", motion_to_cycle)
+            rep = loc.update(inp)
+            if not rep.valid or rep.pose is None:
+                ev = rep.evidence
+                if ev is not None and ev.found >= 1 and ev.matched == 0:
+                    missed.add(i)
+                continue
+            if not close(h.pose, rep.pose.to_array(), opts.hypothesis_match_m,
+                          opts.hypothesis_match_deg):
+                continue
+            if rep.status is ReportStatus.POSE:
+                h.pose, h.cov = rep.pose.to_array(), hypothesis_cov(rep.cov, opts)
+            else:
+                c = constraint_of(rep)
+                if c is None:
+                    continue
+                m = merge(h.pose, h.cov, c, "inverse_covariance")
+                if not m.applied:
+                    continue
+                h.pose, h.cov = m.pose, m.cov
+            share = rep.evidence.inlier_share if rep.evidence is not None else None
+            score = share if share is not None else opts.score_ref
+            h.log_support += support_gain(score, opts)
+            h.hits += 1
+            proposed.add(i)
+            missed.discard(i)
+    return missed

@@ -1,0 +1,66 @@
+"""When a report contradicts the estimate: the tests the engine's lost detection counts.
+
+A refused full pose far from the estimate (:func:`disagrees`), a report whose data match
+nothing or say they contradict the prior (:func:`contradicts`), a full pose improbable
+under both covariances (:func:`grossly_off`). Pure functions; the engine keeps the counts.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from fusion.engine.hypotheses import close
+from fusion.engine.info import Contradiction
+from fusion.engine.options import EngineOptions
+from fusion.geometry import wrap_angle
+from fusion.types import FloatArray, Report, ReportStatus
+
+__all__ = ["GROSS_CHI2", "contradicts", "describe", "disagrees", "grossly_off"]
+
+GROSS_CHI2 = 16.27
+"""The 99.9 % quantile of the chi-square distribution with 3 degrees of freedom."""
+
+
+def contradicts(rep: Report) -> bool:
+    """A report whose data contradicts the prior (:attr:`MatchEvidence.contradicts`): it
+    says so (``inconsistent``), or, without a result, it found structure (two lines or
+    more) of which nothing matched the map."""
+    ev = rep.evidence
+    if ev is None:
+        return False
+    return ev.inconsistent or (rep.status is ReportStatus.NONE and ev.contradicts)
+
+
+def disagrees(rep: Report, mean: FloatArray, opts: EngineOptions) -> bool:
+    """A full-pose report farther than ``lost_min_m`` / ``lost_min_deg`` from the estimate
+    ``mean`` (3,): a sign of being lost when repeated."""
+    if rep.status is not ReportStatus.POSE or rep.pose is None:
+        return False
+    return not close(mean, rep.pose.to_array(), opts.lost_min_m, opts.lost_min_deg)
+
+
+def grossly_off(rep: Report, mean: FloatArray, cov: FloatArray,
+                opts: EngineOptions) -> float | None:
+    """A full pose more than ``gross_m`` / ``gross_deg`` from the estimate ``(mean, cov)``
+    and improbable under both covariances (squared Mahalanobis distance over
+    :data:`GROSS_CHI2`): a report that knows itself to be poor (a wide covariance) does
+    not count. Returns that squared distance when the report is grossly off, else None."""
+    if rep.status is not ReportStatus.POSE or rep.pose is None or rep.cov is None:
+        return None
+    p = rep.pose.to_array()
+    if close(mean, p, opts.gross_m, opts.gross_deg):
+        return None
+    d = p - mean
+    d[2] = wrap_angle(float(d[2]))
+    try:
+        m2 = float(d @ np.linalg.solve(cov + np.asarray(rep.cov), d))
+    except np.linalg.LinAlgError:
+        return None
+    return m2 if m2 > GROSS_CHI2 else None
+
+
+def describe(c: Contradiction) -> str:
+    """``hough 1.23 m / 4.5 deg from the estimate`` (or the detail without a pose)."""
+    if c.distance_m is None or c.angle_deg is None:
+        return f"{c.source}: {c.detail}"
+    return f"{c.source} {c.distance_m:.2f} m / {c.angle_deg:.1f} deg from the estimate"

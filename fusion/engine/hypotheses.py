@@ -1,0 +1,213 @@
+"""The pose hypotheses of active (global) localization, and how evidence weighs them.
+
+Pure functions over :class:`Hypothesis` lists and the engine's options: the covariance a
+proposal gets, folding duplicates, the search prior's density, and the compass's and the
+landmarks' agreement with a pose.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from fusion.engine.options import EngineOptions
+from fusion.geometry import wrap_angle
+from fusion.types import (
+    Constraint,
+    Cycle,
+    FieldMap,
+    FloatArray,
+    LandmarksRecord,
+    Report,
+    ReportStatus,
+)
+
+__all__ = [
+    "MIN_EVIDENCE",
+    "Hypothesis",
+    "close",
+    "evidence",
+    "heading_reports",
+    "hypothesis_cov",
+    "log_prior",
+    "match_hypothesis",
+    "merge_duplicates",
+]
+
+MIN_EVIDENCE = 1e-300
+"""The smallest evidence factor a cycle gives a hypothesis (its log stays finite)."""
+
+
+@dataclass
+class Hypothesis:
+    """A candidate pose while localizing actively (``field`` frame).
+
+    ``log_support`` is the log of the evidence for it: the prior's density at the pose
+    when it was first seen, plus, each cycle, ``log(score / score_ref)`` when a localizer
+    proposed it (again), ``log(miss_factor)`` when its localizer proposed poses but not
+    this one, and ``log(mismatch_factor)`` for each contradiction by the compass or a
+    landmark. ``hits`` counts the cycles it was proposed.
+    """
+
+    pose: FloatArray
+    cov: FloatArray
+    log_support: float
+    hits: int
+    source: str
+
+
+
+def close(a: FloatArray, b: FloatArray, dist_m: float, angle_deg: float) -> bool:
+    """Poses ``a`` and ``b`` (3,) within ``dist_m`` metres and ``angle_deg`` degrees."""
+    return bool(
+        math.hypot(float(a[0] - b[0]), float(a[1] - b[1])) <= dist_m
+        and abs(math.degrees(wrap_angle(float(a[2] - b[2])))) <= angle_deg
+    )
+
+
+def hypothesis_cov(cov: FloatArray | None, opts: EngineOptions) -> FloatArray:
+    """The covariance (3, 3) of a hypothesis proposed with a report's covariance
+    ``cov``: the report's information plus that of being matched, cycle after cycle,
+    within ``hypothesis_match_m`` / ``hypothesis_match_deg`` (what confirms a
+    hypothesis). A partial report (one line in view) leaves a direction unobserved,
+    with a huge variance along it; taken as it is, a hypothesis confirmed from such
+    reports would make the estimate lost at once (its position uncertainty over
+    ``lost_sigma_m``), though the repeated proposals place it to within the match
+    distance. A full pose's covariance, far tighter, is barely changed."""
+    match_info = np.diag([opts.hypothesis_match_m**-2, opts.hypothesis_match_m**-2,
+                          math.radians(opts.hypothesis_match_deg) ** -2])
+    if cov is None:
+        return np.array(np.diag([0.05**2, 0.05**2, 0.03**2]))
+    try:
+        out = np.linalg.inv(np.linalg.inv(np.asarray(cov, dtype=np.float64)) + match_info)
+    except np.linalg.LinAlgError:
+        return np.array(np.linalg.inv(match_info))
+    return np.asarray(0.5 * (out + out.T), dtype=np.float64)
+
+
+def merge_duplicates(hyps: list[Hypothesis], opts: EngineOptions) -> list[Hypothesis]:
+    """Sorted by support, with hypotheses closer than the match distance to a better one
+    folded into it (their evidence added: log-sum-exp), so that two localizers, or two
+    cycles, proposing the same place do not split its support."""
+    out: list[Hypothesis] = []
+    for h in sorted(hyps, key=lambda h: -h.log_support):
+        for k in out:
+            if close(k.pose, h.pose, opts.hypothesis_match_m, opts.hypothesis_match_deg):
+                hi, lo = max(k.log_support, h.log_support), min(k.log_support, h.log_support)
+                k.log_support = hi + math.log1p(math.exp(lo - hi))
+                k.hits = max(k.hits, h.hits)
+                break
+        else:
+            out.append(h)
+    out.sort(key=lambda h: -h.log_support)
+    return out
+
+
+def match_hypothesis(hyps: Sequence[Hypothesis], pose: FloatArray,
+                     opts: EngineOptions) -> int | None:
+    """The index of the first hypothesis within the match distance of ``pose``, or None."""
+    for i, h in enumerate(hyps):
+        if close(h.pose, pose, opts.hypothesis_match_m, opts.hypothesis_match_deg):
+            return i
+    return None
+
+
+def log_prior(pose: FloatArray, mean: FloatArray, cov: FloatArray) -> float:
+    """Log density (up to a constant) at ``pose`` (3,) of the Gaussian ``(mean, cov)``,
+    the squared Mahalanobis distance capped at 100 (a pose far out is as improbable as
+    the cap, not minus infinity)."""
+    d = pose - mean
+    d[2] = wrap_angle(float(d[2]))
+    try:
+        # a damaged log's pose far out overflows to inf: as improbable as the cap
+        with np.errstate(over="ignore", invalid="ignore"):
+            m2 = float(d @ np.linalg.solve(cov, d))
+    except np.linalg.LinAlgError:
+        return 0.0
+    return -0.5 * (min(m2, 100.0) if math.isfinite(m2) else 100.0)
+
+
+def evidence(pose: FloatArray, headings: Sequence[Constraint],
+             heading_fix: tuple[float, float, float] | None, cycle: Cycle,
+             field_map: FieldMap, opts: EngineOptions) -> float:
+    """How well a hypothesis agrees with this cycle's compass and landmarks, in (0, 1].
+
+    A compass heading more than ``compass_mismatch_deg`` from the hypothesis' heading
+    multiplies its support by ``mismatch_factor`` (in a cycle without a heading-only
+    report, the kept heading prior ``heading_fix`` stands for the compass); so does each
+    landmark seen whose colour or id names no map landmark within 25 degrees of its
+    bearing from the hypothesis.
+
+    Parameters
+    ----------
+    pose : ndarray, shape (3,)
+        The hypothesis ``field_T_base``, metres and radians.
+    headings : sequence of Constraint
+        The constraints of the cycle's heading-only reports, in the reports' order
+        (:func:`heading_reports`).
+    heading_fix : tuple of float, optional
+        The engine's kept heading prior: heading (rad), its standard deviation (rad),
+        its time (s).
+    cycle : Cycle
+        The cycle's records (the landmarks seen).
+    field_map : FieldMap
+        The map (its landmarks).
+    opts : EngineOptions
+    """
+    factor = 1.0
+    bad = opts.mismatch_factor
+    limit = math.radians(opts.compass_mismatch_deg)
+    heading_seen = False
+    for c in headings:
+        heading_seen = True
+        if abs(wrap_angle(float(pose[2]) - float(c.z[0]))) > limit:
+            factor *= bad
+    if (not heading_seen and heading_fix is not None
+            and abs(wrap_angle(float(pose[2]) - heading_fix[0])) > limit):
+        factor *= bad
+    lms = field_map.landmarks
+    if not lms:
+        return factor
+    for rec in cycle.records:
+        if not isinstance(rec, LandmarksRecord):
+            continue
+        for ob in rec.observations:
+            if ob.id is None and ob.color is None:
+                continue  # an anonymous corner fits many places: no evidence
+            cands = [lm for lm in lms if (ob.id is not None and lm.id == ob.id) or (
+                ob.id is None and lm.kind == ob.kind and lm.color == ob.color)]
+            if not cands:
+                continue
+            best = min(
+                abs(wrap_angle(math.atan2(lm.position[1] - float(pose[1]),
+                                          lm.position[0] - float(pose[0]))
+                               - float(pose[2]) - ob.bearing))
+                for lm in cands
+            )
+            if best > math.radians(25.0):
+                factor *= bad
+    return factor
+
+
+def _heading_only(rep: Report) -> Constraint | None:
+    """The constraint of ``rep`` when it is a heading-only partial fix (the compass's:
+    ``H = [[0, 0, 1]]``), else None."""
+    c = rep.constraint
+    if (rep.status is ReportStatus.PARTIAL and c is not None and c.H.shape == (1, 3)
+            and np.allclose(c.H, [[0.0, 0.0, 1.0]])):
+        return c
+    return None
+
+
+def heading_reports(reports: Mapping[str, Report]) -> list[tuple[str, Report, Constraint]]:
+    """The heading-only partial fixes among ``reports`` (the compass's: ``H = [[0, 0,
+    1]]``), as ``(name, report, constraint)``, in the reports' order."""
+    found: list[tuple[str, Report, Constraint]] = []
+    for name, rep in reports.items():
+        c = _heading_only(rep)
+        if c is not None:
+            found.append((name, rep, c))
+    return found
