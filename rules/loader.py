@@ -41,6 +41,7 @@ from rules.schema import (
     default_schema,
     did_you_mean,
     is_valid_name,
+    localizer_names,
 )
 
 __all__ = [
@@ -247,9 +248,8 @@ def _as_schema(schema: SchemaLike | None, localizers: Collection[str] | None) ->
         base = Schema.from_types(schema, localizers)
     if localizers is None:
         return base
-    extra = {f"{loc}.valid": NameInfo(bool, False, "the localizer reported this cycle",
-                                      "localizer")
-             for loc in localizers if f"{loc}.valid" not in base.names}
+    extra = {n: info for loc in localizers for n, info in localizer_names(loc).items()
+             if n not in base.names}
     return Schema({**base.names, **extra}, frozenset(localizers))
 
 

@@ -170,7 +170,8 @@ class Schema:
             names[n] = NameInfo(k, default, ENGINE_NAMES[n].doc if n in ENGINE_NAMES else "",
                                 group)
         for loc in locs:
-            names.setdefault(f"{loc}.valid", NameInfo(bool, False, _VALID_DOC, "localizer"))
+            for n, info in localizer_names(loc).items():
+                names.setdefault(n, info)
         return cls(names, locs)
 
 
@@ -250,6 +251,19 @@ running backends' declared ``QUALITY`` instead; this table is what ``fusion chec
 without a robot configuration."""
 
 _VALID_DOC = "the localizer reported a pose or a partial constraint this cycle"
+
+_USUAL_DOC = ("the usual explained fraction of this localizer's points, learned by the "
+              "engine on this log: a low percentile (EngineOptions.explained_percentile) "
+              "of <localizer>.explained over the recent cycles in which its fix was applied "
+              "while tracking; missing until enough were seen")
+
+
+def localizer_names(loc: str) -> dict[str, NameInfo]:
+    """The names the engine gives every localizer ``loc``, whatever its backend declares:
+    ``<loc>.valid`` (bool, default false) and ``<loc>.explained_usual`` (float, missing
+    until learned)."""
+    return {f"{loc}.valid": NameInfo(bool, False, _VALID_DOC, "localizer"),
+            f"{loc}.explained_usual": NameInfo(float, None, _USUAL_DOC, "localizer")}
 
 def _engine(kind: type, default: Value, doc: str) -> NameInfo:
     return NameInfo(kind, default, doc, "engine")
@@ -338,7 +352,7 @@ def default_schema(
     for loc, figs in locs.items():
         if "." in loc or not is_valid_name(loc) or loc == "estimate":
             raise ValueError(f"{loc!r} cannot be a localizer name in rules")
-        names[f"{loc}.valid"] = NameInfo(bool, False, _VALID_DOC, "localizer")
+        names.update(localizer_names(loc))
         for fig, info in figs.items():
             full = f"{loc}.{fig}"
             if fig == "valid":

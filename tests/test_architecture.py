@@ -46,6 +46,13 @@ def test_every_fusion_module_has_a_layer() -> None:
     assert missing == [], f"add these to the layers contract in pyproject.toml: {missing}"
 
 
+def test_no_test_folder_shadows_a_package() -> None:
+    """tests/ is on sys.path (its conftest.py): a folder there named like a package would
+    be imported in its place (a namespace package found before the editable install)."""
+    clash = [p.name for p in (ROOT / "tests").iterdir() if p.is_dir() and p.name in PACKAGES]
+    assert clash == [], f"rename these test folders: {clash}"
+
+
 def test_init_files_only_reexport() -> None:
     """The top-level packages' ``__init__.py`` stay empty; a subpackage's may hold a
     docstring, ``__all__`` and imports from its own modules (its public names), nothing

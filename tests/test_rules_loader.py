@@ -192,6 +192,9 @@ def test_default_schema_from_declared_quality() -> None:
     assert s.localizers == frozenset({"hough", "compass"})
     assert s["compass.valid"].type is bool
     assert s["compass.valid"].default is False
+    # the engine's learned figure, for every localizer, missing until learned
+    assert s["hough.explained_usual"].type is float
+    assert s["compass.explained_usual"].default is None
     assert "estimate.lost" in s
     assert "task" in s
     assert "hough.inliers" not in s
@@ -203,6 +206,14 @@ def test_default_schema_from_declared_quality() -> None:
         default_schema({"hough": {"_x": int}})
     with pytest.raises(ValueError, match=r"hough\.valid must be bool"):
         default_schema({"hough": {"valid": int}})
+
+
+def test_usual_explained_fraction_is_known_to_every_rule_file() -> None:
+    rs = load_rules_text(rules_text("hough.explained < 0.5 * hough.explained_usual"))
+    assert rs.schema["hough.explained_usual"].group == "localizer"
+    with pytest.raises(InputError, match=r"unknown name 'hough.explained_usal' \(did you "
+                       r"mean 'hough.explained_usual'\?\)"):
+        load_rules_text(rules_text("hough.explained_usal > 0.5"))
 
 
 def test_context_declarations() -> None:

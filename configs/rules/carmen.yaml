@@ -44,6 +44,19 @@ rules:
     when: hough.explained < 0.15 and since(hough.explained >= 0.15) > 1.0
     then: {strategy: active, displaced: {sigma_m: 3.0, sigma_deg: 45.0}, stop: true}
 
+  # The same, relative to this log: the scans explain under half of what they usually do
+  # here (hough.explained_usual: the 5th percentile the engine learned from the fixes it
+  # applied while tracking, after 30 of them), and no scan of the last second did better.
+  # Tracked, no scan of the nine CARMEN logs falls under 0.71 of it (fhw; the others
+  # 0.79-0.93); 2 m off, 0.2-0.6 of it. 0.5 was chosen on freiburg-079, intel, fhw and
+  # seattle; the held-out logs' tracked minimum (0.79) supports it. A cluttered building
+  # whose tracked scans explain 30 % needs no threshold of its own.
+  - name: scans-below-usual
+    when: >-
+      hough.explained < 0.5 * hough.explained_usual
+      and since(hough.explained >= 0.5 * hough.explained_usual) > 1.0
+    then: {strategy: active, displaced: {sigma_m: 3.0, sigma_deg: 45.0}, stop: true}
+
   # Several poses fit the scan equally well (symmetric rooms): do not apply it.
   - name: hough-ambiguous
     when: hough.ambiguous

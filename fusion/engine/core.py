@@ -9,7 +9,7 @@ import math
 import threading
 import time
 from collections import deque
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import replace
 
 import numpy as np
@@ -32,6 +32,7 @@ from fusion.engine.hypotheses import (
 )
 from fusion.engine.info import Contradiction, StepInfo, StepTiming
 from fusion.engine.options import Decider, EngineOptions
+from fusion.engine.usual import UsualFraction
 from fusion.geometry import compose, relative, transform_points, wrap_angle
 from fusion.merge import constraint_of, merge
 from fusion.replay import DEFAULT_INITIAL_COV, UNKNOWN_COV, OdometryTrack, initial_pose_at_cycle
@@ -235,6 +236,8 @@ class Engine:
         # the correction held back by a hold: the engine's estimate minus the one shown
         # (field frame, heading wrapped), None when they are the same
         self.held: FloatArray | None = None
+        # per localizer: how much of its data the map usually explains on this log
+        self.usual: dict[str, UsualFraction] = {}
         self.ekf.reset(np.zeros(3), UNKNOWN_COV)
         if initial_pose is not None:
             c = DEFAULT_INITIAL_COV if cov is None else np.asarray(cov, dtype=np.float64)
@@ -380,6 +383,9 @@ class Engine:
                 self._passive(replace(decision, strategy=Mode.PASSIVE), reports, now, info)
                 info.held_applied, info.applied = info.applied, []
         self.mode = strategy
+        if strategy is not Mode.ACTIVE and self.known and not self.lost:
+            self._learn_usual(reports, info.held_applied if strategy is Mode.HOLD
+                              else info.applied)
         info.hypotheses = len(self.hypotheses)
 
         info.lost = self.lost
@@ -567,6 +573,19 @@ class Engine:
             if isinstance(loc, Displaceable):
                 loc.displaced()
 
+    def _learn_usual(self, reports: Mapping[str, Report], applied: Sequence[str]) -> None:
+        """Learn the usual explained fraction from the fixes applied while tracking."""
+        o = self.options
+        for name in applied:
+            rep = reports.get(name)
+            if rep is None or rep.explained is None or not math.isfinite(rep.explained):
+                continue
+            usual = self.usual.get(name)
+            if usual is None:
+                usual = self.usual[name] = UsualFraction(
+                    o.explained_history, o.explained_min, o.explained_percentile)
+            usual.add(rep.explained)
+
     def _engine_figures(self, t: float, dt: float, cov: FloatArray) -> dict[str, Value]:
         (a, b, _), (_, d, _), (_, _, c22) = cov.tolist()  # plain floats, one call
         sx = math.sqrt(max(0.0, a))
@@ -591,6 +610,7 @@ class Engine:
                 float(self.held[0]), float(self.held[1])),
             "estimate.held_deg": 0.0 if self.held is None else abs(
                 math.degrees(float(self.held[2]))),
+            **{f"{name}.explained_usual": u.value() for name, u in self.usual.items()},
         }
 
     # ------------------------------------------------------------------ hold

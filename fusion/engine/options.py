@@ -178,6 +178,14 @@ class EngineOptions:
         A hypothesis whose heading is within this many of the prior's standard
         deviations already stands for it (no prior is given then; the Hough
         localizer keeps its candidates within as many, ``HEADING_PRIOR_SIGMAS``).
+    explained_history, explained_min, explained_percentile : int, int, float
+        ``<localizer>.explained_usual``, the rules' figure of how much of a localizer's
+        data the map usually explains on this log: the ``explained_percentile``-th
+        percentile of its ``Report.explained`` over the last ``explained_history``
+        cycles in which its fix was applied while tracking (passive or hold, the pose
+        known, not lost); missing until ``explained_min`` such cycles were seen. It
+        survives a reset of the pose (it describes the sensor and the map, not the
+        pose); :meth:`Engine.reset` forgets it.
     """
 
     alpha: FourAlpha = field(default_factory=FourAlpha)
@@ -217,3 +225,6 @@ class EngineOptions:
     heading_prior_min_sigma_deg: float = 4.0
     heading_prior_max_age_s: float = 2.0
     heading_prior_sigmas: float = 3.0
+    explained_history: int = 300
+    explained_min: int = 30
+    explained_percentile: float = 5.0

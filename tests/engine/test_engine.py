@@ -12,6 +12,7 @@ import pytest
 
 from fusion.engine import LOOK_AROUND, Engine, EngineOptions, FixedDecider
 from fusion.engine.hypotheses import evidence, heading_reports
+from fusion.engine.usual import UsualFraction
 from fusion.types import (
     Constraint,
     ContextRecord,
@@ -978,3 +979,62 @@ def test_match_evidence_says_when_the_data_contradict_the_prior() -> None:
     assert not MatchEvidence(100, found=3, matched=1).contradicts
     assert MatchEvidence(100, found=3, matched=1, inliers=40).inlier_share == 0.4
     assert MatchEvidence(0).inlier_share is None
+
+
+def test_usual_fraction_is_a_low_percentile_of_the_recent_values() -> None:
+    u = UsualFraction(size=50, min_count=10, percentile=10.0)
+    for v in np.linspace(0.5, 0.9, 9):
+        u.add(float(v))
+    assert u.value() is None  # nine values: not learned yet
+    u.add(0.95)
+    assert u.value() == pytest.approx(float(np.percentile([*np.linspace(0.5, 0.9, 9), 0.95],
+                                                          10.0)))
+    for _ in range(50):  # the old values leave: the figure follows the log
+        u.add(0.2)
+    assert len(u) == 50
+    assert u.value() == pytest.approx(0.2)
+
+
+def _explaining(values: Sequence[float], ignore_from: int | None = None) -> tuple[
+        Engine, ScriptedDecider]:
+    """An engine whose one localizer reports the pose it is at with ``values[i]`` of its
+    points explained; from cycle ``ignore_from`` on the decision ignores it."""
+    def script(i: int, inp: LocalizerInput) -> Report:
+        rep = pose_report("fake", inp.cycle.t, [i * 0.02, 0.0, 0.0])
+        return replace(rep, explained=float(values[i]))
+
+    dec = ScriptedDecider("rules", lambda i: Mode.PASSIVE)
+    if ignore_from is not None:
+        keep = dec.use
+
+        def decide(namespace: Mapping[str, Value], t: float) -> Decision:
+            d = ScriptedDecider.decide(dec, namespace, t)
+            return replace(d, use=(), ignore=keep) if len(dec.seen) > ignore_from else d
+        dec.decide = decide  # type: ignore[method-assign]
+    eng = Engine(MAP, {"fake": Scripted("fake", script)}, dec,
+                 EngineOptions(explained_history=40, explained_min=5, explained_percentile=5.0))
+    eng.reset(initial_pose=Pose(0, 0, 0))
+    return eng, dec
+
+
+def test_the_rules_read_the_usual_explained_fraction_learned_while_tracking() -> None:
+    values = [0.9 - 0.01 * (i % 7) for i in range(30)]
+    eng, dec = _explaining(values)
+    run(eng, cycles(30))
+    assert dec.seen[4]["fake.explained_usual"] is None  # four applied fixes before it
+    assert dec.seen[5]["fake.explained_usual"] == pytest.approx(
+        float(np.percentile(values[:5], 5.0)))
+    assert dec.seen[29]["fake.explained_usual"] == pytest.approx(
+        float(np.percentile(values[:29], 5.0)))
+    assert dec.seen[29]["fake.explained"] == pytest.approx(values[29])
+    eng.reset(initial_pose=Pose(0, 0, 0))  # another log: learned again
+    eng.step(cycles(1)[0])
+    assert dec.seen[-1].get("fake.explained_usual") is None
+
+
+def test_only_applied_fixes_teach_the_usual_fraction() -> None:
+    """A fix the rules ignore (perhaps a wrong track's) says nothing of a good track."""
+    values = [0.9] * 10 + [0.1] * 20
+    eng, dec = _explaining(values, ignore_from=10)
+    run(eng, cycles(30))
+    assert dec.seen[29]["fake.explained_usual"] == pytest.approx(0.9)
