@@ -20,6 +20,7 @@ from typing import TypeVar
 
 import numpy as np
 
+from fusion.policies import standard_schema
 from rules.interpreter import Interpreter
 from rules.loader import load_rules_text
 from rules.schema import Value
@@ -217,8 +218,9 @@ def pct(xs: list[float], q: float) -> float:
 
 def main() -> None:
     text = rule_file()
+    schema = standard_schema()  # outside the timing: the backends' declarations
     t0 = time.perf_counter()
-    rs = load_rules_text(text, "bench30.yaml")
+    rs = load_rules_text(text, "bench30.yaml", schema)
     load_ms = (time.perf_counter() - t0) * 1e3
     assert len(rs.rules) == 30
     cycles = stream(6000)

@@ -21,9 +21,10 @@ from fusion.errors import UsageError
 from fusion.replay import DeadReckoning, Policy
 from fusion.robot import RobotConfig, build_localizers, default_robot_path, load_robot
 from fusion.types import Cycle, FieldMap, ImageRecord, Record
+from localizers.registry import BUILTIN, quality_figures
 from rules.decision import Decision, MergeSpec
 from rules.interpreter import Interpreter
-from rules.schema import Value, default_schema, standard_localizer_types
+from rules.schema import Schema, Value, default_schema
 
 __all__ = [
     "BUILTIN_POLICIES",
@@ -35,6 +36,8 @@ __all__ = [
     "make_policy",
     "policy_files",
     "rules_schema",
+    "standard_figures",
+    "standard_schema",
 ]
 
 BUILTIN_POLICIES: tuple[str, ...] = ("odometry", "hough", "ekf")
@@ -64,13 +67,27 @@ class RulesDecider:
         return self.interpreter.evaluate(t, namespace)
 
 
+def standard_figures() -> dict[str, Mapping[str, type]]:
+    """The built-in backends' declared quality figures, by kind (each backend's
+    ``QUALITY``, read from the backend itself): ``{kind: {figure: type}}``."""
+    return {kind: dict(quality_figures(kind) or {}) for kind in BUILTIN}
+
+
+def standard_schema() -> Schema:
+    """The schema of a rule file for the built-in localizers under their kind names
+    (``hough.lines``, ``compass.disturbed``, ...): what ``fusion check`` knows without a
+    robot file that names others."""
+    return default_schema(standard_figures())
+
+
 def rules_schema(robot: RobotConfig) -> tuple[dict[str, Mapping[str, type]], list[str]]:
     """The localizer figures a rule file may name with this robot, and the localizer names.
 
-    The standard localizers are always known (their figures are then missing when the robot
-    does not run them), so one rule file serves robots with different sensors.
+    The standard localizers are always known (:func:`standard_figures`; their figures are
+    then missing when the robot does not run them), so one rule file serves robots with
+    different sensors.
     """
-    figures: dict[str, Mapping[str, type]] = dict(standard_localizer_types())
+    figures = standard_figures()
     for spec in robot.localizers:
         declared = getattr(spec.backend, "QUALITY", None)
         if declared is not None:

@@ -476,7 +476,9 @@ def check_rules(path: str | Path, schema: SchemaLike | None = None,
     ----------
     path : str or Path
     schema : Schema or Mapping[str, type], optional
-        The names rules may read; :func:`rules.schema.default_schema` when None.
+        The names rules may read; when None, :func:`rules.schema.default_schema`: the
+        engine's and the context's names, no localizer
+        (:func:`fusion.policies.standard_schema` has the built-in localizers').
     localizers : collection of str, optional
         The localizer names ``use``/``ignore``/``merge``/``gates`` may name; the schema's
         localizers when None.
@@ -504,12 +506,12 @@ def load_rules_text(text: str, file: str = "<rules>", schema: SchemaLike | None 
     file : str
         Name for messages.
     schema : Schema or Mapping[str, type], optional
-        The names the expressions may read (:func:`rules.schema.default_schema` when
-        None). A plain ``{name: type}`` mapping is turned into a :class:`Schema` by
-        :meth:`Schema.from_types`.
+        The names the expressions may read; when None, :func:`rules.schema.default_schema`
+        (the engine's and the context's names, no localizer). A plain ``{name: type}``
+        mapping is turned into a :class:`Schema` by :meth:`Schema.from_types`.
     localizers : collection of str, optional
         The running localizers' names (the schema's when None). Each gets
-        ``<name>.valid`` if the schema lacks it.
+        ``<name>.valid`` and ``<name>.explained_usual`` if the schema lacks them.
 
     Returns
     -------

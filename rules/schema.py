@@ -15,9 +15,10 @@ Three groups of names make up a schema:
 * **context values** (:data:`STANDARD_CONTEXT`): the log's ``context`` records; a rule file
   may declare more in its ``context:`` section.
 
-:func:`default_schema` builds a schema from a ``{localizer: {figure: type}}`` mapping (by
-default :data:`STANDARD_LOCALIZERS`, a built-in description of the project's localizers),
-so tests and ``fusion check`` work without the engine.
+:func:`default_schema` builds a schema from a ``{localizer: {figure: type}}`` mapping: the
+backends' own declarations (``QUALITY``), which the layer above gathers
+(:func:`fusion.policies.standard_figures` for the built-in backends,
+:func:`fusion.policies.rules_schema` for a robot's); this package holds no copy of them.
 
 :func:`namespace_from_reports` builds the per-cycle value mapping the interpreter expects
 from the localizers' :class:`~fusion.types.Report` objects, the engine figures and the
@@ -41,7 +42,6 @@ __all__ = [
     "ENGINE_NAMES",
     "FUNCTIONS",
     "STANDARD_CONTEXT",
-    "STANDARD_LOCALIZERS",
     "NameInfo",
     "Schema",
     "SchemaLike",
@@ -51,7 +51,6 @@ __all__ = [
     "is_valid_name",
     "maybe_nan",
     "namespace_from_reports",
-    "standard_localizer_types",
     "type_name",
 ]
 
@@ -179,77 +178,6 @@ SchemaLike: TypeAlias = Schema | Mapping[str, type]
 """What the loader accepts as a schema: a :class:`Schema` or ``{name: type}``."""
 
 
-STANDARD_LOCALIZERS: Mapping[str, Mapping[str, tuple[type, str]]] = {
-    "hough": {
-        "points": (int, "range points in this cycle's scans"),
-        "lines": (int, "lines (Hough maxima) found in the scan"),
-        "matched": (int, "lines matched to the map this cycle"),
-        "inliers": (int, "range points that support the matched lines"),
-        "residual_m": (float, "RMS distance of the inliers to their map segments, m"),
-        "correction_m": (float, "distance between the prior pose and the Hough pose, m"),
-        "correction_deg": (float, "heading change the Hough pose would apply, degrees"),
-        "ambiguous": (bool, "more than one pose explains the lines equally well"),
-        "observable": (str, "the directions the fix observes: x,y,theta or a partial set"),
-        "normal_x": (float, "for a partial fix: the observed normal's x component"),
-        "normal_y": (float, "for a partial fix: the observed normal's y component"),
-        "candidates": (int, "global mode: pose candidates returned"),
-        "score": (float, "global mode: the best candidate's score in [0, 1]"),
-        "refined": (bool, "the pose is the point refinement's (robot key refine)"),
-        "explained": (float, "fraction of the range points within explained_tol_m of the map "
-                      "at the prior or the reported pose (Report.explained)"),
-        "refine_inliers": (int, "range points within refine_inlier_m of the map at the "
-                           "refined pose"),
-        "time_ms": (float, "time taken, ms (informative: do not decide on it)"),
-    },
-    "compass": {
-        "disturbed": (bool, "the field strength is out of its normal band"),
-        "disagreement_deg": (float, "|compass heading - estimate heading|, degrees"),
-        "field_strength": (float, "measured magnetic field magnitude (compass units)"),
-        "turn_mismatch_deg": (float, "compass turn minus odometry turn since the last "
-                              "reading, degrees"),
-        "count": (int, "compass readings in this cycle"),
-        "reason": (str, "why the reading is flagged, empty if it is not"),
-    },
-    "landmarks": {
-        "count": (int, "landmarks seen this cycle"),
-        "used": (int, "landmarks matched to the map and used in the fix"),
-        "gdop": (float, "geometric dilution of precision of the fix (1 = ideal)"),
-        "ranged": (int, "used landmarks with a measured range"),
-        "unmatched": (int, "landmarks seen but not matched to the map"),
-        "residual": (float, "RMS residual of the fix"),
-        "ambiguous": (bool, "several poses explain the landmarks equally well"),
-        "hypotheses": (int, "association hypotheses tried"),
-        "candidates": (int, "candidate poses found"),
-        "degenerate": (str, "why the geometry is degenerate, empty if it is not"),
-        "correction_m": (float, "distance between the prior pose and the fix, m"),
-        "correction_deg": (float, "heading change the fix would apply, degrees"),
-    },
-    "odometry": {
-        "dist_since_fix_m": (float, "distance travelled since the last absolute fix, m"),
-        "time_since_fix_s": (float, "time since the last absolute fix, s (inf if never)"),
-        "jump": (bool, "the odometry pose jumped (a wheel slip, a crash)"),
-        "has_fix": (bool, "there has been an absolute fix since the start"),
-        "jumps_since_fix": (int, "odometry jumps since the last absolute fix"),
-        "speed_mps": (float, "forward speed, m/s"),
-        "turn_rate_dps": (float, "turn rate, degrees/s"),
-        "step_m": (float, "distance moved this cycle, m"),
-        "step_deg": (float, "heading change this cycle, degrees"),
-        "dt_s": (float, "time since the previous odometry record, s"),
-        "trans_scale": (float, "estimated translation scale of the odometry (measured / "
-                        "true)"),
-        "rot_scale": (float, "estimated rotation scale of the odometry (measured / true)"),
-        "drift_per_m": (float, "estimated heading drift of the odometry, rad per metre"),
-    },
-}
-"""The project's standard localizers and their quality figures (type, description).
-
-A copy of the backends' declared ``QUALITY`` (``rules`` may not import ``localizers``);
-docs/localizers.md is the reference for their exact meaning.
-
-``<localizer>.valid`` is added for each by :func:`default_schema`. The engine passes the
-running backends' declared ``QUALITY`` instead; this table is what ``fusion check`` uses
-without a robot configuration."""
-
 _VALID_DOC = "the localizer reported a pose or a partial constraint this cycle"
 
 _USUAL_DOC = ("the usual explained fraction of this localizer's points, learned by the "
@@ -302,18 +230,6 @@ STANDARD_CONTEXT: Mapping[str, NameInfo] = {
 """The documented context keys (from the log's ``context`` records), predeclared."""
 
 
-def standard_localizer_types() -> dict[str, dict[str, type]]:
-    """:data:`STANDARD_LOCALIZERS` as ``{localizer: {figure: type}}`` (without the docs).
-
-    Merge the running backends' ``QUALITY`` over this, ``{**standard_localizer_types(),
-    **running}``, to let one rule file serve robots with different sensors: the names of a
-    standard localizer the robot does not run are then known but always missing (and its
-    ``valid`` false), instead of being load errors.
-    """
-    return {loc: {fig: kind for fig, (kind, _) in figs.items()}
-            for loc, figs in STANDARD_LOCALIZERS.items()}
-
-
 def default_schema(
     localizers: Mapping[str, Mapping[str, type]] | None = None,
     context: Mapping[str, NameInfo] | None = None,
@@ -324,8 +240,9 @@ def default_schema(
     ----------
     localizers : Mapping[str, Mapping[str, type]], optional
         ``{localizer name: {figure: type}}``, e.g. ``{"hough": {"lines": int, ...}}`` (the
-        backends' ``QUALITY``). ``valid`` is added to each (bool, default false) if absent.
-        Defaults to :data:`STANDARD_LOCALIZERS`.
+        backends' ``QUALITY``). ``valid`` and ``explained_usual`` are added to each
+        (:func:`localizer_names`). None: no localizer (the engine and context names only;
+        :func:`fusion.policies.standard_figures` gives the built-in backends').
     context : Mapping[str, NameInfo], optional
         Context names; defaults to :data:`STANDARD_CONTEXT`.
 
@@ -341,14 +258,8 @@ def default_schema(
         a localizer figure collides with an engine or context name.
     """
     names: dict[str, NameInfo] = {}
-    if localizers is None:
-        locs: dict[str, dict[str, NameInfo]] = {
-            loc: {fig: NameInfo(k, None, doc) for fig, (k, doc) in figs.items()}
-            for loc, figs in STANDARD_LOCALIZERS.items()
-        }
-    else:
-        locs = {loc: {fig: NameInfo(k) for fig, k in figs.items()}
-                for loc, figs in localizers.items()}
+    locs = {loc: {fig: NameInfo(k) for fig, k in figs.items()}
+            for loc, figs in (localizers or {}).items()}
     for loc, figs in locs.items():
         if "." in loc or not is_valid_name(loc) or loc == "estimate":
             raise ValueError(f"{loc!r} cannot be a localizer name in rules")

@@ -7,11 +7,12 @@ from collections.abc import Mapping
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from schemas import STANDARD
 
 from rules.expr import ExprError, Slots, compile_expression
-from rules.schema import Schema, Value, default_schema
+from rules.schema import Schema, Value
 
-SCHEMA = default_schema()
+SCHEMA = STANDARD
 
 
 def run(text: str, values: Mapping[str, Value] | None = None) -> Value:

@@ -4,18 +4,22 @@ from __future__ import annotations
 
 import json
 import math
+from functools import partial
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
 from paths import RULES
+from schemas import STANDARD
 
 from fusion.types import Mode, Pose, Report, ReportStatus
+from rules import loader
 from rules.decision import Gate, MergeSpec
 from rules.interpreter import Interpreter
-from rules.loader import load_rules_text
 from rules.schema import Value, namespace_from_reports
+
+load_rules_text = partial(loader.load_rules_text, schema=STANDARD)
 
 
 def interp(rules: str, defaults: str = "") -> Interpreter:
@@ -275,7 +279,7 @@ def test_numpy_values_are_accepted() -> None:
 
 
 def test_trace_and_json() -> None:
-    it = Interpreter.from_file(RULES / "robocup.yaml")
+    it = Interpreter.from_file(RULES / "robocup.yaml", STANDARD)
     d = it.evaluate(12.0, {"nearest_robot_m": 0.6, "hough.valid": True,
                            "task": "kick_positioning", "estimate.sigma_pos_m": 0.05,
                            "hough.residual_m": 0.04})
@@ -315,7 +319,7 @@ def test_namespace_from_reports() -> None:
 
 
 def test_shipped_robocup_scenarios() -> None:
-    it = Interpreter.from_file(RULES / "robocup.yaml")
+    it = Interpreter.from_file(RULES / "robocup.yaml", STANDARD)
     base: dict[str, Value] = {"hough.valid": True, "hough.lines": 4, "hough.inliers": 40,
                               "estimate.sigma_pos_m": 0.2, "task": "attack"}
     assert it.evaluate(0.0, base).strategy is Mode.PASSIVE
@@ -335,7 +339,7 @@ def test_shipped_robocup_scenarios() -> None:
 
 
 def test_shipped_trust_all_applies_everything() -> None:
-    it = Interpreter.from_file(RULES / "trust-all.yaml")
+    it = Interpreter.from_file(RULES / "trust-all.yaml", STANDARD)
     d = it.evaluate(0.0, {"compass.disturbed": True, "nearest_robot_m": 0.1})
     assert d.use == ("compass", "hough", "landmarks", "odometry")
     assert d.strategy is Mode.PASSIVE

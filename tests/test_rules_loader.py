@@ -2,15 +2,23 @@
 
 from __future__ import annotations
 
+from functools import partial
 from pathlib import Path
 
 import pytest
 from paths import RULES
+from schemas import STANDARD
 
 from fusion.errors import InputError
 from fusion.types import Mode
-from rules.loader import check_rules, check_rules_text, load_rules, load_rules_text
+from rules import loader
 from rules.schema import NameInfo, Schema, default_schema
+
+# the loader as fusion check runs it without a robot: the built-in localizers' figures
+check_rules = partial(loader.check_rules, schema=STANDARD)
+check_rules_text = partial(loader.check_rules_text, schema=STANDARD)
+load_rules = partial(loader.load_rules, schema=STANDARD)
+load_rules_text = partial(loader.load_rules_text, schema=STANDARD)
 
 BAD = """\
 name: bad

@@ -15,6 +15,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from paths import ROOT
+from schemas import STANDARD
 
 from fusion.engine import Engine
 from fusion.errors import InputError
@@ -38,7 +39,7 @@ from fusion.types import (
 from localizers.base import LocalizerInput
 from rules.decision import DEFAULT_RELEASE, Decision, Gate, HoldRelease, MergeSpec
 from rules.loader import load_rules
-from rules.schema import Value, default_schema
+from rules.schema import Value
 
 MAP = FieldMap("test", (Segment("a", "wall", (-4.5, -2.5), (4.5, -2.5)),))
 REPLACE = MergeSpec("replace", "replace", "replace")
@@ -154,20 +155,20 @@ rules:
 def test_the_rule_files_hold_section_is_loaded_and_checked(tmp_path: Path) -> None:
     path = tmp_path / "r.yaml"
     path.write_text(RULES)
-    rs = load_rules(path, default_schema())
+    rs = load_rules(path, STANDARD)
     assert rs.hold == HoldRelease("blend", 0.25, 4.0)
     path.write_text(RULES.replace("rate_mps: 0.25", "rate_mps: -1"))
     with pytest.raises(InputError) as err:
-        load_rules(path, default_schema())
+        load_rules(path, STANDARD)
     assert f"{path}:2:" in str(err.value)
     assert "rate_mps" in str(err.value)
     path.write_text(RULES.replace("release: blend", "release: jump"))
     with pytest.raises(InputError) as err:
-        load_rules(path, default_schema())
+        load_rules(path, STANDARD)
     assert "a rate is for release: blend" in str(err.value)
     path.write_text(RULES.replace("release: blend", "release: smooth"))
     with pytest.raises(InputError) as err:
-        load_rules(path, default_schema())
+        load_rules(path, STANDARD)
     assert "release" in str(err.value)
 
 

@@ -4,6 +4,7 @@ log (``scans-below-usual``), whatever the building's usual figure is."""
 from __future__ import annotations
 
 from paths import RULES
+from schemas import STANDARD
 
 from fusion.types import Mode
 from rules.interpreter import Interpreter
@@ -14,7 +15,7 @@ CARMEN = RULES / "carmen.yaml"
 
 def decide(scans: list[tuple[float, float, float | None]]) -> list[tuple[Mode, tuple[str, ...]]]:
     """The decisions for scans ``(t, explained, explained_usual)``, the pose known."""
-    it = Interpreter.from_file(CARMEN, localizers=["hough", "odometry"])
+    it = Interpreter.from_file(CARMEN, STANDARD, localizers=["hough", "odometry"])
     out = []
     for t, explained, usual in scans:
         values: dict[str, Value] = {"t": t, "hough.valid": True, "estimate.lost": False,
