@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from bench import families
 from fusion.compare.metrics import Metrics, metrics_from_files
 from fusion.logio import read_cycles, read_records
 from fusion.maps import load_map
@@ -218,6 +219,8 @@ def main() -> None:
         med, p99 = step_latency(logs["robocup-nominal"])
         print(f"  median {med:.3f} ms (target <= 0.2: {verdict(med <= 0.2)}), "
               f"p99 {p99:.3f} ms (target <= 1: {verdict(p99 <= 1.0)})")
+
+    families.main()
 
 
 def ten_minutes(tmp: Path) -> tuple[int, float, float]:

@@ -1,0 +1,93 @@
+"""Random scenario families under the default set-up (issue 19), for ``bench engine``.
+
+Each family (:mod:`fusion.sim.families`) is drawn on the tuning seeds and on the held-out
+seeds; every world is simulated and replayed as a user would first run it — ``fusion run
+--map --log --out``, the default robot and rules, nothing else — and scored against its
+ground truth. The held-out seeds were never looked at while choosing any figure of the
+project; their rows are the result, the tuning rows are for comparison.
+
+Targets per run (issue 19, the matching conditions): the fields 2.5 cm / 0.5 deg / 10 cm
+(other robots, outliers: the "crowded" row), the rooms with a 360-degree laser 0.3 cm /
+0.1 deg / 1 cm (the office laser with defaults).
+"""
+
+from __future__ import annotations
+
+import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import yaml
+
+from fusion.compare.metrics import metrics_from_files
+from fusion.maps import load_map
+from fusion.policies import make_policy
+from fusion.replay import replay
+from fusion.sim.families import FAMILIES, HELD_OUT_SEEDS, TUNING_SEEDS, Family, draw
+from fusion.sim.simulate import simulate_to_file
+
+TARGETS: dict[Family, tuple[float, float, float]] = {
+    "field": (0.025, 0.5, 0.10),
+    "symmetric-field": (0.025, 0.5, 0.10),
+    "room-laser": (0.003, 0.1, 0.01),
+}
+"""Position RMSE (m), heading RMSE (deg), worst position error (m), per family."""
+
+
+@dataclass(frozen=True)
+class Run:
+    family: Family
+    seed: int
+    summary: str
+    pos_m: float
+    head_deg: float
+    worst_m: float
+    rate: float
+
+    @property
+    def passed(self) -> bool:
+        p, h, w = TARGETS[self.family]
+        return self.pos_m <= p and self.head_deg <= h and self.worst_m <= w
+
+
+def run_one(family: Family, seed: int) -> Run:
+    """Draw, simulate and replay one world with the default set-up."""
+    drawn = draw(family, seed)
+    with tempfile.TemporaryDirectory() as tmp_name:
+        tmp = Path(tmp_name)
+        map_path = tmp / "map.yaml"
+        map_path.write_text(yaml.safe_dump(drawn.map_doc, sort_keys=False))
+        field_map = load_map(map_path)
+        log, out = tmp / "log.jsonl", tmp / "est.jsonl"
+        simulate_to_file(drawn.scenario, log, field_map=field_map)
+        summary = replay(log, out, make_policy(None, field_map, None))
+        stats = metrics_from_files(out, log).stats
+    return Run(family, seed, drawn.summary, stats.pos_rmse_m or 9.0,
+               stats.head_rmse_deg or 99.0, stats.pos_max_m or 9.0,
+               summary.cycles / summary.seconds if summary.seconds > 0 else 0.0)
+
+
+def main(jobs: int = 2) -> None:
+    """Print one row a world and a verdict a family and role."""
+    print("random scenario families, default set-up (fusion run --map --log --out); "
+          f"tuning seeds {', '.join(map(str, TUNING_SEEDS))}, held-out seeds "
+          f"{', '.join(map(str, HELD_OUT_SEEDS))} (never tuned on)")
+    start = time.perf_counter()
+    work = [(f, s) for f in FAMILIES for s in (*TUNING_SEEDS, *HELD_OUT_SEEDS)]
+    with ProcessPoolExecutor(max_workers=jobs) as pool:
+        runs = list(pool.map(run_one, *zip(*work, strict=True)))
+    for fam in FAMILIES:
+        p, h, w = TARGETS[fam]
+        print(f"  {fam} (target {100 * p:g} cm / {h:g} deg / worst {100 * w:g} cm):")
+        for r in (r for r in runs if r.family == fam):
+            role = "tuning  " if r.seed in TUNING_SEEDS else "held out"
+            print(f"    {role} seed {r.seed:3d}: {100 * r.pos_m:5.2f} cm {r.head_deg:5.2f} deg "
+                  f"worst {100 * r.worst_m:5.1f} cm  {'PASS' if r.passed else 'FAIL'}  "
+                  f"({r.summary})")
+        held = [r for r in runs if r.family == fam and r.seed in HELD_OUT_SEEDS]
+        print(f"    held out: {sum(r.passed for r in held)} of {len(held)} pass; median "
+              f"{100 * sorted(r.pos_m for r in held)[len(held) // 2]:.2f} cm "
+              f"{sorted(r.head_deg for r in held)[len(held) // 2]:.2f} deg")
+    print(f"  ({len(runs)} worlds in {time.perf_counter() - start:.0f} s)")

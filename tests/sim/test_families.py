@@ -1,0 +1,81 @@
+"""The random scenario families draw valid, reproducible worlds of the stated kinds."""
+
+from __future__ import annotations
+
+import math
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from fusion.maps import load_map
+from fusion.sim.families import FAMILIES, HELD_OUT_SEEDS, TUNING_SEEDS, Family, draw
+from fusion.sim.simulate import simulate
+from fusion.types import FieldMap, GroundTruthRecord, RangePointsRecord
+
+
+def loaded(family: Family, seed: int) -> FieldMap:
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "map.yaml"
+        path.write_text(yaml.safe_dump(draw(family, seed).map_doc))
+        return load_map(path)  # the contract's checks: ids, lengths, kinds
+
+
+def test_the_held_out_seeds_are_not_tuning_seeds() -> None:
+    assert not set(TUNING_SEEDS) & set(HELD_OUT_SEEDS)
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.sampled_from(FAMILIES), st.integers(0, 10_000))
+def test_every_drawn_map_is_valid_and_the_same_seed_gives_the_same_world(
+        family: Family, seed: int) -> None:
+    fm = loaded(family, seed)
+    assert draw(family, seed) == draw(family, seed)
+    lo, hi = fm.seg_start.min(axis=0), fm.seg_start.max(axis=0)
+    inner = [s for s in fm.segments if not s.id.startswith(("board", "wall"))]
+    assert inner  # something inside the hull to match against
+    for s in inner:  # inside the hull's bounding box
+        for p in (s.start, s.end):
+            assert np.all(np.asarray(p) >= lo - 1e-6)
+            assert np.all(np.asarray(p) <= hi + 1e-6)
+
+
+@settings(max_examples=15, deadline=None)
+@given(st.integers(0, 10_000))
+def test_a_symmetric_field_is_its_own_mirror_image_and_its_posts_one_colour(seed: int) -> None:
+    fm = loaded("symmetric-field", seed)
+    ends = {tuple(np.round(np.sort(np.array([s.start, s.end]), axis=0), 3).ravel())
+            for s in fm.segments}
+    for s in fm.segments:
+        mirror = np.round(np.sort(-np.array([s.start, s.end]), axis=0), 3).ravel()
+        assert tuple(mirror) in ends
+    assert {lm.color for lm in fm.landmarks if lm.kind == "goal_post"} == {"white"}
+
+
+@settings(max_examples=15, deadline=None)
+@given(st.integers(0, 10_000))
+def test_a_room_has_a_cut_corner_and_inner_walls_at_office_angles(seed: int) -> None:
+    fm = loaded("room-laser", seed)
+    angles = {round(math.degrees(math.atan2(s.end[1] - s.start[1], s.end[0] - s.start[0]))
+                    % 180.0) % 180 for s in fm.segments if s.id.startswith("inner")}
+    assert angles <= {0, 30, 45, 90, 135}
+    hull = [s for s in fm.segments if s.id.startswith("wall")]
+    tilts = [math.degrees(math.atan2(abs(s.end[1] - s.start[1]), abs(s.end[0] - s.start[0])))
+             for s in hull]
+    assert any(5.0 < t < 85.0 for t in tilts)  # the cut corner: neither along x nor y
+
+
+@pytest.mark.parametrize("family", FAMILIES)
+def test_a_drawn_world_simulates_with_its_range_sensor(family: Family) -> None:
+    drawn = draw(family, 1)
+    fm = loaded(family, 1)
+    recs = list(simulate(drawn.scenario.model_copy(update={"duration_s": 2.0}), field_map=fm))
+    scans = [r for r in recs if isinstance(r, RangePointsRecord)]
+    truth = [r for r in recs if isinstance(r, GroundTruthRecord)]
+    assert len(truth) == 61  # 2 s at 30 Hz, both ends
+    assert scans
+    assert sum(len(r.points) for r in scans) > 20 * len(scans)
