@@ -30,19 +30,19 @@ if str(ROOT) not in sys.path:  # pragma: no cover - when run as a script
 from fusion.geometry import transform_points  # noqa: E402
 from fusion.maps import load_map  # noqa: E402
 from fusion.types import FieldMap  # noqa: E402
-from localizers.vision_calib import (  # noqa: E402
+from fusion.vision.calib import (  # noqa: E402
     calibrate_colors,
     calibrate_external,
     calibrate_internal,
 )
-from localizers.vision_camera import Camera, default_camera  # noqa: E402
-from localizers.vision_extract import (  # noqa: E402
+from fusion.vision.camera import Camera, default_camera  # noqa: E402
+from fusion.vision.extract import (  # noqa: E402
     ExtractConfig,
     detect,
     image_to_points,
     line_pixel_mask,
 )
-from localizers.vision_render import RobotObstacle, render_field, render_stripes  # noqa: E402
+from fusion.vision.render import RobotObstacle, render_field, render_stripes  # noqa: E402
 
 TORSO = ROOT.parent / "shared" / "data" / "torso21"
 MAPS = {"robocup-f2000-1999": 0.125, "spl-2020": 0.05}  # map -> rendered line width, m

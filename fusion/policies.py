@@ -169,7 +169,7 @@ class ImageFrontend:
     problems: list[str] = field(default_factory=list)
 
     def __post_init__(self) -> None:
-        from localizers.vision_camera import load_camera  # cv2 only when images are used
+        from fusion.vision.camera import load_camera  # cv2 only when images are used
 
         self._camera = load_camera(self.camera_path)
 
@@ -177,7 +177,7 @@ class ImageFrontend:
         """``cycle`` with its ``image`` records replaced by ``range_points`` records."""
         if not any(isinstance(r, ImageRecord) for r in cycle.records):
             return cycle
-        from localizers.vision_extract import image_record_points
+        from fusion.vision.extract import image_record_points
 
         out: list[Record] = []
         for rec in cycle.records:

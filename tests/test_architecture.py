@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ast
+import importlib
 import tomllib
 from pathlib import Path
 
@@ -46,10 +47,28 @@ def test_every_fusion_module_has_a_layer() -> None:
     assert missing == [], f"add these to the layers contract in pyproject.toml: {missing}"
 
 
-def test_init_files_are_empty() -> None:
+def test_init_files_only_reexport() -> None:
+    """An ``__init__.py`` is empty, or a facade: each name of its ``__all__`` is one of a
+    submodule's public names (the same object), and it defines no class of its own."""
     for package in PACKAGES:
         for init in (ROOT / package).rglob("__init__.py"):
-            assert init.read_text().strip() == "", f"{init} must stay empty"
+            text = init.read_text()
+            if text.strip() == "":
+                continue
+            rel = init.parent.relative_to(ROOT)
+            name = ".".join(rel.parts)
+            tree = ast.parse(text)
+            classes = [n.name for n in tree.body if isinstance(n, ast.ClassDef)]
+            assert classes == [], f"{init} defines classes {classes}: move them to a submodule"
+            pkg = importlib.import_module(name)
+            subs = [importlib.import_module(f"{name}.{p.stem}")
+                    for p in sorted(init.parent.glob("*.py")) if p.stem != "__init__"]
+            exported = list(getattr(pkg, "__all__", []))
+            assert exported, f"{init} is not empty but has no __all__"
+            for public in exported:
+                owners = [m for m in subs if public in getattr(m, "__all__", ())]
+                assert owners, f"{name}.{public} is no submodule's public name"
+                assert getattr(pkg, public) is getattr(owners[0], public), f"{name}.{public}"
 
 
 def top_level_imports(path: Path) -> set[str]:
@@ -78,7 +97,7 @@ def test_cv2_only_in_vision_code() -> None:
     for package in PACKAGES:
         for path in (ROOT / package).rglob("*.py"):
             name = path.name
-            if package == "localizers" and name.startswith("vision"):
+            if path.parent == ROOT / "fusion" / "vision":
                 continue
             # the Hough code may compare against OpenCV, importing it lazily in a function
             lazy_ok = package == "localizers" and name.startswith("hough")

@@ -21,15 +21,15 @@ sys.path.insert(0, str(ROOT))
 
 from fusion.geometry import transform_points  # noqa: E402
 from fusion.maps import load_map  # noqa: E402
-from localizers.vision_calib import calibrate_colors, calibrate_internal  # noqa: E402
-from localizers.vision_camera import Camera, default_camera  # noqa: E402
-from localizers.vision_extract import (  # noqa: E402
+from fusion.vision.calib import calibrate_colors, calibrate_internal  # noqa: E402
+from fusion.vision.camera import Camera, default_camera  # noqa: E402
+from fusion.vision.extract import (  # noqa: E402
     ExtractConfig,
     detect,
     image_to_points,
     line_pixel_mask,
 )
-from localizers.vision_render import RobotObstacle, render_field, render_stripes  # noqa: E402
+from fusion.vision.render import RobotObstacle, render_field, render_stripes  # noqa: E402
 
 OUT = Path(__file__).resolve().parent
 TORSO = ROOT.parent / "shared" / "data" / "torso21"

@@ -50,7 +50,7 @@ def _load_scenario(path: str) -> object:
 
 
 def _load_camera(path: str) -> object:
-    from localizers.vision_camera import load_camera  # the vision code only when asked for
+    from fusion.vision.camera import load_camera  # the vision code only when asked for
 
     return load_camera(path)
 

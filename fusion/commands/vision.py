@@ -28,9 +28,9 @@ from pydantic import BaseModel, ConfigDict, Field
 from fusion.errors import InputError, reading
 from fusion.outputs import safe_outputs
 from fusion.yamlio import load_yaml, validate
-from localizers.vision_calib import calibrate_colors, calibrate_external, calibrate_internal
-from localizers.vision_camera import Camera, default_camera, load_camera, save_camera
-from localizers.vision_extract import ExtractConfig, image_to_points, read_image
+from fusion.vision.calib import calibrate_colors, calibrate_external, calibrate_internal
+from fusion.vision.camera import Camera, default_camera, load_camera, save_camera
+from fusion.vision.extract import ExtractConfig, image_to_points, read_image
 
 __all__ = ["load_correspondences", "parse_label", "parse_region", "register", "run"]
 

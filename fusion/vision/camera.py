@@ -60,7 +60,7 @@ R_BODY_OPTICAL: FloatArray = np.array(
 
 _NEWTON_ITERATIONS = 30
 
-DEFAULT_CAMERA_PATH = Path(__file__).resolve().parents[1] / "configs" / "cameras" / "default.yaml"
+DEFAULT_CAMERA_PATH = Path(__file__).resolve().parents[2] / "configs" / "cameras" / "default.yaml"
 """The shipped default camera file (in the source tree, beside the maps)."""
 
 

@@ -34,7 +34,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fusion.types import FloatArray, ImageRecord, RangePointsRecord
-from localizers.vision_camera import Camera, ColorClass
+from fusion.vision.camera import Camera, ColorClass
 
 __all__ = [
     "Detections",

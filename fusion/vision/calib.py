@@ -26,7 +26,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import least_squares  # type: ignore[import-untyped, unused-ignore]
 
 from fusion.types import FloatArray
-from localizers.vision_camera import R_BODY_OPTICAL, Camera, ColorClass, rpy_from_matrix
+from fusion.vision.camera import R_BODY_OPTICAL, Camera, ColorClass, rpy_from_matrix
 
 __all__ = [
     "ExternalResult",
@@ -80,7 +80,7 @@ def edge_chains(
     Canny edges (on a lightly blurred image) are split into 8-connected components; a
     component with at least ``min_points`` points spanning ``min_extent_px`` pixels is
     a chain. The drawing's lines must not cross each other (parallel stripes, as
-    :func:`~localizers.vision_render.render_stripes` draws them), so that each chain is
+    :func:`~fusion.vision.render.render_stripes` draws them), so that each chain is
     one straight line of the world.
 
     Parameters

@@ -1,4 +1,4 @@
-"""Tests of internal, external and colour calibration (localizers.vision_calib)."""
+"""Tests of internal, external and colour calibration (fusion.vision.calib)."""
 
 from __future__ import annotations
 
@@ -8,15 +8,15 @@ import cv2
 import numpy as np
 import pytest
 
-from localizers.vision_calib import (
+from fusion.vision.calib import (
     calibrate_colors,
     calibrate_external,
     calibrate_internal,
     edge_chains,
     fit_color_class,
 )
-from localizers.vision_camera import Camera
-from localizers.vision_render import render_stripes
+from fusion.vision.camera import Camera
+from fusion.vision.render import render_stripes
 
 
 def camera(k1: float = 0.025, center: tuple[float, float] = (322.0, 237.0)) -> Camera:

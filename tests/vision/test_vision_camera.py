@@ -1,4 +1,4 @@
-"""Tests of the vision camera model and camera file (localizers.vision_camera)."""
+"""Tests of the vision camera model and camera file (fusion.vision.camera)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from fusion.errors import InputError
-from localizers.vision_camera import (
+from fusion.vision.camera import (
     DEFAULT_CAMERA_PATH,
     Camera,
     ColorClass,

@@ -13,8 +13,8 @@ from paths import ROOT
 
 from fusion.cli import main
 from fusion.maps import load_map
-from localizers.vision_camera import load_camera
-from localizers.vision_render import render_field
+from fusion.vision.camera import load_camera
+from fusion.vision.render import render_field
 
 F2000 = ROOT / "configs" / "maps" / "robocup-f2000-1999.yaml"
 CAMERA = ROOT / "configs" / "cameras" / "default.yaml"

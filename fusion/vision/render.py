@@ -25,7 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fusion.types import FieldMap, FloatArray
-from localizers.vision_camera import Camera
+from fusion.vision.camera import Camera
 
 __all__ = [
     "DEFAULT_BOARD_HEIGHT_M",

@@ -12,8 +12,8 @@ import pytest
 
 from fusion import cli
 from fusion.types import FieldMap, Segment
-from localizers.vision_camera import DEFAULT_CAMERA_PATH, default_camera, load_camera
-from localizers.vision_render import render_field, render_stripes
+from fusion.vision.camera import DEFAULT_CAMERA_PATH, default_camera, load_camera
+from fusion.vision.render import render_field, render_stripes
 
 CAM = str(DEFAULT_CAMERA_PATH)
 

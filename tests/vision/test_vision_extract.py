@@ -1,4 +1,4 @@
-"""Tests of range data extraction and the renderer (localizers.vision_extract, vision_render)."""
+"""Tests of range data extraction and the renderer (fusion.vision.extract, fusion.vision.render)."""
 
 from __future__ import annotations
 
@@ -11,9 +11,9 @@ from paths import ROOT
 
 from fusion.geometry import transform_points
 from fusion.types import FieldMap, ImageRecord, Segment
-from localizers.vision_calib import calibrate_colors
-from localizers.vision_camera import Camera, ColorClass
-from localizers.vision_extract import (
+from fusion.vision.calib import calibrate_colors
+from fusion.vision.camera import Camera, ColorClass
+from fusion.vision.extract import (
     ExtractConfig,
     classify,
     detect,
@@ -21,7 +21,7 @@ from localizers.vision_extract import (
     image_to_points,
     line_pixel_mask,
 )
-from localizers.vision_render import Palette, RobotObstacle, render_field
+from fusion.vision.render import Palette, RobotObstacle, render_field
 
 GREEN = ColorClass("green", 35, 85, 60, 255, 40, 255)
 WHITE = ColorClass("white", 0, 179, 0, 60, 170, 255)
