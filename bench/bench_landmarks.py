@@ -29,12 +29,8 @@ from collections.abc import Callable
 import numpy as np
 
 from fusion.geometry import compose, wrap_angle
-from localizers.landmarks import (
-    LandmarksConfig,
-    _obs_arrays,
-    _single_batched,
-    triangulate,
-)
+from localizers.landmarks import LandmarksConfig, triangulate
+from localizers.landmarks.triangulation import _obs_arrays, _single_batched
 
 SIGMA_B = math.radians(1.5)
 SIGMA_R_REL = 0.08

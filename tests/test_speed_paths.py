@@ -41,14 +41,9 @@ from fusion.types import (
     ReportStatus,
 )
 from localizers.base import LocalizerInput
-from localizers.landmarks import (
-    _Q_FLOOR,
-    Association,
-    LandmarksConfig,
-    _compatible,
-    _obs_arrays,
-    associate,
-)
+from localizers.landmarks import Association, LandmarksConfig, associate
+from localizers.landmarks.association import _compatible
+from localizers.landmarks.triangulation import _Q_FLOOR, _obs_arrays
 from localizers.motion import FourAlpha, _noise, decompose
 from localizers.odometry import OdometryConfig, OdometryLocalizer
 from rules.decision import Gate

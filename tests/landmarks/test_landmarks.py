@@ -26,18 +26,20 @@ from fusion.types import (
 )
 from localizers.base import LocalizerInput
 from localizers.landmarks import (
-    _SINGLE_MAX_OBS,
     GDOP_SINGULAR,
     LandmarksConfig,
     LandmarksLocalizer,
+    associate,
+    locate_from_snapshot,
+    solve,
+)
+from localizers.landmarks.triangulation import (
+    _SINGLE_MAX_OBS,
     _classify,
     _obs_arrays,
     _observable,
     _single_batched,
     _solve_single,
-    associate,
-    locate_from_snapshot,
-    solve,
 )
 
 FIELD = FieldMap(
