@@ -18,9 +18,14 @@ import argparse
 import sys
 from pathlib import Path
 
-from fusion.mapbuild import ExtractParams, build_map_from_log, import_grid, save_preview
-from fusion.mapcoverage import DEFAULT_RELIABLE_RANGE
-from fusion.mapextract import GrowParams
+from fusion.mapbuild import (
+    DEFAULT_RELIABLE_RANGE,
+    ExtractParams,
+    GrowParams,
+    build_map_from_log,
+    import_grid,
+    save_preview,
+)
 from fusion.maps import save_map
 from fusion.outputs import safe_outputs
 

@@ -27,10 +27,10 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from fusion.errors import InputError, reading
 from fusion.outputs import safe_outputs
-from fusion.yamlio import load_yaml, validate
 from fusion.vision.calib import calibrate_colors, calibrate_external, calibrate_internal
 from fusion.vision.camera import Camera, default_camera, load_camera, save_camera
 from fusion.vision.extract import ExtractConfig, image_to_points, read_image
+from fusion.yamlio import load_yaml, validate
 
 __all__ = ["load_correspondences", "parse_label", "parse_region", "register", "run"]
 

@@ -135,8 +135,9 @@ def associate(
     compatible landmark of an observation; numpy's ``argmin`` picked the NaN and left the
     observation unmatched, so here the cost is infinite instead (the same outcome, and
     the sort by cost stays a total order). Such inputs cannot come from a log (the reader and
-    :func:`_observations` keep finite numbers only, maps are validated); they can from a
-    direct call, a non-finite or indefinite prior, or an extreme configuration.
+    :func:`~localizers.landmarks.localizer._observations` keep finite numbers only, maps
+    are validated); they can from a direct call, a non-finite or indefinite prior, or an
+    extreme configuration.
     """
     cfg = config if config is not None else LandmarksConfig()
     n, nl = len(observations), len(field_map.landmarks)

@@ -218,7 +218,7 @@ def _gdop(cov: FloatArray, regular: NDArray[np.bool_], ranges_pred: FloatArray,
     """Position dilution: position sigma over the lateral sigma of one bearing.
 
     ``sqrt(var_x + var_y) / (sigma_bearing * mean predicted range)``, dimensionless;
-    :data:`GDOP_SINGULAR` where the information matrix is singular.
+    :data:`~localizers.landmarks.config.GDOP_SINGULAR` where the information matrix is singular.
     """
     mean_range = ranges_pred.sum(axis=1) / max(ranges_pred.shape[1], 1)
     scale = math.radians(cfg.bearing_sigma_deg) * np.maximum(mean_range, 1e-3)
@@ -285,8 +285,8 @@ class Fix:
     residual : float
         ``sqrt(chi2 / dof)`` with ``dof`` = residual rows - 3 (0 when ``dof == 0``).
     gdop : float
-        Geometric dilution of the position (see :func:`solve`); :data:`GDOP_SINGULAR`
-        when singular.
+        Geometric dilution of the position (see :func:`solve`);
+        :data:`~localizers.landmarks.config.GDOP_SINGULAR` when singular.
     degenerate : str
         ``""``, ``"coincident"``, ``"collinear"``, ``"danger_circle"``, ``"singular"``, or
         ``"too_few"`` (not enough observations).

@@ -30,7 +30,7 @@ from fusion.mapbuild import (
     read_image,
     save_preview,
 )
-from fusion.mapcoverage import coverage, distance_to_segments, scan_coverage
+from fusion.mapbuild.coverage import coverage, distance_to_segments, scan_coverage
 from fusion.maps import load_map
 from fusion.types import GroundTruthRecord, OdometryRecord, Pose, RangePointsRecord, Record
 

@@ -54,6 +54,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from fusion.mapbuild.segments import _tls
 from fusion.types import FloatArray
 
 __all__ = ["GrowParams", "HitGrid", "beam_step", "estimate_tolerance", "grow_segments", "hit_grid"]
@@ -250,14 +251,6 @@ def _cells(grid: HitGrid, prm: GrowParams) -> _Cells:
     index[i, j] = np.arange(len(i))
     return _Cells(pts, n, rng * prm.beam_step, view, index, grid.resolution, prm.max_gap,
                   prm.gap_beams)
-
-
-def _tls(p: FloatArray, w: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Weighted total least squares line: (centroid, unit direction)."""
-    c = (w[:, None] * p).sum(axis=0) / w.sum()
-    q = (p - c) * np.sqrt(w)[:, None]
-    _, _, vt = np.linalg.svd(q, full_matrices=False)
-    return c, vt[0]
 
 
 def _band_cells(cells: _Cells, c: FloatArray, u: FloatArray, t0: float, t1: float,
