@@ -136,15 +136,13 @@ def register(sub: Any) -> None:
     pi.add_argument("--out", required=True, metavar="OUT", help="camera file to write")
     pi.set_defaults(run=_safe(run_internal))
 
-    pe = vs.add_parser("calibrate-external", help="camera mount from known ground points")
-    pe.add_argument("--camera", required=True, metavar="CAM", help="camera file")
+    pe = _camera_to_camera(vs, "calibrate-external", "camera mount from known ground points",
+                           run_external)
     pe.add_argument("--points", required=True, metavar="POINTS",
                     help="YAML: points: [{pixel: [i, j], ground: [x, y]}, ...]")
-    pe.add_argument("--out", required=True, metavar="OUT", help="camera file to write")
-    pe.set_defaults(run=_safe(run_external))
 
-    pc = vs.add_parser("calibrate-colors", help="HSV colour classes from labelled pixels")
-    pc.add_argument("--camera", required=True, metavar="CAM", help="camera file")
+    pc = _camera_to_camera(vs, "calibrate-colors", "HSV colour classes from labelled pixels",
+                           run_colors)
     pc.add_argument("--image", required=True, metavar="IMAGE", help="colour image")
     pc.add_argument("--mask", metavar="MASK", help="label image (grey values) for --label")
     pc.add_argument("--label", action="append", default=[], type=parse_label,
@@ -155,8 +153,6 @@ def register(sub: Any) -> None:
                     help="Gaussian blur kernel (odd) before sampling, as extract --blur")
     pc.add_argument("--no-refine", action="store_true",
                     help="keep the percentile boxes (no F1 refinement)")
-    pc.add_argument("--out", required=True, metavar="OUT", help="camera file to write")
-    pc.set_defaults(run=_safe(run_colors))
 
     px = vs.add_parser("extract", help="ground points on green-white boundaries of an image")
     px.add_argument("--camera", required=True, metavar="CAM", help="camera file")
@@ -165,6 +161,16 @@ def register(sub: Any) -> None:
     px.add_argument("--blur", type=int, default=0, metavar="PX",
                     help="Gaussian blur kernel (odd) before classification")
     px.set_defaults(run=_safe(run_extract))
+
+
+def _camera_to_camera(vs: Any, name: str, help_text: str,
+                      entry: Callable[[argparse.Namespace], int]) -> argparse.ArgumentParser:
+    """A calibration sub-command: reads ``--camera``, writes the calibrated one to ``--out``."""
+    p: argparse.ArgumentParser = vs.add_parser(name, help=help_text)
+    p.add_argument("--camera", required=True, metavar="CAM", help="camera file")
+    p.add_argument("--out", required=True, metavar="OUT", help="camera file to write")
+    p.set_defaults(run=_safe(entry))
+    return p
 
 
 def _safe(entry: Callable[[argparse.Namespace], int]) -> Callable[[argparse.Namespace], int]:
