@@ -48,27 +48,25 @@ def test_every_fusion_module_has_a_layer() -> None:
 
 
 def test_init_files_only_reexport() -> None:
-    """An ``__init__.py`` is empty, or a facade: each name of its ``__all__`` is one of a
-    submodule's public names (the same object), and it defines no class of its own."""
+    """The top-level packages' ``__init__.py`` stay empty; a subpackage's may hold a
+    docstring, ``__all__`` and imports from its own modules (its public names), nothing
+    else: importing a package never runs code of its own."""
     for package in PACKAGES:
-        for init in (ROOT / package).rglob("__init__.py"):
-            text = init.read_text()
-            if text.strip() == "":
-                continue
-            rel = init.parent.relative_to(ROOT)
-            name = ".".join(rel.parts)
-            tree = ast.parse(text)
-            classes = [n.name for n in tree.body if isinstance(n, ast.ClassDef)]
-            assert classes == [], f"{init} defines classes {classes}: move them to a submodule"
-            pkg = importlib.import_module(name)
-            subs = [importlib.import_module(f"{name}.{p.stem}")
-                    for p in sorted(init.parent.glob("*.py")) if p.stem != "__init__"]
-            exported = list(getattr(pkg, "__all__", []))
-            assert exported, f"{init} is not empty but has no __all__"
-            for public in exported:
-                owners = [m for m in subs if public in getattr(m, "__all__", ())]
-                assert owners, f"{name}.{public} is no submodule's public name"
-                assert getattr(pkg, public) is getattr(owners[0], public), f"{name}.{public}"
+        top = ROOT / package / "__init__.py"
+        assert top.read_text().strip() == "", f"{top} must stay empty"
+        for init in (ROOT / package).rglob("*/__init__.py"):
+            sub = ".".join(init.parent.relative_to(ROOT).parts)
+            for node in ast.parse(init.read_text()).body:
+                if isinstance(node, ast.Expr) and isinstance(node.value, ast.Constant):
+                    continue  # the docstring
+                if isinstance(node, ast.ImportFrom) and node.module is not None and (
+                        node.module == "__future__" or node.module.startswith(sub + ".")):
+                    continue
+                if isinstance(node, ast.Assign) and [getattr(t, "id", None)
+                                                     for t in node.targets] == ["__all__"]:
+                    continue
+                raise AssertionError(f"{init}:{node.lineno}: only a docstring, __all__ and "
+                                     f"imports from {sub}.* belong in a package's __init__")
 
 
 def top_level_imports(path: Path) -> set[str]:
@@ -120,3 +118,18 @@ def test_localizers_and_rules_import_only_the_bottom_layer() -> None:
                     if (mod.startswith("fusion") and mod not in bottom) or mod.startswith(other):
                         offenders.append(f"{path.relative_to(ROOT)}: {mod}")
     assert offenders == []
+
+
+def test_package_names_are_their_modules_names() -> None:
+    """Each name a subpackage's ``__init__`` exports is a submodule's public name, the
+    same object (a facade, never a definition of its own)."""
+    for package in PACKAGES:
+        for init in (ROOT / package).rglob("*/__init__.py"):
+            name = ".".join(init.parent.relative_to(ROOT).parts)
+            pkg = importlib.import_module(name)
+            subs = [importlib.import_module(f"{name}.{p.stem}")
+                    for p in sorted(init.parent.glob("*.py")) if p.stem != "__init__"]
+            for public in getattr(pkg, "__all__", ()):
+                owners = [m for m in subs if public in getattr(m, "__all__", ())]
+                assert owners, f"{name}.{public} is no submodule's public name"
+                assert getattr(pkg, public) is getattr(owners[0], public), f"{name}.{public}"

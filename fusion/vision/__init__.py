@@ -11,59 +11,52 @@ localizers match (the paper's section 4). Its modules:
 - :mod:`fusion.vision.render`: synthetic camera images of a map, for the tests, the
   benchmark and the figures.
 
-This package is the only importer of OpenCV (``cv2``). Its public names are importable
-from here (``from fusion.vision import Camera``); each is loaded with its module on first
-use, so that reading a camera file imports neither OpenCV nor SciPy's optimizer.
+This package is the only importer of OpenCV (``cv2``); its public names are importable
+from here (``from fusion.vision import Camera``).
 """
 
-from __future__ import annotations
-
-import importlib
-from typing import TYPE_CHECKING
-
-if TYPE_CHECKING:
-    from fusion.vision.calib import (
-        ExternalResult,
-        InternalResult,
-        calibrate_colors,
-        calibrate_external,
-        calibrate_internal,
-        edge_chains,
-        fit_color_class,
-    )
-    from fusion.vision.camera import (
-        DEFAULT_CAMERA_PATH,
-        R_BODY_OPTICAL,
-        Camera,
-        CameraFile,
-        ColorClass,
-        camera_to_yaml,
-        default_camera,
-        load_camera,
-        rpy_from_matrix,
-        rpy_matrix,
-        save_camera,
-    )
-    from fusion.vision.extract import (
-        Detections,
-        ExtractConfig,
-        classify,
-        detect,
-        field_top,
-        image_record_points,
-        image_to_points,
-        line_pixel_mask,
-        points_from_detections,
-        read_image,
-    )
-    from fusion.vision.render import (
-        DEFAULT_BOARD_HEIGHT_M,
-        DEFAULT_LINE_WIDTH_M,
-        Palette,
-        RobotObstacle,
-        render_field,
-        render_stripes,
-    )
+from fusion.vision.calib import (
+    ExternalResult,
+    InternalResult,
+    calibrate_colors,
+    calibrate_external,
+    calibrate_internal,
+    edge_chains,
+    fit_color_class,
+)
+from fusion.vision.camera import (
+    DEFAULT_CAMERA_PATH,
+    R_BODY_OPTICAL,
+    Camera,
+    CameraFile,
+    ColorClass,
+    camera_to_yaml,
+    default_camera,
+    load_camera,
+    rpy_from_matrix,
+    rpy_matrix,
+    save_camera,
+)
+from fusion.vision.extract import (
+    Detections,
+    ExtractConfig,
+    classify,
+    detect,
+    field_top,
+    image_record_points,
+    image_to_points,
+    line_pixel_mask,
+    points_from_detections,
+    read_image,
+)
+from fusion.vision.render import (
+    DEFAULT_BOARD_HEIGHT_M,
+    DEFAULT_LINE_WIDTH_M,
+    Palette,
+    RobotObstacle,
+    render_field,
+    render_stripes,
+)
 
 __all__ = [
     "DEFAULT_BOARD_HEIGHT_M",
@@ -101,22 +94,3 @@ __all__ = [
     "rpy_matrix",
     "save_camera",
 ]
-
-_SUBMODULES = ("camera", "render", "extract", "calib")
-"""Searched in this order, the ones without OpenCV and SciPy first."""
-
-
-def __getattr__(name: str) -> object:
-    """Load a public name's submodule on first access (PEP 562)."""
-    if name in __all__:
-        for sub in _SUBMODULES:
-            module = importlib.import_module(f"{__name__}.{sub}")
-            if name in module.__all__:
-                value = getattr(module, name)
-                globals()[name] = value
-                return value
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))

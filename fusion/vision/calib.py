@@ -23,7 +23,6 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.optimize import least_squares  # type: ignore[import-untyped, unused-ignore]
 
 from fusion.types import FloatArray
 from fusion.vision.camera import R_BODY_OPTICAL, Camera, ColorClass, rpy_from_matrix
@@ -208,6 +207,9 @@ def calibrate_internal(
     lo = np.array([-0.9 * k1_bound, 0.25 * camera.width, 0.25 * camera.height])
     hi = np.array([5.0 * k1_bound, 0.75 * camera.width, 0.75 * camera.height])
     x0 = np.clip(x0, lo + 1e-9, hi - 1e-9)
+    # SciPy's optimizer loads with a calibration: reading a camera file needs none
+    from scipy.optimize import least_squares  # type: ignore[import-untyped, unused-ignore]
+
     sol = least_squares(
         lambda p: _straightness_residuals(camera, chains, p),
         x0,
@@ -329,6 +331,9 @@ def calibrate_external(
         r = proj - pix
         r[~valid] = 1e3
         return np.asarray(r.ravel(), dtype=np.float64)
+
+    # SciPy's optimizer loads with a calibration: reading a camera file needs none
+    from scipy.optimize import least_squares  # type: ignore[import-untyped, unused-ignore]
 
     sol = least_squares(resid, np.concatenate([start_xyz, start_rpy]), method="lm")
     p = sol.x

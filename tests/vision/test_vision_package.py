@@ -5,7 +5,6 @@ from __future__ import annotations
 import subprocess
 import sys
 
-import pytest
 from paths import ROOT
 
 import fusion.vision
@@ -24,16 +23,13 @@ def test_package_names_are_the_modules_objects() -> None:
     assert set(fusion.vision.__all__) <= set(dir(fusion.vision))
 
 
-def test_unknown_name_is_an_attribute_error() -> None:
-    with pytest.raises(AttributeError, match="no_such_name"):
-        fusion.vision.no_such_name  # noqa: B018
-
-
-def test_reading_a_camera_file_imports_neither_opencv_nor_the_optimizer() -> None:
+def test_reading_a_camera_file_does_not_load_the_optimizer() -> None:
+    # fusion check and the image front end read camera files; only a calibration needs
+    # SciPy's optimizer (about 0.4 s to import)
     code = ("import sys\n"
             "from fusion.vision import default_camera\n"
             "default_camera()\n"
-            "print(sorted(m for m in ('cv2', 'scipy.optimize') if m in sys.modules))\n")
+            "print('scipy.optimize' in sys.modules)\n")
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
                          text=True, check=True)
-    assert out.stdout.strip() == "[]", out.stderr
+    assert out.stdout.strip() == "False", out.stderr
