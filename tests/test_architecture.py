@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ast
+import importlib
 import tomllib
 from pathlib import Path
 
@@ -101,7 +102,7 @@ def test_cv2_only_in_vision_code() -> None:
     for package in PACKAGES:
         for path in (ROOT / package).rglob("*.py"):
             name = path.name
-            if package == "localizers" and name.startswith("vision"):
+            if path.parent == ROOT / "fusion" / "vision":
                 continue
             # the Hough code may compare against OpenCV, importing it lazily in a function
             lazy_ok = package == "localizers" and name.startswith("hough")
@@ -124,3 +125,18 @@ def test_localizers_and_rules_import_only_the_bottom_layer() -> None:
                     if (mod.startswith("fusion") and mod not in bottom) or mod.startswith(other):
                         offenders.append(f"{path.relative_to(ROOT)}: {mod}")
     assert offenders == []
+
+
+def test_package_names_are_their_modules_names() -> None:
+    """Each name a subpackage's ``__init__`` exports is a submodule's public name, the
+    same object (a facade, never a definition of its own)."""
+    for package in PACKAGES:
+        for init in (ROOT / package).rglob("*/__init__.py"):
+            name = ".".join(init.parent.relative_to(ROOT).parts)
+            pkg = importlib.import_module(name)
+            subs = [importlib.import_module(f"{name}.{p.stem}")
+                    for p in sorted(init.parent.glob("*.py")) if p.stem != "__init__"]
+            for public in getattr(pkg, "__all__", ()):
+                owners = [m for m in subs if public in getattr(m, "__all__", ())]
+                assert owners, f"{name}.{public} is no submodule's public name"
+                assert getattr(pkg, public) is getattr(owners[0], public), f"{name}.{public}"

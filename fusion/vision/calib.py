@@ -23,10 +23,9 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.optimize import least_squares  # type: ignore[import-untyped, unused-ignore]
 
 from fusion.types import FloatArray
-from localizers.vision_camera import R_BODY_OPTICAL, Camera, ColorClass, rpy_from_matrix
+from fusion.vision.camera import R_BODY_OPTICAL, Camera, ColorClass, rpy_from_matrix
 
 __all__ = [
     "ExternalResult",
@@ -80,7 +79,7 @@ def edge_chains(
     Canny edges (on a lightly blurred image) are split into 8-connected components; a
     component with at least ``min_points`` points spanning ``min_extent_px`` pixels is
     a chain. The drawing's lines must not cross each other (parallel stripes, as
-    :func:`~localizers.vision_render.render_stripes` draws them), so that each chain is
+    :func:`~fusion.vision.render.render_stripes` draws them), so that each chain is
     one straight line of the world.
 
     Parameters
@@ -208,6 +207,9 @@ def calibrate_internal(
     lo = np.array([-0.9 * k1_bound, 0.25 * camera.width, 0.25 * camera.height])
     hi = np.array([5.0 * k1_bound, 0.75 * camera.width, 0.75 * camera.height])
     x0 = np.clip(x0, lo + 1e-9, hi - 1e-9)
+    # SciPy's optimizer loads with a calibration: reading a camera file needs none
+    from scipy.optimize import least_squares  # type: ignore[import-untyped, unused-ignore]
+
     sol = least_squares(
         lambda p: _straightness_residuals(camera, chains, p),
         x0,
@@ -329,6 +331,9 @@ def calibrate_external(
         r = proj - pix
         r[~valid] = 1e3
         return np.asarray(r.ravel(), dtype=np.float64)
+
+    # SciPy's optimizer loads with a calibration: reading a camera file needs none
+    from scipy.optimize import least_squares  # type: ignore[import-untyped, unused-ignore]
 
     sol = least_squares(resid, np.concatenate([start_xyz, start_rpy]), method="lm")
     p = sol.x
