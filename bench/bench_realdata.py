@@ -10,7 +10,7 @@ For each log of ``../shared/data/carmen`` (nine corrected Radish logs; see its
    0.02 rad/m, drawn per seed, plus a little noise per step. Several seeds per log.
 2. **Build the map** (:func:`fusion.mapbuild.build_map`, the same parameters for every
    log: the builder's defaults) from the corrected poses, once per log; its **coverage**
-   is the builder's own figure (:func:`fusion.mapcoverage.scan_coverage`): the fraction of
+   is the builder's own figure (:func:`fusion.mapbuild.coverage.scan_coverage`): the fraction of
    scan points within the sensor's reliable range that lie within 5 cm of a built segment.
 3. **Replay** (:func:`fusion.replay.replay`) with ``configs/robots/carmen-laser.yaml`` and
    ``configs/rules/carmen.yaml`` from the log's ``initial_pose``. Every estimate is compared

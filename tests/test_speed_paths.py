@@ -17,6 +17,7 @@ import orjson
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from schemas import STANDARD
 from unchecked_values import unchecked
 
 import fusion.merge
@@ -150,7 +151,7 @@ rules:
 
 
 def test_gates_follow_min_quality_and_expression_limits_every_cycle() -> None:
-    it = Interpreter(load_rules_text(GATED, "g.yaml"))
+    it = Interpreter(load_rules_text(GATED, "g.yaml", STANDARD))
     cycles: list[tuple[dict[str, Value], Gate, Gate]] = [
         ({"hough.inliers": 20, "landmarks.used": 1},
          Gate(0.5, 20.0, 3, True), Gate(None, None, 0, False)),
