@@ -23,7 +23,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from fusion.errors import UsageError
-from fusion.logio import EstimateRow
+from fusion.logio import Closing, EstimateRow
 from fusion.replay import CycleHook, Policy, trace_record
 from fusion.types import (
     Cycle,
@@ -122,7 +122,7 @@ def check_output(out: str | Path, inputs: Sequence[str | Path | None]) -> None:
             raise UsageError(f"--mcap/--out {out} would replace the input {src}")
 
 
-class McapReplayWriter:
+class McapReplayWriter(Closing):
     """Write a replay, cycle by cycle, as one MCAP file (a context manager).
 
     Parameters
@@ -161,12 +161,6 @@ class McapReplayWriter:
         self._closed = False
 
     # ------------------------------------------------------------------ the file
-
-    def __enter__(self) -> McapReplayWriter:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
     def close(self) -> None:
         """Finish the file (its summary: statistics and indexes)."""

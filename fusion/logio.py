@@ -73,6 +73,7 @@ from fusion.types import (
 
 __all__ = [
     "MAX_STORED_WARNINGS",
+    "Closing",
     "CycleReader",
     "EstimateRow",
     "EstimatesWriter",
@@ -207,7 +208,23 @@ def _open_read(source: Source) -> tuple[Iterable[bytes | str], bool]:
 # --------------------------------------------------------------------------- readers
 
 
-class RecordReader(Iterator[Record]):
+class Closing:
+    """A reader or writer that is its own context manager: ``with`` closes it on the way
+    out, an exception or not (the file is never left open)."""
+
+    def close(self) -> None:
+        """Release what was opened (subclasses say what)."""
+        raise NotImplementedError
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()
+
+
+class RecordReader(Closing, Iterator[Record]):
     """The valid records of a log, in file order, with the :class:`ReadStats` of what was
     skipped. Made by :func:`read_records`; see there. A context manager (closes the file).
 
@@ -242,17 +259,6 @@ class RecordReader(Iterator[Record]):
         """Stop reading and close the file (when the reader opened it)."""
         self._gen.close()
         self._close_source()
-
-    def __enter__(self) -> RecordReader:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
     def _close_source(self) -> None:
         if self._owned:
@@ -344,7 +350,7 @@ class RecordReader(Iterator[Record]):
             self._close_source()
 
 
-class CycleReader(Iterator[Cycle]):
+class CycleReader(Closing, Iterator[Cycle]):
     """The control cycles of a log, streamed. Made by :func:`read_cycles`; see there.
 
     Attributes
@@ -377,17 +383,6 @@ class CycleReader(Iterator[Cycle]):
         """Stop reading and close the file (when the reader opened it)."""
         self._gen.close()
         self._records.close()
-
-    def __enter__(self) -> CycleReader:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
     def _backwards(self, record: OdometryRecord, message: str) -> None:
         """An odometry record that goes back in time: a bad line (no longer a record)."""
@@ -588,7 +583,7 @@ class _Sink:
             self._stream.flush()
 
 
-class _JsonLinesWriter:
+class _JsonLinesWriter(Closing):
     """What both writers share: the output, the count of lines, closing, ``with``."""
 
     def __init__(self, path_or_stream: Source) -> None:
@@ -604,17 +599,6 @@ class _JsonLinesWriter:
     def flush(self) -> None:
         """Hand what was written to the output now (a live stream's reader waits for it)."""
         self._sink.flush()
-
-    def __enter__(self) -> Self:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
 
 class LogWriter(_JsonLinesWriter):

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import ClassVar, Literal, Protocol, runtime_checkable
+from typing import ClassVar, Literal, Protocol, TypeVar, runtime_checkable
 
 from pydantic import BaseModel, ConfigDict
 
@@ -131,3 +131,15 @@ class LocalizerBackend(Protocol):
     def create(cls, name: str, config: LocalizerConfig, field_map: FieldMap) -> Localizer:
         """Build a localizer named ``name`` with a validated ``config`` for ``field_map``."""
         ...
+
+
+C = TypeVar("C", bound=LocalizerConfig)
+
+
+def expect_config(kind: str, config: LocalizerConfig, model: type[C]) -> C:
+    """``config`` as the backend's own config ``model`` (what the registry validated for
+    ``kind``), or a TypeError naming both: a backend's ``create`` given another kind's
+    config is a programming error, not bad input."""
+    if not isinstance(config, model):
+        raise TypeError(f"{kind} needs a {model.__name__}, got {type(config).__name__}")
+    return config

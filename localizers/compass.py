@@ -48,7 +48,7 @@ from fusion.types import (
     ReportStatus,
     read_only,
 )
-from localizers.base import Localizer, LocalizerConfig, LocalizerInput
+from localizers.base import Localizer, LocalizerConfig, LocalizerInput, expect_config
 
 __all__ = ["QUALITY", "UNOBSERVED_VAR", "CompassBackend", "CompassConfig", "CompassLocalizer"]
 
@@ -271,6 +271,4 @@ class CompassBackend:
     @classmethod
     def create(cls, name: str, config: LocalizerConfig, field_map: FieldMap) -> Localizer:
         """Build a :class:`CompassLocalizer` (the map is not used)."""
-        if not isinstance(config, CompassConfig):
-            raise TypeError(f"compass needs a CompassConfig, got {type(config).__name__}")
-        return CompassLocalizer(name, config)
+        return CompassLocalizer(name, expect_config(cls.kind, config, CompassConfig))

@@ -31,7 +31,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from fusion.geometry import relative
 from fusion.types import FieldMap, FloatArray, QualityValue, Report, ReportStatus, read_only
-from localizers.base import Localizer, LocalizerConfig, LocalizerInput
+from localizers.base import Localizer, LocalizerConfig, LocalizerInput, expect_config
 from localizers.motion import FourAlpha, OdometryIncrement, increment_cov
 from localizers.odometry_calib import CalibrationPrior, CalibrationState, SelfCalibration
 
@@ -313,6 +313,4 @@ class OdometryBackend:
     @classmethod
     def create(cls, name: str, config: LocalizerConfig, field_map: FieldMap) -> Localizer:
         """Build an :class:`OdometryLocalizer` (the map is not used)."""
-        if not isinstance(config, OdometryConfig):
-            raise TypeError(f"odometry needs an OdometryConfig, got {type(config).__name__}")
-        return OdometryLocalizer(name, config)
+        return OdometryLocalizer(name, expect_config(cls.kind, config, OdometryConfig))

@@ -45,6 +45,16 @@ def test_builtin_backends_load_and_declare_quality(kind: str, cls: type) -> None
     assert all(t in (bool, int, float, str) for t in q.values())
 
 
+@pytest.mark.parametrize(("kind", "config_name"), [
+    ("odometry", "OdometryConfig"), ("compass", "CompassConfig"),
+    ("landmarks", "LandmarksConfig")])
+def test_a_backend_given_another_kinds_config_says_which(kind: str, config_name: str) -> None:
+    other = registry.get_backend("compass" if kind != "compass" else "odometry").Config()
+    with pytest.raises(TypeError, match=rf"^{kind} needs a {config_name}, got "
+                       rf"{type(other).__name__}$"):
+        registry.get_backend(kind).create(kind, other, FieldMap("empty", ()))
+
+
 def test_quality_names() -> None:
     assert quality_figures("compass") == {
         "disturbed": bool, "reason": str, "disagreement_deg": float,

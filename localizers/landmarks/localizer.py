@@ -30,7 +30,7 @@ from fusion.types import (
     Report,
     ReportStatus,
 )
-from localizers.base import Localizer, LocalizerConfig, LocalizerInput, MatchMode
+from localizers.base import Localizer, LocalizerConfig, LocalizerInput, MatchMode, expect_config
 from localizers.landmarks.association import associate
 from localizers.landmarks.config import GDOP_SINGULAR, QUALITY, LandmarksConfig
 from localizers.landmarks.global_search import search_global
@@ -208,9 +208,7 @@ class LandmarksBackend:
     @classmethod
     def create(cls, name: str, config: LocalizerConfig, field_map: FieldMap) -> Localizer:
         """Build a :class:`LandmarksLocalizer` for ``field_map``'s landmarks."""
-        if not isinstance(config, LandmarksConfig):
-            raise TypeError(f"landmarks needs a LandmarksConfig, got {type(config).__name__}")
-        return LandmarksLocalizer(name, config, field_map)
+        return LandmarksLocalizer(name, expect_config(cls.kind, config, LandmarksConfig), field_map)
 
 
 # --------------------------------------------------------------------------- fusion locate
