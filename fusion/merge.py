@@ -452,7 +452,7 @@ def _inverse(M: FloatArray) -> FloatArray | None:
 
     Up to 3 x 3 (every merge of a pose, a line or a heading) in closed form, the
     adjugate over the determinant: ``numpy.linalg.inv``'s checks cost more than the
-    arithmetic at this size. The two agree to rounding (tests/test_merge.py)."""
+    arithmetic at this size. The two agree to rounding (tests/engine/test_merge.py)."""
     k = len(M)
     if k > 3:
         scale = float(np.trace(M)) / k

@@ -4,7 +4,7 @@
 # the hand-written file): compass 7 deg with a 5 deg bias and interference within 1.5 m,
 # landmark bearings 4 deg and ranges 3 cm + 15 %, camera pitch jitter 0.6 deg, and odometry
 # errors three times the nominal scenario's. The calibration round trip recovers these
-# figures from the log (tests/test_calibrate.py, bench/bench_calibrate.py).
+# figures from the log (tests/calibrate/test_calibrate.py, bench/bench_calibrate.py).
 # Keys: docs/simulator.md.
 name: calibration-robocup
 description: RoboCup F-2000 1999 field, random play, noisy sensors for the calibration round trip.

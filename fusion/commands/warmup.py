@@ -8,7 +8,7 @@ until one has written the cache. ``make install`` runs this command instead: it 
 policy of each shipped set-up (:data:`WARMUP_SETUPS`) and runs its
 :meth:`~fusion.engine.Engine.warmup`, whose synthetic cycles (tracking and global
 matching, each kind of scan a robot gives) call every kernel with the
-signatures a replay uses (tests/test_engine_loop.py replays a log of each set-up after
+signatures a replay uses (tests/engine/test_engine_loop.py replays a log of each set-up after
 the warm-up and finds no signature left), so later processes only load the cache.
 """
 

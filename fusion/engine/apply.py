@@ -77,7 +77,7 @@ def commit(ekf: PoseEKF, c: Constraint, spec: MergeSpec,
             merged: tuple[FloatArray, FloatArray, FloatArray]) -> None:
     """Write a merge into the filter. A spec that is ``ekf`` on all three components goes
     through filterpy's update (:meth:`PoseEKF.update_constraint`), which computes what
-    ``fusion.merge.merge(..., "ekf")`` did (tests/test_merge.py checks the two agree);
+    ``fusion.merge.merge(..., "ekf")`` did (tests/engine/test_merge.py checks the two agree);
     the others are written back as they were computed."""
     if spec.x == spec.y == spec.theta == "ekf" and ekf.update_constraint(c).accepted:
         return

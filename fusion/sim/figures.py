@@ -1,6 +1,6 @@
 """The noise figures a scenario sets, by the names ``fusion calibrate`` gives its estimates.
 
-The calibration round trip (tests/test_calibrate.py, bench/bench_calibrate.py) simulates a
+The calibration round trip (tests/calibrate/test_calibrate.py, bench/bench_calibrate.py) simulates a
 scenario and compares each estimate with the figure the simulator used; this is the one
 table of which scenario key is which calibrated figure.
 """

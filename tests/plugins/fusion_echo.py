@@ -2,7 +2,7 @@
 
 ``EchoBackend`` is a well-formed backend: it reports the prior back as a full pose.
 ``BrokenBackend`` is not: its ``Config`` is not a ``LocalizerConfig``. Both are registered
-by ``tests/test_registry.py`` through a ``fusion_echo-0.1.dist-info/entry_points.txt`` in
+by ``tests/robot/test_registry.py`` through a ``fusion_echo-0.1.dist-info/entry_points.txt`` in
 a temporary directory put on ``sys.path``.
 """
 

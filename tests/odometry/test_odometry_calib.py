@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from paths import ROOT
 
 from fusion.errors import InputError
 from fusion.geometry import compose
@@ -22,7 +23,6 @@ from fusion.sim.simulate import simulate_to_file
 from fusion.types import GroundTruthRecord
 from localizers.odometry_calib import CalibrationPrior, SelfCalibration, correction_params
 
-ROOT = Path(__file__).resolve().parent.parent
 F2000 = ROOT / "configs" / "maps" / "robocup-f2000-1999.yaml"
 ROBOT = ROOT / "configs" / "robots" / "paper-f2000.yaml"
 

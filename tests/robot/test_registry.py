@@ -10,6 +10,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 import pytest
+from paths import PLUGINS
 
 from fusion.types import Cycle, Estimate, FieldMap, OdometryRecord, Pose, ReportStatus
 from localizers import registry
@@ -26,7 +27,7 @@ from localizers.registry import (
     quality_figures,
 )
 
-PLUGIN = Path(__file__).parent / "plugins" / "fusion_echo.py"
+PLUGIN = PLUGINS / "fusion_echo.py"
 BUILTIN_KINDS = "compass, hough, landmarks, odometry"
 
 

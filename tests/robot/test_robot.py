@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from paths import PLUGINS, ROBOTS
 
 from fusion.errors import InputError
 from fusion.robot import build_localizers, check_robot, default_robot_path, load_robot
@@ -15,7 +16,6 @@ from localizers.compass import CompassConfig, CompassLocalizer
 from localizers.landmarks import LandmarksLocalizer
 from localizers.odometry import OdometryConfig, OdometryLocalizer
 
-ROBOTS = Path(__file__).resolve().parent.parent / "configs" / "robots"
 FIELD = FieldMap("f", (), (Landmark("p", "goal_post", (4.5, 1.0), "yellow"),))
 
 
@@ -146,7 +146,7 @@ def test_backend_that_cannot_load_is_an_error_at_its_kind(
 def test_plugin_kind_in_a_robot_file(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     site = tmp_path / "site"
     (site / "fusion_echo").mkdir(parents=True)
-    shutil.copy(Path(__file__).parent / "plugins" / "fusion_echo.py",
+    shutil.copy(PLUGINS / "fusion_echo.py",
                 site / "fusion_echo" / "__init__.py")
     info = site / "fusion_echo-0.1.dist-info"
     info.mkdir()

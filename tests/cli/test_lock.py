@@ -9,11 +9,11 @@ from __future__ import annotations
 import os
 import re
 from importlib import metadata
-from pathlib import Path
 
 import pytest
+from paths import ROOT
 
-LOCK = Path(__file__).resolve().parent.parent / "requirements.lock"
+LOCK = ROOT / "requirements.lock"
 PIN = re.compile(r"^([A-Za-z0-9][A-Za-z0-9._-]*)==([^\s;]+)")
 
 pytestmark = pytest.mark.skipif(

@@ -6,12 +6,13 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from paths import DOCS
 
 from fusion.policies import rules_schema, standard_figures, standard_schema
 from fusion.robot import load_robot
 from localizers.registry import BUILTIN, get_backend
 
-DOCS = Path(__file__).resolve().parent.parent / "docs" / "rules.md"
+DOCS_RULES = DOCS / "rules.md"
 
 
 @pytest.mark.parametrize("kind", sorted(BUILTIN))
@@ -33,6 +34,6 @@ def test_a_robots_own_names_come_from_its_backends(tmp_path: Path) -> None:
 
 
 def test_every_name_of_the_standard_schema_is_in_the_reference() -> None:
-    text = DOCS.read_text()
+    text = DOCS_RULES.read_text()
     missing = [n for n in standard_schema().names if f"| `{n}` |" not in text]
     assert missing == []

@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from paths import F2000_MAP
 
 from fusion.compare.run import compare
 from fusion.compare.runner import run_jobs
@@ -15,7 +16,7 @@ from fusion.errors import UsageError
 from fusion.logio import LogWriter
 from fusion.types import EventRecord, GroundTruthRecord, InitialPoseRecord, OdometryRecord, Pose
 
-MAP = Path(__file__).resolve().parent.parent / "configs" / "maps" / "robocup-f2000-1999.yaml"
+MAP = F2000_MAP
 
 
 def write_log(path: Path, n: int, push_at: int | None = None) -> None:

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from paths import ROOT, SHARED_DATA, TEST_DATA
 
 from fusion.errors import InputError
 from fusion.geometry import relative
@@ -34,11 +35,10 @@ from fusion.types import (
 )
 from localizers.motion import FourAlpha
 
-DATA = Path(__file__).parent / "data" / "carmen"
+DATA = TEST_DATA / "carmen"
 FREIBURG = DATA / "freiburg-079-head.log"
 INTEL = DATA / "intel-head.log"
-SHARED = Path(__file__).resolve().parents[2] / "shared" / "data" / "carmen"
-ROOT = Path(__file__).resolve().parents[1]
+SHARED = SHARED_DATA / "carmen"
 
 
 def _of(recs: list[Record], kind: type) -> list:  # type: ignore[type-arg]

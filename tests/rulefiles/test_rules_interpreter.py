@@ -5,12 +5,11 @@ from __future__ import annotations
 import json
 import math
 from functools import partial
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
-from paths import RULES
+from paths import DOCS, RULES
 from schemas import STANDARD
 
 from fusion.types import Mode, Pose, Report, ReportStatus
@@ -348,7 +347,7 @@ def test_shipped_trust_all_applies_everything() -> None:
 
 def test_docs_python_examples_run(capsys: pytest.CaptureFixture[str],
                                   monkeypatch: pytest.MonkeyPatch) -> None:
-    docs = Path(__file__).resolve().parent.parent / "docs" / "rules.md"
+    docs = DOCS / "rules.md"
     text = docs.read_text(encoding="utf-8")
     blocks = [b.split("```", 1)[0] for b in text.split("```python\n")[1:]]
     assert len(blocks) >= 2

@@ -10,8 +10,9 @@ import re
 from pathlib import Path
 
 import pytest
+from paths import ROOT
 
-DOCS = Path(__file__).resolve().parent.parent / "docs"
+DOCS = ROOT / "docs"
 PAIR = re.compile(r"```python\n(.*?)```\s*\n+prints\s*\n+```\n(.*?)```", re.S)
 
 
