@@ -25,15 +25,15 @@ from pathlib import Path
 import numpy as np
 
 from bench import families
+from bench.families import recoveries
 from fusion.compare.metrics import Metrics, metrics_from_files
-from fusion.logio import read_cycles, read_records
+from fusion.logio import read_cycles
 from fusion.maps import load_map
 from fusion.policies import build_engine, make_policy
 from fusion.replay import replay
 from fusion.robot import load_robot
 from fusion.sim.scenario import load_scenario
 from fusion.sim.simulate import simulate_to_file
-from fusion.types import EventRecord
 
 ROOT = Path(__file__).resolve().parent.parent
 SCEN = ROOT / "configs" / "scenarios"
@@ -254,22 +254,6 @@ def ten_minutes(tmp: Path) -> tuple[int, float, float]:
 
 MORE_SEEDS = (3, 4, 7, 19, 23)
 """Further seeds of the crashes scenario for the recovery figures."""
-
-
-def recoveries(m: Metrics, log: Path) -> list[tuple[str, float | None, float | None]]:
-    """Each crash and kidnap of ``log``: what it was, seconds to recover (None: never) and
-    its target (None for an unflagged crash, which has none)."""
-    flagged = {e.t: bool(e.values.get("flagged")) for e in read_records(log)
-               if isinstance(e, EventRecord)}
-    out: list[tuple[str, float | None, float | None]] = []
-    for rec in m.recoveries:
-        if rec.kind == "crash" and not flagged.get(rec.t, False):
-            out.append((f"crash at {rec.t:5.1f} s without a flag:", rec.seconds, None))
-        elif rec.kind == "kidnap":
-            out.append((f"silent kidnap at {rec.t:5.1f} s:", rec.seconds, 1.0))
-        else:
-            out.append((f"flagged crash at {rec.t:5.1f} s:", rec.seconds, 0.5))
-    return out
 
 
 def _first_within(est: Path, log: Path, hold_s: float = 1.0) -> float:

@@ -8,7 +8,9 @@ project; their rows are the result, the tuning rows are for comparison.
 
 Targets per run (issue 19, the matching conditions): the fields 2.5 cm / 0.5 deg / 10 cm
 (other robots, outliers: the "crowded" row), the rooms with a 360-degree laser 0.3 cm /
-0.1 deg / 1 cm (the office laser with defaults).
+0.1 deg / 1 cm (the office laser with defaults); with crashes and a kidnap, every flagged
+crash recovered within 0.5 s and the silent kidnap within 1 s (to within 20 cm / 10 deg,
+:mod:`fusion.compare.metrics`).
 """
 
 from __future__ import annotations
@@ -21,16 +23,19 @@ from pathlib import Path
 
 import yaml
 
-from fusion.compare.metrics import metrics_from_files
+from fusion.compare.metrics import Metrics, metrics_from_files
+from fusion.logio import read_records
 from fusion.maps import load_map
 from fusion.policies import make_policy
 from fusion.replay import replay
 from fusion.sim.families import FAMILIES, HELD_OUT_SEEDS, TUNING_SEEDS, Family, draw
 from fusion.sim.simulate import simulate_to_file
+from fusion.types import EventRecord
 
 TARGETS: dict[Family, tuple[float, float, float]] = {
     "field": (0.025, 0.5, 0.10),
     "symmetric-field": (0.025, 0.5, 0.10),
+    "field-crashes": (0.025, 0.5, 9.0),  # the displacements themselves are the worst
     "room-laser": (0.003, 0.1, 0.01),
 }
 """Position RMSE (m), heading RMSE (deg), worst position error (m), per family."""
@@ -45,11 +50,31 @@ class Run:
     head_deg: float
     worst_m: float
     rate: float
+    recovered: tuple[tuple[str, float | None, float | None], ...] = ()
 
     @property
     def passed(self) -> bool:
         p, h, w = TARGETS[self.family]
+        if self.family == "field-crashes":  # RMSE includes the displacements: recovery
+            return all(s is not None and s <= t for _, s, t in self.recovered
+                       if t is not None)
         return self.pos_m <= p and self.head_deg <= h and self.worst_m <= w
+
+
+def recoveries(m: Metrics, log: Path) -> list[tuple[str, float | None, float | None]]:
+    """Each crash and kidnap of ``log``: what it was, seconds to recover (None: never) and
+    its target (None for an unflagged crash, which has none)."""
+    flagged = {e.t: bool(e.values.get("flagged")) for e in read_records(log)
+               if isinstance(e, EventRecord)}
+    out: list[tuple[str, float | None, float | None]] = []
+    for rec in m.recoveries:
+        if rec.kind == "crash" and not flagged.get(rec.t, False):
+            out.append((f"crash at {rec.t:5.1f} s without a flag:", rec.seconds, None))
+        elif rec.kind == "kidnap":
+            out.append((f"silent kidnap at {rec.t:5.1f} s:", rec.seconds, 1.0))
+        else:
+            out.append((f"flagged crash at {rec.t:5.1f} s:", rec.seconds, 0.5))
+    return out
 
 
 def run_one(family: Family, seed: int) -> Run:
@@ -63,10 +88,12 @@ def run_one(family: Family, seed: int) -> Run:
         log, out = tmp / "log.jsonl", tmp / "est.jsonl"
         simulate_to_file(drawn.scenario, log, field_map=field_map)
         summary = replay(log, out, make_policy(None, field_map, None))
-        stats = metrics_from_files(out, log).stats
+        metrics = metrics_from_files(out, log)
+        recovered = tuple(recoveries(metrics, log))
+    stats = metrics.stats
     return Run(family, seed, drawn.summary, stats.pos_rmse_m or 9.0,
                stats.head_rmse_deg or 99.0, stats.pos_max_m or 9.0,
-               summary.cycles / summary.seconds if summary.seconds > 0 else 0.0)
+               summary.cycles / summary.seconds if summary.seconds > 0 else 0.0, recovered)
 
 
 def main(jobs: int = 2) -> None:
@@ -86,6 +113,10 @@ def main(jobs: int = 2) -> None:
             print(f"    {role} seed {r.seed:3d}: {100 * r.pos_m:5.2f} cm {r.head_deg:5.2f} deg "
                   f"worst {100 * r.worst_m:5.1f} cm  {'PASS' if r.passed else 'FAIL'}  "
                   f"({r.summary})")
+            if r.recovered:
+                print("      recovered: " + "; ".join(
+                    f"{what.rstrip(':')} {'never' if s is None else f'{s:.2f} s'}"
+                    for what, s, _ in r.recovered))
         held = [r for r in runs if r.family == fam and r.seed in HELD_OUT_SEEDS]
         print(f"    held out: {sum(r.passed for r in held)} of {len(held)} pass; median "
               f"{100 * sorted(r.pos_m for r in held)[len(held) // 2]:.2f} cm "

@@ -220,6 +220,7 @@ class Engine:
         # the last cycles' contradictions: the evidence shown for becoming lost
         self.recent: deque[Contradiction] = deque(maxlen=4 * self.options.lost_after + 8)
         self.refusals = 0
+        self.refused_since = 0.0  # the time of the first of the current refusals
         self.gross: dict[str, deque[float]] = {}
         self.hypotheses: list[Hypothesis] = []
         # while active: the prior that weighs new hypotheses (field frame, moved with
@@ -703,11 +704,19 @@ class Engine:
                     [after[0] - before[0], after[1] - before[1],
                      wrap_angle(float(after[2] - before[2]))]))
         elif refused_absolute:
+            o = self.options
+            if self.refusals == 0:
+                self.refused_since = t
             self.refusals += 1
-            if self.refusals >= self.options.lost_after:
+            span = t - self.refused_since
+            if self.refusals >= o.lost_after or (
+                    o.lost_after_s is not None and self.refusals >= o.lost_min_refusals
+                    and span >= o.lost_after_s):
                 self._become_lost(
-                    f"{self.refusals} cycles in a row with an absolute report refused or "
-                    f"contradicting and none applied (lost_after {self.options.lost_after})")
+                    f"{self.refusals} cycles in a row over {span:.2f} s with an absolute "
+                    f"report refused or contradicting and none applied (lost_after "
+                    f"{o.lost_after}, or {o.lost_min_refusals} over lost_after_s "
+                    f"{o.lost_after_s})")
 
     def _contradiction(self, info: StepInfo, name: str, t: float, kind: str, rep: Report,
                        detail: str) -> Contradiction:

@@ -119,6 +119,12 @@ class EngineOptions:
         ``lost_min_m`` / ``lost_min_deg`` away, or a report whose data matched nothing
         (quality ``inconsistent``, or ``lines >= 2`` with ``matched == 0``) — after which
         ``estimate.lost`` becomes true (a silent kidnap, a wrong track).
+    lost_after_s, lost_min_refusals : float or None, int
+        Or: ``lost_min_refusals`` such cycles or more in a row spanning ``lost_after_s``
+        seconds (None: off). A count of cycles alone is tied to one sensor's rate (nine
+        cycles are 0.3 s of a 30 Hz camera, 0.9 s of a 10 Hz one, 1.8 s of a 5 Hz laser);
+        the span makes the engine as quick at any rate, and the minimum count keeps one
+        or two bad reports from being taken for a kidnap.
     lost_min_m, lost_min_deg : float
         How far a refused report must be from the estimate to count as a disagreement.
     gross_m, gross_deg, gross_count, gross_window_s : float, float, int, float
@@ -202,6 +208,8 @@ class EngineOptions:
     active_sigma_m: float = 1.0
     active_sigma_deg: float = 45.0
     lost_after: int = 9
+    lost_after_s: float | None = 0.25
+    lost_min_refusals: int = 3
     lost_min_m: float = 0.25
     lost_min_deg: float = 15.0
     lost_sigma_m: float = 1.0

@@ -13,6 +13,9 @@ lines and walls at random places and angles — and a sensor set-up within state
 ``symmetric-field``
     The same, but every line has its mirror image through the centre and the goal posts
     are all white (an SPL-like field: only the compass tells the halves apart).
+``field-crashes``
+    A ``field`` world with two flagged crashes (0.4-1.0 m, 15-45 deg) and one silent
+    kidnap to a random pose: recovery on fields and sensor rates not shipped.
 ``room-laser``
     A room of 5-12 m with a cut corner at 30-60 deg and 1-3 inner walls at 30/45/90/135
     deg, a 360-degree laser of 180-720 beams at 5-20 Hz with 0.5-2 cm range noise, 0-3
@@ -35,8 +38,8 @@ from fusion.sim.scenario import Scenario
 
 __all__ = ["FAMILIES", "HELD_OUT_SEEDS", "TUNING_SEEDS", "Drawn", "Family", "draw"]
 
-Family = Literal["field", "symmetric-field", "room-laser"]
-FAMILIES: tuple[Family, ...] = ("field", "symmetric-field", "room-laser")
+Family = Literal["field", "symmetric-field", "field-crashes", "room-laser"]
+FAMILIES: tuple[Family, ...] = ("field", "symmetric-field", "field-crashes", "room-laser")
 
 TUNING_SEEDS: tuple[int, ...] = (1, 2, 3)
 """The seeds any figure of the project may be chosen on."""
@@ -45,6 +48,10 @@ HELD_OUT_SEEDS: tuple[int, ...] = (101, 102, 103, 104, 105, 106)
 """The seeds nothing is chosen on: the benchmark's report of how the defaults generalize."""
 
 DURATION_S = 60.0
+
+_SALT: dict[Family, int] = {"field": 0, "symmetric-field": 1, "room-laser": 2,
+                            "field-crashes": 3}
+"""Each family's own random stream (a family added later does not change the others')."""
 
 
 @dataclass(frozen=True)
@@ -156,6 +163,19 @@ def _holds(rng: np.random.Generator) -> list[dict[str, Any]]:
     return events
 
 
+def _crashes(rng: np.random.Generator) -> list[dict[str, Any]]:
+    """Two flagged crashes and a silent kidnap, apart from each other and the holds."""
+    events: list[dict[str, Any]] = []
+    for t in (rng.uniform(10.0, 20.0), rng.uniform(28.0, 38.0)):
+        events.append({"kind": "crash", "t": round(float(t), 2),
+                       "displacement_m": round(float(rng.uniform(0.4, 1.0)), 3),
+                       "rotation_deg": round(float(rng.choice([-1.0, 1.0])
+                                                   * rng.uniform(15.0, 45.0)), 1),
+                       "flagged": True})
+    events.append({"kind": "kidnap", "t": round(float(rng.uniform(44.0, 50.0)), 2)})
+    return events
+
+
 def draw(family: Family, seed: int) -> Drawn:
     """The world of ``family`` drawn from ``seed`` (the same seed, the same world).
 
@@ -166,7 +186,7 @@ def draw(family: Family, seed: int) -> Drawn:
     """
     if family not in FAMILIES:
         raise ValueError(f"unknown scenario family {family!r}; known: {', '.join(FAMILIES)}")
-    rng = np.random.default_rng([seed, FAMILIES.index(family)])
+    rng = np.random.default_rng([seed, _SALT[family]])
     name = f"{family}-{seed}"
     doc: dict[str, Any]
     if family == "room-laser":
@@ -186,6 +206,7 @@ def draw(family: Family, seed: int) -> Drawn:
                  f"{100 * laser['range_sigma_m']:.1f} cm; {walkers} walkers")
     else:
         doc, what = _field(rng, name, family == "symmetric-field")
+        events = _crashes(rng) if family == "field-crashes" else _holds(rng)
         cam_hz = float(rng.choice([10.0, 15.0, 20.0, 30.0]))
         jitter = float(rng.uniform(0.0, 0.5))
         outliers = float(rng.uniform(0.0, 0.3))
@@ -205,10 +226,12 @@ def draw(family: Family, seed: int) -> Drawn:
                               "bearing_sigma_deg": 1.0, "range_sigma_frac": 0.05},
             },
             "context": {"initial": {"task": "play"}},
-            "events": _holds(rng),
+            "events": events,
         }
         what += (f"; camera {cam_hz:g} Hz, pitch jitter {jitter:.2f} deg, "
                  f"{100 * outliers:.0f} % outliers; {others} other robots")
+        if family == "field-crashes":
+            what += "; 2 flagged crashes, 1 silent kidnap"
     odo = _odometry(rng)
     what += f"; odometry scale {100 * odo['scale_trans']:+.1f} %"
     scenario = Scenario.model_validate({

@@ -951,6 +951,29 @@ def test_the_engine_says_why_it_is_lost_after_repeated_refusals() -> None:
     assert info.to_dict()["lost_cause"] == info.lost_cause
 
 
+@pytest.mark.parametrize(("span_s", "lost_at"), [(0.25, 0.3), (None, 0.8)])
+def test_a_slow_sensor_is_found_lost_as_soon_as_a_fast_one(span_s: float | None,
+                                                          lost_at: float) -> None:
+    """A 10 Hz sensor on a 30 Hz control loop: its refusals are a third as many per
+    second; the span rule (three or more over lost_after_s) makes the engine lost 0.3 s
+    after the first, where counting nine cycles takes 0.8 s."""
+    far = [3.0, 1.0, 1.0]
+
+    def every_third(i: int, inp: LocalizerInput) -> Report | None:
+        return pose_report("fake", inp.cycle.t, far) if i % 3 == 0 else None
+
+    dec = ScriptedDecider("rules", lambda i: Mode.PASSIVE, gate=Gate(max_correction_m=0.3))
+    eng = Engine(MAP, {"fake": Scripted("fake", every_third)}, dec,
+                 EngineOptions(lost_after_s=span_s, gross_count=100))
+    eng.reset(initial_pose=Pose(0, 0, 0))
+    for c in cycles(40, step=0.0, dt=1.0 / 30.0):
+        eng.step(c)
+        if eng.info.lost:
+            break
+    assert eng.info.lost
+    assert eng.info.lost_since == pytest.approx(lost_at)
+
+
 def test_the_engine_says_which_trusted_report_was_grossly_off() -> None:
     truth = [0.0, 0.0, 0.0]
     far = [3.0, 1.0, math.pi]

@@ -79,3 +79,12 @@ def test_a_drawn_world_simulates_with_its_range_sensor(family: Family) -> None:
     assert len(truth) == 61  # 2 s at 30 Hz, both ends
     assert scans
     assert sum(len(r.points) for r in scans) > 20 * len(scans)
+
+
+def test_the_crash_family_holds_two_flagged_crashes_and_a_silent_kidnap() -> None:
+    for seed in (1, 101):
+        events = draw("field-crashes", seed).scenario.events
+        kinds = sorted((e.kind, getattr(e, "flagged", None)) for e in events)
+        assert kinds == [("crash", True), ("crash", True), ("kidnap", None)]
+    # the other families' worlds do not depend on the families added after them
+    assert draw("room-laser", 1).summary.startswith("8.1 x 6.2 m room")
