@@ -1,7 +1,7 @@
 """Benchmark of the Hough map-matching localizer (issue 3): accuracy and speed.
 
 Every figure is printed with its target and PASS/FAIL. Seeded: every run draws the same
-poses and scans. Scans come from :func:`localizers.hough_match.simulate_scan`:
+poses and scans. Scans come from :func:`fusion.sim.hough_scans.simulate_scan`:
 
 - tracking, on the shipped maps ``spl-2020`` and ``robocup-f2000-1999`` (vision-like: 360
   points uniform along the segments in sight within 6 m), point noise sigma = 2 cm, 20 %
@@ -34,20 +34,63 @@ import math
 import time
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from fusion.geometry import transform_points, wrap_angle
 from fusion.maps import load_map
 from fusion.robot import load_robot
+from fusion.sim.hough_scans import simulate_scan
 from fusion.types import FieldMap, FloatArray, ReportStatus
-from localizers.hough import cv2_lines
-from localizers.hough_kernels import vote_kernel
-from localizers.hough_localizer import HoughConfig, HoughLocalizer
-from localizers.hough_match import ReferenceMap, simulate_scan, visible_segments
+from localizers.hough import HoughConfig, HoughLocalizer
+from localizers.hough._kernels import vote_kernel
+from localizers.hough.refmap import ReferenceMap, visible_segments
 
 ROOT = Path(__file__).resolve().parent.parent
 MAPS = ROOT / "configs" / "maps"
 PRIOR_COV = np.diag([0.15**2, 0.15**2, math.radians(7.0) ** 2])
+
+
+def cv2_lines(
+    points: FloatArray,
+    d_theta: float,
+    d_rho: float,
+    k_rho: int,
+    threshold: int,
+    lines_max: int = 100,
+) -> FloatArray:
+    """The maxima of ``cv2.HoughLinesPointSet`` on the same grid, for comparison.
+
+    Parameters
+    ----------
+    points : ndarray, shape (N, 2)
+        Metres.
+    d_theta : float
+        Theta step, radians (use :attr:`HoughTransform.d_theta`).
+    d_rho : float
+        Rho step, metres.
+    k_rho : int
+        Half width of the rho grid in cells (:attr:`Accumulator.k_rho`).
+    threshold : int
+        OpenCV returns cells with strictly more votes than this.
+    lines_max : int
+        At most this many lines.
+
+    Returns
+    -------
+    ndarray, shape (K, 3)
+        ``(votes, rho, theta)`` per line, strongest first (OpenCV's order and layout).
+    """
+    pts = np.ascontiguousarray(np.asarray(points, dtype=np.float32).reshape(-1, 1, 2))
+    if len(pts) == 0:
+        return np.zeros((0, 3))
+    half = k_rho * d_rho
+    out = cv2.HoughLinesPointSet(
+        pts, int(lines_max), int(threshold), -half, half, d_rho, 0.0, math.pi, d_theta
+    )
+    if out is None:
+        return np.zeros((0, 3))
+    return np.asarray(out, dtype=np.float64).reshape(-1, 3)
 
 
 def verdict(ok: bool) -> str:
@@ -341,7 +384,7 @@ def bench_cycle_lines(fm: FieldMap) -> None:
     run): informational, no target."""
     from fusion.logio import read_cycles
     from fusion.types import RangePointsRecord
-    from localizers.hough import detect_lines, find_lines
+    from localizers.hough.transform import detect_lines, find_lines
 
     loc = HoughLocalizer("hough", HoughConfig(), fm)
     ht, params = loc.transform, loc.line_params

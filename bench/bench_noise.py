@@ -9,7 +9,7 @@ same run; each camera log with the default robot's fixed noise figures
 (``range_noise: fixed``, the behaviour before the noise was learned), the "before" of the
 same run.
 
-Discipline: the learned-noise parameters (``localizers.range_noise``) were chosen on the
+Discipline: the learned-noise parameters (``localizers.hough.noise``) were chosen on the
 TUNING cases only (their map seeds and log seeds); the HELD-OUT cases use maps and seeds
 never used for tuning. Both are printed, marked.
 
@@ -35,7 +35,7 @@ from fusion.robot import RobotConfig, load_robot
 from fusion.sim.scenario import LaserSpec, load_scenario
 from fusion.sim.simulate import simulate_to_file
 from fusion.types import FieldMap, Segment
-from localizers.hough_localizer import HoughConfig
+from localizers.hough import HoughConfig
 
 ROOT = Path(__file__).resolve().parent.parent
 SCEN = ROOT / "configs" / "scenarios"

@@ -108,7 +108,7 @@ def normalize_lines(theta: FloatArray, rho: FloatArray) -> tuple[FloatArray, Flo
     convention) to ``theta`` in ``[0, pi)``, flipping the sign of ``rho`` where needed.
 
     Written with numpy functions numba also compiles: the Hough kernels compile this one
-    (:mod:`localizers.hough_kernels`).
+    (:mod:`localizers.hough._kernels`).
 
     Parameters
     ----------

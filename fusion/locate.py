@@ -2,7 +2,7 @@
 
 A snapshot is the records of a small log. Its ``range_points`` records are put together
 as one scan in the robot frame (all taken as seen from the same pose: a snapshot is one
-place) and matched with the map by the Hough localizer (:mod:`localizers.hough_localizer`):
+place) and matched with the map by the Hough localizer (:mod:`localizers.hough.localizer`):
 around a guess when one is given (tracking), over the whole map otherwise (global).
 ``landmarks`` and ``compass`` records add to it (or replace it): landmark triangulation
 (:func:`localizers.landmarks.locate_from_snapshot`, with the compass heading when there
@@ -34,7 +34,7 @@ from fusion.types import (
     Report,
     ReportStatus,
 )
-from localizers.hough_localizer import HoughConfig, HoughLocalizer
+from localizers.hough import HoughConfig, HoughLocalizer
 from localizers.landmarks import locate_from_snapshot
 
 __all__ = ["GUESS_SIGMA_DEG", "GUESS_SIGMA_M", "LocateResult", "locate"]

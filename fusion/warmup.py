@@ -13,7 +13,7 @@ tracking; stepped with it unknown, the global matching of the active mode.
 
 The scans come in the variants a robot gives, one cycle each, in turn: more and fewer
 than 256 points, and read-only (as the log readers make them) or writable arrays (as user
-code often passes them). The kernels see each in one form (:mod:`localizers.kernel_args`),
+code often passes them). The kernels see each in one form (:mod:`localizers.hough._kernel_args`),
 so every variant runs the same compiled code; tests/test_engine_loop.py checks that.
 """
 

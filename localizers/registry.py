@@ -50,7 +50,7 @@ BUILTIN: Mapping[str, str] = MappingProxyType(
         "odometry": "localizers.odometry:OdometryBackend",
         "compass": "localizers.compass:CompassBackend",
         "landmarks": "localizers.landmarks:LandmarksBackend",
-        "hough": "localizers.hough_localizer:HoughBackend",
+        "hough": "localizers.hough:HoughBackend",
     }
 )
 """Built-in kinds and where their backend class lives (``module:attribute``)."""

@@ -46,21 +46,27 @@ def test_every_fusion_module_has_a_layer() -> None:
     assert missing == [], f"add these to the layers contract in pyproject.toml: {missing}"
 
 
-def test_init_files_are_empty() -> None:
+def reexports_only(tree: ast.Module) -> bool:
+    """Whether a module holds only a docstring, imports and ``__all__``: a package's
+    public names, no code."""
+    for i, node in enumerate(tree.body):
+        if i == 0 and isinstance(node, ast.Expr) and isinstance(node.value, ast.Constant):
+            continue
+        if isinstance(node, ast.Import | ast.ImportFrom):
+            continue
+        if isinstance(node, ast.Assign) and [ast.unparse(t) for t in node.targets] == ["__all__"]:
+            continue
+        return False
+    return True
+
+
+def test_init_files_are_empty_or_name_the_public_api() -> None:
     for package in PACKAGES:
         for init in (ROOT / package).rglob("__init__.py"):
-            assert init.read_text().strip() == "", f"{init} must stay empty"
-
-
-def top_level_imports(path: Path) -> set[str]:
-    tree = ast.parse(path.read_text())
-    found: set[str] = set()
-    for node in tree.body:  # module level only: lazy imports inside functions are allowed
-        if isinstance(node, ast.Import):
-            found.update(alias.name.split(".")[0] for alias in node.names)
-        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-            found.add(node.module.split(".")[0])
-    return found
+            text = init.read_text()
+            assert text.strip() == "" or reexports_only(ast.parse(text)), (
+                f"{init} must stay empty or only import its package's public names"
+            )
 
 
 def all_imports(path: Path) -> set[str]:
@@ -80,10 +86,7 @@ def test_cv2_only_in_vision_code() -> None:
             name = path.name
             if package == "localizers" and name.startswith("vision"):
                 continue
-            # the Hough code may compare against OpenCV, importing it lazily in a function
-            lazy_ok = package == "localizers" and name.startswith("hough")
-            imports = top_level_imports(path) if lazy_ok else all_imports(path)
-            if "cv2" in imports:
+            if "cv2" in all_imports(path):
                 offenders.append(str(path.relative_to(ROOT)))
     assert offenders == []
 

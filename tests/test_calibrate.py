@@ -29,7 +29,7 @@ from fusion.robot import load_robot
 from fusion.sim.figures import calibration_truth
 from fusion.sim.scenario import load_scenario
 from fusion.sim.simulate import simulate_to_file
-from localizers.hough_localizer import HoughConfig
+from localizers.hough import HoughConfig
 from localizers.motion import FourAlpha, increment_cov
 
 F2000 = str(ROOT / "configs" / "maps" / "robocup-f2000-1999.yaml")

@@ -98,7 +98,8 @@ from fusion.logio import read_cycles
 from fusion.maps import load_map
 from fusion.policies import make_policy
 from fusion.robot import load_robot
-from localizers import hough_kernels as hk, point_kernels as pk
+from localizers.hough import _kernels as hk
+from localizers.hough import _point_kernels as pk
 
 def dispatchers():
     return {f"{m.__name__}.{n}": f for m in (hk, pk) for n in dir(m)
@@ -127,7 +128,7 @@ def test_warmup_loads_every_kernel_signature_a_replay_calls(
     tmp_path: Path, setup: tuple[str, str, str | None]
 ) -> None:
     """After the warm-up a replay compiles nothing, and each kernel has one signature
-    (:mod:`localizers.kernel_args`: scans read-only or not, of any size up to 65535
+    (:mod:`localizers.hough._kernel_args`: scans read-only or not, of any size up to 65535
     points; inside the kernels, status codes are passed as ``int64``, not as literals)."""
     # a fresh interpreter: in this one other tests have called the kernels already; and
     # the set-ups of `fusion warmup` (make install), so that its cache holds them all

@@ -15,6 +15,7 @@ from fusion.commands import locate as locate_cmd
 from fusion.geometry import wrap_angle
 from fusion.locate import locate
 from fusion.maps import load_map
+from fusion.sim.hough_scans import simulate_scan
 from fusion.types import (
     CompassRecord,
     FieldMap,
@@ -23,7 +24,7 @@ from fusion.types import (
     Pose,
     RangePointsRecord,
 )
-from localizers.hough_match import build_reference, simulate_scan
+from localizers.hough.refmap import build_reference
 
 OFFICE = ROOT / "configs" / "maps" / "office.yaml"
 F2000 = ROOT / "configs" / "maps" / "robocup-f2000-1999.yaml"

@@ -21,7 +21,7 @@ from fusion.robot import load_robot
 from fusion.sim.scenario import CrashEvent, LoadedScenario, load_scenario
 from fusion.sim.simulate import simulate
 from fusion.types import FieldMap, GroundTruthRecord, Record, Report, ReportStatus
-from localizers.hough_localizer import HoughConfig, HoughLocalizer
+from localizers.hough import HoughConfig, HoughLocalizer
 from rules.schema import namespace_from_reports
 
 RULES = ROOT / "configs" / "rules" / "carmen.yaml"

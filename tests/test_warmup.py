@@ -30,7 +30,8 @@ PASSES_PROBE = """
 import json
 import numba
 from fusion.commands.warmup import WARMUP_SETUPS, compile_passes, warm_up
-from localizers import hough_kernels as hk, point_kernels as pk
+from localizers.hough import _kernels as hk
+from localizers.hough import _point_kernels as pk
 
 def signatures():
     return {f"{m.__name__}.{n}": len(f.signatures) for m in (hk, pk) for n in dir(m)
@@ -62,7 +63,7 @@ def test_the_second_process_compiles_the_passes_as_the_tracking_kernel_calls_the
     probe = json.loads(out.stdout)
     assert probe["done"] == 1
     passes = probe["passes"]
-    assert "localizers.hough_kernels.track_kernel" in passes
-    assert "localizers.point_kernels.refine_kernel" in passes
-    assert "localizers.hough_kernels.lines_kernel" not in passes
+    assert "localizers.hough._kernels.track_kernel" in passes
+    assert "localizers.hough._point_kernels.refine_kernel" in passes
+    assert "localizers.hough._kernels.lines_kernel" not in passes
     assert {n: k for n, k in probe["all"].items() if k != 1} == {}

@@ -19,7 +19,7 @@ from fusion.calibrate.robotfile import render_robot
 from fusion.calibrate.sensors import fit_compass, fit_landmarks
 from fusion.maps import load_map
 from fusion.robot import default_robot_path, load_robot
-from localizers.hough_localizer import HoughConfig
+from localizers.hough import HoughConfig
 
 __all__ = ["Calibration", "CalibrationOptions", "calibrate"]
 

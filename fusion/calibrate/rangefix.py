@@ -35,7 +35,7 @@ from fusion.geometry import wrap_angle_array
 from fusion.replay import OdometryTrack
 from fusion.types import Estimate, FieldMap, FloatArray, Pose, RangePointsRecord, ReportStatus
 from localizers.base import LocalizerInput
-from localizers.hough_localizer import HoughBackend, HoughConfig
+from localizers.hough import HoughBackend, HoughConfig
 
 __all__ = ["GRIDS", "KEYS", "PRIOR_SIGMAS", "RangeFit", "fit_range_localizer"]
 

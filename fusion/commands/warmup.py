@@ -32,7 +32,7 @@ from fusion.policies import build_engine, make_policy
 from fusion.robot import load_robot
 from fusion.types import RangePointsRecord
 from fusion.warmup import warmup_cycles
-from localizers.hough_localizer import HoughLocalizer
+from localizers.hough import HoughLocalizer
 
 __all__ = ["WARMUP_SETUPS", "compile_passes", "register", "run", "warm_up"]
 
@@ -50,7 +50,7 @@ on the office map, plain and with the point refinement of the CARMEN robot."""
 
 def compile_passes(setup: tuple[str, str, str | None], root: Path = REPO) -> int:
     """Load or compile the kernels of the Hough localizers' matching passes and point
-    refinement on ``setup``'s map (:meth:`~localizers.hough_localizer.HoughLocalizer.
+    refinement on ``setup``'s map (:meth:`~localizers.hough.localizer.HoughLocalizer.
     compile_passes`), the line kernel aside; returns how many localizers did.
 
     :func:`warm_up` runs this in a second process: the line kernel and the passes' kernels

@@ -1,16 +1,16 @@
 """Compiled kernels of the Hough line detector: voting, local maxima and refinement.
 
-The numpy implementation in :mod:`localizers.hough` is the reference; these kernels are
+The numpy implementation in :mod:`localizers.hough.transform` is the reference; these kernels are
 the same algorithm written as loops and compiled with numba, because a scan's line
 detection is a chain of small steps (a few hundred points, a few lines) whose cost in numpy
 is the call overhead of some three hundred array operations, not the arithmetic. They are
-selected with :class:`~localizers.hough_localizer.HoughConfig`'s ``kernel`` key and
-equivalence-tested against the numpy path (``tests/test_hough_kernels.py``): the same
+selected with :class:`~localizers.hough.localizer.HoughConfig`'s ``kernel`` key and
+equivalence-tested against the numpy path (``tests/hough/test_hough_kernels.py``): the same
 cells, the same peaks, the same inliers and lines to floating-point rounding (sums are
 taken in a different order).
 
 Each function documents the numpy function it mirrors; the parameters and the conventions
-(frames, units, the grid) are those of :mod:`localizers.hough`. Numba compiles on first
+(frames, units, the grid) are those of :mod:`localizers.hough.transform`. Numba compiles on first
 use and caches the machine code beside this file (``cache=True``), so only the first run
 on a machine pays the compilation (a few seconds).
 
@@ -87,7 +87,7 @@ def find_peaks_kernel(
     radius_rho: int,
     max_peaks: int,
 ) -> Any:
-    """Local maxima with wrapped suppression (mirrors ``localizers.hough.find_peaks``).
+    """Local maxima with wrapped suppression (mirrors ``localizers.hough.transform.find_peaks``).
 
     Returns the theta cells, rho cells and votes of the peaks (each (K,) int64), strongest
     first, ties by the lower flat cell index.
@@ -126,7 +126,7 @@ def vote_peaks_kernel(
 
     The votes go into ``scratch``, a zeroed integer buffer of at least ``T (2 k_rho + 1)``
     cells whose type holds ``N`` (a cell gets at most one vote per point:
-    :func:`localizers.kernel_args.counter_dtype`), which is zeroed again
+    :func:`localizers.hough._kernel_args.counter_dtype`), which is zeroed again
     before returning; the cells that reach ``min_votes`` are noted as they do, so the
     maxima are looked for among those only, not over the whole grid. The same peaks as
     the two kernels in turn (the candidates are the same cells and the order is a total
@@ -456,10 +456,10 @@ def refine_kernel(
     max_gap: float,
     min_run: int,
 ) -> Any:
-    """Sub-cell refinement of grid maxima (mirrors ``localizers.hough.refine_lines``).
+    """Sub-cell refinement of grid maxima (mirrors ``localizers.hough.transform.refine_lines``).
 
     Returns ``(theta, rho, cov, inliers, count, sigma, u_min, u_max, votes)``, the fields
-    of :class:`~localizers.hough.Lines`, most inliers first.
+    of :class:`~localizers.hough.transform.Lines`, most inliers first.
     """
     N = pts.shape[0]
     x = np.ascontiguousarray(pts[:, 0])
@@ -607,7 +607,7 @@ def lines_kernel(
     iprm: Any,
     fprm: Any,
 ) -> Any:
-    """The whole of ``localizers.hough.find_lines`` (compiled) in one call.
+    """The whole of ``localizers.hough.transform.find_lines`` (compiled) in one call.
 
     Checks that the points are finite, takes the rho grid's half width as
     ``HoughTransform.k_rho_for`` does, runs :func:`vote_peaks_kernel` into ``scratch``,
@@ -620,7 +620,7 @@ def lines_kernel(
     votes)``: ``status`` is :data:`LINES_OK`, :data:`LINES_NOT_FINITE` or
     :data:`LINES_SCRATCH` (then ``k_rho`` is the half width the scratch must hold, and the
     scratch's type must count ``N`` votes); the arrays are the
-    fields of :class:`~localizers.hough.Lines` (no lines unless ``OK``).
+    fields of :class:`~localizers.hough.transform.Lines` (no lines unless ``OK``).
     """
     N = pts.shape[0]
     r2 = -np.inf
@@ -718,7 +718,7 @@ def _match(
     map_sigma_ang: float,
     max_angle_diff: float,
 ) -> Any:
-    """Mirrors ``localizers.hough_match.match_tracking``: (obs, ref, flip) arrays."""
+    """Mirrors ``localizers.hough.tracking.match_tracking``: (obs, ref, flip) arrays."""
     line_alpha, line_d, line_uc, line_span, line_spread, seg_alpha, seg_u0, seg_u1, seg_line = ref
     theta, rho, lcov, inliers, count = lines
     K = theta.shape[0]
@@ -866,7 +866,7 @@ def _solve(
     map_sigma_ang: float,
     unobserved_var: float,
 ) -> Any:
-    """Mirrors ``localizers.hough_match.solve_displacement`` (``j > 0`` matched lines).
+    """Mirrors ``localizers.hough.tracking.solve_displacement`` (``j > 0`` matched lines).
 
     Returns ``(pose, cov, H, z, R, full, normal, residual_rms, chi2)``.
     """
@@ -1158,7 +1158,7 @@ def visible_kernel(
     position: Any,
     max_range: float,
 ) -> Any:
-    """Mirrors ``localizers.hough_match.visible_segments``: (S,) bool."""
+    """Mirrors ``localizers.hough.refmap.visible_segments``: (S,) bool."""
     vis = np.zeros(n_seg, dtype=np.bool_)
     cx = position[0]
     cy = position[1]
@@ -1239,7 +1239,7 @@ def tracking_kernel(
     within ``max_range`` (as ``HoughLocalizer.usable``: ``x^2 + y^2 <= max_range^2``, which
     no non-finite point is), their lines (:func:`lines_kernel`), the lines' wall model
     (``line_var = 2 line_sigma_m^2``, 0: off; as
-    ``localizers.hough_localizer._with_line_model``), the segments in sight
+    ``localizers.hough.localizer._with_line_model``), the segments in sight
     (:func:`visible_kernel`, ``vis_args`` its map arguments) and both matching passes
     (:func:`track_kernel`), without boxing the lines to Python in between.
 
@@ -1348,14 +1348,14 @@ def _no_track(
 
 def drop_stale_cache(cache_dir: Path, stamp: str) -> bool:
     """Remove this module's cached machine code in ``cache_dir`` unless it was compiled
-    with the source whose digest is ``stamp`` (kept in ``hough_kernels.geometry-stamp``
+    with the source whose digest is ``stamp`` (kept in ``_kernels.geometry-stamp``
     there). Returns True when files were removed or the stamp was (re)written; a folder
     that cannot be written is left alone (numba then compiles in memory)."""
-    marker = cache_dir / "hough_kernels.geometry-stamp"
+    marker = cache_dir / "_kernels.geometry-stamp"
     try:
         if marker.is_file() and marker.read_text(encoding="ascii") == stamp:
             return False
-        for f in cache_dir.glob("hough_kernels.*.nb[ic]"):
+        for f in cache_dir.glob("_kernels.*.nb[ic]"):
             f.unlink(missing_ok=True)
         cache_dir.mkdir(parents=True, exist_ok=True)
         marker.write_text(stamp, encoding="ascii")

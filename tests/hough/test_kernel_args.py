@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from localizers.kernel_args import COUNTER_MAX_POINTS, counter_dtype, kernel_input
+from localizers.hough._kernel_args import COUNTER_MAX_POINTS, counter_dtype, kernel_input
 
 
 def test_a_kernel_ready_array_is_passed_as_it_is() -> None:

@@ -1,4 +1,4 @@
-"""Tests of localizers.hough_match and localizers.hough_localizer: matching, displacement,
+"""Tests of localizers.hough.global_search and localizers.hough.localizer: matching, displacement,
 partial constraints, global search and the 'no fix' cases."""
 
 from __future__ import annotations
@@ -12,6 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from fusion.geometry import transform_points, wrap_angle
+from fusion.sim.hough_scans import simulate_scan
 from fusion.types import (
     Cycle,
     Estimate,
@@ -23,15 +24,9 @@ from fusion.types import (
     Segment,
 )
 from localizers.base import LocalizerInput
-from localizers.hough_localizer import HoughBackend, HoughConfig, HoughLocalizer
-from localizers.hough_match import (
-    UNOBSERVED_VAR,
-    build_reference,
-    match_tracking,
-    predict_lines,
-    simulate_scan,
-    visible_segments,
-)
+from localizers.hough import HoughBackend, HoughConfig, HoughLocalizer
+from localizers.hough.refmap import build_reference, predict_lines, visible_segments
+from localizers.hough.tracking import UNOBSERVED_VAR, match_tracking
 
 PRIOR_COV = np.diag([0.15**2, 0.15**2, math.radians(7.0) ** 2])
 
@@ -414,7 +409,7 @@ def test_map_sigma_deg_sets_the_heading_variance_of_a_fix() -> None:
 
 
 def test_quality_declares_every_figure_of_the_reports() -> None:
-    from localizers.hough_localizer import QUALITY
+    from localizers.hough.localizer import QUALITY
 
     assert HoughBackend.QUALITY is QUALITY
     fm = office()
@@ -436,7 +431,7 @@ def test_quality_declares_every_figure_of_the_reports() -> None:
 
 
 def test_near_grid_marks_cells_within_the_tolerance() -> None:
-    from localizers.hough_match import near_grid
+    from localizers.hough.scoring import near_grid
 
     ref = build_reference(office())
     grid = near_grid(ref, 0.15)

@@ -10,23 +10,21 @@ import pytest
 from paths import ROOT
 
 from fusion.geometry import inverse, transform_points, transform_points_by, wrap_angle
+from fusion.sim.hough_scans import simulate_scan
 from fusion.types import FieldMap, ReportStatus, Segment
-from localizers.hough_localizer import HoughConfig, HoughLocalizer
-from localizers.hough_match import (
-    _coarse_scores,
+from localizers.hough import HoughConfig, HoughLocalizer
+from localizers.hough.global_search import (
     _coverage,
     _crossing_intervals,
     _near_intervals,
-    build_reference,
     global_candidates,
     heading_hypotheses,
     hypotheses,
-    score_pose,
-    score_poses,
     search_along,
-    simulate_scan,
     sweep_hypotheses,
 )
+from localizers.hough.refmap import build_reference
+from localizers.hough.scoring import coarse_scores, score_pose, score_poses
 
 TRUE = np.array([4.0, 1.2, 0.3])
 
@@ -242,7 +240,7 @@ def test_interval_scores_match_scoring_every_shift(office_map: FieldMap) -> None
         q = transform_points(true, pts)
         lo, hi = _near_intervals(q, u, fm.seg_start, fm.seg_end, 0.06)
         near = _coverage(lo, hi, s0, step, n_bins)
-        assert np.abs(near - _coarse_scores(ref, px, py, 0.06) * len(pts)).max() < 1e-9
+        assert np.abs(near - coarse_scores(ref, px, py, 0.06) * len(pts)).max() < 1e-9
         # through walls: the capsule count minus score_poses' count
         a, e = fm.seg_start, fm.seg_end - fm.seg_start
         qx, qy = px[:, :, None] - a[:, 0], py[:, :, None] - a[:, 1]

@@ -1,11 +1,11 @@
-"""The compiled point refinement: :func:`localizers.point_match.refine_pose` in one call.
+"""The compiled point refinement: :func:`localizers.hough.refine.refine_pose` in one call.
 
-The numpy implementation in :mod:`localizers.point_match` is the reference; this kernel is
+The numpy implementation in :mod:`localizers.hough.refine` is the reference; this kernel is
 the same algorithm written as loops and compiled with numba. A refinement is seven
 Gauss-Newton steps over a few hundred points, each a chain of some thirty small array
 operations, so in numpy its cost is their call overhead (2-3 ms a scan), not the
-arithmetic. Selected with :class:`~localizers.hough_localizer.HoughConfig`'s ``kernel``
-key and equivalence-tested against the numpy path (``tests/test_point_kernels.py``): the
+arithmetic. Selected with :class:`~localizers.hough.localizer.HoughConfig`'s ``kernel``
+key and equivalence-tested against the numpy path (``tests/hough/test_point_kernels.py``): the
 same pairs, the same pose to floating-point rounding (sums are taken in another order).
 
 The kernel compiles no function of another module into itself, so numba's cache of this

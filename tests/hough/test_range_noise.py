@@ -1,25 +1,24 @@
-"""The range noise learned from the data (localizers/range_noise.py) and its use by the
+"""The range noise learned from the data (localizers/hough/noise.py) and its use by the
 Hough localizer: the fix's covariance scaled by its residuals, the shared scale learned."""
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from paths import MAPS
 
 from fusion.maps import load_map
+from fusion.sim.hough_scans import simulate_scan
 from fusion.types import ReportStatus
-from localizers.hough_localizer import HoughConfig, HoughLocalizer
-from localizers.hough_match import simulate_scan
-from localizers.range_noise import RangeNoise, RangeNoiseParams, frame_scale
+from localizers.hough import HoughConfig, HoughLocalizer
+from localizers.hough.noise import RangeNoise, RangeNoiseParams, frame_scale
 
-MAPS = Path(__file__).resolve().parent.parent / "configs" / "maps"
 PRIOR_COV = np.diag([0.05**2, 0.05**2, math.radians(2.0) ** 2])
 # free places of the office map (configs/maps/office.yaml), headings drawn per scan
 PLACES = [(3.0, 2.8), (7.0, 2.0), (7.5, 6.5), (2.5, 6.0), (12.0, 3.0), (11.0, 1.5)]

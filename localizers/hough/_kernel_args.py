@@ -17,11 +17,14 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from fusion.types import FloatArray
 
-__all__ = ["COUNTER_DTYPE", "COUNTER_MAX_POINTS", "counter_dtype", "kernel_input"]
+__all__ = [
+    "COUNTER_DTYPE", "COUNTER_MAX_POINTS", "KERNELS", "check_shape", "compiled", "counter_dtype",
+    "kernel_input",
+]
 
 COUNTER_DTYPE = np.uint16
 """The vote counters' type: a cell gets at most one vote per point."""
@@ -44,3 +47,20 @@ def kernel_input(a: ArrayLike) -> FloatArray:
     """
     out = np.ascontiguousarray(a, dtype=np.float64)
     return out if out.flags.writeable else out.copy()
+
+
+KERNELS = ("compiled", "numpy")
+"""Implementations of the steps that exist in both: numba-compiled loops, or numpy."""
+
+
+def compiled(kernel: str) -> bool:
+    """True for the compiled kernel, False for numpy; ``ValueError`` for another name."""
+    if kernel not in KERNELS:
+        raise ValueError(f"unknown kernel {kernel!r}: choose one of {', '.join(KERNELS)}")
+    return kernel == "compiled"
+
+
+def check_shape(name: str, a: NDArray[np.generic], shape: tuple[int, ...]) -> None:
+    """The compiled kernels do not check bounds: refuse a wrong shape before calling one."""
+    if a.shape != shape:
+        raise ValueError(f"{name} must have shape {shape}, got {a.shape}")

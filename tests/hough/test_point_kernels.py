@@ -1,5 +1,5 @@
-"""The compiled point refinement (localizers.point_kernels) against the numpy reference
-(localizers.point_match.refine_pose): the same result to floating-point rounding."""
+"""The compiled point refinement (localizers.hough._point_kernels) against the numpy reference
+(localizers.hough.refine.refine_pose): the same result to floating-point rounding."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from fusion.geometry import inverse, transform_points
-from localizers.point_match import Refinement, refine_pose, segment_field
+from localizers.hough.refine import Refinement, refine_pose, segment_field
 
 SCHEDULE = (0.3, 0.2, 0.15, 0.1, 0.07, 0.05, 0.05)
 

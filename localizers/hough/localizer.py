@@ -2,8 +2,9 @@
 
 Each cycle it takes the cycle's ``range_points`` records, brings every point to the robot
 frame at the cycle's time with ``motion_to_cycle``, finds the scan's lines
-(:mod:`localizers.hough`) and matches them with the map (:mod:`localizers.hough_match`):
-around the prior in ``track`` mode, over the whole map in ``global`` mode. See
+(:mod:`localizers.hough.transform`) and matches them with the map: around the prior in
+``track`` mode (:mod:`localizers.hough.tracking`), over the whole map in ``global`` mode
+(:mod:`localizers.hough.global_search`). See
 docs/hough.md for the method and the parameters.
 
 Report quality figures (``Report.quality``)
@@ -24,11 +25,10 @@ import time
 from collections.abc import Mapping, Sequence
 from dataclasses import replace
 from types import MappingProxyType
-from typing import Annotated, Any, ClassVar, Literal
+from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
-from pydantic import Field
 
 from fusion.geometry import inverse, transform_points, wrap_angle
 from fusion.types import (
@@ -44,41 +44,36 @@ from fusion.types import (
     read_only,
 )
 from localizers.base import Localizer, LocalizerConfig, LocalizerInput
-from localizers.hough import HoughTransform, LineParams, Lines, find_lines
-from localizers.hough_match import (
-    UNOBSERVED_VAR,
-    Candidate,
-    Displacement,
-    Match,
-    NearGrid,
-    build_reference,
-    distinct_pose,
-    global_candidates,
-    kernel_arrays,
-    kernel_lines,
-    match_tracking,
-    near_grid,
-    solve_displacement,
-    visible_arrays,
-    visible_segments,
-    vote_heading,
-)
-from localizers.kernel_args import kernel_input
-from localizers.point_match import SegmentField, explained_count, refine_pose, segment_field
-from localizers.range_noise import (
+from localizers.hough._kernel_args import kernel_input
+from localizers.hough.config import HoughConfig
+from localizers.hough.global_search import Candidate, distinct_pose, global_candidates
+from localizers.hough.noise import (
     MEDIAN_CHI2_1,
     RangeNoise,
     RangeNoiseParams,
     RangeNoiseState,
     frame_scale,
 )
+from localizers.hough.refine import SegmentField, explained_count, refine_pose, segment_field
+from localizers.hough.refmap import build_reference, kernel_arrays, visible_arrays, visible_segments
+from localizers.hough.scoring import NearGrid, near_grid
+from localizers.hough.tracking import (
+    UNOBSERVED_VAR,
+    Displacement,
+    Match,
+    kernel_lines,
+    match_tracking,
+    solve_displacement,
+    vote_heading,
+)
+from localizers.hough.transform import HoughTransform, LineParams, Lines, find_lines
 
 __all__ = ["QUALITY", "HoughBackend", "HoughConfig", "HoughLocalizer"]
 
 BoolArray = NDArray[np.bool_]
 
 HEADING_VOTE_PEAKS = 3
-"""Most heading-vote corrections tracked from (:func:`~localizers.hough_match.vote_heading`)."""
+"""Most heading-vote corrections tracked from (:func:`~localizers.hough.tracking.vote_heading`)."""
 
 HEADING_VOTE_SIGMAS = 3.0
 """The heading vote (``heading_vote_sigma_deg``) tries corrections within this many of the
@@ -152,152 +147,6 @@ QUALITY: Mapping[str, type] = MappingProxyType(
 )
 """Every quality figure a Hough report may carry (each only when it applies; see the
 module docstring). ``time_ms`` is the wall time taken and must not drive decisions."""
-
-
-class HoughConfig(LocalizerConfig):
-    """Parameters of the ``hough`` localizer (units in the names; see docs/hough.md).
-
-    Global mode (:meth:`HoughLocalizer.search`): ``global_sweep_dirs`` scan-line
-    directions each give single-line hypotheses whose position along the line is voted by
-    the points, ``global_sweep_peaks`` of them per reference line. Off (0) by default: it
-    is for a 360-degree laser, which often sees the cross walls only as a few points
-    (``laser-office.yaml`` sets 2); a camera's narrow view is mostly one line, whose
-    points fit every position along it, and the sweep's poses along the line then only
-    compete with the true one (a crash on the F-2000 field was followed to a wrong pose);
-    the ``global_shortlist`` best hypotheses of the coarse scoring are scored again on more
-    points (with the points seen through walls) before the ``global_refine`` best are
-    refined. The sweep's cost grows with map lines x segments x points: on maps of more
-    than ``global_sweep_max_segments`` segments (a map built from real scans has hundreds)
-    it is skipped. The ``global_swap_candidates`` best candidates try each matched scan
-    line's parallel neighbours in its place (an occluder a few centimetres in front of a
-    wall gives a line parallel to the wall's, often the stronger one); off (0) by default,
-    3 in ``laser-office.yaml``: on a camera's few lines it changed which of several
-    near-equal candidates won after a crash, not whether the right one was found.
-    The ``global_along_search`` best partial candidates (only parallel lines matched) are
-    moved along their lines to the shift that explains the scan best
-    (:func:`~localizers.hough_match.search_along`: the walls' ends and gaps fix it); 0
-    turns it off; the best run of shifts is counted within ``global_along_tol_m`` (5 cm,
-    tighter than the score's tolerance: occluder points in front of a hidden wall fall
-    within 6 cm of it at a wrong shift). With the sweep on, one scan line is enough to
-    start global matching; without, two are needed; ``global_sweep_far_lines`` (on) also
-    sweeps, per direction, the farthest parallel scan line more than 0.3 m beyond the
-    strongest (occluders stand in front of walls, not behind them).
-
-    Tracking (:meth:`HoughLocalizer.track`, both kernels alike): ``max_angle_diff_deg``
-    (0: off) refuses any scan line / reference line pair whose angles differ by more than
-    that at the pass's pose (the prior, then the first fix), however wide the covariances;
-    ``line_sigma_m`` (0: off) gives each scan line the angle error of a wall that is not
-    straight, ``2 line_sigma_m^2 / length^2``, so short lines weigh less (both in the gate
-    and the fit). Both are off by default; ``carmen-laser.yaml`` sets ``line_sigma_m``
-    0.02 (measured on the CARMEN logs: docs/real-data.md, section 4, items 6 and 7).
-    ``heading_vote_sigma_deg`` (0: off): when the prior's heading standard deviation
-    exceeds it, the heading is also found first, from the lines' angles (the paper's
-    order: heading, then position; :func:`~localizers.hough_match.vote_heading`: the
-    corrections within ``HEADING_VOTE_SIGMAS`` standard deviations that bring the most
-    scan-line inliers within ``heading_vote_tol_deg`` of a map line in sight at a
-    matching distance), and the usual passes run again from the prior turned by each of
-    the ``HEADING_VOTE_PEAKS`` best (the same gates, with the heading's standard deviation
-    scaled down to the tolerance); a turned prior's result replaces the one from the prior
-    when it is a full fix that puts more points on matched lines. A prior 30-40 deg off
-    (an in-place turn between scans seconds apart) is otherwise often unmatched: its
-    lines' extents, checked at the prior, miss the walls'. Off by default;
-    ``carmen-laser.yaml`` sets 10 (docs/real-data.md, section 4, items 8 and 9).
-
-    ``refine`` (off by default): the tracking result (or, with none, the prior) is refined
-    with every range point near a map segment (:func:`~localizers.point_match.refine_pose`:
-    Gauss-Newton on the point-to-segment distances, one step per entry of
-    ``refine_schedule_m``, the pairing reach of that step; residuals beyond
-    ``refine_huber_m`` weighted down). It starts from the Hough pose, from the prior (unless
-    within ``refine_inlier_m`` and ``SAME_START_DEG`` of the Hough pose) and from the priors
-    the heading vote turned, and keeps the result with more points within
-    ``refine_inlier_m`` of their segments; with at least ``refine_min_inliers`` of them and
-    the position observed (variance under ``REFINE_MAX_POSITION_VAR``), the report is a full
-    fix at the refined pose with covariance ``refine_sigma_m^2 inv(J^T W J)``.
-    ``refine_sigma_m`` is a point's effective standard deviation: well above the laser's
-    noise, since neighbouring points' errors (a wall that is not straight, a map segment a
-    little off) are not independent. The line match's figures (``lines``, ``matched``,
-    ``inliers``, ``residual_m``) stay those of the Hough match; ``refined`` and
-    ``refine_inliers`` say what the refinement did. In a cluttered room the Hough fix rests
-    on 2-4 short lines a few degrees off their walls; the refinement uses all points on the
-    walls (docs/real-data.md, section 4, item 12). Tracking only: global matching is not
-    refined. Off by default; ``carmen-laser.yaml`` turns it on.
-
-    ``explained_tol_m`` (0: off): each tracking report carries ``Report.explained``, the
-    fraction of the usable points within that distance of a map segment at the prior or at
-    the reported pose (:meth:`HoughLocalizer.explained`); the rules read it as
-    ``hough.explained`` (``configs/rules/carmen.yaml`` relocalizes globally when it
-    collapses).
-
-    ``kernel`` chooses the implementation of line detection and tracking: ``"compiled"``
-    (numba-compiled loops, :mod:`localizers.hough_kernels`) or ``"numpy"`` (the
-    reference); both give the same lines, matches and poses to rounding.
-    """
-
-    kernel: Literal["compiled", "numpy"] = "compiled"
-    d_theta_deg: float = Field(default=1.0, gt=0.0, le=45.0)
-    d_rho_m: float = Field(default=0.02, gt=0.0, le=1.0)
-    min_votes: int = Field(default=10, ge=2)
-    min_relative: float = Field(default=0.05, ge=0.0, le=1.0)
-    nms_radius: int = Field(default=3, ge=1, le=20)
-    max_peaks: int = Field(default=40, ge=1, le=200)
-    point_sigma_m: float = Field(default=0.02, gt=0.0, le=1.0)
-    gate_sigmas: float = Field(default=3.0, gt=0.0, le=10.0)
-    iterations: int = Field(default=6, ge=1, le=50)
-    min_inliers: int = Field(default=8, ge=2)
-    min_line_length_m: float = Field(default=0.2, ge=0.0)
-    max_shared: float = Field(default=0.5, gt=0.0, le=1.0)
-    max_gap_m: float = Field(default=0.5, gt=0.0)
-    min_run: int = Field(default=5, ge=1)
-    max_range_m: float = Field(default=10.0, gt=0.0)
-    gate_chi2: float = Field(default=13.8, gt=0.0)
-    gate_floor_m: float = Field(default=0.03, ge=0.0)
-    gate_floor_deg: float = Field(default=1.0, ge=0.0)
-    extent_margin_m: float = Field(default=0.3, ge=0.0)
-    extent_margin_fine_m: float = Field(default=0.1, ge=0.0)
-    min_on_extent: float = Field(default=0.5, ge=0.0, le=1.0)
-    min_on_extent_fine: float = Field(default=0.8, ge=0.0, le=1.0)
-    min_cross_angle_deg: float = Field(default=15.0, gt=0.0, lt=90.0)
-    map_sigma_m: float = Field(default=0.02, ge=0.0)
-    map_sigma_deg: float = Field(default=0.0, ge=0.0, le=10.0)
-    line_sigma_m: float = Field(default=0.0, ge=0.0, le=1.0)
-    max_angle_diff_deg: float = Field(default=0.0, ge=0.0, le=90.0)
-    heading_vote_sigma_deg: float = Field(default=0.0, ge=0.0, le=90.0)
-    heading_vote_tol_deg: float = Field(default=3.0, gt=0.0, le=20.0)
-    refine: bool = False
-    refine_schedule_m: tuple[Annotated[float, Field(gt=0.0, le=2.0)], ...] = Field(
-        default=(0.3, 0.2, 0.1, 0.1, 0.05, 0.05), min_length=1, max_length=50
-    )
-    refine_huber_m: float = Field(default=0.03, gt=0.0, le=1.0)
-    refine_inlier_m: float = Field(default=0.05, gt=0.0, le=1.0)
-    refine_min_inliers: int = Field(default=40, ge=3)
-    refine_sigma_m: float = Field(default=0.19, gt=0.0, le=10.0)
-    refine_cell_m: float = Field(default=0.05, gt=0.0, le=1.0)
-    explained_tol_m: float = Field(default=0.0, ge=0.0, le=0.3)
-    range_sigma_rel: float = Field(default=0.0, ge=0.0, le=0.5)
-    range_noise: Literal["learned", "fixed"] = "learned"
-    range_noise_window: int = Field(default=50, ge=1, le=10000)
-    range_noise_prior_fixes: float = Field(default=2.0, ge=0.0)
-    range_noise_max_rel: float = Field(default=0.1, ge=0.0, le=0.5)
-    residual_scale_floor: float = Field(default=1.0, gt=0.0, le=1.0)
-    residual_scale_cap: float = Field(default=25.0, ge=1.0, le=1e4)
-    merge_angle_deg: float = Field(default=2.0, ge=0.0, le=10.0)
-    merge_distance_m: float = Field(default=0.05, ge=0.0, le=0.5)
-    global_max_lines: int = Field(default=6, ge=2, le=20)
-    global_angle_tol_deg: float = Field(default=3.0, gt=0.0, le=30.0)
-    global_coarse_points: int = Field(default=60, ge=4)
-    global_coarse_tol_m: float = Field(default=0.15, gt=0.0)
-    global_score_tol_m: float = Field(default=0.06, gt=0.0)
-    global_refine: int = Field(default=12, ge=1, le=100)
-    global_sweep_dirs: int = Field(default=0, ge=0, le=10)
-    global_sweep_peaks: int = Field(default=8, ge=1, le=50)
-    global_shortlist: int = Field(default=32, ge=1, le=500)
-    global_sweep_max_segments: int = Field(default=60, ge=0)
-    global_swap_candidates: int = Field(default=0, ge=0, le=20)
-    global_along_search: int = Field(default=3, ge=0, le=20)
-    global_along_tol_m: float = Field(default=0.05, gt=0.0)
-    global_sweep_far_lines: bool = True
-    min_score: float = Field(default=0.3, ge=0.0, le=1.0)
-    ambiguity_ratio: float = Field(default=0.9, gt=0.0, le=1.0)
 
 
 def _with_line_model(lines: Lines, sigma: float) -> Lines:
@@ -425,7 +274,7 @@ class HoughLocalizer:
         tr = self.transform
         self._hough_args = (tr.cos_over_d, tr.sin_over_d, tr.d_theta, tr.d_rho)
         fl = config.gate_floor_m**2
-        self._hk: Any = None  # localizers.hough_kernels once imported (_track_fused)
+        self._hk: Any = None  # localizers.hough._kernels once imported (_track_fused)
         self._line_var = 2.0 * c.line_sigma_m**2  # tracking_kernel's wall model (0: off)
         self._gate_floor = np.diag([fl, fl, math.radians(config.gate_floor_deg) ** 2])
         # track_kernel's scalar arguments after ``vis``, built once (the config is fixed)
@@ -475,7 +324,7 @@ class HoughLocalizer:
         self._set_range_rel(self.config.range_sigma_rel)
 
     def _near_grid(self) -> NearGrid | None:
-        """The map's :class:`~localizers.hough_match.NearGrid` for the coarse scoring of
+        """The map's :class:`~localizers.hough.scoring.NearGrid` for the coarse scoring of
         global matching, built on first use, for maps of more than ``GRID_SEGMENTS``
         segments (smaller maps are scored exactly, segment by segment)."""
         if len(self.ref.seg_alpha) <= GRID_SEGMENTS:
@@ -521,7 +370,8 @@ class HoughLocalizer:
     # ------------------------------------------------------------------ steps
 
     def lines(self, points: FloatArray) -> Lines:
-        """The scan's refined lines, ``base`` frame (:func:`localizers.hough.find_lines`)."""
+        """The scan's refined lines, ``base`` frame
+        (:func:`localizers.hough.transform.find_lines`)."""
         return find_lines(points, self.transform, self.line_params, self.config.kernel)
 
     def _match(
@@ -875,7 +725,7 @@ class HoughLocalizer:
         n_on: int,
     ) -> tuple[Match, Displacement | None, int, list[FloatArray]]:
         """The passes of :meth:`track` again from the prior turned by each of the heading
-        vote's corrections (:func:`~localizers.hough_match.vote_heading`, at most
+        vote's corrections (:func:`~localizers.hough.tracking.vote_heading`, at most
         ``HEADING_VOTE_PEAKS``, those beyond ``heading_vote_tol_deg``).
 
         Parameters
@@ -963,9 +813,9 @@ class HoughLocalizer:
     def _track_compiled(
         self, lines: Lines, points: FloatArray, x0: FloatArray, p0: FloatArray, vis: BoolArray
     ) -> tuple[Match, Displacement | None, int]:
-        """The same passes as :meth:`_track_numpy`, compiled (:mod:`localizers.hough_kernels`),
+        """The same passes as :meth:`_track_numpy`, compiled (:mod:`localizers.hough._kernels`),
         and the number of points on the matched lines."""
-        from localizers import hough_kernels as hk  # numba: loaded on first use only
+        from localizers.hough import _kernels as hk  # numba: loaded on first use only
 
         obs, refs, flip, found, d, n_on = hk.track_kernel(
             self._ref_arrays,
@@ -1029,7 +879,7 @@ class HoughLocalizer:
         t0: float,
     ) -> Report:
         """:meth:`track`'s compiled path without the heading vote, at a finite prior, in one
-        compiled call (:func:`localizers.hough_kernels.tracking_kernel`: the points in
+        compiled call (:func:`localizers.hough._kernels.tracking_kernel`: the points in
         range, their lines, the lines' wall model, the visibility and both matching passes),
         the lines never built as a :class:`Lines`. ``points`` (N, 2) ``base`` frame, all of
         the scan (the kernel keeps those :meth:`usable` keeps), ``x0`` (3,) (``prior_xyt``
@@ -1038,7 +888,7 @@ class HoughLocalizer:
         :meth:`_report` (tested)."""
         hk = self._hk
         if hk is None:  # numba: loaded on first use only (kept: an import is a microsecond)
-            from localizers import hough_kernels as hk
+            from localizers.hough import _kernels as hk
 
             self._hk = hk
         c = self.config
@@ -1162,7 +1012,7 @@ class HoughLocalizer:
         With a ``heading_prior`` (a compass's heading while the engine localizes
         actively) the scan is also matched at that heading, within
         ``HEADING_PRIOR_SIGMAS`` of its standard deviation
-        (:func:`~localizers.hough_match.heading_hypotheses`: from one line on, the
+        (:func:`~localizers.hough.global_search.heading_hypotheses`: from one line on, the
         heading and a line fixing the position across it, the points and the line's ends
         the rest): the ``HEADING_PRIOR_CANDIDATES`` best of those poses that are not among
         the best-scoring ones are reported too, after them (a pose turned by 90 degrees

@@ -1,6 +1,6 @@
 """Point-to-segment refinement of a pose: every range point against the map's segments.
 
-The Hough fix (:mod:`localizers.hough_match`) rests on the scan's *lines*: in a cluttered
+The Hough fix (:mod:`localizers.hough.global_search`) rests on the scan's *lines*: in a cluttered
 room those are a few short pieces (0.3-1.7 m, 10-40 points each) whose angles are a few
 degrees off the walls they are matched to, and the fix's heading follows them. This step
 refines a pose with *every* range point that lies near a map segment, whether or not it
@@ -29,7 +29,7 @@ from numpy.typing import NDArray
 
 from fusion.geometry import transform_points, wrap_angle
 from fusion.types import FloatArray
-from localizers.kernel_args import kernel_input
+from localizers.hough._kernel_args import kernel_input
 
 __all__ = [
     "MAX_CELLS", "Refinement", "SegmentField", "explained_count", "refine_pose",
@@ -250,7 +250,7 @@ def refine_pose(
         Fewer paired points at any step: no result.
     kernel : ``numpy`` or ``compiled``
         ``numpy`` (this function's steps, the reference) or ``compiled``
-        (:func:`localizers.point_kernels.refine_kernel`, the same in one compiled call).
+        (:func:`localizers.hough._point_kernels.refine_kernel`, the same in one compiled call).
 
     Returns
     -------
@@ -260,7 +260,7 @@ def refine_pose(
     x = np.array(pose, dtype=np.float64).reshape(3)
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
     if kernel == "compiled":
-        from localizers.point_kernels import refine_kernel  # numba: loaded on first use
+        from localizers.hough._point_kernels import refine_kernel  # numba: loaded on first use
 
         ok, xk, info_k, n_in, rms_k = refine_kernel(
             field.index, field.origin, field.res, field.start, field.direction,
@@ -297,7 +297,7 @@ def explained_count(
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
     x = np.asarray(pose, dtype=np.float64).reshape(3)
     if kernel == "compiled":
-        from localizers.point_kernels import explained_kernel  # numba: loaded on first use
+        from localizers.hough._point_kernels import explained_kernel  # numba: loaded on first use
 
         return int(explained_kernel(field.index, field.origin, field.res, field.start,
                                     field.direction, field.normal, field.length,

@@ -34,7 +34,7 @@ from numpy.typing import NDArray
 
 from fusion.geometry import normalize_lines, wrap_half_turn
 from fusion.types import FloatArray
-from localizers.kernel_args import counter_dtype, kernel_input
+from localizers.hough._kernel_args import KERNELS, counter_dtype, kernel_input
 
 __all__ = [
     "KERNELS",
@@ -43,7 +43,6 @@ __all__ = [
     "LineParams",
     "Lines",
     "Peaks",
-    "cv2_lines",
     "detect_lines",
     "find_peaks",
     "line_difference",
@@ -150,7 +149,7 @@ class HoughTransform:
         self, params: LineParams | None
     ) -> tuple[NDArray[np.int64], FloatArray]:
         """``params`` (the defaults when None) as the two arrays
-        :func:`localizers.hough_kernels.lines_kernel` takes, built once per
+        :func:`localizers.hough._kernels.lines_kernel` takes, built once per
         :class:`LineParams` object (``radius_theta = radius_rho = nms_radius``)."""
         if params is not None and self._packed[0] is params:
             return self._packed[1], self._packed[2]
@@ -172,10 +171,10 @@ class HoughTransform:
     def scratch(self, k_rho: int, n_points: int = 0) -> ScratchArray:
         """A zeroed buffer of at least ``n_theta * (2 k_rho + 1)`` vote counters, kept
         between calls, for the compiled voting (which leaves it zeroed again: see
-        :func:`localizers.hough_kernels.vote_peaks_kernel`).
+        :func:`localizers.hough._kernels.vote_peaks_kernel`).
 
         The counters are of one type for every scan up to 65535 points
-        (:func:`localizers.kernel_args.counter_dtype`: one compilation of each kernel),
+        (:func:`localizers.hough._kernel_args.counter_dtype`: one compilation of each kernel),
         ``uint32`` beyond. One buffer is kept per type."""
         dtype = counter_dtype(n_points)
         need = self.n_theta * (2 * k_rho + 1)
@@ -703,10 +702,6 @@ def _drop_shared(lines: Lines, max_shared: float) -> Lines:
     return lines.select(keep)
 
 
-KERNELS = ("compiled", "numpy")
-"""Implementations of :func:`detect_lines`: numba-compiled loops, or numpy (the reference)."""
-
-
 def detect_lines(
     points: FloatArray,
     transform: HoughTransform,
@@ -721,7 +716,7 @@ def detect_lines(
 
     ``kernel`` chooses the implementation: ``"numpy"`` runs the three numpy functions
     above, ``"compiled"`` (the default) the same algorithm as compiled loops
-    (:mod:`localizers.hough_kernels`: a scan's vote is a loop over its points, which
+    (:mod:`localizers.hough._kernels`: a scan's vote is a loop over its points, which
     numpy runs as many small array operations); both give the same votes, peaks and
     inliers, and lines equal to rounding.
 
@@ -747,7 +742,7 @@ def detect_lines(
         peaks = find_peaks(acc, p.min_votes, p.min_relative, p.nms_radius, p.nms_radius,
                            p.max_peaks)
         return refine_lines(pts, peaks, transform.d_theta, transform.d_rho, p), acc, peaks
-    from localizers import hough_kernels as hk  # numba: loaded on first use only
+    from localizers.hough import _kernels as hk  # numba: loaded on first use only
 
     k = transform.k_rho_for(pts)
     pts = kernel_input(pts)
@@ -777,7 +772,7 @@ def find_lines(
 
     The compiled kernel votes into the transform's reusable buffer
     (:meth:`HoughTransform.scratch`) and looks for maxima only among the cells that reached
-    ``min_votes`` (:func:`localizers.hough_kernels.vote_peaks_kernel`), instead of
+    ``min_votes`` (:func:`localizers.hough._kernels.vote_peaks_kernel`), instead of
     allocating and scanning a whole grid; the lines are the same as
     ``detect_lines(...)[0]`` (tested). Like the transform's other buffers, this makes a
     transform not thread-safe.
@@ -803,7 +798,7 @@ def find_lines(
     if kernel != "compiled":
         return detect_lines(points, transform, params, kernel)[0]
     pts = kernel_input(np.asarray(points, dtype=np.float64).reshape(-1, 2))
-    from localizers import hough_kernels as hk  # numba: loaded on first use only
+    from localizers.hough import _kernels as hk  # numba: loaded on first use only
 
     iprm, fprm = transform.packed_params(params)
     n = len(pts)
@@ -832,7 +827,7 @@ def _refine_compiled(
     compiled."""
     if len(theta) == 0 or len(pts) < 2:
         return Lines.empty(len(pts))
-    from localizers import hough_kernels as hk  # numba: loaded on first use only
+    from localizers.hough import _kernels as hk  # numba: loaded on first use only
 
     out = hk.refine_kernel(
         pts,
@@ -854,50 +849,3 @@ def _refine_compiled(
     return Lines(
         theta, rho, cov, inliers, count.astype(np.intp, copy=False), sigma, u_min, u_max, votes
     )
-
-
-def cv2_lines(
-    points: FloatArray,
-    d_theta: float,
-    d_rho: float,
-    k_rho: int,
-    threshold: int,
-    lines_max: int = 100,
-) -> FloatArray:
-    """The maxima of ``cv2.HoughLinesPointSet`` on the same grid, for comparison.
-
-    OpenCV is imported here only (the architecture allows ``cv2`` in ``localizers/hough*``
-    for this comparison).
-
-    Parameters
-    ----------
-    points : ndarray, shape (N, 2)
-        Metres.
-    d_theta : float
-        Theta step, radians (use :attr:`HoughTransform.d_theta`).
-    d_rho : float
-        Rho step, metres.
-    k_rho : int
-        Half width of the rho grid in cells (:attr:`Accumulator.k_rho`).
-    threshold : int
-        OpenCV returns cells with strictly more votes than this.
-    lines_max : int
-        At most this many lines.
-
-    Returns
-    -------
-    ndarray, shape (K, 3)
-        ``(votes, rho, theta)`` per line, strongest first (OpenCV's order and layout).
-    """
-    import cv2  # local import: only the comparison uses OpenCV
-
-    pts = np.ascontiguousarray(np.asarray(points, dtype=np.float32).reshape(-1, 1, 2))
-    if len(pts) == 0:
-        return np.zeros((0, 3))
-    half = k_rho * d_rho
-    out = cv2.HoughLinesPointSet(
-        pts, int(lines_max), int(threshold), -half, half, d_rho, 0.0, math.pi, d_theta
-    )
-    if out is None:
-        return np.zeros((0, 3))
-    return np.asarray(out, dtype=np.float64).reshape(-1, 3)

@@ -1,7 +1,7 @@
-"""The compiled line detector (localizers.hough_kernels) against the numpy reference.
+"""The compiled line detector (localizers.hough._kernels) against the numpy reference.
 
-Both code paths of :func:`localizers.hough.detect_lines` (and of the tracking passes of
-:meth:`~localizers.hough_localizer.HoughLocalizer.track`) must give the same votes, the same
+Both code paths of :func:`localizers.hough.transform.detect_lines` (and of the tracking passes of
+:meth:`~localizers.hough.localizer.HoughLocalizer.track`) must give the same votes, the same
 peaks, the same inliers and the same lines (to rounding: sums are taken in another order),
 on random scenes of segments, clutter and noise, including lines near theta = 0 / pi where
 the suppression wraps and rho changes sign.
@@ -17,20 +17,16 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from paths import GOLDEN, MAPS
 
 from fusion.maps import load_map
+from fusion.sim.hough_scans import simulate_scan
 from fusion.types import FieldMap, Report, ReportStatus, Segment
-from localizers.hough import HoughTransform, LineParams, Lines, detect_lines, find_lines
-from localizers.hough_localizer import HoughConfig, HoughLocalizer
-from localizers.hough_match import (
-    match_tracking,
-    simulate_scan,
-    solve_displacement,
-    visible_segments,
-)
+from localizers.hough import HoughConfig, HoughLocalizer
+from localizers.hough.refmap import visible_segments
+from localizers.hough.tracking import match_tracking, solve_displacement
+from localizers.hough.transform import HoughTransform, LineParams, Lines, detect_lines, find_lines
 
-MAPS = Path(__file__).resolve().parent.parent / "configs" / "maps"
-GOLDEN = Path(__file__).resolve().parent / "golden"
 D_THETA = math.radians(1.0)
 D_RHO = 0.02
 
@@ -422,10 +418,10 @@ def test_an_unknown_kernel_is_refused_by_the_matching_functions(index: int) -> N
 
 
 def test_cached_kernels_are_dropped_when_the_geometry_changes(tmp_path: Path) -> None:
-    from localizers.hough_kernels import drop_stale_cache
+    from localizers.hough._kernels import drop_stale_cache
 
-    cached = [tmp_path / "hough_kernels.vote_kernel-50.py311.nbi",
-              tmp_path / "hough_kernels.vote_kernel-50.py311.1.nbc"]
+    cached = [tmp_path / "_kernels.vote_kernel-50.py311.nbi",
+              tmp_path / "_kernels.vote_kernel-50.py311.1.nbc"]
     other = tmp_path / "geometry.wrap_angle_array-64.py311.nbi"
     for f in [*cached, other]:
         f.write_bytes(b"x")
@@ -438,7 +434,7 @@ def test_cached_kernels_are_dropped_when_the_geometry_changes(tmp_path: Path) ->
     assert all(f.exists() for f in cached)
     assert drop_stale_cache(tmp_path, "digest-2")  # fusion/geometry.py changed: dropped
     assert not any(f.exists() for f in cached)
-    assert (tmp_path / "hough_kernels.geometry-stamp").read_text() == "digest-2"
+    assert (tmp_path / "_kernels.geometry-stamp").read_text() == "digest-2"
 
 
 def test_the_compiled_matching_refuses_wrong_shapes() -> None:
@@ -472,7 +468,7 @@ def test_vote_peaks_kernel_equals_vote_then_find_peaks(
     """The fused voting (points as the outer loop, maxima among the cells that reached
     ``min_votes``) gives the peaks of the full grid, in the same order, and zeroes its
     buffer (of the transform's type for that many points) again."""
-    from localizers import hough_kernels as hk
+    from localizers.hough import _kernels as hk
 
     pts = np.ascontiguousarray(scene(seed, n_lines, n_outliers, 0.01) + np.array(shift))
     ht = HoughTransform(D_THETA, D_RHO)
@@ -498,7 +494,7 @@ def test_vote_peaks_kernel_equals_vote_then_find_peaks(
 def test_lines_kernel_takes_the_grid_of_k_rho_for(seed: int, n: int, scale: float) -> None:
     """The half width the fused kernel computes is :meth:`HoughTransform.k_rho_for`'s,
     and a scratch buffer too small for it is reported, not written."""
-    from localizers import hough_kernels as hk
+    from localizers.hough import _kernels as hk
 
     rng = np.random.default_rng(seed)
     pts = np.ascontiguousarray(rng.normal(0.0, scale, (n, 2)))
@@ -521,7 +517,7 @@ def test_a_buffer_that_cannot_count_the_points_is_reported_not_written() -> None
     transform hands out ``uint32`` counters for that many points. Up to 65535 points the
     counters are one type (one compilation of each kernel), and 300 points on one line
     put their 300 votes in one cell, as the numpy lines have them."""
-    from localizers import hough_kernels as hk
+    from localizers.hough import _kernels as hk
 
     ht = HoughTransform(D_THETA, D_RHO)
     iprm, fprm = ht.packed_params(LineParams())
@@ -570,7 +566,7 @@ def test_recorded_scans_give_the_full_grid_peaks_and_lines(log: str, map_name: s
     :func:`find_peaks_kernel`), the same cells in the same order, ties included, and the
     per-cycle lines are the full-grid compiled path's bit for bit and the numpy
     reference's to rounding."""
-    from localizers import hough_kernels as hk
+    from localizers.hough import _kernels as hk
 
     loc = HoughLocalizer("hough", HoughConfig(), load_map(MAPS / f"{map_name}.yaml"))
     ht, params = loc.transform, loc.line_params
@@ -615,8 +611,8 @@ def test_in_runs_rows_equals_numpy(
 ) -> None:
     """The runs of the compiled refinement (an insertion sort from the scan order) are
     numpy's (a lexsort), whatever the order of the points along the line."""
-    from localizers import hough as h
-    from localizers import hough_kernels as hk
+    from localizers.hough import _kernels as hk
+    from localizers.hough import transform as h
 
     rng = np.random.default_rng(seed)
     along = np.cumsum(rng.exponential(0.1, (k, n)), axis=1)
@@ -642,8 +638,8 @@ def test_in_runs_rows_equals_numpy(
 def test_unshared_of_equals_numpy(seed: int, k: int, n: int, max_shared: float) -> None:
     """The side-lobe rule on a subset of rows, without copying them: numpy's
     ``_unshared`` of ``w[rows]``, ties of inliers and of votes included."""
-    from localizers import hough as h
-    from localizers import hough_kernels as hk
+    from localizers.hough import _kernels as hk
+    from localizers.hough import transform as h
 
     rng = np.random.default_rng(seed)
     w = rng.random((k, n)) < rng.uniform(0.1, 0.9)
@@ -674,7 +670,7 @@ def test_packed_params_follow_the_params_object() -> None:
 def test_small_inverses_equal_numpy(a: list[float], d: list[float]) -> None:
     """The written-out 3 x 3 and 2 x 2 inverses of the displacement solve are
     ``np.linalg.inv`` to rounding (on well-conditioned matrices, as the solve's are)."""
-    from localizers import hough_kernels as hk
+    from localizers.hough import _kernels as hk
 
     m = np.array(a).reshape(3, 3)
     j = m @ m.T + np.diag(d)  # symmetric positive definite, as the information is
@@ -685,7 +681,7 @@ def test_small_inverses_equal_numpy(a: list[float], d: list[float]) -> None:
 
 @pytest.mark.parametrize("size", [2, 3])
 def test_a_singular_matrix_is_refused_by_the_small_inverses(size: int) -> None:
-    from localizers import hough_kernels as hk
+    from localizers.hough import _kernels as hk
 
     inv = hk._inv3 if size == 3 else hk._inv2
     with pytest.raises(np.linalg.LinAlgError, match="Matrix is singular to machine precision"):

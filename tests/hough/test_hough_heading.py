@@ -12,17 +12,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import localizers.hough_localizer as hl
+import localizers.hough.localizer as hl
 from fusion.geometry import wrap_angle
+from fusion.sim.hough_scans import simulate_scan
 from fusion.types import FieldMap, ReportStatus, Segment
-from localizers.hough_localizer import HoughConfig, HoughLocalizer
-from localizers.hough_match import (
-    Match,
-    build_reference,
-    simulate_scan,
-    visible_segments,
-    vote_heading,
-)
+from localizers.hough import HoughConfig, HoughLocalizer
+from localizers.hough.refmap import build_reference, visible_segments
+from localizers.hough.tracking import Match, vote_heading
 
 TRUE = np.array([0.5, 0.8, 0.3])
 WIDE = np.diag([0.1**2, 0.1**2, math.radians(20.0) ** 2])

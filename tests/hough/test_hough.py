@@ -4,16 +4,16 @@ from __future__ import annotations
 
 import math
 
+import cv2
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from fusion.geometry import normalize_lines
-from localizers.hough import (
+from localizers.hough.transform import (
     HoughTransform,
     LineParams,
-    cv2_lines,
     detect_lines,
     find_peaks,
     line_difference,
@@ -189,7 +189,12 @@ def test_maxima_agree_with_opencv() -> None:
     ht = HoughTransform(D_THETA, D_RHO)
     acc = ht.vote(pts)
     mine = find_peaks(acc, min_votes=25, min_relative=0.0, radius_theta=3, radius_rho=3)
-    theirs = cv2_lines(pts, ht.d_theta, ht.d_rho, acc.k_rho, threshold=24, lines_max=200)
+    half = acc.k_rho * ht.d_rho
+    found = cv2.HoughLinesPointSet(
+        np.asarray(pts, dtype=np.float32).reshape(-1, 1, 2), 200, 24, -half, half, ht.d_rho,
+        0.0, math.pi, ht.d_theta,
+    )
+    theirs = np.asarray(found, dtype=np.float64).reshape(-1, 3)  # (votes, rho, theta)
     assert len(mine) >= 3
     for n, r, v in zip(mine.n[:3], mine.r[:3], mine.votes[:3], strict=True):
         th, rh = acc.theta_of(n), acc.rho_of(r)

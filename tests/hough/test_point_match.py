@@ -1,4 +1,4 @@
-"""The point-to-segment refinement (localizers.point_match) and the Hough localizer's
+"""The point-to-segment refinement (localizers.hough.refine) and the Hough localizer's
 ``refine`` step (docs/hough.md, "Point refinement")."""
 
 from __future__ import annotations
@@ -13,14 +13,15 @@ from hypothesis import strategies as st
 from pydantic import ValidationError
 from scenes import room
 
-import localizers.hough_localizer as hl
-import localizers.point_match as pm
+import localizers.hough.localizer as hl
+import localizers.hough.refine as pm
 from fusion.geometry import inverse, transform_points, wrap_angle
+from fusion.sim.hough_scans import simulate_scan
 from fusion.sim.raycast import point_segment_distance
 from fusion.types import FieldMap, Pose, Report, ReportStatus, Segment
-from localizers.hough_localizer import HoughConfig, HoughLocalizer
-from localizers.hough_match import build_reference, simulate_scan
-from localizers.point_match import refine_pose, segment_field
+from localizers.hough import HoughConfig, HoughLocalizer
+from localizers.hough.refine import refine_pose, segment_field
+from localizers.hough.refmap import build_reference
 
 SCHEDULE = (0.3, 0.2, 0.1, 0.1, 0.05, 0.05)
 

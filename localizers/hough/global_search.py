@@ -1,0 +1,897 @@
+"""Global matching (Iocchi & Nardi, section 3.3): ranked pose candidates with no prior.
+
+Hypotheses from pairs of scan lines and reference lines (:func:`hypotheses`), from single
+lines swept along the reference lines (:func:`sweep_hypotheses`) or at a known heading
+(:func:`heading_hypotheses`), scored (:mod:`localizers.hough.scoring`), refined by
+tracking from each (:mod:`localizers.hough.tracking`) and, for partial fixes, moved along
+their free direction to the shift that explains the scan best (:func:`search_along`).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fusion.geometry import (
+    transform_points,
+    transform_points_by,
+    wrap_angle,
+    wrap_angle_array,
+    wrap_half_turn,
+)
+from fusion.types import FloatArray
+from localizers.hough._kernel_args import compiled
+from localizers.hough.refmap import ReferenceMap, visible_segments
+from localizers.hough.scoring import (
+    NearGrid,
+    coarse_scores,
+    score_pose,
+    score_poses,
+    shorten_factor,
+)
+from localizers.hough.tracking import Displacement, Match, match_tracking, solve_displacement
+from localizers.hough.transform import Lines, line_difference
+
+BoolArray = NDArray[np.bool_]
+
+
+def _at_heading(angles: FloatArray, heading: tuple[float, float]) -> NDArray[np.bool_]:
+    """Which ``angles`` (radians, any shape) lie within ``heading``'s tolerance of its
+    heading (``(heading, tolerance)``, radians), modulo a full turn."""
+    return np.asarray(np.abs(wrap_angle_array(angles - heading[0])) <= heading[1])
+
+
+def hypotheses(
+    ref: ReferenceMap,
+    lines: Lines,
+    max_lines: int = 6,
+    angle_tol: float = math.radians(3),
+    min_pair_angle: float = math.radians(15),
+    margin: float = 0.5,
+) -> FloatArray:
+    """Pose hypotheses from pairs of non-parallel scan lines matched to reference pairs.
+
+    For scan lines ``i, j`` (of the ``max_lines`` with most inliers) and reference lines
+    ``a, b`` whose angle difference agrees within ``angle_tol``, and each of the two
+    orientations of line ``i``: the heading is ``alpha_a - theta_i`` (plus ``pi``), the
+    orientation of ``j`` follows, and the position solves the two distance equations.
+
+    Returns
+    -------
+    ndarray, shape (H, 3)
+        Poses in the ``field`` frame inside the map's bounds (plus ``margin`` metres).
+    """
+    k = min(len(lines), int(max_lines))
+    if k < 2 or len(ref.pair_a) == 0:
+        return np.zeros((0, 3))
+    ii, jj = np.triu_indices(k, 1)
+    d_obs = wrap_half_turn(lines.theta[jj] - lines.theta[ii])
+    ok = np.abs(d_obs) >= min_pair_angle
+    ii, jj, d_obs = ii[ok], jj[ok], d_obs[ok]
+    agree = np.abs(wrap_half_turn(d_obs[:, None] - ref.pair_delta[None, :])) <= angle_tol
+    oi, pi = np.nonzero(agree)
+    if len(oi) == 0:
+        return np.zeros((0, 3))
+    i, j = ii[oi], jj[oi]
+    ga, gb = ref.pair_a[pi], ref.pair_b[pi]
+    out = []
+    for flip_i in (False, True):
+        phi = ref.line_alpha[ga] - lines.theta[i] + (math.pi if flip_i else 0.0)
+        rho_i = -lines.rho[i] if flip_i else lines.rho[i]
+        phi_j = ref.line_alpha[gb] - lines.theta[j]
+        flip_j = np.abs(wrap_angle_array(phi - phi_j)) > 0.5 * math.pi
+        rho_j = np.where(flip_j, -lines.rho[j], lines.rho[j])
+        phi_j = phi_j + np.where(flip_j, math.pi, 0.0)
+        # heading: the mean of the two lines' headings
+        phi = wrap_angle_array(phi + 0.5 * wrap_angle_array(phi_j - phi))
+        ca, sa = np.cos(ref.line_alpha[ga]), np.sin(ref.line_alpha[ga])
+        cb, sb = np.cos(ref.line_alpha[gb]), np.sin(ref.line_alpha[gb])
+        ra = ref.line_d[ga] - rho_i
+        rb = ref.line_d[gb] - rho_j
+        det = ca * sb - sa * cb
+        x = (ra * sb - sa * rb) / det
+        y = (ca * rb - ra * cb) / det
+        out.append(np.stack([x, y, phi], axis=1))
+    hyp = np.vstack(out)
+    return _inside_bounds(ref, hyp, margin)
+
+
+def _direction_lines(lines: Lines, n_dirs: int, sin_min: float) -> list[int]:
+    """Indices of the strongest scan line of each of up to ``n_dirs`` directions: in the
+    lines' order (most inliers first), each at least ``asin(sin_min)`` across those
+    taken before it."""
+    first: list[int] = []
+    for k in range(len(lines)):  # a few lines
+        if len(first) >= int(n_dirs):
+            break
+        if all(abs(math.sin(float(lines.theta[k] - lines.theta[j]))) >= sin_min for j in first):
+            first.append(k)
+    return first
+
+
+def _inside_bounds(ref: ReferenceMap, hyp: FloatArray, margin: float) -> FloatArray:
+    """The poses of ``hyp`` (H, 3), ``field`` frame, within the map's bounds plus
+    ``margin`` metres."""
+    xmin, ymin, xmax, ymax = ref.bounds
+    inside = (
+        (hyp[:, 0] >= xmin - margin)
+        & (hyp[:, 0] <= xmax + margin)
+        & (hyp[:, 1] >= ymin - margin)
+        & (hyp[:, 1] <= ymax + margin)
+    )
+    return np.asarray(hyp[inside], dtype=np.float64)
+
+
+CANDIDATE_MIN_DIST_M = 0.3
+"""Candidates closer than this (metres) are one pose (:func:`distinct_pose`); at a heading
+prior a partial candidate's position along its line must be the only one fitting the
+points to this many metres, otherwise it is dropped (the engine's hypothesis match
+distance, ``EngineOptions.hypothesis_match_m``, is the same figure)."""
+
+SWEEP_MIN_CROSS_ANGLE = math.radians(20.0)
+"""Scan lines of one direction, for the sweeps: those within this angle of parallel."""
+
+
+def sweep_hypotheses(
+    ref: ReferenceMap,
+    lines: Lines,
+    points: FloatArray,
+    n_dirs: int = 2,
+    tol: float = 0.05,
+    min_cross_angle: float = SWEEP_MIN_CROSS_ANGLE,
+    min_votes: int = 4,
+    peaks: int = 2,
+    margin: float = 0.5,
+    far_lines: bool = False,
+    min_rho_sep: float = 0.3,
+    far_peaks: int = 1,
+    heading: tuple[float, float] | None = None,
+) -> FloatArray:
+    """Pose hypotheses from one scan line and the points, for scans without a second line.
+
+    A scan line matched to a reference line ``(alpha, d)`` (either orientation) fixes the
+    heading and the position across the line: the robot is on a line of the ``field``
+    frame, ``t = t0 + s u`` with ``u = (-sin alpha, cos alpha)``. The remaining ``s`` is
+    voted for by the points, a one-dimensional Hough transform: a point ``q`` (``field``
+    frame at ``s = 0``) lies on a map segment of normal ``n_m`` (at least
+    ``min_cross_angle`` from the line) at ``s = (d_m - n_m . q) / (n_m . u)``, counted
+    when it then falls on the segment's extent (plus ``tol``). Votes go to bins of ``tol``
+    metres, summed over three bins; the ``peaks`` best of each line pair (0.3 m apart, at
+    least ``min_votes``) are hypotheses. Short walls across the line (a cabinet, a door
+    jamb) fix the pose even when too few of their points make a scan line.
+
+    The scan lines used are the strongest of each direction (``n_dirs`` directions at least
+    ``min_cross_angle`` apart); the inliers of the scan lines parallel to it do not vote
+    (they cannot fix ``s``). Only reference lines whose span is at least the scan line's
+    extent (less 1 m: a line's inliers may run past a corner) are tried.
+
+    With ``far_lines``, each direction also sweeps the farthest scan line parallel to its
+    strongest one (``|rho|`` largest, of those whose distance differs by more than
+    ``min_rho_sep`` metres), with ``far_peaks`` peaks per line pair: the strongest line
+    may be an occluder, or a short wall merged with occluder points, that the span test
+    refuses for its wall, while occluders stand in front of the walls, not behind them.
+
+    Parameters
+    ----------
+    ref : ReferenceMap
+    lines : Lines
+        Scan lines, ``base`` frame, strongest first.
+    points : ndarray, shape (N, 2)
+        The scan points the lines were found in, ``base`` frame, metres.
+    n_dirs : int
+    tol : float
+        Metres.
+    min_cross_angle : float
+        Radians.
+    min_votes, peaks : int
+    margin : float
+        Metres.
+    far_lines : bool
+    min_rho_sep : float
+        Metres.
+    far_peaks : int
+    heading : (float, float), optional
+        A heading prior, ``field`` frame: the heading and the tolerance, radians; only the
+        line pairs whose heading is within the tolerance of it vote.
+
+    Returns
+    -------
+    ndarray, shape (H, 3)
+        Poses in the ``field`` frame inside the map's bounds (plus ``margin`` metres).
+    """
+    if len(lines) == 0 or len(points) == 0 or ref.n_lines == 0:
+        return np.zeros((0, 3))
+    sin_min = math.sin(min_cross_angle)
+    first = _direction_lines(lines, n_dirs, sin_min)
+    chosen = list(first)
+    if far_lines:
+        # the strongest line may be an occluder (or merged with one) that no wall fits:
+        # also the farthest line parallel to it (occluders stand in front of the walls)
+        for k in first:
+            cand = np.flatnonzero(
+                (np.abs(np.sin(lines.theta - lines.theta[k])) < sin_min)
+                & (np.abs(lines.rho) > abs(float(lines.rho[k])) + min_rho_sep)
+                & ~np.isin(np.arange(len(lines)), chosen)
+            )
+            if len(cand):
+                chosen.append(int(cand[np.argmax(np.abs(lines.rho[cand]))]))
+    xmin, ymin, xmax, ymax = ref.bounds
+    s_max = math.hypot(xmax - xmin, ymax - ymin) + 2 * margin
+    n_bins = math.ceil(2 * s_max / tol) + 1
+    mc, ms = np.cos(ref.seg_alpha), np.sin(ref.seg_alpha)
+    sep = max(1, round(0.3 / tol))
+    out: list[FloatArray] = []
+    for k in chosen:
+        ext = float(lines.u_max[k] - lines.u_min[k])
+        gg = np.flatnonzero(ref.line_span >= ext - 1.0)
+        parallel = np.abs(np.sin(lines.theta - lines.theta[k])) < sin_min
+        pts = points[~np.any(lines.inliers[parallel], axis=0)]
+        if len(gg) == 0 or len(pts) == 0:
+            continue
+        gg = np.concatenate([gg, gg])
+        flip = np.repeat([False, True], len(gg) // 2)
+        alpha = ref.line_alpha[gg]
+        ca, sa = np.cos(alpha), np.sin(alpha)
+        phi = wrap_angle_array(alpha - lines.theta[k] + np.where(flip, math.pi, 0.0))
+        if heading is not None:
+            near = _at_heading(phi, heading)
+            if not near.any():
+                continue
+            gg, flip, alpha, ca, sa, phi = gg[near], flip[near], alpha[near], ca[near], \
+                sa[near], phi[near]
+        off = ref.line_d[gg] - np.where(flip, -lines.rho[k], lines.rho[k])  # n . t
+        # the points at s = 0, field frame, (F, N)
+        qx, qy = transform_points_by(np.column_stack([off * ca, off * sa, phi]), pts)
+        nu = -sa[:, None] * mc + ca[:, None] * ms  # n_m . u, (F, S)
+        across = np.abs(nu) >= sin_min
+        fs_f, fs_s = np.nonzero(across)  # the (family, segment) pairs that can vote
+        if len(fs_f) == 0:
+            continue
+        # (P, N): s of every point on each such segment, and its place along the segment
+        s_val = (
+            ref.seg_d[fs_s, None] - qx[fs_f] * mc[fs_s, None] - qy[fs_f] * ms[fs_s, None]
+        ) / nu[fs_f, fs_s][:, None]
+        uu = sa[fs_f] * ms[fs_s] + ca[fs_f] * mc[fs_s]  # u . u_m
+        along = -qx[fs_f] * ms[fs_s, None] + qy[fs_f] * mc[fs_s, None] + s_val * uu[:, None]
+        b = np.floor((s_val + s_max) / tol).astype(np.intp)
+        ok = (
+            (along >= ref.seg_u0[fs_s, None] - tol)
+            & (along <= ref.seg_u1[fs_s, None] + tol)
+            & (b >= 0)
+            & (b < n_bins)
+        )
+        pi, ni = np.nonzero(ok)
+        if len(pi) == 0:
+            continue
+        n_fam = len(gg)
+        fb = fs_f[pi] * n_bins + b[pi, ni]
+        hist = np.bincount(fb, minlength=n_fam * n_bins).reshape(n_fam, n_bins)
+        hist = hist.astype(np.float64)
+        smooth = hist.copy()
+        smooth[:, 1:] += hist[:, :-1]
+        smooth[:, :-1] += hist[:, 1:]
+        cols = np.arange(n_bins)
+        for _ in range(int(peaks) if k in first else int(far_peaks)):
+            best = np.argmax(smooth, axis=1)
+            good = np.flatnonzero(smooth[np.arange(n_fam), best] >= min_votes)
+            if len(good) == 0:
+                break
+            bi = best[good]
+            # the votes' centroid over the three bins gives s within a bin
+            w_lo = hist[good, np.maximum(bi - 1, 0)]
+            w_mid = hist[good, bi]
+            w_hi = hist[good, np.minimum(bi + 1, n_bins - 1)]
+            centre = (bi + 0.5) + (w_hi - w_lo) / np.maximum(w_lo + w_mid + w_hi, 1e-12)
+            s_hat = centre * tol - s_max
+            f = good
+            px = off[f] * ca[f] - s_hat * sa[f]
+            py = off[f] * sa[f] + s_hat * ca[f]
+            out.append(np.column_stack([px, py, phi[f]]))
+            smooth[good] = np.where(np.abs(cols[None, :] - bi[:, None]) <= sep, -1.0, smooth[good])
+    if not out:
+        return np.zeros((0, 3))
+    return _inside_bounds(ref, np.vstack(out), margin)
+
+
+def heading_hypotheses(
+    ref: ReferenceMap,
+    lines: Lines,
+    points: FloatArray,
+    heading: tuple[float, float],
+    max_lines: int = 6,
+    angle_tol: float = math.radians(3),
+    min_pair_angle: float = math.radians(15),
+    sweep_peaks: int = 8,
+    far_lines: bool = True,
+    n_dirs: int = 2,
+    margin: float = 0.5,
+) -> FloatArray:
+    """Pose hypotheses at a known heading (a compass's), from as little as one scan line.
+
+    With the heading known, a scan line matched to a reference line of the same
+    orientation fixes the position across that line; the pose is on a line of the
+    ``field`` frame, one-dimensional. Three sources, each kept only within the
+    tolerance of the heading:
+
+    1. :func:`hypotheses` from pairs of scan lines (position fixed);
+    2. :func:`sweep_hypotheses` of the reference lines at that heading (the position
+       along the line voted by the points off it: short walls across);
+    3. for the strongest line of each of ``n_dirs`` directions, each reference line at
+       that heading, with the scan line's middle at the middle of the reference line's
+       segments: a start from which the refinement fixes the position across and the
+       search along the line (:func:`search_along`: where the line ends, a gap, a line
+       across) the rest.
+
+    Parameters
+    ----------
+    ref, lines : as in :func:`hypotheses`
+    points : ndarray, shape (N, 2)
+        The scan, ``base`` frame, metres.
+    heading : (float, float)
+        The heading, ``field`` frame, and the tolerance, radians.
+    max_lines, angle_tol, min_pair_angle : as in :func:`hypotheses`
+    sweep_peaks, far_lines : as ``peaks`` and ``far_lines`` of :func:`sweep_hypotheses`
+    n_dirs : int
+        Directions of scan lines used by 2. and 3.
+    margin : float
+        Metres.
+
+    Returns
+    -------
+    ndarray, shape (H, 3)
+        Poses in the ``field`` frame inside the map's bounds (plus ``margin`` metres).
+    """
+    h0, tol = float(heading[0]), float(heading[1])
+    if len(lines) == 0 or ref.n_lines == 0:
+        return np.zeros((0, 3))
+    pairs = hypotheses(ref, lines, max_lines, angle_tol, min_pair_angle, margin)
+    pairs = pairs[_at_heading(pairs[:, 2], (h0, tol))]
+    swept = sweep_hypotheses(
+        ref, lines, points, n_dirs, peaks=sweep_peaks, margin=margin, far_lines=far_lines,
+        heading=(h0, tol),
+    )
+    first = _direction_lines(lines, n_dirs, math.sin(SWEEP_MIN_CROSS_ANGLE))
+    starts: list[FloatArray] = []
+    for k in first:
+        for flip in (False, True):
+            phi = wrap_angle_array(ref.line_alpha - lines.theta[k] + (math.pi if flip else 0.0))
+            g = np.flatnonzero(_at_heading(phi, (h0, tol)))
+            if len(g) == 0:
+                continue
+            ca, sa = np.cos(ref.line_alpha[g]), np.sin(ref.line_alpha[g])
+            off = ref.line_d[g] - (-lines.rho[k] if flip else lines.rho[k])
+            # the scan line's middle along the reference line: turned by phi, the scan
+            # line's direction is the reference line's (reversed when flipped)
+            um = 0.5 * float(lines.u_min[k] + lines.u_max[k])
+            along_mid = -um if flip else um
+            s_start = ref.line_uc[g] - along_mid
+            starts.append(np.column_stack(
+                [off * ca - s_start * sa, off * sa + s_start * ca, phi[g]]))
+    # pairs and swept are inside the bounds already (hypotheses, sweep_hypotheses)
+    return np.vstack([pairs, swept, *(_inside_bounds(ref, h, margin) for h in starts)])
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Candidate:
+    """A ranked pose of global matching.
+
+    Attributes
+    ----------
+    pose : ndarray, shape (3,)
+        ``field`` frame, metres and radians.
+    score : float
+        Fraction of the scan's points within the score tolerance of a map segment.
+    displacement : Displacement
+        The refined fit behind ``pose``.
+    match : Match
+    """
+
+    pose: FloatArray
+    score: float
+    displacement: Displacement
+    match: Match
+
+
+def distinct_pose(poses: list[FloatArray], p: FloatArray, min_dist: float = CANDIDATE_MIN_DIST_M,
+                  min_angle: float = math.radians(10)) -> bool:
+    """Whether ``p`` (shape (3,), ``field`` frame) is distinct from every pose of ``poses``
+    as a global candidate: at least ``min_dist`` metres or ``min_angle`` radians away."""
+    for q in poses:
+        if (
+            math.hypot(float(p[0] - q[0]), float(p[1] - q[1])) < min_dist
+            and abs(wrap_angle(float(p[2] - q[2]))) < min_angle
+        ):
+            return False
+    return True
+
+
+def global_candidates(
+    ref: ReferenceMap,
+    lines: Lines,
+    points: FloatArray,
+    max_range: float,
+    coarse_points: int = 60,
+    coarse_tol: float = 0.15,
+    score_tol: float = 0.06,
+    refine: int = 12,
+    max_lines: int = 6,
+    angle_tol: float = math.radians(3),
+    min_pair_angle: float = math.radians(15),
+    min_cross_angle: float = math.radians(15),
+    gate_chi2: float = 13.8,
+    min_on_extent: float = 0.5,
+    map_sigma: float = 0.0,
+    grid: NearGrid | None = None,
+    sweep_dirs: int = 2,
+    sweep_peaks: int = 8,
+    shortlist_size: int = 32,
+    medium_points: int = 90,
+    medium_tol: float = 0.12,
+    kernel: str = "numpy",
+    swap_candidates: int = 0,
+    along_search: int = 3,
+    along_tol: float = 0.05,
+    sweep_far_lines: bool = True,
+    heading_prior: tuple[float, float] | None = None,
+) -> list[Candidate]:
+    """Global matching: ranked pose candidates for a scan, with no prior.
+
+    ``grid`` (:func:`near_grid` for ``coarse_tol``) makes the coarse scoring one lookup per
+    point, for maps with many segments; ``map_sigma`` as in :func:`match_tracking`;
+    ``kernel`` ``"compiled"`` refines with the compiled matching, solve and visibility
+    (the same results to rounding).
+
+    1. :func:`hypotheses` from pairs of scan lines and reference lines, and (with
+       ``sweep_dirs > 0``) :func:`sweep_hypotheses` from single lines, the position along
+       the line voted by the points (``sweep_peaks`` per line pair; with
+       ``sweep_far_lines`` also from the farthest line parallel to each strongest one).
+    2. Each scored on a subsample of ``coarse_points`` points: the fraction within
+       ``coarse_tol`` metres of a map segment.
+    3. The ``shortlist_size`` best distinct ones scored again (:func:`score_poses`) on
+       ``medium_points`` points within ``medium_tol``, minus the points seen through a wall.
+    4. The ``refine`` best of those are refined by tracking from them
+       (:func:`match_tracking` with a tight prior, then :func:`solve_displacement`), and
+       scored on every point with ``score_tol``. When only parallel lines match, the
+       partial fix (heading and position across the lines) is the candidate.
+    5. The ``along_search`` best partial candidates are moved along their free direction
+       to the shift that explains the scan best (:func:`search_along`: the walls'
+       extents fix it; its runs counted within ``along_tol`` metres); 0 turns this off.
+    6. The ``swap_candidates`` best try each matched scan line's parallel neighbours in
+       its place (an occluder in front of a wall gives a line parallel to the wall's).
+
+    With a ``heading_prior`` (heading and tolerance, ``field`` frame, radians) step 1 is
+    :func:`heading_hypotheses` instead (poses at that heading, from one line on), step 5
+    moves every partial candidate and keeps it only where its position along the line is
+    unique (``search_along``'s ``unique_within`` of ``CANDIDATE_MIN_DIST_M``), and only
+    candidates within the tolerance of the heading are returned.
+
+    Parameters
+    ----------
+    ref, lines : as in :func:`match_tracking`
+    points : ndarray, shape (N, 2)
+        The scan, ``base`` frame, metres.
+    max_range : float
+        Sensor range for the visibility of the refinement, metres.
+
+    Returns
+    -------
+    list of Candidate
+        Best first, distinct (0.3 m or 10 degrees apart).
+    """
+    if len(points) == 0:
+        return []
+    if heading_prior is not None:
+        hyp = heading_hypotheses(
+            ref, lines, points, heading_prior, max_lines, angle_tol, min_pair_angle,
+            sweep_peaks, sweep_far_lines,
+        )
+    else:
+        hyp = hypotheses(ref, lines, max_lines, angle_tol, min_pair_angle)
+        if sweep_dirs > 0:
+            swept = sweep_hypotheses(
+                ref, lines, points, sweep_dirs, peaks=sweep_peaks, far_lines=sweep_far_lines
+            )
+            hyp = np.vstack([hyp, swept])
+    if len(hyp) == 0:
+        return []
+    step = max(1, len(points) // max(1, int(coarse_points)))
+    sub = points[::step]
+    # all hypotheses at once: (H, n, 2) points in the field frame
+    px, py = transform_points_by(hyp, sub)
+    coarse = coarse_scores(ref, px, py, coarse_tol, grid)
+    order = np.argsort(-coarse, kind="stable")
+    shortlist: list[FloatArray] = []
+    for h in order:
+        if len(shortlist) >= max(refine, int(shortlist_size)):
+            break
+        if distinct_pose(shortlist, hyp[h]):
+            shortlist.append(hyp[h])
+    # the shortlist scored again on more points, with a tolerance for the hypotheses'
+    # error and the points seen through walls: the coarse score cannot tell a pose whose
+    # scan crosses walls
+    step_m = max(1, len(points) // max(1, int(medium_points)))
+    medium = score_poses(ref, points[::step_m], np.array(shortlist), medium_tol)
+    picked = [shortlist[i] for i in np.argsort(-medium, kind="stable")[:refine]]
+    tight = np.diag([0.05**2, 0.05**2, math.radians(3) ** 2])
+    compiled(kernel)  # a bad name fails before any work
+    match_fn = functools.partial(match_tracking, kernel=kernel)
+    solve_fn = functools.partial(solve_displacement, kernel=kernel)
+    out: list[Candidate] = []
+    for p0 in picked:
+        pose = p0
+        disp: Displacement | None = None
+        match = Match(np.zeros(0, np.intp), np.zeros(0, np.intp), np.zeros(0, bool))
+        best: Candidate | None = None
+        partial: Candidate | None = None
+        for _ in range(2):
+            vis = visible_segments(ref, pose[:2], max_range, kernel)
+            match = match_fn(
+                ref, lines, points, pose, tight, vis, gate_chi2, 0.3, min_on_extent, map_sigma
+            )
+            disp = solve_fn(ref, lines, match, pose, min_cross_angle, map_sigma)
+            # a wrong correspondence (a nearby parallel wall inside the tight gate) pulls
+            # the fit: while a residual fails the gate, drop a line, the one whose removal
+            # leaves the fit that explains the scan best (the worst residual of a fit
+            # pulled by a wrong line is often on a right one)
+            while disp is not None and len(match) > 1 and float(np.max(disp.chi2)) > gate_chi2:
+                best_drop: tuple[float, Match, Displacement | None] | None = None
+                for j in range(len(match)):
+                    keep = np.delete(np.arange(len(match)), j)
+                    m_j = Match(match.obs[keep], match.ref[keep], match.flip[keep])
+                    d_j = solve_fn(ref, lines, m_j, pose, min_cross_angle, map_sigma)
+                    sc_j = (
+                        -math.inf if d_j is None else score_pose(ref, points, d_j.pose, score_tol)
+                    )
+                    if best_drop is None or sc_j > best_drop[0]:
+                        best_drop = (sc_j, m_j, d_j)
+                assert best_drop is not None
+                _, match, disp = best_drop
+            if disp is not None and not disp.full and best is None and partial is None:
+                sc = score_pose(ref, points, disp.pose, score_tol)
+                partial = Candidate(disp.pose, sc, disp, match)
+            if disp is None or not disp.full:
+                break
+            if best is not None and np.array_equal(match.obs, best.match.obs) and (
+                np.array_equal(match.ref, best.match.ref)
+            ):
+                break  # the same lines again: the same fit (the model is linear)
+            pose = disp.pose
+            # keep the refinement that explains the scan best (each pass may also worsen)
+            sc = score_pose(ref, points, disp.pose, score_tol)
+            if best is None or sc > best.score:
+                best = Candidate(disp.pose, sc, disp, match)
+        if best is None:
+            # only parallel lines matched (a corridor, or the cross walls too short for a
+            # line): the partial fix, heading and position across the lines, is the
+            # candidate; along them the pose stays as the hypothesis put it
+            best = partial
+        if best is not None:
+            out.append(best)
+    if heading_prior is not None:
+        # at a known heading one line is often all there is: a partial candidate is kept
+        # only where the points fix the position along its line, and only there
+        out = _search_partials(ref, points, out, score_tol, len(out), along_tol,
+                               unique_within=CANDIDATE_MIN_DIST_M)
+    elif along_search > 0:
+        out = _search_partials(ref, points, out, score_tol, along_search, along_tol)
+    out.sort(key=lambda cand: -cand.score)
+    # an occluder a few centimetres in front of a wall gives a line parallel to the wall's,
+    # often the stronger one, and the refinement matches it: for the best candidates, try
+    # each matched line's parallel neighbours in its place and keep the fit that explains
+    # the scan best
+    for i, cand in enumerate(out[: max(0, int(swap_candidates))]):
+        out[i] = _swap_parallel(ref, lines, points, cand, min_cross_angle, map_sigma,
+                                score_tol, solve_fn)
+    out.sort(key=lambda cand: -cand.score)
+    if heading_prior is not None:
+        out = [k for k in out if bool(_at_heading(np.asarray(k.pose[2]), heading_prior))]
+    distinct: list[Candidate] = []
+    for cand in out:
+        if distinct_pose([d.pose for d in distinct], cand.pose):
+            distinct.append(cand)
+    return distinct
+
+
+def _safe(c: FloatArray) -> FloatArray:
+    """``c`` with its zeros (``|c| < 1e-12``) replaced by ``1e-12``: a bound divided by it
+    is then far outside any map (all or nothing, as the exact limit), with no branch."""
+    return np.where(np.abs(c) < 1e-12, 1e-12, c)
+
+
+def _near_intervals(
+    q: FloatArray, u: FloatArray, a: FloatArray, b: FloatArray, r: float
+) -> tuple[FloatArray, FloatArray]:
+    """For points ``q`` (N, 2) moved by ``s u``: the shifts at which each is within ``r`` of
+    the line of each segment ``a -> b`` (S, 2 each) and within its extent plus ``r``
+    (:func:`coarse_scores`' test), (N, S) each; empty as ``lo >= hi``."""
+    e = b - a
+    length = np.maximum(np.sqrt(np.einsum("sk,sk->s", e, e)), 1e-12)
+    eh = e / length[:, None]
+    m = np.stack([-eh[:, 1], eh[:, 0]], axis=1)
+    inv_t = 1.0 / _safe(eh @ u)  # (S,)
+    inv_n = 1.0 / _safe(m @ u)
+    t0 = q @ eh.T - np.einsum("sk,sk->s", a, eh)  # (N, S) along, at s = 0
+    n0 = q @ m.T - np.einsum("sk,sk->s", a, m)  # across
+    ta, tb = (-r - t0) * inv_t, (length + r - t0) * inv_t
+    na, nb = (-r - n0) * inv_n, (r - n0) * inv_n
+    lo = np.maximum(np.minimum(ta, tb), np.minimum(na, nb))
+    hi = np.minimum(np.maximum(ta, tb), np.maximum(na, nb))
+    return lo, hi
+
+
+def _crossing_intervals(
+    x0: FloatArray, v: FloatArray, u: FloatArray, wa: FloatArray, wb: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """For the rays ``x0 -> x0 + v`` (``v`` (N, 2)) moved by ``s u``: the shifts at which
+    each crosses each wall ``wa -> wb`` (W, 2 each), (N, W) each; empty as ``lo >= hi``.
+
+    Along ``u`` (``x``) and across it (``y``): a moved ray meets the wall where both have
+    the same ``y``, at ``s = x_wall(y) - x_ray(y)``, linear in ``y`` over the overlap of
+    their ``y`` ranges, so the interval spans its values at the overlap's two ends."""
+    nu = np.array([-u[1], u[0]])
+    vx, vy = v @ u, _safe(v @ nu)  # (N,)
+    y0, rx0 = float(x0 @ nu), float(x0 @ u)
+    ax, ay = wa @ u, wa @ nu  # (W,)
+    bx, by_ = wb @ u, wb @ nu
+    dy = _safe(by_ - ay)
+    kw = (bx - ax) / dy  # dx/dy of each wall
+    kr = vx / vy  # of each ray
+    r_lo, r_hi = np.minimum(y0, y0 + vy), np.maximum(y0, y0 + vy)
+    w_lo, w_hi = np.minimum(ay, ay + dy), np.maximum(ay, ay + dy)
+    y1 = np.maximum(r_lo[:, None], w_lo[None, :])  # (N, W)
+    y2 = np.minimum(r_hi[:, None], w_hi[None, :])
+    f1 = (ax + (y1 - ay) * kw) - (rx0 + (y1 - y0) * kr[:, None])
+    f2 = (ax + (y2 - ay) * kw) - (rx0 + (y2 - y0) * kr[:, None])
+    miss = (y1 > y2) | (np.einsum("nk,nk->n", v, v) < 1e-24)[:, None]
+    return np.where(miss, np.inf, np.minimum(f1, f2)), np.maximum(f1, f2)
+
+
+def _coverage(lo: FloatArray, hi: FloatArray, s0: float, step: float, n_bins: int) -> FloatArray:
+    """How many rows' union of intervals (N, K) covers each bin centre
+    ``s0 + (k + 0.5) step``, (n_bins,).
+
+    The intervals in the bins' range, offset by row (so that one sort groups them by
+    row and orders each row's), each add only what they reach beyond the ones before."""
+    span = n_bins * step
+    lo_c = np.maximum(lo, s0 - step)
+    hi_c = np.minimum(hi, s0 + span + step)
+    row, col = np.nonzero(hi_c > lo_c)
+    if len(row) == 0:
+        return np.zeros(n_bins)
+    off = row * (span + 4.0 * step)
+    a0 = lo_c[row, col] - s0 + off
+    b0 = hi_c[row, col] - s0 + off
+    order = np.argsort(a0, kind="stable")
+    a0, b0, off = a0[order], b0[order], off[order]
+    reach = np.maximum.accumulate(b0)
+    before = np.concatenate([[-np.inf], reach[:-1]])
+    a = np.maximum(a0, before) - off
+    b = np.maximum(b0, before) - off
+    k0 = np.clip(np.ceil(a / step - 0.5), 0, n_bins).astype(np.intp)
+    k1 = np.clip(np.floor(b / step - 0.5), -1, n_bins - 1).astype(np.intp)
+    ok = (b > a) & (k0 <= k1)
+    diff = np.bincount(k0[ok], minlength=n_bins + 1) - np.bincount(k1[ok] + 1, minlength=n_bins + 1)
+    return np.asarray(np.cumsum(diff[:n_bins]), dtype=np.float64)
+
+
+def search_along(
+    ref: ReferenceMap,
+    points: FloatArray,
+    pose: FloatArray,
+    normal: FloatArray,
+    tol: float,
+    step: float = 0.01,
+    margin: float = 0.5,
+    score: float | None = None,
+    along_tol: float | None = None,
+    unique_within: float | None = None,
+    unique_margin: float = 0.05,
+) -> tuple[FloatArray, float]:
+    """The best pose along the line a partial fix leaves free, by the points' score.
+
+    A partial fix (only parallel lines matched) fixes the heading and the position across
+    the lines, not along them; but their extents do: where a wall ends, a door gap, a
+    short wall across. This is :func:`score_pose` of the poses ``pose + s u``
+    (``u = (-normal_y, normal_x)``, the same heading), every ``step`` metres of ``s`` over
+    the map's bounds (plus ``margin``), computed exactly without scoring each pose: a
+    point moved along ``u`` is within ``tol`` of a segment over one interval of ``s`` (the
+    segment's capsule is convex), and its ray (shortened by ``tol``) crosses a wall over
+    one interval too; the score is the number of points covered by their near intervals
+    minus the number covered by their crossing intervals, over the points. It is flat
+    while every point stays on its segment, so the result is the middle of the best
+    score's run of shifts (of the best runs, the one nearest ``pose``).
+
+    The runs may be counted with a tighter tolerance, ``along_tol``: occluder points a
+    few centimetres in front of a hidden wall make a run beside the true one with
+    ``tol``, fewer of them with a tighter band (2 cm noise keeps the wall points in it).
+    The shift found is kept only when its :func:`score_pose` with ``tol`` is better.
+
+    With ``unique_within`` the shift must also be the only one: when a shift farther than
+    that (metres) from the one found counts within ``unique_margin`` (a fraction of the
+    points) as many points (a line whose ends are out of view fits a range of shifts;
+    two places along it may fit alike), the result is ``pose`` with the score ``-inf``:
+    the position along the line is not determined.
+
+    Parameters
+    ----------
+    ref : ReferenceMap
+    points : ndarray, shape (N, 2)
+        The scan, ``base`` frame, metres.
+    pose : ndarray, shape (3,)
+        The partial fix, ``field`` frame, metres and radians.
+    normal : ndarray, shape (2,)
+        Its observed direction of position (unit, ``field`` frame).
+    tol : float
+        Score tolerance, metres.
+    step, margin : float
+        Metres.
+    score : float, optional
+        :func:`score_pose` of ``pose`` with ``tol`` when the caller has it.
+    along_tol : float, optional
+        Metres; ``tol`` when not given.
+    unique_within : float, optional
+        Metres.
+    unique_margin : float
+
+    Returns
+    -------
+    pose : ndarray, shape (3,)
+        ``field`` frame, metres and radians; ``pose`` itself when no shift scores better.
+    score : float
+        Its score (the fraction of points near a segment minus those seen through a
+        wall, as :func:`score_pose` with ``tol``, to the bins' edges).
+    """
+    p0 = np.asarray(pose, dtype=np.float64)
+    base = score_pose(ref, points, p0, tol) if score is None else float(score)
+    nrm = np.asarray(normal, dtype=np.float64)
+    if len(points) == 0 or len(ref.seg_alpha) == 0 or not np.all(np.isfinite(nrm)):
+        return p0.copy(), base
+    u = np.array([-nrm[1], nrm[0]]) / max(float(np.hypot(nrm[0], nrm[1])), 1e-12)
+    # the shifts that keep the position inside the bounds: a slab per axis
+    xmin, ymin, xmax, ymax = ref.bounds
+    s_lo, s_hi = -math.inf, math.inf
+    for k, (lo, hi) in enumerate(((xmin - margin, xmax + margin), (ymin - margin, ymax + margin))):
+        if abs(u[k]) < 1e-9:
+            if not lo <= p0[k] <= hi:
+                return p0.copy(), base
+            continue
+        a, b = (lo - p0[k]) / u[k], (hi - p0[k]) / u[k]
+        s_lo, s_hi = max(s_lo, min(a, b)), min(s_hi, max(a, b))
+    n_bins = math.floor((s_hi - s_lo) / step) if s_hi > s_lo else 0
+    if n_bins < 1:
+        return p0.copy(), base
+    q = transform_points(p0, points)  # (N, 2), field frame at s = 0
+    fm = ref.field_map
+    stol = tol if along_tol is None else float(along_tol)
+    n_lo, n_hi = _near_intervals(q, u, fm.seg_start, fm.seg_end, stol)
+    count = _coverage(n_lo, n_hi, s_lo, step, n_bins)
+    if len(ref.wall_a):
+        rel = q - p0[:2]
+        dist = np.sqrt(np.einsum("nk,nk->n", rel, rel))
+        v = rel * shorten_factor(dist, stol)[:, None]
+        b_lo, b_hi = _crossing_intervals(p0[:2], v, u, ref.wall_a, ref.wall_b)
+        count = count - _coverage(b_lo, b_hi, s_lo, step, n_bins)
+    top = float(np.max(count))
+    best = np.flatnonzero(count >= top - 0.5)
+    # runs of consecutive best bins; the middle of the one nearest s = 0
+    breaks = np.flatnonzero(np.diff(best) > 1)
+    starts = np.concatenate([best[:1], best[breaks + 1]])
+    ends = np.concatenate([best[breaks], best[-1:]])
+    mids = s_lo + (0.5 * (starts + ends) + 0.5) * step
+    s_best = float(mids[np.argmin(np.abs(mids))])
+    if unique_within is not None:
+        centres = s_lo + (np.arange(n_bins) + 0.5) * step
+        rival = (count >= top - max(0.5, unique_margin * len(points))) & (
+            np.abs(centres - s_best) > unique_within)
+        if bool(np.any(rival)):
+            return p0.copy(), -math.inf
+    if stol == tol and top / len(points) <= base:
+        return p0.copy(), base
+    cand = p0.copy()
+    cand[:2] += s_best * u
+    sc = score_pose(ref, points, cand, tol)
+    return (cand, sc) if sc > base else (p0.copy(), base)
+
+
+def _search_partials(
+    ref: ReferenceMap,
+    points: FloatArray,
+    cands: list[Candidate],
+    score_tol: float,
+    limit: int,
+    along_tol: float | None = None,
+    unique_within: float | None = None,
+) -> list[Candidate]:
+    """``cands`` with each partial one moved along its free direction (:func:`search_along`,
+    with ``along_tol`` and ``unique_within``); with ``unique_within``, a searched candidate
+    whose place along its line is not unique is dropped.
+
+    Partial candidates on the same line (heading within 1 degree, the same normal, the
+    position across within 5 cm) share one search."""
+    done: list[tuple[FloatArray, FloatArray, FloatArray, float]] = []
+    out: list[Candidate] = []
+    ranked = sorted(
+        (i for i, c in enumerate(cands) if not c.displacement.full), key=lambda i: -cands[i].score
+    )
+    searched = set(ranked[: max(0, int(limit))])
+    for i, cand in enumerate(cands):
+        disp = cand.displacement
+        if i not in searched:
+            out.append(cand)
+            continue
+        n = disp.normal
+        across = float(n @ cand.pose[:2])
+        hit = None
+        for p_in, n_in, p_out, sc in done:
+            if (
+                abs(wrap_angle(float(cand.pose[2] - p_in[2]))) < math.radians(1.0)
+                and abs(float(n @ n_in)) > math.cos(math.radians(1.0))
+                and abs(across - float(n_in @ p_in[:2]) * float(np.sign(n @ n_in))) < 0.05
+            ):
+                hit = (p_out, sc)
+                break
+        if hit is None:
+            p_new, sc_new = search_along(
+                ref, points, cand.pose, n, score_tol, score=cand.score, along_tol=along_tol,
+                unique_within=unique_within,
+            )
+            done.append((cand.pose, n, p_new, sc_new))
+            hit = (p_new, sc_new)
+        p_new, sc_new = hit
+        if not math.isfinite(sc_new):
+            continue  # unique_within: its place along the line is not unique: dropped
+        # the same constraint (normal and heading unchanged), at the pose found along it
+        p_new = p_new.copy()
+        shift = p_new[:2] - cand.pose[:2]
+        p_new[:2] = cand.pose[:2] + (shift - (shift @ n) * n)
+        d = Displacement(
+            p_new, disp.cov, disp.H, disp.z, disp.R, disp.full, disp.normal,
+            disp.residual_rms, disp.chi2,
+        )
+        out.append(Candidate(p_new, sc_new, d, cand.match))
+    return out
+
+
+_SWAP_ANGLE = math.radians(3.0)
+_SWAP_RHO = 0.5
+
+
+def _swap_parallel(
+    ref: ReferenceMap,
+    lines: Lines,
+    points: FloatArray,
+    cand: Candidate,
+    min_cross_angle: float,
+    map_sigma: float,
+    score_tol: float,
+    solve_fn: Callable[..., Displacement | None],
+) -> Candidate:
+    """``cand`` with, line by line, a matched scan line replaced by an unmatched one parallel
+    to it (within 3 deg, 0.5 m) when the fit from that explains the scan better."""
+    best = cand
+    for j in range(len(cand.match)):
+        k0 = int(best.match.obs[j])
+        d_th, d_rho, _ = line_difference(lines.theta[k0], lines.rho[k0], lines.theta, lines.rho)
+        alt = np.flatnonzero((np.abs(d_th) <= _SWAP_ANGLE) & (np.abs(d_rho) <= _SWAP_RHO))
+        for k in alt.tolist():
+            if k in best.match.obs.tolist():
+                continue
+            obs = best.match.obs.copy()
+            obs[j] = k
+            flip = best.match.flip.copy()
+            # the swapped line keeps the orientation of the one it replaces
+            flip[j] = bool(flip[j]) != bool(line_difference(
+                lines.theta[k0], lines.rho[k0], lines.theta[k], lines.rho[k])[2])
+            m = Match(obs, best.match.ref.copy(), flip)
+            d = solve_fn(ref, lines, m, best.pose, min_cross_angle, map_sigma)
+            if d is None or d.full != best.displacement.full:
+                continue
+            sc = score_pose(ref, points, d.pose, score_tol)
+            if sc > best.score:
+                best = Candidate(d.pose, sc, d, m)
+    return best
