@@ -19,8 +19,8 @@ poses and scans. Scans come from :func:`fusion.sim.hough_scans.simulate_scan`:
   them still fix the position along them (the search scores the shifts along the walls);
 - the symmetric SPL field: both mirror poses among the candidates and ``ambiguous``;
 - speed: one tracking localization of 360 points at 1 deg x 2 cm; voting alone (the compiled
-  kernel the localizer runs, and the numpy reference) against
-  ``cv2.HoughLinesPointSet`` on the same points and grid, in the same run; global mode;
+  kernel the localizer runs) against ``cv2.HoughLinesPointSet`` on the same points and
+  grid, in the same run; global mode;
   line detection per scan on the recorded golden nominal RoboCup log
   (``tests/golden/nominal.jsonl.gz``), the per-cycle path against the full-grid path
   (informational).
@@ -336,7 +336,6 @@ def bench_speed(fm: FieldMap, rng: np.random.Generator, global_times: list[float
             scans.append((true, pts))
     t_track: list[float] = []
     t_vote: list[float] = []
-    t_vote_np: list[float] = []
     t_cv: list[float] = []
     ht = loc.transform
     for rep_i in range(8):
@@ -349,9 +348,6 @@ def bench_speed(fm: FieldMap, rng: np.random.Generator, global_times: list[float
             t0 = time.perf_counter()
             vote_kernel(pts, ht.cos_over_d, ht.sin_over_d, k)
             t_vote.append(time.perf_counter() - t0)
-            t0 = time.perf_counter()
-            ht.vote(pts, k)
-            t_vote_np.append(time.perf_counter() - t0)
             t0 = time.perf_counter()
             cv2_lines(pts, ht.d_theta, ht.d_rho, k, 10, 40)
             t_cv.append(time.perf_counter() - t0)
@@ -371,9 +367,6 @@ def bench_speed(fm: FieldMap, rng: np.random.Generator, global_times: list[float
         "<= 1.5",
         oks[2],
     )
-    v_np = 1e6 * float(np.median(t_vote_np))
-    print(f"  (voting: the compiled kernel, as the localizer runs it; the numpy reference "
-          f"{v_np:.0f} us, ratio {v_np / c:.2f} to OpenCV)")
     line("global mode (office, 360-beam laser), median", f"{g:.2f} ms", "<= 20 ms", oks[3])
     return all(oks)
 
@@ -398,14 +391,14 @@ def bench_cycle_lines(fm: FieldMap) -> None:
     t_full: list[float] = []
     for pts in scans[:3]:  # compile or load both paths first
         find_lines(pts, ht, params)
-        detect_lines(pts, ht, params, kernel="compiled")
+        detect_lines(pts, ht, params)
     for _ in range(5):
         for pts in scans:
             t0 = time.perf_counter()
             find_lines(pts, ht, params)
             t_fast.append(time.perf_counter() - t0)
             t0 = time.perf_counter()
-            detect_lines(pts, ht, params, kernel="compiled")
+            detect_lines(pts, ht, params)
             t_full.append(time.perf_counter() - t0)
     f = 1e6 * float(np.median(t_fast))
     g = 1e6 * float(np.median(t_full))

@@ -198,25 +198,22 @@ def first_fix(records: list[Record], field_map: FieldMap, tmp: Path) -> float:
 
 
 def refine_speed(records: list[Record], field_map: FieldMap, count: int = 100) -> str:
-    """The point refinement's cost per call, numpy (the reference) against compiled, on
-    ``count`` scans of the log from their corrected poses moved by 5 cm / 2 deg (the
-    robot's schedule and widths; both timed in this run)."""
+    """The point refinement's cost per call on ``count`` scans of the log from their
+    corrected poses moved by 5 cm / 2 deg (the robot's schedule and widths)."""
     c = HoughConfig()
     truth = {r.t: r.pose.to_array() for r in records if isinstance(r, GroundTruthRecord)}
     scans = [r for r in records if isinstance(r, RangePointsRecord) and r.t in truth]
     picked = scans[:: max(1, len(scans) // count)][:count]
     fld = segment_field(field_map.seg_start, field_map.seg_end, max(c.refine_schedule_m))
     starts = [truth[s.t] + np.array([0.05, 0.0, math.radians(2.0)]) for s in picked]
-    per: dict[str, float] = {}
-    for kernel in ("compiled", "numpy", "compiled"):  # the first compiled run loads the cache
+    per = math.inf
+    for _ in range(2):  # the first run loads the compiled kernel
         t0 = time.perf_counter()
         for s, x in zip(picked, starts, strict=True):
             refine_pose(fld, s.points, x, c.refine_schedule_m, c.refine_huber_m,
-                        c.refine_inlier_m, kernel=kernel)
-        per[kernel] = (time.perf_counter() - t0) / max(1, len(picked))
-    ratio = per["numpy"] / per["compiled"] if per["compiled"] > 0 else math.inf
-    return (f"point refinement per call ({len(picked)} scans): numpy {1e3 * per['numpy']:.2f} "
-            f"ms, compiled {1e3 * per['compiled']:.3f} ms: {ratio:.0f} x faster")
+                        c.refine_inlier_m)
+        per = (time.perf_counter() - t0) / max(1, len(picked))
+    return f"point refinement per call ({len(picked)} scans): {1e3 * per:.3f} ms"
 
 
 def shift_recovery(records: list[Record], field_map: FieldMap, tmp: Path) -> float:

@@ -22,8 +22,7 @@ from numpy.typing import ArrayLike, NDArray
 from fusion.types import FloatArray
 
 __all__ = [
-    "COUNTER_DTYPE", "COUNTER_MAX_POINTS", "KERNELS", "check_shape", "compiled", "counter_dtype",
-    "kernel_input",
+    "COUNTER_DTYPE", "COUNTER_MAX_POINTS", "check_shape", "counter_dtype", "kernel_input",
 ]
 
 COUNTER_DTYPE = np.uint16
@@ -47,17 +46,6 @@ def kernel_input(a: ArrayLike) -> FloatArray:
     """
     out = np.ascontiguousarray(a, dtype=np.float64)
     return out if out.flags.writeable else out.copy()
-
-
-KERNELS = ("compiled", "numpy")
-"""Implementations of the steps that exist in both: numba-compiled loops, or numpy."""
-
-
-def compiled(kernel: str) -> bool:
-    """True for the compiled kernel, False for numpy; ``ValueError`` for another name."""
-    if kernel not in KERNELS:
-        raise ValueError(f"unknown kernel {kernel!r}: choose one of {', '.join(KERNELS)}")
-    return kernel == "compiled"
 
 
 def check_shape(name: str, a: NDArray[np.generic], shape: tuple[int, ...]) -> None:

@@ -1,18 +1,14 @@
-"""Compiled kernels of the Hough line detector: voting, local maxima and refinement.
+"""The compiled kernels of the Hough matcher: voting, maxima, line refinement, visibility,
+matching and the displacement, and one tracking cycle in one call.
 
-The numpy implementation in :mod:`localizers.hough.transform` is the reference; these kernels are
-the same algorithm written as loops and compiled with numba, because a scan's line
-detection is a chain of small steps (a few hundred points, a few lines) whose cost in numpy
-is the call overhead of some three hundred array operations, not the arithmetic. They are
-selected with :class:`~localizers.hough.localizer.HoughConfig`'s ``kernel`` key and
-equivalence-tested against the numpy path (``tests/hough/test_hough_kernels.py``): the same
-cells, the same peaks, the same inliers and lines to floating-point rounding (sums are
-taken in a different order).
-
-Each function documents the numpy function it mirrors; the parameters and the conventions
-(frames, units, the grid) are those of :mod:`localizers.hough.transform`. Numba compiles on first
-use and caches the machine code beside this file (``cache=True``), so only the first run
-on a machine pays the compilation (a few seconds).
+They are the implementation; the typed wrappers of :mod:`localizers.hough.transform`,
+:mod:`~localizers.hough.refmap` and :mod:`~localizers.hough.tracking` call them. They are
+loops compiled with numba because a scan's matching is a chain of small steps (a few
+hundred points, a few lines) whose cost as array operations would be their calls'
+overhead, not the arithmetic. The parameters and the conventions (frames, units, the
+grid) are those of the wrappers. Numba compiles on first use and caches the machine code
+beside this file (``cache=True``), so only the first run on a machine pays the
+compilation (a few seconds).
 
 Numba checks only this file when it decides whether its cached code is stale, but the
 kernels also compile functions of :mod:`fusion.geometry` into themselves: on import,
@@ -269,7 +265,8 @@ def _peaks_of(
 def _tls_rows(
     x: Any, y: Any, w: Any, theta: Any, rho: Any, cnt: Any, lam_min: Any, lam_max: Any
 ) -> None:
-    """TLS of every row of the 0/1 weights ``w`` (K, N), in place (mirrors ``_tls``)."""
+    """Total least squares of every row of the 0/1 weights ``w`` (K, N), in place: the
+    line ``(theta, rho)``, the inlier count and the scatter's two eigenvalues."""
     K, N = w.shape
     for k in range(K):
         s0 = 0.0
@@ -306,8 +303,9 @@ def _tls_rows(
 
 @_jit
 def _unshared_of(w: Any, votes: Any, rows: Any, max_shared: float) -> Any:
-    """The rows of ``w`` (K, N) among ``rows`` kept by the greedy side-lobe rule (mirrors
-    ``_unshared`` on ``w[rows]``, ``votes[rows]``), as indices into ``w``.
+    """The rows of ``w`` (K, N) among ``rows`` kept by the greedy side-lobe rule (a row
+    is dropped when more than ``max_shared`` of its inliers support a stronger kept row),
+    as indices into ``w``.
 
     The order (most inliers, then most votes, then position in ``rows``: the
     ``np.lexsort((-votes, -count))`` of ``_unshared``) is a total one, taken by an
@@ -353,7 +351,7 @@ def _unshared_of(w: Any, votes: Any, rows: Any, max_shared: float) -> Any:
 @_jit
 def _in_runs_rows(along: Any, w: Any, max_gap: float, min_run: int) -> Any:
     """Inliers in runs of at least ``min_run`` points with no gap over ``max_gap`` metres
-    along their line (mirrors ``_in_runs``).
+    along their line.
 
     A row's inliers are sorted by ``along`` with an insertion sort: they come in scan
     order, which on a line is already (nearly) sorted one way or the other, so they are
@@ -704,21 +702,11 @@ def _map_cov(
 
 
 @_jit
-def _match(
-    ref: Any,
-    lines: Any,
-    points: Any,
-    pose: Any,
-    pc: Any,
-    visible: Any,
-    gate_chi2: float,
-    margin: float,
-    min_on_extent: float,
-    map_sigma: float,
-    map_sigma_ang: float,
-    max_angle_diff: float,
-) -> Any:
-    """Mirrors ``localizers.hough.tracking.match_tracking``: (obs, ref, flip) arrays."""
+def _match(ref: Any, lines: Any, points: Any, pose: Any, pc: Any, visible: Any, gate: Any) -> Any:
+    """One matching pass (``localizers.hough.tracking.match_tracking``): (obs, ref, flip)
+    arrays. ``gate`` is ``(gate_chi2, extent_margin, min_on_extent, map_sigma,
+    map_sigma_ang, max_angle_diff)``."""
+    gate_chi2, margin, min_on_extent, map_sigma, map_sigma_ang, max_angle_diff = gate
     line_alpha, line_d, line_uc, line_span, line_spread, seg_alpha, seg_u0, seg_u1, seg_line = ref
     theta, rho, lcov, inliers, count = lines
     K = theta.shape[0]
@@ -778,7 +766,7 @@ def _match(
                 n_gated += 1
     if n_gated == 0:
         return e_i, e_i.copy(), e_b
-    # the extent check on the gated lines' visible segments (mirrors _on_extent)
+    # the extent check on the gated lines' visible segments
     wanted = np.zeros(G_all, dtype=np.bool_)
     for c in range(G):
         if col_gated[c]:
@@ -853,23 +841,16 @@ def _match(
 
 
 @_jit
-def _solve(
-    ref: Any,
-    lines: Any,
-    obs: Any,
-    refs: Any,
-    flip: Any,
-    x0: Any,
-    min_cross_angle: float,
-    map_sigma: float,
-    range_sigma_rel: float,
-    map_sigma_ang: float,
-    unobserved_var: float,
-) -> Any:
-    """Mirrors ``localizers.hough.tracking.solve_displacement`` (``j > 0`` matched lines).
+def _solve(ref: Any, lines: Any, match: Any, x0: Any, solve_args: Any) -> Any:
+    """The displacement of ``j > 0`` matched lines
+    (``localizers.hough.tracking.solve_displacement``): ``match`` is ``(obs, ref, flip)``,
+    ``solve_args`` ``(min_cross_angle, map_sigma, range_sigma_rel, map_sigma_ang,
+    unobserved_var)``.
 
     Returns ``(pose, cov, H, z, R, full, normal, residual_rms, chi2)``.
     """
+    obs, refs, flip = match
+    min_cross_angle, map_sigma, range_sigma_rel, map_sigma_ang, unobserved_var = solve_args
     line_alpha, line_d, line_uc, line_span, line_spread = ref[:5]
     theta, rho, lcov = lines[:3]
     j = obs.shape[0]
@@ -1056,22 +1037,20 @@ def _inv2(M: Any) -> Any:
 
 
 @_jit
-def _prune(
-    ref: Any, lines: Any, obs: Any, refs: Any, flip: Any, x0: Any, gate_chi2: float,
-    solve_args: Any,
-) -> Any:
-    """Mirrors ``HoughLocalizer._prune``: drop the worst line while it fails the gate."""
-    min_cross, ms, rsr, msa, unobs = solve_args
+def _prune(ref: Any, lines: Any, match: Any, x0: Any, gate_chi2: float, solve_args: Any) -> Any:
+    """Drop the worst matched line while its normalized residual exceeds the gate (never
+    the last one): ``(obs, ref, flip, found, displacement)``."""
+    obs, refs, flip = match
     if obs.shape[0] == 0:
         return obs, refs, flip, False, _solve_empty()
-    d = _solve(ref, lines, obs, refs, flip, x0, min_cross, ms, rsr, msa, unobs)
+    d = _solve(ref, lines, (obs, refs, flip), x0, solve_args)
     while obs.shape[0] > 1 and np.max(d[8]) > gate_chi2:
         worst = np.argmax(d[8])
         keep = np.array([q for q in range(obs.shape[0]) if q != worst], dtype=np.int64)
         obs = obs[keep]
         refs = refs[keep]
         flip = flip[keep]
-        d = _solve(ref, lines, obs, refs, flip, x0, min_cross, ms, rsr, msa, unobs)
+        d = _solve(ref, lines, (obs, refs, flip), x0, solve_args)
     if obs.shape[0] == 1 and d[8][0] > gate_chi2:
         return obs[:0], refs[:0], flip[:0], False, d
     return obs, refs, flip, True, d
@@ -1086,45 +1065,27 @@ def _solve_empty() -> Any:
 
 
 @_jit
-def track_kernel(
-    ref: Any,
-    lines: Any,
-    points: Any,
-    x0: Any,
-    p0: Any,
-    floor: Any,
-    visible: Any,
-    gate_chi2: float,
-    margins: Any,
-    map_sigma: float,
-    map_sigma_ang: float,
-    max_angle_diff: float,
-    solve_args: Any,
-) -> Any:
-    """Both matching passes of ``HoughLocalizer.track`` with their pruning.
+def track_kernel(ref: Any, lines: Any, points: Any, prior: Any, visible: Any, gates: Any,
+                 solve_args: Any) -> Any:
+    """Both matching passes of tracking with their pruning: at the prior with the coarse
+    gate, then at its result with the fine one.
 
     ``ref`` is the tuple ``(line_alpha, line_d, line_uc, line_span, line_spread,
     seg_alpha, seg_u0, seg_u1, seg_line)``, ``lines`` ``(theta, rho, cov, inliers,
-    count)``, ``margins`` ``(extent_margin, min_on_extent, extent_margin_fine,
-    min_on_extent_fine)``, ``max_angle_diff`` the absolute angle gate (radians, 0: off),
-    ``solve_args`` ``(min_cross_angle, map_sigma, range_sigma_rel, map_sigma_ang,
-    unobserved_var)``. Returns ``(obs, ref, flip, found, displacement, n_on)``, ``n_on`` the
+    count)``, ``prior`` ``(x0, p0, floor)`` (the pose, its covariance and the gate's floor
+    added to it), ``gates`` the two passes' :func:`_match` gates, ``solve_args`` as
+    :func:`_solve`'s. Returns ``(obs, ref, flip, found, displacement, n_on)``, ``n_on`` the
     number of points on the matched lines (inliers of any of them).
     """
-    margin, min_on, margin_fine, min_on_fine = margins
-    obs, refs, flip = _match(
-        ref, lines, points, x0, p0 + floor, visible, gate_chi2, margin, min_on, map_sigma,
-        map_sigma_ang, max_angle_diff,
-    )
-    obs, refs, flip, found, d = _prune(ref, lines, obs, refs, flip, x0, gate_chi2, solve_args)
+    x0, p0, floor = prior
+    coarse, fine = gates
+    obs, refs, flip = _match(ref, lines, points, x0, p0 + floor, visible, coarse)
+    obs, refs, flip, found, d = _prune(ref, lines, (obs, refs, flip), x0, coarse[0], solve_args)
     if found:
         gate_cov = d[1] if d[5] else p0
-        obs, refs, flip = _match(
-            ref, lines, points, d[0], gate_cov + floor, visible, gate_chi2, margin_fine,
-            min_on_fine, map_sigma, map_sigma_ang, max_angle_diff,
-        )
+        obs, refs, flip = _match(ref, lines, points, d[0], gate_cov + floor, visible, fine)
         obs, refs, flip, found, d = _prune(
-            ref, lines, obs, refs, flip, x0, gate_chi2, solve_args
+            ref, lines, (obs, refs, flip), x0, fine[0], solve_args
         )
     return obs, refs, flip, found, d, _points_on(lines[3], obs)
 
@@ -1213,56 +1174,37 @@ def visible_kernel(
 
 @_jit
 def tracking_kernel(
-    pts: Any,
-    cos_d: Any,
-    sin_d: Any,
-    d_theta: float,
-    d_rho: float,
-    scratch: Any,
-    iprm: Any,
-    fprm: Any,
-    line_var: float,
-    vis_args: Any,
-    max_range: float,
-    ref: Any,
-    x0: Any,
-    p0: Any,
-    floor: Any,
-    gate_chi2: float,
-    margins: Any,
-    map_sigma: float,
-    map_sigma_ang: float,
-    max_angle_diff: float,
-    solve_args: Any,
+    pts: Any, hough: Any, scratch: Any, line_args: Any, vis_args: Any, ref: Any, prior: Any,
+    gates: Any, solve_args: Any,
 ) -> Any:
-    """One tracking cycle of ``HoughLocalizer.track`` (compiled path) in one call: the points
-    within ``max_range`` (as ``HoughLocalizer.usable``: ``x^2 + y^2 <= max_range^2``, which
-    no non-finite point is), their lines (:func:`lines_kernel`), the lines' wall model
-    (``line_var = 2 line_sigma_m^2``, 0: off; as
-    ``localizers.hough.localizer._with_line_model``), the segments in sight
-    (:func:`visible_kernel`, ``vis_args`` its map arguments) and both matching passes
-    (:func:`track_kernel`), without boxing the lines to Python in between.
+    """One tracking cycle in one call: the points within range (``x^2 + y^2 <=
+    max_range^2``, which no non-finite point is), their lines (:func:`lines_kernel`), the
+    lines' wall model, the segments in sight (:func:`visible_kernel`) and both matching
+    passes (:func:`track_kernel`), without boxing the lines to Python in between.
 
-    Returns ``(n_points, status, k_rho, n_lines, n_matched, found, n_on, pose, cov, H, z, R,
-    full, normal, rms)``: ``n_points`` the points within range (below two, nothing else is
-    computed), ``status`` and ``k_rho`` as :func:`lines_kernel`'s (nothing else is
-    meaningful unless ``LINES_OK``), ``found`` False when there is no line or no match;
-    ``pose`` and ``normal`` tuples of floats, the rest the displacement's fields.
+    ``hough`` is ``(cos_d, sin_d, d_theta, d_rho)`` (:func:`lines_kernel`'s grid),
+    ``line_args`` ``(iprm, fprm, line_var)`` (``line_var = 2 line_sigma_m^2``, 0: off: a
+    line's ends off by ``line_sigma_m`` each, its angle variance grown by ``line_var /
+    length^2`` about the middle of its inliers' extent), ``vis_args`` ``(samples,
+    sample_seg, wall_a, wall_b, wall_seg, n_seg, max_range)``; ``ref``, ``prior``,
+    ``gates``, ``solve_args`` as :func:`track_kernel`'s.
+
+    Returns ``(n_points, status, k_rho, lines, visible, passes)``: ``n_points`` the points
+    within range (below two, nothing else is computed), ``status`` and ``k_rho`` as
+    :func:`lines_kernel`'s (nothing else is meaningful unless ``LINES_OK``), ``lines`` the
+    nine fields of ``Lines`` (with the wall model), ``visible`` the segments in sight (empty
+    without lines) and ``passes`` :func:`track_kernel`'s result.
     """
     N = pts.shape[0]
+    max_range = vis_args[6]
     r2 = max_range * max_range
     n_in = 0
     for i in range(N):
         if pts[i, 0] * pts[i, 0] + pts[i, 1] * pts[i, 1] <= r2:
             n_in += 1
-    if n_in < 2:
-        return _no_track(np.int64(n_in), np.int64(LINES_OK), np.int64(0), np.int64(0))
     if n_in == N:
-        return _track_points(
-            pts, cos_d, sin_d, d_theta, d_rho, scratch, iprm, fprm, line_var, vis_args,
-            max_range, ref, x0, p0, floor, gate_chi2, margins, map_sigma, map_sigma_ang,
-            max_angle_diff, solve_args,
-        )
+        return _track_points(pts, hough, scratch, line_args, vis_args, ref, prior, gates,
+                             solve_args)
     near = np.empty((n_in, 2))
     j = 0
     for i in range(N):
@@ -1270,45 +1212,27 @@ def tracking_kernel(
             near[j, 0] = pts[i, 0]
             near[j, 1] = pts[i, 1]
             j += 1
-    return _track_points(
-        near, cos_d, sin_d, d_theta, d_rho, scratch, iprm, fprm, line_var, vis_args,
-        max_range, ref, x0, p0, floor, gate_chi2, margins, map_sigma, map_sigma_ang,
-        max_angle_diff, solve_args,
-    )
+    return _track_points(near, hough, scratch, line_args, vis_args, ref, prior, gates,
+                         solve_args)
 
 
 @_jit
 def _track_points(
-    pts: Any,
-    cos_d: Any,
-    sin_d: Any,
-    d_theta: float,
-    d_rho: float,
-    scratch: Any,
-    iprm: Any,
-    fprm: Any,
-    line_var: float,
-    vis_args: Any,
-    max_range: float,
-    ref: Any,
-    x0: Any,
-    p0: Any,
-    floor: Any,
-    gate_chi2: float,
-    margins: Any,
-    map_sigma: float,
-    map_sigma_ang: float,
-    max_angle_diff: float,
-    solve_args: Any,
+    pts: Any, hough: Any, scratch: Any, line_args: Any, vis_args: Any, ref: Any, prior: Any,
+    gates: Any, solve_args: Any,
 ) -> Any:
-    """:func:`tracking_kernel` from the points in range (at least two) on."""
+    """:func:`tracking_kernel` from the points in range on."""
     n_in = pts.shape[0]
+    if n_in < 2:
+        return _no_track(n_in, np.int64(LINES_OK), np.int64(0))
+    cos_d, sin_d, d_theta, d_rho = hough
+    iprm, fprm, line_var = line_args
     out = lines_kernel(pts, cos_d, sin_d, d_theta, d_rho, scratch, iprm, fprm)
     status = out[0]
     k = out[1]
     K = out[2].shape[0]
     if status != LINES_OK or K == 0:
-        return _no_track(n_in, status, k, K)
+        return _no_track(n_in, status, k)
     cov = out[4]
     if line_var > 0.0:
         u_min = out[8]
@@ -1320,30 +1244,22 @@ def _track_points(
             cov[q, 0, 1] += um * v
             cov[q, 1, 0] += um * v
             cov[q, 1, 1] += um**2 * v
-    samples, sample_seg, wall_a, wall_b, wall_seg, n_seg = vis_args
+    samples, sample_seg, wall_a, wall_b, wall_seg, n_seg, max_range = vis_args
+    x0 = prior[0]
     vis = visible_kernel(samples, sample_seg, wall_a, wall_b, wall_seg, n_seg, x0[:2], max_range)
     lines = (out[2], out[3], cov, out[5], out[6])
-    obs, _, _, found, d, n_on = track_kernel(
-        ref, lines, pts, x0, p0, floor, vis, gate_chi2, margins, map_sigma, map_sigma_ang,
-        max_angle_diff, solve_args,
-    )
-    pose = d[0]
-    normal = d[6]
-    return (
-        n_in, status, k, K, obs.shape[0], found, n_on, (pose[0], pose[1], pose[2]), d[1],
-        d[2], d[3], d[4], d[5], (normal[0], normal[1]), d[7],
-    )
+    passes = track_kernel(ref, lines, pts, prior, vis, gates, solve_args)
+    found_lines = (out[2], out[3], cov, out[5], out[6], out[7], out[8], out[9], out[10])
+    return n_in, status, k, found_lines, vis, passes
 
 
 @_jit
-def _no_track(
-    n_points: int | np.int64, status: int | np.int64, k: int | np.int64, n_lines: int | np.int64
-) -> Any:
-    """:func:`tracking_kernel`'s result without a match."""
-    return (
-        n_points, status, k, n_lines, 0, False, 0, (0.0, 0.0, 0.0), np.zeros((3, 3)),
-        np.zeros((0, 3)), np.zeros(3), np.zeros((0, 0)), False, (0.0, 0.0), 0.0,
-    )
+def _no_track(n_points: int, status: int | np.int64, k: int | np.int64) -> Any:
+    """:func:`tracking_kernel`'s result without lines."""
+    e_i = np.zeros(0, dtype=np.int64)
+    passes = (e_i, e_i.copy(), np.zeros(0, dtype=np.bool_), False, _solve_empty(), 0)
+    return (n_points, status, k, _no_lines(status, k, n_points)[2:],
+            np.zeros(0, dtype=np.bool_), passes)
 
 
 def drop_stale_cache(cache_dir: Path, stamp: str) -> bool:

@@ -1,12 +1,10 @@
-"""The compiled point refinement: :func:`localizers.hough.refine.refine_pose` in one call.
+"""The compiled point refinement behind :mod:`localizers.hough.refine`.
 
-The numpy implementation in :mod:`localizers.hough.refine` is the reference; this kernel is
-the same algorithm written as loops and compiled with numba. A refinement is seven
-Gauss-Newton steps over a few hundred points, each a chain of some thirty small array
-operations, so in numpy its cost is their call overhead (2-3 ms a scan), not the
-arithmetic. Selected with :class:`~localizers.hough.localizer.HoughConfig`'s ``kernel``
-key and equivalence-tested against the numpy path (``tests/hough/test_point_kernels.py``): the
-same pairs, the same pose to floating-point rounding (sums are taken in another order).
+A refinement is a few Gauss-Newton steps over a few hundred points, each pairing every
+point with its cell's nearer segment: loops over the points, compiled with numba, because
+as array operations their cost would be the calls' overhead, not the arithmetic. A
+field's arrays come as the tuple of :meth:`~localizers.hough.refine.SegmentField.arrays`
+``(index, origin, res, start, direction, normal, length)``.
 
 The kernel compiles no function of another module into itself, so numba's cache of this
 file (``cache=True``, beside it) is stale exactly when this file changes.
@@ -43,12 +41,13 @@ def _wrap(angle: float) -> float:
 
 
 @_jit
-def _pairing(
-    index: Any, origin: Any, res: float, start: Any, direction: Any, normal: Any,
-    length: Any, pts: Any, pose: Any, reach: float, huber: float, inlier: float,
-) -> Any:
-    """``point_match._pairing`` at ``pose``: ``J^T W J`` (3, 3), ``J^T W r`` (3,), the
-    pairs' count, and the count and sum of squares of the pairs within ``inlier``."""
+def _pairing(field: Any, pts: Any, pose: Any, reach: float, huber: float, inlier: float) -> Any:
+    """The points (``base`` frame) paired at ``pose`` with the nearer of their cell's two
+    segments, when within ``reach`` of its line and between its ends: the weighted normal
+    equations ``J^T W J`` (3, 3) and ``J^T W r`` (3,) (``J`` the distance's derivative in
+    ``x, y, theta``; residuals beyond ``huber`` weighted ``huber / |r|``), the pairs'
+    count, and the count and sum of squares of the pairs within ``inlier``."""
+    index, origin, res, start, direction, normal, length = field
     h = index.shape[0]
     w = index.shape[1]
     c = math.cos(pose[2])
@@ -129,18 +128,16 @@ def _solve3(a: Any, b: Any) -> Any:
 
 
 @_jit
-def refine_kernel(
-    index: Any, origin: Any, res: float, start: Any, direction: Any, normal: Any,
-    length: Any, pts: Any, pose: Any, schedule: Any, huber: float, inlier: float,
-    min_pairs: int, damping: float,
-) -> Any:
-    """``point_match.refine_pose`` (the field's arrays given one by one; ``schedule`` a
-    float array). Returns ``(ok, pose (3,), information (3, 3), inliers, rms)``; ``ok``
-    False where the reference returns None."""
+def refine_kernel(field: Any, pts: Any, pose: Any, schedule: Any, params: Any) -> Any:
+    """``localizers.hough.refine.refine_pose``: one damped Gauss-Newton step per entry
+    of ``schedule`` (a float array of pairing reaches), ``params`` ``(huber, inlier,
+    min_pairs, damping)``. Returns ``(ok, pose (3,), information (3, 3), inliers, rms)``;
+    ``ok`` False when a step has fewer than ``min_pairs`` pairs or the pose is not
+    finite."""
+    huber, inlier, min_pairs, damping = params
     x = pose.copy()
     for step in range(schedule.shape[0]):
-        info, grad, n, _, _ = _pairing(index, origin, res, start, direction, normal,
-                                       length, pts, x, schedule[step], huber, inlier)
+        info, grad, n, _, _ = _pairing(field, pts, x, schedule[step], huber, inlier)
         if n < min_pairs:
             return False, x, info, 0, math.inf
         for r in range(3):
@@ -151,8 +148,7 @@ def refine_kernel(
         if not (math.isfinite(x[0]) and math.isfinite(x[1]) and math.isfinite(x[2])):
             return False, x, info, 0, math.inf
         x[2] = _wrap(x[2])
-    info, _, n, n_in, sq_in = _pairing(index, origin, res, start, direction, normal,
-                                       length, pts, x, schedule[schedule.shape[0] - 1],
+    info, _, n, n_in, sq_in = _pairing(field, pts, x, schedule[schedule.shape[0] - 1],
                                        huber, inlier)
     if n < min_pairs:
         return False, x, info, 0, math.inf
@@ -161,13 +157,9 @@ def refine_kernel(
 
 
 @_jit
-def explained_kernel(
-    index: Any, origin: Any, res: float, start: Any, direction: Any, normal: Any,
-    length: Any, pts: Any, pose: Any, tol: float,
-) -> int:
-    """``point_match.explained_count``: the points at ``pose`` whose nearer cell segment
-    lies within ``tol`` (their projection between its ends)."""
-    _, _, n, _, _ = _pairing(index, origin, res, start, direction, normal, length, pts,
-                             pose, tol, tol, math.inf)
+def explained_kernel(field: Any, pts: Any, pose: Any, tol: float) -> int:
+    """``localizers.hough.refine.explained_count``: the points at ``pose`` whose nearer
+    cell segment lies within ``tol`` (their projection between its ends)."""
+    _, _, n, _, _ = _pairing(field, pts, pose, tol, tol, math.inf)
     count: int = n
     return count

@@ -40,7 +40,7 @@ class HoughConfig(LocalizerConfig):
     sweeps, per direction, the farthest parallel scan line more than 0.3 m beyond the
     strongest (occluders stand in front of walls, not behind them).
 
-    Tracking (:meth:`HoughLocalizer.track`, both kernels alike): ``max_angle_diff_deg``
+    Tracking (:meth:`HoughLocalizer.track`): ``max_angle_diff_deg``
     (0: off) refuses any scan line / reference line pair whose angles differ by more than
     that at the pass's pose (the prior, then the first fix), however wide the covariances;
     ``line_sigma_m`` (0: off) gives each scan line the angle error of a wall that is not
@@ -84,13 +84,8 @@ class HoughConfig(LocalizerConfig):
     the reported pose (:meth:`HoughLocalizer.explained`); the rules read it as
     ``hough.explained`` (``configs/rules/carmen.yaml`` relocalizes globally when it
     collapses).
-
-    ``kernel`` chooses the implementation of line detection and tracking: ``"compiled"``
-    (numba-compiled loops, :mod:`localizers.hough._kernels`) or ``"numpy"`` (the
-    reference); both give the same lines, matches and poses to rounding.
     """
 
-    kernel: Literal["compiled", "numpy"] = "compiled"
     d_theta_deg: float = Field(default=1.0, gt=0.0, le=45.0)
     d_rho_m: float = Field(default=0.02, gt=0.0, le=1.0)
     min_votes: int = Field(default=10, ge=2)

@@ -9,9 +9,7 @@ their free direction to the shift that explains the scan best (:func:`search_alo
 
 from __future__ import annotations
 
-import functools
 import math
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -25,7 +23,6 @@ from fusion.geometry import (
     wrap_half_turn,
 )
 from fusion.types import FloatArray
-from localizers.hough._kernel_args import compiled
 from localizers.hough.refmap import ReferenceMap, visible_segments
 from localizers.hough.scoring import (
     NearGrid,
@@ -34,7 +31,14 @@ from localizers.hough.scoring import (
     score_poses,
     shorten_factor,
 )
-from localizers.hough.tracking import Displacement, Match, match_tracking, solve_displacement
+from localizers.hough.tracking import (
+    Displacement,
+    Match,
+    MatchGate,
+    SolveParams,
+    match_tracking,
+    solve_displacement,
+)
 from localizers.hough.transform import Lines, line_difference
 
 BoolArray = NDArray[np.bool_]
@@ -432,7 +436,6 @@ def global_candidates(
     shortlist_size: int = 32,
     medium_points: int = 90,
     medium_tol: float = 0.12,
-    kernel: str = "numpy",
     swap_candidates: int = 0,
     along_search: int = 3,
     along_tol: float = 0.05,
@@ -442,9 +445,7 @@ def global_candidates(
     """Global matching: ranked pose candidates for a scan, with no prior.
 
     ``grid`` (:func:`near_grid` for ``coarse_tol``) makes the coarse scoring one lookup per
-    point, for maps with many segments; ``map_sigma`` as in :func:`match_tracking`;
-    ``kernel`` ``"compiled"`` refines with the compiled matching, solve and visibility
-    (the same results to rounding).
+    point, for maps with many segments; ``map_sigma`` as in :func:`match_tracking`.
 
     1. :func:`hypotheses` from pairs of scan lines and reference lines, and (with
        ``sweep_dirs > 0``) :func:`sweep_hypotheses` from single lines, the position along
@@ -518,9 +519,8 @@ def global_candidates(
     medium = score_poses(ref, points[::step_m], np.array(shortlist), medium_tol)
     picked = [shortlist[i] for i in np.argsort(-medium, kind="stable")[:refine]]
     tight = np.diag([0.05**2, 0.05**2, math.radians(3) ** 2])
-    compiled(kernel)  # a bad name fails before any work
-    match_fn = functools.partial(match_tracking, kernel=kernel)
-    solve_fn = functools.partial(solve_displacement, kernel=kernel)
+    gate = MatchGate(gate_chi2, 0.3, min_on_extent, map_sigma)
+    solve = SolveParams(min_cross_angle, map_sigma)
     out: list[Candidate] = []
     for p0 in picked:
         pose = p0
@@ -529,11 +529,9 @@ def global_candidates(
         best: Candidate | None = None
         partial: Candidate | None = None
         for _ in range(2):
-            vis = visible_segments(ref, pose[:2], max_range, kernel)
-            match = match_fn(
-                ref, lines, points, pose, tight, vis, gate_chi2, 0.3, min_on_extent, map_sigma
-            )
-            disp = solve_fn(ref, lines, match, pose, min_cross_angle, map_sigma)
+            vis = visible_segments(ref, pose[:2], max_range)
+            match = match_tracking(ref, lines, points, pose, tight, vis, gate)
+            disp = solve_displacement(ref, lines, match, pose, solve)
             # a wrong correspondence (a nearby parallel wall inside the tight gate) pulls
             # the fit: while a residual fails the gate, drop a line, the one whose removal
             # leaves the fit that explains the scan best (the worst residual of a fit
@@ -543,7 +541,7 @@ def global_candidates(
                 for j in range(len(match)):
                     keep = np.delete(np.arange(len(match)), j)
                     m_j = Match(match.obs[keep], match.ref[keep], match.flip[keep])
-                    d_j = solve_fn(ref, lines, m_j, pose, min_cross_angle, map_sigma)
+                    d_j = solve_displacement(ref, lines, m_j, pose, solve)
                     sc_j = (
                         -math.inf if d_j is None else score_pose(ref, points, d_j.pose, score_tol)
                     )
@@ -585,8 +583,7 @@ def global_candidates(
     # each matched line's parallel neighbours in its place and keep the fit that explains
     # the scan best
     for i, cand in enumerate(out[: max(0, int(swap_candidates))]):
-        out[i] = _swap_parallel(ref, lines, points, cand, min_cross_angle, map_sigma,
-                                score_tol, solve_fn)
+        out[i] = _swap_parallel(ref, lines, points, cand, solve, score_tol)
     out.sort(key=lambda cand: -cand.score)
     if heading_prior is not None:
         out = [k for k in out if bool(_at_heading(np.asarray(k.pose[2]), heading_prior))]
@@ -866,10 +863,8 @@ def _swap_parallel(
     lines: Lines,
     points: FloatArray,
     cand: Candidate,
-    min_cross_angle: float,
-    map_sigma: float,
+    solve: SolveParams,
     score_tol: float,
-    solve_fn: Callable[..., Displacement | None],
 ) -> Candidate:
     """``cand`` with, line by line, a matched scan line replaced by an unmatched one parallel
     to it (within 3 deg, 0.5 m) when the fit from that explains the scan better."""
@@ -888,7 +883,7 @@ def _swap_parallel(
             flip[j] = bool(flip[j]) != bool(line_difference(
                 lines.theta[k0], lines.rho[k0], lines.theta[k], lines.rho[k])[2])
             m = Match(obs, best.match.ref.copy(), flip)
-            d = solve_fn(ref, lines, m, best.pose, min_cross_angle, map_sigma)
+            d = solve_displacement(ref, lines, m, best.pose, solve)
             if d is None or d.full != best.displacement.full:
                 continue
             sc = score_pose(ref, points, d.pose, score_tol)

@@ -25,7 +25,7 @@ import time
 from collections.abc import Mapping, Sequence
 from dataclasses import replace
 from types import MappingProxyType
-from typing import Any, ClassVar
+from typing import ClassVar, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -55,15 +55,19 @@ from localizers.hough.noise import (
     frame_scale,
 )
 from localizers.hough.refine import SegmentField, explained_count, refine_pose, segment_field
-from localizers.hough.refmap import build_reference, kernel_arrays, visible_arrays, visible_segments
+from localizers.hough.refmap import build_reference, visible_segments
 from localizers.hough.scoring import NearGrid, near_grid
 from localizers.hough.tracking import (
-    UNOBSERVED_VAR,
     Displacement,
     Match,
-    kernel_lines,
-    match_tracking,
-    solve_displacement,
+    MatchGate,
+    Passes,
+    PassParams,
+    ScanTrack,
+    SolveParams,
+    TrackingSetup,
+    track_lines,
+    track_scan,
     vote_heading,
 )
 from localizers.hough.transform import HoughTransform, LineParams, Lines, find_lines
@@ -149,23 +153,6 @@ QUALITY: Mapping[str, type] = MappingProxyType(
 module docstring). ``time_ms`` is the wall time taken and must not drive decisions."""
 
 
-def _with_line_model(lines: Lines, sigma: float) -> Lines:
-    """``lines`` (``base`` frame) with the model error of a wall that is not straight: each
-    line's two ends off by ``sigma`` metres each, so its angle variance grows by
-    ``2 sigma^2 / length^2`` (rad^2), pivoting about the middle of its inliers' extent
-    (``rho`` at the robot's foot moves by that lever), as :meth:`ReferenceMap.map_cov`
-    models a map segment. Used by :meth:`HoughLocalizer.track` (both kernels) when
-    ``line_sigma_m > 0``."""
-    v = 2.0 * sigma**2 / np.maximum(lines.u_max - lines.u_min, 0.1) ** 2
-    um = 0.5 * (lines.u_min + lines.u_max)
-    cov = lines.cov.copy()
-    cov[:, 0, 0] += v
-    cov[:, 0, 1] += um * v
-    cov[:, 1, 0] += um * v
-    cov[:, 1, 1] += um**2 * v
-    return replace(lines, cov=cov)
-
-
 def _cell_segment(field: SegmentField, world: FloatArray) -> NDArray[np.intp]:
     """The segment nearest the centre of each point's cell (``world``, (N, 2), ``field``
     frame; a point off the grid takes its edge's cell), -1 where none is within the
@@ -229,6 +216,19 @@ def _correction(pose_xyt: Sequence[float], prior_xyt: Sequence[float]) -> dict[s
     }
 
 
+class _Ranked(NamedTuple):
+    """A global match's report extras: the ranked candidates, whether the best is
+    ambiguous, and why."""
+
+    candidates: tuple[tuple[Pose, float], ...] = ()
+    ambiguous: bool = False
+    reason: str = ""
+
+
+_UNRANKED = _Ranked()
+"""A tracking report's extras: none."""
+
+
 def _points_on(lines: Lines, match: Match) -> int:
     """The number of points on the matched lines (inliers of any of them)."""
     return int(np.count_nonzero(lines.inliers[match.obs].any(axis=0)))
@@ -262,53 +262,48 @@ class HoughLocalizer:
             c.max_gap_m, c.min_run,
         )
         self._grid: NearGrid | None = None
-        # the two matching passes of tracking, in the configured kernel
-        self._passes = self._track_compiled if c.kernel == "compiled" else self._track_numpy
         self._segment_field: SegmentField | None = None
         if config.refine:  # built here, not in the first cycle (tens of ms on a built map)
             self._refine_field()
-        self._ref_arrays = kernel_arrays(self.ref)  # as the compiled kernels take them
-        # visible_kernel's map arguments (before the position and the range), built once
-        self._vis_args = visible_arrays(self.ref)
-        # tracking_kernel's line-detection arguments but the scratch, built once
-        tr = self.transform
-        self._hough_args = (tr.cos_over_d, tr.sin_over_d, tr.d_theta, tr.d_rho)
         fl = config.gate_floor_m**2
-        self._hk: Any = None  # localizers.hough._kernels once imported (_track_fused)
-        self._line_var = 2.0 * c.line_sigma_m**2  # tracking_kernel's wall model (0: off)
-        self._gate_floor = np.diag([fl, fl, math.radians(config.gate_floor_deg) ** 2])
-        # track_kernel's scalar arguments after ``vis``, built once (the config is fixed)
+        self.tracking = TrackingSetup(
+            self.ref, self.transform, self.line_params, c.line_sigma_m, c.max_range_m,
+            np.diag([fl, fl, math.radians(config.gate_floor_deg) ** 2]),
+        )
         self.range_noise = RangeNoise(RangeNoiseParams(
             window=c.range_noise_window, prior_rel=c.range_sigma_rel,
             prior_fixes=c.range_noise_prior_fixes, max_rel=c.range_noise_max_rel,
         ))
         self._range_rel = -1.0
         self._full_fixes = 0  # full fixes since the reset (one in NOISE_LEARN_EVERY learns)
-        self._track_args: tuple[Any, ...] = ()
+        self._pass_params = self._passes_at(c.range_sigma_rel)
         self._set_range_rel(c.range_sigma_rel)
+
+    def _passes_at(self, rel: float) -> PassParams:
+        """Tracking's pass parameters with the shared scale error ``rel`` of a scan's
+        ranges."""
+        c = self.config
+        common = {
+            "gate_chi2": c.gate_chi2,
+            "map_sigma": c.map_sigma_m,
+            "map_sigma_ang": math.radians(c.map_sigma_deg),
+            "max_angle_diff": math.radians(c.max_angle_diff_deg),
+        }
+        return PassParams(
+            MatchGate(extent_margin=c.extent_margin_m, min_on_extent=c.min_on_extent, **common),
+            MatchGate(extent_margin=c.extent_margin_fine_m, min_on_extent=c.min_on_extent_fine,
+                      **common),
+            SolveParams(math.radians(c.min_cross_angle_deg), c.map_sigma_m, rel,
+                        math.radians(c.map_sigma_deg)),
+        )
 
     def _set_range_rel(self, rel: float) -> None:
         """The shared scale error of a scan's ranges the displacement's covariance takes
-        (``range_sigma_rel`` fixed, or :class:`RangeNoise`'s learned one), and
-        track_kernel's scalar arguments after ``vis`` with it."""
+        (``range_sigma_rel`` fixed, or :class:`RangeNoise`'s learned one)."""
         if rel == self._range_rel:
             return
-        c = self.config
         self._range_rel = rel
-        self._track_args = (
-            c.gate_chi2,
-            (c.extent_margin_m, c.min_on_extent, c.extent_margin_fine_m, c.min_on_extent_fine),
-            c.map_sigma_m,
-            math.radians(c.map_sigma_deg),
-            math.radians(c.max_angle_diff_deg),
-            (
-                math.radians(c.min_cross_angle_deg),
-                c.map_sigma_m,
-                rel,
-                math.radians(c.map_sigma_deg),
-                UNOBSERVED_VAR,
-            ),
-        )
+        self._pass_params = self._passes_at(rel)
 
     @property
     def noise(self) -> RangeNoiseState:
@@ -372,61 +367,7 @@ class HoughLocalizer:
     def lines(self, points: FloatArray) -> Lines:
         """The scan's refined lines, ``base`` frame
         (:func:`localizers.hough.transform.find_lines`)."""
-        return find_lines(points, self.transform, self.line_params, self.config.kernel)
-
-    def _match(
-        self,
-        lines: Lines,
-        points: FloatArray,
-        pose: FloatArray,
-        cov: FloatArray,
-        margin: float,
-        visible: BoolArray,
-        min_on_extent: float,
-    ) -> Match:
-        c = self.config
-        floor = self._gate_floor
-        return match_tracking(
-            self.ref,
-            lines,
-            points,
-            pose,
-            cov + floor,
-            visible,
-            c.gate_chi2,
-            margin,
-            min_on_extent,
-            c.map_sigma_m,
-            math.radians(c.map_sigma_deg),
-            math.radians(c.max_angle_diff_deg),
-        )
-
-    def _solve(self, lines: Lines, match: Match, prior: FloatArray) -> Displacement | None:
-        c = self.config
-        return solve_displacement(
-            self.ref,
-            lines,
-            match,
-            prior,
-            math.radians(c.min_cross_angle_deg),
-            c.map_sigma_m,
-            self._range_rel,
-            math.radians(c.map_sigma_deg),
-        )
-
-    def _prune(
-        self, lines: Lines, match: Match, disp: Displacement | None, prior: FloatArray
-    ) -> tuple[Match, Displacement | None]:
-        """Drop the worst matched line while its normalized residual exceeds the gate
-        (never the last one)."""
-        gate = self.config.gate_chi2
-        while disp is not None and len(match) > 1 and float(np.max(disp.chi2)) > gate:
-            keep = np.delete(np.arange(len(match)), int(np.argmax(disp.chi2)))
-            match = Match(match.obs[keep], match.ref[keep], match.flip[keep])
-            disp = self._solve(lines, match, prior)
-        if disp is not None and len(match) == 1 and float(disp.chi2[0]) > gate:
-            return Match(match.obs[:0], match.ref[:0], match.flip[:0]), None
-        return match, disp
+        return find_lines(points, self.transform, self.line_params)
 
     def usable(self, points: FloatArray) -> FloatArray:
         """The points within ``max_range_m`` of the sensor (``base`` frame, (N, 2)): ``points``
@@ -486,7 +427,7 @@ class HoughLocalizer:
         if len(pts) < 2 or not all(map(math.isfinite, x0.tolist())):
             return None
         field = self._refine_field()
-        best = explained_count(field, pts, x0, c.explained_tol_m, c.kernel)
+        best = explained_count(field, pts, x0, c.explained_tol_m)
         if rep.status is ReportStatus.POSE and rep.pose is not None:
             fix = rep.pose.to_array()
             apart = _correction(fix.tolist(), x0.tolist())
@@ -494,8 +435,7 @@ class HoughLocalizer:
             # refuses) says the estimate is wrong, however well it explains the scan
             if (apart["correction_m"] <= EXPLAINED_NEAR_M
                     and apart["correction_deg"] <= EXPLAINED_NEAR_DEG):
-                best = max(best, explained_count(field, pts, fix, c.explained_tol_m,
-                                                 c.kernel))
+                best = max(best, explained_count(field, pts, fix, c.explained_tol_m))
         return best / len(pts)
 
     def _noise_step(self, points: FloatArray, rep: Report) -> Report:
@@ -562,53 +502,36 @@ class HoughLocalizer:
         t0: float,
     ) -> tuple[Report, list[FloatArray]]:
         """:meth:`track`'s line match, without the refinement, and the priors the heading
-        vote turned (``field`` frame; none without the vote)."""
+        vote turned (``field`` frame; none without the vote): one compiled call from the
+        range points on (:func:`~localizers.hough.tracking.track_scan`), then, with the
+        heading vote, the passes from each turned prior."""
         c = self.config
         x0 = np.asarray(prior, dtype=np.float64)
         p0 = np.asarray(prior_cov, dtype=np.float64)
         points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-        # math.isfinite over the Python floats the fused kernel is given anyway
+        # math.isfinite over Python floats: the kernel is given a finite prior only
         prior_xyt = x0.ravel().tolist()
-        finite = all(map(math.isfinite, prior_xyt + p0.ravel().tolist()))
-        sigma = math.radians(c.heading_vote_sigma_deg)
-        vote = sigma > 0.0 and float(p0[2, 2]) > sigma * sigma
-        if c.kernel == "compiled" and not vote and finite:
-            # the usual cycle: one compiled call from the range points on
-            return self._track_fused(points, x0, prior_xyt, p0, t, t0), []
-        return self._track_separate(points, x0, p0, t, t0, finite, vote)
-
-    def _track_separate(
-        self, points: FloatArray, x0: FloatArray, p0: FloatArray, t: float, t0: float,
-        finite: bool, vote: bool,
-    ) -> tuple[Report, list[FloatArray]]:
-        """:meth:`_track_lines` in separate steps (the numpy kernel, the heading vote, a
-        prior that is not finite; the reference of :meth:`_track_fused`): the points in
-        range, their lines, the wall model, the visibility, the passes and, with
-        ``vote``, the heading vote. ``points`` (N, 2) ``base`` frame; ``x0`` (3,), ``p0``
-        (3, 3) the ``field``-frame prior, ``finite`` whether both are finite."""
-        c = self.config
-        points = self.usable(points)
-        quality: dict[str, QualityValue] = {"points": len(points)}
-        if len(points) < 2:
-            return _few_points(self.name, t, t0, quality), []
-        if not finite:
+        quality: dict[str, QualityValue]
+        if not all(map(math.isfinite, prior_xyt + p0.ravel().tolist())):
+            quality = {"points": len(self.usable(points))}
+            if len(self.usable(points)) < 2:
+                return _few_points(self.name, t, t0, quality), []
             return _none(self.name, t, "the prior is not finite", quality), []
-        lines = self.lines(points)
-        quality["lines"] = len(lines)
-        if len(lines) == 0:
+        scan = track_scan(self.tracking, points, (x0, p0), self._pass_params)
+        quality = {"points": scan.n_points}
+        if scan.n_points < 2:
+            return _few_points(self.name, t, t0, quality), []
+        quality["lines"] = len(scan.lines)
+        if len(scan.lines) == 0:
             return _no_lines(self.name, t, t0, quality), []
-        if c.line_sigma_m > 0.0:  # the walls' deviation from straight lines (docs/hough.md)
-            lines = _with_line_model(lines, c.line_sigma_m)
-        vis = visible_segments(self.ref, x0[:2], c.max_range_m, c.kernel)
-        match, disp, n_on = self._passes(lines, points, x0, p0, vis)
-        turned: list[FloatArray] = []
-        if vote:
-            match, disp, n_on, turned = self._heading_first(
-                lines, points, x0, p0, vis, match, disp, n_on
-            )
-        if disp is None:
+        passes, turned = scan.passes, list[FloatArray]()
+        sigma = math.radians(c.heading_vote_sigma_deg)
+        if sigma > 0.0 and float(p0[2, 2]) > sigma * sigma:
+            passes, turned = self._heading_first(scan, self.usable(points), x0, p0)
+        if passes.displacement is None:
             return _unmatched(self.name, t, t0, quality), turned
-        return self._report(lines, match, disp, x0, t, t0, quality, n_on=n_on), turned
+        counts = (len(passes.match), passes.n_on)
+        return self._finish(passes.displacement, counts, prior_xyt, t, t0, quality), turned
 
     def _refine_field(self) -> SegmentField:
         """The map's nearest-segment grid for :meth:`refine`, built on first use."""
@@ -672,7 +595,6 @@ class HoughLocalizer:
         for start in starts:
             r = refine_pose(
                 field, pts, start, c.refine_schedule_m, c.refine_huber_m, c.refine_inlier_m,
-                kernel=c.kernel,
             )
             if r is not None and (best is None or r.inliers > best.inliers):
                 best = r
@@ -714,56 +636,45 @@ class HoughLocalizer:
         )
 
     def _heading_first(
-        self,
-        lines: Lines,
-        points: FloatArray,
-        x0: FloatArray,
-        p0: FloatArray,
-        vis: BoolArray,
-        match: Match,
-        disp: Displacement | None,
-        n_on: int,
-    ) -> tuple[Match, Displacement | None, int, list[FloatArray]]:
+        self, scan: ScanTrack, points: FloatArray, x0: FloatArray, p0: FloatArray
+    ) -> tuple[Passes, list[FloatArray]]:
         """The passes of :meth:`track` again from the prior turned by each of the heading
         vote's corrections (:func:`~localizers.hough.tracking.vote_heading`, at most
         ``HEADING_VOTE_PEAKS``, those beyond ``heading_vote_tol_deg``).
 
         Parameters
         ----------
-        lines : Lines
-            The scan's lines, ``base`` frame.
+        scan : ScanTrack
+            The cycle from the prior: the scan's lines (``base`` frame), the segments in
+            sight from the prior's position and the passes' result.
         points : ndarray, shape (N, 2)
-            The scan's points, ``base`` frame, metres.
+            The scan's points in range, ``base`` frame, metres.
         x0 : ndarray, shape (3,)
             Prior pose, ``field`` frame, metres and radians.
         p0 : ndarray, shape (3, 3)
             Its covariance (m^2, rad^2). The turned prior's passes gate with it, its
             heading's standard deviation (and correlations) scaled down to the vote's
             tolerance (the vote has fixed the heading that well).
-        vis : ndarray of bool, shape (S,)
-            Segments in sight from the prior's position.
-        match, disp : Match, Displacement or None
-            The passes' result from ``x0``.
-        n_on : int
-            The number of points on ``match``'s lines.
 
         Returns
         -------
-        Match, Displacement or None, int, list of ndarray
+        Passes, list of ndarray
             A turned prior's result when it is a full fix (``x, y, theta``: one direction
             of lines fits a wrong turn as well as the right one) that puts more points on
-            matched lines than ``match`` and than the other turns; else ``match``,
-            ``disp``; the number of points on the result's lines; and the turned priors
-            tracked from (shape (3,) each). Poses are in the ``field`` frame.
+            matched lines than the prior's and than the other turns, else the prior's;
+            and the turned priors tracked from (shape (3,) each, ``field`` frame).
         """
         c = self.config
+        lines, vis = scan.lines, scan.visible
         tol = math.radians(c.heading_vote_tol_deg)
         half = HEADING_VOTE_SIGMAS * math.sqrt(float(p0[2, 2]))
+        floor = self.tracking.gate_floor
         peaks = vote_heading(
-            self.ref, lines, x0, p0[:2, :2] + self._gate_floor[:2, :2], vis, half, tol,
+            self.ref, lines, x0, p0[:2, :2] + floor[:2, :2], vis, half, tol,
             HEADING_VOTE_SIGMAS, c.map_sigma_m, HEADING_VOTE_PEAKS,
         )
-        best_n = -1 if disp is None else n_on
+        best = scan.passes
+        best_n = -1 if best.displacement is None else best.n_on
         # the turned prior's heading is known to the vote's tolerance: its standard
         # deviation (and its correlations) scaled down to that for the passes' gates
         f = np.ones(3)
@@ -776,73 +687,23 @@ class HoughLocalizer:
             x1 = x0.copy()
             x1[2] = wrap_angle(float(x0[2]) + corr)
             turned.append(x1)
-            match1, disp1, n1 = self._passes(lines, points, x1, p1, vis)
-            if disp1 is None or not disp1.full:  # one direction of lines fits any turn
+            got = track_lines(self.tracking, lines, points, (x1, p1), vis, self._pass_params)
+            d = got.displacement
+            if d is None or not d.full:  # one direction of lines fits any turn
                 continue
-            if n1 > best_n:
-                match, disp, best_n = match1, disp1, n1
-        return match, disp, max(best_n, 0), turned
-
-    def _track_numpy(
-        self, lines: Lines, points: FloatArray, x0: FloatArray, p0: FloatArray, vis: BoolArray
-    ) -> tuple[Match, Displacement | None, int]:
-        """The two matching passes of :meth:`track`, in numpy (the reference), and the
-        number of points on the matched lines."""
-        c = self.config
-        # pass 1 at the prior, with a wide extent margin; pass 2 at its result (the
-        # visibility from the prior serves both: the passes differ by a few centimetres)
-        match = self._match(lines, points, x0, p0, c.extent_margin_m, vis, c.min_on_extent)
-        disp = self._solve(lines, match, x0)
-        match, disp = self._prune(lines, match, disp, x0)
-        if disp is not None:
-            gate_pose = disp.pose
-            gate_cov = disp.cov if disp.full else p0
-            match = self._match(
-                lines,
-                points,
-                gate_pose,
-                gate_cov,
-                c.extent_margin_fine_m,
-                vis,
-                c.min_on_extent_fine,
-            )
-            disp = self._solve(lines, match, x0)
-            match, disp = self._prune(lines, match, disp, x0)
-        return match, disp, _points_on(lines, match)
-
-    def _track_compiled(
-        self, lines: Lines, points: FloatArray, x0: FloatArray, p0: FloatArray, vis: BoolArray
-    ) -> tuple[Match, Displacement | None, int]:
-        """The same passes as :meth:`_track_numpy`, compiled (:mod:`localizers.hough._kernels`),
-        and the number of points on the matched lines."""
-        from localizers.hough import _kernels as hk  # numba: loaded on first use only
-
-        obs, refs, flip, found, d, n_on = hk.track_kernel(
-            self._ref_arrays,
-            kernel_lines(lines),
-            kernel_input(points),
-            x0,
-            kernel_input(p0),
-            self._gate_floor,
-            vis,
-            *self._track_args,
-        )
-        match = Match(obs.astype(np.intp, copy=False), refs.astype(np.intp, copy=False), flip)
-        if not found:
-            return match, None, n_on
-        pose, cov, H, z, R, full, normal, rms, chi2 = d
-        disp = Displacement(pose, cov, H, z, R, bool(full), normal, float(rms), chi2)
-        return match, disp, n_on
+            if got.n_on > best_n:
+                best, best_n = got, got.n_on
+        return best._replace(n_on=max(best_n, 0)), turned
 
     def compile_passes(self, points: FloatArray, prior: FloatArray, prior_cov: FloatArray) -> None:
         """Load or compile every compiled kernel of tracking but the line kernel: the
-        visibility, the matching passes and the point refinement.
+        matching passes, the visibility and the point refinement.
 
-        The lines come from the numpy reference, so the line kernel is neither called nor
-        compiled here; the passes' kernels get the types the fused tracking kernel gives
-        them. ``fusion warmup`` runs this in a second process while the first compiles the
-        line kernel, so that the two halves of the compilation overlap. Nothing is kept:
-        the localizer's state is as before.
+        The passes are compiled for the types the fused tracking kernel gives them (the
+        values do not matter to the compilation: no line is given), so the line kernel is
+        neither called nor compiled here. ``fusion warmup`` runs this in a second process
+        while the first compiles the line kernel, so that the two halves of the
+        compilation overlap. Nothing is kept: the localizer's state is unchanged.
 
         Parameters
         ----------
@@ -856,147 +717,61 @@ class HoughLocalizer:
         c = self.config
         pts = kernel_input(self.usable(np.asarray(points, dtype=np.float64).reshape(-1, 2)))
         x0, p0 = kernel_input(prior), kernel_input(prior_cov)
-        lines = find_lines(pts, self.transform, self.line_params, kernel="numpy")
-        if len(lines) and c.line_sigma_m > 0.0:
-            lines = _with_line_model(lines, c.line_sigma_m)
         # the passes first (the larger half), the visibility kernel after them
-        vis = visible_segments(self.ref, x0[:2], c.max_range_m, "numpy")
-        if len(lines):
-            self._track_compiled(lines, pts, x0, p0, vis)
-        visible_segments(self.ref, x0[:2], c.max_range_m, "compiled")
+        no_vis = np.zeros(len(self.ref.seg_alpha), dtype=bool)
+        track_lines(self.tracking, Lines.empty(len(pts)), pts, (x0, p0), no_vis,
+                    self._pass_params)
+        visible_segments(self.ref, x0[:2], c.max_range_m)
         field = self._refine_field()
-        refine_pose(field, pts, x0, c.refine_schedule_m, c.refine_huber_m, c.refine_inlier_m,
-                    kernel="compiled")
-        explained_count(field, pts, x0, min(max(c.refine_schedule_m), 0.05), "compiled")
-
-    def _track_fused(
-        self,
-        points: FloatArray,
-        x0: FloatArray,
-        prior_xyt: Sequence[float],
-        p0: FloatArray,
-        t: float,
-        t0: float,
-    ) -> Report:
-        """:meth:`track`'s compiled path without the heading vote, at a finite prior, in one
-        compiled call (:func:`localizers.hough._kernels.tracking_kernel`: the points in
-        range, their lines, the lines' wall model, the visibility and both matching passes),
-        the lines never built as a :class:`Lines`. ``points`` (N, 2) ``base`` frame, all of
-        the scan (the kernel keeps those :meth:`usable` keeps), ``x0`` (3,) (``prior_xyt``
-        its values as floats) and ``p0`` (3, 3) the ``field``-frame prior; the same report
-        as the path of :meth:`usable`, :meth:`lines`, :meth:`_track_compiled` and
-        :meth:`_report` (tested)."""
-        hk = self._hk
-        if hk is None:  # numba: loaded on first use only (kept: an import is a microsecond)
-            from localizers.hough import _kernels as hk
-
-            self._hk = hk
-        c = self.config
-        pts = kernel_input(points)
-        tr = self.transform
-        packed = tr.packed_params(self.line_params)  # cached by the transform
-        n = len(pts)
-        while True:
-            out = hk.tracking_kernel(
-                pts, *self._hough_args, tr.scratch(1, n), *packed, self._line_var,
-                self._vis_args, c.max_range_m, self._ref_arrays, x0,
-                kernel_input(p0), self._gate_floor, *self._track_args,
-            )
-            if out[1] != hk.LINES_SCRATCH:
-                break
-            tr.scratch(out[2], n)  # grow the buffer for this k_rho, then vote again
-        # (never LINES_NOT_FINITE: a point that is not finite is not in range)
-        n, _, _, n_lines, n_matched, found, n_on, pose, cov, H, z, R, full, normal, rms = out
-        quality: dict[str, QualityValue] = {"points": n}
-        if n < 2:
-            return _few_points(self.name, t, t0, quality)
-        quality["lines"] = n_lines
-        if n_lines == 0:
-            return _no_lines(self.name, t, t0, quality)
-        if not found:
-            return _unmatched(self.name, t, t0, quality)
-        return self._finish(
-            pose, cov, H, z, R, bool(full), normal, rms, n_matched, n_on, prior_xyt, t, t0,
-            quality,
-        )
-
-    def _report(
-        self,
-        lines: Lines,
-        match: Match,
-        disp: Displacement,
-        x0: FloatArray,
-        t: float,
-        t0: float,
-        quality: dict[str, QualityValue],
-        candidates: tuple[tuple[Pose, float], ...] = (),
-        ambiguous: bool = False,
-        reason: str = "",
-        n_on: int = -1,
-    ) -> Report:
-        if n_on < 0:
-            n_on = _points_on(lines, match)
-        nx, ny = disp.normal.tolist()
-        return self._finish(
-            disp.pose.tolist(), disp.cov, disp.H, disp.z, disp.R, disp.full, (nx, ny),
-            disp.residual_rms, len(match), n_on, np.asarray(x0, dtype=np.float64)[:3].tolist(), t,
-            t0, quality, candidates, ambiguous, reason,
-        )
+        refine_pose(field, pts, x0, c.refine_schedule_m, c.refine_huber_m, c.refine_inlier_m)
+        explained_count(field, pts, x0, min(max(c.refine_schedule_m), 0.05))
 
     def _finish(
         self,
-        pose_xyt: Sequence[float],
-        cov: FloatArray,
-        H: FloatArray,
-        z: FloatArray,
-        R: FloatArray,
-        full: bool,
-        normal: tuple[float, float],
-        rms: float,
-        n_matched: int,
-        n_on: int,
+        disp: Displacement,
+        counts: tuple[int, int],
         prior_xyt: Sequence[float],
         t: float,
         t0: float,
         quality: dict[str, QualityValue],
-        candidates: tuple[tuple[Pose, float], ...] = (),
-        ambiguous: bool = False,
-        reason: str = "",
+        ranked: _Ranked = _UNRANKED,
     ) -> Report:
-        """The report of a displacement (:class:`Displacement`'s fields: ``pose_xyt`` and
-        ``cov`` in the ``field`` frame, metres and radians, ``normal`` the observed
-        direction of a partial one) from the prior ``prior_xyt`` (``field`` frame, x, y,
-        theta)."""
-        pose = Pose(*pose_xyt)
+        """The report of a displacement from the prior ``prior_xyt`` (``field`` frame, x,
+        y, theta); ``counts`` the lines matched and the points on them."""
+        pose_xyt = disp.pose.tolist()
+        nx, ny = disp.normal.tolist()
+        full = disp.full
+        reason = ranked.reason
         quality.update(_correction(pose_xyt, prior_xyt))
         quality.update(
             {
-                "matched": n_matched,
-                "inliers": n_on,
-                "residual_m": rms,
-                "ambiguous": ambiguous,
+                "matched": counts[0],
+                "inliers": counts[1],
+                "residual_m": disp.residual_rms,
+                "ambiguous": ranked.ambiguous,
                 "observable": "x,y,theta" if full else "normal,theta",
-                "normal_x": normal[0],
-                "normal_y": normal[1],
+                "normal_x": nx,
+                "normal_y": ny,
             }
         )
-        constraint = Constraint(H, z, R, _ANGULAR_FULL if full else _ANGULAR_PARTIAL)
+        constraint = Constraint(disp.H, disp.z, disp.R,
+                                _ANGULAR_FULL if full else _ANGULAR_PARTIAL)
         if not full and not reason:
             reason = (
                 "only parallel lines in view: position observed along the normal "
-                f"({normal[0]:.3f}, {normal[1]:.3f}) and heading only"
+                f"({nx:.3f}, {ny:.3f}) and heading only"
             )
         quality["time_ms"] = 1e3 * (time.perf_counter() - t0)
         return Report(
             self.name,
             t,
             ReportStatus.POSE if full else ReportStatus.PARTIAL,
-            pose=pose,
-            cov=cov,
+            pose=Pose(*pose_xyt),
+            cov=disp.cov,
             constraint=constraint,
             quality=quality,
             reason=reason,
-            candidates=candidates,
+            candidates=ranked.candidates,
             evidence=_evidence(quality),
         )
 
@@ -1083,7 +858,6 @@ class HoughLocalizer:
                 sweep_dirs,
                 c.global_sweep_peaks,
                 c.global_shortlist,
-                kernel=c.kernel,
                 swap_candidates=c.global_swap_candidates,
                 along_search=c.global_along_search,
                 along_tol=c.global_along_tol_m,
@@ -1123,18 +897,9 @@ class HoughLocalizer:
             if ambiguous
             else ""
         )
-        return self._report(
-            lines,
-            best_c.match,
-            best_c.displacement,
-            best_c.pose,
-            t,
-            t0,
-            quality,
-            ranked,
-            ambiguous,
-            reason,
-        )
+        counts = (len(best_c.match), _points_on(lines, best_c.match))
+        return self._finish(best_c.displacement, counts, best_c.pose[:3].tolist(), t, t0,
+                            quality, _Ranked(ranked, ambiguous, reason))
 
 
 class HoughBackend:

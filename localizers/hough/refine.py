@@ -1,7 +1,7 @@
 """Point-to-segment refinement of a pose: every range point against the map's segments.
 
-The Hough fix (:mod:`localizers.hough.global_search`) rests on the scan's *lines*: in a cluttered
-room those are a few short pieces (0.3-1.7 m, 10-40 points each) whose angles are a few
+The Hough fix (:mod:`localizers.hough.tracking`) rests on the scan's *lines*: in a
+cluttered room those are a few short pieces (0.3-1.7 m, 10-40 points each) whose angles are a few
 degrees off the walls they are matched to, and the fix's heading follows them. This step
 refines a pose with *every* range point that lies near a map segment, whether or not it
 was part of a detected line, by Gauss-Newton on the point-to-line distances (the classic
@@ -11,10 +11,10 @@ nearest segment within a shrinking reach, and the Huber-weighted least-squares s
 farther than the reach from any segment and take no part.
 
 Nearest segments are looked up in a :class:`SegmentField`, built once per map: a grid whose
-cells hold the index of the segment nearest the cell's centre (within the reach), so one
-iteration is a handful of numpy operations over the points, never a loop over points or
-segments. Frames: map segments and poses in ``field`` (metres, radians), range points in
-``base`` (metres).
+cells hold the two segments nearest the cell's centre (within the reach), so one
+iteration is one pass over the points (compiled: :mod:`localizers.hough._point_kernels`),
+never a loop over segments. Frames: map segments and poses in ``field`` (metres,
+radians), range points in ``base`` (metres).
 """
 
 from __future__ import annotations
@@ -22,12 +22,10 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
-from fusion.geometry import transform_points, wrap_angle
 from fusion.types import FloatArray
 from localizers.hough._kernel_args import kernel_input
 
@@ -77,46 +75,12 @@ class SegmentField:
     normal: FloatArray
     length: FloatArray
 
-    def nearest(self, points: FloatArray) -> tuple[NDArray[np.intp], FloatArray, NDArray[np.bool_]]:
-        """Each point's nearest segment (that of its cell) and signed distance to its line.
-
-        Parameters
-        ----------
-        points : ndarray, shape (N, 2)
-            ``field`` frame, metres.
-
-        Returns
-        -------
-        segment : ndarray of intp, shape (N,)
-            The segment's index (0 where ``paired`` is False).
-        distance : ndarray, shape (N,)
-            Signed distance from the segment's line along its normal, metres.
-        paired : ndarray of bool, shape (N,)
-            The point's cell has a segment within reach, and the point's projection falls
-            between that segment's ends.
-        """
-        h, w, _ = self.index.shape
-        j = np.floor((points[:, 0] - self.origin[0]) / self.res).astype(np.intp)
-        i = np.floor((points[:, 1] - self.origin[1]) / self.res).astype(np.intp)
-        inside = (i >= 0) & (i < h) & (j >= 0) & (j < w)
-        # np.minimum(np.maximum(...)) is np.clip without its wrapper's cost
-        ii = np.minimum(np.maximum(i, 0), h - 1)
-        jj = np.minimum(np.maximum(j, 0), w - 1)
-        pair = self.index[ii, jj].astype(np.intp)
-        pair[~inside] = -1
-        valid = pair >= 0
-        cand = np.where(valid, pair, 0)
-        v = points[:, None, :] - self.start[cand]  # (N, 2 candidates, 2)
-        along = np.einsum("nck,nck->nc", v, self.direction[cand])
-        across = np.einsum("nck,nck->nc", v, self.normal[cand])
-        past = along - np.minimum(np.maximum(along, 0.0), self.length[cand])  # beyond an end
-        d2 = np.where(valid, across * across + past * past, np.inf)
-        k = np.argmin(d2, axis=1)
-        rows = np.arange(len(points))
-        seg = cand[rows, k]
-        distance = across[rows, k]
-        paired = valid[rows, k] & (past[rows, k] == 0.0)
-        return seg, distance, paired
+    def arrays(self) -> tuple[NDArray[np.int32], FloatArray, float, FloatArray, FloatArray,
+                              FloatArray, FloatArray]:
+        """The field as the compiled kernels take it: ``(index, origin, res, start,
+        direction, normal, length)``."""
+        return (self.index, self.origin, self.res, self.start, self.direction, self.normal,
+                self.length)
 
 
 def segment_field(
@@ -197,26 +161,6 @@ class Refinement:
     rms: float
 
 
-def _pairing(
-    field: SegmentField, points: FloatArray, pose: FloatArray, reach: float, huber: float
-) -> tuple[FloatArray, FloatArray, FloatArray, int]:
-    """The weighted normal equations of the points paired within ``reach`` at ``pose``:
-    ``J^T W J`` (3, 3), ``J^T W r`` (3,), the residuals of the pairs (metres), and their
-    count."""
-    world = transform_points(pose, points)
-    seg, dist, paired = field.nearest(world)
-    paired &= np.abs(dist) < reach
-    n = field.normal[seg[paired]]
-    r = dist[paired]
-    q = world[paired] - pose[:2]
-    # d(distance)/d(x, y, theta): the normal, and the normal against the point's lever arm
-    jac = np.stack([n[:, 0], n[:, 1], n[:, 1] * q[:, 0] - n[:, 0] * q[:, 1]], axis=1)
-    a = np.abs(r)
-    weight = np.where(a <= huber, 1.0, huber / np.maximum(a, huber))
-    jw = jac * weight[:, None]
-    return jw.T @ jac, jw.T @ r, r, len(r)
-
-
 def refine_pose(
     field: SegmentField,
     points: FloatArray,
@@ -225,9 +169,13 @@ def refine_pose(
     huber: float,
     inlier: float,
     min_pairs: int = 10,
-    kernel: Literal["numpy", "compiled"] = "numpy",
 ) -> Refinement | None:
-    """Refine ``pose`` so that ``points`` lie on the map's segments.
+    """Refine ``pose`` so that ``points`` lie on the map's segments (compiled:
+    :func:`localizers.hough._point_kernels.refine_kernel`).
+
+    Each point is paired with the nearer of its cell's two segments (:class:`SegmentField`)
+    when its projection falls between that segment's ends; each step solves the damped,
+    Huber-weighted normal equations of the point-to-line distances.
 
     Parameters
     ----------
@@ -248,60 +196,29 @@ def refine_pose(
         A point within this distance (metres) of its segment at the result is an inlier.
     min_pairs : int
         Fewer paired points at any step: no result.
-    kernel : ``numpy`` or ``compiled``
-        ``numpy`` (this function's steps, the reference) or ``compiled``
-        (:func:`localizers.hough._point_kernels.refine_kernel`, the same in one compiled call).
 
     Returns
     -------
     Refinement or None
         None when a step has fewer than ``min_pairs`` pairs or the result is not finite.
     """
+    from localizers.hough._point_kernels import refine_kernel  # numba: loaded on first use
+
     x = np.array(pose, dtype=np.float64).reshape(3)
-    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    if kernel == "compiled":
-        from localizers.hough._point_kernels import refine_kernel  # numba: loaded on first use
-
-        ok, xk, info_k, n_in, rms_k = refine_kernel(
-            field.index, field.origin, field.res, field.start, field.direction,
-            field.normal, field.length, kernel_input(pts), x,
-            np.asarray(schedule, dtype=np.float64),
-            huber, inlier, min_pairs, DAMPING,
-        )
-        return Refinement(xk, info_k, int(n_in), float(rms_k)) if ok else None
-    for reach in schedule:
-        info, grad, _, n = _pairing(field, pts, x, reach, huber)
-        if n < min_pairs:
-            return None
-        x = x - np.linalg.solve(info + (DAMPING * n) * np.eye(3), grad)
-        if not all(map(math.isfinite, x.tolist())):
-            return None
-        x[2] = wrap_angle(float(x[2]))
-    info, _, r, n = _pairing(field, pts, x, schedule[-1], huber)
-    if n < min_pairs:
-        return None
-    near = np.abs(r) < inlier
-    inliers = int(np.count_nonzero(near))
-    rms = math.sqrt(float(np.mean(r[near] ** 2))) if inliers else math.inf
-    return Refinement(x, info, inliers, rms)
+    pts = kernel_input(np.asarray(points, dtype=np.float64).reshape(-1, 2))
+    ok, xk, info_k, n_in, rms_k = refine_kernel(
+        field.arrays(), pts, x, np.asarray(schedule, dtype=np.float64),
+        (float(huber), float(inlier), int(min_pairs), DAMPING),
+    )
+    return Refinement(xk, info_k, int(n_in), float(rms_k)) if ok else None
 
 
-def explained_count(
-    field: SegmentField, points: FloatArray, pose: FloatArray, tol: float,
-    kernel: Literal["numpy", "compiled"] = "numpy",
-) -> int:
+def explained_count(field: SegmentField, points: FloatArray, pose: FloatArray, tol: float) -> int:
     """How many of ``points`` (``base`` frame, (N, 2)) lie within ``tol`` metres of a map
     segment (their projection between its ends) with the robot at ``pose`` (``field``
-    frame): the points the map explains there. ``tol`` at most the field's reach.
-    ``kernel`` as in :func:`refine_pose`."""
-    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    x = np.asarray(pose, dtype=np.float64).reshape(3)
-    if kernel == "compiled":
-        from localizers.hough._point_kernels import explained_kernel  # numba: loaded on first use
+    frame): the points the map explains there. ``tol`` at most the field's reach."""
+    from localizers.hough._point_kernels import explained_kernel  # numba: loaded on first use
 
-        return int(explained_kernel(field.index, field.origin, field.res, field.start,
-                                    field.direction, field.normal, field.length,
-                                    kernel_input(pts), x,
-                                    tol))
-    _, dist, paired = field.nearest(transform_points(x, pts))
-    return int(np.count_nonzero(paired & (np.abs(dist) < tol)))
+    pts = kernel_input(np.asarray(points, dtype=np.float64).reshape(-1, 2))
+    x = np.asarray(pose, dtype=np.float64).reshape(3)
+    return int(explained_kernel(field.arrays(), pts, x, float(tol)))

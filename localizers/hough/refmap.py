@@ -21,7 +21,7 @@ from fusion.geometry import (
     wrap_half_turn,
 )
 from fusion.types import FieldMap, FloatArray
-from localizers.hough._kernel_args import check_shape, compiled
+from localizers.hough._kernel_args import check_shape
 
 IntArray = NDArray[np.intp]
 BoolArray = NDArray[np.bool_]
@@ -313,10 +313,9 @@ def predict_lines(ref: ReferenceMap, pose: FloatArray) -> tuple[FloatArray, Floa
     return theta, rho
 
 
-def visible_segments(
-    ref: ReferenceMap, position: FloatArray, max_range: float, kernel: str = "numpy"
-) -> BoolArray:
-    """Which segments have a sample in sight from ``position``.
+def visible_segments(ref: ReferenceMap, position: FloatArray, max_range: float) -> BoolArray:
+    """Which segments have a sample in sight from ``position`` (compiled:
+    :func:`localizers.hough._kernels.visible_kernel`).
 
     A sample is in sight when it is within ``max_range`` and no wall other than its own
     segment crosses the open segment from ``position`` to it. Only the samples and the
@@ -329,61 +328,18 @@ def visible_segments(
         The sensor's position in the ``field`` frame, metres.
     max_range : float
         Metres.
-    kernel : {"numpy", "compiled"}
-        ``"compiled"``: the same test as compiled loops (:mod:`localizers.hough._kernels`).
 
     Returns
     -------
     ndarray of bool, shape (S,)
     """
-    if compiled(kernel):
-        from localizers.hough import _kernels as hk  # numba: loaded on first use only
+    from localizers.hough import _kernels as hk  # numba: loaded on first use only
 
-        check_shape("position", np.asarray(position)[:2], (2,))
-        out: BoolArray = hk.visible_kernel(
-            *visible_arrays(ref), np.asarray(position, dtype=np.float64), float(max_range)
-        )
-        return out
-    c = np.asarray(position, dtype=np.float64)[:2]
-    n_seg = len(ref.seg_alpha)
-    vis = np.zeros(n_seg, dtype=bool)
-    if len(ref.samples) == 0:
-        return vis
-    rel_all = ref.samples - c
-    near = np.flatnonzero(np.einsum("qk,qk->q", rel_all, rel_all) <= max_range**2)
-    if len(near) == 0:
-        return vis
-    rel = rel_all[near]
-    seg = ref.sample_seg[near]
-    if len(ref.wall_a) == 0:
-        vis[seg] = True
-        return vis
-    # walls that come within max_range of the position
-    wa = ref.wall_a - c
-    e_all = ref.wall_b - ref.wall_a
-    ee = np.maximum(np.einsum("wk,wk->w", e_all, e_all), 1e-300)
-    tc = np.clip(-np.einsum("wk,wk->w", wa, e_all) / ee, 0.0, 1.0)
-    foot = wa + tc[:, None] * e_all
-    w_in = np.flatnonzero(np.einsum("wk,wk->w", foot, foot) <= max_range**2)
-    if len(w_in) == 0:
-        vis[seg] = True
-        return vis
-    e = e_all[w_in]
-    ca = wa[w_in]
-    # segment c + t rel (t in (0, 1)) against wall a + u e (u in [0, 1])
-    den = np.multiply.outer(rel[:, 0], e[:, 1]) - np.multiply.outer(rel[:, 1], e[:, 0])
-    t_num = ca[:, 0] * e[:, 1] - ca[:, 1] * e[:, 0]  # (W,)
-    u_num = np.multiply.outer(rel[:, 1], ca[:, 0]) - np.multiply.outer(rel[:, 0], ca[:, 1])
-    # t = t_num / den in (0, 1) and u = u_num / den in [0, 1], without dividing
-    sgn = np.where(den >= 0.0, 1.0, -1.0)
-    ad = den * sgn
-    tn = t_num[None, :] * sgn
-    un = u_num * sgn
-    hit = (ad > 1e-12) & (tn > 1e-6 * ad) & (tn < (1.0 - 1e-6) * ad) & (un >= 0.0) & (un <= ad)
-    own = ref.wall_seg[w_in][None, :] == seg[:, None]
-    seen = ~np.any(hit & ~own, axis=1)
-    vis[seg[seen]] = True
-    return vis
+    check_shape("position", np.asarray(position)[:2], (2,))
+    out: BoolArray = hk.visible_kernel(
+        *visible_arrays(ref), np.asarray(position, dtype=np.float64), float(max_range)
+    )
+    return out
 
 
 def kernel_arrays(ref: ReferenceMap) -> tuple[NDArray[np.generic], ...]:

@@ -15,26 +15,25 @@ weighted least squares with each line's ``(theta, rho)`` covariance from the ref
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
-from fusion.geometry import (
-    transform_points,
-    wrap_angle,
-    wrap_angle_array,
-)
 from fusion.types import FloatArray
-from localizers.hough._kernel_args import check_shape, compiled, kernel_input
+from localizers.hough._kernel_args import check_shape, kernel_input
 from localizers.hough.refmap import ReferenceMap, kernel_arrays, predict_lines
-from localizers.hough.transform import Lines, line_difference
+from localizers.hough.transform import HoughTransform, LineParams, Lines, line_difference
 
 IntArray = NDArray[np.intp]
 BoolArray = NDArray[np.bool_]
 
 UNOBSERVED_VAR = 1e6
 """Variance (m^2) reported on a direction the lines in view do not constrain."""
+
+MapArrays = tuple[NDArray[np.generic], ...]
+"""The map as the compiled kernels take it (:func:`~localizers.hough.refmap.kernel_arrays`)."""
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -59,45 +58,6 @@ class Match:
         return len(self.obs)
 
 
-def _on_extent(
-    ref: ReferenceMap,
-    lines: Lines,
-    points: FloatArray,
-    pose: FloatArray,
-    margin: float,
-    segs: IntArray | None = None,
-) -> tuple[IntArray, FloatArray]:
-    """Fraction of each scan line's inliers on the extent of each reference line.
-
-    ``points`` (N, 2) in the ``base`` frame, ``pose`` (3,) in the ``field`` frame; a point is
-    on the extent of a reference line when its position along it is within ``margin``
-    metres of one of its segments (only segments ``segs`` count, by default all). Only the
-    lines' inliers are transformed.
-
-    Returns
-    -------
-    glines : ndarray of intp, shape (G',)
-        The reference lines of those segments, ascending.
-    frac : ndarray, shape (K, G')
-        ``frac[k, i]``: fraction of scan line ``k``'s inliers on the extent of ``glines[i]``.
-    """
-    k = len(lines)
-    sel = np.arange(len(ref.seg_alpha)) if segs is None else np.asarray(segs, dtype=np.intp)
-    sel = sel[np.argsort(ref.seg_line[sel], kind="stable")]
-    glines, starts = np.unique(ref.seg_line[sel], return_index=True)
-    used = np.flatnonzero(np.any(lines.inliers, axis=0))
-    if len(used) == 0 or len(sel) == 0:
-        return glines.astype(np.intp), np.zeros((k, len(glines)))
-    pf = transform_points(pose, points[used])  # (M, 2) field frame
-    sa = ref.seg_alpha[sel]
-    u = pf @ np.stack([-np.sin(sa), np.cos(sa)])  # (M, S')
-    on_seg = (u >= ref.seg_u0[sel] - margin) & (u <= ref.seg_u1[sel] + margin)
-    on_line = np.logical_or.reduceat(on_seg, starts, axis=1)  # (M, G')
-    counts = lines.inliers[:, used].astype(np.float64) @ on_line.astype(np.float64)
-    frac = counts / np.maximum(lines.count, 1)[:, None]
-    return glines.astype(np.intp), np.asarray(frac, dtype=np.float64)
-
-
 def _predicted_lines(
     ref: ReferenceMap, visible: BoolArray, pose: FloatArray
 ) -> tuple[IntArray, FloatArray, FloatArray, FloatArray, FloatArray]:
@@ -118,6 +78,39 @@ def _across_var(ca: FloatArray, sa: FloatArray, pc: FloatArray) -> FloatArray:
     return np.asarray(ca * ca * pc[0, 0] + 2 * ca * sa * pc[0, 1] + sa * sa * pc[1, 1])
 
 
+@dataclass(frozen=True, slots=True)
+class MatchGate:
+    """The gates of one matching pass (:func:`match_tracking`).
+
+    Attributes
+    ----------
+    gate_chi2 : float
+        Mahalanobis gate (squared, two degrees of freedom).
+    extent_margin : float
+        Slack of the extent check, metres.
+    min_on_extent : float
+        Fraction of a scan line's inliers that must lie on the reference's extent.
+    map_sigma : float
+        The map's error, metres (see :meth:`ReferenceMap.map_cov`).
+    map_sigma_ang : float
+        Each line's angular model error, radians (see :meth:`ReferenceMap.map_cov`).
+    max_angle_diff : float
+        Absolute angle gate, radians (0: off).
+    """
+
+    gate_chi2: float = 13.8
+    extent_margin: float = 0.3
+    min_on_extent: float = 0.5
+    map_sigma: float = 0.0
+    map_sigma_ang: float = 0.0
+    max_angle_diff: float = 0.0
+
+    def args(self) -> tuple[float, float, float, float, float, float]:
+        """The gate as the compiled matching takes it."""
+        return (float(self.gate_chi2), float(self.extent_margin), float(self.min_on_extent),
+                float(self.map_sigma), float(self.map_sigma_ang), float(self.max_angle_diff))
+
+
 def match_tracking(
     ref: ReferenceMap,
     lines: Lines,
@@ -125,24 +118,21 @@ def match_tracking(
     pose: FloatArray,
     cov: FloatArray,
     visible: BoolArray,
-    gate_chi2: float = 13.8,
-    extent_margin: float = 0.3,
-    min_on_extent: float = 0.5,
-    map_sigma: float = 0.0,
-    map_sigma_ang: float = 0.0,
-    max_angle_diff: float = 0.0,
-    kernel: str = "numpy",
+    gate: MatchGate = MatchGate(),
 ) -> Match:
-    """Each scan line to its nearest reference line, gated by the prior's uncertainty.
+    """Each scan line to its nearest reference line, gated by the prior's uncertainty
+    (compiled: :func:`localizers.hough._kernels.match_kernel`).
 
     The nearest is in the Mahalanobis sense: the difference ``(theta, rho)`` between the
     scan line and the reference line predicted from ``pose``, over the sum of the scan
     line's covariance, the map line's (:meth:`ReferenceMap.map_cov`) and the prior's
     propagated to the line (``H cov H^T`` with ``H = [[0, 0, -1], [-cos alpha, -sin alpha,
     0]]``). Only visible reference lines whose extent holds at least ``min_on_extent`` of
-    the scan line's inliers are candidates. A reference line takes at most one scan line
-    (the one with most inliers). With ``max_angle_diff > 0``, a pair whose angles differ by
-    more than that (at ``pose``) is not a candidate either, whatever its covariances.
+    the scan line's inliers are candidates (a point is on the extent when its position
+    along the line is within ``extent_margin`` of a visible segment of it). A reference line
+    takes at most one scan line (the one with most inliers). With ``max_angle_diff > 0``, a
+    pair whose angles differ by more than that (at ``pose``) is not a candidate either,
+    whatever its covariances.
 
     Parameters
     ----------
@@ -156,105 +146,32 @@ def match_tracking(
     cov : ndarray, shape (3, 3)
         Its covariance (m^2, rad^2).
     visible : ndarray of bool, shape (S,)
-        Segments in sight (:func:`visible_segments`).
-    gate_chi2 : float
-        Mahalanobis gate (squared, two degrees of freedom).
-    extent_margin : float
-        Slack of the extent check, metres.
-    min_on_extent : float
-        Fraction of inliers that must lie on the reference's extent.
-    map_sigma : float
-        The map's error, metres (see :meth:`ReferenceMap.map_cov`).
-    map_sigma_ang : float
-        Each line's angular model error, radians (see :meth:`ReferenceMap.map_cov`).
-    max_angle_diff : float
-        Absolute angle gate, radians (0: off).
-
-    kernel : {"numpy", "compiled"}
-        ``"compiled"``: the same matching as compiled loops (:mod:`localizers.hough._kernels`).
+        Segments in sight (:func:`~localizers.hough.refmap.visible_segments`).
+    gate : MatchGate
 
     Returns
     -------
     Match
-    """
-    if compiled(kernel):
-        from localizers.hough import _kernels as hk  # numba: loaded on first use only
 
-        c_points = kernel_input(points)
-        c_pose = kernel_input(pose)
-        c_cov = kernel_input(cov)
-        c_vis = np.asarray(visible, dtype=bool)
-        check_shape("points", c_points, (lines.inliers.shape[1], 2))
-        check_shape("pose", c_pose, (3,))
-        check_shape("cov", c_cov, (3, 3))
-        check_shape("visible", c_vis, (len(ref.seg_alpha),))
-        c_obs, c_refs, c_flip = hk.match_kernel(
-            kernel_arrays(ref),
-            kernel_lines(lines),
-            c_points,
-            c_pose,
-            c_cov,
-            c_vis,
-            float(gate_chi2),
-            float(extent_margin),
-            float(min_on_extent),
-            float(map_sigma),
-            float(map_sigma_ang),
-            float(max_angle_diff),
-        )
-        return Match(c_obs.astype(np.intp), c_refs.astype(np.intp), c_flip)
-    k = len(lines)
-    vis_segs = np.flatnonzero(visible)
-    p = np.asarray(pose, dtype=np.float64)
-    cand, ca, sa, th_p, rh_p = _predicted_lines(ref, visible, p)
-    if k == 0 or len(cand) == 0:
-        e = np.zeros(0, dtype=np.intp)
-        return Match(e, e, np.zeros(0, dtype=bool))
-    dth, drh, flip = line_difference(
-        th_p[None, :], rh_p[None, :], lines.theta[:, None], lines.rho[:, None]
-    )  # (K, G'): scan minus predicted
-    # H P H^T plus the map's own error per candidate line, (G',)
-    pc = np.asarray(cov, dtype=np.float64)
-    m_tt, m_tr, m_rr = ref.map_cov(cand, p, map_sigma, map_sigma_ang)
-    s_tt = pc[2, 2] + m_tt
-    s_tr = ca * pc[0, 2] + sa * pc[1, 2] + m_tr
-    s_rr = _across_var(ca, sa, pc) + m_rr
-    c_tt = lines.cov[:, 0, 0][:, None] + s_tt[None, :]
-    c_rr = lines.cov[:, 1, 1][:, None] + s_rr[None, :]
-    # the scan line's (theta, rho) cross term changes sign when it is flipped
-    c_tr = np.where(flip, -1.0, 1.0) * lines.cov[:, 0, 1][:, None] + s_tr[None, :]
-    det = np.maximum(c_tt * c_rr - c_tr**2, 1e-30)
-    m2 = (c_rr * dth**2 - 2 * c_tr * dth * drh + c_tt * drh**2) / det
-    gated = m2 <= gate_chi2
-    if max_angle_diff > 0.0:
-        gated &= np.abs(dth) <= max_angle_diff
-    if not np.any(gated):
-        e = np.zeros(0, dtype=np.intp)
-        return Match(e, e, np.zeros(0, dtype=bool))
-    # the extent check only where the gate passes (on the gated lines' segments)
-    cols = np.flatnonzero(np.any(gated, axis=0))
-    wanted = np.zeros(ref.n_lines, dtype=bool)
-    wanted[cand[cols]] = True
-    segs = vis_segs[wanted[ref.seg_line[vis_segs]]]
-    glines, frac = _on_extent(ref, lines, points, p, extent_margin, segs)
-    ext = np.zeros(gated.shape)
-    ext[:, np.searchsorted(cand, glines)] = frac
-    allowed = gated & (ext >= min_on_extent)
-    m2 = np.where(allowed, m2, np.inf)
-    best = np.argmin(m2, axis=1)
-    has = np.isfinite(m2[np.arange(k), best])
-    obs = np.flatnonzero(has)
-    refs = best[obs]
-    # one scan line per reference line: lines are sorted by inliers, keep the first
-    taken: set[int] = set()
-    first: list[int] = []
-    for i, g in enumerate(refs.tolist()):  # a few lines
-        if g not in taken:
-            taken.add(g)
-            first.append(i)
-    order = sorted(first, key=lambda i: int(refs[i]))
-    obs, refs = obs[order], refs[order]
-    return Match(obs.astype(np.intp), cand[refs].astype(np.intp), flip[obs, refs])
+    Raises
+    ------
+    ValueError
+        If an array does not have its shape (the compiled loops do not check bounds).
+    """
+    from localizers.hough import _kernels as hk  # numba: loaded on first use only
+
+    c_points = kernel_input(points)
+    c_pose = kernel_input(pose)
+    c_cov = kernel_input(cov)
+    c_vis = np.asarray(visible, dtype=bool)
+    check_shape("points", c_points, (lines.inliers.shape[1], 2))
+    check_shape("pose", c_pose, (3,))
+    check_shape("cov", c_cov, (3, 3))
+    check_shape("visible", c_vis, (len(ref.seg_alpha),))
+    obs, refs, flip = hk.match_kernel(
+        kernel_arrays(ref), kernel_lines(lines), c_points, c_pose, c_cov, c_vis, gate.args()
+    )
+    return Match(obs.astype(np.intp), refs.astype(np.intp), flip)
 
 
 def vote_heading(
@@ -417,18 +334,49 @@ class Displacement:
     chi2: FloatArray
 
 
+@dataclass(frozen=True, slots=True)
+class SolveParams:
+    """The parameters of the displacement (:func:`solve_displacement`).
+
+    Attributes
+    ----------
+    min_cross_angle : float
+        Radians: matched lines whose normals span less give a partial fix.
+    map_sigma : float
+        Uncertainty of the map's lines, metres.
+    range_sigma_rel : float
+        Standard deviation of a scale error common to all ranges of the scan (fraction).
+    map_sigma_ang : float
+        Angular model error of each matched line, radians (see
+        :meth:`ReferenceMap.map_cov`).
+    """
+
+    min_cross_angle: float = math.radians(15)
+    map_sigma: float = 0.0
+    range_sigma_rel: float = 0.0
+    map_sigma_ang: float = 0.0
+
+    def args(self) -> tuple[float, float, float, float, float]:
+        """The parameters as the compiled solve takes them (with :data:`UNOBSERVED_VAR`)."""
+        return (float(self.min_cross_angle), float(self.map_sigma), float(self.range_sigma_rel),
+                float(self.map_sigma_ang), UNOBSERVED_VAR)
+
+
+def _displacement(d: tuple[Any, ...]) -> Displacement:
+    """A :class:`Displacement` from the compiled solve's tuple, field by field."""
+    pose, cov, H, z, R, full, normal, rms, chi2 = d
+    return Displacement(pose, cov, H, z, R, bool(full), normal, float(rms), chi2)
+
+
 def solve_displacement(
     ref: ReferenceMap,
     lines: Lines,
     match: Match,
     prior: FloatArray,
-    min_cross_angle: float = math.radians(15),
-    map_sigma: float = 0.0,
-    range_sigma_rel: float = 0.0,
-    map_sigma_ang: float = 0.0,
-    kernel: str = "numpy",
+    params: SolveParams = SolveParams(),
 ) -> Displacement | None:
-    """Weighted least squares of the pose from matched lines (the displacement, step 5).
+    """Weighted least squares of the pose from matched lines (the displacement, step 5;
+    compiled: :func:`localizers.hough._kernels.solve_kernel`).
 
     Linearized at ``prior`` (exact, as the model is linear): the residual of line ``j`` is
     ``r = (theta' - (alpha - phi0), rho' - (d - n . t0))`` and ``r = H dX`` with
@@ -453,146 +401,167 @@ def solve_displacement(
     match : Match
     prior : ndarray, shape (3,)
         Linearization pose, ``field`` frame, metres and radians.
-    min_cross_angle : float
-        Radians.
-    map_sigma : float
-        Uncertainty of the map's lines, metres.
-    range_sigma_rel : float
-        Standard deviation of a scale error common to all ranges of the scan (fraction).
-    map_sigma_ang : float
-        Angular model error of each matched line, radians (see
-        :meth:`ReferenceMap.map_cov`).
-
-    kernel : {"numpy", "compiled"}
-        ``"compiled"``: the same solve as compiled loops (:mod:`localizers.hough._kernels`).
+    params : SolveParams
 
     Returns
     -------
     Displacement or None
         None when nothing is matched.
-    """
-    if compiled(kernel):
-        if len(match) == 0:
-            return None
-        from localizers.hough import _kernels as hk  # numba: loaded on first use only
 
-        check_shape("prior", np.asarray(prior), (3,))
-        if int(np.max(match.obs)) >= len(lines) or int(np.max(match.ref)) >= ref.n_lines:
-            raise ValueError("the match names a line that is not there")
-        c_pose, c_cov, c_H, c_z, c_R, c_full, c_normal, c_rms, c_chi2 = hk.solve_kernel(
-            kernel_arrays(ref),
-            kernel_lines(lines),
-            np.asarray(match.obs, dtype=np.int64),
-            np.asarray(match.ref, dtype=np.int64),
-            np.asarray(match.flip, dtype=bool),
-            np.asarray(prior, dtype=np.float64),
-            float(min_cross_angle),
-            float(map_sigma),
-            float(range_sigma_rel),
-            float(map_sigma_ang),
-            UNOBSERVED_VAR,
-        )
-        return Displacement(
-            c_pose, c_cov, c_H, c_z, c_R, bool(c_full), c_normal, float(c_rms), c_chi2
-        )
-    j = len(match)
-    if j == 0:
+    Raises
+    ------
+    ValueError
+        If ``prior`` is not (3,) or the match names a line that is not there.
+    """
+    if len(match) == 0:
         return None
-    x0 = np.asarray(prior, dtype=np.float64)
-    a = ref.line_alpha[match.ref]
-    dd = ref.line_d[match.ref]
-    sign = np.where(match.flip, -1.0, 1.0)
-    th = lines.theta[match.obs] + np.where(match.flip, math.pi, 0.0)
-    rh = sign * lines.rho[match.obs]
-    lc = lines.cov[match.obs]
-    m_tt, m_tr, m_rr = ref.map_cov(match.ref, x0, map_sigma, map_sigma_ang)
-    c_tt = lc[:, 0, 0] + m_tt
-    c_tr = sign * lc[:, 0, 1] + m_tr
-    c_rr = lc[:, 1, 1] + m_rr
-    det = np.maximum(c_tt * c_rr - c_tr**2, 1e-300)
-    # information of each line: inverse of [[c_tt, c_tr], [c_tr, c_rr]]
-    i_tt, i_tr, i_rr = c_rr / det, -c_tr / det, c_tt / det
-    ca, sa = np.cos(a), np.sin(a)
-    r_th = wrap_angle_array(th - (a - x0[2]))
-    r_rh = rh - (dd - ca * x0[0] - sa * x0[1])
-    # H_j = [[0, 0, -1], [-ca, -sa, 0]]; H^T W H and H^T W r in closed form, every sum
-    # over the lines in one reduction (a scan has a few lines: numpy calls dominate)
-    w_t = i_tt * r_th + i_tr * r_rh  # (W r)_theta
-    w_r = i_tr * r_th + i_rr * r_rh  # (W r)_rho
-    # the same for a common scale error of the ranges: d r / d s = (0, rho')
-    w_rs = i_rr * rh
-    w_ts = i_tr * rh
-    cc, cs, ss = ca * ca, ca * sa, sa * sa
-    sums = (
-        np.stack(
-            [
-                i_rr * cc,
-                i_rr * cs,
-                i_rr * ss,
-                i_tr * ca,
-                i_tr * sa,
-                i_tt,
-                ca * w_r,
-                sa * w_r,
-                w_t,
-                ca * w_rs,
-                sa * w_rs,
-                w_ts,
-                cc,
-                cs,
-                ss,
-            ]
-        )
-        .sum(axis=1)
-        .tolist()
-    )
-    j00, j01, j11, j02, j12, j22 = sums[:6]
-    J = np.array([[j00, j01, j02], [j01, j11, j12], [j02, j12, j22]])
-    g = -np.array(sums[6:9])
-    g_s = -np.array(sums[9:12])
-    # observability of the position: spread of the normals (each line counts once),
-    # the eigenvalues of their 2 x 2 scatter in closed form
-    m_cc, m_cs, m_ss = sums[12] / j, sums[13] / j, sums[14] / j
-    half_tr = 0.5 * (m_cc + m_ss)
-    disc = math.hypot(0.5 * (m_cc - m_ss), m_cs)
-    ev_min, ev_max = half_tr - disc, half_tr + disc
-    ratio = ev_min / max(ev_max, 1e-300)
-    full = ratio >= math.tan(0.5 * min_cross_angle) ** 2
-    s2 = float(range_sigma_rel) ** 2
-    if full:
-        P = np.linalg.inv(J)
-        dx = P @ g
-        pose = x0 + dx
-        pose[2] = wrap_angle(float(pose[2]))
-        v = P @ g_s
-        cov = P + s2 * np.outer(v, v)
-        H = np.eye(3)
-        z = pose.copy()
-        R = cov
-        normal = np.zeros(2)
-    else:
-        # the eigenvector of the largest eigenvalue of [[m_cc, m_cs], [m_cs, m_ss]]
-        ang = 0.5 * math.atan2(2.0 * m_cs, m_cc - m_ss)
-        normal = np.array([math.cos(ang), math.sin(ang)])
-        B = np.array([[normal[0], 0.0], [normal[1], 0.0], [0.0, 1.0]])
-        Ju = B.T @ J @ B
-        Pu = np.linalg.inv(Ju)
-        du = Pu @ (B.T @ g)
-        vu = Pu @ (B.T @ g_s)
-        Pu = Pu + s2 * np.outer(vu, vu)
-        pose = x0 + B @ du
-        pose[2] = wrap_angle(float(pose[2]))
-        along = np.array([-normal[1], normal[0], 0.0])
-        cov = B @ Pu @ B.T + UNOBSERVED_VAR * np.outer(along, along)
-        H = B.T.copy()
-        z = H @ pose
-        z[1] = pose[2]
-        R = Pu
-    dx_all = pose - x0
-    dx_all[2] = wrap_angle(float(dx_all[2]))
-    res_t = r_th + dx_all[2]
-    res_r = r_rh + ca * dx_all[0] + sa * dx_all[1]
-    chi2 = i_tt * res_t**2 + 2.0 * i_tr * res_t * res_r + i_rr * res_r**2
-    rms = float(np.sqrt(np.mean(res_r**2)))
-    cov = 0.5 * (cov + cov.T)
-    return Displacement(pose, cov, H, z, 0.5 * (R + R.T), bool(full), normal, rms, chi2)
+    from localizers.hough import _kernels as hk  # numba: loaded on first use only
+
+    check_shape("prior", np.asarray(prior), (3,))
+    if int(np.max(match.obs)) >= len(lines) or int(np.max(match.ref)) >= ref.n_lines:
+        raise ValueError("the match names a line that is not there")
+    c_match = (np.asarray(match.obs, dtype=np.int64), np.asarray(match.ref, dtype=np.int64),
+               np.asarray(match.flip, dtype=bool))
+    d = hk.solve_kernel(kernel_arrays(ref), kernel_lines(lines), c_match,
+                        np.asarray(prior, dtype=np.float64), params.args())
+    return _displacement(d)
+
+
+@dataclass(frozen=True, slots=True)
+class PassParams:
+    """The parameters of tracking's two matching passes (:func:`track_lines`): the
+    coarse gate at the prior, the fine one at its result, and the displacement's."""
+
+    coarse: MatchGate
+    fine: MatchGate
+    solve: SolveParams
+
+
+class Passes(NamedTuple):
+    """What tracking's two passes found: the match, its displacement (None without one)
+    and the number of points on the matched lines."""
+
+    match: Match
+    displacement: Displacement | None
+    n_on: int
+
+
+class ScanTrack(NamedTuple):
+    """One tracking cycle from the range points on (:func:`track_scan`).
+
+    ``n_points`` the points within range; ``lines`` their lines (with the wall model),
+    ``visible`` the segments in sight from the prior (empty without lines), ``passes`` the
+    matching's result (nothing matched without two points or a line)."""
+
+    n_points: int
+    lines: Lines
+    visible: BoolArray
+    passes: Passes
+
+
+@dataclass(frozen=True, eq=False)
+class TrackingSetup:
+    """What tracking keeps from one cycle to the next: the map as the kernels take it,
+    the transform and its line parameters, the wall model and the gate's floor.
+
+    Attributes
+    ----------
+    ref : ReferenceMap
+    transform : HoughTransform
+        Its vote buffer is reused: a setup is not thread-safe.
+    line_params : LineParams
+    line_sigma : float
+        A wall's deviation from a straight line, metres (0: off): each scan line's two ends
+        off by that much, so its angle variance grows by ``2 line_sigma^2 / length^2``
+        (rad^2), pivoting about the middle of its inliers' extent.
+    max_range : float
+        Metres.
+    gate_floor : ndarray, shape (3, 3)
+        Added to the covariance a pass gates with.
+    """
+
+    ref: ReferenceMap
+    transform: HoughTransform
+    line_params: LineParams
+    line_sigma: float
+    max_range: float
+    gate_floor: FloatArray
+    map_args: MapArrays = field(init=False, repr=False)
+    vis_args: tuple[Any, ...] = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        from localizers.hough.refmap import visible_arrays
+
+        object.__setattr__(self, "map_args", kernel_arrays(self.ref))
+        object.__setattr__(self, "vis_args", (*visible_arrays(self.ref), float(self.max_range)))
+
+
+def _passes(out: tuple[Any, ...]) -> Passes:
+    """:class:`Passes` from the compiled passes' tuple, field by field."""
+    obs, refs, flip, found, d, n_on = out
+    match = Match(obs.astype(np.intp, copy=False), refs.astype(np.intp, copy=False), flip)
+    return Passes(match, _displacement(d) if found else None, int(n_on))
+
+
+def _prior(setup: TrackingSetup, x0: FloatArray, p0: FloatArray) -> tuple[FloatArray, ...]:
+    return (kernel_input(x0), kernel_input(p0), setup.gate_floor)
+
+
+def _pass_args(params: PassParams) -> tuple[Any, ...]:
+    return (params.coarse.args(), params.fine.args()), params.solve.args()
+
+
+def track_lines(
+    setup: TrackingSetup,
+    lines: Lines,
+    points: FloatArray,
+    prior: tuple[FloatArray, FloatArray],
+    visible: BoolArray,
+    params: PassParams,
+) -> Passes:
+    """Tracking's two matching passes with their pruning (compiled:
+    :func:`localizers.hough._kernels.track_kernel`) for given lines: at the prior with the
+    coarse gate, then at its result with the fine one (pruning drops the worst matched line
+    while its normalized residual exceeds the gate, never the last one).
+
+    ``lines`` and ``points`` (N, 2, the points in range) are in the ``base`` frame,
+    ``prior`` the pose (3,) and its covariance (3, 3) in the ``field`` frame, ``visible``
+    the segments in sight from the prior."""
+    from localizers.hough import _kernels as hk  # numba: loaded on first use only
+
+    gates, solve = _pass_args(params)
+    out = hk.track_kernel(setup.map_args, kernel_lines(lines), kernel_input(points),
+                          _prior(setup, *prior), np.asarray(visible, dtype=bool), gates, solve)
+    return _passes(out)
+
+
+def track_scan(
+    setup: TrackingSetup, points: FloatArray, prior: tuple[FloatArray, FloatArray],
+    params: PassParams,
+) -> ScanTrack:
+    """One tracking cycle in one compiled call
+    (:func:`localizers.hough._kernels.tracking_kernel`): the points within
+    ``setup.max_range``, their lines with the wall model, the segments in sight from the
+    prior and :func:`track_lines`' passes.
+
+    ``points`` (N, 2) is all of the scan, ``base`` frame; ``prior`` the pose (3,) and its
+    covariance (3, 3), ``field`` frame, finite."""
+    from localizers.hough import _kernels as hk  # numba: loaded on first use only
+
+    tr = setup.transform
+    iprm, fprm = tr.packed_params(setup.line_params)  # cached by the transform
+    line_args = (iprm, fprm, 2.0 * setup.line_sigma**2)
+    hough = (tr.cos_over_d, tr.sin_over_d, tr.d_theta, tr.d_rho)
+    pts = kernel_input(points)
+    c_prior = _prior(setup, *prior)
+    gates, solve = _pass_args(params)
+    n = len(pts)
+    while True:
+        out = hk.tracking_kernel(pts, hough, tr.scratch(1, n), line_args, setup.vis_args,
+                                 setup.map_args, c_prior, gates, solve)
+        if out[1] != hk.LINES_SCRATCH:
+            break
+        tr.scratch(out[2], n)  # grow the buffer for this k_rho, then vote again
+    # (never LINES_NOT_FINITE: a point that is not finite is not in range)
+    n_points, _, _, lines, visible, passes = out
+    return ScanTrack(int(n_points), Lines(*lines), visible, _passes(passes))

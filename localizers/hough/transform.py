@@ -32,12 +32,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from fusion.geometry import normalize_lines, wrap_half_turn
+from fusion.geometry import wrap_half_turn
 from fusion.types import FloatArray
-from localizers.hough._kernel_args import KERNELS, counter_dtype, kernel_input
+from localizers.hough._kernel_args import counter_dtype, kernel_input
 
 __all__ = [
-    "KERNELS",
     "Accumulator",
     "HoughTransform",
     "LineParams",
@@ -103,11 +102,9 @@ class Accumulator:
 class HoughTransform:
     """A Hough grid with its trigonometric tables and reusable work buffers.
 
-    Voting is three element-wise operations ``x cos/d + y sin/d + offset`` into
-    preallocated buffers, a truncating cast to cell indices and one ``np.bincount``: no
-    Python loop over points or angles (the same arithmetic as the compiled kernel, so a
-    point on a cell boundary goes to the same cell in both). The work buffers make an
-    instance not thread-safe: use one per thread.
+    A point votes for cell ``trunc(x cos/d + y sin/d + k + 0.5)`` of each theta row
+    (compiled: :func:`localizers.hough._kernels.vote_kernel`). The reusable vote buffer
+    (:meth:`scratch`) makes an instance not thread-safe: use one per thread.
 
     Parameters
     ----------
@@ -132,14 +129,9 @@ class HoughTransform:
         self.d_rho = float(d_rho)
         self.thetas: FloatArray = np.arange(self.n_theta, dtype=np.float64) * self.d_theta
         self.cos_over_d: FloatArray = np.cos(self.thetas) / self.d_rho
-        """``cos(theta) / d_rho`` per theta cell (both voting implementations use it)."""
+        """``cos(theta) / d_rho`` per theta cell."""
         self.sin_over_d: FloatArray = np.sin(self.thetas) / self.d_rho
         """``sin(theta) / d_rho`` per theta cell."""
-        self._row_index = np.arange(self.n_theta, dtype=np.intp)
-        self._cap = 0
-        self._fbuf = np.empty((0, self.n_theta), dtype=np.float64)
-        self._tbuf = np.empty((0, self.n_theta), dtype=np.float64)
-        self._ibuf = np.empty((0, self.n_theta), dtype=np.intp)
         self._scratch: dict[type[np.unsignedinteger[Any]], ScratchArray] = {}
         self._packed: tuple[LineParams | None, NDArray[np.int64], FloatArray] = (
             None, np.zeros(0, dtype=np.int64), np.zeros(0)
@@ -184,14 +176,6 @@ class HoughTransform:
             buf = self._scratch[dtype] = np.zeros(size, dtype=dtype)
         return buf
 
-    def _ensure(self, n: int) -> None:
-        if n > self._cap:
-            cap = max(n, 2 * self._cap, 64)
-            self._fbuf = np.empty((cap, self.n_theta), dtype=np.float64)
-            self._tbuf = np.empty((cap, self.n_theta), dtype=np.float64)
-            self._ibuf = np.empty((cap, self.n_theta), dtype=np.intp)
-            self._cap = cap
-
     def k_rho_for(self, points: FloatArray) -> int:
         """Half width (cells) of the rho grid that holds every vote of ``points`` (N, 2)."""
         if len(points) == 0:
@@ -220,26 +204,10 @@ class HoughTransform:
         k = need if k_rho is None else int(k_rho)
         if k < need:
             raise ValueError(f"k_rho={k} is too small for these points (needs {need})")
-        n_rho = 2 * k + 1
-        n = len(pts)
-        if n == 0:
-            votes = np.zeros((self.n_theta, n_rho), dtype=np.int64)
-            return Accumulator(votes, self.d_theta, self.d_rho, k)
-        self._ensure(n)
-        # cell = trunc((x cos / d + y sin / d) + (k + 0.5)), then + n * n_rho for the flat
-        # index: every term >= 0, and the float sum is the compiled kernel's, operation
-        # for operation, so that both vote a point on a cell boundary into the same cell
-        f = self._fbuf[:n]
-        tmp = self._tbuf[:n]
-        np.multiply(pts[:, 0:1], self.cos_over_d[None, :], out=f)
-        np.multiply(pts[:, 1:2], self.sin_over_d[None, :], out=tmp)
-        f += tmp
-        f += k + 0.5
-        idx = self._ibuf[:n]
-        np.copyto(idx, f, casting="unsafe")
-        idx += self._row_index * n_rho
-        flat = np.bincount(idx.ravel(), minlength=self.n_theta * n_rho)
-        return Accumulator(flat.reshape(self.n_theta, n_rho), self.d_theta, self.d_rho, k)
+        from localizers.hough import _kernels as hk  # numba: loaded on first use only
+
+        votes = hk.vote_kernel(kernel_input(pts), self.cos_over_d, self.sin_over_d, k)
+        return Accumulator(votes, self.d_theta, self.d_rho, k)
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -263,20 +231,6 @@ class Peaks:
 
     def __len__(self) -> int:
         return len(self.n)
-
-
-def _window(radius_theta: int, radius_rho: int) -> tuple[IntArray, IntArray]:
-    dn, dr = np.meshgrid(
-        np.arange(-radius_theta, radius_theta + 1),
-        np.arange(-radius_rho, radius_rho + 1),
-        indexing="ij",
-    )
-    keep = (dn != 0) | (dr != 0)
-    return dn[keep].astype(np.intp), dr[keep].astype(np.intp)
-
-
-_DN1, _DR1 = _window(1, 1)
-"""Offsets of the 8 neighbours of a cell (built once: find_peaks runs every cycle)."""
 
 
 def find_peaks(
@@ -313,50 +267,12 @@ def find_peaks(
     Peaks
         Strongest first (ties: lower theta cell, then lower rho cell).
     """
-    votes = acc.votes
-    T, R = votes.shape
-    flat = votes.ravel()
-    top = int(flat.max()) if flat.size else 0
-    thr = max(int(min_votes), 1, math.ceil(float(min_relative) * top))
-    cand = np.flatnonzero(flat >= thr)
-    if cand.size == 0:
-        empty_i = np.zeros(0, dtype=np.intp)
-        return Peaks(empty_i, empty_i, np.zeros(0, np.int64), np.zeros(0), np.zeros(0))
-    n0 = cand // R
-    r0 = cand - n0 * R
-    # stage 1: local maxima of the 3 x 3 neighbourhood (wrapping at theta = 0 / pi)
-    n1 = n0[:, None] + _DN1[None, :]
-    r1 = r0[:, None] + _DR1[None, :]
-    wrap = (n1 < 0) | (n1 >= T)
-    n1 = np.mod(n1, T)
-    r1 = np.where(wrap, R - 1 - r1, r1)
-    inside = (r1 >= 0) & (r1 < R)
-    nb_flat = n1 * R + np.clip(r1, 0, R - 1)
-    nb_votes = np.where(inside, flat[nb_flat], -1)
-    v0 = flat[cand][:, None]
-    beats = (v0 > nb_votes) | ((v0 == nb_votes) & (cand[:, None] < nb_flat))
-    pk = cand[np.all(beats, axis=1)]
-    pv = flat[pk]
-    order = np.lexsort((pk, -pv))
-    pk, pv = pk[order], pv[order]
-    # stage 2: a maximum within the wider window of a stronger one is suppressed
-    if len(pk) > 1 and (radius_theta > 1 or radius_rho > 1):
-        n, r = pk // R, pk % R
-        d_n = n[None, :] - n[:, None]
-        d_r = r[None, :] - r[:, None]
-        # across theta = 0 / pi: (n + T, R - 1 - r) is the same cell as (n, r)
-        d_n_alt = np.where(d_n > 0, d_n - T, d_n + T)
-        d_r_alt = (R - 1 - r)[None, :] - r[:, None]
-        near = ((np.abs(d_n) <= radius_theta) & (np.abs(d_r) <= radius_rho)) | (
-            (np.abs(d_n_alt) <= radius_theta) & (np.abs(d_r_alt) <= radius_rho)
-        )
-        suppressed = np.any(np.triu(near, k=1), axis=0)  # a stronger one (earlier) is near
-        pk, pv = pk[~suppressed], pv[~suppressed]
-    pk, pv = pk[: max(0, int(max_peaks))], pv[: max(0, int(max_peaks))]
-    n = (pk // R).astype(np.intp)
-    r = (pk - n * R).astype(np.intp)
-    order = np.arange(len(pk))
-    return Peaks(n, r, pv[order].astype(np.int64), acc.theta_of(n), acc.rho_of(r))
+    from localizers.hough import _kernels as hk  # numba: loaded on first use only
+
+    n, r, v = hk.find_peaks_kernel(acc.votes, int(min_votes), float(min_relative),
+                                   int(radius_theta), int(radius_rho), int(max_peaks))
+    n, r = n.astype(np.intp, copy=False), r.astype(np.intp, copy=False)
+    return Peaks(n, r, v, acc.theta_of(n), acc.rho_of(r))
 
 
 def line_difference(
@@ -456,36 +372,6 @@ class Lines:
         )
 
 
-def _tls(
-    data: FloatArray, w: FloatArray
-) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
-    """Total least squares of K weighted point sets at once.
-
-    ``data`` (N, 5) = ``[x, y, x^2, xy, y^2]``; ``w`` (K, N) 0/1 weights.
-    Returns ``theta`` (normal, in ``[0, pi]``), ``rho``, count, normal variance and
-    along-line variance, each shape (K,).
-    """
-    m = w @ data  # (K, 5) weighted sums
-    cnt = w.sum(axis=1)
-    m /= np.maximum(cnt, 1.0)[:, None]
-    mx, my = m[:, 0], m[:, 1]
-    sxx = m[:, 2] - mx * mx
-    sxy = m[:, 3] - mx * my
-    syy = m[:, 4] - my * my
-    theta = 0.5 * np.arctan2(2.0 * sxy, sxx - syy) + 0.5 * math.pi  # normal of the spread
-    half = 0.5 * (sxx + syy)
-    disc = np.hypot(0.5 * (sxx - syy), sxy)
-    lam_min = np.maximum(half - disc, 0.0)
-    lam_max = np.maximum(half + disc, 0.0)
-    rho = mx * np.cos(theta) + my * np.sin(theta)
-    return theta, rho, cnt, lam_min, lam_max
-
-
-def _normals(theta: FloatArray) -> FloatArray:
-    """Unit normals ``(cos, sin)`` of lines, shape (K, 2)."""
-    return np.stack([np.cos(theta), np.sin(theta)], axis=1)
-
-
 @dataclass(frozen=True, slots=True)
 class LineParams:
     """The parameters of line detection (:func:`detect_lines`): the maxima, then their
@@ -578,147 +464,32 @@ def refine_lines(
         Most inliers first; ``theta`` in ``[0, pi)``.
     """
     prm = params if params is not None else LineParams()
-    point_sigma, gate_sigmas, iterations = prm.point_sigma, prm.gate_sigmas, prm.iterations
-    min_inliers, min_length, max_shared = prm.min_inliers, prm.min_length, prm.max_shared
-    max_gap, min_run = prm.max_gap, prm.min_run
-    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    n_pts = len(pts)
-    if len(peaks) == 0 or n_pts < 2:
-        return Lines.empty(n_pts)
-    # (K, N) layout throughout: one row per line, reductions along contiguous rows
-    x, y = pts[:, 0], pts[:, 1]
-    data = np.stack([x, y, x * x, x * y, y * y], axis=1)
-    pt = np.ascontiguousarray(pts.T)  # (2, N)
-    nrm = _normals(peaks.theta)
-    resid = nrm @ pt - peaks.rho[:, None]
-    along = (nrm[:, ::-1] * _PERP) @ pt  # (-sin, cos) . p
-    gate = gate_sigmas * point_sigma
-    w = np.abs(resid) <= (d_rho + gate) + np.abs(along) * d_theta  # (K, N)
-    votes = peaks.votes
-    min_n = max(2, int(min_inliers))
-    # Two fits on every peak: from the cell's reach, then from the gate around the fit.
-    for _ in range(2):
-        theta, rho, cnt, lam_min, lam_max = _tls(data, w.astype(np.float64))
-        w = np.abs(_normals(theta) @ pt - rho[:, None]) <= gate
-    # Prune, so that only real lines iterate: too few inliers, then side lobes.
-    keep = np.flatnonzero(w.sum(axis=1) >= min_n)
-    keep = keep[_unshared(w[keep], votes[keep], max_shared)]
-    if len(keep) == 0:
-        return Lines.empty(n_pts)
-    w, votes, theta, rho = w[keep], votes[keep], theta[keep], rho[keep]
-    # Iterate with each point supporting only the line nearest to it, and only in a run
-    # of at least min_run points without a gap wider than max_gap along the line.
-    for _ in range(max(1, int(iterations))):
-        nrm = _normals(theta)
-        along = (nrm[:, ::-1] * _PERP) @ pt
-        w = _in_runs(along, w, max_gap, min_run)
-        prev_theta, prev_rho, prev_w = theta, rho, w
-        wf = w.astype(np.float64)
-        theta, rho, cnt, lam_min, lam_max = _tls(data, wf)
-        if np.max(np.abs(theta - prev_theta)) < _CONVERGED_THETA and (
-            np.max(np.abs(rho - prev_rho)) < _CONVERGED_RHO
-        ):
-            break
-        dist = np.abs(_normals(theta) @ pt - rho[:, None])
-        w = (dist <= gate) & (dist <= dist.min(axis=0))
-        if np.array_equal(w, prev_w):
-            break
-    w = prev_w  # the inliers of the last fit
-    count = cnt.astype(np.intp)
-    ok = np.flatnonzero((count >= min_n) & (lam_max > 0.0))
-    theta, rho = normalize_lines(theta[ok], rho[ok])
-    cnt, lam_min, lam_max, count = cnt[ok], lam_min[ok], lam_max[ok], count[ok]
-    w, wf, votes = w[ok], wf[ok], votes[ok]
-    nrm = _normals(theta)
-    along = (nrm[:, ::-1] * _PERP) @ pt
-    safe = np.maximum(cnt, 1.0)
-    u_c = (along * wf).sum(axis=1) / safe
-    u_min = np.min(along, axis=1, where=w, initial=np.inf)
-    u_max = np.max(along, axis=1, where=w, initial=-np.inf)
-    dof = np.maximum(cnt - 2.0, 1.0)
-    s2 = np.maximum(lam_min * cnt / dof, (0.25 * point_sigma) ** 2)
-    var_t = s2 / (safe * np.maximum(lam_max, 1e-12))
-    cov = np.empty((len(theta), 2, 2))
-    cov[:, 0, 0] = var_t
-    cov[:, 0, 1] = cov[:, 1, 0] = u_c * var_t
-    cov[:, 1, 1] = s2 / safe + u_c**2 * var_t
-    long_enough = np.flatnonzero(u_max - u_min >= min_length)
-    lines = Lines(theta, rho, cov, w, count, np.sqrt(lam_min), u_min, u_max, votes).select(
-        long_enough
+    pts = kernel_input(np.asarray(points, dtype=np.float64).reshape(-1, 2))
+    if len(peaks) == 0 or len(pts) < 2:
+        return Lines.empty(len(pts))
+    from localizers.hough import _kernels as hk  # numba: loaded on first use only
+
+    out = hk.refine_kernel(
+        pts, peaks.theta, peaks.rho, peaks.votes, d_theta, d_rho, float(prm.point_sigma),
+        float(prm.gate_sigmas), int(prm.iterations), int(prm.min_inliers),
+        float(prm.min_length), float(prm.max_shared), float(prm.max_gap), int(prm.min_run),
     )
-    return _drop_shared(lines, max_shared)
-
-
-_PERP = np.array([-1.0, 1.0])
-"""``normal[:, ::-1] * _PERP`` is the line direction ``(-sin, cos)``."""
-
-
-def _in_runs(along: FloatArray, w: BoolArray, max_gap: float, min_run: int) -> BoolArray:
-    """``[k, i]``: point ``i`` is an inlier of line ``k`` in a run of at least ``min_run``
-    inliers with no gap wider than ``max_gap`` metres along the line (``along``, ``w``:
-    (K, N)). Only the inliers are sorted: by line, then position along it."""
-    kk, ii = np.nonzero(w)
-    out = np.zeros_like(w)
-    if len(kk) == 0:
-        return out
-    u = along[kk, ii]
-    order = np.lexsort((u, kk))
-    us, ks, iis = u[order], kk[order], ii[order]
-    gap = np.empty(len(us), dtype=bool)
-    gap[0] = True
-    np.greater(us[1:] - us[:-1], max_gap, out=gap[1:])
-    gap[1:] |= ks[1:] != ks[:-1]
-    run = np.cumsum(gap) - 1
-    good = np.bincount(run)[run] >= min_run
-    out[ks[good], iis[good]] = True
-    return out
-
-
-def _unshared(w: BoolArray, votes: NDArray[np.int64], max_shared: float) -> IntArray:
-    """Indices (strongest first) of the rows of ``w`` (K, N) that do not mostly share
-    the inliers of a stronger row: greedy, by inlier count then votes."""
-    count = w.sum(axis=1)
-    order = np.lexsort((-votes, -count))
-    if len(order) <= 1:
-        return order.astype(np.intp)
-    wf = w[order].astype(np.float64)
-    shared = (wf @ wf.T).tolist()  # [i][j]: points supporting both
-    limit = (max_shared * count[order].astype(np.float64)).tolist()
-    kept: list[int] = [0]
-    for j in range(1, len(order)):
-        row_limit = limit[j]
-        if all(shared[i][j] <= row_limit for i in kept):
-            kept.append(j)
-    return order[kept].astype(np.intp)
-
-
-def _drop_shared(lines: Lines, max_shared: float) -> Lines:
-    """Drop lines whose inliers mostly support a stronger line; most inliers first."""
-    if len(lines) == 0:
-        return lines
-    keep = _unshared(lines.inliers, lines.votes, max_shared)
-    if len(keep) == len(lines) and np.all(keep == np.arange(len(keep))):
-        return lines
-    return lines.select(keep)
+    theta, rho, cov, inliers, count, sigma, u_min, u_max, votes = out
+    return Lines(
+        theta, rho, cov, inliers, count.astype(np.intp, copy=False), sigma, u_min, u_max, votes
+    )
 
 
 def detect_lines(
-    points: FloatArray,
-    transform: HoughTransform,
-    params: LineParams | None = None,
-    kernel: str = "compiled",
+    points: FloatArray, transform: HoughTransform, params: LineParams | None = None
 ) -> tuple[Lines, Accumulator, Peaks]:
-    """Vote, find the maxima and refine them: the lines of a scan.
+    """Vote, find the maxima and refine them: the lines of a scan, with the whole grid
+    and its maxima (for figures and diagnostics; :func:`find_lines` is the per-cycle path,
+    the same lines without building the grid).
 
     ``points`` is (N, 2), metres, in one frame, finite; ``params`` (the defaults when None)
     holds the parameters of :func:`find_peaks` (with ``radius_theta = radius_rho =
     nms_radius``) and of :func:`refine_lines`.
-
-    ``kernel`` chooses the implementation: ``"numpy"`` runs the three numpy functions
-    above, ``"compiled"`` (the default) the same algorithm as compiled loops
-    (:mod:`localizers.hough._kernels`: a scan's vote is a loop over its points, which
-    numpy runs as many small array operations); both give the same votes, peaks and
-    inliers, and lines equal to rounding.
 
     Returns
     -------
@@ -729,43 +500,20 @@ def detect_lines(
     Raises
     ------
     ValueError
-        If ``kernel`` is unknown or a point is not finite.
+        If a point is not finite.
     """
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    if kernel not in KERNELS:
-        raise ValueError(f"unknown kernel {kernel!r}: choose one of {', '.join(KERNELS)}")
     if not bool(np.isfinite(pts).all()):
         raise ValueError("every point must be finite to vote")
     p = params if params is not None else LineParams()
-    if kernel == "numpy":
-        acc = transform.vote(pts)
-        peaks = find_peaks(acc, p.min_votes, p.min_relative, p.nms_radius, p.nms_radius,
-                           p.max_peaks)
-        return refine_lines(pts, peaks, transform.d_theta, transform.d_rho, p), acc, peaks
-    from localizers.hough import _kernels as hk  # numba: loaded on first use only
-
-    k = transform.k_rho_for(pts)
-    pts = kernel_input(pts)
-    acc = Accumulator(
-        hk.vote_kernel(pts, transform.cos_over_d, transform.sin_over_d, k),
-        transform.d_theta,
-        transform.d_rho,
-        k,
-    )
-    n, r, v = hk.find_peaks_kernel(
-        acc.votes, int(p.min_votes), float(p.min_relative), int(p.nms_radius),
-        int(p.nms_radius), int(p.max_peaks)
-    )
-    n, r = n.astype(np.intp, copy=False), r.astype(np.intp, copy=False)
-    peaks = Peaks(n, r, v, acc.theta_of(n), acc.rho_of(r))
-    return _refine_compiled(pts, peaks.theta, peaks.rho, peaks.votes, transform, p), acc, peaks
+    acc = transform.vote(pts)
+    peaks = find_peaks(acc, p.min_votes, p.min_relative, p.nms_radius, p.nms_radius,
+                       p.max_peaks)
+    return refine_lines(pts, peaks, transform.d_theta, transform.d_rho, p), acc, peaks
 
 
 def find_lines(
-    points: FloatArray,
-    transform: HoughTransform,
-    params: LineParams | None = None,
-    kernel: str = "compiled",
+    points: FloatArray, transform: HoughTransform, params: LineParams | None = None
 ) -> Lines:
     """The lines of :func:`detect_lines`, without its accumulator and peaks: the per-cycle
     path.
@@ -784,7 +532,6 @@ def find_lines(
     transform : HoughTransform
     params : LineParams, optional
         The defaults when None.
-    kernel : {"compiled", "numpy"}
 
     Returns
     -------
@@ -793,10 +540,8 @@ def find_lines(
     Raises
     ------
     ValueError
-        If ``kernel`` is unknown or a point is not finite.
+        If a point is not finite.
     """
-    if kernel != "compiled":
-        return detect_lines(points, transform, params, kernel)[0]
     pts = kernel_input(np.asarray(points, dtype=np.float64).reshape(-1, 2))
     from localizers.hough import _kernels as hk  # numba: loaded on first use only
 
@@ -813,39 +558,3 @@ def find_lines(
     if out[0] == hk.LINES_NOT_FINITE:
         raise ValueError("every point must be finite to vote")
     return Lines(*out[2:])
-
-
-def _refine_compiled(
-    pts: FloatArray,
-    theta: FloatArray,
-    rho: FloatArray,
-    votes: NDArray[np.int64],
-    transform: HoughTransform,
-    p: LineParams,
-) -> Lines:
-    """:func:`refine_lines` of the maxima at cell centres ``theta``, ``rho`` (K,),
-    compiled."""
-    if len(theta) == 0 or len(pts) < 2:
-        return Lines.empty(len(pts))
-    from localizers.hough import _kernels as hk  # numba: loaded on first use only
-
-    out = hk.refine_kernel(
-        pts,
-        theta,
-        rho,
-        votes,
-        transform.d_theta,
-        transform.d_rho,
-        float(p.point_sigma),
-        float(p.gate_sigmas),
-        int(p.iterations),
-        int(p.min_inliers),
-        float(p.min_length),
-        float(p.max_shared),
-        float(p.max_gap),
-        int(p.min_run),
-    )
-    theta, rho, cov, inliers, count, sigma, u_min, u_max, votes = out
-    return Lines(
-        theta, rho, cov, inliers, count.astype(np.intp, copy=False), sigma, u_min, u_max, votes
-    )

@@ -18,7 +18,7 @@ from fusion.sim.hough_scans import simulate_scan
 from fusion.types import FieldMap, ReportStatus, Segment
 from localizers.hough import HoughConfig, HoughLocalizer
 from localizers.hough.refmap import build_reference, visible_segments
-from localizers.hough.tracking import Match, vote_heading
+from localizers.hough.tracking import Match, Passes, ScanTrack, vote_heading
 
 TRUE = np.array([0.5, 0.8, 0.3])
 WIDE = np.diag([0.1**2, 0.1**2, math.radians(20.0) ** 2])
@@ -55,23 +55,20 @@ def scan(fm: FieldMap, pose: np.ndarray, seed: int, outliers: float = 0.0) -> np
     )
 
 
-def loc_for(fm: FieldMap, kernel: str, **kw: float) -> HoughLocalizer:
-    cfg = HoughConfig(kernel=kernel, max_range_m=30.0, **kw)  # type: ignore[arg-type]
+def loc_for(fm: FieldMap, **kw: float) -> HoughLocalizer:
+    cfg = HoughConfig(max_range_m=30.0, **kw)  # type: ignore[arg-type]
     return HoughLocalizer("hough", cfg, fm)
 
 
-@pytest.mark.parametrize("kernel", ["numpy", "compiled"])
 @pytest.mark.parametrize(("seed", "off_deg"), [(0, 35.0), (1, 35.0), (2, 40.0), (1, 25.0)])
-def test_a_prior_35_deg_off_is_recovered_with_the_vote_only(
-    kernel: str, seed: int, off_deg: float
-) -> None:
+def test_a_prior_35_deg_off_is_recovered_with_the_vote_only(seed: int, off_deg: float) -> None:
     fm = open_area()
     pts = scan(fm, TRUE, seed)
     prior = TRUE + np.array([0.05, -0.04, math.radians(off_deg)])
-    off = loc_for(fm, kernel).track(pts, prior, WIDE, 0.0)
+    off = loc_for(fm).track(pts, prior, WIDE, 0.0)
     assert off.status is ReportStatus.NONE
     assert re.fullmatch(r"none of the \d+ lines found matches the map", off.reason)
-    on = loc_for(fm, kernel, heading_vote_sigma_deg=10.0).track(pts, prior, WIDE, 0.0)
+    on = loc_for(fm, heading_vote_sigma_deg=10.0).track(pts, prior, WIDE, 0.0)
     assert on.status is ReportStatus.POSE
     assert on.pose is not None
     assert abs(wrap_angle(on.pose.theta - float(TRUE[2]))) < math.radians(0.3)
@@ -83,22 +80,7 @@ def test_a_prior_35_deg_off_is_recovered_with_the_vote_only(
     assert matched >= 3
 
 
-def test_both_kernels_give_the_same_vote_fix() -> None:
-    fm = open_area()
-    pts = scan(fm, TRUE, 0)
-    prior = TRUE + np.array([0.05, -0.04, math.radians(35.0)])
-    a = loc_for(fm, "numpy", heading_vote_sigma_deg=10.0).track(pts, prior, WIDE, 0.0)
-    b = loc_for(fm, "compiled", heading_vote_sigma_deg=10.0).track(pts, prior, WIDE, 0.0)
-    assert a.pose is not None
-    assert b.pose is not None
-    assert b.pose.to_array() == pytest.approx(a.pose.to_array(), abs=1e-6)
-    assert b.quality["matched"] == a.quality["matched"]
-
-
-@pytest.mark.parametrize("kernel", ["numpy", "compiled"])
-def test_a_small_heading_sigma_never_runs_the_vote(
-    kernel: str, monkeypatch: pytest.MonkeyPatch
-) -> None:
+def test_a_small_heading_sigma_never_runs_the_vote(monkeypatch: pytest.MonkeyPatch) -> None:
     """At or below ``heading_vote_sigma_deg`` the report is the one without the key."""
 
     def boom(*args: object, **kwargs: object) -> list[tuple[float, float]]:
@@ -110,13 +92,13 @@ def test_a_small_heading_sigma_never_runs_the_vote(
     prior = TRUE + np.array([0.05, -0.04, math.radians(35.0)])
     for sigma_deg in (5.0, 10.0):
         cov = np.diag([0.1**2, 0.1**2, math.radians(sigma_deg) ** 2])
-        off = loc_for(fm, kernel).track(pts, prior, cov, 0.0)
-        on = loc_for(fm, kernel, heading_vote_sigma_deg=10.0).track(pts, prior, cov, 0.0)
+        off = loc_for(fm).track(pts, prior, cov, 0.0)
+        on = loc_for(fm, heading_vote_sigma_deg=10.0).track(pts, prior, cov, 0.0)
         assert on.status is off.status
         assert on.reason == off.reason
     # and with a wide prior the vote does run
     with pytest.raises(AssertionError, match="the vote ran"):
-        loc_for(fm, kernel, heading_vote_sigma_deg=10.0).track(pts, prior, WIDE, 0.0)
+        loc_for(fm, heading_vote_sigma_deg=10.0).track(pts, prior, WIDE, 0.0)
 
 
 def test_a_turn_whose_fix_is_only_partial_is_not_taken() -> None:
@@ -127,25 +109,25 @@ def test_a_turn_whose_fix_is_only_partial_is_not_taken() -> None:
     true = np.array([0.0, 0.2, 0.1])
     pts = scan(fm, true, 3)
     prior = true + np.array([0.02, 0.03, math.radians(35.0)])
-    for kernel in ("numpy", "compiled"):
-        loc = loc_for(fm, kernel, heading_vote_sigma_deg=10.0)
-        points = loc.usable(pts)
-        lines = loc.lines(points)
-        vis = visible_segments(loc.ref, prior[:2], 30.0)
-        # the vote does find the turn, and tracking from it gives a partial fix ...
-        peaks = vote_heading(loc.ref, lines, prior, WIDE[:2, :2], vis, 1.0, math.radians(3.0))
-        assert min(abs(c + math.radians(35.0)) for c, _ in peaks) < math.radians(0.5)
-        turned = prior - np.array([0.0, 0.0, math.radians(35.0)])
-        near = loc.track(pts, turned, np.diag([0.1**2, 0.1**2, math.radians(3.0) ** 2]), 0.0)
-        assert near.status is ReportStatus.PARTIAL
-        # ... which does not replace "nothing matched" from the prior
-        empty = Match(np.zeros(0, np.intp), np.zeros(0, np.intp), np.zeros(0, bool))
-        match, disp, n_on, _ = loc._heading_first(lines, points, prior, WIDE, vis, empty, None, 0)
-        assert disp is None
-        assert len(match) == 0
-        assert n_on == 0
-    off = loc_for(fm, "numpy").track(pts, prior, WIDE, 0.0)
-    on = loc_for(fm, "numpy", heading_vote_sigma_deg=10.0).track(pts, prior, WIDE, 0.0)
+    loc = loc_for(fm, heading_vote_sigma_deg=10.0)
+    points = loc.usable(pts)
+    lines = loc.lines(points)
+    vis = visible_segments(loc.ref, prior[:2], 30.0)
+    # the vote does find the turn, and tracking from it gives a partial fix ...
+    peaks = vote_heading(loc.ref, lines, prior, WIDE[:2, :2], vis, 1.0, math.radians(3.0))
+    assert min(abs(c + math.radians(35.0)) for c, _ in peaks) < math.radians(0.5)
+    turned = prior - np.array([0.0, 0.0, math.radians(35.0)])
+    near = loc.track(pts, turned, np.diag([0.1**2, 0.1**2, math.radians(3.0) ** 2]), 0.0)
+    assert near.status is ReportStatus.PARTIAL
+    # ... which does not replace "nothing matched" from the prior
+    empty = Match(np.zeros(0, np.intp), np.zeros(0, np.intp), np.zeros(0, bool))
+    scan_at_prior = ScanTrack(len(points), lines, vis, Passes(empty, None, 0))
+    best, _ = loc._heading_first(scan_at_prior, points, prior, WIDE)
+    assert best.displacement is None
+    assert len(best.match) == 0
+    assert best.n_on == 0
+    off = loc_for(fm).track(pts, prior, WIDE, 0.0)
+    on = loc_for(fm, heading_vote_sigma_deg=10.0).track(pts, prior, WIDE, 0.0)
     assert on.status is off.status
     assert on.reason == off.reason
     assert off.pose is not None
@@ -163,7 +145,7 @@ def test_vote_finds_the_heading_error(th: float, off_deg: float, seed: int) -> N
     fm = open_area()
     ref = build_reference(fm)
     true = np.array([0.5, 0.8, th])
-    loc = loc_for(fm, "numpy")
+    loc = loc_for(fm)
     lines = loc.lines(loc.usable(scan(fm, true, seed % 1000, outliers=0.1)))
     prior = true + np.array([0.0, 0.0, math.radians(off_deg)])
     vis = visible_segments(ref, prior[:2], 30.0)
@@ -185,7 +167,7 @@ def test_vote_needs_a_map_line_at_the_scan_line_distance() -> None:
     agrees within the distance gate (the position's, the line's and the map's spread)."""
     fm = FieldMap("wall", (Segment("w", "wall", (2.0, -3.0), (2.0, 3.0)),))
     ref = build_reference(fm)
-    loc = loc_for(fm, "numpy")
+    loc = loc_for(fm)
     true = np.array([0.0, 0.0, 0.0])
     lines = loc.lines(loc.usable(scan(fm, true, 0)))
     assert len(lines) == 1
@@ -210,7 +192,7 @@ def test_vote_needs_a_map_line_at_the_scan_line_distance() -> None:
 def test_vote_of_nothing_is_empty() -> None:
     fm = open_area()
     ref = build_reference(fm)
-    loc = loc_for(fm, "numpy")
+    loc = loc_for(fm)
     lines = loc.lines(loc.usable(scan(fm, TRUE, 0)))
     vis = visible_segments(ref, TRUE[:2], 30.0)
     cov = WIDE[:2, :2]

@@ -1,10 +1,9 @@
-"""The compiled line detector (localizers.hough._kernels) against the numpy reference.
+"""The compiled kernels (localizers.hough._kernels) behind their typed wrappers.
 
-Both code paths of :func:`localizers.hough.transform.detect_lines` (and of the tracking passes of
-:meth:`~localizers.hough.localizer.HoughLocalizer.track`) must give the same votes, the same
-peaks, the same inliers and the same lines (to rounding: sums are taken in another order),
-on random scenes of segments, clutter and noise, including lines near theta = 0 / pi where
-the suppression wraps and rho changes sign.
+The per-cycle line detection (:func:`localizers.hough.transform.find_lines`) gives the
+lines of the full grid (:func:`~localizers.hough.transform.detect_lines`) on random scenes
+and recorded scans; the kernels' helpers against small numpy references; the buffers,
+the cache and the shapes the kernels refuse; tracking's count of the points on its lines.
 """
 
 from __future__ import annotations
@@ -21,10 +20,10 @@ from paths import GOLDEN, MAPS
 
 from fusion.maps import load_map
 from fusion.sim.hough_scans import simulate_scan
-from fusion.types import FieldMap, Report, ReportStatus, Segment
+from fusion.types import FieldMap
 from localizers.hough import HoughConfig, HoughLocalizer
 from localizers.hough.refmap import visible_segments
-from localizers.hough.tracking import match_tracking, solve_displacement
+from localizers.hough.tracking import match_tracking, solve_displacement, track_lines
 from localizers.hough.transform import HoughTransform, LineParams, Lines, detect_lines, find_lines
 
 D_THETA = math.radians(1.0)
@@ -62,35 +61,6 @@ def assert_same(a: Lines, b: Lines) -> None:
     np.testing.assert_allclose(a.u_max, b.u_max, rtol=0, atol=1e-10)
 
 
-@settings(max_examples=60, deadline=None)
-@given(
-    seed=st.integers(0, 10_000),
-    n_lines=st.integers(0, 6),
-    n_outliers=st.integers(0, 80),
-    # not noise-free points: two peaks of one exact line are the same line to 1e-16, and
-    # which of them claims a point equidistant from both is a rounding tie that the two
-    # kernels break differently (seed 762, 5-6 lines, 46-50 outliers, nms 1-2)
-    sigma=st.sampled_from([1e-4, 0.005, 0.02, 0.05]),
-    nms=st.integers(1, 4),
-    iterations=st.integers(1, 8),
-)
-def test_compiled_equals_numpy(
-    seed: int, n_lines: int, n_outliers: int, sigma: float, nms: int, iterations: int
-) -> None:
-    pts = scene(seed, n_lines, n_outliers, sigma)
-    ht = HoughTransform(D_THETA, D_RHO)
-    params = LineParams(8, 0.05, nms, 30, 0.02, 3.0, iterations, 8, 0.2, 0.5, 0.5, 5)
-    ln, an, pn = detect_lines(pts, ht, params, kernel="numpy")
-    lc, ac, pc = detect_lines(pts, ht, params, kernel="compiled")
-    assert np.array_equal(an.votes, ac.votes)
-    assert an.k_rho == ac.k_rho
-    assert np.array_equal(pn.n, pc.n)
-    assert np.array_equal(pn.r, pc.r)
-    assert np.array_equal(pn.votes, pc.votes)
-    np.testing.assert_array_equal(pn.theta, pc.theta)
-    assert_same(ln, lc)
-
-
 @settings(max_examples=40, deadline=None)
 @given(
     seeds=st.lists(st.integers(0, 10_000), min_size=1, max_size=4),
@@ -111,26 +81,9 @@ def test_find_lines_equals_detect_lines_with_a_reused_buffer(
     params = LineParams(min_votes, min_relative, 2, 30, 0.02, 3.0, 4, 8, 0.2, 0.5, 0.5, 5)
     for i, seed in enumerate(seeds):
         pts = scene(seed, n_lines, n_outliers, 0.01) * (scale if i % 2 else 1.0)
-        ln, _, _ = detect_lines(pts, ht, params, kernel="numpy")
+        ln, _, _ = detect_lines(pts, ht, params)
         assert_same(ln, find_lines(pts, ht, params))
         assert not ht.scratch(0, len(pts)).any()
-    assert_same(ln, find_lines(pts, ht, params, kernel="numpy"))
-
-
-def boundary_cells(pts: np.ndarray, ht: HoughTransform, k_rho: int) -> np.ndarray:
-    """The cells a point within 1e-9 of a cell boundary votes into, on either side: the
-    two implementations round such a point differently, and may both be right."""
-    f = pts[:, 0:1] * ht.cos_over_d[None, :] + pts[:, 1:2] * ht.sin_over_d[None, :] + (
-        k_rho + 0.5)
-    edge = np.rint(f)
-    near = np.abs(f - edge) < 1e-9
-    mask = np.zeros((ht.n_theta, 2 * k_rho + 1), dtype=bool)
-    rows = np.broadcast_to(np.arange(ht.n_theta), f.shape)[near]
-    cells = edge[near].astype(np.intp)
-    for side in (cells, cells - 1):
-        ok = (side >= 0) & (side < mask.shape[1])
-        mask[rows[ok], side[ok]] = True
-    return mask
 
 
 def line_set(ln: Lines) -> np.ndarray:
@@ -163,30 +116,24 @@ def assert_same_lines(a: Lines, b: Lines, ht: HoughTransform) -> None:
 @pytest.mark.parametrize("d_rho", [0.02, 0.1])
 def test_points_on_cell_boundaries_vote_alike(step: float, d_rho: float) -> None:
     """Points on a grid (rounded logs, synthetic data) put rho exactly on half-cell
-    boundaries. Both implementations cast every vote, agree in every cell no such point
-    touches, and find the same lines (the wall among them) to within half a cell."""
+    boundaries: every vote is cast, and both paths find the same lines (the wall among
+    them) to within half a cell."""
     rng = np.random.default_rng(7)
     grid = rng.integers(-40, 40, size=(300, 2)) * step
     wall = np.column_stack([np.full(40, 0.3), np.arange(40) * step])
     pts: np.ndarray = np.vstack([grid, wall]).astype(np.float64)
     ht = HoughTransform(D_THETA, d_rho)
     params = LineParams(min_votes=4, min_relative=0.0, nms_radius=2, max_peaks=40)
-    ln, an, _ = detect_lines(pts, ht, params, kernel="numpy")
-    lc, ac, _ = detect_lines(pts, ht, params, kernel="compiled")
-    assert an.votes.shape == ac.votes.shape
+    ln, an, _ = detect_lines(pts, ht, params)
     np.testing.assert_array_equal(an.votes.sum(axis=1), len(pts))
-    np.testing.assert_array_equal(ac.votes.sum(axis=1), len(pts))
-    keep = ~boundary_cells(pts, ht, an.k_rho)
-    assert keep.mean() > 0.5
-    np.testing.assert_array_equal(an.votes[keep], ac.votes[keep])
-    for lines in (ln, lc, find_lines(pts, ht, params)):
+    for lines in (ln, find_lines(pts, ht, params)):
         assert_same_lines(ln, lines, ht)
         s = line_set(lines)
         assert np.any((np.abs(s[:, 0]) < 0.5 * ht.d_theta) & (np.abs(s[:, 1] - 0.3) < 0.01))
 
 
 @pytest.mark.parametrize("theta", [0.002, math.pi - 0.002, 0.5 * math.pi])
-def test_lines_at_the_wrap_agree(theta: float) -> None:
+def test_a_line_at_the_wrap_is_found_once(theta: float) -> None:
     rng = np.random.default_rng(3)
     u = rng.uniform(-1.5, 1.5, 120)
     pts = 1.2 * np.array([math.cos(theta), math.sin(theta)]) + u[:, None] * np.array(
@@ -194,10 +141,9 @@ def test_lines_at_the_wrap_agree(theta: float) -> None:
     )
     pts = pts + rng.normal(0.0, 0.01, pts.shape)
     ht = HoughTransform(D_THETA, D_RHO)
-    ln, _, pn = detect_lines(pts, ht, kernel="numpy")
-    lc, _, pc = detect_lines(pts, ht, kernel="compiled")
-    assert len(pn) == len(pc) >= 1
-    assert_same(ln, lc)
+    lc, _, pc = detect_lines(pts, ht)
+    assert len(pc) >= 1
+    assert_same(lc, find_lines(pts, ht))
     assert len(lc) == 1
     assert abs(math.remainder(float(lc.theta[0]) - theta, math.pi)) < math.radians(0.3)
 
@@ -215,19 +161,10 @@ def test_no_or_one_point_gives_no_line(n: int) -> None:
 
 
 @pytest.mark.parametrize("detect", [detect_lines, find_lines])
-def test_unknown_kernel_is_refused(detect: Callable[..., object]) -> None:
-    with pytest.raises(ValueError, match=r"^unknown kernel 'fast': choose one of compiled, numpy$"):
-        detect(np.zeros((3, 2)), HoughTransform(D_THETA, D_RHO), kernel="fast")
-
-
-@pytest.mark.parametrize("detect", [detect_lines, find_lines])
-@pytest.mark.parametrize("kernel", ["compiled", "numpy"])
-def test_a_point_that_is_not_finite_is_refused(
-    kernel: str, detect: Callable[..., object]
-) -> None:
+def test_a_point_that_is_not_finite_is_refused(detect: Callable[..., object]) -> None:
     pts = np.array([[0.0, 1.0], [math.nan, 2.0]])
     with pytest.raises(ValueError, match=r"^every point must be finite to vote$"):
-        detect(pts, HoughTransform(D_THETA, D_RHO), kernel=kernel)
+        detect(pts, HoughTransform(D_THETA, D_RHO))
 
 
 def _random_pose(fm: FieldMap, rng: np.random.Generator) -> np.ndarray:
@@ -245,176 +182,6 @@ def _random_pose(fm: FieldMap, rng: np.random.Generator) -> np.ndarray:
 # the tracking keys that change matching and weighting: defaults, and the angle gate (tight
 # enough to refuse some of the random priors' lines) with the scan lines' model error
 TRACK_KEYS = [{}, {"max_angle_diff_deg": 3.0, "line_sigma_m": 0.02, "map_sigma_deg": 1.0}]
-
-
-@pytest.mark.parametrize("keys", TRACK_KEYS, ids=["defaults", "angle-gate"])
-@pytest.mark.parametrize("map_name", ["spl-2020", "robocup-f2000-1999", "office"])
-def test_compiled_tracking_equals_numpy(map_name: str, keys: dict[str, float]) -> None:
-    fm = load_map(MAPS / f"{map_name}.yaml")
-    fast = HoughLocalizer("hough", HoughConfig(**keys), fm)  # type: ignore[arg-type]
-    ref = HoughLocalizer("hough", HoughConfig(kernel="numpy", **keys), fm)  # type: ignore[arg-type]
-    rng = np.random.default_rng(17)
-    cov = np.diag([0.15**2, 0.15**2, math.radians(7.0) ** 2])
-    statuses = set()
-    for _ in range(40):
-        true = _random_pose(fm, rng)
-        pts = simulate_scan(fast.ref, true, rng, 360, 0.02, 0.2, 0.3, max_range=6.0)
-        prior = true + np.array([rng.normal(0, 0.1), rng.normal(0, 0.1), rng.normal(0, 0.07)])
-        a = ref.track(pts, prior, cov, 1.0)
-        b = fast.track(pts, prior, cov, 1.0)
-        statuses.add(a.status)
-        assert a.status == b.status
-        assert a.reason == b.reason
-        qa = {k: v for k, v in a.quality.items() if k != "time_ms"}
-        qb = {k: v for k, v in b.quality.items() if k != "time_ms"}
-        assert qa.keys() == qb.keys()
-        for k, v in qa.items():
-            if isinstance(v, float):
-                assert qb[k] == pytest.approx(v, rel=1e-9, abs=1e-12), k
-            else:
-                assert qb[k] == v, k
-        if a.pose is None:
-            assert b.pose is None
-            continue
-        assert b.pose is not None
-        np.testing.assert_allclose(b.pose.to_array(), a.pose.to_array(), rtol=0, atol=1e-10)
-        assert a.cov is not None
-        assert b.cov is not None
-        np.testing.assert_allclose(b.cov, a.cov, rtol=1e-7, atol=1e-15)
-        assert a.constraint is not None
-        assert b.constraint is not None
-        np.testing.assert_allclose(b.constraint.H, a.constraint.H, atol=1e-12)
-        np.testing.assert_allclose(b.constraint.z, a.constraint.z, atol=1e-10)
-    assert ReportStatus.POSE in statuses  # the comparison covered real fixes
-    if keys:
-        assert ReportStatus.NONE in statuses  # ... and lines the angle gate refused
-
-
-def _track_unfused(loc: HoughLocalizer, points: np.ndarray, prior: np.ndarray,
-                   cov: np.ndarray, t: float) -> Report:
-    """The compiled tracking path in separate calls (the lines boxed to a :class:`Lines`,
-    their wall model, the visibility and the matching passes), as before
-    ``tracking_kernel`` fused them: the localizer's own ``_track_separate``."""
-    x0 = np.asarray(prior, dtype=np.float64)
-    p0 = np.asarray(cov, dtype=np.float64)
-    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    rep, turned = loc._track_separate(pts, x0, p0, t, 0.0, finite=True, vote=False)
-    assert turned == []
-    return rep
-
-
-@pytest.mark.parametrize("keys", [*TRACK_KEYS, {"max_range_m": 3.0}],
-                         ids=["defaults", "angle-gate", "short-range"])
-@pytest.mark.parametrize("map_name", ["spl-2020", "robocup-f2000-1999", "office", "corridor"])
-def test_fused_tracking_equals_the_unfused_calls(map_name: str, keys: dict[str, float]) -> None:
-    """``tracking_kernel`` (one call a cycle) gives the reports of the separate compiled calls
-    it replaced, bit for bit (the quality's figures, the pose, its covariance and the
-    constraint), for fixes, partial fixes (the corridor: two parallel walls) and no fix."""
-    if map_name == "corridor":
-        fm = FieldMap("corridor", (Segment("l", "wall", (-20.0, 1.0), (20.0, 1.0)),
-                                   Segment("r", "wall", (-20.0, -1.0), (20.0, -1.0))))
-    else:
-        fm = load_map(MAPS / f"{map_name}.yaml")
-    # the learned range noise (applied after the kernels, and changing the next cycle's
-    # covariance) off: the kernels' reports compared as they come
-    loc = HoughLocalizer("hough", HoughConfig(**keys, range_noise="fixed"), fm)  # type: ignore[arg-type]
-    rng = np.random.default_rng(23)
-    cov = np.diag([0.15**2, 0.15**2, math.radians(7.0) ** 2])
-    statuses = set()
-    for i in range(40):
-        true = _random_pose(fm, rng) if map_name != "corridor" else np.array(
-            [rng.uniform(-5.0, 5.0), rng.uniform(-0.5, 0.5), rng.uniform(-math.pi, math.pi)])
-        n = [3, 2][i] if i < 2 else 360  # two or three points: no line
-        pts = simulate_scan(loc.ref, true, rng, 360, 0.02, 0.2, 0.3, max_range=6.0)[:n]
-        prior = true + np.array([rng.normal(0, 0.1), rng.normal(0, 0.1), rng.normal(0, 0.07)])
-        if i % 7 == 6:  # far off: fewer matches, sometimes none
-            prior = prior + np.array([0.5, -0.4, 0.3])
-        if i % 5 == 4:  # points that are not finite: the fused path drops them as out of range
-            pts = pts.copy()
-            pts[::9, i % 2] = [np.nan, np.inf][i % 10 // 5]
-        if len(loc.usable(pts)) < 2:  # track's own early exits, tested by test_hough_match
-            continue
-        a = _track_unfused(loc, pts, prior, cov, 1.0)
-        b = loc.track(pts, prior, cov, 1.0)
-        statuses.add(a.status)
-        assert (b.status, b.reason, b.pose) == (a.status, a.reason, a.pose)
-        qa = {k: v for k, v in a.quality.items() if k != "time_ms"}
-        qb = {k: v for k, v in b.quality.items() if k != "time_ms"}
-        assert qb == qa
-        assert [type(v) for v in qb.values()] == [type(v) for v in qa.values()]
-        if a.status is ReportStatus.NONE:
-            assert b.cov is None
-            assert b.constraint is None
-            continue
-        assert a.cov is not None
-        assert b.cov is not None
-        assert a.constraint is not None
-        assert b.constraint is not None
-        assert np.array_equal(b.cov, a.cov)
-        for f in ("H", "z", "R", "angular"):
-            assert np.array_equal(getattr(b.constraint, f), getattr(a.constraint, f)), f
-    assert (ReportStatus.PARTIAL if map_name == "corridor" else ReportStatus.POSE) in statuses
-    assert ReportStatus.NONE in statuses
-
-
-@pytest.mark.parametrize(("map_name", "laser"), [("office", True), ("spl-2020", False)])
-def test_compiled_global_search_equals_numpy(map_name: str, laser: bool) -> None:
-    fm = load_map(MAPS / f"{map_name}.yaml")
-    fast = HoughLocalizer("hough", HoughConfig(global_sweep_dirs=2), fm)
-    ref = HoughLocalizer("hough", HoughConfig(global_sweep_dirs=2, kernel="numpy"), fm)
-    rng = np.random.default_rng(23)
-    found = 0
-    for _ in range(12):
-        true = _random_pose(fm, rng)
-        pts = simulate_scan(fast.ref, true, rng, 360, 0.02, 0.2, 0.3, laser=laser)
-        a = ref.search(pts, 0.0, top_k=4)
-        b = fast.search(pts, 0.0, top_k=4)
-        assert a.status == b.status
-        assert a.reason == b.reason
-        assert len(a.candidates) == len(b.candidates)
-        for (pa, sa), (pb, sb) in zip(a.candidates, b.candidates, strict=True):
-            np.testing.assert_allclose(pb.to_array(), pa.to_array(), rtol=0, atol=1e-9)
-            assert sb == pytest.approx(sa, abs=1e-12)
-        found += a.pose is not None
-    assert found >= 6  # the comparison covered real candidates
-
-
-@pytest.mark.parametrize("map_name", ["spl-2020", "robocup-f2000-1999", "office"])
-def test_compiled_visibility_equals_numpy(map_name: str) -> None:
-    ref = HoughLocalizer("hough", HoughConfig(), load_map(MAPS / f"{map_name}.yaml")).ref
-    rng = np.random.default_rng(5)
-    lo = ref.samples.min(axis=0) - 1.0
-    hi = ref.samples.max(axis=0) + 1.0
-    partly = 0
-    for _ in range(200):
-        c = rng.uniform(lo, hi)
-        r = float(rng.choice([0.5, 2.0, 6.0, 30.0]))
-        a = visible_segments(ref, c, r)
-        assert np.array_equal(visible_segments(ref, c, r, kernel="compiled"), a)
-        partly += 0 < int(a.sum()) < len(a)
-    assert partly > 50  # most positions see some segments and not others
-
-
-def _bad_kernel_calls() -> list[tuple[str, Callable[[], object]]]:
-    loc = HoughLocalizer("hough", HoughConfig(), load_map(MAPS / "office.yaml"))
-    ref, pose = loc.ref, np.array([3.0, 2.5, 0.7])
-    pts = simulate_scan(ref, pose, np.random.default_rng(0), laser=True)
-    lines = loc.lines(pts)
-    vis = visible_segments(ref, pose[:2], 10.0)
-    match = match_tracking(ref, lines, pts, pose, np.eye(3) * 0.01, vis)
-    assert len(match) > 0
-    return [
-        ("visible", lambda: visible_segments(ref, pose[:2], 10.0, kernel="gpu")),
-        ("match", lambda: match_tracking(ref, lines, pts, pose, np.eye(3), vis, kernel="gpu")),
-        ("solve", lambda: solve_displacement(ref, lines, match, pose, kernel="gpu")),
-    ]
-
-
-@pytest.mark.parametrize("index", [0, 1, 2])
-def test_an_unknown_kernel_is_refused_by_the_matching_functions(index: int) -> None:
-    _, call = _bad_kernel_calls()[index]
-    with pytest.raises(ValueError, match=r"^unknown kernel 'gpu': choose one of compiled, numpy$"):
-        call()
 
 
 def test_cached_kernels_are_dropped_when_the_geometry_changes(tmp_path: Path) -> None:
@@ -445,13 +212,13 @@ def test_the_compiled_matching_refuses_wrong_shapes() -> None:
     lines = loc.lines(pts)
     vis = visible_segments(ref, pose[:2], 10.0)
     with pytest.raises(ValueError, match=r"^cov must have shape \(3, 3\), got \(2, 2\)$"):
-        match_tracking(ref, lines, pts, pose, np.eye(2), vis, kernel="compiled")
+        match_tracking(ref, lines, pts, pose, np.eye(2), vis)
     with pytest.raises(ValueError, match=r"^points must have shape \(\d+, 2\), got \(3, 2\)$"):
-        match_tracking(ref, lines, pts[:3], pose, np.eye(3), vis, kernel="compiled")
-    match = match_tracking(ref, lines, pts, pose, np.eye(3) * 0.01, vis, kernel="compiled")
+        match_tracking(ref, lines, pts[:3], pose, np.eye(3), vis)
+    match = match_tracking(ref, lines, pts, pose, np.eye(3) * 0.01, vis)
     assert len(match) > 0
     with pytest.raises(ValueError, match=r"^prior must have shape \(3,\), got \(2,\)$"):
-        solve_displacement(ref, lines, match, pose[:2], kernel="compiled")
+        solve_displacement(ref, lines, match, pose[:2])
 
 
 @settings(max_examples=40, deadline=None)
@@ -535,7 +302,7 @@ def test_a_buffer_that_cannot_count_the_points_is_reported_not_written() -> None
 
     pts = np.ascontiguousarray(np.column_stack([np.full(300, 1.3), np.linspace(-2.0, 2.0, 300)]))
     lines = find_lines(pts, ht)
-    want, acc, _ = detect_lines(pts, ht, kernel="numpy")
+    want, acc, _ = detect_lines(pts, ht)
     assert int(acc.votes.max()) == 300
     assert_same(want, lines)
     assert int(lines.votes[0]) == 300
@@ -587,14 +354,46 @@ def test_recorded_scans_give_the_full_grid_peaks_and_lines(log: str, map_name: s
         assert not scratch.any()
         n_peaks += len(got[0])
         fast = find_lines(pts, ht, params)
-        full, _, _ = detect_lines(pts, ht, params, kernel="compiled")
+        full, _, _ = detect_lines(pts, ht, params)
         for f in Lines.__slots__:
             a, b = getattr(full, f), getattr(fast, f)
             assert a.dtype == b.dtype, f
             assert a.shape == b.shape, f
             assert np.array_equal(a, b), f
-        assert_same(detect_lines(pts, ht, params, kernel="numpy")[0], fast)
     assert n_peaks > 2 * len(scans)
+
+
+def in_runs(along: np.ndarray, w: np.ndarray, max_gap: float, min_run: int) -> np.ndarray:
+    """The reference: ``[k, i]`` point ``i`` is an inlier of line ``k`` in a run of at
+    least ``min_run`` inliers with no gap wider than ``max_gap`` along the line."""
+    kk, ii = np.nonzero(w)
+    out = np.zeros_like(w)
+    if len(kk) == 0:
+        return out
+    u = along[kk, ii]
+    order = np.lexsort((u, kk))
+    us, ks, iis = u[order], kk[order], ii[order]
+    gap = np.empty(len(us), dtype=bool)
+    gap[0] = True
+    np.greater(us[1:] - us[:-1], max_gap, out=gap[1:])
+    gap[1:] |= ks[1:] != ks[:-1]
+    run = np.cumsum(gap) - 1
+    good = np.bincount(run)[run] >= min_run
+    out[ks[good], iis[good]] = True
+    return out
+
+
+def unshared(w: np.ndarray, votes: np.ndarray, max_shared: float) -> np.ndarray:
+    """The reference: the rows of ``w`` (strongest first, by inlier count then votes)
+    that do not share more than ``max_shared`` of their inliers with a stronger kept row."""
+    count = w.sum(axis=1)
+    order = np.lexsort((-votes, -count))
+    kept: list[int] = []
+    for j in range(len(order)):
+        if all(np.count_nonzero(w[order[i]] & w[order[j]]) <= max_shared * count[order[j]]
+               for i in kept):
+            kept.append(j)
+    return order[kept].astype(np.intp)
 
 
 @settings(max_examples=60, deadline=None)
@@ -606,13 +405,12 @@ def test_recorded_scans_give_the_full_grid_peaks_and_lines(log: str, map_name: s
     max_gap=st.sampled_from([0.05, 0.2, 1.0]),
     min_run=st.integers(1, 6),
 )
-def test_in_runs_rows_equals_numpy(
+def test_in_runs_rows_equals_the_reference(
     seed: int, k: int, n: int, order: str, max_gap: float, min_run: int
 ) -> None:
     """The runs of the compiled refinement (an insertion sort from the scan order) are
-    numpy's (a lexsort), whatever the order of the points along the line."""
+    those of a lexsort, whatever the order of the points along the line."""
     from localizers.hough import _kernels as hk
-    from localizers.hough import transform as h
 
     rng = np.random.default_rng(seed)
     along = np.cumsum(rng.exponential(0.1, (k, n)), axis=1)
@@ -624,7 +422,7 @@ def test_in_runs_rows_equals_numpy(
         along = np.round(along * 5.0) / 5.0
     along = np.ascontiguousarray(along)
     w = rng.random((k, n)) < 0.7
-    want = h._in_runs(along, w, max_gap, min_run)
+    want = in_runs(along, w, max_gap, min_run)
     assert np.array_equal(hk._in_runs_rows(along, w, max_gap, min_run), want)
 
 
@@ -635,17 +433,16 @@ def test_in_runs_rows_equals_numpy(
     n=st.integers(1, 40),
     max_shared=st.sampled_from([0.0, 0.3, 0.5, 1.0]),
 )
-def test_unshared_of_equals_numpy(seed: int, k: int, n: int, max_shared: float) -> None:
-    """The side-lobe rule on a subset of rows, without copying them: numpy's
-    ``_unshared`` of ``w[rows]``, ties of inliers and of votes included."""
+def test_unshared_of_equals_the_reference(seed: int, k: int, n: int, max_shared: float) -> None:
+    """The side-lobe rule on a subset of rows, without copying them: the reference's
+    of ``w[rows]``, ties of inliers and of votes included."""
     from localizers.hough import _kernels as hk
-    from localizers.hough import transform as h
 
     rng = np.random.default_rng(seed)
     w = rng.random((k, n)) < rng.uniform(0.1, 0.9)
     votes = rng.integers(8, 11, k).astype(np.int64)  # many ties
     rows = np.flatnonzero(rng.random(k) < 0.8).astype(np.int64)
-    want = rows[h._unshared(w[rows], votes[rows], max_shared)]
+    want = rows[unshared(w[rows], votes[rows], max_shared)]
     assert np.array_equal(hk._unshared_of(w, votes, rows, max_shared), want)
 
 
@@ -656,7 +453,7 @@ def test_packed_params_follow_the_params_object() -> None:
     loose = LineParams(8, 0.05, 2, 30, 0.02, 3.0, 4, 8, 0.2, 0.5, 0.5, 5)
     strict = LineParams(8, 0.05, 2, 1, 0.02, 3.0, 4, 8, 0.2, 0.5, 0.5, 5)
     for params in (loose, strict, loose, None):
-        want, _, _ = detect_lines(pts, ht, params, kernel="numpy")
+        want, _, _ = detect_lines(pts, ht, params)
         assert_same(want, find_lines(pts, ht, params))
     assert len(find_lines(pts, ht, strict)) == 1
     assert len(find_lines(pts, ht, loose)) > 1
@@ -693,10 +490,9 @@ def test_a_singular_matrix_is_refused_by_the_small_inverses(size: int) -> None:
 def test_the_compiled_tracking_counts_the_points_on_its_matched_lines(
     map_name: str, keys: dict[str, float]
 ) -> None:
-    """``_track_compiled`` counts, in ``track_kernel``, the points on the lines it matched,
+    """``track_lines`` counts, in ``track_kernel``, the points on the lines it matched,
     as numpy counts them from the match it returns; and it hands the match back with the
-    types of :class:`Match` (its match and displacement against the numpy passes:
-    :func:`test_compiled_tracking_equals_numpy`)."""
+    types of :class:`Match`."""
     fm = load_map(MAPS / f"{map_name}.yaml")
     loc = HoughLocalizer("hough", HoughConfig(**keys), fm)  # type: ignore[arg-type]
     rng = np.random.default_rng(5)
@@ -710,8 +506,9 @@ def test_the_compiled_tracking_counts_the_points_on_its_matched_lines(
         if len(lines) == 0:
             continue
         prior = true + np.array([rng.normal(0, 0.1), rng.normal(0, 0.1), rng.normal(0, 0.07)])
-        vis = visible_segments(loc.ref, prior[:2], loc.config.max_range_m, "compiled")
-        match, disp, n_on = loc._track_compiled(lines, pts, prior, cov, vis)
+        vis = visible_segments(loc.ref, prior[:2], loc.config.max_range_m)
+        got = track_lines(loc.tracking, lines, pts, (prior, cov), vis, loc._pass_params)
+        match, disp, n_on = got.match, got.displacement, got.n_on
         assert match.obs.dtype == np.intp
         assert match.flip.dtype == np.bool_
         assert n_on == int(np.count_nonzero(lines.inliers[match.obs].any(axis=0)))

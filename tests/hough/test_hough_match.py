@@ -26,7 +26,7 @@ from fusion.types import (
 from localizers.base import LocalizerInput
 from localizers.hough import HoughBackend, HoughConfig, HoughLocalizer
 from localizers.hough.refmap import build_reference, predict_lines, visible_segments
-from localizers.hough.tracking import UNOBSERVED_VAR, match_tracking
+from localizers.hough.tracking import UNOBSERVED_VAR, MatchGate, match_tracking
 
 PRIOR_COV = np.diag([0.15**2, 0.15**2, math.radians(7.0) ** 2])
 
@@ -440,8 +440,7 @@ def test_near_grid_marks_cells_within_the_tolerance() -> None:
     assert grid.lookup(px, py).tolist() == [[True, True, False, False]]
 
 
-@pytest.mark.parametrize("kernel", ["numpy", "compiled"])
-def test_angle_gate_refuses_lines_too_far_off_in_angle(kernel: str) -> None:
+def test_angle_gate_refuses_lines_too_far_off_in_angle() -> None:
     """With ``max_angle_diff_deg`` a scan line and a reference line whose angles differ by
     more than that at the prior are never matched, however wide the prior's covariance."""
     fm = office()
@@ -451,11 +450,11 @@ def test_angle_gate_refuses_lines_too_far_off_in_angle(kernel: str) -> None:
     )
     prior = true + np.array([0.0, 0.0, math.radians(6.0)])
     wide = np.diag([0.15**2, 0.15**2, math.radians(10.0) ** 2])
-    free = loc_for(fm, kernel=kernel).track(pts, prior, wide, 0.0)  # type: ignore[arg-type]
-    loose = loc_for(fm, kernel=kernel, max_angle_diff_deg=8.0).track(  # type: ignore[arg-type]
+    free = loc_for(fm).track(pts, prior, wide, 0.0)
+    loose = loc_for(fm, max_angle_diff_deg=8.0).track(
         pts, prior, wide, 0.0
     )
-    tight = loc_for(fm, kernel=kernel, max_angle_diff_deg=4.0).track(  # type: ignore[arg-type]
+    tight = loc_for(fm, max_angle_diff_deg=4.0).track(
         pts, prior, wide, 0.0
     )
     assert free.status == loose.status == ReportStatus.POSE
@@ -468,7 +467,7 @@ def test_angle_gate_refuses_lines_too_far_off_in_angle(kernel: str) -> None:
     assert tight.quality["matched"] == 0
 
 
-def test_angle_gate_in_match_tracking_numpy_and_compiled() -> None:
+def test_angle_gate_in_match_tracking() -> None:
     fm = office()
     loc = loc_for(fm, map_sigma_m=0.0)
     true = np.array([4.0, 3.0, 0.3])
@@ -477,16 +476,15 @@ def test_angle_gate_in_match_tracking_numpy_and_compiled() -> None:
     prior = true + np.array([0.0, 0.0, math.radians(3.0)])
     cov = np.diag([0.1**2, 0.1**2, math.radians(5.0) ** 2])
     vis = visible_segments(loc.ref, prior[:2], 10.0)
-    for kernel in ("numpy", "compiled"):
-        assert len(match_tracking(loc.ref, lines, pts, prior, cov, vis, kernel=kernel)) >= 3
-        wide = match_tracking(
-            loc.ref, lines, pts, prior, cov, vis, max_angle_diff=math.radians(4), kernel=kernel
-        )
-        assert len(wide) >= 3
-        gated = match_tracking(
-            loc.ref, lines, pts, prior, cov, vis, max_angle_diff=math.radians(2), kernel=kernel
-        )
-        assert len(gated) == 0
+    assert len(match_tracking(loc.ref, lines, pts, prior, cov, vis)) >= 3
+    wide = match_tracking(
+        loc.ref, lines, pts, prior, cov, vis, MatchGate(max_angle_diff=math.radians(4))
+    )
+    assert len(wide) >= 3
+    gated = match_tracking(
+        loc.ref, lines, pts, prior, cov, vis, MatchGate(max_angle_diff=math.radians(2))
+    )
+    assert len(gated) == 0
 
 
 def test_line_sigma_widens_the_heading_of_a_fix_from_short_lines() -> None:

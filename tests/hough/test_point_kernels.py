@@ -1,11 +1,10 @@
-"""The compiled point refinement (localizers.hough._point_kernels) against the numpy reference
-(localizers.hough.refine.refine_pose): the same result to floating-point rounding."""
+"""The point refinement (localizers.hough.refine.refine_pose, compiled in
+localizers.hough._point_kernels) on a room whose corners give two candidate segments per
+cell: its pairs and its refusals."""
 
 from __future__ import annotations
 
 import numpy as np
-from hypothesis import given, settings
-from hypothesis import strategies as st
 
 from fusion.geometry import inverse, transform_points
 from localizers.hough.refine import Refinement, refine_pose, segment_field
@@ -42,37 +41,18 @@ def agree(a: Refinement | None, b: Refinement | None) -> None:
     assert abs(a.rms - b.rms) < 1e-9
 
 
-@settings(max_examples=60, deadline=None)
-@given(
-    seed=st.integers(0, 2**31 - 1),
-    x=st.floats(1.0, 7.0), y=st.floats(1.0, 4.0), theta=st.floats(-3.1, 3.1),
-    dx=st.floats(-0.3, 0.3), dy=st.floats(-0.3, 0.3), dth=st.floats(-0.2, 0.2),
-    clutter=st.integers(0, 100),
-)
-def test_compiled_refinement_equals_the_numpy_reference(
-    seed: int, x: float, y: float, theta: float, dx: float, dy: float, dth: float,
-    clutter: int,
-) -> None:
-    rng = np.random.default_rng(seed)
-    truth = np.array([x, y, theta])
-    pts = scan(rng, truth, clutter)
-    start = truth + np.array([dx, dy, dth])
-    ref = refine_pose(FIELD, pts, start, SCHEDULE, 0.03, 0.05)
-    got = refine_pose(FIELD, pts, start, SCHEDULE, 0.03, 0.05, kernel="compiled")
-    agree(ref, got)
-
-
-def test_both_refuse_too_few_pairs_alike() -> None:
+def test_too_few_pairs_give_no_result() -> None:
+    """The 40 points of one segment pair with it: a refinement needs ``min_pairs`` of
+    them at every step (one segment leaves the position along it open; the damping
+    keeps it where it is)."""
     rng = np.random.default_rng(3)
     truth = np.array([4.0, 2.5, 0.2])
-    pts = scan(rng, truth, 0)[:12]  # the first segment's points only
-    for min_pairs in (5, 12, 13, 50):
-        ref = refine_pose(FIELD, pts, truth, SCHEDULE, 0.03, 0.05, min_pairs=min_pairs)
-        got = refine_pose(FIELD, pts, truth, SCHEDULE, 0.03, 0.05, min_pairs=min_pairs,
-                          kernel="compiled")
-        agree(ref, got)
-    assert refine_pose(FIELD, pts, truth, SCHEDULE, 0.03, 0.05, min_pairs=13,
-                       kernel="compiled") is None
+    pts = scan(rng, truth, 0)[:40]  # the first segment's points only
+    for min_pairs in (5, 40):
+        got = refine_pose(FIELD, pts, truth, SCHEDULE, 0.03, 0.05, min_pairs=min_pairs)
+        assert got is not None
+        assert got.inliers == 40
+    assert refine_pose(FIELD, pts, truth, SCHEDULE, 0.03, 0.05, min_pairs=41) is None
 
 
 def test_points_outside_the_grid_are_not_paired() -> None:
@@ -80,8 +60,8 @@ def test_points_outside_the_grid_are_not_paired() -> None:
     rng = np.random.default_rng(5)
     pts = scan(rng, truth, 0)
     far = np.vstack([pts, np.full((50, 2), 1e4)])  # beyond the grid on every side
-    ref = refine_pose(FIELD, far, truth, SCHEDULE, 0.03, 0.05)
-    got = refine_pose(FIELD, far, truth, SCHEDULE, 0.03, 0.05, kernel="compiled")
+    ref = refine_pose(FIELD, pts, truth, SCHEDULE, 0.03, 0.05)
+    got = refine_pose(FIELD, far, truth, SCHEDULE, 0.03, 0.05)
     agree(ref, got)
     assert got is not None
     np.testing.assert_allclose(got.pose[:2], truth[:2], atol=0.01)

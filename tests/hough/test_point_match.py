@@ -20,7 +20,7 @@ from fusion.sim.hough_scans import simulate_scan
 from fusion.sim.raycast import point_segment_distance
 from fusion.types import FieldMap, Pose, Report, ReportStatus, Segment
 from localizers.hough import HoughConfig, HoughLocalizer
-from localizers.hough.refine import refine_pose, segment_field
+from localizers.hough.refine import SegmentField, refine_pose, segment_field
 from localizers.hough.refmap import build_reference
 
 SCHEDULE = (0.3, 0.2, 0.1, 0.1, 0.05, 0.05)
@@ -44,6 +44,27 @@ def wall_points(fm: FieldMap, pose: np.ndarray, n_per_m: float = 20.0) -> np.nda
     return transform_points(inverse(pose), np.vstack(pts))
 
 
+def nearest(field: SegmentField, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A point's segment as the compiled pairing takes it (the reference): the nearer of
+    its cell's two, its signed distance to that segment's line, and whether the point is
+    paired (its cell has a segment and its projection falls between that one's ends)."""
+    h, w, _ = field.index.shape
+    j = np.floor((points[:, 0] - field.origin[0]) / field.res).astype(np.intp)
+    i = np.floor((points[:, 1] - field.origin[1]) / field.res).astype(np.intp)
+    inside = (i >= 0) & (i < h) & (j >= 0) & (j < w)
+    pair = field.index[np.clip(i, 0, h - 1), np.clip(j, 0, w - 1)].astype(np.intp)
+    pair[~inside] = -1
+    valid = pair >= 0
+    cand = np.where(valid, pair, 0)
+    v = points[:, None, :] - field.start[cand]
+    along = np.einsum("nck,nck->nc", v, field.direction[cand])
+    across = np.einsum("nck,nck->nc", v, field.normal[cand])
+    past = along - np.clip(along, 0.0, field.length[cand])
+    k = np.argmin(np.where(valid, across * across + past * past, np.inf), axis=1)
+    rows = np.arange(len(points))
+    return cand[rows, k], across[rows, k], valid[rows, k] & (past[rows, k] == 0.0)
+
+
 def test_the_field_holds_the_nearest_segment_to_within_a_cell() -> None:
     """A point's segment (its cell's) is within res * sqrt(2) of the nearest one, and no
     segment is found for points farther than the reach from all of them."""
@@ -52,7 +73,7 @@ def test_the_field_holds_the_nearest_segment_to_within_a_cell() -> None:
     rng = np.random.default_rng(3)
     p = rng.uniform((-1.0, -1.0), (9.0, 6.0), size=(4000, 2))
     d = point_segment_distance(p, fm.seg_start, fm.seg_end)
-    seg, dist, paired = field.nearest(p)
+    seg, dist, paired = nearest(field, p)
     h, w, _ = field.index.shape
     j = np.floor((p[:, 0] - field.origin[0]) / field.res).astype(int)
     i = np.floor((p[:, 1] - field.origin[1]) / field.res).astype(int)
