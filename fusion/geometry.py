@@ -27,6 +27,7 @@ __all__ = [
     "interpolate_pose",
     "inverse",
     "normalize_lines",
+    "point_segment_distance",
     "relative",
     "rotation",
     "transform_points",
@@ -322,3 +323,30 @@ def interpolate_pose(a: ArrayLike, b: ArrayLike, fraction: float) -> FloatArray:
         ],
         dtype=np.float64,
     )
+
+
+def point_segment_distance(p: ArrayLike, a: ArrayLike, b: ArrayLike) -> FloatArray:
+    """Distances from points to segments, every pair.
+
+    Parameters
+    ----------
+    p : array_like, shape (N, 2)
+        Points, metres.
+    a, b : array_like, shape (W, 2)
+        Segment end points, metres (a segment of zero length is its point).
+
+    Returns
+    -------
+    ndarray, shape (N, W)
+        Metres: ``d[n, w]`` from point ``n`` to the nearest point of segment ``w``.
+    """
+    q = np.asarray(p, dtype=np.float64).reshape(-1, 2)
+    a0 = np.asarray(a, dtype=np.float64).reshape(-1, 2)
+    a1 = np.asarray(b, dtype=np.float64).reshape(-1, 2)
+    ex = (a1[:, 0] - a0[:, 0])[None, :]
+    ey = (a1[:, 1] - a0[:, 1])[None, :]
+    px = q[:, 0][:, None] - a0[:, 0][None, :]
+    py = q[:, 1][:, None] - a0[:, 1][None, :]
+    ll = ex * ex + ey * ey
+    t = np.clip((px * ex + py * ey) / np.where(ll > 0.0, ll, 1.0), 0.0, 1.0)
+    return np.asarray(np.hypot(px - t * ex, py - t * ey), dtype=np.float64)

@@ -698,7 +698,7 @@ def test_the_tolerance_comes_from_the_walls_spread() -> None:
 @settings(max_examples=40, deadline=None)
 @given(st.integers(0, 10_000))
 def test_distance_to_segments_matches_brute_force(seed: int) -> None:
-    from fusion.sim.raycast import point_segment_distance
+    from fusion.geometry import point_segment_distance
 
     rng = np.random.default_rng(seed)
     segs = rng.uniform(-3, 3, (int(rng.integers(1, 8)), 4))

@@ -15,14 +15,13 @@ import pytest
 
 from fusion.cli import main
 from fusion.errors import UsageError
-from fusion.geometry import transform_points, wrap_angle
+from fusion.geometry import point_segment_distance, transform_points, wrap_angle
 from fusion.logio import LogWriter, read_cycles, read_estimates, record_to_dict
 from fusion.maps import load_map
 from fusion.policies import default_rules_path, make_policy
 from fusion.replay import replay
 from fusion.sim.behaviour import DEFAULT_TURN_RATE_DPS, Command
 from fusion.sim.closedloop import LOOK_AROUND, ClosedLoop, LoopStep, cycle_of, next_command
-from fusion.sim.raycast import point_segment_distance
 from fusion.sim.scenario import REPO_ROOT, load_scenario
 from fusion.sim.simulate import load_world, simulate, simulate_to_file
 from fusion.types import (

@@ -9,13 +9,13 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from fusion.geometry import point_segment_distance
 from fusion.types import FloatArray
 
 __all__ = [
     "FreeSpace",
     "cast_rays",
     "discs_block",
-    "point_segment_distance",
     "sight_blocked_by_discs",
     "sight_blocked_by_walls",
     "walls_block",
@@ -185,30 +185,6 @@ def cast_rays(
         s0 = np.where((disc > 0.0) & (c > 0.0) & (s0 > 0.0), s0, np.inf)
         best = np.minimum(best, s0.min(axis=1))
     return best
-
-
-def point_segment_distance(p: FloatArray, a: FloatArray, b: FloatArray) -> FloatArray:
-    """Distances from points to segments, every pair.
-
-    Parameters
-    ----------
-    p : ndarray, shape (N, 2)
-        Points, metres.
-    a, b : ndarray, shape (W, 2)
-        Segment end points, metres.
-
-    Returns
-    -------
-    ndarray, shape (N, W)
-        Metres.
-    """
-    ex = (b[:, 0] - a[:, 0])[None, :]
-    ey = (b[:, 1] - a[:, 1])[None, :]
-    px = p[:, 0][:, None] - a[:, 0][None, :]
-    py = p[:, 1][:, None] - a[:, 1][None, :]
-    ll = ex * ex + ey * ey
-    t = np.clip((px * ex + py * ey) / np.where(ll > 0.0, ll, 1.0), 0.0, 1.0)
-    return np.asarray(np.hypot(px - t * ex, py - t * ey), dtype=np.float64)
 
 
 class FreeSpace:

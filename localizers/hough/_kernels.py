@@ -438,27 +438,20 @@ def _along_rows(x: Any, y: Any, theta: Any) -> Any:
 
 
 @_jit
-def refine_kernel(
-    pts: Any,
-    theta0: Any,
-    rho0: Any,
-    votes0: Any,
-    d_theta: float,
-    d_rho: float,
-    point_sigma: float,
-    gate_sigmas: float,
-    iterations: int,
-    min_inliers: int,
-    min_length: float,
-    max_shared: float,
-    max_gap: float,
-    min_run: int,
-) -> Any:
-    """Sub-cell refinement of grid maxima (mirrors ``localizers.hough.transform.refine_lines``).
+def refine_kernel(pts: Any, peaks: Any, grid: Any, iprm: Any, fprm: Any) -> Any:
+    """Sub-cell refinement of grid maxima (``localizers.hough.transform.refine_lines``):
+    ``peaks`` is ``(theta, rho, votes)`` of the maxima's cell centres, ``grid`` ``(d_theta,
+    d_rho)``, ``iprm`` and ``fprm`` the packed line parameters of :func:`lines_kernel`.
 
     Returns ``(theta, rho, cov, inliers, count, sigma, u_min, u_max, votes)``, the fields
     of :class:`~localizers.hough.transform.Lines`, most inliers first.
     """
+    theta0, rho0, votes0 = peaks
+    d_theta, d_rho = grid
+    iterations, min_inliers, min_run = iprm[4], iprm[5], iprm[6]
+    point_sigma, gate_sigmas, min_length, max_shared, max_gap = (
+        fprm[1], fprm[2], fprm[3], fprm[4], fprm[5]
+    )
     N = pts.shape[0]
     x = np.ascontiguousarray(pts[:, 0])
     y = np.ascontiguousarray(pts[:, 1])
@@ -643,8 +636,7 @@ def lines_kernel(
         theta[q] = float(n[q]) * d_theta
         rho[q] = (float(r[q]) - k) * d_rho
     th, rh, cov, w, count, sigma, u_min, u_max, votes = refine_kernel(
-        pts, theta, rho, v, d_theta, d_rho, fprm[1], fprm[2], iprm[4], iprm[5], fprm[3],
-        fprm[4], fprm[5], iprm[6],
+        pts, (theta, rho, v), (d_theta, d_rho), iprm, fprm
     )
     return LINES_OK, k, th, rh, cov, w, count, sigma, u_min, u_max, votes
 

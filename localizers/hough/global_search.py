@@ -141,19 +141,42 @@ SWEEP_MIN_CROSS_ANGLE = math.radians(20.0)
 """Scan lines of one direction, for the sweeps: those within this angle of parallel."""
 
 
+@dataclass(frozen=True, slots=True)
+class SweepParams:
+    """The parameters of :func:`sweep_hypotheses` (see there).
+
+    Attributes
+    ----------
+    n_dirs : int
+    tol : float
+        Metres.
+    min_cross_angle : float
+        Radians.
+    min_votes, peaks : int
+    margin : float
+        Metres.
+    far_lines : bool
+    min_rho_sep : float
+        Metres.
+    far_peaks : int
+    """
+
+    n_dirs: int = 2
+    tol: float = 0.05
+    min_cross_angle: float = SWEEP_MIN_CROSS_ANGLE
+    min_votes: int = 4
+    peaks: int = 2
+    margin: float = 0.5
+    far_lines: bool = False
+    min_rho_sep: float = 0.3
+    far_peaks: int = 1
+
+
 def sweep_hypotheses(
     ref: ReferenceMap,
     lines: Lines,
     points: FloatArray,
-    n_dirs: int = 2,
-    tol: float = 0.05,
-    min_cross_angle: float = SWEEP_MIN_CROSS_ANGLE,
-    min_votes: int = 4,
-    peaks: int = 2,
-    margin: float = 0.5,
-    far_lines: bool = False,
-    min_rho_sep: float = 0.3,
-    far_peaks: int = 1,
+    params: SweepParams = SweepParams(),
     heading: tuple[float, float] | None = None,
 ) -> FloatArray:
     """Pose hypotheses from one scan line and the points, for scans without a second line.
@@ -187,18 +210,7 @@ def sweep_hypotheses(
         Scan lines, ``base`` frame, strongest first.
     points : ndarray, shape (N, 2)
         The scan points the lines were found in, ``base`` frame, metres.
-    n_dirs : int
-    tol : float
-        Metres.
-    min_cross_angle : float
-        Radians.
-    min_votes, peaks : int
-    margin : float
-        Metres.
-    far_lines : bool
-    min_rho_sep : float
-        Metres.
-    far_peaks : int
+    params : SweepParams
     heading : (float, float), optional
         A heading prior, ``field`` frame: the heading and the tolerance, radians; only the
         line pairs whose heading is within the tolerance of it vote.
@@ -210,6 +222,10 @@ def sweep_hypotheses(
     """
     if len(lines) == 0 or len(points) == 0 or ref.n_lines == 0:
         return np.zeros((0, 3))
+    p = params
+    n_dirs, tol, min_cross_angle, min_votes = p.n_dirs, p.tol, p.min_cross_angle, p.min_votes
+    peaks, margin, far_lines, far_peaks = p.peaks, p.margin, p.far_lines, p.far_peaks
+    min_rho_sep = p.min_rho_sep
     sin_min = math.sin(min_cross_angle)
     first = _direction_lines(lines, n_dirs, sin_min)
     chosen = list(first)
@@ -302,18 +318,23 @@ def sweep_hypotheses(
     return _inside_bounds(ref, np.vstack(out), margin)
 
 
+@dataclass(frozen=True, slots=True)
+class PairParams:
+    """The parameters of :func:`hypotheses`: the ``max_lines`` strongest scan lines, pairs
+    agreeing within ``angle_tol`` radians, at least ``min_pair_angle`` radians apart."""
+
+    max_lines: int = 6
+    angle_tol: float = math.radians(3)
+    min_pair_angle: float = math.radians(15)
+
+
 def heading_hypotheses(
     ref: ReferenceMap,
     lines: Lines,
     points: FloatArray,
     heading: tuple[float, float],
-    max_lines: int = 6,
-    angle_tol: float = math.radians(3),
-    min_pair_angle: float = math.radians(15),
-    sweep_peaks: int = 8,
-    far_lines: bool = True,
-    n_dirs: int = 2,
-    margin: float = 0.5,
+    pairs: PairParams = PairParams(),
+    sweep: SweepParams = SweepParams(peaks=8, far_lines=True),
 ) -> FloatArray:
     """Pose hypotheses at a known heading (a compass's), from as little as one scan line.
 
@@ -338,12 +359,11 @@ def heading_hypotheses(
         The scan, ``base`` frame, metres.
     heading : (float, float)
         The heading, ``field`` frame, and the tolerance, radians.
-    max_lines, angle_tol, min_pair_angle : as in :func:`hypotheses`
-    sweep_peaks, far_lines : as ``peaks`` and ``far_lines`` of :func:`sweep_hypotheses`
-    n_dirs : int
-        Directions of scan lines used by 2. and 3.
-    margin : float
-        Metres.
+    pairs : PairParams
+        The pairs of 1.
+    sweep : SweepParams
+        The sweep of 2.; its ``n_dirs`` directions of scan lines are used by 3. too, its
+        ``margin`` (metres) bounds every source.
 
     Returns
     -------
@@ -353,12 +373,11 @@ def heading_hypotheses(
     h0, tol = float(heading[0]), float(heading[1])
     if len(lines) == 0 or ref.n_lines == 0:
         return np.zeros((0, 3))
-    pairs = hypotheses(ref, lines, max_lines, angle_tol, min_pair_angle, margin)
-    pairs = pairs[_at_heading(pairs[:, 2], (h0, tol))]
-    swept = sweep_hypotheses(
-        ref, lines, points, n_dirs, peaks=sweep_peaks, margin=margin, far_lines=far_lines,
-        heading=(h0, tol),
-    )
+    n_dirs, margin = sweep.n_dirs, sweep.margin
+    found = hypotheses(ref, lines, pairs.max_lines, pairs.angle_tol, pairs.min_pair_angle,
+                       margin)
+    found = found[_at_heading(found[:, 2], (h0, tol))]
+    swept = sweep_hypotheses(ref, lines, points, sweep, heading=(h0, tol))
     first = _direction_lines(lines, n_dirs, math.sin(SWEEP_MIN_CROSS_ANGLE))
     starts: list[FloatArray] = []
     for k in first:
@@ -376,8 +395,8 @@ def heading_hypotheses(
             s_start = ref.line_uc[g] - along_mid
             starts.append(np.column_stack(
                 [off * ca - s_start * sa, off * sa + s_start * ca, phi[g]]))
-    # pairs and swept are inside the bounds already (hypotheses, sweep_hypotheses)
-    return np.vstack([pairs, swept, *(_inside_bounds(ref, h, margin) for h in starts)])
+    # found and swept are inside the bounds already (hypotheses, sweep_hypotheses)
+    return np.vstack([found, swept, *(_inside_bounds(ref, h, margin) for h in starts)])
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -414,32 +433,41 @@ def distinct_pose(poses: list[FloatArray], p: FloatArray, min_dist: float = CAND
     return True
 
 
+@dataclass(frozen=True, slots=True)
+class GlobalParams:
+    """The parameters of :func:`global_candidates` (see there; metres and radians).
+
+    ``max_range`` is the sensor's range for the refinement's visibility; ``map_sigma`` as
+    in :class:`~localizers.hough.tracking.MatchGate`; ``gate_chi2`` and ``min_on_extent``
+    gate the refinement's matching, ``min_cross_angle`` its displacement."""
+
+    max_range: float
+    coarse_points: int = 60
+    coarse_tol: float = 0.15
+    score_tol: float = 0.06
+    refine: int = 12
+    pairs: PairParams = PairParams()
+    min_cross_angle: float = math.radians(15)
+    gate_chi2: float = 13.8
+    min_on_extent: float = 0.5
+    map_sigma: float = 0.0
+    sweep_dirs: int = 2
+    sweep_peaks: int = 8
+    shortlist_size: int = 32
+    medium_points: int = 90
+    medium_tol: float = 0.12
+    swap_candidates: int = 0
+    along_search: int = 3
+    along_tol: float = 0.05
+    sweep_far_lines: bool = True
+
+
 def global_candidates(
     ref: ReferenceMap,
     lines: Lines,
     points: FloatArray,
-    max_range: float,
-    coarse_points: int = 60,
-    coarse_tol: float = 0.15,
-    score_tol: float = 0.06,
-    refine: int = 12,
-    max_lines: int = 6,
-    angle_tol: float = math.radians(3),
-    min_pair_angle: float = math.radians(15),
-    min_cross_angle: float = math.radians(15),
-    gate_chi2: float = 13.8,
-    min_on_extent: float = 0.5,
-    map_sigma: float = 0.0,
+    params: GlobalParams,
     grid: NearGrid | None = None,
-    sweep_dirs: int = 2,
-    sweep_peaks: int = 8,
-    shortlist_size: int = 32,
-    medium_points: int = 90,
-    medium_tol: float = 0.12,
-    swap_candidates: int = 0,
-    along_search: int = 3,
-    along_tol: float = 0.05,
-    sweep_far_lines: bool = True,
     heading_prior: tuple[float, float] | None = None,
 ) -> list[Candidate]:
     """Global matching: ranked pose candidates for a scan, with no prior.
@@ -476,8 +504,9 @@ def global_candidates(
     ref, lines : as in :func:`match_tracking`
     points : ndarray, shape (N, 2)
         The scan, ``base`` frame, metres.
-    max_range : float
-        Sensor range for the visibility of the refinement, metres.
+    params : GlobalParams
+    grid : NearGrid, optional
+    heading_prior : (float, float), optional
 
     Returns
     -------
@@ -486,21 +515,25 @@ def global_candidates(
     """
     if len(points) == 0:
         return []
+    p = params
+    max_range, coarse_tol, score_tol, refine = p.max_range, p.coarse_tol, p.score_tol, p.refine
+    gate_chi2, min_on_extent, map_sigma = p.gate_chi2, p.min_on_extent, p.map_sigma
+    along_tol, swap_candidates = p.along_tol, p.swap_candidates
     if heading_prior is not None:
         hyp = heading_hypotheses(
-            ref, lines, points, heading_prior, max_lines, angle_tol, min_pair_angle,
-            sweep_peaks, sweep_far_lines,
+            ref, lines, points, heading_prior, p.pairs,
+            SweepParams(peaks=p.sweep_peaks, far_lines=p.sweep_far_lines),
         )
     else:
-        hyp = hypotheses(ref, lines, max_lines, angle_tol, min_pair_angle)
-        if sweep_dirs > 0:
-            swept = sweep_hypotheses(
-                ref, lines, points, sweep_dirs, peaks=sweep_peaks, far_lines=sweep_far_lines
-            )
-            hyp = np.vstack([hyp, swept])
+        hyp = hypotheses(ref, lines, p.pairs.max_lines, p.pairs.angle_tol,
+                         p.pairs.min_pair_angle)
+        if p.sweep_dirs > 0:
+            sweep = SweepParams(n_dirs=p.sweep_dirs, peaks=p.sweep_peaks,
+                                far_lines=p.sweep_far_lines)
+            hyp = np.vstack([hyp, sweep_hypotheses(ref, lines, points, sweep)])
     if len(hyp) == 0:
         return []
-    step = max(1, len(points) // max(1, int(coarse_points)))
+    step = max(1, len(points) // max(1, int(p.coarse_points)))
     sub = points[::step]
     # all hypotheses at once: (H, n, 2) points in the field frame
     px, py = transform_points_by(hyp, sub)
@@ -508,19 +541,19 @@ def global_candidates(
     order = np.argsort(-coarse, kind="stable")
     shortlist: list[FloatArray] = []
     for h in order:
-        if len(shortlist) >= max(refine, int(shortlist_size)):
+        if len(shortlist) >= max(refine, int(p.shortlist_size)):
             break
         if distinct_pose(shortlist, hyp[h]):
             shortlist.append(hyp[h])
     # the shortlist scored again on more points, with a tolerance for the hypotheses'
     # error and the points seen through walls: the coarse score cannot tell a pose whose
     # scan crosses walls
-    step_m = max(1, len(points) // max(1, int(medium_points)))
-    medium = score_poses(ref, points[::step_m], np.array(shortlist), medium_tol)
+    step_m = max(1, len(points) // max(1, int(p.medium_points)))
+    medium = score_poses(ref, points[::step_m], np.array(shortlist), p.medium_tol)
     picked = [shortlist[i] for i in np.argsort(-medium, kind="stable")[:refine]]
     tight = np.diag([0.05**2, 0.05**2, math.radians(3) ** 2])
     gate = MatchGate(gate_chi2, 0.3, min_on_extent, map_sigma)
-    solve = SolveParams(min_cross_angle, map_sigma)
+    solve = SolveParams(p.min_cross_angle, map_sigma)
     out: list[Candidate] = []
     for p0 in picked:
         pose = p0
@@ -575,8 +608,8 @@ def global_candidates(
         # only where the points fix the position along its line, and only there
         out = _search_partials(ref, points, out, score_tol, len(out), along_tol,
                                unique_within=CANDIDATE_MIN_DIST_M)
-    elif along_search > 0:
-        out = _search_partials(ref, points, out, score_tol, along_search, along_tol)
+    elif p.along_search > 0:
+        out = _search_partials(ref, points, out, score_tol, p.along_search, along_tol)
     out.sort(key=lambda cand: -cand.score)
     # an occluder a few centimetres in front of a wall gives a line parallel to the wall's,
     # often the stronger one, and the refinement matches it: for the best candidates, try
@@ -676,18 +709,28 @@ def _coverage(lo: FloatArray, hi: FloatArray, s0: float, step: float, n_bins: in
     return np.asarray(np.cumsum(diff[:n_bins]), dtype=np.float64)
 
 
+@dataclass(frozen=True, slots=True)
+class AlongParams:
+    """The search of :func:`search_along`: bins of ``step`` metres over the map's bounds
+    plus ``margin`` metres; the runs counted within ``along_tol`` metres (the score's
+    tolerance when None); with ``unique_within`` (metres), a shift that is not the only one
+    within ``unique_margin`` (a fraction of the points) is refused."""
+
+    step: float = 0.01
+    margin: float = 0.5
+    along_tol: float | None = None
+    unique_within: float | None = None
+    unique_margin: float = 0.05
+
+
 def search_along(
     ref: ReferenceMap,
     points: FloatArray,
     pose: FloatArray,
     normal: FloatArray,
     tol: float,
-    step: float = 0.01,
-    margin: float = 0.5,
+    params: AlongParams = AlongParams(),
     score: float | None = None,
-    along_tol: float | None = None,
-    unique_within: float | None = None,
-    unique_margin: float = 0.05,
 ) -> tuple[FloatArray, float]:
     """The best pose along the line a partial fix leaves free, by the points' score.
 
@@ -725,15 +768,9 @@ def search_along(
         Its observed direction of position (unit, ``field`` frame).
     tol : float
         Score tolerance, metres.
-    step, margin : float
-        Metres.
+    params : AlongParams
     score : float, optional
         :func:`score_pose` of ``pose`` with ``tol`` when the caller has it.
-    along_tol : float, optional
-        Metres; ``tol`` when not given.
-    unique_within : float, optional
-        Metres.
-    unique_margin : float
 
     Returns
     -------
@@ -743,6 +780,8 @@ def search_along(
         Its score (the fraction of points near a segment minus those seen through a
         wall, as :func:`score_pose` with ``tol``, to the bins' edges).
     """
+    step, margin, along_tol = params.step, params.margin, params.along_tol
+    unique_within, unique_margin = params.unique_within, params.unique_margin
     p0 = np.asarray(pose, dtype=np.float64)
     base = score_pose(ref, points, p0, tol) if score is None else float(score)
     nrm = np.asarray(normal, dtype=np.float64)
@@ -833,10 +872,8 @@ def _search_partials(
                 hit = (p_out, sc)
                 break
         if hit is None:
-            p_new, sc_new = search_along(
-                ref, points, cand.pose, n, score_tol, score=cand.score, along_tol=along_tol,
-                unique_within=unique_within,
-            )
+            opts = AlongParams(along_tol=along_tol, unique_within=unique_within)
+            p_new, sc_new = search_along(ref, points, cand.pose, n, score_tol, opts, cand.score)
             done.append((cand.pose, n, p_new, sc_new))
             hit = (p_new, sc_new)
         p_new, sc_new = hit

@@ -14,9 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from fusion.geometry import (
-    transform_points_by,
-)
+from fusion.geometry import point_segment_distance, transform_points_by
 from fusion.types import FloatArray
 from localizers.hough.refmap import ReferenceMap
 
@@ -47,13 +45,10 @@ def score_poses(ref: ReferenceMap, points: FloatArray, poses: FloatArray, tol: f
         return np.zeros(len(x))
     fx, fy = transform_points_by(x, points)  # (H, N), field frame
     rx, ry = fx - x[:, 0, None], fy - x[:, 1, None]  # from the robot
-    a = ref.field_map.seg_start
-    e = ref.field_map.seg_end - a
-    ee = np.maximum(np.einsum("sk,sk->s", e, e), 1e-300)
-    qx = fx[:, :, None] - a[:, 0]  # (H, N, S)
-    qy = fy[:, :, None] - a[:, 1]
-    t = np.clip((qx * e[:, 0] + qy * e[:, 1]) / ee, 0.0, 1.0)
-    near = np.min((qx - t * e[:, 0]) ** 2 + (qy - t * e[:, 1]) ** 2, axis=2) <= tol * tol
+    fm = ref.field_map
+    dist_seg = point_segment_distance(np.stack([fx.ravel(), fy.ravel()], axis=1),
+                                      fm.seg_start, fm.seg_end)  # (H N, S)
+    near = (dist_seg.min(axis=1) <= tol).reshape(fx.shape)
     if len(ref.wall_a) == 0:
         return np.asarray(near.mean(axis=1), dtype=np.float64)
     # the ray from the robot to each point shortened by tol, against every wall

@@ -145,17 +145,7 @@ class HoughTransform:
         :class:`LineParams` object (``radius_theta = radius_rho = nms_radius``)."""
         if params is not None and self._packed[0] is params:
             return self._packed[1], self._packed[2]
-        p = params if params is not None else LineParams()
-        iprm = np.array(
-            [p.min_votes, p.nms_radius, p.nms_radius, p.max_peaks, p.iterations,
-             p.min_inliers, p.min_run],
-            dtype=np.int64,
-        )
-        fprm = np.array(
-            [p.min_relative, p.point_sigma, p.gate_sigmas, p.min_length, p.max_shared,
-             p.max_gap],
-            dtype=np.float64,
-        )
+        iprm, fprm = pack_params(params)
         if params is not None:
             self._packed = (params, iprm, fprm)
         return iprm, fprm
@@ -208,6 +198,24 @@ class HoughTransform:
 
         votes = hk.vote_kernel(kernel_input(pts), self.cos_over_d, self.sin_over_d, k)
         return Accumulator(votes, self.d_theta, self.d_rho, k)
+
+
+def pack_params(params: LineParams | None) -> tuple[NDArray[np.int64], FloatArray]:
+    """``params`` (the defaults when None) as the two arrays the compiled line kernels
+    take: int64 ``(min_votes, radius_theta, radius_rho, max_peaks, iterations,
+    min_inliers, min_run)`` (``radius_theta = radius_rho = nms_radius``) and float64
+    ``(min_relative, point_sigma, gate_sigmas, min_length, max_shared, max_gap)``."""
+    p = params if params is not None else LineParams()
+    iprm = np.array(
+        [p.min_votes, p.nms_radius, p.nms_radius, p.max_peaks, p.iterations, p.min_inliers,
+         p.min_run],
+        dtype=np.int64,
+    )
+    fprm = np.array(
+        [p.min_relative, p.point_sigma, p.gate_sigmas, p.min_length, p.max_shared, p.max_gap],
+        dtype=np.float64,
+    )
+    return iprm, fprm
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -463,16 +471,15 @@ def refine_lines(
     Lines
         Most inliers first; ``theta`` in ``[0, pi)``.
     """
-    prm = params if params is not None else LineParams()
     pts = kernel_input(np.asarray(points, dtype=np.float64).reshape(-1, 2))
     if len(peaks) == 0 or len(pts) < 2:
         return Lines.empty(len(pts))
     from localizers.hough import _kernels as hk  # numba: loaded on first use only
 
+    iprm, fprm = pack_params(params)
     out = hk.refine_kernel(
-        pts, peaks.theta, peaks.rho, peaks.votes, d_theta, d_rho, float(prm.point_sigma),
-        float(prm.gate_sigmas), int(prm.iterations), int(prm.min_inliers),
-        float(prm.min_length), float(prm.max_shared), float(prm.max_gap), int(prm.min_run),
+        pts, (peaks.theta, peaks.rho, np.asarray(peaks.votes, dtype=np.int64)),
+        (float(d_theta), float(d_rho)), iprm, fprm,
     )
     theta, rho, cov, inliers, count, sigma, u_min, u_max, votes = out
     return Lines(

@@ -14,6 +14,9 @@ from fusion.sim.hough_scans import simulate_scan
 from fusion.types import FieldMap, ReportStatus, Segment
 from localizers.hough import HoughConfig, HoughLocalizer
 from localizers.hough.global_search import (
+    AlongParams,
+    GlobalParams,
+    SweepParams,
     _coverage,
     _crossing_intervals,
     _near_intervals,
@@ -103,7 +106,7 @@ def test_office_scans_whose_cross_walls_are_hidden(office_map: FieldMap) -> None
         true = np.array([rng.uniform(1.0, 4.5), rng.uniform(0.8, 3.5), rng.uniform(-3, 3)])
         pts = simulate_scan(loc.ref, true, rng, 360, 0.02, 0.2, 0.3, laser=True)
         lines = loc.lines(loc.usable(pts))
-        cands = global_candidates(loc.ref, lines, loc.usable(pts), 10.0)
+        cands = global_candidates(loc.ref, lines, loc.usable(pts), GlobalParams(10.0))
         if cands:
             p = cands[0].pose
             good += bool(
@@ -328,17 +331,21 @@ def test_the_far_parallel_line_is_swept_when_the_strongest_is_an_occluder() -> N
     assert len(lines) == 2
     assert abs(lines.rho[0]) < abs(lines.rho[1])  # the occluder is the strongest
     assert len(sweep_hypotheses(loc.ref, lines, pts)) == 0
-    swept = sweep_hypotheses(loc.ref, lines, pts, far_lines=True)
+    swept = sweep_hypotheses(loc.ref, lines, pts, SweepParams(far_lines=True))
     err = np.hypot(swept[:, 0] - TRUE[0], swept[:, 1] - TRUE[1])
     dth = np.abs([wrap_angle(float(t - TRUE[2])) for t in swept[:, 2]])
     assert np.any((err < 0.05) & (dth < math.radians(1.0)))
     # a far line is only one farther than the strongest by more than min_rho_sep
-    assert len(sweep_hypotheses(loc.ref, lines, pts, far_lines=True, min_rho_sep=1.5)) == 0
+    assert len(sweep_hypotheses(
+        loc.ref, lines, pts, SweepParams(far_lines=True, min_rho_sep=1.5)
+    )) == 0
     # global matching sweeps it by default
     rep = loc.search(pts, 0.0, top_k=3)
     assert rep.pose is not None, rep.reason
     assert math.hypot(rep.pose.x - TRUE[0], rep.pose.y - TRUE[1]) < 0.05
-    cands = global_candidates(loc.ref, lines, pts, 10.0, sweep_dirs=2, sweep_far_lines=False)
+    cands = global_candidates(
+        loc.ref, lines, pts, GlobalParams(10.0, sweep_dirs=2, sweep_far_lines=False)
+    )
     assert all(math.hypot(c.pose[0] - TRUE[0], c.pose[1] - TRUE[1]) > 0.3 for c in cands)
 
 
@@ -362,9 +369,10 @@ def test_search_along_counts_its_runs_within_along_tol() -> None:
     start = TRUE + np.array([-0.3, 0.0, 0.0])
     wide, _ = search_along(ref, pts, start, np.array([0.0, 1.0]), 0.06)
     assert wide[0] - TRUE[0] > 0.1
-    same, _ = search_along(ref, pts, start, np.array([0.0, 1.0]), 0.06, along_tol=0.06)
+    same, _ = search_along(ref, pts, start, np.array([0.0, 1.0]), 0.06, AlongParams(along_tol=0.06))
     assert same.tolist() == wide.tolist()
-    pose, score = search_along(ref, pts, start, np.array([0.0, 1.0]), 0.06, along_tol=0.03)
+    pose, score = search_along(ref, pts, start, np.array([0.0, 1.0]), 0.06,
+                               AlongParams(along_tol=0.03))
     assert abs(pose[0] - TRUE[0]) < 0.03
     assert pose[1:].tolist() == start[1:].tolist()
     assert score == score_pose(ref, pts, pose, 0.06)
@@ -442,7 +450,7 @@ def test_search_along_with_unique_within_refuses_a_line_whose_ends_are_out_of_vi
     long_pts = field_line_scan(np.random.default_rng(7), 4.5, 7.5, 0.0)
     start = np.array([6.0, 2.5, LINE_TRUE[2] + math.pi])
     pose, score = search_along(ref, long_pts, start, np.array([0.0, 1.0]), 0.06,
-                               unique_within=0.3)
+                               AlongParams(unique_within=0.3))
     assert score == -math.inf
     assert pose.tolist() == start.tolist()
     # without the option the same search returns a shift (one of many)
@@ -451,7 +459,8 @@ def test_search_along_with_unique_within_refuses_a_line_whose_ends_are_out_of_vi
     # the field line seen whole: its two ends make the shift unique
     pts = field_line_scan(np.random.default_rng(9))
     moved = LINE_TRUE + np.array([0.6, 0.0, 0.0])
-    found, sc = search_along(ref, pts, moved, np.array([0.0, 1.0]), 0.06, unique_within=0.3)
+    found, sc = search_along(ref, pts, moved, np.array([0.0, 1.0]), 0.06,
+                             AlongParams(unique_within=0.3))
     assert abs(found[0] - LINE_TRUE[0]) < 0.03
     assert math.isfinite(sc)
 

@@ -15,9 +15,8 @@ from scenes import room
 
 import localizers.hough.localizer as hl
 import localizers.hough.refine as pm
-from fusion.geometry import inverse, transform_points, wrap_angle
+from fusion.geometry import inverse, point_segment_distance, transform_points, wrap_angle
 from fusion.sim.hough_scans import simulate_scan
-from fusion.sim.raycast import point_segment_distance
 from fusion.types import FieldMap, Pose, Report, ReportStatus, Segment
 from localizers.hough import HoughConfig, HoughLocalizer
 from localizers.hough.refine import SegmentField, refine_pose, segment_field
