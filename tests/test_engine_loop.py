@@ -99,10 +99,11 @@ from fusion.maps import load_map
 from fusion.policies import make_policy
 from fusion.robot import load_robot
 from localizers.hough import _kernels as hk
+from localizers.hough import _track_kernels as tk
 from localizers.hough import _point_kernels as pk
 
 def dispatchers():
-    return {f"{m.__name__}.{n}": f for m in (hk, pk) for n in dir(m)
+    return {f"{m.__name__}.{n}": f for m in (hk, tk, pk) for n in dir(m)
             if isinstance(f := getattr(m, n), numba.core.registry.CPUDispatcher)}
 
 def loaded():

@@ -31,10 +31,11 @@ import json
 import numba
 from fusion.commands.warmup import WARMUP_SETUPS, compile_passes, warm_up
 from localizers.hough import _kernels as hk
+from localizers.hough import _track_kernels as tk
 from localizers.hough import _point_kernels as pk
 
 def signatures():
-    return {f"{m.__name__}.{n}": len(f.signatures) for m in (hk, pk) for n in dir(m)
+    return {f"{m.__name__}.{n}": len(f.signatures) for m in (hk, tk, pk) for n in dir(m)
             if isinstance(f := getattr(m, n), numba.core.registry.CPUDispatcher)
             and f.signatures}
 
@@ -63,7 +64,7 @@ def test_the_second_process_compiles_the_passes_as_the_tracking_kernel_calls_the
     probe = json.loads(out.stdout)
     assert probe["done"] == 1
     passes = probe["passes"]
-    assert "localizers.hough._kernels.track_kernel" in passes
+    assert "localizers.hough._track_kernels.track_kernel" in passes
     assert "localizers.hough._point_kernels.refine_kernel" in passes
     assert "localizers.hough._kernels.lines_kernel" not in passes
     assert {n: k for n, k in probe["all"].items() if k != 1} == {}

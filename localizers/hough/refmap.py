@@ -315,7 +315,7 @@ def predict_lines(ref: ReferenceMap, pose: FloatArray) -> tuple[FloatArray, Floa
 
 def visible_segments(ref: ReferenceMap, position: FloatArray, max_range: float) -> BoolArray:
     """Which segments have a sample in sight from ``position`` (compiled:
-    :func:`localizers.hough._kernels.visible_kernel`).
+    :func:`localizers.hough._track_kernels.visible_kernel`).
 
     A sample is in sight when it is within ``max_range`` and no wall other than its own
     segment crosses the open segment from ``position`` to it. Only the samples and the
@@ -333,17 +333,18 @@ def visible_segments(ref: ReferenceMap, position: FloatArray, max_range: float) 
     -------
     ndarray of bool, shape (S,)
     """
-    from localizers.hough import _kernels as hk  # numba: loaded on first use only
+    from localizers.hough import _track_kernels as tk  # numba: loaded on first use only
 
     check_shape("position", np.asarray(position)[:2], (2,))
-    out: BoolArray = hk.visible_kernel(
+    out: BoolArray = tk.visible_kernel(
         *visible_arrays(ref), np.asarray(position, dtype=np.float64), float(max_range)
     )
     return out
 
 
 def kernel_arrays(ref: ReferenceMap) -> tuple[NDArray[np.generic], ...]:
-    """The map's arrays as the compiled kernels take them (:mod:`localizers.hough._kernels`):
+    """The map's arrays as the compiled kernels take them
+    (:mod:`localizers.hough._track_kernels`):
     ``(line_alpha, line_d, line_uc, line_span, line_spread, seg_alpha, seg_u0, seg_u1,
     seg_line)``."""
     return (
@@ -363,7 +364,8 @@ def visible_arrays(
     ref: ReferenceMap,
 ) -> tuple[FloatArray, NDArray[np.int64], FloatArray, FloatArray, NDArray[np.int64], int]:
     """The map's arguments of the compiled visibility test
-    (:func:`localizers.hough._kernels.visible_kernel`, before the position and the range):
+    (:func:`localizers.hough._track_kernels.visible_kernel`, before the position and the
+    range):
     ``(samples, sample_seg, wall_a, wall_b, wall_seg, n_segments)``."""
     return (
         ref.samples,

@@ -121,7 +121,7 @@ def match_tracking(
     gate: MatchGate = MatchGate(),
 ) -> Match:
     """Each scan line to its nearest reference line, gated by the prior's uncertainty
-    (compiled: :func:`localizers.hough._kernels.match_kernel`).
+    (compiled: :func:`localizers.hough._track_kernels.match_kernel`).
 
     The nearest is in the Mahalanobis sense: the difference ``(theta, rho)`` between the
     scan line and the reference line predicted from ``pose``, over the sum of the scan
@@ -158,7 +158,7 @@ def match_tracking(
     ValueError
         If an array does not have its shape (the compiled loops do not check bounds).
     """
-    from localizers.hough import _kernels as hk  # numba: loaded on first use only
+    from localizers.hough import _track_kernels as tk  # numba: loaded on first use only
 
     c_points = kernel_input(points)
     c_pose = kernel_input(pose)
@@ -168,7 +168,7 @@ def match_tracking(
     check_shape("pose", c_pose, (3,))
     check_shape("cov", c_cov, (3, 3))
     check_shape("visible", c_vis, (len(ref.seg_alpha),))
-    obs, refs, flip = hk.match_kernel(
+    obs, refs, flip = tk.match_kernel(
         kernel_arrays(ref), kernel_lines(lines), c_points, c_pose, c_cov, c_vis, gate.args()
     )
     return Match(obs.astype(np.intp), refs.astype(np.intp), flip)
@@ -376,7 +376,7 @@ def solve_displacement(
     params: SolveParams = SolveParams(),
 ) -> Displacement | None:
     """Weighted least squares of the pose from matched lines (the displacement, step 5;
-    compiled: :func:`localizers.hough._kernels.solve_kernel`).
+    compiled: :func:`localizers.hough._track_kernels.solve_kernel`).
 
     Linearized at ``prior`` (exact, as the model is linear): the residual of line ``j`` is
     ``r = (theta' - (alpha - phi0), rho' - (d - n . t0))`` and ``r = H dX`` with
@@ -415,14 +415,14 @@ def solve_displacement(
     """
     if len(match) == 0:
         return None
-    from localizers.hough import _kernels as hk  # numba: loaded on first use only
+    from localizers.hough import _track_kernels as tk  # numba: loaded on first use only
 
     check_shape("prior", np.asarray(prior), (3,))
     if int(np.max(match.obs)) >= len(lines) or int(np.max(match.ref)) >= ref.n_lines:
         raise ValueError("the match names a line that is not there")
     c_match = (np.asarray(match.obs, dtype=np.int64), np.asarray(match.ref, dtype=np.int64),
                np.asarray(match.flip, dtype=bool))
-    d = hk.solve_kernel(kernel_arrays(ref), kernel_lines(lines), c_match,
+    d = tk.solve_kernel(kernel_arrays(ref), kernel_lines(lines), c_match,
                         np.asarray(prior, dtype=np.float64), params.args())
     return _displacement(d)
 
@@ -520,17 +520,17 @@ def track_lines(
     params: PassParams,
 ) -> Passes:
     """Tracking's two matching passes with their pruning (compiled:
-    :func:`localizers.hough._kernels.track_kernel`) for given lines: at the prior with the
-    coarse gate, then at its result with the fine one (pruning drops the worst matched line
+    :func:`localizers.hough._track_kernels.track_kernel`) for given lines: at the prior
+    with the coarse gate, then at its result with the fine one (pruning drops the worst matched line
     while its normalized residual exceeds the gate, never the last one).
 
     ``lines`` and ``points`` (N, 2, the points in range) are in the ``base`` frame,
     ``prior`` the pose (3,) and its covariance (3, 3) in the ``field`` frame, ``visible``
     the segments in sight from the prior."""
-    from localizers.hough import _kernels as hk  # numba: loaded on first use only
+    from localizers.hough import _track_kernels as tk  # numba: loaded on first use only
 
     gates, solve = _pass_args(params)
-    out = hk.track_kernel(setup.map_args, kernel_lines(lines), kernel_input(points),
+    out = tk.track_kernel(setup.map_args, kernel_lines(lines), kernel_input(points),
                           _prior(setup, *prior), np.asarray(visible, dtype=bool), gates, solve)
     return _passes(out)
 
@@ -540,13 +540,14 @@ def track_scan(
     params: PassParams,
 ) -> ScanTrack:
     """One tracking cycle in one compiled call
-    (:func:`localizers.hough._kernels.tracking_kernel`): the points within
+    (:func:`localizers.hough._track_kernels.tracking_kernel`): the points within
     ``setup.max_range``, their lines with the wall model, the segments in sight from the
     prior and :func:`track_lines`' passes.
 
     ``points`` (N, 2) is all of the scan, ``base`` frame; ``prior`` the pose (3,) and its
     covariance (3, 3), ``field`` frame, finite."""
-    from localizers.hough import _kernels as hk  # numba: loaded on first use only
+    from localizers.hough import _track_kernels as tk  # numba: loaded on first use only
+    from localizers.hough._kernels import LINES_SCRATCH
 
     tr = setup.transform
     iprm, fprm = tr.packed_params(setup.line_params)  # cached by the transform
@@ -557,9 +558,9 @@ def track_scan(
     gates, solve = _pass_args(params)
     n = len(pts)
     while True:
-        out = hk.tracking_kernel(pts, hough, tr.scratch(1, n), line_args, setup.vis_args,
+        out = tk.tracking_kernel(pts, hough, tr.scratch(1, n), line_args, setup.vis_args,
                                  setup.map_args, c_prior, gates, solve)
-        if out[1] != hk.LINES_SCRATCH:
+        if out[1] != LINES_SCRATCH:
             break
         tr.scratch(out[2], n)  # grow the buffer for this k_rho, then vote again
     # (never LINES_NOT_FINITE: a point that is not finite is not in range)

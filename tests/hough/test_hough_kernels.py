@@ -190,18 +190,21 @@ def test_cached_kernels_are_dropped_when_the_geometry_changes(tmp_path: Path) ->
     cached = [tmp_path / "_kernels.vote_kernel-50.py311.nbi",
               tmp_path / "_kernels.vote_kernel-50.py311.1.nbc"]
     other = tmp_path / "geometry.wrap_angle_array-64.py311.nbi"
-    for f in [*cached, other]:
+    # another kernel module's cache (its own stamp) is not this one's
+    tracking = tmp_path / "_track_kernels.visible_kernel-90.py311.nbi"
+    for f in [*cached, other, tracking]:
         f.write_bytes(b"x")
-    assert drop_stale_cache(tmp_path, "digest-1")  # no stamp yet: compiled with unknown code
+    assert drop_stale_cache(tmp_path, "_kernels", "digest-1")  # no stamp: unknown code
     assert not any(f.exists() for f in cached)
     assert other.exists()  # numba checks fusion/geometry.py's own cache itself
+    assert tracking.exists()
     for f in cached:
         f.write_bytes(b"x")
-    assert not drop_stale_cache(tmp_path, "digest-1")  # the same geometry: kept
+    assert not drop_stale_cache(tmp_path, "_kernels", "digest-1")  # the same sources: kept
     assert all(f.exists() for f in cached)
-    assert drop_stale_cache(tmp_path, "digest-2")  # fusion/geometry.py changed: dropped
+    assert drop_stale_cache(tmp_path, "_kernels", "digest-2")  # a source changed: dropped
     assert not any(f.exists() for f in cached)
-    assert (tmp_path / "_kernels.geometry-stamp").read_text() == "digest-2"
+    assert (tmp_path / "_kernels.source-stamp").read_text() == "digest-2"
 
 
 def test_the_compiled_matching_refuses_wrong_shapes() -> None:
@@ -467,7 +470,7 @@ def test_packed_params_follow_the_params_object() -> None:
 def test_small_inverses_equal_numpy(a: list[float], d: list[float]) -> None:
     """The written-out 3 x 3 and 2 x 2 inverses of the displacement solve are
     ``np.linalg.inv`` to rounding (on well-conditioned matrices, as the solve's are)."""
-    from localizers.hough import _kernels as hk
+    from localizers.hough import _track_kernels as hk
 
     m = np.array(a).reshape(3, 3)
     j = m @ m.T + np.diag(d)  # symmetric positive definite, as the information is
@@ -478,7 +481,7 @@ def test_small_inverses_equal_numpy(a: list[float], d: list[float]) -> None:
 
 @pytest.mark.parametrize("size", [2, 3])
 def test_a_singular_matrix_is_refused_by_the_small_inverses(size: int) -> None:
-    from localizers.hough import _kernels as hk
+    from localizers.hough import _track_kernels as hk
 
     inv = hk._inv3 if size == 3 else hk._inv2
     with pytest.raises(np.linalg.LinAlgError, match="Matrix is singular to machine precision"):
