@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -34,6 +34,17 @@ UNOBSERVED_VAR = 1e6
 
 MapArrays = tuple[NDArray[np.generic], ...]
 """The map as the compiled kernels take it (:func:`~localizers.hough.refmap.kernel_arrays`)."""
+
+KernelDisplacement = tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, bool,
+                           FloatArray, float, FloatArray]
+"""The compiled solve's result: the fields of :class:`Displacement`, in order."""
+
+KernelPasses = tuple[NDArray[np.int64], NDArray[np.int64], BoolArray, bool, KernelDisplacement,
+                     int]
+"""The compiled passes' result: ``(obs, ref, flip, found, displacement, n_on)``."""
+
+Gate = tuple[float, float, float, float, float, float]
+SolveArgs = tuple[float, float, float, float, float]
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -105,7 +116,7 @@ class MatchGate:
     map_sigma_ang: float = 0.0
     max_angle_diff: float = 0.0
 
-    def args(self) -> tuple[float, float, float, float, float, float]:
+    def args(self) -> Gate:
         """The gate as the compiled matching takes it."""
         return (float(self.gate_chi2), float(self.extent_margin), float(self.min_on_extent),
                 float(self.map_sigma), float(self.map_sigma_ang), float(self.max_angle_diff))
@@ -356,13 +367,13 @@ class SolveParams:
     range_sigma_rel: float = 0.0
     map_sigma_ang: float = 0.0
 
-    def args(self) -> tuple[float, float, float, float, float]:
+    def args(self) -> SolveArgs:
         """The parameters as the compiled solve takes them (with :data:`UNOBSERVED_VAR`)."""
         return (float(self.min_cross_angle), float(self.map_sigma), float(self.range_sigma_rel),
                 float(self.map_sigma_ang), UNOBSERVED_VAR)
 
 
-def _displacement(d: tuple[Any, ...]) -> Displacement:
+def _displacement(d: KernelDisplacement) -> Displacement:
     """A :class:`Displacement` from the compiled solve's tuple, field by field."""
     pose, cov, H, z, R, full, normal, rms, chi2 = d
     return Displacement(pose, cov, H, z, R, bool(full), normal, float(rms), chi2)
@@ -487,7 +498,9 @@ class TrackingSetup:
     max_range: float
     gate_floor: FloatArray
     map_args: MapArrays = field(init=False, repr=False)
-    vis_args: tuple[Any, ...] = field(init=False, repr=False)
+    vis_args: tuple[FloatArray | NDArray[np.int64] | int | float, ...] = field(
+        init=False, repr=False
+    )
 
     def __post_init__(self) -> None:
         from localizers.hough.refmap import visible_arrays
@@ -496,7 +509,7 @@ class TrackingSetup:
         object.__setattr__(self, "vis_args", (*visible_arrays(self.ref), float(self.max_range)))
 
 
-def _passes(out: tuple[Any, ...]) -> Passes:
+def _passes(out: KernelPasses) -> Passes:
     """:class:`Passes` from the compiled passes' tuple, field by field."""
     obs, refs, flip, found, d, n_on = out
     match = Match(obs.astype(np.intp, copy=False), refs.astype(np.intp, copy=False), flip)
@@ -507,7 +520,7 @@ def _prior(setup: TrackingSetup, x0: FloatArray, p0: FloatArray) -> tuple[FloatA
     return (kernel_input(x0), kernel_input(p0), setup.gate_floor)
 
 
-def _pass_args(params: PassParams) -> tuple[Any, ...]:
+def _pass_args(params: PassParams) -> tuple[tuple[Gate, Gate], SolveArgs]:
     return (params.coarse.args(), params.fine.args()), params.solve.args()
 
 
