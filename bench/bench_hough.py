@@ -42,9 +42,7 @@ from fusion.maps import load_map
 from fusion.robot import load_robot
 from fusion.sim.hough_scans import simulate_scan
 from fusion.types import FieldMap, FloatArray, ReportStatus
-from localizers.hough import HoughConfig, HoughLocalizer
-from localizers.hough._kernels import vote_kernel
-from localizers.hough.refmap import ReferenceMap, visible_segments
+from localizers.hough import HoughConfig, HoughLocalizer, ReferenceMap, visible_segments
 
 ROOT = Path(__file__).resolve().parent.parent
 MAPS = ROOT / "configs" / "maps"
@@ -346,7 +344,7 @@ def bench_speed(fm: FieldMap, rng: np.random.Generator, global_times: list[float
             t_track.append(time.perf_counter() - t0)
             k = ht.k_rho_for(pts)
             t0 = time.perf_counter()
-            vote_kernel(pts, ht.cos_over_d, ht.sin_over_d, k)
+            ht.vote(pts, k)
             t_vote.append(time.perf_counter() - t0)
             t0 = time.perf_counter()
             cv2_lines(pts, ht.d_theta, ht.d_rho, k, 10, 40)
@@ -377,7 +375,7 @@ def bench_cycle_lines(fm: FieldMap) -> None:
     run): informational, no target."""
     from fusion.logio import read_cycles
     from fusion.types import RangePointsRecord
-    from localizers.hough.transform import detect_lines, find_lines
+    from localizers.hough import detect_lines, find_lines
 
     loc = HoughLocalizer("hough", HoughConfig(), fm)
     ht, params = loc.transform, loc.line_params

@@ -65,8 +65,7 @@ from fusion.types import (
     RangePointsRecord,
     Record,
 )
-from localizers.hough import HoughConfig
-from localizers.hough.refine import refine_pose, segment_field
+from localizers.hough import HoughConfig, refine_pose, segment_field
 
 ROOT = Path(__file__).resolve().parent.parent
 DATA = ROOT.parent / "shared" / "data" / "carmen"

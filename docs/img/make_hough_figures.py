@@ -18,9 +18,13 @@ import numpy as np
 from fusion.geometry import normalize_lines, transform_points
 from fusion.maps import load_map
 from fusion.sim.hough_scans import simulate_scan
-from localizers.hough import HoughConfig, HoughLocalizer
-from localizers.hough.refmap import predict_lines, visible_segments
-from localizers.hough.transform import detect_lines
+from localizers.hough import (
+    HoughConfig,
+    HoughLocalizer,
+    detect_lines,
+    predict_lines,
+    visible_segments,
+)
 
 ROOT = Path(__file__).resolve().parents[2]
 OUT = ROOT / "docs" / "img" / "hough-matching.png"

@@ -16,7 +16,7 @@ from fusion.geometry import (
     transform_points,
 )
 from fusion.types import FloatArray
-from localizers.hough.refmap import ReferenceMap, visible_segments
+from localizers.hough import ReferenceMap, visible_segments
 
 IntArray = NDArray[np.intp]
 BoolArray = NDArray[np.bool_]

@@ -5,8 +5,8 @@ The modules, bottom to top: :mod:`.transform` (voting, peaks, line refinement),
 displacement), :mod:`.scoring` and :mod:`.global_search` (global matching),
 :mod:`.refine` (point refinement), :mod:`.noise` (the learned range noise),
 :mod:`.config` and :mod:`.localizer`. The compiled kernels (:mod:`._kernels`,
-:mod:`._point_kernels`, their arguments in :mod:`._kernel_args`) are the only numba
-importers.
+:mod:`._track_kernels`, :mod:`._point_kernels`; their arguments in one form each,
+:mod:`._kernel_args`) are the implementation and the only numba importers.
 """
 
 from localizers.hough.config import HoughConfig

@@ -405,20 +405,6 @@ def _in_runs_rows(along: Any, w: Any, max_gap: float, min_run: int) -> Any:
 
 
 @_jit
-def _gate_rows(x: Any, y: Any, theta: Any, rho: Any, gate: float) -> Any:
-    """``_dist_rows(x, y, theta, rho) <= gate`` in one pass, shape (K, N) bool."""
-    K = theta.shape[0]
-    N = x.shape[0]
-    out = np.empty((K, N), dtype=np.bool_)
-    for k in range(K):
-        c = math.cos(theta[k])
-        s = math.sin(theta[k])
-        for i in range(N):
-            out[k, i] = abs(c * x[i] + s * y[i] - rho[k]) <= gate
-    return out
-
-
-@_jit
 def _dist_rows(x: Any, y: Any, theta: Any, rho: Any) -> Any:
     """``|cos(theta_k) x_i + sin(theta_k) y_i - rho_k|``, shape (K, N)."""
     K = theta.shape[0]
@@ -483,7 +469,7 @@ def refine_kernel(pts: Any, peaks: Any, grid: Any, iprm: Any, fprm: Any) -> Any:
     lam_max = np.empty(K)
     for _ in range(2):
         _tls_rows(x, y, w, theta, rho, cnt, lam_min, lam_max)
-        w = _gate_rows(x, y, theta, rho, gate)
+        w = _dist_rows(x, y, theta, rho) <= gate
     n_in = np.zeros(K, dtype=np.int64)
     for k in range(K):
         for i in range(N):
