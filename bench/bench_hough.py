@@ -43,6 +43,7 @@ from fusion.robot import load_robot
 from fusion.sim.hough_scans import simulate_scan
 from fusion.types import FieldMap, FloatArray, ReportStatus
 from localizers.hough import HoughConfig, HoughLocalizer, ReferenceMap, visible_segments
+from localizers.hough._kernels import vote_kernel
 
 ROOT = Path(__file__).resolve().parent.parent
 MAPS = ROOT / "configs" / "maps"
@@ -344,7 +345,7 @@ def bench_speed(fm: FieldMap, rng: np.random.Generator, global_times: list[float
             t_track.append(time.perf_counter() - t0)
             k = ht.k_rho_for(pts)
             t0 = time.perf_counter()
-            ht.vote(pts, k)
+            vote_kernel(pts, ht.cos_over_d, ht.sin_over_d, k)
             t_vote.append(time.perf_counter() - t0)
             t0 = time.perf_counter()
             cv2_lines(pts, ht.d_theta, ht.d_rho, k, 10, 40)

@@ -349,4 +349,8 @@ def point_segment_distance(p: ArrayLike, a: ArrayLike, b: ArrayLike) -> FloatArr
     py = q[:, 1][:, None] - a0[:, 1][None, :]
     ll = ex * ex + ey * ey
     t = np.clip((px * ex + py * ey) / np.where(ll > 0.0, ll, 1.0), 0.0, 1.0)
-    return np.asarray(np.hypot(px - t * ex, py - t * ey), dtype=np.float64)
+    dx = px - t * ex
+    dy = py - t * ey
+    # sqrt of the sum, not np.hypot: map coordinates cannot overflow, and this is the
+    # Hough scoring's inner loop
+    return np.asarray(np.sqrt(dx * dx + dy * dy), dtype=np.float64)
