@@ -1,7 +1,7 @@
 """Benchmark of the Hough map-matching localizer (issue 3): accuracy and speed.
 
 Every figure is printed with its target and PASS/FAIL. Seeded: every run draws the same
-poses and scans. Scans come from :func:`localizers.hough_match.simulate_scan`:
+poses and scans. Scans come from :func:`fusion.sim.hough_scans.simulate_scan`:
 
 - tracking, on the shipped maps ``spl-2020`` and ``robocup-f2000-1999`` (vision-like: 360
   points uniform along the segments in sight within 6 m), point noise sigma = 2 cm, 20 %
@@ -19,8 +19,8 @@ poses and scans. Scans come from :func:`localizers.hough_match.simulate_scan`:
   them still fix the position along them (the search scores the shifts along the walls);
 - the symmetric SPL field: both mirror poses among the candidates and ``ambiguous``;
 - speed: one tracking localization of 360 points at 1 deg x 2 cm; voting alone (the compiled
-  kernel the localizer runs, and the numpy reference) against
-  ``cv2.HoughLinesPointSet`` on the same points and grid, in the same run; global mode;
+  kernel the localizer runs) against ``cv2.HoughLinesPointSet`` on the same points and
+  grid, in the same run; global mode;
   line detection per scan on the recorded golden nominal RoboCup log
   (``tests/golden/nominal.jsonl.gz``), the per-cycle path against the full-grid path
   (informational).
@@ -34,20 +34,62 @@ import math
 import time
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from fusion.geometry import transform_points, wrap_angle
 from fusion.maps import load_map
 from fusion.robot import load_robot
+from fusion.sim.hough_scans import simulate_scan
 from fusion.types import FieldMap, FloatArray, ReportStatus
-from localizers.hough import cv2_lines
-from localizers.hough_kernels import vote_kernel
-from localizers.hough_localizer import HoughConfig, HoughLocalizer
-from localizers.hough_match import ReferenceMap, simulate_scan, visible_segments
+from localizers.hough import HoughConfig, HoughLocalizer, ReferenceMap, visible_segments
+from localizers.hough._kernels import vote_kernel
 
 ROOT = Path(__file__).resolve().parent.parent
 MAPS = ROOT / "configs" / "maps"
 PRIOR_COV = np.diag([0.15**2, 0.15**2, math.radians(7.0) ** 2])
+
+
+def cv2_lines(
+    points: FloatArray,
+    d_theta: float,
+    d_rho: float,
+    k_rho: int,
+    threshold: int,
+    lines_max: int = 100,
+) -> FloatArray:
+    """The maxima of ``cv2.HoughLinesPointSet`` on the same grid, for comparison.
+
+    Parameters
+    ----------
+    points : ndarray, shape (N, 2)
+        Metres.
+    d_theta : float
+        Theta step, radians (use :attr:`HoughTransform.d_theta`).
+    d_rho : float
+        Rho step, metres.
+    k_rho : int
+        Half width of the rho grid in cells (:attr:`Accumulator.k_rho`).
+    threshold : int
+        OpenCV returns cells with strictly more votes than this.
+    lines_max : int
+        At most this many lines.
+
+    Returns
+    -------
+    ndarray, shape (K, 3)
+        ``(votes, rho, theta)`` per line, strongest first (OpenCV's order and layout).
+    """
+    pts = np.ascontiguousarray(np.asarray(points, dtype=np.float32).reshape(-1, 1, 2))
+    if len(pts) == 0:
+        return np.zeros((0, 3))
+    half = k_rho * d_rho
+    out = cv2.HoughLinesPointSet(
+        pts, int(lines_max), int(threshold), -half, half, d_rho, 0.0, math.pi, d_theta
+    )
+    if out is None:
+        return np.zeros((0, 3))
+    return np.asarray(out, dtype=np.float64).reshape(-1, 3)
 
 
 def verdict(ok: bool) -> str:
@@ -293,7 +335,6 @@ def bench_speed(fm: FieldMap, rng: np.random.Generator, global_times: list[float
             scans.append((true, pts))
     t_track: list[float] = []
     t_vote: list[float] = []
-    t_vote_np: list[float] = []
     t_cv: list[float] = []
     ht = loc.transform
     for rep_i in range(8):
@@ -306,9 +347,6 @@ def bench_speed(fm: FieldMap, rng: np.random.Generator, global_times: list[float
             t0 = time.perf_counter()
             vote_kernel(pts, ht.cos_over_d, ht.sin_over_d, k)
             t_vote.append(time.perf_counter() - t0)
-            t0 = time.perf_counter()
-            ht.vote(pts, k)
-            t_vote_np.append(time.perf_counter() - t0)
             t0 = time.perf_counter()
             cv2_lines(pts, ht.d_theta, ht.d_rho, k, 10, 40)
             t_cv.append(time.perf_counter() - t0)
@@ -328,9 +366,6 @@ def bench_speed(fm: FieldMap, rng: np.random.Generator, global_times: list[float
         "<= 1.5",
         oks[2],
     )
-    v_np = 1e6 * float(np.median(t_vote_np))
-    print(f"  (voting: the compiled kernel, as the localizer runs it; the numpy reference "
-          f"{v_np:.0f} us, ratio {v_np / c:.2f} to OpenCV)")
     line("global mode (office, 360-beam laser), median", f"{g:.2f} ms", "<= 20 ms", oks[3])
     return all(oks)
 
@@ -355,14 +390,14 @@ def bench_cycle_lines(fm: FieldMap) -> None:
     t_full: list[float] = []
     for pts in scans[:3]:  # compile or load both paths first
         find_lines(pts, ht, params)
-        detect_lines(pts, ht, params, kernel="compiled")
+        detect_lines(pts, ht, params)
     for _ in range(5):
         for pts in scans:
             t0 = time.perf_counter()
             find_lines(pts, ht, params)
             t_fast.append(time.perf_counter() - t0)
             t0 = time.perf_counter()
-            detect_lines(pts, ht, params, kernel="compiled")
+            detect_lines(pts, ht, params)
             t_full.append(time.perf_counter() - t0)
     f = 1e6 * float(np.median(t_fast))
     g = 1e6 * float(np.median(t_full))

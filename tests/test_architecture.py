@@ -101,13 +101,9 @@ def test_cv2_only_in_vision_code() -> None:
     offenders = []
     for package in PACKAGES:
         for path in (ROOT / package).rglob("*.py"):
-            name = path.name
             if path.parent == ROOT / "fusion" / "vision":
                 continue
-            # the Hough code may compare against OpenCV, importing it lazily in a function
-            lazy_ok = package == "localizers" and name.startswith("hough")
-            imports = top_level_imports(path) if lazy_ok else all_imports(path)
-            if "cv2" in imports:
+            if "cv2" in all_imports(path):
                 offenders.append(str(path.relative_to(ROOT)))
     assert offenders == []
 
