@@ -10,9 +10,10 @@ displacement), :mod:`.scoring` and :mod:`.global_search` (global matching),
 """
 
 from localizers.hough.config import HoughConfig
-from localizers.hough.localizer import QUALITY, HoughBackend, HoughLocalizer
+from localizers.hough.localizer import HoughBackend, HoughLocalizer
 from localizers.hough.refine import SegmentField, refine_pose, segment_field
 from localizers.hough.refmap import ReferenceMap, build_reference, predict_lines, visible_segments
+from localizers.hough.reports import QUALITY
 from localizers.hough.transform import HoughTransform, LineParams, Lines, detect_lines, find_lines
 
 __all__ = [

@@ -32,7 +32,7 @@ class HoughConfig(LocalizerConfig):
     near-equal candidates won after a crash, not whether the right one was found.
     The ``global_along_search`` best partial candidates (only parallel lines matched) are
     moved along their lines to the shift that explains the scan best
-    (:func:`~localizers.hough.global_search.search_along`: the walls' ends and gaps fix it); 0
+    (:func:`~localizers.hough.along.search_along`: the walls' ends and gaps fix it); 0
     turns it off; the best run of shifts is counted within ``global_along_tol_m`` (5 cm,
     tighter than the score's tolerance: occluder points in front of a hidden wall fall
     within 6 cm of it at a wrong shift). With the sweep on, one scan line is enough to

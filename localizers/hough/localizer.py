@@ -24,8 +24,7 @@ import math
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import replace
-from types import MappingProxyType
-from typing import ClassVar, NamedTuple
+from typing import ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -35,7 +34,6 @@ from fusion.types import (
     Constraint,
     FieldMap,
     FloatArray,
-    MatchEvidence,
     Pose,
     QualityValue,
     RangePointsRecord,
@@ -62,10 +60,22 @@ from localizers.hough.noise import (
 )
 from localizers.hough.refine import SegmentField, explained_count, refine_pose, segment_field
 from localizers.hough.refmap import build_reference, visible_segments
+from localizers.hough.reports import (
+    QUALITY,
+    UNRANKED,
+    Ranked,
+    cell_segment,
+    correction,
+    evidence_of,
+    few_points_report,
+    no_lines_report,
+    none_report,
+    points_on,
+    unmatched_report,
+)
 from localizers.hough.scoring import NearGrid, near_grid
 from localizers.hough.tracking import (
     Displacement,
-    Match,
     MatchGate,
     Passes,
     PassParams,
@@ -78,7 +88,7 @@ from localizers.hough.tracking import (
 )
 from localizers.hough.transform import HoughTransform, LineParams, Lines, find_lines
 
-__all__ = ["QUALITY", "HoughBackend", "HoughConfig", "HoughLocalizer"]
+__all__ = ["HoughBackend", "HoughConfig", "HoughLocalizer"]
 
 BoolArray = NDArray[np.bool_]
 
@@ -133,112 +143,6 @@ give it and nothing is learned."""
 # the constraints' ``angular`` flags, shared by every report (read-only)
 _ANGULAR_FULL = read_only(np.array([False, False, True]))
 _ANGULAR_PARTIAL = read_only(np.array([False, True]))
-
-QUALITY: Mapping[str, type] = MappingProxyType(
-    {
-        "points": int,
-        "lines": int,
-        "matched": int,
-        "inliers": int,
-        "residual_m": float,
-        "correction_m": float,
-        "correction_deg": float,
-        "ambiguous": bool,
-        "observable": str,
-        "normal_x": float,
-        "normal_y": float,
-        "candidates": int,
-        "score": float,
-        "refined": bool,
-        "refine_inliers": int,
-        "time_ms": float,
-        "explained": float,  # the typed Report.explained, not a quality key
-    }
-)
-"""Every quality figure a Hough report may carry (each only when it applies; see the
-module docstring). ``time_ms`` is the wall time taken and must not drive decisions."""
-
-
-def _cell_segment(field: SegmentField, world: FloatArray) -> NDArray[np.intp]:
-    """The segment nearest the centre of each point's cell (``world``, (N, 2), ``field``
-    frame; a point off the grid takes its edge's cell), -1 where none is within the
-    grid's reach. A fix's residuals need no more: a point near a corner may take the
-    other wall's segment, and the median does not mind; a point off its segment's line
-    by more than the reach is dropped by the caller."""
-    h, w, _ = field.index.shape
-    inv = 1.0 / field.res
-    j = np.floor((world[:, 0] - field.origin[0]) * inv).astype(np.intp)
-    i = np.floor((world[:, 1] - field.origin[1]) * inv).astype(np.intp)
-    # np.minimum(np.maximum(...)) is np.clip without its wrapper's cost
-    i = np.minimum(np.maximum(i, 0), h - 1)
-    j = np.minimum(np.maximum(j, 0), w - 1)
-    return np.asarray(field.index[i, j, 0], dtype=np.intp)
-
-
-def _evidence(quality: Mapping[str, QualityValue]) -> MatchEvidence:
-    """The typed counts of a report's ``quality`` figures (``points``, ``lines``,
-    ``matched``, ``inliers``; 0 where a step was not reached)."""
-    def count(key: str) -> int:
-        v = quality.get(key, 0)
-        return v if isinstance(v, int) and not isinstance(v, bool) else 0
-
-    return MatchEvidence(count("points"), count("lines"), count("matched"), count("inliers"))
-
-
-def _none(name: str, t: float, reason: str, quality: dict[str, QualityValue]) -> Report:
-    return Report(name, t, ReportStatus.NONE, quality=quality, reason=reason,
-                  evidence=_evidence(quality))
-
-
-def _few_points(name: str, t: float, t0: float, quality: dict[str, QualityValue]) -> Report:
-    """The report of fewer than two usable points (``quality["points"]``), timed from
-    ``t0``."""
-    quality["time_ms"] = 1e3 * (time.perf_counter() - t0)
-    reason = "no range points" if quality["points"] == 0 else "only one range point"
-    return _none(name, t, reason, quality)
-
-
-def _no_lines(name: str, t: float, t0: float, quality: dict[str, QualityValue]) -> Report:
-    """The report of points without a line (``quality["points"]``), timed from ``t0``."""
-    quality["time_ms"] = 1e3 * (time.perf_counter() - t0)
-    return _none(name, t, f"no line found in {quality['points']} points", quality)
-
-
-def _unmatched(name: str, t: float, t0: float, quality: dict[str, QualityValue]) -> Report:
-    """The report of lines (``quality["lines"]``) none of which matches, timed from ``t0``."""
-    quality["matched"] = 0
-    quality["time_ms"] = 1e3 * (time.perf_counter() - t0)
-    return _none(name, t, f"none of the {quality['lines']} lines found matches the map", quality)
-
-
-def _correction(pose_xyt: Sequence[float], prior_xyt: Sequence[float]) -> dict[str, float]:
-    """``correction_m`` and ``correction_deg``: how far a pose (``field`` frame, x, y,
-    theta in metres and radians) is from the prior."""
-    px, py, pth = pose_xyt
-    qx, qy, qth = prior_xyt
-    return {
-        "correction_m": math.hypot(px - qx, py - qy),
-        "correction_deg": math.degrees(abs(wrap_angle(pth - qth))),
-    }
-
-
-class _Ranked(NamedTuple):
-    """A global match's report extras: the ranked candidates, whether the best is
-    ambiguous, and why."""
-
-    candidates: tuple[tuple[Pose, float], ...] = ()
-    ambiguous: bool = False
-    reason: str = ""
-
-
-_UNRANKED = _Ranked()
-"""A tracking report's extras: none."""
-
-
-def _points_on(lines: Lines, match: Match) -> int:
-    """The number of points on the matched lines (inliers of any of them)."""
-    return int(np.count_nonzero(lines.inliers[match.obs].any(axis=0)))
-
 
 class HoughLocalizer:
     """Hough map matching for one map (implements :class:`localizers.base.Localizer`).
@@ -363,7 +267,7 @@ class HoughLocalizer:
         if len(pts) == 0:
             # a cycle of odometry only (most cycles of a log with odometry at 10-20 Hz
             # and scans every 1-5 s): nothing to match, nor to refine
-            return _few_points(self.name, inp.cycle.t, time.perf_counter(), {"points": 0})
+            return few_points_report(self.name, inp.cycle.t, time.perf_counter(), {"points": 0})
         if inp.mode == "global":
             return self.search(pts, inp.cycle.t, heading_prior=inp.heading_prior)
         return self.track(pts, inp.prior.pose.to_array(), np.asarray(inp.prior.cov), inp.cycle.t)
@@ -436,7 +340,7 @@ class HoughLocalizer:
         best = explained_count(field, pts, x0, c.explained_tol_m)
         if rep.status is ReportStatus.POSE and rep.pose is not None:
             fix = rep.pose.to_array()
-            apart = _correction(fix.tolist(), x0.tolist())
+            apart = correction(fix.tolist(), x0.tolist())
             # only a fix near the estimate speaks for it: one far away (which the EKF
             # refuses) says the estimate is wrong, however well it explains the scan
             if (apart["correction_m"] <= EXPLAINED_NEAR_M
@@ -470,7 +374,7 @@ class HoughLocalizer:
         cs, sn = math.cos(pose.theta), math.sin(pose.theta)
         q = pts @ np.array([[cs, sn], [-sn, cs]])  # each point's offset, field frame
         world = q + np.array([pose.x, pose.y])
-        seg = _cell_segment(field, world)
+        seg = cell_segment(field, world)
         n = field.normal[seg]
         d = np.einsum("nk,nk->n", world - field.start[seg], n)
         sel = (seg >= 0) & (np.abs(d) < field.reach)
@@ -521,21 +425,21 @@ class HoughLocalizer:
         if not all(map(math.isfinite, prior_xyt + p0.ravel().tolist())):
             quality = {"points": len(self.usable(points))}
             if len(self.usable(points)) < 2:
-                return _few_points(self.name, t, t0, quality), []
-            return _none(self.name, t, "the prior is not finite", quality), []
+                return few_points_report(self.name, t, t0, quality), []
+            return none_report(self.name, t, "the prior is not finite", quality), []
         scan = track_scan(self.tracking, points, (x0, p0), self._pass_params)
         quality = {"points": scan.n_points}
         if scan.n_points < 2:
-            return _few_points(self.name, t, t0, quality), []
+            return few_points_report(self.name, t, t0, quality), []
         quality["lines"] = len(scan.lines)
         if len(scan.lines) == 0:
-            return _no_lines(self.name, t, t0, quality), []
+            return no_lines_report(self.name, t, t0, quality), []
         passes, turned = scan.passes, list[FloatArray]()
         sigma = math.radians(c.heading_vote_sigma_deg)
         if sigma > 0.0 and float(p0[2, 2]) > sigma * sigma:
             passes, turned = self._heading_first(scan, self.usable(points), x0, p0)
         if passes.displacement is None:
-            return _unmatched(self.name, t, t0, quality), turned
+            return unmatched_report(self.name, t, t0, quality), turned
         counts = (len(passes.match), passes.n_on)
         return self._finish(passes.displacement, counts, prior_xyt, t, t0, quality), turned
 
@@ -590,7 +494,7 @@ class HoughLocalizer:
         starts = [x0, *turned]
         if rep.pose is not None:
             fix = rep.pose.to_array()
-            apart = _correction(fix.tolist(), x0.tolist())
+            apart = correction(fix.tolist(), x0.tolist())
             if (apart["correction_m"] <= c.refine_inlier_m
                     and apart["correction_deg"] <= SAME_START_DEG):
                 starts = [fix, *turned]  # the prior is as good a start as the fix: once
@@ -624,7 +528,7 @@ class HoughLocalizer:
             quality["time_ms"] = 1e3 * (time.perf_counter() - t0)
             return replace(rep, quality=quality)
         px, py, pth = best.pose.tolist()
-        quality.update(_correction((px, py, pth), x0.tolist()))
+        quality.update(correction((px, py, pth), x0.tolist()))
         quality.pop("normal_x", None)  # the line match's partial normal: not this fix's
         quality.pop("normal_y", None)
         quality.update(
@@ -740,7 +644,7 @@ class HoughLocalizer:
         t: float,
         t0: float,
         quality: dict[str, QualityValue],
-        ranked: _Ranked = _UNRANKED,
+        ranked: Ranked = UNRANKED,
     ) -> Report:
         """The report of a displacement from the prior ``prior_xyt`` (``field`` frame, x,
         y, theta); ``counts`` the lines matched and the points on them."""
@@ -748,7 +652,7 @@ class HoughLocalizer:
         nx, ny = disp.normal.tolist()
         full = disp.full
         reason = ranked.reason
-        quality.update(_correction(pose_xyt, prior_xyt))
+        quality.update(correction(pose_xyt, prior_xyt))
         quality.update(
             {
                 "matched": counts[0],
@@ -778,7 +682,7 @@ class HoughLocalizer:
             quality=quality,
             reason=reason,
             candidates=ranked.candidates,
-            evidence=_evidence(quality),
+            evidence=evidence_of(quality),
         )
 
     def search(
@@ -824,7 +728,7 @@ class HoughLocalizer:
         points = self.usable(np.asarray(points, dtype=np.float64).reshape(-1, 2))
         quality: dict[str, QualityValue] = {"points": len(points)}
         if len(points) < 2:
-            return _few_points(self.name, t, t0, quality)
+            return few_points_report(self.name, t, t0, quality)
         lines = self.lines(points)
         quality["lines"] = len(lines)
         # with the single-line sweep on, one line is a start: it fixes the heading and the
@@ -836,7 +740,7 @@ class HoughLocalizer:
         need = 1 if sweep_dirs > 0 else 2
         if len(lines) < need and (heading_prior is None or len(lines) == 0):
             quality["time_ms"] = 1e3 * (time.perf_counter() - t0)
-            return _none(
+            return none_report(
                 self.name, t,
                 f"global matching needs {'one line' if need == 1 else 'two lines'}, "
                 f"found {len(lines)}",
@@ -886,7 +790,7 @@ class HoughLocalizer:
         if not cands or cands[0].score < c.min_score:
             quality["time_ms"] = 1e3 * (time.perf_counter() - t0)
             best = f"; the best explains {cands[0].score:.0%} of the points" if cands else ""
-            return _none(self.name, t, f"no pose hypothesis fits the map{best}", quality)
+            return none_report(self.name, t, f"no pose hypothesis fits the map{best}", quality)
         best_c = cands[0]
         close = [k for k in cands[1:] if k.score >= c.ambiguity_ratio * best_c.score]
         ambiguous = bool(close)
@@ -899,9 +803,9 @@ class HoughLocalizer:
             if ambiguous
             else ""
         )
-        counts = (len(best_c.match), _points_on(lines, best_c.match))
+        counts = (len(best_c.match), points_on(lines, best_c.match))
         return self._finish(best_c.displacement, counts, best_c.pose[:3].tolist(), t, t0,
-                            quality, _Ranked(ranked, ambiguous, reason))
+                            quality, Ranked(ranked, ambiguous, reason))
 
 
 class HoughBackend:

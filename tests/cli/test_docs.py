@@ -36,3 +36,21 @@ def test_conventions_doctest(monkeypatch: pytest.MonkeyPatch) -> None:
     result = doctest.testfile(str(DOCS / "conventions.md"), module_relative=False)
     assert result.attempted > 0
     assert result.failed == 0
+
+
+def _doc_imports() -> list[tuple[str, str]]:
+    """Every ``from fusion|localizers|rules... import ...`` line of the docs' Python
+    blocks (one line each), with the page it is on."""
+    found: list[tuple[str, str]] = []
+    for page in sorted([*DOCS.glob("*.md"), ROOT / "README.md"]):
+        for block in re.findall(r"```python\n(.*?)```", page.read_text(), re.S):
+            for line in block.splitlines():
+                if re.match(r"^from (fusion|localizers|rules)[\w.]* import [^#(]+$", line):
+                    found.append((page.name, line.strip()))
+    return found
+
+
+@pytest.mark.parametrize(("page", "line"), _doc_imports())
+def test_every_import_the_docs_show_works(page: str, line: str) -> None:
+    """A module moved or a name renamed breaks the examples users copy first."""
+    exec(compile(line, page, "exec"), {})  # the docs' own import line

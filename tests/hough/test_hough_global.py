@@ -13,17 +13,19 @@ from fusion.geometry import inverse, transform_points, transform_points_by, wrap
 from fusion.sim.hough_scans import simulate_scan
 from fusion.types import FieldMap, ReportStatus, Segment
 from localizers.hough import HoughConfig, HoughLocalizer
-from localizers.hough.global_search import (
+from localizers.hough.along import (
     AlongParams,
-    GlobalParams,
-    SweepParams,
     _coverage,
     _crossing_intervals,
     _near_intervals,
+    search_along,
+)
+from localizers.hough.global_search import (
+    GlobalParams,
+    SweepParams,
     global_candidates,
     heading_hypotheses,
     hypotheses,
-    search_along,
     sweep_hypotheses,
 )
 from localizers.hough.refmap import build_reference

@@ -409,7 +409,7 @@ def test_map_sigma_deg_sets_the_heading_variance_of_a_fix() -> None:
 
 
 def test_quality_declares_every_figure_of_the_reports() -> None:
-    from localizers.hough.localizer import QUALITY
+    from localizers.hough.reports import QUALITY
 
     assert HoughBackend.QUALITY is QUALITY
     fm = office()

@@ -1,0 +1,140 @@
+"""What a Hough report holds: its quality figures, its typed evidence, the reports of a
+scan that gave no fix, and the figures of a fix (its correction, the points on its lines).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Mapping, Sequence
+from types import MappingProxyType
+from typing import NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fusion.geometry import wrap_angle
+from fusion.types import FloatArray, MatchEvidence, Pose, QualityValue, Report, ReportStatus
+from localizers.hough.refine import SegmentField
+from localizers.hough.tracking import Match
+from localizers.hough.transform import Lines
+
+__all__ = [
+    "QUALITY",
+    "UNRANKED",
+    "Ranked",
+    "cell_segment",
+    "correction",
+    "evidence_of",
+    "few_points_report",
+    "no_lines_report",
+    "none_report",
+    "points_on",
+    "unmatched_report",
+]
+
+QUALITY: Mapping[str, type] = MappingProxyType(
+    {
+        "points": int,
+        "lines": int,
+        "matched": int,
+        "inliers": int,
+        "residual_m": float,
+        "correction_m": float,
+        "correction_deg": float,
+        "ambiguous": bool,
+        "observable": str,
+        "normal_x": float,
+        "normal_y": float,
+        "candidates": int,
+        "score": float,
+        "refined": bool,
+        "refine_inliers": int,
+        "time_ms": float,
+        "explained": float,  # the typed Report.explained, not a quality key
+    }
+)
+"""Every quality figure a Hough report may carry (each only when it applies; see the
+module docstring). ``time_ms`` is the wall time taken and must not drive decisions."""
+
+
+def cell_segment(field: SegmentField, world: FloatArray) -> NDArray[np.intp]:
+    """The segment nearest the centre of each point's cell (``world``, (N, 2), ``field``
+    frame; a point off the grid takes its edge's cell), -1 where none is within the
+    grid's reach. A fix's residuals need no more: a point near a corner may take the
+    other wall's segment, and the median does not mind; a point off its segment's line
+    by more than the reach is dropped by the caller."""
+    h, w, _ = field.index.shape
+    inv = 1.0 / field.res
+    j = np.floor((world[:, 0] - field.origin[0]) * inv).astype(np.intp)
+    i = np.floor((world[:, 1] - field.origin[1]) * inv).astype(np.intp)
+    # np.minimum(np.maximum(...)) is np.clip without its wrapper's cost
+    i = np.minimum(np.maximum(i, 0), h - 1)
+    j = np.minimum(np.maximum(j, 0), w - 1)
+    return np.asarray(field.index[i, j, 0], dtype=np.intp)
+
+
+def evidence_of(quality: Mapping[str, QualityValue]) -> MatchEvidence:
+    """The typed counts of a report's ``quality`` figures (``points``, ``lines``,
+    ``matched``, ``inliers``; 0 where a step was not reached)."""
+    def count(key: str) -> int:
+        v = quality.get(key, 0)
+        return v if isinstance(v, int) and not isinstance(v, bool) else 0
+
+    return MatchEvidence(count("points"), count("lines"), count("matched"), count("inliers"))
+
+
+def none_report(name: str, t: float, reason: str, quality: dict[str, QualityValue]) -> Report:
+    return Report(name, t, ReportStatus.NONE, quality=quality, reason=reason,
+                  evidence=evidence_of(quality))
+
+
+def few_points_report(name: str, t: float, t0: float, quality: dict[str, QualityValue]) -> Report:
+    """The report of fewer than two usable points (``quality["points"]``), timed from
+    ``t0``."""
+    quality["time_ms"] = 1e3 * (time.perf_counter() - t0)
+    reason = "no range points" if quality["points"] == 0 else "only one range point"
+    return none_report(name, t, reason, quality)
+
+
+def no_lines_report(name: str, t: float, t0: float, quality: dict[str, QualityValue]) -> Report:
+    """The report of points without a line (``quality["points"]``), timed from ``t0``."""
+    quality["time_ms"] = 1e3 * (time.perf_counter() - t0)
+    return none_report(name, t, f"no line found in {quality['points']} points", quality)
+
+
+def unmatched_report(name: str, t: float, t0: float, quality: dict[str, QualityValue]) -> Report:
+    """The report of lines (``quality["lines"]``) none of which matches, timed from ``t0``."""
+    quality["matched"] = 0
+    quality["time_ms"] = 1e3 * (time.perf_counter() - t0)
+    return none_report(name, t, f"none of the {quality['lines']} lines found matches the map",
+                       quality)
+
+
+def correction(pose_xyt: Sequence[float], prior_xyt: Sequence[float]) -> dict[str, float]:
+    """``correction_m`` and ``correction_deg``: how far a pose (``field`` frame, x, y,
+    theta in metres and radians) is from the prior."""
+    px, py, pth = pose_xyt
+    qx, qy, qth = prior_xyt
+    return {
+        "correction_m": math.hypot(px - qx, py - qy),
+        "correction_deg": math.degrees(abs(wrap_angle(pth - qth))),
+    }
+
+
+class Ranked(NamedTuple):
+    """A global match's report extras: the ranked candidates, whether the best is
+    ambiguous, and why."""
+
+    candidates: tuple[tuple[Pose, float], ...] = ()
+    ambiguous: bool = False
+    reason: str = ""
+
+
+UNRANKED = Ranked()
+"""A tracking report's extras: none."""
+
+
+def points_on(lines: Lines, match: Match) -> int:
+    """The number of points on the matched lines (inliers of any of them)."""
+    return int(np.count_nonzero(lines.inliers[match.obs].any(axis=0)))
