@@ -65,7 +65,8 @@ def run(args: argparse.Namespace) -> int:
                     "(--without-truth computes only cycles, jumps and speed)")
     cmp = compare(
         args.logs, args.policy, args.out, map_path=args.map, robot=args.robot,
-        n_jobs=args.jobs, executor=args.executor, scheduler=args.scheduler,
+        n_jobs=args.jobs,
+        executor="local" if args.executor == "local" else (args.executor, args.scheduler),
         progress=not args.no_progress, plots=not args.no_plots,
     )
     with quiet_broken_pipe():

@@ -35,14 +35,16 @@ def compare(
     map_path: str | Path | None = None,
     robot: str | Path | None = None,
     n_jobs: int = 1,
-    executor: Executor = "local",
-    scheduler: Any = None,
+    executor: Executor | tuple[Executor, Any] = "local",
     progress: bool = True,
     plots: bool = True,
     thresholds: Thresholds | None = None,
 ) -> Comparison:
     """Replay every log matching the globs ``logs`` under every policy and write the
     report in ``out`` (see docs/compare.md for the files).
+
+    ``executor`` is ``"local"`` (``n_jobs`` processes) or ``("dask", scheduler)`` with the
+    dask.distributed scheduler's address or client (:func:`fusion.compare.runner.run_jobs`).
 
     Returns
     -------
@@ -56,7 +58,8 @@ def compare(
     paths = expand_logs(logs)
     jobs = plan(paths, policies, out, map_path, robot, thresholds)
     start = time.perf_counter()
-    results = run_jobs(jobs, executor, n_jobs, scheduler, progress)
+    kind, scheduler = (executor, None) if isinstance(executor, str) else executor
+    results = run_jobs(jobs, kind, n_jobs, scheduler, progress)
     wall = time.perf_counter() - start
     cmp = Comparison(results, summarize(results), Path(out), wall)
     write_report(cmp, plots=plots)

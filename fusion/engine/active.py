@@ -5,18 +5,31 @@ heading prior kept from the compass, and tracking around the best hypotheses.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
 from fusion.engine.hypotheses import Hypothesis, close, hypothesis_cov
 from fusion.engine.options import EngineOptions
+from fusion.geometry import relative, transform_points
 from fusion.merge import constraint_of, merge
-from fusion.types import Constraint, Cycle, Estimate, FloatArray, Mode, Pose, Report, ReportStatus
+from fusion.types import (
+    Constraint,
+    Cycle,
+    Estimate,
+    FloatArray,
+    Mode,
+    Pose,
+    RangePointsRecord,
+    Record,
+    Report,
+    ReportStatus,
+    finite_array,
+)
 from localizers.base import Localizer, LocalizerInput
 from rules.decision import Decision
 
-__all__ = ["support_gain", "take_heading", "track_hypotheses"]
+__all__ = ["support_gain", "take_heading", "track_hypotheses", "window_cycle"]
 
 
 def support_gain(score: float, opts: EngineOptions) -> float:
@@ -130,3 +143,32 @@ def track_hypotheses(hyps: list[Hypothesis], trackers: Mapping[str, Localizer],
             proposed.add(i)
             missed.discard(i)
     return missed
+
+
+def window_cycle(cycle: Cycle, scans: Iterable[tuple[float, FloatArray, FloatArray]],
+                 odom_now: FloatArray, max_points: int) -> Cycle:
+    """The cycle with its range scans replaced by every scan of the active window, all
+    brought to the robot frame now with odometry (more data for global matching).
+
+    Parameters
+    ----------
+    cycle : Cycle
+    scans : iterable of (float, ndarray (3,), ndarray (N, 2))
+        The window's scans: time, the odometry pose then, the points (robot frame then).
+    odom_now : ndarray, shape (3,)
+        The odometry pose at the cycle's time.
+    max_points : int
+        The merged points are thinned evenly to at most this many.
+    """
+    parts = [transform_points(relative(odom_now, odom_then), pts)
+             for (_, odom_then, pts) in scans]
+    merged = np.vstack(parts)
+    if not finite_array(merged):  # moved by odometry of huge values: those are lost
+        merged = merged[np.isfinite(merged).all(axis=1)]
+    if len(merged) > max_points:  # evenly thinned, deterministic
+        step = math.ceil(len(merged) / max_points)
+        merged = np.ascontiguousarray(merged[::step])
+    merged.flags.writeable = False
+    others: list[Record] = [r for r in cycle.records if not isinstance(r, RangePointsRecord)]
+    others.append(RangePointsRecord(cycle.t, merged))
+    return Cycle(cycle.t, cycle.odometry, tuple(others), cycle.late, cycle.index)

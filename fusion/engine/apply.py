@@ -8,17 +8,30 @@ the merge without touching the filter (the gates look at the correction first), 
 
 from __future__ import annotations
 
+import math
+from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
 
 from fusion.ekf import PoseEKF
-from fusion.geometry import wrap_angle
+from fusion.engine.hypotheses import close
+from fusion.engine.info import StepInfo
+from fusion.engine.options import EngineOptions
+from fusion.geometry import compose, wrap_angle
 from fusion.merge import MergeMethod, merge
-from fusion.types import Constraint, FloatArray
+from fusion.types import Constraint, FloatArray, Report
 from rules.decision import Gate, MergeSpec
 
-__all__ = ["DEFAULT_GATE", "DEFAULT_SPEC", "commit", "merge_by_spec", "merge_groups"]
+__all__ = [
+    "DEFAULT_GATE",
+    "DEFAULT_SPEC",
+    "GateInput",
+    "commit",
+    "gate_and_merge",
+    "merge_by_spec",
+    "merge_groups",
+]
 
 DEFAULT_SPEC = MergeSpec()
 """The merge of a localizer the decision names no spec for (frozen: shared)."""
@@ -83,3 +96,56 @@ def commit(ekf: PoseEKF, c: Constraint, spec: MergeSpec,
         return
     ekf.reset(merged[0], merged[1])
 
+
+@dataclass(frozen=True, slots=True)
+class GateInput:
+    """A report to merge after its gate: the localizer, its report and the report's
+    constraint (built once by the caller, :func:`fusion.merge.constraint_of`), and the
+    decision's merge spec and gate for it."""
+
+    name: str
+    report: Report
+    constraint: Constraint
+    spec: MergeSpec
+    gate: Gate
+
+
+def gate_and_merge(ekf: PoseEKF, pending: dict[str, tuple[FloatArray, int]], g: GateInput,
+                   opts: EngineOptions, info: StepInfo) -> str:
+    """Merge ``g.constraint`` into ``ekf`` after its gate: ``applied``, ``pending`` (a
+    large correction waiting for confirmations, kept in ``pending``) or ``refused`` (the
+    reason in ``info.refused``; an applied merge is named in ``info.applied``)."""
+    name, rep, c, spec, gate = g.name, g.report, g.constraint, g.spec, g.gate
+    mean, cov = ekf.mean, ekf.cov
+    trial = merge_by_spec(mean, cov, c, spec)
+    if trial is None:
+        info.refused[name] = "refused by the merge (gate or singular)"
+        return "refused"
+    corr = trial[2]
+    cx, cy, ct = corr.tolist()
+    dist = math.hypot(cx, cy)
+    turn = abs(math.degrees(ct))
+    large = (gate.max_correction_m is not None and dist > gate.max_correction_m) or (
+        gate.max_correction_deg is not None and turn > gate.max_correction_deg)
+    if large:
+        if gate.confirmations <= 0:
+            pending.pop(name, None)
+            info.refused[name] = f"correction {dist:.2f} m / {turn:.1f} deg over the gate"
+            return "refused"
+        target = rep.pose.to_array() if rep.pose is not None else compose(mean, corr)
+        prev = pending.get(name)
+        count = 1
+        if prev is not None and close(prev[0], target, opts.consistent_m,
+                                       opts.consistent_deg):
+            count = prev[1] + 1
+        if count < gate.confirmations + 1:
+            pending[name] = (target, count)
+            info.refused[name] = (f"large correction {dist:.2f} m / {turn:.1f} deg: "
+                                  f"{count} of {gate.confirmations + 1} confirmations")
+            return "pending"
+        pending.pop(name, None)
+    else:
+        pending.pop(name, None)
+    commit(ekf, c, spec, trial)
+    info.applied.append(name)
+    return "applied"

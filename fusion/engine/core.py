@@ -15,8 +15,8 @@ from dataclasses import replace
 import numpy as np
 
 from fusion.ekf import PoseEKF
-from fusion.engine.active import support_gain, take_heading, track_hypotheses
-from fusion.engine.apply import DEFAULT_GATE, DEFAULT_SPEC, commit, merge_by_spec
+from fusion.engine.active import support_gain, take_heading, track_hypotheses, window_cycle
+from fusion.engine.apply import DEFAULT_GATE, DEFAULT_SPEC, GateInput, gate_and_merge
 from fusion.engine.contradictions import contradicts, describe, disagrees, grossly_off
 from fusion.engine.hold import hold_step, minus, release_step
 from fusion.engine.hypotheses import (
@@ -33,7 +33,7 @@ from fusion.engine.hypotheses import (
 from fusion.engine.info import Contradiction, StepInfo, StepTiming
 from fusion.engine.options import Decider, EngineOptions
 from fusion.engine.usual import UsualFraction
-from fusion.geometry import compose, relative, transform_points, wrap_angle
+from fusion.geometry import compose, wrap_angle
 from fusion.merge import constraint_of, merge
 from fusion.replay import DEFAULT_INITIAL_COV, UNKNOWN_COV, OdometryTrack, initial_pose_at_cycle
 from fusion.types import (
@@ -48,7 +48,6 @@ from fusion.types import (
     Mode,
     Pose,
     RangePointsRecord,
-    Record,
     Report,
     ReportStatus,
     finite_array,
@@ -57,7 +56,7 @@ from fusion.types import (
 from fusion.warmup import VARIANTS as WARMUP_VARIANTS
 from fusion.warmup import warmup_cycles
 from localizers.base import Displaceable, Localizer, LocalizerInput, MatchMode, MotionSource
-from rules.decision import Decision, Gate, MergeSpec
+from rules.decision import Decision
 from rules.schema import Value, namespace_from_reports
 
 __all__ = ["LOOK_AROUND", "Engine"]
@@ -517,32 +516,14 @@ class Engine:
         while self.scans and self.scans[0][0] < now - self.options.window_s:
             self.scans.popleft()
 
-    def _window_cycle(self, cycle: Cycle, now: float) -> Cycle:
-        """The cycle with its range scans replaced by every scan of the window, all brought
-        to the robot frame at ``now`` with odometry (more data for global matching)."""
-        if len(self.scans) <= 1:
-            return cycle
-        odom_now = self.track.odom_at(now)
-        parts = [transform_points(relative(odom_now, odom_then), pts)
-                 for (_, odom_then, pts) in self.scans]
-        merged = np.vstack(parts)
-        if not finite_array(merged):  # moved by odometry of huge values: those are lost
-            merged = merged[np.isfinite(merged).all(axis=1)]
-        if len(merged) > self.options.window_max_points:  # evenly thinned, deterministic
-            step = math.ceil(len(merged) / self.options.window_max_points)
-            merged = np.ascontiguousarray(merged[::step])
-        merged.flags.writeable = False
-        others: list[Record] = [r for r in cycle.records
-                                if not isinstance(r, RangePointsRecord)]
-        others.append(RangePointsRecord(now, merged))
-        return Cycle(cycle.t, cycle.odometry, tuple(others), cycle.late, cycle.index)
-
     def _run_localizers(self, cycle: Cycle, prior: Estimate,
                         mode: MatchMode) -> dict[str, Report]:
         reports: dict[str, Report] = {}
         if self._odometry is not None and self._odo_report is not None:
             reports[self._odometry.name] = self._odo_report
-        data = self._window_cycle(cycle, prior.t) if mode == "global" else cycle
+        data = (window_cycle(cycle, self.scans, self.track.odom_at(prior.t),
+                             self.options.window_max_points)
+                if mode == "global" and len(self.scans) > 1 else cycle)
         heading: tuple[float, float] | None = None
         if mode == "global" and self.heading_fix is not None:
             if prior.t - self.heading_fix[2] <= self.options.heading_prior_max_age_s:
@@ -662,7 +643,8 @@ class Engine:
             if not gate.quality_ok:
                 info.refused[name] = "min_quality not met"
                 continue
-            outcome = self._apply_with_gate(name, rep, c, spec, gate, t, info)
+            outcome = gate_and_merge(self.ekf, self.pending, GateInput(name, rep, c, spec, gate),
+                                     self.options, info)
             if outcome == "applied":
                 accepted_absolute = True
             elif outcome == "refused" and disagrees(rep, self.ekf.mean, self.options):
@@ -746,45 +728,6 @@ class Engine:
                 o.lost_prior_sigma_m**2, o.lost_prior_sigma_m**2,
                 math.radians(o.lost_prior_sigma_deg) ** 2]))
             self.search_prior = (self.ekf.mean, self.ekf.cov)
-
-    def _apply_with_gate(self, name: str, rep: Report, c: Constraint, spec: MergeSpec,
-                         gate: Gate, t: float, info: StepInfo) -> str:
-        """Merge ``c``, the constraint of ``rep`` (:func:`fusion.merge.constraint_of`,
-        built once by the caller), after the gate; ``applied``, ``pending`` or
-        ``refused``."""
-        mean, cov = self.ekf.mean, self.ekf.cov
-        trial = merge_by_spec(mean, cov, c, spec)
-        if trial is None:
-            info.refused[name] = "refused by the merge (gate or singular)"
-            return "refused"
-        corr = trial[2]
-        cx, cy, ct = corr.tolist()
-        dist = math.hypot(cx, cy)
-        turn = abs(math.degrees(ct))
-        large = (gate.max_correction_m is not None and dist > gate.max_correction_m) or (
-            gate.max_correction_deg is not None and turn > gate.max_correction_deg)
-        if large:
-            if gate.confirmations <= 0:
-                self.pending.pop(name, None)
-                info.refused[name] = f"correction {dist:.2f} m / {turn:.1f} deg over the gate"
-                return "refused"
-            target = rep.pose.to_array() if rep.pose is not None else compose(mean, corr)
-            prev = self.pending.get(name)
-            count = 1
-            if prev is not None and close(prev[0], target, self.options.consistent_m,
-                                           self.options.consistent_deg):
-                count = prev[1] + 1
-            if count < gate.confirmations + 1:
-                self.pending[name] = (target, count)
-                info.refused[name] = (f"large correction {dist:.2f} m / {turn:.1f} deg: "
-                                      f"{count} of {gate.confirmations + 1} confirmations")
-                return "pending"
-            self.pending.pop(name, None)
-        else:
-            self.pending.pop(name, None)
-        commit(self.ekf, c, spec, trial)
-        info.applied.append(name)
-        return "applied"
 
     # ------------------------------------------------------------------ active
 

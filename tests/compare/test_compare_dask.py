@@ -51,7 +51,7 @@ def test_dask_equals_local(tmp_path: Path, two_logs: str, processes: bool) -> No
     with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=processes,
                                   dashboard_address=None) as cluster:
         remote = compare([two_logs], ["odometry", "hough"], tmp_path / "dask",
-                         executor="dask", scheduler=cluster.scheduler_address,
+                         executor=("dask", cluster.scheduler_address),
                          progress=False, plots=False)
     assert [(r.job.log_label, r.job.policy_label) for r in remote.results] == \
         [(r.job.log_label, r.job.policy_label) for r in local.results]
