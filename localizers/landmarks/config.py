@@ -54,13 +54,20 @@ class LandmarksConfig(LocalizerConfig):
         Global mode: at most this many assignments are solved.
     max_candidates : int
         Global mode: at most this many distinct candidates are reported.
-    ambiguity_ratio : float
+    gate_probability : float
+        Global mode, with more than one assignment: an assignment whose ``chi2`` exceeds
+        the ``gate_probability`` quantile of the chi-square distribution with the fit's
+        degrees of freedom is inconsistent (dropped).
+    ambiguity_ratio : float or None
         Global mode: ambiguous when a second candidate scores at least this fraction of
-        the best.
+        the best; None: ``exp(-q / 2)`` with ``q`` the ``gate_probability`` quantile of
+        the chi-square distribution with one degree of freedom (0.0045 at 0.999: the
+        best must be that much more probable than the runner-up to be a fix).
     same_pose_m, same_pose_deg : float
         Candidates closer than both are one candidate.
     field_margin_m : float
-        Global mode: a candidate farther than this outside the map's bounds is dropped.
+        Global mode: a candidate farther than this outside the map's bounds is dropped;
+        a nearer one is weighed by the probability that the robot is inside the bounds.
     min_separation_m : float
         Landmarks closer together than this count as one place.
     max_iterations : int
@@ -76,7 +83,8 @@ class LandmarksConfig(LocalizerConfig):
     max_gdop: float = Field(default=20.0, gt=0.0)
     max_hypotheses: int = Field(default=4096, ge=1)
     max_candidates: int = Field(default=10, ge=1)
-    ambiguity_ratio: float = Field(default=0.5, gt=0.0, le=1.0)
+    gate_probability: float = Field(default=0.999, gt=0.0, lt=1.0)
+    ambiguity_ratio: float | None = Field(default=None, gt=0.0, le=1.0)
     same_pose_m: float = Field(default=0.25, gt=0.0)
     same_pose_deg: float = Field(default=10.0, gt=0.0)
     field_margin_m: float = Field(default=1.0, ge=0.0)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from statistics import NormalDist
 
 import numpy as np
 import pytest
@@ -33,6 +34,7 @@ from localizers.landmarks import (
     locate_from_snapshot,
     solve,
 )
+from localizers.landmarks.global_search import separation_ratio
 from localizers.landmarks.triangulation import (
     _SINGLE_MAX_OBS,
     _classify,
@@ -452,9 +454,11 @@ def test_no_records_and_no_landmarks() -> None:
 
 
 def test_global_with_colours_is_unique() -> None:
+    # both posts of each colour: the swapped pairs do not fit (with one blue post only,
+    # the other blue post fits at chi2 3.8: not separable under the noise model)
     true = Pose(2.5, 0.8, 0.3)
-    obs = observe(true, ["goal_yellow_left", "goal_yellow_right", "goal_blue_left"],
-                  with_id=False)
+    obs = observe(true, ["goal_yellow_left", "goal_yellow_right", "goal_blue_left",
+                         "goal_blue_right"], with_id=False)
     loc = LandmarksLocalizer("lm", LandmarksConfig(), FIELD)
     r = loc.estimate(obs, 0.0, "global")
     assert r.status is ReportStatus.POSE
@@ -509,3 +513,117 @@ def test_locate_without_landmarks() -> None:
     r = locate_from_snapshot(FIELD, [CompassRecord(0.0, 0.3)])
     assert r.status is ReportStatus.NONE
     assert r.reason == "no landmark observation this cycle"
+
+
+# --------------------------------------------------------------------------- association traps
+
+
+def test_global_mirror_of_a_goal_is_outside_the_field() -> None:
+    # the two yellow posts swapped fit exactly as well: the pose turned by 180 degrees
+    # about the goal's centre, 0.6 m behind the goal line (inside field_margin_m); only
+    # the prior that the robot is on the field tells them apart
+    true = Pose(3.9, 0.3, 2.5)
+    obs = observe(true, ["goal_yellow_left", "goal_yellow_right"], with_id=False)
+    r = LandmarksLocalizer("lm", LandmarksConfig(), FIELD).estimate(obs, 0.0, "global")
+    assert r.status is ReportStatus.POSE
+    assert r.pose is not None
+    np.testing.assert_allclose(r.pose.to_array(), true.to_array(), atol=1e-6)
+    assert r.quality["ambiguous"] is False
+    assert r.quality["hypotheses"] == 2
+    mirror = [c for c, _ in r.candidates[1:]]
+    assert len(mirror) == 1
+    np.testing.assert_allclose([mirror[0].x, mirror[0].y], [5.1, -0.3], atol=1e-6)
+    assert r.candidates[1][1] < 1e-6 * r.candidates[0][1]
+
+
+def test_global_one_post_of_each_colour_is_ambiguous() -> None:
+    # near the centre line, one yellow and one blue post: each of the four assignments
+    # fits (the posts are 9.0 or 9.2 m apart, the ranges 8 % of 4.5 m): not a fix
+    true = Pose(0.3, 0.2, 1.2)
+    obs = observe(true, ["goal_yellow_left", "goal_blue_right"], with_id=False)
+    r = LandmarksLocalizer("lm", LandmarksConfig(), FIELD).estimate(obs, 0.0, "global")
+    assert r.status is ReportStatus.POSE
+    assert r.quality["ambiguous"] is True
+    assert r.quality["hypotheses"] == 4
+    poses = [c.to_array() for c, _ in r.candidates]
+    assert any(np.allclose(p, true.to_array(), atol=1e-6) for p in poses)
+
+
+def test_global_runner_up_inside_the_separation_is_ambiguous() -> None:
+    # two yellow posts and one blue: the other blue post fits at chi2 3.8 (3 degrees of
+    # freedom), far less than the chi-square quantile that separates two assignments
+    true = Pose(2.5, 0.8, 0.3)
+    obs = observe(true, ["goal_yellow_left", "goal_yellow_right", "goal_blue_left"],
+                  with_id=False)
+    r = LandmarksLocalizer("lm", LandmarksConfig(), FIELD).estimate(obs, 0.0, "global")
+    assert r.status is ReportStatus.POSE
+    assert r.pose is not None
+    np.testing.assert_allclose(r.pose.to_array(), true.to_array(), atol=1e-6)
+    assert r.quality["ambiguous"] is True
+    assert len(r.candidates) == 2
+    assert r.candidates[1][1] < 0.5 * r.candidates[0][1]  # a ratio of 0.5 would pick
+
+
+def test_separation_ratio_is_the_chi_square_quantile() -> None:
+    # the 1-dof chi-square quantile is the square of the normal one at (1 + p) / 2
+    for p in (0.99, 0.999):
+        q = NormalDist().inv_cdf(0.5 + p / 2) ** 2
+        assert separation_ratio(LandmarksConfig(gate_probability=p)) == pytest.approx(
+            math.exp(-q / 2), rel=1e-9)
+    assert separation_ratio(LandmarksConfig(ambiguity_ratio=0.3)) == 0.3
+
+
+def test_global_chi_square_gate_follows_the_noise_model() -> None:
+    # two yellow posts, one range 30 % long: chi2 of the true (and of the mirror)
+    # assignment c with 1 degree of freedom; the gate at probability p passes it when
+    # c <= the p quantile, i.e. when p >= P(chi2_1 <= c) = erf(sqrt(c / 2))
+    true = Pose(3.0, 0.5, 0.2)
+    obs = observe(true, ["goal_yellow_left", "goal_yellow_right"], with_id=False)
+    obs[1] = LandmarkObservation("goal_post", obs[1].bearing, (obs[1].range or 0.0) * 1.3,
+                                 None, "yellow")
+    P = np.array([[4.5, 1.0], [4.5, -1.0]])
+    c = solve(P, np.array([o.bearing for o in obs]), np.array([o.range for o in obs])).chi2
+    level = math.erf(math.sqrt(c / 2))
+    assert 0.9 < level < 0.999  # between the two gates below
+    loc = LandmarksLocalizer("lm", LandmarksConfig(gate_probability=level + 1e-4), FIELD)
+    assert loc.estimate(obs, 0.0, "global").status is ReportStatus.POSE
+    loc = LandmarksLocalizer("lm", LandmarksConfig(gate_probability=level - 1e-4), FIELD)
+    r = loc.estimate(obs, 0.0, "global")
+    assert r.status is ReportStatus.NONE
+    assert "chi-square gate" in r.reason
+
+
+def test_global_leaves_out_a_bad_range() -> None:
+    # four posts, one range 60 % long: no assignment of all four passes the gate; the
+    # other three fit exactly
+    true = Pose(1.0, -0.5, 0.4)
+    obs = observe(true, ["goal_yellow_left", "goal_yellow_right", "goal_blue_left",
+                         "goal_blue_right"], with_id=False)
+    obs[3] = LandmarkObservation("goal_post", obs[3].bearing, (obs[3].range or 0.0) * 1.6,
+                                 None, "blue")
+    r = LandmarksLocalizer("lm", LandmarksConfig(), FIELD).estimate(obs, 0.0, "global")
+    assert r.status is ReportStatus.POSE
+    assert r.pose is not None
+    np.testing.assert_allclose(r.pose.to_array(), true.to_array(), atol=1e-6)
+    assert r.quality["used"] == 3
+    assert r.quality["unmatched"] == 1
+
+
+def test_global_with_ids_keeps_the_plain_fit() -> None:
+    # identified posts: one assignment, nothing to choose; the fit of the four
+    # observations of the scene above (chi2 21.0, above the gate's 20.5 at 5 degrees of
+    # freedom, below max_residual's 45) is reported as the triangulation gives it
+    true = Pose(1.0, -0.5, 0.4)
+    ids = ["goal_yellow_left", "goal_yellow_right", "goal_blue_left", "goal_blue_right"]
+    obs = observe(true, ids)
+    obs[3] = LandmarkObservation("goal_post", obs[3].bearing, (obs[3].range or 0.0) * 1.6,
+                                 "goal_blue_right", "blue")
+    r = LandmarksLocalizer("lm", LandmarksConfig(), FIELD).estimate(obs, 0.0, "global")
+    assert r.status is ReportStatus.POSE
+    assert r.quality["hypotheses"] == 1
+    assert r.quality["used"] == 4
+    P = np.array([lm.position for lm in FIELD.landmarks[:4]])
+    fix = solve(P, np.array([o.bearing for o in obs]), np.array([o.range for o in obs]))
+    assert fix.chi2 > 20.6
+    assert r.pose is not None
+    np.testing.assert_allclose(r.pose.to_array(), fix.pose, atol=1e-9)
