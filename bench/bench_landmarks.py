@@ -1,4 +1,5 @@
-"""Landmark triangulation: accuracy and speed on three goal posts at 2-4 m.
+"""Landmark triangulation: accuracy and speed on three goal posts at 2-4 m; association
+on snapshots of the F-2000 goal posts.
 
 Targets (issue 4): with bearing sigma 1.5 deg and range sigma 8 %, the median position
 error <= 5 cm and the median heading error <= 1 deg; one triangulation <= 200 us.
@@ -16,6 +17,23 @@ on one set of observations (the scalar single-hypothesis path), against a refere
 measured in the same run, ``numpy.linalg.lstsq`` on a 6x3 system; for information, the
 same solve by the batched path global mode uses (H = 1), and a bearing-only
 triangulation (its initial heading scan is vectorized numpy).
+
+Snapshots (issue 19): random single snapshots of the goal posts of the shipped F-2000 map
+(configs/maps/robocup-f2000-1999.yaml: two yellow, two blue posts, seen with their colour
+and no id, so association is measured) from poses uniform on the field (the robot's
+centre at least 0.25 m inside the boards, any heading), bearing sigma 1.5 deg, range
+sigma 8 %, localized by ``fusion locate``'s entry point without a guess (global mode).
+Three visibility models: every post all around; all around with each post hidden with
+probability 0.3 (other robots in the way: one post of a pair unseen, one of each colour);
+a 90-degree field of view (at most the two posts of one goal). Per scene the Cramer-Rao
+bound is the inverse Fisher information of the observations with the TRUE association at
+the true pose. Reported: the shares of fixes, ambiguous poses and none; the wrong
+associations (a pose that is not the true association's solution, with every
+observation or one left out); RMS error / RMS bound over the fixes (target <= 1.2 on the
+held-out seeds), the per-scene RMS of error / bound (every scene weighs alike), and the
+ratio had the ambiguous poses been taken as fixes. Nothing is tuned on the figures: the
+gates are chi-square quantiles of the noise model; the tuning seeds (101, 102) are the
+ones looked at while building, the held-out seeds (201, 202) never were.
 
 Run: ``.venv/bin/python -m bench landmarks``.
 """

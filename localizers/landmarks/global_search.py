@@ -21,8 +21,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.special import ndtr
-from scipy.stats import chi2 as chi2_dist
 
 from fusion.geometry import angle_diff
 from fusion.types import FieldMap, FloatArray, LandmarkObservation, Pose
@@ -37,14 +35,60 @@ from localizers.landmarks.triangulation import (
     solve,
 )
 
-__all__ = ["GlobalResult", "chi2_gate", "search_global", "separation_ratio"]
+__all__ = ["GlobalResult", "chi2_gate", "chi2_sf", "search_global", "separation_ratio"]
+
+
+def chi2_sf(x: float, dof: int) -> float:
+    """``P(X > x)`` for ``X`` chi-square with ``dof`` >= 1 degrees of freedom (integer).
+
+    The closed forms of the integer case (Abramowitz & Stegun 26.4.4-26.4.5): a finite
+    series times ``exp(-x / 2)``, plus ``erfc(sqrt(x / 2))`` for an odd ``dof``; with no
+    scipy import (``scipy.stats`` costs half a second at a process' start)."""
+    if not x > 0.0:
+        return 1.0
+    half = 0.5 * x
+    if dof % 2 == 0:
+        term = total = 1.0
+        for i in range(1, dof // 2):
+            term *= half / i
+            total += term
+        return min(math.exp(-half) * total, 1.0)
+    total = 0.0
+    if dof > 1:
+        term = math.sqrt(2.0 * x / math.pi)
+        total = term
+        for i in range(1, (dof - 1) // 2):
+            term *= x / (2 * i + 1)
+            total += term
+    return min(math.erfc(math.sqrt(half)) + math.exp(-half) * total, 1.0)
 
 
 @functools.lru_cache(maxsize=256)
 def chi2_gate(probability: float, dof: int) -> float:
     """The ``probability`` quantile of the chi-square distribution with ``dof`` degrees of
-    freedom (infinite without any: an exact fit has no residual to test)."""
-    return float(chi2_dist.ppf(probability, dof)) if dof > 0 else math.inf
+    freedom (infinite without any: an exact fit has no residual to test), by bisection
+    of :func:`chi2_sf` to a relative 1e-12."""
+    if dof <= 0:
+        return math.inf
+    tail = 1.0 - probability
+    lo, hi = 0.0, float(dof) + 10.0
+    while chi2_sf(hi, dof) > tail:
+        hi *= 2.0
+    while hi - lo > 1e-12 * hi:
+        mid = 0.5 * (lo + hi)
+        if chi2_sf(mid, dof) > tail:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+def _normal_cdf(z: FloatArray) -> FloatArray:
+    """The standard normal distribution function, elementwise (``erfc`` per element: the
+    candidates are few)."""
+    flat = [0.5 * math.erfc(-v / math.sqrt(2.0)) if v == v else 0.0
+            for v in np.asarray(z, dtype=np.float64).reshape(-1).tolist()]
+    return np.array(flat, dtype=np.float64).reshape(np.shape(z))
 
 
 def separation_ratio(cfg: LandmarksConfig) -> float:
@@ -69,8 +113,8 @@ def _log_evidence(chi2: FloatArray, cov: FloatArray, x: FloatArray,
     xmin, ymin, xmax, ymax = bounds
     sx = np.sqrt(np.maximum(cov[:, 0, 0], 1e-18))
     sy = np.sqrt(np.maximum(cov[:, 1, 1], 1e-18))
-    inside = ((ndtr((xmax - x[:, 0]) / sx) - ndtr((xmin - x[:, 0]) / sx))
-              * (ndtr((ymax - x[:, 1]) / sy) - ndtr((ymin - x[:, 1]) / sy)))
+    inside = ((_normal_cdf((xmax - x[:, 0]) / sx) - _normal_cdf((xmin - x[:, 0]) / sx))
+              * (_normal_cdf((ymax - x[:, 1]) / sy) - _normal_cdf((ymin - x[:, 1]) / sy)))
     return np.asarray(-0.5 * chi2 + 0.5 * np.log(det)
                       + np.log(np.maximum(inside, 1e-300)), dtype=np.float64)
 
@@ -112,7 +156,7 @@ def search_global(observations: Sequence[LandmarkObservation], field_map: FieldM
         solved += sub.hypotheses
         if sub.fix is None or not sub.fix.ok or sub.inconsistent:
             continue
-        p = float(chi2_dist.sf(sub.fix.chi2, sub.dof)) if sub.dof > 0 else 1.0
+        p = chi2_sf(sub.fix.chi2, sub.dof) if sub.dof > 0 else 1.0
         if p > best_p:
             best, best_p = sub, p
     if best is None:

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
+from scipy.stats import chi2 as chi2_dist
 
 from fusion.geometry import compose, inverse, transform_points
 from fusion.types import (
@@ -34,7 +35,7 @@ from localizers.landmarks import (
     locate_from_snapshot,
     solve,
 )
-from localizers.landmarks.global_search import separation_ratio
+from localizers.landmarks.global_search import chi2_gate, chi2_sf, separation_ratio
 from localizers.landmarks.triangulation import (
     _SINGLE_MAX_OBS,
     _classify,
@@ -627,3 +628,10 @@ def test_global_with_ids_keeps_the_plain_fit() -> None:
     assert fix.chi2 > 20.6
     assert r.pose is not None
     np.testing.assert_allclose(r.pose.to_array(), fix.pose, atol=1e-9)
+
+
+@given(st.integers(1, 30), st.floats(0.01, 0.99999), st.floats(0.0, 200.0))
+@settings(max_examples=100, deadline=None)
+def test_chi_square_gate_and_tail_match_scipy(dof: int, p: float, x: float) -> None:
+    assert chi2_gate(p, dof) == pytest.approx(float(chi2_dist.ppf(p, dof)), rel=1e-9)
+    assert chi2_sf(x, dof) == pytest.approx(float(chi2_dist.sf(x, dof)), rel=1e-9, abs=1e-300)
