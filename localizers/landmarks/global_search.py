@@ -209,7 +209,9 @@ def _search(observations: Sequence[LandmarkObservation], field_map: FieldMap,
                       fix.degenerate, "no assignment passes the chi-square gate"
                       f" ({cfg.gate_probability:g}): the observations disagree", fix.used)
             return GlobalResult(fix, (), len(A), unmatched, False, True)
-        logp = _log_evidence(batch.chi2, cov, batch.x, field_map.bounds())
+        logp = np.full(len(A), -np.inf)
+        logp[good] = _log_evidence(batch.chi2[good], cov[good], batch.x[good],
+                                   field_map.bounds())
     else:
         logp = -0.5 * batch.chi2
     idx = np.flatnonzero(good)
