@@ -50,7 +50,14 @@ import numpy as np
 
 from fusion.geometry import compose, wrap_angle
 from fusion.maps import load_map
-from fusion.types import FieldMap, LandmarkObservation, LandmarksRecord, ReportStatus
+from fusion.types import (
+    Estimate,
+    FieldMap,
+    LandmarkObservation,
+    LandmarksRecord,
+    Pose,
+    ReportStatus,
+)
 from localizers.landmarks import LandmarksConfig, locate_from_snapshot, triangulate
 from localizers.landmarks.triangulation import _obs_arrays, _single_batched
 
@@ -115,6 +122,39 @@ def _local(true: np.ndarray, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]
 
 
+def tracked(field_map: FieldMap, detect: float, seeds: tuple[int, ...], trials: int,
+            cfg: LandmarksConfig, sigma_m: float, sigma_deg: float
+            ) -> tuple[int, int, int, int, int]:
+    """Track mode on the same snapshots (all around, posts hidden w.p. ``1 - detect``): the
+    guess is the true pose plus an error drawn from its covariance (``sigma_m`` per axis,
+    ``sigma_deg``). Returns the scenes with >= 2 posts, the fixes, the ambiguous poses,
+    and the wrong associations among each."""
+    C = np.diag([sigma_m ** 2, sigma_m ** 2, math.radians(sigma_deg) ** 2])
+    scenes = fixed = amb = wrong = wrong_amb = 0
+    for seed in seeds:
+        rng = np.random.default_rng(seed)
+        for _ in range(trials):
+            true, idx, obs = _snapshot(rng, field_map, 2 * math.pi, detect)
+            if idx.size < 2:
+                continue
+            scenes += 1
+            guess = Estimate(0.0, Pose.from_array(true + rng.multivariate_normal(np.zeros(3), C)),
+                             C)
+            rep = locate_from_snapshot(field_map, [LandmarksRecord(0.0, tuple(obs))],
+                                       config=cfg, guess=guess)
+            if rep.status is not ReportStatus.POSE or rep.pose is None:
+                continue
+            bad = not _true_association(rep.pose.to_array(), field_map.lm_position[idx], obs,
+                                        cfg)
+            if rep.quality.get("ambiguous"):
+                amb += 1
+                wrong_amb += bad
+            else:
+                fixed += 1
+                wrong += bad
+    return scenes, fixed, amb, wrong, wrong_amb
+
+
 VISIBILITY = (
     ("all-around, every post", 2 * math.pi, 1.0),
     ("all-around, each post hidden w.p. 0.3", 2 * math.pi, 0.7),
@@ -153,6 +193,14 @@ def _snapshot_figures() -> bool:
                   + (f"  {'PASS' if passed else 'FAIL'}" if label == "held-out" else "")
                   + f"; per scene (error / bound, RMS) {f.norm_pos:.2f}, {f.norm_head:.2f};"
                   f" ambiguous poses taken as fixes: {f.all_ratio_pos:.2f}, {f.all_ratio_head:.2f}")
+    print("  (informative, no target) track mode on the held-out snapshots, posts hidden"
+          " w.p. 0.3, the guess off by its own sigma (greedy association per observation):")
+    for sigma_m, sigma_deg in ((0.1, 3.0), (0.3, 10.0)):
+        n, fixed, amb, wrong, wrong_amb = tracked(field_map, 0.7, HELD_OUT_SEEDS, SNAP_TRIALS,
+                                                  cfg, sigma_m, sigma_deg)
+        print(f"    guess sigma {sigma_m:g} m, {sigma_deg:g} deg: fixes {100 * fixed / n:.1f} %"
+              f" (wrong {100 * wrong / max(fixed, 1):.2f} %), ambiguous {100 * amb / n:.1f} %"
+              f" (the nearest-prediction pick wrong in {100 * wrong_amb / max(amb, 1):.1f} %)")
     return ok
 
 
