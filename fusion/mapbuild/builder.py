@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -14,6 +15,7 @@ import numpy as np
 from fusion.errors import InputError
 from fusion.logio import read_records
 from fusion.mapbuild.coverage import DEFAULT_RELIABLE_RANGE, Coverage, scan_coverage
+from fusion.mapbuild.fit import FitParams, fit_to_points, split_to_points
 from fusion.mapbuild.grid import (
     Grid,
     _cell_of,
@@ -24,7 +26,7 @@ from fusion.mapbuild.grid import (
 )
 from fusion.mapbuild.grow import GrowParams, grow_segments, hit_grid
 from fusion.mapbuild.hough import ExtractParams, extract_segments
-from fusion.mapbuild.scans import place_scans
+from fusion.mapbuild.scans import PlacedScans, place_scans
 from fusion.mapbuild.segments import segments_to_map, snap_corners
 from fusion.types import (
     FieldMap,
@@ -73,6 +75,7 @@ def build_map(
     grow: GrowParams | None = None,
     method: Literal["grow", "hough"] = "grow",
     reliable_range: float = DEFAULT_RELIABLE_RANGE,
+    fit: FitParams | None = None,
 ) -> BuildResult:
     """Build a segment map from a log's scans and trusted poses.
 
@@ -97,7 +100,11 @@ def build_map(
         (:func:`fusion.mapbuild.grow.grow_segments`); ``hough``: the greedy Hough extraction
         of :func:`~fusion.mapbuild.hough.extract_segments`.
     reliable_range : float
-        The coverage counts the points at most this far from the robot (metres).
+        The coverage counts the points at most this far from the robot (metres), and the
+        ``grow`` segments are fitted to those points.
+    fit : FitParams or None
+        The fit of the ``grow`` segments to the scan points
+        (:mod:`fusion.mapbuild.fit`).
 
     Returns
     -------
@@ -126,6 +133,7 @@ def build_map(
         hits = hit_grid(placed.points[keep] - o, placed.ranges[keep], placed.views[keep],
                         resolution, grid.occupied.shape)
         local, tol = grow_segments(hits, gp)
+        local = _fit(local, placed, o, reliable_range, tol, fit or FitParams())
         local = snap_corners(local, tol + 2.0 * resolution)
         local = local[np.argsort(-np.hypot(local[:, 2] - local[:, 0],
                                            local[:, 3] - local[:, 1]), kind="stable")]
@@ -136,6 +144,21 @@ def build_map(
                         reliable_range)
     return BuildResult(field_map, grid, placed.trajectory, placed.used, placed.skipped,
                        cov, tol)
+
+
+def _fit(segs: FloatArray, placed: PlacedScans, origin: FloatArray, reliable_range: float,
+         tol: float, prm: FitParams) -> FloatArray:
+    """The grown segments (grid frame) fitted to the placed points within
+    ``reliable_range`` of the robot (every k-th scan's, at most about ``prm.max_points``),
+    split where those bend away, and fitted again."""
+    near = placed.ranges <= reliable_range
+    stride = max(1, math.ceil(int(near.sum()) / prm.max_points))
+    if stride > 1:
+        near &= (placed.scan_index % stride) == 0
+    pts = placed.points[near] - origin
+    segs = fit_to_points(segs, pts, tol, prm)
+    segs = split_to_points(segs, pts, tol, prm)
+    return fit_to_points(segs, pts, tol, prm)
 
 
 def import_grid(path: str | Path, params: ExtractParams | None = None,

@@ -27,6 +27,7 @@ __all__ = [
     "coverage",
     "covered_mask",
     "distance_to_segments",
+    "nearest_segment",
     "scan_coverage",
 ]
 
@@ -38,9 +39,9 @@ COVERAGE_TOLERANCE = 0.05
 DEFAULT_RELIABLE_RANGE = 20.0
 
 
-def distance_to_segments(points: FloatArray, segs: FloatArray, limit: float,
-                         spacing: float = 0.01) -> FloatArray:
-    """Distance of each point to the nearest segment, metres, capped at ``limit``.
+def nearest_segment(points: FloatArray, segs: FloatArray, limit: float,
+                    spacing: float = 0.01) -> tuple[NDArray[np.int64], FloatArray]:
+    """The segment nearest each point and the point's distance to it, capped at ``limit``.
 
     Parameters
     ----------
@@ -49,22 +50,27 @@ def distance_to_segments(points: FloatArray, segs: FloatArray, limit: float,
     segs : ndarray, shape (M, 4)
         ``[x0, y0, x1, y1]``, same frame.
     limit : float
-        Distances beyond this are reported as ``limit`` (``inf`` is not: the search is
-        bounded, which keeps it fast on maps of hundreds of segments).
+        Distances beyond this are reported as ``limit``, with no segment (``inf`` is not:
+        the search is bounded, which keeps it fast on maps of thousands of segments).
     spacing : float
         Largest distance between two samples along a segment, metres.
 
     Returns
     -------
-    ndarray, shape (N,)
+    owner : ndarray of int, shape (N,)
+        The nearest segment's row, -1 when none is within ``limit`` (give or take the
+        sampling's ``sqrt(limit**2 + spacing**2 / 4) - limit``).
+    distance : ndarray, shape (N,)
+        Metres, at most ``limit``.
     """
     from scipy.spatial import cKDTree
 
     p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
     s = np.asarray(segs, dtype=np.float64).reshape(-1, 4)
     out = np.full(len(p), float(limit))
+    owner_of = np.full(len(p), -1, dtype=np.int64)
     if len(p) == 0 or len(s) == 0:
-        return out
+        return owner_of, out
     length = np.hypot(s[:, 2] - s[:, 0], s[:, 3] - s[:, 1])
     n = np.maximum(np.ceil(length / spacing).astype(np.int64), 1) + 1
     owner = np.repeat(np.arange(len(s)), n)
@@ -74,9 +80,22 @@ def distance_to_segments(points: FloatArray, segs: FloatArray, limit: float,
     reach = float(limit) + spacing
     _, idx = cKDTree(samples).query(p, k=1, distance_upper_bound=reach)
     found = idx < len(samples)
-    seg = s[owner[idx[found]]]
-    out[found] = np.minimum(_exact(p[found], seg), limit)
-    return out
+    owner_of[found] = owner[idx[found]]
+    out[found] = np.minimum(_exact(p[found], s[owner_of[found]]), limit)
+    return owner_of, out
+
+
+def distance_to_segments(points: FloatArray, segs: FloatArray, limit: float,
+                         spacing: float = 0.01) -> FloatArray:
+    """Distance of each point to the nearest segment, metres, capped at ``limit``.
+
+    As :func:`nearest_segment`, without the segments.
+
+    Returns
+    -------
+    ndarray, shape (N,)
+    """
+    return nearest_segment(points, segs, limit, spacing)[1]
 
 
 def _exact(p: FloatArray, seg: FloatArray) -> FloatArray:
