@@ -11,7 +11,12 @@ all points, the build time (placing the scans, the grid, the extraction, the cov
 and PASS/FAIL against the target, coverage >= 85 %.
 
 The parameters were chosen on five logs (``TUNED``); the other four were held out and
-are marked so. A log that cannot be imported or built is a FAIL row with the error.
+are marked so. The fit of the segments to the scan points (:mod:`fusion.mapbuild.fit`:
+its band, bend and stretch) was chosen on the same five; FHW's near misses were looked at
+(a histogram of the points' distances to its map) before that fit was written, so FHW is
+held out from the choice of the numbers but not from the diagnosis (``DIAGNOSED``, marked
+``held-out*``); acapulco, belgioioso and orebro were only measured. A log that cannot be
+imported or built is a FAIL row with the error.
 
 ``rows()`` returns the figures for another benchmark to print (``bench/bench_realdata.py``
 may call it); ``main()`` prints the table. Run: ``python -m bench mapbuild``.
@@ -32,6 +37,8 @@ LOGS = ("freiburg-079", "intel", "seattle", "csail", "edmonton",
         "acapulco", "belgioioso", "fhw", "orebro")
 #: The logs the builder's parameters were chosen on; the others are held out.
 TUNED = ("freiburg-079", "intel", "seattle", "csail", "edmonton")
+#: Held-out logs whose misses were looked at while the method was written.
+DIAGNOSED = ("fhw",)
 TARGET_COVERAGE = 0.85
 
 
@@ -78,12 +85,15 @@ def rows(logs: tuple[str, ...] = LOGS, data: Path = DATA) -> list[Row]:
 
 def print_rows(table: list[Row]) -> None:
     """The table, tuned logs first, then the held-out ones."""
+    print(f"  parameters chosen on {', '.join(TUNED)}; held out: "
+          f"{', '.join(r.log for r in table if not r.tuned)} "
+          f"(* looked at while the method was written: {', '.join(DIAGNOSED)})")
     print(f"  {'log':<13} {'set':<9} {'scans':>6} {'segments':>8} {'tol cm':>6} "
           f"{'coverage':>8} {'all pts':>8} {'build s':>7}   target >= "
           f"{100 * TARGET_COVERAGE:.0f} %")
     for group in (True, False):
         for r in (r for r in table if r.tuned == group):
-            kind = "tuned" if r.tuned else "held-out"
+            kind = "tuned" if r.tuned else "held-out*" if r.log in DIAGNOSED else "held-out"
             if r.error:
                 print(f"  {r.log:<13} {kind:<9} FAIL  {r.error}")
                 continue

@@ -147,3 +147,15 @@ def test_nearest_segment_is_the_nearest(seed: int) -> None:
     assert np.all(got <= every.min(axis=1)[near] + 0.00026)
     assert np.allclose(dist[near], got)
     assert np.all(owner[every.min(axis=1) > 0.31] == -1)
+
+
+def test_the_band_reaches_beyond_the_wall_half_width() -> None:
+    # points spread 1.5 cm about y = 0, a segment 5.5 cm off them (tolerance 5 cm): the
+    # band of 1.5 x 5 cm reaches 2 cm beyond them, and one round puts the segment within
+    # 5 mm; a band of the half-width alone sees only their far side and stops 1.5 cm off
+    rng = np.random.default_rng(6)
+    x = rng.uniform(0.0, 6.0, 6000)
+    pts = np.column_stack([x, rng.normal(0.0, 0.015, len(x))])
+    seg = np.array([[0.0, 0.055, 6.0, 0.055]])
+    out = fit_to_points(seg, pts, 0.05, FitParams(rounds=1))
+    assert np.all(np.abs(out[0, [1, 3]]) <= 0.005)
