@@ -11,9 +11,11 @@ file of the contract (segments of kind ``wall``):
    as map_server does (:func:`read_grid_yaml`, :func:`grid_from_image`).
 2. **Segments from a log** (:func:`build_map`, ``method="grow"``, the default;
    :mod:`~fusion.mapbuild.grow`): seeded line growing on the hit grid with thresholds
-   measured on the log (:func:`grow_segments`), ends snapped onto corners, and the
-   coverage of the result on the scans (:func:`scan_coverage`,
-   :mod:`~fusion.mapbuild.coverage`).
+   measured on the log (:func:`grow_segments`); each segment then fitted to the scan
+   points it explains and split where they bend or step away
+   (:func:`fit_to_points`, :func:`split_to_points`, :mod:`~fusion.mapbuild.fit`), ends
+   snapped onto corners, and the coverage of the result on the scans
+   (:func:`scan_coverage`, :mod:`~fusion.mapbuild.coverage`).
 3. **Segments by Hough** (:func:`extract_segments`, :mod:`~fusion.mapbuild.hough`; a
    map_server grid, or ``method="hough"``): the greedy Hough-and-fit loop on the occupied
    cells, then merging (:func:`merge_collinear`), refitting (:func:`refit_segments`),
@@ -33,8 +35,10 @@ from fusion.mapbuild.coverage import (
     Coverage,
     covered_mask,
     distance_to_segments,
+    nearest_segment,
     scan_coverage,
 )
+from fusion.mapbuild.fit import FitParams, fit_to_points, split_to_points
 from fusion.mapbuild.grid import (
     Grid,
     GridYaml,
@@ -68,6 +72,7 @@ __all__ = [
     "BuildResult",
     "Coverage",
     "ExtractParams",
+    "FitParams",
     "Grid",
     "GridYaml",
     "GrowParams",
@@ -82,11 +87,13 @@ __all__ = [
     "distance_to_segments",
     "estimate_tolerance",
     "extract_segments",
+    "fit_to_points",
     "grid_from_image",
     "grow_segments",
     "hit_grid",
     "import_grid",
     "merge_collinear",
+    "nearest_segment",
     "place_scans",
     "read_grid_yaml",
     "read_image",
@@ -97,4 +104,5 @@ __all__ = [
     "segments_to_map",
     "snap_corners",
     "split_bent",
+    "split_to_points",
 ]

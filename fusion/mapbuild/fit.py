@@ -21,8 +21,10 @@ the coverage. Here each segment is fitted again, to the scan points themselves:
    ``min_points`` points) from the segment's line exceeds ``bend x tolerance``, the wall
    bends or steps there: the segment is cut where two lines fit its points best (least
    sum of squared distances, each piece at least ``min_piece`` long), each piece is fitted
-   to its own points and checked again, ``depth`` times at most. A wall that is straight
-   within its noise is never split, whatever its length.
+   to its own points and checked again, ``depth`` times at most. A wall straight within
+   its noise is split only by chance, whatever its length: the tolerance is 2.5 standard
+   deviations of the hits, so a stretch's mean has to stray 1.25 of them, 3.5 times the
+   scatter of the mean of ``min_points`` (8) points.
 
 The thresholds are multiples of the wall tolerance the builder measures on each log
 (:func:`~fusion.mapbuild.grow.estimate_tolerance`), not numbers of a log.
