@@ -157,11 +157,10 @@ def split_to_points(segs: FloatArray, points: FloatArray, tolerance: float,
     limit = prm.bend * tolerance
     # the stretches' mean offsets, all segments at once; only the bent ones are looked at
     nb = np.floor(np.maximum(t, 0.0) / prm.stretch).astype(np.int64)
-    key = o * (int(nb.max(initial=0)) + 1) + nb
-    uk, inv, cnt = np.unique(key, return_inverse=True, return_counts=True)
+    per = int(nb.max(initial=0)) + 1
+    uk, inv, cnt = np.unique(o * per + nb, return_inverse=True, return_counts=True)
     mean = np.bincount(inv, weights=d) / cnt
-    bent_keys = uk[(cnt >= prm.min_points) & (np.abs(mean) > limit)]
-    bent = np.unique(bent_keys // (int(nb.max(initial=0)) + 1))
+    bent = np.unique(uk[(cnt >= prm.min_points) & (np.abs(mean) > limit)] // per)
     keep = np.ones(len(s), dtype=bool)
     keep[bent] = False
     out = [s[keep]]
