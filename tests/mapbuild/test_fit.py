@@ -9,10 +9,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from test_mapbuild import _found, _length_covered, _on_line, _sim_log
 
+from fusion.geometry import point_segment_distance
 from fusion.mapbuild import build_map
 from fusion.mapbuild.coverage import distance_to_segments, nearest_segment
 from fusion.mapbuild.fit import FitParams, fit_to_points, split_to_points
-from fusion.sim.raycast import point_segment_distance
 
 K = np.arange(60)
 #: The robot drives along the wall 1.5 m from it, a 360-deg scanner, 2-cm range noise
