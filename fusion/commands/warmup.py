@@ -30,11 +30,11 @@ import numpy as np
 from fusion.maps import load_map
 from fusion.policies import build_engine, make_policy
 from fusion.robot import load_robot
-from fusion.types import RangePointsRecord
+from fusion.types import FloatArray, RangePointsRecord
 from fusion.warmup import warmup_cycles
 from localizers.hough import HoughLocalizer
 
-__all__ = ["WARMUP_SETUPS", "compile_passes", "register", "run", "warm_up"]
+__all__ = ["WARMUP_SETUPS", "compile_lines", "compile_passes", "register", "run", "warm_up"]
 
 REPO = Path(__file__).resolve().parent.parent.parent
 
@@ -48,27 +48,42 @@ WARMUP_SETUPS: tuple[tuple[str, str, str | None], ...] = (
 on the office map, plain and with the point refinement of the CARMEN robot."""
 
 
-def compile_passes(setup: tuple[str, str, str | None], root: Path = REPO) -> int:
-    """Load or compile the kernels of the Hough localizers' matching passes and point
-    refinement on ``setup``'s map (:meth:`~localizers.hough.localizer.HoughLocalizer.
-    compile_passes`), the line kernel aside; returns how many localizers did.
-
-    :func:`warm_up` runs this in a second process: the line kernel and the passes' kernels
-    are the two halves of the compilation, and the fused tracking kernel, which calls
-    both, finds them in the cache.
-    """
+def _hough_scan(setup: tuple[str, str, str | None], root: Path
+                ) -> tuple[list[HoughLocalizer], FloatArray, FloatArray]:
+    """The Hough localizers of ``setup``'s engine, a synthetic scan of its map and the
+    pose it was seen from."""
     map_path, rules, robot = setup
     field_map = load_map(root / map_path)
     robot_cfg = load_robot(root / robot) if robot is not None else None
     engine = build_engine(str(root / rules), field_map, robot_cfg)
     scene = warmup_cycles(field_map, 2)
     scan = next(r.points for r in scene.cycles[1].records if isinstance(r, RangePointsRecord))
-    done = 0
-    for loc in engine.localizers.values():
-        if isinstance(loc, HoughLocalizer):
-            loc.compile_passes(scan, scene.pose.to_array(), np.diag([1e-4, 1e-4, 3e-4]))
-            done += 1
-    return done
+    locs = [loc for loc in engine.localizers.values() if isinstance(loc, HoughLocalizer)]
+    return locs, scan, scene.pose.to_array()
+
+
+def compile_passes(setup: tuple[str, str, str | None], root: Path = REPO) -> int:
+    """Load or compile the kernels of the Hough localizers' matching passes and point
+    refinement on ``setup``'s map (:meth:`~localizers.hough.localizer.HoughLocalizer.
+    compile_passes`), the line kernel aside; returns how many localizers did.
+
+    :func:`warm_up` runs this in a second process while the first compiles the line
+    kernel (:func:`compile_lines`): they are the two halves of the compilation, and the
+    fused tracking kernel, which calls both, then finds them in the cache.
+    """
+    locs, scan, pose = _hough_scan(setup, root)
+    for loc in locs:
+        loc.compile_passes(scan, pose, np.diag([1e-4, 1e-4, 3e-4]))
+    return len(locs)
+
+
+def compile_lines(setup: tuple[str, str, str | None], root: Path = REPO) -> int:
+    """Load or compile the line kernel (:meth:`HoughLocalizer.lines` on a scan of
+    ``setup``'s map); returns how many localizers did."""
+    locs, scan, _ = _hough_scan(setup, root)
+    for loc in locs:
+        loc.lines(scan)
+    return len(locs)
 
 
 def warm_up(setups: Sequence[tuple[str, str, str | None]] = WARMUP_SETUPS,
@@ -86,6 +101,11 @@ def warm_up(setups: Sequence[tuple[str, str, str | None]] = WARMUP_SETUPS,
             pool = stack.enter_context(ProcessPoolExecutor(
                 1, mp_context=multiprocessing.get_context("spawn")))
             second = pool.submit(compile_passes, setups[-1], root)
+        if second is not None:
+            # the other half meanwhile; the set-ups' fused tracking kernel must find both
+            # halves in the cache, or this process would compile the passes again
+            compile_lines(setups[-1], root)
+            second.result()  # its errors are this command's
         warmed = 0
         for map_path, rules, robot in setups:
             robot_cfg = load_robot(root / robot) if robot is not None else None
@@ -94,8 +114,6 @@ def warm_up(setups: Sequence[tuple[str, str, str | None]] = WARMUP_SETUPS,
             if callable(warmup):
                 warmup()
                 warmed += 1
-        if second is not None:
-            second.result()  # its errors are this command's
     return warmed
 
 

@@ -29,7 +29,7 @@ def test_warm_up_warms_every_setup() -> None:
 PASSES_PROBE = """
 import json
 import numba
-from fusion.commands.warmup import WARMUP_SETUPS, compile_passes, warm_up
+from fusion.commands.warmup import WARMUP_SETUPS, compile_lines, compile_passes, warm_up
 from localizers.hough import _kernels as hk
 from localizers.hough import _track_kernels as tk
 from localizers.hough import _point_kernels as pk
@@ -41,8 +41,10 @@ def signatures():
 
 done = compile_passes(WARMUP_SETUPS[-1])
 passes = signatures()
+compile_lines(WARMUP_SETUPS[-1])
+halves = signatures()
 warm_up(parallel=False)
-print(json.dumps({"done": done, "passes": passes, "all": signatures()}))
+print(json.dumps({"done": done, "passes": passes, "halves": halves, "all": signatures()}))
 """
 
 
@@ -67,4 +69,6 @@ def test_the_second_process_compiles_the_passes_as_the_tracking_kernel_calls_the
     assert "localizers.hough._track_kernels.track_kernel" in passes
     assert "localizers.hough._point_kernels.refine_kernel" in passes
     assert "localizers.hough._kernels.lines_kernel" not in passes
+    # the first process's half: the line kernel, with the types tracking gives it
+    assert "localizers.hough._kernels.lines_kernel" in probe["halves"]
     assert {n: k for n, k in probe["all"].items() if k != 1} == {}
