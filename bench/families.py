@@ -35,7 +35,7 @@ from fusion.types import EventRecord
 TARGETS: dict[Family, tuple[float, float, float]] = {
     "field": (0.025, 0.5, 0.10),
     "symmetric-field": (0.025, 0.5, 0.10),
-    "field-crashes": (0.025, 0.5, 9.0),  # the displacements themselves are the worst
+    "field-crashes": (0.025, 0.5, 9.0),  # not a target: the run is judged on recovery
     "room-laser": (0.003, 0.1, 0.01),
 }
 """Position RMSE (m), heading RMSE (deg), worst position error (m), per family."""
@@ -107,7 +107,9 @@ def main(jobs: int = 2) -> None:
         runs = list(pool.map(run_one, *zip(*work, strict=True)))
     for fam in FAMILIES:
         p, h, w = TARGETS[fam]
-        print(f"  {fam} (target {100 * p:g} cm / {h:g} deg / worst {100 * w:g} cm):")
+        goal = ("flagged crashes <= 0.5 s, silent kidnap <= 1 s" if fam == "field-crashes"
+                else f"{100 * p:g} cm / {h:g} deg / worst {100 * w:g} cm")
+        print(f"  {fam} (target {goal}):")
         for r in (r for r in runs if r.family == fam):
             role = "tuning  " if r.seed in TUNING_SEEDS else "held out"
             print(f"    {role} seed {r.seed:3d}: {100 * r.pos_m:5.2f} cm {r.head_deg:5.2f} deg "

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from fusion.engine.options import EngineOptions
-from fusion.geometry import wrap_angle
+from fusion.geometry import angle_diff, wrap_angle
 from fusion.types import (
     Constraint,
     Cycle,
@@ -64,7 +64,7 @@ def close(a: FloatArray, b: FloatArray, dist_m: float, angle_deg: float) -> bool
     """Poses ``a`` and ``b`` (3,) within ``dist_m`` metres and ``angle_deg`` degrees."""
     return bool(
         math.hypot(float(a[0] - b[0]), float(a[1] - b[1])) <= dist_m
-        and abs(math.degrees(wrap_angle(float(a[2] - b[2])))) <= angle_deg
+        and abs(math.degrees(angle_diff(float(a[2]), float(b[2])))) <= angle_deg
     )
 
 

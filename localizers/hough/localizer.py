@@ -41,7 +41,7 @@ from fusion.types import (
     ReportStatus,
     read_only,
 )
-from localizers.base import Localizer, LocalizerConfig, LocalizerInput
+from localizers.base import Localizer, LocalizerConfig, LocalizerInput, expect_config
 from localizers.hough._kernel_args import kernel_input
 from localizers.hough.config import HoughConfig
 from localizers.hough.global_search import (
@@ -821,6 +821,4 @@ class HoughBackend:
 
         ``config`` must be a :class:`HoughConfig` (validated by the caller).
         """
-        if not isinstance(config, HoughConfig):
-            raise TypeError(f"hough needs a HoughConfig, got {type(config).__name__}")
-        return HoughLocalizer(name, config, field_map)
+        return HoughLocalizer(name, expect_config(cls.kind, config, HoughConfig), field_map)

@@ -7,7 +7,7 @@ import math
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from test_mapbuild import _found, _length_covered, _on_line, _sim_log
+from test_mapbuild import _found, _length_covered, _on_line, _random_scene, _sim_log
 
 from fusion.geometry import point_segment_distance
 from fusion.mapbuild import build_map
@@ -131,12 +131,9 @@ def test_fit_moves_a_segment_onto_its_points(angle: float, shift: float, tilt_de
 @settings(max_examples=30, deadline=None)
 @given(st.integers(0, 10_000))
 def test_nearest_segment_is_the_nearest(seed: int) -> None:
-    rng = np.random.default_rng(seed)
-    segs = rng.uniform(-3, 3, (int(rng.integers(1, 8)), 4))
-    segs = segs[np.hypot(segs[:, 2] - segs[:, 0], segs[:, 3] - segs[:, 1]) > 1e-3]
+    segs, pts = _random_scene(seed)
     if len(segs) == 0:
         return
-    pts = rng.uniform(-4, 4, (300, 2))
     every = point_segment_distance(pts, segs[:, 0:2], segs[:, 2:4])
     owner, dist = nearest_segment(pts, segs, 0.3)
     near = every.min(axis=1) <= 0.29

@@ -696,17 +696,23 @@ def test_the_tolerance_comes_from_the_walls_spread() -> None:
 # --------------------------------------------------------------------------- coverage
 
 
+def _random_scene(seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """1-7 random segments (M, 4) in a 6 m square, degenerate ones dropped, and 300
+    points (300, 2) around them."""
+    rng = np.random.default_rng(seed)
+    segs = rng.uniform(-3, 3, (int(rng.integers(1, 8)), 4))
+    segs = segs[np.hypot(segs[:, 2] - segs[:, 0], segs[:, 3] - segs[:, 1]) > 1e-3]
+    return segs, rng.uniform(-4, 4, (300, 2))
+
+
 @settings(max_examples=40, deadline=None)
 @given(st.integers(0, 10_000))
 def test_distance_to_segments_matches_brute_force(seed: int) -> None:
     from fusion.geometry import point_segment_distance
 
-    rng = np.random.default_rng(seed)
-    segs = rng.uniform(-3, 3, (int(rng.integers(1, 8)), 4))
-    segs = segs[np.hypot(segs[:, 2] - segs[:, 0], segs[:, 3] - segs[:, 1]) > 1e-3]
+    segs, pts = _random_scene(seed)
     if len(segs) == 0:
         return
-    pts = rng.uniform(-4, 4, (300, 2))
     want = np.minimum(point_segment_distance(pts, segs[:, 0:2], segs[:, 2:4]).min(axis=1), 0.3)
     got = distance_to_segments(pts, segs, 0.3, spacing=0.01)
     # exact for the segment found; found by samples 1 cm apart: at most 0.25 mm too far

@@ -86,5 +86,14 @@ def test_the_crash_family_holds_two_flagged_crashes_and_a_silent_kidnap() -> Non
         events = draw("field-crashes", seed).scenario.events
         kinds = sorted((e.kind, getattr(e, "flagged", None)) for e in events)
         assert kinds == [("crash", True), ("crash", True), ("kidnap", None)]
-    # the other families' worlds do not depend on the families added after them
-    assert draw("room-laser", 1).summary.startswith("8.1 x 6.2 m room")
+
+
+def test_a_familys_worlds_do_not_depend_on_the_list_of_families(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """Each family has its own random stream: adding a family, or reordering them, leaves
+    the others' worlds (and so their published figures) as they were."""
+    import fusion.sim.families as fam
+
+    before = {f: draw(f, 7) for f in FAMILIES}
+    monkeypatch.setattr(fam, "FAMILIES", tuple(reversed(FAMILIES)))
+    assert {f: draw(f, 7) for f in FAMILIES} == before
