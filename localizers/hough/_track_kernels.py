@@ -416,14 +416,16 @@ def _prune(ref: Any, lines: Any, match: Any, x0: Any, gate_chi2: float, solve_ar
     obs, refs, flip = match
     if obs.shape[0] == 0:
         return obs, refs, flip, False, _solve_empty()
-    d = _solve(ref, lines, (obs, refs, flip), x0, solve_args)
-    while obs.shape[0] > 1 and np.max(d[8]) > gate_chi2:
+    # one call site of _solve (each call site is inlined and compiled again)
+    while True:
+        d = _solve(ref, lines, (obs, refs, flip), x0, solve_args)
+        if obs.shape[0] <= 1 or np.max(d[8]) <= gate_chi2:
+            break
         worst = np.argmax(d[8])
         keep = np.array([q for q in range(obs.shape[0]) if q != worst], dtype=np.int64)
         obs = obs[keep]
         refs = refs[keep]
         flip = flip[keep]
-        d = _solve(ref, lines, (obs, refs, flip), x0, solve_args)
     if obs.shape[0] == 1 and d[8][0] > gate_chi2:
         return obs[:0], refs[:0], flip[:0], False, d
     return obs, refs, flip, True, d
@@ -451,15 +453,19 @@ def track_kernel(ref: Any, lines: Any, points: Any, prior: Any, visible: Any, ga
     number of points on the matched lines (inliers of any of them).
     """
     x0, p0, floor = prior
-    coarse, fine = gates
-    obs, refs, flip = _match(ref, lines, points, x0, p0 + floor, visible, coarse)
-    obs, refs, flip, found, d = _prune(ref, lines, (obs, refs, flip), x0, coarse[0], solve_args)
-    if found:
-        gate_cov = d[1] if d[5] else p0
-        obs, refs, flip = _match(ref, lines, points, d[0], gate_cov + floor, visible, fine)
-        obs, refs, flip, found, d = _prune(
-            ref, lines, (obs, refs, flip), x0, fine[0], solve_args
-        )
+    # the two passes in a loop: LLVM inlines every call site, and each one more would
+    # add the callee's compilation again
+    pose = x0.copy()
+    gate_cov = p0.copy()
+    for g in range(2):
+        gate = gates[0] if g == 0 else gates[1]
+        obs, refs, flip = _match(ref, lines, points, pose, gate_cov + floor, visible, gate)
+        obs, refs, flip, found, d = _prune(ref, lines, (obs, refs, flip), x0, gate[0],
+                                           solve_args)
+        if not found:
+            break
+        pose = d[0].copy()
+        gate_cov = d[1].copy() if d[5] else p0.copy()
     return obs, refs, flip, found, d, _points_on(lines[3], obs)
 
 
@@ -568,6 +574,8 @@ def tracking_kernel(
     nine fields of ``Lines`` (with the wall model), ``visible`` the segments in sight (empty
     without lines) and ``passes`` :func:`track_kernel`'s result.
     """
+    # the points in range are copied even when all are: one array type for the callees,
+    # each compiled once
     N = pts.shape[0]
     max_range = vis_args[6]
     r2 = max_range * max_range
@@ -575,9 +583,6 @@ def tracking_kernel(
     for i in range(N):
         if pts[i, 0] * pts[i, 0] + pts[i, 1] * pts[i, 1] <= r2:
             n_in += 1
-    if n_in == N:
-        return _track_points(pts, hough, scratch, line_args, vis_args, ref, prior, gates,
-                             solve_args)
     near = np.empty((n_in, 2))
     j = 0
     for i in range(N):
@@ -585,22 +590,11 @@ def tracking_kernel(
             near[j, 0] = pts[i, 0]
             near[j, 1] = pts[i, 1]
             j += 1
-    return _track_points(near, hough, scratch, line_args, vis_args, ref, prior, gates,
-                         solve_args)
-
-
-@_jit
-def _track_points(
-    pts: Any, hough: Any, scratch: Any, line_args: Any, vis_args: Any, ref: Any, prior: Any,
-    gates: Any, solve_args: Any,
-) -> Any:
-    """:func:`tracking_kernel` from the points in range on."""
-    n_in = pts.shape[0]
     if n_in < 2:
         return _no_track(n_in, np.int64(LINES_OK), np.int64(0))
     cos_d, sin_d, d_theta, d_rho = hough
     iprm, fprm, line_var = line_args
-    out = lines_kernel(pts, cos_d, sin_d, d_theta, d_rho, scratch, iprm, fprm)
+    out = lines_kernel(near, cos_d, sin_d, d_theta, d_rho, scratch, iprm, fprm)
     status = out[0]
     k = out[1]
     K = out[2].shape[0]
@@ -617,11 +611,11 @@ def _track_points(
             cov[q, 0, 1] += um * v
             cov[q, 1, 0] += um * v
             cov[q, 1, 1] += um**2 * v
-    samples, sample_seg, wall_a, wall_b, wall_seg, n_seg, max_range = vis_args
+    samples, sample_seg, wall_a, wall_b, wall_seg, n_seg, _ = vis_args
     x0 = prior[0]
     vis = visible_kernel(samples, sample_seg, wall_a, wall_b, wall_seg, n_seg, x0[:2], max_range)
     lines = (out[2], out[3], cov, out[5], out[6])
-    passes = track_kernel(ref, lines, pts, prior, vis, gates, solve_args)
+    passes = track_kernel(ref, lines, near, prior, vis, gates, solve_args)
     found_lines = (out[2], out[3], cov, out[5], out[6], out[7], out[8], out[9], out[10])
     return n_in, status, k, found_lines, vis, passes
 
