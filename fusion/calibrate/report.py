@@ -25,7 +25,10 @@ def _draw(fig: Figure, path: Path) -> None:
     from matplotlib.figure import Figure as MplFigure
 
     plot = fig.plot
-    canvas = MplFigure(figsize=(6.0, 4.0), dpi=90, layout="constrained")
+    # fixed margins: a layout engine would lay the figure out on every draw, at twice the
+    # cost of the drawing, for plots whose labels always have the same size
+    canvas = MplFigure(figsize=(6.0, 4.0), dpi=90)
+    canvas.subplots_adjust(left=0.13, right=0.97, bottom=0.13, top=0.91)
     ax = canvas.add_subplot()
     if isinstance(plot, Histogram):
         v = plot.values[np.isfinite(plot.values)]
