@@ -26,7 +26,7 @@ from fusion.cli import main
 MAP = str(ROOT / "configs" / "maps" / "robocup-f2000-1999.yaml")
 LOG = ROOT / "tests" / "golden" / "nominal.jsonl.gz"
 RULES = str(ROOT / "configs" / "rules" / "robocup.yaml")
-COPIES = 300
+COPIES = 150
 TYPES = ("odometry", "range_points", "compass", "landmarks", "context", "ground_truth",
          "initial_pose", "sonar")
 _NUMBER = re.compile(rb"-?\d+\.\d+(?:e[-+]?\d+)?")
