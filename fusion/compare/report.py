@@ -24,6 +24,7 @@ import html
 import io
 import json
 from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any, Final
@@ -195,33 +196,51 @@ def _versions(cmp: Comparison) -> str:
 # --------------------------------------------------------------------------- plots
 
 
-def _plots(cmp: Comparison, plot_dir: Path) -> list[tuple[str, Path]]:
+def _log_plots(plot_dir: Path, log: str, runs: Sequence[RunResult]
+               ) -> tuple[list[tuple[str, Path]], dict[str, ErrorSeries]]:
+    """One log's two plots (trajectories, errors over time) and its runs' error series by
+    policy."""
     from fusion.compare import plots
     from fusion.compare.policy import cached_map
 
-    plot_dir.mkdir(parents=True, exist_ok=True)
-    out: list[tuple[str, Path]] = []
-    all_err: dict[str, list[ErrorSeries]] = {p: [] for p in cmp.policies}
-    for log in cmp.logs:
-        runs: list[RunResult] = list(iter_runs(cmp, log))
-        first = runs[0]
-        truth, _ = read_truth(first.job.log)
-        field_map = cached_map(first.job.map)
-        trajs: dict[str, Trajectory] = {}
-        series: dict[str, tuple[ErrorSeries, Trajectory]] = {}
-        for r in runs:
-            traj = read_trajectory(r.job.estimates)
-            err = error_series(traj, truth, r.job.thresholds.tolerance_s)
-            trajs[r.job.policy_label] = traj
-            series[r.job.policy_label] = (err, traj)
-            all_err[r.job.policy_label].append(err)
-        p = plots.save_trajectories(plot_dir / f"trajectories-{log}.png", field_map, truth,
-                                    trajs, title=f"{log}: trajectories")
-        out.append((f"{log}: trajectories over the map", p))
-        p = plots.save_errors(plot_dir / f"errors-{log}.png", series, first.events,
+    first = runs[0]
+    truth, _ = read_truth(first.job.log)
+    field_map = cached_map(first.job.map)
+    trajs: dict[str, Trajectory] = {}
+    series: dict[str, tuple[ErrorSeries, Trajectory]] = {}
+    for r in runs:
+        traj = read_trajectory(r.job.estimates)
+        err = error_series(traj, truth, r.job.thresholds.tolerance_s)
+        trajs[r.job.policy_label] = traj
+        series[r.job.policy_label] = (err, traj)
+    p_traj = plots.save_trajectories(plot_dir / f"trajectories-{log}.png", field_map, truth,
+                                     trajs, title=f"{log}: trajectories")
+    p_err = plots.save_errors(plot_dir / f"errors-{log}.png", series, first.events,
                               title=f"{log}: error over time, mode, localizers applied "
                               "(+name) and rules fired")
-        out.append((f"{log}: error over time", p))
+    return ([(f"{log}: trajectories over the map", p_traj), (f"{log}: error over time", p_err)],
+            {label: err for label, (err, _) in series.items()})
+
+
+def _plots(cmp: Comparison, plot_dir: Path, n_jobs: int = 1) -> list[tuple[str, Path]]:
+    """Every log's plots (in ``n_jobs`` processes when there are several logs: drawing is
+    most of the report's time) and the error CDF over all logs."""
+    from fusion.compare import plots
+
+    plot_dir.mkdir(parents=True, exist_ok=True)
+    runs = [list(iter_runs(cmp, log)) for log in cmp.logs]
+    dirs = [plot_dir] * len(runs)
+    if n_jobs > 1 and len(runs) > 1:
+        with ProcessPoolExecutor(max_workers=min(n_jobs, len(runs))) as pool:
+            drawn = list(pool.map(_log_plots, dirs, cmp.logs, runs))
+    else:
+        drawn = list(map(_log_plots, dirs, cmp.logs, runs))
+    out: list[tuple[str, Path]] = []
+    all_err: dict[str, list[ErrorSeries]] = {p: [] for p in cmp.policies}
+    for files, errors in drawn:
+        out += files
+        for label, err in errors.items():
+            all_err[label].append(err)
     p = plots.save_cdf(plot_dir / "cdf.png", all_err, title="error CDF over all logs")
     out.insert(0, ("error CDFs per policy, all logs", p))
     return out
@@ -308,8 +327,9 @@ def _html(cmp: Comparison, tables: tuple[list[dict[str, Any]], ...],
 # --------------------------------------------------------------------------- all
 
 
-def write_report(cmp: Comparison, plots: bool = True) -> list[Path]:
-    """Write every report file into ``cmp.out``; returns their paths."""
+def write_report(cmp: Comparison, plots: bool = True, n_jobs: int = 1) -> list[Path]:
+    """Write every report file into ``cmp.out``, the plots in ``n_jobs`` processes;
+    returns their paths."""
     out = cmp.out.resolve()
     out.mkdir(parents=True, exist_ok=True)
     tables = table_rows(cmp)
@@ -349,7 +369,7 @@ def write_report(cmp: Comparison, plots: bool = True) -> list[Path]:
                                              "robot", "seed"]), ""]
     made = [out / "summary.csv", out / "metrics.csv", out / "recovery.csv",
             out / "rules.csv", out / "metrics.json", out / "report.md"]
-    plot_files = _plots(cmp, out / "plots") if plots and cmp.results else []
+    plot_files = _plots(cmp, out / "plots", n_jobs) if plots and cmp.results else []
     if plot_files:
         md += ["## Plots", ""]
         md += [f"![{c}]({p.relative_to(out).as_posix()})" for c, p in plot_files]

@@ -62,5 +62,5 @@ def compare(
     results = run_jobs(jobs, kind, n_jobs, scheduler, progress)
     wall = time.perf_counter() - start
     cmp = Comparison(results, summarize(results), Path(out), wall)
-    write_report(cmp, plots=plots)
+    write_report(cmp, plots=plots, n_jobs=n_jobs if kind == "local" else 1)
     return cmp

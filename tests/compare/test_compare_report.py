@@ -198,6 +198,27 @@ def test_local_pool_equals_serial(tmp_path: Path, logs: Path) -> None:
         assert Path(ra.job.estimates).read_bytes() == Path(rb.job.estimates).read_bytes()
 
 
+def test_plots_drawn_in_worker_processes_are_the_serial_ones(tmp_path: Path,
+                                                             logs: Path) -> None:
+    """With ``n_jobs`` > 1 each log's plots are drawn in a worker: the same files, listed
+    in the same order in report.md, and the CDF over every log's errors (the same bytes:
+    the same inputs in the same environment)."""
+    pattern = [str(logs / "*.jsonl")]
+    a = tmp_path / "a"
+    b = tmp_path / "b"
+    compare(pattern, ["odometry"], a, progress=False)
+    compare(pattern, ["odometry"], b, n_jobs=2, progress=False)
+
+    def listed(out: Path) -> list[str]:
+        return [ln for ln in (out / "report.md").read_text().splitlines()
+                if ln.startswith("![")]
+
+    assert listed(a) == listed(b)
+    assert len(listed(a)) == 5  # the CDF, then two per log
+    for png in sorted((a / "plots").iterdir()):
+        assert (b / "plots" / png.name).read_bytes() == png.read_bytes(), png.name
+
+
 # --------------------------------------------------------------------------- CLI
 
 
