@@ -1,8 +1,10 @@
 """The ``fusion`` command line: the parser and the dispatch, nothing else.
 
 Each sub-command lives in a module of :mod:`fusion.commands` with two functions:
-``register(subparsers)`` adds its parser (and sets ``run`` to its entry), and the entry
-``run(args) -> int`` calls library functions and returns the exit code. The library
+``register(subparsers)`` adds its parser with :func:`fusion.commands.common.add_command`
+(which sets ``run`` to its entry and takes the command's description from the entry's
+docstring), and the entry ``run(args) -> int`` calls library functions and returns the
+exit code. The library
 functions do the work and can be called from Python without the CLI (as in evo).
 
 Exit codes (the contract): 0 done; 2 bad usage or an invalid map, rule or config file
@@ -127,15 +129,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         # prints as it goes keeps its own: outputs.quiet_broken_pipe)
         silence_stdout()
         return EXIT_FAILURE if status is None else status
-    except InputError as exc:
+    except (InputError, UsageError) as exc:
         if args.debug:
             raise
-        print(str(exc), file=sys.stderr)
-        return EXIT_USAGE
-    except UsageError as exc:
-        if args.debug:
-            raise
-        print(f"fusion {args.command}: error: {exc}", file=sys.stderr)
+        # an input error names its file already; a usage error names its command
+        text = str(exc) if isinstance(exc, InputError) else f"fusion {args.command}: error: {exc}"
+        print(text, file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
         print("fusion: interrupted", file=sys.stderr)

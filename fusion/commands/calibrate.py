@@ -12,6 +12,7 @@ from typing import Any
 from fusion.calibrate.pipeline import CalibrationOptions, calibrate
 from fusion.calibrate.report import summary, write_report
 from fusion.calibrate.robotfile import write_robot
+from fusion.commands.common import add_command
 from fusion.errors import UsageError
 from fusion.robot import check_robot, default_robot_path
 
@@ -20,15 +21,8 @@ __all__ = ["register", "run"]
 
 def register(sub: Any) -> None:
     """Add the ``calibrate`` parser to the ``fusion`` sub-parsers."""
-    p = sub.add_parser(
-        "calibrate",
-        help="measure a robot file's noise figures from a log with ground truth",
-        description="Replay LOG (which must hold ground_truth records) against MAP, estimate "
-        "the odometry alphas and systematic error, each range localizer's fix error, the "
-        "compass's noise, bias and disturbance and the landmarks' noise and false-detection "
-        "rate, and write a robot file with BASE's structure and the estimated figures, each "
-        "with a comment giving its uncertainty (docs/calibration.md).",
-    )
+    p = add_command(sub, "calibrate", run,
+                    "measure a robot file's noise figures from a log with ground truth")
     p.add_argument("--map", required=True, metavar="MAP", help="map file (YAML)")
     p.add_argument("--log", required=True, metavar="LOG", help="log with ground_truth records")
     p.add_argument("--robot", metavar="BASE",
@@ -41,7 +35,6 @@ def register(sub: Any) -> None:
     p.add_argument("--odometry-window-s", type=float, default=0.5, metavar="S",
                    help="length of the windows the alphas are fitted on (default 0.5 s)")
     p.add_argument("--seed", type=int, default=0, help="seed of the bootstrap (default 0)")
-    p.set_defaults(run=run)
 
 
 def _same(a: str | Path, b: str | Path) -> bool:
@@ -52,7 +45,15 @@ def _same(a: str | Path, b: str | Path) -> bool:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Entry of ``fusion calibrate``; 0 done, 2 bad input or a log without ground truth."""
+    """Replay LOG (which must hold ground_truth records) against MAP, estimate the
+    odometry alphas and systematic error, each range localizer's fix error, the
+    compass's noise, bias and disturbance and the landmarks' noise and
+    false-detection rate, and write a robot file with BASE's structure and the
+    estimated figures, each with a comment giving its uncertainty
+    (docs/calibration.md).
+
+    Exit code 2 for bad input, a log without ground truth included.
+    """
     if args.max_frames < 20:
         raise UsageError("--max-frames must be at least 20")
     if not args.odometry_window_s > 0.0:

@@ -19,6 +19,7 @@ from typing import Any
 
 import yaml
 
+from fusion.commands.common import add_command
 from fusion.errors import InputError, Problem
 from fusion.maps import check_map
 from fusion.outputs import quiet_broken_pipe
@@ -161,21 +162,19 @@ def check_files(paths: Sequence[str], kind: str | None = None,
 
 def register(sub: Any) -> None:
     """Add the ``check`` parser to the ``fusion`` sub-parsers."""
-    p = sub.add_parser(
-        "check",
-        help="validate map, rule, robot, scenario and camera files",
-        description="Validate files and print every problem as file:line:col: key: message.",
-    )
+    p = add_command(sub, "check", run, "validate map, rule, robot, scenario and camera files")
     p.add_argument("files", nargs="+", metavar="FILE")
     p.add_argument("--kind", choices=sorted(CHECKERS), help="the files' kind (default: detect)")
     p.add_argument("--robot", metavar="ROBOT", default=None,
                    help="robot configuration whose localizers rule files are checked "
                    "against (default: the robot file among FILE..., else the shipped one)")
-    p.set_defaults(run=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    """Entry of ``fusion check``; 0 when every file is valid, 2 otherwise."""
+    """Validate files and print every problem as file:line:col: key: message.
+
+    Exit code 0 when every file is valid, 2 otherwise.
+    """
     problems = check_files(args.files, args.kind, args.robot)
     status = 2 if problems else 0
     with quiet_broken_pipe():  # `fusion check ... | head` stops quietly, status kept

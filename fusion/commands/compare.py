@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from fusion.commands.common import add_command
 from fusion.compare.metrics import read_truth
 from fusion.compare.report import summary_markdown
 from fusion.compare.run import compare
@@ -19,13 +20,8 @@ __all__ = ["register", "run"]
 
 def register(sub: Any) -> None:
     """Add the ``compare`` parser to the ``fusion`` sub-parsers."""
-    p = sub.add_parser(
-        "compare",
-        help="compare fusion policies on logs with ground truth and write a report",
-        description="Replay every log matching GLOB under every POLICY, compute the metrics "
-        "against the logs' ground truth and write tables (markdown, CSV, JSON), plots "
-        "(PNG) and index.html to OUT (see docs/compare.md). Prints the summary table.",
-    )
+    p = add_command(sub, "compare", run,
+                    "compare fusion policies on logs with ground truth and write a report")
     p.add_argument("--logs", required=True, action="append", metavar="GLOB",
                    help="log files (a glob, quoted; ** recursive; may be repeated)")
     p.add_argument("--policy", required=True, action="append", metavar="POLICY",
@@ -45,12 +41,16 @@ def register(sub: Any) -> None:
     p.add_argument("--without-truth", action="store_true",
                    help="accept logs without ground truth: only the metrics that need none "
                    "(cycles, jumps, speed) are computed, the error metrics are '-'")
-    p.set_defaults(run=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    """Entry of ``fusion compare``; returns the exit code (2 for a log without ground
-    truth, unless ``--without-truth``: its error metrics would all be '-')."""
+    """Replay every log matching GLOB under every POLICY, compute the metrics
+    against the logs' ground truth and write tables (markdown, CSV, JSON), plots
+    (PNG) and index.html to OUT (see docs/compare.md). Prints the summary table.
+
+    Exit code 2 for a log without ground truth, unless --without-truth (its error
+    metrics would all be '-').
+    """
     logs = expand_logs(args.logs)
     inputs: dict[str, str | Path | None] = {"--map": args.map, "--robot": args.robot}
     inputs.update({f"--logs ({p})": p for p in logs})

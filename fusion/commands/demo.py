@@ -20,10 +20,12 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
+from fusion.commands.common import add_command
 from fusion.compare.report import summary_markdown
 from fusion.compare.run import compare
 from fusion.compare.runner import Comparison
 from fusion.compare.sidecar import write_sidecar
+from fusion.errors import UsageError
 from fusion.logio import LogWriter
 from fusion.sim.scenario import LoadedScenario, load_scenario
 from fusion.sim.simulate import simulate
@@ -106,13 +108,8 @@ def run_demo(
 
 def register(sub: Any) -> None:
     """Add the ``demo`` parser to the ``fusion`` sub-parsers."""
-    p = sub.add_parser(
-        "demo",
-        help="simulate RoboCup matches and compare the shipped policies (make demo)",
-        description="Simulate the seeded RoboCup scenarios (nominal, crowded, compass "
-        "interference, crashes), compare the default rule file, ekf, hough and odometry on "
-        "them, write the report to OUT (index.html) and print the summary table.",
-    )
+    p = add_command(sub, "demo", run,
+                    "simulate RoboCup matches and compare the shipped policies (make demo)")
     p.add_argument("--out", default="out/demo", metavar="DIR",
                    help="output folder (default out/demo)")
     p.add_argument("--jobs", type=int, default=2, metavar="N",
@@ -124,14 +121,15 @@ def register(sub: Any) -> None:
     p.add_argument("--duration", type=float, default=None, metavar="S",
                    help="shorten every scenario to at most S seconds (default: as written)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.set_defaults(run=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    """Entry of ``fusion demo``; returns the exit code."""
+    """Simulate the seeded RoboCup scenarios (nominal, crowded, compass
+    interference, crashes), compare the default rule file, ekf, hough and odometry
+    on them, write the report to OUT (index.html) and print the summary table.
+    """
     if args.duration is not None and not args.duration > 0:
-        print("fusion demo: error: --duration must be > 0", file=sys.stderr)
-        return 2
+        raise UsageError("--duration must be > 0")
     start = time.perf_counter()
     cmp, sim_s = run_demo(
         args.out, args.scenario or DEMO_SCENARIOS, args.policy or DEMO_POLICIES,

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from fusion.commands.common import add_command
 from fusion.engine import Contradiction, Engine, StepInfo
 from fusion.errors import InputError, UsageError
 from fusion.logio import read_cycles, read_json_objects
@@ -271,14 +272,7 @@ def format_explanation(ex: Explanation) -> str:
 
 def register(sub: Any) -> None:
     """Add the ``explain`` parser to the ``fusion`` sub-parsers."""
-    p = sub.add_parser(
-        "explain",
-        help="say why the engine did what it did at a time of a log",
-        description="Replay LOG up to the cycle nearest time T and print its decision: "
-        "rules fired and why, each localizer's report, what was applied or refused, and "
-        "why the engine is lost when it is. --changes lists every mode change and the "
-        "first firing of each rule instead.",
-    )
+    p = add_command(sub, "explain", run, "say why the engine did what it did at a time of a log")
     p.add_argument("--log", required=True, metavar="LOG")
     p.add_argument("--map", required=True, metavar="MAP")
     p.add_argument("--at", type=float, metavar="T", help="time, seconds")
@@ -290,7 +284,6 @@ def register(sub: Any) -> None:
                    "trace's, else the shipped rule file)")
     p.add_argument("--robot", metavar="ROBOT", help="robot configuration (YAML; default: "
                    "the trace's, else the shipped one)")
-    p.set_defaults(run=run)
 
 
 def _run_policy(args: argparse.Namespace) -> RunPolicy:
@@ -305,7 +298,11 @@ def _run_policy(args: argparse.Namespace) -> RunPolicy:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Entry of ``fusion explain``."""
+    """Replay LOG up to the cycle nearest time T and print its decision: rules fired
+    and why, each localizer's report, what was applied or refused, and why the
+    engine is lost when it is. --changes lists every mode change and the first
+    firing of each rule instead.
+    """
     if args.at is None and not args.changes:
         raise UsageError("give --at T (one cycle) or --changes (the whole run)")
     found: list[Change] | None

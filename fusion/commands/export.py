@@ -7,6 +7,7 @@ import argparse
 import sys
 from typing import Any
 
+from fusion.commands.common import add_command
 from fusion.errors import UsageError
 from fusion.outputs import safe_outputs
 
@@ -15,16 +16,8 @@ __all__ = ["register", "run"]
 
 def register(sub: Any) -> None:
     """Add the ``export`` parser to the ``fusion`` sub-parsers."""
-    p = sub.add_parser(
-        "export",
-        help="export estimates or ground truth for other tools (TUM, MCAP for Foxglove)",
-        description="tum: write an estimates file (--estimates) or a log's ground truth "
-        "(--log) as a TUM trajectory: 'timestamp x y z qx qy qz qw' a line, z = 0, the "
-        "quaternion of the heading; evo reads it: evo_ape tum GT.tum EST.tum. "
-        "mcap: write the map, the log's ground truth, range points and landmark sightings, "
-        "and, when given, the estimates and the trace of a run of that log as one MCAP file "
-        "with Foxglove schemas (docs/foxglove.md).",
-    )
+    p = add_command(sub, "export", run,
+                    "export estimates or ground truth for other tools (TUM, MCAP for Foxglove)")
     p.add_argument("format", choices=("tum", "mcap"), help="output format")
     p.add_argument("--estimates", metavar="EST", help="estimates file (fusion run's output)")
     p.add_argument("--log", metavar="LOG", help="log file (tum: export its ground_truth "
@@ -32,11 +25,16 @@ def register(sub: Any) -> None:
     p.add_argument("--map", metavar="MAP", help="map file (mcap)")
     p.add_argument("--trace", metavar="TRACE", help="fusion run --trace output (mcap)")
     p.add_argument("--out", required=True, metavar="FILE", help="file to write")
-    p.set_defaults(run=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    """Entry of ``fusion export``; returns the exit code."""
+    """tum: write an estimates file (--estimates) or a log's ground truth (--log) as
+    a TUM trajectory: 'timestamp x y z qx qy qz qw' a line, z = 0, the quaternion of
+    the heading; evo reads it: evo_ape tum GT.tum EST.tum. mcap: write the map, the
+    log's ground truth, range points and landmark sightings, and, when given, the
+    estimates and the trace of a run of that log as one MCAP file with Foxglove
+    schemas (docs/foxglove.md).
+    """
     if args.format == "mcap":
         return _mcap(args)
     from fusion.compare.tum import export_estimates, export_ground_truth

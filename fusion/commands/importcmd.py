@@ -18,6 +18,7 @@ import argparse
 import math
 import sys
 
+from fusion.commands.common import add_actions, add_command
 from fusion.importers.carmen import CarmenOptions, read_carmen
 from fusion.importers.common import SyntheticOdometryModel, write_log
 from fusion.importers.odometry_model import DriftModel, ModelOdometry
@@ -50,12 +51,8 @@ def _pose(text: str) -> tuple[float, float, float]:
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add ``import`` with its ``carmen`` and ``rosbag`` sub-commands."""
-    p = subparsers.add_parser(
-        "import", help="convert a CARMEN log or a ROS bag to a log",
-        description="Convert a CARMEN log or a ROS bag to a log of the contract (JSON Lines).",
-    )
-    sub = p.add_subparsers(dest="source", metavar="SOURCE")
-    sub.required = True
+    p = add_command(subparsers, "import", run, "convert a CARMEN log or a ROS bag to a log")
+    sub = add_actions(p, "source", "SOURCE")
 
     c = sub.add_parser("carmen", help="a CARMEN log (.log, .clf, gzipped or not)",
                        description="Convert a CARMEN log: FLASER/RLASER to range_points, "
@@ -112,7 +109,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
 
 
 def run(args: argparse.Namespace) -> int:
-    """Convert, print the summary on stderr; 0 when done."""
+    """Convert a CARMEN log or a ROS bag to a log of the contract (JSON Lines)."""
     if args.source == "carmen":
         model = None
         drift = args.synthetic_odometry is not None and args.odometry_model == "drift"

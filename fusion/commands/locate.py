@@ -14,6 +14,7 @@ import math
 import sys
 from typing import Any
 
+from fusion.commands.common import add_command
 from fusion.errors import InputError
 from fusion.locate import locate
 from fusion.logio import read_records
@@ -57,14 +58,8 @@ def _top(text: str) -> int:
 
 def register(subparsers: Any) -> None:
     """Add the ``locate`` parser."""
-    p = subparsers.add_parser(
-        "locate",
-        help="localize from one snapshot (Hough map matching) and print JSON",
-        description=(
-            "Localize from the range_points records of a small log. With --guess, around "
-            "the guess; without, globally. Prints one JSON object; exit 3 when no pose."
-        ),
-    )
+    p = add_command(subparsers, "locate", run,
+                    "localize from one snapshot (Hough map matching) and print JSON")
     p.add_argument("--map", required=True, help="map file (YAML)")
     p.add_argument("--observations", required=True, help="snapshot log (JSON Lines)")
     p.add_argument(
@@ -75,11 +70,12 @@ def register(subparsers: Any) -> None:
         help="rough pose in the map frame: metres, metres, radians",
     )
     p.add_argument("--top", type=_top, default=5, metavar="K", help="candidates to print")
-    p.set_defaults(run=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    """Parse, call :func:`fusion.locate.locate`, print."""
+    """Localize from the range_points records of a small log. With --guess, around
+    the guess; without, globally. Prints one JSON object; exit 3 when no pose.
+    """
     field_map = load_map(args.map)
     try:
         with read_records(args.observations) as reader:

@@ -18,6 +18,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from fusion.commands.common import add_actions, add_command
 from fusion.mapbuild import (
     DEFAULT_RELIABLE_RANGE,
     ExtractParams,
@@ -65,10 +66,8 @@ def _extract_args(p: argparse.ArgumentParser, *, auto_tolerance: bool = False) -
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add ``map`` with its ``build`` and ``import-grid`` sub-commands."""
-    p = subparsers.add_parser("map", help="build a segment map from a log or a grid",
-                              description="Build a segment map (kind wall) from real data.")
-    sub = p.add_subparsers(dest="map_command", metavar="ACTION")
-    sub.required = True
+    p = add_command(subparsers, "map", run, "build a segment map from a log or a grid")
+    sub = add_actions(p, "map_command", "ACTION")
     b = sub.add_parser("build", help="from a log's scans and trusted poses",
                        description="Accumulate the scans with the trusted poses into a grid "
                        "and extract straight segments.")
@@ -122,7 +121,7 @@ def _grow_params(args: argparse.Namespace) -> GrowParams:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Build, write the map and its preview; 0 when done."""
+    """Build a segment map (kind wall) from real data."""
     preview = None if args.no_preview else (
         args.preview or str(Path(args.out).with_suffix(".png")))
     with safe_outputs({"--out": args.out, "--preview": preview},

@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from fusion.commands.common import add_command
 from fusion.errors import InputError
 from fusion.logio import LogWarning, ReadStats
 from fusion.maps import load_map
@@ -32,12 +33,7 @@ MAX_WARNINGS = 20
 
 def register(sub: Any) -> None:
     """Add the ``run`` parser to the ``fusion`` sub-parsers."""
-    p = sub.add_parser(
-        "run",
-        help="replay a log and write the estimates file",
-        description="Replay LOG against MAP through a fusion policy and write one estimate "
-        "per odometry record to OUT. A summary line goes to stderr.",
-    )
+    p = add_command(sub, "run", run, "replay a log and write the estimates file")
     p.add_argument("--map", required=True, metavar="MAP", help="map file (YAML)")
     p.add_argument("--log", required=True, metavar="LOG",
                    help="log file (JSON Lines, .gz ok); '-' reads stdin, live")
@@ -65,11 +61,12 @@ def register(sub: Any) -> None:
                    help="also write the replay as an MCAP file for Foxglove (docs/foxglove.md)")
     p.add_argument("--quiet", action="store_true",
                    help="no bad-line warnings and no progress bar")
-    p.set_defaults(run=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    """Entry of ``fusion run``; returns the exit code."""
+    """Replay LOG against MAP through a fusion policy and write one estimate per
+    odometry record to OUT. A summary line goes to stderr.
+    """
     outputs = {"--out": args.out, "--trace": args.trace}
     policy_file = args.policy if args.policy and Path(args.policy).exists() else None
     inputs = {"--map": args.map, "--log": args.log, "--robot": args.robot,

@@ -9,6 +9,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from fusion.commands.common import add_command
+from fusion.errors import UsageError
 from fusion.outputs import safe_outputs
 from fusion.sim.behaviour import DEFAULT_TURN_RATE_DPS
 from fusion.sim.simulate import simulate_to_file
@@ -18,15 +20,8 @@ __all__ = ["register", "run"]
 
 def register(sub: Any) -> None:
     """Add the ``simulate`` parser to the ``fusion`` sub-parsers."""
-    p = sub.add_parser(
-        "simulate",
-        help="simulate a scenario and write its log (with ground truth)",
-        description="Simulate SCENARIO (YAML, see docs/simulator.md) and write the log in "
-        "the contract's JSON Lines format, with a ground_truth record every cycle. The "
-        "same seed gives the same file. With --policy the policy runs inside the "
-        "simulation (closed loop): while the engine localizes actively the robot stops "
-        "and turns in place. A summary line goes to stderr.",
-    )
+    p = add_command(sub, "simulate", run,
+                    "simulate a scenario and write its log (with ground truth)")
     p.add_argument("scenario", metavar="SCENARIO", help="scenario file (YAML)")
     p.add_argument("--out", required=True, metavar="LOG", help="log file to write (JSON Lines)")
     p.add_argument(
@@ -56,24 +51,23 @@ def register(sub: Any) -> None:
         help="closed loop: turn rate while looking around, deg/s, counter-clockwise "
         f"(default {DEFAULT_TURN_RATE_DPS:g})",
     )
-    p.set_defaults(run=run)
-
-
-def _usage(message: str) -> int:
-    print(f"fusion simulate: error: {message}", file=sys.stderr)
-    return 2
 
 
 def run(args: argparse.Namespace) -> int:
-    """Entry of ``fusion simulate``; returns the exit code."""
+    """Simulate SCENARIO (YAML, see docs/simulator.md) and write the log in the
+    contract's JSON Lines format, with a ground_truth record every cycle. The same
+    seed gives the same file. With --policy the policy runs inside the simulation
+    (closed loop): while the engine localizes actively the robot stops and turns in
+    place. A summary line goes to stderr.
+    """
     if args.seed is not None and args.seed < 0:
-        return _usage("--seed must be >= 0")
+        raise UsageError("--seed must be >= 0")
     if args.policy is None:
         for flag, value in (("--estimates", args.estimates), ("--robot", args.robot)):
             if value is not None:
-                return _usage(f"{flag} needs --policy (closed loop)")
+                raise UsageError(f"{flag} needs --policy (closed loop)")
     if not math.isfinite(args.turn_rate_dps) or args.turn_rate_dps == 0.0:
-        return _usage("--turn-rate-dps must be a non-zero number")
+        raise UsageError("--turn-rate-dps must be a non-zero number")
     policy_file = args.policy if args.policy and Path(args.policy).exists() else None
     with safe_outputs(
         {"--out": args.out, "--summary": args.summary, "--estimates": args.estimates},

@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from fusion.commands.common import add_actions, add_command
 from fusion.errors import InputError, reading
 from fusion.outputs import safe_outputs
 from fusion.vision.calib import calibrate_colors, calibrate_external, calibrate_internal
@@ -117,15 +118,8 @@ def _check_size(camera: Camera, img: np.ndarray[Any, Any], path: str) -> None:
 
 def register(sub: Any) -> None:
     """Add the ``vision`` parser and its sub-commands to the ``fusion`` sub-parsers."""
-    p = sub.add_parser(
-        "vision",
-        help="camera calibration and range points from images",
-        description="The vision range sensor: calibrate a camera (internal, external, "
-        "colours) and extract ground points from an image.",
-    )
-    vs = p.add_subparsers(dest="vision_command", metavar="VISION_COMMAND",
-                          parser_class=type(p))
-    vs.required = True
+    p = add_command(sub, "vision", run, "camera calibration and range points from images")
+    vs = add_actions(p, "vision_command", "VISION_COMMAND")
 
     pi = vs.add_parser("calibrate-internal", help="k1 and distortion centre from line images")
     pi.add_argument("images", nargs="+", metavar="IMAGE",
@@ -191,7 +185,9 @@ def _safe(entry: Callable[[argparse.Namespace], int]) -> Callable[[argparse.Name
 
 
 def run(args: argparse.Namespace) -> int:
-    """Entry of ``fusion vision``: dispatch to the sub-command (each sets its own run)."""
+    """The vision range sensor: calibrate a camera (internal, external, colours) and
+    extract ground points from an image.
+    """
     entry = {
         "calibrate-internal": run_internal,
         "calibrate-external": run_external,

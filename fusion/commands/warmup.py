@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from fusion.commands.common import add_command
 from fusion.maps import load_map
 from fusion.policies import build_engine, make_policy
 from fusion.robot import load_robot
@@ -119,17 +120,14 @@ def warm_up(setups: Sequence[tuple[str, str, str | None]] = WARMUP_SETUPS,
 
 def register(sub: Any) -> None:
     """Add the ``warmup`` parser to the ``fusion`` sub-parsers."""
-    p = sub.add_parser(
-        "warmup",
-        help="compile the Hough kernels into numba's cache (make install runs it)",
-        description="Warm up the engine of each shipped set-up so that every compiled "
-        "kernel is in numba's cache; later runs load it instead of compiling.",
-    )
-    p.set_defaults(run=run)
+    add_command(sub, "warmup", run,
+                "compile the Hough kernels into numba's cache (make install runs it)")
 
 
 def run(args: argparse.Namespace) -> int:
-    """Entry of ``fusion warmup``; returns the exit code."""
+    """Warm up the engine of each shipped set-up so that every compiled kernel is in
+    numba's cache; later runs load it instead of compiling.
+    """
     start = time.perf_counter()
     warmed = warm_up()
     print(f"fusion warmup: {warmed} set-ups warmed up, kernels compiled or loaded in "

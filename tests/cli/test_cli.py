@@ -250,10 +250,46 @@ def test_help_and_errors_are_those_of_the_full_parser(
         capsys.readouterr().err)
 
 
+def test_a_commands_description_is_its_entrys_docstring() -> None:
+    """One text for ``fusion NAME --help`` and the reader of the code: the entry's
+    docstring; and a parse sets that entry."""
+    import importlib
+    import inspect
+
+    from fusion import cli
+
+    for name, parser in _sub_parsers(cli.build_parser()).items():
+        module = importlib.import_module(f"fusion.commands.{cli.COMMAND_NAMES[name]}")
+        doc = inspect.getdoc(module.run)
+        assert doc is not None
+        assert parser.description == doc
+        assert doc.split()[:3] == parser.format_help().split("\n\n")[1].split()[:3]
+        assert parser.get_default("run") is module.run
+
+
+def test_a_command_without_a_docstring_is_refused() -> None:
+    from fusion.commands.common import add_command
+
+    def run(args: argparse.Namespace) -> int:
+        return 0
+
+    sub = argparse.ArgumentParser().add_subparsers()
+    with pytest.raises(ValueError, match="the entry of fusion bare needs a docstring"):
+        add_command(sub, "bare", run, "no description")
+
+
+def test_usage_errors_of_a_command_exit_2_with_its_name(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["demo", "--duration", "0"]) == 2
+    assert capsys.readouterr().err == "fusion demo: error: --duration must be > 0\n"
+
+
 def test_run_imports_no_other_command() -> None:
-    code = ("import sys\nfrom fusion.cli import main\n"
+    # fusion.commands.common, what every command's parser is built with, is no command
+    code = ("import sys\nfrom fusion.cli import COMMANDS, main\n"
             "try:\n    main(['run', '--help'])\nexcept SystemExit:\n    pass\n"
-            "print(sorted(m for m in sys.modules if m.startswith('fusion.commands.')))")
+            "print(sorted(m for m in sys.modules if m.startswith('fusion.commands.')\n"
+            "             and m.rpartition('.')[2] in COMMANDS))")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           check=True)
     assert done.stdout.splitlines()[-1] == "['fusion.commands.run']"
