@@ -10,9 +10,9 @@ localizer never raises on bad or missing data: it returns a report with status
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import ClassVar, Literal, Protocol, TypeVar, runtime_checkable
+from typing import ClassVar, Literal, Protocol, TypeVar, cast, runtime_checkable
 
 from pydantic import BaseModel, ConfigDict
 
@@ -21,12 +21,15 @@ from localizers.motion import OdometryIncrement
 from localizers.odometry_calib import CalibrationState
 
 __all__ = [
+    "BackendEntry",
     "Displaceable",
     "Localizer",
     "LocalizerBackend",
     "LocalizerConfig",
     "LocalizerInput",
     "MatchMode",
+    "backend_entry",
+    "expect_config",
 ]
 
 MatchMode = Literal["track", "global"]
@@ -133,6 +136,13 @@ class LocalizerBackend(Protocol):
         ...
 
 
+class BackendEntry(LocalizerBackend, Protocol):
+    """A backend that declares its reports' figures (every built-in one does)."""
+
+    QUALITY: ClassVar[Mapping[str, type]]
+    """The quality figures its reports carry, name -> type (the rules' schema)."""
+
+
 C = TypeVar("C", bound=LocalizerConfig)
 
 
@@ -143,3 +153,26 @@ def expect_config(kind: str, config: LocalizerConfig, model: type[C]) -> C:
     if not isinstance(config, model):
         raise TypeError(f"{kind} needs a {model.__name__}, got {type(config).__name__}")
     return config
+
+
+def backend_entry(kind: str, config: type[C], quality: Mapping[str, type],
+                  build: Callable[[str, C, FieldMap], Localizer],
+                  doc: str) -> type[BackendEntry]:
+    """The registry entry of a backend: a class (what the registry loads) with ``kind``,
+    ``Config = config``, ``QUALITY = quality`` and a ``create`` that checks the config
+    with :func:`expect_config` and calls ``build(name, config, field_map)``.
+
+    The class is named ``KindBackend`` (``kind`` capitalized) and belongs to the module
+    that defines ``build``: assigned to that name there, it is found (and pickled) as
+    ``module:KindBackend``. ``doc`` is its docstring.
+    """
+
+    def create(cls: type, name: str, conf: LocalizerConfig, field_map: FieldMap) -> Localizer:
+        return build(name, expect_config(kind, conf, config), field_map)
+
+    create.__doc__ = f"Build a ``{kind}`` localizer named ``name`` for ``field_map``."
+    entry = type(f"{kind.capitalize()}Backend", (), {
+        "__doc__": doc, "__module__": build.__module__, "kind": kind, "Config": config,
+        "QUALITY": quality, "create": classmethod(create),
+    })
+    return cast("type[BackendEntry]", entry)

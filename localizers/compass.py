@@ -32,7 +32,6 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from types import MappingProxyType
-from typing import ClassVar
 
 import numpy as np
 from pydantic import Field, model_validator
@@ -41,14 +40,13 @@ from fusion.geometry import angle_diff, wrap_angle
 from fusion.types import (
     CompassRecord,
     Constraint,
-    FieldMap,
     Pose,
     QualityValue,
     Report,
     ReportStatus,
     read_only,
 )
-from localizers.base import Localizer, LocalizerConfig, LocalizerInput, expect_config
+from localizers.base import LocalizerConfig, LocalizerInput, backend_entry
 
 __all__ = ["QUALITY", "UNOBSERVED_VAR", "CompassBackend", "CompassConfig", "CompassLocalizer"]
 
@@ -261,14 +259,6 @@ class CompassLocalizer:
         )
 
 
-class CompassBackend:
-    """Registry entry of the compass localizer (kind ``compass``)."""
-
-    kind: ClassVar[str] = "compass"
-    Config: ClassVar[type[LocalizerConfig]] = CompassConfig
-    QUALITY: ClassVar[Mapping[str, type]] = QUALITY
-
-    @classmethod
-    def create(cls, name: str, config: LocalizerConfig, field_map: FieldMap) -> Localizer:
-        """Build a :class:`CompassLocalizer` (the map is not used)."""
-        return CompassLocalizer(name, expect_config(cls.kind, config, CompassConfig))
+CompassBackend = backend_entry(
+    "compass", CompassConfig, QUALITY, lambda name, config, _map: CompassLocalizer(name, config),
+    "Registry entry of the compass localizer (kind ``compass``; the map is not used).")

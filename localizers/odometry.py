@@ -24,14 +24,13 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from types import MappingProxyType
-from typing import ClassVar
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from fusion.geometry import relative
-from fusion.types import FieldMap, FloatArray, QualityValue, Report, ReportStatus, read_only
-from localizers.base import Localizer, LocalizerConfig, LocalizerInput, expect_config
+from fusion.types import FloatArray, QualityValue, Report, ReportStatus, read_only
+from localizers.base import LocalizerConfig, LocalizerInput, backend_entry
 from localizers.motion import FourAlpha, OdometryIncrement, increment_cov
 from localizers.odometry_calib import CalibrationPrior, CalibrationState, SelfCalibration
 
@@ -303,14 +302,6 @@ class OdometryLocalizer:
         return Report(self.name, t, ReportStatus.NONE, quality=quality, reason=reason)
 
 
-class OdometryBackend:
-    """Registry entry of the odometry localizer (kind ``odometry``)."""
-
-    kind: ClassVar[str] = "odometry"
-    Config: ClassVar[type[LocalizerConfig]] = OdometryConfig
-    QUALITY: ClassVar[Mapping[str, type]] = QUALITY
-
-    @classmethod
-    def create(cls, name: str, config: LocalizerConfig, field_map: FieldMap) -> Localizer:
-        """Build an :class:`OdometryLocalizer` (the map is not used)."""
-        return OdometryLocalizer(name, expect_config(cls.kind, config, OdometryConfig))
+OdometryBackend = backend_entry(
+    "odometry", OdometryConfig, QUALITY, lambda name, config, _map: OdometryLocalizer(name, config),
+    "Registry entry of the odometry localizer (kind ``odometry``; the map is not used).")

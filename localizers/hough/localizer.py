@@ -22,9 +22,8 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import replace
-from typing import ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -41,7 +40,7 @@ from fusion.types import (
     ReportStatus,
     read_only,
 )
-from localizers.base import Localizer, LocalizerConfig, LocalizerInput, expect_config
+from localizers.base import LocalizerInput, backend_entry
 from localizers.hough._kernel_args import kernel_input
 from localizers.hough.config import HoughConfig
 from localizers.hough.global_search import (
@@ -808,17 +807,6 @@ class HoughLocalizer:
                             quality, Ranked(ranked, ambiguous, reason))
 
 
-class HoughBackend:
-    """The ``hough`` backend: registry name, configuration model and factory."""
-
-    kind: ClassVar[str] = "hough"
-    Config: ClassVar[type[LocalizerConfig]] = HoughConfig
-    QUALITY: ClassVar[Mapping[str, type]] = QUALITY
-
-    @classmethod
-    def create(cls, name: str, config: LocalizerConfig, field_map: FieldMap) -> Localizer:
-        """Build a :class:`HoughLocalizer` named ``name`` for ``field_map``.
-
-        ``config`` must be a :class:`HoughConfig` (validated by the caller).
-        """
-        return HoughLocalizer(name, expect_config(cls.kind, config, HoughConfig), field_map)
+HoughBackend = backend_entry(
+    "hough", HoughConfig, QUALITY, HoughLocalizer,
+    "The ``hough`` backend: registry name, configuration model and factory.")

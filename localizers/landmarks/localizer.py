@@ -10,8 +10,7 @@ entry point of ``fusion locate``.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
-from typing import ClassVar
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -30,7 +29,7 @@ from fusion.types import (
     Report,
     ReportStatus,
 )
-from localizers.base import Localizer, LocalizerConfig, LocalizerInput, MatchMode, expect_config
+from localizers.base import LocalizerInput, MatchMode, backend_entry
 from localizers.landmarks.association import associate
 from localizers.landmarks.config import GDOP_SINGULAR, QUALITY, LandmarksConfig
 from localizers.landmarks.global_search import search_global
@@ -198,17 +197,9 @@ def _worst(P: FloatArray, b: FloatArray, r: FloatArray, pose: FloatArray,
     return int(np.argmax(eb * eb + er * er))
 
 
-class LandmarksBackend:
-    """Registry entry of landmark triangulation (kind ``landmarks``)."""
-
-    kind: ClassVar[str] = "landmarks"
-    Config: ClassVar[type[LocalizerConfig]] = LandmarksConfig
-    QUALITY: ClassVar[Mapping[str, type]] = QUALITY
-
-    @classmethod
-    def create(cls, name: str, config: LocalizerConfig, field_map: FieldMap) -> Localizer:
-        """Build a :class:`LandmarksLocalizer` for ``field_map``'s landmarks."""
-        return LandmarksLocalizer(name, expect_config(cls.kind, config, LandmarksConfig), field_map)
+LandmarksBackend = backend_entry(
+    "landmarks", LandmarksConfig, QUALITY, LandmarksLocalizer,
+    "Registry entry of landmark triangulation (kind ``landmarks``).")
 
 
 # --------------------------------------------------------------------------- fusion locate

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import pickle
 import shutil
 import sys
 from collections.abc import Mapping
@@ -14,7 +15,7 @@ from paths import PLUGINS
 
 from fusion.types import Cycle, Estimate, FieldMap, OdometryRecord, Pose, ReportStatus
 from localizers import registry
-from localizers.base import LocalizerConfig, LocalizerInput
+from localizers.base import LocalizerConfig, LocalizerInput, backend_entry
 from localizers.compass import CompassBackend, CompassConfig
 from localizers.landmarks import LandmarksBackend
 from localizers.odometry import OdometryBackend
@@ -54,6 +55,37 @@ def test_a_backend_given_another_kinds_config_says_which(kind: str, config_name:
     with pytest.raises(TypeError, match=rf"^{kind} needs a {config_name}, got "
                        rf"{type(other).__name__}$"):
         registry.get_backend(kind).create(kind, other, FieldMap("empty", ()))
+
+
+@pytest.mark.parametrize("kind", sorted(registry.BUILTIN))
+def test_a_builtin_entry_is_named_where_the_registry_finds_it(kind: str) -> None:
+    """An entry built by backend_entry is the class its ``module:Class`` names, and
+    travels to a worker process (pickle, by that name) as itself."""
+    backend = get_backend(kind)
+    assert registry.BUILTIN[kind].endswith(f":{backend.__name__}")
+    assert pickle.loads(pickle.dumps(backend)) is backend
+    loc = backend.create("mine", backend.Config(), FieldMap("empty", ()))
+    assert loc.name == "mine"
+    assert type(loc).__module__ == backend.__module__
+
+
+def test_an_entry_checks_its_config_before_it_builds() -> None:
+    built: list[tuple[str, LocalizerConfig]] = []
+
+    def build(name: str, config: CompassConfig, field_map: FieldMap) -> Any:
+        built.append((name, config))
+        return object()
+
+    entry = backend_entry("probe", CompassConfig, {"n": int}, build, "A test entry.")
+    assert (entry.kind, entry.Config, entry.QUALITY, entry.__doc__) == (
+        "probe", CompassConfig, {"n": int}, "A test entry.")
+    check_backend(entry, "probe", "test")
+    with pytest.raises(TypeError, match=r"^probe needs a CompassConfig, got OdometryConfig$"):
+        entry.create("p", OdometryBackend.Config(), FieldMap("empty", ()))
+    assert built == []
+    cfg = CompassConfig()
+    entry.create("p", cfg, FieldMap("empty", ()))
+    assert built == [("p", cfg)]
 
 
 def test_quality_names() -> None:
