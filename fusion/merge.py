@@ -258,9 +258,9 @@ def _merge_small(
         PHt = HPHt = P
     else:
         H = _pad(h)
-        PHt = _mul_t(P, H)
+        PHt = _mul(P, _transposed(H))
         HPHt = _mul(H, PHt)
-    S_inv = _inverse_padded(_add(HPHt, R), k)
+    S_inv = _inverse_padded(_plus(HPHt, 1.0, R), k)
     if S_inv is None:
         return None
     d2 = _quad(y3, S_inv)
@@ -287,7 +287,7 @@ def _merge_small(
     n0 = x0 + (k00 * v0 + k01 * v1 + k02 * v2)  # x + K y
     n1 = x1 + (k10 * v0 + k11 * v1 + k12 * v2)
     n2 = wrap_angle(x2 + (k20 * v0 + k21 * v1 + k22 * v2))
-    new_cov = _joseph(_sub(_EYE, K if identity else _mul(K, H)), P, K, R)
+    new_cov = _joseph(_plus(_EYE, -1.0, K if identity else _mul(K, H)), P, K, R)
     c00, c01, c02, c11, c12, c22 = new_cov
     size = abs(n0) + abs(n1) + abs(n2) + sum(map(abs, (c00, c01, c02, c01, c11, c12, c02, c12,
                                                        c22)))
@@ -331,9 +331,9 @@ def _pad(m: Sequence[Sequence[float]]) -> _Mat:
 
 def _joseph(IKH: _Mat, P: _Mat, K: _Mat, R: _Mat) -> tuple[float, ...]:
     """``0.5 (C + C^T)`` with ``C = (IKH P) IKH^T + (K R) K^T`` (the Joseph form), as its
-    six distinct entries ``(C00, C01, C02, C11, C12, C22)``: :func:`_sym` of :func:`_add`
-    of :func:`_mul_t` of :func:`_mul`, the same float operations in the same order, in
-    one call instead of seven."""
+    six distinct entries ``(C00, C01, C02, C11, C12, C22)``: the symmetric part of
+    :func:`_plus` of :func:`_mul` by a :func:`_transposed` of :func:`_mul`, the same float
+    operations in the same order, in one call instead of seven."""
     (i00, i01, i02), (i10, i11, i12), (i20, i21, i22) = IKH
     (p00, p01, p02), (p10, p11, p12), (p20, p21, p22) = P
     (k00, k01, k02), (k10, k11, k12), (k20, k21, k22) = K
@@ -386,34 +386,20 @@ def _mul(A: _Mat, B: _Mat) -> _Mat:
     )
 
 
-def _mul_t(A: _Mat, B: _Mat) -> _Mat:
-    """``A B^T``."""
+def _transposed(A: _Mat) -> _Mat:
+    """``A^T``."""
+    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = A
+    return ((a00, a10, a20), (a01, a11, a21), (a02, a12, a22))
+
+
+def _plus(A: _Mat, s: float, B: _Mat) -> _Mat:
+    """``A + s B``; with ``s = 1`` or ``-1`` exactly ``A + B`` or ``A - B`` (a product by
+    one or minus one is exact)."""
     (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = A
     (b00, b01, b02), (b10, b11, b12), (b20, b21, b22) = B
-    return (
-        (a00 * b00 + a01 * b01 + a02 * b02, a00 * b10 + a01 * b11 + a02 * b12,
-         a00 * b20 + a01 * b21 + a02 * b22),
-        (a10 * b00 + a11 * b01 + a12 * b02, a10 * b10 + a11 * b11 + a12 * b12,
-         a10 * b20 + a11 * b21 + a12 * b22),
-        (a20 * b00 + a21 * b01 + a22 * b02, a20 * b10 + a21 * b11 + a22 * b12,
-         a20 * b20 + a21 * b21 + a22 * b22),
-    )
-
-
-def _add(A: _Mat, B: _Mat) -> _Mat:
-    """``A + B``."""
-    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = A
-    (b00, b01, b02), (b10, b11, b12), (b20, b21, b22) = B
-    return ((a00 + b00, a01 + b01, a02 + b02), (a10 + b10, a11 + b11, a12 + b12),
-            (a20 + b20, a21 + b21, a22 + b22))
-
-
-def _sub(A: _Mat, B: _Mat) -> _Mat:
-    """``A - B``."""
-    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = A
-    (b00, b01, b02), (b10, b11, b12), (b20, b21, b22) = B
-    return ((a00 - b00, a01 - b01, a02 - b02), (a10 - b10, a11 - b11, a12 - b12),
-            (a20 - b20, a21 - b21, a22 - b22))
+    return ((a00 + s * b00, a01 + s * b01, a02 + s * b02),
+            (a10 + s * b10, a11 + s * b11, a12 + s * b12),
+            (a20 + s * b20, a21 + s * b21, a22 + s * b22))
 
 
 def _scale(s: float, A: _Mat) -> _Mat:
