@@ -344,28 +344,12 @@ class _Compiler:
     # -- operators -------------------------------------------------------------------
     def _boolop(self, node: ast.BoolOp) -> tuple[Kind, Fn, Value, bool]:
         word = "and" if isinstance(node.op, ast.And) else "or"
-        fns = tuple(self.truth(n, f"'{word}'") for n in node.values)
-        if word == "and":
-            if len(fns) == 2:
-                a, b = fns
-                return "bool", (lambda v: a(v) and b(v)), None, False
-            if len(fns) == 3:
-                a, b, c = fns
-                return "bool", (lambda v: a(v) and b(v) and c(v)), None, False
-
-            def f_and(v: list[Value]) -> Value:
-                return all(f(v) for f in fns)
-            return "bool", f_and, None, False
-        if len(fns) == 2:
-            a, b = fns
-            return "bool", (lambda v: a(v) or b(v)), None, False
-        if len(fns) == 3:
-            a, b, c = fns
-            return "bool", (lambda v: a(v) or b(v) or c(v)), None, False
-
-        def f_or(v: list[Value]) -> Value:
-            return any(f(v) for f in fns)
-        return "bool", f_or, None, False
+        fns = [self.truth(n, f"'{word}'") for n in node.values]
+        pair = _both if word == "and" else _either
+        f = fns[-1]
+        for g in reversed(fns[:-1]):  # a and (b and c): the same short circuit as Python's
+            f = pair(g, f)
+        return "bool", f, None, False
 
     def _unaryop(self, node: ast.UnaryOp) -> tuple[Kind, Fn, Value, bool]:
         if isinstance(node.op, ast.Not):
@@ -581,6 +565,16 @@ class _Compiler:
             return v[slot]
         self.slot_of[read] = slot
         return kind_out, read, None, False
+
+
+def _both(a: TruthFn, b: TruthFn) -> TruthFn:
+    """``a and b`` (``b`` is not evaluated when ``a`` is false)."""
+    return lambda v: a(v) and b(v)
+
+
+def _either(a: TruthFn, b: TruthFn) -> TruthFn:
+    """``a or b`` (``b`` is not evaluated when ``a`` is true)."""
+    return lambda v: a(v) or b(v)
 
 
 def _as_truth(node: ast.AST, fn: Fn, const: Value, is_const: bool,

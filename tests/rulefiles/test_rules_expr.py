@@ -255,3 +255,19 @@ def test_big_arithmetic_is_bounded() -> None:
     # the largest product the bounds allow saturates to inf: floats do not grow
     assert run(" * ".join(["1e15"] * 30) + " > 0") is True
     assert run("hough.residual_m * 1e15 * 1e15 > 1e15", {"hough.residual_m": 1e15}) is True
+
+
+_FLAGS = ("hough.valid", "hough.ambiguous", "compass.disturbed", "landmarks.valid", "odometry.jump")
+
+
+@given(st.lists(st.tuples(st.sampled_from(_FLAGS), st.booleans() | st.none()), min_size=2,
+                max_size=5), st.sampled_from(("and", "or")))
+@settings(max_examples=60, deadline=None)
+def test_and_or_of_any_length_evaluate_as_python_does(
+        operands: list[tuple[str, bool | None]], word: str) -> None:
+    """A missing flag counts as false; the chain's value is Python's on the truths."""
+    values = dict(operands)
+    names = [name for name, _ in operands]
+    truths = [values[n] is True for n in names]
+    expected = all(truths) if word == "and" else any(truths)
+    assert run(f" {word} ".join(names), values) is expected
