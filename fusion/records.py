@@ -307,19 +307,21 @@ def _p_context(d: dict[str, Any], t: float, line: int) -> Record:
     return ContextRecord(t, values, line)
 
 
+def _name(d: dict[str, Any], key: str, record: str) -> str:
+    """The record's ``key``: a required, non-empty string."""
+    value = required(d, key, record)
+    if type(value) is not str or not value:
+        got = "an empty string" if value == "" else kind_of(value)
+        raise LineError(f"{record}.{key}", f"expected a non-empty string, got {got}")
+    return value
+
+
 def _p_image(d: dict[str, Any], t: float, line: int) -> Record:
-    path = required(d, "path", "image")
-    if type(path) is not str or not path:
-        got = "an empty string" if path == "" else kind_of(path)
-        raise LineError("image.path", f"expected a non-empty string, got {got}")
-    return ImageRecord(t, path, line)
+    return ImageRecord(t, _name(d, "path", "image"), line)
 
 
 def _p_event(d: dict[str, Any], t: float, line: int) -> Record:
-    kind = required(d, "kind", "event")
-    if type(kind) is not str or not kind:
-        got = "an empty string" if kind == "" else kind_of(kind)
-        raise LineError("event.kind", f"expected a non-empty string, got {got}")
+    kind = _name(d, "kind", "event")
     return EventRecord(t, kind, _scalar_values(d.get("values", {}), "event.values"), line)
 
 
