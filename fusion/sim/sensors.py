@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Generic, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -50,6 +51,32 @@ SOURCE_OUTLIER = 3
 
 _EMPTY2 = np.zeros((0, 2), dtype=np.float64)
 _DECIMALS = 4
+
+SpecT = TypeVar("SpecT", CameraSpec, LaserSpec, LandmarkSpec)
+
+
+class _MapSensor(Generic[SpecT]):
+    """A sensor that looks at the map (its walls hide what lies behind them).
+
+    Parameters
+    ----------
+    spec : CameraSpec, LaserSpec or LandmarkSpec
+        The sensor's section of the scenario.
+    field_map : FieldMap
+    rng : numpy.random.Generator
+        This sensor's own stream.
+    """
+
+    def __init__(self, spec: SpecT, field_map: FieldMap, rng: np.random.Generator) -> None:
+        self.spec: SpecT = spec
+        self.rng = rng
+        wall = field_map.seg_is_wall
+        self.wall_a = field_map.seg_start[wall]
+        self.wall_b = field_map.seg_end[wall]
+        self._prepare(field_map)
+
+    def _prepare(self, field_map: FieldMap) -> None:
+        """What the sensor computes once from the map, besides its walls."""
 """Range points are written to 0.1 mm (far below any sensor noise): smaller logs."""
 
 
@@ -117,7 +144,7 @@ class CameraFrame:
     pitch_error: float
 
 
-class Camera:
+class Camera(_MapSensor[CameraSpec]):
     """The camera-like range sensor.
 
     Ground points are sampled every ``spacing_m`` along the map's lines and wall bases
@@ -125,18 +152,10 @@ class Camera:
     kept when within the field of view and range and not occluded (by walls and other
     robots), projected through the camera's height with a per-frame pitch error and
     per-point pixel noise, thinned by ``dropout``, and mixed with outliers.
-
-    Parameters
-    ----------
-    spec : CameraSpec
-    field_map : FieldMap
-    rng : numpy.random.Generator
-        This sensor's own stream.
     """
 
-    def __init__(self, spec: CameraSpec, field_map: FieldMap, rng: np.random.Generator) -> None:
-        self.spec = spec
-        self.rng = rng
+    def _prepare(self, field_map: FieldMap) -> None:
+        spec = self.spec
         wall = field_map.seg_is_wall
         use = np.zeros(len(field_map.segments), dtype=bool)
         if spec.lines:
@@ -158,8 +177,6 @@ class Camera:
         self.s_a = za[self.s_seg]
         self.s_d = zd[self.s_seg]
         self.s_src = self.seg_src[self.s_seg]
-        self.wall_a = field_map.seg_start[wall]
-        self.wall_b = field_map.seg_end[wall]
         self.wall_e = self.wall_b - self.wall_a
         self.half_fov = math.radians(spec.fov_deg) / 2.0
         self.pix = math.radians(spec.pixel_sigma_deg)
@@ -283,30 +300,18 @@ class LaserScan:
     beam_angles: FloatArray
 
 
-class Laser:
+class Laser(_MapSensor[LaserSpec]):
     """A scanning laser at the robot's centre, ray cast against walls and other robots.
 
     Beam ``k`` of ``B`` points at ``-fov/2 + (k + 0.5) * fov / B`` in the base frame (for
     360 deg: every degree, starting half a step past the rear). A beam returns
     ``r + N(0, range_sigma_m)`` when the first surface it meets lies within
     ``[min_range_m, max_range_m]``; otherwise nothing.
-
-    Parameters
-    ----------
-    spec : LaserSpec
-    field_map : FieldMap
-    rng : numpy.random.Generator
-        This sensor's own stream.
     """
 
-    def __init__(self, spec: LaserSpec, field_map: FieldMap, rng: np.random.Generator) -> None:
-        self.spec = spec
-        self.rng = rng
-        fov = math.radians(spec.fov_deg)
-        self.angles = -fov / 2.0 + (np.arange(spec.beams) + 0.5) * fov / spec.beams
-        wall = field_map.seg_is_wall
-        self.wall_a = field_map.seg_start[wall]
-        self.wall_b = field_map.seg_end[wall]
+    def _prepare(self, field_map: FieldMap) -> None:
+        fov = math.radians(self.spec.fov_deg)
+        self.angles = -fov / 2.0 + (np.arange(self.spec.beams) + 0.5) * fov / self.spec.beams
 
     def observe(self, pose: FloatArray, centres: FloatArray, radii: FloatArray) -> LaserScan:
         """Take one scan from the true ``pose`` (shape (3,), field frame, metres/radians),
@@ -446,7 +451,7 @@ class Odometer:
 # --------------------------------------------------------------------------- landmarks
 
 
-class LandmarkDetector:
+class LandmarkDetector(_MapSensor[LandmarkSpec]):
     """Landmark detection by a camera at the robot's centre.
 
     A map landmark of a configured kind is seen when it lies within the field of view and
@@ -454,24 +459,13 @@ class LandmarkDetector:
     passes ``detection_prob``. It is reported with ``bearing + N(0, bearing_sigma)`` and,
     when ``range``, ``r + N(0, range_sigma_m + range_sigma_frac * r)``; with its ``id``,
     ``color`` and ``shape`` when so configured.
-
-    Parameters
-    ----------
-    spec : LandmarkSpec
-    field_map : FieldMap
-    rng : numpy.random.Generator
-        This sensor's own stream.
     """
 
-    def __init__(self, spec: LandmarkSpec, field_map: FieldMap, rng: np.random.Generator) -> None:
-        self.spec = spec
-        self.rng = rng
+    def _prepare(self, field_map: FieldMap) -> None:
+        spec = self.spec
         use = [i for i, lm in enumerate(field_map.landmarks) if lm.kind in spec.kinds]
         self.landmarks = tuple(field_map.landmarks[i] for i in use)
         self.pos = field_map.lm_position[use] if use else _EMPTY2
-        wall = field_map.seg_is_wall
-        self.wall_a = field_map.seg_start[wall]
-        self.wall_b = field_map.seg_end[wall]
         self.half_fov = math.radians(spec.fov_deg) / 2.0
         self.sigma_b = math.radians(spec.bearing_sigma_deg)
 

@@ -11,7 +11,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from fusion.errors import InputError
+from fusion.cli import main
+from fusion.errors import InputError, UsageError
 from fusion.geometry import relative
 from fusion.logio import RecordReader
 from fusion.sim.behaviour import Command
@@ -335,7 +336,9 @@ def test_cli_module(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert str(exc.value) == f"{bad}:1:1: map: missing key\n{bad}:1:1: duration_s: missing key\n" \
         f"{bad}:1:1: behaviour: missing key"
     args = parser.parse_args(["simulate", str(bad), "--out", str(out), "--seed", "-1"])
-    assert args.run(args) == 2
+    with pytest.raises(UsageError, match=r"^--seed must be >= 0$"):
+        args.run(args)
+    assert main(["simulate", str(bad), "--out", str(out), "--seed", "-1"]) == 2
     assert capsys.readouterr().err == "fusion simulate: error: --seed must be >= 0\n"
 
 
