@@ -16,7 +16,6 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -41,7 +40,6 @@ __all__ = [
     "ELLIPSE_SIGMAS",
     "TOPICS",
     "McapReplayWriter",
-    "McapState",
     "check_output",
     "ellipse",
     "lift_covariance",
@@ -85,27 +83,14 @@ class _Channel(Protocol):
     def log(self, message: Any, *, log_time: int | None = None) -> None: ...
 
 
-@dataclass(frozen=True, slots=True)
-class McapState:
-    """What the writer draws of one cycle's estimate: its time, pose and covariance, and
-    the estimates file's ``mode``, ``applied``, ``rules`` and ``lost``."""
-
-    t: float
-    pose: FloatArray
-    cov: FloatArray
-    mode: str
-    applied: tuple[str, ...]
-    rules: tuple[str, ...]
-    lost: bool = False
-
-
-def state_of(est: Estimate | EstimateRow) -> McapState:
-    """The :class:`McapState` of an engine's estimate or of an estimates file's line."""
-    if isinstance(est, Estimate):
-        return McapState(est.t, est.pose.to_array(), np.asarray(est.cov), est.mode.value,
-                         est.applied, est.rules, est.extra.get("lost") is True)
-    return McapState(est.t, np.asarray(est.pose), np.asarray(est.cov), est.mode,
-                     est.applied, est.rules, est.extra.get("lost") is True)
+def state_of(est: Estimate | EstimateRow) -> EstimateRow:
+    """What the writer draws of one cycle's estimate, as an estimates file's line: the
+    line itself, or an engine's estimate in that form (its time, pose, covariance,
+    ``mode``, ``applied``, ``rules`` and, in ``extra``, ``lost``)."""
+    if isinstance(est, EstimateRow):
+        return est
+    return EstimateRow(est.t, est.pose.to_array(), np.asarray(est.cov), est.mode.value,
+                       est.applied, est.rules, est.extra)
 
 
 def check_output(out: str | Path, inputs: Sequence[str | Path | None]) -> None:
@@ -193,7 +178,7 @@ class McapReplayWriter(Closing):
 
     # ------------------------------------------------------------------ one cycle
 
-    def write_cycle(self, cycle: Cycle, state: McapState | None = None,
+    def write_cycle(self, cycle: Cycle, state: EstimateRow | None = None,
                     trace: Mapping[str, Any] | None = None) -> None:
         """Write one cycle: the map (first cycle only), the estimate and ``/tf``, the
         cycle's ground truth, range points and landmark sightings, and the decision and
@@ -267,7 +252,7 @@ class McapReplayWriter(Closing):
         self._log(topic, m.PoseInFrame(timestamp=self._stamp(t), frame_id=FIELD,
                                        pose=self._pose_msg(pose.x, pose.y, pose.theta)), t)
 
-    def _write_estimate(self, s: McapState) -> None:
+    def _write_estimate(self, s: EstimateRow) -> None:
         m = self._fx.messages
         x, y, theta = (float(v) for v in s.pose)
         pose = self._pose_msg(x, y, theta)
@@ -335,14 +320,14 @@ class McapReplayWriter(Closing):
             self._log("/reports", m.Log(timestamp=self._stamp(t), level=level, message=text,
                                         name=str(name)), t)
 
-    def _write_decision(self, t: float, s: McapState | None,
+    def _write_decision(self, t: float, s: EstimateRow | None,
                         trace: Mapping[str, Any] | None) -> None:
         m = self._fx.messages
         tr: Mapping[str, Any] = trace or {}
         mode = s.mode if s is not None else str(tr.get("mode", tr.get("strategy", "?")))
         applied = s.applied if s is not None else tuple(tr.get("applied") or ())
         rules = s.rules if s is not None else tuple(tr.get("rules") or tr.get("fired") or ())
-        lost = s.lost if s is not None else bool(tr.get("lost"))
+        lost = s.extra.get("lost") is True if s is not None else bool(tr.get("lost"))
         parts = [f"mode {mode}"]
         changed = self._last_mode is not None and mode != self._last_mode
         if changed:

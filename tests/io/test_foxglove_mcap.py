@@ -18,7 +18,8 @@ from mcap_protobuf.decoder import DecoderFactory
 from paths import ROOT
 
 from fusion.cli import main
-from fusion.foxglove_mcap import ELLIPSE_SIGMAS, TOPICS, ellipse, lift_covariance
+from fusion.foxglove_mcap import ELLIPSE_SIGMAS, TOPICS, ellipse, lift_covariance, state_of
+from fusion.types import Estimate, Mode, Pose
 
 F2000 = str(ROOT / "configs" / "maps" / "robocup-f2000-1999.yaml")
 CYCLES = 6
@@ -222,3 +223,16 @@ def test_a_failed_run_leaves_no_mcap_file(tmp_path: Path) -> None:
     assert main(["run", "--map", F2000, "--log", str(tmp_path / "missing.jsonl"),
                  "--out", str(tmp_path / "e.jsonl"), "--mcap", str(out), "--quiet"]) == 1
     assert not out.exists()
+
+
+def test_an_engine_estimate_is_drawn_as_its_estimates_line() -> None:
+    cov = np.diag([0.01, 0.02, 0.003])
+    est = Estimate(2.5, Pose(1.0, -2.0, 0.5), cov, Mode.ACTIVE, ("hough",), ("relocalize",),
+                   {"lost": True})
+    row = state_of(est)
+    assert (row.t, row.mode, row.applied, row.rules) == (2.5, "active", ("hough",),
+                                                         ("relocalize",))
+    assert row.pose.tolist() == [1.0, -2.0, 0.5]
+    assert np.array_equal(row.cov, cov)
+    assert row.extra["lost"] is True
+    assert state_of(row) is row
