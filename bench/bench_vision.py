@@ -27,7 +27,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:  # pragma: no cover - when run as a script
     sys.path.insert(0, str(ROOT))
 
-from fusion.geometry import transform_points  # noqa: E402
+from fusion.geometry import point_segment_distance, transform_points  # noqa: E402
 from fusion.maps import load_map  # noqa: E402
 from fusion.types import FieldMap  # noqa: E402
 from fusion.vision.calib import (  # noqa: E402
@@ -50,14 +50,6 @@ MAPS = {"robocup-f2000-1999": 0.125, "spl-2020": 0.05}  # map -> rendered line w
 
 def _verdict(ok: bool) -> str:
     return "PASS" if ok else "FAIL"
-
-
-def _seg_distance(points: np.ndarray, fm: FieldMap) -> np.ndarray:
-    a, b = fm.seg_start, fm.seg_end
-    d = b - a
-    t = ((points[:, None, :] - a) * d).sum(-1) / (d * d).sum(-1)
-    q = a + np.clip(t, 0.0, 1.0)[..., None] * d
-    return np.asarray(np.linalg.norm(points[:, None, :] - q, axis=-1).min(axis=1))
 
 
 def _poses(fm: FieldMap, n: int, rng: np.random.Generator) -> list[tuple[float, float, float]]:
@@ -87,7 +79,8 @@ def bench_accuracy_and_speed(cam: Camera) -> list[np.ndarray]:
             near = np.hypot(pts[:, 0], pts[:, 1]) <= 3.0
             counts.append(int(near.sum()))
             if near.any():
-                errs.append(_seg_distance(transform_points(pose, pts[near]), fm))
+                errs.append(point_segment_distance(transform_points(pose, pts[near]), fm.seg_start,
+                                                   fm.seg_end).min(axis=1))
         e = np.concatenate(errs) if errs else np.array([np.inf])
         med = float(np.median(e))
         print(f"  {name} (lines {width * 100:.1f} cm, 8 poses, noise 6, one robot): "

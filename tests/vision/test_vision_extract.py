@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from paths import ROOT
 
-from fusion.geometry import transform_points
+from fusion.geometry import point_segment_distance, transform_points
 from fusion.types import FieldMap, ImageRecord, Segment
 from fusion.vision.calib import calibrate_colors
 from fusion.vision.camera import Camera, ColorClass
@@ -51,14 +51,6 @@ def f2000() -> FieldMap:
     return FieldMap("f2000-test", segs)
 
 
-def seg_distance(points: np.ndarray, fm: FieldMap) -> np.ndarray:
-    a, b = fm.seg_start, fm.seg_end
-    d = b - a
-    t = ((points[:, None, :] - a) * d).sum(-1) / (d * d).sum(-1)
-    q = a + np.clip(t, 0.0, 1.0)[..., None] * d
-    return np.asarray(np.linalg.norm(points[:, None, :] - q, axis=-1).min(axis=1))
-
-
 def test_rendered_field_points_lie_on_the_map() -> None:
     cam, fm = camera(), f2000()
     pose = (-1.5, 0.3, 0.4)
@@ -66,7 +58,7 @@ def test_rendered_field_points_lie_on_the_map() -> None:
                        rng=np.random.default_rng(3))
     pts = image_to_points(img, cam)
     assert len(pts) > 300
-    d = seg_distance(transform_points(pose, pts), fm)
+    d = point_segment_distance(transform_points(pose, pts), fm.seg_start, fm.seg_end).min(axis=1)
     near = np.hypot(pts[:, 0], pts[:, 1]) < 3.0
     assert near.sum() > 200
     assert float(np.median(d[near])) < 0.01
