@@ -8,11 +8,12 @@ columns 1-based, and ``key`` a dotted path such as ``segments[3].start``.
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
+from typing import TypeVar
 
-__all__ = ["InputError", "Problem", "UsageError", "format_key", "reading"]
+__all__ = ["InputError", "Problem", "UsageError", "format_key", "problems_of", "reading"]
 
 
 def format_key(path: Sequence[str | int]) -> str:
@@ -76,6 +77,19 @@ class InputError(Exception):
 class UsageError(Exception):
     """A bad command-line value that is not a file (an unknown policy name, a malformed
     ``--guess``). The CLI prints ``fusion COMMAND: error: MESSAGE`` and exits with 2."""
+
+
+P = TypeVar("P")
+
+
+def problems_of(load: Callable[[P], object], path: P) -> list[Problem]:
+    """Every problem ``load(path)`` finds (the :class:`InputError` it raises), in its
+    order; empty when the file loads: a loader as a checker (``fusion check``)."""
+    try:
+        load(path)
+    except InputError as exc:
+        return list(exc.problems)
+    return []
 
 
 @contextmanager

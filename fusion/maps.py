@@ -39,7 +39,7 @@ from pydantic import (
     model_validator,
 )
 
-from fusion.errors import InputError, Problem
+from fusion.errors import InputError, Problem, problems_of
 from fusion.types import FieldMap, Landmark, LandmarkKind, Segment, SegmentKind
 from fusion.yamlio import MAP_LIMITS, Located, load_yaml, load_yaml_text, validate
 
@@ -386,11 +386,7 @@ def load_map(path: str | Path) -> FieldMap:
 
 def check_map(path: str | Path) -> list[Problem]:
     """Every problem of the map file at ``path``, in line order; empty when it is valid."""
-    try:
-        load_map(path)
-    except InputError as err:
-        return list(err.problems)
-    return []
+    return problems_of(load_map, path)
 
 
 # --------------------------------------------------------------------------- writing

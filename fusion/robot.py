@@ -29,7 +29,7 @@ from typing import Any, cast
 
 from pydantic import BaseModel, ConfigDict, Field, create_model
 
-from fusion.errors import InputError, Problem
+from fusion.errors import InputError, Problem, problems_of
 from fusion.types import FieldMap
 from fusion.yamlio import Located, load_yaml, validate
 from localizers.base import Localizer, LocalizerBackend, LocalizerConfig
@@ -227,11 +227,7 @@ def load_robot(path: str | Path) -> RobotConfig:
 
 def check_robot(path: str | Path) -> list[Problem]:
     """The problems of a robot file, empty when it is valid (for ``fusion check``)."""
-    try:
-        load_robot(path)
-    except InputError as exc:
-        return list(exc.problems)
-    return []
+    return problems_of(load_robot, path)
 
 
 def build_localizers(robot: RobotConfig, field_map: FieldMap) -> dict[str, Localizer]:

@@ -20,7 +20,7 @@ from typing import Any
 import yaml
 
 from fusion.commands.common import add_command
-from fusion.errors import InputError, Problem
+from fusion.errors import InputError, Problem, problems_of
 from fusion.maps import check_map
 from fusion.outputs import quiet_broken_pipe
 from fusion.robot import RobotConfig, check_robot, default_robot_path, load_robot
@@ -36,11 +36,7 @@ Checker = Callable[[str, RobotConfig | None], list[Problem]]
 def _problems_of(load: Callable[[str], object]) -> Checker:
     """A checker from a loader that raises :class:`InputError` with every problem."""
     def check(path: str, robot: RobotConfig | None) -> list[Problem]:
-        try:
-            load(path)
-        except InputError as exc:
-            return list(exc.problems)
-        return []
+        return problems_of(load, path)
     return check
 
 

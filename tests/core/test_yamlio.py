@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 from pydantic import BaseModel, ConfigDict
 
-from fusion.errors import InputError, Problem, format_key
+from fusion.errors import InputError, Problem, format_key, problems_of
 from fusion.yamlio import load_yaml, load_yaml_text, validate
 
 
@@ -177,3 +177,18 @@ def test_reading_names_the_file_for_every_kind_of_failure(tmp_path: Path) -> Non
         with pytest.raises(InputError) as err, reading(name):
             call()
         assert str(err.value) == f"{name}:0:0: (file): {message}"
+
+
+def test_problems_of_a_loader_are_its_errors_problems_in_order() -> None:
+    two = [Problem("f.yaml", 3, 1, "a", "first"), Problem("f.yaml", 1, 2, "b", "second")]
+
+    def bad(path: str) -> object:
+        raise InputError(two)
+
+    def other(path: str) -> object:
+        raise ValueError(path)  # not an input error: a bug, not a problem of the file
+
+    assert problems_of(bad, "f.yaml") == two
+    assert problems_of(lambda path: None, "f.yaml") == []
+    with pytest.raises(ValueError, match=r"^f\.yaml$"):
+        problems_of(other, "f.yaml")
