@@ -192,9 +192,18 @@ class RosbagReader:
                     + " or ".join(_ACCEPTED[role]),
                 )
             role_of[topic] = role
+        started = False
+        for r in self._in_time_order(reader, role_of):
+            if not started:
+                started = True
+                yield self._context(r.t)
+            self.stats.written[r.type] += 1
+            yield r
+
+    def _in_time_order(self, reader: Any, role_of: dict[str, str]) -> Iterator[Record]:
+        """The converted records of the wanted topics, through the reorder buffer."""
         conns = [c for c in reader.connections if c.topic in role_of]
         buf: ReorderBuffer[tuple[int, Record]] = ReorderBuffer(self.options.reorder_window)
-        started = False
         for conn, bag_ns, raw in reader.messages(connections=conns):
             self.stats.read += 1
             index = self.stats.read
@@ -214,18 +223,8 @@ class RosbagReader:
                             f"than {buf.released_t:.6f}, already written: skipped")
                 )
                 continue
-            for _, (_, r) in buf.pop_ready():
-                if not started:
-                    started = True
-                    yield self._context(r.t)
-                self.stats.written[r.type] += 1
-                yield r
-        for _, (_, r) in buf.drain():
-            if not started:
-                started = True
-                yield self._context(r.t)
-            self.stats.written[r.type] += 1
-            yield r
+            yield from (r for _, (_, r) in buf.pop_ready())
+        yield from (r for _, (_, r) in buf.drain())
 
     def _context(self, t: float) -> ContextRecord:
         self.stats.written["context"] += 1
