@@ -14,7 +14,7 @@ The compiled :class:`RuleSet` is immutable; :class:`rules.interpreter.Interprete
 
 from __future__ import annotations
 
-from collections.abc import Collection, Mapping
+from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -278,6 +278,14 @@ def _check_localizer(chk: _Checker, path: KeyPath, name: str, locs: frozenset[st
     return False
 
 
+def _known(chk: _Checker, path: KeyPath, names: Sequence[str],
+           locs: frozenset[str]) -> frozenset[str]:
+    """The localizers of a ``use`` or ``ignore`` list at ``path``; an unknown one is a
+    problem, and left out."""
+    return frozenset(u for j, u in enumerate(names)
+                     if _check_localizer(chk, (*path, j), u, locs, False))
+
+
 def _merge_layers(chk: _Checker, path: KeyPath, merge: Mapping[str, MergeModel],
                   locs: frozenset[str]) -> tuple[MergeLayer, ...]:
     layers: list[MergeLayer] = []
@@ -368,10 +376,8 @@ def _rule(chk: _Checker, i: int, r: RuleModel, schema: Schema, slots: Slots,
     when = _compile(chk, (*path, "when"), r.when, schema, slots, "bool")
     then = r.then
     tp: KeyPath = (*path, "then")
-    use = frozenset(u for j, u in enumerate(then.use)
-                    if _check_localizer(chk, (*tp, "use", j), u, locs, False))
-    ignore = frozenset(u for j, u in enumerate(then.ignore)
-                       if _check_localizer(chk, (*tp, "ignore", j), u, locs, False))
+    use = _known(chk, (*tp, "use"), then.use, locs)
+    ignore = _known(chk, (*tp, "ignore"), then.ignore, locs)
     merge = _merge_layers(chk, (*tp, "merge"), then.merge, locs)
     gates = _gate_layers(chk, (*tp, "gates"), then.gates, locs, schema, slots)
     if when is None:
@@ -405,10 +411,8 @@ def _build(doc: Located, text: str, schema: Schema) -> tuple[RuleSet | None, lis
     if defaults is not None:
         dp: KeyPath = ("defaults",)
         if defaults.use != "all":
-            d_use = frozenset(u for j, u in enumerate(defaults.use)
-                              if _check_localizer(chk, (*dp, "use", j), u, locs, False))
-        d_ignore = frozenset(u for j, u in enumerate(defaults.ignore)
-                             if _check_localizer(chk, (*dp, "ignore", j), u, locs, False))
+            d_use = _known(chk, (*dp, "use"), defaults.use, locs)
+        d_ignore = _known(chk, (*dp, "ignore"), defaults.ignore, locs)
         d_merge = _merge_layers(chk, (*dp, "merge"), defaults.merge, locs)
         d_gates = _gate_layers(chk, (*dp, "gates"), defaults.gates, locs, schema, slots)
 
