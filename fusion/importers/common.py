@@ -34,6 +34,7 @@ __all__ = [
     "ReorderBuffer",
     "SyntheticOdometry",
     "SyntheticOdometryModel",
+    "synthetic_context",
     "write_log",
 ]
 
@@ -155,11 +156,13 @@ class SyntheticOdometryModel:
 
     def context_values(self) -> dict[str, ContextValue]:
         """The ``context`` record values that say the odometry is synthetic."""
-        return {
-            "odometry": "synthetic",
-            "odometry_model": self.describe(),
-            "odometry_seed": self.seed,
-        }
+        return synthetic_context(self.describe(), self.seed)
+
+
+def synthetic_context(model: str, seed: int) -> dict[str, ContextValue]:
+    """The ``context`` record values of every synthetic odometry: that it is synthetic,
+    its model (one line) and its seed."""
+    return {"odometry": "synthetic", "odometry_model": model, "odometry_seed": seed}
 
 
 class SyntheticOdometry:

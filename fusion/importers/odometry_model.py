@@ -49,7 +49,7 @@ from fusion.types import (
     Record,
 )
 
-from .common import ImportStats
+from .common import ImportStats, synthetic_context
 
 __all__ = ["DriftModel", "ModelOdometry", "OdometryDraw", "draw_odometry"]
 
@@ -129,9 +129,7 @@ class OdometryDraw:
     def context_values(self) -> dict[str, ContextValue]:
         """The ``context`` record values that say what the odometry is."""
         return {
-            "odometry": "synthetic",
-            "odometry_model": self.describe(),
-            "odometry_seed": self.model.seed,
+            **synthetic_context(self.describe(), self.model.seed),
             "odometry_scale_error": self.scale,
             "odometry_rotation_scale_error": self.rotation_scale,
             "odometry_drift_rad_per_m": self.drift_per_m,
