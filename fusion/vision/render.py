@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from fusion.geometry import point_segment_distance
 from fusion.types import FieldMap, FloatArray
 from fusion.vision.camera import Camera
 
@@ -67,17 +68,6 @@ class RobotObstacle:
 
 def _cross(ax: FloatArray, ay: FloatArray, bx: FloatArray, by: FloatArray) -> FloatArray:
     return np.asarray(ax * by - ay * bx, dtype=np.float64)
-
-
-def _segment_distance(px: FloatArray, py: FloatArray, a: FloatArray, b: FloatArray) -> FloatArray:
-    """Distance of points (N,) to segments (M, 2) -> (N, M)."""
-    d = b - a
-    len2 = np.maximum(np.sum(d * d, axis=1), 1e-18)
-    t = ((px[:, None] - a[:, 0]) * d[:, 0] + (py[:, None] - a[:, 1]) * d[:, 1]) / len2
-    t = np.clip(t, 0.0, 1.0)
-    qx = a[:, 0] + t * d[:, 0]
-    qy = a[:, 1] + t * d[:, 1]
-    return np.asarray(np.hypot(px[:, None] - qx, py[:, None] - qy), dtype=np.float64)
 
 
 def render_field(
@@ -202,8 +192,8 @@ def render_field(
     ground[on_carpet] = pal.field
     lines = ~field_map.seg_is_wall
     if np.any(lines) and len(gx):
-        dist = _segment_distance(
-            gx, gy, field_map.seg_start[lines], field_map.seg_end[lines]
+        dist = point_segment_distance(
+            np.column_stack([gx, gy]), field_map.seg_start[lines], field_map.seg_end[lines]
         ).min(axis=1)
         ground[dist <= 0.5 * line_width_m] = pal.line
     out[g] = ground
