@@ -351,7 +351,8 @@ class RecordReader(Closing, Iterator[Record]):
 
 
 class CycleReader(Closing, Iterator[Cycle]):
-    """The control cycles of a log, streamed. Made by :func:`read_cycles`; see there.
+    """The control cycles of a log, streamed, grouped from the records of a
+    :class:`RecordReader` (which it closes). Made by :func:`read_cycles`; see there.
 
     Attributes
     ----------
@@ -361,14 +362,8 @@ class CycleReader(Closing, Iterator[Cycle]):
         Counts of what was read and skipped; complete once iteration has ended.
     """
 
-    def __init__(
-        self,
-        source: Source,
-        *,
-        strict: bool = False,
-        on_warning: Callable[[LogWarning], None] | None = None,
-    ) -> None:
-        self._records = RecordReader(source, strict=strict, on_warning=on_warning)
+    def __init__(self, records: RecordReader) -> None:
+        self._records = records
         self.file = self._records.file
         self.stats = self._records.stats
         self._gen = self._run()
@@ -445,7 +440,7 @@ def read_cycles(
         gzip (when named ``.gz``), or, with ``strict``, for the first bad line:
         ``file:line:col: key: message`` (``col`` is the JSON error column, else 0).
     """
-    return CycleReader(path_or_stream, strict=strict, on_warning=on_warning)
+    return CycleReader(RecordReader(path_or_stream, strict=strict, on_warning=on_warning))
 
 
 def read_records(
