@@ -179,6 +179,26 @@ def vote_peaks_kernel(
 
 
 @_jit
+def _sort_by(key: Any, values: Any) -> None:
+    """Sort ``key`` (distinct int64) ascending and ``values`` with it, in place: a Shell
+    sort, which compiles in a fraction of the time of numba's ``np.argsort``."""
+    n = key.shape[0]
+    gap = n // 2
+    while gap > 0:
+        for i in range(gap, n):
+            k = key[i]
+            v = values[i]
+            j = i
+            while j >= gap and key[j - gap] > k:
+                key[j] = key[j - gap]
+                values[j] = values[j - gap]
+                j -= gap
+            key[j] = k
+            values[j] = v
+        gap //= 2
+
+
+@_jit
 def _peaks_of(
     votes: Any,
     cand: Any,
@@ -230,7 +250,8 @@ def _peaks_of(
         if ok:
             if npk == cap:
                 grown = np.empty(2 * cap, dtype=np.int64)
-                grown[:npk] = pk[:npk]
+                for i in range(npk):
+                    grown[i] = pk[i]
                 pk = grown
                 cap *= 2
             pk[npk] = flat
@@ -240,7 +261,7 @@ def _peaks_of(
     key = np.empty(npk, dtype=np.int64)
     for i in range(npk):
         key[i] = -np.int64(votes[pk[i] // R, pk[i] % R]) * total + pk[i]
-    pk = pk[np.argsort(key)]
+    _sort_by(key, pk)
     keep = np.ones(npk, dtype=np.bool_)
     if npk > 1 and (radius_theta > 1 or radius_rho > 1):
         for j in range(1, npk):

@@ -144,9 +144,10 @@ def _match(ref: Any, lines: Any, points: Any, pose: Any, pc: Any, visible: Any, 
     for c in range(G):
         if col_gated[c]:
             wanted[cand[c]] = True
+    # sorting and np.unique are replaced by masks over the reference lines (the order of
+    # the segments does not matter; numba compiles its sorts for seconds)
     segs_l = [s for s in range(S) if visible[s] and wanted[seg_line[s]]]
-    segs = np.array(segs_l, dtype=np.int64) if len(segs_l) > 0 else e_i
-    sel = segs[np.argsort(seg_line[segs], kind="mergesort")]
+    sel = np.array(segs_l, dtype=np.int64) if len(segs_l) > 0 else e_i
     N = points.shape[0]
     used_mask = np.zeros(N, dtype=np.bool_)
     for k in range(K):
@@ -159,7 +160,10 @@ def _match(ref: Any, lines: Any, points: Any, pose: Any, pc: Any, visible: Any, 
         pf = _transform(pose, points[used])
         M = used.shape[0]
         # one column per distinct reference line of ``sel`` (ascending)
-        gl = np.unique(seg_line[sel])
+        has_line = np.zeros(G_all, dtype=np.bool_)
+        for q in range(sel.shape[0]):
+            has_line[seg_line[sel[q]]] = True
+        gl = np.flatnonzero(has_line)
         col_of = np.full(G_all, -1, dtype=np.int64)
         for q in range(gl.shape[0]):
             col_of[gl[q]] = q
@@ -202,11 +206,12 @@ def _match(ref: Any, lines: Any, points: Any, pose: Any, pc: Any, visible: Any, 
             ref_l.append(best)
     if len(obs_l) == 0:
         return e_i, e_i.copy(), e_b
-    obs = np.array(obs_l, dtype=np.int64)
-    refs = np.array(ref_l, dtype=np.int64)
-    order = np.argsort(refs, kind="mergesort")
-    obs = obs[order]
-    refs = refs[order]
+    # by reference (each taken once): a pass over the columns instead of a sort
+    scan_of = np.full(G, -1, dtype=np.int64)
+    for q in range(len(obs_l)):
+        scan_of[ref_l[q]] = obs_l[q]
+    refs = np.flatnonzero(taken)
+    obs = scan_of[refs]
     fl_out = np.empty(obs.shape[0], dtype=np.bool_)
     for q in range(obs.shape[0]):
         fl_out[q] = flip[obs[q], refs[q]]
