@@ -202,7 +202,7 @@ def _both_kinds() -> list[LandmarkKind]:
     return ["goal_post", "corner"]
 
 
-class LandmarkSpec(_Model):
+class LandmarkSpec(_RangeSensor):
     """Landmark detection (goal posts, corners) by a camera."""
 
     rate_hz: PositiveFloat = 5.0

@@ -106,7 +106,7 @@ duration_s: -1
 behaviour: {kind: waypoints}
 sensors:
   laser: {beams: 0, min_range_m: 2, max_range_m: 1}
-  landmarks: {kinds: [tree]}
+  landmarks: {kinds: [tree], min_range_m: 3, max_range_m: 3}
 odometry: {scale_trans: 0.7}
 events:
   - {kind: kidnap, t: 2, to: {x: 1}}
@@ -118,6 +118,7 @@ events:
         "6:11: sensors.laser.beams: Input should be greater than or equal to 1",
         "6:37: sensors.laser.max_range_m: must be larger than min_range_m (2)",
         "7:23: sensors.landmarks.kinds[0]: Input should be 'goal_post' or 'corner', got 'tree'",
+        "7:46: sensors.landmarks.max_range_m: must be larger than min_range_m (3)",
         "8:12: odometry.scale_trans: Input should be less than 0.5",
         "10:26: events[0].to.y: missing key",
         "11:25: events[1].displacement_m: Input should be less than or equal to 3",
