@@ -37,7 +37,8 @@ def main() -> None:
         res = build_map(records, name=log)
         seconds = time.perf_counter() - start
         cov = res.coverage
-        assert cov is not None and res.tolerance is not None
+        assert cov is not None
+        assert res.tolerance is not None
         length = np.array([s.length for s in res.field_map.segments])
         save_preview(res, ROOT / "docs" / "img" / f"mapbuild-{log}.png", dpi=60)
         print(f"| {log} | {res.scans_used} | {len(length)} | {int((length >= 1.0).sum())} | "
