@@ -103,7 +103,8 @@ def _engine(field_map: FieldMap, robot: RobotConfig, decider: Decider,
     if kinds is not None:
         keep = {s.name for s in robot.localizers if s.kind in kinds}
         locs = {n: loc for n, loc in locs.items() if n in keep}
-    return Engine(field_map, locs, decider, EngineOptions(alpha=robot.motion_model()))
+    return Engine(field_map, locs, decider, EngineOptions(alpha=robot.motion_model(),
+                                                          noise=robot.noise_params()))
 
 
 def make_policy(spec: str | None, field_map: FieldMap,

@@ -33,7 +33,7 @@ from fusion.errors import InputError, Problem, problems_of
 from fusion.types import FieldMap
 from fusion.yamlio import Located, load_yaml, validate
 from localizers.base import Localizer, LocalizerBackend, LocalizerConfig
-from localizers.motion import FourAlpha
+from localizers.motion import FourAlpha, NoiseScaleParams
 from localizers.odometry import OdometryConfig
 from localizers.registry import RegistryError, UnknownKindError, get_backend
 
@@ -104,6 +104,10 @@ class RobotConfig:
     def motion_model(self) -> FourAlpha:
         """The four-alpha model the engine predicts with."""
         return self.odometry.motion_model()
+
+    def noise_params(self) -> NoiseScaleParams:
+        """How the engine learns a scale of :meth:`motion_model`'s alphas."""
+        return self.odometry.learn_noise.params()
 
     def names(self) -> list[str]:
         """The localizer names, in file order."""

@@ -24,7 +24,8 @@ import numpy as np
 from fusion.geometry import compose, wrap_angle
 from fusion.types import FloatArray
 
-__all__ = ["FourAlpha", "decompose", "increment_cov", "linearize", "noise_terms", "predict"]
+__all__ = ["FourAlpha", "NoiseScaleParams", "decompose", "increment_cov", "linearize",
+           "noise_terms", "predict"]
 
 _EPS_TRANS = 1e-9
 _F8 = np.dtype(np.float64)
@@ -50,6 +51,30 @@ class FourAlpha:
     a2: float = 0.0005
     a3: float = 0.01
     a4: float = 0.0001
+
+
+@dataclass(frozen=True, slots=True)
+class NoiseScaleParams:
+    """How the engine learns one scale of the four alphas from the fixes
+    (:mod:`fusion.engine.noise_scale`; the robot file's ``odometry.learn_noise``).
+
+    Attributes
+    ----------
+    enabled : bool
+        Learn the scale (otherwise the alphas are used as they are).
+    min_scale, max_scale : float
+        Bounds of the scale.
+    prior_fixes : float
+        The weight of the robot file's alphas (scale 1), in fixes.
+    memory_fixes : float
+        The forgetting's time constant, in fixes.
+    """
+
+    enabled: bool = False
+    min_scale: float = 0.05
+    max_scale: float = 4.0
+    prior_fixes: float = 5.0
+    memory_fixes: float = 200.0
 
 
 def decompose(u: FloatArray) -> tuple[float, float, float]:

@@ -31,7 +31,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from fusion.geometry import relative
 from fusion.types import FloatArray, QualityValue, Report, ReportStatus, read_only
 from localizers.base import LocalizerConfig, LocalizerInput, backend_entry
-from localizers.motion import FourAlpha, OdometryIncrement, increment_cov
+from localizers.motion import FourAlpha, NoiseScaleParams, OdometryIncrement, increment_cov
 from localizers.odometry_calib import CalibrationPrior, CalibrationState, SelfCalibration
 
 __all__ = [
@@ -102,6 +102,26 @@ class SelfCalibrateConfig(BaseModel):
     max_segment_s: float = Field(default=1.0, gt=0.0)
 
 
+class LearnNoiseConfig(BaseModel):
+    """One scale of the four alphas learned by the engine from the fixes' innovations
+    (:mod:`fusion.engine.noise_scale`). ``enabled``: learn it (off: the alphas as
+    written); ``min_scale``, ``max_scale``: its bounds; ``prior_fixes``: the alphas'
+    weight, in fixes; ``memory_fixes``: the forgetting's time constant, in fixes."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
+
+    enabled: bool = False
+    min_scale: float = Field(default=0.05, gt=0.0, le=1.0)
+    max_scale: float = Field(default=4.0, ge=1.0)
+    prior_fixes: float = Field(default=5.0, gt=0.0)
+    memory_fixes: float = Field(default=200.0, gt=1.0)
+
+    def params(self) -> NoiseScaleParams:
+        """The engine's parameters these describe."""
+        return NoiseScaleParams(self.enabled, self.min_scale, self.max_scale,
+                                self.prior_fixes, self.memory_fixes)
+
+
 class OdometryConfig(LocalizerConfig):
     """Configuration of the odometry localizer (and the robot's odometry error model).
 
@@ -120,6 +140,8 @@ class OdometryConfig(LocalizerConfig):
         The odometry's systematic error at the start (applied to every increment).
     self_calibrate : SelfCalibrateConfig
         Whether and how it is estimated online.
+    learn_noise : LearnNoiseConfig
+        Whether the engine learns a scale of the four alphas from the fixes.
     """
 
     a1: float = Field(default=_DEFAULT.a1, ge=0.0)
@@ -132,6 +154,7 @@ class OdometryConfig(LocalizerConfig):
     jump_margin_deg: float = Field(default=5.0, ge=0.0)
     systematic: SystematicConfig = SystematicConfig()
     self_calibrate: SelfCalibrateConfig = SelfCalibrateConfig()
+    learn_noise: LearnNoiseConfig = LearnNoiseConfig()
 
     def calibration_prior(self) -> CalibrationPrior:
         """The estimator's prior and constants these parameters describe."""

@@ -31,6 +31,7 @@ from fusion.engine.hypotheses import (
     merge_duplicates,
 )
 from fusion.engine.info import Contradiction, StepInfo, StepTiming
+from fusion.engine.noise_scale import NoiseScale
 from fusion.engine.options import Decider, EngineOptions
 from fusion.engine.usual import UsualFraction
 from fusion.geometry import compose, wrap_angle
@@ -109,6 +110,7 @@ class Engine:
                           if not isinstance(loc, MotionSource)]
         self.ekf = PoseEKF(self.options.alpha)
         o = self.options
+        self._noise = NoiseScale(o.noise, o.alpha) if o.noise.enabled else None
         self._process_noise = np.diag([o.process_sigma_m**2, o.process_sigma_m**2,
                                        math.radians(o.process_sigma_deg) ** 2])
         self.track = OdometryTrack()
@@ -239,6 +241,9 @@ class Engine:
         # per localizer: how much of its data the map usually explains on this log
         self.usual: dict[str, UsualFraction] = {}
         self.ekf.reset(np.zeros(3), UNKNOWN_COV)
+        if self._noise is not None:
+            self._noise.reset()
+            self.ekf.alpha = self._noise.alpha()
         if initial_pose is not None:
             c = DEFAULT_INITIAL_COV if cov is None else np.asarray(cov, dtype=np.float64)
             self._pending_initial = (initial_pose, c)
@@ -452,6 +457,9 @@ class Engine:
             # odometry of huge values (a sum that overflows): the motion is unknown, not
             # applied; the estimate stays finite
             u, extra_cov = np.zeros(3), None
+        if self._noise is not None:
+            self._noise.predicted(self.ekf.mean, u)
+            self.info.noise_scale = self._noise.scale
         self.ekf.predict(u)
         if shown is not None:
             self.held = minus(self.ekf.mean, compose(shown, u))
@@ -505,6 +513,8 @@ class Engine:
         self.hypotheses.clear()
         self.held = None  # a new pose is shown as it is
         self.mode = Mode.PASSIVE
+        if self._noise is not None:
+            self._noise.restart()
         if self._odometry is not None:
             self._odometry.fix_accepted(t)
 
@@ -629,6 +639,9 @@ class Engine:
         refused_absolute = False
         accepted_absolute = False
         before = self.ekf.mean  # the odometry learns its systematic error from the change
+        # the odometry's random error is learnt from the first fix of the cycle (the prior
+        # of the others is its posterior)
+        learn = self._noise is not None and self.known and not self.lost
         for name in self._absolute:
             rep = reports.get(name)
             if rep is None or not rep.valid:
@@ -643,8 +656,14 @@ class Engine:
             if not gate.quality_ok:
                 info.refused[name] = "min_quality not met"
                 continue
+            sample = None
+            if learn and self._noise is not None:
+                sample = self._noise.sample(self.ekf.mean, self.ekf.cov, c)
+                learn = False
             outcome = gate_and_merge(self.ekf, self.pending, GateInput(name, rep, c, spec, gate),
                                      self.options, info)
+            if sample is not None and self._noise is not None and outcome != "pending":
+                self._noise.observe(sample)
             if outcome == "applied":
                 accepted_absolute = True
             elif outcome == "refused" and disagrees(rep, self.ekf.mean, self.options):
@@ -680,6 +699,9 @@ class Engine:
                         f"{self.options.gross_count}), last {describe(c_gross)}")
         if accepted_absolute:
             self.refusals = 0
+            if self._noise is not None:
+                self._noise.restart()
+                self.ekf.alpha = self._noise.alpha()
             if self._odometry is not None:
                 after = self.ekf.mean
                 self._odometry.fix_accepted(t, np.array(

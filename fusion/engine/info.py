@@ -93,7 +93,9 @@ class StepInfo:
     lost); ``known`` is false while the pose is searched globally (no initial pose yet,
     or the rules asked for active), with ``unknown_since`` and ``unknown_cause``. The
     rules' ``estimate.lost`` is ``lost or not known``. ``timing`` is where the call's wall
-    time went (never part of the decision).
+    time went (never part of the decision). ``noise_scale`` is the scale of the robot
+    file's alphas the prediction uses (:mod:`fusion.engine.noise_scale`; None unless the
+    robot file's ``odometry.learn_noise`` is enabled).
     """
 
     reports: dict[str, Report] = field(default_factory=dict)
@@ -113,6 +115,7 @@ class StepInfo:
     unknown_since: float | None = None
     unknown_cause: str = ""
     calibration: CalibrationState | None = None
+    noise_scale: float | None = None
     held: tuple[float, float, float] | None = None
     held_applied: list[str] = field(default_factory=list)
     release: HoldRelease | None = None
@@ -141,6 +144,8 @@ class StepInfo:
             out["unknown_cause"] = self.unknown_cause
         if self.calibration is not None:
             out["calibration"] = self.calibration.to_dict()
+        if self.noise_scale is not None:
+            out["noise_scale"] = self.noise_scale
         if self.held is not None:
             out["held_back"] = list(self.held)
             out["held_applied"] = list(self.held_applied)

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 from typing import Protocol
 
 from fusion.types import Mode
-from localizers.motion import FourAlpha
+from localizers.motion import FourAlpha, NoiseScaleParams
 from rules.decision import Decision, Gate, MergeSpec
 from rules.schema import Value
 
@@ -81,6 +81,9 @@ class EngineOptions:
     ----------
     alpha : FourAlpha
         Odometry error model of the prediction (the robot configuration's).
+    noise : NoiseScaleParams
+        Whether and how a scale of ``alpha`` is learned from the fixes
+        (:mod:`fusion.engine.noise_scale`; the robot file's ``odometry.learn_noise``).
     window_s : float
         While active: how far back range scans are accumulated for global matching, s.
     window_max_points : int
@@ -195,6 +198,7 @@ class EngineOptions:
     """
 
     alpha: FourAlpha = field(default_factory=FourAlpha)
+    noise: NoiseScaleParams = field(default_factory=NoiseScaleParams)
     window_s: float = 0.2
     window_max_points: int = 720
     confirm_cycles: int = 2
