@@ -15,7 +15,9 @@ from fusion.engine.options import EngineOptions
 from fusion.geometry import wrap_angle
 from fusion.types import FloatArray, Report, ReportStatus
 
-__all__ = ["GROSS_CHI2", "contradicts", "describe", "disagrees", "grossly_off"]
+__all__ = [
+    "GROSS_CHI2", "contradicts", "describe", "disagrees", "grossly_off", "sees_structure",
+]
 
 GROSS_CHI2 = 16.27
 """The 99.9 % quantile of the chi-square distribution with 3 degrees of freedom."""
@@ -29,6 +31,13 @@ def contradicts(rep: Report) -> bool:
     if ev is None:
         return False
     return ev.inconsistent or (rep.status is ReportStatus.NONE and ev.contradicts)
+
+
+def sees_structure(rep: Report | None) -> bool:
+    """A report whose localizer found structure in its data this cycle (one line or more):
+    a sensor that spoke, whatever it said. A report without data (no scan this cycle, too
+    few points) is silence."""
+    return rep is not None and rep.evidence is not None and rep.evidence.found >= 1
 
 
 def disagrees(rep: Report, mean: FloatArray, opts: EngineOptions) -> bool:

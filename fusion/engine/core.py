@@ -17,7 +17,13 @@ import numpy as np
 from fusion.ekf import PoseEKF
 from fusion.engine.active import support_gain, take_heading, track_hypotheses, window_cycle
 from fusion.engine.apply import DEFAULT_GATE, DEFAULT_SPEC, GateInput, gate_and_merge
-from fusion.engine.contradictions import contradicts, describe, disagrees, grossly_off
+from fusion.engine.contradictions import (
+    contradicts,
+    describe,
+    disagrees,
+    grossly_off,
+    sees_structure,
+)
 from fusion.engine.hold import hold_step, minus, release_step
 from fusion.engine.hypotheses import (
     MIN_EVIDENCE,
@@ -219,7 +225,9 @@ class Engine:
         # the last cycles' contradictions: the evidence shown for becoming lost
         self.recent: deque[Contradiction] = deque(maxlen=4 * self.options.lost_after + 8)
         self.refusals = 0
-        self.refused_since = 0.0  # the time of the first of the current refusals
+        # the time of the first refusal of the current span (lost_after_s); None: the
+        # next refusal starts one
+        self.refused_since: float | None = None
         self.gross: dict[str, deque[float]] = {}
         self.hypotheses: list[Hypothesis] = []
         # while active: the prior that weighs new hypotheses (field frame, moved with
@@ -687,7 +695,7 @@ class Engine:
                      wrap_angle(float(after[2] - before[2]))]))
         elif refused_absolute:
             o = self.options
-            if self.refusals == 0:
+            if self.refusals == 0 or self.refused_since is None:
                 self.refused_since = t
             self.refusals += 1
             span = t - self.refused_since
@@ -699,6 +707,15 @@ class Engine:
                     f"report refused or contradicting and none applied (lost_after "
                     f"{o.lost_after}, or {o.lost_min_refusals} over lost_after_s "
                     f"{o.lost_after_s})")
+        elif any(sees_structure(reports.get(n)) for n in self._absolute
+                 if n not in decision.ignore):
+            # the data of this cycle neither fit the estimate nor contradict it (one line
+            # that matches nothing): the refusals' count goes on, but the span ends here.
+            # The span stands for a sensor slower than the loop, silent between its
+            # refusals; a sensor that spoke and said nothing against the estimate is not
+            # silent, and bridging its inconclusive cycles would make a fast camera lost
+            # on a third of the refusals the count asks for
+            self.refused_since = None
 
     def _contradiction(self, info: StepInfo, name: str, t: float, kind: str, rep: Report,
                        detail: str) -> Contradiction:

@@ -974,6 +974,37 @@ def test_a_slow_sensor_is_found_lost_as_soon_as_a_fast_one(span_s: float | None,
     assert eng.info.lost_since == pytest.approx(lost_at)
 
 
+@pytest.mark.parametrize(("between", "lost_at"), [("silent", 8 / 30), ("one line", 16 / 30)])
+def test_inconclusive_data_between_refusals_end_the_span(between: str,
+                                                        lost_at: float) -> None:
+    """A 30 Hz sensor refusing every other cycle. Silent between its refusals (a slower
+    sensor), the span rule finds it lost once they span lost_after_s (the 5th refusal);
+    seeing one line that matches nothing between them (a view too poor to judge, as in
+    the seconds after a crash), it is lost by the count of lost_after refusals (the 9th),
+    as before the span rule."""
+    far = [3.0, 1.0, 1.0]
+
+    def script(i: int, inp: LocalizerInput) -> Report | None:
+        t = inp.cycle.t
+        if i % 2 == 0:
+            return pose_report("fake", t, far)
+        if between == "silent":
+            return None
+        return Report("fake", t, ReportStatus.NONE, quality={"lines": 1, "matched": 0},
+                      reason="none of the 1 lines found matches the map",
+                      evidence=MatchEvidence(100, found=1, matched=0))
+
+    dec = ScriptedDecider("rules", lambda i: Mode.PASSIVE, gate=Gate(max_correction_m=0.3))
+    eng = Engine(MAP, {"fake": Scripted("fake", script)}, dec, EngineOptions(gross_count=100))
+    eng.reset(initial_pose=Pose(0, 0, 0))
+    for c in cycles(40, step=0.0, dt=1.0 / 30.0):
+        eng.step(c)
+        if eng.info.lost:
+            break
+    assert eng.info.lost
+    assert eng.info.lost_since == pytest.approx(lost_at)
+
+
 def test_the_engine_says_which_trusted_report_was_grossly_off() -> None:
     truth = [0.0, 0.0, 0.0]
     far = [3.0, 1.0, math.pi]
