@@ -132,9 +132,12 @@ NOISE_POINTS = 64
 scale is a median, settled well before that."""
 
 NOISE_LEARN_EVERY = 4
-"""One full fix in this many teaches the range-noise model (each bin's memory is
-``range_noise_window`` learning fixes: 200 fixes, 7-20 s of scans at 10-30 Hz). One in two
-learns about 4 % better on the tuning logs (docs/hough.md) at twice the learning's cost."""
+"""Once the range-noise model holds ``range_noise_window`` learning fixes, one full fix in
+this many teaches it (each bin's memory is then 200 fixes, 7-20 s of scans at 10-30 Hz);
+before that, every full fix does: each fix's covariance is judged against the model, and
+one learned from a handful of fixes can put its point noise at the 2 mm floor (every
+frame's residuals then look several times too large). One in two learns about 4 % better
+on the tuning logs (docs/hough.md) at twice the learning's cost."""
 
 NOISE_MIN_PAIRS = 12
 """Fewer points paired with a map segment at the fix: its covariance is kept as the lines
@@ -359,8 +362,9 @@ class HoughLocalizer:
         ``residual_scale_floor`` and ``residual_scale_cap``, scales the covariance and the
         constraint's ``R``: a frame whose points sit farther from the walls than the
         sensor's learned noise says (a pitch error, a wall that is not where the map has it)
-        weighs less. One full fix in :data:`NOISE_LEARN_EVERY` then teaches the model; the
-        next fix's shared scale error is the model's."""
+        weighs less. Every full fix until the model holds ``range_noise_window`` of them, then
+        one in :data:`NOISE_LEARN_EVERY`, teaches the model; the next fix's shared scale
+        error is the model's."""
         assert rep.pose is not None
         assert rep.cov is not None
         c = self.config
@@ -397,7 +401,10 @@ class HoughLocalizer:
                 )
         if rep.status is ReportStatus.POSE:
             self._full_fixes += 1
-        if rep.status is ReportStatus.POSE and self._full_fixes % NOISE_LEARN_EVERY == 1:
+        # every full fix until the model holds a window of them, then one in a few
+        if rep.status is ReportStatus.POSE and (
+                noise.fixes < noise.params.window
+                or self._full_fixes % NOISE_LEARN_EVERY == 1):
             noise.observe(ranges, d)
             # d(residual)/d(x, y, theta) and d(residual)/d(scale of every range)
             jac = np.stack([n[:, 0], n[:, 1], n[:, 1] * q[:, 0] - n[:, 0] * q[:, 1]], axis=1)

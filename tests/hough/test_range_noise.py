@@ -223,3 +223,24 @@ def test_fix_covariance_follows_its_residuals(office: object) -> None:
     ratio_noisy = np.nanmedian(np.divide(_track_all(learned, noisy), _track_all(fixed, noisy)))
     assert ratio_calm < 1.5
     assert ratio_noisy > 2.0
+
+
+def test_every_full_fix_learns_until_the_model_holds_a_window(office: object) -> None:
+    """A new model learns from every full fix until it holds ``range_noise_window`` of
+    them, then from one in four: learning one fix in four from the start leaves it on a
+    handful of fixes for seconds (on the demo's nominal camera log its point noise stayed
+    at the 2 mm floor for 9 s, each fix's covariance was scaled up to the cap against it,
+    and the ``hough`` policy, taking that covariance, became lost while on track)."""
+    window = 12
+    cfg = HoughConfig(range_sigma_rel=0.03, range_noise_window=window)
+    loc = HoughLocalizer("hough", cfg, office)  # type: ignore[arg-type]
+    rng = np.random.default_rng(8)
+    scans = _scans(loc, rng, 48, 0.01, 0.0)
+    full = np.isfinite(_track_all(loc, scans[:window]))
+    assert int(full.sum()) >= window - 2  # the office's laser scans give full fixes
+    assert loc.noise.fixes == int(full.sum())
+    learned = loc.noise.fixes
+    later = int(np.isfinite(_track_all(loc, scans[window:])).sum())
+    assert later >= 30
+    # after the window: one in four (the learning's cost), give or take the phase
+    assert abs((loc.noise.fixes - learned) - (later + 3) // 4) <= 2
