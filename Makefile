@@ -17,6 +17,7 @@ LOCK       := requirements.lock
 BUILD_LOCK := requirements-build.lock
 VENV       := .venv
 BIN        := $(VENV)/bin
+SYNCED     := $(VENV)/.synced
 STAMP      := $(VENV)/.installed
 LATEST     := .venv-latest
 # pytest-xdist workers for the suite: one per CPU by default (`make test TEST_WORKERS=0`
@@ -31,11 +32,17 @@ $(UV):
 	$(PYTHON) -m venv $(TOOLS)
 	$(TOOLS)/bin/python -m pip install --quiet uv==$(UV_VERSION)
 
-$(STAMP): $(LOCK) $(BUILD_LOCK) pyproject.toml | $(UV)
+# Two steps: the locked packages (what the linters and mypy need), then the compiled
+# kernels' warm-up (what the tests, the demo and the benchmarks need); `make test` runs
+# mypy beside the warm-up.
+$(SYNCED): $(LOCK) $(BUILD_LOCK) pyproject.toml | $(UV)
 	test -x $(BIN)/python || $(PYTHON) -m venv --without-pip $(VENV)
 	$(UV) pip sync --quiet --python $(BIN)/python $(LOCK)
 	$(UV) pip install --quiet --python $(BIN)/python --no-deps \
 		--build-constraints $(BUILD_LOCK) -e .
+	touch $(SYNCED)
+
+$(STAMP): $(SYNCED)
 	$(BIN)/fusion warmup
 	touch $(STAMP)
 
@@ -47,19 +54,20 @@ lock: | $(UV)
 	printf 'setuptools>=77\nwheel\n' | $(UV) pip compile - $(LOCK_FLAGS) \
 		--upgrade --output-file $(BUILD_LOCK)
 
-lint: install
+lint: $(SYNCED)
 	$(BIN)/ruff check --output-format concise fusion localizers rules tests bench
 
-typecheck: install
+typecheck: $(SYNCED)
 	$(BIN)/mypy
 
-imports: install
+imports: $(SYNCED)
 	$(BIN)/lint-imports
 
 unit: install
 	$(BIN)/pytest -q -n $(TEST_WORKERS)
 
-# mypy (one process) runs beside the suite (one worker per CPU): the two are the long parts.
+# mypy (one process) runs beside the kernels' warm-up, which leaves most of a CPU idle,
+# and the suite (one worker per CPU) after it.
 test: lint imports
 	$(MAKE) --no-print-directory -j2 typecheck unit
 
