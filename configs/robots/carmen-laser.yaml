@@ -58,6 +58,12 @@ odometry:
   # off 2.9 / 0.65); Seattle is the same with 6 s. Off, acapulco's heading drift bends the
   # track in its hall until it is lost at 670 s (docs/real-data.md, section 3b).
   self_calibrate: {enabled: true, max_segment_s: 4.0}
+  # The random error's alphas below are scaled by what the fixes' innovations show
+  # (docs/engine.md, "The odometry's random error, learnt from the fixes"): on the nine
+  # logs (seed 1) the position RMSE falls on eight (2.34 -> 2.04 cm on acapulco, 1.75 ->
+  # 1.56 on edmonton, held out) and rises on freiburg-079 (2.42 -> 2.69 cm); csail's
+  # heading 1.74 -> 1.09 deg.
+  learn_noise: {enabled: true}
   a1: 0.02
   a2: 0.001
   a3: 0.02
