@@ -41,9 +41,11 @@ from fusion.types import Constraint, FloatArray, Report, ReportStatus
 
 __all__ = [
     "COMPONENTS",
+    "Innovation",
     "MergeMethod",
     "MergeResult",
     "constraint_of",
+    "innovation",
     "merge",
 ]
 
@@ -78,6 +80,54 @@ class MergeResult:
     correction: FloatArray
     mahalanobis2: float
     reason: str = ""
+
+
+@dataclass(frozen=True, slots=True)
+class Innovation:
+    """A constraint ``c`` against a pose estimate ``(x, P)`` (:func:`innovation`).
+
+    Attributes
+    ----------
+    H : ndarray, shape (k, 3)
+        The constraint's measurement matrix.
+    y : ndarray, shape (k,)
+        ``z - H x``, its angle rows wrapped to ``(-pi, pi]``.
+    PHt : ndarray, shape (3, k)
+        ``P H^T``.
+    S : ndarray, shape (k, k)
+        ``H P H^T + R``.
+    S_inv : ndarray, shape (k, k), or None
+        Its inverse; None when ``S`` is singular.
+    mahalanobis2 : float
+        ``y^T S^-1 y`` (infinite when ``S`` is singular).
+    """
+
+    H: FloatArray
+    y: FloatArray
+    PHt: FloatArray
+    S: FloatArray
+    S_inv: FloatArray | None
+    mahalanobis2: float
+
+
+def innovation(pose: FloatArray, cov: FloatArray, c: Constraint) -> Innovation:
+    """The innovation of the constraint ``c`` against ``pose`` (3,) with covariance ``cov``
+    (3, 3): what the merge gates and updates with, and what the engine learns the
+    odometry's noise from."""
+    x = np.asarray(pose, dtype=np.float64)
+    P = np.asarray(cov, dtype=np.float64)
+    H = np.asarray(c.H, dtype=np.float64).reshape(-1, 3)
+    k = len(H)
+    R = np.asarray(c.R, dtype=np.float64).reshape(k, k)
+    y = np.asarray(c.z, dtype=np.float64) - H @ x
+    for i, is_angle in enumerate(np.asarray(c.angular, dtype=bool).tolist()):
+        if is_angle:
+            y[i] = wrap_angle(float(y[i]))
+    PHt = P @ H.T
+    S = H @ PHt + R
+    S_inv = _inverse(S)
+    d2 = math.inf if S_inv is None else float(y @ S_inv @ y)
+    return Innovation(H, y, PHt, S, S_inv, d2)
 
 
 def constraint_of(report: Report) -> Constraint | None:
@@ -148,18 +198,10 @@ def _merge_arrays(
     """:func:`merge` on numpy arrays: any input :func:`_merge_small` leaves to it."""
     x = np.asarray(pose, dtype=np.float64)
     P = np.asarray(cov, dtype=np.float64)
-    H = np.asarray(c.H, dtype=np.float64).reshape(-1, 3)
+    inn = innovation(x, P, c)
+    H, y, PHt, S, S_inv, d2 = inn.H, inn.y, inn.PHt, inn.S, inn.S_inv, inn.mahalanobis2
     k = len(H)
     R = np.asarray(c.R, dtype=np.float64).reshape(k, k)
-    y = np.asarray(c.z, dtype=np.float64) - H @ x
-    for i, is_angle in enumerate(np.asarray(c.angular, dtype=bool).tolist()):
-        if is_angle:
-            y[i] = wrap_angle(float(y[i]))
-    PHt = P @ H.T
-    HPHt = H @ PHt
-    S = HPHt + R
-    S_inv = _inverse(S)
-    d2 = math.inf if S_inv is None else float(y @ S_inv @ y)
     comps = frozenset(components)
     known = _MASKS.get(comps)
     if known is not None:
@@ -176,6 +218,7 @@ def _merge_arrays(
     if method in ("inverse_covariance", "ekf"):
         inner, inner_inv = S, S_inv
     elif method in ("replace", "blend"):
+        HPHt = H @ PHt
         inner, inner_inv = HPHt, _inverse(HPHt)
     else:
         raise ValueError(f"unknown merge method {method!r}")

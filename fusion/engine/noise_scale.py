@@ -35,6 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from fusion.ekf import CHI2_99, PoseEKF
+from fusion.merge import innovation
 from fusion.types import Constraint, FloatArray
 from localizers.motion import FourAlpha, NoiseScaleParams
 
@@ -106,19 +107,12 @@ class NoiseScale:
     def sample(self, mean: FloatArray, cov: FloatArray, c: Constraint) -> NoiseSample | None:
         """The terms of a fix ``c`` against the prior ``(mean (3,), cov (3, 3))``; None
         when ``S`` is singular or a term is not finite."""
-        H = np.asarray(c.H, dtype=np.float64)
-        nu = np.asarray(c.z, dtype=np.float64) - H @ mean
-        ang = np.asarray(c.angular, dtype=bool)
-        if ang.any():
-            nu[ang] = np.angle(np.exp(1j * nu[ang]))
-        S = H @ cov @ H.T + np.asarray(c.R, dtype=np.float64)
-        try:
-            W = np.linalg.inv(S)
-        except np.linalg.LinAlgError:
+        inn = innovation(mean, cov, c)
+        if inn.S_inv is None:
             return None
-        rows = len(nu)
-        nis = float(nu @ W @ nu)
-        a = float(np.trace(W @ H @ self._acc.cov @ H.T))
+        rows = len(inn.y)
+        nis = inn.mahalanobis2
+        a = float(np.trace(inn.S_inv @ inn.H @ self._acc.cov @ inn.H.T))
         if not (math.isfinite(nis) and math.isfinite(a)) or nis < 0.0 or a < 0.0:
             return None
         return NoiseSample(min(nis, CHI2_99.get(rows, CHI2_99[6])), a, rows)

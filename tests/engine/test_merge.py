@@ -14,6 +14,7 @@ from fusion.ekf import PoseEKF
 from fusion.merge import (
     _inverse,
     constraint_of,
+    innovation,
     merge,
 )
 from fusion.types import Constraint, Pose, Report, ReportStatus
@@ -216,3 +217,19 @@ def test_two_nearly_parallel_lines_are_near_singular_yet_merged(method: str) -> 
     assert r.pose == pytest.approx([1.0499833229, 1.9333416602, 0.3], abs=1e-9)
     y = z - H @ PRIOR  # the textbook gain, by a solve
     assert r.pose == pytest.approx(PRIOR + np.linalg.solve(S, H @ P).T @ y, abs=1e-9)
+
+
+def test_innovation_wraps_the_angle_rows_and_says_when_s_is_singular() -> None:
+    """A heading of pi - 0.01 measured at a prior of -pi + 0.01 is 0.02 rad off, not
+    2 pi - 0.02; a constraint the prior is certain of and that is exact has no inverse."""
+    c = Constraint(np.array([[0.0, 0.0, 1.0]]), np.array([math.pi - 0.01]),
+                   np.array([[1e-4]]), np.array([True]))
+    inn = innovation(np.array([0.0, 0.0, -math.pi + 0.01]), np.diag([1.0, 1.0, 1e-4]), c)
+    assert inn.y[0] == pytest.approx(-0.02)
+    assert inn.S[0, 0] == pytest.approx(2e-4)
+    assert inn.mahalanobis2 == pytest.approx(0.02**2 / 2e-4)
+    exact = Constraint(np.array([[1.0, 0.0, 0.0]]), np.array([0.5]), np.zeros((1, 1)),
+                       np.array([False]))
+    none = innovation(np.zeros(3), np.diag([0.0, 1.0, 1.0]), exact)
+    assert none.S_inv is None
+    assert none.mahalanobis2 == math.inf
