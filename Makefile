@@ -28,9 +28,21 @@ LOCK_FLAGS := --python-version 3.11 --python-platform x86_64-manylinux_2_28 --qu
 
 .PHONY: install test test-latest lint typecheck imports unit bench demo lock clean
 
+# uv is installed from the package index by the pip wheel that Python's ensurepip
+# bundles, run from the wheel itself: a venv with pip would first install pip (seconds
+# of unpacking and byte-compiling) only to run it once. Without a bundled wheel, the
+# plain way.
+PIP_WHEEL = $(PYTHON) -c 'import glob, os, ensurepip; \
+	print(*glob.glob(os.path.join(os.path.dirname(ensurepip.__file__), "_bundled", "pip-*.whl"))[:1])'
 $(UV):
-	$(PYTHON) -m venv $(TOOLS)
-	$(TOOLS)/bin/python -m pip install --quiet uv==$(UV_VERSION)
+	$(PYTHON) -m venv --without-pip $(TOOLS)
+	whl=$$($(PIP_WHEEL) 2>/dev/null); \
+	if [ -n "$$whl" ]; then \
+		$(TOOLS)/bin/python "$$whl/pip" install --quiet --disable-pip-version-check uv==$(UV_VERSION); \
+	else \
+		$(PYTHON) -m venv $(TOOLS) && \
+		$(TOOLS)/bin/python -m pip install --quiet --disable-pip-version-check uv==$(UV_VERSION); \
+	fi
 
 # Two steps: the locked packages (what the linters and mypy need), then the compiled
 # kernels' warm-up (what the tests, the demo and the benchmarks need); `make test` runs
