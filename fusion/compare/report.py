@@ -23,7 +23,7 @@ import csv
 import html
 import io
 import json
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict
 from pathlib import Path
@@ -41,8 +41,8 @@ from fusion.compare.rulestats import RuleStats
 from fusion.compare.runner import Comparison, RunResult, iter_runs
 from fusion.provenance import project_version
 
-__all__ = ["COLUMNS", "rule_rows", "rules_markdown", "summary_markdown", "table_rows",
-           "write_report"]
+__all__ = ["COLUMNS", "LogPlots", "log_plots", "rule_rows", "rules_markdown",
+           "summary_markdown", "table_rows", "write_report"]
 
 
 def _f(digits: int) -> Callable[[Any], str]:
@@ -196,14 +196,22 @@ def _versions(cmp: Comparison) -> str:
 # --------------------------------------------------------------------------- plots
 
 
-def _log_plots(plot_dir: Path, log: str, runs: Sequence[RunResult]
-               ) -> tuple[list[tuple[str, Path]], dict[str, ErrorSeries]]:
-    """One log's two plots (trajectories, errors over time) and its runs' error series by
-    policy."""
+LogPlots = tuple[list[tuple[str, Path]], dict[str, ErrorSeries]]
+"""One log's plots (caption, file) and its runs' error series by policy."""
+
+
+def log_plots(plot_dir: Path, runs: Sequence[RunResult]) -> LogPlots:
+    """One log's two plots in ``plot_dir`` (trajectories, errors over time) and its runs'
+    error series by policy; ``runs`` are the log's runs in policy order.
+
+    :func:`fusion.compare.run.compare` draws them in a worker as soon as the log's
+    replays are done; :func:`write_report` takes them (``drawn``) or draws them."""
     from fusion.compare import plots
     from fusion.compare.policy import cached_map
 
+    plot_dir.mkdir(parents=True, exist_ok=True)
     first = runs[0]
+    log = first.job.log_label
     truth, _ = read_truth(first.job.log)
     field_map = cached_map(first.job.map)
     trajs: dict[str, Trajectory] = {}
@@ -222,22 +230,26 @@ def _log_plots(plot_dir: Path, log: str, runs: Sequence[RunResult]
             {label: err for label, (err, _) in series.items()})
 
 
-def _plots(cmp: Comparison, plot_dir: Path, n_jobs: int = 1) -> list[tuple[str, Path]]:
-    """Every log's plots (in ``n_jobs`` processes when there are several logs: drawing is
-    most of the report's time) and the error CDF over all logs."""
+def _plots(cmp: Comparison, plot_dir: Path, n_jobs: int = 1,
+           drawn: Mapping[str, LogPlots] | None = None) -> list[tuple[str, Path]]:
+    """Every log's plots (those not ``drawn`` yet, in ``n_jobs`` processes when there
+    are several logs: drawing is most of the report's time) and the error CDF over all
+    logs."""
     from fusion.compare import plots
 
     plot_dir.mkdir(parents=True, exist_ok=True)
-    runs = [list(iter_runs(cmp, log)) for log in cmp.logs]
+    done = dict(drawn or {})
+    todo = [log for log in cmp.logs if log not in done]
+    runs = [list(iter_runs(cmp, log)) for log in todo]
     dirs = [plot_dir] * len(runs)
     if n_jobs > 1 and len(runs) > 1:
         with ProcessPoolExecutor(max_workers=min(n_jobs, len(runs))) as pool:
-            drawn = list(pool.map(_log_plots, dirs, cmp.logs, runs))
+            done.update(zip(todo, pool.map(log_plots, dirs, runs), strict=True))
     else:
-        drawn = list(map(_log_plots, dirs, cmp.logs, runs))
+        done.update(zip(todo, map(log_plots, dirs, runs), strict=True))
     out: list[tuple[str, Path]] = []
     all_err: dict[str, list[ErrorSeries]] = {p: [] for p in cmp.policies}
-    for files, errors in drawn:
+    for files, errors in (done[log] for log in cmp.logs):
         out += files
         for label, err in errors.items():
             all_err[label].append(err)
@@ -327,9 +339,11 @@ def _html(cmp: Comparison, tables: tuple[list[dict[str, Any]], ...],
 # --------------------------------------------------------------------------- all
 
 
-def write_report(cmp: Comparison, plots: bool = True, n_jobs: int = 1) -> list[Path]:
-    """Write every report file into ``cmp.out``, the plots in ``n_jobs`` processes;
-    returns their paths."""
+def write_report(cmp: Comparison, plots: bool = True, n_jobs: int = 1,
+                 drawn: Mapping[str, LogPlots] | None = None) -> list[Path]:
+    """Write every report file into ``cmp.out``, the plots in ``n_jobs`` processes
+    (the logs' plots already ``drawn`` by :func:`log_plots` into ``cmp.out / "plots"``
+    are taken as they are); returns their paths."""
     out = cmp.out.resolve()
     out.mkdir(parents=True, exist_ok=True)
     tables = table_rows(cmp)
@@ -369,7 +383,7 @@ def write_report(cmp: Comparison, plots: bool = True, n_jobs: int = 1) -> list[P
                                              "robot", "seed"]), ""]
     made = [out / "summary.csv", out / "metrics.csv", out / "recovery.csv",
             out / "rules.csv", out / "metrics.json", out / "report.md"]
-    plot_files = _plots(cmp, out / "plots", n_jobs) if plots and cmp.results else []
+    plot_files = _plots(cmp, out / "plots", n_jobs, drawn) if plots and cmp.results else []
     if plot_files:
         md += ["## Plots", ""]
         md += [f"![{c}]({p.relative_to(out).as_posix()})" for c, p in plot_files]

@@ -11,17 +11,19 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
+from functools import partial
 from pathlib import Path
 from typing import Any
 
 from fusion.compare.metrics import Thresholds
-from fusion.compare.report import write_report
+from fusion.compare.report import LogPlots, log_plots, write_report
 from fusion.compare.runner import (
     Comparison,
     Executor,
     expand_logs,
     plan,
     run_jobs,
+    run_local,
     summarize,
 )
 
@@ -59,8 +61,14 @@ def compare(
     jobs = plan(paths, policies, out, map_path, robot, thresholds)
     start = time.perf_counter()
     kind, scheduler = (executor, None) if isinstance(executor, str) else executor
-    results = run_jobs(jobs, kind, n_jobs, scheduler, progress)
+    drawn: dict[str, LogPlots] = {}
+    if kind == "local" and plots and n_jobs > 1:
+        # each log's plots are drawn by the pool as soon as its replays are done
+        results, drawn = run_local(jobs, n_jobs, partial(log_plots, Path(out).resolve() /
+                                                         "plots"), progress)
+    else:
+        results = run_jobs(jobs, kind, n_jobs, scheduler, progress)
     wall = time.perf_counter() - start
     cmp = Comparison(results, summarize(results), Path(out), wall)
-    write_report(cmp, plots=plots, n_jobs=n_jobs if kind == "local" else 1)
+    write_report(cmp, plots=plots, n_jobs=n_jobs if kind == "local" else 1, drawn=drawn)
     return cmp

@@ -20,8 +20,10 @@ from __future__ import annotations
 
 import glob as globlib
 import multiprocessing
-from collections.abc import Iterable, Iterator, Sequence
+from collections import Counter
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -58,11 +60,13 @@ __all__ = [
     "Comparison",
     "Executor",
     "Job",
+    "LogDone",
     "RunResult",
     "expand_logs",
     "plan",
     "run_job",
     "run_jobs",
+    "run_local",
     "summarize",
 ]
 
@@ -291,8 +295,17 @@ def _tick_shared(cycle: Cycle, est: Estimate, policy: Policy) -> None:
         _TICKS.value += 1
 
 
-def _local_pool(jobs: Sequence[Job], n: int, bar: Any) -> list[RunResult]:
+LogDone = Callable[[list["RunResult"]], Any]
+"""What :func:`run_local` runs, in the same pool, on each log's runs once they are all
+done (a picklable callable of the log's results in job order)."""
+
+
+def _local_pool(jobs: Sequence[Job], n: int, bar: Any, then: LogDone | None = None
+                ) -> tuple[list[RunResult], dict[str, Any]]:
     results: list[RunResult | None] = [None] * len(jobs)
+    left = Counter(job.log_label for job in jobs)
+    after: dict[Future[Any], str] = {}
+    outputs: dict[str, Any] = {}
     ticks = multiprocessing.Value("q", 0)
     shown = 0
     with ProcessPoolExecutor(max_workers=n, initializer=_init_worker,
@@ -300,15 +313,68 @@ def _local_pool(jobs: Sequence[Job], n: int, bar: Any) -> list[RunResult]:
         futures: dict[Future[RunResult], int] = {
             pool.submit(run_job, job): i for i, job in enumerate(jobs)
         }
-        pending = set(futures)
+        pending: set[Future[Any]] = set(futures)
         while pending:
             done, pending = wait(pending, timeout=0.25, return_when=FIRST_COMPLETED)
             for fut in done:
-                results[futures[fut]] = fut.result()
+                if fut in after:
+                    outputs[after[fut]] = fut.result()
+                    continue
+                i = futures[fut]
+                results[i] = fut.result()
+                log = jobs[i].log_label
+                left[log] -= 1
+                if then is not None and left[log] == 0:
+                    # the log's follow-up fills a worker that would idle at the end
+                    runs = [r for j, r in zip(jobs, results, strict=True)
+                            if r is not None and j.log_label == log]
+                    follow = pool.submit(then, runs)
+                    after[follow] = log
+                    pending.add(follow)
             now = int(ticks.value)
             bar.update(now - shown)
             shown = now
-    return [r for r in results if r is not None]
+    return [r for r in results if r is not None], outputs
+
+
+def run_local(jobs: Sequence[Job], n_jobs: int, then: LogDone, progress: bool = True
+              ) -> tuple[list[RunResult], dict[str, Any]]:
+    """Run the jobs in ``n_jobs`` local processes and, in the same pool, ``then`` on each
+    log's runs as soon as they are all done (the report's plots of that log, drawn while
+    other logs still replay).
+
+    Returns
+    -------
+    results : list of RunResult
+        In the order of ``jobs``.
+    outputs : dict
+        ``then``'s result by log label.
+
+    Raises
+    ------
+    UsageError
+        ``n_jobs < 1``.
+    """
+    if n_jobs < 1:
+        raise UsageError(f"--jobs must be at least 1, got {n_jobs}")
+    with _progress(jobs, progress) as bar:
+        if n_jobs > 1 and len(jobs) > 1:
+            return _local_pool(jobs, min(n_jobs, len(jobs)), bar, then)
+        results = [run_job(job, lambda c, e, p: bar.update(1)) for job in jobs]
+    logs = dict.fromkeys(j.log_label for j in jobs)
+    return results, {log: then([r for r in results if r.job.log_label == log]) for log in logs}
+
+
+@contextmanager
+def _progress(jobs: Sequence[Job], progress: bool) -> Iterator[Any]:
+    """The comparison's progress bar on stderr (when it is a terminal), in cycles."""
+    show = wants_bar(not progress)
+    total = sum(count_cycles(j.log) or 0 for j in jobs) if show else None
+    bar = cycle_bar(total, "fusion compare", show)
+    try:
+        yield bar
+    finally:
+        bar.close()
 
 
 def _import_dask() -> Any:
@@ -368,17 +434,12 @@ def run_jobs(
         raise UsageError(f"unknown executor {executor!r} (local or dask)")
     if executor == "dask":
         _import_dask()
-    show = wants_bar(not progress)
-    total = sum(count_cycles(j.log) or 0 for j in jobs) if show else None
-    bar = cycle_bar(total, "fusion compare", show)
-    try:
+    with _progress(jobs, progress) as bar:
         if executor == "dask":
             return _dask(jobs, scheduler, bar)
         if n_jobs == 1 or len(jobs) <= 1:
             return [run_job(job, lambda c, e, p: bar.update(1)) for job in jobs]
-        return _local_pool(jobs, min(n_jobs, len(jobs)), bar)
-    finally:
-        bar.close()
+        return _local_pool(jobs, min(n_jobs, len(jobs)), bar)[0]
 
 
 # --------------------------------------------------------------------------- pooling
@@ -398,7 +459,8 @@ class Comparison:
     out : Path
         The report folder.
     wall_s : float
-        Wall time of the runs (executing the jobs, without the report).
+        Wall time of the runs (executing the jobs; with a local pool, the logs' plots
+        that it draws beside them too; without the rest of the report).
     """
 
     results: list[RunResult]

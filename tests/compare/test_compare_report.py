@@ -17,7 +17,7 @@ from fusion.commands import compare as compare_cmd
 from fusion.commands import export as export_cmd
 from fusion.compare.metrics import metrics_from_files
 from fusion.compare.run import compare
-from fusion.compare.runner import expand_logs, plan, run_jobs, summarize
+from fusion.compare.runner import RunResult, expand_logs, plan, run_jobs, run_local, summarize
 from fusion.compare.sidecar import read_sidecar, sidecar_path, write_sidecar
 from fusion.compare.tum import export_estimates, export_ground_truth, tum_line
 from fusion.errors import InputError, UsageError
@@ -196,6 +196,21 @@ def test_local_pool_equals_serial(tmp_path: Path, logs: Path) -> None:
         [r.metrics.to_dict(False) for r in b.results]
     for ra, rb in zip(a.results, b.results, strict=True):
         assert Path(ra.job.estimates).read_bytes() == Path(rb.job.estimates).read_bytes()
+
+
+def _labels(runs: list[RunResult]) -> list[tuple[str, str]]:
+    return [(r.job.log_label, r.job.policy_label) for r in runs]
+
+
+@pytest.mark.parametrize("n_jobs", [1, 2])
+def test_run_local_follows_up_each_log_once_with_all_its_runs(tmp_path: Path, logs: Path,
+                                                              n_jobs: int) -> None:
+    jobs = plan(expand_logs([str(logs / "*.jsonl")]), ["odometry", "hough"], tmp_path / "o")
+    results, outputs = run_local(jobs, n_jobs, _labels, progress=False)
+    assert _labels(results) == [(j.log_label, j.policy_label) for j in jobs]
+    assert sorted(outputs) == sorted({j.log_label for j in jobs})
+    for log, labels in outputs.items():
+        assert labels == [(log, "odometry"), (log, "hough")]
 
 
 def test_plots_drawn_in_worker_processes_are_the_serial_ones(tmp_path: Path,
