@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from bench.paths import F2000, SCENARIOS
 from fusion.calibrate.pipeline import CalibrationOptions, calibrate
 from fusion.calibrate.robotfile import write_robot
 from fusion.calibrate.roundtrip import round_trip
@@ -44,9 +45,7 @@ from fusion.sim.figures import calibration_truth
 from fusion.sim.scenario import load_scenario
 from fusion.sim.simulate import simulate_to_file
 
-ROOT = Path(__file__).resolve().parent.parent
-SCENARIO = ROOT / "configs" / "scenarios" / "calibration-robocup.yaml"
-MAP = ROOT / "configs" / "maps" / "robocup-f2000-1999.yaml"
+SCENARIO = SCENARIOS / "calibration-robocup.yaml"
 DURATION_S = float(os.environ.get("BENCH_CALIBRATE_DURATION", "240"))
 CALIBRATION_SEED = 11
 HELD_OUT = (101, 102, 103)
@@ -70,7 +69,7 @@ def _simulate(folder: Path, seed: int) -> Path:
 
 
 def _rmse(robot_path: Path, log: Path, folder: Path) -> tuple[float, float, int]:
-    field_map = load_map(MAP)
+    field_map = load_map(F2000)
     policy = make_policy(None, field_map, load_robot(robot_path))
     est = folder / f"est-{robot_path.stem}-{log.stem}.jsonl"
     replay(log, est, policy)
@@ -89,7 +88,7 @@ def main() -> None:
         print(f"calibration log: {DURATION_S:g} s, seed {CALIBRATION_SEED} "
               f"({time.perf_counter() - t0:.0f} s to simulate)")
         t0 = time.perf_counter()
-        result = calibrate(MAP, log, None, CalibrationOptions())
+        result = calibrate(F2000, log, None, CalibrationOptions())
         spent = time.perf_counter() - t0
         calibrated = folder / "calibrated.yaml"
         write_robot(calibrated, result.robot_text)

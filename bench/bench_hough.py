@@ -32,11 +32,11 @@ from __future__ import annotations
 
 import math
 import time
-from pathlib import Path
 
 import cv2
 import numpy as np
 
+from bench.paths import GOLDEN, MAPS, ROBOTS
 from fusion.geometry import transform_points, wrap_angle
 from fusion.maps import load_map
 from fusion.robot import load_robot
@@ -45,8 +45,6 @@ from fusion.types import FieldMap, FloatArray, ReportStatus
 from localizers.hough import HoughConfig, HoughLocalizer, ReferenceMap, visible_segments
 from localizers.hough._kernels import vote_kernel
 
-ROOT = Path(__file__).resolve().parent.parent
-MAPS = ROOT / "configs" / "maps"
 PRIOR_COV = np.diag([0.15**2, 0.15**2, math.radians(7.0) ** 2])
 
 
@@ -236,7 +234,7 @@ def bench_tracking(name: str, fm: FieldMap, trials: int, rng: np.random.Generato
 
 def laser_config() -> HoughConfig:
     """The Hough settings of the shipped 360-degree laser robot (``laser-office.yaml``)."""
-    robot = load_robot(ROOT / "configs" / "robots" / "laser-office.yaml")
+    robot = load_robot(ROBOTS / "laser-office.yaml")
     (spec,) = [s for s in robot.localizers if s.kind == "hough"]
     assert isinstance(spec.config, HoughConfig)
     return spec.config
@@ -382,7 +380,7 @@ def bench_cycle_lines(fm: FieldMap) -> None:
     ht, params = loc.transform, loc.line_params
     scans = [
         np.ascontiguousarray(loc.usable(np.asarray(r.points, dtype=np.float64).reshape(-1, 2)))
-        for c in read_cycles(ROOT / "tests" / "golden" / "nominal.jsonl.gz")
+        for c in read_cycles(GOLDEN / "nominal.jsonl.gz")
         for r in c.records
         if isinstance(r, RangePointsRecord) and len(r.points)
     ]

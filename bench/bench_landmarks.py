@@ -44,10 +44,10 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
+from bench.paths import F2000
 from fusion.geometry import compose, wrap_angle
 from fusion.maps import load_map
 from fusion.types import (
@@ -73,7 +73,6 @@ SNAP_TRIALS = 3000
 TUNING_SEEDS = (101, 102)
 HELD_OUT_SEEDS = (201, 202)
 TARGET_RATIO = 1.2
-F2000 = Path(__file__).resolve().parent.parent / "configs" / "maps" / "robocup-f2000-1999.yaml"
 
 
 def _scene(rng: np.random.Generator, fov: float) -> tuple[np.ndarray, np.ndarray, np.ndarray,

@@ -29,20 +29,18 @@ import os
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import orjson
 
+from bench.paths import F2000, ROOT, SCENARIOS
 from fusion.logio import LogWriter, read_cycles
 from fusion.maps import load_map
 from fusion.policies import build_engine
 from fusion.sim.scenario import LoadedScenario, load_scenario
 from fusion.sim.simulate import simulate
 
-ROOT = Path(__file__).resolve().parent.parent
-MAP = ROOT / "configs" / "maps" / "robocup-f2000-1999.yaml"
-SCENARIO = ROOT / "configs" / "scenarios" / "robocup-nominal.yaml"
+SCENARIO = SCENARIOS / "robocup-nominal.yaml"
 SEED = 21
 CYCLES = 400
 TARGET_P99_MS = 5.0
@@ -66,7 +64,7 @@ def _cycles(log: bytes) -> list[tuple[float, bytes]]:
     return [(t, b"".join(g)) for t, g in groups]
 
 
-FUSION_RUN = ("-m", "fusion.cli", "run", "--map", str(MAP), "--log", "-", "--out", "-")
+FUSION_RUN = ("-m", "fusion.cli", "run", "--map", str(F2000), "--log", "-", "--out", "-")
 
 ECHO = ("-c", "import sys\n"
         "out = sys.stdout.buffer\n"
@@ -118,7 +116,7 @@ def round_trips(cycles: list[tuple[float, bytes]],
 def step_times(log: bytes) -> tuple[np.ndarray, np.ndarray]:
     """The engine's step of the same cycles in this process, wall and CPU time (the
     thread's: what a preemption does not count), ms, the first cycle left out."""
-    engine = build_engine(None, load_map(MAP))
+    engine = build_engine(None, load_map(F2000))
     engine.warmup()
     wall, cpu = [], []
     for cycle in read_cycles(io.BytesIO(log)):

@@ -28,11 +28,11 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from bench import paths
 from fusion.importers.carmen import CarmenOptions, read_carmen
 from fusion.mapbuild import build_map
 
-ROOT = Path(__file__).resolve().parent.parent
-DATA = ROOT.parent / "shared" / "data" / "carmen"
+DATA = paths.DATA / "carmen"
 LOGS = ("freiburg-079", "intel", "seattle", "csail", "edmonton",
         "acapulco", "belgioioso", "fhw", "orebro")
 #: The logs the builder's parameters were chosen on; the others are held out.

@@ -18,21 +18,20 @@ import tempfile
 import time
 from pathlib import Path
 
+from bench.paths import F2000, GOLDEN
 from fusion.foxglove_mcap import McapReplayWriter, replay_hook
 from fusion.maps import load_map
 from fusion.mcap_export import export_mcap
 from fusion.policies import make_policy
 from fusion.replay import replay
 
-ROOT = Path(__file__).resolve().parent.parent
-LOG = ROOT / "tests" / "golden" / "crash.jsonl.gz"
-MAP = ROOT / "configs" / "maps" / "robocup-f2000-1999.yaml"
+LOG = GOLDEN / "crash.jsonl.gz"
 TARGET_OVERHEAD = 0.25
 REPEATS = 3
 
 
 def _replay(out: Path | None, trace: Path | None = None, est: Path | None = None) -> float:
-    field_map = load_map(MAP)
+    field_map = load_map(F2000)
     policy = make_policy(None, field_map)
     # CPU time of the process (the SDK's own threads included): a shared machine's load
     # moves wall-clock times by more than the writer costs
@@ -61,7 +60,7 @@ def main() -> None:
         cycles = 0
         for _ in range(REPEATS):
             start = time.process_time()
-            cycles = export_mcap(MAP, LOG, d / "export.mcap", estimates=est,
+            cycles = export_mcap(F2000, LOG, d / "export.mcap", estimates=est,
                                  trace=trace).cycles
             export_s.append(time.process_time() - start)
         size = (d / "run.mcap").stat().st_size

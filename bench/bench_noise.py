@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from bench.paths import F2000, MAPS, ROBOTS, SCENARIOS
 from fusion.compare.metrics import Metrics, metrics_from_files
 from fusion.maps import load_map
 from fusion.policies import make_policy
@@ -37,11 +38,7 @@ from fusion.sim.simulate import simulate_to_file
 from fusion.types import FieldMap, Segment
 from localizers.hough import HoughConfig
 
-ROOT = Path(__file__).resolve().parent.parent
-SCEN = ROOT / "configs" / "scenarios"
-ROBOTS = ROOT / "configs" / "robots"
-F2000 = ROOT / "configs" / "maps" / "robocup-f2000-1999.yaml"
-OFFICE = ROOT / "configs" / "maps" / "office.yaml"
+OFFICE = MAPS / "office.yaml"
 
 DURATION_S = 40.0
 """Seconds of each generated laser log (the shipped office scenario runs its own 60 s)."""
@@ -145,7 +142,7 @@ def fmt(f: Sequence[float]) -> str:
 
 
 def laser_log(case: LaserCase, tmp: Path) -> tuple[Path, FieldMap]:
-    base = load_scenario(SCEN / "office-laser.yaml")
+    base = load_scenario(SCENARIOS / "office-laser.yaml")
     log = tmp / f"laser-{case.map_seed}-{case.seed}.jsonl"
     if case.map_seed < 0:
         simulate_to_file(base, log, seed=case.seed)
@@ -202,7 +199,7 @@ def main() -> None:
             for name in ("robocup-nominal", "robocup-crowded"):
                 for seed in seeds:
                     log = tmp / f"{name}-{seed}.jsonl"
-                    simulate_to_file(SCEN / f"{name}.yaml", log, seed=seed)
+                    simulate_to_file(SCENARIOS / f"{name}.yaml", log, seed=seed)
                     md, rate_d = run_timed(log, f2000, None, tmp / "d.jsonl")
                     mb, rate_b = run_timed(log, f2000, before, tmp / "b.jsonl")
                     d, b = figures(md), figures(mb)
