@@ -181,21 +181,7 @@ def merge(
     fast = _merge_small(pose, cov, c, method, components, factor, gate)
     if fast is not None:
         return fast
-    return _merge_arrays(pose, cov, c, method, components=components, factor=factor,
-                         gate=gate)
-
-
-def _merge_arrays(
-    pose: FloatArray,
-    cov: FloatArray,
-    c: Constraint,
-    method: MergeMethod,
-    *,
-    components: Iterable[str] = COMPONENTS,
-    factor: float = 1.0,
-    gate: float | None = None,
-) -> MergeResult:
-    """:func:`merge` on numpy arrays: any input :func:`_merge_small` leaves to it."""
+    # on numpy arrays: any input _merge_small leaves to the general code
     x = np.asarray(pose, dtype=np.float64)
     P = np.asarray(cov, dtype=np.float64)
     inn = innovation(x, P, c)
@@ -262,12 +248,12 @@ def _merge_small(
 ) -> MergeResult | None:
     """:func:`merge` in plain Python floats, for float64 arrays of the usual shapes
     (``pose`` (3,), ``cov`` (3, 3), ``c.H`` (k, 3) with ``k <= 3``): the formulas of
-    :func:`_merge_arrays` in the same order, on 3 x 3 tuples (:func:`_mul` and its
+    :func:`merge`'s array code in the same order, on 3 x 3 tuples (:func:`_mul` and its
     siblings; the (k, 3) and (k, k) matrices padded with zeros, which add nothing to a
     sum), without some thirty numpy calls of ~1 us each. numpy's BLAS may round the last
     bit differently: tests/test_speed_paths.py checks they agree to 1e-12. None for
     anything else (other shapes or dtypes, an unknown method, a blend factor out of
-    range, a singular matrix, a non-finite or enormous result): :func:`_merge_arrays`
+    range, a singular matrix, a non-finite or enormous result): :func:`merge`'s array code
     then decides."""
     if method not in _METHODS or (method == "blend" and not 0.0 <= factor <= 1.0):
         return None

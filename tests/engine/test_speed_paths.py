@@ -24,7 +24,7 @@ import fusion.merge
 from fusion.ekf import PoseEKF
 from fusion.geometry import wrap_angle, wrap_angle_array
 from fusion.logio import EstimatesWriter, read_records
-from fusion.merge import _merge_arrays, _merge_small, merge
+from fusion.merge import _merge_small, merge
 from fusion.types import (
     Constraint,
     Cycle,
@@ -340,8 +340,8 @@ def reference_inverse(M: np.ndarray) -> np.ndarray | None:
 
 @pytest.mark.parametrize("seed", range(6))
 def test_merge_fast_path_is_the_array_code(seed: int, monkeypatch: pytest.MonkeyPatch) -> None:
-    """:func:`fusion.merge.merge`'s plain-float path against the array code it replaced
-    (kept as ``_merge_arrays``: the fallback), every method, components and shape. The
+    """:func:`fusion.merge.merge`'s plain-float path against its array code (``merge``
+    with the fast path patched out), every method, components and shape. The
     reference's inverse is :func:`reference_inverse` (numpy's), so that a slip in the
     closed-form inverse the fast path uses cannot hide in the reference too."""
     rng = np.random.default_rng(seed)
@@ -362,8 +362,9 @@ def test_merge_fast_path_is_the_array_code(seed: int, monkeypatch: pytest.Monkey
         fast = _merge_small(pose, cov, c, method, comps, factor, gate)  # type: ignore[arg-type]
         with monkeypatch.context() as patch:
             patch.setattr(fusion.merge, "_inverse", reference_inverse)
-            want = _merge_arrays(pose, cov, c, method,  # type: ignore[arg-type]
-                                 components=comps, factor=factor, gate=gate)
+            patch.setattr(fusion.merge, "_merge_small", lambda *args: None)
+            want = merge(pose, cov, c, method,  # type: ignore[arg-type]
+                         components=comps, factor=factor, gate=gate)
         got = merge(pose, cov, c, method, components=comps,  # type: ignore[arg-type]
                     factor=factor, gate=gate)
         if fast is not None:
@@ -402,7 +403,7 @@ def test_merge_leaves_odd_inputs_to_the_array_code() -> None:
     assert _merge_small(pose, zero, singular, "replace", ("x", "y", "theta"), 1.0,
                         None) is None
     r = merge(pose, zero, singular, "replace")
-    # pinned, not compared with _merge_arrays (merge has just called it): a singular
+    # pinned, not compared with the array code (merge has just run it): a singular
     # H P H^T goes to the pseudo-inverse branch, whose zero gain "applies" an unchanged
     # pose with an infinite Mahalanobis distance (behaviour from before the fast path,
     # not changed here)
