@@ -32,7 +32,13 @@ from fusion.geometry import relative
 from fusion.types import FloatArray, QualityValue, Report, ReportStatus, read_only
 from localizers.base import LocalizerConfig, LocalizerInput, backend_entry
 from localizers.motion import FourAlpha, NoiseScaleParams, OdometryIncrement, increment_cov
-from localizers.odometry_calib import CalibrationPrior, CalibrationState, SelfCalibration
+from localizers.odometry_calib import (
+    CalibrationPrior,
+    CalibrationState,
+    SelfCalibrateConfig,
+    SelfCalibration,
+    SystematicConfig,
+)
 
 __all__ = [
     "QUALITY",
@@ -67,39 +73,6 @@ QUALITY: Mapping[str, type] = MappingProxyType(
     }
 )
 """Quality figures of an odometry report (documented in docs/localizers.md)."""
-
-
-class SystematicConfig(BaseModel):
-    """The odometry's systematic error at the start: ``measured (dx, dy) = trans_scale *
-    true (dx, dy)``, ``measured dtheta = rot_scale * true dtheta + drift_per_m * true dx``
-    (radians per metre). The defaults: no systematic error."""
-
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
-
-    trans_scale: float = Field(default=1.0, gt=0.5, lt=1.5)
-    rot_scale: float = Field(default=1.0, gt=0.5, lt=1.5)
-    drift_per_m: float = Field(default=0.0, ge=-0.5, le=0.5)
-
-
-class SelfCalibrateConfig(BaseModel):
-    """Online estimation of the systematic error (:mod:`localizers.odometry_calib`).
-
-    ``enabled``: estimate it from the engine's corrections; the three ``*_sigma`` are the
-    prior's standard deviations around ``systematic:`` (the estimate stays within three of
-    them); ``memory_m``: the forgetting's time constant, metres of motion (a radian of
-    turn counts as ``turn_m_per_rad`` metres); ``max_segment_s``: a correction after a
-    longer time without one is not used (at least the time between two scans, or the
-    estimate learns only from the few scans that come early)."""
-
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
-
-    enabled: bool = True
-    trans_scale_sigma: float = Field(default=0.05, gt=0.0, le=0.3)
-    rot_scale_sigma: float = Field(default=0.05, gt=0.0, le=0.3)
-    drift_sigma_per_m: float = Field(default=0.03, gt=0.0, le=0.3)
-    memory_m: float = Field(default=20.0, gt=0.0)
-    turn_m_per_rad: float = Field(default=0.3, ge=0.0)
-    max_segment_s: float = Field(default=1.0, gt=0.0)
 
 
 class LearnNoiseConfig(BaseModel):
@@ -158,11 +131,7 @@ class OdometryConfig(LocalizerConfig):
 
     def calibration_prior(self) -> CalibrationPrior:
         """The estimator's prior and constants these parameters describe."""
-        sy, sc = self.systematic, self.self_calibrate
-        return CalibrationPrior(sy.trans_scale, sy.rot_scale, sy.drift_per_m,
-                                sc.trans_scale_sigma, sc.rot_scale_sigma,
-                                sc.drift_sigma_per_m, sc.enabled, sc.memory_m,
-                                sc.turn_m_per_rad, max_segment_s=sc.max_segment_s)
+        return CalibrationPrior(self.systematic, self.self_calibrate)
 
     def motion_model(self) -> FourAlpha:
         """The four-alpha model these parameters describe."""

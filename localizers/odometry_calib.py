@@ -47,15 +47,23 @@ a long gap is not a steady one).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
 
 from fusion.geometry import wrap_angle
 from fusion.types import FloatArray
 
-__all__ = ["CalibrationPrior", "CalibrationState", "SelfCalibration", "correction_params"]
+__all__ = [
+    "CalibrationPrior",
+    "CalibrationState",
+    "SelfCalibrateConfig",
+    "SelfCalibration",
+    "SystematicConfig",
+    "correction_params",
+]
 
 _CLAMP_SIGMAS = 3.0
 _HUBER = 2.5
@@ -64,44 +72,63 @@ _SOLVE_EVERY = 4
 few cycles change it by little, and the solve is half of the cost)."""
 
 
+class SystematicConfig(BaseModel):
+    """The odometry's systematic error at the start: ``measured (dx, dy) = trans_scale *
+    true (dx, dy)``, ``measured dtheta = rot_scale * true dtheta + drift_per_m * true dx``
+    (radians per metre). The defaults: no systematic error."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
+
+    trans_scale: float = Field(default=1.0, gt=0.5, lt=1.5)
+    rot_scale: float = Field(default=1.0, gt=0.5, lt=1.5)
+    drift_per_m: float = Field(default=0.0, ge=-0.5, le=0.5)
+
+
+class SelfCalibrateConfig(BaseModel):
+    """Online estimation of the systematic error (:mod:`localizers.odometry_calib`).
+
+    ``enabled``: estimate it from the engine's corrections; the three ``*_sigma`` are the
+    prior's standard deviations around ``systematic:`` (the estimate stays within three of
+    them); ``memory_m``: the forgetting's time constant, metres of motion (a radian of
+    turn counts as ``turn_m_per_rad`` metres); ``max_segment_s``: a correction after a
+    longer time without one is not used (at least the time between two scans, or the
+    estimate learns only from the few scans that come early)."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
+
+    enabled: bool = True
+    trans_scale_sigma: float = Field(default=0.05, gt=0.0, le=0.3)
+    rot_scale_sigma: float = Field(default=0.05, gt=0.0, le=0.3)
+    drift_sigma_per_m: float = Field(default=0.03, gt=0.0, le=0.3)
+    memory_m: float = Field(default=20.0, gt=0.0)
+    turn_m_per_rad: float = Field(default=0.3, ge=0.0)
+    max_segment_s: float = Field(default=1.0, gt=0.0)
+
+
 @dataclass(frozen=True, slots=True)
 class CalibrationPrior:
-    """The starting values, the prior widths and the estimator's constants.
+    """The starting values and prior widths (the robot file's), and the estimator's
+    constants.
 
     Attributes
     ----------
-    trans_scale, rot_scale, drift_per_m : float
+    systematic : SystematicConfig
         The odometry's systematic error at the start (see the module's description).
-    trans_scale_sigma, rot_scale_sigma, drift_sigma_per_m : float
-        The prior's standard deviations of the three.
-    enabled : bool
-        Estimate online (otherwise the starting values are applied as they are).
-    memory_m : float
-        Metres of motion after which a correction's information has decayed by ``1/e``.
-    turn_m_per_rad : float
-        How many metres of motion a radian of turning counts for in the forgetting.
+    self_calibrate : SelfCalibrateConfig
+        Whether it is estimated online (otherwise the starting values are applied as they
+        are), the prior's widths and the forgetting.
     sigma_m, sigma_deg : float
         The standard deviations of one correction (position, heading).
     max_correction_m, max_correction_deg : float
         A larger correction is a relocalization, not used.
-    max_segment_s : float
-        A correction after a longer time without one is not used.
     """
 
-    trans_scale: float = 1.0
-    rot_scale: float = 1.0
-    drift_per_m: float = 0.0
-    trans_scale_sigma: float = 0.05
-    rot_scale_sigma: float = 0.05
-    drift_sigma_per_m: float = 0.03
-    enabled: bool = True
-    memory_m: float = 20.0
-    turn_m_per_rad: float = 0.3
+    systematic: SystematicConfig = field(default_factory=SystematicConfig)
+    self_calibrate: SelfCalibrateConfig = field(default_factory=SelfCalibrateConfig)
     sigma_m: float = 0.005
     sigma_deg: float = 0.3
     max_correction_m: float = 0.15
     max_correction_deg: float = 5.0
-    max_segment_s: float = 1.0
 
 
 class CalibrationState(NamedTuple):
@@ -151,12 +178,16 @@ class SelfCalibration:
 
     def __init__(self, prior: CalibrationPrior) -> None:
         self.prior = prior
-        kt, kr, kd = correction_params(prior.trans_scale, prior.rot_scale, prior.drift_per_m)
+        sy, sc = prior.systematic, prior.self_calibrate
+        self._enabled = sc.enabled
+        self._turn_m_per_rad, self._memory_m = sc.turn_m_per_rad, sc.memory_m
+        self._max_segment_s = sc.max_segment_s
+        kt, kr, kd = correction_params(sy.trans_scale, sy.rot_scale, sy.drift_per_m)
         self._k0 = (kt, kr, kd)
-        st, sr = prior.trans_scale, prior.rot_scale
+        st, sr = sy.trans_scale, sy.rot_scale
         # the prior's widths in the correction parameters (first order)
-        sig = (prior.trans_scale_sigma / st**2, prior.rot_scale_sigma / sr**2,
-               prior.drift_sigma_per_m / (st * sr))
+        sig = (sc.trans_scale_sigma / st**2, sc.rot_scale_sigma / sr**2,
+               sc.drift_sigma_per_m / (st * sr))
         self._sig0 = sig
         self._lam0 = tuple(1.0 / v**2 for v in sig)
         self._lo = tuple(k - _CLAMP_SIGMAS * v for k, v in zip(self._k0, sig, strict=True))
@@ -190,7 +221,7 @@ class SelfCalibration:
         dx, dy, dth = measured.tolist()
         kt, kr, kd = self.k
         ux, uy, ut = kt * dx, kt * dy, kr * dth + kd * dx
-        if self.prior.enabled:
+        if self._enabled:
             c, s = math.cos(heading), math.sin(heading)
             fx, fy = c * ux - s * uy, s * ux + c * uy  # field-frame displacement
             S = self._s
@@ -204,7 +235,7 @@ class SelfCalibration:
             S[5] += fx * st2
             S[7] += dth
             S[8] += dx
-            self._motion += math.hypot(dx, dy) + self.prior.turn_m_per_rad * abs(dth)
+            self._motion += math.hypot(dx, dy) + self._turn_m_per_rad * abs(dth)
         return np.array([ux, uy, ut])
 
     def jumped(self) -> None:
@@ -215,8 +246,8 @@ class SelfCalibration:
         """Take the correction ``delta`` (3,), ``field`` frame, applied at time ``t``, and
         start a new segment."""
         p = self.prior
-        ok = (p.enabled and not self._bad and self._t0 is not None
-              and t - self._t0 <= p.max_segment_s and self._motion > 0.0)
+        ok = (self._enabled and not self._bad and self._t0 is not None
+              and t - self._t0 <= self._max_segment_s and self._motion > 0.0)
         if ok:
             d0, d1, d2 = delta.tolist()
             d2 = wrap_angle(d2)
@@ -246,7 +277,7 @@ class SelfCalibration:
         z0 = d0 + s00 * kt + s01 * kr + s02 * kd
         z1 = d1 + s10 * kt + s11 * kr + s12 * kd
         z2 = d2 + s20 * kt + s21 * kr + s22 * kd
-        f = math.exp(-self._motion / self.prior.memory_m)
+        f = math.exp(-self._motion / self._memory_m)
         # S^T W S and S^T W z
         a0, a1, a2 = w0 * s00, w1 * s10, w2 * s20  # column 0 of S, weighted
         b0, b1, b2 = w0 * s01, w1 * s11, w2 * s21
@@ -305,4 +336,4 @@ class SelfCalibration:
         st, sr, drift = self.values()
         s0, s1, s2 = self._sk
         return CalibrationState(st, sr, drift, s0 * st * st, s1 * sr * sr, s2 * st * sr,
-                                self.corrections, self.prior.enabled)
+                                self.corrections, self._enabled)

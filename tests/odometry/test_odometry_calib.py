@@ -21,7 +21,13 @@ from fusion.robot import load_robot
 from fusion.sim.scenario import load_scenario
 from fusion.sim.simulate import simulate_to_file
 from fusion.types import GroundTruthRecord
-from localizers.odometry_calib import CalibrationPrior, SelfCalibration, correction_params
+from localizers.odometry_calib import (
+    CalibrationPrior,
+    SelfCalibrateConfig,
+    SelfCalibration,
+    SystematicConfig,
+    correction_params,
+)
 
 F2000 = ROOT / "configs" / "maps" / "robocup-f2000-1999.yaml"
 ROBOT = ROOT / "configs" / "robots" / "paper-f2000.yaml"
@@ -66,8 +72,8 @@ def test_the_estimate_converges_to_the_systematic_error(ts: float, rs: float,
 
 
 def test_disabled_applies_the_starting_values_and_learns_nothing() -> None:
-    prior = CalibrationPrior(trans_scale=1.02, rot_scale=0.99, drift_per_m=0.01,
-                             enabled=False)
+    prior = CalibrationPrior(SystematicConfig(trans_scale=1.02, rot_scale=0.99, drift_per_m=0.01),
+                             SelfCalibrateConfig(enabled=False))
     cal = SelfCalibration(prior)
     drive(cal, (1.04, 1.0, 0.0), 200, np.random.default_rng(1))
     assert cal.values() == pytest.approx((1.02, 0.99, 0.01))
@@ -78,7 +84,8 @@ def test_disabled_applies_the_starting_values_and_learns_nothing() -> None:
 
 
 def test_the_estimate_stays_within_three_prior_sigmas() -> None:
-    cal = SelfCalibration(CalibrationPrior(trans_scale_sigma=0.01))
+    cal = SelfCalibration(CalibrationPrior(
+        self_calibrate=SelfCalibrateConfig(trans_scale_sigma=0.01)))
     drive(cal, (1.2, 1.0, 0.0), 800, np.random.default_rng(2))
     assert cal.state().trans_scale == pytest.approx(1.0 / (1.0 - 3 * 0.01), rel=1e-3)
 
@@ -132,7 +139,8 @@ def test_fixes_further_apart_than_max_segment_s_are_learnt_when_allowed() -> Non
     drive_fixes(short, truth, 300, np.random.default_rng(4))
     assert short.state().corrections == 0
     assert short.values() == (1.0, 1.0, 0.0)
-    cal = SelfCalibration(CalibrationPrior(max_segment_s=4.0))
+    cal = SelfCalibration(CalibrationPrior(
+        self_calibrate=SelfCalibrateConfig(max_segment_s=4.0)))
     drive_fixes(cal, truth, 300, np.random.default_rng(4))
     s = cal.state()
     assert s.corrections == 300
@@ -160,11 +168,12 @@ def test_the_robot_file_keys_are_validated_with_their_place(tmp_path: Path) -> N
                                        "  self_calibrate: {enabled: false}\n"))
     odo = next(s.config for s in good.localizers if s.kind == "odometry")
     prior = odo.calibration_prior()  # type: ignore[attr-defined]
-    assert (prior.trans_scale, prior.rot_scale, prior.drift_per_m) == (1.03, 0.98, 0.005)
-    assert prior.enabled is False
+    sy = prior.systematic
+    assert (sy.trans_scale, sy.rot_scale, sy.drift_per_m) == (1.03, 0.98, 0.005)
+    assert prior.self_calibrate.enabled is False
     keys = load_robot(_robot(tmp_path, "  self_calibrate: {max_segment_s: 4.0}\n"))
     odo = next(s.config for s in keys.localizers if s.kind == "odometry")
-    assert odo.calibration_prior().max_segment_s == 4.0  # type: ignore[attr-defined]
+    assert odo.calibration_prior().self_calibrate.max_segment_s == 4.0  # type: ignore[attr-defined]
     with pytest.raises(InputError) as err:
         load_robot(_robot(tmp_path, "  self_calibrate: {trans_scale_sigma: -1}\n"))
     msg = str(err.value)
