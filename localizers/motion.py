@@ -185,21 +185,16 @@ def predict(
 
     Parameters
     ----------
-    pose : ndarray, shape (3,)
-        ``field_T_base(k-1)``: metres, radians.
+    pose, u, alpha : as in :func:`linearize`
     cov : ndarray, shape (3, 3)
         Covariance of ``pose`` over (x, y, theta).
-    u : ndarray, shape (3,)
-        Odometry increment ``base(k-1)_T_base(k)``.
-    alpha : FourAlpha
-        The error model.
 
     Returns
     -------
     pose : ndarray, shape (3,)
-        ``field_T_base(k) = pose (+) u``, heading wrapped.
+        The ``mean`` of :func:`linearize`.
     cov : ndarray, shape (3, 3)
-        ``G P G^T + Q`` (see :func:`linearize`).
+        ``G P G^T + Q`` with its ``G`` and ``Q``.
     """
     mean, G, Q = linearize(pose, u, alpha)
     new_cov = G @ cov @ G.T + Q
