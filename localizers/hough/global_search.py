@@ -63,34 +63,40 @@ def _at_heading(angles: FloatArray, heading: tuple[float, float]) -> NDArray[np.
     return np.asarray(np.abs(wrap_angle_array(angles - heading[0])) <= heading[1])
 
 
+@dataclass(frozen=True, slots=True)
+class PairParams:
+    """The parameters of :func:`hypotheses`: the ``max_lines`` strongest scan lines, pairs
+    agreeing within ``angle_tol`` radians, at least ``min_pair_angle`` radians apart."""
+
+    max_lines: int = 6
+    angle_tol: float = math.radians(3)
+    min_pair_angle: float = math.radians(15)
+
+
 def hypotheses(
-    ref: ReferenceMap,
-    lines: Lines,
-    max_lines: int = 6,
-    angle_tol: float = math.radians(3),
-    min_pair_angle: float = math.radians(15),
-    margin: float = 0.5,
+    ref: ReferenceMap, lines: Lines, pairs: PairParams = PairParams(), margin: float = 0.5
 ) -> FloatArray:
     """Pose hypotheses from pairs of non-parallel scan lines matched to reference pairs.
 
-    For scan lines ``i, j`` (of the ``max_lines`` with most inliers) and reference lines
-    ``a, b`` whose angle difference agrees within ``angle_tol``, and each of the two
-    orientations of line ``i``: the heading is ``alpha_a - theta_i`` (plus ``pi``), the
-    orientation of ``j`` follows, and the position solves the two distance equations.
+    For scan lines ``i, j`` (of the ``pairs.max_lines`` with most inliers) and reference
+    lines ``a, b`` whose angle difference agrees within ``pairs.angle_tol``, and each of
+    the two orientations of line ``i``: the heading is ``alpha_a - theta_i`` (plus
+    ``pi``), the orientation of ``j`` follows, and the position solves the two distance
+    equations.
 
     Returns
     -------
     ndarray, shape (H, 3)
         Poses in the ``field`` frame inside the map's bounds (plus ``margin`` metres).
     """
-    k = min(len(lines), int(max_lines))
+    k = min(len(lines), int(pairs.max_lines))
     if k < 2 or len(ref.pair_a) == 0:
         return np.zeros((0, 3))
     ii, jj = np.triu_indices(k, 1)
     d_obs = wrap_half_turn(lines.theta[jj] - lines.theta[ii])
-    ok = np.abs(d_obs) >= min_pair_angle
+    ok = np.abs(d_obs) >= pairs.min_pair_angle
     ii, jj, d_obs = ii[ok], jj[ok], d_obs[ok]
-    agree = np.abs(wrap_half_turn(d_obs[:, None] - ref.pair_delta[None, :])) <= angle_tol
+    agree = np.abs(wrap_half_turn(d_obs[:, None] - ref.pair_delta[None, :])) <= pairs.angle_tol
     oi, pi = np.nonzero(agree)
     if len(oi) == 0:
         return np.zeros((0, 3))
@@ -331,16 +337,6 @@ def sweep_hypotheses(
     return _inside_bounds(ref, np.vstack(out), margin)
 
 
-@dataclass(frozen=True, slots=True)
-class PairParams:
-    """The parameters of :func:`hypotheses`: the ``max_lines`` strongest scan lines, pairs
-    agreeing within ``angle_tol`` radians, at least ``min_pair_angle`` radians apart."""
-
-    max_lines: int = 6
-    angle_tol: float = math.radians(3)
-    min_pair_angle: float = math.radians(15)
-
-
 def heading_hypotheses(
     ref: ReferenceMap,
     lines: Lines,
@@ -387,8 +383,7 @@ def heading_hypotheses(
     if len(lines) == 0 or ref.n_lines == 0:
         return np.zeros((0, 3))
     n_dirs, margin = sweep.n_dirs, sweep.margin
-    found = hypotheses(ref, lines, pairs.max_lines, pairs.angle_tol, pairs.min_pair_angle,
-                       margin)
+    found = hypotheses(ref, lines, pairs, margin)
     found = found[_at_heading(found[:, 2], (h0, tol))]
     swept = sweep_hypotheses(ref, lines, points, sweep, heading=(h0, tol))
     first = _direction_lines(lines, n_dirs, math.sin(SWEEP_MIN_CROSS_ANGLE))
@@ -538,8 +533,7 @@ def global_candidates(
             SweepParams(peaks=p.sweep_peaks, far_lines=p.sweep_far_lines),
         )
     else:
-        hyp = hypotheses(ref, lines, p.pairs.max_lines, p.pairs.angle_tol,
-                         p.pairs.min_pair_angle)
+        hyp = hypotheses(ref, lines, p.pairs)
         if p.sweep_dirs > 0:
             sweep = SweepParams(n_dirs=p.sweep_dirs, peaks=p.sweep_peaks,
                                 far_lines=p.sweep_far_lines)
