@@ -25,6 +25,7 @@ from numpy.typing import NDArray
 from fusion.geometry import wrap_angle
 
 __all__ = [
+    "BoolArray",
     "CompassRecord",
     "Constraint",
     "ContextRecord",
@@ -37,6 +38,7 @@ __all__ = [
     "GroundTruthRecord",
     "ImageRecord",
     "InitialPoseRecord",
+    "IntArray",
     "Landmark",
     "LandmarkKind",
     "LandmarkObservation",
@@ -57,6 +59,9 @@ __all__ = [
 ]
 
 FloatArray: TypeAlias = NDArray[np.float64]
+IntArray: TypeAlias = NDArray[np.intp]
+"""Indices (numpy's index type)."""
+BoolArray: TypeAlias = NDArray[np.bool_]
 SegmentKind: TypeAlias = Literal["wall", "line"]
 LandmarkKind: TypeAlias = Literal["goal_post", "corner"]
 ContextValue: TypeAlias = bool | int | float | str | None

@@ -9,17 +9,13 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numpy.typing import NDArray
 
 from fusion.geometry import (
     inverse,
     transform_points,
 )
-from fusion.types import FloatArray
+from fusion.types import BoolArray, FloatArray, IntArray
 from localizers.hough import ReferenceMap, visible_segments
-
-IntArray = NDArray[np.intp]
-BoolArray = NDArray[np.bool_]
 
 
 def simulate_scan(

@@ -54,7 +54,6 @@ __all__ = [
     "sweep_hypotheses",
 ]
 
-BoolArray = NDArray[np.bool_]
 
 
 def _at_heading(angles: FloatArray, heading: tuple[float, float]) -> NDArray[np.bool_]:

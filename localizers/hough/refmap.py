@@ -20,7 +20,7 @@ from fusion.geometry import (
     normalize_lines,
     wrap_half_turn,
 )
-from fusion.types import FieldMap, FloatArray
+from fusion.types import BoolArray, FieldMap, FloatArray, IntArray
 from localizers.hough._kernel_args import check_shape
 
 __all__ = [
@@ -32,8 +32,6 @@ __all__ = [
     "visible_segments",
 ]
 
-IntArray = NDArray[np.intp]
-BoolArray = NDArray[np.bool_]
 
 
 

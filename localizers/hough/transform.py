@@ -33,7 +33,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fusion.geometry import wrap_half_turn
-from fusion.types import FloatArray
+from fusion.types import BoolArray, FloatArray, IntArray
 from localizers.hough._kernel_args import counter_dtype, kernel_input
 
 __all__ = [
@@ -50,14 +50,12 @@ __all__ = [
     "refine_lines",
 ]
 
-IntArray = NDArray[np.intp]
 ScratchArray = NDArray[np.unsignedinteger[Any]]
 """The vote counters of the compiled voting (:meth:`HoughTransform.scratch`)."""
 _CONVERGED_THETA = 2e-5
 """Refinement stops when no line turns by more than this between two fits, radians..."""
 _CONVERGED_RHO = 2e-5
 """...and none moves by more than this, metres."""
-BoolArray = NDArray[np.bool_]
 
 
 @dataclass(frozen=True, slots=True, eq=False)
