@@ -22,14 +22,16 @@ Entry = Callable[[argparse.Namespace], int]
 
 
 def add_command(sub: Any, name: str, run: Entry, help: str) -> argparse.ArgumentParser:
-    """Add the parser of ``fusion NAME`` to the ``fusion`` sub-parsers ``sub``.
+    """Add the parser of ``fusion NAME`` to the ``fusion`` sub-parsers ``sub``, or of an
+    action ``fusion COMMAND NAME`` to a command's actions.
 
     Parameters
     ----------
     sub : argparse sub-parsers
-        What :func:`fusion.cli.build_parser` hands every command's ``register``.
+        What :func:`fusion.cli.build_parser` hands every command's ``register``, or what
+        :func:`add_actions` returns.
     name : str
-        The sub-command's name.
+        The sub-command's (or the action's) name.
     run : callable
         Its entry; its docstring is the command's description.
     help : str

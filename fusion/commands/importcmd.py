@@ -54,9 +54,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p = add_command(subparsers, "import", run, "convert a CARMEN log or a ROS bag to a log")
     sub = add_actions(p, "source", "SOURCE")
 
-    c = sub.add_parser("carmen", help="a CARMEN log (.log, .clf, gzipped or not)",
-                       description="Convert a CARMEN log: FLASER/RLASER to range_points, "
-                       "ODOM to odometry, TRUEPOS to ground_truth.")
+    c = add_command(sub, "carmen", run_carmen, "a CARMEN log (.log, .clf, gzipped or not)")
     c.add_argument("input", metavar="IN", help="the CARMEN log (.gz is read directly)")
     c.add_argument("--out", required=True, help="the log to write (.jsonl, or .jsonl.gz)")
     c.add_argument("--poses-are-truth", action="store_true",
@@ -85,10 +83,8 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     c.add_argument("--beam-offset", type=float, default=None, metavar="DEG",
                    help="turn every beam by DEG degrees, counter-clockwise (default: "
                    "estimated from the scans at their poses, applied when significant)")
-    c.set_defaults(run=run)
 
-    r = sub.add_parser("rosbag", help="a ROS 2 bag (sqlite3 or MCAP) or a ROS 1 .bag",
-                       description="Convert the given topics of a ROS bag.")
+    r = add_command(sub, "rosbag", run_rosbag, "a ROS 2 bag (sqlite3 or MCAP) or a ROS 1 .bag")
     r.add_argument("input", metavar="BAG", help="ROS 2 bag folder, or ROS 1 .bag file")
     r.add_argument("--out", required=True, help="the log to write")
     r.add_argument("--odom", metavar="TOPIC", help="nav_msgs/Odometry -> odometry")
@@ -105,35 +101,43 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
                    "in the map frame for a magnetometer (default 0)")
     r.add_argument("--stamp", choices=("header", "bag"), default="header",
                    help="record times from header.stamp (default) or the bag's receive time")
-    r.set_defaults(run=run)
 
 
 def run(args: argparse.Namespace) -> int:
     """Convert a CARMEN log or a ROS bag to a log of the contract (JSON Lines)."""
-    if args.source == "carmen":
-        model = None
-        drift = args.synthetic_odometry is not None and args.odometry_model == "drift"
-        if args.synthetic_odometry is not None and not drift:
-            alpha = FourAlpha(*args.odometry_alphas) if args.odometry_alphas else FourAlpha()
-            model = SyntheticOdometryModel(args.synthetic_odometry, alpha,
-                                           args.odometry_scale_error)
-        opts = CarmenOptions(
-            # the drift model makes the odometry from the scans' poses: it needs them
-            poses_are_truth=args.poses_are_truth or drift, synthetic=model,
-            initial_pose=args.initial_pose, max_range=args.max_range,
-            laser_offset=args.laser_offset,
-            beam_offset=None if args.beam_offset is None else math.radians(args.beam_offset),
-        )
-        with safe_outputs({"--out": args.out}, {"IN": args.input}) as outs:
-            reader = read_carmen(args.input, opts)
-            out = str(outs["--out"])
-            if drift:
-                stats = write_log(ModelOdometry(reader, DriftModel(args.synthetic_odometry),
-                                                keep_truth=args.poses_are_truth), out)
-            else:
-                stats = write_log(reader, out)
-        print(stats.summary("lines"), file=sys.stderr)
-        return 0
+    return run_carmen(args) if args.source == "carmen" else run_rosbag(args)
+
+
+def run_carmen(args: argparse.Namespace) -> int:
+    """Convert a CARMEN log: FLASER/RLASER to range_points, ODOM to odometry, TRUEPOS to
+    ground_truth."""
+    model = None
+    drift = args.synthetic_odometry is not None and args.odometry_model == "drift"
+    if args.synthetic_odometry is not None and not drift:
+        alpha = FourAlpha(*args.odometry_alphas) if args.odometry_alphas else FourAlpha()
+        model = SyntheticOdometryModel(args.synthetic_odometry, alpha,
+                                       args.odometry_scale_error)
+    opts = CarmenOptions(
+        # the drift model makes the odometry from the scans' poses: it needs them
+        poses_are_truth=args.poses_are_truth or drift, synthetic=model,
+        initial_pose=args.initial_pose, max_range=args.max_range,
+        laser_offset=args.laser_offset,
+        beam_offset=None if args.beam_offset is None else math.radians(args.beam_offset),
+    )
+    with safe_outputs({"--out": args.out}, {"IN": args.input}) as outs:
+        reader = read_carmen(args.input, opts)
+        out = str(outs["--out"])
+        if drift:
+            stats = write_log(ModelOdometry(reader, DriftModel(args.synthetic_odometry),
+                                            keep_truth=args.poses_are_truth), out)
+        else:
+            stats = write_log(reader, out)
+    print(stats.summary("lines"), file=sys.stderr)
+    return 0
+
+
+def run_rosbag(args: argparse.Namespace) -> int:
+    """Convert the given topics of a ROS bag."""
     ropts = RosbagOptions(
         odom=args.odom, scan=args.scan, truth=args.truth, compass=args.compass,
         laser_pose=args.laser_pose, heading_offset=args.heading_offset, stamp=args.stamp,
