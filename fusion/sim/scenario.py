@@ -17,7 +17,16 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    NonNegativeFloat,
+    PositiveFloat,
+    ValidationInfo,
+    field_validator,
+    model_validator,
+)
 
 from fusion.errors import InputError, Problem
 from fusion.types import LandmarkKind
@@ -54,9 +63,9 @@ __all__ = [
 REPO_ROOT = Path(__file__).resolve().parents[2]
 
 ContextScalar = bool | int | float | str | None
-PositiveFloat = Annotated[float, Field(gt=0.0)]
-NonNegFloat = Annotated[float, Field(ge=0.0)]
 Fraction = Annotated[float, Field(ge=0.0, lt=1.0)]
+FovDeg = Annotated[float, Field(gt=0.0, le=360.0)]
+"""A field of view, degrees: a full turn at most."""
 
 
 class _Model(BaseModel):
@@ -77,7 +86,7 @@ class WaypointSpec(_Model):
     x: float
     y: float
     heading_deg: float | None = None
-    pause_s: NonNegFloat = 0.0
+    pause_s: NonNegativeFloat = 0.0
 
 
 class RobotSpec(_Model):
@@ -103,9 +112,9 @@ class RandomPlayBehaviour(_Model):
     """Drive to random free targets on the field, pausing a random time at each."""
 
     kind: Literal["random_play"]
-    margin_m: NonNegFloat = 0.4
+    margin_m: NonNegativeFloat = 0.4
     speed_mps: PositiveFloat | None = None
-    pause_s: tuple[NonNegFloat, NonNegFloat] = (0.0, 0.0)
+    pause_s: tuple[NonNegativeFloat, NonNegativeFloat] = (0.0, 0.0)
 
     @field_validator("pause_s")
     @classmethod
@@ -123,7 +132,7 @@ class StartSpec(_Model):
 
     pose: PoseSpec | None = None
     known: bool = True
-    std: tuple[NonNegFloat, NonNegFloat, NonNegFloat] | None = None
+    std: tuple[NonNegativeFloat, NonNegativeFloat, NonNegativeFloat] | None = None
 
 
 class OtherRobotsSpec(_Model):
@@ -131,8 +140,8 @@ class OtherRobotsSpec(_Model):
 
     count: Annotated[int, Field(ge=0, le=20)] = 0
     radius_m: PositiveFloat = 0.25
-    speed_mps: NonNegFloat = 0.5
-    margin_m: NonNegFloat = 0.3
+    speed_mps: NonNegativeFloat = 0.5
+    margin_m: NonNegativeFloat = 0.3
 
 
 class _RangeSensor(_Model):
@@ -151,13 +160,13 @@ class CameraSpec(_RangeSensor):
     """The camera-like range sensor: ground points of lines, wall bases and robots."""
 
     rate_hz: PositiveFloat = 30.0
-    fov_deg: Annotated[float, Field(gt=0.0, le=360.0)] = 90.0
-    min_range_m: NonNegFloat = 0.3
+    fov_deg: FovDeg = 90.0
+    min_range_m: NonNegativeFloat = 0.3
     max_range_m: PositiveFloat = 4.0
     height_m: PositiveFloat = 0.6
-    pitch_jitter_deg: NonNegFloat = 0.3
+    pitch_jitter_deg: NonNegativeFloat = 0.3
     pitch_bias_deg: float = 0.0
-    pixel_sigma_deg: NonNegFloat = 0.05
+    pixel_sigma_deg: NonNegativeFloat = 0.05
     spacing_m: PositiveFloat = 0.05
     lines: bool = True
     walls: bool = True
@@ -172,10 +181,10 @@ class LaserSpec(_RangeSensor):
 
     rate_hz: PositiveFloat = 10.0
     beams: int = Field(360, ge=1, le=10000)
-    fov_deg: Annotated[float, Field(gt=0.0, le=360.0)] = 360.0
-    min_range_m: NonNegFloat = 0.05
+    fov_deg: FovDeg = 360.0
+    min_range_m: NonNegativeFloat = 0.05
     max_range_m: PositiveFloat = 8.0
-    range_sigma_m: NonNegFloat = 0.01
+    range_sigma_m: NonNegativeFloat = 0.01
     see_robots: bool = True
     dropout: Fraction = 0.0
 
@@ -185,14 +194,14 @@ class InterferenceSpec(_Model):
     """Compass disturbance near other robots: a bias ramping up as they come closer."""
 
     radius_m: PositiveFloat = 1.2
-    max_bias_deg: NonNegFloat = 40.0
+    max_bias_deg: NonNegativeFloat = 40.0
 
 
 class CompassSpec(_Model):
     """An electronic compass: absolute heading with noise and interference."""
 
     rate_hz: PositiveFloat = 10.0
-    sigma_deg: NonNegFloat = 1.0
+    sigma_deg: NonNegativeFloat = 1.0
     bias_deg: float = 0.0
     interference: InterferenceSpec | None = None
     field_strength: bool = False
@@ -206,13 +215,13 @@ class LandmarkSpec(_RangeSensor):
     """Landmark detection (goal posts, corners) by a camera."""
 
     rate_hz: PositiveFloat = 5.0
-    fov_deg: Annotated[float, Field(gt=0.0, le=360.0)] = 90.0
-    min_range_m: NonNegFloat = 0.3
+    fov_deg: FovDeg = 90.0
+    min_range_m: NonNegativeFloat = 0.3
     max_range_m: PositiveFloat = 5.0
-    bearing_sigma_deg: NonNegFloat = 1.0
+    bearing_sigma_deg: NonNegativeFloat = 1.0
     range: bool = True
-    range_sigma_m: NonNegFloat = 0.02
-    range_sigma_frac: NonNegFloat = 0.05
+    range_sigma_m: NonNegativeFloat = 0.02
+    range_sigma_frac: NonNegativeFloat = 0.05
     detection_prob: Annotated[float, Field(ge=0.0, le=1.0)] = 0.95
     kinds: list[LandmarkKind] = Field(default_factory=_both_kinds, min_length=1)
     ids: bool = False
@@ -243,10 +252,10 @@ class OdometrySpec(_Model):
     scale_trans: Annotated[float, Field(gt=-0.5, lt=0.5)] = 0.0
     scale_rot: Annotated[float, Field(gt=-0.5, lt=0.5)] = 0.0
     drift_rad_per_m: float = 0.0
-    trans_sigma: NonNegFloat = 0.005
-    lateral_sigma: NonNegFloat = 0.002
-    rot_sigma: NonNegFloat = 0.01
-    rot_sigma_per_m: NonNegFloat = 0.002
+    trans_sigma: NonNegativeFloat = 0.005
+    lateral_sigma: NonNegativeFloat = 0.002
+    rot_sigma: NonNegativeFloat = 0.01
+    rot_sigma_per_m: NonNegativeFloat = 0.002
     origin: PoseSpec = PoseSpec(x=0.0, y=0.0, heading_deg=0.0)
 
 
@@ -263,11 +272,11 @@ class CrashEvent(_Model):
     """The robot is pushed: displaced and turned, unseen by odometry."""
 
     kind: Literal["crash"]
-    t: NonNegFloat
+    t: NonNegativeFloat
     displacement_m: Annotated[float, Field(ge=0.0, le=3.0)] = 0.8
     rotation_deg: Annotated[float, Field(ge=-180.0, le=180.0)] = 30.0
     direction_deg: float | None = None
-    duration_s: NonNegFloat = 0.0
+    duration_s: NonNegativeFloat = 0.0
     flagged: bool = True
     flag_duration_s: PositiveFloat = 0.2
 
@@ -276,7 +285,7 @@ class KidnapEvent(_Model):
     """The robot is silently carried to another pose (random free pose without ``to``)."""
 
     kind: Literal["kidnap"]
-    t: NonNegFloat
+    t: NonNegativeFloat
     to: PoseSpec | None = None
 
 
@@ -284,16 +293,16 @@ class KickRestartEvent(_Model):
     """A kick restart: the robot is placed (optionally), waits, and the context says so."""
 
     kind: Literal["kick_restart"]
-    t: NonNegFloat
+    t: NonNegativeFloat
     to: PoseSpec | None = None
-    wait_s: NonNegFloat = 1.0
+    wait_s: NonNegativeFloat = 1.0
 
 
 class TaskEvent(_Model):
     """The robot's task changes: a ``task`` context value."""
 
     kind: Literal["task"]
-    t: NonNegFloat
+    t: NonNegativeFloat
     task: str = Field(min_length=1)
 
 
@@ -301,7 +310,7 @@ class ContextEvent(_Model):
     """Any context values, written at ``t``."""
 
     kind: Literal["context"]
-    t: NonNegFloat
+    t: NonNegativeFloat
     values: dict[str, ContextScalar] = Field(min_length=1)
 
 
