@@ -21,6 +21,7 @@ from localizers.motion import OdometryIncrement
 from localizers.odometry_calib import CalibrationState
 
 __all__ = [
+    "UNOBSERVED_VAR",
     "BackendEntry",
     "Displaceable",
     "Localizer",
@@ -34,6 +35,10 @@ __all__ = [
 
 MatchMode = Literal["track", "global"]
 """``track``: small-error matching around the prior. ``global``: find the pose anew."""
+
+UNOBSERVED_VAR = 1e6
+"""Variance a partial report gives the directions it does not observe (m^2 or rad^2):
+large enough that a merge takes nothing from them."""
 
 
 class LocalizerConfig(BaseModel):

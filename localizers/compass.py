@@ -46,12 +46,9 @@ from fusion.types import (
     ReportStatus,
     read_only,
 )
-from localizers.base import LocalizerConfig, LocalizerInput, backend_entry
+from localizers.base import UNOBSERVED_VAR, LocalizerConfig, LocalizerInput, backend_entry
 
 __all__ = ["QUALITY", "UNOBSERVED_VAR", "CompassBackend", "CompassConfig", "CompassLocalizer"]
-
-UNOBSERVED_VAR = 1e6
-"""Variance given to the directions a partial report does not observe (m^2)."""
 
 QUALITY: Mapping[str, type] = MappingProxyType(
     {
