@@ -85,7 +85,7 @@ class SystematicConfig(BaseModel):
 
 
 class SelfCalibrateConfig(BaseModel):
-    """Online estimation of the systematic error (:mod:`localizers.odometry_calib`).
+    """Online estimation of the systematic error (:class:`SelfCalibration`).
 
     ``enabled``: estimate it from the engine's corrections; the three ``*_sigma`` are the
     prior's standard deviations around ``systematic:`` (the estimate stays within three of
