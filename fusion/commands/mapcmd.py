@@ -16,11 +16,13 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 from fusion.commands.common import add_actions, add_command
 from fusion.mapbuild import (
     DEFAULT_RELIABLE_RANGE,
+    BuildResult,
     ExtractParams,
     GrowParams,
     build_map_from_log,
@@ -68,9 +70,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     """Add ``map`` with its ``build`` and ``import-grid`` sub-commands."""
     p = add_command(subparsers, "map", run, "build a segment map from a log or a grid")
     sub = add_actions(p, "map_command", "ACTION")
-    b = sub.add_parser("build", help="from a log's scans and trusted poses",
-                       description="Accumulate the scans with the trusted poses into a grid "
-                       "and extract straight segments.")
+    b = add_command(sub, "build", run_build, "from a log's scans and trusted poses")
     b.add_argument("--log", required=True, help="the log (JSON Lines)")
     b.add_argument("--poses", choices=("ground_truth", "odometry"), default="ground_truth",
                    help="which records hold the trusted poses (default ground_truth)")
@@ -88,13 +88,11 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
                    f"(default {DEFAULT_RELIABLE_RANGE:g})")
     _common_args(b)
     _extract_args(b, auto_tolerance=True)
-    b.set_defaults(run=run)
-    g = sub.add_parser("import-grid", help="from a ROS map_server YAML and its image",
-                       description="Threshold a map_server grid and extract straight segments.")
+    g = add_command(sub, "import-grid", run_import_grid,
+                    "from a ROS map_server YAML and its image")
     g.add_argument("grid", metavar="GRID.yaml", help="the map_server YAML")
     _common_args(g)
     _extract_args(g)
-    g.set_defaults(run=run)
 
 
 def _hough_params(args: argparse.Namespace) -> ExtractParams:
@@ -122,45 +120,52 @@ def _grow_params(args: argparse.Namespace) -> GrowParams:
 
 def run(args: argparse.Namespace) -> int:
     """Build a segment map (kind wall) from real data."""
-    preview = None if args.no_preview else (
-        args.preview or str(Path(args.out).with_suffix(".png")))
-    with safe_outputs({"--out": args.out, "--preview": preview},
-                      {"LOG": getattr(args, "log", None),
-                       "GRID": getattr(args, "grid", None)}) as outs:
-        return _build(args, str(outs["--out"]), outs["--preview"], preview)
+    return run_build(args) if args.map_command == "build" else run_import_grid(args)
 
 
-def _build(args: argparse.Namespace, out: str, preview_to: str | None,
-           preview: str | None) -> int:
-    """Build the map; write it to ``out`` and its preview to ``preview_to`` (temporary
-    files: the messages name ``args.out`` and ``preview``)."""
-    params = _hough_params(args)
-    if args.map_command == "build":
+def run_build(args: argparse.Namespace) -> int:
+    """Accumulate the scans with the trusted poses into a grid and extract straight
+    segments."""
+    def build() -> tuple[BuildResult, str]:
         result = build_map_from_log(
             args.log, name=args.name or f"built from {Path(args.log).name}",
             resolution=args.resolution, min_hits=args.min_hits, pose_source=args.poses,
-            max_range=args.max_range, params=params, grow=_grow_params(args), method=args.method,
-            reliable_range=args.reliable_range,
+            max_range=args.max_range, params=_hough_params(args), grow=_grow_params(args),
+            method=args.method, reliable_range=args.reliable_range,
         )
-        what = f"{result.scans_used} scans ({result.scans_without_pose} without a pose)"
-        source = args.log
-    else:
-        result = import_grid(args.grid, params, name=args.name)
-        occ = int(result.grid.occupied.sum())
-        what = f"{occ} occupied cells"
-        source = args.grid
-    save_map(result.field_map, out,
-             header_comment=f"{len(result.field_map.segments)} wall segments from {source}")
-    msg = f"{args.out}: {len(result.field_map.segments)} segments from {what}"
-    cov = result.coverage
-    if cov is not None:
-        msg += (f"; coverage {100.0 * cov.fraction:.1f} % of {cov.points} points within "
-                f"{cov.reliable_range:g} m lie within {100.0 * cov.tolerance:g} cm of a segment "
-                f"({100.0 * cov.fraction_all:.1f} % of all points)")
-    if result.tolerance is not None:
-        msg += f"; wall tolerance {100.0 * result.tolerance:.1f} cm"
-    if preview_to is not None:
-        save_preview(result, preview_to)
-        msg += f"; preview {preview}"
-    print(msg, file=sys.stderr)
-    return 0
+        return result, f"{result.scans_used} scans ({result.scans_without_pose} without a pose)"
+    return _write_map(args, "LOG", args.log, build)
+
+
+def run_import_grid(args: argparse.Namespace) -> int:
+    """Threshold a map_server grid and extract straight segments."""
+    def build() -> tuple[BuildResult, str]:
+        result = import_grid(args.grid, _hough_params(args), name=args.name)
+        return result, f"{int(result.grid.occupied.sum())} occupied cells"
+    return _write_map(args, "GRID", args.grid, build)
+
+
+def _write_map(args: argparse.Namespace, key: str, source: str,
+               build: Callable[[], tuple[BuildResult, str]]) -> int:
+    """Build the map from ``source`` (the input named ``key`` in messages) and write it to
+    ``--out`` with its preview; ``build`` returns the result and what it was built from."""
+    preview = None if args.no_preview else (
+        args.preview or str(Path(args.out).with_suffix(".png")))
+    with safe_outputs({"--out": args.out, "--preview": preview}, {key: source}) as outs:
+        out, preview_to = str(outs["--out"]), outs["--preview"]
+        result, what = build()
+        save_map(result.field_map, out,
+                 header_comment=f"{len(result.field_map.segments)} wall segments from {source}")
+        msg = f"{args.out}: {len(result.field_map.segments)} segments from {what}"
+        cov = result.coverage
+        if cov is not None:
+            msg += (f"; coverage {100.0 * cov.fraction:.1f} % of {cov.points} points "
+                    f"within {cov.reliable_range:g} m lie within {100.0 * cov.tolerance:g} cm "
+                    f"of a segment ({100.0 * cov.fraction_all:.1f} % of all points)")
+        if result.tolerance is not None:
+            msg += f"; wall tolerance {100.0 * result.tolerance:.1f} cm"
+        if preview_to is not None:
+            save_preview(result, preview_to)
+            msg += f"; preview {preview}"
+        print(msg, file=sys.stderr)
+        return 0
