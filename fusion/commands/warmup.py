@@ -64,13 +64,14 @@ def _hough_scan(setup: tuple[str, str, str | None], root: Path
 
 
 def compile_passes(setup: tuple[str, str, str | None], root: Path = REPO) -> int:
-    """Load or compile the kernels of the Hough localizers' matching passes and point
-    refinement on ``setup``'s map (:meth:`~localizers.hough.localizer.HoughLocalizer.
-    compile_passes`), the line kernel aside; returns how many localizers did.
+    """Load or compile the kernels of the Hough localizers' matching passes on
+    ``setup``'s map (:meth:`~localizers.hough.localizer.HoughLocalizer.compile_passes`);
+    returns how many localizers did.
 
     :func:`warm_up` runs this in a second process while the first compiles the line
-    kernel (:func:`compile_lines`): they are the two halves of the compilation, and the
-    fused tracking kernel, which calls both, then finds them in the cache.
+    kernel and the point refinement (:func:`compile_lines`): they are the two halves of
+    the compilation (the passes' the longer), and the fused tracking kernel, which calls the
+    passes and the line kernel, then finds them in the cache.
     """
     locs, scan, pose = _hough_scan(setup, root)
     for loc in locs:
@@ -80,10 +81,12 @@ def compile_passes(setup: tuple[str, str, str | None], root: Path = REPO) -> int
 
 def compile_lines(setup: tuple[str, str, str | None], root: Path = REPO) -> int:
     """Load or compile the line kernel (:meth:`HoughLocalizer.lines` on a scan of
-    ``setup``'s map); returns how many localizers did."""
-    locs, scan, _ = _hough_scan(setup, root)
+    ``setup``'s map), then the point refinement (:meth:`HoughLocalizer.
+    compile_refinement`); returns how many localizers did."""
+    locs, scan, pose = _hough_scan(setup, root)
     for loc in locs:
         loc.lines(scan)
+        loc.compile_refinement(scan, pose)
     return len(locs)
 
 

@@ -612,8 +612,9 @@ class HoughLocalizer:
         return best._replace(n_on=max(best_n, 0)), turned
 
     def compile_passes(self, points: FloatArray, prior: FloatArray, prior_cov: FloatArray) -> None:
-        """Load or compile every compiled kernel of tracking but the line kernel: the
-        matching passes, the visibility and the point refinement.
+        """Load or compile every compiled kernel of tracking but the line kernel and the
+        point refinement (:meth:`compile_refinement`): the matching passes and the
+        visibility.
 
         The passes are compiled for the types the fused tracking kernel gives them (the
         values do not matter to the compilation: no line is given), so the line kernel is
@@ -638,6 +639,21 @@ class HoughLocalizer:
         track_lines(self.tracking, Lines.empty(len(pts)), pts, (x0, p0), no_vis,
                     self._pass_params)
         visible_segments(self.ref, x0[:2], c.max_range_m)
+
+    def compile_refinement(self, points: FloatArray, prior: FloatArray) -> None:
+        """Load or compile the point refinement's kernels (``fusion warmup`` runs this
+        beside :meth:`compile_passes`, after the line kernel). Nothing is kept.
+
+        Parameters
+        ----------
+        points : ndarray, shape (N, 2)
+            A scan, ``base`` frame, metres.
+        prior : ndarray, shape (3,)
+            The pose it was seen from, ``field`` frame.
+        """
+        c = self.config
+        pts = kernel_input(self.usable(np.asarray(points, dtype=np.float64).reshape(-1, 2)))
+        x0 = kernel_input(prior)
         field = self._refine_field()
         refine_pose(field, pts, x0, c.refine_schedule_m, c.refine_huber_m, c.refine_inlier_m)
         explained_count(field, pts, x0, min(max(c.refine_schedule_m), 0.05))

@@ -67,8 +67,11 @@ def test_the_second_process_compiles_the_passes_as_the_tracking_kernel_calls_the
     assert probe["done"] == 1
     passes = probe["passes"]
     assert "localizers.hough._track_kernels.track_kernel" in passes
-    assert "localizers.hough._point_kernels.refine_kernel" in passes
     assert "localizers.hough._kernels.lines_kernel" not in passes
+    # the point refinement is the first process's, beside the line kernel: the passes
+    # are the larger half
+    assert "localizers.hough._point_kernels.refine_kernel" not in passes
     # the first process's half: the line kernel, with the types tracking gives it
     assert "localizers.hough._kernels.lines_kernel" in probe["halves"]
+    assert "localizers.hough._point_kernels.refine_kernel" in probe["halves"]
     assert {n: k for n, k in probe["all"].items() if k != 1} == {}
