@@ -225,7 +225,11 @@ def _solve(ref: Any, lines: Any, match: Any, x0: Any, solve_args: Any) -> Any:
     ``solve_args`` ``(min_cross_angle, map_sigma, range_sigma_rel, map_sigma_ang,
     unobserved_var)``.
 
-    Returns ``(pose, cov, H, z, R, full, normal, residual_rms, chi2)``.
+    Returns ``(pose, cov, H, z, R, full, normal, residual_rms, chi2, scale)``: ``scale``
+    (3,) the change of the solution for a shared scale error of every matched ``rho`` of
+    one standard deviation (``range_sigma_rel``), ``field`` frame; ``cov`` holds
+    ``scale scale^T`` and ``R`` ``(H scale) (H scale)^T`` besides the lines' own part
+    (and ``cov`` the unobserved direction's variance).
     """
     obs, refs, flip = match
     min_cross_angle, map_sigma, range_sigma_rel, map_sigma_ang, unobserved_var = solve_args
@@ -301,6 +305,7 @@ def _solve(ref: Any, lines: Any, match: Any, x0: Any, solve_args: Any) -> Any:
     ratio = (half_tr - disc) / max(half_tr + disc, 1e-300)
     full = ratio >= math.tan(0.5 * min_cross_angle) ** 2
     s2 = range_sigma_rel**2
+    scale = np.zeros(3)
     # 3 x 3 and 2 x 2 algebra written out: numba's np.linalg.inv and the BLAS calls of
     # ``@`` on such small matrices cost more than the whole fit
     if full:
@@ -313,6 +318,7 @@ def _solve(ref: Any, lines: Any, match: Any, x0: Any, solve_args: Any) -> Any:
         pose[2] = _wrap1(pose[2])
         cov = np.empty((3, 3))
         for a in range(3):
+            scale[a] = range_sigma_rel * v[a]
             for b in range(3):
                 cov[a, b] = P[a, b] + s2 * (v[a] * v[b])
         H = np.eye(3)
@@ -347,6 +353,9 @@ def _solve(ref: Any, lines: Any, match: Any, x0: Any, solve_args: Any) -> Any:
         pose[0] = x0[0] + nx * du0
         pose[1] = x0[1] + ny * du0
         pose[2] = _wrap1(x0[2] + du1)
+        scale[0] = range_sigma_rel * nx * vu0  # B vu: the same change, field frame
+        scale[1] = range_sigma_rel * ny * vu0
+        scale[2] = range_sigma_rel * vu1
         b0 = (nx, ny, 0.0)  # B's columns
         b1 = (0.0, 0.0, 1.0)
         al = (-ny, nx, 0.0)  # the unobserved direction
@@ -375,7 +384,7 @@ def _solve(ref: Any, lines: Any, match: Any, x0: Any, solve_args: Any) -> Any:
         chi2[q] = i_tt[q] * res_t**2 + 2.0 * i_tr[q] * res_t * res_r + i_rr[q] * res_r**2
         ssq += res_r**2
     rms = math.sqrt(ssq / j)
-    return pose, 0.5 * (cov + cov.T), H, z, 0.5 * (R + R.T), full, normal, rms, chi2
+    return pose, 0.5 * (cov + cov.T), H, z, 0.5 * (R + R.T), full, normal, rms, chi2, scale
 
 
 @_jit
@@ -441,7 +450,7 @@ def _solve_empty() -> Any:
     z3 = np.zeros(3)
     return z3, np.zeros((3, 3)), np.zeros((3, 3)), z3.copy(), np.zeros((3, 3)), False, np.zeros(
         2
-    ), 0.0, np.zeros(0)
+    ), 0.0, np.zeros(0), z3.copy()
 
 
 @_jit

@@ -691,7 +691,7 @@ def _search_partials(
         p_new[:2] = cand.pose[:2] + (shift - (shift @ n) * n)
         d = Displacement(
             p_new, disp.cov, disp.H, disp.z, disp.R, disp.full, disp.normal,
-            disp.residual_rms, disp.chi2,
+            disp.residual_rms, disp.chi2, disp.scale,
         )
         out.append(Candidate(p_new, sc_new, d, cand.match))
     return out

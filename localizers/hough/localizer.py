@@ -24,6 +24,7 @@ import math
 import time
 from collections.abc import Sequence
 from dataclasses import replace
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -141,6 +142,16 @@ on the tuning logs (docs/hough.md) at twice the learning's cost."""
 NOISE_MIN_PAIRS = 12
 """Fewer points paired with a map segment at the fix: its covariance is kept as the lines
 give it and nothing is learned."""
+
+class LineFix(NamedTuple):
+    """The line match of a tracking cycle: its report, the priors the heading vote turned
+    (``field`` frame; none without the vote) and the displacement the report is of (None
+    without a match)."""
+
+    report: Report
+    turned: Sequence[FloatArray] = ()
+    displacement: Displacement | None = None
+
 
 # the constraints' ``angular`` flags, shared by every report (read-only)
 _ANGULAR_FULL = read_only(np.array([False, False, True]))
@@ -316,9 +327,9 @@ class HoughLocalizer:
             ``POSE``, ``PARTIAL`` (parallel lines only) or ``NONE`` with a reason.
         """
         t0 = time.perf_counter()
-        rep, turned = self._track_lines(points, prior, prior_cov, t, t0)
-        if self.config.range_noise == "learned" and rep.pose is not None:
-            rep = self._noise_step(points, rep)
+        rep, turned, disp = self._track_lines(points, prior, prior_cov, t, t0)
+        if self.config.range_noise == "learned" and disp is not None:
+            rep = self._noise_step(points, rep, disp)
         if self.config.refine:
             rep = self.refine(rep, points, prior, t0, turned)
         if self.config.explained_tol_m > 0.0:
@@ -350,7 +361,7 @@ class HoughLocalizer:
                 best = max(best, explained_count(field, pts, fix, c.explained_tol_m))
         return best / len(pts)
 
-    def _noise_step(self, points: FloatArray, rep: Report) -> Report:
+    def _noise_step(self, points: FloatArray, rep: Report, disp: Displacement) -> Report:
         """The fix's covariance scaled by the residuals it shows, and the range-noise model
         updated from them (docs/hough.md, "Noise from the data").
 
@@ -358,14 +369,16 @@ class HoughLocalizer:
         with their nearest map segment at the fix (within the nearest-segment grid's
         reach). Their robust variance factor, ``median((d / sigma(r))^2) / median(chi2_1)``
         with ``sigma(r)`` the model's standard deviation at each point's range, bounded by
-        ``residual_scale_floor`` and ``residual_scale_cap``, scales the covariance and the
-        constraint's ``R``: a frame whose points sit farther from the walls than the
-        sensor's learned noise says (a pitch error, a wall that is not where the map has it)
-        weighs less. Every full fix until the model holds ``range_noise_window`` of them, then
-        one in :data:`NOISE_LEARN_EVERY`, teaches the model; the next fix's shared scale
-        error is the model's."""
+        ``residual_scale_floor`` and ``residual_scale_cap``, scales the lines' own part of
+        the covariance and of the constraint's ``R`` (``disp``'s, whose report ``rep`` is;
+        :meth:`~localizers.hough.tracking.Displacement.residual_scaled`): a frame whose
+        points sit farther from the walls than the sensor's learned noise says (a wall
+        that is not where the map has it, an occluder taken for one) weighs less. The
+        shared scale error's part stays as the model gives it: more residual does not make
+        the frame's scale error more likely to be large. Every full fix until the model
+        holds ``range_noise_window`` of them, then one in :data:`NOISE_LEARN_EVERY`, teaches
+        the model; the next fix's shared scale error is the model's."""
         assert rep.pose is not None
-        assert rep.cov is not None
         c = self.config
         pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
         pts = pts[:: max(1, -(-len(pts) // NOISE_POINTS))]
@@ -393,10 +406,11 @@ class HoughLocalizer:
             f = float(np.partition(z2, k)[k]) / MEDIAN_CHI2_1  # the (upper) median
             f = min(max(f, c.residual_scale_floor), c.residual_scale_cap)
             if f != 1.0:
+                cov, r_new = disp.residual_scaled(f)
                 con = rep.constraint
                 out = replace(
-                    rep, cov=read_only(f * np.asarray(rep.cov)),
-                    constraint=None if con is None else replace(con, R=read_only(f * con.R)),
+                    rep, cov=read_only(cov),
+                    constraint=None if con is None else replace(con, R=read_only(r_new)),
                 )
         if rep.status is ReportStatus.POSE:
             self._full_fixes += 1
@@ -416,9 +430,8 @@ class HoughLocalizer:
     def _track_lines(
         self, points: FloatArray, prior: FloatArray, prior_cov: FloatArray, t: float,
         t0: float,
-    ) -> tuple[Report, list[FloatArray]]:
-        """:meth:`track`'s line match, without the refinement, and the priors the heading
-        vote turned (``field`` frame; none without the vote): one compiled call from the
+    ) -> LineFix:
+        """:meth:`track`'s line match, without the refinement: one compiled call from the
         range points on (:func:`~localizers.hough.tracking.track_scan`), then, with the
         heading vote, the passes from each turned prior."""
         c = self.config
@@ -431,23 +444,24 @@ class HoughLocalizer:
         if not all(map(math.isfinite, prior_xyt + p0.ravel().tolist())):
             quality = {"points": len(self.usable(points))}
             if len(self.usable(points)) < 2:
-                return few_points_report(self.name, t, t0, quality), []
-            return none_report(self.name, t, "the prior is not finite", quality), []
+                return LineFix(few_points_report(self.name, t, t0, quality))
+            return LineFix(none_report(self.name, t, "the prior is not finite", quality))
         scan = track_scan(self.tracking, points, (x0, p0), self._pass_params)
         quality = {"points": scan.n_points}
         if scan.n_points < 2:
-            return few_points_report(self.name, t, t0, quality), []
+            return LineFix(few_points_report(self.name, t, t0, quality))
         quality["lines"] = len(scan.lines)
         if len(scan.lines) == 0:
-            return no_lines_report(self.name, t, t0, quality), []
+            return LineFix(no_lines_report(self.name, t, t0, quality))
         passes, turned = scan.passes, list[FloatArray]()
         sigma = math.radians(c.heading_vote_sigma_deg)
         if sigma > 0.0 and float(p0[2, 2]) > sigma * sigma:
             passes, turned = self._heading_first(scan, self.usable(points), x0, p0)
-        if passes.displacement is None:
-            return unmatched_report(self.name, t, t0, quality), turned
+        disp = passes.displacement
+        if disp is None:
+            return LineFix(unmatched_report(self.name, t, t0, quality), turned)
         counts = (len(passes.match), passes.n_on)
-        return self._finish(passes.displacement, counts, prior_xyt, t, t0, quality), turned
+        return LineFix(self._finish(disp, counts, prior_xyt, t, t0, quality), turned, disp)
 
     def _refine_field(self) -> SegmentField:
         """The map's nearest-segment grid for :meth:`refine`, built on first use."""

@@ -54,7 +54,7 @@ MapArrays = tuple[NDArray[np.generic], ...]
 """The map as the compiled kernels take it (:func:`~localizers.hough.refmap.kernel_arrays`)."""
 
 KernelDisplacement = tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, bool,
-                           FloatArray, float, FloatArray]
+                           FloatArray, float, FloatArray, FloatArray]
 """The compiled solve's result: the fields of :class:`Displacement`, in order."""
 
 KernelPasses = tuple[NDArray[np.int64], NDArray[np.int64], BoolArray, bool, KernelDisplacement,
@@ -350,6 +350,12 @@ class Displacement:
         RMS of the matched lines' distance residuals at ``pose``, metres.
     chi2 : ndarray, shape (J,)
         Each matched line's normalized squared residual (two degrees of freedom).
+    scale : ndarray, shape (3,)
+        The change of ``pose`` for a scale error shared by every range of the scan of one
+        standard deviation (``SolveParams.range_sigma_rel``), ``field`` frame (zero
+        without one). ``cov`` is the lines' own part plus ``scale scale^T`` (plus
+        :data:`UNOBSERVED_VAR` along an unobserved direction), ``R`` the lines' own part
+        plus ``(H scale) (H scale)^T``: :meth:`residual_scaled` scales the first alone.
     """
 
     pose: FloatArray
@@ -361,6 +367,20 @@ class Displacement:
     normal: FloatArray
     residual_rms: float
     chi2: FloatArray
+    scale: FloatArray
+
+    def residual_scaled(self, factor: float) -> tuple[FloatArray, FloatArray]:
+        """``(cov, R)`` with the lines' own part (what the points' independent noise makes)
+        times ``factor``, the shared scale error's part and an unobserved direction's
+        variance as they are.
+
+        The lines' part of ``R`` is ``R - (H scale) (H scale)^T``; ``cov`` is ``H^T R H``
+        plus the unobserved direction's variance (``H`` the identity for a full pose), so
+        it changes by ``H^T dR H``.
+        """
+        hs = self.H @ self.scale
+        d_r = (factor - 1.0) * (self.R - np.outer(hs, hs))
+        return self.cov + self.H.T @ d_r @ self.H, self.R + d_r
 
 
 @dataclass(frozen=True, slots=True)
@@ -393,8 +413,8 @@ class SolveParams:
 
 def _displacement(d: KernelDisplacement) -> Displacement:
     """A :class:`Displacement` from the compiled solve's tuple, field by field."""
-    pose, cov, H, z, R, full, normal, rms, chi2 = d
-    return Displacement(pose, cov, H, z, R, bool(full), normal, float(rms), chi2)
+    pose, cov, H, z, R, full, normal, rms, chi2, scale = d
+    return Displacement(pose, cov, H, z, R, bool(full), normal, float(rms), chi2, scale)
 
 
 def solve_displacement(

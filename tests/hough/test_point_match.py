@@ -321,10 +321,10 @@ def test_tracking_hands_the_votes_turned_priors_to_the_refinement() -> None:
     far = true + np.array([0.05, 0.04, math.radians(35.0)])
     wide = np.diag([0.1**2, 0.1**2, math.radians(20.0) ** 2])
     loc = loc_for(fm, refine=True, heading_vote_sigma_deg=10.0)
-    _, turned = loc._track_lines(pts, far, wide, 0.0, 0.0)
+    turned = loc._track_lines(pts, far, wide, 0.0, 0.0).turned
     assert turned
     assert min(abs(wrap_angle(float(x[2]) - true[2])) for x in turned) < math.radians(3.0)
-    _, none_turned = loc_for(fm, refine=True)._track_lines(pts, far, wide, 0.0, 0.0)
+    none_turned = loc_for(fm, refine=True)._track_lines(pts, far, wide, 0.0, 0.0).turned
     assert none_turned == []
 
 
