@@ -19,7 +19,7 @@ from typing import Any, TypeVar, cast
 import numba
 import numpy as np
 
-__all__ = ["explained_kernel", "refine_kernel"]
+__all__ = ["explained_kernel", "refine_kernel", "residual_kernel"]
 
 _F = TypeVar("_F", bound=Callable[..., Any])
 
@@ -163,3 +163,63 @@ def explained_kernel(field: Any, pts: Any, pose: Any, tol: float) -> int:
     _, _, n, _, _ = _pairing(field, pts, pose, tol, tol, math.inf)
     count: int = n
     return count
+
+
+@_jit
+def residual_kernel(field: Any, pts: Any, pose: Any, max_range: float, stride: int,
+                    model: Any) -> Any:
+    """A fix's residuals (``HoughLocalizer._noise_step``): every ``stride``-th point
+    (``base`` frame) within ``max_range`` (not finite: not within), at ``pose``, paired
+    with the segment nearest the centre of its cell (a point off the grid takes its edge's
+    cell) when within ``reach`` of its line. A fix's residuals need no more: a point near
+    a corner may take the other wall's segment, and their median does not mind.
+
+    ``field`` is ``(index, origin, res, reach, start, normal)``, ``model`` the range
+    noise's ``(constant, growth)`` (NaN: none yet). Returns ``(d, r, n, q, med)``: each
+    pair's signed distance (M,), range (M,), segment normal (M, 2) and offset from the
+    robot (M, 2, ``field`` frame), and the upper median of ``(d / sigma(r))^2``,
+    ``sigma(r)^2 = constant^2 + (growth r)^2`` (NaN without pairs or a model).
+    """
+    index, origin, res, reach, start, normal = field
+    h = index.shape[0]
+    w = index.shape[1]
+    c = math.cos(pose[2])
+    s = math.sin(pose[2])
+    a2 = model[0] * model[0]
+    b2 = model[1] * model[1]
+    r2_max = max_range * max_range
+    m = (pts.shape[0] + stride - 1) // stride
+    d = np.empty(m)
+    r = np.empty(m)
+    n = np.empty((m, 2))
+    q = np.empty((m, 2))
+    z2 = np.empty(m)
+    k = 0
+    for p in range(0, pts.shape[0], stride):
+        x = pts[p, 0]
+        y = pts[p, 1]
+        r2 = x * x + y * y
+        if not r2 <= r2_max:
+            continue
+        qx = c * x - s * y
+        qy = s * x + c * y
+        wx = pose[0] + qx
+        wy = pose[1] + qy
+        j = min(max(math.floor((wx - origin[0]) / res), 0), w - 1)
+        i = min(max(math.floor((wy - origin[1]) / res), 0), h - 1)
+        g = index[i, j, 0]
+        if g < 0:
+            continue
+        dist = (wx - start[g, 0]) * normal[g, 0] + (wy - start[g, 1]) * normal[g, 1]
+        if not abs(dist) < reach:
+            continue
+        d[k] = dist
+        r[k] = math.sqrt(r2)
+        n[k, 0] = normal[g, 0]
+        n[k, 1] = normal[g, 1]
+        q[k, 0] = qx
+        q[k, 1] = qy
+        z2[k] = dist * dist / (a2 + b2 * r2)
+        k += 1
+    med = np.sort(z2[:k])[k // 2] if k > 0 else math.nan
+    return d[:k], r[:k], n[:k], q[:k], med

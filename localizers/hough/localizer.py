@@ -64,7 +64,6 @@ from localizers.hough.reports import (
     QUALITY,
     UNRANKED,
     Ranked,
-    cell_segment,
     correction,
     evidence_of,
     few_points_report,
@@ -153,6 +152,23 @@ class LineFix(NamedTuple):
     displacement: Displacement | None = None
 
 
+ResidualField = tuple[NDArray[np.int32], FloatArray, float, float, FloatArray, FloatArray]
+"""The nearest-segment grid as the residuals' kernel takes it: ``(index, origin, res, reach,
+start, normal)``."""
+
+class Residuals(NamedTuple):
+    """A fix's residuals (:meth:`HoughLocalizer._residuals`): each pair's signed distance
+    (M,), the point's range (M,), the segment's normal (M, 2) and the point's offset from
+    the robot (M, 2), ``field`` frame, metres; and the upper median of ``(d /
+    sigma(r))^2`` (NaN without pairs or a model)."""
+
+    d: FloatArray
+    ranges: FloatArray
+    normal: FloatArray
+    offset: FloatArray
+    median_z2: float
+
+
 # the constraints' ``angular`` flags, shared by every report (read-only)
 _ANGULAR_FULL = read_only(np.array([False, False, True]))
 _ANGULAR_PARTIAL = read_only(np.array([False, True]))
@@ -186,6 +202,7 @@ class HoughLocalizer:
         )
         self._grid: NearGrid | None = None
         self._segment_field: SegmentField | None = None
+        self._residual_args: ResidualField | None = None
         if config.refine:  # built here, not in the first cycle (tens of ms on a built map)
             self._refine_field()
         fl = config.gate_floor_m**2
@@ -380,30 +397,13 @@ class HoughLocalizer:
         the model; the next fix's shared scale error is the model's."""
         assert rep.pose is not None
         c = self.config
-        pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-        pts = pts[:: max(1, -(-len(pts) // NOISE_POINTS))]
-        r2 = np.einsum("nk,nk->n", pts, pts)
-        keep = r2 <= c.max_range_m**2  # as usable(): not finite is not in range
-        pts, r2 = pts[keep], r2[keep]
-        field = self._refine_field()
-        pose = rep.pose
-        cs, sn = math.cos(pose.theta), math.sin(pose.theta)
-        q = pts @ np.array([[cs, sn], [-sn, cs]])  # each point's offset, field frame
-        world = q + np.array([pose.x, pose.y])
-        seg = cell_segment(field, world)
-        n = field.normal[seg]
-        d = np.einsum("nk,nk->n", world - field.start[seg], n)
-        sel = (seg >= 0) & (np.abs(d) < field.reach)
-        if int(np.count_nonzero(sel)) < NOISE_MIN_PAIRS:
-            return rep
-        d, n, q = d[sel], n[sel], q[sel]
-        ranges = np.sqrt(r2[sel])
         noise = self.range_noise
+        d, ranges, n, q, med = self._residuals(points, rep.pose.to_array())
+        if len(d) < NOISE_MIN_PAIRS:
+            return rep
         out = rep
         if math.isfinite(noise.constant_m):
-            z2 = (d / noise.sigma(ranges)) ** 2
-            k = len(z2) // 2
-            f = float(np.partition(z2, k)[k]) / MEDIAN_CHI2_1  # the (upper) median
+            f = float(med) / MEDIAN_CHI2_1
             f = min(max(f, c.residual_scale_floor), c.residual_scale_cap)
             if f != 1.0:
                 cov, r_new = disp.residual_scaled(f)
@@ -462,6 +462,30 @@ class HoughLocalizer:
             return LineFix(unmatched_report(self.name, t, t0, quality), turned)
         counts = (len(passes.match), passes.n_on)
         return LineFix(self._finish(disp, counts, prior_xyt, t, t0, quality), turned, disp)
+
+    def _residuals(self, points: FloatArray, pose: FloatArray) -> Residuals:
+        """The residuals of ``points`` (``base`` frame, every k-th of at most
+        :data:`NOISE_POINTS`, those within ``max_range_m``) at ``pose`` (``field`` frame)
+        and the upper median of their squares over the model's variance
+        (:func:`~localizers.hough._point_kernels.residual_kernel`)."""
+        from localizers.hough._point_kernels import residual_kernel  # numba: on first use
+
+        pts = kernel_input(np.asarray(points, dtype=np.float64).reshape(-1, 2))
+        noise = self.range_noise
+        d, ranges, n, q, med = residual_kernel(
+            self._residual_field(), pts, kernel_input(pose), self.config.max_range_m,
+            max(1, -(-len(pts) // NOISE_POINTS)), (noise.constant_m, noise.growth),
+        )
+        return Residuals(d, ranges, n, q, float(med))
+
+    def _residual_field(self) -> ResidualField:
+        """The nearest-segment grid as :func:`~localizers.hough._point_kernels.residual_kernel`
+        takes it, built on first use."""
+        if self._residual_args is None:
+            f = self._refine_field()
+            self._residual_args = (f.index, f.origin, float(f.res), float(f.reach), f.start,
+                                   f.normal)
+        return self._residual_args
 
     def _refine_field(self) -> SegmentField:
         """The map's nearest-segment grid for :meth:`refine`, built on first use."""
@@ -627,7 +651,7 @@ class HoughLocalizer:
 
     def compile_passes(self, points: FloatArray, prior: FloatArray, prior_cov: FloatArray) -> None:
         """Load or compile every compiled kernel of tracking but the line kernel: the
-        matching passes, the visibility and the point refinement.
+        matching passes, the visibility, the point refinement and a fix's residuals.
 
         The passes are compiled for the types the fused tracking kernel gives them (the
         values do not matter to the compilation: no line is given), so the line kernel is
@@ -655,6 +679,7 @@ class HoughLocalizer:
         field = self._refine_field()
         refine_pose(field, pts, x0, c.refine_schedule_m, c.refine_huber_m, c.refine_inlier_m)
         explained_count(field, pts, x0, min(max(c.refine_schedule_m), 0.05))
+        self._residuals(pts, x0)
 
     def _finish(
         self,

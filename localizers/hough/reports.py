@@ -11,11 +11,9 @@ from types import MappingProxyType
 from typing import NamedTuple
 
 import numpy as np
-from numpy.typing import NDArray
 
 from fusion.geometry import wrap_angle
-from fusion.types import FloatArray, MatchEvidence, Pose, QualityValue, Report, ReportStatus
-from localizers.hough.refine import SegmentField
+from fusion.types import MatchEvidence, Pose, QualityValue, Report, ReportStatus
 from localizers.hough.tracking import Match
 from localizers.hough.transform import Lines
 
@@ -23,7 +21,6 @@ __all__ = [
     "QUALITY",
     "UNRANKED",
     "Ranked",
-    "cell_segment",
     "correction",
     "evidence_of",
     "few_points_report",
@@ -56,22 +53,6 @@ QUALITY: Mapping[str, type] = MappingProxyType(
 )
 """Every quality figure a Hough report may carry (each only when it applies; see the
 module docstring). ``time_ms`` is the wall time taken and must not drive decisions."""
-
-
-def cell_segment(field: SegmentField, world: FloatArray) -> NDArray[np.intp]:
-    """The segment nearest the centre of each point's cell (``world``, (N, 2), ``field``
-    frame; a point off the grid takes its edge's cell), -1 where none is within the
-    grid's reach. A fix's residuals need no more: a point near a corner may take the
-    other wall's segment, and the median does not mind; a point off its segment's line
-    by more than the reach is dropped by the caller."""
-    h, w, _ = field.index.shape
-    inv = 1.0 / field.res
-    j = np.floor((world[:, 0] - field.origin[0]) * inv).astype(np.intp)
-    i = np.floor((world[:, 1] - field.origin[1]) * inv).astype(np.intp)
-    # np.minimum(np.maximum(...)) is np.clip without its wrapper's cost
-    i = np.minimum(np.maximum(i, 0), h - 1)
-    j = np.minimum(np.maximum(j, 0), w - 1)
-    return np.asarray(field.index[i, j, 0], dtype=np.intp)
 
 
 def evidence_of(quality: Mapping[str, QualityValue]) -> MatchEvidence:
