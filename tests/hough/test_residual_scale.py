@@ -168,3 +168,38 @@ def test_hough_policy_stays_on_track_in_a_crowded_match(tmp_path: Path) -> None:
     assert len(errs) > 300
     assert math.sqrt(float(np.mean(np.square(errs)))) < 0.12
     assert "lost" not in modes
+
+
+def test_the_residuals_of_a_fix_pair_points_with_their_wall(office: FieldMap) -> None:
+    """A fix's residuals (the compiled pairing): the signed distance of each point in range
+    to its wall at the pose, the point's range, the wall's normal and the point's offset
+    from the robot; points beyond ``max_range_m`` (on a wall or not), not finite or
+    farther from their wall than the grid's reach are left out, and the median of ``(d /
+    sigma(r))^2`` is the model's."""
+    loc = HoughLocalizer("hough", HoughConfig(max_range_m=6.0), office)
+    pose = np.array([3.0, 2.8, 0.4])
+    rng = np.random.default_rng(2)
+    pts = simulate_scan(loc.ref, pose, rng, 360, 0.0, 0.0, 0.0, max_range=8.0, laser=True)
+    r = np.hypot(pts[:, 0], pts[:, 1])
+    inside, beyond = pts[r <= 5.5][:40], pts[(r > 6.2) & (r <= 8.0)][:10]
+    assert len(inside) == 40
+    assert len(beyond) >= 3  # on walls, but out of range
+    # 2 cm off their walls along the ray
+    stretched = inside * (1.0 + 0.02 / np.hypot(inside[:, 0], inside[:, 1]))[:, None]
+    near = loc._residuals(stretched, pose)
+    assert len(near.d) >= 30
+    assert np.all(np.abs(near.d) <= 0.021)
+    assert np.median(np.abs(near.d)) > 0.01  # the 2 cm along the ray, across the wall
+    np.testing.assert_allclose(near.ranges, np.hypot(near.offset[:, 0], near.offset[:, 1]))
+    np.testing.assert_allclose(np.hypot(near.normal[:, 0], near.normal[:, 1]), 1.0)
+    assert math.isnan(near.median_z2)  # no model learned yet
+    # 31 cm in front of the walls of some: beyond the reach (30 cm), within the grid's
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    world = pose[:2] + near.offset[:5] - (near.d[:5] + 0.31)[:, None] * near.normal[:5]
+    off_wall = (world - pose[:2]) @ np.array([[c, -s], [s, c]])
+    odd = np.vstack([beyond, off_wall, [[np.nan, 1.0]]])
+    assert len(loc._residuals(np.vstack([stretched, odd]), pose).d) == len(near.d)
+    loc.range_noise.constant_m, loc.range_noise.growth = 0.01, 0.004
+    z2 = (near.d / np.hypot(0.01, 0.004 * near.ranges)) ** 2
+    got = loc._residuals(stretched, pose).median_z2
+    assert got == pytest.approx(float(np.sort(z2)[len(z2) // 2]), rel=1e-9)
