@@ -24,6 +24,7 @@ import math
 import time
 from collections.abc import Sequence
 from dataclasses import replace
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -63,7 +64,6 @@ from localizers.hough.reports import (
     QUALITY,
     UNRANKED,
     Ranked,
-    cell_segment,
     correction,
     evidence_of,
     few_points_report,
@@ -142,6 +142,33 @@ NOISE_MIN_PAIRS = 12
 """Fewer points paired with a map segment at the fix: its covariance is kept as the lines
 give it and nothing is learned."""
 
+class LineFix(NamedTuple):
+    """The line match of a tracking cycle: its report, the priors the heading vote turned
+    (``field`` frame; none without the vote) and the displacement the report is of (None
+    without a match)."""
+
+    report: Report
+    turned: Sequence[FloatArray] = ()
+    displacement: Displacement | None = None
+
+
+ResidualField = tuple[NDArray[np.int32], FloatArray, float, float, FloatArray, FloatArray]
+"""The nearest-segment grid as the residuals' kernel takes it: ``(index, origin, res, reach,
+start, normal)``."""
+
+class Residuals(NamedTuple):
+    """A fix's residuals (:meth:`HoughLocalizer._residuals`): each pair's signed distance
+    (M,), the point's range (M,), the segment's normal (M, 2) and the point's offset from
+    the robot (M, 2), ``field`` frame, metres; and the upper median of ``(d /
+    sigma(r))^2`` (NaN without pairs or a model)."""
+
+    d: FloatArray
+    ranges: FloatArray
+    normal: FloatArray
+    offset: FloatArray
+    median_z2: float
+
+
 # the constraints' ``angular`` flags, shared by every report (read-only)
 _ANGULAR_FULL = read_only(np.array([False, False, True]))
 _ANGULAR_PARTIAL = read_only(np.array([False, True]))
@@ -175,6 +202,7 @@ class HoughLocalizer:
         )
         self._grid: NearGrid | None = None
         self._segment_field: SegmentField | None = None
+        self._residual_args: ResidualField | None = None
         if config.refine:  # built here, not in the first cycle (tens of ms on a built map)
             self._refine_field()
         fl = config.gate_floor_m**2
@@ -316,9 +344,9 @@ class HoughLocalizer:
             ``POSE``, ``PARTIAL`` (parallel lines only) or ``NONE`` with a reason.
         """
         t0 = time.perf_counter()
-        rep, turned = self._track_lines(points, prior, prior_cov, t, t0)
-        if self.config.range_noise == "learned" and rep.pose is not None:
-            rep = self._noise_step(points, rep)
+        rep, turned, disp = self._track_lines(points, prior, prior_cov, t, t0)
+        if self.config.range_noise == "learned" and disp is not None:
+            rep = self._noise_step(points, rep, disp)
         if self.config.refine:
             rep = self.refine(rep, points, prior, t0, turned)
         if self.config.explained_tol_m > 0.0:
@@ -350,7 +378,7 @@ class HoughLocalizer:
                 best = max(best, explained_count(field, pts, fix, c.explained_tol_m))
         return best / len(pts)
 
-    def _noise_step(self, points: FloatArray, rep: Report) -> Report:
+    def _noise_step(self, points: FloatArray, rep: Report, disp: Displacement) -> Report:
         """The fix's covariance scaled by the residuals it shows, and the range-noise model
         updated from them (docs/hough.md, "Noise from the data").
 
@@ -358,45 +386,31 @@ class HoughLocalizer:
         with their nearest map segment at the fix (within the nearest-segment grid's
         reach). Their robust variance factor, ``median((d / sigma(r))^2) / median(chi2_1)``
         with ``sigma(r)`` the model's standard deviation at each point's range, bounded by
-        ``residual_scale_floor`` and ``residual_scale_cap``, scales the covariance and the
-        constraint's ``R``: a frame whose points sit farther from the walls than the
-        sensor's learned noise says (a pitch error, a wall that is not where the map has it)
-        weighs less. Every full fix until the model holds ``range_noise_window`` of them, then
-        one in :data:`NOISE_LEARN_EVERY`, teaches the model; the next fix's shared scale
-        error is the model's."""
+        ``residual_scale_floor`` and ``residual_scale_cap``, scales the lines' own part of
+        the covariance and of the constraint's ``R`` (``disp``'s, whose report ``rep`` is;
+        :meth:`~localizers.hough.tracking.Displacement.residual_scaled`): a frame whose
+        points sit farther from the walls than the sensor's learned noise says (a wall
+        that is not where the map has it, an occluder taken for one) weighs less. The
+        shared scale error's part stays as the model gives it: more residual does not make
+        the frame's scale error more likely to be large. Every full fix until the model
+        holds ``range_noise_window`` of them, then one in :data:`NOISE_LEARN_EVERY`, teaches
+        the model; the next fix's shared scale error is the model's."""
         assert rep.pose is not None
-        assert rep.cov is not None
         c = self.config
-        pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-        pts = pts[:: max(1, -(-len(pts) // NOISE_POINTS))]
-        r2 = np.einsum("nk,nk->n", pts, pts)
-        keep = r2 <= c.max_range_m**2  # as usable(): not finite is not in range
-        pts, r2 = pts[keep], r2[keep]
-        field = self._refine_field()
-        pose = rep.pose
-        cs, sn = math.cos(pose.theta), math.sin(pose.theta)
-        q = pts @ np.array([[cs, sn], [-sn, cs]])  # each point's offset, field frame
-        world = q + np.array([pose.x, pose.y])
-        seg = cell_segment(field, world)
-        n = field.normal[seg]
-        d = np.einsum("nk,nk->n", world - field.start[seg], n)
-        sel = (seg >= 0) & (np.abs(d) < field.reach)
-        if int(np.count_nonzero(sel)) < NOISE_MIN_PAIRS:
-            return rep
-        d, n, q = d[sel], n[sel], q[sel]
-        ranges = np.sqrt(r2[sel])
         noise = self.range_noise
+        d, ranges, n, q, med = self._residuals(points, rep.pose.to_array())
+        if len(d) < NOISE_MIN_PAIRS:
+            return rep
         out = rep
         if math.isfinite(noise.constant_m):
-            z2 = (d / noise.sigma(ranges)) ** 2
-            k = len(z2) // 2
-            f = float(np.partition(z2, k)[k]) / MEDIAN_CHI2_1  # the (upper) median
+            f = float(med) / MEDIAN_CHI2_1
             f = min(max(f, c.residual_scale_floor), c.residual_scale_cap)
             if f != 1.0:
+                cov, r_new = disp.residual_scaled(f)
                 con = rep.constraint
                 out = replace(
-                    rep, cov=read_only(f * np.asarray(rep.cov)),
-                    constraint=None if con is None else replace(con, R=read_only(f * con.R)),
+                    rep, cov=read_only(cov),
+                    constraint=None if con is None else replace(con, R=read_only(r_new)),
                 )
         if rep.status is ReportStatus.POSE:
             self._full_fixes += 1
@@ -416,9 +430,8 @@ class HoughLocalizer:
     def _track_lines(
         self, points: FloatArray, prior: FloatArray, prior_cov: FloatArray, t: float,
         t0: float,
-    ) -> tuple[Report, list[FloatArray]]:
-        """:meth:`track`'s line match, without the refinement, and the priors the heading
-        vote turned (``field`` frame; none without the vote): one compiled call from the
+    ) -> LineFix:
+        """:meth:`track`'s line match, without the refinement: one compiled call from the
         range points on (:func:`~localizers.hough.tracking.track_scan`), then, with the
         heading vote, the passes from each turned prior."""
         c = self.config
@@ -431,23 +444,48 @@ class HoughLocalizer:
         if not all(map(math.isfinite, prior_xyt + p0.ravel().tolist())):
             quality = {"points": len(self.usable(points))}
             if len(self.usable(points)) < 2:
-                return few_points_report(self.name, t, t0, quality), []
-            return none_report(self.name, t, "the prior is not finite", quality), []
+                return LineFix(few_points_report(self.name, t, t0, quality))
+            return LineFix(none_report(self.name, t, "the prior is not finite", quality))
         scan = track_scan(self.tracking, points, (x0, p0), self._pass_params)
         quality = {"points": scan.n_points}
         if scan.n_points < 2:
-            return few_points_report(self.name, t, t0, quality), []
+            return LineFix(few_points_report(self.name, t, t0, quality))
         quality["lines"] = len(scan.lines)
         if len(scan.lines) == 0:
-            return no_lines_report(self.name, t, t0, quality), []
+            return LineFix(no_lines_report(self.name, t, t0, quality))
         passes, turned = scan.passes, list[FloatArray]()
         sigma = math.radians(c.heading_vote_sigma_deg)
         if sigma > 0.0 and float(p0[2, 2]) > sigma * sigma:
             passes, turned = self._heading_first(scan, self.usable(points), x0, p0)
-        if passes.displacement is None:
-            return unmatched_report(self.name, t, t0, quality), turned
+        disp = passes.displacement
+        if disp is None:
+            return LineFix(unmatched_report(self.name, t, t0, quality), turned)
         counts = (len(passes.match), passes.n_on)
-        return self._finish(passes.displacement, counts, prior_xyt, t, t0, quality), turned
+        return LineFix(self._finish(disp, counts, prior_xyt, t, t0, quality), turned, disp)
+
+    def _residuals(self, points: FloatArray, pose: FloatArray) -> Residuals:
+        """The residuals of ``points`` (``base`` frame, every k-th of at most
+        :data:`NOISE_POINTS`, those within ``max_range_m``) at ``pose`` (``field`` frame)
+        and the upper median of their squares over the model's variance
+        (:func:`~localizers.hough._point_kernels.residual_kernel`)."""
+        from localizers.hough._point_kernels import residual_kernel  # numba: on first use
+
+        pts = kernel_input(np.asarray(points, dtype=np.float64).reshape(-1, 2))
+        noise = self.range_noise
+        d, ranges, n, q, med = residual_kernel(
+            self._residual_field(), pts, kernel_input(pose), self.config.max_range_m,
+            max(1, -(-len(pts) // NOISE_POINTS)), (noise.constant_m, noise.growth),
+        )
+        return Residuals(d, ranges, n, q, float(med))
+
+    def _residual_field(self) -> ResidualField:
+        """The nearest-segment grid as :func:`~localizers.hough._point_kernels.residual_kernel`
+        takes it, built on first use."""
+        if self._residual_args is None:
+            f = self._refine_field()
+            self._residual_args = (f.index, f.origin, float(f.res), float(f.reach), f.start,
+                                   f.normal)
+        return self._residual_args
 
     def _refine_field(self) -> SegmentField:
         """The map's nearest-segment grid for :meth:`refine`, built on first use."""
@@ -641,8 +679,9 @@ class HoughLocalizer:
         visible_segments(self.ref, x0[:2], c.max_range_m)
 
     def compile_refinement(self, points: FloatArray, prior: FloatArray) -> None:
-        """Load or compile the point refinement's kernels (``fusion warmup`` runs this
-        beside :meth:`compile_passes`, after the line kernel). Nothing is kept.
+        """Load or compile the point refinement's kernels and a fix's residuals'
+        (``fusion warmup`` runs this beside :meth:`compile_passes`, after the line
+        kernel). Nothing is kept.
 
         Parameters
         ----------
@@ -657,6 +696,7 @@ class HoughLocalizer:
         field = self._refine_field()
         refine_pose(field, pts, x0, c.refine_schedule_m, c.refine_huber_m, c.refine_inlier_m)
         explained_count(field, pts, x0, min(max(c.refine_schedule_m), 0.05))
+        self._residuals(pts, x0)
 
     def _finish(
         self,
