@@ -1,11 +1,14 @@
 """Active localization's steps that read the cycle's reports: a proposal's weight, the
-heading prior kept from the compass, and tracking around the best hypotheses.
+heading prior kept from the compass, tracking around the best hypotheses, and the
+challenger that global matching puts up beside a track whose scans are explained less
+than usual.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -29,7 +32,8 @@ from fusion.types import (
 from localizers.base import Localizer, LocalizerInput
 from rules.decision import Decision
 
-__all__ = ["support_gain", "take_heading", "track_hypotheses", "window_cycle"]
+__all__ = ["Challenger", "challenge", "support_gain", "take_heading", "track_hypotheses",
+           "window_cycle"]
 
 
 def support_gain(score: float, opts: EngineOptions) -> float:
@@ -172,3 +176,82 @@ def window_cycle(cycle: Cycle, scans: Iterable[tuple[float, FloatArray, FloatArr
     others: list[Record] = [r for r in cycle.records if not isinstance(r, RangePointsRecord)]
     others.append(RangePointsRecord(cycle.t, merged))
     return Cycle(cycle.t, cycle.odometry, tuple(others), cycle.late, cycle.index)
+
+
+@dataclass(frozen=True)
+class Challenger:
+    """A pose that global matching found to explain a scan clearly better than the track
+    does (``field`` frame, moved with odometry between scans).
+
+    Attributes
+    ----------
+    pose : ndarray, shape (3,)
+    cov : ndarray, shape (3, 3)
+        The covariance a hypothesis proposed with the report's covariance gets
+        (:func:`~fusion.engine.hypotheses.hypothesis_cov`).
+    wins : int
+        Scans in a row on which it (within the hypothesis match distance) explained
+        clearly more than the track.
+    explained : float
+        The fraction of the last such scan's points it explains (its global score).
+    track_explained : float
+        The fraction the track explained on that scan.
+    """
+
+    pose: FloatArray
+    cov: FloatArray
+    wins: int
+    explained: float
+    track_explained: float
+
+
+def challenge(prev: Challenger | None, track_explained: float, usual: float, glob: Report,
+              mean: FloatArray, opts: EngineOptions) -> Challenger | None:
+    """The challenger after a scan that the track explains less than usual
+    (``track_explained`` under ``challenge_below`` times ``usual``), from the global
+    matching of the same scan ``glob``.
+
+    A candidate of ``glob`` (ranked poses with the fraction of the scan's points each
+    explains) qualifies when it is not the track itself (farther than the hypothesis
+    match distance from the estimate ``mean``) and explains at least ``challenge_margin``
+    more of the scan than the track and at least ``challenge_below`` times ``usual`` (it
+    looks like a tracked scan of this log). The qualifying candidate within the match
+    distance of ``prev`` continues it (one more win); else the best qualifying one starts
+    a new challenger (one win); with none, there is no challenger.
+
+    Parameters
+    ----------
+    prev : Challenger, optional
+        The challenger of the previous scans, moved with odometry to this cycle.
+    track_explained : float
+        The fraction of this scan's points the track explains (``Report.explained``).
+    usual : float
+        The usual fraction on this log (``<localizer>.explained_usual``).
+    glob : Report
+        The localizer's global matching of this scan.
+    mean : ndarray, shape (3,)
+        The estimate.
+    opts : EngineOptions
+
+    Returns
+    -------
+    Challenger or None
+    """
+    cands = list(glob.candidates) if glob.valid else []
+    if not cands and glob.valid and glob.status is ReportStatus.POSE and glob.pose is not None:
+        score = glob.quality.get("score")
+        if isinstance(score, float):
+            cands = [(glob.pose, score)]
+    need = max(track_explained + opts.challenge_margin, opts.challenge_below * usual)
+    match_m, match_deg = opts.hypothesis_match_m, opts.hypothesis_match_deg
+    first: Challenger | None = None
+    for pose, score in cands:
+        p = pose.to_array()
+        if float(score) < need or not finite_array(p) or close(mean, p, match_m, match_deg):
+            continue
+        cov = hypothesis_cov(glob.cov, opts)
+        if prev is not None and close(prev.pose, p, match_m, match_deg):
+            return Challenger(p, cov, prev.wins + 1, float(score), track_explained)
+        if first is None:
+            first = Challenger(p, cov, 1, float(score), track_explained)
+    return first

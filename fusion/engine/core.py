@@ -15,7 +15,14 @@ from dataclasses import replace
 import numpy as np
 
 from fusion.ekf import PoseEKF
-from fusion.engine.active import support_gain, take_heading, track_hypotheses, window_cycle
+from fusion.engine.active import (
+    Challenger,
+    challenge,
+    support_gain,
+    take_heading,
+    track_hypotheses,
+    window_cycle,
+)
 from fusion.engine.apply import DEFAULT_GATE, DEFAULT_SPEC, GateInput, gate_and_merge
 from fusion.engine.contradictions import (
     contradicts,
@@ -248,6 +255,8 @@ class Engine:
         self.held: FloatArray | None = None
         # per localizer: how much of its data the map usually explains on this log
         self.usual: dict[str, UsualFraction] = {}
+        # per localizer: the pose its global matching puts up against the track
+        self.challengers: dict[str, Challenger] = {}
         self.ekf.reset(np.zeros(3), UNKNOWN_COV)
         if self._noise is not None:
             self._noise.reset()
@@ -396,9 +405,17 @@ class Engine:
                 self._passive(replace(decision, strategy=Mode.PASSIVE), reports, now, info)
                 info.held_applied, info.applied = info.applied, []
         self.mode = strategy
+        if strategy is Mode.PASSIVE and match_mode == "track" and self.known and not self.lost:
+            self._challenge(decision, reports, cycle, now, info)
+        else:
+            self.challengers.clear()
         if strategy is not Mode.ACTIVE and self.known and not self.lost:
-            self._learn_usual(reports, info.held_applied if strategy is Mode.HOLD
-                              else info.applied)
+            # a scan that a challenger explains clearly better does not teach what is
+            # usual here (a wrong track would lower the figure that exposes it); a scan
+            # explained less than usual that global matching explains no better does
+            # (the building, not the pose)
+            applied = info.held_applied if strategy is Mode.HOLD else info.applied
+            self._learn_usual(reports, [n for n in applied if n not in self.challengers])
         info.hypotheses = len(self.hypotheses)
 
         info.lost = self.lost
@@ -487,6 +504,8 @@ class Engine:
             self.search_prior = (compose(self.search_prior[0], u), self.search_prior[1])
         for name, (pose, count) in list(self.pending.items()):
             self.pending[name] = (compose(pose, u), count)
+        for name, ch in list(self.challengers.items()):
+            self.challengers[name] = replace(ch, pose=compose(ch.pose, u))
 
     def _take_records(self, cycle: Cycle, info: StepInfo) -> None:
         late_sensor = 0
@@ -519,6 +538,7 @@ class Engine:
         self.gross.clear()
         self.pending.clear()
         self.hypotheses.clear()
+        self.challengers.clear()
         self.held = None  # a new pose is shown as it is
         self.mode = Mode.PASSIVE
         if self._noise is not None:
@@ -572,6 +592,56 @@ class Engine:
         for loc in self.localizers.values():
             if isinstance(loc, Displaceable):
                 loc.displaced()
+
+    def _challenge(self, decision: Decision, reports: Mapping[str, Report], cycle: Cycle,
+                   t: float, info: StepInfo) -> None:
+        """The challenger: a scan the track explains less than usual is matched globally
+        too, and a pose that explains clearly more than the track on ``challenge_scans``
+        such scans in a row becomes the estimate (:func:`fusion.engine.active.challenge`).
+
+        A wrong track that still explains half of each scan (a corridor's walls seen 2 m
+        off) neither makes the rules go active nor the EKF refuse its fixes for many
+        scans; the scans' own global matching tells it apart from the true pose, which
+        explains them as well as tracked scans usually are. A scan that is explained as
+        usual (or none of the challengers' poses) ends a challenge; a false start costs
+        a global matching, never the estimate."""
+        o = self.options
+        if o.challenge_below <= 0.0:
+            return
+        for name in self._absolute:
+            rep = reports.get(name)
+            usual = self.usual.get(name)
+            value = usual.value() if usual is not None else None
+            if rep is None or rep.explained is None or value is None:
+                continue  # no scan this cycle (or not learned yet): a challenger waits
+            if rep.explained >= o.challenge_below * value or not decision.considers(name):
+                self.challengers.pop(name, None)
+                continue
+            prior = Estimate(t, Pose.from_array(self.ekf.mean), self.ekf.cov, self.mode)
+            begin = time.perf_counter()
+            glob = self.localizers[name].update(
+                LocalizerInput(cycle, prior, "global", self.track.motion_to_now))
+            self._localizer_ms[name] = (self._localizer_ms.get(name, 0.0)
+                                        + 1e3 * (time.perf_counter() - begin))
+            ch = challenge(self.challengers.get(name), rep.explained, value, glob,
+                           self.ekf.mean, o)
+            if ch is None:
+                self.challengers.pop(name, None)
+                continue
+            self.challengers[name] = ch
+            mean = self.ekf.mean
+            dist = math.hypot(float(ch.pose[0] - mean[0]), float(ch.pose[1] - mean[1]))
+            angle = abs(math.degrees(wrap_angle(float(ch.pose[2] - mean[2]))))
+            c = Contradiction(name, t, "challenged", dist, angle,
+                              f"the track explains {ch.track_explained:.0%} of the scan "
+                              f"(usual {value:.0%}), a pose found globally "
+                              f"{ch.explained:.0%} ({ch.wins} of {o.challenge_scans} scans)")
+            info.contradictions.append(c)
+            self.recent.append(c)
+            if ch.wins >= o.challenge_scans:
+                self._set_pose(ch.pose, ch.cov, t)
+                info.applied = [n for n in info.applied if n != name] + [name]
+                return
 
     def _learn_usual(self, reports: Mapping[str, Report], applied: Sequence[str]) -> None:
         """Learn the usual explained fraction from the fixes applied while tracking."""

@@ -198,6 +198,13 @@ class EngineOptions:
         known, not lost); missing until ``explained_min`` such cycles were seen. It
         survives a reset of the pose (it describes the sensor and the map, not the
         pose); :meth:`Engine.reset` forgets it.
+    challenge_below, challenge_margin, challenge_scans : float, float, int
+        The challenger (docs/engine.md, "The challenger"): while tracking, a scan whose
+        ``Report.explained`` is under ``challenge_below`` times the localizer's
+        ``explained_usual`` is also matched globally, beside the track; a pose that
+        explains at least ``challenge_margin`` more of the scan than the track does (and
+        at least ``challenge_below`` times the usual fraction) on ``challenge_scans``
+        such scans in a row replaces the estimate. ``challenge_below`` 0: off.
     """
 
     alpha: FourAlpha = field(default_factory=FourAlpha)
@@ -243,3 +250,6 @@ class EngineOptions:
     explained_history: int = 300
     explained_min: int = 30
     explained_percentile: float = 5.0
+    challenge_below: float = 0.8
+    challenge_margin: float = 0.2
+    challenge_scans: int = 2
