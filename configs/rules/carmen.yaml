@@ -50,7 +50,11 @@ rules:
   # Tracked, no scan of the nine CARMEN logs falls under 0.71 of it (fhw; the others
   # 0.79-0.93); 2 m off, 0.2-0.6 of it. 0.5 was chosen on freiburg-079, intel, fhw and
   # seattle; the held-out logs' tracked minimum (0.79) supports it. A cluttered building
-  # whose tracked scans explain 30 % needs no threshold of its own.
+  # whose tracked scans explain 30 % needs no threshold of its own. A wrong track that
+  # explains over half of it (Seattle 2 m off: 0.51-0.58 of it for five scans) is left to
+  # the engine's challenger: a scan under 0.8 of it is matched globally beside the track,
+  # and a pose explaining 0.2 more on two scans in a row replaces the estimate
+  # (docs/engine.md, "The challenger"; Seattle's 2-m shift 61.6 -> 10.8 s).
   - name: scans-below-usual
     when: >-
       hough.explained < 0.5 * hough.explained_usual

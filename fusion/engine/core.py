@@ -405,8 +405,9 @@ class Engine:
                 self._passive(replace(decision, strategy=Mode.PASSIVE), reports, now, info)
                 info.held_applied, info.applied = info.applied, []
         self.mode = strategy
+        challenged: set[str] = set()
         if strategy is Mode.PASSIVE and match_mode == "track" and self.known and not self.lost:
-            self._challenge(decision, reports, cycle, now, info)
+            challenged = self._challenge(decision, reports, cycle, now, info)
         else:
             self.challengers.clear()
         if strategy is not Mode.ACTIVE and self.known and not self.lost:
@@ -415,7 +416,7 @@ class Engine:
             # explained less than usual that global matching explains no better does
             # (the building, not the pose)
             applied = info.held_applied if strategy is Mode.HOLD else info.applied
-            self._learn_usual(reports, [n for n in applied if n not in self.challengers])
+            self._learn_usual(reports, [n for n in applied if n not in challenged])
         info.hypotheses = len(self.hypotheses)
 
         info.lost = self.lost
@@ -594,7 +595,7 @@ class Engine:
                 loc.displaced()
 
     def _challenge(self, decision: Decision, reports: Mapping[str, Report], cycle: Cycle,
-                   t: float, info: StepInfo) -> None:
+                   t: float, info: StepInfo) -> set[str]:
         """The challenger: a scan the track explains less than usual is matched globally
         too, and a pose that explains clearly more than the track on ``challenge_scans``
         such scans in a row becomes the estimate (:func:`fusion.engine.active.challenge`).
@@ -604,10 +605,13 @@ class Engine:
         scans; the scans' own global matching tells it apart from the true pose, which
         explains them as well as tracked scans usually are. A scan that is explained as
         usual (or none of the challengers' poses) ends a challenge; a false start costs
-        a global matching, never the estimate."""
+        a global matching, never the estimate. Returns the localizers that had a
+        challenger on this cycle's data (their reports do not teach the usual
+        fraction)."""
         o = self.options
+        challenged: set[str] = set()
         if o.challenge_below <= 0.0:
-            return
+            return challenged
         for name in self._absolute:
             rep = reports.get(name)
             usual = self.usual.get(name)
@@ -629,6 +633,7 @@ class Engine:
                 self.challengers.pop(name, None)
                 continue
             self.challengers[name] = ch
+            challenged.add(name)
             mean = self.ekf.mean
             dist = math.hypot(float(ch.pose[0] - mean[0]), float(ch.pose[1] - mean[1]))
             angle = abs(math.degrees(wrap_angle(float(ch.pose[2] - mean[2]))))
@@ -641,7 +646,8 @@ class Engine:
             if ch.wins >= o.challenge_scans:
                 self._set_pose(ch.pose, ch.cov, t)
                 info.applied = [n for n in info.applied if n != name] + [name]
-                return
+                break
+        return challenged
 
     def _learn_usual(self, reports: Mapping[str, Report], applied: Sequence[str]) -> None:
         """Learn the usual explained fraction from the fixes applied while tracking."""

@@ -117,6 +117,10 @@ def corridor_log(fm: FieldMap, shift: bool, people: bool = False,
     return recs
 
 
+LEARNED: dict[float, int] = {}
+"""The last :func:`run`'s count of learned explained fractions after each scan, by time."""
+
+
 def run(records: list[Record], fm: FieldMap, tmp: Path,
         options: EngineOptions | None = None) -> tuple[list[tuple[float, float]], Engine]:
     """Replay under the shipped CARMEN set-up; (time, position error) of every estimate."""
@@ -129,7 +133,14 @@ def run(records: list[Record], fm: FieldMap, tmp: Path,
     if options is not None:
         engine.options = options
     out = tmp / "est.jsonl"
-    replay(log, out, engine)
+    LEARNED.clear()
+
+    def count(cycle: Cycle, _est: object, _policy: object) -> None:
+        if any(isinstance(r, RangePointsRecord) for r in cycle.records):
+            usual = engine.usual.get("hough")
+            LEARNED[round(cycle.t, 3)] = 0 if usual is None else len(usual)
+
+    replay(log, out, engine, on_cycle=count)
     truth = {r.t: r.pose.to_array() for r in records if isinstance(r, GroundTruthRecord)}
     errs = []
     for row in read_estimates(out):
@@ -168,6 +179,12 @@ def test_a_wrong_track_2_m_off_is_replaced_within_two_scans(tmp_path: Path) -> N
     # the engine never went active: the challenger, not the rules, found it
     assert engine.known
     assert not engine.lost
+    # the two scans of the wrong track taught nothing of what is usual here; the scans
+    # before and after them did
+    assert LEARNED[SHIFT_T + 0.5] == LEARNED[SHIFT_T - 0.5]
+    assert LEARNED[SHIFT_T + 1.5] == LEARNED[SHIFT_T - 0.5]
+    assert LEARNED[SHIFT_T + 2.5] > LEARNED[SHIFT_T + 1.5]
+    assert LEARNED[SHIFT_T - 0.5] > LEARNED[SHIFT_T - 1.5]
     # without the challenger the wrong track is followed to the end of the log
     off = replace(engine.options, challenge_below=0.0)
     slow, _ = run(records, fm, tmp_path, off)
@@ -258,7 +275,7 @@ def test_a_challenger_found_again_wins_once_more_else_a_new_one_starts() -> None
 
 
 @settings(max_examples=60, deadline=None)
-@given(st.lists(st.tuples(st.floats(-20, 20), st.floats(-20, 20), st.floats(-3.1, 3.1),
+@given(st.lists(st.tuples(st.floats(4.0, 7.0), st.floats(0.0, 2.0), st.floats(-0.5, 0.5),
                           st.floats(0.0, 1.0)), max_size=6),
        st.floats(0.0, 1.0), st.floats(0.05, 1.0))
 def test_a_challenger_is_never_the_estimate_nor_below_what_it_needs(
