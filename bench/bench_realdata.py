@@ -17,7 +17,11 @@ For each log of ``../shared/data/carmen`` (nine corrected Radish logs; see its
    with the corrected pose interpolated at its time (the path the odometry was made from):
    position and heading RMSE, the worst position error, the seconds lost (cycles more than
    50 cm off, each counted for the time to the next cycle), the cycles/s (replay wall
-   time, the whole engine).
+   time, the whole engine); and what the lost tests see on this tracked replay: the
+   lowest ratio ``hough.explained / hough.explained_usual`` of a scan whose estimate is
+   within 30 cm / 10 deg (``min ratio``: the rules go active under 0.5, the challenger
+   looks under 0.8) and how many times the challenger replaced the estimate
+   (``switch``: on a tracked replay, every one is a false switch).
 4. **Global localization from an unknown start**: the first seed replayed again without
    the ``initial_pose``, from the scan a third into the log (the logs start at the origin,
    where the engine's unknown estimate begins) for at most two minutes of the log; the
@@ -49,15 +53,18 @@ from pathlib import Path
 
 import numpy as np
 
+from fusion.engine import Engine
 from fusion.errors import InputError
 from fusion.importers.carmen import CarmenOptions, read_carmen
 from fusion.importers.odometry_model import DriftModel, ModelOdometry
 from fusion.logio import LogWriter, read_estimates
 from fusion.mapbuild import build_map
 from fusion.policies import make_policy
-from fusion.replay import replay
+from fusion.replay import Policy, replay
 from fusion.robot import load_robot
 from fusion.types import (
+    Cycle,
+    Estimate,
     FieldMap,
     GroundTruthRecord,
     InitialPoseRecord,
@@ -110,6 +117,8 @@ class Row:
     first_fix_s: float | None = None
     shift_s: float | None = None
     rate: float | None = None
+    min_ratio: float | None = None
+    switches: int | None = None
     seeds: str = ""
     cycles: int = 0
     failure: str = ""
@@ -162,7 +171,38 @@ def errors(records: list[Record], est: Path) -> tuple[np.ndarray, np.ndarray, np
     return t, e_xy, e_th
 
 
-def run_replay(records: list[Record], field_map: FieldMap, tmp: Path) -> tuple[Path, float, int]:
+@dataclass
+class Watch:
+    """What the lost tests saw on a replay, scan by scan: the time and the ratio
+    ``explained / explained_usual`` of each scan tracked with the usual fraction learned,
+    and the times at which the challenger replaced the estimate."""
+
+    ratios: list[tuple[float, float]]
+    switches: list[float]
+
+    def hook(self, cycle: Cycle, _est: Estimate, policy: Policy) -> None:
+        """:data:`fusion.replay.CycleHook`: read the engine's figures after each cycle."""
+        if not isinstance(policy, Engine):
+            return
+        info = policy.info
+        if any(c.kind == "challenged" for c in info.contradictions) and not policy.challengers:
+            self.switches.append(cycle.t)  # a challenge that ends in a confirmed pose
+        rep = info.reports.get("hough")
+        usual = policy.usual.get("hough")
+        value = usual.value() if usual is not None else None
+        if rep is not None and rep.explained is not None and value and not info.hypotheses:
+            self.ratios.append((cycle.t, rep.explained / value))
+
+    def min_ratio(self, t: np.ndarray, good: np.ndarray) -> float | None:
+        """The lowest ratio of a scan whose estimate is good (``good`` of the estimates
+        at times ``t``); None without one."""
+        ok = {round(float(x), 6) for x in t[good]}
+        vals = [r for tt, r in self.ratios if round(tt, 6) in ok]
+        return min(vals) if vals else None
+
+
+def run_replay(records: list[Record], field_map: FieldMap, tmp: Path,
+               watch: Watch | None = None) -> tuple[Path, float, int]:
     """Replay under the shipped set-up; the estimates file, cycles/s and cycles."""
     log = tmp / "log.jsonl"
     with LogWriter(log) as w:
@@ -170,7 +210,7 @@ def run_replay(records: list[Record], field_map: FieldMap, tmp: Path) -> tuple[P
             w.write(r)
     policy = make_policy(str(RULES), field_map, load_robot(ROBOT))
     out = tmp / "est.jsonl"
-    summary = replay(log, out, policy)
+    summary = replay(log, out, policy, on_cycle=None if watch is None else watch.hook)
     rate = summary.cycles / summary.seconds if summary.seconds > 0 else math.inf
     return out, rate, summary.cycles
 
@@ -266,8 +306,14 @@ def bench_log(name: str, seeds: list[int], cycles: int | None) -> Row:
             for seed in seeds:
                 recs = records if seed == seeds[0] else import_log(path, seed)
                 recs = first_cycles(recs, cycles)
-                out, rate, n = run_replay(recs, fm, tmp)
+                watch = Watch([], [])
+                out, rate, n = run_replay(recs, fm, tmp, watch)
                 t, e_xy, e_th = errors(recs, out)
+                good = (e_xy <= FIX_M) & (np.abs(e_th) <= math.radians(FIX_DEG))
+                low = watch.min_ratio(t, good)
+                if low is not None:
+                    row.min_ratio = low if row.min_ratio is None else min(row.min_ratio, low)
+                row.switches = (row.switches or 0) + len(watch.switches)
                 dt = np.diff(t, append=t[-1])
                 lost = float(np.sum(dt[e_xy > LOST_M]))
                 row.lost_s = lost + (row.lost_s or 0.0)
@@ -302,8 +348,8 @@ def _f(v: float | None, fmt: str) -> str:
 
 def print_table(rows: list[Row]) -> None:
     head = (f" {'log':<13} {'role':<8} {'segs':>5} {'cover':>6} {'RMSE cm':>8} {'deg':>6} "
-            f"{'worst cm':>9} {'lost s':>7} {'1st fix s':>9} {'shift s':>7} {'cyc/s':>6}  ok"
-            "  seeds")
+            f"{'worst cm':>9} {'lost s':>7} {'1st fix s':>9} {'shift s':>7} {'cyc/s':>6} "
+            f"{'min ratio':>9} {'switch':>6}  ok  seeds")
     print(head)
     for r in rows:
         role = "tuned" if r.log in TUNED_ON else "held out"
@@ -314,7 +360,7 @@ def print_table(rows: list[Row]) -> None:
         print(f" {r.log:<13} {role:<8} {_f(r.segments, 'd'):>5} {_f(cov, '.1f'):>6} "
               f"{_f(rm, '.2f'):>8} {_f(r.rmse_deg, '.2f'):>6} {_f(wm, '.1f'):>9} "
               f"{_f(r.lost_s, '.1f'):>7} {_f(r.first_fix_s, '.1f'):>9} {_f(r.shift_s, '.1f'):>7} "
-              f"{_f(r.rate, '.0f'):>6}"
+              f"{_f(r.rate, '.0f'):>6} {_f(r.min_ratio, '.2f'):>9} {_f(r.switches, 'd'):>6}"
               f"  {'yes' if r.passed() else 'no ':<3} {tail}")
 
 
