@@ -62,7 +62,10 @@ class Contradiction:
         ``far`` (a full pose refused and more than ``lost_min_m`` / ``lost_min_deg``
         from the estimate), ``gross`` (a full pose more than ``gross_m`` / ``gross_deg``
         away and improbable under both covariances), ``inconsistent`` (the report says
-        its data contradict the prior) or ``unmatched`` (lines found, none on the map).
+        its data contradict the prior), ``unmatched`` (lines found, none on the map) or
+        ``challenged`` (a scan explained less than usual, and a pose found globally
+        that explains it clearly better: the challenger, which does not count towards
+        being lost).
     distance_m, angle_deg : float or None
         How far the report's pose is from the estimate (None without a pose).
     detail : str
