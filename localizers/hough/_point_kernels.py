@@ -19,7 +19,9 @@ from typing import Any, TypeVar, cast
 import numba
 import numpy as np
 
-__all__ = ["explained_kernel", "refine_kernel", "residual_kernel"]
+__all__ = [
+    "bins_kernel", "explained_kernel", "refine_kernel", "residual_kernel", "scale_fit_kernel",
+]
 
 _F = TypeVar("_F", bound=Callable[..., Any])
 
@@ -223,3 +225,141 @@ def residual_kernel(field: Any, pts: Any, pose: Any, max_range: float, stride: i
         k += 1
     med = np.sort(z2[:k])[k // 2] if k > 0 else math.nan
     return d[:k], r[:k], n[:k], q[:k], med
+
+
+@_jit
+def _inv4(a: Any) -> Any:
+    """The inverse of the 4 x 4 matrix ``a`` by Gauss-Jordan elimination with partial
+    pivoting, and whether it exists (a zero pivot: it does not)."""
+    m = a.copy()
+    inv = np.eye(4)
+    for col in range(4):
+        piv = col
+        for r in range(col + 1, 4):
+            if abs(m[r, col]) > abs(m[piv, col]):
+                piv = r
+        if m[piv, col] == 0.0 or not math.isfinite(m[piv, col]):
+            return False, inv
+        if piv != col:
+            for k in range(4):
+                m[col, k], m[piv, k] = m[piv, k], m[col, k]
+                inv[col, k], inv[piv, k] = inv[piv, k], inv[col, k]
+        p = m[col, col]
+        for k in range(4):
+            m[col, k] /= p
+            inv[col, k] /= p
+        for r in range(4):
+            if r != col:
+                f = m[r, col]
+                if f != 0.0:
+                    for k in range(4):
+                        m[r, k] -= f * m[col, k]
+                        inv[r, k] -= f * inv[col, k]
+    return True, inv
+
+
+@_jit
+def scale_fit_kernel(jac: Any, lever: Any, d: Any, spread: Any) -> Any:
+    """``localizers.hough.noise.frame_scale``: the pose and a scale of every range fitted
+    to the residuals ``d`` (N,) by least squares, their derivatives ``jac`` (N, 3) and
+    ``lever`` (N,), the points beyond three robust standard deviations left out (``spread``
+    is ``(floor, mad_to_sigma)``: the standard deviation is the median absolute
+    deviation times ``mad_to_sigma``, at least ``floor``). Returns ``(ok, s, var_s)``; not
+    ``ok`` with fewer than 8 points kept or a singular fit."""
+    floor, mad_to_sigma = spread
+    n = d.shape[0]
+    if n == 0:
+        return False, 0.0, 0.0
+    med = np.sort(d)[n // 2]  # the upper medians
+    mad = np.sort(np.abs(d - med))[n // 2]
+    sigma = max(mad_to_sigma * mad, floor)
+    info = np.zeros((4, 4))
+    g = np.zeros(4)
+    row = np.empty(4)
+    kept = 0
+    for i in range(n):
+        if not abs(d[i]) <= 3.0 * sigma:
+            continue
+        row[0] = jac[i, 0]
+        row[1] = jac[i, 1]
+        row[2] = jac[i, 2]
+        row[3] = lever[i]
+        for a in range(4):
+            g[a] += row[a] * d[i]
+            for b in range(4):
+                info[a, b] += row[a] * row[b]
+        kept += 1
+    if kept < 8:
+        return False, 0.0, 0.0
+    ok, cov = _inv4(info)
+    if not ok:
+        return False, 0.0, 0.0
+    delta = np.zeros(4)
+    for a in range(4):
+        for b in range(4):
+            delta[a] -= cov[a, b] * g[b]
+    ss = 0.0
+    for i in range(n):
+        if not abs(d[i]) <= 3.0 * sigma:
+            continue
+        e = d[i] + jac[i, 0] * delta[0] + jac[i, 1] * delta[1] + jac[i, 2] * delta[2] + (
+            lever[i] * delta[3])
+        ss += e * e
+    s2 = max(ss / max(kept - 4, 1), floor * floor)
+    s = delta[3]
+    v = s2 * cov[3, 3]
+    if not (math.isfinite(s) and math.isfinite(v)) or v <= 0.0:
+        return False, 0.0, 0.0
+    return True, s, v
+
+
+@_jit
+def bins_kernel(r: Any, d: Any, edges: Any, params: Any, state: Any) -> Any:
+    """``localizers.hough.noise.RangeNoise.observe``'s update of the range bins by one
+    fix: its points' ranges ``r`` (N,) and residuals ``d`` (N,), the bins' inner
+    ``edges`` (B - 1,) (a point is in the bin of the edges at or below its range).
+
+    ``params`` is ``(min_points, window, floor, cap, mad_to_sigma)``, ``state`` the bins'
+    ``(var, mean r^2, count)``. Each bin of at least ``min_points`` points takes its median
+    ``|d|`` times ``mad_to_sigma``, bounded by ``[floor, cap]``, squared, into its running
+    variance (a plain mean over its first ``window`` fixes, then an exponential forgetting
+    of that length) and its points' mean ``r^2`` likewise. Returns ``(updated, var, mean
+    r^2, count)``, new arrays; ``updated`` False when no bin had enough points.
+    """
+    min_points, window, floor, cap, mad_to_sigma = params
+    var, rng, count = state
+    nb = edges.shape[0] + 1
+    n = r.shape[0]
+    bin_of = np.empty(n, dtype=np.int64)
+    in_bin = np.zeros(nb, dtype=np.int64)
+    for i in range(n):
+        b = 0
+        while b < nb - 1 and edges[b] <= r[i]:
+            b += 1
+        bin_of[i] = b
+        in_bin[b] += 1
+    new_var = var.copy()
+    new_rng = rng.copy()
+    new_count = count.copy()
+    updated = False
+    for b in range(nb):
+        m = in_bin[b]
+        if m < min_points:
+            continue
+        vals = np.empty(m)
+        r2 = 0.0
+        k = 0
+        for i in range(n):
+            if bin_of[i] == b:
+                vals[k] = abs(d[i])
+                r2 += r[i] * r[i]
+                k += 1
+        vals.sort()
+        spread = mad_to_sigma * 0.5 * (vals[(m - 1) // 2] + vals[m // 2])
+        v = min(max(spread, floor), cap) ** 2
+        w = 1.0 / min(count[b] + 1, window)  # 1 for a bin's first fix: its value
+        new_var[b] = var[b] + w * (v - var[b])
+        new_rng[b] = rng[b] + w * (r2 / m - rng[b])
+        new_count[b] = count[b] + 1
+        updated = True
+    return updated, new_var, new_rng, new_count

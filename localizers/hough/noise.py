@@ -35,6 +35,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fusion.types import FloatArray
+from localizers.hough._kernel_args import kernel_input
 
 __all__ = [
     "MAD_TO_SIGMA", "MEDIAN_CHI2_1", "RangeNoise", "RangeNoiseParams", "RangeNoiseState",
@@ -52,13 +53,6 @@ sigma)^2`` for normal residuals ``d``."""
 SCALE_CLIP = 9.0
 """A fix's squared scale beyond this many times the model's expected one counts as that
 (the running mean of ``s^2`` is Huber-like: one wrong fix moves it by a bounded step)."""
-
-
-def _median(x: FloatArray) -> float:
-    """The upper median of ``x`` (one partition: ``np.median``'s checks cost more than it
-    on the few dozen values of a fix)."""
-    k = len(x) // 2
-    return float(np.partition(x, k)[k])
 
 
 def frame_scale(
@@ -83,27 +77,15 @@ def frame_scale(
     (float, float) or None
         The scale ``s`` (the residuals are smallest with every range times ``1 + s``) and
         its variance; None when the scale and the pose cannot be told apart. Points
-        beyond three robust standard deviations take no part.
+        beyond three robust standard deviations (the median's absolute deviation times
+        :data:`MAD_TO_SIGMA`, at least ``floor_m``) take no part. One compiled pass
+        (:func:`~localizers.hough._point_kernels.scale_fit_kernel`).
     """
-    d = np.asarray(residuals, dtype=np.float64)
-    sigma = max(MAD_TO_SIGMA * _median(np.abs(d - _median(d))), floor_m)
-    keep = np.abs(d) <= 3.0 * sigma
-    if int(np.count_nonzero(keep)) < 8:
-        return None
-    a = np.concatenate([jac[keep], lever[keep, None]], axis=1)
-    info = a.T @ a
-    try:
-        cov = np.linalg.inv(info)
-    except np.linalg.LinAlgError:
-        return None
-    delta = -cov @ (a.T @ d[keep])
-    rest = d[keep] + a @ delta
-    dof = max(int(np.count_nonzero(keep)) - 4, 1)
-    s2 = max(float(rest @ rest) / dof, floor_m**2)
-    s, v = float(delta[3]), s2 * float(cov[3, 3])
-    if not (math.isfinite(s) and math.isfinite(v)) or v <= 0.0:
-        return None
-    return s, v
+    from localizers.hough._point_kernels import scale_fit_kernel  # numba: on first use
+
+    ok, s, v = scale_fit_kernel(kernel_input(jac), kernel_input(lever), kernel_input(residuals),
+                                (float(floor_m), MAD_TO_SIGMA))
+    return (float(s), float(v)) if ok else None
 
 
 @dataclass(frozen=True)
@@ -235,32 +217,20 @@ class RangeNoise:
     def observe(self, ranges: FloatArray, residuals: FloatArray) -> None:
         """Learn from one accepted fix: the ranges (metres, (N,)) of its points paired
         with a map segment and their signed residuals there (metres, (N,))."""
+        from localizers.hough._point_kernels import bins_kernel  # numba: on first use
+
         p = self.params
-        r = np.asarray(ranges, dtype=np.float64)
-        d = np.abs(np.asarray(residuals, dtype=np.float64))
+        r = kernel_input(ranges)
         if len(r) == 0:
             return
-        nb = len(self._var)
-        b = np.searchsorted(self._edges, r, side="right")
-        # each bin's median |d| from one sort by (bin, |d|): no loop over bins or points
-        order = np.lexsort((d, b))
-        ds = d[order]
-        count = np.bincount(b, minlength=nb)
-        start = np.cumsum(count) - count
-        use = count >= p.min_points
-        if not use.any():
+        updated, var, rng, count = bins_kernel(
+            r, kernel_input(residuals), self._edges,
+            (p.min_points, p.window, p.floor_m, p.cap_m, MAD_TO_SIGMA),
+            (self._var, self._range, self._count),
+        )
+        if not updated:
             return
-        lo = start[use] + (count[use] - 1) // 2
-        hi = start[use] + count[use] // 2
-        s = MAD_TO_SIGMA * 0.5 * (ds[lo] + ds[hi])
-        v = np.minimum(np.maximum(s, p.floor_m), p.cap_m) ** 2
-        r2 = np.bincount(b, weights=r * r, minlength=nb)[use] / count[use]
-        n = self._count[use]
-        w = 1.0 / np.minimum(n + 1, p.window)  # 1 for a bin's first fix: its value
-        var, rng = self._var[use], self._range[use]
-        self._var[use] = var + w * (v - var)
-        self._range[use] = rng + w * (r2 - rng)
-        self._count[use] = n + 1
+        self._var, self._range, self._count = var, rng, count
         self.fixes += 1
         self._fit()
 
