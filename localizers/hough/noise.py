@@ -22,8 +22,10 @@ residuals of the Hough localizer's accepted fixes (docs/hough.md, "Noise from th
   near 0); a camera's pitch error shows as a spread of a few percent.
 
 The robot file's ``range_sigma_rel`` is ``k``'s prior, worth ``prior_fixes`` fixes: a new
-robot starts from it, and the data take over within a few dozen fixes. Everything is a
-few operations per bin, never a loop over points.
+robot starts from it, and the data take over within a few dozen fixes. The passes over a
+fix's points (the bins' update, the scale's fit) are compiled
+(:mod:`localizers.hough._point_kernels`: as array operations on a few dozen points their
+cost would be the calls' overhead); the model's fit is a few operations on the bins.
 """
 
 from __future__ import annotations
