@@ -20,6 +20,7 @@ only parallel lines), ``normal_x`` / ``normal_y`` (that normal, ``field`` frame)
 
 from __future__ import annotations
 
+import copy
 import math
 import time
 from collections.abc import Sequence
@@ -418,12 +419,7 @@ class HoughLocalizer:
         if rep.status is ReportStatus.POSE and (
                 noise.fixes < noise.params.window
                 or self._full_fixes % NOISE_LEARN_EVERY == 1):
-            noise.observe(ranges, d)
-            # d(residual)/d(x, y, theta) and d(residual)/d(scale of every range)
-            jac = np.stack([n[:, 0], n[:, 1], n[:, 1] * q[:, 0] - n[:, 0] * q[:, 1]], axis=1)
-            fit = frame_scale(jac, np.einsum("nk,nk->n", n, q), d, noise.params.floor_m)
-            if fit is not None:
-                noise.observe_scale(*fit)
+            _learn(noise, Residuals(d, ranges, n, q, med))
             self._set_range_rel(noise.rel)
         return out
 
@@ -679,9 +675,9 @@ class HoughLocalizer:
         visible_segments(self.ref, x0[:2], c.max_range_m)
 
     def compile_refinement(self, points: FloatArray, prior: FloatArray) -> None:
-        """Load or compile the point refinement's kernels and a fix's residuals'
-        (``fusion warmup`` runs this beside :meth:`compile_passes`, after the line
-        kernel). Nothing is kept.
+        """Load or compile the point refinement's kernels, a fix's residuals' and the
+        range-noise learning's (on a copy of the model; ``fusion warmup`` runs this beside
+        :meth:`compile_passes`, after the line kernel). Nothing is kept.
 
         Parameters
         ----------
@@ -696,7 +692,7 @@ class HoughLocalizer:
         field = self._refine_field()
         refine_pose(field, pts, x0, c.refine_schedule_m, c.refine_huber_m, c.refine_inlier_m)
         explained_count(field, pts, x0, min(max(c.refine_schedule_m), 0.05))
-        self._residuals(pts, x0)
+        _learn(copy.deepcopy(self.range_noise), self._residuals(pts, x0))
 
     def _finish(
         self,
@@ -873,3 +869,15 @@ class HoughLocalizer:
 HoughBackend = backend_entry(
     "hough", HoughConfig, QUALITY, HoughLocalizer,
     "The ``hough`` backend: registry name, configuration model and factory.")
+
+
+def _learn(noise: RangeNoise, res: Residuals) -> None:
+    """Teach the range-noise model a fix's residuals: the noise by range, and the frame's
+    shared scale error where its points constrain it."""
+    d, n, q = res.d, res.normal, res.offset
+    noise.observe(res.ranges, d)
+    # d(residual)/d(x, y, theta) and d(residual)/d(scale of every range)
+    jac = np.stack([n[:, 0], n[:, 1], n[:, 1] * q[:, 0] - n[:, 0] * q[:, 1]], axis=1)
+    fit = frame_scale(jac, np.einsum("nk,nk->n", n, q), d, noise.params.floor_m)
+    if fit is not None:
+        noise.observe_scale(*fit)

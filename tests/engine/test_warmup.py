@@ -74,4 +74,7 @@ def test_the_second_process_compiles_the_passes_as_the_tracking_kernel_calls_the
     # the first process's half: the line kernel, with the types tracking gives it
     assert "localizers.hough._kernels.lines_kernel" in probe["halves"]
     assert "localizers.hough._point_kernels.refine_kernel" in probe["halves"]
+    # the range noise's learning too: nothing is left for the end of the warm-up
+    assert "localizers.hough._point_kernels.scale_fit_kernel" in probe["halves"]
+    assert "localizers.hough._point_kernels.bins_kernel" in probe["halves"]
     assert {n: k for n, k in probe["all"].items() if k != 1} == {}
