@@ -12,7 +12,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
 
 from fusion.geometry import (
     transform_points,
@@ -26,7 +25,6 @@ from localizers.hough.scoring import (
 
 __all__ = ["AlongParams", "search_along"]
 
-BoolArray = NDArray[np.bool_]
 
 
 def _safe(c: FloatArray) -> FloatArray:

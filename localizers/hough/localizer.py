@@ -90,7 +90,6 @@ from localizers.hough.transform import HoughTransform, LineParams, Lines, find_l
 
 __all__ = ["HoughBackend", "HoughConfig", "HoughLocalizer"]
 
-BoolArray = NDArray[np.bool_]
 
 HEADING_VOTE_PEAKS = 3
 """Most heading-vote corrections tracked from (:func:`~localizers.hough.tracking.vote_heading`)."""
@@ -190,7 +189,8 @@ class HoughLocalizer:
         self.config = config
         self.ref = build_reference(
             field_map,
-            min_pair_angle=math.radians(15.0),
+            # the reference pairs global matching pairs scan lines with (hypotheses)
+            min_pair_angle=PairParams().min_pair_angle,
             merge_angle=math.radians(config.merge_angle_deg),
             merge_distance=config.merge_distance_m,
         )
@@ -811,8 +811,7 @@ class HoughLocalizer:
             coarse_tol=c.global_coarse_tol_m,
             score_tol=c.global_score_tol_m,
             refine=c.global_refine,
-            pairs=PairParams(c.global_max_lines, math.radians(c.global_angle_tol_deg),
-                             math.radians(15.0)),
+            pairs=PairParams(c.global_max_lines, math.radians(c.global_angle_tol_deg)),
             min_cross_angle=math.radians(c.min_cross_angle_deg),
             gate_chi2=c.gate_chi2,
             min_on_extent=c.min_on_extent,

@@ -21,7 +21,8 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from fusion.types import FloatArray
+from fusion.types import BoolArray, FloatArray, IntArray
+from localizers.base import UNOBSERVED_VAR
 from localizers.hough._kernel_args import check_shape, kernel_input
 from localizers.hough.refmap import ReferenceMap, kernel_arrays, predict_lines
 from localizers.hough.transform import HoughTransform, LineParams, Lines, line_difference
@@ -43,12 +44,6 @@ __all__ = [
     "track_scan",
     "vote_heading",
 ]
-
-IntArray = NDArray[np.intp]
-BoolArray = NDArray[np.bool_]
-
-UNOBSERVED_VAR = 1e6
-"""Variance (m^2) reported on a direction the lines in view do not constrain."""
 
 MapArrays = tuple[NDArray[np.generic], ...]
 """The map as the compiled kernels take it (:func:`~localizers.hough.refmap.kernel_arrays`)."""
