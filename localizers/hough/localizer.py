@@ -677,15 +677,8 @@ class HoughLocalizer:
     def compile_refinement(self, points: FloatArray, prior: FloatArray) -> None:
         """Load or compile the point refinement's kernels, a fix's residuals' and the
         range-noise learning's (on a copy of the model; ``fusion warmup`` runs this beside
-        :meth:`compile_passes`, after the line kernel). Nothing is kept.
-
-        Parameters
-        ----------
-        points : ndarray, shape (N, 2)
-            A scan, ``base`` frame, metres.
-        prior : ndarray, shape (3,)
-            The pose it was seen from, ``field`` frame.
-        """
+        :meth:`compile_passes`, after the line kernel), ``points`` and ``prior`` as
+        there. Nothing is kept."""
         c = self.config
         pts = kernel_input(self.usable(np.asarray(points, dtype=np.float64).reshape(-1, 2)))
         x0 = kernel_input(prior)
