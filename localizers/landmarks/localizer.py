@@ -56,8 +56,9 @@ def _move(fix_pose: FloatArray, cov: FloatArray, motion: FloatArray
     c, s = math.cos(float(fix_pose[2])), math.sin(float(fix_pose[2]))
     ux, uy = float(motion[0]), float(motion[1])
     G = np.array([[1.0, 0.0, -s * ux - c * uy], [0.0, 1.0, c * ux - s * uy], [0.0, 0.0, 1.0]])
-    new = G @ cov @ G.T
-    return pose, 0.5 * (new + new.T)
+    with np.errstate(over="ignore", invalid="ignore"):  # the caller checks finiteness
+        new = G @ cov @ G.T
+        return pose, 0.5 * (new + new.T)
 
 
 def _report(
@@ -73,8 +74,14 @@ def _report(
     pose_a, cov = fix.pose, fix.cov
     if motion is not None and np.all(np.isfinite(motion)):
         pose_a, cov = _move(pose_a, cov, motion)
-        candidates = tuple((Pose.from_array(compose(c.to_array(), motion)), s)
-                           for c, s in candidates)
+        if not (np.all(np.isfinite(pose_a)) and np.all(np.isfinite(cov))):
+            # an odometry increment near the largest float overflows the moved fix
+            return Report(source, t, ReportStatus.NONE, quality=quality,
+                          reason="the odometry since the landmarks were seen is too large "
+                                 "to bring their fix to the cycle")
+        with np.errstate(over="ignore", invalid="ignore"):
+            moved = [(compose(c.to_array(), motion), s) for c, s in candidates]
+        candidates = tuple((Pose.from_array(p), s) for p, s in moved if np.all(np.isfinite(p)))
     pose = Pose.from_array(pose_a)
     quality.update(gdop=fix.gdop, residual=fix.residual, degenerate="", used=fix.used)
     if prior is not None:

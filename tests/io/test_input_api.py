@@ -35,6 +35,7 @@ from fusion.types import (
     OdometryRecord,
     Pose,
     RangePointsRecord,
+    ReportStatus,
 )
 
 MAP = ROOT / "configs" / "maps" / "robocup-f2000-1999.yaml"
@@ -257,6 +258,23 @@ def _cycles(draw: st.DrawFn) -> list[Cycle | None]:
 @given(cycles=_cycles())
 def test_step_on_arbitrary_cycles(engine: Engine, cycles: list[Cycle | None]) -> None:
     _check_steps(engine, cycles)
+
+
+def test_a_landmark_fix_that_odometry_carries_past_the_floats_range(engine: Engine) -> None:
+    """A fix of landmarks seen before the cycle is brought to it by the odometry since:
+    an increment near the largest float overflows the moved pose and its candidates
+    (found by hypothesis). The report is none, not an exception or an infinite pose."""
+    posts = tuple(LandmarkObservation("goal_post", b, None) for b in (0.0, 0.0, 1.0))
+    cycles: list[Cycle | None] = [
+        Cycle(0.0, OdometryRecord(0.0, Pose(0.0, 1.7e308, 0.0)), (), ()),
+        Cycle(0.0, OdometryRecord(0.0, Pose(1.7e308, 0.0, 0.0)),
+              (LandmarksRecord(-0.05, posts), RangePointsRecord(0.0, np.zeros((0, 2)))), ()),
+    ]
+    _check_steps(engine, cycles)
+    rep = engine.info.reports["landmarks"]
+    assert rep.status is ReportStatus.NONE
+    assert rep.reason == ("the odometry since the landmarks were seen is too large to bring "
+                          "their fix to the cycle")
 
 
 def _check_steps(engine: Engine, cycles: list[Cycle | None]) -> None:
