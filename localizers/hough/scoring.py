@@ -4,6 +4,12 @@ A pose's score is the fraction of the scan's points within a tolerance of a map 
 minus the fraction (not near one) seen through a wall (:func:`score_poses`); the coarse
 scoring of many hypotheses counts only the points near a segment, on a precomputed grid
 for maps of many segments (:class:`NearGrid`).
+
+On maps of more than :data:`SCORE_GRID_SEGMENTS` segments, :func:`score_poses` tests
+each point against the segments and walls listed in precomputed cells of the map
+(:class:`ScoreGrids`, compiled in :mod:`localizers.hough._score_kernels`) instead of
+against every segment and every wall: the same tests on fewer segments, so the same
+scores up to rounding. Smaller maps are scored exactly, segment by segment.
 """
 
 from __future__ import annotations
@@ -16,18 +22,47 @@ from numpy.typing import NDArray
 
 from fusion.geometry import point_segment_distance, transform_points_by
 from fusion.types import FloatArray
+from localizers.hough._kernel_args import kernel_input
+from localizers.hough._score_kernels import cell_lists, score_kernel
 from localizers.hough.refmap import ReferenceMap
 
 __all__ = [
+    "SCORE_GRID_SEGMENTS",
     "NearGrid",
+    "ScoreGrids",
     "coarse_scores",
     "near_grid",
+    "score_grids",
     "score_pose",
     "score_poses",
     "shorten_factor",
 ]
 
 BoolArray = NDArray[np.bool_]
+
+SCORE_GRID_SEGMENTS = 50
+"""Maps with more segments are scored on :class:`ScoreGrids` (the localizer's threshold
+for its coarse-scoring grid, ``GRID_SEGMENTS``): below it the exact loops over the
+segments cost less than the cells' lookups."""
+
+NEAR_CELL_M = 0.1
+"""Side of the near test's cells, metres: each lists the segments within the tolerance
+plus half its diagonal, a few on a map of short segments."""
+
+WALL_CELL_M = 0.4
+"""Side of the through-wall test's cells, metres; a ray is sampled every half cell."""
+
+GRID_TOL_M = 0.25
+"""The grids are built for tolerances up to this (or the largest asked for), metres."""
+
+MAX_CELLS = 4_000_000
+"""Cells of a grid at most (the cells grow on larger maps)."""
+
+_CACHED_MAPS = 4
+"""Maps whose grids are kept (a process localizes on one map, tests on a few)."""
+
+CellGrid = tuple[NDArray[np.int64], NDArray[np.int64], FloatArray, float, int, int]
+"""A cell list as the kernels take it: ``(first, items, origin, res, h, w)``."""
 
 
 def score_pose(ref: ReferenceMap, points: FloatArray, pose: FloatArray, tol: float) -> float:
@@ -45,14 +80,29 @@ def shorten_factor(dist: FloatArray, tol: float) -> FloatArray:
     return np.asarray(np.maximum(dist - tol, 0.0) / np.maximum(dist, 1e-12))
 
 
-def score_poses(ref: ReferenceMap, points: FloatArray, poses: FloatArray, tol: float) -> FloatArray:
+def score_poses(
+    ref: ReferenceMap, points: FloatArray, poses: FloatArray, tol: float, *, exact: bool = False
+) -> FloatArray:
     """:func:`score_pose` of several poses at once (``poses`` (H, 3), ``field`` frame;
     ``points`` (N, 2), ``base`` frame), (H,): the fraction of points within ``tol`` metres
-    of a segment minus the fraction (not near one) seen through a wall."""
+    of a segment minus the fraction (not near one) seen through a wall.
+
+    On maps of more than :data:`SCORE_GRID_SEGMENTS` segments the tests run on the map's
+    :func:`score_grids` (the same scores up to rounding: a point at ``tol`` from a segment
+    or a ray grazing a wall's end may count otherwise); ``exact`` tests every segment and
+    wall instead, on any map.
+    """
     x = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
     if len(x) == 0 or len(points) == 0 or len(ref.seg_alpha) == 0:
         return np.zeros(len(x))
     fx, fy = transform_points_by(x, points)  # (H, N), field frame
+    if not exact and len(ref.seg_alpha) > SCORE_GRID_SEGMENTS:
+        g = score_grids(ref, tol)
+        return np.asarray(score_kernel(
+            kernel_input(x), kernel_input(fx), kernel_input(fy), float(tol), g.near,
+            kernel_input(ref.field_map.seg_start), kernel_input(ref.field_map.seg_end),
+            g.walls, g.step, kernel_input(ref.wall_a), kernel_input(ref.wall_b),
+        ), dtype=np.float64)
     rx, ry = fx - x[:, 0, None], fy - x[:, 1, None]  # from the robot
     fm = ref.field_map
     dist_seg = point_segment_distance(np.stack([fx.ravel(), fy.ravel()], axis=1),
@@ -75,6 +125,75 @@ def score_poses(ref: ReferenceMap, points: FloatArray, poses: FloatArray, tol: f
     hit = (ad > 1e-12) & (tn > 1e-6 * ad) & (tn < (1.0 - 1e-6) * ad) & (un >= 0.0) & (un <= ad)
     behind = np.any(hit, axis=2)
     return np.asarray(np.mean(near & ~behind, axis=1) - np.mean(behind & ~near, axis=1))
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class ScoreGrids:
+    """The cell lists of a map that :func:`score_poses` tests points against.
+
+    Attributes
+    ----------
+    near : CellGrid
+        Per cell of about :data:`NEAR_CELL_M`, the segments within ``tol`` plus half the
+        cell's diagonal of its centre: every segment within ``tol`` of a point in it.
+    walls : CellGrid
+        Per cell of about :data:`WALL_CELL_M`, the walls within ``step / 2`` plus half the
+        cell's diagonal of its centre: every wall a ray crosses within ``step / 2`` of a
+        point in it (the ray's samples are ``step`` apart).
+    step : float
+        Metres between a ray's samples.
+    tol : float
+        The largest tolerance the near lists hold, metres.
+    """
+
+    near: CellGrid
+    walls: CellGrid
+    step: float
+    tol: float
+
+
+def _cell_grid(
+    ref: ReferenceMap, start: FloatArray, end: FloatArray, res: float, reach: float,
+    reach_cells: float = 0.0,
+) -> CellGrid:
+    """The :func:`~localizers.hough._score_kernels.cell_lists` of segments ``start -> end``
+    within ``reach`` plus ``reach_cells`` cells plus half a cell's diagonal of each cell's
+    centre, over the map's extent plus that and a cell; cells of ``res`` metres, or larger
+    on a map of more than :data:`MAX_CELLS` of them."""
+    xmin, ymin, xmax, ymax = ref.bounds
+    span = max(xmax - xmin, 1e-3) + 2 * (reach + 3 * res), max(ymax - ymin, 1e-3) + 2 * (
+        reach + 3 * res)
+    res = max(res, math.sqrt(span[0] * span[1] / MAX_CELLS))
+    cell_reach = reach + res * (reach_cells + math.sqrt(0.5)) + 1e-9
+    margin = cell_reach + res
+    origin = np.array([xmin - margin, ymin - margin])
+    w = math.ceil((xmax - xmin + 2 * margin) / res)
+    h = math.ceil((ymax - ymin + 2 * margin) / res)
+    first, items = cell_lists(kernel_input(start), kernel_input(end), origin, res, h, w,
+                              cell_reach)
+    return first, items, origin, float(res), int(h), int(w)
+
+
+def score_grids(ref: ReferenceMap, tol: float) -> ScoreGrids:
+    """The :class:`ScoreGrids` of ``ref`` for tolerances up to ``tol`` (at least
+    :data:`GRID_TOL_M`), built on first use and kept for the last few maps."""
+    key = id(ref)
+    hit = _GRIDS.get(key)
+    if hit is not None and hit[0] is ref and hit[1].tol >= tol:
+        return hit[1]
+    t = max(float(tol), GRID_TOL_M)
+    near = _cell_grid(ref, ref.field_map.seg_start, ref.field_map.seg_end, NEAR_CELL_M, t)
+    # a ray is sampled every half cell: a crossing is within a quarter cell of a sample
+    walls = _cell_grid(ref, ref.wall_a, ref.wall_b, WALL_CELL_M, 0.0, 0.25)
+    grids = ScoreGrids(near, walls, 0.5 * walls[3], t)
+    _GRIDS.pop(key, None)
+    _GRIDS[key] = (ref, grids)  # the map held, so its id names no other map meanwhile
+    while len(_GRIDS) > _CACHED_MAPS:
+        del _GRIDS[next(iter(_GRIDS))]
+    return grids
+
+
+_GRIDS: dict[int, tuple[ReferenceMap, ScoreGrids]] = {}
 
 
 @dataclass(frozen=True, slots=True, eq=False)
