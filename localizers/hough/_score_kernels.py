@@ -22,7 +22,7 @@ from typing import Any, TypeVar, cast
 import numba
 import numpy as np
 
-__all__ = ["cell_lists", "score_kernel"]
+__all__ = ["cell_lists", "coarse_kernel", "score_kernel"]
 
 _F = TypeVar("_F", bound=Callable[..., Any])
 
@@ -202,4 +202,34 @@ def score_kernel(poses: Any, fx: Any, fy: Any, tol: float, near_grid: Any, seg_a
             elif behind and not near:
                 bad += 1
         out[hh] = (good - bad) / n
+    return out
+
+
+@_jit
+def coarse_kernel(near: Any, origin: Any, res: float, poses: Any, pts: Any) -> Any:
+    """The fraction (H,) of the points ``pts`` (n, 2, ``base`` frame) that fall in a true
+    cell of ``near`` (h, w; cell ``(i, j)`` from ``origin``, ``res`` metres, row ``i``
+    along y) under each of ``poses`` (H, 3): the points transformed one at a time, no
+    (H, n) arrays."""
+    hn = poses.shape[0]
+    n = pts.shape[0]
+    h = near.shape[0]
+    w = near.shape[1]
+    out = np.zeros(hn)
+    if n == 0:
+        return out
+    for k in range(hn):
+        x0 = poses[k, 0]
+        y0 = poses[k, 1]
+        c = math.cos(poses[k, 2])
+        s = math.sin(poses[k, 2])
+        hits = 0
+        for p in range(n):
+            qx = pts[p, 0]
+            qy = pts[p, 1]
+            j = math.floor((x0 + c * qx - s * qy - origin[0]) / res)
+            i = math.floor((y0 + s * qx + c * qy - origin[1]) / res)
+            if 0 <= i < h and 0 <= j < w and near[i, j]:
+                hits += 1
+        out[k] = hits / n
     return out

@@ -26,7 +26,7 @@ from localizers.hough.along import AlongParams, search_along
 from localizers.hough.refmap import ReferenceMap, visible_segments
 from localizers.hough.scoring import (
     NearGrid,
-    coarse_scores,
+    coarse_scores_at,
     score_pose,
     score_poses,
 )
@@ -541,9 +541,7 @@ def global_candidates(
         return []
     step = max(1, len(points) // max(1, int(p.coarse_points)))
     sub = points[::step]
-    # all hypotheses at once: (H, n, 2) points in the field frame
-    px, py = transform_points_by(hyp, sub)
-    coarse = coarse_scores(ref, px, py, coarse_tol, grid)
+    coarse = coarse_scores_at(ref, hyp, sub, coarse_tol, grid)
     order = np.argsort(-coarse, kind="stable")
     shortlist: list[FloatArray] = []
     for h in order:

@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 from fusion.geometry import point_segment_distance, transform_points_by
 from fusion.types import FloatArray
 from localizers.hough._kernel_args import kernel_input
-from localizers.hough._score_kernels import cell_lists, score_kernel
+from localizers.hough._score_kernels import cell_lists, coarse_kernel, score_kernel
 from localizers.hough.refmap import ReferenceMap
 
 __all__ = [
@@ -31,6 +31,7 @@ __all__ = [
     "NearGrid",
     "ScoreGrids",
     "coarse_scores",
+    "coarse_scores_at",
     "near_grid",
     "score_grids",
     "score_pose",
@@ -279,3 +280,23 @@ def coarse_scores(
         u = -px * sa[s] + py * ca[s]
         hits |= (np.abs(dist) <= tol) & (u >= ref.seg_u0[s] - tol) & (u <= ref.seg_u1[s] + tol)
     return np.asarray(hits.mean(axis=1), dtype=np.float64)
+
+
+def coarse_scores_at(
+    ref: ReferenceMap, poses: FloatArray, points: FloatArray, tol: float,
+    grid: NearGrid | None = None,
+) -> FloatArray:
+    """:func:`coarse_scores` of ``points`` (n, 2, ``base`` frame) under each of ``poses``
+    (H, 3, ``field`` frame), (H,).
+
+    With ``grid`` the points are transformed and looked up one at a time, compiled
+    (:func:`~localizers.hough._score_kernels.coarse_kernel`): the hundreds of thousands
+    of hypotheses of a large map need no (H, n) arrays.
+    """
+    x = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
+    if grid is not None:
+        return np.asarray(coarse_kernel(grid.near, kernel_input(grid.origin), float(grid.res),
+                                        kernel_input(x), kernel_input(points)),
+                          dtype=np.float64)
+    px, py = transform_points_by(x, points)
+    return coarse_scores(ref, px, py, tol)
