@@ -10,11 +10,18 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import localizers.hough.scoring as scoring
-from fusion.geometry import point_segment_distance
+from fusion.geometry import point_segment_distance, transform_points_by
 from fusion.types import FieldMap, FloatArray, Segment
 from localizers.hough._score_kernels import cell_lists
 from localizers.hough.refmap import ReferenceMap, build_reference
-from localizers.hough.scoring import SCORE_GRID_SEGMENTS, score_grids, score_poses
+from localizers.hough.scoring import (
+    SCORE_GRID_SEGMENTS,
+    coarse_scores,
+    coarse_scores_at,
+    near_grid,
+    score_grids,
+    score_poses,
+)
 
 ROOMS_X = (0.0, 5.0, 10.0, 15.0, 20.0)
 ROOMS_Y = (0.0, 4.0, 10.0, 14.0)
@@ -209,3 +216,26 @@ def test_small_maps_keep_the_exact_path(office_map: FieldMap) -> None:
     got = score_poses(small, pts, poses, 0.06)
     assert got.tolist() == score_poses(small, pts, poses, 0.06, exact=True).tolist()
     assert all(entry[0] is not small for entry in scoring._GRIDS.values())
+
+
+def test_coarse_scores_at_are_the_grid_lookups(ref: ReferenceMap) -> None:
+    """The compiled coarse scoring (points transformed one at a time) counts the points
+    :meth:`NearGrid.lookup` finds near: at most a point in a scan differs (a point on a
+    cell's edge, decided by the rounding of the transform), and it scores the true pose
+    of on-wall points high."""
+    grid = near_grid(ref, 0.15)
+    rng = np.random.default_rng(11)
+    poses = random_poses(rng, 500)
+    poses[0] = (7.5, 7.0, 0.3)
+    pts = np.vstack([scan_points(rng, 40),
+                     wall_points(rng, ref.field_map, poses[0], 40, reach=2.6)])
+    px, py = transform_points_by(poses, pts)
+    want = coarse_scores(ref, px, py, 0.15, grid)
+    got = coarse_scores_at(ref, poses, pts, 0.15, grid)
+    assert got.shape == (500,)
+    assert np.all(np.abs(got - want) <= 1.0 / len(pts) + 1e-12)
+    assert np.count_nonzero(np.abs(got - want) > 1e-12) <= 2
+    assert got[0] >= 0.5 > float(np.median(got))
+    # without a grid: the exact coarse scores of the transformed points
+    assert coarse_scores_at(ref, poses[:5], pts, 0.15).tolist() == coarse_scores(
+        ref, px[:5], py[:5], 0.15).tolist()
