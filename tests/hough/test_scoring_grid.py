@@ -107,6 +107,8 @@ def test_grid_scores_are_the_exact_scores_for_random_poses(ref: ReferenceMap, to
     on_walls = wall_points(rng, ref.field_map, poses[0], 150, reach=2.6)
     pts = np.vstack([scan_points(rng, 150), on_walls])
     grid = score_poses(ref, pts, poses, tol)
+    # the grid path ran: it built the map's cells, for this tolerance at least
+    assert any(m is ref and g.tol >= tol for m, g in scoring._GRIDS.values())
     exact = score_poses(ref, pts, poses, tol, exact=True)
     diff = np.abs(grid - exact)
     assert np.all(diff <= 1.0 / len(pts) + 1e-12)
