@@ -35,7 +35,8 @@ from fusion.types import FloatArray, RangePointsRecord
 from fusion.warmup import warmup_cycles
 from localizers.hough import HoughLocalizer
 
-__all__ = ["WARMUP_SETUPS", "compile_lines", "compile_passes", "register", "run", "warm_up"]
+__all__ = ["WARMUP_SETUPS", "compile_lines", "compile_passes", "compile_scoring", "register",
+           "run", "warm_up"]
 
 REPO = Path(__file__).resolve().parent.parent.parent
 
@@ -90,6 +91,16 @@ def compile_lines(setup: tuple[str, str, str | None], root: Path = REPO) -> int:
     return len(locs)
 
 
+def compile_scoring(setup: tuple[str, str, str | None], root: Path = REPO) -> int:
+    """Load or compile global matching's scoring kernels for maps of many segments
+    (:meth:`~localizers.hough.localizer.HoughLocalizer.compile_scoring` on ``setup``'s
+    map: the shipped maps are too small to call them); returns how many localizers did."""
+    locs, scan, pose = _hough_scan(setup, root)
+    for loc in locs:
+        loc.compile_scoring(scan, pose)
+    return len(locs)
+
+
 def warm_up(setups: Sequence[tuple[str, str, str | None]] = WARMUP_SETUPS,
             root: Path = REPO, parallel: bool = True) -> int:
     """Build each set-up's policy (paths relative to ``root``) and warm it up; returns how
@@ -97,14 +108,17 @@ def warm_up(setups: Sequence[tuple[str, str, str | None]] = WARMUP_SETUPS,
 
     Only the side effect matters: every compiled kernel is in numba's cache afterwards.
     With ``parallel`` and more than one CPU, :func:`compile_passes` of the last set-up
-    runs in a second process meanwhile (numba compiles in one thread per process).
+    runs in a second process meanwhile (numba compiles in one thread per process), then
+    :func:`compile_scoring` while this process compiles the fused tracking kernel.
     """
     with contextlib.ExitStack() as stack:
-        second = None
+        second = scoring = None
         if parallel and setups and (os.cpu_count() or 1) > 1:
             pool = stack.enter_context(ProcessPoolExecutor(
                 1, mp_context=multiprocessing.get_context("spawn")))
             second = pool.submit(compile_passes, setups[-1], root)
+            # after the passes, beside this process's fused tracking kernel
+            scoring = pool.submit(compile_scoring, setups[-1], root)
         if second is not None:
             # the other half meanwhile; the set-ups' fused tracking kernel must find both
             # halves in the cache, or this process would compile the passes again
@@ -118,6 +132,10 @@ def warm_up(setups: Sequence[tuple[str, str, str | None]] = WARMUP_SETUPS,
             if callable(warmup):
                 warmup()
                 warmed += 1
+        if scoring is not None:
+            scoring.result()
+        elif setups:
+            compile_scoring(setups[-1], root)
     return warmed
 
 

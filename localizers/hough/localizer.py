@@ -73,7 +73,13 @@ from localizers.hough.reports import (
     points_on,
     unmatched_report,
 )
-from localizers.hough.scoring import NearGrid, near_grid
+from localizers.hough.scoring import (
+    SCORE_GRID_SEGMENTS,
+    NearGrid,
+    coarse_scores_at,
+    near_grid,
+    score_poses_on_grids,
+)
 from localizers.hough.tracking import (
     Displacement,
     MatchGate,
@@ -105,9 +111,6 @@ deviations (at most 90 degrees)."""
 
 HEADING_PRIOR_CANDIDATES = 2
 """Most candidates at a heading prior reported besides the best-scoring ones."""
-
-GRID_SEGMENTS = 50
-"""Maps with more segments score global hypotheses on a precomputed grid."""
 
 SAME_START_DEG = 0.5
 """The point refinement starts once from the line fix, not also from the prior, when the
@@ -261,9 +264,9 @@ class HoughLocalizer:
 
     def _near_grid(self) -> NearGrid | None:
         """The map's :class:`~localizers.hough.scoring.NearGrid` for the coarse scoring of
-        global matching, built on first use, for maps of more than ``GRID_SEGMENTS``
+        global matching, built on first use, for maps of more than ``SCORE_GRID_SEGMENTS``
         segments (smaller maps are scored exactly, segment by segment)."""
-        if len(self.ref.seg_alpha) <= GRID_SEGMENTS:
+        if len(self.ref.seg_alpha) <= SCORE_GRID_SEGMENTS:
             return None
         if self._grid is None:
             self._grid = near_grid(self.ref, self.config.global_coarse_tol_m)
@@ -686,6 +689,19 @@ class HoughLocalizer:
         refine_pose(field, pts, x0, c.refine_schedule_m, c.refine_huber_m, c.refine_inlier_m)
         explained_count(field, pts, x0, min(max(c.refine_schedule_m), 0.05))
         _learn(copy.deepcopy(self.range_noise), self._residuals(pts, x0))
+
+    def compile_scoring(self, points: FloatArray, prior: FloatArray) -> None:
+        """Load or compile global matching's scoring kernels for maps of many segments
+        (:func:`~localizers.hough.scoring.score_poses_on_grids` and the compiled coarse
+        scores), on this map whatever its size: ``fusion warmup``'s shipped maps are
+        small, the buildings users map are not. ``points`` and ``prior`` as in
+        :meth:`compile_passes`. Nothing is kept."""
+        c = self.config
+        pts = kernel_input(self.usable(np.asarray(points, dtype=np.float64).reshape(-1, 2)))
+        x = kernel_input(np.asarray(prior, dtype=np.float64).reshape(1, 3))
+        score_poses_on_grids(self.ref, pts, x, c.global_score_tol_m)
+        coarse_scores_at(self.ref, x, pts, c.global_coarse_tol_m,
+                         near_grid(self.ref, c.global_coarse_tol_m))
 
     def _finish(
         self,

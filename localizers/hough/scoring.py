@@ -36,14 +36,13 @@ __all__ = [
     "score_grids",
     "score_pose",
     "score_poses",
+    "score_poses_on_grids",
     "shorten_factor",
 ]
 
-BoolArray = NDArray[np.bool_]
-
 SCORE_GRID_SEGMENTS = 50
-"""Maps with more segments are scored on :class:`ScoreGrids` (the localizer's threshold
-for its coarse-scoring grid, ``GRID_SEGMENTS``): below it the exact loops over the
+"""Maps with more segments are scored on :class:`ScoreGrids`, and their global
+hypotheses' coarse scores on a :class:`NearGrid`: below it the exact loops over the
 segments cost less than the cells' lookups."""
 
 NEAR_CELL_M = 0.1
@@ -96,14 +95,9 @@ def score_poses(
     x = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
     if len(x) == 0 or len(points) == 0 or len(ref.seg_alpha) == 0:
         return np.zeros(len(x))
-    fx, fy = transform_points_by(x, points)  # (H, N), field frame
     if not exact and len(ref.seg_alpha) > SCORE_GRID_SEGMENTS:
-        g = score_grids(ref, tol)
-        return np.asarray(score_kernel(
-            kernel_input(x), kernel_input(fx), kernel_input(fy), float(tol), g.near,
-            kernel_input(ref.field_map.seg_start), kernel_input(ref.field_map.seg_end),
-            g.walls, g.step, kernel_input(ref.wall_a), kernel_input(ref.wall_b),
-        ), dtype=np.float64)
+        return score_poses_on_grids(ref, points, x, tol)
+    fx, fy = transform_points_by(x, points)  # (H, N), field frame
     rx, ry = fx - x[:, 0, None], fy - x[:, 1, None]  # from the robot
     fm = ref.field_map
     dist_seg = point_segment_distance(np.stack([fx.ravel(), fy.ravel()], axis=1),
@@ -126,6 +120,21 @@ def score_poses(
     hit = (ad > 1e-12) & (tn > 1e-6 * ad) & (tn < (1.0 - 1e-6) * ad) & (un >= 0.0) & (un <= ad)
     behind = np.any(hit, axis=2)
     return np.asarray(np.mean(near & ~behind, axis=1) - np.mean(behind & ~near, axis=1))
+
+
+def score_poses_on_grids(ref: ReferenceMap, points: FloatArray, poses: FloatArray,
+                         tol: float) -> FloatArray:
+    """:func:`score_poses` on the map's :func:`score_grids`, whatever its size (``fusion
+    warmup`` compiles the kernel so on a small map); ``poses`` (H, 3), ``points`` (N, 2),
+    (H,)."""
+    x = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
+    fx, fy = transform_points_by(x, points)  # (H, N), field frame
+    g = score_grids(ref, tol)
+    return np.asarray(score_kernel(
+        kernel_input(x), kernel_input(fx), kernel_input(fy), float(tol), g.near,
+        kernel_input(ref.field_map.seg_start), kernel_input(ref.field_map.seg_end),
+        g.walls, g.step, kernel_input(ref.wall_a), kernel_input(ref.wall_b),
+    ), dtype=np.float64)
 
 
 @dataclass(frozen=True, slots=True, eq=False)

@@ -33,9 +33,10 @@ from fusion.commands.warmup import WARMUP_SETUPS, compile_lines, compile_passes,
 from localizers.hough import _kernels as hk
 from localizers.hough import _track_kernels as tk
 from localizers.hough import _point_kernels as pk
+from localizers.hough import _score_kernels as sk
 
 def signatures():
-    return {f"{m.__name__}.{n}": len(f.signatures) for m in (hk, tk, pk) for n in dir(m)
+    return {f"{m.__name__}.{n}": len(f.signatures) for m in (hk, tk, pk, sk) for n in dir(m)
             if isinstance(f := getattr(m, n), numba.core.registry.CPUDispatcher)
             and f.signatures}
 
@@ -44,7 +45,23 @@ passes = signatures()
 compile_lines(WARMUP_SETUPS[-1])
 halves = signatures()
 warm_up(parallel=False)
-print(json.dumps({"done": done, "passes": passes, "halves": halves, "all": signatures()}))
+warm = signatures()
+
+# global matching's scoring on a map of many segments, as a user's building gives it
+import numpy as np
+from fusion.types import FieldMap, Segment
+from localizers.hough.refmap import build_reference
+from localizers.hough.scoring import SCORE_GRID_SEGMENTS, coarse_scores_at, near_grid, score_poses
+segs = tuple(Segment(f"s{i}", "wall", (0.3 * i, 0.0), (0.3 * i + 0.25, 0.0))
+             for i in range(SCORE_GRID_SEGMENTS + 10))
+ref = build_reference(FieldMap("row", segs))
+pts = np.random.default_rng(1).uniform(-2.0, 2.0, (40, 2))
+poses = np.array([[1.0, 1.0, 0.0], [2.0, -1.0, 1.0]])
+for p in (pts, pts[::2]):
+    score_poses(ref, p, poses, 0.06)
+    coarse_scores_at(ref, poses, p, 0.15, near_grid(ref, 0.15))
+print(json.dumps({"done": done, "passes": passes, "halves": halves, "all": warm,
+                  "big": signatures()}))
 """
 
 
@@ -78,3 +95,8 @@ def test_the_second_process_compiles_the_passes_as_the_tracking_kernel_calls_the
     assert "localizers.hough._point_kernels.scale_fit_kernel" in probe["halves"]
     assert "localizers.hough._point_kernels.bins_kernel" in probe["halves"]
     assert {n: k for n, k in probe["all"].items() if k != 1} == {}
+    # the scoring of maps of many segments is warmed too, though the shipped maps are
+    # small: scoring a user's building afterwards compiles nothing
+    assert "localizers.hough._score_kernels.score_kernel" in probe["all"]
+    assert "localizers.hough._score_kernels.coarse_kernel" in probe["all"]
+    assert probe["big"] == probe["all"]
