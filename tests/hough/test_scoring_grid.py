@@ -155,9 +155,11 @@ def test_cell_lists_hold_every_segment_within_the_reach(ref: ReferenceMap) -> No
     """Each cell's list holds the segments within its reach of the cell's centre: every
     segment within ``tol`` of a point is in the list of the point's cell."""
     g = score_grids(ref, 0.12)
-    first, items, origin, res, _h, w = g.near
+    first, items, origin, res, h, w = g.near
     rng = np.random.default_rng(3)
-    q = np.column_stack([rng.uniform(-0.5, 20.5, 3000), rng.uniform(-0.5, 14.5, 3000)])
+    # anywhere on the grid (its extent depends on the largest tolerance asked so far)
+    q = np.column_stack([rng.uniform(origin[0], origin[0] + w * res, 3000),
+                         rng.uniform(origin[1], origin[1] + h * res, 3000)])
     d = point_segment_distance(q, ref.field_map.seg_start, ref.field_map.seg_end)
     j = np.floor((q[:, 0] - origin[0]) / res).astype(int)
     i = np.floor((q[:, 1] - origin[1]) / res).astype(int)
