@@ -22,7 +22,7 @@ from typing import Any, TypeVar, cast
 import numba
 import numpy as np
 
-__all__ = ["cell_lists", "coarse_kernel", "score_kernel"]
+__all__ = ["cell_lists", "coarse_kernel", "crosses", "score_kernel"]
 
 _F = TypeVar("_F", bound=Callable[..., Any])
 
@@ -98,10 +98,10 @@ def _near(px: float, py: float, tol: float, grid: Any, seg_a: Any, seg_b: Any) -
 
 
 @_jit
-def _crosses(x0: float, y0: float, vx: float, vy: float, ax: float, ay: float,
+def crosses(x0: float, y0: float, vx: float, vy: float, ax: float, ay: float,
              ex: float, ey: float) -> bool:
-    """The exact path's test: the ray ``(x0, y0) + t (vx, vy)``, ``0 < t < 1``, crosses the
-    wall from ``(ax, ay)`` along ``(ex, ey)``."""
+    """The ray ``(x0, y0) + t (vx, vy)``, ``0 < t < 1``, crosses the wall from ``(ax, ay)``
+    along ``(ex, ey)`` (the exact scoring's test; the visibility kernel's too)."""
     cx = ax - x0
     cy = ay - y0
     den = vx * ey - vy * ex
@@ -155,7 +155,7 @@ def _behind(x0: float, y0: float, vx: float, vy: float, grid: Any, step: float,
         last = c
         for q in range(first[c], first[c + 1]):
             k = items[q]
-            if _crosses(x0, y0, vx, vy, wall_a[k, 0], wall_a[k, 1],
+            if crosses(x0, y0, vx, vy, wall_a[k, 0], wall_a[k, 1],
                         wall_b[k, 0] - wall_a[k, 0], wall_b[k, 1] - wall_a[k, 1]):
                 return True
     return False

@@ -25,6 +25,7 @@ from localizers.hough._kernels import (
     no_lines,
     source_stamp,
 )
+from localizers.hough._score_kernels import crosses
 
 __all__ = [
     "match_kernel",
@@ -546,18 +547,8 @@ def visible_kernel(
             w = w_in[m]
             if wall_seg[w] == s:
                 continue
-            ax = wall_a[w, 0] - cx
-            ay = wall_a[w, 1] - cy
-            ex = wall_b[w, 0] - wall_a[w, 0]
-            ey = wall_b[w, 1] - wall_a[w, 1]
-            den = rx * ey - ry * ex
-            t_num = ax * ey - ay * ex
-            u_num = ry * ax - rx * ay
-            if den < 0.0:
-                den, t_num, u_num = -den, -t_num, -u_num
-            if den > 1e-12 and t_num > 1e-6 * den and t_num < (1.0 - 1e-6) * den and (
-                u_num >= 0.0 and u_num <= den
-            ):
+            if crosses(cx, cy, rx, ry, wall_a[w, 0], wall_a[w, 1],
+                       wall_b[w, 0] - wall_a[w, 0], wall_b[w, 1] - wall_a[w, 1]):
                 seen = False
                 break
         if seen:
@@ -643,4 +634,4 @@ def _no_track(n_points: int, status: int | np.int64, k: int | np.int64) -> Any:
             np.zeros(0, dtype=np.bool_), passes)
 
 
-drop_stale(visible_kernel, "_track_kernels", source_stamp(transform_points, drop_stale))
+drop_stale(visible_kernel, "_track_kernels", source_stamp(transform_points, drop_stale, crosses))
