@@ -25,7 +25,8 @@ from collections.abc import Callable
 import numpy as np
 
 from fusion.geometry import transform_points_by
-from fusion.types import FieldMap, FloatArray, Segment
+from fusion.sim.scanned_walls import scanned_walls
+from fusion.types import FieldMap, FloatArray
 from localizers.hough.refmap import ReferenceMap, build_reference
 from localizers.hough.scoring import (
     coarse_scores,
@@ -43,24 +44,9 @@ TARGET_COARSE_RATIO = 3.0
 
 def building(width: float = 40.0, depth: float = 30.0, seed: int = 0) -> FieldMap:
     """Rooms of 5 m x 6 m, walls in pieces of 0.1-0.4 m, 3 % of the pieces missing."""
-    rng = np.random.default_rng(seed)
-    segs: list[Segment] = []
-
-    def wall(a: FloatArray, b: FloatArray) -> None:
-        length = float(np.hypot(*(b - a)))
-        t = 0.0
-        while t < length - 1e-9:
-            dt = min(length - t, float(rng.uniform(0.1, 0.4)))
-            p, q = a + (b - a) * t / length, a + (b - a) * (t + dt) / length
-            if rng.random() > 0.03:
-                segs.append(Segment(f"s{len(segs)}", "wall", (p[0], p[1]), (q[0], q[1])))
-            t += dt
-
-    for y in np.arange(0.0, depth + 1e-9, 6.0):
-        wall(np.array([0.0, y]), np.array([width, y]))
-    for x in np.arange(0.0, width + 1e-9, 5.0):
-        wall(np.array([x, 0.0]), np.array([x, depth]))
-    return FieldMap("building", tuple(segs))
+    walls = [((0.0, float(y)), (width, float(y))) for y in np.arange(0.0, depth + 1e-9, 6.0)]
+    walls += [((float(x), 0.0), (float(x), depth)) for x in np.arange(0.0, width + 1e-9, 5.0)]
+    return FieldMap("building", scanned_walls(walls, np.random.default_rng(seed)))
 
 
 def scan(rng: np.random.Generator, fm: FieldMap, pose: FloatArray, n: int) -> FloatArray:

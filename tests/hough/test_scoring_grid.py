@@ -11,7 +11,8 @@ from hypothesis import strategies as st
 
 import localizers.hough.scoring as scoring
 from fusion.geometry import point_segment_distance, transform_points_by
-from fusion.types import FieldMap, FloatArray, Segment
+from fusion.sim.scanned_walls import scanned_walls
+from fusion.types import FieldMap, FloatArray
 from localizers.hough._score_kernels import cell_lists
 from localizers.hough.refmap import ReferenceMap, build_reference
 from localizers.hough.scoring import (
@@ -32,29 +33,13 @@ DOOR = (6.0, 7.0)
 def building(seed: int = 0) -> FieldMap:
     """A 20 m x 14 m building of twelve rooms, its walls in pieces of 0.1-0.4 m (a map
     built from real scans), a few of them missing, and a door at ``DOOR`` in x = 5."""
-    rng = np.random.default_rng(seed)
-    segs: list[Segment] = []
-
-    def wall(a: tuple[float, float], b: tuple[float, float]) -> None:
-        pa, pb = np.array(a), np.array(b)
-        length = float(np.hypot(*(pb - pa)))
-        t = 0.0
-        while t < length - 1e-9:
-            dt = min(length - t, float(rng.uniform(0.1, 0.4)))
-            p, q = pa + (pb - pa) * t / length, pa + (pb - pa) * (t + dt) / length
-            if rng.random() > 0.03:
-                segs.append(Segment(f"s{len(segs)}", "wall", (p[0], p[1]), (q[0], q[1])))
-            t += dt
-
-    for y in ROOMS_Y:
-        wall((ROOMS_X[0], y), (ROOMS_X[-1], y))
+    walls = [((ROOMS_X[0], y), (ROOMS_X[-1], y)) for y in ROOMS_Y]
     for x in ROOMS_X:
         if x == 5.0:
-            wall((x, ROOMS_Y[0]), (x, DOOR[0]))
-            wall((x, DOOR[1]), (x, ROOMS_Y[-1]))
+            walls += [((x, ROOMS_Y[0]), (x, DOOR[0])), ((x, DOOR[1]), (x, ROOMS_Y[-1]))]
         else:
-            wall((x, ROOMS_Y[0]), (x, ROOMS_Y[-1]))
-    return FieldMap("building", tuple(segs))
+            walls.append(((x, ROOMS_Y[0]), (x, ROOMS_Y[-1])))
+    return FieldMap("building", scanned_walls(walls, np.random.default_rng(seed)))
 
 
 @pytest.fixture(scope="module")
