@@ -162,19 +162,22 @@ def _behind(x0: float, y0: float, vx: float, vy: float, grid: Any, step: float,
 
 
 @_jit
-def score_kernel(poses: Any, fx: Any, fy: Any, tol: float, near_grid: Any, seg_a: Any,
-                 seg_b: Any, wall_grid: Any, step: float, wall_a: Any, wall_b: Any) -> Any:
+def score_kernel(poses: Any, fx: Any, fy: Any, tol: float, near_grid: Any, segments: Any,
+                 wall_grid: Any, step: float, walls_ab: Any) -> Any:
     """The scores (H,) of ``poses`` (H, 3) whose scan points are ``fx, fy`` (H, N, ``field``
     frame): the fraction of points within ``tol`` of a segment and not seen through a
     wall, minus the fraction seen through one and not near a segment.
 
+    ``segments`` and ``walls_ab`` are ``(start, end)`` pairs of (S, 2) and (W, 2) arrays;
     ``near_grid`` and ``wall_grid`` are ``(first, items, origin, res, h, w)``
-    (:func:`cell_lists` of the segments ``seg_a -> seg_b`` within ``tol`` plus half a
-    cell's diagonal, and of the walls ``wall_a -> wall_b`` within ``step / 2`` plus half a
-    cell's diagonal): a point within ``tol`` of a segment is within that reach of its
-    cell's centre, and a ray crossing a wall has a sample within ``step / 2`` of the
-    crossing, so each list holds every segment or wall the exact test could find.
+    (:func:`cell_lists` of the segments within ``tol`` plus half a cell's diagonal, and of
+    the walls within ``step / 2`` plus half a cell's diagonal): a point within ``tol`` of a
+    segment is within that reach of its cell's centre, and a ray crossing a wall has a
+    sample within ``step / 2`` of the crossing, so each list holds every segment or wall
+    the exact test could find.
     """
+    seg_a, seg_b = segments
+    wall_a, wall_b = walls_ab
     hn = fx.shape[0]
     n = fx.shape[1]
     out = np.zeros(hn)

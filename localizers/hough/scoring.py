@@ -132,8 +132,8 @@ def score_poses_on_grids(ref: ReferenceMap, points: FloatArray, poses: FloatArra
     g = score_grids(ref, tol)
     return np.asarray(score_kernel(
         kernel_input(x), kernel_input(fx), kernel_input(fy), float(tol), g.near,
-        kernel_input(ref.field_map.seg_start), kernel_input(ref.field_map.seg_end),
-        g.walls, g.step, kernel_input(ref.wall_a), kernel_input(ref.wall_b),
+        (kernel_input(ref.field_map.seg_start), kernel_input(ref.field_map.seg_end)),
+        g.walls, g.step, (kernel_input(ref.wall_a), kernel_input(ref.wall_b)),
     ), dtype=np.float64)
 
 
