@@ -23,6 +23,7 @@ from fusion.commands.common import add_actions, add_command
 from fusion.mapbuild import (
     DEFAULT_RELIABLE_RANGE,
     BuildResult,
+    Extraction,
     ExtractParams,
     GrowParams,
     build_map_from_log,
@@ -130,8 +131,8 @@ def run_build(args: argparse.Namespace) -> int:
         result = build_map_from_log(
             args.log, name=args.name or f"built from {Path(args.log).name}",
             resolution=args.resolution, min_hits=args.min_hits, pose_source=args.poses,
-            max_range=args.max_range, params=_hough_params(args), grow=_grow_params(args),
-            method=args.method, reliable_range=args.reliable_range,
+            max_range=args.max_range, reliable_range=args.reliable_range,
+            extraction=Extraction(args.method, _hough_params(args), _grow_params(args)),
         )
         return result, f"{result.scans_used} scans ({result.scans_without_pose} without a pose)"
     return _write_map(args, "LOG", args.log, build)

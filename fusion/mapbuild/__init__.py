@@ -9,7 +9,7 @@ file of the contract (segments of kind ``wall``):
    (:func:`place_scans`) and its points are counted in cells of ``resolution`` metres
    (:func:`accumulate`). From a map_server YAML: the image's occupied cells, thresholded
    as map_server does (:func:`read_grid_yaml`, :func:`grid_from_image`).
-2. **Segments from a log** (:func:`build_map`, ``method="grow"``, the default;
+2. **Segments from a log** (:func:`build_map`, ``Extraction(method="grow")``, the default;
    :mod:`~fusion.mapbuild.grow`): seeded line growing on the hit grid with thresholds
    measured on the log (:func:`grow_segments`); each segment then fitted to the scan
    points it explains and split where they bend or step away
@@ -17,8 +17,8 @@ file of the contract (segments of kind ``wall``):
    snapped onto corners, and the coverage of the result on the scans
    (:func:`scan_coverage`, :mod:`~fusion.mapbuild.coverage`).
 3. **Segments by Hough** (:func:`extract_segments`, :mod:`~fusion.mapbuild.hough`; a
-   map_server grid, or ``method="hough"``): the greedy Hough-and-fit loop on the occupied
-   cells, then merging (:func:`merge_collinear`), refitting (:func:`refit_segments`),
+   map_server grid, or ``Extraction(method="hough")``): the greedy Hough-and-fit loop on
+   the occupied cells, then merging (:func:`merge_collinear`), refitting (:func:`refit_segments`),
    corner snapping (:func:`snap_corners`) and the short faces at corners added back
    (:func:`corner_steps`); the segment steps are in :mod:`~fusion.mapbuild.segments`.
 
@@ -28,7 +28,13 @@ file of the contract (segments of kind ``wall``):
 when the curve is too tight for any chord of ``min_length`` to stay within ``tolerance``.
 """
 
-from fusion.mapbuild.builder import BuildResult, build_map, build_map_from_log, import_grid
+from fusion.mapbuild.builder import (
+    BuildResult,
+    Extraction,
+    build_map,
+    build_map_from_log,
+    import_grid,
+)
 from fusion.mapbuild.coverage import (
     COVERAGE_TOLERANCE,
     DEFAULT_RELIABLE_RANGE,
@@ -72,6 +78,7 @@ __all__ = [
     "BuildResult",
     "Coverage",
     "ExtractParams",
+    "Extraction",
     "FitParams",
     "Grid",
     "GridYaml",

@@ -34,7 +34,7 @@ from fusion.types import (
     Record,
 )
 
-__all__ = ["BuildResult", "build_map", "build_map_from_log", "import_grid"]
+__all__ = ["BuildResult", "Extraction", "build_map", "build_map_from_log", "import_grid"]
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -63,6 +63,31 @@ class BuildResult:
     tolerance: float | None = None
 
 
+@dataclass(frozen=True, slots=True)
+class Extraction:
+    """How :func:`build_map` extracts the segments from the hit grid.
+
+    Attributes
+    ----------
+    method : {"grow", "hough"}
+        ``grow`` (default): seeded line growing on the hit grid, until no seed is left
+        (:func:`fusion.mapbuild.grow.grow_segments`); ``hough``: the greedy Hough extraction
+        of :func:`~fusion.mapbuild.hough.extract_segments`.
+    hough : ExtractParams or None
+        Parameters of the ``hough`` extraction.
+    grow : GrowParams or None
+        Parameters of the ``grow`` extraction (:mod:`fusion.mapbuild.grow`); its
+        ``beam_step`` is replaced by the one measured on the scans.
+    fit : FitParams or None
+        The fit of the ``grow`` segments to the scan points (:mod:`fusion.mapbuild.fit`).
+    """
+
+    method: Literal["grow", "hough"] = "grow"
+    hough: ExtractParams | None = None
+    grow: GrowParams | None = None
+    fit: FitParams | None = None
+
+
 def build_map(
     records: Iterable[Record],
     *,
@@ -71,11 +96,8 @@ def build_map(
     min_hits: int = 1,
     pose_source: Literal["ground_truth", "odometry"] = "ground_truth",
     max_range: float | None = None,
-    params: ExtractParams | None = None,
-    grow: GrowParams | None = None,
-    method: Literal["grow", "hough"] = "grow",
     reliable_range: float = DEFAULT_RELIABLE_RANGE,
-    fit: FitParams | None = None,
+    extraction: Extraction = Extraction(),
 ) -> BuildResult:
     """Build a segment map from a log's scans and trusted poses.
 
@@ -90,21 +112,11 @@ def build_map(
         ``min_hits`` times take part.
     pose_source, max_range
         See :func:`~fusion.mapbuild.scans.scan_points`.
-    params : ExtractParams or None
-        Parameters of the ``hough`` extraction.
-    grow : GrowParams or None
-        Parameters of the ``grow`` extraction (:mod:`fusion.mapbuild.grow`); its
-        ``beam_step`` is replaced by the one measured on the scans.
-    method : {"grow", "hough"}
-        ``grow`` (default): seeded line growing on the hit grid, until no seed is left
-        (:func:`fusion.mapbuild.grow.grow_segments`); ``hough``: the greedy Hough extraction
-        of :func:`~fusion.mapbuild.hough.extract_segments`.
     reliable_range : float
         The coverage counts the points at most this far from the robot (metres), and the
         ``grow`` segments are fitted to those points.
-    fit : FitParams or None
-        The fit of the ``grow`` segments to the scan points
-        (:mod:`fusion.mapbuild.fit`).
+    extraction : Extraction
+        The method and its parameters.
 
     Returns
     -------
@@ -124,16 +136,17 @@ def build_map(
         )
     grid = accumulate(placed.points, resolution, min_hits)
     tol: float | None = None
-    if method == "hough":
-        segs = extract_segments(grid, params)
+    ex = extraction
+    if ex.method == "hough":
+        segs = extract_segments(grid, ex.hough)
     else:
-        gp = dataclasses.replace(grow or GrowParams(), beam_step=placed.beam_step)
+        gp = dataclasses.replace(ex.grow or GrowParams(), beam_step=placed.beam_step)
         o = np.array(grid.origin[:2])
         keep = grid.counts[_cell_of(placed.points - o, grid)] >= min_hits
         hits = hit_grid(placed.points[keep] - o, placed.ranges[keep], placed.views[keep],
                         resolution, grid.occupied.shape)
         local, tol = grow_segments(hits, gp)
-        local = _fit(local, placed, o, reliable_range, tol, fit or FitParams())
+        local = _fit(local, placed, o, reliable_range, tol, ex.fit or FitParams())
         local = snap_corners(local, tol + 2.0 * resolution)
         local = local[np.argsort(-np.hypot(local[:, 2] - local[:, 0],
                                            local[:, 3] - local[:, 1]), kind="stable")]

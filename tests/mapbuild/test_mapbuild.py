@@ -498,7 +498,7 @@ def test_map_build_passes_the_step_length(tmp_path: Path, monkeypatch: pytest.Mo
     seen: list[ExtractParams] = []
 
     def spy(*a: Any, **k: Any) -> Any:
-        seen.append(k["params"])
+        seen.append(k["extraction"].hough)
         return build_map_from_log(*a, **k)
 
     monkeypatch.setattr("fusion.commands.mapcmd.build_map_from_log", spy)
