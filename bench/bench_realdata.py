@@ -73,6 +73,7 @@ from fusion.types import (
     Record,
 )
 from localizers.hough import HoughConfig, refine_pose, segment_field
+from localizers.hough.refine import explained_count
 
 ROOT = Path(__file__).resolve().parent.parent
 DATA = ROOT.parent / "shared" / "data" / "carmen"
@@ -119,6 +120,7 @@ class Row:
     rate: float | None = None
     min_ratio: float | None = None
     switches: int | None = None
+    doubt: str = ""
     seeds: str = ""
     cycles: int = 0
     failure: str = ""
@@ -169,6 +171,45 @@ def errors(records: list[Record], est: Path) -> tuple[np.ndarray, np.ndarray, np
     e_xy = np.hypot(p[:, 0] - gx, p[:, 1] - gy)
     e_th = np.angle(np.exp(1j * (p[:, 2] - gth)))
     return t, e_xy, e_th
+
+
+DOUBT_TOL_M = 0.05
+"""A scan's point is explained within this distance of a segment (the coverage's 5 cm)."""
+DOUBT_MARGIN = 0.1
+"""A reference pose is doubtful when it explains this much less of its scan than the
+estimate does."""
+
+
+def reference_doubt(records: list[Record], field_map: FieldMap, est: Path) -> str:
+    """Scans at which the log's corrected pose explains its own scan clearly less
+    (:data:`DOUBT_MARGIN`) than the replay's estimate does: there the reference, not the
+    estimate, may be off. Informative, not a target: the count, and the heading RMSE
+    without the cycles from each such scan to the next one."""
+    truth = {r.t: r.pose.to_array() for r in records if isinstance(r, GroundTruthRecord)}
+    scans = [r for r in records if isinstance(r, RangePointsRecord) and r.t in truth
+             and len(r.points) > 0]
+    rows = list(read_estimates(est))
+    if not scans or not rows:
+        return ""
+    et = np.array([r.t for r in rows])
+    ep = np.array([r.pose for r in rows], dtype=np.float64).reshape(-1, 3)
+    fld = segment_field(field_map.seg_start, field_map.seg_end, DOUBT_TOL_M)
+    doubtful: list[tuple[float, float]] = []
+    for k, s in enumerate(scans):
+        i = int(np.clip(np.searchsorted(et, s.t), 0, len(et) - 1))
+        n = len(s.points)
+        at_ref = explained_count(fld, s.points, truth[s.t], DOUBT_TOL_M) / n
+        at_est = explained_count(fld, s.points, ep[i], DOUBT_TOL_M) / n
+        if at_ref < at_est - DOUBT_MARGIN:
+            end = scans[k + 1].t if k + 1 < len(scans) else math.inf
+            doubtful.append((s.t, end))
+    t, _, e_th = errors(records, est)
+    keep = np.ones(len(t), dtype=bool)
+    for a, b in doubtful:
+        keep &= ~((t >= a) & (t < b))
+    rms = math.degrees(math.sqrt(float(np.mean(e_th[keep] ** 2)))) if keep.any() else math.nan
+    return (f"{len(doubtful)} of {len(scans)} scans explained {DOUBT_MARGIN:.1f} less at the "
+            f"reference than at the estimate; heading RMSE without them {rms:.2f} deg")
 
 
 @dataclass
@@ -310,6 +351,8 @@ def bench_log(name: str, seeds: list[int], cycles: int | None) -> Row:
                 out, rate, n = run_replay(recs, fm, tmp, watch)
                 t, e_xy, e_th = errors(recs, out)
                 good = (e_xy <= FIX_M) & (np.abs(e_th) <= math.radians(FIX_DEG))
+                if seed == seeds[0]:
+                    row.doubt = reference_doubt(recs, fm, out)
                 low = watch.min_ratio(t, good)
                 if low is not None:
                     row.min_ratio = low if row.min_ratio is None else min(row.min_ratio, low)
@@ -362,6 +405,11 @@ def print_table(rows: list[Row]) -> None:
               f"{_f(r.lost_s, '.1f'):>7} {_f(r.first_fix_s, '.1f'):>9} {_f(r.shift_s, '.1f'):>7} "
               f"{_f(r.rate, '.0f'):>6} {_f(r.min_ratio, '.2f'):>9} {_f(r.switches, 'd'):>6}"
               f"  {'yes' if r.passed() else 'no ':<3} {tail}")
+    print(" the reference checked against its own scans (informative, no target; the first "
+          "seed):")
+    for r in rows:
+        if r.doubt:
+            print(f"   {r.log:<13} {r.doubt}")
 
 
 def main() -> None:
