@@ -99,7 +99,7 @@ def _near(px: float, py: float, tol: float, grid: Any, seg_a: Any, seg_b: Any) -
 
 @_jit
 def crosses(x0: float, y0: float, vx: float, vy: float, ax: float, ay: float,
-             ex: float, ey: float) -> bool:
+            ex: float, ey: float) -> bool:
     """The ray ``(x0, y0) + t (vx, vy)``, ``0 < t < 1``, crosses the wall from ``(ax, ay)``
     along ``(ex, ey)`` (the exact scoring's test; the visibility kernel's too)."""
     cx = ax - x0

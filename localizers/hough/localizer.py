@@ -402,12 +402,12 @@ class HoughLocalizer:
         assert rep.pose is not None
         c = self.config
         noise = self.range_noise
-        d, ranges, n, q, med = self._residuals(points, rep.pose.to_array())
-        if len(d) < NOISE_MIN_PAIRS:
+        res = self._residuals(points, rep.pose.to_array())
+        if len(res.d) < NOISE_MIN_PAIRS:
             return rep
         out = rep
         if math.isfinite(noise.constant_m):
-            f = float(med) / MEDIAN_CHI2_1
+            f = res.median_z2 / MEDIAN_CHI2_1
             f = min(max(f, c.residual_scale_floor), c.residual_scale_cap)
             if f != 1.0:
                 cov, r_new = disp.residual_scaled(f)
@@ -422,7 +422,7 @@ class HoughLocalizer:
         if rep.status is ReportStatus.POSE and (
                 noise.fixes < noise.params.window
                 or self._full_fixes % NOISE_LEARN_EVERY == 1):
-            _learn(noise, Residuals(d, ranges, n, q, med))
+            _learn(noise, res)
             self._set_range_rel(noise.rel)
         return out
 

@@ -951,6 +951,17 @@ def test_the_engine_says_why_it_is_lost_after_repeated_refusals() -> None:
     assert info.to_dict()["lost_cause"] == info.lost_cause
 
 
+def lost_since_at_30_hz(eng: Engine) -> float | None:
+    """Step ``eng`` from the origin through still cycles at 30 Hz until it is lost (at
+    most 40); the time it went lost (None: never)."""
+    eng.reset(initial_pose=Pose(0, 0, 0))
+    for c in cycles(40, step=0.0, dt=1.0 / 30.0):
+        eng.step(c)
+        if eng.info.lost:
+            return eng.info.lost_since
+    return None
+
+
 @pytest.mark.parametrize(("span_s", "lost_at"), [(0.25, 0.3), (None, 0.8)])
 def test_a_slow_sensor_is_found_lost_as_soon_as_a_fast_one(span_s: float | None,
                                                           lost_at: float) -> None:
@@ -965,13 +976,7 @@ def test_a_slow_sensor_is_found_lost_as_soon_as_a_fast_one(span_s: float | None,
     dec = ScriptedDecider("rules", lambda i: Mode.PASSIVE, gate=Gate(max_correction_m=0.3))
     eng = Engine(MAP, {"fake": Scripted("fake", every_third)}, dec,
                  EngineOptions(lost_after_s=span_s, gross_count=100))
-    eng.reset(initial_pose=Pose(0, 0, 0))
-    for c in cycles(40, step=0.0, dt=1.0 / 30.0):
-        eng.step(c)
-        if eng.info.lost:
-            break
-    assert eng.info.lost
-    assert eng.info.lost_since == pytest.approx(lost_at)
+    assert lost_since_at_30_hz(eng) == pytest.approx(lost_at)
 
 
 @pytest.mark.parametrize(("between", "lost_at"), [("silent", 8 / 30), ("one line", 16 / 30)])
@@ -996,13 +1001,7 @@ def test_inconclusive_data_between_refusals_end_the_span(between: str,
 
     dec = ScriptedDecider("rules", lambda i: Mode.PASSIVE, gate=Gate(max_correction_m=0.3))
     eng = Engine(MAP, {"fake": Scripted("fake", script)}, dec, EngineOptions(gross_count=100))
-    eng.reset(initial_pose=Pose(0, 0, 0))
-    for c in cycles(40, step=0.0, dt=1.0 / 30.0):
-        eng.step(c)
-        if eng.info.lost:
-            break
-    assert eng.info.lost
-    assert eng.info.lost_since == pytest.approx(lost_at)
+    assert lost_since_at_30_hz(eng) == pytest.approx(lost_at)
 
 
 def test_the_engine_says_which_trusted_report_was_grossly_off() -> None:
