@@ -36,6 +36,7 @@ from pydantic import (
     BeforeValidator,
     ConfigDict,
     Strict,
+    StrictBool,
     model_validator,
 )
 
@@ -187,6 +188,7 @@ class SegmentModel(_Model):
     kind: SegmentKind
     start: Point
     end: Point
+    see_through: StrictBool = False
 
 
 class LandmarkModel(_Model):
@@ -287,6 +289,11 @@ def map_problems(doc: Located) -> list[Problem]:
                     f"zero-length segment: start and end are less than "
                     f"{MIN_SEGMENT_LENGTH:g} m apart",
                 ))
+            if seg.get("see_through") is True and seg.get("kind") == "line":
+                problems.append(doc.problem(
+                    ("segments", i, "see_through"),
+                    "see_through is only for kind 'wall': a line blocks no sight",
+                ))
     landmarks = data.get("landmarks")
     if isinstance(landmarks, list):
         for i, lm in enumerate(landmarks):
@@ -350,7 +357,7 @@ def map_from_located(doc: Located) -> FieldMap:
         name=model.name,
         segments=tuple(
             Segment(s.id, s.kind, (float(s.start[0]), float(s.start[1])),
-                    (float(s.end[0]), float(s.end[1])))
+                    (float(s.end[0]), float(s.end[1])), s.see_through)
             for s in model.segments
         ),
         landmarks=tuple(
@@ -448,9 +455,9 @@ def map_to_dict(field_map: FieldMap) -> dict[str, Any]:
     Returns
     -------
     dict
-        ``{"name", "segments": [{id, kind, start, end}], "landmarks": [{id, kind,
-        position[, color][, shape]}]}``; points as ``[x, y]`` lists of floats. ``color``
-        and ``shape`` appear only when set.
+        ``{"name", "segments": [{id, kind, start, end[, see_through]}], "landmarks": [{id,
+        kind, position[, color][, shape]}]}``; points as ``[x, y]`` lists of floats.
+        ``see_through``, ``color`` and ``shape`` appear only when set.
     """
     landmarks = []
     for lm in field_map.landmarks:
@@ -462,15 +469,14 @@ def map_to_dict(field_map: FieldMap) -> dict[str, Any]:
         if lm.shape is not None:
             item["shape"] = lm.shape
         landmarks.append(item)
-    return {
-        "name": field_map.name,
-        "segments": [
-            {"id": s.id, "kind": s.kind, "start": [s.start[0], s.start[1]],
-             "end": [s.end[0], s.end[1]]}
-            for s in field_map.segments
-        ],
-        "landmarks": landmarks,
-    }
+    segments = []
+    for s in field_map.segments:
+        seg: dict[str, Any] = {"id": s.id, "kind": s.kind, "start": [s.start[0], s.start[1]],
+                               "end": [s.end[0], s.end[1]]}
+        if s.see_through:
+            seg["see_through"] = True
+        segments.append(seg)
+    return {"name": field_map.name, "segments": segments, "landmarks": landmarks}
 
 
 def map_to_yaml(field_map: FieldMap, header_comment: str | None = None) -> str:
@@ -508,7 +514,8 @@ def map_to_yaml(field_map: FieldMap, header_comment: str | None = None) -> str:
     for s in data["segments"]:
         lines.append(
             f"  - {{id: {_yaml_str(s['id'])}, kind: {_yaml_str(s['kind'])}, "
-            f"start: {_yaml_point(s['start'])}, end: {_yaml_point(s['end'])}}}"
+            f"start: {_yaml_point(s['start'])}, end: {_yaml_point(s['end'])}"
+            f"{', see_through: true' if s.get('see_through') else ''}}}"
         )
     if data["landmarks"]:
         lines.append("landmarks:")

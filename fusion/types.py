@@ -237,12 +237,17 @@ class Segment:
         ``wall`` blocks sight (a board, a wall); ``line`` is drawn on the ground.
     start, end : tuple of float
         End points ``(x, y)`` in metres; distinct.
+    see_through : bool
+        For a ``wall``: the range sensor's beams were seen to pass it (a moving obstacle,
+        a door, glass; a built map marks these, :mod:`fusion.mapbuild.seethrough`). Its
+        points are matched as a wall's, but it is not taken to block sight.
     """
 
     id: str
     kind: SegmentKind
     start: tuple[float, float]
     end: tuple[float, float]
+    see_through: bool = False
 
     @property
     def length(self) -> float:
@@ -292,6 +297,8 @@ class FieldMap:
         End points of the ``M`` segments, metres, in ``segments`` order.
     seg_is_wall : ndarray of bool, shape (M,)
         True where the segment is a ``wall``.
+    seg_blocks_sight : ndarray of bool, shape (M,)
+        True where the segment is a ``wall`` not marked ``see_through``.
     lm_position : ndarray, shape (L, 2)
         Landmark positions, metres, in ``landmarks`` order.
     """
@@ -302,18 +309,21 @@ class FieldMap:
     seg_start: FloatArray = field(init=False, repr=False)
     seg_end: FloatArray = field(init=False, repr=False)
     seg_is_wall: NDArray[np.bool_] = field(init=False, repr=False)
+    seg_blocks_sight: NDArray[np.bool_] = field(init=False, repr=False)
     lm_position: FloatArray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         starts = np.array([s.start for s in self.segments], dtype=np.float64).reshape(-1, 2)
         ends = np.array([s.end for s in self.segments], dtype=np.float64).reshape(-1, 2)
         walls = np.array([s.kind == "wall" for s in self.segments], dtype=bool)
+        blocks = walls & ~np.array([s.see_through for s in self.segments], dtype=bool)
         lms = np.array([lm.position for lm in self.landmarks], dtype=np.float64).reshape(-1, 2)
-        for arr in (starts, ends, walls, lms):
+        for arr in (starts, ends, walls, blocks, lms):
             arr.flags.writeable = False
         object.__setattr__(self, "seg_start", starts)
         object.__setattr__(self, "seg_end", ends)
         object.__setattr__(self, "seg_is_wall", walls)
+        object.__setattr__(self, "seg_blocks_sight", blocks)
         object.__setattr__(self, "lm_position", lms)
 
     def bounds(self) -> tuple[float, float, float, float]:

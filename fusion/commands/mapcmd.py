@@ -165,6 +165,8 @@ def _write_map(args: argparse.Namespace, key: str, source: str,
                     f"of a segment ({100.0 * cov.fraction_all:.1f} % of all points)")
         if result.tolerance is not None:
             msg += f"; wall tolerance {100.0 * result.tolerance:.1f} cm"
+        if result.seen_through:
+            msg += f"; {result.seen_through} seen through (see_through: true)"
         if preview_to is not None:
             save_preview(result, preview_to)
             msg += f"; preview {preview}"

@@ -27,6 +27,7 @@ from fusion.mapbuild.grid import (
 from fusion.mapbuild.grow import GrowParams, grow_segments, hit_grid
 from fusion.mapbuild.hough import ExtractParams, extract_segments
 from fusion.mapbuild.scans import PlacedScans, place_scans
+from fusion.mapbuild.seethrough import SeeThrough, see_through
 from fusion.mapbuild.segments import segments_to_map, snap_corners
 from fusion.types import (
     FieldMap,
@@ -61,6 +62,7 @@ class BuildResult:
     scans_without_pose: int = 0
     coverage: Coverage | None = None
     tolerance: float | None = None
+    seen_through: int = 0
 
 
 @dataclass(frozen=True, slots=True)
@@ -80,12 +82,16 @@ class Extraction:
         ``beam_step`` is replaced by the one measured on the scans.
     fit : FitParams or None
         The fit of the ``grow`` segments to the scan points (:mod:`fusion.mapbuild.fit`).
+    see_through : SeeThrough
+        Which segments are marked ``see_through`` (:mod:`fusion.mapbuild.seethrough`;
+        ``SeeThrough(min_hit_fraction=0)`` marks none).
     """
 
     method: Literal["grow", "hough"] = "grow"
     hough: ExtractParams | None = None
     grow: GrowParams | None = None
     fit: FitParams | None = None
+    see_through: SeeThrough = field(default_factory=SeeThrough)
 
 
 def build_map(
@@ -151,12 +157,15 @@ def build_map(
         local = local[np.argsort(-np.hypot(local[:, 2] - local[:, 0],
                                            local[:, 3] - local[:, 1]), kind="stable")]
         segs = local + np.concatenate([o, o])[None, :]
-    field_map = segments_to_map(segs, name)
+    origins = placed.points - placed.ranges[:, None] * placed.views
+    blocks, _, _ = see_through(segs, placed.points, origins,
+                               tol if tol is not None else 2.0 * resolution, ex.see_through)
+    field_map = segments_to_map(segs, name, ~blocks)
     cov = scan_coverage(placed.points, placed.ranges, placed.scan_index,
                         np.column_stack([field_map.seg_start, field_map.seg_end]),
                         reliable_range)
     return BuildResult(field_map, grid, placed.trajectory, placed.used, placed.skipped,
-                       cov, tol)
+                       cov, tol, int(np.count_nonzero(~blocks)))
 
 
 def _fit(segs: FloatArray, placed: PlacedScans, origin: FloatArray, reliable_range: float,

@@ -297,14 +297,17 @@ def snap_corners(segs: FloatArray, snap: float) -> FloatArray:
     return s
 
 
-def segments_to_map(segs: FloatArray, name: str) -> FieldMap:
+def segments_to_map(segs: FloatArray, name: str,
+                    see_through: NDArray[np.bool_] | None = None) -> FieldMap:
     """A :class:`FieldMap` of ``wall`` segments ``w001, w002, ...`` from ``[x0, y0, x1, y1]`` rows.
 
-    Coordinates are rounded to the millimetre (``field`` frame, metres).
+    Coordinates are rounded to the millimetre (``field`` frame, metres); ``see_through``
+    (one a row) marks the walls the scans see through.
     """
+    seen = np.zeros(len(segs), dtype=bool) if see_through is None else see_through
     out = [
         Segment(f"w{k + 1:03d}", "wall", (round(float(r[0]), 3), round(float(r[1]), 3)),
-                (round(float(r[2]), 3), round(float(r[3]), 3)))
+                (round(float(r[2]), 3), round(float(r[3]), 3)), bool(seen[k]))
         for k, r in enumerate(segs)
     ]
     return FieldMap(name=name, segments=tuple(s for s in out if s.length > 0.0))

@@ -22,7 +22,7 @@ from typing import Any, TypeVar, cast
 import numba
 import numpy as np
 
-__all__ = ["cell_lists", "coarse_kernel", "crosses", "score_kernel"]
+__all__ = ["cell_lists", "coarse_kernel", "crosses", "crossing_kernel", "score_kernel"]
 
 _F = TypeVar("_F", bound=Callable[..., Any])
 
@@ -115,15 +115,10 @@ def crosses(x0: float, y0: float, vx: float, vy: float, ax: float, ay: float,
 
 
 @_jit
-def _behind(x0: float, y0: float, vx: float, vy: float, grid: Any, step: float,
-            wall_a: Any, wall_b: Any) -> bool:
-    """Whether the ray from ``(x0, y0)`` along ``(vx, vy)`` crosses a wall: the walls of
-    the cells of its samples, ``step`` metres apart, inside the grid's extent."""
-    first, items, origin, res, h, w = grid
-    length = math.sqrt(vx * vx + vy * vy)
-    if length <= 0.0:
-        return False
-    # the part of the ray inside the grid (outside it there is no wall)
+def _clip(x0: float, y0: float, vx: float, vy: float, grid: Any) -> tuple[float, float]:
+    """The part ``t0 <= t <= t1`` of the ray ``(x0, y0) + t (vx, vy)``, ``0 <= t <= 1``,
+    inside the grid's extent (outside it there is no wall); ``t0 > t1`` when none is."""
+    origin, res, h, w = grid[2], grid[3], grid[4], grid[5]
     t0 = 0.0
     t1 = 1.0
     lo = (origin[0], origin[1])
@@ -133,7 +128,7 @@ def _behind(x0: float, y0: float, vx: float, vy: float, grid: Any, step: float,
         d = vx if ax == 0 else vy
         if d == 0.0:
             if p < lo[ax] or p > hi[ax]:
-                return False
+                return 1.0, 0.0
             continue
         ta = (lo[ax] - p) / d
         tb = (hi[ax] - p) / d
@@ -141,10 +136,28 @@ def _behind(x0: float, y0: float, vx: float, vy: float, grid: Any, step: float,
             ta, tb = tb, ta
         t0 = max(t0, ta)
         t1 = min(t1, tb)
+    return t0, t1
+
+
+@_jit
+def _walk(x0: float, y0: float, vx: float, vy: float, grid: Any, step: float, wall_a: Any,
+          wall_b: Any, counts: Any, mark: Any, ray: int) -> bool:
+    """The walls the ray ``(x0, y0) + t (vx, vy)``, ``0 < t < 1``, crosses: the walls of
+    the cells of its samples, ``step`` metres apart, inside the grid's extent.
+
+    With ``ray < 0``, whether it crosses one (the walk stops at the first). Otherwise each
+    wall it crosses that ``mark`` (W,) does not already name ``ray`` for is marked and
+    counted in ``counts`` (W,); the result is then whether it crossed one."""
+    first, items, origin, res, h, w = grid
+    length = math.sqrt(vx * vx + vy * vy)
+    if length <= 0.0:
+        return False
+    t0, t1 = _clip(x0, y0, vx, vy, grid)
     if t0 > t1:
         return False
     n = math.ceil((t1 - t0) * length / step) + 1
     last = -1
+    found = False
     for s in range(n + 1):
         t = t0 + (t1 - t0) * min(s / n, 1.0)
         j = min(max(math.floor((x0 + t * vx - origin[0]) / res), 0), w - 1)
@@ -155,10 +168,30 @@ def _behind(x0: float, y0: float, vx: float, vy: float, grid: Any, step: float,
         last = c
         for q in range(first[c], first[c + 1]):
             k = items[q]
+            if ray >= 0 and mark[k] == ray:
+                continue
             if crosses(x0, y0, vx, vy, wall_a[k, 0], wall_a[k, 1],
-                        wall_b[k, 0] - wall_a[k, 0], wall_b[k, 1] - wall_a[k, 1]):
-                return True
-    return False
+                       wall_b[k, 0] - wall_a[k, 0], wall_b[k, 1] - wall_a[k, 1]):
+                if ray < 0:
+                    return True
+                found = True
+                mark[k] = ray
+                counts[k] += 1
+    return found
+
+
+@_jit
+def crossing_kernel(origins: Any, ends: Any, grid: Any, step: float, wall_a: Any,
+                    wall_b: Any) -> Any:
+    """How many of the rays ``origins[r] -> ends[r]`` ((R, 2) each, metres) cross each wall
+    ``wall_a[k] -> wall_b[k]``: (W,) int64, each ray counted once per wall it crosses.
+    ``grid`` as :func:`score_kernel`'s ``wall_grid`` for a sampling ``step``."""
+    counts = np.zeros(wall_a.shape[0], dtype=np.int64)
+    mark = np.full(wall_a.shape[0], -1, dtype=np.int64)  # the last ray that counted it
+    for r in range(origins.shape[0]):
+        _walk(origins[r, 0], origins[r, 1], ends[r, 0] - origins[r, 0],
+              ends[r, 1] - origins[r, 1], grid, step, wall_a, wall_b, counts, mark, r)
+    return counts
 
 
 @_jit
@@ -184,6 +217,7 @@ def score_kernel(poses: Any, fx: Any, fy: Any, tol: float, near_grid: Any, segme
     if n == 0:
         return out
     walls = wall_a.shape[0] > 0
+    unused = np.zeros(0, dtype=np.int64)
     for hh in range(hn):
         x0 = poses[hh, 0]
         y0 = poses[hh, 1]
@@ -199,7 +233,8 @@ def score_kernel(poses: Any, fx: Any, fy: Any, tol: float, near_grid: Any, segme
                 ry = py - y0
                 d = math.sqrt(rx * rx + ry * ry)
                 k = max(d - tol, 0.0) / max(d, 1e-12)
-                behind = _behind(x0, y0, rx * k, ry * k, wall_grid, step, wall_a, wall_b)
+                behind = _walk(x0, y0, rx * k, ry * k, wall_grid, step, wall_a, wall_b,
+                               unused, unused, -1)
             if near and not behind:
                 good += 1
             elif behind and not near:

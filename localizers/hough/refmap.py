@@ -263,7 +263,7 @@ def build_reference(
         ends = np.vstack([a[members], b[members]])
         u = -ends[:, 0] * sg + ends[:, 1] * cg
         line_span[g] = float(u.max() - u.min())
-    walls = field_map.seg_is_wall
+    walls = field_map.seg_blocks_sight
     samples: list[FloatArray] = []
     sample_seg: list[IntArray] = []
     for i in range(n_seg):

@@ -23,7 +23,12 @@ from numpy.typing import NDArray
 from fusion.geometry import point_segment_distance, transform_points_by
 from fusion.types import FloatArray
 from localizers.hough._kernel_args import kernel_input
-from localizers.hough._score_kernels import cell_lists, coarse_kernel, score_kernel
+from localizers.hough._score_kernels import (
+    cell_lists,
+    coarse_kernel,
+    crossing_kernel,
+    score_kernel,
+)
 from localizers.hough.refmap import ReferenceMap
 
 __all__ = [
@@ -38,6 +43,7 @@ __all__ = [
     "score_poses",
     "score_poses_on_grids",
     "shorten_factor",
+    "wall_crossings",
 ]
 
 SCORE_GRID_SEGMENTS = 50
@@ -163,14 +169,14 @@ class ScoreGrids:
 
 
 def _cell_grid(
-    ref: ReferenceMap, start: FloatArray, end: FloatArray, res: float, reach: float,
-    reach_cells: float = 0.0,
+    bounds: tuple[float, float, float, float], start: FloatArray, end: FloatArray, res: float,
+    reach: float, reach_cells: float = 0.0,
 ) -> CellGrid:
     """The :func:`~localizers.hough._score_kernels.cell_lists` of segments ``start -> end``
     within ``reach`` plus ``reach_cells`` cells plus half a cell's diagonal of each cell's
-    centre, over the map's extent plus that and a cell; cells of ``res`` metres, or larger
-    on a map of more than :data:`MAX_CELLS` of them."""
-    xmin, ymin, xmax, ymax = ref.bounds
+    centre, over ``bounds`` (``xmin, ymin, xmax, ymax``) plus that and a cell; cells of
+    ``res`` metres, or larger on a map of more than :data:`MAX_CELLS` of them."""
+    xmin, ymin, xmax, ymax = bounds
     span = max(xmax - xmin, 1e-3) + 2 * (reach + 3 * res), max(ymax - ymin, 1e-3) + 2 * (
         reach + 3 * res)
     res = max(res, math.sqrt(span[0] * span[1] / MAX_CELLS))
@@ -192,9 +198,9 @@ def score_grids(ref: ReferenceMap, tol: float) -> ScoreGrids:
     if hit is not None and hit[0] is ref and hit[1].tol >= tol:
         return hit[1]
     t = max(float(tol), GRID_TOL_M)
-    near = _cell_grid(ref, ref.field_map.seg_start, ref.field_map.seg_end, NEAR_CELL_M, t)
+    near = _cell_grid(ref.bounds, ref.field_map.seg_start, ref.field_map.seg_end, NEAR_CELL_M, t)
     # a ray is sampled every half cell: a crossing is within a quarter cell of a sample
-    walls = _cell_grid(ref, ref.wall_a, ref.wall_b, WALL_CELL_M, 0.0, 0.25)
+    walls = _cell_grid(ref.bounds, ref.wall_a, ref.wall_b, WALL_CELL_M, 0.0, 0.25)
     grids = ScoreGrids(near, walls, 0.5 * walls[3], t)
     _GRIDS.pop(key, None)
     _GRIDS[key] = (ref, grids)  # the map held, so its id names no other map meanwhile
@@ -309,3 +315,23 @@ def coarse_scores_at(
                           dtype=np.float64)
     px, py = transform_points_by(x, points)
     return coarse_scores(ref, px, py, tol)
+
+
+def wall_crossings(wall_a: FloatArray, wall_b: FloatArray, origins: FloatArray,
+                   ends: FloatArray) -> NDArray[np.int64]:
+    """How many of the rays ``origins[r] -> ends[r]`` ((R, 2) each, metres) cross each
+    wall ``wall_a[k] -> wall_b[k]`` ((W, 2) each): (W,), a ray counted once per wall it
+    crosses (the crossing test of the through-wall score, on the same cells)."""
+    a = np.asarray(wall_a, dtype=np.float64).reshape(-1, 2)
+    b = np.asarray(wall_b, dtype=np.float64).reshape(-1, 2)
+    o = np.asarray(origins, dtype=np.float64).reshape(-1, 2)
+    e = np.asarray(ends, dtype=np.float64).reshape(-1, 2)
+    if len(a) == 0 or len(o) == 0:
+        return np.zeros(len(a), dtype=np.int64)
+    ends_ab = np.vstack([a, b])
+    bounds = (float(ends_ab[:, 0].min()), float(ends_ab[:, 1].min()),
+              float(ends_ab[:, 0].max()), float(ends_ab[:, 1].max()))
+    grid = _cell_grid(bounds, a, b, WALL_CELL_M, 0.0, 0.25)
+    return np.asarray(crossing_kernel(kernel_input(o), kernel_input(e), grid,
+                                      0.5 * grid[3], kernel_input(a), kernel_input(b)),
+                      dtype=np.int64)

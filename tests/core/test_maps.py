@@ -275,6 +275,37 @@ def test_shape_only_on_corners(tmp_path: Path) -> None:
     ]
 
 
+def test_see_through_walls(tmp_path: Path) -> None:
+    path = write(tmp_path, one_segment_map(
+        "{id: a, kind: wall, start: [0, 0], end: [1, 0], see_through: true}"))
+    m = load_map(path)
+    assert m.segments[0].see_through
+    assert m.seg_is_wall.tolist() == [True]
+    assert m.seg_blocks_sight.tolist() == [False]
+    saved = tmp_path / "saved.yaml"
+    save_map(m, saved)
+    assert "see_through: true}" in saved.read_text(encoding="utf-8")
+    assert load_map(saved).segments == m.segments
+    # the key is written only where it is set
+    plain = FieldMap("p", (Segment("a", "wall", (0.0, 0.0), (1.0, 0.0)),))
+    assert "see_through" not in map_to_yaml(plain)
+    assert plain.seg_blocks_sight.tolist() == [True]
+
+
+def test_see_through_only_on_walls_and_a_boolean(tmp_path: Path) -> None:
+    path = write(tmp_path, one_segment_map(
+        "{id: a, kind: line, start: [0, 0], end: [1, 0], see_through: true}"))
+    assert errors_of(path) == [
+        f"{path}:3:53: segments[0].see_through: see_through is only for kind 'wall': a line "
+        "blocks no sight"
+    ]
+    path = write(tmp_path, one_segment_map(
+        "{id: a, kind: wall, start: [0, 0], end: [1, 0], see_through: 1}"))
+    assert errors_of(path) == [
+        f"{path}:3:53: segments[0].see_through: Input should be a valid boolean"
+    ]
+
+
 def test_strings(tmp_path: Path) -> None:
     path = write(tmp_path, "name: 1999\nsegments:\n"
                            "  - {id: 7, kind: wall, start: [0, 0], end: [1, 0]}\n"
@@ -437,7 +468,9 @@ def field_maps(draw: st.DrawFn) -> FieldMap:
             return math.hypot(p[0] - s[0], p[1] - s[1]) >= MIN_SEGMENT_LENGTH
 
         end = draw(point.filter(long_enough))
-        segments.append(Segment(ident, draw(st.sampled_from(segment_kinds)), start, end))
+        kind_s = draw(st.sampled_from(segment_kinds))
+        seen = kind_s == "wall" and draw(st.booleans())
+        segments.append(Segment(ident, kind_s, start, end, see_through=seen))
     landmarks = []
     for ident in names[n_seg:]:
         kind = draw(st.sampled_from(landmark_kinds))
