@@ -16,7 +16,8 @@ __all__ = ["save_preview"]
 
 def save_preview(result: BuildResult, path: str | Path, title: str | None = None,
                  trajectory: FloatArray | None = None, dpi: int = 110) -> None:
-    """Write a PNG of the segments (red) over the grid (grey), with the trajectory (blue).
+    """Write a PNG of the segments (red; orange where ``see_through``) over the grid (grey),
+    with the trajectory (blue).
 
     Parameters
     ----------
@@ -33,6 +34,7 @@ def save_preview(result: BuildResult, path: str | Path, title: str | None = None
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.collections import LineCollection
 
     g = result.grid
     traj = result.trajectory if trajectory is None else trajectory
@@ -45,10 +47,13 @@ def save_preview(result: BuildResult, path: str | Path, title: str | None = None
     if len(traj):
         ax.plot(traj[:, 0], traj[:, 1], "-", color="tab:blue", lw=0.8, label="trajectory")
     fm = result.field_map
-    for k in range(len(fm.segments)):
-        s, e = fm.seg_start[k], fm.seg_end[k]
-        ax.plot([s[0], e[0]], [s[1], e[1]], "-", color="tab:red", lw=1.4,
-                label="segments" if k == 0 else None)
+    lines = np.stack([fm.seg_start, fm.seg_end], axis=1)  # (M, 2, 2)
+    seen = fm.seg_is_wall & ~fm.seg_blocks_sight
+    for part, colour, label in ((~seen, "tab:red", "segments"),
+                                (seen, "tab:orange", "seen through")):
+        if part.any():
+            ax.add_collection(LineCollection(list(lines[part]), colors=colour, linewidths=1.4,
+                                             label=label))
     ax.set_aspect("equal")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
