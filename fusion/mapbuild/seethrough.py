@@ -13,7 +13,7 @@ for 30 s after a 2-m shift.
 The test is the one occupancy mapping makes per cell, made per segment: the fraction of
 the beams that reach a segment and end on it (``hits``, points within the extraction's
 tolerance of it) rather than pass through (``passes``: beams that cross it and end more
-than ``margin_m`` beyond). A static wall is passed through by no beam, up to grazing
+than ``margin_m`` behind its line). A static wall is passed through by no beam, up to grazing
 beams near its ends (left out by ``end_margin_m``); a transient obstacle by every beam of
 the scans it was absent from. Segments with ``hits / (hits + passes)`` below
 ``min_hit_fraction`` are marked ``see_through``: their points are still matched (the
@@ -46,8 +46,10 @@ class SeeThrough:
         A segment blocks sight when at least this fraction of the beams that reach it end
         on it; 0: every segment does.
     margin_m : float
-        A beam passes through a segment when it ends more than this beyond it (metres,
-        along the beam): the points' noise and the segments' fit stay inside.
+        A beam passes through a segment when it crosses it and ends more than this behind
+        its line (metres): the points' noise, the segments' fit and a wall's next segment,
+        which a grazing beam reaches just behind the line of the one it crossed, stay
+        inside.
     end_margin_m : float
         The segment's ends, this long, do not count a passing beam (beams grazing a
         corner, and segments that end a few centimetres past it).
@@ -93,12 +95,9 @@ def see_through(segs: FloatArray, points: FloatArray, origins: FloatArray, tol: 
     u = d / np.maximum(length, 1e-12)[:, None]
     a_in = a + params.end_margin_m * u
     b_in = b - params.end_margin_m * u
-    ray = points - origins
-    dist = np.hypot(ray[:, 0], ray[:, 1])
-    far = dist > params.margin_m
-    ends = origins[far] + ray[far] * ((dist[far] - params.margin_m) / dist[far])[:, None]
     passes = np.zeros(k, dtype=np.int64)
     if inner.any():
-        passes[inner] = wall_crossings(a_in[inner], b_in[inner], origins[far], ends)
+        passes[inner] = wall_crossings(a_in[inner], b_in[inner], origins, points,
+                                       params.margin_m)
     blocks = hits >= params.min_hit_fraction * (hits + passes)
     return blocks, hits, passes

@@ -141,13 +141,14 @@ def _clip(x0: float, y0: float, vx: float, vy: float, grid: Any) -> tuple[float,
 
 @_jit
 def _walk(x0: float, y0: float, vx: float, vy: float, grid: Any, step: float, wall_a: Any,
-          wall_b: Any, counts: Any, mark: Any, ray: int) -> bool:
+          wall_b: Any, counts: Any, mark: Any, ray: int, behind: float) -> bool:
     """The walls the ray ``(x0, y0) + t (vx, vy)``, ``0 < t < 1``, crosses: the walls of
     the cells of its samples, ``step`` metres apart, inside the grid's extent.
 
     With ``ray < 0``, whether it crosses one (the walk stops at the first). Otherwise each
-    wall it crosses that ``mark`` (W,) does not already name ``ray`` for is marked and
-    counted in ``counts`` (W,); the result is then whether it crossed one."""
+    wall it crosses, with its end more than ``behind`` metres behind the wall's line, that
+    ``mark`` (W,) does not already name ``ray`` for is marked and counted in ``counts``
+    (W,); the result is then whether it counted one."""
     first, items, origin, res, h, w = grid
     length = math.sqrt(vx * vx + vy * vy)
     if length <= 0.0:
@@ -170,10 +171,18 @@ def _walk(x0: float, y0: float, vx: float, vy: float, grid: Any, step: float, wa
             k = items[q]
             if ray >= 0 and mark[k] == ray:
                 continue
-            if crosses(x0, y0, vx, vy, wall_a[k, 0], wall_a[k, 1],
-                       wall_b[k, 0] - wall_a[k, 0], wall_b[k, 1] - wall_a[k, 1]):
+            ex = wall_b[k, 0] - wall_a[k, 0]
+            ey = wall_b[k, 1] - wall_a[k, 1]
+            if crosses(x0, y0, vx, vy, wall_a[k, 0], wall_a[k, 1], ex, ey):
                 if ray < 0:
                     return True
+                # the end's distance behind the wall's line: a beam that grazes a wall made
+                # of several segments crosses one and ends on the next, just behind its line
+                el = math.sqrt(ex * ex + ey * ey)
+                qx = x0 + vx - wall_a[k, 0]
+                qy = y0 + vy - wall_a[k, 1]
+                if abs(ex * qy - ey * qx) <= behind * el:
+                    continue
                 found = True
                 mark[k] = ray
                 counts[k] += 1
@@ -182,15 +191,16 @@ def _walk(x0: float, y0: float, vx: float, vy: float, grid: Any, step: float, wa
 
 @_jit
 def crossing_kernel(origins: Any, ends: Any, grid: Any, step: float, wall_a: Any,
-                    wall_b: Any) -> Any:
+                    wall_b: Any, behind: float) -> Any:
     """How many of the rays ``origins[r] -> ends[r]`` ((R, 2) each, metres) cross each wall
-    ``wall_a[k] -> wall_b[k]``: (W,) int64, each ray counted once per wall it crosses.
-    ``grid`` as :func:`score_kernel`'s ``wall_grid`` for a sampling ``step``."""
+    ``wall_a[k] -> wall_b[k]`` and end more than ``behind`` metres behind its line: (W,)
+    int64, each ray counted once per wall. ``grid`` as :func:`score_kernel`'s
+    ``wall_grid`` for a sampling ``step``."""
     counts = np.zeros(wall_a.shape[0], dtype=np.int64)
     mark = np.full(wall_a.shape[0], -1, dtype=np.int64)  # the last ray that counted it
     for r in range(origins.shape[0]):
         _walk(origins[r, 0], origins[r, 1], ends[r, 0] - origins[r, 0],
-              ends[r, 1] - origins[r, 1], grid, step, wall_a, wall_b, counts, mark, r)
+              ends[r, 1] - origins[r, 1], grid, step, wall_a, wall_b, counts, mark, r, behind)
     return counts
 
 
@@ -234,7 +244,7 @@ def score_kernel(poses: Any, fx: Any, fy: Any, tol: float, near_grid: Any, segme
                 d = math.sqrt(rx * rx + ry * ry)
                 k = max(d - tol, 0.0) / max(d, 1e-12)
                 behind = _walk(x0, y0, rx * k, ry * k, wall_grid, step, wall_a, wall_b,
-                               unused, unused, -1)
+                               unused, unused, -1, 0.0)
             if near and not behind:
                 good += 1
             elif behind and not near:

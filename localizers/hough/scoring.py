@@ -318,10 +318,11 @@ def coarse_scores_at(
 
 
 def wall_crossings(wall_a: FloatArray, wall_b: FloatArray, origins: FloatArray,
-                   ends: FloatArray) -> NDArray[np.int64]:
+                   ends: FloatArray, behind: float = 0.0) -> NDArray[np.int64]:
     """How many of the rays ``origins[r] -> ends[r]`` ((R, 2) each, metres) cross each
-    wall ``wall_a[k] -> wall_b[k]`` ((W, 2) each): (W,), a ray counted once per wall it
-    crosses (the crossing test of the through-wall score, on the same cells)."""
+    wall ``wall_a[k] -> wall_b[k]`` ((W, 2) each) and end more than ``behind`` metres
+    behind the wall's line: (W,), a ray counted once per wall (the crossing test of the
+    through-wall score, on the same cells)."""
     a = np.asarray(wall_a, dtype=np.float64).reshape(-1, 2)
     b = np.asarray(wall_b, dtype=np.float64).reshape(-1, 2)
     o = np.asarray(origins, dtype=np.float64).reshape(-1, 2)
@@ -333,5 +334,6 @@ def wall_crossings(wall_a: FloatArray, wall_b: FloatArray, origins: FloatArray,
               float(ends_ab[:, 0].max()), float(ends_ab[:, 1].max()))
     grid = _cell_grid(bounds, a, b, WALL_CELL_M, 0.0, 0.25)
     return np.asarray(crossing_kernel(kernel_input(o), kernel_input(e), grid,
-                                      0.5 * grid[3], kernel_input(a), kernel_input(b)),
+                                      0.5 * grid[3], kernel_input(a), kernel_input(b),
+                                      float(behind)),
                       dtype=np.int64)

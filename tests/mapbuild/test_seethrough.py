@@ -112,6 +112,19 @@ def test_a_wall_behind_which_points_lie_within_the_margin_blocks() -> None:
     assert not blocks[0]
 
 
+def test_a_grazing_beam_onto_the_next_segment_of_a_wall_does_not_pass() -> None:
+    # a wall of two segments 1 deg apart; beams from far along it cross the first (its
+    # inner part) and end 3-5 cm behind its line on the second, metres beyond along the beam
+    first = np.array([[0.0, 0.0, 4.0, 0.0]])
+    bend = math.radians(1.0)
+    ends = np.column_stack([4.0 + np.linspace(2.0, 3.0, 5) * math.cos(bend),
+                            np.linspace(2.0, 3.0, 5) * -math.sin(bend)])
+    origins = np.tile([-3.0, 0.1], (5, 1))
+    blocks, _, passes = see_through(first, ends, origins, 0.05)
+    assert passes[0] == 0
+    assert blocks[0]
+
+
 def _crossings_exact(a: np.ndarray, b: np.ndarray, o: np.ndarray, e: np.ndarray) -> np.ndarray:
     """Every ray against every wall, the exact scoring's test."""
     v = e - o
