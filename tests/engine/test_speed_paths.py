@@ -21,10 +21,12 @@ from schemas import STANDARD
 from unchecked_values import unchecked
 
 import fusion.merge
+from fusion.cycles import CycleBuilder
 from fusion.ekf import PoseEKF
 from fusion.geometry import wrap_angle, wrap_angle_array
-from fusion.logio import EstimatesWriter, read_records
+from fusion.logio import EstimatesWriter, read_cycles, read_records
 from fusion.merge import _merge_small, merge
+from fusion.records import parse_record
 from fusion.types import (
     Constraint,
     Cycle,
@@ -40,6 +42,7 @@ from fusion.types import (
     RangePointsRecord,
     Report,
     ReportStatus,
+    trusted_pose,
 )
 from localizers.base import LocalizerInput
 from localizers.landmarks import Association, LandmarksConfig, associate
@@ -873,3 +876,79 @@ def test_robot_localizer_invalid_bodies_report_the_wrapped_messages(
         _validate_at(doc, _LOC_PATH, body, model)
     assert got.value.problems == want.value.problems
     assert [str(p) for p in got.value.problems] == [f"robot.yaml:2:3: {m}" for m in messages]
+
+
+# --------------------------------------------------------------------------- trusted values
+
+
+finite = st.floats(allow_nan=False, allow_infinity=False)
+
+
+@settings(max_examples=200, deadline=None)
+@given(finite, finite, st.floats(-1e6, 1e6))
+def test_trusted_pose_is_the_checked_one(x: float, y: float, theta: float) -> None:
+    """The same pose as the constructor, its heading wrapped the same way (bit for bit)."""
+    got, want = trusted_pose(x, y, theta), Pose(x, y, theta)
+    assert got == want
+    assert hash(got) == hash(want)
+    assert math.copysign(1.0, got.theta) == math.copysign(1.0, want.theta)
+
+
+def test_range_points_of_a_dict_are_still_checked() -> None:
+    """Only numbers orjson parsed are trusted: a dict built in Python may hold NaN, and the
+    cycle builder refuses it as the constructor does."""
+    for bad in (math.nan, math.inf):
+        builder = CycleBuilder()
+        with pytest.raises(ValueError, match=r"RangePointsRecord\.points: not finite"):
+            builder.push({"t": 0.5, "type": "range_points", "points": [[bad, 1.0]]})
+        with pytest.raises(ValueError, match=r"RangePointsRecord\.points: not finite"):
+            parse_record({"t": 0.5, "type": "range_points", "points": [[1.0, bad]]})
+    rec = parse_record({"t": 0.5, "type": "range_points", "points": [[2.0, 1.0]]},
+                       finite=True)
+    assert isinstance(rec, RangePointsRecord)
+    assert (rec.t, rec.points.tolist(), rec.line, rec.type) == (0.5, [[2.0, 1.0]], 0,
+                                                                 "range_points")
+
+
+def test_cycles_of_a_log_are_the_checked_ones() -> None:
+    """The builder's cycles hold what the constructor would: each field, and the records
+    in their places (the trusted constructor stores the arguments in the field order)."""
+    lines = [
+        {"t": 0.1, "type": "odometry", "pose": [0.0, 0.0, 0.0]},
+        {"t": 0.12, "type": "range_points", "points": [[1.0, 2.0], [3, 4]]},
+        {"t": 0.13, "type": "compass", "heading": 0.5},
+        {"t": 0.13, "type": "odometry", "pose": [0.1, 0.0, 0.0]},
+        {"t": 0.05, "type": "context", "values": {"task": "play"}},  # before 0.1: late
+        {"t": 0.16, "type": "odometry", "pose": [0.2, 0.0, 0.0]},
+    ]
+    text = b"".join(orjson.dumps(d) + b"\n" for d in lines)
+    cycles = list(read_cycles(io.BytesIO(text)))
+    assert [(c.t, c.index) for c in cycles] == [(0.1, 0), (0.13, 1), (0.16, 2)]
+    for c in cycles:
+        want = Cycle(c.t, c.odometry, c.records, c.late, c.index)
+        assert want == c
+        assert type(c.records) is tuple
+        assert type(c.late) is tuple
+    assert [r.type for r in cycles[1].records] == ["range_points", "compass"]
+    assert [r.type for r in cycles[1].late] == ["context"]
+    points = cycles[1].records[0]
+    assert isinstance(points, RangePointsRecord)
+    assert points.points.tolist() == [[1.0, 2.0], [3.0, 4.0]]
+    assert points.line == 2
+
+
+def test_namespace_names_of_many_sources_stay_right() -> None:
+    """More sources than the name cache keeps, each with its own figures, twice over: the
+    reference namespace every time (a source's names never leak into another's)."""
+    for _ in range(2):
+        reports = [Report(f"src{i}", 0.0, ReportStatus.NONE, quality={f"q{i % 3}": i},
+                          explained=0.5 if i % 2 else None)
+                   for i in range(1500)]
+        got = namespace_from_reports(iter(reports), {"t": 1.0}, {})
+        want = reference_namespace(reports, {"t": 1.0}, {})
+        for rep in reports:
+            if rep.explained is not None:
+                want[f"{rep.source}.explained"] = rep.explained
+        assert got == want
+        assert got["src1499.q2"] == 1499
+        assert got["src1499.explained"] == 0.5
