@@ -134,6 +134,13 @@ def main() -> None:
               f"{verdict((s.pos_max_m or 9) <= 0.08)}")
         print(f"  throughput: {rate:.0f} cycles/s (target >= 3000: {verdict(rate >= 3000)}); "
               f"{rate / odo_rate:.2f} x the dead-reckoning replay ({odo_rate:.0f} cycles/s)")
+        load = one_time_load(logs["robocup-nominal"])
+        print(f"  steady state vs the one-time load: the replays above run in one process after "
+              f"the hough policy's replay loaded the compiled kernels; a fresh process pays "
+              f"{load.imports_s:.2f} s of imports and {load.first_step_s:.2f} s in its first "
+              f"Engine.step (numba's set-up and the cached kernels' loading; "
+              f"{load.numba_setup_s:.2f} s of it numba's set-up alone), then "
+              f"{load.next_ms:.2f} ms per step (median of the next {load.steps})")
         ten, ten_rate, wall = ten_minutes(tmp)
         print(f"  a 10-minute match ({ten} cycles): `fusion run` {wall:.1f} s end to end, "
               f"process start included ({ten_rate:.0f} cycles/s in the replay; target 6 s: "
@@ -220,6 +227,20 @@ def main() -> None:
         print(f"  median {med:.3f} ms (target <= 0.2: {verdict(med <= 0.2)}), "
               f"p99 {p99:.3f} ms (target <= 1: {verdict(p99 <= 1.0)})")
 
+        dense_log = tmp / "robocup-dense.jsonl"
+        dense = simulate_to_file(SCEN / "robocup-dense.yaml", dense_log, seed=11)
+        with_context = sum(1 for c in read_cycles(dense_log)
+                           if any(r.type == "context" for r in c.records))
+        print(f"dense log (robocup-dense, seed 11: {dense.cycles} cycles, a context record in "
+              f"{100 * with_context / dense.cycles:.0f} % of them, compass 10 Hz, landmarks "
+              f"5 Hz, camera 15 Hz):")
+        m, rate = run_policy(dense_log, F2000, rules, None, tmp / "dense.est.jsonl")
+        print(line("robocup rules", m, rate))
+        med, p99 = step_latency(dense_log)
+        print(f"  throughput: {rate:.0f} cycles/s (target >= 3000: {verdict(rate >= 3000)}); "
+              f"Engine.step median {med:.3f} ms (target <= 0.2: {verdict(med <= 0.2)}), "
+              f"p99 {p99:.3f} ms")
+
     families.main()
 
 
@@ -250,6 +271,69 @@ def ten_minutes(tmp: Path) -> tuple[int, float, float]:
     if found is None:
         raise RuntimeError(f"no summary line in the output of fusion run: {done.stderr!r}")
     return summary.cycles, float(found.group(1)), wall
+
+
+@dataclasses.dataclass(frozen=True)
+class OneTimeLoad:
+    """What a fresh process pays before its steps run at the steady rate, seconds."""
+
+    imports_s: float
+    """Importing the engine, the policies and the localizers."""
+    first_step_s: float
+    """The first Engine.step: numba's set-up and the cached kernels' loading."""
+    numba_setup_s: float
+    """Of it, numba's own set-up for the first compiled call of a process (its typing and
+    lowering registries, with the import of scipy.linalg that numba makes to look for a
+    BLAS), measured in another fresh process: a one-line kernel's first call less a
+    second one's (its compilation)."""
+    next_ms: float
+    """The median of the next steps, milliseconds."""
+    steps: int
+
+
+_FIRST_STEP = """
+import statistics, sys, time
+t0 = time.perf_counter()
+from fusion.logio import read_cycles
+from fusion.maps import load_map
+from fusion.policies import build_engine
+t1 = time.perf_counter()
+engine = build_engine(None, load_map(sys.argv[2]))
+cycles = list(read_cycles(sys.argv[1]))[: int(sys.argv[3]) + 1]
+a = time.perf_counter()
+engine.step(cycles[0])
+first = time.perf_counter() - a
+times = []
+for c in cycles[1:]:
+    a = time.perf_counter()
+    engine.step(c)
+    times.append(time.perf_counter() - a)
+print(t1 - t0, first, 1e3 * statistics.median(times))
+"""
+
+_NUMBA_SETUP = """
+import time
+import numba
+import numpy as np
+a = np.zeros(1)
+first, second = numba.njit(lambda a: a[0] + 1.0), numba.njit(lambda a: a[0] + 2.0)
+t0 = time.perf_counter()
+first(a)
+t1 = time.perf_counter()
+second(a)
+print((t1 - t0) - (time.perf_counter() - t1))
+"""
+
+
+def one_time_load(log: Path, steps: int = 200) -> OneTimeLoad:
+    """The one-time cost of a fresh process (imports, the first step) and the steady
+    step after it, measured in subprocesses (this one has the kernels loaded already)."""
+    done = subprocess.run([sys.executable, "-c", _FIRST_STEP, str(log), str(F2000),
+                           str(steps)], capture_output=True, text=True, check=True)
+    imports, first, nxt = (float(v) for v in done.stdout.split())
+    setup = subprocess.run([sys.executable, "-c", _NUMBA_SETUP], capture_output=True,
+                           text=True, check=True)
+    return OneTimeLoad(imports, first, float(setup.stdout), nxt, steps)
 
 
 MORE_SEEDS = (3, 4, 7, 19, 23)
