@@ -91,12 +91,23 @@ class OdometryTrack:
 
         The first record gives a zero increment.
         """
+        self.take(rec)
+        return self.increment()
+
+    def take(self, rec: OdometryRecord) -> None:
+        """Take the cycle's odometry record (:meth:`advance` without the increment, for a
+        caller that has it from elsewhere: the engine's odometry localizer)."""
         now = rec.pose.to_array()
-        inc = np.zeros(3) if self.pose is None else relative(self.pose, now)
         self.prev_t, self.prev_pose = self.t, self.pose
         self.t = rec.t if self.t is None else max(self.t, rec.t)
         self.pose = now
-        return inc
+
+    def increment(self) -> FloatArray:
+        """``base(prev)_T_base(now)`` between the last two records taken; zero after the
+        first (or before any)."""
+        if self.prev_pose is None or self.pose is None:
+            return np.zeros(3)
+        return relative(self.prev_pose, self.pose)
 
     def odom_at(self, t: float) -> FloatArray:
         """Cumulative odometry pose (``odom`` frame) at time ``t``, interpolated linearly

@@ -470,7 +470,8 @@ class Engine:
     def _predict(self, cycle: Cycle) -> None:
         # while a correction is held back, the estimate shown is dead-reckoned on its own
         shown = None if self.held is None else minus(self.ekf.mean, self.held)
-        u = self.track.advance(cycle.odometry)
+        self.track.take(cycle.odometry)
+        u: FloatArray | None = None
         extra_cov: FloatArray | None = None
         if self._odometry is not None:
             # the odometry localizer sees every cycle first: it decides about jumps
@@ -483,6 +484,8 @@ class Engine:
                 u = inc.u
                 if inc.jump:
                     extra_cov = inc.extra_cov
+        if u is None:  # no odometry localizer, or its first record
+            u = self.track.increment()
         if not finite_array(u):
             # odometry of huge values (a sum that overflows): the motion is unknown, not
             # applied; the estimate stays finite

@@ -23,10 +23,11 @@ from unchecked_values import unchecked
 import fusion.merge
 from fusion.cycles import CycleBuilder
 from fusion.ekf import PoseEKF
-from fusion.geometry import wrap_angle, wrap_angle_array
+from fusion.geometry import compose, inverse, wrap_angle, wrap_angle_array
 from fusion.logio import EstimatesWriter, read_cycles, read_records
 from fusion.merge import _merge_small, merge
 from fusion.records import parse_record
+from fusion.replay import OdometryTrack
 from fusion.types import (
     Constraint,
     Cycle,
@@ -952,3 +953,27 @@ def test_namespace_names_of_many_sources_stay_right() -> None:
         assert got == want
         assert got["src1499.q2"] == 1499
         assert got["src1499.explained"] == 0.5
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.lists(st.tuples(st.floats(0.0, 0.05), st.floats(-5, 5), st.floats(-5, 5),
+                          st.floats(-10, 10)), min_size=1, max_size=6))
+def test_track_increment_is_the_relative_motion(
+        steps: list[tuple[float, float, float, float]]) -> None:
+    """The engine takes each odometry record and asks for the increment only when its
+    odometry localizer gives none: ``base(prev)_T_base(now)`` of the last two records,
+    zero after the first, as :meth:`OdometryTrack.advance` returns it."""
+    track, advanced = OdometryTrack(), OdometryTrack()
+    assert track.increment().tolist() == [0.0, 0.0, 0.0]
+    t, prev = 0.0, None
+    for dt, x, y, th in steps:
+        t += dt
+        rec = OdometryRecord(t, Pose(x, y, th))
+        track.take(rec)
+        got = track.increment()
+        now = rec.pose.to_array()
+        want = np.zeros(3) if prev is None else compose(inverse(prev), now)
+        assert got.tolist() == pytest.approx(want.tolist(), abs=1e-9)
+        assert got.tobytes() == advanced.advance(rec).tobytes()
+        assert track.t == t
+        prev = now
