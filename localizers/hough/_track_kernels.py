@@ -226,14 +226,27 @@ def _solve(ref: Any, lines: Any, match: Any, x0: Any, solve_args: Any) -> Any:
     ``solve_args`` ``(min_cross_angle, map_sigma, range_sigma_rel, map_sigma_ang,
     unobserved_var)``.
 
-    Returns ``(pose, cov, H, z, R, full, normal, residual_rms, chi2, scale)``: ``scale``
-    (3,) the change of the solution for a shared scale error of every matched ``rho`` of
-    one standard deviation (``range_sigma_rel``), ``field`` frame; ``cov`` holds
-    ``scale scale^T`` and ``R`` ``(H scale) (H scale)^T`` besides the lines' own part
-    (and ``cov`` the unobserved direction's variance).
+    Returns ``(pose, cov, H, z, R, full, normal, residual_rms, chi2, scale, s, var_s,
+    info_s)``: ``scale`` (3,) the change of the solution for a shared scale error of every
+    matched ``rho`` of one standard deviation (the scale's variance after the solve,
+    ``var_s``), ``field`` frame; ``cov`` holds ``scale scale^T`` and ``R`` ``(H scale)
+    (H scale)^T`` besides the lines' own part (and ``cov`` the unobserved direction's
+    variance).
+
+    With ``joint`` (the last of ``solve_args``) the frame's scale ``s`` (every measured
+    ``rho`` is ``(1 + s)`` times the true one) is solved with the pose, under a prior of
+    mean 0 and variance ``range_sigma_rel^2``: ``info_s`` is the scale's information from
+    the lines (the Schur complement of the pose in the joint information), ``var_s =
+    1 / (1 / range_sigma_rel^2 + info_s)``, the pose is the pose-only solution less ``v
+    s`` (``v`` the change of the solution per unit scale) and its covariance the marginal
+    of the joint solve, the lines' own part plus ``var_s v v^T``. Where the lines cannot
+    tell the scale from the position (``info_s`` about 0: a corner of two walls) this is
+    the pose-only solution with ``range_sigma_rel^2 v v^T``. Without ``joint``: ``s`` and
+    ``info_s`` are 0 and ``var_s`` is ``range_sigma_rel^2``.
     """
     obs, refs, flip = match
-    min_cross_angle, map_sigma, range_sigma_rel, map_sigma_ang, unobserved_var = solve_args
+    min_cross_angle, map_sigma, range_sigma_rel, map_sigma_ang, unobserved_var, joint = (
+        solve_args)
     line_alpha, line_d, line_uc, line_span, line_spread = ref[:5]
     theta, rho, lcov = lines[:3]
     j = obs.shape[0]
@@ -247,7 +260,7 @@ def _solve(ref: Any, lines: Any, match: Any, x0: Any, solve_args: Any) -> Any:
     r_rh = np.empty(j)
     ca = np.empty(j)
     sa = np.empty(j)
-    sums = np.zeros(15)
+    sums = np.zeros(17)
     for q in range(j):
         a = line_alpha[refs[q]]
         sign = -1.0 if flip[q] else 1.0
@@ -289,6 +302,8 @@ def _solve(ref: Any, lines: Any, match: Any, x0: Any, solve_args: Any) -> Any:
         sums[12] += cc
         sums[13] += cs
         sums[14] += ss
+        sums[15] += i_rr[q] * rh * rh  # the scale's own information
+        sums[16] += rh * w_r  # and its gradient
     J = np.array(
         [
             [sums[0], sums[1], sums[3]],
@@ -307,6 +322,10 @@ def _solve(ref: Any, lines: Any, match: Any, x0: Any, solve_args: Any) -> Any:
     full = ratio >= math.tan(0.5 * min_cross_angle) ** 2
     s2 = range_sigma_rel**2
     scale = np.zeros(3)
+    s_hat = 0.0
+    var_s = s2
+    info_s = 0.0
+    sd_s = range_sigma_rel
     # 3 x 3 and 2 x 2 algebra written out: numba's np.linalg.inv and the BLAS calls of
     # ``@`` on such small matrices cost more than the whole fit
     if full:
@@ -314,14 +333,23 @@ def _solve(ref: Any, lines: Any, match: Any, x0: Any, solve_args: Any) -> Any:
         pose = np.empty(3)
         v = np.empty(3)
         for a in range(3):
-            pose[a] = x0[a] + (P[a, 0] * g[0] + P[a, 1] * g[1] + P[a, 2] * g[2])
+            pose[a] = P[a, 0] * g[0] + P[a, 1] * g[1] + P[a, 2] * g[2]
             v[a] = P[a, 0] * g_s[0] + P[a, 1] * g_s[1] + P[a, 2] * g_s[2]
+        if joint and s2 > 0.0:
+            # the pose eliminated from the joint normal equations (Schur complement)
+            info_s = max(sums[15] - (g_s[0] * v[0] + g_s[1] * v[1] + g_s[2] * v[2]), 0.0)
+            var_s = 1.0 / (1.0 / s2 + info_s)
+            s_hat = var_s * (sums[16] - (g_s[0] * pose[0] + g_s[1] * pose[1]
+                                         + g_s[2] * pose[2]))
+            sd_s = math.sqrt(var_s)
+        for a in range(3):
+            pose[a] = x0[a] + pose[a] - v[a] * s_hat
         pose[2] = _wrap1(pose[2])
         cov = np.empty((3, 3))
         for a in range(3):
-            scale[a] = range_sigma_rel * v[a]
+            scale[a] = sd_s * v[a]
             for b in range(3):
-                cov[a, b] = P[a, b] + s2 * (v[a] * v[b])
+                cov[a, b] = P[a, b] + var_s * (v[a] * v[b])
         H = np.eye(3)
         z = pose.copy()
         R = cov.copy()
@@ -346,17 +374,26 @@ def _solve(ref: Any, lines: Any, match: Any, x0: Any, solve_args: Any) -> Any:
         du1 = Pu[1, 0] * bt_g0 + Pu[1, 1] * g[2]
         vu0 = Pu[0, 0] * bt_gs0 + Pu[0, 1] * g_s[2]
         vu1 = Pu[1, 0] * bt_gs0 + Pu[1, 1] * g_s[2]
-        Pu[0, 0] += s2 * (vu0 * vu0)
-        Pu[0, 1] += s2 * (vu0 * vu1)
-        Pu[1, 0] += s2 * (vu1 * vu0)
-        Pu[1, 1] += s2 * (vu1 * vu1)
+        if joint and s2 > 0.0:
+            # as the full pose's, in the observed directions (parallel lines at different
+            # distances separate the scale from the position along their normal)
+            info_s = max(sums[15] - (bt_gs0 * vu0 + g_s[2] * vu1), 0.0)
+            var_s = 1.0 / (1.0 / s2 + info_s)
+            s_hat = var_s * (sums[16] - (bt_gs0 * du0 + g_s[2] * du1))
+            sd_s = math.sqrt(var_s)
+            du0 -= vu0 * s_hat
+            du1 -= vu1 * s_hat
+        Pu[0, 0] += var_s * (vu0 * vu0)
+        Pu[0, 1] += var_s * (vu0 * vu1)
+        Pu[1, 0] += var_s * (vu1 * vu0)
+        Pu[1, 1] += var_s * (vu1 * vu1)
         pose = np.empty(3)
         pose[0] = x0[0] + nx * du0
         pose[1] = x0[1] + ny * du0
         pose[2] = _wrap1(x0[2] + du1)
-        scale[0] = range_sigma_rel * nx * vu0  # B vu: the same change, field frame
-        scale[1] = range_sigma_rel * ny * vu0
-        scale[2] = range_sigma_rel * vu1
+        scale[0] = sd_s * nx * vu0  # B vu: the same change, field frame
+        scale[1] = sd_s * ny * vu0
+        scale[2] = sd_s * vu1
         b0 = (nx, ny, 0.0)  # B's columns
         b1 = (0.0, 0.0, 1.0)
         al = (-ny, nx, 0.0)  # the unobserved direction
@@ -381,11 +418,14 @@ def _solve(ref: Any, lines: Any, match: Any, x0: Any, solve_args: Any) -> Any:
     ssq = 0.0
     for q in range(j):
         res_t = r_th[q] + dx[2]
-        res_r = r_rh[q] + ca[q] * dx[0] + sa[q] * dx[1]
+        # the scale's part of the residual: the matched rho less its estimated scale error
+        res_r = r_rh[q] + ca[q] * dx[0] + sa[q] * dx[1] - s_hat * (
+            (-1.0 if flip[q] else 1.0) * rho[obs[q]])
         chi2[q] = i_tt[q] * res_t**2 + 2.0 * i_tr[q] * res_t * res_r + i_rr[q] * res_r**2
         ssq += res_r**2
     rms = math.sqrt(ssq / j)
-    return pose, 0.5 * (cov + cov.T), H, z, 0.5 * (R + R.T), full, normal, rms, chi2, scale
+    return (pose, 0.5 * (cov + cov.T), H, z, 0.5 * (R + R.T), full, normal, rms, chi2, scale,
+            s_hat, var_s, info_s)
 
 
 @_jit
@@ -449,9 +489,8 @@ def _prune(ref: Any, lines: Any, match: Any, x0: Any, gate_chi2: float, solve_ar
 @_jit
 def _solve_empty() -> Any:
     z3 = np.zeros(3)
-    return z3, np.zeros((3, 3)), np.zeros((3, 3)), z3.copy(), np.zeros((3, 3)), False, np.zeros(
-        2
-    ), 0.0, np.zeros(0), z3.copy()
+    return (z3, np.zeros((3, 3)), np.zeros((3, 3)), z3.copy(), np.zeros((3, 3)), False,
+            np.zeros(2), 0.0, np.zeros(0), z3.copy(), 0.0, 0.0, 0.0)
 
 
 @_jit

@@ -238,7 +238,7 @@ class HoughLocalizer:
             MatchGate(extent_margin=c.extent_margin_fine_m, min_on_extent=c.min_on_extent_fine,
                       **common),
             SolveParams(math.radians(c.min_cross_angle_deg), c.map_sigma_m, rel,
-                        math.radians(c.map_sigma_deg)),
+                        math.radians(c.map_sigma_deg), c.range_scale == "joint"),
         )
 
     def _set_range_rel(self, rel: float) -> None:
@@ -398,10 +398,16 @@ class HoughLocalizer:
         shared scale error's part stays as the model gives it: more residual does not make
         the frame's scale error more likely to be large. Every full fix until the model
         holds ``range_noise_window`` of them, then one in :data:`NOISE_LEARN_EVERY`, teaches
-        the model; the next fix's shared scale error is the model's."""
+        the model; the next fix's shared scale error is the model's. Where the fix solved
+        the frame's scale with the pose (``range_scale: joint``), the residuals are those
+        of the points with that scale taken out (what the fix says they are), and the scale
+        the model learns is the fix's times the one fitted to those residuals."""
         assert rep.pose is not None
         c = self.config
         noise = self.range_noise
+        s_fix = disp.scale_fit.estimate
+        if s_fix != 0.0:
+            points = np.asarray(points, dtype=np.float64) / (1.0 + s_fix)
         res = self._residuals(points, rep.pose.to_array())
         if len(res.d) < NOISE_MIN_PAIRS:
             return rep
@@ -422,7 +428,7 @@ class HoughLocalizer:
         if rep.status is ReportStatus.POSE and (
                 noise.fixes < noise.params.window
                 or self._full_fixes % NOISE_LEARN_EVERY == 1):
-            _learn(noise, res)
+            _learn(noise, res, s_fix)
             self._set_range_rel(noise.rel)
         return out
 
@@ -879,13 +885,15 @@ HoughBackend = backend_entry(
     "The ``hough`` backend: registry name, configuration model and factory.")
 
 
-def _learn(noise: RangeNoise, res: Residuals) -> None:
+def _learn(noise: RangeNoise, res: Residuals, s_fix: float = 0.0) -> None:
     """Teach the range-noise model a fix's residuals: the noise by range, and the frame's
-    shared scale error where its points constrain it."""
+    shared scale error where its points constrain it (``s_fix`` the scale the fix took out
+    of the points the residuals are of: the frame's is ``(1 + s_fix) (1 + s) - 1``)."""
     d, n, q = res.d, res.normal, res.offset
     noise.observe(res.ranges, d)
     # d(residual)/d(x, y, theta) and d(residual)/d(scale of every range)
     jac = np.stack([n[:, 0], n[:, 1], n[:, 1] * q[:, 0] - n[:, 0] * q[:, 1]], axis=1)
     fit = frame_scale(jac, np.einsum("nk,nk->n", n, q), d, noise.params.floor_m)
     if fit is not None:
-        noise.observe_scale(*fit)
+        s, var_s = fit
+        noise.observe_scale((1.0 + s_fix) * (1.0 + s) - 1.0, var_s * (1.0 + s_fix) ** 2)

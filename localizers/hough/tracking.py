@@ -34,6 +34,7 @@ __all__ = [
     "MatchGate",
     "PassParams",
     "Passes",
+    "ScaleFit",
     "ScanTrack",
     "SolveParams",
     "TrackingSetup",
@@ -49,15 +50,16 @@ MapArrays = tuple[NDArray[np.generic], ...]
 """The map as the compiled kernels take it (:func:`~localizers.hough.refmap.kernel_arrays`)."""
 
 KernelDisplacement = tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, bool,
-                           FloatArray, float, FloatArray, FloatArray]
-"""The compiled solve's result: the fields of :class:`Displacement`, in order."""
+                           FloatArray, float, FloatArray, FloatArray, float, float, float]
+"""The compiled solve's result: the fields of :class:`Displacement`, in order, then those
+of its :class:`ScaleFit`."""
 
 KernelPasses = tuple[NDArray[np.int64], NDArray[np.int64], BoolArray, bool, KernelDisplacement,
                      int]
 """The compiled passes' result: ``(obs, ref, flip, found, displacement, n_on)``."""
 
 Gate = tuple[float, float, float, float, float, float]
-SolveArgs = tuple[float, float, float, float, float]
+SolveArgs = tuple[float, float, float, float, float, bool]
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -321,6 +323,33 @@ def kernel_lines(lines: Lines) -> tuple[NDArray[np.generic], ...]:
     )
 
 
+class ScaleFit(NamedTuple):
+    """The frame's shared range scale in a displacement (:class:`Displacement`).
+
+    Attributes
+    ----------
+    estimate : float
+        The scale ``s`` solved with the pose (every measured ``rho`` is ``(1 + s)`` times
+        the true one); 0 when the scale is not solved for (``SolveParams.joint_scale``
+        off), only marginalised.
+    variance : float
+        Its variance after the solve: the prior's (``range_sigma_rel^2``) where the lines
+        do not constrain it, less where they do.
+    info : float
+        The scale's information from the lines (1 / fraction^2; the Schur complement of
+        the pose in the joint information): 0 where the lines cannot tell the scale from
+        the position (a corner of two walls), and 0 when it is not solved for.
+    """
+
+    estimate: float = 0.0
+    variance: float = 0.0
+    info: float = 0.0
+
+
+NO_SCALE_FIT = ScaleFit()
+"""The scale fit of a displacement made without one (its ``scale`` as it stands)."""
+
+
 @dataclass(frozen=True, slots=True, eq=False)
 class Displacement:
     """The pose the matched lines give, as a full pose or a partial constraint.
@@ -351,6 +380,10 @@ class Displacement:
         without one). ``cov`` is the lines' own part plus ``scale scale^T`` (plus
         :data:`UNOBSERVED_VAR` along an unobserved direction), ``R`` the lines' own part
         plus ``(H scale) (H scale)^T``: :meth:`residual_scaled` scales the first alone.
+        With the frame's scale solved with the pose (``scale_fit``), the standard
+        deviation is the scale's after the solve, ``sqrt(scale_fit.variance)``.
+    scale_fit : ScaleFit
+        The frame's scale as the solve estimated it (:data:`NO_SCALE_FIT`: not solved for).
     """
 
     pose: FloatArray
@@ -363,6 +396,7 @@ class Displacement:
     residual_rms: float
     chi2: FloatArray
     scale: FloatArray
+    scale_fit: ScaleFit = NO_SCALE_FIT
 
     def residual_scaled(self, factor: float) -> tuple[FloatArray, FloatArray]:
         """``(cov, R)`` with the lines' own part (what the points' independent noise makes)
@@ -371,10 +405,18 @@ class Displacement:
 
         The lines' part of ``R`` is ``R - (H scale) (H scale)^T``; ``cov`` is ``H^T R H``
         plus the unobserved direction's variance (``H`` the identity for a full pose), so
-        it changes by ``H^T dR H``.
+        it changes by ``H^T dR H``. Where the frame's scale was solved with the pose
+        (``scale_fit.info > 0``), the lines' information on it is divided by ``factor``
+        too: the scale's variance after the solve, ``1 / (1 / prior + info / factor)``,
+        grows towards its prior's and the scale's part with it.
         """
         hs = self.H @ self.scale
         d_r = (factor - 1.0) * (self.R - np.outer(hs, hs))
+        fit = self.scale_fit
+        if fit.info > 0.0 and fit.variance > 0.0 and factor > 0.0:
+            prior_info = max(1.0 / fit.variance - fit.info, 0.0)
+            grown = 1.0 / (prior_info + fit.info / factor) / fit.variance
+            d_r = d_r + (grown - 1.0) * np.outer(hs, hs)
         return self.cov + self.H.T @ d_r @ self.H, self.R + d_r
 
 
@@ -393,23 +435,29 @@ class SolveParams:
     map_sigma_ang : float
         Angular model error of each matched line, radians (see
         :meth:`ReferenceMap.map_cov`).
+    joint_scale : bool
+        Solve the frame's scale with the pose, ``range_sigma_rel`` its prior's standard
+        deviation (:class:`ScaleFit`); off: the scale is marginalised only (its
+        ``range_sigma_rel^2 v v^T`` added to the pose-only solution's covariance).
     """
 
     min_cross_angle: float = math.radians(15)
     map_sigma: float = 0.0
     range_sigma_rel: float = 0.0
     map_sigma_ang: float = 0.0
+    joint_scale: bool = False
 
     def args(self) -> SolveArgs:
         """The parameters as the compiled solve takes them (with :data:`UNOBSERVED_VAR`)."""
         return (float(self.min_cross_angle), float(self.map_sigma), float(self.range_sigma_rel),
-                float(self.map_sigma_ang), UNOBSERVED_VAR)
+                float(self.map_sigma_ang), UNOBSERVED_VAR, bool(self.joint_scale))
 
 
 def _displacement(d: KernelDisplacement) -> Displacement:
     """A :class:`Displacement` from the compiled solve's tuple, field by field."""
-    pose, cov, H, z, R, full, normal, rms, chi2, scale = d
-    return Displacement(pose, cov, H, z, R, bool(full), normal, float(rms), chi2, scale)
+    pose, cov, H, z, R, full, normal, rms, chi2, scale, s, var_s, info_s = d
+    return Displacement(pose, cov, H, z, R, bool(full), normal, float(rms), chi2, scale,
+                        ScaleFit(float(s), float(var_s), float(info_s)))
 
 
 def solve_displacement(
@@ -435,7 +483,10 @@ def solve_displacement(
     ``range_sigma_rel > 0`` the ranges of a scan are taken to share a scale error of that
     standard deviation (a camera's pitch error lengthens or shortens every range of a
     frame alike), which adds ``range_sigma_rel^2 v v^T`` to the covariance, ``v`` the
-    change of the solution per unit scale error of every matched ``rho``.
+    change of the solution per unit scale error of every matched ``rho``. With
+    ``joint_scale`` the scale is solved with the pose under that prior
+    (:class:`ScaleFit`): where the lines constrain it, the pose is freed of it and the
+    covariance is the joint solve's marginal; where they do not, this is the same.
 
     Parameters
     ----------
