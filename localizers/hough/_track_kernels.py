@@ -233,19 +233,20 @@ def _solve(ref: Any, lines: Any, match: Any, x0: Any, solve_args: Any) -> Any:
     (H scale)^T`` besides the lines' own part (and ``cov`` the unobserved direction's
     variance).
 
-    With ``joint`` (the last of ``solve_args``) the frame's scale ``s`` (every measured
-    ``rho`` is ``(1 + s)`` times the true one) is solved with the pose, under a prior of
-    mean 0 and variance ``range_sigma_rel^2``: ``info_s`` is the scale's information from
-    the lines (the Schur complement of the pose in the joint information), ``var_s =
-    1 / (1 / range_sigma_rel^2 + info_s)``, the pose is the pose-only solution less ``v
-    s`` (``v`` the change of the solution per unit scale) and its covariance the marginal
-    of the joint solve, the lines' own part plus ``var_s v v^T``. Where the lines cannot
+    With ``joint`` (the last but one of ``solve_args``) the frame's scale ``s`` (every
+    measured ``rho`` is ``(1 + s)`` times the true one) is solved with the pose, under a
+    prior of mean 0 and variance ``range_sigma_rel^2``: the pose is the pose-only solution
+    less ``v s`` (``v`` the change of the solution per unit scale), ``info_s`` the scale's
+    information from the lines (the Schur complement of the pose in the joint
+    information) bounded by ``cap / range_sigma_rel^2`` (the last of ``solve_args``),
+    ``var_s = 1 / (1 / range_sigma_rel^2 + info_s)`` and the pose's covariance the
+    marginal of the joint solve, the lines' own part plus ``var_s v v^T``. Where the lines cannot
     tell the scale from the position (``info_s`` about 0: a corner of two walls) this is
     the pose-only solution with ``range_sigma_rel^2 v v^T``. Without ``joint``: ``s`` and
     ``info_s`` are 0 and ``var_s`` is ``range_sigma_rel^2``.
     """
     obs, refs, flip = match
-    min_cross_angle, map_sigma, range_sigma_rel, map_sigma_ang, unobserved_var, joint = (
+    min_cross_angle, map_sigma, range_sigma_rel, map_sigma_ang, unobserved_var, joint, cap = (
         solve_args)
     line_alpha, line_d, line_uc, line_span, line_spread = ref[:5]
     theta, rho, lcov = lines[:3]
@@ -338,9 +339,10 @@ def _solve(ref: Any, lines: Any, match: Any, x0: Any, solve_args: Any) -> Any:
         if joint and s2 > 0.0:
             # the pose eliminated from the joint normal equations (Schur complement)
             info_s = max(sums[15] - (g_s[0] * v[0] + g_s[1] * v[1] + g_s[2] * v[2]), 0.0)
+            s_hat = (sums[16] - (g_s[0] * pose[0] + g_s[1] * pose[1] + g_s[2] * pose[2])) / (
+                1.0 / s2 + info_s)
+            info_s = min(info_s, cap / s2)
             var_s = 1.0 / (1.0 / s2 + info_s)
-            s_hat = var_s * (sums[16] - (g_s[0] * pose[0] + g_s[1] * pose[1]
-                                         + g_s[2] * pose[2]))
             sd_s = math.sqrt(var_s)
         for a in range(3):
             pose[a] = x0[a] + pose[a] - v[a] * s_hat
@@ -378,8 +380,9 @@ def _solve(ref: Any, lines: Any, match: Any, x0: Any, solve_args: Any) -> Any:
             # as the full pose's, in the observed directions (parallel lines at different
             # distances separate the scale from the position along their normal)
             info_s = max(sums[15] - (bt_gs0 * vu0 + g_s[2] * vu1), 0.0)
+            s_hat = (sums[16] - (bt_gs0 * du0 + g_s[2] * du1)) / (1.0 / s2 + info_s)
+            info_s = min(info_s, cap / s2)
             var_s = 1.0 / (1.0 / s2 + info_s)
-            s_hat = var_s * (sums[16] - (bt_gs0 * du0 + g_s[2] * du1))
             sd_s = math.sqrt(var_s)
             du0 -= vu0 * s_hat
             du1 -= vu1 * s_hat

@@ -79,13 +79,15 @@ class HoughConfig(LocalizerConfig):
     walls (docs/real-data.md, section 4, item 12). Tracking only: global matching is not
     refined. Off by default; ``carmen-laser.yaml`` turns it on.
 
-    ``range_scale``: ``marginal`` (the default) adds the frame's shared range scale to a
-    tracking fix's covariance only (``k^2 v v^T``, ``k`` its standard deviation); ``joint``
-    solves the frame's scale with the pose under the prior ``k``
+    ``range_scale``: ``joint`` (the default) solves the frame's shared range scale with
+    the pose of a tracking fix under the prior ``k`` (its learned standard deviation)
     (:class:`~localizers.hough.tracking.ScaleFit`): where its lines constrain the scale the
     pose is freed of it and its covariance is the joint solve's marginal, where they do
-    not (a corner of two walls) it is the ``marginal`` fix (docs/hough.md, "Noise from the
-    data", point 5).
+    not (a corner of two walls) it is the ``marginal`` fix: the pose-only solution with
+    the scale's ``k^2 v v^T`` added to its covariance (docs/hough.md, "Noise from the
+    data", point 5). ``range_scale_info_cap`` bounds the information on the scale the
+    covariance takes from the lines, in units of the prior's ``1 / k^2`` (the scale's
+    variance stays at least ``k^2 / (1 + cap)``; the estimate is not bounded).
 
     ``explained_tol_m`` (0: off): each tracking report carries ``Report.explained``, the
     fraction of the usable points within that distance of a map segment at the prior or at
@@ -140,7 +142,8 @@ class HoughConfig(LocalizerConfig):
     range_noise_max_rel: float = Field(default=0.1, ge=0.0, le=0.5)
     residual_scale_floor: float = Field(default=1.0, gt=0.0, le=1.0)
     residual_scale_cap: float = Field(default=25.0, ge=1.0, le=1e4)
-    range_scale: Literal["marginal", "joint"] = "marginal"
+    range_scale: Literal["marginal", "joint"] = "joint"
+    range_scale_info_cap: float = Field(default=3.0, gt=0.0, le=1e12)
     merge_angle_deg: float = Field(default=2.0, ge=0.0, le=10.0)
     merge_distance_m: float = Field(default=0.05, ge=0.0, le=0.5)
     global_max_lines: int = Field(default=6, ge=2, le=20)

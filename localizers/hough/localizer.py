@@ -238,7 +238,8 @@ class HoughLocalizer:
             MatchGate(extent_margin=c.extent_margin_fine_m, min_on_extent=c.min_on_extent_fine,
                       **common),
             SolveParams(math.radians(c.min_cross_angle_deg), c.map_sigma_m, rel,
-                        math.radians(c.map_sigma_deg), c.range_scale == "joint"),
+                        math.radians(c.map_sigma_deg), c.range_scale == "joint",
+                        c.range_scale_info_cap),
         )
 
     def _set_range_rel(self, rel: float) -> None:

@@ -59,7 +59,7 @@ KernelPasses = tuple[NDArray[np.int64], NDArray[np.int64], BoolArray, bool, Kern
 """The compiled passes' result: ``(obs, ref, flip, found, displacement, n_on)``."""
 
 Gate = tuple[float, float, float, float, float, float]
-SolveArgs = tuple[float, float, float, float, float, bool]
+SolveArgs = tuple[float, float, float, float, float, bool, float]
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -336,9 +336,11 @@ class ScaleFit(NamedTuple):
         Its variance after the solve: the prior's (``range_sigma_rel^2``) where the lines
         do not constrain it, less where they do.
     info : float
-        The scale's information from the lines (1 / fraction^2; the Schur complement of
-        the pose in the joint information): 0 where the lines cannot tell the scale from
-        the position (a corner of two walls), and 0 when it is not solved for.
+        The scale's information from the lines the covariance takes (1 / fraction^2; the
+        Schur complement of the pose in the joint information, at most
+        ``SolveParams.scale_info_cap`` times the prior's): 0 where the lines cannot tell
+        the scale from the position (a corner of two walls), and 0 when it is not solved
+        for.
     """
 
     estimate: float = 0.0
@@ -439,6 +441,11 @@ class SolveParams:
         Solve the frame's scale with the pose, ``range_sigma_rel`` its prior's standard
         deviation (:class:`ScaleFit`); off: the scale is marginalised only (its
         ``range_sigma_rel^2 v v^T`` added to the pose-only solution's covariance).
+    scale_info_cap : float
+        With ``joint_scale``: the most information on the scale the covariance takes from
+        the lines, in units of the prior's (``1 / range_sigma_rel^2``); the scale's
+        variance stays at least ``range_sigma_rel^2 / (1 + scale_info_cap)`` (the estimate
+        itself is not bounded). ``inf``: no bound.
     """
 
     min_cross_angle: float = math.radians(15)
@@ -446,11 +453,13 @@ class SolveParams:
     range_sigma_rel: float = 0.0
     map_sigma_ang: float = 0.0
     joint_scale: bool = False
+    scale_info_cap: float = math.inf
 
     def args(self) -> SolveArgs:
         """The parameters as the compiled solve takes them (with :data:`UNOBSERVED_VAR`)."""
         return (float(self.min_cross_angle), float(self.map_sigma), float(self.range_sigma_rel),
-                float(self.map_sigma_ang), UNOBSERVED_VAR, bool(self.joint_scale))
+                float(self.map_sigma_ang), UNOBSERVED_VAR, bool(self.joint_scale),
+                float(self.scale_info_cap))
 
 
 def _displacement(d: KernelDisplacement) -> Displacement:

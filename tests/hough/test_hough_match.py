@@ -67,7 +67,7 @@ def corridor() -> FieldMap:
     return FieldMap("corridor", tuple(s))
 
 
-def loc_for(fm: FieldMap, **kw: float) -> HoughLocalizer:
+def loc_for(fm: FieldMap, **kw: float | str) -> HoughLocalizer:
     return HoughLocalizer("hough", HoughConfig(**kw), fm)  # type: ignore[arg-type]
 
 
@@ -373,13 +373,15 @@ def test_map_sigma_and_range_scale_widen_the_covariance() -> None:
     fm, pts, prior = office_scan()
     exact = loc_for(fm, map_sigma_m=0.0).track(pts, prior, PRIOR_COV, 0.0)
     floor = loc_for(fm, map_sigma_m=0.02).track(pts, prior, PRIOR_COV, 0.0)
-    scaled = loc_for(fm, map_sigma_m=0.0, range_sigma_rel=0.02).track(pts, prior, PRIOR_COV, 0.0)
+    scaled = loc_for(fm, map_sigma_m=0.0, range_sigma_rel=0.02,
+                     range_scale="marginal").track(pts, prior, PRIOR_COV, 0.0)
     assert exact.cov is not None
     assert floor.cov is not None
     assert scaled.cov is not None
     assert exact.pose is not None
     assert scaled.pose is not None
-    # a common range scale error moves the pose: the variance grows, the fit does not
+    # a common range scale error, marginalised: the variance grows, the fit does not move
+    # (test_joint_scale.py: solved with the pose)
     assert np.trace(scaled.cov[:2, :2]) > 10 * np.trace(exact.cov[:2, :2])
     assert scaled.pose.to_array() == pytest.approx(exact.pose.to_array(), abs=1e-9)
     assert np.all(np.linalg.eigvalsh(floor.cov - exact.cov) > -1e-12)

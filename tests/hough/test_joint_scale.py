@@ -36,10 +36,13 @@ Mode = Literal["marginal", "joint"]
 
 
 def _fix(fm: FieldMap, mode: Mode, true: np.ndarray, scale: float, seed: int,
-         sigma: float = 0.01) -> Displacement:
+         sigma: float = 0.01, cap: float = 1e12) -> Displacement:
     """The line match of a 360-degree laser scan taken at ``true`` whose every range is
-    ``1 + scale`` times the true one, from a prior a few centimetres off."""
-    cfg = HoughConfig(range_sigma_rel=K, range_noise="fixed", range_scale=mode)
+    ``1 + scale`` times the true one, from a prior a few centimetres off (``cap`` the
+    bound of the scale's information from the lines, in units of the prior's; the
+    default as good as none)."""
+    cfg = HoughConfig(range_sigma_rel=K, range_noise="fixed", range_scale=mode,
+                      range_scale_info_cap=cap)
     loc = HoughLocalizer("hough", cfg, fm)
     pts = simulate_scan(loc.ref, true, np.random.default_rng(seed), 360, sigma, 0.0, 0.0,
                         laser=True) * (1.0 + scale)
@@ -98,6 +101,22 @@ def _corner() -> FieldMap:
     s = [Segment("a", "wall", (0.0, 0.0), (6.0, 0.0)),
          Segment("b", "wall", (0.0, 0.0), (0.0, 6.0))]
     return FieldMap("corner", tuple(s))
+
+
+def test_the_information_cap_bounds_the_covariance_not_the_estimate(office: FieldMap) -> None:
+    """With the scale's information from the lines bounded at 3 times its prior's, the
+    same frame gives the same pose and scale, and the scale's variance is ``k^2 / 4``:
+    the covariance wider than the unbounded joint fix's, narrower than the pose-only's."""
+    true = np.array([*PLACES[1], 1.3])
+    free = _fix(office, "joint", true, 0.05, 1)
+    capped = _fix(office, "joint", true, 0.05, 1, cap=3.0)
+    alone = _fix(office, "marginal", true, 0.05, 1)
+    assert np.allclose(capped.pose, free.pose, rtol=0.0, atol=1e-9)
+    assert capped.scale_fit.estimate == pytest.approx(free.scale_fit.estimate, rel=1e-9)
+    assert capped.scale_fit.info == pytest.approx(3.0 / K**2, rel=1e-9)
+    assert capped.scale_fit.variance == pytest.approx(K**2 / 4.0, rel=1e-9)
+    tr = [float(np.trace(d.cov[:2, :2])) for d in (free, capped, alone)]
+    assert tr[0] < tr[1] < tr[2]
 
 
 def test_a_corner_keeps_the_shared_scale_widening() -> None:

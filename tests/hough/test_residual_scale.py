@@ -47,7 +47,8 @@ def _noisy_fix(office: FieldMap) -> tuple[Displacement, np.ndarray, np.ndarray]:
     """A localizer that learned 1-cm scans and keeps a 10 % shared scale (its prior, worth
     many fixes) gets a scan with 5-cm noise: the displacement of its line match, the
     covariance and the constraint's R it reports."""
-    cfg = HoughConfig(range_sigma_rel=0.1, range_noise_prior_fixes=1e6, point_sigma_m=0.08)
+    cfg = HoughConfig(range_sigma_rel=0.1, range_noise_prior_fixes=1e6, point_sigma_m=0.08,
+                      range_scale="marginal")
     loc = HoughLocalizer("hough", cfg, office)
     rng = np.random.default_rng(11)
     for i in range(30):
@@ -70,7 +71,8 @@ def _noisy_fix(office: FieldMap) -> tuple[Displacement, np.ndarray, np.ndarray]:
 def test_the_factor_scales_the_lines_part_and_adds_the_scale_part(office: FieldMap) -> None:
     """A fix whose residuals are large (5-cm noise against a learned 1 cm) and whose
     learned shared scale is large: its covariance is ``f`` times the lines' own part plus
-    the scale's part as it was, not ``f`` times both."""
+    the scale's part as it was, not ``f`` times both (the scale marginalised; solved with
+    the pose, its part grows as its information shrinks: test_joint_scale.py)."""
     disp, cov, r = _noisy_fix(office)
     u = disp.scale
     scale_part = np.outer(u, u)
