@@ -224,7 +224,7 @@ def _solve(ref: Any, lines: Any, match: Any, x0: Any, solve_args: Any) -> Any:
     """The displacement of ``j > 0`` matched lines
     (``localizers.hough.tracking.solve_displacement``): ``match`` is ``(obs, ref, flip)``,
     ``solve_args`` ``(min_cross_angle, map_sigma, range_sigma_rel, map_sigma_ang,
-    unobserved_var)``.
+    unobserved_var, joint, cap)``.
 
     Returns ``(pose, cov, H, z, R, full, normal, residual_rms, chi2, scale, s, var_s,
     info_s)``: ``scale`` (3,) the change of the solution for a shared scale error of every
@@ -233,17 +233,16 @@ def _solve(ref: Any, lines: Any, match: Any, x0: Any, solve_args: Any) -> Any:
     (H scale)^T`` besides the lines' own part (and ``cov`` the unobserved direction's
     variance).
 
-    With ``joint`` (the last but one of ``solve_args``) the frame's scale ``s`` (every
-    measured ``rho`` is ``(1 + s)`` times the true one) is solved with the pose, under a
-    prior of mean 0 and variance ``range_sigma_rel^2``: the pose is the pose-only solution
-    less ``v s`` (``v`` the change of the solution per unit scale), ``info_s`` the scale's
-    information from the lines (the Schur complement of the pose in the joint
-    information) bounded by ``cap / range_sigma_rel^2`` (the last of ``solve_args``),
-    ``var_s = 1 / (1 / range_sigma_rel^2 + info_s)`` and the pose's covariance the
-    marginal of the joint solve, the lines' own part plus ``var_s v v^T``. Where the lines cannot
-    tell the scale from the position (``info_s`` about 0: a corner of two walls) this is
-    the pose-only solution with ``range_sigma_rel^2 v v^T``. Without ``joint``: ``s`` and
-    ``info_s`` are 0 and ``var_s`` is ``range_sigma_rel^2``.
+    With ``joint`` the frame's scale ``s`` (every measured ``rho`` is ``(1 + s)`` times the
+    true one) is solved with the pose, under a prior of mean 0 and variance
+    ``range_sigma_rel^2``: the pose is the pose-only solution less ``v s`` (``v`` the change
+    of the solution per unit scale), ``info_s`` the scale's information from the lines
+    (the Schur complement of the pose in the joint information) bounded by ``cap /
+    range_sigma_rel^2``, ``var_s = 1 / (1 / range_sigma_rel^2 + info_s)`` and the pose's
+    covariance the marginal of the joint solve, the lines' own part plus ``var_s v v^T``.
+    Where the lines cannot tell the scale from the position (``info_s`` about 0: a corner
+    of two walls) this is the pose-only solution with ``range_sigma_rel^2 v v^T``. Without
+    ``joint``: ``s`` and ``info_s`` are 0 and ``var_s`` is ``range_sigma_rel^2``.
     """
     obs, refs, flip = match
     min_cross_angle, map_sigma, range_sigma_rel, map_sigma_ang, unobserved_var, joint, cap = (

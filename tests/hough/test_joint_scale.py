@@ -178,3 +178,23 @@ def test_the_residual_factor_divides_the_scales_information_too() -> None:
     assert np.allclose(r4, want, rtol=1e-9, atol=1e-15)
     c1, _ = disp.residual_scaled(1.0)
     assert np.allclose(c1, cov, rtol=1e-12, atol=0.0)
+
+
+def test_the_learned_scale_counts_what_the_joint_fix_took_out(office: FieldMap) -> None:
+    """Every frame 3 % too long: the joint fix takes most of it out of its points before
+    the noise step's scale fit, and the shared scale learned is still about 3 % (as with
+    the pose-only fix), not what is left of it."""
+    learned = []
+    for mode in ("marginal", "joint"):
+        cfg = HoughConfig(range_sigma_rel=0.01, range_scale=mode)
+        loc = HoughLocalizer("hough", cfg, office)
+        rng = np.random.default_rng(5)
+        for i in range(40):
+            x, y = PLACES[i % len(PLACES)]
+            true = np.array([x, y, rng.uniform(-math.pi, math.pi)])
+            pts = simulate_scan(loc.ref, true, rng, 360, 0.01, 0.0, 0.0, laser=True) * 1.03
+            loc.track(pts, true + rng.normal(0.0, [0.02, 0.02, 0.01]), PRIOR_COV, 0.0)
+        learned.append(loc.noise.rel)
+    alone, joint = learned
+    assert 0.025 < alone < 0.04
+    assert joint == pytest.approx(alone, abs=0.005)
