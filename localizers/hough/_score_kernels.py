@@ -140,16 +140,19 @@ def _clip(x0: float, y0: float, vx: float, vy: float, grid: Any) -> tuple[float,
 
 
 @_jit
-def _walk(x0: float, y0: float, vx: float, vy: float, grid: Any, step: float, wall_a: Any,
-          wall_b: Any, counts: Any, mark: Any, ray: int, behind: float) -> bool:
+def _walk(x0: float, y0: float, vx: float, vy: float, grid: Any, step: float, walls: Any,
+          tally: Any, ray: int, behind: float) -> bool:
     """The walls the ray ``(x0, y0) + t (vx, vy)``, ``0 < t < 1``, crosses: the walls of
     the cells of its samples, ``step`` metres apart, inside the grid's extent.
 
-    With ``ray < 0``, whether it crosses one (the walk stops at the first). Otherwise each
-    wall it crosses, with its end more than ``behind`` metres behind the wall's line, that
-    ``mark`` (W,) does not already name ``ray`` for is marked and counted in ``counts``
-    (W,); the result is then whether it counted one."""
+    ``walls`` is ``(wall_a, wall_b)``, (W, 2) each. With ``ray < 0``, whether the ray
+    crosses one (the walk stops at the first). Otherwise each wall it crosses, with its end
+    more than ``behind`` metres behind the wall's line, that ``mark`` (W,) does not already
+    name ``ray`` for is marked and counted in ``counts`` (W,) (``tally`` is ``(counts,
+    mark)``); the result is then whether it counted one."""
     first, items, origin, res, h, w = grid
+    wall_a, wall_b = walls
+    counts, mark = tally
     length = math.sqrt(vx * vx + vy * vy)
     if length <= 0.0:
         return False
@@ -200,7 +203,8 @@ def crossing_kernel(origins: Any, ends: Any, grid: Any, step: float, wall_a: Any
     mark = np.full(wall_a.shape[0], -1, dtype=np.int64)  # the last ray that counted it
     for r in range(origins.shape[0]):
         _walk(origins[r, 0], origins[r, 1], ends[r, 0] - origins[r, 0],
-              ends[r, 1] - origins[r, 1], grid, step, wall_a, wall_b, counts, mark, r, behind)
+              ends[r, 1] - origins[r, 1], grid, step, (wall_a, wall_b), (counts, mark), r,
+              behind)
     return counts
 
 
@@ -220,7 +224,7 @@ def score_kernel(poses: Any, fx: Any, fy: Any, tol: float, near_grid: Any, segme
     the exact test could find.
     """
     seg_a, seg_b = segments
-    wall_a, wall_b = walls_ab
+    wall_a = walls_ab[0]
     hn = fx.shape[0]
     n = fx.shape[1]
     out = np.zeros(hn)
@@ -243,8 +247,8 @@ def score_kernel(poses: Any, fx: Any, fy: Any, tol: float, near_grid: Any, segme
                 ry = py - y0
                 d = math.sqrt(rx * rx + ry * ry)
                 k = max(d - tol, 0.0) / max(d, 1e-12)
-                behind = _walk(x0, y0, rx * k, ry * k, wall_grid, step, wall_a, wall_b,
-                               unused, unused, -1, 0.0)
+                behind = _walk(x0, y0, rx * k, ry * k, wall_grid, step, walls_ab,
+                               (unused, unused), -1, 0.0)
             if near and not behind:
                 good += 1
             elif behind and not near:
