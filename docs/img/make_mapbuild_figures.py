@@ -43,7 +43,8 @@ def main() -> None:
         save_preview(res, ROOT / "docs" / "img" / f"mapbuild-{log}.png", dpi=60)
         print(f"| {log} | {res.scans_used} | {len(length)} | {int((length >= 1.0).sum())} | "
               f"{length.max():.1f} m | {100 * res.tolerance:.1f} | {100 * cov.fraction:.1f} % | "
-              f"{100 * cov.fraction_all:.1f} % | {res.seen_through} | {seconds:.0f} s |", flush=True)
+              f"{100 * cov.fraction_all:.1f} % | {res.seen_through} | {seconds:.0f} s |",
+              flush=True)
 
 
 if __name__ == "__main__":
