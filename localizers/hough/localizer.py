@@ -35,6 +35,7 @@ from fusion.types import (
     Constraint,
     FieldMap,
     FloatArray,
+    MatchEvidence,
     Pose,
     QualityValue,
     RangePointsRecord,
@@ -66,7 +67,7 @@ from localizers.hough.reports import (
     UNRANKED,
     Ranked,
     correction,
-    evidence_of,
+    count_of,
     few_points_report,
     no_lines_report,
     none_report,
@@ -349,6 +350,8 @@ class HoughLocalizer:
             ``POSE``, ``PARTIAL`` (parallel lines only) or ``NONE`` with a reason.
         """
         t0 = time.perf_counter()
+        # in the kernels' form once, for every step below (a read-only scan is copied here)
+        points = kernel_input(np.asarray(points, dtype=np.float64).reshape(-1, 2))
         rep, turned, disp = self._track_lines(points, prior, prior_cov, t, t0)
         if self.config.range_noise == "learned" and disp is not None:
             rep = self._noise_step(points, rep, disp)
@@ -402,13 +405,14 @@ class HoughLocalizer:
         the model; the next fix's shared scale error is the model's. Where the fix solved
         the frame's scale with the pose (``range_scale: joint``), the residuals are those
         of the points with that scale taken out (what the fix says they are), and the scale
-        the model learns is the fix's times the one fitted to those residuals."""
+        the model learns is the fix's times the one fitted to those residuals. ``points``
+        are (N, 2) ``float64``, as :meth:`track` makes them."""
         assert rep.pose is not None
         c = self.config
         noise = self.range_noise
         s_fix = disp.scale_fit.estimate
         if s_fix != 0.0:
-            points = np.asarray(points, dtype=np.float64) / (1.0 + s_fix)
+            points = points / (1.0 + s_fix)
         res = self._residuals(points, rep.pose.to_array())
         if len(res.d) < NOISE_MIN_PAIRS:
             return rep
@@ -437,13 +441,13 @@ class HoughLocalizer:
         self, points: FloatArray, prior: FloatArray, prior_cov: FloatArray, t: float,
         t0: float,
     ) -> LineFix:
-        """:meth:`track`'s line match, without the refinement: one compiled call from the
-        range points on (:func:`~localizers.hough.tracking.track_scan`), then, with the
+        """:meth:`track`'s line match, without the refinement (``points`` as
+        :func:`~localizers.hough._kernel_args.kernel_input` gives them): one compiled call
+        from the range points on (:func:`~localizers.hough.tracking.track_scan`), then, with the
         heading vote, the passes from each turned prior."""
         c = self.config
         x0 = np.asarray(prior, dtype=np.float64)
         p0 = np.asarray(prior_cov, dtype=np.float64)
-        points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
         # math.isfinite over Python floats: the kernel is given a finite prior only
         prior_xyt = x0.ravel().tolist()
         quality: dict[str, QualityValue]
@@ -470,13 +474,13 @@ class HoughLocalizer:
         return LineFix(self._finish(disp, counts, prior_xyt, t, t0, quality), turned, disp)
 
     def _residuals(self, points: FloatArray, pose: FloatArray) -> Residuals:
-        """The residuals of ``points`` (``base`` frame, every k-th of at most
+        """The residuals of ``points`` (``base`` frame, (N, 2) ``float64``, every k-th of at most
         :data:`NOISE_POINTS`, those within ``max_range_m``) at ``pose`` (``field`` frame)
         and the upper median of their squares over the model's variance
         (:func:`~localizers.hough._point_kernels.residual_kernel`)."""
         from localizers.hough._point_kernels import residual_kernel  # numba: on first use
 
-        pts = kernel_input(np.asarray(points, dtype=np.float64).reshape(-1, 2))
+        pts = kernel_input(points)
         noise = self.range_noise
         d, ranges, n, q, med = residual_kernel(
             self._residual_field(), pts, kernel_input(pose), self.config.max_range_m,
@@ -727,17 +731,14 @@ class HoughLocalizer:
         full = disp.full
         reason = ranked.reason
         quality.update(correction(pose_xyt, prior_xyt))
-        quality.update(
-            {
-                "matched": counts[0],
-                "inliers": counts[1],
-                "residual_m": disp.residual_rms,
-                "ambiguous": ranked.ambiguous,
-                "observable": "x,y,theta" if full else "normal,theta",
-                "normal_x": nx,
-                "normal_y": ny,
-            }
-        )
+        matched, inliers = counts
+        quality["matched"] = matched
+        quality["inliers"] = inliers
+        quality["residual_m"] = disp.residual_rms
+        quality["ambiguous"] = ranked.ambiguous
+        quality["observable"] = "x,y,theta" if full else "normal,theta"
+        quality["normal_x"] = nx
+        quality["normal_y"] = ny
         constraint = Constraint(disp.H, disp.z, disp.R,
                                 _ANGULAR_FULL if full else _ANGULAR_PARTIAL)
         if not full and not reason:
@@ -756,7 +757,9 @@ class HoughLocalizer:
             quality=quality,
             reason=reason,
             candidates=ranked.candidates,
-            evidence=evidence_of(quality),
+            # evidence_of(quality), from the counts at hand (plain ints here)
+            evidence=MatchEvidence(count_of(quality, "points"), count_of(quality, "lines"),
+                                   matched, inliers),
         )
 
     def search(

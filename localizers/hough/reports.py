@@ -22,6 +22,7 @@ __all__ = [
     "UNRANKED",
     "Ranked",
     "correction",
+    "count_of",
     "evidence_of",
     "few_points_report",
     "no_lines_report",
@@ -55,14 +56,17 @@ QUALITY: Mapping[str, type] = MappingProxyType(
 module docstring). ``time_ms`` is the wall time taken and must not drive decisions."""
 
 
+def count_of(quality: Mapping[str, QualityValue], key: str) -> int:
+    """The count ``quality[key]`` (0 where it is missing or not an ``int``)."""
+    v = quality.get(key, 0)
+    return v if isinstance(v, int) and not isinstance(v, bool) else 0
+
+
 def evidence_of(quality: Mapping[str, QualityValue]) -> MatchEvidence:
     """The typed counts of a report's ``quality`` figures (``points``, ``lines``,
     ``matched``, ``inliers``; 0 where a step was not reached)."""
-    def count(key: str) -> int:
-        v = quality.get(key, 0)
-        return v if isinstance(v, int) and not isinstance(v, bool) else 0
-
-    return MatchEvidence(count("points"), count("lines"), count("matched"), count("inliers"))
+    return MatchEvidence(count_of(quality, "points"), count_of(quality, "lines"),
+                         count_of(quality, "matched"), count_of(quality, "inliers"))
 
 
 def none_report(name: str, t: float, reason: str, quality: dict[str, QualityValue]) -> Report:

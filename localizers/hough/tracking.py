@@ -534,11 +534,21 @@ def solve_displacement(
 @dataclass(frozen=True, slots=True)
 class PassParams:
     """The parameters of tracking's two matching passes (:func:`track_lines`): the
-    coarse gate at the prior, the fine one at its result, and the displacement's."""
+    coarse gate at the prior, the fine one at its result, and the displacement's.
+
+    ``kernel_args`` holds them as the compiled passes take them (``((coarse, fine),
+    solve)``), built once: the parts are frozen, and every scan passes them on."""
 
     coarse: MatchGate
     fine: MatchGate
     solve: SolveParams
+    kernel_args: tuple[tuple[Gate, Gate], SolveArgs] = field(
+        init=False, repr=False, compare=False
+    )
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "kernel_args",
+                           ((self.coarse.args(), self.fine.args()), self.solve.args()))
 
 
 class Passes(NamedTuple):
@@ -594,12 +604,21 @@ class TrackingSetup:
     vis_args: tuple[FloatArray | NDArray[np.int64] | int | float, ...] = field(
         init=False, repr=False
     )
+    line_args: tuple[NDArray[np.int64], FloatArray, float] = field(init=False, repr=False)
+    hough_args: tuple[FloatArray, FloatArray, float, float] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         from localizers.hough.refmap import visible_arrays
 
         object.__setattr__(self, "map_args", kernel_arrays(self.ref))
         object.__setattr__(self, "vis_args", (*visible_arrays(self.ref), float(self.max_range)))
+        # the line kernel's parameters and the transform's tables, as every scan passes
+        # them (the setup's parts are not changed after it is made)
+        tr = self.transform
+        iprm, fprm = tr.packed_params(self.line_params)
+        object.__setattr__(self, "line_args", (iprm, fprm, 2.0 * self.line_sigma**2))
+        object.__setattr__(self, "hough_args",
+                           (tr.cos_over_d, tr.sin_over_d, tr.d_theta, tr.d_rho))
 
 
 def _passes(out: KernelPasses) -> Passes:
@@ -611,10 +630,6 @@ def _passes(out: KernelPasses) -> Passes:
 
 def _prior(setup: TrackingSetup, x0: FloatArray, p0: FloatArray) -> tuple[FloatArray, ...]:
     return (kernel_input(x0), kernel_input(p0), setup.gate_floor)
-
-
-def _pass_args(params: PassParams) -> tuple[tuple[Gate, Gate], SolveArgs]:
-    return (params.coarse.args(), params.fine.args()), params.solve.args()
 
 
 def track_lines(
@@ -635,7 +650,7 @@ def track_lines(
     the segments in sight from the prior."""
     from localizers.hough import _track_kernels as tk  # numba: loaded on first use only
 
-    gates, solve = _pass_args(params)
+    gates, solve = params.kernel_args
     out = tk.track_kernel(setup.map_args, kernel_lines(lines), kernel_input(points),
                           _prior(setup, *prior), np.asarray(visible, dtype=bool), gates, solve)
     return _passes(out)
@@ -656,16 +671,13 @@ def track_scan(
     from localizers.hough._kernels import LINES_SCRATCH
 
     tr = setup.transform
-    iprm, fprm = tr.packed_params(setup.line_params)  # cached by the transform
-    line_args = (iprm, fprm, 2.0 * setup.line_sigma**2)
-    hough = (tr.cos_over_d, tr.sin_over_d, tr.d_theta, tr.d_rho)
     pts = kernel_input(points)
     c_prior = _prior(setup, *prior)
-    gates, solve = _pass_args(params)
+    gates, solve = params.kernel_args
     n = len(pts)
     while True:
-        out = tk.tracking_kernel(pts, hough, tr.scratch(1, n), line_args, setup.vis_args,
-                                 setup.map_args, c_prior, gates, solve)
+        out = tk.tracking_kernel(pts, setup.hough_args, tr.scratch(1, n), setup.line_args,
+                                 setup.vis_args, setup.map_args, c_prior, gates, solve)
         if out[1] != LINES_SCRATCH:
             break
         tr.scratch(out[2], n)  # grow the buffer for this k_rho, then vote again
