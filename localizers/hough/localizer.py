@@ -221,12 +221,12 @@ class HoughLocalizer:
         ))
         self._range_rel = -1.0
         self._full_fixes = 0  # full fixes since the reset (one in NOISE_LEARN_EVERY learns)
+        self._match_gates = self._gates()
         self._pass_params = self._passes_at(c.range_sigma_rel)
         self._set_range_rel(c.range_sigma_rel)
 
-    def _passes_at(self, rel: float) -> PassParams:
-        """Tracking's pass parameters with the shared scale error ``rel`` of a scan's
-        ranges."""
+    def _gates(self) -> tuple[MatchGate, MatchGate]:
+        """Tracking's coarse and fine gates (they do not change with the learned noise)."""
         c = self.config
         common = {
             "gate_chi2": c.gate_chi2,
@@ -234,10 +234,18 @@ class HoughLocalizer:
             "map_sigma_ang": math.radians(c.map_sigma_deg),
             "max_angle_diff": math.radians(c.max_angle_diff_deg),
         }
-        return PassParams(
+        return (
             MatchGate(extent_margin=c.extent_margin_m, min_on_extent=c.min_on_extent, **common),
             MatchGate(extent_margin=c.extent_margin_fine_m, min_on_extent=c.min_on_extent_fine,
                       **common),
+        )
+
+    def _passes_at(self, rel: float) -> PassParams:
+        """Tracking's pass parameters with the shared scale error ``rel`` of a scan's
+        ranges."""
+        c = self.config
+        return PassParams(
+            *self._match_gates,
             SolveParams(math.radians(c.min_cross_angle_deg), c.map_sigma_m, rel,
                         math.radians(c.map_sigma_deg), c.range_scale == "joint",
                         c.range_scale_info_cap),
@@ -478,11 +486,11 @@ class HoughLocalizer:
         :data:`NOISE_POINTS`, those within ``max_range_m``) at ``pose`` (``field`` frame)
         and the upper median of their squares over the model's variance
         (:func:`~localizers.hough._point_kernels.residual_kernel`)."""
-        from localizers.hough._point_kernels import residual_kernel  # numba: on first use
+        import localizers.hough._point_kernels as pk  # numba: on first use
 
         pts = kernel_input(points)
         noise = self.range_noise
-        d, ranges, n, q, med = residual_kernel(
+        d, ranges, n, q, med = pk.residual_kernel(
             self._residual_field(), pts, kernel_input(pose), self.config.max_range_m,
             max(1, -(-len(pts) // NOISE_POINTS)), (noise.constant_m, noise.growth),
         )
@@ -896,7 +904,9 @@ def _learn(noise: RangeNoise, res: Residuals, s_fix: float = 0.0) -> None:
     d, n, q = res.d, res.normal, res.offset
     noise.observe(res.ranges, d)
     # d(residual)/d(x, y, theta) and d(residual)/d(scale of every range)
-    jac = np.stack([n[:, 0], n[:, 1], n[:, 1] * q[:, 0] - n[:, 0] * q[:, 1]], axis=1)
+    jac = np.empty((len(d), 3))
+    jac[:, :2] = n
+    np.subtract(n[:, 1] * q[:, 0], n[:, 0] * q[:, 1], out=jac[:, 2])
     fit = frame_scale(jac, np.einsum("nk,nk->n", n, q), d, noise.params.floor_m)
     if fit is not None:
         s, var_s = fit

@@ -413,12 +413,13 @@ class Displacement:
         grows towards its prior's and the scale's part with it.
         """
         hs = self.H @ self.scale
-        d_r = (factor - 1.0) * (self.R - np.outer(hs, hs))
+        hh = hs[:, None] * hs  # the outer product, without np.outer's Python wrapper
+        d_r = (factor - 1.0) * (self.R - hh)
         fit = self.scale_fit
         if fit.info > 0.0 and fit.variance > 0.0 and factor > 0.0:
             prior_info = max(1.0 / fit.variance - fit.info, 0.0)
             grown = 1.0 / (prior_info + fit.info / factor) / fit.variance
-            d_r = d_r + (grown - 1.0) * np.outer(hs, hs)
+            d_r = d_r + (grown - 1.0) * hh
         return self.cov + self.H.T @ d_r @ self.H, self.R + d_r
 
 
@@ -667,8 +668,10 @@ def track_scan(
 
     ``points`` (N, 2) is all of the scan, ``base`` frame; ``prior`` the pose (3,) and its
     covariance (3, 3), ``field`` frame, finite."""
-    from localizers.hough import _track_kernels as tk  # numba: loaded on first use only
-    from localizers.hough._kernels import LINES_SCRATCH
+    # numba: loaded on first use only (``import a.b as m``: the import system's quickest
+    # form for a module already loaded)
+    import localizers.hough._kernels as hk
+    import localizers.hough._track_kernels as tk
 
     tr = setup.transform
     pts = kernel_input(points)
@@ -678,7 +681,7 @@ def track_scan(
     while True:
         out = tk.tracking_kernel(pts, setup.hough_args, tr.scratch(1, n), setup.line_args,
                                  setup.vis_args, setup.map_args, c_prior, gates, solve)
-        if out[1] != LINES_SCRATCH:
+        if out[1] != hk.LINES_SCRATCH:
             break
         tr.scratch(out[2], n)  # grow the buffer for this k_rho, then vote again
     # (never LINES_NOT_FINITE: a point that is not finite is not in range)
