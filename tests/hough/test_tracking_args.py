@@ -12,6 +12,7 @@ import numpy as np
 from fusion.sim.hough_scans import simulate_scan
 from fusion.types import FieldMap, ReportStatus
 from localizers.hough import HoughConfig, HoughLocalizer
+from localizers.hough.reports import evidence_of
 from localizers.hough.tracking import MatchGate, PassParams, SolveParams
 
 PRIOR_COV = np.diag([0.05**2, 0.05**2, math.radians(2.0) ** 2])
@@ -75,6 +76,7 @@ def test_a_read_only_scan_tracks_as_its_writable_copy(office_map: FieldMap) -> N
         assert ra.pose == rb.pose
         np.testing.assert_array_equal(ra.cov, rb.cov)
         assert ra.evidence == rb.evidence
+        assert ra.evidence == evidence_of(ra.quality)  # the counts the rules read
         # neither scan is changed: the caller's arrays are read, never written
         np.testing.assert_array_equal(pts, before)
         np.testing.assert_array_equal(frozen, before)
