@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import math
 from typing import Annotated, Literal
 
 from pydantic import Field
 
 from localizers.base import LocalizerConfig
+from localizers.hough.global_search import GlobalParams, PairParams
 
 __all__ = ["HoughConfig"]
 
@@ -162,3 +164,27 @@ class HoughConfig(LocalizerConfig):
     global_sweep_far_lines: bool = True
     min_score: float = Field(default=0.3, ge=0.0, le=1.0)
     ambiguity_ratio: float = Field(default=0.9, gt=0.0, le=1.0)
+
+    def global_params(self, sweep_dirs: int | None = None) -> GlobalParams:
+        """The :class:`~localizers.hough.global_search.GlobalParams` of these settings, with
+        ``sweep_dirs`` in place of ``global_sweep_dirs`` when given (the localizer turns the
+        sweep off on maps of more than ``global_sweep_max_segments`` segments)."""
+        return GlobalParams(
+            max_range=self.max_range_m,
+            coarse_points=self.global_coarse_points,
+            coarse_tol=self.global_coarse_tol_m,
+            score_tol=self.global_score_tol_m,
+            refine=self.global_refine,
+            pairs=PairParams(self.global_max_lines, math.radians(self.global_angle_tol_deg)),
+            min_cross_angle=math.radians(self.min_cross_angle_deg),
+            gate_chi2=self.gate_chi2,
+            min_on_extent=self.min_on_extent,
+            map_sigma=self.map_sigma_m,
+            sweep_dirs=self.global_sweep_dirs if sweep_dirs is None else sweep_dirs,
+            sweep_peaks=self.global_sweep_peaks,
+            shortlist_size=self.global_shortlist,
+            swap_candidates=self.global_swap_candidates,
+            along_search=self.global_along_search,
+            along_tol=self.global_along_tol_m,
+            sweep_far_lines=self.global_sweep_far_lines,
+        )

@@ -442,31 +442,34 @@ def distinct_pose(poses: list[FloatArray], p: FloatArray, min_dist: float = CAND
 
 @dataclass(frozen=True, slots=True)
 class GlobalParams:
-    """The parameters of :func:`global_candidates` (see there; metres and radians).
+    """The parameters of :func:`global_candidates` (see there; metres and radians), built
+    from the localizer's settings by :meth:`HoughConfig.global_params
+    <localizers.hough.config.HoughConfig.global_params>`, where their defaults are.
 
     ``max_range`` is the sensor's range for the refinement's visibility; ``map_sigma`` as
     in :class:`~localizers.hough.tracking.MatchGate`; ``gate_chi2`` and ``min_on_extent``
-    gate the refinement's matching, ``min_cross_angle`` its displacement."""
+    gate the refinement's matching, ``min_cross_angle`` its displacement. ``medium_points``
+    and ``medium_tol`` (the shortlist's second scoring) have no setting of their own."""
 
     max_range: float
-    coarse_points: int = 60
-    coarse_tol: float = 0.15
-    score_tol: float = 0.06
-    refine: int = 12
-    pairs: PairParams = PairParams()
-    min_cross_angle: float = math.radians(15)
-    gate_chi2: float = 13.8
-    min_on_extent: float = 0.5
-    map_sigma: float = 0.0
-    sweep_dirs: int = 2
-    sweep_peaks: int = 8
-    shortlist_size: int = 32
+    coarse_points: int
+    coarse_tol: float
+    score_tol: float
+    refine: int
+    pairs: PairParams
+    min_cross_angle: float
+    gate_chi2: float
+    min_on_extent: float
+    map_sigma: float
+    sweep_dirs: int
+    sweep_peaks: int
+    shortlist_size: int
+    swap_candidates: int
+    along_search: int
+    along_tol: float
+    sweep_far_lines: bool
     medium_points: int = 90
     medium_tol: float = 0.12
-    swap_candidates: int = 0
-    along_search: int = 3
-    along_tol: float = 0.05
-    sweep_far_lines: bool = True
 
 
 def global_candidates(

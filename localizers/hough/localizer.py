@@ -48,7 +48,6 @@ from localizers.hough._kernel_args import kernel_input
 from localizers.hough.config import HoughConfig
 from localizers.hough.global_search import (
     Candidate,
-    GlobalParams,
     PairParams,
     distinct_pose,
     global_candidates,
@@ -832,25 +831,7 @@ class HoughLocalizer:
                 quality,
             )
 
-        params = GlobalParams(
-            max_range=c.max_range_m,
-            coarse_points=c.global_coarse_points,
-            coarse_tol=c.global_coarse_tol_m,
-            score_tol=c.global_score_tol_m,
-            refine=c.global_refine,
-            pairs=PairParams(c.global_max_lines, math.radians(c.global_angle_tol_deg)),
-            min_cross_angle=math.radians(c.min_cross_angle_deg),
-            gate_chi2=c.gate_chi2,
-            min_on_extent=c.min_on_extent,
-            map_sigma=c.map_sigma_m,
-            sweep_dirs=sweep_dirs,
-            sweep_peaks=c.global_sweep_peaks,
-            shortlist_size=c.global_shortlist,
-            swap_candidates=c.global_swap_candidates,
-            along_search=c.global_along_search,
-            along_tol=c.global_along_tol_m,
-            sweep_far_lines=c.global_sweep_far_lines,
-        )
+        params = c.global_params(sweep_dirs)
 
         def candidates(prior: tuple[float, float] | None) -> list[Candidate]:
             return global_candidates(self.ref, lines, points, params, self._near_grid(), prior)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -21,7 +22,6 @@ from localizers.hough.along import (
     search_along,
 )
 from localizers.hough.global_search import (
-    GlobalParams,
     SweepParams,
     global_candidates,
     heading_hypotheses,
@@ -108,7 +108,7 @@ def test_office_scans_whose_cross_walls_are_hidden(office_map: FieldMap) -> None
         true = np.array([rng.uniform(1.0, 4.5), rng.uniform(0.8, 3.5), rng.uniform(-3, 3)])
         pts = simulate_scan(loc.ref, true, rng, 360, 0.02, 0.2, 0.3, laser=True)
         lines = loc.lines(loc.usable(pts))
-        cands = global_candidates(loc.ref, lines, loc.usable(pts), GlobalParams(10.0))
+        cands = global_candidates(loc.ref, lines, loc.usable(pts), loc.config.global_params())
         if cands:
             p = cands[0].pose
             good += bool(
@@ -346,7 +346,8 @@ def test_the_far_parallel_line_is_swept_when_the_strongest_is_an_occluder() -> N
     assert rep.pose is not None, rep.reason
     assert math.hypot(rep.pose.x - TRUE[0], rep.pose.y - TRUE[1]) < 0.05
     cands = global_candidates(
-        loc.ref, lines, pts, GlobalParams(10.0, sweep_dirs=2, sweep_far_lines=False)
+        loc.ref, lines, pts,
+        dataclasses.replace(loc.config.global_params(2), sweep_far_lines=False)
     )
     assert all(math.hypot(c.pose[0] - TRUE[0], c.pose[1] - TRUE[1]) > 0.3 for c in cands)
 
