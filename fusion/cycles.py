@@ -54,7 +54,6 @@ from fusion.types import (
     OdometryRecord,
     RangePointsRecord,
     Record,
-    trusted_cycle,
 )
 
 __all__ = ["CycleBuilder", "CycleCounts"]
@@ -262,7 +261,6 @@ class CycleBuilder:
             self._late = []
         self._last_t = t
         counts = self.counts
-        # every record was taken typed, with a finite t (push() checks, add() is told)
-        cycle = trusted_cycle(t, odo, tuple(taken), tuple(late), counts.cycles)
+        cycle = Cycle(t, odo, tuple(taken), tuple(late), counts.cycles)
         counts.cycles += 1
         return cycle

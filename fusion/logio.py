@@ -313,7 +313,7 @@ class RecordReader(Closing, Iterator[Record]):
                         self._bad(lineno, json_problem(raw, err))
                         continue
                 try:
-                    rec = parse_record(d, lineno, raw, finite=True)
+                    rec = parse_record(d, lineno, raw)
                 except LineError as bad:
                     self._bad(lineno, bad)
                     continue

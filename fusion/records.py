@@ -39,7 +39,6 @@ from fusion.types import (
     RangePointsRecord,
     Record,
     as_covariance,
-    trusted_range_points,
 )
 
 __all__ = [
@@ -269,14 +268,12 @@ def _p_compass(d: dict[str, Any], t: float, line: int) -> Record:
 
 
 def _p_range_points(d: dict[str, Any], t: float, line: int,
-                    raw: bytes | str | None = None, finite: bool = False) -> Record:
+                    raw: bytes | str | None = None) -> Record:
     # every true has a "u", every false an "f" (one memchr each, no substring search)
     no_bools = raw is not None and (
         b"u" not in raw and b"f" not in raw if isinstance(raw, bytes)
         else "u" not in raw and "f" not in raw)
     pts = _points(required(d, "points", "range_points"), "range_points.points", no_bools)
-    if finite:  # the points are the line's numbers, finite as orjson parses them
-        return trusted_range_points(t, pts, line)
     return RangePointsRecord(t, pts, line)
 
 
@@ -373,7 +370,7 @@ def json_problem(raw: bytes | str, err: orjson.JSONDecodeError) -> LineError:
 
 
 def parse_record(
-    d: Any, line: int = 0, raw: bytes | str | None = None, *, finite: bool = False
+    d: Any, line: int = 0, raw: bytes | str | None = None
 ) -> Record | SyncRecord | str:
     """One JSON value (as orjson or json parsed it) as a typed record.
 
@@ -386,10 +383,6 @@ def parse_record(
         1-based line in the log, stored in the record (0 for none).
     raw : bytes or str, optional
         The line's text: lets range points skip a type test (see :func:`_points`).
-    finite : bool
-        Every number in ``d`` is known to be finite (orjson parsed it: it refuses NaN,
-        infinities and numbers that overflow): the range points are not tested again.
-        False for values from anywhere else (a dict built in Python may hold NaN).
 
     Returns
     -------
@@ -417,7 +410,7 @@ def parse_record(
     if type(t) is not float and type(t) is not int:
         raise LineError(f"{typ}.t", f"expected a number, got {kind_of(t)}")
     if typ == "range_points":
-        return _p_range_points(d, float(t), line, raw, finite)
+        return _p_range_points(d, float(t), line, raw)
     if typ == "sync":
         return SyncRecord(float(t), line)
     parser = _PARSERS.get(typ)

@@ -56,9 +56,6 @@ __all__ = [
     "finite_array",
     "finite_state",
     "read_only",
-    "trusted_cycle",
-    "trusted_pose",
-    "trusted_range_points",
 ]
 
 FloatArray: TypeAlias = NDArray[np.float64]
@@ -124,30 +121,6 @@ class Pose:
     def is_finite(self) -> bool:
         """True when all three components are finite (always, as the constructor checks)."""
         return math.isfinite(self.x) and math.isfinite(self.y) and math.isfinite(self.theta)
-
-
-# The trusted constructors below build a frozen dataclass of values the caller has already
-# checked (or that are valid by construction) without the constructor's checks: the
-# per-cycle paths build a few of these from a filter's state or a parsed log line every
-# cycle, and each check there would test what is known. User code and outside input go
-# through the constructors.
-
-_new = object.__new__
-_set = object.__setattr__
-
-
-def trusted_pose(x: float, y: float, theta: float) -> Pose:
-    """``Pose(x, y, theta)`` of finite floats, without the finiteness checks (``theta`` is
-    wrapped as the constructor wraps it).
-
-    For values finite by construction: a filter's state (the engine keeps it finite), a
-    log's numbers (orjson parses only finite ones). Anything else: :class:`Pose`.
-    """
-    pose = _new(Pose)
-    _set(pose, "x", x)
-    _set(pose, "y", y)
-    _set(pose, "theta", wrap_angle(theta))
-    return pose
 
 
 def finite_array(a: NDArray[Any]) -> bool:
@@ -620,32 +593,6 @@ class Cycle:
             for r in recs:
                 if type(r) not in _RECORD_TYPES:
                     raise TypeError(f"Cycle.{name}: not a log record ({type(r).__name__})")
-
-
-def trusted_range_points(t: float, points: FloatArray, line: int = 0) -> RangePointsRecord:
-    """``RangePointsRecord(t, points, line)`` without the finiteness checks, for a parser
-    whose numbers are finite by construction (:mod:`fusion.records`: orjson refuses NaN
-    and infinities). See :func:`trusted_pose`."""
-    rec = _new(RangePointsRecord)
-    _set(rec, "t", t)
-    _set(rec, "points", points)
-    _set(rec, "line", line)
-    _set(rec, "type", "range_points")
-    return rec
-
-
-def trusted_cycle(t: float, odometry: OdometryRecord, records: tuple[Record, ...],
-                  late: tuple[Record, ...], index: int) -> Cycle:
-    """``Cycle(t, odometry, records, late, index)`` without the checks, for a builder that
-    took only typed records of finite times (:class:`fusion.cycles.CycleBuilder`). See
-    :func:`trusted_pose`."""
-    cycle = _new(Cycle)
-    _set(cycle, "t", t)
-    _set(cycle, "odometry", odometry)
-    _set(cycle, "records", records)
-    _set(cycle, "late", late)
-    _set(cycle, "index", index)
-    return cycle
 
 
 # --------------------------------------------------------------------------- reports

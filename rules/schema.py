@@ -315,50 +315,18 @@ def namespace_from_reports(
     """
     out: dict[str, Value] = dict(context)
     for rep in reports:
-        names = _source_names(rep.source)
-        out[names["valid"]] = rep.valid
-        quality = rep.quality
-        out.update(zip(map(names.__getitem__, quality), quality.values(), strict=True))
+        src = rep.source
+        out[f"{src}.valid"] = rep.valid
+        for k, v in rep.quality.items():
+            out[f"{src}.{k}"] = v
         if rep.explained is not None:
-            out[names["explained"]] = rep.explained
+            out[f"{src}.explained"] = rep.explained
     out.update(engine)
     if maybe_nan(list(out.values())):
         for k, v in out.items():
             if isinstance(v, float) and math.isnan(v):
                 out[k] = None
     return out
-
-
-class _Names(dict[str, str]):
-    """``figure -> "<source>.<figure>"`` for one source, each name joined on first use."""
-
-    __slots__ = ("prefix",)
-
-    def __init__(self, source: str) -> None:
-        super().__init__()
-        self.prefix = source + "."
-
-    def __missing__(self, figure: str) -> str:
-        name = self[figure] = self.prefix + figure
-        return name
-
-
-_NAMES: dict[str, _Names] = {}
-"""The dotted names of each source seen: a namespace is built every cycle from the same
-few localizers' same figures, so each name is joined once, not every cycle."""
-
-_NAMES_MAX = 1024
-"""Sources kept in :data:`_NAMES` (localizer names: a handful; the bound is for callers
-that make up new ones)."""
-
-
-def _source_names(source: str) -> _Names:
-    names = _NAMES.get(source)
-    if names is None:
-        if len(_NAMES) >= _NAMES_MAX:
-            _NAMES.clear()
-        names = _NAMES[source] = _Names(source)
-    return names
 
 
 def maybe_nan(values: list[Value]) -> bool:

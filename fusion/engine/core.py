@@ -66,7 +66,6 @@ from fusion.types import (
     ReportStatus,
     finite_array,
     finite_state,
-    trusted_pose,
 )
 from fusion.warmup import VARIANTS as WARMUP_VARIANTS
 from fusion.warmup import warmup_cycles
@@ -269,7 +268,7 @@ class Engine:
     @property
     def pose(self) -> Pose:
         """The current estimate's pose (``field`` frame)."""
-        return _pose_of(self.ekf.mean)
+        return Pose.from_array(self.ekf.mean)
 
     @property
     def cov(self) -> FloatArray:
@@ -343,7 +342,7 @@ class Engine:
         # stays global even after a hypothesis was confirmed
         match_mode: MatchMode = ("track" if (self.known and not self.lost
                                              and not self.rules_active) else "global")
-        prior = Estimate(now, _pose_of(prior_mean), prior_cov, self.mode)
+        prior = Estimate(now, Pose.from_array(prior_mean), prior_cov, self.mode)
         self._remember_scans(cycle, now)
         reports = self._run_localizers(cycle, prior, match_mode)
         info.reports = reports
@@ -388,7 +387,7 @@ class Engine:
             # entering active (the rules' word, or lost): this cycle's data were matched
             # around a prior no longer trusted; match them again, globally, at once
             # rather than a cycle later (a long one in a sparse log)
-            again = Estimate(now, _pose_of(self.ekf.mean), self.ekf.cov, self.mode)
+            again = Estimate(now, Pose.from_array(self.ekf.mean), self.ekf.cov, self.mode)
             rerun = clock()
             reports = self._run_localizers(cycle, again, "global")
             info.reports = reports
@@ -437,9 +436,6 @@ class Engine:
             mean, cov = prior_mean, prior_cov
         if self.held is not None or strategy is Mode.HOLD:
             mean, cov = self._shown(mean, cov, prior_mean, strategy, decision, dt, info)
-            pose = Pose.from_array(mean)  # the estimate shown: the engine's minus a correction
-        else:
-            pose = _pose_of(mean)
         extra: dict[str, object] = {}
         if strategy is Mode.ACTIVE and (not self.known or self.lost):
             extra["request"] = LOOK_AROUND
@@ -457,7 +453,7 @@ class Engine:
         )
         return Estimate(
             t=cycle.t,
-            pose=pose,
+            pose=Pose.from_array(mean),
             cov=cov,
             mode=self.mode,
             applied=tuple(info.applied),
@@ -628,7 +624,7 @@ class Engine:
             if rep.explained >= o.challenge_below * value or not decision.considers(name):
                 self.challengers.pop(name, None)
                 continue
-            prior = Estimate(t, _pose_of(self.ekf.mean), self.ekf.cov, self.mode)
+            prior = Estimate(t, Pose.from_array(self.ekf.mean), self.ekf.cov, self.mode)
             begin = time.perf_counter()
             glob = self.localizers[name].update(
                 LocalizerInput(cycle, prior, "global", self.track.motion_to_now))
@@ -956,13 +952,6 @@ class Engine:
             # dead-reckoned estimate is kept until a hypothesis is confirmed
             self.ekf.reset(best.pose, UNKNOWN_COV)
 
-
-
-def _pose_of(mean: FloatArray) -> Pose:
-    """The filter's mean as a :class:`Pose`. The engine keeps its state finite (every step
-    checks it, and restores the last finite state), so it needs no checks."""
-    x, y, theta = mean.tolist()
-    return trusted_pose(x, y, theta)
 
 
 class _Exclusive:

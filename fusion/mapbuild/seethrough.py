@@ -5,16 +5,15 @@ standing in a hall, a door left open, a cart moved between two visits: each gath
 enough hits in some scans to become a segment, and every other scan's beams then pass
 through it. In the map such a segment is a wall where there is none. Tracking barely
 notices, but the global search's score (:func:`localizers.hough.scoring.score_poses`)
-takes a point whose beam crosses a wall as seen through it, and at the right pose most of
-a scan then counts against the pose: on the Acapulco convention-centre log, 80-90 % of
-the points at the corrected poses, so the global search found nothing better than 30 %
-for 30 s after a 2-m shift.
+takes a point whose beam crosses a wall as seen through it, and at the right pose much of
+a scan then counts against the pose (docs/real-data.md, "Walls the scans see through",
+has the measurements).
 
 The test is the one occupancy mapping makes per cell, made per segment: the fraction of
 the beams that reach a segment and end on it (``hits``, points within the extraction's
 tolerance of it) rather than pass through (``passes``: beams that cross it and end more
-than ``margin_m`` behind its line). A static wall is passed through by no beam, up to grazing
-beams near its ends (left out by ``end_margin_m``); a transient obstacle by every beam of
+than ``margin_m`` behind its line). A static wall is passed through by no beam, up to
+grazing beams near its ends (left out by ``end_margin_m``); a transient obstacle by every beam of
 the scans it was absent from. Segments with ``hits / (hits + passes)`` below
 ``min_hit_fraction`` are marked ``see_through``: their points are still matched (the
 obstacle was there for some scans, and its hits count in the map's coverage), but they are

@@ -35,7 +35,6 @@ from fusion.types import (
     Constraint,
     FieldMap,
     FloatArray,
-    MatchEvidence,
     Pose,
     QualityValue,
     RangePointsRecord,
@@ -66,7 +65,7 @@ from localizers.hough.reports import (
     UNRANKED,
     Ranked,
     correction,
-    count_of,
+    evidence_of,
     few_points_report,
     no_lines_report,
     none_report,
@@ -764,9 +763,7 @@ class HoughLocalizer:
             quality=quality,
             reason=reason,
             candidates=ranked.candidates,
-            # evidence_of(quality), from the counts at hand (plain ints here)
-            evidence=MatchEvidence(count_of(quality, "points"), count_of(quality, "lines"),
-                                   matched, inliers),
+            evidence=evidence_of(quality),
         )
 
     def search(

@@ -43,7 +43,6 @@ from fusion.types import (
     RangePointsRecord,
     Report,
     ReportStatus,
-    trusted_pose,
 )
 from localizers.base import LocalizerInput
 from localizers.landmarks import Association, LandmarksConfig, associate
@@ -879,41 +878,27 @@ def test_robot_localizer_invalid_bodies_report_the_wrapped_messages(
     assert [str(p) for p in got.value.problems] == [f"robot.yaml:2:3: {m}" for m in messages]
 
 
-# --------------------------------------------------------------------------- trusted values
+# --------------------------------------------------------------------------- checked values
 
 
-finite = st.floats(allow_nan=False, allow_infinity=False)
-
-
-@settings(max_examples=200, deadline=None)
-@given(finite, finite, st.floats(-1e6, 1e6))
-def test_trusted_pose_is_the_checked_one(x: float, y: float, theta: float) -> None:
-    """The same pose as the constructor, its heading wrapped the same way (bit for bit)."""
-    got, want = trusted_pose(x, y, theta), Pose(x, y, theta)
-    assert got == want
-    assert hash(got) == hash(want)
-    assert math.copysign(1.0, got.theta) == math.copysign(1.0, want.theta)
-
-
-def test_range_points_of_a_dict_are_still_checked() -> None:
-    """Only numbers orjson parsed are trusted: a dict built in Python may hold NaN, and the
-    cycle builder refuses it as the constructor does."""
+def test_range_points_of_a_dict_are_checked() -> None:
+    """A dict built in Python may hold NaN: the cycle builder and the parser refuse it as
+    the constructor does."""
     for bad in (math.nan, math.inf):
         builder = CycleBuilder()
         with pytest.raises(ValueError, match=r"RangePointsRecord\.points: not finite"):
             builder.push({"t": 0.5, "type": "range_points", "points": [[bad, 1.0]]})
         with pytest.raises(ValueError, match=r"RangePointsRecord\.points: not finite"):
             parse_record({"t": 0.5, "type": "range_points", "points": [[1.0, bad]]})
-    rec = parse_record({"t": 0.5, "type": "range_points", "points": [[2.0, 1.0]]},
-                       finite=True)
+    rec = parse_record({"t": 0.5, "type": "range_points", "points": [[2.0, 1.0]]})
     assert isinstance(rec, RangePointsRecord)
     assert (rec.t, rec.points.tolist(), rec.line, rec.type) == (0.5, [[2.0, 1.0]], 0,
                                                                  "range_points")
 
 
 def test_cycles_of_a_log_are_the_checked_ones() -> None:
-    """The builder's cycles hold what the constructor would: each field, and the records
-    in their places (the trusted constructor stores the arguments in the field order)."""
+    """The builder's cycles from a log's lines: each field, and the records in their
+    places (on time or late)."""
     lines = [
         {"t": 0.1, "type": "odometry", "pose": [0.0, 0.0, 0.0]},
         {"t": 0.12, "type": "range_points", "points": [[1.0, 2.0], [3, 4]]},
@@ -939,8 +924,8 @@ def test_cycles_of_a_log_are_the_checked_ones() -> None:
 
 
 def test_namespace_names_of_many_sources_stay_right() -> None:
-    """More sources than the name cache keeps, each with its own figures, twice over: the
-    reference namespace every time (a source's names never leak into another's)."""
+    """Many sources, each with its own figures, twice over: the reference namespace every
+    time (a source's names never leak into another's)."""
     for _ in range(2):
         reports = [Report(f"src{i}", 0.0, ReportStatus.NONE, quality={f"q{i % 3}": i},
                           explained=0.5 if i % 2 else None)
