@@ -2,7 +2,8 @@
 
 A refused full pose far from the estimate (:func:`disagrees`), a report whose data match
 nothing or say they contradict the prior (:func:`contradicts`), a full pose improbable
-under both covariances (:func:`grossly_off`). Pure functions; the engine keeps the counts.
+under both covariances (:func:`grossly_off`); and which applied fixes end a run of such
+cycles (:func:`places`). Pure functions; the engine keeps the counts.
 """
 
 from __future__ import annotations
@@ -13,10 +14,11 @@ from fusion.engine.hypotheses import close
 from fusion.engine.info import Contradiction
 from fusion.engine.options import EngineOptions
 from fusion.geometry import wrap_angle
-from fusion.types import FloatArray, Report, ReportStatus
+from fusion.types import Constraint, FloatArray, Report, ReportStatus
 
 __all__ = [
-    "GROSS_CHI2", "contradicts", "describe", "disagrees", "grossly_off", "sees_structure",
+    "GROSS_CHI2", "contradicts", "describe", "disagrees", "grossly_off", "matches_nothing",
+    "places", "sees_structure",
 ]
 
 GROSS_CHI2 = 16.27
@@ -31,6 +33,23 @@ def contradicts(rep: Report) -> bool:
     if ev is None:
         return False
     return ev.inconsistent or (rep.status is ReportStatus.NONE and ev.contradicts)
+
+
+def matches_nothing(rep: Report | None) -> bool:
+    """A report without a result whose localizer found structure (one line or more) of
+    which nothing matched the map at the estimate."""
+    return (rep is not None and rep.status is ReportStatus.NONE and rep.evidence is not None
+            and rep.evidence.found >= 1 and rep.evidence.matched == 0)
+
+
+def places(c: Constraint) -> bool:
+    """An applied fix of constraint ``c`` that says where the robot is: it observes the
+    position (``H``'s x or y columns), not the heading alone. Only such a fix ends a run of
+    contradicted cycles: a compass reading fits a robot carried across the field as well as
+    one that stayed, and, applied every few cycles, it would reset the count each time
+    before it reaches ``lost_after``.
+    """
+    return bool(np.any(c.H[:, :2] != 0.0))
 
 
 def sees_structure(rep: Report | None) -> bool:

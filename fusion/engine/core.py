@@ -29,6 +29,8 @@ from fusion.engine.contradictions import (
     describe,
     disagrees,
     grossly_off,
+    matches_nothing,
+    places,
     sees_structure,
 )
 from fusion.engine.hold import hold_step, minus, release_step
@@ -36,6 +38,7 @@ from fusion.engine.hypotheses import (
     MIN_EVIDENCE,
     Hypothesis,
     close,
+    confirmed_cov,
     evidence,
     heading_reports,
     hypothesis_cov,
@@ -237,6 +240,9 @@ class Engine:
         # the time of the first refusal of the current span (lost_after_s); None: the
         # next refusal starts one
         self.refused_since: float | None = None
+        # the time since which the absolute localizers keep finding structure that matches
+        # nothing, with no position fix applied (lost_unmatched_s); None: not so
+        self.unmatched_since: float | None = None
         self.gross: dict[str, deque[float]] = {}
         self.hypotheses: list[Hypothesis] = []
         # while active: the prior that weighs new hypotheses (field frame, moved with
@@ -539,6 +545,7 @@ class Engine:
         self.lost = False
         self.lost_since, self.lost_cause, self.lost_evidence = None, "", ()
         self.refusals = 0
+        self.unmatched_since = None
         self.gross.clear()
         self.pending.clear()
         self.hypotheses.clear()
@@ -725,6 +732,7 @@ class Engine:
                  info: StepInfo) -> None:
         refused_absolute = False
         accepted_absolute = False
+        placed = False  # a position-observing fix applied: the refusals' run ends
         before = self.ekf.mean  # the odometry learns its systematic error from the change
         # the odometry's random error is learnt from the first fix of the cycle (the prior
         # of the others is its posterior)
@@ -753,6 +761,7 @@ class Engine:
                 self._noise.observe(sample)
             if outcome == "applied":
                 accepted_absolute = True
+                placed = placed or places(c)
             elif outcome == "refused" and disagrees(rep, self.ekf.mean, self.options):
                 refused_absolute = True
                 self._contradiction(info, name, t, "far", rep, info.refused.get(name, ""))
@@ -785,7 +794,6 @@ class Engine:
                         f"{self.options.gross_window_s:g} s (gross_count "
                         f"{self.options.gross_count}), last {describe(c_gross)}")
         if accepted_absolute:
-            self.refusals = 0
             if self._noise is not None:
                 self._noise.restart()
                 self.ekf.alpha = self._noise.alpha()
@@ -794,6 +802,8 @@ class Engine:
                 self._odometry.fix_accepted(t, np.array(
                     [after[0] - before[0], after[1] - before[1],
                      wrap_angle(float(after[2] - before[2]))]))
+        if placed:
+            self.refusals = 0
         elif refused_absolute:
             o = self.options
             if self.refusals == 0 or self.refused_since is None:
@@ -817,6 +827,30 @@ class Engine:
             # silent, and bridging its inconclusive cycles would make a fast camera lost
             # on a third of the refusals the count asks for
             self.refused_since = None
+        self._unmatched_run(placed, decision, reports, t)
+
+    def _unmatched_run(self, placed: bool, decision: Decision, reports: Mapping[str, Report],
+                       t: float) -> None:
+        """Lost when the absolute localizers have found structure and matched none of it,
+        with no position fix applied, for ``lost_unmatched_s``: one line in view that fits
+        nothing at the estimate neither fits nor contradicts it, cycle by cycle, but
+        seconds of it after a silent kidnap do (the compass, turned with the robot, is
+        flagged as disturbed by its own turn test and says nothing)."""
+        o = self.options
+        if placed or o.lost_unmatched_s is None:
+            self.unmatched_since = None
+            return
+        seen = [n for n in self._absolute if n not in decision.ignore
+                and matches_nothing(reports.get(n))]
+        if not seen:
+            return
+        if self.unmatched_since is None:
+            self.unmatched_since = t
+        elif t - self.unmatched_since >= o.lost_unmatched_s:
+            self._become_lost(
+                f"{', '.join(seen)} found structure and matched none of it, with no position "
+                f"fix applied, for {t - self.unmatched_since:.2f} s (lost_unmatched_s "
+                f"{o.lost_unmatched_s:g})")
 
     def _contradiction(self, info: StepInfo, name: str, t: float, kind: str, rep: Report,
                        detail: str) -> Contradiction:
@@ -929,11 +963,13 @@ class Engine:
         best_proposed = id(best) in fresh
         margin = (best.log_support - self.hypotheses[1].log_support
                   if len(self.hypotheses) > 1 else math.inf)
-        confident = best.hits >= opts.confirm_cycles and margin >= math.log(opts.confirm_ratio)
+        confident = (best.hits >= opts.confirm_cycles
+                     and margin >= math.log(opts.confirm_ratio)
+                     and best.log_support >= opts.confirm_min_support)
         already_there = self.known and not self.lost and close(
             self.ekf.mean, best.pose, opts.hypothesis_match_m, opts.hypothesis_match_deg)
         if confident and not already_there:
-            self._set_pose(best.pose, best.cov, t)
+            self._set_pose(best.pose, confirmed_cov(best.cov, opts), t)
             info.applied.append(best.source)
             self.hypotheses = [best]
         elif confident and already_there and best.hits > 0 and best_proposed:

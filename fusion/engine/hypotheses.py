@@ -29,6 +29,7 @@ __all__ = [
     "MIN_EVIDENCE",
     "Hypothesis",
     "close",
+    "confirmed_cov",
     "evidence",
     "heading_reports",
     "hypothesis_cov",
@@ -86,6 +87,23 @@ def hypothesis_cov(cov: FloatArray | None, opts: EngineOptions) -> FloatArray:
     except np.linalg.LinAlgError:
         return np.array(np.linalg.inv(match_info))
     return np.asarray(0.5 * (out + out.T), dtype=np.float64)
+
+
+def confirmed_cov(cov: FloatArray, opts: EngineOptions) -> FloatArray:
+    """The estimate's covariance (3, 3) on confirming a hypothesis of covariance ``cov``:
+    its position block widened to a standard deviation of at least
+    ``confirmed_sigma_m`` in every direction, the heading's left as it is.
+
+    Proposals that agree within the match distance confirm the place, not the pose to
+    within a proposal's few centimetres: a global candidate may sit in a neighbouring
+    basin (a line's end taken 30 cm off), and an estimate that claims 3 cm there
+    barely moves for the tracking fixes that follow, however often they disagree.
+    """
+    out = np.array(cov, dtype=np.float64)
+    floor = opts.confirmed_sigma_m**2
+    vals, vecs = np.linalg.eigh(out[:2, :2])
+    out[:2, :2] += (vecs * np.maximum(floor - vals, 0.0)) @ vecs.T
+    return out
 
 
 def merge_duplicates(hyps: list[Hypothesis], opts: EngineOptions) -> list[Hypothesis]:

@@ -93,6 +93,21 @@ class EngineOptions:
     confirm_ratio : float
         While active: the confirmed hypothesis' support must exceed the runner-up's by
         this factor (otherwise the pose is ambiguous and the engine keeps looking).
+    lost_unmatched_s : float or None
+        Lost when the absolute localizers found structure and matched none of it, with no
+        position fix applied, for this long (None: never on this ground). Longer than
+        a view of another robot's edge or of a line off the map lasts with the estimate
+        right: 1.5 s at the most on the tuning worlds of ``bench engine``.
+    confirm_min_support : float
+        While active: the confirmed hypothesis' log support must also be at least this.
+        0 is that of a pose at the search prior's mean proposed once with the reference
+        score: a lone hypothesis far from where the robot probably is (its prior density
+        low, every rival pruned) is not confirmed until proposals make up for its prior;
+        the true pose may simply not have been proposed yet.
+    confirmed_sigma_m : float
+        On confirming a hypothesis, the estimate's position standard deviation is at
+        least this in every direction (half the match distance: the proposals confirm
+        the place; the tracking fixes that follow refine the pose).
     miss_factor : float
         While active: a hypothesis that a localizer did not propose again, in a cycle in
         which it proposed others, has its support multiplied by this.
@@ -253,3 +268,6 @@ class EngineOptions:
     challenge_below: float = 0.8
     challenge_margin: float = 0.2
     challenge_scans: int = 2
+    confirm_min_support: float = 0.0
+    confirmed_sigma_m: float = 0.15
+    lost_unmatched_s: float | None = 2.0

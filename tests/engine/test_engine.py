@@ -205,8 +205,10 @@ def test_a_hypothesis_confirmed_from_partial_reports_is_not_lost_at_once() -> No
     assert not eng.lost
     assert out[1].extra == {}
     sd = np.sqrt(np.diag(out[1].cov))
-    # along x: the report's 2 cm, barely changed; along y: the match distance, not 1000 m
-    assert sd[0] == pytest.approx(0.02, rel=0.01)
+    # along x: the report's 2 cm widened to confirmed_sigma_m (a confirmation places the
+    # robot, the tracking fixes after it refine the pose); along y: the match distance,
+    # not 1000 m
+    assert sd[0] == pytest.approx(opts.confirmed_sigma_m, rel=0.01)
     assert sd[1] == pytest.approx(opts.hypothesis_match_m, rel=1e-6)
     assert sd[1] < opts.lost_sigma_m
     assert math.degrees(sd[2]) < 1.0

@@ -5,6 +5,7 @@ relocalizes globally when it collapses."""
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -12,6 +13,7 @@ import pytest
 from paths import ROOT
 from scenes import room
 
+from fusion.engine import Engine
 from fusion.geometry import inverse, transform_points
 from fusion.logio import LogWriter, read_estimates
 from fusion.maps import load_map
@@ -91,13 +93,15 @@ def shifted_log() -> tuple[list[Record], Path]:
     return list(simulate(LoadedScenario(sc, loaded.path, loaded.map_path))), loaded.map_path
 
 
-def replay_errors(records: list[Record], map_path: Path, rules: Path,
-                  tmp: Path) -> list[tuple[float, float]]:
+def replay_errors(records: list[Record], map_path: Path, rules: Path, tmp: Path,
+                  lost_unmatched_s: float | None = 2.0) -> list[tuple[float, float]]:
     log = tmp / "log.jsonl"
     with LogWriter(log) as w:
         for r in records:
             w.write(r)
     policy = make_policy(str(rules), load_map(map_path), load_robot(ROBOT))
+    assert isinstance(policy, Engine)
+    policy.options = replace(policy.options, lost_unmatched_s=lost_unmatched_s)
     out = tmp / "est.jsonl"
     replay(log, out, policy)
     truth = {r.t: r.pose.to_array() for r in records if isinstance(r, GroundTruthRecord)}
@@ -118,11 +122,17 @@ def test_a_pose_shifted_by_2_m_mid_log_is_detected_and_recovered(tmp_path: Path)
     # two scans later (4 s) the track is back, and stays
     after = [e for t, e in errs if t >= SHIFT_T + 4.5]
     assert max(after) < 0.1
-    # the rule is what finds it: without it the EKF refuses nine fixes first (18 s here)
+    # the rule is what finds it at the first scan. Without it, the engine finds itself
+    # lost at the second (two scans whose lines match nothing, lost_unmatched_s = 2 s
+    # apart), and is back two scans later; without that test too, the EKF refuses nine
+    # fixes first (18 s here)
     text = RULES.read_text()
     start = text.index("  - name: scans-unexplained")
     end = text.index("  - name:", start + 10)
     without = tmp_path / "without.yaml"
     without.write_text(text[:start] + text[end:])
-    slow = replay_errors(records, map_path, without, tmp_path)
+    engine_only = replay_errors(records, map_path, without, tmp_path)
+    assert min(e for t, e in engine_only if SHIFT_T + 4.5 <= t < SHIFT_T + 6.0) > 1.5
+    assert max(e for t, e in engine_only if t >= SHIFT_T + 6.5) < 0.1
+    slow = replay_errors(records, map_path, without, tmp_path, lost_unmatched_s=None)
     assert min(e for t, e in slow if SHIFT_T + 4.5 <= t < SHIFT_T + 8.0) > 1.5
