@@ -85,20 +85,11 @@ def wrap_angle_array(angle: ArrayLike) -> FloatArray:
 
 
 def wrap_half_turn(angle: ArrayLike) -> FloatArray:
-    """Wrap line directions (defined modulo ``pi``) to ``[-pi/2, pi/2)``.
+    """Same as :func:`wrap_angle_array` but modulo ``pi``: line directions, wrapped to
+    ``[-pi/2, pi/2)``.
 
     Used for differences between Hough angles, where a line at ``theta`` and one at
     ``theta + pi`` are the same line.
-
-    Parameters
-    ----------
-    angle : array_like, shape (...)
-        Angles in radians.
-
-    Returns
-    -------
-    ndarray, shape (...)
-        ``angle`` modulo ``pi``, in ``[-pi/2, pi/2)``.
     """
     a = np.asarray(angle, dtype=np.float64)
     return np.asarray(np.mod(a + math.pi / 2.0, math.pi) - math.pi / 2.0, dtype=np.float64)

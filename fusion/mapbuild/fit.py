@@ -38,6 +38,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fusion.mapbuild.coverage import nearest_segment
+from fusion.mapbuild.segments import segment_rows
 from fusion.types import FloatArray
 
 __all__ = ["FitParams", "fit_to_points", "split_to_points"]
@@ -130,7 +131,7 @@ def fit_to_points(segs: FloatArray, points: FloatArray, tolerance: float,
     """Segments ``segs`` (M, 4) refitted to the points ``points`` (N, 2, same frame) they
     own (see the module's step 1); their number and order are kept."""
     prm = prm or FitParams()
-    s = np.asarray(segs, dtype=np.float64).reshape(-1, 4).copy()
+    s = segment_rows(segs)
     p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
     if len(s) == 0 or len(p) == 0:
         return s
@@ -149,7 +150,7 @@ def split_to_points(segs: FloatArray, points: FloatArray, tolerance: float,
     replaced by straight pieces (see the module's step 2); shape (M', 4), ``M' >= M``,
     the unsplit segments first, in their order."""
     prm = prm or FitParams()
-    s = np.asarray(segs, dtype=np.float64).reshape(-1, 4).copy()
+    s = segment_rows(segs)
     p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
     if len(s) == 0 or len(p) == 0:
         return s

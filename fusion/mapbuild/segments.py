@@ -17,7 +17,20 @@ from fusion.types import (
     Segment,
 )
 
-__all__ = ["merge_collinear", "refit_segments", "segments_to_map", "snap_corners", "split_bent"]
+__all__ = [
+    "merge_collinear",
+    "refit_segments",
+    "segment_rows",
+    "segments_to_map",
+    "snap_corners",
+    "split_bent",
+]
+
+
+def segment_rows(segs: FloatArray) -> FloatArray:
+    """Segments as a new float64 array of rows ``[x0, y0, x1, y1]``, shape (M, 4), that the
+    caller may change without changing ``segs``."""
+    return np.asarray(segs, dtype=np.float64).reshape(-1, 4).copy()
 
 
 def _tls(p: FloatArray, w: FloatArray | None = None) -> tuple[FloatArray, FloatArray]:
@@ -58,8 +71,10 @@ def refit_segments(segs: FloatArray, pts: FloatArray, wts: FloatArray,
     Returns
     -------
     ndarray, shape (M, 4)
+        The segments in their order, each on its refitted line between its projected ends
+        (as it was where fewer than 3 points lie along it).
     """
-    s = np.asarray(segs, dtype=np.float64).reshape(-1, 4).copy()
+    s = segment_rows(segs)
     for k in range(len(s)):
         a, b = s[k, 0:2], s[k, 2:4]
         c, u = 0.5 * (a + b), b - a
@@ -209,7 +224,7 @@ def merge_collinear(
         ``M' <= M``; a merged segment runs along the length-weighted mean direction,
         through the length-weighted centre, between the extreme projections of the ends.
     """
-    s = np.asarray(segs, dtype=np.float64).reshape(-1, 4).copy()
+    s = segment_rows(segs)
     tan = math.radians(merge_angle)
     while len(s) > 1:
         a, b = s[:, 0:2], s[:, 2:4]
@@ -263,8 +278,9 @@ def snap_corners(segs: FloatArray, snap: float) -> FloatArray:
     Returns
     -------
     ndarray, shape (M, 4)
+        The segments in their order, with the ends that snap moved onto their corners.
     """
-    s = np.asarray(segs, dtype=np.float64).reshape(-1, 4).copy()
+    s = segment_rows(segs)
     m = len(s)
     if m < 2:
         return s

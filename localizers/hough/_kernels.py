@@ -84,21 +84,16 @@ def vote_kernel(pts: Any, cos_d: Any, sin_d: Any, k_rho: int) -> Any:
 
 
 @_jit
-def find_peaks_kernel(
-    votes: Any,
-    min_votes: int,
-    min_relative: float,
-    radius_theta: int,
-    radius_rho: int,
-    max_peaks: int,
-) -> Any:
+def find_peaks_kernel(votes: Any, prm: Any) -> Any:
     """Local maxima with wrapped suppression (mirrors ``localizers.hough.transform.find_peaks``).
 
-    Returns the theta cells, rho cells and votes of the peaks (each (K,) int64), strongest
-    first, ties by the lower flat cell index.
+    ``prm`` is ``(min_votes, min_relative, radius_theta, radius_rho, max_peaks)``, the
+    arguments of ``find_peaks`` after the accumulator. Returns the theta cells, rho cells
+    and votes of the peaks (each (K,) int64), strongest first, ties by the lower flat cell
+    index.
     """
     T, R = votes.shape
-    floor = max(min_votes, 1)
+    floor = max(prm[0], 1)
     cand = np.empty(64, dtype=np.int64)
     n_cand = 0
     for n in range(T):
@@ -110,8 +105,7 @@ def find_peaks_kernel(
                     cand = grown
                 cand[n_cand] = n * R + r
                 n_cand += 1
-    return _peaks_of(votes, cand[:n_cand], floor, min_relative, radius_theta, radius_rho,
-                     max_peaks)
+    return _peaks_of(votes, cand[:n_cand], prm)
 
 
 @_jit
@@ -121,13 +115,10 @@ def vote_peaks_kernel(
     sin_d: Any,
     k_rho: int,
     scratch: Any,
-    min_votes: int,
-    min_relative: float,
-    radius_theta: int,
-    radius_rho: int,
-    max_peaks: int,
+    prm: Any,
 ) -> Any:
-    """:func:`vote_kernel` then :func:`find_peaks_kernel`, without a fresh accumulator.
+    """:func:`vote_kernel` then :func:`find_peaks_kernel` (``prm`` as there), without a
+    fresh accumulator.
 
     The votes go into ``scratch``, a zeroed integer buffer of at least ``T (2 k_rho + 1)``
     cells whose type holds ``N`` (a cell gets at most one vote per point:
@@ -149,7 +140,7 @@ def vote_peaks_kernel(
     n_rho = 2 * k_rho + 1
     m = n_theta * n_rho
     flat = scratch[:m]
-    floor = max(min_votes, 1)
+    floor = max(prm[0], 1)
     n = pts.shape[0]
     cand = np.empty(max(1, (n_theta * n) // floor), dtype=np.int64)
     n_cand = 0
@@ -171,8 +162,7 @@ def vote_peaks_kernel(
                 cand[n_cand] = j
                 n_cand += 1
     votes = flat.reshape((n_theta, n_rho))
-    out = _peaks_of(votes, cand[:n_cand], floor, min_relative, radius_theta, radius_rho,
-                    max_peaks)
+    out = _peaks_of(votes, cand[:n_cand], prm)
     for j in range(m):
         flat[j] = 0
     return out
@@ -199,17 +189,12 @@ def _sort_by(key: Any, values: Any) -> None:
 
 
 @_jit
-def _peaks_of(
-    votes: Any,
-    cand: Any,
-    floor: int,
-    min_relative: float,
-    radius_theta: int,
-    radius_rho: int,
-    max_peaks: int,
-) -> Any:
-    """The maxima among ``cand``, the flat indices of every cell with at least ``floor``
-    votes (in any order): the body of :func:`find_peaks_kernel`."""
+def _peaks_of(votes: Any, cand: Any, prm: Any) -> Any:
+    """The maxima among ``cand``, the flat indices of every cell with at least
+    ``max(min_votes, 1)`` votes (in any order): the body of :func:`find_peaks_kernel`
+    (``prm`` as there)."""
+    min_votes, min_relative, radius_theta, radius_rho, max_peaks = prm
+    floor = max(min_votes, 1)
     T, R = votes.shape
     top = 0
     for q in range(cand.shape[0]):
@@ -426,31 +411,35 @@ def _in_runs_rows(along: Any, w: Any, max_gap: float, min_run: int) -> Any:
 
 
 @_jit
-def _dist_rows(x: Any, y: Any, theta: Any, rho: Any) -> Any:
-    """``|cos(theta_k) x_i + sin(theta_k) y_i - rho_k|``, shape (K, N)."""
+def _line_frame_rows(x: Any, y: Any, theta: Any, rho: Any, along: bool) -> Any:
+    """Each point's coordinate in each line's frame, shape (K, N): the distance across the
+    line ``|cos(theta_k) x_i + sin(theta_k) y_i - rho_k|``, or with ``along`` the position
+    along it, ``-sin(theta_k) x_i + cos(theta_k) y_i`` (``rho`` unused)."""
     K = theta.shape[0]
     N = x.shape[0]
     out = np.empty((K, N), dtype=np.float64)
     for k in range(K):
         c = math.cos(theta[k])
         s = math.sin(theta[k])
-        for i in range(N):
-            out[k, i] = abs(c * x[i] + s * y[i] - rho[k])
+        if along:
+            for i in range(N):
+                out[k, i] = -s * x[i] + c * y[i]
+        else:
+            for i in range(N):
+                out[k, i] = abs(c * x[i] + s * y[i] - rho[k])
     return out
 
 
 @_jit
+def _dist_rows(x: Any, y: Any, theta: Any, rho: Any) -> Any:
+    """The points' distances to the lines, shape (K, N) (see :func:`_line_frame_rows`)."""
+    return _line_frame_rows(x, y, theta, rho, False)
+
+
+@_jit
 def _along_rows(x: Any, y: Any, theta: Any) -> Any:
-    """``-sin(theta_k) x_i + cos(theta_k) y_i``, shape (K, N)."""
-    K = theta.shape[0]
-    N = x.shape[0]
-    out = np.empty((K, N), dtype=np.float64)
-    for k in range(K):
-        c = math.cos(theta[k])
-        s = math.sin(theta[k])
-        for i in range(N):
-            out[k, i] = -s * x[i] + c * y[i]
-    return out
+    """The points' positions along the lines, shape (K, N) (see :func:`_line_frame_rows`)."""
+    return _line_frame_rows(x, y, theta, theta, True)
 
 
 @_jit
@@ -641,7 +630,7 @@ def lines_kernel(
     if cos_d.shape[0] * (2 * k + 1) > scratch.shape[0] or N > np.iinfo(scratch.dtype).max:
         return no_lines(np.int64(LINES_SCRATCH), k, N)
     n, r, v = vote_peaks_kernel(
-        pts, cos_d, sin_d, k, scratch, iprm[0], fprm[0], iprm[1], iprm[2], iprm[3]
+        pts, cos_d, sin_d, k, scratch, (iprm[0], fprm[0], iprm[1], iprm[2], iprm[3])
     )
     K = n.shape[0]
     if K == 0 or N < 2:

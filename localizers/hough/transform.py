@@ -277,8 +277,9 @@ def find_peaks(
     """
     from localizers.hough import _kernels as hk  # numba: loaded on first use only
 
-    n, r, v = hk.find_peaks_kernel(acc.votes, int(min_votes), float(min_relative),
-                                   int(radius_theta), int(radius_rho), int(max_peaks))
+    n, r, v = hk.find_peaks_kernel(acc.votes, (int(min_votes), float(min_relative),
+                                               int(radius_theta), int(radius_rho),
+                                               int(max_peaks)))
     n, r = n.astype(np.intp, copy=False), r.astype(np.intp, copy=False)
     return Peaks(n, r, v, acc.theta_of(n), acc.rho_of(r))
 

@@ -244,11 +244,10 @@ def test_vote_peaks_kernel_equals_vote_then_find_peaks(
     ht = HoughTransform(D_THETA, D_RHO)
     k = ht.k_rho_for(pts)
     votes = hk.vote_kernel(pts, ht.cos_over_d, ht.sin_over_d, k)
-    want = hk.find_peaks_kernel(votes, min_votes, 0.05, 3, 3, 40)
+    prm = (min_votes, 0.05, 3, 3, 40)
+    want = hk.find_peaks_kernel(votes, prm)
     scratch = ht.scratch(k, len(pts))
-    got = hk.vote_peaks_kernel(
-        pts, ht.cos_over_d, ht.sin_over_d, k, scratch, min_votes, 0.05, 3, 3, 40
-    )
+    got = hk.vote_peaks_kernel(pts, ht.cos_over_d, ht.sin_over_d, k, scratch, prm)
     for a, b in zip(want, got, strict=True):
         assert a.dtype == b.dtype
         assert np.array_equal(a, b)
@@ -348,9 +347,9 @@ def test_recorded_scans_give_the_full_grid_peaks_and_lines(log: str, map_name: s
         votes = hk.vote_kernel(pts, ht.cos_over_d, ht.sin_over_d, k)
         prm = (params.min_votes, params.min_relative, params.nms_radius, params.nms_radius,
                params.max_peaks)
-        want = hk.find_peaks_kernel(votes, *prm)
+        want = hk.find_peaks_kernel(votes, prm)
         scratch = ht.scratch(k, len(pts))
-        got = hk.vote_peaks_kernel(pts, ht.cos_over_d, ht.sin_over_d, k, scratch, *prm)
+        got = hk.vote_peaks_kernel(pts, ht.cos_over_d, ht.sin_over_d, k, scratch, prm)
         for a, b in zip(want, got, strict=True):
             assert a.dtype == b.dtype
             assert np.array_equal(a, b)
