@@ -20,7 +20,7 @@ from paths import GOLDEN, MAPS
 
 from fusion.maps import load_map
 from fusion.sim.hough_scans import simulate_scan
-from fusion.types import FieldMap
+from fusion.types import FieldMap, FloatArray
 from localizers.hough import HoughConfig, HoughLocalizer
 from localizers.hough.refmap import visible_segments
 from localizers.hough.tracking import match_tracking, solve_displacement, track_lines
@@ -238,13 +238,19 @@ def test_vote_peaks_kernel_equals_vote_then_find_peaks(
     """The fused voting (points as the outer loop, maxima among the cells that reached
     ``min_votes``) gives the peaks of the full grid, in the same order, and zeroes its
     buffer (of the transform's type for that many points) again."""
-    from localizers.hough import _kernels as hk
 
     pts = np.ascontiguousarray(scene(seed, n_lines, n_outliers, 0.01) + np.array(shift))
-    ht = HoughTransform(D_THETA, D_RHO)
+    fused_peaks_of_full_grid(pts, HoughTransform(D_THETA, D_RHO), (min_votes, 0.05, 3, 3, 40))
+
+
+def fused_peaks_of_full_grid(pts: FloatArray, ht: HoughTransform,
+                             prm: tuple[int, float, int, int, int]) -> tuple[np.ndarray, ...]:
+    """The peaks of :func:`vote_peaks_kernel`, checked equal to those of :func:`vote_kernel`
+    then :func:`find_peaks_kernel` (cells, order and types) and its buffer zeroed again."""
+    from localizers.hough import _kernels as hk
+
     k = ht.k_rho_for(pts)
     votes = hk.vote_kernel(pts, ht.cos_over_d, ht.sin_over_d, k)
-    prm = (min_votes, 0.05, 3, 3, 40)
     want = hk.find_peaks_kernel(votes, prm)
     scratch = ht.scratch(k, len(pts))
     got = hk.vote_peaks_kernel(pts, ht.cos_over_d, ht.sin_over_d, k, scratch, prm)
@@ -252,6 +258,7 @@ def test_vote_peaks_kernel_equals_vote_then_find_peaks(
         assert a.dtype == b.dtype
         assert np.array_equal(a, b)
     assert not scratch.any()
+    return tuple(got)
 
 
 @settings(max_examples=40, deadline=None)
@@ -335,26 +342,16 @@ def test_recorded_scans_give_the_full_grid_peaks_and_lines(log: str, map_name: s
     :func:`find_peaks_kernel`), the same cells in the same order, ties included, and the
     per-cycle lines are the full-grid compiled path's bit for bit and the numpy
     reference's to rounding."""
-    from localizers.hough import _kernels as hk
 
     loc = HoughLocalizer("hough", HoughConfig(), load_map(MAPS / f"{map_name}.yaml"))
     ht, params = loc.transform, loc.line_params
     scans = _log_scans(log, loc)
     assert len(scans) > 30
     n_peaks = 0
+    prm = (params.min_votes, params.min_relative, params.nms_radius, params.nms_radius,
+           params.max_peaks)
     for pts in scans:
-        k = ht.k_rho_for(pts)
-        votes = hk.vote_kernel(pts, ht.cos_over_d, ht.sin_over_d, k)
-        prm = (params.min_votes, params.min_relative, params.nms_radius, params.nms_radius,
-               params.max_peaks)
-        want = hk.find_peaks_kernel(votes, prm)
-        scratch = ht.scratch(k, len(pts))
-        got = hk.vote_peaks_kernel(pts, ht.cos_over_d, ht.sin_over_d, k, scratch, prm)
-        for a, b in zip(want, got, strict=True):
-            assert a.dtype == b.dtype
-            assert np.array_equal(a, b)
-        assert not scratch.any()
-        n_peaks += len(got[0])
+        n_peaks += len(fused_peaks_of_full_grid(pts, ht, prm)[0])
         fast = find_lines(pts, ht, params)
         full, _, _ = detect_lines(pts, ht, params)
         for f in Lines.__slots__:
