@@ -1,8 +1,30 @@
-"""Small maps the tests build scans in (one definition each)."""
+"""Small maps the tests build scans in, and points on lines for the Hough tests (one
+definition each)."""
 
 from __future__ import annotations
 
-from fusion.types import FieldMap, Segment
+import math
+
+import numpy as np
+
+from fusion.types import FieldMap, FloatArray, Segment
+from localizers.hough import HoughConfig
+
+D_THETA = math.radians(HoughConfig().d_theta_deg)
+"""The Hough grid's theta step of a robot file that does not set it, radians."""
+D_RHO = HoughConfig().d_rho_m
+"""The Hough grid's rho step of a robot file that does not set it, metres."""
+
+
+def line_points(theta: float, rho: float, n: int, half: float, rng: np.random.Generator,
+                sigma: float = 0.0, centre: float = 0.0) -> FloatArray:
+    """``n`` points on the line ``(theta, rho)`` (Hough convention), at along-line positions
+    drawn uniformly in ``centre +- half``, with Gaussian noise ``sigma`` on each coordinate."""
+    u = centre + rng.uniform(-half, half, n)
+    nrm = np.array([math.cos(theta), math.sin(theta)])
+    tan = np.array([-math.sin(theta), math.cos(theta)])
+    pts = rho * nrm + u[:, None] * tan
+    return np.asarray(pts + rng.normal(0.0, sigma, pts.shape) if sigma else pts)
 
 
 def room(cupboard: bool = True) -> FieldMap:

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from scenes import D_RHO, D_THETA, line_points
 
 from fusion.geometry import normalize_lines
 from localizers.hough.transform import (
@@ -18,26 +19,6 @@ from localizers.hough.transform import (
     find_peaks,
     line_difference,
 )
-
-D_THETA = math.radians(1.0)
-D_RHO = 0.02
-
-
-def line_points(
-    theta: float,
-    rho: float,
-    n: int,
-    half: float,
-    rng: np.random.Generator,
-    sigma: float = 0.0,
-    centre: float = 0.0,
-) -> np.ndarray:
-    """``n`` points on the line (theta, rho), along-line positions in centre +- half."""
-    u = centre + rng.uniform(-half, half, n)
-    nrm = np.array([math.cos(theta), math.sin(theta)])
-    tan = np.array([-math.sin(theta), math.cos(theta)])
-    pts = rho * nrm + u[:, None] * tan
-    return np.asarray(pts + rng.normal(0.0, sigma, pts.shape) if sigma else pts)
 
 
 def test_vote_counts_every_point_once_per_theta() -> None:

@@ -17,6 +17,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from paths import GOLDEN, MAPS
+from scenes import D_RHO, D_THETA, line_points
 
 from fusion.maps import load_map
 from fusion.sim.hough_scans import simulate_scan
@@ -26,9 +27,6 @@ from localizers.hough.refmap import visible_segments
 from localizers.hough.tracking import match_tracking, solve_displacement, track_lines
 from localizers.hough.transform import HoughTransform, LineParams, Lines, detect_lines, find_lines
 
-D_THETA = math.radians(1.0)
-D_RHO = 0.02
-
 
 def scene(seed: int, n_lines: int, n_outliers: int, sigma: float) -> np.ndarray:
     """Points on ``n_lines`` random segments plus uniform clutter, metres."""
@@ -37,10 +35,9 @@ def scene(seed: int, n_lines: int, n_outliers: int, sigma: float) -> np.ndarray:
     for _ in range(n_lines):
         theta = rng.uniform(0.0, math.pi)
         rho = rng.uniform(-3.0, 3.0)
-        u = rng.uniform(-1.5, 1.5) + rng.uniform(-1.0, 1.0, int(rng.integers(10, 80)))
-        nrm = np.array([math.cos(theta), math.sin(theta)])
-        tan = np.array([-math.sin(theta), math.cos(theta)])
-        parts.append(rho * nrm + u[:, None] * tan)
+        centre = rng.uniform(-1.5, 1.5)
+        parts.append(line_points(theta, rho, int(rng.integers(10, 80)), 1.0, rng,
+                                 centre=centre))
     pts = np.vstack(parts) if parts else np.zeros((0, 2))
     pts = pts + rng.normal(0.0, sigma, pts.shape)
     clutter = rng.uniform(-4.0, 4.0, (n_outliers, 2))
