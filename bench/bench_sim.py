@@ -20,35 +20,40 @@ Run: ``.venv/bin/python -m bench sim``.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import tempfile
 import time
 from pathlib import Path
 
+from bench.paths import TEST_DATA
 from fusion.errors import InputError
 from fusion.policies import default_rules_path, make_policy
 from fusion.sim.closedloop import ClosedLoop, cycle_of
-from fusion.sim.scenario import REPO_ROOT, OtherRobotsSpec, SensorsSpec, load_scenario
+from fusion.sim.scenario import (
+    REPO_ROOT,
+    LoadedScenario,
+    OtherRobotsSpec,
+    SensorsSpec,
+    load_scenario,
+)
 from fusion.sim.simulate import load_world, simulate_to_file
 from fusion.sim.world import World
 from fusion.types import Estimate
 
 MATCH_CYCLES = 18_000
 SEEDS = range(1, 7)
-UNKNOWN_START = """name: bench-unknown-start
-map: configs/maps/robocup-f2000-1999.yaml
-duration_s: 6.0
-rate_hz: 10.0
-start: {known: false}
-behaviour: {kind: random_play, margin_m: 0.4, pause_s: [0.0, 1.0]}
-other_robots: {count: 3}
-sensors:
-  camera: {rate_hz: 10, outlier_fraction: 0.1}
-  compass: {rate_hz: 10, interference: {radius_m: 1.2, max_bias_deg: 40}}
-  landmarks: {rate_hz: 5, range_sigma_frac: 0.05}
-odometry: {scale_trans: 0.03, scale_rot: -0.02, drift_rad_per_m: 0.005}
-context: {initial: {task: play}}
-"""
+CLOSED_LOOP = TEST_DATA / "closed-loop-unknown-start.yaml"
+"""The closed-loop tests' short unknown-start match, run here 6 s long with pauses."""
+
+
+def _closed_loop_scenario() -> LoadedScenario:
+    loaded = load_scenario(CLOSED_LOOP)
+    sc = loaded.scenario
+    behaviour = sc.behaviour.model_copy(update={"pause_s": (0.0, 1.0)})
+    return dataclasses.replace(
+        loaded, scenario=sc.model_copy(update={"duration_s": 6.0, "behaviour": behaviour})
+    )
 
 
 def _outcome(world: World, estimates: list[Estimate]) -> tuple[str, float, float]:
@@ -59,7 +64,7 @@ def _outcome(world: World, estimates: list[Estimate]) -> tuple[str, float, float
     return ("never" if fix is None else f"{fix:.1f}"), err, err_deg
 
 
-def _closed_loop(path: Path) -> None:
+def _closed_loop(scenario: LoadedScenario) -> None:
     print()
     print("closed loop, default rules, 10 Hz unknown start (first fix s, final error m / deg)")
     print(f"{'seed':>4s} {'open fix':>8s} {'open err':>14s} {'closed fix':>10s} "
@@ -67,14 +72,14 @@ def _closed_loop(path: Path) -> None:
     rules = str(default_rules_path())
     good = {"open": 0, "closed": 0}
     for seed in SEEDS:
-        world = load_world(path, seed)
+        world = load_world(scenario, seed)
         policy = make_policy(rules, world.map)
         policy.reset()
         est = []
         while not world.done:
             est.append(policy.step(cycle_of(world.step(), world.k)))
         o_fix, o_err, o_deg = _outcome(world, est)
-        world = load_world(path, seed)
+        world = load_world(scenario, seed)
         loop = ClosedLoop(world, make_policy(rules, world.map))
         start = time.perf_counter()
         est = [step.estimate for step in loop]
@@ -128,10 +133,7 @@ def main() -> None:
             )
     print("target: a 10-minute 30 Hz match (18,000 cycles) end to end in <= 10 s")
     if (REPO_ROOT / "configs" / "maps" / "robocup-f2000-1999.yaml").is_file():
-        with tempfile.TemporaryDirectory() as tmp:
-            path = Path(tmp) / "unknown-start.yaml"
-            path.write_text(UNKNOWN_START)
-            _closed_loop(path)
+        _closed_loop(_closed_loop_scenario())
 
 
 if __name__ == "__main__":
