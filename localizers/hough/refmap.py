@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -163,45 +164,23 @@ def _segment_moments(a: FloatArray, b: FloatArray) -> tuple[FloatArray, FloatArr
     return length, m, second
 
 
-def build_reference(
-    field_map: FieldMap,
-    sample_step: float = 0.25,
-    min_pair_angle: float = math.radians(15),
-    merge_angle: float = math.radians(2.0),
-    merge_distance: float = 0.05,
-) -> ReferenceMap:
-    """The map's reference lines in the Hough domain (``field`` frame).
+class _Lines(NamedTuple):
+    """The reference lines of :func:`build_reference` (the ``line_*`` fields of
+    :class:`ReferenceMap`) and each segment's line."""
 
-    Segments are taken longest first; each joins the first reference line whose direction
-    is within ``merge_angle`` of its own and whose line passes within ``merge_distance`` of
-    both its ends (the line is then refitted to all its segments), or starts a new one.
+    seg_line: IntArray
+    alpha: FloatArray
+    d: FloatArray
+    uc: FloatArray
+    length: FloatArray
+    span: FloatArray
+    spread: FloatArray
 
-    Parameters
-    ----------
-    field_map : FieldMap
-    sample_step : float
-        Spacing of the visibility samples along segments, metres.
-    min_pair_angle : float
-        Smallest angle between two lines of a global hypothesis pair, radians.
-    merge_angle : float
-        Radians (0 merges only exactly collinear segments, within 1e-6).
-    merge_distance : float
-        Metres.
 
-    Returns
-    -------
-    ReferenceMap
-    """
-    a = field_map.seg_start
-    b = field_map.seg_end
-    dvec = b - a
-    direction = np.arctan2(dvec[:, 1], dvec[:, 0])
-    alpha, _ = normalize_lines(direction + 0.5 * math.pi, np.zeros(len(direction)))
-    c, s = np.cos(alpha), np.sin(alpha)
-    d = a[:, 0] * c + a[:, 1] * s
-    ua = -a[:, 0] * s + a[:, 1] * c
-    ub = -b[:, 0] * s + b[:, 1] * c
-    u0, u1 = np.minimum(ua, ub), np.maximum(ua, ub)
+def _reference_lines(a: FloatArray, b: FloatArray, alpha: FloatArray, d: FloatArray,
+                     merge_angle: float, merge_distance: float) -> _Lines:
+    """Segments ``a`` -> ``b`` on their lines ``(alpha, d)`` merged into reference lines as
+    :func:`build_reference` says, with each line's extent and spread along it."""
     n_seg = len(alpha)
     length, centre, second = _segment_moments(a, b)
     tol_a = max(float(merge_angle), 1e-6)
@@ -246,7 +225,6 @@ def build_reference(
         l_alpha[joined] = float(th_n[0])
         l_d[joined] = float(d_n[0])
     la_arr = np.array(l_alpha, dtype=np.float64)
-    ld_arr = np.array(l_d, dtype=np.float64)
     n_line = len(la_arr)
     mass = np.array(l_mass, dtype=np.float64)
     line_uc = np.zeros(n_line)
@@ -263,38 +241,103 @@ def build_reference(
         ends = np.vstack([a[members], b[members]])
         u = -ends[:, 0] * sg + ends[:, 1] * cg
         line_span[g] = float(u.max() - u.min())
-    walls = field_map.seg_blocks_sight
+    return _Lines(seg_line, la_arr, np.array(l_d, dtype=np.float64), line_uc, mass,
+                  line_span, line_spread)
+
+
+def _visibility_samples(field_map: FieldMap, sample_step: float) -> tuple[FloatArray, IntArray]:
+    """Points along every segment, ``sample_step`` apart at most (two at least), and the
+    segment of each: :attr:`ReferenceMap.samples` and :attr:`~ReferenceMap.sample_seg`."""
+    a = field_map.seg_start
+    dvec = field_map.seg_end - a
     samples: list[FloatArray] = []
     sample_seg: list[IntArray] = []
-    for i in range(n_seg):
+    for i in range(len(a)):
         n = max(2, math.ceil(field_map.segments[i].length / sample_step))
         t = (np.arange(n) + 0.5) / n
         samples.append(a[i] + t[:, None] * dvec[i])
         sample_seg.append(np.full(n, i, dtype=np.intp))
+    if not samples:
+        return np.zeros((0, 2)), np.zeros(0, np.intp)
+    return np.vstack(samples), np.concatenate(sample_seg)
+
+
+def _line_pairs(line_alpha: FloatArray, min_pair_angle: float
+                ) -> tuple[IntArray, IntArray, FloatArray]:
+    """The ordered pairs of reference lines at least ``min_pair_angle`` apart and the
+    angle from the first to the second: the ``pair_*`` fields of :class:`ReferenceMap`."""
+    n_line = len(line_alpha)
     gi, gj = np.meshgrid(np.arange(n_line), np.arange(n_line), indexing="ij")
-    delta = wrap_half_turn(la_arr[gj] - la_arr[gi])
+    delta = wrap_half_turn(line_alpha[gj] - line_alpha[gi])
     ok = (gi != gj) & (np.abs(delta) >= min_pair_angle)
+    return gi[ok].astype(np.intp), gj[ok].astype(np.intp), delta[ok]
+
+
+def build_reference(
+    field_map: FieldMap,
+    sample_step: float = 0.25,
+    min_pair_angle: float = math.radians(15),
+    merge_angle: float = math.radians(2.0),
+    merge_distance: float = 0.05,
+) -> ReferenceMap:
+    """The map's reference lines in the Hough domain (``field`` frame).
+
+    Segments are taken longest first; each joins the first reference line whose direction
+    is within ``merge_angle`` of its own and whose line passes within ``merge_distance`` of
+    both its ends (the line is then refitted to all its segments), or starts a new one.
+
+    Parameters
+    ----------
+    field_map : FieldMap
+    sample_step : float
+        Spacing of the visibility samples along segments, metres.
+    min_pair_angle : float
+        Smallest angle between two lines of a global hypothesis pair, radians.
+    merge_angle : float
+        Radians (0 merges only exactly collinear segments, within 1e-6).
+    merge_distance : float
+        Metres.
+
+    Returns
+    -------
+    ReferenceMap
+    """
+    a = field_map.seg_start
+    b = field_map.seg_end
+    dvec = b - a
+    direction = np.arctan2(dvec[:, 1], dvec[:, 0])
+    alpha, _ = normalize_lines(direction + 0.5 * math.pi, np.zeros(len(direction)))
+    c, s = np.cos(alpha), np.sin(alpha)
+    d = a[:, 0] * c + a[:, 1] * s
+    ua = -a[:, 0] * s + a[:, 1] * c
+    ub = -b[:, 0] * s + b[:, 1] * c
+    seg_line, line_alpha, line_d, line_uc, line_length, line_span, line_spread = (
+        _reference_lines(a, b, alpha, d, merge_angle, merge_distance)
+    )
+    samples, sample_seg = _visibility_samples(field_map, sample_step)
+    pair_a, pair_b, pair_delta = _line_pairs(line_alpha, min_pair_angle)
+    walls = field_map.seg_blocks_sight
     return ReferenceMap(
         field_map=field_map,
         seg_alpha=alpha,
         seg_d=d,
-        seg_u0=u0,
-        seg_u1=u1,
+        seg_u0=np.minimum(ua, ub),
+        seg_u1=np.maximum(ua, ub),
         seg_line=seg_line,
-        line_alpha=la_arr,
-        line_d=ld_arr,
+        line_alpha=line_alpha,
+        line_d=line_d,
         line_uc=line_uc,
-        line_length=mass,
+        line_length=line_length,
         line_span=line_span,
         line_spread=line_spread,
         wall_a=a[walls].copy(),
         wall_b=b[walls].copy(),
         wall_seg=np.flatnonzero(walls).astype(np.intp),
-        samples=np.vstack(samples) if samples else np.zeros((0, 2)),
-        sample_seg=np.concatenate(sample_seg) if sample_seg else np.zeros(0, np.intp),
-        pair_a=gi[ok].astype(np.intp),
-        pair_b=gj[ok].astype(np.intp),
-        pair_delta=delta[ok],
+        samples=samples,
+        sample_seg=sample_seg,
+        pair_a=pair_a,
+        pair_b=pair_b,
+        pair_delta=pair_delta,
         bounds=field_map.bounds(),
     )
 
