@@ -303,21 +303,13 @@ def detect(
 ) -> Detections:
     """Steps 1-3 of the chain: green-white boundaries and white runs, in pixels.
 
-    Parameters
-    ----------
-    image_bgr : ndarray of uint8, shape (H, W, 3)
-    camera : Camera
-        Its colour classes ``config.green`` and ``config.white`` are used.
-    config : ExtractConfig, optional
+    The parameters are those of :func:`image_to_points` (the camera's colour classes
+    ``config.green`` and ``config.white`` are used), and so is the ``KeyError`` of a camera
+    that lacks one of them; the image's size is not checked.
 
     Returns
     -------
     Detections
-
-    Raises
-    ------
-    KeyError
-        When the camera lacks one of the two colour classes.
     """
     cfg = config or ExtractConfig()
     green, white = _green_white(image_bgr, camera, cfg)
