@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 from hypothesis import given, settings
@@ -13,6 +14,8 @@ from fusion.geometry import point_segment_distance
 from fusion.mapbuild import build_map
 from fusion.mapbuild.coverage import distance_to_segments, nearest_segment
 from fusion.mapbuild.fit import FitParams, fit_to_points, split_to_points
+from fusion.mapbuild.segments import merge_collinear, refit_segments, snap_corners
+from fusion.types import FloatArray
 
 K = np.arange(60)
 #: The robot drives along the wall 1.5 m from it, a 360-deg scanner, 2-cm range noise
@@ -156,3 +159,29 @@ def test_the_band_reaches_beyond_the_wall_half_width() -> None:
     seg = np.array([[0.0, 0.055, 6.0, 0.055]])
     out = fit_to_points(seg, pts, 0.05, FitParams(rounds=1))
     assert np.all(np.abs(out[0, [1, 3]]) <= 0.005)
+
+
+def test_the_segment_steps_leave_the_callers_segments_unchanged() -> None:
+    """Each step returns new segments: the array it was given is the same afterwards, also
+    where the step moved every end."""
+    # a 4 m x 3 m room's walls, each 2 cm off its cells and stopping 5 cm short of a corner
+    t = np.linspace(0.0, 1.0, 81)[:, None]
+    corners = np.array([[0.0, 0.0], [4.0, 0.0], [4.0, 3.0], [0.0, 3.0]])
+    pts = np.vstack([corners[i] + t * (corners[(i + 1) % 4] - corners[i]) for i in range(4)])
+    wts = np.ones(len(pts))
+    given_segs = np.array([[0.05, 0.02, 3.95, 0.02], [3.98, 0.05, 3.98, 2.95],
+                           [3.95, 3.02, 0.05, 3.02], [-0.02, 2.95, -0.02, 0.05]])
+    before = given_segs.copy()
+    steps: list[Callable[[FloatArray], FloatArray]] = [
+        lambda s: refit_segments(s, pts, wts, 0.1),
+        lambda s: snap_corners(s, 0.2),
+        lambda s: merge_collinear(s, 2.0, 0.05, 0.5),
+        lambda s: fit_to_points(s, pts, 0.1),
+        lambda s: split_to_points(s, pts, 0.1),
+    ]
+    moved = 0
+    for step in steps:
+        out = step(given_segs)
+        np.testing.assert_array_equal(given_segs, before)
+        moved += not np.array_equal(out, before)
+    assert moved >= 3  # refit, snap and fit move the ends: the check is not of a no-op
