@@ -102,7 +102,8 @@ def confirmed_cov(cov: FloatArray, opts: EngineOptions) -> FloatArray:
     out = np.array(cov, dtype=np.float64)
     floor = opts.confirmed_sigma_m**2
     vals, vecs = np.linalg.eigh(out[:2, :2])
-    out[:2, :2] += (vecs * np.maximum(floor - vals, 0.0)) @ vecs.T
+    grow = (vecs * np.maximum(floor - vals, 0.0)) @ vecs.T
+    out[:2, :2] += 0.5 * (grow + grow.T)  # symmetric to the bit, as the filter's covariance
     return out
 
 

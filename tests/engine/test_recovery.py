@@ -81,12 +81,14 @@ def test_confirmed_cov_raises_only_the_position_to_the_floor(
         entries: list[float], scale: float) -> None:
     a = scale * np.array(entries).reshape(3, 3)
     cov = a @ a.T + 1e-9 * np.eye(3)
+    cov = 0.5 * (cov + cov.T)
     opts = EngineOptions()
     out = confirmed_cov(cov, opts)
     floor = opts.confirmed_sigma_m**2
     # every direction of the position at least the floor, none lowered
     assert np.linalg.eigvalsh(out[:2, :2]).min() >= floor * (1 - 1e-9)
     assert np.linalg.eigvalsh(out - cov).min() >= -1e-12
+    assert np.array_equal(out, out.T)  # symmetric to the bit, as the filter keeps it
     assert out[2, 2] == cov[2, 2]
     assert out[:2, 2] == pytest.approx(cov[:2, 2])
     # a position already as uncertain as the floor is left as it is
