@@ -145,13 +145,19 @@ NOISE_MIN_PAIRS = 12
 give it and nothing is learned."""
 
 class LineFix(NamedTuple):
-    """The line match of a tracking cycle: its report, the priors the heading vote turned
-    (``field`` frame; none without the vote) and the displacement the report is of (None
-    without a match)."""
+    """The line match of a tracking cycle, before its report: the priors the heading vote
+    turned (``field`` frame; none without the vote) and either the report of a cycle
+    without a match (``report``) or the match's displacement with what its report is
+    made of (the lines matched and the points on them, the prior's ``x, y, theta`` and
+    the quality figures so far): :meth:`HoughLocalizer._finish` makes the report once
+    the noise step has scaled the displacement's covariance."""
 
-    report: Report
+    report: Report | None
     turned: Sequence[FloatArray] = ()
     displacement: Displacement | None = None
+    counts: tuple[int, int] = (0, 0)
+    prior_xyt: Sequence[float] = ()
+    quality: dict[str, QualityValue] | None = None
 
 
 ResidualField = tuple[NDArray[np.int32], FloatArray, float, float, FloatArray, FloatArray]
@@ -356,14 +362,28 @@ class HoughLocalizer:
             ``POSE``, ``PARTIAL`` (parallel lines only) or ``NONE`` with a reason.
         """
         t0 = time.perf_counter()
+        c = self.config
         # in the kernels' form once, for every step below (a read-only scan is copied here)
         points = kernel_input(np.asarray(points, dtype=np.float64).reshape(-1, 2))
-        rep, turned, disp = self._track_lines(points, prior, prior_cov, t, t0)
-        if self.config.range_noise == "learned" and disp is not None:
-            rep = self._noise_step(points, rep, disp)
-        if self.config.refine:
-            rep = self.refine(rep, points, prior, t0, turned)
-        if self.config.explained_tol_m > 0.0:
+        fix = self._track_lines(points, prior, prior_cov, t, t0)
+        rep, disp = fix.report, fix.displacement
+        # the explained fraction goes into the report as it is made, unless the
+        # refinement makes another report after it
+        explain = c.explained_tol_m > 0.0
+        if rep is None:
+            assert disp is not None
+            assert fix.quality is not None
+            fix_pose = _wrapped(disp.pose)
+            if c.range_noise == "learned":
+                disp = self._noise_step(points, disp, fix_pose)
+            explained = (self._explained_at(points, prior, fix_pose if disp.full else None)
+                         if explain and not c.refine else None)
+            rep = self._finish(disp, fix.counts, fix.prior_xyt, t, t0, fix.quality,
+                               explained=explained)
+            explain = explain and c.refine
+        if c.refine:
+            rep = self.refine(rep, points, prior, t0, fix.turned)
+        if explain:
             rep = replace(rep, explained=self.explained(points, prior, rep))
         return rep
 
@@ -375,6 +395,14 @@ class HoughLocalizer:
         robot's scans are explained at its estimate, up to the clutter the map does not
         hold; a prior a metre off explains only the points that happen to lie near
         another segment."""
+        full = rep.status is ReportStatus.POSE and rep.pose is not None
+        return self._explained_at(points, prior,
+                                  rep.pose.to_array() if full and rep.pose else None)
+
+    def _explained_at(self, points: FloatArray, prior: FloatArray,
+                      fix: FloatArray | None) -> float | None:
+        """:meth:`explained` with the report's pose ``fix`` (``field`` frame, (3,), heading
+        wrapped) when the report is a full fix, else None."""
         c = self.config
         pts = self.usable(np.asarray(points, dtype=np.float64).reshape(-1, 2))
         x0 = np.asarray(prior, dtype=np.float64).reshape(3)
@@ -382,8 +410,7 @@ class HoughLocalizer:
             return None
         field = self._refine_field()
         best = explained_count(field, pts, x0, c.explained_tol_m)
-        if rep.status is ReportStatus.POSE and rep.pose is not None:
-            fix = rep.pose.to_array()
+        if fix is not None:
             apart = correction(fix.tolist(), x0.tolist())
             # only a fix near the estimate speaks for it: one far away (which the EKF
             # refuses) says the estimate is wrong, however well it explains the scan
@@ -392,17 +419,21 @@ class HoughLocalizer:
                 best = max(best, explained_count(field, pts, fix, c.explained_tol_m))
         return best / len(pts)
 
-    def _noise_step(self, points: FloatArray, rep: Report, disp: Displacement) -> Report:
+    def _noise_step(self, points: FloatArray, disp: Displacement,
+                    fix_pose: FloatArray) -> Displacement:
         """The fix's covariance scaled by the residuals it shows, and the range-noise model
-        updated from them (docs/hough.md, "Noise from the data").
+        updated from them (docs/hough.md, "Noise from the data"): ``disp`` with its
+        ``cov`` and ``R`` scaled (``disp`` itself when they are not), at the fix's pose
+        ``fix_pose`` (``field`` frame, (3,), the displacement's pose with its heading
+        wrapped, as its report has it).
 
         The points (``base`` frame, every k-th of at most :data:`NOISE_POINTS`) are paired
         with their nearest map segment at the fix (within the nearest-segment grid's
         reach). Their robust variance factor, ``median((d / sigma(r))^2) / median(chi2_1)``
         with ``sigma(r)`` the model's standard deviation at each point's range, bounded by
         ``residual_scale_floor`` and ``residual_scale_cap``, scales the lines' own part of
-        the covariance and of the constraint's ``R`` (``disp``'s, whose report ``rep`` is;
-        :meth:`~localizers.hough.tracking.Displacement.residual_scaled`): a frame whose
+        the covariance and of the constraint's ``R``
+        (:meth:`~localizers.hough.tracking.Displacement.residual_scaled`): a frame whose
         points sit farther from the walls than the sensor's learned noise says (a wall
         that is not where the map has it, an occluder taken for one) weighs less. The
         shared scale error's part stays as the model gives it: more residual does not make
@@ -413,30 +444,25 @@ class HoughLocalizer:
         of the points with that scale taken out (what the fix says they are), and the scale
         the model learns is the fix's times the one fitted to those residuals. ``points``
         are (N, 2) ``float64``, as :meth:`track` makes them."""
-        assert rep.pose is not None
         c = self.config
         noise = self.range_noise
         s_fix = disp.scale_fit.estimate
         if s_fix != 0.0:
             points = points / (1.0 + s_fix)
-        res = self._residuals(points, rep.pose.to_array())
+        res = self._residuals(points, fix_pose)
         if len(res.d) < NOISE_MIN_PAIRS:
-            return rep
-        out = rep
+            return disp
+        out = disp
         if math.isfinite(noise.constant_m):
             f = res.median_z2 / MEDIAN_CHI2_1
             f = min(max(f, c.residual_scale_floor), c.residual_scale_cap)
             if f != 1.0:
                 cov, r_new = disp.residual_scaled(f)
-                con = rep.constraint
-                out = replace(
-                    rep, cov=read_only(cov),
-                    constraint=None if con is None else replace(con, R=read_only(r_new)),
-                )
-        if rep.status is ReportStatus.POSE:
+                out = replace(disp, cov=read_only(cov), R=read_only(r_new))
+        if disp.full:
             self._full_fixes += 1
         # every full fix until the model holds a window of them, then one in a few
-        if rep.status is ReportStatus.POSE and (
+        if disp.full and (
                 noise.fixes < noise.params.window
                 or self._full_fixes % NOISE_LEARN_EVERY == 1):
             _learn(noise, res, s_fix)
@@ -447,10 +473,12 @@ class HoughLocalizer:
         self, points: FloatArray, prior: FloatArray, prior_cov: FloatArray, t: float,
         t0: float,
     ) -> LineFix:
-        """:meth:`track`'s line match, without the refinement (``points`` as
-        :func:`~localizers.hough._kernel_args.kernel_input` gives them): one compiled call
-        from the range points on (:func:`~localizers.hough.tracking.track_scan`), then, with the
-        heading vote, the passes from each turned prior."""
+        """:meth:`track`'s line match, without the noise step and the refinement
+        (``points`` as :func:`~localizers.hough._kernel_args.kernel_input` gives them): one
+        compiled call from the range points on
+        (:func:`~localizers.hough.tracking.track_scan`), then, with the heading vote, the
+        passes from each turned prior. A match's report is left to :meth:`track`
+        (:meth:`_finish`)."""
         c = self.config
         x0 = np.asarray(prior, dtype=np.float64)
         p0 = np.asarray(prior_cov, dtype=np.float64)
@@ -476,8 +504,7 @@ class HoughLocalizer:
         disp = passes.displacement
         if disp is None:
             return LineFix(unmatched_report(self.name, t, t0, quality), turned)
-        counts = (len(passes.match), passes.n_on)
-        return LineFix(self._finish(disp, counts, prior_xyt, t, t0, quality), turned, disp)
+        return LineFix(None, turned, disp, (len(passes.match), passes.n_on), prior_xyt, quality)
 
     def _residuals(self, points: FloatArray, pose: FloatArray) -> Residuals:
         """The residuals of ``points`` (``base`` frame, (N, 2) ``float64``, every k-th of at most
@@ -729,9 +756,11 @@ class HoughLocalizer:
         t0: float,
         quality: dict[str, QualityValue],
         ranked: Ranked = UNRANKED,
+        explained: float | None = None,
     ) -> Report:
         """The report of a displacement from the prior ``prior_xyt`` (``field`` frame, x,
-        y, theta); ``counts`` the lines matched and the points on them."""
+        y, theta); ``counts`` the lines matched and the points on them, ``explained`` the
+        report's :attr:`~fusion.types.Report.explained`."""
         pose_xyt = disp.pose.tolist()
         nx, ny = disp.normal.tolist()
         full = disp.full
@@ -763,6 +792,7 @@ class HoughLocalizer:
             quality=quality,
             reason=reason,
             candidates=ranked.candidates,
+            explained=explained,
             evidence=evidence_of(quality),
         )
 
@@ -873,6 +903,13 @@ class HoughLocalizer:
 HoughBackend = backend_entry(
     "hough", HoughConfig, QUALITY, HoughLocalizer,
     "The ``hough`` backend: registry name, configuration model and factory.")
+
+
+def _wrapped(pose: FloatArray) -> FloatArray:
+    """``pose`` (3,) with its heading wrapped to ``(-pi, pi]``: the array of the
+    :class:`~fusion.types.Pose` a report makes of it."""
+    x, y, theta = pose.tolist()
+    return np.array((x, y, wrap_angle(theta)))
 
 
 def _learn(noise: RangeNoise, res: Residuals, s_fix: float = 0.0) -> None:

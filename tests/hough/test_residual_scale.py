@@ -19,7 +19,7 @@ from fusion.robot import load_robot
 from fusion.sim.hough_scans import simulate_scan
 from fusion.sim.scenario import LoadedScenario, load_scenario
 from fusion.sim.simulate import simulate
-from fusion.types import FieldMap, GroundTruthRecord, ReportStatus, Segment
+from fusion.types import FieldMap, GroundTruthRecord, Segment
 from localizers.hough import HoughConfig, HoughLocalizer
 from localizers.hough.tracking import Displacement
 
@@ -60,11 +60,9 @@ def _noisy_fix(office: FieldMap) -> tuple[Displacement, np.ndarray, np.ndarray]:
         disp = fix.displacement
         if disp is None or not disp.full:
             continue
-        rep = loc._noise_step(pts, fix.report, disp)
-        assert rep.status is ReportStatus.POSE
-        assert rep.cov is not None
-        assert rep.constraint is not None
-        return disp, np.asarray(rep.cov), np.asarray(rep.constraint.R)
+        scaled = loc._noise_step(pts, disp, disp.pose)
+        assert scaled.full
+        return disp, np.asarray(scaled.cov), np.asarray(scaled.R)
     raise AssertionError("no full fix")
 
 
