@@ -427,7 +427,9 @@ class RangePointsRecord:
 
     def __post_init__(self) -> None:
         _finite("RangePointsRecord", "t", self.t)
-        if not np.isfinite(self.points).all():
+        # count_nonzero: ndarray.all() without its Python wrapper (a scan every cycle)
+        finite = np.isfinite(self.points)
+        if np.count_nonzero(finite) != finite.size:
             raise ValueError("RangePointsRecord.points: not finite")
 
 

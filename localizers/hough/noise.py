@@ -238,28 +238,45 @@ class RangeNoise:
 
     def _fit(self) -> None:
         """``var(r) = a + b^2 r^2`` by least squares over the bins with data, weighted by
-        their counts over their variances squared (``a``, ``b^2`` >= 0)."""
+        their counts over their variances squared (``a``, ``b^2`` >= 0).
+
+        On the handful of bins as plain floats, each sum added up in the bins' order."""
         p = self.params
-        have = self._count > 0
-        v = self._var[have]
-        r2 = self._range[have]
-        w = np.minimum(self._count[have], p.window).astype(np.float64)
-        mean = float(w @ v) / float(w.sum())
+        cap = p.window
+        # (weight, variance, mean r^2) of each bin with data
+        bins = [(float(min(n, cap)), var, r2)
+                for var, r2, n in zip(self._var.tolist(), self._range.tolist(),
+                                      self._count.tolist(), strict=True) if n > 0]
+        sw = swv = 0.0
+        for w, var, _ in bins:
+            sw += w
+            swv += w * var
+        mean = swv / sw
         a, k2 = mean, 0.0
-        if len(v) >= 2 and float(r2.max()) > float(r2.min()):
+        ranges = [r2 for _, _, r2 in bins]
+        if len(bins) >= 2 and max(ranges) > min(ranges):
             # relative errors: a bin's variance is known to a fraction of itself, so the
             # far bins' large variances do not swamp the near ones' small ones (the 2x2
             # normal equations of the fit, solved in closed form)
-            q = w / (v * v)
-            s0, s1, s2 = float(q.sum()), float(q @ r2), float(q @ (r2 * r2))
-            t0, t1 = float(q @ v), float(q @ (v * r2))
+            s0 = s1 = s2 = t0 = t1 = 0.0
+            for w, var, r2 in bins:
+                q = w / (var * var)
+                s0 += q
+                s1 += q * r2
+                s2 += q * (r2 * r2)
+                t0 += q * var
+                t1 += q * (var * r2)
             det = s0 * s2 - s1 * s1
             if det > 0.0:
                 a, k2 = (s2 * t0 - s1 * t1) / det, (s0 * t1 - s1 * t0) / det
             if k2 < 0.0:  # shrinking with range: all of it is constant
                 a, k2 = mean, 0.0
             elif a < p.floor_m**2:  # all of it grows with range
-                k2 = float(np.sum(w * v * r2) / np.sum(w * r2 * r2))
+                num = den = 0.0
+                for w, var, r2 in bins:
+                    num += w * var * r2
+                    den += w * r2 * r2
+                k2 = num / den
                 a = p.floor_m**2
         self.constant_m = math.sqrt(max(a, p.floor_m**2))
         self.growth = math.sqrt(k2)

@@ -101,6 +101,49 @@ def test_learned_scale_is_bounded(fits: list[tuple[float, float]]) -> None:
         assert 0.0 <= model.rel <= 0.1
 
 
+def _bins_fit(count: np.ndarray, var: np.ndarray, r2: np.ndarray, window: int,
+              floor: float) -> tuple[float, float]:
+    """The model's fit as weighted least squares on arrays (``np.linalg.lstsq`` on the
+    rows ``sqrt(q) [1, r^2]``): the constant part and the growth."""
+    have = count > 0
+    w = np.minimum(count[have], window).astype(np.float64)
+    v, r = var[have], r2[have]
+    mean = float(np.average(v, weights=w))
+    a, k2 = mean, 0.0
+    if len(v) >= 2 and np.ptp(r) > 0.0:
+        sq = np.sqrt(w) / v
+        (a, k2), *_ = np.linalg.lstsq(np.stack([sq, sq * r], axis=1), sq * v, rcond=None)
+        if k2 < 0.0:
+            a, k2 = mean, 0.0
+        elif a < floor**2:
+            k2, a = float(np.sum(w * v * r) / np.sum(w * r * r)), floor**2
+    return math.sqrt(max(a, floor**2)), math.sqrt(k2)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.tuples(st.integers(0, 300), st.floats(4e-6, 0.0225),
+                          st.floats(0.01, 50.0)), min_size=6, max_size=6),
+       st.booleans())
+def test_the_fit_is_the_weighted_least_squares_of_the_bins(
+        bins: list[tuple[int, float, float]], same_range: bool) -> None:
+    """The bins' fit (plain floats) is the weighted least squares of ``var = a + b^2
+    r^2`` with its two bounds (no negative growth; a constant part below the floor is
+    the floor), as numpy's solver gives it: whatever the counts, variances and ranges
+    (one range for every bin: all of it constant)."""
+    model = RangeNoise(RangeNoiseParams())
+    count = np.array([b[0] for b in bins], dtype=np.int64)
+    if not count.any():
+        count[0] = 1
+    var = np.array([b[1] for b in bins])
+    r2 = np.full(6, 9.0) if same_range else np.sort([b[2] ** 2 for b in bins])
+    model._count, model._var, model._range = count, var, r2
+    model._fit()
+    p = model.params
+    constant, growth = _bins_fit(count, var, r2, p.window, p.floor_m)
+    assert model.constant_m == pytest.approx(constant, rel=1e-6, abs=1e-12)
+    assert model.growth == pytest.approx(growth, rel=1e-5, abs=1e-9)
+
+
 def _room_points(rng: np.random.Generator, scale: float,
                  clutter: float = 0.0) -> tuple[np.ndarray, ...]:
     """Points on the four walls of a 6 x 4 m room seen from (1, 0.5, 0.3), every range
