@@ -38,9 +38,12 @@ def wall_points(fm: FieldMap, pose: np.ndarray) -> np.ndarray:
     return transform_points(inverse(pose), np.vstack(pts))
 
 
-def test_explained_is_high_at_the_pose_and_collapses_two_metres_off() -> None:
+@pytest.mark.parametrize("refine", [True, False])
+def test_explained_is_high_at_the_pose_and_collapses_two_metres_off(refine: bool) -> None:
+    """With the point refinement or without it (the fraction then goes into the line
+    match's report as it is made)."""
     fm = room(cupboard=False)
-    loc = HoughLocalizer("hough", HoughConfig(explained_tol_m=0.05, refine=True), fm)
+    loc = HoughLocalizer("hough", HoughConfig(explained_tol_m=0.05, refine=refine), fm)
     truth = np.array([3.0, 2.5, 0.3])
     rng = np.random.default_rng(1)
     pts = wall_points(fm, truth) + rng.normal(0.0, 0.01, (1, 2))
@@ -50,6 +53,14 @@ def test_explained_is_high_at_the_pose_and_collapses_two_metres_off() -> None:
     here = loc.track(scan, truth, cov, 0.0)
     assert here.explained is not None
     assert here.explained == pytest.approx(len(pts) / len(scan), abs=0.05)
+    # a prior 10 cm and 1 degree off explains little of the scan; its fix, near it, the
+    # scan's share on the walls
+    near = truth + np.array([0.08, -0.06, math.radians(1.0)])
+    at_near = loc.explained(scan, near, Report("hough", 0.0, ReportStatus.NONE))
+    assert at_near is not None
+    assert at_near < here.explained - 0.2
+    fixed = loc.track(scan, near, cov, 0.0)
+    assert fixed.explained == pytest.approx(here.explained, abs=0.05)
     shifted = truth + np.array([1.6, -1.2, 0.0])  # 2 m, along no wall
     at_prior = loc.explained(scan, shifted, Report("hough", 0.0, ReportStatus.NONE))
     assert at_prior is not None
