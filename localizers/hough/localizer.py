@@ -774,6 +774,10 @@ class HoughLocalizer:
         quality["observable"] = "x,y,theta" if full else "normal,theta"
         quality["normal_x"] = nx
         quality["normal_y"] = ny
+        fit = disp.scale_fit
+        if fit.variance > 0.0:  # a tracking fix: the frame's shared range scale
+            quality["range_scale"] = fit.estimate
+            quality["range_scale_sd"] = math.sqrt(fit.variance)
         constraint = Constraint(disp.H, disp.z, disp.R,
                                 _ANGULAR_FULL if full else _ANGULAR_PARTIAL)
         if not full and not reason:

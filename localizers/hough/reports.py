@@ -44,6 +44,8 @@ QUALITY: Mapping[str, type] = MappingProxyType(
         "observable": str,
         "normal_x": float,
         "normal_y": float,
+        "range_scale": float,
+        "range_scale_sd": float,
         "candidates": int,
         "score": float,
         "refined": bool,

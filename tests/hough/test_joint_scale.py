@@ -198,3 +198,24 @@ def test_the_learned_scale_counts_what_the_joint_fix_took_out(office: FieldMap) 
     alone, joint = learned
     assert 0.025 < alone < 0.04
     assert joint == pytest.approx(alone, abs=0.005)
+
+
+def test_a_tracking_report_carries_the_frames_scale(office: FieldMap) -> None:
+    """The frame's solved scale and its standard deviation are quality figures of a
+    tracking report (the trace's and the rules' ``hough.range_scale``): a frame 4 % long
+    reads about 0.04, its deviation the prior's narrowed by the information cap (the lines
+    constrain it more); a global candidate's solve has no scale."""
+    cfg = HoughConfig(range_sigma_rel=K, range_noise="fixed", range_scale="joint")
+    loc = HoughLocalizer("hough", cfg, office)
+    true = np.array([*PLACES[0], 0.3])
+    pts = simulate_scan(loc.ref, true, np.random.default_rng(5), 360, 0.005, 0.0, 0.0,
+                        laser=True) * 1.04
+    rep = loc.track(pts, true + np.array([0.03, -0.02, 0.01]), PRIOR_COV, 0.0)
+    s, sd = rep.quality["range_scale"], rep.quality["range_scale_sd"]
+    assert isinstance(s, float)
+    assert isinstance(sd, float)
+    assert 0.03 < s < 0.045
+    assert sd == pytest.approx(K / math.sqrt(1.0 + cfg.range_scale_info_cap), rel=1e-6)
+    glob = loc.search(pts, 0.0)
+    assert glob.pose is not None
+    assert "range_scale" not in glob.quality
