@@ -76,6 +76,7 @@ from localizers.hough.scoring import (
     SCORE_GRID_SEGMENTS,
     NearGrid,
     coarse_scores_at,
+    frame_scales,
     near_grid,
     score_poses_on_grids,
 )
@@ -828,7 +829,10 @@ class HoughLocalizer:
                 quality,
             )
 
-        params = c.global_params(sweep_dirs)
+        # the frame's range scale is a nuisance parameter of every score (a camera's
+        # pitch error), over the spread of the scale error the fixes taught (docs/hough.md)
+        params = replace(c.global_params(sweep_dirs), scales=frame_scales(
+            self._range_rel, points, c.global_score_tol_m))
 
         def candidates(prior: tuple[float, float] | None) -> list[Candidate]:
             return global_candidates(self.ref, lines, points, params, self._near_grid(), prior)

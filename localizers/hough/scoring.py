@@ -37,11 +37,13 @@ __all__ = [
     "ScoreGrids",
     "coarse_scores",
     "coarse_scores_at",
+    "frame_scales",
     "near_grid",
     "score_grids",
     "score_pose",
     "score_poses",
     "score_poses_on_grids",
+    "score_poses_scaled",
     "shorten_factor",
     "wall_crossings",
 ]
@@ -78,6 +80,43 @@ def score_pose(ref: ReferenceMap, points: FloatArray, pose: FloatArray, tol: flo
     it. In ``[-1, 1]``; 0 for no points."""
     p = np.asarray(pose, dtype=np.float64).reshape(1, 3)
     return float(score_poses(ref, points, p, tol)[0])
+
+
+def score_poses_scaled(ref: ReferenceMap, points: FloatArray, poses: FloatArray, tol: float,
+                       scales: tuple[float, ...] = (0.0,)) -> FloatArray:
+    """:func:`score_poses` with the frame's shared range scale as a nuisance parameter:
+    each pose's best score over the ranges of ``points`` times ``1 + s``, ``s`` of
+    ``scales`` (fractions; ``(0.0,)``: :func:`score_poses` itself), (H,).
+
+    A camera's pitch error scales every range of its frame alike: at the true pose a
+    frame's far points may lie 10 cm beyond the board, off the lines and seen through
+    them, and the unscaled score of the true pose is then lower than that of a wrong one
+    (even negative)."""
+    x = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
+    best = score_poses(ref, points, x, tol)
+    for s in scales:
+        if s != 0.0 and len(x):
+            best = np.maximum(best, score_poses(ref, points * (1.0 + s), x, tol))
+    return np.asarray(best, dtype=np.float64)
+
+
+def frame_scales(rel: float, points: FloatArray, tol: float, sigmas: float = 3.0,
+                 max_steps: int = 4) -> tuple[float, ...]:
+    """The range scales :func:`score_poses_scaled` tries for a frame: 0 and, each side,
+    steps that move the far points (90th percentile of the ranges) by ``tol`` metres (so
+    that no scale between two steps leaves a point farther than ``tol / 2`` from one of
+    them), up to ``sigmas`` times ``rel`` (the standard deviation of a frame's shared
+    scale error, a fraction), at most ``max_steps`` a side; ``(0.0,)`` when ``rel`` is 0
+    or less than a step."""
+    if not (rel > 0.0 and math.isfinite(rel)) or len(points) == 0:
+        return (0.0,)
+    r_far = float(np.percentile(np.hypot(points[:, 0], points[:, 1]), 90.0))
+    if not r_far > 0.0:
+        return (0.0,)
+    step = tol / r_far
+    n = min(int(max_steps), math.floor(sigmas * rel / step))
+    steps = step * np.arange(1, n + 1)
+    return (0.0, *(float(v) for v in steps), *(float(-v) for v in steps))
 
 
 def shorten_factor(dist: FloatArray, tol: float) -> FloatArray:
