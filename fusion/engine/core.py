@@ -922,8 +922,10 @@ class Engine:
                     h.log_support += gain
                     h.hits += 1
                     proposed.add(idx)
+        # the hypotheses a localizer's candidates left out are tracked on the same data,
+        # not counted as misses: global matching scored only the poses its lines suggest
         trackers = {n: self.localizers[n] for n in opts.hypothesis_trackers
-                    if n in self._absolute and n not in proposing and decision.considers(n)}
+                    if n in self._absolute and decision.considers(n)}
         missed = track_hypotheses(self.hypotheses, trackers, proposed, cycle,
                                   self.track.motion_to_now, t, opts)
         miss = math.log(opts.miss_factor)

@@ -167,3 +167,44 @@ def test_seconds_of_structure_matching_nothing_make_the_engine_lost(
         assert got is None
     else:
         assert got == pytest.approx(lost_at + 1.0 / 30.0, abs=1.0 / 30.0 + 1e-9)
+
+
+def test_a_hypothesis_left_out_of_the_candidates_is_tracked_not_dismissed() -> None:
+    """A flagged crash; global matching proposes the true pose twice (confirmed), then,
+    the rules still saying active, a pose 2.5 m along the field alone (a view that
+    repeats along it; the true pose ranked below the candidates reported). Global
+    matching did not score the true pose: it is tracked on the same scan, matches, and
+    keeps its support; the rival never gets the 20-fold margin and the estimate stays.
+    Counted as a miss each cycle (log 0.3), the true pose was overtaken and the estimate
+    jumped 2.5 m."""
+    truth, rival = [0.5, 0.0, 0.0], [3.0, 0.0, 0.0]
+
+    def script(i: int, inp: LocalizerInput) -> Report:
+        t = inp.cycle.t
+        if inp.mode == "track":
+            prior = inp.prior.pose.to_array()
+            if math.hypot(prior[0] - truth[0], prior[1] - truth[1]) > 0.2:
+                return Report("fake", t, ReportStatus.NONE, quality={"lines": 2, "matched": 0},
+                              reason="none of the 2 lines found matches the map",
+                              evidence=MatchEvidence(100, found=2, matched=0))
+            rep = pose_report("fake", t, truth)
+            return Report("fake", t, ReportStatus.POSE, rep.pose, rep.cov,
+                          quality={"lines": 2, "matched": 2, "points": 100, "inliers": 80},
+                          evidence=MatchEvidence(100, found=2, matched=2, inliers=80))
+        if i <= 2:
+            return pose_report("fake", t, truth, candidates=[(truth, 0.8)])
+        return pose_report("fake", t, rival, candidates=[(rival, 0.8)])
+
+    fake = Scripted("fake", script)
+    dec = ScriptedDecider("rules", lambda i: Mode.ACTIVE if i >= 1 else Mode.PASSIVE,
+                          gate=Gate(max_correction_m=0.3))
+    eng = Engine(MAP, {"fake": fake}, dec,
+                 EngineOptions(hypothesis_trackers=("fake",)))
+    eng.reset(initial_pose=Pose(0, 0, 0))
+    out = run(eng, cycles(30, step=0.0))
+    assert out[2].pose.x == pytest.approx(truth[0], abs=1e-6)  # confirmed
+    assert all(e.pose.x == pytest.approx(truth[0], abs=1e-6) for e in out[2:])
+    # from cycle 3 on, the true pose is tracked beside the rival's proposal, and only it
+    # (the rival proposed has this scan's evidence already)
+    tail = fake.calls[-10:]
+    assert tail == ["global", "track"] * 5
