@@ -93,11 +93,24 @@ def score_poses_scaled(ref: ReferenceMap, points: FloatArray, poses: FloatArray,
     them, and the unscaled score of the true pose is then lower than that of a wrong one
     (even negative)."""
     x = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
-    best = score_poses(ref, points, x, tol)
-    for s in scales:
-        if s != 0.0 and len(x):
+    others = [float(s) for s in scales if s != 0.0]
+    if not others or len(x) == 0 or len(points) == 0 or len(ref.seg_alpha) == 0:
+        return score_poses(ref, points, x, tol)
+    if len(ref.seg_alpha) > SCORE_GRID_SEGMENTS:
+        best = score_poses(ref, points, x, tol)
+        for s in others:
             best = np.maximum(best, score_poses(ref, points * (1.0 + s), x, tol))
-    return np.asarray(best, dtype=np.float64)
+        return np.asarray(best, dtype=np.float64)
+    # the exact path at every scale at once: a scaled frame's points are its rays from
+    # the pose, lengthened
+    fx, fy = transform_points_by(x, points)  # (H, N)
+    k = np.array([1.0, *(1.0 + s for s in others)])[:, None, None]  # (K, 1, 1)
+    ox, oy = x[:, 0, None], x[:, 1, None]
+    sx = (ox + k * (fx - ox)).reshape(-1, fx.shape[1])
+    sy = (oy + k * (fy - oy)).reshape(-1, fx.shape[1])
+    xs = np.tile(x, (len(k), 1))
+    scored = _score_field_points(ref, xs, sx, sy, tol).reshape(len(k), len(x))
+    return np.asarray(scored.max(axis=0), dtype=np.float64)
 
 
 def frame_scales(rel: float, points: FloatArray, tol: float, sigmas: float = 3.0,
@@ -143,6 +156,13 @@ def score_poses(
     if not exact and len(ref.seg_alpha) > SCORE_GRID_SEGMENTS:
         return score_poses_on_grids(ref, points, x, tol)
     fx, fy = transform_points_by(x, points)  # (H, N), field frame
+    return _score_field_points(ref, x, fx, fy, tol)
+
+
+def _score_field_points(ref: ReferenceMap, x: FloatArray, fx: FloatArray, fy: FloatArray,
+                        tol: float) -> FloatArray:
+    """:func:`score_poses`' exact path on the points already in the ``field`` frame:
+    ``fx, fy`` (H, N), each row seen from its pose of ``x`` (H, 3)."""
     rx, ry = fx - x[:, 0, None], fy - x[:, 1, None]  # from the robot
     fm = ref.field_map
     dist_seg = point_segment_distance(np.stack([fx.ravel(), fy.ravel()], axis=1),

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -100,3 +101,18 @@ def test_global_matching_takes_the_frame_scale_out() -> None:
     assert near
     assert max(near) >= HoughConfig().min_score
     assert max(near) >= max(s for _, s in found) - 1e-9
+
+
+@settings(max_examples=25, deadline=None)
+@given(x=st.floats(0.3, 5.7), y=st.floats(0.3, 3.7), th=st.floats(-math.pi, math.pi),
+       scale=st.floats(0.9, 1.1))
+def test_all_scales_at_once_score_as_each_scaled_frame(
+        x: float, y: float, th: float, scale: float) -> None:
+    ref = build_reference(room())
+    pts = wall_scan(scale, np.random.default_rng(5))
+    poses = np.array([[x, y, th], TRUE, [x, y, th + 1.0]])
+    scales = frame_scales(0.05, pts, TOL)
+    each = np.max([score_poses(ref, pts * (1.0 + s), poses, TOL) for s in scales], axis=0)
+    # the same tests; a point at the tolerance may count otherwise after rounding
+    assert score_poses_scaled(ref, pts, poses, TOL, scales) == pytest.approx(
+        each, abs=1.5 / len(pts))
