@@ -74,13 +74,12 @@ def track_hypotheses(hyps: list[Hypothesis], trackers: Mapping[str, Localizer],
                      opts: EngineOptions) -> set[int]:
     """Track around the best few hypotheses, and take the results as evidence.
 
-    Each of the ``track_hypotheses`` best hypotheses (by support) not proposed this
-    cycle is given, as a prior, to each localizer of
+    Each of the ``track_hypotheses`` best hypotheses (by support) is given, as a
+    prior, to each localizer of
     ``hypothesis_trackers`` (in ``track`` mode, the cycle's own data, a prior of
     ``track_sigma_m`` / ``track_sigma_deg``): global matching needs two crossing
-    lines, tracking makes do with one line or parallel ones; and global matching
-    scores only the poses its own lines suggest, of which it reports the best few: a
-    hypothesis it left out was not weighed, not found wanting. A fix (full or partial)
+    lines, tracking makes do with one line or parallel ones; a localizer tracks only
+    in a cycle in which its global matching proposed nothing. A fix (full or partial)
     within the match distance refines the hypothesis' pose (a partial one across its
     lines only), counts as a proposal (a hit, ``log(score / score_ref)`` with the
     fraction of the points its lines explain as the score) and is added to
@@ -93,7 +92,8 @@ def track_hypotheses(hyps: list[Hypothesis], trackers: Mapping[str, Localizer],
         The hypotheses; the tracked ones are refined in place.
     trackers : Mapping[str, Localizer]
         The localizers that track (``hypothesis_trackers`` that the decision
-        considers), by name.
+        considers and that proposed no candidates this cycle: their global matching
+        already weighed every hypothesis), by name.
     proposed : set of int
         Indices into ``hyps`` proposed this cycle; updated in place.
     cycle : Cycle
@@ -112,9 +112,8 @@ def track_hypotheses(hyps: list[Hypothesis], trackers: Mapping[str, Localizer],
     missed: set[int] = set()
     if not trackers or opts.track_hypotheses <= 0 or not hyps:
         return missed
-    # a hypothesis proposed this cycle has its evidence already
-    order = sorted((i for i in range(len(hyps)) if i not in proposed),
-                   key=lambda i: -hyps[i].log_support)[: opts.track_hypotheses]
+    order = sorted(range(len(hyps)), key=lambda i: -hyps[i].log_support)[
+        : opts.track_hypotheses]
     prior_cov = np.diag([opts.track_sigma_m**2, opts.track_sigma_m**2,
                          math.radians(opts.track_sigma_deg) ** 2])
     for i in order:

@@ -176,9 +176,10 @@ class EngineOptions:
         proposed and another one is (a crash still going on when the first hypothesis
         was confirmed).
     hypothesis_trackers : tuple of str
-        While active: the localizers run in track mode around the best hypotheses that
-        their global matching did not propose this cycle (one line, or parallel lines
-        only, in view; or a pose ranked below the candidates reported); stateless
+        While active: the localizers run in track mode around the best hypotheses in a
+        cycle in which their global matching proposed nothing (one line, or parallel
+        lines only, in view), and, after a confirmation while the rules keep the engine
+        active, around the confirmed pose when their candidates left it out; stateless
         localizers only (a tracker runs several times a cycle). Default ``("hough",)``.
     track_hypotheses : int
         How many of the best hypotheses are tracked (0: none).

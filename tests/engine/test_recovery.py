@@ -173,10 +173,10 @@ def test_a_hypothesis_left_out_of_the_candidates_is_tracked_not_dismissed() -> N
     """A flagged crash; global matching proposes the true pose twice (confirmed), then,
     the rules still saying active, a pose 2.5 m along the field alone (a view that
     repeats along it; the true pose ranked below the candidates reported). Global
-    matching did not score the true pose: it is tracked on the same scan, matches, and
-    keeps its support; the rival never gets the 20-fold margin and the estimate stays.
-    Counted as a miss each cycle (log 0.3), the true pose was overtaken and the estimate
-    jumped 2.5 m."""
+    matching did not score the confirmed pose: it is tracked on the same scan, matches,
+    and keeps its support; the rival never gets the 20-fold margin and the estimate
+    stays. Counted as a miss each cycle (log 0.3), the true pose was overtaken and the
+    estimate jumped 2.5 m."""
     truth, rival = [0.5, 0.0, 0.0], [3.0, 0.0, 0.0]
 
     def script(i: int, inp: LocalizerInput) -> Report:
@@ -204,7 +204,7 @@ def test_a_hypothesis_left_out_of_the_candidates_is_tracked_not_dismissed() -> N
     out = run(eng, cycles(30, step=0.0))
     assert out[2].pose.x == pytest.approx(truth[0], abs=1e-6)  # confirmed
     assert all(e.pose.x == pytest.approx(truth[0], abs=1e-6) for e in out[2:])
-    # from cycle 3 on, the true pose is tracked beside the rival's proposal, and only it
-    # (the rival proposed has this scan's evidence already)
+    # from cycle 3 on, the confirmed pose is tracked beside the rival's proposal, and only
+    # it (the rival proposed has this scan's evidence already)
     tail = fake.calls[-10:]
     assert tail == ["global", "track"] * 5
