@@ -103,7 +103,8 @@ def confirmed_cov(cov: FloatArray, opts: EngineOptions) -> FloatArray:
     floor = opts.confirmed_sigma_m**2
     vals, vecs = np.linalg.eigh(out[:2, :2])
     out[:2, :2] += (vecs * np.maximum(floor - vals, 0.0)) @ vecs.T
-    return out
+    # the product of the eigenvectors is symmetric only up to rounding
+    return np.asarray(0.5 * (out + out.T), dtype=np.float64)
 
 
 def merge_duplicates(hyps: list[Hypothesis], opts: EngineOptions) -> list[Hypothesis]:
