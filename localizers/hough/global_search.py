@@ -562,10 +562,9 @@ def global_candidates(
                                 p.scales)
     scales = p.scales
 
-    def score_pose(ref: ReferenceMap, points: FloatArray, pose: FloatArray,
-                   tol: float) -> float:
+    def scaled_score(pose: FloatArray) -> float:
         # every score at the frame's best range scale (a camera's pitch error)
-        return float(score_poses_scaled(ref, points, pose, tol, scales)[0])
+        return float(score_poses_scaled(ref, points, pose, score_tol, scales)[0])
 
     picked = [shortlist[i] for i in np.argsort(-medium, kind="stable")[:refine]]
     tight = np.diag([0.05**2, 0.05**2, math.radians(3) ** 2])
@@ -593,14 +592,14 @@ def global_candidates(
                     m_j = Match(match.obs[keep], match.ref[keep], match.flip[keep])
                     d_j = solve_displacement(ref, lines, m_j, pose, solve)
                     sc_j = (
-                        -math.inf if d_j is None else score_pose(ref, points, d_j.pose, score_tol)
+                        -math.inf if d_j is None else scaled_score(d_j.pose)
                     )
                     if best_drop is None or sc_j > best_drop[0]:
                         best_drop = (sc_j, m_j, d_j)
                 assert best_drop is not None
                 _, match, disp = best_drop
             if disp is not None and not disp.full and best is None and partial is None:
-                sc = score_pose(ref, points, disp.pose, score_tol)
+                sc = scaled_score(disp.pose)
                 partial = Candidate(disp.pose, sc, disp, match)
             if disp is None or not disp.full:
                 break
@@ -610,7 +609,7 @@ def global_candidates(
                 break  # the same lines again: the same fit (the model is linear)
             pose = disp.pose
             # keep the refinement that explains the scan best (each pass may also worsen)
-            sc = score_pose(ref, points, disp.pose, score_tol)
+            sc = scaled_score(disp.pose)
             if best is None or sc > best.score:
                 best = Candidate(disp.pose, sc, disp, match)
         if best is None:
