@@ -19,7 +19,7 @@ from fusion.geometry import (
 from fusion.types import FloatArray
 from localizers.hough.refmap import ReferenceMap
 from localizers.hough.scoring import (
-    score_poses_scaled,
+    score_pose,
     shorten_factor,
 )
 
@@ -114,15 +114,13 @@ class AlongParams:
     """The search of :func:`search_along`: bins of ``step`` metres over the map's bounds
     plus ``margin`` metres; the runs counted within ``along_tol`` metres (the score's
     tolerance when None); with ``unique_within`` (metres), a shift that is not the only one
-    within ``unique_margin`` (a fraction of the points) is refused; the shift is scored
-    at the best of the frame's range ``scales`` (:func:`score_poses_scaled`)."""
+    within ``unique_margin`` (a fraction of the points) is refused."""
 
     step: float = 0.01
     margin: float = 0.5
     along_tol: float | None = None
     unique_within: float | None = None
     unique_margin: float = 0.05
-    scales: tuple[float, ...] = (0.0,)
 
 
 def search_along(
@@ -185,9 +183,7 @@ def search_along(
     step, margin, along_tol = params.step, params.margin, params.along_tol
     unique_within, unique_margin = params.unique_within, params.unique_margin
     p0 = np.asarray(pose, dtype=np.float64)
-    scales = params.scales
-    base = (float(score_poses_scaled(ref, points, p0, tol, scales)[0]) if score is None
-            else float(score))
+    base = score_pose(ref, points, p0, tol) if score is None else float(score)
     nrm = np.asarray(normal, dtype=np.float64)
     if len(points) == 0 or len(ref.seg_alpha) == 0 or not np.all(np.isfinite(nrm)):
         return p0.copy(), base
@@ -234,5 +230,5 @@ def search_along(
         return p0.copy(), base
     cand = p0.copy()
     cand[:2] += s_best * u
-    sc = float(score_poses_scaled(ref, points, cand, tol, scales)[0])
+    sc = score_pose(ref, points, cand, tol)
     return (cand, sc) if sc > base else (p0.copy(), base)

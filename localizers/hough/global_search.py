@@ -27,7 +27,8 @@ from localizers.hough.refmap import ReferenceMap, visible_segments
 from localizers.hough.scoring import (
     NearGrid,
     coarse_scores_at,
-    score_poses_scaled,
+    score_pose,
+    score_poses,
 )
 from localizers.hough.tracking import (
     Displacement,
@@ -448,9 +449,7 @@ class GlobalParams:
     ``max_range`` is the sensor's range for the refinement's visibility; ``map_sigma`` as
     in :class:`~localizers.hough.tracking.MatchGate`; ``gate_chi2`` and ``min_on_extent``
     gate the refinement's matching, ``min_cross_angle`` its displacement. ``medium_points``
-    and ``medium_tol`` (the shortlist's second scoring) have no setting of their own; nor
-    has ``scales``, the frame's range scales every score is the best over
-    (:func:`~localizers.hough.scoring.frame_scales` of the localizer's learned noise)."""
+    and ``medium_tol`` (the shortlist's second scoring) have no setting of their own."""
 
     max_range: float
     coarse_points: int
@@ -471,7 +470,6 @@ class GlobalParams:
     sweep_far_lines: bool
     medium_points: int = 90
     medium_tol: float = 0.12
-    scales: tuple[float, ...] = (0.0,)
 
 
 def global_candidates(
@@ -558,14 +556,7 @@ def global_candidates(
     # error and the points seen through walls: the coarse score cannot tell a pose whose
     # scan crosses walls
     step_m = max(1, len(points) // max(1, int(p.medium_points)))
-    medium = score_poses_scaled(ref, points[::step_m], np.array(shortlist), p.medium_tol,
-                                p.scales)
-    scales = p.scales
-
-    def scaled_score(pose: FloatArray) -> float:
-        # every score at the frame's best range scale (a camera's pitch error)
-        return float(score_poses_scaled(ref, points, pose, score_tol, scales)[0])
-
+    medium = score_poses(ref, points[::step_m], np.array(shortlist), p.medium_tol)
     picked = [shortlist[i] for i in np.argsort(-medium, kind="stable")[:refine]]
     tight = np.diag([0.05**2, 0.05**2, math.radians(3) ** 2])
     gate = MatchGate(gate_chi2, 0.3, min_on_extent, map_sigma)
@@ -592,14 +583,14 @@ def global_candidates(
                     m_j = Match(match.obs[keep], match.ref[keep], match.flip[keep])
                     d_j = solve_displacement(ref, lines, m_j, pose, solve)
                     sc_j = (
-                        -math.inf if d_j is None else scaled_score(d_j.pose)
+                        -math.inf if d_j is None else score_pose(ref, points, d_j.pose, score_tol)
                     )
                     if best_drop is None or sc_j > best_drop[0]:
                         best_drop = (sc_j, m_j, d_j)
                 assert best_drop is not None
                 _, match, disp = best_drop
             if disp is not None and not disp.full and best is None and partial is None:
-                sc = scaled_score(disp.pose)
+                sc = score_pose(ref, points, disp.pose, score_tol)
                 partial = Candidate(disp.pose, sc, disp, match)
             if disp is None or not disp.full:
                 break
@@ -609,7 +600,7 @@ def global_candidates(
                 break  # the same lines again: the same fit (the model is linear)
             pose = disp.pose
             # keep the refinement that explains the scan best (each pass may also worsen)
-            sc = scaled_score(disp.pose)
+            sc = score_pose(ref, points, disp.pose, score_tol)
             if best is None or sc > best.score:
                 best = Candidate(disp.pose, sc, disp, match)
         if best is None:
@@ -622,19 +613,17 @@ def global_candidates(
     if heading_prior is not None:
         # at a known heading one line is often all there is: a partial candidate is kept
         # only where the points fix the position along its line, and only there
-        out = _search_partials(ref, points, out, score_tol, len(out),
-                               AlongParams(along_tol=along_tol,
-                                           unique_within=CANDIDATE_MIN_DIST_M, scales=scales))
+        out = _search_partials(ref, points, out, score_tol, len(out), along_tol,
+                               unique_within=CANDIDATE_MIN_DIST_M)
     elif p.along_search > 0:
-        out = _search_partials(ref, points, out, score_tol, p.along_search,
-                               AlongParams(along_tol=along_tol, scales=scales))
+        out = _search_partials(ref, points, out, score_tol, p.along_search, along_tol)
     out.sort(key=lambda cand: -cand.score)
     # an occluder a few centimetres in front of a wall gives a line parallel to the wall's,
     # often the stronger one, and the refinement matches it: for the best candidates, try
     # each matched line's parallel neighbours in its place and keep the fit that explains
     # the scan best
     for i, cand in enumerate(out[: max(0, int(swap_candidates))]):
-        out[i] = _swap_parallel(ref, lines, points, cand, solve, score_tol, scales)
+        out[i] = _swap_parallel(ref, lines, points, cand, solve, score_tol)
     out.sort(key=lambda cand: -cand.score)
     if heading_prior is not None:
         out = [k for k in out if bool(_at_heading(np.asarray(k.pose[2]), heading_prior))]
@@ -651,11 +640,12 @@ def _search_partials(
     cands: list[Candidate],
     score_tol: float,
     limit: int,
-    opts: AlongParams,
+    along_tol: float | None = None,
+    unique_within: float | None = None,
 ) -> list[Candidate]:
-    """``cands`` with each partial one moved along its free direction (:func:`search_along`
-    with ``opts``); with ``opts.unique_within``, a searched candidate whose place along its
-    line is not unique is dropped.
+    """``cands`` with each partial one moved along its free direction (:func:`search_along`,
+    with ``along_tol`` and ``unique_within``); with ``unique_within``, a searched candidate
+    whose place along its line is not unique is dropped.
 
     Partial candidates on the same line (heading within 1 degree, the same normal, the
     position across within 5 cm) share one search."""
@@ -682,6 +672,7 @@ def _search_partials(
                 hit = (p_out, sc)
                 break
         if hit is None:
+            opts = AlongParams(along_tol=along_tol, unique_within=unique_within)
             p_new, sc_new = search_along(ref, points, cand.pose, n, score_tol, opts, cand.score)
             done.append((cand.pose, n, p_new, sc_new))
             hit = (p_new, sc_new)
@@ -711,7 +702,6 @@ def _swap_parallel(
     cand: Candidate,
     solve: SolveParams,
     score_tol: float,
-    scales: tuple[float, ...] = (0.0,),
 ) -> Candidate:
     """``cand`` with, line by line, a matched scan line replaced by an unmatched one parallel
     to it (within 3 deg, 0.5 m) when the fit from that explains the scan better."""
@@ -733,7 +723,7 @@ def _swap_parallel(
             d = solve_displacement(ref, lines, m, best.pose, solve)
             if d is None or d.full != best.displacement.full:
                 continue
-            sc = float(score_poses_scaled(ref, points, d.pose, score_tol, scales)[0])
+            sc = score_pose(ref, points, d.pose, score_tol)
             if sc > best.score:
                 best = Candidate(d.pose, sc, d, m)
     return best

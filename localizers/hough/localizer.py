@@ -76,7 +76,6 @@ from localizers.hough.scoring import (
     SCORE_GRID_SEGMENTS,
     NearGrid,
     coarse_scores_at,
-    frame_scales,
     near_grid,
     score_poses_on_grids,
 )
@@ -863,10 +862,7 @@ class HoughLocalizer:
                 quality,
             )
 
-        # the frame's range scale is a nuisance parameter of every score (a camera's
-        # pitch error), over the spread of the scale error the fixes taught (docs/hough.md)
-        params = replace(c.global_params(sweep_dirs), scales=frame_scales(
-            self._range_rel, points, c.global_score_tol_m))
+        params = c.global_params(sweep_dirs)
 
         def candidates(prior: tuple[float, float] | None) -> list[Candidate]:
             return global_candidates(self.ref, lines, points, params, self._near_grid(), prior)

@@ -37,13 +37,11 @@ __all__ = [
     "ScoreGrids",
     "coarse_scores",
     "coarse_scores_at",
-    "frame_scales",
     "near_grid",
     "score_grids",
     "score_pose",
     "score_poses",
     "score_poses_on_grids",
-    "score_poses_scaled",
     "shorten_factor",
     "wall_crossings",
 ]
@@ -82,56 +80,6 @@ def score_pose(ref: ReferenceMap, points: FloatArray, pose: FloatArray, tol: flo
     return float(score_poses(ref, points, p, tol)[0])
 
 
-def score_poses_scaled(ref: ReferenceMap, points: FloatArray, poses: FloatArray, tol: float,
-                       scales: tuple[float, ...] = (0.0,)) -> FloatArray:
-    """:func:`score_poses` with the frame's shared range scale as a nuisance parameter:
-    each pose's best score over the ranges of ``points`` times ``1 + s``, ``s`` of
-    ``scales`` (fractions; ``(0.0,)``: :func:`score_poses` itself), (H,).
-
-    A camera's pitch error scales every range of its frame alike: at the true pose a
-    frame's far points may lie 10 cm beyond the board, off the lines and seen through
-    them, and the unscaled score of the true pose is then lower than that of a wrong one
-    (even negative)."""
-    x = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
-    others = [float(s) for s in scales if s != 0.0]
-    if not others or len(x) == 0 or len(points) == 0 or len(ref.seg_alpha) == 0:
-        return score_poses(ref, points, x, tol)
-    if len(ref.seg_alpha) > SCORE_GRID_SEGMENTS:
-        best = score_poses(ref, points, x, tol)
-        for s in others:
-            best = np.maximum(best, score_poses(ref, points * (1.0 + s), x, tol))
-        return np.asarray(best, dtype=np.float64)
-    # the exact path at every scale at once: a scaled frame's points are its rays from
-    # the pose, lengthened
-    fx, fy = transform_points_by(x, points)  # (H, N)
-    k = np.array([1.0, *(1.0 + s for s in others)])[:, None, None]  # (K, 1, 1)
-    ox, oy = x[:, 0, None], x[:, 1, None]
-    sx = (ox + k * (fx - ox)).reshape(-1, fx.shape[1])
-    sy = (oy + k * (fy - oy)).reshape(-1, fx.shape[1])
-    xs = np.tile(x, (len(k), 1))
-    scored = _score_field_points(ref, xs, sx, sy, tol).reshape(len(k), len(x))
-    return np.asarray(scored.max(axis=0), dtype=np.float64)
-
-
-def frame_scales(rel: float, points: FloatArray, tol: float, sigmas: float = 3.0,
-                 max_steps: int = 4) -> tuple[float, ...]:
-    """The range scales :func:`score_poses_scaled` tries for a frame: 0 and, each side,
-    steps that move the far points (90th percentile of the ranges) by ``tol`` metres (so
-    that no scale between two steps leaves a point farther than ``tol / 2`` from one of
-    them), up to ``sigmas`` times ``rel`` (the standard deviation of a frame's shared
-    scale error, a fraction), at most ``max_steps`` a side; ``(0.0,)`` when ``rel`` is 0
-    or less than a step."""
-    if not (rel > 0.0 and math.isfinite(rel)) or len(points) == 0:
-        return (0.0,)
-    r_far = float(np.percentile(np.hypot(points[:, 0], points[:, 1]), 90.0))
-    if not r_far > 0.0:
-        return (0.0,)
-    step = tol / r_far
-    n = min(int(max_steps), math.floor(sigmas * rel / step))
-    steps = step * np.arange(1, n + 1)
-    return (0.0, *(float(v) for v in steps), *(float(-v) for v in steps))
-
-
 def shorten_factor(dist: FloatArray, tol: float) -> FloatArray:
     """The factor that shortens rays of lengths ``dist`` (metres) by ``tol`` (to zero at
     most): a point seen through a wall is one whose ray, shortened so, crosses it."""
@@ -156,13 +104,6 @@ def score_poses(
     if not exact and len(ref.seg_alpha) > SCORE_GRID_SEGMENTS:
         return score_poses_on_grids(ref, points, x, tol)
     fx, fy = transform_points_by(x, points)  # (H, N), field frame
-    return _score_field_points(ref, x, fx, fy, tol)
-
-
-def _score_field_points(ref: ReferenceMap, x: FloatArray, fx: FloatArray, fy: FloatArray,
-                        tol: float) -> FloatArray:
-    """:func:`score_poses`' exact path on the points already in the ``field`` frame:
-    ``fx, fy`` (H, N), each row seen from its pose of ``x`` (H, 3)."""
     rx, ry = fx - x[:, 0, None], fy - x[:, 1, None]  # from the robot
     fm = ref.field_map
     dist_seg = point_segment_distance(np.stack([fx.ravel(), fy.ravel()], axis=1),
