@@ -923,23 +923,9 @@ class Engine:
                     h.hits += 1
                     proposed.add(idx)
         trackers = {n: self.localizers[n] for n in opts.hypothesis_trackers
-                    if n in self._absolute and decision.considers(n)}
-        missed = track_hypotheses(
-            self.hypotheses, {n: k for n, k in trackers.items() if n not in proposing},
-            proposed, cycle, self.track.motion_to_now, t, opts)
-        held = (match_hypothesis(self.hypotheses, self.ekf.mean, opts)
-                if self.known and not self.lost else None)
-        if held is not None and held not in proposed and proposing & trackers.keys():
-            # the confirmed pose, left out of the candidates while the rules keep the
-            # engine active, is tracked on the same data, not counted as a miss: global
-            # matching scores only the poses its own lines suggest
-            more = {n: k for n, k in trackers.items() if n in proposing}
-            got: set[int] = set()
-            if track_hypotheses([self.hypotheses[held]], more, got, cycle,
-                                self.track.motion_to_now, t, opts):
-                missed.add(held)
-            if got:
-                proposed.add(held)
+                    if n in self._absolute and n not in proposing and decision.considers(n)}
+        missed = track_hypotheses(self.hypotheses, trackers, proposed, cycle,
+                                  self.track.motion_to_now, t, opts)
         miss = math.log(opts.miss_factor)
         for i, h in enumerate(self.hypotheses):
             if (h.source in proposing or i in missed) and i not in proposed:

@@ -178,9 +178,8 @@ class EngineOptions:
     hypothesis_trackers : tuple of str
         While active: the localizers run in track mode around the best hypotheses in a
         cycle in which their global matching proposed nothing (one line, or parallel
-        lines only, in view), and, after a confirmation while the rules keep the engine
-        active, around the confirmed pose when their candidates left it out; stateless
-        localizers only (a tracker runs several times a cycle). Default ``("hough",)``.
+        lines only, in view); stateless localizers only (a tracker runs several times a
+        cycle). Default ``("hough",)``.
     track_hypotheses : int
         How many of the best hypotheses are tracked (0: none).
     track_sigma_m, track_sigma_deg : float
