@@ -427,9 +427,7 @@ class RangePointsRecord:
 
     def __post_init__(self) -> None:
         _finite("RangePointsRecord", "t", self.t)
-        # count_nonzero: ndarray.all() without its Python wrapper (a scan every cycle)
-        finite = np.isfinite(self.points)
-        if np.count_nonzero(finite) != finite.size:
+        if not np.isfinite(self.points).all():
             raise ValueError("RangePointsRecord.points: not finite")
 
 

@@ -923,9 +923,7 @@ def _learn(noise: RangeNoise, res: Residuals, s_fix: float = 0.0) -> None:
     d, n, q = res.d, res.normal, res.offset
     noise.observe(res.ranges, d)
     # d(residual)/d(x, y, theta) and d(residual)/d(scale of every range)
-    jac = np.empty((len(d), 3))
-    jac[:, :2] = n
-    np.subtract(n[:, 1] * q[:, 0], n[:, 0] * q[:, 1], out=jac[:, 2])
+    jac = np.stack([n[:, 0], n[:, 1], n[:, 1] * q[:, 0] - n[:, 0] * q[:, 1]], axis=1)
     fit = frame_scale(jac, np.einsum("nk,nk->n", n, q), d, noise.params.floor_m)
     if fit is not None:
         s, var_s = fit

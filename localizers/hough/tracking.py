@@ -413,7 +413,7 @@ class Displacement:
         grows towards its prior's and the scale's part with it.
         """
         hs = self.H @ self.scale
-        hh = hs[:, None] * hs  # the outer product, without np.outer's Python wrapper
+        hh = np.outer(hs, hs)
         d_r = (factor - 1.0) * (self.R - hh)
         fit = self.scale_fit
         if fit.info > 0.0 and fit.variance > 0.0 and factor > 0.0:
@@ -668,8 +668,7 @@ def track_scan(
 
     ``points`` (N, 2) is all of the scan, ``base`` frame; ``prior`` the pose (3,) and its
     covariance (3, 3), ``field`` frame, finite."""
-    # numba: loaded on first use only (``import a.b as m``: the import system's quickest
-    # form for a module already loaded)
+    # numba: loaded on first use only
     import localizers.hough._kernels as hk
     import localizers.hough._track_kernels as tk
 

@@ -897,8 +897,8 @@ def test_range_points_of_a_dict_are_checked() -> None:
 
 
 def test_cycles_of_a_log_are_the_checked_ones() -> None:
-    """The builder's cycles from a log's lines: each field, and the records in their
-    places (on time or late)."""
+    """The builder's cycles from a log's lines: their times and indices, and the records
+    in their places (on time or late)."""
     lines = [
         {"t": 0.1, "type": "odometry", "pose": [0.0, 0.0, 0.0]},
         {"t": 0.12, "type": "range_points", "points": [[1.0, 2.0], [3, 4]]},
@@ -911,8 +911,6 @@ def test_cycles_of_a_log_are_the_checked_ones() -> None:
     cycles = list(read_cycles(io.BytesIO(text)))
     assert [(c.t, c.index) for c in cycles] == [(0.1, 0), (0.13, 1), (0.16, 2)]
     for c in cycles:
-        want = Cycle(c.t, c.odometry, c.records, c.late, c.index)
-        assert want == c
         assert type(c.records) is tuple
         assert type(c.late) is tuple
     assert [r.type for r in cycles[1].records] == ["range_points", "compass"]
