@@ -804,30 +804,49 @@ class Engine:
                      wrap_angle(float(after[2] - before[2]))]))
         if placed:
             self.refusals = 0
-        elif refused_absolute:
-            o = self.options
+        else:
+            self._count_refusal(refused_absolute, decision, reports, t)
+        self._unmatched_run(placed, decision, reports, t)
+
+    def _count_refusal(self, refused: bool, decision: Decision,
+                       reports: Mapping[str, Report], t: float) -> None:
+        """A cycle without a position fix applied: a refused or contradicting absolute
+        report (``refused``) adds to the run of refusals; what the others saw decides
+        whether the run's span goes on."""
+        spoke = [rep for rep in (reports.get(n) for n in self._absolute
+                                 if n not in decision.ignore) if sees_structure(rep)]
+        if refused:
             if self.refusals == 0 or self.refused_since is None:
                 self.refused_since = t
             self.refusals += 1
-            span = t - self.refused_since
-            if self.refusals >= o.lost_after or (
-                    o.lost_after_s is not None and self.refusals >= o.lost_min_refusals
-                    and span >= o.lost_after_s):
-                self._become_lost(
-                    f"{self.refusals} cycles in a row over {span:.2f} s with an absolute "
-                    f"report refused or contradicting and none applied (lost_after "
-                    f"{o.lost_after}, or {o.lost_min_refusals} over lost_after_s "
-                    f"{o.lost_after_s})")
-        elif any(sees_structure(reports.get(n)) for n in self._absolute
-                 if n not in decision.ignore):
-            # the data of this cycle neither fit the estimate nor contradict it (one line
-            # that matches nothing): the refusals' count goes on, but the span ends here.
-            # The span stands for a sensor slower than the loop, silent between its
+            self._refusals_run(t)
+        elif any(not matches_nothing(rep) for rep in spoke):
+            # the data of this cycle neither fit the estimate nor contradict it (lines
+            # matched, no fix applied): the refusals' count goes on, but the span ends
+            # here. The span stands for a sensor slower than the loop, silent between its
             # refusals; a sensor that spoke and said nothing against the estimate is not
             # silent, and bridging its inconclusive cycles would make a fast camera lost
             # on a third of the refusals the count asks for
             self.refused_since = None
-        self._unmatched_run(placed, decision, reports, t)
+        elif spoke and self.refusals:
+            # only structure that matches nothing at the estimate (one line): not a
+            # contradiction to count, but no sign that the estimate fits either, so the
+            # span runs on through it
+            self._refusals_run(t)
+
+    def _refusals_run(self, t: float) -> None:
+        """Lost after ``lost_after`` refused or contradicted cycles in a row, or after
+        ``lost_min_refusals`` of them spanning ``lost_after_s``."""
+        o = self.options
+        span = t - (t if self.refused_since is None else self.refused_since)
+        if self.refusals >= o.lost_after or (
+                o.lost_after_s is not None and self.refusals >= o.lost_min_refusals
+                and span >= o.lost_after_s):
+            self._become_lost(
+                f"{self.refusals} cycles in a row over {span:.2f} s with an absolute "
+                f"report refused or contradicting and none applied (lost_after "
+                f"{o.lost_after}, or {o.lost_min_refusals} over lost_after_s "
+                f"{o.lost_after_s})")
 
     def _unmatched_run(self, placed: bool, decision: Decision, reports: Mapping[str, Report],
                        t: float) -> None:

@@ -981,14 +981,16 @@ def test_a_slow_sensor_is_found_lost_as_soon_as_a_fast_one(span_s: float | None,
     assert lost_since_at_30_hz(eng) == pytest.approx(lost_at)
 
 
-@pytest.mark.parametrize(("between", "lost_at"), [("silent", 8 / 30), ("one line", 16 / 30)])
-def test_inconclusive_data_between_refusals_end_the_span(between: str,
-                                                        lost_at: float) -> None:
+@pytest.mark.parametrize(("between", "lost_at"), [
+    ("silent", 8 / 30), ("one line matching nothing", 8 / 30), ("lines matched", 16 / 30)])
+def test_only_data_that_fit_between_refusals_end_the_span(between: str,
+                                                         lost_at: float) -> None:
     """A 30 Hz sensor refusing every other cycle. Silent between its refusals (a slower
     sensor), the span rule finds it lost once they span lost_after_s (the 5th refusal);
-    seeing one line that matches nothing between them (a view too poor to judge, as in
-    the seconds after a crash), it is lost by the count of lost_after refusals (the 9th),
-    as before the span rule."""
+    so it does when what it sees between them is one line that matches nothing at the
+    estimate (no sign that the estimate fits: after a silent kidnap, the other frames'
+    view). Seeing lines that match between them (a view too poor to give a fix, but one
+    that fits), it is lost by the count of lost_after refusals (the 9th)."""
     far = [3.0, 1.0, 1.0]
 
     def script(i: int, inp: LocalizerInput) -> Report | None:
@@ -997,9 +999,10 @@ def test_inconclusive_data_between_refusals_end_the_span(between: str,
             return pose_report("fake", t, far)
         if between == "silent":
             return None
-        return Report("fake", t, ReportStatus.NONE, quality={"lines": 1, "matched": 0},
-                      reason="none of the 1 lines found matches the map",
-                      evidence=MatchEvidence(100, found=1, matched=0))
+        matched = 0 if between.startswith("one line") else 2
+        return Report("fake", t, ReportStatus.NONE, quality={"lines": 1, "matched": matched},
+                      reason="too few lines for a fix",
+                      evidence=MatchEvidence(100, found=max(1, matched), matched=matched))
 
     dec = ScriptedDecider("rules", lambda i: Mode.PASSIVE, gate=Gate(max_correction_m=0.3))
     eng = Engine(MAP, {"fake": Scripted("fake", script)}, dec, EngineOptions(gross_count=100))
