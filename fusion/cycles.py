@@ -68,7 +68,8 @@ _RECORD_TYPES: Final = frozenset({
 
 @dataclass(slots=True)
 class CycleCounts:
-    """What a :class:`CycleBuilder` did with the records it was given.
+    """What a :class:`CycleBuilder` did with the records it was given (a log reader's
+    :class:`~fusion.logio.ReadStats` holds these counts too, beside those of the lines).
 
     Attributes
     ----------

@@ -31,7 +31,6 @@ import gzip
 import io
 import math
 import zlib
-from collections import Counter
 from collections.abc import Callable, Generator, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -41,7 +40,7 @@ from typing import IO, Any, Final, Self, TypeAlias, cast
 import numpy as np
 import orjson
 
-from fusion.cycles import CycleBuilder
+from fusion.cycles import CycleBuilder, CycleCounts
 from fusion.errors import InputError, reading
 from fusion.records import (
     LineError,
@@ -124,8 +123,10 @@ class LogWarning:
 
 
 @dataclass(slots=True)
-class ReadStats:
-    """What a reader saw; complete once its iteration has ended.
+class ReadStats(CycleCounts):
+    """What a reader saw; complete once its iteration has ended: the
+    :class:`~fusion.cycles.CycleCounts` of the grouping into cycles, with the counts of
+    the lines.
 
     ``lines == records + syncs + bad_lines + blank_lines + sum(unknown_types.values())``, and
     every valid record is in exactly one cycle (as its ``odometry``, in its ``records``
@@ -151,6 +152,9 @@ class ReadStats:
         Records of an unknown ``type``, skipped, by type name.
     late : int
         Records stamped earlier than the last emitted cycle.
+    backwards : int
+        Odometry records skipped because they are stamped earlier than the previous one
+        (each counted in ``bad_lines`` too).
     late_dropped, late_used : int
         Left at 0 by the reader: the consumer of the cycles (the engine) counts here what
         it did with each record of a cycle's ``late``.
@@ -166,15 +170,10 @@ class ReadStats:
 
     lines: int = 0
     records: int = 0
-    syncs: int = 0
-    cycles: int = 0
     bad_lines: int = 0
     blank_lines: int = 0
-    unknown_types: Counter[str] = field(default_factory=Counter)
-    late: int = 0
     late_dropped: int = 0
     late_used: int = 0
-    trailing: int = 0
     warnings: list[LogWarning] = field(default_factory=list)
     truncated_at: int | None = None
 
@@ -228,7 +227,8 @@ class RecordReader(Closing, Iterator[Record]):
     """The valid records of a log, in file order, with the :class:`ReadStats` of what was
     skipped. Made by :func:`read_records`; see there. A context manager (closes the file).
 
-    ``stats.cycles``, ``late`` and ``trailing`` stay 0: grouping is :class:`CycleReader`'s.
+    ``stats.cycles``, ``late``, ``backwards`` and ``trailing`` stay 0: grouping is
+    :class:`CycleReader`'s.
     ``sync`` records are counted in ``stats.syncs`` and not handed over.
     """
 
@@ -400,6 +400,7 @@ class CycleReader(Closing, Iterator[Cycle]):
         out = builder.finish()
         stats.cycles = counts.cycles
         stats.late = counts.late
+        stats.backwards = counts.backwards
         stats.trailing = counts.trailing
         yield from out
 

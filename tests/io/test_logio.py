@@ -170,7 +170,7 @@ def test_odometry_going_back_in_time_is_a_bad_line() -> None:
     assert lines_of(cycles[3].records) == [5]
     assert lines_of(cycles[3].late) == [7]
     s = reader.stats
-    assert (s.cycles, s.late, s.bad_lines, s.records) == (4, 1, 1, 7)
+    assert (s.cycles, s.late, s.bad_lines, s.records, s.backwards) == (4, 1, 1, 7, 1)
     assert [w.message for w in seen] == [
         "<stream>:6: odometry.t: 1.5 is earlier than the previous odometry record's 3.0 "
         "(the clock does not go back)"
