@@ -145,9 +145,16 @@ class OtherRobotsSpec(_Model):
 
 
 class _RangeSensor(_Model):
-    """A sensor with ``min_range_m`` and ``max_range_m`` (the subclass defines both)."""
+    """A sensor that sees ``rate_hz`` times a second, within ``fov_deg`` and from
+    ``min_range_m`` to ``max_range_m``: a camera's field of view and near limit unless the
+    sensor says otherwise; each sensor has its own rate and reach."""
 
-    @field_validator("max_range_m", check_fields=False)
+    rate_hz: PositiveFloat
+    fov_deg: FovDeg = 90.0
+    min_range_m: NonNegativeFloat = 0.3
+    max_range_m: PositiveFloat
+
+    @field_validator("max_range_m")
     @classmethod
     def _ranges(cls, v: float, info: ValidationInfo) -> float:
         lo = info.data.get("min_range_m")
@@ -160,8 +167,6 @@ class CameraSpec(_RangeSensor):
     """The camera-like range sensor: ground points of lines, wall bases and robots."""
 
     rate_hz: PositiveFloat = 30.0
-    fov_deg: FovDeg = 90.0
-    min_range_m: NonNegativeFloat = 0.3
     max_range_m: PositiveFloat = 4.0
     height_m: PositiveFloat = 0.6
     pitch_jitter_deg: NonNegativeFloat = 0.3
@@ -215,8 +220,6 @@ class LandmarkSpec(_RangeSensor):
     """Landmark detection (goal posts, corners) by a camera."""
 
     rate_hz: PositiveFloat = 5.0
-    fov_deg: FovDeg = 90.0
-    min_range_m: NonNegativeFloat = 0.3
     max_range_m: PositiveFloat = 5.0
     bearing_sigma_deg: NonNegativeFloat = 1.0
     range: bool = True
