@@ -8,7 +8,7 @@ from typing import Annotated, Literal
 from pydantic import Field
 
 from localizers.base import LocalizerConfig
-from localizers.hough.global_search import GlobalParams, PairParams
+from localizers.hough.global_search import GlobalParams, PairParams, SweepParams
 
 __all__ = ["HoughConfig"]
 
@@ -180,11 +180,13 @@ class HoughConfig(LocalizerConfig):
             gate_chi2=self.gate_chi2,
             min_on_extent=self.min_on_extent,
             map_sigma=self.map_sigma_m,
-            sweep_dirs=self.global_sweep_dirs if sweep_dirs is None else sweep_dirs,
-            sweep_peaks=self.global_sweep_peaks,
+            sweep=SweepParams(
+                n_dirs=self.global_sweep_dirs if sweep_dirs is None else sweep_dirs,
+                peaks=self.global_sweep_peaks,
+                far_lines=self.global_sweep_far_lines,
+            ),
             shortlist_size=self.global_shortlist,
             swap_candidates=self.global_swap_candidates,
             along_search=self.global_along_search,
             along_tol=self.global_along_tol_m,
-            sweep_far_lines=self.global_sweep_far_lines,
         )

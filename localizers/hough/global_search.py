@@ -10,7 +10,7 @@ their free direction to the shift that explains the scan best (:func:`search_alo
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -42,6 +42,7 @@ from localizers.hough.transform import Lines, line_difference
 
 __all__ = [
     "CANDIDATE_MIN_DIST_M",
+    "HEADING_SWEEP_DIRS",
     "SWEEP_MIN_CROSS_ANGLE",
     "Candidate",
     "GlobalParams",
@@ -157,6 +158,10 @@ distance, ``EngineOptions.hypothesis_match_m``, is the same figure)."""
 
 SWEEP_MIN_CROSS_ANGLE = math.radians(20.0)
 """Scan lines of one direction, for the sweeps: those within this angle of parallel."""
+
+HEADING_SWEEP_DIRS = 2
+"""The scan-line directions that the search at a heading prior sweeps and starts from,
+whether the search without one sweeps or not (``GlobalParams.sweep.n_dirs``)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -448,8 +453,11 @@ class GlobalParams:
 
     ``max_range`` is the sensor's range for the refinement's visibility; ``map_sigma`` as
     in :class:`~localizers.hough.tracking.MatchGate`; ``gate_chi2`` and ``min_on_extent``
-    gate the refinement's matching, ``min_cross_angle`` its displacement. ``medium_points``
-    and ``medium_tol`` (the shortlist's second scoring) have no setting of their own."""
+    gate the refinement's matching, ``min_cross_angle`` its displacement. ``sweep`` is
+    the single-line sweep's (:func:`sweep_hypotheses`; ``sweep.n_dirs`` 0: no sweep
+    without a heading prior; with one, :func:`heading_hypotheses` sweeps
+    :data:`HEADING_SWEEP_DIRS` directions). ``medium_points`` and ``medium_tol`` (the
+    shortlist's second scoring) have no setting of their own."""
 
     max_range: float
     coarse_points: int
@@ -461,13 +469,11 @@ class GlobalParams:
     gate_chi2: float
     min_on_extent: float
     map_sigma: float
-    sweep_dirs: int
-    sweep_peaks: int
+    sweep: SweepParams
     shortlist_size: int
     swap_candidates: int
     along_search: int
     along_tol: float
-    sweep_far_lines: bool
     medium_points: int = 90
     medium_tol: float = 0.12
 
@@ -486,9 +492,9 @@ def global_candidates(
     point, for maps with many segments; ``map_sigma`` as in :func:`match_tracking`.
 
     1. :func:`hypotheses` from pairs of scan lines and reference lines, and (with
-       ``sweep_dirs > 0``) :func:`sweep_hypotheses` from single lines, the position along
-       the line voted by the points (``sweep_peaks`` per line pair; with
-       ``sweep_far_lines`` also from the farthest line parallel to each strongest one).
+       ``sweep.n_dirs > 0``) :func:`sweep_hypotheses` from single lines, the position
+       along the line voted by the points (``sweep.peaks`` per line pair; with
+       ``sweep.far_lines`` also from the farthest line parallel to each strongest one).
     2. Each scored on a subsample of ``coarse_points`` points: the fraction within
        ``coarse_tol`` metres of a map segment.
     3. The ``shortlist_size`` best distinct ones scored again (:func:`score_poses`) on
@@ -532,14 +538,12 @@ def global_candidates(
     if heading_prior is not None:
         hyp = heading_hypotheses(
             ref, lines, points, heading_prior, p.pairs,
-            SweepParams(peaks=p.sweep_peaks, far_lines=p.sweep_far_lines),
+            replace(p.sweep, n_dirs=HEADING_SWEEP_DIRS),
         )
     else:
         hyp = hypotheses(ref, lines, p.pairs)
-        if p.sweep_dirs > 0:
-            sweep = SweepParams(n_dirs=p.sweep_dirs, peaks=p.sweep_peaks,
-                                far_lines=p.sweep_far_lines)
-            hyp = np.vstack([hyp, sweep_hypotheses(ref, lines, points, sweep)])
+        if p.sweep.n_dirs > 0:
+            hyp = np.vstack([hyp, sweep_hypotheses(ref, lines, points, p.sweep)])
     if len(hyp) == 0:
         return []
     step = max(1, len(points) // max(1, int(p.coarse_points)))

@@ -345,9 +345,10 @@ def test_the_far_parallel_line_is_swept_when_the_strongest_is_an_occluder() -> N
     rep = loc.search(pts, 0.0, top_k=3)
     assert rep.pose is not None, rep.reason
     assert math.hypot(rep.pose.x - TRUE[0], rep.pose.y - TRUE[1]) < 0.05
+    params = loc.config.global_params(2)
     cands = global_candidates(
         loc.ref, lines, pts,
-        dataclasses.replace(loc.config.global_params(2), sweep_far_lines=False)
+        dataclasses.replace(params, sweep=dataclasses.replace(params.sweep, far_lines=False))
     )
     assert all(math.hypot(c.pose[0] - TRUE[0], c.pose[1] - TRUE[1]) > 0.3 for c in cands)
 
