@@ -12,7 +12,7 @@ import pytest
 import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from paths import ROOT
+from paths import F2000_MAP, ROBOTS, SCENARIOS
 
 from fusion.calibrate.figures import Figure
 from fusion.calibrate.logdata import LandmarkReadings, LogData
@@ -32,9 +32,9 @@ from fusion.sim.simulate import simulate_to_file
 from localizers.hough import HoughConfig
 from localizers.motion import FourAlpha, increment_cov
 
-F2000 = str(ROOT / "configs" / "maps" / "robocup-f2000-1999.yaml")
-SCENARIO = ROOT / "configs" / "scenarios" / "calibration-robocup.yaml"
-ROBOTS = sorted((ROOT / "configs" / "robots").glob("*.yaml"))
+F2000 = str(F2000_MAP)
+SCENARIO = SCENARIOS / "calibration-robocup.yaml"
+ROBOT_FILES = sorted(ROBOTS.glob("*.yaml"))
 
 _E = np.zeros(0)
 _NO_LANDMARKS = LandmarkReadings(_E, _E.astype(np.int64), _E, _E, (), (), (), (), 0)
@@ -179,7 +179,7 @@ def test_scalars_read_back_as_the_same_float(v: float) -> None:
     assert back == pytest.approx(v, rel=1e-5, abs=0.0)
 
 
-@pytest.mark.parametrize("base", ROBOTS, ids=lambda p: p.stem)
+@pytest.mark.parametrize("base", ROBOT_FILES, ids=lambda p: p.stem)
 def test_every_shipped_robot_file_takes_calibrated_figures(base: Path, tmp_path: Path) -> None:
     robot = load_robot(base)
     hough = next(s.name for s in robot.localizers if s.kind == "hough")

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from paths import ROOT
+from paths import ROBOTS, SCENARIOS, SPL_MAP
 
 from fusion.calibrate.figures import Figure, Regime
 from fusion.calibrate.identify import MIN_SUPPORT, identify, why_not_identifiable
@@ -23,9 +23,8 @@ from fusion.sim.scenario import load_scenario
 from fusion.sim.simulate import simulate_to_file
 from localizers.landmarks import LandmarksConfig
 
-SCENARIO = ROOT / "configs" / "scenarios" / "calibration-robocup.yaml"
-SPL = ROOT / "configs" / "maps" / "spl-2020.yaml"
-BASE = ROOT / "configs" / "robots" / "paper-f2000.yaml"
+SCENARIO = SCENARIOS / "calibration-robocup.yaml"
+BASE = ROBOTS / "paper-f2000.yaml"
 
 NEAR = "landmark observations nearer than {t} m"
 
@@ -183,7 +182,7 @@ def test_round_trip_counts_recovered_and_honestly_flagged_figures_apart() -> Non
 
 
 def _log(folder: Path, min_range_m: float) -> Path:
-    """40 s on the SPL field (landmarks inside it), landmark ranges 0.1 m + 3 %, seen from
+    """40 s on the SPL_MAP field (landmarks inside it), landmark ranges 0.1 m + 3 %, seen from
     ``min_range_m`` on; no camera."""
     loaded = load_scenario(SCENARIO)
     sc = loaded.scenario
@@ -191,11 +190,11 @@ def _log(folder: Path, min_range_m: float) -> Path:
     lm = sc.sensors.landmarks.model_copy(update={
         "min_range_m": min_range_m, "range_sigma_m": 0.1, "range_sigma_frac": 0.03,
         "shapes": True})
-    sc = sc.model_copy(update={"duration_s": 40.0, "map": str(SPL),
+    sc = sc.model_copy(update={"duration_s": 40.0, "map": str(SPL_MAP),
                                "sensors": sc.sensors.model_copy(update={"camera": None,
                                                                         "landmarks": lm})})
     out = folder / f"lm-{min_range_m:g}.jsonl"
-    simulate_to_file(dataclasses.replace(loaded, scenario=sc, map_path=SPL), out, seed=5)
+    simulate_to_file(dataclasses.replace(loaded, scenario=sc, map_path=SPL_MAP), out, seed=5)
     return out
 
 
@@ -207,7 +206,7 @@ def _calibrate(folder: Path, log: Path, capsys: pytest.CaptureFixture[str]
     base.write_text(yaml.safe_dump(raw, sort_keys=False))
     out, rep = folder / "robot.yaml", folder / "report"
     capsys.readouterr()
-    assert main(["calibrate", "--map", str(SPL), "--log", str(log), "--robot", str(base),
+    assert main(["calibrate", "--map", str(SPL_MAP), "--log", str(log), "--robot", str(base),
                  "--out", str(out), "--report", str(rep)]) == 0
     assert main(["check", str(out)]) == 0
     text = out.read_text()

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from paths import ROOT
+from paths import OFFICE_MAP, SPL_MAP
 
 from fusion.commands import locate as locate_cmd
 from fusion.geometry import wrap_angle
@@ -25,10 +25,6 @@ from fusion.types import (
     RangePointsRecord,
 )
 from localizers.hough.refmap import build_reference
-
-OFFICE = ROOT / "configs" / "maps" / "office.yaml"
-F2000 = ROOT / "configs" / "maps" / "robocup-f2000-1999.yaml"
-SPL = ROOT / "configs" / "maps" / "spl-2020.yaml"
 
 
 def scan(map_path: Path, pose: np.ndarray, seed: int, laser: bool) -> np.ndarray:
@@ -62,7 +58,7 @@ def run_cli(argv: list[str]) -> int:
 
 def test_global_locate_on_the_office(office_map: FieldMap) -> None:
     true = np.array([3.0, 2.5, 0.7])
-    pts = scan(OFFICE, true, 1, laser=True)
+    pts = scan(OFFICE_MAP, true, 1, laser=True)
     res = locate(office_map, [RangePointsRecord(0.0, pts), CompassRecord(0.0, 0.7)])
     assert res.pose is not None
     assert res.cov is not None
@@ -75,7 +71,7 @@ def test_global_locate_on_the_office(office_map: FieldMap) -> None:
 
 def test_tracking_locate_with_a_guess(office_map: FieldMap) -> None:
     true = np.array([6.0, 2.0, -1.0])
-    pts = scan(OFFICE, true, 2, laser=True)
+    pts = scan(OFFICE_MAP, true, 2, laser=True)
     res = locate(office_map, [RangePointsRecord(0.0, pts)], Pose(6.2, 1.9, -0.9))
     assert res.pose is not None
     assert math.hypot(res.pose.x - 6.0, res.pose.y - 2.0) < 0.03
@@ -84,7 +80,7 @@ def test_tracking_locate_with_a_guess(office_map: FieldMap) -> None:
 
 def test_spl_is_ambiguous(spl_map: FieldMap) -> None:
     true = np.array([2.0, 1.0, 0.5])
-    pts = scan(SPL, true, 3, laser=False)
+    pts = scan(SPL_MAP, true, 3, laser=False)
     res = locate(spl_map, [RangePointsRecord(0.0, pts)], top_k=4)
     assert res.pose is not None
     assert res.ambiguous
@@ -101,8 +97,8 @@ def test_no_points_no_pose(office_map: FieldMap) -> None:
 
 def test_cli_prints_json(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     obs = tmp_path / "obs.jsonl"
-    write_obs(obs, scan(OFFICE, np.array([3.0, 2.5, 0.7]), 1, laser=True))
-    code = run_cli(["locate", "--map", str(OFFICE), "--observations", str(obs), "--top", "2"])
+    write_obs(obs, scan(OFFICE_MAP, np.array([3.0, 2.5, 0.7]), 1, laser=True))
+    code = run_cli(["locate", "--map", str(OFFICE_MAP), "--observations", str(obs), "--top", "2"])
     assert code == 0
     out = json.loads(capsys.readouterr().out)
     assert set(out) >= {"pose", "cov", "ambiguous", "candidates"}
@@ -116,7 +112,7 @@ def test_cli_exit_3_without_a_pose(tmp_path: Path, capsys: pytest.CaptureFixture
     obs = tmp_path / "obs.jsonl"
     write_obs(obs, np.zeros((0, 2)))
     code = run_cli(
-        ["locate", "--map", str(OFFICE), "--observations", str(obs), "--guess", "1,2,0.5"]
+        ["locate", "--map", str(OFFICE_MAP), "--observations", str(obs), "--guess", "1,2,0.5"]
     )
     assert code == 3
     captured = capsys.readouterr()
@@ -140,7 +136,7 @@ def test_guess_parses() -> None:
 
 def test_compass_resolves_the_mirror_image_on_a_symmetric_field(spl_map: FieldMap) -> None:
     true = np.array([2.0, 1.0, 0.4])
-    pts = scan(SPL, true, 3, laser=False)
+    pts = scan(SPL_MAP, true, 3, laser=False)
     field_map = spl_map
     alone = locate(field_map, [RangePointsRecord(0.0, pts)])
     assert alone.ambiguous

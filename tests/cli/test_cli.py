@@ -10,11 +10,11 @@ import sys
 from pathlib import Path
 
 import pytest
-from paths import ROOT
+from paths import F2000_MAP, RULES, TEST_DATA
 
 from fusion.cli import main
 
-F2000 = str(ROOT / "configs" / "maps" / "robocup-f2000-1999.yaml")
+F2000 = str(F2000_MAP)
 
 
 def write_log(path: Path, lines: list[str]) -> str:
@@ -116,7 +116,7 @@ def test_check_reports_every_problem_and_exits_2(tmp_path: Path,
     out = capsys.readouterr().out
     assert out.startswith(f"{bad}:4:11: rules[0].when: unknown name 'hough.valdi'")
     assert "did you mean 'hough.valid'?" in out
-    assert main(["check", F2000, str(ROOT / "configs" / "rules" / "robocup.yaml")]) == 0
+    assert main(["check", F2000, str(RULES / "robocup.yaml")]) == 0
 
 
 def test_check_tells_unknown_files(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -158,7 +158,7 @@ def test_debug_shows_the_traceback(tmp_path: Path) -> None:
 
 
 def test_import_carmen_beam_offset_turns_every_beam(tmp_path: Path) -> None:
-    src = str(ROOT / "tests" / "data" / "carmen" / "freiburg-079-head.log")
+    src = str(TEST_DATA / "carmen" / "freiburg-079-head.log")
     plain, turned = tmp_path / "a.jsonl", tmp_path / "b.jsonl"
     assert main(["import", "carmen", src, "--out", str(plain)]) == 0
     assert main(["import", "carmen", src, "--out", str(turned), "--beam-offset", "0.25"]) == 0

@@ -10,9 +10,8 @@ import re
 from pathlib import Path
 
 import pytest
-from paths import ROOT
+from paths import DOCS, ROOT
 
-DOCS = ROOT / "docs"
 PAIR = re.compile(r"```python\n(.*?)```\s*\n+prints\s*\n+```\n(.*?)```", re.S)
 
 

@@ -9,14 +9,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from paths import ROOT
+from paths import F2000_MAP, RULES
 
 from fusion.cli import main
 from fusion.commands.explain import Explanation, format_explanation
 from fusion.engine import Contradiction, StepInfo
 from fusion.types import Estimate, Mode, Pose
 
-F2000 = str(ROOT / "configs" / "maps" / "robocup-f2000-1999.yaml")
+F2000 = str(F2000_MAP)
 
 
 def _log(tmp_path: Path, n: int = 6, crash_at: float | None = None) -> str:
@@ -57,7 +57,7 @@ def test_the_policy_comes_from_the_trace(tmp_path: Path,
                                          capsys: pytest.CaptureFixture[str]) -> None:
     log = _log(tmp_path)
     rules = tmp_path / "mine.yaml"
-    shutil.copy(ROOT / "configs" / "rules" / "trust-all.yaml", rules)
+    shutil.copy(RULES / "trust-all.yaml", rules)
     trace = tmp_path / "trace.jsonl"
     assert main(["run", "--map", F2000, "--log", log, "--out", str(tmp_path / "e.jsonl"),
                  "--policy", str(rules), "--trace", str(trace), "--quiet"]) == 0
@@ -124,10 +124,10 @@ def test_the_account_says_why_the_pose_is_unknown(tmp_path: Path,
                                                   capsys: pytest.CaptureFixture[str]) -> None:
     log = _log(tmp_path, n=6, crash_at=0.2)
     assert main(["explain", "--log", log, "--map", F2000, "--at", "0.1",
-                 "--policy", str(ROOT / "configs" / "rules" / "robocup.yaml")]) == 0
+                 "--policy", str(RULES / "robocup.yaml")]) == 0
     assert "pose unknown" not in capsys.readouterr().out
     assert main(["explain", "--log", log, "--map", F2000, "--at", "0.4",
-                 "--policy", str(ROOT / "configs" / "rules" / "robocup.yaml")]) == 0
+                 "--policy", str(RULES / "robocup.yaml")]) == 0
     out = capsys.readouterr().out
     assert ("  pose unknown since t = 0.200 s: the rules asked for active (crash-recovery, "
             "no-compass-near-robots)") in out
@@ -135,6 +135,6 @@ def test_the_account_says_why_the_pose_is_unknown(tmp_path: Path,
     bare.write_text("".join(json.dumps({"t": 0.1 * i, "type": "odometry",
                                         "pose": [0.0, 0.0, 0.0]}) + "\n" for i in range(3)))
     assert main(["explain", "--log", str(bare), "--map", F2000, "--at", "0.1",
-                 "--policy", str(ROOT / "configs" / "rules" / "robocup.yaml")]) == 0
+                 "--policy", str(RULES / "robocup.yaml")]) == 0
     assert "  pose unknown: no initial pose: the pose is being found globally" in \
         capsys.readouterr().out

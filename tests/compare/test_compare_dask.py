@@ -16,8 +16,6 @@ from fusion.errors import UsageError
 from fusion.logio import LogWriter
 from fusion.types import EventRecord, GroundTruthRecord, InitialPoseRecord, OdometryRecord, Pose
 
-MAP = F2000_MAP
-
 
 def write_log(path: Path, n: int, push_at: int | None = None) -> None:
     """Driving along x at 0.5 m/s, 10 Hz, odometry 5 % long; pushed 0.6 m at ``push_at``."""
@@ -39,7 +37,7 @@ def two_logs(tmp_path: Path) -> str:
     write_log(d / "a.jsonl", n=30)
     write_log(d / "b.jsonl", n=30, push_at=10)
     for name in ("a", "b"):
-        write_sidecar(d / f"{name}.jsonl", map_path=MAP)
+        write_sidecar(d / f"{name}.jsonl", map_path=F2000_MAP)
     return str(d / "*.jsonl")
 
 

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from paths import ROOT
+from paths import F2000_MAP
 
 from fusion.commands import compare as compare_cmd
 from fusion.commands import export as export_cmd
@@ -23,8 +23,6 @@ from fusion.compare.tum import export_estimates, export_ground_truth, tum_line
 from fusion.errors import InputError, UsageError
 from fusion.logio import LogWriter, read_estimates
 from fusion.types import EventRecord, GroundTruthRecord, InitialPoseRecord, OdometryRecord, Pose
-
-MAP = ROOT / "configs" / "maps" / "robocup-f2000-1999.yaml"
 
 
 def write_log(path: Path, n: int = 40, push_at: int | None = None, events: bool = True) -> Path:
@@ -60,7 +58,7 @@ def logs(tmp_path: Path) -> Path:
     write_log(d / "straight.jsonl")
     write_log(d / "pushed.jsonl", push_at=20)
     for name in ("straight", "pushed"):
-        write_sidecar(d / f"{name}.jsonl", map_path=MAP)
+        write_sidecar(d / f"{name}.jsonl", map_path=F2000_MAP)
     return d
 
 
@@ -71,10 +69,10 @@ def test_sidecar_path_and_round_trip(tmp_path: Path) -> None:
     assert sidecar_path("a/run.jsonl") == Path("a/run.meta.json")
     assert sidecar_path("a/run.jsonl.gz") == Path("a/run.meta.json")
     log = tmp_path / "run.jsonl"
-    write_sidecar(log, map_path=MAP, events=[{"t": 1.0, "kind": "kidnap"}])
+    write_sidecar(log, map_path=F2000_MAP, events=[{"t": 1.0, "kind": "kidnap"}])
     meta = read_sidecar(log)
     assert meta.map is not None
-    assert meta.map.resolve() == MAP.resolve()
+    assert meta.map.resolve() == F2000_MAP.resolve()
     assert meta.events is not None
     assert [(e.t, e.kind, dict(e.values)) for e in meta.events] == [
         (1.0, "kidnap", {"flagged": False})]
@@ -104,11 +102,11 @@ def test_plan_errors(tmp_path: Path, logs: Path) -> None:
         plan([bare], ["odometry"], tmp_path / "out")
     with pytest.raises(UsageError, match=r"^unknown policy 'odometri'.*did you mean "
                        r"'odometry'\?$"):
-        plan([bare], ["odometri"], tmp_path / "out", map_path=MAP)
+        plan([bare], ["odometri"], tmp_path / "out", map_path=F2000_MAP)
     with pytest.raises(UsageError, match=r"^two policies are named 'odometry'"):
-        plan([bare], ["odometry", "odometry"], tmp_path / "out", map_path=MAP)
+        plan([bare], ["odometry", "odometry"], tmp_path / "out", map_path=F2000_MAP)
     with pytest.raises(UsageError, match=r"^give at least one --policy$"):
-        plan([bare], [], tmp_path / "out", map_path=MAP)
+        plan([bare], [], tmp_path / "out", map_path=F2000_MAP)
     with pytest.raises(UsageError, match=r"^--jobs must be at least 1, got 0$"):
         run_jobs([], n_jobs=0)
 
@@ -182,7 +180,7 @@ def test_summary_pools_the_logs(tmp_path: Path, logs: Path) -> None:
 
 def test_events_from_the_sidecar_when_the_log_has_none(tmp_path: Path) -> None:
     log = write_log(tmp_path / "quiet.jsonl", push_at=20, events=False)
-    write_sidecar(log, map_path=MAP, events=[{"t": 2.0, "kind": "crash", "flagged": False}])
+    write_sidecar(log, map_path=F2000_MAP, events=[{"t": 2.0, "kind": "crash", "flagged": False}])
     cmp = compare([str(log)], ["odometry"], tmp_path / "o", progress=False, plots=False)
     assert [(r.t, r.kind) for r in cmp.results[0].metrics.recoveries] == [(2.0, "crash")]
 
@@ -240,7 +238,7 @@ def test_plots_drawn_in_worker_processes_are_the_serial_ones(tmp_path: Path,
 def test_cli_compare_prints_the_summary(tmp_path: Path, logs: Path,
                                         capsys: pytest.CaptureFixture[str]) -> None:
     code = cli(compare_cmd, ["compare", "--logs", str(logs / "straight.jsonl"), "--policy",
-                             "odometry", "--out", str(tmp_path / "r"), "--map", str(MAP),
+                             "odometry", "--out", str(tmp_path / "r"), "--map", str(F2000_MAP),
                              "--no-plots", "--no-progress"])
     assert code == 0
     out, err = capsys.readouterr()

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from paths import ROOT
+from paths import F2000_MAP, ROBOTS, RULES, SCENARIOS
 
 import fusion.commands.run as run_cmd
 import fusion.compare.runner as runner
@@ -25,8 +25,7 @@ from fusion.logio import LogWriter
 from fusion.provenance import file_sha256, provenance
 from fusion.types import ContextRecord, GroundTruthRecord, InitialPoseRecord, OdometryRecord, Pose
 
-MAP = ROOT / "configs" / "maps" / "robocup-f2000-1999.yaml"
-RULES = ROOT / "configs" / "rules" / "robocup.yaml"
+ROBOCUP_RULES = RULES / "robocup.yaml"
 
 
 def write_log(path: Path, n: int = 30) -> Path:
@@ -94,14 +93,14 @@ def test_no_bar_when_stderr_is_not_a_terminal(capsys: pytest.CaptureFixture[str]
 
 def test_fusion_run_ticks_once_per_cycle(tmp_path: Path, bars: list[Recorder]) -> None:
     log = write_log(tmp_path / "a.jsonl", n=12)
-    assert main(["run", "--map", str(MAP), "--log", str(log), "--out",
+    assert main(["run", "--map", str(F2000_MAP), "--log", str(log), "--out",
                  str(tmp_path / "e.jsonl"), "--policy", "odometry"]) == 0
     (bar,) = bars
     assert bar.enabled
     assert bar.total == 12
     assert bar.updates == [1] * 12
     bars.clear()
-    assert main(["run", "--map", str(MAP), "--log", str(log), "--out",
+    assert main(["run", "--map", str(F2000_MAP), "--log", str(log), "--out",
                  str(tmp_path / "e.jsonl"), "--policy", "odometry", "--quiet"]) == 0
     assert not bars[0].enabled
 
@@ -113,7 +112,7 @@ def test_fusion_compare_ticks_per_cycle(tmp_path: Path, bars: list[Recorder],
     d.mkdir()
     write_log(d / "one.jsonl", n=12)
     write_log(d / "two.jsonl", n=9)
-    compare([str(d / "*.jsonl")], ["odometry"], tmp_path / "out", map_path=MAP,
+    compare([str(d / "*.jsonl")], ["odometry"], tmp_path / "out", map_path=F2000_MAP,
             n_jobs=jobs, plots=False)
     (bar,) = bars
     assert bar.total == 21
@@ -140,13 +139,13 @@ def test_provenance_hashes_the_files(tmp_path: Path) -> None:
 def test_run_summary_records_version_and_file_hashes(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     log = write_log(tmp_path / "a.jsonl", n=3)
-    assert main(["run", "--map", str(MAP), "--log", str(log), "--out",
+    assert main(["run", "--map", str(F2000_MAP), "--log", str(log), "--out",
                  str(tmp_path / "e.jsonl"), "--quiet"]) == 0
     line = capsys.readouterr().err.strip().splitlines()[-1]
     assert line.startswith("fusion run: policy robocup: 3 cycles")
     assert f"version {metadata.version('hough-fusion')}" in line
-    assert f"rules robocup.yaml sha256 {file_sha256(RULES)[:12]}" in line
-    robot = ROOT / "configs" / "robots" / "paper-f2000.yaml"
+    assert f"rules robocup.yaml sha256 {file_sha256(ROBOCUP_RULES)[:12]}" in line
+    robot = ROBOTS / "paper-f2000.yaml"
     assert f"robot paper-f2000.yaml sha256 {file_sha256(robot)[:12]}" in line
 
 
@@ -154,16 +153,16 @@ def test_compare_report_records_provenance_and_rule_statistics(tmp_path: Path) -
     d = tmp_path / "logs"
     d.mkdir()
     log = write_log(d / "near.jsonl", n=30)
-    (d / "near.meta.json").write_text(json.dumps({"map": str(MAP), "seed": 7}))
+    (d / "near.meta.json").write_text(json.dumps({"map": str(F2000_MAP), "seed": 7}))
     out = tmp_path / "out"
-    cmp = compare([str(log)], ["odometry", str(RULES)], out, plots=False, progress=False)
+    cmp = compare([str(log)], ["odometry", str(ROBOCUP_RULES)], out, plots=False, progress=False)
     doc = json.loads((out / "metrics.json").read_text())
     by = {r["policy"]: r for r in doc["runs"]}
     prov = by["robocup"]["provenance"]
     assert prov["version"] == metadata.version("hough-fusion")
     assert prov["files"]["log"]["sha256"] == hashlib.sha256(log.read_bytes()).hexdigest()
-    assert prov["files"]["rules"]["sha256"] == file_sha256(RULES)
-    assert prov["files"]["map"]["sha256"] == file_sha256(MAP)
+    assert prov["files"]["rules"]["sha256"] == file_sha256(ROBOCUP_RULES)
+    assert prov["files"]["map"]["sha256"] == file_sha256(F2000_MAP)
     assert prov["seeds"] == {"simulator": 7}
     assert "rules" not in by["odometry"]["provenance"]["files"]  # a built-in policy
 
@@ -212,7 +211,7 @@ def test_simulate_summary_records_provenance_and_stays_a_sidecar(tmp_path: Path)
     from fusion.compare.sidecar import read_sidecar
     from fusion.sim.simulate import simulate_to_file
 
-    text = (ROOT / "configs" / "scenarios" / "robocup-nominal.yaml").read_text()
+    text = (SCENARIOS / "robocup-nominal.yaml").read_text()
     scenario = tmp_path / "short.yaml"
     scenario.write_text(text.replace("duration_s: 60.0", "duration_s: 0.3"))
     log = tmp_path / "short.jsonl"
@@ -222,6 +221,6 @@ def test_simulate_summary_records_provenance_and_stays_a_sidecar(tmp_path: Path)
     assert prov["version"] == metadata.version("hough-fusion")
     assert prov["seeds"] == {"simulator": 5}
     assert prov["files"]["scenario"]["sha256"] == file_sha256(scenario)
-    assert prov["files"]["map"]["sha256"] == file_sha256(MAP)
+    assert prov["files"]["map"]["sha256"] == file_sha256(F2000_MAP)
     assert "rules" not in prov["files"]  # open loop: no policy
     assert read_sidecar(log).seed == 5  # fusion compare still reads it

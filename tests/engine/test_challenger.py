@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from paths import ROOT
+from paths import ROBOTS, RULES
 
 from fusion.engine import Engine
 from fusion.engine.active import Challenger, challenge
@@ -43,8 +43,8 @@ from fusion.types import (
 from localizers.base import LocalizerInput
 from localizers.hough import HoughLocalizer
 
-RULES = ROOT / "configs" / "rules" / "carmen.yaml"
-ROBOT = ROOT / "configs" / "robots" / "carmen-laser.yaml"
+CARMEN_RULES = RULES / "carmen.yaml"
+ROBOT = ROBOTS / "carmen-laser.yaml"
 SHIFT_T = 35.0
 SHIFT = np.array([2.0, 0.0, 0.0])  # along the corridor
 SCAN_DT = 1.0
@@ -128,7 +128,7 @@ def run(records: list[Record], fm: FieldMap, tmp: Path,
     with LogWriter(log) as w:
         for r in records:
             w.write(r)
-    engine = make_policy(str(RULES), fm, load_robot(ROBOT))
+    engine = make_policy(str(CARMEN_RULES), fm, load_robot(ROBOT))
     assert isinstance(engine, Engine)
     if options is not None:
         engine.options = options
@@ -153,7 +153,7 @@ def test_the_wrong_track_explains_about_two_thirds_of_each_scan() -> None:
     # what makes the scene a test of the challenger: 2 m off, the scans are explained
     # well under 0.8 of the usual fraction but over the rules' 0.5 (and 0.15)
     fm = corridor()
-    loc = make_policy(str(RULES), fm, load_robot(ROBOT)).localizers["hough"]  # type: ignore[attr-defined]
+    loc = make_policy(str(CARMEN_RULES), fm, load_robot(ROBOT)).localizers["hough"]  # type: ignore[attr-defined]
     assert isinstance(loc, HoughLocalizer)
     rng = np.random.default_rng(0)
     none = Report("hough", 0.0, ReportStatus.NONE)
@@ -198,7 +198,7 @@ def test_scans_hidden_by_people_are_matched_globally_but_never_switch(tmp_path: 
     fm = corridor()
     records = corridor_log(fm, shift=False, people=True)
     calls: list[float] = []
-    engine = make_policy(str(RULES), fm, load_robot(ROBOT))
+    engine = make_policy(str(CARMEN_RULES), fm, load_robot(ROBOT))
     assert isinstance(engine, Engine)
     hough = engine.localizers["hough"]
     update = hough.update
@@ -300,7 +300,7 @@ def test_a_challenger_is_never_the_estimate_nor_below_what_it_needs(
 def test_a_cycle_without_a_scan_keeps_the_challenger_moving_with_odometry() -> None:
     # between two scans the challenger is moved by odometry like the estimate
     fm = corridor()
-    engine = make_policy(str(RULES), fm, load_robot(ROBOT))
+    engine = make_policy(str(CARMEN_RULES), fm, load_robot(ROBOT))
     assert isinstance(engine, Engine)
     engine.reset(initial_pose=Pose(5.0, 1.0, 0.0))
     engine.step(Cycle(0.0, OdometryRecord(0.0, Pose(0.0, 0.0, 0.0)), ()))

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from paths import ROOT
+from paths import F2000_MAP, SCENARIOS
 from schemas import STANDARD
 
 from fusion.engine import Engine
@@ -173,7 +173,7 @@ def test_the_rule_files_hold_section_is_loaded_and_checked(tmp_path: Path) -> No
 
 
 def _kick_log(tmp: Path) -> Path:
-    loaded = load_scenario(ROOT / "configs" / "scenarios" / "robocup-nominal.yaml")
+    loaded = load_scenario(SCENARIOS / "robocup-nominal.yaml")
     sc = loaded.scenario
     events = [TaskEvent(kind="task", t=12.0, task="kick_positioning"),
               TaskEvent(kind="task", t=17.0, task="play")]
@@ -187,7 +187,7 @@ def _kick_log(tmp: Path) -> Path:
 def test_a_simulated_kick_positioning_hold_neither_jumps_nor_drifts_away(
         tmp_path: Path) -> None:
     log = _kick_log(tmp_path)
-    engine = build_engine(None, load_map(ROOT / "configs" / "maps" / "robocup-f2000-1999.yaml"))
+    engine = build_engine(None, load_map(F2000_MAP))
     truth = {r.t: r.pose.to_array() for r in read_records(log)
              if isinstance(r, GroundTruthRecord)}
     engine.reset()

@@ -11,7 +11,7 @@ from collections.abc import Mapping
 from pathlib import Path
 
 import pytest
-from paths import GOLDEN, ROOT
+from paths import F2000_MAP, GOLDEN, ROOT
 
 from fusion.commands.warmup import WARMUP_SETUPS
 from fusion.engine import Engine, FixedDecider
@@ -24,12 +24,10 @@ from fusion.warmup import VARIANTS, warmup_cycles
 from rules.decision import Decision, MergeSpec
 from rules.schema import Value
 
-ROBOCUP = ROOT / "configs" / "maps" / "robocup-f2000-1999.yaml"
-
 
 @pytest.fixture(scope="module")
 def field_map() -> FieldMap:
-    return load_map(ROBOCUP)
+    return load_map(F2000_MAP)
 
 
 def cycles(name: str, n: int) -> list[Cycle]:

@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from paths import GOLDEN, ROOT
+from paths import GOLDEN, MAPS, ROBOTS
 
 from fusion.compare.metrics import metrics_from_files
 from fusion.maps import load_map
@@ -34,9 +34,9 @@ def rows(text: str) -> list[dict[str, Any]]:
 @pytest.mark.parametrize(("name", "map_name", "policy"), CASES)
 def test_golden_replay(name: str, map_name: str, policy: str, tmp_path: Path) -> None:
     robot = make_golden.ROBOTS.get(name)
-    pol = make_policy(make_golden.policy_spec(policy), load_map(ROOT / "configs" / "maps" /
+    pol = make_policy(make_golden.policy_spec(policy), load_map(MAPS /
                                                                 map_name),
-                      load_robot(ROOT / "configs" / "robots" / robot) if robot else None)
+                      load_robot(ROBOTS / robot) if robot else None)
     out = tmp_path / "est.jsonl"
     summary = replay(GOLDEN / f"{name}.jsonl.gz", out, pol)
     got = rows(out.read_text())

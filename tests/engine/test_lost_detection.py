@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from paths import ROOT
+from paths import ROBOTS, RULES, SCENARIOS
 from scenes import room
 
 from fusion.engine import Engine
@@ -26,8 +26,8 @@ from fusion.types import FieldMap, GroundTruthRecord, Record, Report, ReportStat
 from localizers.hough import HoughConfig, HoughLocalizer
 from rules.schema import namespace_from_reports
 
-RULES = ROOT / "configs" / "rules" / "carmen.yaml"
-ROBOT = ROOT / "configs" / "robots" / "carmen-laser.yaml"
+CARMEN_RULES = RULES / "carmen.yaml"
+ROBOT = ROBOTS / "carmen-laser.yaml"
 SHIFT_T = 10.0
 
 
@@ -89,7 +89,7 @@ def test_a_report_without_the_figure_leaves_it_missing() -> None:
 def shifted_log() -> tuple[list[Record], Path]:
     """The office scenario with a scan every 2 s (as sparse as the sparse CARMEN logs), no
     walkers, and the robot silently shifted by 2 m at ``SHIFT_T``."""
-    loaded = load_scenario(ROOT / "configs" / "scenarios" / "office-laser.yaml")
+    loaded = load_scenario(SCENARIOS / "office-laser.yaml")
     sc = loaded.scenario
     laser = sc.sensors.laser
     assert laser is not None
@@ -126,7 +126,7 @@ def replay_errors(records: list[Record], map_path: Path, rules: Path, tmp: Path,
 
 def test_a_pose_shifted_by_2_m_mid_log_is_detected_and_recovered(tmp_path: Path) -> None:
     records, map_path = shifted_log()
-    errs = replay_errors(records, map_path, RULES, tmp_path)
+    errs = replay_errors(records, map_path, CARMEN_RULES, tmp_path)
     before = [e for t, e in errs if t < SHIFT_T - 0.05]
     assert max(before) < 0.1
     assert max(e for t, e in errs if SHIFT_T <= t < SHIFT_T + 0.5) > 1.5  # shifted
@@ -137,7 +137,7 @@ def test_a_pose_shifted_by_2_m_mid_log_is_detected_and_recovered(tmp_path: Path)
     # lost at the second (two scans whose lines match nothing, lost_unmatched_s = 2 s
     # apart), and is back two scans later; without that test too, the EKF refuses nine
     # fixes first (18 s here)
-    text = RULES.read_text()
+    text = CARMEN_RULES.read_text()
     start = text.index("  - name: scans-unexplained")
     end = text.index("  - name:", start + 10)
     without = tmp_path / "without.yaml"

@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 import pytest
-from paths import ROOT
+from paths import TEST_DATA
 
 from fusion.geometry import inverse, transform_points, transform_points_by, wrap_angle
 from fusion.sim.hough_scans import simulate_scan
@@ -123,7 +123,7 @@ def test_a_wrong_wall_in_the_refinement_is_dropped_by_the_score(office_map: Fiel
     within 1 cm of the truth; refining it matches two lines, one to a wrong wall, and the
     joint fit lands 32 cm / 4 deg off. Dropping the line with the worst residual keeps the
     wrong one; dropping the line whose removal explains the scan best finds the pose."""
-    data = json.loads((ROOT / "tests" / "data" / "office-scan-occluded.json").read_text())
+    data = json.loads((TEST_DATA / "office-scan-occluded.json").read_text())
     true = np.array(data["true_pose"])
     pts = np.array(data["points"])
     fm = office_map
@@ -143,7 +143,7 @@ def test_a_parallel_occluder_line_is_swapped_for_the_wall(
     matches it to the wall and lands 17 cm off; trying the parallel line in its place finds
     the pose within the benchmark's 10 cm (6 cm). Without the swap (``swap=False``) the
     search does not."""
-    data = json.loads((ROOT / "tests" / "data" / "office-scan-occluder-line.json").read_text())
+    data = json.loads((TEST_DATA / "office-scan-occluder-line.json").read_text())
     true = np.array(data["true_pose"])
     fm = office_map
     config = HoughConfig(

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from paths import MAPS, ROOT
+from paths import MAPS, ROBOTS, SCENARIOS
 
 from fusion.logio import LogWriter, read_estimates
 from fusion.maps import load_map
@@ -146,7 +146,7 @@ def test_hough_policy_stays_on_track_in_a_crowded_match(tmp_path: Path) -> None:
     within 12 cm RMSE and never lost. With the whole covariance scaled by the residual
     factor (the scale part grown past 1 m) it goes lost within 3 s and its global search
     on the symmetric field fixes wrong poses."""
-    loaded = load_scenario(ROOT / "configs" / "scenarios" / "robocup-crowded.yaml")
+    loaded = load_scenario(SCENARIOS / "robocup-crowded.yaml")
     sc = loaded.scenario.model_copy(update={"duration_s": 12.0})
     assert loaded.map_path is not None
     records = list(simulate(LoadedScenario(sc, loaded.path, loaded.map_path)))
@@ -155,7 +155,7 @@ def test_hough_policy_stays_on_track_in_a_crowded_match(tmp_path: Path) -> None:
         for rec in records:
             w.write(rec)
     policy = make_policy("hough", load_map(loaded.map_path),
-                         load_robot(ROOT / "configs" / "robots" / "paper-f2000.yaml"))
+                         load_robot(ROBOTS / "paper-f2000.yaml"))
     out = tmp_path / "est.jsonl"
     replay(log, out, policy)
     truth = {r.t: r.pose.to_array() for r in records if isinstance(r, GroundTruthRecord)}

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from paths import ROOT, SHARED_DATA, TEST_DATA
+from paths import OFFICE_MAP, SHARED_DATA, TEST_DATA
 
 from fusion.errors import InputError
 from fusion.geometry import relative
@@ -538,7 +538,7 @@ def test_stuck_beams() -> None:
 
 def _office_scans(beam_offset: float, forward: float, seed: int) -> ScanSample:
     """Scans of a 361-beam laser driving loops in the office map, stated convention."""
-    fmap = load_map(ROOT / "configs" / "maps" / "office.yaml")
+    fmap = load_map(OFFICE_MAP)
     a, b = fmap.seg_start[fmap.seg_is_wall], fmap.seg_end[fmap.seg_is_wall]
     rng = np.random.default_rng(seed)
     # a loop through the south rooms and the corridor door: straight legs and turns

@@ -15,13 +15,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
-from paths import ROOT
+from paths import F2000_MAP
 
 from fusion.cli import main
 from fusion.foxglove_mcap import ELLIPSE_SIGMAS, TOPICS, ellipse, lift_covariance, state_of
 from fusion.types import Estimate, Mode, Pose
 
-F2000 = str(ROOT / "configs" / "maps" / "robocup-f2000-1999.yaml")
+F2000 = str(F2000_MAP)
 CYCLES = 6
 POINTS = [[1.0, 0.5], [2.0, -0.25], [3.0, 0.0]]
 

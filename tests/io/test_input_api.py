@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from paths import ROOT
+from paths import F2000_MAP, GOLDEN
 
 from fusion.engine import Engine, Hypothesis
 from fusion.logio import read_cycles
@@ -38,15 +38,14 @@ from fusion.types import (
     ReportStatus,
 )
 
-MAP = ROOT / "configs" / "maps" / "robocup-f2000-1999.yaml"
-LOG = ROOT / "tests" / "golden" / "nominal.jsonl.gz"
+LOG = GOLDEN / "nominal.jsonl.gz"
 
 NAN, INF = math.nan, math.inf
 
 
 @pytest.fixture(scope="module")
 def engine() -> Engine:
-    policy = make_policy(None, load_map(MAP))
+    policy = make_policy(None, load_map(F2000_MAP))
     assert isinstance(policy, Engine)
     return policy
 

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from paths import ROOT
+from paths import CONFIGS, F2000_MAP, GOLDEN, ROBOTS, SCENARIOS
 
 import fusion.commands.run as run_command
 from fusion.cli import main
@@ -22,12 +22,12 @@ from fusion.maps import load_map
 from fusion.outputs import refuse_clobber, safe_outputs, same_file
 from fusion.yamlio import MAP_LIMITS, YamlLimits, load_yaml, load_yaml_text
 
-MAP = str(ROOT / "configs" / "maps" / "robocup-f2000-1999.yaml")
-GOLDEN = ROOT / "tests" / "golden" / "nominal.jsonl.gz"
+MAP = str(F2000_MAP)
+LOG = GOLDEN / "nominal.jsonl.gz"
 
 
 def _log(path: Path, lines: int = 120) -> Path:
-    with gzip.open(GOLDEN, "rb") as f:
+    with gzip.open(LOG, "rb") as f:
         path.write_bytes(b"".join(f.readline() for _ in range(lines)))
     return path
 
@@ -77,7 +77,7 @@ def test_other_commands_refuse_to_write_over_their_input(tmp_path: Path) -> None
     before = log.read_bytes()
     assert main(["export", "tum", "--log", str(log), "--out", str(log)]) == 2
     scenario = tmp_path / "s.yaml"
-    scenario.write_text((ROOT / "configs" / "scenarios" / "robocup-nominal.yaml").read_text())
+    scenario.write_text((SCENARIOS / "robocup-nominal.yaml").read_text())
     assert main(["simulate", str(scenario), "--out", str(scenario)]) == 2
     assert main(["import", "carmen", str(log), "--out", str(log)]) == 2
     assert log.read_bytes() == before
@@ -308,7 +308,7 @@ def test_a_negative_first_value_in_a_comma_list(tmp_path: Path,
 
 def test_check_rules_against_a_robot(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     robot = tmp_path / "robot.yaml"
-    robot.write_text((ROOT / "configs" / "robots" / "laser-office.yaml").read_text()
+    robot.write_text((ROBOTS / "laser-office.yaml").read_text()
                      .replace("  hough:\n    kind: hough", "  laser:\n    kind: hough"))
     rules = tmp_path / "rules.yaml"
     rules.write_text("name: laser-rules\nrules:\n  - name: few-lines\n"
@@ -322,8 +322,8 @@ def test_check_rules_against_a_robot(tmp_path: Path, capsys: pytest.CaptureFixtu
 
 def test_check_knows_scenarios_and_cameras(tmp_path: Path,
                                            capsys: pytest.CaptureFixture[str]) -> None:
-    scenario = ROOT / "configs" / "scenarios" / "robocup-nominal.yaml"
-    camera = ROOT / "configs" / "cameras" / "default.yaml"
+    scenario = SCENARIOS / "robocup-nominal.yaml"
+    camera = CONFIGS / "cameras" / "default.yaml"
     assert main(["check", str(scenario), str(camera)]) == 0
     capsys.readouterr()
     bad = tmp_path / "camera.yaml"

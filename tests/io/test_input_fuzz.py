@@ -19,13 +19,13 @@ import re
 from pathlib import Path
 
 import pytest
-from paths import ROOT
+from paths import F2000_MAP, GOLDEN, RULES
 
 from fusion.cli import main
 
-MAP = str(ROOT / "configs" / "maps" / "robocup-f2000-1999.yaml")
-LOG = ROOT / "tests" / "golden" / "nominal.jsonl.gz"
-RULES = str(ROOT / "configs" / "rules" / "robocup.yaml")
+MAP = str(F2000_MAP)
+LOG = GOLDEN / "nominal.jsonl.gz"
+ROBOCUP_RULES = str(RULES / "robocup.yaml")
 COPIES = 150
 TYPES = ("odometry", "range_points", "compass", "landmarks", "context", "ground_truth",
          "initial_pose", "sonar")
@@ -93,7 +93,7 @@ def test_damaged_logs_never_crash(tmp_path: Path, capsys: pytest.CaptureFixture[
         log.write_bytes(b"".join(lines))
         out.unlink(missing_ok=True)
         code = main(["run", "--map", MAP, "--log", str(log), "--out", str(out), "--quiet",
-                     "--policy", "hough" if k % 3 == 0 else RULES])
+                     "--policy", "hough" if k % 3 == 0 else ROBOCUP_RULES])
         err = capsys.readouterr().err
         assert code in (0, 1), (k, err)
         assert "Traceback" not in err, (k, err)

@@ -15,13 +15,12 @@ from typing import IO, Any
 
 import orjson
 import pytest
-from paths import GOLDEN, ROOT
+from paths import DOCS, F2000_MAP, GOLDEN, ROOT
 
 from fusion.maps import load_map
 from fusion.policies import make_policy
 from fusion.replay import replay
 
-MAP = ROOT / "configs" / "maps" / "robocup-f2000-1999.yaml"
 FUSION = [sys.executable, "-m", "fusion.cli"]
 WAIT_S = 300.0
 """For the first estimate (the process starts and warms up) and the end of the process."""
@@ -45,7 +44,7 @@ def file_replay(tmp_path: Path, lines: list[bytes], name: str) -> list[dict[str,
     log = tmp_path / f"{name}.jsonl"
     log.write_bytes(b"".join(lines))
     out = tmp_path / f"{name}.estimates.jsonl"
-    replay(log, out, make_policy(None, load_map(MAP)))
+    replay(log, out, make_policy(None, load_map(F2000_MAP)))
     return [orjson.loads(ln) for ln in out.read_bytes().splitlines()]
 
 
@@ -54,7 +53,7 @@ class Live:
 
     def __init__(self, *extra: str) -> None:
         self.proc = subprocess.Popen(
-            [*FUSION, "run", "--map", str(MAP), "--log", "-", "--out", "-", *extra],
+            [*FUSION, "run", "--map", str(F2000_MAP), "--log", "-", "--out", "-", *extra],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=ROOT,
             env=ENV)
         self.lines: queue.Queue[bytes] = queue.Queue()
@@ -164,13 +163,13 @@ def test_strict_live_stops_at_the_first_bad_line() -> None:
 def test_the_cpp_example_drives_fusion_run_over_pipes(tmp_path: Path) -> None:
     exe = tmp_path / "control_loop"
     subprocess.run(["g++", "-std=c++17", "-O1", "-Wall", "-Wextra", "-Werror", "-o", str(exe),
-                    str(ROOT / "docs" / "examples" / "control_loop.cpp")],
+                    str(DOCS / "examples" / "control_loop.cpp")],
                    check=True, capture_output=True, timeout=300)
     cycles = golden_cycles("unknown-start", 60)
     log = tmp_path / "robot.jsonl"
     log.write_bytes(b"".join(ln for c in cycles for ln in c))
     run = subprocess.run(
-        [str(exe), str(log), *FUSION, "run", "--map", str(MAP), "--log", "-", "--out", "-"],
+        [str(exe), str(log), *FUSION, "run", "--map", str(F2000_MAP), "--log", "-", "--out", "-"],
         capture_output=True, text=True, timeout=600, cwd=ROOT, env=ENV)
     assert run.returncode == 0, run.stderr
     rows = [ln.split() for ln in run.stdout.splitlines()]

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from paths import ROOT
+from paths import TEST_DATA
 
 from fusion.commands import importcmd, mapcmd
 from fusion.errors import InputError
@@ -316,7 +316,7 @@ def test_import_grid_command(tmp_path: Path, capsys: pytest.CaptureFixture[str])
 
 
 def test_import_carmen_command(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    src = ROOT / "tests" / "data" / "carmen" / "freiburg-079-head.log"
+    src = TEST_DATA / "carmen" / "freiburg-079-head.log"
     out = tmp_path / "f.jsonl"
     args = _parser().parse_args(["import", "carmen", str(src), "--out", str(out),
                                  "--poses-are-truth", "--synthetic-odometry", "5"])

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from paths import ROOT
+from paths import F2000_MAP, ROBOTS, SCENARIOS
 
 from fusion.errors import InputError
 from fusion.geometry import compose
@@ -29,8 +29,7 @@ from localizers.odometry_calib import (
     correction_params,
 )
 
-F2000 = ROOT / "configs" / "maps" / "robocup-f2000-1999.yaml"
-ROBOT = ROOT / "configs" / "robots" / "paper-f2000.yaml"
+ROBOT = ROBOTS / "paper-f2000.yaml"
 
 
 def drive(cal: SelfCalibration, truth: tuple[float, float, float], cycles: int,
@@ -185,7 +184,7 @@ def _along_track(calib: bool, tmp: Path) -> tuple[float, float]:
     """Mean along-track error (estimate minus truth, along the true heading) over the second
     half of a simulated nominal match whose odometry's only systematic error is a 4 %
     translation scale, and the final estimate of trans_scale."""
-    loaded = load_scenario(ROOT / "configs" / "scenarios" / "robocup-nominal.yaml")
+    loaded = load_scenario(SCENARIOS / "robocup-nominal.yaml")
     sc = loaded.scenario
     odo = sc.odometry.model_copy(update={"scale_trans": 0.04, "scale_rot": 0.0,
                                          "drift_rad_per_m": 0.0})
@@ -195,7 +194,7 @@ def _along_track(calib: bool, tmp: Path) -> tuple[float, float]:
             loaded, scenario=sc.model_copy(update={"odometry": odo, "duration_s": 40.0})),
             log, seed=101)
     robot = load_robot(_robot(tmp, f"  self_calibrate: {{enabled: {str(calib).lower()}}}\n"))
-    engine = build_engine(None, load_map(F2000), robot)
+    engine = build_engine(None, load_map(F2000_MAP), robot)
     truth = {r.t: r.pose.to_array() for r in read_records(log)
              if isinstance(r, GroundTruthRecord)}
     errs = []

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from paths import TEST_DATA
+from paths import ROBOTS, SCENARIOS, TEST_DATA
 
 from fusion.cli import main
 from fusion.errors import UsageError
@@ -23,7 +23,7 @@ from fusion.policies import default_rules_path, make_policy
 from fusion.replay import replay
 from fusion.sim.behaviour import DEFAULT_TURN_RATE_DPS, Command
 from fusion.sim.closedloop import LOOK_AROUND, ClosedLoop, LoopStep, cycle_of, next_command
-from fusion.sim.scenario import REPO_ROOT, load_scenario
+from fusion.sim.scenario import load_scenario
 from fusion.sim.simulate import load_world, simulate, simulate_to_file
 from fusion.types import (
     CompassRecord,
@@ -37,8 +37,6 @@ from fusion.types import (
     RangePointsRecord,
     Record,
 )
-
-MAP = REPO_ROOT / "configs" / "maps" / "robocup-f2000-1999.yaml"
 
 # A short match at 10 Hz from a random start that the log does not give: the engine starts
 # active and asks the robot to look around until it has found itself.
@@ -258,7 +256,7 @@ def test_shipped_scenarios_behave_as_written(name: str) -> None:
     """The first 150 cycles of each shipped scenario: one odometry record per cycle at the
     scenario's rate, each sensor at its own rate, odometry off the truth by the scenario's
     systematic error, range points on the map, the compass on the true heading."""
-    path = REPO_ROOT / "configs" / "scenarios" / f"{name}.yaml"
+    path = SCENARIOS / f"{name}.yaml"
     loaded = load_scenario(path)
     sc = loaded.scenario
     recs = first_cycles(path, CYCLES)
@@ -394,7 +392,7 @@ def test_simulate_to_file_argument_errors(tmp_path: Path) -> None:
 def test_cli_closed_loop(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     path = scenario(tmp_path)
     log, est = tmp_path / "log.jsonl", tmp_path / "est.jsonl"
-    robot = REPO_ROOT / "configs" / "robots" / "paper-f2000.yaml"
+    robot = ROBOTS / "paper-f2000.yaml"
     code = main(["simulate", str(path), "--out", str(log), "--policy", "odometry",
                  "--robot", str(robot), "--estimates", str(est), "--turn-rate-dps", "45"])
     assert code == 0

@@ -5,12 +5,12 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from paths import F2000_MAP, SCENARIOS
 
 from fusion.errors import InputError
-from fusion.sim.scenario import REPO_ROOT, load_scenario
+from fusion.sim.scenario import load_scenario
 
-SCENARIOS = sorted((REPO_ROOT / "configs" / "scenarios").glob("*.yaml"))
-F2000 = REPO_ROOT / "configs" / "maps" / "robocup-f2000-1999.yaml"
+SHIPPED = sorted(SCENARIOS.glob("*.yaml"))
 
 MAP_TEXT = """name: box
 segments:
@@ -33,14 +33,14 @@ def errors(tmp_path: Path, text: str) -> list[str]:
 
 
 def test_shipped_scenarios_exist() -> None:
-    names = {p.stem for p in SCENARIOS}
+    names = {p.stem for p in SHIPPED}
     assert {
         "robocup-nominal", "robocup-crowded", "robocup-compass-interference",
         "robocup-crashes", "robocup-unknown-start", "office-laser",
     } <= names
 
 
-@pytest.mark.parametrize("path", SCENARIOS, ids=lambda p: p.stem)
+@pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.stem)
 def test_shipped_scenario_is_valid(path: Path) -> None:
     loaded = load_scenario(path)
     assert loaded.scenario.name == path.stem
@@ -49,14 +49,14 @@ def test_shipped_scenario_is_valid(path: Path) -> None:
 
 
 def test_crowded_and_laser_scenarios_match_their_description() -> None:
-    crowded = load_scenario(REPO_ROOT / "configs/scenarios/robocup-crowded.yaml").scenario
+    crowded = load_scenario(SCENARIOS / "robocup-crowded.yaml").scenario
     assert crowded.other_robots.count == 6
     assert crowded.sensors.camera is not None
     assert crowded.sensors.camera.outlier_fraction == 0.25
     assert crowded.sensors.camera.fov_deg == 90.0
     assert crowded.sensors.camera.max_range_m == 4.0
     assert crowded.sensors.camera.pitch_jitter_deg == 0.3
-    text = (REPO_ROOT / "configs/scenarios/office-laser.yaml").read_text()
+    text = (SCENARIOS / "office-laser.yaml").read_text()
     assert "map: configs/maps/office.yaml" in text
     assert "range_sigma_m: 0.01" in text
     assert "fov_deg: 360.0" in text
@@ -174,4 +174,4 @@ def test_map_is_found_in_the_repository(tmp_path: Path) -> None:
         "name: s\nmap: configs/maps/robocup-f2000-1999.yaml\nduration_s: 1\n"
         "behaviour: {kind: random_play}\n"
     )
-    assert load_scenario(p).map_path == F2000
+    assert load_scenario(p).map_path == F2000_MAP

@@ -10,13 +10,14 @@ from typing import Any
 
 import numpy as np
 import pytest
+from paths import SCENARIOS
 
 from fusion.cli import main
 from fusion.errors import InputError, UsageError
 from fusion.geometry import relative
 from fusion.logio import RecordReader
 from fusion.sim.behaviour import Command
-from fusion.sim.scenario import REPO_ROOT, Scenario
+from fusion.sim.scenario import Scenario
 from fusion.sim.simulate import load_world, simulate, simulate_to_file
 from fusion.types import (
     ContextRecord,
@@ -342,7 +343,7 @@ def test_cli_module(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert capsys.readouterr().err == "fusion simulate: error: --seed must be >= 0\n"
 
 
-SHIPPED = sorted((REPO_ROOT / "configs" / "scenarios").glob("*.yaml"))
+SHIPPED = sorted(SCENARIOS.glob("*.yaml"))
 
 
 @pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.stem)

@@ -9,15 +9,14 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from paths import ROOT
+from paths import CONFIGS, F2000_MAP
 
 from fusion.cli import main
 from fusion.maps import load_map
 from fusion.vision.camera import load_camera
 from fusion.vision.render import render_field
 
-F2000 = ROOT / "configs" / "maps" / "robocup-f2000-1999.yaml"
-CAMERA = ROOT / "configs" / "cameras" / "default.yaml"
+CAMERA = CONFIGS / "cameras" / "default.yaml"
 
 
 def robot_file(tmp_path: Path) -> Path:
@@ -28,7 +27,7 @@ def robot_file(tmp_path: Path) -> Path:
 
 
 def test_images_become_range_points_and_correct_the_pose(tmp_path: Path) -> None:
-    field_map = load_map(F2000)
+    field_map = load_map(F2000_MAP)
     camera = load_camera(CAMERA)
     truth = [(-2.0 + 0.05 * k, 0.4, math.radians(20)) for k in range(6)]
     lines = [json.dumps({"t": 0.0, "type": "initial_pose",
@@ -44,7 +43,7 @@ def test_images_become_range_points_and_correct_the_pose(tmp_path: Path) -> None
     log = tmp_path / "log.jsonl"
     log.write_text("\n".join(lines) + "\n")
     out = tmp_path / "est.jsonl"
-    rc = main(["run", "--map", str(F2000), "--log", str(log), "--out", str(out),
+    rc = main(["run", "--map", str(F2000_MAP), "--log", str(log), "--out", str(out),
                "--policy", "hough", "--robot", str(robot_file(tmp_path))])
     assert rc == 0
     rows = [json.loads(x) for x in out.read_text().splitlines()]
@@ -62,7 +61,7 @@ def test_missing_image_is_skipped_and_counted(tmp_path: Path,
              json.dumps({"t": 0.0, "type": "odometry", "pose": [0, 0, 0]})]
     log = tmp_path / "log.jsonl"
     log.write_text("\n".join(lines) + "\n")
-    rc = main(["run", "--map", str(F2000), "--log", str(log), "--out", str(tmp_path / "e"),
+    rc = main(["run", "--map", str(F2000_MAP), "--log", str(log), "--out", str(tmp_path / "e"),
                "--policy", "hough", "--robot", str(robot_file(tmp_path))])
     assert rc == 0
     err = capsys.readouterr().err
