@@ -19,6 +19,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from bench.paths import RULES, SCENARIOS
 from fusion.compare.policy import build_policy, cached_map
 from fusion.compare.run import compare
 from fusion.compare.sidecar import write_sidecar
@@ -27,9 +28,8 @@ from fusion.replay import replay
 from fusion.sim.scenario import LoadedScenario, load_scenario
 from fusion.sim.simulate import simulate
 
-REPO = Path(__file__).resolve().parent.parent
-SCENARIO = REPO / "configs" / "scenarios" / "robocup-nominal.yaml"
-POLICIES = [str(REPO / "configs" / "rules" / "robocup.yaml"), "ekf", "hough", "odometry"]
+SCENARIO = SCENARIOS / "robocup-nominal.yaml"
+POLICIES = [str(RULES / "robocup.yaml"), "ekf", "hough", "odometry"]
 LOGS = 8
 JOBS = 2
 

@@ -53,6 +53,7 @@ from pathlib import Path
 
 import numpy as np
 
+from bench.paths import DATA, ROBOTS, ROOT, RULES
 from fusion.engine import Engine
 from fusion.errors import InputError
 from fusion.importers.carmen import CarmenOptions, read_carmen
@@ -75,10 +76,9 @@ from fusion.types import (
 from localizers.hough import HoughConfig, refine_pose, segment_field
 from localizers.hough.refine import explained_count
 
-ROOT = Path(__file__).resolve().parent.parent
-DATA = ROOT.parent / "shared" / "data" / "carmen"
-ROBOT = ROOT / "configs" / "robots" / "carmen-laser.yaml"
-RULES = ROOT / "configs" / "rules" / "carmen.yaml"
+CARMEN = DATA / "carmen"
+ROBOT = ROBOTS / "carmen-laser.yaml"
+CARMEN_RULES = RULES / "carmen.yaml"
 LOGS = ("freiburg-079", "intel", "fhw", "seattle", "csail", "edmonton", "orebro",
         "belgioioso", "acapulco")
 TUNED_ON = ("freiburg-079", "intel", "fhw", "seattle")
@@ -249,7 +249,7 @@ def run_replay(records: list[Record], field_map: FieldMap, tmp: Path,
     with LogWriter(log) as w:
         for r in records:
             w.write(r)
-    policy = make_policy(str(RULES), field_map, load_robot(ROBOT))
+    policy = make_policy(str(CARMEN_RULES), field_map, load_robot(ROBOT))
     out = tmp / "est.jsonl"
     summary = replay(log, out, policy, on_cycle=None if watch is None else watch.hook)
     rate = summary.cycles / summary.seconds if summary.seconds > 0 else math.inf
@@ -328,7 +328,7 @@ def shift_recovery(records: list[Record], field_map: FieldMap, tmp: Path) -> flo
 
 def bench_log(name: str, seeds: list[int], cycles: int | None) -> Row:
     row = Row(name)
-    path = DATA / f"{name}-corrected.log.gz"
+    path = CARMEN / f"{name}-corrected.log.gz"
     stage = "import"
     try:
         records = import_log(path, seeds[0])
@@ -416,18 +416,18 @@ def main() -> None:
     """Print issue 17's one table over the real CARMEN logs, with the targets."""
     print("The whole pipeline on the real CARMEN logs (issue 17): drift odometry, one "
           "configuration")
-    if not DATA.is_dir():
-        print(f" skipped: {DATA} is absent (the shared real data are not on this machine)")
+    if not CARMEN.is_dir():
+        print(f" skipped: {CARMEN} is absent (the shared real data are not on this machine)")
         return
     names = _env_list("BENCH_REALDATA_LOGS") or list(LOGS)
     seeds = [int(s) for s in (_env_list("BENCH_REALDATA_SEEDS") or SEEDS)]
     cycles = _env_int("BENCH_REALDATA_CYCLES")
     scope = "every cycle" if cycles is None else f"the first {cycles} cycles"
     print(f" seeds {', '.join(map(str, seeds))}; {scope}; the map builder's defaults; "
-          f"robot {ROBOT.relative_to(ROOT)}, rules {RULES.relative_to(ROOT)}")
+          f"robot {ROBOT.relative_to(ROOT)}, rules {CARMEN_RULES.relative_to(ROOT)}")
     rows = []
     for name in names:
-        if not (DATA / f"{name}-corrected.log.gz").is_file():
+        if not (CARMEN / f"{name}-corrected.log.gz").is_file():
             rows.append(Row(name, failure="log absent"))
             continue
         t0 = time.perf_counter()

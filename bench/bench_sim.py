@@ -26,12 +26,11 @@ import tempfile
 import time
 from pathlib import Path
 
-from bench.paths import TEST_DATA
+from bench.paths import F2000, SCENARIOS, TEST_DATA
 from fusion.errors import InputError
 from fusion.policies import default_rules_path, make_policy
 from fusion.sim.closedloop import ClosedLoop, cycle_of
 from fusion.sim.scenario import (
-    REPO_ROOT,
     LoadedScenario,
     OtherRobotsSpec,
     SensorsSpec,
@@ -102,7 +101,7 @@ def _rate(world: World) -> float:
 
 def main() -> None:
     """Print the figures."""
-    paths = sorted((REPO_ROOT / "configs" / "scenarios").glob("*.yaml"))
+    paths = sorted(SCENARIOS.glob("*.yaml"))
     header = (
         f"{'scenario':32s} {'cycles':>7s} {'world c/s':>10s} {'file c/s':>9s} "
         f"{'x real':>7s} {'10-min s':>9s} {'bare c/s':>9s} {'ratio':>6s}"
@@ -132,7 +131,7 @@ def main() -> None:
                 f"{world_rate / bare_rate:6.2f}"
             )
     print("target: a 10-minute 30 Hz match (18,000 cycles) end to end in <= 10 s")
-    if (REPO_ROOT / "configs" / "maps" / "robocup-f2000-1999.yaml").is_file():
+    if F2000.is_file():
         _closed_loop(_closed_loop_scenario())
 
 
