@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import re
+from typing import NamedTuple
 
 import numpy as np
 import pytest
@@ -369,21 +370,33 @@ def office_scan() -> tuple[FieldMap, np.ndarray, np.ndarray]:
     return fm, pts, true + np.array([0.05, 0.0, 0.02])
 
 
-def test_map_sigma_and_range_scale_widen_the_covariance() -> None:
+class OfficeFix(NamedTuple):
+    """A tracking fix on :func:`office_scan`: its pose, covariance and matched lines."""
+
+    pose: np.ndarray
+    cov: np.ndarray
+    matched: int
+
+
+def office_fix(**settings: float | str) -> OfficeFix:
+    """Track :func:`office_scan` from its prior (``PRIOR_COV``) with these settings."""
     fm, pts, prior = office_scan()
-    exact = loc_for(fm, map_sigma_m=0.0).track(pts, prior, PRIOR_COV, 0.0)
-    floor = loc_for(fm, map_sigma_m=0.02).track(pts, prior, PRIOR_COV, 0.0)
-    scaled = loc_for(fm, map_sigma_m=0.0, range_sigma_rel=0.02,
-                     range_scale="marginal").track(pts, prior, PRIOR_COV, 0.0)
-    assert exact.cov is not None
-    assert floor.cov is not None
-    assert scaled.cov is not None
-    assert exact.pose is not None
-    assert scaled.pose is not None
+    rep = loc_for(fm, **settings).track(pts, prior, PRIOR_COV, 0.0)
+    assert rep.pose is not None, rep.reason
+    assert rep.cov is not None
+    matched = rep.quality["matched"]
+    assert isinstance(matched, int)
+    return OfficeFix(rep.pose.to_array(), rep.cov, matched)
+
+
+def test_map_sigma_and_range_scale_widen_the_covariance() -> None:
+    exact = office_fix(map_sigma_m=0.0)
+    floor = office_fix(map_sigma_m=0.02)
+    scaled = office_fix(map_sigma_m=0.0, range_sigma_rel=0.02, range_scale="marginal")
     # a common range scale error, marginalised: the variance grows, the fit does not move
     # (test_joint_scale.py: solved with the pose)
     assert np.trace(scaled.cov[:2, :2]) > 10 * np.trace(exact.cov[:2, :2])
-    assert scaled.pose.to_array() == pytest.approx(exact.pose.to_array(), abs=1e-9)
+    assert scaled.pose == pytest.approx(exact.pose, abs=1e-9)
     assert np.all(np.linalg.eigvalsh(floor.cov - exact.cov) > -1e-12)
     assert math.sqrt(floor.cov[0, 0]) > 0.005
 
@@ -391,15 +404,9 @@ def test_map_sigma_and_range_scale_widen_the_covariance() -> None:
 def test_map_sigma_deg_sets_the_heading_variance_of_a_fix() -> None:
     """Each matched line's angular model error is independent: J lines of sigma s give a
     heading variance of about s^2 / J, whatever the number of points per line."""
-    fm, pts, prior = office_scan()
-    exact = loc_for(fm, map_sigma_m=0.0).track(pts, prior, PRIOR_COV, 0.0)
-    model = loc_for(fm, map_sigma_m=0.0, map_sigma_deg=1.5).track(pts, prior, PRIOR_COV, 0.0)
-    assert exact.cov is not None
-    assert model.cov is not None
-    assert exact.pose is not None
-    assert model.pose is not None
-    j = model.quality["matched"]
-    assert isinstance(j, int)
+    exact = office_fix(map_sigma_m=0.0)
+    model = office_fix(map_sigma_m=0.0, map_sigma_deg=1.5)
+    j = model.matched
     assert j >= 3
     expected = math.radians(1.5) ** 2 / j
     assert exact.cov[2, 2] < 0.05 * expected
@@ -407,7 +414,7 @@ def test_map_sigma_deg_sets_the_heading_variance_of_a_fix() -> None:
     # the position is coupled to the heading only through the lines' own theta-rho
     # covariance: its variance grows a little, not by the heading's factor; the fit barely moves
     assert np.trace(model.cov[:2, :2]) < 2.0 * np.trace(exact.cov[:2, :2])
-    assert model.pose.to_array() == pytest.approx(exact.pose.to_array(), abs=2e-3)
+    assert model.pose == pytest.approx(exact.pose, abs=2e-3)
 
 
 def test_quality_declares_every_figure_of_the_reports() -> None:
@@ -492,15 +499,10 @@ def test_angle_gate_in_match_tracking() -> None:
 def test_line_sigma_widens_the_heading_of_a_fix_from_short_lines() -> None:
     """``line_sigma_m`` adds ``2 s^2 / length^2`` to each scan line's angle variance: a fix
     reports a wider heading (more for short lines), at nearly the same pose."""
-    fm, pts, prior = office_scan()
-    base = loc_for(fm, map_sigma_m=0.0).track(pts, prior, PRIOR_COV, 0.0)
-    model = loc_for(fm, map_sigma_m=0.0, line_sigma_m=0.03).track(pts, prior, PRIOR_COV, 0.0)
-    assert base.cov is not None
-    assert model.cov is not None
-    assert base.pose is not None
-    assert model.pose is not None
-    assert model.quality["matched"] == base.quality["matched"]
+    base = office_fix(map_sigma_m=0.0)
+    model = office_fix(map_sigma_m=0.0, line_sigma_m=0.03)
+    assert model.matched == base.matched
     # the office walls seen are 2-8 m long: 2 (0.03)^2 / L^2 over a few lines
     assert model.cov[2, 2] > 5.0 * base.cov[2, 2]
     assert math.degrees(math.sqrt(model.cov[2, 2])) < 1.0
-    assert model.pose.to_array() == pytest.approx(base.pose.to_array(), abs=3e-3)
+    assert model.pose == pytest.approx(base.pose, abs=3e-3)
