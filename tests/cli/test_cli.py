@@ -5,14 +5,13 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+from fresh import modules_after
 from paths import F2000_MAP, RULES, TEST_DATA
 
-from fusion.cli import main
+from fusion.cli import COMMANDS, main
 
 F2000 = str(F2000_MAP)
 
@@ -286,10 +285,10 @@ def test_usage_errors_of_a_command_exit_2_with_its_name(
 
 def test_run_imports_no_other_command() -> None:
     # fusion.commands.common, what every command's parser is built with, is no command
-    code = ("import sys\nfrom fusion.cli import COMMANDS, main\n"
-            "try:\n    main(['run', '--help'])\nexcept SystemExit:\n    pass\n"
-            "print(sorted(m for m in sys.modules if m.startswith('fusion.commands.')\n"
-            "             and m.rpartition('.')[2] in COMMANDS))")
-    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                          check=True)
-    assert done.stdout.splitlines()[-1] == "['fusion.commands.run']"
+    loaded = modules_after(
+        "from fusion.cli import main\n"
+        "try:\n    main(['run', '--help'])\nexcept SystemExit:\n    pass\n"
+    )
+    commands = {m for m in loaded
+                if m.startswith("fusion.commands.") and m.rpartition(".")[2] in COMMANDS}
+    assert commands == {"fusion.commands.run"}

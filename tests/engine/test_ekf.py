@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+from fresh import modules_after
 
 from fusion.ekf import PoseEKF
 from fusion.geometry import wrap_angle
@@ -144,13 +145,7 @@ def test_reset_and_grow_fast_paths_equal_the_array_paths_bit_for_bit() -> None:
 
 def _imports_filterpy(code: str) -> bool:
     """Whether running ``code`` in a fresh interpreter imports filterpy."""
-    import subprocess
-    import sys
-
-    probe = code + "\nimport sys\nprint('filterpy' in sys.modules)\n"
-    done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
-                          check=True)
-    return done.stdout.strip().splitlines()[-1] == "True"
+    return "filterpy" in modules_after(code)
 
 
 def test_filterpy_is_imported_by_the_first_measurement_update_only() -> None:

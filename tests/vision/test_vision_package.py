@@ -2,10 +2,7 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
-
-from paths import ROOT
+from fresh import modules_after
 
 import fusion.vision
 from fusion.vision import Camera, calibrate_colors, image_to_points, render_field
@@ -26,10 +23,6 @@ def test_package_names_are_the_modules_objects() -> None:
 def test_reading_a_camera_file_does_not_load_the_optimizer() -> None:
     # fusion check and the image front end read camera files; only a calibration needs
     # SciPy's optimizer (about 0.4 s to import)
-    code = ("import sys\n"
-            "from fusion.vision import default_camera\n"
-            "default_camera()\n"
-            "print('scipy.optimize' in sys.modules)\n")
-    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
-                         text=True, check=True)
-    assert out.stdout.strip() == "False", out.stderr
+    loaded = modules_after("from fusion.vision import default_camera\ndefault_camera()")
+    assert "fusion.vision.camera" in loaded
+    assert "scipy.optimize" not in loaded
