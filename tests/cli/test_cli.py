@@ -5,16 +5,15 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
-from paths import ROOT
+from fresh import modules_after
+from paths import F2000_MAP, RULES, TEST_DATA
 
-from fusion.cli import main
+from fusion.cli import COMMANDS, main
 
-F2000 = str(ROOT / "configs" / "maps" / "robocup-f2000-1999.yaml")
+F2000 = str(F2000_MAP)
 
 
 def write_log(path: Path, lines: list[str]) -> str:
@@ -116,7 +115,7 @@ def test_check_reports_every_problem_and_exits_2(tmp_path: Path,
     out = capsys.readouterr().out
     assert out.startswith(f"{bad}:4:11: rules[0].when: unknown name 'hough.valdi'")
     assert "did you mean 'hough.valid'?" in out
-    assert main(["check", F2000, str(ROOT / "configs" / "rules" / "robocup.yaml")]) == 0
+    assert main(["check", F2000, str(RULES / "robocup.yaml")]) == 0
 
 
 def test_check_tells_unknown_files(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -158,7 +157,7 @@ def test_debug_shows_the_traceback(tmp_path: Path) -> None:
 
 
 def test_import_carmen_beam_offset_turns_every_beam(tmp_path: Path) -> None:
-    src = str(ROOT / "tests" / "data" / "carmen" / "freiburg-079-head.log")
+    src = str(TEST_DATA / "carmen" / "freiburg-079-head.log")
     plain, turned = tmp_path / "a.jsonl", tmp_path / "b.jsonl"
     assert main(["import", "carmen", src, "--out", str(plain)]) == 0
     assert main(["import", "carmen", src, "--out", str(turned), "--beam-offset", "0.25"]) == 0
@@ -286,10 +285,10 @@ def test_usage_errors_of_a_command_exit_2_with_its_name(
 
 def test_run_imports_no_other_command() -> None:
     # fusion.commands.common, what every command's parser is built with, is no command
-    code = ("import sys\nfrom fusion.cli import COMMANDS, main\n"
-            "try:\n    main(['run', '--help'])\nexcept SystemExit:\n    pass\n"
-            "print(sorted(m for m in sys.modules if m.startswith('fusion.commands.')\n"
-            "             and m.rpartition('.')[2] in COMMANDS))")
-    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                          check=True)
-    assert done.stdout.splitlines()[-1] == "['fusion.commands.run']"
+    loaded = modules_after(
+        "from fusion.cli import main\n"
+        "try:\n    main(['run', '--help'])\nexcept SystemExit:\n    pass\n"
+    )
+    commands = {m for m in loaded
+                if m.startswith("fusion.commands.") and m.rpartition(".")[2] in COMMANDS}
+    assert commands == {"fusion.commands.run"}
