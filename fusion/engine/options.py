@@ -95,9 +95,10 @@ class EngineOptions:
         this factor (otherwise the pose is ambiguous and the engine keeps looking).
     lost_unmatched_s : float or None
         Lost when the absolute localizers found structure and matched none of it, with no
-        position fix applied, for this long (None: never on this ground). Longer than
-        a view of another robot's edge or of a line off the map lasts with the estimate
-        right: 1.5 s at the most on the tuning worlds of ``bench engine``.
+        position fix applied, for this long (None: never on this ground). Short enough
+        for a silent kidnap's recovery within 1 s; a view of another robot's edge or of
+        a line off the map lasts that long now and then with the estimate right (twice
+        in 48 tuning worlds of ``bench engine``; docs/engine.md, "Lost").
     confirm_min_support : float
         While active: the confirmed hypothesis' log support must also be at least this.
         0 is that of a pose at the search prior's mean proposed once with the reference
@@ -270,4 +271,4 @@ class EngineOptions:
     challenge_scans: int = 2
     confirm_min_support: float = 0.0
     confirmed_sigma_m: float = 0.15
-    lost_unmatched_s: float | None = 2.0
+    lost_unmatched_s: float | None = 0.5

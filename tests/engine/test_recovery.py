@@ -137,16 +137,22 @@ def one_line_unmatched(t: float) -> Report:
                   evidence=MatchEvidence(100, found=1, matched=0))
 
 
+DEFAULT = EngineOptions().lost_unmatched_s
+
+
 @pytest.mark.parametrize(("fix_every", "unmatched_s", "lost_at"), [
-    (0, 2.0, 2.0),     # one line matching nothing, 2 s on end: lost
-    (0, None, None),   # the test off
-    (20, 2.0, None),   # a fix every 0.67 s ends each run before it is 2 s long
+    (0, DEFAULT, 0.5),  # by default: one line matching nothing for 0.5 s is a kidnap's
+    (0, 2.0, 2.0),      # one line matching nothing, 2 s on end: lost
+    (0, None, None),    # the test off
+    (20, 2.0, None),    # a fix every 0.67 s ends each run before it is 2 s long
+    (10, DEFAULT, None),  # a fix every 0.33 s ends each run before it is 0.5 s long
 ])
 def test_seconds_of_structure_matching_nothing_make_the_engine_lost(
         fix_every: int, unmatched_s: float | None, lost_at: float | None) -> None:
     """A 30 Hz camera that sees one line, every cycle, that matches nothing at the
     estimate: each cycle is inconclusive (no refusal to count), but lost_unmatched_s of
-    them in a row with no position fix applied are a silent kidnap's signature."""
+    them in a row with no position fix applied are a silent kidnap's signature (the
+    default 0.5 s: the first view after the kidnap, the robot somewhere else)."""
     def script(i: int, inp: LocalizerInput) -> Report:
         t = inp.cycle.t
         if fix_every and i % fix_every == 0:
@@ -163,7 +169,7 @@ def test_seconds_of_structure_matching_nothing_make_the_engine_lost(
         if eng.info.lost:
             got = eng.info.lost_since
             assert "matched none of it" in eng.info.lost_cause
-            assert "lost_unmatched_s 2" in eng.info.lost_cause
+            assert f"lost_unmatched_s {unmatched_s:g}" in eng.info.lost_cause
             break
     if lost_at is None:
         assert got is None
