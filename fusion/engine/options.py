@@ -144,9 +144,9 @@ class EngineOptions:
         cycles are 0.3 s of a 30 Hz camera, 0.9 s of a 10 Hz one, 1.8 s of a 5 Hz laser);
         the span makes the engine as quick at any rate, and the minimum count keeps one
         or two bad reports from being taken for a kidnap. A cycle whose absolute
-        localizers found structure that neither fits nor contradicts the estimate (one
-        line matching nothing) ends the span (the count goes on): the span bridges a slow
-        sensor's silence, not a fast one's inconclusive views.
+        localizers matched structure to the map without a fix (lines that fit, too few
+        to place the robot) ends the span (the count goes on): the span bridges a slow
+        sensor's silence and its views of one line matching nothing, not views that fit.
     lost_min_m, lost_min_deg : float
         How far a refused report must be from the estimate to count as a disagreement.
     gross_m, gross_deg, gross_count, gross_window_s : float, float, int, float
