@@ -853,7 +853,7 @@ class Engine:
         """Lost when the absolute localizers have found structure and matched none of it,
         with no position fix applied, for ``lost_unmatched_s``: one line in view that fits
         nothing at the estimate neither fits nor contradicts it, cycle by cycle, but
-        seconds of it after a silent kidnap do (the compass, turned with the robot, is
+        a run of it after a silent kidnap does (the compass, turned with the robot, is
         flagged as disturbed by its own turn test and says nothing)."""
         o = self.options
         if placed or o.lost_unmatched_s is None:
