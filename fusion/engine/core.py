@@ -821,8 +821,8 @@ class Engine:
             self.refusals += 1
             self._refusals_run(t)
         elif any(not matches_nothing(rep) for rep in spoke):
-            # the data of this cycle neither fit the estimate nor contradict it (lines
-            # matched, no fix applied): the refusals' count goes on, but the span ends
+            # the data of this cycle fit the estimate without placing it (lines matched,
+            # no position fix applied): the refusals' count goes on, but the span ends
             # here. The span stands for a sensor slower than the loop, silent between its
             # refusals; a sensor that spoke and said nothing against the estimate is not
             # silent, and bridging its inconclusive cycles would make a fast camera lost
