@@ -813,14 +813,15 @@ class Engine:
         """A cycle without a position fix applied: a refused or contradicting absolute
         report (``refused``) adds to the run of refusals; what the others saw decides
         whether the run's span goes on."""
-        spoke = [rep for rep in (reports.get(n) for n in self._absolute
-                                 if n not in decision.ignore) if sees_structure(rep)]
         if refused:
             if self.refusals == 0 or self.refused_since is None:
                 self.refused_since = t
             self.refusals += 1
             self._refusals_run(t)
-        elif any(not matches_nothing(rep) for rep in spoke):
+            return
+        spoke = [rep for rep in (reports.get(n) for n in self._absolute
+                                 if n not in decision.ignore) if sees_structure(rep)]
+        if any(not matches_nothing(rep) for rep in spoke):
             # the data of this cycle fit the estimate without placing it (lines matched,
             # no position fix applied): the refusals' count goes on, but the span ends
             # here. The span stands for a sensor slower than the loop, silent between its
@@ -838,7 +839,7 @@ class Engine:
         """Lost after ``lost_after`` refused or contradicted cycles in a row, or after
         ``lost_min_refusals`` of them spanning ``lost_after_s``."""
         o = self.options
-        span = t - (t if self.refused_since is None else self.refused_since)
+        span = 0.0 if self.refused_since is None else t - self.refused_since
         if self.refusals >= o.lost_after or (
                 o.lost_after_s is not None and self.refusals >= o.lost_min_refusals
                 and span >= o.lost_after_s):

@@ -1000,9 +1000,11 @@ def test_only_data_that_fit_between_refusals_end_the_span(between: str,
         if between == "silent":
             return None
         matched = 0 if between.startswith("one line") else 2
-        return Report("fake", t, ReportStatus.NONE, quality={"lines": 1, "matched": matched},
+        found = max(1, matched)
+        return Report("fake", t, ReportStatus.NONE,
+                      quality={"lines": found, "matched": matched},
                       reason="too few lines for a fix",
-                      evidence=MatchEvidence(100, found=max(1, matched), matched=matched))
+                      evidence=MatchEvidence(100, found=found, matched=matched))
 
     dec = ScriptedDecider("rules", lambda i: Mode.PASSIVE, gate=Gate(max_correction_m=0.3))
     eng = Engine(MAP, {"fake": Scripted("fake", script)}, dec, EngineOptions(gross_count=100))
