@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import ast
 import importlib
+import io
+import textwrap
+import tokenize
 import tomllib
 from pathlib import Path
 
@@ -136,3 +139,92 @@ def test_package_names_are_their_modules_names() -> None:
                 owners = [m for m in subs if public in getattr(m, "__all__", ())]
                 assert owners, f"{name}.{public} is no submodule's public name"
                 assert getattr(pkg, public) is getattr(owners[0], public), f"{name}.{public}"
+
+
+MAX_CODE_LINES = 800
+"""Issue 20: no module of the packages over this many code lines."""
+
+MAX_PARAMETERS = 10
+"""Issue 20: no function over this many parameters (``self`` and ``cls`` not counted)."""
+
+
+def code_lines(source: str) -> int:
+    """The lines of ``source`` that hold code: not blank, not only a comment, not part of
+    a docstring (a string standing alone as a statement)."""
+    tree = ast.parse(source)
+    prose: set[int] = set()
+    for node in ast.walk(tree):
+        if (isinstance(node, ast.Expr) and isinstance(node.value, ast.Constant)
+                and isinstance(node.value.value, str) and node.end_lineno is not None):
+            prose.update(range(node.lineno, node.end_lineno + 1))
+    skip = {tokenize.COMMENT, tokenize.NL, tokenize.NEWLINE, tokenize.INDENT,
+            tokenize.DEDENT, tokenize.ENDMARKER}
+    lines: set[int] = set()
+    for tok in tokenize.generate_tokens(io.StringIO(source).readline):
+        if tok.type not in skip:
+            lines.update(n for n in range(tok.start[0], tok.end[0] + 1) if n not in prose)
+    return len(lines)
+
+
+def parameter_counts(source: str) -> list[tuple[int, str, int]]:
+    """``(line, name, parameters)`` of every function in ``source``, a method's ``self``
+    or ``cls`` not counted, ``*args`` and ``**kwargs`` one each."""
+    found = []
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+            a = node.args
+            names = [p.arg for p in (*a.posonlyargs, *a.args, *a.kwonlyargs)]
+            n = len(names) + (a.vararg is not None) + (a.kwarg is not None)
+            if names and names[0] in ("self", "cls"):
+                n -= 1
+            found.append((node.lineno, node.name, n))
+    return sorted(found)
+
+
+def test_code_lines_count_code_only() -> None:
+    source = "\n".join([
+        '"""A module docstring,',
+        'on two lines."""',
+        "",
+        "# a comment",
+        "X = (1,",
+        "     2)  # a trailing comment",
+        "",
+        "",
+        "def f() -> str:",
+        '    """A docstring."""',
+        '    return """a string',
+        'that is a value"""',
+    ])
+    # X's two lines, the def, the return's two (a string that is a value is code)
+    assert code_lines(source) == 5
+
+
+def test_parameter_counts_leave_out_self() -> None:
+    source = textwrap.dedent('''
+        class A:
+            def m(self, a, b=1, *args, c, **kw): ...
+        def f(x, /, y): ...
+    ''')
+    assert parameter_counts(source) == [(3, "m", 5), (4, "f", 2)]
+
+
+def test_no_module_over_the_code_line_limit() -> None:
+    over = []
+    for package in PACKAGES:
+        for path in sorted((ROOT / package).rglob("*.py")):
+            n = code_lines(path.read_text())
+            if n > MAX_CODE_LINES:
+                over.append(f"{path.relative_to(ROOT)}: {n} code lines")
+    assert over == [], f"split these modules (at most {MAX_CODE_LINES} code lines): {over}"
+
+
+def test_no_signature_over_the_parameter_limit() -> None:
+    over = []
+    for package in PACKAGES:
+        for path in sorted((ROOT / package).rglob("*.py")):
+            for line, name, n in parameter_counts(path.read_text()):
+                if n > MAX_PARAMETERS:
+                    over.append(f"{path.relative_to(ROOT)}:{line} {name}: {n} parameters")
+    assert over == [], (f"pass a config object or a parameter dataclass (at most "
+                        f"{MAX_PARAMETERS} parameters): {over}")
