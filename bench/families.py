@@ -37,8 +37,12 @@ TARGETS: dict[Family, tuple[float, float, float]] = {
     "symmetric-field": (0.025, 0.5, 0.10),
     "field-crashes": (0.025, 0.5, 9.0),  # not a target: the run is judged on recovery
     "room-laser": (0.003, 0.1, 0.01),
+    "f2000-crashes": (0.025, 0.5, 9.0),  # as field-crashes
 }
 """Position RMSE (m), heading RMSE (deg), worst position error (m), per family."""
+
+RECOVERY: tuple[Family, ...] = ("field-crashes", "f2000-crashes")
+"""The families judged on their recoveries (their RMSE includes the displacements)."""
 
 
 @dataclass(frozen=True)
@@ -55,7 +59,7 @@ class Run:
     @property
     def passed(self) -> bool:
         p, h, w = TARGETS[self.family]
-        if self.family == "field-crashes":  # RMSE includes the displacements: recovery
+        if self.family in RECOVERY:
             return all(s is not None and s <= t for _, s, t in self.recovered
                        if t is not None)
         return self.pos_m <= p and self.head_deg <= h and self.worst_m <= w
@@ -107,7 +111,7 @@ def main(jobs: int = 2) -> None:
         runs = list(pool.map(run_one, *zip(*work, strict=True)))
     for fam in FAMILIES:
         p, h, w = TARGETS[fam]
-        goal = ("flagged crashes <= 0.5 s, silent kidnap <= 1 s" if fam == "field-crashes"
+        goal = ("flagged crashes <= 0.5 s, silent kidnap <= 1 s" if fam in RECOVERY
                 else f"{100 * p:g} cm / {h:g} deg / worst {100 * w:g} cm")
         print(f"  {fam} (target {goal}):")
         for r in (r for r in runs if r.family == fam):

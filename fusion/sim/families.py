@@ -16,6 +16,11 @@ lines and walls at random places and angles — and a sensor set-up within state
 ``field-crashes``
     A ``field`` world with two flagged crashes (0.4-1.0 m, 15-45 deg) and one silent
     kidnap to a random pose: recovery on fields and sensor rates not shipped.
+``f2000-crashes``
+    The crashes and the kidnap of ``field-crashes`` on an F-2000-like field: the boards
+    of 8-10 m x 4.5-6 m, 2-4 lines inside at random places but at 0 or 90 degrees (most
+    across the field, as the centre line and the penalty areas' fronts run), so that
+    views of one line, or of parallel ones, repeat along the field.
 ``room-laser``
     A room of 5-12 m with a cut corner at 30-60 deg and 1-3 inner walls at 30/45/90/135
     deg, a 360-degree laser of 180-720 beams at 5-20 Hz with 0.5-2 cm range noise, 0-3
@@ -38,8 +43,9 @@ from fusion.sim.scenario import Scenario
 
 __all__ = ["FAMILIES", "HELD_OUT_SEEDS", "TUNING_SEEDS", "Drawn", "Family", "draw"]
 
-Family = Literal["field", "symmetric-field", "field-crashes", "room-laser"]
-FAMILIES: tuple[Family, ...] = ("field", "symmetric-field", "field-crashes", "room-laser")
+Family = Literal["field", "symmetric-field", "field-crashes", "room-laser", "f2000-crashes"]
+FAMILIES: tuple[Family, ...] = ("field", "symmetric-field", "field-crashes", "room-laser",
+                                "f2000-crashes")
 
 TUNING_SEEDS: tuple[int, ...] = (1, 2, 3)
 """The seeds any figure of the project may be chosen on."""
@@ -50,7 +56,7 @@ HELD_OUT_SEEDS: tuple[int, ...] = (101, 102, 103, 104, 105, 106)
 DURATION_S = 60.0
 
 _SALT: dict[Family, int] = {"field": 0, "symmetric-field": 1, "room-laser": 2,
-                            "field-crashes": 3}
+                            "field-crashes": 3, "f2000-crashes": 4}
 """Each family's own random stream (a family added later does not change the others')."""
 
 
@@ -99,13 +105,23 @@ def _inner_line(rng: np.random.Generator, half_w: float, half_h: float,
     return c - half * d, c + half * d
 
 
-def _field(rng: np.random.Generator, name: str, symmetric: bool) -> tuple[dict[str, Any], str]:
-    hw, hh = rng.uniform(3.5, 6.0), rng.uniform(2.0, 3.5)
+def _field(rng: np.random.Generator, name: str, symmetric: bool,
+           f2000: bool = False) -> tuple[dict[str, Any], str]:
+    if f2000:
+        hw, hh = rng.uniform(4.0, 5.0), rng.uniform(2.25, 3.0)
+    else:
+        hw, hh = rng.uniform(3.5, 6.0), rng.uniform(2.0, 3.5)
     corners = np.array([[-hw, -hh], [hw, -hh], [hw, hh], [-hw, hh]])
     segs = [_seg(f"board{k}", "wall", corners[k], corners[(k + 1) % 4]) for k in range(4)]
-    n = int(rng.integers(1, 3)) if symmetric else int(rng.integers(2, 6))
+    if f2000:
+        n = int(rng.integers(2, 5))
+    else:
+        n = int(rng.integers(1, 3)) if symmetric else int(rng.integers(2, 6))
+    # an F-2000-like field's lines run across it (the centre line, the penalty areas'
+    # fronts) or along it (their sides)
+    angles = (90.0, 90.0, 0.0) if f2000 else None
     for k in range(n):
-        a, b = _inner_line(rng, hw, hh, None)
+        a, b = _inner_line(rng, hw, hh, angles)
         segs.append(_seg(f"line{k}", "line", a, b))
         if symmetric:
             segs.append(_seg(f"line{k}m", "line", -a, -b))
@@ -205,8 +221,9 @@ def draw(family: Family, seed: int) -> Drawn:
         what += (f"; laser {laser['beams']} beams at {laser['rate_hz']:g} Hz, "
                  f"{100 * laser['range_sigma_m']:.1f} cm; {walkers} walkers")
     else:
-        doc, what = _field(rng, name, family == "symmetric-field")
-        events = _crashes(rng) if family == "field-crashes" else _holds(rng)
+        doc, what = _field(rng, name, family == "symmetric-field", family == "f2000-crashes")
+        crashes = family in ("field-crashes", "f2000-crashes")
+        events = _crashes(rng) if crashes else _holds(rng)
         cam_hz = float(rng.choice([10.0, 15.0, 20.0, 30.0]))
         jitter = float(rng.uniform(0.0, 0.5))
         outliers = float(rng.uniform(0.0, 0.3))
@@ -230,7 +247,7 @@ def draw(family: Family, seed: int) -> Drawn:
         }
         what += (f"; camera {cam_hz:g} Hz, pitch jitter {jitter:.2f} deg, "
                  f"{100 * outliers:.0f} % outliers; {others} other robots")
-        if family == "field-crashes":
+        if crashes:
             what += "; 2 flagged crashes, 1 silent kidnap"
     odo = _odometry(rng)
     what += f"; odometry scale {100 * odo['scale_trans']:+.1f} %"

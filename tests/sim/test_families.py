@@ -81,11 +81,27 @@ def test_a_drawn_world_simulates_with_its_range_sensor(family: Family) -> None:
     assert sum(len(r.points) for r in scans) > 20 * len(scans)
 
 
-def test_the_crash_family_holds_two_flagged_crashes_and_a_silent_kidnap() -> None:
+@pytest.mark.parametrize("family", ["field-crashes", "f2000-crashes"])
+def test_a_crash_family_holds_two_flagged_crashes_and_a_silent_kidnap(family: Family) -> None:
     for seed in (1, 101):
-        events = draw("field-crashes", seed).scenario.events
+        events = draw(family, seed).scenario.events
         kinds = sorted((e.kind, getattr(e, "flagged", None)) for e in events)
         assert kinds == [("crash", True), ("crash", True), ("kidnap", None)]
+
+
+@settings(max_examples=15, deadline=None)
+@given(st.integers(0, 10_000))
+def test_an_f2000_field_is_8_to_10_m_long_with_its_inner_lines_across_or_along_it(
+        seed: int) -> None:
+    fm = loaded("f2000-crashes", seed)
+    lo, hi = fm.seg_start.min(axis=0), fm.seg_start.max(axis=0)
+    assert 8.0 - 1e-6 <= hi[0] - lo[0] <= 10.0 + 1e-6
+    assert 4.5 - 1e-6 <= hi[1] - lo[1] <= 6.0 + 1e-6
+    inner = [s for s in fm.segments if s.kind == "line"]
+    assert 2 <= len(inner) <= 4
+    for s in inner:
+        d = np.abs(np.asarray(s.end) - np.asarray(s.start))
+        assert min(d) < 1e-6  # along x or along y, nothing slanted
 
 
 def test_a_familys_worlds_do_not_depend_on_the_list_of_families(
