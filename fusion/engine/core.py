@@ -1002,10 +1002,16 @@ class Engine:
             if m.applied:
                 self.ekf.reset(m.pose, m.cov)
                 info.applied.append(best.source)
-        elif not self.known and not self.ever_known:
-            # no pose was ever known (no initial pose): show the best guess so far, with
-            # the uncertainty of an unconfirmed guess; after a crash or a kidnap the
-            # dead-reckoned estimate is kept until a hypothesis is confirmed
+        elif not self.ever_known or (not self.known and not self.lost
+                                     and best.log_support >= opts.confirm_min_support):
+            # nothing confirmed yet (no initial pose, or a displacement since the rules
+            # said active): show the best guess so far, with the uncertainty of an
+            # unconfirmed guess. After a displacement the dead-reckoned pose is off by
+            # the displacement, and the best hypothesis is most often the pose confirmed
+            # a few cycles later; but a pose the prior makes less likely than the
+            # reference (one far from where the robot was, proposed once or twice) may be
+            # all that was proposed yet. Lost, the dead-reckoned pose stays: being lost
+            # is inferred from the data, and is now and then wrong
             self.ekf.reset(best.pose, UNKNOWN_COV)
 
 

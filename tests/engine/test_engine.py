@@ -575,7 +575,10 @@ def test_tracking_the_hypotheses_confirms_what_global_matching_cannot_see(
         assert fake.calls[5:8] == ["global", "track", "track"]
     else:
         assert all(e.extra.get("request") == LOOK_AROUND for e in out[3:6])
-        assert out[5].pose.x == pytest.approx(truth(2)[0] + 3 * 0.02, abs=1e-6)
+        # not confirmed: the best guess (equal supports, the first proposed) is shown,
+        # moved with odometry, as uncertain as an unknown pose
+        assert out[5].pose.x == pytest.approx(truth(5)[0], abs=1e-6)
+        assert np.sqrt(np.diag(out[5].cov)[:2]) == pytest.approx([100.0, 100.0], rel=0.01)
         assert "track" not in fake.calls[4:8]
 
 

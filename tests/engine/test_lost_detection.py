@@ -105,7 +105,8 @@ def shifted_log() -> tuple[list[Record], Path]:
 
 
 def replay_errors(records: list[Record], map_path: Path, rules: Path, tmp: Path,
-                  lost_unmatched_s: float | None = 2.0) -> list[tuple[float, float]]:
+                  lost_unmatched_s: float | None = 2.0) -> list[tuple[float, float, float]]:
+    """Each estimate's time, position error (m) and position standard deviation (m)."""
     log = tmp / "log.jsonl"
     with LogWriter(log) as w:
         for r in records:
@@ -120,30 +121,33 @@ def replay_errors(records: list[Record], map_path: Path, rules: Path, tmp: Path,
     for row in read_estimates(out):
         g = truth.get(row.t)
         if g is not None:
-            errs.append((row.t, math.hypot(row.pose[0] - g[0], row.pose[1] - g[1])))
+            errs.append((row.t, math.hypot(row.pose[0] - g[0], row.pose[1] - g[1]),
+                         math.sqrt(max(row.cov[0, 0], row.cov[1, 1]))))
     return errs
 
 
 def test_a_pose_shifted_by_2_m_mid_log_is_detected_and_recovered(tmp_path: Path) -> None:
     records, map_path = shifted_log()
     errs = replay_errors(records, map_path, CARMEN_RULES, tmp_path)
-    before = [e for t, e in errs if t < SHIFT_T - 0.05]
+    before = [e for t, e, _ in errs if t < SHIFT_T - 0.05]
     assert max(before) < 0.1
-    assert max(e for t, e in errs if SHIFT_T <= t < SHIFT_T + 0.5) > 1.5  # shifted
-    # two scans later (4 s) the track is back, and stays
-    after = [e for t, e in errs if t >= SHIFT_T + 4.5]
-    assert max(after) < 0.1
+    # the shift's first scan: its pose is proposed and shown at once, as a guess (the
+    # standard deviation of an unknown pose), and the second scan (2 s later) confirms it
+    assert max(e for t, e, _ in errs if t >= SHIFT_T) < 0.1
+    assert min(sd for t, _, sd in errs if SHIFT_T <= t < SHIFT_T + 2.0) > 10.0
+    assert max(sd for t, _, sd in errs if t >= SHIFT_T + 2.0) < 0.5
     # the rule is what finds it at the first scan. Without it, the engine finds itself
     # lost at the second (two scans whose lines match nothing, lost_unmatched_s = 2 s
-    # apart), and is back two scans later; without that test too, the EKF refuses nine
-    # fixes first (18 s here)
+    # apart), and is back two scans later, the dead-reckoned pose shown until then (a
+    # lost engine's best guess is not shown: being lost is inferred, and may be wrong);
+    # without that test too, the EKF refuses nine fixes first (18 s here)
     text = CARMEN_RULES.read_text()
     start = text.index("  - name: scans-unexplained")
     end = text.index("  - name:", start + 10)
     without = tmp_path / "without.yaml"
     without.write_text(text[:start] + text[end:])
     engine_only = replay_errors(records, map_path, without, tmp_path)
-    assert min(e for t, e in engine_only if SHIFT_T + 4.5 <= t < SHIFT_T + 6.0) > 1.5
-    assert max(e for t, e in engine_only if t >= SHIFT_T + 6.5) < 0.1
+    assert min(e for t, e, _ in engine_only if SHIFT_T <= t < SHIFT_T + 6.0) > 1.5
+    assert max(e for t, e, _ in engine_only if t >= SHIFT_T + 6.0) < 0.1
     slow = replay_errors(records, map_path, without, tmp_path, lost_unmatched_s=None)
-    assert min(e for t, e in slow if SHIFT_T + 4.5 <= t < SHIFT_T + 8.0) > 1.5
+    assert min(e for t, e, _ in slow if SHIFT_T <= t < SHIFT_T + 8.0) > 1.5

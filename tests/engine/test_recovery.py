@@ -28,7 +28,8 @@ from rules.decision import Gate
 def crash_run(proposed: list[float], options: EngineOptions, n: int = 8) -> list[float]:
     """From a known pose at the origin, the rules say active from cycle 1 on (a flagged
     crash); the one localizer proposes ``proposed`` alone, score 0.5, every cycle. The
-    estimate's x of the ``n`` cycles (it jumps to the proposal once that is confirmed)."""
+    estimate's x of the ``n`` cycles (it jumps to the proposal once that is shown as the
+    best guess, or confirmed)."""
     def script(i: int, inp: LocalizerInput) -> Report:
         return pose_report("fake", inp.cycle.t, proposed, candidates=[(proposed, 0.5)])
 
@@ -40,18 +41,19 @@ def crash_run(proposed: list[float], options: EngineOptions, n: int = 8) -> list
 
 
 def test_a_lone_hypothesis_far_from_the_prior_is_not_confirmed() -> None:
-    """After a crash (prior 1 m / 45 deg), a pose 0.5 m away is confirmed at its second
-    proposal, the cycle after the crash's; one 5 m away,
-    proposed alone with the same score, gathers support too slowly to make up for its
-    prior (log density -12.5) within the run: the true pose may not have been proposed
-    yet, and the estimate dead-reckons. Without the floor it was confirmed as soon."""
+    """After a crash (prior 1 m / 45 deg), a pose 0.5 m away is shown as the best guess
+    at its first proposal, in the crash's cycle, and confirmed at its second; one 5 m
+    away, proposed alone with the same score, gathers support too slowly to make up for
+    its prior (log density -12.5) within the run: the true pose may not have been
+    proposed yet, and the estimate dead-reckons. Without the floor it was confirmed as
+    soon."""
     opts = EngineOptions()
     near = crash_run([0.5, 0.0, 0.0], opts)
-    assert near == pytest.approx([0.0, 0.0] + [0.5] * 6, abs=1e-6)
+    assert near == pytest.approx([0.0] + [0.5] * 7, abs=1e-6)
     far = crash_run([5.0, 0.0, 0.0], opts)
     assert far == pytest.approx([0.0] * 8, abs=1e-9)
     old = crash_run([5.0, 0.0, 0.0], EngineOptions(confirm_min_support=-math.inf))
-    assert old == pytest.approx([0.0, 0.0] + [5.0] * 6, abs=1e-6)
+    assert old == pytest.approx([0.0] + [5.0] * 7, abs=1e-6)
 
 
 def test_confirming_a_hypothesis_places_the_robot_not_the_pose() -> None:
