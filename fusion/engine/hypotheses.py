@@ -158,7 +158,9 @@ def evidence(pose: FloatArray, headings: Sequence[Constraint],
     multiplies its support by ``mismatch_factor`` (in a cycle without a heading-only
     report, the kept heading prior ``heading_fix`` stands for the compass); so does each
     landmark seen whose colour or id names no map landmark within 25 degrees of its
-    bearing from the hypothesis.
+    bearing from the hypothesis, and each one seen without either (a corner) where no
+    map landmark of its kind lies: within 25 degrees of its bearing and, when it has a
+    range, within 0.25 m + 25 % of it.
 
     Parameters
     ----------
@@ -194,19 +196,25 @@ def evidence(pose: FloatArray, headings: Sequence[Constraint],
         if not isinstance(rec, LandmarksRecord):
             continue
         for ob in rec.observations:
-            if ob.id is None and ob.color is None:
-                continue  # an anonymous corner fits many places: no evidence
+            anonymous = ob.id is None and ob.color is None
             cands = [lm for lm in lms if (ob.id is not None and lm.id == ob.id) or (
-                ob.id is None and lm.kind == ob.kind and lm.color == ob.color)]
+                ob.id is None and lm.kind == ob.kind and (anonymous or lm.color == ob.color))]
             if not cands:
                 continue
-            best = min(
-                abs(wrap_angle(math.atan2(lm.position[1] - float(pose[1]),
-                                          lm.position[0] - float(pose[0]))
-                               - float(pose[2]) - ob.bearing))
-                for lm in cands
-            )
-            if best > math.radians(25.0):
+            fits = False
+            for lm in cands:
+                dx, dy = lm.position[0] - float(pose[0]), lm.position[1] - float(pose[1])
+                if abs(wrap_angle(math.atan2(dy, dx) - float(pose[2]) - ob.bearing)) > \
+                        math.radians(25.0):
+                    continue
+                # an anonymous corner fits wherever a map corner lies in its direction:
+                # its range must fit too, or it tells little
+                if anonymous and ob.range is not None and (
+                        abs(math.hypot(dx, dy) - ob.range) > 0.25 + 0.25 * ob.range):
+                    continue
+                fits = True
+                break
+            if not fits:
                 factor *= bad
     return factor
 

@@ -19,8 +19,22 @@ from test_engine import (
 )
 
 from fusion.engine import Engine, EngineOptions
-from fusion.engine.hypotheses import confirmed_cov
-from fusion.types import Constraint, MatchEvidence, Mode, Pose, Report, ReportStatus
+from fusion.engine.hypotheses import confirmed_cov, evidence
+from fusion.types import (
+    Constraint,
+    Cycle,
+    FieldMap,
+    Landmark,
+    LandmarkObservation,
+    LandmarksRecord,
+    MatchEvidence,
+    Mode,
+    OdometryRecord,
+    Pose,
+    Report,
+    ReportStatus,
+    Segment,
+)
 from localizers.base import LocalizerInput
 from rules.decision import Gate
 
@@ -177,3 +191,30 @@ def test_seconds_of_structure_matching_nothing_make_the_engine_lost(
         assert got is None
     else:
         assert got == pytest.approx(lost_at + 1.0 / 30.0, abs=1.0 / 30.0 + 1e-9)
+
+
+CORNERS = FieldMap("corners", (Segment("a", "wall", (-4.0, -2.0), (4.0, -2.0)),), (
+    Landmark("c0", "corner", (-4.0, -2.0)), Landmark("c1", "corner", (4.0, -2.0))))
+
+
+def _corner_seen(bearing: float, rng: float | None) -> Cycle:
+    ob = LandmarkObservation("corner", bearing, rng)
+    return Cycle(0.0, OdometryRecord(0.0, Pose(0.0, 0.0, 0.0)),
+                 (LandmarksRecord(0.0, (ob,)),), (), 0)
+
+
+@pytest.mark.parametrize(("pose", "rng", "factor"), [
+    ((-3.0, -1.0, math.radians(-135.0)), 1.41, 1.0),  # c0 straight ahead at 1.41 m
+    ((-3.0, -1.0, math.radians(-135.0)), None, 1.0),  # no range: the bearing fits
+    ((-3.0, -1.0, math.radians(-135.0)), 4.0, 0.2),  # c0 ahead, but not 4 m away
+    ((1.0, -1.0, math.radians(-135.0)), 1.41, 0.2),  # 4 m along: no corner ahead
+    ((5.0, -1.0, math.radians(-45.0)), 1.41, 0.2),  # no corner at -45 deg from there
+])
+def test_an_anonymous_corner_contradicts_a_pose_with_no_map_corner_where_it_is_seen(
+        pose: tuple[float, float, float], rng: float | None, factor: float) -> None:
+    """A corner seen without id or colour fits any map corner at its bearing (within 25
+    degrees) and, when it has one, its range: a pose from which no corner of the map lies
+    there is contradicted, as one turned from the compass is."""
+    cycle = _corner_seen(0.0, rng)
+    got = evidence(np.array(pose), [], None, cycle, CORNERS, EngineOptions())
+    assert got == pytest.approx(factor)
