@@ -159,8 +159,8 @@ def evidence(pose: FloatArray, headings: Sequence[Constraint],
     report, the kept heading prior ``heading_fix`` stands for the compass); so does each
     landmark seen whose colour or id names no map landmark within 25 degrees of its
     bearing from the hypothesis, and each one seen without either (a corner) where no
-    map landmark of its kind lies: within 25 degrees of its bearing and, when it has a
-    range, within 0.25 m + 25 % of it.
+    map landmark of its kind lies within 25 degrees of its bearing; a landmark seen with a
+    range fits only a map landmark within 0.25 m + 25 % of it.
 
     Parameters
     ----------
@@ -207,9 +207,11 @@ def evidence(pose: FloatArray, headings: Sequence[Constraint],
                 if abs(wrap_angle(math.atan2(dy, dx) - float(pose[2]) - ob.bearing)) > \
                         math.radians(25.0):
                     continue
-                # an anonymous corner fits wherever a map corner lies in its direction:
-                # its range must fit too, or it tells little
-                if anonymous and ob.range is not None and (
+                # an anonymous corner fits wherever a map corner lies in its direction,
+                # a post of a colour wherever one of that colour does: the range, when
+                # measured, must fit too (a generous gate: 25 % of it, as a camera's
+                # range of a post far away may be off by)
+                if ob.range is not None and (
                         abs(math.hypot(dx, dy) - ob.range) > 0.25 + 0.25 * ob.range):
                     continue
                 fits = True

@@ -194,11 +194,12 @@ def test_seconds_of_structure_matching_nothing_make_the_engine_lost(
 
 
 CORNERS = FieldMap("corners", (Segment("a", "wall", (-4.0, -2.0), (4.0, -2.0)),), (
-    Landmark("c0", "corner", (-4.0, -2.0)), Landmark("c1", "corner", (4.0, -2.0))))
+    Landmark("c0", "corner", (-4.0, -2.0)), Landmark("c1", "corner", (4.0, -2.0)),
+    Landmark("p0", "goal_post", (4.0, 1.0), "blue")))
 
 
-def _corner_seen(bearing: float, rng: float | None) -> Cycle:
-    ob = LandmarkObservation("corner", bearing, rng)
+def _corner_seen(bearing: float, rng: float | None, color: str | None = None) -> Cycle:
+    ob = LandmarkObservation("goal_post" if color else "corner", bearing, rng, color=color)
     return Cycle(0.0, OdometryRecord(0.0, Pose(0.0, 0.0, 0.0)),
                  (LandmarksRecord(0.0, (ob,)),), (), 0)
 
@@ -217,4 +218,12 @@ def test_an_anonymous_corner_contradicts_a_pose_with_no_map_corner_where_it_is_s
     there is contradicted, as one turned from the compass is."""
     cycle = _corner_seen(0.0, rng)
     got = evidence(np.array(pose), [], None, cycle, CORNERS, EngineOptions())
+    assert got == pytest.approx(factor)
+
+
+@pytest.mark.parametrize(("rng", "factor"), [(2.0, 1.0), (None, 1.0), (4.0, 0.2)])
+def test_a_coloured_post_at_its_bearing_but_not_its_range_contradicts_a_pose(
+        rng: float | None, factor: float) -> None:
+    cycle = _corner_seen(0.0, rng, color="blue")  # p0 straight ahead, 2 m away
+    got = evidence(np.array([2.0, 1.0, 0.0]), [], None, cycle, CORNERS, EngineOptions())
     assert got == pytest.approx(factor)
