@@ -775,7 +775,12 @@ class Engine:
                           if ev.inconsistent else
                           f"{ev.found} lines found, {ev.matched} matched the map")
                 kind = "inconsistent" if ev.inconsistent else "unmatched"
-                self._contradiction(info, name, t, kind, rep, detail)
+                c_bad = self._contradiction(info, name, t, kind, rep, detail)
+                if ev.inconsistent:
+                    # data the localizer judges the estimate cannot explain, seen again
+                    # and again while other fixes keep being applied, count as a gross
+                    # contradiction does
+                    self._gross_run(name, t, c_bad)
             trusted = decision.gates.get(name, DEFAULT_GATE).quality_ok
             m2 = (grossly_off(rep, self.ekf.mean, self.ekf.cov, self.options)
                   if rep is not None and name not in info.applied and trusted else None)
@@ -783,16 +788,7 @@ class Engine:
                 c_gross = self._contradiction(
                     info, name, t, "gross", rep,
                     f"squared Mahalanobis distance {m2:.1f} over 16.27 (99.9 %)")
-                times = self.gross.setdefault(name, deque())
-                times.append(t)
-                while times and times[0] < t - self.options.gross_window_s:
-                    times.popleft()
-                if len(times) >= self.options.gross_count:
-                    # e.g. landmarks of known colour say: mirror image
-                    self._become_lost(
-                        f"{name} grossly off {len(times)} times in "
-                        f"{self.options.gross_window_s:g} s (gross_count "
-                        f"{self.options.gross_count}), last {describe(c_gross)}")
+                self._gross_run(name, t, c_gross)
         if accepted_absolute:
             if self._noise is not None:
                 self._noise.restart()
@@ -807,6 +803,19 @@ class Engine:
         else:
             self._count_refusal(refused_absolute, decision, reports, t)
         self._unmatched_run(placed, decision, reports, t)
+
+    def _gross_run(self, name: str, t: float, c: Contradiction) -> None:
+        """Lost when ``name`` contradicted the estimate grossly ``gross_count`` times within
+        ``gross_window_s`` (e.g. landmarks of known colour say: mirror image)."""
+        o = self.options
+        times = self.gross.setdefault(name, deque())
+        times.append(t)
+        while times and times[0] < t - o.gross_window_s:
+            times.popleft()
+        if len(times) >= o.gross_count:
+            self._become_lost(
+                f"{name} grossly off {len(times)} times in {o.gross_window_s:g} s "
+                f"(gross_count {o.gross_count}), last {describe(c)}")
 
     def _count_refusal(self, refused: bool, decision: Decision,
                        reports: Mapping[str, Report], t: float) -> None:

@@ -23,6 +23,7 @@ from fusion.types import (
     FloatArray,
     LandmarkObservation,
     LandmarksRecord,
+    MatchEvidence,
     Pose,
     QualityValue,
     Record,
@@ -159,6 +160,16 @@ class LandmarksLocalizer:
         assoc = associate(observations, self.field_map, prior, cfg)
         quality.update(unmatched=assoc.unmatched, ambiguous=assoc.ambiguous, hypotheses=1)
         if len(assoc.obs_index) == 0:
+            named = sum(1 for o in observations if o.id is not None or o.color is not None)
+            if named:
+                # a post of a colour (or an id) seen where the prior puts none: the prior,
+                # more likely than the post, is wrong (a line matcher can follow a pose
+                # translated along parallel lines, its own fixes agreeing with it)
+                return Report(self.name, t, ReportStatus.NONE, quality=quality,
+                              reason=f"{named} landmarks of a colour or id seen where the "
+                                     "prior puts none of them",
+                              evidence=MatchEvidence(len(observations), found=named,
+                                                     inconsistent=True))
             return _report(self.name, t, None, quality, prior_pose,
                            reason_if_none="no observation matches a map landmark")
         sel = [observations[i] for i in assoc.obs_index.tolist()]

@@ -1014,6 +1014,33 @@ def test_only_data_that_fit_between_refusals_end_the_span(between: str,
     assert lost_since_at_30_hz(eng) == pytest.approx(lost_at)
 
 
+@pytest.mark.parametrize("gross_count", [3, 100])
+def test_landmarks_the_estimate_cannot_explain_make_it_lost_while_fixes_apply(
+        gross_count: int) -> None:
+    """A line matcher following a pose translated along the field keeps applying its
+    fixes; posts of a colour seen where that pose puts none (the localizer's evidence
+    ``inconsistent``) count as gross contradictions do: lost at the third."""
+    truth = [0.0, 0.0, 0.0]
+    hough = Scripted("hough", lambda i, inp: pose_report("hough", inp.cycle.t, truth))
+    posts = Scripted("posts", lambda i, inp: Report(
+        "posts", inp.cycle.t, ReportStatus.NONE, reason="posts where the prior has none",
+        evidence=MatchEvidence(2, found=2, inconsistent=True)))
+    dec = ScriptedDecider("rules", lambda i: Mode.PASSIVE, use=("hough", "posts"),
+                          gate=Gate(max_correction_m=0.3))
+    eng = Engine(MAP, {"hough": hough, "posts": posts}, dec,
+                 EngineOptions(gross_count=gross_count))
+    eng.reset(initial_pose=Pose(0, 0, 0))
+    run(eng, cycles(4, step=0.0))
+    if gross_count == 3:
+        assert [dec.seen[i]["estimate.lost"] for i in range(4)] == [False] * 3 + [True]
+        assert eng.info.lost_cause.startswith("posts grossly off 3 times in 2 s")
+        assert "posts where the prior has none" not in eng.info.lost_cause
+        assert "the report says its data contradict the prior" in eng.info.lost_cause
+    else:  # the track's fixes go on being applied: nothing else says it is wrong
+        assert not any(ns["estimate.lost"] for ns in dec.seen)
+        assert eng.info.applied == ["hough"]
+
+
 def test_the_engine_says_which_trusted_report_was_grossly_off() -> None:
     truth = [0.0, 0.0, 0.0]
     far = [3.0, 1.0, math.pi]

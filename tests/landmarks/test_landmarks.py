@@ -635,3 +635,25 @@ def test_global_with_ids_keeps_the_plain_fit() -> None:
 def test_chi_square_gate_and_tail_match_scipy(dof: int, p: float, x: float) -> None:
     assert chi2_gate(p, dof) == pytest.approx(float(chi2_dist.ppf(p, dof)), rel=1e-9)
     assert chi2_sf(x, dof) == pytest.approx(float(chi2_dist.sf(x, dof)), rel=1e-9, abs=1e-300)
+
+
+@pytest.mark.parametrize("color", [True, False])
+def test_track_mode_says_when_posts_of_a_colour_fit_nothing_at_the_prior(color: bool) -> None:
+    """Yellow posts seen 1.8 m away where the prior, 6 m off along the field, puts none:
+    the data contradict the prior (``MatchEvidence.inconsistent``, which the engine counts
+    towards being lost); anonymous posts fit too many places to say so."""
+    true, prior = Pose(3.0, 0.0, 0.0), Pose(-3.0, 0.0, 0.0)
+    obs = observe(true, ["goal_yellow_left", "goal_yellow_right"], with_id=False, color=color)
+    loc = LandmarksLocalizer("landmarks", LandmarksConfig(), FIELD)
+    r = loc.estimate(obs, 1.0, "track", prior_at(prior))
+    assert r.status is ReportStatus.NONE
+    if color:
+        assert r.evidence is not None
+        assert r.evidence.inconsistent
+        assert (r.evidence.found, r.evidence.matched) == (2, 0)
+        assert r.reason == "2 landmarks of a colour or id seen where the prior puts none of them"
+    else:
+        assert r.evidence is None
+    at_truth = loc.estimate(obs, 1.0, "track", prior_at(true))
+    assert at_truth.status is ReportStatus.POSE
+    assert at_truth.evidence is None
