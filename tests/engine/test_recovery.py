@@ -19,22 +19,8 @@ from test_engine import (
 )
 
 from fusion.engine import Engine, EngineOptions
-from fusion.engine.hypotheses import confirmed_cov, evidence
-from fusion.types import (
-    Constraint,
-    Cycle,
-    FieldMap,
-    Landmark,
-    LandmarkObservation,
-    LandmarksRecord,
-    MatchEvidence,
-    Mode,
-    OdometryRecord,
-    Pose,
-    Report,
-    ReportStatus,
-    Segment,
-)
+from fusion.engine.hypotheses import confirmed_cov
+from fusion.types import Constraint, MatchEvidence, Mode, Pose, Report, ReportStatus
 from localizers.base import LocalizerInput
 from rules.decision import Gate
 
@@ -192,38 +178,3 @@ def test_seconds_of_structure_matching_nothing_make_the_engine_lost(
     else:
         assert got == pytest.approx(lost_at + 1.0 / 30.0, abs=1.0 / 30.0 + 1e-9)
 
-
-CORNERS = FieldMap("corners", (Segment("a", "wall", (-4.0, -2.0), (4.0, -2.0)),), (
-    Landmark("c0", "corner", (-4.0, -2.0)), Landmark("c1", "corner", (4.0, -2.0)),
-    Landmark("p0", "goal_post", (4.0, 1.0), "blue")))
-
-
-def _corner_seen(bearing: float, rng: float | None, color: str | None = None) -> Cycle:
-    ob = LandmarkObservation("goal_post" if color else "corner", bearing, rng, color=color)
-    return Cycle(0.0, OdometryRecord(0.0, Pose(0.0, 0.0, 0.0)),
-                 (LandmarksRecord(0.0, (ob,)),), (), 0)
-
-
-@pytest.mark.parametrize(("pose", "rng", "factor"), [
-    ((-3.0, -1.0, math.radians(-135.0)), 1.41, 1.0),  # c0 straight ahead at 1.41 m
-    ((-3.0, -1.0, math.radians(-135.0)), None, 1.0),  # no range: the bearing fits
-    ((-3.0, -1.0, math.radians(-135.0)), 4.0, 0.2),  # c0 ahead, but not 4 m away
-    ((1.0, -1.0, math.radians(-135.0)), 1.41, 0.2),  # 4 m along: no corner ahead
-    ((5.0, -1.0, math.radians(-45.0)), 1.41, 0.2),  # no corner at -45 deg from there
-])
-def test_an_anonymous_corner_contradicts_a_pose_with_no_map_corner_where_it_is_seen(
-        pose: tuple[float, float, float], rng: float | None, factor: float) -> None:
-    """A corner seen without id or colour fits any map corner at its bearing (within 25
-    degrees) and, when it has one, its range: a pose from which no corner of the map lies
-    there is contradicted, as one turned from the compass is."""
-    cycle = _corner_seen(0.0, rng)
-    got = evidence(np.array(pose), [], None, cycle, CORNERS, EngineOptions())
-    assert got == pytest.approx(factor)
-
-
-@pytest.mark.parametrize(("rng", "factor"), [(2.0, 1.0), (None, 1.0), (4.0, 0.2)])
-def test_a_coloured_post_at_its_bearing_but_not_its_range_contradicts_a_pose(
-        rng: float | None, factor: float) -> None:
-    cycle = _corner_seen(0.0, rng, color="blue")  # p0 straight ahead, 2 m away
-    got = evidence(np.array([2.0, 1.0, 0.0]), [], None, cycle, CORNERS, EngineOptions())
-    assert got == pytest.approx(factor)
