@@ -24,6 +24,7 @@ from fusion.types import (
     Report,
     ReportStatus,
 )
+from localizers.landmarks import compatible
 
 __all__ = [
     "MIN_EVIDENCE",
@@ -157,10 +158,11 @@ def evidence(pose: FloatArray, headings: Sequence[Constraint],
     A compass heading more than ``compass_mismatch_deg`` from the hypothesis' heading
     multiplies its support by ``mismatch_factor`` (in a cycle without a heading-only
     report, the kept heading prior ``heading_fix`` stands for the compass); so does each
-    landmark seen whose colour or id names no map landmark within 25 degrees of its
-    bearing from the hypothesis, and each one seen without either (a corner) where no
-    map landmark of its kind lies within 25 degrees of its bearing; a landmark seen with a
-    range fits only a map landmark within 0.25 m + 25 % of it.
+    landmark seen where the hypothesis puts no map landmark it may be (its kind, and its
+    id, colour or shape where known: :func:`localizers.landmarks.compatible`) within
+    ``landmark_mismatch_deg`` of its bearing and, when it has a range, within
+    ``landmark_range_m + landmark_range_frac * range`` of it. An anonymous corner fits
+    any map corner there.
 
     Parameters
     ----------
@@ -192,27 +194,24 @@ def evidence(pose: FloatArray, headings: Sequence[Constraint],
     lms = field_map.landmarks
     if not lms:
         return factor
+    limit_b = math.radians(opts.landmark_mismatch_deg)
     for rec in cycle.records:
         if not isinstance(rec, LandmarksRecord):
             continue
         for ob in rec.observations:
-            anonymous = ob.id is None and ob.color is None
-            cands = [lm for lm in lms if (ob.id is not None and lm.id == ob.id) or (
-                ob.id is None and lm.kind == ob.kind and (anonymous or lm.color == ob.color))]
+            cands = [lm for lm, ok in zip(lms, compatible(ob, field_map), strict=True) if ok]
             if not cands:
-                continue
+                continue  # nothing of the map it may be: it says nothing of the pose
             fits = False
             for lm in cands:
-                dx, dy = lm.position[0] - float(pose[0]), lm.position[1] - float(pose[1])
-                if abs(wrap_angle(math.atan2(dy, dx) - float(pose[2]) - ob.bearing)) > \
-                        math.radians(25.0):
-                    continue
                 # an anonymous corner fits wherever a map corner lies in its direction,
                 # a post of a colour wherever one of that colour does: the range, when
-                # measured, must fit too (a generous gate: 25 % of it, as a camera's
-                # range of a post far away may be off by)
-                if ob.range is not None and (
-                        abs(math.hypot(dx, dy) - ob.range) > 0.25 + 0.25 * ob.range):
+                # measured, must fit too
+                dx, dy = lm.position[0] - float(pose[0]), lm.position[1] - float(pose[1])
+                if abs(wrap_angle(math.atan2(dy, dx) - float(pose[2]) - ob.bearing)) > limit_b:
+                    continue
+                if ob.range is not None and abs(math.hypot(dx, dy) - ob.range) > (
+                        opts.landmark_range_m + opts.landmark_range_frac * ob.range):
                     continue
                 fits = True
                 break

@@ -188,6 +188,12 @@ class EngineOptions:
     compass_mismatch_deg : float
         While active: a compass heading farther than this from a hypothesis' heading
         contradicts it (``mismatch_factor``).
+    landmark_mismatch_deg, landmark_range_m, landmark_range_frac : float
+        While active: a landmark seen contradicts a hypothesis (``mismatch_factor``) when
+        no map landmark it may be lies within ``landmark_mismatch_deg`` of its bearing
+        and, when it has a range, within ``landmark_range_m + landmark_range_frac * r``
+        of its range ``r`` (gates, not noise figures: a camera's range of a post far away
+        may be off by a fifth).
     heading_prior : bool
         While active: the last trusted heading-only report (the compass: valid, not
         ``disturbed``, not ignored by the decision; a disturbed one drops it), moved
@@ -259,6 +265,9 @@ class EngineOptions:
     track_sigma_m: float = 0.15
     track_sigma_deg: float = 8.0
     compass_mismatch_deg: float = 60.0
+    landmark_mismatch_deg: float = 25.0
+    landmark_range_m: float = 0.25
+    landmark_range_frac: float = 0.25
     heading_prior: bool = True
     heading_prior_min_sigma_deg: float = 4.0
     heading_prior_max_age_s: float = 2.0

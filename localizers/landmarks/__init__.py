@@ -11,7 +11,7 @@
   ``fusion locate``'s entry point.
 """
 
-from localizers.landmarks.association import Association, associate
+from localizers.landmarks.association import Association, associate, compatible
 from localizers.landmarks.config import GDOP_SINGULAR, QUALITY, LandmarksConfig
 from localizers.landmarks.localizer import (
     LandmarksBackend,
@@ -29,6 +29,7 @@ __all__ = [
     "LandmarksConfig",
     "LandmarksLocalizer",
     "associate",
+    "compatible",
     "locate_from_snapshot",
     "solve",
     "triangulate",

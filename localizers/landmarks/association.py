@@ -28,7 +28,7 @@ from fusion.types import Estimate, FieldMap, LandmarkObservation, finite_array
 from localizers.landmarks.config import LandmarksConfig
 from localizers.landmarks.triangulation import _Q_FLOOR, _obs_arrays
 
-__all__ = ["Association", "associate"]
+__all__ = ["Association", "associate", "compatible"]
 
 
 def _code(v: str | None) -> str:
@@ -53,6 +53,13 @@ def _map_codes(field_map: FieldMap) -> tuple[tuple[str, str, str, str], ...]:
         _MAP_CODES.clear()
     _MAP_CODES[id(lms)] = (lms, codes)
     return codes
+
+
+def compatible(observation: LandmarkObservation, field_map: FieldMap) -> list[bool]:
+    """Per map landmark (L of them, in the map's order): may ``observation`` be it? A
+    known id must be the landmark's, the kinds equal, a colour or shape known on both
+    sides equal (the test of :func:`associate`, for one observation)."""
+    return _compatible_rows((observation,), field_map)[0]
 
 
 def _compatible(observations: Sequence[LandmarkObservation], field_map: FieldMap

@@ -31,7 +31,7 @@ from fusion.types import (
     ReportStatus,
 )
 from localizers.base import LocalizerInput, MatchMode, backend_entry
-from localizers.landmarks.association import associate
+from localizers.landmarks.association import associate, compatible
 from localizers.landmarks.config import GDOP_SINGULAR, QUALITY, LandmarksConfig
 from localizers.landmarks.global_search import search_global
 from localizers.landmarks.triangulation import Fix, solve
@@ -160,11 +160,13 @@ class LandmarksLocalizer:
         assoc = associate(observations, self.field_map, prior, cfg)
         quality.update(unmatched=assoc.unmatched, ambiguous=assoc.ambiguous, hypotheses=1)
         if len(assoc.obs_index) == 0:
-            named = sum(1 for o in observations if o.id is not None or o.color is not None)
+            named = sum(1 for o in observations if (o.id is not None or o.color is not None)
+                        and any(compatible(o, self.field_map)))
             if named:
-                # a post of a colour (or an id) seen where the prior puts none: the prior,
-                # more likely than the post, is wrong (a line matcher can follow a pose
-                # translated along parallel lines, its own fixes agreeing with it)
+                # a post of a colour (or an id) the map has, seen where the prior puts
+                # none: the prior, more likely than the post, is wrong (a line matcher can
+                # follow a pose translated along parallel lines, its own fixes agreeing
+                # with it); a colour the map has nowhere says nothing of the prior
                 return Report(self.name, t, ReportStatus.NONE, quality=quality,
                               reason=f"{named} landmarks of a colour or id seen where the "
                                      "prior puts none of them",

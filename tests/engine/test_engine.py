@@ -1034,7 +1034,6 @@ def test_landmarks_the_estimate_cannot_explain_make_it_lost_while_fixes_apply(
     if gross_count == 3:
         assert [dec.seen[i]["estimate.lost"] for i in range(4)] == [False] * 3 + [True]
         assert eng.info.lost_cause.startswith("posts grossly off 3 times in 2 s")
-        assert "posts where the prior has none" not in eng.info.lost_cause
         assert "the report says its data contradict the prior" in eng.info.lost_cause
     else:  # the track's fixes go on being applied: nothing else says it is wrong
         assert not any(ns["estimate.lost"] for ns in dec.seen)

@@ -46,3 +46,18 @@ def test_a_coloured_post_at_its_bearing_but_not_its_range_contradicts_a_pose(
     cycle = _corner_seen(0.0, rng, color="blue")  # p0 straight ahead, 2 m away
     got = evidence(np.array([2.0, 1.0, 0.0]), [], None, cycle, CORNERS, EngineOptions())
     assert got == pytest.approx(factor)
+
+
+@pytest.mark.parametrize(("shape", "factor"), [(None, 1.0), ("L", 1.0), ("T", 0.2)])
+def test_a_corner_of_another_shape_does_not_fit(shape: str | None, factor: float) -> None:
+    """A corner's shape, when seen and mapped, must agree (the landmarks' own test of what
+    an observation may be): a T seen where the map has an L, its T elsewhere, does not
+    fit."""
+    shaped = ft.FieldMap("shaped", CORNERS.segments, (
+        ft.Landmark("c0", "corner", (-4.0, -2.0), shape="L"),
+        ft.Landmark("c1", "corner", (4.0, -2.0), shape="T")))
+    ob = ft.LandmarkObservation("corner", 0.0, 1.41, shape=shape)
+    cycle = ft.Cycle(0.0, ft.OdometryRecord(0.0, ft.Pose(0.0, 0.0, 0.0)),
+                     (ft.LandmarksRecord(0.0, (ob,)),), (), 0)
+    pose = np.array([-3.0, -1.0, math.radians(-135.0)])
+    assert evidence(pose, [], None, cycle, shaped, EngineOptions()) == pytest.approx(factor)

@@ -177,4 +177,3 @@ def test_seconds_of_structure_matching_nothing_make_the_engine_lost(
         assert got is None
     else:
         assert got == pytest.approx(lost_at + 1.0 / 30.0, abs=1.0 / 30.0 + 1e-9)
-

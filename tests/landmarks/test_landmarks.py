@@ -657,3 +657,14 @@ def test_track_mode_says_when_posts_of_a_colour_fit_nothing_at_the_prior(color: 
     at_truth = loc.estimate(obs, 1.0, "track", prior_at(true))
     assert at_truth.status is ReportStatus.POSE
     assert at_truth.evidence is None
+
+
+def test_a_colour_the_map_has_nowhere_says_nothing_of_the_prior() -> None:
+    true, prior = Pose(3.0, 0.0, 0.0), Pose(-3.0, 0.0, 0.0)
+    obs = [LandmarkObservation(o.kind, o.bearing, o.range, None, "orange")
+           for o in observe(true, ["goal_yellow_left", "goal_yellow_right"], with_id=False)]
+    loc = LandmarksLocalizer("landmarks", LandmarksConfig(), FIELD)
+    r = loc.estimate(obs, 1.0, "track", prior_at(prior))
+    assert r.status is ReportStatus.NONE
+    assert r.evidence is None
+    assert r.reason == "no observation matches a map landmark"
