@@ -318,18 +318,22 @@ def _solve_assignments(
     L: FloatArray, obs: _Obs, cfg: LandmarksConfig,
     heading: float | None, heading_sigma: float,
 ) -> tuple[_Batch, FloatArray, NDArray[np.bool_], FloatArray]:
-    """Initialize and solve H assignments; returns the batch, covs, regular mask, gdops."""
+    """Initialize and solve H assignments; returns the batch, covs, regular mask, gdops.
+
+    Values no map can produce (ranges near the float limit) overflow to inf or NaN here;
+    the callers check every result's finiteness, as the one-assignment path does."""
     k = int(obs.has_range.sum())
-    if k >= 2:
-        x0 = _init_ranged(L, obs)
-    elif heading is not None and k >= 1:
-        x0 = _init_heading_ranged(L, obs, heading)
-    else:
-        x0 = _init_bearings(L, obs, heading)
-    batch = _solve_batch(L, obs, cfg, heading, heading_sigma, x0)
-    cov, regular = _covariances(batch.info)
-    rng = np.hypot(L[:, :, 0] - batch.x[:, 0:1], L[:, :, 1] - batch.x[:, 1:2])
-    return batch, cov, regular, _gdop(cov, regular, rng, cfg)
+    with np.errstate(over="ignore", invalid="ignore"):
+        if k >= 2:
+            x0 = _init_ranged(L, obs)
+        elif heading is not None and k >= 1:
+            x0 = _init_heading_ranged(L, obs, heading)
+        else:
+            x0 = _init_bearings(L, obs, heading)
+        batch = _solve_batch(L, obs, cfg, heading, heading_sigma, x0)
+        cov, regular = _covariances(batch.info)
+        rng = np.hypot(L[:, :, 0] - batch.x[:, 0:1], L[:, :, 1] - batch.x[:, 1:2])
+        return batch, cov, regular, _gdop(cov, regular, rng, cfg)
 
 
 # --------------------------------------------------------------------------- one hypothesis

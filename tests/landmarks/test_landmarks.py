@@ -303,6 +303,20 @@ def test_many_observations_take_the_batched_path() -> None:
     np.testing.assert_allclose(fix.cov, one.cov, rtol=1e-9, atol=1e-15)
     np.testing.assert_allclose(fix.pose, true, atol=0.1)
 
+@pytest.mark.filterwarnings("error::RuntimeWarning")
+@pytest.mark.parametrize("n", [3, _SINGLE_MAX_OBS + 8])
+@pytest.mark.parametrize("huge", [1e200, 1e308])
+def test_ranges_near_the_float_limit_give_no_fix_and_no_warning(n: int, huge: float) -> None:
+    """A detector's absurd ranges overflow the solution on both paths (one assignment,
+    and the batch beyond _SINGLE_MAX_OBS): the fix is refused, its pose finite, and
+    numpy's overflow is not a warning the caller sees."""
+    rng = np.random.default_rng(3)
+    P = rng.uniform([-4.5, -2.5], [4.5, 2.5], size=(n, 2))
+    b = rng.uniform(-math.pi, math.pi, n)
+    fix = solve(P, b, np.full(n, huge))
+    assert not fix.ok
+    assert np.all(np.isfinite(fix.pose))
+
 
 def _danger_pose(P: np.ndarray) -> np.ndarray:
     """A pose on the circle through the three points P (the danger circle)."""
