@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from fusion.engine.options import EngineOptions
-from fusion.geometry import angle_diff, wrap_angle
+from fusion.geometry import angle_diff, wrap_angle, wrap_angle_array
 from fusion.types import (
     Constraint,
     Cycle,
@@ -191,33 +191,30 @@ def evidence(pose: FloatArray, headings: Sequence[Constraint],
     if (not heading_seen and heading_fix is not None
             and abs(wrap_angle(float(pose[2]) - heading_fix[0])) > limit):
         factor *= bad
-    lms = field_map.landmarks
-    if not lms:
+    if not field_map.landmarks:
         return factor
-    limit_b = math.radians(opts.landmark_mismatch_deg)
-    for rec in cycle.records:
-        if not isinstance(rec, LandmarksRecord):
-            continue
-        for ob in rec.observations:
-            cands = [lm for lm, ok in zip(lms, compatible(ob, field_map), strict=True) if ok]
-            if not cands:
-                continue  # nothing of the map it may be: it says nothing of the pose
-            fits = False
-            for lm in cands:
-                # an anonymous corner fits wherever a map corner lies in its direction,
-                # a post of a colour wherever one of that colour does: the range, when
-                # measured, must fit too
-                dx, dy = lm.position[0] - float(pose[0]), lm.position[1] - float(pose[1])
-                if abs(wrap_angle(math.atan2(dy, dx) - float(pose[2]) - ob.bearing)) > limit_b:
-                    continue
-                if ob.range is not None and abs(math.hypot(dx, dy) - ob.range) > (
-                        opts.landmark_range_m + opts.landmark_range_frac * ob.range):
-                    continue
-                fits = True
-                break
-            if not fits:
-                factor *= bad
-    return factor
+    obs = [ob for rec in cycle.records if isinstance(rec, LandmarksRecord)
+           for ob in rec.observations]
+    if not obs:
+        return factor
+    may_be = compatible(obs, field_map)  # (n, L)
+    # where each map landmark lies from the hypothesis: (L,) bearings and distances
+    d = field_map.lm_position - np.asarray(pose[:2], dtype=np.float64)
+    bearing = np.arctan2(d[:, 1], d[:, 0]) - float(pose[2])
+    dist = np.hypot(d[:, 0], d[:, 1])
+    seen_b = np.array([ob.bearing for ob in obs])
+    seen_r = np.array([math.nan if ob.range is None else ob.range for ob in obs])
+    # an anonymous corner fits wherever a map corner lies in its direction, a post of a
+    # colour wherever one of that colour does; the range, when measured, must fit too
+    at_bearing = np.abs(wrap_angle_array(bearing[None, :] - seen_b[:, None])) <= math.radians(
+        opts.landmark_mismatch_deg)
+    gate_r = opts.landmark_range_m + opts.landmark_range_frac * seen_r
+    at_range = np.isnan(seen_r)[:, None] | (
+        np.abs(dist[None, :] - seen_r[:, None]) <= gate_r[:, None])
+    fits = np.any(may_be & at_bearing & at_range, axis=1)
+    # an observation nothing of the map may be says nothing of the pose
+    unexplained = int(np.count_nonzero(may_be.any(axis=1) & ~fits))
+    return factor * bad**unexplained
 
 
 def _heading_only(rep: Report) -> Constraint | None:

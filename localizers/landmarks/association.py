@@ -55,27 +55,21 @@ def _map_codes(field_map: FieldMap) -> tuple[tuple[str, str, str, str], ...]:
     return codes
 
 
-def compatible(observation: LandmarkObservation, field_map: FieldMap) -> list[bool]:
-    """Per map landmark (L of them, in the map's order): may ``observation`` be it? A
-    known id must be the landmark's, the kinds equal, a colour or shape known on both
-    sides equal (the test of :func:`associate`, for one observation)."""
-    return _compatible_rows((observation,), field_map)[0]
-
-
-def _compatible(observations: Sequence[LandmarkObservation], field_map: FieldMap
-                ) -> NDArray[np.bool_]:
+def compatible(observations: Sequence[LandmarkObservation], field_map: FieldMap
+               ) -> NDArray[np.bool_]:
     """(n, L) mask: observation i may be map landmark j (id, kind, colour, shape).
 
     A known id must be the landmark's, the kinds equal, and a colour or shape known on
-    both sides equal. A loop over the pairs: a cycle sees a few landmarks of a map of a
-    few, and string comparisons in Python cost less than numpy's string arrays."""
+    both sides equal (the test of :func:`associate`). A loop over the pairs: a cycle sees a
+    few landmarks of a map of a few, and string comparisons in Python cost less than
+    numpy's string arrays."""
     rows = _compatible_rows(observations, field_map)
     return np.array(rows, dtype=bool).reshape(len(observations), len(field_map.landmarks))
 
 
 def _compatible_rows(observations: Sequence[LandmarkObservation], field_map: FieldMap
                      ) -> list[list[bool]]:
-    """:func:`_compatible` as lists of bools."""
+    """:func:`compatible` as lists of bools."""
     lms = _map_codes(field_map)
     rows = []
     for o in observations:

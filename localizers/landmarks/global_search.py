@@ -24,7 +24,7 @@ import numpy as np
 
 from fusion.geometry import angle_diff
 from fusion.types import FieldMap, FloatArray, LandmarkObservation, Pose
-from localizers.landmarks.association import _assignments, _compatible
+from localizers.landmarks.association import _assignments, compatible
 from localizers.landmarks.config import LandmarksConfig
 from localizers.landmarks.triangulation import (
     Fix,
@@ -172,7 +172,7 @@ def _search(observations: Sequence[LandmarkObservation], field_map: FieldMap,
     n = len(observations)
     if n == 0 or not field_map.landmarks:
         return GlobalResult(None, (), 0, n, False)
-    compat = _compatible(observations, field_map)
+    compat = compatible(observations, field_map)
     keep, A, unmatched = _assignments(compat, cfg.max_hypotheses)
     b = np.array([observations[i].bearing for i in keep.tolist()], dtype=np.float64)
     r = np.array([observations[i].range if observations[i].range is not None else np.nan

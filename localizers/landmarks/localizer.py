@@ -160,8 +160,10 @@ class LandmarksLocalizer:
         assoc = associate(observations, self.field_map, prior, cfg)
         quality.update(unmatched=assoc.unmatched, ambiguous=assoc.ambiguous, hypotheses=1)
         if len(assoc.obs_index) == 0:
-            named = sum(1 for o in observations if (o.id is not None or o.color is not None)
-                        and any(compatible(o, self.field_map)))
+            named_obs = np.array([o.id is not None or o.color is not None
+                                  for o in observations], dtype=bool)
+            named = int(np.count_nonzero(
+                named_obs & compatible(observations, self.field_map).any(axis=1)))
             if named:
                 # a post of a colour (or an id) the map has, seen where the prior puts
                 # none: the prior, more likely than the post, is wrong (a line matcher can

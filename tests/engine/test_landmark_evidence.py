@@ -61,3 +61,14 @@ def test_a_corner_of_another_shape_does_not_fit(shape: str | None, factor: float
                      (ft.LandmarksRecord(0.0, (ob,)),), (), 0)
     pose = np.array([-3.0, -1.0, math.radians(-135.0)])
     assert evidence(pose, [], None, cycle, shaped, EngineOptions()) == pytest.approx(factor)
+
+
+def test_a_landmark_nothing_of_the_map_may_be_says_nothing() -> None:
+    """A yellow post on a map whose only post is blue fits no map landmark from any pose:
+    it is no evidence against the hypothesis (the detector, or the map, is wrong), while a
+    blue one at the same bearing from the same pose contradicts it."""
+    pose = np.array([0.0, 0.0, 0.0])  # the blue post is 45 deg to the left, 4.1 m away
+    yellow = _corner_seen(-1.0, 2.0, color="yellow")
+    blue = _corner_seen(-1.0, 2.0, color="blue")
+    assert evidence(pose, [], None, yellow, CORNERS, EngineOptions()) == pytest.approx(1.0)
+    assert evidence(pose, [], None, blue, CORNERS, EngineOptions()) == pytest.approx(0.2)

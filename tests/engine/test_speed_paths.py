@@ -46,7 +46,7 @@ from fusion.types import (
 )
 from localizers.base import LocalizerInput
 from localizers.landmarks import Association, LandmarksConfig, associate
-from localizers.landmarks.association import _compatible
+from localizers.landmarks.association import compatible
 from localizers.landmarks.triangulation import _Q_FLOOR, _obs_arrays
 from localizers.motion import FourAlpha, _noise, decompose
 from localizers.odometry import OdometryConfig, OdometryLocalizer
@@ -501,7 +501,7 @@ def test_odometry_increment_extra_cov_is_a_read_only_zero() -> None:
 
 def reference_compatible(observations: list[LandmarkObservation], field_map: FieldMap
                          ) -> np.ndarray:
-    """localizers.landmarks._compatible as it was: numpy string arrays of the codes."""
+    """localizers.landmarks.compatible as it was: numpy string arrays of the codes."""
     def codes(values: list[str | None]) -> np.ndarray:
         return np.array([v if v is not None else "" for v in values],
                         dtype=np.str_).reshape(-1)
@@ -537,7 +537,7 @@ def test_compatible_is_the_string_array_code() -> None:
                                    (lms[int(rng.integers(0, len(lms)))].id
                                     if rng.uniform() < 0.3 else pick()), pick(), pick())
                for _ in range(int(rng.integers(0, 5)))]
-        got = _compatible(obs, fm)
+        got = compatible(obs, fm)
         want = reference_compatible(obs, fm)
         assert got.dtype == np.bool_
         assert got.shape == want.shape == (len(obs), len(lms))
@@ -555,7 +555,7 @@ def reference_associate(
     if n == 0 or nl == 0:
         return Association(empty, empty, n, False)
     with np.errstate(all="ignore"):
-        compat = _compatible(observations, field_map)
+        compat = compatible(observations, field_map)
         obs = _obs_arrays(np.array([o.bearing for o in observations]),
                           np.array([o.range if o.range is not None else np.nan
                                     for o in observations]), cfg.use_ranges)

@@ -303,6 +303,7 @@ def test_many_observations_take_the_batched_path() -> None:
     np.testing.assert_allclose(fix.cov, one.cov, rtol=1e-9, atol=1e-15)
     np.testing.assert_allclose(fix.pose, true, atol=0.1)
 
+
 @pytest.mark.filterwarnings("error::RuntimeWarning")
 @pytest.mark.parametrize("n", [3, _SINGLE_MAX_OBS + 8])
 @pytest.mark.parametrize("huge", [1e200, 1e308])
