@@ -41,3 +41,13 @@ def room(cupboard: bool = True) -> FieldMap:
     if cupboard:
         s.append(Segment("c", "wall", (1.0, 4.2), (2.5, 4.6)))
     return FieldMap("room", tuple(s))
+
+
+def corridor() -> FieldMap:
+    """Two parallel walls 40 m long and 2 m apart (``y = +-1``) only: the heading and the
+    position across them are seen, the position along them is not (a partial fix)."""
+    s = [
+        Segment("l", "wall", (-20.0, 1.0), (20.0, 1.0)),
+        Segment("r", "wall", (-20.0, -1.0), (20.0, -1.0)),
+    ]
+    return FieldMap("corridor", tuple(s))

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from scenes import corridor
 
 import localizers.hough.localizer as hl
 from fusion.geometry import wrap_angle
@@ -37,15 +38,6 @@ def open_area() -> FieldMap:
         Segment("f", "wall", (2.5, -2.0), (3.7, -3.2)),
     ]
     return FieldMap("open", tuple(s))
-
-
-def corridor() -> FieldMap:
-    """Two parallel walls only: the heading is seen, the position along them is not."""
-    s = [
-        Segment("l", "wall", (-20.0, 1.0), (20.0, 1.0)),
-        Segment("r", "wall", (-20.0, -1.0), (20.0, -1.0)),
-    ]
-    return FieldMap("corridor", tuple(s))
 
 
 def scan(fm: FieldMap, pose: np.ndarray, seed: int, outliers: float = 0.0) -> np.ndarray:

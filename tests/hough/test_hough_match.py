@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from scenes import corridor
 
 from fusion.geometry import transform_points, wrap_angle
 from fusion.sim.hough_scans import simulate_scan
@@ -57,15 +58,6 @@ def office() -> FieldMap:
         Segment("p", "wall", (2.0, 2.0), (3.0, 3.7)),
     ]
     return FieldMap("room", tuple(s))
-
-
-def corridor() -> FieldMap:
-    """Two long parallel walls only."""
-    s = [
-        Segment("l", "wall", (-20.0, 1.0), (20.0, 1.0)),
-        Segment("r", "wall", (-20.0, -1.0), (20.0, -1.0)),
-    ]
-    return FieldMap("corridor", tuple(s))
 
 
 def loc_for(fm: FieldMap, **kw: float | str) -> HoughLocalizer:

@@ -13,6 +13,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from paths import MAPS
+from scenes import corridor
 
 from fusion.maps import load_map
 from fusion.sim.hough_scans import simulate_scan
@@ -138,17 +139,11 @@ def test_a_corner_keeps_the_shared_scale_widening() -> None:
     assert joint.scale_fit.variance == pytest.approx(K**2, rel=1e-3)
 
 
-def _corridor() -> FieldMap:
-    s = [Segment("l", "wall", (-20.0, 1.0), (20.0, 1.0)),
-         Segment("r", "wall", (-20.0, -1.0), (20.0, -1.0))]
-    return FieldMap("corridor", tuple(s))
-
-
 def test_parallel_lines_at_different_distances_give_the_scale_of_a_partial_fix() -> None:
     """A corridor off its middle (walls 0.4 and 1.6 m away): a partial fix, whose
     position along the walls' normal the joint solve frees of a 5 % scale (the two walls
     move by different amounts) where the pose-only one is several centimetres off."""
-    fm = _corridor()
+    fm = corridor()
     true = np.array([2.0, 0.6, 0.2])
     alone = _fix(fm, "marginal", true, 0.05, 3)
     joint = _fix(fm, "joint", true, 0.05, 3)

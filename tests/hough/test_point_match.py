@@ -11,7 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from pydantic import ValidationError
-from scenes import room
+from scenes import corridor, room
 
 import localizers.hough.localizer as hl
 import localizers.hough.refine as pm
@@ -23,14 +23,6 @@ from localizers.hough.refine import SegmentField, refine_pose, segment_field
 from localizers.hough.refmap import build_reference
 
 SCHEDULE = (0.3, 0.2, 0.1, 0.1, 0.05, 0.05)
-
-
-def corridor() -> FieldMap:
-    s = [
-        Segment("l", "wall", (-20.0, 1.0), (20.0, 1.0)),
-        Segment("r", "wall", (-20.0, -1.0), (20.0, -1.0)),
-    ]
-    return FieldMap("corridor", tuple(s))
 
 
 def wall_points(fm: FieldMap, pose: np.ndarray, n_per_m: float = 20.0) -> np.ndarray:

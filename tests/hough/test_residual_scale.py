@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from paths import MAPS, ROBOTS, SCENARIOS
+from scenes import corridor
 
 from fusion.logio import LogWriter, read_estimates
 from fusion.maps import load_map
@@ -19,7 +20,7 @@ from fusion.robot import load_robot
 from fusion.sim.hough_scans import simulate_scan
 from fusion.sim.scenario import LoadedScenario, load_scenario
 from fusion.sim.simulate import simulate
-from fusion.types import FieldMap, GroundTruthRecord, Segment
+from fusion.types import FieldMap, GroundTruthRecord
 from localizers.hough import HoughConfig, HoughLocalizer
 from localizers.hough.tracking import Displacement
 
@@ -85,13 +86,6 @@ def test_the_factor_scales_the_lines_part_and_adds_the_scale_part(office: FieldM
     assert float(along @ cov @ along) < 0.5 * f * float(along @ disp.cov @ along)
 
 
-def _corridor() -> FieldMap:
-    """Two long parallel walls only: a partial fix."""
-    s = [Segment("l", "wall", (-20.0, 1.0), (20.0, 1.0)),
-         Segment("r", "wall", (-20.0, -1.0), (20.0, -1.0))]
-    return FieldMap("corridor", tuple(s))
-
-
 @pytest.mark.parametrize(("where", "full"), [("office", True), ("corridor", False)])
 def test_the_solve_returns_the_scale_part_it_adds(office: FieldMap, where: str,
                                                   full: bool) -> None:
@@ -99,7 +93,7 @@ def test_the_solve_returns_the_scale_part_it_adds(office: FieldMap, where: str,
     solved with ``range_sigma_rel`` 0.05 and 0 differs by ``scale scale^T`` in ``cov`` and
     by ``(H scale) (H scale)^T`` in ``R``, full fix or partial, and ``scale`` is 0 without
     a shared scale."""
-    fm = office if where == "office" else _corridor()
+    fm = office if where == "office" else corridor()
     true = np.array([3.0, 2.8, 0.4]) if where == "office" else np.array([2.0, 0.3, 0.2])
     fixes = []
     for rel in (0.05, 0.0):
