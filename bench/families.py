@@ -11,6 +11,13 @@ Targets per run (issue 19, the matching conditions): the fields 2.5 cm / 0.5 deg
 0.1 deg / 1 cm (the office laser with defaults); with crashes and a kidnap, every flagged
 crash recovered within 0.5 s and the silent kidnap within 1 s (to within 20 cm / 10 deg,
 :mod:`fusion.compare.metrics`).
+
+A recovery missed is also judged against its data (:mod:`fusion.compare.identifiable`):
+whether the range points and landmarks of its target's window, with the true motion
+between them, single out the true pose in the search region (a crash's: 1.5 m, 60 deg
+around the pose before it moved with odometry; a silent kidnap's: the whole map). A miss
+the data could not tell is a limit of the data, not of the policy; the families' ceiling
+counts the runs with no miss the data could not tell.
 """
 
 from __future__ import annotations
@@ -23,6 +30,7 @@ from pathlib import Path
 
 import yaml
 
+from fusion.compare.identifiable import IdentifyParams, identifiability, window_views
 from fusion.compare.metrics import Metrics, metrics_from_files
 from fusion.logio import read_records
 from fusion.maps import load_map
@@ -30,7 +38,7 @@ from fusion.policies import make_policy
 from fusion.replay import replay
 from fusion.sim.families import FAMILIES, HELD_OUT_SEEDS, TUNING_SEEDS, Family, draw
 from fusion.sim.simulate import simulate_to_file
-from fusion.types import EventRecord
+from fusion.types import EventRecord, FieldMap, Record
 
 TARGETS: dict[Family, tuple[float, float, float]] = {
     "field": (0.025, 0.5, 0.10),
@@ -55,6 +63,15 @@ class Run:
     worst_m: float
     rate: float
     recovered: tuple[tuple[str, float | None, float | None], ...] = ()
+    told: tuple[str, ...] = ()
+    """Per recovery of ``recovered``: empty when it met its target (or has none), else
+    whether its window's data single out the true pose (:func:`could_tell`)."""
+
+    @property
+    def reachable(self) -> bool:
+        """No missed recovery is one its data could not tell: the run's data let a policy
+        meet every target (a run that passes is)."""
+        return not any(t.startswith("no:") for t in self.told)
 
     @property
     def passed(self) -> bool:
@@ -81,6 +98,26 @@ def recoveries(m: Metrics, log: Path) -> list[tuple[str, float | None, float | N
     return out
 
 
+CRASH_SEARCH = IdentifyParams()
+"""A crash's search region and grid (1.5 m, 60 deg around the pose before it; 10 cm, 2 deg)."""
+KIDNAP_SEARCH = IdentifyParams(step_m=0.2, step_deg=4.0)
+"""A silent kidnap's grid over the whole map (20 cm, 4 deg; the best rivals refined)."""
+
+
+def could_tell(field_map: FieldMap, records: list[Record], t: float, crash: bool,
+               target: float) -> str:
+    """Whether the data of ``[t, t + target]`` single out the true pose after the crash
+    (else the silent kidnap) at ``t``: ``yes: ...`` / ``no: ...``, with the margin and
+    the best other pose."""
+    views, truth, centre = window_views(records, t, t + target)
+    if truth is None:
+        return "no: no data in the window"
+    r = identifiability(field_map, views, truth, centre if crash else None,
+                        CRASH_SEARCH if crash else KIDNAP_SEARCH)
+    return (f"{'yes' if r.identified else 'no'}: margin {r.margin:+.1f}, best other pose "
+            f"{r.rival_m:.2f} m / {r.rival_deg:+.0f} deg off")
+
+
 def run_one(family: Family, seed: int) -> Run:
     """Draw, simulate and replay one world with the default set-up."""
     drawn = draw(family, seed)
@@ -94,10 +131,16 @@ def run_one(family: Family, seed: int) -> Run:
         summary = replay(log, out, make_policy(None, field_map, None))
         metrics = metrics_from_files(out, log)
         recovered = tuple(recoveries(metrics, log))
+        records = list(read_records(log))
+        told = tuple(
+            "" if target is None or (secs is not None and secs <= target)
+            else could_tell(field_map, records, ev.t, ev.kind == "crash", target)
+            for (_, secs, target), ev in zip(recovered, metrics.recoveries, strict=True))
     stats = metrics.stats
     return Run(family, seed, drawn.summary, stats.pos_rmse_m or 9.0,
                stats.head_rmse_deg or 99.0, stats.pos_max_m or 9.0,
-               summary.cycles / summary.seconds if summary.seconds > 0 else 0.0, recovered)
+               summary.cycles / summary.seconds if summary.seconds > 0 else 0.0, recovered,
+               told)
 
 
 def main(jobs: int = 2) -> None:
@@ -123,7 +166,17 @@ def main(jobs: int = 2) -> None:
                 print("      recovered: " + "; ".join(
                     f"{what.rstrip(':')} {'never' if s is None else f'{s:.2f} s'}"
                     for what, s, _ in r.recovered))
+            for (what, _, target), verdict in zip(r.recovered, r.told, strict=True):
+                if verdict:
+                    print(f"      could the data of its first {target:g} s tell the "
+                          f"{what.rstrip(':')}? {verdict}")
         held = [r for r in runs if r.family == fam and r.seed in HELD_OUT_SEEDS]
+        if fam in RECOVERY:
+            missed = [t for r in held for t in r.told if t]
+            print(f"    held out: {len(missed)} recoveries missed, "
+                  f"{sum(t.startswith('yes') for t in missed)} of them ones the data could tell; "
+                  f"{sum(r.reachable for r in held)} of {len(held)} runs could pass on their "
+                  "data (the others miss one it could not)")
         print(f"    held out: {sum(r.passed for r in held)} of {len(held)} pass; median "
               f"{100 * sorted(r.pos_m for r in held)[len(held) // 2]:.2f} cm "
               f"{sorted(r.head_deg for r in held)[len(held) // 2]:.2f} deg")
