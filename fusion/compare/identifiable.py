@@ -119,7 +119,6 @@ class View:
     landmarks: tuple[LandmarkObservation, ...] = ()
 
 
-
 @dataclass(frozen=True, slots=True)
 class Identifiability:
     """What the window's data say about the true pose.
@@ -143,6 +142,37 @@ class Identifiability:
     frames: int
     observations: int
     identified: bool
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class _Evidence:
+    """A window's data as the score reads them.
+
+    Attributes
+    ----------
+    segments : SegmentField
+        The map's nearest-segment grid.
+    points : ndarray, shape (N, 2)
+        Every frame's (thinned) points, robot frame at the window's end.
+    frame_of : ndarray of intp, shape (N,)
+        Each point's frame; ``per_frame`` (shape (frames,)) its frame's point count.
+    observations : list of LandmarkObservation
+    obs_motion : ndarray, shape (n, 3)
+        Each observation's ``base(t_end)_T_base(t)``.
+    mask : ndarray of bool, shape (n, L)
+        Which map landmarks each observation may be.
+    landmarks : ndarray, shape (L, 2)
+        The map's landmark positions.
+    """
+
+    segments: SegmentField
+    points: FloatArray
+    frame_of: NDArray[np.intp]
+    per_frame: FloatArray
+    observations: list[LandmarkObservation]
+    obs_motion: FloatArray
+    mask: NDArray[np.bool_]
+    landmarks: FloatArray
 
 
 def window_views(records: Sequence[Record], t0: float, t1: float
@@ -203,11 +233,7 @@ def identifiability(field_map: FieldMap, views: Sequence[View], truth: FloatArra
     -------
     Identifiability
     """
-    sf = segment_field(field_map.seg_start, field_map.seg_end, reach=1.0, res=0.05)
-    pts, frame_of, n_frames = _points(views, params)
-    obs, lm_motion = _observations(views)
-    mask = (compatible(obs, field_map) if obs else np.zeros((0, len(field_map.landmarks)),
-                                                            dtype=bool))
+    ev = _evidence(field_map, views, params)
     p = params
     if centre is None:
         lo = np.minimum(field_map.seg_start.min(axis=0), field_map.seg_end.min(axis=0))
@@ -222,7 +248,7 @@ def identifiability(field_map: FieldMap, views: Sequence[View], truth: FloatArra
     gx, gy = (a.ravel() for a in np.meshgrid(xs, ys, indexing="ij"))
 
     def scored(poses: FloatArray) -> FloatArray:
-        out = _score(poses, sf, pts, frame_of, n_frames, obs, lm_motion, mask, field_map, p)
+        out = _score(poses, ev, p)
         if centre is not None:
             dxy = np.hypot(poses[:, 0] - centre[0], poses[:, 1] - centre[1]) / p.prior_m
             dth = wrap_angle_array(poses[:, 2] - centre[2]) / math.radians(p.prior_deg)
@@ -257,8 +283,8 @@ def identifiability(field_map: FieldMap, views: Sequence[View], truth: FloatArra
     d = far_at - truth
     return Identifiability(
         margin=near_best - far_best, rival_m=float(math.hypot(d[0], d[1])),
-        rival_deg=float(math.degrees(wrap_angle_array(d[2]))), frames=n_frames,
-        observations=len(obs), identified=near_best - far_best > p.min_margin)
+        rival_deg=float(math.degrees(wrap_angle_array(d[2]))), frames=len(ev.per_frame),
+        observations=len(ev.observations), identified=near_best - far_best > p.min_margin)
 
 
 def _near(poses: FloatArray, truth: FloatArray, p: IdentifyParams, times: float
@@ -270,30 +296,31 @@ def _near(poses: FloatArray, truth: FloatArray, p: IdentifyParams, times: float
     return out
 
 
-def _points(views: Sequence[View], p: IdentifyParams) -> tuple[FloatArray, FloatArray, int]:
-    """Every frame's points (thinned) in the robot frame at the window's end, (N, 2), with
-    their frame's index and the number of frames."""
+def _evidence(field_map: FieldMap, views: Sequence[View], p: IdentifyParams) -> _Evidence:
+    """The window's points (each frame thinned to ``frame_points``, moved to the robot
+    frame at the window's end) and landmark observations, with the map's grids."""
     parts, idx = [], []
+    obs, motion = [], []
     for v in views:
+        for o in v.landmarks:
+            obs.append(o)
+            motion.append(v.motion)
         if len(v.points) == 0:
             continue
         q = v.points[:: max(1, math.ceil(len(v.points) / p.frame_points))]
         c, s = math.cos(v.motion[2]), math.sin(v.motion[2])
         parts.append(np.column_stack([v.motion[0] + c * q[:, 0] - s * q[:, 1],
                                       v.motion[1] + s * q[:, 0] + c * q[:, 1]]))
-        idx.append(np.full(len(q), len(parts) - 1))
-    if not parts:
-        return np.zeros((0, 2)), np.zeros(0), 0
-    return np.vstack(parts), np.concatenate(idx).astype(np.float64), len(parts)
-
-
-def _observations(views: Sequence[View]) -> tuple[list[LandmarkObservation], FloatArray]:
-    obs, motion = [], []
-    for v in views:
-        for o in v.landmarks:
-            obs.append(o)
-            motion.append(v.motion)
-    return obs, np.array(motion, dtype=np.float64).reshape(-1, 3)
+        idx.append(np.full(len(q), len(parts) - 1, dtype=np.intp))
+    frame_of = np.concatenate(idx) if idx else np.zeros(0, dtype=np.intp)
+    mask = (compatible(obs, field_map) if obs
+            else np.zeros((0, len(field_map.landmarks)), dtype=bool))
+    return _Evidence(
+        segments=segment_field(field_map.seg_start, field_map.seg_end, reach=1.0, res=0.05),
+        points=np.vstack(parts) if parts else np.zeros((0, 2)), frame_of=frame_of,
+        per_frame=np.bincount(frame_of, minlength=len(parts)).astype(np.float64),
+        observations=obs, obs_motion=np.array(motion, dtype=np.float64).reshape(-1, 3),
+        mask=mask, landmarks=field_map.lm_position)
 
 
 def _distances(sf: SegmentField, x: FloatArray, y: FloatArray) -> FloatArray:
@@ -315,28 +342,24 @@ def _distances(sf: SegmentField, x: FloatArray, y: FloatArray) -> FloatArray:
     return best
 
 
-def _score(poses: FloatArray, sf: SegmentField, pts: FloatArray, frame_of: FloatArray,
-           n_frames: int, obs: Sequence[LandmarkObservation], lm_motion: FloatArray,
-           mask: NDArray[np.bool_], field_map: FieldMap, p: IdentifyParams) -> FloatArray:
-    """Score of each pose (P, 3) at the window's end: frames' mean point terms plus the
+def _score(poses: FloatArray, ev: _Evidence, p: IdentifyParams) -> FloatArray:
+    """Score of each pose (P, 3) at the window's end: the frames' mean point terms plus the
     landmark observations' terms, shape (P,)."""
     total = np.zeros(len(poses))
-    if n_frames:
+    pts = ev.points
+    if len(pts):
         c, s = np.cos(poses[:, 2])[:, None], np.sin(poses[:, 2])[:, None]
         x = poses[:, 0][:, None] + c * pts[:, 0] - s * pts[:, 1]
         y = poses[:, 1][:, None] + s * pts[:, 0] + c * pts[:, 1]
-        r = np.hypot(pts[:, 0], pts[:, 1])
-        sig = np.hypot(p.sigma_m, p.sigma_rel * r)
-        term = np.log(np.exp(-0.5 * (_distances(sf, x, y) / sig) ** 2) + p.outlier)
-        counts = np.bincount(frame_of.astype(np.intp), minlength=n_frames).astype(np.float64)
-        total += (term / counts[frame_of.astype(np.intp)]).sum(axis=1)
-    lm = field_map.lm_position
-    for k, o in enumerate(obs):
-        if not mask[k].any():
+        sig = np.hypot(p.sigma_m, p.sigma_rel * np.hypot(pts[:, 0], pts[:, 1]))
+        term = np.log(np.exp(-0.5 * (_distances(ev.segments, x, y) / sig) ** 2) + p.outlier)
+        total += (term / ev.per_frame[ev.frame_of]).sum(axis=1)
+    for k, o in enumerate(ev.observations):
+        if not ev.mask[k].any():
             continue
-        at = compose(poses, np.broadcast_to(lm_motion[k], poses.shape))
-        dx = lm[mask[k], 0][None, :] - at[:, 0][:, None]
-        dy = lm[mask[k], 1][None, :] - at[:, 1][:, None]
+        at = compose(poses, np.broadcast_to(ev.obs_motion[k], poses.shape))
+        dx = ev.landmarks[ev.mask[k], 0][None, :] - at[:, 0][:, None]
+        dy = ev.landmarks[ev.mask[k], 1][None, :] - at[:, 1][:, None]
         db = wrap_angle_array(np.arctan2(dy, dx) - at[:, 2][:, None] - o.bearing)
         e2 = (db / math.radians(p.bearing_deg)) ** 2
         if o.range is not None:
