@@ -22,6 +22,7 @@ counts the runs with no miss the data could not tell.
 
 from __future__ import annotations
 
+import math
 import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -30,7 +31,12 @@ from pathlib import Path
 
 import yaml
 
-from fusion.compare.identifiable import IdentifyParams, identifiability, window_views
+from fusion.compare.identifiable import (
+    Identifiability,
+    IdentifyParams,
+    identifiability,
+    window_views,
+)
 from fusion.compare.metrics import Metrics, metrics_from_files
 from fusion.logio import read_records
 from fusion.maps import load_map
@@ -63,15 +69,15 @@ class Run:
     worst_m: float
     rate: float
     recovered: tuple[tuple[str, float | None, float | None], ...] = ()
-    told: tuple[str, ...] = ()
-    """Per recovery of ``recovered``: empty when it met its target (or has none), else
-    whether its window's data single out the true pose (:func:`could_tell`)."""
+    told: tuple[Identifiability | None, ...] = ()
+    """Per recovery of ``recovered``: None when it met its target (or has none), else
+    what its window's data say of the true pose (:func:`could_tell`)."""
 
     @property
     def reachable(self) -> bool:
         """No missed recovery is one its data could not tell: the run's data let a policy
         meet every target (a run that passes is)."""
-        return not any(t.startswith("no:") for t in self.told)
+        return all(t is None or t.identified for t in self.told)
 
     @property
     def passed(self) -> bool:
@@ -105,15 +111,19 @@ KIDNAP_SEARCH = IdentifyParams(step_m=0.2, step_deg=4.0)
 
 
 def could_tell(field_map: FieldMap, records: list[Record], t: float, crash: bool,
-               target: float) -> str:
-    """Whether the data of ``[t, t + target]`` single out the true pose after the crash
-    (else the silent kidnap) at ``t``: ``yes: ...`` / ``no: ...``, with the margin and
-    the best other pose."""
+               target: float) -> Identifiability:
+    """What the data of ``[t, t + target]`` say of the true pose after the crash (else the
+    silent kidnap) at ``t``; a window without data tells nothing (margin -inf)."""
     views, truth, centre = window_views(records, t, t + target)
     if truth is None:
-        return "no: no data in the window"
-    r = identifiability(field_map, views, truth, centre if crash else None,
-                        CRASH_SEARCH if crash else KIDNAP_SEARCH)
+        return Identifiability(-math.inf, 0.0, 0.0, 0, 0, identified=False)
+    return identifiability(field_map, views, truth, centre if crash else None,
+                           CRASH_SEARCH if crash else KIDNAP_SEARCH)
+
+
+def verdict(r: Identifiability) -> str:
+    """``yes`` / ``no`` (the data single out the true pose), the margin and where the
+    best other pose is."""
     return (f"{'yes' if r.identified else 'no'}: margin {r.margin:+.1f}, best other pose "
             f"{r.rival_m:.2f} m / {r.rival_deg:+.0f} deg off")
 
@@ -133,7 +143,7 @@ def run_one(family: Family, seed: int) -> Run:
         recovered = tuple(recoveries(metrics, log))
         records = list(read_records(log))
         told = tuple(
-            "" if target is None or (secs is not None and secs <= target)
+            None if target is None or (secs is not None and secs <= target)
             else could_tell(field_map, records, ev.t, ev.kind == "crash", target)
             for (_, secs, target), ev in zip(recovered, metrics.recoveries, strict=True))
     stats = metrics.stats
@@ -166,15 +176,15 @@ def main(jobs: int = 2) -> None:
                 print("      recovered: " + "; ".join(
                     f"{what.rstrip(':')} {'never' if s is None else f'{s:.2f} s'}"
                     for what, s, _ in r.recovered))
-            for (what, _, target), verdict in zip(r.recovered, r.told, strict=True):
-                if verdict:
+            for (what, _, target), told in zip(r.recovered, r.told, strict=True):
+                if told is not None and target is not None:
                     print(f"      could the data of its first {target:g} s tell the "
-                          f"{what.rstrip(':')}? {verdict}")
+                          f"{what.rstrip(':')}? {verdict(told)}")
         held = [r for r in runs if r.family == fam and r.seed in HELD_OUT_SEEDS]
         if fam in RECOVERY:
-            missed = [t for r in held for t in r.told if t]
+            missed = [t for r in held for t in r.told if t is not None]
             print(f"    held out: {len(missed)} recoveries missed, "
-                  f"{sum(t.startswith('yes') for t in missed)} of them ones the data could tell; "
+                  f"{sum(t.identified for t in missed)} of them ones the data could tell; "
                   f"{sum(r.reachable for r in held)} of {len(held)} runs could pass on their "
                   "data (the others miss one it could not)")
         print(f"    held out: {sum(r.passed for r in held)} of {len(held)} pass; median "
