@@ -28,7 +28,14 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from fusion.geometry import compose, relative, wrap_angle_array
+from fusion.compare.metrics import Truth, match_truth
+from fusion.geometry import (
+    compose,
+    relative,
+    transform_points,
+    transform_points_by,
+    wrap_angle_array,
+)
 from fusion.types import (
     FieldMap,
     FloatArray,
@@ -182,34 +189,35 @@ def window_views(records: Sequence[Record], t0: float, t1: float
     centre then (the true pose just before ``t0`` moved with odometry to that time: what a
     policy knows when a displacement odometry misses begins). ``None`` poses: no record,
     or no ground truth around them."""
-    truth = sorted((r.t, r.pose.to_array()) for r in records
-                   if isinstance(r, GroundTruthRecord))
-    odom = sorted((r.t, r.pose.to_array()) for r in records if isinstance(r, OdometryRecord))
+    truth = Truth.from_records(r for r in records if isinstance(r, GroundTruthRecord))
+    odom = Truth.from_records(  # the same time series: odometry poses by time
+        GroundTruthRecord(r.t, r.pose) for r in records if isinstance(r, OdometryRecord))
     data = [r for r in records if isinstance(r, RangePointsRecord | LandmarksRecord)
             and t0 <= r.t <= t1]
-    if not truth or not data:
+    if len(truth.t) == 0 or not data:
         return [], None, None
-    tt = np.array([t for t, _ in truth])
 
-    def at(series: list[tuple[float, FloatArray]], times: FloatArray, t: float) -> FloatArray:
-        return series[int(np.argmin(np.abs(times - t)))][1]
+    def at(series: Truth, t: float) -> FloatArray:
+        """The pose of the record nearest in time (as estimates meet the ground truth)."""
+        pose: FloatArray = series.pose[int(match_truth(np.array([t]), series, math.inf)[0])]
+        return pose
 
     t_end = max(r.t for r in data)
-    end = at(truth, tt, t_end)
+    end = at(truth, t_end)
     views = []
     for r in data:
-        motion = relative(end, at(truth, tt, r.t))
+        motion = relative(end, at(truth, r.t))
         if isinstance(r, RangePointsRecord):
             pts = np.asarray(r.points, dtype=np.float64).reshape(-1, 2)
             views.append(View(motion, pts[np.isfinite(pts).all(axis=1)]))
         else:
             views.append(View(motion, np.zeros((0, 2)), tuple(r.observations)))
-    before = [(t, p) for t, p in truth if t < t0] or truth[:1]
+    earlier = np.flatnonzero(truth.t < t0)
+    t_before = float(truth.t[earlier[-1] if len(earlier) else 0])
     centre = None
-    if odom:
-        ot = np.array([t for t, _ in odom])
-        moved = relative(at(odom, ot, before[-1][0]), at(odom, ot, t_end))
-        centre = compose(before[-1][1], moved)
+    if len(odom.t):
+        moved = relative(at(odom, t_before), at(odom, t_end))
+        centre = compose(at(truth, t_before), moved)
     return views, end, centre
 
 
@@ -308,9 +316,7 @@ def _evidence(field_map: FieldMap, views: Sequence[View], p: IdentifyParams) -> 
         if len(v.points) == 0:
             continue
         q = v.points[:: max(1, math.ceil(len(v.points) / p.frame_points))]
-        c, s = math.cos(v.motion[2]), math.sin(v.motion[2])
-        parts.append(np.column_stack([v.motion[0] + c * q[:, 0] - s * q[:, 1],
-                                      v.motion[1] + s * q[:, 0] + c * q[:, 1]]))
+        parts.append(transform_points(v.motion, q))
         idx.append(np.full(len(q), len(parts) - 1, dtype=np.intp))
     frame_of = np.concatenate(idx) if idx else np.zeros(0, dtype=np.intp)
     mask = (compatible(obs, field_map) if obs
@@ -348,9 +354,7 @@ def _score(poses: FloatArray, ev: _Evidence, p: IdentifyParams) -> FloatArray:
     total = np.zeros(len(poses))
     pts = ev.points
     if len(pts):
-        c, s = np.cos(poses[:, 2])[:, None], np.sin(poses[:, 2])[:, None]
-        x = poses[:, 0][:, None] + c * pts[:, 0] - s * pts[:, 1]
-        y = poses[:, 1][:, None] + s * pts[:, 0] + c * pts[:, 1]
+        x, y = transform_points_by(poses, pts)
         sig = np.hypot(p.sigma_m, p.sigma_rel * np.hypot(pts[:, 0], pts[:, 1]))
         term = np.log(np.exp(-0.5 * (_distances(ev.segments, x, y) / sig) ** 2) + p.outlier)
         total += (term / ev.per_frame[ev.frame_of]).sum(axis=1)

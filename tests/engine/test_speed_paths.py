@@ -501,7 +501,8 @@ def test_odometry_increment_extra_cov_is_a_read_only_zero() -> None:
 
 def reference_compatible(observations: list[LandmarkObservation], field_map: FieldMap
                          ) -> np.ndarray:
-    """localizers.landmarks.compatible as it was: numpy string arrays of the codes."""
+    """localizers.landmarks.compatible written with numpy string arrays of the codes: the
+    reference its loop over the pairs is checked against."""
     def codes(values: list[str | None]) -> np.ndarray:
         return np.array([v if v is not None else "" for v in values],
                         dtype=np.str_).reshape(-1)
