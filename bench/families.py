@@ -31,13 +31,14 @@ from pathlib import Path
 
 import yaml
 
+from fusion.compare.floor import floor_stats
 from fusion.compare.identifiable import (
     Identifiability,
     IdentifyParams,
     identifiability,
     window_views,
 )
-from fusion.compare.metrics import Metrics, metrics_from_files
+from fusion.compare.metrics import ErrorStats, Metrics, metrics_from_files
 from fusion.logio import read_records
 from fusion.maps import load_map
 from fusion.policies import make_policy
@@ -72,11 +73,23 @@ class Run:
     told: tuple[Identifiability | None, ...] = ()
     """Per recovery of ``recovered``: None when it met its target (or has none), else
     what its window's data say of the true pose (:func:`could_tell`)."""
+    floor: ErrorStats | None = None
+    """The tracking floor of a family judged on accuracy
+    (:func:`~fusion.compare.floor.floor_stats`: the errors of an oracle that knows the
+    true pose at every absolute sensor's record and dead-reckons between them; no policy
+    does better on the log)."""
 
     @property
     def reachable(self) -> bool:
-        """No missed recovery is one its data could not tell: the run's data let a policy
-        meet every target (a run that passes is)."""
+        """The run's data let a policy meet every target (a run that passes does): no
+        missed recovery is one its data could not tell, and the tracking floor is within
+        the accuracy targets."""
+        if self.floor is not None:
+            p, h, w = TARGETS[self.family]
+            f = self.floor
+            if not ((f.pos_rmse_m or 0.0) <= p and (f.head_rmse_deg or 0.0) <= h
+                    and (f.pos_max_m or 0.0) <= w):
+                return False
         return all(t is None or t.identified for t in self.told)
 
     @property
@@ -128,6 +141,15 @@ def verdict(r: Identifiability) -> str:
             f"{r.rival_m:.2f} m / {r.rival_deg:+.0f} deg off")
 
 
+def floor_verdict(floor: ErrorStats, run: Run) -> str:
+    """The floor's figures and whether the run's targets are within them."""
+    return (f"tracking floor (the true pose at every sensor record, odometry between): "
+            f"{100 * (floor.pos_rmse_m or 0.0):.2f} cm {floor.head_rmse_deg or 0.0:.3f} deg "
+            f"worst {100 * (floor.pos_max_m or 0.0):.2f} cm: "
+            + ("the target is within it" if run.reachable else
+               "the target is beyond what the data allow"))
+
+
 def run_one(family: Family, seed: int) -> Run:
     """Draw, simulate and replay one world with the default set-up."""
     drawn = draw(family, seed)
@@ -146,11 +168,12 @@ def run_one(family: Family, seed: int) -> Run:
             None if target is None or (secs is not None and secs <= target)
             else could_tell(field_map, records, ev.t, ev.kind == "crash", target)
             for (_, secs, target), ev in zip(recovered, metrics.recoveries, strict=True))
+        floor = None if family in RECOVERY else floor_stats(records)
     stats = metrics.stats
     return Run(family, seed, drawn.summary, stats.pos_rmse_m or 9.0,
                stats.head_rmse_deg or 99.0, stats.pos_max_m or 9.0,
                summary.cycles / summary.seconds if summary.seconds > 0 else 0.0, recovered,
-               told)
+               told, floor)
 
 
 def main(jobs: int = 2) -> None:
@@ -176,6 +199,8 @@ def main(jobs: int = 2) -> None:
                 print("      recovered: " + "; ".join(
                     f"{what.rstrip(':')} {'never' if s is None else f'{s:.2f} s'}"
                     for what, s, _ in r.recovered))
+            if r.floor is not None and not r.passed:
+                print(f"      {floor_verdict(r.floor, r)}")
             for (what, _, target), told in zip(r.recovered, r.told, strict=True):
                 if told is not None and target is not None:
                     print(f"      could the data of its first {target:g} s tell the "
@@ -187,6 +212,9 @@ def main(jobs: int = 2) -> None:
                   f"{sum(t.identified for t in missed)} of them ones the data could tell; "
                   f"{sum(r.reachable for r in held)} of {len(held)} runs could pass on their "
                   "data (the others miss one it could not)")
+        else:
+            print(f"    held out: {sum(r.reachable for r in held)} of {len(held)} runs could "
+                  "pass on their data (the others' tracking floor misses the target)")
         print(f"    held out: {sum(r.passed for r in held)} of {len(held)} pass; median "
               f"{100 * sorted(r.pos_m for r in held)[len(held) // 2]:.2f} cm "
               f"{sorted(r.head_deg for r in held)[len(held) // 2]:.2f} deg")
