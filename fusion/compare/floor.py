@@ -20,7 +20,8 @@ the floor by that much.
 
 The result is a :class:`~fusion.compare.metrics.Trajectory` at the odometry's cycles,
 scored like any policy's (:func:`~fusion.compare.metrics.error_series`,
-:func:`~fusion.compare.metrics.error_stats`).
+:func:`~fusion.compare.metrics.error_stats`); :class:`FloorPlayback` replays it as a
+policy, so that ``fusion compare --floor`` reports it beside the policies compared.
 """
 
 from __future__ import annotations
@@ -41,16 +42,21 @@ from fusion.compare.metrics import (
 )
 from fusion.geometry import compose, relative, wrap_angle_array
 from fusion.types import (
+    Cycle,
+    Estimate,
     EventRecord,
     FloatArray,
     GroundTruthRecord,
+    Mode,
     OdometryRecord,
+    Pose,
     Record,
 )
 
 __all__ = [
     "ABSOLUTE",
     "FloorParams",
+    "FloorPlayback",
     "OdometryFit",
     "fit_odometry",
     "floor_stats",
@@ -159,10 +165,12 @@ def tracking_floor(records: Sequence[Record],
         return _trajectory(t, np.zeros((0, 3))), OdometryFit(1.0, 1.0, 0.0, 0)
     measured = relative(measured_poses[:-1], measured_poses[1:]).reshape(-1, 3)
     true = relative(true_poses[:-1], true_poses[1:]).reshape(-1, 3)
-    # an increment across a displacement (a crash, a kidnap) is not the odometry's error
+    # an increment across a displacement (a crash, a kidnap) is not the odometry's error:
+    # an event at t_e falls in the increment (t_k-1, t_k] whose end is the first pose the
+    # displacement moved
     events = np.array(sorted(r.t for r in records if isinstance(r, EventRecord)))
-    across = np.searchsorted(events, t[1:], side="left") > np.searchsorted(
-        events, t[:-1], side="left")
+    across = np.searchsorted(events, t[1:], side="right") > np.searchsorted(
+        events, t[:-1], side="right")
     fit = fit_odometry(measured[~across], true[~across])
     corrected = np.column_stack([fit.kt * measured[:, 0], fit.kt * measured[:, 1],
                                  fit.kr * measured[:, 2] + fit.kd * measured[:, 0]])
@@ -189,6 +197,36 @@ def floor_stats(records: Sequence[Record], params: FloorParams = FloorParams(),
     truth = Truth.from_records(r for r in records if isinstance(r, GroundTruthRecord))
     es = error_series(traj, truth, thresholds.tolerance_s)
     return error_stats(es.pos, es.head, thresholds)
+
+
+class FloorPlayback:
+    """The floor as a policy (:class:`fusion.replay.Policy`): each cycle's estimate is the
+    oracle's pose at the cycle's odometry time, or at the latest cycle before it that the
+    trajectory holds (a cycle without ground truth is not in it); zero covariance, mode
+    ``passive``, nothing applied. For ``fusion compare --floor``.
+
+    Parameters
+    ----------
+    trajectory : Trajectory
+        :func:`tracking_floor`'s, of the log to be replayed; not empty.
+    """
+
+    name = "floor"
+    late_dropped = 0
+
+    def __init__(self, trajectory: Trajectory) -> None:
+        if len(trajectory) == 0:
+            raise ValueError("FloorPlayback: an empty trajectory (a log without ground truth)")
+        self._t = trajectory.t
+        self._pose = trajectory.pose
+
+    def reset(self) -> None:
+        """Nothing to forget: the trajectory is the whole log's."""
+
+    def step(self, cycle: Cycle) -> Estimate:
+        t = cycle.odometry.t
+        i = max(int(np.searchsorted(self._t, t, side="right")) - 1, 0)
+        return Estimate(t, Pose.from_array(self._pose[i]), np.zeros((3, 3)), Mode.PASSIVE)
 
 
 def _integrate(increments: FloatArray) -> FloatArray:

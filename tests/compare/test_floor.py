@@ -193,10 +193,12 @@ def test_a_displacement_is_not_taken_for_odometry_error() -> None:
     true = drive(900, seed=7)
     meas = measure(true, 1.03, 1.0, 0.0)
     jump = {450: np.array([0.8, -0.5, 1.0])}
-    _, fit, _ = scored(log(true, meas, 10, events=(450 * DT - 0.01,), jumps=jump))
-    assert fit.kt == pytest.approx(1.0 / 1.03, rel=1e-9)
-    assert fit.kr == pytest.approx(1.0, abs=1e-9)
-    assert fit.increments == 899
+    # an event between two cycles, or at the cycle whose pose the jump moved
+    for at in (450 * DT - 0.01, 450 * DT):
+        _, fit, _ = scored(log(true, meas, 10, events=(at,), jumps=jump))
+        assert fit.kt == pytest.approx(1.0 / 1.03, rel=1e-9)
+        assert fit.kr == pytest.approx(1.0, abs=1e-9)
+        assert fit.increments == 899
     # unflagged by an event, the jump spoils the fit
     _, spoilt, _ = scored(log(true, meas, 10, jumps=jump))
     assert abs(spoilt.kt - 1.0 / 1.03) > 1e-3
