@@ -38,6 +38,10 @@ def register(sub: Any) -> None:
                    help="dask scheduler address, e.g. tcp://host:8786 (with --executor dask)")
     p.add_argument("--no-plots", action="store_true", help="write the tables only")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--floor", action="store_true",
+                   help="add each log's tracking floor as a policy named 'floor': the true "
+                   "pose at every sensor record, the odometry between (what no policy "
+                   "beats; needs ground truth)")
     p.add_argument("--without-truth", action="store_true",
                    help="accept logs without ground truth: only the metrics that need none "
                    "(cycles, jumps, speed) are computed, the error metrics are '-'")
@@ -51,6 +55,8 @@ def run(args: argparse.Namespace) -> int:
     Exit code 2 for a log without ground truth, unless --without-truth (its error
     metrics would all be '-').
     """
+    if args.floor and args.without_truth:
+        raise UsageError("--floor needs the logs' ground truth: leave out --without-truth")
     logs = expand_logs(args.logs)
     inputs: dict[str, str | Path | None] = {"--map": args.map, "--robot": args.robot}
     inputs.update({f"--logs ({p})": p for p in logs})
@@ -67,7 +73,7 @@ def run(args: argparse.Namespace) -> int:
         args.logs, args.policy, args.out, map_path=args.map, robot=args.robot,
         n_jobs=args.jobs,
         executor="local" if args.executor == "local" else (args.executor, args.scheduler),
-        progress=not args.no_progress, plots=not args.no_plots,
+        progress=not args.no_progress, plots=not args.no_plots, floor=args.floor,
     )
     with quiet_broken_pipe():
         print(summary_markdown(cmp))

@@ -30,6 +30,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from fusion.compare.floor import FloorPlayback, tracking_floor
 from fusion.compare.metrics import (
     ErrorStats,
     Metrics,
@@ -49,7 +50,8 @@ from fusion.compare.policy import (
 )
 from fusion.compare.rulestats import RuleStats, pool_rule_stats, rule_stats
 from fusion.compare.sidecar import read_sidecar
-from fusion.errors import UsageError
+from fusion.errors import InputError, UsageError
+from fusion.logio import read_records
 from fusion.policies import policy_files
 from fusion.progress import count_cycles, cycle_bar, wants_bar
 from fusion.provenance import Provenance, provenance
@@ -57,6 +59,7 @@ from fusion.replay import CycleHook, Policy, replay
 from fusion.types import Cycle, Estimate, EventRecord, FloatArray
 
 __all__ = [
+    "FLOOR",
     "Comparison",
     "Executor",
     "Job",
@@ -71,6 +74,10 @@ __all__ = [
 ]
 
 Executor = Literal["local", "dask"]
+
+FLOOR = "floor"
+"""The name of the tracking floor among the policies of a comparison (``plan(...,
+floor=True)``): the oracle of :mod:`fusion.compare.floor`, replayed like a policy."""
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -148,9 +155,14 @@ def run_job(job: Job, on_cycle: CycleHook | None = None) -> RunResult:
     A pure function of the job (apart from the timing): what every executor runs.
     ``on_cycle`` is called after each cycle (a progress bar's tick).
     """
-    field_map = cached_map(job.map)
-    robot = cached_robot(job.robot) if job.robot else None
-    policy = build_policy(job.policy, field_map, robot)
+    if job.policy == FLOOR:
+        policy: Policy = _floor(job)
+        rules_file, robot_file = None, None
+    else:
+        field_map = cached_map(job.map)
+        robot = cached_robot(job.robot) if job.robot else None
+        policy = build_policy(job.policy, field_map, robot)
+        rules_file, robot_file = policy_files(job.policy, job.robot)
     Path(job.estimates).parent.mkdir(parents=True, exist_ok=True)
     if on_cycle is None and _TICKS is not None:
         on_cycle = _tick_shared
@@ -163,12 +175,23 @@ def run_job(job: Job, on_cycle: CycleHook | None = None) -> RunResult:
     rate = summary.cycles / summary.seconds if summary.seconds > 0 else None
     metrics = compute_metrics(traj, truth, events, job.thresholds, cycles_per_s=rate)
     err = error_series(traj, truth, job.thresholds.tolerance_s)
-    rules_file, robot_file = policy_files(job.policy, job.robot)
     prov = provenance(map_path=job.map, log=job.log, rules=rules_file, robot=robot_file,
                       policy=job.policy,
                       seeds={"simulator": job.seed} if job.seed is not None else None)
     return RunResult(job, metrics, summary.seconds, summary.stats.bad_lines,
                      err.pos, err.head, events, rule_stats(traj), prov)
+
+
+def _floor(job: Job) -> FloorPlayback:
+    """The tracking floor of ``job.log`` as a policy (the sidecar's events added to the
+    log's, so that a displacement is not fitted as odometry error)."""
+    records = list(read_records(job.log))
+    traj, _ = tracking_floor([*records, *(job.events or ())])
+    if len(traj) == 0:
+        raise InputError.single(job.log, 1, 1, "ground_truth",
+                                "the tracking floor needs ground_truth and odometry "
+                                "records; this log has no cycle with both")
+    return FloorPlayback(traj)
 
 
 # --------------------------------------------------------------------------- planning
@@ -214,12 +237,14 @@ def plan(
     map_path: str | Path | None = None,
     robot: str | Path | None = None,
     thresholds: Thresholds | None = None,
+    floor: bool = False,
 ) -> list[Job]:
     """The jobs of a comparison, log-major (every policy of the first log, then the next).
 
     Each log's map is ``map_path`` when given, else its sidecar's ``map``. Estimates go to
     ``OUT/estimates/LOG/POLICY.jsonl``. Every policy is built once here with the first
-    log's map, so a bad policy fails before any run starts.
+    log's map, so a bad policy fails before any run starts. With ``floor``, each log also
+    gets the tracking floor's run, named :data:`FLOOR`, after its policies.
 
     Raises
     ------
@@ -237,6 +262,10 @@ def plan(
     out_dir = Path(out).resolve()
     specs = [resolve_spec(p) for p in policies]
     plabels = [policy_label(p) for p in specs]
+    built = list(specs)
+    if floor:
+        specs.append(FLOOR)
+        plabels.append(FLOOR)
     _unique(plabels, "policies")
     llabels = [_label(Path(p)) for p in logs]
     _unique(llabels, "logs")
@@ -262,7 +291,7 @@ def plan(
             ))
     first_map = cached_map(jobs[0].map)
     robot_cfg = cached_robot(robot_s) if robot_s else None
-    for spec in specs:
+    for spec in built:
         build_policy(spec, first_map, robot_cfg)
     return jobs
 
