@@ -11,7 +11,7 @@ from fusion.commands.common import add_command
 from fusion.compare.metrics import read_truth
 from fusion.compare.report import summary_markdown
 from fusion.compare.run import compare
-from fusion.compare.runner import expand_logs
+from fusion.compare.runner import FLOOR, expand_logs
 from fusion.errors import UsageError
 from fusion.outputs import quiet_broken_pipe, refuse_clobber
 
@@ -70,10 +70,11 @@ def run(args: argparse.Namespace) -> int:
                     f"{log} has no ground_truth records: the error metrics need them "
                     "(--without-truth computes only cycles, jumps and speed)")
     cmp = compare(
-        args.logs, args.policy, args.out, map_path=args.map, robot=args.robot,
+        args.logs, [*args.policy, *([FLOOR] if args.floor else [])], args.out,
+        map_path=args.map, robot=args.robot,
         n_jobs=args.jobs,
         executor="local" if args.executor == "local" else (args.executor, args.scheduler),
-        progress=not args.no_progress, plots=not args.no_plots, floor=args.floor,
+        progress=not args.no_progress, plots=not args.no_plots,
     )
     with quiet_broken_pipe():
         print(summary_markdown(cmp))

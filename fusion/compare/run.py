@@ -41,15 +41,14 @@ def compare(
     progress: bool = True,
     plots: bool = True,
     thresholds: Thresholds | None = None,
-    floor: bool = False,
 ) -> Comparison:
     """Replay every log matching the globs ``logs`` under every policy and write the
     report in ``out`` (see docs/compare.md for the files).
 
     ``executor`` is ``"local"`` (``n_jobs`` processes) or ``("dask", scheduler)`` with the
     dask.distributed scheduler's address or client (:func:`fusion.compare.runner.run_jobs`).
-    ``floor`` adds each log's tracking floor (:mod:`fusion.compare.floor`) as a policy named
-    ``floor``: what no policy can beat on the log.
+    The name ``floor`` (:data:`fusion.compare.runner.FLOOR`) among ``policies`` adds each
+    log's tracking floor (:mod:`fusion.compare.floor`): what no policy can beat on the log.
 
     Returns
     -------
@@ -61,7 +60,7 @@ def compare(
         See :func:`plan` and :func:`run_jobs`.
     """
     paths = expand_logs(logs)
-    jobs = plan(paths, policies, out, map_path, robot, thresholds, floor)
+    jobs = plan(paths, policies, out, map_path, robot, thresholds)
     start = time.perf_counter()
     kind, scheduler = (executor, None) if isinstance(executor, str) else executor
     drawn: dict[str, LogPlots] = {}

@@ -76,8 +76,8 @@ __all__ = [
 Executor = Literal["local", "dask"]
 
 FLOOR = "floor"
-"""The name of the tracking floor among the policies of a comparison (``plan(...,
-floor=True)``): the oracle of :mod:`fusion.compare.floor`, replayed like a policy."""
+"""The name of the tracking floor among the policies of a comparison (``fusion compare
+--floor``): the oracle of :mod:`fusion.compare.floor`, replayed like a policy."""
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -237,14 +237,14 @@ def plan(
     map_path: str | Path | None = None,
     robot: str | Path | None = None,
     thresholds: Thresholds | None = None,
-    floor: bool = False,
 ) -> list[Job]:
     """The jobs of a comparison, log-major (every policy of the first log, then the next).
 
     Each log's map is ``map_path`` when given, else its sidecar's ``map``. Estimates go to
     ``OUT/estimates/LOG/POLICY.jsonl``. Every policy is built once here with the first
-    log's map, so a bad policy fails before any run starts. With ``floor``, each log also
-    gets the tracking floor's run, named :data:`FLOOR`, after its policies.
+    log's map, so a bad policy fails before any run starts. The name :data:`FLOOR` among
+    ``policies`` is each log's tracking floor (:mod:`fusion.compare.floor`), not a policy
+    built from a name or a file.
 
     Raises
     ------
@@ -260,12 +260,8 @@ def plan(
         raise UsageError("give at least one --policy")
     th = thresholds or Thresholds()
     out_dir = Path(out).resolve()
-    specs = [resolve_spec(p) for p in policies]
+    specs = [p if p == FLOOR else resolve_spec(p) for p in policies]
     plabels = [policy_label(p) for p in specs]
-    built = list(specs)
-    if floor:
-        specs.append(FLOOR)
-        plabels.append(FLOOR)
     _unique(plabels, "policies")
     llabels = [_label(Path(p)) for p in logs]
     _unique(llabels, "logs")
@@ -291,8 +287,9 @@ def plan(
             ))
     first_map = cached_map(jobs[0].map)
     robot_cfg = cached_robot(robot_s) if robot_s else None
-    for spec in built:
-        build_policy(spec, first_map, robot_cfg)
+    for spec in specs:
+        if spec != FLOOR:
+            build_policy(spec, first_map, robot_cfg)
     return jobs
 
 

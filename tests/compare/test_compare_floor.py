@@ -59,10 +59,10 @@ def cli(argv: Sequence[str]) -> int:
     return code
 
 
-def test_the_floor_is_a_policy_of_every_log_after_the_others(tmp_path: Path) -> None:
+def test_the_floor_is_a_policy_of_every_log_where_it_is_named(tmp_path: Path) -> None:
     a = write_log(tmp_path / "a.jsonl")
     b = write_log(tmp_path / "b.jsonl")
-    jobs = plan([a, b], ["odometry"], tmp_path / "out", floor=True)
+    jobs = plan([a, b], ["odometry", FLOOR], tmp_path / "out")
     assert [(j.log_label, j.policy_label) for j in jobs] == [
         ("a", "odometry"), ("a", FLOOR), ("b", "odometry"), ("b", FLOOR)]
     assert jobs[1].estimates.endswith("estimates/a/floor.jsonl")
@@ -70,15 +70,15 @@ def test_the_floor_is_a_policy_of_every_log_after_the_others(tmp_path: Path) -> 
     rules = tmp_path / "floor.yaml"
     rules.write_text("rules: []\n")
     with pytest.raises(UsageError, match=r"^two policies are named 'floor'"):
-        plan([a], [str(rules)], tmp_path / "out", floor=True)
+        plan([a], [str(rules), FLOOR], tmp_path / "out")
 
 
 @pytest.mark.parametrize("event_in", ["log", "sidecar"])
 def test_the_floor_corrects_the_odometry_and_takes_the_truth_at_each_scan(
         tmp_path: Path, event_in: str) -> None:
     log = write_log(tmp_path / "pushed.jsonl", push_at=20, scan_at=(25,), event_in=event_in)
-    cmp = compare([str(log)], ["odometry"], tmp_path / "out", progress=False, plots=False,
-                  floor=True)
+    cmp = compare([str(log)], ["odometry", FLOOR], tmp_path / "out", progress=False,
+                  plots=False)
     assert cmp.policies == ["odometry", FLOOR]
     odo, floor = cmp.results
     # the 5 % scale error is fitted on the truth (the push, flagged by its event, is not)
@@ -97,7 +97,7 @@ def test_the_floor_corrects_the_odometry_and_takes_the_truth_at_each_scan(
 
 def test_a_log_without_ground_truth_has_no_floor(tmp_path: Path) -> None:
     log = write_log(tmp_path / "blind.jsonl", truth=False)
-    job = plan([log], ["odometry"], tmp_path / "out", floor=True)[1]
+    job = plan([log], ["odometry", FLOOR], tmp_path / "out")[1]
     with pytest.raises(InputError, match=r"blind\.jsonl:1:1: ground_truth: the tracking floor "
                        r"needs ground_truth and odometry records"):
         run_job(job)
