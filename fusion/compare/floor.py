@@ -146,8 +146,9 @@ def tracking_floor(records: Sequence[Record],
     Returns
     -------
     trajectory : Trajectory
-        One pose a matched odometry cycle (``field`` frame; mode ``oracle``, nothing
-        applied); empty without odometry or ground truth.
+        One pose a matched odometry cycle (``field`` frame; mode ``passive``, nothing
+        applied, as :class:`FloorPlayback` writes them); empty without odometry or ground
+        truth.
     fit : OdometryFit
         The systematic error the oracle corrected.
     """
@@ -244,4 +245,4 @@ def _integrate(increments: FloatArray) -> FloatArray:
 
 def _trajectory(t: FloatArray, pose: FloatArray) -> Trajectory:
     n = len(t)
-    return Trajectory(t, pose, ("oracle",) * n, ((),) * n, ((),) * n)
+    return Trajectory(t, pose, (Mode.PASSIVE.value,) * n, ((),) * n, ((),) * n)

@@ -15,6 +15,7 @@ from hypothesis import strategies as st
 
 from fusion.compare.floor import (
     FloorParams,
+    FloorPlayback,
     OdometryFit,
     fit_odometry,
     floor_stats,
@@ -213,6 +214,8 @@ def test_a_log_without_ground_truth_or_odometry_has_no_floor() -> None:
     traj, _ = tracking_floor([r for r in log(true, true, 5)
                               if not isinstance(r, OdometryRecord)])
     assert len(traj) == 0
+    with pytest.raises(ValueError, match="an empty trajectory"):
+        FloorPlayback(traj)
 
 
 def test_the_engine_does_not_beat_the_floor_on_a_simulated_room(tmp_path: Path) -> None:
