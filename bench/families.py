@@ -145,9 +145,9 @@ def floor_verdict(floor: ErrorStats, run: Run) -> str:
     """The floor's figures and whether the run's targets are within them."""
     return (f"tracking floor (the true pose at every sensor record, odometry between): "
             f"{100 * (floor.pos_rmse_m or 0.0):.2f} cm {floor.head_rmse_deg or 0.0:.3f} deg "
-            f"worst {100 * (floor.pos_max_m or 0.0):.2f} cm: "
-            + ("the target is within it" if run.reachable else
-               "the target is beyond what the data allow"))
+            f"worst {100 * (floor.pos_max_m or 0.0):.2f} cm, "
+            + ("within the target (a bound, not a proof that it can be met)"
+               if run.reachable else "beyond the target: out of reach of every policy"))
 
 
 def run_one(family: Family, seed: int) -> Run:
@@ -213,8 +213,9 @@ def main(jobs: int = 2) -> None:
                   f"{sum(r.reachable for r in held)} of {len(held)} runs could pass on their "
                   "data (the others miss one it could not)")
         else:
-            print(f"    held out: {sum(r.reachable for r in held)} of {len(held)} runs could "
-                  "pass on their data (the others' tracking floor misses the target)")
+            print(f"    held out: {sum(r.reachable for r in held)} of {len(held)} runs have "
+                  "a tracking floor within the target (the others cannot pass on their "
+                  "data)")
         print(f"    held out: {sum(r.passed for r in held)} of {len(held)} pass; median "
               f"{100 * sorted(r.pos_m for r in held)[len(held) // 2]:.2f} cm "
               f"{sorted(r.head_deg for r in held)[len(held) // 2]:.2f} deg")
