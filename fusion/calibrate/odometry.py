@@ -38,6 +38,7 @@ from scipy.optimize import minimize
 from fusion.calibrate.figures import Figure, Histogram, block_bootstrap
 from fusion.calibrate.logdata import LogData, relative_many
 from fusion.geometry import wrap_angle_array
+from fusion.systematic import MIN_MOTION, TRIM_SIGMA, fit_systematic
 from fusion.types import FloatArray
 
 __all__ = ["TRIM_SIGMA", "WINDOW_S", "OdometryFit", "alpha_basis", "fit_alphas", "fit_odometry",
@@ -46,12 +47,6 @@ __all__ = ["TRIM_SIGMA", "WINDOW_S", "OdometryFit", "alpha_basis", "fit_alphas",
 WINDOW_S = 0.5
 """Length of the windows the alphas are fitted on, seconds (about the time between fixes
 that matters: a few cycles to a second)."""
-
-TRIM_SIGMA = 5.0
-"""Residuals farther than this many modelled sigmas are outliers (pushes odometry missed)."""
-
-MIN_MOTION = 1e-6
-"""Increments smaller than this (m and rad) carry no information on the error model."""
 
 _FLOOR = 1e-10
 """Added to each increment covariance's diagonal (m^2, rad^2): the four-alpha model gives no
@@ -175,54 +170,6 @@ def fit_alphas(B: FloatArray, e: FloatArray) -> tuple[FloatArray, FloatArray]:
     return a, np.sqrt(np.maximum(np.diag(cov), 0.0))
 
 
-def _rot_var_fit(r: FloatArray, ath: FloatArray, d: FloatArray) -> FloatArray:
-    """ML of ``var(r) = A |dtheta| + B d``: returns ``(A, B)``."""
-    def f(x: FloatArray) -> tuple[float, FloatArray]:
-        A, Bv = np.exp(x)
-        v = A * ath + Bv * d + 1e-14
-        q = r * r / v
-        g = 0.5 * (1.0 / v - q / v)
-        return 0.5 * float(np.sum(np.log(v) + q)), np.array([np.sum(g * ath) * A,
-                                                               np.sum(g * d) * Bv])
-    res = minimize(f, np.log([1e-4, 1e-5]), jac=True, method="TNC",
-                   bounds=[(-40.0, 2.0)] * 2)
-    return np.asarray(np.exp(res.x), dtype=np.float64)
-
-
-def _systematic(m: FloatArray, u: FloatArray) -> FloatArray:
-    """``(trans_scale, rot_scale, drift_per_m, trans_sigma, lateral_sigma, rot_sigma,
-    rot_sigma_per_m)`` with outlier trimming; NaN when the motion does not tell."""
-    d = np.hypot(u[:, 0], u[:, 1])
-    ath = np.abs(u[:, 2])
-    keep = np.ones(len(m), dtype=bool)
-    out = np.full(7, np.nan)
-    var_th = ath + d + 1e-9
-    for _ in range(3):
-        mv = keep & (d > MIN_MOTION)
-        if mv.sum() < 3:
-            return out
-        w = 1.0 / d[mv]
-        k = float(np.sum(w * (m[mv, 0] * u[mv, 0] + m[mv, 1] * u[mv, 1]))
-                  / np.sum(w * d[mv] ** 2))
-        rx, ry = m[:, 0] - k * u[:, 0], m[:, 1] - k * u[:, 1]
-        st2 = float(np.mean(rx[mv] ** 2 / d[mv]))
-        sl2 = float(np.mean(ry[mv] ** 2 / d[mv]))
-        rot = keep & ((ath > MIN_MOTION) | (d > MIN_MOTION))
-        X = np.column_stack([u[rot, 2], u[rot, 0]])
-        wt = 1.0 / np.sqrt(var_th[rot])
-        coef, *_ = np.linalg.lstsq(X * wt[:, None], (m[rot, 2] - u[rot, 2]) * wt, rcond=None)
-        rs, drift = 1.0 + float(coef[0]), float(coef[1])
-        rth = wrap_angle_array(m[:, 2] - rs * u[:, 2] - drift * u[:, 0])
-        A, Bv = _rot_var_fit(rth[rot], ath[rot], d[rot])
-        var_th = A * ath + Bv * d + 1e-12
-        zx = rx / np.sqrt(st2 * d + 1e-12)
-        zy = ry / np.sqrt(sl2 * d + 1e-12)
-        zt = rth / np.sqrt(var_th)
-        keep = (np.abs(zx) < TRIM_SIGMA) & (np.abs(zy) < TRIM_SIGMA) & (np.abs(zt) < TRIM_SIGMA)
-        out = np.array([k, rs, drift, np.sqrt(st2), np.sqrt(sl2), np.sqrt(A), np.sqrt(Bv)])
-    return out
-
-
 def _window_error(m: FloatArray, u: FloatArray) -> FloatArray:
     """Measured minus true end pose of each window, in its start frame: ``m, u (W, L, 3)``
     increments -> ``(W, 3)``, heading wrapped."""
@@ -252,7 +199,7 @@ def fit_odometry(data: LogData, *, window_s: float = WINDOW_S, reps: int = 50, s
     m, u = m[moving], u[moving]
     if len(m) < 20:
         return None
-    sysfit = _systematic(m, u)
+    sysfit = fit_systematic(m, u)
     if not np.all(np.isfinite(sysfit)):
         return None
     k, rs, drift, st, sl, sr, srm = sysfit.tolist()
@@ -295,7 +242,7 @@ def fit_odometry(data: LogData, *, window_s: float = WINDOW_S, reps: int = 50, s
     a_rnd, s_rnd = fit_alphas(Bw, e_rand)
     n_win = len(starts)
     idx_in = np.flatnonzero(inl)
-    sys_sig = block_bootstrap(len(idx_in), lambda i: _systematic(m[idx_in[i]], u[idx_in[i]]),
+    sys_sig = block_bootstrap(len(idx_in), lambda i: fit_systematic(m[idx_in[i]], u[idx_in[i]]),
                               reps=reps, seed=seed)
     names = ("a1", "a2", "a3", "a4")
 
