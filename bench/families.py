@@ -39,7 +39,7 @@ from fusion.compare.identifiable import (
     window_views,
 )
 from fusion.compare.metrics import ErrorStats, Metrics, metrics_from_files
-from fusion.logio import read_records
+from fusion.logio import read_cycles, read_records
 from fusion.maps import load_map
 from fusion.policies import make_policy
 from fusion.replay import replay
@@ -81,14 +81,16 @@ class Run:
 
     @property
     def reachable(self) -> bool:
-        """The run's data let a policy meet every target (a run that passes does): no
-        missed recovery is one its data could not tell, and the tracking floor is within
-        the accuracy targets."""
+        """As far as the yardsticks tell, the run's data let a policy meet its targets: it
+        passes, or no missed recovery is one its data could not tell and the tracking
+        floor's RMSEs are within the accuracy targets (the floor's worst error bounds
+        nothing: one noisy run is not another)."""
+        if self.passed:
+            return True
         if self.floor is not None:
-            p, h, w = TARGETS[self.family]
+            p, h, _ = TARGETS[self.family]
             f = self.floor
-            if not ((f.pos_rmse_m or 0.0) <= p and (f.head_rmse_deg or 0.0) <= h
-                    and (f.pos_max_m or 0.0) <= w):
+            if (f.pos_rmse_m or 0.0) > p or (f.head_rmse_deg or 0.0) > h:
                 return False
         return all(t is None or t.identified for t in self.told)
 
@@ -146,8 +148,9 @@ def floor_verdict(floor: ErrorStats, run: Run) -> str:
     return (f"tracking floor (the true pose at every sensor record, odometry between): "
             f"{100 * (floor.pos_rmse_m or 0.0):.2f} cm {floor.head_rmse_deg or 0.0:.3f} deg "
             f"worst {100 * (floor.pos_max_m or 0.0):.2f} cm, "
-            + ("within the target (a bound, not a proof that it can be met)"
-               if run.reachable else "beyond the target: out of reach of every policy"))
+            + ("its RMSEs within the target (a bound, not a proof that it can be met)"
+               if run.reachable else
+               "above the target: out of every policy's reach on average"))
 
 
 def run_one(family: Family, seed: int) -> Run:
@@ -168,7 +171,7 @@ def run_one(family: Family, seed: int) -> Run:
             None if target is None or (secs is not None and secs <= target)
             else could_tell(field_map, records, ev.t, ev.kind == "crash", target)
             for (_, secs, target), ev in zip(recovered, metrics.recoveries, strict=True))
-        floor = None if family in RECOVERY else floor_stats(records)
+        floor = None if family in RECOVERY else floor_stats(read_cycles(log))
     stats = metrics.stats
     return Run(family, seed, drawn.summary, stats.pos_rmse_m or 9.0,
                stats.head_rmse_deg or 99.0, stats.pos_max_m or 9.0,

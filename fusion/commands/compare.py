@@ -8,10 +8,11 @@ from pathlib import Path
 from typing import Any
 
 from fusion.commands.common import add_command
+from fusion.compare.floor import FLOOR
 from fusion.compare.metrics import read_truth
 from fusion.compare.report import summary_markdown
 from fusion.compare.run import compare
-from fusion.compare.runner import FLOOR, expand_logs
+from fusion.compare.runner import expand_logs
 from fusion.errors import UsageError
 from fusion.outputs import quiet_broken_pipe, refuse_clobber
 
@@ -55,8 +56,10 @@ def run(args: argparse.Namespace) -> int:
     Exit code 2 for a log without ground truth, unless --without-truth (its error
     metrics would all be '-').
     """
-    if args.floor and args.without_truth:
-        raise UsageError("--floor needs the logs' ground truth: leave out --without-truth")
+    policies = [*args.policy, *([FLOOR] if args.floor else [])]
+    if FLOOR in policies and args.without_truth:
+        raise UsageError("the tracking floor (--floor) needs the logs' ground truth: leave "
+                         "out --without-truth")
     logs = expand_logs(args.logs)
     inputs: dict[str, str | Path | None] = {"--map": args.map, "--robot": args.robot}
     inputs.update({f"--logs ({p})": p for p in logs})
@@ -70,7 +73,7 @@ def run(args: argparse.Namespace) -> int:
                     f"{log} has no ground_truth records: the error metrics need them "
                     "(--without-truth computes only cycles, jumps and speed)")
     cmp = compare(
-        args.logs, [*args.policy, *([FLOOR] if args.floor else [])], args.out,
+        args.logs, policies, args.out,
         map_path=args.map, robot=args.robot,
         n_jobs=args.jobs,
         executor="local" if args.executor == "local" else (args.executor, args.scheduler),

@@ -47,7 +47,7 @@ def compare(
 
     ``executor`` is ``"local"`` (``n_jobs`` processes) or ``("dask", scheduler)`` with the
     dask.distributed scheduler's address or client (:func:`fusion.compare.runner.run_jobs`).
-    The name ``floor`` (:data:`fusion.compare.runner.FLOOR`) among ``policies`` adds each
+    The name ``floor`` (:data:`fusion.compare.floor.FLOOR`) among ``policies`` adds each
     log's tracking floor (:mod:`fusion.compare.floor`): what no policy can beat on the log.
 
     Returns

@@ -30,7 +30,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from fusion.compare.floor import FloorPlayback, tracking_floor
+from fusion.compare.floor import FLOOR, FloorPlayback, tracking_floor
 from fusion.compare.metrics import (
     ErrorStats,
     Metrics,
@@ -50,8 +50,8 @@ from fusion.compare.policy import (
 )
 from fusion.compare.rulestats import RuleStats, pool_rule_stats, rule_stats
 from fusion.compare.sidecar import read_sidecar
-from fusion.errors import InputError, UsageError
-from fusion.logio import read_records
+from fusion.errors import UsageError
+from fusion.logio import read_cycles
 from fusion.policies import policy_files
 from fusion.progress import count_cycles, cycle_bar, wants_bar
 from fusion.provenance import Provenance, provenance
@@ -59,7 +59,6 @@ from fusion.replay import CycleHook, Policy, replay
 from fusion.types import Cycle, Estimate, EventRecord, FloatArray
 
 __all__ = [
-    "FLOOR",
     "Comparison",
     "Executor",
     "Job",
@@ -75,9 +74,6 @@ __all__ = [
 
 Executor = Literal["local", "dask"]
 
-FLOOR = "floor"
-"""The name of the tracking floor among the policies of a comparison (``fusion compare
---floor``): the oracle of :mod:`fusion.compare.floor`, replayed like a policy."""
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -185,12 +181,11 @@ def run_job(job: Job, on_cycle: CycleHook | None = None) -> RunResult:
 def _floor(job: Job) -> FloorPlayback:
     """The tracking floor of ``job.log`` as a policy (the sidecar's events added to the
     log's, so that a displacement is not fitted as odometry error)."""
-    records = list(read_records(job.log))
-    traj, _ = tracking_floor([*records, *(job.events or ())])
+    traj, _ = tracking_floor(read_cycles(job.log), events=job.events or (),
+                             tolerance_s=job.thresholds.tolerance_s)
     if len(traj) == 0:
-        raise InputError.single(job.log, 1, 1, "ground_truth",
-                                "the tracking floor needs ground_truth and odometry "
-                                "records; this log has no cycle with both")
+        raise UsageError(f"{job.log}: the tracking floor needs ground_truth records at the "
+                         "odometry's cycles; this log has none")
     return FloorPlayback(traj)
 
 
@@ -242,9 +237,9 @@ def plan(
 
     Each log's map is ``map_path`` when given, else its sidecar's ``map``. Estimates go to
     ``OUT/estimates/LOG/POLICY.jsonl``. Every policy is built once here with the first
-    log's map, so a bad policy fails before any run starts. The name :data:`FLOOR` among
-    ``policies`` is each log's tracking floor (:mod:`fusion.compare.floor`), not a policy
-    built from a name or a file.
+    log's map, so a bad policy fails before any run starts. The name
+    :data:`~fusion.compare.floor.FLOOR` among ``policies`` is each log's tracking floor
+    (:mod:`fusion.compare.floor`), not a policy built from a name or a file.
 
     Raises
     ------

@@ -11,10 +11,11 @@ import pytest
 from paths import F2000_MAP
 
 from fusion.commands import compare as compare_cmd
+from fusion.compare.floor import FLOOR
 from fusion.compare.run import compare
-from fusion.compare.runner import FLOOR, plan, run_job
+from fusion.compare.runner import plan, run_job
 from fusion.compare.sidecar import write_sidecar
-from fusion.errors import InputError, UsageError
+from fusion.errors import UsageError
 from fusion.logio import LogWriter, read_estimates
 from fusion.types import (
     EventRecord,
@@ -98,8 +99,8 @@ def test_the_floor_corrects_the_odometry_and_takes_the_truth_at_each_scan(
 def test_a_log_without_ground_truth_has_no_floor(tmp_path: Path) -> None:
     log = write_log(tmp_path / "blind.jsonl", truth=False)
     job = plan([log], ["odometry", FLOOR], tmp_path / "out")[1]
-    with pytest.raises(InputError, match=r"blind\.jsonl:1:1: ground_truth: the tracking floor "
-                       r"needs ground_truth and odometry records"):
+    with pytest.raises(UsageError, match=r"blind\.jsonl: the tracking floor needs "
+                       r"ground_truth records at the odometry's cycles; this log has none$"):
         run_job(job)
 
 
@@ -112,6 +113,10 @@ def test_cli_floor_row_and_its_refusal_without_truth(
     out, _ = capsys.readouterr()
     rows = {ln.split("|")[1].strip(): ln for ln in out.splitlines() if ln.startswith("| ")}
     assert rows["floor"].startswith("| floor | 0.000 |")
-    with pytest.raises(UsageError, match=r"^--floor needs the logs' ground truth: leave out "
-                       r"--without-truth$"):
+    refusal = (r"^the tracking floor \(--floor\) needs the logs' ground truth: leave out "
+               r"--without-truth$")
+    with pytest.raises(UsageError, match=refusal):
         cli([*base, "--out", str(tmp_path / "s"), "--without-truth"])
+    # named as a policy, the same
+    with pytest.raises(UsageError, match=refusal):
+        cli([*base[:-1], "--policy", "floor", "--out", str(tmp_path / "t"), "--without-truth"])
