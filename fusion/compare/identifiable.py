@@ -329,25 +329,6 @@ def _evidence(field_map: FieldMap, views: Sequence[View], p: IdentifyParams) -> 
         mask=mask, landmarks=field_map.lm_position)
 
 
-def _distances(sf: SegmentField, x: FloatArray, y: FloatArray) -> FloatArray:
-    """Distance of each point to its nearest map segment (the field's reach beyond)."""
-    j = np.floor((x - sf.origin[0]) / sf.res).astype(np.intp)
-    i = np.floor((y - sf.origin[1]) / sf.res).astype(np.intp)
-    h, w = sf.index.shape[:2]
-    inside = (i >= 0) & (i < h) & (j >= 0) & (j < w)
-    ii, jj = np.where(inside, i, 0), np.where(inside, j, 0)
-    best = np.full(x.shape, sf.reach)
-    for slot in (0, 1):
-        m = sf.index[ii, jj, slot]
-        ok = inside & (m >= 0)
-        mm = np.where(ok, m, 0)
-        vx, vy = x - sf.start[mm, 0], y - sf.start[mm, 1]
-        t = np.clip(vx * sf.direction[mm, 0] + vy * sf.direction[mm, 1], 0.0, sf.length[mm])
-        d = np.hypot(vx - t * sf.direction[mm, 0], vy - t * sf.direction[mm, 1])
-        best = np.where(ok, np.minimum(best, d), best)
-    return best
-
-
 def _score(poses: FloatArray, ev: _Evidence, p: IdentifyParams) -> FloatArray:
     """Score of each pose (P, 3) at the window's end: the frames' mean point terms plus the
     landmark observations' terms, shape (P,)."""
@@ -356,7 +337,7 @@ def _score(poses: FloatArray, ev: _Evidence, p: IdentifyParams) -> FloatArray:
     if len(pts):
         x, y = transform_points_by(poses, pts)
         sig = np.hypot(p.sigma_m, p.sigma_rel * np.hypot(pts[:, 0], pts[:, 1]))
-        term = np.log(np.exp(-0.5 * (_distances(ev.segments, x, y) / sig) ** 2) + p.outlier)
+        term = np.log(np.exp(-0.5 * (ev.segments.distances(x, y) / sig) ** 2) + p.outlier)
         total += (term / ev.per_frame[ev.frame_of]).sum(axis=1)
     for k, o in enumerate(ev.observations):
         if not ev.mask[k].any():

@@ -75,6 +75,29 @@ class SegmentField:
     normal: FloatArray
     length: FloatArray
 
+    def distances(self, x: FloatArray, y: FloatArray) -> FloatArray:
+        """Distance of each point ``(x, y)`` (``field`` frame, arrays of one shape) to the
+        nearer of its cell's two segments, at most ``reach`` (a point off the grid, or in a
+        cell without a segment, is ``reach`` away): the compiled kernels' lookup, in numpy
+        for many points at once (the score of many poses, :mod:`fusion.compare.identifiable`).
+        """
+        j = np.floor((x - self.origin[0]) / self.res).astype(np.intp)
+        i = np.floor((y - self.origin[1]) / self.res).astype(np.intp)
+        h, w = self.index.shape[:2]
+        inside = (i >= 0) & (i < h) & (j >= 0) & (j < w)
+        ii, jj = np.where(inside, i, 0), np.where(inside, j, 0)
+        best = np.full(np.shape(x), self.reach)
+        for slot in (0, 1):
+            m = self.index[ii, jj, slot]
+            ok = inside & (m >= 0)
+            mm = np.where(ok, m, 0)
+            vx, vy = x - self.start[mm, 0], y - self.start[mm, 1]
+            t = np.clip(vx * self.direction[mm, 0] + vy * self.direction[mm, 1], 0.0,
+                        self.length[mm])
+            d = np.hypot(vx - t * self.direction[mm, 0], vy - t * self.direction[mm, 1])
+            best = np.where(ok, np.minimum(best, d), best)
+        return best
+
     def arrays(self) -> tuple[NDArray[np.int32], FloatArray, float, FloatArray, FloatArray,
                               FloatArray, FloatArray]:
         """The field as the compiled kernels take it: ``(index, origin, res, start,

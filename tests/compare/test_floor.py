@@ -18,7 +18,6 @@ from fusion.compare.floor import (
     FloorFit,
     FloorParams,
     FloorPlayback,
-    _integrate,
     floor_stats,
     tracking_floor,
 )
@@ -32,7 +31,7 @@ from fusion.compare.metrics import (
     metrics_from_files,
 )
 from fusion.cycles import CycleBuilder
-from fusion.geometry import compose
+from fusion.geometry import compose, wrap_angle_array
 from fusion.logio import read_cycles
 from fusion.maps import load_map
 from fusion.policies import make_policy
@@ -251,12 +250,13 @@ def test_only_the_cycles_the_replay_keeps_are_floored() -> None:
                 min_size=1, max_size=60))
 def test_the_dead_reckoning_is_the_composition_of_the_increments(
         incs: list[tuple[float, float, float]]) -> None:
+    # no frame after the first and exact odometry: the floor is the first true pose with
+    # every increment composed onto it in turn, headings across +-pi included
     u = np.array(incs, dtype=np.float64)
-    fast = _integrate(u)
-    slow = chain(u, np.zeros(3))
-    assert np.allclose(fast[:, :2], slow[:, :2], atol=1e-9)
-    dth = (fast[:, 2] - slow[:, 2] + math.pi) % (2 * math.pi) - math.pi
-    assert np.all(np.abs(dth) < 1e-9)
+    traj, _ = tracking_floor(cycles_of(log(u, u, 0)))
+    want = chain(u, np.array([1.0, -2.0, 0.3]))
+    assert np.allclose(traj.pose[:, :2], want[:, :2], atol=1e-9)
+    assert np.all(np.abs(wrap_angle_array(traj.pose[:, 2] - want[:, 2])) < 1e-9)
 
 
 def test_a_log_without_ground_truth_or_odometry_has_no_floor() -> None:

@@ -87,6 +87,25 @@ def test_the_field_holds_the_nearest_segment_to_within_a_cell() -> None:
     assert not np.any(paired & ~found)
 
 
+def test_the_fields_distances_are_the_nearest_segments_up_to_the_reach() -> None:
+    """The numpy lookup (SegmentField.distances) on points of any shape: the distance to
+    the nearest segment where that is within the reach (less a cell), the reach where the
+    nearest is farther (beyond a cell's margin), never more."""
+    fm = room()
+    field = segment_field(fm.seg_start, fm.seg_end, reach=0.3, res=0.05)
+    rng = np.random.default_rng(4)
+    p = rng.uniform((-1.0, -1.0), (9.0, 6.0), size=(4000, 2))
+    best = point_segment_distance(p, fm.seg_start, fm.seg_end).min(axis=1)
+    got = field.distances(p[:, 0].reshape(40, 100), p[:, 1].reshape(40, 100)).ravel()
+    assert np.all(got <= 0.3)
+    near = best < 0.3 - field.res
+    far = best > 0.3 + 2 * field.res
+    assert near.sum() > 500
+    assert far.sum() > 500
+    np.testing.assert_allclose(got[near], best[near], atol=1e-12)
+    assert np.all(got[far] == 0.3)
+
+
 def test_a_large_map_gets_coarser_cells(monkeypatch: pytest.MonkeyPatch) -> None:
     fm = room()
     monkeypatch.setattr(pm, "MAX_CELLS", 10_000)
