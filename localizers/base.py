@@ -24,6 +24,7 @@ __all__ = [
     "UNOBSERVED_VAR",
     "BackendEntry",
     "Displaceable",
+    "HeadingReferenced",
     "Localizer",
     "LocalizerBackend",
     "LocalizerConfig",
@@ -104,6 +105,23 @@ class Displaceable(Protocol):
 
     def displaced(self) -> None:
         """Forget the references that compare this sensor's data with odometry's."""
+
+
+@runtime_checkable
+class HeadingReferenced(Protocol):
+    """A localizer that learns its own heading error from other localizers' fixes
+    (optional: the compass's offset and noise).
+
+    After the passive merges of a cycle in which another localizer's fix that measures the
+    heading was applied (a full fix, or a partial one along parallel lines), the engine
+    calls :meth:`heading_reference` with that heading (the one of smallest variance; the
+    fixes of localizers that learn so are not references): a heading this localizer's own
+    data took no part in, unlike the estimate's (a compass that learnt from the estimate
+    it corrects would learn any offset it drifts to)."""
+
+    def heading_reference(self, t: float, heading: float, var: float) -> None:
+        """``heading`` (``field`` frame, radians) and its variance (rad^2), at the
+        cycle's time ``t`` (seconds)."""
 
 
 @runtime_checkable

@@ -47,6 +47,7 @@ from fusion.types import (
     read_only,
 )
 from localizers.base import UNOBSERVED_VAR, LocalizerConfig, LocalizerInput, backend_entry
+from localizers.compass_calib import CompassCalibration, CompassLearnConfig
 
 __all__ = ["QUALITY", "UNOBSERVED_VAR", "CompassBackend", "CompassConfig", "CompassLocalizer"]
 
@@ -58,6 +59,9 @@ QUALITY: Mapping[str, type] = MappingProxyType(
         "turn_mismatch_deg": float,
         "field_strength": float,
         "count": int,
+        "offset_deg": float,
+        "offset_sigma_deg": float,
+        "sigma_deg": float,
     }
 )
 """Quality figures of a compass report (documented in docs/localizers.md)."""
@@ -69,9 +73,10 @@ class CompassConfig(LocalizerConfig):
     Attributes
     ----------
     offset_deg : float
-        Added to the compass heading to get the heading in the map frame, degrees.
+        Added to the compass heading to get the heading in the map frame, degrees (where
+        the learnt offset starts).
     sigma_deg : float
-        Standard deviation of a clean reading, degrees.
+        Standard deviation of a clean reading, degrees (where the learnt noise starts).
     gate_sigma : float
         ``k`` of the k-sigma tests (a) and (b).
     release_sigma : float
@@ -88,6 +93,9 @@ class CompassConfig(LocalizerConfig):
         Test (b) compares with the last clean reading at most this old, seconds.
     field_strength_range : [low, high] or None
         Band of plausible ``field_strength`` values (the compass's unit); None: no test.
+    learn : CompassLearnConfig
+        How the offset and the noise are learnt from the readings against other fixes
+        (:mod:`localizers.compass_calib`).
     """
 
     offset_deg: float = 0.0
@@ -99,6 +107,7 @@ class CompassConfig(LocalizerConfig):
     turn_gate_deg: float = Field(default=6.0, ge=0.0)
     turn_window_s: float = Field(default=5.0, gt=0.0)
     field_strength_range: tuple[float, float] | None = None
+    learn: CompassLearnConfig = CompassLearnConfig()
 
     @model_validator(mode="after")
     def _band_ordered(self) -> CompassConfig:
@@ -114,23 +123,32 @@ class CompassLocalizer:
     def __init__(self, name: str, config: CompassConfig) -> None:
         self.name = name
         self.config = config
+        self.calibration = CompassCalibration(config.learn, math.radians(config.offset_deg),
+                                              math.radians(config.sigma_deg))
         # constant across cycles (the config is frozen): built once, read-only, shared by
         # every report
-        sigma = math.radians(config.sigma_deg)
-        self._sigma = sigma
-        self._offset = math.radians(config.offset_deg)
         self._H = read_only(np.array([[0.0, 0.0, 1.0]]))
-        self._R = read_only(np.array([[sigma * sigma]]))
         self._angular = read_only(np.array([True]))
-        self._cov = read_only(np.diag([UNOBSERVED_VAR, UNOBSERVED_VAR, sigma * sigma]))
         self.reset()
 
     def reset(self) -> None:
-        """Forget the reference reading of the turn test."""
-        # (t, field heading at t, odometry heading at t), radians
+        """Forget the reference reading of the turn test and what was learnt."""
+        # (t, compass heading at t without the offset, odometry heading at t), radians
         self._ref: tuple[float, float, float] | None = None
         self._episode = False  # the previous reading was disturbed
         self._last_innov = 0.0  # previous reading's normalized disagreement (signed)
+        # (cycle time, the reading's heading then without the offset): the last reading
+        # the independent tests passed, waiting for the cycle's heading reference
+        self._pending: tuple[float, float] | None = None
+        self.calibration.reset()
+        self._noise(self.calibration.sigma)
+
+    def _noise(self, sigma: float) -> None:
+        """The report's arrays for a reading's standard deviation ``sigma`` (radians): made
+        again only when the learnt noise has moved, read-only and shared until then."""
+        self._sigma = sigma
+        self._R = read_only(np.array([[sigma * sigma]]))
+        self._cov = read_only(np.diag([UNOBSERVED_VAR, UNOBSERVED_VAR, sigma * sigma]))
 
     def displaced(self) -> None:
         """The robot may have been moved without odometry seeing it (a crash, a kick
@@ -143,6 +161,16 @@ class CompassLocalizer:
         self._ref = None
         self._episode = False
         self._last_innov = 0.0
+
+    def heading_reference(self, t: float, heading: float, var: float) -> None:
+        """Learn the offset and the noise from the cycle's reading against another
+        localizer's heading fix (:class:`localizers.base.HeadingReferenced`): a sample
+        when that fix knows the heading at least as well as the compass's noise."""
+        pending = self._pending
+        self._pending = None
+        cal = self.calibration
+        if pending is not None and pending[0] == t and var <= cal.sigma * cal.sigma:
+            cal.observe(angle_diff(heading, pending[1]), var)
 
     def update(self, inp: LocalizerInput) -> Report:
         """Report the heading of the cycle's last compass record.
@@ -170,12 +198,18 @@ class CompassLocalizer:
                           quality={"disturbed": False, "reason": "", "count": count})
         rec = last
         cfg = self.config
-        sigma = self._sigma
+        calib = self.calibration
+        total = calib.total()
+        if total != self._sigma:
+            self._noise(total)
+        sigma = self._sigma  # the noise and the offset's uncertainty
+        noise = calib.sigma
         motion = inp.motion_to_cycle(float(rec.t))  # base(rec.t)_T_base(t)
         mx, my, mtheta = motion.tolist()
         dtheta = (mtheta if math.isfinite(mx) and math.isfinite(my) and math.isfinite(mtheta)
                   else 0.0)
-        heading_rec = wrap_angle(rec.heading + self._offset)
+        offset = calib.offset
+        heading_rec = wrap_angle(rec.heading + offset)
         heading = wrap_angle(heading_rec + dtheta)
         odo_rec = wrap_angle(cycle.odometry.pose.theta - dtheta)  # odom heading at rec.t
         reasons: list[str] = []
@@ -192,11 +226,11 @@ class CompassLocalizer:
         mismatch_deg: float | None = None
         ref = self._ref
         if ref is not None and 0.0 <= rec.t - ref[0] <= cfg.turn_window_s:
-            d_compass = angle_diff(heading_rec, ref[1])
+            d_compass = angle_diff(rec.heading, ref[1])  # a turn: the offset cancels
             d_odo = angle_diff(odo_rec, ref[2])
             mismatch = angle_diff(d_compass, d_odo)
             mismatch_deg = math.degrees(abs(mismatch))
-            gate = cfg.turn_gate_deg + cfg.gate_sigma * math.sqrt(2.0) * cfg.sigma_deg
+            gate = cfg.turn_gate_deg + cfg.gate_sigma * math.sqrt(2.0) * math.degrees(noise)
             if mismatch_deg > gate:
                 reasons.append("turn_mismatch")
                 texts.append(
@@ -230,11 +264,14 @@ class CompassLocalizer:
                        f" (twice in a row beyond {cfg.pair_sigma:g} sigma)")
                 )
         self._last_innov = norm
+        # a flagged reading is not learnt from (an offset not learnt yet does not fail the
+        # disagreement test: its uncertainty is in the gate)
+        self._pending = None if reasons else (t, wrap_angle(rec.heading + dtheta))
 
         disturbed = bool(reasons)
         self._episode = disturbed
         if not disturbed:  # a clean reading is the reference of test (b)
-            self._ref = (float(rec.t), heading_rec, odo_rec)
+            self._ref = (float(rec.t), float(rec.heading), odo_rec)
         quality: dict[str, QualityValue] = {
             "disturbed": disturbed,
             "reason": "+".join(reasons),
@@ -242,6 +279,9 @@ class CompassLocalizer:
             "turn_mismatch_deg": mismatch_deg,
             "field_strength": strength,
             "count": count,
+            "offset_deg": math.degrees(offset),
+            "offset_sigma_deg": math.degrees(math.sqrt(max(sigma * sigma - noise * noise, 0.0))),
+            "sigma_deg": math.degrees(noise),
         }
         constraint = Constraint(H=self._H, z=np.array([heading]), R=self._R,
                                 angular=self._angular)

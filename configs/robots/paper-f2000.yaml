@@ -44,7 +44,7 @@ localizers:                     # merged in this order
   compass:
     kind: compass
     offset_deg: 0.0             # compass heading + offset = heading in the field frame
-    sigma_deg: 3.0
+    sigma_deg: 3.0              # both learnt from the readings from here (docs/localizers.md)
     gate_sigma: 2.75
     turn_gate_deg: 6.0
     turn_window_s: 5.0

@@ -9,6 +9,7 @@ the merge without touching the filter (the gates look at the correction first), 
 from __future__ import annotations
 
 import math
+from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -29,6 +30,7 @@ __all__ = [
     "GateInput",
     "commit",
     "gate_and_merge",
+    "heading_reference",
     "merge_by_spec",
     "merge_groups",
 ]
@@ -149,3 +151,26 @@ def gate_and_merge(ekf: PoseEKF, pending: dict[str, tuple[FloatArray, int]], g: 
     commit(ekf, c, spec, trial)
     info.applied.append(name)
     return "applied"
+
+
+def heading_reference(reports: Mapping[str, Report], applied: Sequence[str],
+                      learners: Collection[str]) -> tuple[str, float, float] | None:
+    """The heading measured by one of the cycle's applied reports, as ``(name, heading
+    rad, variance rad^2)``: the constraint row that observes the heading alone (``[0, 0,
+    1]``; a full fix's, or a partial one's along parallel lines), of smallest variance,
+    among the reports of localizers not in ``learners`` (those that learn from it:
+    :class:`~localizers.base.HeadingReferenced`); None without one."""
+    best: tuple[str, float, float] | None = None
+    for name in applied:
+        rep = reports.get(name)
+        if name in learners or rep is None or rep.constraint is None:
+            continue
+        c = rep.constraint
+        for i in range(c.H.shape[0]):
+            if c.angular[i] and c.H[i, 0] == 0.0 and c.H[i, 1] == 0.0 and c.H[i, 2] == 1.0:
+                var = float(c.R[i, i])
+                heading = float(c.z[i])
+                if math.isfinite(var) and math.isfinite(heading) and (
+                        best is None or var < best[2]):
+                    best = (name, heading, var)
+    return best

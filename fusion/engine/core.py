@@ -23,7 +23,13 @@ from fusion.engine.active import (
     track_hypotheses,
     window_cycle,
 )
-from fusion.engine.apply import DEFAULT_GATE, DEFAULT_SPEC, GateInput, gate_and_merge
+from fusion.engine.apply import (
+    DEFAULT_GATE,
+    DEFAULT_SPEC,
+    GateInput,
+    gate_and_merge,
+    heading_reference,
+)
 from fusion.engine.contradictions import (
     contradicts,
     describe,
@@ -72,7 +78,14 @@ from fusion.types import (
 )
 from fusion.warmup import VARIANTS as WARMUP_VARIANTS
 from fusion.warmup import warmup_cycles
-from localizers.base import Displaceable, Localizer, LocalizerInput, MatchMode, MotionSource
+from localizers.base import (
+    Displaceable,
+    HeadingReferenced,
+    Localizer,
+    LocalizerInput,
+    MatchMode,
+    MotionSource,
+)
 from rules.decision import Decision
 from rules.schema import Value, namespace_from_reports
 
@@ -124,6 +137,9 @@ class Engine:
         self._odometry: MotionSource | None = odo[0] if odo else None
         self._absolute = [n for n, loc in self.localizers.items()
                           if not isinstance(loc, MotionSource)]
+        self._referenced: list[tuple[str, HeadingReferenced]] = [
+            (n, loc) for n, loc in self.localizers.items() if isinstance(loc, HeadingReferenced)]
+        self._learners = frozenset(n for n, _ in self._referenced)
         self.ekf = PoseEKF(self.options.alpha)
         o = self.options
         self._noise = NoiseScale(o.noise, o.alpha) if o.noise.enabled else None
@@ -789,6 +805,11 @@ class Engine:
                     info, name, t, "gross", rep,
                     f"squared Mahalanobis distance {m2:.1f} over 16.27 (99.9 %)")
                 self._gross_run(name, t, c_gross)
+        if accepted_absolute and self._referenced:
+            ref = heading_reference(reports, info.applied, self._learners)
+            if ref is not None:
+                for _, loc in self._referenced:
+                    loc.heading_reference(t, ref[1], ref[2])
         if accepted_absolute:
             if self._noise is not None:
                 self._noise.restart()

@@ -22,6 +22,11 @@ from fusion.types import (
 )
 from localizers.base import LocalizerInput, MatchMode
 from localizers.compass import CompassConfig, CompassLocalizer
+from localizers.compass_calib import CompassLearnConfig
+
+FIXED = CompassLearnConfig(offset=False, sigma=False)
+"""The robot file's offset and noise as they are: the tests of the disturbance tests' gates
+(learning is tests/compass/test_compass_calib.py's)."""
 
 
 def step(
@@ -52,7 +57,7 @@ def test_non_finite_heading() -> None:
 
 
 def test_offset_and_partial_heading_constraint() -> None:
-    loc = CompassLocalizer("compass", CompassConfig(offset_deg=10.0, sigma_deg=2.0))
+    loc = CompassLocalizer("compass", CompassConfig(offset_deg=10.0, sigma_deg=2.0, learn=FIXED))
     r = step(loc, 0.0, 0.3, prior_theta=0.3 + math.radians(10.0))
     assert r.status is ReportStatus.PARTIAL
     assert r.reason == "heading only"
@@ -88,7 +93,7 @@ def test_record_brought_to_the_cycle_with_odometry() -> None:
 
 
 def test_disagreement_with_prediction() -> None:
-    loc = CompassLocalizer("compass", CompassConfig(sigma_deg=3.0, gate_sigma=3.0))
+    loc = CompassLocalizer("compass", CompassConfig(sigma_deg=3.0, gate_sigma=3.0, learn=FIXED))
     # prior sigma 2 deg: gate = 3 * sqrt(2^2 + 3^2) = 10.8 deg
     r = step(loc, 0.0, math.radians(20.0), prior_var=math.radians(2.0) ** 2)
     assert r.status is ReportStatus.PARTIAL
@@ -184,7 +189,7 @@ def test_config_band_must_be_ordered() -> None:
 
 
 def test_twice_in_a_row_beyond_pair_sigma() -> None:
-    loc = CompassLocalizer("compass", CompassConfig())  # gate 2.75, pair 2.25 sigma
+    loc = CompassLocalizer("compass", CompassConfig(learn=FIXED))  # gate 2.75, pair 2.25
     var = math.radians(1.0) ** 2  # scale sqrt(1 + 9) = 3.16 deg: gate 8.7, pair 7.1 deg
     assert step(loc, 0.0, math.radians(8.0), prior_var=var).quality["disturbed"] is False
     r = step(loc, 0.1, math.radians(8.0), prior_var=var)
@@ -199,7 +204,7 @@ def test_twice_in_a_row_beyond_pair_sigma() -> None:
 
 
 def test_tail_of_a_disturbance_is_flagged() -> None:
-    loc = CompassLocalizer("compass", CompassConfig())  # release 1.5 sigma = 4.7 deg here
+    loc = CompassLocalizer("compass", CompassConfig(learn=FIXED))  # release 1.5 sigma: 4.7 deg
     var = math.radians(1.0) ** 2
     assert step(loc, 0.0, math.radians(20.0), prior_var=var).quality["disturbed"] is True
     assert step(loc, 0.1, math.radians(-6.0), prior_var=var).quality["disturbed"] is True
@@ -226,7 +231,7 @@ def test_after_a_displacement_the_crash_turn_is_not_held_against_the_compass() -
 
 def test_constant_arrays_are_built_once_read_only_and_equal_to_fresh_ones() -> None:
     # the reference: what every report built afresh before they were cached
-    cfg = CompassConfig(sigma_deg=2.5)
+    cfg = CompassConfig(sigma_deg=2.5, learn=FIXED)
     loc = CompassLocalizer("compass", cfg)
     r1 = step(loc, 0.0, 0.3)
     r2 = step(loc, 0.1, 0.31)

@@ -92,6 +92,7 @@ def test_quality_names() -> None:
     assert quality_figures("compass") == {
         "disturbed": bool, "reason": str, "disagreement_deg": float,
         "turn_mismatch_deg": float, "field_strength": float, "count": int,
+        "offset_deg": float, "offset_sigma_deg": float, "sigma_deg": float,
     }
     assert {"dist_since_fix_m", "time_since_fix_s", "jump", "speed_mps"} <= set(
         quality_figures("odometry") or {})

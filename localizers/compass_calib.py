@@ -1,0 +1,196 @@
+"""Online estimate of the compass's offset and noise from its readings against other fixes.
+
+A compass reads the heading plus an offset that the robot file may not know (magnetic
+declination, the sensor's mounting, the iron of the robot and the building) and with a
+noise that depends on the sensor and the place. Each reading that no disturbance test
+flags, in a cycle in which the engine applied another localizer's fix that measures the
+heading at least as well as the compass's noise (a full fix, or a partial one along
+parallel lines: the engine's heading reference,
+:class:`localizers.base.HeadingReferenced`), gives one sample of the offset,
+``r = reference heading - reading``, of variance the compass's ``sigma^2`` plus the
+reference's. Not the estimate's heading: the compass corrects it, and an offset learnt
+from it could drift anywhere along with it.
+
+The last ``memory`` samples are kept. Those within ``TRIM_SIGMA`` of their median, in
+units of their median absolute deviation (as a normal's standard deviation), are the
+clean ones. From ``min_readings`` samples on, ``sigma^2`` is the square of the clean
+samples' own median absolute deviation (as a normal's standard deviation, ``s``) less the
+reference's mean variance. The offset is their median weighed against the robot file's
+``offset_deg``, whose own standard deviation is ``offset_sigma_deg``: with ``m`` clean
+samples, the offset's information is ``1 / offset_sigma_deg^2 + m / (pi / 2 s^2)`` (a
+median's), and the offset's standard deviation, the inverse's square root, is added to
+the noise of every reading the compass reports (a compass whose offset is not known yet
+is a vaguer one).
+
+Medians, and trimmed, because what is not noise comes in episodes larger than it:
+another robot's motors throwing the compass off for seconds, a track that has gone
+wrong. While they take less than half of the memory, the far ones are left out and the
+near ones (the tails of a pass) move the medians little; an episode leaves the memory
+with its samples. Once ``min_readings`` samples are in, the figures are solved again every
+``SOLVE_EVERY`` samples (they move slowly). The offset stays within ``max_offset_deg`` of
+the robot file's ``offset_deg``, and ``sigma`` within ``[sigma_min_deg, sigma_max_deg]``:
+both are bounded by the robot file.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from fusion.geometry import angle_diff, wrap_angle
+from fusion.types import FloatArray
+
+__all__ = ["MAD_TO_SIGMA", "SOLVE_EVERY", "TRIM_SIGMA", "CompassCalibration",
+           "CompassLearnConfig", "CompassLearnState"]
+
+MAD_TO_SIGMA = 1.4826
+"""A normal's standard deviation per median absolute deviation."""
+
+TRIM_SIGMA = 3.5
+"""Samples farther from the median than this many robust standard deviations are not
+clean: left out of both figures."""
+
+SOLVE_EVERY = 10
+"""Past ``min_readings``, the figures are solved again every this many samples (a second
+of a 10 Hz compass)."""
+
+
+class CompassLearnConfig(BaseModel):
+    """How the compass's offset and noise are learnt (the ``learn:`` key of a compass).
+
+    ``offset``: learn the offset (else ``offset_deg`` as it is, taken as exact);
+    ``sigma``: learn the noise (else ``sigma_deg`` as it is); ``offset_sigma_deg``: the
+    standard deviation of the robot file's ``offset_deg``; ``max_offset_deg``: the learnt
+    offset stays this close to ``offset_deg``; ``sigma_min_deg``, ``sigma_max_deg``: bounds
+    of the learnt noise; ``memory``: samples kept; ``min_readings``: samples before the
+    noise is learnt."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
+
+    offset: bool = True
+    sigma: bool = True
+    offset_sigma_deg: float = Field(default=10.0, gt=0.0, le=180.0)
+    max_offset_deg: float = Field(default=30.0, ge=0.0, le=180.0)
+    sigma_min_deg: float = Field(default=0.5, gt=0.0, le=45.0)
+    sigma_max_deg: float = Field(default=15.0, gt=0.0, le=90.0)
+    memory: int = Field(default=200, ge=1, le=100_000)
+    min_readings: int = Field(default=30, ge=1, le=100_000)
+
+    @model_validator(mode="after")
+    def _band_ordered(self) -> CompassLearnConfig:
+        if not self.sigma_min_deg <= self.sigma_max_deg:
+            raise ValueError("sigma_min_deg must not exceed sigma_max_deg")
+        return self
+
+
+class CompassLearnState(NamedTuple):
+    """What has been learnt (for the report's quality figures).
+
+    Attributes
+    ----------
+    offset_deg : float
+        The offset in use: compass heading + offset = heading in the map frame, degrees.
+    offset_sigma_deg : float
+        Its standard deviation, degrees (0 when the offset is not learnt).
+    sigma_deg : float
+        The noise of a clean reading in use, degrees.
+    samples : int
+        Readings learnt from (the clean ones and the others).
+    """
+
+    offset_deg: float
+    offset_sigma_deg: float
+    sigma_deg: float
+    samples: int
+
+
+@dataclass
+class CompassCalibration:
+    """The running estimate (mutable: one per compass localizer, cleared by :meth:`reset`).
+
+    ``offset``, ``offset_sigma`` and ``sigma`` are radians; ``prior_offset`` and
+    ``prior_sigma`` the robot file's ``offset_deg`` and ``sigma_deg`` in radians, where
+    the estimate starts. A reading's standard deviation in use is :meth:`total`."""
+
+    config: CompassLearnConfig
+    prior_offset: float
+    prior_sigma: float
+    offset: float = field(init=False)
+    offset_sigma: float = field(init=False)
+    sigma: float = field(init=False)
+    samples: int = field(init=False, default=0)
+    # the last samples less the prior offset, and the reference's variance with each (a ring)
+    _r: FloatArray = field(init=False, repr=False)
+    _v: FloatArray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        self._r = np.zeros(self.config.memory)
+        self._v = np.zeros(self.config.memory)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget everything learnt: back to the robot file's values."""
+        c = self.config
+        self.offset = self.prior_offset
+        self.offset_sigma = math.radians(c.offset_sigma_deg) if c.offset else 0.0
+        self.sigma = min(max(self.prior_sigma, math.radians(c.sigma_min_deg)),
+                         math.radians(c.sigma_max_deg)) if c.sigma else self.prior_sigma
+        self.samples = 0
+
+    def total(self) -> float:
+        """A reading's standard deviation in use, radians: the noise and the offset's."""
+        return math.hypot(self.sigma, self.offset_sigma)
+
+    def state(self) -> CompassLearnState:
+        """The estimate as it stands, in degrees."""
+        return CompassLearnState(math.degrees(self.offset), math.degrees(self.offset_sigma),
+                                 math.degrees(self.sigma), self.samples)
+
+    def observe(self, sample: float, var_ref: float) -> bool:
+        """Learn from one reading: ``sample`` the offset it says (the reference's heading
+        less the reading's heading without any offset, radians) and ``var_ref`` the
+        reference's heading variance (rad^2). Returns whether it was used."""
+        c = self.config
+        if not (c.offset or c.sigma) or not (math.isfinite(sample) and math.isfinite(var_ref)):
+            return False
+        slot = self.samples % c.memory
+        self._r[slot] = angle_diff(sample, self.prior_offset)
+        self._v[slot] = var_ref
+        self.samples = n = self.samples + 1
+        if n >= c.min_readings and n % SOLVE_EVERY:
+            return True
+        # sorted once: the clean samples are then a slice, their median its middle
+        m = min(n, c.memory)
+        order = np.argsort(self._r[:m], kind="stable")
+        srt = self._r[:m][order]
+        med = _middle(srt)
+        cut = TRIM_SIGMA * MAD_TO_SIGMA * _middle(np.sort(np.abs(srt - med)))
+        # the band holds the middle samples even when the spread is zero
+        lo = int(np.searchsorted(srt, med - cut - 1e-12, side="left"))
+        hi = int(np.searchsorted(srt, med + cut + 1e-12, side="right"))
+        r = srt[lo:hi]
+        mid = _middle(r)
+        var_ref_mean = float(np.mean(self._v[:m][order[lo:hi]]))
+        if c.sigma and n >= c.min_readings:
+            spread = MAD_TO_SIGMA * _middle(np.sort(np.abs(r - mid)))
+            var = spread * spread - var_ref_mean
+            self.sigma = min(max(math.sqrt(max(var, 0.0)), math.radians(c.sigma_min_deg)),
+                             math.radians(c.sigma_max_deg))
+        if c.offset:
+            info0 = math.radians(c.offset_sigma_deg) ** -2
+            info = info0 + len(r) / (0.5 * math.pi * (self.sigma**2 + var_ref_mean))
+            bound = math.radians(c.max_offset_deg)
+            off = (info - info0) * mid / info
+            self.offset = wrap_angle(self.prior_offset + min(max(off, -bound), bound))
+            self.offset_sigma = 1.0 / math.sqrt(info)
+        return True
+
+
+def _middle(sorted_values: FloatArray) -> float:
+    """The median of values sorted ascending (not empty)."""
+    k = len(sorted_values)
+    return 0.5 * (float(sorted_values[(k - 1) // 2]) + float(sorted_values[k // 2]))

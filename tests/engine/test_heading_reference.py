@@ -1,0 +1,62 @@
+"""The heading the engine hands a localizer that learns its heading error: measured by
+another localizer's applied fix, never by the learner's own."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from fusion.engine.apply import heading_reference
+from fusion.types import Constraint, Pose, Report, ReportStatus
+
+
+def fix(name: str, heading: float, var: float, *, partial: bool = False) -> Report:
+    """A full fix (``H = I``), or a partial one along a line of normal (0.6, 0.8)."""
+    if partial:
+        c = Constraint(np.array([[0.6, 0.8, 0.0], [0.0, 0.0, 1.0]]), np.array([1.0, heading]),
+                       np.diag([1e-4, var]), np.array([False, True]))
+    else:
+        c = Constraint(np.eye(3), np.array([1.0, 2.0, heading]), np.diag([1e-4, 1e-4, var]),
+                       np.array([False, False, True]))
+    status = ReportStatus.PARTIAL if partial else ReportStatus.POSE
+    return Report(name, 0.0, status, pose=Pose(1.0, 2.0, heading), cov=np.diag([1e-4] * 3),
+                  constraint=c)
+
+
+def compass(heading: float, var: float) -> Report:
+    c = Constraint(np.array([[0.0, 0.0, 1.0]]), np.array([heading]), np.array([[var]]),
+                   np.array([True]))
+    return Report("compass", 0.0, ReportStatus.PARTIAL, pose=Pose(0.0, 0.0, heading),
+                  constraint=c)
+
+
+def test_the_applied_fix_of_smallest_heading_variance() -> None:
+    reports = {"hough": fix("hough", 0.3, 1e-5), "landmarks": fix("landmarks", 0.2, 4e-4),
+               "compass": compass(0.1, 1e-6)}
+    applied = ["hough", "landmarks", "compass"]
+    # the compass learns from the others: never its own reference, however precise
+    assert heading_reference(reports, applied, {"compass"}) == ("hough", 0.3, 1e-5)
+    assert heading_reference(reports, ["landmarks", "compass"], {"compass"}) == (
+        "landmarks", 0.2, 4e-4)
+    # without learners, a heading-only report measures the heading as well
+    assert heading_reference(reports, applied, set()) == ("compass", 0.1, 1e-6)
+
+
+def test_a_partial_fix_along_parallel_lines_measures_the_heading() -> None:
+    reports = {"hough": fix("hough", -1.2, 2e-5, partial=True)}
+    assert heading_reference(reports, ["hough"], {"compass"}) == ("hough", -1.2, 2e-5)
+
+
+def test_nothing_without_an_applied_heading() -> None:
+    line = Constraint(np.array([[0.6, 0.8, 0.0]]), np.array([1.0]), np.array([[1e-4]]),
+                      np.array([False]))
+    reports = {"hough": fix("hough", 0.3, 1e-5),
+               "wall": Report("wall", 0.0, ReportStatus.PARTIAL, constraint=line),
+               "none": Report("none", 0.0, ReportStatus.NONE),
+               "vague": fix("vague", 0.3, math.inf)}
+    assert heading_reference(reports, [], {"compass"}) is None  # hough not applied
+    assert heading_reference(reports, ["wall", "none", "vague", "gone"], {"compass"}) is None
+    assert heading_reference(reports, ["wall", "hough"], {"compass"}) == pytest.approx(
+        ("hough", 0.3, 1e-5))
