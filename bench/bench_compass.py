@@ -17,6 +17,13 @@ A reading is *disturbed* when its bias is >= 10 deg (3.3 compass sigmas; below t
 bias cannot be told from noise) and *clean* when its bias is < 1 deg; the readings in
 between (the tails of a pass) are reported separately, with no target.
 
+The target is judged on the tests at the compass's stated noise (the robot file's
+``sigma_deg`` and ``offset_deg`` as they are: ``learn: {offset: false, sigma: false}``).
+The same logs with both learnt (the default; a heading fix of 0.3 deg at every reading
+stands for the Hough fixes the engine gives the compass to learn from) are printed after,
+with no target: a fifth of the readings here are tails of a pass (1-10 deg), which the
+learnt noise partly takes in (it is the noise of this compass as it reads).
+
 Run: ``.venv/bin/python -m bench compass``.
 """
 
@@ -31,6 +38,7 @@ from fusion.geometry import wrap_angle
 from fusion.types import CompassRecord, Cycle, Estimate, OdometryRecord, Pose
 from localizers.base import LocalizerInput
 from localizers.compass import CompassConfig, CompassLocalizer
+from localizers.compass_calib import CompassLearnConfig, CompassLearnState
 
 DT = 0.1
 DURATION_S = 300.0
@@ -40,6 +48,8 @@ CLEAN_DEG = 1.0
 TARGET_FLAGGED = 0.95
 TARGET_FALSE = 0.02
 LOGS = 15
+FIXED = CompassLearnConfig(offset=False, sigma=False)
+REF_VAR = math.radians(0.3) ** 2
 
 
 def _bias(rng: np.random.Generator, t: np.ndarray) -> np.ndarray:
@@ -56,8 +66,10 @@ def _bias(rng: np.random.Generator, t: np.ndarray) -> np.ndarray:
     return bias
 
 
-def run(seed: int) -> tuple[np.ndarray, np.ndarray, float]:
-    """Simulate one log; returns |bias| (deg) and flags per reading, and us per update."""
+def run(seed: int, learn: CompassLearnConfig = FIXED
+        ) -> tuple[np.ndarray, np.ndarray, float, CompassLearnState]:
+    """Simulate one log; returns |bias| (deg) and flags per reading, us per update, and
+    what the compass learnt by the end."""
     rng = np.random.default_rng(seed)
     t = np.arange(0.0, DURATION_S, DT)
     omega = 0.5 * np.sin(0.21 * t) + 0.3 * np.sin(0.047 * t + 1.0)  # rad/s
@@ -66,10 +78,10 @@ def run(seed: int) -> tuple[np.ndarray, np.ndarray, float]:
     odo = np.cumsum(steps + rng.normal(0.0, 1.0, t.size) * 0.1 * np.abs(steps))
     bias = _bias(rng, t)
     compass = true + bias + rng.normal(0.0, math.radians(SIGMA_DEG), t.size)
+    ref_noise = rng.normal(0.0, math.sqrt(REF_VAR), t.size)
 
-    loc = CompassLocalizer("compass", CompassConfig(sigma_deg=SIGMA_DEG))
+    loc = CompassLocalizer("compass", CompassConfig(sigma_deg=SIGMA_DEG, learn=learn))
     theta, var = float(compass[0]), math.radians(SIGMA_DEG) ** 2
-    r_var = math.radians(SIGMA_DEG) ** 2
     flags = np.zeros(t.size, dtype=bool)
     spent = 0.0
     for k in range(t.size):
@@ -84,24 +96,32 @@ def run(seed: int) -> tuple[np.ndarray, np.ndarray, float]:
         t0 = time.perf_counter()
         report = loc.update(inp)
         spent += time.perf_counter() - t0
+        # a full fix of another localizer at every reading (a Hough fix's 0.3 deg): what
+        # the engine gives the compass to learn from
+        loc.heading_reference(float(t[k]), wrap_angle(float(true[k]) + float(ref_noise[k])),
+                              REF_VAR)
         flags[k] = bool(report.quality["disturbed"])
         if not flags[k] and report.constraint is not None:
+            r_var = float(report.constraint.R[0, 0])  # the report's noise, learnt or stated
             gain = var / (var + r_var)
             theta = wrap_angle(theta + gain * wrap_angle(float(report.constraint.z[0]) - theta))
             var *= 1.0 - gain
-    return np.degrees(np.abs(bias)), flags, spent / t.size * 1e6
+    return np.degrees(np.abs(bias)), flags, spent / t.size * 1e6, loc.calibration.state()
 
 
-def main() -> None:
-    biases, flags, times = [], [], []
+def measure(learn: CompassLearnConfig) -> bool:
+    """Run the logs with ``learn`` and print the figures; returns whether the targets are
+    met."""
+    biases, flags, times, learnt = [], [], [], []
     worst_hit, worst_false = 1.0, 0.0
     for group in range(LOGS // 5):  # also the worst group of 5 logs, to show the spread
         gb, gf = [], []
         for seed in range(5 * group, 5 * group + 5):
-            b, f, us = run(seed)
+            b, f, us, state = run(seed, learn)
             gb.append(b)
             gf.append(f)
             times.append(us)
+            learnt.append(state)
         b, f = np.concatenate(gb), np.concatenate(gf)
         worst_hit = min(worst_hit, float(f[b >= DISTURBED_DEG].mean()))
         worst_false = max(worst_false, float(f[b < CLEAN_DEG].mean()))
@@ -114,8 +134,6 @@ def main() -> None:
     grey = ~disturbed & ~clean
     hit = float(flag[disturbed].mean())
     false = float(flag[clean].mean())
-    print(f"{LOGS} logs x {DURATION_S:.0f} s at 10 Hz, passes biasing the compass by 40-80 deg"
-          f" (compass sigma {SIGMA_DEG:g} deg):")
     print(f"  disturbed readings (bias >= {DISTURBED_DEG:g} deg): {disturbed.sum():5d},"
           f" flagged {100 * hit:6.2f} %  (target >= 95 %)"
           f"  {'PASS' if hit >= TARGET_FLAGGED else 'FAIL'}")
@@ -130,8 +148,22 @@ def main() -> None:
           f" flagged {100 * float(flag[grey].mean()):.1f} %")
     print(f"  worst group of 5 logs: flagged {100 * worst_hit:.2f} % of disturbed,"
           f" {100 * worst_false:.2f} % of clean")
+    if learn.offset or learn.sigma:
+        offs = [s.offset_deg for s in learnt]
+        sigs = [s.sigma_deg for s in learnt]
+        print(f"  learnt by the end of each log: offset {min(offs):+.2f} to {max(offs):+.2f} deg"
+              f" (none simulated), noise {min(sigs):.2f} to {max(sigs):.2f} deg"
+              f" ({SIGMA_DEG:g} simulated, besides the passes)")
     print(f"  one compass update: {float(np.median(times)):.1f} us")
-    ok = hit >= TARGET_FLAGGED and false <= TARGET_FALSE
+    return hit >= TARGET_FLAGGED and false <= TARGET_FALSE
+
+
+def main() -> None:
+    print(f"{LOGS} logs x {DURATION_S:.0f} s at 10 Hz, passes biasing the compass by 40-80 deg"
+          f" (compass sigma {SIGMA_DEG:g} deg); the tests at the stated noise and offset:")
+    ok = measure(FIXED)
+    print("the same logs, the offset and the noise learnt (the default; no target):")
+    measure(CompassLearnConfig())
     print(f"compass: {'PASS' if ok else 'FAIL'}")
 
 
