@@ -1,10 +1,13 @@
 """The compass localizer: absolute heading, and the signs that the compass is disturbed.
 
-A compass record gives the robot's heading; the localizer adds the configured offset
-(``heading_field = heading + offset_deg``), brings it to the cycle's time with the
-odometry rotation since the record, and reports a ``PARTIAL`` heading constraint
-``H = [[0, 0, 1]]`` with variance ``sigma_deg**2``. The paper's failure (another robot
-passing by throws the compass off) is detected three ways:
+A compass record gives the robot's heading; the localizer adds the offset
+(``heading_field = heading + offset``), brings it to the cycle's time with the odometry
+rotation since the record, and reports a ``PARTIAL`` heading constraint ``H = [[0, 0,
+1]]`` with variance ``sigma**2``. The offset and the noise are learnt from the readings
+against other localizers' heading fixes (:mod:`localizers.compass_calib`, starting at
+``offset_deg`` and ``sigma_deg``); ``sigma**2`` is the noise's variance plus the learnt
+offset's. The paper's failure (another robot passing by throws the compass off) is
+detected three ways:
 
 (a) *disagreement*: the heading differs from the prior's by more than
     ``gate_sigma * sqrt(var_prior_theta + sigma**2)`` (skipped when the prior's heading
@@ -13,7 +16,8 @@ passing by throws the compass off) is detected three ways:
     the tail of a disturbance is flagged too;
 (b) *turn mismatch*: the compass turned by a different amount than odometry did since
     the last clean reading (the compass turning while odometry does not, or the reverse),
-    beyond ``turn_gate_deg`` plus ``gate_sigma * sqrt(2) * sigma``; the reference reading
+    beyond ``turn_gate_deg`` plus ``gate_sigma * sqrt(2)`` times the noise (an offset
+    cancels in a turn); the reference reading
     expires after ``turn_window_s``;
 (c) *field strength*: the record's ``field_strength`` is outside
     ``field_strength_range``, when both are given.
@@ -141,7 +145,7 @@ class CompassLocalizer:
         # the independent tests passed, waiting for the cycle's heading reference
         self._pending: tuple[float, float] | None = None
         self.calibration.reset()
-        self._noise(self.calibration.sigma)
+        self._noise(self.calibration.total())
 
     def _noise(self, sigma: float) -> None:
         """The report's arrays for a reading's standard deviation ``sigma`` (radians): made
@@ -169,7 +173,9 @@ class CompassLocalizer:
         pending = self._pending
         self._pending = None
         cal = self.calibration
-        if pending is not None and pending[0] == t and var <= cal.sigma * cal.sigma:
+        # against the robot file's noise, not the learnt one: a noise learnt below a
+        # reference's would refuse every later one
+        if pending is not None and pending[0] == t and 0.0 < var <= cal.prior_sigma**2:
             cal.observe(angle_diff(heading, pending[1]), var)
 
     def update(self, inp: LocalizerInput) -> Report:
@@ -184,6 +190,7 @@ class CompassLocalizer:
         """
         cycle = inp.cycle
         t = float(cycle.t)
+        self._pending = None
         # one pass: how many compass records, and the last one with a finite heading
         count = 0
         last: CompassRecord | None = None
@@ -264,9 +271,11 @@ class CompassLocalizer:
                        f" (twice in a row beyond {cfg.pair_sigma:g} sigma)")
                 )
         self._last_innov = norm
-        # a flagged reading is not learnt from (an offset not learnt yet does not fail the
-        # disagreement test: its uncertainty is in the gate)
-        self._pending = None if reasons else (t, wrap_angle(rec.heading + dtheta))
+        # the disagreement test (with the estimate) is no ground to leave a reading out of
+        # the learning: once an offset is learnt, one that moved would fail it for good;
+        # the learning's own trimming leaves out what is far from the other samples
+        independent = len(reasons) == ("disagreement" in reasons)
+        self._pending = (t, wrap_angle(rec.heading + dtheta)) if independent else None
 
         disturbed = bool(reasons)
         self._episode = disturbed
@@ -280,7 +289,7 @@ class CompassLocalizer:
             "field_strength": strength,
             "count": count,
             "offset_deg": math.degrees(offset),
-            "offset_sigma_deg": math.degrees(math.sqrt(max(sigma * sigma - noise * noise, 0.0))),
+            "offset_sigma_deg": math.degrees(calib.offset_sigma),
             "sigma_deg": math.degrees(noise),
         }
         constraint = Constraint(H=self._H, z=np.array([heading]), R=self._R,

@@ -14,22 +14,26 @@ from it could drift anywhere along with it.
 The last ``memory`` samples are kept. Those within ``TRIM_SIGMA`` of their median, in
 units of their median absolute deviation (as a normal's standard deviation), are the
 clean ones. From ``min_readings`` samples on, ``sigma^2`` is the square of the clean
-samples' own median absolute deviation (as a normal's standard deviation, ``s``) less the
+samples' own median absolute deviation (as a normal's standard deviation) less the
 reference's mean variance. The offset is their median weighed against the robot file's
-``offset_deg``, whose own standard deviation is ``offset_sigma_deg``: with ``m`` clean
-samples, the offset's information is ``1 / offset_sigma_deg^2 + m / (pi / 2 s^2)`` (a
-median's), and the offset's standard deviation, the inverse's square root, is added to
-the noise of every reading the compass reports (a compass whose offset is not known yet
-is a vaguer one).
+``offset_deg``, whose own standard deviation is ``offset_sigma_deg``: with ``k`` clean
+samples worth ``k_eff = k (1 - rho) / (1 + rho)`` independent ones (``rho`` their lag-one
+autocorrelation: consecutive samples share slow errors), the offset's information is
+``1 / offset_sigma_deg^2 + k_eff / (pi / 2 (sigma^2 + var_ref))`` (a median's), and the
+offset's standard deviation, the inverse's square root, is added in quadrature to the
+noise of every reading the compass reports (a compass whose offset is not known yet is a
+vaguer one; one that has no reference stays as vague as its robot file says).
 
 Medians, and trimmed, because what is not noise comes in episodes larger than it:
 another robot's motors throwing the compass off for seconds, a track that has gone
 wrong. While they take less than half of the memory, the far ones are left out and the
 near ones (the tails of a pass) move the medians little; an episode leaves the memory
-with its samples. Once ``min_readings`` samples are in, the figures are solved again every
-``SOLVE_EVERY`` samples (they move slowly). The offset stays within ``max_offset_deg`` of
-the robot file's ``offset_deg``, and ``sigma`` within ``[sigma_min_deg, sigma_max_deg]``:
-both are bounded by the robot file.
+with its samples, and an offset that moved (a knocked mounting) is learnt again once the
+new one holds half of it. The figures are solved at every sample up to ``min_readings``,
+then every ``SOLVE_EVERY`` samples (they move slowly). The offset stays within
+``max_offset_deg`` of the robot file's ``offset_deg`` (held there, its standard deviation
+is at least what the bound cuts off), and ``sigma`` within ``[sigma_min_deg,
+sigma_max_deg]``: both are bounded by the robot file.
 """
 
 from __future__ import annotations
@@ -42,7 +46,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from fusion.geometry import angle_diff, wrap_angle
-from fusion.types import FloatArray
+from fusion.types import FloatArray, IntArray
 
 __all__ = ["MAD_TO_SIGMA", "SOLVE_EVERY", "TRIM_SIGMA", "CompassCalibration",
            "CompassLearnConfig", "CompassLearnState"]
@@ -73,17 +77,19 @@ class CompassLearnConfig(BaseModel):
 
     offset: bool = True
     sigma: bool = True
-    offset_sigma_deg: float = Field(default=10.0, gt=0.0, le=180.0)
-    max_offset_deg: float = Field(default=30.0, ge=0.0, le=180.0)
+    offset_sigma_deg: float = Field(default=10.0, gt=0.0, le=90.0)
+    max_offset_deg: float = Field(default=30.0, ge=0.0, le=90.0)
     sigma_min_deg: float = Field(default=0.5, gt=0.0, le=45.0)
     sigma_max_deg: float = Field(default=15.0, gt=0.0, le=90.0)
-    memory: int = Field(default=200, ge=1, le=100_000)
-    min_readings: int = Field(default=30, ge=1, le=100_000)
+    memory: int = Field(default=200, ge=2, le=10_000)
+    min_readings: int = Field(default=30, ge=1, le=10_000)
 
     @model_validator(mode="after")
     def _band_ordered(self) -> CompassLearnConfig:
         if not self.sigma_min_deg <= self.sigma_max_deg:
             raise ValueError("sigma_min_deg must not exceed sigma_max_deg")
+        if self.min_readings > self.memory:
+            raise ValueError("min_readings must not exceed memory")
         return self
 
 
@@ -155,13 +161,13 @@ class CompassCalibration:
         less the reading's heading without any offset, radians) and ``var_ref`` the
         reference's heading variance (rad^2). Returns whether it was used."""
         c = self.config
-        if not (c.offset or c.sigma) or not (math.isfinite(sample) and math.isfinite(var_ref)):
+        if not (c.offset or c.sigma) or not (math.isfinite(sample) and 0.0 <= var_ref < math.inf):
             return False
         slot = self.samples % c.memory
         self._r[slot] = angle_diff(sample, self.prior_offset)
         self._v[slot] = var_ref
         self.samples = n = self.samples + 1
-        if n >= c.min_readings and n % SOLVE_EVERY:
+        if n > c.min_readings and (n - c.min_readings) % SOLVE_EVERY:
             return True
         # sorted once: the clean samples are then a slice, their median its middle
         m = min(n, c.memory)
@@ -182,12 +188,33 @@ class CompassCalibration:
                              math.radians(c.sigma_max_deg))
         if c.offset:
             info0 = math.radians(c.offset_sigma_deg) ** -2
-            info = info0 + len(r) / (0.5 * math.pi * (self.sigma**2 + var_ref_mean))
+            var_sample = max(self.sigma**2 + var_ref_mean, 1e-12)
+            info = info0 + self._effective(m, order[lo:hi]) / (0.5 * math.pi * var_sample)
             bound = math.radians(c.max_offset_deg)
             off = (info - info0) * mid / info
-            self.offset = wrap_angle(self.prior_offset + min(max(off, -bound), bound))
-            self.offset_sigma = 1.0 / math.sqrt(info)
+            kept = min(max(off, -bound), bound)
+            self.offset = wrap_angle(self.prior_offset + kept)
+            # an offset held at the robot file's bound is not known to the samples' precision
+            self.offset_sigma = max(1.0 / math.sqrt(info), abs(off - kept))
         return True
+
+    def _effective(self, m: int, clean: IntArray) -> float:
+        """How many independent samples the ``clean`` ones (indices into the ``m`` kept)
+        are worth: consecutive samples share slow errors (a disturbance building up, a
+        fix's own bias over a stretch of track), so ``k (1 - rho) / (1 + rho)`` for ``k``
+        clean samples of lag-one autocorrelation ``rho`` (in time order, not below 0)."""
+        k = len(clean)
+        if k < 3:
+            return float(k)
+        mask = np.zeros(m, dtype=np.bool_)
+        mask[clean] = True
+        start = self.samples % m if self.samples > m else 0
+        seq = np.roll(self._r[:m], -start)[np.roll(mask, -start)]  # oldest first
+        d = seq - float(np.mean(seq))
+        den = float(d @ d)
+        rho = float(d[1:] @ d[:-1]) / den if den > 0.0 else 0.0
+        rho = min(max(rho, 0.0), 0.99)
+        return k * (1.0 - rho) / (1.0 + rho)
 
 
 def _middle(sorted_values: FloatArray) -> float:

@@ -20,7 +20,7 @@ from fusion.engine.hypotheses import close
 from fusion.engine.info import StepInfo
 from fusion.engine.options import EngineOptions
 from fusion.geometry import compose, wrap_angle
-from fusion.merge import MergeMethod, merge
+from fusion.merge import MergeMethod, constraint_of, merge
 from fusion.types import Constraint, FloatArray, Report
 from rules.decision import Gate, MergeSpec
 
@@ -156,21 +156,23 @@ def gate_and_merge(ekf: PoseEKF, pending: dict[str, tuple[FloatArray, int]], g: 
 def heading_reference(reports: Mapping[str, Report], applied: Sequence[str],
                       learners: Collection[str]) -> tuple[str, float, float] | None:
     """The heading measured by one of the cycle's applied reports, as ``(name, heading
-    rad, variance rad^2)``: the constraint row that observes the heading alone (``[0, 0,
-    1]``; a full fix's, or a partial one's along parallel lines), of smallest variance,
+    rad, variance rad^2)``: the row of the constraint it was merged by
+    (:func:`fusion.merge.constraint_of`) that observes the heading alone (``[0, 0, 1]``; a
+    full fix's, or a partial one's along parallel lines), of smallest positive variance,
     among the reports of localizers not in ``learners`` (those that learn from it:
     :class:`~localizers.base.HeadingReferenced`); None without one."""
     best: tuple[str, float, float] | None = None
     for name in applied:
         rep = reports.get(name)
-        if name in learners or rep is None or rep.constraint is None:
+        c = None if name in learners or rep is None else constraint_of(rep)
+        if c is None:
             continue
-        c = rep.constraint
-        for i in range(c.H.shape[0]):
-            if c.angular[i] and c.H[i, 0] == 0.0 and c.H[i, 1] == 0.0 and c.H[i, 2] == 1.0:
+        angular = c.angular.tolist()
+        for i, row in enumerate(c.H.tolist()):
+            if angular[i] and row == [0.0, 0.0, 1.0]:
                 var = float(c.R[i, i])
                 heading = float(c.z[i])
-                if math.isfinite(var) and math.isfinite(heading) and (
+                if 0.0 < var < math.inf and math.isfinite(heading) and (
                         best is None or var < best[2]):
                     best = (name, heading, var)
     return best

@@ -805,11 +805,15 @@ class Engine:
                     info, name, t, "gross", rep,
                     f"squared Mahalanobis distance {m2:.1f} over 16.27 (99.9 %)")
                 self._gross_run(name, t, c_gross)
-        if accepted_absolute and self._referenced:
+        if (accepted_absolute and self._referenced and self.known and not self.lost
+                and not self.rules_active and not info.contradictions):
+            # a reference only while tracking, from a cycle without contradictions: not
+            # a global match's, nor a fix the engine doubts
             ref = heading_reference(reports, info.applied, self._learners)
             if ref is not None:
-                for _, loc in self._referenced:
-                    loc.heading_reference(t, ref[1], ref[2])
+                for name, loc in self._referenced:
+                    if decision.allows(name):
+                        loc.heading_reference(t, ref[1], ref[2])
         if accepted_absolute:
             if self._noise is not None:
                 self._noise.restart()

@@ -70,15 +70,55 @@ def test_offset_and_noise_are_recovered(offset_deg: float, sigma_deg: float, see
     assert state.samples == 1500
 
 
-def test_the_prior_variance_is_taken_out_of_the_noise() -> None:
-    """Samples spread by the compass's 1 deg and a prior known to 1 deg: sqrt(2) deg in
-    all, of which the compass's own is 1."""
+def test_the_reference_variance_is_taken_out_of_the_noise() -> None:
+    """Samples spread by the compass's 1 deg and a reference known to 1 deg: sqrt(2) deg
+    in all, of which the compass's own is 1 (2000 samples: the noise to about 5 %)."""
     rng = np.random.default_rng(12)
-    cal = CompassCalibration(CompassLearnConfig(), 0.0, math.radians(3.0))
+    cal = CompassCalibration(CompassLearnConfig(memory=2000), 0.0, math.radians(3.0))
     var = math.radians(1.0) ** 2
-    for s in np.radians(2.0 + math.sqrt(2.0) * rng.standard_normal(800)).tolist():
+    for s in np.radians(2.0 + math.sqrt(2.0) * rng.standard_normal(2000)).tolist():
         cal.observe(s, var)
-    assert cal.state().sigma_deg == pytest.approx(1.0, rel=0.12)
+    assert cal.state().sigma_deg == pytest.approx(1.0, rel=0.25)  # 5 standard errors
+    assert cal.state().sigma_deg < 1.2  # not the samples' sqrt(2)
+
+
+def test_an_offset_that_moves_is_learnt_again() -> None:
+    """Learnt at 5 deg, then the compass's mounting is knocked to 12 deg: the readings
+    fail the disagreement test with the estimate, but not the learning, which follows."""
+    loc = CompassLocalizer("compass", CompassConfig())
+    first = biased_run(loc, -5.0, n=400)
+    assert first[-1].quality["offset_deg"] == pytest.approx(5.0, abs=0.3)
+    moved = biased_run(loc, -12.0, n=600)
+    assert moved[-1].quality["offset_deg"] == pytest.approx(12.0, abs=0.3)
+    assert sum(r.quality["disturbed"] is True for r in moved[-200:]) <= 4
+
+
+def test_learning_goes_on_with_references_vaguer_than_the_learnt_noise() -> None:
+    """A 1-deg compass against 2-deg references: the noise learnt may drop below the
+    references' without refusing them (they are judged against the robot file's 3)."""
+    loc = CompassLocalizer("compass", CompassConfig())
+    rng = np.random.default_rng(13)
+    for k in range(300):
+        truth = 0.01 * k
+        step(loc, 0.1 * k, wrap_angle(truth + math.radians(rng.normal(0.0, 1.0))),
+             prior_theta=truth, odo_theta=truth,
+             reference=truth + math.radians(rng.normal(0.0, 2.0)),
+             reference_var=math.radians(2.0) ** 2)
+    assert loc.calibration.state().samples == 300
+
+
+def test_an_offset_held_at_the_bound_is_not_known_to_better_than_its_gap() -> None:
+    cal = learn(readings(400, 50.0, 1.0, 14), CompassLearnConfig(max_offset_deg=20.0))
+    assert cal.state().offset_deg == pytest.approx(20.0)
+    assert cal.state().offset_sigma_deg == pytest.approx(30.0, abs=0.5)
+
+
+def test_the_median_of_an_even_count_is_between_the_middle_two() -> None:
+    cal = CompassCalibration(CompassLearnConfig(offset_sigma_deg=90.0), 0.0, math.radians(3.0))
+    for deg in (1.0, 2.0, 4.0, 9.0):
+        cal.observe(math.radians(deg), 0.0)
+    # the median of 1, 2, 4, 9 is 3; the robot file's 0 known to 90 deg weighs nothing
+    assert cal.state().offset_deg == pytest.approx(3.0, abs=0.01)
 
 
 def test_disturbance_episodes_do_not_move_the_learnt_offset() -> None:
@@ -158,8 +198,10 @@ def test_non_finite_samples_are_not_used() -> None:
 def test_config_bounds() -> None:
     with pytest.raises(ValidationError, match="sigma_min_deg must not exceed sigma_max_deg"):
         CompassLearnConfig(sigma_min_deg=5.0, sigma_max_deg=2.0)
-    with pytest.raises(ValidationError, match="greater than or equal to 1"):
-        CompassLearnConfig(memory=0)
+    with pytest.raises(ValidationError, match="greater than or equal to 2"):
+        CompassLearnConfig(memory=1)
+    with pytest.raises(ValidationError, match="min_readings must not exceed memory"):
+        CompassLearnConfig(memory=20, min_readings=30)
 
 
 # --------------------------------------------------------------- through the localizer
@@ -232,16 +274,26 @@ def test_learnt_only_from_another_localizers_fix() -> None:
     assert loc.calibration.state().samples == 1
     loc.heading_reference(20.0, 0.0, TRACK_VAR)  # the same reading, once only
     assert loc.calibration.state().samples == 1
-    # a flagged reading is not a sample: a compass that turns without the robot, one far
-    # from the estimate (a pass of another robot)
+    # a compass that turns without the robot is not a sample; one that disagrees with the
+    # estimate is (the learning's trimming judges it among the other samples)
     loc = CompassLocalizer("compass", CompassConfig())
     step(loc, 0.0, 0.0, reference=0.0)
     r = step(loc, 0.5, math.radians(30.0), prior_theta=math.radians(30.0), reference=0.5)
     assert r.quality["reason"] == "turn_mismatch"
     assert loc.calibration.state().samples == 1
     r = step(loc, 5.7, math.radians(40.0), reference=0.0)
-    assert r.quality["reason"] == "disagreement"  # 40 deg: beyond even an unknown offset's
-    assert loc.calibration.state().samples == 1
+    assert r.quality["reason"] == "disagreement"
+    assert loc.calibration.state().samples == 2
+    # a reading waits for its own cycle's reference only
+    loc.update(LocalizerInput(Cycle(6.0, OdometryRecord(6.0, Pose(0.0, 0.0, 0.0)), (
+        CompassRecord(6.0, 0.1),)), Estimate(6.0, Pose(0.0, 0.0, 0.0), np.eye(3) * 1e-4),
+        "track", lambda _t: np.zeros(3)))
+    loc.update(LocalizerInput(Cycle(6.1, OdometryRecord(6.1, Pose(0.0, 0.0, 0.0)), ()),
+                              Estimate(6.1, Pose(0.0, 0.0, 0.0), np.eye(3) * 1e-4), "track",
+                              lambda _t: np.zeros(3)))
+    loc.heading_reference(6.0, 0.0, TRACK_VAR)
+    loc.heading_reference(6.1, 0.0, TRACK_VAR)
+    assert loc.calibration.state().samples == 2
     loc.reset()
     assert loc.calibration.state().samples == 0
 
@@ -296,3 +348,32 @@ def test_the_engine_learns_a_biased_compass_and_the_heading_keeps_clear_of_it(
     assert math.degrees(float(np.mean(fixed))) > 0.1
     assert abs(float(np.mean(learnt))) < 0.4 * abs(float(np.mean(fixed)))
     assert float(np.sqrt(np.mean(learnt**2))) < 0.7 * float(np.sqrt(np.mean(fixed**2)))
+
+
+def test_a_compass_with_no_other_heading_learns_nothing(tmp_path: Path) -> None:
+    """Odometry and the compass only: the estimate's heading is the compass's own, so
+    there is no reference, and the offset stays the robot file's (its uncertainty too)."""
+    drawn = draw("field", 9)
+    map_path = tmp_path / "map.yaml"
+    map_path.write_text(yaml.safe_dump(drawn.map_doc, sort_keys=False))
+    field_map = load_map(map_path)
+    log = tmp_path / "log.jsonl"
+    simulate_to_file(drawn.scenario.model_copy(update={"duration_s": 10.0}), log,
+                     field_map=field_map)
+    robot = tmp_path / "robot.yaml"
+    robot.write_text(
+        "name: compass-only\nodometry: {a1: 0.01, a2: 0.0005, a3: 0.01, a4: 0.0001}\n"
+        "localizers:\n  odometry: {kind: odometry}\n  compass: {kind: compass}\n")
+    engine = build_engine(None, field_map, load_robot(robot))
+    engine.reset()
+    applied = 0
+    for c in read_cycles(log):
+        engine.step(c)
+        applied += "compass" in engine.info.applied
+    assert applied > 50  # the compass is fused all along
+    compass = engine.localizers["compass"]
+    assert isinstance(compass, CompassLocalizer)
+    state = compass.calibration.state()
+    assert state.samples == 0
+    assert state.offset_deg == 0.0
+    assert state.offset_sigma_deg == pytest.approx(10.0)
