@@ -112,12 +112,13 @@ class HeadingReferenced(Protocol):
     """A localizer that learns its own heading error from other localizers' fixes
     (optional: the compass's offset and noise).
 
-    After the passive merges of a cycle in which another localizer's fix that measures the
-    heading was applied (a full fix, or a partial one along parallel lines), the engine
-    calls :meth:`heading_reference` with that heading (the one of smallest variance; the
-    fixes of localizers that learn so are not references): a heading this localizer's own
-    data took no part in, unlike the estimate's (a compass that learnt from the estimate
-    it corrects would learn any offset it drifts to)."""
+    After the passive merges of a tracking cycle without contradictions in which another
+    localizer's fix that measures the heading was applied (a full fix, or a partial one
+    along parallel lines), the engine calls :meth:`heading_reference` with that heading
+    (the one of smallest variance; the fixes of localizers that learn so are not
+    references) on each such localizer the rules did not ignore in the cycle: a heading
+    this localizer's own data took no part in, unlike the estimate's (a compass that
+    learnt from the estimate it corrects would learn any offset it drifts to)."""
 
     def heading_reference(self, t: float, heading: float, var: float) -> None:
         """``heading`` (``field`` frame, radians) and its variance (rad^2), at the

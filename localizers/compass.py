@@ -169,7 +169,8 @@ class CompassLocalizer:
     def heading_reference(self, t: float, heading: float, var: float) -> None:
         """Learn the offset and the noise from the cycle's reading against another
         localizer's heading fix (:class:`localizers.base.HeadingReferenced`): a sample
-        when that fix knows the heading at least as well as the compass's noise."""
+        when that fix knows the heading at least as well as the robot file's
+        ``sigma_deg``."""
         pending = self._pending
         self._pending = None
         cal = self.calibration

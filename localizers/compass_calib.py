@@ -2,10 +2,10 @@
 
 A compass reads the heading plus an offset that the robot file may not know (magnetic
 declination, the sensor's mounting, the iron of the robot and the building) and with a
-noise that depends on the sensor and the place. Each reading that no disturbance test
-flags, in a cycle in which the engine applied another localizer's fix that measures the
-heading at least as well as the compass's noise (a full fix, or a partial one along
-parallel lines: the engine's heading reference,
+noise that depends on the sensor and the place. Each reading that the turn and
+field-strength tests pass, in a cycle in which the engine applied another localizer's fix
+that measures the heading at least as well as the robot file's ``sigma_deg`` (a full fix,
+or a partial one along parallel lines: the engine's heading reference,
 :class:`localizers.base.HeadingReferenced`), gives one sample of the offset,
 ``r = reference heading - reading``, of variance the compass's ``sigma^2`` plus the
 reference's. Not the estimate's heading: the compass corrects it, and an offset learnt
@@ -26,10 +26,11 @@ vaguer one; one that has no reference stays as vague as its robot file says).
 
 Medians, and trimmed, because what is not noise comes in episodes larger than it:
 another robot's motors throwing the compass off for seconds, a track that has gone
-wrong. While they take less than half of the memory, the far ones are left out and the
-near ones (the tails of a pass) move the medians little; an episode leaves the memory
+wrong. While they take less than two fifths of the memory, the far ones are left out and
+the near ones (the tails of a pass) move the medians little; an episode leaves the memory
 with its samples, and an offset that moved (a knocked mounting) is learnt again once the
-new one holds half of it. The figures are solved at every sample up to ``min_readings``,
+new one holds half of it (when the rules let those readings through: see
+docs/localizers.md). The figures are solved at every sample up to ``min_readings``,
 then every ``SOLVE_EVERY`` samples (they move slowly). The offset stays within
 ``max_offset_deg`` of the robot file's ``offset_deg`` (held there, its standard deviation
 is at least what the bound cuts off), and ``sigma`` within ``[sigma_min_deg,

@@ -113,6 +113,31 @@ def test_an_offset_held_at_the_bound_is_not_known_to_better_than_its_gap() -> No
     assert cal.state().offset_sigma_deg == pytest.approx(30.0, abs=0.5)
 
 
+def test_correlated_samples_are_worth_fewer_independent_ones() -> None:
+    """Samples of a slowly wandering error (lag-one autocorrelation 0.9) know the offset
+    less well than as many independent ones: about sqrt((1 + 0.9) / (1 - 0.9)) = 4.4
+    times its standard deviation."""
+    rng = np.random.default_rng(15)
+    white = rng.standard_normal(200)
+    slow = np.zeros(200)
+    for i in range(1, 200):
+        slow[i] = 0.9 * slow[i - 1] + math.sqrt(1 - 0.81) * white[i]
+    independent = learn(np.radians(5.0 + white))
+    correlated = learn(np.radians(5.0 + slow))
+    ratio = correlated.state().offset_sigma_deg / independent.state().offset_sigma_deg
+    assert 2.5 < ratio < 7.0
+
+
+def test_solved_at_every_sample_to_min_readings_then_every_tenth() -> None:
+    cal = CompassCalibration(CompassLearnConfig(min_readings=5), 0.0, math.radians(3.0))
+    seen = []
+    for k in range(1, 31):
+        cal.observe(math.radians(float(k)), TRACK_VAR)  # every sample moves the median
+        seen.append(cal.state().offset_deg)
+    moved = [k for k in range(1, 30) if seen[k] != seen[k - 1]]
+    assert moved == [1, 2, 3, 4, 14, 24]  # samples 2-5, then 15 and 25 (0-based here)
+
+
 def test_the_median_of_an_even_count_is_between_the_middle_two() -> None:
     cal = CompassCalibration(CompassLearnConfig(offset_sigma_deg=90.0), 0.0, math.radians(3.0))
     for deg in (1.0, 2.0, 4.0, 9.0):
