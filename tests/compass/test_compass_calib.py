@@ -402,3 +402,32 @@ def test_a_compass_with_no_other_heading_learns_nothing(tmp_path: Path) -> None:
     assert state.samples == 0
     assert state.offset_deg == 0.0
     assert state.offset_sigma_deg == pytest.approx(10.0)
+
+
+def test_a_compass_the_rules_ignore_is_not_learnt_from(tmp_path: Path) -> None:
+    """The engine hands the reference only to a compass the rules did not ignore in the
+    cycle (rules that ignore a disturbed compass keep its readings out of the learning)."""
+    drawn = draw("field", 9)
+    map_path = tmp_path / "map.yaml"
+    map_path.write_text(yaml.safe_dump(drawn.map_doc, sort_keys=False))
+    field_map = load_map(map_path)
+    log = tmp_path / "log.jsonl"
+    simulate_to_file(drawn.scenario.model_copy(update={"duration_s": 10.0}), log,
+                     field_map=field_map)
+    head = ("defaults:\n  strategy: passive\n  use: all\n"
+            "  merge:\n    default: {pose: inverse_covariance}\n")
+    samples = {}
+    for name, rules in (("all", "rules: []\n"), ("none", (
+            "rules:\n  - name: never-the-compass\n    when: true\n"
+            "    then: {ignore: [compass]}\n"))):
+        rule_file = tmp_path / f"{name}.yaml"
+        rule_file.write_text(f"name: {name}\n{head}{rules}")
+        engine = build_engine(str(rule_file), field_map, load_robot(ROBOT))
+        engine.reset()
+        for c in read_cycles(log):
+            engine.step(c)
+        compass = engine.localizers["compass"]
+        assert isinstance(compass, CompassLocalizer)
+        samples[name] = compass.calibration.state().samples
+    assert samples["all"] > 30
+    assert samples["none"] == 0
