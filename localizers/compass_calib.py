@@ -11,10 +11,10 @@ or a partial one along parallel lines: the engine's heading reference,
 reference's. Not the estimate's heading: the compass corrects it, and an offset learnt
 from it could drift anywhere along with it.
 
-The last ``memory`` samples are kept. Those within ``TRIM_SIGMA`` of their median, in
-units of their median absolute deviation (as a normal's standard deviation), are the
-clean ones. From ``min_readings`` samples on, ``sigma^2`` is the square of the clean
-samples' own median absolute deviation (as a normal's standard deviation) less the
+The last ``memory`` samples are kept. Those within 3.5 robust standard deviations of
+their median (:func:`localizers.robust.clean_spread`) are the clean ones. From
+``min_readings`` samples on, ``sigma^2`` is the square of the clean samples' own median
+absolute deviation (as a normal's standard deviation) less the
 reference's mean variance. The offset is their median weighed against the robot file's
 ``offset_deg``, whose own standard deviation is ``offset_sigma_deg``: with ``k`` clean
 samples worth ``k_eff = k (1 - rho) / (1 + rho)`` independent ones (``rho`` their lag-one
@@ -48,16 +48,9 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from fusion.geometry import angle_diff, wrap_angle
 from fusion.types import FloatArray, IntArray
+from localizers.robust import clean_spread
 
-__all__ = ["MAD_TO_SIGMA", "SOLVE_EVERY", "TRIM_SIGMA", "CompassCalibration",
-           "CompassLearnConfig", "CompassLearnState"]
-
-MAD_TO_SIGMA = 1.4826
-"""A normal's standard deviation per median absolute deviation."""
-
-TRIM_SIGMA = 3.5
-"""Samples farther from the median than this many robust standard deviations are not
-clean: left out of both figures."""
+__all__ = ["SOLVE_EVERY", "CompassCalibration", "CompassLearnConfig", "CompassLearnState"]
 
 SOLVE_EVERY = 10
 """Past ``min_readings``, the figures are solved again every this many samples (a second
@@ -170,27 +163,18 @@ class CompassCalibration:
         self.samples = n = self.samples + 1
         if n > c.min_readings and (n - c.min_readings) % SOLVE_EVERY:
             return True
-        # sorted once: the clean samples are then a slice, their median its middle
         m = min(n, c.memory)
-        order = np.argsort(self._r[:m], kind="stable")
-        srt = self._r[:m][order]
-        med = _middle(srt)
-        cut = TRIM_SIGMA * MAD_TO_SIGMA * _middle(np.sort(np.abs(srt - med)))
-        # the band holds the middle samples even when the spread is zero
-        lo = int(np.searchsorted(srt, med - cut - 1e-12, side="left"))
-        hi = int(np.searchsorted(srt, med + cut + 1e-12, side="right"))
-        r = srt[lo:hi]
-        mid = _middle(r)
-        var_ref_mean = float(np.mean(self._v[:m][order[lo:hi]]))
+        clean = clean_spread(self._r[:m])
+        mid = clean.center
+        var_ref_mean = float(np.mean(self._v[:m][clean.members]))
         if c.sigma and n >= c.min_readings:
-            spread = MAD_TO_SIGMA * _middle(np.sort(np.abs(r - mid)))
-            var = spread * spread - var_ref_mean
+            var = clean.spread**2 - var_ref_mean
             self.sigma = min(max(math.sqrt(max(var, 0.0)), math.radians(c.sigma_min_deg)),
                              math.radians(c.sigma_max_deg))
         if c.offset:
             info0 = math.radians(c.offset_sigma_deg) ** -2
             var_sample = max(self.sigma**2 + var_ref_mean, 1e-12)
-            info = info0 + self._effective(m, order[lo:hi]) / (0.5 * math.pi * var_sample)
+            info = info0 + self._effective(m, clean.members) / (0.5 * math.pi * var_sample)
             bound = math.radians(c.max_offset_deg)
             off = (info - info0) * mid / info
             kept = min(max(off, -bound), bound)
@@ -216,9 +200,3 @@ class CompassCalibration:
         rho = float(d[1:] @ d[:-1]) / den if den > 0.0 else 0.0
         rho = min(max(rho, 0.0), 0.99)
         return k * (1.0 - rho) / (1.0 + rho)
-
-
-def _middle(sorted_values: FloatArray) -> float:
-    """The median of values sorted ascending (not empty)."""
-    k = len(sorted_values)
-    return 0.5 * (float(sorted_values[(k - 1) // 2]) + float(sorted_values[k // 2]))
