@@ -30,6 +30,7 @@ __all__ = [
     "LocalizerConfig",
     "LocalizerInput",
     "MatchMode",
+    "PoseReferenced",
     "backend_entry",
     "expect_config",
 ]
@@ -123,6 +124,20 @@ class HeadingReferenced(Protocol):
     def heading_reference(self, t: float, heading: float, var: float) -> None:
         """``heading`` (``field`` frame, radians) and its variance (rad^2), at the
         cycle's time ``t`` (seconds)."""
+
+
+@runtime_checkable
+class PoseReferenced(Protocol):
+    """A localizer that learns its own noise from other localizers' full fixes (optional:
+    the landmark observations' noise).
+
+    Under the conditions of :class:`HeadingReferenced`, the engine calls
+    :meth:`pose_reference` with the cycle's applied full pose fix of another localizer
+    (the one of smallest position variance; never a learner's own)."""
+
+    def pose_reference(self, t: float, pose: FloatArray, cov: FloatArray) -> None:
+        """``pose`` (3,) ``field_T_base`` at the cycle's time ``t`` (metres, radians) and
+        its covariance (3, 3)."""
 
 
 @runtime_checkable

@@ -33,6 +33,7 @@ __all__ = [
     "heading_reference",
     "merge_by_spec",
     "merge_groups",
+    "pose_reference",
 ]
 
 DEFAULT_SPEC = MergeSpec()
@@ -175,4 +176,23 @@ def heading_reference(reports: Mapping[str, Report], applied: Sequence[str],
                 if 0.0 < var < math.inf and math.isfinite(heading) and (
                         best is None or var < best[2]):
                     best = (name, heading, var)
+    return best
+
+
+def pose_reference(reports: Mapping[str, Report], applied: Sequence[str],
+                   learners: Collection[str]) -> tuple[str, FloatArray, FloatArray] | None:
+    """The full pose fix among the cycle's applied reports (the constraint it was merged
+    by observes x, y and the heading: ``H = I``), of smallest position variance, as
+    ``(name, pose (3,), covariance (3, 3))``, among the reports of localizers not in
+    ``learners`` (:class:`~localizers.base.PoseReferenced`); None without one."""
+    best: tuple[str, FloatArray, FloatArray] | None = None
+    best_var = math.inf
+    for name in applied:
+        rep = reports.get(name)
+        c = None if name in learners or rep is None else constraint_of(rep)
+        if c is None or c.H.shape != (3, 3) or not np.array_equal(c.H, np.eye(3)):
+            continue
+        var = float(c.R[0, 0] + c.R[1, 1])
+        if 0.0 < var < best_var and np.all(np.isfinite(c.z)) and np.all(np.isfinite(c.R)):
+            best, best_var = (name, c.z, c.R), var
     return best

@@ -29,6 +29,7 @@ from fusion.engine.apply import (
     GateInput,
     gate_and_merge,
     heading_reference,
+    pose_reference,
 )
 from fusion.engine.contradictions import (
     contradicts,
@@ -85,6 +86,7 @@ from localizers.base import (
     LocalizerInput,
     MatchMode,
     MotionSource,
+    PoseReferenced,
 )
 from rules.decision import Decision
 from rules.schema import Value, namespace_from_reports
@@ -140,6 +142,9 @@ class Engine:
         self._referenced: list[tuple[str, HeadingReferenced]] = [
             (n, loc) for n, loc in self.localizers.items() if isinstance(loc, HeadingReferenced)]
         self._learners = frozenset(n for n, _ in self._referenced)
+        self._posed: list[tuple[str, PoseReferenced]] = [
+            (n, loc) for n, loc in self.localizers.items() if isinstance(loc, PoseReferenced)]
+        self._pose_learners = frozenset(n for n, _ in self._posed)
         self.ekf = PoseEKF(self.options.alpha)
         o = self.options
         self._noise = NoiseScale(o.noise, o.alpha) if o.noise.enabled else None
@@ -805,8 +810,8 @@ class Engine:
                     info, name, t, "gross", rep,
                     f"squared Mahalanobis distance {m2:.1f} over 16.27 (99.9 %)")
                 self._gross_run(name, t, c_gross)
-        if (accepted_absolute and self._referenced and self.known and not self.lost
-                and not self.rules_active and not info.contradictions):
+        if (accepted_absolute and (self._referenced or self._posed) and self.known
+                and not self.lost and not self.rules_active and not info.contradictions):
             # a reference only while tracking, from a cycle without contradictions: not
             # a global match's, nor a fix the engine doubts
             ref = heading_reference(reports, info.applied, self._learners)
@@ -814,6 +819,11 @@ class Engine:
                 for name, loc in self._referenced:
                     if decision.allows(name):
                         loc.heading_reference(t, ref[1], ref[2])
+            fix = pose_reference(reports, info.applied, self._pose_learners)
+            if fix is not None:
+                for name, pl in self._posed:
+                    if decision.allows(name):
+                        pl.pose_reference(t, fix[1], fix[2])
         if accepted_absolute:
             if self._noise is not None:
                 self._noise.restart()

@@ -8,6 +8,7 @@ from types import MappingProxyType
 from pydantic import Field
 
 from localizers.base import LocalizerConfig
+from localizers.landmarks.noise_learn import LandmarksLearnConfig
 
 __all__ = ["GDOP_SINGULAR", "QUALITY", "LandmarksConfig"]
 
@@ -28,6 +29,8 @@ QUALITY: Mapping[str, type] = MappingProxyType(
         "degenerate": str,
         "correction_m": float,
         "correction_deg": float,
+        "bearing_sigma_deg": float,
+        "range_sigma_rel": float,
     }
 )
 """Quality figures of a landmarks report (documented in docs/localizers.md)."""
@@ -72,6 +75,10 @@ class LandmarksConfig(LocalizerConfig):
         Landmarks closer together than this count as one place.
     max_iterations : int
         Gauss-Newton iterations.
+    learn : LandmarksLearnConfig
+        How the bearing and relative range noise are learnt from the observations'
+        residuals at other localizers' fixes (:mod:`localizers.landmarks.noise_learn`;
+        the two figures above are where it starts).
     """
 
     bearing_sigma_deg: float = Field(default=1.5, gt=0.0)
@@ -90,3 +97,4 @@ class LandmarksConfig(LocalizerConfig):
     field_margin_m: float = Field(default=1.0, ge=0.0)
     min_separation_m: float = Field(default=0.05, gt=0.0)
     max_iterations: int = Field(default=10, ge=1, le=100)
+    learn: LandmarksLearnConfig = LandmarksLearnConfig()

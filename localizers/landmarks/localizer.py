@@ -14,7 +14,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from fusion.geometry import angle_diff, compose, wrap_angle, wrap_angle_array
+from fusion.geometry import angle_diff, compose, inverse, wrap_angle, wrap_angle_array
 from fusion.types import (
     CompassRecord,
     Constraint,
@@ -34,6 +34,7 @@ from localizers.base import LocalizerInput, MatchMode, backend_entry
 from localizers.landmarks.association import associate, compatible
 from localizers.landmarks.config import GDOP_SINGULAR, QUALITY, LandmarksConfig
 from localizers.landmarks.global_search import search_global
+from localizers.landmarks.noise_learn import LandmarksNoise
 from localizers.landmarks.triangulation import Fix, solve
 
 __all__ = ["LandmarksBackend", "LandmarksLocalizer", "locate_from_snapshot"]
@@ -101,15 +102,42 @@ def _base_quality(count: int) -> dict[str, QualityValue]:
 
 
 class LandmarksLocalizer:
-    """Landmark triangulation for one map (stateless between cycles)."""
+    """Landmark triangulation for one map; between cycles it keeps only the noise it
+    learns (:mod:`localizers.landmarks.noise_learn`)."""
 
     def __init__(self, name: str, config: LandmarksConfig, field_map: FieldMap) -> None:
         self.name = name
         self.config = config
         self.field_map = field_map
+        self.noise = LandmarksNoise(config.learn, math.radians(config.bearing_sigma_deg),
+                                    config.range_sigma_rel)
+        self.reset()
 
     def reset(self) -> None:
-        """Nothing to forget: each cycle is triangulated on its own."""
+        """Forget the learnt noise: back to the robot file's figures."""
+        self.noise.reset()
+        self._in_use = self.config  # the robot file's figures, or the learnt ones
+        # (cycle time, the record's observations, base(t_obs)_T_base(t) or None): the
+        # cycle's record, waiting for the cycle's pose reference
+        self._pending: tuple[float, list[LandmarkObservation], FloatArray | None] | None = None
+
+    def pose_reference(self, t: float, pose: FloatArray, cov: FloatArray) -> None:
+        """Learn the observations' noise from the cycle's record at another localizer's
+        full fix (:class:`localizers.base.PoseReferenced`)."""
+        pending = self._pending
+        self._pending = None
+        if pending is None or pending[0] != t or not self.field_map.landmarks:
+            return
+        _, obs, motion = pending
+        at = compose(pose, inverse(motion)) if motion is not None else np.asarray(pose)
+        if not (np.all(np.isfinite(at)) and np.all(np.isfinite(cov))):
+            return
+        residuals = _residuals(obs, self.field_map, at, cov, self.noise.bearing,
+                               self.config.learn.gate_sigma)
+        if self.noise.observe(*residuals):
+            self._in_use = self.config.model_copy(update={
+                "bearing_sigma_deg": math.degrees(self.noise.bearing),
+                "range_sigma_rel": self.noise.rel})
 
     def estimate(
         self, observations: Sequence[LandmarkObservation], t: float, mode: MatchMode,
@@ -140,8 +168,10 @@ class LandmarksLocalizer:
         Report
             ``POSE`` with the pose ``field_T_base(t)``, or ``NONE`` with a reason.
         """
-        cfg = self.config
+        cfg = self._in_use
         quality = _base_quality(len(observations))
+        quality.update(bearing_sigma_deg=cfg.bearing_sigma_deg,
+                       range_sigma_rel=cfg.range_sigma_rel)
         ranged = sum(1 for o in observations if o.range is not None and o.range > 0)
         quality["ranged"] = ranged if cfg.use_ranges else 0
         prior_pose = prior.pose if prior is not None else None
@@ -198,12 +228,46 @@ class LandmarksLocalizer:
         (``base`` frame at that ``t``); the pose is brought to the cycle's time with
         ``inp.motion_to_cycle``. Returns ``POSE`` (``field`` frame) or ``NONE``.
         """
+        self._pending = None
         t_obs, obs = _observations(inp.cycle.records)
         if t_obs is None:
+            quality = _base_quality(0)
+            quality.update(bearing_sigma_deg=self._in_use.bearing_sigma_deg,
+                           range_sigma_rel=self._in_use.range_sigma_rel)
             return Report(self.name, inp.cycle.t, ReportStatus.NONE,
-                          quality=_base_quality(0), reason="no landmarks record this cycle")
+                          quality=quality, reason="no landmarks record this cycle")
         motion = inp.motion_to_cycle(t_obs) if t_obs < inp.cycle.t else None
+        if obs:
+            self._pending = (float(inp.cycle.t), obs, motion)
         return self.estimate(obs, inp.cycle.t, inp.mode, inp.prior, motion=motion)
+
+
+def _residuals(obs: Sequence[LandmarkObservation], field_map: FieldMap, pose: FloatArray,
+               cov: FloatArray, bearing_sigma: float, gate_sigma: float
+               ) -> tuple[FloatArray, FloatArray]:
+    """The observations' residuals at a reference pose (3,) of covariance ``cov`` (3, 3),
+    each paired with the compatible map landmark of nearest predicted bearing within
+    ``gate_sigma`` of ``bearing_sigma`` (radians) and the reference's bearing sigma:
+    bearing residuals (rad) and relative range residuals (as
+    :meth:`~localizers.landmarks.noise_learn.LandmarksNoise.observe` takes them)."""
+    d = field_map.lm_position - pose[:2]  # (L, 2)
+    dist = np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-6)
+    seen_b = np.array([o.bearing for o in obs])
+    e = wrap_angle_array(seen_b[:, None] - (np.arctan2(d[:, 1], d[:, 0]) - pose[2])[None, :])
+    # bearing = atan2(dy, dx) - theta: its gradient by (x, y, theta), one row a landmark
+    jb = np.stack([d[:, 1] / dist**2, -d[:, 0] / dist**2, -np.ones(len(dist))], axis=1)
+    vb = np.einsum("li,ij,lj->l", jb, cov, jb)  # (L,)
+    gate = gate_sigma * np.sqrt(bearing_sigma**2 + vb)
+    cost = np.where(compatible(obs, field_map) & (np.abs(e) <= gate[None, :]), np.abs(e),
+                    np.inf)
+    lm = np.argmin(cost, axis=1)
+    rows = np.arange(len(obs))
+    paired = np.isfinite(cost[rows, lm])
+    rows, lm = rows[paired], lm[paired]
+    seen_r = np.array([math.nan if o.range is None else o.range for o in obs])[rows]
+    ranged = np.isfinite(seen_r) & (seen_r > 0)
+    rel = (seen_r - dist[lm]) / dist[lm]
+    return e[rows, lm], rel[ranged]
 
 
 def _worst(P: FloatArray, b: FloatArray, r: FloatArray, pose: FloatArray,

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from fusion.engine.apply import heading_reference
+from fusion.engine.apply import heading_reference, pose_reference
 from fusion.types import Constraint, Pose, Report, ReportStatus
 
 
@@ -60,3 +60,17 @@ def test_nothing_without_an_applied_heading() -> None:
     assert heading_reference(reports, ["wall", "none", "vague", "gone"], {"compass"}) is None
     assert heading_reference(reports, ["wall", "hough"], {"compass"}) == pytest.approx(
         ("hough", 0.3, 1e-5))
+
+
+def test_the_pose_reference_is_an_applied_full_fix_not_a_learners() -> None:
+    reports = {"hough": fix("hough", 0.3, 1e-5), "landmarks": fix("landmarks", 0.2, 4e-4),
+               "line": fix("line", 0.1, 1e-6, partial=True), "compass": compass(0.1, 1e-6)}
+    applied = ["line", "compass", "landmarks", "hough"]
+    got = pose_reference(reports, applied, {"landmarks"})
+    assert got is not None
+    assert got[0] == "hough"
+    np.testing.assert_allclose(got[1], [1.0, 2.0, 0.3])
+    np.testing.assert_allclose(got[2], np.diag([1e-4, 1e-4, 1e-5]))
+    # the landmarks' own fix is a reference for others
+    assert pose_reference(reports, ["landmarks", "line"], {"compass"}) is not None
+    assert pose_reference(reports, ["landmarks", "line", "compass"], {"landmarks"}) is None
