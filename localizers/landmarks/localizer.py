@@ -126,7 +126,8 @@ class LandmarksLocalizer:
         full fix (:class:`localizers.base.PoseReferenced`)."""
         pending = self._pending
         self._pending = None
-        if pending is None or pending[0] != t or not self.field_map.landmarks:
+        if (pending is None or pending[0] != t or not self.config.learn.enabled
+                or not self.field_map.landmarks):
             return
         _, obs, motion = pending
         at = compose(pose, inverse(motion)) if motion is not None else np.asarray(pose)
@@ -245,7 +246,9 @@ class LandmarksLocalizer:
 def _residuals(obs: Sequence[LandmarkObservation], field_map: FieldMap, pose: FloatArray,
                cov: FloatArray, bearing_sigma: float, gate_sigma: float
                ) -> tuple[FloatArray, FloatArray]:
-    """The observations' residuals at a reference pose (3,) of covariance ``cov`` (3, 3),
+    """The observations' residuals at a reference pose (3,) of covariance ``cov`` (3, 3;
+    the reference's at the cycle, taken as it is at the record's time: it only widens the
+    pairing gate),
     each paired with the compatible map landmark of nearest predicted bearing within
     ``gate_sigma`` of ``bearing_sigma`` (radians) and the reference's bearing sigma:
     bearing residuals (rad) and relative range residuals (as

@@ -104,9 +104,11 @@ class _Ring:
         self.values = np.zeros(self.memory)
 
     def add(self, values: FloatArray) -> None:
-        slots = (self.count + np.arange(len(values))) % self.memory
-        self.values[slots] = values  # more than the memory: the last ones stay
-        self.count += len(values)
+        n = len(values)
+        kept = values[-self.memory:]  # more than the memory: the last ones stay
+        slots = (self.count + n - len(kept) + np.arange(len(kept))) % self.memory
+        self.values[slots] = kept
+        self.count += n
 
     def spread(self) -> float:
         """The clean samples' spread."""

@@ -10,7 +10,7 @@ import pytest
 import yaml
 from pydantic import ValidationError
 
-from fusion.geometry import inverse, transform_points
+from fusion.geometry import compose, inverse, transform_points
 from fusion.logio import read_cycles
 from fusion.maps import load_map
 from fusion.policies import build_engine
@@ -196,3 +196,33 @@ def test_the_engine_learns_noisy_landmarks(tmp_path: Path) -> None:
     state = loc.noise.state()
     assert state.bearing_samples >= 40
     assert 3.5 < state.bearing_sigma_deg < 6.0
+
+
+def test_a_record_older_than_the_cycle_is_judged_at_its_own_time() -> None:
+    """The record was taken 0.1 s before the cycle, the robot turning and driving since:
+    the reference (at the cycle) is brought back to the record's time, where exact
+    observations leave no residual (the noise goes to its floor)."""
+    loc = LandmarksLocalizer("landmarks", LandmarksConfig(), FIELD)
+    motion = np.array([0.08, 0.01, 0.3])  # base(t_obs)_T_base(t)
+    at_cycle = np.array([0.5, 0.3, 0.2])
+    at_record = compose(at_cycle, inverse(motion))
+    rng = np.random.default_rng(6)
+    for k in range(20):
+        t = 0.1 * k + 0.1
+        records = (LandmarksRecord(t - 0.1, tuple(observed(at_record, 0.0, 0.0, rng))),)
+        inp = LocalizerInput(Cycle(t, OdometryRecord(t, Pose(0.0, 0.0, 0.0)), records),
+                             Estimate(t, Pose.from_array(at_cycle), np.eye(3) * 1e-2),
+                             "track", lambda _t: motion)
+        loc.update(inp)
+        loc.pose_reference(t, at_cycle, REF_COV)
+    state = loc.noise.state()
+    assert state.bearing_samples == 80
+    assert state.bearing_sigma_deg == pytest.approx(0.3)
+    assert state.range_sigma_rel == pytest.approx(0.01)
+
+
+def test_more_samples_than_the_memory_at_once_keep_the_last() -> None:
+    learnt = noise(LandmarksLearnConfig(memory=10, min_samples=5))
+    learnt.observe(np.radians(np.r_[np.full(15, 50.0), np.linspace(-1.0, 1.0, 10)]),
+                   np.zeros(0))
+    assert learnt.state().bearing_sigma_deg < 5.0  # the 50s were dropped
