@@ -37,7 +37,10 @@ from localizers.landmarks.global_search import search_global
 from localizers.landmarks.noise_learn import LandmarksNoise
 from localizers.landmarks.triangulation import Fix, solve
 
-__all__ = ["LandmarksBackend", "LandmarksLocalizer", "locate_from_snapshot"]
+__all__ = ["LEARN_EVERY", "LandmarksBackend", "LandmarksLocalizer", "locate_from_snapshot"]
+
+LEARN_EVERY = 4
+"""Once the noise is learnt, one record in this many at a pose reference is learnt from."""
 
 
 def _observations(records: Sequence[Record]) -> tuple[float | None, list[LandmarkObservation]]:
@@ -120,6 +123,7 @@ class LandmarksLocalizer:
         # (cycle time, the record's observations, base(t_obs)_T_base(t) or None): the
         # cycle's record, waiting for the cycle's pose reference
         self._pending: tuple[float, list[LandmarkObservation], FloatArray | None] | None = None
+        self._referenced = 0  # records that met a pose reference
 
     def pose_reference(self, t: float, pose: FloatArray, cov: FloatArray) -> None:
         """Learn the observations' noise from the cycle's record at another localizer's
@@ -129,16 +133,27 @@ class LandmarksLocalizer:
         if (pending is None or pending[0] != t or not self.config.learn.enabled
                 or not self.field_map.landmarks):
             return
+        learn = self.config.learn
+        self._referenced += 1
+        # once learnt, one record in LEARN_EVERY is enough (the noise moves slowly)
+        if self.noise.state().bearing_samples >= learn.min_samples and (
+                self._referenced % LEARN_EVERY):
+            return
         _, obs, motion = pending
         at = compose(pose, inverse(motion)) if motion is not None else np.asarray(pose)
         if not (np.all(np.isfinite(at)) and np.all(np.isfinite(cov))):
             return
         residuals = _residuals(obs, self.field_map, at, cov, self.noise.bearing,
-                               self.config.learn.gate_sigma)
-        if self.noise.observe(*residuals):
+                               learn.gate_sigma)
+        if not self.noise.observe(*residuals):
+            return
+        used = self._in_use
+        bearing_deg, rel = math.degrees(self.noise.bearing), self.noise.rel
+        # the figures in use follow the learnt ones once they move by a per cent
+        if not (math.isclose(bearing_deg, used.bearing_sigma_deg, rel_tol=0.01)
+                and math.isclose(rel, used.range_sigma_rel, rel_tol=0.01)):
             self._in_use = self.config.model_copy(update={
-                "bearing_sigma_deg": math.degrees(self.noise.bearing),
-                "range_sigma_rel": self.noise.rel})
+                "bearing_sigma_deg": bearing_deg, "range_sigma_rel": rel})
 
     def estimate(
         self, observations: Sequence[LandmarkObservation], t: float, mode: MatchMode,

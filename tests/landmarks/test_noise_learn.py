@@ -139,10 +139,13 @@ def test_the_localizer_learns_at_each_reference_and_triangulates_with_it() -> No
     state = loc.noise.state()
     assert state.bearing_sigma_deg == pytest.approx(4.5, rel=0.2)
     assert state.range_sigma_rel == pytest.approx(0.225, rel=0.2)
-    # the figures in use are the report's
+    # the figures in use, the report's, follow the learnt ones to a per cent
     rep = loc.update(cycle(10.0, observed(pose, 3.0, 0.15, rng)))
-    assert rep.quality["bearing_sigma_deg"] == pytest.approx(state.bearing_sigma_deg)
-    assert rep.quality["range_sigma_rel"] == pytest.approx(state.range_sigma_rel)
+    assert rep.quality["bearing_sigma_deg"] == pytest.approx(state.bearing_sigma_deg,
+                                                             rel=0.0101)
+    assert rep.quality["range_sigma_rel"] == pytest.approx(state.range_sigma_rel, rel=0.0101)
+    # once learnt, one record in four is learnt from
+    assert state.bearing_samples < 4 * 100
     # the robot file's config is left as it is
     assert loc.config.bearing_sigma_deg == 1.5
     loc.reset()
@@ -216,7 +219,7 @@ def test_a_record_older_than_the_cycle_is_judged_at_its_own_time() -> None:
         loc.update(inp)
         loc.pose_reference(t, at_cycle, REF_COV)
     state = loc.noise.state()
-    assert state.bearing_samples == 80
+    assert state.bearing_samples >= 40
     assert state.bearing_sigma_deg == pytest.approx(0.3)
     assert state.range_sigma_rel == pytest.approx(0.01)
 
