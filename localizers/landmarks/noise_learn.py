@@ -11,10 +11,12 @@ reference's own bearing uncertainty (``J P J^T``); its bearing residual and its 
 residual relative to the predicted range are samples. The last ``memory`` of each are
 kept; their clean ones (:func:`localizers.robust.clean_spread`) give, from
 ``min_samples`` on, their spread, and the noise in use is that times ``inflation``,
-within the bounds. The reference's share is not taken out: a fix's reported covariance
-bounds its error rather than measuring it (on the ``field`` family, Hough fixes report
-more heading variance than a 1-degree landmark bearing has, which would leave nothing),
-and its real error is small beside a landmark's (centimetres against a degree at metres).
+within the bounds (the localizer then learns from one record in
+:data:`~localizers.landmarks.localizer.LEARN_EVERY`). The reference's share is not taken
+out: a fix's reported covariance bounds its error rather than measuring it (on the
+``field`` family, Hough fixes report more heading variance than a 1-degree landmark
+bearing has, which would leave nothing), and its real error is small beside a
+landmark's (centimetres against a degree at metres).
 
 Why inflated: the triangulation takes the observations of a record as independent and
 its association as right, neither of which the residuals show. On the ``field`` family's
