@@ -24,6 +24,7 @@ from fusion.types import (
     CompassRecord,
     Cycle,
     Estimate,
+    FieldMap,
     GroundTruthRecord,
     OdometryRecord,
     Pose,
@@ -375,16 +376,22 @@ def test_the_engine_learns_a_biased_compass_and_the_heading_keeps_clear_of_it(
     assert float(np.sqrt(np.mean(learnt**2))) < 0.7 * float(np.sqrt(np.mean(fixed**2)))
 
 
+def _short_field_log(tmp: Path) -> tuple[FieldMap, Path]:
+    """The first 10 s of the drawn ``field`` world of tuning seed 9, and its map."""
+    drawn = draw("field", 9)
+    map_path = tmp / "map.yaml"
+    map_path.write_text(yaml.safe_dump(drawn.map_doc, sort_keys=False))
+    field_map = load_map(map_path)
+    log = tmp / "log.jsonl"
+    simulate_to_file(drawn.scenario.model_copy(update={"duration_s": 10.0}), log,
+                     field_map=field_map)
+    return field_map, log
+
+
 def test_a_compass_with_no_other_heading_learns_nothing(tmp_path: Path) -> None:
     """Odometry and the compass only: the estimate's heading is the compass's own, so
     there is no reference, and the offset stays the robot file's (its uncertainty too)."""
-    drawn = draw("field", 9)
-    map_path = tmp_path / "map.yaml"
-    map_path.write_text(yaml.safe_dump(drawn.map_doc, sort_keys=False))
-    field_map = load_map(map_path)
-    log = tmp_path / "log.jsonl"
-    simulate_to_file(drawn.scenario.model_copy(update={"duration_s": 10.0}), log,
-                     field_map=field_map)
+    field_map, log = _short_field_log(tmp_path)
     robot = tmp_path / "robot.yaml"
     robot.write_text(
         "name: compass-only\nodometry: {a1: 0.01, a2: 0.0005, a3: 0.01, a4: 0.0001}\n"
@@ -407,13 +414,7 @@ def test_a_compass_with_no_other_heading_learns_nothing(tmp_path: Path) -> None:
 def test_a_compass_the_rules_ignore_is_not_learnt_from(tmp_path: Path) -> None:
     """The engine hands the reference only to a compass the rules did not ignore in the
     cycle (rules that ignore a disturbed compass keep its readings out of the learning)."""
-    drawn = draw("field", 9)
-    map_path = tmp_path / "map.yaml"
-    map_path.write_text(yaml.safe_dump(drawn.map_doc, sort_keys=False))
-    field_map = load_map(map_path)
-    log = tmp_path / "log.jsonl"
-    simulate_to_file(drawn.scenario.model_copy(update={"duration_s": 10.0}), log,
-                     field_map=field_map)
+    field_map, log = _short_field_log(tmp_path)
     head = ("defaults:\n  strategy: passive\n  use: all\n"
             "  merge:\n    default: {pose: inverse_covariance}\n")
     samples = {}
