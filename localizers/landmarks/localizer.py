@@ -1,7 +1,8 @@
 """The landmarks localizer: one cycle's observations to a pose report, and ``fusion locate``.
 
-In ``track`` mode the observations are associated around the prior
-(:func:`~localizers.landmarks.association.associate`) and triangulated, dropping the
+In ``track`` mode the observations are associated around the prior, brought back to the
+record's time with odometry (:func:`~localizers.landmarks.association.associate`), and
+triangulated, dropping the
 worst-fitting one while the rest disagree; in ``global`` mode every consistent assignment
 is tried (:mod:`localizers.landmarks.global_search`). :func:`locate_from_snapshot` is the
 entry point of ``fusion locate``.
@@ -203,7 +204,13 @@ class LandmarksLocalizer:
                            ambiguous=g.ambiguous, candidates=len(g.candidates))
             return _report(self.name, t, g.fix, quality, prior_pose, g.candidates, motion,
                            reason_if_none="no landmark matches the map")
-        assoc = associate(observations, self.field_map, prior, cfg)
+        # the observations are of the record's time: the prior is brought back to it
+        at_obs = prior
+        if motion is not None and np.all(np.isfinite(motion)):
+            back = compose(prior.pose.to_array(), inverse(motion))
+            if np.all(np.isfinite(back)):
+                at_obs = Estimate(prior.t, Pose.from_array(back), prior.cov, prior.mode)
+        assoc = associate(observations, self.field_map, at_obs, cfg)
         quality.update(unmatched=assoc.unmatched, ambiguous=assoc.ambiguous, hypotheses=1)
         if len(assoc.obs_index) == 0:
             named_obs = np.array([o.id is not None or o.color is not None

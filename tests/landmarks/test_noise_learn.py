@@ -229,3 +229,21 @@ def test_more_samples_than_the_memory_at_once_keep_the_last() -> None:
     learnt.observe(np.radians(np.r_[np.full(15, 50.0), np.linspace(-1.0, 1.0, 10)]),
                    np.zeros(0))
     assert learnt.state().bearing_sigma_deg < 5.0  # the 50s were dropped
+
+
+def test_track_mode_associates_at_the_records_time() -> None:
+    """A record taken while the robot turned 0.4 rad before the cycle: the prior (at the
+    cycle) is brought back to the record's time before the association, and the fix is
+    the cycle's pose."""
+    loc = LandmarksLocalizer("landmarks", LandmarksConfig(learn=LandmarksLearnConfig(
+        enabled=False)), FIELD)
+    motion = np.array([0.05, 0.0, 0.4])  # base(t_obs)_T_base(t)
+    at_cycle = np.array([0.5, 0.3, 0.2])
+    at_record = compose(at_cycle, inverse(motion))
+    obs = observed(at_record, 0.0, 0.0, np.random.default_rng(7))
+    prior = Estimate(1.0, Pose.from_array(at_cycle),
+                     np.diag([0.05**2, 0.05**2, math.radians(2.0) ** 2]))
+    rep = loc.estimate(obs, 1.0, "track", prior, motion=motion)
+    assert rep.pose is not None
+    np.testing.assert_allclose(rep.pose.to_array(), at_cycle, atol=1e-6)
+    assert rep.quality["used"] == 4
