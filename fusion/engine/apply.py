@@ -190,9 +190,15 @@ def pose_reference(reports: Mapping[str, Report], applied: Sequence[str],
     for name in applied:
         rep = reports.get(name)
         c = None if name in learners or rep is None else constraint_of(rep)
-        if c is None or c.H.shape != (3, 3) or not np.array_equal(c.H, np.eye(3)):
+        if c is None or c.H.tolist() != _IDENTITY:
             continue
         var = float(c.R[0, 0] + c.R[1, 1])
-        if 0.0 < var < best_var and np.all(np.isfinite(c.z)) and np.all(np.isfinite(c.R)):
+        if 0.0 < var < best_var and all(map(math.isfinite, c.z.tolist())) and all(
+                math.isfinite(v) for row in c.R.tolist() for v in row):
             best, best_var = (name, c.z, c.R), var
     return best
+
+
+_IDENTITY = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
+"""A full fix's measurement matrix, as ``tolist`` gives it (plain floats: cheaper to
+compare per cycle than numpy's)."""
