@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from paths import MAPS
 
@@ -102,22 +102,26 @@ def test_learned_scale_is_bounded(fits: list[tuple[float, float]]) -> None:
 
 
 def _bins_fit(count: np.ndarray, var: np.ndarray, r2: np.ndarray, window: int,
-              floor: float) -> tuple[float, float]:
+              floor: float) -> tuple[float, float, float]:
     """The model's fit as weighted least squares on arrays (``np.linalg.lstsq`` on the
-    rows ``sqrt(q) [1, r^2]``): the constant part and the growth."""
+    rows ``sqrt(q) [1, r^2]``): the constant part, the growth, and how far the
+    unconstrained growth is from the bound at zero (its share of the variance at the
+    largest range; infinite when no fit with growth is made)."""
     have = count > 0
     w = np.minimum(count[have], window).astype(np.float64)
     v, r = var[have], r2[have]
     mean = float(np.average(v, weights=w))
     a, k2 = mean, 0.0
+    margin = math.inf
     if len(v) >= 2 and np.ptp(r) > 0.0:
         sq = np.sqrt(w) / v
         (a, k2), *_ = np.linalg.lstsq(np.stack([sq, sq * r], axis=1), sq * v, rcond=None)
+        margin = abs(float(k2)) * float(np.max(r)) / mean
         if k2 < 0.0:
             a, k2 = mean, 0.0
         elif a < floor**2:
             k2, a = float(np.sum(w * v * r) / np.sum(w * r * r)), floor**2
-    return math.sqrt(max(a, floor**2)), math.sqrt(k2)
+    return math.sqrt(max(a, floor**2)), math.sqrt(k2), margin
 
 
 @settings(max_examples=200, deadline=None)
@@ -139,7 +143,10 @@ def test_the_fit_is_the_weighted_least_squares_of_the_bins(
     model._count, model._var, model._range = count, var, r2
     model._fit()
     p = model.params
-    constant, growth = _bins_fit(count, var, r2, p.window, p.floor_m)
+    constant, growth, margin = _bins_fit(count, var, r2, p.window, p.floor_m)
+    # a growth within rounding of zero takes either branch (the fits on the two sides of
+    # the bound weigh the bins differently): which one is the rounding's, not the fit's
+    assume(margin > 1e-9)
     assert model.constant_m == pytest.approx(constant, rel=1e-6, abs=1e-12)
     assert model.growth == pytest.approx(growth, rel=1e-5, abs=1e-9)
 
