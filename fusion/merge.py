@@ -32,6 +32,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Literal
 
 import numpy as np
@@ -44,6 +45,7 @@ __all__ = [
     "Innovation",
     "MergeMethod",
     "MergeResult",
+    "chi2_as_improbable",
     "constraint_of",
     "innovation",
     "merge",
@@ -52,6 +54,32 @@ __all__ = [
 MergeMethod = Literal["replace", "inverse_covariance", "blend", "ekf"]
 COMPONENTS: tuple[str, str, str] = ("x", "y", "theta")
 _CHI2_99 = {1: 6.635, 2: 9.210, 3: 11.345}
+
+
+@lru_cache(maxsize=16)
+def chi2_as_improbable(sigmas: float, dof: int) -> float:
+    """The squared Mahalanobis distance in ``dof`` dimensions (1 to 3) that is as improbable
+    as ``sigmas`` standard deviations of one Gaussian variable (both tails): the quantile
+    of the chi-square distribution with ``dof`` degrees of freedom at the tail
+    probability ``p = erfc(sigmas / sqrt(2))``. One dimension gives ``sigmas^2``; two
+    ``-2 ln p``; three solve ``erfc(sqrt(d / 2)) + sqrt(2 d / pi) exp(-d / 2) = p``
+    (the closed-form survival function) by bisection."""
+    if dof not in (1, 2, 3):
+        raise ValueError(f"dof must be 1, 2 or 3, got {dof}")
+    if dof == 1:
+        return sigmas * sigmas
+    p = math.erfc(sigmas / math.sqrt(2.0))
+    if dof == 2:
+        return -2.0 * math.log(p)
+
+    def tail3(d: float) -> float:
+        return math.erfc(math.sqrt(d / 2.0)) + math.sqrt(2.0 * d / math.pi) * math.exp(-d / 2.0)
+
+    lo, hi = sigmas * sigmas, sigmas * sigmas + 20.0
+    for _ in range(80):  # the tail falls monotonically: bisection to double precision
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if tail3(mid) > p else (lo, mid)
+    return 0.5 * (lo + hi)
 
 
 @dataclass(frozen=True, slots=True)

@@ -12,6 +12,7 @@ import math
 from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import NamedTuple
 
 import numpy as np
 
@@ -20,7 +21,7 @@ from fusion.engine.hypotheses import close
 from fusion.engine.info import StepInfo
 from fusion.engine.options import EngineOptions
 from fusion.geometry import compose, wrap_angle
-from fusion.merge import MergeMethod, constraint_of, merge
+from fusion.merge import MergeMethod, chi2_as_improbable, constraint_of, merge
 from fusion.types import Constraint, FloatArray, Report
 from rules.decision import Gate, MergeSpec
 
@@ -28,6 +29,7 @@ __all__ = [
     "DEFAULT_GATE",
     "DEFAULT_SPEC",
     "GateInput",
+    "Trial",
     "commit",
     "gate_and_merge",
     "heading_reference",
@@ -54,18 +56,35 @@ def merge_groups(spec: MergeSpec) -> tuple[tuple[MergeMethod, tuple[str, ...]], 
     return tuple((method, tuple(comps)) for method, comps in order.items())
 
 
-def merge_by_spec(
-    mean: FloatArray,
-    cov: FloatArray,
-    c: Constraint,
-    spec: MergeSpec,
-) -> tuple[FloatArray, FloatArray, FloatArray] | None:
+class Trial(NamedTuple):
+    """A merge computed but not yet written into the filter (:func:`merge_by_spec`).
+
+    Attributes
+    ----------
+    pose : ndarray, shape (3,)
+        The estimate after the merge.
+    cov : ndarray, shape (3, 3)
+        Its covariance.
+    correction : ndarray, shape (3,)
+        ``pose - mean``, heading wrapped.
+    mahalanobis2 : float
+        The squared Mahalanobis distance of the constraint's innovation against the
+        estimate before the merge, under ``H P H^T + R``.
+    """
+
+    pose: FloatArray
+    cov: FloatArray
+    correction: FloatArray
+    mahalanobis2: float
+
+
+def merge_by_spec(mean: FloatArray, cov: FloatArray, c: Constraint,
+                  spec: MergeSpec) -> Trial | None:
     """Merge ``c`` into ``(mean, cov)`` per the spec's per-component methods.
 
     Components with different methods are merged group by group, heading first. Returns
-    the new pose (3,), covariance (3, 3) and the correction (3,, heading wrapped), or None
-    when nothing could be applied (gate, singular geometry). The state is not touched: the
-    caller commits it (see :func:`commit`).
+    the merge as a :class:`Trial`, or None when nothing could be applied (gate, singular
+    geometry). The state is not touched: the caller commits it (see :func:`commit`).
     """
     # merge() never writes into its inputs and returns new arrays: no copies needed
     groups = merge_groups(spec)
@@ -73,31 +92,33 @@ def merge_by_spec(
         method, comps = groups[0]
         r = merge(mean, cov, c, method, components=comps, factor=spec.factor)
         # its correction is the pose - mean computed below, the same float operations
-        return (r.pose, r.cov, r.correction) if r.applied else None
+        return Trial(r.pose, r.cov, r.correction, r.mahalanobis2) if r.applied else None
     pose, P = mean, cov
     changed = False
+    d2: float | None = None
     for method, comps in groups:
         r = merge(pose, P, c, method, components=comps, factor=spec.factor)
+        # the first group's innovation is the whole constraint's against the estimate
+        d2 = r.mahalanobis2 if d2 is None else d2
         if r.applied:
             pose, P = r.pose, r.cov
             changed = True
-    if not changed:
+    if not changed or d2 is None:
         return None
     # pose - mean, heading wrapped, in plain floats (the same float64 subtractions)
     (p0, p1, p2), (m0, m1, m2) = pose.tolist(), mean.tolist()
     corr = np.array([p0 - m0, p1 - m1, wrap_angle(p2 - m2)])
-    return pose, P, corr
+    return Trial(pose, P, corr, d2)
 
 
-def commit(ekf: PoseEKF, c: Constraint, spec: MergeSpec,
-            merged: tuple[FloatArray, FloatArray, FloatArray]) -> None:
+def commit(ekf: PoseEKF, c: Constraint, spec: MergeSpec, merged: Trial) -> None:
     """Write a merge into the filter. A spec that is ``ekf`` on all three components goes
     through filterpy's update (:meth:`PoseEKF.update_constraint`), which computes what
     ``fusion.merge.merge(..., "ekf")`` did (tests/engine/test_merge.py checks the two agree);
     the others are written back as they were computed."""
     if spec.x == spec.y == spec.theta == "ekf" and ekf.update_constraint(c).accepted:
         return
-    ekf.reset(merged[0], merged[1])
+    ekf.reset(merged.pose, merged.cov)
 
 
 @dataclass(frozen=True, slots=True)
@@ -124,16 +145,26 @@ def gate_and_merge(ekf: PoseEKF, pending: dict[str, tuple[FloatArray, int]], g: 
     if trial is None:
         info.refused[name] = "refused by the merge (gate or singular)"
         return "refused"
-    corr = trial[2]
+    corr = trial.correction
     cx, cy, ct = corr.tolist()
     dist = math.hypot(cx, cy)
     turn = abs(math.degrees(ct))
     large = (gate.max_correction_m is not None and dist > gate.max_correction_m) or (
         gate.max_correction_deg is not None and turn > gate.max_correction_deg)
-    if large:
+    # a measurement the estimate finds improbable is a large correction too, however
+    # little the optimal gain moves the estimate: a fix that is precise across the
+    # direction it is wrong in pulls the estimate off by a fraction of its error
+    d2 = trial.mahalanobis2
+    k = len(c.z)
+    improbable = (opts.improbable_sigmas is not None and 1 <= k <= 3
+                  and d2 > chi2_as_improbable(opts.improbable_sigmas, k))
+    if large or improbable:
+        what = (f"correction {dist:.2f} m / {turn:.1f} deg" if large else
+                f"improbable correction (Mahalanobis^2 {d2:.1f}, beyond "
+                f"{opts.improbable_sigmas:g} sigma)")
         if gate.confirmations <= 0:
             pending.pop(name, None)
-            info.refused[name] = f"correction {dist:.2f} m / {turn:.1f} deg over the gate"
+            info.refused[name] = f"{what} over the gate"
             return "refused"
         target = rep.pose.to_array() if rep.pose is not None else compose(mean, corr)
         prev = pending.get(name)
@@ -143,7 +174,7 @@ def gate_and_merge(ekf: PoseEKF, pending: dict[str, tuple[FloatArray, int]], g: 
             count = prev[1] + 1
         if count < gate.confirmations + 1:
             pending[name] = (target, count)
-            info.refused[name] = (f"large correction {dist:.2f} m / {turn:.1f} deg: "
+            info.refused[name] = (f"{'large ' + what if large else what}: "
                                   f"{count} of {gate.confirmations + 1} confirmations")
             return "pending"
         pending.pop(name, None)

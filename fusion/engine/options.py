@@ -170,6 +170,16 @@ class EngineOptions:
         the field), and be confirmed before the landmarks tell them apart.
     consistent_m, consistent_deg : float
         Two large-jump reports agree (count towards confirmation) within this.
+    improbable_sigmas : float or None
+        A report whose innovation against the estimate is as improbable as this many
+        standard deviations of one Gaussian variable (its squared Mahalanobis distance
+        under ``H P H^T + R`` beyond the matching chi-square quantile of its dimension:
+        :func:`fusion.merge.chi2_as_improbable`; 25.0, 28.7 and 31.8 for 1, 2 and 3 rows
+        at 5) is a large correction, whatever the size of the correction the optimal
+        gain would make: it waits for the gate's confirmations, or is refused where the
+        gate asks for none. A fix that is precise across a direction it is wrong in (two
+        lines crossing at a small angle, one matched to the wrong wall) otherwise pulls
+        the estimate off by a fraction of its error. None: off.
     max_log_support : float
         While active after a hypothesis was confirmed (the rules keep the engine active),
         a hypothesis' log support never exceeds this, so that the confirmed pose, refined
@@ -259,6 +269,7 @@ class EngineOptions:
     process_sigma_deg: float = 0.5
     consistent_m: float = 0.15
     consistent_deg: float = 8.0
+    improbable_sigmas: float | None = 5.0
     max_log_support: float = 6.0
     hypothesis_trackers: tuple[str, ...] = ("hough",)
     track_hypotheses: int = 3

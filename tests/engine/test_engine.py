@@ -13,6 +13,7 @@ import pytest
 from fusion.engine import LOOK_AROUND, Engine, EngineOptions, FixedDecider
 from fusion.engine.hypotheses import evidence, heading_reports
 from fusion.engine.usual import UsualFraction
+from fusion.merge import innovation
 from fusion.types import (
     Constraint,
     ContextRecord,
@@ -95,6 +96,7 @@ class ScriptedDecider:
     use: tuple[str, ...] = ("fake",)
     gate: Gate = field(default_factory=Gate)
     seen: list[Mapping[str, Value]] = field(default_factory=list)
+    spec: MergeSpec = REPLACE
 
     def reset(self) -> None:
         self.seen.clear()
@@ -102,7 +104,7 @@ class ScriptedDecider:
     def decide(self, namespace: Mapping[str, Value], t: float) -> Decision:
         i = len(self.seen)
         self.seen.append(dict(namespace))
-        return Decision(t, self.strategies(i), self.use, (), dict.fromkeys(self.use, REPLACE),
+        return Decision(t, self.strategies(i), self.use, (), dict.fromkeys(self.use, self.spec),
                         dict.fromkeys(self.use, self.gate), (f"rule{i}",), None, ())
 
 
@@ -162,6 +164,57 @@ def test_large_correction_without_confirmations_is_refused() -> None:
     out = run(eng, cycles(3))
     assert all(e.applied == () for e in out)
     assert eng.info.refused["fake"] == "correction 1.96 m / 0.0 deg over the gate"
+
+
+def _wrong_across(name: str, t: float, x: float) -> Report:
+    """A fix 15 cm off in y, known to 5 mm there and to 2 m along x: precise across the
+    direction it is wrong in."""
+    cov = np.diag([2.0**2, 0.005**2, math.radians(1) ** 2])
+    return Report(name, t, ReportStatus.POSE, Pose(x, 0.15, 0.0), cov)
+
+
+def _improbable_engine(gate: Gate, options: EngineOptions | None = None) -> Engine:
+    fake = Scripted("fake", lambda i, inp: _wrong_across("fake", inp.cycle.t, i * 0.02))
+    # the optimal gain (inverse_covariance), as the shipped rules merge a fix
+    dec = ScriptedDecider("rules", lambda i: Mode.PASSIVE, gate=gate, spec=MergeSpec())
+    eng = Engine(MAP, {"fake": fake}, dec, options)
+    eng.reset(initial_pose=Pose(0, 0, 0), cov=np.diag([0.02**2, 0.02**2, math.radians(1) ** 2]))
+    return eng
+
+
+def test_an_improbable_fix_waits_for_confirmations_however_small_its_correction() -> None:
+    # the optimal gain moves the estimate 14 cm of the fix's 15 (under the gate's 0.5 m),
+    # but the innovation is 7 sigma off in y: a large correction
+    eng = _improbable_engine(Gate(max_correction_m=0.5, confirmations=2))
+    cs = cycles(4)
+    out = [eng.step(cs[0])]
+    d2 = innovation(np.array([0.0, 0.0, 0.0]), np.diag([0.02**2, 0.02**2, math.radians(1) ** 2]),
+                    Constraint(np.eye(3), np.array([0.0, 0.15, 0.0]),
+                               np.diag([4.0, 0.005**2, math.radians(1) ** 2]),
+                               np.array([False, False, True]))).mahalanobis2
+    assert eng.info.refused["fake"] == (
+        f"improbable correction (Mahalanobis^2 {d2:.1f}, beyond 5 sigma): 1 of 3 confirmations")
+    out += [eng.step(c) for c in cs[1:]]
+    assert [e.applied for e in out[:3]] == [(), (), ("fake",)]
+    assert out[1].pose.y == pytest.approx(0.0, abs=1e-9)
+    assert out[2].pose.y == pytest.approx(0.15, abs=0.01)
+
+
+def test_an_improbable_fix_is_refused_by_a_gate_without_confirmations() -> None:
+    eng = _improbable_engine(Gate(max_correction_m=0.5))
+    out = run(eng, cycles(3))
+    assert all(e.applied == () for e in out)
+    assert eng.info.refused["fake"].startswith("improbable correction (Mahalanobis^2 ")
+    assert eng.info.refused["fake"].endswith(", beyond 5 sigma) over the gate")
+
+
+def test_the_improbable_gate_follows_the_options() -> None:
+    # off: applied at once; at 8 sigma a 7-sigma innovation is probable enough
+    for opts in (EngineOptions(improbable_sigmas=None), EngineOptions(improbable_sigmas=8.0)):
+        eng = _improbable_engine(Gate(max_correction_m=0.5, confirmations=2), opts)
+        out = run(eng, cycles(2))
+        assert [e.applied for e in out] == [("fake",), ("fake",)]
+        assert out[0].pose.y == pytest.approx(0.15 * 0.02**2 / (0.02**2 + 0.005**2), abs=1e-6)
 
 
 def test_unknown_start_is_active_until_a_hypothesis_is_confirmed() -> None:
@@ -926,8 +979,12 @@ def test_merge_spec_equals_the_reference_bit_for_bit() -> None:
             assert got is None
             continue
         assert got is not None
-        for g, r in zip(got, ref, strict=True):
+        for g, r in zip((got.pose, got.cov, got.correction), ref, strict=True):
             assert np.array_equal(g, r)
+        # the innovation's distance is the whole constraint's against the estimate
+        # before the merge, whichever group the spec merges first
+        assert got.mahalanobis2 == pytest.approx(innovation(mean, cov, c).mahalanobis2,
+                                                 rel=1e-9)
 
 
 def test_the_engine_says_why_it_is_lost_after_repeated_refusals() -> None:

@@ -17,7 +17,7 @@ from hypothesis import strategies as st
 from paths import F2000_MAP, SCENARIOS
 from schemas import STANDARD
 
-from fusion.engine import Engine
+from fusion.engine import Engine, EngineOptions
 from fusion.errors import InputError
 from fusion.geometry import compose
 from fusion.logio import read_cycles, read_records
@@ -259,7 +259,9 @@ def test_a_hold_moves_the_estimate_shown_by_odometry_then_releases_at_the_rate(
         modes: list[Mode], offsets: list[tuple[float, float, float]], rate: float,
         rate_dps: float) -> None:
     release = HoldRelease("blend", rate, rate_dps)
-    eng = Engine(MAP, {"fake": Offsets(offsets)}, Drawn(modes, release))
+    # every drawn offset is merged (the improbable-innovation gate is tested on its own)
+    eng = Engine(MAP, {"fake": Offsets(offsets)}, Drawn(modes, release),
+                 EngineOptions(improbable_sigmas=None))
     eng.reset(initial_pose=Pose(0, 0, 0))
     prev_held = np.zeros(3)
     prev_shown: np.ndarray | None = None

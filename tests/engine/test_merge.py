@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 from fusion.ekf import PoseEKF
 from fusion.merge import (
     _inverse,
+    chi2_as_improbable,
     constraint_of,
     innovation,
     merge,
@@ -233,3 +234,27 @@ def test_innovation_wraps_the_angle_rows_and_says_when_s_is_singular() -> None:
     none = innovation(np.zeros(3), np.diag([0.0, 1.0, 1.0]), exact)
     assert none.S_inv is None
     assert none.mahalanobis2 == math.inf
+
+
+def test_improbable_distances_are_the_chi_square_quantiles_of_the_gaussian_tail() -> None:
+    # 2.5758 sigma is the 99 % two-sided tail: the 99 % chi-square quantiles
+    for dof, q99 in ((1, 6.635), (2, 9.210), (3, 11.345)):
+        assert chi2_as_improbable(2.5758293, dof) == pytest.approx(q99, abs=2e-3)
+    assert chi2_as_improbable(5.0, 1) == pytest.approx(25.0)
+    # the tail of a 3-row distance at the quantile is the one-variable tail
+    d = chi2_as_improbable(5.0, 3)
+    tail = math.erfc(math.sqrt(d / 2)) + math.sqrt(2 * d / math.pi) * math.exp(-d / 2)
+    assert tail == pytest.approx(math.erfc(5.0 / math.sqrt(2)), rel=1e-9)
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.floats(0.5, 8.0), st.floats(0.01, 1.0))
+def test_improbable_distances_grow_with_the_sigmas_and_the_rows(s: float, more: float) -> None:
+    for dof in (1, 2, 3):
+        assert chi2_as_improbable(s + more, dof) > chi2_as_improbable(s, dof)
+    assert chi2_as_improbable(s, 1) < chi2_as_improbable(s, 2) < chi2_as_improbable(s, 3)
+
+
+def test_improbable_distances_have_one_to_three_rows() -> None:
+    with pytest.raises(ValueError, match="dof must be 1, 2 or 3, got 4"):
+        chi2_as_improbable(5.0, 4)
