@@ -63,20 +63,21 @@ def export_mcap(map_path: str | Path, log: str | Path, out: str | Path, *,
     """
     check_output(out, [map_path, log, estimates, trace])
     field_map = load_map(map_path)
-    reader = read_cycles(log)
     est_rows = iter(read_estimates(estimates)) if estimates is not None else None
     trace_rows = _trace_rows(trace) if trace is not None else None
     # written next to the output and moved over it at the end: a failed export leaves
     # no half-written file and an earlier export untouched
     tmp = Path(out).with_name(Path(out).name + ".part")
-    try:
-        cycles, counts = _export(field_map, reader, est_rows, trace_rows, tmp, metadata,
-                                 (str(estimates), str(trace)))
-        if cycles == 0:
-            raise InputError.single(str(log), 0, 0, "(file)", "the log has no valid cycle")
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    with read_cycles(log) as reader:  # closed on a failed export too
+        try:
+            cycles, counts = _export(field_map, reader, est_rows, trace_rows, tmp, metadata,
+                                     (str(estimates), str(trace)))
+            if cycles == 0:
+                raise InputError.single(str(log), 0, 0, "(file)",
+                                        "the log has no valid cycle")
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
     os.replace(tmp, out)
     return ExportSummary(cycles, counts, reader.stats.skipped)
 

@@ -295,6 +295,8 @@ def replay(
                 if on_cycle is not None:
                     on_cycle(cycle, est, policy)
     finally:
+        # the log too: a strict replay's bad line, or a policy that raises, stops it early
+        reader.close()
         if trace_file is not None:
             trace_file.close()
     stats = reader.stats

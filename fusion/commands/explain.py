@@ -102,19 +102,22 @@ def explain(log: str | Path, map_path: str | Path, at: float, policy: str | None
     best: Explanation | None = None
     first: float | None = None
     last = -math.inf
-    for cycle in read_cycles(log):
-        if first is None:
-            first = cycle.t
-            if at < first:
-                raise UsageError(f"--at {at:g} s is before the log's first cycle "
-                                 f"(t = {first:.3f} s)")
-        est = pol.step(cycle)
-        last = cycle.t
-        here = Explanation(est, pol.info, pol.name, cycle.index)
-        if best is None or abs(cycle.t - at) < abs(best.estimate.t - at):
-            best = here
-        if cycle.t > at:
-            break
+    # the log is closed when the replay stops early (the cycle after ``at``), not when
+    # the reader is collected
+    with read_cycles(log) as reader:
+        for cycle in reader:
+            if first is None:
+                first = cycle.t
+                if at < first:
+                    raise UsageError(f"--at {at:g} s is before the log's first cycle "
+                                     f"(t = {first:.3f} s)")
+            est = pol.step(cycle)
+            last = cycle.t
+            here = Explanation(est, pol.info, pol.name, cycle.index)
+            if best is None or abs(cycle.t - at) < abs(best.estimate.t - at):
+                best = here
+            if cycle.t > at:
+                break
     if best is None:
         raise UsageError(f"{log}: the log has no cycle")
     if at > last:
@@ -191,12 +194,13 @@ def changes(log: str | Path, map_path: str | Path, policy: str | None = None,
     pol = _build(map_path, policy, robot)
 
     def cycles() -> Iterator[tuple[float, int, str, list[tuple[str, object]]]]:
-        for cycle in read_cycles(log):
-            est = pol.step(cycle)
-            d = pol.info.decision
-            fired: list[tuple[str, object]] = (
-                [(f.name, dict(f.values)) for f in d.trace] if d is not None else [])
-            yield est.t, cycle.index, est.mode.value, fired
+        with read_cycles(log) as reader:
+            for cycle in reader:
+                est = pol.step(cycle)
+                d = pol.info.decision
+                fired: list[tuple[str, object]] = (
+                    [(f.name, dict(f.values)) for f in d.trace] if d is not None else [])
+                yield est.t, cycle.index, est.mode.value, fired
 
     return _changes(cycles())
 
