@@ -4,12 +4,31 @@ another localizer's applied fix, never by the learner's own."""
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
 
 import numpy as np
 import pytest
 
+from fusion.engine import Engine
 from fusion.engine.apply import heading_reference, pose_reference
-from fusion.types import Constraint, Pose, Report, ReportStatus
+from fusion.types import (
+    Constraint,
+    Cycle,
+    FieldMap,
+    MatchEvidence,
+    Mode,
+    OdometryRecord,
+    Pose,
+    Report,
+    ReportStatus,
+    Segment,
+)
+from localizers.base import LocalizerInput
+from rules.decision import Decision, Gate, MergeSpec
+from rules.schema import Value
+
+MAP = FieldMap("test", (Segment("a", "wall", (-4.5, -2.5), (4.5, -2.5)),))
 
 
 def fix(name: str, heading: float, var: float, *, partial: bool = False) -> Report:
@@ -74,3 +93,76 @@ def test_the_pose_reference_is_an_applied_full_fix_not_a_learners() -> None:
     # the landmarks' own fix is a reference for others
     assert pose_reference(reports, ["landmarks", "line"], {"compass"}) is not None
     assert pose_reference(reports, ["landmarks", "line", "compass"], {"landmarks"}) is None
+
+
+@dataclass
+class _Learner:
+    """A heading-only localizer that learns from the references it is handed."""
+
+    name: str = "learner"
+    got: list[tuple[int, float]] = field(default_factory=list)
+    index: int = 0
+
+    def reset(self) -> None:
+        self.got.clear()
+
+    def update(self, inp: LocalizerInput) -> Report:
+        self.index = inp.cycle.index
+        return compass(0.0, 1e-2)
+
+    def heading_reference(self, t: float, heading: float, var: float) -> None:
+        self.got.append((self.index, heading))
+
+
+@dataclass
+class _Scripted:
+    name: str
+    report: Callable[[int, float], Report]
+
+    def reset(self) -> None:
+        pass
+
+    def update(self, inp: LocalizerInput) -> Report:
+        return self.report(inp.cycle.index, inp.cycle.t)
+
+
+@dataclass
+class _Decider:
+    """Passive, but active from cycle ``active_from`` on."""
+
+    active_from: int
+    name: str = "rules"
+    use: tuple[str, ...] = ("fix", "doubter", "learner")
+
+    def reset(self) -> None:
+        pass
+
+    def decide(self, namespace: Mapping[str, Value], t: float) -> Decision:
+        i = round(t / 0.1)
+        mode = Mode.ACTIVE if i >= self.active_from else Mode.PASSIVE
+        return Decision(t, mode, self.use, (), dict.fromkeys(self.use, MergeSpec()),
+                        dict.fromkeys(self.use, Gate()), (), None, ())
+
+
+def test_references_only_while_tracking_in_cycles_without_contradictions() -> None:
+    def full_fix(i: int, t: float) -> Report:
+        return Report("fix", t, ReportStatus.POSE, Pose(0.01 * i, 0.0, 0.0),
+                      np.diag([1e-4, 1e-4, 1e-6]))
+
+    def doubter(i: int, t: float) -> Report:
+        # in cycle 3 its data contradict the estimate (the engine doubts the cycle)
+        ev = MatchEvidence(50, found=2, matched=2, inconsistent=i == 3)
+        return Report("doubter", t, ReportStatus.NONE, reason="scripted", evidence=ev)
+
+    learner = _Learner()
+    eng = Engine(MAP, {"fix": _Scripted("fix", full_fix),
+                       "doubter": _Scripted("doubter", doubter), "learner": learner},
+                 _Decider(active_from=5))
+    eng.reset(initial_pose=Pose(0, 0, 0))
+    for i in range(8):
+        t = round(0.1 * i, 6)
+        eng.step(Cycle(t, OdometryRecord(t, Pose(0.01 * i, 0, 0)), (), (), i))
+        assert bool(eng.info.contradictions) == (i == 3)
+    # not in the contradicted cycle, nor once the rules made the engine search (active)
+    assert [i for i, _ in learner.got] == [0, 1, 2, 4]
+    assert all(h == pytest.approx(0.0) for _, h in learner.got)
