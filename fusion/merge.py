@@ -42,6 +42,7 @@ from fusion.types import Constraint, FloatArray, Report, ReportStatus
 
 __all__ = [
     "COMPONENTS",
+    "MAX_SIGMAS",
     "Innovation",
     "MergeMethod",
     "MergeResult",
@@ -55,6 +56,10 @@ MergeMethod = Literal["replace", "inverse_covariance", "blend", "ekf"]
 COMPONENTS: tuple[str, str, str] = ("x", "y", "theta")
 _CHI2_99 = {1: 6.635, 2: 9.210, 3: 11.345}
 
+MAX_SIGMAS = 30.0
+"""The most standard deviations :func:`chi2_as_improbable` takes: the Gaussian tail beyond
+38 underflows double precision."""
+
 
 @lru_cache(maxsize=16)
 def chi2_as_improbable(sigmas: float, dof: int) -> float:
@@ -66,6 +71,8 @@ def chi2_as_improbable(sigmas: float, dof: int) -> float:
     (the closed-form survival function) by bisection."""
     if dof not in (1, 2, 3):
         raise ValueError(f"dof must be 1, 2 or 3, got {dof}")
+    if not (math.isfinite(sigmas) and 0.0 < sigmas <= MAX_SIGMAS):
+        raise ValueError(f"sigmas must be in (0, {MAX_SIGMAS:g}], got {sigmas!r}")
     if dof == 1:
         return sigmas * sigmas
     p = math.erfc(sigmas / math.sqrt(2.0))

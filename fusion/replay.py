@@ -273,10 +273,11 @@ def replay(
     reader = read_cycles(log, strict=strict, on_warning=on_warning)
     cycles = 0
     dropped = 0
-    trace_file = open(trace, "wb") if trace is not None else None  # noqa: SIM115
+    trace_file = None
     log_dir = Path(log).parent if isinstance(log, str | Path) else Path.cwd()
     live = not isinstance(out, str | Path)
     try:
+        trace_file = open(trace, "wb") if trace is not None else None  # noqa: SIM115
         with EstimatesWriter(out) as writer:
             for cycle in reader:
                 if frontend is not None:

@@ -20,7 +20,7 @@ from fusion.ekf import PoseEKF
 from fusion.engine.hypotheses import close
 from fusion.engine.info import StepInfo
 from fusion.engine.options import EngineOptions
-from fusion.geometry import compose, wrap_angle
+from fusion.geometry import wrap_angle
 from fusion.merge import MergeMethod, chi2_as_improbable, constraint_of, merge
 from fusion.types import Constraint, FloatArray, Report
 from rules.decision import Gate, MergeSpec
@@ -137,8 +137,9 @@ class GateInput:
 def gate_and_merge(ekf: PoseEKF, pending: dict[str, tuple[FloatArray, int]], g: GateInput,
                    opts: EngineOptions, info: StepInfo) -> str:
     """Merge ``g.constraint`` into ``ekf`` after its gate: ``applied``, ``pending`` (a
-    large correction waiting for confirmations, kept in ``pending``) or ``refused`` (the
-    reason in ``info.refused``; an applied merge is named in ``info.applied``)."""
+    large correction waiting for confirmations, kept in ``pending``), ``held`` (an
+    improbable one waiting so) or ``refused`` (the reason in ``info.refused``; an applied
+    merge is named in ``info.applied``)."""
     name, rep, c, spec, gate = g.name, g.report, g.constraint, g.spec, g.gate
     mean, cov = ekf.mean, ekf.cov
     trial = merge_by_spec(mean, cov, c, spec)
@@ -151,22 +152,28 @@ def gate_and_merge(ekf: PoseEKF, pending: dict[str, tuple[FloatArray, int]], g: 
     turn = abs(math.degrees(ct))
     large = (gate.max_correction_m is not None and dist > gate.max_correction_m) or (
         gate.max_correction_deg is not None and turn > gate.max_correction_deg)
-    # a measurement the estimate finds improbable is a large correction too, however
-    # little the optimal gain moves the estimate: a fix that is precise across the
-    # direction it is wrong in pulls the estimate off by a fraction of its error
+    # where the rules gate a localizer, a measurement the estimate finds improbable is a
+    # large correction too, however little the optimal gain moves the estimate: a fix
+    # that is precise across the direction it is wrong in pulls the estimate off by a
+    # fraction of its error. A gate the rules did not set (no limit, no confirmations:
+    # trust-all, a heading merged ungated) stays open
     d2 = trial.mahalanobis2
     k = len(c.z)
-    improbable = (opts.improbable_sigmas is not None and 1 <= k <= 3
+    gated = (gate.max_correction_m is not None or gate.max_correction_deg is not None
+             or gate.confirmations > 0)
+    improbable = (gated and not large and opts.improbable_sigmas is not None
+                  and 1 <= k <= 3 and math.isfinite(d2)
                   and d2 > chi2_as_improbable(opts.improbable_sigmas, k))
     if large or improbable:
-        what = (f"correction {dist:.2f} m / {turn:.1f} deg" if large else
+        what = (f"large correction {dist:.2f} m / {turn:.1f} deg" if large else
                 f"improbable correction (Mahalanobis^2 {d2:.1f}, beyond "
                 f"{opts.improbable_sigmas:g} sigma)")
         if gate.confirmations <= 0:
             pending.pop(name, None)
-            info.refused[name] = f"{what} over the gate"
+            info.refused[name] = f"{what.removeprefix('large ')} over the gate"
             return "refused"
-        target = rep.pose.to_array() if rep.pose is not None else compose(mean, corr)
+        # the pose the report says (a partial one: the merge's, in the field frame)
+        target = rep.pose.to_array() if rep.pose is not None else trial.pose
         prev = pending.get(name)
         count = 1
         if prev is not None and close(prev[0], target, opts.consistent_m,
@@ -174,9 +181,10 @@ def gate_and_merge(ekf: PoseEKF, pending: dict[str, tuple[FloatArray, int]], g: 
             count = prev[1] + 1
         if count < gate.confirmations + 1:
             pending[name] = (target, count)
-            info.refused[name] = (f"{'large ' + what if large else what}: "
-                                  f"{count} of {gate.confirmations + 1} confirmations")
-            return "pending"
+            info.refused[name] = f"{what}: {count} of {gate.confirmations + 1} confirmations"
+            # an improbable fix is still a sample of the odometry's noise (the prior may
+            # be too tight); a large jump is not
+            return "held" if improbable else "pending"
         pending.pop(name, None)
     else:
         pending.pop(name, None)

@@ -7,10 +7,12 @@ policy) says, each cycle, how the localizers' results are used.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
 
+from fusion.merge import MAX_SIGMAS
 from fusion.types import Mode
 from localizers.motion import FourAlpha, NoiseScaleParams
 from rules.decision import Decision, Gate, MergeSpec
@@ -179,7 +181,10 @@ class EngineOptions:
         gain would make: it waits for the gate's confirmations, or is refused where the
         gate asks for none. A fix that is precise across a direction it is wrong in (two
         lines crossing at a small angle, one matched to the wrong wall) otherwise pulls
-        the estimate off by a fraction of its error. None: off.
+        the estimate off by a fraction of its error. Only where the rules gate the
+        localizer (a ``max_correction_*`` limit or confirmations): a gate they did not set
+        (trust-all, a heading merged ungated) stays open. None: off; at most
+        :data:`fusion.merge.MAX_SIGMAS`.
     max_log_support : float
         While active after a hypothesis was confirmed (the rules keep the engine active),
         a hypothesis' log support never exceeds this, so that the confirmed pose, refined
@@ -292,3 +297,9 @@ class EngineOptions:
     confirm_min_support: float = 0.0
     confirmed_sigma_m: float = 0.15
     lost_unmatched_s: float | None = 0.5
+
+    def __post_init__(self) -> None:
+        s = self.improbable_sigmas
+        if s is not None and not (math.isfinite(s) and 0.0 < s <= MAX_SIGMAS):
+            raise ValueError(f"improbable_sigmas must be None (off) or in (0, "
+                             f"{MAX_SIGMAS:g}], got {s!r}")

@@ -166,6 +166,38 @@ def test_large_correction_without_confirmations_is_refused() -> None:
     assert eng.info.refused["fake"] == "correction 1.96 m / 0.0 deg over the gate"
 
 
+def test_a_partial_large_correction_is_confirmed_while_the_robot_turns() -> None:
+    # a line's fix says y is 1 m off, cycle after cycle, while the robot turns in place
+    # 20 degrees a cycle: the jump it asks for is the same one, in the field frame
+    line = Constraint(np.array([[0.0, 1.0, 0.0]]), np.array([1.0]), np.array([[1e-4]]),
+                      np.array([False]))
+    fake = Scripted("fake", lambda i, inp: Report("fake", inp.cycle.t, ReportStatus.PARTIAL,
+                                                  constraint=line))
+    dec = ScriptedDecider("rules", lambda i: Mode.PASSIVE,
+                          gate=Gate(max_correction_m=0.3, confirmations=2), spec=MergeSpec())
+    eng = Engine(MAP, {"fake": fake}, dec)
+    eng.reset(initial_pose=Pose(0, 0, 0), cov=np.diag([0.2**2, 0.2**2, math.radians(1) ** 2]))
+    turn = math.radians(20.0)
+    out = [eng.step(Cycle(i * 0.1, OdometryRecord(i * 0.1, Pose(0.0, 0.0, i * turn)), (), (), i))
+           for i in range(3)]
+    assert [e.applied for e in out] == [(), (), ("fake",)]
+    assert out[2].pose.y == pytest.approx(1.0, abs=0.01)
+
+
+def test_an_improbable_fix_passes_a_gate_the_rules_did_not_set() -> None:
+    # no limit, no confirmations (trust-all, a heading merged ungated): the gate is open
+    eng = _improbable_engine(Gate())
+    out = run(eng, cycles(2))
+    assert [e.applied for e in out] == [("fake",), ("fake",)]
+
+
+def test_improbable_sigmas_are_checked() -> None:
+    for bad in (0.0, -1.0, math.inf, math.nan, 31.0):
+        with pytest.raises(ValueError, match="improbable_sigmas must be None"):
+            EngineOptions(improbable_sigmas=bad)
+    assert EngineOptions(improbable_sigmas=30.0).improbable_sigmas == 30.0
+
+
 def _wrong_across(name: str, t: float, x: float) -> Report:
     """A fix 15 cm off in y, known to 5 mm there and to 2 m along x: precise across the
     direction it is wrong in."""

@@ -255,6 +255,13 @@ def test_improbable_distances_grow_with_the_sigmas_and_the_rows(s: float, more: 
     assert chi2_as_improbable(s, 1) < chi2_as_improbable(s, 2) < chi2_as_improbable(s, 3)
 
 
-def test_improbable_distances_have_one_to_three_rows() -> None:
+def test_improbable_distances_have_one_to_three_rows_and_a_tail_double_precision_holds(
+) -> None:
     with pytest.raises(ValueError, match="dof must be 1, 2 or 3, got 4"):
         chi2_as_improbable(5.0, 4)
+    for bad in (0.0, -2.0, math.inf, math.nan, 30.5):
+        with pytest.raises(ValueError, match=r"sigmas must be in \(0, 30\]"):
+            chi2_as_improbable(bad, 2)
+    # at the largest, the quantiles are finite and ordered by the rows
+    assert 900.0 == chi2_as_improbable(30.0, 1) < chi2_as_improbable(30.0, 2) < (
+        chi2_as_improbable(30.0, 3)) < math.inf
