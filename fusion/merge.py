@@ -68,7 +68,9 @@ def chi2_as_improbable(sigmas: float, dof: int) -> float:
     of the chi-square distribution with ``dof`` degrees of freedom at the tail
     probability ``p = erfc(sigmas / sqrt(2))``. One dimension gives ``sigmas^2``; two
     ``-2 ln p``; three solve ``erfc(sqrt(d / 2)) + sqrt(2 d / pi) exp(-d / 2) = p``
-    (the closed-form survival function) by bisection."""
+    (the closed-form survival function) by bisection. ``scipy.special.chdtri(dof, p)``
+    gives the same (tests/engine/test_merge.py checks it), but importing scipy.special
+    costs 0.4 s on a run path that imports no scipy otherwise."""
     if dof not in (1, 2, 3):
         raise ValueError(f"dof must be 1, 2 or 3, got {dof}")
     if not (math.isfinite(sigmas) and 0.0 < sigmas <= MAX_SIGMAS):

@@ -47,8 +47,8 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from fusion.geometry import angle_diff, wrap_angle
-from fusion.types import FloatArray, IntArray
-from localizers.robust import clean_spread
+from fusion.types import IntArray
+from localizers.robust import Ring, clean_spread
 
 __all__ = ["SOLVE_EVERY", "CompassCalibration", "CompassLearnConfig", "CompassLearnState"]
 
@@ -123,13 +123,13 @@ class CompassCalibration:
     offset_sigma: float = field(init=False)
     sigma: float = field(init=False)
     samples: int = field(init=False, default=0)
-    # the last samples less the prior offset, and the reference's variance with each (a ring)
-    _r: FloatArray = field(init=False, repr=False)
-    _v: FloatArray = field(init=False, repr=False)
+    # the last samples less the prior offset, and the reference's variance with each
+    _r: Ring = field(init=False, repr=False)
+    _v: Ring = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
-        self._r = np.zeros(self.config.memory)
-        self._v = np.zeros(self.config.memory)
+        self._r = Ring(self.config.memory)
+        self._v = Ring(self.config.memory)
         self.reset()
 
     def reset(self) -> None:
@@ -140,6 +140,8 @@ class CompassCalibration:
         self.sigma = min(max(self.prior_sigma, math.radians(c.sigma_min_deg)),
                          math.radians(c.sigma_max_deg)) if c.sigma else self.prior_sigma
         self.samples = 0
+        self._r.clear()
+        self._v.clear()
 
     def total(self) -> float:
         """A reading's standard deviation in use, radians: the noise and the offset's."""
@@ -157,16 +159,14 @@ class CompassCalibration:
         c = self.config
         if not (c.offset or c.sigma) or not (math.isfinite(sample) and 0.0 <= var_ref < math.inf):
             return False
-        slot = self.samples % c.memory
-        self._r[slot] = angle_diff(sample, self.prior_offset)
-        self._v[slot] = var_ref
+        self._r.add_one(angle_diff(sample, self.prior_offset))
+        self._v.add_one(var_ref)
         self.samples = n = self.samples + 1
         if n > c.min_readings and (n - c.min_readings) % SOLVE_EVERY:
             return True
-        m = min(n, c.memory)
-        clean = clean_spread(self._r[:m])
+        clean = clean_spread(self._r.kept())
         mid = clean.center
-        var_ref_mean = float(np.mean(self._v[:m][clean.members]))
+        var_ref_mean = float(np.mean(self._v.kept()[clean.members]))
         if c.sigma and n >= c.min_readings:
             var = clean.spread**2 - var_ref_mean
             self.sigma = min(max(math.sqrt(max(var, 0.0)), math.radians(c.sigma_min_deg)),
@@ -174,7 +174,7 @@ class CompassCalibration:
         if c.offset:
             info0 = math.radians(c.offset_sigma_deg) ** -2
             var_sample = max(self.sigma**2 + var_ref_mean, 1e-12)
-            info = info0 + self._effective(m, clean.members) / (0.5 * math.pi * var_sample)
+            info = info0 + self._effective(clean.members) / (0.5 * math.pi * var_sample)
             bound = math.radians(c.max_offset_deg)
             off = (info - info0) * mid / info
             kept = min(max(off, -bound), bound)
@@ -183,18 +183,19 @@ class CompassCalibration:
             self.offset_sigma = max(1.0 / math.sqrt(info), abs(off - kept))
         return True
 
-    def _effective(self, m: int, clean: IntArray) -> float:
-        """How many independent samples the ``clean`` ones (indices into the ``m`` kept)
+    def _effective(self, clean: IntArray) -> float:
+        """How many independent samples the ``clean`` ones (indices into the kept ones)
         are worth: consecutive samples share slow errors (a disturbance building up, a
         fix's own bias over a stretch of track), so ``k (1 - rho) / (1 + rho)`` for ``k``
         clean samples of lag-one autocorrelation ``rho`` (in time order, not below 0)."""
         k = len(clean)
         if k < 3:
             return float(k)
-        mask = np.zeros(m, dtype=np.bool_)
+        kept = self._r.kept()
+        mask = np.zeros(len(kept), dtype=np.bool_)
         mask[clean] = True
-        start = self.samples % m if self.samples > m else 0
-        seq = np.roll(self._r[:m], -start)[np.roll(mask, -start)]  # oldest first
+        order = self._r.oldest_first()
+        seq = kept[order][mask[order]]  # oldest first
         d = seq - float(np.mean(seq))
         den = float(d @ d)
         rho = float(d[1:] @ d[:-1]) / den if den > 0.0 else 0.0

@@ -29,6 +29,7 @@ from fusion.calibrate.figures import Curve, Figure, Histogram, Regime, block_boo
 from fusion.calibrate.logdata import LogData
 from fusion.geometry import wrap_angle_array
 from fusion.types import FieldMap, FloatArray
+from localizers.robust import MAD_TO_SIGMA
 
 __all__ = ["TRIM_SIGMA", "CompassFit", "LandmarksFit", "fit_compass", "fit_landmarks"]
 
@@ -61,7 +62,7 @@ def _trimmed(e: FloatArray) -> tuple[float, float, np.ndarray]:
     """Mean, standard deviation and inlier mask of ``e`` under iterated
     :data:`TRIM_SIGMA` gating, starting from the median and the MAD."""
     mu = float(np.median(e))
-    sd = max(1.4826 * float(np.median(np.abs(e - mu))), 1e-9)
+    sd = max(MAD_TO_SIGMA * float(np.median(np.abs(e - mu))), 1e-9)
     keep = np.ones(len(e), dtype=bool)
     for _ in range(10):
         new = np.abs(e - mu) <= TRIM_SIGMA * sd
@@ -265,7 +266,7 @@ def _landmark_figures(eb: FloatArray, er: FloatArray, r: FloatArray, has: np.nda
     ok_b = has & np.isfinite(eb)
     if ok_b.sum() < 5:
         return out, ok_b, ok_b
-    sb = max(1.4826 * float(np.median(np.abs(eb[ok_b]))), 1e-6)
+    sb = max(MAD_TO_SIGMA * float(np.median(np.abs(eb[ok_b]))), 1e-6)
     for _ in range(10):
         inl = ok_b & (np.abs(np.nan_to_num(eb, nan=np.inf)) <= TRIM_SIGMA * sb)
         sb = max(math.sqrt(float(np.mean(eb[inl] ** 2))) / _TRUNC, 1e-6)
@@ -273,7 +274,8 @@ def _landmark_figures(eb: FloatArray, er: FloatArray, r: FloatArray, has: np.nda
     ok_r = inl & np.isfinite(er)
     rin = ok_r
     if ok_r.sum() >= 5:
-        sr = 1.4826 * float(np.median(np.abs(er[ok_r]))) / max(float(np.median(r[ok_r])), 1e-3)
+        sr = (MAD_TO_SIGMA * float(np.median(np.abs(er[ok_r])))
+              / max(float(np.median(r[ok_r])), 1e-3))
         sig_r = np.maximum(sr * r, 1e-3)
         for _ in range(5):
             rin = ok_r & (np.abs(np.nan_to_num(er, nan=np.inf)) <= TRIM_SIGMA * sig_r)

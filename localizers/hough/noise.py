@@ -38,15 +38,12 @@ from numpy.typing import NDArray
 
 from fusion.types import FloatArray
 from localizers.hough._kernel_args import kernel_input
+from localizers.robust import MAD_TO_SIGMA
 
 __all__ = [
     "MAD_TO_SIGMA", "MEDIAN_CHI2_1", "RangeNoise", "RangeNoiseParams", "RangeNoiseState",
     "frame_scale",
 ]
-
-MAD_TO_SIGMA = 1.4826
-"""The median absolute deviation of a normal distribution times this is its standard
-deviation."""
 
 MEDIAN_CHI2_1 = 0.4549
 """The median of a chi-square variable of 1 degree of freedom: the median of ``(d /

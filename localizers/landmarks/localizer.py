@@ -141,7 +141,7 @@ class LandmarksLocalizer:
                 self._referenced % LEARN_EVERY):
             return
         _, obs, motion = pending
-        at = compose(pose, inverse(motion)) if motion is not None else np.asarray(pose)
+        at = _at_record(np.asarray(pose, dtype=np.float64), motion)
         if not (np.all(np.isfinite(at)) and np.all(np.isfinite(cov))):
             return
         residuals = _residuals(obs, self.field_map, at, cov, self.noise.bearing,
@@ -207,7 +207,7 @@ class LandmarksLocalizer:
         # the observations are of the record's time: the prior is brought back to it
         at_obs = prior
         if motion is not None and np.all(np.isfinite(motion)):
-            back = compose(prior.pose.to_array(), inverse(motion))
+            back = _at_record(prior.pose.to_array(), motion)
             if np.all(np.isfinite(back)):
                 at_obs = Estimate(prior.t, Pose.from_array(back), prior.cov, prior.mode)
         assoc = associate(observations, self.field_map, at_obs, cfg)
@@ -263,6 +263,13 @@ class LandmarksLocalizer:
         if obs:
             self._pending = (float(inp.cycle.t), obs, motion)
         return self.estimate(obs, inp.cycle.t, inp.mode, inp.prior, motion=motion)
+
+
+def _at_record(pose: FloatArray, motion: FloatArray | None) -> FloatArray:
+    """``pose`` (3,), ``field_T_base`` at the cycle's time, brought back to the record's
+    with the odometry's ``motion`` since it (``base(t_obs)_T_base(t)``; None: the same
+    time)."""
+    return pose if motion is None else compose(pose, inverse(motion))
 
 
 def _residuals(obs: Sequence[LandmarkObservation], field_map: FieldMap, pose: FloatArray,

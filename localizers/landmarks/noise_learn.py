@@ -36,7 +36,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from fusion.types import FloatArray
-from localizers.robust import clean_spread
+from localizers.robust import Ring, clean_spread
 
 __all__ = ["SOLVE_EVERY", "LandmarksLearnConfig", "LandmarksNoise", "LandmarksNoiseState"]
 
@@ -95,29 +95,6 @@ class LandmarksNoiseState(NamedTuple):
 
 
 @dataclass
-class _Ring:
-    """The last samples of one kind."""
-
-    memory: int
-    values: FloatArray = field(init=False, repr=False)
-    count: int = field(init=False, default=0)
-
-    def __post_init__(self) -> None:
-        self.values = np.zeros(self.memory)
-
-    def add(self, values: FloatArray) -> None:
-        n = len(values)
-        kept = values[-self.memory:]  # more than the memory: the last ones stay
-        slots = (self.count + n - len(kept) + np.arange(len(kept))) % self.memory
-        self.values[slots] = kept
-        self.count += n
-
-    def spread(self) -> float:
-        """The clean samples' spread."""
-        return clean_spread(self.values[: min(self.count, self.memory)]).spread
-
-
-@dataclass
 class LandmarksNoise:
     """The running estimate (mutable: one per landmarks localizer, cleared by
     :meth:`reset`); ``prior_bearing`` (radians) and ``prior_rel`` are the robot file's."""
@@ -127,8 +104,8 @@ class LandmarksNoise:
     prior_rel: float
     bearing: float = field(init=False)
     rel: float = field(init=False)
-    _b: _Ring = field(init=False, repr=False)
-    _r: _Ring = field(init=False, repr=False)
+    _b: Ring = field(init=False, repr=False)
+    _r: Ring = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         self.reset()
@@ -136,8 +113,8 @@ class LandmarksNoise:
     def reset(self) -> None:
         """Forget everything learnt: back to the robot file's figures."""
         self.bearing, self.rel = self.prior_bearing, self.prior_rel
-        self._b = _Ring(self.config.memory)
-        self._r = _Ring(self.config.memory)
+        self._b = Ring(self.config.memory)
+        self._r = Ring(self.config.memory)
 
     def state(self) -> LandmarksNoiseState:
         """The noise in use, in the robot file's terms."""
@@ -166,7 +143,7 @@ class LandmarksNoise:
             due = n >= c.min_samples and (n0 < c.min_samples or (
                 (n - c.min_samples) // SOLVE_EVERY != (n0 - c.min_samples) // SOLVE_EVERY))
             if due:
-                learnt = min(max(c.inflation * ring.spread(), lo), hi)
+                learnt = min(max(c.inflation * clean_spread(ring.kept()).spread, lo), hi)
                 if kind == "bearing":
                     self.bearing = learnt
                 else:

@@ -236,15 +236,17 @@ def test_innovation_wraps_the_angle_rows_and_says_when_s_is_singular() -> None:
     assert none.mahalanobis2 == math.inf
 
 
-def test_improbable_distances_are_the_chi_square_quantiles_of_the_gaussian_tail() -> None:
+@settings(max_examples=60, deadline=None)
+@given(st.floats(0.1, 30.0), st.sampled_from([1, 2, 3]))
+def test_improbable_distances_are_the_chi_square_quantiles_of_the_gaussian_tail(
+        s: float, dof: int) -> None:
+    from scipy.special import chdtri  # the reference (not imported on the run path)
+
+    p = math.erfc(s / math.sqrt(2))
+    assert chi2_as_improbable(s, dof) == pytest.approx(float(chdtri(dof, p)), rel=1e-7)
     # 2.5758 sigma is the 99 % two-sided tail: the 99 % chi-square quantiles
-    for dof, q99 in ((1, 6.635), (2, 9.210), (3, 11.345)):
-        assert chi2_as_improbable(2.5758293, dof) == pytest.approx(q99, abs=2e-3)
-    assert chi2_as_improbable(5.0, 1) == pytest.approx(25.0)
-    # the tail of a 3-row distance at the quantile is the one-variable tail
-    d = chi2_as_improbable(5.0, 3)
-    tail = math.erfc(math.sqrt(d / 2)) + math.sqrt(2 * d / math.pi) * math.exp(-d / 2)
-    assert tail == pytest.approx(math.erfc(5.0 / math.sqrt(2)), rel=1e-9)
+    for k, q99 in ((1, 6.635), (2, 9.210), (3, 11.345)):
+        assert chi2_as_improbable(2.5758293, k) == pytest.approx(q99, abs=2e-3)
 
 
 @settings(max_examples=50, deadline=None)
