@@ -33,6 +33,7 @@ __all__ = [
     "PoseReferenced",
     "backend_entry",
     "expect_config",
+    "require_ordered",
 ]
 
 MatchMode = Literal["track", "global"]
@@ -215,3 +216,12 @@ def backend_entry(kind: str, config: type[C], quality: Mapping[str, type],
         "QUALITY": quality, "create": classmethod(create),
     })
     return cast("type[BackendEntry]", entry)
+
+
+def require_ordered(config: BaseModel, *pairs: tuple[str, str]) -> None:
+    """Raise ``ValueError("<low> must not exceed <high>")`` for the first pair of
+    ``config``'s field names whose first value is above its second (a band's bounds, a
+    count and the memory that holds it): for a pydantic ``model_validator``."""
+    for low, high in pairs:
+        if getattr(config, low) > getattr(config, high):
+            raise ValueError(f"{low} must not exceed {high}")

@@ -48,6 +48,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from fusion.geometry import angle_diff, wrap_angle
 from fusion.types import IntArray
+from localizers.base import require_ordered
 from localizers.robust import Ring, clean_spread
 
 __all__ = ["SOLVE_EVERY", "CompassCalibration", "CompassLearnConfig", "CompassLearnState"]
@@ -80,10 +81,7 @@ class CompassLearnConfig(BaseModel):
 
     @model_validator(mode="after")
     def _band_ordered(self) -> CompassLearnConfig:
-        if not self.sigma_min_deg <= self.sigma_max_deg:
-            raise ValueError("sigma_min_deg must not exceed sigma_max_deg")
-        if self.min_readings > self.memory:
-            raise ValueError("min_readings must not exceed memory")
+        require_ordered(self, ("sigma_min_deg", "sigma_max_deg"), ("min_readings", "memory"))
         return self
 
 

@@ -36,6 +36,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from fusion.types import FloatArray
+from localizers.base import require_ordered
 from localizers.robust import Ring, clean_spread
 
 __all__ = ["SOLVE_EVERY", "LandmarksLearnConfig", "LandmarksNoise", "LandmarksNoiseState"]
@@ -68,12 +69,8 @@ class LandmarksLearnConfig(BaseModel):
 
     @model_validator(mode="after")
     def _ordered(self) -> LandmarksLearnConfig:
-        if not self.bearing_min_deg <= self.bearing_max_deg:
-            raise ValueError("bearing_min_deg must not exceed bearing_max_deg")
-        if not self.range_rel_min <= self.range_rel_max:
-            raise ValueError("range_rel_min must not exceed range_rel_max")
-        if self.min_samples > self.memory:
-            raise ValueError("min_samples must not exceed memory")
+        require_ordered(self, ("bearing_min_deg", "bearing_max_deg"),
+                        ("range_rel_min", "range_rel_max"), ("min_samples", "memory"))
         return self
 
 

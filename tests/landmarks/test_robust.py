@@ -13,7 +13,7 @@ from localizers.robust import MAD_TO_SIGMA, Ring, clean_spread
 @settings(max_examples=60, deadline=None)
 @given(st.integers(1, 12), st.lists(st.integers(1, 9), min_size=1, max_size=12))
 def test_a_ring_keeps_the_last_samples_in_time_order(memory: int, batches: list[int]) -> None:
-    ring, every = Ring(memory), []
+    ring, every = Ring(memory), list[float]()
     for i, n in enumerate(batches):
         values = np.arange(len(every), len(every) + n, dtype=np.float64)
         every += values.tolist()
