@@ -84,8 +84,8 @@ LOGS = ("freiburg-079", "intel", "fhw", "seattle", "csail", "edmonton", "orebro"
 TUNED_ON = ("freiburg-079", "intel", "fhw", "seattle")
 """The logs the shipped configuration was chosen on (Freiburg and Intel: the robot's Hough
 and refinement keys, docs/real-data.md section 4; fhw, Seattle and Freiburg: the
-``scans-unexplained`` threshold; fhw, with Seattle, Intel and Freiburg checked: the
-self-calibration's ``max_segment_s``); the others are held out."""
+``scans-unexplained`` threshold; these four: the self-calibration's default
+``memory_m``, with the simulated families' tuning seeds); the others are held out."""
 SEEDS = (1, 2, 3)
 LOST_M = 0.5
 GLOBAL_WINDOW_S = 120.0

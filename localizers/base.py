@@ -18,7 +18,7 @@ from pydantic import BaseModel, ConfigDict
 
 from fusion.types import Cycle, Estimate, FieldMap, FloatArray, Report
 from localizers.motion import OdometryIncrement
-from localizers.odometry_calib import CalibrationState
+from localizers.odometry_calib import CalibrationState, PoseUpdate
 
 __all__ = [
     "UNOBSERVED_VAR",
@@ -156,10 +156,15 @@ class MotionSource(Localizer, Protocol):
     def calibration(self) -> CalibrationState:
         """The current estimate of the odometry's systematic error."""
 
-    def fix_accepted(self, t: float, correction: FloatArray | None = None) -> None:
-        """An absolute fix was applied at ``t``; ``correction`` (3,), ``field`` frame, is
-        what it changed in the predicted pose (None: no correction of the prediction,
-        e.g. the initial pose)."""
+    def decorrelate(self) -> None:
+        """The engine set the pose by other means than a prediction or a merge it reports
+        with :meth:`fix_accepted` (lost, an active refinement): whatever the motion source
+        keeps correlated with the pose starts again."""
+
+    def fix_accepted(self, t: float, update: PoseUpdate | None = None) -> None:
+        """An absolute fix was applied at ``t``; ``update`` is what the cycle's merges did
+        to the predicted pose and its covariance (None: no measurement of the
+        prediction, e.g. the initial pose)."""
 
 
 class LocalizerBackend(Protocol):

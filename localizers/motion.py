@@ -223,8 +223,10 @@ class OdometryIncrement:
         ``a = max_angular_speed * dt`` (isotropic in x, y: the same in any frame).
     extra_cov : ndarray, shape (3, 3)
         What the engine should add to its pose covariance after
-        :func:`localizers.motion.predict` with ``u``: zero when plausible, the
-        largest-plausible-motion covariance above on a jump.
+        :func:`localizers.motion.predict` with ``u``, ``field`` frame: when plausible,
+        what the uncertain calibration of ``u`` adds (:mod:`localizers.odometry_calib`;
+        zero when it is not estimated), the largest-plausible-motion covariance above on a
+        jump.
     """
 
     t0: float

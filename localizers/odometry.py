@@ -13,8 +13,9 @@ Odometry gives no absolute pose, so its :class:`~fusion.types.Report` always has
 - distance and time since the last accepted absolute fix, which the engine signals with
   :meth:`OdometryLocalizer.fix_accepted`;
 - the odometry's systematic error (translation scale, rotation scale, heading drift per
-  metre: ``systematic:``), applied to every increment, and estimated online from the
-  corrections the engine applies (``self_calibrate:``, :mod:`localizers.odometry_calib`).
+  metre: ``systematic:``), applied to every increment, and estimated online jointly with
+  the pose (``self_calibrate:``, :mod:`localizers.odometry_calib`); what its uncertainty
+  adds to the pose's is the increment's ``extra_cov``.
 
 All of it is in the report's quality figures (see :data:`QUALITY` and docs/localizers.md).
 """
@@ -29,12 +30,13 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from fusion.geometry import relative
-from fusion.types import FloatArray, QualityValue, Report, ReportStatus, read_only
+from fusion.types import FloatArray, QualityValue, Report, ReportStatus
 from localizers.base import LocalizerConfig, LocalizerInput, backend_entry
 from localizers.motion import FourAlpha, NoiseScaleParams, OdometryIncrement, increment_cov
 from localizers.odometry_calib import (
     CalibrationPrior,
     CalibrationState,
+    PoseUpdate,
     SelfCalibrateConfig,
     SelfCalibration,
     SystematicConfig,
@@ -51,9 +53,6 @@ __all__ = [
 ]
 
 _DEFAULT = FourAlpha()
-
-_ZERO_COV = read_only(np.zeros((3, 3)))
-"""The ``extra_cov`` of every plausible increment (read-only, shared: built once)."""
 
 QUALITY: Mapping[str, type] = MappingProxyType(
     {
@@ -171,7 +170,12 @@ class OdometryLocalizer:
         """The current estimate of the odometry's systematic error."""
         return self.calib.state()
 
-    def fix_accepted(self, t: float, correction: FloatArray | None = None) -> None:
+    def decorrelate(self) -> None:
+        """The engine's pose is no longer the one the calibration's cross-covariance was
+        propagated with (:meth:`localizers.odometry_calib.SelfCalibration.restart`)."""
+        self.calib.restart()
+
+    def fix_accepted(self, t: float, update: PoseUpdate | None = None) -> None:
         """Tell the localizer that the engine accepted an absolute fix at time ``t``.
 
         ``dist_since_fix_m``, ``jumps_since_fix`` restart from zero and
@@ -179,15 +183,14 @@ class OdometryLocalizer:
         too; before the first call, both count from the first odometry record and
         ``has_fix`` is False.
 
-        ``correction`` (3,), ``field`` frame: what the fix changed in the predicted pose
-        (the pose after the engine's merges minus the pose before, heading wrapped), from
-        which the systematic error is learnt; None for a pose that is no correction of
-        the prediction (the initial pose, a global relocalization).
+        ``update``: what the cycle's merges did to the predicted pose and its covariance,
+        on which the systematic error is conditioned; None for a pose that is no
+        measurement of the prediction (the initial pose, a global relocalization).
         """
-        if correction is None:
-            self.calib.restart(float(t))
+        if update is None:
+            self.calib.restart()
         else:
-            self.calib.learn(float(t), correction)
+            self.calib.learn(update)
         self._fix_t = float(t)
         self._dist_since_fix = 0.0
         self._jumps_since_fix = 0
@@ -264,7 +267,7 @@ class OdometryLocalizer:
         else:
             u = self.calib.correct(measured, inp.prior.pose.theta)
             cov = increment_cov(u, self._alpha)
-            inc = OdometryIncrement(t0, t, measured, False, u, cov, _ZERO_COV)
+            inc = OdometryIncrement(t0, t, measured, False, u, cov, self.calib.added)
             self._dist_since_fix += step
         self._last = inc
         speed = step / dt if dt > 0.0 else (0.0 if step == 0.0 else math.inf)

@@ -1,4 +1,4 @@
-"""Online estimate of the odometry's systematic error from the corrections the engine applies.
+"""Online estimate of the odometry's systematic error, jointly with the pose.
 
 The odometry's systematic error is described, as the robot file gives it (``systematic:``),
 by how the measured increment relates to the true one::
@@ -15,33 +15,35 @@ with ``kt = 1 / trans_scale``, ``kr = 1 / rot_scale``,
 ``kd = -drift_per_m / (rot_scale * trans_scale)``. Every increment the engine integrates
 is corrected with the current estimate of ``k`` (:meth:`SelfCalibration.correct`).
 
-Between two corrections the estimator accumulates ``S = d pose / d k``, the sensitivity
-of the predicted ``field``-frame pose to ``k`` (the prediction's own Jacobian, propagated
-through each composition in plain floats). When the engine applies a correction ``delta``
-(the pose after its merges minus the pose before, ``field`` frame), a filter tracking
-the pose with a steady lag corrects, cycle after cycle, what the odometry got wrong since
-the previous correction: ``delta ~ S (k - k_used)``. So ``z = delta + S k_used ~ S k`` is
-a linear measurement of ``k``, taken into a least-squares estimate in information form::
+``k`` is a part of the filter's state: the estimator keeps its covariance ``Sigma`` (3, 3)
+and its cross-covariance ``C = Cov(pose, k)`` (3, 3) with the engine's pose (the engine
+keeps the pose's own mean and covariance ``P``). With ``F`` the prediction's Jacobian in
+the pose and ``B = d pose' / d k`` (the rotated increment's sensitivity to ``k``), one
+prediction is the augmented filter's::
 
-    Lambda = Lambda0 + sum_i f_i S_i^T W_i S_i,   eta = Lambda0 k0 + sum_i f_i S_i^T W_i z_i,
-    k = Lambda^-1 eta
+    C'  = F C + B Sigma
+    P' += F C B^T + B C^T F^T + B Sigma B^T      (the increment's ``extra_cov``)
 
-where ``Lambda0`` is the prior (the robot file's ``self_calibrate`` widths around the
-``systematic`` values), ``W`` the correction's weight (``1 / sigma^2``: 5 mm, 0.3 deg, the
-order of one cycle's correction noise) with a Huber factor on its residual (solved for
-every fourth correction), and ``f_i`` an
-exponential forgetting: the data's information decays by ``exp(-m / memory_m)`` for ``m``
-metres of motion (a radian of turn counts as ``turn_m_per_rad`` metres), so the estimate
-follows a wheel that wears or a floor that changes with a time constant of ``memory_m``
-of travel (20 m by default: a few minutes of play). The prior is never forgotten and the
-estimate is clamped to within 3 prior standard deviations of the starting values: it is
-bounded by the robot file.
+so the pose's uncertainty includes what the uncertain calibration adds along the path.
+A fix measures the pose only, so ``k`` is independent of it given the pose, and whatever
+the engine's merges did to the pose (one fix or several, a partial one, any gain), the
+change of the pose's mean and covariance from ``(x, P)`` to ``(x+, P+)`` conditions ``k``::
 
-Corrections that say nothing about the odometry are not used: the first pose, a global
-relocalization (:meth:`SelfCalibration.restart`), a correction after an odometry jump, one
-over ``max_correction_m`` / ``max_correction_deg`` (a relocalization through the gates'
-confirmations), and one after more than ``max_segment_s`` without correction (the lag of
-a long gap is not a steady one).
+    G = C^T P^-1,   k += G (x+ - x),   Sigma -= G (P - P+) G^T,   C = P+ G^T
+
+A fix precise only across the path teaches ``k`` only what it says about the path's
+length: the gain follows the geometry, as the pose's does. The estimate follows a wheel
+that wears or a floor that changes: ``Sigma`` grows by the prior's variance per
+``memory_m`` metres of motion (a radian of turn counts as ``turn_m_per_rad`` metres), to at
+most the prior's. The estimate is clamped to within 3 prior standard deviations of the
+starting values: it is bounded by the robot file.
+
+Changes of the pose that are no conditioning on a measurement are not learnt from (the
+cross-covariance restarts at zero, :meth:`SelfCalibration.restart`): the first pose, a
+global relocalization, a correction over ``max_correction_m`` / ``max_correction_deg`` (a
+relocalization through the gates' confirmations), the first correction after an odometry
+jump, and an update that does not shrink the pose's covariance (a ``replace`` merge of a
+measurement less precise than the estimate).
 """
 
 from __future__ import annotations
@@ -51,14 +53,15 @@ from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from fusion.geometry import wrap_angle
-from fusion.types import FloatArray
+from fusion.types import FloatArray, read_only
 
 __all__ = [
     "CalibrationPrior",
     "CalibrationState",
+    "PoseUpdate",
     "SelfCalibrateConfig",
     "SelfCalibration",
     "SystematicConfig",
@@ -66,10 +69,13 @@ __all__ = [
 ]
 
 _CLAMP_SIGMAS = 3.0
-_HUBER = 2.5
-_SOLVE_EVERY = 4
-"""The estimate is solved for every this many corrections (it moves slowly: the sums of a
-few cycles change it by little, and the solve is half of the cost)."""
+_ZERO = read_only(np.zeros((3, 3)))
+"""What the calibration adds to the pose's covariance while it is not correlated with the
+pose (read-only, shared)."""
+_SHRINK_TOL = 1e-9
+"""How far below zero an eigenvalue of ``P - P+`` (the merge's shrinkage of the pose
+covariance) may be, relative to the largest: rounding, not a measurement less precise
+than the estimate."""
 
 
 class SystematicConfig(BaseModel):
@@ -87,12 +93,11 @@ class SystematicConfig(BaseModel):
 class SelfCalibrateConfig(BaseModel):
     """Online estimation of the systematic error (:class:`SelfCalibration`).
 
-    ``enabled``: estimate it from the engine's corrections; the three ``*_sigma`` are the
+    ``enabled``: estimate it from the engine's fixes; the three ``*_sigma`` are the
     prior's standard deviations around ``systematic:`` (the estimate stays within three of
-    them); ``memory_m``: the forgetting's time constant, metres of motion (a radian of
-    turn counts as ``turn_m_per_rad`` metres); ``max_segment_s``: a correction after a
-    longer time without one is not used (at least the time between two scans, or the
-    estimate learns only from the few scans that come early)."""
+    them); ``memory_m``: the metres of motion over which the estimate's variance grows back
+    by the prior's (a radian of turn counts as ``turn_m_per_rad`` metres): how fast a
+    calibration that changes is followed."""
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
 
@@ -100,9 +105,17 @@ class SelfCalibrateConfig(BaseModel):
     trans_scale_sigma: float = Field(default=0.05, gt=0.0, le=0.3)
     rot_scale_sigma: float = Field(default=0.05, gt=0.0, le=0.3)
     drift_sigma_per_m: float = Field(default=0.03, gt=0.0, le=0.3)
-    memory_m: float = Field(default=20.0, gt=0.0)
+    memory_m: float = Field(default=1000.0, gt=0.0)
     turn_m_per_rad: float = Field(default=0.3, ge=0.0)
-    max_segment_s: float = Field(default=1.0, gt=0.0)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _no_segments(cls, data: object) -> object:
+        if isinstance(data, dict) and "max_segment_s" in data:
+            raise ValueError(
+                "max_segment_s is no longer a key of self_calibrate: the calibration is "
+                "estimated jointly with the pose, whatever the time between fixes; remove it")
+        return data
 
 
 @dataclass(frozen=True, slots=True)
@@ -117,16 +130,12 @@ class CalibrationPrior:
     self_calibrate : SelfCalibrateConfig
         Whether it is estimated online (otherwise the starting values are applied as they
         are), the prior's widths and the forgetting.
-    sigma_m, sigma_deg : float
-        The standard deviations of one correction (position, heading).
     max_correction_m, max_correction_deg : float
         A larger correction is a relocalization, not used.
     """
 
     systematic: SystematicConfig = field(default_factory=SystematicConfig)
     self_calibrate: SelfCalibrateConfig = field(default_factory=SelfCalibrateConfig)
-    sigma_m: float = 0.005
-    sigma_deg: float = 0.3
     max_correction_m: float = 0.15
     max_correction_deg: float = 5.0
 
@@ -140,9 +149,9 @@ class CalibrationState(NamedTuple):
     trans_scale, rot_scale, drift_per_m : float
         The estimated systematic error (``systematic:`` keys of the robot file).
     sigma_trans_scale, sigma_rot_scale, sigma_drift_per_m : float
-        Their standard deviations (from the information matrix, linearized).
+        Their standard deviations (from the covariance of ``k``, linearized).
     corrections : int
-        Corrections taken into the estimate since the start.
+        Pose updates taken into the estimate since the start.
     enabled : bool
         Whether the estimate is updated online.
     """
@@ -166,6 +175,69 @@ class CalibrationState(NamedTuple):
                 "corrections": self.corrections, "enabled": self.enabled}
 
 
+class PoseUpdate(NamedTuple):
+    """What the engine's merges of one cycle did to the pose (``field`` frame).
+
+    Attributes
+    ----------
+    prior_mean : ndarray, shape (3,)
+        The pose before the merges, metres and radians.
+    prior_cov : ndarray, shape (3, 3)
+        Its covariance.
+    post_mean : ndarray, shape (3,)
+        The pose after them.
+    post_cov : ndarray, shape (3, 3)
+        Its covariance.
+    """
+
+    prior_mean: FloatArray
+    prior_cov: FloatArray
+    post_mean: FloatArray
+    post_cov: FloatArray
+
+
+_R3 = range(3)
+
+
+def _dot3(a: list[float], b: list[float]) -> float:
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _inverse3(m: list[list[float]]) -> list[list[float]] | None:
+    """The inverse of the symmetric 3 x 3 ``m`` by its cofactors; None when it is singular
+    or not finite."""
+    m00, m01, m02, m11, m12, m22 = m[0][0], m[0][1], m[0][2], m[1][1], m[1][2], m[2][2]
+    c00 = m11 * m22 - m12 * m12
+    c01 = m02 * m12 - m01 * m22
+    c02 = m01 * m12 - m02 * m11
+    det = m00 * c00 + m01 * c01 + m02 * c02
+    if not (det > 0.0 and math.isfinite(det)):
+        return None
+    c11 = m00 * m22 - m02 * m02
+    c12 = m01 * m02 - m00 * m12
+    c22 = m00 * m11 - m01 * m01
+    r = 1.0 / det
+    return [[c00 * r, c01 * r, c02 * r], [c01 * r, c11 * r, c12 * r],
+            [c02 * r, c12 * r, c22 * r]]
+
+
+def _psd3(a: list[list[float]]) -> bool:
+    """Whether the symmetric 3 x 3 ``a`` is positive semi-definite to rounding: every
+    principal minor at least ``-_SHRINK_TOL`` times the scale of its order."""
+    a00, a11, a22 = a[0][0], a[1][1], a[2][2]
+    a01, a02, a12 = 0.5 * (a[0][1] + a[1][0]), 0.5 * (a[0][2] + a[2][0]), 0.5 * (a[1][2] + a[2][1])
+    scale = max(abs(a00), abs(a11), abs(a22), 1e-300)
+    tol = _SHRINK_TOL * scale
+    if min(a00, a11, a22) < -tol:
+        return False
+    tol2 = tol * scale
+    if min(a00 * a11 - a01 * a01, a00 * a22 - a02 * a02, a11 * a22 - a12 * a12) < -tol2:
+        return False
+    det = (a00 * (a11 * a22 - a12 * a12) - a01 * (a01 * a22 - a12 * a02)
+           + a02 * (a01 * a12 - a11 * a02))
+    return det >= -tol2 * scale
+
+
 def correction_params(trans_scale: float, rot_scale: float,
                       drift_per_m: float) -> tuple[float, float, float]:
     """``(kt, kr, kd)``, the correction parameters of a systematic error."""
@@ -173,157 +245,139 @@ def correction_params(trans_scale: float, rot_scale: float,
 
 
 class SelfCalibration:
-    """The estimator (one per odometry localizer). All of it in plain floats: a few dozen
-    float operations per increment, one 3 x 3 solve per correction."""
+    """The estimator (one per odometry localizer): ``k`` with its covariance and its
+    cross-covariance with the pose. The prediction's part runs every cycle, in plain
+    floats (3 x 3 matrices as nine or six entries), as is the update once a fix."""
 
     def __init__(self, prior: CalibrationPrior) -> None:
         self.prior = prior
         sy, sc = prior.systematic, prior.self_calibrate
         self._enabled = sc.enabled
-        self._turn_m_per_rad, self._memory_m = sc.turn_m_per_rad, sc.memory_m
-        self._max_segment_s = sc.max_segment_s
+        self._turn_m_per_rad = sc.turn_m_per_rad
         kt, kr, kd = correction_params(sy.trans_scale, sy.rot_scale, sy.drift_per_m)
         self._k0 = (kt, kr, kd)
         st, sr = sy.trans_scale, sy.rot_scale
         # the prior's widths in the correction parameters (first order)
         sig = (sc.trans_scale_sigma / st**2, sc.rot_scale_sigma / sr**2,
                sc.drift_sigma_per_m / (st * sr))
-        self._sig0 = sig
-        self._lam0 = tuple(1.0 / v**2 for v in sig)
+        self._var0 = tuple(v * v for v in sig)
+        self._grow = tuple(v / sc.memory_m for v in self._var0)  # per metre of motion
         self._lo = tuple(k - _CLAMP_SIGMAS * v for k, v in zip(self._k0, sig, strict=True))
         self._hi = tuple(k + _CLAMP_SIGMAS * v for k, v in zip(self._k0, sig, strict=True))
-        self._w = (1.0 / prior.sigma_m**2, 1.0 / prior.sigma_m**2,
-                   1.0 / math.radians(prior.sigma_deg) ** 2)
-        self._sw = tuple(math.sqrt(w) for w in self._w)
         self._max_turn = math.radians(prior.max_correction_deg)
         self.reset()
 
     def reset(self) -> None:
         """Back to the prior (a new log)."""
         self.k: tuple[float, float, float] = self._k0
-        self._lam = [0.0] * 6  # the data's information, upper triangle row by row
-        self._eta = [0.0] * 3
-        self._sk: tuple[float, ...] = self._sig0
+        v0, v1, v2 = self._var0
+        # Sigma, upper triangle row by row: 00 01 02 11 12 22
+        self._sig = [v0, 0.0, 0.0, v1, 0.0, v2]
         self.corrections = 0
-        self.restart(None)
+        self.restart()
 
-    def restart(self, t: float | None) -> None:
-        """Start a new segment at time ``t`` without learning from the last one (the first
-        pose, a relocalization)."""
-        self._s = [0.0] * 9  # S row-major: rows x, y, theta; columns kt, kr, kd
-        self._motion = 0.0
-        self._t0 = t
+    def restart(self) -> None:
+        """The pose is no longer correlated with ``k`` (the first pose, a relocalization):
+        the next fix teaches nothing about ``k`` until the prediction correlates them."""
+        self._c = [0.0] * 9  # C = Cov(pose, k) row-major: rows x, y, theta; columns k
         self._bad = False
+        self.added: FloatArray = _ZERO
 
     def correct(self, measured: FloatArray, heading: float) -> FloatArray:
         """The corrected increment of ``measured`` (3,), ``base(k-1)`` frame, integrated from
-        the ``field``-frame ``heading`` (radians); accumulates the segment's sensitivity."""
+        the ``field``-frame ``heading`` (radians). Propagates the cross-covariance and sets
+        :attr:`added` (3, 3), what the calibration's uncertainty adds to the pose's
+        covariance in this prediction (``field`` frame)."""
         dx, dy, dth = measured.tolist()
         kt, kr, kd = self.k
         ux, uy, ut = kt * dx, kt * dy, kr * dth + kd * dx
         if self._enabled:
             c, s = math.cos(heading), math.sin(heading)
             fx, fy = c * ux - s * uy, s * ux + c * uy  # field-frame displacement
-            S = self._s
-            st0, st1, st2 = S[6], S[7], S[8]
-            # d pos' / dk = S_pos + [-fy, fx] S_theta + R [[dx, 0, 0], [dy, 0, 0]]
-            S[0] += -fy * st0 + (c * dx - s * dy)
-            S[1] += -fy * st1
-            S[2] += -fy * st2
-            S[3] += fx * st0 + (s * dx + c * dy)
-            S[4] += fx * st1
-            S[5] += fx * st2
-            S[7] += dth
-            S[8] += dx
-            self._motion += math.hypot(dx, dy) + self._turn_m_per_rad * abs(dth)
+            # B = [[b0, 0, 0], [b1, 0, 0], [0, dth, dx]] = d pose' / d k
+            b0, b1 = c * dx - s * dy, s * dx + c * dy
+            c00, c01, c02, c10, c11, c12, c20, c21, c22 = self._c
+            # F C: F is the identity but for -fy, fx in column 2 of rows 0 and 1
+            f00, f01, f02 = c00 - fy * c20, c01 - fy * c21, c02 - fy * c22
+            f10, f11, f12 = c10 + fx * c20, c11 + fx * c21, c12 + fx * c22
+            s00, s01, s02, s11, s12, s22 = self._sig
+            # B Sigma: rows b0 * Sigma[0], b1 * Sigma[0], dth * Sigma[1] + dx * Sigma[2]
+            g20 = dth * s01 + dx * s02
+            g21 = dth * s11 + dx * s12
+            g22 = dth * s12 + dx * s22
+            # X = (F C) B^T, column j: row j of B against the rows of F C
+            x00, x01, x02 = f00 * b0, f00 * b1, f01 * dth + f02 * dx
+            x10, x11, x12 = f10 * b0, f10 * b1, f11 * dth + f12 * dx
+            x20, x21, x22 = c20 * b0, c20 * b1, c21 * dth + c22 * dx
+            # B Sigma B^T
+            q00, q01, q02 = b0 * b0 * s00, b0 * b1 * s00, b0 * g20
+            q11, q12, q22 = b1 * b1 * s00, b1 * g20, dth * g21 + dx * g22
+            a01, a02, a12 = x01 + x10 + q01, x02 + x20 + q02, x12 + x21 + q12
+            self.added = read_only(np.array([[2.0 * x00 + q00, a01, a02],
+                                             [a01, 2.0 * x11 + q11, a12],
+                                             [a02, a12, 2.0 * x22 + q22]]))
+            self._c = [f00 + b0 * s00, f01 + b0 * s01, f02 + b0 * s02,
+                       f10 + b1 * s00, f11 + b1 * s01, f12 + b1 * s02,
+                       c20 + g20, c21 + g21, c22 + g22]
+            # the random walk of k, to at most the prior's variance
+            m = math.hypot(dx, dy) + self._turn_m_per_rad * abs(dth)
+            sig = self._sig
+            v0, v1, v2 = self._var0
+            w0, w1, w2 = self._grow
+            sig[0] = min(s00 + w0 * m, max(s00, v0))
+            sig[3] = min(s11 + w1 * m, max(s11, v1))
+            sig[5] = min(s22 + w2 * m, max(s22, v2))
         return np.array([ux, uy, ut])
 
     def jumped(self) -> None:
-        """An odometry jump in this segment: its correction is not used."""
+        """An odometry jump: the next fix is a relocalization, not learnt from."""
         self._bad = True
 
-    def learn(self, t: float, delta: FloatArray) -> None:
-        """Take the correction ``delta`` (3,), ``field`` frame, applied at time ``t``, and
-        start a new segment."""
+    def learn(self, update: PoseUpdate) -> None:
+        """Condition ``k`` on what the engine's merges did to the pose (see the module's
+        description); a change that is no such conditioning restarts the
+        cross-covariance instead."""
         p = self.prior
-        ok = (self._enabled and not self._bad and self._t0 is not None
-              and t - self._t0 <= self._max_segment_s and self._motion > 0.0)
-        if ok:
-            d0, d1, d2 = delta.tolist()
-            d2 = wrap_angle(d2)
-            ok = math.hypot(d0, d1) <= p.max_correction_m and abs(d2) <= self._max_turn
-        if ok:
-            self._take(d0, d1, d2)
-        self.restart(t)
-
-    def _take(self, d0: float, d1: float, d2: float) -> None:
-        """One correction into the information sums, in plain floats (3 x 3 symmetric
-        matrices as their six entries; a numpy version costs ten times as much, and it
-        runs in most cycles); every ``_SOLVE_EVERY`` corrections, the estimate."""
-        S = self._s
-        w0, w1, w2 = self._w
-        q0, q1, q2 = self._sw
-        # Huber: a component over _HUBER standard deviations counts with a smaller weight
-        # (its residual against the current estimate is the correction itself)
-        r0, r1, r2 = abs(d0) * q0, abs(d1) * q1, abs(d2) * q2
-        if r0 > _HUBER:
-            w0 *= _HUBER / r0
-        if r1 > _HUBER:
-            w1 *= _HUBER / r1
-        if r2 > _HUBER:
-            w2 *= _HUBER / r2
-        kt, kr, kd = self.k
-        s00, s01, s02, s10, s11, s12, s20, s21, s22 = S
-        z0 = d0 + s00 * kt + s01 * kr + s02 * kd
-        z1 = d1 + s10 * kt + s11 * kr + s12 * kd
-        z2 = d2 + s20 * kt + s21 * kr + s22 * kd
-        f = math.exp(-self._motion / self._memory_m)
-        # S^T W S and S^T W z
-        a0, a1, a2 = w0 * s00, w1 * s10, w2 * s20  # column 0 of S, weighted
-        b0, b1, b2 = w0 * s01, w1 * s11, w2 * s21
-        c0, c1, c2 = w0 * s02, w1 * s12, w2 * s22
-        lam, eta = self._lam, self._eta
-        lam[0] = f * lam[0] + a0 * s00 + a1 * s10 + a2 * s20
-        lam[1] = f * lam[1] + a0 * s01 + a1 * s11 + a2 * s21
-        lam[2] = f * lam[2] + a0 * s02 + a1 * s12 + a2 * s22
-        lam[3] = f * lam[3] + b0 * s01 + b1 * s11 + b2 * s21
-        lam[4] = f * lam[4] + b0 * s02 + b1 * s12 + b2 * s22
-        lam[5] = f * lam[5] + c0 * s02 + c1 * s12 + c2 * s22
-        eta[0] = f * eta[0] + a0 * z0 + a1 * z1 + a2 * z2
-        eta[1] = f * eta[1] + b0 * z0 + b1 * z1 + b2 * z2
-        eta[2] = f * eta[2] + c0 * z0 + c1 * z1 + c2 * z2
-        self.corrections += 1
-        if self.corrections % _SOLVE_EVERY == 0:
-            self._solve()
-
-    def _solve(self) -> None:
-        """The estimate from the information sums (and its standard deviations)."""
-        lam, eta = self._lam, self._eta
-        l0, l1, l2 = self._lam0
-        k0, k1, k2 = self._k0
-        m00, m01, m02, m11, m12, m22 = (lam[0] + l0, lam[1], lam[2], lam[3] + l1, lam[4],
-                                        lam[5] + l2)
-        e0, e1, e2 = eta[0] + l0 * k0, eta[1] + l1 * k1, eta[2] + l2 * k2
-        # the inverse of the symmetric M by its cofactors
-        c00 = m11 * m22 - m12 * m12
-        c01 = m02 * m12 - m01 * m22
-        c02 = m01 * m12 - m02 * m11
-        c11 = m00 * m22 - m02 * m02
-        c12 = m01 * m02 - m00 * m12
-        c22 = m00 * m11 - m01 * m01
-        det = m00 * c00 + m01 * c01 + m02 * c02
-        if not det > 0.0 or not math.isfinite(det):
+        x0, x1, x2 = update.prior_mean.tolist()
+        y0, y1, y2 = update.post_mean.tolist()
+        d0, d1, d2 = y0 - x0, y1 - x1, wrap_angle(y2 - x2)
+        if (not self._enabled or self._bad
+                or not (math.hypot(d0, d1) <= p.max_correction_m and abs(d2) <= self._max_turn)):
+            self.restart()
             return
-        est = ((c00 * e0 + c01 * e1 + c02 * e2) / det,
-               (c01 * e0 + c11 * e1 + c12 * e2) / det,
-               (c02 * e0 + c12 * e1 + c22 * e2) / det)
-        if not all(math.isfinite(v) for v in est):
+        P = update.prior_cov.tolist()
+        Pp = update.post_cov.tolist()
+        shrink = [[P[i][j] - Pp[i][j] for j in _R3] for i in _R3]
+        inv = _inverse3(P)
+        if inv is None or not _psd3(shrink):
+            self.restart()
+            return
+        c = self._c
+        # G = C^T P^-1 (3 x 3: rows k, columns pose)
+        G = [[c[i] * inv[0][j] + c[3 + i] * inv[1][j] + c[6 + i] * inv[2][j] for j in _R3]
+             for i in _R3]
+        H = [[G[i][0] * shrink[0][j] + G[i][1] * shrink[1][j] + G[i][2] * shrink[2][j]
+              for j in _R3] for i in _R3]
+        s = self._sig
+        sig = [s[0] - _dot3(H[0], G[0]), s[1] - _dot3(H[0], G[1]), s[2] - _dot3(H[0], G[2]),
+               s[3] - _dot3(H[1], G[1]), s[4] - _dot3(H[1], G[2]), s[5] - _dot3(H[2], G[2])]
+        k = [self.k[i] + G[i][0] * d0 + G[i][1] * d1 + G[i][2] * d2 for i in _R3]
+        cross = [r[0] * g[0] + r[1] * g[1] + r[2] * g[2] for r in Pp for g in G]  # P+ G^T
+        if not math.isfinite(sum(sig) + sum(k) + sum(cross)):  # inf and nan propagate
+            self.restart()
             return
         lo, hi = self._lo, self._hi
-        self.k = (min(max(est[0], lo[0]), hi[0]), min(max(est[1], lo[1]), hi[1]),
-                  min(max(est[2], lo[2]), hi[2]))
-        self._sk = (math.sqrt(max(c00 / det, 0.0)), math.sqrt(max(c11 / det, 0.0)),
-                    math.sqrt(max(c22 / det, 0.0)))
+        self.k = (min(max(k[0], lo[0]), hi[0]), min(max(k[1], lo[1]), hi[1]),
+                  min(max(k[2], lo[2]), hi[2]))
+        self._sig = sig
+        self._c = cross
+        self.corrections += 1
+
+    @property
+    def cov(self) -> FloatArray:
+        """The covariance of ``k`` (:attr:`k`, the correction parameters), shape (3, 3)."""
+        s00, s01, s02, s11, s12, s22 = self._sig
+        return np.array([[s00, s01, s02], [s01, s11, s12], [s02, s12, s22]])
 
     def values(self) -> tuple[float, float, float]:
         """``(trans_scale, rot_scale, drift_per_m)`` of the current estimate."""
@@ -334,6 +388,8 @@ class SelfCalibration:
     def state(self) -> CalibrationState:
         """The estimate in the robot file's terms, with its standard deviations."""
         st, sr, drift = self.values()
-        s0, s1, s2 = self._sk
+        s = self._sig
+        s0, s1, s2 = (math.sqrt(max(s[0], 0.0)), math.sqrt(max(s[3], 0.0)),
+                      math.sqrt(max(s[5], 0.0)))
         return CalibrationState(st, sr, drift, s0 * st * st, s1 * sr * sr, s2 * st * sr,
                                 self.corrections, self._enabled)

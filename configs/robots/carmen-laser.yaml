@@ -48,16 +48,14 @@ name: carmen-laser
 description: differential-drive robot with a 180-degree SICK laser and odometry (CARMEN logs)
 
 odometry:
-  # The online self-calibration of the systematic error learns from every scan's
-  # correction: these logs scan every 1.5-5 s (median 1.5 s fhw and acapulco, 3.4 s Intel,
-  # 5.3 s Seattle), so a correction up to 4 s after the previous one is used. With the
-  # default 1 s it learnt only from fhw's few scans within 1 s of the previous one (8 %),
-  # took the translation scale to its 3-sigma clamp (1.18, true 1.00) and lost the track
-  # (95.8 cm RMSE); with 4 s it finds the drift odometry's draw (fhw seed 1: 1.000 / 1.016
-  # / -0.0141 rad/m against 1.001 / 1.018 / -0.0142). Chosen on fhw (2.67 cm / 0.37 deg,
-  # off 2.9 / 0.65); Seattle is the same with 6 s. Off, acapulco's heading drift bends the
-  # track in its hall until it is lost at 670 s (docs/real-data.md, section 3b).
-  self_calibrate: {enabled: true, max_segment_s: 4.0}
+  # The systematic error is estimated online, jointly with the pose (the robot's
+  # defaults): these logs scan every 1.5-5 s, and the cross-covariance of the calibration
+  # and the pose carries what the odometry got wrong between two scans, however far apart
+  # (fhw seed 1, every 2,000 cycles: 1.000-1.007 / 1.010-1.021 / -0.013 to -0.016 rad/m
+  # against the drift odometry's draw 1.001 / 1.018 / -0.0142). Off, acapulco's heading
+  # drift bends the track in its hall until it is lost at 670 s (docs/real-data.md,
+  # section 3b).
+  self_calibrate: {enabled: true}
   # The random error's alphas below are scaled by what the fixes' innovations show
   # (docs/engine.md, "The odometry's random error, learnt from the fixes"): on the nine
   # logs (seed 1) the position RMSE falls on eight (2.34 -> 2.04 cm on acapulco, 1.75 ->

@@ -88,6 +88,7 @@ from localizers.base import (
     MotionSource,
     PoseReferenced,
 )
+from localizers.odometry_calib import PoseUpdate
 from rules.decision import Decision
 from rules.schema import Value, namespace_from_reports
 
@@ -351,8 +352,11 @@ class Engine:
         now = self.clock
 
         self._predict(cycle)
-        if not finite_state(self.ekf.mean, self.ekf.cov):
-            self.ekf.reset(start_mean, start_cov)  # the prediction overflowed: not applied
+        pred_cov = self.ekf.cov
+        if (not finite_state(self.ekf.mean, pred_cov) or pred_cov[0, 0] < 0.0
+                or pred_cov[1, 1] < 0.0 or pred_cov[2, 2] < 0.0):
+            # the prediction overflowed, or a covariance no state can have: not applied
+            self._replace_state(start_mean, start_cov)
         self.hypotheses = [h for h in self.hypotheses if finite_array(h.pose)]
         self._take_records(cycle, info)
         self.late_dropped = info.late_dropped
@@ -459,7 +463,7 @@ class Engine:
             # (finite by induction: the engine starts at the origin, UNKNOWN_COV)
             if not finite_state(prior_mean, prior_cov):
                 prior_mean, prior_cov = start_mean, start_cov
-            self.ekf.reset(prior_mean, prior_cov)
+            self._replace_state(prior_mean, prior_cov)
             mean, cov = prior_mean, prior_cov
         if self.held is not None or strategy is Mode.HOLD:
             mean, cov = self._shown(mean, cov, prior_mean, strategy, decision, dt, info)
@@ -505,14 +509,15 @@ class Engine:
             inc = self._odometry.increment()
             if inc is not None:
                 u = inc.u
-                if inc.jump:
-                    extra_cov = inc.extra_cov
+                extra_cov = inc.extra_cov
         if u is None:  # no odometry localizer, or its first record
             u = self.track.increment()
         if not finite_array(u):
             # odometry of huge values (a sum that overflows): the motion is unknown, not
             # applied; the estimate stays finite
             u, extra_cov = np.zeros(3), None
+            if self._odometry is not None:
+                self._odometry.decorrelate()
         if self._noise is not None:
             self._noise.predicted(self.ekf.mean, u)
             self.info.noise_scale = self._noise.scale
@@ -558,6 +563,14 @@ class Engine:
         pose, cov = initial_pose_at_cycle(rec, self.track)
         if finite_state(pose, cov):  # moved by odometry of huge values, it may overflow
             self._pending_initial = (Pose.from_array(pose), cov)
+
+    def _replace_state(self, pose: FloatArray, cov: FloatArray) -> None:
+        """Set the filter's state other than by a prediction or a passive merge (lost, an
+        active refinement, a fallback): the odometry's calibration is no longer
+        correlated with the pose as it knew it."""
+        self.ekf.reset(pose, cov)
+        if self._odometry is not None:
+            self._odometry.decorrelate()
 
     def _set_pose(self, pose: FloatArray, cov: FloatArray, t: float) -> None:
         self.ekf.reset(pose, cov)
@@ -754,7 +767,8 @@ class Engine:
         refused_absolute = False
         accepted_absolute = False
         placed = False  # a position-observing fix applied: the refusals' run ends
-        before = self.ekf.mean  # the odometry learns its systematic error from the change
+        # the odometry's systematic error is conditioned on what the merges do to the pose
+        before, before_cov = self.ekf.mean, self.ekf.cov
         # the odometry's random error is learnt from the first fix of the cycle (the prior
         # of the others is its posterior)
         learn = self._noise is not None and self.known and not self.lost
@@ -829,10 +843,8 @@ class Engine:
                 self._noise.restart()
                 self.ekf.alpha = self._noise.alpha()
             if self._odometry is not None:
-                after = self.ekf.mean
-                self._odometry.fix_accepted(t, np.array(
-                    [after[0] - before[0], after[1] - before[1],
-                     wrap_angle(float(after[2] - before[2]))]))
+                self._odometry.fix_accepted(
+                    t, PoseUpdate(before, before_cov, self.ekf.mean, self.ekf.cov))
         if placed:
             self.refusals = 0
         else:
@@ -940,7 +952,7 @@ class Engine:
             self.scans.clear()
             self._displaced()
             o = self.options
-            self.ekf.reset(self.ekf.mean, np.diag([
+            self._replace_state(self.ekf.mean, np.diag([
                 o.lost_prior_sigma_m**2, o.lost_prior_sigma_m**2,
                 math.radians(o.lost_prior_sigma_deg) ** 2]))
             self.search_prior = (self.ekf.mean, self.ekf.cov)
@@ -1044,7 +1056,7 @@ class Engine:
                            np.array([False, False, True]))
             m = merge(self.ekf.mean, self.ekf.cov, c, "inverse_covariance")
             if m.applied:
-                self.ekf.reset(m.pose, m.cov)
+                self._replace_state(m.pose, m.cov)
                 info.applied.append(best.source)
         elif not self.ever_known or (not self.known and not self.lost
                                      and best.log_support >= opts.confirm_min_support):
@@ -1056,7 +1068,7 @@ class Engine:
             # reference (one far from where the robot was, proposed once or twice) may be
             # all that was proposed yet. Lost, the dead-reckoned pose stays: being lost
             # is inferred from the data, and is now and then wrong
-            self.ekf.reset(best.pose, UNKNOWN_COV)
+            self._replace_state(best.pose, UNKNOWN_COV)
 
 
 

@@ -34,7 +34,7 @@ from fusion.types import (
 from localizers.base import LocalizerInput, MotionSource
 from localizers.motion import FourAlpha, OdometryIncrement
 from localizers.odometry import OdometryConfig, OdometryLocalizer
-from localizers.odometry_calib import CalibrationState
+from localizers.odometry_calib import CalibrationState, PoseUpdate
 from rules.decision import Decision, Gate, MergeSpec
 from rules.schema import Value
 
@@ -492,9 +492,12 @@ class _WheelPlugin:
     def calibration(self) -> CalibrationState:
         return self.inner.calibration()
 
-    def fix_accepted(self, t: float, correction: np.ndarray | None = None) -> None:
+    def decorrelate(self) -> None:
+        self.inner.decorrelate()
+
+    def fix_accepted(self, t: float, update: PoseUpdate | None = None) -> None:
         self.fixes.append(t)
-        self.inner.fix_accepted(t, correction)
+        self.inner.fix_accepted(t, update)
 
 
 def test_any_motion_source_drives_the_prediction() -> None:
@@ -512,6 +515,26 @@ def test_any_motion_source_drives_the_prediction() -> None:
     assert "wheels" in eng.info.reports  # its report reaches the rules
     run(eng, cycles(6, step=0.02)[5:])
     assert wheels.fixes == [0.0, pytest.approx(0.5)]  # the initial pose, the fake's fix
+
+
+def test_the_calibrations_uncertainty_grows_the_predicted_covariance() -> None:
+    """Driving 2 m straight along x without a fix, the estimated calibration's prior
+    (5 % translation scale, 0.03 rad/m drift) adds its share to the predicted covariance:
+    (0.05 * 2 m)^2 along the path and (0.03 * 2 m)^2 in heading, over what the same
+    odometry gives with the calibration fixed."""
+    base = OdometryConfig()
+    fixed = base.model_copy(update={"self_calibrate": base.self_calibrate.model_copy(
+        update={"enabled": False})})
+    covs = []
+    for cfg in (base, fixed):
+        eng = Engine(MAP, {"odometry": OdometryLocalizer("odometry", cfg)},
+                     FixedDecider("hough", [], REPLACE))
+        eng.reset(initial_pose=Pose(0, 0, 0), cov=np.diag([1e-6, 1e-6, 1e-6]))
+        covs.append(run(eng, cycles(101, step=0.02))[-1].cov)
+    more = covs[0] - covs[1]
+    assert more[0, 0] == pytest.approx((0.05 * 2.0) ** 2, rel=0.01)
+    assert more[2, 2] == pytest.approx((0.03 * 2.0) ** 2, rel=0.01)
+    assert np.linalg.eigvalsh(more)[0] > -1e-12
 
 
 def test_same_inputs_same_outputs_bit_for_bit() -> None:

@@ -480,20 +480,24 @@ def test_ekf_predict_is_the_matrix_products() -> None:
         assert ekf.cov.tobytes() == ekf.cov.T.tobytes()
 
 
-def test_odometry_increment_extra_cov_is_a_read_only_zero() -> None:
-    """The shared zero ``extra_cov`` of plausible increments (built once) cannot be
-    changed by a caller, and is what ``np.zeros((3, 3))`` was."""
-    loc = OdometryLocalizer("odometry", OdometryConfig())
-    for i, pose in enumerate(([0.0, 0.0, 0.0], [0.01, 0.0, 0.01], [0.02, 0.001, 0.02])):
-        cyc = Cycle(0.1 * i, OdometryRecord(0.1 * i, Pose(*pose)))
-        prior = Estimate(0.1 * i, Pose(0.0, 0.0, 0.0), np.eye(3), Mode.PASSIVE)
-        loc.update(LocalizerInput(cyc, prior, "track", lambda _t: np.zeros(3)))
-    inc = loc.increment()
-    assert inc is not None
-    assert not inc.jump
-    assert inc.extra_cov.tobytes() == np.zeros((3, 3)).tobytes()
-    with pytest.raises(ValueError, match="read-only"):
-        inc.extra_cov[0, 0] = 1.0
+def test_odometry_increment_extra_cov_is_read_only() -> None:
+    """A plausible increment's ``extra_cov`` (what the calibration adds; a zero shared by
+    every increment when it is not estimated) cannot be changed by a caller."""
+    on = OdometryConfig()
+    off = on.model_copy(update={"self_calibrate": on.self_calibrate.model_copy(
+        update={"enabled": False})})
+    for cfg in (on, off):
+        loc = OdometryLocalizer("odometry", cfg)
+        for i, pose in enumerate(([0.0, 0.0, 0.0], [0.01, 0.0, 0.01], [0.02, 0.001, 0.02])):
+            cyc = Cycle(0.1 * i, OdometryRecord(0.1 * i, Pose(*pose)))
+            prior = Estimate(0.1 * i, Pose(0.0, 0.0, 0.0), np.eye(3), Mode.PASSIVE)
+            loc.update(LocalizerInput(cyc, prior, "track", lambda _t: np.zeros(3)))
+        inc = loc.increment()
+        assert inc is not None
+        assert not inc.jump
+        assert bool(inc.extra_cov.any()) is cfg.self_calibrate.enabled
+        with pytest.raises(ValueError, match="read-only"):
+            inc.extra_cov[0, 0] = 1.0
 
 
 # --------------------------------------------------------------------------- landmarks

@@ -46,6 +46,17 @@ def test_increment_is_relative_motion_with_four_alpha_cov() -> None:
     np.testing.assert_allclose(inc.measured, inc.u)
     _, cov = predict(np.zeros(3), np.zeros((3, 3)), inc.u, FourAlpha(0.02, 0.001, 0.03, 0.002))
     np.testing.assert_allclose(inc.cov, cov)
+    # what the calibration's prior (5 %, 5 %, 0.03 rad/m) adds along this increment, the
+    # estimate at heading 0: B diag(sigma^2) B^T with B = d pose / d (kt, kr, kd)
+    B = np.array([[0.1, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.05, 0.1]])
+    np.testing.assert_allclose(inc.extra_cov, B @ np.diag([0.05**2, 0.05**2, 0.03**2]) @ B.T,
+                               atol=1e-15)
+    off = OdometryLocalizer("odo", cfg.model_copy(
+        update={"self_calibrate": cfg.self_calibrate.model_copy(update={"enabled": False})}))
+    feed(off, 0.0, (1.0, 1.0, math.pi / 2))
+    feed(off, 0.1, (1.0, 1.1, math.pi / 2 + 0.05))
+    inc = off.increment()
+    assert inc is not None
     assert np.all(inc.extra_cov == 0.0)
     assert inc.dt == pytest.approx(0.1)
     assert r.reason == "odometry is relative motion only: see increment()"
