@@ -79,7 +79,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
                    "own no-return reading, detected)")
     c.add_argument("--laser-offset", type=float, default=0.0, metavar="DX",
                    help="the laser is DX metres ahead of the robot's centre (default 0: the "
-                   "robot frame is the laser frame)")
+                   "robot frame is the laser frame; ROBOTLASER1 lines state their own)")
     c.add_argument("--beam-offset", type=float, default=None, metavar="DEG",
                    help="turn every beam by DEG degrees, counter-clockwise (default: "
                    "estimated from the scans at their poses, applied when significant)")
@@ -109,8 +109,8 @@ def run(args: argparse.Namespace) -> int:
 
 
 def run_carmen(args: argparse.Namespace) -> int:
-    """Convert a CARMEN log: FLASER/RLASER to range_points, ODOM to odometry, TRUEPOS to
-    ground_truth."""
+    """Convert a CARMEN log: FLASER/RLASER/ROBOTLASER1/RAWLASER1 to range_points, ODOM to
+    odometry, TRUEPOS to ground_truth."""
     model = None
     drift = args.synthetic_odometry is not None and args.odometry_model == "drift"
     if args.synthetic_odometry is not None and not drift:

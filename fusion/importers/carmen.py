@@ -11,6 +11,19 @@ A CARMEN log is one message a line, its type first. The lines read here:
 ``RLASER ...``
     The same for a rear laser, which looks backwards: its points are turned by ``pi``
     into the robot frame; its pose is never used.
+``ROBOTLASER1 type start_angle fov resolution max_range accuracy remission_mode n r1 .. rn
+m e1 .. em laser_x laser_y laser_theta robot_x robot_y robot_theta tv rv forward_safety
+side_safety turn_axis ipc_timestamp hostname logger_timestamp``
+    A front laser scan of the newer CARMEN logger (0.7 and later): beam ``k`` at
+    ``start_angle + k * resolution`` (radians, laser frame, turned by the beam offset), the
+    laser's pose and the robot's, from which the laser's mounting on the robot follows:
+    the points are written in the robot frame, the robot's pose is the pose (the
+    ``laser_offset`` option is not applied: the line says where the laser is).
+``RAWLASER1 type start_angle fov resolution max_range accuracy remission_mode n r1 .. rn m
+e1 .. em ipc_timestamp hostname logger_timestamp``
+    The same scan without poses; in a log with ``ROBOTLASER1`` lines it repeats them and
+    is ignored (counted), else its points are written as a ``FLASER`` scan's, without a
+    pose.
 ``ODOM x y theta tv rv accel ipc_timestamp hostname logger_timestamp``
     Cumulative odometry, written as ``odometry`` (one control cycle each).
 ``TRUEPOS true_x true_y true_theta odom_x odom_y odom_theta ipc_timestamp host logger_timestamp``
@@ -65,7 +78,7 @@ from pathlib import Path
 import numpy as np
 
 from fusion.errors import InputError, reading
-from fusion.geometry import compose
+from fusion.geometry import compose, relative, transform_points
 from fusion.importers.carmen_beams import (
     MaxRange,
     OffsetEstimate,
@@ -97,7 +110,13 @@ from fusion.types import (
 __all__ = ["CarmenOptions", "CarmenReader", "beam_angles", "read_carmen"]
 
 _BEAM_COUNTS = (180, 181, 360, 361)
-_DATA = {"FLASER": 1, "RLASER": 2, "ODOM": 0, "TRUEPOS": 3}
+_DATA = {"FLASER": 1, "RLASER": 2, "ODOM": 0, "TRUEPOS": 3, "ROBOTLASER1": 1, "RAWLASER1": 2}
+_LASERS = ("FLASER", "RLASER", "ROBOTLASER1", "RAWLASER1")
+_FRONT = ("ROBOTLASER1", "FLASER", "RAWLASER1")
+"""The front-laser lines, in the order they are preferred when a log has several kinds (the
+newer logger writes each scan as ``RAWLASER1`` and again as ``ROBOTLASER1``, with poses;
+a converted log may have ``FLASER`` lines beside them)."""
+_MAX_BEAMS = 100_000
 _INITIAL_COV = np.diag([0.05**2, 0.05**2, math.radians(2.0) ** 2])
 _MAX_SAMPLE = 8192
 _REPEAT = "ODOM lines repeating the scan's pose"
@@ -177,9 +196,39 @@ class _Item:
     logger: float
     ipc: float
     quanta: tuple[float, float]
-    pose: FloatArray  # FLASER: laser pose, field; ODOM: odom; TRUEPOS: field; RLASER: nan
+    pose: FloatArray  # FLASER: laser pose, field; ROBOTLASER1: robot pose; ODOM: odom;
+    # TRUEPOS: field; RLASER, RAWLASER1: nan
     ranges: FloatArray | None = None
-    odom: FloatArray | None = None  # FLASER: the line's own odometry pose
+    odom: FloatArray | None = None  # FLASER, ROBOTLASER1: the line's own odometry pose
+    layout: tuple[float, float] | None = None  # ROBOTLASER1, RAWLASER1: first beam, step
+    mount: FloatArray | None = None  # ROBOTLASER1: the laser's pose in the robot frame
+
+
+@dataclass
+class _Scans:
+    """A sample of one kind of front-laser line's scans, by beam count."""
+
+    scans: dict[int, list[FloatArray]] = field(default_factory=dict)
+    scan_poses: dict[int, list[FloatArray]] = field(default_factory=dict)
+    stride: dict[int, int] = field(default_factory=dict)
+    seen: dict[int, int] = field(default_factory=dict)
+    lines: list[int] = field(default_factory=list)
+
+    def add_scan(self, ranges: FloatArray, pose: FloatArray) -> None:
+        """Keep every ``stride``-th scan of its beam count; the stride doubles when full
+        (``pose`` nan: a scan without one, kept for the no-return and stuck-beam tests)."""
+        n = len(ranges)
+        k = self.seen.get(n, 0)
+        self.seen[n] = k + 1
+        stride = self.stride.setdefault(n, 1)
+        if k % stride:
+            return
+        self.scans.setdefault(n, []).append(ranges)
+        self.scan_poses.setdefault(n, []).append(pose)
+        if len(self.scans[n]) >= _MAX_SAMPLE:
+            self.scans[n] = self.scans[n][::2]
+            self.scan_poses[n] = self.scan_poses[n][::2]
+            self.stride[n] = stride * 2
 
 
 @dataclass
@@ -193,26 +242,18 @@ class _Survey:
     q_ipc: list[float] = field(default_factory=list)
     poses: list[FloatArray] = field(default_factory=list)
     excluded: dict[int, str] = field(default_factory=dict)
-    scans: dict[int, list[FloatArray]] = field(default_factory=dict)
-    scan_poses: dict[int, list[FloatArray]] = field(default_factory=dict)
-    stride: dict[int, int] = field(default_factory=dict)
-    seen: dict[int, int] = field(default_factory=dict)
-    params: dict[str, ContextValue] = field(default_factory=dict)
+    front: dict[str, _Scans] = field(default_factory=dict)  # by tag, _FRONT's
 
-    def add_scan(self, ranges: FloatArray, pose: FloatArray) -> None:
-        """Keep every ``stride``-th scan of its beam count; the stride doubles when full."""
-        n = len(ranges)
-        k = self.seen.get(n, 0)
-        self.seen[n] = k + 1
-        stride = self.stride.setdefault(n, 1)
-        if k % stride:
-            return
-        self.scans.setdefault(n, []).append(ranges)
-        self.scan_poses.setdefault(n, []).append(pose)
-        if len(self.scans[n]) >= _MAX_SAMPLE:
-            self.scans[n] = self.scans[n][::2]
-            self.scan_poses[n] = self.scan_poses[n][::2]
-            self.stride[n] = stride * 2
+    def front_scans(self) -> _Scans:
+        """The scans of the front-laser lines the log is read with: the first of
+        :data:`_FRONT` it has (the others repeat the same scans with less in them, and
+        are excluded)."""
+        chosen = next((tag for tag in _FRONT if tag in self.front), None)
+        for tag, sc in self.front.items():
+            if tag != chosen:
+                for k in sc.lines:
+                    self.excluded[k] = f"{tag} lines (the {chosen} lines hold the same scans)"
+        return self.front[chosen] if chosen is not None else _Scans()
 
 
 @dataclass(frozen=True, slots=True)
@@ -295,6 +336,7 @@ class CarmenReader:
         self._odo: SyntheticOdometry | None = None
         self._mount_inv = np.array([-self.options.laser_offset, 0.0, 0.0])
         self._angles: dict[int, FloatArray] = {}
+        self._layouts: dict[int, tuple[float, float]] = {}
         self._params: dict[str, ContextValue] = {}
         self._last_odom_t = -math.inf
         self._started = False
@@ -362,7 +404,8 @@ class CarmenReader:
         if not self.stats.written:
             raise InputError.single(
                 self.name, 0, 0, "(file)",
-                "no FLASER, RLASER, ODOM or TRUEPOS line could be read: not a CARMEN log?",
+                "no FLASER, RLASER, ROBOTLASER1, RAWLASER1, ODOM or TRUEPOS line could be read: "
+                "not a CARMEN log?",
             )
 
     # ------------------------------------------------------------------ the survey
@@ -386,12 +429,14 @@ class CarmenReader:
                 elif zero and moved:
                     sv.excluded[k] = _ZERO
                 moved = moved or not zero
-            if it.tag == "FLASER":
+            if it.tag in _FRONT:
                 assert it.ranges is not None
-                sv.add_scan(it.ranges, it.pose)
-                last_scan_pose = it.pose
-            else:
-                last_scan_pose = None
+                sc = sv.front.setdefault(it.tag, _Scans())
+                sc.lines.append(k)
+                # the offsets' estimate matches the scans at the laser's pose
+                sc.add_scan(it.ranges, it.pose if it.mount is None else compose(it.pose, it.mount))
+            last_scan_pose = it.pose if it.tag in ("FLASER", "ROBOTLASER1") else None
+        front = sv.front_scans()
         kinds = np.array(sv.kinds, dtype=np.int64)
         keep = np.array([k not in sv.excluded for k in range(len(kinds))], dtype=bool)
         poses = np.array(sv.poses, dtype=np.float64).reshape(-1, 3)
@@ -403,9 +448,9 @@ class CarmenReader:
         times = np.full(len(kinds), math.nan)
         times[keep] = sub.times
         timing = Timing(sub.source, times, sub.placed, sub.checks, sub.warning)
-        n_scans = int(np.sum(kinds == _DATA["FLASER"]))
+        n_scans = sum(front.seen.values())
         n_odom = int(np.sum((kinds == _DATA["ODOM"]) & keep))
-        dec = self._decide_beams(sv, timing)
+        dec = self._decide_beams(front, sv.excluded, timing)
         why = ""
         if n_scans and n_odom < _FEW_ODOM * n_scans:
             why = _FEW
@@ -425,7 +470,7 @@ class CarmenReader:
         return (f"{why}: each FLASER line's own odometry pose is also an odometry record at "
                 "the scan's time (the ODOM lines kept as well)")
 
-    def _decide_beams(self, sv: _Survey, timing: Timing) -> Decisions:
+    def _decide_beams(self, sv: _Scans, excluded: dict[int, str], timing: Timing) -> Decisions:
         scans = {n: np.array(v, dtype=np.float64) for n, v in sv.scans.items()}
         if self.options.max_range is not None:
             mr = MaxRange(self.options.max_range, self.options.max_range, 0)
@@ -442,16 +487,27 @@ class CarmenReader:
             beam, source = 0.0, "stated convention"
             if scans:
                 n = max(sv.seen, key=lambda b: sv.seen[b])
-                r = scans[n].copy()
+                posed = np.all(np.isfinite(np.array(sv.scan_poses[n])), axis=1)
+                r = scans[n][posed]
                 r[(r >= mr.cutoff) | (r <= 0.0)] = np.nan
                 r[:, stuck[n]] = np.nan
-                sample = ScanSample(r, np.array(sv.scan_poses[n]), beam_angles(n))
-                offsets = estimate_offsets(sample)
-                if significant(sample, offsets):
-                    beam, source = offsets.beam, "estimated"
-        self._angles = {n: beam_angles(n, beam) for n in _BEAM_COUNTS}
-        return Decisions(timing, sv.excluded, mr, mr_source, stuck, dict(sv.seen), offsets,
+                if len(r):
+                    sample = ScanSample(r, np.array(sv.scan_poses[n])[posed],
+                                        self._bearings(n, 0.0))
+                    offsets = estimate_offsets(sample)
+                    if significant(sample, offsets):
+                        beam, source = offsets.beam, "estimated"
+        self._angles = {n: self._bearings(n, beam) for n in (*_BEAM_COUNTS, *self._layouts)}
+        return Decisions(timing, excluded, mr, mr_source, stuck, dict(sv.seen), offsets,
                          beam, source)
+
+    def _bearings(self, n: int, offset: float) -> FloatArray:
+        """The bearings of a scan of ``n`` beams: the layout its lines state
+        (``ROBOTLASER1``, ``RAWLASER1``), else the ``FLASER`` convention."""
+        layout = self._layouts.get(n)
+        if layout is None:
+            return beam_angles(n, offset)
+        return np.asarray(layout[0] + offset + np.arange(n) * layout[1], dtype=np.float64)
 
     # ------------------------------------------------------------------ bookkeeping
 
@@ -513,6 +569,8 @@ class CarmenReader:
             return None
         if tag in ("FLASER", "RLASER"):
             return self._parse_laser(lineno, tag, tokens)
+        if tag in ("ROBOTLASER1", "RAWLASER1"):
+            return self._parse_robotlaser(lineno, tag, tokens)
         if len(tokens) != 10:
             self._bad(lineno, tag, f"expected 10 fields, found {len(tokens)}")
             return None
@@ -548,6 +606,52 @@ class CarmenReader:
                      (token_quantum(tokens[10 + n]), token_quantum(tokens[8 + n])), pose, ranges,
                      poses[3:6] if laser else None)
 
+    def _parse_robotlaser(self, lineno: int, tag: str, tokens: list[str]) -> _Item | None:
+        head = self._numbers(lineno, tag, tokens, range(1, min(9, len(tokens))))
+        if head is None:
+            return None
+        if len(head) < 8 or not (head[7] == int(head[7]) and 0 < head[7] <= _MAX_BEAMS):
+            self._bad(lineno, tag, "no beam count in field 9" if len(head) < 8 else
+                      f"field 9 (beam count) is not a count: {tokens[8]!r}")
+            return None
+        n = int(head[7])
+        start, step = float(head[1]), float(head[3])
+        if not step > 0.0:
+            self._bad(lineno, tag, f"field 5 (angular resolution) is not positive: {tokens[4]!r}")
+            return None
+        m_at = 9 + n
+        m = int(tokens[m_at]) if len(tokens) > m_at and tokens[m_at].isdigit() else -1
+        if m < 0:
+            self._bad(lineno, tag, f"field {m_at + 1} (remission count) is not a count"
+                      if len(tokens) > m_at else f"expected more than {len(tokens)} fields "
+                      f"for {n} beams")
+            return None
+        expected = n + m + (24 if tag == "ROBOTLASER1" else 13)
+        if len(tokens) != expected:
+            self._bad(lineno, tag, f"expected {expected} fields for {n} beams and {m} "
+                      f"remissions, found {len(tokens)}")
+            return None
+        known = self._layouts.setdefault(n, (start, step))
+        if abs(known[0] - start) > 1e-6 or abs(known[1] - step) > 1e-9:
+            self._bad(lineno, tag, f"beams at {start:g} + k * {step:g} rad, not as the log's "
+                      f"first scan of {n} beams ({known[0]:g} + k * {known[1]:g})")
+            return None
+        ranges = self._numbers(lineno, tag, tokens, range(9, 9 + n))
+        if ranges is None:
+            return None
+        base = m_at + 1 + m
+        if tag == "RAWLASER1":
+            return _Item(lineno, tag, self._stamp(tokens[base + 2]), self._stamp(tokens[base]),
+                         (token_quantum(tokens[base + 2]), token_quantum(tokens[base])),
+                         np.full(3, math.nan), ranges, None, (start, step))
+        poses = self._numbers(lineno, tag, tokens, range(base, base + 6))
+        if poses is None:
+            return None
+        robot = poses[3:6]
+        return _Item(lineno, tag, self._stamp(tokens[base + 13]), self._stamp(tokens[base + 11]),
+                     (token_quantum(tokens[base + 13]), token_quantum(tokens[base + 11])),
+                     robot, ranges, robot, (start, step), relative(robot, poses[0:3]))
+
     # ------------------------------------------------------------------ converting, in order
 
     def _points(self, ranges: FloatArray) -> FloatArray:
@@ -562,17 +666,22 @@ class CarmenReader:
 
     def _convert(self, t: float, it: _Item) -> Iterator[Record]:
         recs: list[Record] = []
-        if it.tag in ("FLASER", "RLASER"):
+        if it.tag in _LASERS:
             assert it.ranges is not None
             pts = self._points(it.ranges)
-            if it.tag == "RLASER":
-                pts = -pts  # the rear laser looks backwards: turned by pi; its pose is not used
-                pts.flags.writeable = False
+            if it.tag in ("RLASER", "RAWLASER1"):
+                if it.tag == "RLASER":
+                    pts = -pts  # the rear laser looks backwards: turned by pi
+                pts.flags.writeable = False  # no pose: only the points
                 recs.append(RangePointsRecord(t=t, points=pts))
             else:
-                pts[:, 0] += self.options.laser_offset
+                if it.mount is None:
+                    pts[:, 0] += self.options.laser_offset
+                    pose = Pose.from_array(compose(it.pose, self._mount_inv))
+                else:  # the line says where the laser is on the robot
+                    pts = transform_points(it.mount, pts)
+                    pose = Pose.from_array(it.pose)
                 pts.flags.writeable = False
-                pose = Pose.from_array(compose(it.pose, self._mount_inv))
                 if self.options.initial_pose and not self._seen_scan:
                     recs.append(InitialPoseRecord(t=t, pose=pose, cov=_INITIAL_COV.copy()))
                 if self._odo is not None:

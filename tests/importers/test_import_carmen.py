@@ -12,7 +12,7 @@ import pytest
 from paths import OFFICE_MAP, SHARED_DATA, TEST_DATA
 
 from fusion.errors import InputError
-from fusion.geometry import relative
+from fusion.geometry import compose, relative, transform_points
 from fusion.importers.carmen import CarmenOptions, beam_angles, read_carmen
 from fusion.importers.carmen_beams import (
     ScanSample,
@@ -246,8 +246,8 @@ def test_missing_empty_and_not_carmen(tmp_path: Path) -> None:
     with pytest.raises(InputError) as err:
         list(read_carmen(junk))
     assert str(err.value) == (
-        f"{junk}:0:0: (file): no FLASER, RLASER, ODOM or TRUEPOS line could be read: "
-        "not a CARMEN log?"
+        f"{junk}:0:0: (file): no FLASER, RLASER, ROBOTLASER1, RAWLASER1, ODOM or TRUEPOS line "
+        "could be read: not a CARMEN log?"
     )
 
 
@@ -500,12 +500,12 @@ def test_zero_odom_after_motion_is_ignored(tmp_path: Path) -> None:
 
 def test_other_kinds_are_counted_not_fatal(tmp_path: Path) -> None:
     text = CSAIL.read_text().splitlines()
-    lines = [*text[:6], "SYNC 1 2 3", "ROBOTLASER1 0 -1.57 3.14 0.01", "NEFF 12", *text[6:]]
+    lines = [*text[:6], "SYNC 1 2 3", "ROBOTLASER2 0 -1.57 3.14 0.01", "NEFF 12", *text[6:]]
     log = tmp_path / "kinds.log"
     log.write_text("\n".join(lines) + "\n")
     reader = read_carmen(log)
     assert len(_of(list(reader), RangePointsRecord)) == 5
-    assert reader.stats.unknown == {"NEFF": 5, "SYNC": 1, "ROBOTLASER1": 1}
+    assert reader.stats.unknown == {"NEFF": 5, "SYNC": 1, "ROBOTLASER2": 1}
     assert reader.stats.ignored["comment lines"] == 2
     assert reader.stats.ignored["PARAM lines"] == 2
     assert not reader.stats.malformed
@@ -607,3 +607,136 @@ def test_forward_offset_estimator_recovers_a_known_offset() -> None:
     assert est.forward_pairs >= 20
     assert est.forward == pytest.approx(0.2, abs=0.02)
     assert math.degrees(est.beam) == pytest.approx(0.0, abs=0.05)
+
+
+# ---------------------------------------------------------------- the newer logger's lines
+
+HOKUYO = (-math.radians(135.0), math.radians(0.25), 1081)  # first beam, step, count
+MOUNT = np.array([0.22, -0.04, math.radians(3.0)])  # the laser on the robot
+
+
+def _robotlaser_log(path: Path, raw: bool = True, flaser: bool = False) -> np.ndarray:
+    """A robot driving across the office with a 270-degree laser mounted off its centre,
+    written as the newer CARMEN logger writes it: each scan as ``RAWLASER1`` and again as
+    ``ROBOTLASER1`` with the laser's and the robot's poses, an ``ODOM`` line between scans
+    (optionally an old ``FLASER`` line too, its 181 beams the middle ones). The robot poses."""
+    fmap = load_map(OFFICE_MAP)
+    a, b = fmap.seg_start[fmap.seg_is_wall], fmap.seg_end[fmap.seg_is_wall]
+    first, step, n = HOKUYO
+    bearings = first + step * np.arange(n)
+    robots = np.array([[1.5 + 0.1 * i, 3.2 + 0.02 * i, 0.05 * i] for i in range(12)])
+    lines = ["# CARMEN Logfile", "PARAM robot_frontlaser_offset 0.22 nohost 0.0"]
+    for i, robot in enumerate(robots):
+        laser = compose(robot, MOUNT)
+        r = cast_rays(laser[:2], laser[2] + bearings, a, b, np.zeros((0, 2)), np.zeros(0))
+        r[~np.isfinite(r)] = 30.0
+        t = 100.0 + 0.1 * i
+        ranges = " ".join(f"{v:.4f}" for v in r)
+        head = f"0 {first:.10f} {math.radians(270.0):.10f} {step:.12f} 30.0 0.01 0 {n} {ranges} 0"
+        if raw:
+            lines.append(f"RAWLASER1 {head} {t:.6f} host {t:.6f}")
+        poses = " ".join(f"{v:.8f}" for v in (*laser, *robot))
+        lines.append(f"ROBOTLASER1 {head} {poses} 0.2 0.0 0.5 0.3 0.0 {t:.6f} host {t:.6f}")
+        if flaser:
+            mid = " ".join(f"{v:.4f}" for v in r[180:361])
+            lines.append(f"FLASER 181 {mid} {' '.join(f'{v:.8f}' for v in (*laser, *laser))} "
+                         f"{t:.6f} host {t:.6f}")
+        lines.append(f"ODOM {robot[0]:.6f} {robot[1]:.6f} {robot[2]:.6f} 0 0 0 "
+                     f"{t + 0.05:.6f} host {t + 0.05:.6f}")
+    path.write_text("\n".join(lines) + "\n")
+    return robots
+
+
+def _to_walls(points: np.ndarray) -> np.ndarray:
+    """Each point's distance to the nearest wall of the office map, metres."""
+    fmap = load_map(OFFICE_MAP)
+    a, b = fmap.seg_start[fmap.seg_is_wall], fmap.seg_end[fmap.seg_is_wall]
+    d = b - a
+    u = np.clip(np.einsum("pwk,wk->pw", points[:, None, :] - a[None], d)
+                / np.einsum("wk,wk->w", d, d), 0.0, 1.0)
+    near = a[None] + u[..., None] * d[None]
+    dist: np.ndarray = np.min(np.linalg.norm(points[:, None, :] - near, axis=2), axis=1)
+    return dist
+
+
+@pytest.mark.parametrize("flaser", [False, True])
+def test_robotlaser_lines_put_the_scans_on_the_walls_from_the_robots_pose(
+        tmp_path: Path, flaser: bool) -> None:
+    """Every beam at the line's own bearing, the points moved from the laser to the robot
+    by the mounting the two poses give: at the robot's pose (the ground truth written)
+    they lie on the walls they were cast against. The RAWLASER1 repeats (and FLASER lines,
+    when a log has both) are ignored, counted."""
+    log = tmp_path / "new.log"
+    robots = _robotlaser_log(log, flaser=flaser)
+    reader = read_carmen(log, CarmenOptions(poses_are_truth=True, laser_offset=0.5))
+    recs = list(reader)
+    scans, truth = _of(recs, RangePointsRecord), _of(recs, GroundTruthRecord)
+    assert len(scans) == len(truth) == len(robots)
+    np.testing.assert_allclose([g.pose.to_array() for g in truth], robots, atol=1e-7)
+    for scan, g in zip(scans, truth, strict=True):
+        assert len(scan.points) == HOKUYO[2]
+        on = transform_points(g.pose.to_array(), scan.points)
+        assert np.max(_to_walls(on)) < 1e-3
+    assert reader.stats.ignored["RAWLASER1 lines (the ROBOTLASER1 lines hold the same scans)"] \
+        == len(robots)
+    if flaser:
+        assert reader.stats.ignored["FLASER lines (the ROBOTLASER1 lines hold the same scans)"] \
+            == len(robots)
+    ctx = _of(recs, ContextRecord)[0].values
+    assert ctx["carmen_beams"] == f"1081 x{len(robots)}"
+    assert not reader.stats.malformed
+    assert len(_of(recs, OdometryRecord)) == len(robots)
+
+
+def test_rawlaser_lines_alone_are_scans_in_the_laser_frame(tmp_path: Path) -> None:
+    log = tmp_path / "raw.log"
+    _robotlaser_log(log)
+    text = [ln for ln in log.read_text().splitlines() if not ln.startswith("ROBOTLASER1")]
+    log.write_text("\n".join(text) + "\n")
+    reader = read_carmen(log, CarmenOptions(poses_are_truth=True))
+    recs = list(reader)
+    scans = _of(recs, RangePointsRecord)
+    assert len(scans) == 12
+    assert not _of(recs, GroundTruthRecord)  # the lines have no pose
+    # the first beam at -135 deg of the laser, read as the robot frame
+    p = scans[0].points
+    assert math.atan2(p[0, 1], p[0, 0]) == pytest.approx(-math.radians(135.0), abs=1e-6)
+
+
+@pytest.mark.parametrize(("line", "message"), [
+    ("ROBOTLASER1 0 -1.57 3.14 0.01", "ROBOTLASER1: no beam count in field 9"),
+    ("ROBOTLASER1 0 -1.57 3.14 0.01 30 0.01 0 2.5 1 2",
+     "ROBOTLASER1: field 9 (beam count) is not a count: '2.5'"),
+    ("ROBOTLASER1 0 -1.57 3.14 0.0 30 0.01 0 2 1 2 0 " + "0 " * 11 + "1.0 host 1.0",
+     "ROBOTLASER1: field 5 (angular resolution) is not positive: '0.0'"),
+    ("ROBOTLASER1 0 -1.57 3.14 0.01 30 0.01 0 2 1 2 x",
+     "ROBOTLASER1: field 12 (remission count) is not a count"),
+    ("ROBOTLASER1 0 -1.57 3.14 0.01 30 0.01 0 2 1 2 0 0 0 0",
+     "ROBOTLASER1: expected 26 fields for 2 beams and 0 remissions, found 15"),
+    ("RAWLASER1 0 -1.57 3.14 0.01 30 0.01 0 2 1 x 0 1.0 host 1.0",
+     "RAWLASER1: field 11 is not a number: 'x'"),
+])
+def test_malformed_robotlaser_lines_are_named(tmp_path: Path, line: str, message: str) -> None:
+    text = CSAIL.read_text().splitlines()
+    log = tmp_path / "bad.log"
+    log.write_text("\n".join([*text[:6], line, *text[6:]]) + "\n")
+    reader = read_carmen(log)
+    assert len(_of(list(reader), RangePointsRecord)) == 5
+    assert [m for _, m in reader.stats.malformed] == [f"{log}:7: {message}"]
+
+
+def test_a_second_beam_layout_of_the_same_count_is_refused(tmp_path: Path) -> None:
+    log = tmp_path / "two.log"
+    _robotlaser_log(log, raw=False)
+    text = log.read_text().splitlines()
+    i = next(k for k, ln in enumerate(text) if ln.startswith("ROBOTLASER1"))
+    tokens = text[i].split()
+    tokens[2] = "-2.0"
+    text.append(" ".join(tokens))
+    log.write_text("\n".join(text) + "\n")
+    reader = read_carmen(log)
+    list(reader)
+    (lineno, msg), = reader.stats.malformed
+    assert lineno == len(text)
+    assert msg.endswith("ROBOTLASER1: beams at -2 + k * 0.00436332 rad, not as the log's first "
+                        "scan of 1081 beams (-2.35619 + k * 0.00436332)")
