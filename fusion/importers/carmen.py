@@ -29,7 +29,13 @@ e1 .. em ipc_timestamp hostname logger_timestamp``
 ``TRUEPOS true_x true_y true_theta odom_x odom_y odom_theta ipc_timestamp host logger_timestamp``
     The true pose (CARMEN's simulator), written as ``ground_truth``.
 ``PARAM name value ...``
-    Read for ``robot_frontlaser_offset`` (reported in the context record), else ignored.
+    Read for ``robot_frontlaser_offset`` (reported in the context record) and for the front
+    laser's ``fov``, ``resolution`` and ``flipped`` (``laser_front_laser_*`` or
+    ``laser_frontlaser_*``), else ignored. A ``FLASER`` scan of 180, 181, 360 or 361 beams
+    follows the convention above; of another count, its beams are ``resolution`` degrees
+    apart (else they span ``fov``, radians or degrees; else 180 deg, with a warning),
+    centred on the laser's x axis. A flipped laser (mounted upside down) has its ``FLASER``
+    bearings mirrored.
 ``#`` lines, ``NEFF`` and every other type are counted, by type, and skipped.
 
 The log is read twice. The first pass surveys it and decides, per log, what the second
@@ -117,6 +123,9 @@ _FRONT = ("ROBOTLASER1", "FLASER", "RAWLASER1")
 newer logger writes each scan as ``RAWLASER1`` and again as ``ROBOTLASER1``, with poses;
 a converted log may have ``FLASER`` lines beside them)."""
 _MAX_BEAMS = 100_000
+_LASER_PARAMS = {f"laser_front{sep}laser_{key}": key for sep in ("_", "")
+                 for key in ("fov", "resolution", "flipped")}
+"""The ``PARAM`` names of the front laser's layout (both spellings the logs use)."""
 _INITIAL_COV = np.diag([0.05**2, 0.05**2, math.radians(2.0) ** 2])
 _MAX_SAMPLE = 8192
 _REPEAT = "ODOM lines repeating the scan's pose"
@@ -282,6 +291,9 @@ class Decisions:
         ``option``, ``estimated`` or ``stated convention`` (the estimate not significant).
     odom_lines : int
         The ``ODOM`` lines kept (neither repeats nor zeros).
+    layout_note : str
+        What was assumed of a ``FLASER`` scan's beams that no line or ``PARAM`` states
+        ("" when nothing was).
     scan_odometry : str
         Why each ``FLASER`` line's own odometry pose is also written as an ``odometry``
         record at the scan's time ("" when it is not): ``few ODOM lines`` (fewer kept
@@ -301,6 +313,7 @@ class Decisions:
     beam_offset_source: str
     odom_lines: int = 0
     scan_odometry: str = ""
+    layout_note: str = ""
 
 
 class CarmenReader:
@@ -336,7 +349,8 @@ class CarmenReader:
         self._odo: SyntheticOdometry | None = None
         self._mount_inv = np.array([-self.options.laser_offset, 0.0, 0.0])
         self._angles: dict[int, FloatArray] = {}
-        self._layouts: dict[int, tuple[float, float]] = {}
+        self._layouts: dict[int, tuple[float, float]] = {}  # ROBOTLASER1, RAWLASER1
+        self._laser: dict[str, float] = {}  # the front laser's PARAM lines
         self._params: dict[str, ContextValue] = {}
         self._last_odom_t = -math.inf
         self._started = False
@@ -377,7 +391,7 @@ class CarmenReader:
         scan_odo = self._scan_odometry_text(dec) if dec.scan_odometry and \
             self.options.synthetic is None else ""
         # one warning says what was done about the clock and, with it, about the odometry
-        said = "; ".join(w for w in (dec.timing.warning, scan_odo) if w)
+        said = "; ".join(w for w in (dec.timing.warning, dec.layout_note, scan_odo) if w)
         if said:
             self.stats.warnings.append(f"{self.name}: warning: {said}")
         self._odo = SyntheticOdometry(self.options.synthetic) if self.options.synthetic else None
@@ -413,6 +427,8 @@ class CarmenReader:
     def _survey(self) -> Decisions:
         sv = _Survey()
         self._params = {}
+        self._laser = {}
+        self._layouts = {}
         last_scan_pose: FloatArray | None = None
         moved = False
         for k, it in enumerate(self._items()):
@@ -497,17 +513,43 @@ class CarmenReader:
                     offsets = estimate_offsets(sample)
                     if significant(sample, offsets):
                         beam, source = offsets.beam, "estimated"
-        self._angles = {n: self._bearings(n, beam) for n in (*_BEAM_COUNTS, *self._layouts)}
+        self._angles = {n: self._bearings(n, beam) for n in (*_BEAM_COUNTS, *sv.seen)}
+        odd = [n for n in sorted(sv.seen) if n not in _BEAM_COUNTS and n not in self._layouts]
+        assumed = [n for n in odd if self._flaser_step(n)[1].startswith("taken")]
+        note = ""
+        if assumed:
+            note = (f"FLASER scans of {', '.join(map(str, assumed))} beams: no PARAM states "
+                    "the front laser's resolution or field of view; the beams are taken to "
+                    "span 180 deg, centred on the laser's x axis")
         return Decisions(timing, excluded, mr, mr_source, stuck, dict(sv.seen), offsets,
-                         beam, source)
+                         beam, source, layout_note=note)
 
     def _bearings(self, n: int, offset: float) -> FloatArray:
         """The bearings of a scan of ``n`` beams: the layout its lines state
-        (``ROBOTLASER1``, ``RAWLASER1``), else the ``FLASER`` convention."""
+        (``ROBOTLASER1``, ``RAWLASER1``), else the ``FLASER`` layout (the convention, else
+        the ``PARAM`` lines', mirrored for a flipped laser)."""
         layout = self._layouts.get(n)
-        if layout is None:
-            return beam_angles(n, offset)
-        return np.asarray(layout[0] + offset + np.arange(n) * layout[1], dtype=np.float64)
+        if layout is not None:
+            return np.asarray(layout[0] + offset + np.arange(n) * layout[1], dtype=np.float64)
+        if n in _BEAM_COUNTS:
+            b = beam_angles(n)
+        else:
+            step = self._flaser_step(n)[0]
+            b = (np.arange(n) - 0.5 * (n - 1)) * step
+        if self._laser.get("flipped", 0.0) == 1.0:
+            b = -b
+        return np.asarray(b + offset, dtype=np.float64)
+
+    def _flaser_step(self, n: int) -> tuple[float, str]:
+        """The angle between two beams of a ``FLASER`` scan of ``n`` beams whose count has
+        no convention (radians), and where it comes from."""
+        res, fov = self._laser.get("resolution"), self._laser.get("fov")
+        if res is not None and res > 0.0:
+            return math.radians(res), f"{res:g} deg apart (PARAM resolution)"
+        if fov is not None and fov > 0.0:
+            span = fov if fov <= 2.0 * math.pi + 1e-6 else math.radians(fov)
+            return span / (n - 1), f"spanning {math.degrees(span):g} deg (PARAM fov)"
+        return math.pi / (n - 1), "taken to span 180 deg"
 
     # ------------------------------------------------------------------ bookkeeping
 
@@ -558,11 +600,18 @@ class CarmenReader:
             return None
         if tag == "PARAM":
             self.stats.ignored["PARAM lines"] += 1
-            if len(tokens) >= 3 and tokens[1] == "robot_frontlaser_offset":
+            name = tokens[1] if len(tokens) >= 3 else ""
+            key = "offset" if name == "robot_frontlaser_offset" else _LASER_PARAMS.get(name)
+            if key is not None:
                 try:
-                    self._params["carmen_frontlaser_offset_m"] = float(tokens[2])
+                    value = float(tokens[2])
                 except ValueError:
                     self._bad(lineno, tag, f"field 3 is not a number: {tokens[2]!r}")
+                    return None
+                if key == "offset":
+                    self._params["carmen_frontlaser_offset_m"] = value
+                else:
+                    self._laser[key] = value
             return None
         if tag not in _DATA:
             self.stats.unknown[tag] += 1
@@ -589,8 +638,8 @@ class CarmenReader:
         except ValueError:
             self._bad(lineno, tag, f"field 2 (beam count) is not an integer: {tokens[1]!r}")
             return None
-        if n not in _BEAM_COUNTS:
-            self._bad(lineno, tag, f"unsupported beam count {n} (expected 180, 181, 360 or 361)")
+        if not 2 <= n <= _MAX_BEAMS:
+            self._bad(lineno, tag, f"beam count {n} out of range (2 to {_MAX_BEAMS})")
             return None
         expected = n + 11
         if len(tokens) != expected:

@@ -184,8 +184,7 @@ def test_synthetic_odometry_error_model_statistics() -> None:
 
 BAD_LINES = [
     ("FLASER 180 1.0 2.0", "FLASER: expected 191 fields for 180 beams, found 4"),
-    ("FLASER 200 " + "1.0 " * 200 + "0 0 0 0 0 0 1.0 host 1.0",
-     "FLASER: unsupported beam count 200 (expected 180, 181, 360 or 361)"),
+    ("FLASER 1 1.0 0 0 0 0 0 0 1.0 host 1.0", "FLASER: beam count 1 out of range (2 to 100000)"),
     ("FLASER x 1.0", "FLASER: field 2 (beam count) is not an integer: 'x'"),
     ("FLASER 180 " + "1.0 " * 90 + "abc " + "1.0 " * 89 + "0 0 0 0 0 0 1.0 host 1.0",
      "FLASER: field 93 is not a number: 'abc'"),
@@ -217,6 +216,47 @@ def test_malformed_lines_are_skipped_counted_and_named(tmp_path: Path) -> None:
     )
     assert summary.splitlines()[1].startswith(f"{log}: time from logger; 3 scans of 360 beams")
     assert summary.splitlines()[2] == f"{log}:6: FLASER: expected 191 fields for 180 beams, found 4"
+
+
+def _flaser_log(path: Path, n: int, params: list[str]) -> list[RangePointsRecord]:
+    """A log of one ``FLASER`` scan of ``n`` beams reading 1-2 m, after ``params``."""
+    ranges = " ".join(f"{1.0 + 0.02 * (k % 50):.2f}" for k in range(n))
+    scan = f"FLASER {n} {ranges} 0 0 0 0 0 0 1.0 host 1.0"
+    path.write_text("\n".join([*params, scan, "ODOM 0 0 0 0 0 0 1.1 host 1.1"]) + "\n")
+    return _of(list(read_carmen(path)), RangePointsRecord)
+
+
+def _bearings_of(scan: RangePointsRecord) -> np.ndarray:
+    return np.degrees(np.arctan2(scan.points[:, 1], scan.points[:, 0]))
+
+
+@pytest.mark.parametrize(("params", "first", "last"), [
+    (["PARAM laser_front_laser_resolution 0.5 nohost 0"], -49.75, 49.75),
+    (["PARAM laser_frontlaser_fov 240 nohost 0"], -120.0, 120.0),
+    (["PARAM laser_front_laser_fov 4.18879 nohost 0"], -120.0, 120.0),  # radians
+    ([], -90.0, 90.0),
+])
+def test_other_beam_counts_take_their_layout_from_the_params(
+        tmp_path: Path, params: list[str], first: float, last: float) -> None:
+    scan, = _flaser_log(tmp_path / "odd.log", 200, params)
+    b = _bearings_of(scan)
+    assert len(b) == 200
+    assert (b[0], b[-1]) == (pytest.approx(first, abs=1e-4), pytest.approx(last, abs=1e-4))
+    assert np.allclose(np.diff(b), (last - first) / 199)
+
+
+def test_an_unstated_layout_is_said_and_a_flipped_laser_mirrored(tmp_path: Path) -> None:
+    log = tmp_path / "odd.log"
+    _flaser_log(log, 200, [])
+    reader = read_carmen(log)
+    list(reader)
+    assert any("FLASER scans of 200 beams: no PARAM states the front laser's resolution or "
+               "field of view; the beams are taken to span 180 deg" in w
+               for w in reader.stats.warnings)
+    plain, = _flaser_log(log, 181, [])
+    flipped, = _flaser_log(log, 181, ["PARAM laser_front_laser_flipped 1 nohost 0"])
+    np.testing.assert_allclose(_bearings_of(flipped), -_bearings_of(plain), atol=1e-9)
+    assert _bearings_of(flipped)[0] == pytest.approx(90.0)
 
 
 def test_out_of_order_line_skipped_with_its_number(tmp_path: Path) -> None:
