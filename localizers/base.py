@@ -30,6 +30,7 @@ __all__ = [
     "LocalizerConfig",
     "LocalizerInput",
     "MatchMode",
+    "PoseCorrelated",
     "PoseReferenced",
     "backend_entry",
     "expect_config",
@@ -110,6 +111,19 @@ class Displaceable(Protocol):
 
 
 @runtime_checkable
+class PoseCorrelated(Protocol):
+    """A motion source that keeps something correlated with the engine's pose (optional;
+    the odometry's calibration, :mod:`localizers.odometry_calib`).
+
+    The engine calls :meth:`decorrelate` when it sets the pose by other means than a
+    prediction or a merge it reports with :meth:`MotionSource.fix_accepted` (the estimate
+    found lost, an active refinement, a prediction it refuses)."""
+
+    def decorrelate(self) -> None:
+        """Whatever is kept correlated with the pose starts again, uncorrelated."""
+
+
+@runtime_checkable
 class HeadingReferenced(Protocol):
     """A localizer that learns its own heading error from other localizers' fixes
     (optional: the compass's offset and noise).
@@ -155,11 +169,6 @@ class MotionSource(Localizer, Protocol):
 
     def calibration(self) -> CalibrationState:
         """The current estimate of the odometry's systematic error."""
-
-    def decorrelate(self) -> None:
-        """The engine set the pose by other means than a prediction or a merge it reports
-        with :meth:`fix_accepted` (lost, an active refinement): whatever the motion source
-        keeps correlated with the pose starts again."""
 
     def fix_accepted(self, t: float, update: PoseUpdate | None = None) -> None:
         """An absolute fix was applied at ``t``; ``update`` is what the cycle's merges did

@@ -42,8 +42,10 @@ Changes of the pose that are no conditioning on a measurement are not learnt fro
 cross-covariance restarts at zero, :meth:`SelfCalibration.restart`): the first pose, a
 global relocalization, a correction over ``max_correction_m`` / ``max_correction_deg`` (a
 relocalization through the gates' confirmations), the first correction after an odometry
-jump, and an update that does not shrink the pose's covariance (a ``replace`` merge of a
-measurement less precise than the estimate).
+jump, and an update that leaves the pose less certain in some direction (a ``replace``
+merge of a measurement less precise than the estimate). For the others the update is exact
+whatever the merge's gain: the joint covariance it leaves is the joint error covariance of
+the pose and ``k`` it leaves.
 """
 
 from __future__ import annotations
@@ -69,13 +71,15 @@ __all__ = [
 ]
 
 _CLAMP_SIGMAS = 3.0
+_SCALE_MIN, _SCALE_MAX = 0.5, 1.5
+"""The bounds of ``trans_scale`` and ``rot_scale`` (:class:`SystematicConfig`'s)."""
 _ZERO = read_only(np.zeros((3, 3)))
 """What the calibration adds to the pose's covariance while it is not correlated with the
 pose (read-only, shared)."""
 _SHRINK_TOL = 1e-9
 """How far below zero an eigenvalue of ``P - P+`` (the merge's shrinkage of the pose
-covariance) may be, relative to the largest: rounding, not a measurement less precise
-than the estimate."""
+covariance) may be, relative to the pose's largest variance: rounding, not a measurement
+less precise than the estimate."""
 
 
 class SystematicConfig(BaseModel):
@@ -85,8 +89,8 @@ class SystematicConfig(BaseModel):
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
 
-    trans_scale: float = Field(default=1.0, gt=0.5, lt=1.5)
-    rot_scale: float = Field(default=1.0, gt=0.5, lt=1.5)
+    trans_scale: float = Field(default=1.0, gt=_SCALE_MIN, lt=_SCALE_MAX)
+    rot_scale: float = Field(default=1.0, gt=_SCALE_MIN, lt=_SCALE_MAX)
     drift_per_m: float = Field(default=0.0, ge=-0.5, le=0.5)
 
 
@@ -151,7 +155,8 @@ class CalibrationState(NamedTuple):
     sigma_trans_scale, sigma_rot_scale, sigma_drift_per_m : float
         Their standard deviations (from the covariance of ``k``, linearized).
     corrections : int
-        Pose updates taken into the estimate since the start.
+        Pose updates the estimate was conditioned on since the start (one right after a
+        restart of the cross-covariance changes nothing, and counts).
     enabled : bool
         Whether the estimate is updated online.
     """
@@ -221,23 +226,6 @@ def _inverse3(m: list[list[float]]) -> list[list[float]] | None:
             [c02 * r, c12 * r, c22 * r]]
 
 
-def _psd3(a: list[list[float]]) -> bool:
-    """Whether the symmetric 3 x 3 ``a`` is positive semi-definite to rounding: every
-    principal minor at least ``-_SHRINK_TOL`` times the scale of its order."""
-    a00, a11, a22 = a[0][0], a[1][1], a[2][2]
-    a01, a02, a12 = 0.5 * (a[0][1] + a[1][0]), 0.5 * (a[0][2] + a[2][0]), 0.5 * (a[1][2] + a[2][1])
-    scale = max(abs(a00), abs(a11), abs(a22), 1e-300)
-    tol = _SHRINK_TOL * scale
-    if min(a00, a11, a22) < -tol:
-        return False
-    tol2 = tol * scale
-    if min(a00 * a11 - a01 * a01, a00 * a22 - a02 * a02, a11 * a22 - a12 * a12) < -tol2:
-        return False
-    det = (a00 * (a11 * a22 - a12 * a12) - a01 * (a01 * a22 - a12 * a02)
-           + a02 * (a01 * a12 - a11 * a02))
-    return det >= -tol2 * scale
-
-
 def correction_params(trans_scale: float, rot_scale: float,
                       drift_per_m: float) -> tuple[float, float, float]:
     """``(kt, kr, kd)``, the correction parameters of a systematic error."""
@@ -262,8 +250,12 @@ class SelfCalibration:
                sc.drift_sigma_per_m / (st * sr))
         self._var0 = tuple(v * v for v in sig)
         self._grow = tuple(v / sc.memory_m for v in self._var0)  # per metre of motion
-        self._lo = tuple(k - _CLAMP_SIGMAS * v for k, v in zip(self._k0, sig, strict=True))
-        self._hi = tuple(k + _CLAMP_SIGMAS * v for k, v in zip(self._k0, sig, strict=True))
+        lo = [k - _CLAMP_SIGMAS * v for k, v in zip(self._k0, sig, strict=True)]
+        hi = [k + _CLAMP_SIGMAS * v for k, v in zip(self._k0, sig, strict=True)]
+        # and the scales within the robot file's own bounds (0.5 to 1.5): never zero or less
+        for i in (0, 1):
+            lo[i], hi[i] = max(lo[i], 1.0 / _SCALE_MAX), min(hi[i], 1.0 / _SCALE_MIN)
+        self._lo, self._hi = tuple(lo), tuple(hi)
         self._max_turn = math.radians(prior.max_correction_deg)
         self.reset()
 
@@ -349,7 +341,10 @@ class SelfCalibration:
         Pp = update.post_cov.tolist()
         shrink = [[P[i][j] - Pp[i][j] for j in _R3] for i in _R3]
         inv = _inverse3(P)
-        if inv is None or not _psd3(shrink):
+        # P+ <= P: an update that leaves the pose less certain somewhere is no measurement
+        # of it (rounding aside: relative to the pose's largest variance)
+        low = float(np.linalg.eigvalsh(update.prior_cov - update.post_cov)[0])
+        if inv is None or not low >= -_SHRINK_TOL * max(P[0][0], P[1][1], P[2][2]):
             self.restart()
             return
         c = self._c
@@ -372,6 +367,12 @@ class SelfCalibration:
         self._sig = sig
         self._c = cross
         self.corrections += 1
+
+    @property
+    def cross_cov(self) -> FloatArray:
+        """``Cov(pose, k)``, shape (3, 3): rows the pose's ``x, y, theta`` (``field``
+        frame), columns ``k``'s."""
+        return np.array(self._c).reshape(3, 3)
 
     @property
     def cov(self) -> FloatArray:

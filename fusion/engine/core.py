@@ -86,6 +86,7 @@ from localizers.base import (
     LocalizerInput,
     MatchMode,
     MotionSource,
+    PoseCorrelated,
     PoseReferenced,
 )
 from localizers.odometry_calib import PoseUpdate
@@ -138,6 +139,8 @@ class Engine:
         self.localizers: dict[str, Localizer] = dict(localizers)
         odo = [loc for loc in self.localizers.values() if isinstance(loc, MotionSource)]
         self._odometry: MotionSource | None = odo[0] if odo else None
+        self._correlated = (self._odometry if isinstance(self._odometry, PoseCorrelated)
+                            else None)
         self._absolute = [n for n, loc in self.localizers.items()
                           if not isinstance(loc, MotionSource)]
         self._referenced: list[tuple[str, HeadingReferenced]] = [
@@ -516,8 +519,8 @@ class Engine:
             # odometry of huge values (a sum that overflows): the motion is unknown, not
             # applied; the estimate stays finite
             u, extra_cov = np.zeros(3), None
-            if self._odometry is not None:
-                self._odometry.decorrelate()
+            if self._correlated is not None:
+                self._correlated.decorrelate()
         if self._noise is not None:
             self._noise.predicted(self.ekf.mean, u)
             self.info.noise_scale = self._noise.scale
@@ -569,8 +572,8 @@ class Engine:
         active refinement, a fallback): the odometry's calibration is no longer
         correlated with the pose as it knew it."""
         self.ekf.reset(pose, cov)
-        if self._odometry is not None:
-            self._odometry.decorrelate()
+        if self._correlated is not None:
+            self._correlated.decorrelate()
 
     def _set_pose(self, pose: FloatArray, cov: FloatArray, t: float) -> None:
         self.ekf.reset(pose, cov)

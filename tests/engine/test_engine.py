@@ -31,7 +31,7 @@ from fusion.types import (
     ReportStatus,
     Segment,
 )
-from localizers.base import LocalizerInput, MotionSource
+from localizers.base import LocalizerInput, MotionSource, PoseCorrelated
 from localizers.motion import FourAlpha, OdometryIncrement
 from localizers.odometry import OdometryConfig, OdometryLocalizer
 from localizers.odometry_calib import CalibrationState, PoseUpdate
@@ -492,12 +492,26 @@ class _WheelPlugin:
     def calibration(self) -> CalibrationState:
         return self.inner.calibration()
 
-    def decorrelate(self) -> None:
-        self.inner.decorrelate()
-
     def fix_accepted(self, t: float, update: PoseUpdate | None = None) -> None:
         self.fixes.append(t)
         self.inner.fix_accepted(t, update)
+
+
+class _CorrelatedWheels(_WheelPlugin):
+    """The same, keeping something correlated with the pose (PoseCorrelated)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.decorrelated: list[int] = []
+        self.cycle = 0
+
+    def update(self, inp: LocalizerInput) -> Report:
+        self.cycle += 1
+        return super().update(inp)
+
+    def decorrelate(self) -> None:
+        self.decorrelated.append(self.cycle)
+        self.inner.decorrelate()
 
 
 def test_any_motion_source_drives_the_prediction() -> None:
@@ -515,6 +529,29 @@ def test_any_motion_source_drives_the_prediction() -> None:
     assert "wheels" in eng.info.reports  # its report reaches the rules
     run(eng, cycles(6, step=0.02)[5:])
     assert wheels.fixes == [0.0, pytest.approx(0.5)]  # the initial pose, the fake's fix
+
+
+def test_a_pose_set_other_than_by_a_merge_decorrelates_the_motion_source() -> None:
+    """Refused fixes make the engine lost in the third cycle, which resets its
+    covariance: a motion source that keeps something correlated with the pose hears of
+    it then (not at the initial pose, which it is told of as a fix); one that keeps
+    nothing (the protocol without ``decorrelate``) still drives the prediction."""
+    far = [3.0, 1.0, 1.0]
+    for wheels in (_CorrelatedWheels(), _WheelPlugin()):
+        fake = Scripted("fake", lambda i, inp: pose_report("fake", inp.cycle.t, far,
+                                                            candidates=[(far, 1.0)]))
+        dec = ScriptedDecider("rules", lambda i: Mode.PASSIVE, gate=Gate(max_correction_m=0.3))
+        eng = Engine(MAP, {"wheels": wheels, "fake": fake}, dec, EngineOptions(lost_after=3))
+        eng.reset(initial_pose=Pose(0, 0, 0))
+        out = run(eng, cycles(4, step=0.02))
+        assert [o.extra.get("lost") is True for o in out] == [False, False, True, True]
+        assert out[2].pose.x == pytest.approx(0.02)  # two steps of 0.02 m, halved
+        if isinstance(wheels, _CorrelatedWheels):
+            assert isinstance(wheels, PoseCorrelated)
+            assert wheels.decorrelated == [3]
+        else:
+            assert isinstance(wheels, MotionSource)
+            assert not isinstance(wheels, PoseCorrelated)
 
 
 def test_the_calibrations_uncertainty_grows_the_predicted_covariance() -> None:

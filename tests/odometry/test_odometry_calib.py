@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from paths import F2000_MAP, ROBOTS, SCENARIOS
 
@@ -149,6 +149,74 @@ def test_one_exact_fix_after_a_curve_recovers_the_calibration() -> None:
     assert cal.values() == pytest.approx(truth, abs=5e-4)
 
 
+def test_the_estimator_is_the_augmented_kalman_filter() -> None:
+    """``k``, its covariance and its cross-covariance with the pose, after a drive of
+    curves with fixes of the whole pose and of parts of it, equal a 6-state Kalman
+    filter's over ``(pose, k)``: the prediction's Jacobian ``[[F, B], [0, I]]`` (``B``
+    by finite differences of the composition), its process noise the random walk of
+    ``k`` (the prior's variance per ``memory_m`` metres, capped at the prior's), every
+    fix a measurement of the pose alone."""
+    sc = SelfCalibrateConfig(memory_m=3.0)
+    cal = SelfCalibration(CalibrationPrior(self_calibrate=sc))
+    var0 = np.array([0.05**2, 0.05**2, 0.03**2])
+    truth = (1.03, 0.98, 0.01)
+    rng = np.random.default_rng(8)
+    q = 2e-4
+    x = np.array([0.2, -0.1, 0.3])
+    P = np.diag([1e-4, 1e-4, 1e-4])
+    X = np.concatenate([x, [1.0, 1.0, 0.0]])
+    P6 = np.zeros((6, 6))
+    P6[:3, :3], P6[3:, 3:] = P, np.diag(var0)
+    real = x.copy()
+    cal.restart()
+    fixes = [(np.eye(3), np.diag([1e-4, 1e-4, 1e-5])),
+             (np.array([[0.6, 0.8, 0.0]]), np.array([[1e-4]])),
+             (np.array([[0.0, 0.0, 1.0]]), np.array([[3e-5]]))]
+
+    def moved(pose_k: np.ndarray, meas: np.ndarray) -> np.ndarray:
+        kt, kr, kd = pose_k[3:]
+        u = np.array([kt * meas[0], kt * meas[1], kr * meas[2] + kd * meas[0]])
+        return np.concatenate([compose(pose_k[:3], u), pose_k[3:]])
+
+    for i in range(240):
+        true_u = np.array([0.02, 0.002, 0.04 * math.sin(i / 20.0)])
+        meas = measured_of(true_u, truth)
+        # the reference: the Jacobian of the augmented prediction, by central differences
+        J = np.empty((6, 6))
+        for j in range(6):
+            e = np.zeros(6)
+            e[j] = 1e-6
+            d = moved(X + e, meas) - moved(X - e, meas)
+            d[2] = math.remainder(d[2], math.tau)
+            J[:, j] = d / 2e-6
+        X = moved(X, meas)
+        s_k = np.diag(P6[3:, 3:])
+        m = math.hypot(meas[0], meas[1]) + 0.3 * abs(meas[2])
+        grow = np.minimum(s_k + var0 * m / sc.memory_m, np.maximum(s_k, var0)) - s_k
+        P6 = J @ P6 @ J.T + np.diag([q * q] * 3 + list(grow))
+        x, P = predict(cal, x, P, meas, q)
+        real = compose(real, true_u)
+        if i % 8 == 7:
+            H, R = fixes[(i // 8) % 3]
+            z = H @ real + rng.multivariate_normal(np.zeros(len(R)), R)
+            H6 = np.hstack([H, np.zeros((len(H), 3))])
+            S = H6 @ P6 @ H6.T + R
+            K = P6 @ H6.T @ np.linalg.inv(S)
+            X = X + K @ (z - H6 @ X)
+            P6 = (np.eye(6) - K @ H6) @ P6
+            P6 = 0.5 * (P6 + P6.T)
+            mrg = merge(x, P, Constraint(H, z, R, np.zeros(len(R), dtype=bool)),
+                        "inverse_covariance")
+            cal.learn(PoseUpdate(x, P, mrg.pose, mrg.cov))
+            x, P = mrg.pose, mrg.cov
+    np.testing.assert_allclose(x, X[:3], atol=1e-7)
+    np.testing.assert_allclose(cal.k, X[3:], atol=1e-7)
+    np.testing.assert_allclose(P, P6[:3, :3], rtol=1e-5, atol=1e-12)
+    np.testing.assert_allclose(cal.cross_cov, P6[:3, 3:], rtol=1e-5, atol=1e-12)
+    np.testing.assert_allclose(cal.cov, P6[3:, 3:], rtol=1e-5, atol=1e-12)
+    assert cal.cov[0, 0] < 0.5 * var0[0]  # learnt, the walk notwithstanding
+
+
 def test_disabled_applies_the_starting_values_and_learns_nothing() -> None:
     prior = CalibrationPrior(SystematicConfig(trans_scale=1.02, rot_scale=0.99, drift_per_m=0.01),
                              SelfCalibrateConfig(enabled=False))
@@ -204,6 +272,7 @@ def test_relocalizations_jumps_and_growing_covariances_are_not_learnt() -> None:
 @settings(max_examples=60, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), rows=st.integers(1, 3),
        method=st.sampled_from(["inverse_covariance", "blend", "replace"]))
+@example(seed=11689, rows=3, method="blend")  # a merge that left the pose less certain
 def test_any_merge_keeps_the_calibration_finite_bounded_and_its_covariance_positive(
         seed: int, rows: int, method: str) -> None:
     rng = np.random.default_rng(seed)
@@ -231,6 +300,8 @@ def test_any_merge_keeps_the_calibration_finite_bounded_and_its_covariance_posit
         assert s.sigma_trans_scale / ts**2 <= 0.05 * (1 + 1e-9)
         assert s.sigma_rot_scale / rs**2 <= 0.05 * (1 + 1e-9)
         assert np.linalg.eigvalsh(cal.cov)[0] > -1e-15
+        joint = np.block([[P, cal.cross_cov], [cal.cross_cov.T, cal.cov]])
+        assert np.linalg.eigvalsh(joint)[0] > -1e-12 * np.abs(joint).max()
 
 
 def _robot(tmp: Path, calib: str) -> Path:
