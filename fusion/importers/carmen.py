@@ -30,12 +30,12 @@ e1 .. em ipc_timestamp hostname logger_timestamp``
     The true pose (CARMEN's simulator), written as ``ground_truth``.
 ``PARAM name value ...``
     Read for ``robot_frontlaser_offset`` (reported in the context record) and for the front
-    laser's ``fov``, ``resolution`` and ``flipped`` (``laser_front_laser_*`` or
-    ``laser_frontlaser_*``), else ignored. A ``FLASER`` scan of 180, 181, 360 or 361 beams
-    follows the convention above; of another count, its beams are ``resolution`` degrees
-    apart (else they span ``fov``, radians or degrees; else 180 deg, with a warning),
-    centred on the laser's x axis. A flipped laser (mounted upside down) has its ``FLASER``
-    bearings mirrored.
+    laser's ``fov`` and ``resolution`` (``laser_front_laser_*`` or ``laser_frontlaser_*``),
+    else ignored. A ``FLASER`` scan of 180, 181, 360 or 361 beams follows the convention
+    above; of another count, its beams are ``resolution`` degrees apart (else they span
+    ``fov``, radians or degrees; else 180 deg, with a warning), centred on the laser's x
+    axis. (A laser mounted upside down, ``flipped``, needs nothing: CARMEN's driver reverses
+    its ranges before they are logged.)
 ``#`` lines, ``NEFF`` and every other type are counted, by type, and skipped.
 
 The log is read twice. The first pass surveys it and decides, per log, what the second
@@ -44,8 +44,9 @@ pass applies (all of it in the ``context`` record, and in one summary line):
 - **Time** (:mod:`fusion.importers.carmen_time`): the logger clock when it orders the
   records, else the ipc clock, else the logger's stamps spread evenly between their
   changes, else the record order; one warning says which and why.
-- **Repeats and zeros.** An ``ODOM`` line right after a ``FLASER`` line with exactly its
-  pose is the writer's repeat of the scan's pose (the corrected logs write one after
+- **Repeats and zeros.** An ``ODOM`` line right after a scan line (``FLASER``,
+  ``ROBOTLASER1``; or after several, one scan written as two kinds of line) with exactly
+  its pose is the writer's repeat of the scan's pose (the corrected logs write one after
   every scan, stamped 0 or with left-over memory): ignored, counted. An ``ODOM`` of
   zeros after the odometry has left the origin is a reset, not a pose: ignored, counted.
 - **No-returns** (:mod:`fusion.importers.carmen_beams`): the log's own no-return
@@ -116,16 +117,20 @@ from fusion.types import (
 __all__ = ["CarmenOptions", "CarmenReader", "beam_angles", "read_carmen"]
 
 _BEAM_COUNTS = (180, 181, 360, 361)
-_DATA = {"FLASER": 1, "RLASER": 2, "ODOM": 0, "TRUEPOS": 3, "ROBOTLASER1": 1, "RAWLASER1": 2}
+_DATA = {"FLASER": 1, "RLASER": 2, "ODOM": 0, "TRUEPOS": 3, "ROBOTLASER1": 1, "RAWLASER1": 1}
 _LASERS = ("FLASER", "RLASER", "ROBOTLASER1", "RAWLASER1")
 _FRONT = ("ROBOTLASER1", "FLASER", "RAWLASER1")
 """The front-laser lines, in the order they are preferred when a log has several kinds (the
 newer logger writes each scan as ``RAWLASER1`` and again as ``ROBOTLASER1``, with poses;
 a converted log may have ``FLASER`` lines beside them)."""
 _MAX_BEAMS = 100_000
+_TURN = 2.0 * math.pi + 1e-6
 _LASER_PARAMS = {f"laser_front{sep}laser_{key}": key for sep in ("_", "")
-                 for key in ("fov", "resolution", "flipped")}
+                 for key in ("fov", "resolution")}
 """The ``PARAM`` names of the front laser's layout (both spellings the logs use)."""
+_PLAUSIBLE = {"fov": 360.0, "resolution": 10.0}
+"""The largest value of each (the field of view in radians or degrees, the resolution in
+degrees)."""
 _INITIAL_COV = np.diag([0.05**2, 0.05**2, math.radians(2.0) ** 2])
 _MAX_SAMPLE = 8192
 _REPEAT = "ODOM lines repeating the scan's pose"
@@ -253,16 +258,16 @@ class _Survey:
     excluded: dict[int, str] = field(default_factory=dict)
     front: dict[str, _Scans] = field(default_factory=dict)  # by tag, _FRONT's
 
-    def front_scans(self) -> _Scans:
-        """The scans of the front-laser lines the log is read with: the first of
-        :data:`_FRONT` it has (the others repeat the same scans with less in them, and
-        are excluded)."""
-        chosen = next((tag for tag in _FRONT if tag in self.front), None)
+    def front_scans(self) -> tuple[str, _Scans]:
+        """The kind of front-laser line the log is read with, the first of :data:`_FRONT`
+        it has (the others repeat the same scans with less in them, and are excluded),
+        and its scans ("" and none when it has no scan)."""
+        chosen = next((tag for tag in _FRONT if tag in self.front), "")
         for tag, sc in self.front.items():
             if tag != chosen:
                 for k in sc.lines:
                     self.excluded[k] = f"{tag} lines (the {chosen} lines hold the same scans)"
-        return self.front[chosen] if chosen is not None else _Scans()
+        return chosen, self.front.get(chosen, _Scans())
 
 
 @dataclass(frozen=True, slots=True)
@@ -291,11 +296,14 @@ class Decisions:
         ``option``, ``estimated`` or ``stated convention`` (the estimate not significant).
     odom_lines : int
         The ``ODOM`` lines kept (neither repeats nor zeros).
+    front : str
+        The kind of front-laser line the log is read with (``ROBOTLASER1``, ``FLASER``,
+        ``RAWLASER1``; "" when it has none).
     layout_note : str
         What was assumed of a ``FLASER`` scan's beams that no line or ``PARAM`` states
         ("" when nothing was).
     scan_odometry : str
-        Why each ``FLASER`` line's own odometry pose is also written as an ``odometry``
+        Why each scan line's own odometry pose is also written as an ``odometry``
         record at the scan's time ("" when it is not): ``few ODOM lines`` (fewer kept
         than one per two scans) or ``record order`` (the time is the record order, so a
         scan's time is its place in the file and the ``ODOM`` lines around it do not
@@ -314,6 +322,7 @@ class Decisions:
     odom_lines: int = 0
     scan_odometry: str = ""
     layout_note: str = ""
+    front: str = ""
 
 
 class CarmenReader:
@@ -429,7 +438,9 @@ class CarmenReader:
         self._params = {}
         self._laser = {}
         self._layouts = {}
-        last_scan_pose: FloatArray | None = None
+        # the poses of the scan lines since the last other line: an ODOM line with one of
+        # them repeats it (a log may write each scan as two kinds of line)
+        run: list[FloatArray] = []
         moved = False
         for k, it in enumerate(self._items()):
             sv.kinds.append(_DATA[it.tag])
@@ -440,7 +451,7 @@ class CarmenReader:
             sv.poses.append(it.pose)
             if it.tag == "ODOM":
                 zero = not np.any(it.pose)
-                if last_scan_pose is not None and np.array_equal(it.pose, last_scan_pose):
+                if any(np.array_equal(it.pose, p) for p in run):
                     sv.excluded[k] = _REPEAT
                 elif zero and moved:
                     sv.excluded[k] = _ZERO
@@ -451,8 +462,13 @@ class CarmenReader:
                 sc.lines.append(k)
                 # the offsets' estimate matches the scans at the laser's pose
                 sc.add_scan(it.ranges, it.pose if it.mount is None else compose(it.pose, it.mount))
-            last_scan_pose = it.pose if it.tag in ("FLASER", "ROBOTLASER1") else None
-        front = sv.front_scans()
+            if it.tag in ("FLASER", "ROBOTLASER1"):
+                run.append(it.pose)
+            elif it.tag != "RAWLASER1":  # a scan without a pose neither adds nor ends one
+                run = []
+        kind, front = sv.front_scans()
+        if kind == "FLASER":
+            self._layouts = {}  # the lines left out state layouts the FLASER lines do not
         kinds = np.array(sv.kinds, dtype=np.int64)
         keep = np.array([k not in sv.excluded for k in range(len(kinds))], dtype=bool)
         poses = np.array(sv.poses, dtype=np.float64).reshape(-1, 3)
@@ -468,11 +484,12 @@ class CarmenReader:
         n_odom = int(np.sum((kinds == _DATA["ODOM"]) & keep))
         dec = self._decide_beams(front, sv.excluded, timing)
         why = ""
-        if n_scans and n_odom < _FEW_ODOM * n_scans:
+        posed = kind in ("FLASER", "ROBOTLASER1")  # scan lines with an odometry pose
+        if posed and n_scans and n_odom < _FEW_ODOM * n_scans:
             why = _FEW
-        elif n_scans and timing.source == _ORDER:
+        elif posed and n_scans and timing.source == _ORDER:
             why = _ORDER
-        return replace(dec, odom_lines=n_odom, scan_odometry=why)
+        return replace(dec, odom_lines=n_odom, scan_odometry=why, front=kind)
 
     def _scan_odometry_text(self, dec: Decisions) -> str:
         n_scans = sum(dec.beams.values())
@@ -483,8 +500,8 @@ class CarmenReader:
         else:
             why = ("with the record order a scan's time is its place in the file, so the "
                    "ODOM lines around it do not say where the robot was at the scan")
-        return (f"{why}: each FLASER line's own odometry pose is also an odometry record at "
-                "the scan's time (the ODOM lines kept as well)")
+        return (f"{why}: each {dec.front} line's own odometry pose is also an odometry record "
+                "at the scan's time (the ODOM lines kept as well)")
 
     def _decide_beams(self, sv: _Scans, excluded: dict[int, str], timing: Timing) -> Decisions:
         scans = {n: np.array(v, dtype=np.float64) for n, v in sv.scans.items()}
@@ -527,7 +544,7 @@ class CarmenReader:
     def _bearings(self, n: int, offset: float) -> FloatArray:
         """The bearings of a scan of ``n`` beams: the layout its lines state
         (``ROBOTLASER1``, ``RAWLASER1``), else the ``FLASER`` layout (the convention, else
-        the ``PARAM`` lines', mirrored for a flipped laser)."""
+        the ``PARAM`` lines')."""
         layout = self._layouts.get(n)
         if layout is not None:
             return np.asarray(layout[0] + offset + np.arange(n) * layout[1], dtype=np.float64)
@@ -536,8 +553,6 @@ class CarmenReader:
         else:
             step = self._flaser_step(n)[0]
             b = (np.arange(n) - 0.5 * (n - 1)) * step
-        if self._laser.get("flipped", 0.0) == 1.0:
-            b = -b
         return np.asarray(b + offset, dtype=np.float64)
 
     def _flaser_step(self, n: int) -> tuple[float, str]:
@@ -610,8 +625,10 @@ class CarmenReader:
                     return None
                 if key == "offset":
                     self._params["carmen_frontlaser_offset_m"] = value
-                else:
+                elif 0.0 < value <= _PLAUSIBLE[key]:
                     self._laser[key] = value
+                else:
+                    self._bad(lineno, tag, f"{name} {tokens[2]} is not in (0, {_PLAUSIBLE[key]:g}]")
             return None
         if tag not in _DATA:
             self.stats.unknown[tag] += 1
@@ -659,21 +676,26 @@ class CarmenReader:
         head = self._numbers(lineno, tag, tokens, range(1, min(9, len(tokens))))
         if head is None:
             return None
-        if len(head) < 8 or not (head[7] == int(head[7]) and 0 < head[7] <= _MAX_BEAMS):
+        if len(head) < 8 or head[7] != int(head[7]):
             self._bad(lineno, tag, "no beam count in field 9" if len(head) < 8 else
                       f"field 9 (beam count) is not a count: {tokens[8]!r}")
             return None
         n = int(head[7])
+        if not 1 <= n <= _MAX_BEAMS:
+            self._bad(lineno, tag, f"beam count {n} out of range (1 to {_MAX_BEAMS})")
+            return None
         start, step = float(head[1]), float(head[3])
-        if not step > 0.0:
-            self._bad(lineno, tag, f"field 5 (angular resolution) is not positive: {tokens[4]!r}")
+        if not (0.0 < step and (n - 1) * step <= _TURN and abs(start) <= _TURN):
+            self._bad(lineno, tag, f"beams at {tokens[2]} + k * {tokens[4]} rad: not within a "
+                      "turn (field 3, the first beam, and field 5, the resolution)")
             return None
         m_at = 9 + n
-        m = int(tokens[m_at]) if len(tokens) > m_at and tokens[m_at].isdigit() else -1
+        m = int(tokens[m_at]) if len(tokens) > m_at and tokens[m_at].isdecimal() else -1
         if m < 0:
             self._bad(lineno, tag, f"field {m_at + 1} (remission count) is not a count"
-                      if len(tokens) > m_at else f"expected more than {len(tokens)} fields "
-                      f"for {n} beams")
+                      if len(tokens) > m_at else f"expected at least "
+                      f"{n + (24 if tag == 'ROBOTLASER1' else 13)} fields for {n} beams, "
+                      f"found {len(tokens)}")
             return None
         expected = n + m + (24 if tag == "ROBOTLASER1" else 13)
         if len(tokens) != expected:

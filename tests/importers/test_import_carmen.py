@@ -245,7 +245,7 @@ def test_other_beam_counts_take_their_layout_from_the_params(
     assert np.allclose(np.diff(b), (last - first) / 199)
 
 
-def test_an_unstated_layout_is_said_and_a_flipped_laser_mirrored(tmp_path: Path) -> None:
+def test_an_unstated_layout_is_said_and_a_flipped_laser_left_as_logged(tmp_path: Path) -> None:
     log = tmp_path / "odd.log"
     _flaser_log(log, 200, [])
     reader = read_carmen(log)
@@ -253,10 +253,16 @@ def test_an_unstated_layout_is_said_and_a_flipped_laser_mirrored(tmp_path: Path)
     assert any("FLASER scans of 200 beams: no PARAM states the front laser's resolution or "
                "field of view; the beams are taken to span 180 deg" in w
                for w in reader.stats.warnings)
+    # CARMEN's driver reverses a flipped laser's ranges before they are logged
     plain, = _flaser_log(log, 181, [])
     flipped, = _flaser_log(log, 181, ["PARAM laser_front_laser_flipped 1 nohost 0"])
-    np.testing.assert_allclose(_bearings_of(flipped), -_bearings_of(plain), atol=1e-9)
-    assert _bearings_of(flipped)[0] == pytest.approx(90.0)
+    np.testing.assert_array_equal(flipped.points, plain.points)
+    log.write_text("PARAM laser_front_laser_resolution inf nohost 0\n"
+                   "ODOM 0 0 0 0 0 0 1.1 host 1.1\n")
+    reader = read_carmen(log)
+    list(reader)
+    assert [m for _, m in reader.stats.malformed] == [
+        f"{log}:1: PARAM: laser_front_laser_resolution inf is not in (0, 10]"]
 
 
 def test_out_of_order_line_skipped_with_its_number(tmp_path: Path) -> None:
@@ -658,13 +664,15 @@ MOUNT = np.array([0.22, -0.04, math.radians(3.0)])  # the laser on the robot
 def _robotlaser_log(path: Path, raw: bool = True, flaser: bool = False) -> np.ndarray:
     """A robot driving across the office with a 270-degree laser mounted off its centre,
     written as the newer CARMEN logger writes it: each scan as ``RAWLASER1`` and again as
-    ``ROBOTLASER1`` with the laser's and the robot's poses, an ``ODOM`` line between scans
-    (optionally an old ``FLASER`` line too, its 181 beams the middle ones). The robot poses."""
+    ``ROBOTLASER1`` with the laser's and the robot's poses (logger stamps at 10 Hz, the
+    ipc stamps 13 ms later), then an ``ODOM`` line repeating the robot's pose to the digit
+    (stamped 0, as the corrected logs write them) and the odometry's own (optionally an
+    old ``FLASER`` line too, its 181 beams the middle ones). The robot poses."""
     fmap = load_map(OFFICE_MAP)
     a, b = fmap.seg_start[fmap.seg_is_wall], fmap.seg_end[fmap.seg_is_wall]
     first, step, n = HOKUYO
     bearings = first + step * np.arange(n)
-    robots = np.array([[1.5 + 0.1 * i, 3.2 + 0.02 * i, 0.05 * i] for i in range(12)])
+    robots = np.array([[1.5 + 0.08 * i, 3.2 + 0.005 * i, 0.06 * i] for i in range(36)])
     lines = ["# CARMEN Logfile", "PARAM robot_frontlaser_offset 0.22 nohost 0.0"]
     for i, robot in enumerate(robots):
         laser = compose(robot, MOUNT)
@@ -674,15 +682,17 @@ def _robotlaser_log(path: Path, raw: bool = True, flaser: bool = False) -> np.nd
         ranges = " ".join(f"{v:.4f}" for v in r)
         head = f"0 {first:.10f} {math.radians(270.0):.10f} {step:.12f} 30.0 0.01 0 {n} {ranges} 0"
         if raw:
-            lines.append(f"RAWLASER1 {head} {t:.6f} host {t:.6f}")
+            lines.append(f"RAWLASER1 {head} {t + 0.013:.6f} host {t:.6f}")
         poses = " ".join(f"{v:.8f}" for v in (*laser, *robot))
-        lines.append(f"ROBOTLASER1 {head} {poses} 0.2 0.0 0.5 0.3 0.0 {t:.6f} host {t:.6f}")
+        lines.append(f"ROBOTLASER1 {head} {poses} 0.2 0.0 0.5 0.3 0.0 {t + 0.013:.6f} host "
+                     f"{t:.6f}")
         if flaser:
             mid = " ".join(f"{v:.4f}" for v in r[180:361])
             lines.append(f"FLASER 181 {mid} {' '.join(f'{v:.8f}' for v in (*laser, *laser))} "
                          f"{t:.6f} host {t:.6f}")
+        lines.append(f"ODOM {' '.join(f'{v:.8f}' for v in robot)} 0 0 0 0 host 0")
         lines.append(f"ODOM {robot[0]:.6f} {robot[1]:.6f} {robot[2]:.6f} 0 0 0 "
-                     f"{t + 0.05:.6f} host {t + 0.05:.6f}")
+                     f"{t + 0.063:.6f} host {t + 0.05:.6f}")
     path.write_text("\n".join(lines) + "\n")
     return robots
 
@@ -713,6 +723,8 @@ def test_robotlaser_lines_put_the_scans_on_the_walls_from_the_robots_pose(
     scans, truth = _of(recs, RangePointsRecord), _of(recs, GroundTruthRecord)
     assert len(scans) == len(truth) == len(robots)
     np.testing.assert_allclose([g.pose.to_array() for g in truth], robots, atol=1e-7)
+    # the logger clock, not the ipc one
+    np.testing.assert_allclose([r.t for r in scans], 100.0 + 0.1 * np.arange(len(robots)))
     for scan, g in zip(scans, truth, strict=True):
         assert len(scan.points) == HOKUYO[2]
         on = transform_points(g.pose.to_array(), scan.points)
@@ -724,6 +736,11 @@ def test_robotlaser_lines_put_the_scans_on_the_walls_from_the_robots_pose(
             == len(robots)
     ctx = _of(recs, ContextRecord)[0].values
     assert ctx["carmen_beams"] == f"1081 x{len(robots)}"
+    assert ctx["carmen_repeats_ignored"] == len(robots)
+    assert ctx["carmen_time_source"] == "logger"
+    # matched at the laser's poses (not the robot's, 22 cm behind), the scans show the
+    # laser where its pose is
+    assert abs(ctx["carmen_forward_offset_estimate_m"]) < 0.005
     assert not reader.stats.malformed
     assert len(_of(recs, OdometryRecord)) == len(robots)
 
@@ -731,13 +748,19 @@ def test_robotlaser_lines_put_the_scans_on_the_walls_from_the_robots_pose(
 def test_rawlaser_lines_alone_are_scans_in_the_laser_frame(tmp_path: Path) -> None:
     log = tmp_path / "raw.log"
     _robotlaser_log(log)
-    text = [ln for ln in log.read_text().splitlines() if not ln.startswith("ROBOTLASER1")]
+    # a raw log: no ROBOTLASER1 lines, no ODOM lines repeating their poses
+    text = [ln for ln in log.read_text().splitlines()
+            if not ln.startswith("ROBOTLASER1") and not ln.endswith("host 0")]
     log.write_text("\n".join(text) + "\n")
     reader = read_carmen(log, CarmenOptions(poses_are_truth=True))
     recs = list(reader)
     scans = _of(recs, RangePointsRecord)
-    assert len(scans) == 12
+    assert len(scans) == 36
+    np.testing.assert_allclose([r.t for r in scans], 100.0 + 0.1 * np.arange(36))  # logger's
     assert not _of(recs, GroundTruthRecord)  # the lines have no pose
+    # they carry no odometry either: the ODOM lines are the log's odometry
+    ctx = _of(recs, ContextRecord)[0].values
+    assert ctx["carmen_odometry_source"] == "ODOM lines"
     # the first beam at -135 deg of the laser, read as the robot frame
     p = scans[0].points
     assert math.atan2(p[0, 1], p[0, 0]) == pytest.approx(-math.radians(135.0), abs=1e-6)
@@ -748,7 +771,10 @@ def test_rawlaser_lines_alone_are_scans_in_the_laser_frame(tmp_path: Path) -> No
     ("ROBOTLASER1 0 -1.57 3.14 0.01 30 0.01 0 2.5 1 2",
      "ROBOTLASER1: field 9 (beam count) is not a count: '2.5'"),
     ("ROBOTLASER1 0 -1.57 3.14 0.0 30 0.01 0 2 1 2 0 " + "0 " * 11 + "1.0 host 1.0",
-     "ROBOTLASER1: field 5 (angular resolution) is not positive: '0.0'"),
+     "ROBOTLASER1: beams at -1.57 + k * 0.0 rad: not within a turn (field 3, the first "
+     "beam, and field 5, the resolution)"),
+    ("ROBOTLASER1 0 -1.57 3.14 0.01 30 0.01 0 1e12 1 2 0",
+     "ROBOTLASER1: beam count 1000000000000 out of range (1 to 100000)"),
     ("ROBOTLASER1 0 -1.57 3.14 0.01 30 0.01 0 2 1 2 x",
      "ROBOTLASER1: field 12 (remission count) is not a count"),
     ("ROBOTLASER1 0 -1.57 3.14 0.01 30 0.01 0 2 1 2 0 0 0 0",
