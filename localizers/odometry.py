@@ -9,7 +9,9 @@ Odometry gives no absolute pose, so its :class:`~fusion.types.Report` always has
 - jump detection: an increment faster than ``max_linear_speed_mps`` or
   ``max_angular_speed_dps`` over the cycle's ``dt`` (plus a small margin) is implausible
   (a crash, a wheel slip, an odometry reset); the increment then recommends holding the
-  pose and growing the covariance by the largest plausible motion instead;
+  pose and growing the covariance by the largest plausible motion instead. The motion is
+  judged over at least the log's usual interval between records (an exponentially
+  weighted mean), so stamps that bunch do not make a plausible step a jump;
 - distance and time since the last accepted absolute fix, which the engine signals with
   :meth:`OdometryLocalizer.fix_accepted`;
 - the odometry's systematic error (translation scale, rotation scale, heading drift per
@@ -53,6 +55,10 @@ __all__ = [
 ]
 
 _DEFAULT = FourAlpha()
+_DT_MEMORY = 0.05
+"""The weight of each new interval in the usual one (a memory of about 20 records); an
+interval counts at most four times the usual one, so that a pause does not make the next
+few records' jumps plausible."""
 
 QUALITY: Mapping[str, type] = MappingProxyType(
     {
@@ -159,6 +165,7 @@ class OdometryLocalizer:
         """Forget the previous odometry pose and the fix bookkeeping."""
         self._prev_pose: FloatArray | None = None
         self._prev_t = 0.0
+        self._usual_dt = 0.0  # the mean interval between records, exponentially weighted
         self._last: OdometryIncrement | None = None
         self._fix_t: float | None = None
         self._start_t: float | None = None
@@ -253,8 +260,16 @@ class OdometryLocalizer:
         step = math.hypot(mx, my)
         turn = abs(mtheta)
         cfg = self.config
-        max_step = cfg.max_linear_speed_mps * dt
-        max_turn = self._max_rate * dt
+        # the motion is judged over at least the log's usual interval between records:
+        # stamps that bunch (two records a millisecond apart after a late one) make a
+        # plausible step look impossibly fast over its own interval
+        span = max(dt, self._usual_dt)
+        if dt > 0.0:
+            usual = self._usual_dt
+            self._usual_dt = (dt if usual == 0.0
+                              else usual + _DT_MEMORY * (min(dt, 4.0 * usual) - usual))
+        max_step = cfg.max_linear_speed_mps * span
+        max_turn = self._max_rate * span
         too_far = step > max_step + cfg.jump_margin_m
         too_fast = turn > max_turn + self._margin_rad
         jump = too_far or too_fast
@@ -281,11 +296,13 @@ class OdometryLocalizer:
         )
         if jump:
             what = []
+            over = "" if span == dt else f" (judged over {span:.3f} s, the usual interval)"
             if too_far:
-                what.append(f"{step:.3f} m in {dt:.3f} s (max {cfg.max_linear_speed_mps:g} m/s)")
+                what.append(f"{step:.3f} m in {dt:.3f} s{over} (max "
+                            f"{cfg.max_linear_speed_mps:g} m/s)")
             if too_fast:
                 what.append(
-                    f"{math.degrees(turn):.1f} deg in {dt:.3f} s"
+                    f"{math.degrees(turn):.1f} deg in {dt:.3f} s{over}"
                     f" (max {cfg.max_angular_speed_dps:g} deg/s)"
                 )
             reason = (

@@ -181,23 +181,48 @@ def test_config_rejects_bad_values() -> None:
 
 
 def _reference_figures(cfg: OdometryConfig, prev: np.ndarray, pose: np.ndarray, t0: float,
-                       t: float) -> dict[str, object]:
-    """The jump test's figures as the code before the plain-float path computed them
-    (numpy indexing, the radians converted every cycle)."""
+                       t: float, usual: float) -> dict[str, object]:
+    """The jump test's figures as docs/localizers.md states them (numpy indexing, the
+    radians converted every cycle), the motion judged over at least ``usual`` seconds."""
     from fusion.geometry import relative
 
     measured = relative(prev, pose)
     dt = max(0.0, t - t0)
     step = math.hypot(float(measured[0]), float(measured[1]))
     turn = abs(float(measured[2]))
-    max_step = cfg.max_linear_speed_mps * dt
-    max_turn = math.radians(cfg.max_angular_speed_dps) * dt
+    span = max(dt, usual)
+    max_step = cfg.max_linear_speed_mps * span
+    max_turn = math.radians(cfg.max_angular_speed_dps) * span
     jump = (step > max_step + cfg.jump_margin_m
             or turn > max_turn + math.radians(cfg.jump_margin_deg))
     speed = step / dt if dt > 0.0 else (0.0 if step == 0.0 else math.inf)
     rate = math.degrees(turn) / dt if dt > 0.0 else (0.0 if turn == 0.0 else math.inf)
     return {"jump": jump, "speed_mps": min(speed, 1e9), "turn_rate_dps": min(rate, 1e9),
             "step_m": step, "step_deg": math.degrees(turn), "dt_s": dt}
+
+
+def test_bunched_stamps_are_no_jump_but_a_jump_still_is() -> None:
+    """Records at 10 Hz, then one a millisecond after the previous: its 5 cm (and 10
+    deg) are plausible over the log's usual 0.1 s, not over its own interval; at the
+    log's start, with no usual interval yet, the same step is a jump, as is 3 m in the
+    usual interval."""
+    cfg = OdometryConfig(max_linear_speed_mps=1.5, max_angular_speed_dps=200.0)
+    loc = OdometryLocalizer("odometry", cfg)
+    for i in range(30):
+        feed(loc, 0.1 * i, (0.04 * i, 0.0, 0.0))
+    r = feed(loc, 2.901, (1.21, 0.0, math.radians(10.0)))
+    assert r.quality["jump"] is False
+    r = feed(loc, 3.0, (4.21, 0.0, math.radians(10.0)))
+    assert r.quality["jump"] is True
+    assert r.reason.startswith("odometry jump: 3.000 m in 0.099 s (max 1.5 m/s)")
+    r = feed(loc, 3.001, (7.21, 0.0, math.radians(10.0)))
+    assert r.reason.startswith("odometry jump: 3.000 m in 0.001 s (judged over 0.095 s, the "
+                               "usual interval) (max 1.5 m/s)")
+    fresh = OdometryLocalizer("odometry", cfg)
+    feed(fresh, 0.0, (0.0, 0.0, 0.0))
+    r = feed(fresh, 0.001, (0.05, 0.0, math.radians(10.0)))
+    assert r.quality["jump"] is True
+    assert r.reason.startswith("odometry jump: 10.0 deg in 0.001 s (max 200 deg/s)")
 
 
 def test_figures_equal_the_reference_bit_for_bit() -> None:
@@ -209,6 +234,7 @@ def test_figures_equal_the_reference_bit_for_bit() -> None:
     r = feed(loc, t, (0.0, 0.0, 0.0))
     keys = list(r.quality)
     jumps = 0
+    usual = 0.0  # the mean interval, weighted 0.05 a record, each at most 4 usual ones
     for _ in range(300):
         dt = float(rng.choice([0.0, 0.01, 0.033, 0.1]))
         scale = float(rng.choice([0.001, 0.05, 1.0]))
@@ -216,7 +242,9 @@ def test_figures_equal_the_reference_bit_for_bit() -> None:
         r = feed(loc, t + dt, (float(new[0]), float(new[1]), float(new[2])))
         # Pose wraps its heading: the localizer sees the record's pose
         seen = Pose(float(new[0]), float(new[1]), float(new[2])).to_array()
-        ref = _reference_figures(cfg, pose, seen, t, t + dt)
+        ref = _reference_figures(cfg, pose, seen, t, t + dt, usual)
+        if dt > 0.0:
+            usual = dt if usual == 0.0 else usual + 0.05 * (min(dt, 4.0 * usual) - usual)
         assert list(r.quality) == keys  # same keys, same order
         assert {k: r.quality[k] for k in ref} == ref
         jumps += bool(ref["jump"])
