@@ -53,7 +53,7 @@ from fusion.engine.hypotheses import (
     match_hypothesis,
     merge_duplicates,
 )
-from fusion.engine.info import Contradiction, StepInfo, StepTiming
+from fusion.engine.info import Contradiction, StepInfo, StepTiming, spreads
 from fusion.engine.noise_scale import NoiseScale
 from fusion.engine.options import Decider, EngineOptions
 from fusion.engine.usual import UsualFraction
@@ -710,12 +710,7 @@ class Engine:
             usual.add(rep.explained)
 
     def _engine_figures(self, t: float, dt: float, cov: FloatArray) -> dict[str, Value]:
-        (a, b, _), (_, d, _), (_, _, c22) = cov.tolist()  # plain floats, one call
-        sx = math.sqrt(max(0.0, a))
-        sy = math.sqrt(max(0.0, d))
-        # the largest eigenvalue of the 2 x 2 position block, in closed form
-        pos = math.sqrt(max(0.0, 0.5 * (a + d) + math.hypot(0.5 * (a - d), b)))
-        st = math.degrees(math.sqrt(max(0.0, c22)))
+        sx, sy, pos, st = spreads(cov)
         if self.known and pos > self.options.lost_sigma_m:
             self._become_lost(f"position standard deviation {pos:.2f} m over lost_sigma_m "
                               f"{self.options.lost_sigma_m:g} m")

@@ -6,15 +6,27 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
-from fusion.types import Report
+from fusion.types import FloatArray, Report
 from localizers.odometry_calib import CalibrationState
 from rules.decision import Decision, HoldRelease, json_value
 from rules.schema import Value
 
-__all__ = ["Contradiction", "StepInfo", "StepTiming"]
+__all__ = ["Contradiction", "StepInfo", "StepTiming", "spreads"]
+
+
+def spreads(cov: FloatArray) -> tuple[float, float, float, float]:
+    """The estimate's figures of spread from its covariance (3, 3): the standard deviations
+    of x and y and of the position along its worst direction (the square root of the
+    largest eigenvalue of the position block, in closed form), metres, and of the heading,
+    degrees (the rules' ``estimate.sigma_x_m``, ``_y_m``, ``_pos_m``, ``_theta_deg``)."""
+    (a, b, _), (_, d, _), (_, _, c22) = cov.tolist()  # plain floats, one call
+    pos = math.sqrt(max(0.0, 0.5 * (a + d) + math.hypot(0.5 * (a - d), b)))
+    return (math.sqrt(max(0.0, a)), math.sqrt(max(0.0, d)), pos,
+            math.degrees(math.sqrt(max(0.0, c22))))
 
 
 @dataclass(frozen=True, slots=True)
