@@ -34,7 +34,8 @@ localizers:                     # merged in this order
     # scale error of a frame's ranges (a camera's per-frame pitch error), worth 2 learning
     # fixes (range_noise_prior_fixes).
     # A laser's log takes it to about 0.003 within a second or two of scans; the camera's
-    # logs to 0.04-0.09. max_range_m is left at the sensor-neutral 10 m.
+    # logs to 0.04-0.09. max_range_m is left at the default 30 m, beyond the camera's
+    # points and within a laser's (docs/hough.md).
     range_sigma_rel: 0.03
   landmarks:
     kind: landmarks             # goal poles and corners seen by the camera

@@ -112,7 +112,7 @@ class HoughConfig(LocalizerConfig):
     max_shared: float = Field(default=0.5, gt=0.0, le=1.0)
     max_gap_m: float = Field(default=0.5, gt=0.0)
     min_run: int = Field(default=5, ge=1)
-    max_range_m: float = Field(default=10.0, gt=0.0)
+    max_range_m: float = Field(default=30.0, gt=0.0)
     gate_chi2: float = Field(default=13.8, gt=0.0)
     gate_floor_m: float = Field(default=0.03, ge=0.0)
     gate_floor_deg: float = Field(default=1.0, ge=0.0)
