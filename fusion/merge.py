@@ -30,7 +30,7 @@ partial measurement (a heading, the normal of a line) only ever changes what it 
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import Literal
@@ -38,6 +38,7 @@ from typing import Literal
 import numpy as np
 
 from fusion.geometry import wrap_angle
+from fusion.mat3 import EYE, ZERO_ROW, Mat, inverse, mul, pad, plus, quad, scale, transposed
 from fusion.types import Constraint, FloatArray, Report, ReportStatus
 
 __all__ = [
@@ -285,7 +286,7 @@ def _merge_small(
 ) -> MergeResult | None:
     """:func:`merge` in plain Python floats, for float64 arrays of the usual shapes
     (``pose`` (3,), ``cov`` (3, 3), ``c.H`` (k, 3) with ``k <= 3``): the formulas of
-    :func:`merge`'s array code in the same order, on 3 x 3 tuples (:func:`_mul` and its
+    :func:`merge`'s array code in the same order, on 3 x 3 tuples (:func:`fusion.mat3.mul` and its
     siblings; the (k, 3) and (k, k) matrices padded with zeros, which add nothing to a
     sum), without some thirty numpy calls of ~1 us each. numpy's BLAS may round the last
     bit differently: tests/test_speed_paths.py checks they agree to 1e-12. None for
@@ -317,19 +318,19 @@ def _merge_small(
         if is_angle:
             y[i] = wrap_angle(y[i])
     y3 = (*y, *_ZEROS[k])
-    R = _pad(Rc.tolist())
+    R = pad(Rc.tolist())
     identity = h == _IDENTITY
     if identity:  # H = I: P H^T = H P H^T = P (to a zero's sign)
-        H = _EYE
+        H = EYE
         PHt = HPHt = P
     else:
-        H = _pad(h)
-        PHt = _mul(P, _transposed(H))
-        HPHt = _mul(H, PHt)
-    S_inv = _inverse_padded(_plus(HPHt, 1.0, R), k)
+        H = pad(h)
+        PHt = mul(P, transposed(H))
+        HPHt = mul(H, PHt)
+    S_inv = inverse(plus(HPHt, 1.0, R), k)
     if S_inv is None:
         return None
-    d2 = _quad(y3, S_inv)
+    d2 = quad(y3, S_inv)
     if not math.isfinite(d2):
         return None
     if not some:
@@ -339,21 +340,21 @@ def _merge_small(
         if d2 > limit:
             return _unchanged(pose, cov, d2, f"gated: Mahalanobis^2 {d2:.1f} > {limit:.1f}")
     # the optimal gain on S; replace and blend on H P H^T alone
-    inner_inv = S_inv if method in ("inverse_covariance", "ekf") else _inverse_padded(HPHt, k)
+    inner_inv = S_inv if method in ("inverse_covariance", "ekf") else inverse(HPHt, k)
     if inner_inv is None:
         return None
-    K = _mul(PHt, inner_inv)  # P H^T inner^-1
+    K = mul(PHt, inner_inv)  # P H^T inner^-1
     if method == "blend":
-        K = _scale(factor, K)
+        K = scale(factor, K)
     if not every:
-        K = (K[0] if mask[0] else _ZERO_ROW, K[1] if mask[1] else _ZERO_ROW,
-             K[2] if mask[2] else _ZERO_ROW)
+        K = (K[0] if mask[0] else ZERO_ROW, K[1] if mask[1] else ZERO_ROW,
+             K[2] if mask[2] else ZERO_ROW)
     (k00, k01, k02), (k10, k11, k12), (k20, k21, k22) = K
     v0, v1, v2 = y3
     n0 = x0 + (k00 * v0 + k01 * v1 + k02 * v2)  # x + K y
     n1 = x1 + (k10 * v0 + k11 * v1 + k12 * v2)
     n2 = wrap_angle(x2 + (k20 * v0 + k21 * v1 + k22 * v2))
-    new_cov = _joseph(_plus(_EYE, -1.0, K if identity else _mul(K, H)), P, K, R)
+    new_cov = _joseph(plus(EYE, -1.0, K if identity else mul(K, H)), P, K, R)
     c00, c01, c02, c11, c12, c22 = new_cov
     size = abs(n0) + abs(n1) + abs(n2) + sum(map(abs, (c00, c01, c02, c01, c11, c12, c02, c12,
                                                        c22)))
@@ -364,41 +365,16 @@ def _merge_small(
                        np.array((n0 - x0, n1 - x1, wrap_angle(n2 - x2))), d2)
 
 
-# 3 x 3 matrices as tuples of 3 rows, for _merge_small: each product written out (a loop
-# or a generator costs more than the arithmetic at this size)
-_Row = tuple[float, float, float]
-_Mat = tuple[_Row, _Row, _Row]
-_ZERO_ROW: _Row = (0.0, 0.0, 0.0)
-_EYE: _Mat = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
 _IDENTITY = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
 _ZEROS: dict[int, tuple[float, ...]] = {1: (0.0, 0.0), 2: (0.0,), 3: ()}
 """Zeros that pad a length-k vector to 3."""
 
 
-def _pad(m: Sequence[Sequence[float]]) -> _Mat:
-    """A (k, 3) or (k, k) matrix, ``1 <= k <= 3``, as 3 x 3: zeros beyond its rows and
-    columns."""
-    k = len(m)
-    if k == 3:
-        (a, b, c), (d, e, f), (g, h, i) = m
-        return ((a, b, c), (d, e, f), (g, h, i))
-    if k == 2:
-        r0, r1 = m
-        if len(r0) == 2:
-            return ((r0[0], r0[1], 0.0), (r1[0], r1[1], 0.0), _ZERO_ROW)
-        (a, b, c), (d, e, f) = r0, r1
-        return ((a, b, c), (d, e, f), _ZERO_ROW)
-    (r0,) = m
-    if len(r0) == 1:
-        return ((r0[0], 0.0, 0.0), _ZERO_ROW, _ZERO_ROW)
-    a, b, c = r0
-    return ((a, b, c), _ZERO_ROW, _ZERO_ROW)
-
-
-def _joseph(IKH: _Mat, P: _Mat, K: _Mat, R: _Mat) -> tuple[float, ...]:
+def _joseph(IKH: Mat, P: Mat, K: Mat, R: Mat) -> tuple[float, ...]:
     """``0.5 (C + C^T)`` with ``C = (IKH P) IKH^T + (K R) K^T`` (the Joseph form), as its
     six distinct entries ``(C00, C01, C02, C11, C12, C22)``: the symmetric part of
-    :func:`_plus` of :func:`_mul` by a :func:`_transposed` of :func:`_mul`, the same float
+    :func:`fusion.mat3.plus` of :func:`~fusion.mat3.mul` by a
+    :func:`~fusion.mat3.transposed` of :func:`~fusion.mat3.mul`, the same float
     operations in the same order, in one call instead of seven."""
     (i00, i01, i02), (i10, i11, i12), (i20, i21, i22) = IKH
     (p00, p01, p02), (p10, p11, p12), (p20, p21, p22) = P
@@ -438,51 +414,6 @@ def _joseph(IKH: _Mat, P: _Mat, K: _Mat, R: _Mat) -> tuple[float, ...]:
             0.5 * (c12 + c21), 0.5 * (c22 + c22))
 
 
-def _mul(A: _Mat, B: _Mat) -> _Mat:
-    """``A B``."""
-    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = A
-    (b00, b01, b02), (b10, b11, b12), (b20, b21, b22) = B
-    return (
-        (a00 * b00 + a01 * b10 + a02 * b20, a00 * b01 + a01 * b11 + a02 * b21,
-         a00 * b02 + a01 * b12 + a02 * b22),
-        (a10 * b00 + a11 * b10 + a12 * b20, a10 * b01 + a11 * b11 + a12 * b21,
-         a10 * b02 + a11 * b12 + a12 * b22),
-        (a20 * b00 + a21 * b10 + a22 * b20, a20 * b01 + a21 * b11 + a22 * b21,
-         a20 * b02 + a21 * b12 + a22 * b22),
-    )
-
-
-def _transposed(A: _Mat) -> _Mat:
-    """``A^T``."""
-    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = A
-    return ((a00, a10, a20), (a01, a11, a21), (a02, a12, a22))
-
-
-def _plus(A: _Mat, s: float, B: _Mat) -> _Mat:
-    """``A + s B``; with ``s = 1`` or ``-1`` exactly ``A + B`` or ``A - B`` (a product by
-    one or minus one is exact)."""
-    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = A
-    (b00, b01, b02), (b10, b11, b12), (b20, b21, b22) = B
-    return ((a00 + s * b00, a01 + s * b01, a02 + s * b02),
-            (a10 + s * b10, a11 + s * b11, a12 + s * b12),
-            (a20 + s * b20, a21 + s * b21, a22 + s * b22))
-
-
-def _scale(s: float, A: _Mat) -> _Mat:
-    """``s A``."""
-    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = A
-    return ((s * a00, s * a01, s * a02), (s * a10, s * a11, s * a12),
-            (s * a20, s * a21, s * a22))
-
-
-def _quad(v: Sequence[float], A: _Mat) -> float:
-    """``v^T A v``, as ``(v^T A) v``."""
-    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = A
-    v0, v1, v2 = v
-    return ((v0 * a00 + v1 * a10 + v2 * a20) * v0 + (v0 * a01 + v1 * a11 + v2 * a21) * v1
-            + (v0 * a02 + v1 * a12 + v2 * a22) * v2)
-
-
 def _unchanged(x: FloatArray, P: FloatArray, d2: float, reason: str) -> MergeResult:
     """The estimate as it was: a refused merge."""
     return MergeResult(x.copy(), P.copy(), False, np.zeros(3), d2, reason)
@@ -517,33 +448,7 @@ def _inverse(M: FloatArray) -> FloatArray | None:
         if not float(np.linalg.det(M)) > 1e-12 * scale**k:
             return None
         return np.asarray(inv, dtype=np.float64)
-    rows = _inverse_padded(_pad(M.tolist()), k)
+    rows = inverse(pad(M.tolist()), k)
     if rows is None:
         return None
     return np.array([row[:k] for row in rows[:k]])
-
-
-def _inverse_padded(m: _Mat, k: int) -> _Mat | None:
-    """:func:`_inverse` of the top-left (k, k) block of a 3 x 3 matrix, ``1 <= k <= 3``,
-    padded with zeros to 3 x 3 (as :func:`_pad` pads it)."""
-    if k == 1:
-        v = m[0][0]
-        return ((1.0 / v, 0.0, 0.0), _ZERO_ROW, _ZERO_ROW) if v > 0.0 else None
-    if k == 2:
-        (a, b, _), (c, d, _), _ = m
-        scale = 0.5 * (a + d)
-        det = a * d - b * c
-        if not (scale > 0.0 and det > 1e-12 * scale**2):
-            return None
-        return ((d / det, -b / det, 0.0), (-c / det, a / det, 0.0), _ZERO_ROW)
-    (a, b, c), (d, e, f), (g, h, i) = m
-    scale = (a + e + i) / 3.0
-    A, B, C = e * i - f * h, f * g - d * i, d * h - e * g
-    det = a * A + b * B + c * C
-    if not (scale > 0.0 and det > 1e-12 * scale**3):
-        return None
-    return (
-        (A / det, (c * h - b * i) / det, (b * f - c * e) / det),
-        (B / det, (a * i - c * g) / det, (c * d - a * f) / det),
-        (C / det, (b * g - a * h) / det, (a * e - b * d) / det),
-    )

@@ -58,6 +58,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from fusion.geometry import wrap_angle
+from fusion.mat3 import ZERO, Mat, inverse, mul, pad, plus, times, transposed
 from fusion.types import FloatArray, read_only
 
 __all__ = [
@@ -201,31 +202,6 @@ class PoseUpdate(NamedTuple):
     post_cov: FloatArray
 
 
-_R3 = range(3)
-
-
-def _dot3(a: list[float], b: list[float]) -> float:
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-
-
-def _inverse3(m: list[list[float]]) -> list[list[float]] | None:
-    """The inverse of the symmetric 3 x 3 ``m`` by its cofactors; None when it is singular
-    or not finite."""
-    m00, m01, m02, m11, m12, m22 = m[0][0], m[0][1], m[0][2], m[1][1], m[1][2], m[2][2]
-    c00 = m11 * m22 - m12 * m12
-    c01 = m02 * m12 - m01 * m22
-    c02 = m01 * m12 - m02 * m11
-    det = m00 * c00 + m01 * c01 + m02 * c02
-    if not (det > 0.0 and math.isfinite(det)):
-        return None
-    c11 = m00 * m22 - m02 * m02
-    c12 = m01 * m02 - m00 * m12
-    c22 = m00 * m11 - m01 * m01
-    r = 1.0 / det
-    return [[c00 * r, c01 * r, c02 * r], [c01 * r, c11 * r, c12 * r],
-            [c02 * r, c12 * r, c22 * r]]
-
-
 def correction_params(trans_scale: float, rot_scale: float,
                       drift_per_m: float) -> tuple[float, float, float]:
     """``(kt, kr, kd)``, the correction parameters of a systematic error."""
@@ -235,7 +211,8 @@ def correction_params(trans_scale: float, rot_scale: float,
 class SelfCalibration:
     """The estimator (one per odometry localizer): ``k`` with its covariance and its
     cross-covariance with the pose. The prediction's part runs every cycle, in plain
-    floats (3 x 3 matrices as nine or six entries), as is the update once a fix."""
+    floats (the covariance of ``k`` as its six distinct entries, the cross-covariance as a
+    :mod:`fusion.mat3` matrix), as is the update once a fix."""
 
     def __init__(self, prior: CalibrationPrior) -> None:
         self.prior = prior
@@ -271,7 +248,7 @@ class SelfCalibration:
     def restart(self) -> None:
         """The pose is no longer correlated with ``k`` (the first pose, a relocalization):
         the next fix teaches nothing about ``k`` until the prediction correlates them."""
-        self._c = [0.0] * 9  # C = Cov(pose, k) row-major: rows x, y, theta; columns k
+        self._c: Mat = ZERO  # C = Cov(pose, k): rows x, y, theta; columns k
         self._bad = False
         self.added: FloatArray = _ZERO
 
@@ -288,7 +265,7 @@ class SelfCalibration:
             fx, fy = c * ux - s * uy, s * ux + c * uy  # field-frame displacement
             # B = [[b0, 0, 0], [b1, 0, 0], [0, dth, dx]] = d pose' / d k
             b0, b1 = c * dx - s * dy, s * dx + c * dy
-            c00, c01, c02, c10, c11, c12, c20, c21, c22 = self._c
+            (c00, c01, c02), (c10, c11, c12), (c20, c21, c22) = self._c
             # F C: F is the identity but for -fy, fx in column 2 of rows 0 and 1
             f00, f01, f02 = c00 - fy * c20, c01 - fy * c21, c02 - fy * c22
             f10, f11, f12 = c10 + fx * c20, c11 + fx * c21, c12 + fx * c22
@@ -308,9 +285,9 @@ class SelfCalibration:
             self.added = read_only(np.array([[2.0 * x00 + q00, a01, a02],
                                              [a01, 2.0 * x11 + q11, a12],
                                              [a02, a12, 2.0 * x22 + q22]]))
-            self._c = [f00 + b0 * s00, f01 + b0 * s01, f02 + b0 * s02,
-                       f10 + b1 * s00, f11 + b1 * s01, f12 + b1 * s02,
-                       c20 + g20, c21 + g21, c22 + g22]
+            self._c = ((f00 + b0 * s00, f01 + b0 * s01, f02 + b0 * s02),
+                       (f10 + b1 * s00, f11 + b1 * s01, f12 + b1 * s02),
+                       (c20 + g20, c21 + g21, c22 + g22))
             # the random walk of k, to at most the prior's variance
             m = math.hypot(dx, dy) + self._turn_m_per_rad * abs(dth)
             sig = self._sig
@@ -337,28 +314,24 @@ class SelfCalibration:
                 or not (math.hypot(d0, d1) <= p.max_correction_m and abs(d2) <= self._max_turn)):
             self.restart()
             return
-        P = update.prior_cov.tolist()
-        Pp = update.post_cov.tolist()
-        shrink = [[P[i][j] - Pp[i][j] for j in _R3] for i in _R3]
-        inv = _inverse3(P)
+        P, Pp = pad(update.prior_cov.tolist()), pad(update.post_cov.tolist())
+        inv = inverse(P, 3)
         # P+ <= P: an update that leaves the pose less certain somewhere is no measurement
         # of it (rounding aside: relative to the pose's largest variance)
         low = float(np.linalg.eigvalsh(update.prior_cov - update.post_cov)[0])
         if inv is None or not low >= -_SHRINK_TOL * max(P[0][0], P[1][1], P[2][2]):
             self.restart()
             return
-        c = self._c
-        # G = C^T P^-1 (3 x 3: rows k, columns pose)
-        G = [[c[i] * inv[0][j] + c[3 + i] * inv[1][j] + c[6 + i] * inv[2][j] for j in _R3]
-             for i in _R3]
-        H = [[G[i][0] * shrink[0][j] + G[i][1] * shrink[1][j] + G[i][2] * shrink[2][j]
-              for j in _R3] for i in _R3]
+        G = mul(transposed(self._c), inv)  # C^T P^-1: rows k, columns the pose
+        Gt = transposed(G)
+        drop = mul(mul(G, plus(P, -1.0, Pp)), Gt)  # G (P - P+) G^T
         s = self._sig
-        sig = [s[0] - _dot3(H[0], G[0]), s[1] - _dot3(H[0], G[1]), s[2] - _dot3(H[0], G[2]),
-               s[3] - _dot3(H[1], G[1]), s[4] - _dot3(H[1], G[2]), s[5] - _dot3(H[2], G[2])]
-        k = [self.k[i] + G[i][0] * d0 + G[i][1] * d1 + G[i][2] * d2 for i in _R3]
-        cross = [r[0] * g[0] + r[1] * g[1] + r[2] * g[2] for r in Pp for g in G]  # P+ G^T
-        if not math.isfinite(sum(sig) + sum(k) + sum(cross)):  # inf and nan propagate
+        sig = [s[0] - drop[0][0], s[1] - drop[0][1], s[2] - drop[0][2], s[3] - drop[1][1],
+               s[4] - drop[1][2], s[5] - drop[2][2]]
+        g = times(G, (d0, d1, d2))
+        k = (self.k[0] + g[0], self.k[1] + g[1], self.k[2] + g[2])
+        cross = mul(Pp, Gt)
+        if not math.isfinite(sum(sig) + sum(k) + sum(map(sum, cross))):  # inf, nan propagate
             self.restart()
             return
         lo, hi = self._lo, self._hi
@@ -372,7 +345,7 @@ class SelfCalibration:
     def cross_cov(self) -> FloatArray:
         """``Cov(pose, k)``, shape (3, 3): rows the pose's ``x, y, theta`` (``field``
         frame), columns ``k``'s."""
-        return np.array(self._c).reshape(3, 3)
+        return np.array(self._c)
 
     @property
     def cov(self) -> FloatArray:

@@ -16,6 +16,10 @@ D_RHO = HoughConfig().d_rho_m
 """The Hough grid's rho step of a robot file that does not set it, metres."""
 
 
+ONE_WALL = FieldMap("test", (Segment("a", "wall", (-4.5, -2.5), (4.5, -2.5)),))
+"""One wall along y = -2.5 m: the map of the engine tests, whose localizers are scripted."""
+
+
 def line_points(theta: float, rho: float, n: int, half: float, rng: np.random.Generator,
                 sigma: float = 0.0, centre: float = 0.0) -> FloatArray:
     """``n`` points on the line ``(theta, rho)`` (Hough convention), at along-line positions

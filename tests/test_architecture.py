@@ -112,7 +112,7 @@ def test_cv2_only_in_vision_code() -> None:
 
 
 def test_localizers_and_rules_import_only_the_bottom_layer() -> None:
-    bottom = {"fusion.types", "fusion.geometry", "fusion.errors", "fusion.yamlio",
+    bottom = {"fusion.types", "fusion.geometry", "fusion.mat3", "fusion.errors", "fusion.yamlio",
               "fusion.maps", "fusion.logio"}
     offenders = []
     for package in ("localizers", "rules"):

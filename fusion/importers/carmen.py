@@ -690,14 +690,14 @@ class CarmenReader:
                       "turn (field 3, the first beam, and field 5, the resolution)")
             return None
         m_at = 9 + n
+        fixed = 24 if tag == "ROBOTLASER1" else 13  # the fields besides the beams' and remissions'
         m = int(tokens[m_at]) if len(tokens) > m_at and tokens[m_at].isdecimal() else -1
         if m < 0:
             self._bad(lineno, tag, f"field {m_at + 1} (remission count) is not a count"
-                      if len(tokens) > m_at else f"expected at least "
-                      f"{n + (24 if tag == 'ROBOTLASER1' else 13)} fields for {n} beams, "
-                      f"found {len(tokens)}")
+                      if len(tokens) > m_at else f"expected at least {n + fixed} fields "
+                      f"for {n} beams, found {len(tokens)}")
             return None
-        expected = n + m + (24 if tag == "ROBOTLASER1" else 13)
+        expected = n + m + fixed
         if len(tokens) != expected:
             self._bad(lineno, tag, f"expected {expected} fields for {n} beams and {m} "
                       f"remissions, found {len(tokens)}")

@@ -9,6 +9,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 import pytest
+from scenes import ONE_WALL
 
 from fusion.engine import LOOK_AROUND, Engine, EngineOptions, FixedDecider
 from fusion.engine.hypotheses import evidence, heading_reports
@@ -19,7 +20,6 @@ from fusion.types import (
     ContextRecord,
     Cycle,
     Estimate,
-    FieldMap,
     InitialPoseRecord,
     MatchEvidence,
     Mode,
@@ -29,7 +29,6 @@ from fusion.types import (
     Record,
     Report,
     ReportStatus,
-    Segment,
 )
 from localizers.base import LocalizerInput, MotionSource, PoseCorrelated
 from localizers.motion import FourAlpha, OdometryIncrement
@@ -38,7 +37,7 @@ from localizers.odometry_calib import CalibrationState, PoseUpdate
 from rules.decision import Decision, Gate, MergeSpec
 from rules.schema import Value
 
-MAP = FieldMap("test", (Segment("a", "wall", (-4.5, -2.5), (4.5, -2.5)),))
+MAP = ONE_WALL
 REPLACE = MergeSpec("replace", "replace", "replace")
 
 

@@ -15,6 +15,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from paths import F2000_MAP, SCENARIOS
+from scenes import ONE_WALL
 from schemas import STANDARD
 
 from fusion.engine import Engine, EngineOptions
@@ -27,21 +28,19 @@ from fusion.sim.scenario import TaskEvent, load_scenario
 from fusion.sim.simulate import simulate_to_file
 from fusion.types import (
     Cycle,
-    FieldMap,
     GroundTruthRecord,
     Mode,
     OdometryRecord,
     Pose,
     Report,
     ReportStatus,
-    Segment,
 )
 from localizers.base import LocalizerInput
 from rules.decision import DEFAULT_RELEASE, Decision, Gate, HoldRelease, MergeSpec
 from rules.loader import load_rules
 from rules.schema import Value
 
-MAP = FieldMap("test", (Segment("a", "wall", (-4.5, -2.5), (4.5, -2.5)),))
+MAP = ONE_WALL
 REPLACE = MergeSpec("replace", "replace", "replace")
 STEP, DT = 0.02, 0.1
 

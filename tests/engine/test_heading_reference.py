@@ -9,26 +9,25 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pytest
+from scenes import ONE_WALL
 
 from fusion.engine import Engine
 from fusion.engine.apply import heading_reference, pose_reference
 from fusion.types import (
     Constraint,
     Cycle,
-    FieldMap,
     MatchEvidence,
     Mode,
     OdometryRecord,
     Pose,
     Report,
     ReportStatus,
-    Segment,
 )
 from localizers.base import LocalizerInput
 from rules.decision import Decision, Gate, MergeSpec
 from rules.schema import Value
 
-MAP = FieldMap("test", (Segment("a", "wall", (-4.5, -2.5), (4.5, -2.5)),))
+MAP = ONE_WALL
 
 
 def fix(name: str, heading: float, var: float, *, partial: bool = False) -> Report:

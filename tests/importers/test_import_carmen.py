@@ -12,7 +12,7 @@ import pytest
 from paths import OFFICE_MAP, SHARED_DATA, TEST_DATA
 
 from fusion.errors import InputError
-from fusion.geometry import compose, relative, transform_points
+from fusion.geometry import compose, point_segment_distance, relative, transform_points
 from fusion.importers.carmen import CarmenOptions, beam_angles, read_carmen
 from fusion.importers.carmen_beams import (
     ScanSample,
@@ -700,12 +700,9 @@ def _robotlaser_log(path: Path, raw: bool = True, flaser: bool = False) -> np.nd
 def _to_walls(points: np.ndarray) -> np.ndarray:
     """Each point's distance to the nearest wall of the office map, metres."""
     fmap = load_map(OFFICE_MAP)
-    a, b = fmap.seg_start[fmap.seg_is_wall], fmap.seg_end[fmap.seg_is_wall]
-    d = b - a
-    u = np.clip(np.einsum("pwk,wk->pw", points[:, None, :] - a[None], d)
-                / np.einsum("wk,wk->w", d, d), 0.0, 1.0)
-    near = a[None] + u[..., None] * d[None]
-    dist: np.ndarray = np.min(np.linalg.norm(points[:, None, :] - near, axis=2), axis=1)
+    walls = fmap.seg_is_wall
+    dist: np.ndarray = point_segment_distance(points, fmap.seg_start[walls],
+                                              fmap.seg_end[walls]).min(axis=1)
     return dist
 
 
