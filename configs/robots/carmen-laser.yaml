@@ -33,9 +33,11 @@
 #   left 30 deg off, and Intel's seed 3 lost its track at cycle 871 (docs/real-data.md,
 #   section 4, item 9). With the margins, a jump is a motion 20 cm or 60 deg beyond what
 #   the speed limits allow in one cycle.
-# - refine: the Hough fix (or, with none, the prior) refined with every range point near a
-#   map segment (point-to-segment Gauss-Newton; the defaults: pairing reach 0.3 m down to
-#   5 cm, Huber 3 cm, a point's effective sigma 0.19 m). In the cluttered rooms the line
+# - refine: true (the default, auto, refines as soon as the learned range scale error is a
+#   laser's): the Hough fix (or, with none, the prior) refined with every range point near
+#   a map segment (point-to-segment Gauss-Newton; the defaults: pairing reach 0.3 m down to
+#   5 cm, Huber 3 cm; the covariance from the learned point noise, map_sigma_m per segment
+#   and the range scale error, docs/hough.md step 9). In the cluttered rooms the line
 #   match rests on 2-4 short lines a few degrees off their walls: on the whole logs
 #   (with carmen.yaml's rules) Freiburg's heading RMSE 1.46 -> 0.79 deg and position
 #   4.1 -> 3.1 cm, Intel's 1.07 -> 0.95 deg and 6.9 -> 3.4 cm (docs/real-data.md,

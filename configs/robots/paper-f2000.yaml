@@ -37,6 +37,10 @@ localizers:                     # merged in this order
     # logs to 0.04-0.09. max_range_m is left at the default 30 m, beyond the camera's
     # points and within a laser's (docs/hough.md).
     range_sigma_rel: 0.03
+    # refine: auto (the default): once the learned scale error of a frame's ranges is a
+    # laser's (under 2 %), every fix is refined with all the points near the map's
+    # segments; a camera's frames, whose ranges share a pitch error, keep the line match
+    # (docs/hough.md, step 9)
   landmarks:
     kind: landmarks             # goal poles and corners seen by the camera
     bearing_sigma_deg: 1.5

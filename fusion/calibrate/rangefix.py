@@ -9,10 +9,10 @@ uniform density (outliers: a wrong match; the outlier rate is its weight, found 
 
 The configuration keys that shape the reported covariance (:data:`KEYS`: the shared range
 scale error ``range_sigma_rel``, each matched map line's ``map_sigma_m`` and
-``map_sigma_deg``, and with ``refine`` the point refinement's ``refine_sigma_m``) are set by
-maximum likelihood: coordinate descent over a grid of values per key, the localizer re-run
-for each, then a parabola through the best grid point and its neighbours for the estimate
-and, from its curvature, the uncertainty (the observed information).
+``map_sigma_deg``, and the point refinement's ``refine_sigma_m`` where the robot file sets
+one) are set by maximum likelihood: coordinate descent over a grid of values per key, the
+localizer re-run for each, then a parabola through the best grid point and its neighbours
+for the estimate and, from its curvature, the uncertainty (the observed information).
 
 The error is also described as a function of the scene: for the inlier full fixes,
 ``log var = c0 + c1 log(range) + c2 log(lines)`` for the position (per axis) and the
@@ -52,7 +52,8 @@ GRIDS: Mapping[str, tuple[float, ...]] = {
 """The values each key is tried at."""
 
 KEYS = ("range_sigma_rel", "map_sigma_m", "map_sigma_deg")
-"""The keys fitted for every range localizer; ``refine_sigma_m`` too when ``refine``."""
+"""The keys fitted for every range localizer; ``refine_sigma_m`` too when the robot file
+sets one with ``refine``."""
 
 _EYE = np.eye(3)
 _ANGULAR = np.array([False, False, True])
@@ -216,7 +217,10 @@ def fit_range_localizer(name: str, config: HoughConfig, field_map: FieldMap,
         return None
     pick = np.unique(np.linspace(0, len(cycles) - 1, min(max_frames, len(cycles))).astype(int))
     runner = _Runner(name, config, field_map, [cycles[i] for i in pick])
-    keys = [*KEYS, "refine_sigma_m"] if config.refine else list(KEYS)
+    # a fixed refine_sigma_m is fitted where the robot file sets one; otherwise the
+    # refinement's covariance comes from the learned noise and map_sigma_m, fitted here
+    fixed = config.refine is not False and config.refine_sigma_m is not None
+    keys = [*KEYS, "refine_sigma_m"] if fixed else list(KEYS)
     values = {k: float(getattr(config, k)) for k in keys}
     base = runner.run(values)
     if base.fixes < 20:

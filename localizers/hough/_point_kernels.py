@@ -21,6 +21,7 @@ import numpy as np
 
 __all__ = [
     "bins_kernel", "explained_kernel", "refine_kernel", "residual_kernel", "scale_fit_kernel",
+    "spread_kernel",
 ]
 
 _F = TypeVar("_F", bound=Callable[..., Any])
@@ -43,15 +44,48 @@ def _wrap(angle: float) -> float:
 
 
 @_jit
+def _paired(field: Any, wx: float, wy: float, reach: float) -> Any:
+    """The segment a point at ``(wx, wy)`` (``field`` frame) pairs with, the nearer of its
+    cell's two, and its signed distance across that segment's line: ``(-1, 0.0)`` when the
+    point is off the grid, its cell holds no segment, its projection falls past the
+    nearer one's ends or it lies ``reach`` or farther from its line."""
+    index, origin, res, start, direction, normal, length = field
+    j = math.floor((wx - origin[0]) / res)
+    i = math.floor((wy - origin[1]) / res)
+    if i < 0 or i >= index.shape[0] or j < 0 or j >= index.shape[1]:
+        return -1, 0.0
+    best = math.inf
+    seg = -1
+    across_best = 0.0
+    past_best = 0.0
+    for k in range(2):
+        m = index[i, j, k]
+        if m < 0:
+            continue
+        vx = wx - start[m, 0]
+        vy = wy - start[m, 1]
+        along = vx * direction[m, 0] + vy * direction[m, 1]
+        across = vx * normal[m, 0] + vy * normal[m, 1]
+        past = along - min(max(along, 0.0), length[m])
+        d2 = across * across + past * past
+        if d2 < best:
+            best = d2
+            seg = m
+            across_best = across
+            past_best = past
+    if seg < 0 or past_best != 0.0 or not abs(across_best) < reach:
+        return -1, 0.0
+    return seg, across_best
+
+
+@_jit
 def _pairing(field: Any, pts: Any, pose: Any, reach: float, huber: float, inlier: float) -> Any:
     """The points (``base`` frame) paired at ``pose`` with the nearer of their cell's two
     segments, when within ``reach`` of its line and between its ends: the weighted normal
     equations ``J^T W J`` (3, 3) and ``J^T W r`` (3,) (``J`` the distance's derivative in
     ``x, y, theta``; residuals beyond ``huber`` weighted ``huber / |r|``), the pairs'
     count, and the count and sum of squares of the pairs within ``inlier``."""
-    index, origin, res, start, direction, normal, length = field
-    h = index.shape[0]
-    w = index.shape[1]
+    normal = field[5]
     c = math.cos(pose[2])
     s = math.sin(pose[2])
     info = np.zeros((3, 3))
@@ -64,30 +98,8 @@ def _pairing(field: Any, pts: Any, pose: Any, reach: float, huber: float, inlier
         qy = s * pts[p, 0] + c * pts[p, 1]
         wx = pose[0] + qx
         wy = pose[1] + qy
-        j = math.floor((wx - origin[0]) / res)
-        i = math.floor((wy - origin[1]) / res)
-        if i < 0 or i >= h or j < 0 or j >= w:
-            continue
-        best = math.inf
-        seg = -1
-        across_best = 0.0
-        past_best = 0.0
-        for k in range(2):
-            m = index[i, j, k]
-            if m < 0:
-                continue
-            vx = wx - start[m, 0]
-            vy = wy - start[m, 1]
-            along = vx * direction[m, 0] + vy * direction[m, 1]
-            across = vx * normal[m, 0] + vy * normal[m, 1]
-            past = along - min(max(along, 0.0), length[m])
-            d2 = across * across + past * past
-            if d2 < best:
-                best = d2
-                seg = m
-                across_best = across
-                past_best = past
-        if seg < 0 or past_best != 0.0 or not abs(across_best) < reach:
+        seg, across_best = _paired(field, wx, wy, reach)
+        if seg < 0:
             continue
         nx = normal[seg, 0]
         ny = normal[seg, 1]
@@ -107,6 +119,59 @@ def _pairing(field: Any, pts: Any, pose: Any, reach: float, huber: float, inlier
             n_in += 1
             sq_in += across_best * across_best
     return info, grad, n, n_in, sq_in
+
+
+@_jit
+def spread_kernel(field: Any, pts: Any, pose: Any, reach: float, huber: float,
+                  noise: Any) -> Any:
+    """``localizers.hough.refine.refinement_cov``'s sums at a refined ``pose``: the points
+    paired as :func:`_pairing` pairs them give ``H = J^T W J`` (3, 3) and the covariance
+    of ``J^T W r`` (3, 3) under three errors: each point's own (independent; variance
+    ``a^2 + (b r)^2`` of its range ``r``), each segment's offset along its normal (shared by
+    its points; variance ``map^2``) and a scale of every range of the frame (shared by all
+    its points; variance ``k^2``). ``noise`` is ``(a, b, map, k)``. Returns ``(H, S, n)``,
+    ``n`` the pairs."""
+    normal = field[5]
+    a, b, sig_map, k = noise
+    c = math.cos(pose[2])
+    s = math.sin(pose[2])
+    info = np.zeros((3, 3))
+    meat = np.zeros((3, 3))
+    per_seg = np.zeros((normal.shape[0], 3))
+    lever_sum = np.zeros(3)
+    n = 0
+    for p in range(pts.shape[0]):
+        qx = c * pts[p, 0] - s * pts[p, 1]
+        qy = s * pts[p, 0] + c * pts[p, 1]
+        wx = pose[0] + qx
+        wy = pose[1] + qy
+        seg, across_best = _paired(field, wx, wy, reach)
+        if seg < 0:
+            continue
+        nx = normal[seg, 0]
+        ny = normal[seg, 1]
+        jac = (nx, ny, ny * qx - nx * qy)
+        aa = abs(across_best)
+        wt = 1.0 if aa <= huber else huber / max(aa, huber)
+        r2 = pts[p, 0] * pts[p, 0] + pts[p, 1] * pts[p, 1]
+        var_p = a * a + b * b * r2
+        lever = nx * qx + ny * qy  # the distance's derivative by a relative range scale
+        for r in range(3):
+            per_seg[seg, r] += wt * jac[r]
+            lever_sum[r] += wt * lever * jac[r]
+            for q in range(3):
+                info[r, q] += wt * jac[r] * jac[q]
+                meat[r, q] += wt * wt * var_p * jac[r] * jac[q]
+        n += 1
+    m2 = sig_map * sig_map
+    for g in range(normal.shape[0]):
+        for r in range(3):
+            for q in range(3):
+                meat[r, q] += m2 * per_seg[g, r] * per_seg[g, q]
+    for r in range(3):
+        for q in range(3):
+            meat[r, q] += k * k * lever_sum[r] * lever_sum[q]
+    return info, meat, n
 
 
 @_jit

@@ -62,24 +62,32 @@ class HoughConfig(LocalizerConfig):
     lines' extents, checked at the prior, miss the walls'. Off by default;
     ``carmen-laser.yaml`` sets 10 (docs/real-data.md, section 4, items 8 and 9).
 
-    ``refine`` (off by default): the tracking result (or, with none, the prior) is refined
-    with every range point near a map segment (:func:`~localizers.hough.refine.refine_pose`:
-    Gauss-Newton on the point-to-segment distances, one step per entry of
-    ``refine_schedule_m``, the pairing reach of that step; residuals beyond
-    ``refine_huber_m`` weighted down). It starts from the Hough pose, from the prior (unless
-    within ``refine_inlier_m`` and ``SAME_START_DEG`` of the Hough pose) and from the priors
-    the heading vote turned, and keeps the result with more points within
-    ``refine_inlier_m`` of their segments; with at least ``refine_min_inliers`` of them and
-    the position observed (variance under ``REFINE_MAX_POSITION_VAR``), the report is a full
-    fix at the refined pose with covariance ``refine_sigma_m^2 inv(J^T W J)``.
-    ``refine_sigma_m`` is a point's effective standard deviation: well above the laser's
-    noise, since neighbouring points' errors (a wall that is not straight, a map segment a
-    little off) are not independent. The line match's figures (``lines``, ``matched``,
-    ``inliers``, ``residual_m``) stay those of the Hough match; ``refined`` and
-    ``refine_inliers`` say what the refinement did. In a cluttered room the Hough fix rests
-    on 2-4 short lines a few degrees off their walls; the refinement uses all points on the
-    walls (docs/real-data.md, section 4, item 12). Tracking only: global matching is not
-    refined. Off by default; ``carmen-laser.yaml`` turns it on.
+    ``refine`` (``true``, ``false`` or ``auto``, the default): the tracking result (or,
+    with none, the prior) is refined with every range point near a map segment
+    (:func:`~localizers.hough.refine.refine_pose`: Gauss-Newton on the point-to-segment
+    distances, one step per entry of ``refine_schedule_m``, the pairing reach of that
+    step; residuals beyond ``refine_huber_m`` weighted down). It starts from the Hough
+    pose, from the prior (unless within ``refine_inlier_m`` and ``SAME_START_DEG`` of the
+    Hough pose) and from the priors the heading vote turned, and keeps the result with more
+    points within ``refine_inlier_m`` of their segments; with at least
+    ``refine_min_inliers`` of them and the position observed (variance under
+    ``REFINE_MAX_POSITION_VAR``), the report is a full fix at the refined pose. ``auto``
+    refines while the learned shared scale error of a frame's ranges is at most
+    ``refine_auto_max_scale`` (a laser's, 0.3-0.6 %; a camera's ground projection's is
+    several per cent, and its frames are matched by their lines, whose fit solves that
+    scale with the pose; :meth:`HoughLocalizer.refining`).
+
+    The refined pose's covariance is the sandwich of
+    :func:`~localizers.hough.refine.refinement_cov`: each point's own error (the learned
+    range noise), each segment's offset along its normal (``map_sigma_m``, shared by the
+    segment's points: a hundred points on a wall observe it no better than the map places
+    it) and the frame's learned range scale error. ``refine_sigma_m`` set instead gives the
+    fixed model ``refine_sigma_m^2 inv(J^T W J)``, a point's effective standard deviation.
+    The line match's figures (``lines``, ``matched``, ``inliers``, ``residual_m``) stay
+    those of the Hough match; ``refined`` and ``refine_inliers`` say what the refinement
+    did. In a cluttered room the Hough fix rests on 2-4 short lines a few degrees off their
+    walls; the refinement uses all points on the walls (docs/real-data.md, section 4, item
+    12). Tracking only: global matching is not refined.
 
     ``range_scale``: ``joint`` (the default) solves the frame's shared range scale with
     the pose of a tracking fix under the prior ``k`` (its learned standard deviation)
@@ -127,14 +135,15 @@ class HoughConfig(LocalizerConfig):
     max_angle_diff_deg: float = Field(default=0.0, ge=0.0, le=90.0)
     heading_vote_sigma_deg: float = Field(default=0.0, ge=0.0, le=90.0)
     heading_vote_tol_deg: float = Field(default=3.0, gt=0.0, le=20.0)
-    refine: bool = False
+    refine: bool | Literal["auto"] = "auto"
+    refine_auto_max_scale: float = Field(default=0.02, ge=0.0, le=0.5)
     refine_schedule_m: tuple[Annotated[float, Field(gt=0.0, le=2.0)], ...] = Field(
         default=(0.3, 0.2, 0.1, 0.1, 0.05, 0.05), min_length=1, max_length=50
     )
     refine_huber_m: float = Field(default=0.03, gt=0.0, le=1.0)
     refine_inlier_m: float = Field(default=0.05, gt=0.0, le=1.0)
     refine_min_inliers: int = Field(default=40, ge=3)
-    refine_sigma_m: float = Field(default=0.19, gt=0.0, le=10.0)
+    refine_sigma_m: float | None = Field(default=None, gt=0.0, le=10.0)
     refine_cell_m: float = Field(default=0.05, gt=0.0, le=1.0)
     explained_tol_m: float = Field(default=0.0, ge=0.0, le=0.3)
     range_sigma_rel: float = Field(default=0.0, ge=0.0, le=0.5)

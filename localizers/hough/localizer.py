@@ -58,7 +58,15 @@ from localizers.hough.noise import (
     RangeNoiseState,
     frame_scale,
 )
-from localizers.hough.refine import SegmentField, explained_count, refine_pose, segment_field
+from localizers.hough.refine import (
+    PointErrors,
+    Refinement,
+    SegmentField,
+    explained_count,
+    refine_pose,
+    refinement_cov,
+    segment_field,
+)
 from localizers.hough.refmap import build_reference, visible_segments
 from localizers.hough.reports import (
     QUALITY,
@@ -119,6 +127,10 @@ REFINE_MAX_POSITION_VAR = 1.0
 """A point refinement (``refine``) whose x or y variance exceeds this (m^2) observes too
 little of the position (a corridor without a cross wall in view): the line match's report
 stands."""
+
+REFINE_MIN_RMS_M = 0.005
+"""A point's error floor (metres) in a refinement's covariance before the range noise has
+been learned, when the refinement's own inlier RMS stands for it."""
 
 
 EXPLAINED_NEAR_M = 0.5
@@ -212,7 +224,7 @@ class HoughLocalizer:
         self._grid: NearGrid | None = None
         self._segment_field: SegmentField | None = None
         self._residual_args: ResidualField | None = None
-        if config.refine:  # built here, not in the first cycle (tens of ms on a built map)
+        if config.refine is not False:  # built here, not in the first cycle (tens of ms)
             self._refine_field()
         fl = config.gate_floor_m**2
         self.tracking = TrackingSetup(
@@ -370,6 +382,7 @@ class HoughLocalizer:
         # the explained fraction goes into the report as it is made, unless the
         # refinement makes another report after it
         explain = c.explained_tol_m > 0.0
+        refining = self.refining()
         if rep is None:
             assert disp is not None
             assert fix.quality is not None
@@ -377,15 +390,27 @@ class HoughLocalizer:
             if c.range_noise == "learned":
                 disp = self._noise_step(points, disp, fix_pose)
             explained = (self._explained_at(points, prior, fix_pose if disp.full else None)
-                         if explain and not c.refine else None)
+                         if explain and not refining else None)
             rep = self._finish(disp, fix.counts, fix.prior_xyt, t, t0, fix.quality,
                                explained=explained)
-            explain = explain and c.refine
-        if c.refine:
+            explain = explain and refining
+        if refining:
             rep = self.refine(rep, points, prior, t0, fix.turned)
         if explain:
             rep = replace(rep, explained=self.explained(points, prior, rep))
         return rep
+
+    def refining(self) -> bool:
+        """Whether this cycle's tracking fix is refined with the range points
+        (:meth:`refine`): ``refine`` true, or ``auto`` with the learned shared scale error
+        of a frame's ranges (:attr:`RangeNoise.rel`) at most ``refine_auto_max_scale``.
+        The refinement takes each point's error as its own; a frame whose ranges share a
+        scale error of several per cent (a camera's ground projection) is matched by its
+        lines, whose fit solves that scale with the pose."""
+        c = self.config
+        if c.refine == "auto":
+            return self.range_noise.rel <= c.refine_auto_max_scale
+        return c.refine
 
     def explained(self, points: FloatArray, prior: FloatArray, rep: Report) -> float | None:
         """The fraction of the usable ``points`` (``base`` frame) within
@@ -444,7 +469,6 @@ class HoughLocalizer:
         of the points with that scale taken out (what the fix says they are), and the scale
         the model learns is the fix's times the one fitted to those residuals. ``points``
         are (N, 2) ``float64``, as :meth:`track` makes them."""
-        c = self.config
         noise = self.range_noise
         s_fix = disp.scale_fit.estimate
         if s_fix != 0.0:
@@ -454,8 +478,7 @@ class HoughLocalizer:
             return disp
         out = disp
         if math.isfinite(noise.constant_m):
-            f = res.median_z2 / MEDIAN_CHI2_1
-            f = min(max(f, c.residual_scale_floor), c.residual_scale_cap)
+            f = self._residual_factor(res)
             if f != 1.0:
                 cov, r_new = disp.residual_scaled(f)
                 out = replace(disp, cov=read_only(cov), R=read_only(r_new))
@@ -505,6 +528,14 @@ class HoughLocalizer:
         if disp is None:
             return LineFix(unmatched_report(self.name, t, t0, quality), turned)
         return LineFix(None, turned, disp, (len(passes.match), passes.n_on), prior_xyt, quality)
+
+    def _residual_factor(self, res: Residuals) -> float:
+        """How much larger than the learned range noise a frame's residuals are: the robust
+        variance factor ``median((d / sigma(r))^2) / median(chi2_1)``, within
+        ``residual_scale_floor`` and ``residual_scale_cap``."""
+        c = self.config
+        return min(max(res.median_z2 / MEDIAN_CHI2_1, c.residual_scale_floor),
+                   c.residual_scale_cap)
 
     def _residuals(self, points: FloatArray, pose: FloatArray) -> Residuals:
         """The residuals of ``points`` (``base`` frame, (N, 2) ``float64``, every k-th of at most
@@ -600,12 +631,7 @@ class HoughLocalizer:
         quality["refine_inliers"] = 0 if best is None else best.inliers
         cov = None
         if best is not None and best.inliers >= c.refine_min_inliers:
-            try:
-                cov = np.asarray(
-                    c.refine_sigma_m**2 * np.linalg.inv(best.information), dtype=np.float64
-                )
-            except np.linalg.LinAlgError:  # singular: a direction is not observed at all
-                cov = None
+            cov = self._refined_cov(best, pts)
         if (
             best is None
             or cov is None
@@ -631,6 +657,33 @@ class HoughLocalizer:
             reason="the line match refined with the range points near the map's segments",
             evidence=rep.evidence,
         )
+
+    def _refined_cov(self, best: Refinement, pts: FloatArray) -> FloatArray | None:
+        """The covariance of the refined pose ``best`` of the usable points ``pts``: with
+        ``refine_sigma_m`` that point sigma times ``inv(J^T W J)``; otherwise the sandwich
+        of :func:`~localizers.hough.refine.refinement_cov` with each point's error the
+        learned range noise's scaled by the frame's residuals at ``best`` (as the line
+        match's covariance is; before the noise has any data, the refinement's own inlier
+        RMS), each segment's ``map_sigma_m`` and the frame's learned range scale error.
+        None when a direction is not observed at all."""
+        c = self.config
+        if c.refine_sigma_m is not None:
+            try:
+                return np.asarray(c.refine_sigma_m**2 * np.linalg.inv(best.information),
+                                  dtype=np.float64)
+            except np.linalg.LinAlgError:
+                return None
+        noise = self.range_noise
+        res = self._residuals(pts, best.pose) if math.isfinite(noise.constant_m) else None
+        if res is not None and len(res.d) >= NOISE_MIN_PAIRS:
+            # the frame's own residuals against the learned noise, as for the line match
+            f = math.sqrt(self._residual_factor(res))
+            const, growth = f * noise.constant_m, f * noise.growth
+        else:
+            const, growth = max(best.rms, REFINE_MIN_RMS_M), 0.0
+        errors = PointErrors(const, growth, c.map_sigma_m, noise.rel)
+        return refinement_cov(self._refine_field(), pts, best.pose,
+                              c.refine_schedule_m[-1], c.refine_huber_m, errors)
 
     def _heading_first(
         self, scan: ScanTrack, points: FloatArray, x0: FloatArray, p0: FloatArray
@@ -731,6 +784,8 @@ class HoughLocalizer:
         x0 = kernel_input(prior)
         field = self._refine_field()
         refine_pose(field, pts, x0, c.refine_schedule_m, c.refine_huber_m, c.refine_inlier_m)
+        refinement_cov(field, pts, x0, c.refine_schedule_m[-1], c.refine_huber_m,
+                       PointErrors(0.01, 0.0, c.map_sigma_m, 0.0))
         explained_count(field, pts, x0, min(max(c.refine_schedule_m), 0.05))
         _learn(copy.deepcopy(self.range_noise), self._residuals(pts, x0))
 

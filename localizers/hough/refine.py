@@ -30,8 +30,8 @@ from fusion.types import FloatArray
 from localizers.hough._kernel_args import kernel_input
 
 __all__ = [
-    "MAX_CELLS", "Refinement", "SegmentField", "explained_count", "refine_pose",
-    "segment_field",
+    "MAX_CELLS", "PointErrors", "Refinement", "SegmentField", "explained_count",
+    "refine_pose", "refinement_cov", "segment_field",
 ]
 
 MAX_CELLS = 1 << 23
@@ -118,6 +118,10 @@ def segment_field(
     """
     start = np.asarray(start, dtype=np.float64).reshape(-1, 2)
     end = np.asarray(end, dtype=np.float64).reshape(-1, 2)
+    if len(start) == 0:  # a map of landmarks only: one cell, no segment
+        none = np.zeros((0, 2))
+        return SegmentField(np.full((1, 1, 2), -1, dtype=np.int32), np.zeros(2), float(res),
+                            float(reach), none, none, none, np.zeros(0))
     d = end - start
     length = np.hypot(d[:, 0], d[:, 1])
     direction = d / length[:, None]
@@ -234,6 +238,81 @@ def refine_pose(
         (float(huber), float(inlier), int(min_pairs), DAMPING),
     )
     return Refinement(xk, info_k, int(n_in), float(rms_k)) if ok else None
+
+
+@dataclass(frozen=True)
+class PointErrors:
+    """What a refined pose's covariance (:func:`refinement_cov`) takes the points' errors
+    to be.
+
+    Attributes
+    ----------
+    constant_m, growth : float
+        Each point's own error, independent of the others': standard deviation
+        ``sqrt(constant_m^2 + (growth r)^2)`` at range ``r`` (metres; metres per metre).
+    map_m : float
+        Each map segment's offset along its normal, shared by every point paired with it
+        (metres): a wall is only as well placed as the map has it.
+    scale : float
+        A relative error of every range of the frame, shared by all its points (a camera's
+        pitch error).
+    """
+
+    constant_m: float
+    growth: float
+    map_m: float
+    scale: float
+
+
+def refinement_cov(
+    field: SegmentField,
+    points: FloatArray,
+    pose: FloatArray,
+    reach: float,
+    huber: float,
+    errors: PointErrors,
+) -> FloatArray | None:
+    """The covariance (3, 3) of a pose refined by :func:`refine_pose` with ``reach`` its
+    last pairing reach and ``huber`` its Huber width, under ``errors``.
+
+    The refinement solves ``H dx = J^T W r``, so its error is ``H^-1 J^T W e`` for the
+    points' errors ``e``; its covariance is the sandwich ``H^-1 Cov(J^T W e) H^-1``. The
+    points of one segment share its offset and every point shares the frame's range
+    scale, so ``Cov(J^T W e)`` is ``sum_i w_i^2 sigma_i^2 j_i j_i^T + map^2 sum_s g_s
+    g_s^T + scale^2 v v^T`` with ``g_s = sum_{i in s} w_i j_i`` and ``v = sum_i w_i l_i
+    j_i`` (``l_i`` the residual's derivative by the range scale): a hundred points on one
+    wall observe it no better than the wall is placed, not ten times better than one point.
+    None when fewer than three points pair or ``H`` is singular.
+
+    Parameters
+    ----------
+    field : SegmentField
+        The map's segments, as for :func:`refine_pose`.
+    points : ndarray, shape (N, 2)
+        Range points, ``base`` frame, metres.
+    pose : ndarray, shape (3,)
+        The refined pose, ``field`` frame, metres and radians.
+    reach, huber : float
+        Metres.
+    errors : PointErrors
+    """
+    from localizers.hough._point_kernels import spread_kernel  # numba: loaded on first use
+
+    pts = kernel_input(np.asarray(points, dtype=np.float64).reshape(-1, 2))
+    x = np.asarray(pose, dtype=np.float64).reshape(3)
+    h, meat, n = spread_kernel(
+        field.arrays(), pts, x, float(reach), float(huber),
+        (errors.constant_m, errors.growth, errors.map_m, errors.scale),
+    )
+    if n < 3:
+        return None
+    try:
+        h_inv = np.linalg.inv(h)
+    except np.linalg.LinAlgError:
+        return None
+    cov = h_inv @ meat @ h_inv
+    cov = 0.5 * (cov + cov.T)
+    return cov if bool(np.all(np.isfinite(cov))) else None
 
 
 def explained_count(field: SegmentField, points: FloatArray, pose: FloatArray, tol: float) -> int:

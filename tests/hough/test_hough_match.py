@@ -60,7 +60,9 @@ def office() -> FieldMap:
     return FieldMap("room", tuple(s))
 
 
-def loc_for(fm: FieldMap, **kw: float | str) -> HoughLocalizer:
+def loc_for(fm: FieldMap, **kw: float | str | bool) -> HoughLocalizer:
+    """The line match on ``fm`` with ``kw`` (the point refinement off unless given)."""
+    kw.setdefault("refine", False)
     return HoughLocalizer("hough", HoughConfig(**kw), fm)  # type: ignore[arg-type]
 
 

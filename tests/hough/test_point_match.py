@@ -192,6 +192,8 @@ def test_a_corridor_leaves_the_position_along_it_unobserved() -> None:
 
 
 def loc_for(fm: FieldMap, **kw: object) -> HoughLocalizer:
+    """A localizer on ``fm`` with ``kw``; without ``refine`` in them, the line match alone."""
+    kw.setdefault("refine", False)
     cfg = HoughConfig(max_range_m=30.0, **kw)  # type: ignore[arg-type]
     return HoughLocalizer("hough", cfg, fm)
 
@@ -234,10 +236,12 @@ def test_the_refined_fix_is_a_full_fix_near_the_truth(seed: int) -> None:
     n_in = refined.quality["refine_inliers"]
     assert isinstance(n_in, int)
     assert n_in > 100
-    # the covariance: refine_sigma_m^2 inv(J^T W J), so it scales with the key
-    half = loc_for(fm, refine=True, refine_sigma_m=0.095).track(pts, prior, PRIOR_COV, 0.0)
-    assert half.cov is not None
-    np.testing.assert_allclose(half.cov, refined.cov / 4.0, rtol=1e-12)
+    # with refine_sigma_m the covariance is that sigma^2 inv(J^T W J): it scales with it
+    fixed = [loc_for(fm, refine=True, refine_sigma_m=s).track(pts, prior, PRIOR_COV, 0.0)
+             for s in (0.19, 0.095)]
+    assert fixed[0].cov is not None
+    assert fixed[1].cov is not None
+    np.testing.assert_allclose(fixed[1].cov, fixed[0].cov / 4.0, rtol=1e-12)
 
 
 def room_case() -> tuple[FieldMap, np.ndarray, np.ndarray, np.ndarray]:

@@ -262,7 +262,7 @@ def test_shared_scale_error_is_learned(office: object) -> None:
 def test_fix_covariance_follows_its_residuals(office: object) -> None:
     """After 1-cm scans, a scan with 4-cm noise gets a covariance several times that of
     the fixed figures (which know nothing of its residuals); a 1-cm scan about the same."""
-    cfg = {"range_sigma_rel": 0.0, "point_sigma_m": 0.05}
+    cfg = {"range_sigma_rel": 0.0, "point_sigma_m": 0.05, "refine": False}
     learned = HoughLocalizer("hough", HoughConfig(**cfg), office)  # type: ignore[arg-type]
     fixed = HoughLocalizer("hough", HoughConfig(**cfg, range_noise="fixed"), office)  # type: ignore[arg-type]
     rng = np.random.default_rng(7)
