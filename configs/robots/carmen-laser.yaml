@@ -33,12 +33,13 @@
 #   left 30 deg off, and Intel's seed 3 lost its track at cycle 871 (docs/real-data.md,
 #   section 4, item 9). With the margins, a jump is a motion 20 cm or 60 deg beyond what
 #   the speed limits allow in one cycle.
-# - refine: true (the default, auto, refines as soon as the learned range scale error is a
-#   laser's): the Hough fix (or, with none, the prior) refined with every range point near
-#   a map segment (point-to-segment Gauss-Newton; the defaults: pairing reach 0.3 m down to
-#   5 cm, Huber 3 cm; the covariance from the learned point noise, map_sigma_m per segment
-#   and the range scale error, docs/hough.md step 9). In the cluttered rooms the line
-#   match rests on 2-4 short lines a few degrees off their walls: on the whole logs
+# - refine: true (the default is auto, which refines once the learned range scale error
+#   is a laser's): the Hough fix (or, with none, the prior) refined with every range
+#   point near a map segment (point-to-segment Gauss-Newton; the defaults: pairing reach
+#   0.3 m down to 5 cm, Huber 3 cm; refine_sigma_m 0.19, a point's effective sigma,
+#   in place of the default covariance from the data, docs/hough.md step 9). In the
+#   cluttered rooms the line match rests on 2-4 short lines a few degrees off their
+#   walls: on the whole logs
 #   (with carmen.yaml's rules) Freiburg's heading RMSE 1.46 -> 0.79 deg and position
 #   4.1 -> 3.1 cm, Intel's 1.07 -> 0.95 deg and 6.9 -> 3.4 cm (docs/real-data.md,
 #   section 4, item 12).
@@ -87,4 +88,8 @@ localizers:
     line_sigma_m: 0.02
     heading_vote_sigma_deg: 10.0
     refine: true
+    # the fixed effective point sigma tuned on these logs: with the default covariance from
+    # the data (docs/hough.md step 9) the nine logs give 1.61-2.51 cm instead of 1.58-2.27
+    # (held out too: edmonton 1.62 -> 1.86, acapulco 2.12 -> 2.51 cm)
+    refine_sigma_m: 0.19
     explained_tol_m: 0.05

@@ -123,21 +123,25 @@ def _pairing(field: Any, pts: Any, pose: Any, reach: float, huber: float, inlier
 
 @_jit
 def spread_kernel(field: Any, pts: Any, pose: Any, reach: float, huber: float,
-                  noise: Any) -> Any:
+                  noise: Any, group: Any) -> Any:
     """``localizers.hough.refine.refinement_cov``'s sums at a refined ``pose``: the points
     paired as :func:`_pairing` pairs them give ``H = J^T W J`` (3, 3) and the covariance
     of ``J^T W r`` (3, 3) under three errors: each point's own (independent; variance
     ``a^2 + (b r)^2`` of its range ``r``), each segment's offset along its normal (shared by
-    its points; variance ``map^2``) and a scale of every range of the frame (shared by all
+    its wall's points; variance ``map^2``) and a scale of every range of the frame (shared by all
     its points; variance ``k^2``). ``noise`` is ``(a, b, map, k)``. Returns ``(H, S, n)``,
-    ``n`` the pairs."""
+    ``n`` the pairs. ``group`` (S,) numbers each segment's wall (``0 .. G - 1``): the
+    segments of one wall share its offset."""
     normal = field[5]
     a, b, sig_map, k = noise
     c = math.cos(pose[2])
     s = math.sin(pose[2])
     info = np.zeros((3, 3))
     meat = np.zeros((3, 3))
-    per_seg = np.zeros((normal.shape[0], 3))
+    n_group = 0
+    for g in range(group.shape[0]):
+        n_group = max(n_group, group[g] + 1)
+    per_group = np.zeros((n_group, 3))
     lever_sum = np.zeros(3)
     n = 0
     for p in range(pts.shape[0]):
@@ -157,17 +161,17 @@ def spread_kernel(field: Any, pts: Any, pose: Any, reach: float, huber: float,
         var_p = a * a + b * b * r2
         lever = nx * qx + ny * qy  # the distance's derivative by a relative range scale
         for r in range(3):
-            per_seg[seg, r] += wt * jac[r]
+            per_group[group[seg], r] += wt * jac[r]
             lever_sum[r] += wt * lever * jac[r]
             for q in range(3):
                 info[r, q] += wt * jac[r] * jac[q]
                 meat[r, q] += wt * wt * var_p * jac[r] * jac[q]
         n += 1
     m2 = sig_map * sig_map
-    for g in range(normal.shape[0]):
+    for g in range(n_group):
         for r in range(3):
             for q in range(3):
-                meat[r, q] += m2 * per_seg[g, r] * per_seg[g, q]
+                meat[r, q] += m2 * per_group[g, r] * per_group[g, q]
     for r in range(3):
         for q in range(3):
             meat[r, q] += k * k * lever_sum[r] * lever_sum[q]

@@ -664,7 +664,8 @@ class HoughLocalizer:
         of :func:`~localizers.hough.refine.refinement_cov` with each point's error the
         learned range noise's scaled by the frame's residuals at ``best`` (as the line
         match's covariance is; before the noise has any data, the refinement's own inlier
-        RMS), each segment's ``map_sigma_m`` and the frame's learned range scale error.
+        RMS), each reference line's ``map_sigma_m`` (the collinear segments of a wall
+        share one offset, as in the line match) and the frame's learned range scale error.
         None when a direction is not observed at all."""
         c = self.config
         if c.refine_sigma_m is not None:
@@ -683,7 +684,8 @@ class HoughLocalizer:
             const, growth = max(best.rms, REFINE_MIN_RMS_M), 0.0
         errors = PointErrors(const, growth, c.map_sigma_m, noise.rel)
         return refinement_cov(self._refine_field(), pts, best.pose,
-                              c.refine_schedule_m[-1], c.refine_huber_m, errors)
+                              c.refine_schedule_m[-1], c.refine_huber_m, errors,
+                              self.ref.seg_line)
 
     def _heading_first(
         self, scan: ScanTrack, points: FloatArray, x0: FloatArray, p0: FloatArray
@@ -785,7 +787,7 @@ class HoughLocalizer:
         field = self._refine_field()
         refine_pose(field, pts, x0, c.refine_schedule_m, c.refine_huber_m, c.refine_inlier_m)
         refinement_cov(field, pts, x0, c.refine_schedule_m[-1], c.refine_huber_m,
-                       PointErrors(0.01, 0.0, c.map_sigma_m, 0.0))
+                       PointErrors(0.01, 0.0, c.map_sigma_m, 0.0), self.ref.seg_line)
         explained_count(field, pts, x0, min(max(c.refine_schedule_m), 0.05))
         _learn(copy.deepcopy(self.range_noise), self._residuals(pts, x0))
 

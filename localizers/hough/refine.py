@@ -27,7 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fusion.types import FloatArray
-from localizers.hough._kernel_args import kernel_input
+from localizers.hough._kernel_args import check_shape, kernel_input
 
 __all__ = [
     "MAX_CELLS", "PointErrors", "Refinement", "SegmentField", "explained_count",
@@ -81,6 +81,8 @@ class SegmentField:
         cell without a segment, is ``reach`` away): the compiled kernels' lookup, in numpy
         for many points at once (the score of many poses, :mod:`fusion.compare.identifiable`).
         """
+        if len(self.start) == 0:
+            return np.full(np.shape(x), self.reach)
         j = np.floor((x - self.origin[0]) / self.res).astype(np.intp)
         i = np.floor((y - self.origin[1]) / self.res).astype(np.intp)
         h, w = self.index.shape[:2]
@@ -271,15 +273,16 @@ def refinement_cov(
     reach: float,
     huber: float,
     errors: PointErrors,
+    walls: NDArray[np.intp] | None = None,
 ) -> FloatArray | None:
     """The covariance (3, 3) of a pose refined by :func:`refine_pose` with ``reach`` its
     last pairing reach and ``huber`` its Huber width, under ``errors``.
 
     The refinement solves ``H dx = J^T W r``, so its error is ``H^-1 J^T W e`` for the
     points' errors ``e``; its covariance is the sandwich ``H^-1 Cov(J^T W e) H^-1``. The
-    points of one segment share its offset and every point shares the frame's range
+    points of one wall share its offset and every point shares the frame's range
     scale, so ``Cov(J^T W e)`` is ``sum_i w_i^2 sigma_i^2 j_i j_i^T + map^2 sum_s g_s
-    g_s^T + scale^2 v v^T`` with ``g_s = sum_{i in s} w_i j_i`` and ``v = sum_i w_i l_i
+    g_s^T + scale^2 v v^T`` with ``g_s = sum_{i on wall s} w_i j_i`` and ``v = sum_i w_i l_i
     j_i`` (``l_i`` the residual's derivative by the range scale): a hundred points on one
     wall observe it no better than the wall is placed, not ten times better than one point.
     None when fewer than three points pair or ``H`` is singular.
@@ -295,14 +298,25 @@ def refinement_cov(
     reach, huber : float
         Metres.
     errors : PointErrors
+    walls : ndarray of intp, shape (M,), optional
+        Each segment's wall (``0 .. G - 1``): the segments of one wall share its offset
+        (a built map cuts a wall into many collinear pieces; the Hough localizer passes
+        its reference lines, :attr:`~localizers.hough.refmap.ReferenceMap.seg_line`).
+        Default: every segment its own wall.
     """
     from localizers.hough._point_kernels import spread_kernel  # numba: loaded on first use
 
     pts = kernel_input(np.asarray(points, dtype=np.float64).reshape(-1, 2))
     x = np.asarray(pose, dtype=np.float64).reshape(3)
+    m = len(field.start)
+    wall = np.ascontiguousarray(np.arange(m) if walls is None else walls, dtype=np.intp)
+    check_shape("walls", wall, (m,))
+    if m and (int(wall.min()) < 0 or int(wall.max()) >= m):
+        raise ValueError(f"walls must number the segments' walls 0 .. {m - 1}")
     h, meat, n = spread_kernel(
         field.arrays(), pts, x, float(reach), float(huber),
         (errors.constant_m, errors.growth, errors.map_m, errors.scale),
+        wall,
     )
     if n < 3:
         return None

@@ -11,7 +11,7 @@ from scenes import room
 
 from fusion.geometry import inverse, transform_points
 from fusion.sim.hough_scans import simulate_scan
-from fusion.types import FieldMap
+from fusion.types import FieldMap, Segment
 from localizers.hough import HoughConfig, HoughLocalizer
 from localizers.hough.refine import PointErrors, refine_pose, refinement_cov, segment_field
 from localizers.hough.refmap import build_reference
@@ -177,3 +177,36 @@ def test_auto_leaves_frames_of_a_shared_scale_error_to_the_line_match() -> None:
 
 def test_refine_false_never_refines() -> None:
     assert not any(refined_flags(scans(0.0, 8), range_sigma_rel=0.0, refine=False))
+
+
+def split(fm: FieldMap, pieces: int) -> FieldMap:
+    """``fm`` with every segment cut into ``pieces`` collinear parts (a built map's walls)."""
+    segs = []
+    for s in fm.segments:
+        a, b = np.asarray(s.start), np.asarray(s.end)
+        for k in range(pieces):
+            p, q = a + (b - a) * k / pieces, a + (b - a) * (k + 1) / pieces
+            segs.append(Segment(f"{s.id}{k}", s.kind, (float(p[0]), float(p[1])),
+                                (float(q[0]), float(q[1]))))
+    return FieldMap(fm.name, tuple(segs))
+
+
+def test_a_wall_cut_into_pieces_shares_one_offset() -> None:
+    """The same walls, each cut into four collinear segments: numbered by their reference
+    lines the covariance is the uncut map's; taken as independent segments, the position
+    would seem about twice as well observed."""
+    errors = PointErrors(0.01, 0.0, 0.02, 0.0)
+    whole = predicted(errors)
+    fm = split(room(), 4)
+    field = segment_field(fm.seg_start, fm.seg_end, reach=max(SCHEDULE))
+    world, _ = wall_samples(room())
+    base = transform_points(inverse(TRUE), world)
+    walls = build_reference(fm).seg_line
+    by_wall = refinement_cov(field, base, TRUE, SCHEDULE[-1], WIDE, errors, walls)
+    apart = refinement_cov(field, base, TRUE, SCHEDULE[-1], WIDE, errors)
+    assert by_wall is not None
+    assert apart is not None
+    np.testing.assert_allclose(np.diag(by_wall), np.diag(whole), rtol=0.05)
+    assert np.all(np.diag(apart)[:2] < 0.5 * np.diag(whole)[:2])
+    with pytest.raises(ValueError, match="walls must have shape"):
+        refinement_cov(field, base, TRUE, SCHEDULE[-1], WIDE, errors, walls[:3])
