@@ -35,7 +35,7 @@ from fusion.geometry import wrap_angle_array
 from fusion.replay import OdometryTrack
 from fusion.types import Estimate, FieldMap, FloatArray, Pose, RangePointsRecord, ReportStatus
 from localizers.base import LocalizerInput
-from localizers.hough import HoughBackend, HoughConfig
+from localizers.hough import HoughBackend, HoughConfig, HoughLocalizer
 
 __all__ = ["GRIDS", "KEYS", "PRIOR_SIGMAS", "RangeFit", "fit_range_localizer"]
 
@@ -110,6 +110,15 @@ class _Runner:
             rr = np.hypot(*np.vstack(pts).T) if pts else np.zeros(0)
             rr = rr[rr <= config.max_range_m]
             self.ranges.append(float(np.mean(rr)) if len(rr) else math.nan)
+
+    def refines(self) -> bool:
+        """Whether ``refine: auto`` refines after these frames: the localizer run with its
+        learned noise, as the robot runs it."""
+        loc = HoughBackend.create(self.name, self.config, self.field_map)
+        for inp in self.inputs:
+            loc.update(inp)
+        assert isinstance(loc, HoughLocalizer)
+        return loc.refining()
 
     def run(self, values: Mapping[str, float]) -> _Run:
         key = tuple(sorted(values.items()))
@@ -217,6 +226,11 @@ def fit_range_localizer(name: str, config: HoughConfig, field_map: FieldMap,
         return None
     pick = np.unique(np.linspace(0, len(cycles) - 1, min(max_frames, len(cycles))).astype(int))
     runner = _Runner(name, config, field_map, [cycles[i] for i in pick])
+    if config.refine == "auto":
+        # the fits run the fixed noise model, which learns nothing: the refinement is
+        # settled first as the robot would settle it on these frames
+        config = config.model_copy(update={"refine": runner.refines()})
+        runner.config = config
     # a fixed refine_sigma_m is fitted where the robot file sets one; otherwise the
     # refinement's covariance comes from the learned noise and map_sigma_m, fitted here
     fixed = config.refine is not False and config.refine_sigma_m is not None

@@ -128,6 +128,10 @@ REFINE_MAX_POSITION_VAR = 1.0
 little of the position (a corridor without a cross wall in view): the line match's report
 stands."""
 
+REFINE_AUTO_MIN_SCALES = 5
+"""``refine: auto`` refines once the shared range scale error has been learnt from at least
+this many frames."""
+
 REFINE_MIN_RMS_M = 0.005
 """A point's error floor (metres) in a refinement's covariance before the range noise has
 been learned, when the refinement's own inlier RMS stands for it."""
@@ -224,6 +228,9 @@ class HoughLocalizer:
         self._grid: NearGrid | None = None
         self._segment_field: SegmentField | None = None
         self._residual_args: ResidualField | None = None
+        # refine: auto refines only once the noise is learnt; its kernels are loaded on
+        # the first frame all the same, so that a warm-up (a few frames) loads them
+        self._refine_loaded = config.refine is False
         if config.refine is not False:  # built here, not in the first cycle (tens of ms)
             self._refine_field()
         fl = config.gate_floor_m**2
@@ -383,6 +390,10 @@ class HoughLocalizer:
         # refinement makes another report after it
         explain = c.explained_tol_m > 0.0
         refining = self.refining()
+        if not self._refine_loaded:
+            self._refine_loaded = True
+            if not refining and bool(np.all(np.isfinite(prior))):
+                self.compile_refinement(points, prior)
         if rep is None:
             assert disp is not None
             assert fix.quality is not None
@@ -403,13 +414,17 @@ class HoughLocalizer:
     def refining(self) -> bool:
         """Whether this cycle's tracking fix is refined with the range points
         (:meth:`refine`): ``refine`` true, or ``auto`` with the learned shared scale error
-        of a frame's ranges (:attr:`RangeNoise.rel`) at most ``refine_auto_max_scale``.
-        The refinement takes each point's error as its own; a frame whose ranges share a
-        scale error of several per cent (a camera's ground projection) is matched by its
-        lines, whose fit solves that scale with the pose."""
+        of a frame's ranges (:attr:`RangeNoise.rel`) at most ``refine_auto_max_scale``
+        once :data:`REFINE_AUTO_MIN_SCALES` frames have taught it (the data decide, not
+        the robot file's prior; with ``range_noise: fixed`` nothing is learnt and ``auto``
+        does not refine). The refinement takes each point's error as its own; a frame
+        whose ranges share a scale error of several per cent (a camera's ground
+        projection) is matched by its lines, whose fit solves that scale with the pose."""
         c = self.config
         if c.refine == "auto":
-            return self.range_noise.rel <= c.refine_auto_max_scale
+            noise = self.range_noise
+            return (noise.scales >= REFINE_AUTO_MIN_SCALES
+                    and noise.rel <= c.refine_auto_max_scale)
         return c.refine
 
     def explained(self, points: FloatArray, prior: FloatArray, rep: Report) -> float | None:

@@ -13,9 +13,11 @@ import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from paths import F2000_MAP, ROBOTS, SCENARIOS
+from scenes import room
 
+from fusion.calibrate import rangefix
 from fusion.calibrate.figures import Figure
-from fusion.calibrate.logdata import LandmarkReadings, LogData
+from fusion.calibrate.logdata import LandmarkReadings, LogData, RangeCycle
 from fusion.calibrate.odometry import alpha_basis, fit_odometry, window_basis
 from fusion.calibrate.pipeline import Calibration, CalibrationOptions, calibrate
 from fusion.calibrate.rangefix import _parabola
@@ -27,9 +29,12 @@ from fusion.geometry import compose
 from fusion.maps import load_map
 from fusion.robot import load_robot
 from fusion.sim.figures import calibration_truth
+from fusion.sim.hough_scans import simulate_scan
 from fusion.sim.scenario import load_scenario
 from fusion.sim.simulate import simulate_to_file
+from fusion.types import Cycle, OdometryRecord, Pose, RangePointsRecord
 from localizers.hough import HoughConfig
+from localizers.hough.refmap import build_reference
 from localizers.motion import FourAlpha, increment_cov
 
 F2000 = str(F2000_MAP)
@@ -303,3 +308,30 @@ def test_the_grid_fits_parabola_gives_the_vertex_and_the_curvature_sigma() -> No
     assert s == pytest.approx(1.0 / math.sqrt(6.0))
     assert not edge
     assert _parabola(xs, ys[::-1], 3)[2]
+
+
+def _room_cycles(scale_sigma: float, n: int) -> list[RangeCycle]:
+    """``n`` cycles of a 360-beam laser's scans of the tests' room from one pose (1 cm
+    noise), each frame's ranges scaled by a draw of ``1 + scale_sigma``."""
+    ref = build_reference(room())
+    rng = np.random.default_rng(5)
+    true = np.array([2.5, 1.5, 0.4])
+    out = []
+    for i in range(n):
+        pts = simulate_scan(ref, true, rng, 360, 0.01, 0.05, 0.2, max_range=30.0, laser=True)
+        pts = pts * (1.0 + rng.normal(0.0, scale_sigma))
+        odo = OdometryRecord(0.1 * i, Pose(0.0, 0.0, 0.0))
+        cycle = Cycle(0.1 * i, odo, (RangePointsRecord(0.1 * i, pts),), index=i)
+        out.append(RangeCycle(cycle, None, true))
+    return out
+
+
+@pytest.mark.parametrize(("scale_sigma", "refines"), [(0.0, True), (0.06, False)])
+def test_auto_refinement_is_settled_on_the_frames_before_the_fit(
+    scale_sigma: float, refines: bool
+) -> None:
+    """The fits run the fixed noise model, under which ``refine: auto`` would never refine:
+    a laser's frames are settled as refined, frames of a shared 6 % scale error not."""
+    runner = rangefix._Runner("hough", HoughConfig(range_sigma_rel=0.03), room(),
+                              _room_cycles(scale_sigma, 12))
+    assert runner.refines() is refines

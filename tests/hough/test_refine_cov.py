@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from scenes import room
 
+import localizers.hough.localizer as hl
 from fusion.geometry import inverse, transform_points
 from fusion.sim.hough_scans import simulate_scan
 from fusion.types import FieldMap, Segment
@@ -173,6 +174,16 @@ def test_auto_leaves_frames_of_a_shared_scale_error_to_the_line_match() -> None:
     frames = scans(0.06, 12)
     assert not any(refined_flags(frames, range_sigma_rel=0.03))
     assert all(refined_flags(frames, range_sigma_rel=0.03, refine=True)[1:])
+
+
+def test_auto_waits_for_the_data_not_the_prior() -> None:
+    """With no prior scale error (a bare configuration's ``range_sigma_rel`` 0) the frames
+    of a 6 % shared scale error are still not refined: ``auto`` decides once the error has
+    been learnt from a few frames, and it is large."""
+    assert not any(refined_flags(scans(0.06, 12), range_sigma_rel=0.0))
+    flags = refined_flags(scans(0.0, 12), range_sigma_rel=0.0)
+    assert not any(flags[:hl.REFINE_AUTO_MIN_SCALES])
+    assert all(flags[hl.REFINE_AUTO_MIN_SCALES + 1:])
 
 
 def test_refine_false_never_refines() -> None:
