@@ -11,8 +11,8 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-__all__ = ["EYE", "ZERO", "ZERO_ROW", "Mat", "Row", "inverse", "mul", "pad", "plus", "quad",
-           "scale", "times", "transposed"]
+__all__ = ["EYE", "ZERO", "ZERO_ROW", "Mat", "Row", "eigenvalues_at_least", "inverse", "mul",
+           "pad", "plus", "quad", "scale", "times", "transposed"]
 
 Row = tuple[float, float, float]
 Mat = tuple[Row, Row, Row]
@@ -120,3 +120,17 @@ def times(A: Mat, v: Sequence[float]) -> Row:
     v0, v1, v2 = v
     return (a00 * v0 + a01 * v1 + a02 * v2, a10 * v0 + a11 * v1 + a12 * v2,
             a20 * v0 + a21 * v1 + a22 * v2)
+
+
+def eigenvalues_at_least(A: Mat, low: float) -> bool:
+    """Whether every eigenvalue of the symmetric ``A`` is at least ``low``: every principal
+    minor of ``A - low I`` is non-negative (Sylvester's criterion for a positive
+    semi-definite matrix; False when any entry is NaN). Only the upper triangle is read."""
+    a, b, c = A[0][0] - low, A[1][1] - low, A[2][2] - low
+    xy, xz, yz = A[0][1], A[0][2], A[1][2]
+    bc = b * c - yz * yz
+    return bool(
+        a >= 0.0 and b >= 0.0 and c >= 0.0
+        and a * b - xy * xy >= 0.0 and a * c - xz * xz >= 0.0 and bc >= 0.0
+        and a * bc - xy * (xy * c - yz * xz) + xz * (xy * yz - b * xz) >= 0.0
+    )

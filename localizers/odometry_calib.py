@@ -58,7 +58,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from fusion.geometry import wrap_angle
-from fusion.mat3 import ZERO, Mat, inverse, mul, pad, plus, times, transposed
+from fusion.mat3 import ZERO, Mat, eigenvalues_at_least, inverse, mul, pad, plus, times, transposed
 from fusion.types import FloatArray, read_only
 
 __all__ = [
@@ -318,13 +318,14 @@ class SelfCalibration:
         inv = inverse(P, 3)
         # P+ <= P: an update that leaves the pose less certain somewhere is no measurement
         # of it (rounding aside: relative to the pose's largest variance)
-        low = float(np.linalg.eigvalsh(update.prior_cov - update.post_cov)[0])
-        if inv is None or not low >= -_SHRINK_TOL * max(P[0][0], P[1][1], P[2][2]):
+        shrink = plus(P, -1.0, Pp)
+        if inv is None or not eigenvalues_at_least(
+                shrink, -_SHRINK_TOL * max(P[0][0], P[1][1], P[2][2])):
             self.restart()
             return
         G = mul(transposed(self._c), inv)  # C^T P^-1: rows k, columns the pose
         Gt = transposed(G)
-        drop = mul(mul(G, plus(P, -1.0, Pp)), Gt)  # G (P - P+) G^T
+        drop = mul(mul(G, shrink), Gt)  # G (P - P+) G^T
         s = self._sig
         sig = [s[0] - drop[0][0], s[1] - drop[0][1], s[2] - drop[0][2], s[3] - drop[1][1],
                s[4] - drop[1][2], s[5] - drop[2][2]]

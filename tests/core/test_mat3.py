@@ -1,0 +1,58 @@
+"""The plain-float 3 x 3 helpers (fusion.mat3) against numpy."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from fusion.mat3 import Mat, eigenvalues_at_least, inverse, mul, plus, transposed
+
+entries = st.floats(-3.0, 3.0, allow_nan=False)
+matrices = st.lists(entries, min_size=9, max_size=9).map(lambda v: np.array(v).reshape(3, 3))
+
+
+def as_mat(a: np.ndarray) -> Mat:
+    (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = a.tolist()
+    return ((a0, a1, a2), (b0, b1, b2), (c0, c1, c2))
+
+
+@settings(max_examples=300, deadline=None)
+@given(matrices, st.floats(-2.0, 2.0))
+def test_eigenvalues_at_least_is_the_smallest_eigenvalue_compared(a: np.ndarray,
+                                                                  low: float) -> None:
+    """Symmetric matrices whose smallest eigenvalue is clear of ``low`` by 1e-6: the
+    principal minors say what numpy's eigenvalues say."""
+    sym = a @ a.T - 2.0 * np.eye(3)  # eigenvalues from -2 up, some negative
+    lam = float(np.linalg.eigvalsh(sym)[0])
+    if abs(lam - low) < 1e-6:
+        return
+    assert eigenvalues_at_least(as_mat(sym), low) is (lam >= low)
+
+
+def test_eigenvalues_at_least_is_false_with_a_nan() -> None:
+    m = ((1.0, 0.0, 0.0), (0.0, math.nan, 0.0), (0.0, 0.0, 1.0))
+    assert not eigenvalues_at_least(m, -1.0)
+
+
+def test_a_negative_off_diagonal_minor_is_seen() -> None:
+    """Every diagonal entry and the determinant can be positive while a 2 x 2 minor is
+    not: two negative eigenvalues."""
+    m = np.array([[1.0, 3.0, 3.0], [3.0, 1.0, 3.0], [3.0, 3.0, 1.0]])  # 7, -2, -2
+    assert float(np.linalg.det(m)) > 0.0
+    assert not eigenvalues_at_least(as_mat(m), 0.0)
+
+
+@settings(max_examples=100, deadline=None)
+@given(matrices, matrices)
+def test_products_sums_and_inverse_match_numpy(a: np.ndarray, b: np.ndarray) -> None:
+    A, B = as_mat(a), as_mat(b)
+    np.testing.assert_allclose(mul(A, B), a @ b, atol=1e-12)
+    np.testing.assert_allclose(transposed(A), a.T)
+    np.testing.assert_allclose(plus(A, -0.5, B), a - 0.5 * b, atol=1e-12)
+    spd = a @ a.T + np.eye(3)
+    inv = inverse(as_mat(spd), 3)
+    assert inv is not None
+    np.testing.assert_allclose(np.array(inv) @ spd, np.eye(3), atol=1e-9)
