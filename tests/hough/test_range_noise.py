@@ -294,3 +294,23 @@ def test_every_full_fix_learns_until_the_model_holds_a_window(office: object) ->
     assert later >= 30
     # after the window: one in four (the learning's cost), give or take the phase
     assert abs((loc.noise.fixes - learned) - (later + 3) // 4) <= 2
+
+
+def test_refined_fix_covariance_follows_its_residuals(office: object) -> None:
+    """The point refinement's covariance takes each point's error from the learned noise
+    scaled by the frame's own residuals: after 1-cm scans, scans with 4-cm noise get a
+    position standard deviation several times that of 1-cm scans (the walls' offsets
+    made negligible here, so that the points' own errors decide it). Before anything is
+    learnt, the refinement's inlier RMS stands for the point noise."""
+    cfg = {"range_sigma_rel": 0.0, "refine": True, "map_sigma_m": 0.0005}
+    loc = HoughLocalizer("hough", HoughConfig(**cfg), office)  # type: ignore[arg-type]
+    rng = np.random.default_rng(8)
+    first = _scans(loc, rng, 1, 0.01, 0.0)
+    rep = loc.track(first[0][0], first[0][1], PRIOR_COV, 0.0)
+    assert rep.quality["refined"] is True
+    assert rep.cov is not None
+    assert np.all(np.isfinite(rep.cov))
+    _track_all(loc, _scans(loc, rng, 30, 0.01, 0.0))
+    calm = np.nanmedian(_track_all(loc, _scans(loc, rng, 6, 0.01, 0.0)))
+    noisy = np.nanmedian(_track_all(loc, _scans(loc, rng, 6, 0.04, 0.0)))
+    assert noisy > 2.5 * calm
