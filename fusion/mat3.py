@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-__all__ = ["EYE", "ZERO", "ZERO_ROW", "Mat", "Row", "eigenvalues_at_least", "inverse", "mul",
+__all__ = ["EYE", "ZERO", "ZERO_ROW", "Mat", "Row", "eigenvalues_above", "inverse", "mul",
            "pad", "plus", "quad", "scale", "times", "transposed"]
 
 Row = tuple[float, float, float]
@@ -122,15 +122,20 @@ def times(A: Mat, v: Sequence[float]) -> Row:
             a20 * v0 + a21 * v1 + a22 * v2)
 
 
-def eigenvalues_at_least(A: Mat, low: float) -> bool:
-    """Whether every eigenvalue of the symmetric ``A`` is at least ``low``: every principal
-    minor of ``A - low I`` is non-negative (Sylvester's criterion for a positive
-    semi-definite matrix; False when any entry is NaN). Only the upper triangle is read."""
-    a, b, c = A[0][0] - low, A[1][1] - low, A[2][2] - low
-    xy, xz, yz = A[0][1], A[0][2], A[1][2]
-    bc = b * c - yz * yz
-    return bool(
-        a >= 0.0 and b >= 0.0 and c >= 0.0
-        and a * b - xy * xy >= 0.0 and a * c - xz * xz >= 0.0 and bc >= 0.0
-        and a * bc - xy * (xy * c - yz * xz) + xz * (xy * yz - b * xz) >= 0.0
-    )
+def eigenvalues_above(A: Mat, low: float) -> bool:
+    """Whether every eigenvalue of the symmetric ``A`` exceeds ``low`` (up to rounding):
+    the pivots of the ``L D L^T`` factorization of ``A - low I`` are all positive (False
+    when any entry is NaN). Only the upper triangle is read.
+
+    The pivots stay accurate where the principal minors do not: ``A`` of rank one (the
+    covariance a single-row update removes) minus a ``low`` just below zero has two
+    eigenvalues near zero, whose product the 3 x 3 determinant loses to rounding."""
+    a = A[0][0] - low
+    if not a > 0.0:
+        return False
+    xy, xz = A[0][1], A[0][2]
+    d1 = (A[1][1] - low) - xy * xy / a
+    if not d1 > 0.0:
+        return False
+    e = A[1][2] - xz * xy / a
+    return bool((A[2][2] - low) - xz * xz / a - e * e / d1 > 0.0)

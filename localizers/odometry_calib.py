@@ -58,7 +58,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from fusion.geometry import wrap_angle
-from fusion.mat3 import ZERO, Mat, eigenvalues_at_least, inverse, mul, pad, plus, times, transposed
+from fusion.mat3 import ZERO, Mat, eigenvalues_above, inverse, mul, pad, plus, times, transposed
 from fusion.types import FloatArray, read_only
 
 __all__ = [
@@ -319,7 +319,7 @@ class SelfCalibration:
         # P+ <= P: an update that leaves the pose less certain somewhere is no measurement
         # of it (rounding aside: relative to the pose's largest variance)
         shrink = plus(P, -1.0, Pp)
-        if inv is None or not eigenvalues_at_least(
+        if inv is None or not eigenvalues_above(
                 shrink, -_SHRINK_TOL * max(P[0][0], P[1][1], P[2][2])):
             self.restart()
             return

@@ -75,14 +75,17 @@ class HoughConfig(LocalizerConfig):
     refines while the learned shared scale error of a frame's ranges is at most
     ``refine_auto_max_scale`` (a laser's, 0.3-0.6 %; a camera's ground projection's is
     several per cent, and its frames are matched by their lines, whose fit solves that
-    scale with the pose; :meth:`HoughLocalizer.refining`).
+    scale with the pose), once ``REFINE_AUTO_MIN_SCALES`` fixes have taught it; with
+    ``range_noise: fixed`` nothing is learnt and ``auto`` does not refine
+    (:meth:`HoughLocalizer.refining`).
 
     The refined pose's covariance is the sandwich of
     :func:`~localizers.hough.refine.refinement_cov`: each point's own error (the learned
-    range noise), each segment's offset along its normal (``map_sigma_m``, shared by the
-    segment's points: a hundred points on a wall observe it no better than the map places
-    it) and the frame's learned range scale error. ``refine_sigma_m`` set instead gives the
-    fixed model ``refine_sigma_m^2 inv(J^T W J)``, a point's effective standard deviation.
+    range noise), each wall's offset along its normal (``map_sigma_m``, shared by the
+    points of the segments of one reference line: a hundred points on a wall observe it no
+    better than the map places it) and the frame's learned range scale error.
+    ``refine_sigma_m`` set instead gives the fixed model ``refine_sigma_m^2 inv(J^T W J)``,
+    a point's effective standard deviation.
     The line match's figures (``lines``, ``matched``, ``inliers``, ``residual_m``) stay
     those of the Hough match; ``refined`` and ``refine_inliers`` say what the refinement
     did. In a cluttered room the Hough fix rests on 2-4 short lines a few degrees off their

@@ -130,7 +130,7 @@ stands."""
 
 REFINE_AUTO_MIN_SCALES = 5
 """``refine: auto`` refines once the shared range scale error has been learnt from at least
-this many frames."""
+this many fixes (those whose points constrain the scale)."""
 
 REFINE_MIN_RMS_M = 0.005
 """A point's error floor (metres) in a refinement's covariance before the range noise has
@@ -390,10 +390,9 @@ class HoughLocalizer:
         # refinement makes another report after it
         explain = c.explained_tol_m > 0.0
         refining = self.refining()
-        if not self._refine_loaded:
+        if not self._refine_loaded and not refining and bool(np.all(np.isfinite(prior))):
             self._refine_loaded = True
-            if not refining and bool(np.all(np.isfinite(prior))):
-                self.compile_refinement(points, prior)
+            self.compile_refinement(points, prior)
         if rep is None:
             assert disp is not None
             assert fix.quality is not None
@@ -415,7 +414,7 @@ class HoughLocalizer:
         """Whether this cycle's tracking fix is refined with the range points
         (:meth:`refine`): ``refine`` true, or ``auto`` with the learned shared scale error
         of a frame's ranges (:attr:`RangeNoise.rel`) at most ``refine_auto_max_scale``
-        once :data:`REFINE_AUTO_MIN_SCALES` frames have taught it (the data decide, not
+        once :data:`REFINE_AUTO_MIN_SCALES` fixes have taught it (the data decide, not
         the robot file's prior; with ``range_noise: fixed`` nothing is learnt and ``auto``
         does not refine). The refinement takes each point's error as its own; a frame
         whose ranges share a scale error of several per cent (a camera's ground
