@@ -30,9 +30,13 @@ from fusion.types import FloatArray
 from localizers.hough._kernel_args import check_shape, kernel_input
 
 __all__ = [
-    "MAX_CELLS", "PointErrors", "Refinement", "SegmentField", "explained_count",
+    "MAX_CELLS", "PIECE_M", "PointErrors", "Refinement", "SegmentField", "explained_count",
     "refine_pose", "refinement_cov", "segment_field",
 ]
+
+PIECE_M = 4.0
+"""A segment's cells are found piece by piece, each piece's bounding box at most this long
+(metres): the band around a long diagonal wall is a sliver of its own box."""
 
 MAX_CELLS = 1 << 23
 """Most cells of a :class:`SegmentField` (64 MiB of two ``int32`` each): a larger map gets
@@ -142,27 +146,45 @@ def segment_field(
     index = np.full((h, w, 2), -1, dtype=np.int32)
     limit = reach + res
     for m in range(len(start)):
-        a0 = np.floor((np.minimum(start[m], end[m]) - limit - origin) / res).astype(np.intp)
-        a1 = np.ceil((np.maximum(start[m], end[m]) + limit - origin) / res).astype(np.intp)
-        a0 = np.maximum(a0, 0)
-        a1 = np.minimum(a1, (w, h))
-        jj, ii = np.meshgrid(np.arange(a0[0], a1[0]), np.arange(a0[1], a1[1]))
-        vx = origin[0] + (jj + 0.5) * res - start[m, 0]
-        vy = origin[1] + (ii + 0.5) * res - start[m, 1]
-        t = np.clip(vx * direction[m, 0] + vy * direction[m, 1], 0.0, length[m])
-        dist = np.hypot(vx - t * direction[m, 0], vy - t * direction[m, 1])
-        near = dist <= limit
-        ii, jj, dist = ii[near], jj[near], dist[near]
-        first = dist < best[ii, jj, 0]
-        second = ~first & (dist < best[ii, jj, 1])
-        f, g = (ii[first], jj[first]), (ii[second], jj[second])
-        best[f[0], f[1], 1] = best[f[0], f[1], 0]
-        index[f[0], f[1], 1] = index[f[0], f[1], 0]
-        best[f[0], f[1], 0] = dist[first]
-        index[f[0], f[1], 0] = m
-        best[g[0], g[1], 1] = dist[second]
-        index[g[0], g[1], 1] = m
+        # the band around a long diagonal segment is a sliver of its bounding box: the
+        # box of each piece of at most PIECE_M is looked at instead (a cell two pieces
+        # share is taken once)
+        pieces = max(1, math.ceil(float(length[m]) / PIECE_M))
+        for k in range(pieces):
+            p0 = start[m] + d[m] * (k / pieces) if k else start[m]
+            p1 = start[m] + d[m] * ((k + 1) / pieces) if k + 1 < pieces else end[m]
+            _mark(index, best, m, (p0, p1), (start[m], direction[m], float(length[m])),
+                  (origin, float(res), limit))
     return SegmentField(index, origin, float(res), float(reach), start, direction, normal, length)
+
+
+def _mark(index: NDArray[np.int32], best: FloatArray, m: int,
+          piece: tuple[FloatArray, FloatArray], seg: tuple[FloatArray, FloatArray, float],
+          grid: tuple[FloatArray, float, float]) -> None:
+    """Make segment ``m`` one of the two nearest of each cell of ``piece``'s bounding box
+    (within ``limit``) that it is nearer than: ``seg`` is the whole segment's ``(start,
+    direction, length)``, ``grid`` ``(origin, res, limit)``; ``index`` and ``best`` (the
+    two distances) are updated in place."""
+    (p0, p1), (s0, u, length), (origin, res, limit) = piece, seg, grid
+    h, w = index.shape[:2]
+    a0 = np.maximum(np.floor((np.minimum(p0, p1) - limit - origin) / res).astype(np.intp), 0)
+    a1 = np.minimum(np.ceil((np.maximum(p0, p1) + limit - origin) / res).astype(np.intp), (w, h))
+    jj, ii = np.meshgrid(np.arange(a0[0], a1[0]), np.arange(a0[1], a1[1]))
+    vx = origin[0] + (jj + 0.5) * res - s0[0]
+    vy = origin[1] + (ii + 0.5) * res - s0[1]
+    t = np.clip(vx * u[0] + vy * u[1], 0.0, length)
+    dist = np.hypot(vx - t * u[0], vy - t * u[1])
+    near = (dist <= limit) & (index[ii, jj, 0] != m) & (index[ii, jj, 1] != m)
+    ii, jj, dist = ii[near], jj[near], dist[near]
+    first = dist < best[ii, jj, 0]
+    second = ~first & (dist < best[ii, jj, 1])
+    f, g = (ii[first], jj[first]), (ii[second], jj[second])
+    best[f[0], f[1], 1] = best[f[0], f[1], 0]
+    index[f[0], f[1], 1] = index[f[0], f[1], 0]
+    best[f[0], f[1], 0] = dist[first]
+    index[f[0], f[1], 0] = m
+    best[g[0], g[1], 1] = dist[second]
+    index[g[0], g[1], 1] = m
 
 
 @dataclass(frozen=True, eq=False)

@@ -412,3 +412,47 @@ def test_bad_refinement_keys_are_refused(kw: dict[str, object], message: str) ->
     with pytest.raises(ValidationError) as e:
         HoughConfig(**kw)  # type: ignore[arg-type]
     assert message in str(e.value)
+
+
+def bbox_field(start: np.ndarray, end: np.ndarray, reach: float, res: float) -> np.ndarray:
+    """The reference: the two nearest segments of every cell, each segment looked at over
+    its whole bounding box (the grid as :func:`segment_field` lays it out)."""
+    field = segment_field(start, end, reach, res)  # its grid: origin, shape, resolution
+    h, w, _ = field.index.shape
+    res, origin, limit = field.res, field.origin, reach + field.res
+    best = np.full((h, w, 2), np.inf)
+    index = np.full((h, w, 2), -1, dtype=np.int32)
+    for m in range(len(start)):
+        a0 = np.maximum(np.floor((np.minimum(start[m], end[m]) - limit - origin) / res), 0)
+        a1 = np.minimum(np.ceil((np.maximum(start[m], end[m]) + limit - origin) / res), (w, h))
+        jj, ii = np.meshgrid(np.arange(a0[0], a1[0], dtype=np.intp),
+                             np.arange(a0[1], a1[1], dtype=np.intp))
+        vx = origin[0] + (jj + 0.5) * res - start[m, 0]
+        vy = origin[1] + (ii + 0.5) * res - start[m, 1]
+        u, n = field.direction[m], field.length[m]
+        t = np.clip(vx * u[0] + vy * u[1], 0.0, n)
+        dist = np.hypot(vx - t * u[0], vy - t * u[1])
+        near = dist <= limit
+        ii, jj, dist = ii[near], jj[near], dist[near]
+        first = dist < best[ii, jj, 0]
+        second = ~first & (dist < best[ii, jj, 1])
+        best[ii[first], jj[first], 1] = best[ii[first], jj[first], 0]
+        index[ii[first], jj[first], 1] = index[ii[first], jj[first], 0]
+        best[ii[first], jj[first], 0] = dist[first]
+        index[ii[first], jj[first], 0] = m
+        best[ii[second], jj[second], 1] = dist[second]
+        index[ii[second], jj[second], 1] = m
+    return index
+
+
+def test_long_diagonal_walls_are_marked_piece_by_piece_as_over_their_whole_box() -> None:
+    """A building turned 35 deg in the map's frame (a CARMEN log's frame is its odometry's)
+    with walls of 9-30 m, several pieces each: the same two nearest segments in every cell
+    as when each wall's whole bounding box is looked at."""
+    rot = np.array([[math.cos(0.61), -math.sin(0.61)], [math.sin(0.61), math.cos(0.61)]])
+    corners = np.array([[0.0, 0.0], [30.0, 0.0], [30.0, 9.0], [0.0, 9.0]]) @ rot.T
+    start = np.vstack([corners, [[3.0, 4.0]]])
+    end = np.vstack([np.roll(corners, -1, axis=0), [[20.0, 11.0]]])
+    got = segment_field(start, end, reach=0.3, res=0.1)
+    assert float(got.length.max()) > 4 * pm.PIECE_M
+    np.testing.assert_array_equal(got.index, bbox_field(start, end, 0.3, 0.1))
