@@ -79,31 +79,13 @@ def _paired(field: Any, wx: float, wy: float, reach: float) -> Any:
 
 
 @_jit
-def _row(field: Any, x: float, y: float, pose: Any, c: float, s: float, reach: float,
-         huber: float) -> Any:
-    """One point ``(x, y)`` (``base`` frame) at ``pose`` (``c``, ``s`` its heading's cosine
-    and sine): its segment (-1: unpaired, :func:`_paired`), signed distance, Huber weight
-    (1 within ``huber``, ``huber / |d|`` beyond), the distance's derivative by the pose
-    ``(x, y, theta)`` and by a relative scale of its range."""
-    qx = c * x - s * y
-    qy = s * x + c * y
-    seg, across = _paired(field, pose[0] + qx, pose[1] + qy, reach)
-    if seg < 0:
-        return -1, 0.0, 0.0, (0.0, 0.0, 0.0), 0.0
-    nx = field[5][seg, 0]
-    ny = field[5][seg, 1]
-    a = abs(across)
-    wt = 1.0 if a <= huber else huber / max(a, huber)
-    return seg, across, wt, (nx, ny, ny * qx - nx * qy), nx * qx + ny * qy
-
-
-@_jit
 def _pairing(field: Any, pts: Any, pose: Any, reach: float, huber: float, inlier: float) -> Any:
     """The points (``base`` frame) paired at ``pose`` with the nearer of their cell's two
     segments, when within ``reach`` of its line and between its ends: the weighted normal
     equations ``J^T W J`` (3, 3) and ``J^T W r`` (3,) (``J`` the distance's derivative in
     ``x, y, theta``; residuals beyond ``huber`` weighted ``huber / |r|``), the pairs'
     count, and the count and sum of squares of the pairs within ``inlier``."""
+    normal = field[5]
     c = math.cos(pose[2])
     s = math.sin(pose[2])
     info = np.zeros((3, 3))
@@ -112,12 +94,22 @@ def _pairing(field: Any, pts: Any, pose: Any, reach: float, huber: float, inlier
     n_in = 0
     sq_in = 0.0
     for p in range(pts.shape[0]):
-        seg, across_best, wt, jac, _ = _row(field, pts[p, 0], pts[p, 1], pose, c, s, reach,
-                                            huber)
+        qx = c * pts[p, 0] - s * pts[p, 1]
+        qy = s * pts[p, 0] + c * pts[p, 1]
+        wx = pose[0] + qx
+        wy = pose[1] + qy
+        seg, across_best = _paired(field, wx, wy, reach)
         if seg < 0:
             continue
+        nx = normal[seg, 0]
+        ny = normal[seg, 1]
+        jac0 = nx
+        jac1 = ny
+        jac2 = ny * qx - nx * qy
         a = abs(across_best)
-        jw = (jac[0] * wt, jac[1] * wt, jac[2] * wt)
+        wt = 1.0 if a <= huber else huber / max(a, huber)
+        jw = (jac0 * wt, jac1 * wt, jac2 * wt)
+        jac = (jac0, jac1, jac2)
         for r in range(3):
             grad[r] += jw[r] * across_best
             for q in range(3):
@@ -140,6 +132,7 @@ def spread_kernel(field: Any, pts: Any, pose: Any, reach: float, huber: float,
     its points; variance ``k^2``). ``noise`` is ``(a, b, map, k)``. Returns ``(H, S, n)``,
     ``n`` the pairs. ``group`` (S,) numbers each segment's wall (``0 .. G - 1``): the
     segments of one wall share its offset."""
+    normal = field[5]
     a, b, sig_map, k = noise
     c = math.cos(pose[2])
     s = math.sin(pose[2])
@@ -152,11 +145,21 @@ def spread_kernel(field: Any, pts: Any, pose: Any, reach: float, huber: float,
     lever_sum = np.zeros(3)
     n = 0
     for p in range(pts.shape[0]):
-        seg, _, wt, jac, lever = _row(field, pts[p, 0], pts[p, 1], pose, c, s, reach, huber)
+        qx = c * pts[p, 0] - s * pts[p, 1]
+        qy = s * pts[p, 0] + c * pts[p, 1]
+        wx = pose[0] + qx
+        wy = pose[1] + qy
+        seg, across_best = _paired(field, wx, wy, reach)
         if seg < 0:
             continue
+        nx = normal[seg, 0]
+        ny = normal[seg, 1]
+        jac = (nx, ny, ny * qx - nx * qy)
+        aa = abs(across_best)
+        wt = 1.0 if aa <= huber else huber / max(aa, huber)
         r2 = pts[p, 0] * pts[p, 0] + pts[p, 1] * pts[p, 1]
         var_p = a * a + b * b * r2
+        lever = nx * qx + ny * qy  # the distance's derivative by a relative range scale
         for r in range(3):
             per_group[group[seg], r] += wt * jac[r]
             lever_sum[r] += wt * lever * jac[r]
