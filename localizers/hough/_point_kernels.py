@@ -85,11 +85,33 @@ def _pairing(field: Any, pts: Any, pose: Any, reach: float, huber: float, inlier
     equations ``J^T W J`` (3, 3) and ``J^T W r`` (3,) (``J`` the distance's derivative in
     ``x, y, theta``; residuals beyond ``huber`` weighted ``huber / |r|``), the pairs'
     count, and the count and sum of squares of the pairs within ``inlier``."""
+    info, grad, n, n_in, sq_in, _, _, _ = _sums(field, pts, pose, reach, huber, inlier,
+                                                (0.0, 0.0), np.zeros(0, dtype=np.intp))
+    return info, grad, n, n_in, sq_in
+
+
+@_jit
+def _sums(field: Any, pts: Any, pose: Any, reach: float, huber: float, inlier: float,
+          own: Any, group: Any) -> Any:
+    """The one pass over the points behind :func:`_pairing` and :func:`spread_kernel`:
+    :func:`_pairing`'s five figures, and, when ``group`` (S,) numbers each segment's
+    wall (``0 .. G - 1``; empty: not wanted), the sums of the covariance of ``J^T W e``:
+    ``sum_i w_i^2 sigma_i^2 j_i j_i^T`` (3, 3) with ``sigma_i^2 = a^2 + (b r_i)^2`` for
+    ``own = (a, b)``, each wall's ``sum w_i j_i`` (G, 3) and ``sum_i w_i l_i j_i`` (3,),
+    ``l_i`` the distance's derivative by a relative scale of the point's range."""
     normal = field[5]
+    a_own, b_own = own
+    spread = group.shape[0] > 0
     c = math.cos(pose[2])
     s = math.sin(pose[2])
     info = np.zeros((3, 3))
     grad = np.zeros(3)
+    meat = np.zeros((3, 3))
+    n_group = 0
+    for g in range(group.shape[0]):
+        n_group = max(n_group, group[g] + 1)
+    per_group = np.zeros((n_group, 3))
+    lever_sum = np.zeros(3)
     n = 0
     n_in = 0
     sq_in = 0.0
@@ -118,7 +140,16 @@ def _pairing(field: Any, pts: Any, pose: Any, reach: float, huber: float, inlier
         if a < inlier:
             n_in += 1
             sq_in += across_best * across_best
-    return info, grad, n, n_in, sq_in
+        if spread:
+            r2 = pts[p, 0] * pts[p, 0] + pts[p, 1] * pts[p, 1]
+            var_p = a_own * a_own + b_own * b_own * r2
+            lever = nx * qx + ny * qy
+            for r in range(3):
+                per_group[group[seg], r] += jw[r]
+                lever_sum[r] += jw[r] * lever
+                for q in range(3):
+                    meat[r, q] += jw[r] * jw[q] * var_p
+    return info, grad, n, n_in, sq_in, meat, per_group, lever_sum
 
 
 @_jit
@@ -127,48 +158,16 @@ def spread_kernel(field: Any, pts: Any, pose: Any, reach: float, huber: float,
     """``localizers.hough.refine.refinement_cov``'s sums at a refined ``pose``: the points
     paired as :func:`_pairing` pairs them give ``H = J^T W J`` (3, 3) and the covariance
     of ``J^T W r`` (3, 3) under three errors: each point's own (independent; variance
-    ``a^2 + (b r)^2`` of its range ``r``), each segment's offset along its normal (shared by
-    its wall's points; variance ``map^2``) and a scale of every range of the frame (shared by all
-    its points; variance ``k^2``). ``noise`` is ``(a, b, map, k)``. Returns ``(H, S, n)``,
-    ``n`` the pairs. ``group`` (S,) numbers each segment's wall (``0 .. G - 1``): the
-    segments of one wall share its offset."""
-    normal = field[5]
+    ``a^2 + (b r)^2`` of its range ``r``), each wall's offset along its normal (shared by
+    the points of its segments; variance ``map^2``) and a scale of every range of the frame
+    (shared by all its points; variance ``k^2``). ``noise`` is ``(a, b, map, k)``,
+    ``group`` (S,) numbers each segment's wall (``0 .. G - 1``; at least one segment).
+    Returns ``(H, S, n)``, ``n`` the pairs."""
     a, b, sig_map, k = noise
-    c = math.cos(pose[2])
-    s = math.sin(pose[2])
-    info = np.zeros((3, 3))
-    meat = np.zeros((3, 3))
-    n_group = 0
-    for g in range(group.shape[0]):
-        n_group = max(n_group, group[g] + 1)
-    per_group = np.zeros((n_group, 3))
-    lever_sum = np.zeros(3)
-    n = 0
-    for p in range(pts.shape[0]):
-        qx = c * pts[p, 0] - s * pts[p, 1]
-        qy = s * pts[p, 0] + c * pts[p, 1]
-        wx = pose[0] + qx
-        wy = pose[1] + qy
-        seg, across_best = _paired(field, wx, wy, reach)
-        if seg < 0:
-            continue
-        nx = normal[seg, 0]
-        ny = normal[seg, 1]
-        jac = (nx, ny, ny * qx - nx * qy)
-        aa = abs(across_best)
-        wt = 1.0 if aa <= huber else huber / max(aa, huber)
-        r2 = pts[p, 0] * pts[p, 0] + pts[p, 1] * pts[p, 1]
-        var_p = a * a + b * b * r2
-        lever = nx * qx + ny * qy  # the distance's derivative by a relative range scale
-        for r in range(3):
-            per_group[group[seg], r] += wt * jac[r]
-            lever_sum[r] += wt * lever * jac[r]
-            for q in range(3):
-                info[r, q] += wt * jac[r] * jac[q]
-                meat[r, q] += wt * wt * var_p * jac[r] * jac[q]
-        n += 1
+    info, _, n, _, _, meat, per_group, lever_sum = _sums(
+        field, pts, pose, reach, huber, math.inf, (a, b), group)
     m2 = sig_map * sig_map
-    for g in range(n_group):
+    for g in range(per_group.shape[0]):
         for r in range(3):
             for q in range(3):
                 meat[r, q] += m2 * per_group[g, r] * per_group[g, q]
