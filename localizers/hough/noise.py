@@ -162,8 +162,7 @@ class RangeNoise:
     growth: float = field(init=False, default=0.0)
     rel: float = field(init=False, default=0.0)
     scales: int = field(init=False, default=0)
-    _s2: float = field(init=False, default=0.0)
-    _sv: float = field(init=False, default=0.0)
+    _k2: float = field(init=False, default=0.0)  # running mean of each frame's s^2 - var(s)
 
     def __post_init__(self) -> None:
         self._edges = np.asarray(self.params.edges, dtype=np.float64)
@@ -177,7 +176,7 @@ class RangeNoise:
         self._count = np.zeros(b, dtype=np.int64)
         self.fixes = 0
         self.scales = 0
-        self._s2 = self._sv = 0.0
+        self._k2 = 0.0
         self.constant_m = math.nan
         self.growth = 0.0
         self.rel = min(self.params.prior_rel, self.params.max_rel)
@@ -197,18 +196,25 @@ class RangeNoise:
 
     def observe_scale(self, scale: float, variance: float) -> None:
         """Learn from one accepted fix's best-fitting scale and its variance
-        (:func:`frame_scale`): ``k^2`` is the running mean of ``s^2`` less that of the
-        variance, blended with the prior."""
+        (:func:`frame_scale`): ``k^2`` is the running mean of each frame's ``s^2 - var(s)``
+        (the part of its scale the estimation noise does not explain), blended with the
+        prior.
+
+        Each frame's ``s^2 - var(s)`` lies within ``[-max_rel^2, max_rel^2]``, ``s^2``
+        clipped at :data:`SCALE_CLIP` times what the model expects: a frame whose scale its
+        lines hardly tell from the pose (a corner: ``var(s)`` of order 1, ``s`` near -1)
+        says little of ``k`` either way, and one such frame may move the mean no more
+        down than up, rather than cancel the whole window's estimate at once."""
         p = self.params
         n = self.scales
         expected = max(self.rel**2 + variance, 1e-8)
         s2 = min(scale * scale, SCALE_CLIP * expected) if n >= p.prior_fixes else scale * scale
-        s2 = min(s2, p.max_rel**2 + variance)
+        bound = p.max_rel**2
+        excess = min(max(s2 - variance, -bound), bound)
         w = 1.0 / min(n + 1, p.window)
-        self._s2 += w * (s2 - self._s2)
-        self._sv += w * (variance - self._sv)
+        self._k2 += w * (excess - self._k2)
         self.scales = n + 1
-        k2 = max(self._s2 - self._sv, 0.0)
+        k2 = max(self._k2, 0.0)
         m = float(self.scales)
         blended = (p.prior_fixes * p.prior_rel**2 + m * k2) / (p.prior_fixes + m)
         self.rel = min(math.sqrt(blended), p.max_rel)

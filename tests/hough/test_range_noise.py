@@ -77,6 +77,23 @@ def test_shared_scale_spread_less_its_estimation_noise() -> None:
     assert noise_only.rel < 0.006  # the prior of 0.05 is outweighed by the data
 
 
+def test_frames_that_cannot_tell_their_scale_do_not_cancel_it() -> None:
+    """A corner's frame hardly tells its scale from the pose (``var(s)`` of order 1, the
+    fit's ``s`` near -1): three of them say little of ``k`` and leave a camera's learned
+    scale error of several per cent nearly as it was, instead of wiping the window's
+    estimate out (``k`` at 0, which made ``refine: auto`` refine a camera's frames)."""
+    rng = np.random.default_rng(5)
+    v = 0.005**2
+    model = RangeNoise(RangeNoiseParams(prior_rel=0.03))
+    for _ in range(200):
+        model.observe_scale(float(rng.normal(0, 0.08)), v)
+    learned = model.rel
+    assert learned > 0.05
+    for _ in range(3):
+        model.observe_scale(-1.0, 1.5)
+    assert model.rel > 0.8 * learned
+
+
 def test_prior_before_data_and_after_reset() -> None:
     model = RangeNoise(RangeNoiseParams(prior_rel=0.03, max_rel=0.1))
     assert model.rel == 0.03
