@@ -268,6 +268,7 @@ class Engine:
         # the time since which the absolute localizers keep finding structure that matches
         # nothing, with no position fix applied (lost_unmatched_s); None: not so
         self.unmatched_since: float | None = None
+        self.unmatched_count = 0  # lines found in that run, none matching the map
         self.gross: dict[str, deque[float]] = {}
         self.hypotheses: list[Hypothesis] = []
         # while active: the prior that weighs new hypotheses (field frame, moved with
@@ -583,6 +584,7 @@ class Engine:
         self.lost_since, self.lost_cause, self.lost_evidence = None, "", ()
         self.refusals = 0
         self.unmatched_since = None
+        self.unmatched_count = 0
         self.gross.clear()
         self.pending.clear()
         self.hypotheses.clear()
@@ -906,25 +908,31 @@ class Engine:
     def _unmatched_run(self, placed: bool, decision: Decision, reports: Mapping[str, Report],
                        t: float) -> None:
         """Lost when the absolute localizers have found structure and matched none of it,
-        with no position fix applied, for ``lost_unmatched_s``: one line in view that fits
-        nothing at the estimate neither fits nor contradicts it, cycle by cycle, but
-        a run of it after a silent kidnap does (the compass, turned with the robot, is
-        flagged as disturbed by its own turn test and says nothing)."""
+        with no position fix applied, for ``lost_unmatched_s`` and ``lost_unmatched_min``
+        lines found in all: one line in view that fits nothing at the estimate neither fits nor
+        contradicts it, cycle by cycle, but a run of it after a silent kidnap does (the
+        compass, turned with the robot, is flagged as disturbed by its own turn test and
+        says nothing)."""
         o = self.options
         if placed or o.lost_unmatched_s is None:
             self.unmatched_since = None
+            self.unmatched_count = 0
             return
-        seen = [n for n in self._absolute if n not in decision.ignore
-                and matches_nothing(reports.get(n))]
+        seen = [(n, rep.evidence.found) for n in self._absolute
+                if n not in decision.ignore and matches_nothing(rep := reports.get(n))
+                and rep is not None and rep.evidence is not None]
         if not seen:
             return
         if self.unmatched_since is None:
-            self.unmatched_since = t
-        elif t - self.unmatched_since >= o.lost_unmatched_s:
+            self.unmatched_since, self.unmatched_count = t, 0
+        self.unmatched_count += sum(found for _, found in seen)
+        if (t - self.unmatched_since >= o.lost_unmatched_s
+                and self.unmatched_count >= o.lost_unmatched_min):
             self._become_lost(
-                f"{', '.join(seen)} found structure and matched none of it, with no position "
-                f"fix applied, for {t - self.unmatched_since:.2f} s (lost_unmatched_s "
-                f"{o.lost_unmatched_s:g})")
+                f"{', '.join(n for n, _ in seen)} found structure and matched none of it, "
+                f"with no position fix applied: {self.unmatched_count} lines in "
+                f"{t - self.unmatched_since:.2f} s (lost_unmatched_s {o.lost_unmatched_s:g}, "
+                f"lost_unmatched_min {o.lost_unmatched_min})")
 
     def _contradiction(self, info: StepInfo, name: str, t: float, kind: str, rep: Report,
                        detail: str) -> Contradiction:

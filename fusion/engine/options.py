@@ -101,6 +101,10 @@ class EngineOptions:
         for a silent kidnap's recovery within 1 s; a view of another robot's edge or of
         a line off the map lasts that long now and then with the estimate right (twice
         in 48 tuning worlds of ``bench engine``; docs/engine.md, "Lost").
+    lost_unmatched_min : int
+        And at least this many lines found in the run, all matching nothing: two stray
+        lines half a second apart with none seen between them (outliers, another robot's
+        edge) are not a run; two scans of a room that match nothing are.
     confirm_min_support : float
         While active: the confirmed hypothesis' log support must also be at least this.
         0 is that of a pose at the search prior's mean proposed once with the reference
@@ -297,6 +301,7 @@ class EngineOptions:
     confirm_min_support: float = 0.0
     confirmed_sigma_m: float = 0.15
     lost_unmatched_s: float | None = 0.5
+    lost_unmatched_min: int = 3
 
     def __post_init__(self) -> None:
         s = self.improbable_sigmas

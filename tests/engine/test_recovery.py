@@ -177,3 +177,39 @@ def test_seconds_of_structure_matching_nothing_make_the_engine_lost(
         assert got is None
     else:
         assert got == pytest.approx(lost_at + 1.0 / 30.0, abs=1.0 / 30.0 + 1e-9)
+
+
+def no_lines(t: float) -> Report:
+    return Report("fake", t, ReportStatus.NONE, quality={"lines": 0},
+                  reason="no line found in 40 points", evidence=MatchEvidence(40))
+
+
+@pytest.mark.parametrize(("every", "lines", "lost"), [
+    (15, 1, False),  # two stray lines half a second apart, nothing line-like between
+    (15, 2, True),   # two views of two lines each matching nothing (a laser's room): a run
+    (5, 1, True),    # four stray lines in half a second: a run
+])
+def test_a_run_of_structure_matching_nothing_needs_lost_unmatched_min_lines(
+        every: int, lines: int, lost: bool) -> None:
+    """A 30 Hz camera that sees no line, but ``lines`` that match nothing every ``every``
+    cycles (an outlier, another robot's edge): the span of lost_unmatched_s alone would
+    call two such views half a second apart a kidnap; lost_unmatched_min (3) lines in the
+    run are needed."""
+    def script(i: int, inp: LocalizerInput) -> Report:
+        t = inp.cycle.t
+        if i % every:
+            return no_lines(t)
+        return Report("fake", t, ReportStatus.NONE, quality={"lines": lines, "matched": 0},
+                      evidence=MatchEvidence(100, found=lines, matched=0))
+
+    dec = ScriptedDecider("rules", lambda i: Mode.PASSIVE)
+    eng = Engine(MAP, {"fake": Scripted("fake", script)}, dec, EngineOptions())
+    eng.reset(initial_pose=Pose(0, 0, 0))
+    seen = False
+    for c in cycles(16, step=0.0, dt=1.0 / 30.0):
+        eng.step(c)
+        seen = seen or eng.info.lost
+    assert seen is lost
+    if lost:
+        assert "4 lines in 0.50 s" in eng.info.lost_cause
+        assert "lost_unmatched_min 3" in eng.info.lost_cause
