@@ -3,10 +3,13 @@
 A refused full pose far from the estimate (:func:`disagrees`), a report whose data match
 nothing or say they contradict the prior (:func:`contradicts`), a full pose improbable
 under both covariances (:func:`grossly_off`); and which applied fixes end a run of such
-cycles (:func:`places`). Pure functions; the engine keeps the counts.
+cycles (:func:`places`); the run of views whose structure matches nothing
+(:class:`UnmatchedRun`). Pure functions and frozen records; the engine keeps the counts.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -17,8 +20,8 @@ from fusion.geometry import wrap_angle
 from fusion.types import Constraint, FloatArray, Report, ReportStatus
 
 __all__ = [
-    "GROSS_CHI2", "contradicts", "describe", "disagrees", "grossly_off", "matches_nothing",
-    "places", "sees_structure",
+    "GROSS_CHI2", "UnmatchedRun", "contradicts", "describe", "disagrees", "grossly_off",
+    "matches_nothing", "places", "sees_structure",
 ]
 
 GROSS_CHI2 = 16.27
@@ -92,3 +95,45 @@ def describe(c: Contradiction) -> str:
     if c.distance_m is None or c.angle_deg is None:
         return f"{c.source}: {c.detail}"
     return f"{c.source} {c.distance_m:.2f} m / {c.angle_deg:.1f} deg from the estimate"
+
+
+@dataclass(frozen=True, slots=True)
+class UnmatchedRun:
+    """A run of cycles, with no position fix applied, in which the absolute localizers
+    found structure that matches nothing at the estimate (the engine's
+    ``lost_unmatched_s`` test).
+
+    Attributes
+    ----------
+    since : float
+        The time of the run's first view of such structure.
+    lines : int
+        The structures (lines) found in the run, none matching the map.
+    views : int
+        The reports of such structure.
+    quiet : int
+        The reports since ``since`` with data but no structure in it (points, no line):
+        after a kidnap nearly every view shows lines that match nothing; with the
+        estimate right, stray lines (outliers, another robot's edge) come now and then
+        among views of nothing.
+    """
+
+    since: float
+    lines: int = 0
+    views: int = 0
+    quiet: int = 0
+
+    def seen(self, reports: list[Report | None]) -> UnmatchedRun:
+        """The run after a cycle's ``reports`` of the absolute localizers (those the
+        decision does not ignore)."""
+        lines, views, quiet = self.lines, self.views, self.quiet
+        for rep in reports:
+            ev = None if rep is None else rep.evidence
+            if ev is None:
+                continue
+            if matches_nothing(rep):
+                lines += ev.found
+                views += 1
+            elif ev.found == 0 and ev.points > 0:
+                quiet += 1
+        return UnmatchedRun(self.since, lines, views, quiet)

@@ -32,6 +32,7 @@ from fusion.engine.apply import (
     pose_reference,
 )
 from fusion.engine.contradictions import (
+    UnmatchedRun,
     contradicts,
     describe,
     disagrees,
@@ -267,8 +268,7 @@ class Engine:
         self.refused_since: float | None = None
         # the time since which the absolute localizers keep finding structure that matches
         # nothing, with no position fix applied (lost_unmatched_s); None: not so
-        self.unmatched_since: float | None = None
-        self.unmatched_count = 0  # lines found in that run, none matching the map
+        self.unmatched: UnmatchedRun | None = None
         self.gross: dict[str, deque[float]] = {}
         self.hypotheses: list[Hypothesis] = []
         # while active: the prior that weighs new hypotheses (field frame, moved with
@@ -583,8 +583,7 @@ class Engine:
         self.lost = False
         self.lost_since, self.lost_cause, self.lost_evidence = None, "", ()
         self.refusals = 0
-        self.unmatched_since = None
-        self.unmatched_count = 0
+        self.unmatched = None
         self.gross.clear()
         self.pending.clear()
         self.hypotheses.clear()
@@ -909,30 +908,33 @@ class Engine:
                        t: float) -> None:
         """Lost when the absolute localizers have found structure and matched none of it,
         with no position fix applied, for ``lost_unmatched_s`` and ``lost_unmatched_min``
-        lines found in all: one line in view that fits nothing at the estimate neither fits nor
-        contradicts it, cycle by cycle, but a run of it after a silent kidnap does (the
-        compass, turned with the robot, is flagged as disturbed by its own turn test and
-        says nothing)."""
+        lines in all, views without a line not outnumbering them: one line in view that
+        fits nothing at the estimate neither fits nor contradicts it, cycle by cycle, but
+        a run of it after a silent kidnap does (the compass, turned with the robot, is
+        flagged as disturbed by its own turn test and says nothing). A view of such
+        structure after more views without a line than with it starts the run again:
+        stray lines among views of nothing are not a run."""
         o = self.options
         if placed or o.lost_unmatched_s is None:
-            self.unmatched_since = None
-            self.unmatched_count = 0
+            self.unmatched = None
             return
-        seen = [(n, rep.evidence.found) for n in self._absolute
-                if n not in decision.ignore and matches_nothing(rep := reports.get(n))
-                and rep is not None and rep.evidence is not None]
-        if not seen:
+        absolute = [reports.get(n) for n in self._absolute if n not in decision.ignore]
+        names = [n for n in self._absolute
+                 if n not in decision.ignore and matches_nothing(reports.get(n))]
+        run = self.unmatched
+        if names and (run is None or run.quiet > run.views):
+            run = UnmatchedRun(t)
+        if run is None:
             return
-        if self.unmatched_since is None:
-            self.unmatched_since, self.unmatched_count = t, 0
-        self.unmatched_count += sum(found for _, found in seen)
-        if (t - self.unmatched_since >= o.lost_unmatched_s
-                and self.unmatched_count >= o.lost_unmatched_min):
+        run = run.seen(absolute)
+        self.unmatched = run
+        if names and t - run.since >= o.lost_unmatched_s and run.lines >= o.lost_unmatched_min:
             self._become_lost(
-                f"{', '.join(n for n, _ in seen)} found structure and matched none of it, "
-                f"with no position fix applied: {self.unmatched_count} lines in "
-                f"{t - self.unmatched_since:.2f} s (lost_unmatched_s {o.lost_unmatched_s:g}, "
-                f"lost_unmatched_min {o.lost_unmatched_min})")
+                f"{', '.join(names)} found structure and "
+                f"matched none of it, with no position fix applied: {run.lines} lines in "
+                f"{run.views} views over {t - run.since:.2f} s, {run.quiet} views without "
+                f"a line (lost_unmatched_s {o.lost_unmatched_s:g}, lost_unmatched_min "
+                f"{o.lost_unmatched_min})")
 
     def _contradiction(self, info: StepInfo, name: str, t: float, kind: str, rep: Report,
                        detail: str) -> Contradiction:

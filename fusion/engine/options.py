@@ -102,9 +102,10 @@ class EngineOptions:
         a line off the map lasts that long now and then with the estimate right (twice
         in 48 tuning worlds of ``bench engine``; docs/engine.md, "Lost").
     lost_unmatched_min : int
-        And at least this many lines found in the run, all matching nothing: two stray
-        lines half a second apart with none seen between them (outliers, another robot's
-        edge) are not a run; two scans of a room that match nothing are.
+        And at least this many lines found in the run, all matching nothing, in views not
+        outnumbered by views of points without a line (such a view after more of those
+        starts the run again): stray lines among views of nothing (outliers, another
+        robot's edge) are not a run; two scans of a room that match nothing are.
     confirm_min_support : float
         While active: the confirmed hypothesis' log support must also be at least this.
         0 is that of a pose at the search prior's mean proposed once with the reference

@@ -184,32 +184,43 @@ def no_lines(t: float) -> Report:
                   reason="no line found in 40 points", evidence=MatchEvidence(40))
 
 
-@pytest.mark.parametrize(("every", "lines", "lost"), [
-    (15, 1, False),  # two stray lines half a second apart, nothing line-like between
-    (15, 2, True),   # two views of two lines each matching nothing (a laser's room): a run
-    (5, 1, True),    # four stray lines in half a second: a run
+def unmatched(t: float, lines: int) -> Report:
+    return Report("fake", t, ReportStatus.NONE, quality={"lines": lines, "matched": 0},
+                  evidence=MatchEvidence(100, found=lines, matched=0))
+
+
+@pytest.mark.parametrize(("views", "lost_at"), [
+    # half a second of a 30 Hz sensor: "1"/"2" a view of that many lines matching nothing,
+    # "o" a view of points without a line, "-" no data; lost_at: the view lost at
+    ("1" + "o" * 7 + "1" + "o" * 6 + "1", None),  # stray lines among views of nothing
+    ("1o" * 8 + "1", 16),          # as many views of lines as of nothing: a run
+    ("2" + "-" * 14 + "2", 15),    # two views of a room matching nothing (a slow laser)
+    ("1" + "-" * 14 + "1", None),  # two stray lines: fewer than lost_unmatched_min (3)
+    ("1" + "o" * 5 + "1" * 17, 22),  # a stray line, then a run: lost 0.5 s into the run
 ])
-def test_a_run_of_structure_matching_nothing_needs_lost_unmatched_min_lines(
-        every: int, lines: int, lost: bool) -> None:
-    """A 30 Hz camera that sees no line, but ``lines`` that match nothing every ``every``
-    cycles (an outlier, another robot's edge): the span of lost_unmatched_s alone would
-    call two such views half a second apart a kidnap; lost_unmatched_min (3) lines in the
-    run are needed."""
+def test_which_runs_of_structure_matching_nothing_make_the_engine_lost(
+        views: str, lost_at: int | None) -> None:
+    """Views whose lines match nothing at the estimate, with no position fix applied, for
+    lost_unmatched_s (0.5 s): lost when they hold lost_unmatched_min (3) lines and are
+    not outnumbered by views without a line (after a kidnap nearly every view shows lines
+    that match nothing; with the estimate right, a stray line from outliers or another
+    robot's edge comes now and then among views of nothing)."""
     def script(i: int, inp: LocalizerInput) -> Report:
-        t = inp.cycle.t
-        if i % every:
+        t, v = inp.cycle.t, views[i]
+        if v == "o":
             return no_lines(t)
-        return Report("fake", t, ReportStatus.NONE, quality={"lines": lines, "matched": 0},
-                      evidence=MatchEvidence(100, found=lines, matched=0))
+        if v == "-":
+            return Report("fake", t, ReportStatus.NONE, reason="no range points")
+        return unmatched(t, int(v))
 
     dec = ScriptedDecider("rules", lambda i: Mode.PASSIVE)
     eng = Engine(MAP, {"fake": Scripted("fake", script)}, dec, EngineOptions())
     eng.reset(initial_pose=Pose(0, 0, 0))
-    seen = False
-    for c in cycles(16, step=0.0, dt=1.0 / 30.0):
+    got = None
+    for i, c in enumerate(cycles(len(views), step=0.0, dt=1.0 / 30.0)):
         eng.step(c)
-        seen = seen or eng.info.lost
-    assert seen is lost
-    if lost:
-        assert "4 lines in 0.50 s" in eng.info.lost_cause
-        assert "lost_unmatched_min 3" in eng.info.lost_cause
+        if eng.info.lost:
+            got = i
+            assert "lost_unmatched_min 3" in eng.info.lost_cause
+            break
+    assert got == lost_at
