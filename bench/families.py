@@ -53,6 +53,7 @@ TARGETS: dict[Family, tuple[float, float, float]] = {
     "field-crashes": (0.025, 0.5, 9.0),  # not a target: the run is judged on recovery
     "room-laser": (0.003, 0.1, 0.01),
     "f2000-crashes": (0.025, 0.5, 9.0),  # as field-crashes
+    "field-rates": (0.025, 0.5, 0.10),
 }
 """Position RMSE (m), heading RMSE (deg), worst position error (m), per family."""
 

@@ -123,6 +123,18 @@ class UnmatchedRun:
     views: int = 0
     quiet: int = 0
 
+    @staticmethod
+    def after(run: UnmatchedRun | None, t: float,
+              reports: list[Report | None]) -> UnmatchedRun | None:
+        """The run after a cycle at ``t`` without a position fix applied, ``reports`` the
+        absolute localizers' (those the decision does not ignore): None while none of them
+        matches nothing; a new run from a view of such structure when there is none, or
+        when more views without a line than with it have come since ``run`` began."""
+        if any(matches_nothing(rep) for rep in reports) and (run is None
+                                                              or run.quiet > run.views):
+            run = UnmatchedRun(t)
+        return None if run is None else run.seen(reports)
+
     def seen(self, reports: list[Report | None]) -> UnmatchedRun:
         """The run after a cycle's ``reports`` of the absolute localizers (those the
         decision does not ignore)."""

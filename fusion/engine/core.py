@@ -918,17 +918,12 @@ class Engine:
         if placed or o.lost_unmatched_s is None:
             self.unmatched = None
             return
-        absolute = [reports.get(n) for n in self._absolute if n not in decision.ignore]
         names = [n for n in self._absolute
                  if n not in decision.ignore and matches_nothing(reports.get(n))]
-        run = self.unmatched
-        if names and (run is None or run.quiet > run.views):
-            run = UnmatchedRun(t)
-        if run is None:
-            return
-        run = run.seen(absolute)
-        self.unmatched = run
-        if names and t - run.since >= o.lost_unmatched_s and run.lines >= o.lost_unmatched_min:
+        run = self.unmatched = UnmatchedRun.after(
+            self.unmatched, t, [reports.get(n) for n in self._absolute if n not in decision.ignore])
+        if (run is not None and names and t - run.since >= o.lost_unmatched_s
+                and run.lines >= o.lost_unmatched_min):
             self._become_lost(
                 f"{', '.join(names)} found structure and "
                 f"matched none of it, with no position fix applied: {run.lines} lines in "

@@ -21,6 +21,12 @@ lines and walls at random places and angles — and a sensor set-up within state
     of 8-10 m x 4.5-6 m, 2-4 lines inside at random places but at 0 or 90 degrees (most
     across the field, as the centre line and the penalty areas' fronts run), so that
     views of one line, or of parallel ones, repeat along the field.
+``field-rates``
+    A ``field`` or ``symmetric-field`` world (one in two) with its clocks drawn too: the
+    control cycle (odometry) at 20, 50 or 100 Hz instead of 30, the camera at 10-30 Hz but
+    never faster than the cycle, the compass at 5, 10 or 30 Hz and the landmarks at 2, 5
+    or 15 Hz. Found the engine's lost test taking stray lines for a kidnap, which the
+    30 Hz worlds showed too rarely to see (docs/engine.md, "Lost").
 ``room-laser``
     A room of 5-12 m with a cut corner at 30-60 deg and 1-3 inner walls at 30/45/90/135
     deg, a 360-degree laser of 180-720 beams at 5-20 Hz with 0.5-2 cm range noise, 0-3
@@ -43,9 +49,10 @@ from fusion.sim.scenario import Scenario
 
 __all__ = ["FAMILIES", "HELD_OUT_SEEDS", "TUNING_SEEDS", "Drawn", "Family", "draw"]
 
-Family = Literal["field", "symmetric-field", "field-crashes", "room-laser", "f2000-crashes"]
+Family = Literal["field", "symmetric-field", "field-crashes", "room-laser", "f2000-crashes",
+                 "field-rates"]
 FAMILIES: tuple[Family, ...] = ("field", "symmetric-field", "field-crashes", "room-laser",
-                                "f2000-crashes")
+                                "f2000-crashes", "field-rates")
 
 TUNING_SEEDS: tuple[int, ...] = (1, 2, 3)
 """The seeds any figure of the project may be chosen on."""
@@ -56,7 +63,7 @@ HELD_OUT_SEEDS: tuple[int, ...] = (101, 102, 103, 104, 105, 106)
 DURATION_S = 60.0
 
 _SALT: dict[Family, int] = {"field": 0, "symmetric-field": 1, "room-laser": 2,
-                            "field-crashes": 3, "f2000-crashes": 4}
+                            "field-crashes": 3, "f2000-crashes": 4, "field-rates": 5}
 """Each family's own random stream (a family added later does not change the others')."""
 
 
@@ -205,6 +212,7 @@ def draw(family: Family, seed: int) -> Drawn:
     rng = np.random.default_rng([seed, _SALT[family]])
     name = f"{family}-{seed}"
     doc: dict[str, Any]
+    rate_hz = 30.0  # the control cycle's (odometry's)
     if family == "room-laser":
         doc, what = _room(rng, name)
         laser = {"rate_hz": float(rng.choice([5.0, 10.0, 20.0])),
@@ -221,10 +229,18 @@ def draw(family: Family, seed: int) -> Drawn:
         what += (f"; laser {laser['beams']} beams at {laser['rate_hz']:g} Hz, "
                  f"{100 * laser['range_sigma_m']:.1f} cm; {walkers} walkers")
     else:
-        doc, what = _field(rng, name, family == "symmetric-field", family == "f2000-crashes")
+        symmetric = (family == "symmetric-field"
+                     or (family == "field-rates" and bool(rng.integers(0, 2))))
+        doc, what = _field(rng, name, symmetric, family == "f2000-crashes")
         crashes = family in ("field-crashes", "f2000-crashes")
         events = _crashes(rng) if crashes else _holds(rng)
         cam_hz = float(rng.choice([10.0, 15.0, 20.0, 30.0]))
+        compass_hz, landmarks_hz = 10.0, 5.0
+        if family == "field-rates":
+            rate_hz = float(rng.choice([20.0, 50.0, 100.0]))
+            cam_hz = min(cam_hz, rate_hz)
+            compass_hz = float(rng.choice([5.0, 10.0, 30.0]))
+            landmarks_hz = float(rng.choice([2.0, 5.0, 15.0]))
         jitter = float(rng.uniform(0.0, 0.5))
         outliers = float(rng.uniform(0.0, 0.3))
         others = int(rng.integers(0, 5))
@@ -237,9 +253,9 @@ def draw(family: Family, seed: int) -> Drawn:
                            "max_range_m": 4.0, "height_m": 0.8, "pitch_jitter_deg": jitter,
                            "pixel_sigma_deg": 0.05, "spacing_m": 0.05,
                            "outlier_fraction": outliers},
-                "compass": {"rate_hz": 10.0, "sigma_deg": 1.0,
+                "compass": {"rate_hz": compass_hz, "sigma_deg": 1.0,
                             "interference": {"radius_m": 1.2, "max_bias_deg": 40.0}},
-                "landmarks": {"rate_hz": 5.0, "fov_deg": 90.0, "max_range_m": 5.0,
+                "landmarks": {"rate_hz": landmarks_hz, "fov_deg": 90.0, "max_range_m": 5.0,
                               "bearing_sigma_deg": 1.0, "range_sigma_frac": 0.05},
             },
             "context": {"initial": {"task": "play"}},
@@ -247,11 +263,14 @@ def draw(family: Family, seed: int) -> Drawn:
         }
         what += (f"; camera {cam_hz:g} Hz, pitch jitter {jitter:.2f} deg, "
                  f"{100 * outliers:.0f} % outliers; {others} other robots")
+        if family == "field-rates":
+            what = (f"{'symmetric, ' if symmetric else ''}{what}; cycle {rate_hz:g} Hz, "
+                    f"compass {compass_hz:g} Hz, landmarks {landmarks_hz:g} Hz")
         if crashes:
             what += "; 2 flagged crashes, 1 silent kidnap"
     odo = _odometry(rng)
     what += f"; odometry scale {100 * odo['scale_trans']:+.1f} %"
     scenario = Scenario.model_validate({
-        "name": name, "map": name, "duration_s": DURATION_S, "rate_hz": 30.0, "seed": seed,
+        "name": name, "map": name, "duration_s": DURATION_S, "rate_hz": rate_hz, "seed": seed,
         "start": {"std": [0.05, 0.05, 0.05]}, "odometry": odo, **spec})
     return Drawn(family, seed, scenario, doc, what)

@@ -76,7 +76,7 @@ def test_a_drawn_world_simulates_with_its_range_sensor(family: Family) -> None:
     recs = list(simulate(drawn.scenario.model_copy(update={"duration_s": 2.0}), field_map=fm))
     scans = [r for r in recs if isinstance(r, RangePointsRecord)]
     truth = [r for r in recs if isinstance(r, GroundTruthRecord)]
-    assert len(truth) == 61  # 2 s at 30 Hz, both ends
+    assert len(truth) == round(2.0 * drawn.scenario.rate_hz) + 1  # 2 s, both ends
     assert scans
     assert sum(len(r.points) for r in scans) > 20 * len(scans)
 
