@@ -20,8 +20,8 @@ from fusion.geometry import wrap_angle
 from fusion.types import Constraint, FloatArray, Report, ReportStatus
 
 __all__ = [
-    "GROSS_CHI2", "UnmatchedRun", "contradicts", "describe", "disagrees", "grossly_off",
-    "matches_nothing", "places", "sees_structure",
+    "GROSS_CHI2", "UNMATCHED_STALE", "UnmatchedRun", "contradicts", "describe", "disagrees",
+    "grossly_off", "matches_nothing", "places", "sees_structure",
 ]
 
 GROSS_CHI2 = 16.27
@@ -97,25 +97,32 @@ def describe(c: Contradiction) -> str:
     return f"{c.source} {c.distance_m:.2f} m / {c.angle_deg:.1f} deg from the estimate"
 
 
+UNMATCHED_STALE = 4.0
+"""A run of views matching nothing that holds fewer than ``lost_unmatched_min`` lines
+after this many times ``lost_unmatched_s`` starts again at its next such view: stray
+lines far apart in time, with no data between them, are not a run either."""
+
+
 @dataclass(frozen=True, slots=True)
 class UnmatchedRun:
-    """A run of cycles, with no position fix applied, in which the absolute localizers
-    found structure that matches nothing at the estimate (the engine's
-    ``lost_unmatched_s`` test).
+    """One localizer's run of views, with no position fix applied, whose structure matches
+    nothing at the estimate (the engine's ``lost_unmatched_s`` test).
 
     Attributes
     ----------
     since : float
         The time of the run's first view of such structure.
     lines : int
-        The structures (lines) found in the run, none matching the map.
+        The structures (a Hough localizer's lines) found in the run, none matching the map.
     views : int
         The reports of such structure.
     quiet : int
-        The reports since ``since`` with data but no structure in it (points, no line):
-        after a kidnap nearly every view shows lines that match nothing; with the
-        estimate right, stray lines (outliers, another robot's edge) come now and then
-        among views of nothing.
+        The reports since ``since`` that do not speak for a kidnap: data without structure
+        (points, no line), or structure that matched the map without a fix being applied.
+        After a kidnap nearly every view shows lines that match nothing; with the estimate
+        right, stray lines (outliers, another robot's edge) come now and then among views
+        of nothing. Counted per localizer, so that a fast sensor's views of nothing do not
+        outnumber a slow one's views of a kidnap.
     """
 
     since: float
@@ -124,28 +131,25 @@ class UnmatchedRun:
     quiet: int = 0
 
     @staticmethod
-    def after(run: UnmatchedRun | None, t: float,
-              reports: list[Report | None]) -> UnmatchedRun | None:
-        """The run after a cycle at ``t`` without a position fix applied, ``reports`` the
-        absolute localizers' (those the decision does not ignore): None while none of them
-        matches nothing; a new run from a view of such structure when there is none, or
-        when more views without a line than with it have come since ``run`` began."""
-        if any(matches_nothing(rep) for rep in reports) and (run is None
-                                                              or run.quiet > run.views):
+    def after(run: UnmatchedRun | None, t: float, rep: Report | None, span_s: float,
+              min_lines: int) -> UnmatchedRun | None:
+        """The localizer's run after a cycle at ``t`` without a position fix applied, its
+        report ``rep``: None when it has no run and ``rep`` matches nothing; a new run
+        from ``rep`` when it matches nothing and there is no run, or more quiet views than
+        views of such structure have come since the run began, or the run has lasted
+        :data:`UNMATCHED_STALE` times ``span_s`` (``lost_unmatched_s``) with fewer than
+        ``min_lines`` lines; else ``run`` with ``rep`` counted."""
+        if matches_nothing(rep) and (
+                run is None or run.quiet > run.views
+                or (t - run.since > UNMATCHED_STALE * span_s and run.lines < min_lines)):
             run = UnmatchedRun(t)
-        return None if run is None else run.seen(reports)
-
-    def seen(self, reports: list[Report | None]) -> UnmatchedRun:
-        """The run after a cycle's ``reports`` of the absolute localizers (those the
-        decision does not ignore)."""
-        lines, views, quiet = self.lines, self.views, self.quiet
-        for rep in reports:
-            ev = None if rep is None else rep.evidence
-            if ev is None:
-                continue
-            if matches_nothing(rep):
-                lines += ev.found
-                views += 1
-            elif ev.found == 0 and ev.points > 0:
-                quiet += 1
-        return UnmatchedRun(self.since, lines, views, quiet)
+        if run is None:
+            return None
+        ev = None if rep is None else rep.evidence
+        if ev is None:
+            return run
+        if matches_nothing(rep):
+            return UnmatchedRun(run.since, run.lines + ev.found, run.views + 1, run.quiet)
+        if (ev.found == 0 and ev.points > 0) or ev.matched >= 1:
+            return UnmatchedRun(run.since, run.lines, run.views, run.quiet + 1)
+        return run

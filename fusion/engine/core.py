@@ -266,9 +266,9 @@ class Engine:
         # the time of the first refusal of the current span (lost_after_s); None: the
         # next refusal starts one
         self.refused_since: float | None = None
-        # the time since which the absolute localizers keep finding structure that matches
-        # nothing, with no position fix applied (lost_unmatched_s); None: not so
-        self.unmatched: UnmatchedRun | None = None
+        # each absolute localizer's run of views whose structure matches nothing, with no
+        # position fix applied (lost_unmatched_s)
+        self.unmatched: dict[str, UnmatchedRun] = {}
         self.gross: dict[str, deque[float]] = {}
         self.hypotheses: list[Hypothesis] = []
         # while active: the prior that weighs new hypotheses (field frame, moved with
@@ -583,7 +583,7 @@ class Engine:
         self.lost = False
         self.lost_since, self.lost_cause, self.lost_evidence = None, "", ()
         self.refusals = 0
-        self.unmatched = None
+        self.unmatched.clear()
         self.gross.clear()
         self.pending.clear()
         self.hypotheses.clear()
@@ -908,7 +908,8 @@ class Engine:
                        t: float) -> None:
         """Lost when the absolute localizers have found structure and matched none of it,
         with no position fix applied, for ``lost_unmatched_s`` and ``lost_unmatched_min``
-        lines in all, views without a line not outnumbering them: one line in view that
+        lines, views without a line not outnumbering them (each localizer's own run,
+        :class:`~fusion.engine.contradictions.UnmatchedRun`): one line in view that
         fits nothing at the estimate neither fits nor contradicts it, cycle by cycle, but
         a run of it after a silent kidnap does (the compass, turned with the robot, is
         flagged as disturbed by its own turn test and says nothing). A view of such
@@ -916,20 +917,26 @@ class Engine:
         stray lines among views of nothing are not a run."""
         o = self.options
         if placed or o.lost_unmatched_s is None:
-            self.unmatched = None
+            self.unmatched.clear()
             return
-        names = [n for n in self._absolute
-                 if n not in decision.ignore and matches_nothing(reports.get(n))]
-        run = self.unmatched = UnmatchedRun.after(
-            self.unmatched, t, [reports.get(n) for n in self._absolute if n not in decision.ignore])
-        if (run is not None and names and t - run.since >= o.lost_unmatched_s
-                and run.lines >= o.lost_unmatched_min):
-            self._become_lost(
-                f"{', '.join(names)} found structure and "
-                f"matched none of it, with no position fix applied: {run.lines} lines in "
-                f"{run.views} views over {t - run.since:.2f} s, {run.quiet} views without "
-                f"a line (lost_unmatched_s {o.lost_unmatched_s:g}, lost_unmatched_min "
-                f"{o.lost_unmatched_min})")
+        for name in self._absolute:
+            if name in decision.ignore:
+                continue
+            rep = reports.get(name)
+            run = UnmatchedRun.after(self.unmatched.get(name), t, rep, o.lost_unmatched_s,
+                                     o.lost_unmatched_min)
+            if run is None:
+                continue
+            self.unmatched[name] = run
+            if (matches_nothing(rep) and t - run.since >= o.lost_unmatched_s
+                    and run.lines >= o.lost_unmatched_min):
+                self._become_lost(
+                    f"{name} found structure and matched none of it, with no position fix "
+                    f"applied: {run.lines} structures in {run.views} views over "
+                    f"{t - run.since:.2f} s, {run.quiet} views of nothing or of a match "
+                    f"(lost_unmatched_s {o.lost_unmatched_s:g}, lost_unmatched_min "
+                    f"{o.lost_unmatched_min})")
+                return
 
     def _contradiction(self, info: StepInfo, name: str, t: float, kind: str, rep: Report,
                        detail: str) -> Contradiction:

@@ -102,10 +102,12 @@ class EngineOptions:
         a line off the map lasts that long now and then with the estimate right (twice
         in 48 tuning worlds of ``bench engine``; docs/engine.md, "Lost").
     lost_unmatched_min : int
-        And at least this many lines found in the run, all matching nothing, in views not
-        outnumbered by views of points without a line (such a view after more of those
-        starts the run again): stray lines among views of nothing (outliers, another
-        robot's edge) are not a run; two scans of a room that match nothing are.
+        And at least this many lines found in the localizer's run, all matching nothing,
+        in views not outnumbered by its views of points without a line or of lines that
+        match (such a view after more of those starts the run again, as does one after
+        four times ``lost_unmatched_s`` with fewer lines): stray lines among views of
+        nothing (outliers, another robot's edge) are not a run; two scans of a room, two
+        lines each, that match nothing are.
     confirm_min_support : float
         While active: the confirmed hypothesis' log support must also be at least this.
         0 is that of a pose at the search prior's mean proposed once with the reference

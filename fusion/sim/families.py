@@ -23,9 +23,9 @@ lines and walls at random places and angles — and a sensor set-up within state
     views of one line, or of parallel ones, repeat along the field.
 ``field-rates``
     A ``field`` or ``symmetric-field`` world (one in two) with its clocks drawn too: the
-    control cycle (odometry) at 20, 50 or 100 Hz instead of 30, the camera at 10-30 Hz but
-    never faster than the cycle, the compass at 5, 10 or 30 Hz and the landmarks at 2, 5
-    or 15 Hz. Found the engine's lost test taking stray lines for a kidnap, which the
+    control cycle (odometry) at 20, 50 or 100 Hz instead of 30, the camera at 10-30 Hz,
+    the compass at 5, 10 or 30 Hz and the landmarks at 2, 5 or 15 Hz, none faster than the
+    cycle. Found the engine's lost test taking stray lines for a kidnap, which the
     30 Hz worlds showed too rarely to see (docs/engine.md, "Lost").
 ``room-laser``
     A room of 5-12 m with a cut corner at 30-60 deg and 1-3 inner walls at 30/45/90/135
@@ -239,8 +239,9 @@ def draw(family: Family, seed: int) -> Drawn:
         if family == "field-rates":
             rate_hz = float(rng.choice([20.0, 50.0, 100.0]))
             cam_hz = min(cam_hz, rate_hz)
-            compass_hz = float(rng.choice([5.0, 10.0, 30.0]))
-            landmarks_hz = float(rng.choice([2.0, 5.0, 15.0]))
+            # no sensor faster than the cycle (a scenario refuses one)
+            compass_hz = min(float(rng.choice([5.0, 10.0, 30.0])), rate_hz)
+            landmarks_hz = min(float(rng.choice([2.0, 5.0, 15.0])), rate_hz)
         jitter = float(rng.uniform(0.0, 0.5))
         outliers = float(rng.uniform(0.0, 0.3))
         others = int(rng.integers(0, 5))

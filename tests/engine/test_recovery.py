@@ -4,6 +4,7 @@ is confirmed, and which cycles end or make up a run of evidence of being lost.""
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -189,38 +190,63 @@ def unmatched(t: float, lines: int) -> Report:
                   evidence=MatchEvidence(100, found=lines, matched=0))
 
 
-@pytest.mark.parametrize(("views", "lost_at"), [
-    # half a second of a 30 Hz sensor: "1"/"2" a view of that many lines matching nothing,
-    # "o" a view of points without a line, "-" no data; lost_at: the view lost at
-    ("1" + "o" * 7 + "1" + "o" * 6 + "1", None),  # stray lines among views of nothing
-    ("1o" * 8 + "1", 16),          # as many views of lines as of nothing: a run
-    ("2" + "-" * 14 + "2", 15),    # two views of a room matching nothing (a slow laser)
-    ("1" + "-" * 14 + "1", None),  # two stray lines: fewer than lost_unmatched_min (3)
-    ("1" + "o" * 5 + "1" * 17, 22),  # a stray line, then a run: lost 0.5 s into the run
-])
-def test_which_runs_of_structure_matching_nothing_make_the_engine_lost(
-        views: str, lost_at: int | None) -> None:
-    """Views whose lines match nothing at the estimate, with no position fix applied, for
-    lost_unmatched_s (0.5 s): lost when they hold lost_unmatched_min (3) lines and are
-    not outnumbered by views without a line (after a kidnap nearly every view shows lines
-    that match nothing; with the estimate right, a stray line from outliers or another
-    robot's edge comes now and then among views of nothing)."""
+def _views_script(views: str) -> Callable[[int, LocalizerInput], Report]:
+    """A localizer's reports from a string, one character a cycle: "1"/"2" a view of that
+    many lines matching nothing, "o" a view of points without a line, "m" a view of a line
+    that matches (no fix: the scripted report has no pose), "-" no data."""
     def script(i: int, inp: LocalizerInput) -> Report:
         t, v = inp.cycle.t, views[i]
         if v == "o":
             return no_lines(t)
         if v == "-":
             return Report("fake", t, ReportStatus.NONE, reason="no range points")
+        if v == "m":
+            return Report("fake", t, ReportStatus.NONE, quality={"lines": 1, "matched": 1},
+                          evidence=MatchEvidence(100, found=1, matched=1))
         return unmatched(t, int(v))
+    return script
 
+
+def _lost_at(localizers: dict[str, str], n: int) -> int | None:
+    """The cycle (32 Hz, so that half a second is exact in floats) at which an engine of
+    these scripted localizers becomes lost, or None."""
     dec = ScriptedDecider("rules", lambda i: Mode.PASSIVE)
-    eng = Engine(MAP, {"fake": Scripted("fake", script)}, dec, EngineOptions())
+    eng = Engine(MAP, {name: Scripted(name, _views_script(v)) for name, v in localizers.items()},
+                 dec, EngineOptions())
     eng.reset(initial_pose=Pose(0, 0, 0))
-    got = None
-    for i, c in enumerate(cycles(len(views), step=0.0, dt=1.0 / 30.0)):
+    for i, c in enumerate(cycles(n, step=0.0, dt=1.0 / 32.0)):
         eng.step(c)
         if eng.info.lost:
-            got = i
             assert "lost_unmatched_min 3" in eng.info.lost_cause
-            break
-    assert got == lost_at
+            return i
+    return None
+
+
+@pytest.mark.parametrize(("views", "lost_at"), [
+    ("1" + "o" * 7 + "1" + "o" * 7 + "1", None),  # stray lines among views of nothing
+    ("1" + "m" * 7 + "1" + "m" * 7 + "1", None),  # stray lines among views that match
+    ("1o" * 8 + "1", 16),          # as many views of lines as of nothing: a run
+    ("2" + "-" * 15 + "2", 16),    # two views of a room matching nothing (a slow laser)
+    ("1" + "-" * 15 + "1", None),  # two stray lines: fewer than lost_unmatched_min (3)
+    ("1" + "o" * 5 + "1" * 17, 22),  # a stray line, then a run: lost 0.5 s into the run
+    # three stray lines 1.3 s apart, nothing seen between them: the first two are stale
+    # (under three lines after four times lost_unmatched_s) when the third comes
+    ("1" + "-" * 41 + "1" + "-" * 41 + "1", None),
+])
+def test_which_runs_of_structure_matching_nothing_make_the_engine_lost(
+        views: str, lost_at: int | None) -> None:
+    """Views whose lines match nothing at the estimate, with no position fix applied, for
+    lost_unmatched_s (0.5 s): lost when they hold lost_unmatched_min (3) lines and are
+    not outnumbered by views without a line or with a match (after a kidnap nearly every
+    view shows lines that match nothing; with the estimate right, a stray line from
+    outliers or another robot's edge comes now and then among views of nothing)."""
+    assert _lost_at({"fake": views}, len(views)) == lost_at
+
+
+def test_a_fast_sensors_views_of_nothing_do_not_hide_a_slow_ones_kidnap() -> None:
+    """Each localizer's run is its own: a laser at a third of the cycle rate that sees a
+    line matching nothing in every scan is a kidnap, even beside a camera that sees points
+    and no line in every cycle."""
+    laser = ("1--" * 12)[:33]
+    assert _lost_at({"laser": laser}, 33) == 18
+    assert _lost_at({"laser": laser, "camera": "o" * 33}, 33) == 18

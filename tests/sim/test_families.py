@@ -113,3 +113,17 @@ def test_a_familys_worlds_do_not_depend_on_the_list_of_families(
     before = {f: draw(f, 7) for f in FAMILIES}
     monkeypatch.setattr(fam, "FAMILIES", tuple(reversed(FAMILIES)))
     assert {f: draw(f, 7) for f in FAMILIES} == before
+
+
+def test_field_rates_draws_its_clocks_and_no_sensor_outruns_the_cycle() -> None:
+    """``field-rates`` varies the cycle and the sensors' rates (the other families keep
+    the shipped 30 Hz), never a sensor faster than the cycle (a scenario file refuses
+    one: ``fusion.sim.scenario``)."""
+    rates = set()
+    for seed in range(60):
+        sc = draw("field-rates", seed).scenario
+        rates.add(sc.rate_hz)
+        sensors = [sc.sensors.camera, sc.sensors.compass, sc.sensors.landmarks]
+        assert all(x is not None and x.rate_hz <= sc.rate_hz for x in sensors)
+    assert rates == {20.0, 50.0, 100.0}
+    assert draw("field", 1).scenario.rate_hz == 30.0
