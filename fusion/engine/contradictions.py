@@ -134,7 +134,8 @@ class UnmatchedRun:
     def after(run: UnmatchedRun | None, t: float, rep: Report | None, span_s: float,
               min_lines: int) -> UnmatchedRun | None:
         """The localizer's run after a cycle at ``t`` without a position fix applied, its
-        report ``rep``: None when it has no run and ``rep`` matches nothing; a new run
+        report ``rep``: None when it has no run and ``rep`` shows no structure matching
+        nothing; a new run
         from ``rep`` when it matches nothing and there is no run, or more quiet views than
         views of such structure have come since the run began, or the run has lasted
         :data:`UNMATCHED_STALE` times ``span_s`` (``lost_unmatched_s``) with fewer than
@@ -153,3 +154,11 @@ class UnmatchedRun:
         if (ev.found == 0 and ev.points > 0) or ev.matched >= 1:
             return UnmatchedRun(run.since, run.lines, run.views, run.quiet + 1)
         return run
+
+    def cause(self, name: str, t: float, span_s: float, min_lines: int) -> str:
+        """Why the run at ``t`` makes the engine lost (``lost_unmatched_s`` ``span_s``,
+        ``lost_unmatched_min`` ``min_lines``), for ``info.lost_cause``."""
+        return (f"{name} found structure and matched none of it, with no position fix "
+                f"applied: {self.lines} structures in {self.views} views over "
+                f"{t - self.since:.2f} s, {self.quiet} views of nothing or of a match "
+                f"(lost_unmatched_s {span_s:g}, lost_unmatched_min {min_lines})")

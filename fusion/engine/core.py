@@ -906,15 +906,12 @@ class Engine:
 
     def _unmatched_run(self, placed: bool, decision: Decision, reports: Mapping[str, Report],
                        t: float) -> None:
-        """Lost when the absolute localizers have found structure and matched none of it,
-        with no position fix applied, for ``lost_unmatched_s`` and ``lost_unmatched_min``
-        lines, views without a line not outnumbering them (each localizer's own run,
-        :class:`~fusion.engine.contradictions.UnmatchedRun`): one line in view that
-        fits nothing at the estimate neither fits nor contradicts it, cycle by cycle, but
-        a run of it after a silent kidnap does (the compass, turned with the robot, is
-        flagged as disturbed by its own turn test and says nothing). A view of such
-        structure after more views without a line than with it starts the run again:
-        stray lines among views of nothing are not a run."""
+        """Lost when an absolute localizer's run of views whose structure matches nothing,
+        with no position fix applied, lasts ``lost_unmatched_s`` and holds
+        ``lost_unmatched_min`` lines (:class:`~fusion.engine.contradictions.UnmatchedRun`):
+        one line that fits nothing at the estimate neither fits nor contradicts it, but a
+        run of them after a silent kidnap does (the compass, turned with the robot, flags
+        itself disturbed by its own turn test and says nothing)."""
         o = self.options
         if placed or o.lost_unmatched_s is None:
             self.unmatched.clear()
@@ -930,12 +927,7 @@ class Engine:
             self.unmatched[name] = run
             if (matches_nothing(rep) and t - run.since >= o.lost_unmatched_s
                     and run.lines >= o.lost_unmatched_min):
-                self._become_lost(
-                    f"{name} found structure and matched none of it, with no position fix "
-                    f"applied: {run.lines} structures in {run.views} views over "
-                    f"{t - run.since:.2f} s, {run.quiet} views of nothing or of a match "
-                    f"(lost_unmatched_s {o.lost_unmatched_s:g}, lost_unmatched_min "
-                    f"{o.lost_unmatched_min})")
+                self._become_lost(run.cause(name, t, o.lost_unmatched_s, o.lost_unmatched_min))
                 return
 
     def _contradiction(self, info: StepInfo, name: str, t: float, kind: str, rep: Report,
