@@ -27,9 +27,13 @@ def minus(a: FloatArray, b: FloatArray) -> FloatArray:
 
 def hold_step(held: FloatArray | None, mean: FloatArray, prior_mean: FloatArray) -> FloatArray:
     """The held-back correction (3,) after a cycle of hold: this cycle's correction
-    ``mean - prior_mean`` added to it."""
+    ``mean - prior_mean`` added to it, the heading wrapped (the shorter way round: what
+    the release turns the estimate shown by)."""
     step = minus(mean, prior_mean)
-    return step if held is None else held + step
+    if held is None:
+        return step
+    (h0, h1, h2), (s0, s1, s2) = held.tolist(), step.tolist()
+    return np.array([h0 + s0, h1 + s1, wrap_angle(h2 + s2)])
 
 
 def release_step(held: FloatArray, rel: HoldRelease, dt: float) -> FloatArray | None:

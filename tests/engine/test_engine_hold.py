@@ -19,6 +19,7 @@ from scenes import ONE_WALL
 from schemas import STANDARD
 
 from fusion.engine import Engine, EngineOptions
+from fusion.engine.hold import hold_step
 from fusion.errors import InputError
 from fusion.geometry import compose
 from fusion.logio import read_cycles, read_records
@@ -292,3 +293,16 @@ def test_a_hold_moves_the_estimate_shown_by_odometry_then_releases_at_the_rate(
             assert abs(held[2]) == pytest.approx(
                 max(0.0, abs(prev_held[2]) - math.radians(rate_dps) * DT), abs=1e-9)
         prev_held, prev_shown, prev_inner = held.copy(), shown, inner
+
+
+def test_the_held_back_turn_is_the_shorter_way_round() -> None:
+    """Holds whose corrections add up past half a turn hold back the shorter rotation:
+    the release turns the estimate shown by 2.81 rad one way, not 3.47 the other (found
+    by the property test above with the latest packages' hypothesis)."""
+    held = None
+    for heading in (0.0, 1.0, 2.0, 3.0):
+        held = hold_step(held, np.array([0.0, 0.0, heading]),
+                         np.array([0.0, 0.0, heading - 0.8684550153]))
+    assert held is not None
+    assert float(held[2]) == pytest.approx(3.473820061 - 2.0 * math.pi, abs=1e-6)
+    assert -math.pi < float(held[2]) <= math.pi
