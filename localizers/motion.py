@@ -12,6 +12,13 @@ a second rotation; each gets a variance that grows with the motion:
 translation from translation, ``a4``: translation from rotation; all dimensionless, as
 variances per squared motion). Driving backwards is a translation of negative length, not
 a half turn followed by a forward translation.
+
+The variances take the rotations of :func:`noise_rotations`: for an increment shorter than
+:data:`ARC_TRANS_M` the two rotations are half the turn each (the chord of an arc), not the
+bearing of the translation. A step of a few micrometres (a robot starting to move, turning
+in place) has a bearing anywhere, and ``a1 * rot1**2`` of a bearing near 90 degrees gives
+the heading a standard deviation of some ten degrees from nothing; at a higher odometry
+rate such steps come more often.
 """
 
 from __future__ import annotations
@@ -24,10 +31,17 @@ import numpy as np
 from fusion.geometry import compose, wrap_angle
 from fusion.types import FloatArray
 
-__all__ = ["FourAlpha", "NoiseScaleParams", "decompose", "increment_cov", "linearize",
-           "noise_terms", "predict"]
+__all__ = ["ARC_TRANS_M", "FourAlpha", "NoiseScaleParams", "decompose", "increment_cov",
+           "linearize", "noise_rotations", "noise_terms", "predict"]
 
 _EPS_TRANS = 1e-9
+
+ARC_TRANS_M = 1e-4
+"""Below this translation (metres; 1 cm/s at 100 Hz) an increment's noise takes half its
+turn as each rotation (:func:`noise_rotations`), as AMCL does below 1 cm
+(``amcl_odom.cpp``: no bearing from two poses extremely near each other). 1 cm here took
+from slow motion the only rotation variance the model gave it: ``fusion calibrate`` then
+fitted ``a2`` at its bound on a log of slow motion (docs/localizers.md, "odometry")."""
 _F8 = np.dtype(np.float64)
 
 
@@ -105,6 +119,17 @@ def decompose(u: FloatArray) -> tuple[float, float, float]:
     return rot1, trans, wrap_angle(dth - rot1)
 
 
+def noise_rotations(rot1: float, trans: float, rot2: float) -> tuple[float, float]:
+    """The two rotations the variances of :func:`decompose`'s ``(rot1, trans, rot2)`` are
+    computed from: themselves, or, for ``|trans| <`` :data:`ARC_TRANS_M`, half the turn
+    ``rot1 + rot2`` each (an arc's chord: a differential drive's short step, whatever
+    direction its few micrometres of translation happen to point)."""
+    if abs(trans) < ARC_TRANS_M:
+        half = 0.5 * wrap_angle(rot1 + rot2)
+        return half, half
+    return rot1, rot2
+
+
 def linearize(
     pose: FloatArray, u: FloatArray, alpha: FourAlpha
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -133,7 +158,10 @@ def linearize(
     heading = float(pose[2]) + rot1
     c, s = math.cos(heading), math.sin(heading)
     G = np.array([[1.0, 0.0, -trans * s], [0.0, 1.0, trans * c], [0.0, 0.0, 1.0]])
-    return compose(pose, u), G, _noise(c, s, rot1, trans, rot2, alpha)
+    n1, n2 = noise_rotations(rot1, trans, rot2)
+    if n1 != rot1:
+        c, s = math.cos(float(pose[2]) + n1), math.sin(float(pose[2]) + n1)
+    return compose(pose, u), G, _noise(c, s, n1, trans, n2, alpha)
 
 
 def increment_cov(u: FloatArray, alpha: FourAlpha) -> FloatArray:
@@ -142,8 +170,9 @@ def increment_cov(u: FloatArray, alpha: FourAlpha) -> FloatArray:
     pose at the origin, ``predict(zeros(3), zeros((3, 3)), u, alpha)[1]``, bit for bit,
     without the Jacobian and the composition (the odometry localizer's every cycle)."""
     rot1, trans, rot2 = decompose(u)
-    heading = 0.0 + rot1  # as predict's, -0.0 included
-    return _noise(math.cos(heading), math.sin(heading), rot1, trans, rot2, alpha)
+    n1, n2 = noise_rotations(rot1, trans, rot2)
+    heading = 0.0 + n1  # as predict's, -0.0 included
+    return _noise(math.cos(heading), math.sin(heading), n1, trans, n2, alpha)
 
 
 def _noise(c: float, s: float, rot1: float, trans: float, rot2: float,

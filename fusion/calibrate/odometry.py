@@ -40,6 +40,7 @@ from fusion.calibrate.logdata import LogData, relative_many
 from fusion.geometry import wrap_angle_array
 from fusion.systematic import MIN_MOTION, TRIM_SIGMA, fit_systematic
 from fusion.types import FloatArray
+from localizers.motion import ARC_TRANS_M
 
 __all__ = ["TRIM_SIGMA", "WINDOW_S", "OdometryFit", "alpha_basis", "fit_alphas", "fit_odometry",
            "window_basis"]
@@ -85,6 +86,11 @@ def alpha_basis(m: FloatArray) -> FloatArray:
     rot1 = np.where(still, 0.0, rot1)
     trans = np.where(still, 0.0, trans)
     rot2 = wrap_angle_array(dth - rot1)
+    # the noise's rotations (localizers.motion.noise_rotations): half the turn each below
+    # ARC_TRANS_M
+    short = np.abs(trans) < ARC_TRANS_M
+    half = 0.5 * wrap_angle_array(rot1 + rot2)
+    rot1, rot2 = np.where(short, half, rot1), np.where(short, half, rot2)
     c, s = np.cos(rot1), np.sin(rot1)
     n = len(m)
     v = np.zeros((n, 3, 3))  # columns: d/drot1, d/dtrans, d/drot2

@@ -101,11 +101,15 @@ def test_the_learnt_noise_hardly_depends_on_the_robot_files_alphas(
         f2000_map: FieldMap, tmp_path: Path) -> None:
     """A minute of simulated play (the simulator's odometry noise is a tenth of the
     shipped robot file's alphas or less): from alphas a quarter and a twentieth of the
-    file's, the engine ends at noises (scale times alphas) within a factor 3 of each
-    other, both well under the file's."""
+    file's, the engine ends at noises (scale times alphas) within a factor 3.5 of each
+    other, both well under the file's. (Within 2.4 while a step of micrometres had a
+    bearing anywhere and a heading variance of tens of square degrees from it: those
+    overstated variances, refuted by the next fix, were much of what drove a too-large
+    scale down; localizers.motion.noise_rotations.)"""
     quarter = 0.25 * _learnt(_robot(0.25), f2000_map, tmp_path)
     twentieth = 0.05 * _learnt(_robot(0.05), f2000_map, tmp_path)
-    assert 1 / 3 < quarter / twentieth < 3.0
+    assert quarter < 0.7 * 0.25  # a too-large prior is learnt down
+    assert 1 / 3.5 < quarter / twentieth < 3.5
     assert max(quarter, twentieth) < 0.2
 
 

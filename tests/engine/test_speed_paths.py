@@ -48,7 +48,7 @@ from localizers.base import LocalizerInput
 from localizers.landmarks import Association, LandmarksConfig, associate
 from localizers.landmarks.association import compatible
 from localizers.landmarks.triangulation import _Q_FLOOR, _obs_arrays
-from localizers.motion import FourAlpha, _noise, decompose
+from localizers.motion import FourAlpha, _noise, decompose, noise_rotations
 from localizers.odometry import OdometryConfig, OdometryLocalizer
 from rules.decision import Gate
 from rules.interpreter import Interpreter
@@ -460,7 +460,11 @@ def reference_predict(ekf: PoseEKF, u: np.ndarray) -> tuple[np.ndarray, np.ndarr
     heading = float(x[2]) + rot1
     c, s = math.cos(heading), math.sin(heading)
     G = np.array([[1.0, 0.0, -trans * s], [0.0, 1.0, trans * c], [0.0, 0.0, 1.0]])
-    new = G @ P @ G.T + reference_noise(c, s, rot1, trans, rot2, ekf.alpha)
+    # the noise from the rotations noise_rotations gives (half the turn each for a short
+    # step)
+    n1, n2 = noise_rotations(rot1, trans, rot2)
+    cn, sn = math.cos(float(x[2]) + n1), math.sin(float(x[2]) + n1)
+    new = G @ P @ G.T + reference_noise(cn, sn, n1, trans, n2, ekf.alpha)
     return mean, 0.5 * (new + new.T)
 
 

@@ -10,7 +10,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from fusion.geometry import compose, wrap_angle
-from localizers.motion import FourAlpha, decompose, increment_cov, predict
+from localizers.motion import ARC_TRANS_M, FourAlpha, decompose, increment_cov, predict
 
 small = st.floats(min_value=-0.5, max_value=0.5, allow_nan=False)
 
@@ -87,3 +87,31 @@ def test_decompose_of_a_float64_array_equals_the_element_path(
     assert decompose(a) == decompose(other)
     for x, y in zip(decompose(a), decompose(other), strict=True):
         assert math.copysign(1.0, x) == math.copysign(1.0, y)
+
+
+@given(st.floats(0.0, 2.0 * math.pi), st.floats(-0.05, 0.05))
+def test_a_micrometre_step_in_any_direction_adds_no_heading_variance(
+        bearing: float, dth: float) -> None:
+    """A robot starting to move or turning in place reports steps of micrometres whose
+    direction is anything: the heading's variance is the turn's (``a1 dth^2 / 2``, half the
+    turn in each rotation, and ``2 a2 trans^2``), not ``a1`` times the square of the step's
+    bearing (up to ten degrees' standard deviation from nothing)."""
+    alpha = FourAlpha(0.02, 0.001, 0.02, 0.0005)
+    u = np.array([5e-6 * math.cos(bearing), 5e-6 * math.sin(bearing), dth])  # 5 um
+    var_theta = float(increment_cov(u, alpha)[2, 2])
+    want = alpha.a1 * dth * dth / 2.0 + 2.0 * alpha.a2 * 5e-6**2
+    assert var_theta == pytest.approx(want, rel=1e-6)
+
+
+def test_a_short_arc_has_the_same_noise_on_either_side_of_the_threshold() -> None:
+    """An arc's chord points half its turn ahead, so half the turn in each rotation is what
+    the decomposition gives a longer step of the same arc: the noise does not jump where
+    the rule switches."""
+    alpha = FourAlpha(0.02, 0.001, 0.02, 0.0005)
+    turn = 0.04
+    covs = []
+    for length in (0.99 * ARC_TRANS_M, 1.01 * ARC_TRANS_M):
+        # a chord of that length at half the turn: the arc's end
+        u = np.array([length * math.cos(turn / 2), length * math.sin(turn / 2), turn])
+        covs.append(increment_cov(u, alpha))
+    np.testing.assert_allclose(covs[0], covs[1], rtol=0.05)
