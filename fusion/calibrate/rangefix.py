@@ -114,10 +114,9 @@ class _Runner:
     def refines(self) -> bool:
         """Whether ``refine: auto`` refines after these frames: the localizer run with its
         learned noise, as the robot runs it."""
-        loc = HoughBackend.create(self.name, self.config, self.field_map)
+        loc = HoughLocalizer(self.name, self.config, self.field_map)
         for inp in self.inputs:
             loc.update(inp)
-        assert isinstance(loc, HoughLocalizer)
         return loc.refining()
 
     def run(self, values: Mapping[str, float]) -> _Run:
