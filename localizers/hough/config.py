@@ -42,6 +42,16 @@ class HoughConfig(LocalizerConfig):
     sweeps, per direction, the farthest parallel scan line more than 0.3 m beyond the
     strongest (occluders stand in front of walls, not behind them).
 
+    Weak lines (tracking only): a scan none of whose cells reaches ``min_votes`` votes is
+    searched again down to ``min_votes_weak`` (off when it is not below ``min_votes``).
+    Its lines are matched as any others, so that they can support the estimate, but they
+    never contradict it: a scan of weak lines of which none matches reports no structure
+    (``MatchEvidence.found`` 0), as a scan without a line does, and the engine's lost
+    tests see what they saw without them. A line's votes in its best cell are a fraction
+    of its points (the ``d_rho_m`` cell is as wide as a point's noise): the lines of a
+    laser's far or rough walls, a dozen to twenty points, often peak at 6-8 votes; in the
+    CARMEN office logs whole stretches of scans hold no other.
+
     Tracking (:meth:`HoughLocalizer.track`): ``max_angle_diff_deg``
     (0: off) refuses any scan line / reference line pair whose angles differ by more than
     that at the pass's pose (the prior, then the first fix), however wide the covariances;
@@ -112,6 +122,7 @@ class HoughConfig(LocalizerConfig):
     d_theta_deg: float = Field(default=1.0, gt=0.0, le=45.0)
     d_rho_m: float = Field(default=0.02, gt=0.0, le=1.0)
     min_votes: int = Field(default=10, ge=2)
+    min_votes_weak: int = Field(default=6, ge=2)
     min_relative: float = Field(default=0.05, ge=0.0, le=1.0)
     nms_radius: int = Field(default=3, ge=1, le=20)
     max_peaks: int = Field(default=40, ge=1, le=200)

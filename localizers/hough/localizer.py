@@ -15,7 +15,8 @@ lines at the result), ``correction_m`` / ``correction_deg`` (size of the change 
 prior), ``ambiguous`` (bool), ``observable`` (``"x,y,theta"``, or ``"normal,theta"`` with
 only parallel lines), ``normal_x`` / ``normal_y`` (that normal, ``field`` frame),
 ``candidates`` (global mode), ``score`` (global mode: fraction of points explained),
-``time_ms``.
+``weak`` (true: the scan had no line of ``min_votes`` votes, these lines come from the
+search down to ``min_votes_weak``), ``time_ms``.
 """
 
 from __future__ import annotations
@@ -238,6 +239,10 @@ class HoughLocalizer:
             self.ref, self.transform, self.line_params, c.line_sigma_m, c.max_range_m,
             np.diag([fl, fl, math.radians(config.gate_floor_deg) ** 2]),
         )
+        self.weak_tracking = (
+            replace(self.tracking, line_params=replace(self.line_params,
+                                                       min_votes=c.min_votes_weak))
+            if c.min_votes_weak < c.min_votes else None)
         self.range_noise = RangeNoise(RangeNoiseParams(
             window=c.range_noise_window, prior_rel=c.range_sigma_rel,
             prior_fixes=c.range_noise_prior_fixes, max_rel=c.range_noise_max_rel,
@@ -531,6 +536,11 @@ class HoughLocalizer:
         quality = {"points": scan.n_points}
         if scan.n_points < 2:
             return LineFix(few_points_report(self.name, t, t0, quality))
+        if len(scan.lines) == 0 and self.weak_tracking is not None:
+            # no line reaches min_votes: the weak ones may support the estimate (never
+            # contradict it: unmatched_report)
+            scan = track_scan(self.weak_tracking, points, (x0, p0), self._pass_params)
+            quality["weak"] = True
         quality["lines"] = len(scan.lines)
         if len(scan.lines) == 0:
             return LineFix(no_lines_report(self.name, t, t0, quality))

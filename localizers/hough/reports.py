@@ -50,6 +50,7 @@ QUALITY: Mapping[str, type] = MappingProxyType(
         "score": float,
         "refined": bool,
         "refine_inliers": int,
+        "weak": bool,
         "time_ms": float,
         "explained": float,  # the typed Report.explained, not a quality key
     }
@@ -91,9 +92,16 @@ def no_lines_report(name: str, t: float, t0: float, quality: dict[str, QualityVa
 
 
 def unmatched_report(name: str, t: float, t0: float, quality: dict[str, QualityValue]) -> Report:
-    """The report of lines (``quality["lines"]``) none of which matches, timed from ``t0``."""
+    """The report of lines (``quality["lines"]``) none of which matches, timed from ``t0``.
+    Weak lines (``quality["weak"]``, see ``HoughConfig.min_votes_weak``) are no evidence
+    against the estimate: the report's :class:`~fusion.types.MatchEvidence` then counts
+    no structure found, as for a scan without a line."""
     quality["matched"] = 0
     quality["time_ms"] = 1e3 * (time.perf_counter() - t0)
+    if quality.get("weak") is True:
+        return Report(name, t, ReportStatus.NONE, quality=quality,
+                      reason=f"none of the {quality['lines']} weak lines found matches the map",
+                      evidence=MatchEvidence(count_of(quality, "points")))
     return none_report(name, t, f"none of the {quality['lines']} lines found matches the map",
                        quality)
 

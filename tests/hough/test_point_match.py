@@ -254,9 +254,11 @@ def room_case() -> tuple[FieldMap, np.ndarray, np.ndarray, np.ndarray]:
 def test_without_a_line_match_the_prior_is_refined() -> None:
     """No line found (``min_votes`` too high): the refinement starts from the prior."""
     fm, true, pts, prior = room_case()
-    none = loc_for(fm, min_votes=10_000).track(pts, prior, PRIOR_COV, 0.0)
+    none = loc_for(fm, min_votes=10_000, min_votes_weak=10_000).track(pts, prior, PRIOR_COV,
+                                                                      0.0)
     assert none.status is ReportStatus.NONE
-    rep = loc_for(fm, min_votes=10_000, refine=True).track(pts, prior, PRIOR_COV, 0.0)
+    rep = loc_for(fm, min_votes=10_000, min_votes_weak=10_000, refine=True).track(
+        pts, prior, PRIOR_COV, 0.0)
     assert rep.status is ReportStatus.POSE
     assert rep.pose is not None
     assert np.hypot(*(rep.pose.to_array()[:2] - true[:2])) < 0.01
