@@ -108,12 +108,21 @@ rules:
       and estimate.held_m < 0.05
     then: {strategy: hold}
 
-  # Situation: no valid Hough fix for 5 s in a row while moving: odometry drifts; go
-  # active (take control, look around) until a fix with many inliers arrives.
-  # latch() keeps the rule on from the set condition until the reset condition.
+  # Situation: no valid Hough fix for 5 s in a row while moving, and the estimate's own
+  # uncertainty (the learnt odometry noise since the last fix) past 25 cm: odometry has
+  # drifted more than tracking can be trusted to undo (parallel lines of a field or a
+  # corridor are 0.5 m and more apart); go active (take control, look around, search
+  # globally) until a fix with many inliers arrives. Active throws the estimate away, and
+  # global matching needs two lines: on a laser scanning every 2 s, 5 s without a fix is
+  # two or three scans, with the estimate still good to a few centimetres (CARMEN
+  # edmonton: the time condition alone went active at 10 cm of uncertainty and 1.5 cm of
+  # error, then found one line a scan for 60 s; seeds 2 and 3 15.8 and 18.9 -> 6.2 and 8.5 cm
+  # RMSE; no family world changed). latch() keeps the rule on from the set condition
+  # until the reset condition.
   - name: long-without-fix
     description: odometry has drifted for too long without an absolute fix
-    when: latch(held(not hough.valid, 5.0) and odometry.dist_since_fix_m > 1.0,
+    when: latch(held(not hough.valid, 5.0) and odometry.dist_since_fix_m > 1.0
+                and estimate.sigma_pos_m > 0.25,
                 hough.valid and hough.inliers >= 30)
     then: {strategy: active}
 
