@@ -58,7 +58,14 @@ _DEFAULT = FourAlpha()
 _DT_MEMORY = 0.05
 """The weight of each new interval in the usual one (a memory of about 20 records); an
 interval counts at most four times the usual one, so that a pause does not make the next
-few records' jumps plausible."""
+few records' jumps plausible, and at least a quarter of it, so that records bunched a
+millisecond apart do not drag it to nothing (pairs 1 ms and 99 ms apart: 57 ms)."""
+
+_CARRY_INTERVALS = 2.0
+"""The time a record's motion is judged over is its own interval plus what the previous
+records left unused (each uses ``step / max speed`` of the time it is given), at most
+this many usual intervals: a late record and the bunched ones after it (stamped when
+they were read, not when they were measured) share the motion of their common time."""
 
 QUALITY: Mapping[str, type] = MappingProxyType(
     {
@@ -166,6 +173,9 @@ class OdometryLocalizer:
         self._prev_pose: FloatArray | None = None
         self._prev_t = 0.0
         self._usual_dt = 0.0  # the mean interval between records, exponentially weighted
+        # the time the next record's motion is judged over, seconds of the linear and the
+        # angular speed limit: its interval plus what earlier records left unused
+        self._credit = (0.0, 0.0)
         self._last: OdometryIncrement | None = None
         self._fix_t: float | None = None
         self._start_t: float | None = None
@@ -260,19 +270,25 @@ class OdometryLocalizer:
         step = math.hypot(mx, my)
         turn = abs(mtheta)
         cfg = self.config
-        # the motion is judged over at least the log's usual interval between records:
-        # stamps that bunch (two records a millisecond apart after a late one) make a
-        # plausible step look impossibly fast over its own interval
-        span = max(dt, self._usual_dt)
+        # the motion is judged over its interval and the time earlier records left
+        # unused (up to _CARRY_INTERVALS usual intervals): stamps that bunch after a late
+        # record (two a millisecond apart) make a plausible step look impossibly fast
+        # over its own interval
+        cap = max(dt, _CARRY_INTERVALS * self._usual_dt)
+        span_lin = min(self._credit[0] + dt, cap)
+        span_ang = min(self._credit[1] + dt, cap)
         if dt > 0.0:
             usual = self._usual_dt
-            self._usual_dt = (dt if usual == 0.0
-                              else usual + _DT_MEMORY * (min(dt, 4.0 * usual) - usual))
-        max_step = cfg.max_linear_speed_mps * span
-        max_turn = self._max_rate * span
+            self._usual_dt = (dt if usual == 0.0 else usual + _DT_MEMORY * (
+                min(max(dt, 0.25 * usual), 4.0 * usual) - usual))
+        max_step = cfg.max_linear_speed_mps * span_lin
+        max_turn = self._max_rate * span_ang
         too_far = step > max_step + cfg.jump_margin_m
         too_fast = turn > max_turn + self._margin_rad
         jump = too_far or too_fast
+        self._credit = ((0.0, 0.0) if jump else
+                        (max(0.0, span_lin - step / cfg.max_linear_speed_mps),
+                         max(0.0, span_ang - turn / self._max_rate)))
         if jump:
             d2 = max_step * max_step
             bound = np.diag([d2, d2, max_turn * max_turn])
@@ -296,13 +312,12 @@ class OdometryLocalizer:
         )
         if jump:
             what = []
-            over = "" if span == dt else f" (judged over {span:.3f} s, the usual interval)"
             if too_far:
-                what.append(f"{step:.3f} m in {dt:.3f} s{over} (max "
+                what.append(f"{step:.3f} m in {dt:.3f} s{_over(span_lin, dt)} (max "
                             f"{cfg.max_linear_speed_mps:g} m/s)")
             if too_fast:
                 what.append(
-                    f"{math.degrees(turn):.1f} deg in {dt:.3f} s{over}"
+                    f"{math.degrees(turn):.1f} deg in {dt:.3f} s{_over(span_ang, dt)}"
                     f" (max {cfg.max_angular_speed_dps:g} deg/s)"
                 )
             reason = (
@@ -312,6 +327,14 @@ class OdometryLocalizer:
         else:
             reason = "odometry is relative motion only: see increment()"
         return Report(self.name, t, ReportStatus.NONE, quality=quality, reason=reason)
+
+
+def _over(span: float, dt: float) -> str:
+    """How a jump's message says the time it was judged over, where that is not its own
+    interval."""
+    if span == dt:
+        return ""
+    return f" (judged over {span:.3f} s, with the time earlier records left unused)"
 
 
 OdometryBackend = backend_entry(

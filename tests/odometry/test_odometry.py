@@ -181,20 +181,27 @@ def test_config_rejects_bad_values() -> None:
 
 
 def _reference_figures(cfg: OdometryConfig, prev: np.ndarray, pose: np.ndarray, t0: float,
-                       t: float, usual: float) -> dict[str, object]:
+                       t: float, usual: float, credit: list[float]) -> dict[str, object]:
     """The jump test's figures as docs/localizers.md states them (numpy indexing, the
-    radians converted every cycle), the motion judged over at least ``usual`` seconds."""
+    radians converted every cycle), the motion judged over its interval and the time
+    left unused before it (``credit``, linear and angular, updated in place), at most
+    two ``usual`` intervals."""
     from fusion.geometry import relative
 
     measured = relative(prev, pose)
     dt = max(0.0, t - t0)
     step = math.hypot(float(measured[0]), float(measured[1]))
     turn = abs(float(measured[2]))
-    span = max(dt, usual)
-    max_step = cfg.max_linear_speed_mps * span
-    max_turn = math.radians(cfg.max_angular_speed_dps) * span
+    cap = max(dt, 2.0 * usual)
+    span = [min(credit[0] + dt, cap), min(credit[1] + dt, cap)]
+    max_step = cfg.max_linear_speed_mps * span[0]
+    rate = math.radians(cfg.max_angular_speed_dps)
+    max_turn = rate * span[1]
     jump = (step > max_step + cfg.jump_margin_m
             or turn > max_turn + math.radians(cfg.jump_margin_deg))
+    credit[:] = ([0.0, 0.0] if jump else
+                 [max(0.0, span[0] - step / cfg.max_linear_speed_mps),
+                  max(0.0, span[1] - turn / rate)])
     speed = step / dt if dt > 0.0 else (0.0 if step == 0.0 else math.inf)
     rate = math.degrees(turn) / dt if dt > 0.0 else (0.0 if turn == 0.0 else math.inf)
     return {"jump": jump, "speed_mps": min(speed, 1e9), "turn_rate_dps": min(rate, 1e9),
@@ -202,10 +209,11 @@ def _reference_figures(cfg: OdometryConfig, prev: np.ndarray, pose: np.ndarray, 
 
 
 def test_bunched_stamps_are_no_jump_but_a_jump_still_is() -> None:
-    """Records at 10 Hz, then one a millisecond after the previous: its 5 cm (and 10
-    deg) are plausible over the log's usual 0.1 s, not over its own interval; at the
-    log's start, with no usual interval yet, the same step is a jump, as is 3 m in the
-    usual interval."""
+    """Records at 10 Hz (0.4 m/s, under the 1.5 m/s limit), then one a millisecond after
+    the previous: its 5 cm (and 10 deg) are plausible over the time the slow records
+    left unused, not over its own interval; at the log's start, with no usual interval
+    yet, the same step is a jump, as is 3 m in the usual interval, and a jump uses up
+    the time left."""
     cfg = OdometryConfig(max_linear_speed_mps=1.5, max_angular_speed_dps=200.0)
     loc = OdometryLocalizer("odometry", cfg)
     for i in range(30):
@@ -214,15 +222,48 @@ def test_bunched_stamps_are_no_jump_but_a_jump_still_is() -> None:
     assert r.quality["jump"] is False
     r = feed(loc, 3.0, (4.21, 0.0, math.radians(10.0)))
     assert r.quality["jump"] is True
-    assert r.reason.startswith("odometry jump: 3.000 m in 0.099 s (max 1.5 m/s)")
+    assert r.reason.startswith("odometry jump: 3.000 m in 0.099 s (judged over 0.192 s, with "
+                               "the time earlier records left unused) (max 1.5 m/s)")
     r = feed(loc, 3.001, (7.21, 0.0, math.radians(10.0)))
-    assert r.reason.startswith("odometry jump: 3.000 m in 0.001 s (judged over 0.095 s, the "
-                               "usual interval) (max 1.5 m/s)")
+    assert r.reason.startswith("odometry jump: 3.000 m in 0.001 s (max 1.5 m/s)")
     fresh = OdometryLocalizer("odometry", cfg)
     feed(fresh, 0.0, (0.0, 0.0, 0.0))
     r = feed(fresh, 0.001, (0.05, 0.0, math.radians(10.0)))
     assert r.quality["jump"] is True
     assert r.reason.startswith("odometry jump: 10.0 deg in 0.001 s (max 200 deg/s)")
+
+
+def test_a_late_record_and_the_bunched_ones_after_it_share_their_time() -> None:
+    """A CARMEN pattern (edmonton, 468.3-468.75 s): records every 0.1 s at 0.5 m/s, then in
+    pairs a millisecond apart (the usual interval about 0.06 s), one 0.3 s late with only its
+    0.15 m, then three a few hundredths of a second apart that catch up at 2.5 m/s (over
+    the 1.5 m/s limit on their own intervals, and over the usual one): no jump, the late
+    record left them its unused time. Kept up (the same three again and again), that
+    speed becomes a jump once the time left is used up (it is at most two usual
+    intervals)."""
+    cfg = OdometryConfig(max_linear_speed_mps=1.5, max_angular_speed_dps=300.0)
+
+    def run(late: bool, bursts: int = 1) -> list[object]:
+        loc = OdometryLocalizer("odometry", cfg)
+        t, x = 0.0, 0.0
+        for i in range(60):
+            feed(loc, t, (x, 0.0, 0.0))
+            if i >= 10:  # the first ten on time
+                feed(loc, t + 0.001, (x + 0.0005, 0.0, 0.0))
+            t, x = t + 0.1, x + 0.05
+        if late:
+            t, x = t + 0.2, x + 0.10  # 0.3 s after the previous record, 0.15 m from it
+            feed(loc, t, (x, 0.0, 0.0))
+        jumps = []
+        for dt, step in ((0.034, 0.085), (0.028, 0.069), (0.073, 0.18)) * bursts:
+            t, x = t + dt, x + step
+            jumps.append(feed(loc, t, (x, 0.0, 0.0)).quality["jump"])
+        return jumps
+
+    assert run(late=True) == [False, False, False]
+    kept_up = run(late=True, bursts=4)
+    assert kept_up[:3] == [False, False, False]
+    assert True in kept_up[3:]
 
 
 def test_figures_equal_the_reference_bit_for_bit() -> None:
@@ -234,7 +275,8 @@ def test_figures_equal_the_reference_bit_for_bit() -> None:
     r = feed(loc, t, (0.0, 0.0, 0.0))
     keys = list(r.quality)
     jumps = 0
-    usual = 0.0  # the mean interval, weighted 0.05 a record, each at most 4 usual ones
+    usual = 0.0  # the mean interval, weighted 0.05 a record, each within 1/4-4 usual ones
+    credit = [0.0, 0.0]
     for _ in range(300):
         dt = float(rng.choice([0.0, 0.01, 0.033, 0.1]))
         scale = float(rng.choice([0.001, 0.05, 1.0]))
@@ -242,9 +284,10 @@ def test_figures_equal_the_reference_bit_for_bit() -> None:
         r = feed(loc, t + dt, (float(new[0]), float(new[1]), float(new[2])))
         # Pose wraps its heading: the localizer sees the record's pose
         seen = Pose(float(new[0]), float(new[1]), float(new[2])).to_array()
-        ref = _reference_figures(cfg, pose, seen, t, t + dt, usual)
+        ref = _reference_figures(cfg, pose, seen, t, t + dt, usual, credit)
         if dt > 0.0:
-            usual = dt if usual == 0.0 else usual + 0.05 * (min(dt, 4.0 * usual) - usual)
+            usual = (dt if usual == 0.0
+                     else usual + 0.05 * (min(max(dt, 0.25 * usual), 4.0 * usual) - usual))
         assert list(r.quality) == keys  # same keys, same order
         assert {k: r.quality[k] for k in ref} == ref
         jumps += bool(ref["jump"])
