@@ -243,7 +243,7 @@ def test_a_late_record_and_the_bunched_ones_after_it_share_their_time() -> None:
     intervals)."""
     cfg = OdometryConfig(max_linear_speed_mps=1.5, max_angular_speed_dps=300.0)
 
-    def run(late: bool, bursts: int = 1) -> list[object]:
+    def run(late: bool, bursts: int = 1) -> list[bool]:
         loc = OdometryLocalizer("odometry", cfg)
         t, x = 0.0, 0.0
         for i in range(60):
@@ -257,7 +257,7 @@ def test_a_late_record_and_the_bunched_ones_after_it_share_their_time() -> None:
         jumps = []
         for dt, step in ((0.034, 0.085), (0.028, 0.069), (0.073, 0.18)) * bursts:
             t, x = t + dt, x + step
-            jumps.append(feed(loc, t, (x, 0.0, 0.0)).quality["jump"])
+            jumps.append(feed(loc, t, (x, 0.0, 0.0)).quality["jump"] is True)
         return jumps
 
     assert run(late=True) == [False, False, False]
