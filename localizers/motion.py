@@ -249,7 +249,10 @@ class OdometryIncrement:
         Covariance of ``u`` over (x, y, theta), in the ``base(t0)`` frame, from the
         four-alpha model; on a jump it is instead the largest plausible motion of the
         cycle, ``diag(d^2, d^2, a^2)`` with ``d = max_linear_speed_mps * dt`` and
-        ``a = max_angular_speed * dt`` (isotropic in x, y: the same in any frame).
+        ``a = max_angular_speed * dt``, ``dt`` the time the motion was judged over (its
+        interval, at least the usual one, and what a late record before it left unused:
+        :class:`~localizers.odometry.OdometryLocalizer`; isotropic in x, y: the same in
+        any frame).
     extra_cov : ndarray, shape (3, 3)
         What the engine should add to its pose covariance after
         :func:`localizers.motion.predict` with ``u``, ``field`` frame: when plausible,

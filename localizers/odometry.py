@@ -11,7 +11,8 @@ Odometry gives no absolute pose, so its :class:`~fusion.types.Report` always has
   (a crash, a wheel slip, an odometry reset); the increment then recommends holding the
   pose and growing the covariance by the largest plausible motion instead. The motion is
   judged over at least the log's usual interval between records (an exponentially
-  weighted mean), so stamps that bunch do not make a plausible step a jump;
+  weighted mean), plus the time a late record before it left unused (at most one usual
+  interval), so stamps that bunch do not make a plausible step a jump;
 - distance and time since the last accepted absolute fix, which the engine signals with
   :meth:`OdometryLocalizer.fix_accepted`;
 - the odometry's systematic error (translation scale, rotation scale, heading drift per
@@ -61,11 +62,7 @@ interval counts at most four times the usual one, so that a pause does not make 
 few records' jumps plausible, and at least a quarter of it, so that records bunched a
 millisecond apart do not drag it to nothing (pairs 1 ms and 99 ms apart: 57 ms)."""
 
-_CARRY_INTERVALS = 2.0
-"""The time a record's motion is judged over is its own interval plus what the previous
-records left unused (each uses ``step / max speed`` of the time it is given), at most
-this many usual intervals: a late record and the bunched ones after it (stamped when
-they were read, not when they were measured) share the motion of their common time."""
+
 
 QUALITY: Mapping[str, type] = MappingProxyType(
     {
@@ -270,13 +267,15 @@ class OdometryLocalizer:
         step = math.hypot(mx, my)
         turn = abs(mtheta)
         cfg = self.config
-        # the motion is judged over its interval and the time earlier records left
-        # unused (up to _CARRY_INTERVALS usual intervals): stamps that bunch after a late
-        # record (two a millisecond apart) make a plausible step look impossibly fast
-        # over its own interval
-        cap = max(dt, _CARRY_INTERVALS * self._usual_dt)
-        span_lin = min(self._credit[0] + dt, cap)
-        span_ang = min(self._credit[1] + dt, cap)
+        # the motion is judged over at least the log's usual interval between records,
+        # plus what a late record before it left unused (at most one usual interval):
+        # stamps that bunch after a late record (two a millisecond apart, stamped when
+        # read rather than when measured) make a plausible step look impossibly fast
+        # over its own interval, and catch up the motion the late one did not show
+        usual_dt = self._usual_dt
+        base = max(dt, usual_dt)
+        span_lin = base + self._credit[0]
+        span_ang = base + self._credit[1]
         if dt > 0.0:
             usual = self._usual_dt
             self._usual_dt = (dt if usual == 0.0 else usual + _DT_MEMORY * (
@@ -287,8 +286,10 @@ class OdometryLocalizer:
         too_fast = turn > max_turn + self._margin_rad
         jump = too_far or too_fast
         self._credit = ((0.0, 0.0) if jump else
-                        (max(0.0, span_lin - step / cfg.max_linear_speed_mps),
-                         max(0.0, span_ang - turn / self._max_rate)))
+                        (_carried(self._credit[0], step / cfg.max_linear_speed_mps, base,
+                                  dt - usual_dt, usual_dt),
+                         _carried(self._credit[1], turn / self._max_rate, base,
+                                  dt - usual_dt, usual_dt)))
         if jump:
             d2 = max_step * max_step
             bound = np.diag([d2, d2, max_turn * max_turn])
@@ -329,12 +330,22 @@ class OdometryLocalizer:
         return Report(self.name, t, ReportStatus.NONE, quality=quality, reason=reason)
 
 
+def _carried(credit: float, used: float, base: float, late: float, cap: float) -> float:
+    """The time left for the next records (seconds at the speed limit): ``credit`` less
+    what this record used beyond its ``base`` (its interval, at least the usual one),
+    plus what it left unused of the time by which it was ``late`` (its interval beyond
+    the usual one), at most ``cap`` (the usual interval)."""
+    spent = max(0.0, credit - max(0.0, used - base))
+    saved = max(0.0, min(late, base - used))
+    return min(cap, spent + saved)
+
+
 def _over(span: float, dt: float) -> str:
     """How a jump's message says the time it was judged over, where that is not its own
     interval."""
-    if span == dt:
+    if f"{span:.3f}" == f"{dt:.3f}":
         return ""
-    return f" (judged over {span:.3f} s, with the time earlier records left unused)"
+    return f" (judged over {span:.3f} s, the usual interval and what a late record left)"
 
 
 OdometryBackend = backend_entry(

@@ -117,7 +117,7 @@ rules:
   # two or three scans, with the estimate still good to a few centimetres (CARMEN
   # edmonton: the time condition alone went active at 10 cm of uncertainty and 1.5 cm of
   # error, then found one line a scan for 60 s; seeds 2 and 3 15.8 and 18.9 -> 6.2 and 8.5 cm
-  # RMSE; no family world changed). latch() keeps the rule on from the set condition
+  # RMSE; one family world moved, symmetric-field seed 2 2.45 -> 2.29 cm). latch() keeps the rule on from the set condition
   # until the reset condition.
   - name: long-without-fix
     description: odometry has drifted for too long without an absolute fix

@@ -44,8 +44,9 @@ class HoughConfig(LocalizerConfig):
 
     Weak lines (tracking only): a scan none of whose cells reaches ``min_votes`` votes is
     searched again down to ``min_votes_weak`` (off when it is not below ``min_votes``).
-    Its lines are matched as any others, so that they can support the estimate, but they
-    never contradict it: a scan of weak lines of which none matches reports no structure
+    Its lines are matched as any others, so that they can support the estimate (a fix
+    from them is judged as any fix), but matching nothing they never contradict it: a
+    scan of weak lines of which none matches reports no structure
     (``MatchEvidence.found`` 0), as a scan without a line does, and the engine's lost
     tests see what they saw without them. A line's votes in its best cell are a fraction
     of its points (the ``d_rho_m`` cell is as wide as a point's noise): the lines of a

@@ -540,7 +540,8 @@ class HoughLocalizer:
             # no line reaches min_votes: the weak ones may support the estimate (never
             # contradict it: unmatched_report)
             scan = track_scan(self.weak_tracking, points, (x0, p0), self._pass_params)
-            quality["weak"] = True
+            if len(scan.lines) > 0:
+                quality["weak"] = True
         quality["lines"] = len(scan.lines)
         if len(scan.lines) == 0:
             return LineFix(no_lines_report(self.name, t, t0, quality))

@@ -463,9 +463,8 @@ def test_odometry_jump_is_not_integrated() -> None:
     out = run(eng, cs)
     assert out[2].pose.x == pytest.approx(0.02)  # held
     assert out[3].pose.x == pytest.approx(0.04)  # the next plausible step is integrated
-    # grown by the largest plausible motion: 1 m/s over the 0.1 s interval and the
-    # 0.08 s the slow step before it left unused
-    assert out[2].cov[0, 0] == pytest.approx(out[1].cov[0, 0] + 0.18**2, rel=1e-6)
+    # grown by the largest plausible motion: 0.1 s at 1 m/s
+    assert out[2].cov[0, 0] == pytest.approx(out[1].cov[0, 0] + 0.1**2, rel=1e-6)
     assert dec.seen[2]["odometry.jump"] is True
 
 

@@ -66,6 +66,16 @@ def test_weak_lines_that_match_nothing_do_not_contradict_the_estimate() -> None:
     assert strong.evidence.contradicts
 
 
+def test_a_scan_without_any_line_is_not_weak() -> None:
+    """Scattered points: neither search finds a line, and the report says no more."""
+    fm = room()
+    pts = np.random.default_rng(3).uniform(0.5, 4.0, size=(25, 2))
+    rep = track(fm, pts, TRUE, COV)
+    assert rep.status is ReportStatus.NONE
+    assert rep.reason == "no line found in 25 points"
+    assert "weak" not in rep.quality
+
+
 def test_a_scan_with_a_strong_line_is_not_searched_again() -> None:
     """Two strong (parallel) lines and weaker ones (``min_votes`` 6 finds five): the report is
     the strong line's, whatever ``min_votes_weak`` says."""

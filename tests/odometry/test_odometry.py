@@ -183,25 +183,25 @@ def test_config_rejects_bad_values() -> None:
 def _reference_figures(cfg: OdometryConfig, prev: np.ndarray, pose: np.ndarray, t0: float,
                        t: float, usual: float, credit: list[float]) -> dict[str, object]:
     """The jump test's figures as docs/localizers.md states them (numpy indexing, the
-    radians converted every cycle), the motion judged over its interval and the time
-    left unused before it (``credit``, linear and angular, updated in place), at most
-    two ``usual`` intervals."""
+    radians converted every cycle), the motion judged over at least ``usual`` seconds
+    plus the time a late record left unused (``credit``, linear and angular, updated in
+    place)."""
     from fusion.geometry import relative
 
     measured = relative(prev, pose)
     dt = max(0.0, t - t0)
     step = math.hypot(float(measured[0]), float(measured[1]))
     turn = abs(float(measured[2]))
-    cap = max(dt, 2.0 * usual)
-    span = [min(credit[0] + dt, cap), min(credit[1] + dt, cap)]
-    max_step = cfg.max_linear_speed_mps * span[0]
+    base = max(dt, usual)
+    max_step = cfg.max_linear_speed_mps * (base + credit[0])
     rate = math.radians(cfg.max_angular_speed_dps)
-    max_turn = rate * span[1]
+    max_turn = rate * (base + credit[1])
     jump = (step > max_step + cfg.jump_margin_m
             or turn > max_turn + math.radians(cfg.jump_margin_deg))
-    credit[:] = ([0.0, 0.0] if jump else
-                 [max(0.0, span[0] - step / cfg.max_linear_speed_mps),
-                  max(0.0, span[1] - turn / rate)])
+    for i, used in enumerate((step / cfg.max_linear_speed_mps, turn / rate)):
+        left = max(0.0, credit[i] - max(0.0, used - base)) + max(0.0, min(dt - usual,
+                                                                           base - used))
+        credit[i] = 0.0 if jump else min(usual, left)
     speed = step / dt if dt > 0.0 else (0.0 if step == 0.0 else math.inf)
     rate = math.degrees(turn) / dt if dt > 0.0 else (0.0 if turn == 0.0 else math.inf)
     return {"jump": jump, "speed_mps": min(speed, 1e9), "turn_rate_dps": min(rate, 1e9),
@@ -209,11 +209,10 @@ def _reference_figures(cfg: OdometryConfig, prev: np.ndarray, pose: np.ndarray, 
 
 
 def test_bunched_stamps_are_no_jump_but_a_jump_still_is() -> None:
-    """Records at 10 Hz (0.4 m/s, under the 1.5 m/s limit), then one a millisecond after
-    the previous: its 5 cm (and 10 deg) are plausible over the time the slow records
-    left unused, not over its own interval; at the log's start, with no usual interval
-    yet, the same step is a jump, as is 3 m in the usual interval, and a jump uses up
-    the time left."""
+    """Records at 10 Hz, then one a millisecond after the previous: its 5 cm (and 10
+    deg) are plausible over the log's usual 0.1 s, not over its own interval; at the
+    log's start, with no usual interval yet, the same step is a jump, as is 3 m in the
+    usual interval."""
     cfg = OdometryConfig(max_linear_speed_mps=1.5, max_angular_speed_dps=200.0)
     loc = OdometryLocalizer("odometry", cfg)
     for i in range(30):
@@ -222,10 +221,10 @@ def test_bunched_stamps_are_no_jump_but_a_jump_still_is() -> None:
     assert r.quality["jump"] is False
     r = feed(loc, 3.0, (4.21, 0.0, math.radians(10.0)))
     assert r.quality["jump"] is True
-    assert r.reason.startswith("odometry jump: 3.000 m in 0.099 s (judged over 0.192 s, with "
-                               "the time earlier records left unused) (max 1.5 m/s)")
+    assert r.reason.startswith("odometry jump: 3.000 m in 0.099 s (max 1.5 m/s)")
     r = feed(loc, 3.001, (7.21, 0.0, math.radians(10.0)))
-    assert r.reason.startswith("odometry jump: 3.000 m in 0.001 s (max 1.5 m/s)")
+    assert r.reason.startswith("odometry jump: 3.000 m in 0.001 s (judged over 0.096 s, the "
+                               "usual interval and what a late record left) (max 1.5 m/s)")
     fresh = OdometryLocalizer("odometry", cfg)
     feed(fresh, 0.0, (0.0, 0.0, 0.0))
     r = feed(fresh, 0.001, (0.05, 0.0, math.radians(10.0)))
@@ -238,9 +237,9 @@ def test_a_late_record_and_the_bunched_ones_after_it_share_their_time() -> None:
     pairs a millisecond apart (the usual interval about 0.06 s), one 0.3 s late with only its
     0.15 m, then three a few hundredths of a second apart that catch up at 2.5 m/s (over
     the 1.5 m/s limit on their own intervals, and over the usual one): no jump, the late
-    record left them its unused time. Kept up (the same three again and again), that
-    speed becomes a jump once the time left is used up (it is at most two usual
-    intervals)."""
+    record (and each 0.1 s one after a millisecond pair: longer than the usual interval)
+    left them its unused time, up to one usual interval. Kept up (three times over), that
+    speed is a jump: the time left is used up."""
     cfg = OdometryConfig(max_linear_speed_mps=1.5, max_angular_speed_dps=300.0)
 
     def run(late: bool, bursts: int = 1) -> list[bool]:
@@ -261,9 +260,22 @@ def test_a_late_record_and_the_bunched_ones_after_it_share_their_time() -> None:
         return jumps
 
     assert run(late=True) == [False, False, False]
-    kept_up = run(late=True, bursts=4)
+    kept_up = run(late=True, bursts=3)
     assert kept_up[:3] == [False, False, False]
     assert True in kept_up[3:]
+
+
+def test_a_jump_leaves_the_next_record_its_usual_interval() -> None:
+    """A real jump, then a record 5 ms later with the turn of a usual 0.1 s: the jump
+    used up what was left, but the next record is still judged over the usual interval,
+    not only its own 5 ms."""
+    cfg = OdometryConfig(max_linear_speed_mps=1.5, max_angular_speed_dps=90.0,
+                         jump_margin_deg=2.0)
+    loc = OdometryLocalizer("odometry", cfg)
+    for i in range(30):
+        feed(loc, 0.1 * i, (0.0, 0.0, math.radians(6.0 * i)))
+    assert feed(loc, 3.0, (1.0, 0.0, math.radians(180.0))).quality["jump"] is True
+    assert feed(loc, 3.005, (1.0, 0.0, math.radians(186.0))).quality["jump"] is False
 
 
 def test_figures_equal_the_reference_bit_for_bit() -> None:
