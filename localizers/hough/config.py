@@ -113,11 +113,17 @@ class HoughConfig(LocalizerConfig):
     covariance takes from the lines, in units of the prior's ``1 / k^2`` (the scale's
     variance stays at least ``k^2 / (1 + cap)``; the estimate is not bounded).
 
-    ``explained_tol_m`` (0: off): each tracking report carries ``Report.explained``, the
-    fraction of the usable points within that distance of a map segment at the prior or at
-    the reported pose (:meth:`HoughLocalizer.explained`); the rules read it as
-    ``hough.explained`` (``configs/rules/carmen.yaml`` relocalizes globally when it
-    collapses).
+    ``explain`` (``true``, ``false`` or ``auto``, the default) with ``explained_tol_m``
+    (0: off): each tracking report carries ``Report.explained``, the fraction of the
+    usable points within that distance of a map segment at the prior or at the reported
+    pose (:meth:`HoughLocalizer.explained`); the rules read it as ``hough.explained``
+    (``configs/rules/carmen.yaml`` relocalizes globally when it collapses) and the
+    engine's challenger matches globally a scan explained much less than usual
+    (docs/engine.md, "The challenger"). ``auto`` carries it while the fix is refined
+    (``refine``: a laser's ranges, which a pose explains to centimetres); a camera's
+    ground projection, with its frame's scale error and its robots and outliers, is
+    explained too unevenly for the challenger (on the families' camera worlds it
+    replaced good estimates: ``field`` tuning 11/12 -> 8/12).
     """
 
     d_theta_deg: float = Field(default=1.0, gt=0.0, le=45.0)
@@ -160,7 +166,8 @@ class HoughConfig(LocalizerConfig):
     refine_min_inliers: int = Field(default=40, ge=3)
     refine_sigma_m: float | None = Field(default=None, gt=0.0, le=10.0)
     refine_cell_m: float = Field(default=0.05, gt=0.0, le=1.0)
-    explained_tol_m: float = Field(default=0.0, ge=0.0, le=0.3)
+    explain: bool | Literal["auto"] = "auto"
+    explained_tol_m: float = Field(default=0.05, ge=0.0, le=0.3)
     range_sigma_rel: float = Field(default=0.0, ge=0.0, le=0.5)
     range_noise: Literal["learned", "fixed"] = "learned"
     range_noise_window: int = Field(default=50, ge=1, le=10000)

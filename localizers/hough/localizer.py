@@ -393,8 +393,9 @@ class HoughLocalizer:
         rep, disp = fix.report, fix.displacement
         # the explained fraction goes into the report as it is made, unless the
         # refinement makes another report after it
-        explain = c.explained_tol_m > 0.0
         refining = self.refining()
+        explain = c.explained_tol_m > 0.0 and (c.explain is True
+                                                or (c.explain == "auto" and refining))
         if not self._refine_loaded and not refining and bool(np.all(np.isfinite(prior))):
             self._refine_loaded = True
             self.compile_refinement(points, prior)

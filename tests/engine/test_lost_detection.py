@@ -40,12 +40,29 @@ def wall_points(fm: FieldMap, pose: np.ndarray) -> np.ndarray:
     return transform_points(inverse(pose), np.vstack(pts))
 
 
+def test_explain_auto_follows_the_refinement() -> None:
+    """``explain: auto`` (the default) carries the explained fraction on refined fixes
+    only: a laser's, not a camera's (``refine: auto`` decides from the learned noise)."""
+    fm = room(cupboard=False)
+    truth = np.array([3.0, 2.5, 0.3])
+    scan = wall_points(fm, truth)
+    cov = np.diag([0.05**2, 0.05**2, math.radians(2.0) ** 2])
+    for refine, carried in ((True, True), (False, False)):
+        rep = HoughLocalizer("hough", HoughConfig(refine=refine), fm).track(scan, truth, cov,
+                                                                          0.0)
+        assert rep.status is ReportStatus.POSE
+        assert (rep.explained is not None) is carried
+    off = HoughLocalizer("hough", HoughConfig(refine=True, explain=False), fm)
+    assert off.track(scan, truth, cov, 0.0).explained is None
+
+
 @pytest.mark.parametrize("refine", [True, False])
 def test_explained_is_high_at_the_pose_and_collapses_two_metres_off(refine: bool) -> None:
     """With the point refinement or without it (the fraction then goes into the line
     match's report as it is made)."""
     fm = room(cupboard=False)
-    loc = HoughLocalizer("hough", HoughConfig(explained_tol_m=0.05, refine=refine), fm)
+    loc = HoughLocalizer("hough", HoughConfig(explained_tol_m=0.05, refine=refine,
+                                              explain=True), fm)
     truth = np.array([3.0, 2.5, 0.3])
     rng = np.random.default_rng(1)
     pts = wall_points(fm, truth) + rng.normal(0.0, 0.01, (1, 2))
