@@ -337,6 +337,29 @@ def test_shipped_robocup_scenarios() -> None:
     assert "compass" not in it.evaluate(5.1, {**base, "nearest_robot_m": 3.0}).ignore
 
 
+def test_shipped_robocup_long_without_fix_needs_time_distance_and_uncertainty() -> None:
+    """Active after 5 s without a valid Hough fix, a metre travelled and the estimate 25 cm
+    uncertain, until a fix with 30 inliers; without the uncertainty (a laser scanning
+    every 2 s, its estimate good to centimetres) the estimate is kept."""
+    blind: dict[str, Value] = {"hough.valid": False, "odometry.dist_since_fix_m": 2.0,
+                               "task": "attack"}
+
+    def strategies(sigma_m: float) -> list[Mode]:
+        it = Interpreter.from_file(RULES / "robocup.yaml", STANDARD)
+        out = [it.evaluate(0.1 * k, {**blind, "estimate.sigma_pos_m": sigma_m}).strategy
+               for k in range(61)]
+        back = {"hough.valid": True, "hough.inliers": 10, "estimate.sigma_pos_m": sigma_m}
+        out.append(it.evaluate(6.1, {**blind, **back}).strategy)
+        out.append(it.evaluate(6.2, {**blind, **back, "hough.inliers": 30}).strategy)
+        return out
+
+    uncertain = strategies(0.3)
+    assert uncertain[:50] == [Mode.PASSIVE] * 50  # 0-4.9 s
+    assert uncertain[51:61] == [Mode.ACTIVE] * 10  # from 5.1 s
+    assert uncertain[61:] == [Mode.ACTIVE, Mode.PASSIVE]  # latched until 30 inliers
+    assert set(strategies(0.1)) == {Mode.PASSIVE}
+
+
 def test_shipped_trust_all_applies_everything() -> None:
     it = Interpreter.from_file(RULES / "trust-all.yaml", STANDARD)
     d = it.evaluate(0.0, {"compass.disturbed": True, "nearest_robot_m": 0.1})
