@@ -30,7 +30,7 @@ import numpy as np
 
 from fusion.geometry import compose, wrap_angle, wrap_angle_array
 from fusion.types import Constraint, FloatArray
-from localizers.motion import FourAlpha, decompose, noise_rotations, noise_terms
+from localizers.motion import FourAlpha, decompose, process_noise
 
 __all__ = ["CHI2_99", "PoseEKF", "UpdateResult"]
 
@@ -137,10 +137,8 @@ class PoseEKF:
         heading = float(x[2]) + rot1
         c, s = math.cos(heading), math.sin(heading)
         g02, g12 = -trans * s, trans * c
-        n1, n2 = noise_rotations(rot1, trans, rot2)
-        if n1 != rot1:
-            c, s = math.cos(float(x[2]) + n1), math.sin(float(x[2]) + n1)
-        q00, q01, q02, q11, q12, q22 = noise_terms(c, s, n1, trans, n2, self.alpha)
+        q00, q01, q02, q11, q12, q22 = process_noise(float(x[2]), rot1, trans, rot2,
+                                                     self.alpha)
         (p00, p01, p02), (p10, p11, p12), (p20, p21, p22) = self._P.tolist()
         # F P: rows 0 and 1 get g02, g12 times row 2
         a00, a01, a02 = p00 + g02 * p20, p01 + g02 * p21, p02 + g02 * p22

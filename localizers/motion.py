@@ -32,7 +32,7 @@ from fusion.geometry import compose, wrap_angle
 from fusion.types import FloatArray
 
 __all__ = ["ARC_TRANS_M", "FourAlpha", "NoiseScaleParams", "decompose", "increment_cov",
-           "linearize", "noise_rotations", "noise_terms", "predict"]
+           "linearize", "noise_rotations", "noise_terms", "predict", "process_noise"]
 
 _EPS_TRANS = 1e-9
 
@@ -158,10 +158,8 @@ def linearize(
     heading = float(pose[2]) + rot1
     c, s = math.cos(heading), math.sin(heading)
     G = np.array([[1.0, 0.0, -trans * s], [0.0, 1.0, trans * c], [0.0, 0.0, 1.0]])
-    n1, n2 = noise_rotations(rot1, trans, rot2)
-    if n1 != rot1:
-        c, s = math.cos(float(pose[2]) + n1), math.sin(float(pose[2]) + n1)
-    return compose(pose, u), G, _noise(c, s, n1, trans, n2, alpha)
+    return compose(pose, u), G, _matrix(process_noise(float(pose[2]), rot1, trans, rot2,
+                                                      alpha))
 
 
 def increment_cov(u: FloatArray, alpha: FourAlpha) -> FloatArray:
@@ -170,16 +168,29 @@ def increment_cov(u: FloatArray, alpha: FourAlpha) -> FloatArray:
     pose at the origin, ``predict(zeros(3), zeros((3, 3)), u, alpha)[1]``, bit for bit,
     without the Jacobian and the composition (the odometry localizer's every cycle)."""
     rot1, trans, rot2 = decompose(u)
+    return _matrix(process_noise(0.0, rot1, trans, rot2, alpha))  # as predict's at 0.0
+
+
+def process_noise(theta: float, rot1: float, trans: float, rot2: float, alpha: FourAlpha
+                  ) -> tuple[float, float, float, float, float, float]:
+    """:func:`noise_terms` of the increment ``(rot1, trans, rot2)`` (:func:`decompose`)
+    from a pose of heading ``theta`` (radians, ``field`` frame), with the rotations of
+    :func:`noise_rotations`: the one place the prediction's process noise is made."""
     n1, n2 = noise_rotations(rot1, trans, rot2)
-    heading = 0.0 + n1  # as predict's, -0.0 included
-    return _noise(math.cos(heading), math.sin(heading), n1, trans, n2, alpha)
+    heading = theta + n1
+    return noise_terms(math.cos(heading), math.sin(heading), n1, trans, n2, alpha)
+
+
+def _matrix(q: tuple[float, float, float, float, float, float]) -> FloatArray:
+    """The symmetric (3, 3) of :func:`noise_terms`' six entries."""
+    q00, q01, q02, q11, q12, q22 = q
+    return np.array([[q00, q01, q02], [q01, q11, q12], [q02, q12, q22]])
 
 
 def _noise(c: float, s: float, rot1: float, trans: float, rot2: float,
            alpha: FourAlpha) -> FloatArray:
     """``V M V^T`` (symmetrized) for the heading ``atan2(s, c)`` after ``rot1``."""
-    q00, q01, q02, q11, q12, q22 = noise_terms(c, s, rot1, trans, rot2, alpha)
-    return np.array([[q00, q01, q02], [q01, q11, q12], [q02, q12, q22]])
+    return _matrix(noise_terms(c, s, rot1, trans, rot2, alpha))
 
 
 def noise_terms(c: float, s: float, rot1: float, trans: float, rot2: float,

@@ -62,8 +62,6 @@ interval counts at most four times the usual one, so that a pause does not make 
 few records' jumps plausible, and at least a quarter of it, so that records bunched a
 millisecond apart do not drag it to nothing (pairs 1 ms and 99 ms apart: 57 ms)."""
 
-
-
 QUALITY: Mapping[str, type] = MappingProxyType(
     {
         "dist_since_fix_m": float,
@@ -170,8 +168,8 @@ class OdometryLocalizer:
         self._prev_pose: FloatArray | None = None
         self._prev_t = 0.0
         self._usual_dt = 0.0  # the mean interval between records, exponentially weighted
-        # the time the next record's motion is judged over, seconds of the linear and the
-        # angular speed limit: its interval plus what earlier records left unused
+        # the time a late record left unused, seconds of the linear and of the angular
+        # speed limit, added to the next records' (at most one usual interval)
         self._credit = (0.0, 0.0)
         self._last: OdometryIncrement | None = None
         self._fix_t: float | None = None
@@ -277,9 +275,8 @@ class OdometryLocalizer:
         span_lin = base + self._credit[0]
         span_ang = base + self._credit[1]
         if dt > 0.0:
-            usual = self._usual_dt
-            self._usual_dt = (dt if usual == 0.0 else usual + _DT_MEMORY * (
-                min(max(dt, 0.25 * usual), 4.0 * usual) - usual))
+            self._usual_dt = (dt if usual_dt == 0.0 else usual_dt + _DT_MEMORY * (
+                min(max(dt, 0.25 * usual_dt), 4.0 * usual_dt) - usual_dt))
         max_step = cfg.max_linear_speed_mps * span_lin
         max_turn = self._max_rate * span_ang
         too_far = step > max_step + cfg.jump_margin_m
@@ -345,7 +342,8 @@ def _over(span: float, dt: float) -> str:
     interval."""
     if f"{span:.3f}" == f"{dt:.3f}":
         return ""
-    return f" (judged over {span:.3f} s, the usual interval and what a late record left)"
+    return (f" (judged over {span:.3f} s: at least the usual interval, and the time a late "
+            "record left)")
 
 
 OdometryBackend = backend_entry(

@@ -72,9 +72,11 @@ def evidence_of(quality: Mapping[str, QualityValue]) -> MatchEvidence:
                          count_of(quality, "matched"), count_of(quality, "inliers"))
 
 
-def none_report(name: str, t: float, reason: str, quality: dict[str, QualityValue]) -> Report:
+def none_report(name: str, t: float, reason: str, quality: dict[str, QualityValue],
+                evidence: MatchEvidence | None = None) -> Report:
+    """A report without a result; its evidence ``evidence_of(quality)`` unless given."""
     return Report(name, t, ReportStatus.NONE, quality=quality, reason=reason,
-                  evidence=evidence_of(quality))
+                  evidence=evidence_of(quality) if evidence is None else evidence)
 
 
 def few_points_report(name: str, t: float, t0: float, quality: dict[str, QualityValue]) -> Report:
@@ -99,9 +101,9 @@ def unmatched_report(name: str, t: float, t0: float, quality: dict[str, QualityV
     quality["matched"] = 0
     quality["time_ms"] = 1e3 * (time.perf_counter() - t0)
     if quality.get("weak") is True:
-        return Report(name, t, ReportStatus.NONE, quality=quality,
-                      reason=f"none of the {quality['lines']} weak lines found matches the map",
-                      evidence=MatchEvidence(count_of(quality, "points")))
+        return none_report(name, t,
+                           f"none of the {quality['lines']} weak lines found matches the map",
+                           quality, MatchEvidence(count_of(quality, "points")))
     return none_report(name, t, f"none of the {quality['lines']} lines found matches the map",
                        quality)
 

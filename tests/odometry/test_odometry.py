@@ -223,8 +223,9 @@ def test_bunched_stamps_are_no_jump_but_a_jump_still_is() -> None:
     assert r.quality["jump"] is True
     assert r.reason.startswith("odometry jump: 3.000 m in 0.099 s (max 1.5 m/s)")
     r = feed(loc, 3.001, (7.21, 0.0, math.radians(10.0)))
-    assert r.reason.startswith("odometry jump: 3.000 m in 0.001 s (judged over 0.096 s, the "
-                               "usual interval and what a late record left) (max 1.5 m/s)")
+    assert r.reason.startswith("odometry jump: 3.000 m in 0.001 s (judged over 0.096 s: at "
+                               "least the usual interval, and the time a late record left) "
+                               "(max 1.5 m/s)")
     fresh = OdometryLocalizer("odometry", cfg)
     feed(fresh, 0.0, (0.0, 0.0, 0.0))
     r = feed(fresh, 0.001, (0.05, 0.0, math.radians(10.0)))
